@@ -1,0 +1,139 @@
+//! Garbage collection and verification of a cache.
+
+use super::{Cache, JobRecord, LatestEntry};
+use serde::Serialize;
+use std::collections::HashSet;
+use std::io;
+use std::path::Path;
+
+/// Logs of this many most recent runs are kept even when no cached job points at them.
+const KEEP_RECENT_RUN_LOGS: usize = 5;
+
+#[derive(Debug, Default, Serialize)]
+pub struct GcReport {
+    pub dry_run: bool,
+    pub pipelines_forgotten: Vec<String>,
+    pub jobs_removed: usize,
+    pub objects_removed: usize,
+    pub bytes_freed: u64,
+    pub log_dirs_removed: usize,
+    pub jobs_kept: usize,
+    pub objects_kept: usize,
+}
+
+/// Drops every job record no pipeline's latest run refers to, every object no kept record
+/// names, and old logs. Pipelines whose file is gone from `workspace` are forgotten first.
+pub fn gc(cache: &Cache, workspace: &Path, dry_run: bool) -> io::Result<GcReport> {
+    let mut report = GcReport { dry_run, ..Default::default() };
+    let mut referenced = HashSet::new();
+    let mut gone = HashSet::new();
+    for item in cache.latest.iter() {
+        let (k, v) = item.map_err(io::Error::other)?;
+        let pipeline = String::from_utf8_lossy(k.split(|b| *b == 0).next().unwrap_or_default()).into_owned();
+        if !workspace.join(&pipeline).is_file() {
+            gone.insert(pipeline);
+            if !dry_run {
+                cache.latest.remove(&k).map_err(io::Error::other)?;
+            }
+            continue;
+        }
+        if let Ok(e) = serde_json::from_slice::<LatestEntry>(&v) {
+            referenced.insert(e.key);
+        }
+    }
+    report.pipelines_forgotten = gone.into_iter().collect();
+    report.pipelines_forgotten.sort();
+
+    let mut live_objects = HashSet::new();
+    let mut live_runs = HashSet::new();
+    for item in cache.jobs.iter() {
+        let (k, v) = item.map_err(io::Error::other)?;
+        let key = String::from_utf8_lossy(&k).into_owned();
+        if referenced.contains(&key) {
+            if let Ok(rec) = serde_json::from_slice::<JobRecord>(&v) {
+                live_objects.extend(rec.outputs.iter().map(|o| o.hash.clone()));
+                live_runs.insert(rec.run.run_id.clone());
+            }
+            report.jobs_kept += 1;
+        } else {
+            report.jobs_removed += 1;
+            if !dry_run {
+                cache.jobs.remove(&k).map_err(io::Error::other)?;
+            }
+        }
+    }
+    for (name, path, size) in cache.objects.list()? {
+        if live_objects.contains(&name) {
+            report.objects_kept += 1;
+        } else {
+            report.objects_removed += 1;
+            report.bytes_freed += size;
+            if !dry_run {
+                std::fs::remove_file(&path)?;
+            }
+        }
+    }
+    if let Ok(entries) = std::fs::read_dir(cache.logs_dir()) {
+        let mut runs: Vec<String> = entries.filter_map(|e| e.ok()).map(|e| e.file_name().to_string_lossy().into_owned()).collect();
+        runs.sort();
+        let recent: HashSet<String> = runs.iter().rev().take(KEEP_RECENT_RUN_LOGS).cloned().collect();
+        for r in runs {
+            if !live_runs.contains(&r) && !recent.contains(&r) {
+                report.log_dirs_removed += 1;
+                if !dry_run {
+                    std::fs::remove_dir_all(cache.logs_dir().join(&r))?;
+                }
+            }
+        }
+    }
+    if !dry_run {
+        cache.flush()?;
+    }
+    Ok(report)
+}
+
+#[derive(Debug, Default, Serialize)]
+pub struct VerifyReport {
+    pub objects_checked: usize,
+    /// Objects whose bytes no longer match their name.
+    pub corrupt: Vec<String>,
+    /// Objects named by a job record but absent from the store: (job, path, hash).
+    pub missing: Vec<MissingObject>,
+}
+
+#[derive(Debug, Serialize)]
+pub struct MissingObject {
+    pub job: String,
+    pub path: String,
+    pub hash: String,
+}
+
+impl VerifyReport {
+    pub fn ok(&self) -> bool {
+        self.corrupt.is_empty() && self.missing.is_empty()
+    }
+}
+
+/// Re-hashes every object and checks that every recorded output has its object.
+pub fn verify(cache: &Cache) -> io::Result<VerifyReport> {
+    let mut report = VerifyReport::default();
+    for (name, path, _) in cache.objects.list()? {
+        report.objects_checked += 1;
+        if !cache.objects.check(&name, &path).unwrap_or(false) {
+            report.corrupt.push(name);
+        }
+    }
+    let corrupt: HashSet<&String> = report.corrupt.iter().collect();
+    let mut missing = Vec::new();
+    for item in cache.jobs.iter() {
+        let (_, v) = item.map_err(io::Error::other)?;
+        let Ok(rec) = serde_json::from_slice::<JobRecord>(&v) else { continue };
+        for o in &rec.outputs {
+            if !corrupt.contains(&o.hash) && !cache.objects.contains(&o.hash()) {
+                missing.push(MissingObject { job: rec.job.clone(), path: o.path.clone(), hash: o.hash.clone() });
+            }
+        }
+    }
+    report.missing = missing;
+    Ok(report)
+}

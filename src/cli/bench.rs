@@ -1,0 +1,116 @@
+//! `hangar bench orchestrator`: a synthetic pipeline of N per-item shell jobs and one
+//! aggregate, run through the real CLI (this binary, as a child process) in a temporary
+//! workspace: cold run, no-op re-run, one item changed, one item added.
+
+use super::CliError;
+use clap::Subcommand;
+use std::path::Path;
+use std::process::Command;
+use std::time::Instant;
+
+#[derive(Subcommand, Debug)]
+pub enum BenchCommand {
+    /// Planning and caching overhead of the orchestrator itself.
+    Orchestrator {
+        #[arg(long, default_value_t = 1000)]
+        items: usize,
+        /// Cpu slots for the runs [default: the number of cores].
+        #[arg(long)]
+        jobs: Option<u32>,
+        /// Keep the temporary workspace and print its path.
+        #[arg(long)]
+        keep: bool,
+    },
+}
+
+const PIPELINE: &str = r#"name: bench
+inputs:
+  items: { glob: "data/*.txt" }
+stages:
+  per_item:
+    foreach: items
+    run: tr a-z A-Z < ${item} > ${out}
+    outs: ["out/${item.stem}.txt"]
+  aggregate:
+    deps: [per_item]
+    run: xargs cat < ${deps_file} > ${out}
+    outs: [total.txt]
+"#;
+
+fn bench_err(m: String) -> CliError {
+    CliError { code: 1, kind: "bench", message: m, detail: None }
+}
+
+struct Phase {
+    secs: f64,
+    ran: u64,
+}
+
+fn hangar_run(exe: &Path, ws: &Path, jobs: Option<u32>) -> Result<Phase, CliError> {
+    let mut cmd = Command::new(exe);
+    cmd.current_dir(ws).args(["run", "bench.yaml", "--json"]).env_remove("HANGAR_CACHE");
+    if let Some(j) = jobs {
+        cmd.args(["--jobs", &j.to_string()]);
+    }
+    let t = Instant::now();
+    let out = cmd.output().map_err(|e| bench_err(format!("cannot run {}: {e}", exe.display())))?;
+    let secs = t.elapsed().as_secs_f64();
+    let v: serde_json::Value = serde_json::from_slice(&out.stdout)
+        .map_err(|e| bench_err(format!("bad JSON from hangar run ({e}): {}", String::from_utf8_lossy(&out.stderr))))?;
+    if !out.status.success() {
+        return Err(bench_err(format!("hangar run failed: {v}")));
+    }
+    Ok(Phase { secs, ran: v["jobs"]["ran"].as_u64().unwrap_or(0) })
+}
+
+fn peak_children_rss_mb() -> f64 {
+    // SAFETY: getrusage fills the struct it is given.
+    let mut ru: libc::rusage = unsafe { std::mem::zeroed() };
+    unsafe { libc::getrusage(libc::RUSAGE_CHILDREN, &mut ru) };
+    ru.ru_maxrss as f64 / 1024.0
+}
+
+pub fn run(which: BenchCommand, json: bool) -> Result<i32, CliError> {
+    let BenchCommand::Orchestrator { items, jobs, keep } = which;
+    let exe = std::env::current_exe().map_err(|e| bench_err(format!("cannot find the hangar binary: {e}")))?;
+    let dir = tempfile::Builder::new().prefix("hangar-bench-").tempdir().map_err(|e| bench_err(e.to_string()))?;
+    let ws = dir.path();
+    let data = ws.join("data");
+    std::fs::create_dir_all(&data).map_err(|e| bench_err(e.to_string()))?;
+    std::fs::write(ws.join("bench.yaml"), PIPELINE).map_err(|e| bench_err(e.to_string()))?;
+    for i in 0..items {
+        std::fs::write(data.join(format!("item-{i:06}.txt")), format!("item number {i}\n")).map_err(|e| bench_err(e.to_string()))?;
+    }
+    let cold = hangar_run(&exe, ws, jobs)?;
+    let noop = hangar_run(&exe, ws, jobs)?;
+    std::fs::write(data.join("item-000000.txt"), "changed content\n").map_err(|e| bench_err(e.to_string()))?;
+    let changed = hangar_run(&exe, ws, jobs)?;
+    std::fs::write(data.join(format!("item-{items:06}.txt")), "one more\n").map_err(|e| bench_err(e.to_string()))?;
+    let added = hangar_run(&exe, ws, jobs)?;
+    let rss = peak_children_rss_mb();
+    let r3 = |x: f64| (x * 1000.0).round() / 1000.0;
+    if json {
+        println!(
+            "{}",
+            serde_json::json!({
+                "items": items,
+                "cold_s": r3(cold.secs), "noop_s": r3(noop.secs), "changed_one_s": r3(changed.secs), "added_one_s": r3(added.secs),
+                "jobs_run": { "cold": cold.ran, "noop": noop.ran, "changed_one": changed.ran, "added_one": added.ran },
+                "peak_rss_mb": (rss * 10.0).round() / 10.0,
+            })
+        );
+    } else {
+        println!("orchestrator bench, {items} items (+1 aggregate)");
+        println!("  cold run      {:>8.3} s  {:>6} jobs ran  ({:.2} ms/job)", cold.secs, cold.ran, cold.secs * 1000.0 / cold.ran.max(1) as f64);
+        println!("  no-op re-run  {:>8.3} s  {:>6} jobs ran", noop.secs, noop.ran);
+        println!("  one changed   {:>8.3} s  {:>6} jobs ran", changed.secs, changed.ran);
+        println!("  one added     {:>8.3} s  {:>6} jobs ran", added.secs, added.ran);
+        println!("  peak RSS      {:>8.1} MB", rss);
+        println!("  no-op / cold ratio {:.4}", noop.secs / cold.secs.max(1e-9));
+    }
+    if keep {
+        let kept = dir.keep();
+        eprintln!("workspace kept at {}", kept.display());
+    }
+    Ok(0)
+}

@@ -1,0 +1,420 @@
+//! The command line: parses arguments (clap), wires the built-in registry and the local
+//! executor into the engine, and renders results for people or, with `--json`, as one
+//! JSON object on stdout.
+//!
+//! Exit codes: 0 success, 1 a job failed (or `verify` found damage), 2 bad pipeline,
+//! usage, or a cache that cannot be opened.
+
+mod bench;
+
+use crate::cache::gc;
+use crate::cache::Cache;
+use crate::exec::local::LocalExecutor;
+use crate::exec::progress::ProgressMode;
+use crate::exec::scheduler::{JobResult, Options, RunOutcome, Scheduler};
+use crate::pipeline::dag::{DagFormat, StageGraph};
+use crate::pipeline::{self, Pipeline};
+use clap::{Parser, Subcommand};
+use indexmap::IndexMap;
+use serde::Serialize;
+use std::path::{Path, PathBuf};
+use std::sync::Arc;
+
+const DEFAULT_PIPELINE: &str = "pipelines/default.yaml";
+
+#[derive(Parser, Debug)]
+#[command(name = "hangar", version, about = "A dataflow workflow orchestrator for expert-guided CFD meshing of aircraft")]
+struct Cli {
+    /// Workspace root: pipeline paths are relative to it [default: current directory].
+    #[arg(short = 'C', long, global = true)]
+    workspace: Option<PathBuf>,
+    /// Cache directory [default: <workspace>/cache, or $HANGAR_CACHE].
+    #[arg(long, global = true, env = "HANGAR_CACHE")]
+    cache_dir: Option<PathBuf>,
+    /// Print one JSON object on stdout instead of text.
+    #[arg(long, global = true)]
+    json: bool,
+    #[command(subcommand)]
+    command: Command,
+}
+
+#[derive(Subcommand, Debug)]
+enum Command {
+    /// Run a pipeline: only the jobs whose inputs changed.
+    Run {
+        #[arg(default_value = DEFAULT_PIPELINE)]
+        pipeline: PathBuf,
+        /// Cpu slots for concurrent jobs [default: the number of cores].
+        #[arg(short, long)]
+        jobs: Option<u32>,
+        /// GPUs jobs may claim with `resources.gpus`.
+        #[arg(long, default_value_t = 0)]
+        gpus: u32,
+        /// After a failure, keep running everything not downstream of it.
+        #[arg(short, long)]
+        keep_going: bool,
+        /// Run these stages' jobs even when cached.
+        #[arg(long, num_args = 1..)]
+        force: Vec<String>,
+        /// Show what would run, and why, without running or restoring anything.
+        #[arg(short = 'n', long)]
+        dry_run: bool,
+    },
+    /// Per stage: jobs up to date, stale (and why), missing.
+    Status {
+        #[arg(default_value = DEFAULT_PIPELINE)]
+        pipeline: PathBuf,
+    },
+    /// Print the stage graph.
+    Dag {
+        #[arg(default_value = DEFAULT_PIPELINE)]
+        pipeline: PathBuf,
+        #[arg(long, value_enum, default_value_t = DagFormat::Text)]
+        format: DagFormat,
+    },
+    /// Drop cache entries and objects no pipeline's latest run refers to.
+    Gc {
+        #[arg(short = 'n', long)]
+        dry_run: bool,
+    },
+    /// Re-hash the object store; report corrupt and missing objects.
+    Verify {
+        /// Delete corrupt objects (the jobs that made them will run again).
+        #[arg(long)]
+        repair: bool,
+    },
+    /// Benchmarks printed as figures.
+    Bench {
+        #[command(subcommand)]
+        which: bench::BenchCommand,
+    },
+}
+
+/// An error rendered for the user, with its exit code.
+#[derive(Debug)]
+pub struct CliError {
+    pub code: i32,
+    pub kind: &'static str,
+    pub message: String,
+    pub detail: Option<serde_json::Value>,
+}
+
+impl From<pipeline::error::PipelineError> for CliError {
+    fn from(e: pipeline::error::PipelineError) -> Self {
+        CliError { code: 2, kind: "pipeline", message: e.to_string(), detail: serde_json::to_value(&e).ok() }
+    }
+}
+
+impl From<crate::cache::CacheError> for CliError {
+    fn from(e: crate::cache::CacheError) -> Self {
+        let kind = if matches!(e, crate::cache::CacheError::Locked { .. }) { "cache_locked" } else { "cache" };
+        CliError { code: 2, kind, message: e.to_string(), detail: None }
+    }
+}
+
+fn io_err(context: &str) -> impl Fn(std::io::Error) -> CliError + '_ {
+    move |e| CliError { code: 2, kind: "io", message: format!("{context}: {e}"), detail: None }
+}
+
+/// Runs the CLI; returns the process exit code.
+pub fn main() -> i32 {
+    let cli = match Cli::try_parse() {
+        Ok(c) => c,
+        Err(e) => {
+            let code = if e.use_stderr() { 2 } else { 0 };
+            let _ = e.print();
+            return code;
+        }
+    };
+    let json = cli.json;
+    match dispatch(cli) {
+        Ok(code) => code,
+        Err(e) => {
+            if json {
+                let mut obj = serde_json::json!({ "error": { "kind": e.kind, "message": e.message } });
+                if let Some(d) = e.detail {
+                    obj["error"]["detail"] = d;
+                }
+                println!("{obj}");
+            } else {
+                eprintln!("error: {}", e.message);
+            }
+            e.code
+        }
+    }
+}
+
+struct Env {
+    workspace: PathBuf,
+    cache_dir: PathBuf,
+    json: bool,
+}
+
+fn dispatch(cli: Cli) -> Result<i32, CliError> {
+    let workspace = match &cli.workspace {
+        Some(w) => w.clone(),
+        None => std::env::current_dir().map_err(io_err("cannot read the current directory"))?,
+    };
+    let cache_dir = cli.cache_dir.clone().unwrap_or_else(|| workspace.join("cache"));
+    let env = Env { workspace, cache_dir, json: cli.json };
+    match cli.command {
+        Command::Run { pipeline, jobs, gpus, keep_going, force, dry_run } => {
+            let jobs = jobs.unwrap_or_else(|| std::thread::available_parallelism().map(|n| n.get() as u32).unwrap_or(1));
+            if jobs == 0 {
+                return Err(CliError { code: 2, kind: "usage", message: "--jobs must be at least 1".into(), detail: None });
+            }
+            let opts = Options { jobs, gpus, keep_going, force, dry_run, progress: if env.json { ProgressMode::Quiet } else { ProgressMode::Auto } };
+            cmd_run(&env, &pipeline, opts)
+        }
+        Command::Status { pipeline } => cmd_status(&env, &pipeline),
+        Command::Dag { pipeline, format } => {
+            let p = load(&env, &pipeline)?;
+            let g = StageGraph::new(&p, &[])?;
+            let text = g.render(&p, format);
+            if env.json {
+                println!("{}", serde_json::json!({ "format": format!("{format:?}").to_lowercase(), "graph": text }));
+            } else {
+                print!("{text}");
+            }
+            Ok(0)
+        }
+        Command::Gc { dry_run } => {
+            let cache = Cache::open(&env.cache_dir)?;
+            let r = gc::gc(&cache, &env.workspace, dry_run).map_err(io_err("gc failed"))?;
+            if env.json {
+                println!("{}", serde_json::to_string(&r).unwrap_or_default());
+            } else {
+                let verb = if dry_run { "would free" } else { "freed" };
+                println!(
+                    "{verb} {} in {} object(s); {} job entr(ies), {} log dir(s); kept {} job(s), {} object(s)",
+                    human_bytes(r.bytes_freed), r.objects_removed, r.jobs_removed, r.log_dirs_removed, r.jobs_kept, r.objects_kept
+                );
+                for p in &r.pipelines_forgotten {
+                    println!("forgot pipeline `{p}` (its file is gone)");
+                }
+            }
+            Ok(0)
+        }
+        Command::Verify { repair } => {
+            let cache = Cache::open(&env.cache_dir)?;
+            let r = gc::verify(&cache).map_err(io_err("verify failed"))?;
+            if repair {
+                for name in &r.corrupt {
+                    let h = crate::fingerprint::Hash::from_hex(name).ok();
+                    if let Some(h) = h {
+                        let _ = std::fs::remove_file(cache.objects.path_of(&h));
+                    }
+                }
+            }
+            if env.json {
+                println!("{}", serde_json::json!({ "ok": r.ok(), "objects_checked": r.objects_checked, "corrupt": r.corrupt, "missing": r.missing, "repaired": repair }));
+            } else {
+                println!("checked {} object(s): {} corrupt, {} missing", r.objects_checked, r.corrupt.len(), r.missing.len());
+                for c in &r.corrupt {
+                    println!("corrupt: objects/{}/{}", &c[..2], &c[2..]);
+                }
+                for m in &r.missing {
+                    println!("missing: {} of {} ({})", m.path, m.job, m.hash);
+                }
+                if !r.ok() && !repair {
+                    println!("help: `hangar verify --repair` deletes corrupt objects; jobs that need a lost object run again");
+                }
+            }
+            Ok(if r.ok() { 0 } else { 1 })
+        }
+        Command::Bench { which } => bench::run(which, env.json),
+    }
+}
+
+fn load(env: &Env, path: &Path) -> Result<Pipeline, CliError> {
+    let registry = crate::stages::registry();
+    let abs = if path.is_absolute() { path.to_path_buf() } else { env.workspace.join(path) };
+    let shown = if path.is_absolute() || env.workspace == std::env::current_dir().unwrap_or_default() { path.to_path_buf() } else { abs.clone() };
+    let mut p = pipeline::load(&abs, &env.workspace, &registry)?;
+    p.file = shown;
+    Ok(p)
+}
+
+fn runtime() -> Result<tokio::runtime::Runtime, CliError> {
+    tokio::runtime::Builder::new_multi_thread()
+        .worker_threads(2)
+        .enable_all()
+        .build()
+        .map_err(io_err("cannot start the async runtime"))
+}
+
+fn schedule(env: &Env, p: &Pipeline, cache: &Cache, opts: Options) -> Result<RunOutcome, CliError> {
+    let registry = Arc::new(crate::stages::registry());
+    let executor = Arc::new(LocalExecutor::new(registry.clone()));
+    let rt = runtime()?;
+    let sched = Scheduler::new(p, cache, &env.workspace, opts, registry, executor)?;
+    Ok(rt.block_on(sched.run())?)
+}
+
+/// Job counts, as in the `--json` summary.
+#[derive(Debug, Default, Clone, Serialize)]
+pub struct Counts {
+    pub total: usize,
+    pub ran: usize,
+    pub cached: usize,
+    pub restored: usize,
+    pub failed: usize,
+    pub skipped: usize,
+    /// Dry run only: jobs that would run.
+    pub would_run: usize,
+}
+
+impl Counts {
+    fn add(&mut self, r: JobResult) {
+        self.total += 1;
+        match r {
+            JobResult::Ran => self.ran += 1,
+            JobResult::Cached | JobResult::Restorable => self.cached += 1,
+            JobResult::Restored => self.restored += 1,
+            JobResult::Failed => self.failed += 1,
+            JobResult::Skipped => self.skipped += 1,
+            JobResult::WouldRun | JobResult::Blocked => self.would_run += 1,
+        }
+    }
+}
+
+#[derive(Serialize)]
+struct Failure<'a> {
+    job: &'a str,
+    stage: &'a str,
+    message: &'a str,
+    log: Option<&'a str>,
+}
+
+fn cmd_run(env: &Env, path: &Path, opts: Options) -> Result<i32, CliError> {
+    let p = load(env, path)?;
+    let cache = Cache::open(&env.cache_dir)?;
+    let dry = opts.dry_run;
+    let out = schedule(env, &p, &cache, opts)?;
+    let mut total = Counts::default();
+    let mut stages: IndexMap<String, Counts> = p.stages.iter().map(|s| (s.name.clone(), Counts::default())).collect();
+    for j in &out.jobs {
+        total.add(j.result);
+        stages.get_mut(&j.stage).expect("known stage").add(j.result);
+    }
+    let failures: Vec<Failure> = out
+        .jobs
+        .iter()
+        .filter(|j| j.result == JobResult::Failed)
+        .map(|j| Failure { job: &j.job, stage: &j.stage, message: j.reasons.first().map(String::as_str).unwrap_or(""), log: j.log_err.as_deref() })
+        .collect();
+    let summary = serde_json::json!({
+        "run_id": out.run_id,
+        "pipeline": out.pipeline,
+        "dry_run": dry,
+        "cancelled": out.cancelled,
+        "jobs": total,
+        "stages": stages,
+        "wall_s": (out.wall_s * 1000.0).round() / 1000.0,
+        "failures": failures,
+        "would_run": if dry { serde_json::to_value(out.jobs.iter().filter(|j| matches!(j.result, JobResult::WouldRun | JobResult::Blocked)).map(|j| serde_json::json!({"job": j.job, "reasons": j.reasons})).collect::<Vec<_>>()).unwrap_or_default() } else { serde_json::Value::Null },
+    });
+    if !dry {
+        let _ = cache.runs.insert(out.run_id.as_bytes(), serde_json::to_vec(&summary).unwrap_or_default());
+        let _ = cache.flush();
+    }
+    if env.json {
+        println!("{summary}");
+    } else {
+        for (name, c) in &stages {
+            let mut parts = vec![];
+            for (n, w) in [(c.ran, "ran"), (c.cached, "cached"), (c.restored, "restored"), (c.failed, "failed"), (c.skipped, "skipped"), (c.would_run, "would run")] {
+                if n > 0 {
+                    parts.push(format!("{n} {w}"));
+                }
+            }
+            println!("{name}: {} job(s){}{}", c.total, if parts.is_empty() { "" } else { ": " }, parts.join(", "));
+        }
+        if dry {
+            for j in out.jobs.iter().filter(|j| matches!(j.result, JobResult::WouldRun | JobResult::Blocked)) {
+                println!("  would run {}: {}", j.job, j.reasons.join("; "));
+            }
+        }
+        for s in &out.unknown_stages {
+            println!("{s}: jobs known once its upstream has run");
+        }
+        for f in &failures {
+            eprintln!("error: job {} failed: {}", f.job, f.message);
+            if let Some(l) = f.log {
+                eprintln!("  log: {l}");
+            }
+        }
+        println!("{} job(s) in {:.2}s: {} ran, {} cached, {} restored, {} failed, {} skipped", total.total, out.wall_s, total.ran, total.cached, total.restored, total.failed, total.skipped);
+    }
+    Ok(if out.cancelled { 130 } else if total.failed > 0 { 1 } else { 0 })
+}
+
+#[derive(Serialize, Default)]
+struct StageStatus {
+    total: usize,
+    up_to_date: usize,
+    stale: usize,
+    missing: usize,
+    /// Jobs not known until upstream jobs run (`foreach: <stage>`).
+    pending_expansion: bool,
+    jobs: Vec<JobStatus>,
+}
+
+#[derive(Serialize)]
+struct JobStatus {
+    job: String,
+    state: &'static str,
+    reasons: Vec<String>,
+}
+
+fn cmd_status(env: &Env, path: &Path) -> Result<i32, CliError> {
+    let p = load(env, path)?;
+    let cache = Cache::open(&env.cache_dir)?;
+    let opts = Options { jobs: 1, gpus: u32::MAX, keep_going: true, force: vec![], dry_run: true, progress: ProgressMode::Quiet };
+    let out = schedule(env, &p, &cache, opts)?;
+    let mut stages: IndexMap<String, StageStatus> = p.stages.iter().map(|s| (s.name.clone(), StageStatus::default())).collect();
+    for s in &out.unknown_stages {
+        stages[s].pending_expansion = true;
+    }
+    for j in &out.jobs {
+        let st = stages.get_mut(&j.stage).expect("known stage");
+        st.total += 1;
+        let state = match j.result {
+            JobResult::Cached | JobResult::Restorable => "up_to_date",
+            JobResult::WouldRun | JobResult::Blocked if j.seen_before => "stale",
+            JobResult::WouldRun | JobResult::Blocked => "missing",
+            _ => "error",
+        };
+        match state {
+            "up_to_date" => st.up_to_date += 1,
+            "stale" => st.stale += 1,
+            "missing" => st.missing += 1,
+            _ => {}
+        }
+        if state != "up_to_date" || j.result == JobResult::Restorable {
+            st.jobs.push(JobStatus { job: j.job.clone(), state, reasons: j.reasons.clone() });
+        }
+    }
+    let all_fresh = stages.values().all(|s| s.stale == 0 && s.missing == 0 && !s.pending_expansion);
+    if env.json {
+        println!("{}", serde_json::json!({ "pipeline": p.id, "up_to_date": all_fresh, "stages": stages }));
+    } else {
+        for (name, s) in &stages {
+            println!("{name}: {} job(s): {} up to date, {} stale, {} missing{}", s.total, s.up_to_date, s.stale, s.missing,
+                if s.pending_expansion { " (more jobs once upstream runs)" } else { "" });
+            for j in &s.jobs {
+                println!("  {} {}: {}", j.state.replace('_', " "), j.job, j.reasons.join("; "));
+            }
+        }
+    }
+    Ok(0)
+}
+
+fn human_bytes(b: u64) -> String {
+    match b {
+        b if b >= 1 << 30 => format!("{:.1} GiB", b as f64 / (1u64 << 30) as f64),
+        b if b >= 1 << 20 => format!("{:.1} MiB", b as f64 / (1u64 << 20) as f64),
+        b if b >= 1 << 10 => format!("{:.1} KiB", b as f64 / 1024.0),
+        b => format!("{b} B"),
+    }
+}

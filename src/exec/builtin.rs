@@ -1,0 +1,64 @@
+//! Built-in stage kinds: the trait a kind implements and the registry the CLI fills.
+//!
+//! The engine knows kinds only through this trait; the domain's kinds live in `stages`.
+
+use crate::pipeline::KindCatalog;
+use std::collections::BTreeMap;
+use std::path::{Path, PathBuf};
+use std::sync::Arc;
+
+/// What a built-in kind's run sees.
+pub struct BuiltinCtx<'a> {
+    pub job: &'a str,
+    pub workspace: &'a Path,
+    /// The rendered `with:` arguments.
+    pub with: &'a serde_json::Value,
+    /// Input files, workspace-relative.
+    pub deps: &'a [String],
+    /// (declared out, staging path to write it to).
+    pub outs: Vec<(String, PathBuf)>,
+    /// A log the kind may write progress to (the job's stdout log).
+    pub log: &'a mut dyn std::io::Write,
+}
+
+#[derive(Debug, thiserror::Error)]
+#[error("{0}")]
+pub struct BuiltinError(pub String);
+
+impl From<std::io::Error> for BuiltinError {
+    fn from(e: std::io::Error) -> Self {
+        BuiltinError(e.to_string())
+    }
+}
+
+pub trait Builtin: Send + Sync {
+    fn name(&self) -> &'static str;
+    /// Part of every job key of this kind: bump it when outputs would change.
+    fn version(&self) -> &'static str;
+    fn run(&self, ctx: &mut BuiltinCtx) -> Result<(), BuiltinError>;
+}
+
+#[derive(Default, Clone)]
+pub struct Registry {
+    kinds: BTreeMap<&'static str, Arc<dyn Builtin>>,
+}
+
+impl Registry {
+    pub fn register(&mut self, kind: Arc<dyn Builtin>) {
+        self.kinds.insert(kind.name(), kind);
+    }
+
+    pub fn get(&self, name: &str) -> Option<&Arc<dyn Builtin>> {
+        self.kinds.get(name)
+    }
+}
+
+impl KindCatalog for Registry {
+    fn has_kind(&self, name: &str) -> bool {
+        self.kinds.contains_key(name)
+    }
+
+    fn kind_names(&self) -> Vec<String> {
+        self.kinds.keys().map(|s| s.to_string()).collect()
+    }
+}

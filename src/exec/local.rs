@@ -1,0 +1,154 @@
+//! The local executor: shell jobs as `sh` processes in their own process group (killed as
+//! a group on timeout or cancel), built-in kinds on tokio's blocking threads.
+
+use super::builtin::{BuiltinCtx, Registry};
+use super::{Attempt, BoxFuture, Executor, JobAction, JobSpec, Outcome};
+use std::collections::HashSet;
+use std::fs::File;
+use std::io::Write;
+use std::sync::{Arc, Mutex};
+
+/// Commands longer than this are run from a script file: one `sh -c` argument is limited
+/// to 128 KiB by Linux (MAX_ARG_STRLEN).
+const INLINE_SCRIPT_MAX: usize = 64 * 1024;
+
+pub struct LocalExecutor {
+    registry: Arc<Registry>,
+    running: Arc<Mutex<HashSet<i32>>>,
+    host: String,
+}
+
+impl LocalExecutor {
+    pub fn new(registry: Arc<Registry>) -> LocalExecutor {
+        LocalExecutor { registry, running: Default::default(), host: crate::cache::hostname() }
+    }
+}
+
+fn kill_group(pgid: i32, sig: i32) {
+    // SAFETY: plain syscall; a negative pid addresses the process group.
+    unsafe {
+        libc::kill(-pgid, sig);
+    }
+}
+
+fn failed(message: impl Into<String>) -> Outcome {
+    Outcome::Failed { exit_code: None, message: message.into() }
+}
+
+async fn run_shell(spec: JobSpec, script: String, running: Arc<Mutex<HashSet<i32>>>) -> Outcome {
+    let (out, err) = match (File::create(&spec.log_out), File::create(&spec.log_err)) {
+        (Ok(o), Ok(e)) => (o, e),
+        (Err(e), _) | (_, Err(e)) => return failed(format!("cannot create the job's log files: {e}")),
+    };
+    let mut cmd = tokio::process::Command::new("sh");
+    if script.len() > INLINE_SCRIPT_MAX {
+        let path = spec.staging.join(".hangar-script.sh");
+        if let Err(e) = std::fs::write(&path, &script) {
+            return failed(format!("cannot write the job script: {e}"));
+        }
+        cmd.arg(path);
+    } else {
+        cmd.arg("-c").arg(&script);
+    }
+    cmd.current_dir(&spec.workspace)
+        .envs(spec.env.iter().map(|(k, v)| (k, v)))
+        .env("HANGAR_JOB", &spec.id)
+        .env("HANGAR_STAGE", &spec.stage)
+        .stdin(std::process::Stdio::null())
+        .stdout(out)
+        .stderr(err)
+        .process_group(0);
+    let mut child = match cmd.spawn() {
+        Ok(c) => c,
+        Err(e) => return failed(format!("cannot start `sh`: {e}")),
+    };
+    let pid = child.id().map(|p| p as i32).unwrap_or(0);
+    running.lock().unwrap().insert(pid);
+    let status = match spec.timeout {
+        Some(t) => tokio::time::timeout(t, child.wait()).await.ok(),
+        None => Some(child.wait().await),
+    };
+    let outcome = match status {
+        None => {
+            kill_group(pid, libc::SIGKILL);
+            let _ = child.wait().await;
+            Outcome::TimedOut
+        }
+        Some(Err(e)) => failed(format!("waiting for the job failed: {e}")),
+        Some(Ok(s)) if s.success() => Outcome::Success,
+        Some(Ok(s)) => {
+            use std::os::unix::process::ExitStatusExt;
+            match s.signal() {
+                Some(sig) => Outcome::Failed { exit_code: None, message: format!("killed by signal {sig}") },
+                None => Outcome::Failed { exit_code: s.code(), message: format!("exited with status {}", s.code().unwrap_or(-1)) },
+            }
+        }
+    };
+    // Reap anything the job left running in its group.
+    kill_group(pid, libc::SIGKILL);
+    running.lock().unwrap().remove(&pid);
+    outcome
+}
+
+fn run_builtin(registry: &Registry, spec: &JobSpec, kind: &str, with: &serde_json::Value) -> Outcome {
+    let Some(b) = registry.get(kind) else { return failed(format!("unknown built-in kind `{kind}`")) };
+    let mut log = match File::create(&spec.log_out) {
+        Ok(f) => f,
+        Err(e) => return failed(format!("cannot create the job's log file: {e}")),
+    };
+    let _ = File::create(&spec.log_err);
+    let mut ctx = BuiltinCtx {
+        job: &spec.id,
+        workspace: &spec.workspace,
+        with,
+        deps: &spec.deps,
+        outs: spec.outs.iter().map(|o| (o.clone(), spec.staged(o))).collect(),
+        log: &mut log,
+    };
+    match b.run(&mut ctx) {
+        Ok(()) => Outcome::Success,
+        Err(e) => {
+            if let Ok(mut f) = std::fs::OpenOptions::new().append(true).open(&spec.log_err) {
+                let _ = writeln!(f, "{e}");
+            }
+            Outcome::Failed { exit_code: Some(1), message: e.0 }
+        }
+    }
+}
+
+impl Executor for LocalExecutor {
+    fn name(&self) -> &'static str {
+        "local"
+    }
+
+    fn execute(&self, spec: JobSpec) -> BoxFuture<Attempt> {
+        let running = self.running.clone();
+        let registry = self.registry.clone();
+        let host = self.host.clone();
+        Box::pin(async move {
+            let outcome = match spec.action.clone() {
+                JobAction::Shell { script } => run_shell(spec, script, running).await,
+                JobAction::Builtin { kind, with } => {
+                    let timeout = spec.timeout;
+                    let task = tokio::task::spawn_blocking(move || run_builtin(&registry, &spec, &kind, &with));
+                    // A built-in runs on a thread that cannot be killed: on timeout its
+                    // staging output is abandoned and the thread finishes on its own.
+                    match timeout {
+                        Some(t) => match tokio::time::timeout(t, task).await {
+                            Ok(r) => r.unwrap_or_else(|e| failed(format!("the built-in panicked: {e}"))),
+                            Err(_) => Outcome::TimedOut,
+                        },
+                        None => task.await.unwrap_or_else(|e| failed(format!("the built-in panicked: {e}"))),
+                    }
+                }
+            };
+            Attempt { outcome, host, executor_id: None }
+        })
+    }
+
+    fn cancel_all(&self) {
+        for pid in self.running.lock().unwrap().iter() {
+            kill_group(*pid, libc::SIGTERM);
+        }
+    }
+}

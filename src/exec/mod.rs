@@ -1,0 +1,81 @@
+//! Running jobs: the job description handed to an executor, the executor trait (local
+//! processes now; a cluster executor needs only a shared file system), built-in stage
+//! kinds, resource slots, progress display, and the scheduler that drives it all.
+
+pub mod builtin;
+pub mod local;
+pub mod progress;
+pub mod resources;
+pub mod scheduler;
+
+use crate::pipeline::Resources;
+use serde::{Deserialize, Serialize};
+use std::future::Future;
+use std::path::PathBuf;
+use std::pin::Pin;
+use std::time::Duration;
+
+/// Everything needed to run one job anywhere that sees the workspace: serialisable, so a
+/// remote executor can write it to a file and run `hangar` on it on another host.
+#[derive(Debug, Clone, Serialize, Deserialize)]
+pub struct JobSpec {
+    pub id: String,
+    pub stage: String,
+    pub action: JobAction,
+    /// Working directory of the job: the workspace root.
+    pub workspace: PathBuf,
+    /// Where the job writes its outs: `staging/<out path>`.
+    pub staging: PathBuf,
+    /// Declared outs, workspace-relative (a trailing `/` marks a directory).
+    pub outs: Vec<String>,
+    /// Input files (workspace-relative), in dependency order.
+    pub deps: Vec<String>,
+    pub env: Vec<(String, String)>,
+    pub log_out: PathBuf,
+    pub log_err: PathBuf,
+    pub timeout: Option<Duration>,
+    pub resources: Resources,
+}
+
+#[derive(Debug, Clone, Serialize, Deserialize)]
+pub enum JobAction {
+    /// A `sh` script.
+    Shell { script: String },
+    /// A built-in kind with its rendered arguments.
+    Builtin { kind: String, with: serde_json::Value },
+}
+
+impl JobSpec {
+    /// The staging path of out `out`.
+    pub fn staged(&self, out: &str) -> PathBuf {
+        self.staging.join(out.trim_end_matches('/'))
+    }
+}
+
+/// How one attempt of a job ended.
+#[derive(Debug, Clone, PartialEq, Eq)]
+pub enum Outcome {
+    Success,
+    Failed { exit_code: Option<i32>, message: String },
+    TimedOut,
+    Cancelled,
+}
+
+/// The result of one attempt, with where it ran.
+#[derive(Debug, Clone)]
+pub struct Attempt {
+    pub outcome: Outcome,
+    pub host: String,
+    pub executor_id: Option<String>,
+}
+
+pub type BoxFuture<T> = Pin<Box<dyn Future<Output = T> + Send>>;
+
+/// Runs jobs. The scheduler decides *what* runs; an executor decides *where*, and must
+/// leave outputs under the job's staging directory, which the scheduler then publishes.
+pub trait Executor: Send + Sync {
+    fn name(&self) -> &'static str;
+    fn execute(&self, spec: JobSpec) -> BoxFuture<Attempt>;
+    /// Stops every job in flight (Ctrl-C, SIGTERM).
+    fn cancel_all(&self);
+}

@@ -1,0 +1,148 @@
+//! Content hashing (blake3) of files and trees, with a stat cache so unchanged files are
+//! not read again.
+//!
+//! A file's hash is trusted from the cache only while its size, mtime and inode match the
+//! entry *and* the entry was taken at least [`RACY_NS`] after the file's mtime: a file
+//! modified in the same clock tick as it was hashed could change without its stat changing
+//! (git's "racy clean" problem), so such an entry is re-hashed once more.
+
+use std::io;
+use std::os::unix::fs::MetadataExt;
+use std::path::Path;
+use std::time::{SystemTime, UNIX_EPOCH};
+
+pub type Hash = blake3::Hash;
+
+const RACY_NS: i64 = 1_000_000_000;
+
+/// Hashes workspace files through a persistent stat cache (a sled tree keyed by path).
+#[derive(Clone)]
+pub struct Fingerprinter {
+    stat: sled::Tree,
+}
+
+#[derive(Debug, Clone, Copy, PartialEq, Eq)]
+struct StatKey {
+    size: u64,
+    mtime_ns: i64,
+    ino: u64,
+}
+
+impl StatKey {
+    fn of(md: &std::fs::Metadata) -> StatKey {
+        StatKey { size: md.size(), mtime_ns: md.mtime() * 1_000_000_000 + md.mtime_nsec(), ino: md.ino() }
+    }
+}
+
+fn now_ns() -> i64 {
+    SystemTime::now().duration_since(UNIX_EPOCH).map(|d| d.as_nanos() as i64).unwrap_or(0)
+}
+
+fn encode(k: StatKey, recorded_ns: i64, h: &Hash) -> [u8; 64] {
+    let mut b = [0u8; 64];
+    b[0..8].copy_from_slice(&k.size.to_le_bytes());
+    b[8..16].copy_from_slice(&k.mtime_ns.to_le_bytes());
+    b[16..24].copy_from_slice(&k.ino.to_le_bytes());
+    b[24..32].copy_from_slice(&recorded_ns.to_le_bytes());
+    b[32..64].copy_from_slice(h.as_bytes());
+    b
+}
+
+fn decode(b: &[u8]) -> Option<(StatKey, i64, Hash)> {
+    if b.len() != 64 {
+        return None;
+    }
+    let u = |r: std::ops::Range<usize>| u64::from_le_bytes(b[r].try_into().unwrap());
+    let k = StatKey { size: u(0..8), mtime_ns: u(8..16) as i64, ino: u(16..24) };
+    let h: [u8; 32] = b[32..64].try_into().unwrap();
+    Some((k, u(24..32) as i64, Hash::from(h)))
+}
+
+/// Hashes the bytes of a file.
+pub fn hash_file_contents(path: &Path) -> io::Result<Hash> {
+    let mut f = std::fs::File::open(path)?;
+    let mut h = blake3::Hasher::new();
+    h.update_reader(&mut f)?;
+    Ok(h.finalize())
+}
+
+/// Hashes a short byte string (commands, params, environment definitions).
+pub fn hash_bytes(b: &[u8]) -> Hash {
+    blake3::hash(b)
+}
+
+impl Fingerprinter {
+    pub fn new(stat: sled::Tree) -> Fingerprinter {
+        Fingerprinter { stat }
+    }
+
+    /// The content hash of `abs`, cached under `key` (its workspace-relative path).
+    pub fn file(&self, key: &str, abs: &Path) -> io::Result<Hash> {
+        let md = std::fs::metadata(abs)?;
+        if !md.is_file() {
+            return Err(io::Error::other(format!("{key} is not a regular file")));
+        }
+        let sk = StatKey::of(&md);
+        if let Ok(Some(v)) = self.stat.get(key.as_bytes()) {
+            if let Some((k, recorded, h)) = decode(&v) {
+                if k == sk && recorded - sk.mtime_ns >= RACY_NS {
+                    return Ok(h);
+                }
+            }
+        }
+        let h = hash_file_contents(abs)?;
+        self.remember(key, &md, &h);
+        Ok(h)
+    }
+
+    /// Records that the file at `key` with metadata `md` has hash `h` (e.g. just published).
+    pub fn remember(&self, key: &str, md: &std::fs::Metadata, h: &Hash) {
+        let _ = self.stat.insert(key.as_bytes(), &encode(StatKey::of(md), now_ns(), h)[..]);
+    }
+
+    pub fn forget(&self, key: &str) {
+        let _ = self.stat.remove(key.as_bytes());
+    }
+}
+
+/// Every regular file under `dir` (following no symlinked directories), as paths relative
+/// to `dir`, sorted.
+pub fn walk_files(dir: &Path) -> io::Result<Vec<String>> {
+    let mut out = Vec::new();
+    let mut stack = vec![(dir.to_path_buf(), String::new())];
+    while let Some((abs, rel)) = stack.pop() {
+        for entry in std::fs::read_dir(&abs)? {
+            let entry = entry?;
+            let name = entry.file_name().to_string_lossy().into_owned();
+            let child_rel = if rel.is_empty() { name } else { format!("{rel}/{name}") };
+            let ft = entry.file_type()?;
+            if ft.is_dir() {
+                stack.push((entry.path(), child_rel));
+            } else if ft.is_file() || (ft.is_symlink() && entry.path().is_file()) {
+                out.push(child_rel);
+            }
+        }
+    }
+    out.sort();
+    Ok(out)
+}
+
+#[cfg(test)]
+mod tests {
+    use super::*;
+
+    #[test]
+    fn stat_cache_survives_touch_and_sees_edits() {
+        let dir = tempfile::tempdir().unwrap();
+        let db = sled::Config::new().temporary(true).open().unwrap();
+        let fp = Fingerprinter::new(db.open_tree("stat").unwrap());
+        let f = dir.path().join("a.txt");
+        std::fs::write(&f, "one").unwrap();
+        let h1 = fp.file("a.txt", &f).unwrap();
+        assert_eq!(h1, blake3::hash(b"one"));
+        // Same size, new content, written right away: the racy rule forces a re-hash.
+        std::fs::write(&f, "two").unwrap();
+        assert_eq!(fp.file("a.txt", &f).unwrap(), blake3::hash(b"two"));
+        assert_eq!(walk_files(dir.path()).unwrap(), vec!["a.txt".to_string()]);
+    }
+}

@@ -1,0 +1,255 @@
+//! Jobs: one stage x one item x one matrix combination. Expansion of stages into jobs,
+//! rendering of their templates, and how their paths are checked.
+
+use crate::pipeline::template::{lookup_path, render_value, scalar_text, Mode, Rendered, Template, VarRef};
+use crate::pipeline::{check_rel_path, InputSet, Pipeline, Stage};
+use serde_yaml::Value;
+use std::path::Path;
+
+/// What a job of a fan-out stage is about.
+#[derive(Debug, Clone, PartialEq)]
+pub enum Item {
+    /// A stage without `foreach`.
+    Unit,
+    /// A workspace file (from a glob or file list, or produced by an upstream job).
+    File(String),
+    /// A value from an input set's `values`.
+    Value(Value),
+}
+
+impl Item {
+    /// The label of the item in the job id.
+    pub fn label(&self) -> Option<String> {
+        match self {
+            Item::Unit => None,
+            Item::File(p) => Some(p.clone()),
+            Item::Value(v) => Some(match v {
+                Value::Mapping(m) => m
+                    .get(Value::String("name".into()))
+                    .and_then(|n| scalar_text(n).ok())
+                    .unwrap_or_else(|| serde_json::to_string(v).unwrap_or_default()),
+                other => scalar_text(other).unwrap_or_default(),
+            }),
+        }
+    }
+}
+
+/// One combination of matrix axis values.
+pub type Combo = Vec<(String, Value)>;
+
+/// The id of a job: `stage`, or `stage[item,axis=value]`.
+pub fn job_id(stage: &str, item: &Item, combo: &Combo) -> String {
+    let mut labels: Vec<String> = item.label().into_iter().collect();
+    labels.extend(combo.iter().map(|(k, v)| format!("{k}={}", scalar_text(v).unwrap_or_default())));
+    if labels.is_empty() {
+        stage.to_string()
+    } else {
+        format!("{stage}[{}]", labels.join(","))
+    }
+}
+
+/// The cartesian product of a stage's matrix axes (one empty combo without a matrix).
+pub fn combos(stage: &Stage) -> Vec<Combo> {
+    let mut out: Vec<Combo> = vec![vec![]];
+    for (axis, values) in &stage.matrix {
+        out = out
+            .into_iter()
+            .flat_map(|c| values.iter().map(move |v| {
+                let mut c = c.clone();
+                c.push((axis.clone(), v.clone()));
+                c
+            }))
+            .collect();
+    }
+    out
+}
+
+/// The items of input set `name`, resolved against the workspace.
+pub fn input_items(p: &Pipeline, name: &str, workspace: &Path) -> Result<Vec<Item>, crate::pipeline::error::PipelineError> {
+    let set = &p.inputs[name];
+    match set {
+        InputSet::Glob(pats) => {
+            let mut files = std::collections::BTreeSet::new();
+            for (i, pat) in pats.iter().enumerate() {
+                let full = workspace.join(pat);
+                let paths = glob::glob(&full.to_string_lossy())
+                    .map_err(|e| p.error(format!("inputs.{name}.glob[{i}]"), format!("bad glob: {e}")))?;
+                for entry in paths.flatten() {
+                    if entry.is_file() {
+                        if let Ok(rel) = entry.strip_prefix(workspace) {
+                            files.insert(rel.to_string_lossy().into_owned());
+                        }
+                    }
+                }
+            }
+            Ok(files.into_iter().map(Item::File).collect())
+        }
+        InputSet::Files(files) => files
+            .iter()
+            .enumerate()
+            .map(|(i, f)| {
+                if workspace.join(f).is_file() {
+                    Ok(Item::File(f.clone()))
+                } else {
+                    Err(p.error(format!("inputs.{name}.files[{i}]"), format!("file `{f}` does not exist")))
+                }
+            })
+            .collect(),
+        InputSet::Values(vals) => Ok(vals.iter().cloned().map(Item::Value).collect()),
+    }
+}
+
+/// Variables available while rendering one job's templates.
+pub struct Vars<'a> {
+    pub pipeline: &'a Pipeline,
+    pub stage: &'a Stage,
+    pub job_id: &'a str,
+    pub item: &'a Item,
+    pub combo: &'a Combo,
+    /// Rendered outs: declared paths for the job key, staging paths for execution.
+    pub outs: &'a [String],
+    pub deps: &'a [String],
+    pub deps_file: &'a str,
+}
+
+fn file_part(path: &str, part: &str) -> Option<String> {
+    let p = Path::new(path);
+    let s = |o: Option<&std::ffi::OsStr>| o.map(|x| x.to_string_lossy().into_owned()).unwrap_or_default();
+    Some(match part {
+        "path" => path.to_string(),
+        "name" => s(p.file_name()),
+        "stem" => {
+            // `a.tar.gz` -> `a`: the name up to its first dot (a leading dot belongs to it).
+            let name = s(p.file_name());
+            match name[1.min(name.len())..].find('.') {
+                Some(i) => name[..i + 1].to_string(),
+                None => name,
+            }
+        }
+        "ext" => s(p.extension()),
+        "dir" => p.parent().map(|d| d.to_string_lossy().into_owned()).filter(|d| !d.is_empty()).unwrap_or_else(|| ".".into()),
+        _ => return None,
+    })
+}
+
+impl Vars<'_> {
+    pub fn lookup(&self, v: &VarRef) -> Result<Rendered, String> {
+        let word = |s: String| Ok(Rendered::Word(s));
+        match v.root.as_str() {
+            "params" => {
+                let val = lookup_path(&self.pipeline.params, &v.path).ok_or_else(|| format!("no param `{}`", v.dotted()))?;
+                render_value(val).map_err(|e| format!("`${{{}}}` {e}", v.dotted()))
+            }
+            "item" | "in" => match (self.item, v.path.as_slice()) {
+                (Item::File(p), []) => word(p.clone()),
+                (Item::File(p), [part]) if v.root == "item" => file_part(p, part)
+                    .map(Rendered::Word)
+                    .ok_or_else(|| format!("`${{{}}}`: a file item has path, name, stem, ext, dir", v.dotted())),
+                (Item::Value(val), path) if v.root == "item" => {
+                    let x = lookup_path(val, path).ok_or_else(|| format!("`${{{}}}`: the item has no such key", v.dotted()))?;
+                    render_value(x).map_err(|e| format!("`${{{}}}` {e}", v.dotted()))
+                }
+                _ => Err(format!("`${{{}}}` is not defined for this item", v.dotted())),
+            },
+            "matrix" => {
+                let axis = v.path.first().map(String::as_str).unwrap_or_default();
+                let val = self.combo.iter().find(|(k, _)| k == axis).map(|(_, x)| x).ok_or_else(|| format!("no matrix axis `{axis}`"))?;
+                scalar_text(val).map(Rendered::Word).map_err(|e| format!("`${{{}}}` {e}", v.dotted()))
+            }
+            "stage" => word(self.stage.name.clone()),
+            "job" => word(self.job_id.to_string()),
+            "out" => self.outs.first().cloned().map(Rendered::Word).ok_or_else(|| "`${out}` needs at least one entry in `outs`".into()),
+            "outs" => Ok(Rendered::List(self.outs.to_vec())),
+            "deps" => Ok(Rendered::List(self.deps.to_vec())),
+            "deps_file" => word(self.deps_file.to_string()),
+            other => Err(format!("unknown variable `{other}`")),
+        }
+    }
+
+    pub fn render(&self, t: &Template, mode: Mode) -> Result<String, String> {
+        t.render(mode, &mut |v| self.lookup(v))
+    }
+
+    /// Renders a path template and checks that it stays inside the workspace.
+    pub fn render_path(&self, t: &Template) -> Result<String, String> {
+        let s = self.render(t, Mode::Plain)?;
+        check_rel_path(&s)?;
+        Ok(normalize(&s))
+    }
+
+    /// Renders every string of a built-in's `with:` tree (a string that is exactly one
+    /// list-valued reference becomes a list).
+    pub fn render_with(&self, v: &Value) -> Result<serde_json::Value, String> {
+        use serde_json::Value as J;
+        Ok(match v {
+            Value::String(s) => {
+                let t = Template::parse(s)?;
+                match t.parts.as_slice() {
+                    [crate::pipeline::template::Part::Var(r)] => match self.lookup(r)? {
+                        Rendered::Word(w) => J::String(w),
+                        Rendered::List(ws) => J::Array(ws.into_iter().map(J::String).collect()),
+                    },
+                    _ => J::String(self.render(&t, Mode::Plain)?),
+                }
+            }
+            Value::Sequence(items) => J::Array(items.iter().map(|x| self.render_with(x)).collect::<Result<_, _>>()?),
+            Value::Mapping(m) => {
+                let mut o = serde_json::Map::new();
+                for (k, x) in m {
+                    o.insert(scalar_text(k).unwrap_or_default(), self.render_with(x)?);
+                }
+                J::Object(o)
+            }
+            other => serde_json::to_value(other).map_err(|e| e.to_string())?,
+        })
+    }
+}
+
+/// `a//b/./c/` -> `a/b/c/` (a trailing slash, marking a directory, is kept).
+pub fn normalize(p: &str) -> String {
+    let dir = p.ends_with('/');
+    let mut s = p.split('/').filter(|c| !c.is_empty() && *c != ".").collect::<Vec<_>>().join("/");
+    if dir && !s.is_empty() {
+        s.push('/');
+    }
+    s
+}
+
+/// Files a shell command names literally (scripts it runs, data it reads): hashed into the
+/// job key so that editing `stages/remesh.py` re-runs its stage.
+pub fn referenced_files(t: &Template, workspace: &Path) -> Vec<String> {
+    let mut out = Vec::new();
+    for part in &t.parts {
+        if let crate::pipeline::template::Part::Lit(s) = part {
+            for tok in s.split(|c: char| c.is_whitespace() || "|;&<>()`'\"=".contains(c)) {
+                let tok = tok.trim();
+                if tok.is_empty() || tok.starts_with('-') || tok.starts_with('$') || check_rel_path(tok).is_err() {
+                    continue;
+                }
+                if workspace.join(tok).is_file() {
+                    out.push(normalize(tok));
+                }
+            }
+        }
+    }
+    out.sort();
+    out.dedup();
+    out
+}
+
+#[cfg(test)]
+mod tests {
+    use super::*;
+
+    #[test]
+    fn file_parts_and_ids() {
+        assert_eq!(file_part("data/a.tar.gz", "stem").unwrap(), "a");
+        assert_eq!(file_part("data/.hidden", "stem").unwrap(), ".hidden");
+        assert_eq!(file_part("a.obj", "dir").unwrap(), ".");
+        assert_eq!(file_part("x/a.obj", "ext").unwrap(), "obj");
+        let combo = vec![("k".to_string(), Value::from(3))];
+        assert_eq!(job_id("s", &Item::File("a.txt".into()), &combo), "s[a.txt,k=3]");
+        assert_eq!(job_id("s", &Item::Unit, &vec![]), "s");
+        assert_eq!(normalize("./a//b/"), "a/b/");
+    }
+}

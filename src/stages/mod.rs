@@ -1,0 +1,14 @@
+//! The built-in stage kinds: thin adapters from a job to plain functions. This is the
+//! bridge between the engine (which knows only the `Builtin` trait) and the domain.
+
+mod concat;
+
+use crate::exec::builtin::Registry;
+use std::sync::Arc;
+
+/// Every built-in kind Hangar ships.
+pub fn registry() -> Registry {
+    let mut r = Registry::default();
+    r.register(Arc::new(concat::Concat));
+    r
+}
