@@ -85,18 +85,24 @@ impl Fingerprinter {
         let sk = StatKey::of(&md);
         if let Ok(Some(v)) = self.stat.get(key.as_bytes()) {
             if let Some((k, recorded, h)) = decode(&v) {
-                if k == sk && recorded - sk.mtime_ns >= RACY_NS {
+                if k == sk && recorded.saturating_sub(sk.mtime_ns) >= RACY_NS {
                     return Ok(h);
                 }
             }
         }
         let h = hash_file_contents(abs)?;
-        self.remember(key, &md, &h);
+        self.remember_hashed(key, &md, &h);
         Ok(h)
     }
 
-    /// Records that the file at `key` with metadata `md` has hash `h` (e.g. just published).
+    /// Records that the file at `key` with metadata `md` has hash `h`, a hash taken from
+    /// the bytes hangar itself wrote (a published output, a hard link to a read-only
+    /// object): no racy window applies, since nothing else wrote the file.
     pub fn remember(&self, key: &str, md: &std::fs::Metadata, h: &Hash) {
+        let _ = self.stat.insert(key.as_bytes(), &encode(StatKey::of(md), i64::MAX, h)[..]);
+    }
+
+    fn remember_hashed(&self, key: &str, md: &std::fs::Metadata, h: &Hash) {
         let _ = self.stat.insert(key.as_bytes(), &encode(StatKey::of(md), now_ns(), h)[..]);
     }
 

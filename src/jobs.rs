@@ -54,18 +54,24 @@ pub fn combos(stage: &Stage) -> Vec<Combo> {
     for (axis, values) in &stage.matrix {
         out = out
             .into_iter()
-            .flat_map(|c| values.iter().map(move |v| {
-                let mut c = c.clone();
-                c.push((axis.clone(), v.clone()));
-                c
-            }))
+            .flat_map(|c| {
+                values.iter().map(move |v| {
+                    let mut c = c.clone();
+                    c.push((axis.clone(), v.clone()));
+                    c
+                })
+            })
             .collect();
     }
     out
 }
 
 /// The items of input set `name`, resolved against the workspace.
-pub fn input_items(p: &Pipeline, name: &str, workspace: &Path) -> Result<Vec<Item>, crate::pipeline::error::PipelineError> {
+pub fn input_items(
+    p: &Pipeline,
+    name: &str,
+    workspace: &Path,
+) -> Result<Vec<Item>, crate::pipeline::error::PipelineError> {
     let set = &p.inputs[name];
     match set {
         InputSet::Glob(pats) => {
@@ -127,7 +133,9 @@ fn file_part(path: &str, part: &str) -> Option<String> {
             }
         }
         "ext" => s(p.extension()),
-        "dir" => p.parent().map(|d| d.to_string_lossy().into_owned()).filter(|d| !d.is_empty()).unwrap_or_else(|| ".".into()),
+        "dir" => {
+            p.parent().map(|d| d.to_string_lossy().into_owned()).filter(|d| !d.is_empty()).unwrap_or_else(|| ".".into())
+        }
         _ => return None,
     })
 }
@@ -137,7 +145,8 @@ impl Vars<'_> {
         let word = |s: String| Ok(Rendered::Word(s));
         match v.root.as_str() {
             "params" => {
-                let val = lookup_path(&self.pipeline.params, &v.path).ok_or_else(|| format!("no param `{}`", v.dotted()))?;
+                let val =
+                    lookup_path(&self.pipeline.params, &v.path).ok_or_else(|| format!("no param `{}`", v.dotted()))?;
                 render_value(val).map_err(|e| format!("`${{{}}}` {e}", v.dotted()))
             }
             "item" | "in" => match (self.item, v.path.as_slice()) {
@@ -146,19 +155,30 @@ impl Vars<'_> {
                     .map(Rendered::Word)
                     .ok_or_else(|| format!("`${{{}}}`: a file item has path, name, stem, ext, dir", v.dotted())),
                 (Item::Value(val), path) if v.root == "item" => {
-                    let x = lookup_path(val, path).ok_or_else(|| format!("`${{{}}}`: the item has no such key", v.dotted()))?;
+                    let x = lookup_path(val, path)
+                        .ok_or_else(|| format!("`${{{}}}`: the item has no such key", v.dotted()))?;
                     render_value(x).map_err(|e| format!("`${{{}}}` {e}", v.dotted()))
                 }
                 _ => Err(format!("`${{{}}}` is not defined for this item", v.dotted())),
             },
             "matrix" => {
                 let axis = v.path.first().map(String::as_str).unwrap_or_default();
-                let val = self.combo.iter().find(|(k, _)| k == axis).map(|(_, x)| x).ok_or_else(|| format!("no matrix axis `{axis}`"))?;
+                let val = self
+                    .combo
+                    .iter()
+                    .find(|(k, _)| k == axis)
+                    .map(|(_, x)| x)
+                    .ok_or_else(|| format!("no matrix axis `{axis}`"))?;
                 scalar_text(val).map(Rendered::Word).map_err(|e| format!("`${{{}}}` {e}", v.dotted()))
             }
             "stage" => word(self.stage.name.clone()),
             "job" => word(self.job_id.to_string()),
-            "out" => self.outs.first().cloned().map(Rendered::Word).ok_or_else(|| "`${out}` needs at least one entry in `outs`".into()),
+            "out" => self
+                .outs
+                .first()
+                .cloned()
+                .map(Rendered::Word)
+                .ok_or_else(|| "`${out}` needs at least one entry in `outs`".into()),
             "outs" => Ok(Rendered::List(self.outs.to_vec())),
             "deps" => Ok(Rendered::List(self.deps.to_vec())),
             "deps_file" => word(self.deps_file.to_string()),

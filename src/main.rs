@@ -1,1 +1,3 @@
-fn main() { std::process::exit(hangar::cli::main()) }
+fn main() {
+    std::process::exit(hangar::cli::main())
+}

@@ -74,7 +74,8 @@ pub fn gc(cache: &Cache, workspace: &Path, dry_run: bool) -> io::Result<GcReport
         }
     }
     if let Ok(entries) = std::fs::read_dir(cache.logs_dir()) {
-        let mut runs: Vec<String> = entries.filter_map(|e| e.ok()).map(|e| e.file_name().to_string_lossy().into_owned()).collect();
+        let mut runs: Vec<String> =
+            entries.filter_map(|e| e.ok()).map(|e| e.file_name().to_string_lossy().into_owned()).collect();
         runs.sort();
         let recent: HashSet<String> = runs.iter().rev().take(KEEP_RECENT_RUN_LOGS).cloned().collect();
         for r in runs {

@@ -97,13 +97,22 @@ impl Cache {
         let io_err = |source| CacheError::Io { dir: dir.to_path_buf(), source };
         std::fs::create_dir_all(dir).map_err(io_err)?;
         let lock_path = dir.join("lock");
-        let mut lock = std::fs::OpenOptions::new().create(true).truncate(false).read(true).write(true)
-            .open(&lock_path).map_err(io_err)?;
+        let mut lock = std::fs::OpenOptions::new()
+            .create(true)
+            .truncate(false)
+            .read(true)
+            .write(true)
+            .open(&lock_path)
+            .map_err(io_err)?;
         match lock.try_lock() {
             Ok(()) => {}
             Err(std::fs::TryLockError::WouldBlock) => {
-                let holder = std::fs::read_to_string(&lock_path).ok().map(|s| s.trim().to_string())
-                    .filter(|s| !s.is_empty()).map(|s| format!(" ({s})")).unwrap_or_default();
+                let holder = std::fs::read_to_string(&lock_path)
+                    .ok()
+                    .map(|s| s.trim().to_string())
+                    .filter(|s| !s.is_empty())
+                    .map(|s| format!(" ({s})"))
+                    .unwrap_or_default();
                 return Err(CacheError::Locked { dir: dir.to_path_buf(), holder });
             }
             Err(std::fs::TryLockError::Error(e)) => return Err(io_err(e)),
@@ -116,7 +125,9 @@ impl Cache {
             .flush_every_ms(Some(1000))
             .open()
             .map_err(|e| CacheError::Index { dir: dir.to_path_buf(), message: e.to_string() })?;
-        let tree = |name: &str| db.open_tree(name).map_err(|e| CacheError::Index { dir: dir.to_path_buf(), message: e.to_string() });
+        let tree = |name: &str| {
+            db.open_tree(name).map_err(|e| CacheError::Index { dir: dir.to_path_buf(), message: e.to_string() })
+        };
         let cache = Cache {
             dir: dir.to_path_buf(),
             jobs: tree("jobs")?,

@@ -79,7 +79,8 @@ pub fn run(which: BenchCommand, json: bool) -> Result<i32, CliError> {
     std::fs::create_dir_all(&data).map_err(|e| bench_err(e.to_string()))?;
     std::fs::write(ws.join("bench.yaml"), PIPELINE).map_err(|e| bench_err(e.to_string()))?;
     for i in 0..items {
-        std::fs::write(data.join(format!("item-{i:06}.txt")), format!("item number {i}\n")).map_err(|e| bench_err(e.to_string()))?;
+        std::fs::write(data.join(format!("item-{i:06}.txt")), format!("item number {i}\n"))
+            .map_err(|e| bench_err(e.to_string()))?;
     }
     let cold = hangar_run(&exe, ws, jobs)?;
     let noop = hangar_run(&exe, ws, jobs)?;
@@ -101,7 +102,12 @@ pub fn run(which: BenchCommand, json: bool) -> Result<i32, CliError> {
         );
     } else {
         println!("orchestrator bench, {items} items (+1 aggregate)");
-        println!("  cold run      {:>8.3} s  {:>6} jobs ran  ({:.2} ms/job)", cold.secs, cold.ran, cold.secs * 1000.0 / cold.ran.max(1) as f64);
+        println!(
+            "  cold run      {:>8.3} s  {:>6} jobs ran  ({:.2} ms/job)",
+            cold.secs,
+            cold.ran,
+            cold.secs * 1000.0 / cold.ran.max(1) as f64
+        );
         println!("  no-op re-run  {:>8.3} s  {:>6} jobs ran", noop.secs, noop.ran);
         println!("  one changed   {:>8.3} s  {:>6} jobs ran", changed.secs, changed.ran);
         println!("  one added     {:>8.3} s  {:>6} jobs ran", added.secs, added.ran);

@@ -12,7 +12,7 @@ use crate::cache::Cache;
 use crate::exec::local::LocalExecutor;
 use crate::exec::progress::ProgressMode;
 use crate::exec::scheduler::{JobResult, Options, RunOutcome, Scheduler};
-use crate::pipeline::dag::{DagFormat, StageGraph};
+use crate::pipeline::dag::DagFormat;
 use crate::pipeline::{self, Pipeline};
 use clap::{Parser, Subcommand};
 use indexmap::IndexMap;
@@ -23,7 +23,11 @@ use std::sync::Arc;
 const DEFAULT_PIPELINE: &str = "pipelines/default.yaml";
 
 #[derive(Parser, Debug)]
-#[command(name = "hangar", version, about = "A dataflow workflow orchestrator for expert-guided CFD meshing of aircraft")]
+#[command(
+    name = "hangar",
+    version,
+    about = "A dataflow workflow orchestrator for expert-guided CFD meshing of aircraft"
+)]
 struct Cli {
     /// Workspace root: pipeline paths are relative to it [default: current directory].
     #[arg(short = 'C', long, global = true)]
@@ -159,17 +163,41 @@ fn dispatch(cli: Cli) -> Result<i32, CliError> {
     let env = Env { workspace, cache_dir, json: cli.json };
     match cli.command {
         Command::Run { pipeline, jobs, gpus, keep_going, force, dry_run } => {
-            let jobs = jobs.unwrap_or_else(|| std::thread::available_parallelism().map(|n| n.get() as u32).unwrap_or(1));
+            let jobs =
+                jobs.unwrap_or_else(|| std::thread::available_parallelism().map(|n| n.get() as u32).unwrap_or(1));
             if jobs == 0 {
-                return Err(CliError { code: 2, kind: "usage", message: "--jobs must be at least 1".into(), detail: None });
+                return Err(CliError {
+                    code: 2,
+                    kind: "usage",
+                    message: "--jobs must be at least 1".into(),
+                    detail: None,
+                });
             }
-            let opts = Options { jobs, gpus, keep_going, force, dry_run, progress: if env.json { ProgressMode::Quiet } else { ProgressMode::Auto } };
+            let opts = Options {
+                jobs,
+                gpus,
+                keep_going,
+                force,
+                dry_run,
+                progress: if env.json { ProgressMode::Quiet } else { ProgressMode::Auto },
+            };
             cmd_run(&env, &pipeline, opts)
         }
         Command::Status { pipeline } => cmd_status(&env, &pipeline),
         Command::Dag { pipeline, format } => {
             let p = load(&env, &pipeline)?;
-            let g = StageGraph::new(&p, &[])?;
+            let cache = Cache::open(&env.cache_dir)?;
+            let registry = Arc::new(crate::stages::registry());
+            let executor = Arc::new(LocalExecutor::new(registry.clone()));
+            let opts = Options {
+                jobs: 1,
+                gpus: 0,
+                keep_going: true,
+                force: vec![],
+                dry_run: true,
+                progress: ProgressMode::Quiet,
+            };
+            let g = Scheduler::new(&p, &cache, &env.workspace, opts, registry, executor)?.planned_graph()?;
             let text = g.render(&p, format);
             if env.json {
                 println!("{}", serde_json::json!({ "format": format!("{format:?}").to_lowercase(), "graph": text }));
@@ -187,7 +215,12 @@ fn dispatch(cli: Cli) -> Result<i32, CliError> {
                 let verb = if dry_run { "would free" } else { "freed" };
                 println!(
                     "{verb} {} in {} object(s); {} job entr(ies), {} log dir(s); kept {} job(s), {} object(s)",
-                    human_bytes(r.bytes_freed), r.objects_removed, r.jobs_removed, r.log_dirs_removed, r.jobs_kept, r.objects_kept
+                    human_bytes(r.bytes_freed),
+                    r.objects_removed,
+                    r.jobs_removed,
+                    r.log_dirs_removed,
+                    r.jobs_kept,
+                    r.objects_kept
                 );
                 for p in &r.pipelines_forgotten {
                     println!("forgot pipeline `{p}` (its file is gone)");
@@ -207,9 +240,17 @@ fn dispatch(cli: Cli) -> Result<i32, CliError> {
                 }
             }
             if env.json {
-                println!("{}", serde_json::json!({ "ok": r.ok(), "objects_checked": r.objects_checked, "corrupt": r.corrupt, "missing": r.missing, "repaired": repair }));
+                println!(
+                    "{}",
+                    serde_json::json!({ "ok": r.ok(), "objects_checked": r.objects_checked, "corrupt": r.corrupt, "missing": r.missing, "repaired": repair })
+                );
             } else {
-                println!("checked {} object(s): {} corrupt, {} missing", r.objects_checked, r.corrupt.len(), r.missing.len());
+                println!(
+                    "checked {} object(s): {} corrupt, {} missing",
+                    r.objects_checked,
+                    r.corrupt.len(),
+                    r.missing.len()
+                );
                 for c in &r.corrupt {
                     println!("corrupt: objects/{}/{}", &c[..2], &c[2..]);
                 }
@@ -228,11 +269,10 @@ fn dispatch(cli: Cli) -> Result<i32, CliError> {
 
 fn load(env: &Env, path: &Path) -> Result<Pipeline, CliError> {
     let registry = crate::stages::registry();
-    let abs = if path.is_absolute() { path.to_path_buf() } else { env.workspace.join(path) };
-    let shown = if path.is_absolute() || env.workspace == std::env::current_dir().unwrap_or_default() { path.to_path_buf() } else { abs.clone() };
-    let mut p = pipeline::load(&abs, &env.workspace, &registry)?;
-    p.file = shown;
-    Ok(p)
+    // Relative to the current directory when that is the workspace (shorter messages).
+    let in_cwd = path.is_absolute() || std::env::current_dir().is_ok_and(|d| d == env.workspace);
+    let file = if in_cwd { path.to_path_buf() } else { env.workspace.join(path) };
+    Ok(pipeline::load(&file, &env.workspace, &registry)?)
 }
 
 fn runtime() -> Result<tokio::runtime::Runtime, CliError> {
@@ -301,7 +341,12 @@ fn cmd_run(env: &Env, path: &Path, opts: Options) -> Result<i32, CliError> {
         .jobs
         .iter()
         .filter(|j| j.result == JobResult::Failed)
-        .map(|j| Failure { job: &j.job, stage: &j.stage, message: j.reasons.first().map(String::as_str).unwrap_or(""), log: j.log_err.as_deref() })
+        .map(|j| Failure {
+            job: &j.job,
+            stage: &j.stage,
+            message: j.reasons.first().map(String::as_str).unwrap_or(""),
+            log: j.log_err.as_deref(),
+        })
         .collect();
     let summary = serde_json::json!({
         "run_id": out.run_id,
@@ -323,7 +368,14 @@ fn cmd_run(env: &Env, path: &Path, opts: Options) -> Result<i32, CliError> {
     } else {
         for (name, c) in &stages {
             let mut parts = vec![];
-            for (n, w) in [(c.ran, "ran"), (c.cached, "cached"), (c.restored, "restored"), (c.failed, "failed"), (c.skipped, "skipped"), (c.would_run, "would run")] {
+            for (n, w) in [
+                (c.ran, "ran"),
+                (c.cached, "cached"),
+                (c.restored, "restored"),
+                (c.failed, "failed"),
+                (c.skipped, "skipped"),
+                (c.would_run, "would run"),
+            ] {
                 if n > 0 {
                     parts.push(format!("{n} {w}"));
                 }
@@ -344,9 +396,18 @@ fn cmd_run(env: &Env, path: &Path, opts: Options) -> Result<i32, CliError> {
                 eprintln!("  log: {l}");
             }
         }
-        println!("{} job(s) in {:.2}s: {} ran, {} cached, {} restored, {} failed, {} skipped", total.total, out.wall_s, total.ran, total.cached, total.restored, total.failed, total.skipped);
+        println!(
+            "{} job(s) in {:.2}s: {} ran, {} cached, {} restored, {} failed, {} skipped",
+            total.total, out.wall_s, total.ran, total.cached, total.restored, total.failed, total.skipped
+        );
     }
-    Ok(if out.cancelled { 130 } else if total.failed > 0 { 1 } else { 0 })
+    Ok(if out.cancelled {
+        130
+    } else if total.failed > 0 {
+        1
+    } else {
+        0
+    })
 }
 
 #[derive(Serialize, Default)]
@@ -370,9 +431,17 @@ struct JobStatus {
 fn cmd_status(env: &Env, path: &Path) -> Result<i32, CliError> {
     let p = load(env, path)?;
     let cache = Cache::open(&env.cache_dir)?;
-    let opts = Options { jobs: 1, gpus: u32::MAX, keep_going: true, force: vec![], dry_run: true, progress: ProgressMode::Quiet };
+    let opts = Options {
+        jobs: 1,
+        gpus: u32::MAX,
+        keep_going: true,
+        force: vec![],
+        dry_run: true,
+        progress: ProgressMode::Quiet,
+    };
     let out = schedule(env, &p, &cache, opts)?;
-    let mut stages: IndexMap<String, StageStatus> = p.stages.iter().map(|s| (s.name.clone(), StageStatus::default())).collect();
+    let mut stages: IndexMap<String, StageStatus> =
+        p.stages.iter().map(|s| (s.name.clone(), StageStatus::default())).collect();
     for s in &out.unknown_stages {
         stages[s].pending_expansion = true;
     }
@@ -400,8 +469,14 @@ fn cmd_status(env: &Env, path: &Path) -> Result<i32, CliError> {
         println!("{}", serde_json::json!({ "pipeline": p.id, "up_to_date": all_fresh, "stages": stages }));
     } else {
         for (name, s) in &stages {
-            println!("{name}: {} job(s): {} up to date, {} stale, {} missing{}", s.total, s.up_to_date, s.stale, s.missing,
-                if s.pending_expansion { " (more jobs once upstream runs)" } else { "" });
+            println!(
+                "{name}: {} job(s): {} up to date, {} stale, {} missing{}",
+                s.total,
+                s.up_to_date,
+                s.stale,
+                s.missing,
+                if s.pending_expansion { " (more jobs once upstream runs)" } else { "" }
+            );
             for j in &s.jobs {
                 println!("  {} {}: {}", j.state.replace('_', " "), j.job, j.reasons.join("; "));
             }

@@ -80,7 +80,10 @@ async fn run_shell(spec: JobSpec, script: String, running: Arc<Mutex<HashSet<i32
             use std::os::unix::process::ExitStatusExt;
             match s.signal() {
                 Some(sig) => Outcome::Failed { exit_code: None, message: format!("killed by signal {sig}") },
-                None => Outcome::Failed { exit_code: s.code(), message: format!("exited with status {}", s.code().unwrap_or(-1)) },
+                None => Outcome::Failed {
+                    exit_code: s.code(),
+                    message: format!("exited with status {}", s.code().unwrap_or(-1)),
+                },
             }
         }
     };

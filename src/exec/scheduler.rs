@@ -238,7 +238,8 @@ impl<'a> Scheduler<'a> {
             }
         }
         let force = p.stages.iter().map(|s| opts.force.contains(&s.name)).collect();
-        let pool = Pool::new(Resources { cpus: opts.jobs.max(1), mem_mb: super::resources::host_mem_mb(), gpus: opts.gpus });
+        let pool =
+            Pool::new(Resources { cpus: opts.jobs.max(1), mem_mb: super::resources::host_mem_mb(), gpus: opts.gpus });
         let progress = Progress::new(opts.progress, &names);
         Ok(Scheduler {
             p,
@@ -291,7 +292,13 @@ impl<'a> Scheduler<'a> {
     }
 
     /// Creates a job and registers its outs; returns its index.
-    fn create(&mut self, stage: usize, item: Item, combo: Combo, source: Option<usize>) -> Result<usize, PipelineError> {
+    fn create(
+        &mut self,
+        stage: usize,
+        item: Item,
+        combo: Combo,
+        source: Option<usize>,
+    ) -> Result<usize, PipelineError> {
         let s = &self.p.stages[stage];
         let id = job_id(&s.name, &item, &combo);
         let mut node = Node {
@@ -318,7 +325,10 @@ impl<'a> Scheduler<'a> {
         let mut outs = Vec::new();
         for (i, t) in s.outs.iter().enumerate() {
             let field = format!("stages.{}.outs[{i}]", s.name);
-            let out = self.vars(&node, &[], &[], "").render_path(t).map_err(|m| self.p.error(&field, format!("{m} (in job `{}`)", node.id)))?;
+            let out = self
+                .vars(&node, &[], &[], "")
+                .render_path(t)
+                .map_err(|m| self.p.error(&field, format!("{m} (in job `{}`)", node.id)))?;
             if let Some(c) = &cache_rel {
                 if dep_covers(c, &out) || dep_covers(&out, c) {
                     return Err(self.p.error(&field, format!("out `{out}` lies inside the cache directory")));
@@ -372,7 +382,9 @@ impl<'a> Scheduler<'a> {
                     .filter_map(|a| self.outs_map.get(a.to_string_lossy().as_ref()).copied())
                     .collect();
                 let prefix = format!("{key}/");
-                v.extend(self.outs_map.range(prefix.clone()..).take_while(|(o, _)| o.starts_with(&prefix)).map(|(_, &k)| k));
+                v.extend(
+                    self.outs_map.range(prefix.clone()..).take_while(|(o, _)| o.starts_with(&prefix)).map(|(_, &k)| k),
+                );
                 v
             };
             producers.sort();
@@ -383,7 +395,9 @@ impl<'a> Scheduler<'a> {
             for &k in &producers {
                 let (up, down) = (self.nodes[k].stage, n.stage);
                 if up == down {
-                    return Err(self.p.error(&field, format!("`{}` depends on `{}` of the same stage", n.id, self.nodes[k].id)));
+                    return Err(self
+                        .p
+                        .error(&field, format!("`{}` depends on `{}` of the same stage", n.id, self.nodes[k].id)));
                 }
                 edges.push((up, down));
             }
@@ -394,7 +408,9 @@ impl<'a> Scheduler<'a> {
                     self.ws.join(&path).exists()
                 };
                 if !exists {
-                    return Err(self.p.error(&field, format!("dep `{path}` does not exist and no stage produces it"))
+                    return Err(self
+                        .p
+                        .error(&field, format!("dep `{path}` does not exist and no stage produces it"))
                         .with_help("create it, or name the stage that writes it in `deps`"));
                 }
             }
@@ -444,10 +460,6 @@ impl<'a> Scheduler<'a> {
             self.topo_pos[si] = pos;
         }
         for (si, s) in self.p.stages.iter().enumerate() {
-            self.scripts.push(match &s.action {
-                Action::Shell(t) => referenced_files(t, &self.ws),
-                Action::Builtin { .. } => vec![],
-            });
             if let Some(Foreach::Stage { stage, .. }) = &s.foreach {
                 let up = self.p.stage(stage).expect("validated").index;
                 self.stages[up].children.push(si);
@@ -468,6 +480,17 @@ impl<'a> Scheduler<'a> {
                 }
             }
         }
+        // Files a command names literally count as its inputs, unless a job produces them
+        // (then they are deps, and whether they exist yet must not change the key).
+        for s in &self.p.stages {
+            let named = match &s.action {
+                Action::Shell(t) => referenced_files(t, &self.ws),
+                Action::Builtin { .. } => vec![],
+            };
+            let produced =
+                |f: &String| Path::new(f).ancestors().any(|a| self.outs_map.contains_key(a.to_string_lossy().as_ref()));
+            self.scripts.push(named.into_iter().filter(|f| !produced(f)).collect());
+        }
         let mut edges = Vec::new();
         for j in 0..self.nodes.len() {
             edges.extend(self.resolve_deps(j)?);
@@ -485,6 +508,13 @@ impl<'a> Scheduler<'a> {
             self.maybe_stage_done(si);
         }
         Ok(())
+    }
+
+    /// Expands the jobs known before running and returns the stage graph with the edges
+    /// that path deps on produced files add.
+    pub fn planned_graph(mut self) -> Result<StageGraph, PipelineError> {
+        self.plan()?;
+        Ok(self.graph)
     }
 
     /// Plans and runs the pipeline to the end (or to the first failure without
@@ -541,7 +571,14 @@ impl<'a> Scheduler<'a> {
         if let Some(by) = self.upstream_unknown(j) {
             self.nodes[j].unknown = true;
             self.nodes[j].seen_before = self.cache.latest(&self.p.id, &self.nodes[j].id).is_some();
-            return self.finish_job(j, Status::Done, JobResult::Blocked, vec![format!("upstream `{by}` would run first")], None, 0.0);
+            return self.finish_job(
+                j,
+                Status::Done,
+                JobResult::Blocked,
+                vec![format!("upstream `{by}` would run first")],
+                None,
+                0.0,
+            );
         }
         let (key, comps, deps) = match self.job_key(j) {
             Ok(k) => k,
@@ -563,7 +600,10 @@ impl<'a> Scheduler<'a> {
                     }
                     OutputsState::Restorable(missing) if self.opts.dry_run => {
                         self.nodes[j].outputs = Arc::new(rec.outputs);
-                        let reasons = missing.into_iter().map(|m| format!("output `{m}` missing or changed; it would be restored from the cache")).collect();
+                        let reasons = missing
+                            .into_iter()
+                            .map(|m| format!("output `{m}` missing or changed; it would be restored from the cache"))
+                            .collect();
                         return self.finish_job(j, Status::Done, JobResult::Restorable, reasons, None, 0.0);
                     }
                     OutputsState::Restorable(missing) => match self.restore(&rec, &missing) {
@@ -573,7 +613,9 @@ impl<'a> Scheduler<'a> {
                             let reasons = missing.into_iter().map(|m| format!("restored `{m}`")).collect();
                             return self.finish_job(j, Status::Done, JobResult::Restored, reasons, None, 0.0);
                         }
-                        Err(e) => self.progress.message(&format!("hangar: cannot restore {}: {e}; running it again", self.nodes[j].id)),
+                        Err(e) => self
+                            .progress
+                            .message(&format!("hangar: cannot restore {}: {e}; running it again", self.nodes[j].id)),
                     },
                     OutputsState::ObjectsMissing => {}
                 }
@@ -613,7 +655,10 @@ impl<'a> Scheduler<'a> {
         if self.opts.dry_run || previous == Some(key.as_str()) {
             return;
         }
-        self.pending_latest.push((Cache::latest_key(&self.p.id, &n.id), LatestEntry { key: key.clone(), components: n.components.clone() }));
+        self.pending_latest.push((
+            Cache::latest_key(&self.p.id, &n.id),
+            LatestEntry { key: key.clone(), components: n.components.clone() },
+        ));
     }
 
     /// Why job `j` would run: what differs from the last key recorded for it.
@@ -686,17 +731,23 @@ impl<'a> Scheduler<'a> {
         let fp: &Fingerprinter = &self.cache.fingerprints;
         let mut comps: Vec<(String, Hash)> = Vec::new();
         let mut deps: Vec<String> = Vec::new();
-        let hash_disk = |path: &str| fp.file(path, &self.ws.join(path)).map_err(|e| format!("cannot read input `{path}`: {e}"));
-        let from_outputs = |k: usize, filter: &dyn Fn(&str) -> bool, comps: &mut Vec<(String, Hash)>, deps: &mut Vec<String>| {
-            for o in self.nodes[k].outputs.iter().filter(|o| filter(&o.path)) {
-                comps.push((format!("dep:{}:{}", self.nodes[k].id, o.path), o.hash()));
-                deps.push(o.path.clone());
-            }
-        };
+        let hash_disk =
+            |path: &str| fp.file(path, &self.ws.join(path)).map_err(|e| format!("cannot read input `{path}`: {e}"));
+        let from_outputs =
+            |k: usize, filter: &dyn Fn(&str) -> bool, comps: &mut Vec<(String, Hash)>, deps: &mut Vec<String>| {
+                for o in self.nodes[k].outputs.iter().filter(|o| filter(&o.path)) {
+                    comps.push((format!("dep:{}:{}", self.nodes[k].id, o.path), o.hash()));
+                    deps.push(o.path.clone());
+                }
+            };
         if let Item::File(path) = &n.item {
             match n.source {
                 Some(k) => {
-                    let o = self.nodes[k].outputs.iter().find(|o| &o.path == path).ok_or_else(|| format!("`{path}` vanished from `{}`", self.nodes[k].id))?;
+                    let o = self.nodes[k]
+                        .outputs
+                        .iter()
+                        .find(|o| &o.path == path)
+                        .ok_or_else(|| format!("`{path}` vanished from `{}`", self.nodes[k].id))?;
                     comps.push((format!("dep:{}:{path}", self.nodes[k].id), o.hash()));
                 }
                 None => comps.push((format!("input:{path}"), hash_disk(path)?)),
@@ -732,7 +783,11 @@ impl<'a> Scheduler<'a> {
                         let abs = self.ws.join(path);
                         if abs.is_dir() {
                             let base = path.trim_end_matches('/');
-                            walk_files(&abs).map_err(|e| format!("cannot read `{path}`: {e}"))?.into_iter().map(|f| format!("{base}/{f}")).collect()
+                            walk_files(&abs)
+                                .map_err(|e| format!("cannot read `{path}`: {e}"))?
+                                .into_iter()
+                                .map(|f| format!("{base}/{f}"))
+                                .collect()
                         } else if abs.is_file() {
                             vec![normalize(path)]
                         } else {
@@ -764,7 +819,11 @@ impl<'a> Scheduler<'a> {
             }
         }
         if !s.env.is_empty() {
-            let env: Vec<(String, String)> = s.env.iter().map(|(k, t)| Ok((k.clone(), vars.render(t, Mode::Plain)?))).collect::<Result<_, String>>()?;
+            let env: Vec<(String, String)> = s
+                .env
+                .iter()
+                .map(|(k, t)| Ok((k.clone(), vars.render(t, Mode::Plain)?)))
+                .collect::<Result<_, String>>()?;
             comps.push(("env".into(), hash_bytes(&serde_json::to_vec(&env).unwrap_or_default())));
         }
         comps.push(("outs".into(), hash_bytes(n.outs.join("\n").as_bytes())));
@@ -790,8 +849,13 @@ impl<'a> Scheduler<'a> {
         // A directory out must hold exactly its recorded files.
         for out in rec.outs.iter().filter(|o| o.ends_with('/')) {
             let base = out.trim_end_matches('/');
-            let listed: HashSet<String> = walk_files(&self.ws.join(base)).unwrap_or_default().into_iter().map(|f| format!("{base}/{f}")).collect();
-            let recorded: HashSet<&str> = rec.outputs.iter().filter(|o| dep_covers(base, &o.path)).map(|o| o.path.as_str()).collect();
+            let listed: HashSet<String> = walk_files(&self.ws.join(base))
+                .unwrap_or_default()
+                .into_iter()
+                .map(|f| format!("{base}/{f}"))
+                .collect();
+            let recorded: HashSet<&str> =
+                rec.outputs.iter().filter(|o| dep_covers(base, &o.path)).map(|o| o.path.as_str()).collect();
             if listed.len() != recorded.len() || !listed.iter().all(|f| recorded.contains(f.as_str())) {
                 bad.push(out.clone());
             }
@@ -807,7 +871,8 @@ impl<'a> Scheduler<'a> {
     }
 
     fn restore(&self, rec: &JobRecord, bad: &[String]) -> std::io::Result<()> {
-        let outs: Vec<String> = rec.outs.iter().filter(|o| bad.iter().any(|b| dep_covers(o, b) || b == *o)).cloned().collect();
+        let outs: Vec<String> =
+            rec.outs.iter().filter(|o| bad.iter().any(|b| dep_covers(o, b) || b == *o)).cloned().collect();
         place_outputs(&self.cache.objects, &self.cache.fingerprints, &self.ws, &outs, &rec.outputs)
     }
 
@@ -816,14 +881,16 @@ impl<'a> Scheduler<'a> {
         let n = &self.nodes[j];
         let s = &self.p.stages[n.stage];
         let staging = self.cache.tmp_dir().join(&self.run_id).join(self.seq.to_string());
-        let staged: Vec<String> = n.outs.iter().map(|o| staging.join(o.trim_end_matches('/')).to_string_lossy().into_owned()).collect();
+        let staged: Vec<String> =
+            n.outs.iter().map(|o| staging.join(o.trim_end_matches('/')).to_string_lossy().into_owned()).collect();
         let deps_file = staging.join(".hangar-deps").to_string_lossy().into_owned();
         let vars = self.vars(n, &staged, &deps, &deps_file);
         let action = match &s.action {
             Action::Shell(t) => JobAction::Shell { script: vars.render(t, Mode::Shell)? },
             Action::Builtin { kind, with } => JobAction::Builtin { kind: kind.clone(), with: vars.render_with(with)? },
         };
-        let env = s.env.iter().map(|(k, t)| Ok((k.clone(), vars.render(t, Mode::Plain)?))).collect::<Result<_, String>>()?;
+        let env =
+            s.env.iter().map(|(k, t)| Ok((k.clone(), vars.render(t, Mode::Plain)?))).collect::<Result<_, String>>()?;
         let logs = self.cache.logs_dir().join(&self.run_id).join(&s.name);
         let spec = JobSpec {
             id: n.id.clone(),
@@ -869,7 +936,10 @@ impl<'a> Scheduler<'a> {
                 let attempt = match prepare_staging(&spec) {
                     Ok(()) => exec.execute(spec.clone()).await,
                     Err(e) => Attempt {
-                        outcome: Outcome::Failed { exit_code: None, message: format!("cannot prepare the staging directory: {e}") },
+                        outcome: Outcome::Failed {
+                            exit_code: None,
+                            message: format!("cannot prepare the staging directory: {e}"),
+                        },
                         host: crate::cache::hostname(),
                         executor_id: None,
                     },
@@ -925,12 +995,17 @@ impl<'a> Scheduler<'a> {
             (Outcome::Success, Some(Err(m))) => m,
             (Outcome::Success, None) => "the job was not published".into(),
             (Outcome::Failed { message, .. }, _) => message.clone(),
-            (Outcome::TimedOut, _) => format!("timed out after {:?} (its process group was killed)", spec.timeout.unwrap_or_default()),
+            (Outcome::TimedOut, _) => {
+                format!("timed out after {:?} (its process group was killed)", spec.timeout.unwrap_or_default())
+            }
             (Outcome::Cancelled, _) => "cancelled".into(),
         };
         let retries = self.p.stages[self.nodes[j].stage].retries;
         if !self.stopping && self.nodes[j].attempts <= retries {
-            self.progress.message(&format!("hangar: {} failed ({failure}); retry {} of {retries}", self.nodes[j].id, self.nodes[j].attempts));
+            self.progress.message(&format!(
+                "hangar: {} failed ({failure}); retry {} of {retries}",
+                self.nodes[j].id, self.nodes[j].attempts
+            ));
             self.nodes[j].status = Status::Queued;
             self.queue.push_front(j);
             return;
@@ -958,7 +1033,15 @@ impl<'a> Scheduler<'a> {
     }
 
     /// Records a terminal state and lets everything waiting on the job move on.
-    fn finish_job(&mut self, j: usize, status: Status, result: JobResult, reasons: Vec<String>, executor_id: Option<String>, secs: f64) {
+    fn finish_job(
+        &mut self,
+        j: usize,
+        status: Status,
+        result: JobResult,
+        reasons: Vec<String>,
+        executor_id: Option<String>,
+        secs: f64,
+    ) {
         let stage = self.nodes[j].stage;
         self.nodes[j].status = status;
         self.nodes[j].spec = None;
@@ -1022,7 +1105,10 @@ impl<'a> Scheduler<'a> {
                     Ok(k) => match self.resolve_deps(k) {
                         Ok(edges) => match edges.iter().find(|(up, _)| self.topo_pos[*up] >= self.topo_pos[child]) {
                             Some(&(up, _)) => {
-                                let msg = format!("`{}` reads a file that stage `{}` writes later", self.nodes[k].id, self.p.stages[up].name);
+                                let msg = format!(
+                                    "`{}` reads a file that stage `{}` writes later",
+                                    self.nodes[k].id, self.p.stages[up].name
+                                );
                                 self.fail(k, msg, None)
                             }
                             None => self.wire(k),
@@ -1058,10 +1144,13 @@ impl<'a> Scheduler<'a> {
     }
 
     fn maybe_commit(&mut self, force: bool) {
-        let due = self.pending_records.len() + self.pending_latest.len() >= COMMIT_BATCH || self.last_commit.elapsed() >= COMMIT_EVERY;
+        let due = self.pending_records.len() + self.pending_latest.len() >= COMMIT_BATCH
+            || self.last_commit.elapsed() >= COMMIT_EVERY;
         if (force || due) && !(self.pending_records.is_empty() && self.pending_latest.is_empty()) {
             if let Err(e) = self.cache.commit(&self.pending_records, &self.pending_latest) {
-                self.progress.message(&format!("hangar: cannot write the cache index: {e}; these jobs will run again next time"));
+                self.progress.message(&format!(
+                    "hangar: cannot write the cache index: {e}; these jobs will run again next time"
+                ));
             }
             self.pending_records.clear();
             self.pending_latest.clear();
@@ -1077,14 +1166,23 @@ impl<'a> Scheduler<'a> {
         }
         self.maybe_commit(true);
         self.progress.finish();
-        let clean = !self.opts.dry_run && !self.cancelled && self.reports.iter().flatten().all(|r| r.result != JobResult::Failed && r.result != JobResult::Skipped);
+        let clean = !self.opts.dry_run
+            && !self.cancelled
+            && self.reports.iter().flatten().all(|r| r.result != JobResult::Failed && r.result != JobResult::Skipped);
         if clean && self.stages.iter().all(|s| s.done && !s.poisoned) {
             self.prune_latest();
         }
         if !self.opts.dry_run {
             let _ = self.cache.flush();
         }
-        let unknown_stages = self.p.stages.iter().zip(&self.stages).filter(|(_, st)| st.unknown && st.jobs.is_empty()).map(|(s, _)| s.name.clone()).collect();
+        let unknown_stages = self
+            .p
+            .stages
+            .iter()
+            .zip(&self.stages)
+            .filter(|(_, st)| st.unknown && st.jobs.is_empty())
+            .map(|(s, _)| s.name.clone())
+            .collect();
         RunOutcome {
             run_id: self.run_id.clone(),
             pipeline: self.p.id.clone(),
@@ -1183,7 +1281,12 @@ pub fn prepare_staging(spec: &JobSpec) -> std::io::Result<()> {
 
 /// Moves a finished job's staged outs into the object store and places them in the
 /// workspace; returns the manifest.
-pub fn publish(objects: &crate::cache::objects::ObjectStore, fp: &Fingerprinter, ws: &Path, spec: &JobSpec) -> Result<Vec<OutputFile>, String> {
+pub fn publish(
+    objects: &crate::cache::objects::ObjectStore,
+    fp: &Fingerprinter,
+    ws: &Path,
+    spec: &JobSpec,
+) -> Result<Vec<OutputFile>, String> {
     use std::os::unix::fs::PermissionsExt;
     let mut outputs = Vec::new();
     for out in &spec.outs {
@@ -1193,7 +1296,11 @@ pub fn publish(objects: &crate::cache::objects::ObjectStore, fp: &Fingerprinter,
         })?;
         let base = out.trim_end_matches('/');
         let files: Vec<(String, PathBuf)> = if md.is_dir() {
-            walk_files(&staged).map_err(|e| e.to_string())?.into_iter().map(|f| (format!("{base}/{f}"), staged.join(f))).collect()
+            walk_files(&staged)
+                .map_err(|e| e.to_string())?
+                .into_iter()
+                .map(|f| (format!("{base}/{f}"), staged.join(f)))
+                .collect()
         } else if md.is_file() {
             if out.ends_with('/') {
                 return Err(format!("out `{out}` is declared as a directory but the job wrote a file"));
@@ -1210,13 +1317,20 @@ pub fn publish(objects: &crate::cache::objects::ObjectStore, fp: &Fingerprinter,
             outputs.push(OutputFile { path: rel, hash: h.to_hex().to_string(), size: fmd.len(), exec });
         }
     }
-    place_outputs(objects, fp, ws, &spec.outs, &outputs).map_err(|e| format!("cannot place outputs in the workspace: {e}"))?;
+    place_outputs(objects, fp, ws, &spec.outs, &outputs)
+        .map_err(|e| format!("cannot place outputs in the workspace: {e}"))?;
     Ok(outputs)
 }
 
 /// Places the recorded files of `outs` into the workspace, atomically per out: a file by
 /// rename over the old one, a directory built beside the old one and swapped in.
-pub fn place_outputs(objects: &crate::cache::objects::ObjectStore, fp: &Fingerprinter, ws: &Path, outs: &[String], outputs: &[OutputFile]) -> std::io::Result<()> {
+pub fn place_outputs(
+    objects: &crate::cache::objects::ObjectStore,
+    fp: &Fingerprinter,
+    ws: &Path,
+    outs: &[String],
+    outputs: &[OutputFile],
+) -> std::io::Result<()> {
     use crate::cache::objects::tmp_sibling;
     for out in outs {
         let base = out.trim_end_matches('/');
@@ -1243,7 +1357,11 @@ pub fn place_outputs(objects: &crate::cache::objects::ObjectStore, fp: &Fingerpr
             let old = tmp_sibling(&target, "old");
             std::fs::rename(&target, &old)?;
             std::fs::rename(&tmp, &target)?;
-            if old.is_dir() { std::fs::remove_dir_all(&old)? } else { std::fs::remove_file(&old)? }
+            if old.is_dir() {
+                std::fs::remove_dir_all(&old)?
+            } else {
+                std::fs::remove_file(&old)?
+            }
         } else {
             std::fs::rename(&tmp, &target)?;
         }
@@ -1263,7 +1381,10 @@ fn ensure_inside(ws: &Path, target: &Path) -> std::io::Result<()> {
         if p.exists() {
             let real = std::fs::canonicalize(p)?;
             if !real.starts_with(ws) {
-                return Err(std::io::Error::other(format!("`{}` leads outside the workspace (through a symbolic link)", target.display())));
+                return Err(std::io::Error::other(format!(
+                    "`{}` leads outside the workspace (through a symbolic link)",
+                    target.display()
+                )));
             }
             return Ok(());
         }

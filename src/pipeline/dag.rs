@@ -45,10 +45,26 @@ impl StageGraph {
                 graph.add_edge(nodes[up], nodes[down], EdgeKind::File);
             }
         }
-        match toposort(&graph, None) {
-            Ok(order) => Ok(StageGraph { order: order.into_iter().map(|n| graph[n]).collect(), graph }),
-            Err(_) => Err(cycle_error(p, &graph)),
+        if toposort(&graph, None).is_err() {
+            return Err(cycle_error(p, &graph));
         }
+        // Kahn's algorithm taking the earliest-written ready stage first: a stable order
+        // that follows the file where the graph allows.
+        let mut indegree: Vec<usize> =
+            nodes.iter().map(|&n| graph.neighbors_directed(n, petgraph::Direction::Incoming).count()).collect();
+        let mut ready: std::collections::BTreeSet<usize> = (0..nodes.len()).filter(|&i| indegree[i] == 0).collect();
+        let mut order = Vec::with_capacity(nodes.len());
+        while let Some(i) = ready.pop_first() {
+            order.push(i);
+            for m in graph.neighbors(nodes[i]) {
+                let k = graph[m];
+                indegree[k] -= 1;
+                if indegree[k] == 0 {
+                    ready.insert(k);
+                }
+            }
+        }
+        Ok(StageGraph { order, graph })
     }
 
     pub fn upstream(&self, stage: usize) -> Vec<usize> {
@@ -75,8 +91,11 @@ impl StageGraph {
                 None => format!("{} ({kind})", s.name),
             }
         };
-        let mut edges: Vec<(usize, usize, EdgeKind)> =
-            self.graph.edge_references().map(|e| (self.graph[e.source()], self.graph[e.target()], *e.weight())).collect();
+        let mut edges: Vec<(usize, usize, EdgeKind)> = self
+            .graph
+            .edge_references()
+            .map(|e| (self.graph[e.source()], self.graph[e.target()], *e.weight()))
+            .collect();
         edges.sort_by_key(|e| (e.0, e.1));
         let mut out = String::new();
         match format {

@@ -70,7 +70,10 @@ pub enum Action {
 pub enum Foreach {
     Input(String),
     /// One job per output file of the named stage (optionally filtered), known at run time.
-    Stage { stage: String, glob: Option<String> },
+    Stage {
+        stage: String,
+        glob: Option<String>,
+    },
 }
 
 #[derive(Debug, Clone)]
@@ -172,7 +175,8 @@ pub fn parse(source: &str, file: &Path, id: String, kinds: &dyn KindCatalog) -> 
                 let pats = g.to_vec();
                 for (i, p) in pats.iter().enumerate() {
                     check_rel_path(p).map_err(|m| ctx.err(format!("{field}.glob[{i}]"), m))?;
-                    glob::Pattern::new(p).map_err(|e| ctx.err(format!("{field}.glob"), format!("bad glob `{p}`: {e}")))?;
+                    glob::Pattern::new(p)
+                        .map_err(|e| ctx.err(format!("{field}.glob"), format!("bad glob `{p}`: {e}")))?;
                 }
                 InputSet::Glob(pats)
             }
@@ -212,6 +216,21 @@ fn deserialize(source: &str, ctx: &Ctx) -> Result<RawPipeline, PipelineError> {
             msg.truncate(i);
         }
         let pos = inner.location().map(|l| locate::Pos { line: l.line(), column: l.column() });
+        // serde_yaml puts the path in front of its message; the field is shown already.
+        if let Some((head, tail)) = msg.split_once(": ") {
+            if !head.contains(' ') {
+                msg = tail.to_string();
+            }
+        }
+        for (internal, shown) in [
+            ("struct RawStage", "a stage (a map with `run:` or `uses:`)"),
+            ("struct RawInput", "an input set (a map with `glob:`, `files:` or `values:`)"),
+            ("struct RawPipeline", "a pipeline (a map with `stages:`)"),
+            ("struct RawEnv", "a map with `vars:`"),
+            ("struct RawResources", "a map with `cpus:`, `mem:`, `gpus:`"),
+        ] {
+            msg = msg.replace(internal, shown);
+        }
         let mut help = None;
         if let Some(rest) = msg.strip_prefix("unknown field `") {
             let word = rest.split('`').next().unwrap_or_default();
@@ -221,7 +240,13 @@ fn deserialize(source: &str, ctx: &Ctx) -> Result<RawPipeline, PipelineError> {
                 .map(|s| format!("did you mean `{s}`?"));
             msg = format!("unknown field `{word}`");
         }
-        PipelineError { file: ctx.file.to_path_buf(), pos: pos.or_else(|| ctx.locator.find(&field)), field, message: msg, help }
+        PipelineError {
+            file: ctx.file.to_path_buf(),
+            pos: pos.or_else(|| ctx.locator.find(&field)),
+            field,
+            message: msg,
+            help,
+        }
     })
 }
 
@@ -281,7 +306,9 @@ fn stage(
 
     let foreach = match &rs.foreach {
         None => None,
-        Some(Value::String(s)) => Some(resolve_foreach(ctx, &f("foreach"), s, None, inputs, stage_names, &name, &suggest_stage)?),
+        Some(Value::String(s)) => {
+            Some(resolve_foreach(ctx, &f("foreach"), s, None, inputs, stage_names, &name, &suggest_stage)?)
+        }
         Some(Value::Mapping(m)) => {
             let mut stage = None;
             let mut glob_pat = None;
@@ -289,11 +316,13 @@ fn stage(
                 match (k.as_str(), v.as_str()) {
                     (Some("stage"), Some(s)) => stage = Some(s.to_string()),
                     (Some("glob"), Some(g)) => {
-                        glob::Pattern::new(g).map_err(|e| ctx.err(f("foreach.glob"), format!("bad glob `{g}`: {e}")))?;
+                        glob::Pattern::new(g)
+                            .map_err(|e| ctx.err(f("foreach.glob"), format!("bad glob `{g}`: {e}")))?;
                         glob_pat = Some(g.to_string())
                     }
                     (Some(k), _) => {
-                        return Err(ctx.err(f(&format!("foreach.{k}")), format!("unknown or non-string field `{k}`"))
+                        return Err(ctx
+                            .err(f(&format!("foreach.{k}")), format!("unknown or non-string field `{k}`"))
                             .help(did_you_mean(k, ["stage", "glob"]).map(|s| format!("did you mean `{s}`?"))))
                     }
                     _ => return Err(ctx.err(f("foreach"), "keys must be strings")),
@@ -313,11 +342,17 @@ fn stage(
         }
     }
 
-    let roots_ok = |field: String, t: &Template, allowed: &[&str], reads: &mut Vec<String>| -> Result<(), PipelineError> {
+    let roots_ok = |field: String,
+                    t: &Template,
+                    allowed: &[&str],
+                    reads: &mut Vec<String>|
+     -> Result<(), PipelineError> {
         for v in t.vars() {
             if !allowed.contains(&v.root.as_str()) {
                 let help = did_you_mean(&v.root, allowed.iter().copied()).map(|s| format!("did you mean `${{{s}}}`?"));
-                return Err(ctx.err(field, format!("`${{{}}}` cannot be used here (allowed: {})", v.dotted(), allowed.join(", "))).help(help));
+                return Err(ctx
+                    .err(field, format!("`${{{}}}` cannot be used here (allowed: {})", v.dotted(), allowed.join(", ")))
+                    .help(help));
             }
             check_var(ctx, &field, v, params, foreach.is_some(), &rs.matrix, reads)?;
         }
@@ -350,7 +385,9 @@ fn stage(
         }
         (Some(_), Some(_)) => return Err(ctx.err(f("uses"), "a stage has either `run` or `uses`, not both")),
         (None, None) => {
-            return Err(ctx.err(format!("stages.{name}"), "a stage needs `run: <shell command>` or `uses: <built-in kind>`"))
+            return Err(
+                ctx.err(format!("stages.{name}"), "a stage needs `run: <shell command>` or `uses: <built-in kind>`")
+            )
         }
     };
     if rs.with.is_some() && rs.uses.is_none() {
@@ -362,10 +399,14 @@ fn stage(
         let field = f(&format!("outs[{i}]"));
         let t = Template::parse(o).map_err(|m| ctx.err(field.clone(), m))?;
         roots_ok(field.clone(), &t, PATH_ROOTS, &mut reads)?;
-        let literal: String = t.parts.iter().map(|p| match p {
-            template::Part::Lit(s) => s.as_str(),
-            template::Part::Var(_) => "x",
-        }).collect();
+        let literal: String = t
+            .parts
+            .iter()
+            .map(|p| match p {
+                template::Part::Lit(s) => s.as_str(),
+                template::Part::Var(_) => "x",
+            })
+            .collect();
         check_rel_path(&literal).map_err(|m| ctx.err(field, m))?;
         outs.push(t);
     }
@@ -399,7 +440,9 @@ fn stage(
     for (i, p) in rs.params.iter().enumerate() {
         let segs: Vec<String> = p.split('.').map(str::to_string).collect();
         if lookup_path(params, &segs).is_none() {
-            return Err(ctx.err(f(&format!("params[{i}]")), format!("stage reads param `{p}`, which `params` does not define")));
+            return Err(
+                ctx.err(f(&format!("params[{i}]")), format!("stage reads param `{p}`, which `params` does not define"))
+            );
         }
         reads.push(p.clone());
     }
@@ -456,9 +499,13 @@ fn resolve_foreach(
         (true, true) => Err(ctx.err(field, format!("`{target}` is both an input set and a stage; rename one"))),
         (true, false) if glob_pat.is_none() => Ok(Foreach::Input(target.to_string())),
         (true, false) => Err(ctx.err(field, "`glob` filters a stage's outputs; an input set has its own `glob`")),
-        (false, true) if target == me => Err(ctx.err(field, format!("stage `{me}` fans out over itself: {me} -> {me}"))),
+        (false, true) if target == me => {
+            Err(ctx.err(field, format!("stage `{me}` fans out over itself: {me} -> {me}")))
+        }
         (false, true) => Ok(Foreach::Stage { stage: target.to_string(), glob: glob_pat }),
-        (false, false) => Err(ctx.err(field, format!("`foreach: {target}` names no input set and no stage")).help(suggest(target))),
+        (false, false) => {
+            Err(ctx.err(field, format!("`foreach: {target}` names no input set and no stage")).help(suggest(target)))
+        }
     }
 }
 

@@ -115,8 +115,19 @@ pub fn known_fields(path: &str) -> &'static [&'static str] {
         &["glob", "files", "values"]
     } else if path.starts_with("stages") && depth == 2 {
         &[
-            "description", "run", "uses", "with", "foreach", "matrix", "deps", "outs", "params",
-            "env", "resources", "retries", "timeout",
+            "description",
+            "run",
+            "uses",
+            "with",
+            "foreach",
+            "matrix",
+            "deps",
+            "outs",
+            "params",
+            "env",
+            "resources",
+            "retries",
+            "timeout",
         ]
     } else if path.ends_with(".env") {
         &["vars"]

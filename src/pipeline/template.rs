@@ -27,10 +27,7 @@ pub struct VarRef {
 
 impl VarRef {
     pub fn dotted(&self) -> String {
-        std::iter::once(self.root.as_str())
-            .chain(self.path.iter().map(String::as_str))
-            .collect::<Vec<_>>()
-            .join(".")
+        std::iter::once(self.root.as_str()).chain(self.path.iter().map(String::as_str)).collect::<Vec<_>>().join(".")
     }
 }
 
@@ -62,16 +59,14 @@ impl Template {
                 lit.push_str("${");
                 rest = tail;
             } else if let Some(body) = after.strip_prefix("${") {
-                let end = body.find('}').ok_or_else(|| {
-                    format!("unterminated `${{` in `{source}` (write `$${{` for a literal `${{`)")
-                })?;
+                let end = body
+                    .find('}')
+                    .ok_or_else(|| format!("unterminated `${{` in `{source}` (write `$${{` for a literal `${{`)"))?;
                 let name = body[..end].trim();
                 let mut segs = name.split('.').map(str::to_string);
                 let root = segs.next().unwrap_or_default();
                 let path: Vec<String> = segs.collect();
-                let valid = |s: &str| {
-                    !s.is_empty() && s.chars().all(|c| c.is_alphanumeric() || c == '_' || c == '-')
-                };
+                let valid = |s: &str| !s.is_empty() && s.chars().all(|c| c.is_alphanumeric() || c == '_' || c == '-');
                 if !valid(&root) || !path.iter().all(|s| valid(s)) {
                     return Err(format!("`${{{name}}}` is not a valid reference"));
                 }
@@ -128,8 +123,7 @@ impl Template {
 
 /// Quotes `s` for POSIX sh: left bare when it is made only of safe characters.
 pub fn shell_quote(s: &str) -> String {
-    let safe = !s.is_empty()
-        && s.chars().all(|c| c.is_ascii_alphanumeric() || "_@%+=:,./-".contains(c));
+    let safe = !s.is_empty() && s.chars().all(|c| c.is_ascii_alphanumeric() || "_@%+=:,./-".contains(c));
     if safe {
         s.to_string()
     } else {

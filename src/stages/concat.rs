@@ -30,7 +30,8 @@ impl Builtin for Concat {
             writeln!(f, "{h}")?;
         }
         for dep in ctx.deps {
-            let mut src = std::fs::File::open(ctx.workspace.join(dep)).map_err(|e| BuiltinError(format!("cannot read `{dep}`: {e}")))?;
+            let mut src = std::fs::File::open(ctx.workspace.join(dep))
+                .map_err(|e| BuiltinError(format!("cannot read `{dep}`: {e}")))?;
             std::io::copy(&mut src, &mut f)?;
         }
         f.flush()?;

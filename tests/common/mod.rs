@@ -1,0 +1,75 @@
+//! A temporary workspace driven through the real `hangar` binary.
+#![allow(dead_code)]
+
+use serde_json::Value;
+use std::path::{Path, PathBuf};
+use std::process::{Command, Output};
+
+pub struct Ws {
+    pub dir: tempfile::TempDir,
+}
+
+pub struct Run {
+    pub code: i32,
+    pub stdout: String,
+    pub stderr: String,
+    pub json: Value,
+}
+
+impl Run {
+    pub fn ran(&self) -> u64 {
+        self.json["jobs"]["ran"].as_u64().unwrap_or_else(|| panic!("no jobs.ran in {}\n{}", self.stdout, self.stderr))
+    }
+    pub fn stage(&self, name: &str, what: &str) -> u64 {
+        self.json["stages"][name][what].as_u64().unwrap_or_else(|| panic!("no stages.{name}.{what} in {}", self.stdout))
+    }
+}
+
+impl Ws {
+    pub fn new() -> Ws {
+        Ws { dir: tempfile::tempdir().unwrap() }
+    }
+
+    pub fn path(&self) -> &Path {
+        self.dir.path()
+    }
+
+    pub fn p(&self, rel: &str) -> PathBuf {
+        self.dir.path().join(rel)
+    }
+
+    pub fn write(&self, rel: &str, text: &str) {
+        let p = self.p(rel);
+        std::fs::create_dir_all(p.parent().unwrap()).unwrap();
+        // Replace rather than truncate: outputs are hard links to read-only objects.
+        let _ = std::fs::remove_file(&p);
+        std::fs::write(p, text).unwrap();
+    }
+
+    pub fn read(&self, rel: &str) -> String {
+        std::fs::read_to_string(self.p(rel)).unwrap_or_else(|e| panic!("cannot read {rel}: {e}"))
+    }
+
+    pub fn cmd(&self, args: &[&str]) -> Command {
+        let mut c = Command::new(env!("CARGO_BIN_EXE_hangar"));
+        c.current_dir(self.path()).args(args).env_remove("HANGAR_CACHE");
+        c
+    }
+
+    pub fn hangar(&self, args: &[&str]) -> Run {
+        let out: Output = self.cmd(args).output().unwrap();
+        let stdout = String::from_utf8_lossy(&out.stdout).into_owned();
+        let stderr = String::from_utf8_lossy(&out.stderr).into_owned();
+        let json = serde_json::from_str(stdout.trim()).unwrap_or(Value::Null);
+        Run { code: out.status.code().unwrap_or(-1), stdout, stderr, json }
+    }
+
+    /// `hangar run <pipeline> --json`, which must succeed.
+    pub fn run_ok(&self, pipeline: &str, extra: &[&str]) -> Run {
+        let mut args = vec!["run", pipeline, "--json"];
+        args.extend_from_slice(extra);
+        let r = self.hangar(&args);
+        assert_eq!(r.code, 0, "hangar run failed:\n{}\n{}", r.stdout, r.stderr);
+        r
+    }
+}
