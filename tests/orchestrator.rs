@@ -231,7 +231,7 @@ fn outs_outside_the_workspace_are_rejected() {
 #[test]
 fn a_second_run_on_the_same_cache_fails_fast() {
     let ws = Ws::new();
-    ws.write("p.yaml", "stages:\n  slow:\n    run: sleep 3 && echo done > ${out}\n    outs: [o.txt]\n");
+    ws.write("p.yaml", "stages:\n  slow:\n    run: sleep 5 && echo done > ${out}\n    outs: [o.txt]\n");
     let mut first = ws
         .cmd(&["run", "p.yaml"])
         .stdout(std::process::Stdio::null())
@@ -449,4 +449,33 @@ fn dag_renders_every_format() {
     assert!(m.stdout.starts_with("flowchart LR") && m.stdout.contains("upper --> total"), "{}", m.stdout);
     let t = ws.hangar(&["dag", "p.yaml"]);
     assert!(t.stdout.contains("total (uses concat)  <- upper"), "{}", t.stdout);
+}
+
+#[test]
+fn sigterm_stops_the_jobs_in_flight_and_exits_130() {
+    let ws = Ws::new();
+    ws.write("p.yaml", "stages:\n  long:\n    run: 'echo $$ > pid; sleep 30; echo late > ${out}'\n    outs: [o.txt]\n");
+    let mut child = ws
+        .cmd(&["run", "p.yaml"])
+        .stdout(std::process::Stdio::null())
+        .stderr(std::process::Stdio::null())
+        .spawn()
+        .unwrap();
+    let t = Instant::now();
+    while !ws.p("pid").exists() && t.elapsed() < Duration::from_secs(10) {
+        std::thread::sleep(Duration::from_millis(20));
+    }
+    std::thread::sleep(Duration::from_millis(100));
+    let job_pid: i32 = ws.read("pid").trim().parse().unwrap();
+    // SAFETY: plain syscall on a pid we started.
+    unsafe { libc::kill(child.id() as i32, libc::SIGTERM) };
+    let status = child.wait().unwrap();
+    assert!(t.elapsed() < Duration::from_secs(10));
+    assert_eq!(status.code(), Some(130));
+    // SAFETY: signal 0 only probes whether the process exists.
+    assert_ne!(unsafe { libc::kill(job_pid, 0) }, 0, "the job's process must be gone");
+    assert!(!ws.p("o.txt").exists());
+    // Nothing half-done is trusted: the next run runs the job.
+    ws.write("p.yaml", "stages:\n  long:\n    run: 'echo done > ${out}'\n    outs: [o.txt]\n");
+    assert_eq!(ws.run_ok("p.yaml", &[]).ran(), 1);
 }
