@@ -4,10 +4,16 @@
 //! aircraft; `stages` holds the built-in stage kinds and is the only bridge to the domain;
 //! `cli` sits on top. See ARCHITECTURE.md.
 
+// Geometry code indexes coordinates by axis (`p[k]` for k in 0..3): clearer than iterators.
+#![allow(clippy::needless_range_loop)]
+
 pub mod cache;
 pub mod cli;
 pub mod exec;
 pub mod fingerprint;
+pub mod geom;
 pub mod jobs;
+pub mod mesh;
 pub mod pipeline;
+pub mod render;
 pub mod stages;

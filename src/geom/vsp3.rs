@@ -1,0 +1,165 @@
+//! Reading OpenVSP `.vsp3` files into the parameter tree (the subset described in
+//! shared/docs/vsp3-subset.md). Unknown elements are ignored; a missing required element is
+//! an error naming its path.
+
+use super::model::{Container, Curve, Geom, Model, XSec};
+use super::xml::{self, Element};
+use crate::mesh::Bounds;
+use std::path::Path;
+
+#[derive(Debug, thiserror::Error)]
+pub enum Vsp3Error {
+    #[error("{file}: {message}")]
+    Malformed { file: String, message: String },
+    #[error("{file}: cannot read: {source}")]
+    Io { file: String, source: std::io::Error },
+}
+
+/// A model with what OpenVSP stored next to it: per-geom bounding boxes (world frame,
+/// symmetric copies included), for validation.
+#[derive(Debug, Clone)]
+pub struct Vsp3 {
+    pub model: Model,
+    pub stored_bounds: Vec<Option<Bounds>>,
+}
+
+pub fn read(path: &Path) -> Result<Vsp3, Vsp3Error> {
+    let file = path.display().to_string();
+    let src = std::fs::read_to_string(path).map_err(|source| Vsp3Error::Io { file: file.clone(), source })?;
+    let name = path.file_stem().map(|s| s.to_string_lossy().into_owned()).unwrap_or_default();
+    parse(&src, &name).map_err(|message| Vsp3Error::Malformed { file, message })
+}
+
+fn need<'a>(e: &'a Element, name: &str, path: &str) -> Result<&'a Element, String> {
+    e.child(name).ok_or_else(|| format!("missing element {path}/{name}"))
+}
+
+/// Parses `.vsp3` text; `name` becomes the model name.
+pub fn parse(src: &str, name: &str) -> Result<Vsp3, String> {
+    let root = xml::parse(src)?;
+    if root.name != "Vsp_Geometry" {
+        return Err(format!("not an OpenVSP file: the root element is <{}>, not <Vsp_Geometry>", root.name));
+    }
+    let vehicle = need(&root, "Vehicle", "Vsp_Geometry")?;
+    let set_names = root
+        .child("SetNames")
+        .map(|s| s.children_named("Set").map(|e| e.text.trim().to_string()).collect())
+        .unwrap_or_default();
+    let mut model = Model { name: name.to_string(), geoms: vec![], set_names };
+    let mut stored = Vec::new();
+    for (gi, g) in vehicle.children_named("Geom").enumerate() {
+        let path = format!("Vsp_Geometry/Vehicle/Geom[{gi}]");
+        let (geom, bbox) = geom(g, &path)?;
+        model.geoms.push(geom);
+        stored.push(bbox);
+    }
+    Ok(Vsp3 { model, stored_bounds: stored })
+}
+
+/// Reads a `ParmContainer`: every child with `Value=` children is a group.
+pub fn container(pc: &Element, path: &str) -> Result<Container, String> {
+    let mut c = Container::default();
+    for group in &pc.children {
+        if group.name == "ID" || group.name == "Name" {
+            continue;
+        }
+        for p in &group.children {
+            if let Some(v) = p.attr("Value") {
+                let x: f64 = v
+                    .trim()
+                    .parse()
+                    .map_err(|_| format!("{path}/{}/{}: Value=\"{v}\" is not a number", group.name, p.name))?;
+                c.set(&group.name, &p.name, x);
+            }
+        }
+    }
+    Ok(c)
+}
+
+fn int_text(e: &Element, name: &str, path: &str) -> Result<i32, String> {
+    let t = need(e, name, path)?.text.trim().to_string();
+    t.parse::<f64>().map(|v| v.round() as i32).map_err(|_| format!("{path}/{name}: `{t}` is not a number"))
+}
+
+fn geom(g: &Element, path: &str) -> Result<(Geom, Option<Bounds>), String> {
+    let pc = need(g, "ParmContainer", path)?;
+    let pc_path = format!("{path}/ParmContainer");
+    let id = need(pc, "ID", &pc_path)?.text.trim().to_string();
+    // Names keep interior and trailing spaces (see the spec, 1.8); only newlines around
+    // the element text are layout.
+    let name = need(pc, "Name", &pc_path)?.text.trim_matches(['\n', '\r']).to_string();
+    let params = container(pc, &pc_path)?;
+    let base = need(g, "GeomBase", path)?;
+    let type_name = need(base, "TypeName", &format!("{path}/GeomBase"))?.text.trim().to_string();
+    let parent =
+        base.child_text("ParentID").map(str::trim).filter(|p| !p.is_empty() && *p != "NONE").map(str::to_string);
+    let user_sets = g
+        .child("Geom")
+        .and_then(|inner| inner.child("Set_List"))
+        .map(|sl| {
+            sl.text
+                .split(',')
+                .map(str::trim)
+                .filter(|s| !s.is_empty())
+                .enumerate()
+                .filter(|(i, s)| *i >= 3 && *s == "1")
+                .map(|(i, _)| i - 3)
+                .collect()
+        })
+        .unwrap_or_default();
+    let mut xsecs = Vec::new();
+    let surf_parent = g.child("FuselageGeom").or_else(|| g.child("WingGeom"));
+    if let Some(sp) = surf_parent {
+        let sp_path = format!("{path}/{}", sp.name);
+        let surf = need(sp, "XSecSurf", &sp_path)?;
+        for (i, xs) in surf.children_named("XSec").enumerate() {
+            xsecs.push(xsec(xs, &format!("{sp_path}/XSecSurf/XSec[{i}]"))?);
+        }
+    }
+    let custom_module =
+        g.child("CustomGeom").and_then(|c| c.child_text("ScriptFileModule")).map(|s| s.trim().to_string());
+    let bbox = params.groups.get("BBox").and_then(|b| {
+        let v = |k: &str| b.get(k).copied();
+        let min = [v("X_Min")?, v("Y_Min")?, v("Z_Min")?];
+        let len = [v("X_Len")?, v("Y_Len")?, v("Z_Len")?];
+        Some(Bounds { min, max: [min[0] + len[0], min[1] + len[1], min[2] + len[2]] })
+    });
+    Ok((Geom { id, name, type_name, parent, user_sets, part: None, params, xsecs, custom_module }, bbox))
+}
+
+fn xsec(xs: &Element, path: &str) -> Result<XSec, String> {
+    let pc = need(xs, "ParmContainer", path)?;
+    let params = container(pc, &format!("{path}/ParmContainer"))?;
+    let meta_path = format!("{path}/XSec");
+    let meta = need(xs, "XSec", path)?;
+    let xsec_type = int_text(meta, "Type", &meta_path)?;
+    let curve_el = need(meta, "XSecCurve", &meta_path)?;
+    let curve_path = format!("{meta_path}/XSecCurve");
+    let cpc = need(curve_el, "ParmContainer", &curve_path)?;
+    let cparams = container(cpc, &format!("{curve_path}/ParmContainer"))?;
+    let inner = need(curve_el, "XSecCurve", &curve_path)?;
+    let curve_type = int_text(inner, "Type", &format!("{curve_path}/XSecCurve"))?;
+    let edit_points = curve_el
+        .child("EditCurveXSec")
+        .and_then(|e| e.child_text("NumPts"))
+        .and_then(|t| t.trim().parse::<usize>().ok())
+        .unwrap_or(0);
+    let file_points = find_deep(curve_el, "FileAirfoil").and_then(file_airfoil_points);
+    Ok(XSec { xsec_type, params, curve: Curve { curve_type, params: cparams, edit_points, file_points } })
+}
+
+fn find_deep<'a>(e: &'a Element, name: &str) -> Option<&'a Element> {
+    e.children.iter().find_map(|c| if c.name == name { Some(c) } else { find_deep(c, name) })
+}
+
+/// Upper and lower point lists of a file airfoil (`<UpperPnts>`/`<LowerPnts>`: "x, y, z,"
+/// triples), when present.
+fn file_airfoil_points(fa: &Element) -> Option<super::model::AirfoilPoints> {
+    let read = |name: &str| -> Option<Vec<[f64; 2]>> {
+        let nums: Vec<f64> =
+            fa.child(name)?.text.split([',', ' ', '\n', '\t']).filter_map(|s| s.trim().parse().ok()).collect();
+        let pts: Vec<[f64; 2]> = nums.chunks_exact(3).map(|c| [c[0], c[1]]).collect();
+        (pts.len() >= 2).then_some(pts)
+    };
+    Some((read("UpperPnts")?, read("LowerPnts")?))
+}

@@ -1,0 +1,129 @@
+//! A minimal element tree over quick-xml: enough structure to walk a `.vsp3` file, with
+//! element paths for error messages. Malformed XML is an error, never a panic.
+
+use quick_xml::events::Event;
+use quick_xml::Reader;
+
+#[derive(Debug, Clone, Default)]
+pub struct Element {
+    pub name: String,
+    pub attrs: Vec<(String, String)>,
+    pub children: Vec<Element>,
+    pub text: String,
+    /// Byte offset of the start tag, for messages.
+    pub offset: u64,
+}
+
+impl Element {
+    pub fn child(&self, name: &str) -> Option<&Element> {
+        self.children.iter().find(|c| c.name == name)
+    }
+    pub fn children_named<'a>(&'a self, name: &'a str) -> impl Iterator<Item = &'a Element> + 'a {
+        self.children.iter().filter(move |c| c.name == name)
+    }
+    pub fn attr(&self, name: &str) -> Option<&str> {
+        self.attrs.iter().find(|(k, _)| k == name).map(|(_, v)| v.as_str())
+    }
+    /// Text of the child element `name`, trimmed of surrounding newlines only when it
+    /// is an id-like token (names keep interior and trailing spaces, see `name_text`).
+    pub fn child_text(&self, name: &str) -> Option<&str> {
+        self.child(name).map(|c| c.text.as_str())
+    }
+}
+
+/// Parses `src`; the error names the element path and byte offset.
+pub fn parse(src: &str) -> Result<Element, String> {
+    let mut reader = Reader::from_str(src);
+    reader.config_mut().trim_text(false);
+    let mut stack: Vec<Element> = vec![Element { name: String::new(), ..Default::default() }];
+    let path = |stack: &[Element]| stack.iter().skip(1).map(|e| e.name.as_str()).collect::<Vec<_>>().join("/");
+    loop {
+        let pos = reader.buffer_position();
+        let ev = reader.read_event().map_err(|e| format!("malformed XML at byte {pos} (in {}): {e}", path(&stack)))?;
+        match ev {
+            Event::Start(s) => {
+                let el = start_element(&s, pos)?;
+                stack.push(el);
+            }
+            Event::Empty(s) => {
+                let el = start_element(&s, pos)?;
+                stack.last_mut().expect("root frame").children.push(el);
+            }
+            Event::End(e) => {
+                let name = String::from_utf8_lossy(e.name().as_ref()).into_owned();
+                if stack.len() < 2 {
+                    return Err(format!("malformed XML at byte {pos}: unexpected </{name}>"));
+                }
+                let el = stack.pop().expect("checked");
+                if el.name != name {
+                    return Err(format!(
+                        "malformed XML at byte {pos} (in {}): </{name}> closes <{}>",
+                        path(&stack),
+                        el.name
+                    ));
+                }
+                stack.last_mut().expect("root frame").children.push(el);
+            }
+            Event::Text(t) => {
+                let txt = t.decode().map_err(|e| format!("bad text at byte {pos}: {e}"))?;
+                let txt = quick_xml::escape::unescape(&txt).map_err(|e| format!("bad text at byte {pos}: {e}"))?;
+                stack.last_mut().expect("root frame").text.push_str(&txt);
+            }
+            Event::CData(t) => {
+                stack.last_mut().expect("root frame").text.push_str(&String::from_utf8_lossy(&t));
+            }
+            Event::GeneralRef(r) => {
+                let name = String::from_utf8_lossy(&r).into_owned();
+                let s = match name.as_str() {
+                    "lt" => "<",
+                    "gt" => ">",
+                    "amp" => "&",
+                    "quot" => "\"",
+                    "apos" => "'",
+                    _ => "",
+                };
+                stack.last_mut().expect("root frame").text.push_str(s);
+            }
+            Event::Eof => break,
+            _ => {}
+        }
+    }
+    if stack.len() != 1 {
+        return Err(format!(
+            "malformed XML: <{}> is never closed",
+            stack.last().map(|e| e.name.as_str()).unwrap_or("")
+        ));
+    }
+    let mut root = stack.pop().expect("root frame");
+    let first = root.children.drain(..).next().ok_or("empty XML document")?;
+    Ok(first)
+}
+
+fn start_element(s: &quick_xml::events::BytesStart, offset: u64) -> Result<Element, String> {
+    let name = String::from_utf8_lossy(s.name().as_ref()).into_owned();
+    let mut attrs = Vec::new();
+    for a in s.attributes() {
+        let a = a.map_err(|e| format!("bad attribute in <{name}> at byte {offset}: {e}"))?;
+        let k = String::from_utf8_lossy(a.key.as_ref()).into_owned();
+        let v = a
+            .unescape_value()
+            .map_err(|e| format!("bad attribute value in <{name}> at byte {offset}: {e}"))?
+            .into_owned();
+        attrs.push((k, v));
+    }
+    Ok(Element { name, attrs, children: vec![], text: String::new(), offset })
+}
+
+#[cfg(test)]
+mod tests {
+    #[test]
+    fn parses_and_rejects() {
+        let e = super::parse("<?xml version=\"1.0\"?><a><b V=\"1.5\"/><c> x &amp; y </c></a>").unwrap();
+        assert_eq!(e.name, "a");
+        assert_eq!(e.child("b").unwrap().attr("V"), Some("1.5"));
+        assert_eq!(e.child_text("c"), Some(" x & y "));
+        assert!(super::parse("<a><b></a>").is_err());
+        assert!(super::parse("<a>").is_err());
+        assert!(super::parse("").is_err());
+    }
+}

@@ -1,0 +1,288 @@
+//! Triangle meshes: the labelled mesh type, OBJ output, and the checks every closed
+//! component must pass (no boundary edges, no degenerate faces, positive volume).
+
+use std::collections::HashMap;
+use std::io::{self, Write};
+
+pub type Vec3 = [f64; 3];
+
+/// A triangle mesh whose faces belong to named groups (one per geom or part).
+#[derive(Debug, Clone, Default)]
+pub struct TriMesh {
+    pub positions: Vec<Vec3>,
+    pub triangles: Vec<[u32; 3]>,
+    /// Per triangle: index into `groups`.
+    pub face_group: Vec<u32>,
+    pub groups: Vec<String>,
+}
+
+/// Axis-aligned bounds.
+#[derive(Debug, Clone, Copy, PartialEq)]
+pub struct Bounds {
+    pub min: Vec3,
+    pub max: Vec3,
+}
+
+impl Bounds {
+    pub fn empty() -> Bounds {
+        Bounds { min: [f64::INFINITY; 3], max: [f64::NEG_INFINITY; 3] }
+    }
+    pub fn add(&mut self, p: Vec3) {
+        for k in 0..3 {
+            self.min[k] = self.min[k].min(p[k]);
+            self.max[k] = self.max[k].max(p[k]);
+        }
+    }
+    pub fn union(&mut self, o: &Bounds) {
+        if o.is_empty() {
+            return;
+        }
+        self.add(o.min);
+        self.add(o.max);
+    }
+    pub fn is_empty(&self) -> bool {
+        self.min[0] > self.max[0]
+    }
+    pub fn size(&self) -> Vec3 {
+        if self.is_empty() {
+            return [0.0; 3];
+        }
+        [self.max[0] - self.min[0], self.max[1] - self.min[1], self.max[2] - self.min[2]]
+    }
+    pub fn largest(&self) -> f64 {
+        let s = self.size();
+        s[0].max(s[1]).max(s[2])
+    }
+}
+
+/// What [`TriMesh::check`] finds.
+#[derive(Debug, Clone, Default, PartialEq, serde::Serialize)]
+pub struct MeshReport {
+    pub faces: usize,
+    pub vertices: usize,
+    pub boundary_edges: usize,
+    pub non_manifold_edges: usize,
+    pub degenerate_faces: usize,
+    pub signed_volume: f64,
+}
+
+pub fn sub(a: Vec3, b: Vec3) -> Vec3 {
+    [a[0] - b[0], a[1] - b[1], a[2] - b[2]]
+}
+pub fn cross(a: Vec3, b: Vec3) -> Vec3 {
+    [a[1] * b[2] - a[2] * b[1], a[2] * b[0] - a[0] * b[2], a[0] * b[1] - a[1] * b[0]]
+}
+pub fn dot(a: Vec3, b: Vec3) -> f64 {
+    a[0] * b[0] + a[1] * b[1] + a[2] * b[2]
+}
+pub fn norm(a: Vec3) -> f64 {
+    dot(a, a).sqrt()
+}
+
+impl TriMesh {
+    /// The index of group `name`, added if new.
+    pub fn group(&mut self, name: &str) -> u32 {
+        if let Some(i) = self.groups.iter().position(|g| g == name) {
+            return i as u32;
+        }
+        self.groups.push(name.to_string());
+        (self.groups.len() - 1) as u32
+    }
+
+    /// Appends `other`, mapping its groups by name.
+    pub fn append(&mut self, other: &TriMesh) {
+        let base = self.positions.len() as u32;
+        let map: Vec<u32> = other.groups.iter().map(|g| self.group(g)).collect();
+        self.positions.extend_from_slice(&other.positions);
+        self.triangles.extend(other.triangles.iter().map(|t| [t[0] + base, t[1] + base, t[2] + base]));
+        self.face_group.extend(other.face_group.iter().map(|&g| map[g as usize]));
+    }
+
+    pub fn bounds(&self) -> Bounds {
+        let mut b = Bounds::empty();
+        for t in &self.triangles {
+            for &v in t {
+                b.add(self.positions[v as usize]);
+            }
+        }
+        b
+    }
+
+    /// The faces of one group as a mesh of their own (vertices shared as in `self`).
+    pub fn group_mesh(&self, g: u32) -> TriMesh {
+        let mut out = TriMesh { groups: vec![self.groups[g as usize].clone()], ..Default::default() };
+        let mut remap: HashMap<u32, u32> = HashMap::new();
+        for (t, &fg) in self.triangles.iter().zip(&self.face_group) {
+            if fg != g {
+                continue;
+            }
+            let mut nt = [0u32; 3];
+            for k in 0..3 {
+                nt[k] = *remap.entry(t[k]).or_insert_with(|| {
+                    out.positions.push(self.positions[t[k] as usize]);
+                    (out.positions.len() - 1) as u32
+                });
+            }
+            out.triangles.push(nt);
+            out.face_group.push(0);
+        }
+        out
+    }
+
+    /// Merges vertices closer than `tol` (welding the seams of separately sampled patches).
+    pub fn weld(&mut self, tol: f64) {
+        let inv = 1.0 / tol.max(1e-300);
+        let key = |p: &Vec3| [(p[0] * inv).round() as i64, (p[1] * inv).round() as i64, (p[2] * inv).round() as i64];
+        let mut cells: HashMap<[i64; 3], Vec<u32>> = HashMap::new();
+        let mut remap = vec![0u32; self.positions.len()];
+        let mut kept: Vec<Vec3> = Vec::new();
+        for (i, p) in self.positions.iter().enumerate() {
+            let k = key(p);
+            let mut found = None;
+            'search: for dx in -1..=1 {
+                for dy in -1..=1 {
+                    for dz in -1..=1 {
+                        if let Some(list) = cells.get(&[k[0] + dx, k[1] + dy, k[2] + dz]) {
+                            for &j in list {
+                                if norm(sub(kept[j as usize], *p)) <= tol {
+                                    found = Some(j);
+                                    break 'search;
+                                }
+                            }
+                        }
+                    }
+                }
+            }
+            remap[i] = match found {
+                Some(j) => j,
+                None => {
+                    kept.push(*p);
+                    let j = (kept.len() - 1) as u32;
+                    cells.entry(k).or_default().push(j);
+                    j
+                }
+            };
+        }
+        self.positions = kept;
+        let mut tris = Vec::with_capacity(self.triangles.len());
+        let mut groups = Vec::with_capacity(self.triangles.len());
+        for (t, &g) in self.triangles.iter().zip(&self.face_group) {
+            let nt = [remap[t[0] as usize], remap[t[1] as usize], remap[t[2] as usize]];
+            // Triangles collapsed by welding (a pole row) carry no area: drop them.
+            if nt[0] != nt[1] && nt[1] != nt[2] && nt[0] != nt[2] {
+                tris.push(nt);
+                groups.push(g);
+            }
+        }
+        self.triangles = tris;
+        self.face_group = groups;
+    }
+
+    /// Topology and orientation checks.
+    pub fn check(&self) -> MeshReport {
+        let mut edges: HashMap<(u32, u32), (u32, u32)> = HashMap::new(); // undirected -> (count, directed a<b count)
+        let mut degenerate = 0;
+        let mut vol = 0.0;
+        let scale = self.bounds().largest().max(1e-300);
+        for t in &self.triangles {
+            let [a, b, c] = t.map(|v| self.positions[v as usize]);
+            let area2 = norm(cross(sub(b, a), sub(c, a)));
+            if area2 <= 1e-12 * scale * scale {
+                degenerate += 1;
+            }
+            vol += dot(a, cross(b, c)) / 6.0;
+            for (u, v) in [(t[0], t[1]), (t[1], t[2]), (t[2], t[0])] {
+                let e = edges.entry((u.min(v), u.max(v))).or_insert((0, 0));
+                e.0 += 1;
+                if u < v {
+                    e.1 += 1;
+                }
+            }
+        }
+        let mut boundary = 0;
+        let mut non_manifold = 0;
+        for (count, forward) in edges.values() {
+            match count {
+                1 => boundary += 1,
+                // Two faces that traverse the edge in the same direction: inconsistent winding.
+                2 if *forward != 1 => non_manifold += 1,
+                2 => {}
+                _ => non_manifold += 1,
+            }
+        }
+        MeshReport {
+            faces: self.triangles.len(),
+            vertices: self.positions.len(),
+            boundary_edges: boundary,
+            non_manifold_edges: non_manifold,
+            degenerate_faces: degenerate,
+            signed_volume: vol,
+        }
+    }
+
+    /// Writes Wavefront OBJ with one `g` per group (faces grouped in group order).
+    pub fn write_obj(&self, w: &mut dyn Write) -> io::Result<()> {
+        let mut w = io::BufWriter::new(w);
+        writeln!(w, "# written by hangar")?;
+        for p in &self.positions {
+            writeln!(w, "v {} {} {}", p[0], p[1], p[2])?;
+        }
+        for (gi, g) in self.groups.iter().enumerate() {
+            writeln!(w, "g {}", obj_name(g))?;
+            for (t, &fg) in self.triangles.iter().zip(&self.face_group) {
+                if fg as usize == gi {
+                    writeln!(w, "f {} {} {}", t[0] + 1, t[1] + 1, t[2] + 1)?;
+                }
+            }
+        }
+        w.flush()
+    }
+}
+
+/// OBJ group names end at whitespace: spaces become `_`.
+pub fn obj_name(s: &str) -> String {
+    let t: String = s.trim().chars().map(|c| if c.is_whitespace() { '_' } else { c }).collect();
+    if t.is_empty() {
+        "unnamed".into()
+    } else {
+        t
+    }
+}
+
+#[cfg(test)]
+mod tests {
+    use super::*;
+
+    fn tetra() -> TriMesh {
+        TriMesh {
+            positions: vec![[0.0, 0.0, 0.0], [1.0, 0.0, 0.0], [0.0, 1.0, 0.0], [0.0, 0.0, 1.0]],
+            triangles: vec![[0, 2, 1], [0, 1, 3], [1, 2, 3], [0, 3, 2]],
+            face_group: vec![0; 4],
+            groups: vec!["t".into()],
+        }
+    }
+
+    #[test]
+    fn closed_tetra_passes_checks() {
+        let r = tetra().check();
+        assert_eq!((r.boundary_edges, r.non_manifold_edges, r.degenerate_faces), (0, 0, 0));
+        assert!((r.signed_volume - 1.0 / 6.0).abs() < 1e-12);
+        let mut open = tetra();
+        open.triangles.pop();
+        open.face_group.pop();
+        assert_eq!(open.check().boundary_edges, 3);
+        let mut flipped = tetra();
+        flipped.triangles[0] = [0, 1, 2];
+        assert!(flipped.check().non_manifold_edges > 0);
+    }
+
+    #[test]
+    fn weld_merges_seams() {
+        let mut m = tetra();
+        m.positions.push([1.0 + 1e-9, 0.0, 0.0]);
+        m.triangles[1] = [0, 4, 3];
+        m.weld(1e-6);
+        assert_eq!(m.positions.len(), 4);
+        assert_eq!(m.check().boundary_edges, 0);
+    }
+}

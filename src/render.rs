@@ -1,0 +1,692 @@
+//! A small software rasteriser that draws a [`TriMesh`] as four orthographic views (top,
+//! side, front, 3/4) coloured by group, with a legend, into a PNG, so a person can see at a
+//! glance that a generated model looks like the aircraft it is meant to be.
+
+use crate::mesh::{cross, dot, norm, sub, TriMesh, Vec3};
+use std::io;
+use std::path::Path;
+
+/// Size of the whole image (all four panels, title and legend) and an optional title.
+#[derive(Debug, Clone, PartialEq)]
+pub struct RenderOptions {
+    pub width: u32,
+    pub height: u32,
+    pub title: Option<String>,
+}
+
+impl Default for RenderOptions {
+    fn default() -> Self {
+        RenderOptions { width: 1600, height: 1200, title: None }
+    }
+}
+
+/// Colour per face: index into a palette, e.g. the face's group. `labels[i]` is the legend text of colour i.
+#[derive(Debug, Clone, Default, PartialEq)]
+pub struct Colouring {
+    pub face_colour: Vec<u32>,
+    pub labels: Vec<String>,
+}
+
+impl Colouring {
+    /// One colour per group, labelled with the group names.
+    pub fn by_group(mesh: &TriMesh) -> Colouring {
+        let mut face_colour = mesh.face_group.clone();
+        face_colour.resize(mesh.triangles.len(), 0);
+        Colouring { face_colour, labels: mesh.groups.clone() }
+    }
+}
+
+/// An RGB8 image, rows top to bottom.
+#[derive(Debug, Clone, PartialEq)]
+pub struct Image {
+    pub width: u32,
+    pub height: u32,
+    pub rgb: Vec<u8>,
+}
+
+impl Image {
+    fn new(width: u32, height: u32, fill: [u8; 3]) -> Image {
+        let n = width as usize * height as usize;
+        let mut rgb = Vec::with_capacity(n * 3);
+        for _ in 0..n {
+            rgb.extend_from_slice(&fill);
+        }
+        Image { width, height, rgb }
+    }
+
+    /// The colour at `(x, y)`; panics when out of range.
+    pub fn pixel(&self, x: u32, y: u32) -> [u8; 3] {
+        let i = (y as usize * self.width as usize + x as usize) * 3;
+        [self.rgb[i], self.rgb[i + 1], self.rgb[i + 2]]
+    }
+
+    /// Fills the rectangle `[x0, x1) x [y0, y1)`, clipped to the image.
+    fn fill_rect(&mut self, x0: i64, y0: i64, x1: i64, y1: i64, c: [u8; 3]) {
+        let (x0, x1) = (x0.max(0), x1.min(self.width as i64));
+        let (y0, y1) = (y0.max(0), y1.min(self.height as i64));
+        for y in y0..y1 {
+            let row = y as usize * self.width as usize;
+            for x in x0..x1 {
+                let i = (row + x as usize) * 3;
+                self.rgb[i..i + 3].copy_from_slice(&c);
+            }
+        }
+    }
+}
+
+const BACKGROUND: [u8; 3] = [232, 232, 232];
+const TEXT: [u8; 3] = [30, 30, 30];
+const DIVIDER: [u8; 3] = [160, 160, 160];
+const LEGEND_BG: [u8; 3] = [250, 250, 250];
+const AMBIENT: f32 = 0.3;
+/// How far (in pixels) a pixel centre may lie outside a triangle and still be covered, so
+/// that rounding never opens cracks along shared edges.
+const EDGE_EPS_PX: f32 = 1e-3;
+
+/// Distinct, readable colours (Tableau 10 without its grey, then darker/brighter extras).
+const PALETTE: [[u8; 3]; 14] = [
+    [31, 119, 180],  // blue
+    [255, 127, 14],  // orange
+    [44, 160, 44],   // green
+    [214, 39, 40],   // red
+    [148, 103, 189], // purple
+    [140, 86, 75],   // brown
+    [227, 119, 194], // pink
+    [188, 189, 34],  // olive
+    [23, 190, 207],  // cyan
+    [72, 61, 139],   // slate blue
+    [255, 215, 0],   // gold
+    [0, 128, 128],   // teal
+    [128, 0, 0],     // maroon
+    [0, 90, 50],     // dark green
+];
+
+fn palette(i: u32) -> [u8; 3] {
+    PALETTE[i as usize % PALETTE.len()]
+}
+
+/// An orthographic camera: image right, image up, and the viewing direction (away from the viewer).
+struct View {
+    name: &'static str,
+    right: Vec3,
+    up: Vec3,
+    fwd: Vec3,
+}
+
+fn views() -> [View; 4] {
+    // 3/4 view: the eye sits above, in front of (small x) and left of (-y) the model.
+    let (el, az) = (30f64.to_radians(), 45f64.to_radians());
+    let fwd = [el.cos() * az.cos(), el.cos() * az.sin(), -el.sin()];
+    let r = cross(fwd, [0.0, 0.0, 1.0]);
+    let right = scale3(r, 1.0 / norm(r));
+    let up = cross(right, fwd);
+    [
+        View { name: "TOP (NOSE UP)", right: [0.0, 1.0, 0.0], up: [-1.0, 0.0, 0.0], fwd: [0.0, 0.0, -1.0] },
+        View { name: "SIDE (FROM LEFT)", right: [1.0, 0.0, 0.0], up: [0.0, 0.0, 1.0], fwd: [0.0, 1.0, 0.0] },
+        View { name: "FRONT (FROM NOSE)", right: [0.0, -1.0, 0.0], up: [0.0, 0.0, 1.0], fwd: [1.0, 0.0, 0.0] },
+        View { name: "3/4 (ABOVE FRONT LEFT)", right, up, fwd },
+    ]
+}
+
+fn scale3(a: Vec3, s: f64) -> Vec3 {
+    [a[0] * s, a[1] * s, a[2] * s]
+}
+
+/// A rectangle of the image, in pixels.
+#[derive(Debug, Clone, Copy, PartialEq)]
+struct Rect {
+    x: u32,
+    y: u32,
+    w: u32,
+    h: u32,
+}
+
+/// Where everything goes, from the image size alone.
+struct Layout {
+    /// Font scale (a glyph is 5x7 cells of `font` pixels).
+    font: u32,
+    title_h: u32,
+    /// Top, side, front, 3/4: in reading order of the 2x2 grid.
+    panels: [Rect; 4],
+    /// Height of the label strip at the top of each panel.
+    label_h: u32,
+    margin: u32,
+}
+
+fn layout(width: u32, height: u32, has_title: bool) -> Layout {
+    let font = ((width.min(height) as f64 / 600.0).round() as u32).max(1);
+    let title_h = if has_title { (7 * (font + 1) + 6 * font).min(height) } else { 0 };
+    let grid_h = height - title_h;
+    let xs = [0, width / 2, width];
+    let ys = [title_h, title_h + grid_h / 2, height];
+    let rect = |c: usize, r: usize| Rect { x: xs[c], y: ys[r], w: xs[c + 1] - xs[c], h: ys[r + 1] - ys[r] };
+    let panels = [rect(0, 0), rect(1, 0), rect(0, 1), rect(1, 1)];
+    let min_side = (width / 2).min(grid_h / 2);
+    Layout {
+        font,
+        title_h,
+        panels,
+        label_h: 7 * font + 6 * font,
+        margin: ((min_side as f64 * 0.04) as u32).max(2 * font),
+    }
+}
+
+/// A triangle that survived validation, with its unit normal and base colour.
+struct Face {
+    v: [u32; 3],
+    normal: [f32; 3],
+    colour: [u8; 3],
+}
+
+fn valid_faces(mesh: &TriMesh, colours: &Colouring) -> Vec<Face> {
+    let n = mesh.positions.len();
+    let finite = |p: &Vec3| p.iter().all(|c| c.is_finite());
+    let mut faces = Vec::with_capacity(mesh.triangles.len());
+    for (i, t) in mesh.triangles.iter().enumerate() {
+        if t.iter().any(|&v| v as usize >= n) {
+            continue;
+        }
+        let [a, b, c] = t.map(|v| mesh.positions[v as usize]);
+        if !(finite(&a) && finite(&b) && finite(&c)) {
+            continue;
+        }
+        let nrm = cross(sub(b, a), sub(c, a));
+        let len = norm(nrm);
+        if !(len > 0.0 && len.is_finite()) {
+            continue;
+        }
+        let colour = palette(colours.face_colour.get(i).copied().unwrap_or(0));
+        let normal = [(nrm[0] / len) as f32, (nrm[1] / len) as f32, (nrm[2] / len) as f32];
+        faces.push(Face { v: *t, normal, colour });
+    }
+    faces
+}
+
+/// Maps view coordinates `(u, v)` to panel pixels: `x = cx + (u - uc) s`, `y = cy - (v - vc) s`.
+#[derive(Debug, Clone, Copy)]
+struct Frame {
+    cx: f64,
+    cy: f64,
+    uc: f64,
+    vc: f64,
+    scale: f64,
+}
+
+/// Draws four views of `mesh` in a 2x2 grid at one common scale, with labels and a legend.
+pub fn render_views(mesh: &TriMesh, colours: &Colouring, opts: &RenderOptions) -> Image {
+    let (width, height) = (opts.width.max(1), opts.height.max(1));
+    let title = opts.title.as_deref().filter(|t| !t.trim().is_empty());
+    let lay = layout(width, height, title.is_some());
+    let views = views();
+    let faces = valid_faces(mesh, colours);
+
+    // Extent of each view over the vertices of valid faces.
+    let mut used = vec![false; mesh.positions.len()];
+    for f in &faces {
+        for &v in &f.v {
+            used[v as usize] = true;
+        }
+    }
+    let mut ext = [[f64::INFINITY, f64::NEG_INFINITY, f64::INFINITY, f64::NEG_INFINITY]; 4];
+    for (p, _) in mesh.positions.iter().zip(&used).filter(|(_, &u)| u) {
+        for (e, view) in ext.iter_mut().zip(&views) {
+            let (u, v) = (dot(*p, view.right), dot(*p, view.up));
+            *e = [e[0].min(u), e[1].max(u), e[2].min(v), e[3].max(v)];
+        }
+    }
+    let min_w = lay.panels.iter().map(|r| r.w).min().unwrap_or(0) as f64;
+    let min_h = lay.panels.iter().map(|r| r.h).min().unwrap_or(0) as f64;
+    let avail_w = (min_w - 2.0 * lay.margin as f64).max(1.0);
+    let avail_h = (min_h - lay.label_h as f64 - 2.0 * lay.margin as f64).max(1.0);
+    let mut scale = f64::INFINITY;
+    for e in &ext {
+        let (du, dv) = (e[1] - e[0], e[3] - e[2]);
+        if du > 0.0 {
+            scale = scale.min(avail_w / du);
+        }
+        if dv > 0.0 {
+            scale = scale.min(avail_h / dv);
+        }
+    }
+    if !scale.is_finite() {
+        scale = 1.0;
+    }
+
+    let mut img = Image::new(width, height, BACKGROUND);
+    if !faces.is_empty() {
+        let buffers: Vec<Vec<u8>> = std::thread::scope(|s| {
+            let handles: Vec<_> = (0..4)
+                .map(|k| {
+                    let (view, rect, e, faces) = (&views[k], lay.panels[k], ext[k], &faces);
+                    let top = lay.label_h.min(rect.h) as f64;
+                    let frame = Frame {
+                        cx: rect.w as f64 / 2.0,
+                        cy: top + (rect.h as f64 - top) / 2.0,
+                        uc: (e[0] + e[1]) / 2.0,
+                        vc: (e[2] + e[3]) / 2.0,
+                        scale,
+                    };
+                    s.spawn(move || rasterise(mesh, faces, view, frame, rect.w, rect.h))
+                })
+                .collect();
+            handles.into_iter().map(|h| h.join().expect("rasteriser thread panicked")).collect()
+        });
+        for (rect, buf) in lay.panels.iter().zip(&buffers) {
+            blit(&mut img, *rect, buf);
+        }
+    }
+
+    // Dividers between panels, then labels, legend and title.
+    let [_, side, front, _] = lay.panels;
+    img.fill_rect(side.x as i64, lay.title_h as i64, side.x as i64 + 1, height as i64, DIVIDER);
+    img.fill_rect(0, front.y as i64, width as i64, front.y as i64 + 1, DIVIDER);
+    if lay.title_h > 0 {
+        img.fill_rect(0, lay.title_h as i64 - 1, width as i64, lay.title_h as i64, DIVIDER);
+    }
+    let pad = 3 * lay.font;
+    for (view, rect) in views.iter().zip(&lay.panels) {
+        draw_text(&mut img, (rect.x + pad) as i64, (rect.y + pad) as i64, view.name, lay.font, TEXT);
+    }
+    if let Some(t) = title {
+        let fs = lay.font + 1;
+        let max_chars = (width.saturating_sub(2 * pad) / (6 * fs)) as usize;
+        let t = truncate(t.trim(), max_chars);
+        let x = (width as i64 - text_width(&t, fs) as i64) / 2;
+        draw_text(&mut img, x.max(0), (3 * lay.font) as i64, &t, fs, TEXT);
+    }
+    draw_legend(&mut img, &colours.labels, lay.title_h, lay.font);
+    img
+}
+
+/// Rasterises every face into a `w` x `h` RGB buffer with a z-buffer and flat Lambert shading.
+fn rasterise(mesh: &TriMesh, faces: &[Face], view: &View, f: Frame, w: u32, h: u32) -> Vec<u8> {
+    let (wu, hu) = (w as usize, h as usize);
+    let mut rgb = Vec::with_capacity(wu * hu * 3);
+    for _ in 0..wu * hu {
+        rgb.extend_from_slice(&BACKGROUND);
+    }
+    if w == 0 || h == 0 {
+        return rgb;
+    }
+    let mut depth = vec![f32::INFINITY; wu * hu];
+    let proj: Vec<[f32; 3]> = mesh
+        .positions
+        .iter()
+        .map(|&p| {
+            let x = f.cx + (dot(p, view.right) - f.uc) * f.scale;
+            let y = f.cy - (dot(p, view.up) - f.vc) * f.scale;
+            [x as f32, y as f32, dot(p, view.fwd) as f32]
+        })
+        .collect();
+    // Light from over the viewer's upper-left shoulder, fixed relative to each view.
+    let l = [-0.35, 0.5, -0.8]
+        .iter()
+        .zip([view.right, view.up, view.fwd])
+        .fold([0.0; 3], |acc, (k, axis)| [acc[0] + k * axis[0], acc[1] + k * axis[1], acc[2] + k * axis[2]]);
+    let l = scale3(l, 1.0 / norm(l)).map(|c| c as f32);
+    let fwd = view.fwd.map(|c| c as f32);
+    let (wmax, hmax) = (w as i64 - 1, h as i64 - 1);
+
+    for face in faces {
+        let [a, b, c] = face.v.map(|i| proj[i as usize]);
+        if !a.iter().chain(&b).chain(&c).all(|v| v.is_finite()) {
+            continue;
+        }
+        let x0 = (a[0].min(b[0]).min(c[0]).floor() as i64).max(0);
+        let x1 = (a[0].max(b[0]).max(c[0]).ceil() as i64).min(wmax);
+        let y0 = (a[1].min(b[1]).min(c[1]).floor() as i64).max(0);
+        let y1 = (a[1].max(b[1]).max(c[1]).ceil() as i64).min(hmax);
+        if x0 > x1 || y0 > y1 {
+            continue;
+        }
+        // Work relative to the box corner so f32 keeps its precision far from the origin.
+        let (ox, oy) = (x0 as f32, y0 as f32);
+        let (ax, ay, bx, by, cx, cy) = (a[0] - ox, a[1] - oy, b[0] - ox, b[1] - oy, c[0] - ox, c[1] - oy);
+        let area = (bx - ax) * (cy - ay) - (by - ay) * (cx - ax);
+        if area.is_nan() || area.abs() <= 1e-9 {
+            continue;
+        }
+        let inv = 1.0 / area;
+        // Barycentric weight i = (A_i x + B_i y + C_i) / area; the edge opposite vertex i.
+        let e = [
+            (by - cy, cx - bx, bx * cy - by * cx),
+            (cy - ay, ax - cx, cx * ay - cy * ax),
+            (ay - by, bx - ax, ax * by - ay * bx),
+        ];
+        let ea = e.map(|(p, q, r)| (p * inv, q * inv, r * inv));
+        // Allow pixel centres a hair outside each edge: threshold = -eps * |edge| / |area|.
+        let tol = e.map(|(p, q, _)| -EDGE_EPS_PX * (p * p + q * q).sqrt() * inv.abs());
+        // Either winding is lit: the normal is first turned to face the viewer. (A plain
+        // abs(n.l) would draw a dark crease across curved surfaces where n is normal to l.)
+        let n = face.normal;
+        let facing = if n[0] * fwd[0] + n[1] * fwd[1] + n[2] * fwd[2] > 0.0 { -1.0 } else { 1.0 };
+        let lambert = (facing * (n[0] * l[0] + n[1] * l[1] + n[2] * l[2])).max(0.0);
+        let shade = AMBIENT + (1.0 - AMBIENT) * lambert;
+        let col = face.colour.map(|v| (v as f32 * shade).round().clamp(0.0, 255.0) as u8);
+        let (za, zb, zc) = (a[2], b[2], c[2]);
+        for y in y0..=y1 {
+            let py = (y - y0) as f32 + 0.5;
+            let r = ea.map(|(_, q, r)| q * py + r);
+            let row = y as usize * wu;
+            for x in x0..=x1 {
+                let px = (x - x0) as f32 + 0.5;
+                let l0 = ea[0].0 * px + r[0];
+                let l1 = ea[1].0 * px + r[1];
+                let l2 = ea[2].0 * px + r[2];
+                if l0 < tol[0] || l1 < tol[1] || l2 < tol[2] {
+                    continue;
+                }
+                let z = l0 * za + l1 * zb + l2 * zc;
+                let i = row + x as usize;
+                if z < depth[i] {
+                    depth[i] = z;
+                    rgb[i * 3..i * 3 + 3].copy_from_slice(&col);
+                }
+            }
+        }
+    }
+    rgb
+}
+
+fn blit(img: &mut Image, r: Rect, buf: &[u8]) {
+    let (iw, rw) = (img.width as usize, r.w as usize);
+    for row in 0..r.h as usize {
+        let dst = ((r.y as usize + row) * iw + r.x as usize) * 3;
+        img.rgb[dst..dst + rw * 3].copy_from_slice(&buf[row * rw * 3..(row + 1) * rw * 3]);
+    }
+}
+
+/// A legend box in the top-right corner: a swatch and a (truncated) label per colour.
+fn draw_legend(img: &mut Image, labels: &[String], top: u32, fs: u32) {
+    if labels.is_empty() {
+        return;
+    }
+    let (pad, swatch, line_h, adv) = (3 * fs, 7 * fs, 10 * fs, 6 * fs);
+    let max_w = (img.width / 3).max(img.width.min(40 * adv));
+    let Some(max_chars) = max_w.checked_sub(2 * pad + swatch + 2 * fs).map(|w| (w / adv) as usize) else {
+        return;
+    };
+    let avail_h = img.height.saturating_sub(top + 4 * pad);
+    let max_lines = (avail_h / line_h) as usize;
+    if max_chars < 1 || max_lines < 1 {
+        return;
+    }
+    let mut lines: Vec<(Option<u32>, String)> = Vec::new();
+    let shown = if labels.len() > max_lines { max_lines - 1 } else { labels.len() };
+    for (i, l) in labels.iter().take(shown).enumerate() {
+        lines.push((Some(i as u32), truncate(l, max_chars)));
+    }
+    if shown < labels.len() {
+        lines.push((None, truncate(&format!("+{} MORE", labels.len() - shown), max_chars + 2)));
+    }
+    let text_w = lines.iter().map(|(_, t)| text_width(t, fs)).max().unwrap_or(0);
+    let box_w = (2 * pad + swatch + 2 * fs + text_w) as i64;
+    let box_h = (2 * pad + lines.len() as u32 * line_h - 3 * fs) as i64;
+    let x0 = img.width as i64 - box_w - pad as i64;
+    let y0 = (top + pad) as i64;
+    img.fill_rect(x0 - 1, y0 - 1, x0 + box_w + 1, y0 + box_h + 1, DIVIDER);
+    img.fill_rect(x0, y0, x0 + box_w, y0 + box_h, LEGEND_BG);
+    for (k, (colour, text)) in lines.iter().enumerate() {
+        let y = y0 + (pad + k as u32 * line_h) as i64;
+        let x = x0 + pad as i64;
+        if let Some(c) = colour {
+            img.fill_rect(x, y, x + swatch as i64, y + swatch as i64, palette(*c));
+        }
+        draw_text(img, x + (swatch + 2 * fs) as i64, y, text, fs, TEXT);
+    }
+}
+
+/// `s` cut to `max` characters, ending in `..` when cut.
+fn truncate(s: &str, max: usize) -> String {
+    if s.chars().count() <= max {
+        return s.to_string();
+    }
+    if max <= 2 {
+        return s.chars().take(max).collect();
+    }
+    let mut t: String = s.chars().take(max - 2).collect();
+    t.push_str("..");
+    t
+}
+
+fn text_width(s: &str, fs: u32) -> u32 {
+    (s.chars().count() as u32 * 6 * fs).saturating_sub(fs)
+}
+
+/// Draws `s` with its top-left corner at `(x, y)`, each font cell `fs` pixels square.
+fn draw_text(img: &mut Image, x: i64, y: i64, s: &str, fs: u32, colour: [u8; 3]) {
+    let fs64 = fs as i64;
+    for (k, ch) in s.chars().enumerate() {
+        let gx = x + k as i64 * 6 * fs64;
+        if gx >= img.width as i64 {
+            break;
+        }
+        for (r, bits) in glyph(ch).iter().enumerate() {
+            for c in 0..5 {
+                if bits & (0x10 >> c) != 0 {
+                    let px = gx + c * fs64;
+                    let py = y + r as i64 * fs64;
+                    img.fill_rect(px, py, px + fs64, py + fs64, colour);
+                }
+            }
+        }
+    }
+}
+
+/// A 5x7 glyph, one byte per row (top first), bit 4 the leftmost column. Lower case is drawn
+/// as upper case; unknown characters as `?`.
+fn glyph(ch: char) -> [u8; 7] {
+    match ch.to_ascii_uppercase() {
+        'A' => [0x0E, 0x11, 0x11, 0x1F, 0x11, 0x11, 0x11],
+        'B' => [0x1E, 0x11, 0x11, 0x1E, 0x11, 0x11, 0x1E],
+        'C' => [0x0E, 0x11, 0x10, 0x10, 0x10, 0x11, 0x0E],
+        'D' => [0x1C, 0x12, 0x11, 0x11, 0x11, 0x12, 0x1C],
+        'E' => [0x1F, 0x10, 0x10, 0x1E, 0x10, 0x10, 0x1F],
+        'F' => [0x1F, 0x10, 0x10, 0x1E, 0x10, 0x10, 0x10],
+        'G' => [0x0E, 0x11, 0x10, 0x17, 0x11, 0x11, 0x0F],
+        'H' => [0x11, 0x11, 0x11, 0x1F, 0x11, 0x11, 0x11],
+        'I' => [0x0E, 0x04, 0x04, 0x04, 0x04, 0x04, 0x0E],
+        'J' => [0x07, 0x02, 0x02, 0x02, 0x02, 0x12, 0x0C],
+        'K' => [0x11, 0x12, 0x14, 0x18, 0x14, 0x12, 0x11],
+        'L' => [0x10, 0x10, 0x10, 0x10, 0x10, 0x10, 0x1F],
+        'M' => [0x11, 0x1B, 0x15, 0x15, 0x11, 0x11, 0x11],
+        'N' => [0x11, 0x11, 0x19, 0x15, 0x13, 0x11, 0x11],
+        'O' => [0x0E, 0x11, 0x11, 0x11, 0x11, 0x11, 0x0E],
+        'P' => [0x1E, 0x11, 0x11, 0x1E, 0x10, 0x10, 0x10],
+        'Q' => [0x0E, 0x11, 0x11, 0x11, 0x15, 0x12, 0x0D],
+        'R' => [0x1E, 0x11, 0x11, 0x1E, 0x14, 0x12, 0x11],
+        'S' => [0x0F, 0x10, 0x10, 0x0E, 0x01, 0x01, 0x1E],
+        'T' => [0x1F, 0x04, 0x04, 0x04, 0x04, 0x04, 0x04],
+        'U' => [0x11, 0x11, 0x11, 0x11, 0x11, 0x11, 0x0E],
+        'V' => [0x11, 0x11, 0x11, 0x11, 0x11, 0x0A, 0x04],
+        'W' => [0x11, 0x11, 0x11, 0x15, 0x15, 0x15, 0x0A],
+        'X' => [0x11, 0x11, 0x0A, 0x04, 0x0A, 0x11, 0x11],
+        'Y' => [0x11, 0x11, 0x11, 0x0A, 0x04, 0x04, 0x04],
+        'Z' => [0x1F, 0x01, 0x02, 0x04, 0x08, 0x10, 0x1F],
+        '0' => [0x0E, 0x11, 0x13, 0x15, 0x19, 0x11, 0x0E],
+        '1' => [0x04, 0x0C, 0x04, 0x04, 0x04, 0x04, 0x0E],
+        '2' => [0x0E, 0x11, 0x01, 0x02, 0x04, 0x08, 0x1F],
+        '3' => [0x1F, 0x02, 0x04, 0x02, 0x01, 0x11, 0x0E],
+        '4' => [0x02, 0x06, 0x0A, 0x12, 0x1F, 0x02, 0x02],
+        '5' => [0x1F, 0x10, 0x1E, 0x01, 0x01, 0x11, 0x0E],
+        '6' => [0x06, 0x08, 0x10, 0x1E, 0x11, 0x11, 0x0E],
+        '7' => [0x1F, 0x01, 0x02, 0x04, 0x08, 0x08, 0x08],
+        '8' => [0x0E, 0x11, 0x11, 0x0E, 0x11, 0x11, 0x0E],
+        '9' => [0x0E, 0x11, 0x11, 0x0F, 0x01, 0x02, 0x0C],
+        ' ' => [0; 7],
+        '-' => [0x00, 0x00, 0x00, 0x1F, 0x00, 0x00, 0x00],
+        '_' => [0x00, 0x00, 0x00, 0x00, 0x00, 0x00, 0x1F],
+        '.' => [0x00, 0x00, 0x00, 0x00, 0x00, 0x0C, 0x0C],
+        ',' => [0x00, 0x00, 0x00, 0x00, 0x0C, 0x04, 0x08],
+        ':' => [0x00, 0x0C, 0x0C, 0x00, 0x0C, 0x0C, 0x00],
+        '+' => [0x00, 0x04, 0x04, 0x1F, 0x04, 0x04, 0x00],
+        '=' => [0x00, 0x00, 0x1F, 0x00, 0x1F, 0x00, 0x00],
+        '(' => [0x02, 0x04, 0x08, 0x08, 0x08, 0x04, 0x02],
+        ')' => [0x08, 0x04, 0x02, 0x02, 0x02, 0x04, 0x08],
+        '/' => [0x00, 0x01, 0x02, 0x04, 0x08, 0x10, 0x00],
+        '#' => [0x0A, 0x0A, 0x1F, 0x0A, 0x1F, 0x0A, 0x0A],
+        _ => [0x0E, 0x11, 0x01, 0x02, 0x04, 0x00, 0x04], // '?'
+    }
+}
+
+/// Writes `img` as an 8-bit RGB PNG.
+pub fn write_png(img: &Image, path: &Path) -> io::Result<()> {
+    let file = std::fs::File::create(path)?;
+    let mut enc = png::Encoder::new(io::BufWriter::new(file), img.width, img.height);
+    enc.set_color(png::ColorType::Rgb);
+    enc.set_depth(png::BitDepth::Eight);
+    enc.set_compression(png::Compression::Fast);
+    let mut writer = enc.write_header().map_err(png_error)?;
+    writer.write_image_data(&img.rgb).map_err(png_error)?;
+    writer.finish().map_err(png_error)
+}
+
+fn png_error(e: png::EncodingError) -> io::Error {
+    match e {
+        png::EncodingError::IoError(e) => e,
+        other => io::Error::new(io::ErrorKind::InvalidData, other.to_string()),
+    }
+}
+
+#[cfg(test)]
+mod tests {
+    use super::*;
+
+    /// An axis-aligned closed box; each side's two triangles go to groups `g0` and `g1`.
+    fn boxed(mesh: &mut TriMesh, lo: Vec3, hi: Vec3, g0: u32, g1: u32) {
+        let base = mesh.positions.len() as u32;
+        for k in 0..8 {
+            let pick = |bit: usize, axis: usize| if k >> bit & 1 == 1 { hi[axis] } else { lo[axis] };
+            mesh.positions.push([pick(0, 0), pick(1, 1), pick(2, 2)]);
+        }
+        let quads = [[0, 2, 3, 1], [4, 5, 7, 6], [0, 1, 5, 4], [2, 6, 7, 3], [0, 4, 6, 2], [1, 3, 7, 5]];
+        for q in quads {
+            mesh.triangles.push([base + q[0], base + q[1], base + q[2]]);
+            mesh.triangles.push([base + q[0], base + q[2], base + q[3]]);
+            mesh.face_group.extend([g0, g1]);
+        }
+    }
+
+    fn two_group_box() -> TriMesh {
+        let mut m = TriMesh { groups: vec!["Fuselage".into(), "wing_left".into()], ..Default::default() };
+        boxed(&mut m, [0.0, -1.0, -0.5], [4.0, 1.0, 0.5], 0, 1);
+        m
+    }
+
+    /// The palette index a pixel is a shade of, if any.
+    fn classify(p: [u8; 3]) -> Option<usize> {
+        let p = p.map(|v| v as f32);
+        PALETTE.iter().position(|c| {
+            let c = c.map(|v| v as f32);
+            let s = (p[0] * c[0] + p[1] * c[1] + p[2] * c[2]) / (c[0] * c[0] + c[1] * c[1] + c[2] * c[2]);
+            (AMBIENT - 0.02..=1.02).contains(&s) && (0..3).all(|k| (p[k] - s * c[k]).abs() <= 3.0)
+        })
+    }
+
+    /// Per palette index: (pixel count, mean x, mean y) inside panel `k`.
+    fn census(img: &Image, k: usize, title: bool) -> Vec<(usize, f64, f64)> {
+        let r = layout(img.width, img.height, title).panels[k];
+        let mut out = vec![(0usize, 0.0, 0.0); PALETTE.len()];
+        for y in r.y..r.y + r.h {
+            for x in r.x..r.x + r.w {
+                if let Some(i) = classify(img.pixel(x, y)) {
+                    out[i].0 += 1;
+                    out[i].1 += x as f64;
+                    out[i].2 += y as f64;
+                }
+            }
+        }
+        for o in &mut out {
+            if o.0 > 0 {
+                o.1 /= o.0 as f64;
+                o.2 /= o.0 as f64;
+            }
+        }
+        out
+    }
+
+    #[test]
+    fn box_of_two_groups_shows_both_colours_in_every_view() {
+        let m = two_group_box();
+        let opts = RenderOptions { width: 640, height: 480, title: Some("Test box".into()) };
+        let img = render_views(&m, &Colouring::by_group(&m), &opts);
+        assert_eq!((img.width, img.height, img.rgb.len()), (640, 480, 640 * 480 * 3));
+        for k in 0..4 {
+            let c = census(&img, k, true);
+            assert!(c[0].0 > 200 && c[1].0 > 200, "panel {k}: {:?}", &c[..2]);
+        }
+        let far = img.rgb.chunks(3).filter(|p| p.iter().zip(BACKGROUND).any(|(a, b)| a.abs_diff(b) > 30)).count();
+        assert!(far > 10_000, "{far} non-background pixels");
+    }
+
+    #[test]
+    fn views_are_oriented_like_openvsp() {
+        // Nose box at small x, tail box at large x, a wing box out on +y (right).
+        let mut m = TriMesh { groups: vec!["nose".into(), "tail".into(), "right".into()], ..Default::default() };
+        boxed(&mut m, [0.0, -0.5, -0.5], [1.0, 0.5, 0.5], 0, 0);
+        boxed(&mut m, [3.0, -0.5, -0.5], [4.0, 0.5, 2.0], 1, 1);
+        boxed(&mut m, [1.5, 2.0, -0.1], [2.5, 3.0, 0.1], 2, 2);
+        let img = render_views(&m, &Colouring::by_group(&m), &RenderOptions { width: 800, height: 600, title: None });
+        let (top, side, front) = (census(&img, 0, false), census(&img, 1, false), census(&img, 2, false));
+        assert!(top[0].2 < top[1].2, "top view: nose above tail");
+        assert!(top[2].1 > top[0].1, "top view: right wing on the right");
+        assert!(side[0].1 < side[1].1, "side view: nose on the left");
+        assert!(side[1].2 < side[0].2, "side view: tall tail reaches higher");
+        assert!(front[2].1 < front[0].1, "front view: right wing on the viewer's left");
+        assert!(front[0].0 > 0 && front[2].0 > 0);
+    }
+
+    #[test]
+    fn empty_mesh_renders_background_and_text_only() {
+        let m = TriMesh::default();
+        let opts = RenderOptions { title: Some("empty".into()), ..Default::default() };
+        let img = render_views(&m, &Colouring::by_group(&m), &opts);
+        assert_eq!((img.width, img.height), (1600, 1200));
+        assert!(img.rgb.chunks(3).all(|p| p == BACKGROUND || p == TEXT || p == DIVIDER));
+        assert!(img.rgb.chunks(3).any(|p| p == TEXT));
+    }
+
+    #[test]
+    fn bad_input_and_tiny_images_do_not_panic() {
+        let mut m = two_group_box();
+        let n = m.positions.len() as u32;
+        m.positions.push([f64::NAN, 0.0, 0.0]);
+        m.positions.push([1.0, 1.0, 1.0]);
+        m.triangles.extend([[n, 0, 1], [n + 1, n + 1, 0], [0, 1, 999], [0, 0, 0]]);
+        m.face_group.extend([0, 1]); // shorter than triangles on purpose
+        let mut c = Colouring::by_group(&m);
+        c.face_colour.truncate(3);
+        c.labels.push("a very long label that will never fit in the legend box at all".into());
+        for (w, h) in [(1, 1), (0, 0), (2, 1), (7, 300), (300, 7), (64, 48)] {
+            let img = render_views(&m, &c, &RenderOptions { width: w, height: h, title: Some("t".into()) });
+            assert_eq!(img.rgb.len(), img.width as usize * img.height as usize * 3);
+            assert_eq!((img.width, img.height), (w.max(1), h.max(1)));
+        }
+        // Everything far outside the panels (a huge but finite coordinate) is clipped away.
+        let mut far = two_group_box();
+        far.positions[0] = [1e30, -1e30, 1e30];
+        let img = render_views(&far, &Colouring::by_group(&far), &RenderOptions::default());
+        assert_eq!(img.rgb.len(), 1600 * 1200 * 3);
+    }
+
+    #[test]
+    fn legend_truncates_and_summarises() {
+        assert_eq!(truncate("abcdef", 4), "ab..");
+        assert_eq!(truncate("abc", 4), "abc");
+        let mut m = two_group_box();
+        m.groups = (0..200).map(|i| format!("group_{i}")).collect();
+        let img = render_views(&m, &Colouring::by_group(&m), &RenderOptions { width: 400, height: 300, title: None });
+        assert_eq!(img.rgb.len(), 400 * 300 * 3);
+    }
+
+    #[test]
+    fn write_png_writes_a_png() {
+        let m = two_group_box();
+        let img = render_views(&m, &Colouring::by_group(&m), &RenderOptions { width: 120, height: 90, title: None });
+        let dir = tempfile::tempdir().unwrap();
+        let path = dir.path().join("views.png");
+        write_png(&img, &path).unwrap();
+        let bytes = std::fs::read(&path).unwrap();
+        assert!(bytes.starts_with(&[0x89, b'P', b'N', b'G', b'\r', b'\n', 0x1A, b'\n']));
+    }
+}
