@@ -352,8 +352,10 @@ fn rounded_rect(c: &Curve, t: f64, w: f64, h: f64) -> P2 {
     let t1 = [cor[0] - u1[0] * d, cor[1] - u1[1] * d];
     let t2 = [cor[0] + u2[0] * d, cor[1] + u2[1] * d];
     let arc = r * turn.abs();
-    let total = (l1 - d) + arc + (l2 - d);
-    let s = f * total;
+    // The corner (the middle of the fillet) stays at the quarter's middle parameter, as
+    // OpenVSP's key corners do; each half is parametrised by arc length.
+    let (first, second) = ((l1 - d) + arc / 2.0, arc / 2.0 + (l2 - d));
+    let s = if f < 0.5 { f * 2.0 * first } else { first + (f - 0.5) * 2.0 * second };
     if s <= l1 - d {
         lerp(prev, t1, s / (l1 - d).max(1e-12))
     } else if s <= l1 - d + arc {
