@@ -17,3 +17,4 @@ pub mod mesh;
 pub mod pipeline;
 pub mod render;
 pub mod stages;
+pub mod suggest;

@@ -5,6 +5,7 @@
 //! Exit codes: 0 success, 1 a job failed (or `verify` found damage), 2 bad pipeline,
 //! usage, or a cache that cannot be opened.
 
+mod aircraft;
 mod bench;
 
 use crate::cache::gc;
@@ -86,6 +87,40 @@ enum Command {
         /// Delete corrupt objects (the jobs that made them will run again).
         #[arg(long)]
         repair: bool,
+    },
+    /// List an aircraft's geoms and parameters, addressed as (geom, group, name).
+    Inspect {
+        model: PathBuf,
+        /// List every parameter.
+        #[arg(long)]
+        params: bool,
+        /// Only this geom (name or id).
+        #[arg(long)]
+        geom: Option<String>,
+    },
+    /// Tessellate an aircraft into an OBJ (file coordinates, one group per geom).
+    Mesh {
+        model: PathBuf,
+        #[arg(short, long)]
+        out: PathBuf,
+        /// Sampling density (1 = default; 2 doubles points in each direction).
+        #[arg(long, default_value_t = 1.0)]
+        density: f64,
+    },
+    /// Render orthographic views of an aircraft to a PNG.
+    Render {
+        model: PathBuf,
+        #[arg(short, long)]
+        out: PathBuf,
+        #[arg(long, default_value_t = 1.0)]
+        density: f64,
+        /// Colour by part label instead of by geom.
+        #[arg(long)]
+        by_part: bool,
+        #[arg(long, default_value_t = 1600)]
+        width: u32,
+        #[arg(long, default_value_t = 1200)]
+        height: u32,
     },
     /// Benchmarks printed as figures.
     Bench {
@@ -264,6 +299,11 @@ fn dispatch(cli: Cli) -> Result<i32, CliError> {
             Ok(if r.ok() { 0 } else { 1 })
         }
         Command::Bench { which } => bench::run(which, env.json),
+        Command::Inspect { model, params, geom } => aircraft::inspect(&model, params, geom.as_deref(), env.json),
+        Command::Mesh { model, out, density } => aircraft::mesh(&model, &out, density, env.json),
+        Command::Render { model, out, density, by_part, width, height } => {
+            aircraft::render(&model, &out, density, by_part, width, height)
+        }
     }
 }
 

@@ -274,7 +274,7 @@ pub fn build(model: &Model, tess: &Tess) -> Built {
         }
         let copies = symmetry_copies(model_m[i].unwrap_or_else(Mat4::identity), flag, s);
         let group =
-            if name_count(&g.name) > 1 { format!("{} [{}]", g.name.trim(), g.id) } else { g.name.trim().to_string() };
+            if name_count(&g.name) > 1 { format!("{} ({})", g.name.trim(), g.id) } else { g.name.trim().to_string() };
         let mut mesh = TriMesh::default();
         let gi = mesh.group(&group);
         let mut control = Bounds::empty();

@@ -7,3 +7,18 @@ pub mod model;
 pub mod vsp3;
 pub mod xform;
 pub mod xml;
+pub mod yaml;
+
+use std::path::Path;
+
+/// Reads an aircraft: `.vsp3` (OpenVSP) or `.yaml`/`.yml` (Hangar's format).
+pub fn load(path: &Path) -> Result<model::Model, String> {
+    match path.extension().and_then(|e| e.to_str()).map(str::to_ascii_lowercase).as_deref() {
+        Some("vsp3") => vsp3::read(path).map(|v| v.model).map_err(|e| e.to_string()),
+        Some("yaml") | Some("yml") => {
+            let src = std::fs::read_to_string(path).map_err(|e| format!("{}: cannot read: {e}", path.display()))?;
+            yaml::parse(&src, &path.display().to_string())
+        }
+        _ => Err(format!("{}: not an aircraft file (expected .vsp3, .yaml or .yml)", path.display())),
+    }
+}

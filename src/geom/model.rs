@@ -186,7 +186,7 @@ impl Model {
         let (c, gname) = self.slot(g, group).ok_or_else(no_group)?;
         let grp = c.groups.get(&gname).ok_or_else(no_group)?;
         grp.get(name).copied().ok_or_else(|| {
-            let near = crate::pipeline::error::did_you_mean(name, grp.keys().map(String::as_str));
+            let near = crate::suggest::did_you_mean(name, grp.keys().map(String::as_str));
             ParamError::NoParam {
                 geom: geom_name,
                 group: group.to_string(),

@@ -1,0 +1,119 @@
+//! `hangar inspect`, `hangar mesh`, `hangar render`: the geometry kernel from the command
+//! line, on `.vsp3` or Hangar-YAML aircraft.
+
+use super::CliError;
+use crate::geom::build::{build, Tess};
+use crate::geom::model::{curve_type, Model};
+use crate::render::{render_views, write_png, Colouring, RenderOptions};
+use std::path::Path;
+
+fn geom_err(message: String) -> CliError {
+    CliError { code: 2, kind: "aircraft", message, detail: None }
+}
+
+fn load(path: &Path) -> Result<Model, CliError> {
+    crate::geom::load(path).map_err(geom_err)
+}
+
+pub fn inspect(path: &Path, params: bool, geom_filter: Option<&str>, json: bool) -> Result<i32, CliError> {
+    let model = load(path)?;
+    let name_of = |id: &str| model.geoms.iter().find(|g| g.id == id).map(|g| g.name.clone()).unwrap_or_else(|| id.to_string());
+    let mut geoms = Vec::new();
+    for (i, g) in model.geoms.iter().enumerate() {
+        if geom_filter.is_some_and(|f| g.name != f && g.name.trim() != f.trim() && g.id != f) {
+            continue;
+        }
+        let curves: Vec<&str> = g.xsecs.iter().map(|x| curve_type::name(x.curve.curve_type)).collect();
+        let plist = model.params_of(i);
+        geoms.push((i, g, curves, plist));
+    }
+    if json {
+        let arr: Vec<serde_json::Value> = geoms
+            .iter()
+            .map(|(_, g, curves, plist)| {
+                let mut v = serde_json::json!({
+                    "id": g.id, "name": g.name, "type": g.type_name,
+                    "parent": g.parent.as_deref().map(name_of), "user_sets": g.user_sets, "part": g.part,
+                    "custom_script": g.custom_module, "xsecs": g.xsecs.len(), "curves": curves, "param_count": plist.len(),
+                });
+                if params {
+                    v["params"] = plist.iter().map(|(gr, n, val)| serde_json::json!({"group": gr, "name": n, "value": val})).collect();
+                }
+                v
+            })
+            .collect();
+        println!("{}", serde_json::json!({ "model": model.name, "geoms": arr }));
+        return Ok(0);
+    }
+    println!("{}: {} geom(s)", model.name, model.geoms.len());
+    for (i, g, curves, plist) in &geoms {
+        let parent = g.parent.as_deref().map(name_of).map(|p| format!(" parent {p:?}")).unwrap_or_default();
+        let script = g.custom_module.as_deref().map(|s| format!("/{s}")).unwrap_or_default();
+        let sets = if g.user_sets.is_empty() { "-".to_string() } else { g.user_sets.iter().map(|s| s.to_string()).collect::<Vec<_>>().join(",") };
+        println!("#{i} {:?} {}{script} id {}{parent} sets {sets}{} xsecs {}{}; {} params", g.name, g.type_name, g.id,
+            g.part.as_deref().map(|p| format!(" part {p}")).unwrap_or_default(), g.xsecs.len(),
+            if curves.is_empty() { String::new() } else { format!(" [{}]", curves.join(", ")) }, plist.len());
+        if params {
+            for (gr, n, v) in plist {
+                println!("    ({:?}, {gr}, {n}) = {v}", g.name);
+            }
+        }
+    }
+    if !params {
+        println!("(--params lists every parameter as (geom, group, name) = value)");
+    }
+    Ok(0)
+}
+
+pub fn mesh(path: &Path, out: &Path, density: f64, json: bool) -> Result<i32, CliError> {
+    let model = load(path)?;
+    let built = build(&model, &Tess::density(density));
+    let m = built.mesh();
+    let write = || -> std::io::Result<()> {
+        // Written beside the target and renamed: a killed run leaves no half OBJ.
+        let tmp = crate::cache::objects::tmp_sibling(out, "obj");
+        let mut f = std::fs::File::create(&tmp)?;
+        m.write_obj(&mut f)?;
+        f.sync_all()?;
+        std::fs::rename(&tmp, out)
+    };
+    write().map_err(|e| geom_err(format!("cannot write {}: {e}", out.display())))?;
+    if json {
+        println!("{}", serde_json::json!({ "model": model.name, "out": out, "faces": m.triangles.len(), "vertices": m.positions.len(), "groups": m.groups, "warnings": built.warnings }));
+    } else {
+        for w in &built.warnings {
+            eprintln!("warning: {w}");
+        }
+        println!("{}: {} faces, {} vertices, {} group(s) -> {}", model.name, m.triangles.len(), m.positions.len(), m.groups.len(), out.display());
+    }
+    Ok(0)
+}
+
+pub fn render(path: &Path, out: &Path, density: f64, by_part: bool, width: u32, height: u32) -> Result<i32, CliError> {
+    let model = load(path)?;
+    let built = build(&model, &Tess::density(density));
+    let m = built.mesh();
+    let colours = if by_part {
+        // Part of each group's geom: `part:` (YAML) or unlabelled.
+        let labels_of: Vec<String> = built.geoms.iter().map(|g| model.geoms[g.geom].part.clone().unwrap_or_else(|| "unlabelled".into())).collect();
+        let mut labels: Vec<String> = Vec::new();
+        let group_colour: Vec<u32> = m.groups.iter().map(|gname| {
+            let l = built.geoms.iter().position(|g| &g.group == gname).map(|i| labels_of[i].clone()).unwrap_or_default();
+            match labels.iter().position(|x| *x == l) {
+                Some(i) => i as u32,
+                None => {
+                    labels.push(l);
+                    (labels.len() - 1) as u32
+                }
+            }
+        }).collect();
+        Colouring { face_colour: m.face_group.iter().map(|&g| group_colour[g as usize]).collect(), labels }
+    } else {
+        Colouring::by_group(&m)
+    };
+    let img = render_views(&m, &colours, &RenderOptions { width, height, title: Some(model.name.clone()) });
+    let tmp = crate::cache::objects::tmp_sibling(out, "png");
+    write_png(&img, &tmp).and_then(|_| std::fs::rename(&tmp, out)).map_err(|e| geom_err(format!("cannot write {}: {e}", out.display())))?;
+    println!("{} -> {}", model.name, out.display());
+    Ok(0)
+}
