@@ -95,3 +95,126 @@ fn closed_components_are_watertight_and_outward() {
         }
     }
 }
+
+fn model(name: &str) -> Option<hangar::geom::model::Model> {
+    let d = data_dir()?;
+    Some(vsp3::read(&d.join(name)).unwrap().model)
+}
+
+#[test]
+fn a10_ellipse_params_on_an_edit_curve_resolve_through_the_alias_with_a_note() {
+    let Some(m) = model("A-10.vsp3") else { return };
+    // Addressed literally, they do not exist: the curve is an edit curve.
+    let err = m.param("MainBody", "XSecCurve_1", "Ellipse_Width").unwrap_err();
+    assert!(matches!(err, hangar::geom::model::ParamError::NoParam { .. }), "{err}");
+    let a = m.resolve("MainBody", "XSecCurve_1", "Ellipse_Width").unwrap();
+    assert_eq!(a.name, "Width");
+    assert!(a.note.as_deref().unwrap().contains("edit curve"));
+    assert!((m.get(&a) - 1.419).abs() < 0.01);
+    assert_eq!(m.resolve("MainBody", "XSecCurve_1", "Ellipse_Height").unwrap().name, "Height");
+    // No alias for a name that is simply wrong.
+    assert!(m.resolve("MainBody", "XSecCurve_1", "Elipse_Width").is_err());
+}
+
+#[test]
+fn fl13_tip_chord_range_is_flagged_as_suspicious_and_rounding_is_not() {
+    use hangar::geom::model::{audit_range, RangeCheck};
+    let Some(m) = model("FL_13.vsp3") else { return };
+    let a = m.resolve("WingGeom", "XSec_2", "Tip_Chord").unwrap();
+    let base = m.get(&a);
+    assert!((base - 0.1275).abs() < 1e-3);
+    assert!(matches!(audit_range(base, 1.0, 2.5), RangeCheck::Suspicious { factor } if factor > 7.0));
+    // f02's Ellipse_Width 3.7267 against [3.73, ...]: rounding, not a typo.
+    assert!(matches!(audit_range(3.7267, 3.73, 6.0), RangeCheck::Outside { .. }));
+    assert_eq!(audit_range(1.0, 0.5, 2.0), RangeCheck::Inside);
+}
+
+#[test]
+fn setting_a_root_chord_moves_the_previous_tip_chord_and_the_mesh() {
+    use hangar::geom::build::{build, Tess};
+    let Some(mut m) = model("FL55.vsp3") else { return };
+    let root = m.resolve("Wing", "XSec_1", "Root_Chord").unwrap();
+    let tip0 = m.resolve("Wing", "XSec_0", "Tip_Chord").unwrap();
+    assert_eq!(m.get(&root), m.get(&tip0), "the file keeps them equal");
+    let before = build(&m, &Tess::default()).geoms.into_iter().find(|g| g.group == "Wing").unwrap().mesh.bounds();
+    let new = m.get(&root) * 1.5;
+    m.set(&root, new).unwrap();
+    assert_eq!(m.get(&tip0), new, "the root airfoil chord follows");
+    let after = build(&m, &Tess::default()).geoms.into_iter().find(|g| g.group == "Wing").unwrap().mesh.bounds();
+    assert!(after.size()[0] > before.size()[0], "a longer root chord lengthens the wing in x");
+    // And a tip chord pushes the next section's root chord.
+    let tip1 = m.resolve("Wing", "XSec_1", "Tip_Chord").unwrap();
+    m.set(&tip1, 0.7).unwrap();
+    assert_eq!(m.get(&m.resolve("Wing", "XSec_2", "Root_Chord").unwrap()), 0.7);
+}
+
+#[test]
+fn duplicate_names_are_ambiguous_and_padded_names_match_exactly_first() {
+    let Some(m) = model("FL32.vsp3") else { return };
+    let err = m.find_geom("Main Wing").unwrap_err().to_string();
+    assert!(err.contains("ambiguous") && err.contains("2 geoms"), "{err}");
+    assert!(m.find_geom("Ventral fins").is_err());
+    // The stored name has a trailing space; both spellings find it.
+    let exact = m.find_geom("Wing root ").unwrap();
+    assert_eq!(m.geoms[exact].name, "Wing root ");
+    assert_eq!(m.find_geom("Wing root").unwrap(), exact);
+    assert_eq!(m.find_geom("Pylon(tail").map(|i| m.geoms[i].type_name.clone()).unwrap(), "Pod");
+    let Some(f) = model("fl27.vsp3") else { return };
+    let two = f.find_geom("vertical  stabilizer").unwrap();
+    assert_eq!(f.geoms[two].name, "vertical  stabilizer");
+    assert_ne!(f.find_geom("vertical  stabilizer top").unwrap(), two);
+}
+
+#[test]
+fn bundled_example_aircraft_are_closed_and_labelled() {
+    use hangar::geom::build::{build, Tess};
+    let dir = PathBuf::from(env!("CARGO_MANIFEST_DIR")).join("examples/aircraft");
+    let mut n = 0;
+    for e in std::fs::read_dir(dir).unwrap().flatten() {
+        let p = e.path();
+        if p.extension().is_none_or(|x| x != "yaml") {
+            continue;
+        }
+        n += 1;
+        let m = hangar::geom::load(&p).unwrap();
+        let parts: std::collections::BTreeSet<String> = m.geoms.iter().filter_map(|g| g.part.clone()).collect();
+        assert_eq!(
+            parts.into_iter().collect::<Vec<_>>(),
+            ["engine", "fuselage", "stabilizer", "wing"],
+            "{}",
+            p.display()
+        );
+        let b = build(&m, &Tess::default());
+        assert_eq!(b.geoms.len(), m.geoms.len(), "{}: {:?}", p.display(), b.warnings);
+        for g in &b.geoms {
+            let r = g.mesh.check();
+            assert!(
+                r.boundary_edges == 0 && r.non_manifold_edges == 0 && r.degenerate_faces == 0 && r.signed_volume > 0.0,
+                "{} {}: {r:?}",
+                p.display(),
+                g.group
+            );
+        }
+    }
+    assert!(n >= 4, "at least four bundled aircraft");
+}
+
+#[test]
+fn a_missing_parameter_or_broken_xml_is_an_error_with_the_element_path() {
+    let Some(d) = data_dir() else { return };
+    let src = std::fs::read_to_string(d.join("fl52.vsp3")).unwrap();
+    // Drop the first wing section span.
+    let i = src.find("<Span Value=").unwrap();
+    let j = i + src[i..].find("/>").unwrap() + 2;
+    let broken = format!("{}{}", &src[..i], &src[j..]);
+    let err = vsp3::parse(&broken, "fl52").unwrap_err();
+    assert!(
+        err.contains("Vsp_Geometry/Vehicle/Geom[0]/WingGeom/XSecSurf/XSec[0]/ParmContainer/XSec")
+            && err.contains("`Span`"),
+        "{err}"
+    );
+    let err = vsp3::parse(&src[..src.len() / 2], "fl52").unwrap_err();
+    assert!(err.contains("never closed") || err.contains("malformed"), "{err}");
+    let err = vsp3::parse("<Other/>", "x").unwrap_err();
+    assert!(err.contains("not an OpenVSP file"), "{err}");
+}

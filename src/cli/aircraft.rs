@@ -17,7 +17,8 @@ fn load(path: &Path) -> Result<Model, CliError> {
 
 pub fn inspect(path: &Path, params: bool, geom_filter: Option<&str>, json: bool) -> Result<i32, CliError> {
     let model = load(path)?;
-    let name_of = |id: &str| model.geoms.iter().find(|g| g.id == id).map(|g| g.name.clone()).unwrap_or_else(|| id.to_string());
+    let name_of =
+        |id: &str| model.geoms.iter().find(|g| g.id == id).map(|g| g.name.clone()).unwrap_or_else(|| id.to_string());
     let mut geoms = Vec::new();
     for (i, g) in model.geoms.iter().enumerate() {
         if geom_filter.is_some_and(|f| g.name != f && g.name.trim() != f.trim() && g.id != f) {
@@ -49,10 +50,21 @@ pub fn inspect(path: &Path, params: bool, geom_filter: Option<&str>, json: bool)
     for (i, g, curves, plist) in &geoms {
         let parent = g.parent.as_deref().map(name_of).map(|p| format!(" parent {p:?}")).unwrap_or_default();
         let script = g.custom_module.as_deref().map(|s| format!("/{s}")).unwrap_or_default();
-        let sets = if g.user_sets.is_empty() { "-".to_string() } else { g.user_sets.iter().map(|s| s.to_string()).collect::<Vec<_>>().join(",") };
-        println!("#{i} {:?} {}{script} id {}{parent} sets {sets}{} xsecs {}{}; {} params", g.name, g.type_name, g.id,
-            g.part.as_deref().map(|p| format!(" part {p}")).unwrap_or_default(), g.xsecs.len(),
-            if curves.is_empty() { String::new() } else { format!(" [{}]", curves.join(", ")) }, plist.len());
+        let sets = if g.user_sets.is_empty() {
+            "-".to_string()
+        } else {
+            g.user_sets.iter().map(|s| s.to_string()).collect::<Vec<_>>().join(",")
+        };
+        println!(
+            "#{i} {:?} {}{script} id {}{parent} sets {sets}{} xsecs {}{}; {} params",
+            g.name,
+            g.type_name,
+            g.id,
+            g.part.as_deref().map(|p| format!(" part {p}")).unwrap_or_default(),
+            g.xsecs.len(),
+            if curves.is_empty() { String::new() } else { format!(" [{}]", curves.join(", ")) },
+            plist.len()
+        );
         if params {
             for (gr, n, v) in plist {
                 println!("    ({:?}, {gr}, {n}) = {v}", g.name);
@@ -79,12 +91,22 @@ pub fn mesh(path: &Path, out: &Path, density: f64, json: bool) -> Result<i32, Cl
     };
     write().map_err(|e| geom_err(format!("cannot write {}: {e}", out.display())))?;
     if json {
-        println!("{}", serde_json::json!({ "model": model.name, "out": out, "faces": m.triangles.len(), "vertices": m.positions.len(), "groups": m.groups, "warnings": built.warnings }));
+        println!(
+            "{}",
+            serde_json::json!({ "model": model.name, "out": out, "faces": m.triangles.len(), "vertices": m.positions.len(), "groups": m.groups, "warnings": built.warnings })
+        );
     } else {
         for w in &built.warnings {
             eprintln!("warning: {w}");
         }
-        println!("{}: {} faces, {} vertices, {} group(s) -> {}", model.name, m.triangles.len(), m.positions.len(), m.groups.len(), out.display());
+        println!(
+            "{}: {} faces, {} vertices, {} group(s) -> {}",
+            model.name,
+            m.triangles.len(),
+            m.positions.len(),
+            m.groups.len(),
+            out.display()
+        );
     }
     Ok(0)
 }
@@ -95,25 +117,40 @@ pub fn render(path: &Path, out: &Path, density: f64, by_part: bool, width: u32, 
     let m = built.mesh();
     let colours = if by_part {
         // Part of each group's geom: `part:` (YAML) or unlabelled.
-        let labels_of: Vec<String> = built.geoms.iter().map(|g| model.geoms[g.geom].part.clone().unwrap_or_else(|| "unlabelled".into())).collect();
+        let labels_of: Vec<String> = built
+            .geoms
+            .iter()
+            .map(|g| model.geoms[g.geom].part.clone().unwrap_or_else(|| "unlabelled".into()))
+            .collect();
         let mut labels: Vec<String> = Vec::new();
-        let group_colour: Vec<u32> = m.groups.iter().map(|gname| {
-            let l = built.geoms.iter().position(|g| &g.group == gname).map(|i| labels_of[i].clone()).unwrap_or_default();
-            match labels.iter().position(|x| *x == l) {
-                Some(i) => i as u32,
-                None => {
-                    labels.push(l);
-                    (labels.len() - 1) as u32
+        let group_colour: Vec<u32> = m
+            .groups
+            .iter()
+            .map(|gname| {
+                let l = built
+                    .geoms
+                    .iter()
+                    .position(|g| &g.group == gname)
+                    .map(|i| labels_of[i].clone())
+                    .unwrap_or_default();
+                match labels.iter().position(|x| *x == l) {
+                    Some(i) => i as u32,
+                    None => {
+                        labels.push(l);
+                        (labels.len() - 1) as u32
+                    }
                 }
-            }
-        }).collect();
+            })
+            .collect();
         Colouring { face_colour: m.face_group.iter().map(|&g| group_colour[g as usize]).collect(), labels }
     } else {
         Colouring::by_group(&m)
     };
     let img = render_views(&m, &colours, &RenderOptions { width, height, title: Some(model.name.clone()) });
     let tmp = crate::cache::objects::tmp_sibling(out, "png");
-    write_png(&img, &tmp).and_then(|_| std::fs::rename(&tmp, out)).map_err(|e| geom_err(format!("cannot write {}: {e}", out.display())))?;
+    write_png(&img, &tmp)
+        .and_then(|_| std::fs::rename(&tmp, out))
+        .map_err(|e| geom_err(format!("cannot write {}: {e}", out.display())))?;
     println!("{} -> {}", model.name, out.display());
     Ok(0)
 }

@@ -21,6 +21,16 @@ pub enum BenchCommand {
         #[arg(long)]
         keep: bool,
     },
+    /// Reading and tessellating every `.vsp3` in a folder (target: the ten models in < 2 s).
+    Tessellate {
+        #[arg(long, default_value = "../shared/data/autosurf-base")]
+        dir: std::path::PathBuf,
+        #[arg(long, default_value_t = 1.0)]
+        density: f64,
+        /// Repetitions (the best is reported).
+        #[arg(long, default_value_t = 3)]
+        repeat: usize,
+    },
 }
 
 const PIPELINE: &str = r#"name: bench
@@ -71,7 +81,68 @@ fn peak_children_rss_mb() -> f64 {
 }
 
 pub fn run(which: BenchCommand, json: bool) -> Result<i32, CliError> {
-    let BenchCommand::Orchestrator { items, jobs, keep } = which;
+    match which {
+        BenchCommand::Orchestrator { items, jobs, keep } => orchestrator(items, jobs, keep, json),
+        BenchCommand::Tessellate { dir, density, repeat } => tessellate(&dir, density, repeat.max(1), json),
+    }
+}
+
+fn tessellate(dir: &Path, density: f64, repeat: usize, json: bool) -> Result<i32, CliError> {
+    use crate::geom::build::{build, Tess};
+    let mut files: Vec<std::path::PathBuf> = std::fs::read_dir(dir)
+        .map_err(|e| bench_err(format!("cannot read {}: {e}", dir.display())))?
+        .flatten()
+        .map(|e| e.path())
+        .filter(|p| p.extension().is_some_and(|x| x == "vsp3"))
+        .collect();
+    files.sort();
+    if files.is_empty() {
+        return Err(bench_err(format!("no .vsp3 files in {}", dir.display())));
+    }
+    let tess = Tess::density(density);
+    let mut rows = Vec::new();
+    let mut total_best = 0.0;
+    for f in &files {
+        let mut best = (f64::INFINITY, 0.0, 0.0, 0usize);
+        for _ in 0..repeat {
+            let t0 = Instant::now();
+            let v = crate::geom::vsp3::read(f).map_err(|e| bench_err(e.to_string()))?;
+            let t1 = Instant::now();
+            let m = build(&v.model, &tess).mesh();
+            let t2 = Instant::now();
+            let total = (t2 - t0).as_secs_f64();
+            if total < best.0 {
+                best = (total, (t1 - t0).as_secs_f64(), (t2 - t1).as_secs_f64(), m.triangles.len());
+            }
+        }
+        total_best += best.0;
+        rows.push((f.file_name().map(|n| n.to_string_lossy().into_owned()).unwrap_or_default(), best));
+    }
+    if json {
+        let models: Vec<serde_json::Value> = rows
+            .iter()
+            .map(|(n, b)| serde_json::json!({"model": n, "total_s": b.0, "parse_s": b.1, "build_s": b.2, "faces": b.3}))
+            .collect();
+        println!(
+            "{}",
+            serde_json::json!({ "density": density, "models": models, "total_s": total_best, "target_s": 2.0 })
+        );
+    } else {
+        println!("tessellate bench, density {density}, best of {repeat}");
+        for (n, b) in &rows {
+            println!("  {n:<12} parse {:>7.1} ms  build {:>7.1} ms  {:>8} faces", b.1 * 1000.0, b.2 * 1000.0, b.3);
+        }
+        println!(
+            "  total {:.3} s for {} models (target < 2 s: {:.0} % of it)",
+            total_best,
+            rows.len(),
+            total_best / 2.0 * 100.0
+        );
+    }
+    Ok(0)
+}
+
+fn orchestrator(items: usize, jobs: Option<u32>, keep: bool, json: bool) -> Result<i32, CliError> {
     let exe = std::env::current_exe().map_err(|e| bench_err(format!("cannot find the hangar binary: {e}")))?;
     let dir = tempfile::Builder::new().prefix("hangar-bench-").tempdir().map_err(|e| bench_err(e.to_string()))?;
     let ws = dir.path();

@@ -232,3 +232,103 @@ impl Model {
         out
     }
 }
+
+/// A resolved (geom, group, name) address.
+#[derive(Debug, Clone, PartialEq)]
+pub struct Address {
+    pub geom: usize,
+    pub group: String,
+    pub name: String,
+    /// Set when the address was resolved through a documented alias.
+    pub note: Option<String>,
+}
+
+/// How a variant range relates to the base value.
+#[derive(Debug, Clone, PartialEq)]
+pub enum RangeCheck {
+    Inside,
+    /// Outside, but within a factor of two: rounding, or a deliberate shift.
+    Outside {
+        by: f64,
+    },
+    /// Far outside: the whole range is a factor `factor` away from the base value, which
+    /// looks like a typo (FL_13 `WingGeom/XSec_2/Tip_Chord`).
+    Suspicious {
+        factor: f64,
+    },
+}
+
+/// Classifies range [lo, hi] against the base value.
+pub fn audit_range(base: f64, lo: f64, hi: f64) -> RangeCheck {
+    if base >= lo && base <= hi {
+        return RangeCheck::Inside;
+    }
+    let near = if base < lo { lo } else { hi };
+    let factor = if base.abs() > 1e-12 && near.abs() > 1e-12 && base.signum() == near.signum() {
+        (near / base).abs().max((base / near).abs())
+    } else {
+        1.0
+    };
+    if factor >= 2.0 {
+        RangeCheck::Suspicious { factor }
+    } else {
+        RangeCheck::Outside { by: (base - near).abs() }
+    }
+}
+
+impl Model {
+    /// Resolves an address as variant specs write it. One documented alias: an edit-curve
+    /// section addressed as `Ellipse_Width`/`Ellipse_Height` (A-10 `MainBody`
+    /// `XSecCurve_1`, whose curve is an edit curve) means its `Width`/`Height`.
+    pub fn resolve(&self, geom: &str, group: &str, name: &str) -> Result<Address, ParamError> {
+        let g = self.find_geom(geom)?;
+        match self.param_of(g, group, name) {
+            Ok(_) => Ok(Address { geom: g, group: group.to_string(), name: name.to_string(), note: None }),
+            Err(e @ ParamError::NoParam { .. }) => {
+                let alias = match name {
+                    "Ellipse_Width" => "Width",
+                    "Ellipse_Height" => "Height",
+                    _ => return Err(e),
+                };
+                let idx = group.strip_prefix("XSecCurve_").and_then(|i| i.parse::<usize>().ok());
+                let is_edit = idx
+                    .and_then(|i| self.geoms[g].xsecs.get(i))
+                    .is_some_and(|x| x.curve.curve_type == curve_type::EDIT_CURVE);
+                if is_edit && self.param_of(g, group, alias).is_ok() {
+                    Ok(Address {
+                        geom: g,
+                        group: group.to_string(),
+                        name: alias.to_string(),
+                        note: Some(format!("`{geom}` {group} is an edit curve: `{name}` is read as its `{alias}`")),
+                    })
+                } else {
+                    Err(e)
+                }
+            }
+            Err(e) => Err(e),
+        }
+    }
+
+    pub fn get(&self, a: &Address) -> f64 {
+        self.param_of(a.geom, &a.group, &a.name).unwrap_or(f64::NAN)
+    }
+
+    /// Sets a parameter the way OpenVSP's update does for wing chords: a section's
+    /// `Root_Chord` is also the previous section's `Tip_Chord`, and a `Tip_Chord` the next
+    /// section's `Root_Chord` (vsp3-subset.md §4.3.2); setting in spec order makes the
+    /// later write win.
+    pub fn set(&mut self, a: &Address, v: f64) -> Result<(), ParamError> {
+        self.set_param_of(a.geom, &a.group, &a.name, v)?;
+        if self.geoms[a.geom].type_name != "Wing" {
+            return Ok(());
+        }
+        let Some(i) = a.group.strip_prefix("XSec_").and_then(|i| i.parse::<usize>().ok()) else { return Ok(()) };
+        let n = self.geoms[a.geom].xsecs.len();
+        match a.name.as_str() {
+            "Root_Chord" if i >= 1 => self.geoms[a.geom].xsecs[i - 1].params.set("XSec", "Tip_Chord", v),
+            "Tip_Chord" if i + 1 < n => self.geoms[a.geom].xsecs[i + 1].params.set("XSec", "Root_Chord", v),
+            _ => {}
+        }
+        Ok(())
+    }
+}

@@ -50,10 +50,70 @@ pub fn parse(src: &str, name: &str) -> Result<Vsp3, String> {
     for (gi, g) in vehicle.children_named("Geom").enumerate() {
         let path = format!("Vsp_Geometry/Vehicle/Geom[{gi}]");
         let (geom, bbox) = geom(g, &path)?;
+        check_required(&geom, &path)?;
         model.geoms.push(geom);
         stored.push(bbox);
     }
     Ok(Vsp3 { model, stored_bounds: stored })
+}
+
+/// The parameters geometry cannot do without, by geom type and curve type: a file that
+/// lacks one is refused with the element path (defaults would silently change the shape).
+fn check_required(g: &Geom, path: &str) -> Result<(), String> {
+    use super::model::curve_type as ct;
+    let need = |c: &Container, group: &str, names: &[&str], at: &str| -> Result<(), String> {
+        for n in names {
+            if c.get(group, n).is_none() {
+                return Err(format!("{at}/{group}: missing parameter `{n}` (geom `{}`)", g.name));
+            }
+        }
+        Ok(())
+    };
+    let pc = format!("{path}/ParmContainer");
+    let surf = if g.type_name == "Wing" { "WingGeom" } else { "FuselageGeom" };
+    match g.type_name.as_str() {
+        "Fuselage" | "Stack" | "Wing" | "Pod" | "Custom" => {
+            need(&g.params, "XForm", &["X_Rel_Location", "Y_Rel_Location", "Z_Rel_Location"], &pc)?;
+        }
+        _ => return Ok(()),
+    }
+    match g.type_name.as_str() {
+        "Fuselage" => need(&g.params, "Design", &["Length"], &pc)?,
+        "Pod" => need(&g.params, "Design", &["Length", "FineRatio"], &pc)?,
+        "Custom" => match g.custom_module.as_deref() {
+            Some("Disk") => need(&g.params, "Design", &["Diameter"], &pc)?,
+            Some("Cone") => need(&g.params, "Design", &["Diameter", "Height"], &pc)?,
+            Some("Duct") => need(&g.params, "Design", &["Width", "Height", "Chord", "ThickChord"], &pc)?,
+            _ => {}
+        },
+        _ => {}
+    }
+    for (i, x) in g.xsecs.iter().enumerate() {
+        let at = format!("{path}/{surf}/XSecSurf/XSec[{i}]/ParmContainer");
+        match g.type_name.as_str() {
+            "Fuselage" => need(&x.params, "XSec", &["XLocPercent"], &at)?,
+            "Stack" => need(&x.params, "XSec", &["XDelta", "YDelta", "ZDelta"], &at)?,
+            "Wing" => need(&x.params, "XSec", &["Span", "Root_Chord", "Tip_Chord", "Sweep", "Dihedral"], &at)?,
+            _ => {}
+        }
+        let cat = format!("{path}/{surf}/XSecSurf/XSec[{i}]/XSec/XSecCurve/ParmContainer");
+        let c = &x.curve.params;
+        match x.curve.curve_type {
+            ct::CIRCLE => need(c, "XSecCurve", &["Circle_Diameter"], &cat)?,
+            ct::ELLIPSE if g.type_name != "Wing" => need(c, "XSecCurve", &["Ellipse_Width", "Ellipse_Height"], &cat)?,
+            ct::ROUNDED_RECTANGLE => need(c, "XSecCurve", &["RoundedRect_Width", "RoundedRect_Height"], &cat)?,
+            ct::GENERAL_FUSE => need(c, "XSecCurve", &["Width", "Height"], &cat)?,
+            ct::FOUR_SERIES | ct::SIX_SERIES => need(c, "XSecCurve", &["ThickChord"], &cat)?,
+            ct::EDIT_CURVE => {
+                need(c, "XSecCurve", &["Width", "Height"], &cat)?;
+                for j in 0..x.curve.edit_points {
+                    need(c, "XSecCurve", &[&format!("U_{j}"), &format!("X_{j}"), &format!("Y_{j}")], &cat)?;
+                }
+            }
+            _ => {}
+        }
+    }
+    Ok(())
 }
 
 /// Reads a `ParmContainer`: every child with `Value=` children is a group.

@@ -104,7 +104,9 @@ pub fn parse(src: &str, file: &str) -> Result<Model, String> {
         let at = |what: &str| format!("{file}: geoms[{gi}] (`{}`): {what}", g.name);
         let known = ["Fuselage", "Stack", "Wing", "Pod", "Blank", "Custom"];
         if !known.contains(&g.type_name.as_str()) {
-            let hint = crate::suggest::did_you_mean(&g.type_name, known).map(|s| format!(" (did you mean `{s}`?)")).unwrap_or_default();
+            let hint = crate::suggest::did_you_mean(&g.type_name, known)
+                .map(|s| format!(" (did you mean `{s}`?)"))
+                .unwrap_or_default();
             return Err(at(&format!("unknown type `{}`{hint}; known: {}", g.type_name, known.join(", "))));
         }
         let mut params = Container::default();
@@ -121,7 +123,9 @@ pub fn parse(src: &str, file: &str) -> Result<Model, String> {
                     "xy" => 1.0,
                     "xz" => 2.0,
                     "yz" => 4.0,
-                    other => return Err(at(&format!("`sym: {other}`: use none, xy, xz, yz (or a combination like xz+xy)"))),
+                    other => {
+                        return Err(at(&format!("`sym: {other}`: use none, xy, xz, yz (or a combination like xz+xy)")))
+                    }
                 };
             }
             params.set("Sym", "Sym_Planar_Flag", flag);
@@ -129,7 +133,11 @@ pub fn parse(src: &str, file: &str) -> Result<Model, String> {
         let parent = match &g.parent {
             None => None,
             Some(p) => {
-                let pi = raw.geoms.iter().position(|o| &o.name == p).ok_or_else(|| at(&format!("parent `{p}` is not a geom of this aircraft")))?;
+                let pi = raw
+                    .geoms
+                    .iter()
+                    .position(|o| &o.name == p)
+                    .ok_or_else(|| at(&format!("parent `{p}` is not a geom of this aircraft")))?;
                 Some(ids[pi].clone())
             }
         };
@@ -161,7 +169,11 @@ pub fn parse(src: &str, file: &str) -> Result<Model, String> {
                 cp.set("XSecCurve", k, *v);
             }
             let edit_points = (0..).take_while(|j| cp.get("XSecCurve", &format!("X_{j}")).is_some()).count();
-            xsecs.push(XSec { xsec_type: xtype, params: xp, curve: Curve { curve_type: ct, params: cp, edit_points, file_points: None } });
+            xsecs.push(XSec {
+                xsec_type: xtype,
+                params: xp,
+                curve: Curve { curve_type: ct, params: cp, edit_points, file_points: None },
+            });
         }
         if matches!(g.type_name.as_str(), "Fuselage" | "Stack" | "Wing") && xsecs.len() < 2 {
             return Err(at("needs at least two xsecs"));
