@@ -8,7 +8,9 @@
 #![allow(clippy::needless_range_loop)]
 
 pub mod cache;
+pub mod cad;
 pub mod cli;
+pub mod conformal;
 pub mod exec;
 pub mod fingerprint;
 pub mod geom;
@@ -16,5 +18,6 @@ pub mod jobs;
 pub mod mesh;
 pub mod pipeline;
 pub mod render;
+pub mod rules;
 pub mod stages;
 pub mod suggest;

@@ -1,0 +1,1 @@
+//! CAD-surface assignment and voting (stub: being written).

@@ -1,0 +1,1 @@
+//! Expert meshing rules (stub: being written).
