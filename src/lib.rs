@@ -21,3 +21,4 @@ pub mod render;
 pub mod rules;
 pub mod stages;
 pub mod suggest;
+pub mod variants;

@@ -154,3 +154,39 @@ pub fn render(path: &Path, out: &Path, density: f64, by_part: bool, width: u32, 
     println!("{} -> {}", model.name, out.display());
     Ok(0)
 }
+
+pub fn variants(
+    aircraft: &Path,
+    spec_path: &Path,
+    count: usize,
+    seed: u64,
+    density: f64,
+    out: &Path,
+    json: bool,
+) -> Result<i32, CliError> {
+    use crate::variants::{self, spec};
+    let entries = spec::read(spec_path).map_err(geom_err)?;
+    let entry = spec::for_aircraft(&entries, aircraft).map_err(geom_err)?;
+    let t = std::time::Instant::now();
+    let written = variants::run(aircraft, entry, count, seed, &Tess::density(density), out)
+        .map_err(|e| geom_err(e.to_string()))?;
+    if json {
+        println!(
+            "{}",
+            serde_json::json!({ "aircraft": aircraft, "out": out, "variants": written, "wall_s": t.elapsed().as_secs_f64() })
+        );
+    } else {
+        for w in &written {
+            let parts: Vec<String> = w.faces_per_part.iter().map(|(p, n)| format!("{p} {n}")).collect();
+            println!(
+                "{}: {} faces ({}); {} CAD surfaces",
+                w.mesh,
+                w.faces_per_part.iter().map(|x| x.1).sum::<usize>(),
+                parts.join(", "),
+                w.surfaces
+            );
+        }
+        println!("{} variant(s) in {:.2}s -> {}", written.len(), t.elapsed().as_secs_f64(), out.display());
+    }
+    Ok(0)
+}

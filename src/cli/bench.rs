@@ -21,6 +21,16 @@ pub enum BenchCommand {
         #[arg(long)]
         keep: bool,
     },
+    /// The variants stage on every `.vsp3` of a folder: meshes, CAD JSON and IGES written
+    /// (target: the ten models x 21 in < 60 s on 2 cores).
+    Variants {
+        #[arg(long, default_value = "../shared/data/autosurf-base")]
+        dir: std::path::PathBuf,
+        #[arg(long, default_value_t = 20)]
+        count: usize,
+        #[arg(long, default_value_t = 1.0)]
+        density: f64,
+    },
     /// Reading and tessellating every `.vsp3` in a folder (target: the ten models in < 2 s).
     Tessellate {
         #[arg(long, default_value = "../shared/data/autosurf-base")]
@@ -84,7 +94,69 @@ pub fn run(which: BenchCommand, json: bool) -> Result<i32, CliError> {
     match which {
         BenchCommand::Orchestrator { items, jobs, keep } => orchestrator(items, jobs, keep, json),
         BenchCommand::Tessellate { dir, density, repeat } => tessellate(&dir, density, repeat.max(1), json),
+        BenchCommand::Variants { dir, count, density } => variants(&dir, count, density, json),
     }
+}
+
+fn variants(dir: &Path, count: usize, density: f64, json: bool) -> Result<i32, CliError> {
+    use crate::variants::{self, spec};
+    let spec_path = dir.join("Data_Breakdown.json");
+    let entries = spec::read(&spec_path).map_err(bench_err)?;
+    let mut files: Vec<std::path::PathBuf> = std::fs::read_dir(dir)
+        .map_err(|e| bench_err(e.to_string()))?
+        .flatten()
+        .map(|e| e.path())
+        .filter(|p| p.extension().is_some_and(|x| x == "vsp3"))
+        .collect();
+    files.sort();
+    let out =
+        tempfile::Builder::new().prefix("hangar-bench-variants-").tempdir().map_err(|e| bench_err(e.to_string()))?;
+    let threads = std::thread::available_parallelism().map(|n| n.get()).unwrap_or(1);
+    let tess = crate::geom::build::Tess::density(density);
+    let t = Instant::now();
+    let next = std::sync::atomic::AtomicUsize::new(0);
+    let results: std::sync::Mutex<Vec<Result<(String, usize, u64), String>>> = Default::default();
+    std::thread::scope(|s| {
+        for _ in 0..threads {
+            s.spawn(|| loop {
+                let i = next.fetch_add(1, std::sync::atomic::Ordering::Relaxed);
+                let Some(f) = files.get(i) else { break };
+                let r = spec::for_aircraft(&entries, f).and_then(|e| {
+                    let d = out.path().join(f.file_stem().unwrap_or_default());
+                    let w = variants::run(f, e, count, 7, &tess, &d).map_err(|e| e.to_string())?;
+                    let bytes: u64 = std::fs::read_dir(&d)
+                        .map(|r| r.flatten().filter_map(|e| e.metadata().ok()).map(|m| m.len()).sum())
+                        .unwrap_or(0);
+                    Ok((f.file_name().unwrap_or_default().to_string_lossy().into_owned(), w.len(), bytes))
+                });
+                results.lock().unwrap().push(r);
+            });
+        }
+    });
+    let secs = t.elapsed().as_secs_f64();
+    let mut rows = results.into_inner().unwrap().into_iter().collect::<Result<Vec<_>, _>>().map_err(bench_err)?;
+    rows.sort();
+    let total: usize = rows.iter().map(|r| r.1).sum();
+    let bytes: u64 = rows.iter().map(|r| r.2).sum();
+    if json {
+        println!(
+            "{}",
+            serde_json::json!({ "models": rows.len(), "variants": total, "wall_s": secs, "threads": threads, "bytes": bytes, "target_s": 60.0 })
+        );
+    } else {
+        println!(
+            "variants bench: {} models x {} = {total} variants (meshes, CAD JSON, IGES) on {threads} thread(s)",
+            rows.len(),
+            count + 1
+        );
+        println!(
+            "  wall {secs:.2} s ({:.1} ms per variant), {:.0} MB written; target < 60 s: {:.0} % of it",
+            secs * 1000.0 / total.max(1) as f64,
+            bytes as f64 / 1e6,
+            secs / 60.0 * 100.0
+        );
+    }
+    Ok(0)
 }
 
 fn tessellate(dir: &Path, density: f64, repeat: usize, json: bool) -> Result<i32, CliError> {

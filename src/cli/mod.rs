@@ -122,6 +122,22 @@ enum Command {
         #[arg(long, default_value_t = 1200)]
         height: u32,
     },
+    /// Generate parametric variants of an aircraft: labelled meshes, CAD surfaces, IGES.
+    Variants {
+        aircraft: PathBuf,
+        /// Variant spec (Data_Breakdown.json format, or the same content in YAML).
+        #[arg(long)]
+        spec: PathBuf,
+        /// Perturbed variants to make (variant 0, the base model, is written too).
+        #[arg(long, default_value_t = 20)]
+        count: usize,
+        #[arg(long, default_value_t = 0)]
+        seed: u64,
+        #[arg(long, default_value_t = 1.0)]
+        density: f64,
+        #[arg(short, long)]
+        out: PathBuf,
+    },
     /// Benchmarks printed as figures.
     Bench {
         #[command(subcommand)]
@@ -299,6 +315,9 @@ fn dispatch(cli: Cli) -> Result<i32, CliError> {
             Ok(if r.ok() { 0 } else { 1 })
         }
         Command::Bench { which } => bench::run(which, env.json),
+        Command::Variants { aircraft, spec, count, seed, density, out } => {
+            aircraft::variants(&aircraft, &spec, count, seed, density, &out, env.json)
+        }
         Command::Inspect { model, params, geom } => aircraft::inspect(&model, params, geom.as_deref(), env.json),
         Command::Mesh { model, out, density } => aircraft::mesh(&model, &out, density, env.json),
         Command::Render { model, out, density, by_part, width, height } => {

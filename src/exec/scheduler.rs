@@ -816,6 +816,23 @@ impl<'a> Scheduler<'a> {
                 let b = self.registry.get(kind).ok_or_else(|| format!("unknown built-in kind `{kind}`"))?;
                 let w = vars.render_with(with)?;
                 comps.push(("kind".into(), hash_bytes(format!("{kind}@{}:{w}", b.version()).as_bytes())));
+                // Arguments naming workspace files (a spec, a rules database) are inputs:
+                // their content is in the key, as for the files a shell command names.
+                let mut named = Vec::new();
+                json_strings(&w, &mut named);
+                named.sort();
+                named.dedup();
+                for f in named {
+                    let f = normalize(&f);
+                    let known = comps.iter().any(|(c, _)| c.ends_with(&format!(":{f}")));
+                    if !known
+                        && crate::pipeline::check_rel_path(&f).is_ok()
+                        && self.ws.join(&f).is_file()
+                        && !self.outs_map.contains_key(&f)
+                    {
+                        comps.push((format!("input:{f}"), hash_disk(&f)?));
+                    }
+                }
             }
         }
         if !s.env.is_empty() {
@@ -1207,6 +1224,15 @@ impl<'a> Scheduler<'a> {
             }
         }
         let _ = self.cache.latest.apply_batch(batch);
+    }
+}
+
+fn json_strings(v: &serde_json::Value, out: &mut Vec<String>) {
+    match v {
+        serde_json::Value::String(s) => out.push(s.clone()),
+        serde_json::Value::Array(a) => a.iter().for_each(|x| json_strings(x, out)),
+        serde_json::Value::Object(o) => o.values().for_each(|x| json_strings(x, out)),
+        _ => {}
     }
 }
 

@@ -52,6 +52,18 @@ pub struct GeomMesh {
     pub control_bounds: Bounds,
     /// Whether each component is meant to be a closed solid (disks are not).
     pub closed: bool,
+    /// The CAD view of the same surfaces, world coordinates: one patch per lofted segment
+    /// (upper and lower per wing panel), plus caps; every symmetric copy.
+    pub patches: Vec<Patch>,
+}
+
+/// A four-sided surface patch as a grid of points (rows x columns, closed curves have
+/// their first column repeated at the end; a cap has a degenerate first row).
+#[derive(Debug, Clone)]
+pub struct Patch {
+    /// e.g. `segment 2`, `panel 0 upper`, `cap end`, with ` (copy 1)` for mirrored copies.
+    pub name: String,
+    pub grid: Vec<Vec<Vec3>>,
 }
 
 #[derive(Debug, Default)]
@@ -79,6 +91,55 @@ struct Grid {
     cap_end: bool,
     /// The rows close on themselves (a ring, e.g. a duct): the last row joins the first.
     closed_rows: bool,
+    /// CAD patches over this grid: (name, first row, last row) ...
+    segments: Vec<(String, usize, usize)>,
+    /// ... each split at this column into lower [0, s] and upper [s, n] halves (airfoils).
+    split_at: Option<usize>,
+}
+
+impl Grid {
+    fn patches(&self, m: &Mat4, copy: usize, tol: f64, out: &mut Vec<Patch>) {
+        let n = self.rows.first().map(|r| r.len()).unwrap_or(0);
+        if n < 2 {
+            return;
+        }
+        let suffix = if copy == 0 { String::new() } else { format!(" (copy {copy})") };
+        let row = |i: usize| -> &Vec<Vec3> { &self.rows[i % self.rows.len()] };
+        let cols: Vec<(String, Vec<usize>)> = match self.split_at {
+            Some(s) if s > 0 && s < n => vec![("lower".into(), (0..=s).collect()), ("upper".into(), (s..=n).collect())],
+            _ => vec![(String::new(), (0..=n).collect())],
+        };
+        for (name, a, b) in &self.segments {
+            for (half, cs) in &cols {
+                let grid: Vec<Vec<Vec3>> =
+                    (*a..=*b).map(|i| cs.iter().map(|&j| m.apply(row(i)[j % n])).collect()).collect();
+                let label = if half.is_empty() { format!("{name}{suffix}") } else { format!("{name} {half}{suffix}") };
+                out.push(Patch { name: label, grid });
+            }
+        }
+        let mut cap = |i: usize, label: &str| {
+            let r = &self.rows[i];
+            if degenerate(r, tol) {
+                return;
+            }
+            let mut c = [0.0; 3];
+            for p in r {
+                for k in 0..3 {
+                    c[k] += p[k] / n as f64;
+                }
+            }
+            let ring: Vec<Vec3> = (0..=n).map(|j| m.apply(r[j % n])).collect();
+            out.push(Patch { name: format!("{label}{suffix}"), grid: vec![vec![m.apply(c); n + 1], ring] });
+        };
+        if !self.closed_rows {
+            if self.cap_start {
+                cap(0, "cap start");
+            }
+            if self.cap_end {
+                cap(self.rows.len() - 1, "cap end");
+            }
+        }
+    }
 }
 
 fn degenerate(row: &[Vec3], tol: f64) -> bool {
@@ -279,6 +340,12 @@ pub fn build(model: &Model, tess: &Tess) -> Built {
         let gi = mesh.group(&group);
         let mut control = Bounds::empty();
         let size = local.control.largest().max(1e-9);
+        let mut patches = Vec::new();
+        for (ci, m) in copies.iter().enumerate() {
+            for grid in &local.grids {
+                grid.patches(m, ci, size * 1e-9, &mut patches);
+            }
+        }
         for m in &copies {
             let mut part = TriMesh::default();
             part.group(&group);
@@ -301,7 +368,7 @@ pub fn build(model: &Model, tess: &Tess) -> Built {
                 control.add(m.apply(p));
             }
         }
-        out.geoms.push(GeomMesh { geom: i, group, mesh, control_bounds: control, closed: local.closed });
+        out.geoms.push(GeomMesh { geom: i, group, mesh, control_bounds: control, closed: local.closed, patches });
     }
     out
 }
@@ -539,7 +606,16 @@ fn body(g: &Geom, tess: &Tess, stack: bool, warnings: &mut Vec<String>, label: &
         }
     }
     Local {
-        grids: vec![Grid { rows, cap_start: true, cap_end: true, closed_rows: false }],
+        grids: vec![Grid {
+            rows,
+            cap_start: true,
+            cap_end: true,
+            closed_rows: false,
+            segments: (0..nx.saturating_sub(1))
+                .map(|k| (format!("segment {k}"), k * tess.per_segment, (k + 1) * tess.per_segment))
+                .collect(),
+            split_at: None,
+        }],
         control,
         control_extra: ctrl_pts,
         closed: true,
@@ -612,6 +688,7 @@ fn wing(g: &Geom, tess: &Tess, warnings: &mut Vec<String>, label: &str) -> Local
     if tip_cap == 2 || tip_cap == 3 {
         warnings.push(format!("{label}: {} tip cap drawn flat", if tip_cap == 2 { "ROUND" } else { "EDGE" }));
     }
+    let n_airfoils = airfoils.len();
     let mut rows = Vec::new();
     for i in 0..airfoils.len().saturating_sub(1) {
         for k in 0..tess.per_panel {
@@ -629,7 +706,16 @@ fn wing(g: &Geom, tess: &Tess, warnings: &mut Vec<String>, label: &str) -> Local
         }
     }
     Local {
-        grids: vec![Grid { rows, cap_start: true, cap_end: true, closed_rows: false }],
+        grids: vec![Grid {
+            rows,
+            cap_start: true,
+            cap_end: true,
+            closed_rows: false,
+            segments: (0..n_airfoils.saturating_sub(1))
+                .map(|k| (format!("panel {k}"), k * tess.per_panel, (k + 1) * tess.per_panel))
+                .collect(),
+            split_at: Some(tess.around / 2),
+        }],
         control,
         control_extra: vec![],
         closed: true,
@@ -679,7 +765,14 @@ fn pod(g: &Geom, tess: &Tess) -> Local {
     }
     let control = bounds_of(&rows);
     Local {
-        grids: vec![Grid { rows, cap_start: true, cap_end: true, closed_rows: false }],
+        grids: vec![Grid {
+            rows,
+            cap_start: true,
+            cap_end: true,
+            closed_rows: false,
+            segments: vec![("front".into(), 0, n), ("rear".into(), n, 2 * n)],
+            split_at: None,
+        }],
         control,
         control_extra: vec![],
         closed: true,
@@ -692,7 +785,14 @@ fn disk(g: &Geom, tess: &Tess) -> Local {
     let rows = vec![ring(0.0, 0.0, &ts), ring(0.0, d / 2.0, &ts)];
     let control = bounds_of(&rows);
     Local {
-        grids: vec![Grid { rows, cap_start: false, cap_end: false, closed_rows: false }],
+        grids: vec![Grid {
+            rows,
+            cap_start: false,
+            cap_end: false,
+            closed_rows: false,
+            segments: vec![("disk".into(), 0, 1)],
+            split_at: None,
+        }],
         control,
         control_extra: vec![],
         closed: false,
@@ -706,7 +806,14 @@ fn cone(g: &Geom, tess: &Tess) -> Local {
     let rows = vec![ring(0.0, 0.0, &ts), ring(0.0, d / 2.0, &ts), ring(h, 0.0, &ts)];
     let control = bounds_of(&rows);
     Local {
-        grids: vec![Grid { rows, cap_start: false, cap_end: false, closed_rows: false }],
+        grids: vec![Grid {
+            rows,
+            cap_start: false,
+            cap_end: false,
+            closed_rows: false,
+            segments: vec![("base".into(), 0, 1), ("cone".into(), 1, 2)],
+            split_at: None,
+        }],
         control,
         control_extra: vec![],
         closed: true,
@@ -744,7 +851,14 @@ fn duct(g: &Geom, tess: &Tess) -> Local {
         .collect();
     let control = bounds_of(&rows);
     Local {
-        grids: vec![Grid { rows, cap_start: false, cap_end: false, closed_rows: true }],
+        grids: vec![Grid {
+            rows,
+            cap_start: false,
+            cap_end: false,
+            closed_rows: true,
+            segments: vec![("duct".into(), 0, nring)],
+            split_at: Some(tess.around / 2),
+        }],
         control,
         control_extra: vec![],
         closed: true,

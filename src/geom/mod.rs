@@ -3,6 +3,7 @@
 
 pub mod build;
 pub mod curves;
+pub mod iges;
 pub mod model;
 pub mod vsp3;
 pub mod xform;

@@ -2,6 +2,7 @@
 //! bridge between the engine (which knows only the `Builtin` trait) and the domain.
 
 mod concat;
+mod variants;
 
 use crate::exec::builtin::Registry;
 use std::sync::Arc;
@@ -10,5 +11,6 @@ use std::sync::Arc;
 pub fn registry() -> Registry {
     let mut r = Registry::default();
     r.register(Arc::new(concat::Concat));
+    r.register(Arc::new(variants::Variants));
     r
 }
