@@ -1,31 +1,39 @@
-# The default pipeline: `cargo run --release -- run` runs it.
+# The default pipeline: `cargo run --release -- run` runs it on the bundled aircraft.
 #
-# Until the method's stages land (variants, remesh, train, calibrate, cadmap, rules), it is
-# a small domain-free pipeline over examples/demo/*.txt that shows the orchestrator's
-# behaviour: one job per input file, a param read by one stage only, a built-in aggregate.
-# Add a file to examples/demo/ and run again: only its jobs and the aggregates re-run.
+# What exists so far of the method: parametric variants of every bundled aircraft (part-
+# labelled meshes, CAD surfaces, IGES), per-mesh part statistics, and a summary. Remeshing,
+# training, calibration, CAD voting and rules join as their stages land. Add an aircraft
+# to examples/aircraft/ (with its entry in examples/specs/aircraft.yaml) and run again:
+# only its branch and the summary recompute.
 name: default
 params:
-  top: 3
+  variants: 2
+  seed: 7
+  density: 1.0
 inputs:
-  texts: { glob: "examples/demo/*.txt" }
+  aircraft: { glob: "examples/aircraft/*.yaml" }
 stages:
-  words:
-    description: one word per line, lower case
-    foreach: texts
-    run: tr -cs 'A-Za-z' '\n' < ${item} | tr A-Z a-z | sed '/^$/d' > ${out}
-    outs: ["build/words/${item.stem}.txt"]
-  counts:
-    description: how often each word occurs in one file
-    foreach: { stage: words }
-    run: sort ${in} | uniq -c | sort -rn > ${out}
-    outs: ["build/counts/${item.stem}.txt"]
-  all_words:
-    deps: [words]
+  variants:
+    description: base aircraft -> variants (labelled OBJ, CAD JSON, IGES, params)
+    foreach: aircraft
+    uses: variants
+    with:
+      aircraft: "${item}"
+      spec: examples/specs/aircraft.yaml
+      count: "${params.variants}"
+      seed: "${params.seed}"
+      density: "${params.density}"
+    outs: ["build/variants/${item.stem}/"]
+  part_stats:
+    description: faces per part of one labelled mesh
+    foreach: { stage: variants, glob: "*.obj" }
+    run: >-
+      awk '/^g /{g=$2} /^f /{n[g]++} END{for (k in n) print k, n[k]}' ${in} | sort
+      | sed "s|^|$(basename ${in} .obj) |" > ${out}
+    outs: ["build/part-stats/${item.stem}.txt"]
+  summary:
+    description: every mesh's part counts in one table
+    deps: [part_stats]
     uses: concat
-    outs: [build/all-words.txt]
-  top:
-    description: the most frequent words over all files
-    deps: [build/all-words.txt]
-    run: sort build/all-words.txt | uniq -c | sort -rn | head -n ${params.top} > ${out}
-    outs: [build/top.txt]
+    with: { header: "mesh part faces" }
+    outs: [build/summary.txt]

@@ -137,7 +137,7 @@ fn same_seed_model_index_is_byte_identical_and_other_models_do_not_matter() {
 fn outputs_are_labelled_obj_cad_json_and_iges_with_matching_surfaces() {
     let tmp = tempfile::tempdir().unwrap();
     let root = PathBuf::from(env!("CARGO_MANIFEST_DIR")).join("examples/aircraft");
-    let entries = spec::read(&root.join("specs.yaml")).unwrap();
+    let entries = spec::read(&root.join("../specs/aircraft.yaml")).unwrap();
     for name in ["airliner.yaml", "fighter.yaml", "turboprop.yaml", "canard.yaml"] {
         let ac = root.join(name);
         let e =
@@ -188,7 +188,7 @@ fn iges_export_reads_back_in_gmsh_with_the_same_surface_count() {
     };
     let tmp = tempfile::tempdir().unwrap();
     let root = PathBuf::from(env!("CARGO_MANIFEST_DIR")).join("examples/aircraft");
-    let entries = spec::read(&root.join("specs.yaml")).unwrap();
+    let entries = spec::read(&root.join("../specs/aircraft.yaml")).unwrap();
     let ac = root.join("turboprop.yaml");
     variants::run(&ac, spec::for_aircraft(&entries, &ac).unwrap(), 0, 1, &Tess::density(0.5), tmp.path()).unwrap();
     let cad: serde_json::Value =

@@ -387,7 +387,7 @@ impl<'a> Scheduler<'a> {
                 );
                 v
             };
-            producers.sort();
+            producers.sort_by(|a, b| self.nodes[*a].id.cmp(&self.nodes[*b].id));
             producers.dedup();
             if producers.contains(&j) {
                 return Err(self.p.error(&field, format!("job `{}` depends on its own output `{path}`", n.id)));
@@ -758,7 +758,11 @@ impl<'a> Scheduler<'a> {
             match d {
                 Dep::Stage(name) => {
                     let up = self.p.stage(name).expect("validated").index;
-                    for &k in &self.stages[up].jobs {
+                    // By job id, not creation order: jobs of a `foreach: <stage>` stage are
+                    // created as their upstream jobs finish, in whatever order that is.
+                    let mut jobs = self.stages[up].jobs.clone();
+                    jobs.sort_by(|a, b| self.nodes[*a].id.cmp(&self.nodes[*b].id));
+                    for k in jobs {
                         from_outputs(k, &|_| true, &mut comps, &mut deps);
                     }
                 }

@@ -1,0 +1,64 @@
+//! The default pipeline on the bundled aircraft, in a temp workspace: a first run makes
+//! everything, adding an aircraft runs only its branch and the summary, editing the spec
+//! re-runs the variants it changes.
+
+mod common;
+use common::Ws;
+use std::path::Path;
+
+fn copy_dir(from: &Path, to: &Path) {
+    std::fs::create_dir_all(to).unwrap();
+    for e in std::fs::read_dir(from).unwrap().flatten() {
+        if e.path().is_file() {
+            std::fs::copy(e.path(), to.join(e.file_name())).unwrap();
+        }
+    }
+}
+
+#[test]
+fn adding_an_aircraft_runs_only_its_branch_and_the_aggregate() {
+    let root = Path::new(env!("CARGO_MANIFEST_DIR"));
+    let ws = Ws::new();
+    copy_dir(&root.join("examples/aircraft"), &ws.p("examples/aircraft"));
+    copy_dir(&root.join("examples/specs"), &ws.p("examples/specs"));
+    copy_dir(&root.join("pipelines"), &ws.p("pipelines"));
+    let src = ws.read("pipelines/default.yaml").replace("density: 1.0", "density: 0.4");
+    ws.write("pipelines/default.yaml", &src);
+
+    let r = ws.run_ok("pipelines/default.yaml", &[]);
+    let n = std::fs::read_dir(ws.p("examples/aircraft")).unwrap().count() as u64;
+    assert_eq!(r.stage("variants", "ran"), n);
+    assert_eq!(r.stage("part_stats", "ran"), 3 * n, "count 2 + the base, per aircraft");
+    let summary = ws.read("build/summary.txt");
+    assert!(summary.contains("fighter-v002 stabilizer"), "{summary}");
+
+    // A new aircraft: a copy of the airliner under another name, with its spec entry.
+    ws.write(
+        "examples/aircraft/stretch.yaml",
+        &ws.read("examples/aircraft/airliner.yaml").replace("name: airliner", "name: stretch"),
+    );
+    let spec = ws.read("examples/specs/aircraft.yaml");
+    let entry =
+        spec.split("- Model: fighter.yaml").next().unwrap().replace("- Model: airliner.yaml", "- Model: stretch.yaml");
+    let entry = entry.lines().filter(|l| !l.starts_with('#')).collect::<Vec<_>>().join("\n");
+    ws.write("examples/specs/aircraft.yaml", &format!("{spec}\n{entry}\n"));
+    let st = ws.hangar(&["status", "pipelines/default.yaml", "--json"]);
+    assert_eq!(st.json["stages"]["variants"]["missing"], 1, "{}", st.stdout);
+    let r = ws.run_ok("pipelines/default.yaml", &[]);
+    // The spec file is an input of every variants job: its edit re-runs them, but their
+    // outputs are byte-identical (other entries did not change), so nothing downstream of
+    // the old aircraft re-runs (early cutoff).
+    assert_eq!(r.stage("variants", "ran"), n + 1);
+    assert_eq!(r.stage("part_stats", "ran"), 3, "only the new aircraft's meshes: {}", r.stdout);
+    assert_eq!(r.stage("part_stats", "cached"), 3 * n);
+    assert_eq!(r.stage("summary", "ran"), 1);
+    assert!(ws.read("build/summary.txt").contains("stretch-v001 wing"));
+
+    // Changing one aircraft's spec range re-runs that aircraft's meshes only.
+    let spec = ws.read("examples/specs/aircraft.yaml").replace("Range: [15, 19]", "Range: [15, 20]");
+    ws.write("examples/specs/aircraft.yaml", &spec);
+    let r = ws.run_ok("pipelines/default.yaml", &[]);
+    assert_eq!(r.stage("part_stats", "ran"), 2, "fighter v1 and v2 change, v0 (the base) does not: {}", r.stdout);
+    let again = ws.run_ok("pipelines/default.yaml", &[]);
+    assert_eq!(again.ran(), 0, "{}", again.stdout);
+}
