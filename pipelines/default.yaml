@@ -1,8 +1,9 @@
 # The default pipeline: `cargo run --release -- run` runs it on the bundled aircraft.
 #
 # What exists so far of the method: parametric variants of every bundled aircraft (part-
-# labelled meshes, CAD surfaces, IGES), per-mesh part statistics, and a summary. Remeshing,
-# training, calibration, CAD voting and rules join as their stages land. Add an aircraft
+# labelled meshes, CAD surfaces, IGES), isotropic remeshing of each (pymeshlab, in a
+# Python environment hangar creates on first use), per-mesh part statistics, a summary.
+# Training, calibration, CAD voting and rules join as their stages land. Add an aircraft
 # to examples/aircraft/ (with its entry in examples/specs/aircraft.yaml) and run again:
 # only its branch and the summary recompute.
 name: default
@@ -10,6 +11,8 @@ params:
   variants: 2
   seed: 7
   density: 1.0
+  remesh_targets_pct: [0.6, 1.0]
+  maxsurfdist_pct: 0.5
 inputs:
   aircraft: { glob: "examples/aircraft/*.yaml" }
 stages:
@@ -24,6 +27,18 @@ stages:
       seed: "${params.seed}"
       density: "${params.density}"
     outs: ["build/variants/${item.stem}/"]
+  remesh:
+    description: isotropic remeshing at every target (pymeshlab), labels carried over
+    foreach: { stage: variants, glob: "*.obj" }
+    uses: remesh
+    env: { python: stages/requirements-remesh.txt }
+    with:
+      mesh: "${in}"
+      script: stages/remesh.py
+      targets: "${params.remesh_targets_pct}"
+      maxsurfdist: "${params.maxsurfdist_pct}"
+    outs: ["build/remesh/${item.stem}/"]
+    timeout: 20m
   part_stats:
     description: faces per part of one labelled mesh
     foreach: { stage: variants, glob: "*.obj" }

@@ -17,6 +17,7 @@ pub mod geom;
 pub mod jobs;
 pub mod mesh;
 pub mod pipeline;
+pub mod remesh;
 pub mod render;
 pub mod rules;
 pub mod stages;

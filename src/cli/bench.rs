@@ -115,7 +115,8 @@ fn variants(dir: &Path, count: usize, density: f64, json: bool) -> Result<i32, C
     let tess = crate::geom::build::Tess::density(density);
     let t = Instant::now();
     let next = std::sync::atomic::AtomicUsize::new(0);
-    let results: std::sync::Mutex<Vec<Result<(String, usize, u64), String>>> = Default::default();
+    type Row = Result<(String, usize, u64), String>;
+    let results: std::sync::Mutex<Vec<Row>> = Default::default();
     std::thread::scope(|s| {
         for _ in 0..threads {
             s.spawn(|| loop {

@@ -7,6 +7,8 @@
 
 mod aircraft;
 mod bench;
+mod conformal;
+mod rules;
 
 use crate::cache::gc;
 use crate::cache::Cache;
@@ -137,6 +139,16 @@ enum Command {
         density: f64,
         #[arg(short, long)]
         out: PathBuf,
+    },
+    /// Conformal prediction (APS) for any classifier: calibrate, then prediction sets.
+    Conformal {
+        #[command(subcommand)]
+        cmd: conformal::ConformalCommand,
+    },
+    /// The expert meshing-rules database: show, check, and emit mesh settings.
+    Rules {
+        #[command(subcommand)]
+        cmd: rules::RulesCommand,
     },
     /// Benchmarks printed as figures.
     Bench {
@@ -315,6 +327,8 @@ fn dispatch(cli: Cli) -> Result<i32, CliError> {
             Ok(if r.ok() { 0 } else { 1 })
         }
         Command::Bench { which } => bench::run(which, env.json),
+        Command::Conformal { cmd } => conformal::run(cmd, env.json),
+        Command::Rules { cmd } => rules::run(cmd, env.json),
         Command::Variants { aircraft, spec, count, seed, density, out } => {
             aircraft::variants(&aircraft, &spec, count, seed, density, &out, env.json)
         }

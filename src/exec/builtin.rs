@@ -19,6 +19,11 @@ pub struct BuiltinCtx<'a> {
     pub outs: Vec<(String, PathBuf)>,
     /// A log the kind may write progress to (the job's stdout log).
     pub log: &'a mut dyn std::io::Write,
+    /// The job's environment variables (with `PATH`/`VIRTUAL_ENV` of its managed Python
+    /// environment, if any), for subprocesses the kind starts.
+    pub env: &'a [(String, String)],
+    /// The job's time limit: a kind that starts a subprocess kills it when this passes.
+    pub timeout: Option<std::time::Duration>,
 }
 
 #[derive(Debug, thiserror::Error)]

@@ -107,6 +107,8 @@ fn run_builtin(registry: &Registry, spec: &JobSpec, kind: &str, with: &serde_jso
         deps: &spec.deps,
         outs: spec.outs.iter().map(|o| (o.clone(), spec.staged(o))).collect(),
         log: &mut log,
+        env: &spec.env,
+        timeout: spec.timeout,
     };
     match b.run(&mut ctx) {
         Ok(()) => Outcome::Success,

@@ -3,6 +3,7 @@
 //! kinds, resource slots, progress display, and the scheduler that drives it all.
 
 pub mod builtin;
+pub mod envs;
 pub mod local;
 pub mod progress;
 pub mod resources;
@@ -35,6 +36,16 @@ pub struct JobSpec {
     pub log_err: PathBuf,
     pub timeout: Option<Duration>,
     pub resources: Resources,
+    /// The managed Python environment the job runs in, made ready before it starts.
+    #[serde(default)]
+    pub python_env: Option<PythonEnvRef>,
+}
+
+#[derive(Debug, Clone, Serialize, Deserialize)]
+pub struct PythonEnvRef {
+    pub hash: String,
+    /// Absolute path of the requirements file.
+    pub requirements: PathBuf,
 }
 
 #[derive(Debug, Clone, Serialize, Deserialize)]

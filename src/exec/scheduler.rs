@@ -8,9 +8,10 @@
 //! so a re-run that reproduces identical bytes does not ripple downstream (early cutoff).
 //! Jobs of a stage with `foreach: <stage>` are created as the upstream jobs finish.
 
+use super::envs::{self, EnvManager};
 use super::progress::{Progress, ProgressMode};
 use super::resources::Pool;
-use super::{Attempt, Executor, JobAction, JobSpec, Outcome};
+use super::{Attempt, Executor, JobAction, JobSpec, Outcome, PythonEnvRef};
 use crate::cache::{Cache, JobRecord, LatestEntry, OutputFile, RunInfo};
 use crate::exec::builtin::Registry;
 use crate::fingerprint::{hash_bytes, hash_file_contents, walk_files, Fingerprinter, Hash};
@@ -176,6 +177,9 @@ pub struct Scheduler<'a> {
     rx: tokio::sync::mpsc::UnboundedReceiver<Finished>,
     seq: u64,
     started: Instant,
+    envs: Arc<EnvManager>,
+    /// The interpreter version, asked once, when a stage first needs an environment.
+    python_version: std::cell::OnceCell<Result<String, String>>,
 }
 
 pub fn now_ms() -> u64 {
@@ -241,6 +245,7 @@ impl<'a> Scheduler<'a> {
         let pool =
             Pool::new(Resources { cpus: opts.jobs.max(1), mem_mb: super::resources::host_mem_mb(), gpus: opts.gpus });
         let progress = Progress::new(opts.progress, &names);
+        let opts_quiet = opts.progress == ProgressMode::Quiet;
         Ok(Scheduler {
             p,
             cache,
@@ -271,6 +276,8 @@ impl<'a> Scheduler<'a> {
             rx,
             seq: 0,
             started: Instant::now(),
+            envs: Arc::new(EnvManager::new(EnvManager::default_root(&cache.dir), opts_quiet)),
+            python_version: std::cell::OnceCell::new(),
         })
     }
 
@@ -847,6 +854,10 @@ impl<'a> Scheduler<'a> {
                 .collect::<Result<_, String>>()?;
             comps.push(("env".into(), hash_bytes(&serde_json::to_vec(&env).unwrap_or_default())));
         }
+        if let Some(req) = &s.python_env {
+            comps.push((format!("input:{req}"), hash_disk(req)?));
+            comps.push(("python-env".into(), Hash::from_hex(self.python_env_hash(req)?).map_err(|e| e.to_string())?));
+        }
         comps.push(("outs".into(), hash_bytes(n.outs.join("\n").as_bytes())));
         let mut h = blake3::Hasher::new();
         h.update(KEY_VERSION.as_bytes());
@@ -856,6 +867,13 @@ impl<'a> Scheduler<'a> {
             h.update(v.as_bytes());
         }
         Ok((h.finalize().to_hex().to_string(), comps, deps))
+    }
+
+    /// The environment hash of requirements file `req` (workspace-relative).
+    fn python_env_hash(&self, req: &str) -> Result<String, String> {
+        let version = self.python_version.get_or_init(|| envs::interpreter_version(&envs::interpreter())).clone()?;
+        let content = std::fs::read(self.ws.join(req)).map_err(|e| format!("cannot read `{req}`: {e}"))?;
+        Ok(envs::env_hash(&version, &content))
     }
 
     fn outputs_state(&self, rec: &JobRecord) -> OutputsState {
@@ -926,6 +944,10 @@ impl<'a> Scheduler<'a> {
             log_err: logs.join(format!("{}.err", self.seq)),
             timeout: s.timeout,
             resources: n.resources,
+            python_env: match &s.python_env {
+                Some(req) => Some(PythonEnvRef { hash: self.python_env_hash(req)?, requirements: self.ws.join(req) }),
+                None => None,
+            },
         };
         Ok(spec)
     }
@@ -952,9 +974,21 @@ impl<'a> Scheduler<'a> {
             let objects = self.cache.objects.clone();
             let fp = self.cache.fingerprints.clone();
             let ws = self.ws.clone();
+            let envs = self.envs.clone();
             tokio::spawn(async move {
                 let started_ms = now_ms();
-                let attempt = match prepare_staging(&spec) {
+                let mut spec = spec;
+                let env_ready = match spec.python_env.clone() {
+                    None => Ok(()),
+                    Some(pe) => envs.ensure(&pe.hash, &pe.requirements).await.map(|dir| {
+                        let path = std::env::var("PATH").unwrap_or_default();
+                        spec.env.push(("PATH".into(), format!("{}:{path}", dir.join("bin").display())));
+                        spec.env.push(("VIRTUAL_ENV".into(), dir.display().to_string()));
+                    }),
+                };
+                let attempt = match env_ready.and_then(|_| {
+                    prepare_staging(&spec).map_err(|e| format!("cannot prepare the staging directory: {e}"))
+                }) {
                     Ok(()) => exec.execute(spec.clone()).await,
                     Err(e) => Attempt {
                         outcome: Outcome::Failed {

@@ -140,7 +140,7 @@ pub fn write(surfaces: &[IgesSurface], source: &str) -> String {
 pub fn count_entities(text: &str) -> Result<Vec<(u32, usize)>, String> {
     let mut counts = std::collections::BTreeMap::new();
     let d: Vec<&str> = text.lines().filter(|l| l.len() >= 80 && l.as_bytes()[72] == b'D').collect();
-    if d.len() % 2 != 0 {
+    if !d.len().is_multiple_of(2) {
         return Err("odd number of directory-entry lines".into());
     }
     for pair in d.chunks(2) {

@@ -249,6 +249,26 @@ pub fn obj_name(s: &str) -> String {
     }
 }
 
+/// Reads an OBJ with tobj: each `g`/`o` group becomes a group, polygons are triangulated.
+pub fn read_obj(path: &std::path::Path) -> Result<TriMesh, String> {
+    let opts = tobj::LoadOptions { triangulate: true, single_index: true, ..Default::default() };
+    let (models, _) = tobj::load_obj(path, &opts).map_err(|e| format!("{}: cannot read OBJ: {e}", path.display()))?;
+    let mut m = TriMesh::default();
+    for model in models {
+        let g = m.group(if model.name.is_empty() { "unnamed" } else { &model.name });
+        let base = m.positions.len() as u32;
+        let mesh = &model.mesh;
+        for p in mesh.positions.chunks_exact(3) {
+            m.positions.push([p[0], p[1], p[2]]);
+        }
+        for t in mesh.indices.chunks_exact(3) {
+            m.triangles.push([base + t[0], base + t[1], base + t[2]]);
+            m.face_group.push(g);
+        }
+    }
+    Ok(m)
+}
+
 #[cfg(test)]
 mod tests {
     use super::*;

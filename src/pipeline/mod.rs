@@ -55,6 +55,8 @@ pub struct Stage {
     /// Dotted param paths the stage reads (declared and referenced), sorted, unique.
     pub params: Vec<String>,
     pub env: Vec<(String, Template)>,
+    /// Requirements file of the managed Python environment the job runs in.
+    pub python_env: Option<String>,
     pub resources: Resources,
     pub retries: u32,
     pub timeout: Option<Duration>,
@@ -436,6 +438,14 @@ fn stage(
             env.push((k.clone(), t));
         }
     }
+    let python_env = match rs.env.as_ref().and_then(|e| e.python.clone()) {
+        None => None,
+        Some(req) => {
+            let field = f("env.python");
+            check_rel_path(&req).map_err(|m| ctx.err(field.clone(), m))?;
+            Some(req)
+        }
+    };
 
     for (i, p) in rs.params.iter().enumerate() {
         let segs: Vec<String> = p.split('.').map(str::to_string).collect();
@@ -476,6 +486,7 @@ fn stage(
         outs,
         params: reads,
         env,
+        python_env,
         resources,
         retries: rs.retries,
         timeout,

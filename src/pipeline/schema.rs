@@ -92,6 +92,9 @@ pub struct RawEnv {
     /// Environment variables set for the job (values may interpolate).
     #[serde(default)]
     pub vars: IndexMap<String, String>,
+    /// A pinned requirements file: the job runs in a managed venv made from it.
+    #[serde(default)]
+    pub python: Option<String>,
 }
 
 #[derive(Debug, Deserialize)]
@@ -130,7 +133,7 @@ pub fn known_fields(path: &str) -> &'static [&'static str] {
             "timeout",
         ]
     } else if path.ends_with(".env") {
-        &["vars"]
+        &["vars", "python"]
     } else if path.ends_with(".resources") {
         &["cpus", "mem", "gpus"]
     } else {

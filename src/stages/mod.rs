@@ -2,6 +2,7 @@
 //! bridge between the engine (which knows only the `Builtin` trait) and the domain.
 
 mod concat;
+mod remesh;
 mod variants;
 
 use crate::exec::builtin::Registry;
@@ -12,5 +13,6 @@ pub fn registry() -> Registry {
     let mut r = Registry::default();
     r.register(Arc::new(concat::Concat));
     r.register(Arc::new(variants::Variants));
+    r.register(Arc::new(remesh::Remesh));
     r
 }

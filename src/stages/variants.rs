@@ -12,7 +12,6 @@
 use crate::exec::builtin::{Builtin, BuiltinCtx, BuiltinError};
 use crate::geom::build::Tess;
 use crate::variants::{self, spec};
-use std::io::Write;
 
 pub struct Variants;
 

@@ -23,8 +23,8 @@ pub const MAX_TRIES: usize = 25;
 const CAD_STRIDE: usize = 2;
 /// The reference's physical aircraft length for the rules stage when the spec gives none.
 pub const DEFAULT_PHYSICAL_LENGTH_M: f64 = 30.0;
-/// Canonical part order in outputs.
-pub const PARTS: [&str; 4] = ["fuselage", "wing", "stabilizer", "engine"];
+/// The four part classes in the reference data's order (class index = position).
+pub const PARTS: [&str; 4] = ["fuselage", "stabilizer", "engine", "wing"];
 
 #[derive(Debug, thiserror::Error)]
 pub enum VariantError {

@@ -1,6 +1,7 @@
-//! The default pipeline on the bundled aircraft, in a temp workspace: a first run makes
-//! everything, adding an aircraft runs only its branch and the summary, editing the spec
-//! re-runs the variants it changes.
+//! The aircraft branch of the default pipeline (variants -> per-mesh stats -> summary) on
+//! the bundled aircraft, in a temp workspace: a first run makes everything, adding an
+//! aircraft runs only its branch and the summary, editing the spec re-runs the variants it
+//! changes. (Remeshing, which needs the pymeshlab environment, is tested in remesh.rs.)
 
 mod common;
 use common::Ws;
@@ -21,8 +22,12 @@ fn adding_an_aircraft_runs_only_its_branch_and_the_aggregate() {
     let ws = Ws::new();
     copy_dir(&root.join("examples/aircraft"), &ws.p("examples/aircraft"));
     copy_dir(&root.join("examples/specs"), &ws.p("examples/specs"));
-    copy_dir(&root.join("pipelines"), &ws.p("pipelines"));
-    let src = ws.read("pipelines/default.yaml").replace("density: 1.0", "density: 0.4");
+    // The default pipeline without its remesh stage, at a lower density.
+    let default = std::fs::read_to_string(root.join("pipelines/default.yaml")).unwrap();
+    let start = default.find("  remesh:").unwrap();
+    let end = default.find("  part_stats:").unwrap();
+    let src = format!("{}{}", &default[..start], &default[end..]).replace("density: 1.0", "density: 0.4");
+    assert!(!src.contains("uses: remesh"));
     ws.write("pipelines/default.yaml", &src);
 
     let r = ws.run_ok("pipelines/default.yaml", &[]);
@@ -61,4 +66,21 @@ fn adding_an_aircraft_runs_only_its_branch_and_the_aggregate() {
     assert_eq!(r.stage("part_stats", "ran"), 2, "fighter v1 and v2 change, v0 (the base) does not: {}", r.stdout);
     let again = ws.run_ok("pipelines/default.yaml", &[]);
     assert_eq!(again.ran(), 0, "{}", again.stdout);
+}
+
+#[test]
+fn the_default_pipeline_validates_in_the_repository() {
+    let root = Path::new(env!("CARGO_MANIFEST_DIR"));
+    let cache = tempfile::tempdir().unwrap();
+    let out = std::process::Command::new(env!("CARGO_BIN_EXE_hangar"))
+        .current_dir(root)
+        .args(["dag", "pipelines/default.yaml", "--cache-dir"])
+        .arg(cache.path())
+        .output()
+        .unwrap();
+    let text = String::from_utf8_lossy(&out.stdout);
+    assert!(out.status.success(), "{}", String::from_utf8_lossy(&out.stderr));
+    for stage in ["variants", "remesh", "part_stats", "summary"] {
+        assert!(text.contains(stage), "{text}");
+    }
 }

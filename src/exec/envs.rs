@@ -1,0 +1,154 @@
+//! Managed Python environments: a venv per (requirements content, interpreter version),
+//! under `cache/envs/<hash>/` (or `$HANGAR_ENV_DIR`), created on first use and reused
+//! after. Jobs that need the same environment wait for one creation. An environment is
+//! usable only once its completion marker is written, last: a half-created one (a killed
+//! run, a failed install) is removed and made again, never used.
+
+use std::collections::HashMap;
+use std::path::{Path, PathBuf};
+use std::process::Command;
+use std::sync::{Arc, Mutex};
+use tokio::sync::OnceCell;
+
+const MARKER: &str = ".hangar-env-complete";
+
+/// The interpreter environments are made from: `$HANGAR_PYTHON` or `python3`.
+pub fn interpreter() -> String {
+    std::env::var("HANGAR_PYTHON").unwrap_or_else(|_| "python3".into())
+}
+
+/// `python3 --version` of the interpreter, or a message saying what to do.
+pub fn interpreter_version(python: &str) -> Result<String, String> {
+    match Command::new(python).arg("--version").output() {
+        Ok(o) if o.status.success() => {
+            let v = String::from_utf8_lossy(&o.stdout).trim().to_string();
+            let v = if v.is_empty() { String::from_utf8_lossy(&o.stderr).trim().to_string() } else { v };
+            Ok(v)
+        }
+        Ok(o) => Err(format!("`{python} --version` failed: {}", String::from_utf8_lossy(&o.stderr).trim())),
+        Err(e) if e.kind() == std::io::ErrorKind::NotFound => Err(format!(
+            "`{python}` is not on PATH, and this stage needs a Python environment: install Python 3 with its venv module (Debian: apt-get install python3 python3-venv), or set HANGAR_PYTHON to an interpreter"
+        )),
+        Err(e) => Err(format!("cannot run `{python}`: {e}")),
+    }
+}
+
+/// The identity of an environment (64 hex digits): interpreter version, platform and
+/// requirements content.
+pub fn env_hash(version: &str, requirements: &[u8]) -> String {
+    let mut h = blake3::Hasher::new();
+    h.update(b"hangar-pyenv-v1\0");
+    h.update(version.as_bytes());
+    h.update(b"\0");
+    h.update(std::env::consts::OS.as_bytes());
+    h.update(std::env::consts::ARCH.as_bytes());
+    h.update(b"\0");
+    h.update(requirements);
+    h.finalize().to_hex().to_string()
+}
+
+/// One environment's creation, awaited by every job that needs it.
+type EnvCell = OnceCell<Result<PathBuf, String>>;
+
+pub struct EnvManager {
+    root: PathBuf,
+    python: String,
+    quiet: bool,
+    cells: Mutex<HashMap<String, Arc<EnvCell>>>,
+}
+
+impl EnvManager {
+    pub fn new(root: PathBuf, quiet: bool) -> EnvManager {
+        EnvManager { root, python: interpreter(), quiet, cells: Mutex::new(HashMap::new()) }
+    }
+
+    /// The default root: `$HANGAR_ENV_DIR`, else `<cache>/envs`.
+    pub fn default_root(cache_dir: &Path) -> PathBuf {
+        std::env::var_os("HANGAR_ENV_DIR").map(PathBuf::from).unwrap_or_else(|| cache_dir.join("envs"))
+    }
+
+    /// The environment `hash` built from `requirements`, creating it once.
+    pub async fn ensure(&self, hash: &str, requirements: &Path) -> Result<PathBuf, String> {
+        let cell = self.cells.lock().expect("env cells").entry(hash.to_string()).or_default().clone();
+        let (root, python, quiet, hash, req) =
+            (self.root.clone(), self.python.clone(), self.quiet, hash.to_string(), requirements.to_path_buf());
+        cell.get_or_init(|| async move {
+            tokio::task::spawn_blocking(move || create(&root, &python, &hash, &req, quiet))
+                .await
+                .unwrap_or_else(|e| Err(format!("environment creation panicked: {e}")))
+        })
+        .await
+        .clone()
+    }
+}
+
+/// Whether `dir` is a complete environment.
+pub fn is_complete(dir: &Path) -> bool {
+    dir.join(MARKER).is_file()
+}
+
+fn tail(text: &str, n: usize) -> String {
+    let lines: Vec<&str> = text.lines().filter(|l| !l.trim().is_empty()).collect();
+    lines[lines.len().saturating_sub(n)..].iter().map(|l| format!("  | {l}")).collect::<Vec<_>>().join("\n")
+}
+
+fn create(root: &Path, python: &str, hash: &str, requirements: &Path, quiet: bool) -> Result<PathBuf, String> {
+    // A short prefix names the directory: readable paths, and still unique in practice.
+    let dir = root.join(&hash[..hash.len().min(16)]);
+    if is_complete(&dir) {
+        return Ok(dir);
+    }
+    if dir.exists() {
+        // Left by a killed run or a failed install: never reused.
+        std::fs::remove_dir_all(&dir)
+            .map_err(|e| format!("cannot remove the incomplete environment {}: {e}", dir.display()))?;
+    }
+    std::fs::create_dir_all(root).map_err(|e| format!("cannot create {}: {e}", root.display()))?;
+    if !quiet {
+        eprintln!(
+            "hangar: creating the Python environment for {} in {} (first use: pip install may take a few minutes)",
+            requirements.display(),
+            dir.display()
+        );
+    }
+    let started = std::time::Instant::now();
+    let venv = Command::new(python)
+        .args(["-m", "venv"])
+        .arg(&dir)
+        .output()
+        .map_err(|e| format!("cannot run `{python} -m venv`: {e}"))?;
+    if !venv.status.success() {
+        let _ = std::fs::remove_dir_all(&dir);
+        let err = String::from_utf8_lossy(&venv.stderr).into_owned() + &String::from_utf8_lossy(&venv.stdout);
+        let hint = if err.contains("ensurepip") {
+            " (the venv module is missing: Debian: apt-get install python3-venv)"
+        } else {
+            ""
+        };
+        return Err(format!("`{python} -m venv` failed{hint}:\n{}", tail(&err, 8)));
+    }
+    let pip = Command::new(dir.join("bin/python"))
+        .args(["-m", "pip", "install", "--disable-pip-version-check", "--no-input", "-r"])
+        .arg(requirements)
+        .output()
+        .map_err(|e| format!("cannot run pip in {}: {e}", dir.display()))?;
+    let log = String::from_utf8_lossy(&pip.stdout).into_owned() + &String::from_utf8_lossy(&pip.stderr);
+    if !pip.status.success() {
+        let _ = std::fs::remove_dir_all(&dir);
+        return Err(format!(
+            "pip install -r {} failed; check the pins in that file and that the package index is reachable:\n{}",
+            requirements.display(),
+            tail(&log, 12)
+        ));
+    }
+    let _ = std::fs::write(dir.join(".hangar-install.log"), &log);
+    let marker = serde_json::json!({ "python": python, "requirements": requirements, "seconds": started.elapsed().as_secs_f64() });
+    let tmp = dir.join(format!("{MARKER}.tmp"));
+    std::fs::write(&tmp, marker.to_string())
+        .and_then(|_| std::fs::rename(&tmp, dir.join(MARKER)))
+        .map_err(|e| format!("cannot finish {}: {e}", dir.display()))?;
+    if !quiet {
+        eprintln!("hangar: Python environment ready in {:.0}s", started.elapsed().as_secs_f64());
+    }
+    Ok(dir)
+}

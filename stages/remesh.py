@@ -1,0 +1,180 @@
+"""Isotropic remeshing of one labelled mesh with pymeshlab, for hangar's remesh stage.
+
+Protocol (hangar <-> this script):
+  python remesh.py JOB.json RESULT.json
+JOB.json: {"input": OBJ path, "union": bool, "maxsurfdist_pct": 0.5, "iterations": 10,
+           "outputs": [{"target_pct": 0.4, "path": OBJ path}, ...]}
+The input OBJ groups its faces by part (`g <part>`). With "union", each part's
+connected components are united, then the parts (pymeshlab generate_boolean_union); a
+union that fails leaves those shells as they are and is reported. Every target is then
+remeshed from the same (united) mesh and written as an OBJ of vertices and faces only:
+hangar transfers the part labels back in Rust, by nearest input face.
+RESULT.json: {"ok": true, "outputs": [{"path", "faces", "vertices", "seconds"}],
+              "union": {"parts": {...}, "joined": bool, "messages": [...]}}
+On failure: exit status 1, a message on stderr, and {"ok": false, "error": ...}.
+"""
+
+import json
+import sys
+import time
+
+
+def read_obj(path):
+    verts, faces, groups, names = [], [], [], []
+    current = 0
+    with open(path) as f:
+        for line in f:
+            if line.startswith("v "):
+                verts.append([float(x) for x in line.split()[1:4]])
+            elif line.startswith("g "):
+                name = line[2:].strip()
+                if name not in names:
+                    names.append(name)
+                current = names.index(name)
+            elif line.startswith("f "):
+                idx = [int(tok.split("/")[0]) - 1 for tok in line.split()[1:]]
+                for k in range(1, len(idx) - 1):
+                    faces.append([idx[0], idx[k], idx[k + 1]])
+                    groups.append(current)
+    return verts, faces, groups, names
+
+
+def write_obj(path, m):
+    v = m.vertex_matrix()
+    f = m.face_matrix()
+    tmp = path + ".tmp"
+    with open(tmp, "w") as out:
+        out.write("# remeshed by hangar stages/remesh.py\n")
+        for p in v:
+            out.write("v %.9g %.9g %.9g\n" % (p[0], p[1], p[2]))
+        for t in f:
+            out.write("f %d %d %d\n" % (t[0] + 1, t[1] + 1, t[2] + 1))
+    import os
+    os.replace(tmp, path)
+
+
+def is_closed(ms, mesh_id):
+    ms.set_current_mesh(mesh_id)
+    t = ms.get_topological_measures()
+    return t.get("boundary_edges", 1) == 0 and t.get("non_two_manifold_edges", 1) == 0
+
+
+def unite(ms, ml, np, verts, faces, groups, names, messages):
+    """One mesh: each part's closed components united, then the parts. Open shells (the
+    A-10's engine plates) and shells a boolean rejects are appended unchanged at the end,
+    so they never spoil the unions of the closed ones. Returns (mesh id, parts, joined)."""
+    V = np.asarray(verts, dtype=np.float64)
+    F = np.asarray(faces, dtype=np.int32)
+    G = np.asarray(groups)
+    united_parts, loose, info = [], [], {}
+    joined = True
+
+    def union(a, b, what):
+        nonlocal joined
+        try:
+            ms.generate_boolean_union(first_mesh=a, second_mesh=b)
+            return ms.current_mesh_id()
+        except Exception as e:  # kept as a separate shell, and said so
+            joined = False
+            messages.append("%s: not united (%s); kept as a separate shell" % (what, str(e).splitlines()[-1][:160]))
+            loose.append(b)
+            return a
+
+    for gi, name in enumerate(names):
+        sel = F[G == gi]
+        if len(sel) == 0:
+            continue
+        used, inv = np.unique(sel, return_inverse=True)
+        ms.add_mesh(ml.Mesh(V[used], inv.reshape(-1, 3).astype(np.int32)), name)
+        ms.meshing_remove_duplicate_vertices()
+        base = ms.current_mesh_id()
+        ms.generate_splitting_by_connected_components(delete_source_mesh=True)
+        comps = []
+        i = base + 1
+        while ms.mesh_id_exists(i):  # the pieces get the next ids, in order
+            comps.append(i)
+            i += 1
+        if not comps:
+            comps = [base]
+        closed = [c for c in comps if is_closed(ms, c)]
+        for c in comps:
+            if c not in closed:
+                joined = False
+                messages.append("%s: an open shell is not united; kept as it is" % name)
+                loose.append(c)
+        acc = None
+        for c in closed:
+            acc = c if acc is None else union(acc, c, name)
+        info[name] = {"components": len(comps), "closed": len(closed)}
+        if acc is not None:
+            united_parts.append(acc)
+    acc = None
+    for p in united_parts:
+        acc = p if acc is None else union(acc, p, "parts")
+    for l in loose:
+        acc = l if acc is None else merge(ms, acc, l)
+    return acc, info, joined
+
+
+def merge(ms, a, b):
+    """Concatenates meshes a and b without a boolean (fallback)."""
+    import numpy as np
+    import pymeshlab as ml
+    ma, mb = ms.mesh(a), ms.mesh(b)
+    V = np.vstack([ma.vertex_matrix(), mb.vertex_matrix()])
+    F = np.vstack([ma.face_matrix(), mb.face_matrix() + ma.vertex_number()])
+    ms.add_mesh(ml.Mesh(V, F.astype(np.int32)), "merged")
+    return ms.current_mesh_id()
+
+
+def main():
+    if len(sys.argv) != 3:
+        print("usage: remesh.py JOB.json RESULT.json", file=sys.stderr)
+        return 2
+    job_path, result_path = sys.argv[1], sys.argv[2]
+    result = {"ok": False}
+    try:
+        with open(job_path) as f:
+            job = json.load(f)
+        import numpy as np
+        import pymeshlab as ml
+
+        verts, faces, groups, names = read_obj(job["input"])
+        if not faces:
+            raise ValueError("the input mesh %s has no faces" % job["input"])
+        ms = ml.MeshSet()
+        messages = []
+        if job.get("union", True):
+            base, parts, joined = unite(ms, ml, np, verts, faces, groups, names, messages)
+        else:
+            ms.add_mesh(ml.Mesh(np.asarray(verts), np.asarray(faces, dtype=np.int32)), "input")
+            base, parts, joined = ms.current_mesh_id(), {}, False
+        outputs = []
+        for out in job["outputs"]:
+            t0 = time.time()
+            ms.set_current_mesh(base)
+            ms.generate_copy_of_current_mesh()
+            ms.meshing_isotropic_explicit_remeshing(
+                iterations=int(job.get("iterations", 10)),
+                targetlen=ml.PercentageValue(float(out["target_pct"])),
+                maxsurfdist=ml.PercentageValue(float(job.get("maxsurfdist_pct", 0.5))),
+            )
+            m = ms.current_mesh()
+            if m.face_number() == 0:
+                raise ValueError("target %s%% produced an empty mesh" % out["target_pct"])
+            write_obj(out["path"], m)
+            outputs.append({"path": out["path"], "faces": m.face_number(), "vertices": m.vertex_number(),
+                            "seconds": time.time() - t0})
+        result = {"ok": True, "outputs": outputs, "union": {"parts": parts, "joined": joined, "messages": messages}}
+        return 0
+    except Exception as e:  # reported to hangar, which shows it with the job
+        result = {"ok": False, "error": "%s: %s" % (type(e).__name__, e)}
+        print("remesh.py: " + result["error"], file=sys.stderr)
+        return 1
+    finally:
+        with open(result_path, "w") as f:
+            json.dump(result, f)
+
+
+if __name__ == "__main__":
+    sys.exit(main())

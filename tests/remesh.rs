@@ -1,0 +1,193 @@
+//! Managed Python environments and the remesh stage, with the real environment from the
+//! package index (pymeshlab). Environments live in a directory shared by the test runs
+//! (`HANGAR_ENV_DIR` under target/), so pip runs once per machine, not per test.
+
+mod common;
+use common::Ws;
+use std::path::{Path, PathBuf};
+
+fn shared_envs() -> PathBuf {
+    PathBuf::from(env!("CARGO_TARGET_TMPDIR")).join("hangar-test-envs")
+}
+
+fn run_with_envs(ws: &Ws, envs: &Path, args: &[&str]) -> common::Run {
+    let out = ws.cmd(args).env("HANGAR_ENV_DIR", envs).output().unwrap();
+    let stdout = String::from_utf8_lossy(&out.stdout).into_owned();
+    let stderr = String::from_utf8_lossy(&out.stderr).into_owned();
+    let json = serde_json::from_str(stdout.trim()).unwrap_or(serde_json::Value::Null);
+    common::Run { code: out.status.code().unwrap_or(-1), stdout, stderr, json }
+}
+
+#[test]
+fn an_environment_is_created_once_for_two_jobs_and_reused() {
+    let ws = Ws::new();
+    let envs = tempfile::tempdir().unwrap();
+    ws.write("req.txt", "six==1.16.0\n");
+    ws.write(
+        "p.yaml",
+        "inputs:\n  v: { values: [a, b] }\nstages:\n  py:\n    foreach: v\n    env: { python: req.txt }\n    \
+         run: python -c 'import six, sys; print(six.__version__, sys.prefix)' > ${out}\n    outs: [\"py/${item}.txt\"]\n",
+    );
+    let r = run_with_envs(&ws, envs.path(), &["run", "p.yaml", "--jobs", "2"]);
+    assert_eq!(r.code, 0, "{}\n{}", r.stdout, r.stderr);
+    assert_eq!(r.stderr.matches("creating the Python environment").count(), 1, "{}", r.stderr);
+    let a = ws.read("py/a.txt");
+    assert!(a.starts_with("1.16.0 ") && a.contains(&envs.path().display().to_string()), "{a}");
+    assert_eq!(std::fs::read_dir(envs.path()).unwrap().count(), 1, "one environment directory");
+    // Reused: nothing is created and nothing runs.
+    let r = run_with_envs(&ws, envs.path(), &["run", "p.yaml", "--json"]);
+    assert_eq!(r.json["jobs"]["ran"], 0, "{}", r.stdout);
+    assert!(!r.stderr.contains("creating"));
+    // A half-made environment (no completion marker) is never used: it is made again.
+    let dir = std::fs::read_dir(envs.path()).unwrap().next().unwrap().unwrap().path();
+    std::fs::remove_file(dir.join(".hangar-env-complete")).unwrap();
+    let r = run_with_envs(&ws, envs.path(), &["run", "p.yaml", "--force", "py"]);
+    assert_eq!(r.code, 0, "{}", r.stderr);
+    assert_eq!(r.stderr.matches("creating the Python environment").count(), 1, "{}", r.stderr);
+    // Another pin is another environment, and a changed key for the stage.
+    ws.write("req.txt", "six==1.17.0\n");
+    let r = run_with_envs(&ws, envs.path(), &["run", "p.yaml", "--json"]);
+    assert_eq!(r.json["jobs"]["ran"], 2, "{}\n{}", r.stdout, r.stderr);
+    assert!(ws.read("py/b.txt").starts_with("1.17.0 "));
+}
+
+#[test]
+fn a_bad_pin_is_a_clear_error_and_leaves_no_environment() {
+    let ws = Ws::new();
+    let envs = tempfile::tempdir().unwrap();
+    ws.write("req.txt", "six==0.0.0.0.1\n");
+    ws.write("p.yaml", "stages:\n  py:\n    env: { python: req.txt }\n    run: python -c 1 > ${out}\n    outs: [o]\n");
+    let r = run_with_envs(&ws, envs.path(), &["run", "p.yaml", "--json"]);
+    assert_eq!(r.code, 1, "{}", r.stdout);
+    let msg = r.json["failures"][0]["message"].as_str().unwrap();
+    assert!(msg.contains("pip install -r") && msg.contains("req.txt") && msg.contains("check the pins"), "{msg}");
+    assert_eq!(std::fs::read_dir(envs.path()).unwrap().count(), 0, "a failed install is removed");
+}
+
+/// A UV sphere whose faces are labelled by the side of x = 0 their centroid lies on.
+fn labelled_sphere(n: usize) -> String {
+    let mut v = Vec::new();
+    let mut s = String::from("# sphere\n");
+    v.push([0.0, 0.0, 1.0]);
+    for i in 1..n {
+        let th = std::f64::consts::PI * i as f64 / n as f64;
+        for j in 0..2 * n {
+            let ph = std::f64::consts::PI * j as f64 / n as f64;
+            v.push([th.sin() * ph.cos(), th.sin() * ph.sin(), th.cos()]);
+        }
+    }
+    v.push([0.0, 0.0, -1.0]);
+    for p in &v {
+        s.push_str(&format!("v {} {} {}\n", p[0], p[1], p[2]));
+    }
+    let m = 2 * n;
+    let ring = |i: usize, j: usize| 2 + (i - 1) * m + (j % m);
+    let mut faces: Vec<[usize; 3]> = Vec::new();
+    for j in 0..m {
+        faces.push([1, ring(1, j), ring(1, j + 1)]);
+        faces.push([v.len(), ring(n - 1, j + 1), ring(n - 1, j)]);
+    }
+    for i in 1..n - 1 {
+        for j in 0..m {
+            faces.push([ring(i, j), ring(i + 1, j), ring(i + 1, j + 1)]);
+            faces.push([ring(i, j), ring(i + 1, j + 1), ring(i, j + 1)]);
+        }
+    }
+    let cx = |f: &[usize; 3]| f.iter().map(|&k| v[k - 1][0]).sum::<f64>() / 3.0;
+    for (name, pos) in [("left", false), ("right", true)] {
+        s.push_str(&format!("g {name}\n"));
+        for f in faces.iter().filter(|f| (cx(f) > 0.0) == pos) {
+            s.push_str(&format!("f {} {} {}\n", f[0], f[1], f[2]));
+        }
+    }
+    s
+}
+
+fn remesh_pipeline(ws: &Ws, root: &Path) {
+    std::fs::create_dir_all(ws.p("stages")).unwrap();
+    for f in ["remesh.py", "requirements-remesh.txt"] {
+        std::fs::copy(root.join("stages").join(f), ws.p("stages").join(f)).unwrap();
+    }
+    ws.write(
+        "p.yaml",
+        "params:\n  targets: [0.4, 0.6, 0.8, 1.0]\ninputs:\n  meshes: { glob: \"in/*.obj\" }\nstages:\n  remesh:\n    foreach: meshes\n    uses: remesh\n    \
+         env: { python: stages/requirements-remesh.txt }\n    with: { mesh: \"${item}\", script: stages/remesh.py, targets: \"${params.targets}\" }\n    \
+         outs: [\"out/${item.stem}/\"]\n    timeout: 15m\n",
+    );
+}
+
+#[test]
+fn remeshing_keeps_labels_hits_the_targets_and_caches() {
+    let root = Path::new(env!("CARGO_MANIFEST_DIR"));
+    let ws = Ws::new();
+    remesh_pipeline(&ws, root);
+    ws.write("in/sphere.obj", &labelled_sphere(24));
+    // And a real labelled mesh from the variants stage.
+    let entries = hangar::variants::spec::read(&root.join("examples/specs/aircraft.yaml")).unwrap();
+    let ac = root.join("examples/aircraft/turboprop.yaml");
+    let e = hangar::variants::spec::for_aircraft(&entries, &ac).unwrap();
+    hangar::variants::run(&ac, e, 0, 1, &hangar::geom::build::Tess::density(0.5), &ws.p("in")).unwrap();
+    for ext in ["cad.json", "igs", "params.json"] {
+        std::fs::remove_file(ws.p(&format!("in/turboprop-v000.{ext}"))).unwrap();
+    }
+    let envs = shared_envs();
+    let r = run_with_envs(&ws, &envs, &["run", "p.yaml", "--json"]);
+    assert_eq!(r.code, 0, "{}\n{}", r.stdout, r.stderr);
+    assert_eq!(r.json["jobs"]["ran"], 2);
+    for t in ["0.4", "0.6", "0.8", "1.0"] {
+        for stem in ["sphere", "turboprop-v000"] {
+            let q: serde_json::Value =
+                serde_json::from_str(&ws.read(&format!("out/{stem}/{stem}-r{t}.quality.json"))).unwrap();
+            let rel = q["quality"]["edge_mean_rel"].as_f64().unwrap();
+            assert!((0.75..1.35).contains(&rel), "{stem} at {t}%: mean edge {rel} x target");
+            assert!(q["quality"]["faces"].as_u64().unwrap() > 100);
+        }
+        // Label survival on the sphere: the label of the region holding the centroid.
+        let m = hangar::mesh::read_obj(&ws.p(&format!("out/sphere/sphere-r{t}.obj"))).unwrap();
+        let right = m.groups.iter().position(|g| g == "right").unwrap() as u32;
+        let good = m
+            .triangles
+            .iter()
+            .zip(&m.face_group)
+            .filter(|(tri, g)| {
+                let x: f64 = tri.iter().map(|&k| m.positions[k as usize][0]).sum::<f64>() / 3.0;
+                (x > 0.0) == (**g == right)
+            })
+            .count();
+        let share = good as f64 / m.triangles.len() as f64;
+        assert!(share >= 0.99, "label survival at {t}%: {share}");
+        let tm = hangar::mesh::read_obj(&ws.p(&format!("out/turboprop-v000/turboprop-v000-r{t}.obj"))).unwrap();
+        for part in ["fuselage", "wing", "stabilizer", "engine"] {
+            let gi = tm.groups.iter().position(|g| g == part).unwrap() as u32;
+            assert!(tm.face_group.iter().any(|&g| g == gi), "{part} survives remeshing at {t}%");
+        }
+    }
+    // Second run: the environment and the results are reused.
+    let r = run_with_envs(&ws, &envs, &["run", "p.yaml", "--json"]);
+    assert_eq!(r.json["jobs"]["ran"], 0);
+    assert!(!r.stderr.contains("creating"), "{}", r.stderr);
+    // Editing the script re-runs remeshing (its content is in the key).
+    ws.write("stages/remesh.py", &(ws.read("stages/remesh.py") + "\n# edited\n"));
+    let st = run_with_envs(&ws, &envs, &["status", "p.yaml", "--json"]);
+    assert!(st.stdout.contains("input `stages/remesh.py` changed"), "{}", st.stdout);
+}
+
+#[test]
+fn remesh_failures_are_explained() {
+    let root = Path::new(env!("CARGO_MANIFEST_DIR"));
+    let ws = Ws::new();
+    remesh_pipeline(&ws, root);
+    ws.write("in/empty.obj", "v 0 0 0\nv 1 0 0\nv 0 1 0\n");
+    let envs = shared_envs();
+    let r = run_with_envs(&ws, &envs, &["run", "p.yaml", "--json"]);
+    assert_eq!(r.code, 1);
+    assert!(r.json["failures"][0]["message"].as_str().unwrap().contains("has no faces"), "{}", r.stdout);
+    // A job past its timeout is killed.
+    std::fs::remove_file(ws.p("in/empty.obj")).unwrap();
+    ws.write("in/sphere.obj", &labelled_sphere(40));
+    ws.write("p.yaml", &ws.read("p.yaml").replace("timeout: 15m", "timeout: 0.3s"));
+    let r = run_with_envs(&ws, &envs, &["run", "p.yaml", "--json"]);
+    assert_eq!(r.code, 1, "{}", r.stdout);
+    let msg = r.json["failures"][0]["message"].as_str().unwrap();
+    assert!(msg.contains("timeout") || msg.contains("timed out"), "{msg}");
+}
