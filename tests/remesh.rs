@@ -159,7 +159,7 @@ fn remeshing_keeps_labels_hits_the_targets_and_caches() {
         let tm = hangar::mesh::read_obj(&ws.p(&format!("out/turboprop-v000/turboprop-v000-r{t}.obj"))).unwrap();
         for part in ["fuselage", "wing", "stabilizer", "engine"] {
             let gi = tm.groups.iter().position(|g| g == part).unwrap() as u32;
-            assert!(tm.face_group.iter().any(|&g| g == gi), "{part} survives remeshing at {t}%");
+            assert!(tm.face_group.contains(&gi), "{part} survives remeshing at {t}%");
         }
     }
     // Second run: the environment and the results are reused.
