@@ -2,8 +2,10 @@
 #
 # What exists so far of the method: parametric variants of every bundled aircraft (part-
 # labelled meshes, CAD surfaces, IGES), isotropic remeshing of each (pymeshlab, in a
-# Python environment hangar creates on first use), per-mesh part statistics, a summary.
-# Training, calibration, CAD voting and rules join as their stages land. Add an aircraft
+# Python environment hangar creates on first use), mesh settings and meshing scripts per
+# variant from the rules database (labels: the CAD surfaces' true parts until the trained
+# model's votes exist), per-mesh part statistics, a summary. Training, calibration and
+# CAD voting join as their stages land. Add an aircraft
 # to examples/aircraft/ (with its entry in examples/specs/aircraft.yaml) and run again:
 # only its branch and the summary recompute.
 name: default
@@ -13,6 +15,7 @@ params:
   density: 1.0
   remesh_targets_pct: [0.6, 1.0]
   maxsurfdist_pct: 0.5
+  flow: { mach: 0.65, altitude_m: 0, yplus: 1 }
 inputs:
   aircraft: { glob: "examples/aircraft/*.yaml" }
 stages:
@@ -39,6 +42,17 @@ stages:
       maxsurfdist: "${params.maxsurfdist_pct}"
     outs: ["build/remesh/${item.stem}/"]
     timeout: 20m
+  mesh_settings:
+    description: CAD surfaces + part labels -> mesh settings and scripts (JSON, CSV, Glyph, Gmsh)
+    foreach: { stage: variants, glob: "*.cad.json" }
+    uses: rules
+    with:
+      cad: "${in}"
+      db: examples/rules
+      mach: "${params.flow.mach}"
+      altitude_m: "${params.flow.altitude_m}"
+      yplus: "${params.flow.yplus}"
+    outs: ["build/mesh-settings/${item.stem}/"]
   part_stats:
     description: faces per part of one labelled mesh
     foreach: { stage: variants, glob: "*.obj" }

@@ -565,7 +565,7 @@ fn gmsh_script_sizes_every_surface_coarsest_first() {
         .collect();
     assert!(order.windows(2).all(|w| w[0] < w[1]));
     assert!(geo.contains("Physical Surface(\"wing\", 1) = {2, 3, 8};"), "{geo}");
-    assert!(geo.contains("Recombine Surface{2, 3, 8};"));
+    assert!(geo.contains("If (recombine) Recombine Surface{2, 3, 8}; EndIf"));
 }
 
 #[test]

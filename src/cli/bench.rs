@@ -31,6 +31,25 @@ pub enum BenchCommand {
         #[arg(long, default_value_t = 1.0)]
         density: f64,
     },
+    /// Nearest-CAD-surface assignment: kd-tree vs the brute-force formula (target: 100k
+    /// faces against 1M surface points in < 1 s on 2 cores).
+    Cadmap {
+        #[arg(long, default_value_t = 100_000)]
+        faces: usize,
+        #[arg(long, default_value_t = 1_000_000)]
+        points: usize,
+        #[arg(long, default_value_t = 7)]
+        seed: u64,
+    },
+    /// Remesh throughput: the base models (variant 0) of a folder at all four targets, with
+    /// 1 and then 2 jobs; run from the repository root (it uses stages/remesh.py).
+    Remesh {
+        #[arg(long, default_value = "../shared/data/autosurf-base")]
+        dir: std::path::PathBuf,
+        /// Only the first N models (all by default).
+        #[arg(long)]
+        limit: Option<usize>,
+    },
     /// Reading and tessellating every `.vsp3` in a folder (target: the ten models in < 2 s).
     Tessellate {
         #[arg(long, default_value = "../shared/data/autosurf-base")]
@@ -95,6 +114,28 @@ pub fn run(which: BenchCommand, json: bool) -> Result<i32, CliError> {
         BenchCommand::Orchestrator { items, jobs, keep } => orchestrator(items, jobs, keep, json),
         BenchCommand::Tessellate { dir, density, repeat } => tessellate(&dir, density, repeat.max(1), json),
         BenchCommand::Variants { dir, count, density } => variants(&dir, count, density, json),
+        BenchCommand::Cadmap { faces, points, seed } => {
+            let r = crate::cad::bench_assign(faces, points, seed).map_err(|e| bench_err(e.to_string()))?;
+            if json {
+                println!(
+                    "{}",
+                    serde_json::json!({ "faces": r.faces, "points": r.points, "kd_s": r.kd_s, "build_s": r.build_s, "query_s": r.query_s, "brute_s_estimated": r.brute_s_estimated, "speedup": r.speedup, "target_s": 1.0 })
+                );
+            } else {
+                println!(
+                    "cadmap bench: {} faces -> nearest of {} surface points ({} surfaces)",
+                    r.faces, r.points, r.surfaces
+                );
+                println!(
+                    "  kd-tree   {:.3} s (build {:.3} s, queries {:.3} s); target < 1 s",
+                    r.kd_s, r.build_s, r.query_s
+                );
+                println!("  brute     {:.1} s (estimated from {} faces)", r.brute_s_estimated, r.brute_faces);
+                println!("  speed-up  {:.0}x", r.speedup);
+            }
+            Ok(0)
+        }
+        BenchCommand::Remesh { dir, limit } => remesh(&dir, limit, json),
     }
 }
 
@@ -156,6 +197,80 @@ fn variants(dir: &Path, count: usize, density: f64, json: bool) -> Result<i32, C
             bytes as f64 / 1e6,
             secs / 60.0 * 100.0
         );
+    }
+    Ok(0)
+}
+
+fn remesh(dir: &Path, limit: Option<usize>, json: bool) -> Result<i32, CliError> {
+    use crate::variants::{self, spec};
+    let repo = std::env::current_dir().map_err(|e| bench_err(e.to_string()))?;
+    if !repo.join("stages/remesh.py").is_file() {
+        return Err(bench_err("run `hangar bench remesh` from the repository root (it needs stages/remesh.py)".into()));
+    }
+    let entries = spec::read(&dir.join("Data_Breakdown.json")).map_err(bench_err)?;
+    let mut files: Vec<std::path::PathBuf> = std::fs::read_dir(dir)
+        .map_err(|e| bench_err(e.to_string()))?
+        .flatten()
+        .map(|e| e.path())
+        .filter(|p| p.extension().is_some_and(|x| x == "vsp3"))
+        .collect();
+    files.sort();
+    files.truncate(limit.unwrap_or(usize::MAX));
+    let ws = tempfile::Builder::new().prefix("hangar-bench-remesh-").tempdir().map_err(|e| bench_err(e.to_string()))?;
+    let ws = ws.path();
+    std::fs::create_dir_all(ws.join("stages")).map_err(|e| bench_err(e.to_string()))?;
+    for f in ["remesh.py", "requirements-remesh.txt"] {
+        std::fs::copy(repo.join("stages").join(f), ws.join("stages").join(f)).map_err(|e| bench_err(e.to_string()))?;
+    }
+    for f in &files {
+        let e = spec::for_aircraft(&entries, f).map_err(bench_err)?;
+        variants::run(f, e, 0, 7, &crate::geom::build::Tess::default(), &ws.join("in"))
+            .map_err(|e| bench_err(e.to_string()))?;
+    }
+    std::fs::write(
+        ws.join("bench.yaml"),
+        "inputs:\n  meshes: { glob: \"in/*.obj\" }\nstages:\n  remesh:\n    foreach: meshes\n    uses: remesh\n    env: { python: stages/requirements-remesh.txt }\n    with: { mesh: \"${item}\", script: stages/remesh.py, targets: [0.4, 0.6, 0.8, 1.0] }\n    outs: [\"out/${item.stem}/\"]\n",
+    )
+    .map_err(|e| bench_err(e.to_string()))?;
+    let exe = std::env::current_exe().map_err(|e| bench_err(e.to_string()))?;
+    let envs =
+        std::env::var_os("HANGAR_ENV_DIR").map(std::path::PathBuf::from).unwrap_or_else(|| repo.join("cache/envs"));
+    let mut phases = Vec::new();
+    for jobs in [1u32, 2] {
+        let _ = std::fs::remove_dir_all(ws.join("cache"));
+        let _ = std::fs::remove_dir_all(ws.join("out"));
+        // The environment is made (once) before timing starts.
+        let mut warm = Command::new(&exe);
+        warm.current_dir(ws).env("HANGAR_ENV_DIR", &envs).args(["run", "bench.yaml", "--dry-run", "--json"]);
+        let _ = warm.output();
+        let t = Instant::now();
+        let out = Command::new(&exe)
+            .current_dir(ws)
+            .env("HANGAR_ENV_DIR", &envs)
+            .args(["run", "bench.yaml", "--json", "--jobs", &jobs.to_string()])
+            .output()
+            .map_err(|e| bench_err(e.to_string()))?;
+        let secs = t.elapsed().as_secs_f64();
+        let v: serde_json::Value = serde_json::from_slice(&out.stdout).unwrap_or_default();
+        if !out.status.success() {
+            return Err(bench_err(format!("hangar run failed: {v} {}", String::from_utf8_lossy(&out.stderr))));
+        }
+        phases.push((jobs, secs, v["jobs"]["ran"].as_u64().unwrap_or(0)));
+    }
+    let per_min = |p: &(u32, f64, u64)| p.2 as f64 / p.1 * 60.0;
+    let speedup = phases[0].1 / phases[1].1.max(1e-9);
+    if json {
+        println!(
+            "{}",
+            serde_json::json!({ "models": files.len(), "targets": 4, "jobs1_s": phases[0].1, "jobs2_s": phases[1].1,
+            "meshes_per_min_jobs1": per_min(&phases[0]), "meshes_per_min_jobs2": per_min(&phases[1]), "speedup": speedup })
+        );
+    } else {
+        println!("remesh bench: {} base models, 4 targets each (environment ready beforehand)", files.len());
+        for p in &phases {
+            println!("  --jobs {}  {:>7.1} s  {:>5.2} meshes/min ({} jobs)", p.0, p.1, per_min(p), p.2);
+        }
+        println!("  speed-up 1 -> 2 jobs: {speedup:.2}x");
     }
     Ok(0)
 }

@@ -552,7 +552,9 @@ pub fn gmsh_script(s: &MeshSettings, cad: &LabelledCad) -> Result<String, RulesE
     line("// mesher; this script sets surface sizes and cell types only.");
     line("");
     line("SetFactory(\"OpenCASCADE\");");
-    line("Geometry.OCCTargetUnit = \"M\";");
+    // OpenCASCADE converts IGES to millimetres on import (Geometry.OCCTargetUnit is not
+    // honoured by every gmsh build): scale back to the file's metres.
+    line("Geometry.OCCScaling = 0.001;");
     line(&format!("Merge \"{iges}\";"));
     line("");
     line("Mesh.MeshSizeFromPoints = 1;");
@@ -561,7 +563,12 @@ pub fn gmsh_script(s: &MeshSettings, cad: &LabelledCad) -> Result<String, RulesE
     line(&format!("Mesh.MeshSizeMin = {};", num(h_min)));
     line(&format!("Mesh.MeshSizeMax = {};", num(h_max)));
     if groups.iter().any(|(p, _)| s.part(*p).surface_cells == SurfaceCells::QuadDominant) {
-        line("Mesh.Algorithm = 8; // Frontal-Delaunay for quads, then recombined where quad dominant");
+        // Quad-dominant parts are recombined only on request: gmsh 4.15's recombination
+        // crashes on the collapsed-edge cap patches of the CAD export (seen in tests).
+        line("recombine = 0; // set to 1 for quad-dominant surface meshes where the rules ask for them");
+        line("If (recombine)");
+        line("  Mesh.Algorithm = 8; // Frontal-Delaunay for quads");
+        line("EndIf");
     }
     for (p, rs) in &groups {
         let ps = s.part(*p);
@@ -588,7 +595,7 @@ pub fn gmsh_script(s: &MeshSettings, cad: &LabelledCad) -> Result<String, RulesE
         }
         let tags: Vec<String> = rs.iter().map(|r| (r.index + 1).to_string()).collect();
         if ps.surface_cells == SurfaceCells::QuadDominant {
-            line(&format!("Recombine Surface{{{}}};", tags.join(", ")));
+            line(&format!("If (recombine) Recombine Surface{{{}}}; EndIf", tags.join(", ")));
         }
         line(&format!("Physical Surface(\"{}\", {}) = {{{}}};", p.name(), s.rank(*p) + 1, tags.join(", ")));
     }

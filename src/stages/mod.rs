@@ -3,6 +3,7 @@
 
 mod concat;
 mod remesh;
+mod rules;
 mod variants;
 
 use crate::exec::builtin::Registry;
@@ -14,5 +15,6 @@ pub fn registry() -> Registry {
     r.register(Arc::new(concat::Concat));
     r.register(Arc::new(variants::Variants));
     r.register(Arc::new(remesh::Remesh));
+    r.register(Arc::new(rules::Rules));
     r
 }
