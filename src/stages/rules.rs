@@ -106,9 +106,8 @@ impl Builtin for Rules {
         let igs: Vec<IgesSurface> = grids.iter().map(|(id, g)| IgesSurface { label: id, grid: g }).collect();
         std::fs::write(dir.join("cad.igs"), iges::write(&igs, &stem))?;
         let db = RuleDb::load(&db).map_err(|e| err(e.to_string()))?;
-        let sel = db
-            .select(&Query { solver: text("solver"), model: text("model"), flow: flow.clone() })
-            .map_err(|e| err(e.to_string()))?;
+        let sel =
+            db.select(&Query { solver: text("solver"), model: text("model"), flow }).map_err(|e| err(e.to_string()))?;
         let settings = sel.set.evaluate(&flow).map_err(|e| err(e.to_string()))?;
         emit(&settings, &LabelledCad { surfaces: labels, iges: "cad.igs".into(), length_m: flow.length_m }, dir)
             .map_err(|e| err(e.to_string()))?;
