@@ -65,8 +65,7 @@ fn the_gmsh_script_meshes_wings_finer_than_the_fuselage_by_the_rules_ratio() {
     let rules = std::fs::read_to_string(root.join("examples/rules/fun3d-des.yaml"))
         .unwrap()
         .replace("edge_length: 0.05 * scale", "edge_length: 0.4 * scale")
-        .replace("edge_length: 0.2 * scale", "edge_length: 0.6 * scale")
-        .replace("edge_length: 1.0 * scale", "edge_length: 1.0 * scale");
+        .replace("edge_length: 0.2 * scale", "edge_length: 0.6 * scale");
     let ws = settings_ws(&rules);
     ws.run_ok("p.yaml", &[]);
     let script = r#"
