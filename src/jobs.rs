@@ -82,9 +82,10 @@ pub fn input_items(
                     .map_err(|e| p.error(format!("inputs.{name}.glob[{i}]"), format!("bad glob: {e}")))?;
                 for entry in paths.flatten() {
                     if entry.is_file() {
-                        if let Ok(rel) = entry.strip_prefix(workspace) {
-                            files.insert(rel.to_string_lossy().into_owned());
-                        }
+                        // Relative to the workspace as written (`../shared/...` stays so),
+                        // or absolute for an absolute pattern.
+                        let shown = entry.strip_prefix(workspace).unwrap_or(&entry);
+                        files.insert(shown.to_string_lossy().into_owned());
                     }
                 }
             }
@@ -190,11 +191,18 @@ impl Vars<'_> {
         t.render(mode, &mut |v| self.lookup(v))
     }
 
-    /// Renders a path template and checks that it stays inside the workspace.
+    /// Renders a path template and checks that it stays inside the workspace (outs).
     pub fn render_path(&self, t: &Template) -> Result<String, String> {
         let s = self.render(t, Mode::Plain)?;
         check_rel_path(&s)?;
         Ok(normalize(&s))
+    }
+
+    /// Renders a path a job reads (deps): it may lie outside the workspace.
+    pub fn render_read_path(&self, t: &Template) -> Result<String, String> {
+        let s = self.render(t, Mode::Plain)?;
+        crate::pipeline::check_read_path(&s)?;
+        Ok(if s.starts_with('/') { format!("/{}", normalize(&s)) } else { normalize(&s) })
     }
 
     /// Renders every string of a built-in's `with:` tree (a string that is exactly one

@@ -20,6 +20,7 @@ pub mod pipeline;
 pub mod remesh;
 pub mod render;
 pub mod rules;
+pub mod seg;
 pub mod stages;
 pub mod suggest;
 pub mod variants;

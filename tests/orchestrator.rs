@@ -479,3 +479,47 @@ fn sigterm_stops_the_jobs_in_flight_and_exits_130() {
     ws.write("p.yaml", "stages:\n  long:\n    run: 'echo done > ${out}'\n    outs: [o.txt]\n");
     assert_eq!(ws.run_ok("p.yaml", &[]).ran(), 1);
 }
+
+#[test]
+fn log_lists_runs_and_the_lockfile_traces_outputs_to_keys() {
+    let ws = fanout_ws(2);
+    ws.run_ok("p.yaml", &[]);
+    ws.write("data/item0.txt", "changed\n");
+    ws.run_ok("p.yaml", &[]);
+    let log = ws.hangar(&["log", "--json"]);
+    let runs = log.json["runs"].as_array().unwrap();
+    assert_eq!(runs.len(), 2);
+    assert_eq!(runs[0]["jobs"]["ran"], 3, "newest first: {}", log.stdout);
+    assert_eq!(runs[1]["jobs"]["ran"], 5);
+    let lock: serde_json::Value = serde_json::from_str(&ws.read("hangar.lock")).unwrap();
+    let job = &lock["p.yaml"]["stages"]["upper"]["upper[data/item0.txt]"];
+    assert_eq!(job["key"].as_str().unwrap().len(), 64);
+    let h = job["outputs"]["out/upper/item0.txt"].as_str().unwrap();
+    assert_eq!(h, blake3::hash(b"CHANGED\n").to_hex().as_str());
+    assert!(lock["p.yaml"]["stages"]["total"]["total"]["outputs"]["out/total.txt"].is_string());
+}
+
+#[test]
+fn inputs_may_live_outside_the_workspace_but_outs_may_not() {
+    let data = tempfile::tempdir().unwrap();
+    std::fs::write(data.path().join("a.txt"), "alpha\n").unwrap();
+    std::fs::write(data.path().join("b.txt"), "beta\n").unwrap();
+    let ws = Ws::new();
+    // Both spellings: relative through `..`, and absolute.
+    let rel = format!("../{}", data.path().file_name().unwrap().to_string_lossy());
+    let abs = data.path().display().to_string();
+    ws.write(
+        "p.yaml",
+        &format!(
+            "params: {{ data: \"{rel}\" }}\ninputs:\n  shared: {{ glob: \"${{params.data}}/*.txt\" }}\nstages:\n  copy:\n    foreach: shared\n    run: cp ${{item}} ${{out}}\n    outs: [\"out/${{item.name}}\"]\n  \
+             both:\n    deps: [\"{abs}/a.txt\", \"${{params.data}}/b.txt\"]\n    run: cat ${{deps}} > ${{out}}\n    outs: [both.txt]\n"
+        ),
+    );
+    let r = ws.run_ok("p.yaml", &[]);
+    assert_eq!(r.ran(), 3, "{}", r.stdout);
+    assert_eq!(ws.read("out/b.txt"), "beta\n");
+    assert_eq!(ws.read("both.txt"), "alpha\nbeta\n");
+    std::fs::write(data.path().join("b.txt"), "BETA\n").unwrap();
+    let r = ws.run_ok("p.yaml", &[]);
+    assert_eq!((r.stage("copy", "ran"), r.stage("both", "ran")), (1, 1));
+}

@@ -8,6 +8,7 @@
 mod aircraft;
 mod bench;
 mod conformal;
+mod lockfile;
 mod rules;
 
 use crate::cache::gc;
@@ -15,6 +16,7 @@ use crate::cache::Cache;
 use crate::exec::local::LocalExecutor;
 use crate::exec::progress::ProgressMode;
 use crate::exec::scheduler::{JobResult, Options, RunOutcome, Scheduler};
+use crate::exec::slurm::{SlurmConfig, SlurmExecutor};
 use crate::pipeline::dag::DagFormat;
 use crate::pipeline::{self, Pipeline};
 use clap::{Parser, Subcommand};
@@ -66,7 +68,27 @@ enum Command {
         /// Show what would run, and why, without running or restoring anything.
         #[arg(short = 'n', long)]
         dry_run: bool,
+        /// Where jobs run: `local` processes, or `slurm` (one `sbatch` per job; the cache
+        /// must be on a file system the nodes share; --jobs, the cpus in flight, is then 512
+        /// unless given).
+        #[arg(long, value_enum, default_value_t = ExecutorKind::Local)]
+        executor: ExecutorKind,
+        /// Slurm partition (`sbatch --partition`).
+        #[arg(long)]
+        partition: Option<String>,
+        /// Slurm account (`sbatch --account`).
+        #[arg(long)]
+        account: Option<String>,
+        /// An extra `sbatch` flag, passed as given (repeatable): `--slurm-arg=--qos=high`.
+        #[arg(long = "slurm-arg", allow_hyphen_values = true)]
+        slurm_args: Vec<String>,
+        /// Seconds between Slurm status polls (one `squeue` call for all jobs in flight).
+        #[arg(long, default_value_t = 1.0)]
+        slurm_poll: f64,
     },
+    /// Runs one job spec on this host (the Slurm executor's batch scripts call it).
+    #[command(hide = true)]
+    ExecJob { spec: PathBuf },
     /// Per stage: jobs up to date, stale (and why), missing.
     Status {
         #[arg(default_value = DEFAULT_PIPELINE)]
@@ -78,6 +100,12 @@ enum Command {
         pipeline: PathBuf,
         #[arg(long, value_enum, default_value_t = DagFormat::Text)]
         format: DagFormat,
+    },
+    /// The runs recorded in the cache: when, what ran, what was cached, wall time.
+    Log {
+        /// Only the most recent N runs.
+        #[arg(short = 'n', long, default_value_t = 20)]
+        limit: usize,
     },
     /// Drop cache entries and objects no pipeline's latest run refers to.
     Gc {
@@ -211,10 +239,18 @@ pub fn main() -> i32 {
     }
 }
 
+#[derive(clap::ValueEnum, Clone, Copy, Debug, PartialEq, Eq)]
+enum ExecutorKind {
+    Local,
+    Slurm,
+}
+
 struct Env {
     workspace: PathBuf,
     cache_dir: PathBuf,
     json: bool,
+    /// `run --executor slurm`.
+    slurm: Option<SlurmConfig>,
 }
 
 fn dispatch(cli: Cli) -> Result<i32, CliError> {
@@ -223,11 +259,46 @@ fn dispatch(cli: Cli) -> Result<i32, CliError> {
         None => std::env::current_dir().map_err(io_err("cannot read the current directory"))?,
     };
     let cache_dir = cli.cache_dir.clone().unwrap_or_else(|| workspace.join("cache"));
-    let env = Env { workspace, cache_dir, json: cli.json };
+    let env = Env { workspace, cache_dir, json: cli.json, slurm: None };
     match cli.command {
-        Command::Run { pipeline, jobs, gpus, keep_going, force, dry_run } => {
-            let jobs =
-                jobs.unwrap_or_else(|| std::thread::available_parallelism().map(|n| n.get() as u32).unwrap_or(1));
+        Command::Run {
+            pipeline,
+            jobs,
+            gpus,
+            keep_going,
+            force,
+            dry_run,
+            executor,
+            partition,
+            account,
+            slurm_args,
+            slurm_poll,
+        } => {
+            let slurm = executor == ExecutorKind::Slurm;
+            if slurm && !(slurm_poll.is_finite() && slurm_poll > 0.0) {
+                let message = "--slurm-poll must be a positive number of seconds".into();
+                return Err(CliError { code: 2, kind: "usage", message, detail: None });
+            }
+            let env = Env {
+                slurm: slurm.then(|| {
+                    let hangar = std::env::current_exe().unwrap_or_else(|_| PathBuf::from("hangar"));
+                    SlurmConfig {
+                        partition,
+                        account,
+                        extra: slurm_args,
+                        poll: std::time::Duration::from_secs_f64(slurm_poll).max(crate::exec::slurm::MIN_POLL),
+                        hangar,
+                    }
+                }),
+                ..env
+            };
+            let jobs = jobs.unwrap_or_else(|| {
+                if slurm {
+                    512
+                } else {
+                    std::thread::available_parallelism().map(|n| n.get() as u32).unwrap_or(1)
+                }
+            });
             if jobs == 0 {
                 return Err(CliError {
                     code: 2,
@@ -246,6 +317,7 @@ fn dispatch(cli: Cli) -> Result<i32, CliError> {
             };
             cmd_run(&env, &pipeline, opts)
         }
+        Command::ExecJob { spec } => Ok(crate::exec::slurm::exec_job(&spec, Arc::new(crate::stages::registry()))),
         Command::Status { pipeline } => cmd_status(&env, &pipeline),
         Command::Dag { pipeline, format } => {
             let p = load(&env, &pipeline)?;
@@ -269,6 +341,7 @@ fn dispatch(cli: Cli) -> Result<i32, CliError> {
             }
             Ok(0)
         }
+        Command::Log { limit } => cmd_log(&env, limit),
         Command::Gc { dry_run } => {
             let cache = Cache::open(&env.cache_dir)?;
             let r = gc::gc(&cache, &env.workspace, dry_run).map_err(io_err("gc failed"))?;
@@ -358,7 +431,18 @@ fn runtime() -> Result<tokio::runtime::Runtime, CliError> {
 
 fn schedule(env: &Env, p: &Pipeline, cache: &Cache, opts: Options) -> Result<RunOutcome, CliError> {
     let registry = Arc::new(crate::stages::registry());
-    let executor = Arc::new(LocalExecutor::new(registry.clone()));
+    let executor: Arc<dyn crate::exec::Executor> = match &env.slurm {
+        Some(cfg) if !opts.dry_run => {
+            crate::exec::slurm::preflight(cfg).map_err(|message| CliError {
+                code: 2,
+                kind: "slurm",
+                message,
+                detail: None,
+            })?;
+            Arc::new(SlurmExecutor::new(cfg.clone()))
+        }
+        _ => Arc::new(LocalExecutor::new(registry.clone())),
+    };
     let rt = runtime()?;
     let sched = Scheduler::new(p, cache, &env.workspace, opts, registry, executor)?;
     Ok(rt.block_on(sched.run())?)
@@ -435,6 +519,9 @@ fn cmd_run(env: &Env, path: &Path, opts: Options) -> Result<i32, CliError> {
     if !dry {
         let _ = cache.runs.insert(out.run_id.as_bytes(), serde_json::to_vec(&summary).unwrap_or_default());
         let _ = cache.flush();
+        if let Err(e) = lockfile::update(&env.workspace, &out) {
+            eprintln!("warning: cannot write {}: {e}", lockfile::FILE);
+        }
     }
     if env.json {
         println!("{summary}");
@@ -554,6 +641,37 @@ fn cmd_status(env: &Env, path: &Path) -> Result<i32, CliError> {
                 println!("  {} {}: {}", j.state.replace('_', " "), j.job, j.reasons.join("; "));
             }
         }
+    }
+    Ok(0)
+}
+
+fn cmd_log(env: &Env, limit: usize) -> Result<i32, CliError> {
+    let cache = Cache::open(&env.cache_dir)?;
+    let mut runs: Vec<serde_json::Value> =
+        cache.runs.iter().flatten().filter_map(|(_, v)| serde_json::from_slice(&v).ok()).collect();
+    // Run ids start with a UTC timestamp: sorting them sorts by time.
+    runs.sort_by(|a, b| b["run_id"].as_str().cmp(&a["run_id"].as_str()));
+    runs.truncate(limit);
+    if env.json {
+        println!("{}", serde_json::json!({ "runs": runs }));
+        return Ok(0);
+    }
+    if runs.is_empty() {
+        println!("no runs recorded in {}", env.cache_dir.display());
+    }
+    for r in &runs {
+        let j = &r["jobs"];
+        println!(
+            "{}  {:<28} {:>5} jobs: {:>4} ran, {:>4} cached, {:>3} restored, {:>3} failed  {:>8.2}s",
+            r["run_id"].as_str().unwrap_or("?"),
+            r["pipeline"].as_str().unwrap_or("?"),
+            j["total"],
+            j["ran"],
+            j["cached"],
+            j["restored"],
+            j["failed"],
+            r["wall_s"].as_f64().unwrap_or(0.0)
+        );
     }
     Ok(0)
 }

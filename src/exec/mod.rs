@@ -8,6 +8,7 @@ pub mod local;
 pub mod progress;
 pub mod resources;
 pub mod scheduler;
+pub mod slurm;
 
 use crate::pipeline::Resources;
 use serde::{Deserialize, Serialize};

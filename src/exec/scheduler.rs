@@ -76,6 +76,9 @@ pub struct JobReport {
     pub log_err: Option<String>,
     #[serde(skip_serializing_if = "Option::is_none")]
     pub executor_id: Option<String>,
+    /// The job's output manifest (for the lockfile), when it has one.
+    #[serde(skip)]
+    pub outputs: Arc<Vec<OutputFile>>,
 }
 
 /// What a run did.
@@ -377,7 +380,7 @@ impl<'a> Scheduler<'a> {
             let Dep::Path(t) = d else { continue };
             let field = format!("stages.{}.deps[{i}]", s.name);
             let n = &self.nodes[j];
-            let path = self.vars(n, &[], &[], "").render_path(t).map_err(|m| self.p.error(&field, m))?;
+            let path = self.vars(n, &[], &[], "").render_read_path(t).map_err(|m| self.p.error(&field, m))?;
             let mut producers: Vec<usize> = if is_glob(&path) {
                 let pat = glob::Pattern::new(&path).map_err(|e| self.p.error(&field, format!("bad glob: {e}")))?;
                 self.outs_map.iter().filter(|(o, _)| pat.matches(o)).map(|(_, &k)| k).collect()
@@ -786,7 +789,7 @@ impl<'a> Scheduler<'a> {
                             .map_err(|e| e.to_string())?
                             .flatten()
                             .filter(|p| p.is_file())
-                            .filter_map(|p| p.strip_prefix(&self.ws).ok().map(|r| r.to_string_lossy().into_owned()))
+                            .map(|p| p.strip_prefix(&self.ws).unwrap_or(&p).to_string_lossy().into_owned())
                             .collect();
                         v.sort();
                         v
@@ -800,7 +803,7 @@ impl<'a> Scheduler<'a> {
                                 .map(|f| format!("{base}/{f}"))
                                 .collect()
                         } else if abs.is_file() {
-                            vec![normalize(path)]
+                            vec![path.clone()]
                         } else {
                             return Err(format!("dep `{path}` of `{}` does not exist", n.id));
                         }
@@ -1118,6 +1121,7 @@ impl<'a> Scheduler<'a> {
             wall_s: secs,
             log_err: None,
             executor_id,
+            outputs: n.outputs.clone(),
         });
         if status != Status::Done {
             self.stages[stage].poisoned = true;

@@ -172,19 +172,35 @@ pub fn parse(source: &str, file: &Path, id: String, kinds: &dyn KindCatalog) -> 
     let mut inputs = IndexMap::new();
     for (name, inp) in raw.inputs {
         let field = format!("inputs.{name}");
+        // Input paths may name params (`${params.data}/*.vsp3`): rendered here, once.
+        let render = |v: Vec<String>, what: &str| -> Result<Vec<String>, PipelineError> {
+            v.into_iter()
+                .enumerate()
+                .map(|(i, p)| {
+                    let f = format!("{field}.{what}[{i}]");
+                    let t = Template::parse(&p).map_err(|m| ctx.err(&f, m))?;
+                    t.render(template::Mode::Plain, &mut |r| match (r.root.as_str(), lookup_path(&params, &r.path)) {
+                        ("params", Some(v)) => template::render_value(v),
+                        _ => Err(format!("`${{{}}}`: inputs may use only defined `${{params...}}`", r.dotted())),
+                    })
+                    .map_err(|m| ctx.err(&f, m))
+                })
+                .collect()
+        };
         let set = match (inp.glob, inp.files, inp.values) {
             (Some(g), None, None) => {
-                let pats = g.to_vec();
+                let pats = render(g.to_vec(), "glob")?;
                 for (i, p) in pats.iter().enumerate() {
-                    check_rel_path(p).map_err(|m| ctx.err(format!("{field}.glob[{i}]"), m))?;
+                    check_read_path(p).map_err(|m| ctx.err(format!("{field}.glob[{i}]"), m))?;
                     glob::Pattern::new(p)
                         .map_err(|e| ctx.err(format!("{field}.glob"), format!("bad glob `{p}`: {e}")))?;
                 }
                 InputSet::Glob(pats)
             }
             (None, Some(f), None) => {
+                let f = render(f, "files")?;
                 for (i, p) in f.iter().enumerate() {
-                    check_rel_path(p).map_err(|m| ctx.err(format!("{field}.files[{i}]"), m))?;
+                    check_read_path(p).map_err(|m| ctx.err(format!("{field}.files[{i}]"), m))?;
                 }
                 InputSet::Files(f)
             }
@@ -268,6 +284,16 @@ fn path_string(path: &serde_path_to_error::Path) -> String {
         }
     }
     s
+}
+
+/// A path a job only reads (inputs, deps): anywhere, e.g. a shared data folder beside the
+/// workspace; only outs must stay inside it.
+pub fn check_read_path(p: &str) -> Result<(), String> {
+    if p.trim().is_empty() {
+        Err("empty path".into())
+    } else {
+        Ok(())
+    }
 }
 
 /// A workspace-relative path: not absolute, no `..`, not empty.
@@ -425,7 +451,7 @@ fn stage(
         }
         let t = Template::parse(d).map_err(|m| ctx.err(field.clone(), m))?;
         roots_ok(field.clone(), &t, PATH_ROOTS, &mut reads)?;
-        check_rel_path(d).map_err(|m| ctx.err(field, m))?;
+        check_read_path(d).map_err(|m| ctx.err(field, m))?;
         deps.push(Dep::Path(t));
     }
 

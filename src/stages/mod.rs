@@ -2,8 +2,10 @@
 //! bridge between the engine (which knows only the `Builtin` trait) and the domain.
 
 mod concat;
+mod predict;
 mod remesh;
 mod rules;
+mod train;
 mod variants;
 
 use crate::exec::builtin::Registry;
@@ -16,5 +18,7 @@ pub fn registry() -> Registry {
     r.register(Arc::new(variants::Variants));
     r.register(Arc::new(remesh::Remesh));
     r.register(Arc::new(rules::Rules));
+    r.register(Arc::new(train::Train));
+    r.register(Arc::new(predict::Predict));
     r
 }

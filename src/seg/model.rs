@@ -1,0 +1,103 @@
+//! Model configuration (saved as part of a checkpoint's `config.json`), the presets, and the
+//! network behind one type.
+
+use super::gat::GatNet;
+use super::gcn::GcnNet;
+use super::layers::{FacesT, GraphT, Mode};
+use super::params::Params;
+use super::{Result, SegError};
+use candle_core::Tensor;
+use serde::{Deserialize, Serialize};
+
+#[derive(Debug, Clone, Copy, Serialize, Deserialize, PartialEq, Eq)]
+#[serde(rename_all = "lowercase")]
+pub enum ModelKind {
+    /// The paper's ResP / T-Net / GAT network ([`GatNet`]).
+    Gat,
+    /// The naive 6-layer GCN baseline ([`GcnNet`]).
+    Gcn,
+}
+
+#[derive(Debug, Clone, Serialize, Deserialize, PartialEq)]
+pub struct ModelConfig {
+    pub kind: ModelKind,
+    /// The preset it came from (`paper` or `small`).
+    pub preset: String,
+    /// Priming width (ResP blocks, the second T-Net).
+    pub embed: usize,
+    /// GAT heads (concatenated).
+    pub heads: usize,
+    /// Features per head of each GAT layer.
+    pub gat_dims: Vec<usize>,
+    /// Post-processing width.
+    pub post: usize,
+    /// T-Net hidden width `w` (point-wise `k -> w -> 2w`, dense `2w -> w -> k*k`).
+    pub tnet: usize,
+    /// Hidden widths of the face MLP.
+    pub head: Vec<usize>,
+    /// Dropout on the GAT attention coefficients, training only.
+    pub dropout: f64,
+    /// Widths of the GCN baseline's layers.
+    pub gcn_dims: Vec<usize>,
+    pub classes: usize,
+}
+
+impl ModelConfig {
+    /// `paper`: the reference widths (GAT 8 heads x 64, 64, 128, 128 as in the public
+    /// notebook; dense embedding 128; post 128; face MLP 512/1024/1024/4; GCN 6 x 128).
+    /// `small`: 2 heads x 16, widths 16-32, for CPU tests.
+    pub fn preset(name: &str, kind: ModelKind) -> Result<ModelConfig> {
+        let c = match name {
+            "paper" => ModelConfig {
+                kind,
+                preset: name.into(),
+                embed: 128,
+                heads: 8,
+                gat_dims: vec![64, 64, 128, 128],
+                post: 128,
+                tnet: 64,
+                head: vec![512, 1024, 1024],
+                dropout: 0.1,
+                gcn_dims: vec![128; 6],
+                classes: 4,
+            },
+            "small" => ModelConfig {
+                kind,
+                preset: name.into(),
+                embed: 16,
+                heads: 2,
+                gat_dims: vec![16; 4],
+                post: 32,
+                tnet: 8,
+                head: vec![32],
+                dropout: 0.1,
+                gcn_dims: vec![16; 6],
+                classes: 4,
+            },
+            _ => return Err(SegError(format!("unknown preset `{name}` (presets: paper, small)"))),
+        };
+        Ok(c)
+    }
+}
+
+pub enum Model {
+    Gat(Box<GatNet>),
+    Gcn(GcnNet),
+}
+
+impl Model {
+    pub fn new(p: &mut Params, c: &ModelConfig) -> Result<Model> {
+        Ok(match c.kind {
+            ModelKind::Gat => Model::Gat(Box::new(GatNet::new(p, c)?)),
+            ModelKind::Gcn => Model::Gcn(GcnNet::new(p, c)?),
+        })
+    }
+
+    /// Face scores `[F, classes]` (logits) and the T-Net matrices to regularise.
+    pub fn forward(&self, x: &Tensor, g: &GraphT, faces: &FacesT, mode: &mut Mode) -> Result<(Tensor, Vec<Tensor>)> {
+        match self {
+            Model::Gat(m) => m.forward(x, g, faces, mode),
+            Model::Gcn(m) => m.forward(x, g, faces, mode),
+        }
+    }
+}

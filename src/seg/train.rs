@@ -1,0 +1,315 @@
+//! Training: cross entropy over (a budget of) labelled faces plus `gamma * sum_i ||I - A_i
+//! A_i^T||^2` over the T-Net matrices; Adam (candle's AdamW with no weight decay) with a
+//! staircase learning-rate decay (`lr * decay^k`, k stepping up `lr_decays` times at equal
+//! intervals of the run); the scheduled augmentation; one mesh per step, meshes shuffled
+//! each epoch; validation every epoch; the best validation epoch's weights kept.
+//! Deterministic on CPU given the seed (every random draw comes from [`Rng`]).
+
+use super::augment::{augment, Aug};
+use super::data::Graph;
+use super::layers::{positions, FacesT, GraphT, Mode};
+use super::model::{Model, ModelConfig};
+use super::params::Params;
+use super::rng::Rng;
+use super::{Result, SegError, CLASSES};
+use candle_core::{DType, Device, Tensor};
+use candle_nn::{AdamW, Optimizer, ParamsAdamW};
+use serde::{Deserialize, Serialize};
+use std::io::Write;
+use std::path::Path;
+use std::time::Instant;
+
+#[derive(Debug, Clone, Serialize, Deserialize, PartialEq)]
+pub struct TrainConfig {
+    pub epochs: usize,
+    pub lr: f64,
+    /// How many times the learning rate is multiplied by `lr_decay` over the run.
+    pub lr_decays: usize,
+    pub lr_decay: f64,
+    /// Weight of the T-Net regularisers.
+    pub gamma: f64,
+    pub seed: u64,
+    /// At most this many faces per mesh enter the loss of a step (sampled without
+    /// replacement); 0 means all.
+    pub face_budget: usize,
+    /// Augmentation targets (reached at the last epoch); `None` for no augmentation.
+    pub augment: Option<Aug>,
+}
+
+impl Default for TrainConfig {
+    fn default() -> Self {
+        TrainConfig {
+            epochs: 200,
+            lr: 1e-4,
+            lr_decays: 15,
+            lr_decay: 0.65,
+            gamma: 0.1,
+            seed: 0,
+            face_budget: 20_000,
+            augment: Some(Aug::PAPER),
+        }
+    }
+}
+
+impl TrainConfig {
+    /// The learning rate of `epoch` (staircase).
+    pub fn lr_at(&self, epoch: usize) -> f64 {
+        let k = (epoch * (self.lr_decays + 1)).checked_div(self.epochs).unwrap_or(0).min(self.lr_decays);
+        self.lr * self.lr_decay.powi(k as i32)
+    }
+}
+
+#[derive(Debug, Clone, Serialize, Deserialize, PartialEq)]
+pub struct EpochMetrics {
+    pub epoch: usize,
+    pub lr: f64,
+    pub train_loss: f64,
+    pub train_acc: f64,
+    pub val_loss: f64,
+    pub val_acc: f64,
+    /// Wall time of the epoch (training and validation); not deterministic.
+    pub seconds: f64,
+}
+
+#[derive(Debug, Clone, Serialize, Deserialize, PartialEq)]
+pub struct Metrics {
+    pub epochs: Vec<EpochMetrics>,
+    pub best_epoch: usize,
+    pub best_val_acc: f64,
+    /// The accuracy of always predicting the validation set's most common class.
+    pub majority_val_acc: f64,
+    pub parameters: usize,
+}
+
+/// A checkpoint's `config.json`.
+#[derive(Debug, Clone, Serialize, Deserialize, PartialEq)]
+pub struct Checkpoint {
+    pub model: ModelConfig,
+    pub train: TrainConfig,
+    pub classes: Vec<String>,
+    pub best_epoch: usize,
+    pub best_val_acc: f64,
+}
+
+/// A mesh ready for steps: its graph tensors and its labelled faces.
+pub struct Prepared<'a> {
+    pub graph: &'a Graph,
+    pub gt: GraphT,
+    pub labelled: Vec<usize>,
+}
+
+impl<'a> Prepared<'a> {
+    pub fn new(graph: &'a Graph, dtype: DType, device: &Device) -> Result<Prepared<'a>> {
+        let labelled = (0..graph.faces.len()).filter(|&f| graph.labels[f] >= 0).collect();
+        Ok(Prepared { graph, gt: GraphT::new(graph, dtype, device)?, labelled })
+    }
+}
+
+/// Loss, correct count and face count of one forward pass over `faces` of `p`.
+#[allow(clippy::too_many_arguments)]
+pub fn step_loss(
+    model: &Model,
+    p: &Prepared,
+    pos: &[[f32; 3]],
+    faces: &[usize],
+    gamma: f64,
+    mode: &mut Mode,
+    dtype: DType,
+    device: &Device,
+) -> Result<(Tensor, usize)> {
+    let x = positions(pos, dtype, device)?;
+    let ft = FacesT::new(p.graph, Some(faces), device)?;
+    let targets: Vec<u32> = faces.iter().map(|&f| p.graph.labels[f] as u32).collect();
+    let targets = Tensor::from_vec(targets, faces.len(), device)?;
+    let (logits, mats) = model.forward(&x, &p.gt, &ft, mode)?;
+    let mut loss = candle_nn::loss::cross_entropy(&logits, &targets)?;
+    for a in &mats {
+        loss = (loss + (super::layers::tnet_regulariser(a)? * gamma)?)?;
+    }
+    let pred = logits.argmax(1)?;
+    let correct = pred.eq(&targets)?.to_dtype(DType::F64)?.sum_all()?.to_scalar::<f64>()? as usize;
+    Ok((loss, correct))
+}
+
+/// Mean loss and accuracy over every labelled face of `set` (no dropout, no augmentation).
+pub fn evaluate(model: &Model, set: &[Prepared], gamma: f64, dtype: DType, device: &Device) -> Result<(f64, f64)> {
+    let (mut loss, mut correct, mut total) = (0.0, 0usize, 0usize);
+    for p in set {
+        if p.labelled.is_empty() {
+            continue;
+        }
+        let (l, c) = step_loss(model, p, &p.graph.pos, &p.labelled, gamma, &mut Mode::eval(), dtype, device)?;
+        loss += l.to_dtype(DType::F64)?.to_scalar::<f64>()? * p.labelled.len() as f64;
+        correct += c;
+        total += p.labelled.len();
+    }
+    let t = total.max(1) as f64;
+    Ok((loss / t, correct as f64 / t))
+}
+
+fn majority(set: &[&Graph]) -> f64 {
+    let mut n = [0usize; 4];
+    for g in set {
+        for &l in &g.labels {
+            if (0..4).contains(&l) {
+                n[l as usize] += 1;
+            }
+        }
+    }
+    let t: usize = n.iter().sum();
+    n.iter().copied().max().unwrap_or(0) as f64 / t.max(1) as f64
+}
+
+/// What [`train`] returns: the trained store (best epoch's weights), the model and metrics.
+pub struct Trained {
+    pub params: Params,
+    pub model: Model,
+    pub metrics: Metrics,
+    pub checkpoint: Checkpoint,
+}
+
+/// Trains `mc` on `train_set`, validating on `val_set` each epoch; progress lines go to
+/// `log`. Runs in f32 on `device`.
+pub fn train(
+    mc: &ModelConfig,
+    tc: &TrainConfig,
+    train_set: &[Graph],
+    val_set: &[Graph],
+    device: &Device,
+    log: &mut dyn Write,
+) -> Result<Trained> {
+    if train_set.iter().all(|g| g.labelled_faces() == 0) {
+        return Err(SegError("no labelled faces to train on".into()));
+    }
+    let dtype = DType::F32;
+    let mut params = Params::new(tc.seed, dtype, device.clone());
+    let model = Model::new(&mut params, mc)?;
+    let tr: Vec<Prepared> = train_set.iter().map(|g| Prepared::new(g, dtype, device)).collect::<Result<_>>()?;
+    let va: Vec<Prepared> = val_set.iter().map(|g| Prepared::new(g, dtype, device)).collect::<Result<_>>()?;
+    let mut opt = AdamW::new(
+        params.all_vars(),
+        ParamsAdamW { lr: tc.lr, beta1: 0.9, beta2: 0.999, eps: 1e-8, weight_decay: 0.0 },
+    )?;
+    let mut rng = Rng::stream(tc.seed, 3);
+    let mut mode = Mode { train: true, rng: Rng::stream(tc.seed, 4) };
+    let mut epochs = Vec::new();
+    let mut best: Option<(usize, f64, std::collections::BTreeMap<String, Tensor>)> = None;
+    writeln!(
+        log,
+        "training {:?}/{} ({} parameters) on {} meshes, validating on {}",
+        mc.kind,
+        mc.preset,
+        params.count(),
+        tr.len(),
+        va.len()
+    )?;
+    for epoch in 0..tc.epochs {
+        let t0 = Instant::now();
+        let lr = tc.lr_at(epoch);
+        opt.set_learning_rate(lr);
+        let xi = tc.augment.map(|a| a.at(epoch, tc.epochs));
+        let mut order: Vec<usize> = (0..tr.len()).collect();
+        rng.shuffle(&mut order);
+        let (mut loss_sum, mut correct, mut total) = (0.0, 0usize, 0usize);
+        for &i in &order {
+            let p = &tr[i];
+            if p.labelled.is_empty() {
+                continue;
+            }
+            let mut faces = p.labelled.clone();
+            if tc.face_budget > 0 && faces.len() > tc.face_budget {
+                for k in 0..tc.face_budget {
+                    let j = k + rng.below(faces.len() - k);
+                    faces.swap(k, j);
+                }
+                faces.truncate(tc.face_budget);
+                faces.sort_unstable();
+            }
+            let pos = match &xi {
+                Some(xi) => augment(&p.graph.pos, xi, &mut rng),
+                None => p.graph.pos.clone(),
+            };
+            let (loss, c) = step_loss(&model, p, &pos, &faces, tc.gamma, &mut mode, dtype, device)?;
+            let lv = loss.to_dtype(DType::F64)?.to_scalar::<f64>()?;
+            if !lv.is_finite() {
+                return Err(SegError(format!("epoch {epoch}: the loss is {lv} on {}", p.graph.path)));
+            }
+            opt.backward_step(&loss)?;
+            loss_sum += lv * faces.len() as f64;
+            correct += c;
+            total += faces.len();
+        }
+        let (val_loss, val_acc) = evaluate(&model, &va, tc.gamma, dtype, device)?;
+        let m = EpochMetrics {
+            epoch,
+            lr,
+            train_loss: loss_sum / total.max(1) as f64,
+            train_acc: correct as f64 / total.max(1) as f64,
+            val_loss,
+            val_acc,
+            seconds: t0.elapsed().as_secs_f64(),
+        };
+        writeln!(
+            log,
+            "epoch {:>4}/{}: lr {:.2e}  train loss {:.4} acc {:.4}  val loss {:.4} acc {:.4}  ({:.1}s)",
+            epoch + 1,
+            tc.epochs,
+            lr,
+            m.train_loss,
+            m.train_acc,
+            m.val_loss,
+            m.val_acc,
+            m.seconds
+        )?;
+        if best.as_ref().is_none_or(|b| val_acc > b.1) {
+            best = Some((epoch, val_acc, params.snapshot()?));
+        }
+        epochs.push(m);
+    }
+    let (best_epoch, best_val_acc) = match &best {
+        Some((e, a, snap)) => {
+            params.restore(snap)?;
+            (*e, *a)
+        }
+        None => (0, 0.0),
+    };
+    let metrics = Metrics {
+        epochs,
+        best_epoch,
+        best_val_acc,
+        majority_val_acc: majority(&val_set.iter().collect::<Vec<_>>()),
+        parameters: params.count(),
+    };
+    let checkpoint = Checkpoint {
+        model: mc.clone(),
+        train: tc.clone(),
+        classes: CLASSES.iter().map(|s| s.to_string()).collect(),
+        best_epoch,
+        best_val_acc,
+    };
+    Ok(Trained { params, model, metrics, checkpoint })
+}
+
+/// Writes `model.safetensors`, `config.json` and `metrics.json` into `dir`.
+pub fn write_checkpoint(t: &Trained, dir: &Path) -> Result<()> {
+    std::fs::create_dir_all(dir)?;
+    t.params.save(&dir.join("model.safetensors"))?;
+    std::fs::write(dir.join("config.json"), serde_json::to_vec_pretty(&t.checkpoint)?)?;
+    std::fs::write(dir.join("metrics.json"), serde_json::to_vec_pretty(&t.metrics)?)?;
+    Ok(())
+}
+
+#[cfg(test)]
+mod tests {
+    use super::*;
+
+    #[test]
+    fn staircase_decays_fifteen_times() {
+        let tc = TrainConfig::default();
+        assert_eq!(tc.lr_at(0), 1e-4);
+        let mut ks: Vec<f64> = (0..200).map(|e| tc.lr_at(e)).collect();
+        assert!((ks[199] - 1e-4 * 0.65f64.powi(15)).abs() < 1e-18);
+        ks.dedup();
+        assert_eq!(ks.len(), 16);
+    }
+}
