@@ -82,9 +82,10 @@ fn majority_wins() {
     // Sets: fuselage in every set, wing in one: fuselage has the majority, no conservatism.
     let v = one_surface(vec![set(&[FUS]), set(&[FUS, WING]), set(&[FUS])]);
     assert_eq!((v.label, v.decision), (Some(FUS), Decision::Majority));
-    // Two classes above half: the most voted wins.
+    // Two classes above half: no unique majority, so the conservative rule picks the more
+    // refined of the two leading classes (the stabilizer), never the coarse one.
     let v = one_surface(vec![set(&[FUS, STAB]), set(&[FUS, STAB]), set(&[FUS])]);
-    assert_eq!((v.label, v.decision), (Some(FUS), Decision::Majority));
+    assert_eq!((v.label, v.decision), (Some(STAB), Decision::Conservative));
 }
 
 #[test]

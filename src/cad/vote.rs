@@ -11,8 +11,9 @@
 //! - An empty set votes for nothing but its face still counts in the surface's total: the
 //!   model is unsure of every class, so it pushes none, and it makes a majority harder.
 //! - Only classes with at least one vote are candidates: a class no face proposed never wins.
-//! - Sets can give several classes a majority; if the two most voted tie, the tie goes to the
-//!   more refined one ([`Decision::Conservative`]), else the most voted wins.
+//! - Sets can give several classes a majority; a majority decides only when it is unique,
+//!   otherwise the more refined of the two most voted wins ([`Decision::Conservative`]), so
+//!   a coarse class that merely collected more votes cannot under-refine the surface.
 //! - A surface whose faces all have empty sets gets the most refined class (equal ranks:
 //!   lower index), [`Decision::NoVotes`]: it cannot be under-refined.
 //! - A surface with no faces gets no class ([`Decision::NoFaces`]).
@@ -98,9 +99,15 @@ fn decide(votes: &[u32], faces: u32, rank: &[u32]) -> (Option<usize>, Decision) 
         return (Some(finest), Decision::NoVotes);
     }
     let second = order.get(1).copied().filter(|&c| votes[c] > 0);
-    let majority = 2 * u64::from(votes[first]) > u64::from(faces);
+    let has_majority = |c: usize| 2 * u64::from(votes[c]) > u64::from(faces);
+    let majority = has_majority(first);
+    // With prediction sets a face votes for several classes, so two classes can both hold
+    // a majority; a majority decides only when it is unique, else the conservative rule
+    // (the more refined of the two leading classes) applies, so a surface is never
+    // under-refined by a coarse class that merely collected more votes.
+    let contested = second.is_some_and(|s| votes[s] == votes[first] || has_majority(s));
     match second {
-        Some(s) if votes[s] == votes[first] || !majority => {
+        Some(s) if contested || !majority => {
             let pick = if rank[s] > rank[first] { s } else { first };
             (Some(pick), Decision::Conservative)
         }

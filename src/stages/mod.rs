@@ -1,8 +1,12 @@
 //! The built-in stage kinds: thin adapters from a job to plain functions. This is the
 //! bridge between the engine (which knows only the `Builtin` trait) and the domain.
 
+mod cadmap;
+mod calibrate;
 mod concat;
+mod evaluate;
 mod predict;
+mod predictions;
 mod remesh;
 mod rules;
 mod train;
@@ -20,5 +24,8 @@ pub fn registry() -> Registry {
     r.register(Arc::new(rules::Rules));
     r.register(Arc::new(train::Train));
     r.register(Arc::new(predict::Predict));
+    r.register(Arc::new(calibrate::Calibrate));
+    r.register(Arc::new(cadmap::Cadmap));
+    r.register(Arc::new(evaluate::Evaluate));
     r
 }

@@ -1,0 +1,137 @@
+//! `uses: evaluate`: the paper's tables for one model's test predictions.
+//! `with: { predictions: DIR, cadmap: DIR, calibration: FILE?, model: NAME }` ->
+//! `evaluation.json` and `evaluation.md`: face-level top-1 accuracy (per mesh and over the
+//! test set), the confusion matrix, coverage and mean set size of the prediction sets, and
+//! the surface-level counts (incorrect, under-refined, over-refined, accuracy) with and
+//! without conformal voting, in the layout of the paper's Table 2.
+
+use super::predictions::{labelled_rows, read_dir, top1_sets};
+use crate::cad::{tally, RefinementCounts};
+use crate::exec::builtin::{Builtin, BuiltinCtx, BuiltinError};
+use crate::variants::PARTS;
+
+pub struct Evaluate;
+
+fn err(m: impl Into<String>) -> BuiltinError {
+    BuiltinError(m.into())
+}
+
+fn part_index(name: &str) -> Option<usize> {
+    PARTS.iter().position(|p| *p == name)
+}
+
+fn row(name: &str, c: &RefinementCounts) -> String {
+    format!(
+        "| {name} | {} | {} | {} | {} |",
+        c.incorrect(),
+        c.under_refined,
+        c.over_refined,
+        c.accuracy().map(|a| format!("{:.2}", a * 100.0)).unwrap_or_else(|| "-".into())
+    )
+}
+
+impl Builtin for Evaluate {
+    fn name(&self) -> &'static str {
+        "evaluate"
+    }
+
+    fn version(&self) -> &'static str {
+        "1"
+    }
+
+    fn run(&self, ctx: &mut BuiltinCtx) -> Result<(), BuiltinError> {
+        let w = ctx.with;
+        let text = |k: &str| w.get(k).and_then(|v| v.as_str()).map(str::to_string);
+        let preds = read_dir(
+            &ctx.workspace.join(text("predictions").ok_or_else(|| err("`evaluate` needs `with.predictions`"))?),
+        )?;
+        let cadmap = ctx.workspace.join(text("cadmap").ok_or_else(|| err("`evaluate` needs `with.cadmap`"))?);
+        let model = text("model").unwrap_or_else(|| "model".into());
+        // Face level.
+        let mut confusion = vec![vec![0u64; PARTS.len()]; PARTS.len()];
+        let mut per_mesh = Vec::new();
+        for p in &preds {
+            let sets = top1_sets(&p.probs);
+            let (mut ok, mut n) = (0u64, 0u64);
+            for (s, &l) in sets.iter().zip(&p.labels) {
+                if l < 0 {
+                    continue;
+                }
+                let pred = s.iter().position(|&b| b).unwrap_or(0);
+                confusion[l as usize][pred] += 1;
+                n += 1;
+                ok += u64::from(pred == l as usize);
+            }
+            per_mesh.push(serde_json::json!({ "mesh": p.stem, "faces": n, "accuracy": ok as f64 / n.max(1) as f64 }));
+        }
+        let total: u64 = confusion.iter().flatten().sum();
+        let correct: u64 = (0..PARTS.len()).map(|i| confusion[i][i]).sum();
+        let accuracy = correct as f64 / total.max(1) as f64;
+        let (probs, labels) = labelled_rows(&preds);
+        let conformal = match text("calibration") {
+            None => serde_json::Value::Null,
+            Some(c) => {
+                let path = ctx.workspace.join(c);
+                let cal: crate::conformal::Calibration =
+                    serde_json::from_slice(&std::fs::read(&path).map_err(|e| err(format!("{}: {e}", path.display())))?)
+                        .map_err(|e| err(format!("{}: {e}", path.display())))?;
+                let sets = crate::conformal::prediction_sets(&cal, &probs).map_err(|e| err(e.to_string()))?;
+                serde_json::json!({
+                    "alpha": cal.alpha, "method": cal.method,
+                    "coverage": crate::conformal::coverage(&sets, &labels).map_err(|e| err(e.to_string()))?,
+                    "mean_set_size": crate::conformal::mean_set_size(&sets).map_err(|e| err(e.to_string()))?,
+                })
+            }
+        };
+        // Surface level.
+        let (mut top_labels, mut conf_labels, mut truth) = (Vec::new(), Vec::new(), Vec::new());
+        let mut ranks: Vec<u32> = Vec::new();
+        let mut has_conformal = false;
+        for p in &preds {
+            let path = cadmap.join(format!("{}.surfaces.json", p.stem));
+            let doc: serde_json::Value =
+                serde_json::from_slice(&std::fs::read(&path).map_err(|e| err(format!("{}: {e}", path.display())))?)
+                    .map_err(|e| err(format!("{}: {e}", path.display())))?;
+            ranks = doc["refinement_rank"]
+                .as_array()
+                .map(|a| a.iter().filter_map(|x| x.as_u64().map(|v| v as u32)).collect())
+                .unwrap_or_default();
+            for s in doc["surfaces"].as_array().cloned().unwrap_or_default() {
+                let Some(t) = s["true_part"].as_str().and_then(part_index) else { continue };
+                truth.push(t);
+                top_labels.push(s["top1"]["label"].as_str().and_then(part_index));
+                has_conformal |= !s["conformal"].is_null();
+                conf_labels.push(s["conformal"]["label"].as_str().and_then(part_index));
+            }
+        }
+        let top = tally(&top_labels, &truth, &ranks).map_err(|e| err(e.to_string()))?;
+        let conf = if has_conformal {
+            Some(tally(&conf_labels, &truth, &ranks).map_err(|e| err(e.to_string()))?)
+        } else {
+            None
+        };
+        let doc = serde_json::json!({
+            "model": model,
+            "faces": { "accuracy": accuracy, "per_mesh": per_mesh, "confusion": confusion, "classes": PARTS, "conformal": conformal },
+            "surfaces": { "without_conformal": top, "with_conformal": conf },
+        });
+        let [(_, out)] = ctx.outs.as_slice() else { return Err(err("`evaluate` writes one directory out")) };
+        std::fs::create_dir_all(out)?;
+        std::fs::write(out.join("evaluation.json"), serde_json::to_vec_pretty(&doc).unwrap_or_default())?;
+        let mut md = format!(
+            "# Evaluation: {model}\n\nFace-level top-1 accuracy over {} test meshes: {:.2} %\n\n",
+            preds.len(),
+            accuracy * 100.0
+        );
+        md.push_str("| model | incorrect | under-refined | over-refined | accuracy % |\n|---|---|---|---|---|\n");
+        md.push_str(&row(&model, &top));
+        md.push('\n');
+        if let Some(c) = &conf {
+            md.push_str(&row(&format!("{model} + conformal"), c));
+            md.push('\n');
+        }
+        std::fs::write(out.join("evaluation.md"), md)?;
+        writeln!(ctx.log, "{}: face accuracy {:.3}, {} surfaces", ctx.job, accuracy, truth.len())?;
+        Ok(())
+    }
+}
