@@ -84,3 +84,23 @@ fn the_default_pipeline_validates_in_the_repository() {
         assert!(text.contains(stage), "{text}");
     }
 }
+
+#[test]
+fn the_autosurf_pipeline_validates_on_the_reference_data() {
+    let root = Path::new(env!("CARGO_MANIFEST_DIR"));
+    if !root.join("../shared/data/autosurf-base").is_dir() {
+        return;
+    }
+    let cache = tempfile::tempdir().unwrap();
+    let out = std::process::Command::new(env!("CARGO_BIN_EXE_hangar"))
+        .current_dir(root)
+        .args(["run", "pipelines/autosurf.yaml", "--dry-run", "--json", "--cache-dir"])
+        .arg(cache.path())
+        .output()
+        .unwrap();
+    assert!(out.status.success(), "{}", String::from_utf8_lossy(&out.stderr));
+    let v: serde_json::Value = serde_json::from_slice(&out.stdout).unwrap();
+    assert_eq!(v["stages"]["variants"]["total"], 10, "one variants job per base model");
+    assert_eq!(v["stages"]["train"]["total"], 2, "the model and the GCN baseline");
+    assert_eq!(v["stages"]["evaluate"]["total"], 2);
+}

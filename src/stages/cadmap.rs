@@ -82,7 +82,8 @@ impl Builtin for Cadmap {
     }
 
     fn version(&self) -> &'static str {
-        "1"
+        // 2: a majority decides only when unique.
+        "2"
     }
 
     fn run(&self, ctx: &mut BuiltinCtx) -> Result<(), BuiltinError> {
