@@ -64,45 +64,6 @@ fn a_bad_pin_is_a_clear_error_and_leaves_no_environment() {
     assert_eq!(std::fs::read_dir(envs.path()).unwrap().count(), 0, "a failed install is removed");
 }
 
-/// A UV sphere whose faces are labelled by the side of x = 0 their centroid lies on.
-fn labelled_sphere(n: usize) -> String {
-    let mut v = Vec::new();
-    let mut s = String::from("# sphere\n");
-    v.push([0.0, 0.0, 1.0]);
-    for i in 1..n {
-        let th = std::f64::consts::PI * i as f64 / n as f64;
-        for j in 0..2 * n {
-            let ph = std::f64::consts::PI * j as f64 / n as f64;
-            v.push([th.sin() * ph.cos(), th.sin() * ph.sin(), th.cos()]);
-        }
-    }
-    v.push([0.0, 0.0, -1.0]);
-    for p in &v {
-        s.push_str(&format!("v {} {} {}\n", p[0], p[1], p[2]));
-    }
-    let m = 2 * n;
-    let ring = |i: usize, j: usize| 2 + (i - 1) * m + (j % m);
-    let mut faces: Vec<[usize; 3]> = Vec::new();
-    for j in 0..m {
-        faces.push([1, ring(1, j), ring(1, j + 1)]);
-        faces.push([v.len(), ring(n - 1, j + 1), ring(n - 1, j)]);
-    }
-    for i in 1..n - 1 {
-        for j in 0..m {
-            faces.push([ring(i, j), ring(i + 1, j), ring(i + 1, j + 1)]);
-            faces.push([ring(i, j), ring(i + 1, j + 1), ring(i, j + 1)]);
-        }
-    }
-    let cx = |f: &[usize; 3]| f.iter().map(|&k| v[k - 1][0]).sum::<f64>() / 3.0;
-    for (name, pos) in [("left", false), ("right", true)] {
-        s.push_str(&format!("g {name}\n"));
-        for f in faces.iter().filter(|f| (cx(f) > 0.0) == pos) {
-            s.push_str(&format!("f {} {} {}\n", f[0], f[1], f[2]));
-        }
-    }
-    s
-}
-
 fn remesh_pipeline(ws: &Ws, root: &Path) {
     std::fs::create_dir_all(ws.p("stages")).unwrap();
     for f in ["remesh.py", "requirements-remesh.txt"] {
@@ -121,7 +82,7 @@ fn remeshing_keeps_labels_hits_the_targets_and_caches() {
     let root = Path::new(env!("CARGO_MANIFEST_DIR"));
     let ws = Ws::new();
     remesh_pipeline(&ws, root);
-    ws.write("in/sphere.obj", &labelled_sphere(24));
+    ws.write("in/sphere.obj", &common::labelled_sphere(24));
     // And a real labelled mesh from the variants stage.
     let entries = hangar::variants::spec::read(&root.join("examples/specs/aircraft.yaml")).unwrap();
     let ac = root.join("examples/aircraft/turboprop.yaml");
@@ -184,7 +145,7 @@ fn remesh_failures_are_explained() {
     assert!(r.json["failures"][0]["message"].as_str().unwrap().contains("has no faces"), "{}", r.stdout);
     // A job past its timeout is killed.
     std::fs::remove_file(ws.p("in/empty.obj")).unwrap();
-    ws.write("in/sphere.obj", &labelled_sphere(40));
+    ws.write("in/sphere.obj", &common::labelled_sphere(40));
     ws.write("p.yaml", &ws.read("p.yaml").replace("timeout: 15m", "timeout: 0.3s"));
     let r = run_with_envs(&ws, &envs, &["run", "p.yaml", "--json"]);
     assert_eq!(r.code, 1, "{}", r.stdout);

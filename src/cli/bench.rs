@@ -76,6 +76,18 @@ stages:
     outs: [total.txt]
 "#;
 
+/// The `.vsp3` files of `dir`, sorted.
+fn vsp3_files(dir: &Path) -> Result<Vec<std::path::PathBuf>, CliError> {
+    let mut files: Vec<std::path::PathBuf> = std::fs::read_dir(dir)
+        .map_err(|e| bench_err(format!("cannot read {}: {e}", dir.display())))?
+        .flatten()
+        .map(|e| e.path())
+        .filter(|p| p.extension().is_some_and(|x| x == "vsp3"))
+        .collect();
+    files.sort();
+    Ok(files)
+}
+
 fn bench_err(m: String) -> CliError {
     CliError { code: 1, kind: "bench", message: m, detail: None }
 }
@@ -143,13 +155,7 @@ fn variants(dir: &Path, count: usize, density: f64, json: bool) -> Result<i32, C
     use crate::variants::{self, spec};
     let spec_path = dir.join("Data_Breakdown.json");
     let entries = spec::read(&spec_path).map_err(bench_err)?;
-    let mut files: Vec<std::path::PathBuf> = std::fs::read_dir(dir)
-        .map_err(|e| bench_err(e.to_string()))?
-        .flatten()
-        .map(|e| e.path())
-        .filter(|p| p.extension().is_some_and(|x| x == "vsp3"))
-        .collect();
-    files.sort();
+    let files = vsp3_files(dir)?;
     let out =
         tempfile::Builder::new().prefix("hangar-bench-variants-").tempdir().map_err(|e| bench_err(e.to_string()))?;
     let threads = std::thread::available_parallelism().map(|n| n.get()).unwrap_or(1);
@@ -208,13 +214,7 @@ fn remesh(dir: &Path, limit: Option<usize>, json: bool) -> Result<i32, CliError>
         return Err(bench_err("run `hangar bench remesh` from the repository root (it needs stages/remesh.py)".into()));
     }
     let entries = spec::read(&dir.join("Data_Breakdown.json")).map_err(bench_err)?;
-    let mut files: Vec<std::path::PathBuf> = std::fs::read_dir(dir)
-        .map_err(|e| bench_err(e.to_string()))?
-        .flatten()
-        .map(|e| e.path())
-        .filter(|p| p.extension().is_some_and(|x| x == "vsp3"))
-        .collect();
-    files.sort();
+    let mut files = vsp3_files(dir)?;
     files.truncate(limit.unwrap_or(usize::MAX));
     let ws = tempfile::Builder::new().prefix("hangar-bench-remesh-").tempdir().map_err(|e| bench_err(e.to_string()))?;
     let ws = ws.path();
@@ -277,13 +277,7 @@ fn remesh(dir: &Path, limit: Option<usize>, json: bool) -> Result<i32, CliError>
 
 fn tessellate(dir: &Path, density: f64, repeat: usize, json: bool) -> Result<i32, CliError> {
     use crate::geom::build::{build, Tess};
-    let mut files: Vec<std::path::PathBuf> = std::fs::read_dir(dir)
-        .map_err(|e| bench_err(format!("cannot read {}: {e}", dir.display())))?
-        .flatten()
-        .map(|e| e.path())
-        .filter(|p| p.extension().is_some_and(|x| x == "vsp3"))
-        .collect();
-    files.sort();
+    let files = vsp3_files(dir)?;
     if files.is_empty() {
         return Err(bench_err(format!("no .vsp3 files in {}", dir.display())));
     }

@@ -91,3 +91,13 @@ pub trait Executor: Send + Sync {
     /// Stops every job in flight (Ctrl-C, SIGTERM).
     fn cancel_all(&self);
 }
+
+/// Resolves when `sig` delivers (a SIGTERM handler), never when there is none.
+pub async fn signalled(sig: &mut Option<tokio::signal::unix::Signal>) {
+    match sig.as_mut() {
+        Some(s) => {
+            s.recv().await;
+        }
+        None => std::future::pending().await,
+    }
+}

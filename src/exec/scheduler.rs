@@ -545,14 +545,7 @@ impl<'a> Scheduler<'a> {
             if self.running == 0 && self.ready.is_empty() {
                 break;
             }
-            let sigterm = async {
-                match term.as_mut() {
-                    Some(t) => {
-                        t.recv().await;
-                    }
-                    None => std::future::pending().await,
-                }
-            };
+            let sigterm = super::signalled(&mut term);
             tokio::select! {
                 Some(f) = self.rx.recv() => self.finished(f),
                 _ = tick.tick() => {}

@@ -563,14 +563,7 @@ pub fn exec_job(spec_path: &Path, registry: Arc<Registry>) -> i32 {
         let mut term = tokio::signal::unix::signal(tokio::signal::unix::SignalKind::terminate()).ok();
         let host = crate::cache::hostname();
         let mut job = exec.execute(spec);
-        let sigterm = async {
-            match term.as_mut() {
-                Some(t) => {
-                    t.recv().await;
-                }
-                None => std::future::pending().await,
-            }
-        };
+        let sigterm = super::signalled(&mut term);
         tokio::select! {
             a = &mut job => a,
             _ = sigterm => {

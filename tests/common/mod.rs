@@ -73,3 +73,42 @@ impl Ws {
         r
     }
 }
+
+/// A UV sphere whose faces are labelled by the side of x = 0 their centroid lies on.
+pub fn labelled_sphere(n: usize) -> String {
+    let mut v = Vec::new();
+    let mut s = String::from("# sphere\n");
+    v.push([0.0, 0.0, 1.0]);
+    for i in 1..n {
+        let th = std::f64::consts::PI * i as f64 / n as f64;
+        for j in 0..2 * n {
+            let ph = std::f64::consts::PI * j as f64 / n as f64;
+            v.push([th.sin() * ph.cos(), th.sin() * ph.sin(), th.cos()]);
+        }
+    }
+    v.push([0.0, 0.0, -1.0]);
+    for p in &v {
+        s.push_str(&format!("v {} {} {}\n", p[0], p[1], p[2]));
+    }
+    let m = 2 * n;
+    let ring = |i: usize, j: usize| 2 + (i - 1) * m + (j % m);
+    let mut faces: Vec<[usize; 3]> = Vec::new();
+    for j in 0..m {
+        faces.push([1, ring(1, j), ring(1, j + 1)]);
+        faces.push([v.len(), ring(n - 1, j + 1), ring(n - 1, j)]);
+    }
+    for i in 1..n - 1 {
+        for j in 0..m {
+            faces.push([ring(i, j), ring(i + 1, j), ring(i + 1, j + 1)]);
+            faces.push([ring(i, j), ring(i + 1, j + 1), ring(i, j + 1)]);
+        }
+    }
+    let cx = |f: &[usize; 3]| f.iter().map(|&k| v[k - 1][0]).sum::<f64>() / 3.0;
+    for (name, pos) in [("left", false), ("right", true)] {
+        s.push_str(&format!("g {name}\n"));
+        for f in faces.iter().filter(|f| (cx(f) > 0.0) == pos) {
+            s.push_str(&format!("f {} {} {}\n", f[0], f[1], f[2]));
+        }
+    }
+    s
+}
