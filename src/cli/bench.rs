@@ -50,6 +50,22 @@ pub enum BenchCommand {
         #[arg(long)]
         limit: Option<usize>,
     },
+    /// Training speed and memory of the segmenter on synthetic meshes (seconds per epoch,
+    /// peak RSS); `benches/run.sh` runs it beside the PyTorch Geometric twin.
+    Train {
+        #[arg(long, default_value = "small")]
+        preset: String,
+        #[arg(long, default_value = "gat")]
+        model: String,
+        #[arg(long, default_value_t = 16)]
+        meshes: usize,
+        #[arg(long, default_value_t = 20_000)]
+        vertices: usize,
+        #[arg(long, default_value_t = 2)]
+        epochs: usize,
+        #[arg(long, default_value_t = 20_000)]
+        face_budget: usize,
+    },
     /// Reading and tessellating every `.vsp3` in a folder (target: the ten models in < 2 s).
     Tessellate {
         #[arg(long, default_value = "../shared/data/autosurf-base")]
@@ -148,6 +164,30 @@ pub fn run(which: BenchCommand, json: bool) -> Result<i32, CliError> {
             Ok(0)
         }
         BenchCommand::Remesh { dir, limit } => remesh(&dir, limit, json),
+        BenchCommand::Train { preset, model, meshes, vertices, epochs, face_budget } => {
+            let kind = match model.as_str() {
+                "gat" => crate::seg::model::ModelKind::Gat,
+                "gcn" => crate::seg::model::ModelKind::Gcn,
+                other => return Err(bench_err(format!("--model is gat or gcn, not `{other}`"))),
+            };
+            let mut log: Box<dyn std::io::Write> =
+                if json { Box::new(std::io::sink()) } else { Box::new(std::io::stderr()) };
+            let r = crate::seg::bench::bench_train(&preset, kind, meshes, vertices, epochs, face_budget, &mut log)
+                .map_err(|e| bench_err(e.to_string()))?;
+            if json {
+                println!("{}", serde_json::to_string(&r).unwrap_or_default());
+            } else {
+                println!(
+                    "train bench: {preset} {model}, {} parameters, {meshes} meshes x {vertices} vertices ({} faces), face budget {face_budget}",
+                    r.parameters, r.faces_per_mesh
+                );
+                println!(
+                    "  {:.2} s per epoch (median of {}), peak RSS {:.0} MiB",
+                    r.median_seconds_per_epoch, r.epochs, r.peak_rss_mib
+                );
+            }
+            Ok(0)
+        }
     }
 }
 

@@ -168,6 +168,15 @@ enum Command {
         #[arg(short, long)]
         out: PathBuf,
     },
+    /// Label a mesh with a trained segmenter: writes `<stem>.pred.obj` (faces grouped by
+    /// predicted part), `<stem>.probs.csv` and `<stem>.labels.csv` into --out.
+    Predict {
+        /// A `train` stage's output folder.
+        checkpoint: PathBuf,
+        mesh: PathBuf,
+        #[arg(short, long, default_value = ".")]
+        out: PathBuf,
+    },
     /// Conformal prediction (APS) for any classifier: calibrate, then prediction sets.
     Conformal {
         #[command(subcommand)]
@@ -401,6 +410,17 @@ fn dispatch(cli: Cli) -> Result<i32, CliError> {
         }
         Command::Bench { which } => bench::run(which, env.json),
         Command::Conformal { cmd } => conformal::run(cmd, env.json),
+        Command::Predict { checkpoint, mesh, out } => {
+            let e = |m: String| CliError { code: 2, kind: "predict", message: m, detail: None };
+            let device = candle_core::Device::Cpu;
+            let p = crate::seg::predict::Predictor::load(&checkpoint, &device).map_err(|x| e(x.to_string()))?;
+            let g = crate::seg::data::load_graph(&mesh, None).map_err(|x| e(x.to_string()))?;
+            let probs = p.probs(&g).map_err(|x| e(x.to_string()))?;
+            let stem = mesh.file_stem().map(|s| s.to_string_lossy().into_owned()).unwrap_or_else(|| "mesh".into());
+            crate::seg::predict::write_prediction(&g, &probs, &out, &stem).map_err(|x| e(x.to_string()))?;
+            println!("{} -> {}", mesh.display(), out.join(format!("{stem}.pred.obj")).display());
+            Ok(0)
+        }
         Command::Rules { cmd } => rules::run(cmd, env.json),
         Command::Variants { aircraft, spec, count, seed, density, out } => {
             aircraft::variants(&aircraft, &spec, count, seed, density, &out, env.json)
