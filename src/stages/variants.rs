@@ -35,7 +35,8 @@ impl Builtin for Variants {
     }
 
     fn version(&self) -> &'static str {
-        "1"
+        // 2: part groups in the reference's class order (fuselage, stabilizer, engine, wing).
+        "2"
     }
 
     fn run(&self, ctx: &mut BuiltinCtx) -> Result<(), BuiltinError> {
