@@ -24,7 +24,8 @@ impl Builtin for Rules {
     }
 
     fn version(&self) -> &'static str {
-        "1"
+        // 2: the rule file is named relative to the workspace.
+        "2"
     }
 
     fn run(&self, ctx: &mut BuiltinCtx) -> Result<(), BuiltinError> {
@@ -105,7 +106,14 @@ impl Builtin for Rules {
             .unwrap_or_default();
         let igs: Vec<IgesSurface> = grids.iter().map(|(id, g)| IgesSurface { label: id, grid: g }).collect();
         std::fs::write(dir.join("cad.igs"), iges::write(&igs, &stem))?;
-        let db = RuleDb::load(&db).map_err(|e| err(e.to_string()))?;
+        let mut db = RuleDb::load(&db).map_err(|e| err(e.to_string()))?;
+        // Outputs name the rule file relative to the workspace: the same inputs give the same
+        // bytes wherever the workspace lives.
+        for set in db.sets.iter_mut() {
+            if let Ok(rel) = std::path::Path::new(&set.file).strip_prefix(ctx.workspace) {
+                set.file = rel.to_string_lossy().into_owned();
+            }
+        }
         let sel =
             db.select(&Query { solver: text("solver"), model: text("model"), flow }).map_err(|e| err(e.to_string()))?;
         let settings = sel.set.evaluate(&flow).map_err(|e| err(e.to_string()))?;
