@@ -232,16 +232,8 @@ fn outs_outside_the_workspace_are_rejected() {
 fn a_second_run_on_the_same_cache_fails_fast() {
     let ws = Ws::new();
     ws.write("p.yaml", "stages:\n  slow:\n    run: sleep 5 && echo done > ${out}\n    outs: [o.txt]\n");
-    let mut first = ws
-        .cmd(&["run", "p.yaml"])
-        .stdout(std::process::Stdio::null())
-        .stderr(std::process::Stdio::null())
-        .spawn()
-        .unwrap();
-    let t = Instant::now();
-    while !ws.p("cache/logs").exists() && t.elapsed() < Duration::from_secs(10) {
-        std::thread::sleep(Duration::from_millis(20));
-    }
+    let mut first = ws.spawn(&["run", "p.yaml"]);
+    ws.wait_for("cache/logs");
     let t = Instant::now();
     let r = ws.hangar(&["run", "p.yaml"]);
     assert!(t.elapsed() < Duration::from_secs(2), "must not wait for the lock");
@@ -267,12 +259,7 @@ fn sigkill_mid_run_then_rerun_completes_with_correct_outputs() {
              run: 'printf \"start \" > ${out}; sleep 0.15; cat ${item} >> ${out}'\n    outs: [\"out/${item.name}\"]\n  \
              all:\n    deps: [work]\n    run: cat ${deps} > ${out}\n    outs: [all.txt]\n",
         );
-        let mut child = ws
-            .cmd(&["run", "p.yaml", "--jobs", "2"])
-            .stdout(std::process::Stdio::null())
-            .stderr(std::process::Stdio::null())
-            .spawn()
-            .unwrap();
+        let mut child = ws.spawn(&["run", "p.yaml", "--jobs", "2"]);
         std::thread::sleep(Duration::from_millis(delay_ms));
         child.kill().unwrap(); // SIGKILL
         child.wait().unwrap();
@@ -281,8 +268,6 @@ fn sigkill_mid_run_then_rerun_completes_with_correct_outputs() {
         for i in 0..12 {
             assert_eq!(ws.read(&format!("out/{i}.txt")), format!("start {i}\n"), "after kill at {delay_ms} ms");
         }
-        let mut expect: Vec<String> = (0..12).map(|i| format!("start {i}\n")).collect();
-        expect.sort_by_key(|s| s.clone());
         let mut names: Vec<String> = (0..12).map(|i| format!("{i}.txt")).collect();
         names.sort();
         let all: String = names.iter().map(|n| format!("start {}\n", n.trim_end_matches(".txt"))).collect();
@@ -455,16 +440,9 @@ fn dag_renders_every_format() {
 fn sigterm_stops_the_jobs_in_flight_and_exits_130() {
     let ws = Ws::new();
     ws.write("p.yaml", "stages:\n  long:\n    run: 'echo $$ > pid; sleep 30; echo late > ${out}'\n    outs: [o.txt]\n");
-    let mut child = ws
-        .cmd(&["run", "p.yaml"])
-        .stdout(std::process::Stdio::null())
-        .stderr(std::process::Stdio::null())
-        .spawn()
-        .unwrap();
+    let mut child = ws.spawn(&["run", "p.yaml"]);
     let t = Instant::now();
-    while !ws.p("pid").exists() && t.elapsed() < Duration::from_secs(10) {
-        std::thread::sleep(Duration::from_millis(20));
-    }
+    ws.wait_for("pid");
     std::thread::sleep(Duration::from_millis(100));
     let job_pid: i32 = ws.read("pid").trim().parse().unwrap();
     // SAFETY: plain syscall on a pid we started.

@@ -699,12 +699,7 @@ fn wing(g: &Geom, tess: &Tess, warnings: &mut Vec<String>, label: &str) -> Local
     if let Some(last) = airfoils.last() {
         rows.push(last.clone());
     }
-    let mut control = Bounds::empty();
-    for r in &rows {
-        for p in r {
-            control.add(*p);
-        }
-    }
+    let control = bounds_of(&rows);
     Local {
         grids: vec![Grid {
             rows,

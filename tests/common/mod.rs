@@ -56,6 +56,19 @@ impl Ws {
         c
     }
 
+    /// Starts `hangar` in the background, output discarded.
+    pub fn spawn(&self, args: &[&str]) -> std::process::Child {
+        self.cmd(args).stdout(std::process::Stdio::null()).stderr(std::process::Stdio::null()).spawn().unwrap()
+    }
+
+    /// Waits (at most 10 s) until `rel` exists.
+    pub fn wait_for(&self, rel: &str) {
+        let t = std::time::Instant::now();
+        while !self.p(rel).exists() && t.elapsed() < std::time::Duration::from_secs(10) {
+            std::thread::sleep(std::time::Duration::from_millis(20));
+        }
+    }
+
     pub fn hangar(&self, args: &[&str]) -> Run {
         let out: Output = self.cmd(args).output().unwrap();
         let stdout = String::from_utf8_lossy(&out.stdout).into_owned();
