@@ -50,10 +50,10 @@ fn adding_an_aircraft_runs_only_its_branch_and_the_aggregate() {
     let st = ws.hangar(&["status", "pipelines/default.yaml", "--json"]);
     assert_eq!(st.json["stages"]["variants"]["missing"], 1, "{}", st.stdout);
     let r = ws.run_ok("pipelines/default.yaml", &[]);
-    // The spec file is an input of every variants job: its edit re-runs them, but their
-    // outputs are byte-identical (other entries did not change), so nothing downstream of
-    // the old aircraft re-runs (early cutoff).
-    assert_eq!(r.stage("variants", "ran"), n + 1);
+    // A variants job's key holds only its aircraft's entry of the shared spec file: the
+    // new entry re-runs no other aircraft's variants.
+    assert_eq!(r.stage("variants", "ran"), 1, "{}", r.stdout);
+    assert_eq!(r.stage("variants", "cached"), n);
     assert_eq!(r.stage("part_stats", "ran"), 3, "only the new aircraft's meshes: {}", r.stdout);
     assert_eq!(r.stage("part_stats", "cached"), 3 * n);
     assert_eq!(r.stage("summary", "ran"), 1);
@@ -63,6 +63,7 @@ fn adding_an_aircraft_runs_only_its_branch_and_the_aggregate() {
     let spec = ws.read("examples/specs/aircraft.yaml").replace("Range: [15, 19]", "Range: [15, 20]");
     ws.write("examples/specs/aircraft.yaml", &spec);
     let r = ws.run_ok("pipelines/default.yaml", &[]);
+    assert_eq!(r.stage("variants", "ran"), 1, "only the fighter's entry changed: {}", r.stdout);
     assert_eq!(r.stage("part_stats", "ran"), 2, "fighter v1 and v2 change, v0 (the base) does not: {}", r.stdout);
     let again = ws.run_ok("pipelines/default.yaml", &[]);
     assert_eq!(again.ran(), 0, "{}", again.stdout);

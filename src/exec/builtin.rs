@@ -41,6 +41,15 @@ pub trait Builtin: Send + Sync {
     /// Part of every job key of this kind: bump it when outputs would change.
     fn version(&self) -> &'static str;
     fn run(&self, ctx: &mut BuiltinCtx) -> Result<(), BuiltinError>;
+    /// The bytes of the file argument `arg` (workspace-relative, at `abs`) that a job's
+    /// output depends on, for a kind that reads only part of a shared file (one aircraft's
+    /// entry of a spec listing many). The job key hashes these instead of the whole file,
+    /// so editing another entry does not re-run the job. They must cover everything `run`
+    /// reads from the file. `None` (the default, also when the file cannot be parsed): the
+    /// whole file counts.
+    fn input_part(&self, _with: &serde_json::Value, _arg: &str, _abs: &Path) -> Option<Vec<u8>> {
+        None
+    }
 }
 
 #[derive(Default, Clone)]

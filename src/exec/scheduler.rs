@@ -832,13 +832,20 @@ impl<'a> Scheduler<'a> {
                 for f in named {
                     let f = normalize(&f);
                     let known = comps.iter().any(|(c, _)| c.ends_with(&format!(":{f}")));
-                    if known || crate::pipeline::check_rel_path(&f).is_err() || self.outs_map.contains_key(&f) {
+                    if known || crate::pipeline::check_read_path(&f).is_err() || self.outs_map.contains_key(&f) {
                         continue;
                     }
+                    // Files may lie outside the workspace (`${params.data}/spec.json`);
+                    // folders are walked only inside it.
+                    let inside = crate::pipeline::check_rel_path(&f).is_ok();
                     let abs = self.ws.join(&f);
                     if abs.is_file() {
-                        comps.push((format!("input:{f}"), hash_disk(&f)?));
-                    } else if abs.is_dir() && !f.is_empty() {
+                        let h = match b.input_part(&w, &f, &abs) {
+                            Some(part) => hash_bytes(&part),
+                            None => hash_disk(&f)?,
+                        };
+                        comps.push((format!("input:{f}"), h));
+                    } else if abs.is_dir() && inside && !f.is_empty() {
                         // A folder argument (a rules database): every file in it.
                         for rel in walk_files(&abs).map_err(|e| format!("cannot read `{f}`: {e}"))? {
                             let p = format!("{}/{rel}", f.trim_end_matches('/'));

@@ -100,7 +100,8 @@ pub struct Quality {
 }
 
 pub fn quality(m: &TriMesh, target_edge: f64) -> Quality {
-    let mut edges = std::collections::HashSet::new();
+    // Ordered, so the sums below run in one order and the file is byte-reproducible.
+    let mut edges = std::collections::BTreeSet::new();
     let mut min_angle = f64::INFINITY;
     let mut sum_min = 0.0;
     for t in &m.triangles {

@@ -14,7 +14,7 @@
 //! - `config.json`: [`train::Checkpoint`]: `{"model": ModelConfig, "train": TrainConfig,
 //!   "classes": [...], "best_epoch": n, "best_val_acc": x}`; enough to rebuild the network.
 //! - `metrics.json`: [`train::Metrics`]: `{"epochs": [{"epoch", "lr", "train_loss",
-//!   "train_acc", "val_loss", "val_acc", "seconds"}...], "best_epoch", "best_val_acc",
+//!   "train_acc", "val_loss", "val_acc"}...], "best_epoch", "best_val_acc",
 //!   "majority_val_acc"}`; accuracies are top-1 face accuracy in [0, 1].
 //! - `split.json`: [`data::Split`]: `{"train": [paths], "val": [paths], "test": [paths],
 //!   "holdout": [bases]}`; `val` is the calibration set (validation during training,

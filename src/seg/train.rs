@@ -67,7 +67,9 @@ pub struct EpochMetrics {
     pub train_acc: f64,
     pub val_loss: f64,
     pub val_acc: f64,
-    /// Wall time of the epoch (training and validation); not deterministic.
+    /// Wall time of the epoch (training and validation). Not written to metrics.json: a
+    /// run's outputs must be byte-identical for identical inputs (the job log has it).
+    #[serde(skip)]
     pub seconds: f64,
 }
 

@@ -92,7 +92,8 @@ impl Builtin for Remesh {
     }
 
     fn version(&self) -> &'static str {
-        "1"
+        // 2: quality.json sums edges in a fixed order (byte-reproducible).
+        "2"
     }
 
     fn run(&self, ctx: &mut BuiltinCtx) -> Result<(), BuiltinError> {

@@ -81,7 +81,8 @@ impl Builtin for Train {
     }
 
     fn version(&self) -> &'static str {
-        "1"
+        // 2: metrics.json without per-epoch wall times (byte-reproducible).
+        "2"
     }
 
     fn run(&self, ctx: &mut BuiltinCtx) -> Result<(), BuiltinError> {

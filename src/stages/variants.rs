@@ -12,6 +12,7 @@
 use crate::exec::builtin::{Builtin, BuiltinCtx, BuiltinError};
 use crate::geom::build::Tess;
 use crate::variants::{self, spec};
+use std::path::Path;
 
 pub struct Variants;
 
@@ -71,5 +72,17 @@ impl Builtin for Variants {
             .map_err(|e| BuiltinError(e.to_string()))?;
         writeln!(ctx.log, "{}: {} variant(s) into {out}", ctx.job, written.len())?;
         Ok(())
+    }
+
+    /// A spec lists many aircraft; a job reads only its aircraft's entry, so only that entry
+    /// is in its key: adding an aircraft to the spec re-runs no other aircraft's variants.
+    fn input_part(&self, with: &serde_json::Value, arg: &str, abs: &Path) -> Option<Vec<u8>> {
+        if with.get("spec")?.as_str()?.trim_start_matches("./") != arg {
+            return None;
+        }
+        let aircraft = with.get("aircraft")?.as_str()?;
+        let entries = spec::read(abs).ok()?;
+        let entry = spec::for_aircraft(&entries, Path::new(aircraft)).ok()?;
+        serde_json::to_vec(entry).ok()
     }
 }

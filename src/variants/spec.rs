@@ -3,10 +3,10 @@
 //! YAML. A spec file listing several models is matched by the aircraft's file name.
 
 use indexmap::IndexMap;
-use serde::Deserialize;
+use serde::{Deserialize, Serialize};
 use std::path::Path;
 
-#[derive(Debug, Clone, Deserialize)]
+#[derive(Debug, Clone, Deserialize, Serialize)]
 #[serde(deny_unknown_fields)]
 pub struct SpecEntry {
     #[serde(rename = "Model")]
@@ -30,7 +30,7 @@ pub struct SpecEntry {
     pub physical_length_m: Option<f64>,
 }
 
-#[derive(Debug, Clone, Deserialize)]
+#[derive(Debug, Clone, Deserialize, Serialize)]
 #[serde(deny_unknown_fields)]
 pub struct SpecParam {
     #[serde(rename = "Geom")]
