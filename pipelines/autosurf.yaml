@@ -21,6 +21,11 @@ params:
   flow: { mach: 0.65, altitude_m: 0, yplus: 1 }
 inputs:
   aircraft: { glob: "${params.data}/*.vsp3" }
+metrics:
+  - build/autosurf/model-gat/metrics.json
+  - build/autosurf/model-gcn/metrics.json
+  - build/autosurf/evaluation-gat/evaluation.json
+  - build/autosurf/evaluation-gcn/evaluation.json
 stages:
   variants:
     foreach: aircraft

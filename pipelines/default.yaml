@@ -22,6 +22,8 @@ params:
   alpha: 0.05
 inputs:
   aircraft: { glob: "examples/aircraft/*.yaml" }
+# Numbers each run records (`hangar log`, `hangar report`).
+metrics: [build/model/metrics.json, build/evaluation/evaluation.json]
 stages:
   variants:
     description: base aircraft -> variants (labelled OBJ, CAD JSON, IGES, params)

@@ -19,6 +19,7 @@ pub mod mesh;
 pub mod pipeline;
 pub mod remesh;
 pub mod render;
+pub mod report;
 pub mod rules;
 pub mod seg;
 pub mod stages;

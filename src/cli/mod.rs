@@ -9,13 +9,14 @@ mod aircraft;
 mod bench;
 mod conformal;
 mod lockfile;
+mod metrics;
 mod rules;
 
 use crate::cache::gc;
 use crate::cache::Cache;
 use crate::exec::local::LocalExecutor;
 use crate::exec::progress::ProgressMode;
-use crate::exec::scheduler::{JobResult, Options, RunOutcome, Scheduler};
+use crate::exec::scheduler::{JobReport, JobResult, Options, RunOutcome, Scheduler};
 use crate::exec::slurm::{SlurmConfig, SlurmExecutor};
 use crate::pipeline::dag::DagFormat;
 use crate::pipeline::{self, Pipeline};
@@ -106,6 +107,18 @@ enum Command {
         /// Only the most recent N runs.
         #[arg(short = 'n', long, default_value_t = 20)]
         limit: usize,
+    },
+    /// Write a static HTML report of a run (graph, stage counts and times, training
+    /// curves, evaluation tables, renders, mesh-settings links): open <out>/index.html.
+    Report {
+        #[arg(default_value = DEFAULT_PIPELINE)]
+        pipeline: PathBuf,
+        /// A run id from `hangar log` [default: the pipeline's latest run].
+        #[arg(long)]
+        run: Option<String>,
+        /// Output folder (replaced as a whole).
+        #[arg(short, long, default_value = "report")]
+        out: PathBuf,
     },
     /// Drop cache entries and objects no pipeline's latest run refers to.
     Gc {
@@ -351,6 +364,7 @@ fn dispatch(cli: Cli) -> Result<i32, CliError> {
             Ok(0)
         }
         Command::Log { limit } => cmd_log(&env, limit),
+        Command::Report { pipeline, run, out } => cmd_report(&env, &pipeline, run.as_deref(), &out),
         Command::Gc { dry_run } => {
             let cache = Cache::open(&env.cache_dir)?;
             let r = gc::gc(&cache, &env.workspace, dry_run).map_err(io_err("gc failed"))?;
@@ -479,12 +493,23 @@ pub struct Counts {
     pub skipped: usize,
     /// Dry run only: jobs that would run.
     pub would_run: usize,
+    /// Seconds spent in the jobs that ran (summed over jobs, so it can exceed the run's wall
+    /// time when jobs ran side by side).
+    #[serde(serialize_with = "millis")]
+    pub wall_s: f64,
+}
+
+fn millis<S: serde::Serializer>(v: &f64, s: S) -> Result<S::Ok, S::Error> {
+    s.serialize_f64((v * 1000.0).round() / 1000.0)
 }
 
 impl Counts {
-    fn add(&mut self, r: JobResult) {
+    fn add(&mut self, j: &JobReport) {
         self.total += 1;
-        match r {
+        if j.result == JobResult::Ran {
+            self.wall_s += j.wall_s;
+        }
+        match j.result {
             JobResult::Ran => self.ran += 1,
             JobResult::Cached | JobResult::Restorable => self.cached += 1,
             JobResult::Restored => self.restored += 1,
@@ -511,8 +536,8 @@ fn cmd_run(env: &Env, path: &Path, opts: Options) -> Result<i32, CliError> {
     let mut total = Counts::default();
     let mut stages: IndexMap<String, Counts> = p.stages.iter().map(|s| (s.name.clone(), Counts::default())).collect();
     for j in &out.jobs {
-        total.add(j.result);
-        stages.get_mut(&j.stage).expect("known stage").add(j.result);
+        total.add(j);
+        stages.get_mut(&j.stage).expect("known stage").add(j);
     }
     let failures: Vec<Failure> = out
         .jobs
@@ -534,6 +559,7 @@ fn cmd_run(env: &Env, path: &Path, opts: Options) -> Result<i32, CliError> {
         "stages": stages,
         "wall_s": (out.wall_s * 1000.0).round() / 1000.0,
         "failures": failures,
+        "metrics": if dry { serde_json::Value::Null } else { metrics::collect(&env.workspace, &p.metrics) },
         "would_run": if dry { serde_json::to_value(out.jobs.iter().filter(|j| matches!(j.result, JobResult::WouldRun | JobResult::Blocked)).map(|j| serde_json::json!({"job": j.job, "reasons": j.reasons})).collect::<Vec<_>>()).unwrap_or_default() } else { serde_json::Value::Null },
     });
     if !dry {
@@ -692,6 +718,50 @@ fn cmd_log(env: &Env, limit: usize) -> Result<i32, CliError> {
             j["failed"],
             r["wall_s"].as_f64().unwrap_or(0.0)
         );
+        for (file, m) in r["metrics"].as_object().into_iter().flatten() {
+            let Some(m) = m.as_object() else { continue };
+            let shown: Vec<String> = m
+                .iter()
+                .take(6)
+                .map(|(k, v)| match v.as_f64() {
+                    Some(x) if x.fract() != 0.0 => format!("{k}={x:.4}"),
+                    _ => format!("{k}={v}"),
+                })
+                .collect();
+            let more = if m.len() > 6 { format!(" (+{} more; --json has all)", m.len() - 6) } else { String::new() };
+            println!("    {file}: {}{more}", shown.join(", "));
+        }
+    }
+    Ok(0)
+}
+
+fn cmd_report(env: &Env, path: &Path, run: Option<&str>, out: &Path) -> Result<i32, CliError> {
+    use crate::report::{self, ReportError};
+    let p = load(env, path)?;
+    let cache = Cache::open(&env.cache_dir)?;
+    let runs = cache.runs.iter().flatten().filter_map(|(_, v)| serde_json::from_slice(&v).ok());
+    let fail = |e: ReportError| {
+        let kind = match e {
+            ReportError::NoRun { .. } | ReportError::UnknownRun { .. } => "no_run",
+            _ => "report",
+        };
+        CliError { code: 2, kind, message: e.to_string(), detail: None }
+    };
+    let record = report::pick_run(runs, &p.id, run).map_err(fail)?;
+    let (lock_run, jobs) = report::read_lock(&env.workspace, &p.id);
+    let out = if out.is_absolute() { out.to_path_buf() } else { env.workspace.join(out) };
+    let input = report::ReportInput { pipeline: &p, workspace: &env.workspace, run: record, lock_run, jobs };
+    let w = report::write(&input, &out).map_err(fail)?;
+    if env.json {
+        println!(
+            "{}",
+            serde_json::json!({ "index": w.index, "images": w.images, "run_id": input.run["run_id"], "notes": w.notes })
+        );
+    } else {
+        for n in &w.notes {
+            eprintln!("note: {n}");
+        }
+        println!("wrote {} ({} images): open it in a browser", w.index.display(), w.images);
     }
     Ok(0)
 }

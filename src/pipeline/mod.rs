@@ -30,6 +30,8 @@ pub struct Pipeline {
     pub params: Value,
     pub inputs: IndexMap<String, InputSet>,
     pub stages: Vec<Stage>,
+    /// Workspace files (JSON) whose numeric fields each run records, e.g. final accuracy.
+    pub metrics: Vec<String>,
     pub locator: Locator,
 }
 
@@ -47,6 +49,7 @@ pub enum InputSet {
 pub struct Stage {
     pub name: String,
     pub index: usize,
+    pub description: Option<String>,
     pub action: Action,
     pub foreach: Option<Foreach>,
     pub matrix: Vec<(String, Vec<Value>)>,
@@ -218,7 +221,10 @@ pub fn parse(source: &str, file: &Path, id: String, kinds: &dyn KindCatalog) -> 
     let name = raw.name.unwrap_or_else(|| {
         file.file_stem().map(|s| s.to_string_lossy().into_owned()).unwrap_or_else(|| "pipeline".into())
     });
-    let p = Pipeline { file: file.to_path_buf(), id, name, params, inputs, stages, locator };
+    for (i, m) in raw.metrics.iter().enumerate() {
+        check_rel_path(m).map_err(|msg| ctx.err(format!("metrics[{i}]"), msg))?;
+    }
+    let p = Pipeline { file: file.to_path_buf(), id, name, params, inputs, stages, metrics: raw.metrics, locator };
     dag::StageGraph::new(&p, &[])?;
     Ok(p)
 }
@@ -505,6 +511,7 @@ fn stage(
     Ok(Stage {
         name,
         index,
+        description: rs.description,
         action,
         foreach,
         matrix: rs.matrix.into_iter().collect(),

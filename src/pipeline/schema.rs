@@ -20,6 +20,9 @@ pub struct RawPipeline {
     #[serde(default)]
     pub inputs: IndexMap<String, RawInput>,
     pub stages: IndexMap<String, RawStage>,
+    /// JSON files whose numbers a run records (`hangar log`, `hangar report`).
+    #[serde(default)]
+    pub metrics: Vec<String>,
 }
 
 /// A named item set: exactly one of `glob`, `files`, `values`.
@@ -113,7 +116,7 @@ pub struct RawResources {
 pub fn known_fields(path: &str) -> &'static [&'static str] {
     let depth = path.split('.').count();
     if path.is_empty() {
-        &["name", "description", "params", "inputs", "stages"]
+        &["name", "description", "params", "inputs", "stages", "metrics"]
     } else if path.starts_with("inputs") && depth == 2 {
         &["glob", "files", "values"]
     } else if path.starts_with("stages") && depth == 2 {

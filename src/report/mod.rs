@@ -1,0 +1,350 @@
+//! `hangar report`: one static HTML page (plus its PNG renders) that a person opens after a
+//! run, with no server and no network: the stage graph, per-stage job counts and wall
+//! times, the run's metrics, and, for the built-in stages it knows (train, evaluate,
+//! predict, cadmap, rules), training curves, evaluation tables, renders and links.
+//!
+//! It sits on top like the CLI: it reads the pipeline (graph, stage kinds), the run record
+//! in the cache, and `hangar.lock` (which files each job produced), and hands the files of
+//! known kinds to [`sections`]. The page is built in a sibling temporary folder and renamed
+//! into place, so an interrupted report never leaves a half-written page behind.
+
+pub mod html;
+mod sections;
+pub mod svg;
+
+use crate::pipeline::dag::StageGraph;
+use crate::pipeline::{Action, Pipeline};
+use html::esc;
+use serde_json::Value;
+use std::collections::BTreeMap;
+use std::path::{Path, PathBuf};
+
+#[derive(Debug, thiserror::Error)]
+pub enum ReportError {
+    #[error("{path}: {source}")]
+    Io { path: PathBuf, source: std::io::Error },
+    #[error("no run of `{pipeline}` is recorded in the cache; run it first (`hangar run {pipeline}`)")]
+    NoRun { pipeline: String },
+    #[error("no run `{id}` in the cache (`hangar log` lists the runs)")]
+    UnknownRun { id: String },
+    #[error("{0}")]
+    Pipeline(#[from] crate::pipeline::error::PipelineError),
+}
+
+fn io(path: &Path) -> impl FnOnce(std::io::Error) -> ReportError + '_ {
+    move |source| ReportError::Io { path: path.to_path_buf(), source }
+}
+
+/// One job's output files (workspace-relative), from `hangar.lock`.
+pub struct JobFiles {
+    pub stage: String,
+    pub job: String,
+    pub outputs: Vec<String>,
+}
+
+/// What the report is made from.
+pub struct ReportInput<'a> {
+    pub pipeline: &'a Pipeline,
+    pub workspace: &'a Path,
+    /// The run record (`hangar run --json`'s summary, as stored in the cache).
+    pub run: Value,
+    /// The run whose outputs `jobs` describes (the latest run, per `hangar.lock`).
+    pub lock_run: Option<String>,
+    pub jobs: Vec<JobFiles>,
+}
+
+/// What was written.
+#[derive(Debug)]
+pub struct Written {
+    pub index: PathBuf,
+    pub images: usize,
+    /// Sections that could not be drawn, and why (missing or unreadable artefacts).
+    pub notes: Vec<String>,
+}
+
+/// The run record to report: `id`, or the latest recorded (non-dry) run of the pipeline.
+pub fn pick_run(runs: impl Iterator<Item = Value>, pipeline: &str, id: Option<&str>) -> Result<Value, ReportError> {
+    let mut candidates: Vec<Value> =
+        runs.filter(|r| r["pipeline"] == pipeline && !r["dry_run"].as_bool().unwrap_or(false)).collect();
+    if let Some(id) = id {
+        return candidates.into_iter().find(|r| r["run_id"] == id).ok_or(ReportError::UnknownRun { id: id.into() });
+    }
+    // Run ids begin with a UTC timestamp: the greatest is the latest.
+    candidates.sort_by(|a, b| a["run_id"].as_str().cmp(&b["run_id"].as_str()));
+    candidates.pop().ok_or(ReportError::NoRun { pipeline: pipeline.into() })
+}
+
+/// The pipeline's entry of `<workspace>/hangar.lock`: its run id and every job's outputs.
+pub fn read_lock(workspace: &Path, pipeline: &str) -> (Option<String>, Vec<JobFiles>) {
+    let Ok(bytes) = std::fs::read(workspace.join("hangar.lock")) else { return (None, vec![]) };
+    let Ok(all) = serde_json::from_slice::<Value>(&bytes) else { return (None, vec![]) };
+    let entry = &all[pipeline];
+    let mut jobs = vec![];
+    for (stage, js) in entry["stages"].as_object().into_iter().flatten() {
+        for (job, j) in js.as_object().into_iter().flatten() {
+            let outputs = j["outputs"].as_object().map(|o| o.keys().cloned().collect()).unwrap_or_default();
+            jobs.push(JobFiles { stage: stage.clone(), job: job.clone(), outputs });
+        }
+    }
+    (entry["run"].as_str().map(str::to_string), jobs)
+}
+
+/// Writes `<out>/index.html` and `<out>/img/*.png`, replacing a previous report there.
+pub fn write(input: &ReportInput, out: &Path) -> Result<Written, ReportError> {
+    let parent = out.parent().filter(|p| !p.as_os_str().is_empty()).unwrap_or(Path::new("."));
+    std::fs::create_dir_all(parent).map_err(io(parent))?;
+    let name = out.file_name().map(|n| n.to_string_lossy().into_owned()).unwrap_or_else(|| "report".into());
+    let tmp = parent.join(format!(".{name}.tmp-{}", std::process::id()));
+    let _ = std::fs::remove_dir_all(&tmp);
+    std::fs::create_dir_all(tmp.join("img")).map_err(io(&tmp))?;
+    let result = build(input, &tmp, out);
+    let (page, images, notes) = match result {
+        Ok(r) => r,
+        Err(e) => {
+            let _ = std::fs::remove_dir_all(&tmp);
+            return Err(e);
+        }
+    };
+    let index = tmp.join("index.html");
+    std::fs::write(&index, page).map_err(io(&index))?;
+    if out.exists() {
+        std::fs::remove_dir_all(out).map_err(io(out))?;
+    }
+    std::fs::rename(&tmp, out).map_err(io(out))?;
+    Ok(Written { index: out.join("index.html"), images, notes })
+}
+
+/// Section context: where images go and how links reach workspace files.
+pub(crate) struct Ctx<'a> {
+    pub workspace: &'a Path,
+    pub img_dir: PathBuf,
+    /// Prefix that turns a workspace-relative path into a link from the report folder.
+    pub link_prefix: String,
+    pub images: usize,
+    pub notes: Vec<String>,
+}
+
+impl Ctx<'_> {
+    pub fn link(&self, rel: &str) -> String {
+        format!("<a href=\"{}{}\">{}</a>", esc(&self.link_prefix), esc(rel), esc(rel))
+    }
+    pub fn note(&mut self, msg: String) -> String {
+        let html = format!("<p class=\"note\">{}</p>", esc(&msg));
+        self.notes.push(msg);
+        html
+    }
+}
+
+fn build(input: &ReportInput, tmp: &Path, out: &Path) -> Result<(String, usize, Vec<String>), ReportError> {
+    let p = input.pipeline;
+    let run = &input.run;
+    let mut ctx = Ctx {
+        workspace: input.workspace,
+        img_dir: tmp.join("img"),
+        link_prefix: link_prefix(out, input.workspace),
+        images: 0,
+        notes: vec![],
+    };
+    let run_id = run["run_id"].as_str().unwrap_or("?");
+    let mut body = format!(
+        "<h1>{} — run {}</h1><p class=\"meta\">pipeline <code>{}</code> · {} jobs: {} ran, {} cached, {} restored, {} failed, {} skipped · wall time {:.1} s</p>",
+        esc(&p.name),
+        esc(run_id),
+        esc(&p.id),
+        run["jobs"]["total"],
+        run["jobs"]["ran"],
+        run["jobs"]["cached"],
+        run["jobs"]["restored"],
+        run["jobs"]["failed"],
+        run["jobs"]["skipped"],
+        run["wall_s"].as_f64().unwrap_or(0.0)
+    );
+    if input.lock_run.as_deref().is_some_and(|l| l != run_id) {
+        body += &ctx.note(format!(
+            "The outputs shown are those of the latest run ({}), not of run {run_id}: the workspace holds only the latest.",
+            input.lock_run.as_deref().unwrap_or("?")
+        ));
+    }
+    body += &stages_section(p, run)?;
+    body += &metrics_section(run);
+
+    let kinds: BTreeMap<&str, &str> = p
+        .stages
+        .iter()
+        .filter_map(|s| match &s.action {
+            Action::Builtin { kind, .. } => Some((s.name.as_str(), kind.as_str())),
+            Action::Shell(_) => None,
+        })
+        .collect();
+    let of_kind = |kind: &str| -> Vec<&JobFiles> {
+        input.jobs.iter().filter(|j| kinds.get(j.stage.as_str()) == Some(&kind)).collect()
+    };
+    let graph = StageGraph::new(p, &[])?;
+    // Predictions that an evaluate stage reads are the test side; the others calibrate.
+    let evaluated: Vec<&str> = p
+        .stages
+        .iter()
+        .filter(|s| kinds.get(s.name.as_str()) == Some(&"evaluate"))
+        .flat_map(|s| graph.upstream(s.index))
+        .map(|i| p.stages[i].name.as_str())
+        .collect();
+    let test_predictions: Vec<&JobFiles> =
+        of_kind("predict").into_iter().filter(|j| evaluated.contains(&j.stage.as_str())).collect();
+    let all_files: Vec<&str> = input.jobs.iter().flat_map(|j| j.outputs.iter().map(String::as_str)).collect();
+
+    body += &sections::training(&mut ctx, &of_kind("train"));
+    body += &sections::evaluation(&mut ctx, &of_kind("evaluate"));
+    body += &sections::prediction_renders(&mut ctx, &test_predictions);
+    body += &sections::cad_renders(&mut ctx, &of_kind("cadmap"), &all_files);
+    body += &sections::mesh_settings(&mut ctx, &of_kind("rules"));
+    Ok((html::page(&format!("{} — hangar report", p.name), &body), ctx.images, ctx.notes))
+}
+
+/// The graph, then the per-stage table.
+fn stages_section(p: &Pipeline, run: &Value) -> Result<String, ReportError> {
+    let graph = StageGraph::new(p, &[])?;
+    let mut layer = vec![0usize; p.stages.len()];
+    for &i in &graph.order {
+        layer[i] = graph.upstream(i).iter().map(|&u| layer[u] + 1).max().unwrap_or(0);
+    }
+    let counts = |name: &str, what: &str| run["stages"][name][what].as_u64().unwrap_or(0);
+    let nodes: Vec<svg::DagNode> = p
+        .stages
+        .iter()
+        .map(|s| {
+            let (ran, cached, failed) = (
+                counts(&s.name, "ran"),
+                counts(&s.name, "cached") + counts(&s.name, "restored"),
+                counts(&s.name, "failed"),
+            );
+            let class = if failed > 0 {
+                "failed"
+            } else if ran > 0 {
+                "ran"
+            } else if cached > 0 {
+                "cached"
+            } else {
+                "idle"
+            };
+            svg::DagNode {
+                name: s.name.clone(),
+                detail: format!(
+                    "{ran} ran · {cached} cached{}",
+                    if failed > 0 { format!(" · {failed} failed") } else { String::new() }
+                ),
+                class,
+                layer: layer[s.index],
+            }
+        })
+        .collect();
+    let edges: Vec<(usize, usize)> = graph
+        .graph
+        .edge_indices()
+        .filter_map(|e| graph.graph.edge_endpoints(e))
+        .map(|(a, b)| (graph.graph[a], graph.graph[b]))
+        .collect();
+    let mut s = String::from("<h2 id=\"dag\">Stages</h2><p class=\"meta\">orange: jobs ran · green: all cached · red: failed</p><div class=\"dagwrap\">");
+    s += &svg::dag(&nodes, &edges);
+    s += "</div>";
+    let rows: Vec<Vec<String>> = graph
+        .order
+        .iter()
+        .map(|&i| {
+            let st = &p.stages[i];
+            let c = &run["stages"][&st.name];
+            let kind = match &st.action {
+                Action::Builtin { kind, .. } => format!("uses: {kind}"),
+                Action::Shell(_) => "run:".into(),
+            };
+            vec![
+                format!("<code>{}</code>", esc(&st.name)),
+                esc(&kind),
+                html::num(&c["total"]),
+                html::num(&c["ran"]),
+                html::num(&c["cached"]),
+                html::num(&c["restored"]),
+                html::num(&c["failed"]),
+                format!("{:.2}", c["wall_s"].as_f64().unwrap_or(0.0)),
+                esc(st.description.as_deref().unwrap_or("")),
+            ]
+        })
+        .collect();
+    s += &html::table(
+        "stages",
+        &["stage", "kind", "jobs", "ran", "cached", "restored", "failed", "job seconds", "description"],
+        &rows,
+    );
+    Ok(s)
+}
+
+fn metrics_section(run: &Value) -> String {
+    let Some(files) = run["metrics"].as_object().filter(|m| !m.is_empty()) else { return String::new() };
+    let mut rows = vec![];
+    for (file, m) in files {
+        for (k, v) in m.as_object().into_iter().flatten() {
+            rows.push(vec![format!("<code>{}</code>", esc(file)), esc(k), html::num(v)]);
+        }
+    }
+    format!("<h2 id=\"metrics\">Metrics</h2>{}", html::table("metrics", &["file", "metric", "value"], &rows))
+}
+
+/// `../..`-style prefix from the report folder to the workspace, or an absolute `file://`
+/// prefix when the report lies outside it.
+fn link_prefix(out: &Path, workspace: &Path) -> String {
+    let abs = |p: &Path| {
+        if p.is_absolute() {
+            p.to_path_buf()
+        } else {
+            std::env::current_dir().unwrap_or_default().join(p)
+        }
+    };
+    let (out, ws) = (normalise(&abs(out)), normalise(&abs(workspace)));
+    match out.strip_prefix(&ws) {
+        Ok(rel) => "../".repeat(rel.components().count()),
+        Err(_) => format!("file://{}/", ws.display()),
+    }
+}
+
+/// Drops `.` and folds `..` without touching the file system (the folder may not exist).
+fn normalise(p: &Path) -> PathBuf {
+    let mut out = PathBuf::new();
+    for c in p.components() {
+        match c {
+            std::path::Component::CurDir => {}
+            std::path::Component::ParentDir => {
+                out.pop();
+            }
+            c => out.push(c),
+        }
+    }
+    out
+}
+
+#[cfg(test)]
+mod tests {
+    use super::*;
+
+    #[test]
+    fn links_climb_from_the_report_folder_to_the_workspace() {
+        assert_eq!(link_prefix(Path::new("/w/report"), Path::new("/w")), "../");
+        assert_eq!(link_prefix(Path::new("/w/./out/r"), Path::new("/w")), "../../");
+        assert_eq!(link_prefix(Path::new("/tmp/r"), Path::new("/w")), "file:///w/");
+    }
+
+    #[test]
+    fn the_latest_real_run_is_picked_unless_one_is_named() {
+        let runs = || {
+            vec![
+                serde_json::json!({"run_id": "20261201T000000Z-1", "pipeline": "p.yaml", "dry_run": false}),
+                serde_json::json!({"run_id": "20261203T000000Z-1", "pipeline": "p.yaml", "dry_run": true}),
+                serde_json::json!({"run_id": "20261202T000000Z-1", "pipeline": "p.yaml", "dry_run": false}),
+                serde_json::json!({"run_id": "20261204T000000Z-1", "pipeline": "q.yaml", "dry_run": false}),
+            ]
+            .into_iter()
+        };
+        assert_eq!(pick_run(runs(), "p.yaml", None).unwrap()["run_id"], "20261202T000000Z-1");
+        assert_eq!(pick_run(runs(), "p.yaml", Some("20261201T000000Z-1")).unwrap()["run_id"], "20261201T000000Z-1");
+        assert!(matches!(pick_run(runs(), "p.yaml", Some("nope")), Err(ReportError::UnknownRun { .. })));
+        assert!(matches!(pick_run(runs(), "r.yaml", None), Err(ReportError::NoRun { .. })));
+    }
+}

@@ -1,0 +1,378 @@
+//! The report's sections for outputs of known built-in kinds: `train` (curves), `evaluate`
+//! (tables), `predict` (renders true vs predicted), `cadmap` (CAD surfaces by voted label)
+//! and `rules` (links to the mesh settings). A section whose files are missing says so and
+//! the rest of the page is still written.
+
+use super::html::{self, esc, num, pct};
+use super::svg::{line_chart, Series};
+use super::{Ctx, JobFiles};
+use crate::mesh::TriMesh;
+use crate::render::{render_views, write_png, Colouring, RenderOptions};
+use crate::seg::CLASSES;
+use serde_json::Value;
+use std::path::Path;
+
+/// Renders per predict job and CAD files per cadmap job: enough to see, cheap to draw.
+const MESHES_PER_JOB: usize = 2;
+/// Mesh-settings jobs listed before "and N more".
+const SETTINGS_JOBS: usize = 40;
+
+fn find<'a>(job: &'a JobFiles, suffix: &str) -> Option<&'a str> {
+    job.outputs.iter().map(String::as_str).find(|o| o.ends_with(suffix))
+}
+
+fn read_json(ctx: &Ctx, rel: &str) -> Result<Value, String> {
+    let bytes = std::fs::read(ctx.workspace.join(rel)).map_err(|e| format!("{rel}: {e}"))?;
+    serde_json::from_slice(&bytes).map_err(|e| format!("{rel}: {e}"))
+}
+
+pub fn training(ctx: &mut Ctx, jobs: &[&JobFiles]) -> String {
+    if jobs.is_empty() {
+        return String::new();
+    }
+    let mut s = String::from("<h2 id=\"training\">Training</h2>");
+    for job in jobs {
+        let Some(rel) = find(job, "metrics.json") else { continue };
+        let m = match read_json(ctx, rel) {
+            Ok(m) => m,
+            Err(e) => {
+                s += &ctx.note(format!("training curves of {}: {e}", job.job));
+                continue;
+            }
+        };
+        let model = find(job, "config.json")
+            .and_then(|c| read_json(ctx, c).ok())
+            .map(|c| {
+                format!(
+                    "{} ({})",
+                    c["model"]["kind"].as_str().unwrap_or("?"),
+                    c["model"]["preset"].as_str().unwrap_or("?")
+                )
+            })
+            .unwrap_or_default();
+        let epochs = m["epochs"].as_array().cloned().unwrap_or_default();
+        let curve = |key: &str| -> Vec<(f64, f64)> {
+            epochs.iter().filter_map(|e| Some((e["epoch"].as_f64()?, e[key].as_f64()?))).collect()
+        };
+        let best = m["best_epoch"].as_f64();
+        s += &format!("<h3>{} <span class=\"meta\">{}</span></h3>", esc(&job.job), esc(&model));
+        s += &html::table(
+            &format!("training-{}", job.job),
+            &["epochs", "best epoch", "best validation accuracy", "majority-class rate", "parameters"],
+            &[vec![
+                epochs.len().to_string(),
+                num(&m["best_epoch"]),
+                m["best_val_acc"].as_f64().map(pct).unwrap_or_default(),
+                m["majority_val_acc"].as_f64().map(pct).unwrap_or_default(),
+                num(&m["parameters"]),
+            ]],
+        );
+        let series = |a: &str, b: &str| {
+            vec![
+                Series { name: "train".into(), colour: "#1f77b4", points: curve(a) },
+                Series { name: "validation".into(), colour: "#ff7f0e", points: curve(b) },
+            ]
+        };
+        s += &line_chart("loss per epoch", "epoch", &series("train_loss", "val_loss"), best);
+        s += &line_chart("face accuracy per epoch", "epoch", &series("train_acc", "val_acc"), best);
+        s += &format!("<p class=\"meta\">dashed: the best epoch, whose weights are kept · {}</p>", ctx.link(rel));
+    }
+    s
+}
+
+pub fn evaluation(ctx: &mut Ctx, jobs: &[&JobFiles]) -> String {
+    if jobs.is_empty() {
+        return String::new();
+    }
+    let mut s = String::from("<h2 id=\"evaluation\">Evaluation</h2>");
+    for job in jobs {
+        let Some(rel) = find(job, "evaluation.json") else { continue };
+        let e = match read_json(ctx, rel) {
+            Ok(e) => e,
+            Err(err) => {
+                s += &ctx.note(format!("evaluation of {}: {err}", job.job));
+                continue;
+            }
+        };
+        let model = e["model"].as_str().unwrap_or(&job.job).to_string();
+        let f = &e["faces"];
+        let c = &f["conformal"];
+        s += &format!("<h3>{}</h3>", esc(&model));
+        s += &html::table(
+            &format!("faces-{}", job.job),
+            &["test faces: top-1 accuracy", "conformal method", "alpha", "coverage", "mean set size"],
+            &[vec![
+                f["accuracy"].as_f64().map(pct).unwrap_or_default(),
+                esc(c["method"].as_str().unwrap_or("")),
+                num(&c["alpha"]),
+                c["coverage"].as_f64().map(pct).unwrap_or_default(),
+                num(&c["mean_set_size"]),
+            ]],
+        );
+        // The paper's surface table: incorrect = under + over + wrong at the same level.
+        let surf = |key: &str, label: String| -> Vec<String> {
+            let t = &e["surfaces"][key];
+            let n = t["surfaces"].as_f64().unwrap_or(0.0);
+            let correct = t["correct"].as_f64().unwrap_or(0.0);
+            let incorrect = t["under_refined"].as_u64().unwrap_or(0)
+                + t["over_refined"].as_u64().unwrap_or(0)
+                + t["wrong_same_level"].as_u64().unwrap_or(0)
+                + t["unlabelled"].as_u64().unwrap_or(0);
+            vec![
+                esc(&label),
+                num(&t["surfaces"]),
+                incorrect.to_string(),
+                num(&t["under_refined"]),
+                num(&t["over_refined"]),
+                num(&t["wrong_same_level"]),
+                if n > 0.0 { pct(correct / n) } else { String::new() },
+            ]
+        };
+        s += &html::table(
+            &format!("surfaces-{}", job.job),
+            &[
+                "CAD surfaces",
+                "surfaces",
+                "incorrect",
+                "under-refined",
+                "over-refined",
+                "wrong, same level",
+                "accuracy",
+            ],
+            &[surf("without_conformal", model.clone()), surf("with_conformal", format!("{model} + conformal"))],
+        );
+        let classes: Vec<String> = f["classes"]
+            .as_array()
+            .map(|a| a.iter().map(|c| c.as_str().unwrap_or("?").to_string()).collect())
+            .unwrap_or_else(|| CLASSES.iter().map(|c| c.to_string()).collect());
+        if let Some(rows) = f["confusion"].as_array() {
+            let mut headers = vec!["true \\ predicted".to_string()];
+            headers.extend(classes.iter().cloned());
+            let body: Vec<Vec<String>> = rows
+                .iter()
+                .enumerate()
+                .map(|(i, r)| {
+                    let mut row = vec![esc(classes.get(i).map(String::as_str).unwrap_or("?"))];
+                    row.extend(r.as_array().into_iter().flatten().map(num));
+                    row
+                })
+                .collect();
+            let h: Vec<&str> = headers.iter().map(String::as_str).collect();
+            s += &html::table(&format!("confusion-{}", job.job), &h, &body);
+        }
+        if let Some(per) = f["per_mesh"].as_array() {
+            let rows: Vec<Vec<String>> = per
+                .iter()
+                .map(|m| {
+                    vec![
+                        esc(m["mesh"].as_str().unwrap_or("?")),
+                        num(&m["faces"]),
+                        m["accuracy"].as_f64().map(pct).unwrap_or_default(),
+                    ]
+                })
+                .collect();
+            s += &html::table(&format!("per-mesh-{}", job.job), &["test mesh", "faces", "top-1 accuracy"], &rows);
+        }
+        if let Some(md) = find(job, "evaluation.md") {
+            s += &format!("<p class=\"meta\">{} · {}</p>", ctx.link(rel), ctx.link(md));
+        }
+    }
+    s
+}
+
+/// Class index per face for the legend `CLASSES + ["not a part"]`.
+fn class_colouring(classes: Vec<u32>) -> Colouring {
+    let mut labels: Vec<String> = CLASSES.iter().map(|c| c.to_string()).collect();
+    labels.push("not a part".into());
+    Colouring { face_colour: classes, labels }
+}
+
+fn render(ctx: &mut Ctx, mesh: &TriMesh, colours: &Colouring, title: &str, file: &str) -> Result<String, String> {
+    let opts = RenderOptions { width: 1040, height: 780, title: Some(title.to_string()) };
+    let img = render_views(mesh, colours, &opts);
+    let path = ctx.img_dir.join(file);
+    write_png(&img, &path).map_err(|e| format!("{}: {e}", path.display()))?;
+    ctx.images += 1;
+    Ok(format!(
+        "<figure><img class=\"render\" src=\"img/{}\" alt=\"{}\"><figcaption>{}</figcaption></figure>",
+        esc(file),
+        esc(title),
+        esc(title)
+    ))
+}
+
+fn safe_name(s: &str) -> String {
+    s.chars().map(|c| if c.is_ascii_alphanumeric() || c == '-' || c == '.' { c } else { '_' }).collect()
+}
+
+pub fn prediction_renders(ctx: &mut Ctx, jobs: &[&JobFiles]) -> String {
+    if jobs.is_empty() {
+        return String::new();
+    }
+    let mut s = String::from("<h2 id=\"renders\">Test meshes: true vs predicted part</h2>");
+    for job in jobs {
+        let Some(summary) = find(job, "summary.json") else { continue };
+        let dir = Path::new(summary).parent().unwrap_or(Path::new(""));
+        let sum = match read_json(ctx, summary) {
+            Ok(v) => v,
+            Err(e) => {
+                s += &ctx.note(format!("renders of {}: {e}", job.job));
+                continue;
+            }
+        };
+        for m in sum["meshes"].as_array().into_iter().flatten().take(MESHES_PER_JOB) {
+            let (Some(stem), Some(mesh)) = (m["stem"].as_str(), m["mesh"].as_str()) else { continue };
+            match prediction_pair(ctx, &job.job, dir, stem, mesh) {
+                Ok(h) => s += &h,
+                Err(e) => s += &ctx.note(format!("renders of {stem}: {e}")),
+            }
+        }
+    }
+    s
+}
+
+fn prediction_pair(ctx: &mut Ctx, job: &str, dir: &Path, stem: &str, mesh: &str) -> Result<String, String> {
+    let tri = crate::mesh::read_obj(&ctx.workspace.join(mesh))?;
+    let probs_rel = dir.join(format!("{stem}.probs.csv"));
+    let probs = crate::conformal::read_probs_csv(&ctx.workspace.join(&probs_rel)).map_err(|e| e.to_string())?;
+    let labels_rel = dir.join(format!("{stem}.labels.csv"));
+    let text = std::fs::read_to_string(ctx.workspace.join(&labels_rel))
+        .map_err(|e| format!("{}: {e}", labels_rel.display()))?;
+    let other = CLASSES.len() as u32;
+    let truth: Vec<u32> = text
+        .lines()
+        .filter(|l| !l.trim().is_empty())
+        .map(|l| l.trim().parse::<i64>().ok().filter(|&c| c >= 0 && (c as u32) < other).map_or(other, |c| c as u32))
+        .collect();
+    if truth.len() != tri.triangles.len() || probs.len() != tri.triangles.len() {
+        return Err(format!(
+            "{mesh} has {} faces but {} labels and {} probability rows",
+            tri.triangles.len(),
+            truth.len(),
+            probs.len()
+        ));
+    }
+    let predicted: Vec<u32> =
+        probs.iter().map(|r| (0..r.len()).fold(0, |b, c| if r[c] > r[b] { c } else { b }) as u32).collect();
+    let correct = truth.iter().zip(&predicted).filter(|(t, p)| t == p).count();
+    let base = safe_name(&format!("{job}-{stem}"));
+    let mut s = format!(
+        "<h3>{} <span class=\"meta\">{} faces, {} correct</span></h3>",
+        esc(stem),
+        tri.triangles.len(),
+        pct(correct as f64 / tri.triangles.len().max(1) as f64)
+    );
+    s += &render(ctx, &tri, &class_colouring(truth), &format!("{stem}: true part"), &format!("{base}-true.png"))?;
+    s += &render(
+        ctx,
+        &tri,
+        &class_colouring(predicted),
+        &format!("{stem}: predicted part"),
+        &format!("{base}-predicted.png"),
+    )?;
+    Ok(s)
+}
+
+pub fn cad_renders(ctx: &mut Ctx, jobs: &[&JobFiles], all_files: &[&str]) -> String {
+    if jobs.is_empty() {
+        return String::new();
+    }
+    let mut s = String::from("<h2 id=\"cad\">CAD surfaces: true part vs voted label</h2>");
+    for job in jobs {
+        let files: Vec<&str> =
+            job.outputs.iter().map(String::as_str).filter(|o| o.ends_with(".surfaces.json")).collect();
+        for rel in files.into_iter().take(MESHES_PER_JOB) {
+            match cad_pair(ctx, &job.job, rel, all_files) {
+                Ok(h) => s += &h,
+                Err(e) => s += &ctx.note(format!("CAD renders of {rel}: {e}")),
+            }
+        }
+    }
+    s
+}
+
+fn cad_pair(ctx: &mut Ctx, job: &str, rel: &str, all_files: &[&str]) -> Result<String, String> {
+    let votes = read_json(ctx, rel)?;
+    let variant = votes["variant"].as_str().ok_or_else(|| format!("{rel}: no `variant`"))?;
+    let cad_name = format!("{variant}.cad.json");
+    let cad_rel = all_files
+        .iter()
+        .find(|f| Path::new(f).file_name().is_some_and(|n| n.to_string_lossy() == cad_name))
+        .ok_or_else(|| format!("no job output named {cad_name}"))?;
+    let cad = read_json(ctx, cad_rel)?;
+    let class_of = |name: Option<&str>| -> u32 {
+        name.and_then(|n| CLASSES.iter().position(|c| *c == n)).map_or(CLASSES.len() as u32, |i| i as u32)
+    };
+    let by_id: std::collections::HashMap<&str, &Value> =
+        votes["surfaces"].as_array().into_iter().flatten().filter_map(|v| Some((v["id"].as_str()?, v))).collect();
+    let mut mesh = TriMesh::default();
+    let (mut truth, mut voted) = (vec![], vec![]);
+    let mut counted = (0usize, 0usize);
+    for surf in cad["surfaces"].as_array().into_iter().flatten() {
+        let (rows, cols) = (surf["rows"].as_u64().unwrap_or(0) as usize, surf["cols"].as_u64().unwrap_or(0) as usize);
+        let grid: Vec<[f64; 3]> = surf["grid"]
+            .as_array()
+            .into_iter()
+            .flatten()
+            .filter_map(|q| Some([q[0].as_f64()?, q[1].as_f64()?, q[2].as_f64()?]))
+            .collect();
+        if rows < 2 || cols < 2 || grid.len() != rows * cols {
+            continue;
+        }
+        let v = by_id.get(surf["id"].as_str().unwrap_or(""));
+        let t = class_of(surf["part"].as_str());
+        // The conformal vote when there is one, else top-1.
+        let decision = v.map(|v| if v["conformal"].is_object() { &v["conformal"] } else { &v["top1"] });
+        let p = class_of(decision.and_then(|d| d["label"].as_str()));
+        counted.0 += 1;
+        counted.1 += usize::from(t == p);
+        let base = mesh.positions.len() as u32;
+        mesh.positions.extend(grid);
+        for r in 0..rows - 1 {
+            for c in 0..cols - 1 {
+                let i = base + (r * cols + c) as u32;
+                let (right, down) = (i + 1, i + cols as u32);
+                for tri in [[i, down, down + 1], [i, down + 1, right]] {
+                    mesh.triangles.push(tri);
+                    mesh.face_group.push(0);
+                    truth.push(t);
+                    voted.push(p);
+                }
+            }
+        }
+    }
+    if mesh.triangles.is_empty() {
+        return Err(format!("{cad_rel}: no surface grids"));
+    }
+    mesh.groups.push("surfaces".into());
+    let mesh_name = votes["mesh"].as_str().unwrap_or(variant);
+    let base = safe_name(&format!("{job}-{mesh_name}-cad"));
+    let mut s = format!(
+        "<h3>{} <span class=\"meta\">{} surfaces, {} labelled as their true part · votes from {}</span></h3>",
+        esc(variant),
+        counted.0,
+        counted.1,
+        esc(mesh_name)
+    );
+    s += &render(ctx, &mesh, &class_colouring(truth), &format!("{variant}: true part"), &format!("{base}-true.png"))?;
+    s +=
+        &render(ctx, &mesh, &class_colouring(voted), &format!("{variant}: voted label"), &format!("{base}-voted.png"))?;
+    s += &format!("<p class=\"meta\">{} · {}</p>", ctx.link(rel), ctx.link(cad_rel));
+    Ok(s)
+}
+
+pub fn mesh_settings(ctx: &mut Ctx, jobs: &[&JobFiles]) -> String {
+    if jobs.is_empty() {
+        return String::new();
+    }
+    let mut s = String::from("<h2 id=\"mesh-settings\">Mesh settings</h2><ul class=\"settings\">");
+    for job in jobs.iter().take(SETTINGS_JOBS) {
+        let links: Vec<String> = job.outputs.iter().map(|o| ctx.link(o)).collect();
+        s += &format!("<li><code>{}</code>: {}</li>", esc(&job.job), links.join(" · "));
+    }
+    s += "</ul>";
+    if jobs.len() > SETTINGS_JOBS {
+        s += &format!("<p class=\"meta\">and {} more jobs (see hangar.lock)</p>", jobs.len() - SETTINGS_JOBS);
+    }
+    s
+}
