@@ -291,3 +291,48 @@ fn two_cold_workspaces_produce_identical_outputs() {
     let stages: std::collections::BTreeSet<&str> = ha.keys().map(|k| k.0.as_str()).collect();
     assert_eq!(stages.len(), 11, "every stage compared: {stages:?}");
 }
+
+/// The paper's pipeline on the reference data, its first stages (variants, remesh, mesh
+/// settings) at test size: the base models only, one remesh target. Training it is for a GPU.
+#[test]
+fn the_autosurf_pipelines_first_stages_run_on_the_reference_data() {
+    let data = repo().join("../shared/data/autosurf-base");
+    if !data.is_dir() {
+        eprintln!("note: ../shared/data/autosurf-base is missing; skipped (.ci/run requires it)");
+        return;
+    }
+    let data = data.canonicalize().unwrap();
+    let bases = std::fs::read_dir(&data)
+        .unwrap()
+        .flatten()
+        .filter(|e| e.path().extension().is_some_and(|x| x == "vsp3"))
+        .count() as u64;
+    let ws = Ws::new();
+    copy_tree(&repo().join("stages"), &ws.p("stages"));
+    copy_tree(&repo().join("examples/rules"), &ws.p("examples/rules"));
+    let full = std::fs::read_to_string(repo().join("pipelines/autosurf.yaml")).unwrap();
+    let mut src = full[..full.find("\n  train:\n").expect("autosurf.yaml has a train stage") + 1].to_string();
+    let metrics = src.find("metrics:\n").unwrap();
+    let end = metrics + src[metrics..].find("stages:\n").unwrap();
+    src.replace_range(metrics..end, "");
+    for (from, to) in [
+        ("  data: ../shared/data/autosurf-base\n".to_string(), format!("  data: {}\n", data.display())),
+        ("  variants: 20\n".into(), "  variants: 0\n".into()),
+        ("  remesh_targets_pct: [0.4, 0.6, 0.8, 1.0]\n".into(), "  remesh_targets_pct: [1.0]\n".into()),
+    ] {
+        assert!(src.contains(&from), "pipelines/autosurf.yaml no longer has `{}`", from.trim());
+        src = src.replace(&from, &to);
+    }
+    ws.write("pipelines/default.yaml", &src);
+    let r = run(&ws, &[]);
+    for stage in ["variants", "remesh", "mesh_settings"] {
+        assert_eq!(r.stage(stage, "ran"), bases, "{stage}: one job per base model: {}", r.stdout);
+    }
+    for e in std::fs::read_dir(ws.p("build/autosurf/remesh")).unwrap().flatten() {
+        let stem = e.file_name().to_string_lossy().into_owned();
+        let m = hangar::mesh::read_obj(&e.path().join(format!("{stem}-r1.0.obj"))).unwrap();
+        assert!(m.triangles.len() > 1000 && m.groups.len() >= 3, "{stem}: {:?}", m.groups);
+        json(&ws, &format!("build/autosurf/mesh-settings/{stem}/mesh_settings.json"));
+    }
+    assert_eq!(run(&ws, &[]).ran(), 0);
+}
