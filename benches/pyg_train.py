@@ -8,8 +8,9 @@ regularisers, Adam). The wobble of the synthetic meshes is not bit-identical to 
 RNG (same sizes and topology, which is what the timing depends on).
 
 Usage: python pyg_train.py --preset small --meshes 16 --vertices 20000 --epochs 3 --threads 2
-Prints one JSON line: {"preset", "median_seconds_per_epoch", "seconds_per_epoch", "peak_rss_mib"}.
-UNTESTED in the session that wrote it (no torch on that machine); run via benches/run.sh.
+Prints one JSON line: {"preset", "parameters", "torch", "median_seconds_per_epoch",
+"seconds_per_epoch", "peak_rss_mib"}. Run it through benches/run.sh, which prints both sides
+and the ratio. Not mirrored: hangar's scheduled augmentation (cheap next to the network).
 """
 import argparse, json, math, resource, time
 
@@ -150,7 +151,8 @@ def main():
                 loss = loss + 0.1 * ((torch.eye(m.shape[0]) - m @ m.T) ** 2).sum()
             opt.zero_grad(); loss.backward(); opt.step()
         secs.append(time.perf_counter() - t0)
-    print(json.dumps({"preset": a.preset, "seconds_per_epoch": secs,
+    print(json.dumps({"preset": a.preset, "parameters": sum(p.numel() for p in net.parameters()),
+                      "torch": torch.__version__, "seconds_per_epoch": secs,
                       "median_seconds_per_epoch": sorted(secs)[len(secs) // 2],
                       "peak_rss_mib": resource.getrusage(resource.RUSAGE_SELF).ru_maxrss / 1024.0}))
 
