@@ -1,0 +1,56 @@
+//! `hangar report` on a small shell pipeline: it refuses before any run (saying what to
+//! do), then writes one page with the stage graph and table, replacing the previous page.
+//! (The full report, with curves, tables and renders, is checked in tests/pipeline_e2e.rs.)
+
+mod common;
+use common::Ws;
+
+const PIPE: &str = "
+name: tiny
+metrics: [out/m.json]
+stages:
+  a:
+    description: writes <one> number
+    run: |
+      echo '{\"acc\": 0.5}' > ${out}
+    outs: [out/m.json]
+  b:
+    deps: [a]
+    run: cat ${deps} > ${out}
+    outs: [out/b.txt]
+";
+
+#[test]
+fn report_before_a_run_says_what_to_do_then_draws_the_stages() {
+    let ws = Ws::new();
+    ws.write("p.yaml", PIPE);
+    let r = ws.hangar(&["report", "p.yaml", "--json"]);
+    assert_eq!(r.code, 2);
+    assert_eq!(r.json["error"]["kind"], "no_run");
+    assert!(r.json["error"]["message"].as_str().unwrap().contains("hangar run p.yaml"), "{}", r.stdout);
+
+    ws.run_ok("p.yaml", &[]);
+    let r = ws.hangar(&["report", "p.yaml", "-o", "out/report", "--json"]);
+    assert_eq!(r.code, 0, "{}\n{}", r.stdout, r.stderr);
+    assert_eq!(r.json["images"], 0);
+    let page = ws.read("out/report/index.html");
+    assert!(page.contains("<table id=\"stages\">") && page.contains("<table id=\"metrics\">"));
+    assert!(page.contains("writes &lt;one&gt; number"), "descriptions are escaped");
+    assert_eq!(page.matches("class=\"edge\"").count(), 1, "a -> b");
+    assert!(!page.contains("id=\"training\""), "no train stage, no training section");
+
+    // A second report replaces the first as a whole, and leaves no temp folder behind.
+    std::fs::write(ws.p("out/report/stale.txt"), "old").unwrap();
+    let unknown = ws.hangar(&["report", "p.yaml", "--run", "20000101T000000Z-1", "-o", "out/report"]);
+    assert_eq!(unknown.code, 2, "{}", unknown.stderr);
+    assert!(unknown.stderr.contains("hangar log"), "{}", unknown.stderr);
+    assert!(ws.p("out/report/stale.txt").exists(), "a failed report leaves the old one alone");
+    assert_eq!(ws.hangar(&["report", "p.yaml", "-o", "out/report"]).code, 0);
+    assert!(!ws.p("out/report/stale.txt").exists());
+    let leftovers: Vec<_> = std::fs::read_dir(ws.p("out"))
+        .unwrap()
+        .flatten()
+        .filter(|e| e.file_name().to_string_lossy().contains(".tmp-"))
+        .collect();
+    assert!(leftovers.is_empty());
+}
