@@ -2,15 +2,18 @@
 //! gradients (see `../shared/docs/candle-notes.md`): message passing gathers with
 //! `index_select` and scatters with `index_add` (never `scatter_add`); the normalisation is
 //! written out by hand (candle's fast `layer_norm` and the `LayerNorm` module detach); the
-//! edge softmax subtracts a *detached* per-destination maximum (candle has no segment max;
-//! softmax is invariant to it, so the gradient stays exact); dropout masks come from the
-//! seeded [`Rng`].
+//! stock-op edge softmax subtracts a *detached* per-destination maximum (candle has no
+//! segment max; softmax is invariant to it, so the gradient stays exact); dropout masks
+//! come from the seeded [`Rng`]. On the CPU the GAT layer runs through the custom ops of
+//! [`super::fused`] instead.
 
 use super::data::Graph;
+use super::fused::{self, Csr};
 use super::params::Params;
 use super::rng::Rng;
-use super::Result;
+use super::{Result, SegError};
 use candle_core::{DType, Device, Tensor};
+use std::sync::Arc;
 
 /// Forward-pass mode: training enables dropout, drawn from `rng`.
 pub struct Mode {
@@ -24,7 +27,8 @@ impl Mode {
     }
 }
 
-/// A graph's edges on the device.
+/// A graph's edges on the device, in destination order, and their CSR/CSC layout for the
+/// fused GAT ops (built once per graph, shared by every layer and step).
 pub struct GraphT {
     pub n: usize,
     pub src: Tensor,
@@ -32,24 +36,35 @@ pub struct GraphT {
     pub dst_host: Vec<u32>,
     /// GCN edge weights `1 / sqrt(deg(src) deg(dst))` (self loops counted), `[E, 1]`.
     pub gcn_w: Tensor,
+    pub csr: Arc<Csr>,
 }
 
 impl GraphT {
     pub fn new(g: &Graph, dtype: DType, device: &Device) -> Result<GraphT> {
         let n = g.nodes();
         let e = g.src.len();
+        // `Graph` keeps its edges sorted by destination; a stable sort covers any other input.
+        let (src, dst) = if g.dst.windows(2).all(|w| w[0] <= w[1]) {
+            (g.src.clone(), g.dst.clone())
+        } else {
+            let mut order: Vec<usize> = (0..e).collect();
+            order.sort_by_key(|&k| g.dst[k]);
+            (order.iter().map(|&k| g.src[k]).collect(), order.iter().map(|&k| g.dst[k]).collect())
+        };
+        let csr = Csr::new(n, &src, &dst).map_err(|m| SegError(format!("{}: {m}", g.path)))?;
         let mut deg = vec![0f64; n];
-        for &d in &g.dst {
+        for &d in &dst {
             deg[d as usize] += 1.0;
         }
         let w: Vec<f64> =
-            g.src.iter().zip(&g.dst).map(|(&s, &d)| 1.0 / (deg[s as usize] * deg[d as usize]).sqrt()).collect();
+            src.iter().zip(&dst).map(|(&s, &d)| 1.0 / (deg[s as usize] * deg[d as usize]).sqrt()).collect();
         Ok(GraphT {
             n,
-            src: Tensor::from_slice(&g.src, e, device)?,
-            dst: Tensor::from_slice(&g.dst, e, device)?,
-            dst_host: g.dst.clone(),
+            src: Tensor::from_slice(&src, e, device)?,
+            dst: Tensor::from_slice(&dst, e, device)?,
+            dst_host: dst,
             gcn_w: Tensor::from_vec(w, (e, 1), device)?.to_dtype(dtype)?,
+            csr: Arc::new(csr),
         })
     }
 }
@@ -276,14 +291,29 @@ impl Gat {
         self.heads * self.f
     }
 
-    /// The attention coefficients `[E, H]` (before dropout).
-    pub fn attention(&self, x: &Tensor, g: &GraphT) -> Result<Tensor> {
+    /// The attention vectors folded into the projection: `[W a_src | W a_dst]`, `[din, 2H]`.
+    fn att_weights(&self) -> Result<Tensor> {
         let din = self.w.dim(0)?;
         let w3 = self.w.reshape((din, self.heads, self.f))?;
         let ws = w3.broadcast_mul(&self.att_src.unsqueeze(0)?)?.sum(2)?;
         let wd = w3.broadcast_mul(&self.att_dst.unsqueeze(0)?)?.sum(2)?;
-        let a_s = x.matmul(&ws)?;
-        let a_d = x.matmul(&wd)?;
+        Ok(Tensor::cat(&[ws, wd], 1)?)
+    }
+
+    /// The attention coefficients `[E, H]` (before dropout).
+    pub fn attention(&self, x: &Tensor, g: &GraphT) -> Result<Tensor> {
+        if !fused::supported(x) {
+            return self.attention_stock(x, g);
+        }
+        let a = x.matmul(&self.att_weights()?)?;
+        Ok(fused::seg_softmax(&a, &g.csr, self.heads)?)
+    }
+
+    /// [`Gat::attention`] from stock candle ops (any device).
+    pub fn attention_stock(&self, x: &Tensor, g: &GraphT) -> Result<Tensor> {
+        let a = x.matmul(&self.att_weights()?)?;
+        let a_s = a.narrow(1, 0, self.heads)?.contiguous()?;
+        let a_d = a.narrow(1, self.heads, self.heads)?.contiguous()?;
         let e = (a_s.index_select(&g.src, 0)? + a_d.index_select(&g.dst, 0)?)?;
         let e = e.maximum(&(&e * 0.2)?)?;
         let m = segment_max_detached(&e, &g.dst_host, g.n)?;
@@ -292,14 +322,32 @@ impl Gat {
         Ok(p.div(&den.index_select(&g.dst, 0)?)?)
     }
 
-    pub fn forward(&self, x: &Tensor, g: &GraphT, mode: &mut Mode) -> Result<Tensor> {
-        let hx = x.matmul(&self.w)?;
-        let mut alpha = self.attention(x, g)?;
-        let e = alpha.dim(0)?;
-        if mode.train && self.dropout > 0.0 {
-            let mask = dropout_mask(&mut mode.rng, (e, self.heads), self.dropout, alpha.dtype(), alpha.device())?;
-            alpha = (alpha * mask)?;
+    fn dropout(&self, alpha: Tensor, mode: &mut Mode) -> Result<Tensor> {
+        if !(mode.train && self.dropout > 0.0) {
+            return Ok(alpha);
         }
+        let mask = dropout_mask(&mut mode.rng, alpha.dims2()?, self.dropout, alpha.dtype(), alpha.device())?;
+        Ok((alpha * mask)?)
+    }
+
+    /// The layer through the fused ops ([`fused`]) where they run (CPU, f32/f64), else
+    /// [`Gat::forward_stock`]. Both draw the same dropout masks.
+    pub fn forward(&self, x: &Tensor, g: &GraphT, mode: &mut Mode) -> Result<Tensor> {
+        if !fused::supported(x) {
+            return self.forward_stock(x, g, mode);
+        }
+        let hx = x.matmul(&self.w)?;
+        let alpha = self.dropout(self.attention(x, g)?, mode)?;
+        let out = fused::aggregate(&alpha, &hx, &g.csr, self.heads)?;
+        Ok(fused::bias_elu(&out, &self.bias)?)
+    }
+
+    /// The same layer from stock candle ops: on devices the fused ops do not cover, and as
+    /// the reference the tests hold the fused path to. Stores `[E, H*F]` messages.
+    pub fn forward_stock(&self, x: &Tensor, g: &GraphT, mode: &mut Mode) -> Result<Tensor> {
+        let hx = x.matmul(&self.w)?;
+        let alpha = self.dropout(self.attention_stock(x, g)?, mode)?;
+        let e = alpha.dim(0)?;
         let msg = hx.index_select(&g.src, 0)?.reshape((e, self.heads, self.f))?.broadcast_mul(&alpha.unsqueeze(2)?)?;
         let msg = msg.reshape((e, self.heads * self.f))?;
         let out = Tensor::zeros((g.n, self.heads * self.f), msg.dtype(), msg.device())?.index_add(&g.dst, &msg, 0)?;
@@ -371,14 +419,14 @@ pub(crate) mod tests {
         Graph::from_mesh(&m, "octa-v000.obj")
     }
 
-    fn rand_tensor(rng: &mut Rng, shape: (usize, usize)) -> Tensor {
+    pub(crate) fn rand_tensor(rng: &mut Rng, shape: (usize, usize)) -> Tensor {
         let v: Vec<f64> = (0..shape.0 * shape.1).map(|_| rng.range(-1.0, 1.0)).collect();
         Tensor::from_vec(v, shape, &Device::Cpu).unwrap()
     }
 
     /// Central differences of `loss` against every entry of every var, compared with the
     /// backward pass.
-    fn check_grads(vars: &[(String, Var)], loss: &dyn Fn() -> Tensor) {
+    pub(crate) fn check_grads(vars: &[(String, Var)], loss: &dyn Fn() -> Tensor) {
         let l = loss();
         let grads = l.backward().unwrap();
         let eps = 1e-6;
@@ -401,6 +449,7 @@ pub(crate) mod tests {
         }
     }
 
+    /// The stock-op reference path (the fused path has its own check in `fused`).
     #[test]
     fn gat_layer_matches_finite_differences() {
         let g = octa();
@@ -421,15 +470,15 @@ pub(crate) mod tests {
         vars.push(("x".into(), x.clone()));
         let loss = || {
             let mut mode = Mode::eval();
-            let h = l1.forward(x.as_tensor(), &gt, &mut mode).unwrap();
-            let h = l2.forward(&h, &gt, &mut mode).unwrap();
+            let h = l1.forward_stock(x.as_tensor(), &gt, &mut mode).unwrap();
+            let h = l2.forward_stock(&h, &gt, &mut mode).unwrap();
             (h * &r).unwrap().sum_all().unwrap()
         };
         let t = std::time::Instant::now();
         check_grads(&vars, &loss);
         assert!(t.elapsed().as_secs_f64() < 1.0, "gradient check took {:?}", t.elapsed());
         // The attention of each node sums to one over its incoming edges.
-        let a = l1.attention(x.as_tensor(), &gt).unwrap();
+        let a = l1.attention_stock(x.as_tensor(), &gt).unwrap();
         let s = Tensor::zeros((6, 3), DType::F64, &Device::Cpu).unwrap().index_add(&gt.dst, &a, 0).unwrap();
         for v in s.flatten_all().unwrap().to_vec1::<f64>().unwrap() {
             assert!((v - 1.0).abs() < 1e-12);

@@ -30,6 +30,7 @@
 pub mod augment;
 pub mod bench;
 pub mod data;
+pub mod fused;
 pub mod gat;
 pub mod gcn;
 pub mod layers;
