@@ -10,7 +10,7 @@ use hangar::seg::layers::{positions, FacesT, GraphT, Mode};
 use hangar::seg::model::{Model, ModelConfig, ModelKind};
 use hangar::seg::params::Params;
 use hangar::seg::rng::Rng;
-use hangar::seg::train::{train, TrainConfig};
+use hangar::seg::train::{train, train_with, TrainConfig, TrainEvent};
 use hangar::variants::{self, spec};
 use std::path::Path;
 use std::sync::OnceLock;
@@ -109,6 +109,34 @@ fn small_preset_learns_beyond_the_majority_class_and_reproducibly() {
     assert_ne!(a, strip(&small_run(2, 1)));
 }
 
+#[test]
+fn training_reports_each_step_and_epoch() {
+    let all = graphs(&workspace().1[..3]);
+    let mc = ModelConfig::preset("small", ModelKind::Gat).unwrap();
+    let tc = TrainConfig { epochs: 2, lr: 3e-3, face_budget: 300, augment: None, ..TrainConfig::default() };
+    let mut events = Vec::new();
+    let t = train_with(&mc, &tc, &all[..2], &all[2..], &Device::Cpu, &mut std::io::sink(), &mut |e| {
+        events.push(match e {
+            TrainEvent::Step { epoch, epochs, step, steps, loss, acc } => {
+                assert!(loss.is_finite() && (0.0..=1.0).contains(&acc));
+                format!("{epoch}/{epochs} {step}/{steps}")
+            }
+            TrainEvent::Epoch(m) => format!("epoch {} {}", m.epoch, m.val_acc),
+        })
+    })
+    .unwrap();
+    let m = &t.metrics.epochs;
+    let want = vec![
+        "0/2 1/2".to_string(),
+        "0/2 2/2".into(),
+        format!("epoch 0 {}", m[0].val_acc),
+        "1/2 1/2".into(),
+        "1/2 2/2".into(),
+        format!("epoch 1 {}", m[1].val_acc),
+    ];
+    assert_eq!(events, want);
+}
+
 fn run_kind(kind: &dyn Builtin, with: serde_json::Value, deps: &[String], out: &str) -> String {
     let ws = workspace().0.path();
     let mut log = Vec::new();
@@ -192,7 +220,16 @@ fn train_and_predict_kinds_write_their_files() {
 #[test]
 #[ignore]
 fn bench_small_preset() {
-    let r =
-        hangar::seg::bench::bench_train("small", ModelKind::Gat, 2, 20_000, 2, 20_000, &mut std::io::sink()).unwrap();
+    let r = hangar::seg::bench::bench_train(
+        "small",
+        ModelKind::Gat,
+        2,
+        20_000,
+        2,
+        20_000,
+        &mut std::io::sink(),
+        &mut |_| {},
+    )
+    .unwrap();
     eprintln!("{}", serde_json::to_string(&r).unwrap());
 }

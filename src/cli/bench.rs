@@ -3,7 +3,9 @@
 //! workspace: cold run, no-op re-run, one item changed, one item added.
 
 use super::CliError;
+use crate::seg::train::TrainEvent;
 use clap::Subcommand;
+use std::io::IsTerminal;
 use std::path::Path;
 use std::process::Command;
 use std::time::Instant;
@@ -172,8 +174,25 @@ pub fn run(which: BenchCommand, json: bool) -> Result<i32, CliError> {
             };
             let mut log: Box<dyn std::io::Write> =
                 if json { Box::new(std::io::sink()) } else { Box::new(std::io::stderr()) };
-            let r = crate::seg::bench::bench_train(&preset, kind, meshes, vertices, epochs, face_budget, &mut log)
-                .map_err(|e| bench_err(e.to_string()))?;
+            // A bar per epoch on a terminal (the epoch lines are written after each clears).
+            let draw = !json && std::io::stderr().is_terminal();
+            let mut bar: Option<indicatif::ProgressBar> = None;
+            let mut on = |e: TrainEvent| match e {
+                TrainEvent::Step { epoch, epochs, step, steps, loss, acc } if draw => {
+                    let b = bar.get_or_insert_with(|| epoch_bar(epoch, epochs, steps));
+                    b.set_position(step as u64);
+                    b.set_message(format!("loss {loss:.4}  acc {acc:.4}"));
+                }
+                TrainEvent::Epoch(_) => {
+                    if let Some(b) = bar.take() {
+                        b.finish_and_clear();
+                    }
+                }
+                _ => {}
+            };
+            let r =
+                crate::seg::bench::bench_train(&preset, kind, meshes, vertices, epochs, face_budget, &mut log, &mut on)
+                    .map_err(|e| bench_err(e.to_string()))?;
             if json {
                 println!("{}", serde_json::to_string(&r).unwrap_or_default());
             } else {
@@ -189,6 +208,18 @@ pub fn run(which: BenchCommand, json: bool) -> Result<i32, CliError> {
             Ok(0)
         }
     }
+}
+
+/// The progress bar of one training epoch: meshes done, running loss and accuracy.
+fn epoch_bar(epoch: usize, epochs: usize, steps: usize) -> indicatif::ProgressBar {
+    let b = indicatif::ProgressBar::new(steps as u64);
+    if let Ok(style) = indicatif::ProgressStyle::with_template(
+        "epoch {prefix} [{bar:30.cyan/blue}] {pos}/{len} meshes  {msg} (eta {eta})",
+    ) {
+        b.set_style(style.progress_chars("=> "));
+    }
+    b.set_prefix(format!("{}/{epochs}", epoch + 1));
+    b
 }
 
 fn variants(dir: &Path, count: usize, density: f64, json: bool) -> Result<i32, CliError> {

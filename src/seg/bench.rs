@@ -9,7 +9,7 @@
 use super::data::Graph;
 use super::model::{ModelConfig, ModelKind};
 use super::rng::Rng;
-use super::train::{train, TrainConfig};
+use super::train::{train_with, TrainConfig, TrainEvent};
 use super::Result;
 use crate::mesh::TriMesh;
 use candle_core::Device;
@@ -99,7 +99,9 @@ pub fn peak_rss_mib() -> f64 {
 }
 
 /// Trains `preset`/`kind` for `epochs` epochs on `meshes` synthetic meshes of about
-/// `vertices` nodes each (augmentation on, the paper's optimiser), and times each epoch.
+/// `vertices` nodes each (augmentation on, the paper's optimiser), and times each epoch;
+/// `on` sees the training's progress ([`TrainEvent`]).
+#[allow(clippy::too_many_arguments)]
 pub fn bench_train(
     preset: &str,
     kind: ModelKind,
@@ -108,13 +110,14 @@ pub fn bench_train(
     epochs: usize,
     face_budget: usize,
     log: &mut dyn std::io::Write,
+    on: &mut dyn FnMut(TrainEvent),
 ) -> Result<BenchReport> {
     let mc = ModelConfig::preset(preset, kind)?;
     let set: Vec<Graph> = (0..meshes)
         .map(|i| Graph::from_mesh(&synthetic_mesh(vertices, i as u64), &format!("synthetic-v{i:03}")))
         .collect();
     let tc = TrainConfig { epochs, face_budget, seed: 1, ..TrainConfig::default() };
-    let t = train(&mc, &tc, &set, &[], &Device::Cpu, log)?;
+    let t = train_with(&mc, &tc, &set, &[], &Device::Cpu, log, on)?;
     let mut secs: Vec<f64> = t.metrics.epochs.iter().map(|e| e.seconds).collect();
     let per = secs.clone();
     secs.sort_by(f64::total_cmp);

@@ -168,6 +168,16 @@ pub struct Trained {
     pub checkpoint: Checkpoint,
 }
 
+/// What [`train_with`] reports to its caller as it goes (to draw progress, say).
+#[derive(Debug, Clone, Copy, PartialEq)]
+pub enum TrainEvent<'a> {
+    /// Training step `step` (1-based) of `steps` in `epoch` (0-based) of `epochs` is done;
+    /// `loss` and `acc` are the epoch's running means over its faces so far.
+    Step { epoch: usize, epochs: usize, step: usize, steps: usize, loss: f64, acc: f64 },
+    /// An epoch is done, validation included (reported before its log line is written).
+    Epoch(&'a EpochMetrics),
+}
+
 /// Trains `mc` on `train_set`, validating on `val_set` each epoch; progress lines go to
 /// `log`. Runs in f32 on `device`.
 pub fn train(
@@ -177,6 +187,19 @@ pub fn train(
     val_set: &[Graph],
     device: &Device,
     log: &mut dyn Write,
+) -> Result<Trained> {
+    train_with(mc, tc, train_set, val_set, device, log, &mut |_| {})
+}
+
+/// [`train`], calling `on` after every step and every epoch.
+pub fn train_with(
+    mc: &ModelConfig,
+    tc: &TrainConfig,
+    train_set: &[Graph],
+    val_set: &[Graph],
+    device: &Device,
+    log: &mut dyn Write,
+    on: &mut dyn FnMut(TrainEvent),
 ) -> Result<Trained> {
     if train_set.iter().all(|g| g.labelled_faces() == 0) {
         return Err(SegError("no labelled faces to train on".into()));
@@ -211,6 +234,8 @@ pub fn train(
         let mut order: Vec<usize> = (0..tr.len()).collect();
         rng.shuffle(&mut order);
         let (mut loss_sum, mut correct, mut total) = (0.0, 0usize, 0usize);
+        let steps = tr.iter().filter(|p| !p.labelled.is_empty()).count();
+        let mut step = 0;
         for &i in &order {
             let p = &tr[i];
             if p.labelled.is_empty() {
@@ -238,6 +263,9 @@ pub fn train(
             loss_sum += lv * faces.len() as f64;
             correct += c;
             total += faces.len();
+            step += 1;
+            let (loss, acc) = (loss_sum / total as f64, correct as f64 / total as f64);
+            on(TrainEvent::Step { epoch, epochs: tc.epochs, step, steps, loss, acc });
         }
         let (val_loss, val_acc) = evaluate(&model, &va, tc.gamma, dtype, device)?;
         let m = EpochMetrics {
@@ -249,6 +277,7 @@ pub fn train(
             val_acc,
             seconds: t0.elapsed().as_secs_f64(),
         };
+        on(TrainEvent::Epoch(&m));
         writeln!(
             log,
             "epoch {:>4}/{}: lr {:.2e}  train loss {:.4} acc {:.4}  val loss {:.4} acc {:.4}  ({:.1}s)",
