@@ -34,7 +34,8 @@ impl Builtin for Predict {
     }
 
     fn version(&self) -> &'static str {
-        "1"
+        // 2: the GAT layer through fused ops (same maths, other rounding).
+        "2"
     }
 
     fn run(&self, ctx: &mut BuiltinCtx) -> Result<(), BuiltinError> {

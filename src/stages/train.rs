@@ -82,7 +82,8 @@ impl Builtin for Train {
 
     fn version(&self) -> &'static str {
         // 2: metrics.json without per-epoch wall times (byte-reproducible).
-        "2"
+        // 3: the GAT layer through fused ops (same maths, other rounding).
+        "3"
     }
 
     fn run(&self, ctx: &mut BuiltinCtx) -> Result<(), BuiltinError> {
