@@ -125,19 +125,19 @@ fn leaky<T: Real>(z: T) -> T {
     }
 }
 
-fn cpu_slice<'a, T: Real>(s: &'a CpuStorage, l: &Layout) -> CResult<&'a [T]> {
+pub(crate) fn cpu_slice<'a, T: Real>(s: &'a CpuStorage, l: &Layout) -> CResult<&'a [T]> {
     let Some((a, b)) = l.contiguous_offsets() else { bail!("fused GAT op on a non-contiguous tensor") };
     Ok(&s.as_slice::<T>()?[a..b])
 }
 
-fn tensor_slice<'a, T: Real>(s: &'a Storage, l: &Layout) -> CResult<&'a [T]> {
+pub(crate) fn tensor_slice<'a, T: Real>(s: &'a Storage, l: &Layout) -> CResult<&'a [T]> {
     match s {
         Storage::Cpu(c) => cpu_slice(c, l),
         _ => bail!("the fused GAT ops run on the CPU only"),
     }
 }
 
-fn dims2(l: &Layout, what: &str) -> CResult<(usize, usize)> {
+pub(crate) fn dims2(l: &Layout, what: &str) -> CResult<(usize, usize)> {
     match l.dims() {
         &[a, b] => Ok((a, b)),
         d => bail!("{what}: expected a 2-D tensor, got shape {d:?}"),

@@ -114,7 +114,11 @@ impl Linear {
     }
 
     pub fn forward(&self, x: &Tensor) -> Result<Tensor> {
-        Ok(x.matmul(&self.w)?.broadcast_add(&self.b)?)
+        let y = x.matmul(&self.w)?;
+        if super::fused::supported(&y) && y.rank() == 2 {
+            return Ok(super::fused_norm::add_bias(&y, &self.b)?);
+        }
+        Ok(y.broadcast_add(&self.b)?)
     }
 }
 
@@ -135,10 +139,26 @@ impl Norm {
     }
 
     pub fn forward(&self, x: &Tensor) -> Result<Tensor> {
+        if super::fused::supported(x) && x.rank() == 2 {
+            return Ok(super::fused_norm::norm(x, &self.g, &self.b, false)?);
+        }
+        self.forward_stock(x)
+    }
+
+    /// `relu(forward(x))`, in one fused pass on the CPU.
+    pub fn forward_relu(&self, x: &Tensor) -> Result<Tensor> {
+        if super::fused::supported(x) && x.rank() == 2 {
+            return Ok(super::fused_norm::norm(x, &self.g, &self.b, true)?);
+        }
+        Ok(self.forward_stock(x)?.relu()?)
+    }
+
+    /// The same with stock ops (other devices; the reference of the fused op's tests).
+    pub fn forward_stock(&self, x: &Tensor) -> Result<Tensor> {
         let mean = x.mean_keepdim(0)?;
         let xc = x.broadcast_sub(&mean)?;
         let var = xc.sqr()?.mean_keepdim(0)?;
-        let y = xc.broadcast_div(&(var + 1e-5)?.sqrt()?)?;
+        let y = xc.broadcast_div(&(var + super::fused_norm::EPS)?.sqrt()?)?;
         Ok(y.broadcast_mul(&self.g)?.broadcast_add(&self.b)?)
     }
 }
@@ -155,7 +175,7 @@ impl Dense {
     }
 
     pub fn forward(&self, x: &Tensor) -> Result<Tensor> {
-        Ok(self.norm.forward(&self.fc.forward(x)?)?.relu()?)
+        self.norm.forward_relu(&self.fc.forward(x)?)
     }
 }
 
@@ -180,7 +200,7 @@ impl ResP {
     }
 
     pub fn forward(&self, x: &Tensor) -> Result<Tensor> {
-        let h = self.n1.forward(&self.fc1.forward(x)?)?.relu()?;
+        let h = self.n1.forward_relu(&self.fc1.forward(x)?)?;
         let h = self.n2.forward(&self.fc2.forward(&h)?)?;
         Ok((x + h)?.relu()?)
     }

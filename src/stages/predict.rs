@@ -34,7 +34,7 @@ impl Builtin for Predict {
     }
 
     fn version(&self) -> &'static str {
-        // 2: the GAT layer through fused ops (same maths, other rounding).
+        // 2: the GAT layer, norms and biases through fused ops (same maths, other rounding).
         "2"
     }
 

@@ -82,7 +82,7 @@ impl Builtin for Train {
 
     fn version(&self) -> &'static str {
         // 2: metrics.json without per-epoch wall times (byte-reproducible).
-        // 3: the GAT layer through fused ops (same maths, other rounding).
+        // 3: the GAT layer, norms and biases through fused ops (same maths, other rounding).
         "3"
     }
 
