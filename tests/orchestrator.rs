@@ -501,3 +501,44 @@ fn inputs_may_live_outside_the_workspace_but_outs_may_not() {
     let r = ws.run_ok("p.yaml", &[]);
     assert_eq!((r.stage("copy", "ran"), r.stage("both", "ran")), (1, 1));
 }
+
+#[test]
+fn only_runs_the_named_stages_and_their_upstream_and_forgets_nothing_else() {
+    let ws = Ws::new();
+    ws.write("a.txt", "a1\n");
+    ws.write("c.txt", "c1\n");
+    ws.write(
+        "p.yaml",
+        "stages:
+  a:
+    run: cat a.txt > ${out}
+    outs: [out/a.txt]
+  b:
+    deps: [out/a.txt]
+    run: cat ${deps} > ${out}
+    outs: [out/b.txt]
+  c:
+    run: cat c.txt > ${out}
+    outs: [out/c.txt]
+",
+    );
+    assert_eq!(ws.run_ok("p.yaml", &[]).ran(), 3);
+    ws.write("a.txt", "a2\n");
+    ws.write("c.txt", "c2\n");
+    // b depends on a through the file a produces: --only b runs both, not c.
+    let r = ws.run_ok("p.yaml", &["--only", "b"]);
+    assert_eq!((r.stage("a", "ran"), r.stage("b", "ran")), (1, 1), "{}", r.stdout);
+    assert!(r.json["stages"].get("c").is_none(), "{}", r.stdout);
+    assert_eq!(ws.read("out/b.txt"), "a2\n");
+    assert_eq!(ws.read("out/c.txt"), "c1\n", "c is left as it was");
+    // c is still known (stale, not missing), to status, gc and the lockfile.
+    let st = ws.hangar(&["status", "p.yaml", "--json"]);
+    assert_eq!(st.json["stages"]["c"]["stale"], 1, "{}", st.stdout);
+    let gc = ws.hangar(&["gc", "--dry-run", "--json"]);
+    assert_eq!(gc.json["jobs_kept"], 3, "a and b (new), c (untouched): {}", gc.stdout);
+    assert!(ws.read("hangar.lock").contains("out/c.txt"));
+    let bad = ws.hangar(&["run", "p.yaml", "--only", "bb", "--json"]);
+    assert_eq!(bad.code, 2);
+    assert!(bad.json["error"]["message"].as_str().unwrap().contains("did you mean `b`"), "{}", bad.stdout);
+    assert_eq!(ws.run_ok("p.yaml", &[]).ran(), 1, "only c was left to run");
+}

@@ -292,8 +292,9 @@ fn two_cold_workspaces_produce_identical_outputs() {
     assert_eq!(stages.len(), 11, "every stage compared: {stages:?}");
 }
 
-/// The paper's pipeline on the reference data, its first stages (variants, remesh, mesh
-/// settings) at test size: the base models only, one remesh target. Training it is for a GPU.
+/// The paper's pipeline on the reference data, its first stages (`--only remesh
+/// mesh_settings`: variants come with them) at test size: the base models only, one remesh
+/// target. Training it is for a GPU.
 #[test]
 fn the_autosurf_pipelines_first_stages_run_on_the_reference_data() {
     let data = repo().join("../shared/data/autosurf-base");
@@ -310,11 +311,7 @@ fn the_autosurf_pipelines_first_stages_run_on_the_reference_data() {
     let ws = Ws::new();
     copy_tree(&repo().join("stages"), &ws.p("stages"));
     copy_tree(&repo().join("examples/rules"), &ws.p("examples/rules"));
-    let full = std::fs::read_to_string(repo().join("pipelines/autosurf.yaml")).unwrap();
-    let mut src = full[..full.find("\n  train:\n").expect("autosurf.yaml has a train stage") + 1].to_string();
-    let metrics = src.find("metrics:\n").unwrap();
-    let end = metrics + src[metrics..].find("stages:\n").unwrap();
-    src.replace_range(metrics..end, "");
+    let mut src = std::fs::read_to_string(repo().join("pipelines/autosurf.yaml")).unwrap();
     for (from, to) in [
         ("  data: ../shared/data/autosurf-base\n".to_string(), format!("  data: {}\n", data.display())),
         ("  variants: 20\n".into(), "  variants: 0\n".into()),
@@ -324,15 +321,16 @@ fn the_autosurf_pipelines_first_stages_run_on_the_reference_data() {
         src = src.replace(&from, &to);
     }
     ws.write("pipelines/default.yaml", &src);
-    let r = run(&ws, &[]);
+    let r = run(&ws, &["--only", "remesh", "mesh_settings"]);
     for stage in ["variants", "remesh", "mesh_settings"] {
         assert_eq!(r.stage(stage, "ran"), bases, "{stage}: one job per base model: {}", r.stdout);
     }
+    assert!(r.json["stages"].get("train").is_none(), "--only leaves train out: {}", r.stdout);
     for e in std::fs::read_dir(ws.p("build/autosurf/remesh")).unwrap().flatten() {
         let stem = e.file_name().to_string_lossy().into_owned();
         let m = hangar::mesh::read_obj(&e.path().join(format!("{stem}-r1.0.obj"))).unwrap();
         assert!(m.triangles.len() > 1000 && m.groups.len() >= 3, "{stem}: {:?}", m.groups);
         json(&ws, &format!("build/autosurf/mesh-settings/{stem}/mesh_settings.json"));
     }
-    assert_eq!(run(&ws, &[]).ran(), 0);
+    assert_eq!(run(&ws, &["--only", "remesh", "mesh_settings"]).ran(), 0);
 }

@@ -21,8 +21,12 @@ pub fn update(workspace: &Path, out: &RunOutcome) -> std::io::Result<()> {
         .unwrap_or_default();
     let present: std::collections::HashSet<(&str, &str)> =
         out.jobs.iter().map(|j| (j.stage.as_str(), j.job.as_str())).collect();
+    // Stages this run did not include (`--only`) keep their entries as they were.
+    let ran_stages: std::collections::HashSet<&str> = out.jobs.iter().map(|j| j.stage.as_str()).collect();
     for (stage, jobs) in stages.iter_mut() {
-        jobs.retain(|job, _| present.contains(&(stage.as_str(), job.as_str())));
+        if ran_stages.contains(stage.as_str()) {
+            jobs.retain(|job, _| present.contains(&(stage.as_str(), job.as_str())));
+        }
     }
     for j in &out.jobs {
         if !matches!(j.result, JobResult::Ran | JobResult::Cached | JobResult::Restored) {

@@ -66,6 +66,9 @@ enum Command {
         /// Run these stages' jobs even when cached.
         #[arg(long, num_args = 1..)]
         force: Vec<String>,
+        /// Run only these stages and the stages they depend on (the rest is left as it is).
+        #[arg(long, num_args = 1..)]
+        only: Vec<String>,
         /// Show what would run, and why, without running or restoring anything.
         #[arg(short = 'n', long)]
         dry_run: bool,
@@ -289,6 +292,7 @@ fn dispatch(cli: Cli) -> Result<i32, CliError> {
             gpus,
             keep_going,
             force,
+            only,
             dry_run,
             executor,
             partition,
@@ -336,8 +340,9 @@ fn dispatch(cli: Cli) -> Result<i32, CliError> {
                 force,
                 dry_run,
                 progress: if env.json { ProgressMode::Quiet } else { ProgressMode::Auto },
+                partial: !only.is_empty(),
             };
-            cmd_run(&env, &pipeline, opts)
+            cmd_run(&env, &pipeline, &only, opts)
         }
         Command::ExecJob { spec } => Ok(crate::exec::slurm::exec_job(&spec, Arc::new(crate::stages::registry()))),
         Command::Status { pipeline } => cmd_status(&env, &pipeline),
@@ -353,6 +358,7 @@ fn dispatch(cli: Cli) -> Result<i32, CliError> {
                 force: vec![],
                 dry_run: true,
                 progress: ProgressMode::Quiet,
+                partial: false,
             };
             let g = Scheduler::new(&p, &cache, &env.workspace, opts, registry, executor)?.planned_graph()?;
             let text = g.render(&p, format);
@@ -482,6 +488,45 @@ fn schedule(env: &Env, p: &Pipeline, cache: &Cache, opts: Options) -> Result<Run
     Ok(rt.block_on(sched.run())?)
 }
 
+/// The part of `p` that `--only STAGE...` runs: those stages and all they depend on,
+/// including dependencies through files another stage produces (as `hangar dag` sees them).
+fn upstream_of(env: &Env, p: &Pipeline, cache: &Cache, only: &[String]) -> Result<Pipeline, CliError> {
+    for name in only {
+        if p.stage(name).is_none() {
+            let help = pipeline::error::did_you_mean(name, p.stages.iter().map(|s| s.name.as_str()));
+            return Err(CliError {
+                code: 2,
+                kind: "usage",
+                message: format!(
+                    "--only names no stage `{name}`{}",
+                    help.map(|h| format!(" (did you mean `{h}`?)")).unwrap_or_default()
+                ),
+                detail: None,
+            });
+        }
+    }
+    let registry = Arc::new(crate::stages::registry());
+    let executor = Arc::new(LocalExecutor::new(registry.clone()));
+    let opts = Options {
+        jobs: 1,
+        gpus: 0,
+        keep_going: true,
+        force: vec![],
+        dry_run: true,
+        progress: ProgressMode::Quiet,
+        partial: true,
+    };
+    let g = Scheduler::new(p, cache, &env.workspace, opts, registry, executor)?.planned_graph()?;
+    let mut keep = vec![false; p.stages.len()];
+    let mut todo: Vec<usize> = only.iter().filter_map(|n| p.stage(n)).map(|s| s.index).collect();
+    while let Some(i) = todo.pop() {
+        if !std::mem::replace(&mut keep[i], true) {
+            todo.extend(g.upstream(i));
+        }
+    }
+    Ok(p.subset(&keep))
+}
+
 /// Job counts, as in the `--json` summary.
 #[derive(Debug, Default, Clone, Serialize)]
 pub struct Counts {
@@ -528,9 +573,10 @@ struct Failure<'a> {
     log: Option<&'a str>,
 }
 
-fn cmd_run(env: &Env, path: &Path, opts: Options) -> Result<i32, CliError> {
+fn cmd_run(env: &Env, path: &Path, only: &[String], opts: Options) -> Result<i32, CliError> {
     let p = load(env, path)?;
     let cache = Cache::open(&env.cache_dir)?;
+    let p = if only.is_empty() { p } else { upstream_of(env, &p, &cache, only)? };
     let dry = opts.dry_run;
     let out = schedule(env, &p, &cache, opts)?;
     let mut total = Counts::default();
@@ -644,6 +690,7 @@ fn cmd_status(env: &Env, path: &Path) -> Result<i32, CliError> {
         force: vec![],
         dry_run: true,
         progress: ProgressMode::Quiet,
+        partial: false,
     };
     let out = schedule(env, &p, &cache, opts)?;
     let mut stages: IndexMap<String, StageStatus> =

@@ -43,6 +43,9 @@ pub struct Options {
     /// Plan only: nothing runs, nothing is restored, nothing is written.
     pub dry_run: bool,
     pub progress: ProgressMode,
+    /// The pipeline given is a part of the file's (`--only`): jobs of the stages left out
+    /// keep their latest keys, so `gc` and `status` still know them.
+    pub partial: bool,
 }
 
 #[derive(Debug, Clone, Copy, PartialEq, Eq, Serialize)]
@@ -1234,7 +1237,7 @@ impl<'a> Scheduler<'a> {
         let clean = !self.opts.dry_run
             && !self.cancelled
             && self.reports.iter().flatten().all(|r| r.result != JobResult::Failed && r.result != JobResult::Skipped);
-        if clean && self.stages.iter().all(|s| s.done && !s.poisoned) {
+        if clean && !self.opts.partial && self.stages.iter().all(|s| s.done && !s.poisoned) {
             self.prune_latest();
         }
         if !self.opts.dry_run {

@@ -647,6 +647,17 @@ fn parse_mem(v: &Value) -> Result<u64, String> {
 }
 
 impl Pipeline {
+    /// The pipeline with only the stages `keep` marks, re-indexed; `keep` must be closed
+    /// upward (every kept stage's upstream stages kept), as deps name stages.
+    pub fn subset(&self, keep: &[bool]) -> Pipeline {
+        let mut p = self.clone();
+        p.stages = self.stages.iter().filter(|s| keep.get(s.index).copied().unwrap_or(false)).cloned().collect();
+        for (i, s) in p.stages.iter_mut().enumerate() {
+            s.index = i;
+        }
+        p
+    }
+
     pub fn stage(&self, name: &str) -> Option<&Stage> {
         self.stages.iter().find(|s| s.name == name)
     }
