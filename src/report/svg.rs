@@ -43,6 +43,7 @@ pub fn line_chart(title: &str, x_label: &str, series: &[Series], marker_x: Optio
         y1 = y0 + 1.0;
     }
     y1 += (y1 - y0) * 0.05;
+    let integral_x = series.iter().flat_map(|s| s.points.iter()).all(|(x, _)| !x.is_finite() || x.fract() == 0.0);
     let sx = |x: f64| LEFT + (x - x0) / (x1 - x0) * (W - LEFT - RIGHT);
     let sy = |y: f64| H - BOTTOM - (y - y0) / (y1 - y0) * (H - TOP - BOTTOM);
     let mut s = String::new();
@@ -65,7 +66,11 @@ pub fn line_chart(title: &str, x_label: &str, series: &[Series], marker_x: Optio
             tx = LEFT - 6.0,
             ty = sy(y) + 4.0
         );
-        let x = x0 + (x1 - x0) * i as f64 / 4.0;
+        // Whole-number x values (epochs) get whole-number ticks.
+        let x = if integral_x { x0 + ((x1 - x0) / 4.0).ceil() * i as f64 } else { x0 + (x1 - x0) * i as f64 / 4.0 };
+        if x > x1 + 1e-9 {
+            continue;
+        }
         let _ = write!(
             s,
             r#"<text x="{px:.1}" y="{ty}" class="tick" text-anchor="middle">{}</text>"#,
@@ -200,6 +205,13 @@ mod tests {
         assert!(s.contains("loss &lt;per epoch&gt;") && s.contains("a&amp;b"));
         assert!(s.contains("class=\"marker\""));
         assert!(!s.contains("NaN"), "non-finite points are skipped");
+    }
+
+    #[test]
+    fn epochs_get_whole_number_ticks() {
+        let pts: Vec<(f64, f64)> = (0..12).map(|e| (e as f64, 1.0 / (1.0 + e as f64))).collect();
+        let s = line_chart("loss", "epoch", &[Series { name: "t".into(), colour: "#000", points: pts }], None);
+        assert!(s.contains(">3</text>") && s.contains(">9</text>") && !s.contains(">2.75</text>"), "{s}");
     }
 
     #[test]
