@@ -45,6 +45,7 @@ fn report_before_a_run_says_what_to_do_then_draws_the_stages() {
     assert_eq!(unknown.code, 2, "{}", unknown.stderr);
     assert!(unknown.stderr.contains("hangar log"), "{}", unknown.stderr);
     assert!(ws.p("out/report/stale.txt").exists(), "a failed report leaves the old one alone");
+    std::fs::create_dir_all(ws.p("out/.report.tmp-999999")).unwrap(); // a killed report's
     assert_eq!(ws.hangar(&["report", "p.yaml", "-o", "out/report"]).code, 0);
     assert!(!ws.p("out/report/stale.txt").exists());
     let leftovers: Vec<_> = std::fs::read_dir(ws.p("out"))

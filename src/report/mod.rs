@@ -94,8 +94,14 @@ pub fn write(input: &ReportInput, out: &Path) -> Result<Written, ReportError> {
     let parent = out.parent().filter(|p| !p.as_os_str().is_empty()).unwrap_or(Path::new("."));
     std::fs::create_dir_all(parent).map_err(io(parent))?;
     let name = out.file_name().map(|n| n.to_string_lossy().into_owned()).unwrap_or_else(|| "report".into());
-    let tmp = parent.join(format!(".{name}.tmp-{}", std::process::id()));
-    let _ = std::fs::remove_dir_all(&tmp);
+    // Leftovers of reports killed before their rename are never taken for a report: drop them.
+    let prefix = format!(".{name}.tmp-");
+    for e in std::fs::read_dir(parent).map_err(io(parent))?.flatten() {
+        if e.file_name().to_string_lossy().starts_with(&prefix) {
+            let _ = std::fs::remove_dir_all(e.path());
+        }
+    }
+    let tmp = parent.join(format!("{prefix}{}", std::process::id()));
     std::fs::create_dir_all(tmp.join("img")).map_err(io(&tmp))?;
     let result = build(input, &tmp, out);
     let (page, images, notes) = match result {
