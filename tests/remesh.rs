@@ -18,6 +18,40 @@ fn run_with_envs(ws: &Ws, envs: &Path, args: &[&str]) -> common::Run {
     common::Run { code: out.status.code().unwrap_or(-1), stdout, stderr, json }
 }
 
+/// The environment directories under `root` (beside them: their `.lock` files).
+fn env_dirs(root: &Path) -> Vec<PathBuf> {
+    std::fs::read_dir(root).unwrap().flatten().map(|e| e.path()).filter(|p| p.is_dir()).collect()
+}
+
+#[test]
+fn two_processes_sharing_an_environment_root_create_it_once() {
+    // Two runs with their own workspaces and caches but one HANGAR_ENV_DIR (parallel
+    // runs, Slurm nodes): the second waits for the first's creation instead of racing it.
+    let envs = tempfile::tempdir().unwrap();
+    let pipe = "stages:\n  py:\n    env: { python: req.txt }\n    run: python -c 'import sys; print(sys.prefix)' > ${out}\n    outs: [py.txt]\n";
+    let (a, b) = (Ws::new(), Ws::new());
+    for ws in [&a, &b] {
+        ws.write("req.txt", "# no packages: only the venv itself\n");
+        ws.write("p.yaml", pipe);
+    }
+    let spawn = |ws: &Ws| ws.cmd(&["run", "p.yaml"]).env("HANGAR_ENV_DIR", envs.path()).output().unwrap();
+    let (ra, rb) = std::thread::scope(|s| {
+        let ta = s.spawn(|| spawn(&a));
+        let tb = s.spawn(|| spawn(&b));
+        (ta.join().unwrap(), tb.join().unwrap())
+    });
+    for r in [&ra, &rb] {
+        assert!(r.status.success(), "{}", String::from_utf8_lossy(&r.stderr));
+    }
+    let created = [&ra, &rb]
+        .iter()
+        .filter(|r| String::from_utf8_lossy(&r.stderr).contains("creating the Python environment"))
+        .count();
+    assert_eq!(created, 1, "one creation, the other run waited and reused it");
+    assert_eq!(a.read("py.txt"), b.read("py.txt"), "both ran in the same environment");
+    assert_eq!(env_dirs(envs.path()).len(), 1);
+}
+
 #[test]
 fn an_environment_is_created_once_for_two_jobs_and_reused() {
     let ws = Ws::new();
@@ -33,13 +67,13 @@ fn an_environment_is_created_once_for_two_jobs_and_reused() {
     assert_eq!(r.stderr.matches("creating the Python environment").count(), 1, "{}", r.stderr);
     let a = ws.read("py/a.txt");
     assert!(a.starts_with("1.16.0 ") && a.contains(&envs.path().display().to_string()), "{a}");
-    assert_eq!(std::fs::read_dir(envs.path()).unwrap().count(), 1, "one environment directory");
+    assert_eq!(env_dirs(envs.path()).len(), 1, "one environment directory");
     // Reused: nothing is created and nothing runs.
     let r = run_with_envs(&ws, envs.path(), &["run", "p.yaml", "--json"]);
     assert_eq!(r.json["jobs"]["ran"], 0, "{}", r.stdout);
     assert!(!r.stderr.contains("creating"));
     // A half-made environment (no completion marker) is never used: it is made again.
-    let dir = std::fs::read_dir(envs.path()).unwrap().next().unwrap().unwrap().path();
+    let dir = env_dirs(envs.path()).remove(0);
     std::fs::remove_file(dir.join(".hangar-env-complete")).unwrap();
     let r = run_with_envs(&ws, envs.path(), &["run", "p.yaml", "--force", "py"]);
     assert_eq!(r.code, 0, "{}", r.stderr);
@@ -61,7 +95,7 @@ fn a_bad_pin_is_a_clear_error_and_leaves_no_environment() {
     assert_eq!(r.code, 1, "{}", r.stdout);
     let msg = r.json["failures"][0]["message"].as_str().unwrap();
     assert!(msg.contains("pip install -r") && msg.contains("req.txt") && msg.contains("check the pins"), "{msg}");
-    assert_eq!(std::fs::read_dir(envs.path()).unwrap().count(), 0, "a failed install is removed");
+    assert!(env_dirs(envs.path()).is_empty(), "a failed install is removed");
 }
 
 fn remesh_pipeline(ws: &Ws, root: &Path) {

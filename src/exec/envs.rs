@@ -1,6 +1,7 @@
 //! Managed Python environments: a venv per (requirements content, interpreter version),
 //! under `cache/envs/<hash>/` (or `$HANGAR_ENV_DIR`), created on first use and reused
-//! after. Jobs that need the same environment wait for one creation. An environment is
+//! after. Jobs that need the same environment wait for one creation (in one process through
+//! a once-cell, across processes through a `flock` on `<root>/<name>.lock`). An environment is
 //! usable only once its completion marker is written, last: a half-created one (a killed
 //! run, a failed install) is removed and made again, never used.
 
@@ -92,9 +93,46 @@ fn tail(text: &str, n: usize) -> String {
     lines[lines.len().saturating_sub(n)..].iter().map(|l| format!("  | {l}")).collect::<Vec<_>>().join("\n")
 }
 
+/// An exclusive `flock` on `path`, held until dropped (or the process dies: a killed
+/// creator never leaves the lock taken).
+struct FileLock(std::fs::File);
+
+impl FileLock {
+    fn acquire(path: &Path) -> Result<FileLock, String> {
+        use std::os::fd::AsRawFd;
+        let f = std::fs::OpenOptions::new()
+            .create(true)
+            .truncate(false)
+            .write(true)
+            .open(path)
+            .map_err(|e| format!("cannot open {}: {e}", path.display()))?;
+        // SAFETY: flock on a file descriptor this File owns for the lock's lifetime.
+        if unsafe { libc::flock(f.as_raw_fd(), libc::LOCK_EX) } != 0 {
+            return Err(format!("cannot lock {}: {}", path.display(), std::io::Error::last_os_error()));
+        }
+        Ok(FileLock(f))
+    }
+}
+
+impl Drop for FileLock {
+    fn drop(&mut self) {
+        use std::os::fd::AsRawFd;
+        // SAFETY: as above; unlocking a descriptor we hold.
+        unsafe { libc::flock(self.0.as_raw_fd(), libc::LOCK_UN) };
+    }
+}
+
 fn create(root: &Path, python: &str, hash: &str, requirements: &Path, quiet: bool) -> Result<PathBuf, String> {
     // A short prefix names the directory: readable paths, and still unique in practice.
-    let dir = root.join(&hash[..hash.len().min(16)]);
+    let name = &hash[..hash.len().min(16)];
+    let dir = root.join(name);
+    if is_complete(&dir) {
+        return Ok(dir);
+    }
+    std::fs::create_dir_all(root).map_err(|e| format!("cannot create {}: {e}", root.display()))?;
+    // Other hangar processes sharing this root (parallel runs, Slurm nodes) wait here
+    // rather than install into, or delete, a directory another one is filling.
+    let _lock = FileLock::acquire(&root.join(format!("{name}.lock")))?;
     if is_complete(&dir) {
         return Ok(dir);
     }
@@ -103,7 +141,6 @@ fn create(root: &Path, python: &str, hash: &str, requirements: &Path, quiet: boo
         std::fs::remove_dir_all(&dir)
             .map_err(|e| format!("cannot remove the incomplete environment {}: {e}", dir.display()))?;
     }
-    std::fs::create_dir_all(root).map_err(|e| format!("cannot create {}: {e}", root.display()))?;
     if !quiet {
         eprintln!(
             "hangar: creating the Python environment for {} in {} (first use: pip install may take a few minutes)",
