@@ -100,7 +100,17 @@ impl Norm {
 
     /// `(dx, dg, db)`: with `xh = (x - mean) inv` and `h = dy g`,
     /// `dx = inv (h - mean(h) - xh mean(h xh))`, `dg = sum(dy xh)`, `db = sum(dy)`.
-    fn bwd_t<T: Real>(x: &[T], g: &[T], dy: &[T]) -> (Vec<T>, Vec<T>, Vec<T>) {
+    /// `y`: the output, when the ReLU is fused (no gradient where it clamped to zero).
+    fn bwd_t<T: Real>(x: &[T], g: &[T], dy: &[T], y: Option<&[T]>) -> (Vec<T>, Vec<T>, Vec<T>) {
+        let masked: Vec<T>;
+        let dy = match y {
+            None => dy,
+            Some(y) => {
+                let zero = T::from_f64(0.0);
+                masked = dy.par_iter().zip(y.par_iter()).map(|(&d, &v)| if v > zero { d } else { zero }).collect();
+                &masked
+            }
+        };
         let d = g.len();
         let n = x.len() / d.max(1);
         let (mean, inv) = stats(x, n, d);
@@ -176,16 +186,17 @@ impl CustomOp3 for Norm {
         res: &Tensor,
         grad: &Tensor,
     ) -> CResult<(Option<Tensor>, Option<Tensor>, Option<Tensor>)> {
-        // Through the ReLU first: no gradient where the output was clamped to zero.
-        let grad = if self.relu { grad.mul(&res.gt(0.0)?.to_dtype(grad.dtype())?)? } else { grad.contiguous()? };
+        let grad = grad.contiguous()?;
         let (n, d) = x.dims2()?;
+        let (sy, ly) = res.storage_and_layout();
         let (sx, lx) = x.storage_and_layout();
         let (sg, lg) = g.storage_and_layout();
         let (sd, ld) = grad.storage_and_layout();
         macro_rules! run {
             ($t:ty) => {{
+                let y = if self.relu { Some(tensor_slice::<$t>(&sy, ly)?) } else { None };
                 let (dx, dg, db) =
-                    Self::bwd_t::<$t>(tensor_slice(&sx, lx)?, tensor_slice(&sg, lg)?, tensor_slice(&sd, ld)?);
+                    Self::bwd_t::<$t>(tensor_slice(&sx, lx)?, tensor_slice(&sg, lg)?, tensor_slice(&sd, ld)?, y);
                 (vec_tensor(dx, (n, d))?, vec_tensor(dg, d)?, vec_tensor(db, d)?)
             }};
         }
