@@ -349,19 +349,7 @@ fn dispatch(cli: Cli) -> Result<i32, CliError> {
         Command::Dag { pipeline, format } => {
             let p = load(&env, &pipeline)?;
             let cache = Cache::open(&env.cache_dir)?;
-            let registry = Arc::new(crate::stages::registry());
-            let executor = Arc::new(LocalExecutor::new(registry.clone()));
-            let opts = Options {
-                jobs: 1,
-                gpus: 0,
-                keep_going: true,
-                force: vec![],
-                dry_run: true,
-                progress: ProgressMode::Quiet,
-                partial: false,
-            };
-            let g = Scheduler::new(&p, &cache, &env.workspace, opts, registry, executor)?.planned_graph()?;
-            let text = g.render(&p, format);
+            let text = planned_graph(&env, &p, &cache)?.render(&p, format);
             if env.json {
                 println!("{}", serde_json::json!({ "format": format!("{format:?}").to_lowercase(), "graph": text }));
             } else {
@@ -488,6 +476,23 @@ fn schedule(env: &Env, p: &Pipeline, cache: &Cache, opts: Options) -> Result<Run
     Ok(rt.block_on(sched.run())?)
 }
 
+/// The stage graph with the edges that path deps on produced files add (planned dry:
+/// nothing runs or is restored), as `hangar dag` prints it.
+fn planned_graph(env: &Env, p: &Pipeline, cache: &Cache) -> Result<crate::pipeline::dag::StageGraph, CliError> {
+    let registry = Arc::new(crate::stages::registry());
+    let executor = Arc::new(LocalExecutor::new(registry.clone()));
+    let opts = Options {
+        jobs: 1,
+        gpus: 0,
+        keep_going: true,
+        force: vec![],
+        dry_run: true,
+        progress: ProgressMode::Quiet,
+        partial: false,
+    };
+    Ok(Scheduler::new(p, cache, &env.workspace, opts, registry, executor)?.planned_graph()?)
+}
+
 /// The part of `p` that `--only STAGE...` runs: those stages and all they depend on,
 /// including dependencies through files another stage produces (as `hangar dag` sees them).
 fn upstream_of(env: &Env, p: &Pipeline, cache: &Cache, only: &[String]) -> Result<Pipeline, CliError> {
@@ -505,18 +510,7 @@ fn upstream_of(env: &Env, p: &Pipeline, cache: &Cache, only: &[String]) -> Resul
             });
         }
     }
-    let registry = Arc::new(crate::stages::registry());
-    let executor = Arc::new(LocalExecutor::new(registry.clone()));
-    let opts = Options {
-        jobs: 1,
-        gpus: 0,
-        keep_going: true,
-        force: vec![],
-        dry_run: true,
-        progress: ProgressMode::Quiet,
-        partial: true,
-    };
-    let g = Scheduler::new(p, cache, &env.workspace, opts, registry, executor)?.planned_graph()?;
+    let g = planned_graph(env, p, cache)?;
     let mut keep = vec![false; p.stages.len()];
     let mut todo: Vec<usize> = only.iter().filter_map(|n| p.stage(n)).map(|s| s.index).collect();
     while let Some(i) = todo.pop() {
@@ -797,7 +791,9 @@ fn cmd_report(env: &Env, path: &Path, run: Option<&str>, out: &Path) -> Result<i
     let record = report::pick_run(runs, &p.id, run).map_err(fail)?;
     let (lock_run, jobs) = report::read_lock(&env.workspace, &p.id);
     let out = if out.is_absolute() { out.to_path_buf() } else { env.workspace.join(out) };
-    let input = report::ReportInput { pipeline: &p, workspace: &env.workspace, run: record, lock_run, jobs };
+    let graph = planned_graph(env, &p, &cache)?;
+    let input =
+        report::ReportInput { pipeline: &p, graph: &graph, workspace: &env.workspace, run: record, lock_run, jobs };
     let w = report::write(&input, &out).map_err(fail)?;
     if env.json {
         println!(

@@ -27,8 +27,6 @@ pub enum ReportError {
     NoRun { pipeline: String },
     #[error("no run `{id}` in the cache (`hangar log` lists the runs)")]
     UnknownRun { id: String },
-    #[error("{0}")]
-    Pipeline(#[from] crate::pipeline::error::PipelineError),
 }
 
 fn io(path: &Path) -> impl FnOnce(std::io::Error) -> ReportError + '_ {
@@ -45,6 +43,8 @@ pub struct JobFiles {
 /// What the report is made from.
 pub struct ReportInput<'a> {
     pub pipeline: &'a Pipeline,
+    /// The stage graph as planned (with the edges that path deps on produced files add).
+    pub graph: &'a StageGraph,
     pub workspace: &'a Path,
     /// The run record (`hangar run --json`'s summary, as stored in the cache).
     pub run: Value,
@@ -103,14 +103,7 @@ pub fn write(input: &ReportInput, out: &Path) -> Result<Written, ReportError> {
     }
     let tmp = parent.join(format!("{prefix}{}", std::process::id()));
     std::fs::create_dir_all(tmp.join("img")).map_err(io(&tmp))?;
-    let result = build(input, &tmp, out);
-    let (page, images, notes) = match result {
-        Ok(r) => r,
-        Err(e) => {
-            let _ = std::fs::remove_dir_all(&tmp);
-            return Err(e);
-        }
-    };
+    let (page, images, notes) = build(input, &tmp, out);
     let index = tmp.join("index.html");
     std::fs::write(&index, page).map_err(io(&index))?;
     if out.exists() {
@@ -141,7 +134,8 @@ impl Ctx<'_> {
     }
 }
 
-fn build(input: &ReportInput, tmp: &Path, out: &Path) -> Result<(String, usize, Vec<String>), ReportError> {
+/// The page, the number of images written beside it, and the notes on missing sections.
+fn build(input: &ReportInput, tmp: &Path, out: &Path) -> (String, usize, Vec<String>) {
     let p = input.pipeline;
     let run = &input.run;
     let mut ctx = Ctx {
@@ -171,7 +165,7 @@ fn build(input: &ReportInput, tmp: &Path, out: &Path) -> Result<(String, usize, 
             input.lock_run.as_deref().unwrap_or("?")
         ));
     }
-    body += &stages_section(p, run)?;
+    body += &stages_section(p, input.graph, run);
     body += &metrics_section(run);
 
     let kinds: BTreeMap<&str, &str> = p
@@ -185,7 +179,7 @@ fn build(input: &ReportInput, tmp: &Path, out: &Path) -> Result<(String, usize, 
     let of_kind = |kind: &str| -> Vec<&JobFiles> {
         input.jobs.iter().filter(|j| kinds.get(j.stage.as_str()) == Some(&kind)).collect()
     };
-    let graph = StageGraph::new(p, &[])?;
+    let graph = input.graph;
     // Predictions that an evaluate stage reads are the test side; the others calibrate.
     let evaluated: Vec<&str> = p
         .stages
@@ -203,12 +197,11 @@ fn build(input: &ReportInput, tmp: &Path, out: &Path) -> Result<(String, usize, 
     body += &sections::prediction_renders(&mut ctx, &test_predictions);
     body += &sections::cad_renders(&mut ctx, &of_kind("cadmap"), &all_files);
     body += &sections::mesh_settings(&mut ctx, &of_kind("rules"));
-    Ok((html::page(&format!("{} — hangar report", p.name), &body), ctx.images, ctx.notes))
+    (html::page(&format!("{} — hangar report", p.name), &body), ctx.images, ctx.notes)
 }
 
 /// The graph, then the per-stage table.
-fn stages_section(p: &Pipeline, run: &Value) -> Result<String, ReportError> {
-    let graph = StageGraph::new(p, &[])?;
+fn stages_section(p: &Pipeline, graph: &StageGraph, run: &Value) -> String {
     let mut layer = vec![0usize; p.stages.len()];
     for &i in &graph.order {
         layer[i] = graph.upstream(i).iter().map(|&u| layer[u] + 1).max().unwrap_or(0);
@@ -280,7 +273,7 @@ fn stages_section(p: &Pipeline, run: &Value) -> Result<String, ReportError> {
         &["stage", "kind", "jobs", "ran", "cached", "restored", "failed", "job seconds", "description"],
         &rows,
     );
-    Ok(s)
+    s
 }
 
 fn metrics_section(run: &Value) -> String {
