@@ -20,6 +20,7 @@ pub mod pipeline;
 pub mod remesh;
 pub mod render;
 pub mod report;
+pub mod rng;
 pub mod rules;
 pub mod seg;
 pub mod stages;

@@ -29,16 +29,12 @@ pub struct BenchReport {
     pub agree: bool,
 }
 
-/// SplitMix64 (kept local: `cad` does not depend on `conformal`).
-struct Rng(u64);
+/// Synthetic data's view of the crate's SplitMix64 ([`crate::rng`]): uniform in [0, 1).
+struct Rng(crate::rng::SplitMix64);
 
 impl Rng {
     fn f64(&mut self) -> f64 {
-        self.0 = self.0.wrapping_add(0x9e37_79b9_7f4a_7c15);
-        let mut z = self.0;
-        z = (z ^ (z >> 30)).wrapping_mul(0xbf58_476d_1ce4_e5b9);
-        z = (z ^ (z >> 27)).wrapping_mul(0x94d0_49bb_1331_11eb);
-        ((z ^ (z >> 31)) >> 11) as f64 / (1u64 << 53) as f64
+        (self.0.next_u64() >> 11) as f64 / (1u64 << 53) as f64
     }
 
     fn vec(&mut self, scale: f64) -> [f64; 3] {
@@ -64,7 +60,7 @@ fn on_patch(p: &Patch, rng: &mut Rng) -> [f64; 3] {
 /// Times `assign` with `faces` centroids against `points` sampled points (the target case:
 /// 100k faces, 1M points, kd-tree under 1 s on 2 cores in release).
 pub fn bench_assign(faces: usize, points: usize, seed: u64) -> Result<BenchReport, CadError> {
-    let mut rng = Rng(seed);
+    let mut rng = Rng(crate::rng::SplitMix64::new(seed));
     let n_surfaces = (points / 5000).clamp(1, 200);
     let ps = patches(n_surfaces, &mut rng);
     let samples = (0..points).map(|k| (k % n_surfaces, on_patch(&ps[k % n_surfaces], &mut rng))).collect();

@@ -188,7 +188,7 @@ fn sets(cal_path: &Path, probs_path: &Path, out: Option<&Path>, json: bool) -> R
 #[cfg(test)]
 mod tests {
     use super::*;
-    use crate::conformal::rng::SplitMix64;
+    use crate::rng::SplitMix64;
     use std::fmt::Write as _;
 
     /// Softmax rows and labels drawn from them.

@@ -23,7 +23,7 @@
 //! class's calibration points alone, with its own k from its own count.
 
 pub mod csv;
-pub mod rng;
+use crate::rng;
 
 use serde::{Deserialize, Serialize};
 use std::path::PathBuf;

@@ -1,13 +1,15 @@
-//! A small seeded RNG (SplitMix64): candle's CPU RNG cannot be seeded, and the crate has no
-//! `rand`. Every random draw of training (weights, shuffles, dropout, augmentation, face
-//! budgets) comes from here, so a run is reproducible from its seed.
+//! Training's view of the crate's SplitMix64 ([`crate::rng`]): candle's CPU RNG cannot be
+//! seeded, so every random draw of training (weights, shuffles, dropout, augmentation, face
+//! budgets) comes from here, and a run is reproducible from its seed.
+
+use crate::rng::SplitMix64;
 
 #[derive(Debug, Clone)]
-pub struct Rng(u64);
+pub struct Rng(SplitMix64);
 
 impl Rng {
     pub fn new(seed: u64) -> Rng {
-        Rng(seed ^ 0x9E37_79B9_7F4A_7C15)
+        Rng(SplitMix64::new(seed ^ 0x9E37_79B9_7F4A_7C15))
     }
 
     /// An independent stream for `(seed, stream)`.
@@ -18,11 +20,7 @@ impl Rng {
     }
 
     pub fn next_u64(&mut self) -> u64 {
-        self.0 = self.0.wrapping_add(0x9E37_79B9_7F4A_7C15);
-        let mut z = self.0;
-        z = (z ^ (z >> 30)).wrapping_mul(0xBF58_476D_1CE4_E5B9);
-        z = (z ^ (z >> 27)).wrapping_mul(0x94D0_49BB_1331_11EB);
-        z ^ (z >> 31)
+        self.0.next_u64()
     }
 
     /// Uniform in [0, 1).

@@ -172,22 +172,18 @@ pub fn plan(model: &Model, spec: &SpecEntry) -> Result<Plan, VariantError> {
     })
 }
 
-/// splitmix64: a tiny, seedable, reproducible generator.
-pub struct Rng(u64);
+/// Variant sampling's view of the crate's SplitMix64 ([`crate::rng`]).
+pub struct Rng(crate::rng::SplitMix64);
 
 impl Rng {
     /// Seeded from (seed, model, variant index) alone, so other models and counts never
     /// shift a variant's draws.
     pub fn for_variant(seed: u64, model: &str, index: usize) -> Rng {
         let h = blake3::hash(format!("hangar-variant-v1\0{seed}\0{model}\0{index}").as_bytes());
-        Rng(u64::from_le_bytes(h.as_bytes()[..8].try_into().expect("32-byte hash")))
+        Rng(crate::rng::SplitMix64::new(u64::from_le_bytes(h.as_bytes()[..8].try_into().expect("32-byte hash"))))
     }
     pub fn next_u64(&mut self) -> u64 {
-        self.0 = self.0.wrapping_add(0x9E3779B97F4A7C15);
-        let mut z = self.0;
-        z = (z ^ (z >> 30)).wrapping_mul(0xBF58476D1CE4E5B9);
-        z = (z ^ (z >> 27)).wrapping_mul(0x94D049BB133111EB);
-        z ^ (z >> 31)
+        self.0.next_u64()
     }
     /// Uniform in (0, 1).
     pub fn uniform(&mut self) -> f64 {

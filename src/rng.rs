@@ -1,5 +1,10 @@
-//! A tiny seeded generator (SplitMix64, Steele, Lea & Flood 2014): reproducible randomised APS
-//! and synthetic test data without a `rand` dependency. Not for cryptography.
+//! The one seeded generator of the crate (SplitMix64, Steele, Lea & Flood 2014): variant
+//! sampling, every draw of training (candle's CPU RNG cannot be seeded), randomised APS and
+//! synthetic bench data, without a `rand` dependency. Not for cryptography.
+//!
+//! The stream is shared; how 64 bits become a float is each user's own (`variants::Rng`,
+//! `seg::rng::Rng` and the methods here differ slightly), kept as written because changing
+//! one would change that kind's cached outputs for the same seed.
 
 /// SplitMix64's output function: a bijective 64-bit mix, also usable as a counter-based hash.
 pub fn mix64(mut z: u64) -> u64 {
