@@ -227,9 +227,32 @@ fn bench_small_preset() {
         20_000,
         2,
         20_000,
+        &candle_core::Device::Cpu,
         &mut std::io::sink(),
         &mut |_| {},
     )
     .unwrap();
     eprintln!("{}", serde_json::to_string(&r).unwrap());
+}
+
+/// `device: cuda` in a CPU build stops the job before any work, saying how to get a cuda build.
+#[cfg(not(feature = "cuda"))]
+#[test]
+fn cuda_device_in_a_cpu_build_is_a_clear_error() {
+    let ws = tempfile::tempdir().unwrap();
+    let with = serde_json::json!({"holdout": ["canard"], "device": "cuda"});
+    let mut log = Vec::new();
+    let mut ctx = BuiltinCtx {
+        job: "train",
+        workspace: ws.path(),
+        with: &with,
+        deps: &[],
+        outs: vec![("build/model/".into(), ws.path().join("build/model"))],
+        log: &mut log,
+        env: &[],
+        timeout: None,
+    };
+    let e = hangar::stages::registry().get("train").unwrap().run(&mut ctx).unwrap_err().to_string();
+    assert!(e.contains("`with.device`") && e.contains("scripts/cuda.sh build"), "{e}");
+    assert!(!ws.path().join("build").exists());
 }

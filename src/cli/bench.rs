@@ -67,6 +67,9 @@ pub enum BenchCommand {
         epochs: usize,
         #[arg(long, default_value_t = 20_000)]
         face_budget: usize,
+        /// `cpu`, or `cuda` in a build with the `cuda` feature.
+        #[arg(long, default_value = "cpu")]
+        device: String,
     },
     /// Reading and tessellating every `.vsp3` in a folder (target: the ten models in < 2 s).
     Tessellate {
@@ -166,12 +169,13 @@ pub fn run(which: BenchCommand, json: bool) -> Result<i32, CliError> {
             Ok(0)
         }
         BenchCommand::Remesh { dir, limit } => remesh(&dir, limit, json),
-        BenchCommand::Train { preset, model, meshes, vertices, epochs, face_budget } => {
+        BenchCommand::Train { preset, model, meshes, vertices, epochs, face_budget, device } => {
             let kind = match model.as_str() {
                 "gat" => crate::seg::model::ModelKind::Gat,
                 "gcn" => crate::seg::model::ModelKind::Gcn,
                 other => return Err(bench_err(format!("--model is gat or gcn, not `{other}`"))),
             };
+            let dev = crate::seg::device::by_name(&device).map_err(|e| bench_err(format!("--device: {e}")))?;
             let mut log: Box<dyn std::io::Write> =
                 if json { Box::new(std::io::sink()) } else { Box::new(std::io::stderr()) };
             // A bar per epoch on a terminal (the epoch lines are written after each clears).
@@ -190,14 +194,23 @@ pub fn run(which: BenchCommand, json: bool) -> Result<i32, CliError> {
                 }
                 _ => {}
             };
-            let r =
-                crate::seg::bench::bench_train(&preset, kind, meshes, vertices, epochs, face_budget, &mut log, &mut on)
-                    .map_err(|e| bench_err(e.to_string()))?;
+            let r = crate::seg::bench::bench_train(
+                &preset,
+                kind,
+                meshes,
+                vertices,
+                epochs,
+                face_budget,
+                &dev,
+                &mut log,
+                &mut on,
+            )
+            .map_err(|e| bench_err(e.to_string()))?;
             if json {
                 println!("{}", serde_json::to_string(&r).unwrap_or_default());
             } else {
                 println!(
-                    "train bench: {preset} {model}, {} parameters, {meshes} meshes x {vertices} vertices ({} faces), face budget {face_budget}",
+                    "train bench: {preset} {model} on {device}, {} parameters, {meshes} meshes x {vertices} vertices ({} faces), face budget {face_budget}",
                     r.parameters, r.faces_per_mesh
                 );
                 println!(

@@ -192,6 +192,9 @@ enum Command {
         mesh: PathBuf,
         #[arg(short, long, default_value = ".")]
         out: PathBuf,
+        /// `cpu`, or `cuda` in a build with the `cuda` feature.
+        #[arg(long, default_value = "cpu")]
+        device: String,
     },
     /// Conformal prediction (APS) for any classifier: calibrate, then prediction sets.
     Conformal {
@@ -418,9 +421,9 @@ fn dispatch(cli: Cli) -> Result<i32, CliError> {
         }
         Command::Bench { which } => bench::run(which, env.json),
         Command::Conformal { cmd } => conformal::run(cmd, env.json),
-        Command::Predict { checkpoint, mesh, out } => {
+        Command::Predict { checkpoint, mesh, out, device } => {
             let e = |m: String| CliError { code: 2, kind: "predict", message: m, detail: None };
-            let device = candle_core::Device::Cpu;
+            let device = crate::seg::device::by_name(&device).map_err(|x| e(format!("--device: {x}")))?;
             let p = crate::seg::predict::Predictor::load(&checkpoint, &device).map_err(|x| e(x.to_string()))?;
             let g = crate::seg::data::load_graph(&mesh, None).map_err(|x| e(x.to_string()))?;
             let probs = p.probs(&g).map_err(|x| e(x.to_string()))?;

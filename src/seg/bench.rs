@@ -78,10 +78,13 @@ pub struct BenchReport {
     pub parameters: usize,
     pub epochs: usize,
     pub face_budget: usize,
+    /// `cpu` or `cuda`.
+    pub device: String,
     /// Wall seconds of each epoch (training steps only: no validation set).
     pub seconds_per_epoch: Vec<f64>,
     pub median_seconds_per_epoch: f64,
     /// The process's peak resident memory after the run (VmHWM), MiB; 0 where unknown.
+    /// Host memory only: on `cuda` the tensors live in GPU memory, which this does not count.
     pub peak_rss_mib: f64,
 }
 
@@ -99,7 +102,7 @@ pub fn peak_rss_mib() -> f64 {
 }
 
 /// Trains `preset`/`kind` for `epochs` epochs on `meshes` synthetic meshes of about
-/// `vertices` nodes each (augmentation on, the paper's optimiser), and times each epoch;
+/// `vertices` nodes each on `device` (augmentation on, the paper's optimiser), and times each epoch;
 /// `on` sees the training's progress ([`TrainEvent`]).
 #[allow(clippy::too_many_arguments)]
 pub fn bench_train(
@@ -109,6 +112,7 @@ pub fn bench_train(
     vertices: usize,
     epochs: usize,
     face_budget: usize,
+    device: &Device,
     log: &mut dyn std::io::Write,
     on: &mut dyn FnMut(TrainEvent),
 ) -> Result<BenchReport> {
@@ -117,7 +121,7 @@ pub fn bench_train(
         .map(|i| Graph::from_mesh(&synthetic_mesh(vertices, i as u64), &format!("synthetic-v{i:03}")))
         .collect();
     let tc = TrainConfig { epochs, face_budget, seed: 1, ..TrainConfig::default() };
-    let t = train_with(&mc, &tc, &set, &[], &Device::Cpu, log, on)?;
+    let t = train_with(&mc, &tc, &set, &[], device, log, on)?;
     let mut secs: Vec<f64> = t.metrics.epochs.iter().map(|e| e.seconds).collect();
     let per = secs.clone();
     secs.sort_by(f64::total_cmp);
@@ -131,6 +135,14 @@ pub fn bench_train(
         parameters: t.metrics.parameters,
         epochs,
         face_budget,
+        device: if device.is_cuda() {
+            "cuda"
+        } else if device.is_cpu() {
+            "cpu"
+        } else {
+            "other"
+        }
+        .into(),
         seconds_per_epoch: per,
         median_seconds_per_epoch: secs.get(secs.len() / 2).copied().unwrap_or(0.0),
         peak_rss_mib: peak_rss_mib(),

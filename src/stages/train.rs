@@ -64,15 +64,7 @@ pub(crate) fn strings(v: &serde_json::Value) -> Option<Vec<String>> {
 }
 
 pub(crate) fn device(ctx: &BuiltinCtx) -> Result<candle_core::Device, BuiltinError> {
-    match text(ctx, "device").unwrap_or("cpu") {
-        "cpu" => Ok(candle_core::Device::Cpu),
-        #[cfg(feature = "cuda")]
-        "cuda" => candle_core::Device::new_cuda(0).map_err(|e| err(e.to_string())),
-        d => Err(err(format!(
-            "`with.device` must be `cpu`{}, not `{d}`",
-            if cfg!(feature = "cuda") { " or `cuda`" } else { " (this build has no `cuda` feature)" }
-        ))),
-    }
+    crate::seg::device::by_name(text(ctx, "device").unwrap_or("cpu")).map_err(|e| err(format!("`with.device`: {e}")))
 }
 
 impl Builtin for Train {
