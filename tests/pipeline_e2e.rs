@@ -220,6 +220,16 @@ fn the_default_pipeline_runs_cold_then_incrementally() {
     assert!(page.contains("<svg") && page.contains("build/mesh-settings/fighter-v001/gmsh.geo"));
     check_in_chromium(&ws.p("report/index.html"));
 
+    // An unreadable artefact becomes a note naming the job and file; the page is still written.
+    let metrics = ws.read("build/model/metrics.json");
+    ws.write("build/model/metrics.json", "{ not json");
+    let damaged = ws.hangar(&["report", "pipelines/default.yaml", "--json"]);
+    assert_eq!(damaged.code, 0, "{}\n{}", damaged.stdout, damaged.stderr);
+    let notes = damaged.json["notes"].to_string();
+    assert!(notes.contains("training curves of train: build/model/metrics.json:"), "{notes}");
+    assert!(ws.read("report/index.html").contains("id=\"faces-evaluate\""), "the other sections are drawn");
+    ws.write("build/model/metrics.json", &metrics);
+
     let again = run(&ws, &[]);
     assert_eq!(again.ran(), 0, "{}", again.stdout);
 

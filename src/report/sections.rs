@@ -26,20 +26,32 @@ fn read_json(ctx: &Ctx, rel: &str) -> Result<Value, String> {
     serde_json::from_slice(&bytes).map_err(|e| format!("{rel}: {e}"))
 }
 
+/// The JSON output of `job` ending in `suffix` and its path: `None` when the job has no such
+/// output, or when it cannot be read, and then a note about `what` is added to `s`.
+fn job_json<'a>(
+    ctx: &mut Ctx,
+    s: &mut String,
+    job: &'a JobFiles,
+    suffix: &str,
+    what: &str,
+) -> Option<(&'a str, Value)> {
+    let rel = find(job, suffix)?;
+    match read_json(ctx, rel) {
+        Ok(v) => Some((rel, v)),
+        Err(e) => {
+            *s += &ctx.note(format!("{what} of {}: {e}", job.job));
+            None
+        }
+    }
+}
+
 pub fn training(ctx: &mut Ctx, jobs: &[&JobFiles]) -> String {
     if jobs.is_empty() {
         return String::new();
     }
     let mut s = String::from("<h2 id=\"training\">Training</h2>");
     for job in jobs {
-        let Some(rel) = find(job, "metrics.json") else { continue };
-        let m = match read_json(ctx, rel) {
-            Ok(m) => m,
-            Err(e) => {
-                s += &ctx.note(format!("training curves of {}: {e}", job.job));
-                continue;
-            }
-        };
+        let Some((rel, m)) = job_json(ctx, &mut s, job, "metrics.json", "training curves") else { continue };
         let model = find(job, "config.json")
             .and_then(|c| read_json(ctx, c).ok())
             .map(|c| {
@@ -86,14 +98,7 @@ pub fn evaluation(ctx: &mut Ctx, jobs: &[&JobFiles]) -> String {
     }
     let mut s = String::from("<h2 id=\"evaluation\">Evaluation</h2>");
     for job in jobs {
-        let Some(rel) = find(job, "evaluation.json") else { continue };
-        let e = match read_json(ctx, rel) {
-            Ok(e) => e,
-            Err(err) => {
-                s += &ctx.note(format!("evaluation of {}: {err}", job.job));
-                continue;
-            }
-        };
+        let Some((rel, e)) = job_json(ctx, &mut s, job, "evaluation.json", "evaluation") else { continue };
         let model = e["model"].as_str().unwrap_or(&job.job).to_string();
         let f = &e["faces"];
         let c = &f["conformal"];
@@ -211,15 +216,8 @@ pub fn prediction_renders(ctx: &mut Ctx, jobs: &[&JobFiles]) -> String {
     }
     let mut s = String::from("<h2 id=\"renders\">Test meshes: true vs predicted part</h2>");
     for job in jobs {
-        let Some(summary) = find(job, "summary.json") else { continue };
+        let Some((summary, sum)) = job_json(ctx, &mut s, job, "summary.json", "renders") else { continue };
         let dir = Path::new(summary).parent().unwrap_or(Path::new(""));
-        let sum = match read_json(ctx, summary) {
-            Ok(v) => v,
-            Err(e) => {
-                s += &ctx.note(format!("renders of {}: {e}", job.job));
-                continue;
-            }
-        };
         for m in sum["meshes"].as_array().into_iter().flatten().take(MESHES_PER_JOB) {
             let (Some(stem), Some(mesh)) = (m["stem"].as_str(), m["mesh"].as_str()) else { continue };
             match prediction_pair(ctx, &job.job, dir, stem, mesh) {
