@@ -135,14 +135,7 @@ pub fn bench_train(
         parameters: t.metrics.parameters,
         epochs,
         face_budget,
-        device: if device.is_cuda() {
-            "cuda"
-        } else if device.is_cpu() {
-            "cpu"
-        } else {
-            "other"
-        }
-        .into(),
+        device: super::device::name(device).into(),
         seconds_per_epoch: per,
         median_seconds_per_epoch: secs.get(secs.len() / 2).copied().unwrap_or(0.0),
         peak_rss_mib: peak_rss_mib(),

@@ -34,13 +34,22 @@ pub fn by_name(name: &str) -> Result<Device> {
     }
 }
 
+/// The name [`by_name`] takes for `device` (`other` for a device this crate never opens).
+pub fn name(device: &Device) -> &'static str {
+    match device {
+        Device::Cpu => "cpu",
+        Device::Cuda(_) => "cuda",
+        _ => "other",
+    }
+}
+
 #[cfg(test)]
 mod tests {
     use super::*;
 
     #[test]
     fn cpu_is_always_there_and_unknown_names_are_refused() {
-        assert!(by_name("cpu").unwrap().is_cpu());
+        assert_eq!(name(&by_name("cpu").unwrap()), "cpu");
         let e = by_name("tpu").unwrap_err().0;
         assert!(e.contains("unknown device `tpu`") && e.contains("cpu"), "{e}");
     }
