@@ -11,7 +11,8 @@
 #                                  driver's libcuda.so.1 (or $CUDA_LIBCUDA_DIR holding libcuda.so)
 #   scripts/cuda.sh cargo ARGS...  any cargo command in that environment (add --features cuda)
 #
-# Environment: HANGAR_CUDA_VENV (default ~/.cache/hangar/cuda-13.4) holds the wheels;
+# Environment: HANGAR_CUDA_VENV (default ~/.cache/hangar/cuda-13.4) holds the wheels, and
+# HANGAR_CUDA_WHEELS=1 uses them even where a system toolkit is installed;
 # CUDA_COMPUTE_CAP (e.g. 90 for H100) picks the GPU architecture when there is no nvidia-smi
 # to ask (check defaults to 90); CARGO_TARGET_DIR as usual (default target/cuda, apart from
 # the CPU build's target/ since every candle crate compiles differently).
@@ -37,9 +38,24 @@ venv="${HANGAR_CUDA_VENV:-$HOME/.cache/hangar/cuda-13.4}"
 extras="$COMPILE_EXTRAS"
 [ "$mode" = check ] || extras="$COMPILE_EXTRAS,$LINK_EXTRAS"
 
-# The toolkit: the system's, else the wheels (installed once per set of extras, under a lock
-# so that two builds sharing the venv do not both create it).
-if nvcc_path="$(command -v nvcc 2>/dev/null)" || { [ -n "${CUDA_HOME:-}" ] && nvcc_path="$CUDA_HOME/bin/nvcc" && [ -x "$nvcc_path" ]; }; then
+# A system toolkit serves if cudarc knows its version (its build script refuses others).
+system_nvcc() {
+    local nvcc release
+    [ "${HANGAR_CUDA_WHEELS:-0}" = 1 ] && return 1
+    nvcc="$(command -v nvcc 2>/dev/null)" || { [ -n "${CUDA_HOME:-}" ] && [ -x "$CUDA_HOME/bin/nvcc" ] && nvcc="$CUDA_HOME/bin/nvcc"; } || return 1
+    release="$("$nvcc" --version | sed -n 's/.*release \([0-9]*\.[0-9]*\).*/\1/p')"
+    case "$release" in
+        11.[4-8] | 12.[0-6] | 12.[89] | 13.[0-4]) echo "$nvcc" ;;
+        *)
+            echo "cuda.sh: $nvcc is CUDA $release, which cudarc 0.19.10 does not know (11.4-12.6, 12.8-13.4): using the wheels" >&2
+            return 1
+            ;;
+    esac
+}
+
+# The toolkit: the system's, else the wheels (HANGAR_CUDA_WHEELS=1 forces them; installed
+# once per layer, under a lock so that two builds sharing the venv do not both create it).
+if nvcc_path="$(system_nvcc)"; then
     cuda_home="$(cd "$(dirname "$nvcc_path")/.." && pwd)"
     lib_dirs=("$cuda_home/lib64" "$cuda_home/lib")
     echo "cuda.sh: system toolkit $cuda_home" >&2
