@@ -2,7 +2,7 @@
 # Builds hangar with the `cuda` feature (candle on an NVIDIA GPU) without a system CUDA
 # toolkit: NVIDIA's compiler, headers and libraries come from PyPI wheels, pinned below, in
 # a virtual environment of their own. A system toolkit is used instead when `nvcc` is on
-# PATH or under $CUDA_HOME/bin.
+# PATH or under $CUDA_HOME/bin and of a CUDA version that candle's cudarc knows.
 #
 #   scripts/cuda.sh check          compile gate: clippy (so a full check) of every target with
 #                                  the feature, warnings denied; needs neither a GPU nor a driver
