@@ -2,9 +2,10 @@
 //! sampling, every draw of training (candle's CPU RNG cannot be seeded), randomised APS and
 //! synthetic bench data, without a `rand` dependency. Not for cryptography.
 //!
-//! The stream is shared; how 64 bits become a float is each user's own (`variants::Rng`,
-//! `seg::rng::Rng` and the methods here differ slightly), kept as written because changing
-//! one would change that kind's cached outputs for the same seed.
+//! The stream, Box-Muller and the shuffle are shared; which bits-to-float mapping a user
+//! takes is its own (`variants::Rng`: 53-bit mid-points, `seg::rng::Rng`: [0, 1), the methods
+//! here: 52-bit open), kept as written because changing one would change that kind's cached
+//! outputs for the same seed.
 
 /// SplitMix64's output function: a bijective 64-bit mix, also usable as a counter-based hash.
 pub fn mix64(mut z: u64) -> u64 {
@@ -17,6 +18,25 @@ pub fn mix64(mut z: u64) -> u64 {
 /// neither 0 nor 1 can come out (53 bits would round the top one to 1.0).
 pub fn unit_open(bits: u64) -> f64 {
     ((bits >> 12) as f64 + 0.5) * (1.0 / (1u64 << 52) as f64)
+}
+
+/// Maps 64 random bits to a uniform double in [0, 1): the top 53 bits.
+pub fn unit_half_open(bits: u64) -> f64 {
+    (bits >> 11) as f64 / (1u64 << 53) as f64
+}
+
+/// Box-Muller: a standard normal from two uniforms (`u1` in (0, 1]; the pair's sine half is
+/// dropped, simplicity over speed).
+pub fn box_muller(u1: f64, u2: f64) -> f64 {
+    (-2.0 * u1.ln()).sqrt() * (std::f64::consts::TAU * u2).cos()
+}
+
+/// Fisher-Yates shuffle, drawing each index with `below(n)` (uniform in `0..n`).
+pub fn shuffle_by<T>(v: &mut [T], mut below: impl FnMut(usize) -> usize) {
+    for i in (1..v.len()).rev() {
+        let j = below(i + 1);
+        v.swap(i, j);
+    }
 }
 
 /// A sequential SplitMix64 stream.
@@ -46,18 +66,15 @@ impl SplitMix64 {
         ((self.next_u64() as u128 * n as u128) >> 64) as usize
     }
 
-    /// Standard normal (Box-Muller; one of the pair is dropped, simplicity over speed).
+    /// Standard normal.
     pub fn normal(&mut self) -> f64 {
         let (u, v) = (self.next_f64(), self.next_f64());
-        (-2.0 * u.ln()).sqrt() * (std::f64::consts::TAU * v).cos()
+        box_muller(u, v)
     }
 
     /// Fisher-Yates shuffle.
     pub fn shuffle<T>(&mut self, v: &mut [T]) {
-        for i in (1..v.len()).rev() {
-            let j = self.below(i + 1);
-            v.swap(i, j);
-        }
+        shuffle_by(v, |n| self.below(n))
     }
 }
 

@@ -34,7 +34,7 @@ struct Rng(crate::rng::SplitMix64);
 
 impl Rng {
     fn f64(&mut self) -> f64 {
-        (self.0.next_u64() >> 11) as f64 / (1u64 << 53) as f64
+        crate::rng::unit_half_open(self.0.next_u64())
     }
 
     fn vec(&mut self, scale: f64) -> [f64; 3] {

@@ -2,7 +2,7 @@
 //! seeded, so every random draw of training (weights, shuffles, dropout, augmentation, face
 //! budgets) comes from here, and a run is reproducible from its seed.
 
-use crate::rng::SplitMix64;
+use crate::rng::{box_muller, shuffle_by, unit_half_open, SplitMix64};
 
 #[derive(Debug, Clone)]
 pub struct Rng(SplitMix64);
@@ -25,7 +25,7 @@ impl Rng {
 
     /// Uniform in [0, 1).
     pub fn uniform(&mut self) -> f64 {
-        (self.next_u64() >> 11) as f64 / (1u64 << 53) as f64
+        unit_half_open(self.next_u64())
     }
 
     /// Uniform in [lo, hi).
@@ -36,8 +36,7 @@ impl Rng {
     /// Standard normal (Box-Muller).
     pub fn normal(&mut self) -> f64 {
         let u1 = self.uniform().max(1e-300);
-        let u2 = self.uniform();
-        (-2.0 * u1.ln()).sqrt() * (2.0 * std::f64::consts::PI * u2).cos()
+        box_muller(u1, self.uniform())
     }
 
     /// Uniform in 0..n (n > 0).
@@ -46,10 +45,7 @@ impl Rng {
     }
 
     pub fn shuffle<T>(&mut self, v: &mut [T]) {
-        for i in (1..v.len()).rev() {
-            let j = self.below(i + 1);
-            v.swap(i, j);
-        }
+        shuffle_by(v, |n| self.below(n))
     }
 }
 
