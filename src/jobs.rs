@@ -180,7 +180,12 @@ impl Vars<'_> {
                 .cloned()
                 .map(Rendered::Word)
                 .ok_or_else(|| "`${out}` needs at least one entry in `outs`".into()),
-            "outs" => Ok(Rendered::List(self.outs.to_vec())),
+            "outs" => match v.index {
+                None => Ok(Rendered::List(self.outs.to_vec())),
+                Some(i) => self.outs.get(i).cloned().map(Rendered::Word).ok_or_else(|| {
+                    format!("`${{{}}}` is out of range: the job has {} outs", v.dotted(), self.outs.len())
+                }),
+            },
             "deps" => Ok(Rendered::List(self.deps.to_vec())),
             "deps_file" => word(self.deps_file.to_string()),
             other => Err(format!("unknown variable `{other}`")),

@@ -390,7 +390,7 @@ fn stage(
             }
             check_var(ctx, &field, v, params, foreach.is_some(), &rs.matrix, reads)?;
         }
-        Ok(())
+        t.check_outs_index(rs.outs.len()).map_err(|m| ctx.err(field, m))
     };
 
     let mut reads = Vec::new();
@@ -398,6 +398,7 @@ fn stage(
         (Some(cmd), None) => {
             let t = Template::parse(cmd).map_err(|m| ctx.err(f("run"), m))?;
             roots_ok(f("run"), &t, CMD_ROOTS, &mut reads)?;
+            t.shell_quoting().map_err(|e| ctx.err(f("run"), e.message).help(Some(e.help)))?;
             Action::Shell(t)
         }
         (None, Some(kind)) => {
