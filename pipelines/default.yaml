@@ -21,7 +21,8 @@ params:
   train: { preset: small, epochs: 12, lr: 0.003, seed: 7 }
   alpha: 0.05
 inputs:
-  aircraft: { glob: "examples/aircraft/*.yaml" }
+  # Every aircraft file in the folder, OpenVSP or Hangar's YAML (each needs a spec entry).
+  aircraft: { glob: ["examples/aircraft/*.yaml", "examples/aircraft/*.yml", "examples/aircraft/*.vsp3"] }
 # Numbers each run records (`hangar log`, `hangar report`).
 metrics: [build/model/metrics.json, build/evaluation/evaluation.json]
 stages:

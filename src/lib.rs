@@ -25,4 +25,5 @@ pub mod rules;
 pub mod seg;
 pub mod stages;
 pub mod suggest;
+pub mod text;
 pub mod variants;

@@ -43,10 +43,10 @@ pub fn inspect(path: &Path, params: bool, geom_filter: Option<&str>, json: bool)
                 v
             })
             .collect();
-        println!("{}", serde_json::json!({ "model": model.name, "geoms": arr }));
+        outln!("{}", serde_json::json!({ "model": model.name, "geoms": arr }));
         return Ok(0);
     }
-    println!("{}: {} geom(s)", model.name, model.geoms.len());
+    outln!("{}: {} geom(s)", model.name, model.geoms.len());
     for (i, g, curves, plist) in &geoms {
         let parent = g.parent.as_deref().map(name_of).map(|p| format!(" parent {p:?}")).unwrap_or_default();
         let script = g.custom_module.as_deref().map(|s| format!("/{s}")).unwrap_or_default();
@@ -55,7 +55,7 @@ pub fn inspect(path: &Path, params: bool, geom_filter: Option<&str>, json: bool)
         } else {
             g.user_sets.iter().map(|s| s.to_string()).collect::<Vec<_>>().join(",")
         };
-        println!(
+        outln!(
             "#{i} {:?} {}{script} id {}{parent} sets {sets}{} xsecs {}{}; {} params",
             g.name,
             g.type_name,
@@ -67,12 +67,12 @@ pub fn inspect(path: &Path, params: bool, geom_filter: Option<&str>, json: bool)
         );
         if params {
             for (gr, n, v) in plist {
-                println!("    ({:?}, {gr}, {n}) = {v}", g.name);
+                outln!("    ({:?}, {gr}, {n}) = {v}", g.name);
             }
         }
     }
     if !params {
-        println!("(--params lists every parameter as (geom, group, name) = value)");
+        outln!("(--params lists every parameter as (geom, group, name) = value)");
     }
     Ok(0)
 }
@@ -91,7 +91,7 @@ pub fn mesh(path: &Path, out: &Path, density: f64, json: bool) -> Result<i32, Cl
     };
     write().map_err(|e| geom_err(format!("cannot write {}: {e}", out.display())))?;
     if json {
-        println!(
+        outln!(
             "{}",
             serde_json::json!({ "model": model.name, "out": out, "faces": m.triangles.len(), "vertices": m.positions.len(), "groups": m.groups, "warnings": built.warnings })
         );
@@ -99,7 +99,7 @@ pub fn mesh(path: &Path, out: &Path, density: f64, json: bool) -> Result<i32, Cl
         for w in &built.warnings {
             eprintln!("warning: {w}");
         }
-        println!(
+        outln!(
             "{}: {} faces, {} vertices, {} group(s) -> {}",
             model.name,
             m.triangles.len(),
@@ -151,7 +151,7 @@ pub fn render(path: &Path, out: &Path, density: f64, by_part: bool, width: u32, 
     write_png(&img, &tmp)
         .and_then(|_| std::fs::rename(&tmp, out))
         .map_err(|e| geom_err(format!("cannot write {}: {e}", out.display())))?;
-    println!("{} -> {}", model.name, out.display());
+    outln!("{} -> {}", model.name, out.display());
     Ok(0)
 }
 
@@ -171,14 +171,14 @@ pub fn variants(
     let written = variants::run(aircraft, entry, count, seed, &Tess::density(density), out)
         .map_err(|e| geom_err(e.to_string()))?;
     if json {
-        println!(
+        outln!(
             "{}",
             serde_json::json!({ "aircraft": aircraft, "out": out, "variants": written, "wall_s": t.elapsed().as_secs_f64() })
         );
     } else {
         for w in &written {
             let parts: Vec<String> = w.faces_per_part.iter().map(|(p, n)| format!("{p} {n}")).collect();
-            println!(
+            outln!(
                 "{}: {} faces ({}); {} CAD surfaces",
                 w.mesh,
                 w.faces_per_part.iter().map(|x| x.1).sum::<usize>(),
@@ -186,7 +186,7 @@ pub fn variants(
                 w.surfaces
             );
         }
-        println!("{} variant(s) in {:.2}s -> {}", written.len(), t.elapsed().as_secs_f64(), out.display());
+        outln!("{} variant(s) in {:.2}s -> {}", written.len(), t.elapsed().as_secs_f64(), out.display());
     }
     Ok(0)
 }

@@ -150,21 +150,25 @@ pub fn run(which: BenchCommand, json: bool) -> Result<i32, CliError> {
         BenchCommand::Cadmap { faces, points, seed } => {
             let r = crate::cad::bench_assign(faces, points, seed).map_err(|e| bench_err(e.to_string()))?;
             if json {
-                println!(
+                outln!(
                     "{}",
                     serde_json::json!({ "faces": r.faces, "points": r.points, "kd_s": r.kd_s, "build_s": r.build_s, "query_s": r.query_s, "brute_s_estimated": r.brute_s_estimated, "speedup": r.speedup, "target_s": 1.0 })
                 );
             } else {
-                println!(
+                outln!(
                     "cadmap bench: {} faces -> nearest of {} surface points ({} surfaces)",
-                    r.faces, r.points, r.surfaces
+                    r.faces,
+                    r.points,
+                    r.surfaces
                 );
-                println!(
+                outln!(
                     "  kd-tree   {:.3} s (build {:.3} s, queries {:.3} s); target < 1 s",
-                    r.kd_s, r.build_s, r.query_s
+                    r.kd_s,
+                    r.build_s,
+                    r.query_s
                 );
-                println!("  brute     {:.1} s (estimated from {} faces)", r.brute_s_estimated, r.brute_faces);
-                println!("  speed-up  {:.0}x", r.speedup);
+                outln!("  brute     {:.1} s (estimated from {} faces)", r.brute_s_estimated, r.brute_faces);
+                outln!("  speed-up  {:.0}x", r.speedup);
             }
             Ok(0)
         }
@@ -207,15 +211,17 @@ pub fn run(which: BenchCommand, json: bool) -> Result<i32, CliError> {
             )
             .map_err(|e| bench_err(e.to_string()))?;
             if json {
-                println!("{}", serde_json::to_string(&r).unwrap_or_default());
+                outln!("{}", serde_json::to_string(&r).unwrap_or_default());
             } else {
-                println!(
+                outln!(
                     "train bench: {preset} {model} on {device}, {} parameters, {meshes} meshes x {vertices} vertices ({} faces), face budget {face_budget}",
                     r.parameters, r.faces_per_mesh
                 );
-                println!(
+                outln!(
                     "  {:.2} s per epoch (median of {}), peak RSS {:.0} MiB",
-                    r.median_seconds_per_epoch, r.epochs, r.peak_rss_mib
+                    r.median_seconds_per_epoch,
+                    r.epochs,
+                    r.peak_rss_mib
                 );
             }
             Ok(0)
@@ -271,17 +277,17 @@ fn variants(dir: &Path, count: usize, density: f64, json: bool) -> Result<i32, C
     let total: usize = rows.iter().map(|r| r.1).sum();
     let bytes: u64 = rows.iter().map(|r| r.2).sum();
     if json {
-        println!(
+        outln!(
             "{}",
             serde_json::json!({ "models": rows.len(), "variants": total, "wall_s": secs, "threads": threads, "bytes": bytes, "target_s": 60.0 })
         );
     } else {
-        println!(
+        outln!(
             "variants bench: {} models x {} = {total} variants (meshes, CAD JSON, IGES) on {threads} thread(s)",
             rows.len(),
             count + 1
         );
-        println!(
+        outln!(
             "  wall {secs:.2} s ({:.1} ms per variant), {:.0} MB written; target < 60 s: {:.0} % of it",
             secs * 1000.0 / total.max(1) as f64,
             bytes as f64 / 1e6,
@@ -344,17 +350,17 @@ fn remesh(dir: &Path, limit: Option<usize>, json: bool) -> Result<i32, CliError>
     let per_min = |p: &(u32, f64, u64)| p.2 as f64 / p.1 * 60.0;
     let speedup = phases[0].1 / phases[1].1.max(1e-9);
     if json {
-        println!(
+        outln!(
             "{}",
             serde_json::json!({ "models": files.len(), "targets": 4, "jobs1_s": phases[0].1, "jobs2_s": phases[1].1,
             "meshes_per_min_jobs1": per_min(&phases[0]), "meshes_per_min_jobs2": per_min(&phases[1]), "speedup": speedup })
         );
     } else {
-        println!("remesh bench: {} base models, 4 targets each (environment ready beforehand)", files.len());
+        outln!("remesh bench: {} base models, 4 targets each (environment ready beforehand)", files.len());
         for p in &phases {
-            println!("  --jobs {}  {:>7.1} s  {:>5.2} meshes/min ({} jobs)", p.0, p.1, per_min(p), p.2);
+            outln!("  --jobs {}  {:>7.1} s  {:>5.2} meshes/min ({} jobs)", p.0, p.1, per_min(p), p.2);
         }
-        println!("  speed-up 1 -> 2 jobs: {speedup:.2}x");
+        outln!("  speed-up 1 -> 2 jobs: {speedup:.2}x");
     }
     Ok(0)
 }
@@ -389,16 +395,16 @@ fn tessellate(dir: &Path, density: f64, repeat: usize, json: bool) -> Result<i32
             .iter()
             .map(|(n, b)| serde_json::json!({"model": n, "total_s": b.0, "parse_s": b.1, "build_s": b.2, "faces": b.3}))
             .collect();
-        println!(
+        outln!(
             "{}",
             serde_json::json!({ "density": density, "models": models, "total_s": total_best, "target_s": 2.0 })
         );
     } else {
-        println!("tessellate bench, density {density}, best of {repeat}");
+        outln!("tessellate bench, density {density}, best of {repeat}");
         for (n, b) in &rows {
-            println!("  {n:<12} parse {:>7.1} ms  build {:>7.1} ms  {:>8} faces", b.1 * 1000.0, b.2 * 1000.0, b.3);
+            outln!("  {n:<12} parse {:>7.1} ms  build {:>7.1} ms  {:>8} faces", b.1 * 1000.0, b.2 * 1000.0, b.3);
         }
-        println!(
+        outln!(
             "  total {:.3} s for {} models (target < 2 s: {:.0} % of it)",
             total_best,
             rows.len(),
@@ -428,7 +434,7 @@ fn orchestrator(items: usize, jobs: Option<u32>, keep: bool, json: bool) -> Resu
     let rss = peak_children_rss_mb();
     let r3 = |x: f64| (x * 1000.0).round() / 1000.0;
     if json {
-        println!(
+        outln!(
             "{}",
             serde_json::json!({
                 "items": items,
@@ -438,18 +444,18 @@ fn orchestrator(items: usize, jobs: Option<u32>, keep: bool, json: bool) -> Resu
             })
         );
     } else {
-        println!("orchestrator bench, {items} items (+1 aggregate)");
-        println!(
+        outln!("orchestrator bench, {items} items (+1 aggregate)");
+        outln!(
             "  cold run      {:>8.3} s  {:>6} jobs ran  ({:.2} ms/job)",
             cold.secs,
             cold.ran,
             cold.secs * 1000.0 / cold.ran.max(1) as f64
         );
-        println!("  no-op re-run  {:>8.3} s  {:>6} jobs ran", noop.secs, noop.ran);
-        println!("  one changed   {:>8.3} s  {:>6} jobs ran", changed.secs, changed.ran);
-        println!("  one added     {:>8.3} s  {:>6} jobs ran", added.secs, added.ran);
-        println!("  peak RSS      {:>8.1} MB", rss);
-        println!("  no-op / cold ratio {:.4}", noop.secs / cold.secs.max(1e-9));
+        outln!("  no-op re-run  {:>8.3} s  {:>6} jobs ran", noop.secs, noop.ran);
+        outln!("  one changed   {:>8.3} s  {:>6} jobs ran", changed.secs, changed.ran);
+        outln!("  one added     {:>8.3} s  {:>6} jobs ran", added.secs, added.ran);
+        outln!("  peak RSS      {:>8.1} MB", rss);
+        outln!("  no-op / cold ratio {:.4}", noop.secs / cold.secs.max(1e-9));
     }
     if keep {
         let kept = dir.keep();

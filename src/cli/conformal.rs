@@ -114,13 +114,13 @@ fn calibrate(
         detail: None,
     })? + "\n";
     match out {
-        None => print!("{text}"),
+        None => out!("{text}"),
         Some(path) => {
             conformal::write_atomic(path, text.as_bytes()).map_err(|e| input_err(e, None))?;
             if json {
-                println!("{}", serde_json::json!({ "out": path.display().to_string(), "calibration": cal }));
+                outln!("{}", serde_json::json!({ "out": path.display().to_string(), "calibration": cal }));
             } else {
-                println!("{} -> {}", summary(&cal), path.display());
+                outln!("{} -> {}", summary(&cal), path.display());
             }
         }
     }
@@ -162,23 +162,23 @@ fn sets(cal_path: &Path, probs_path: &Path, out: Option<&Path>, json: bool) -> R
     match out {
         None if json => {
             let rows: Vec<Vec<u8>> = sets.iter().map(|s| s.iter().map(|&b| u8::from(b)).collect()).collect();
-            println!(
+            outln!(
                 "{}",
                 serde_json::json!({ "rows": sets.len(), "mean_set_size": mean, "empty_sets": empty, "sets": rows })
             );
         }
-        None => print!("{}", conformal::sets_to_csv(&sets)),
+        None => out!("{}", conformal::sets_to_csv(&sets)),
         Some(path) => {
             conformal::write_sets_csv(path, &sets).map_err(|e| input_err(e, None))?;
             if json {
-                println!(
+                outln!(
                     "{}",
                     serde_json::json!({
                         "out": path.display().to_string(), "rows": sets.len(), "mean_set_size": mean, "empty_sets": empty,
                     })
                 );
             } else {
-                println!("{} prediction sets (mean size {mean:.3}, {empty} empty) -> {}", sets.len(), path.display());
+                outln!("{} prediction sets (mean size {mean:.3}, {empty} empty) -> {}", sets.len(), path.display());
             }
         }
     }

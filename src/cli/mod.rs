@@ -5,6 +5,8 @@
 //! Exit codes: 0 success, 1 a job failed (or `verify` found damage), 2 bad pipeline,
 //! usage, or a cache that cannot be opened.
 
+#[macro_use]
+mod out;
 mod aircraft;
 mod bench;
 mod conformal;
@@ -250,7 +252,7 @@ pub fn main() -> i32 {
         }
     };
     let json = cli.json;
-    match dispatch(cli) {
+    let code = match dispatch(cli) {
         Ok(code) => code,
         Err(e) => {
             if json {
@@ -258,11 +260,21 @@ pub fn main() -> i32 {
                 if let Some(d) = e.detail {
                     obj["error"]["detail"] = d;
                 }
-                println!("{obj}");
+                outln!("{obj}");
             } else {
                 eprintln!("error: {}", e.message);
             }
             e.code
+        }
+    };
+    match out::finish() {
+        None => code,
+        // The reader closed the pipe (`| head -1`): it had what it wanted; quiet, and the
+        // command's own exit code stands.
+        Some(e) if e.kind() == std::io::ErrorKind::BrokenPipe => code,
+        Some(e) => {
+            eprintln!("error: cannot write to standard output: {e}");
+            2
         }
     }
 }
@@ -354,9 +366,9 @@ fn dispatch(cli: Cli) -> Result<i32, CliError> {
             let cache = Cache::open(&env.cache_dir)?;
             let text = planned_graph(&env, &p, &cache)?.render(&p, format);
             if env.json {
-                println!("{}", serde_json::json!({ "format": format!("{format:?}").to_lowercase(), "graph": text }));
+                outln!("{}", serde_json::json!({ "format": format!("{format:?}").to_lowercase(), "graph": text }));
             } else {
-                print!("{text}");
+                out!("{text}");
             }
             Ok(0)
         }
@@ -366,10 +378,10 @@ fn dispatch(cli: Cli) -> Result<i32, CliError> {
             let cache = Cache::open(&env.cache_dir)?;
             let r = gc::gc(&cache, &env.workspace, dry_run).map_err(io_err("gc failed"))?;
             if env.json {
-                println!("{}", serde_json::to_string(&r).unwrap_or_default());
+                outln!("{}", serde_json::to_string(&r).unwrap_or_default());
             } else {
                 let verb = if dry_run { "would free" } else { "freed" };
-                println!(
+                outln!(
                     "{verb} {} in {} object(s); {} job entr(ies), {} log dir(s); kept {} job(s), {} object(s)",
                     human_bytes(r.bytes_freed),
                     r.objects_removed,
@@ -379,7 +391,7 @@ fn dispatch(cli: Cli) -> Result<i32, CliError> {
                     r.objects_kept
                 );
                 for p in &r.pipelines_forgotten {
-                    println!("forgot pipeline `{p}` (its file is gone)");
+                    outln!("forgot pipeline `{p}` (its file is gone)");
                 }
             }
             Ok(0)
@@ -396,25 +408,25 @@ fn dispatch(cli: Cli) -> Result<i32, CliError> {
                 }
             }
             if env.json {
-                println!(
+                outln!(
                     "{}",
                     serde_json::json!({ "ok": r.ok(), "objects_checked": r.objects_checked, "corrupt": r.corrupt, "missing": r.missing, "repaired": repair })
                 );
             } else {
-                println!(
+                outln!(
                     "checked {} object(s): {} corrupt, {} missing",
                     r.objects_checked,
                     r.corrupt.len(),
                     r.missing.len()
                 );
                 for c in &r.corrupt {
-                    println!("corrupt: objects/{}/{}", &c[..2], &c[2..]);
+                    outln!("corrupt: objects/{}/{}", &c[..2], &c[2..]);
                 }
                 for m in &r.missing {
-                    println!("missing: {} of {} ({})", m.path, m.job, m.hash);
+                    outln!("missing: {} of {} ({})", m.path, m.job, m.hash);
                 }
                 if !r.ok() && !repair {
-                    println!("help: `hangar verify --repair` deletes corrupt objects; jobs that need a lost object run again");
+                    outln!("help: `hangar verify --repair` deletes corrupt objects; jobs that need a lost object run again");
                 }
             }
             Ok(if r.ok() { 0 } else { 1 })
@@ -429,7 +441,7 @@ fn dispatch(cli: Cli) -> Result<i32, CliError> {
             let probs = p.probs(&g).map_err(|x| e(x.to_string()))?;
             let stem = mesh.file_stem().map(|s| s.to_string_lossy().into_owned()).unwrap_or_else(|| "mesh".into());
             crate::seg::predict::write_prediction(&g, &probs, &out, &stem).map_err(|x| e(x.to_string()))?;
-            println!("{} -> {}", mesh.display(), out.join(format!("{stem}.pred.obj")).display());
+            outln!("{} -> {}", mesh.display(), out.join(format!("{stem}.pred.obj")).display());
             Ok(0)
         }
         Command::Rules { cmd } => rules::run(cmd, env.json),
@@ -450,6 +462,20 @@ fn load(env: &Env, path: &Path) -> Result<Pipeline, CliError> {
     let in_cwd = path.is_absolute() || std::env::current_dir().is_ok_and(|d| d == env.workspace);
     let file = if in_cwd { path.to_path_buf() } else { env.workspace.join(path) };
     Ok(pipeline::load(&file, &env.workspace, &registry)?)
+}
+
+/// Domain checks of a loaded pipeline before anything runs (`stages::variants::preflight`:
+/// aircraft files and spec entries that do not match): warnings on stderr, errors exit 2.
+fn preflight(env: &Env, p: &Pipeline) -> Result<(), CliError> {
+    let found = crate::stages::variants::preflight(p, &env.workspace);
+    for w in &found.warnings {
+        eprintln!("warning: {w}");
+    }
+    if found.errors.is_empty() {
+        return Ok(());
+    }
+    let detail = serde_json::json!({ "errors": found.errors, "warnings": found.warnings });
+    Err(CliError { code: 2, kind: "pipeline", message: found.errors.join("\n"), detail: Some(detail) })
 }
 
 fn runtime() -> Result<tokio::runtime::Runtime, CliError> {
@@ -572,6 +598,7 @@ struct Failure<'a> {
 
 fn cmd_run(env: &Env, path: &Path, only: &[String], opts: Options) -> Result<i32, CliError> {
     let p = load(env, path)?;
+    preflight(env, &p)?;
     let cache = Cache::open(&env.cache_dir)?;
     let p = if only.is_empty() { p } else { upstream_of(env, &p, &cache, only)? };
     let dry = opts.dry_run;
@@ -613,7 +640,7 @@ fn cmd_run(env: &Env, path: &Path, only: &[String], opts: Options) -> Result<i32
         }
     }
     if env.json {
-        println!("{summary}");
+        outln!("{summary}");
     } else {
         for (name, c) in &stages {
             let mut parts = vec![];
@@ -629,15 +656,15 @@ fn cmd_run(env: &Env, path: &Path, only: &[String], opts: Options) -> Result<i32
                     parts.push(format!("{n} {w}"));
                 }
             }
-            println!("{name}: {} job(s){}{}", c.total, if parts.is_empty() { "" } else { ": " }, parts.join(", "));
+            outln!("{name}: {} job(s){}{}", c.total, if parts.is_empty() { "" } else { ": " }, parts.join(", "));
         }
         if dry {
             for j in out.jobs.iter().filter(|j| matches!(j.result, JobResult::WouldRun | JobResult::Blocked)) {
-                println!("  would run {}: {}", j.job, j.reasons.join("; "));
+                outln!("  would run {}: {}", j.job, j.reasons.join("; "));
             }
         }
         for s in &out.unknown_stages {
-            println!("{s}: jobs known once its upstream has run");
+            outln!("{s}: jobs known once its upstream has run");
         }
         for f in &failures {
             eprintln!("error: job {} failed: {}", f.job, f.message);
@@ -645,9 +672,15 @@ fn cmd_run(env: &Env, path: &Path, only: &[String], opts: Options) -> Result<i32
                 eprintln!("  log: {l}");
             }
         }
-        println!(
+        outln!(
             "{} job(s) in {:.2}s: {} ran, {} cached, {} restored, {} failed, {} skipped",
-            total.total, out.wall_s, total.ran, total.cached, total.restored, total.failed, total.skipped
+            total.total,
+            out.wall_s,
+            total.ran,
+            total.cached,
+            total.restored,
+            total.failed,
+            total.skipped
         );
     }
     Ok(if out.cancelled {
@@ -679,6 +712,7 @@ struct JobStatus {
 
 fn cmd_status(env: &Env, path: &Path) -> Result<i32, CliError> {
     let p = load(env, path)?;
+    preflight(env, &p)?;
     let cache = Cache::open(&env.cache_dir)?;
     let opts = Options {
         jobs: 1,
@@ -716,10 +750,10 @@ fn cmd_status(env: &Env, path: &Path) -> Result<i32, CliError> {
     }
     let all_fresh = stages.values().all(|s| s.stale == 0 && s.missing == 0 && !s.pending_expansion);
     if env.json {
-        println!("{}", serde_json::json!({ "pipeline": p.id, "up_to_date": all_fresh, "stages": stages }));
+        outln!("{}", serde_json::json!({ "pipeline": p.id, "up_to_date": all_fresh, "stages": stages }));
     } else {
         for (name, s) in &stages {
-            println!(
+            outln!(
                 "{name}: {} job(s): {} up to date, {} stale, {} missing{}",
                 s.total,
                 s.up_to_date,
@@ -728,7 +762,7 @@ fn cmd_status(env: &Env, path: &Path) -> Result<i32, CliError> {
                 if s.pending_expansion { " (more jobs once upstream runs)" } else { "" }
             );
             for j in &s.jobs {
-                println!("  {} {}: {}", j.state.replace('_', " "), j.job, j.reasons.join("; "));
+                outln!("  {} {}: {}", j.state.replace('_', " "), j.job, j.reasons.join("; "));
             }
         }
     }
@@ -743,15 +777,15 @@ fn cmd_log(env: &Env, limit: usize) -> Result<i32, CliError> {
     runs.sort_by(|a, b| b["run_id"].as_str().cmp(&a["run_id"].as_str()));
     runs.truncate(limit);
     if env.json {
-        println!("{}", serde_json::json!({ "runs": runs }));
+        outln!("{}", serde_json::json!({ "runs": runs }));
         return Ok(0);
     }
     if runs.is_empty() {
-        println!("no runs recorded in {}", env.cache_dir.display());
+        outln!("no runs recorded in {}", env.cache_dir.display());
     }
     for r in &runs {
         let j = &r["jobs"];
-        println!(
+        outln!(
             "{}  {:<28} {:>5} jobs: {:>4} ran, {:>4} cached, {:>3} restored, {:>3} failed  {:>8.2}s",
             r["run_id"].as_str().unwrap_or("?"),
             r["pipeline"].as_str().unwrap_or("?"),
@@ -773,7 +807,7 @@ fn cmd_log(env: &Env, limit: usize) -> Result<i32, CliError> {
                 })
                 .collect();
             let more = if m.len() > 6 { format!(" (+{} more; --json has all)", m.len() - 6) } else { String::new() };
-            println!("    {file}: {}{more}", shown.join(", "));
+            outln!("    {file}: {}{more}", shown.join(", "));
         }
     }
     Ok(0)
@@ -799,7 +833,7 @@ fn cmd_report(env: &Env, path: &Path, run: Option<&str>, out: &Path) -> Result<i
         report::ReportInput { pipeline: &p, graph: &graph, workspace: &env.workspace, run: record, lock_run, jobs };
     let w = report::write(&input, &out).map_err(fail)?;
     if env.json {
-        println!(
+        outln!(
             "{}",
             serde_json::json!({ "index": w.index, "images": w.images, "run_id": input.run["run_id"], "notes": w.notes })
         );
@@ -807,7 +841,7 @@ fn cmd_report(env: &Env, path: &Path, run: Option<&str>, out: &Path) -> Result<i
         for n in &w.notes {
             eprintln!("note: {n}");
         }
-        println!("wrote {} ({} images): open it in a browser", w.index.display(), w.images);
+        outln!("wrote {} ({} images): open it in a browser", w.index.display(), w.images);
     }
     Ok(0)
 }

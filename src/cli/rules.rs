@@ -107,16 +107,16 @@ fn show(db: &[PathBuf], json: bool) -> Result<i32, CliError> {
                 })
             })
             .collect();
-        println!("{}", serde_json::json!({ "rule_sets": sets }));
+        outln!("{}", serde_json::json!({ "rule_sets": sets }));
         return Ok(0);
     }
     for s in &db.sets {
-        println!("{}  ({}/{})  {}  [{}]", s.name, s.solver, s.model, s.condition, s.file);
+        outln!("{}  ({}/{})  {}  [{}]", s.name, s.solver, s.model, s.condition, s.file);
         if let Some(d) = &s.description {
-            println!("    {d}");
+            outln!("    {d}");
         }
         let order: Vec<&str> = s.refinement_order.iter().map(|p| p.name()).collect();
-        println!("    refinement order (finest first): {}", order.join(" > "));
+        outln!("    refinement order (finest first): {}", order.join(" > "));
     }
     Ok(0)
 }
@@ -149,15 +149,15 @@ fn check(db: &[PathBuf], json: bool) -> Result<i32, CliError> {
                 Err(e) => serde_json::json!({ "file": f, "ok": false, "error": e }),
             })
             .collect();
-        println!("{}", serde_json::json!({ "ok": bad == 0, "files": files }));
+        outln!("{}", serde_json::json!({ "ok": bad == 0, "files": files }));
     } else {
         for (f, r) in &results {
             match r {
-                Ok(name) => println!("ok     {f} ({name})"),
-                Err(e) => println!("error  {e}"),
+                Ok(name) => outln!("ok     {f} ({name})"),
+                Err(e) => outln!("error  {e}"),
             }
         }
-        println!("{} file(s), {bad} invalid", results.len());
+        outln!("{} file(s), {bad} invalid", results.len());
     }
     Ok(if bad == 0 { 0 } else { 2 })
 }
@@ -185,12 +185,12 @@ fn settings(
         }
     };
     if json {
-        println!("{}", serde_json::json!({ "settings": s, "also_matching": also, "files": files }));
+        outln!("{}", serde_json::json!({ "settings": s, "also_matching": also, "files": files }));
     } else {
         print_settings(&s, &also);
         if let Some(f) = &files {
             for p in [&f.json, &f.csv, &f.glyph, &f.gmsh] {
-                println!("wrote {}", p.display());
+                outln!("wrote {}", p.display());
             }
         }
     }
@@ -254,21 +254,18 @@ fn normalise(p: &Path) -> PathBuf {
 
 fn print_settings(s: &MeshSettings, also: &[&str]) {
     let r = &s.rule_set;
-    println!("rule set {} ({}): {} / {}", r.name, r.file, r.solver, r.model);
+    outln!("rule set {} ({}): {} / {}", r.name, r.file, r.solver, r.model);
     if !also.is_empty() {
-        println!("  (also covering this condition: {}; chosen: nearest range centre)", also.join(", "));
+        outln!("  (also covering this condition: {}; chosen: nearest range centre)", also.join(", "));
     }
     let f = &s.flow;
-    println!(
-        "flow: Mach {}, altitude {} m (ISA), length {} m, target y+ {}",
-        f.mach, f.altitude_m, f.length_m, f.yplus
-    );
+    outln!("flow: Mach {}, altitude {} m (ISA), length {} m, target y+ {}", f.mach, f.altitude_m, f.length_m, f.yplus);
     let d = &s.derived;
-    println!(
+    outln!(
         "derived: T {:.2} K, p {:.0} Pa, rho {:.4} kg/m^3, mu {:.4e} Pa s, a {:.2} m/s, U {:.2} m/s, Re {:.4e}, Cf {:.4e}, y(y+) {:.3e} m",
         d.temperature, d.pressure, d.rho, d.mu, d.a, d.velocity, d.reynolds, d.cf, d.wall_spacing
     );
-    println!(
+    outln!(
         "{:<11} {:>14} {:>14} {:>13} {:>22} {:>11} {:>16}",
         "part",
         "edge_length_m",
@@ -279,7 +276,7 @@ fn print_settings(s: &MeshSettings, also: &[&str]) {
         "collision_buffer"
     );
     for (p, ps) in &s.parts {
-        println!(
+        outln!(
             "{:<11} {:>14} {:>14} {:>13} {:>22.4e} {:>11} {:>16}",
             p.name(),
             ps.edge_length,

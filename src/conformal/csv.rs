@@ -1,8 +1,10 @@
 //! Plain-text tables for conformal prediction: probability rows, labels, prediction sets.
 //!
 //! Fields are comma-separated; a line without a comma is split on whitespace instead (what
-//! `numpy.savetxt` writes by default). Blank lines are skipped. If the first line does not
-//! parse as numbers it is a header and is skipped. Row numbers in errors count data rows
+//! `numpy.savetxt` writes by default). Blank lines are skipped. The first line is a header
+//! (skipped) only when none of its cells is a number and none is empty (`p0,p1`, `label`);
+//! a first line with some numbers is data, so a bad cell there is an error with its row
+//! and column, never a silently dropped row. Row numbers in errors count data rows
 //! only (1-based), and the file line is given too. Writes are atomic: a sibling temporary
 //! file renamed over the target, so a reader never sees half a file.
 
@@ -22,8 +24,13 @@ fn fields(line: &str) -> Vec<&str> {
     }
 }
 
+/// A header line: every cell is non-empty and not a number.
+fn is_header(f: &[&str]) -> bool {
+    f.iter().all(|x| !x.is_empty() && x.parse::<f64>().is_err())
+}
+
 /// Data lines as (1-based file line, fields), the header (if any) dropped.
-fn data_lines(text: &str, is_data: impl Fn(&[&str]) -> bool) -> Vec<(usize, Vec<&str>)> {
+fn data_lines(text: &str) -> Vec<(usize, Vec<&str>)> {
     let text = text.strip_prefix('\u{feff}').unwrap_or(text); // a BOM is not part of the header
     let mut out = Vec::new();
     let mut first = true;
@@ -32,7 +39,7 @@ fn data_lines(text: &str, is_data: impl Fn(&[&str]) -> bool) -> Vec<(usize, Vec<
             continue;
         }
         let f = fields(line);
-        if std::mem::take(&mut first) && !is_data(&f) {
+        if std::mem::take(&mut first) && is_header(&f) {
             continue; // header
         }
         out.push((i + 1, f));
@@ -48,7 +55,7 @@ fn csv_err(path: &Path, line: usize, row: usize, message: String) -> ConformalEr
 /// checked here beyond being numbers; [`super::calibrate`] and [`super::prediction_sets`]
 /// validate them.
 pub fn parse_probs(text: &str, path: &Path) -> Result<Vec<Vec<f64>>, ConformalError> {
-    let lines = data_lines(text, |f| f.iter().all(|x| x.parse::<f64>().is_ok()));
+    let lines = data_lines(text);
     let mut rows = Vec::with_capacity(lines.len());
     for (r, (line, f)) in lines.into_iter().enumerate() {
         let mut row = Vec::with_capacity(f.len());
@@ -85,7 +92,7 @@ fn parse_label(x: &str) -> Result<usize, String> {
 
 /// Parses labels from text, one class index per row.
 pub fn parse_labels(text: &str, path: &Path) -> Result<Vec<usize>, ConformalError> {
-    let lines = data_lines(text, |f| f.iter().all(|x| x.parse::<f64>().is_ok()));
+    let lines = data_lines(text);
     let mut labels = Vec::with_capacity(lines.len());
     for (r, (line, f)) in lines.into_iter().enumerate() {
         if f.len() != 1 {
@@ -171,6 +178,21 @@ mod tests {
         assert_eq!(e.row(), Some(2));
         let m = parse_probs("0.5,0.5\n0.5,,\n", p()).unwrap_err().to_string();
         assert!(m.contains("data row 2") && m.contains("empty"), "{m}");
+    }
+
+    #[test]
+    fn a_first_row_with_numbers_is_data_not_a_header() {
+        // One bad cell in the first data row: an error at row 1, column 2, not a lost row.
+        let e = parse_probs("0.5,x\n0.5,0.5\n", p()).unwrap_err();
+        let m = e.to_string();
+        assert!(m.contains("line 1") && m.contains("data row 1") && m.contains("column 2"), "{m}");
+        let e = parse_probs("0.5,\n0.5,0.5\n", p()).unwrap_err().to_string();
+        assert!(e.contains("data row 1") && e.contains("empty"), "{e}");
+        // A header with an empty cell is not a header either.
+        assert!(parse_probs("p0,\n0.5,0.5\n", p()).is_err());
+        assert_eq!(parse_labels("y\n1\n", p()).unwrap(), vec![1]);
+        let m = parse_labels("1 2\n1\n", p()).unwrap_err().to_string();
+        assert!(m.contains("data row 1"), "{m}");
     }
 
     #[test]

@@ -49,7 +49,7 @@ pub enum ConformalError {
     BadProbability { row: usize, class: usize, value: f64, problem: &'static str },
     #[error("row {row}: probabilities sum to {sum}, not 1 (tolerance {SUM_TOLERANCE:e})")]
     RowSum { row: usize, sum: f64 },
-    #[error("row {row}: label {label} is out of range (there are {classes} classes: 0..{classes})")]
+    #[error("row {row}: label {label} is out of range (there are {classes} classes: 0 to {})", .classes.saturating_sub(1))]
     LabelOutOfRange { row: usize, label: usize, classes: usize },
     #[error("{rows} probability rows but {labels} labels: row {first_unmatched} has no partner")]
     LengthMismatch { rows: usize, labels: usize, first_unmatched: usize },
@@ -466,6 +466,12 @@ pub fn mean_set_size(sets: &[Vec<bool>]) -> Result<f64, ConformalError> {
 
 #[cfg(test)]
 mod tests {
+    #[test]
+    fn out_of_range_label_names_the_valid_classes() {
+        let e = super::ConformalError::LabelOutOfRange { row: 2, label: 3, classes: 3 };
+        assert_eq!(e.to_string(), "row 2: label 3 is out of range (there are 3 classes: 0 to 2)");
+    }
+
     use super::*;
 
     fn opts(alpha: f64) -> CalibrateOptions {

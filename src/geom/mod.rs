@@ -17,7 +17,7 @@ pub fn load(path: &Path) -> Result<model::Model, String> {
     match path.extension().and_then(|e| e.to_str()).map(str::to_ascii_lowercase).as_deref() {
         Some("vsp3") => vsp3::read(path).map(|v| v.model).map_err(|e| e.to_string()),
         Some("yaml") | Some("yml") => {
-            let src = std::fs::read_to_string(path).map_err(|e| format!("{}: cannot read: {e}", path.display()))?;
+            let src = crate::text::read_text(path).map_err(|e| format!("{}: {e}", path.display()))?;
             yaml::parse(&src, &path.display().to_string())
         }
         _ => Err(format!("{}: not an aircraft file (expected .vsp3, .yaml or .yml)", path.display())),

@@ -25,7 +25,10 @@ pub struct Vsp3 {
 
 pub fn read(path: &Path) -> Result<Vsp3, Vsp3Error> {
     let file = path.display().to_string();
-    let src = std::fs::read_to_string(path).map_err(|source| Vsp3Error::Io { file: file.clone(), source })?;
+    let src = crate::text::read_text(path).map_err(|e| match e {
+        crate::text::ReadError::Io(source) => Vsp3Error::Io { file: file.clone(), source },
+        crate::text::ReadError::NotUtf8(b) => Vsp3Error::Malformed { file: file.clone(), message: b.to_string() },
+    })?;
     let name = path.file_stem().map(|s| s.to_string_lossy().into_owned()).unwrap_or_default();
     parse(&src, &name).map_err(|message| Vsp3Error::Malformed { file, message })
 }
@@ -116,6 +119,24 @@ fn check_required(g: &Geom, path: &str) -> Result<(), String> {
     Ok(())
 }
 
+/// The largest magnitude a stored value may have. Real files stay below 1e8 (Reynolds
+/// numbers); a placement of 1e308 is finite but its geometry overflows to infinity.
+pub const MAX_MAGNITUDE: f64 = 1e12;
+
+/// A stored number: finite (`NaN`, `inf` and `1e999` are refused) and within
+/// [`MAX_MAGNITUDE`]; `at` names the element for the message.
+pub fn number(text: &str, at: &str) -> Result<f64, String> {
+    let t = text.trim();
+    let x: f64 = t.parse().map_err(|_| format!("{at}: `{t}` is not a number"))?;
+    if !x.is_finite() {
+        return Err(format!("{at}: `{t}` is not a finite number; give a finite value"));
+    }
+    if x.abs() > MAX_MAGNITUDE {
+        return Err(format!("{at}: `{t}` is out of range (|value| > {MAX_MAGNITUDE:e}); no aircraft needs it"));
+    }
+    Ok(x)
+}
+
 /// Reads a `ParmContainer`: every child with `Value=` children is a group.
 pub fn container(pc: &Element, path: &str) -> Result<Container, String> {
     let mut c = Container::default();
@@ -125,10 +146,7 @@ pub fn container(pc: &Element, path: &str) -> Result<Container, String> {
         }
         for p in &group.children {
             if let Some(v) = p.attr("Value") {
-                let x: f64 = v
-                    .trim()
-                    .parse()
-                    .map_err(|_| format!("{path}/{}/{}: Value=\"{v}\" is not a number", group.name, p.name))?;
+                let x = number(v, &format!("{path}/{}/{}", group.name, p.name))?;
                 c.set(&group.name, &p.name, x);
             }
         }
@@ -137,8 +155,12 @@ pub fn container(pc: &Element, path: &str) -> Result<Container, String> {
 }
 
 fn int_text(e: &Element, name: &str, path: &str) -> Result<i32, String> {
-    let t = need(e, name, path)?.text.trim().to_string();
-    t.parse::<f64>().map(|v| v.round() as i32).map_err(|_| format!("{path}/{name}: `{t}` is not a number"))
+    let t = &need(e, name, path)?.text;
+    let v = number(t, &format!("{path}/{name}"))?;
+    if v.abs() > i32::MAX as f64 {
+        return Err(format!("{path}/{name}: `{}` is out of range for a type code", t.trim()));
+    }
+    Ok(v.round() as i32)
 }
 
 fn geom(g: &Element, path: &str) -> Result<(Geom, Option<Bounds>), String> {
@@ -204,7 +226,10 @@ fn xsec(xs: &Element, path: &str) -> Result<XSec, String> {
         .and_then(|e| e.child_text("NumPts"))
         .and_then(|t| t.trim().parse::<usize>().ok())
         .unwrap_or(0);
-    let file_points = find_deep(curve_el, "FileAirfoil").and_then(file_airfoil_points);
+    let file_points = match find_deep(curve_el, "FileAirfoil") {
+        Some(fa) => file_airfoil_points(fa, &format!("{curve_path}/.../FileAirfoil"))?,
+        None => None,
+    };
     Ok(XSec { xsec_type, params, curve: Curve { curve_type, params: cparams, edit_points, file_points } })
 }
 
@@ -213,13 +238,22 @@ fn find_deep<'a>(e: &'a Element, name: &str) -> Option<&'a Element> {
 }
 
 /// Upper and lower point lists of a file airfoil (`<UpperPnts>`/`<LowerPnts>`: "x, y, z,"
-/// triples), when present.
-fn file_airfoil_points(fa: &Element) -> Option<super::model::AirfoilPoints> {
-    let read = |name: &str| -> Option<Vec<[f64; 2]>> {
-        let nums: Vec<f64> =
-            fa.child(name)?.text.split([',', ' ', '\n', '\t']).filter_map(|s| s.trim().parse().ok()).collect();
+/// triples), when present; a token that is not a finite number is an error.
+fn file_airfoil_points(fa: &Element, path: &str) -> Result<Option<super::model::AirfoilPoints>, String> {
+    let read = |name: &str| -> Result<Option<Vec<[f64; 2]>>, String> {
+        let Some(el) = fa.child(name) else { return Ok(None) };
+        let at = format!("{path}/{name}");
+        let nums = el
+            .text
+            .split([',', ' ', '\n', '\t', '\r'])
+            .filter(|s| !s.trim().is_empty())
+            .map(|s| number(s, &at))
+            .collect::<Result<Vec<f64>, String>>()?;
         let pts: Vec<[f64; 2]> = nums.chunks_exact(3).map(|c| [c[0], c[1]]).collect();
-        (pts.len() >= 2).then_some(pts)
+        Ok((pts.len() >= 2).then_some(pts))
     };
-    Some((read("UpperPnts")?, read("LowerPnts")?))
+    Ok(match (read("UpperPnts")?, read("LowerPnts")?) {
+        (Some(u), Some(l)) => Some((u, l)),
+        _ => None,
+    })
 }

@@ -31,18 +31,36 @@ impl Element {
     }
 }
 
+/// The deepest element nesting accepted. OpenVSP files nest about 10 deep; the tree is
+/// walked and dropped recursively, so a hostile depth would overflow the stack.
+pub const MAX_DEPTH: usize = 128;
+
 /// Parses `src`; the error names the element path and byte offset.
 pub fn parse(src: &str) -> Result<Element, String> {
     let mut reader = Reader::from_str(src);
     reader.config_mut().trim_text(false);
     let mut stack: Vec<Element> = vec![Element { name: String::new(), ..Default::default() }];
-    let path = |stack: &[Element]| stack.iter().skip(1).map(|e| e.name.as_str()).collect::<Vec<_>>().join("/");
+    let path = |stack: &[Element]| {
+        let names: Vec<&str> = stack.iter().skip(1).map(|e| e.name.as_str()).collect();
+        if names.len() > 8 {
+            format!("{}/.../{}", names[..4].join("/"), names[names.len() - 2..].join("/"))
+        } else {
+            names.join("/")
+        }
+    };
     loop {
         let pos = reader.buffer_position();
         let ev = reader.read_event().map_err(|e| format!("malformed XML at byte {pos} (in {}): {e}", path(&stack)))?;
         match ev {
             Event::Start(s) => {
                 let el = start_element(&s, pos)?;
+                if stack.len() > MAX_DEPTH {
+                    return Err(format!(
+                        "elements nested more than {MAX_DEPTH} deep at byte {pos} (<{}> in {}); not an OpenVSP file",
+                        el.name,
+                        path(&stack)
+                    ));
+                }
                 stack.push(el);
             }
             Event::Empty(s) => {
@@ -125,5 +143,17 @@ mod tests {
         assert!(super::parse("<a><b></a>").is_err());
         assert!(super::parse("<a>").is_err());
         assert!(super::parse("").is_err());
+    }
+
+    #[test]
+    fn deep_nesting_is_an_error_not_a_stack_overflow() {
+        let n = 1_000_000;
+        let src = format!("{}{}", "<a>".repeat(n), "</a>".repeat(n));
+        let e = super::parse(&src).unwrap_err();
+        let at = 3 * (super::MAX_DEPTH);
+        assert!(e.contains("nested more than 128 deep") && e.contains(&format!("at byte {at}")), "{e}");
+        assert!(e.contains("a/a/a/a/.../a/a"), "{e}");
+        let ok = format!("{}{}", "<a>".repeat(super::MAX_DEPTH), "</a>".repeat(super::MAX_DEPTH));
+        assert!(super::parse(&ok).is_ok());
     }
 }

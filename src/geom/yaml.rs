@@ -54,7 +54,7 @@ struct RawGeom {
     #[serde(default)]
     script: Option<String>,
     #[serde(default)]
-    params: IndexMap<String, IndexMap<String, f64>>,
+    params: IndexMap<String, IndexMap<String, Num>>,
     #[serde(default)]
     xsecs: Vec<RawXSec>,
 }
@@ -64,9 +64,9 @@ struct RawGeom {
 struct RawXSec {
     curve: String,
     #[serde(default, rename = "XSec")]
-    xsec: IndexMap<String, f64>,
+    xsec: IndexMap<String, Num>,
     #[serde(default, rename = "XSecCurve")]
-    xsec_curve: IndexMap<String, f64>,
+    xsec_curve: IndexMap<String, Num>,
     /// Body sections: the same tangent angle (degrees) and strength on all four sides.
     #[serde(default)]
     tangent: Option<RawTangent>,
@@ -75,17 +75,63 @@ struct RawXSec {
 #[derive(Debug, Deserialize)]
 #[serde(deny_unknown_fields)]
 struct RawTangent {
-    angle: f64,
+    angle: Num,
     #[serde(default = "one")]
-    strength: f64,
+    strength: Num,
 }
 
-fn one() -> f64 {
-    1.0
+fn one() -> Num {
+    Num(1.0)
+}
+
+/// A parameter value: finite (`.nan`, `.inf` and `1e999` are refused, located by
+/// serde_yaml) and within the `.vsp3` reader's magnitude bound.
+#[derive(Debug, Clone, Copy)]
+struct Num(f64);
+
+impl<'de> Deserialize<'de> for Num {
+    fn deserialize<D: serde::Deserializer<'de>>(d: D) -> Result<Self, D::Error> {
+        struct V;
+        impl serde::de::Visitor<'_> for V {
+            type Value = f64;
+            fn expecting(&self, f: &mut std::fmt::Formatter) -> std::fmt::Result {
+                f.write_str("a number")
+            }
+            fn visit_f64<E>(self, v: f64) -> Result<f64, E> {
+                Ok(v)
+            }
+            fn visit_i64<E>(self, v: i64) -> Result<f64, E> {
+                Ok(v as f64)
+            }
+            fn visit_u64<E>(self, v: u64) -> Result<f64, E> {
+                Ok(v as f64)
+            }
+            // YAML leaves `1e999` a string (no float holds it): say what it is.
+            fn visit_str<E: serde::de::Error>(self, s: &str) -> Result<f64, E> {
+                match s.trim().parse::<f64>() {
+                    Ok(v) if !v.is_finite() => Ok(v),
+                    _ => Err(E::invalid_type(serde::de::Unexpected::Str(s), &self)),
+                }
+            }
+        }
+        let v = d.deserialize_any(V)?;
+        if !v.is_finite() {
+            return Err(serde::de::Error::custom(format!("{v} is not a finite number; give a finite value")));
+        }
+        if v.abs() > super::vsp3::MAX_MAGNITUDE {
+            return Err(serde::de::Error::custom(format!(
+                "{v:e} is out of range (|value| > {:e}); no aircraft needs it",
+                super::vsp3::MAX_MAGNITUDE
+            )));
+        }
+        Ok(Num(v))
+    }
 }
 
 /// Parses the YAML text of an aircraft; errors name the line, column and field.
 pub fn parse(src: &str, file: &str) -> Result<Model, String> {
+    crate::text::check_yaml_depth(src, crate::text::MAX_YAML_DEPTH)
+        .map_err(|d| format!("{file}:{}:{}: {d}", d.line, d.column))?;
     let de = serde_yaml::Deserializer::from_str(src);
     let raw: RawAircraft = serde_path_to_error::deserialize(de).map_err(|e| {
         let path = e.path().to_string();
@@ -94,6 +140,12 @@ pub fn parse(src: &str, file: &str) -> Result<Model, String> {
         let mut msg = inner.to_string();
         if let Some(i) = msg.find(" at line ") {
             msg.truncate(i);
+        }
+        // serde_yaml starts its message with its own path; ours is given already.
+        if let Some((head, rest)) = msg.split_once(": ") {
+            if !head.contains(' ') && path.starts_with(head) {
+                msg = rest.to_string();
+            }
         }
         format!("{file}{pos}: `{path}`: {msg}")
     })?;
@@ -112,7 +164,7 @@ pub fn parse(src: &str, file: &str) -> Result<Model, String> {
         let mut params = Container::default();
         for (group, values) in &g.params {
             for (k, v) in values {
-                params.set(group, k, *v);
+                params.set(group, k, v.0);
             }
         }
         if let Some(sym) = &g.sym {
@@ -153,20 +205,20 @@ pub fn parse(src: &str, file: &str) -> Result<Model, String> {
             })?;
             let mut xp = Container::default();
             for (k, v) in &x.xsec {
-                xp.set("XSec", k, *v);
+                xp.set("XSec", k, v.0);
             }
             if let Some(t) = &x.tangent {
                 for side in ["Top", "Right", "Bottom", "Left"] {
                     for lr in ["L", "R"] {
-                        xp.set("XSec", &format!("{side}{lr}Angle"), t.angle);
-                        xp.set("XSec", &format!("{side}{lr}Strength"), t.strength);
+                        xp.set("XSec", &format!("{side}{lr}Angle"), t.angle.0);
+                        xp.set("XSec", &format!("{side}{lr}Strength"), t.strength.0);
                         xp.set("XSec", &format!("{side}{lr}AngleSet"), 1.0);
                     }
                 }
             }
             let mut cp = Container::default();
             for (k, v) in &x.xsec_curve {
-                cp.set("XSecCurve", k, *v);
+                cp.set("XSecCurve", k, v.0);
             }
             let edit_points = (0..).take_while(|j| cp.get("XSecCurve", &format!("X_{j}")).is_some()).count();
             xsecs.push(XSec {

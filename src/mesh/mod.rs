@@ -220,8 +220,27 @@ impl TriMesh {
         }
     }
 
-    /// Writes Wavefront OBJ with one `g` per group (faces grouped in group order).
+    /// The first vertex with a non-finite coordinate, if any.
+    pub fn first_non_finite(&self) -> Option<(usize, Vec3)> {
+        self.positions.iter().position(|p| !p.iter().all(|c| c.is_finite())).map(|i| (i, self.positions[i]))
+    }
+
+    /// Writes Wavefront OBJ with one `g` per group (faces grouped in group order). A
+    /// non-finite coordinate is an `InvalidData` error before anything is written: no
+    /// file with `NaN` vertices is ever produced.
     pub fn write_obj(&self, w: &mut dyn Write) -> io::Result<()> {
+        if let Some((i, p)) = self.first_non_finite() {
+            return Err(io::Error::new(
+                io::ErrorKind::InvalidData,
+                format!(
+                    "vertex {} is not finite ({} {} {}); refusing to write the mesh (check the parameters that place it)",
+                    i + 1,
+                    p[0],
+                    p[1],
+                    p[2]
+                ),
+            ));
+        }
         let mut w = io::BufWriter::new(w);
         writeln!(w, "# written by hangar")?;
         for p in &self.positions {
@@ -272,6 +291,22 @@ pub fn read_obj(path: &std::path::Path) -> Result<TriMesh, String> {
 #[cfg(test)]
 mod tests {
     use super::*;
+
+    #[test]
+    fn a_non_finite_vertex_is_never_written() {
+        for bad in [f64::NAN, f64::INFINITY, f64::NEG_INFINITY] {
+            let mut m = tetra();
+            m.positions[2][1] = bad;
+            let mut out = Vec::new();
+            let e = m.write_obj(&mut out).unwrap_err();
+            assert_eq!(e.kind(), io::ErrorKind::InvalidData);
+            assert!(e.to_string().contains("vertex 3 is not finite"), "{e}");
+            assert!(out.is_empty(), "nothing written");
+        }
+        let mut out = Vec::new();
+        tetra().write_obj(&mut out).unwrap();
+        assert!(!out.is_empty());
+    }
 
     fn tetra() -> TriMesh {
         TriMesh {

@@ -19,16 +19,27 @@ pub struct Pos {
 #[derive(Debug, Default, Clone)]
 pub struct Locator {
     positions: HashMap<String, Pos>,
+    /// Keys given twice in one mapping, in file order: serde keeps the last one silently.
+    pub duplicates: Vec<Duplicate>,
+}
+
+/// A mapping key that appears again in the same mapping.
+#[derive(Debug, Clone, PartialEq, Eq)]
+pub struct Duplicate {
+    pub path: String,
+    pub first: Pos,
+    pub again: Pos,
 }
 
 enum Frame {
-    Map { path: String, pending_key: Option<String>, expect_key: bool },
+    Map { path: String, pending_key: Option<String>, expect_key: bool, keys: HashMap<String, Pos> },
     Seq { path: String, index: usize },
 }
 
 struct Walker {
     stack: Vec<Frame>,
     out: HashMap<String, Pos>,
+    duplicates: Vec<Duplicate>,
 }
 
 fn join(parent: &str, key: &str) -> String {
@@ -44,7 +55,7 @@ impl Walker {
     fn value_path(&mut self, mark: Marker) -> Option<String> {
         match self.stack.last_mut() {
             None => Some(String::new()),
-            Some(Frame::Map { path, pending_key, expect_key }) => {
+            Some(Frame::Map { path, pending_key, expect_key, .. }) => {
                 let key = pending_key.take()?;
                 *expect_key = true;
                 Some(join(path, &key))
@@ -64,10 +75,15 @@ impl MarkedEventReceiver for Walker {
     fn on_event(&mut self, ev: Event, mark: Marker) {
         match ev {
             Event::Scalar(text, ..) => {
-                if let Some(Frame::Map { path, pending_key, expect_key }) = self.stack.last_mut() {
+                if let Some(Frame::Map { path, pending_key, expect_key, keys }) = self.stack.last_mut() {
                     if *expect_key {
                         let full = join(path, &text);
                         let pos = Pos { line: mark.line(), column: mark.col() + 1 };
+                        if let Some(first) = keys.get(&text) {
+                            self.duplicates.push(Duplicate { path: full.clone(), first: *first, again: pos });
+                        } else {
+                            keys.insert(text.clone(), pos);
+                        }
                         self.out.entry(full).or_insert(pos);
                         *pending_key = Some(text);
                         *expect_key = false;
@@ -81,7 +97,7 @@ impl MarkedEventReceiver for Walker {
             }
             Event::MappingStart(..) => {
                 let path = self.value_path(mark).unwrap_or_default();
-                self.stack.push(Frame::Map { path, pending_key: None, expect_key: true });
+                self.stack.push(Frame::Map { path, pending_key: None, expect_key: true, keys: HashMap::new() });
             }
             Event::SequenceStart(..) => {
                 let path = self.value_path(mark).unwrap_or_default();
@@ -99,12 +115,12 @@ impl Locator {
     /// Walks `source`; a source that does not parse yields an empty locator (serde_yaml
     /// reports the parse error with its own position).
     pub fn new(source: &str) -> Locator {
-        let mut walker = Walker { stack: Vec::new(), out: HashMap::new() };
+        let mut walker = Walker { stack: Vec::new(), out: HashMap::new(), duplicates: Vec::new() };
         let mut parser = Parser::new_from_str(source);
         if parser.load(&mut walker, false).is_err() {
             return Locator::default();
         }
-        Locator { positions: walker.out }
+        Locator { positions: walker.out, duplicates: walker.duplicates }
     }
 
     /// The position of `path`, or of its nearest ancestor that has one.
@@ -134,5 +150,15 @@ mod tests {
         assert_eq!(loc.find("stages.b.deps[0]").map(|p| p.column), Some(15));
         // Unknown leaf falls back to its ancestor.
         assert_eq!(loc.find("stages.a.nothing"), Some(Pos { line: 3, column: 3 }));
+        assert!(loc.duplicates.is_empty());
+    }
+
+    #[test]
+    fn finds_duplicate_keys() {
+        let src = "stages:\n  a: { run: x }\n  b: { run: y, outs: [o], run: z }\n  a:\n    run: w\n";
+        let loc = Locator::new(src);
+        let d: Vec<(&str, usize, usize)> =
+            loc.duplicates.iter().map(|d| (d.path.as_str(), d.first.line, d.again.line)).collect();
+        assert_eq!(d, vec![("stages.b.run", 3, 3), ("stages.a", 2, 4)]);
     }
 }

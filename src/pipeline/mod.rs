@@ -144,13 +144,23 @@ impl WithHelp for PipelineError {
 /// Reads and validates the pipeline at `path` (relative to the current directory),
 /// whose paths are relative to `workspace`.
 pub fn load(path: &Path, workspace: &Path, kinds: &dyn KindCatalog) -> Result<Pipeline, PipelineError> {
-    let source = std::fs::read_to_string(path).map_err(|e| PipelineError {
-        file: path.to_path_buf(),
-        pos: None,
-        field: String::new(),
-        message: format!("cannot read the pipeline file: {e}"),
-        help: (e.kind() == std::io::ErrorKind::NotFound)
-            .then(|| "pass the pipeline file as the first argument, e.g. `hangar run pipelines/default.yaml`".into()),
+    let source = crate::text::read_text(path).map_err(|e| match e {
+        crate::text::ReadError::Io(e) => PipelineError {
+            file: path.to_path_buf(),
+            pos: None,
+            field: String::new(),
+            message: format!("cannot read the pipeline file: {e}"),
+            help: (e.kind() == std::io::ErrorKind::NotFound).then(|| {
+                "pass the pipeline file as the first argument, e.g. `hangar run pipelines/default.yaml`".into()
+            }),
+        },
+        crate::text::ReadError::NotUtf8(b) => PipelineError {
+            file: path.to_path_buf(),
+            pos: Some(locate::Pos { line: b.line, column: b.column }),
+            field: String::new(),
+            message: b.to_string(),
+            help: None,
+        },
     })?;
     let id = pipeline_id(path, workspace);
     parse(&source, path, id, kinds)
@@ -164,8 +174,37 @@ fn pipeline_id(path: &Path, workspace: &Path) -> String {
 
 /// Validates pipeline `source`; `file` is used in messages only.
 pub fn parse(source: &str, file: &Path, id: String, kinds: &dyn KindCatalog) -> Result<Pipeline, PipelineError> {
+    // Before any parser that recurses or walks paths per level (serde_yaml's loader took
+    // 90 s to refuse 100,000 nested `[`): a cheap, located refusal.
+    crate::text::check_yaml_depth(source, crate::text::MAX_YAML_DEPTH).map_err(|d| PipelineError {
+        file: file.to_path_buf(),
+        pos: Some(locate::Pos { line: d.line, column: d.column }),
+        field: String::new(),
+        message: d.to_string(),
+        help: None,
+    })?;
     let locator = Locator::new(source);
     let ctx = Ctx { file, locator: &locator };
+    // serde keeps the last of two equal keys without a word (a second stage `a` replaced
+    // the first): every duplicate key is an error at its second place.
+    if let Some(d) = locator.duplicates.first() {
+        let (what, help) = if d.path.starts_with("stages.") && d.path.matches('.').count() == 1 {
+            ("stage", "stage names must be unique: rename one of them")
+        } else {
+            ("key", "remove one of them")
+        };
+        return Err(PipelineError {
+            file: file.to_path_buf(),
+            pos: Some(d.again),
+            field: d.path.clone(),
+            message: format!(
+                "{what} `{}` is defined twice (first at line {}); the second would silently replace the first",
+                d.path.rsplit('.').next().unwrap_or(&d.path),
+                d.first.line
+            ),
+            help: Some(help.into()),
+        });
+    }
     let raw: RawPipeline = deserialize(source, &ctx)?;
     let params = raw.params.unwrap_or(Value::Mapping(Default::default()));
     if !matches!(params, Value::Mapping(_)) {
@@ -574,6 +613,23 @@ fn check_var(
                 };
                 let help = did_you_mean(&last, keys.iter().map(String::as_str)).map(|s| format!("did you mean `{s}`?"));
                 return Err(ctx.err(field, format!("`${{{}}}`: no such param", v.dotted())).help(help));
+            }
+            // A map (or a list of maps) has no text: refuse it here, located, not when a
+            // job renders its command.
+            if let Some(value) = lookup_path(params, &v.path) {
+                if let Err(e) = template::render_value(value) {
+                    let keys: Vec<String> = match value {
+                        Value::Mapping(m) => m.keys().filter_map(|k| k.as_str().map(str::to_string)).collect(),
+                        _ => vec![],
+                    };
+                    let help = (!keys.is_empty()).then(|| {
+                        let dotted = v.dotted();
+                        keys.iter().map(|k| format!("`${{{dotted}.{k}}}`")).collect::<Vec<_>>().join(", ")
+                    });
+                    return Err(ctx
+                        .err(field, format!("`${{{}}}` {e}", v.dotted()))
+                        .help(help.map(|h| format!("use one of {h}"))));
+                }
             }
             reads.push(v.path.join("."));
         }

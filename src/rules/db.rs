@@ -344,7 +344,11 @@ impl<'de> Deserialize<'de> for RawValue {
             fn expecting(&self, f: &mut fmt::Formatter) -> fmt::Result {
                 f.write_str("a number or an expression string")
             }
-            fn visit_f64<E>(self, v: f64) -> Result<RawValue, E> {
+            fn visit_f64<E: serde::de::Error>(self, v: f64) -> Result<RawValue, E> {
+                // YAML reads `1e400` as infinity and `.nan` as NaN: neither is a setting.
+                if !v.is_finite() {
+                    return Err(E::custom(format!("{v} is not a finite number; give a finite value")));
+                }
                 Ok(RawValue(format!("{v:?}")))
             }
             fn visit_i64<E>(self, v: i64) -> Result<RawValue, E> {
@@ -420,6 +424,12 @@ fn starts_with_key(t: &str, key: &str) -> bool {
 
 /// Parses the YAML text of one rule set; `file` names it in errors.
 pub fn parse_rule_set(src: &str, file: &str) -> Result<RuleSet, RulesError> {
+    crate::text::check_yaml_depth(src, crate::text::MAX_YAML_DEPTH).map_err(|d| RulesError::Invalid {
+        file: file.to_string(),
+        line: Some(d.line),
+        column: Some(d.column),
+        message: d.to_string(),
+    })?;
     let de = serde_yaml::Deserializer::from_str(src);
     let raw: RawRuleSet = serde_path_to_error::deserialize(de).map_err(|e| yaml_error(e, file))?;
     let loc = Locator { src, file };
@@ -642,7 +652,15 @@ fn setting_order(settings: &[Setting; 4], path: &[&str], loc: &Locator) -> Resul
 /// Reads and parses one rule-set file.
 pub fn load_rule_set(path: &Path) -> Result<RuleSet, RulesError> {
     let file = path.display().to_string();
-    let src = std::fs::read_to_string(path).map_err(|e| RulesError::Io { path: file.clone(), source: e })?;
+    let src = crate::text::read_text(path).map_err(|e| match e {
+        crate::text::ReadError::Io(source) => RulesError::Io { path: file.clone(), source },
+        crate::text::ReadError::NotUtf8(b) => RulesError::Invalid {
+            file: file.clone(),
+            line: Some(b.line),
+            column: Some(b.column),
+            message: b.to_string(),
+        },
+    })?;
     parse_rule_set(&src, &file)
 }
 

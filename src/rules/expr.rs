@@ -42,6 +42,7 @@ pub enum ExprErrorKind {
     UnknownVariable { name: String, suggestion: Option<String> },
     DivisionByZero,
     NotFinite(String),
+    TooDeep(usize),
 }
 
 impl fmt::Display for ExprErrorKind {
@@ -61,6 +62,7 @@ impl fmt::Display for ExprErrorKind {
             Self::UnknownVariable { name, suggestion } => write!(f, "unknown variable `{name}`{}", hint(suggestion)),
             Self::DivisionByZero => write!(f, "division by zero"),
             Self::NotFinite(what) => write!(f, "{what} is not a finite number"),
+            Self::TooDeep(n) => write!(f, "the expression nests more than {n} deep; split it into `vars`"),
         }
     }
 }
@@ -136,6 +138,9 @@ fn tokenize(src: &str) -> Result<Vec<(Tok, usize)>, ExprError> {
             }
             let v: f64 =
                 text.parse().map_err(|_| ExprError { column, kind: ExprErrorKind::BadNumber(text.clone()) })?;
+            if !v.is_finite() {
+                return Err(ExprError { column, kind: ExprErrorKind::NotFinite(format!("`{text}`")) });
+            }
             out.push((Tok::Num(v), column));
         } else if c.is_alphabetic() || c == '_' {
             let start = i;
@@ -158,7 +163,14 @@ struct Parser {
     at: usize,
     /// Column just past the end of the source, for "unexpected end" errors.
     end: usize,
+    /// How many `binary` calls are active (the parser's recursion depth).
+    nest: usize,
 }
+
+/// The deepest expression accepted: parentheses, unary signs, calls and operator chains
+/// all count. Parsing and evaluation recurse over the tree, so a hostile depth (20,000
+/// parentheses) would overflow the stack; real rule expressions stay under 10.
+pub const MAX_DEPTH: usize = 100;
 
 // Binding powers: + - 1, * / 2, unary minus 3, ^ 4 (right-associative).
 const PREC_UNARY: u8 = 3;
@@ -176,8 +188,30 @@ impl Parser {
         }
     }
 
-    fn binary(&mut self, min_prec: u8) -> Result<Expr, ExprError> {
-        let mut lhs = self.prefix()?;
+    /// An operator, paren or call would nest the expression deeper than [`MAX_DEPTH`].
+    fn too_deep(&self, column: usize) -> ExprError {
+        ExprError { column, kind: ExprErrorKind::TooDeep(MAX_DEPTH) }
+    }
+
+    /// Column of the next token (or the end), for depth errors.
+    fn column_here(&self) -> usize {
+        self.peek().map(|t| t.1).unwrap_or(self.end)
+    }
+
+    /// A binary expression of operators binding at least `min_prec`, with its tree depth.
+    /// Every recursion of the parser passes through here, so `nest` bounds the stack.
+    fn binary(&mut self, min_prec: u8) -> Result<(Expr, usize), ExprError> {
+        self.nest += 1;
+        if self.nest > MAX_DEPTH {
+            return Err(self.too_deep(self.column_here()));
+        }
+        let r = self.binary_inner(min_prec);
+        self.nest -= 1;
+        r
+    }
+
+    fn binary_inner(&mut self, min_prec: u8) -> Result<(Expr, usize), ExprError> {
+        let (mut lhs, mut depth) = self.prefix()?;
         while let Some((Tok::Sym(c), column)) = self.peek().cloned() {
             let (op, prec, right_assoc) = match c {
                 '+' => (BinOp::Add, 1, false),
@@ -191,17 +225,25 @@ impl Parser {
                 break;
             }
             self.at += 1;
-            let rhs = self.binary(if right_assoc { prec } else { prec + 1 })?;
+            let (rhs, rd) = self.binary(if right_assoc { prec } else { prec + 1 })?;
+            depth = depth.max(rd) + 1;
+            if depth > MAX_DEPTH {
+                return Err(self.too_deep(column));
+            }
             lhs = Expr::Bin { op, lhs: Box::new(lhs), rhs: Box::new(rhs), column };
         }
-        Ok(lhs)
+        Ok((lhs, depth))
     }
 
-    fn prefix(&mut self) -> Result<Expr, ExprError> {
+    fn prefix(&mut self) -> Result<(Expr, usize), ExprError> {
         match self.peek().cloned() {
-            Some((Tok::Sym('-'), _)) => {
+            Some((Tok::Sym('-'), column)) => {
                 self.at += 1;
-                Ok(Expr::Neg(Box::new(self.binary(PREC_UNARY)?)))
+                let (e, d) = self.binary(PREC_UNARY)?;
+                if d + 1 > MAX_DEPTH {
+                    return Err(self.too_deep(column));
+                }
+                Ok((Expr::Neg(Box::new(e)), d + 1))
             }
             Some((Tok::Sym('+'), _)) => {
                 self.at += 1;
@@ -211,25 +253,28 @@ impl Parser {
         }
     }
 
-    fn primary(&mut self) -> Result<Expr, ExprError> {
+    fn primary(&mut self) -> Result<(Expr, usize), ExprError> {
         let Some((tok, column)) = self.peek().cloned() else { return Err(self.err_here()) };
         match tok {
             Tok::Num(v) => {
                 self.at += 1;
-                Ok(Expr::Num(v))
+                Ok((Expr::Num(v), 1))
             }
             Tok::Ident(name) => {
                 self.at += 1;
                 if !matches!(self.peek(), Some((Tok::Sym('('), _))) {
-                    return Ok(Expr::Var { name, column });
+                    return Ok((Expr::Var { name, column }, 1));
                 }
                 self.at += 1;
                 let mut args = vec![];
+                let mut depth = 1;
                 if matches!(self.peek(), Some((Tok::Sym(')'), _))) {
                     self.at += 1;
                 } else {
                     loop {
-                        args.push(self.binary(1)?);
+                        let (a, d) = self.binary(1)?;
+                        args.push(a);
+                        depth = depth.max(d + 1);
                         match self.peek() {
                             Some((Tok::Sym(','), _)) => self.at += 1,
                             Some((Tok::Sym(')'), _)) => {
@@ -246,8 +291,11 @@ impl Parser {
                         }
                     }
                 }
+                if depth > MAX_DEPTH {
+                    return Err(self.too_deep(column));
+                }
                 check_call(&name, args.len(), column)?;
-                Ok(Expr::Call { name, args, column })
+                Ok((Expr::Call { name, args, column }, depth))
             }
             Tok::Sym('(') => {
                 self.at += 1;
@@ -297,8 +345,8 @@ fn check_call(name: &str, got: usize, column: usize) -> Result<(), ExprError> {
 /// Parses an expression.
 pub fn parse(src: &str) -> Result<Expr, ExprError> {
     let toks = tokenize(src)?;
-    let mut p = Parser { toks, at: 0, end: src.chars().count() + 1 };
-    let e = p.binary(1)?;
+    let mut p = Parser { toks, at: 0, end: src.chars().count() + 1, nest: 0 };
+    let (e, _) = p.binary(1)?;
     if p.peek().is_some() {
         return Err(p.err_here());
     }
@@ -426,6 +474,35 @@ mod tests {
         assert!(e.to_string().contains("`pow` takes 2 arguments, got 1"), "{e}");
         assert!(parse("min(1)").is_err());
         assert!(parse("max(1, 2, 3)").is_ok());
+    }
+
+    #[test]
+    fn deep_nesting_is_an_error_at_its_column() {
+        let n = 20_000;
+        let parens = format!("{}1{}", "(".repeat(n), ")".repeat(n));
+        let e = parse(&parens).unwrap_err();
+        assert_eq!(e.kind, ExprErrorKind::TooDeep(MAX_DEPTH));
+        assert_eq!(e.column, MAX_DEPTH + 1, "the paren that crosses the limit");
+        let minus = format!("{}1", "-".repeat(200_000));
+        let e = parse(&minus).unwrap_err();
+        assert!(e.to_string().contains("nests more than 100 deep") && e.to_string().ends_with("at column 101"), "{e}");
+        // Long operator chains make deep trees too (evaluation recurses over them).
+        let chain = vec!["1"; 200_000].join("+");
+        assert_eq!(parse(&chain).unwrap_err().kind, ExprErrorKind::TooDeep(MAX_DEPTH));
+        let pow = vec!["1"; 200_000].join("^");
+        assert_eq!(parse(&pow).unwrap_err().kind, ExprErrorKind::TooDeep(MAX_DEPTH));
+        let call = format!("{}1{}", "abs(".repeat(20_000), ")".repeat(20_000));
+        assert_eq!(parse(&call).unwrap_err().kind, ExprErrorKind::TooDeep(MAX_DEPTH));
+        let ok = format!("{}1{}", "(".repeat(50), ")".repeat(50));
+        assert_eq!(ev(&ok), 1.0);
+        assert_eq!(ev(&vec!["1"; 50].join(" + ")), 50.0);
+    }
+
+    #[test]
+    fn non_finite_literals_are_refused() {
+        let e = parse("2 * 1e400").unwrap_err();
+        assert_eq!(e.column, 5);
+        assert!(e.to_string().contains("`1e400` is not a finite number"), "{e}");
     }
 
     #[test]

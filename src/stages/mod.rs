@@ -10,7 +10,7 @@ mod predictions;
 mod remesh;
 mod rules;
 mod train;
-mod variants;
+pub mod variants;
 
 use crate::exec::builtin::Registry;
 use std::sync::Arc;

@@ -34,6 +34,9 @@ pub enum VariantError {
     NoValidDraw { model: String, index: usize, tries: usize, reason: String },
     #[error("{0}")]
     Io(String),
+    /// The geometry has non-finite points: nothing is written.
+    #[error("{0}")]
+    NonFinite(String),
 }
 
 /// A resolved spec parameter.
@@ -241,6 +244,12 @@ pub fn generate(
 ) -> Result<Variant, VariantError> {
     if index == 0 {
         let built = build(base, tess);
+        if let Some(g) = built.geoms.iter().find(|g| g.mesh.first_non_finite().is_some()) {
+            return Err(VariantError::NonFinite(format!(
+                "`{model_key}`: geom `{}` has non-finite points (a parameter overflows the geometry); fix the aircraft file",
+                base.geoms[g.geom].name
+            )));
+        }
         let params = plan
             .knobs
             .iter()
@@ -427,6 +436,14 @@ pub fn write(
         let tmp = crate::cache::objects::tmp_sibling(&path, "w");
         std::fs::write(&tmp, bytes).and_then(|_| std::fs::rename(&tmp, &path)).map_err(io)
     };
+    let bad_grid = grids.iter().any(|(_, g)| g.iter().flatten().any(|p| !p.iter().all(|c| c.is_finite())));
+    if labelled.first_non_finite().is_some() || bad_grid || !norm.scale.is_finite() {
+        return Err(VariantError::NonFinite(format!(
+            "variant {} of `{base_name}`: non-finite coordinates after normalisation; nothing written to {}",
+            v.index,
+            dir.display()
+        )));
+    }
     let mut obj = Vec::new();
     labelled.write_obj(&mut obj).map_err(io)?;
     put(format!("{stem}.obj"), &obj)?;

@@ -1,0 +1,138 @@
+//! Reading user text files before any parser sees them: UTF-8 decoding with the byte offset
+//! (and line, column) of the first bad byte, and a cheap nesting-depth pre-scan of YAML so
+//! that a hostile file is a located error instead of a stack overflow or minutes of work in
+//! serde_yaml's event loader. Shared by the pipeline loader and the domain readers (aircraft,
+//! rules, variant specs), so it sits below both.
+
+use std::fmt;
+use std::path::Path;
+
+/// The deepest nesting of YAML collections (flow or block) a Hangar file may have. Real
+/// files stay under 10; serde_yaml's own recursion limit is 128.
+pub const MAX_YAML_DEPTH: usize = 64;
+
+/// Why a text file could not be read.
+#[derive(Debug, thiserror::Error)]
+pub enum ReadError {
+    #[error("cannot read: {0}")]
+    Io(#[from] std::io::Error),
+    #[error("{0}")]
+    NotUtf8(NotUtf8),
+}
+
+/// The first byte that is not valid UTF-8.
+#[derive(Debug, Clone, PartialEq, Eq)]
+pub struct NotUtf8 {
+    /// 0-based byte offset.
+    pub offset: usize,
+    /// 1-based line and column (column in characters of the valid text before it).
+    pub line: usize,
+    pub column: usize,
+    pub byte: u8,
+}
+
+impl fmt::Display for NotUtf8 {
+    fn fmt(&self, f: &mut fmt::Formatter<'_>) -> fmt::Result {
+        write!(
+            f,
+            "byte {} (line {}, column {}) is not valid UTF-8 (0x{:02x}): save the file as UTF-8",
+            self.offset, self.line, self.column, self.byte
+        )
+    }
+}
+
+/// Decodes `bytes` as UTF-8; the error locates the first invalid byte.
+pub fn decode_utf8(bytes: Vec<u8>) -> Result<String, NotUtf8> {
+    String::from_utf8(bytes).map_err(|e| {
+        let offset = e.utf8_error().valid_up_to();
+        let bytes = e.as_bytes();
+        // The prefix is valid by construction.
+        let before = std::str::from_utf8(&bytes[..offset]).unwrap_or_default();
+        let line = before.matches('\n').count() + 1;
+        let column = before.rsplit('\n').next().unwrap_or_default().chars().count() + 1;
+        NotUtf8 { offset, line, column, byte: bytes[offset] }
+    })
+}
+
+/// Reads a UTF-8 text file.
+pub fn read_text(path: &Path) -> Result<String, ReadError> {
+    let bytes = std::fs::read(path)?;
+    decode_utf8(bytes).map_err(ReadError::NotUtf8)
+}
+
+/// YAML nested deeper than allowed, at the collection that crossed the limit.
+#[derive(Debug, Clone, PartialEq, Eq)]
+pub struct TooDeep {
+    /// 1-based line and column.
+    pub line: usize,
+    pub column: usize,
+    pub limit: usize,
+}
+
+impl fmt::Display for TooDeep {
+    fn fmt(&self, f: &mut fmt::Formatter<'_>) -> fmt::Result {
+        write!(f, "lists and maps nest more than {} deep here; flatten the structure", self.limit)
+    }
+}
+
+/// Scans YAML events (yaml-rust2's iterative parser, stopped at the first collection past
+/// `limit`) and refuses nesting deeper than `limit`. A syntax error is left to the real
+/// parser, which reports it with its own position.
+pub fn check_yaml_depth(src: &str, limit: usize) -> Result<(), TooDeep> {
+    use yaml_rust2::parser::{Event, Parser};
+    let mut parser = Parser::new_from_str(src);
+    let mut depth = 0usize;
+    loop {
+        match parser.next_token() {
+            Ok((Event::StreamEnd, _)) => return Ok(()),
+            // The scanner looks ahead through a flow collection (it might be a key) and gives
+            // up at 255 open levels before the parser has seen the first: that is too deep.
+            Err(e) if e.info().contains("recursion limit") => {
+                let m = e.marker();
+                return Err(TooDeep { line: m.line(), column: m.col() + 1, limit });
+            }
+            Err(_) => return Ok(()),
+            Ok((Event::MappingStart(..) | Event::SequenceStart(..), mark)) => {
+                depth += 1;
+                if depth > limit {
+                    return Err(TooDeep { line: mark.line(), column: mark.col() + 1, limit });
+                }
+            }
+            Ok((Event::MappingEnd | Event::SequenceEnd, _)) => depth = depth.saturating_sub(1),
+            Ok(_) => {}
+        }
+    }
+}
+
+#[cfg(test)]
+mod tests {
+    use super::*;
+
+    #[test]
+    fn bad_utf8_is_located() {
+        let e = decode_utf8(b"a: 1\nbc: \xff\n".to_vec()).unwrap_err();
+        assert_eq!((e.offset, e.line, e.column, e.byte), (9, 2, 5, 0xff));
+        assert!(e.to_string().contains("byte 9 (line 2, column 5)"), "{e}");
+        assert_eq!(decode_utf8("é\n".as_bytes().to_vec()).unwrap(), "é\n");
+    }
+
+    #[test]
+    fn deep_yaml_is_refused_quickly_with_its_position() {
+        let src = format!("params:\n  x: {}1{}\n", "[".repeat(100_000), "]".repeat(100_000));
+        let t = std::time::Instant::now();
+        let e = check_yaml_depth(&src, MAX_YAML_DEPTH).unwrap_err();
+        assert!(t.elapsed().as_secs_f64() < 1.0, "{:?}", t.elapsed());
+        assert_eq!(e.line, 2);
+        // A flow list might be a key: the scanner reads ahead and stops at 255 levels.
+        assert_eq!(e.column, 5 + 256);
+        // Not a flow collection at the start: the parser's events count.
+        let src = format!("params:\n  x: [1, {}1{}]\n", "[".repeat(61), "]".repeat(61));
+        assert!(check_yaml_depth(&src, MAX_YAML_DEPTH).is_ok());
+        let src = format!("params:\n  x: [1, {}1{}]\n", "[".repeat(62), "]".repeat(62));
+        assert!(check_yaml_depth(&src, MAX_YAML_DEPTH).is_err());
+        let block = format!("{}x\n", "- ".repeat(200));
+        assert!(check_yaml_depth(&block, MAX_YAML_DEPTH).is_err());
+        assert!(check_yaml_depth("a: [[1, 2], {b: [3]}]\n", MAX_YAML_DEPTH).is_ok());
+        assert!(check_yaml_depth("a: [\n", MAX_YAML_DEPTH).is_ok(), "syntax errors are the parser's");
+    }
+}
