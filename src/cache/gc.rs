@@ -13,6 +13,9 @@ const KEEP_RECENT_RUN_LOGS: usize = 5;
 pub struct GcReport {
     pub dry_run: bool,
     pub pipelines_forgotten: Vec<String>,
+    /// Workspaces sharing this cache that this machine cannot see (their folder is not
+    /// there): their entries are kept.
+    pub workspaces_unseen: Vec<String>,
     pub jobs_removed: usize,
     pub objects_removed: usize,
     pub bytes_freed: u64,
@@ -21,21 +24,46 @@ pub struct GcReport {
     pub objects_kept: usize,
 }
 
+/// Whose a `latest` entry is: `<workspace>\0<pipeline>\0<job>`, or (written before
+/// workspaces were recorded) `<pipeline>\0<job>`, whose workspace is unknown.
+enum Owner {
+    Pipeline { workspace: String, pipeline: String },
+    Unknown,
+}
+
+fn owner(key: &[u8]) -> Owner {
+    let mut parts = key.split(|b| *b == 0);
+    match (parts.next(), parts.next(), parts.next()) {
+        (Some(ws), Some(p), Some(_)) => Owner::Pipeline {
+            workspace: String::from_utf8_lossy(ws).into_owned(),
+            pipeline: String::from_utf8_lossy(p).into_owned(),
+        },
+        _ => Owner::Unknown,
+    }
+}
+
 /// Drops every job record no pipeline's latest run refers to, every object no kept record
-/// names, and old logs. Pipelines whose file is gone from `workspace` are forgotten first.
-pub fn gc(cache: &Cache, workspace: &Path, dry_run: bool) -> io::Result<GcReport> {
+/// names, and old logs. The roots are the latest entries of every workspace sharing the
+/// cache: an entry is forgotten only when its workspace is there and its pipeline file is
+/// gone from it; the entries of a workspace gc cannot see (and of unknown ones) are kept.
+pub fn gc(cache: &Cache, dry_run: bool) -> io::Result<GcReport> {
     let mut report = GcReport { dry_run, ..Default::default() };
     let mut referenced = HashSet::new();
     let mut gone = HashSet::new();
+    let mut unseen = HashSet::new();
     for item in cache.latest.iter() {
         let (k, v) = item.map_err(io::Error::other)?;
-        let pipeline = String::from_utf8_lossy(k.split(|b| *b == 0).next().unwrap_or_default()).into_owned();
-        if !workspace.join(&pipeline).is_file() {
-            gone.insert(pipeline);
-            if !dry_run {
-                cache.latest.remove(&k).map_err(io::Error::other)?;
+        if let Owner::Pipeline { workspace, pipeline } = owner(&k) {
+            let ws = Path::new(&workspace);
+            if !ws.is_dir() {
+                unseen.insert(workspace.clone());
+            } else if !ws.join(&pipeline).is_file() {
+                gone.insert(ws.join(&pipeline).to_string_lossy().into_owned());
+                if !dry_run {
+                    cache.latest.remove(&k).map_err(io::Error::other)?;
+                }
+                continue;
             }
-            continue;
         }
         if let Ok(e) = serde_json::from_slice::<LatestEntry>(&v) {
             referenced.insert(e.key);
@@ -43,6 +71,8 @@ pub fn gc(cache: &Cache, workspace: &Path, dry_run: bool) -> io::Result<GcReport
     }
     report.pipelines_forgotten = gone.into_iter().collect();
     report.pipelines_forgotten.sort();
+    report.workspaces_unseen = unseen.into_iter().collect();
+    report.workspaces_unseen.sort();
 
     let mut live_objects = HashSet::new();
     let mut live_runs = HashSet::new();

@@ -5,12 +5,20 @@
 //! Invariant: an index entry is written only after the objects it names are in the store
 //! and durable (see `commit`); staging directories are private to one run and are swept
 //! when the next run takes the lock.
+//!
+//! Taking the lock also recovers from a killed holder, in this order: its jobs still
+//! running are stopped ([`orphans`]), its staging directories and the temporaries it left
+//! beside workspace files are removed ([`objects::PlacementLog`]), and the jobs it had
+//! finished are replayed from the [`journal`] into the index.
 
 pub mod gc;
+pub mod journal;
 pub mod objects;
+pub mod orphans;
 
 use crate::fingerprint::{Fingerprinter, Hash};
-use objects::ObjectStore;
+use journal::Journal;
+use objects::{ObjectStore, PlacementLog};
 use serde::{Deserialize, Serialize};
 use std::fs::File;
 use std::io::{self, Write};
@@ -79,6 +87,34 @@ pub struct LatestEntry {
     pub components: Vec<(String, String)>,
 }
 
+/// What opening the cache found and repaired after a killed holder.
+#[derive(Debug, Default, Clone, Serialize)]
+pub struct Recovery {
+    /// Process groups of jobs a dead hangar left running, now stopped.
+    pub orphans_stopped: Vec<i32>,
+    /// Temporaries removed beside workspace files.
+    pub temps_removed: usize,
+    /// Finished jobs taken from the journal into the index.
+    pub jobs_replayed: usize,
+}
+
+impl Recovery {
+    /// One line for the user, or nothing when there was nothing to recover.
+    pub fn describe(&self) -> Option<String> {
+        let mut parts = Vec::new();
+        if !self.orphans_stopped.is_empty() {
+            parts.push(format!("stopped {} job(s) a killed hangar left running", self.orphans_stopped.len()));
+        }
+        if self.jobs_replayed > 0 {
+            parts.push(format!("kept {} finished job(s) from its journal", self.jobs_replayed));
+        }
+        if self.temps_removed > 0 {
+            parts.push(format!("removed {} temporary file(s) it left in the workspace", self.temps_removed));
+        }
+        (!parts.is_empty()).then(|| format!("hangar: recovered from an interrupted run: {}", parts.join("; ")))
+    }
+}
+
 /// The index and stores of one cache directory, held under an exclusive lock.
 pub struct Cache {
     pub dir: PathBuf,
@@ -88,6 +124,10 @@ pub struct Cache {
     pub runs: sled::Tree,
     pub objects: ObjectStore,
     pub fingerprints: Fingerprinter,
+    pub journal: std::sync::Arc<Journal>,
+    pub placements: std::sync::Arc<PlacementLog>,
+    pub processes: orphans::ProcessRegistry,
+    pub recovery: Recovery,
     _lock: File,
 }
 
@@ -119,28 +159,61 @@ impl Cache {
         }
         lock.set_len(0).map_err(io_err)?;
         let _ = write!(lock, "pid {} on {}", std::process::id(), hostname());
-        let db = sled::Config::new()
-            .path(dir.join("index"))
-            .cache_capacity(32 * 1024 * 1024)
-            .flush_every_ms(Some(1000))
-            .open()
-            .map_err(|e| CacheError::Index { dir: dir.to_path_buf(), message: e.to_string() })?;
+        // We hold the lock: the previous holder is gone. Its jobs must stop before
+        // anything else is touched (they may still write into tmp/).
+        let processes = orphans::ProcessRegistry::new(dir);
+        let mut recovery = Recovery { orphans_stopped: processes.reap(), ..Default::default() };
+        // Whatever is in tmp/ belongs to a run that was killed.
+        let _ = std::fs::remove_dir_all(dir.join("tmp"));
+        let placements = PlacementLog::open(dir.join("placing.log"));
+        recovery.temps_removed = placements.sweep(true);
+        let db =
+            open_index(&dir.join("index")).map_err(|message| CacheError::Index { dir: dir.to_path_buf(), message })?;
         let tree = |name: &str| {
             db.open_tree(name).map_err(|e| CacheError::Index { dir: dir.to_path_buf(), message: e.to_string() })
         };
-        let cache = Cache {
+        let mut cache = Cache {
             dir: dir.to_path_buf(),
             jobs: tree("jobs")?,
             latest: tree("latest")?,
             runs: tree("runs")?,
             fingerprints: Fingerprinter::new(tree("stat")?),
-            objects: ObjectStore { root: dir.join("objects") },
+            objects: ObjectStore::new(dir.join("objects")),
+            journal: std::sync::Arc::new(Journal::new(dir.join("journal"))),
+            placements: std::sync::Arc::new(placements),
+            processes,
+            recovery,
             db,
             _lock: lock,
         };
-        // We hold the lock: whatever is in tmp/ belongs to a run that was killed.
-        let _ = std::fs::remove_dir_all(cache.tmp_dir());
+        cache.recovery.jobs_replayed = cache.replay_journal()?;
         Ok(cache)
+    }
+
+    /// Takes the records of jobs a killed run had finished into the index: those whose
+    /// objects are all present with their sizes (the rest run again), after a `syncfs`.
+    fn replay_journal(&self) -> Result<usize, CacheError> {
+        let index_err = |e: &dyn std::fmt::Display| CacheError::Index { dir: self.dir.clone(), message: e.to_string() };
+        let entries = Journal::read(self.journal.path());
+        let usable: Vec<&(String, JobRecord)> = entries
+            .iter()
+            .filter(|(_, rec)| {
+                rec.outputs.iter().all(|o| {
+                    std::fs::metadata(self.objects.path_of(&o.hash())).is_ok_and(|m| m.is_file() && m.len() == o.size)
+                })
+            })
+            .collect();
+        if !usable.is_empty() {
+            objects::sync_filesystem(&self.dir).map_err(|e| index_err(&e))?;
+            let mut batch = sled::Batch::default();
+            for (key, rec) in &usable {
+                batch.insert(key.as_bytes(), serde_json::to_vec(rec).map_err(|e| index_err(&e))?);
+            }
+            self.jobs.apply_batch(batch).map_err(|e| index_err(&e))?;
+            self.db.flush().map_err(|e| index_err(&e))?;
+        }
+        self.journal.clear().map_err(|e| index_err(&e))?;
+        Ok(usable.len())
     }
 
     pub fn tmp_dir(&self) -> PathBuf {
@@ -151,9 +224,11 @@ impl Cache {
         self.dir.join("logs")
     }
 
-    pub fn job(&self, key: &str) -> Option<JobRecord> {
-        let v = self.jobs.get(key.as_bytes()).ok()??;
-        serde_json::from_slice(&v).ok()
+    /// The record under `key`; a record that does not parse is a miss, an index that
+    /// cannot be read an error.
+    pub fn job(&self, key: &str) -> Result<Option<JobRecord>, sled::Error> {
+        let Some(v) = self.jobs.get(key.as_bytes())? else { return Ok(None) };
+        Ok(serde_json::from_slice(&v).ok())
     }
 
     pub fn latest_key(pipeline: &str, job: &str) -> Vec<u8> {
@@ -164,9 +239,10 @@ impl Cache {
         k
     }
 
-    pub fn latest(&self, pipeline: &str, job: &str) -> Option<LatestEntry> {
-        let v = self.latest.get(Cache::latest_key(pipeline, job)).ok()??;
-        serde_json::from_slice(&v).ok()
+    /// The latest entry of `job` in `scope` (`<workspace>\0<pipeline>`).
+    pub fn latest(&self, scope: &str, job: &str) -> Result<Option<LatestEntry>, sled::Error> {
+        let Some(v) = self.latest.get(Cache::latest_key(scope, job))? else { return Ok(None) };
+        Ok(serde_json::from_slice(&v).ok())
     }
 
     /// Makes a batch of finished work durable, in order: objects (syncfs), then index.
@@ -189,6 +265,28 @@ impl Cache {
 
     pub fn flush(&self) -> io::Result<()> {
         self.db.flush().map(|_| ()).map_err(io::Error::other)
+    }
+}
+
+/// Opens the sled index. sled 0.34 panics on some damaged files (a truncated segment)
+/// instead of returning an error: that is caught here and becomes the same error.
+fn open_index(path: &Path) -> Result<sled::Db, String> {
+    let config = sled::Config::new().path(path).cache_capacity(32 * 1024 * 1024).flush_every_ms(Some(1000));
+    let hook = std::panic::take_hook();
+    std::panic::set_hook(Box::new(|_| {}));
+    let opened = std::panic::catch_unwind(std::panic::AssertUnwindSafe(move || config.open()));
+    std::panic::set_hook(hook);
+    match opened {
+        Ok(Ok(db)) => Ok(db),
+        Ok(Err(e)) => Err(e.to_string()),
+        Err(panic) => {
+            let what = panic
+                .downcast_ref::<String>()
+                .cloned()
+                .or_else(|| panic.downcast_ref::<&str>().map(|s| s.to_string()))
+                .unwrap_or_default();
+            Err(format!("the index is damaged ({what})"))
+        }
     }
 }
 

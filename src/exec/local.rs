@@ -3,6 +3,7 @@
 
 use super::builtin::{BuiltinCtx, Registry};
 use super::{Attempt, BoxFuture, Executor, JobAction, JobSpec, Outcome};
+use crate::cache::orphans::ProcessRegistry;
 use std::collections::HashSet;
 use std::fs::File;
 use std::io::Write;
@@ -16,11 +17,19 @@ pub struct LocalExecutor {
     registry: Arc<Registry>,
     running: Arc<Mutex<HashSet<i32>>>,
     host: String,
+    /// Where running process groups are recorded, so a later hangar can stop them if this
+    /// one is killed.
+    processes: Option<ProcessRegistry>,
 }
 
 impl LocalExecutor {
     pub fn new(registry: Arc<Registry>) -> LocalExecutor {
-        LocalExecutor { registry, running: Default::default(), host: crate::cache::hostname() }
+        LocalExecutor { registry, running: Default::default(), host: crate::cache::hostname(), processes: None }
+    }
+
+    pub fn with_processes(mut self, processes: ProcessRegistry) -> LocalExecutor {
+        self.processes = Some(processes);
+        self
     }
 }
 
@@ -35,7 +44,12 @@ fn failed(message: impl Into<String>) -> Outcome {
     Outcome::Failed { exit_code: None, message: message.into() }
 }
 
-async fn run_shell(spec: JobSpec, script: String, running: Arc<Mutex<HashSet<i32>>>) -> Outcome {
+async fn run_shell(
+    spec: JobSpec,
+    script: String,
+    running: Arc<Mutex<HashSet<i32>>>,
+    processes: Option<ProcessRegistry>,
+) -> Outcome {
     let (out, err) = match (File::create(&spec.log_out), File::create(&spec.log_err)) {
         (Ok(o), Ok(e)) => (o, e),
         (Err(e), _) | (_, Err(e)) => return failed(format!("cannot create the job's log files: {e}")),
@@ -58,12 +72,29 @@ async fn run_shell(spec: JobSpec, script: String, running: Arc<Mutex<HashSet<i32
         .stdout(out)
         .stderr(err)
         .process_group(0);
+    let parent = std::process::id() as i32;
+    // SAFETY: only async-signal-safe calls between fork and exec.
+    unsafe {
+        cmd.pre_exec(move || {
+            // The shell dies with hangar (the thread that spawned it: a runtime worker,
+            // alive as long as the run); its children are stopped by the next hangar
+            // through the process registry.
+            libc::prctl(libc::PR_SET_PDEATHSIG, libc::SIGKILL);
+            if libc::getppid() != parent {
+                libc::_exit(137);
+            }
+            Ok(())
+        });
+    }
     let mut child = match cmd.spawn() {
         Ok(c) => c,
         Err(e) => return failed(format!("cannot start `sh`: {e}")),
     };
     let pid = child.id().map(|p| p as i32).unwrap_or(0);
     running.lock().unwrap().insert(pid);
+    if let Some(r) = &processes {
+        let _ = r.register(pid);
+    }
     let status = match spec.timeout {
         Some(t) => tokio::time::timeout(t, child.wait()).await.ok(),
         None => Some(child.wait().await),
@@ -90,6 +121,9 @@ async fn run_shell(spec: JobSpec, script: String, running: Arc<Mutex<HashSet<i32
     // Reap anything the job left running in its group.
     kill_group(pid, libc::SIGKILL);
     running.lock().unwrap().remove(&pid);
+    if let Some(r) = &processes {
+        r.unregister(pid);
+    }
     outcome
 }
 
@@ -130,9 +164,10 @@ impl Executor for LocalExecutor {
         let running = self.running.clone();
         let registry = self.registry.clone();
         let host = self.host.clone();
+        let processes = self.processes.clone();
         Box::pin(async move {
             let outcome = match spec.action.clone() {
-                JobAction::Shell { script } => run_shell(spec, script, running).await,
+                JobAction::Shell { script } => run_shell(spec, script, running, processes).await,
                 JobAction::Builtin { kind, with } => {
                     let timeout = spec.timeout;
                     let task = tokio::task::spawn_blocking(move || run_builtin(&registry, &spec, &kind, &with));

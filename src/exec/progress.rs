@@ -70,8 +70,9 @@ impl Progress {
             Progress::Bars { multi, .. } => {
                 let _ = multi.println(text);
             }
-            Progress::Lines => eprintln!("{text}"),
-            Progress::Quiet => {}
+            // Quiet (--json) silences the per-job lines, not what the user must know:
+            // stdout holds the JSON, stderr stays free.
+            Progress::Lines | Progress::Quiet => eprintln!("{text}"),
         }
     }
 

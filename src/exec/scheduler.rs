@@ -10,11 +10,13 @@
 
 use super::envs::{self, EnvManager};
 use super::progress::{Progress, ProgressMode};
+use super::publish::{prepare_staging, Publisher};
 use super::resources::Pool;
 use super::{Attempt, Executor, JobAction, JobSpec, Outcome, PythonEnvRef};
+use crate::cache::objects::CorruptObject;
 use crate::cache::{Cache, JobRecord, LatestEntry, OutputFile, RunInfo};
 use crate::exec::builtin::Registry;
-use crate::fingerprint::{hash_bytes, hash_file_contents, walk_files, Fingerprinter, Hash};
+use crate::fingerprint::{hash_bytes, walk_files, Fingerprinter, Hash};
 use crate::jobs::{combos, input_items, job_id, normalize, referenced_files, Combo, Item, Vars};
 use crate::pipeline::dag::StageGraph;
 use crate::pipeline::error::PipelineError;
@@ -95,6 +97,10 @@ pub struct RunOutcome {
     /// Stages (dry run) whose jobs depend on outputs not produced yet.
     pub unknown_stages: Vec<String>,
     pub wall_s: f64,
+    /// The index could not be read or written: the run stopped, nothing after it was
+    /// recorded (the journal keeps what finished).
+    #[serde(skip_serializing_if = "Option::is_none")]
+    pub index_error: Option<String>,
 }
 
 #[derive(Debug, Clone, Copy, PartialEq, Eq)]
@@ -148,7 +154,8 @@ struct StageState {
 struct Finished {
     job: usize,
     attempt: Attempt,
-    published: Option<Result<Vec<OutputFile>, String>>,
+    /// The record of a published job (already in the journal).
+    published: Option<Result<JobRecord, String>>,
     started_ms: u64,
     ended_ms: u64,
 }
@@ -184,6 +191,12 @@ pub struct Scheduler<'a> {
     seq: u64,
     started: Instant,
     envs: Arc<EnvManager>,
+    publisher: Publisher,
+    /// `latest` keys of this pipeline in this workspace: `<workspace>\0<pipeline>`, so
+    /// workspaces sharing one cache never share or drop each other's entries.
+    scope: String,
+    /// The first failure to read or write the index; the run stops at it.
+    index_error: Option<String>,
     /// The interpreter version, asked once, when a stage first needs an environment.
     python_version: std::cell::OnceCell<Result<String, String>>,
 }
@@ -252,10 +265,22 @@ impl<'a> Scheduler<'a> {
             Pool::new(Resources { cpus: opts.jobs.max(1), mem_mb: super::resources::host_mem_mb(), gpus: opts.gpus });
         let progress = Progress::new(opts.progress, &names);
         let opts_quiet = opts.progress == ProgressMode::Quiet;
+        let ws = std::fs::canonicalize(workspace).unwrap_or_else(|_| workspace.to_path_buf());
+        let publisher = Publisher {
+            objects: cache.objects.clone(),
+            fingerprints: cache.fingerprints.clone(),
+            journal: cache.journal.clone(),
+            placements: cache.placements.clone(),
+            ws: ws.clone(),
+        };
+        let scope = format!("{}\0{}", ws.to_string_lossy(), p.id);
         Ok(Scheduler {
             p,
             cache,
-            ws: std::fs::canonicalize(workspace).unwrap_or_else(|_| workspace.to_path_buf()),
+            ws,
+            publisher,
+            scope,
+            index_error: None,
             opts,
             registry,
             executor,
@@ -576,7 +601,7 @@ impl<'a> Scheduler<'a> {
         }
         if let Some(by) = self.upstream_unknown(j) {
             self.nodes[j].unknown = true;
-            self.nodes[j].seen_before = self.cache.latest(&self.p.id, &self.nodes[j].id).is_some();
+            self.nodes[j].seen_before = self.cache.latest(&self.scope, &self.nodes[j].id).ok().flatten().is_some();
             return self.finish_job(
                 j,
                 Status::Done,
@@ -597,7 +622,14 @@ impl<'a> Scheduler<'a> {
         self.nodes[j].components = hex;
         let stage = self.nodes[j].stage;
         if !self.force[stage] {
-            if let Some(rec) = self.cache.job(&key) {
+            let cached = match self.cache.job(&key) {
+                Ok(c) => c,
+                Err(e) => {
+                    self.index_failed(format!("cannot read the cache index: {e}"));
+                    return self.skip(j, "the cache index cannot be read".into());
+                }
+            };
+            if let Some(rec) = cached {
                 match self.outputs_state(&rec) {
                     OutputsState::Present => {
                         self.nodes[j].outputs = Arc::new(rec.outputs);
@@ -619,9 +651,13 @@ impl<'a> Scheduler<'a> {
                             let reasons = missing.into_iter().map(|m| format!("restored `{m}`")).collect();
                             return self.finish_job(j, Status::Done, JobResult::Restored, reasons, None, 0.0);
                         }
-                        Err(e) => self
-                            .progress
-                            .message(&format!("hangar: cannot restore {}: {e}; running it again", self.nodes[j].id)),
+                        Err(e) => {
+                            let why = match CorruptObject::of(&e) {
+                                Some(c) => format!("its cached object {} is corrupt (dropped)", c.hash),
+                                None => format!("cannot restore it: {e}"),
+                            };
+                            self.progress.message(&format!("hangar: {}: {why}; running it again", self.nodes[j].id))
+                        }
                     },
                     OutputsState::ObjectsMissing => {}
                 }
@@ -650,7 +686,7 @@ impl<'a> Scheduler<'a> {
     }
 
     fn latest_key(&self, j: usize) -> Option<String> {
-        let v = self.cache.latest.get(Cache::latest_key(&self.p.id, &self.nodes[j].id)).ok()??;
+        let v = self.cache.latest.get(Cache::latest_key(&self.scope, &self.nodes[j].id)).ok()??;
         serde_json::from_slice::<LatestEntry>(&v).ok().map(|e| e.key)
     }
 
@@ -662,7 +698,7 @@ impl<'a> Scheduler<'a> {
             return;
         }
         self.pending_latest.push((
-            Cache::latest_key(&self.p.id, &n.id),
+            Cache::latest_key(&self.scope, &n.id),
             LatestEntry { key: key.clone(), components: n.components.clone() },
         ));
     }
@@ -670,7 +706,7 @@ impl<'a> Scheduler<'a> {
     /// Why job `j` would run: what differs from the last key recorded for it.
     fn explain(&self, j: usize) -> Vec<String> {
         let n = &self.nodes[j];
-        let Some(prev) = self.cache.latest(&self.p.id, &n.id) else { return vec!["never run".into()] };
+        let Some(prev) = self.cache.latest(&self.scope, &n.id).ok().flatten() else { return vec!["never run".into()] };
         if Some(&prev.key) == n.key.as_ref() {
             return vec!["its outputs are no longer in the cache".into()];
         }
@@ -924,7 +960,7 @@ impl<'a> Scheduler<'a> {
     fn restore(&self, rec: &JobRecord, bad: &[String]) -> std::io::Result<()> {
         let outs: Vec<String> =
             rec.outs.iter().filter(|o| bad.iter().any(|b| dep_covers(o, b) || b == *o)).cloned().collect();
-        place_outputs(&self.cache.objects, &self.cache.fingerprints, &self.ws, &outs, &rec.outputs)
+        self.publisher.place(&outs, &rec.outputs)
     }
 
     fn exec_spec(&mut self, j: usize, deps: Vec<String>) -> Result<JobSpec, String> {
@@ -983,10 +1019,10 @@ impl<'a> Scheduler<'a> {
             self.running += 1;
             let exec = self.executor.clone();
             let tx = self.tx.clone();
-            let objects = self.cache.objects.clone();
-            let fp = self.cache.fingerprints.clone();
-            let ws = self.ws.clone();
+            let publisher = self.publisher.clone();
             let envs = self.envs.clone();
+            let key = self.nodes[j].key.clone().expect("a queued job has a key");
+            let (outs, attempts, run_id) = (self.nodes[j].outs.clone(), self.nodes[j].attempts, self.run_id.clone());
             tokio::spawn(async move {
                 let started_ms = now_ms();
                 let mut spec = spec;
@@ -1013,7 +1049,26 @@ impl<'a> Scheduler<'a> {
                 };
                 let published = if attempt.outcome == Outcome::Success {
                     let spec2 = spec.clone();
-                    let r = tokio::task::spawn_blocking(move || publish(&objects, &fp, &ws, &spec2)).await;
+                    let (host, executor_id) = (attempt.host.clone(), attempt.executor_id.clone());
+                    let record = move |outputs| JobRecord {
+                        stage: spec2.stage.clone(),
+                        job: spec2.id.clone(),
+                        outs,
+                        outputs,
+                        run: RunInfo {
+                            run_id,
+                            started_ms,
+                            ended_ms: now_ms(),
+                            exit_code: Some(0),
+                            host,
+                            attempts,
+                            log_out: spec2.log_out.to_string_lossy().into_owned(),
+                            log_err: spec2.log_err.to_string_lossy().into_owned(),
+                            executor_id,
+                        },
+                    };
+                    let spec3 = spec.clone();
+                    let r = tokio::task::spawn_blocking(move || publisher.publish(&spec3, &key, record)).await;
                     Some(r.unwrap_or_else(|e| Err(format!("publishing panicked: {e}"))))
                 } else {
                     None
@@ -1032,26 +1087,9 @@ impl<'a> Scheduler<'a> {
         let secs = (f.ended_ms.saturating_sub(f.started_ms)) as f64 / 1000.0;
         let spec = self.nodes[j].spec.clone().expect("running job has a spec");
         let failure = match (&f.attempt.outcome, f.published) {
-            (Outcome::Success, Some(Ok(outputs))) => {
+            (Outcome::Success, Some(Ok(rec))) => {
                 let n = &mut self.nodes[j];
-                n.outputs = Arc::new(outputs);
-                let rec = JobRecord {
-                    stage: spec.stage.clone(),
-                    job: n.id.clone(),
-                    outs: n.outs.clone(),
-                    outputs: n.outputs.to_vec(),
-                    run: RunInfo {
-                        run_id: self.run_id.clone(),
-                        started_ms: f.started_ms,
-                        ended_ms: f.ended_ms,
-                        exit_code: Some(0),
-                        host: f.attempt.host.clone(),
-                        attempts: n.attempts,
-                        log_out: spec.log_out.to_string_lossy().into_owned(),
-                        log_err: spec.log_err.to_string_lossy().into_owned(),
-                        executor_id: f.attempt.executor_id.clone(),
-                    },
-                };
+                n.outputs = Arc::new(rec.outputs.clone());
                 let key = n.key.clone().expect("a job that ran has a key");
                 self.pending_records.push((key, rec));
                 self.note_latest(j, None);
@@ -1212,17 +1250,35 @@ impl<'a> Scheduler<'a> {
     }
 
     fn maybe_commit(&mut self, force: bool) {
+        if self.index_error.is_some() {
+            // The journal keeps what finished; the next process replays it.
+            self.pending_records.clear();
+            self.pending_latest.clear();
+            return;
+        }
         let due = self.pending_records.len() + self.pending_latest.len() >= COMMIT_BATCH
             || self.last_commit.elapsed() >= COMMIT_EVERY;
         if (force || due) && !(self.pending_records.is_empty() && self.pending_latest.is_empty()) {
             if let Err(e) = self.cache.commit(&self.pending_records, &self.pending_latest) {
-                self.progress.message(&format!(
-                    "hangar: cannot write the cache index: {e}; these jobs will run again next time"
-                ));
+                self.index_failed(format!("cannot write the cache index: {e}"));
             }
             self.pending_records.clear();
             self.pending_latest.clear();
             self.last_commit = Instant::now();
+        }
+    }
+
+    /// Stops the run at the first index failure: going on would re-run every job and
+    /// fail to record any of them.
+    fn index_failed(&mut self, message: String) {
+        if self.index_error.is_some() {
+            return;
+        }
+        self.progress.message(&format!("hangar: {message}; stopping"));
+        self.index_error = Some(message);
+        if !self.cancelled {
+            self.stopping = true;
+            self.executor.cancel_all();
         }
     }
 
@@ -1236,13 +1292,23 @@ impl<'a> Scheduler<'a> {
         self.progress.finish();
         let clean = !self.opts.dry_run
             && !self.cancelled
+            && self.index_error.is_none()
             && self.reports.iter().flatten().all(|r| r.result != JobResult::Failed && r.result != JobResult::Skipped);
         if clean && !self.opts.partial && self.stages.iter().all(|s| s.done && !s.poisoned) {
-            self.prune_latest();
+            if let Err(e) = self.prune_latest() {
+                self.index_failed(format!("cannot write the cache index: {e}"));
+            }
         }
-        if !self.opts.dry_run {
-            let _ = self.cache.flush();
+        if !self.opts.dry_run && self.index_error.is_none() {
+            // Everything journalled is in the index once it is flushed.
+            match self.cache.flush() {
+                Ok(()) => {
+                    let _ = self.cache.journal.clear();
+                }
+                Err(e) => self.index_failed(format!("cannot flush the cache index: {e}")),
+            }
         }
+        self.cache.placements.sweep(false);
         let unknown_stages = self
             .p
             .stages
@@ -1259,22 +1325,25 @@ impl<'a> Scheduler<'a> {
             jobs: self.reports.into_iter().flatten().collect(),
             unknown_stages,
             wall_s: self.started.elapsed().as_secs_f64(),
+            index_error: self.index_error,
         }
     }
 
     /// Forgets latest keys of jobs that no longer exist in the pipeline (an item removed),
     /// so `gc` can drop their cache entries.
-    fn prune_latest(&self) {
+    fn prune_latest(&self) -> Result<(), sled::Error> {
         let ids: HashSet<&str> = self.nodes.iter().map(|n| n.id.as_str()).collect();
-        let prefix = Cache::latest_key(&self.p.id, "");
+        let prefix = Cache::latest_key(&self.scope, "");
         let mut batch = sled::Batch::default();
-        for (k, _) in self.cache.latest.scan_prefix(&prefix).flatten() {
+        for item in self.cache.latest.scan_prefix(&prefix) {
+            // An error ends the scan: a damaged index can yield errors forever.
+            let (k, _) = item?;
             let id = String::from_utf8_lossy(&k[prefix.len()..]).into_owned();
             if !ids.contains(id.as_str()) {
                 batch.remove(k);
             }
         }
-        let _ = self.cache.latest.apply_batch(batch);
+        self.cache.latest.apply_batch(batch)
     }
 }
 
@@ -1333,141 +1402,6 @@ fn stderr_tail(path: &Path) -> String {
     let lines: Vec<&str> = text.lines().collect();
     let start = lines.len().saturating_sub(STDERR_TAIL_LINES);
     lines[start..].iter().map(|l| format!("  | {l}")).collect::<Vec<_>>().join("\n")
-}
-
-/// A fresh staging directory with the parents of every out (and the out itself for a
-/// directory out), and the deps list for `${deps_file}`.
-pub fn prepare_staging(spec: &JobSpec) -> std::io::Result<()> {
-    let _ = std::fs::remove_dir_all(&spec.staging);
-    std::fs::create_dir_all(&spec.staging)?;
-    for o in &spec.outs {
-        let staged = spec.staged(o);
-        if o.ends_with('/') {
-            std::fs::create_dir_all(&staged)?;
-        } else if let Some(parent) = staged.parent() {
-            std::fs::create_dir_all(parent)?;
-        }
-    }
-    if let Some(parent) = spec.log_out.parent() {
-        std::fs::create_dir_all(parent)?;
-    }
-    let mut list = spec.deps.join("\n");
-    list.push('\n');
-    std::fs::write(spec.staging.join(".hangar-deps"), list)
-}
-
-/// Moves a finished job's staged outs into the object store and places them in the
-/// workspace; returns the manifest.
-pub fn publish(
-    objects: &crate::cache::objects::ObjectStore,
-    fp: &Fingerprinter,
-    ws: &Path,
-    spec: &JobSpec,
-) -> Result<Vec<OutputFile>, String> {
-    use std::os::unix::fs::PermissionsExt;
-    let mut outputs = Vec::new();
-    for out in &spec.outs {
-        let staged = spec.staged(out);
-        let md = std::fs::symlink_metadata(&staged).map_err(|_| {
-            format!("the job did not produce its out `{out}` (write it to the path that `${{out}}`/`${{outs}}` gives; it points into a staging directory)")
-        })?;
-        let base = out.trim_end_matches('/');
-        let files: Vec<(String, PathBuf)> = if md.is_dir() {
-            walk_files(&staged)
-                .map_err(|e| e.to_string())?
-                .into_iter()
-                .map(|f| (format!("{base}/{f}"), staged.join(f)))
-                .collect()
-        } else if md.is_file() {
-            if out.ends_with('/') {
-                return Err(format!("out `{out}` is declared as a directory but the job wrote a file"));
-            }
-            vec![(base.to_string(), staged.clone())]
-        } else {
-            return Err(format!("out `{out}` is not a regular file or directory"));
-        };
-        for (rel, abs) in files {
-            let fmd = std::fs::metadata(&abs).map_err(|e| e.to_string())?;
-            let h = hash_file_contents(&abs).map_err(|e| format!("cannot read out `{rel}`: {e}"))?;
-            let exec = fmd.permissions().mode() & 0o111 != 0;
-            objects.insert(&abs, &h, exec).map_err(|e| format!("cannot store out `{rel}`: {e}"))?;
-            outputs.push(OutputFile { path: rel, hash: h.to_hex().to_string(), size: fmd.len(), exec });
-        }
-    }
-    place_outputs(objects, fp, ws, &spec.outs, &outputs)
-        .map_err(|e| format!("cannot place outputs in the workspace: {e}"))?;
-    Ok(outputs)
-}
-
-/// Places the recorded files of `outs` into the workspace, atomically per out: a file by
-/// rename over the old one, a directory built beside the old one and swapped in.
-pub fn place_outputs(
-    objects: &crate::cache::objects::ObjectStore,
-    fp: &Fingerprinter,
-    ws: &Path,
-    outs: &[String],
-    outputs: &[OutputFile],
-) -> std::io::Result<()> {
-    use crate::cache::objects::tmp_sibling;
-    for out in outs {
-        let base = out.trim_end_matches('/');
-        let target = ws.join(base);
-        ensure_inside(ws, &target)?;
-        let mine: Vec<&OutputFile> = outputs.iter().filter(|o| dep_covers(base, &o.path)).collect();
-        let is_dir = out.ends_with('/') || mine.iter().any(|o| o.path != base);
-        if !is_dir {
-            if let Some(o) = mine.first() {
-                objects.place(&o.hash(), &target)?;
-                fp.remember(&o.path, &std::fs::metadata(&target)?, &o.hash());
-            }
-            continue;
-        }
-        if let Some(parent) = target.parent() {
-            std::fs::create_dir_all(parent)?;
-        }
-        let tmp = tmp_sibling(&target, "dir");
-        std::fs::create_dir_all(&tmp)?;
-        for o in &mine {
-            objects.place(&o.hash(), &tmp.join(&o.path[base.len() + 1..]))?;
-        }
-        if std::fs::symlink_metadata(&target).is_ok() {
-            let old = tmp_sibling(&target, "old");
-            std::fs::rename(&target, &old)?;
-            std::fs::rename(&tmp, &target)?;
-            if old.is_dir() {
-                std::fs::remove_dir_all(&old)?
-            } else {
-                std::fs::remove_file(&old)?
-            }
-        } else {
-            std::fs::rename(&tmp, &target)?;
-        }
-        for o in &mine {
-            if let Ok(md) = std::fs::metadata(ws.join(&o.path)) {
-                fp.remember(&o.path, &md, &o.hash());
-            }
-        }
-    }
-    Ok(())
-}
-
-/// Refuses a target whose existing ancestors lead outside the workspace through a link.
-fn ensure_inside(ws: &Path, target: &Path) -> std::io::Result<()> {
-    let mut probe = target.parent();
-    while let Some(p) = probe {
-        if p.exists() {
-            let real = std::fs::canonicalize(p)?;
-            if !real.starts_with(ws) {
-                return Err(std::io::Error::other(format!(
-                    "`{}` leads outside the workspace (through a symbolic link)",
-                    target.display()
-                )));
-            }
-            return Ok(());
-        }
-        probe = p.parent();
-    }
-    Ok(())
 }
 
 trait Help {

@@ -1,0 +1,114 @@
+//! Jobs left running by a dead hangar. Every shell job runs in a process group of its
+//! own; the executor records the group here (`running/<pgid>`, holding the leader's start
+//! time) while it runs. Whoever takes the cache lock next knows that the previous holder
+//! is gone, so any group still recorded is an orphan: it is stopped (SIGTERM, then
+//! SIGKILL) before anything is started again, so two processes never write the same
+//! staging output.
+//!
+//! Linux never hands out a pid that is still in use as a process group id, so a recorded
+//! group that still exists is the job's; a leader that exists with another start time is
+//! a reused pid, and is left alone.
+
+use std::io;
+use std::path::{Path, PathBuf};
+use std::time::{Duration, Instant};
+
+#[derive(Debug, Clone)]
+pub struct ProcessRegistry {
+    dir: PathBuf,
+}
+
+/// The start time (clock ticks since boot, field 22 of `/proc/PID/stat`) of a process.
+fn start_time(pid: i32) -> Option<u64> {
+    let stat = std::fs::read_to_string(format!("/proc/{pid}/stat")).ok()?;
+    // The command name (field 2) is in parentheses and may hold spaces.
+    let rest = &stat[stat.rfind(')')? + 2..];
+    rest.split(' ').nth(19)?.parse().ok()
+}
+
+fn group_exists(pgid: i32) -> bool {
+    // SAFETY: signal 0 only checks for existence; a negative pid addresses the group.
+    unsafe { libc::kill(-pgid, 0) == 0 }
+}
+
+/// Whether a member of group `pgid` still runs (zombies, which wait only for their new
+/// parent to reap them, do not count).
+fn group_alive(pgid: i32) -> bool {
+    if !group_exists(pgid) {
+        return false;
+    }
+    let Ok(procs) = std::fs::read_dir("/proc") else { return true };
+    for p in procs.flatten() {
+        let Some(pid) = p.file_name().to_str().and_then(|s| s.parse::<i32>().ok()) else { continue };
+        let Ok(stat) = std::fs::read_to_string(format!("/proc/{pid}/stat")) else { continue };
+        let Some(close) = stat.rfind(')') else { continue };
+        let mut fields = stat[close + 2..].split(' ');
+        let (state, pgrp) = (fields.next(), fields.nth(1).and_then(|g| g.parse::<i32>().ok()));
+        if pgrp == Some(pgid) && state != Some("Z") {
+            return true;
+        }
+    }
+    false
+}
+
+fn signal_group(pgid: i32, sig: i32) {
+    // SAFETY: plain syscall on a process group this cache recorded.
+    unsafe { libc::kill(-pgid, sig) };
+}
+
+fn wait_gone(pgid: i32, limit: Duration) -> bool {
+    let t = Instant::now();
+    while group_alive(pgid) {
+        if t.elapsed() > limit {
+            return false;
+        }
+        std::thread::sleep(Duration::from_millis(20));
+    }
+    true
+}
+
+impl ProcessRegistry {
+    pub fn new(cache_dir: &Path) -> ProcessRegistry {
+        ProcessRegistry { dir: cache_dir.join("running") }
+    }
+
+    /// Records the process group `pgid` (whose leader is `pgid`) as running.
+    pub fn register(&self, pgid: i32) -> io::Result<()> {
+        std::fs::create_dir_all(&self.dir)?;
+        let t = start_time(pgid).map(|t| t.to_string()).unwrap_or_default();
+        std::fs::write(self.dir.join(pgid.to_string()), t)
+    }
+
+    pub fn unregister(&self, pgid: i32) {
+        let _ = std::fs::remove_file(self.dir.join(pgid.to_string()));
+    }
+
+    /// Stops every recorded group that still runs; returns the pgids stopped. Called with
+    /// the cache lock held, so no recorded group belongs to a live hangar.
+    pub fn reap(&self) -> Vec<i32> {
+        let mut stopped = Vec::new();
+        let Ok(entries) = std::fs::read_dir(&self.dir) else { return stopped };
+        for e in entries.flatten() {
+            let path = e.path();
+            let Some(pgid) = e.file_name().to_str().and_then(|s| s.parse::<i32>().ok()).filter(|p| *p > 1) else {
+                let _ = std::fs::remove_file(&path);
+                continue;
+            };
+            let recorded: Option<u64> = std::fs::read_to_string(&path).ok().and_then(|s| s.trim().parse().ok());
+            let reused = match (start_time(pgid), recorded) {
+                (Some(now), Some(then)) => now != then,
+                _ => false,
+            };
+            if group_alive(pgid) && !reused {
+                signal_group(pgid, libc::SIGTERM);
+                if !wait_gone(pgid, Duration::from_secs(2)) {
+                    signal_group(pgid, libc::SIGKILL);
+                    wait_gone(pgid, Duration::from_secs(5));
+                }
+                stopped.push(pgid);
+            }
+            let _ = std::fs::remove_file(&path);
+        }
+        stopped
+    }
+}
