@@ -54,6 +54,17 @@ pub fn decode_utf8(bytes: Vec<u8>) -> Result<String, NotUtf8> {
     })
 }
 
+/// For callers whose errors hold an `io::Error`: a bad byte becomes `InvalidData` with the
+/// located message.
+impl From<ReadError> for std::io::Error {
+    fn from(e: ReadError) -> Self {
+        match e {
+            ReadError::Io(e) => e,
+            ReadError::NotUtf8(b) => std::io::Error::new(std::io::ErrorKind::InvalidData, b.to_string()),
+        }
+    }
+}
+
 /// Reads a UTF-8 text file.
 pub fn read_text(path: &Path) -> Result<String, ReadError> {
     let bytes = std::fs::read(path)?;
@@ -80,6 +91,9 @@ impl fmt::Display for TooDeep {
 /// parser, which reports it with its own position.
 pub fn check_yaml_depth(src: &str, limit: usize) -> Result<(), TooDeep> {
     use yaml_rust2::parser::{Event, Parser};
+    // libyaml (serde_yaml) and yaml-rust2 disagree on some inputs (line breaks, errors):
+    // the lexical bound holds whatever the parsers make of the text.
+    lexical_flow_depth(src, limit)?;
     let mut parser = Parser::new_from_str(src);
     let mut depth = 0usize;
     loop {
@@ -91,6 +105,7 @@ pub fn check_yaml_depth(src: &str, limit: usize) -> Result<(), TooDeep> {
                 let m = e.marker();
                 return Err(TooDeep { line: m.line(), column: m.col() + 1, limit });
             }
+            // A syntax error is the real parser's to report.
             Err(_) => return Ok(()),
             Ok((Event::MappingStart(..) | Event::SequenceStart(..), mark)) => {
                 depth += 1;
@@ -102,6 +117,53 @@ pub fn check_yaml_depth(src: &str, limit: usize) -> Result<(), TooDeep> {
             Ok(_) => {}
         }
     }
+}
+
+/// An over-estimate of flow nesting: `[` and `{` outside comments and quoted scalars,
+/// with every line break either parser knows (libyaml also breaks lines at NEL, U+2028 and
+/// U+2029, where yaml-rust2 sees one comment line). Deeper than `limit` is [`TooDeep`].
+fn lexical_flow_depth(src: &str, limit: usize) -> Result<(), TooDeep> {
+    let (mut depth, mut line, mut column) = (0usize, 1usize, 0usize);
+    // The quote that opened the scalar we are in, if any.
+    let mut quote: Option<char> = None;
+    let (mut escaped, mut in_comment, mut token_start) = (false, false, true);
+    let mut chars = src.chars().peekable();
+    while let Some(c) = chars.next() {
+        column += 1;
+        if matches!(c, '\n' | '\r' | '\u{85}' | '\u{2028}' | '\u{2029}') {
+            if !(c == '\r' && chars.peek() == Some(&'\n')) {
+                (line, column) = (line + 1, 0);
+            }
+            (in_comment, token_start) = (false, true);
+            continue;
+        }
+        if in_comment {
+            continue;
+        }
+        if let Some(q) = quote {
+            match (escaped, c) {
+                (true, _) => escaped = false,
+                (false, '\\') if q == '"' => escaped = true,
+                (false, x) if x == q => quote = None,
+                _ => {}
+            }
+            continue;
+        }
+        match c {
+            '#' if token_start => in_comment = true,
+            '"' | '\'' if token_start => quote = Some(c),
+            '[' | '{' => {
+                depth += 1;
+                if depth > limit {
+                    return Err(TooDeep { line, column, limit });
+                }
+            }
+            ']' | '}' => depth = depth.saturating_sub(1),
+            _ => {}
+        }
+        token_start = c.is_whitespace() || matches!(c, '[' | '{' | ',' | ':' | '-' | '?');
+    }
+    Ok(())
 }
 
 #[cfg(test)]
@@ -123,8 +185,8 @@ mod tests {
         let e = check_yaml_depth(&src, MAX_YAML_DEPTH).unwrap_err();
         assert!(t.elapsed().as_secs_f64() < 1.0, "{:?}", t.elapsed());
         assert_eq!(e.line, 2);
-        // A flow list might be a key: the scanner reads ahead and stops at 255 levels.
-        assert_eq!(e.column, 5 + 256);
+        // The lexical bound counts the flow openers only: the 65th `[`.
+        assert_eq!(e.column, 5 + 65);
         // Not a flow collection at the start: the parser's events count.
         let src = format!("params:\n  x: [1, {}1{}]\n", "[".repeat(61), "]".repeat(61));
         assert!(check_yaml_depth(&src, MAX_YAML_DEPTH).is_ok());
@@ -134,5 +196,16 @@ mod tests {
         assert!(check_yaml_depth(&block, MAX_YAML_DEPTH).is_err());
         assert!(check_yaml_depth("a: [[1, 2], {b: [3]}]\n", MAX_YAML_DEPTH).is_ok());
         assert!(check_yaml_depth("a: [\n", MAX_YAML_DEPTH).is_ok(), "syntax errors are the parser's");
+        // A syntax error before deep flow collections (found by tests/fuzz.rs: serde_yaml
+        // took 10 s): the lexical bound still applies; comments and strings do not count.
+        let bad = format!("a: 1\n b: 2\n{}", "{a: ".repeat(40_000));
+        let e = check_yaml_depth(&bad, MAX_YAML_DEPTH).unwrap_err();
+        assert_eq!((e.line, e.column), (3, 4 * 64 + 1));
+        let nel = format!("# a comment\u{2028}{}", "{a: ".repeat(40_000));
+        assert_eq!(check_yaml_depth(&nel, MAX_YAML_DEPTH).unwrap_err().line, 2);
+        let quoted = format!("a: '{}'\nb: it's [{}]\n", "[".repeat(1000), "x".repeat(10));
+        assert!(check_yaml_depth(&quoted, MAX_YAML_DEPTH).is_ok());
+        let quiet = format!("a: 1\n b: 2 # {}\nc: \"{}\"\n", "[".repeat(1000), "{".repeat(1000));
+        assert!(check_yaml_depth(&quiet, MAX_YAML_DEPTH).is_ok());
     }
 }

@@ -261,6 +261,14 @@ fn pipeline_mistakes_are_located_errors() {
     );
     refused(&ws, &["dag", "map.yaml"], &["map.yaml:5:", "`${params.m}` is a map", "`${params.m.a}`"]);
     refused(&ws, &["run", "map.yaml"], &["map.yaml:5:"]);
+    // Numbers a duration or a size cannot hold (found by tests/fuzz.rs: a panic in
+    // Duration::from_secs_f64).
+    for (field, bad) in
+        [("timeout", "1e400"), ("timeout", ".nan"), ("timeout", "1e300h"), ("resources", "{ mem: 1e400G }")]
+    {
+        ws.write("num.yaml", &format!("stages:\n  a:\n    run: echo\n    {field}: {bad}\n"));
+        refused(&ws, &["dag", "num.yaml"], &["num.yaml:4:", &format!("stages.a.{field}")]);
+    }
     // A byte that is not UTF-8: its offset, line and column.
     std::fs::write(ws.p("bin.yaml"), b"stages:\n  a:\n    run: echo \xff\n").unwrap();
     refused(&ws, &["dag", "bin.yaml"], &["bin.yaml:3:15", "byte 27 (line 3, column 15) is not valid UTF-8"]);

@@ -143,8 +143,8 @@ fn summary(cal: &Calibration) -> String {
 }
 
 fn sets(cal_path: &Path, probs_path: &Path, out: Option<&Path>, json: bool) -> Result<i32, CliError> {
-    let text = std::fs::read_to_string(cal_path)
-        .map_err(|source| input_err(ConformalError::Io { path: cal_path.to_path_buf(), source }, None))?;
+    let text = crate::text::read_text(cal_path)
+        .map_err(|e| input_err(ConformalError::Io { path: cal_path.to_path_buf(), source: e.into() }, None))?;
     let cal: Calibration = serde_json::from_str(&text).map_err(|e| CliError {
         code: 2,
         kind: "conformal",

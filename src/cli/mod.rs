@@ -316,8 +316,9 @@ fn dispatch(cli: Cli) -> Result<i32, CliError> {
             slurm_poll,
         } => {
             let slurm = executor == ExecutorKind::Slurm;
-            if slurm && !(slurm_poll.is_finite() && slurm_poll > 0.0) {
-                let message = "--slurm-poll must be a positive number of seconds".into();
+            // Duration::from_secs_f64 panics past its range: a day is plenty.
+            if slurm && !(slurm_poll.is_finite() && slurm_poll > 0.0 && slurm_poll <= 86400.0) {
+                let message = "--slurm-poll must be a positive number of seconds, at most 86400 (a day)".into();
                 return Err(CliError { code: 2, kind: "usage", message, detail: None });
             }
             let env = Env {

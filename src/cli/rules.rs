@@ -198,7 +198,7 @@ fn settings(
 }
 
 fn read_labels(path: &Path) -> Result<Vec<SurfaceLabel>, CliError> {
-    let text = std::fs::read_to_string(path).map_err(|e| CliError {
+    let text = crate::text::read_text(path).map_err(|e| CliError {
         code: 2,
         kind: "io",
         message: format!("{}: {e}", path.display()),

@@ -13,7 +13,7 @@ use std::io::Write;
 use std::path::{Path, PathBuf};
 
 fn read_text(path: &Path) -> Result<String, ConformalError> {
-    std::fs::read_to_string(path).map_err(|source| ConformalError::Io { path: path.to_path_buf(), source })
+    crate::text::read_text(path).map_err(|e| ConformalError::Io { path: path.to_path_buf(), source: e.into() })
 }
 
 fn fields(line: &str) -> Vec<&str> {

@@ -665,10 +665,23 @@ fn collect_strings(v: &Value, field: &str, out: &mut Vec<(String, String)>) {
     }
 }
 
+/// The longest timeout accepted: a year (Duration::from_secs_f64 panics past its range).
+const MAX_TIMEOUT_S: f64 = 366.0 * 86400.0;
+
+fn seconds(n: f64) -> Result<Duration, String> {
+    if !(n.is_finite() && n > 0.0) {
+        return Err("a timeout must be a positive, finite duration".into());
+    }
+    if n > MAX_TIMEOUT_S {
+        return Err(format!("a timeout of {n} s is more than a year; leave `timeout` out for none"));
+    }
+    Ok(Duration::from_secs_f64(n))
+}
+
 fn parse_duration(v: &Value) -> Result<Duration, String> {
     if let Some(n) = v.as_f64() {
-        if n > 0.0 {
-            return Ok(Duration::from_secs_f64(n));
+        if n > 0.0 || !n.is_finite() {
+            return seconds(n);
         }
     }
     let s = v.as_str().ok_or("a timeout is seconds or a duration like `90s`, `5m`, `2h`")?.trim();
@@ -684,7 +697,7 @@ fn parse_duration(v: &Value) -> Result<Duration, String> {
     if n <= 0.0 {
         return Err("a timeout must be positive".into());
     }
-    Ok(Duration::from_secs_f64(n * mult))
+    seconds(n * mult)
 }
 
 fn parse_mem(v: &Value) -> Result<u64, String> {
@@ -700,7 +713,12 @@ fn parse_mem(v: &Value) -> Result<u64, String> {
         "K" | "KB" => 1.0 / 1024.0,
         _ => return Err(format!("unknown unit `{unit}` in `{s}` (use K, M or G)")),
     };
-    Ok((n * mult).ceil() as u64)
+    let mb = (n * mult).ceil();
+    // `as u64` would turn NaN and negatives into 0 and saturate huge sizes silently.
+    if !(mb.is_finite() && mb >= 0.0 && mb < u64::MAX as f64) {
+        return Err(format!("`{s}` is not a size Hangar can reserve (e.g. `512M`, `4G`)"));
+    }
+    Ok(mb as u64)
 }
 
 impl Pipeline {

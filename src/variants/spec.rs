@@ -60,8 +60,13 @@ pub fn canonical_part(name: &str) -> String {
 
 /// Reads a spec file (JSON or YAML by extension; content sniffed otherwise).
 pub fn read(path: &Path) -> Result<Vec<SpecEntry>, String> {
-    let text = std::fs::read_to_string(path).map_err(|e| format!("{}: cannot read: {e}", path.display()))?;
+    let text = crate::text::read_text(path).map_err(|e| format!("{}: {e}", path.display()))?;
     let file = path.display().to_string();
+    if path.extension().is_none_or(|e| e != "json") {
+        // serde_json stops at 128 levels by itself; YAML needs the pre-scan.
+        crate::text::check_yaml_depth(&text, crate::text::MAX_YAML_DEPTH)
+            .map_err(|d| format!("{file}:{}:{}: {d}", d.line, d.column))?;
+    }
     let is_json = path.extension().is_some_and(|e| e == "json") || text.trim_start().starts_with(['[', '{']);
     // The top level is a list of models or one model; deserialise the text itself (not a
     // parsed value) so that errors keep their line and column.
