@@ -253,21 +253,48 @@ fn alive(pid: i32) -> bool {
     }
 }
 
-#[test]
-fn jobs_of_a_killed_hangar_are_stopped_before_they_start_again() {
-    let ws = Ws::new();
+/// Starts a run whose one job leaves a `sleep` in its process group; returns hangar and the
+/// sleeper's pid once it runs. `own_group`: hangar leads a process group of its own (so
+/// that group, watchdog included, can be killed at once).
+fn run_with_sleeper(ws: &Ws, own_group: bool) -> (std::process::Child, i32) {
+    use std::os::unix::process::CommandExt;
     ws.write("slow", "");
     ws.write(
         "p.yaml",
         "stages:\n  j:\n    run: if [ -f slow ]; then sleep 60 & echo $! > sleeper.pid; wait; fi; echo done > ${out}\n    outs: [build/j.txt]\n",
     );
-    let mut child = ws.spawn(&["run", "p.yaml"]);
+    let _ = std::fs::remove_file(ws.p("sleeper.pid"));
+    let mut c = ws.cmd(&["run", "p.yaml"]);
+    c.stdout(std::process::Stdio::null()).stderr(std::process::Stdio::null());
+    if own_group {
+        c.process_group(0);
+    }
+    let child = c.spawn().unwrap();
     wait_until("the job's sleeper", Duration::from_secs(20), || {
         std::fs::read_to_string(ws.p("sleeper.pid")).is_ok_and(|s| s.ends_with('\n'))
     });
-    let pid: i32 = ws.read("sleeper.pid").trim().parse().unwrap();
+    let pid = ws.read("sleeper.pid").trim().parse().unwrap();
+    (child, pid)
+}
+
+#[test]
+fn jobs_die_with_a_killed_hangar() {
+    let ws = Ws::new();
+    let (mut child, pid) = run_with_sleeper(&ws, false);
     kill9(&mut child);
-    assert!(alive(pid), "the sleeper outlives hangar's own death (the case to handle)");
+    wait_until("the watchdog to stop the orphan", Duration::from_secs(10), || !alive(pid));
+}
+
+#[test]
+fn jobs_of_a_killed_hangar_are_stopped_before_they_start_again() {
+    let ws = Ws::new();
+    let (mut child, pid) = run_with_sleeper(&ws, true);
+    // hangar and its watchdog at once: nothing is left to stop the job's group.
+    // SAFETY: signalling the process group this test made.
+    unsafe { libc::kill(-(child.id() as i32), libc::SIGKILL) };
+    let _ = child.wait();
+    std::thread::sleep(Duration::from_millis(200));
+    assert!(alive(pid), "the sleeper outlives hangar and its watchdog (the case to handle)");
     std::fs::remove_file(ws.p("slow")).unwrap();
     let r = ws.run_ok("p.yaml", &[]);
     assert!(!alive(pid), "the orphan still runs beside the new job");
@@ -381,4 +408,100 @@ fn a_relative_workspace_works_for_shell_jobs() {
         .unwrap();
     assert!(out.status.success(), "{}", String::from_utf8_lossy(&out.stderr));
     assert_eq!(std::fs::read_to_string(w.join("a.txt")).unwrap(), "hi\n");
+}
+
+/// SplitMix64: the kill points are random but the same on every run.
+struct Rng(u64);
+
+impl Rng {
+    fn next(&mut self) -> u64 {
+        self.0 = self.0.wrapping_add(0x9E37_79B9_7F4A_7C15);
+        let mut z = self.0;
+        z = (z ^ (z >> 30)).wrapping_mul(0xBF58_476D_1CE4_E5B9);
+        z = (z ^ (z >> 27)).wrapping_mul(0x94D0_49BB_1331_11EB);
+        z ^ (z >> 31)
+    }
+    fn unit(&mut self) -> f64 {
+        (self.next() >> 11) as f64 / (1u64 << 53) as f64
+    }
+}
+
+/// Kills `hangar run` (alone, or its whole process group) at seeded random points of a run
+/// of `items` small jobs; after each kill checks `verify`, then completes the run and
+/// checks byte-exact outputs, no temporaries and no re-run of a job whose output was in
+/// the workspace at the kill. Returns (kills, jobs re-run that had not been published).
+fn kill_loop(kills: usize, items: usize, seed: u64) -> (usize, usize) {
+    let ws = Ws::new();
+    let logdir = tempfile::tempdir().unwrap();
+    let log = logdir.path().join("ran.log");
+    for i in 0..items {
+        ws.write(&format!("data/i{i:04}.txt"), &format!("item {i}\n"));
+    }
+    let pipeline = |round: usize| {
+        format!(
+            "params:\n  round: {round}\ninputs:\n  items: {{ glob: \"data/*.txt\" }}\nstages:\n  work:\n    foreach: items\n    run: echo ${{item.stem}} >> \"$RAN_LOG\"; tr a-z A-Z < ${{item}} > ${{out}}; echo ${{params.round}} >> ${{out}}\n    outs: [\"out/${{item.stem}}.txt\"]\n  total:\n    deps: [work]\n    uses: concat\n    outs: [total.txt]\n"
+        )
+    };
+    let expected = |i: usize, round: usize| format!("ITEM {i}\n{round}\n");
+    let run = |args: &[&str]| ws.cmd(args).env("RAN_LOG", &log).output().unwrap();
+    ws.write("p.yaml", &pipeline(0));
+    let t = Instant::now();
+    assert!(run(&["run", "p.yaml", "--jobs", "2"]).status.success());
+    let full = t.elapsed();
+    let mut rng = Rng(seed);
+    let mut unpublished_reruns = 0;
+    for round in 1..=kills {
+        ws.write("p.yaml", &pipeline(round));
+        let _ = std::fs::remove_file(&log);
+        let mut c = ws.cmd(&["run", "p.yaml", "--jobs", "2"]);
+        c.env("RAN_LOG", &log).stdout(std::process::Stdio::null()).stderr(std::process::Stdio::null());
+        use std::os::unix::process::CommandExt;
+        let group = round % 2 == 0;
+        if group {
+            c.process_group(0);
+        }
+        let mut child = c.spawn().unwrap();
+        std::thread::sleep(full.mul_f64(0.05 + 0.9 * rng.unit()));
+        let target = if group { -(child.id() as i32) } else { child.id() as i32 };
+        // SAFETY: signalling this test's own child (or its process group).
+        unsafe { libc::kill(target, libc::SIGKILL) };
+        let _ = child.wait();
+        let published: std::collections::HashSet<String> = (0..items)
+            .filter(|&i| {
+                std::fs::read_to_string(ws.p(&format!("out/i{i:04}.txt"))).is_ok_and(|s| s == expected(i, round))
+            })
+            .map(|i| format!("i{i:04}"))
+            .collect();
+        let v = run(&["verify", "--json"]);
+        assert!(v.status.success(), "round {round}: verify after the kill: {}", String::from_utf8_lossy(&v.stdout));
+        let before = std::fs::read_to_string(&log).unwrap_or_default();
+        let r = run(&["run", "p.yaml", "--jobs", "2", "--json"]);
+        assert!(r.status.success(), "round {round}: the completing run failed: {}", String::from_utf8_lossy(&r.stderr));
+        let after = std::fs::read_to_string(&log).unwrap_or_default();
+        let again: Vec<&str> = after[before.len()..].lines().collect();
+        let rerun_published: Vec<&&str> = again.iter().filter(|s| published.contains(**s)).collect();
+        assert!(rerun_published.is_empty(), "round {round}: published jobs ran again: {rerun_published:?}");
+        unpublished_reruns += again.len();
+        for i in 0..items {
+            assert_eq!(ws.read(&format!("out/i{i:04}.txt")), expected(i, round), "round {round}");
+        }
+        let total: String = (0..items).map(|i| expected(i, round)).collect();
+        assert_eq!(ws.read("total.txt"), total, "round {round}");
+        assert!(temporaries(ws.path()).is_empty(), "round {round}: {:?}", temporaries(ws.path()));
+        let v = run(&["verify", "--json"]);
+        assert!(v.status.success(), "round {round}: verify after completing");
+    }
+    (kills, unpublished_reruns)
+}
+
+/// CI's fault-injection loop; `HANGAR_KILLS=300` makes it the longer loop of the issue.
+#[test]
+fn kills_at_random_points_lose_no_published_work_and_corrupt_nothing() {
+    let kills = std::env::var("HANGAR_KILLS").ok().and_then(|s| s.parse().ok()).unwrap_or(20);
+    let t = Instant::now();
+    let (kills, reruns) = kill_loop(kills, 200, 0x5eed);
+    eprintln!(
+        "kill loop: {kills} kills, 0 re-runs of published jobs, {reruns} re-runs of unpublished ones, {:.1}s",
+        t.elapsed().as_secs_f64()
+    );
 }

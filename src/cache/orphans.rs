@@ -5,6 +5,11 @@
 //! SIGKILL) before anything is started again, so two processes never write the same
 //! staging output.
 //!
+//! While hangar lives, a watchdog (one `sh` per run, told by `PR_SET_PDEATHSIG` when hangar
+//! dies, however it dies) kills the recorded groups at once; the reaping at the next lock
+//! is the fallback. A per-job `PR_SET_PDEATHSIG` would need `fork` for every job (a
+//! `pre_exec` closure rules out `posix_spawn`), which cost about 1 ms a job.
+//!
 //! Linux never hands out a pid that is still in use as a process group id, so a recorded
 //! group that still exists is the job's; a leader that exists with another start time is
 //! a reused pid, and is left alone.
@@ -70,6 +75,34 @@ fn wait_gone(pgid: i32, limit: Duration) -> bool {
 impl ProcessRegistry {
     pub fn new(cache_dir: &Path) -> ProcessRegistry {
         ProcessRegistry { dir: cache_dir.join("running") }
+    }
+
+    /// Starts the watchdog: a shell that sleeps until this process dies (its parent-death
+    /// signal), then SIGKILLs every group recorded. Spawned from the calling thread, which
+    /// must live as long as the process (the main thread): the signal follows the thread.
+    pub fn start_watchdog(&self) {
+        use std::os::unix::process::CommandExt;
+        const SCRIPT: &str = r#"dir=$1
+stop() { kill "$nap" 2>/dev/null; for f in "$dir"/*; do [ -f "$f" ] && kill -9 "-${f##*/}" 2>/dev/null; done; exit 0; }
+trap stop TERM
+while :; do sleep 3600 & nap=$!; wait "$nap"; done"#;
+        let _ = std::fs::create_dir_all(&self.dir);
+        let parent = std::process::id() as i32;
+        let mut cmd = std::process::Command::new("sh");
+        cmd.arg("-c").arg(SCRIPT).arg("hangar-watchdog").arg(&self.dir);
+        cmd.stdin(std::process::Stdio::null()).stdout(std::process::Stdio::null()).stderr(std::process::Stdio::null());
+        // SAFETY: only async-signal-safe calls between fork and exec.
+        unsafe {
+            cmd.pre_exec(move || {
+                libc::prctl(libc::PR_SET_PDEATHSIG, libc::SIGTERM);
+                if libc::getppid() != parent {
+                    libc::_exit(0);
+                }
+                Ok(())
+            });
+        }
+        // Without it, the next lock holder still stops the orphans.
+        let _ = cmd.spawn();
     }
 
     /// Records the process group `pgid` (whose leader is `pgid`) as running.

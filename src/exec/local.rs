@@ -27,7 +27,10 @@ impl LocalExecutor {
         LocalExecutor { registry, running: Default::default(), host: crate::cache::hostname(), processes: None }
     }
 
+    /// Records every shell job's process group in `processes`, and starts the watchdog
+    /// that kills those groups if this process dies.
     pub fn with_processes(mut self, processes: ProcessRegistry) -> LocalExecutor {
+        processes.start_watchdog();
         self.processes = Some(processes);
         self
     }
@@ -70,27 +73,14 @@ async fn run_shell(
         .env("HANGAR_STAGE", &spec.stage)
         .stdin(std::process::Stdio::null())
         .stdout(out)
-        .stderr(err)
+        .stderr(std::process::Stdio::piped())
         .process_group(0);
-    let parent = std::process::id() as i32;
-    // SAFETY: only async-signal-safe calls between fork and exec.
-    unsafe {
-        cmd.pre_exec(move || {
-            // The shell dies with hangar (the thread that spawned it: a runtime worker,
-            // alive as long as the run); its children are stopped by the next hangar
-            // through the process registry.
-            libc::prctl(libc::PR_SET_PDEATHSIG, libc::SIGKILL);
-            if libc::getppid() != parent {
-                libc::_exit(137);
-            }
-            Ok(())
-        });
-    }
     let mut child = match cmd.spawn() {
         Ok(c) => c,
         Err(e) => return failed(format!("cannot start `sh`: {e}")),
     };
     let pid = child.id().map(|p| p as i32).unwrap_or(0);
+    let stderr = child.stderr.take().map(|pipe| tokio::spawn(copy_stderr(pipe, err)));
     running.lock().unwrap().insert(pid);
     if let Some(r) = &processes {
         let _ = r.register(pid);
@@ -121,10 +111,58 @@ async fn run_shell(
     // Reap anything the job left running in its group.
     kill_group(pid, libc::SIGKILL);
     running.lock().unwrap().remove(&pid);
+    let lost_tail = match stderr {
+        Some(task) => match tokio::time::timeout(std::time::Duration::from_secs(5), task).await {
+            Ok(Ok(StderrCopy { tail, log_failed: Some(e) })) => Some((tail, e)),
+            _ => None,
+        },
+        None => None,
+    };
+    // The log could not be written (a full disk): the message carries what it lost.
+    let outcome = match (outcome, lost_tail) {
+        (Outcome::Failed { exit_code, message }, Some((tail, e))) => {
+            let text = String::from_utf8_lossy(&tail);
+            let lines: Vec<String> = text.lines().map(|l| format!("  | {l}")).collect();
+            let message = format!("{message} (its stderr log could not be written: {e})\n{}", lines.join("\n"));
+            Outcome::Failed { exit_code, message }
+        }
+        (o, _) => o,
+    };
     if let Some(r) = &processes {
         r.unregister(pid);
     }
     outcome
+}
+
+/// Bytes of a job's stderr kept in memory, for when its log cannot be written.
+const STDERR_TAIL_BYTES: usize = 2048;
+
+struct StderrCopy {
+    tail: Vec<u8>,
+    log_failed: Option<std::io::Error>,
+}
+
+/// Copies a job's stderr into its log, keeping the last bytes in memory.
+async fn copy_stderr(mut pipe: tokio::process::ChildStderr, mut log: File) -> StderrCopy {
+    use tokio::io::AsyncReadExt;
+    let mut tail: Vec<u8> = Vec::new();
+    let mut log_failed = None;
+    let mut buf = vec![0u8; 8192];
+    while let Ok(n) = pipe.read(&mut buf).await {
+        if n == 0 {
+            break;
+        }
+        if log_failed.is_none() {
+            if let Err(e) = log.write_all(&buf[..n]) {
+                log_failed = Some(e);
+            }
+        }
+        tail.extend_from_slice(&buf[..n]);
+        if tail.len() > STDERR_TAIL_BYTES {
+            tail.drain(..tail.len() - STDERR_TAIL_BYTES);
+        }
+    }
+    StderrCopy { tail, log_failed }
 }
 
 fn run_builtin(registry: &Registry, spec: &JobSpec, kind: &str, with: &serde_json::Value) -> Outcome {

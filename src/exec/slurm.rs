@@ -188,9 +188,8 @@ pub fn batch_script(hangar: &Path, spec_file: &Path) -> String {
     let spec = shell_quote(&spec_file.to_string_lossy());
     format!(
         "#!/bin/sh\n# Written by hangar: runs one job on this node.\n\
-         if [ ! -f {spec} ]; then\n  echo \"hangar: {} is gone (the run that submitted this job ended)\" >&2\n  exit 3\nfi\n\
+         if [ ! -f {spec} ]; then\n  echo \"hangar: \"{spec}\" is gone (the run that submitted this job ended)\" >&2\n  exit 3\nfi\n\
          exec {} exec-job {spec}\n",
-        spec_file.display(),
         shell_quote(&hangar.to_string_lossy()),
     )
 }
@@ -739,5 +738,8 @@ mod tests {
         let s = batch_script(Path::new("/opt/my hangar/hangar"), Path::new("/c/tmp/r 1/.hangar-spec.json"));
         assert!(s.starts_with("#!/bin/sh\n"));
         assert!(s.contains("exec '/opt/my hangar/hangar' exec-job '/c/tmp/r 1/.hangar-spec.json'"), "{s}");
+        // A workspace path is data in the message too, never a command substitution.
+        let s = batch_script(Path::new("/h"), Path::new("/w/$(touch PWNED)/.hangar-spec.json"));
+        assert!(s.contains("echo \"hangar: \"'/w/$(touch PWNED)/.hangar-spec.json'\" is gone"), "{s}");
     }
 }

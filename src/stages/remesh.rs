@@ -49,6 +49,14 @@ fn run_with_timeout(
 ) -> Result<std::process::Output, BuiltinError> {
     use std::os::unix::process::CommandExt;
     cmd.process_group(0).stdout(std::process::Stdio::piped()).stderr(std::process::Stdio::piped());
+    // The script dies with hangar (it is spawned and waited for on this one thread).
+    // SAFETY: prctl is async-signal-safe.
+    unsafe {
+        cmd.pre_exec(|| {
+            libc::prctl(libc::PR_SET_PDEATHSIG, libc::SIGKILL);
+            Ok(())
+        });
+    }
     let mut child = cmd.spawn().map_err(|e| err(format!("cannot start the remesh script: {e}")))?;
     let started = Instant::now();
     let pid = child.id() as i32;
