@@ -71,31 +71,81 @@ pub fn read_text(path: &Path) -> Result<String, ReadError> {
     decode_utf8(bytes).map_err(ReadError::NotUtf8)
 }
 
-/// YAML nested deeper than allowed, at the collection that crossed the limit.
+/// Something in YAML text that Hangar refuses before serde_yaml sees it.
 #[derive(Debug, Clone, PartialEq, Eq)]
-pub struct TooDeep {
+pub struct YamlProblem {
     /// 1-based line and column.
     pub line: usize,
     pub column: usize,
-    pub limit: usize,
+    pub kind: YamlProblemKind,
 }
 
-impl fmt::Display for TooDeep {
+#[derive(Debug, Clone, PartialEq, Eq)]
+pub enum YamlProblemKind {
+    /// Lists and maps nested deeper than the limit, at the collection that crossed it.
+    TooDeep { limit: usize },
+    /// A key given twice in one mapping (serde keeps the last one without a word).
+    DuplicateKey { key: String, first_line: usize },
+}
+
+impl fmt::Display for YamlProblem {
     fn fmt(&self, f: &mut fmt::Formatter<'_>) -> fmt::Result {
-        write!(f, "lists and maps nest more than {} deep here; flatten the structure", self.limit)
+        match &self.kind {
+            YamlProblemKind::TooDeep { limit } => {
+                write!(f, "lists and maps nest more than {limit} deep here; flatten the structure")
+            }
+            YamlProblemKind::DuplicateKey { key, first_line } => write!(
+                f,
+                "key `{key}` is given twice in one map (first at line {first_line}); the second would silently replace the first: remove one"
+            ),
+        }
     }
 }
 
-/// Scans YAML events (yaml-rust2's iterative parser, stopped at the first collection past
-/// `limit`) and refuses nesting deeper than `limit`. A syntax error is left to the real
-/// parser, which reports it with its own position.
-pub fn check_yaml_depth(src: &str, limit: usize) -> Result<(), TooDeep> {
+fn too_deep(line: usize, column: usize, limit: usize) -> YamlProblem {
+    YamlProblem { line, column, kind: YamlProblemKind::TooDeep { limit } }
+}
+
+/// Refuses YAML nested deeper than `limit`: a lexical bound on flow brackets, then
+/// yaml-rust2's iterative event parser, stopped at the first collection past `limit`. A
+/// syntax error is left to the real parser, which reports it with its own position.
+pub fn check_yaml_depth(src: &str, limit: usize) -> Result<(), YamlProblem> {
+    walk_yaml(src, limit, false)
+}
+
+/// [`check_yaml_depth`], and every mapping's keys unique (for readers that deserialise
+/// into maps, where a repeated key would silently replace the first).
+pub fn check_yaml(src: &str, limit: usize) -> Result<(), YamlProblem> {
+    walk_yaml(src, limit, true)
+}
+
+enum Frame {
+    /// Keys seen (scalar keys, with their line) and whether the next node is a key.
+    Map {
+        keys: std::collections::HashMap<String, usize>,
+        expect_key: bool,
+    },
+    Seq,
+}
+
+fn walk_yaml(src: &str, limit: usize, unique_keys: bool) -> Result<(), YamlProblem> {
     use yaml_rust2::parser::{Event, Parser};
     // libyaml (serde_yaml) and yaml-rust2 disagree on some inputs (line breaks, errors):
     // the lexical bound holds whatever the parsers make of the text.
     lexical_flow_depth(src, limit)?;
     let mut parser = Parser::new_from_str(src);
-    let mut depth = 0usize;
+    let mut stack: Vec<Frame> = Vec::new();
+    // A node starts: in a map it is a key or a value, and the turn passes to the other.
+    let node_starts = |stack: &mut Vec<Frame>| -> bool {
+        match stack.last_mut() {
+            Some(Frame::Map { expect_key, .. }) => {
+                let was_key = *expect_key;
+                *expect_key = !was_key;
+                was_key
+            }
+            _ => false,
+        }
+    };
     loop {
         match parser.next_token() {
             Ok((Event::StreamEnd, _)) => return Ok(()),
@@ -103,17 +153,37 @@ pub fn check_yaml_depth(src: &str, limit: usize) -> Result<(), TooDeep> {
             // up at 255 open levels before the parser has seen the first: that is too deep.
             Err(e) if e.info().contains("recursion limit") => {
                 let m = e.marker();
-                return Err(TooDeep { line: m.line(), column: m.col() + 1, limit });
+                return Err(too_deep(m.line(), m.col() + 1, limit));
             }
             // A syntax error is the real parser's to report.
             Err(_) => return Ok(()),
-            Ok((Event::MappingStart(..) | Event::SequenceStart(..), mark)) => {
-                depth += 1;
-                if depth > limit {
-                    return Err(TooDeep { line: mark.line(), column: mark.col() + 1, limit });
+            Ok((Event::MappingStart(..) | Event::SequenceStart(..), mark)) if stack.len() >= limit => {
+                return Err(too_deep(mark.line(), mark.col() + 1, limit));
+            }
+            Ok((Event::MappingStart(..), _)) => {
+                node_starts(&mut stack);
+                stack.push(Frame::Map { keys: Default::default(), expect_key: true });
+            }
+            Ok((Event::SequenceStart(..), _)) => {
+                node_starts(&mut stack);
+                stack.push(Frame::Seq);
+            }
+            Ok((Event::MappingEnd | Event::SequenceEnd, _)) => {
+                stack.pop();
+            }
+            Ok((Event::Scalar(text, ..), mark)) => {
+                let is_key = node_starts(&mut stack);
+                if let (true, true, Some(Frame::Map { keys, .. })) = (unique_keys, is_key, stack.last_mut()) {
+                    if let Some(first) = keys.get(&text) {
+                        let kind = YamlProblemKind::DuplicateKey { key: text, first_line: *first };
+                        return Err(YamlProblem { line: mark.line(), column: mark.col() + 1, kind });
+                    }
+                    keys.insert(text, mark.line());
                 }
             }
-            Ok((Event::MappingEnd | Event::SequenceEnd, _)) => depth = depth.saturating_sub(1),
+            Ok((Event::Alias(..), _)) => {
+                node_starts(&mut stack);
+            }
             Ok(_) => {}
         }
     }
@@ -121,8 +191,8 @@ pub fn check_yaml_depth(src: &str, limit: usize) -> Result<(), TooDeep> {
 
 /// An over-estimate of flow nesting: `[` and `{` outside comments and quoted scalars,
 /// with every line break either parser knows (libyaml also breaks lines at NEL, U+2028 and
-/// U+2029, where yaml-rust2 sees one comment line). Deeper than `limit` is [`TooDeep`].
-fn lexical_flow_depth(src: &str, limit: usize) -> Result<(), TooDeep> {
+/// U+2029, where yaml-rust2 sees one comment line). Deeper than `limit` is refused.
+fn lexical_flow_depth(src: &str, limit: usize) -> Result<(), YamlProblem> {
     let (mut depth, mut line, mut column) = (0usize, 1usize, 0usize);
     // The quote that opened the scalar we are in, if any.
     let mut quote: Option<char> = None;
@@ -155,7 +225,7 @@ fn lexical_flow_depth(src: &str, limit: usize) -> Result<(), TooDeep> {
             '[' | '{' => {
                 depth += 1;
                 if depth > limit {
-                    return Err(TooDeep { line, column, limit });
+                    return Err(too_deep(line, column, limit));
                 }
             }
             ']' | '}' => depth = depth.saturating_sub(1),
@@ -169,6 +239,19 @@ fn lexical_flow_depth(src: &str, limit: usize) -> Result<(), TooDeep> {
 #[cfg(test)]
 mod tests {
     use super::*;
+
+    #[test]
+    fn duplicate_keys_are_found_in_any_map() {
+        let src = "a: 1\nb: { x: 1, y: [ { k: 1 }, { k: 2 } ], x: 3 }\nc:\n  - d: 1\n    d: 2\n";
+        let e = check_yaml(src, MAX_YAML_DEPTH).unwrap_err();
+        assert_eq!((e.line, e.column), (2, 39));
+        assert!(e.to_string().contains("key `x` is given twice in one map (first at line 2)"), "{e}");
+        let e = check_yaml(&src.replace(", x: 3", ""), MAX_YAML_DEPTH).unwrap_err();
+        assert_eq!((e.line, e.column), (5, 5));
+        assert!(check_yaml_depth(src, MAX_YAML_DEPTH).is_ok(), "the depth check alone allows them");
+        // Values equal to keys, and the same key in sibling maps, are fine.
+        assert!(check_yaml("a: a\nb: [ {a: 1}, {a: 2} ]\nc: { a: b, b: a }\n", MAX_YAML_DEPTH).is_ok());
+    }
 
     #[test]
     fn bad_utf8_is_located() {

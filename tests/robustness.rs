@@ -394,3 +394,21 @@ fn a_closed_stdout_ends_quietly_and_a_full_one_is_an_error() {
         }
     }
 }
+
+#[test]
+fn a_key_given_twice_is_an_error_in_every_yaml_file() {
+    let ws = Ws::new();
+    let src = airliner();
+    let line = src.lines().position(|l| l.contains("Length: 38")).unwrap() + 1;
+    ws.write("twice.yaml", &src.replacen("Length: 38", "Length: 38, Length: 40", 1));
+    refused(
+        &ws,
+        &["mesh", "twice.yaml", "-o", "t.obj"],
+        &[&format!("twice.yaml:{line}:"), "key `Length` is given twice"],
+    );
+    let rules =
+        std::fs::read_to_string(PathBuf::from(env!("CARGO_MANIFEST_DIR")).join("examples/rules/fun3d-des.yaml"))
+            .unwrap();
+    ws.write("r/a.yaml", &rules.replacen("growth_rate: 1.1", "growth_rate: 1.1\n    growth_rate: 1.3", 1));
+    refused(&ws, &["rules", "check", "--db", "r"], &["r/a.yaml:", "key `growth_rate` is given twice"]);
+}

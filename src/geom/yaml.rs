@@ -130,7 +130,7 @@ impl<'de> Deserialize<'de> for Num {
 
 /// Parses the YAML text of an aircraft; errors name the line, column and field.
 pub fn parse(src: &str, file: &str) -> Result<Model, String> {
-    crate::text::check_yaml_depth(src, crate::text::MAX_YAML_DEPTH)
+    crate::text::check_yaml(src, crate::text::MAX_YAML_DEPTH)
         .map_err(|d| format!("{file}:{}:{}: {d}", d.line, d.column))?;
     let de = serde_yaml::Deserializer::from_str(src);
     let raw: RawAircraft = serde_path_to_error::deserialize(de).map_err(|e| {

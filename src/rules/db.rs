@@ -424,7 +424,7 @@ fn starts_with_key(t: &str, key: &str) -> bool {
 
 /// Parses the YAML text of one rule set; `file` names it in errors.
 pub fn parse_rule_set(src: &str, file: &str) -> Result<RuleSet, RulesError> {
-    crate::text::check_yaml_depth(src, crate::text::MAX_YAML_DEPTH).map_err(|d| RulesError::Invalid {
+    crate::text::check_yaml(src, crate::text::MAX_YAML_DEPTH).map_err(|d| RulesError::Invalid {
         file: file.to_string(),
         line: Some(d.line),
         column: Some(d.column),

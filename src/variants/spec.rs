@@ -64,7 +64,7 @@ pub fn read(path: &Path) -> Result<Vec<SpecEntry>, String> {
     let file = path.display().to_string();
     if path.extension().is_none_or(|e| e != "json") {
         // serde_json stops at 128 levels by itself; YAML needs the pre-scan.
-        crate::text::check_yaml_depth(&text, crate::text::MAX_YAML_DEPTH)
+        crate::text::check_yaml(&text, crate::text::MAX_YAML_DEPTH)
             .map_err(|d| format!("{file}:{}:{}: {d}", d.line, d.column))?;
     }
     let is_json = path.extension().is_some_and(|e| e == "json") || text.trim_start().starts_with(['[', '{']);
