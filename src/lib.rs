@@ -7,6 +7,7 @@
 // Geometry code indexes coordinates by axis (`p[k]` for k in 0..3): clearer than iterators.
 #![allow(clippy::needless_range_loop)]
 
+pub mod atomic;
 pub mod cache;
 pub mod cad;
 pub mod cli;

@@ -305,7 +305,7 @@ fn jobs_of_a_killed_hangar_are_stopped_before_they_start_again() {
 #[test]
 fn a_damaged_index_is_a_clear_error_never_a_hang() {
     let ws = Ws::new();
-    for i in 0..150 {
+    for i in 0..400 {
         ws.write(&format!("data/i{i}.txt"), &format!("item {i}\n"));
     }
     ws.write(
@@ -322,7 +322,7 @@ fn a_damaged_index_is_a_clear_error_never_a_hang() {
     };
     copy(&ws.p("cache"), &pristine.path().join("cache"));
     let full = std::fs::metadata(ws.p("cache/index/db")).unwrap().len();
-    for pct in [1u64, 10, 30, 50, 70, 90, 99] {
+    for pct in (2u64..100).step_by(6) {
         let _ = std::fs::remove_dir_all(ws.p("cache"));
         copy(&pristine.path().join("cache"), &ws.p("cache"));
         let f = std::fs::OpenOptions::new().write(true).open(ws.p("cache/index/db")).unwrap();
@@ -504,4 +504,81 @@ fn kills_at_random_points_lose_no_published_work_and_corrupt_nothing() {
         "kill loop: {kills} kills, 0 re-runs of published jobs, {reruns} re-runs of unpublished ones, {:.1}s",
         t.elapsed().as_secs_f64()
     );
+}
+
+/// A small tmpfs, unmounted on drop; `None` where this process may not mount (not root).
+struct SmallDisk {
+    dir: tempfile::TempDir,
+}
+
+impl SmallDisk {
+    fn new(size: &str) -> Option<SmallDisk> {
+        let dir = tempfile::tempdir().unwrap();
+        let ok = Command::new("mount")
+            .args(["-t", "tmpfs", "-o", &format!("size={size}"), "tmpfs"])
+            .arg(dir.path())
+            .stderr(std::process::Stdio::null())
+            .status()
+            .is_ok_and(|s| s.success());
+        ok.then_some(SmallDisk { dir })
+    }
+    fn grow(&self, size: &str) {
+        let ok = Command::new("mount").args(["-o", &format!("remount,size={size}")]).arg(self.dir.path()).status();
+        assert!(ok.unwrap().success());
+    }
+}
+
+impl Drop for SmallDisk {
+    fn drop(&mut self) {
+        let _ = Command::new("umount").arg("-l").arg(self.dir.path()).status();
+    }
+}
+
+#[test]
+fn a_full_disk_says_why_and_loses_no_finished_job() {
+    let Some(disk) = SmallDisk::new("3m") else {
+        eprintln!("skipped: mounting a tmpfs needs root (CI runs as root)");
+        return;
+    };
+    let ws = disk.dir.path().join("w");
+    std::fs::create_dir(&ws).unwrap();
+    let logdir = tempfile::tempdir().unwrap();
+    let log = logdir.path().join("ran.log");
+    std::fs::write(
+        ws.join("p.yaml"),
+        "inputs:\n  n: { glob: \"n/*\" }\nstages:\n  fill:\n    foreach: n\n    run: echo ${item.name} >> \"$RAN_LOG\"; head -c 60000 /dev/zero | tr '\\0' x > ${out}\n    outs: [\"out/${item.name}.txt\"]\n",
+    )
+    .unwrap();
+    std::fs::create_dir(ws.join("n")).unwrap();
+    for i in 0..40 {
+        std::fs::write(ws.join(format!("n/{i:02}")), "").unwrap();
+    }
+    let run = |args: &[&str]| {
+        Command::new(env!("CARGO_BIN_EXE_hangar"))
+            .current_dir(&ws)
+            .args(args)
+            .env_remove("HANGAR_CACHE")
+            .env("RAN_LOG", &log)
+            .output()
+            .unwrap()
+    };
+    let r = run(&["run", "p.yaml", "--jobs", "1", "--json"]);
+    let stdout = String::from_utf8_lossy(&r.stdout).into_owned();
+    assert_ne!(r.status.code(), Some(0), "40 x 2 x 60 kB cannot fit in 3 MB: {stdout}");
+    let said = format!("{stdout}{}", String::from_utf8_lossy(&r.stderr));
+    assert!(said.contains("No space left on device"), "the failure says why:\n{said}");
+    let published: std::collections::HashSet<String> = (0..40)
+        .map(|i| format!("{i:02}"))
+        .filter(|n| std::fs::read(ws.join(format!("out/{n}.txt"))).is_ok_and(|b| b.len() == 60000))
+        .collect();
+    assert!(!published.is_empty(), "some jobs finished before the disk filled");
+    disk.grow("20m");
+    let before = std::fs::read_to_string(&log).unwrap();
+    let r = run(&["run", "p.yaml", "--jobs", "1", "--json"]);
+    assert!(r.status.success(), "{}", String::from_utf8_lossy(&r.stderr));
+    let after = std::fs::read_to_string(&log).unwrap();
+    let again: Vec<&str> = after[before.len()..].lines().filter(|n| published.contains(*n)).collect();
+    assert!(again.is_empty(), "jobs finished before the disk filled ran again: {again:?}");
+    assert!(run(&["verify"]).status.success());
+    assert!(temporaries(&ws).is_empty(), "{:?}", temporaries(&ws));
 }

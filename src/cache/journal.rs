@@ -19,7 +19,7 @@ use std::path::{Path, PathBuf};
 use std::sync::Mutex;
 
 /// Bytes reserved for the journal when it is created (without changing its size).
-const RESERVE: i64 = 8 << 20;
+const RESERVE: i64 = 1 << 20;
 
 #[derive(Serialize, Deserialize)]
 struct Line {

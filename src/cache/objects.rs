@@ -13,47 +13,10 @@ use std::io::{self, Read, Write};
 use std::os::fd::AsRawFd;
 use std::os::unix::fs::{OpenOptionsExt, PermissionsExt};
 use std::path::{Path, PathBuf};
-use std::sync::atomic::{AtomicU64, Ordering};
+use std::sync::atomic::Ordering;
 use std::sync::Mutex;
 
-static TMP_SEQ: AtomicU64 = AtomicU64::new(0);
-
-/// The marker in the name of every temporary hangar makes beside a file it replaces.
-const TMP_MARK: &str = ".hangar-";
-
-/// A unique sibling path of `p` for building something before renaming it into place.
-pub fn tmp_sibling(p: &Path, tag: &str) -> PathBuf {
-    let n = TMP_SEQ.fetch_add(1, Ordering::Relaxed);
-    let name = p.file_name().map(|s| s.to_string_lossy().into_owned()).unwrap_or_default();
-    p.with_file_name(format!(".{name}{TMP_MARK}{tag}-{}-{n}", std::process::id()))
-}
-
-/// Removes the temporaries [`tmp_sibling`] made beside `p` (leftovers of a killed
-/// process); returns how many. Only names of that exact shape are touched.
-pub fn sweep_siblings(p: &Path) -> usize {
-    let (Some(dir), Some(name)) = (p.parent(), p.file_name()) else { return 0 };
-    let prefix = format!(".{}{TMP_MARK}", name.to_string_lossy());
-    let Ok(entries) = std::fs::read_dir(if dir.as_os_str().is_empty() { Path::new(".") } else { dir }) else {
-        return 0;
-    };
-    let mut n = 0;
-    for e in entries.flatten() {
-        if e.file_name().to_string_lossy().starts_with(&prefix) && remove_any(&e.path()).is_ok() {
-            n += 1;
-        }
-    }
-    n
-}
-
-/// Removes a file, a link or a whole directory, never following a link.
-pub fn remove_any(p: &Path) -> io::Result<()> {
-    match std::fs::symlink_metadata(p) {
-        Ok(md) if md.is_dir() => std::fs::remove_dir_all(p),
-        Ok(_) => std::fs::remove_file(p),
-        Err(e) if e.kind() == io::ErrorKind::NotFound => Ok(()),
-        Err(e) => Err(e),
-    }
-}
+use crate::atomic::{sweep_siblings, tmp_sibling};
 
 /// How objects are put into the workspace (DVC's `cache.type`).
 #[derive(Debug, Clone, Copy, PartialEq, Eq, Default)]

@@ -83,11 +83,11 @@ pub fn mesh(path: &Path, out: &Path, density: f64, json: bool) -> Result<i32, Cl
     let m = built.mesh();
     let write = || -> std::io::Result<()> {
         // Written beside the target and renamed: a killed run leaves no half OBJ.
-        let tmp = crate::cache::objects::tmp_sibling(out, "obj");
-        let mut f = std::fs::File::create(&tmp)?;
-        m.write_obj(&mut f)?;
-        f.sync_all()?;
-        std::fs::rename(&tmp, out)
+        crate::atomic::replace_with(out, "obj", |tmp| {
+            let mut f = std::fs::File::create(tmp)?;
+            m.write_obj(&mut f)?;
+            f.sync_all()
+        })
     };
     write().map_err(|e| geom_err(format!("cannot write {}: {e}", out.display())))?;
     if json {
@@ -147,9 +147,7 @@ pub fn render(path: &Path, out: &Path, density: f64, by_part: bool, width: u32, 
         Colouring::by_group(&m)
     };
     let img = render_views(&m, &colours, &RenderOptions { width, height, title: Some(model.name.clone()) });
-    let tmp = crate::cache::objects::tmp_sibling(out, "png");
-    write_png(&img, &tmp)
-        .and_then(|_| std::fs::rename(&tmp, out))
+    crate::atomic::replace_with(out, "png", |tmp| write_png(&img, tmp))
         .map_err(|e| geom_err(format!("cannot write {}: {e}", out.display())))?;
     outln!("{} -> {}", model.name, out.display());
     Ok(0)

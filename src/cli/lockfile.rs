@@ -39,13 +39,7 @@ pub fn update(workspace: &Path, out: &RunOutcome) -> std::io::Result<()> {
             .insert(j.job.clone(), serde_json::json!({ "key": j.key, "outputs": outputs }));
     }
     all.insert(out.pipeline.clone(), serde_json::json!({ "run": out.run_id, "stages": stages }));
-    // Leftovers of a hangar killed while writing the lockfile go first.
-    crate::cache::objects::sweep_siblings(&path);
-    let tmp = crate::cache::objects::tmp_sibling(&path, "lock");
-    let written = std::fs::write(&tmp, serde_json::to_vec_pretty(&all).unwrap_or_default())
-        .and_then(|_| std::fs::rename(&tmp, &path));
-    if written.is_err() {
-        let _ = std::fs::remove_file(&tmp);
-    }
-    written
+    crate::atomic::replace_with(&path, "lock", |tmp| {
+        std::fs::write(tmp, serde_json::to_vec_pretty(&all).unwrap_or_default())
+    })
 }

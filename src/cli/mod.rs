@@ -43,6 +43,11 @@ struct Cli {
     /// Cache directory [default: <workspace>/cache, or $HANGAR_CACHE].
     #[arg(long, global = true, env = "HANGAR_CACHE")]
     cache_dir: Option<PathBuf>,
+    /// How cached outputs are put into the workspace: `copy` (a reflink where the file
+    /// system has them, else a copy; editing the file never touches the cache) or
+    /// `hardlink` (no extra space; the workspace file is the cache object).
+    #[arg(long, global = true, env = "HANGAR_LINK", default_value = "copy")]
+    link: crate::cache::objects::LinkMode,
     /// Print one JSON object on stdout instead of text.
     #[arg(long, global = true)]
     json: bool,
@@ -291,15 +296,35 @@ struct Env {
     json: bool,
     /// `run --executor slurm`.
     slurm: Option<SlurmConfig>,
+    link: crate::cache::objects::LinkMode,
+}
+
+/// Opens the cache with this invocation's link mode, saying what it recovered from a killed
+/// run (stderr: stdout may be JSON).
+fn open_cache(env: &Env) -> Result<Cache, CliError> {
+    let mut cache = Cache::open(&env.cache_dir)?;
+    cache.objects.mode = env.link;
+    if let Some(line) = cache.recovery.describe() {
+        eprintln!("{line}");
+    }
+    Ok(cache)
 }
 
 fn dispatch(cli: Cli) -> Result<i32, CliError> {
+    let cwd = std::env::current_dir().map_err(io_err("cannot read the current directory"))?;
+    // Absolute from here on: jobs run with the workspace as their current directory, so a
+    // relative path would point somewhere else inside them.
     let workspace = match &cli.workspace {
-        Some(w) => w.clone(),
-        None => std::env::current_dir().map_err(io_err("cannot read the current directory"))?,
+        Some(w) => std::fs::canonicalize(cwd.join(w)).map_err(|e| CliError {
+            code: 2,
+            kind: "io",
+            message: format!("cannot use workspace `{}`: {e}\n  help: -C names an existing folder", w.display()),
+            detail: None,
+        })?,
+        None => std::fs::canonicalize(&cwd).unwrap_or(cwd.clone()),
     };
-    let cache_dir = cli.cache_dir.clone().unwrap_or_else(|| workspace.join("cache"));
-    let env = Env { workspace, cache_dir, json: cli.json, slurm: None };
+    let cache_dir = cli.cache_dir.as_ref().map(|c| cwd.join(c)).unwrap_or_else(|| workspace.join("cache"));
+    let env = Env { workspace, cache_dir, json: cli.json, slurm: None, link: cli.link };
     match cli.command {
         Command::Run {
             pipeline,
@@ -364,7 +389,7 @@ fn dispatch(cli: Cli) -> Result<i32, CliError> {
         Command::Status { pipeline } => cmd_status(&env, &pipeline),
         Command::Dag { pipeline, format } => {
             let p = load(&env, &pipeline)?;
-            let cache = Cache::open(&env.cache_dir)?;
+            let cache = open_cache(&env)?;
             let text = planned_graph(&env, &p, &cache)?.render(&p, format);
             if env.json {
                 outln!("{}", serde_json::json!({ "format": format!("{format:?}").to_lowercase(), "graph": text }));
@@ -376,8 +401,8 @@ fn dispatch(cli: Cli) -> Result<i32, CliError> {
         Command::Log { limit } => cmd_log(&env, limit),
         Command::Report { pipeline, run, out } => cmd_report(&env, &pipeline, run.as_deref(), &out),
         Command::Gc { dry_run } => {
-            let cache = Cache::open(&env.cache_dir)?;
-            let r = gc::gc(&cache, &env.workspace, dry_run).map_err(io_err("gc failed"))?;
+            let cache = open_cache(&env)?;
+            let r = gc::gc(&cache, dry_run).map_err(io_err("gc failed"))?;
             if env.json {
                 outln!("{}", serde_json::to_string(&r).unwrap_or_default());
             } else {
@@ -394,11 +419,14 @@ fn dispatch(cli: Cli) -> Result<i32, CliError> {
                 for p in &r.pipelines_forgotten {
                     outln!("forgot pipeline `{p}` (its file is gone)");
                 }
+                for w in &r.workspaces_unseen {
+                    outln!("kept the entries of workspace `{w}` (it is not visible from here)");
+                }
             }
             Ok(0)
         }
         Command::Verify { repair } => {
-            let cache = Cache::open(&env.cache_dir)?;
+            let cache = open_cache(&env)?;
             let r = gc::verify(&cache).map_err(io_err("verify failed"))?;
             if repair {
                 for name in &r.corrupt {
@@ -499,11 +527,31 @@ fn schedule(env: &Env, p: &Pipeline, cache: &Cache, opts: Options) -> Result<Run
             })?;
             Arc::new(SlurmExecutor::new(cfg.clone()))
         }
-        _ => Arc::new(LocalExecutor::new(registry.clone())),
+        _ => Arc::new(LocalExecutor::new(registry.clone()).with_processes(cache.processes.clone())),
     };
     let rt = runtime()?;
     let sched = Scheduler::new(p, cache, &env.workspace, opts, registry, executor)?;
-    Ok(rt.block_on(sched.run())?)
+    let out = rt.block_on(sched.run())?;
+    if let Some(message) = out.index_error {
+        let help = if message.contains("No space left") {
+            format!(
+                "free space on the disk holding {}, then run again: the jobs that finished are kept in its journal",
+                env.cache_dir.display()
+            )
+        } else {
+            format!(
+                "run `hangar verify` to check the object store; if the index stays unusable, delete {} (every job is then looked up afresh and runs again)",
+                env.cache_dir.join("index").display()
+            )
+        };
+        return Err(CliError {
+            code: 2,
+            kind: "cache_index",
+            message: format!("{message}\n  help: {help}"),
+            detail: None,
+        });
+    }
+    Ok(out)
 }
 
 /// The stage graph with the edges that path deps on produced files add (planned dry:
@@ -600,7 +648,7 @@ struct Failure<'a> {
 fn cmd_run(env: &Env, path: &Path, only: &[String], opts: Options) -> Result<i32, CliError> {
     let p = load(env, path)?;
     preflight(env, &p)?;
-    let cache = Cache::open(&env.cache_dir)?;
+    let cache = open_cache(env)?;
     let p = if only.is_empty() { p } else { upstream_of(env, &p, &cache, only)? };
     let dry = opts.dry_run;
     let out = schedule(env, &p, &cache, opts)?;
@@ -714,7 +762,7 @@ struct JobStatus {
 fn cmd_status(env: &Env, path: &Path) -> Result<i32, CliError> {
     let p = load(env, path)?;
     preflight(env, &p)?;
-    let cache = Cache::open(&env.cache_dir)?;
+    let cache = open_cache(env)?;
     let opts = Options {
         jobs: 1,
         gpus: u32::MAX,
@@ -771,7 +819,7 @@ fn cmd_status(env: &Env, path: &Path) -> Result<i32, CliError> {
 }
 
 fn cmd_log(env: &Env, limit: usize) -> Result<i32, CliError> {
-    let cache = Cache::open(&env.cache_dir)?;
+    let cache = open_cache(env)?;
     let mut runs: Vec<serde_json::Value> =
         cache.runs.iter().flatten().filter_map(|(_, v)| serde_json::from_slice(&v).ok()).collect();
     // Run ids start with a UTC timestamp: sorting them sorts by time.
@@ -817,7 +865,7 @@ fn cmd_log(env: &Env, limit: usize) -> Result<i32, CliError> {
 fn cmd_report(env: &Env, path: &Path, run: Option<&str>, out: &Path) -> Result<i32, CliError> {
     use crate::report::{self, ReportError};
     let p = load(env, path)?;
-    let cache = Cache::open(&env.cache_dir)?;
+    let cache = open_cache(env)?;
     let runs = cache.runs.iter().flatten().filter_map(|(_, v)| serde_json::from_slice(&v).ok());
     let fail = |e: ReportError| {
         let kind = match e {

@@ -10,8 +10,9 @@
 //! their inode and mode.
 
 use super::JobSpec;
+use crate::atomic::{remove_any, tmp_sibling};
 use crate::cache::journal::Journal;
-use crate::cache::objects::{tmp_sibling, ObjectStore, PlacementLog};
+use crate::cache::objects::{ObjectStore, PlacementLog};
 use crate::cache::{JobRecord, OutputFile};
 use crate::fingerprint::Fingerprinter;
 use std::io::Read;
@@ -235,7 +236,7 @@ impl Publisher {
                 let old = tmp_sibling(&target, "old");
                 std::fs::rename(&target, &old)?;
                 std::fs::rename(&tmp, &target)?;
-                crate::cache::objects::remove_any(&old)?;
+                remove_any(&old)?;
             } else {
                 std::fs::rename(&tmp, &target)?;
             }

@@ -433,8 +433,7 @@ pub fn write(
     }
     let put = |name: String, bytes: &[u8]| -> Result<(), VariantError> {
         let path = dir.join(name);
-        let tmp = crate::cache::objects::tmp_sibling(&path, "w");
-        std::fs::write(&tmp, bytes).and_then(|_| std::fs::rename(&tmp, &path)).map_err(io)
+        crate::atomic::replace_with(&path, "w", |tmp| std::fs::write(tmp, bytes)).map_err(io)
     };
     let bad_grid = grids.iter().any(|(_, g)| g.iter().flatten().any(|p| !p.iter().all(|c| c.is_finite())));
     if labelled.first_non_finite().is_some() || bad_grid || !norm.scale.is_finite() {
