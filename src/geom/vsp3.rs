@@ -221,11 +221,14 @@ fn xsec(xs: &Element, path: &str) -> Result<XSec, String> {
     let cparams = container(cpc, &format!("{curve_path}/ParmContainer"))?;
     let inner = need(curve_el, "XSecCurve", &curve_path)?;
     let curve_type = int_text(inner, "Type", &format!("{curve_path}/XSecCurve"))?;
-    let edit_points = curve_el
-        .child("EditCurveXSec")
-        .and_then(|e| e.child_text("NumPts"))
-        .and_then(|t| t.trim().parse::<usize>().ok())
-        .unwrap_or(0);
+    // A count that does not parse was read as 0 points before: say so instead.
+    let edit_points = match curve_el.child("EditCurveXSec").and_then(|e| e.child_text("NumPts")) {
+        None => 0,
+        Some(t) => t
+            .trim()
+            .parse::<usize>()
+            .map_err(|_| format!("{curve_path}/EditCurveXSec/NumPts: `{}` is not a count of points", t.trim()))?,
+    };
     let file_points = match find_deep(curve_el, "FileAirfoil") {
         Some(fa) => file_airfoil_points(fa, &format!("{curve_path}/.../FileAirfoil"))?,
         None => None,
@@ -256,4 +259,38 @@ fn file_airfoil_points(fa: &Element, path: &str) -> Result<Option<super::model::
         (Some(u), Some(l)) => Some((u, l)),
         _ => None,
     })
+}
+
+#[cfg(test)]
+mod tests {
+    /// One fuselage of three sections; `curve` is the middle section's XSecCurve content.
+    fn model(curve: &str) -> String {
+        let xsec = |loc: f64, inner: &str| {
+            format!(
+                "<XSec><ParmContainer><XSec><XLocPercent Value=\"{loc}\"/></XSec></ParmContainer><XSec><Type>0</Type>\
+                 <XSecCurve><ParmContainer><XSecCurve><Circle_Diameter Value=\"2\"/></XSecCurve></ParmContainer>{inner}\
+                 </XSecCurve></XSec></XSec>"
+            )
+        };
+        let point = "<XSecCurve><Type>0</Type></XSecCurve>";
+        format!(
+            "<Vsp_Geometry><Vehicle><Geom><ParmContainer><ID>G</ID><Name>b</Name><XForm><X_Rel_Location Value=\"0\"/>\
+             <Y_Rel_Location Value=\"0\"/><Z_Rel_Location Value=\"0\"/></XForm><Design><Length Value=\"10\"/></Design>\
+             </ParmContainer><GeomBase><TypeName>Fuselage</TypeName></GeomBase><FuselageGeom><XSecSurf>{}{}{}\
+             </XSecSurf></FuselageGeom></Geom></Vehicle></Vsp_Geometry>",
+            xsec(0.0, point),
+            xsec(0.5, curve),
+            xsec(1.0, point)
+        )
+    }
+
+    #[test]
+    fn counts_and_numbers_that_do_not_parse_are_errors_not_zeros() {
+        assert!(super::parse(&model("<XSecCurve><Type>1</Type></XSecCurve>"), "m").is_ok());
+        let bad = "<XSecCurve><Type>1</Type></XSecCurve><EditCurveXSec><NumPts>-3</NumPts></EditCurveXSec>";
+        let e = super::parse(&model(bad), "m").unwrap_err();
+        assert!(e.contains("XSec[1]/XSec/XSecCurve/EditCurveXSec/NumPts: `-3` is not a count"), "{e}");
+        let e = super::parse(&model("<XSecCurve><Type>NaN</Type></XSecCurve>"), "m").unwrap_err();
+        assert!(e.contains("XSecCurve/XSecCurve/Type: `NaN` is not a finite number"), "{e}");
+    }
 }
