@@ -412,3 +412,15 @@ fn a_key_given_twice_is_an_error_in_every_yaml_file() {
     ws.write("r/a.yaml", &rules.replacen("growth_rate: 1.1", "growth_rate: 1.1\n    growth_rate: 1.3", 1));
     refused(&ws, &["rules", "check", "--db", "r"], &["r/a.yaml:", "key `growth_rate` is given twice"]);
 }
+
+#[test]
+fn a_variant_spec_with_a_non_finite_length_is_refused_before_the_run() {
+    let ws = aircraft_ws();
+    let spec = ws.read("examples/specs/aircraft.yaml");
+    ws.write("examples/specs/aircraft.yaml", &format!("{spec}  PhysicalLength: .inf\n"));
+    refused(
+        &ws,
+        &["run", "pipelines/default.yaml"],
+        &["examples/specs/aircraft.yaml", "`PhysicalLength: inf` must be a positive, finite length"],
+    );
+}

@@ -103,6 +103,14 @@ pub fn read(path: &Path) -> Result<Vec<SpecEntry>, String> {
         (false, false) => vec![from_yaml(&text, &file)?],
     };
     for e in &entries {
+        if let Some(l) = e.physical_length_m {
+            if !(l.is_finite() && l > 0.0) {
+                return Err(format!(
+                    "{file}: model `{}`: `PhysicalLength: {l}` must be a positive, finite length in metres",
+                    e.model
+                ));
+            }
+        }
         for p in &e.params {
             if !(p.range[0].is_finite() && p.range[1].is_finite()) || p.range[0] > p.range[1] {
                 return Err(format!(
