@@ -236,7 +236,22 @@ fn non_finite_and_out_of_range_values_are_refused_where_they_are() {
         );
         assert!(!ws.p("bad.obj").exists(), "{bad}: no mesh is written");
     }
+    // Finite but outside OpenVSP's limits (a negative length, a 95 degree sweep).
+    ws.write("neg.vsp3", &vsp3_with_x("0").replace("<Length Value=\"10\"/>", "<Length Value=\"-5\"/>"));
+    refused(
+        &ws,
+        &["mesh", "neg.vsp3", "-o", "bad.obj"],
+        &["ParmContainer/Design/Length: `-5` is outside OpenVSP's limits [1e-8, 1e12]"],
+    );
     let src = airliner();
+    for (from, to, needle) in [
+        ("Length: 38", "Length: -5", "`Design.Length: -5` is outside OpenVSP's limits [1e-8, 1e12]"),
+        ("Sweep: 27", "Sweep: 95", "`XSec.Sweep: 95` is outside OpenVSP's limits [-89, 89]"),
+    ] {
+        let line = src.lines().position(|l| l.contains(from)).unwrap() + 1;
+        ws.write("lim.yaml", &src.replacen(from, to, 1));
+        refused(&ws, &["mesh", "lim.yaml", "-o", "bad.obj"], &[&format!("lim.yaml:{line}:"), needle]);
+    }
     let line = src.lines().position(|l| l.contains("Length: 38")).expect("the airliner's length") + 1;
     for bad in [".nan", ".inf", "-.inf", "1e999", "1e300"] {
         ws.write("bad.yaml", &src.replacen("Length: 38", &format!("Length: {bad}"), 1));

@@ -258,6 +258,41 @@ pub enum RangeCheck {
     },
 }
 
+/// `[lo, hi]` of [`limits`] for messages: `[1e-8, 1e12]`, `[-89, 89]`.
+pub fn show_limits(lo: f64, hi: f64) -> String {
+    let f = |x: f64| if x != 0.0 && !(1e-3..1e6).contains(&x.abs()) { format!("{x:e}") } else { format!("{x}") };
+    format!("[{}, {}]", f(lo), f(hi))
+}
+
+/// OpenVSP's limits for the parameters that matter (vsp3-subset.md, Appendix A).
+pub fn limits(group: &str, name: &str) -> Option<(f64, f64)> {
+    let g = group.split('_').next().unwrap_or(group);
+    Some(match (g, name) {
+        ("XForm", n) if n.ends_with("_Rel_Rotation") => (-180.0, 180.0),
+        ("XForm", "Origin") => (0.0, 1.0),
+        ("Design", "Length") => (1e-8, 1e12),
+        ("Design", "FineRatio") => (1.0, 1000.0),
+        ("XSec", "XLocPercent") => (0.0, 1.0),
+        ("XSec", "YLocPercent" | "ZLocPercent") => (-1.0, 1.0),
+        ("XSec", "XRotate" | "YRotate" | "ZRotate" | "Twist") => (-180.0, 180.0),
+        ("XSec", "Span") => (1e-6, 1e6),
+        ("XSec", "Root_Chord" | "Tip_Chord") => (0.0, 1e6),
+        ("XSec", "Sweep" | "Sec_Sweep") => (-89.0, 89.0),
+        ("XSec", "Sweep_Location" | "Twist_Location") => (0.0, 1.0),
+        ("XSec", "Dihedral") => (-360.0, 360.0),
+        ("XSecCurve", "Width" | "Height") => (1e-12, 1e12),
+        ("XSecCurve", n) if n.starts_with("Circle_") || n.starts_with("Ellipse_") || n.starts_with("RoundedRect_") => {
+            (0.0, 1e12)
+        }
+        ("XSecCurve", "RoundRect_Keystone") => (0.0, 1.0),
+        ("XSecCurve", "ThickChord") => (0.0, 1.0),
+        ("XSecCurve", "Camber") => (0.0, 0.09),
+        ("XSecCurve", "CamberLoc") => (0.1, 0.9),
+        ("XSecCurve", "TopStr" | "BotStr" | "UpStr" | "LowStr") => (0.0, 5.0),
+        _ => return None,
+    })
+}
+
 /// Classifies range [lo, hi] against the base value.
 pub fn audit_range(base: f64, lo: f64, hi: f64) -> RangeCheck {
     if base >= lo && base <= hi {

@@ -146,7 +146,17 @@ pub fn container(pc: &Element, path: &str) -> Result<Container, String> {
         }
         for p in &group.children {
             if let Some(v) = p.attr("Value") {
-                let x = number(v, &format!("{path}/{}/{}", group.name, p.name))?;
+                let at = format!("{path}/{}/{}", group.name, p.name);
+                let x = number(v, &at)?;
+                if let Some((lo, hi)) = super::model::limits(&group.name, &p.name) {
+                    if !(lo..=hi).contains(&x) {
+                        return Err(format!(
+                            "{at}: `{}` is outside OpenVSP's limits {}",
+                            v.trim(),
+                            super::model::show_limits(lo, hi)
+                        ));
+                    }
+                }
                 c.set(&group.name, &p.name, x);
             }
         }

@@ -54,7 +54,7 @@ struct RawGeom {
     #[serde(default)]
     script: Option<String>,
     #[serde(default)]
-    params: IndexMap<String, IndexMap<String, Num>>,
+    params: Params,
     #[serde(default)]
     xsecs: Vec<RawXSec>,
 }
@@ -63,10 +63,10 @@ struct RawGeom {
 #[serde(deny_unknown_fields)]
 struct RawXSec {
     curve: String,
-    #[serde(default, rename = "XSec")]
-    xsec: IndexMap<String, Num>,
-    #[serde(default, rename = "XSecCurve")]
-    xsec_curve: IndexMap<String, Num>,
+    #[serde(default, rename = "XSec", deserialize_with = "xsec_values")]
+    xsec: IndexMap<String, f64>,
+    #[serde(default, rename = "XSecCurve", deserialize_with = "xsec_curve_values")]
+    xsec_curve: IndexMap<String, f64>,
     /// Body sections: the same tangent angle (degrees) and strength on all four sides.
     #[serde(default)]
     tangent: Option<RawTangent>,
@@ -82,6 +82,74 @@ struct RawTangent {
 
 fn one() -> Num {
     Num(1.0)
+}
+
+/// `params:` groups of values; each value is checked against OpenVSP's limits for its
+/// group and name while serde_yaml still knows where it is.
+#[derive(Debug, Default)]
+struct Params(IndexMap<String, IndexMap<String, f64>>);
+
+impl<'de> Deserialize<'de> for Params {
+    fn deserialize<D: serde::Deserializer<'de>>(d: D) -> Result<Self, D::Error> {
+        struct V;
+        impl<'de> serde::de::Visitor<'de> for V {
+            type Value = Params;
+            fn expecting(&self, f: &mut std::fmt::Formatter) -> std::fmt::Result {
+                f.write_str("a map of parameter groups")
+            }
+            fn visit_map<A: serde::de::MapAccess<'de>>(self, mut map: A) -> Result<Params, A::Error> {
+                let mut out = IndexMap::new();
+                while let Some(group) = map.next_key::<String>()? {
+                    let values = map.next_value_seed(Group(&group))?;
+                    out.insert(group, values);
+                }
+                Ok(Params(out))
+            }
+        }
+        d.deserialize_map(V)
+    }
+}
+
+/// The values of one group, named for the limit check.
+struct Group<'a>(&'a str);
+
+impl<'de> serde::de::DeserializeSeed<'de> for Group<'_> {
+    type Value = IndexMap<String, f64>;
+    fn deserialize<D: serde::Deserializer<'de>>(self, d: D) -> Result<Self::Value, D::Error> {
+        struct V<'a>(&'a str);
+        impl<'de> serde::de::Visitor<'de> for V<'_> {
+            type Value = IndexMap<String, f64>;
+            fn expecting(&self, f: &mut std::fmt::Formatter) -> std::fmt::Result {
+                write!(f, "a map of `{}` parameter values", self.0)
+            }
+            fn visit_map<A: serde::de::MapAccess<'de>>(self, mut map: A) -> Result<Self::Value, A::Error> {
+                let mut out = IndexMap::new();
+                while let Some(name) = map.next_key::<String>()? {
+                    let v = map.next_value::<Num>()?.0;
+                    if let Some((lo, hi)) = super::model::limits(self.0, &name) {
+                        if !(lo..=hi).contains(&v) {
+                            return Err(serde::de::Error::custom(format!(
+                                "`{}.{name}: {v}` is outside OpenVSP's limits {}",
+                                self.0,
+                                super::model::show_limits(lo, hi)
+                            )));
+                        }
+                    }
+                    out.insert(name, v);
+                }
+                Ok(out)
+            }
+        }
+        d.deserialize_map(V(self.0))
+    }
+}
+
+fn xsec_values<'de, D: serde::Deserializer<'de>>(d: D) -> Result<IndexMap<String, f64>, D::Error> {
+    serde::de::DeserializeSeed::deserialize(Group("XSec"), d)
+}
+
+fn xsec_curve_values<'de, D: serde::Deserializer<'de>>(d: D) -> Result<IndexMap<String, f64>, D::Error> {
+    serde::de::DeserializeSeed::deserialize(Group("XSecCurve"), d)
 }
 
 /// A parameter value: finite (`.nan`, `.inf` and `1e999` are refused, located by
@@ -162,9 +230,9 @@ pub fn parse(src: &str, file: &str) -> Result<Model, String> {
             return Err(at(&format!("unknown type `{}`{hint}; known: {}", g.type_name, known.join(", "))));
         }
         let mut params = Container::default();
-        for (group, values) in &g.params {
+        for (group, values) in &g.params.0 {
             for (k, v) in values {
-                params.set(group, k, v.0);
+                params.set(group, k, *v);
             }
         }
         if let Some(sym) = &g.sym {
@@ -205,7 +273,7 @@ pub fn parse(src: &str, file: &str) -> Result<Model, String> {
             })?;
             let mut xp = Container::default();
             for (k, v) in &x.xsec {
-                xp.set("XSec", k, v.0);
+                xp.set("XSec", k, *v);
             }
             if let Some(t) = &x.tangent {
                 for side in ["Top", "Right", "Bottom", "Left"] {
@@ -218,7 +286,7 @@ pub fn parse(src: &str, file: &str) -> Result<Model, String> {
             }
             let mut cp = Container::default();
             for (k, v) in &x.xsec_curve {
-                cp.set("XSecCurve", k, v.0);
+                cp.set("XSecCurve", k, *v);
             }
             let edit_points = (0..).take_while(|j| cp.get("XSecCurve", &format!("X_{j}")).is_some()).count();
             xsecs.push(XSec {
