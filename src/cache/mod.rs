@@ -144,18 +144,27 @@ impl Cache {
             .write(true)
             .open(&lock_path)
             .map_err(io_err)?;
-        match lock.try_lock() {
-            Ok(()) => {}
-            Err(std::fs::TryLockError::WouldBlock) => {
-                let holder = std::fs::read_to_string(&lock_path)
-                    .ok()
-                    .map(|s| s.trim().to_string())
-                    .filter(|s| !s.is_empty())
-                    .map(|s| format!(" ({s})"))
-                    .unwrap_or_default();
-                return Err(CacheError::Locked { dir: dir.to_path_buf(), holder });
+        let started = std::time::Instant::now();
+        loop {
+            match lock.try_lock() {
+                Ok(()) => break,
+                Err(std::fs::TryLockError::WouldBlock) => {
+                    let text = std::fs::read_to_string(&lock_path).unwrap_or_default();
+                    // A holder that has just died can leave the lock held for a moment by
+                    // a child it was starting (between fork and exec the child shares the
+                    // lock's open file): wait for that, never for a live holder.
+                    if holder_is_dead(&text) && started.elapsed() < LOCK_GRACE {
+                        std::thread::sleep(std::time::Duration::from_millis(10));
+                        continue;
+                    }
+                    let holder = Some(text.trim().to_string())
+                        .filter(|s| !s.is_empty())
+                        .map(|s| format!(" ({s})"))
+                        .unwrap_or_default();
+                    return Err(CacheError::Locked { dir: dir.to_path_buf(), holder });
+                }
+                Err(std::fs::TryLockError::Error(e)) => return Err(io_err(e)),
             }
-            Err(std::fs::TryLockError::Error(e)) => return Err(io_err(e)),
         }
         lock.set_len(0).map_err(io_err)?;
         let _ = write!(lock, "pid {} on {}", std::process::id(), hostname());
@@ -265,6 +274,26 @@ impl Cache {
 
     pub fn flush(&self) -> io::Result<()> {
         self.db.flush().map(|_| ()).map_err(io::Error::other)
+    }
+}
+
+/// How long to wait for the lock of a holder that has exited (see `Cache::open`).
+const LOCK_GRACE: std::time::Duration = std::time::Duration::from_secs(3);
+
+/// Whether the lock file's `pid N on HOST` names a process of this host that is gone.
+fn holder_is_dead(text: &str) -> bool {
+    let mut words = text.split_whitespace();
+    let (Some("pid"), Some(pid), Some("on"), Some(host)) = (words.next(), words.next(), words.next(), words.next())
+    else {
+        return false;
+    };
+    let Ok(pid) = pid.parse::<i32>() else { return false };
+    if host != hostname() || pid <= 0 {
+        return false;
+    }
+    match std::fs::read_to_string(format!("/proc/{pid}/stat")) {
+        Ok(stat) => stat.rsplit_once(") ").is_some_and(|(_, rest)| rest.starts_with('Z')),
+        Err(_) => true,
     }
 }
 

@@ -199,6 +199,12 @@ fn copy_verified(src: &Path, dest: &Path, h: &Hash) -> io::Result<bool> {
     if hasher.finalize() != *h {
         return Ok(false);
     }
+    // The object's mtime, as a hard link would show: a fresh one would make the stat
+    // cache re-hash every restored file once (the racy-clean rule), and any later edit
+    // still moves the mtime away from it.
+    if let Ok(t) = s.metadata().and_then(|m| m.modified()) {
+        let _ = d.set_modified(t);
+    }
     d.set_permissions(std::fs::Permissions::from_mode(mode))?;
     Ok(true)
 }
