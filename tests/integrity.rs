@@ -165,6 +165,11 @@ fn no_link_a_job_leaves_can_reach_outside_its_staging_directory() {
             format!("rmdir $(dirname $o) && ln -s {d} $(dirname $o) && echo x > $o"),
             "build/x/f.txt",
         ),
+        (
+            "the staging directory replaced by a link",
+            format!("st=$(dirname $(dirname $o)); rm -rf $st; ln -s {d} $st; mkdir -p {d}/build; echo x > $o"),
+            "build/f.txt",
+        ),
         ("dangling symlink", "ln -s /nonexistent/x $o/dangling".to_string(), "build/d/"),
         ("a FIFO", "mkfifo $o/pipe".to_string(), "build/d/"),
     ];
@@ -232,6 +237,8 @@ fn a_job_published_before_a_kill_never_runs_again() {
     // Well inside the index's commit and flush windows.
     kill9(&mut child);
     let log_before = std::fs::read_to_string(&log).unwrap();
+    // A gc first: the replayed job must be live for it too.
+    assert_eq!(ws.hangar(&["gc"]).code, 0);
     let out = ws.cmd(&["run", "p.yaml", "--jobs", "2", "--json"]).env("RAN_LOG", &log).output().unwrap();
     let stdout = String::from_utf8_lossy(&out.stdout);
     assert!(out.status.success(), "{stdout}");

@@ -10,7 +10,7 @@
 //! durable before the entry) holds for replayed entries too. Space for the journal is
 //! reserved up front, so that a full disk does not stop the lines being written.
 
-use super::JobRecord;
+use super::{JobRecord, LatestEntry};
 use serde::{Deserialize, Serialize};
 use std::fs::File;
 use std::io::{self, Write};
@@ -25,7 +25,14 @@ const RESERVE: i64 = 1 << 20;
 struct Line {
     key: String,
     record: JobRecord,
+    /// The job's `latest` entry (its tree key, as UTF-8): without it a `gc` right after
+    /// the replay would not know the record is live.
+    #[serde(default)]
+    latest: Option<(String, LatestEntry)>,
 }
+
+/// One replayed job: its key, record and latest entry.
+pub type Entry = (String, JobRecord, Option<(String, LatestEntry)>);
 
 pub struct Journal {
     path: PathBuf,
@@ -37,9 +44,10 @@ impl Journal {
         Journal { path, file: Mutex::new(None) }
     }
 
-    /// Appends the record of a finished job.
-    pub fn append(&self, key: &str, record: &JobRecord) -> io::Result<()> {
-        let mut line = serde_json::to_vec(&Line { key: key.to_string(), record: record.clone() })?;
+    /// Appends the record of a finished job, with its latest entry.
+    pub fn append(&self, key: &str, record: &JobRecord, latest: Option<&(String, LatestEntry)>) -> io::Result<()> {
+        let line = Line { key: key.to_string(), record: record.clone(), latest: latest.cloned() };
+        let mut line = serde_json::to_vec(&line)?;
         line.push(b'\n');
         let mut f = self.file.lock().unwrap_or_else(|p| p.into_inner());
         if f.is_none() {
@@ -52,12 +60,12 @@ impl Journal {
     }
 
     /// The records in the journal (a torn last line is skipped).
-    pub fn read(path: &Path) -> Vec<(String, JobRecord)> {
+    pub fn read(path: &Path) -> Vec<Entry> {
         let Ok(text) = std::fs::read(path) else { return vec![] };
         text.split(|b| *b == b'\n')
             .filter(|l| !l.is_empty())
             .filter_map(|l| serde_json::from_slice::<Line>(l).ok())
-            .map(|l| (l.key, l.record))
+            .map(|l| (l.key, l.record, l.latest))
             .collect()
     }
 

@@ -204,21 +204,26 @@ impl Cache {
     fn replay_journal(&self) -> Result<usize, CacheError> {
         let index_err = |e: &dyn std::fmt::Display| CacheError::Index { dir: self.dir.clone(), message: e.to_string() };
         let entries = Journal::read(self.journal.path());
-        let usable: Vec<&(String, JobRecord)> = entries
+        let usable: Vec<&journal::Entry> = entries
             .iter()
-            .filter(|(_, rec)| {
+            .filter(|(_, rec, _)| {
                 rec.outputs.iter().all(|o| {
-                    std::fs::metadata(self.objects.path_of(&o.hash())).is_ok_and(|m| m.is_file() && m.len() == o.size)
+                    std::fs::symlink_metadata(self.objects.path_of(&o.hash()))
+                        .is_ok_and(|m| m.is_file() && m.len() == o.size)
                 })
             })
             .collect();
         if !usable.is_empty() {
             objects::sync_filesystem(&self.dir).map_err(|e| index_err(&e))?;
-            let mut batch = sled::Batch::default();
-            for (key, rec) in &usable {
-                batch.insert(key.as_bytes(), serde_json::to_vec(rec).map_err(|e| index_err(&e))?);
+            let (mut jobs, mut latest) = (sled::Batch::default(), sled::Batch::default());
+            for (key, rec, l) in &usable {
+                jobs.insert(key.as_bytes(), serde_json::to_vec(rec).map_err(|e| index_err(&e))?);
+                if let Some((k, entry)) = l {
+                    latest.insert(k.as_bytes(), serde_json::to_vec(entry).map_err(|e| index_err(&e))?);
+                }
             }
-            self.jobs.apply_batch(batch).map_err(|e| index_err(&e))?;
+            self.jobs.apply_batch(jobs).map_err(|e| index_err(&e))?;
+            self.latest.apply_batch(latest).map_err(|e| index_err(&e))?;
             self.db.flush().map_err(|e| index_err(&e))?;
         }
         self.journal.clear().map_err(|e| index_err(&e))?;

@@ -7,11 +7,11 @@
 //! copy), so editing a published output can never change the cache; hard links, which
 //! share the object's inode, are taken only on request ([`LinkMode::Hardlink`]).
 
-use crate::fingerprint::{hash_file_contents, Hash};
+use crate::fingerprint::Hash;
 use std::fs::File;
 use std::io::{self, Read, Write};
 use std::os::fd::AsRawFd;
-use std::os::unix::fs::{OpenOptionsExt, PermissionsExt};
+use std::os::unix::fs::{MetadataExt, OpenOptionsExt, PermissionsExt};
 use std::path::{Path, PathBuf};
 use std::sync::atomic::Ordering;
 use std::sync::Mutex;
@@ -125,23 +125,31 @@ impl ObjectStore {
 
     fn materialize(&self, h: &Hash, dest: &Path) -> io::Result<()> {
         let src = self.path_of(h);
-        let ok = match self.mode {
-            LinkMode::Hardlink => {
-                let ok = hash_file_contents(&src)? == *h;
-                if ok && std::fs::hard_link(&src, dest).is_err() {
-                    // Another file system: fall back to a copy.
-                    copy_verified(&src, dest, h)?
-                } else {
-                    ok
+        // An object is a regular file; anything else (a link a cache from before this
+        // rule adopted) is corrupt, and is never linked or followed.
+        let md = std::fs::symlink_metadata(&src)?;
+        let ok = md.is_file()
+            && match self.mode {
+                LinkMode::Hardlink => {
+                    let ok = hash_regular(&src)? == *h;
+                    if ok && std::fs::hard_link(&src, dest).is_err() {
+                        // Another file system: fall back to a copy.
+                        copy_verified(&src, dest, h)?
+                    } else {
+                        ok
+                    }
                 }
-            }
-            LinkMode::Copy => copy_verified(&src, dest, h)?,
-        };
+                LinkMode::Copy => copy_verified(&src, dest, h)?,
+            };
         if ok {
             return Ok(());
         }
         let _ = std::fs::remove_file(dest);
-        let _ = std::fs::remove_file(&src);
+        // Only the inode that failed: a job publishing the same bytes may have renamed a
+        // good object onto the name meanwhile.
+        if std::fs::symlink_metadata(&src).is_ok_and(|now| now.ino() == md.ino() && now.dev() == md.dev()) {
+            let _ = std::fs::remove_file(&src);
+        }
         Err(io::Error::new(io::ErrorKind::InvalidData, CorruptObject { hash: h.to_hex().to_string() }))
     }
 
@@ -165,10 +173,22 @@ impl ObjectStore {
         Ok(out)
     }
 
-    /// Re-hashes one object; `Ok(false)` when its bytes no longer match its name.
+    /// Re-hashes one object; `Ok(false)` when its bytes no longer match its name or it
+    /// is not a regular file.
     pub fn check(&self, name: &str, path: &Path) -> io::Result<bool> {
-        Ok(hash_file_contents(path)?.to_hex().as_str() == name)
+        if !std::fs::symlink_metadata(path)?.is_file() {
+            return Ok(false);
+        }
+        Ok(hash_regular(path)?.to_hex().as_str() == name)
     }
+}
+
+/// The hash of a regular file, opened without following a link.
+fn hash_regular(path: &Path) -> io::Result<Hash> {
+    let mut f = std::fs::OpenOptions::new().read(true).custom_flags(libc::O_NOFOLLOW).open(path)?;
+    let mut h = blake3::Hasher::new();
+    h.update_reader(&mut f)?;
+    Ok(h.finalize())
 }
 
 /// Copies `src` to the new file `dest` (a reflink when the file system can, else the
@@ -338,6 +358,22 @@ mod tests {
             .map(|e| e.unwrap().file_name().to_string_lossy().into_owned())
             .collect();
         assert_eq!(names, vec!["a.txt".to_string()]);
+    }
+
+    #[test]
+    fn an_object_that_is_a_link_is_corrupt_and_never_linked() {
+        let dir = tempfile::tempdir().unwrap();
+        let s = store(dir.path(), LinkMode::Hardlink);
+        let h = put(&s, dir.path(), b"outside");
+        let outside = dir.path().join("outside.txt");
+        std::fs::write(&outside, b"outside").unwrap();
+        std::fs::remove_file(s.path_of(&h)).unwrap();
+        std::os::unix::fs::symlink(&outside, s.path_of(&h)).unwrap();
+        assert!(!s.check(&h.to_hex(), &s.path_of(&h)).unwrap(), "verify must report it");
+        let out = dir.path().join("ws/a.txt");
+        assert!(CorruptObject::of(&s.place(&h, &out).unwrap_err()).is_some());
+        assert!(std::fs::symlink_metadata(&out).is_err(), "nothing placed");
+        assert_eq!(std::fs::read(&outside).unwrap(), b"outside");
     }
 
     #[test]

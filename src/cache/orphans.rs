@@ -1,6 +1,7 @@
 //! Jobs left running by a dead hangar. Every shell job runs in a process group of its
-//! own; the executor records the group here (`running/<pgid>`, holding the leader's start
-//! time) while it runs. Whoever takes the cache lock next knows that the previous holder
+//! own; the executor records the group here (`running/<hangar pid>/<pgid>`, holding the
+//! leader's start time) while it runs, and the job's shell runs nothing before that record
+//! exists. Whoever takes the cache lock next knows that the previous holder
 //! is gone, so any group still recorded is an orphan: it is stopped (SIGTERM, then
 //! SIGKILL) before anything is started again, so two processes never write the same
 //! staging output.
@@ -20,6 +21,9 @@ use std::time::{Duration, Instant};
 
 #[derive(Debug, Clone)]
 pub struct ProcessRegistry {
+    /// `running/`: one folder per hangar process that ran jobs, named by its pid.
+    root: PathBuf,
+    /// This process's folder.
     dir: PathBuf,
 }
 
@@ -74,23 +78,36 @@ fn wait_gone(pgid: i32, limit: Duration) -> bool {
 
 impl ProcessRegistry {
     pub fn new(cache_dir: &Path) -> ProcessRegistry {
-        ProcessRegistry { dir: cache_dir.join("running") }
+        let root = cache_dir.join("running");
+        let dir = root.join(std::process::id().to_string());
+        ProcessRegistry { root, dir }
+    }
+
+    /// This process's folder: a job's shell waits until its group is recorded there
+    /// (`HANGAR_RUNNING`) before it runs anything, so no job escapes the record.
+    pub fn dir(&self) -> &Path {
+        &self.dir
     }
 
     /// Starts the watchdog: a shell that sleeps until this process dies (its parent-death
-    /// signal), then SIGKILLs every group recorded. Spawned from the calling thread, which
-    /// must live as long as the process (the main thread): the signal follows the thread.
+    /// signal), then SIGKILLs every group recorded in this process's folder (never another
+    /// hangar's). Spawned from the calling thread, which must live as long as the process
+    /// (the main thread): the signal follows the thread.
     pub fn start_watchdog(&self) {
         use std::os::unix::process::CommandExt;
+        // Ctrl-C in the terminal reaches the whole foreground group: the watchdog ignores
+        // it and waits for hangar's end like everything else.
         const SCRIPT: &str = r#"dir=$1
-stop() { kill "$nap" 2>/dev/null; for f in "$dir"/*; do [ -f "$f" ] && kill -9 "-${f##*/}" 2>/dev/null; done; exit 0; }
+trap '' INT HUP QUIT
+stop() { kill "$nap" 2>/dev/null; for f in "$dir"/*; do [ -f "$f" ] && kill -9 "-${f##*/}" 2>/dev/null; done; rm -rf "$dir"; exit 0; }
 trap stop TERM
+echo ready
 while :; do sleep 3600 & nap=$!; wait "$nap"; done"#;
         let _ = std::fs::create_dir_all(&self.dir);
         let parent = std::process::id() as i32;
         let mut cmd = std::process::Command::new("sh");
         cmd.arg("-c").arg(SCRIPT).arg("hangar-watchdog").arg(&self.dir);
-        cmd.stdin(std::process::Stdio::null()).stdout(std::process::Stdio::null()).stderr(std::process::Stdio::null());
+        cmd.stdin(std::process::Stdio::null()).stdout(std::process::Stdio::piped()).stderr(std::process::Stdio::null());
         // SAFETY: only async-signal-safe calls between fork and exec.
         unsafe {
             cmd.pre_exec(move || {
@@ -102,14 +119,21 @@ while :; do sleep 3600 & nap=$!; wait "$nap"; done"#;
             });
         }
         // Without it, the next lock holder still stops the orphans.
-        let _ = cmd.spawn();
+        let Ok(mut child) = cmd.spawn() else { return };
+        // Until its trap is set, the watchdog would die of the signal without acting:
+        // wait for its word (a millisecond or two).
+        if let Some(mut out) = child.stdout.take() {
+            let mut word = [0u8; 6];
+            let _ = std::io::Read::read_exact(&mut out, &mut word);
+        }
     }
 
-    /// Records the process group `pgid` (whose leader is `pgid`) as running.
+    /// Records the process group `pgid` (whose leader is `pgid`) as running, with the
+    /// leader's start time; written whole, so a reaper never reads half a record.
     pub fn register(&self, pgid: i32) -> io::Result<()> {
         std::fs::create_dir_all(&self.dir)?;
         let t = start_time(pgid).map(|t| t.to_string()).unwrap_or_default();
-        std::fs::write(self.dir.join(pgid.to_string()), t)
+        crate::atomic::replace_with(&self.dir.join(pgid.to_string()), "reg", |tmp| std::fs::write(tmp, &t))
     }
 
     pub fn unregister(&self, pgid: i32) {
@@ -117,30 +141,39 @@ while :; do sleep 3600 & nap=$!; wait "$nap"; done"#;
     }
 
     /// Stops every recorded group that still runs; returns the pgids stopped. Called with
-    /// the cache lock held, so no recorded group belongs to a live hangar.
+    /// the cache lock held, so every folder belongs to a hangar that is gone.
     pub fn reap(&self) -> Vec<i32> {
         let mut stopped = Vec::new();
-        let Ok(entries) = std::fs::read_dir(&self.dir) else { return stopped };
-        for e in entries.flatten() {
-            let path = e.path();
-            let Some(pgid) = e.file_name().to_str().and_then(|s| s.parse::<i32>().ok()).filter(|p| *p > 1) else {
-                let _ = std::fs::remove_file(&path);
+        let Ok(owners) = std::fs::read_dir(&self.root) else { return stopped };
+        for owner in owners.flatten() {
+            if owner.path() == self.dir {
+                continue;
+            }
+            let Ok(entries) = std::fs::read_dir(owner.path()) else {
+                let _ = std::fs::remove_file(owner.path());
                 continue;
             };
-            let recorded: Option<u64> = std::fs::read_to_string(&path).ok().and_then(|s| s.trim().parse().ok());
-            let reused = match (start_time(pgid), recorded) {
-                (Some(now), Some(then)) => now != then,
-                _ => false,
-            };
-            if group_alive(pgid) && !reused {
-                signal_group(pgid, libc::SIGTERM);
-                if !wait_gone(pgid, Duration::from_secs(2)) {
-                    signal_group(pgid, libc::SIGKILL);
-                    wait_gone(pgid, Duration::from_secs(5));
+            for e in entries.flatten() {
+                let path = e.path();
+                let pgid = e.file_name().to_str().and_then(|s| s.parse::<i32>().ok()).filter(|p| *p > 1);
+                let recorded: Option<u64> = std::fs::read_to_string(&path).ok().and_then(|s| s.trim().parse().ok());
+                // Only a group whose leader is the very process recorded (same start
+                // time) or gone (the group outlives it, and Linux reuses no pid that is a
+                // live group's id) is ours.
+                if let (Some(pgid), Some(then)) = (pgid, recorded) {
+                    let ours = start_time(pgid).is_none_or(|now| now == then);
+                    if ours && group_alive(pgid) {
+                        signal_group(pgid, libc::SIGTERM);
+                        if !wait_gone(pgid, Duration::from_secs(2)) {
+                            signal_group(pgid, libc::SIGKILL);
+                            wait_gone(pgid, Duration::from_secs(5));
+                        }
+                        stopped.push(pgid);
+                    }
                 }
-                stopped.push(pgid);
+                let _ = std::fs::remove_file(&path);
             }
-            let _ = std::fs::remove_file(&path);
+            let _ = std::fs::remove_dir_all(owner.path());
         }
         stopped
     }

@@ -58,6 +58,15 @@ async fn run_shell(
         (Err(e), _) | (_, Err(e)) => return failed(format!("cannot create the job's log files: {e}")),
     };
     let mut cmd = tokio::process::Command::new("sh");
+    // With a registry, the shell first waits until hangar has recorded its group (or
+    // hangar is gone): a kill between spawn and record leaves no unrecorded job.
+    let script = match &processes {
+        Some(r) => {
+            cmd.env("HANGAR_RUNNING", r.dir()).env("HANGAR_PID", std::process::id().to_string());
+            format!("{REGISTERED_GUARD}\n{script}")
+        }
+        None => script,
+    };
     if script.len() > INLINE_SCRIPT_MAX {
         let path = spec.staging.join(".hangar-script.sh");
         if let Err(e) = std::fs::write(&path, &script) {
@@ -133,6 +142,10 @@ async fn run_shell(
     }
     outcome
 }
+
+/// The first line of every local shell job: wait (at most ~5 s) for the record of this
+/// shell's process group, exit if hangar died first.
+const REGISTERED_GUARD: &str = r#"_hangar_n=0; while [ ! -e "$HANGAR_RUNNING/$$" ]; do kill -0 "$HANGAR_PID" 2>/dev/null || exit 137; _hangar_n=$((_hangar_n+1)); [ "$_hangar_n" -gt 500 ] && break; sleep 0.01; done; unset _hangar_n"#;
 
 /// Bytes of a job's stderr kept in memory, for when its log cannot be written.
 const STDERR_TAIL_BYTES: usize = 2048;

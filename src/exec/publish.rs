@@ -13,7 +13,7 @@ use super::JobSpec;
 use crate::atomic::{remove_any, tmp_sibling};
 use crate::cache::journal::Journal;
 use crate::cache::objects::{ObjectStore, PlacementLog};
-use crate::cache::{JobRecord, OutputFile};
+use crate::cache::{JobRecord, LatestEntry, OutputFile};
 use crate::fingerprint::Fingerprinter;
 use std::io::Read;
 use std::os::unix::fs::{MetadataExt, OpenOptionsExt, PermissionsExt};
@@ -88,11 +88,13 @@ fn walk_staged(dir: &Path, base: &str) -> Result<Vec<(String, PathBuf)>, String>
     Ok(out)
 }
 
-/// Checks that no directory between the staging root and `staged` was replaced by a link.
+/// Checks that no folder from the cache's `tmp/` down to `staged` (the staging directory
+/// and its run folder included: a job can reach those too) was replaced by a link.
 fn check_parents(staging: &Path, staged: &Path, out: &str) -> Result<(), String> {
+    let tmp_root = staging.parent().and_then(Path::parent).unwrap_or(staging);
     let mut p = staged.parent();
     while let Some(dir) = p {
-        if dir == staging || !dir.starts_with(staging) {
+        if !dir.starts_with(tmp_root) {
             return Ok(());
         }
         match std::fs::symlink_metadata(dir) {
@@ -157,6 +159,7 @@ impl Publisher {
         &self,
         spec: &JobSpec,
         key: &str,
+        latest: Option<&(String, LatestEntry)>,
         record: impl FnOnce(Vec<OutputFile>) -> JobRecord,
     ) -> Result<JobRecord, String> {
         let mut outputs = Vec::new();
@@ -188,7 +191,7 @@ impl Publisher {
         let rec = record(outputs);
         // Best effort: without the line, a kill before the next index commit only costs a
         // re-run of this job.
-        let _ = self.journal.append(key, &rec);
+        let _ = self.journal.append(key, &rec, latest);
         self.place(&spec.outs, &rec.outputs).map_err(|e| format!("cannot place outputs in the workspace: {e}"))?;
         Ok(rec)
     }

@@ -1022,6 +1022,9 @@ impl<'a> Scheduler<'a> {
             let publisher = self.publisher.clone();
             let envs = self.envs.clone();
             let key = self.nodes[j].key.clone().expect("a queued job has a key");
+            let latest = String::from_utf8(Cache::latest_key(&self.scope, &self.nodes[j].id))
+                .ok()
+                .map(|k| (k, LatestEntry { key: key.clone(), components: self.nodes[j].components.clone() }));
             let (outs, attempts, run_id) = (self.nodes[j].outs.clone(), self.nodes[j].attempts, self.run_id.clone());
             tokio::spawn(async move {
                 let started_ms = now_ms();
@@ -1068,7 +1071,9 @@ impl<'a> Scheduler<'a> {
                         },
                     };
                     let spec3 = spec.clone();
-                    let r = tokio::task::spawn_blocking(move || publisher.publish(&spec3, &key, record)).await;
+                    let r =
+                        tokio::task::spawn_blocking(move || publisher.publish(&spec3, &key, latest.as_ref(), record))
+                            .await;
                     Some(r.unwrap_or_else(|e| Err(format!("publishing panicked: {e}"))))
                 } else {
                     None
