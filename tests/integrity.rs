@@ -589,3 +589,39 @@ fn a_full_disk_says_why_and_loses_no_finished_job() {
     assert!(run(&["verify"]).status.success());
     assert!(temporaries(&ws).is_empty(), "{:?}", temporaries(&ws));
 }
+
+/// Rewrites every latest entry to the format without a workspace (as written before
+/// workspaces were recorded); returns how many entries there are of each format after.
+fn legacy_latest(ws: &Ws, rewrite: bool) -> (usize, usize) {
+    let cache = hangar::cache::Cache::open(&ws.p("cache")).unwrap();
+    let entries: Vec<(sled::IVec, sled::IVec)> = cache.latest.iter().map(|r| r.unwrap()).collect();
+    if rewrite {
+        for (k, v) in &entries {
+            let parts: Vec<&[u8]> = k.split(|b| *b == 0).collect();
+            if parts.len() == 3 {
+                let mut legacy = parts[1].to_vec();
+                legacy.push(0);
+                legacy.extend_from_slice(parts[2]);
+                cache.latest.remove(k).unwrap();
+                cache.latest.insert(legacy, v.clone()).unwrap();
+            }
+        }
+        cache.flush().unwrap();
+    }
+    let count = |n: usize| {
+        cache.latest.iter().filter(|r| r.as_ref().unwrap().0.iter().filter(|b| **b == 0).count() == n).count()
+    };
+    (count(1), count(2))
+}
+
+#[test]
+fn latest_entries_from_before_workspaces_are_moved_not_forgotten() {
+    let ws = chain_ws();
+    ws.run_ok("p.yaml", &[]);
+    assert_eq!(legacy_latest(&ws, true), (2, 0));
+    let st = ws.hangar(&["status", "p.yaml", "--json"]);
+    assert_eq!(st.json["up_to_date"], true, "old entries still count: {}", st.stdout);
+    assert_eq!(legacy_latest(&ws, false), (2, 0), "status (a dry run) writes nothing");
+    assert_eq!(ws.run_ok("p.yaml", &[]).ran(), 0);
+    assert_eq!(legacy_latest(&ws, false), (0, 2), "a run moves them to this workspace's keys");
+}

@@ -559,6 +559,11 @@ impl<'a> Scheduler<'a> {
     /// `--keep-going`, or to Ctrl-C).
     pub async fn run(mut self) -> Result<RunOutcome, PipelineError> {
         self.plan()?;
+        if !self.opts.dry_run {
+            if let Err(e) = self.migrate_legacy_latest() {
+                self.index_failed(format!("cannot write the cache index: {e}"));
+            }
+        }
         let mut tick = tokio::time::interval(COMMIT_EVERY);
         #[cfg(unix)]
         let mut term = tokio::signal::unix::signal(tokio::signal::unix::SignalKind::terminate()).ok();
@@ -601,7 +606,7 @@ impl<'a> Scheduler<'a> {
         }
         if let Some(by) = self.upstream_unknown(j) {
             self.nodes[j].unknown = true;
-            self.nodes[j].seen_before = self.cache.latest(&self.scope, &self.nodes[j].id).ok().flatten().is_some();
+            self.nodes[j].seen_before = self.latest_entry(j).is_some();
             return self.finish_job(
                 j,
                 Status::Done,
@@ -686,8 +691,38 @@ impl<'a> Scheduler<'a> {
     }
 
     fn latest_key(&self, j: usize) -> Option<String> {
-        let v = self.cache.latest.get(Cache::latest_key(&self.scope, &self.nodes[j].id)).ok()??;
-        serde_json::from_slice::<LatestEntry>(&v).ok().map(|e| e.key)
+        self.latest_entry(j).map(|e| e.key)
+    }
+
+    /// The latest entry of job `j`: this workspace's, else one written before entries
+    /// carried their workspace (`<pipeline>\0<job>`), which a run then moves (see
+    /// `migrate_legacy_latest`).
+    fn latest_entry(&self, j: usize) -> Option<LatestEntry> {
+        let id = &self.nodes[j].id;
+        match self.cache.latest(&self.scope, id).ok().flatten() {
+            Some(e) => Some(e),
+            None => self.cache.latest(&self.p.id, id).ok().flatten(),
+        }
+    }
+
+    /// Moves this pipeline's entries of the format without a workspace to this workspace's
+    /// keys, once, in one batch (a run only: a dry run writes nothing).
+    fn migrate_legacy_latest(&self) -> Result<(), sled::Error> {
+        let prefix = Cache::latest_key(&self.p.id, "");
+        let mut batch = sled::Batch::default();
+        for item in self.cache.latest.scan_prefix(&prefix) {
+            let (k, v) = item?;
+            let job = &k[prefix.len()..];
+            if job.contains(&0) {
+                continue;
+            }
+            let scoped = Cache::latest_key(&self.scope, &String::from_utf8_lossy(job));
+            if self.cache.latest.get(&scoped)?.is_none() {
+                batch.insert(scoped, v);
+            }
+            batch.remove(k);
+        }
+        self.cache.latest.apply_batch(batch)
     }
 
     /// Queues the latest-key update of job `j` unless the index already has it.
@@ -706,7 +741,7 @@ impl<'a> Scheduler<'a> {
     /// Why job `j` would run: what differs from the last key recorded for it.
     fn explain(&self, j: usize) -> Vec<String> {
         let n = &self.nodes[j];
-        let Some(prev) = self.cache.latest(&self.scope, &n.id).ok().flatten() else { return vec!["never run".into()] };
+        let Some(prev) = self.latest_entry(j) else { return vec!["never run".into()] };
         if Some(&prev.key) == n.key.as_ref() {
             return vec!["its outputs are no longer in the cache".into()];
         }
