@@ -254,10 +254,7 @@ fn a_job_published_before_a_kill_never_runs_again() {
 }
 
 fn alive(pid: i32) -> bool {
-    match std::fs::read_to_string(format!("/proc/{pid}/stat")) {
-        Ok(stat) => stat.rsplit_once(") ").map(|(_, rest)| !rest.starts_with('Z')).unwrap_or(false),
-        Err(_) => false,
-    }
+    hangar::cache::orphans::ProcStat::running(pid)
 }
 
 /// Starts a run whose one job leaves a `sleep` in its process group; returns hangar and the

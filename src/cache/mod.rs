@@ -296,10 +296,7 @@ fn holder_is_dead(text: &str) -> bool {
     if host != hostname() || pid <= 0 {
         return false;
     }
-    match std::fs::read_to_string(format!("/proc/{pid}/stat")) {
-        Ok(stat) => stat.rsplit_once(") ").is_some_and(|(_, rest)| rest.starts_with('Z')),
-        Err(_) => true,
-    }
+    !orphans::ProcStat::running(pid)
 }
 
 /// Opens the sled index. sled 0.34 panics on some damaged files (a truncated segment)

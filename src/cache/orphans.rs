@@ -27,12 +27,34 @@ pub struct ProcessRegistry {
     dir: PathBuf,
 }
 
-/// The start time (clock ticks since boot, field 22 of `/proc/PID/stat`) of a process.
+/// What `/proc/PID/stat` says of a process: its state letter, process group and start
+/// time (clock ticks since boot, field 22); `None` when it is gone.
+pub struct ProcStat {
+    pub state: char,
+    pub pgrp: i32,
+    pub start_time: u64,
+}
+
+impl ProcStat {
+    pub fn read(pid: i32) -> Option<ProcStat> {
+        let stat = std::fs::read_to_string(format!("/proc/{pid}/stat")).ok()?;
+        // The command name (field 2) is in parentheses and may hold spaces.
+        let fields: Vec<&str> = stat[stat.rfind(')')? + 2..].split(' ').collect();
+        Some(ProcStat {
+            state: fields.first()?.chars().next()?,
+            pgrp: fields.get(2)?.parse().ok()?,
+            start_time: fields.get(19)?.parse().ok()?,
+        })
+    }
+
+    /// Runs (or sleeps): neither gone nor a zombie waiting to be reaped.
+    pub fn running(pid: i32) -> bool {
+        ProcStat::read(pid).is_some_and(|s| s.state != 'Z')
+    }
+}
+
 fn start_time(pid: i32) -> Option<u64> {
-    let stat = std::fs::read_to_string(format!("/proc/{pid}/stat")).ok()?;
-    // The command name (field 2) is in parentheses and may hold spaces.
-    let rest = &stat[stat.rfind(')')? + 2..];
-    rest.split(' ').nth(19)?.parse().ok()
+    ProcStat::read(pid).map(|s| s.start_time)
 }
 
 fn group_exists(pgid: i32) -> bool {
@@ -47,17 +69,10 @@ fn group_alive(pgid: i32) -> bool {
         return false;
     }
     let Ok(procs) = std::fs::read_dir("/proc") else { return true };
-    for p in procs.flatten() {
-        let Some(pid) = p.file_name().to_str().and_then(|s| s.parse::<i32>().ok()) else { continue };
-        let Ok(stat) = std::fs::read_to_string(format!("/proc/{pid}/stat")) else { continue };
-        let Some(close) = stat.rfind(')') else { continue };
-        let mut fields = stat[close + 2..].split(' ');
-        let (state, pgrp) = (fields.next(), fields.nth(1).and_then(|g| g.parse::<i32>().ok()));
-        if pgrp == Some(pgid) && state != Some("Z") {
-            return true;
-        }
-    }
-    false
+    procs
+        .flatten()
+        .filter_map(|p| p.file_name().to_str().and_then(|s| s.parse::<i32>().ok()))
+        .any(|pid| ProcStat::read(pid).is_some_and(|s| s.pgrp == pgid && s.state != 'Z'))
 }
 
 fn signal_group(pgid: i32, sig: i32) {

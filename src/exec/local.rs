@@ -130,9 +130,8 @@ async fn run_shell(
     // The log could not be written (a full disk): the message carries what it lost.
     let outcome = match (outcome, lost_tail) {
         (Outcome::Failed { exit_code, message }, Some((tail, e))) => {
-            let text = String::from_utf8_lossy(&tail);
-            let lines: Vec<String> = text.lines().map(|l| format!("  | {l}")).collect();
-            let message = format!("{message} (its stderr log could not be written: {e})\n{}", lines.join("\n"));
+            let tail = super::quoted_tail(&String::from_utf8_lossy(&tail), usize::MAX);
+            let message = format!("{message} (its stderr log could not be written: {e})\n{tail}");
             Outcome::Failed { exit_code, message }
         }
         (o, _) => o,

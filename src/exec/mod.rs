@@ -102,3 +102,10 @@ pub async fn signalled(sig: &mut Option<tokio::signal::unix::Signal>) {
         None => std::future::pending().await,
     }
 }
+
+/// The last `n` lines of a job's stderr, each as `  | line`, for a failure message.
+pub(crate) fn quoted_tail(text: &str, n: usize) -> String {
+    let lines: Vec<&str> = text.lines().collect();
+    let start = lines.len().saturating_sub(n);
+    lines[start..].iter().map(|l| format!("  | {l}")).collect::<Vec<_>>().join("\n")
+}

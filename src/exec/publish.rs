@@ -15,7 +15,6 @@ use crate::cache::journal::Journal;
 use crate::cache::objects::{ObjectStore, PlacementLog};
 use crate::cache::{JobRecord, LatestEntry, OutputFile};
 use crate::fingerprint::Fingerprinter;
-use std::io::Read;
 use std::os::unix::fs::{MetadataExt, OpenOptionsExt, PermissionsExt};
 use std::path::{Path, PathBuf};
 use std::sync::Arc;
@@ -139,17 +138,9 @@ fn prepare_file(rel: &str, abs: &Path) -> Result<(PathBuf, blake3::Hash, u64, bo
         path = copy;
     }
     let mut h = blake3::Hasher::new();
-    let mut buf = vec![0u8; 256 * 1024];
-    let mut size = 0u64;
-    loop {
-        let n = f.read(&mut buf).map_err(|e| format!("cannot read out `{rel}`: {e}"))?;
-        if n == 0 {
-            break;
-        }
-        size += n as u64;
-        h.update(&buf[..n]);
-    }
-    Ok((path, h.finalize(), size, exec))
+    h.update_reader(&mut f).map_err(|e| format!("cannot read out `{rel}`: {e}"))?;
+    // The size is what was hashed, not what a stat said before.
+    Ok((path, h.finalize(), h.count(), exec))
 }
 
 impl Publisher {
@@ -254,7 +245,7 @@ impl Publisher {
 }
 
 /// Whether recorded output path `o` belongs to out `base` (the file, or a file under it).
-fn covers(base: &str, o: &str) -> bool {
+pub(crate) fn covers(base: &str, o: &str) -> bool {
     o == base || (o.len() > base.len() && o.starts_with(base) && o.as_bytes()[base.len()] == b'/')
 }
 

@@ -232,8 +232,7 @@ fn dep_covers(dep: &str, o: &str) -> bool {
     if is_glob(dep) {
         return glob::Pattern::new(dep).is_ok_and(|g| g.matches(o));
     }
-    let d = dep.trim_end_matches('/');
-    o == d || o.starts_with(&format!("{d}/"))
+    super::publish::covers(dep.trim_end_matches('/'), o)
 }
 
 impl<'a> Scheduler<'a> {
@@ -1439,9 +1438,7 @@ fn result_word(r: JobResult) -> &'static str {
 
 fn stderr_tail(path: &Path) -> String {
     let Ok(text) = std::fs::read_to_string(path) else { return String::new() };
-    let lines: Vec<&str> = text.lines().collect();
-    let start = lines.len().saturating_sub(STDERR_TAIL_LINES);
-    lines[start..].iter().map(|l| format!("  | {l}")).collect::<Vec<_>>().join("\n")
+    super::quoted_tail(&text, STDERR_TAIL_LINES)
 }
 
 trait Help {
