@@ -1,7 +1,8 @@
 //! `hangar report`: one static HTML page (plus its PNG renders) that a person opens after a
 //! run, with no server and no network: the stage graph, per-stage job counts and wall
-//! times, the run's metrics, and, for the built-in stages it knows (train, evaluate,
-//! predict, cadmap, rules), training curves, evaluation tables, renders and links.
+//! times, the run's metrics, and, for the built-in stages it knows (train, tables,
+//! evaluate, predict, cadmap, rules), training curves, the paper's tables over seeds,
+//! evaluation tables, renders and links.
 //!
 //! It sits on top like the CLI: it reads the pipeline (graph, stage kinds), the run record
 //! in the cache, and `hangar.lock` (which files each job produced), and hands the files of
@@ -193,6 +194,7 @@ fn build(input: &ReportInput, tmp: &Path, out: &Path) -> (String, usize, Vec<Str
     let all_files: Vec<&str> = input.jobs.iter().flat_map(|j| j.outputs.iter().map(String::as_str)).collect();
 
     body += &sections::training(&mut ctx, &of_kind("train"));
+    body += &sections::paper_tables(&mut ctx, &of_kind("tables"));
     body += &sections::evaluation(&mut ctx, &of_kind("evaluate"));
     body += &sections::prediction_renders(&mut ctx, &test_predictions);
     body += &sections::cad_renders(&mut ctx, &of_kind("cadmap"), &all_files);

@@ -1,7 +1,12 @@
-//! The report's sections for outputs of known built-in kinds: `train` (curves), `evaluate`
-//! (tables), `predict` (renders true vs predicted), `cadmap` (CAD surfaces by voted label)
-//! and `rules` (links to the mesh settings). A section whose files are missing says so and
-//! the rest of the page is still written.
+//! The report's sections for outputs of known built-in kinds: `train` (curves), `tables`
+//! (the paper's Table 1 and Table 2 over seeds), `evaluate` (tables), `predict` (renders
+//! true vs predicted), `cadmap` (CAD surfaces by voted label) and `rules` (links to the
+//! mesh settings). A section whose files are missing says so and the rest of the page is
+//! still written.
+//!
+//! Jobs of one stage that differ only in their `seed=` matrix value (`train[model=gat,seed=1]`,
+//! `train[model=gat,seed=2]`, ...) form a group: training curves are drawn once per group,
+//! one line per seed, and renders are drawn for the group's first seed only.
 
 use super::html::{self, esc, num, pct};
 use super::svg::{line_chart, Series};
@@ -9,6 +14,7 @@ use super::{Ctx, JobFiles};
 use crate::mesh::TriMesh;
 use crate::render::{render_views, write_png, Colouring, RenderOptions};
 use crate::seg::CLASSES;
+use crate::stages::tables::{count_pm, pct_pm, TablesDoc};
 use serde_json::Value;
 use std::path::Path;
 
@@ -16,6 +22,59 @@ use std::path::Path;
 const MESHES_PER_JOB: usize = 2;
 /// Mesh-settings jobs listed before "and N more".
 const SETTINGS_JOBS: usize = 40;
+
+/// Line colours of per-seed curves, cycled.
+const PALETTE: [&str; 10] =
+    ["#1f77b4", "#ff7f0e", "#2ca02c", "#d62728", "#9467bd", "#8c564b", "#e377c2", "#7f7f7f", "#bcbd22", "#17becf"];
+
+/// A job id without its `seed=` matrix label, and that seed: `train[model=gat,seed=2]` ->
+/// (`train[model=gat]`, `Some("2")`); `train[seed=1]` -> (`train`, `Some("1")`).
+pub(crate) fn without_seed(job: &str) -> (String, Option<String>) {
+    let Some((stage, labels)) = job.strip_suffix(']').and_then(|j| j.split_once('[')) else {
+        return (job.to_string(), None);
+    };
+    let mut seed = None;
+    let rest: Vec<&str> = labels
+        .split(',')
+        .filter(|l| match l.strip_prefix("seed=") {
+            Some(v) if seed.is_none() => {
+                seed = Some(v.to_string());
+                false
+            }
+            _ => true,
+        })
+        .collect();
+    if seed.is_none() {
+        return (job.to_string(), None);
+    }
+    (if rest.is_empty() { stage.to_string() } else { format!("{stage}[{}]", rest.join(",")) }, seed)
+}
+
+/// A job with its seed (from its id), if any.
+type Seeded<'a> = (Option<String>, &'a JobFiles);
+
+/// Jobs grouped by [`without_seed`], groups in order of first appearance, each group by
+/// seed (numerically where the seeds are numbers).
+fn seed_groups<'a>(jobs: &[&'a JobFiles]) -> Vec<(String, Vec<Seeded<'a>>)> {
+    let mut groups: Vec<(String, Vec<Seeded>)> = vec![];
+    for job in jobs {
+        let (key, seed) = without_seed(&job.job);
+        match groups.iter_mut().find(|(k, _)| *k == key) {
+            Some((_, g)) => g.push((seed, job)),
+            None => groups.push((key, vec![(seed, job)])),
+        }
+    }
+    for (_, g) in &mut groups {
+        g.sort_by(|a, b| {
+            let n = |s: &Option<String>| s.as_deref().and_then(|v| v.parse::<f64>().ok());
+            match (n(&a.0), n(&b.0)) {
+                (Some(x), Some(y)) => x.total_cmp(&y),
+                _ => a.0.cmp(&b.0),
+            }
+        });
+    }
+    groups
+}
 
 fn find<'a>(job: &'a JobFiles, suffix: &str) -> Option<&'a str> {
     job.outputs.iter().map(String::as_str).find(|o| o.ends_with(suffix))
@@ -50,44 +109,225 @@ pub fn training(ctx: &mut Ctx, jobs: &[&JobFiles]) -> String {
         return String::new();
     }
     let mut s = String::from("<h2 id=\"training\">Training</h2>");
+    for (key, group) in seed_groups(jobs) {
+        match group.as_slice() {
+            [(_, job)] => training_job(ctx, &mut s, job),
+            _ => training_group(ctx, &mut s, &key, &group),
+        }
+    }
+    s
+}
+
+/// `kind (preset)` from a train job's config.json, or empty.
+fn model_of(ctx: &Ctx, job: &JobFiles) -> String {
+    find(job, "config.json")
+        .and_then(|c| read_json(ctx, c).ok())
+        .map(|c| {
+            let noaug = if c["train"]["augment"].is_null() { ", no augmentation" } else { "" };
+            format!(
+                "{} ({}{noaug})",
+                c["model"]["kind"].as_str().unwrap_or("?"),
+                c["model"]["preset"].as_str().unwrap_or("?")
+            )
+        })
+        .unwrap_or_default()
+}
+
+fn curve(m: &Value, key: &str) -> Vec<(f64, f64)> {
+    m["epochs"]
+        .as_array()
+        .into_iter()
+        .flatten()
+        .filter_map(|e| Some((e["epoch"].as_f64()?, e[key].as_f64()?)))
+        .collect()
+}
+
+/// One train job: its figures, train vs validation curves.
+fn training_job(ctx: &mut Ctx, s: &mut String, job: &JobFiles) {
+    let Some((rel, m)) = job_json(ctx, s, job, "metrics.json", "training curves") else { return };
+    let model = model_of(ctx, job);
+    let epochs = m["epochs"].as_array().map_or(0, Vec::len);
+    let best = m["best_epoch"].as_f64();
+    *s += &format!("<h3>{} <span class=\"meta\">{}</span></h3>", esc(&job.job), esc(&model));
+    *s += &html::table(
+        &format!("training-{}", job.job),
+        &["epochs", "best epoch", "best validation accuracy", "majority-class rate", "parameters"],
+        &[vec![
+            epochs.to_string(),
+            num(&m["best_epoch"]),
+            m["best_val_acc"].as_f64().map(pct).unwrap_or_default(),
+            m["majority_val_acc"].as_f64().map(pct).unwrap_or_default(),
+            num(&m["parameters"]),
+        ]],
+    );
+    let series = |a: &str, b: &str| {
+        vec![
+            Series { name: "train".into(), colour: "#1f77b4", points: curve(&m, a) },
+            Series { name: "validation".into(), colour: "#ff7f0e", points: curve(&m, b) },
+        ]
+    };
+    *s += &line_chart("loss per epoch", "epoch", &series("train_loss", "val_loss"), best);
+    *s += &line_chart("face accuracy per epoch", "epoch", &series("train_acc", "val_acc"), best);
+    *s += &format!("<p class=\"meta\">dashed: the best epoch, whose weights are kept · {}</p>", ctx.link(rel));
+}
+
+/// Train jobs that differ only in their seed: one table row and one curve per seed.
+fn training_group(ctx: &mut Ctx, s: &mut String, key: &str, group: &[Seeded]) {
+    let model = group.iter().map(|(_, j)| model_of(ctx, j)).find(|m| !m.is_empty()).unwrap_or_default();
+    let seeds: Vec<&str> = group.iter().map(|(seed, _)| seed.as_deref().unwrap_or("?")).collect();
+    *s += &format!(
+        "<h3>{} <span class=\"meta\">{} · seeds {}</span></h3>",
+        esc(key),
+        esc(&model),
+        esc(&seeds.join(", "))
+    );
+    let (mut rows, mut loss, mut val, mut links, mut best) = (vec![], vec![], vec![], vec![], vec![]);
+    for (i, (seed, job)) in group.iter().enumerate() {
+        let Some((rel, m)) = job_json(ctx, s, job, "metrics.json", "training curves") else { continue };
+        let name = format!("seed {}", seed.as_deref().unwrap_or("?"));
+        let colour = PALETTE[i % PALETTE.len()];
+        rows.push(vec![
+            esc(&name),
+            m["epochs"].as_array().map_or(0, Vec::len).to_string(),
+            num(&m["best_epoch"]),
+            m["best_val_acc"].as_f64().map(pct).unwrap_or_default(),
+            m["majority_val_acc"].as_f64().map(pct).unwrap_or_default(),
+            num(&m["parameters"]),
+        ]);
+        best.extend(m["best_val_acc"].as_f64());
+        loss.push(Series { name: name.clone(), colour, points: curve(&m, "train_loss") });
+        val.push(Series { name, colour, points: curve(&m, "val_acc") });
+        links.push(ctx.link(rel));
+    }
+    if rows.is_empty() {
+        return;
+    }
+    if let Some(ms) = crate::stages::tables::mean_std(&best).filter(|_| best.len() > 1) {
+        rows.push(vec![
+            "mean ± std".into(),
+            String::new(),
+            String::new(),
+            format!("{} %", pct_pm(&ms)),
+            String::new(),
+            String::new(),
+        ]);
+    }
+    *s += &html::table(
+        &format!("training-{key}"),
+        &["seed", "epochs", "best epoch", "best validation accuracy", "majority-class rate", "parameters"],
+        &rows,
+    );
+    *s += &line_chart("training loss per epoch", "epoch", &loss, None);
+    *s += &line_chart("validation face accuracy per epoch", "epoch", &val, None);
+    *s += &format!("<p class=\"meta\">one line per seed · {}</p>", links.join(" · "));
+}
+
+/// The `tables` kind's Table 1 and Table 2 (mean ± std over seeds), then every seed's numbers.
+pub fn paper_tables(ctx: &mut Ctx, jobs: &[&JobFiles]) -> String {
+    if jobs.is_empty() {
+        return String::new();
+    }
+    let mut s = String::from("<h2 id=\"tables\">Tables over seeds</h2>");
     for job in jobs {
-        let Some((rel, m)) = job_json(ctx, &mut s, job, "metrics.json", "training curves") else { continue };
-        let model = find(job, "config.json")
-            .and_then(|c| read_json(ctx, c).ok())
-            .map(|c| {
-                format!(
-                    "{} ({})",
-                    c["model"]["kind"].as_str().unwrap_or("?"),
-                    c["model"]["preset"].as_str().unwrap_or("?")
-                )
+        let Some((rel, v)) = job_json(ctx, &mut s, job, "tables.json", "tables") else { continue };
+        let doc: TablesDoc = match serde_json::from_value(v) {
+            Ok(d) => d,
+            Err(e) => {
+                s += &ctx.note(format!("tables of {}: {rel}: {e}", job.job));
+                continue;
+            }
+        };
+        let seeds = |v: &[u64]| v.iter().map(u64::to_string).collect::<Vec<_>>().join(", ");
+        let t1: Vec<Vec<String>> = doc
+            .table1
+            .iter()
+            .map(|r| {
+                vec![
+                    esc(&r.name),
+                    pct_pm(&crate::stages::tables::MeanStd { mean: r.mean, std: r.std }),
+                    esc(&seeds(&r.seeds)),
+                    match (r.coverage, r.target_coverage) {
+                        (Some(c), Some(t)) => format!("{:.3} ± {:.3} (target {t:.3})", c.mean, c.std),
+                        _ => "-".into(),
+                    },
+                    r.validation.as_ref().map_or_else(|| "-".into(), pct_pm),
+                ]
             })
-            .unwrap_or_default();
-        let epochs = m["epochs"].as_array().cloned().unwrap_or_default();
-        let curve = |key: &str| -> Vec<(f64, f64)> {
-            epochs.iter().filter_map(|e| Some((e["epoch"].as_f64()?, e[key].as_f64()?))).collect()
-        };
-        let best = m["best_epoch"].as_f64();
-        s += &format!("<h3>{} <span class=\"meta\">{}</span></h3>", esc(&job.job), esc(&model));
+            .collect();
+        s += "<h3>Table 1: held-out face accuracy</h3>";
         s += &html::table(
-            &format!("training-{}", job.job),
-            &["epochs", "best epoch", "best validation accuracy", "majority-class rate", "parameters"],
-            &[vec![
-                epochs.len().to_string(),
-                num(&m["best_epoch"]),
-                m["best_val_acc"].as_f64().map(pct).unwrap_or_default(),
-                m["majority_val_acc"].as_f64().map(pct).unwrap_or_default(),
-                num(&m["parameters"]),
-            ]],
+            &format!("table1-{}", job.job),
+            &["model", "held-out face accuracy %", "seeds", "APS coverage", "best validation accuracy %"],
+            &t1,
         );
-        let series = |a: &str, b: &str| {
-            vec![
-                Series { name: "train".into(), colour: "#1f77b4", points: curve(a) },
-                Series { name: "validation".into(), colour: "#ff7f0e", points: curve(b) },
-            ]
-        };
-        s += &line_chart("loss per epoch", "epoch", &series("train_loss", "val_loss"), best);
-        s += &line_chart("face accuracy per epoch", "epoch", &series("train_acc", "val_acc"), best);
-        s += &format!("<p class=\"meta\">dashed: the best epoch, whose weights are kept · {}</p>", ctx.link(rel));
+        let t2: Vec<Vec<String>> = doc
+            .table2
+            .iter()
+            .map(|r| {
+                vec![
+                    esc(&r.name),
+                    count_pm(&r.incorrect),
+                    count_pm(&r.under_refined),
+                    count_pm(&r.over_refined),
+                    r.accuracy.as_ref().map_or_else(|| "-".into(), pct_pm),
+                    r.max_under_refined.to_string(),
+                ]
+            })
+            .collect();
+        s += "<h3>Table 2: CAD surface classification on the held-out data</h3>";
+        s += &html::table(
+            &format!("table2-{}", job.job),
+            &["model", "incorrect", "under-refined", "over-refined", "accuracy %", "most under-refined (any seed)"],
+            &t2,
+        );
+        let per1: Vec<Vec<String>> = doc
+            .table1
+            .iter()
+            .flat_map(|r| {
+                r.per_seed.iter().map(|p| {
+                    vec![
+                        esc(&r.name),
+                        p.seed.to_string(),
+                        p.test_meshes.len().to_string(),
+                        pct(p.face_accuracy),
+                        p.coverage.map_or_else(|| "-".into(), |c| format!("{c:.3}")),
+                        ctx.link(&p.evaluation),
+                    ]
+                })
+            })
+            .collect();
+        let per2: Vec<Vec<String>> = doc
+            .table2
+            .iter()
+            .flat_map(|r| {
+                r.per_seed.iter().map(|p| {
+                    vec![
+                        esc(&r.name),
+                        p.seed.to_string(),
+                        p.incorrect.to_string(),
+                        p.under_refined.to_string(),
+                        p.over_refined.to_string(),
+                        p.accuracy.map(pct).unwrap_or_else(|| "-".into()),
+                    ]
+                })
+            })
+            .collect();
+        s += "<h3>Per seed</h3>";
+        s += &html::table(
+            &format!("table1-seeds-{}", job.job),
+            &["model", "seed", "test meshes", "held-out face accuracy", "APS coverage", "evaluation"],
+            &per1,
+        );
+        s += &html::table(
+            &format!("table2-seeds-{}", job.job),
+            &["model", "seed", "incorrect", "under-refined", "over-refined", "accuracy"],
+            &per2,
+        );
+        let md = find(job, "tables.md").map(|m| format!(" · {}", ctx.link(m))).unwrap_or_default();
+        s += &format!(
+            "<p class=\"meta\">mean ± sample standard deviation (n - 1) over seeds · {}{md}</p>",
+            ctx.link(rel)
+        );
     }
     s
 }
@@ -102,7 +342,8 @@ pub fn evaluation(ctx: &mut Ctx, jobs: &[&JobFiles]) -> String {
         let model = e["model"].as_str().unwrap_or(&job.job).to_string();
         let f = &e["faces"];
         let c = &f["conformal"];
-        s += &format!("<h3>{}</h3>", esc(&model));
+        let seed = e["seed"].as_u64().map(|n| format!(" <span class=\"meta\">seed {n}</span>")).unwrap_or_default();
+        s += &format!("<h3>{}{seed}</h3>", esc(&model));
         s += &html::table(
             &format!("faces-{}", job.job),
             &["test faces: top-1 accuracy", "conformal method", "alpha", "coverage", "mean set size"],
@@ -215,7 +456,9 @@ pub fn prediction_renders(ctx: &mut Ctx, jobs: &[&JobFiles]) -> String {
         return String::new();
     }
     let mut s = String::from("<h2 id=\"renders\">Test meshes: true vs predicted part</h2>");
-    for job in jobs {
+    let shown = first_seeds(&mut s, jobs);
+    for job in &shown {
+        job_heading(&mut s, job, shown.len());
         let Some((summary, sum)) = job_json(ctx, &mut s, job, "summary.json", "renders") else { continue };
         let dir = Path::new(summary).parent().unwrap_or(Path::new(""));
         for m in sum["meshes"].as_array().into_iter().flatten().take(MESHES_PER_JOB) {
@@ -227,6 +470,28 @@ pub fn prediction_renders(ctx: &mut Ctx, jobs: &[&JobFiles]) -> String {
         }
     }
     s
+}
+
+/// The first seed's job of every seed group (see [`without_seed`]), with a line in `s`
+/// naming the groups whose other seeds are left out: renders stay a few per model.
+fn first_seeds<'a>(s: &mut String, jobs: &[&'a JobFiles]) -> Vec<&'a JobFiles> {
+    let groups = seed_groups(jobs);
+    let left: Vec<String> = groups
+        .iter()
+        .filter(|(_, g)| g.len() > 1)
+        .map(|(k, g)| format!("{} (seed {} of {})", k, g[0].0.as_deref().unwrap_or("?"), g.len()))
+        .collect();
+    if !left.is_empty() {
+        *s += &format!("<p class=\"meta\">one seed per model: {}</p>", esc(&left.join(", ")));
+    }
+    groups.into_iter().map(|(_, g)| g[0].1).collect()
+}
+
+/// With renders of several jobs (a matrix), the job they come from above each one's.
+fn job_heading(s: &mut String, job: &JobFiles, shown: usize) {
+    if shown > 1 {
+        *s += &format!("<h3><code>{}</code></h3>", esc(&job.job));
+    }
 }
 
 fn prediction_pair(ctx: &mut Ctx, job: &str, dir: &Path, stem: &str, mesh: &str) -> Result<String, String> {
@@ -276,7 +541,9 @@ pub fn cad_renders(ctx: &mut Ctx, jobs: &[&JobFiles], all_files: &[&str]) -> Str
         return String::new();
     }
     let mut s = String::from("<h2 id=\"cad\">CAD surfaces: true part vs voted label</h2>");
-    for job in jobs {
+    let shown = first_seeds(&mut s, jobs);
+    for job in &shown {
+        job_heading(&mut s, job, shown.len());
         let files: Vec<&str> =
             job.outputs.iter().map(String::as_str).filter(|o| o.ends_with(".surfaces.json")).collect();
         for rel in files.into_iter().take(MESHES_PER_JOB) {
@@ -373,4 +640,38 @@ pub fn mesh_settings(ctx: &mut Ctx, jobs: &[&JobFiles]) -> String {
         s += &format!("<p class=\"meta\">and {} more jobs (see hangar.lock)</p>", jobs.len() - SETTINGS_JOBS);
     }
     s
+}
+
+#[cfg(test)]
+mod tests {
+    use super::*;
+
+    fn job(id: &str) -> JobFiles {
+        JobFiles { stage: "train".into(), job: id.into(), outputs: vec![] }
+    }
+
+    #[test]
+    fn seeds_are_taken_out_of_job_ids() {
+        assert_eq!(without_seed("train[model=gat,seed=2]"), ("train[model=gat]".into(), Some("2".into())));
+        assert_eq!(without_seed("train[seed=1]"), ("train".into(), Some("1".into())));
+        assert_eq!(without_seed("train[model=gcn]"), ("train[model=gcn]".into(), None));
+        assert_eq!(without_seed("train"), ("train".into(), None));
+        assert_eq!(without_seed("p[a.obj,seed=3,x=1]"), ("p[a.obj,x=1]".into(), Some("3".into())));
+    }
+
+    #[test]
+    fn jobs_group_by_everything_but_the_seed_in_seed_order() {
+        let jobs: Vec<JobFiles> =
+            ["t[model=gat,seed=10]", "t[model=gat,seed=2]", "t[model=gcn,seed=1]", "u"].into_iter().map(job).collect();
+        let refs: Vec<&JobFiles> = jobs.iter().collect();
+        let g = seed_groups(&refs);
+        let keys: Vec<&str> = g.iter().map(|(k, _)| k.as_str()).collect();
+        assert_eq!(keys, ["t[model=gat]", "t[model=gcn]", "u"]);
+        let seeds: Vec<Option<&str>> = g[0].1.iter().map(|(s, _)| s.as_deref()).collect();
+        assert_eq!(seeds, [Some("2"), Some("10")], "numeric order");
+        let mut s = String::new();
+        let first: Vec<&str> = first_seeds(&mut s, &refs).iter().map(|j| j.job.as_str()).collect();
+        assert_eq!(first, ["t[model=gat,seed=2]", "t[model=gcn,seed=1]", "u"]);
+        assert!(s.contains("t[model=gat] (seed 2 of 2)") && !s.contains("gcn"), "{s}");
+    }
 }

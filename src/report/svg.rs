@@ -103,6 +103,10 @@ pub fn line_chart(title: &str, x_label: &str, series: &[Series], marker_x: Optio
             .map(|(k, &(x, y))| format!("{}{:.1} {:.1}", if k == 0 { 'M' } else { 'L' }, sx(x), sy(y)))
             .collect();
         let _ = write!(s, r#"<path d="{}" fill="none" stroke="{}" stroke-width="2"/>"#, d.join(" "), ser.colour);
+        // A lone point (one epoch) is no line: a dot shows it.
+        if let [(x, y)] = ser.points.iter().filter(|(x, y)| x.is_finite() && y.is_finite()).collect::<Vec<_>>()[..] {
+            let _ = write!(s, r#"<circle cx="{:.1}" cy="{:.1}" r="3" fill="{}"/>"#, sx(*x), sy(*y), ser.colour);
+        }
         let ly = TOP + 4.0 + 16.0 * i as f64;
         let lx = W - RIGHT - 150.0;
         let _ = write!(
@@ -205,6 +209,7 @@ mod tests {
         assert!(s.contains("loss &lt;per epoch&gt;") && s.contains("a&amp;b"));
         assert!(s.contains("class=\"marker\""));
         assert!(!s.contains("NaN"), "non-finite points are skipped");
+        assert_eq!(s.matches("<circle").count(), 1, "the series with one finite point gets a dot");
     }
 
     #[test]

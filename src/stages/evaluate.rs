@@ -1,9 +1,14 @@
 //! `uses: evaluate`: the paper's tables for one model's test predictions.
-//! `with: { predictions: DIR, cadmap: DIR, calibration: FILE?, model: NAME }` ->
+//! `with: { predictions: DIR, cadmap: DIR, calibration: FILE?, model: NAME, seed: N? }` ->
 //! `evaluation.json` and `evaluation.md`: face-level top-1 accuracy (per mesh and over the
 //! test set), the confusion matrix, coverage and mean set size of the prediction sets, and
 //! the surface-level counts (incorrect, under-refined, over-refined, accuracy) with and
 //! without conformal voting, in the layout of the paper's Table 2.
+//!
+//! `evaluation.json` also names its run: `"model"` (the label, default `model`), `"seed"`
+//! (the training seed given as `with.seed`, a whole number or its text, e.g.
+//! `"${matrix.seed}"`; `null` when absent) and `"test_meshes"` (the stems evaluated, in
+//! order). The `tables` kind groups evaluations by model and seed from these.
 
 use super::predictions::{labelled_rows, read_dir, top1_sets};
 use crate::cad::{tally, RefinementCounts};
@@ -18,6 +23,17 @@ fn err(m: impl Into<String>) -> BuiltinError {
 
 fn part_index(name: &str) -> Option<usize> {
     PARTS.iter().position(|p| *p == name)
+}
+
+/// `with.seed`: a whole number >= 0, as a number or its text; `None` when absent or null.
+fn seed(w: &serde_json::Value) -> Result<Option<u64>, BuiltinError> {
+    let bad = |v: &serde_json::Value| err(format!("`with.seed` must be a whole number >= 0, not {v}"));
+    match w.get("seed") {
+        None | Some(serde_json::Value::Null) => Ok(None),
+        Some(serde_json::Value::Number(n)) => n.as_u64().map(Some).ok_or_else(|| bad(&w["seed"])),
+        Some(serde_json::Value::String(s)) => s.trim().parse::<u64>().map(Some).map_err(|_| bad(&w["seed"])),
+        Some(v) => Err(bad(v)),
+    }
 }
 
 fn row(name: &str, c: &RefinementCounts) -> String {
@@ -36,7 +52,8 @@ impl Builtin for Evaluate {
     }
 
     fn version(&self) -> &'static str {
-        "1"
+        // 2: `seed` and `test_meshes` in evaluation.json.
+        "2"
     }
 
     fn run(&self, ctx: &mut BuiltinCtx) -> Result<(), BuiltinError> {
@@ -47,6 +64,7 @@ impl Builtin for Evaluate {
         )?;
         let cadmap = ctx.workspace.join(text("cadmap").ok_or_else(|| err("`evaluate` needs `with.cadmap`"))?);
         let model = text("model").unwrap_or_else(|| "model".into());
+        let seed = seed(w)?;
         // Face level.
         let mut confusion = vec![vec![0u64; PARTS.len()]; PARTS.len()];
         let mut per_mesh = Vec::new();
@@ -112,14 +130,17 @@ impl Builtin for Evaluate {
         };
         let doc = serde_json::json!({
             "model": model,
+            "seed": seed,
+            "test_meshes": preds.iter().map(|p| p.stem.as_str()).collect::<Vec<_>>(),
             "faces": { "accuracy": accuracy, "per_mesh": per_mesh, "confusion": confusion, "classes": PARTS, "conformal": conformal },
             "surfaces": { "without_conformal": top, "with_conformal": conf },
         });
         let [(_, out)] = ctx.outs.as_slice() else { return Err(err("`evaluate` writes one directory out")) };
         std::fs::create_dir_all(out)?;
         std::fs::write(out.join("evaluation.json"), serde_json::to_vec_pretty(&doc).unwrap_or_default())?;
+        let seed_note = seed.map(|s| format!(", seed {s}")).unwrap_or_default();
         let mut md = format!(
-            "# Evaluation: {model}\n\nFace-level top-1 accuracy over {} test meshes: {:.2} %\n\n",
+            "# Evaluation: {model}{seed_note}\n\nFace-level top-1 accuracy over {} test meshes: {:.2} %\n\n",
             preds.len(),
             accuracy * 100.0
         );
@@ -133,5 +154,23 @@ impl Builtin for Evaluate {
         std::fs::write(out.join("evaluation.md"), md)?;
         writeln!(ctx.log, "{}: face accuracy {:.3}, {} surfaces", ctx.job, accuracy, truth.len())?;
         Ok(())
+    }
+}
+
+#[cfg(test)]
+mod tests {
+    use super::*;
+    use serde_json::json;
+
+    #[test]
+    fn a_seed_is_a_whole_number_or_its_text() {
+        assert_eq!(seed(&json!({})).unwrap(), None);
+        assert_eq!(seed(&json!({"seed": null})).unwrap(), None);
+        assert_eq!(seed(&json!({"seed": 3})).unwrap(), Some(3));
+        assert_eq!(seed(&json!({"seed": " 12 "})).unwrap(), Some(12));
+        for bad in [json!(-1), json!(1.5), json!("one"), json!([1])] {
+            let e = seed(&json!({ "seed": bad })).unwrap_err().0;
+            assert!(e.contains("`with.seed`"), "{e}");
+        }
     }
 }

@@ -9,6 +9,7 @@ mod predict;
 mod predictions;
 mod remesh;
 mod rules;
+pub mod tables;
 mod train;
 pub mod variants;
 
@@ -27,5 +28,6 @@ pub fn registry() -> Registry {
     r.register(Arc::new(calibrate::Calibrate));
     r.register(Arc::new(cadmap::Cadmap));
     r.register(Arc::new(evaluate::Evaluate));
+    r.register(Arc::new(tables::Tables));
     r
 }

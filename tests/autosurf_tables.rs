@@ -1,0 +1,206 @@
+//! pipelines/autosurf-cpu.yaml end to end at a tiny scale, through the real binary: the same
+//! file with only its sizes changed (two bases of the reference data, one of them held out,
+//! one variant each, one coarse remesh target, one epoch, seeds 1 and 2), then its `tables`
+//! stage checked against the run's own evaluation files: the three models with two seeds
+//! each, every mean and standard deviation recomputed from the per-seed files, the Table 2
+//! counts equal to theirs, both tables in tables.md; then the report (tables as HTML, one
+//! training plot per model, renders of one seed per model).
+
+mod common;
+use common::{Run, Ws};
+use serde_json::Value;
+use serde_yaml::Value as Yaml;
+use std::path::{Path, PathBuf};
+
+const MODELS: [&str; 3] = ["gat", "gat-noaug", "gcn"];
+const SEEDS: [u64; 2] = [1, 2];
+const PIPELINE: &str = "pipelines/autosurf-cpu.yaml";
+
+fn repo() -> &'static Path {
+    Path::new(env!("CARGO_MANIFEST_DIR"))
+}
+
+/// One pymeshlab environment for every test (as in tests/remesh.rs).
+fn envs() -> PathBuf {
+    PathBuf::from(env!("CARGO_TARGET_TMPDIR")).join("hangar-test-envs")
+}
+
+fn hangar(ws: &Ws, args: &[&str]) -> Run {
+    let out = ws.cmd(args).env("HANGAR_ENV_DIR", envs()).output().unwrap();
+    let stdout = String::from_utf8_lossy(&out.stdout).into_owned();
+    let stderr = String::from_utf8_lossy(&out.stderr).into_owned();
+    let json = serde_json::from_str(stdout.trim()).unwrap_or(Value::Null);
+    let r = Run { code: out.status.code().unwrap_or(-1), stdout, stderr, json };
+    assert_eq!(r.code, 0, "hangar {args:?} failed:\n{}\n{}", r.stdout, r.stderr);
+    r
+}
+
+fn json(ws: &Ws, rel: &str) -> Value {
+    serde_json::from_str(&ws.read(rel)).unwrap_or_else(|e| panic!("{rel} is not JSON: {e}"))
+}
+
+/// `root[path...] = value`, asserting that the key is already there (the pipeline still
+/// has the shape this test expects).
+fn set(root: &mut Yaml, path: &[&str], value: Yaml) {
+    let mut cur = root;
+    for k in path {
+        cur = cur.get_mut(*k).unwrap_or_else(|| panic!("{PIPELINE} no longer has `{}`", path.join(".")));
+    }
+    *cur = value;
+}
+
+fn yaml(text: &str) -> Yaml {
+    serde_yaml::from_str(text).unwrap()
+}
+
+/// Mean and sample standard deviation (n - 1), computed here independently of the stage.
+fn mean_std(v: &[f64]) -> (f64, f64) {
+    let n = v.len() as f64;
+    let mean = v.iter().sum::<f64>() / n;
+    let var = if v.len() > 1 { v.iter().map(|x| (x - mean).powi(2)).sum::<f64>() / (n - 1.0) } else { 0.0 };
+    (mean, var.sqrt())
+}
+
+fn assert_close(what: &str, got: &Value, want: f64) {
+    let g = got.as_f64().unwrap_or_else(|| panic!("{what}: {got} is not a number"));
+    assert!((g - want).abs() <= 1e-9 * want.abs().max(1.0), "{what}: tables.json has {g}, the evaluations give {want}");
+}
+
+fn symlink(from: &Path, to: &Path) {
+    std::fs::create_dir_all(to.parent().unwrap()).unwrap();
+    std::os::unix::fs::symlink(from, to).unwrap_or_else(|e| panic!("{} -> {}: {e}", to.display(), from.display()));
+}
+
+#[test]
+fn the_cpu_pipelines_tables_are_recomputed_from_its_evaluations() {
+    let data = repo().join("../shared/data/autosurf-base");
+    if !data.is_dir() {
+        eprintln!("note: ../shared/data/autosurf-base is missing; skipped (.ci/run requires it)");
+        return;
+    }
+    let data = data.canonicalize().unwrap();
+    let ws = Ws::new();
+    // Two small bases (fl42 held out) and the spec, by link; the repo's stages and examples.
+    for f in ["f02.vsp3", "fl42.vsp3", "Data_Breakdown.json"] {
+        symlink(&data.join(f), &ws.p(&format!("data/{f}")));
+    }
+    for d in ["stages", "examples"] {
+        symlink(&repo().join(d), &ws.p(d));
+    }
+    let mut p: Yaml = serde_yaml::from_str(&std::fs::read_to_string(repo().join(PIPELINE)).unwrap()).unwrap();
+    set(&mut p, &["params", "data"], yaml("data"));
+    set(&mut p, &["params", "variants"], yaml("1"));
+    set(&mut p, &["params", "remesh_targets_pct"], yaml("[2.0]"));
+    set(&mut p, &["params", "train", "epochs"], yaml("1"));
+    set(&mut p, &["params", "holdout"], yaml("[fl42]"));
+    let mut with_seeds = vec![];
+    for (name, stage) in p["stages"].as_mapping_mut().unwrap() {
+        if let Some(axis) = stage.get_mut("matrix").and_then(|m| m.get_mut("seed")) {
+            *axis = yaml("[1, 2]");
+            with_seeds.push(name.as_str().unwrap().to_string());
+        }
+    }
+    for s in ["train", "predict_calibration", "predict_test", "calibrate", "cadmap", "evaluate"] {
+        assert!(with_seeds.iter().any(|n| n == s), "{PIPELINE}: stage `{s}` has no seed axis ({with_seeds:?})");
+    }
+    ws.write(PIPELINE, &serde_yaml::to_string(&p).unwrap());
+
+    let run = hangar(&ws, &["run", PIPELINE, "--json", "--jobs", "2"]);
+    assert_eq!(run.stage("train", "ran"), 6, "3 models x 2 seeds: {}", run.stdout);
+    assert_eq!(run.stage("evaluate", "ran"), 6);
+    assert_eq!(run.stage("tables", "ran"), 1);
+
+    let tables = json(&ws, "build/autosurf-cpu/tables/tables.json");
+    let t1 = tables["table1"].as_array().unwrap();
+    let models: Vec<&str> = t1.iter().map(|r| r["model"].as_str().unwrap()).collect();
+    assert_eq!(models, MODELS, "every model, in the paper's order");
+    for (row, model) in t1.iter().zip(MODELS) {
+        assert_eq!(row["seeds"], serde_json::json!(SEEDS), "{model}");
+        let evals: Vec<Value> = SEEDS
+            .iter()
+            .map(|s| {
+                let e = json(&ws, &format!("build/autosurf-cpu/evaluation-{model}-s{s}/evaluation.json"));
+                assert_eq!((e["model"].as_str(), e["seed"].as_u64()), (Some(model), Some(*s)));
+                let meshes = e["test_meshes"].as_array().unwrap();
+                assert!(!meshes.is_empty(), "{model} seed {s}: no test meshes");
+                assert!(meshes.iter().all(|m| m.as_str().unwrap().starts_with("fl42-")), "held out: {meshes:?}");
+                e
+            })
+            .collect();
+        let acc: Vec<f64> = evals.iter().map(|e| e["faces"]["accuracy"].as_f64().unwrap()).collect();
+        let (mean, std) = mean_std(&acc);
+        assert_close(&format!("{model} mean"), &row["mean"], mean);
+        assert_close(&format!("{model} std"), &row["std"], std);
+        for (p, a) in row["per_seed"].as_array().unwrap().iter().zip(&acc) {
+            assert_close(&format!("{model} seed {}", p["seed"]), &p["face_accuracy"], *a);
+        }
+        let cov: Vec<f64> = evals.iter().map(|e| e["faces"]["conformal"]["coverage"].as_f64().unwrap()).collect();
+        let (cmean, cstd) = mean_std(&cov);
+        assert_close(&format!("{model} coverage mean"), &row["coverage"]["mean"], cmean);
+        assert_close(&format!("{model} coverage std"), &row["coverage"]["std"], cstd);
+        assert_close(&format!("{model} target"), &row["target_coverage"], 0.95);
+
+        // Table 2: the top-1 row, then the conformal row, each seed's counts those of its file.
+        let rows: Vec<&Value> = tables["table2"].as_array().unwrap().iter().filter(|r| r["model"] == model).collect();
+        assert_eq!(rows.len(), 2, "{model}: top-1 and conformal rows");
+        for (r, key) in rows.iter().zip(["without_conformal", "with_conformal"]) {
+            const COUNTS: [&str; 3] = ["incorrect", "under_refined", "over_refined"];
+            let (mut per, mut acc) = ([vec![], vec![], vec![]], vec![]);
+            for (p, e) in r["per_seed"].as_array().unwrap().iter().zip(&evals) {
+                let c = &e["surfaces"][key];
+                let n = |k: &str| c[k].as_u64().unwrap();
+                let want = [
+                    n("under_refined") + n("over_refined") + n("wrong_same_level"),
+                    n("under_refined"),
+                    n("over_refined"),
+                ];
+                for (i, k) in COUNTS.into_iter().enumerate() {
+                    assert_eq!(p[k].as_u64(), Some(want[i]), "{model} {key} seed {}: {k}", p["seed"]);
+                    per[i].push(want[i] as f64);
+                }
+                acc.push(n("correct") as f64 / (n("surfaces") - n("unlabelled")) as f64);
+            }
+            for (i, k) in COUNTS.into_iter().enumerate() {
+                let (m, s) = mean_std(&per[i]);
+                assert_close(&format!("{model} {key} {k} mean"), &r[k]["mean"], m);
+                assert_close(&format!("{model} {key} {k} std"), &r[k]["std"], s);
+            }
+            let (m, s) = mean_std(&acc);
+            assert_close(&format!("{model} {key} accuracy mean"), &r["accuracy"]["mean"], m);
+            assert_close(&format!("{model} {key} accuracy std"), &r["accuracy"]["std"], s);
+            let most = per[1].iter().cloned().fold(0.0, f64::max);
+            assert_eq!(r["max_under_refined"].as_f64(), Some(most), "{model} {key}");
+        }
+    }
+    // The ablation is what its name says.
+    for s in SEEDS {
+        let aug =
+            |m: &str| json(&ws, &format!("build/autosurf-cpu/model-{m}-s{s}/config.json"))["train"]["augment"].clone();
+        assert!(aug("gat").is_object() && aug("gat-noaug").is_null(), "seed {s}: gat augments, gat-noaug does not");
+    }
+    let md = ws.read("build/autosurf-cpu/tables/tables.md");
+    for want in [
+        "## Table 1: held-out face accuracy",
+        "| model | held-out face accuracy % |",
+        "## Table 2: CAD surface classification",
+        "| model | incorrect | under-refined | over-refined | accuracy % |",
+        "| the model without augmentation + conformal |",
+        "| naive GCN + conformal |",
+        "APS coverage",
+    ] {
+        assert!(md.contains(want), "tables.md has no `{want}`:\n{md}");
+    }
+
+    // The report: the tables as HTML, one training plot per model, renders of one seed each.
+    let rep = hangar(&ws, &["report", PIPELINE, "--json"]);
+    assert_eq!(rep.json["notes"], serde_json::json!([]), "every section drawn: {}", rep.stdout);
+    let page = ws.read("report/index.html");
+    for id in ["table1-tables", "table2-tables", "training-train[model=gat]", "training-train[model=gcn]"] {
+        assert!(page.contains(&format!("<table id=\"{id}\">")), "no table `{id}` in the report");
+    }
+    assert!(!page.contains("id=\"training-train[model=gat,seed=1]\""), "seeds of a model share one plot");
+    let images = rep.json["images"].as_u64().unwrap();
+    assert!((1..=24).contains(&images), "3 models x 2 meshes x 2 views, twice at most: {images}");
+
+    assert_eq!(hangar(&ws, &["run", PIPELINE, "--json", "--jobs", "2"]).ran(), 0, "a re-run does nothing");
+}
