@@ -122,6 +122,21 @@ pub fn base_of(path: &str) -> String {
     }
 }
 
+/// A mesh's variant (its CAD model): the file stem up to the digits of its last `-v<digits>`
+/// (`airliner-v003-r0.4.obj` and `airliner-v003.obj` are both `airliner-v003`); the whole
+/// stem if there is none.
+pub fn variant_of(path: &str) -> String {
+    let stem = Path::new(path).file_stem().map(|s| s.to_string_lossy().into_owned()).unwrap_or_default();
+    let b = stem.as_bytes();
+    let Some(i) =
+        (0..b.len().saturating_sub(2)).rev().find(|&i| b[i] == b'-' && b[i + 1] == b'v' && b[i + 2].is_ascii_digit())
+    else {
+        return stem;
+    };
+    let end = (i + 2..b.len()).find(|&k| !b[k].is_ascii_digit()).unwrap_or(b.len());
+    stem[..end].to_string()
+}
+
 /// Which meshes train, validate (the calibration set) and test.
 #[derive(Debug, Clone, Serialize, Deserialize, PartialEq)]
 pub struct Split {
@@ -132,9 +147,11 @@ pub struct Split {
     pub test: Vec<String>,
 }
 
-/// Splits by base aircraft: every mesh of a `holdout` base goes to the held-out side, which
-/// is shuffled by `seed` and cut into calibration (`round(fraction * n)`, at least one, and
-/// at least one test mesh when there are two or more) and test meshes. Lists are sorted.
+/// Splits by base aircraft: every mesh of a `holdout` base goes to the held-out side. Its
+/// variants (a variant's meshes: the tessellation and its remeshes, which share one CAD
+/// model) are shuffled by `seed` and cut into calibration (`round(fraction * n)` variants,
+/// at least one, and at least one test variant when there are two or more) and test, so no
+/// geometry is on both sides. Lists are sorted.
 pub fn split(paths: &[String], holdout: &[String], calibration_fraction: f64, seed: u64) -> Result<Split> {
     if holdout.is_empty() {
         return Err(SegError("the split needs at least one held-out base aircraft".into()));
@@ -159,15 +176,17 @@ pub fn split(paths: &[String], holdout: &[String], calibration_fraction: f64, se
     if train.is_empty() {
         return Err(SegError("every mesh is held out: nothing to train on".into()));
     }
-    super::rng::Rng::stream(seed, 2).shuffle(&mut held);
-    let n = held.len();
+    held.sort();
+    let mut variants: Vec<String> = held.iter().map(|p| variant_of(p)).collect::<BTreeSet<_>>().into_iter().collect();
+    super::rng::Rng::stream(seed, 2).shuffle(&mut variants);
+    let n = variants.len();
     let mut n_cal = (calibration_fraction * n as f64).round() as usize;
     n_cal = n_cal.max(1);
     if n >= 2 {
         n_cal = n_cal.min(n - 1);
     }
-    let mut val: Vec<String> = held[..n_cal].to_vec();
-    let mut test: Vec<String> = held[n_cal..].to_vec();
+    let cal: BTreeSet<&String> = variants[..n_cal].iter().collect();
+    let (mut val, mut test): (Vec<String>, Vec<String>) = held.into_iter().partition(|p| cal.contains(&variant_of(p)));
     val.sort();
     test.sort();
     Ok(Split { holdout: holdout.to_vec(), train, val, test })
@@ -226,5 +245,15 @@ mod tests {
         assert!(s.val.iter().chain(&s.test).all(|p| base_of(p) == "c"));
         assert_eq!(s, split(&paths, &["c".into()], 0.4, 1).unwrap());
         assert!(split(&paths, &["zz".into()], 0.4, 1).is_err());
+        assert_eq!(variant_of("build/remesh/a-v001/a-v001-r0.4.obj"), "a-v001");
+        assert_eq!(variant_of("x/fighter-jet-v012.obj"), "fighter-jet-v012");
+        // A variant's remeshes stay on one side.
+        let mut paths = paths.clone();
+        paths.extend((0..5).map(|i| format!("r/c-v{i:03}-r1.0.obj")));
+        let s = split(&paths, &["c".into()], 0.4, 3).unwrap();
+        assert_eq!((s.val.len(), s.test.len()), (4, 6));
+        for v in &s.val {
+            assert!(s.test.iter().all(|t| variant_of(t) != variant_of(v)), "{v} on both sides");
+        }
     }
 }

@@ -2,7 +2,7 @@
 //! (GAT layers), post-processing (ResP blocks with a T-Net), face pooling and an MLP.
 //!
 //! ```text
-//! xyz [N,3] -> T-Net(3) -> Dense(3 -> embed) -> ResP x2 -> T-Net(embed)
+//! features [N,k] -> T-Net(k) -> Dense(k -> embed) -> ResP x2 -> T-Net(embed)
 //!   -> GAT(heads x gat_dims[0]) -> ... -> GAT(heads x gat_dims[3])      (ELU, dropout)
 //!   -> Dense(heads*gat_dims[-1] -> post) -> ResP x2 -> T-Net(post)
 //!   -> per face [min | mean | max] of its 3 vertices [F, 3 post] -> MLP(head) -> 4 scores
@@ -33,8 +33,9 @@ pub struct GatNet {
 
 impl GatNet {
     pub fn new(p: &mut Params, c: &ModelConfig) -> Result<GatNet> {
-        let tnet_in = TNet::new(p, "tnet_in", 3, c.tnet)?;
-        let embed = Dense::new(p, "embed", 3, c.embed)?;
+        let k = c.features.dim();
+        let tnet_in = TNet::new(p, "tnet_in", k, c.tnet)?;
+        let embed = Dense::new(p, "embed", k, c.embed)?;
         let prime = (0..2).map(|i| ResP::new(p, &format!("prime{i}"), c.embed)).collect::<Result<_>>()?;
         let tnet_prime = TNet::new(p, "tnet_prime", c.embed, c.tnet)?;
         let mut gats = Vec::new();

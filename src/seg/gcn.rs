@@ -1,5 +1,5 @@
 //! The naive GCN baseline (Kipf & Welling): six graph convolutions
-//! `H' = ReLU(D^-1/2 (A + I) D^-1/2 H W + b)` on the xyz features, then the same face
+//! `H' = ReLU(D^-1/2 (A + I) D^-1/2 H W + b)` on the node features, then the same face
 //! pooling (min | mean | max) and MLP as the main network. No T-Nets, no attention.
 
 use super::layers::{face_pool, FacesT, GraphT, Linear, Mlp, Mode};
@@ -15,7 +15,7 @@ pub struct GcnNet {
 
 impl GcnNet {
     pub fn new(p: &mut Params, c: &ModelConfig) -> Result<GcnNet> {
-        let mut d = 3;
+        let mut d = c.features.dim();
         let mut convs = Vec::new();
         for (i, &w) in c.gcn_dims.iter().enumerate() {
             convs.push(Linear::new(p, &format!("gcn{i}"), d, w)?);

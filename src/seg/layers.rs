@@ -8,6 +8,7 @@
 //! [`super::fused`] instead.
 
 use super::data::Graph;
+use super::features::Features;
 use super::fused::{self, Csr};
 use super::params::Params;
 use super::rng::Rng;
@@ -94,6 +95,17 @@ impl FacesT {
 pub fn positions(pos: &[[f32; 3]], dtype: DType, device: &Device) -> Result<Tensor> {
     let flat: Vec<f32> = pos.iter().flatten().copied().collect();
     Ok(Tensor::from_vec(flat, (pos.len(), 3), device)?.to_dtype(dtype)?)
+}
+
+/// A mesh's node features ([`Features`]) as an `[N, dim]` tensor.
+pub fn node_features(
+    f: Features,
+    pos: &[[f32; 3]],
+    faces: &[[u32; 3]],
+    dtype: DType,
+    device: &Device,
+) -> Result<Tensor> {
+    Ok(Tensor::from_vec(f.compute(pos, faces), (pos.len(), f.dim()), device)?.to_dtype(dtype)?)
 }
 
 /// `y = x W + b`, Glorot-uniform `W`, zero `b`.

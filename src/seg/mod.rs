@@ -31,6 +31,7 @@ pub mod augment;
 pub mod bench;
 pub mod data;
 pub mod device;
+pub mod features;
 pub mod fused;
 pub mod fused_norm;
 pub mod gat;

@@ -1,6 +1,7 @@
 //! Model configuration (saved as part of a checkpoint's `config.json`), the presets, and the
 //! network behind one type.
 
+use super::features::Features;
 use super::gat::GatNet;
 use super::gcn::GcnNet;
 use super::layers::{FacesT, GraphT, Mode};
@@ -40,11 +41,16 @@ pub struct ModelConfig {
     /// Widths of the GCN baseline's layers.
     pub gcn_dims: Vec<usize>,
     pub classes: usize,
+    /// What each node feeds the network (checkpoints without the field: xyz).
+    #[serde(default)]
+    pub features: Features,
 }
 
 impl ModelConfig {
     /// `paper`: the reference widths (GAT 8 heads x 64, 64, 128, 128 as in the public
     /// notebook; dense embedding 128; post 128; face MLP 512/1024/1024/4; GCN 6 x 128).
+    /// `cpu`: between the two, sized for a CPU run of the ten AutoSurf bases: 4 heads x
+    /// 16, 16, 32, 32, embedding 32, post 64, face MLP 128.
     /// `small`: 2 heads x 16, widths 16-32, for CPU tests.
     pub fn preset(name: &str, kind: ModelKind) -> Result<ModelConfig> {
         let c = match name {
@@ -60,6 +66,21 @@ impl ModelConfig {
                 dropout: 0.1,
                 gcn_dims: vec![128; 6],
                 classes: 4,
+                features: Features::Xyz,
+            },
+            "cpu" => ModelConfig {
+                kind,
+                preset: name.into(),
+                embed: 32,
+                heads: 4,
+                gat_dims: vec![16, 16, 32, 32],
+                post: 64,
+                tnet: 16,
+                head: vec![128],
+                dropout: 0.1,
+                gcn_dims: vec![64; 6],
+                classes: 4,
+                features: Features::Xyz,
             },
             "small" => ModelConfig {
                 kind,
@@ -73,8 +94,9 @@ impl ModelConfig {
                 dropout: 0.1,
                 gcn_dims: vec![16; 6],
                 classes: 4,
+                features: Features::Xyz,
             },
-            _ => return Err(SegError(format!("unknown preset `{name}` (presets: paper, small)"))),
+            _ => return Err(SegError(format!("unknown preset `{name}` (presets: paper, cpu, small)"))),
         };
         Ok(c)
     }

@@ -2,7 +2,7 @@
 //! calibration, test and CAD-mapping stages read (formats in the module doc of `seg`).
 
 use super::data::Graph;
-use super::layers::{positions, FacesT, GraphT, Mode};
+use super::layers::{node_features, FacesT, GraphT, Mode};
 use super::model::Model;
 use super::params::Params;
 use super::train::Checkpoint;
@@ -43,7 +43,7 @@ impl Predictor {
             return Ok(vec![]);
         }
         let gt = GraphT::new(g, DType::F32, &self.device)?;
-        let x = positions(&g.pos, DType::F32, &self.device)?;
+        let x = node_features(self.checkpoint.model.features, &g.pos, &g.faces, DType::F32, &self.device)?;
         let ft = FacesT::new(g, None, &self.device)?;
         let (logits, _) = self.model.forward(&x, &gt, &ft, &mut Mode::eval())?;
         let p = candle_nn::ops::softmax(&logits, 1)?;

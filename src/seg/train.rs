@@ -7,7 +7,8 @@
 
 use super::augment::{augment, Aug};
 use super::data::Graph;
-use super::layers::{positions, FacesT, GraphT, Mode};
+use super::features::Features;
+use super::layers::{node_features, FacesT, GraphT, Mode};
 use super::model::{Model, ModelConfig};
 use super::params::Params;
 use super::rng::Rng;
@@ -34,6 +35,11 @@ pub struct TrainConfig {
     pub face_budget: usize,
     /// Augmentation targets (reached at the last epoch); `None` for no augmentation.
     pub augment: Option<Aug>,
+    /// Weigh each face's loss by the inverse frequency of its class in the training set
+    /// (normalised so the mean weight over the training faces is 1), so the rare engines
+    /// and stabilizers count as much as the fuselage and wings.
+    #[serde(default)]
+    pub class_weights: bool,
 }
 
 impl Default for TrainConfig {
@@ -47,6 +53,7 @@ impl Default for TrainConfig {
             seed: 0,
             face_budget: 20_000,
             augment: Some(Aug::PAPER),
+            class_weights: false,
         }
     }
 }
@@ -107,6 +114,14 @@ impl<'a> Prepared<'a> {
     }
 }
 
+/// What a step's loss is made of besides the faces: the node features, the T-Net weight
+/// and the class weights (`[classes]`, none for plain cross entropy).
+pub struct LossSpec<'a> {
+    pub features: Features,
+    pub gamma: f64,
+    pub class_weights: Option<&'a Tensor>,
+}
+
 /// Loss, correct count and face count of one forward pass over `faces` of `p`.
 #[allow(clippy::too_many_arguments)]
 pub fn step_loss(
@@ -114,17 +129,26 @@ pub fn step_loss(
     p: &Prepared,
     pos: &[[f32; 3]],
     faces: &[usize],
-    gamma: f64,
+    spec: &LossSpec,
     mode: &mut Mode,
     dtype: DType,
     device: &Device,
 ) -> Result<(Tensor, usize)> {
-    let x = positions(pos, dtype, device)?;
+    let x = node_features(spec.features, pos, &p.graph.faces, dtype, device)?;
     let ft = FacesT::new(p.graph, Some(faces), device)?;
     let targets: Vec<u32> = faces.iter().map(|&f| p.graph.labels[f] as u32).collect();
     let targets = Tensor::from_vec(targets, faces.len(), device)?;
     let (logits, mats) = model.forward(&x, &p.gt, &ft, mode)?;
-    let mut loss = candle_nn::loss::cross_entropy(&logits, &targets)?;
+    let mut loss = match spec.class_weights {
+        None => candle_nn::loss::cross_entropy(&logits, &targets)?,
+        Some(w) => {
+            // sum_f w[y_f] * -log p_f(y_f) / sum_f w[y_f]
+            let w = w.index_select(&targets, 0)?;
+            let logp = candle_nn::ops::log_softmax(&logits, 1)?.gather(&targets.unsqueeze(1)?, 1)?.squeeze(1)?;
+            ((logp * &w)?.sum_all()? / w.sum_all()?.to_dtype(DType::F64)?.to_scalar::<f64>()?)?.neg()?
+        }
+    };
+    let gamma = spec.gamma;
     for a in &mats {
         loss = (loss + (super::layers::tnet_regulariser(a)? * gamma)?)?;
     }
@@ -133,14 +157,23 @@ pub fn step_loss(
     Ok((loss, correct))
 }
 
-/// Mean loss and accuracy over every labelled face of `set` (no dropout, no augmentation).
-pub fn evaluate(model: &Model, set: &[Prepared], gamma: f64, dtype: DType, device: &Device) -> Result<(f64, f64)> {
+/// Mean loss (plain cross entropy) and accuracy over every labelled face of `set` (no
+/// dropout, no augmentation).
+pub fn evaluate(
+    model: &Model,
+    set: &[Prepared],
+    features: Features,
+    gamma: f64,
+    dtype: DType,
+    device: &Device,
+) -> Result<(f64, f64)> {
+    let spec = LossSpec { features, gamma, class_weights: None };
     let (mut loss, mut correct, mut total) = (0.0, 0usize, 0usize);
     for p in set {
         if p.labelled.is_empty() {
             continue;
         }
-        let (l, c) = step_loss(model, p, &p.graph.pos, &p.labelled, gamma, &mut Mode::eval(), dtype, device)?;
+        let (l, c) = step_loss(model, p, &p.graph.pos, &p.labelled, &spec, &mut Mode::eval(), dtype, device)?;
         loss += l.to_dtype(DType::F64)?.to_scalar::<f64>()? * p.labelled.len() as f64;
         correct += c;
         total += p.labelled.len();
@@ -149,7 +182,7 @@ pub fn evaluate(model: &Model, set: &[Prepared], gamma: f64, dtype: DType, devic
     Ok((loss / t, correct as f64 / t))
 }
 
-fn majority(set: &[&Graph]) -> f64 {
+fn class_counts(set: &[&Graph]) -> [usize; 4] {
     let mut n = [0usize; 4];
     for g in set {
         for &l in &g.labels {
@@ -158,8 +191,22 @@ fn majority(set: &[&Graph]) -> f64 {
             }
         }
     }
+    n
+}
+
+fn majority(set: &[&Graph]) -> f64 {
+    let n = class_counts(set);
     let t: usize = n.iter().sum();
     n.iter().copied().max().unwrap_or(0) as f64 / t.max(1) as f64
+}
+
+/// Inverse class frequencies over `set`, scaled so the mean weight over its labelled faces
+/// is 1 (`total / (classes present * count)`); 0 for a class absent from it.
+pub fn balanced_weights(set: &[&Graph]) -> [f64; 4] {
+    let n = class_counts(set);
+    let total: usize = n.iter().sum();
+    let present = n.iter().filter(|&&c| c > 0).count().max(1);
+    n.map(|c| if c == 0 { 0.0 } else { total as f64 / (present * c) as f64 })
 }
 
 /// What [`train`] returns: the trained store (best epoch's weights), the model and metrics.
@@ -215,6 +262,14 @@ pub fn train_with(
         params.all_vars(),
         ParamsAdamW { lr: tc.lr, beta1: 0.9, beta2: 0.999, eps: 1e-8, weight_decay: 0.0 },
     )?;
+    let weights = if tc.class_weights {
+        let w = balanced_weights(&train_set.iter().collect::<Vec<_>>());
+        writeln!(log, "class weights {:?}", w.map(|x| (x * 1000.0).round() / 1000.0))?;
+        Some(Tensor::from_vec(w.to_vec(), 4, device)?.to_dtype(dtype)?)
+    } else {
+        None
+    };
+    let spec = LossSpec { features: mc.features, gamma: tc.gamma, class_weights: weights.as_ref() };
     let mut rng = Rng::stream(tc.seed, 3);
     let mut mode = Mode { train: true, rng: Rng::stream(tc.seed, 4) };
     let mut epochs = Vec::new();
@@ -256,7 +311,7 @@ pub fn train_with(
                 Some(xi) => augment(&p.graph.pos, xi, &mut rng),
                 None => p.graph.pos.clone(),
             };
-            let (loss, c) = step_loss(&model, p, &pos, &faces, tc.gamma, &mut mode, dtype, device)?;
+            let (loss, c) = step_loss(&model, p, &pos, &faces, &spec, &mut mode, dtype, device)?;
             let lv = loss.to_dtype(DType::F64)?.to_scalar::<f64>()?;
             if !lv.is_finite() {
                 return Err(SegError(format!("epoch {epoch}: the loss is {lv} on {}", p.graph.path)));
@@ -269,7 +324,7 @@ pub fn train_with(
             let (loss, acc) = (loss_sum / total as f64, correct as f64 / total as f64);
             on(TrainEvent::Step { epoch, epochs: tc.epochs, step, steps, loss, acc });
         }
-        let (val_loss, val_acc) = evaluate(&model, &va, tc.gamma, dtype, device)?;
+        let (val_loss, val_acc) = evaluate(&model, &va, mc.features, tc.gamma, dtype, device)?;
         let m = EpochMetrics {
             epoch,
             lr,
@@ -333,6 +388,28 @@ pub fn write_checkpoint(t: &Trained, dir: &Path) -> Result<()> {
 #[cfg(test)]
 mod tests {
     use super::*;
+
+    #[test]
+    fn balanced_weights_make_every_present_class_count_alike() {
+        let g = |labels: Vec<i64>| Graph {
+            path: "m.obj".into(),
+            pos: vec![],
+            src: vec![],
+            dst: vec![],
+            faces: vec![],
+            labels,
+        };
+        let a = g(vec![0, 0, 0, 0, 0, 0, 3, 3, -1]);
+        let b = g(vec![1, 1, 0, 0]);
+        let w = balanced_weights(&[&a, &b]);
+        // 12 labelled faces: 8 fuselage, 2 stabilizer, 0 engine, 2 wing; 3 classes present.
+        assert_eq!(w, [12.0 / 24.0, 12.0 / 6.0, 0.0, 12.0 / 6.0]);
+        // Each present class carries the same total weight, and the mean weight is 1.
+        let n = [8.0, 2.0, 0.0, 2.0];
+        let per_class: Vec<f64> = (0..4).map(|c| w[c] * n[c]).collect();
+        assert_eq!(per_class, vec![4.0, 4.0, 0.0, 4.0]);
+        assert_eq!(per_class.iter().sum::<f64>() / 12.0, 1.0);
+    }
 
     #[test]
     fn staircase_decays_fifteen_times() {

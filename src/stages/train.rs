@@ -11,10 +11,13 @@
 //! ```
 //!
 //! Arguments (all optional but `holdout`): `holdout` (base aircraft names, i.e. file-name
-//! prefixes before `-v`; a list or one string), `preset` (`paper` | `small`, default
-//! `paper`), `model` (`gat` | `gcn`, default `gat`), `epochs` (200), `lr` (1e-4),
+//! prefixes before `-v`; a list or one string), `preset` (`paper` | `cpu` | `small`, default
+//! `paper`), `model` (`gat` | `gat-noaug` (the model without its augmentation layer) |
+//! `gcn`, default `gat`), `features` (`xyz`, the paper's, or `xyz+normal`; see
+//! `seg::features`), `class_weights` (false: inverse-frequency weighted loss when true), `epochs` (200), `lr` (1e-4),
 //! `lr_decays` (15), `seed` (0), `calibration_fraction` (0.5: the share of held-out meshes
 //! that validate during training and calibrate the conformal stage; the rest are test),
+//! `split_seed` (the seed of the held-out side's calibration/test cut; default `seed`),
 //! `face_budget` (20000 faces per mesh and step; 0 = all), `augment` (true), `cache` (a
 //! workspace-relative directory for prepared graphs; none by default), `device` (`cpu`, or
 //! `cuda` in a build with the `cuda` feature).
@@ -23,6 +26,7 @@
 //! `split.json` (`{"holdout", "train", "val", "test"}`: workspace-relative mesh paths).
 
 use crate::exec::builtin::{Builtin, BuiltinCtx, BuiltinError};
+use crate::seg::features::Features;
 use crate::seg::model::{ModelConfig, ModelKind};
 use crate::seg::train::TrainConfig;
 use crate::seg::{augment::Aug, data};
@@ -51,6 +55,21 @@ fn whole(ctx: &BuiltinCtx, key: &str, default: usize) -> Result<usize, BuiltinEr
     Ok(v as usize)
 }
 
+/// A boolean argument (`true`/`false`, or those words as text).
+fn flag(ctx: &BuiltinCtx, key: &str, default: bool) -> Result<bool, BuiltinError> {
+    match ctx.with.get(key) {
+        None | Some(serde_json::Value::Null) => Ok(default),
+        Some(v) => v
+            .as_bool()
+            .or_else(|| match v.as_str().map(str::trim) {
+                Some("true") => Some(true),
+                Some("false") => Some(false),
+                _ => None,
+            })
+            .ok_or_else(|| err(format!("`with.{key}` must be true or false, not {v}"))),
+    }
+}
+
 pub(crate) fn text<'a>(ctx: &'a BuiltinCtx, key: &str) -> Option<&'a str> {
     ctx.with.get(key).and_then(|v| v.as_str())
 }
@@ -75,7 +94,8 @@ impl Builtin for Train {
     fn version(&self) -> &'static str {
         // 2: metrics.json without per-epoch wall times (byte-reproducible).
         // 3: the GAT layer, norms and biases through fused ops (same maths, other rounding).
-        "3"
+        // 4: the held-out side split by variant (a variant's remeshes stay together).
+        "4"
     }
 
     fn run(&self, ctx: &mut BuiltinCtx) -> Result<(), BuiltinError> {
@@ -92,6 +112,9 @@ impl Builtin for Train {
             "augment",
             "cache",
             "device",
+            "features",
+            "class_weights",
+            "split_seed",
         ];
         if let Some(k) = ctx.with.as_object().and_then(|o| o.keys().find(|k| !known.contains(&k.as_str())).cloned()) {
             return Err(err(format!("`train` has no argument `{k}` (it takes {})", known.join(", "))));
@@ -101,17 +124,21 @@ impl Builtin for Train {
             .get("holdout")
             .and_then(strings)
             .ok_or_else(|| err("`train` needs `with.holdout`: the base aircraft to hold out (names)"))?;
-        let kind = match text(ctx, "model").unwrap_or("gat") {
-            "gat" => ModelKind::Gat,
-            "gcn" => ModelKind::Gcn,
-            m => return Err(err(format!("`with.model` must be `gat` or `gcn`, not `{m}`"))),
+        // `gat-noaug` is the paper's ablation, the model without its augmentation layer, as
+        // one value a `matrix:` axis can hold.
+        let (kind, ablated) = match text(ctx, "model").unwrap_or("gat") {
+            "gat" => (ModelKind::Gat, false),
+            "gat-noaug" => (ModelKind::Gat, true),
+            "gcn" => (ModelKind::Gcn, false),
+            m => return Err(err(format!("`with.model` must be `gat`, `gat-noaug` or `gcn`, not `{m}`"))),
         };
-        let mc = ModelConfig::preset(text(ctx, "preset").unwrap_or("paper"), kind).map_err(|e| err(e.0))?;
+        let mut mc = ModelConfig::preset(text(ctx, "preset").unwrap_or("paper"), kind).map_err(|e| err(e.0))?;
+        if let Some(f) = text(ctx, "features") {
+            mc.features = Features::parse(f)
+                .ok_or_else(|| err(format!("`with.features` must be `xyz` or `xyz+normal`, not `{f}`")))?;
+        }
         let d = TrainConfig::default();
-        let augment = match ctx.with.get("augment") {
-            None => true,
-            Some(v) => v.as_bool().or_else(|| v.as_str().map(|s| s != "false")).unwrap_or(true),
-        };
+        let augment = !ablated && flag(ctx, "augment", true)?;
         let tc = TrainConfig {
             epochs: whole(ctx, "epochs", d.epochs)?,
             lr: num(ctx, "lr", d.lr)?,
@@ -119,6 +146,7 @@ impl Builtin for Train {
             seed: whole(ctx, "seed", 0)? as u64,
             face_budget: whole(ctx, "face_budget", d.face_budget)?,
             augment: augment.then_some(Aug::PAPER),
+            class_weights: flag(ctx, "class_weights", false)?,
             ..d
         };
         if tc.epochs == 0 || tc.lr.is_nan() || tc.lr <= 0.0 {
@@ -135,7 +163,10 @@ impl Builtin for Train {
         if meshes.is_empty() {
             return Err(err("`train` found no `.obj` meshes among its inputs"));
         }
-        let split = data::split(&meshes, &holdout, cal, tc.seed).map_err(|e| err(e.0))?;
+        // A seed sweep (`matrix: { seed: [...] }`) compares trainings on one split: give
+        // `split_seed` and only the training's draws change with `seed`.
+        let split_seed = whole(ctx, "split_seed", tc.seed as usize)? as u64;
+        let split = data::split(&meshes, &holdout, cal, split_seed).map_err(|e| err(e.0))?;
         let load = |list: &[String]| -> Result<Vec<data::Graph>, BuiltinError> {
             list.iter()
                 .map(|p| {
