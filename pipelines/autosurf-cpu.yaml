@@ -17,7 +17,7 @@ params:
   remesh_targets_pct: [1.0, 1.5]
   maxsurfdist_pct: 0.5
   holdout: [fl42, fl52]
-  train: { preset: cpu, epochs: 7, lr: 0.002, lr_decays: 3, features: xyz+normal }
+  train: { preset: cpu, epochs: 10, lr: 0.002, lr_decays: 3, features: xyz+normal }
   alpha: 0.05
   flow: { mach: 0.65, altitude_m: 0, yplus: 1 }
 inputs:
@@ -49,7 +49,9 @@ stages:
   train:
     description: the model, the model without augmentation and the naive GCN, three seeds each
     uses: train
-    deps: [variants, remesh]
+    # The remeshes only: the tessellations' regular grids are what remeshing exists to
+    # hide, and leaving them out halves the nodes a CPU epoch visits.
+    deps: [remesh]
     matrix: { model: [gat, gat-noaug, gcn], seed: [1, 2, 3] }
     with:
       holdout: "${params.holdout}"

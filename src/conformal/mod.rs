@@ -85,6 +85,8 @@ pub enum Method {
     ApsRandomized,
     ApsClassConditional,
     ApsClassConditionalRandomized,
+    /// Meshes, not faces, as the exchangeable units ([`calibrate_per_mesh`]).
+    ApsPerMesh,
 }
 
 impl Method {
@@ -111,6 +113,7 @@ impl Method {
             Method::ApsRandomized => "aps_randomized",
             Method::ApsClassConditional => "aps_class_conditional",
             Method::ApsClassConditionalRandomized => "aps_class_conditional_randomized",
+            Method::ApsPerMesh => "aps_per_mesh",
         }
     }
 }
@@ -395,6 +398,72 @@ pub fn calibrate(probs: &[Vec<f64>], labels: &[usize], opts: &CalibrateOptions) 
     })
 }
 
+/// APS calibrated with whole meshes as the exchangeable units: the faces of one mesh are
+/// not exchangeable with another's (they share a geometry and the network's errors on it),
+/// so the face-level guarantee does not carry over to a new mesh. Here `meshes` holds each
+/// calibration mesh's probability rows and labels; with `F_m(t)` the share of mesh m's
+/// faces whose APS score is at most t, the threshold is the smallest score t with
+/// `sum_m F_m(t) >= (M + 1)(1 - alpha)` over the M meshes. For a new mesh exchangeable with
+/// them, its expected share of covered faces is then at least 1 - alpha (the sum with the
+/// new mesh's share, which is at most 1, reaches the same bound, and the symmetric
+/// threshold of all M + 1 meshes is no larger). A finite threshold needs M >= 1/alpha - 1
+/// meshes (19 at alpha = 0.05); with fewer it is +infinity and sets hold every class.
+/// `n` of the result counts meshes, `k` is `ceil((M + 1)(1 - alpha))`.
+pub fn calibrate_per_mesh(meshes: &[(Vec<Vec<f64>>, Vec<usize>)], alpha: f64) -> Result<Calibration, ConformalError> {
+    if !(alpha > 0.0 && alpha < 1.0) {
+        return Err(ConformalError::InvalidAlpha(alpha));
+    }
+    let mut weighted: Vec<(f64, f64)> = Vec::new();
+    let mut classes = None;
+    let mut m = 0usize;
+    for (probs, labels) in meshes {
+        if probs.is_empty() {
+            continue;
+        }
+        let c = validate_rows(probs, classes)?;
+        classes = Some(c);
+        validate_labels(labels, probs.len(), c)?;
+        let w = 1.0 / probs.len() as f64;
+        weighted.extend(probs.iter().zip(labels).map(|(row, &y)| (aps_scores(row, None)[y], w)));
+        m += 1;
+    }
+    let classes = classes.ok_or(ConformalError::Empty("probability rows"))?;
+    weighted.sort_by(|a, b| a.0.total_cmp(&b.0));
+    let target = (m as f64 + 1.0) * (1.0 - alpha);
+    let mut cum = 0.0;
+    let mut threshold = None;
+    for (i, &(score, w)) in weighted.iter().enumerate() {
+        cum += w;
+        // Equal scores enter together: the threshold is a score, and F_m counts <=.
+        let last_of_tie = weighted.get(i + 1).is_none_or(|next| next.0 != score);
+        if last_of_tie && cum >= target - 1e-9 {
+            threshold = Some(score);
+            break;
+        }
+    }
+    let mut warnings = Vec::new();
+    if threshold.is_none() {
+        warnings.push(format!(
+            "alpha = {alpha} with {m} calibration meshes: a finite per-mesh threshold needs at least {} \
+             meshes, so every prediction set holds all classes",
+            min_points_for_finite_threshold(alpha)
+        ));
+    }
+    Ok(Calibration {
+        method: Method::ApsPerMesh,
+        alpha,
+        n: m,
+        classes,
+        k: quantile_rank(m, alpha),
+        threshold,
+        thresholds: None,
+        n_per_class: None,
+        randomized: false,
+        seed: None,
+        warnings,
+    })
+}
+
 /// The prediction set of each row: `sets[i][c]` is true when class c is in row i's set.
 /// Randomised calibrations draw U per row position (`Phase::Sets`), so the same rows give the
 /// same sets.
@@ -476,6 +545,49 @@ mod tests {
 
     fn opts(alpha: f64) -> CalibrateOptions {
         CalibrateOptions { alpha, ..Default::default() }
+    }
+
+    /// A mesh whose faces' true class (0) is also their top class, with these APS scores.
+    fn mesh(scores: &[f64]) -> (Vec<Vec<f64>>, Vec<usize>) {
+        (
+            scores.iter().map(|&s| vec![s, (1.0 - s) / 3.0, (1.0 - s) / 3.0, (1.0 - s) / 3.0]).collect(),
+            vec![0; scores.len()],
+        )
+    }
+
+    #[test]
+    fn per_mesh_calibration_weighs_meshes_not_faces() {
+        // alpha 0.5, 3 meshes: the threshold is the first score where the meshes' covered
+        // shares sum to (3 + 1) * 0.5 = 2: 0.3 (0.5), 0.5 (1.5), 0.6 (1.75), 0.7 (2.0).
+        let meshes = [mesh(&[0.3, 0.9]), mesh(&[0.5]), mesh(&[0.6, 0.7, 0.8, 0.95])];
+        let c = calibrate_per_mesh(&meshes, 0.5).unwrap();
+        assert_eq!((c.method, c.n, c.threshold), (Method::ApsPerMesh, 3, Some(0.7)));
+        assert!(c.warnings.is_empty());
+        c.validate().unwrap();
+        // Face-level APS on the same 7 faces counts the 4-face mesh four times:
+        // k = ceil(8 * 0.5) = 4 -> the 4th smallest score, 0.7, here by coincidence; a
+        // mesh of many easy faces pulls it down while the per-mesh threshold stays.
+        let mut big = mesh(&[0.3; 40]);
+        big.0.extend(mesh(&[0.9]).0);
+        big.1.push(0);
+        let faces =
+            calibrate(&[big.0.clone(), meshes[1].0.clone()].concat(), &[big.1.clone(), vec![0]].concat(), &opts(0.5))
+                .unwrap();
+        assert_eq!(faces.threshold, Some(0.3));
+        let per_mesh = calibrate_per_mesh(&[big, meshes[1].clone()], 0.5).unwrap();
+        // Shares: 0.3 -> 40/41, 0.5 -> 1 + 40/41 >= (2 + 1) * 0.5 = 1.5.
+        assert_eq!(per_mesh.threshold, Some(0.5));
+    }
+
+    #[test]
+    fn per_mesh_calibration_needs_enough_meshes_for_a_finite_threshold() {
+        let few: Vec<_> = (0..18).map(|_| mesh(&[0.4, 0.6])).collect();
+        let c = calibrate_per_mesh(&few, 0.05).unwrap();
+        assert_eq!(c.threshold, None);
+        assert!(c.warnings[0].contains("at least 19 meshes"), "{:?}", c.warnings);
+        let enough: Vec<_> = (0..19).map(|_| mesh(&[0.4, 0.6])).collect();
+        assert_eq!(calibrate_per_mesh(&enough, 0.05).unwrap().threshold, Some(0.6));
+        assert!(calibrate_per_mesh(&[], 0.05).is_err());
     }
 
     #[test]

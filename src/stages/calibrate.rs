@@ -1,9 +1,11 @@
 //! `uses: calibrate`: APS calibration on the calibration meshes' predictions.
 //! `with: { predictions: DIR, alpha: 0.05, class_conditional: false, randomized: false,
-//! seed: 0 }` -> `calibration.json` in the job's directory out.
+//! seed: 0, per_mesh: false }` -> `calibration.json` in the job's directory out.
+//! `per_mesh: true` calibrates with meshes as the exchangeable units
+//! ([`crate::conformal::calibrate_per_mesh`]; not with the other two options).
 
 use super::predictions::{labelled_rows, read_dir};
-use crate::conformal::{calibrate, CalibrateOptions};
+use crate::conformal::{calibrate, calibrate_per_mesh, CalibrateOptions};
 use crate::exec::builtin::{Builtin, BuiltinCtx, BuiltinError};
 
 pub struct Calibrate;
@@ -14,7 +16,8 @@ impl Builtin for Calibrate {
     }
 
     fn version(&self) -> &'static str {
-        "1"
+        // 2: `per_mesh`.
+        "2"
     }
 
     fn run(&self, ctx: &mut BuiltinCtx) -> Result<(), BuiltinError> {
@@ -35,7 +38,18 @@ impl Builtin for Calibrate {
             class_conditional: b("class_conditional"),
             seed: Some(num("seed", 0.0) as u64),
         };
-        let cal = calibrate(&probs, &labels, &opts).map_err(|e| BuiltinError(e.to_string()))?;
+        let cal = if b("per_mesh") {
+            if opts.randomized || opts.class_conditional {
+                return Err(BuiltinError(
+                    "`calibrate`: `per_mesh` takes neither `randomized` nor `class_conditional`".into(),
+                ));
+            }
+            let meshes: Vec<_> = preds.iter().map(|p| labelled_rows(std::slice::from_ref(p))).collect();
+            calibrate_per_mesh(&meshes, opts.alpha)
+        } else {
+            calibrate(&probs, &labels, &opts)
+        }
+        .map_err(|e| BuiltinError(e.to_string()))?;
         for warning in &cal.warnings {
             writeln!(ctx.log, "warning: {warning}")?;
         }

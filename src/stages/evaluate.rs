@@ -1,7 +1,8 @@
 //! `uses: evaluate`: the paper's tables for one model's test predictions.
 //! `with: { predictions: DIR, cadmap: DIR, calibration: FILE?, model: NAME, seed: N? }` ->
 //! `evaluation.json` and `evaluation.md`: face-level top-1 accuracy (per mesh and over the
-//! test set), the confusion matrix, coverage and mean set size of the prediction sets, and
+//! test set), the confusion matrix, coverage and mean set size of the prediction sets (over
+//! all test faces, and per test mesh: mean, minimum, meshes below 1 - alpha), and
 //! the surface-level counts (incorrect, under-refined, over-refined, accuracy) with and
 //! without conformal voting, in the layout of the paper's Table 2.
 //!
@@ -52,8 +53,8 @@ impl Builtin for Evaluate {
     }
 
     fn version(&self) -> &'static str {
-        // 2: `seed` and `test_meshes` in evaluation.json.
-        "2"
+        // 2: `seed` and `test_meshes` in evaluation.json. 3: per-mesh coverage.
+        "3"
     }
 
     fn run(&self, ctx: &mut BuiltinCtx) -> Result<(), BuiltinError> {
@@ -94,10 +95,27 @@ impl Builtin for Evaluate {
                     serde_json::from_slice(&std::fs::read(&path).map_err(|e| err(format!("{}: {e}", path.display())))?)
                         .map_err(|e| err(format!("{}: {e}", path.display())))?;
                 let sets = crate::conformal::prediction_sets(&cal, &probs).map_err(|e| err(e.to_string()))?;
+                // Each test mesh's own coverage: its faces are not exchangeable with another
+                // mesh's, so the face-level figure can hide meshes far below 1 - alpha.
+                let mut mesh_cov = Vec::new();
+                for p in &preds {
+                    let (mp, ml) = labelled_rows(std::slice::from_ref(p));
+                    if mp.is_empty() {
+                        continue;
+                    }
+                    let ms = crate::conformal::prediction_sets(&cal, &mp).map_err(|e| err(e.to_string()))?;
+                    mesh_cov.push(crate::conformal::coverage(&ms, &ml).map_err(|e| err(e.to_string()))?);
+                }
+                let n = mesh_cov.len().max(1) as f64;
                 serde_json::json!({
                     "alpha": cal.alpha, "method": cal.method,
                     "coverage": crate::conformal::coverage(&sets, &labels).map_err(|e| err(e.to_string()))?,
                     "mean_set_size": crate::conformal::mean_set_size(&sets).map_err(|e| err(e.to_string()))?,
+                    "per_mesh_coverage": {
+                        "mean": mesh_cov.iter().sum::<f64>() / n,
+                        "min": mesh_cov.iter().copied().fold(f64::INFINITY, f64::min).min(1.0),
+                        "below_target": mesh_cov.iter().filter(|&&c| c < 1.0 - cal.alpha).count(),
+                    },
                 })
             }
         };

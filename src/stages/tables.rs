@@ -120,6 +120,9 @@ pub struct SeedFaces {
     pub seed: u64,
     pub face_accuracy: f64,
     pub coverage: Option<f64>,
+    /// The lowest coverage of one test mesh (evaluations that record it).
+    #[serde(default)]
+    pub min_mesh_coverage: Option<f64>,
     /// The evaluated test mesh stems.
     pub test_meshes: Vec<String>,
     /// The evaluation file (workspace-relative).
@@ -204,6 +207,13 @@ struct EvalFaces {
 struct EvalConformal {
     alpha: f64,
     coverage: f64,
+    #[serde(default)]
+    per_mesh_coverage: Option<EvalMeshCoverage>,
+}
+
+#[derive(Deserialize)]
+struct EvalMeshCoverage {
+    min: f64,
 }
 
 #[derive(Deserialize)]
@@ -342,6 +352,13 @@ fn table1_row(
             seed: e.seed,
             face_accuracy: e.file.faces.accuracy,
             coverage: e.file.faces.conformal.as_ref().map(|c| c.coverage),
+            min_mesh_coverage: e
+                .file
+                .faces
+                .conformal
+                .as_ref()
+                .and_then(|c| c.per_mesh_coverage.as_ref())
+                .map(|m| m.min),
             test_meshes: e.file.test_meshes.clone(),
             evaluation: e.path.clone(),
             training: trained.get(&(label.to_string(), e.seed)).cloned(),
@@ -509,18 +526,21 @@ pub fn markdown(doc: &TablesDoc) -> String {
         }
     }
     s.push_str("\n## Per seed\n\n");
-    s.push_str("| model | seed | test meshes | held-out face accuracy % | APS coverage | best validation accuracy % (epoch) |\n");
-    s.push_str("|---|---|---|---|---|---|\n");
+    s.push_str(
+        "| model | seed | test meshes | held-out face accuracy % | APS coverage | lowest coverage of a mesh | best validation accuracy % (epoch) |\n",
+    );
+    s.push_str("|---|---|---|---|---|---|---|\n");
     for r in &doc.table1 {
         for p in &r.per_seed {
             let cov = p.coverage.map_or_else(|| "-".into(), |c| format!("{c:.3}"));
+            let low = p.min_mesh_coverage.map_or_else(|| "-".into(), |c| format!("{c:.3}"));
             let val = p.training.as_ref().map_or_else(
                 || "-".into(),
                 |t| format!("{:.2} ({} of {})", t.best_val_acc * 100.0, t.best_epoch + 1, t.epochs),
             );
             let _ = writeln!(
                 s,
-                "| {} | {} | {} | {:.2} | {cov} | {val} |",
+                "| {} | {} | {} | {:.2} | {cov} | {low} | {val} |",
                 r.name,
                 p.seed,
                 p.test_meshes.len(),
@@ -762,7 +782,7 @@ mod tests {
         assert_eq!((t.metrics.as_str(), t.epochs, t.best_epoch), ("m-gat-s2/metrics.json", 3, 1));
         assert!(doc.table1[1].per_seed[0].training.is_some(), "gat without augmentation, seed 1");
         assert_eq!(doc.table1[1].validation, None, "seed 2 of gat-noaug has no training run among the inputs");
-        assert!(f.run().unwrap().1.contains("| the model | 2 | 2 | 90.00 | 0.900 | 90.00 (2 of 3) |"));
+        assert!(f.run().unwrap().1.contains("| the model | 2 | 2 | 90.00 | 0.900 | - | 90.00 (2 of 3) |"));
     }
 
     #[test]

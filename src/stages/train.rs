@@ -4,7 +4,7 @@
 //! ```yaml
 //! train:
 //!   uses: train
-//!   deps: [{ stage: remesh, glob: "*.obj" }]
+//!   deps: [remesh]
 //!   with: { holdout: [canard, turboprop], preset: small, epochs: 20, lr: 1e-3, seed: 0,
 //!           model: gat, calibration_fraction: 0.5 }
 //!   outs: ["build/model/"]
