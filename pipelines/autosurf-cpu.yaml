@@ -46,6 +46,11 @@ stages:
       maxsurfdist: "${params.maxsurfdist_pct}"
     outs: ["build/autosurf-cpu/remesh/${item.stem}/"]
     timeout: 30m
+  mesh_settings:
+    foreach: { stage: variants, glob: "*.cad.json" }
+    uses: rules
+    with: { cad: "${in}", db: examples/rules, mach: "${params.flow.mach}", altitude_m: "${params.flow.altitude_m}", yplus: "${params.flow.yplus}" }
+    outs: ["build/autosurf-cpu/mesh-settings/${item.stem}/"]
   train:
     description: the model, the model without augmentation and the naive GCN, three seeds each
     uses: train

@@ -1,11 +1,14 @@
 # The paper's configuration: ten OpenVSP bases from a folder (the reference data by
 # default, or a lab's own hangar of .vsp3 models with their Data_Breakdown.json), 20
-# variants each, four remesh targets plus the original, the `paper` preset for 200 epochs,
-# two bases held out (calibration + test), alpha 0.05, the model and the naive GCN baseline.
+# variants each, four remesh targets plus the original, the `paper` preset for 200 epochs
+# on the paper's xyz input, two bases held out (calibration + test), alpha 0.05; the model,
+# the model without augmentation and the naive GCN baseline, ten seeds each, and the
+# paper's Table 1 and Table 2 from the `tables` stage (build/autosurf/tables/tables.md).
 #
 #   hangar run pipelines/autosurf.yaml --dry-run        # validates, lists the 210 variants' jobs
-#   hangar run pipelines/autosurf.yaml --jobs 2         # full run: training wants a GPU or a long CPU run
+#   hangar run pipelines/autosurf.yaml --jobs 2         # full run: training wants a GPU
 #
+# pipelines/autosurf-cpu.yaml is the same experiment sized for 2 CPU cores (about an hour).
 # Set params.data to another folder to run it on other models.
 name: autosurf
 params:
@@ -16,16 +19,13 @@ params:
   remesh_targets_pct: [0.4, 0.6, 0.8, 1.0]
   maxsurfdist_pct: 0.5
   holdout: [fl42, fl52]
-  train: { preset: paper, epochs: 200, lr: 0.0001, seed: 7 }
+  train: { preset: paper, epochs: 200, lr: 0.0001, lr_decays: 15, features: xyz }
   alpha: 0.05
   flow: { mach: 0.65, altitude_m: 0, yplus: 1 }
 inputs:
   aircraft: { glob: "${params.data}/*.vsp3" }
 metrics:
-  - build/autosurf/model-gat/metrics.json
-  - build/autosurf/model-gcn/metrics.json
-  - build/autosurf/evaluation-gat/evaluation.json
-  - build/autosurf/evaluation-gcn/evaluation.json
+  - build/autosurf/tables/tables.json
 stages:
   variants:
     foreach: aircraft
@@ -54,61 +54,66 @@ stages:
     with: { cad: "${in}", db: examples/rules, mach: "${params.flow.mach}", altitude_m: "${params.flow.altitude_m}", yplus: "${params.flow.yplus}" }
     outs: ["build/autosurf/mesh-settings/${item.stem}/"]
   train:
+    description: "the model, the model without augmentation and the naive GCN, ten seeds each (the paper: 10 runs)"
     uses: train
     deps: [variants, remesh]
-    matrix: { model: [gat, gcn] }
+    matrix: { model: [gat, gat-noaug, gcn], seed: [1, 2, 3, 4, 5, 6, 7, 8, 9, 10] }
     with:
       holdout: "${params.holdout}"
       model: "${matrix.model}"
       preset: "${params.train.preset}"
       epochs: "${params.train.epochs}"
       lr: "${params.train.lr}"
-      seed: "${params.train.seed}"
-    outs: ["build/autosurf/model-${matrix.model}/"]
-    resources: { cpus: 2, gpus: 0 }
+      lr_decays: "${params.train.lr_decays}"
+      features: "${params.train.features}"
+      seed: "${matrix.seed}"
+      split_seed: "${params.seed}"
+    outs: ["build/autosurf/model-${matrix.model}-s${matrix.seed}/"]
+    resources: { cpus: 2 }
   predict_calibration:
     uses: predict
     deps: [train]
-    matrix: { model: [gat, gcn] }
-    with: { checkpoint: "build/autosurf/model-${matrix.model}", split: val }
-    outs: ["build/autosurf/predict-${matrix.model}/calibration/"]
+    matrix: { model: [gat, gat-noaug, gcn], seed: [1, 2, 3, 4, 5, 6, 7, 8, 9, 10] }
+    with: { checkpoint: "build/autosurf/model-${matrix.model}-s${matrix.seed}", split: val }
+    outs: ["build/autosurf/predict-${matrix.model}-s${matrix.seed}/calibration/"]
   predict_test:
     uses: predict
     deps: [train]
-    matrix: { model: [gat, gcn] }
-    with: { checkpoint: "build/autosurf/model-${matrix.model}", split: test }
-    outs: ["build/autosurf/predict-${matrix.model}/test/"]
+    matrix: { model: [gat, gat-noaug, gcn], seed: [1, 2, 3, 4, 5, 6, 7, 8, 9, 10] }
+    with: { checkpoint: "build/autosurf/model-${matrix.model}-s${matrix.seed}", split: test }
+    outs: ["build/autosurf/predict-${matrix.model}-s${matrix.seed}/test/"]
   calibrate:
     uses: calibrate
     deps: [predict_calibration]
-    matrix: { model: [gat, gcn] }
-    with: { predictions: "build/autosurf/predict-${matrix.model}/calibration", alpha: "${params.alpha}" }
-    outs: ["build/autosurf/calibration-${matrix.model}/"]
+    matrix: { model: [gat, gat-noaug, gcn], seed: [1, 2, 3, 4, 5, 6, 7, 8, 9, 10] }
+    with: { predictions: "build/autosurf/predict-${matrix.model}-s${matrix.seed}/calibration", alpha: "${params.alpha}" }
+    outs: ["build/autosurf/calibration-${matrix.model}-s${matrix.seed}/"]
   cadmap:
     uses: cadmap
     deps: [predict_test, calibrate, variants, remesh]
-    matrix: { model: [gat, gcn] }
+    matrix: { model: [gat, gat-noaug, gcn], seed: [1, 2, 3, 4, 5, 6, 7, 8, 9, 10] }
     with:
-      predictions: "build/autosurf/predict-${matrix.model}/test"
+      predictions: "build/autosurf/predict-${matrix.model}-s${matrix.seed}/test"
       meshes: [build/autosurf/variants, build/autosurf/remesh]
       cad: build/autosurf/variants
-      calibration: "build/autosurf/calibration-${matrix.model}/calibration.json"
+      calibration: "build/autosurf/calibration-${matrix.model}-s${matrix.seed}/calibration.json"
       db: examples/rules
       mach: "${params.flow.mach}"
       altitude_m: "${params.flow.altitude_m}"
-    outs: ["build/autosurf/cadmap-${matrix.model}/"]
+    outs: ["build/autosurf/cadmap-${matrix.model}-s${matrix.seed}/"]
   evaluate:
     uses: evaluate
     deps: [cadmap, predict_test, calibrate]
-    matrix: { model: [gat, gcn] }
+    matrix: { model: [gat, gat-noaug, gcn], seed: [1, 2, 3, 4, 5, 6, 7, 8, 9, 10] }
     with:
-      predictions: "build/autosurf/predict-${matrix.model}/test"
-      cadmap: "build/autosurf/cadmap-${matrix.model}"
-      calibration: "build/autosurf/calibration-${matrix.model}/calibration.json"
+      predictions: "build/autosurf/predict-${matrix.model}-s${matrix.seed}/test"
+      cadmap: "build/autosurf/cadmap-${matrix.model}-s${matrix.seed}"
+      calibration: "build/autosurf/calibration-${matrix.model}-s${matrix.seed}/calibration.json"
       model: "${matrix.model}"
-    outs: ["build/autosurf/evaluation-${matrix.model}/"]
-  table:
-    description: both models' tables in one file
-    deps: [evaluate]
-    run: cat build/autosurf/evaluation-gat/evaluation.md build/autosurf/evaluation-gcn/evaluation.md > ${out}
-    outs: [build/autosurf/table.md]
+      seed: "${matrix.seed}"
+    outs: ["build/autosurf/evaluation-${matrix.model}-s${matrix.seed}/"]
+  tables:
+    description: the paper's Table 1 (face accuracy, mean ± std over seeds) and Table 2 (CAD surfaces)
+    uses: tables
+    deps: [evaluate, train]
+    outs: [build/autosurf/tables/]

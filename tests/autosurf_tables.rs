@@ -91,7 +91,9 @@ fn the_cpu_pipelines_tables_are_recomputed_from_its_evaluations() {
     set(&mut p, &["params", "data"], yaml("data"));
     set(&mut p, &["params", "variants"], yaml("1"));
     set(&mut p, &["params", "remesh_targets_pct"], yaml("[2.0]"));
-    set(&mut p, &["params", "train", "epochs"], yaml("1"));
+    // Two epochs: the augmentation schedule is 0 at the first, so the second tells the
+    // model from its ablation (and the determinism check below covers augmented steps).
+    set(&mut p, &["params", "train", "epochs"], yaml("2"));
     set(&mut p, &["params", "holdout"], yaml("[fl42]"));
     let mut with_seeds = vec![];
     for (name, stage) in p["stages"].as_mapping_mut().unwrap() {
@@ -203,4 +205,12 @@ fn the_cpu_pipelines_tables_are_recomputed_from_its_evaluations() {
     assert!((1..=24).contains(&images), "3 models x 2 meshes x 2 views, twice at most: {images}");
 
     assert_eq!(hangar(&ws, &["run", PIPELINE, "--json", "--jobs", "2"]).ran(), 0, "a re-run does nothing");
+
+    // Deterministic: a second cold run (a fresh cache) writes byte-identical tables.
+    let tables = |ws: &Ws| ["tables.json", "tables.md"].map(|f| ws.read(&format!("build/autosurf-cpu/tables/{f}")));
+    let first = tables(&ws);
+    let fresh = ws.p("cache-again");
+    let again = hangar(&ws, &["run", PIPELINE, "--json", "--jobs", "2", "--cache-dir", fresh.to_str().unwrap()]);
+    assert_eq!(again.stage("train", "ran"), 6, "a cold cache trains again: {}", again.stdout);
+    assert_eq!(tables(&ws), first, "two cold runs give different tables");
 }

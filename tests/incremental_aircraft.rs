@@ -102,6 +102,8 @@ fn the_autosurf_pipeline_validates_on_the_reference_data() {
     assert!(out.status.success(), "{}", String::from_utf8_lossy(&out.stderr));
     let v: serde_json::Value = serde_json::from_slice(&out.stdout).unwrap();
     assert_eq!(v["stages"]["variants"]["total"], 10, "one variants job per base model");
-    assert_eq!(v["stages"]["train"]["total"], 2, "the model and the GCN baseline");
-    assert_eq!(v["stages"]["evaluate"]["total"], 2);
+    // The model, the model without augmentation and the GCN baseline, ten seeds each.
+    assert_eq!(v["stages"]["train"]["total"], 30, "three models x ten seeds");
+    assert_eq!(v["stages"]["evaluate"]["total"], 30);
+    assert_eq!(v["stages"]["tables"]["total"], 1);
 }
