@@ -82,8 +82,8 @@ impl Builtin for Cadmap {
     }
 
     fn version(&self) -> &'static str {
-        // 2: a majority decides only when unique.
-        "2"
+        // 2: a majority decides only when unique. 3: `truth`, the vote of the true labels.
+        "3"
     }
 
     fn run(&self, ctx: &mut BuiltinCtx) -> Result<(), BuiltinError> {
@@ -151,6 +151,12 @@ impl Builtin for Cadmap {
                 }
                 None => None,
             };
+            // The same vote from the faces' true labels: what a perfect segmenter gives. A
+            // surface whose truth is not its own part has no faces of its part nearest it
+            // (a wing's root cap buried in the fuselage): the mesh cannot show its part.
+            let truth_sets: Vec<Vec<bool>> =
+                p.labels.iter().map(|&l| (0..PARTS.len()).map(|c| l == c as i64).collect()).collect();
+            let truth = vote(&assigned, &truth_sets, grids.len(), &ranks).map_err(|e| err(e.to_string()))?;
             let named = |v: &crate::cad::SurfaceVote| serde_json::json!({ "label": v.label.map(|l| PARTS[l]), "votes": v.votes, "faces": v.faces, "decision": v.decision });
             let rows: Vec<serde_json::Value> = surfaces
                 .iter()
@@ -159,6 +165,7 @@ impl Builtin for Cadmap {
                     serde_json::json!({
                         "id": s["id"], "geom": s["geom"], "true_part": s["part"],
                         "top1": named(&top1[i]),
+                        "truth": named(&truth[i]),
                         "conformal": conf.as_ref().map(|c| named(&c[i])),
                     })
                 })

@@ -4,7 +4,10 @@
 //! test set), the confusion matrix, coverage and mean set size of the prediction sets (over
 //! all test faces, and per test mesh: mean, minimum, meshes below 1 - alpha), and
 //! the surface-level counts (incorrect, under-refined, over-refined, accuracy) with and
-//! without conformal voting, in the layout of the paper's Table 2.
+//! without conformal voting, in the layout of the paper's Table 2. A CAD surface is left
+//! out of those counts (and counted in `surfaces.left_out`) when the vote of its faces'
+//! true labels (cadmap's `truth`) is not its own part: no faces of its part are nearest it,
+//! as for a wing's root cap inside the fuselage, so the mesh cannot show what it is.
 //!
 //! `evaluation.json` also names its run: `"model"` (the label, default `model`), `"seed"`
 //! (the training seed given as `with.seed`, a whole number or its text, e.g.
@@ -15,6 +18,7 @@ use super::predictions::{labelled_rows, read_dir, top1_sets};
 use crate::cad::{tally, RefinementCounts};
 use crate::exec::builtin::{Builtin, BuiltinCtx, BuiltinError};
 use crate::variants::PARTS;
+use std::fmt::Write as _;
 
 pub struct Evaluate;
 
@@ -53,8 +57,9 @@ impl Builtin for Evaluate {
     }
 
     fn version(&self) -> &'static str {
-        // 2: `seed` and `test_meshes` in evaluation.json. 3: per-mesh coverage.
-        "3"
+        // 2: `seed` and `test_meshes` in evaluation.json. 3: per-mesh coverage. 4: surfaces
+        // whose own part's faces are not nearest them are left out.
+        "4"
     }
 
     fn run(&self, ctx: &mut BuiltinCtx) -> Result<(), BuiltinError> {
@@ -123,6 +128,9 @@ impl Builtin for Evaluate {
         let (mut top_labels, mut conf_labels, mut truth) = (Vec::new(), Vec::new(), Vec::new());
         let mut ranks: Vec<u32> = Vec::new();
         let mut has_conformal = false;
+        // Surfaces whose nearest faces are not of their own part (a root cap inside the
+        // fuselage): no segmenter can label them from the mesh, so they are left out.
+        let mut left_out = 0u64;
         for p in &preds {
             let path = cadmap.join(format!("{}.surfaces.json", p.stem));
             let doc: serde_json::Value =
@@ -134,6 +142,10 @@ impl Builtin for Evaluate {
                 .unwrap_or_default();
             for s in doc["surfaces"].as_array().cloned().unwrap_or_default() {
                 let Some(t) = s["true_part"].as_str().and_then(part_index) else { continue };
+                if s.get("truth").is_some_and(|v| v["label"].as_str().and_then(part_index) != Some(t)) {
+                    left_out += 1;
+                    continue;
+                }
                 truth.push(t);
                 top_labels.push(s["top1"]["label"].as_str().and_then(part_index));
                 has_conformal |= !s["conformal"].is_null();
@@ -151,7 +163,7 @@ impl Builtin for Evaluate {
             "seed": seed,
             "test_meshes": preds.iter().map(|p| p.stem.as_str()).collect::<Vec<_>>(),
             "faces": { "accuracy": accuracy, "per_mesh": per_mesh, "confusion": confusion, "classes": PARTS, "conformal": conformal },
-            "surfaces": { "without_conformal": top, "with_conformal": conf },
+            "surfaces": { "without_conformal": top, "with_conformal": conf, "evaluated": truth.len(), "left_out": left_out },
         });
         let [(_, out)] = ctx.outs.as_slice() else { return Err(err("`evaluate` writes one directory out")) };
         std::fs::create_dir_all(out)?;
@@ -161,6 +173,11 @@ impl Builtin for Evaluate {
             "# Evaluation: {model}{seed_note}\n\nFace-level top-1 accuracy over {} test meshes: {:.2} %\n\n",
             preds.len(),
             accuracy * 100.0
+        );
+        let _ = writeln!(
+            md,
+            "CAD surfaces: {} evaluated, {left_out} left out (no faces of their own part nearest them, e.g. root caps inside the fuselage)\n",
+            truth.len()
         );
         md.push_str("| model | incorrect | under-refined | over-refined | accuracy % |\n|---|---|---|---|---|\n");
         md.push_str(&row(&model, &top));
