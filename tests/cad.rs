@@ -123,6 +123,19 @@ fn no_majority_picks_the_more_refined_of_the_top_two() {
 }
 
 #[test]
+fn several_majorities_go_to_the_most_refined_of_them() {
+    // Four faces: fuselage in every set, engine in three, wing in three, stabilizer in one.
+    // Fuselage and engine lead; wing holds a majority too and needs the finest mesh.
+    let v =
+        one_surface(vec![set(&[FUS, ENG, WING]), set(&[FUS, ENG, WING]), set(&[FUS, ENG, WING]), set(&[FUS, STAB])]);
+    assert_eq!(v.votes, vec![4, 1, 3, 3]);
+    assert_eq!((v.label, v.decision), (Some(WING), Decision::Conservative));
+    // A class without a majority does not join: the top two decide as before.
+    let v = one_surface(vec![set(&[FUS, ENG]), set(&[FUS, ENG]), set(&[FUS, ENG]), set(&[FUS, WING])]);
+    assert_eq!((v.label, v.decision), (Some(ENG), Decision::Conservative));
+}
+
+#[test]
 fn empty_sets_count_as_faces_but_vote_for_nothing() {
     // 2 fuselage votes of 5 faces (3 empty sets): no majority, and the only voted class wins.
     let e = set(&[]);

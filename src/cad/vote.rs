@@ -101,14 +101,21 @@ fn decide(votes: &[u32], faces: u32, rank: &[u32]) -> (Option<usize>, Decision) 
     let second = order.get(1).copied().filter(|&c| votes[c] > 0);
     let has_majority = |c: usize| 2 * u64::from(votes[c]) > u64::from(faces);
     let majority = has_majority(first);
-    // With prediction sets a face votes for several classes, so two classes can both hold
+    // With prediction sets a face votes for several classes, so several classes can hold
     // a majority; a majority decides only when it is unique, else the conservative rule
-    // (the more refined of the two leading classes) applies, so a surface is never
-    // under-refined by a coarse class that merely collected more votes.
+    // applies: the most refined of the two leading classes and of every class holding a
+    // majority (a class in more than half the faces' sets is as plausible as the leader),
+    // so a surface is never under-refined by a coarse class that merely collected more
+    // votes. Equal ranks go to the class with more votes.
     let contested = second.is_some_and(|s| votes[s] == votes[first] || has_majority(s));
     match second {
         Some(s) if contested || !majority => {
-            let pick = if rank[s] > rank[first] { s } else { first };
+            let mut pick = first;
+            for &c in &order {
+                if (c == s || has_majority(c)) && rank[c] > rank[pick] {
+                    pick = c;
+                }
+            }
             (Some(pick), Decision::Conservative)
         }
         _ if majority => (Some(first), Decision::Majority),

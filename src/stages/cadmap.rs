@@ -83,7 +83,8 @@ impl Builtin for Cadmap {
 
     fn version(&self) -> &'static str {
         // 2: a majority decides only when unique. 3: `truth`, the vote of the true labels.
-        "3"
+        // 4: several majorities: the most refined of them and the two leading classes.
+        "4"
     }
 
     fn run(&self, ctx: &mut BuiltinCtx) -> Result<(), BuiltinError> {
