@@ -6,11 +6,12 @@ use candle_core::{DType, Device};
 use hangar::exec::builtin::{Builtin, BuiltinCtx};
 use hangar::geom::build::Tess;
 use hangar::seg::data::{self, Graph};
+use hangar::seg::features::Features;
 use hangar::seg::layers::{positions, FacesT, GraphT, Mode};
 use hangar::seg::model::{Model, ModelConfig, ModelKind};
 use hangar::seg::params::Params;
 use hangar::seg::rng::Rng;
-use hangar::seg::train::{train, train_with, TrainConfig, TrainEvent};
+use hangar::seg::train::{step_loss, train, train_with, LossSpec, Prepared, TrainConfig, TrainEvent};
 use hangar::variants::{self, spec};
 use std::path::Path;
 use std::sync::OnceLock;
@@ -107,6 +108,30 @@ fn small_preset_learns_beyond_the_majority_class_and_reproducibly() {
     let a = strip(&small_run(2, 0));
     assert_eq!(a, strip(&small_run(2, 0)));
     assert_ne!(a, strip(&small_run(2, 1)));
+}
+
+#[test]
+fn class_weights_of_one_are_plain_cross_entropy_and_other_weights_change_the_loss() {
+    let all = graphs(&workspace().1[..1]);
+    let mut mc = ModelConfig::preset("small", ModelKind::Gat).unwrap();
+    mc.features = Features::XyzNormal;
+    let mut params = Params::new(3, DType::F32, Device::Cpu);
+    let model = Model::new(&mut params, &mc).unwrap();
+    let p = Prepared::new(&all[0], DType::F32, &Device::Cpu).unwrap();
+    let faces = &p.labelled[..p.labelled.len().min(2000)];
+    let classes: std::collections::BTreeSet<i64> = faces.iter().map(|&f| all[0].labels[f]).collect();
+    assert!(classes.len() >= 2, "the faces hold several classes: {classes:?}");
+    let loss = |w: Option<&candle_core::Tensor>| {
+        let spec = LossSpec { features: mc.features, gamma: 0.1, class_weights: w };
+        let (l, _) =
+            step_loss(&model, &p, &all[0].pos, faces, &spec, &mut Mode::eval(), DType::F32, &Device::Cpu).unwrap();
+        l.to_dtype(DType::F64).unwrap().to_scalar::<f64>().unwrap()
+    };
+    let plain = loss(None);
+    let ones = candle_core::Tensor::new(&[1f32; 4], &Device::Cpu).unwrap();
+    assert!((loss(Some(&ones)) - plain).abs() <= 1e-5 * plain.abs().max(1.0), "weights of 1: {plain}");
+    let skewed = candle_core::Tensor::new(&[1f32, 20.0, 20.0, 0.05], &Device::Cpu).unwrap();
+    assert!((loss(Some(&skewed)) - plain).abs() > 1e-4, "other weights, other loss");
 }
 
 #[test]
