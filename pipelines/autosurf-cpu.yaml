@@ -17,7 +17,7 @@ params:
   remesh_targets_pct: [1.0, 1.5]
   maxsurfdist_pct: 0.5
   holdout: [fl42, fl52]
-  train: { preset: cpu, epochs: 20, lr: 0.002, lr_decays: 3, features: xyz+normal }
+  train: { preset: cpu, epochs: 10, lr: 0.002, lr_decays: 3, features: xyz+normal }
   alpha: 0.05
   flow: { mach: 0.65, altitude_m: 0, yplus: 1 }
 inputs:
@@ -69,9 +69,7 @@ stages:
       seed: "${matrix.seed}"
       split_seed: "${params.seed}"
     outs: ["build/autosurf-cpu/model-${matrix.model}-s${matrix.seed}/"]
-    # One core each: two trainings side by side take 24 s an epoch each, one alone with
-    # both cores 23 s, so pairs finish in half the time.
-    resources: { cpus: 1 }
+    resources: { cpus: 2 }
   predict_calibration:
     uses: predict
     deps: [train]

@@ -101,7 +101,8 @@ impl Builtin for Remesh {
 
     fn version(&self) -> &'static str {
         // 2: quality.json sums edges in a fixed order (byte-reproducible).
-        "2"
+        // 3: MeshLab on one OpenMP thread (the same remesh every run).
+        "3"
     }
 
     fn run(&self, ctx: &mut BuiltinCtx) -> Result<(), BuiltinError> {
@@ -162,7 +163,12 @@ impl Builtin for Remesh {
             .arg(&job_path)
             .arg(&result_path)
             .current_dir(ctx.workspace)
-            .envs(ctx.env.iter().map(|(k, v)| (k, v)));
+            .envs(ctx.env.iter().map(|(k, v)| (k, v)))
+            // MeshLab's filters run on OpenMP threads, and with more than one the remesh of
+            // the same input differs run to run (A-10-v001 at 1 %: same face count, half the
+            // coordinates moved); one thread gives the same bytes every time. Jobs run side
+            // by side for the cores.
+            .env("OMP_NUM_THREADS", "1");
         let t0 = Instant::now();
         let output = run_with_timeout(cmd, ctx.timeout)?;
         let stderr = String::from_utf8_lossy(&output.stderr);
