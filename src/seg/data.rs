@@ -122,19 +122,21 @@ pub fn base_of(path: &str) -> String {
     }
 }
 
-/// A mesh's variant (its CAD model): the file stem up to the digits of its last `-v<digits>`
-/// (`airliner-v003-r0.4.obj` and `airliner-v003.obj` are both `airliner-v003`); the whole
-/// stem if there is none.
+/// The variant (CAD model) a possibly remeshed mesh stem comes from: the stem without its
+/// remesh suffix `-r<percent>` (`airliner-v003-r0.4` and `airliner-v003` are both
+/// `airliner-v003`). The one rule for it: the split keeps a variant's meshes together by
+/// it, and cadmap finds a mesh's CAD file by it.
+pub fn variant_of_stem(stem: &str) -> &str {
+    match stem.rsplit_once("-r") {
+        Some((head, pct)) if !pct.is_empty() && pct.chars().all(|c| c.is_ascii_digit() || c == '.') => head,
+        _ => stem,
+    }
+}
+
+/// [`variant_of_stem`] of a mesh file's stem.
 pub fn variant_of(path: &str) -> String {
     let stem = Path::new(path).file_stem().map(|s| s.to_string_lossy().into_owned()).unwrap_or_default();
-    let b = stem.as_bytes();
-    let Some(i) =
-        (0..b.len().saturating_sub(2)).rev().find(|&i| b[i] == b'-' && b[i + 1] == b'v' && b[i + 2].is_ascii_digit())
-    else {
-        return stem;
-    };
-    let end = (i + 2..b.len()).find(|&k| !b[k].is_ascii_digit()).unwrap_or(b.len());
-    stem[..end].to_string()
+    variant_of_stem(&stem).to_string()
 }
 
 /// Which meshes train, validate (the calibration set) and test.

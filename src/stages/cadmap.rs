@@ -8,11 +8,12 @@
 //! `{mesh, variant, surfaces: [{id, geom, true_part, top1: {label, votes, faces, decision},
 //! conformal: {...} | null}]}` with labels as part names.
 
-use super::predictions::{read_dir, top1_sets, variant_of};
+use super::predictions::{read_dir, top1_sets};
 use crate::cad::{assign_nearest, vote, SurfacePoints};
 use crate::exec::builtin::{Builtin, BuiltinCtx, BuiltinError};
 use crate::rules::db::{Part, Query, RuleDb};
 use crate::rules::flow::FlowCondition;
+use crate::seg::data::variant_of_stem;
 use crate::variants::PARTS;
 use std::collections::HashMap;
 use std::path::PathBuf;
@@ -106,7 +107,7 @@ impl Builtin for Cadmap {
         let [(_, out)] = ctx.outs.as_slice() else { return Err(err("`cadmap` writes one directory out")) };
         std::fs::create_dir_all(out)?;
         for p in &preds {
-            let variant = variant_of(&p.stem);
+            let variant = variant_of_stem(&p.stem);
             let mesh_path =
                 meshes.get(&p.stem).ok_or_else(|| err(format!("no mesh `{}.obj` under `meshes`", p.stem)))?;
             let cad_path =

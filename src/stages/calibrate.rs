@@ -31,7 +31,6 @@ impl Builtin for Calibrate {
             w.get(k).and_then(|v| v.as_f64().or_else(|| v.as_str().and_then(|s| s.parse().ok()))).unwrap_or(d)
         };
         let preds = read_dir(&ctx.workspace.join(dir))?;
-        let (probs, labels) = labelled_rows(&preds);
         let opts = CalibrateOptions {
             alpha: num("alpha", 0.05),
             randomized: b("randomized"),
@@ -47,6 +46,7 @@ impl Builtin for Calibrate {
             let meshes: Vec<_> = preds.iter().map(|p| labelled_rows(std::slice::from_ref(p))).collect();
             calibrate_per_mesh(&meshes, opts.alpha)
         } else {
+            let (probs, labels) = labelled_rows(&preds);
             calibrate(&probs, &labels, &opts)
         }
         .map_err(|e| BuiltinError(e.to_string()))?;

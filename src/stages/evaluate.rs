@@ -58,8 +58,9 @@ impl Builtin for Evaluate {
 
     fn version(&self) -> &'static str {
         // 2: `seed` and `test_meshes` in evaluation.json. 3: per-mesh coverage. 4: surfaces
-        // whose own part's faces are not nearest them are left out.
-        "4"
+        // whose own part's faces are not nearest them are left out. 5: per-mesh coverage
+        // from the evaluated sets (randomised sets used to be redrawn per mesh).
+        "5"
     }
 
     fn run(&self, ctx: &mut BuiltinCtx) -> Result<(), BuiltinError> {
@@ -101,15 +102,17 @@ impl Builtin for Evaluate {
                         .map_err(|e| err(format!("{}: {e}", path.display())))?;
                 let sets = crate::conformal::prediction_sets(&cal, &probs).map_err(|e| err(e.to_string()))?;
                 // Each test mesh's own coverage: its faces are not exchangeable with another
-                // mesh's, so the face-level figure can hide meshes far below 1 - alpha.
+                // mesh's, so the face-level figure can hide meshes far below 1 - alpha. The
+                // rows of `sets` are the meshes' labelled faces, mesh after mesh.
                 let mut mesh_cov = Vec::new();
+                let mut start = 0;
                 for p in &preds {
-                    let (mp, ml) = labelled_rows(std::slice::from_ref(p));
-                    if mp.is_empty() {
-                        continue;
+                    let n = p.probs.iter().zip(&p.labels).filter(|(_, &l)| l >= 0).count();
+                    if n > 0 {
+                        let (s, l) = (&sets[start..start + n], &labels[start..start + n]);
+                        mesh_cov.push(crate::conformal::coverage(s, l).map_err(|e| err(e.to_string()))?);
                     }
-                    let ms = crate::conformal::prediction_sets(&cal, &mp).map_err(|e| err(e.to_string()))?;
-                    mesh_cov.push(crate::conformal::coverage(&ms, &ml).map_err(|e| err(e.to_string()))?);
+                    start += n;
                 }
                 let n = mesh_cov.len().max(1) as f64;
                 serde_json::json!({

@@ -77,11 +77,3 @@ pub fn top1_sets(probs: &[Vec<f64>]) -> Vec<Vec<bool>> {
         })
         .collect()
 }
-
-/// The variant a (possibly remeshed) mesh stem comes from: `x-v003-r0.6` -> `x-v003`.
-pub fn variant_of(stem: &str) -> &str {
-    match stem.rsplit_once("-r") {
-        Some((head, pct)) if !pct.is_empty() && pct.chars().all(|c| c.is_ascii_digit() || c == '.') => head,
-        _ => stem,
-    }
-}
