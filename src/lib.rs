@@ -1,30 +1,16 @@
 //! Hangar: a dataflow workflow orchestrator for expert-guided CFD meshing of aircraft.
 //!
-//! The engine (`pipeline`, `jobs`, `fingerprint`, `cache`, `exec`) knows nothing of
-//! aircraft; `stages` holds the built-in stage kinds and is the only bridge to the domain;
-//! `cli` sits on top. See ARCHITECTURE.md.
+//! This crate is the binary's library: the command line (`cli`) and the static report
+//! (`report`). The layers below are crates of the workspace (see ARCHITECTURE.md); they
+//! are re-exported under their old module names so tests, benches and examples reach
+//! every layer through one `hangar::` path.
 
-// Geometry code indexes coordinates by axis (`p[k]` for k in 0..3): clearer than iterators.
-#![allow(clippy::needless_range_loop)]
-
-pub mod atomic;
-pub mod cache;
-pub mod cad;
 pub mod cli;
-pub mod conformal;
-pub mod exec;
-pub mod fingerprint;
-pub mod geom;
-pub mod jobs;
-pub mod mesh;
-pub mod pipeline;
-pub mod remesh;
-pub mod render;
 pub mod report;
-pub mod rng;
-pub mod rules;
-pub mod seg;
-pub mod stages;
-pub mod suggest;
-pub mod text;
-pub mod variants;
+
+pub use hangar_cad::{cad, conformal, rules};
+pub use hangar_engine::{cache, exec, fingerprint, jobs, pipeline};
+pub use hangar_geometry::{geom, mesh, remesh, render, variants};
+pub use hangar_seg as seg;
+pub use hangar_stages as stages;
+pub use hangar_util::{atomic, rng, suggest, text};

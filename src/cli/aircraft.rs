@@ -2,9 +2,9 @@
 //! line, on `.vsp3` or Hangar-YAML aircraft.
 
 use super::CliError;
-use crate::geom::build::{build, Tess};
-use crate::geom::model::{curve_type, Model};
-use crate::render::{render_views, write_png, Colouring, RenderOptions};
+use hangar_geometry::geom::build::{build, Tess};
+use hangar_geometry::geom::model::{curve_type, Model};
+use hangar_geometry::render::{render_views, write_png, Colouring, RenderOptions};
 use std::path::Path;
 
 fn geom_err(message: String) -> CliError {
@@ -12,7 +12,7 @@ fn geom_err(message: String) -> CliError {
 }
 
 fn load(path: &Path) -> Result<Model, CliError> {
-    crate::geom::load(path).map_err(geom_err)
+    hangar_geometry::geom::load(path).map_err(geom_err)
 }
 
 pub fn inspect(path: &Path, params: bool, geom_filter: Option<&str>, json: bool) -> Result<i32, CliError> {
@@ -83,7 +83,7 @@ pub fn mesh(path: &Path, out: &Path, density: f64, json: bool) -> Result<i32, Cl
     let m = built.mesh();
     let write = || -> std::io::Result<()> {
         // Written beside the target and renamed: a killed run leaves no half OBJ.
-        crate::atomic::replace_with(out, "obj", |tmp| {
+        hangar_util::atomic::replace_with(out, "obj", |tmp| {
             let mut f = std::fs::File::create(tmp)?;
             m.write_obj(&mut f)?;
             f.sync_all()
@@ -147,7 +147,7 @@ pub fn render(path: &Path, out: &Path, density: f64, by_part: bool, width: u32, 
         Colouring::by_group(&m)
     };
     let img = render_views(&m, &colours, &RenderOptions { width, height, title: Some(model.name.clone()) });
-    crate::atomic::replace_with(out, "png", |tmp| write_png(&img, tmp))
+    hangar_util::atomic::replace_with(out, "png", |tmp| write_png(&img, tmp))
         .map_err(|e| geom_err(format!("cannot write {}: {e}", out.display())))?;
     outln!("{} -> {}", model.name, out.display());
     Ok(0)
@@ -162,7 +162,7 @@ pub fn variants(
     out: &Path,
     json: bool,
 ) -> Result<i32, CliError> {
-    use crate::variants::{self, spec};
+    use hangar_geometry::variants::{self, spec};
     let entries = spec::read(spec_path).map_err(geom_err)?;
     let entry = spec::for_aircraft(&entries, aircraft).map_err(geom_err)?;
     let t = std::time::Instant::now();

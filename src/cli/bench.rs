@@ -3,8 +3,8 @@
 //! workspace: cold run, no-op re-run, one item changed, one item added.
 
 use super::CliError;
-use crate::seg::train::TrainEvent;
 use clap::Subcommand;
+use hangar_seg::train::TrainEvent;
 use std::io::IsTerminal;
 use std::path::Path;
 use std::process::Command;
@@ -148,7 +148,7 @@ pub fn run(which: BenchCommand, json: bool) -> Result<i32, CliError> {
         BenchCommand::Tessellate { dir, density, repeat } => tessellate(&dir, density, repeat.max(1), json),
         BenchCommand::Variants { dir, count, density } => variants(&dir, count, density, json),
         BenchCommand::Cadmap { faces, points, seed } => {
-            let r = crate::cad::bench_assign(faces, points, seed).map_err(|e| bench_err(e.to_string()))?;
+            let r = hangar_cad::cad::bench_assign(faces, points, seed).map_err(|e| bench_err(e.to_string()))?;
             if json {
                 outln!(
                     "{}",
@@ -175,11 +175,11 @@ pub fn run(which: BenchCommand, json: bool) -> Result<i32, CliError> {
         BenchCommand::Remesh { dir, limit } => remesh(&dir, limit, json),
         BenchCommand::Train { preset, model, meshes, vertices, epochs, face_budget, device } => {
             let kind = match model.as_str() {
-                "gat" => crate::seg::model::ModelKind::Gat,
-                "gcn" => crate::seg::model::ModelKind::Gcn,
+                "gat" => hangar_seg::model::ModelKind::Gat,
+                "gcn" => hangar_seg::model::ModelKind::Gcn,
                 other => return Err(bench_err(format!("--model is gat or gcn, not `{other}`"))),
             };
-            let dev = crate::seg::device::by_name(&device).map_err(|e| bench_err(format!("--device: {e}")))?;
+            let dev = hangar_seg::device::by_name(&device).map_err(|e| bench_err(format!("--device: {e}")))?;
             let mut log: Box<dyn std::io::Write> =
                 if json { Box::new(std::io::sink()) } else { Box::new(std::io::stderr()) };
             // A bar per epoch on a terminal (the epoch lines are written after each clears).
@@ -198,7 +198,7 @@ pub fn run(which: BenchCommand, json: bool) -> Result<i32, CliError> {
                 }
                 _ => {}
             };
-            let r = crate::seg::bench::bench_train(
+            let r = hangar_seg::bench::bench_train(
                 &preset,
                 kind,
                 meshes,
@@ -242,14 +242,14 @@ fn epoch_bar(epoch: usize, epochs: usize, steps: usize) -> indicatif::ProgressBa
 }
 
 fn variants(dir: &Path, count: usize, density: f64, json: bool) -> Result<i32, CliError> {
-    use crate::variants::{self, spec};
+    use hangar_geometry::variants::{self, spec};
     let spec_path = dir.join("Data_Breakdown.json");
     let entries = spec::read(&spec_path).map_err(bench_err)?;
     let files = vsp3_files(dir)?;
     let out =
         tempfile::Builder::new().prefix("hangar-bench-variants-").tempdir().map_err(|e| bench_err(e.to_string()))?;
     let threads = std::thread::available_parallelism().map(|n| n.get()).unwrap_or(1);
-    let tess = crate::geom::build::Tess::density(density);
+    let tess = hangar_geometry::geom::build::Tess::density(density);
     let t = Instant::now();
     let next = std::sync::atomic::AtomicUsize::new(0);
     type Row = Result<(String, usize, u64), String>;
@@ -298,7 +298,7 @@ fn variants(dir: &Path, count: usize, density: f64, json: bool) -> Result<i32, C
 }
 
 fn remesh(dir: &Path, limit: Option<usize>, json: bool) -> Result<i32, CliError> {
-    use crate::variants::{self, spec};
+    use hangar_geometry::variants::{self, spec};
     let repo = std::env::current_dir().map_err(|e| bench_err(e.to_string()))?;
     if !repo.join("stages/remesh.py").is_file() {
         return Err(bench_err("run `hangar bench remesh` from the repository root (it needs stages/remesh.py)".into()));
@@ -314,7 +314,7 @@ fn remesh(dir: &Path, limit: Option<usize>, json: bool) -> Result<i32, CliError>
     }
     for f in &files {
         let e = spec::for_aircraft(&entries, f).map_err(bench_err)?;
-        variants::run(f, e, 0, 7, &crate::geom::build::Tess::default(), &ws.join("in"))
+        variants::run(f, e, 0, 7, &hangar_geometry::geom::build::Tess::default(), &ws.join("in"))
             .map_err(|e| bench_err(e.to_string()))?;
     }
     std::fs::write(
@@ -366,7 +366,7 @@ fn remesh(dir: &Path, limit: Option<usize>, json: bool) -> Result<i32, CliError>
 }
 
 fn tessellate(dir: &Path, density: f64, repeat: usize, json: bool) -> Result<i32, CliError> {
-    use crate::geom::build::{build, Tess};
+    use hangar_geometry::geom::build::{build, Tess};
     let files = vsp3_files(dir)?;
     if files.is_empty() {
         return Err(bench_err(format!("no .vsp3 files in {}", dir.display())));
@@ -378,7 +378,7 @@ fn tessellate(dir: &Path, density: f64, repeat: usize, json: bool) -> Result<i32
         let mut best = (f64::INFINITY, 0.0, 0.0, 0usize);
         for _ in 0..repeat {
             let t0 = Instant::now();
-            let v = crate::geom::vsp3::read(f).map_err(|e| bench_err(e.to_string()))?;
+            let v = hangar_geometry::geom::vsp3::read(f).map_err(|e| bench_err(e.to_string()))?;
             let t1 = Instant::now();
             let m = build(&v.model, &tess).mesh();
             let t2 = Instant::now();

@@ -1,12 +1,12 @@
 //! `hangar conformal calibrate | sets`: APS conformal prediction on CSV files of class
-//! probabilities, for any classifier (see `crate::conformal`).
+//! probabilities, for any classifier (see `hangar_cad::conformal`).
 //!
 //! Outputs go to `-o` (written atomically) or stdout; warnings go to stderr. Bad input exits
 //! with code 2 and names the file and row.
 
 use super::CliError;
-use crate::conformal::{self, CalibrateOptions, Calibration, ConformalError};
 use clap::Subcommand;
+use hangar_cad::conformal::{self, CalibrateOptions, Calibration, ConformalError};
 use std::path::{Path, PathBuf};
 
 #[derive(Subcommand, Debug)]
@@ -143,7 +143,7 @@ fn summary(cal: &Calibration) -> String {
 }
 
 fn sets(cal_path: &Path, probs_path: &Path, out: Option<&Path>, json: bool) -> Result<i32, CliError> {
-    let text = crate::text::read_text(cal_path)
+    let text = hangar_util::text::read_text(cal_path)
         .map_err(|e| input_err(ConformalError::Io { path: cal_path.to_path_buf(), source: e.into() }, None))?;
     let cal: Calibration = serde_json::from_str(&text).map_err(|e| CliError {
         code: 2,
@@ -188,7 +188,7 @@ fn sets(cal_path: &Path, probs_path: &Path, out: Option<&Path>, json: bool) -> R
 #[cfg(test)]
 mod tests {
     use super::*;
-    use crate::rng::SplitMix64;
+    use hangar_util::rng::SplitMix64;
     use std::fmt::Write as _;
 
     /// Softmax rows and labels drawn from them.

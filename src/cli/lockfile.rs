@@ -2,7 +2,7 @@
 //! latest run, so that a result can be traced to exactly the inputs and code that made it.
 //! JSON with sorted keys; other pipelines' entries in the same workspace are kept.
 
-use crate::exec::scheduler::{JobResult, RunOutcome};
+use hangar_engine::exec::scheduler::{JobResult, RunOutcome};
 use std::collections::BTreeMap;
 use std::path::Path;
 
@@ -39,7 +39,7 @@ pub fn update(workspace: &Path, out: &RunOutcome) -> std::io::Result<()> {
             .insert(j.job.clone(), serde_json::json!({ "key": j.key, "outputs": outputs }));
     }
     all.insert(out.pipeline.clone(), serde_json::json!({ "run": out.run_id, "stages": stages }));
-    crate::atomic::replace_with(&path, "lock", |tmp| {
+    hangar_util::atomic::replace_with(&path, "lock", |tmp| {
         std::fs::write(tmp, serde_json::to_vec_pretty(&all).unwrap_or_default())
     })
 }

@@ -14,15 +14,15 @@ mod lockfile;
 mod metrics;
 mod rules;
 
-use crate::cache::gc;
-use crate::cache::Cache;
-use crate::exec::local::LocalExecutor;
-use crate::exec::progress::ProgressMode;
-use crate::exec::scheduler::{JobReport, JobResult, Options, RunOutcome, Scheduler};
-use crate::exec::slurm::{SlurmConfig, SlurmExecutor};
-use crate::pipeline::dag::DagFormat;
-use crate::pipeline::{self, Pipeline};
 use clap::{Parser, Subcommand};
+use hangar_engine::cache::gc;
+use hangar_engine::cache::Cache;
+use hangar_engine::exec::local::LocalExecutor;
+use hangar_engine::exec::progress::ProgressMode;
+use hangar_engine::exec::scheduler::{JobReport, JobResult, Options, RunOutcome, Scheduler};
+use hangar_engine::exec::slurm::{SlurmConfig, SlurmExecutor};
+use hangar_engine::pipeline::dag::DagFormat;
+use hangar_engine::pipeline::{self, Pipeline};
 use indexmap::IndexMap;
 use serde::Serialize;
 use std::path::{Path, PathBuf};
@@ -47,7 +47,7 @@ struct Cli {
     /// system has them, else a copy; editing the file never touches the cache) or
     /// `hardlink` (no extra space; the workspace file is the cache object).
     #[arg(long, global = true, env = "HANGAR_LINK", default_value = "copy")]
-    link: crate::cache::objects::LinkMode,
+    link: hangar_engine::cache::objects::LinkMode,
     /// Print one JSON object on stdout instead of text.
     #[arg(long, global = true)]
     json: bool,
@@ -235,9 +235,9 @@ impl From<pipeline::error::PipelineError> for CliError {
     }
 }
 
-impl From<crate::cache::CacheError> for CliError {
-    fn from(e: crate::cache::CacheError) -> Self {
-        let kind = if matches!(e, crate::cache::CacheError::Locked { .. }) { "cache_locked" } else { "cache" };
+impl From<hangar_engine::cache::CacheError> for CliError {
+    fn from(e: hangar_engine::cache::CacheError) -> Self {
+        let kind = if matches!(e, hangar_engine::cache::CacheError::Locked { .. }) { "cache_locked" } else { "cache" };
         CliError { code: 2, kind, message: e.to_string(), detail: None }
     }
 }
@@ -296,7 +296,7 @@ struct Env {
     json: bool,
     /// `run --executor slurm`.
     slurm: Option<SlurmConfig>,
-    link: crate::cache::objects::LinkMode,
+    link: hangar_engine::cache::objects::LinkMode,
 }
 
 /// Opens the cache with this invocation's link mode, saying what it recovered from a killed
@@ -353,7 +353,7 @@ fn dispatch(cli: Cli) -> Result<i32, CliError> {
                         partition,
                         account,
                         extra: slurm_args,
-                        poll: std::time::Duration::from_secs_f64(slurm_poll).max(crate::exec::slurm::MIN_POLL),
+                        poll: std::time::Duration::from_secs_f64(slurm_poll).max(hangar_engine::exec::slurm::MIN_POLL),
                         hangar,
                     }
                 }),
@@ -385,7 +385,9 @@ fn dispatch(cli: Cli) -> Result<i32, CliError> {
             };
             cmd_run(&env, &pipeline, &only, opts)
         }
-        Command::ExecJob { spec } => Ok(crate::exec::slurm::exec_job(&spec, Arc::new(crate::stages::registry()))),
+        Command::ExecJob { spec } => {
+            Ok(hangar_engine::exec::slurm::exec_job(&spec, Arc::new(hangar_stages::registry())))
+        }
         Command::Status { pipeline } => cmd_status(&env, &pipeline),
         Command::Dag { pipeline, format } => {
             let p = load(&env, &pipeline)?;
@@ -430,7 +432,7 @@ fn dispatch(cli: Cli) -> Result<i32, CliError> {
             let r = gc::verify(&cache).map_err(io_err("verify failed"))?;
             if repair {
                 for name in &r.corrupt {
-                    let h = crate::fingerprint::Hash::from_hex(name).ok();
+                    let h = hangar_engine::fingerprint::Hash::from_hex(name).ok();
                     if let Some(h) = h {
                         let _ = std::fs::remove_file(cache.objects.path_of(&h));
                     }
@@ -464,12 +466,12 @@ fn dispatch(cli: Cli) -> Result<i32, CliError> {
         Command::Conformal { cmd } => conformal::run(cmd, env.json),
         Command::Predict { checkpoint, mesh, out, device } => {
             let e = |m: String| CliError { code: 2, kind: "predict", message: m, detail: None };
-            let device = crate::seg::device::by_name(&device).map_err(|x| e(format!("--device: {x}")))?;
-            let p = crate::seg::predict::Predictor::load(&checkpoint, &device).map_err(|x| e(x.to_string()))?;
-            let g = crate::seg::data::load_graph(&mesh, None).map_err(|x| e(x.to_string()))?;
+            let device = hangar_seg::device::by_name(&device).map_err(|x| e(format!("--device: {x}")))?;
+            let p = hangar_seg::predict::Predictor::load(&checkpoint, &device).map_err(|x| e(x.to_string()))?;
+            let g = hangar_seg::data::load_graph(&mesh, None).map_err(|x| e(x.to_string()))?;
             let probs = p.probs(&g).map_err(|x| e(x.to_string()))?;
             let stem = mesh.file_stem().map(|s| s.to_string_lossy().into_owned()).unwrap_or_else(|| "mesh".into());
-            crate::seg::predict::write_prediction(&g, &probs, &out, &stem).map_err(|x| e(x.to_string()))?;
+            hangar_seg::predict::write_prediction(&g, &probs, &out, &stem).map_err(|x| e(x.to_string()))?;
             outln!("{} -> {}", mesh.display(), out.join(format!("{stem}.pred.obj")).display());
             Ok(0)
         }
@@ -486,7 +488,7 @@ fn dispatch(cli: Cli) -> Result<i32, CliError> {
 }
 
 fn load(env: &Env, path: &Path) -> Result<Pipeline, CliError> {
-    let registry = crate::stages::registry();
+    let registry = hangar_stages::registry();
     // Relative to the current directory when that is the workspace (shorter messages).
     let in_cwd = path.is_absolute() || std::env::current_dir().is_ok_and(|d| d == env.workspace);
     let file = if in_cwd { path.to_path_buf() } else { env.workspace.join(path) };
@@ -496,7 +498,7 @@ fn load(env: &Env, path: &Path) -> Result<Pipeline, CliError> {
 /// Domain checks of a loaded pipeline before anything runs (`stages::variants::preflight`:
 /// aircraft files and spec entries that do not match): warnings on stderr, errors exit 2.
 fn preflight(env: &Env, p: &Pipeline) -> Result<(), CliError> {
-    let found = crate::stages::variants::preflight(p, &env.workspace);
+    let found = hangar_stages::variants::preflight(p, &env.workspace);
     for w in &found.warnings {
         eprintln!("warning: {w}");
     }
@@ -516,10 +518,10 @@ fn runtime() -> Result<tokio::runtime::Runtime, CliError> {
 }
 
 fn schedule(env: &Env, p: &Pipeline, cache: &Cache, opts: Options) -> Result<RunOutcome, CliError> {
-    let registry = Arc::new(crate::stages::registry());
-    let executor: Arc<dyn crate::exec::Executor> = match &env.slurm {
+    let registry = Arc::new(hangar_stages::registry());
+    let executor: Arc<dyn hangar_engine::exec::Executor> = match &env.slurm {
         Some(cfg) if !opts.dry_run => {
-            crate::exec::slurm::preflight(cfg).map_err(|message| CliError {
+            hangar_engine::exec::slurm::preflight(cfg).map_err(|message| CliError {
                 code: 2,
                 kind: "slurm",
                 message,
@@ -556,8 +558,8 @@ fn schedule(env: &Env, p: &Pipeline, cache: &Cache, opts: Options) -> Result<Run
 
 /// The stage graph with the edges that path deps on produced files add (planned dry:
 /// nothing runs or is restored), as `hangar dag` prints it.
-fn planned_graph(env: &Env, p: &Pipeline, cache: &Cache) -> Result<crate::pipeline::dag::StageGraph, CliError> {
-    let registry = Arc::new(crate::stages::registry());
+fn planned_graph(env: &Env, p: &Pipeline, cache: &Cache) -> Result<hangar_engine::pipeline::dag::StageGraph, CliError> {
+    let registry = Arc::new(hangar_stages::registry());
     let executor = Arc::new(LocalExecutor::new(registry.clone()));
     let opts = Options {
         jobs: 1,

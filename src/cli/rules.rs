@@ -3,8 +3,8 @@
 //! meshing-tool scripts.
 
 use super::CliError;
-use crate::rules::{self, FlowCondition, LabelledCad, MeshSettings, Query, RuleDb, RulesError, SurfaceLabel};
 use clap::Subcommand;
+use hangar_cad::rules::{self, FlowCondition, LabelledCad, MeshSettings, Query, RuleDb, RulesError, SurfaceLabel};
 use std::path::{Component, Path, PathBuf};
 
 const DEFAULT_DB: &str = "examples/rules";
@@ -198,7 +198,7 @@ fn settings(
 }
 
 fn read_labels(path: &Path) -> Result<Vec<SurfaceLabel>, CliError> {
-    let text = crate::text::read_text(path).map_err(|e| CliError {
+    let text = hangar_util::text::read_text(path).map_err(|e| CliError {
         code: 2,
         kind: "io",
         message: format!("{}: {e}", path.display()),

@@ -13,8 +13,8 @@ pub mod html;
 mod sections;
 pub mod svg;
 
-use crate::pipeline::dag::StageGraph;
-use crate::pipeline::{Action, Pipeline};
+use hangar_engine::pipeline::dag::StageGraph;
+use hangar_engine::pipeline::{Action, Pipeline};
 use html::esc;
 use serde_json::Value;
 use std::collections::BTreeMap;

@@ -11,10 +11,10 @@
 use super::html::{self, esc, num, pct};
 use super::svg::{line_chart, Series};
 use super::{Ctx, JobFiles};
-use crate::mesh::TriMesh;
-use crate::render::{render_views, write_png, Colouring, RenderOptions};
-use crate::seg::CLASSES;
-use crate::stages::tables::{count_pm, pct_pm, TablesDoc};
+use hangar_geometry::mesh::TriMesh;
+use hangar_geometry::render::{render_views, write_png, Colouring, RenderOptions};
+use hangar_seg::CLASSES;
+use hangar_stages::tables::{count_pm, pct_pm, TablesDoc};
 use serde_json::Value;
 use std::path::Path;
 
@@ -202,7 +202,7 @@ fn training_group(ctx: &mut Ctx, s: &mut String, key: &str, group: &[Seeded]) {
     if rows.is_empty() {
         return;
     }
-    if let Some(ms) = crate::stages::tables::mean_std(&best).filter(|_| best.len() > 1) {
+    if let Some(ms) = hangar_stages::tables::mean_std(&best).filter(|_| best.len() > 1) {
         rows.push(vec![
             "mean ± std".into(),
             String::new(),
@@ -244,7 +244,7 @@ pub fn paper_tables(ctx: &mut Ctx, jobs: &[&JobFiles]) -> String {
             .map(|r| {
                 vec![
                     esc(&r.name),
-                    pct_pm(&crate::stages::tables::MeanStd { mean: r.mean, std: r.std }),
+                    pct_pm(&hangar_stages::tables::MeanStd { mean: r.mean, std: r.std }),
                     esc(&seeds(&r.seeds)),
                     match (r.coverage, r.target_coverage) {
                         (Some(c), Some(t)) => format!("{:.3} ± {:.3} (target {t:.3})", c.mean, c.std),
@@ -495,9 +495,9 @@ fn job_heading(s: &mut String, job: &JobFiles, shown: usize) {
 }
 
 fn prediction_pair(ctx: &mut Ctx, job: &str, dir: &Path, stem: &str, mesh: &str) -> Result<String, String> {
-    let tri = crate::mesh::read_obj(&ctx.workspace.join(mesh))?;
+    let tri = hangar_geometry::mesh::read_obj(&ctx.workspace.join(mesh))?;
     let probs_rel = dir.join(format!("{stem}.probs.csv"));
-    let probs = crate::conformal::read_probs_csv(&ctx.workspace.join(&probs_rel)).map_err(|e| e.to_string())?;
+    let probs = hangar_cad::conformal::read_probs_csv(&ctx.workspace.join(&probs_rel)).map_err(|e| e.to_string())?;
     let labels_rel = dir.join(format!("{stem}.labels.csv"));
     let text = std::fs::read_to_string(ctx.workspace.join(&labels_rel))
         .map_err(|e| format!("{}: {e}", labels_rel.display()))?;

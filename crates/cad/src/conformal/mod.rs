@@ -1,0 +1,696 @@
+//! Conformal prediction with Adaptive Prediction Sets (APS; Romano, Sesia & Candès, NeurIPS
+//! 2020) for any classifier that emits one probability row per sample.
+//!
+//! [`calibrate`] turns held-out (probability row, true label) pairs into a [`Calibration`];
+//! [`prediction_sets`] then gives each new row the set of classes that contains its true class
+//! with probability >= 1 - alpha, provided calibration and test data are exchangeable
+//! (marginally; per true class with the class-conditional variant).
+//!
+//! The rule, exactly:
+//! - rank the classes of a row by probability, descending; equal probabilities rank the lower
+//!   class index first;
+//! - the score of (x, y) is the total probability of the classes ranked at or above y, summed
+//!   in that rank order (the same order at calibration and at prediction, so identical rows
+//!   give bit-identical scores);
+//! - randomised APS subtracts `U * p_y`, U uniform in (0, 1), drawn per row from the seed
+//!   (see [`randomization_u`]);
+//! - the threshold is the k-th smallest calibration score, k = ceil((n + 1)(1 - alpha)); when
+//!   k > n it is +infinity (every set is full) and a warning says how many points a finite
+//!   threshold needs;
+//! - the set of x holds every y whose score is <= the threshold (it can be empty).
+//!
+//! The class-conditional (Mondrian) variant computes one threshold per true class from that
+//! class's calibration points alone, with its own k from its own count.
+
+pub mod csv;
+use hangar_util::rng;
+
+use serde::{Deserialize, Serialize};
+use std::path::PathBuf;
+
+pub use csv::{read_labels_csv, read_probs_csv, sets_to_csv, write_atomic, write_sets_csv};
+
+/// How far a probability row's sum may stray from 1 (CSV files round).
+pub const SUM_TOLERANCE: f64 = 1e-3;
+
+/// Why conformal input was refused. Rows are 1-based positions in the input (CSV headers and
+/// blank lines not counted); classes and columns are 0-based class indices.
+#[derive(Debug, thiserror::Error)]
+pub enum ConformalError {
+    #[error("alpha must lie strictly between 0 and 1, got {0}")]
+    InvalidAlpha(f64),
+    #[error("no {0}: need at least one row")]
+    Empty(&'static str),
+    #[error("row {row}: no columns (need one probability per class)")]
+    NoClasses { row: usize },
+    #[error("row {row} has {found} columns, expected {expected} (one per class)")]
+    WidthMismatch { row: usize, expected: usize, found: usize },
+    #[error("row {row}, class {class}: probability {value} is {problem}")]
+    BadProbability { row: usize, class: usize, value: f64, problem: &'static str },
+    #[error("row {row}: probabilities sum to {sum}, not 1 (tolerance {SUM_TOLERANCE:e})")]
+    RowSum { row: usize, sum: f64 },
+    #[error("row {row}: label {label} is out of range (there are {classes} classes: 0 to {})", .classes.saturating_sub(1))]
+    LabelOutOfRange { row: usize, label: usize, classes: usize },
+    #[error("{rows} probability rows but {labels} labels: row {first_unmatched} has no partner")]
+    LengthMismatch { rows: usize, labels: usize, first_unmatched: usize },
+    #[error("invalid calibration: {0}")]
+    BadCalibration(String),
+    #[error("{}: line {line} (data row {row}): {message}", path.display())]
+    Csv { path: PathBuf, line: usize, row: usize, message: String },
+    #[error("{}: {source}", path.display())]
+    Io { path: PathBuf, source: std::io::Error },
+}
+
+impl ConformalError {
+    /// The 1-based input row the error is about, when it is about one.
+    pub fn row(&self) -> Option<usize> {
+        match self {
+            ConformalError::NoClasses { row }
+            | ConformalError::WidthMismatch { row, .. }
+            | ConformalError::BadProbability { row, .. }
+            | ConformalError::RowSum { row, .. }
+            | ConformalError::LabelOutOfRange { row, .. }
+            | ConformalError::Csv { row, .. } => Some(*row),
+            ConformalError::LengthMismatch { first_unmatched, .. } => Some(*first_unmatched),
+            _ => None,
+        }
+    }
+}
+
+/// Which score and which thresholds a calibration uses.
+#[derive(Debug, Clone, Copy, PartialEq, Eq, Serialize, Deserialize)]
+#[serde(rename_all = "snake_case")]
+pub enum Method {
+    Aps,
+    ApsRandomized,
+    ApsClassConditional,
+    ApsClassConditionalRandomized,
+    /// Meshes, not faces, as the exchangeable units ([`calibrate_per_mesh`]).
+    ApsPerMesh,
+}
+
+impl Method {
+    pub fn new(randomized: bool, class_conditional: bool) -> Self {
+        match (randomized, class_conditional) {
+            (false, false) => Method::Aps,
+            (true, false) => Method::ApsRandomized,
+            (false, true) => Method::ApsClassConditional,
+            (true, true) => Method::ApsClassConditionalRandomized,
+        }
+    }
+
+    pub fn is_randomized(self) -> bool {
+        matches!(self, Method::ApsRandomized | Method::ApsClassConditionalRandomized)
+    }
+
+    pub fn is_class_conditional(self) -> bool {
+        matches!(self, Method::ApsClassConditional | Method::ApsClassConditionalRandomized)
+    }
+
+    pub fn as_str(self) -> &'static str {
+        match self {
+            Method::Aps => "aps",
+            Method::ApsRandomized => "aps_randomized",
+            Method::ApsClassConditional => "aps_class_conditional",
+            Method::ApsClassConditionalRandomized => "aps_class_conditional_randomized",
+            Method::ApsPerMesh => "aps_per_mesh",
+        }
+    }
+}
+
+/// Options of [`calibrate`].
+#[derive(Debug, Clone, PartialEq)]
+pub struct CalibrateOptions {
+    /// Miscoverage level in (0, 1): sets miss the true class with probability <= alpha.
+    pub alpha: f64,
+    /// Randomised APS (tie-breaking U); exact coverage 1 - alpha in the limit, smaller sets.
+    pub randomized: bool,
+    /// One threshold per true class (Mondrian): coverage holds for each class.
+    pub class_conditional: bool,
+    /// Seed of the randomisation; `None` means 0. Ignored (and not recorded) unless randomised.
+    pub seed: Option<u64>,
+}
+
+impl Default for CalibrateOptions {
+    fn default() -> Self {
+        CalibrateOptions { alpha: 0.05, randomized: false, class_conditional: false, seed: None }
+    }
+}
+
+/// A calibrated APS predictor; serialise it to reuse it on new data.
+///
+/// JSON keeps thresholds as decimal numbers. Without serde_json's `float_roundtrip` feature
+/// they can come back one ULP off, which changes a set only where a score equals the
+/// threshold to the last bit.
+#[derive(Debug, Clone, PartialEq, Serialize, Deserialize)]
+pub struct Calibration {
+    pub method: Method,
+    pub alpha: f64,
+    /// Calibration points.
+    pub n: usize,
+    /// Number of classes (probability columns).
+    pub classes: usize,
+    /// k = ceil((n + 1)(1 - alpha)): the rank of the marginal threshold among the n scores.
+    pub k: usize,
+    /// The marginal threshold; `None` is +infinity (k > n; JSON null). For class-conditional
+    /// methods it is informative only: sets use `thresholds`.
+    pub threshold: Option<f64>,
+    /// Class-conditional methods: the threshold of each true class (`None` = +infinity).
+    #[serde(default)]
+    pub thresholds: Option<Vec<Option<f64>>>,
+    /// Class-conditional methods: the calibration points of each class.
+    #[serde(default)]
+    pub n_per_class: Option<Vec<usize>>,
+    pub randomized: bool,
+    /// Randomised methods: the seed of U (calibration and set construction).
+    #[serde(default)]
+    pub seed: Option<u64>,
+    #[serde(default)]
+    pub warnings: Vec<String>,
+}
+
+impl Calibration {
+    /// Checks a calibration that may have been edited or come from elsewhere.
+    pub fn validate(&self) -> Result<(), ConformalError> {
+        let bad = |m: String| Err(ConformalError::BadCalibration(m));
+        if !(self.alpha > 0.0 && self.alpha < 1.0) {
+            return bad(format!("alpha must lie strictly between 0 and 1, got {}", self.alpha));
+        }
+        if self.classes == 0 {
+            return bad("classes must be at least 1".into());
+        }
+        if self.randomized != self.method.is_randomized() {
+            return bad(format!("method {} contradicts randomized = {}", self.method.as_str(), self.randomized));
+        }
+        if self.randomized && self.seed.is_none() {
+            return bad("a randomised calibration needs its seed".into());
+        }
+        let finite = |t: &Option<f64>| t.is_none_or(|v| v.is_finite());
+        if !finite(&self.threshold) {
+            return bad("threshold must be a finite number or null (+infinity)".into());
+        }
+        match (&self.thresholds, self.method.is_class_conditional()) {
+            (None, true) => return bad(format!("method {} needs per-class thresholds", self.method.as_str())),
+            (Some(_), false) => return bad(format!("method {} takes no per-class thresholds", self.method.as_str())),
+            (Some(t), true) if t.len() != self.classes => {
+                return bad(format!("{} per-class thresholds for {} classes", t.len(), self.classes))
+            }
+            (Some(t), true) if !t.iter().all(finite) => {
+                return bad("per-class thresholds must be finite numbers or null (+infinity)".into())
+            }
+            _ => {}
+        }
+        Ok(())
+    }
+
+    /// The threshold that decides class `c` (`None` = +infinity).
+    fn threshold_for(&self, c: usize) -> Option<f64> {
+        match &self.thresholds {
+            Some(t) => t[c],
+            None => self.threshold,
+        }
+    }
+}
+
+/// Which draw of U a row gets: calibration and set construction use separate streams, so a
+/// test row never reuses the U of the calibration row at the same position.
+#[derive(Debug, Clone, Copy, PartialEq, Eq)]
+pub enum Phase {
+    Calibration,
+    Sets,
+}
+
+/// The U of randomised APS for 0-based `row` of the input of `phase`: a counter-based hash of
+/// (seed, phase, row), so a row's U does not depend on the other rows; in (0, 1).
+pub fn randomization_u(seed: u64, phase: Phase, row: usize) -> f64 {
+    let stream: u64 = match phase {
+        Phase::Calibration => 0x243f_6a88_85a3_08d3,
+        Phase::Sets => 0x1319_8a2e_0370_7344,
+    };
+    rng::unit_open(rng::mix64(rng::mix64(seed ^ stream).wrapping_add(row as u64)))
+}
+
+/// Classes of `row` by probability descending, equal probabilities lower index first.
+/// `partial_cmp`, not `total_cmp`: -0.0 and 0.0 must tie. Rows are validated (no NaN).
+fn rank_order(row: &[f64]) -> Vec<usize> {
+    let mut order: Vec<usize> = (0..row.len()).collect();
+    order.sort_by(|&a, &b| row[b].partial_cmp(&row[a]).unwrap_or(std::cmp::Ordering::Equal).then(a.cmp(&b)));
+    order
+}
+
+/// The APS score of every class of one (validated) row, with the randomised term when `u` is
+/// given: `scores[y]` = mass of the classes ranked at or above y, minus `u * p_y`.
+pub fn aps_scores(row: &[f64], u: Option<f64>) -> Vec<f64> {
+    let mut scores = vec![0.0; row.len()];
+    let mut cum = 0.0;
+    for j in rank_order(row) {
+        cum += row[j];
+        scores[j] = match u {
+            Some(u) => cum - u * row[j],
+            None => cum,
+        };
+    }
+    scores
+}
+
+/// k = ceil((n + 1)(1 - alpha)), at least 1.
+pub fn quantile_rank(n: usize, alpha: f64) -> usize {
+    let x = (n as f64 + 1.0) * (1.0 - alpha);
+    // (n + 1)(1 - alpha) is often an integer in exact arithmetic (n = 19, alpha = 0.05) but
+    // lands a hair above it in floating point, where a bare ceil would add one.
+    let k = (x - x.max(1.0) * 1e-12).ceil();
+    k.max(1.0) as usize
+}
+
+/// The smallest n with ceil((n + 1)(1 - alpha)) <= n, i.e. a finite threshold.
+pub fn min_points_for_finite_threshold(alpha: f64) -> usize {
+    // (n + 1)(1 - alpha) <= n  <=>  n >= 1/alpha - 1; then settle rounding with quantile_rank.
+    let guess = (1.0 / alpha - 1.0).ceil().max(1.0);
+    if guess >= 1e15 {
+        return guess as usize; // beyond any data set; exactness no longer matters
+    }
+    let mut n = guess as usize;
+    while quantile_rank(n, alpha) > n {
+        n += 1;
+    }
+    while n > 1 && quantile_rank(n - 1, alpha) < n {
+        n -= 1;
+    }
+    n
+}
+
+/// Checks probability rows; returns the number of classes.
+fn validate_rows(probs: &[Vec<f64>], expected: Option<usize>) -> Result<usize, ConformalError> {
+    let first = probs.first().ok_or(ConformalError::Empty("probability rows"))?;
+    let classes = expected.unwrap_or(first.len());
+    for (i, row) in probs.iter().enumerate() {
+        let r = i + 1;
+        if row.is_empty() {
+            return Err(ConformalError::NoClasses { row: r });
+        }
+        if row.len() != classes {
+            return Err(ConformalError::WidthMismatch { row: r, expected: classes, found: row.len() });
+        }
+        let mut sum = 0.0;
+        for (c, &p) in row.iter().enumerate() {
+            let problem = if p.is_nan() {
+                "not a number"
+            } else if !p.is_finite() {
+                "not finite"
+            } else if p < 0.0 {
+                "negative"
+            } else {
+                sum += p;
+                continue;
+            };
+            return Err(ConformalError::BadProbability { row: r, class: c, value: p, problem });
+        }
+        if (sum - 1.0).abs() > SUM_TOLERANCE {
+            return Err(ConformalError::RowSum { row: r, sum });
+        }
+    }
+    Ok(classes)
+}
+
+fn validate_labels(labels: &[usize], rows: usize, classes: usize) -> Result<(), ConformalError> {
+    if labels.len() != rows {
+        let first_unmatched = rows.min(labels.len()) + 1;
+        return Err(ConformalError::LengthMismatch { rows, labels: labels.len(), first_unmatched });
+    }
+    match labels.iter().position(|&l| l >= classes) {
+        Some(i) => Err(ConformalError::LabelOutOfRange { row: i + 1, label: labels[i], classes }),
+        None => Ok(()),
+    }
+}
+
+/// The k-th smallest of `scores` (1-based k), or `None` (+infinity) when k exceeds their count.
+fn kth_smallest(scores: &mut [f64], k: usize) -> Option<f64> {
+    if k == 0 || k > scores.len() {
+        return None;
+    }
+    let (_, kth, _) = scores.select_nth_unstable_by(k - 1, f64::total_cmp);
+    Some(*kth)
+}
+
+fn infinite_warning(alpha: f64, n: usize, k: usize, whose: &str) -> String {
+    format!(
+        "{whose}alpha = {alpha} with {n} calibration points: ceil((n+1)(1-alpha)) = {k} > n, so the threshold is \
+         +infinity and every prediction set holds all classes; a finite threshold needs at least {} points",
+        min_points_for_finite_threshold(alpha)
+    )
+}
+
+/// Calibrates APS on held-out probability rows and their true labels (0-based class indices).
+pub fn calibrate(probs: &[Vec<f64>], labels: &[usize], opts: &CalibrateOptions) -> Result<Calibration, ConformalError> {
+    let alpha = opts.alpha;
+    if !(alpha > 0.0 && alpha < 1.0) {
+        return Err(ConformalError::InvalidAlpha(alpha));
+    }
+    let classes = validate_rows(probs, None)?;
+    validate_labels(labels, probs.len(), classes)?;
+    let seed = opts.randomized.then(|| opts.seed.unwrap_or(0));
+    let scores: Vec<f64> = probs
+        .iter()
+        .zip(labels)
+        .enumerate()
+        .map(|(i, (row, &y))| aps_scores(row, seed.map(|s| randomization_u(s, Phase::Calibration, i)))[y])
+        .collect();
+
+    let n = probs.len();
+    let k = quantile_rank(n, alpha);
+    let mut warnings = Vec::new();
+    let threshold = kth_smallest(&mut scores.clone(), k);
+    let (mut thresholds, mut n_per_class) = (None, None);
+    if opts.class_conditional {
+        let mut per_class: Vec<Vec<f64>> = vec![Vec::new(); classes];
+        for (&s, &y) in scores.iter().zip(labels) {
+            per_class[y].push(s);
+        }
+        let t = per_class
+            .iter_mut()
+            .enumerate()
+            .map(|(c, s)| {
+                let kc = quantile_rank(s.len(), alpha);
+                let t = kth_smallest(s, kc);
+                if t.is_none() {
+                    warnings.push(infinite_warning(alpha, s.len(), kc, &format!("class {c}: ")));
+                }
+                t
+            })
+            .collect();
+        thresholds = Some(t);
+        n_per_class = Some(per_class.iter().map(Vec::len).collect());
+    } else if threshold.is_none() {
+        warnings.push(infinite_warning(alpha, n, k, ""));
+    }
+    Ok(Calibration {
+        method: Method::new(opts.randomized, opts.class_conditional),
+        alpha,
+        n,
+        classes,
+        k,
+        threshold,
+        thresholds,
+        n_per_class,
+        randomized: opts.randomized,
+        seed,
+        warnings,
+    })
+}
+
+/// APS calibrated with whole meshes as the exchangeable units: the faces of one mesh are
+/// not exchangeable with another's (they share a geometry and the network's errors on it),
+/// so the face-level guarantee does not carry over to a new mesh. Here `meshes` holds each
+/// calibration mesh's probability rows and labels; with `F_m(t)` the share of mesh m's
+/// faces whose APS score is at most t, the threshold is the smallest score t with
+/// `sum_m F_m(t) >= (M + 1)(1 - alpha)` over the M meshes. For a new mesh exchangeable with
+/// them, its expected share of covered faces is then at least 1 - alpha (the sum with the
+/// new mesh's share, which is at most 1, reaches the same bound, and the symmetric
+/// threshold of all M + 1 meshes is no larger). A finite threshold needs M >= 1/alpha - 1
+/// meshes (19 at alpha = 0.05); with fewer it is +infinity and sets hold every class.
+/// `n` of the result counts meshes, `k` is `ceil((M + 1)(1 - alpha))`.
+pub fn calibrate_per_mesh(meshes: &[(Vec<Vec<f64>>, Vec<usize>)], alpha: f64) -> Result<Calibration, ConformalError> {
+    if !(alpha > 0.0 && alpha < 1.0) {
+        return Err(ConformalError::InvalidAlpha(alpha));
+    }
+    let mut weighted: Vec<(f64, f64)> = Vec::new();
+    let mut classes = None;
+    let mut m = 0usize;
+    for (probs, labels) in meshes {
+        if probs.is_empty() {
+            continue;
+        }
+        let c = validate_rows(probs, classes)?;
+        classes = Some(c);
+        validate_labels(labels, probs.len(), c)?;
+        let w = 1.0 / probs.len() as f64;
+        weighted.extend(probs.iter().zip(labels).map(|(row, &y)| (aps_scores(row, None)[y], w)));
+        m += 1;
+    }
+    let classes = classes.ok_or(ConformalError::Empty("probability rows"))?;
+    weighted.sort_by(|a, b| a.0.total_cmp(&b.0));
+    let target = (m as f64 + 1.0) * (1.0 - alpha);
+    let mut cum = 0.0;
+    let mut threshold = None;
+    for (i, &(score, w)) in weighted.iter().enumerate() {
+        cum += w;
+        // Equal scores enter together: the threshold is a score, and F_m counts <=.
+        let last_of_tie = weighted.get(i + 1).is_none_or(|next| next.0 != score);
+        if last_of_tie && cum >= target - 1e-9 {
+            threshold = Some(score);
+            break;
+        }
+    }
+    let mut warnings = Vec::new();
+    if threshold.is_none() {
+        warnings.push(format!(
+            "alpha = {alpha} with {m} calibration meshes: a finite per-mesh threshold needs at least {} \
+             meshes, so every prediction set holds all classes",
+            min_points_for_finite_threshold(alpha)
+        ));
+    }
+    Ok(Calibration {
+        method: Method::ApsPerMesh,
+        alpha,
+        n: m,
+        classes,
+        k: quantile_rank(m, alpha),
+        threshold,
+        thresholds: None,
+        n_per_class: None,
+        randomized: false,
+        seed: None,
+        warnings,
+    })
+}
+
+/// The prediction set of each row: `sets[i][c]` is true when class c is in row i's set.
+/// Randomised calibrations draw U per row position (`Phase::Sets`), so the same rows give the
+/// same sets.
+pub fn prediction_sets(cal: &Calibration, probs: &[Vec<f64>]) -> Result<Vec<Vec<bool>>, ConformalError> {
+    cal.validate()?;
+    validate_rows(probs, Some(cal.classes))?;
+    let seed = if cal.randomized { cal.seed } else { None };
+    let sets = probs
+        .iter()
+        .enumerate()
+        .map(|(i, row)| {
+            let scores = aps_scores(row, seed.map(|s| randomization_u(s, Phase::Sets, i)));
+            scores.iter().enumerate().map(|(c, &s)| cal.threshold_for(c).is_none_or(|t| s <= t)).collect()
+        })
+        .collect();
+    Ok(sets)
+}
+
+fn check_sets_labels(sets: &[Vec<bool>], labels: &[usize]) -> Result<(), ConformalError> {
+    if sets.is_empty() {
+        return Err(ConformalError::Empty("prediction sets"));
+    }
+    if labels.len() != sets.len() {
+        let first_unmatched = sets.len().min(labels.len()) + 1;
+        return Err(ConformalError::LengthMismatch { rows: sets.len(), labels: labels.len(), first_unmatched });
+    }
+    for (i, (s, &y)) in sets.iter().zip(labels).enumerate() {
+        if y >= s.len() {
+            return Err(ConformalError::LabelOutOfRange { row: i + 1, label: y, classes: s.len() });
+        }
+    }
+    Ok(())
+}
+
+/// Fraction of rows whose set contains the true label.
+pub fn coverage(sets: &[Vec<bool>], labels: &[usize]) -> Result<f64, ConformalError> {
+    check_sets_labels(sets, labels)?;
+    let hits = sets.iter().zip(labels).filter(|(s, &y)| s[y]).count();
+    Ok(hits as f64 / sets.len() as f64)
+}
+
+/// Coverage among the rows of each true class (`None` for a class with no rows).
+pub fn coverage_per_class(
+    sets: &[Vec<bool>],
+    labels: &[usize],
+    classes: usize,
+) -> Result<Vec<Option<f64>>, ConformalError> {
+    check_sets_labels(sets, labels)?;
+    let mut hits = vec![0usize; classes];
+    let mut total = vec![0usize; classes];
+    for (i, (s, &y)) in sets.iter().zip(labels).enumerate() {
+        if y >= classes {
+            return Err(ConformalError::LabelOutOfRange { row: i + 1, label: y, classes });
+        }
+        total[y] += 1;
+        hits[y] += usize::from(s[y]);
+    }
+    Ok(hits.iter().zip(&total).map(|(&h, &t)| (t > 0).then(|| h as f64 / t as f64)).collect())
+}
+
+/// Mean number of classes per set.
+pub fn mean_set_size(sets: &[Vec<bool>]) -> Result<f64, ConformalError> {
+    if sets.is_empty() {
+        return Err(ConformalError::Empty("prediction sets"));
+    }
+    let total: usize = sets.iter().map(|s| s.iter().filter(|&&b| b).count()).sum();
+    Ok(total as f64 / sets.len() as f64)
+}
+
+#[cfg(test)]
+mod tests {
+    #[test]
+    fn out_of_range_label_names_the_valid_classes() {
+        let e = super::ConformalError::LabelOutOfRange { row: 2, label: 3, classes: 3 };
+        assert_eq!(e.to_string(), "row 2: label 3 is out of range (there are 3 classes: 0 to 2)");
+    }
+
+    use super::*;
+
+    fn opts(alpha: f64) -> CalibrateOptions {
+        CalibrateOptions { alpha, ..Default::default() }
+    }
+
+    /// A mesh whose faces' true class (0) is also their top class, with these APS scores.
+    fn mesh(scores: &[f64]) -> (Vec<Vec<f64>>, Vec<usize>) {
+        (
+            scores.iter().map(|&s| vec![s, (1.0 - s) / 3.0, (1.0 - s) / 3.0, (1.0 - s) / 3.0]).collect(),
+            vec![0; scores.len()],
+        )
+    }
+
+    #[test]
+    fn per_mesh_calibration_weighs_meshes_not_faces() {
+        // alpha 0.5, 3 meshes: the threshold is the first score where the meshes' covered
+        // shares sum to (3 + 1) * 0.5 = 2: 0.3 (0.5), 0.5 (1.5), 0.6 (1.75), 0.7 (2.0).
+        let meshes = [mesh(&[0.3, 0.9]), mesh(&[0.5]), mesh(&[0.6, 0.7, 0.8, 0.95])];
+        let c = calibrate_per_mesh(&meshes, 0.5).unwrap();
+        assert_eq!((c.method, c.n, c.threshold), (Method::ApsPerMesh, 3, Some(0.7)));
+        assert!(c.warnings.is_empty());
+        c.validate().unwrap();
+        // Face-level APS on the same 7 faces counts the 4-face mesh four times:
+        // k = ceil(8 * 0.5) = 4 -> the 4th smallest score, 0.7, here by coincidence; a
+        // mesh of many easy faces pulls it down while the per-mesh threshold stays.
+        let mut big = mesh(&[0.3; 40]);
+        big.0.extend(mesh(&[0.9]).0);
+        big.1.push(0);
+        let faces =
+            calibrate(&[big.0.clone(), meshes[1].0.clone()].concat(), &[big.1.clone(), vec![0]].concat(), &opts(0.5))
+                .unwrap();
+        assert_eq!(faces.threshold, Some(0.3));
+        let per_mesh = calibrate_per_mesh(&[big, meshes[1].clone()], 0.5).unwrap();
+        // Shares: 0.3 -> 40/41, 0.5 -> 1 + 40/41 >= (2 + 1) * 0.5 = 1.5.
+        assert_eq!(per_mesh.threshold, Some(0.5));
+    }
+
+    #[test]
+    fn per_mesh_calibration_needs_enough_meshes_for_a_finite_threshold() {
+        let few: Vec<_> = (0..18).map(|_| mesh(&[0.4, 0.6])).collect();
+        let c = calibrate_per_mesh(&few, 0.05).unwrap();
+        assert_eq!(c.threshold, None);
+        assert!(c.warnings[0].contains("at least 19 meshes"), "{:?}", c.warnings);
+        let enough: Vec<_> = (0..19).map(|_| mesh(&[0.4, 0.6])).collect();
+        assert_eq!(calibrate_per_mesh(&enough, 0.05).unwrap().threshold, Some(0.6));
+        assert!(calibrate_per_mesh(&[], 0.05).is_err());
+    }
+
+    #[test]
+    fn scores_follow_rank_order_with_ties_to_lower_index() {
+        let s = aps_scores(&[0.2, 0.5, 0.3], None);
+        assert_eq!(s, vec![1.0, 0.5, 0.8]);
+        // Ties: class 0 ranks before class 2, and -0.0 ties with 0.0.
+        let s = aps_scores(&[0.4, 0.2, 0.4, -0.0, 0.0], None);
+        assert_eq!(s, vec![0.4, 1.0, 0.8, 1.0, 1.0]);
+        let r = aps_scores(&[0.2, 0.5, 0.3], Some(0.5));
+        assert_eq!(r, vec![1.0 - 0.1, 0.25, 0.8 - 0.15]);
+    }
+
+    #[test]
+    fn quantile_rank_is_exact_at_integers() {
+        assert_eq!(quantile_rank(19, 0.05), 19);
+        assert_eq!(quantile_rank(18, 0.05), 19); // ceil(19 * 0.95) = ceil(18.05)
+        assert_eq!(quantile_rank(9, 0.1), 9);
+        assert_eq!(quantile_rank(500, 0.05), 476);
+        assert_eq!(quantile_rank(0, 0.5), 1);
+        assert_eq!(min_points_for_finite_threshold(0.05), 19);
+        assert_eq!(min_points_for_finite_threshold(0.1), 9);
+        assert_eq!(min_points_for_finite_threshold(0.3), 3); // ceil(4 * 0.7) = 3
+        assert_eq!(min_points_for_finite_threshold(0.9), 1);
+        for a in [0.01, 0.02, 0.05, 0.1, 0.2, 0.25, 0.3, 0.33, 0.5, 0.77] {
+            let m = min_points_for_finite_threshold(a);
+            assert!(quantile_rank(m, a) <= m, "{a}");
+            assert!(m == 1 || quantile_rank(m - 1, a) > m - 1, "{a}");
+        }
+    }
+
+    #[test]
+    fn small_calibration_threshold() {
+        // n = 4, alpha = 0.4: k = ceil(5 * 0.6) = 3.
+        let probs = vec![vec![0.9, 0.1], vec![0.6, 0.4], vec![0.3, 0.7], vec![0.5, 0.5]];
+        let labels = [0, 1, 1, 1];
+        // scores: 0.9, 1.0, 0.7, 1.0 -> sorted 0.7, 0.9, 1.0, 1.0 -> third is 1.0
+        let cal = calibrate(&probs, &labels, &opts(0.4)).unwrap();
+        assert_eq!(cal.k, 3);
+        assert_eq!(cal.threshold, Some(1.0));
+        let cal = calibrate(&probs, &labels, &opts(0.7)).unwrap(); // k = ceil(1.5) = 2
+        assert_eq!(cal.threshold, Some(0.9));
+        let sets = prediction_sets(&cal, &[vec![0.95, 0.05], vec![0.2, 0.8], vec![0.5, 0.5]]).unwrap();
+        // Scores: [0.95, 1.0] -> {} (empty); [1.0, 0.8] -> {1}; [0.5, 1.0] -> {0} (tie: class 0 first).
+        assert_eq!(sets, vec![vec![false, false], vec![false, true], vec![true, false]]);
+    }
+
+    #[test]
+    fn empty_sets_are_possible() {
+        let probs = vec![vec![0.9, 0.1]; 20];
+        let cal = calibrate(&probs, &[0; 20], &opts(0.1)).unwrap();
+        assert_eq!(cal.threshold, Some(0.9));
+        let sets = prediction_sets(&cal, &[vec![0.95, 0.05]]).unwrap();
+        assert_eq!(sets, vec![vec![false, false]]);
+        assert_eq!(mean_set_size(&sets).unwrap(), 0.0);
+        assert_eq!(coverage(&sets, &[0]).unwrap(), 0.0);
+    }
+
+    #[test]
+    fn calibration_json_round_trip_keeps_null_threshold() {
+        let probs = vec![vec![0.5, 0.5]; 3];
+        let cal = calibrate(&probs, &[0, 1, 0], &opts(0.05)).unwrap();
+        assert_eq!(cal.threshold, None);
+        assert_eq!(cal.warnings.len(), 1);
+        let v = serde_json::to_value(&cal).unwrap();
+        assert!(v["threshold"].is_null());
+        assert_eq!(v["method"], "aps");
+        let back: Calibration = serde_json::from_value(v).unwrap();
+        assert_eq!(back, cal);
+    }
+
+    #[test]
+    fn json_round_trip_of_thresholds_is_within_one_ulp() {
+        // serde_json parses floats best-effort unless its `float_roundtrip` feature is on; the
+        // drift must stay within one ULP (see `Calibration`).
+        let mut r = rng::SplitMix64::new(11);
+        for _ in 0..20_000 {
+            let x = r.next_f64() * if r.below(2) == 0 { 1.0 } else { 1e-3 };
+            let s = serde_json::to_string(&Some(x)).unwrap();
+            let y: Option<f64> = serde_json::from_str(&s).unwrap();
+            assert!(y.unwrap().to_bits().abs_diff(x.to_bits()) <= 1, "{s}");
+        }
+    }
+
+    #[test]
+    fn validate_rejects_inconsistent_calibrations() {
+        let probs = vec![vec![0.5, 0.5]; 30];
+        let labels = vec![0; 30];
+        let cal = calibrate(&probs, &labels, &CalibrateOptions { randomized: true, ..opts(0.1) }).unwrap();
+        assert_eq!(cal.seed, Some(0));
+        let mut c = cal.clone();
+        c.seed = None;
+        assert!(matches!(prediction_sets(&c, &probs), Err(ConformalError::BadCalibration(_))));
+        let mut c = cal.clone();
+        c.randomized = false;
+        assert!(c.validate().is_err());
+        let mut c = cal.clone();
+        c.thresholds = Some(vec![None, None]);
+        assert!(c.validate().is_err());
+        let mut c = calibrate(&probs, &labels, &CalibrateOptions { class_conditional: true, ..opts(0.1) }).unwrap();
+        c.thresholds = Some(vec![None]);
+        assert!(c.validate().is_err());
+        let err = prediction_sets(&cal, &[vec![0.5, 0.5], vec![1.0]]).unwrap_err();
+        assert_eq!(err.row(), Some(2));
+    }
+}

@@ -1,0 +1,409 @@
+//! The content-addressed object store: `objects/ab/cdef...`, read-only files named by
+//! their blake3 hash, and the verified, atomic placing of objects into the workspace.
+//!
+//! Placing re-hashes the object's bytes on the way out: a corrupt object is never put in
+//! the workspace (it is dropped, and the caller treats the job as a miss). Workspace files
+//! are independent copies by default (a reflink where the file system has one, else a byte
+//! copy), so editing a published output can never change the cache; hard links, which
+//! share the object's inode, are taken only on request ([`LinkMode::Hardlink`]).
+
+use crate::fingerprint::Hash;
+use std::fs::File;
+use std::io::{self, Read, Write};
+use std::os::fd::AsRawFd;
+use std::os::unix::fs::{MetadataExt, OpenOptionsExt, PermissionsExt};
+use std::path::{Path, PathBuf};
+use std::sync::atomic::Ordering;
+use std::sync::Mutex;
+
+use hangar_util::atomic::{sweep_siblings, tmp_sibling};
+
+/// How objects are put into the workspace (DVC's `cache.type`).
+#[derive(Debug, Clone, Copy, PartialEq, Eq, Default)]
+pub enum LinkMode {
+    /// An independent file: a reflink (copy-on-write clone) where the file system has
+    /// them, else a byte copy. The default: nothing done to a workspace file reaches the
+    /// cache.
+    #[default]
+    Copy,
+    /// A hard link to the object: no extra space, but the workspace file *is* the object,
+    /// so an edit in place (after `chmod u+w`) corrupts it; `hangar verify` finds that and
+    /// placing refuses the object afterwards.
+    Hardlink,
+}
+
+impl std::str::FromStr for LinkMode {
+    type Err = String;
+    fn from_str(s: &str) -> Result<LinkMode, String> {
+        match s {
+            "copy" | "reflink" => Ok(LinkMode::Copy),
+            "hardlink" => Ok(LinkMode::Hardlink),
+            other => Err(format!("unknown link mode `{other}` (expected `copy` or `hardlink`)")),
+        }
+    }
+}
+
+/// An object whose bytes no longer match its name; carried inside an `io::Error` of kind
+/// `InvalidData` so callers can tell it from other I/O failures.
+#[derive(Debug, thiserror::Error)]
+#[error("object {hash} is corrupt (its bytes no longer match its hash); it was dropped from the cache")]
+pub struct CorruptObject {
+    pub hash: String,
+}
+
+impl CorruptObject {
+    /// The corrupt object's hash when `e` is one.
+    pub fn of(e: &io::Error) -> Option<&CorruptObject> {
+        e.get_ref().and_then(|inner| inner.downcast_ref::<CorruptObject>())
+    }
+}
+
+#[derive(Debug, Clone)]
+pub struct ObjectStore {
+    pub root: PathBuf,
+    pub mode: LinkMode,
+}
+
+impl ObjectStore {
+    pub fn new(root: PathBuf) -> ObjectStore {
+        ObjectStore { root, mode: LinkMode::default() }
+    }
+
+    pub fn path_of(&self, h: &Hash) -> PathBuf {
+        let hex = h.to_hex();
+        self.root.join(&hex[..2]).join(&hex[2..])
+    }
+
+    pub fn contains(&self, h: &Hash) -> bool {
+        self.path_of(h).is_file()
+    }
+
+    /// Moves the finished file `staged` (a regular file with one link, hashed to `h` by
+    /// the caller) into the store; returns whether the object is new. An existing object
+    /// is replaced, not trusted: the bytes just hashed are known to be right, the old ones
+    /// may have rotted.
+    pub fn insert(&self, staged: &Path, h: &Hash, exec: bool) -> io::Result<bool> {
+        let dest = self.path_of(h);
+        let existed = dest.is_file();
+        std::fs::create_dir_all(dest.parent().expect("object path has a parent"))?;
+        let mode = if exec { 0o555 } else { 0o444 };
+        std::fs::set_permissions(staged, std::fs::Permissions::from_mode(mode))?;
+        std::fs::rename(staged, &dest)?;
+        Ok(!existed)
+    }
+
+    /// Puts object `h` at `dest` atomically (built beside `dest`, then renamed over it),
+    /// after checking its bytes. A corrupt object is removed from the store and reported
+    /// as [`CorruptObject`].
+    pub fn place(&self, h: &Hash, dest: &Path) -> io::Result<()> {
+        if let Some(parent) = dest.parent() {
+            std::fs::create_dir_all(parent)?;
+        }
+        let tmp = tmp_sibling(dest, "new");
+        if let Err(e) = self.materialize(h, &tmp) {
+            let _ = std::fs::remove_file(&tmp);
+            return Err(e);
+        }
+        if std::fs::symlink_metadata(dest).is_ok_and(|m| m.is_dir()) {
+            std::fs::remove_dir_all(dest)?;
+        }
+        let renamed = std::fs::rename(&tmp, dest);
+        // Renaming a hard link onto a name of the same inode succeeds and does nothing
+        // (POSIX): the temporary must not stay behind.
+        let _ = std::fs::remove_file(&tmp);
+        renamed
+    }
+
+    /// Writes verified object `h` at the fresh path `dest` (no temporary: for files inside
+    /// a directory that is itself built beside its target).
+    pub fn place_new(&self, h: &Hash, dest: &Path) -> io::Result<()> {
+        if let Some(parent) = dest.parent() {
+            std::fs::create_dir_all(parent)?;
+        }
+        self.materialize(h, dest)
+    }
+
+    fn materialize(&self, h: &Hash, dest: &Path) -> io::Result<()> {
+        let src = self.path_of(h);
+        // An object is a regular file; anything else (a link a cache from before this
+        // rule adopted) is corrupt, and is never linked or followed.
+        let md = std::fs::symlink_metadata(&src)?;
+        let ok = md.is_file()
+            && match self.mode {
+                LinkMode::Hardlink => {
+                    let ok = hash_regular(&src)? == *h;
+                    if ok && std::fs::hard_link(&src, dest).is_err() {
+                        // Another file system: fall back to a copy.
+                        copy_verified(&src, dest, h)?
+                    } else {
+                        ok
+                    }
+                }
+                LinkMode::Copy => copy_verified(&src, dest, h)?,
+            };
+        if ok {
+            return Ok(());
+        }
+        let _ = std::fs::remove_file(dest);
+        // Only the inode that failed: a job publishing the same bytes may have renamed a
+        // good object onto the name meanwhile.
+        if std::fs::symlink_metadata(&src).is_ok_and(|now| now.ino() == md.ino() && now.dev() == md.dev()) {
+            let _ = std::fs::remove_file(&src);
+        }
+        Err(io::Error::new(io::ErrorKind::InvalidData, CorruptObject { hash: h.to_hex().to_string() }))
+    }
+
+    /// Every object: (hash named by its path, path, size).
+    pub fn list(&self) -> io::Result<Vec<(String, PathBuf, u64)>> {
+        let mut out = Vec::new();
+        let Ok(dirs) = std::fs::read_dir(&self.root) else { return Ok(out) };
+        for d in dirs {
+            let d = d?;
+            if !d.file_type()?.is_dir() {
+                continue;
+            }
+            let prefix = d.file_name().to_string_lossy().into_owned();
+            for f in std::fs::read_dir(d.path())? {
+                let f = f?;
+                let name = format!("{prefix}{}", f.file_name().to_string_lossy());
+                out.push((name, f.path(), f.metadata()?.len()));
+            }
+        }
+        out.sort();
+        Ok(out)
+    }
+
+    /// Re-hashes one object; `Ok(false)` when its bytes no longer match its name or it
+    /// is not a regular file.
+    pub fn check(&self, name: &str, path: &Path) -> io::Result<bool> {
+        if !std::fs::symlink_metadata(path)?.is_file() {
+            return Ok(false);
+        }
+        Ok(hash_regular(path)?.to_hex().as_str() == name)
+    }
+}
+
+/// The hash of a regular file, opened without following a link.
+fn hash_regular(path: &Path) -> io::Result<Hash> {
+    let mut f = std::fs::OpenOptions::new().read(true).custom_flags(libc::O_NOFOLLOW).open(path)?;
+    let mut h = blake3::Hasher::new();
+    h.update_reader(&mut f)?;
+    Ok(h.finalize())
+}
+
+/// Copies `src` to the new file `dest` (a reflink when the file system can, else the
+/// bytes), hashing what it reads; `Ok(false)` when the hash is not `h`. The copy keeps
+/// the object's read-only mode.
+fn copy_verified(src: &Path, dest: &Path, h: &Hash) -> io::Result<bool> {
+    let mut s = std::fs::OpenOptions::new().read(true).custom_flags(libc::O_NOFOLLOW).open(src)?;
+    let mode = s.metadata()?.permissions().mode() & 0o777;
+    let mut d = std::fs::OpenOptions::new().write(true).create_new(true).mode(0o600).open(dest)?;
+    let mut hasher = blake3::Hasher::new();
+    // SAFETY: both descriptors are open for the duration of the call.
+    let cloned = unsafe { libc::ioctl(d.as_raw_fd(), libc::FICLONE, s.as_raw_fd()) } == 0;
+    if cloned {
+        hasher.update_reader(&mut s)?;
+    } else {
+        let mut buf = vec![0u8; 256 * 1024];
+        loop {
+            let n = match s.read(&mut buf) {
+                Ok(0) => break,
+                Ok(n) => n,
+                Err(e) if e.kind() == io::ErrorKind::Interrupted => continue,
+                Err(e) => return Err(e),
+            };
+            hasher.update(&buf[..n]);
+            d.write_all(&buf[..n])?;
+        }
+    }
+    if hasher.finalize() != *h {
+        return Ok(false);
+    }
+    // The object's mtime, as a hard link would show: a fresh one would make the stat
+    // cache re-hash every restored file once (the racy-clean rule), and any later edit
+    // still moves the mtime away from it.
+    if let Ok(t) = s.metadata().and_then(|m| m.modified()) {
+        let _ = d.set_modified(t);
+    }
+    d.set_permissions(std::fs::Permissions::from_mode(mode))?;
+    Ok(true)
+}
+
+/// The workspace paths hangar is replacing, logged before each replacement starts, so the
+/// temporaries beside them can be swept after a kill (by the next process to open the
+/// cache) or after a failed placement (at the end of the run). Lines are JSON strings.
+pub struct PlacementLog {
+    path: PathBuf,
+    file: Mutex<Option<File>>,
+    /// A placement failed part way: the end of the run sweeps instead of only truncating.
+    unclean: std::sync::atomic::AtomicBool,
+}
+
+impl PlacementLog {
+    pub fn open(path: PathBuf) -> PlacementLog {
+        PlacementLog { path, file: Mutex::new(None), unclean: false.into() }
+    }
+
+    /// Notes that `target` is about to be replaced.
+    pub fn note(&self, target: &Path) -> io::Result<()> {
+        let mut line = serde_json::to_vec(&target.to_string_lossy()).map_err(io::Error::other)?;
+        line.push(b'\n');
+        let mut f = self.file.lock().unwrap_or_else(|p| p.into_inner());
+        if f.is_none() {
+            *f = Some(std::fs::OpenOptions::new().create(true).append(true).open(&self.path)?);
+        }
+        f.as_mut().expect("just opened").write_all(&line)
+    }
+
+    pub fn mark_unclean(&self) {
+        self.unclean.store(true, Ordering::Relaxed);
+    }
+
+    /// Sweeps the temporaries of every logged target (all of them when `always`, else
+    /// only after a failed placement) and empties the log; returns how many were removed.
+    pub fn sweep(&self, always: bool) -> usize {
+        let mut f = self.file.lock().unwrap_or_else(|p| p.into_inner());
+        let mut n = 0;
+        if always || self.unclean.swap(false, Ordering::Relaxed) {
+            let text = std::fs::read(&self.path).unwrap_or_default();
+            let mut seen = std::collections::HashSet::new();
+            for line in text.split(|b| *b == b'\n') {
+                // A torn last line (a kill inside the write) names nothing to sweep.
+                let Ok(p) = serde_json::from_slice::<String>(line) else { continue };
+                if seen.insert(p.clone()) {
+                    n += sweep_siblings(Path::new(&p));
+                }
+            }
+        }
+        *f = None;
+        let _ = std::fs::remove_file(&self.path);
+        n
+    }
+}
+
+/// Calls `syncfs` on the file system holding `dir`, so that everything written there so far
+/// is durable before the index refers to it (one call per commit batch, not one per file).
+pub fn sync_filesystem(dir: &Path) -> io::Result<()> {
+    let f = std::fs::File::open(dir)?;
+    // SAFETY: `f` is an open descriptor for the duration of the call.
+    let rc = unsafe { libc::syncfs(f.as_raw_fd()) };
+    if rc == 0 {
+        Ok(())
+    } else {
+        Err(io::Error::last_os_error())
+    }
+}
+
+#[cfg(test)]
+mod tests {
+    use super::*;
+
+    fn store(dir: &Path, mode: LinkMode) -> ObjectStore {
+        ObjectStore { root: dir.join("objects"), mode }
+    }
+
+    fn put(s: &ObjectStore, dir: &Path, bytes: &[u8]) -> Hash {
+        let staged = dir.join("staged");
+        std::fs::write(&staged, bytes).unwrap();
+        let h = blake3::hash(bytes);
+        s.insert(&staged, &h, false).unwrap();
+        h
+    }
+
+    fn flip_byte(p: &Path) {
+        std::fs::set_permissions(p, std::fs::Permissions::from_mode(0o644)).unwrap();
+        let mut b = std::fs::read(p).unwrap();
+        b[0] ^= 1;
+        std::fs::write(p, b).unwrap();
+    }
+
+    #[test]
+    fn a_copy_is_independent_of_its_object() {
+        let dir = tempfile::tempdir().unwrap();
+        let s = store(dir.path(), LinkMode::Copy);
+        let h = put(&s, dir.path(), b"hello");
+        let out = dir.path().join("ws/a.txt");
+        s.place(&h, &out).unwrap();
+        flip_byte(&out);
+        assert!(s.check(&h.to_hex(), &s.path_of(&h)).unwrap(), "editing the workspace copy changed the object");
+        assert_eq!(std::fs::metadata(&out).unwrap().permissions().mode() & 0o777, 0o644);
+    }
+
+    #[test]
+    fn a_corrupt_object_is_refused_and_dropped() {
+        for mode in [LinkMode::Copy, LinkMode::Hardlink] {
+            let dir = tempfile::tempdir().unwrap();
+            let s = store(dir.path(), mode);
+            let h = put(&s, dir.path(), b"hello");
+            flip_byte(&s.path_of(&h));
+            let out = dir.path().join("ws/a.txt");
+            let e = s.place(&h, &out).unwrap_err();
+            assert_eq!(CorruptObject::of(&e).map(|c| c.hash.clone()), Some(h.to_hex().to_string()));
+            assert!(!out.exists() && !s.contains(&h), "{mode:?}: corrupt bytes placed or kept");
+            let left: Vec<_> = std::fs::read_dir(dir.path().join("ws")).unwrap().collect();
+            assert!(left.is_empty(), "{mode:?}: temporaries left: {left:?}");
+        }
+    }
+
+    #[test]
+    fn placing_a_hard_link_over_itself_leaves_no_temporary() {
+        let dir = tempfile::tempdir().unwrap();
+        let s = store(dir.path(), LinkMode::Hardlink);
+        let h = put(&s, dir.path(), b"same");
+        let out = dir.path().join("ws/a.txt");
+        s.place(&h, &out).unwrap();
+        s.place(&h, &out).unwrap();
+        let names: Vec<String> = std::fs::read_dir(dir.path().join("ws"))
+            .unwrap()
+            .map(|e| e.unwrap().file_name().to_string_lossy().into_owned())
+            .collect();
+        assert_eq!(names, vec!["a.txt".to_string()]);
+    }
+
+    #[test]
+    fn an_object_that_is_a_link_is_corrupt_and_never_linked() {
+        let dir = tempfile::tempdir().unwrap();
+        let s = store(dir.path(), LinkMode::Hardlink);
+        let h = put(&s, dir.path(), b"outside");
+        let outside = dir.path().join("outside.txt");
+        std::fs::write(&outside, b"outside").unwrap();
+        std::fs::remove_file(s.path_of(&h)).unwrap();
+        std::os::unix::fs::symlink(&outside, s.path_of(&h)).unwrap();
+        assert!(!s.check(&h.to_hex(), &s.path_of(&h)).unwrap(), "verify must report it");
+        let out = dir.path().join("ws/a.txt");
+        assert!(CorruptObject::of(&s.place(&h, &out).unwrap_err()).is_some());
+        assert!(std::fs::symlink_metadata(&out).is_err(), "nothing placed");
+        assert_eq!(std::fs::read(&outside).unwrap(), b"outside");
+    }
+
+    #[test]
+    fn insert_replaces_a_rotten_object() {
+        let dir = tempfile::tempdir().unwrap();
+        let s = store(dir.path(), LinkMode::Copy);
+        let h = put(&s, dir.path(), b"bytes");
+        flip_byte(&s.path_of(&h));
+        put(&s, dir.path(), b"bytes");
+        assert!(s.check(&h.to_hex(), &s.path_of(&h)).unwrap());
+    }
+
+    #[test]
+    fn the_placement_log_sweeps_leftover_temporaries() {
+        let dir = tempfile::tempdir().unwrap();
+        let target = dir.path().join("a.txt");
+        std::fs::write(&target, "keep").unwrap();
+        std::fs::write(tmp_sibling(&target, "new"), "stray").unwrap();
+        std::fs::create_dir(tmp_sibling(&target, "dir")).unwrap();
+        std::fs::write(dir.path().join(".a.txt.other"), "not ours").unwrap();
+        let log = PlacementLog::open(dir.path().join("placing.log"));
+        log.note(&target).unwrap();
+        assert_eq!(log.sweep(false), 0, "a clean run only truncates");
+        log.note(&target).unwrap();
+        assert_eq!(log.sweep(true), 2);
+        let mut names: Vec<String> = std::fs::read_dir(dir.path())
+            .unwrap()
+            .map(|e| e.unwrap().file_name().to_string_lossy().into_owned())
+            .collect();
+        names.sort();
+        assert_eq!(names, vec![".a.txt.other".to_string(), "a.txt".to_string()]);
+    }
+}

@@ -1,0 +1,195 @@
+//! Jobs left running by a dead hangar. Every shell job runs in a process group of its
+//! own; the executor records the group here (`running/<hangar pid>/<pgid>`, holding the
+//! leader's start time) while it runs, and the job's shell runs nothing before that record
+//! exists. Whoever takes the cache lock next knows that the previous holder
+//! is gone, so any group still recorded is an orphan: it is stopped (SIGTERM, then
+//! SIGKILL) before anything is started again, so two processes never write the same
+//! staging output.
+//!
+//! While hangar lives, a watchdog (one `sh` per run, told by `PR_SET_PDEATHSIG` when hangar
+//! dies, however it dies) kills the recorded groups at once; the reaping at the next lock
+//! is the fallback. A per-job `PR_SET_PDEATHSIG` would need `fork` for every job (a
+//! `pre_exec` closure rules out `posix_spawn`), which cost about 1 ms a job.
+//!
+//! Linux never hands out a pid that is still in use as a process group id, so a recorded
+//! group that still exists is the job's; a leader that exists with another start time is
+//! a reused pid, and is left alone.
+
+use std::io;
+use std::path::{Path, PathBuf};
+use std::time::{Duration, Instant};
+
+#[derive(Debug, Clone)]
+pub struct ProcessRegistry {
+    /// `running/`: one folder per hangar process that ran jobs, named by its pid.
+    root: PathBuf,
+    /// This process's folder.
+    dir: PathBuf,
+}
+
+/// What `/proc/PID/stat` says of a process: its state letter, process group and start
+/// time (clock ticks since boot, field 22); `None` when it is gone.
+pub struct ProcStat {
+    pub state: char,
+    pub pgrp: i32,
+    pub start_time: u64,
+}
+
+impl ProcStat {
+    pub fn read(pid: i32) -> Option<ProcStat> {
+        let stat = std::fs::read_to_string(format!("/proc/{pid}/stat")).ok()?;
+        // The command name (field 2) is in parentheses and may hold spaces.
+        let fields: Vec<&str> = stat[stat.rfind(')')? + 2..].split(' ').collect();
+        Some(ProcStat {
+            state: fields.first()?.chars().next()?,
+            pgrp: fields.get(2)?.parse().ok()?,
+            start_time: fields.get(19)?.parse().ok()?,
+        })
+    }
+
+    /// Runs (or sleeps): neither gone nor a zombie waiting to be reaped.
+    pub fn running(pid: i32) -> bool {
+        ProcStat::read(pid).is_some_and(|s| s.state != 'Z')
+    }
+}
+
+fn start_time(pid: i32) -> Option<u64> {
+    ProcStat::read(pid).map(|s| s.start_time)
+}
+
+fn group_exists(pgid: i32) -> bool {
+    // SAFETY: signal 0 only checks for existence; a negative pid addresses the group.
+    unsafe { libc::kill(-pgid, 0) == 0 }
+}
+
+/// Whether a member of group `pgid` still runs (zombies, which wait only for their new
+/// parent to reap them, do not count).
+fn group_alive(pgid: i32) -> bool {
+    if !group_exists(pgid) {
+        return false;
+    }
+    let Ok(procs) = std::fs::read_dir("/proc") else { return true };
+    procs
+        .flatten()
+        .filter_map(|p| p.file_name().to_str().and_then(|s| s.parse::<i32>().ok()))
+        .any(|pid| ProcStat::read(pid).is_some_and(|s| s.pgrp == pgid && s.state != 'Z'))
+}
+
+fn signal_group(pgid: i32, sig: i32) {
+    // SAFETY: plain syscall on a process group this cache recorded.
+    unsafe { libc::kill(-pgid, sig) };
+}
+
+fn wait_gone(pgid: i32, limit: Duration) -> bool {
+    let t = Instant::now();
+    while group_alive(pgid) {
+        if t.elapsed() > limit {
+            return false;
+        }
+        std::thread::sleep(Duration::from_millis(20));
+    }
+    true
+}
+
+impl ProcessRegistry {
+    pub fn new(cache_dir: &Path) -> ProcessRegistry {
+        let root = cache_dir.join("running");
+        let dir = root.join(std::process::id().to_string());
+        ProcessRegistry { root, dir }
+    }
+
+    /// This process's folder: a job's shell waits until its group is recorded there
+    /// (`HANGAR_RUNNING`) before it runs anything, so no job escapes the record.
+    pub fn dir(&self) -> &Path {
+        &self.dir
+    }
+
+    /// Starts the watchdog: a shell that sleeps until this process dies (its parent-death
+    /// signal), then SIGKILLs every group recorded in this process's folder (never another
+    /// hangar's). Spawned from the calling thread, which must live as long as the process
+    /// (the main thread): the signal follows the thread.
+    pub fn start_watchdog(&self) {
+        use std::os::unix::process::CommandExt;
+        // Ctrl-C in the terminal reaches the whole foreground group: the watchdog ignores
+        // it and waits for hangar's end like everything else.
+        const SCRIPT: &str = r#"dir=$1
+trap '' INT HUP QUIT
+stop() { kill "$nap" 2>/dev/null; for f in "$dir"/*; do [ -f "$f" ] && kill -9 "-${f##*/}" 2>/dev/null; done; rm -rf "$dir"; exit 0; }
+trap stop TERM
+echo ready
+while :; do sleep 3600 & nap=$!; wait "$nap"; done"#;
+        let _ = std::fs::create_dir_all(&self.dir);
+        let parent = std::process::id() as i32;
+        let mut cmd = std::process::Command::new("sh");
+        cmd.arg("-c").arg(SCRIPT).arg("hangar-watchdog").arg(&self.dir);
+        cmd.stdin(std::process::Stdio::null()).stdout(std::process::Stdio::piped()).stderr(std::process::Stdio::null());
+        // SAFETY: only async-signal-safe calls between fork and exec.
+        unsafe {
+            cmd.pre_exec(move || {
+                libc::prctl(libc::PR_SET_PDEATHSIG, libc::SIGTERM);
+                if libc::getppid() != parent {
+                    libc::_exit(0);
+                }
+                Ok(())
+            });
+        }
+        // Without it, the next lock holder still stops the orphans.
+        let Ok(mut child) = cmd.spawn() else { return };
+        // Until its trap is set, the watchdog would die of the signal without acting:
+        // wait for its word (a millisecond or two).
+        if let Some(mut out) = child.stdout.take() {
+            let mut word = [0u8; 6];
+            let _ = std::io::Read::read_exact(&mut out, &mut word);
+        }
+    }
+
+    /// Records the process group `pgid` (whose leader is `pgid`) as running, with the
+    /// leader's start time; written whole, so a reaper never reads half a record.
+    pub fn register(&self, pgid: i32) -> io::Result<()> {
+        std::fs::create_dir_all(&self.dir)?;
+        let t = start_time(pgid).map(|t| t.to_string()).unwrap_or_default();
+        hangar_util::atomic::replace_with(&self.dir.join(pgid.to_string()), "reg", |tmp| std::fs::write(tmp, &t))
+    }
+
+    pub fn unregister(&self, pgid: i32) {
+        let _ = std::fs::remove_file(self.dir.join(pgid.to_string()));
+    }
+
+    /// Stops every recorded group that still runs; returns the pgids stopped. Called with
+    /// the cache lock held, so every folder belongs to a hangar that is gone.
+    pub fn reap(&self) -> Vec<i32> {
+        let mut stopped = Vec::new();
+        let Ok(owners) = std::fs::read_dir(&self.root) else { return stopped };
+        for owner in owners.flatten() {
+            if owner.path() == self.dir {
+                continue;
+            }
+            let Ok(entries) = std::fs::read_dir(owner.path()) else {
+                let _ = std::fs::remove_file(owner.path());
+                continue;
+            };
+            for e in entries.flatten() {
+                let path = e.path();
+                let pgid = e.file_name().to_str().and_then(|s| s.parse::<i32>().ok()).filter(|p| *p > 1);
+                let recorded: Option<u64> = std::fs::read_to_string(&path).ok().and_then(|s| s.trim().parse().ok());
+                // Only a group whose leader is the very process recorded (same start
+                // time) or gone (the group outlives it, and Linux reuses no pid that is a
+                // live group's id) is ours.
+                if let (Some(pgid), Some(then)) = (pgid, recorded) {
+                    let ours = start_time(pgid).is_none_or(|now| now == then);
+                    if ours && group_alive(pgid) {
+                        signal_group(pgid, libc::SIGTERM);
+                        if !wait_gone(pgid, Duration::from_secs(2)) {
+                            signal_group(pgid, libc::SIGKILL);
+                            wait_gone(pgid, Duration::from_secs(5));
+                        }
+                        stopped.push(pgid);
+                    }
+                }
+                let _ = std::fs::remove_file(&path);
+            }
+            let _ = std::fs::remove_dir_all(owner.path());
+        }
+        stopped
+    }
+}

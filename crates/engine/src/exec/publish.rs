@@ -1,0 +1,269 @@
+//! Publication: a finished job's staged outs become objects, a journal line, and
+//! workspace files, in that order; and the placing of recorded outputs into the
+//! workspace, shared with restoring from the cache.
+//!
+//! What a job leaves in its staging directory is read without following anything: an out
+//! may hold regular files and directories only. A symbolic link, a FIFO, a socket or a
+//! device is refused with the path named, so publishing never reads, chmods or adopts a
+//! file outside the staging directory. A file with more than one hard link (the job linked
+//! something in rather than writing it) is stored as a copy, so the other names keep
+//! their inode and mode.
+
+use super::JobSpec;
+use crate::cache::journal::Journal;
+use crate::cache::objects::{ObjectStore, PlacementLog};
+use crate::cache::{JobRecord, LatestEntry, OutputFile};
+use crate::fingerprint::Fingerprinter;
+use hangar_util::atomic::{remove_any, tmp_sibling};
+use std::os::unix::fs::{MetadataExt, OpenOptionsExt, PermissionsExt};
+use std::path::{Path, PathBuf};
+use std::sync::Arc;
+
+/// What a publishing task needs of the cache and the workspace.
+#[derive(Clone)]
+pub struct Publisher {
+    pub objects: ObjectStore,
+    pub fingerprints: Fingerprinter,
+    pub journal: Arc<Journal>,
+    pub placements: Arc<PlacementLog>,
+    /// The workspace, canonical.
+    pub ws: PathBuf,
+}
+
+/// A fresh staging directory with the parents of every out (and the out itself for a
+/// directory out), and the deps list for `${deps_file}`.
+pub fn prepare_staging(spec: &JobSpec) -> std::io::Result<()> {
+    let _ = std::fs::remove_dir_all(&spec.staging);
+    std::fs::create_dir_all(&spec.staging)?;
+    for o in &spec.outs {
+        let staged = spec.staged(o);
+        if o.ends_with('/') {
+            std::fs::create_dir_all(&staged)?;
+        } else if let Some(parent) = staged.parent() {
+            std::fs::create_dir_all(parent)?;
+        }
+    }
+    if let Some(parent) = spec.log_out.parent() {
+        std::fs::create_dir_all(parent)?;
+    }
+    let mut list = spec.deps.join("\n");
+    list.push('\n');
+    std::fs::write(spec.staging.join(".hangar-deps"), list)
+}
+
+fn link_error(rel: &str, abs: &Path) -> String {
+    let to = std::fs::read_link(abs).map(|t| format!(" (-> {})", t.display())).unwrap_or_default();
+    format!(
+        "out `{rel}` is a symbolic link{to}; an out holds regular files and directories only\n  help: copy the file into the out (`cp -L`), or write its path into a file"
+    )
+}
+
+/// The staged files of a directory out, relative to it, refusing anything but regular
+/// files and directories. Never follows a link.
+fn walk_staged(dir: &Path, base: &str) -> Result<Vec<(String, PathBuf)>, String> {
+    let mut out = Vec::new();
+    let mut stack = vec![(dir.to_path_buf(), base.to_string())];
+    while let Some((abs, rel)) = stack.pop() {
+        let entries = std::fs::read_dir(&abs).map_err(|e| format!("cannot read out `{rel}/`: {e}"))?;
+        for entry in entries {
+            let entry = entry.map_err(|e| format!("cannot read out `{rel}/`: {e}"))?;
+            let name = entry.file_name().to_string_lossy().into_owned();
+            let child_rel = format!("{rel}/{name}");
+            let ft = entry.file_type().map_err(|e| e.to_string())?;
+            if ft.is_dir() {
+                stack.push((entry.path(), child_rel));
+            } else if ft.is_file() {
+                out.push((child_rel, entry.path()));
+            } else if ft.is_symlink() {
+                return Err(link_error(&child_rel, &entry.path()));
+            } else {
+                return Err(format!(
+                    "out `{child_rel}` is not a regular file (a FIFO, socket or device); an out holds regular files and directories only"
+                ));
+            }
+        }
+    }
+    out.sort();
+    Ok(out)
+}
+
+/// Checks that no folder from the cache's `tmp/` down to `staged` (the staging directory
+/// and its run folder included: a job can reach those too) was replaced by a link.
+fn check_parents(staging: &Path, staged: &Path, out: &str) -> Result<(), String> {
+    let tmp_root = staging.parent().and_then(Path::parent).unwrap_or(staging);
+    let mut p = staged.parent();
+    while let Some(dir) = p {
+        if !dir.starts_with(tmp_root) {
+            return Ok(());
+        }
+        match std::fs::symlink_metadata(dir) {
+            Ok(md) if md.is_dir() => {}
+            Ok(_) => {
+                let rel = dir.strip_prefix(staging).unwrap_or(dir).to_string_lossy().into_owned();
+                return Err(format!(
+                    "the folder `{rel}` above out `{out}` was replaced by a link; outs are written into the folders hangar made"
+                ));
+            }
+            Err(e) => return Err(format!("cannot read the folder above out `{out}`: {e}")),
+        }
+        p = dir.parent();
+    }
+    Ok(())
+}
+
+/// Hashes one staged file without following links; a file with other hard links is first
+/// copied to a fresh inode beside it. Returns (path to store, hash, size, executable).
+fn prepare_file(rel: &str, abs: &Path) -> Result<(PathBuf, blake3::Hash, u64, bool), String> {
+    let open = |p: &Path| std::fs::OpenOptions::new().read(true).custom_flags(libc::O_NOFOLLOW).open(p);
+    let mut f = open(abs).map_err(|e| match e.raw_os_error() {
+        Some(libc::ELOOP) => link_error(rel, abs),
+        _ => format!("cannot read out `{rel}`: {e}"),
+    })?;
+    let md = f.metadata().map_err(|e| format!("cannot read out `{rel}`: {e}"))?;
+    if !md.is_file() {
+        return Err(format!("out `{rel}` is not a regular file; an out holds regular files and directories only"));
+    }
+    let exec = md.permissions().mode() & 0o111 != 0;
+    let mut path = abs.to_path_buf();
+    if md.nlink() > 1 {
+        let copy = tmp_sibling(abs, "copy");
+        let mut dst = std::fs::OpenOptions::new()
+            .write(true)
+            .create_new(true)
+            .mode(0o600)
+            .open(&copy)
+            .map_err(|e| format!("cannot copy out `{rel}`: {e}"))?;
+        std::io::copy(&mut f, &mut dst).map_err(|e| format!("cannot copy out `{rel}`: {e}"))?;
+        f = open(&copy).map_err(|e| format!("cannot read out `{rel}`: {e}"))?;
+        path = copy;
+    }
+    let mut h = blake3::Hasher::new();
+    h.update_reader(&mut f).map_err(|e| format!("cannot read out `{rel}`: {e}"))?;
+    // The size is what was hashed, not what a stat said before.
+    Ok((path, h.finalize(), h.count(), exec))
+}
+
+impl Publisher {
+    /// Moves a finished job's staged outs into the object store, journals the record that
+    /// `record` builds from the manifest, then places the outs in the workspace.
+    pub fn publish(
+        &self,
+        spec: &JobSpec,
+        key: &str,
+        latest: Option<&(String, LatestEntry)>,
+        record: impl FnOnce(Vec<OutputFile>) -> JobRecord,
+    ) -> Result<JobRecord, String> {
+        let mut outputs = Vec::new();
+        for out in &spec.outs {
+            let staged = spec.staged(out);
+            let base = out.trim_end_matches('/');
+            check_parents(&spec.staging, &staged, base)?;
+            let md = std::fs::symlink_metadata(&staged).map_err(|_| {
+                format!("the job did not produce its out `{out}` (write it to the path that `${{out}}`/`${{outs}}` gives; it points into a staging directory)")
+            })?;
+            let files: Vec<(String, PathBuf)> = if md.is_dir() {
+                walk_staged(&staged, base)?
+            } else if md.is_file() {
+                if out.ends_with('/') {
+                    return Err(format!("out `{out}` is declared as a directory but the job wrote a file"));
+                }
+                vec![(base.to_string(), staged.clone())]
+            } else if md.file_type().is_symlink() {
+                return Err(link_error(base, &staged));
+            } else {
+                return Err(format!("out `{out}` is not a regular file or directory"));
+            };
+            for (rel, abs) in files {
+                let (path, h, size, exec) = prepare_file(&rel, &abs)?;
+                self.objects.insert(&path, &h, exec).map_err(|e| format!("cannot store out `{rel}`: {e}"))?;
+                outputs.push(OutputFile { path: rel, hash: h.to_hex().to_string(), size, exec });
+            }
+        }
+        let rec = record(outputs);
+        // Best effort: without the line, a kill before the next index commit only costs a
+        // re-run of this job.
+        let _ = self.journal.append(key, &rec, latest);
+        self.place(&spec.outs, &rec.outputs).map_err(|e| format!("cannot place outputs in the workspace: {e}"))?;
+        Ok(rec)
+    }
+
+    /// Places the recorded files of `outs` into the workspace, atomically per out: a file
+    /// by rename over the old one, a directory built beside the old one and swapped in.
+    /// Every object is checked on the way; a corrupt one fails the placement (see
+    /// `CorruptObject`) and nothing of that out changes.
+    pub fn place(&self, outs: &[String], outputs: &[OutputFile]) -> std::io::Result<()> {
+        let r = self.place_all(outs, outputs);
+        if r.is_err() {
+            self.placements.mark_unclean();
+        }
+        r
+    }
+
+    fn place_all(&self, outs: &[String], outputs: &[OutputFile]) -> std::io::Result<()> {
+        let (ws, fp) = (&self.ws, &self.fingerprints);
+        for out in outs {
+            let base = out.trim_end_matches('/');
+            let target = ws.join(base);
+            ensure_inside(ws, &target)?;
+            let mine: Vec<&OutputFile> = outputs.iter().filter(|o| covers(base, &o.path)).collect();
+            let is_dir = out.ends_with('/') || mine.iter().any(|o| o.path != base);
+            self.placements.note(&target)?;
+            if !is_dir {
+                if let Some(o) = mine.first() {
+                    self.objects.place(&o.hash(), &target)?;
+                    fp.remember(&o.path, &std::fs::metadata(&target)?, &o.hash());
+                }
+                continue;
+            }
+            if let Some(parent) = target.parent() {
+                std::fs::create_dir_all(parent)?;
+            }
+            let tmp = tmp_sibling(&target, "dir");
+            std::fs::create_dir_all(&tmp)?;
+            let built =
+                mine.iter().try_for_each(|o| self.objects.place_new(&o.hash(), &tmp.join(&o.path[base.len() + 1..])));
+            if let Err(e) = built {
+                let _ = std::fs::remove_dir_all(&tmp);
+                return Err(e);
+            }
+            if std::fs::symlink_metadata(&target).is_ok() {
+                let old = tmp_sibling(&target, "old");
+                std::fs::rename(&target, &old)?;
+                std::fs::rename(&tmp, &target)?;
+                remove_any(&old)?;
+            } else {
+                std::fs::rename(&tmp, &target)?;
+            }
+            for o in &mine {
+                if let Ok(md) = std::fs::metadata(ws.join(&o.path)) {
+                    fp.remember(&o.path, &md, &o.hash());
+                }
+            }
+        }
+        Ok(())
+    }
+}
+
+/// Whether recorded output path `o` belongs to out `base` (the file, or a file under it).
+pub(crate) fn covers(base: &str, o: &str) -> bool {
+    o == base || (o.len() > base.len() && o.starts_with(base) && o.as_bytes()[base.len()] == b'/')
+}
+
+/// Refuses a target whose existing ancestors lead outside the workspace through a link.
+fn ensure_inside(ws: &Path, target: &Path) -> std::io::Result<()> {
+    let mut probe = target.parent();
+    while let Some(p) = probe {
+        if p.exists() {
+            let real = std::fs::canonicalize(p)?;
+            if !real.starts_with(ws) {
+                return Err(std::io::Error::other(format!(
+                    "`{}` leads outside the workspace (through a symbolic link)",
+                    target.display()
+                )));
+            }
+            return Ok(());
+        }
+        probe = p.parent();
+    }
+    Ok(())
+}

@@ -1,0 +1,880 @@
+//! `${...}` interpolation: parsing templates once, rendering them per job.
+//!
+//! In a shell command (`Mode::Shell`) no value is ever spliced into the script text: each
+//! distinct reference becomes a shell variable, assigned in lines put in front of the
+//! script (`HANGAR_REF_0='value'`, single-quoted at the top level, where that quoting is
+//! exact for every byte), and the reference itself becomes an expansion of that variable,
+//! which the shell does not parse again. Which expansion depends on the quoting around the
+//! reference, found by a small lexer over the template's literal parts ([`shell_quoting`]):
+//! outside quotes `"${HANGAR_REF_0}"` (a list: one quoted expansion per word), inside
+//! double quotes or an unquoted here-document body `${HANGAR_REF_0}`, inside arithmetic
+//! `$((...))` `${HANGAR_REF_0}` with an integer value required (bash would evaluate
+//! anything else as an expression). Where the shell expands nothing (single quotes,
+//! `$'...'`, a quoted here-document, a here-document delimiter) or a backslash would
+//! escape the expansion, the reference is refused when the pipeline is loaded. `$${`
+//! writes a literal `${`.
+//!
+//! [`shell_quoting`]: Template::shell_quoting
+
+use serde_yaml::Value;
+
+/// A parsed template string.
+#[derive(Debug, Clone, PartialEq)]
+pub struct Template {
+    pub source: String,
+    pub parts: Vec<Part>,
+    /// Byte offset in `source` of each `Part::Var`, in order (for located errors).
+    offsets: Vec<usize>,
+}
+
+#[derive(Debug, Clone, PartialEq)]
+pub enum Part {
+    Lit(String),
+    Var(VarRef),
+}
+
+/// A reference such as `params.remesh.targets`: a root and the path below it, or
+/// `outs[1]`: a root and an index (only `outs` takes one).
+#[derive(Debug, Clone, PartialEq, Eq, Hash, PartialOrd, Ord)]
+pub struct VarRef {
+    pub root: String,
+    pub path: Vec<String>,
+    pub index: Option<usize>,
+}
+
+impl VarRef {
+    pub fn dotted(&self) -> String {
+        let mut s = std::iter::once(self.root.as_str())
+            .chain(self.path.iter().map(String::as_str))
+            .collect::<Vec<_>>()
+            .join(".");
+        if let Some(i) = self.index {
+            s.push_str(&format!("[{i}]"));
+        }
+        s
+    }
+}
+
+/// What a variable renders to: one word or a list of words.
+#[derive(Debug, Clone, PartialEq)]
+pub enum Rendered {
+    Word(String),
+    List(Vec<String>),
+}
+
+/// How rendered values are joined into the text.
+#[derive(Debug, Clone, Copy, PartialEq, Eq)]
+pub enum Mode {
+    /// A shell command: values assigned to variables in lines before the script, each
+    /// reference an expansion of its variable (see the module doc); lists become one word
+    /// per value outside quotes, words joined by spaces inside.
+    Shell,
+    /// Words inserted as they are; lists are an error (a path is one word).
+    Plain,
+}
+
+impl Template {
+    pub fn parse(source: &str) -> Result<Template, String> {
+        let mut parts = Vec::new();
+        let mut offsets = Vec::new();
+        let mut lit = String::new();
+        let mut rest = source;
+        while let Some(i) = rest.find('$') {
+            lit.push_str(&rest[..i]);
+            let after = &rest[i..];
+            if let Some(tail) = after.strip_prefix("$${") {
+                lit.push_str("${");
+                rest = tail;
+            } else if let Some(body) = after.strip_prefix("${") {
+                let end = body
+                    .find('}')
+                    .ok_or_else(|| format!("unterminated `${{` in `{source}` (write `$${{` for a literal `${{`)"))?;
+                let name = body[..end].trim();
+                let var = parse_ref(name)?;
+                if !lit.is_empty() {
+                    parts.push(Part::Lit(std::mem::take(&mut lit)));
+                }
+                offsets.push(source.len() - after.len());
+                parts.push(Part::Var(var));
+                rest = &body[end + 1..];
+            } else {
+                lit.push('$');
+                rest = &after[1..];
+            }
+        }
+        lit.push_str(rest);
+        if !lit.is_empty() {
+            parts.push(Part::Lit(lit));
+        }
+        Ok(Template { source: source.to_string(), parts, offsets })
+    }
+
+    /// Checks every `${outs[i]}` against the number of outs the stage declares.
+    pub fn check_outs_index(&self, outs: usize) -> Result<(), String> {
+        match self.vars().find(|v| v.index.is_some_and(|i| i >= outs)) {
+            Some(v) => Err(format!(
+                "`${{{}}}` is out of range: the stage declares {outs} out{} (indexes start at 0)",
+                v.dotted(),
+                if outs == 1 { "" } else { "s" }
+            )),
+            None => Ok(()),
+        }
+    }
+
+    pub fn vars(&self) -> impl Iterator<Item = &VarRef> {
+        self.parts.iter().filter_map(|p| match p {
+            Part::Var(v) => Some(v),
+            Part::Lit(_) => None,
+        })
+    }
+
+    /// Renders with `lookup` resolving each variable.
+    pub fn render(
+        &self,
+        mode: Mode,
+        lookup: &mut dyn FnMut(&VarRef) -> Result<Rendered, String>,
+    ) -> Result<String, String> {
+        if mode == Mode::Shell {
+            return self.render_shell(lookup);
+        }
+        let mut out = String::with_capacity(self.source.len() + 32);
+        for part in &self.parts {
+            match part {
+                Part::Lit(s) => out.push_str(s),
+                Part::Var(v) => match lookup(v)? {
+                    Rendered::Word(w) => out.push_str(&w),
+                    Rendered::List(_) => {
+                        return Err(format!("`${{{}}}` is a list; it cannot stand in a path", v.dotted()))
+                    }
+                },
+            }
+        }
+        Ok(out)
+    }
+
+    /// A shell command: the assignments of the values, then the script with expansions.
+    fn render_shell(&self, lookup: &mut dyn FnMut(&VarRef) -> Result<Rendered, String>) -> Result<String, String> {
+        let quoting = self.shell_quoting().map_err(|e| format!("{}; {}", e.message, e.help))?;
+        let mut prelude = String::new();
+        let mut script = String::with_capacity(self.source.len() + 32);
+        // One variable per distinct reference, numbered in order of first appearance.
+        let mut seen: Vec<(&VarRef, Rendered)> = Vec::new();
+        let mut k = 0;
+        for part in &self.parts {
+            let v = match part {
+                Part::Lit(s) => {
+                    script.push_str(s);
+                    continue;
+                }
+                Part::Var(v) => v,
+            };
+            let q = quoting[k];
+            k += 1;
+            let n = match seen.iter().position(|(r, _)| *r == v) {
+                Some(n) => n,
+                None => {
+                    let value = lookup(v)?;
+                    let n = seen.len();
+                    let words: &[String] = match &value {
+                        Rendered::Word(w) => std::slice::from_ref(w),
+                        Rendered::List(ws) => ws,
+                    };
+                    if words.iter().any(|w| w.contains('\0')) {
+                        return Err(format!(
+                            "`${{{}}}` holds a NUL byte, which no shell command can carry",
+                            v.dotted()
+                        ));
+                    }
+                    for (i, w) in words.iter().enumerate() {
+                        let name = var_name(n, matches!(value, Rendered::List(_)).then_some(i));
+                        prelude.push_str(&format!("{name}={} # {}\n", shell_quote(w), v.dotted()));
+                    }
+                    seen.push((v, value));
+                    n
+                }
+            };
+            if q == Quoting::Arith {
+                let integer = |w: &String| {
+                    let d = w.strip_prefix(['-', '+']).unwrap_or(w);
+                    !d.is_empty() && d.chars().all(|c| c.is_ascii_digit())
+                };
+                let words = match &seen[n].1 {
+                    Rendered::Word(w) => vec![w],
+                    Rendered::List(ws) => ws.iter().collect(),
+                };
+                if let Some(bad) = words.into_iter().find(|w| !integer(w)) {
+                    return Err(format!(
+                        "`${{{}}}` stands in arithmetic `$((...))`, so its value must be an integer, not `{bad}`",
+                        v.dotted()
+                    ));
+                }
+            }
+            let expansions: Vec<String> = match &seen[n].1 {
+                Rendered::Word(_) => vec![var_name(n, None)],
+                Rendered::List(ws) => (0..ws.len()).map(|i| var_name(n, Some(i))).collect(),
+            };
+            let shown: Vec<String> = expansions
+                .iter()
+                .map(|e| match q {
+                    Quoting::Bare => format!("\"${{{e}}}\""),
+                    Quoting::Double | Quoting::Arith => format!("${{{e}}}"),
+                })
+                .collect();
+            script.push_str(&shown.join(" "));
+        }
+        prelude.push_str(&script);
+        Ok(prelude)
+    }
+
+    /// The quoting context of each reference (in the order of [`Template::vars`]) when
+    /// the template is a shell command, or why a reference cannot stand where it is.
+    pub fn shell_quoting(&self) -> Result<Vec<Quoting>, ShellRefError> {
+        let mut atoms = Vec::with_capacity(self.source.len());
+        let mut k = 0;
+        for part in &self.parts {
+            match part {
+                Part::Lit(s) => atoms.extend(s.chars().map(Atom::C)),
+                Part::Var(_) => {
+                    atoms.push(Atom::Hole(k));
+                    k += 1;
+                }
+            }
+        }
+        let mut out: Vec<Result<Quoting, Refusal>> = vec![Ok(Quoting::Bare); k];
+        lex(&atoms, &mut out);
+        let vars: Vec<&VarRef> = self.vars().collect();
+        let mut res = Vec::with_capacity(k);
+        for (i, r) in out.into_iter().enumerate() {
+            match r {
+                Ok(q) => res.push(q),
+                Err(why) => return Err(self.refusal(vars[i], self.offsets[i], why)),
+            }
+        }
+        Ok(res)
+    }
+
+    fn refusal(&self, v: &VarRef, offset: usize, why: Refusal) -> ShellRefError {
+        let before = &self.source[..offset];
+        let line = before.matches('\n').count() + 1;
+        let column = before.rsplit('\n').next().unwrap_or("").chars().count() + 1;
+        let r = format!("${{{}}}", v.dotted());
+        let (what, help) = match why {
+            Refusal::Single => (
+                "inside single quotes, where the shell expands nothing".to_string(),
+                format!("close the quotes around it (`'text '{r}' more'`) or use double quotes (`\"text {r}\"`)"),
+            ),
+            Refusal::AnsiC => (
+                "inside `$'...'`, where the shell expands nothing".to_string(),
+                format!("close the quotes around it (`$'a\\tb'{r}`) or use double quotes"),
+            ),
+            Refusal::QuotedHeredoc(d) => (
+                format!("in a here-document with a quoted delimiter (`<<'{d}'`), where the shell expands nothing"),
+                format!("write the delimiter unquoted (`<<{d}`; then write `\\$` for a literal `$` in the body)"),
+            ),
+            Refusal::Delimiter => (
+                "in a here-document delimiter".to_string(),
+                "write the delimiter as literal text (`<<EOF`)".to_string(),
+            ),
+            Refusal::Escaped => (
+                "right after a backslash, which would escape its expansion".to_string(),
+                "remove the backslash (write `$${` for a literal `${`)".to_string(),
+            ),
+        };
+        ShellRefError {
+            reference: r.clone(),
+            line,
+            column,
+            message: format!("`{r}` at line {line}, column {column} of the command stands {what}"),
+            help,
+        }
+    }
+}
+
+/// The shell variable holding a reference's value (`word` is the word of a list).
+fn var_name(n: usize, word: Option<usize>) -> String {
+    match word {
+        None => format!("HANGAR_REF_{n}"),
+        Some(i) => format!("HANGAR_REF_{n}_{i}"),
+    }
+}
+
+fn parse_ref(name: &str) -> Result<VarRef, String> {
+    let valid = |s: &str| !s.is_empty() && s.chars().all(|c| c.is_alphanumeric() || c == '_' || c == '-');
+    let (head, index) = match name.split_once('[') {
+        None => (name, None),
+        Some((head, tail)) => {
+            let i = tail.strip_suffix(']').and_then(|d| d.trim().parse::<usize>().ok());
+            match i {
+                Some(i) if head.trim() == "outs" => ("outs", Some(i)),
+                Some(_) => {
+                    return Err(format!(
+                        "`${{{name}}}`: only `${{outs[i]}}` takes an index (an item of a list param is `${{params.list.0}}`)"
+                    ))
+                }
+                None => return Err(format!("`${{{name}}}` is not a valid reference (an index is `${{outs[0]}}`)")),
+            }
+        }
+    };
+    let mut segs = head.split('.').map(str::to_string);
+    let root = segs.next().unwrap_or_default();
+    let path: Vec<String> = segs.collect();
+    if !valid(&root) || !path.iter().all(|s| valid(s)) {
+        return Err(format!("`${{{name}}}` is not a valid reference"));
+    }
+    Ok(VarRef { root, path, index })
+}
+
+/// How a reference in a shell command is expanded.
+#[derive(Debug, Clone, Copy, PartialEq, Eq)]
+pub enum Quoting {
+    /// Outside quotes (also inside `$(...)`, backticks, `${x:-...}`): `"${HANGAR_REF_0}"`.
+    Bare,
+    /// Inside double quotes or an unquoted here-document body: `${HANGAR_REF_0}`.
+    Double,
+    /// Inside arithmetic `$((...))`: `${HANGAR_REF_0}`, and the value must be an integer
+    /// (bash evaluates `a[$(cmd)]` in arithmetic; an integer is only a number).
+    Arith,
+}
+
+/// A reference standing where the shell cannot expand it as one value.
+#[derive(Debug, Clone, PartialEq)]
+pub struct ShellRefError {
+    /// `${params.x}` as written.
+    pub reference: String,
+    /// Line and column (1-based, in characters) within the command.
+    pub line: usize,
+    pub column: usize,
+    pub message: String,
+    /// What to write instead.
+    pub help: String,
+}
+
+#[derive(Debug, Clone, PartialEq)]
+enum Refusal {
+    Single,
+    AnsiC,
+    QuotedHeredoc(String),
+    Delimiter,
+    Escaped,
+}
+
+#[derive(Debug, Clone, Copy, PartialEq)]
+enum Atom {
+    C(char),
+    /// The k-th reference.
+    Hole(usize),
+}
+
+#[derive(Debug, Clone, Copy, PartialEq)]
+enum Frame {
+    /// `$( ... )`, with the depth of plain parentheses inside.
+    Sub(u32),
+    /// `${ ... }`, inside double quotes or not.
+    Param {
+        dq: bool,
+    },
+    /// `$(( ... ))`, with the depth of parentheses inside.
+    Arith(u32),
+    Double,
+    Single,
+    AnsiC,
+    Comment,
+    /// The body of the here-document `docs[i]`.
+    Here(usize),
+}
+
+struct Heredoc {
+    delim: String,
+    strip_tabs: bool,
+    quoted: bool,
+}
+
+/// Assigns each hole of `atoms` its quoting (or refusal) in `out`. Backquoted command
+/// substitutions are lexed again, recursively, after the shell's backslash removal.
+fn lex(atoms: &[Atom], out: &mut [Result<Quoting, Refusal>]) {
+    use Atom::{Hole, C};
+    let mut stack: Vec<Frame> = Vec::new();
+    let mut docs: Vec<Heredoc> = Vec::new();
+    let mut pending: std::collections::VecDeque<usize> = Default::default();
+    let mut line_start = false;
+    let mut i = 0;
+    let at = |j: usize| atoms.get(j).copied();
+    while i < atoms.len() {
+        let top = stack.last().copied();
+        if let (Some(Frame::Here(d)), true) = (top, line_start) {
+            // Is this line the delimiter?
+            let end = atoms[i..].iter().position(|a| *a == C('\n')).map(|e| i + e).unwrap_or(atoms.len());
+            let text: Option<String> =
+                atoms[i..end].iter().map(|a| if let C(c) = a { Some(*c) } else { None }).collect();
+            let doc = &docs[d];
+            let is_end = text.is_some_and(|t| {
+                let t = if doc.strip_tabs { t.trim_start_matches('\t') } else { t.as_str() };
+                t == doc.delim
+            });
+            if is_end {
+                i = end + 1;
+                stack.pop();
+                if let Some(next) = pending.pop_front() {
+                    stack.push(Frame::Here(next));
+                }
+                continue;
+            }
+        }
+        line_start = false;
+        let arith = stack
+            .iter()
+            .rev()
+            .take_while(|f| !matches!(f, Frame::Sub(_) | Frame::Here(_)))
+            .any(|f| matches!(f, Frame::Arith(_)));
+        let a = atoms[i];
+        if let Hole(k) = a {
+            out[k] = match top {
+                Some(Frame::Single) => Err(Refusal::Single),
+                Some(Frame::AnsiC) => Err(Refusal::AnsiC),
+                Some(Frame::Here(d)) if docs[d].quoted => Err(Refusal::QuotedHeredoc(docs[d].delim.clone())),
+                _ if arith => Ok(Quoting::Arith),
+                Some(Frame::Double) | Some(Frame::Param { dq: true }) | Some(Frame::Here(_)) => Ok(Quoting::Double),
+                _ => Ok(Quoting::Bare),
+            };
+            i += 1;
+            continue;
+        }
+        let C(c) = a else { unreachable!() };
+        let dq_like = matches!(top, Some(Frame::Double) | Some(Frame::Param { dq: true }) | Some(Frame::Here(_)));
+        match top {
+            Some(Frame::Single) => {
+                if c == '\'' {
+                    stack.pop();
+                }
+                i += 1;
+            }
+            Some(Frame::AnsiC) => {
+                match (c, at(i + 1)) {
+                    ('\\', Some(Hole(k))) => {
+                        out[k] = Err(Refusal::AnsiC);
+                        i += 1;
+                    }
+                    ('\\', _) => i += 1,
+                    ('\'', _) => {
+                        stack.pop();
+                    }
+                    _ => {}
+                }
+                i += 1;
+            }
+            Some(Frame::Comment) => {
+                if c == '\n' {
+                    stack.pop();
+                    newline(&mut stack, &mut pending, &mut line_start);
+                }
+                i += 1;
+            }
+            Some(Frame::Here(d)) if docs[d].quoted => {
+                line_start = c == '\n';
+                i += 1;
+            }
+            _ if dq_like => {
+                let in_here = matches!(top, Some(Frame::Here(_)));
+                match c {
+                    '\\' => match at(i + 1) {
+                        Some(Hole(k)) => {
+                            out[k] = Err(Refusal::Escaped);
+                            i += 2;
+                        }
+                        Some(C(n)) if "$`\\\n".contains(n) || (n == '"' && !in_here) => i += 2,
+                        _ => i += 1,
+                    },
+                    '"' if top == Some(Frame::Double) => {
+                        stack.pop();
+                        i += 1;
+                    }
+                    '"' if !in_here => {
+                        stack.push(Frame::Double);
+                        i += 1;
+                    }
+                    '}' if matches!(top, Some(Frame::Param { .. })) => {
+                        stack.pop();
+                        i += 1;
+                    }
+                    '`' => i = backtick(atoms, i, !in_here, out),
+                    '$' => i = dollar(atoms, i, true, &mut stack),
+                    '\n' if in_here => {
+                        line_start = true;
+                        i += 1;
+                    }
+                    _ => i += 1,
+                }
+            }
+            _ => {
+                // Unquoted: the top level, `$(...)`, `${...}` outside double quotes, `$((...))`.
+                let word_start = i == 0 || matches!(at(i - 1), Some(C(p)) if " \t\n;&|()<>".contains(p));
+                match c {
+                    '\\' => match at(i + 1) {
+                        Some(Hole(k)) => {
+                            out[k] = Err(Refusal::Escaped);
+                            i += 2;
+                        }
+                        Some(_) => i += 2,
+                        None => i += 1,
+                    },
+                    '\'' => {
+                        stack.push(Frame::Single);
+                        i += 1;
+                    }
+                    '"' => {
+                        stack.push(Frame::Double);
+                        i += 1;
+                    }
+                    '`' => i = backtick(atoms, i, false, out),
+                    '$' => i = dollar(atoms, i, false, &mut stack),
+                    '#' if word_start && matches!(top, None | Some(Frame::Sub(_))) => {
+                        stack.push(Frame::Comment);
+                        i += 1;
+                    }
+                    '(' => {
+                        match stack.last_mut() {
+                            Some(Frame::Sub(depth)) | Some(Frame::Arith(depth)) => *depth += 1,
+                            _ => {}
+                        }
+                        i += 1;
+                    }
+                    ')' => {
+                        match stack.last_mut() {
+                            Some(Frame::Sub(0)) => {
+                                stack.pop();
+                            }
+                            Some(Frame::Arith(0)) => {
+                                stack.pop();
+                                if at(i + 1) == Some(C(')')) {
+                                    i += 1;
+                                }
+                            }
+                            Some(Frame::Sub(depth)) | Some(Frame::Arith(depth)) => *depth -= 1,
+                            _ => {}
+                        }
+                        i += 1;
+                    }
+                    '}' if matches!(top, Some(Frame::Param { .. })) => {
+                        stack.pop();
+                        i += 1;
+                    }
+                    '<' if at(i + 1) == Some(C('<')) && matches!(top, None | Some(Frame::Sub(_))) => {
+                        i = heredoc_operator(atoms, i, &mut docs, &mut pending, out);
+                    }
+                    '\n' => {
+                        newline(&mut stack, &mut pending, &mut line_start);
+                        i += 1;
+                    }
+                    _ => i += 1,
+                }
+            }
+        }
+    }
+}
+
+/// An unquoted newline: the next pending here-document's body starts on the next line.
+fn newline(stack: &mut Vec<Frame>, pending: &mut std::collections::VecDeque<usize>, line_start: &mut bool) {
+    if let Some(d) = pending.pop_front() {
+        stack.push(Frame::Here(d));
+        *line_start = true;
+    }
+}
+
+/// At `$` (index `i`): pushes the frame it opens, returns the index after it.
+fn dollar(atoms: &[Atom], i: usize, in_dq: bool, stack: &mut Vec<Frame>) -> usize {
+    use Atom::C;
+    let at = |j: usize| atoms.get(j).copied();
+    match (at(i + 1), at(i + 2)) {
+        (Some(C('(')), Some(C('('))) => {
+            stack.push(Frame::Arith(0));
+            i + 3
+        }
+        (Some(C('(')), _) => {
+            stack.push(Frame::Sub(0));
+            i + 2
+        }
+        (Some(C('{')), _) => {
+            stack.push(Frame::Param { dq: in_dq });
+            i + 2
+        }
+        (Some(C('\'')), _) if !in_dq => {
+            stack.push(Frame::AnsiC);
+            i + 2
+        }
+        (Some(C('"')), _) if !in_dq => {
+            stack.push(Frame::Double);
+            i + 2
+        }
+        _ => i + 1,
+    }
+}
+
+/// At an opening backquote (index `i`): lexes its content as the shell will (after removing
+/// the backslashes before `$`, `` ` ``, `\\`, and `"` inside double quotes), returns the
+/// index after the closing backquote.
+fn backtick(atoms: &[Atom], i: usize, in_dq: bool, out: &mut [Result<Quoting, Refusal>]) -> usize {
+    use Atom::C;
+    let mut inner = Vec::new();
+    let mut j = i + 1;
+    while j < atoms.len() {
+        match atoms[j] {
+            C('`') => break,
+            C('\\') => match atoms.get(j + 1) {
+                Some(C(n)) if "$`\\".contains(*n) || (in_dq && *n == '"') => {
+                    inner.push(C(*n));
+                    j += 2;
+                }
+                _ => {
+                    inner.push(C('\\'));
+                    j += 1;
+                }
+            },
+            a => {
+                inner.push(a);
+                j += 1;
+            }
+        }
+    }
+    lex(&inner, out);
+    j + 1
+}
+
+/// At `<<` (index `i`): reads the delimiter word and registers the here-document, returns
+/// the index after the word. `<<<` (a here-string) is skipped.
+fn heredoc_operator(
+    atoms: &[Atom],
+    i: usize,
+    docs: &mut Vec<Heredoc>,
+    pending: &mut std::collections::VecDeque<usize>,
+    out: &mut [Result<Quoting, Refusal>],
+) -> usize {
+    use Atom::{Hole, C};
+    let mut j = i + 2;
+    if atoms.get(j) == Some(&C('<')) {
+        return j + 1;
+    }
+    let strip_tabs = atoms.get(j) == Some(&C('-'));
+    if strip_tabs {
+        j += 1;
+    }
+    while matches!(atoms.get(j), Some(C(' ')) | Some(C('\t'))) {
+        j += 1;
+    }
+    let mut delim = String::new();
+    let mut quoted = false;
+    let mut quote: Option<char> = None;
+    while let Some(&a) = atoms.get(j) {
+        match (a, quote) {
+            (Hole(k), _) => out[k] = Err(Refusal::Delimiter),
+            (C(c), Some(q)) if c == q => quote = None,
+            (C('\\'), Some('"')) | (C('\\'), None) => {
+                quoted = true;
+                if let Some(C(n)) = atoms.get(j + 1) {
+                    delim.push(*n);
+                    j += 1;
+                }
+            }
+            (C(c), Some(_)) => delim.push(c),
+            (C(c), None) if c == '\'' || c == '"' => {
+                quoted = true;
+                quote = Some(c);
+            }
+            (C(c), None) if " \t\n;&|<>()".contains(c) => break,
+            (C(c), None) => delim.push(c),
+        }
+        j += 1;
+    }
+    if !delim.is_empty() || quoted {
+        docs.push(Heredoc { delim, strip_tabs, quoted });
+        pending.push_back(docs.len() - 1);
+    }
+    j
+}
+
+/// Quotes `s` for POSIX sh: left bare when it is made only of safe characters.
+pub fn shell_quote(s: &str) -> String {
+    let safe = !s.is_empty() && s.chars().all(|c| c.is_ascii_alphanumeric() || "_@%+=:,./-".contains(c));
+    if safe {
+        s.to_string()
+    } else {
+        format!("'{}'", s.replace('\'', r"'\''"))
+    }
+}
+
+/// Renders a YAML value as a template value: scalars as words, sequences of scalars as lists.
+pub fn render_value(v: &Value) -> Result<Rendered, String> {
+    match v {
+        Value::Sequence(items) => {
+            let words: Result<Vec<String>, String> = items.iter().map(scalar_text).collect();
+            Ok(Rendered::List(words?))
+        }
+        other => scalar_text(other).map(Rendered::Word),
+    }
+}
+
+/// The text of a scalar value; maps and nested lists are refused.
+pub fn scalar_text(v: &Value) -> Result<String, String> {
+    match v {
+        Value::String(s) => Ok(s.clone()),
+        Value::Number(n) => Ok(n.to_string()),
+        Value::Bool(b) => Ok(b.to_string()),
+        Value::Null => Ok(String::new()),
+        Value::Tagged(t) => scalar_text(&t.value),
+        Value::Mapping(_) => Err("is a map; address one of its keys".into()),
+        Value::Sequence(_) => Err("is a nested list".into()),
+    }
+}
+
+/// Looks `path` up in a YAML tree of maps.
+pub fn lookup_path<'a>(root: &'a Value, path: &[String]) -> Option<&'a Value> {
+    let mut cur = root;
+    for seg in path {
+        cur = match cur {
+            Value::Mapping(m) => m.get(Value::String(seg.clone()))?,
+            Value::Sequence(s) => s.get(seg.parse::<usize>().ok()?)?,
+            _ => return None,
+        };
+    }
+    Some(cur)
+}
+
+#[cfg(test)]
+mod tests {
+    use super::*;
+
+    fn words(v: &VarRef) -> Result<Rendered, String> {
+        match v.root.as_str() {
+            "evil" => Ok(Rendered::Word("x; rm -rf / #'$(id)".into())),
+            "list" => Ok(Rendered::List(vec!["a b".into(), "c".into()])),
+            _ => Err(format!("unknown {}", v.dotted())),
+        }
+    }
+
+    fn quoting(cmd: &str) -> Result<Vec<Quoting>, ShellRefError> {
+        Template::parse(cmd).unwrap().shell_quoting()
+    }
+
+    #[test]
+    fn parses_and_renders_references_as_expansions() {
+        let t = Template::parse("echo $${HOME} ${ evil } $x ${list} \"${list}\" ${evil}").unwrap();
+        assert_eq!(t.vars().count(), 4);
+        let s = t.render(Mode::Shell, &mut words).unwrap();
+        assert_eq!(
+            s,
+            "HANGAR_REF_0='x; rm -rf / #'\\''$(id)' # evil\nHANGAR_REF_1_0='a b' # list\nHANGAR_REF_1_1=c # list\n\
+             echo ${HOME} \"${HANGAR_REF_0}\" $x \"${HANGAR_REF_1_0}\" \"${HANGAR_REF_1_1}\" \
+             \"${HANGAR_REF_1_0} ${HANGAR_REF_1_1}\" \"${HANGAR_REF_0}\""
+        );
+        assert!(Template::parse("${a").is_err());
+        assert!(Template::parse("${a b}").is_err());
+        assert!(Template::parse("${list}").unwrap().render(Mode::Plain, &mut words).is_err());
+        // Without references the command is unchanged (and so is its job key).
+        assert_eq!(
+            Template::parse("echo 'a' \"$b\"").unwrap().render(Mode::Shell, &mut words).unwrap(),
+            "echo 'a' \"$b\""
+        );
+    }
+
+    #[test]
+    fn outs_take_an_index_and_nothing_else_does() {
+        let t = Template::parse("cp a ${outs[1]}").unwrap();
+        assert_eq!(t.vars().next().unwrap().index, Some(1));
+        assert_eq!(t.vars().next().unwrap().dotted(), "outs[1]");
+        assert!(t.check_outs_index(2).is_ok());
+        assert!(t.check_outs_index(1).unwrap_err().contains("out of range"));
+        assert!(Template::parse("${params.x[0]}").unwrap_err().contains("params.list.0"));
+        assert!(Template::parse("${outs[x]}").is_err());
+    }
+
+    #[test]
+    fn the_lexer_knows_each_quoting_context() {
+        use Quoting::{Bare, Double};
+        let ok = |cmd: &str, want: &[Quoting]| assert_eq!(quoting(cmd).unwrap(), want, "{cmd}");
+        ok("echo ${a} x${a}.txt", &[Bare, Bare]);
+        ok("echo \"${a}\" \"p${a}q\" \"$$x ${a}\"", &[Double, Double, Double]);
+        ok("echo 'lit' ${a} \"it's\" ${a}", &[Bare, Bare]);
+        ok("echo $(cat ${a}) \"$(cat ${a} \"${a}\")\"", &[Bare, Bare, Double]);
+        ok("echo `cat ${a}` \"`cat ${a}`\" \"`echo \\\"${a}\\\"`\"", &[Bare, Bare, Double]);
+        ok("echo $${X:-${a}} \"$${X:-${a}}\"", &[Bare, Double]);
+        ok("cat <<EOF\nline ${a} \"${a}\" '${a}'\nEOF\necho ${a}", &[Double, Double, Double, Bare]);
+        ok("cat <<-EOF > x\n\tline ${a}\n\tEOF\necho ${a}", &[Double, Bare]);
+        ok("cat <<A <<'B'\n${a}\nA\nlit\nB\necho ${a}", &[Double, Bare]);
+        ok("echo hi # it's ${a}\necho ${a}", &[Bare, Bare]);
+    }
+
+    #[test]
+    fn references_where_nothing_expands_are_refused_with_what_to_write() {
+        let e = quoting("echo '${a}'").unwrap_err();
+        assert!(e.message.contains("single quotes") && e.message.contains("line 1, column 7"), "{e:?}");
+        assert!(e.help.contains("double quotes"));
+        let e = quoting("cat <<'EOF' > out\nvalue ${a}\nEOF").unwrap_err();
+        assert!(e.message.contains("line 2, column 7") && e.help.contains("<<EOF"), "{e:?}");
+        assert!(quoting("cat <<\"E\"\n${a}\nE").is_err());
+        assert!(quoting("cat <<\\E\n${a}\nE").is_err());
+        assert!(quoting("echo $'\\t${a}'").unwrap_err().message.contains("$'...'"));
+        assert_eq!(quoting("echo $(( ${a} + $(cat ${a}) ))").unwrap(), [Quoting::Arith, Quoting::Bare]);
+        let t = Template::parse("echo $(( ${evil} + 1 ))").unwrap();
+        assert!(t.render(Mode::Shell, &mut words).unwrap_err().contains("must be an integer"));
+        assert!(quoting("echo \\${a} \"\\${a}\"").unwrap_err().help.contains("backslash"));
+        assert!(quoting("cat <<${a}\nx\n").is_err());
+        assert!(quoting("echo \"`echo '${a}'`\"").is_err());
+        // `#` inside a word starts no comment: the quote after it counts.
+        assert!(quoting("echo a#'${a}'").is_err());
+    }
+
+    #[test]
+    fn the_lexer_never_panics_on_any_mix_of_shell_syntax() {
+        let pieces = [
+            "'", "\"", "`", "\\", "$", "(", ")", "{", "}", "<<", "<<-", "EOF", "\n", "\t", "#", " ", "x", "${a}", "$${",
+        ];
+        let mut rng = hangar_util::rng::SplitMix64::new(7);
+        for _ in 0..20_000 {
+            let n = rng.below(30);
+            let cmd: String = (0..n).map(|_| pieces[rng.below(pieces.len())]).collect();
+            if let Ok(t) = Template::parse(&cmd) {
+                if let Ok(q) = t.shell_quoting() {
+                    assert_eq!(q.len(), t.vars().count(), "{cmd:?}");
+                }
+            }
+        }
+    }
+
+    #[test]
+    fn no_accepted_command_runs_a_value() {
+        // Random commands mixing every quoting construct around references whose value
+        // tries to run `touch`: whatever sh makes of an accepted one, the value stays data.
+        let pieces = ["'", "\"", "`", "\\", "$", "(", ")", "{", "}", "<<", "EOF", "\n", " ", "x", "${a}", ";"];
+        let dir = tempfile::tempdir().unwrap();
+        let value = "$(touch PWNED) `touch PWNED` ';touch PWNED;' \";touch PWNED;\" \nEOF\ntouch PWNED\n";
+        let mut rng = hangar_util::rng::SplitMix64::new(11);
+        let mut ran = 0;
+        while ran < 1500 {
+            let n = 1 + rng.below(16);
+            let cmd: String = (0..n).map(|_| pieces[rng.below(pieces.len())]).collect();
+            let Ok(t) = Template::parse(&cmd) else { continue };
+            let Ok(script) = t.render(Mode::Shell, &mut |_| Ok(Rendered::Word(value.into()))) else { continue };
+            ran += 1;
+            std::process::Command::new("sh")
+                .arg("-c")
+                .arg(&script)
+                .current_dir(dir.path())
+                .stdin(std::process::Stdio::null())
+                .stdout(std::process::Stdio::null())
+                .stderr(std::process::Stdio::null())
+                .status()
+                .unwrap();
+            assert!(!dir.path().join("PWNED").exists(), "{cmd:?} ran the value:\n{script}");
+        }
+    }
+
+    #[test]
+    fn quoted_words_round_trip_through_sh() {
+        let nasty = "it's; `id` $(id) \"q\" \\ \n*";
+        let out = std::process::Command::new("sh")
+            .arg("-c")
+            .arg(format!("printf %s {}", shell_quote(nasty)))
+            .output()
+            .unwrap();
+        assert_eq!(String::from_utf8(out.stdout).unwrap(), nasty);
+    }
+}

@@ -1,0 +1,220 @@
+//! `uses: remesh`: one labelled mesh remeshed at every target by `stages/remesh.py`
+//! (pymeshlab, in the job's managed Python environment), labels carried back by nearest
+//! input face, and a `quality.json` per output.
+//!
+//! ```yaml
+//! remesh:
+//!   foreach: { stage: variants, glob: "*.obj" }
+//!   uses: remesh
+//!   env: { python: stages/requirements-remesh.txt }
+//!   with: { mesh: "${in}", script: stages/remesh.py, targets: "${params.remesh_targets_pct}" }
+//!   outs: ["build/remesh/${item.stem}/"]
+//!   timeout: 30m
+//! ```
+//!
+//! Protocol with the script: `python remesh.py JOB.json RESULT.json` (both described in
+//! the script's docstring); a non-zero exit or `"ok": false` fails the job with its message.
+
+use hangar_engine::exec::builtin::{Builtin, BuiltinCtx, BuiltinError};
+use hangar_geometry::remesh::{quality, transfer_labels};
+use std::path::{Path, PathBuf};
+use std::time::{Duration, Instant};
+
+pub struct Remesh;
+
+const DEFAULT_TARGETS: [f64; 4] = [0.4, 0.6, 0.8, 1.0];
+
+fn err(m: impl Into<String>) -> BuiltinError {
+    BuiltinError(m.into())
+}
+
+fn num(v: &serde_json::Value) -> Option<f64> {
+    v.as_f64().or_else(|| v.as_str().and_then(|s| s.trim().parse().ok()))
+}
+
+/// `0.4` -> `0.4`, `1` -> `1.0`: stable, readable file-name parts.
+fn pct_label(p: f64) -> String {
+    let s = format!("{p}");
+    if s.contains('.') {
+        s
+    } else {
+        format!("{s}.0")
+    }
+}
+
+/// Runs `cmd` to completion, killing it (and its process group) past `timeout`.
+fn run_with_timeout(
+    mut cmd: std::process::Command,
+    timeout: Option<Duration>,
+) -> Result<std::process::Output, BuiltinError> {
+    use std::os::unix::process::CommandExt;
+    cmd.process_group(0).stdout(std::process::Stdio::piped()).stderr(std::process::Stdio::piped());
+    // The script dies with hangar (it is spawned and waited for on this one thread).
+    // SAFETY: prctl is async-signal-safe.
+    unsafe {
+        cmd.pre_exec(|| {
+            libc::prctl(libc::PR_SET_PDEATHSIG, libc::SIGKILL);
+            Ok(())
+        });
+    }
+    let mut child = cmd.spawn().map_err(|e| err(format!("cannot start the remesh script: {e}")))?;
+    let started = Instant::now();
+    let pid = child.id() as i32;
+    // Drain the pipes on threads so a chatty script cannot block on a full pipe.
+    let mut out = child.stdout.take().expect("piped");
+    let mut errp = child.stderr.take().expect("piped");
+    let t_out = std::thread::spawn(move || {
+        let mut b = Vec::new();
+        let _ = std::io::Read::read_to_end(&mut out, &mut b);
+        b
+    });
+    let t_err = std::thread::spawn(move || {
+        let mut b = Vec::new();
+        let _ = std::io::Read::read_to_end(&mut errp, &mut b);
+        b
+    });
+    loop {
+        if let Some(status) = child.try_wait().map_err(|e| err(e.to_string()))? {
+            return Ok(std::process::Output {
+                status,
+                stdout: t_out.join().unwrap_or_default(),
+                stderr: t_err.join().unwrap_or_default(),
+            });
+        }
+        if timeout.is_some_and(|t| started.elapsed() > t) {
+            // SAFETY: signalling the process group we created.
+            unsafe { libc::kill(-pid, libc::SIGKILL) };
+            let _ = child.wait();
+            return Err(err(format!(
+                "the remesh script ran past the job's timeout ({:?}) and was killed",
+                timeout.unwrap_or_default()
+            )));
+        }
+        std::thread::sleep(Duration::from_millis(50));
+    }
+}
+
+impl Builtin for Remesh {
+    fn name(&self) -> &'static str {
+        "remesh"
+    }
+
+    fn version(&self) -> &'static str {
+        // 2: quality.json sums edges in a fixed order (byte-reproducible).
+        // 3: MeshLab on one OpenMP thread (the same remesh every run).
+        "3"
+    }
+
+    fn run(&self, ctx: &mut BuiltinCtx) -> Result<(), BuiltinError> {
+        let known = ["mesh", "script", "targets", "maxsurfdist", "union", "iterations"];
+        if let Some(k) = ctx.with.as_object().and_then(|o| o.keys().find(|k| !known.contains(&k.as_str())).cloned()) {
+            return Err(err(format!("`remesh` has no argument `{k}` (it takes {})", known.join(", "))));
+        }
+        let path_arg = |k: &str| -> Result<PathBuf, BuiltinError> {
+            ctx.with
+                .get(k)
+                .and_then(|v| v.as_str())
+                .map(|s| ctx.workspace.join(s))
+                .ok_or_else(|| err(format!("`remesh` needs `with.{k}` (a path)")))
+        };
+        let input = path_arg("mesh")?;
+        let script = path_arg("script")?;
+        let targets: Vec<f64> = match ctx.with.get("targets") {
+            None => DEFAULT_TARGETS.to_vec(),
+            Some(serde_json::Value::Array(a)) => a
+                .iter()
+                .map(num)
+                .collect::<Option<_>>()
+                .ok_or_else(|| err("`with.targets` must be numbers (percent of the bounding-box diagonal)"))?,
+            Some(v) => vec![num(v).ok_or_else(|| err("`with.targets` must be numbers"))?],
+        };
+        if targets.is_empty() || targets.iter().any(|t| !(*t > 0.0 && *t < 100.0)) {
+            return Err(err(format!("`with.targets` must be percentages in (0, 100), got {targets:?}")));
+        }
+        let maxsurfdist = ctx.with.get("maxsurfdist").and_then(num).unwrap_or(0.5);
+        let union = ctx.with.get("union").map(|v| v.as_bool().unwrap_or(v.as_str() != Some("false"))).unwrap_or(true);
+        let iterations = ctx.with.get("iterations").and_then(num).unwrap_or(10.0);
+        let [(_, dir)] = ctx.outs.as_slice() else {
+            return Err(err("`remesh` writes one directory out, e.g. outs: [\"build/remesh/${item.stem}/\"]"));
+        };
+        let labelled = hangar_geometry::mesh::read_obj(&input).map_err(err)?;
+        if labelled.triangles.is_empty() {
+            return Err(err(format!("{}: the input mesh has no faces", input.display())));
+        }
+        let stem = input.file_stem().map(|s| s.to_string_lossy().into_owned()).unwrap_or_else(|| "mesh".into());
+        let work = dir.join(".work");
+        std::fs::create_dir_all(&work)?;
+        let raw: Vec<PathBuf> = targets.iter().map(|t| work.join(format!("raw-{}.obj", pct_label(*t)))).collect();
+        let job = serde_json::json!({
+            "input": input, "union": union, "maxsurfdist_pct": maxsurfdist, "iterations": iterations,
+            "outputs": targets.iter().zip(&raw).map(|(t, p)| serde_json::json!({"target_pct": t, "path": p})).collect::<Vec<_>>(),
+        });
+        let job_path = work.join("job.json");
+        let result_path = work.join("result.json");
+        std::fs::write(&job_path, serde_json::to_vec_pretty(&job).unwrap_or_default())?;
+        let python = ctx
+            .env
+            .iter()
+            .find(|(k, _)| k == "VIRTUAL_ENV")
+            .map(|(_, v)| Path::new(v).join("bin/python"))
+            .unwrap_or_else(|| "python3".into());
+        let mut cmd = std::process::Command::new(&python);
+        cmd.arg(&script)
+            .arg(&job_path)
+            .arg(&result_path)
+            .current_dir(ctx.workspace)
+            .envs(ctx.env.iter().map(|(k, v)| (k, v)))
+            // MeshLab's filters run on OpenMP threads, and with more than one the remesh of
+            // the same input differs run to run (A-10-v001 at 1 %: same face count, half the
+            // coordinates moved); one thread gives the same bytes every time. Jobs run side
+            // by side for the cores.
+            .env("OMP_NUM_THREADS", "1");
+        let t0 = Instant::now();
+        let output = run_with_timeout(cmd, ctx.timeout)?;
+        let stderr = String::from_utf8_lossy(&output.stderr);
+        let result: serde_json::Value = std::fs::read(&result_path)
+            .ok()
+            .and_then(|b| serde_json::from_slice(&b).ok())
+            .unwrap_or(serde_json::Value::Null);
+        if !output.status.success() || result["ok"] != true {
+            let msg = result["error"].as_str().map(str::to_string).unwrap_or_else(|| {
+                let lines: Vec<&str> = stderr.lines().collect();
+                lines[lines.len().saturating_sub(8)..].join("\n")
+            });
+            return Err(err(format!("remeshing {} failed: {msg}", input.display())));
+        }
+        writeln!(
+            ctx.log,
+            "{}: pymeshlab took {:.1}s; union: {}",
+            ctx.job,
+            t0.elapsed().as_secs_f64(),
+            result["union"]
+        )?;
+        let diag = {
+            let s = labelled.bounds().size();
+            (s[0] * s[0] + s[1] * s[1] + s[2] * s[2]).sqrt()
+        };
+        let mut summary = Vec::new();
+        for (t, p) in targets.iter().zip(&raw) {
+            let mut m = hangar_geometry::mesh::read_obj(p).map_err(err)?;
+            if m.triangles.is_empty() {
+                return Err(err(format!("target {t}% produced an empty mesh")));
+            }
+            transfer_labels(&labelled, &mut m);
+            let name = format!("{stem}-r{}", pct_label(*t));
+            let q = quality(&m, t / 100.0 * diag);
+            let mut obj = Vec::new();
+            m.write_obj(&mut obj)?;
+            std::fs::write(dir.join(format!("{name}.obj")), obj)?;
+            let qv = serde_json::json!({ "target_pct": t, "maxsurfdist_pct": maxsurfdist, "quality": q, "union": result["union"] });
+            std::fs::write(
+                dir.join(format!("{name}.quality.json")),
+                serde_json::to_vec_pretty(&qv).unwrap_or_default(),
+            )?;
+            summary.push(format!("{name}: {} faces, edge {:.2}x target", q.faces, q.edge_mean_rel));
+        }
+        std::fs::remove_dir_all(&work)?;
+        writeln!(ctx.log, "{}", summary.join("\n"))?;
+        Ok(())
+    }
+}

@@ -1,0 +1,125 @@
+//! `uses: rules`: a variant's CAD surfaces and their part labels into mesh settings and
+//! meshing scripts (JSON, CSV, Pointwise Glyph, Gmsh), from the rules database, for a flow
+//! condition, in the aircraft's physical scale. The CAD export is rewritten in metres
+//! (`cad.igs` beside the scripts) so the scripts' sizes and the geometry agree.
+//!
+//! Until the CAD-voting stage lands, labels are the surfaces' true parts (decision
+//! `given`); `labels:` will take the voted ones.
+
+use hangar_cad::rules::db::{Query, RuleDb};
+use hangar_cad::rules::emit::{emit, LabelledCad, SurfaceLabel};
+use hangar_cad::rules::flow::FlowCondition;
+use hangar_engine::exec::builtin::{Builtin, BuiltinCtx, BuiltinError};
+use hangar_geometry::geom::iges::{self, IgesSurface};
+
+pub struct Rules;
+
+fn err(m: impl Into<String>) -> BuiltinError {
+    BuiltinError(m.into())
+}
+
+impl Builtin for Rules {
+    fn name(&self) -> &'static str {
+        "rules"
+    }
+
+    fn version(&self) -> &'static str {
+        // 2: the rule file is named relative to the workspace.
+        "2"
+    }
+
+    fn run(&self, ctx: &mut BuiltinCtx) -> Result<(), BuiltinError> {
+        let known = ["cad", "db", "mach", "altitude_m", "yplus", "length_m", "solver", "model"];
+        if let Some(k) = ctx.with.as_object().and_then(|o| o.keys().find(|k| !known.contains(&k.as_str())).cloned()) {
+            return Err(err(format!("`rules` has no argument `{k}` (it takes {})", known.join(", "))));
+        }
+        let text = |k: &str| ctx.with.get(k).and_then(|v| v.as_str()).map(str::to_string);
+        let num = |k: &str, d: Option<f64>| -> Result<f64, BuiltinError> {
+            match ctx.with.get(k) {
+                None => d.ok_or_else(|| err(format!("`rules` needs `with.{k}`"))),
+                Some(v) => v
+                    .as_f64()
+                    .or_else(|| v.as_str().and_then(|s| s.trim().parse().ok()))
+                    .ok_or_else(|| err(format!("`with.{k}` must be a number"))),
+            }
+        };
+        let cad_path =
+            ctx.workspace.join(text("cad").ok_or_else(|| err("`rules` needs `with.cad` (a variant's .cad.json)"))?);
+        let db: Vec<std::path::PathBuf> = match ctx.with.get("db") {
+            Some(serde_json::Value::Array(a)) => {
+                a.iter().filter_map(|v| v.as_str()).map(|s| ctx.workspace.join(s)).collect()
+            }
+            Some(serde_json::Value::String(s)) => vec![ctx.workspace.join(s)],
+            _ => return Err(err("`rules` needs `with.db` (rule files or folders)")),
+        };
+        let flow = FlowCondition {
+            mach: num("mach", None)?,
+            altitude_m: num("altitude_m", Some(0.0))?,
+            length_m: num("length_m", Some(30.0))?,
+            yplus: num("yplus", Some(1.0))?,
+        };
+        let [(_, dir)] = ctx.outs.as_slice() else { return Err(err("`rules` writes one directory out")) };
+        let cad: serde_json::Value =
+            serde_json::from_slice(&std::fs::read(&cad_path).map_err(|e| err(format!("{}: {e}", cad_path.display())))?)
+                .map_err(|e| err(format!("{}: {e}", cad_path.display())))?;
+        let surfaces =
+            cad["surfaces"].as_array().ok_or_else(|| err(format!("{}: no `surfaces`", cad_path.display())))?;
+        let mut labels = Vec::new();
+        let mut grids: Vec<(String, Vec<Vec<[f64; 3]>>)> = Vec::new();
+        for s in surfaces {
+            let (rows, cols) = (s["rows"].as_u64().unwrap_or(0) as usize, s["cols"].as_u64().unwrap_or(0) as usize);
+            let pts: Vec<[f64; 3]> = s["grid"]
+                .as_array()
+                .map(|a| {
+                    a.iter()
+                        .filter_map(|p| {
+                            Some([
+                                p[0].as_f64()? * flow.length_m,
+                                p[1].as_f64()? * flow.length_m,
+                                p[2].as_f64()? * flow.length_m,
+                            ])
+                        })
+                        .collect()
+                })
+                .unwrap_or_default();
+            if rows * cols != pts.len() || rows < 2 || cols < 2 {
+                return Err(err(format!(
+                    "{}: surface {} has a {rows} x {cols} grid but {} points",
+                    cad_path.display(),
+                    s["id"],
+                    pts.len()
+                )));
+            }
+            let id = s["id"].as_str().unwrap_or_default().to_string();
+            grids.push((id.clone(), pts.chunks(cols).map(|r| r.to_vec()).collect()));
+            labels.push(SurfaceLabel {
+                id,
+                source_geom: s["geom"].as_str().unwrap_or_default().to_string(),
+                part: s["part"].as_str().unwrap_or_default().to_string(),
+                decision: "given".into(),
+            });
+        }
+        std::fs::create_dir_all(dir)?;
+        let stem = cad_path
+            .file_name()
+            .map(|s| s.to_string_lossy().trim_end_matches(".cad.json").to_string())
+            .unwrap_or_default();
+        let igs: Vec<IgesSurface> = grids.iter().map(|(id, g)| IgesSurface { label: id, grid: g }).collect();
+        std::fs::write(dir.join("cad.igs"), iges::write(&igs, &stem))?;
+        let mut db = RuleDb::load(&db).map_err(|e| err(e.to_string()))?;
+        // Outputs name the rule file relative to the workspace: the same inputs give the same
+        // bytes wherever the workspace lives.
+        for set in db.sets.iter_mut() {
+            if let Ok(rel) = std::path::Path::new(&set.file).strip_prefix(ctx.workspace) {
+                set.file = rel.to_string_lossy().into_owned();
+            }
+        }
+        let sel =
+            db.select(&Query { solver: text("solver"), model: text("model"), flow }).map_err(|e| err(e.to_string()))?;
+        let settings = sel.set.evaluate(&flow).map_err(|e| err(e.to_string()))?;
+        emit(&settings, &LabelledCad { surfaces: labels, iges: "cad.igs".into(), length_m: flow.length_m }, dir)
+            .map_err(|e| err(e.to_string()))?;
+        writeln!(ctx.log, "{}: {} surfaces, rule set `{}`", ctx.job, surfaces.len(), sel.set.info().name)?;
+        Ok(())
+    }
+}

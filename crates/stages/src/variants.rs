@@ -1,0 +1,220 @@
+//! `uses: variants`: one aircraft (the job's item, `with.aircraft`) into `count` variants
+//! plus the base, written into the job's single directory out.
+//!
+//! ```yaml
+//! variants:
+//!   foreach: aircraft
+//!   uses: variants
+//!   with: { aircraft: "${item}", spec: examples/aircraft/specs.yaml, count: 20, seed: 7 }
+//!   outs: ["build/variants/${item.stem}/"]
+//! ```
+
+use hangar_engine::exec::builtin::{Builtin, BuiltinCtx, BuiltinError};
+use hangar_geometry::geom::build::Tess;
+use hangar_geometry::variants::{self, spec};
+use std::path::Path;
+
+pub struct Variants;
+
+fn arg<'a>(ctx: &'a BuiltinCtx, key: &str) -> Option<&'a serde_json::Value> {
+    ctx.with.get(key)
+}
+
+fn number(ctx: &BuiltinCtx, key: &str, default: f64) -> Result<f64, BuiltinError> {
+    match arg(ctx, key) {
+        None => Ok(default),
+        Some(v) => v
+            .as_f64()
+            .or_else(|| v.as_str().and_then(|s| s.trim().parse().ok()))
+            .ok_or_else(|| BuiltinError(format!("`variants`: `with.{key}` must be a number, not {v}"))),
+    }
+}
+
+impl Builtin for Variants {
+    fn name(&self) -> &'static str {
+        "variants"
+    }
+
+    fn version(&self) -> &'static str {
+        // 2: part groups in the reference's class order (fuselage, stabilizer, engine, wing).
+        "2"
+    }
+
+    fn run(&self, ctx: &mut BuiltinCtx) -> Result<(), BuiltinError> {
+        let known = ["aircraft", "spec", "count", "seed", "density"];
+        if let Some(obj) = ctx.with.as_object() {
+            if let Some(k) = obj.keys().find(|k| !known.contains(&k.as_str())) {
+                return Err(BuiltinError(format!("`variants` has no argument `{k}` (it takes {})", known.join(", "))));
+            }
+        }
+        let text = |key: &str| -> Result<String, BuiltinError> {
+            arg(ctx, key)
+                .and_then(|v| v.as_str())
+                .map(str::to_string)
+                .ok_or_else(|| BuiltinError(format!("`variants` needs `with.{key}` (a path)")))
+        };
+        let aircraft = ctx.workspace.join(text("aircraft")?);
+        let spec_path = ctx.workspace.join(text("spec")?);
+        let count = number(ctx, "count", 20.0)?;
+        let seed = number(ctx, "seed", 0.0)?;
+        if count < 0.0 || count.fract() != 0.0 || seed < 0.0 || seed.fract() != 0.0 {
+            return Err(BuiltinError("`variants`: `count` and `seed` are whole numbers >= 0".into()));
+        }
+        let density = number(ctx, "density", 1.0)?;
+        let [(out, dir)] = ctx.outs.as_slice() else {
+            return Err(BuiltinError(
+                "`variants` writes one directory out, e.g. outs: [\"build/variants/${item.stem}/\"]".into(),
+            ));
+        };
+        let entries = spec::read(&spec_path).map_err(BuiltinError)?;
+        let entry = spec::for_aircraft(&entries, &aircraft).map_err(BuiltinError)?;
+        let written = variants::run(&aircraft, entry, count as usize, seed as u64, &Tess::density(density), dir)
+            .map_err(|e| BuiltinError(e.to_string()))?;
+        writeln!(ctx.log, "{}: {} variant(s) into {out}", ctx.job, written.len())?;
+        Ok(())
+    }
+
+    /// A spec lists many aircraft; a job reads only its aircraft's entry, so only that entry
+    /// is in its key: adding an aircraft to the spec re-runs no other aircraft's variants.
+    fn input_part(&self, with: &serde_json::Value, arg: &str, abs: &Path) -> Option<Vec<u8>> {
+        if with.get("spec")?.as_str()?.trim_start_matches("./") != arg {
+            return None;
+        }
+        let aircraft = with.get("aircraft")?.as_str()?;
+        let entries = spec::read(abs).ok()?;
+        let entry = spec::for_aircraft(&entries, Path::new(aircraft)).ok()?;
+        serde_json::to_vec(entry).ok()
+    }
+}
+
+/// What [`preflight`] found: errors stop the run before anything starts; warnings are
+/// printed and the run goes on.
+#[derive(Debug, Default)]
+pub struct Preflight {
+    pub errors: Vec<String>,
+    pub warnings: Vec<String>,
+}
+
+/// Aircraft extensions the geometry reader takes (`geom::load`).
+const AIRCRAFT_EXTS: [&str; 3] = ["vsp3", "yaml", "yml"];
+
+/// Checks every `uses: variants` stage that fans out over an input set against its spec,
+/// before any job runs, so that nothing a user gives is silently ignored:
+/// - an aircraft file of the set without a spec entry is an error naming both files (its
+///   job could only fail);
+/// - a spec entry matching no file of the set is a warning naming the entry and the set;
+/// - an aircraft file (`.vsp3`, `.yaml`, `.yml`) beside the set's files that its patterns
+///   leave out (a `.vsp3` dropped next to `*.yaml` models) is a warning naming the pattern.
+///
+/// Stages whose spec or aircraft come from other stages' outputs are left to their jobs.
+pub fn preflight(p: &hangar_engine::pipeline::Pipeline, workspace: &Path) -> Preflight {
+    use hangar_engine::pipeline::{Action, Foreach, InputSet};
+    let mut out = Preflight::default();
+    for stage in &p.stages {
+        let (Action::Builtin { kind, with }, Some(Foreach::Input(set))) = (&stage.action, &stage.foreach) else {
+            continue;
+        };
+        if kind != "variants" || with.get("aircraft").and_then(|v| v.as_str()) != Some("${item}") {
+            continue;
+        }
+        let Some(spec_rel) = with.get("spec").and_then(|v| v.as_str()).and_then(|s| render_params(p, s)) else {
+            continue;
+        };
+        let spec_path = workspace.join(&spec_rel);
+        if !spec_path.is_file() {
+            continue; // made by another stage, or missing: the job says so
+        }
+        let Ok(items) = hangar_engine::jobs::input_items(p, set, workspace) else { continue };
+        let files: Vec<String> = items
+            .iter()
+            .filter_map(|i| match i {
+                hangar_engine::jobs::Item::File(f) => Some(f.clone()),
+                _ => None,
+            })
+            .collect();
+        let entries = match spec::read(&spec_path) {
+            Ok(e) => e,
+            Err(e) => {
+                out.errors.push(format!("stage `{}`: {e}", stage.name));
+                continue;
+            }
+        };
+        let at = format!("{}: stage `{}`", p.file.display(), stage.name);
+        let mut used = vec![false; entries.len()];
+        for f in &files {
+            match spec::for_aircraft(&entries, Path::new(f)) {
+                Ok(e) => {
+                    if let Some(i) = entries.iter().position(|x| std::ptr::eq(x, e)) {
+                        used[i] = true;
+                    }
+                }
+                Err(_) => {
+                    let name = Path::new(f).file_name().map(|n| n.to_string_lossy().into_owned()).unwrap_or_default();
+                    out.errors.push(format!(
+                        "{at}: aircraft `{f}` (input set `{set}`) has no entry in the variant spec `{spec_rel}`; \
+                         add `- Model: {name}` with its parts and parameters (README, \"Adding an aircraft\"), \
+                         or move the file out of the input set"
+                    ));
+                }
+            }
+        }
+        let patterns = match &p.inputs.get(set.as_str()) {
+            Some(InputSet::Glob(pats)) => pats.clone(),
+            _ => vec![],
+        };
+        let set_desc =
+            if patterns.is_empty() { format!("`{set}`") } else { format!("`{set}` ({})", patterns.join(", ")) };
+        for (e, u) in entries.iter().zip(&used) {
+            if !u && e.model != "*" {
+                out.warnings.push(format!(
+                    "{at}: the variant spec `{spec_rel}` has an entry for `{}`, but input set {set_desc} has no such file; \
+                     the entry is not used",
+                    e.model
+                ));
+            }
+        }
+        // Aircraft files beside the set's files that no pattern takes.
+        let mut dirs: Vec<std::path::PathBuf> = patterns
+            .iter()
+            .filter_map(|pat| {
+                let dir = Path::new(pat).parent()?;
+                (!dir.to_string_lossy().contains(['*', '?', '['])).then(|| dir.to_path_buf())
+            })
+            .collect();
+        dirs.sort();
+        dirs.dedup();
+        for dir in dirs {
+            let Ok(rd) = std::fs::read_dir(workspace.join(&dir)) else { continue };
+            let mut left_out: Vec<String> = rd
+                .flatten()
+                .map(|e| dir.join(e.file_name()).to_string_lossy().into_owned())
+                .filter(|f| {
+                    let ext = Path::new(f).extension().map(|x| x.to_string_lossy().to_ascii_lowercase());
+                    ext.is_some_and(|x| AIRCRAFT_EXTS.contains(&x.as_str()))
+                        && workspace.join(f).is_file()
+                        && !files.iter().any(|g| hangar_engine::jobs::normalize(g) == hangar_engine::jobs::normalize(f))
+                })
+                .collect();
+            left_out.sort();
+            for f in left_out {
+                out.warnings.push(format!(
+                    "{at}: `{f}` looks like an aircraft but input set {set_desc} does not take it; \
+                     add a pattern for it (e.g. `*.{}`) or move it away",
+                    Path::new(&f).extension().map(|x| x.to_string_lossy().into_owned()).unwrap_or_default()
+                ));
+            }
+        }
+    }
+    out
+}
+
+/// `s` with its `${params...}` references rendered; `None` when it uses anything else.
+fn render_params(p: &hangar_engine::pipeline::Pipeline, s: &str) -> Option<String> {
+    use hangar_engine::pipeline::template::{lookup_path, render_value, Mode, Template};
+    let t = Template::parse(s).ok()?;
+    t.render(Mode::Plain, &mut |r| match (r.root.as_str(), lookup_path(&p.params, &r.path)) {
+        ("params", Some(v)) => render_value(v),
+        _ => Err(String::new()),
+    })
+    .ok()
+}

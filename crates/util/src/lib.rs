@@ -1,0 +1,11 @@
+//! The leaf every Hangar crate may use: whole-file replacement (`atomic`), reading user
+//! text and YAML with places for errors (`text`), did-you-mean (`suggest`), the one seeded
+//! generator (`rng`).
+//!
+//! This crate knows nothing about pipelines, jobs or aircraft, and depends on no other
+//! Hangar crate.
+
+pub mod atomic;
+pub mod rng;
+pub mod suggest;
+pub mod text;
