@@ -13,4 +13,4 @@ pub use hangar_engine::{cache, exec, fingerprint, jobs, pipeline};
 pub use hangar_geometry::{geom, mesh, remesh, render, variants};
 pub use hangar_seg as seg;
 pub use hangar_stages as stages;
-pub use hangar_util::{atomic, rng, suggest, text};
+pub use hangar_util::{atomic, part, rng, suggest, text};

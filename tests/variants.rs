@@ -44,7 +44,7 @@ fn ten_real_models_give_twenty_variants_with_every_spec_part() {
         let plan = variants::plan(&model, e).unwrap_or_else(|err| panic!("{}: {err}", path.display()));
         let key = path.file_name().unwrap().to_string_lossy().into_owned();
         let wanted: Vec<String> =
-            e.parts.iter().filter(|(_, sets)| !sets.is_empty()).map(|(p, _)| spec::canonical_part(p)).collect();
+            e.parts.iter().filter(|(_, sets)| !sets.is_empty()).map(|(p, _)| hangar::part::canonical_name(p)).collect();
         for index in 0..=20 {
             let v =
                 variants::generate(&model, &plan, 7, &key, index, &tess).unwrap_or_else(|err| panic!("{key}: {err}"));

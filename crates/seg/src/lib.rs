@@ -47,7 +47,7 @@ pub mod rng;
 pub mod train;
 
 /// The part classes, in label order.
-pub const CLASSES: [&str; 4] = ["fuselage", "stabilizer", "engine", "wing"];
+pub const CLASSES: [&str; 4] = hangar_util::part::Part::NAMES;
 
 /// Errors of this module: plain messages (candle's, I/O's, the data's).
 #[derive(Debug, thiserror::Error)]
@@ -75,8 +75,7 @@ impl From<serde_json::Error> for SegError {
 pub type Result<T> = std::result::Result<T, SegError>;
 
 /// The class index of an OBJ group name (`fuselage`, `stabilizer`, `engine`, `wing`; the
-/// spellings `variants::spec::canonical_part` accepts too), or -1.
+/// spellings `Part::from_alias` accepts too), or -1.
 pub fn class_of_group(name: &str) -> i64 {
-    let c = hangar_geometry::variants::spec::canonical_part(name);
-    CLASSES.iter().position(|k| *k == c).map(|i| i as i64).unwrap_or(-1)
+    hangar_util::part::Part::from_alias(name).map_or(-1, |p| p.index() as i64)
 }

@@ -32,11 +32,6 @@ impl Predictor {
         Ok(Predictor { checkpoint, model, _params: params, device: device.clone() })
     }
 
-    /// From an already trained model.
-    pub fn from_trained(t: super::train::Trained, device: &Device) -> Predictor {
-        Predictor { checkpoint: t.checkpoint, model: t.model, _params: t.params, device: device.clone() }
-    }
-
     /// Softmax probabilities per face, `[faces][classes]`.
     pub fn probs(&self, g: &Graph) -> Result<Vec<Vec<f32>>> {
         if g.faces.is_empty() {

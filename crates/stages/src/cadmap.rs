@@ -49,7 +49,7 @@ pub fn refinement_ranks(ctx: &BuiltinCtx) -> Result<Vec<u32>, BuiltinError> {
     PARTS
         .iter()
         .map(|p| {
-            let part = Part::parse(p).map_err(err)?;
+            let part = Part::parse(p).map_err(|e| err(e.to_string()))?;
             Ok((PARTS.len() - settings.rank(part).min(PARTS.len())) as u32)
         })
         .collect()

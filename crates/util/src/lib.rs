@@ -6,6 +6,8 @@
 //! Hangar crate.
 
 pub mod atomic;
+pub mod part;
 pub mod rng;
 pub mod suggest;
 pub mod text;
+pub mod yaml;

@@ -29,50 +29,7 @@ use serde::{Deserialize, Serialize};
 use std::fmt;
 use std::path::{Path, PathBuf};
 
-/// A part class of the aircraft, in the reference data's label order.
-#[derive(Debug, Clone, Copy, PartialEq, Eq, Hash, PartialOrd, Ord, Serialize, Deserialize)]
-#[serde(rename_all = "lowercase")]
-pub enum Part {
-    Fuselage,
-    Stabilizer,
-    Engine,
-    Wing,
-}
-
-impl Part {
-    /// All parts, in label order (0 fuselage, 1 stabilizer, 2 engine, 3 wing).
-    pub const ALL: [Part; 4] = [Part::Fuselage, Part::Stabilizer, Part::Engine, Part::Wing];
-
-    pub fn name(self) -> &'static str {
-        match self {
-            Part::Fuselage => "fuselage",
-            Part::Stabilizer => "stabilizer",
-            Part::Engine => "engine",
-            Part::Wing => "wing",
-        }
-    }
-
-    pub fn from_name(s: &str) -> Option<Part> {
-        Part::ALL.into_iter().find(|p| p.name() == s)
-    }
-
-    /// `from_name` with an error that lists the parts and suggests the closest.
-    pub fn parse(s: &str) -> Result<Part, String> {
-        Part::from_name(s).ok_or_else(|| {
-            let names = Part::ALL.map(Part::name);
-            let hint = hangar_util::suggest::did_you_mean(s, names)
-                .map(|h| format!(" (did you mean `{h}`?)"))
-                .unwrap_or_default();
-            format!("unknown part `{s}`{hint}; parts: {}", names.join(", "))
-        })
-    }
-}
-
-impl fmt::Display for Part {
-    fn fmt(&self, f: &mut fmt::Formatter<'_>) -> fmt::Result {
-        f.write_str(self.name())
-    }
-}
+pub use hangar_util::part::Part;
 
 /// Surface cell type.
 #[derive(Debug, Clone, Copy, PartialEq, Eq, Serialize, Deserialize)]
@@ -431,8 +388,7 @@ pub fn parse_rule_set(src: &str, file: &str) -> Result<RuleSet, RulesError> {
         column: Some(d.column),
         message: d.to_string(),
     })?;
-    let de = serde_yaml::Deserializer::from_str(src);
-    let raw: RawRuleSet = serde_path_to_error::deserialize(de).map_err(|e| yaml_error(e, file))?;
+    let raw: RawRuleSet = hangar_util::yaml::from_str(src).map_err(|e| yaml_error(e, file))?;
     let loc = Locator { src, file };
 
     for (what, v) in [("name", &raw.name), ("solver", &raw.solver), ("model", &raw.model)] {
@@ -463,7 +419,7 @@ pub fn parse_rule_set(src: &str, file: &str) -> Result<RuleSet, RulesError> {
 
     let mut parts = IndexMap::new();
     for (name, rp) in &raw.parts {
-        let part = Part::parse(name).map_err(|m| loc.invalid(&["parts", name], m))?;
+        let part = Part::parse(name).map_err(|m| loc.invalid(&["parts", name], m.to_string()))?;
         let compile_key = |k: Key, rv: &RawValue| -> Result<Setting, RulesError> {
             let path = ["parts", name.as_str(), k.name()];
             let s = compile(&rv.0, &path, &loc)?;
@@ -510,31 +466,13 @@ pub fn parse_rule_set(src: &str, file: &str) -> Result<RuleSet, RulesError> {
     })
 }
 
-fn yaml_error(e: serde_path_to_error::Error<serde_yaml::Error>, file: &str) -> RulesError {
-    let path = e.path().to_string();
-    let inner = e.into_inner();
-    let (line, column) = inner.location().map(|l| (Some(l.line()), Some(l.column()))).unwrap_or((None, None));
-    let mut msg = inner.to_string();
-    if let Some(i) = msg.find(" at line ") {
-        msg.truncate(i);
+fn yaml_error(e: hangar_util::yaml::YamlError, file: &str) -> RulesError {
+    let mut msg = e.message.clone();
+    if let Some(s) = e.suggestion() {
+        msg = format!("{msg} (did you mean `{s}`?)");
     }
-    // serde_yaml starts its message with its own path; ours is given separately.
-    if let Some((head, rest)) = msg.split_once(": ") {
-        if !head.contains(' ') && path.starts_with(head) {
-            msg = rest.to_string();
-        }
-    }
-    // serde names the unknown field and the expected ones in backticks: add the closest.
-    if msg.starts_with("unknown field") || msg.starts_with("unknown variant") {
-        let quoted: Vec<&str> = msg.split('`').skip(1).step_by(2).collect();
-        if let Some((word, rest)) = quoted.split_first() {
-            if let Some(s) = hangar_util::suggest::did_you_mean(word, rest.iter().copied()) {
-                msg = format!("{msg} (did you mean `{s}`?)");
-            }
-        }
-    }
-    let message = if path.is_empty() || path == "." { msg } else { format!("`{path}`: {msg}") };
-    RulesError::Invalid { file: file.to_string(), line, column, message }
+    let message = if e.path.is_empty() || e.path == "." { msg } else { format!("`{}`: {msg}", e.path) };
+    RulesError::Invalid { file: file.to_string(), line: e.line, column: e.column, message }
 }
 
 fn condition(raw: &RawCondition, loc: &Locator) -> Result<ConditionRange, RulesError> {

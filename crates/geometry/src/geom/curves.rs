@@ -74,11 +74,6 @@ impl<'a> Evaluator<'a> {
         &self.warnings
     }
 
-    /// Whether the curve is a single point.
-    pub fn is_point(&self) -> bool {
-        self.role == Role::Body && (self.width.abs() < 1e-9 && self.height.abs() < 1e-9)
-    }
-
     /// The curve at parameter `t` (wrapped into [0, 4)), with the generic modifiers
     /// (Theta, Scale, DeltaX, DeltaY) applied.
     pub fn at(&self, t: f64) -> P2 {

@@ -200,23 +200,9 @@ impl<'de> Deserialize<'de> for Num {
 pub fn parse(src: &str, file: &str) -> Result<Model, String> {
     hangar_util::text::check_yaml(src, hangar_util::text::MAX_YAML_DEPTH)
         .map_err(|d| format!("{file}:{}:{}: {d}", d.line, d.column))?;
-    let de = serde_yaml::Deserializer::from_str(src);
-    let raw: RawAircraft = serde_path_to_error::deserialize(de).map_err(|e| {
-        let path = e.path().to_string();
-        let inner = e.into_inner();
-        let pos = inner.location().map(|l| format!(":{}:{}", l.line(), l.column())).unwrap_or_default();
-        let mut msg = inner.to_string();
-        if let Some(i) = msg.find(" at line ") {
-            msg.truncate(i);
-        }
-        // serde_yaml starts its message with its own path; ours is given already.
-        if let Some((head, rest)) = msg.split_once(": ") {
-            if !head.contains(' ') && path.starts_with(head) {
-                msg = rest.to_string();
-            }
-        }
-        format!("{file}{pos}: `{path}`: {msg}")
-    })?;
+    let raw: RawAircraft = hangar_util::yaml::from_str(src)
+        .map_err(|e| format!("{file}{}: `{}`: {}", e.position_suffix(), e.path, e.message))?;
+
     let _ = raw.description;
     let mut model = Model { name: raw.name.unwrap_or_else(|| file.to_string()), geoms: vec![], set_names: vec![] };
     let ids: Vec<String> = (0..raw.geoms.len()).map(|i| format!("G{i:03}")).collect();

@@ -108,27 +108,6 @@ impl TriMesh {
         b
     }
 
-    /// The faces of one group as a mesh of their own (vertices shared as in `self`).
-    pub fn group_mesh(&self, g: u32) -> TriMesh {
-        let mut out = TriMesh { groups: vec![self.groups[g as usize].clone()], ..Default::default() };
-        let mut remap: HashMap<u32, u32> = HashMap::new();
-        for (t, &fg) in self.triangles.iter().zip(&self.face_group) {
-            if fg != g {
-                continue;
-            }
-            let mut nt = [0u32; 3];
-            for k in 0..3 {
-                nt[k] = *remap.entry(t[k]).or_insert_with(|| {
-                    out.positions.push(self.positions[t[k] as usize]);
-                    (out.positions.len() - 1) as u32
-                });
-            }
-            out.triangles.push(nt);
-            out.face_group.push(0);
-        }
-        out
-    }
-
     /// Merges vertices closer than `tol` (welding the seams of separately sampled patches).
     pub fn weld(&mut self, tol: f64) {
         let inv = 1.0 / tol.max(1e-300);

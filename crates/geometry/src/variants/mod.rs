@@ -13,8 +13,9 @@ use crate::geom::build::{build, Built, Tess};
 use crate::geom::iges::{self, IgesSurface};
 use crate::geom::model::{audit_range, Address, Model, RangeCheck};
 use crate::mesh::{Bounds, TriMesh, Vec3};
+use hangar_util::part::{canonical_name as canonical_part, Part};
 use serde::Serialize;
-use spec::{canonical_part, SpecEntry};
+use spec::SpecEntry;
 use std::path::Path;
 
 /// How many redraws a variant gets before it is an error.
@@ -24,7 +25,7 @@ const CAD_STRIDE: usize = 2;
 /// The reference's physical aircraft length for the rules stage when the spec gives none.
 pub const DEFAULT_PHYSICAL_LENGTH_M: f64 = 30.0;
 /// The four part classes in the reference data's order (class index = position).
-pub const PARTS: [&str; 4] = ["fuselage", "stabilizer", "engine", "wing"];
+pub const PARTS: [&str; 4] = Part::NAMES;
 
 #[derive(Debug, thiserror::Error)]
 pub enum VariantError {

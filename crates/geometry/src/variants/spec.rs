@@ -46,18 +46,6 @@ pub struct SpecParam {
     pub optional: bool,
 }
 
-/// The canonical part label of a spec's part name (`Stabalizers` [sic] -> `stabilizer`).
-pub fn canonical_part(name: &str) -> String {
-    let l = name.trim().to_ascii_lowercase();
-    match l.as_str() {
-        "fuselage" | "fuselages" | "body" => "fuselage".into(),
-        "stabalizers" | "stabilizers" | "stabilizer" | "stabalizer" | "tail" | "empennage" => "stabilizer".into(),
-        "engine" | "engines" | "nacelle" | "nacelles" => "engine".into(),
-        "wing" | "wings" => "wing".into(),
-        _ => l,
-    }
-}
-
 /// Reads a spec file (JSON or YAML by extension; content sniffed otherwise).
 pub fn read(path: &Path) -> Result<Vec<SpecEntry>, String> {
     let text = hangar_util::text::read_text(path).map_err(|e| format!("{}: {e}", path.display()))?;
@@ -84,17 +72,8 @@ pub fn read(path: &Path) -> Result<Vec<SpecEntry>, String> {
         })
     }
     fn from_yaml<T: serde::de::DeserializeOwned>(text: &str, file: &str) -> Result<T, String> {
-        let de = serde_yaml::Deserializer::from_str(text);
-        serde_path_to_error::deserialize(de).map_err(|e| {
-            let p = e.path().to_string();
-            let inner = e.into_inner();
-            let pos = inner.location().map(|l| format!(":{}:{}", l.line(), l.column())).unwrap_or_default();
-            let mut msg = inner.to_string();
-            if let Some(i) = msg.find(" at line ") {
-                msg.truncate(i);
-            }
-            format!("{file}{pos}: `{p}`: {msg}")
-        })
+        hangar_util::yaml::from_str(text)
+            .map_err(|e| format!("{file}{}: `{}`: {}", e.position_suffix(), e.path, e.message))
     }
     let entries: Vec<SpecEntry> = match (is_json, is_list) {
         (true, true) => from_json(&text, &file)?,
