@@ -6,6 +6,7 @@
 //! Hangar crate.
 
 pub mod atomic;
+pub mod locate;
 pub mod part;
 pub mod rng;
 pub mod suggest;

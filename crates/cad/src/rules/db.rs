@@ -327,57 +327,19 @@ impl<'de> Deserialize<'de> for RawValue {
 struct Locator<'a> {
     src: &'a str,
     file: &'a str,
+    /// Where each key of the file is (the locator every YAML reader shares).
+    keys: hangar_util::locate::Locator,
 }
 
 impl Locator<'_> {
+    /// The 1-based line of the key at `path`, or of its nearest ancestor found.
     fn line(&self, path: &[&str]) -> Option<usize> {
-        key_line(self.src, path)
+        self.keys.find(&path.join(".")).map(|p| p.line)
     }
 
     fn invalid(&self, path: &[&str], message: String) -> RulesError {
         RulesError::Invalid { file: self.file.to_string(), line: self.line(path), column: None, message }
     }
-}
-
-/// The 1-based line of the mapping key at `path` (each key nested under the previous),
-/// found by indentation; when the full path is not on a line of its own (flow style, or
-/// missing), the line of the deepest key found.
-pub fn key_line(src: &str, path: &[&str]) -> Option<usize> {
-    let mut best = None;
-    let mut indents: Vec<usize> = vec![];
-    for (i, line) in src.lines().enumerate() {
-        let t = line.trim_start();
-        if t.is_empty() || t.starts_with('#') {
-            continue;
-        }
-        let indent = line.len() - t.len();
-        while indents.last().is_some_and(|&last| indent <= last) {
-            indents.pop();
-        }
-        let depth = indents.len();
-        if depth < path.len() && starts_with_key(t, path[depth]) {
-            indents.push(indent);
-            best = Some(i + 1);
-            if depth + 1 == path.len() {
-                return best;
-            }
-        }
-    }
-    best
-}
-
-fn starts_with_key(t: &str, key: &str) -> bool {
-    let rest = if let Some(r) = t.strip_prefix('"').and_then(|r| r.strip_prefix(key)).and_then(|r| r.strip_prefix('"'))
-    {
-        r
-    } else if let Some(r) = t.strip_prefix('\'').and_then(|r| r.strip_prefix(key)).and_then(|r| r.strip_prefix('\'')) {
-        r
-    } else if let Some(r) = t.strip_prefix(key) {
-        r
-    } else {
-        return false;
-    };
-    rest.trim_start().starts_with(':')
 }
 
 /// Parses the YAML text of one rule set; `file` names it in errors.
@@ -389,7 +351,7 @@ pub fn parse_rule_set(src: &str, file: &str) -> Result<RuleSet, RulesError> {
         message: d.to_string(),
     })?;
     let raw: RawRuleSet = hangar_util::yaml::from_str(src).map_err(|e| yaml_error(e, file))?;
-    let loc = Locator { src, file };
+    let loc = Locator { src, file, keys: hangar_util::locate::Locator::new(src) };
 
     for (what, v) in [("name", &raw.name), ("solver", &raw.solver), ("model", &raw.model)] {
         if v.trim().is_empty() {
@@ -914,20 +876,20 @@ mod tests {
     use super::*;
 
     #[test]
-    fn key_line_follows_indentation() {
+    fn keys_are_located_in_block_and_flow_style() {
         let src = "a: 1\nparts:\n  # c\n  wing:\n    x: 1\n  fuselage: { x: 2 }\nb:\n  wing:\n";
-        assert_eq!(key_line(src, &["parts"]), Some(2));
-        assert_eq!(key_line(src, &["parts", "wing", "x"]), Some(5));
-        assert_eq!(key_line(src, &["parts", "fuselage", "x"]), Some(6));
-        assert_eq!(key_line(src, &["b", "wing"]), Some(8));
-        assert_eq!(key_line(src, &["parts", "engine"]), Some(2));
-        assert_eq!(key_line(src, &["nope"]), None);
-    }
-
-    #[test]
-    fn quoted_keys_are_found() {
-        assert_eq!(key_line("\"mach\": 1\n", &["mach"]), Some(1));
-        assert!(!starts_with_key("machine: 1", "mach"));
+        let loc = Locator { src, file: "f", keys: hangar_util::locate::Locator::new(src) };
+        assert_eq!(loc.line(&["parts"]), Some(2));
+        assert_eq!(loc.line(&["parts", "wing", "x"]), Some(5));
+        assert_eq!(loc.line(&["parts", "fuselage", "x"]), Some(6));
+        assert_eq!(loc.line(&["b", "wing"]), Some(8));
+        assert_eq!(loc.line(&["parts", "engine"]), Some(2));
+        assert_eq!(loc.line(&["nope"]), None);
+        let quoted = "\"mach\": 1\n";
+        assert_eq!(
+            Locator { src: quoted, file: "f", keys: hangar_util::locate::Locator::new(quoted) }.line(&["mach"]),
+            Some(1)
+        );
     }
 
     #[test]

@@ -6,7 +6,7 @@
 
 pub mod dag;
 pub mod error;
-pub mod locate;
+pub use hangar_util::locate;
 pub mod schema;
 pub mod template;
 
