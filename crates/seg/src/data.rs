@@ -85,7 +85,7 @@ impl Graph {
 pub fn load_graph(path: &Path, cache: Option<&Path>) -> Result<Graph> {
     let shown = path.to_string_lossy().into_owned();
     let Some(cache) = cache else {
-        let mesh = hangar_geometry::mesh::read_obj(path).map_err(SegError)?;
+        let mesh = hangar_geometry::mesh::read_obj(path)?;
         return Ok(Graph::from_mesh(&mesh, &shown));
     };
     let bytes = std::fs::read(path).map_err(|e| SegError(format!("{shown}: {e}")))?;
@@ -95,7 +95,7 @@ pub fn load_graph(path: &Path, cache: Option<&Path>) -> Result<Graph> {
         g.path = shown;
         return Ok(g);
     }
-    let mesh = hangar_geometry::mesh::read_obj(path).map_err(SegError)?;
+    let mesh = hangar_geometry::mesh::read_obj(path)?;
     let g = Graph::from_mesh(&mesh, &shown);
     std::fs::create_dir_all(cache)?;
     hangar_util::atomic::write(&file, &serde_json::to_vec(&g)?)?;

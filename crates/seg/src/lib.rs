@@ -60,6 +60,12 @@ impl From<candle_core::Error> for SegError {
     }
 }
 
+impl From<hangar_geometry::mesh::ObjError> for SegError {
+    fn from(e: hangar_geometry::mesh::ObjError) -> Self {
+        SegError(e.to_string())
+    }
+}
+
 impl From<std::io::Error> for SegError {
     fn from(e: std::io::Error) -> Self {
         SegError(e.to_string())

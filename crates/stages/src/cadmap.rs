@@ -113,7 +113,7 @@ impl Builtin for Cadmap {
                 meshes.get(&p.stem).ok_or_else(|| err(format!("no mesh `{}.obj` under `meshes`", p.stem)))?;
             let cad_path =
                 cads.get(variant).ok_or_else(|| err(format!("no CAD file `{variant}.cad.json` under `cad`")))?;
-            let mesh = hangar_geometry::mesh::read_obj(mesh_path).map_err(err)?;
+            let mesh = hangar_geometry::mesh::read_obj(mesh_path).map_err(|e| err(e.to_string()))?;
             if mesh.triangles.len() != p.probs.len() {
                 return Err(err(format!(
                     "{}: {} faces but {} prediction rows",

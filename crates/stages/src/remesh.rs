@@ -137,7 +137,7 @@ impl Builtin for Remesh {
         let [(_, dir)] = ctx.outs.as_slice() else {
             return Err(err("`remesh` writes one directory out, e.g. outs: [\"build/remesh/${item.stem}/\"]"));
         };
-        let labelled = hangar_geometry::mesh::read_obj(&input).map_err(err)?;
+        let labelled = hangar_geometry::mesh::read_obj(&input).map_err(|e| err(e.to_string()))?;
         if labelled.triangles.is_empty() {
             return Err(err(format!("{}: the input mesh has no faces", input.display())));
         }
@@ -196,7 +196,7 @@ impl Builtin for Remesh {
         };
         let mut summary = Vec::new();
         for (t, p) in targets.iter().zip(&raw) {
-            let mut m = hangar_geometry::mesh::read_obj(p).map_err(err)?;
+            let mut m = hangar_geometry::mesh::read_obj(p).map_err(|e| err(e.to_string()))?;
             if m.triangles.is_empty() {
                 return Err(err(format!("target {t}% produced an empty mesh")));
             }

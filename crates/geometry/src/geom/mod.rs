@@ -12,14 +12,40 @@ pub mod yaml;
 
 use std::path::Path;
 
-/// Reads an aircraft: `.vsp3` (OpenVSP) or `.yaml`/`.yml` (Hangar's format).
-pub fn load(path: &Path) -> Result<model::Model, String> {
-    match path.extension().and_then(|e| e.to_str()).map(str::to_ascii_lowercase).as_deref() {
-        Some("vsp3") => vsp3::read(path).map(|v| v.model).map_err(|e| e.to_string()),
-        Some("yaml") | Some("yml") => {
-            let src = hangar_util::text::read_text(path).map_err(|e| format!("{}: {e}", path.display()))?;
-            yaml::parse(&src, &path.display().to_string())
+/// Why an aircraft file could not be read.
+#[derive(Debug, thiserror::Error)]
+pub enum GeomError {
+    #[error(transparent)]
+    Vsp3(#[from] vsp3::Vsp3Error),
+    /// A YAML aircraft that does not parse or validate (the message starts with its place).
+    #[error("{0}")]
+    Yaml(String),
+    #[error("{file}: {message}")]
+    Read { file: String, message: String },
+    #[error("{file}: not an aircraft file (expected .vsp3, .yaml or .yml)")]
+    UnknownFormat { file: String },
+}
+
+impl GeomError {
+    /// What the user can do about it, where there is something to say.
+    pub fn help(&self) -> Option<&'static str> {
+        match self {
+            GeomError::UnknownFormat { .. } => Some("export the model from OpenVSP as .vsp3, or write it in Hangar's YAML format (examples/aircraft/ has four to copy)"),
+            _ => None,
         }
-        _ => Err(format!("{}: not an aircraft file (expected .vsp3, .yaml or .yml)", path.display())),
+    }
+}
+
+/// Reads an aircraft: `.vsp3` (OpenVSP) or `.yaml`/`.yml` (Hangar's format).
+pub fn load(path: &Path) -> Result<model::Model, GeomError> {
+    let file = || path.display().to_string();
+    match path.extension().and_then(|e| e.to_str()).map(str::to_ascii_lowercase).as_deref() {
+        Some("vsp3") => Ok(vsp3::read(path)?.model),
+        Some("yaml") | Some("yml") => {
+            let src = hangar_util::text::read_text(path)
+                .map_err(|e| GeomError::Read { file: file(), message: e.to_string() })?;
+            yaml::parse(&src, &file()).map_err(GeomError::Yaml)
+        }
+        _ => Err(GeomError::UnknownFormat { file: file() }),
     }
 }

@@ -247,10 +247,19 @@ pub fn obj_name(s: &str) -> String {
     }
 }
 
+/// An OBJ file tobj could not read.
+#[derive(Debug, thiserror::Error)]
+#[error("{path}: cannot read OBJ: {source}")]
+pub struct ObjError {
+    pub path: String,
+    pub source: tobj::LoadError,
+}
+
 /// Reads an OBJ with tobj: each `g`/`o` group becomes a group, polygons are triangulated.
-pub fn read_obj(path: &std::path::Path) -> Result<TriMesh, String> {
+pub fn read_obj(path: &std::path::Path) -> Result<TriMesh, ObjError> {
     let opts = tobj::LoadOptions { triangulate: true, single_index: true, ..Default::default() };
-    let (models, _) = tobj::load_obj(path, &opts).map_err(|e| format!("{}: cannot read OBJ: {e}", path.display()))?;
+    let (models, _) =
+        tobj::load_obj(path, &opts).map_err(|source| ObjError { path: path.display().to_string(), source })?;
     let mut m = TriMesh::default();
     for model in models {
         let g = m.group(if model.name.is_empty() { "unnamed" } else { &model.name });

@@ -31,6 +31,8 @@ pub const PARTS: [&str; 4] = Part::NAMES;
 pub enum VariantError {
     #[error("{0}")]
     Spec(String),
+    #[error(transparent)]
+    Geom(#[from] crate::geom::GeomError),
     #[error("variant {index} of `{model}`: no valid draw in {tries} tries; last problem: {reason}")]
     NoValidDraw { model: String, index: usize, tries: usize, reason: String },
     #[error("{0}")]
@@ -451,7 +453,7 @@ pub fn run(
     tess: &Tess,
     dir: &Path,
 ) -> Result<Vec<Written>, VariantError> {
-    let model = crate::geom::load(aircraft).map_err(VariantError::Spec)?;
+    let model = crate::geom::load(aircraft)?;
     let plan = plan(&model, spec)?;
     let key = aircraft.file_name().map(|s| s.to_string_lossy().into_owned()).unwrap_or_default();
     let stem_base = aircraft.file_stem().map(|s| s.to_string_lossy().into_owned()).unwrap_or_default();
