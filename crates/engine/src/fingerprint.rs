@@ -105,10 +105,6 @@ impl Fingerprinter {
     fn remember_hashed(&self, key: &str, md: &std::fs::Metadata, h: &Hash) {
         let _ = self.stat.insert(key.as_bytes(), &encode(StatKey::of(md), now_ns(), h)[..]);
     }
-
-    pub fn forget(&self, key: &str) {
-        let _ = self.stat.remove(key.as_bytes());
-    }
 }
 
 /// Every regular file under `dir` (following no symlinked directories), as paths relative

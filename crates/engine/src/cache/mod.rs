@@ -13,6 +13,7 @@
 
 pub mod gc;
 pub mod journal;
+pub mod latest;
 pub mod objects;
 pub mod orphans;
 

@@ -1,0 +1,104 @@
+//! The `latest` tree's upkeep: which key each job of a pipeline had last, per workspace
+//! (`<workspace>\0<pipeline>\0<job>`), the move of entries written before keys carried
+//! their workspace, and the pruning of jobs a pipeline no longer has; and the batching of
+//! finished work into few index commits.
+
+use super::{Cache, JobRecord, LatestEntry};
+use std::collections::HashSet;
+use std::time::{Duration, Instant};
+
+impl Cache {
+    /// The latest entry of `job`: this workspace's (`scope`), else one written before
+    /// entries carried their workspace (`<pipeline>\0<job>`), which a run then moves
+    /// ([`Cache::migrate_legacy_latest`]). An unreadable index reads as no entry.
+    pub fn latest_or_legacy(&self, scope: &str, pipeline: &str, job: &str) -> Option<LatestEntry> {
+        match self.latest(scope, job).ok().flatten() {
+            Some(e) => Some(e),
+            None => self.latest(pipeline, job).ok().flatten(),
+        }
+    }
+
+    /// Moves `pipeline`'s entries of the format without a workspace to `scope`'s keys,
+    /// in one batch; an entry `scope` already has wins.
+    pub fn migrate_legacy_latest(&self, pipeline: &str, scope: &str) -> Result<(), sled::Error> {
+        let prefix = Cache::latest_key(pipeline, "");
+        let mut batch = sled::Batch::default();
+        for item in self.latest.scan_prefix(&prefix) {
+            let (k, v) = item?;
+            let job = &k[prefix.len()..];
+            if job.contains(&0) {
+                continue;
+            }
+            let scoped = Cache::latest_key(scope, &String::from_utf8_lossy(job));
+            if self.latest.get(&scoped)?.is_none() {
+                batch.insert(scoped, v);
+            }
+            batch.remove(k);
+        }
+        self.latest.apply_batch(batch)
+    }
+
+    /// Forgets `scope`'s latest keys of jobs not in `keep` (an item removed), so `gc` can
+    /// drop their cache entries.
+    pub fn prune_latest(&self, scope: &str, keep: &HashSet<&str>) -> Result<(), sled::Error> {
+        let prefix = Cache::latest_key(scope, "");
+        let mut batch = sled::Batch::default();
+        for item in self.latest.scan_prefix(&prefix) {
+            // An error ends the scan: a damaged index can yield errors forever.
+            let (k, _) = item?;
+            let id = String::from_utf8_lossy(&k[prefix.len()..]).into_owned();
+            if !keep.contains(id.as_str()) {
+                batch.remove(k);
+            }
+        }
+        self.latest.apply_batch(batch)
+    }
+}
+
+const COMMIT_EVERY: Duration = Duration::from_millis(250);
+const COMMIT_BATCH: usize = 512;
+
+/// Finished work waiting for its index commit: committed every [`COMMIT_EVERY`] or
+/// [`COMMIT_BATCH`] entries, whichever comes first (each commit costs a `syncfs`).
+pub struct CommitBatch {
+    records: Vec<(String, JobRecord)>,
+    latest: Vec<(Vec<u8>, LatestEntry)>,
+    last: Instant,
+}
+
+impl Default for CommitBatch {
+    fn default() -> Self {
+        CommitBatch { records: Vec::new(), latest: Vec::new(), last: Instant::now() }
+    }
+}
+
+impl CommitBatch {
+    /// How often a waiting batch is looked at.
+    pub const EVERY: Duration = COMMIT_EVERY;
+
+    pub fn record(&mut self, key: String, rec: JobRecord) {
+        self.records.push((key, rec));
+    }
+
+    pub fn latest(&mut self, key: Vec<u8>, entry: LatestEntry) {
+        self.latest.push((key, entry));
+    }
+
+    /// Drops what waits (the journal keeps it; the next process replays it).
+    pub fn discard(&mut self) {
+        self.records.clear();
+        self.latest.clear();
+    }
+
+    /// Commits what waits if `force`d or due; nothing waiting is nothing to do.
+    pub fn commit_if_due(&mut self, cache: &Cache, force: bool) -> std::io::Result<()> {
+        let due = self.records.len() + self.latest.len() >= COMMIT_BATCH || self.last.elapsed() >= COMMIT_EVERY;
+        if !(force || due) || (self.records.is_empty() && self.latest.is_empty()) {
+            return Ok(());
+        }
+        let r = cache.commit(&self.records, &self.latest);
+        self.discard();
+        self.last = Instant::now();
+        r
+    }
+}

@@ -1,0 +1,178 @@
+//! Dispatch: a job that must run becomes a [`JobSpec`] (its templates rendered against
+//! its staging directory), and one attempt of it is carried out in a task: its managed
+//! Python environment made ready, its staging prepared, the executor called, and on
+//! success its outs published. The task reports a [`Finished`] back to the coordinator.
+
+use super::error::JobError;
+use super::plan::{vars, JobId, Node};
+use crate::cache::{JobRecord, LatestEntry, RunInfo};
+use crate::exec::envs::{self, EnvManager};
+use crate::exec::publish::{prepare_staging, Publisher};
+use crate::exec::{Attempt, Executor, JobAction, JobSpec, Outcome, PythonEnvRef};
+use crate::pipeline::template::Mode;
+use crate::pipeline::{Action, Pipeline};
+use std::cell::OnceCell;
+use std::path::{Path, PathBuf};
+use std::sync::Arc;
+use std::time::{SystemTime, UNIX_EPOCH};
+
+pub fn now_ms() -> u64 {
+    SystemTime::now().duration_since(UNIX_EPOCH).map(|d| d.as_millis() as u64).unwrap_or(0)
+}
+
+/// The identities of managed Python environments; the interpreter is asked its version
+/// once, when a stage first needs one.
+#[derive(Default)]
+pub struct PythonEnvs {
+    version: OnceCell<Result<String, String>>,
+}
+
+impl PythonEnvs {
+    /// The environment hash of requirements file `req` (workspace-relative).
+    pub fn hash(&self, ws: &Path, req: &str) -> Result<String, JobError> {
+        let version = self
+            .version
+            .get_or_init(|| envs::interpreter_version(&envs::interpreter()))
+            .clone()
+            .map_err(JobError::Python)?;
+        let content =
+            std::fs::read(ws.join(req)).map_err(|source| JobError::Requirements { path: req.to_string(), source })?;
+        Ok(envs::env_hash(&version, &content))
+    }
+}
+
+/// Where a run's jobs stage their outs and write their logs.
+pub struct Places<'x> {
+    pub ws: &'x Path,
+    /// `<cache>/tmp/<run id>`.
+    pub staging: PathBuf,
+    /// `<cache>/logs/<run id>`.
+    pub logs: PathBuf,
+}
+
+/// The spec of attempt number `seq` of job `n` (unique within the run).
+pub fn render_spec(
+    p: &Pipeline,
+    places: &Places,
+    python: &PythonEnvs,
+    n: &Node,
+    seq: u64,
+    deps: Vec<String>,
+) -> Result<JobSpec, JobError> {
+    let s = &p.stages[n.stage.0];
+    let staging = places.staging.join(seq.to_string());
+    let staged: Vec<String> =
+        n.outs.iter().map(|o| staging.join(o.trim_end_matches('/')).to_string_lossy().into_owned()).collect();
+    let deps_file = staging.join(".hangar-deps").to_string_lossy().into_owned();
+    let vars = vars(p, n, &staged, &deps, &deps_file);
+    let action = match &s.action {
+        Action::Shell(t) => JobAction::Shell { script: vars.render(t, Mode::Shell)? },
+        Action::Builtin { kind, with } => JobAction::Builtin { kind: kind.clone(), with: vars.render_with(with)? },
+    };
+    let env =
+        s.env.iter().map(|(k, t)| Ok((k.clone(), vars.render(t, Mode::Plain)?))).collect::<Result<_, String>>()?;
+    let logs = places.logs.join(&s.name);
+    Ok(JobSpec {
+        id: n.id.clone(),
+        stage: s.name.clone(),
+        action,
+        workspace: places.ws.to_path_buf(),
+        staging,
+        outs: n.outs.clone(),
+        deps,
+        env,
+        log_out: logs.join(format!("{seq}.out")),
+        log_err: logs.join(format!("{seq}.err")),
+        timeout: s.timeout,
+        resources: n.resources,
+        python_env: match &s.python_env {
+            Some(req) => Some(PythonEnvRef { hash: python.hash(places.ws, req)?, requirements: places.ws.join(req) }),
+            None => None,
+        },
+    })
+}
+
+/// How one attempt went, as the coordinator learns it.
+pub struct Finished {
+    pub job: JobId,
+    pub attempt: Attempt,
+    /// The record of a published job (already in the journal).
+    pub published: Option<Result<JobRecord, String>>,
+    pub started_ms: u64,
+    pub ended_ms: u64,
+}
+
+/// Everything one attempt needs, owned, so it can run in a task.
+pub struct Dispatch {
+    pub job: JobId,
+    pub spec: JobSpec,
+    pub key: String,
+    /// The job's latest-key entry, journalled with its record.
+    pub latest: Option<(String, LatestEntry)>,
+    pub outs: Vec<String>,
+    pub attempts: u32,
+    pub run_id: String,
+    pub executor: Arc<dyn Executor>,
+    pub publisher: Publisher,
+    pub envs: Arc<EnvManager>,
+}
+
+impl Dispatch {
+    /// Carries out the attempt and cleans its staging directory.
+    pub async fn run(self) -> Finished {
+        let Dispatch { job, mut spec, key, latest, outs, attempts, run_id, executor, publisher, envs } = self;
+        let started_ms = now_ms();
+        let env_ready = match spec.python_env.clone() {
+            None => Ok(()),
+            Some(pe) => envs.ensure(&pe.hash, &pe.requirements).await.map(|dir| {
+                let path = std::env::var("PATH").unwrap_or_default();
+                spec.env.push(("PATH".into(), format!("{}:{path}", dir.join("bin").display())));
+                spec.env.push(("VIRTUAL_ENV".into(), dir.display().to_string()));
+            }),
+        };
+        let attempt = match env_ready
+            .and_then(|_| prepare_staging(&spec).map_err(|e| format!("cannot prepare the staging directory: {e}")))
+        {
+            Ok(()) => executor.execute(spec.clone()).await,
+            // The prefix doubles for a staging failure and misnames an environment's: kept
+            // as it was (reported to the lead), since failure texts are behaviour.
+            Err(e) => Attempt {
+                outcome: Outcome::Failed {
+                    exit_code: None,
+                    message: format!("cannot prepare the staging directory: {e}"),
+                },
+                host: crate::cache::hostname(),
+                executor_id: None,
+            },
+        };
+        let published = if attempt.outcome == Outcome::Success {
+            let spec2 = spec.clone();
+            let (host, executor_id) = (attempt.host.clone(), attempt.executor_id.clone());
+            let record = move |outputs| JobRecord {
+                stage: spec2.stage.clone(),
+                job: spec2.id.clone(),
+                outs,
+                outputs,
+                run: RunInfo {
+                    run_id,
+                    started_ms,
+                    ended_ms: now_ms(),
+                    exit_code: Some(0),
+                    host,
+                    attempts,
+                    log_out: spec2.log_out.to_string_lossy().into_owned(),
+                    log_err: spec2.log_err.to_string_lossy().into_owned(),
+                    executor_id,
+                },
+            };
+            let spec3 = spec.clone();
+            let r = tokio::task::spawn_blocking(move || publisher.publish(&spec3, &key, latest.as_ref(), record)).await;
+            Some(r.unwrap_or_else(|e| Err(format!("publishing panicked: {e}"))))
+        } else {
+            None
+        };
+        let staging = spec.staging.clone();
+        let _ = tokio::task::spawn_blocking(move || std::fs::remove_dir_all(staging)).await;
+        Finished { job, attempt, published, started_ms, ended_ms: now_ms() }
+    }
+}

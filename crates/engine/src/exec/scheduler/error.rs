@@ -1,0 +1,38 @@
+//! Why one job cannot be keyed or prepared: the job fails with this message, the run goes
+//! on (or stops, without `--keep-going`). Messages are shown as a job's failure reason.
+
+use std::io;
+
+#[derive(Debug, thiserror::Error)]
+pub enum JobError {
+    #[error("cannot read input `{path}`: {source}")]
+    Input { path: String, source: io::Error },
+    #[error("cannot read `{path}`: {source}")]
+    Folder { path: String, source: io::Error },
+    #[error("`{path}` vanished from `{job}`")]
+    Vanished { path: String, job: String },
+    #[error("dep `{path}` of `{job}` does not exist")]
+    MissingDep { path: String, job: String },
+    #[error("{0}")]
+    Glob(#[from] glob::PatternError),
+    #[error("no param `{0}`")]
+    NoParam(String),
+    #[error("unknown built-in kind `{0}`")]
+    UnknownKind(String),
+    /// A template that does not render for this job (the renderer's message).
+    #[error("{0}")]
+    Render(String),
+    /// The interpreter of a managed Python environment (its message says what to do).
+    #[error("{0}")]
+    Python(String),
+    #[error("cannot read `{path}`: {source}")]
+    Requirements { path: String, source: io::Error },
+    #[error("{0}")]
+    BadHash(#[from] blake3::HexError),
+}
+
+impl From<String> for JobError {
+    fn from(m: String) -> Self {
+        JobError::Render(m)
+    }
+}

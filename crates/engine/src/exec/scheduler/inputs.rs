@@ -1,0 +1,206 @@
+//! What a job's key is made of: its item, its deps (upstream outputs by their recorded
+//! hashes, workspace files by their content), the files its command or built-in arguments
+//! name, the params it reads, its rendered action and environment, its Python environment
+//! and its outs, each hashed into a typed [`KeyComponent`] in a fixed order.
+//!
+//! Called only once everything the job reads is final, so an upstream job that reproduced
+//! identical bytes leaves this job's key unchanged (early cutoff).
+
+use super::dispatch::PythonEnvs;
+use super::error::JobError;
+use super::keys::KeyComponent;
+use super::plan::{dep_covers, is_glob, vars, JobId, Plan};
+use crate::exec::builtin::Registry;
+use crate::fingerprint::{hash_bytes, walk_files, Fingerprinter, Hash};
+use crate::jobs::{normalize, Item};
+use crate::pipeline::template::{lookup_path, Mode};
+use crate::pipeline::{Action, Dep};
+use std::path::Path;
+
+/// What gathering reads besides the plan.
+pub struct KeyInputs<'x> {
+    pub ws: &'x Path,
+    pub fingerprints: &'x Fingerprinter,
+    pub registry: &'x Registry,
+    pub python: &'x PythonEnvs,
+}
+
+/// A job's key components, and its input files in dependency order (for `${deps}`).
+pub struct Gathered {
+    pub components: Vec<(KeyComponent, Hash)>,
+    pub deps: Vec<String>,
+}
+
+fn input(path: &str) -> KeyComponent {
+    KeyComponent::Input { path: path.to_string() }
+}
+
+impl KeyInputs<'_> {
+    fn hash_disk(&self, path: &str) -> Result<Hash, JobError> {
+        self.fingerprints
+            .file(path, &self.ws.join(path))
+            .map_err(|source| JobError::Input { path: path.to_string(), source })
+    }
+
+    pub fn gather(&self, plan: &Plan, j: JobId) -> Result<Gathered, JobError> {
+        let p = plan.p;
+        let n = plan.node(j);
+        let s = &p.stages[n.stage.0];
+        let mut comps: Vec<(KeyComponent, Hash)> = Vec::new();
+        let mut deps: Vec<String> = Vec::new();
+        let from_outputs =
+            |k: JobId, filter: &dyn Fn(&str) -> bool, comps: &mut Vec<(KeyComponent, Hash)>, deps: &mut Vec<String>| {
+                let up = plan.node(k);
+                for o in up.outputs.iter().filter(|o| filter(&o.path)) {
+                    comps.push((KeyComponent::Dep { job: up.id.clone(), path: o.path.clone() }, o.hash()));
+                    deps.push(o.path.clone());
+                }
+            };
+        if let Item::File(path) = &n.item {
+            match n.source {
+                Some(k) => {
+                    let up = plan.node(k);
+                    let o = up
+                        .outputs
+                        .iter()
+                        .find(|o| &o.path == path)
+                        .ok_or_else(|| JobError::Vanished { path: path.clone(), job: up.id.clone() })?;
+                    comps.push((KeyComponent::Dep { job: up.id.clone(), path: path.clone() }, o.hash()));
+                }
+                None => comps.push((input(path), self.hash_disk(path)?)),
+            }
+        }
+        let mut path_deps = n.path_deps.iter();
+        for d in &s.deps {
+            match d {
+                Dep::Stage(name) => {
+                    let up = p.stage(name).expect("validated").index;
+                    // By job id, not creation order: jobs of a `foreach: <stage>` stage are
+                    // created as their upstream jobs finish, in whatever order that is.
+                    let mut jobs = plan.stages[up].jobs.clone();
+                    jobs.sort_by(|a, b| plan.node(*a).id.cmp(&plan.node(*b).id));
+                    for k in jobs {
+                        from_outputs(k, &|_| true, &mut comps, &mut deps);
+                    }
+                }
+                Dep::Path(_) => {
+                    let (path, producers) = path_deps.next().expect("one rendered path per path dep");
+                    if !producers.is_empty() {
+                        for &k in producers {
+                            from_outputs(k, &|o| dep_covers(path, o), &mut comps, &mut deps);
+                        }
+                        continue;
+                    }
+                    for f in self.files_of(path, &n.id)? {
+                        comps.push((input(&f), self.hash_disk(&f)?));
+                        deps.push(f);
+                    }
+                }
+            }
+        }
+        for script in &plan.scripts[n.stage.0] {
+            comps.push((input(script), self.hash_disk(script)?));
+        }
+        for name in &s.params {
+            let segs: Vec<String> = name.split('.').map(str::to_string).collect();
+            let v = lookup_path(&p.params, &segs).ok_or_else(|| JobError::NoParam(name.clone()))?;
+            comps.push((
+                KeyComponent::Param { name: name.clone() },
+                hash_bytes(&serde_json::to_vec(v).unwrap_or_default()),
+            ));
+        }
+        let vars = vars(p, n, &n.outs, &deps, ".hangar-deps");
+        match &s.action {
+            Action::Shell(t) => comps.push((KeyComponent::Cmd, hash_bytes(vars.render(t, Mode::Shell)?.as_bytes()))),
+            Action::Builtin { kind, with } => {
+                let b = self.registry.get(kind).ok_or_else(|| JobError::UnknownKind(kind.clone()))?;
+                let w = vars.render_with(with)?;
+                comps.push((KeyComponent::Kind, hash_bytes(format!("{kind}@{}:{w}", b.version()).as_bytes())));
+                // Arguments naming workspace files (a spec, a rules database) are inputs:
+                // their content is in the key, as for the files a shell command names.
+                let mut named = Vec::new();
+                json_strings(&w, &mut named);
+                named.sort();
+                named.dedup();
+                for f in named {
+                    let f = normalize(&f);
+                    // On the encoded names, as it always was: which arguments count is
+                    // part of the key.
+                    let suffix = format!(":{f}");
+                    let known = comps.iter().any(|(c, _)| c.name().ends_with(&suffix));
+                    if known || crate::pipeline::check_read_path(&f).is_err() || plan.outs_map.contains_key(&f) {
+                        continue;
+                    }
+                    // Files may lie outside the workspace (`${params.data}/spec.json`);
+                    // folders are walked only inside it.
+                    let inside = crate::pipeline::check_rel_path(&f).is_ok();
+                    let abs = self.ws.join(&f);
+                    if abs.is_file() {
+                        let h = match b.input_part(&w, &f, &abs) {
+                            Some(part) => hash_bytes(&part),
+                            None => self.hash_disk(&f)?,
+                        };
+                        comps.push((input(&f), h));
+                    } else if abs.is_dir() && inside && !f.is_empty() {
+                        // A folder argument (a rules database): every file in it.
+                        let files = walk_files(&abs).map_err(|source| JobError::Folder { path: f.clone(), source })?;
+                        for rel in files {
+                            let p = format!("{}/{rel}", f.trim_end_matches('/'));
+                            comps.push((input(&p), self.hash_disk(&p)?));
+                        }
+                    }
+                }
+            }
+        }
+        if !s.env.is_empty() {
+            let env: Vec<(String, String)> = s
+                .env
+                .iter()
+                .map(|(k, t)| Ok((k.clone(), vars.render(t, Mode::Plain)?)))
+                .collect::<Result<_, String>>()?;
+            comps.push((KeyComponent::Env, hash_bytes(&serde_json::to_vec(&env).unwrap_or_default())));
+        }
+        if let Some(req) = &s.python_env {
+            comps.push((input(req), self.hash_disk(req)?));
+            comps.push((KeyComponent::PythonEnv, Hash::from_hex(self.python.hash(self.ws, req)?)?));
+        }
+        comps.push((KeyComponent::Outs, hash_bytes(n.outs.join("\n").as_bytes())));
+        Ok(Gathered { components: comps, deps })
+    }
+
+    /// The workspace files a path dep no job produces names: the file, every file under
+    /// a folder, or the files matching a glob (sorted).
+    fn files_of(&self, path: &str, job: &str) -> Result<Vec<String>, JobError> {
+        if is_glob(path) {
+            let mut v: Vec<String> = glob::glob(&self.ws.join(path).to_string_lossy())?
+                .flatten()
+                .filter(|p| p.is_file())
+                .map(|p| p.strip_prefix(self.ws).unwrap_or(&p).to_string_lossy().into_owned())
+                .collect();
+            v.sort();
+            return Ok(v);
+        }
+        let abs = self.ws.join(path);
+        if abs.is_dir() {
+            let base = path.trim_end_matches('/');
+            Ok(walk_files(&abs)
+                .map_err(|source| JobError::Folder { path: path.to_string(), source })?
+                .into_iter()
+                .map(|f| format!("{base}/{f}"))
+                .collect())
+        } else if abs.is_file() {
+            Ok(vec![path.to_string()])
+        } else {
+            Err(JobError::MissingDep { path: path.to_string(), job: job.to_string() })
+        }
+    }
+}
+
+fn json_strings(v: &serde_json::Value, out: &mut Vec<String>) {
+    match v {
+        serde_json::Value::String(s) => out.push(s.clone()),
+        serde_json::Value::Array(a) => a.iter().for_each(|x| json_strings(x, out)),
+        serde_json::Value::Object(o) => o.values().for_each(|x| json_strings(x, out)),
+        _ => {}
+    }
+}

@@ -1,0 +1,225 @@
+//! Job keys: a pure function from a job's typed key components (each already hashed) to
+//! its key, and the names under which `status` reports the components.
+//!
+//! The key is blake3 over [`KEY_VERSION`], then each component as its name, a NUL and its
+//! 32-byte hash, in the order they were gathered. The names are part of the key *and* are
+//! stored in the index beside the latest key of every job, so [`KeyComponent::name`] must
+//! keep producing exactly the strings older indexes hold (`input:<path>`,
+//! `dep:<job>:<path>`, `param:<name>`, `cmd`, `kind`, `env`, `python-env`, `outs`).
+//! Changing any of this moves every key: bump [`KEY_VERSION`] and say so.
+
+use crate::fingerprint::Hash;
+
+/// Bumped when the way job keys are computed changes: every key changes with it.
+pub const KEY_VERSION: &str = "hangar-job-v1";
+
+/// One named part of a job key.
+#[derive(Debug, Clone, PartialEq, Eq)]
+pub enum KeyComponent {
+    /// A workspace file the job reads that no job produces (an input item, a path dep, a
+    /// file its command or its built-in arguments name, a requirements file).
+    Input { path: String },
+    /// An output of upstream job `job`, by its recorded content hash.
+    Dep { job: String, path: String },
+    /// A param the stage reads, by its JSON value.
+    Param { name: String },
+    /// The rendered shell command.
+    Cmd,
+    /// A built-in kind: its name, its version and its rendered arguments.
+    Kind,
+    /// The rendered environment variables.
+    Env,
+    /// The managed Python environment (interpreter version and requirements).
+    PythonEnv,
+    /// The declared outs.
+    Outs,
+    /// A name read back from an index that this build does not produce.
+    Other(String),
+}
+
+impl KeyComponent {
+    /// The name hashed into the key and stored in the index.
+    pub fn name(&self) -> String {
+        match self {
+            KeyComponent::Input { path } => format!("input:{path}"),
+            KeyComponent::Dep { job, path } => format!("dep:{job}:{path}"),
+            KeyComponent::Param { name } => format!("param:{name}"),
+            KeyComponent::Cmd => "cmd".into(),
+            KeyComponent::Kind => "kind".into(),
+            KeyComponent::Env => "env".into(),
+            KeyComponent::PythonEnv => "python-env".into(),
+            KeyComponent::Outs => "outs".into(),
+            KeyComponent::Other(name) => name.clone(),
+        }
+    }
+
+    /// A stored name back as a component. Job ids may hold `:` only inside brackets and
+    /// paths never start with one, so a dep's path is what follows its last `:`.
+    pub fn parse(name: &str) -> KeyComponent {
+        if let Some(path) = name.strip_prefix("input:") {
+            KeyComponent::Input { path: path.into() }
+        } else if let Some(p) = name.strip_prefix("param:") {
+            KeyComponent::Param { name: p.into() }
+        } else if let Some(rest) = name.strip_prefix("dep:") {
+            match rest.rsplit_once(':') {
+                Some((job, path)) => KeyComponent::Dep { job: job.into(), path: path.into() },
+                None => KeyComponent::Dep { job: String::new(), path: rest.into() },
+            }
+        } else {
+            match name {
+                "cmd" => KeyComponent::Cmd,
+                "kind" => KeyComponent::Kind,
+                "env" => KeyComponent::Env,
+                "python-env" => KeyComponent::PythonEnv,
+                "outs" => KeyComponent::Outs,
+                other => KeyComponent::Other(other.into()),
+            }
+        }
+    }
+
+    /// What the component is, for a reason like "input `a.txt` changed".
+    pub fn describe(&self) -> String {
+        match self {
+            KeyComponent::Input { path } => format!("input `{path}`"),
+            KeyComponent::Param { name } => format!("param `{name}`"),
+            KeyComponent::Dep { job, path } if job.is_empty() => format!("upstream output `{path}`"),
+            KeyComponent::Dep { job, path } => format!("upstream output `{path}` (of `{job}`)"),
+            KeyComponent::Cmd => "the command".into(),
+            KeyComponent::Kind => "the built-in kind, its version or its arguments".into(),
+            KeyComponent::Env => "the environment".into(),
+            KeyComponent::Outs => "the declared outs".into(),
+            // Never given a description: `status` has always shown the bare name.
+            KeyComponent::PythonEnv => "python-env".into(),
+            KeyComponent::Other(name) => name.clone(),
+        }
+    }
+}
+
+/// The key of a job made of `components`, as 64 hex digits.
+pub fn derive(components: &[(KeyComponent, Hash)]) -> String {
+    let mut h = blake3::Hasher::new();
+    h.update(KEY_VERSION.as_bytes());
+    for (c, v) in components {
+        h.update(c.name().as_bytes());
+        h.update(&[0]);
+        h.update(v.as_bytes());
+    }
+    h.finalize().to_hex().to_string()
+}
+
+/// The components as the index stores them: (name, hash in hex).
+pub fn stored(components: &[(KeyComponent, Hash)]) -> Vec<(String, String)> {
+    components.iter().map(|(c, h)| (c.name(), h.to_hex().to_string())).collect()
+}
+
+#[cfg(test)]
+mod tests {
+    use super::*;
+    use crate::fingerprint::hash_bytes;
+
+    fn h(s: &str) -> Hash {
+        hash_bytes(s.as_bytes())
+    }
+
+    /// A job's components: an input, an upstream output, a param, the command, the
+    /// environment and the outs.
+    fn base() -> Vec<(KeyComponent, Hash)> {
+        vec![
+            (KeyComponent::Input { path: "data/a.txt".into() }, h("a")),
+            (KeyComponent::Dep { job: "up[x]".into(), path: "out/x.txt".into() }, h("x")),
+            (KeyComponent::Param { name: "scale".into() }, h("2")),
+            (KeyComponent::Cmd, h("tr a-z A-Z")),
+            (KeyComponent::Env, h("[]")),
+            (KeyComponent::Outs, h("out/a.txt")),
+        ]
+    }
+
+    #[test]
+    fn the_encoding_is_todays() {
+        // Written out by hand: version, then name NUL hash per component.
+        let comps = base();
+        let mut bytes = KEY_VERSION.as_bytes().to_vec();
+        for (name, v) in [
+            ("input:data/a.txt", h("a")),
+            ("dep:up[x]:out/x.txt", h("x")),
+            ("param:scale", h("2")),
+            ("cmd", h("tr a-z A-Z")),
+            ("env", h("[]")),
+            ("outs", h("out/a.txt")),
+        ] {
+            bytes.extend_from_slice(name.as_bytes());
+            bytes.push(0);
+            bytes.extend_from_slice(v.as_bytes());
+        }
+        assert_eq!(derive(&comps), blake3::hash(&bytes).to_hex().to_string());
+        assert_eq!(KEY_VERSION, "hangar-job-v1");
+    }
+
+    #[test]
+    fn names_round_trip_through_the_index() {
+        let mut comps = base();
+        comps.push((KeyComponent::Kind, h("concat@1")));
+        comps.push((KeyComponent::PythonEnv, h("py")));
+        for (c, _) in &comps {
+            assert_eq!(&KeyComponent::parse(&c.name()), c, "{}", c.name());
+        }
+        assert_eq!(KeyComponent::parse("later-thing"), KeyComponent::Other("later-thing".into()));
+        assert_eq!(stored(&comps)[0], ("input:data/a.txt".to_string(), h("a").to_hex().to_string()));
+    }
+
+    #[test]
+    fn changing_any_component_changes_the_key() {
+        let key = derive(&base());
+        for i in 0..base().len() {
+            let mut comps = base();
+            comps[i].1 = h("something else");
+            assert_ne!(derive(&comps), key, "hash of {} not in the key", comps[i].0.name());
+        }
+        let renamed = |c: KeyComponent| {
+            let mut comps = base();
+            comps[0].0 = c;
+            derive(&comps)
+        };
+        assert_ne!(renamed(KeyComponent::Input { path: "data/b.txt".into() }), key, "the input's path counts");
+        assert_ne!(renamed(KeyComponent::Param { name: "data/a.txt".into() }), key, "the component kind counts");
+        let mut comps = base();
+        comps[1].0 = KeyComponent::Dep { job: "up[y]".into(), path: "out/x.txt".into() };
+        assert_ne!(derive(&comps), key, "the producing job counts");
+        let mut comps = base();
+        comps.push((KeyComponent::Input { path: "scripts/run.sh".into() }, h("sh")));
+        assert_ne!(derive(&comps), key, "an added input counts");
+        let mut comps = base();
+        comps.swap(0, 1);
+        assert_ne!(derive(&comps), key, "the order counts: deps arrive in dependency order");
+    }
+
+    #[test]
+    fn unrelated_changes_do_not() {
+        let key = derive(&base());
+        assert_eq!(derive(&base()), key, "deterministic");
+        // Only a component's hash is taken of its content: the same bytes, wherever they
+        // come from, give the same key.
+        let mut again = base();
+        again[0].1 = hash_bytes(b"a");
+        assert_eq!(derive(&again), key);
+        // Describing or storing components leaves them as they were.
+        let comps = base();
+        assert_eq!(stored(&comps).len(), comps.len());
+        assert!(comps.iter().all(|(c, _)| !c.describe().is_empty()));
+        assert_eq!(derive(&comps), key);
+    }
+
+    #[test]
+    fn descriptions_are_the_status_words() {
+        let d = |n: &str| KeyComponent::parse(n).describe();
+        assert_eq!(d("input:a.txt"), "input `a.txt`");
+        assert_eq!(d("param:cfg.depth"), "param `cfg.depth`");
+        assert_eq!(d("dep:up[a:b]:out/x.txt"), "upstream output `out/x.txt` (of `up[a:b]`)");
+        assert_eq!(d("dep:nojob"), "upstream output `nojob`");
+        assert_eq!(d("cmd"), "the command");
+        assert_eq!(d("kind"), "the built-in kind, its version or its arguments");
+        assert_eq!(d("env"), "the environment");
+        assert_eq!(d("outs"), "the declared outs");
+        assert_eq!(d("python-env"), "python-env");
+    }
+}

@@ -1,0 +1,572 @@
+//! The scheduler's coordinator: it owns the run's state, decides for each ready job
+//! whether it is fresh (cached, restorable) or must run, drives an executor with at most
+//! `--jobs` cpu slots, retries failed attempts, and lets failures skip what is downstream.
+//!
+//! Its rooms: [`plan`] (the job graph and readiness), [`inputs`] and [`keys`] (what a
+//! key is made of, and the key), [`status`] (freshness and why a job would run),
+//! [`dispatch`] (spec rendering, one attempt in a task) and [`outcome`] (what the run
+//! did). Executors and publishing run in tokio tasks that report back over a channel; a
+//! job's key is computed only once everything it reads is final, from the *content hashes*
+//! of those outputs, so a re-run that reproduces identical bytes does not ripple
+//! downstream (early cutoff).
+
+pub mod dispatch;
+pub mod error;
+pub mod inputs;
+pub mod keys;
+pub mod outcome;
+pub mod plan;
+pub mod status;
+#[cfg(test)]
+mod tests;
+
+pub use dispatch::now_ms;
+pub use outcome::{new_run_id, JobReport, JobResult, RunOutcome};
+
+use super::envs::EnvManager;
+use super::progress::{Progress, ProgressMode};
+use super::publish::Publisher;
+use super::resources::Pool;
+use super::{Executor, Outcome};
+use crate::cache::latest::CommitBatch;
+use crate::cache::objects::CorruptObject;
+use crate::cache::{Cache, LatestEntry};
+use crate::exec::builtin::Registry;
+use crate::pipeline::dag::StageGraph;
+use crate::pipeline::error::PipelineError;
+use crate::pipeline::{Pipeline, Resources};
+use dispatch::{Dispatch, Finished, Places, PythonEnvs};
+use inputs::KeyInputs;
+use plan::{JobId, Plan, Spawned, StageId, Status};
+use status::OutputsState;
+use std::collections::{HashSet, VecDeque};
+use std::path::{Path, PathBuf};
+use std::sync::Arc;
+use std::time::Instant;
+
+const STDERR_TAIL_LINES: usize = 12;
+
+#[derive(Debug, Clone)]
+pub struct Options {
+    /// cpu slots.
+    pub jobs: u32,
+    pub gpus: u32,
+    pub keep_going: bool,
+    /// Stages whose jobs run even when cached.
+    pub force: Vec<String>,
+    /// Plan only: nothing runs, nothing is restored, nothing is written.
+    pub dry_run: bool,
+    pub progress: ProgressMode,
+    /// The pipeline given is a part of the file's (`--only`): jobs of the stages left out
+    /// keep their latest keys, so `gc` and `status` still know them.
+    pub partial: bool,
+}
+
+pub struct Scheduler<'a> {
+    p: &'a Pipeline,
+    cache: &'a Cache,
+    ws: PathBuf,
+    opts: Options,
+    registry: Arc<Registry>,
+    executor: Arc<dyn Executor>,
+    run_id: String,
+    plan: Plan<'a>,
+    /// Per stage: `--force`d.
+    force: Vec<bool>,
+    /// Jobs that must run, waiting for their resources.
+    queue: VecDeque<JobId>,
+    pool: Pool,
+    running: usize,
+    stopping: bool,
+    cancelled: bool,
+    reports: Vec<Option<JobReport>>,
+    batch: CommitBatch,
+    progress: Progress,
+    tx: tokio::sync::mpsc::UnboundedSender<Finished>,
+    rx: tokio::sync::mpsc::UnboundedReceiver<Finished>,
+    /// Attempts started, naming their staging directories and logs.
+    seq: u64,
+    started: Instant,
+    envs: Arc<EnvManager>,
+    publisher: Publisher,
+    /// `latest` keys of this pipeline in this workspace: `<workspace>\0<pipeline>`, so
+    /// workspaces sharing one cache never share or drop each other's entries.
+    scope: String,
+    /// The first failure to read or write the index; the run stops at it.
+    index_error: Option<String>,
+    python: PythonEnvs,
+}
+
+impl<'a> Scheduler<'a> {
+    pub fn new(
+        p: &'a Pipeline,
+        cache: &'a Cache,
+        workspace: &Path,
+        opts: Options,
+        registry: Arc<Registry>,
+        executor: Arc<dyn Executor>,
+    ) -> Result<Scheduler<'a>, PipelineError> {
+        let (tx, rx) = tokio::sync::mpsc::unbounded_channel();
+        let names: Vec<String> = p.stages.iter().map(|s| s.name.clone()).collect();
+        for f in &opts.force {
+            if p.stage(f).is_none() {
+                let help = crate::pipeline::error::did_you_mean(f, names.iter().map(String::as_str));
+                return Err(PipelineError {
+                    file: p.file.clone(),
+                    pos: None,
+                    field: String::new(),
+                    message: format!("--force names no stage `{f}`"),
+                    help: help.map(|h| format!("did you mean `{h}`?")),
+                });
+            }
+        }
+        let force = p.stages.iter().map(|s| opts.force.contains(&s.name)).collect();
+        let pool =
+            Pool::new(Resources { cpus: opts.jobs.max(1), mem_mb: super::resources::host_mem_mb(), gpus: opts.gpus });
+        let progress = Progress::new(opts.progress, &names);
+        let opts_quiet = opts.progress == ProgressMode::Quiet;
+        let ws = std::fs::canonicalize(workspace).unwrap_or_else(|_| workspace.to_path_buf());
+        let publisher = Publisher {
+            objects: cache.objects.clone(),
+            fingerprints: cache.fingerprints.clone(),
+            journal: cache.journal.clone(),
+            placements: cache.placements.clone(),
+            ws: ws.clone(),
+        };
+        let scope = format!("{}\0{}", ws.to_string_lossy(), p.id);
+        let cache_rel = std::fs::canonicalize(&cache.dir)
+            .ok()
+            .and_then(|c| c.strip_prefix(&ws).ok().map(|r| r.to_string_lossy().into_owned()));
+        Ok(Scheduler {
+            p,
+            cache,
+            plan: Plan::new(p, ws.clone(), cache_rel)?,
+            ws,
+            publisher,
+            scope,
+            index_error: None,
+            opts,
+            registry,
+            executor,
+            run_id: new_run_id(),
+            force,
+            queue: VecDeque::new(),
+            pool,
+            running: 0,
+            stopping: false,
+            cancelled: false,
+            reports: Vec::new(),
+            batch: CommitBatch::default(),
+            progress,
+            tx,
+            rx,
+            seq: 0,
+            started: Instant::now(),
+            envs: Arc::new(EnvManager::new(EnvManager::default_root(&cache.dir), opts_quiet)),
+            python: PythonEnvs::default(),
+        })
+    }
+
+    pub fn run_id(&self) -> &str {
+        &self.run_id
+    }
+
+    /// Gives the jobs the plan created since last asked a report slot and a progress tick.
+    fn adopt_new_jobs(&mut self) {
+        for j in self.reports.len()..self.plan.nodes.len() {
+            self.reports.push(None);
+            self.progress.add_jobs(self.plan.node(JobId(j)).stage.0, 1);
+        }
+    }
+
+    /// Expands the jobs known before running and returns the stage graph with the edges
+    /// that path deps on produced files add.
+    pub fn planned_graph(mut self) -> Result<StageGraph, PipelineError> {
+        self.plan.expand()?;
+        Ok(self.plan.graph)
+    }
+
+    /// Plans and runs the pipeline to the end (or to the first failure without
+    /// `--keep-going`, or to Ctrl-C).
+    pub async fn run(mut self) -> Result<RunOutcome, PipelineError> {
+        self.plan.expand()?;
+        self.adopt_new_jobs();
+        if !self.opts.dry_run {
+            if let Err(e) = self.cache.migrate_legacy_latest(&self.p.id, &self.scope) {
+                self.index_failed(format!("cannot write the cache index: {e}"));
+            }
+        }
+        let mut tick = tokio::time::interval(CommitBatch::EVERY);
+        #[cfg(unix)]
+        let mut term = tokio::signal::unix::signal(tokio::signal::unix::SignalKind::terminate()).ok();
+        let ctrl_c = tokio::signal::ctrl_c();
+        tokio::pin!(ctrl_c);
+        loop {
+            while let Some(j) = self.plan.ready.pop_front() {
+                self.check(j);
+            }
+            self.launch();
+            self.maybe_commit(false);
+            if self.running == 0 && self.plan.ready.is_empty() {
+                break;
+            }
+            let sigterm = super::signalled(&mut term);
+            tokio::select! {
+                Some(f) = self.rx.recv() => self.finished(f),
+                _ = tick.tick() => {}
+                _ = &mut ctrl_c, if !self.cancelled => self.cancel("interrupted (Ctrl-C)"),
+                _ = sigterm, if !self.cancelled => self.cancel("terminated (SIGTERM)"),
+            }
+        }
+        Ok(self.finish())
+    }
+
+    fn cancel(&mut self, why: &str) {
+        self.progress.message(&format!("hangar: {why}; stopping the jobs in flight"));
+        self.cancelled = true;
+        self.stopping = true;
+        self.executor.cancel_all();
+    }
+
+    fn latest_entry(&self, j: JobId) -> Option<LatestEntry> {
+        self.cache.latest_or_legacy(&self.scope, &self.p.id, &self.plan.node(j).id)
+    }
+
+    /// Decides what job `j` needs now that everything it reads is final.
+    fn check(&mut self, j: JobId) {
+        if self.stopping {
+            return self.skip(j, "the run stopped before this job started".into());
+        }
+        if let Some(reason) = self.plan.upstream_problem(j) {
+            return self.skip(j, reason);
+        }
+        if let Some(by) = self.plan.upstream_unknown(j) {
+            let seen = self.latest_entry(j).is_some();
+            let n = self.plan.node_mut(j);
+            n.unknown = true;
+            n.seen_before = seen;
+            let reasons = vec![format!("upstream `{by}` would run first")];
+            return self.finish_job(j, Status::Done, JobResult::Blocked, reasons, None, 0.0);
+        }
+        let inputs = KeyInputs {
+            ws: &self.ws,
+            fingerprints: &self.cache.fingerprints,
+            registry: &self.registry,
+            python: &self.python,
+        };
+        let gathered = match inputs.gather(&self.plan, j) {
+            Ok(g) => g,
+            Err(e) => return self.fail(j, e.to_string(), None),
+        };
+        let key = keys::derive(&gathered.components);
+        let latest = self.latest_entry(j);
+        let latest_key = latest.as_ref().map(|e| e.key.clone());
+        let n = self.plan.node_mut(j);
+        n.seen_before = latest_key.is_some();
+        n.key = Some(key.clone());
+        n.components = gathered.components;
+        let stage = n.stage;
+        if !self.force[stage.0] {
+            let cached = match self.cache.job(&key) {
+                Ok(c) => c,
+                Err(e) => {
+                    self.index_failed(format!("cannot read the cache index: {e}"));
+                    return self.skip(j, "the cache index cannot be read".into());
+                }
+            };
+            if let Some(rec) = cached {
+                match status::outputs_state(self.cache, &self.ws, &rec) {
+                    OutputsState::Present => {
+                        self.plan.node_mut(j).outputs = Arc::new(rec.outputs);
+                        self.note_latest(j, latest_key.as_deref());
+                        return self.finish_job(j, Status::Done, JobResult::Cached, vec![], None, 0.0);
+                    }
+                    OutputsState::Restorable(missing) if self.opts.dry_run => {
+                        self.plan.node_mut(j).outputs = Arc::new(rec.outputs);
+                        let reasons = missing
+                            .into_iter()
+                            .map(|m| format!("output `{m}` missing or changed; it would be restored from the cache"))
+                            .collect();
+                        return self.finish_job(j, Status::Done, JobResult::Restorable, reasons, None, 0.0);
+                    }
+                    OutputsState::Restorable(missing) => {
+                        match self.publisher.place(&status::outs_to_restore(&rec, &missing), &rec.outputs) {
+                            Ok(()) => {
+                                self.plan.node_mut(j).outputs = Arc::new(rec.outputs);
+                                self.note_latest(j, latest_key.as_deref());
+                                let reasons = missing.into_iter().map(|m| format!("restored `{m}`")).collect();
+                                return self.finish_job(j, Status::Done, JobResult::Restored, reasons, None, 0.0);
+                            }
+                            Err(e) => {
+                                let why = match CorruptObject::of(&e) {
+                                    Some(c) => format!("its cached object {} is corrupt (dropped)", c.hash),
+                                    None => format!("cannot restore it: {e}"),
+                                };
+                                let id = &self.plan.node(j).id;
+                                self.progress.message(&format!("hangar: {id}: {why}; running it again"))
+                            }
+                        }
+                    }
+                    OutputsState::ObjectsMissing => {}
+                }
+            }
+        }
+        if self.opts.dry_run {
+            self.plan.node_mut(j).unknown = true;
+            let reasons = if self.force[stage.0] {
+                vec!["forced with --force".into()]
+            } else {
+                let n = self.plan.node(j);
+                status::explain(latest.as_ref(), n.key.as_deref(), &n.components)
+            };
+            return self.finish_job(j, Status::Done, JobResult::WouldRun, reasons, None, 0.0);
+        }
+        self.seq += 1;
+        let places = Places {
+            ws: &self.ws,
+            staging: self.cache.tmp_dir().join(&self.run_id),
+            logs: self.cache.logs_dir().join(&self.run_id),
+        };
+        match dispatch::render_spec(self.p, &places, &self.python, self.plan.node(j), self.seq, gathered.deps) {
+            Ok(spec) => match self.pool.fit(self.plan.node(j).resources) {
+                Ok(r) => {
+                    let n = self.plan.node_mut(j);
+                    n.resources = r;
+                    n.spec = Some(spec);
+                    n.status = Status::Queued;
+                    self.queue.push_back(j);
+                }
+                Err(m) => self.fail(j, format!("job `{}` {m}", self.plan.node(j).id), None),
+            },
+            Err(e) => self.fail(j, e.to_string(), None),
+        }
+    }
+
+    /// The latest-key entry of job `j` as it stands now.
+    fn latest_of(&self, j: JobId) -> Option<(Vec<u8>, LatestEntry)> {
+        let n = self.plan.node(j);
+        let key = n.key.clone()?;
+        Some((Cache::latest_key(&self.scope, &n.id), LatestEntry { key, components: keys::stored(&n.components) }))
+    }
+
+    /// Queues the latest-key update of job `j` unless the index already has it.
+    fn note_latest(&mut self, j: JobId, previous: Option<&str>) {
+        let Some((k, entry)) = self.latest_of(j) else { return };
+        if self.opts.dry_run || previous == Some(entry.key.as_str()) {
+            return;
+        }
+        self.batch.latest(k, entry);
+    }
+
+    /// Starts queued jobs while their resources are free (in order: a big job at the
+    /// front is not overtaken forever by small ones).
+    fn launch(&mut self) {
+        while let Some(&j) = self.queue.front() {
+            if self.stopping {
+                self.queue.pop_front();
+                self.skip(j, "the run stopped before this job started".into());
+                continue;
+            }
+            if !self.pool.try_take(self.plan.node(j).resources) {
+                break;
+            }
+            self.queue.pop_front();
+            let latest = self.latest_of(j).and_then(|(k, e)| String::from_utf8(k).ok().map(|k| (k, e)));
+            let n = self.plan.node_mut(j);
+            n.status = Status::Running;
+            n.attempts += 1;
+            let dispatch = Dispatch {
+                job: j,
+                spec: n.spec.clone().expect("queued job has a spec"),
+                key: n.key.clone().expect("a queued job has a key"),
+                latest,
+                outs: n.outs.clone(),
+                attempts: n.attempts,
+                run_id: self.run_id.clone(),
+                executor: self.executor.clone(),
+                publisher: self.publisher.clone(),
+                envs: self.envs.clone(),
+            };
+            self.running += 1;
+            let tx = self.tx.clone();
+            tokio::spawn(async move {
+                let _ = tx.send(dispatch.run().await);
+            });
+        }
+    }
+
+    /// An attempt ended: the job is done, retried, or failed.
+    fn finished(&mut self, f: Finished) {
+        let j = f.job;
+        self.running -= 1;
+        self.pool.give(self.plan.node(j).resources);
+        let secs = (f.ended_ms.saturating_sub(f.started_ms)) as f64 / 1000.0;
+        let spec = self.plan.node(j).spec.clone().expect("running job has a spec");
+        let failure = match (&f.attempt.outcome, f.published) {
+            (Outcome::Success, Some(Ok(rec))) => {
+                let n = self.plan.node_mut(j);
+                n.outputs = Arc::new(rec.outputs.clone());
+                let key = n.key.clone().expect("a job that ran has a key");
+                self.batch.record(key, rec);
+                self.note_latest(j, None);
+                let reasons = if self.force[self.plan.stage_of(j).0] { vec!["forced".into()] } else { vec![] };
+                self.finish_job(j, Status::Done, JobResult::Ran, reasons, f.attempt.executor_id, secs);
+                return;
+            }
+            (Outcome::Success, Some(Err(m))) => m,
+            (Outcome::Success, None) => "the job was not published".into(),
+            (Outcome::Failed { message, .. }, _) => message.clone(),
+            (Outcome::TimedOut, _) => {
+                format!("timed out after {:?} (its process group was killed)", spec.timeout.unwrap_or_default())
+            }
+            (Outcome::Cancelled, _) => "cancelled".into(),
+        };
+        let retries = self.p.stages[self.plan.stage_of(j).0].retries;
+        let attempts = self.plan.node(j).attempts;
+        if !self.stopping && attempts <= retries {
+            let id = &self.plan.node(j).id;
+            self.progress.message(&format!("hangar: {id} failed ({failure}); retry {attempts} of {retries}"));
+            self.plan.node_mut(j).status = Status::Queued;
+            self.queue.push_front(j);
+            return;
+        }
+        let tail = stderr_tail(&spec.log_err);
+        let msg = if tail.is_empty() { failure } else { format!("{failure}\n{tail}") };
+        self.fail(j, msg, Some(spec.log_err.to_string_lossy().into_owned()));
+        let r = self.reports[j.0].as_mut().expect("just reported");
+        r.wall_s = secs;
+        r.executor_id = f.attempt.executor_id;
+    }
+
+    fn fail(&mut self, j: JobId, message: String, log_err: Option<String>) {
+        if !self.opts.keep_going && !self.stopping {
+            self.stopping = true;
+        }
+        self.finish_job(j, Status::Failed, JobResult::Failed, vec![message], None, 0.0);
+        if let Some(r) = self.reports[j.0].as_mut() {
+            r.log_err = log_err;
+        }
+    }
+
+    fn skip(&mut self, j: JobId, reason: String) {
+        self.finish_job(j, Status::Skipped, JobResult::Skipped, vec![reason], None, 0.0);
+    }
+
+    /// Records a terminal state and lets everything waiting on the job move on.
+    fn finish_job(
+        &mut self,
+        j: JobId,
+        status: Status,
+        result: JobResult,
+        reasons: Vec<String>,
+        executor_id: Option<String>,
+        secs: f64,
+    ) {
+        let stage = self.plan.stage_of(j);
+        let n = self.plan.node(j);
+        self.progress.job_done(stage.0, &n.id, result.word(), secs);
+        self.reports[j.0] = Some(JobReport {
+            job: n.id.clone(),
+            stage: self.p.stages[stage.0].name.clone(),
+            result,
+            reasons,
+            seen_before: n.seen_before,
+            key: n.key.clone(),
+            wall_s: secs,
+            log_err: None,
+            executor_id,
+            outputs: n.outputs.clone(),
+        });
+        for child in self.plan.settle(j, status) {
+            self.spawn_children(child, j);
+        }
+        self.plan.settled(j);
+    }
+
+    /// Creates the jobs of `foreach: <stage>` stage `child` for the files job `j` produced.
+    fn spawn_children(&mut self, child: StageId, j: JobId) {
+        let spawned = self.plan.spawn_children(child, j);
+        self.adopt_new_jobs();
+        for s in spawned {
+            match s {
+                Spawned::Wired => {}
+                Spawned::Failed(k, msg) => self.fail(k, msg, None),
+                Spawned::Unnamed(e) => {
+                    // The job cannot even be named (e.g. an out outside the workspace).
+                    self.progress.message(&format!("hangar: {e}"));
+                    self.stopping |= !self.opts.keep_going;
+                }
+            }
+        }
+    }
+
+    fn maybe_commit(&mut self, force: bool) {
+        if self.index_error.is_some() {
+            // The journal keeps what finished; the next process replays it.
+            self.batch.discard();
+            return;
+        }
+        if let Err(e) = self.batch.commit_if_due(self.cache, force) {
+            self.index_failed(format!("cannot write the cache index: {e}"));
+        }
+    }
+
+    /// Stops the run at the first index failure: going on would re-run every job and
+    /// fail to record any of them.
+    fn index_failed(&mut self, message: String) {
+        if self.index_error.is_some() {
+            return;
+        }
+        self.progress.message(&format!("hangar: {message}; stopping"));
+        self.index_error = Some(message);
+        if !self.cancelled {
+            self.stopping = true;
+            self.executor.cancel_all();
+        }
+    }
+
+    fn finish(mut self) -> RunOutcome {
+        for j in 0..self.plan.nodes.len() {
+            if !self.plan.node(JobId(j)).is_terminal() {
+                self.skip(JobId(j), "the run stopped before this job started".into());
+            }
+        }
+        self.maybe_commit(true);
+        self.progress.finish();
+        let clean = !self.opts.dry_run
+            && !self.cancelled
+            && self.index_error.is_none()
+            && self.reports.iter().flatten().all(|r| r.result != JobResult::Failed && r.result != JobResult::Skipped);
+        if clean && !self.opts.partial && self.plan.all_done() {
+            let keep: HashSet<&str> = self.plan.nodes.iter().map(|n| n.id.as_str()).collect();
+            if let Err(e) = self.cache.prune_latest(&self.scope, &keep) {
+                self.index_failed(format!("cannot write the cache index: {e}"));
+            }
+        }
+        if !self.opts.dry_run && self.index_error.is_none() {
+            // Everything journalled is in the index once it is flushed.
+            match self.cache.flush() {
+                Ok(()) => {
+                    let _ = self.cache.journal.clear();
+                }
+                Err(e) => self.index_failed(format!("cannot flush the cache index: {e}")),
+            }
+        }
+        self.cache.placements.sweep(false);
+        RunOutcome {
+            run_id: self.run_id.clone(),
+            pipeline: self.p.id.clone(),
+            dry_run: self.opts.dry_run,
+            cancelled: self.cancelled,
+            unknown_stages: self.plan.unknown_stages(),
+            jobs: self.reports.into_iter().flatten().collect(),
+            wall_s: self.started.elapsed().as_secs_f64(),
+            index_error: self.index_error,
+        }
+    }
+}
+
+fn stderr_tail(path: &Path) -> String {
+    let Ok(text) = std::fs::read_to_string(path) else { return String::new() };
+    super::quoted_tail(&text, STDERR_TAIL_LINES)
+}

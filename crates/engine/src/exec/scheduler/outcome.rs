@@ -1,0 +1,105 @@
+//! What a run is called and what it did: the run id, each job's result and reasons, the
+//! run's outcome as the CLI, the lockfile and `status` read it.
+
+use super::dispatch::now_ms;
+use crate::cache::OutputFile;
+use serde::Serialize;
+use std::sync::Arc;
+
+/// A sortable, readable run id: `20261214T225415Z-<pid>`.
+pub fn new_run_id() -> String {
+    let secs = now_ms() / 1000;
+    let (days, rem) = ((secs / 86400) as i64, secs % 86400);
+    // Civil date from days since 1970-01-01 (Howard Hinnant's algorithm).
+    let z = days + 719468;
+    let era = z.div_euclid(146097);
+    let doe = z - era * 146097;
+    let yoe = (doe - doe / 1460 + doe / 36524 - doe / 146096) / 365;
+    let doy = doe - (365 * yoe + yoe / 4 - yoe / 100);
+    let mp = (5 * doy + 2) / 153;
+    let d = doy - (153 * mp + 2) / 5 + 1;
+    let m = if mp < 10 { mp + 3 } else { mp - 9 };
+    let y = yoe + era * 400 + i64::from(m <= 2);
+    format!("{y:04}{m:02}{d:02}T{:02}{:02}{:02}Z-{}", rem / 3600, rem / 60 % 60, rem % 60, std::process::id())
+}
+
+#[derive(Debug, Clone, Copy, PartialEq, Eq, Serialize)]
+#[serde(rename_all = "snake_case")]
+pub enum JobResult {
+    Ran,
+    Cached,
+    Restored,
+    Failed,
+    Skipped,
+    /// Dry run: the job's key is not cached.
+    WouldRun,
+    /// Dry run: cached, but outputs would be restored from the cache.
+    Restorable,
+    /// Dry run: an upstream job would run first, so this key is not known yet.
+    Blocked,
+}
+
+impl JobResult {
+    /// The word the progress display shows.
+    pub fn word(self) -> &'static str {
+        match self {
+            JobResult::Ran => "ran",
+            JobResult::Cached => "cached",
+            JobResult::Restored => "restored",
+            JobResult::Failed => "failed",
+            JobResult::Skipped => "skipped",
+            JobResult::WouldRun => "would-run",
+            JobResult::Restorable => "restorable",
+            JobResult::Blocked => "blocked",
+        }
+    }
+}
+
+#[derive(Debug, Clone, Serialize)]
+pub struct JobReport {
+    pub job: String,
+    pub stage: String,
+    pub result: JobResult,
+    /// Why the job runs (dry run) or why it failed or was skipped.
+    pub reasons: Vec<String>,
+    /// Whether the pipeline ever recorded a key for this job.
+    pub seen_before: bool,
+    pub key: Option<String>,
+    pub wall_s: f64,
+    #[serde(skip_serializing_if = "Option::is_none")]
+    pub log_err: Option<String>,
+    #[serde(skip_serializing_if = "Option::is_none")]
+    pub executor_id: Option<String>,
+    /// The job's output manifest (for the lockfile), when it has one.
+    #[serde(skip)]
+    pub outputs: Arc<Vec<OutputFile>>,
+}
+
+/// What a run did.
+#[derive(Debug, Serialize)]
+pub struct RunOutcome {
+    pub run_id: String,
+    pub pipeline: String,
+    pub dry_run: bool,
+    pub cancelled: bool,
+    pub jobs: Vec<JobReport>,
+    /// Stages (dry run) whose jobs depend on outputs not produced yet.
+    pub unknown_stages: Vec<String>,
+    pub wall_s: f64,
+    /// The index could not be read or written: the run stopped, nothing after it was
+    /// recorded (the journal keeps what finished).
+    #[serde(skip_serializing_if = "Option::is_none")]
+    pub index_error: Option<String>,
+}
+
+#[cfg(test)]
+mod tests {
+    #[test]
+    fn run_ids_sort_by_time() {
+        let id = super::new_run_id();
+        let (stamp, pid) = id.split_once('-').unwrap();
+        assert_eq!(stamp.len(), 16, "{id}");
+        assert!(stamp.starts_with("20") && stamp.ends_with('Z') && &stamp[8..9] == "T", "{id}");
+        assert_eq!(pid, std::process::id().to_string());
+    }
+}

@@ -1,0 +1,112 @@
+//! Freshness and its explanations: whether a cached job's outputs are still in the
+//! workspace (or can be restored from the object store), and why a job would run, told
+//! component by component against the last key recorded for it.
+
+use super::keys::KeyComponent;
+use super::plan::dep_covers;
+use crate::cache::{Cache, JobRecord, LatestEntry};
+use crate::fingerprint::{walk_files, Hash};
+use std::collections::{BTreeMap, HashSet};
+use std::path::Path;
+
+/// The workspace side of a cached job.
+#[derive(Debug, PartialEq)]
+pub enum OutputsState {
+    /// Every output is there with its recorded bytes.
+    Present,
+    /// These outputs (files or directory outs) are missing or changed; the store has
+    /// every object to put them back.
+    Restorable(Vec<String>),
+    /// Something is missing from the store too: the job must run.
+    ObjectsMissing,
+}
+
+pub fn outputs_state(cache: &Cache, ws: &Path, rec: &JobRecord) -> OutputsState {
+    let fp = &cache.fingerprints;
+    let mut bad = Vec::new();
+    for o in &rec.outputs {
+        let ok = fp.file(&o.path, &ws.join(&o.path)).map(|h| h == o.hash()).unwrap_or(false);
+        if !ok {
+            bad.push(o.path.clone());
+        }
+    }
+    // A directory out must hold exactly its recorded files.
+    for out in rec.outs.iter().filter(|o| o.ends_with('/')) {
+        let base = out.trim_end_matches('/');
+        let listed: HashSet<String> =
+            walk_files(&ws.join(base)).unwrap_or_default().into_iter().map(|f| format!("{base}/{f}")).collect();
+        let recorded: HashSet<&str> =
+            rec.outputs.iter().filter(|o| dep_covers(base, &o.path)).map(|o| o.path.as_str()).collect();
+        if listed.len() != recorded.len() || !listed.iter().all(|f| recorded.contains(f.as_str())) {
+            bad.push(out.clone());
+        }
+    }
+    if bad.is_empty() {
+        return OutputsState::Present;
+    }
+    if rec.outputs.iter().all(|o| cache.objects.contains(&o.hash())) {
+        OutputsState::Restorable(bad)
+    } else {
+        OutputsState::ObjectsMissing
+    }
+}
+
+/// The declared outs to place again for the missing or changed paths `bad`.
+pub fn outs_to_restore(rec: &JobRecord, bad: &[String]) -> Vec<String> {
+    rec.outs.iter().filter(|o| bad.iter().any(|b| dep_covers(o, b) || b == *o)).cloned().collect()
+}
+
+/// Why a job with `key` and `components` would run, given the entry recorded for it last.
+pub fn explain(prev: Option<&LatestEntry>, key: Option<&str>, components: &[(KeyComponent, Hash)]) -> Vec<String> {
+    let Some(prev) = prev else { return vec!["never run".into()] };
+    if Some(prev.key.as_str()) == key {
+        return vec!["its outputs are no longer in the cache".into()];
+    }
+    let old: BTreeMap<&str, &str> = prev.components.iter().map(|(a, b)| (a.as_str(), b.as_str())).collect();
+    let new: BTreeMap<String, (&KeyComponent, String)> =
+        components.iter().map(|(c, h)| (c.name(), (c, h.to_hex().to_string()))).collect();
+    let mut reasons = Vec::new();
+    for (name, (c, h)) in &new {
+        match old.get(name.as_str()) {
+            Some(o) if o == h => {}
+            Some(_) => reasons.push(format!("{} changed", c.describe())),
+            None => reasons.push(format!("{} added", c.describe())),
+        }
+    }
+    for name in old.keys() {
+        if !new.contains_key(*name) {
+            reasons.push(format!("{} removed", KeyComponent::parse(name).describe()));
+        }
+    }
+    if reasons.is_empty() {
+        reasons.push("the key derivation changed".into());
+    }
+    reasons
+}
+
+#[cfg(test)]
+mod tests {
+    use super::*;
+    use crate::fingerprint::hash_bytes;
+
+    #[test]
+    fn reasons_name_what_changed_was_added_or_removed() {
+        let a = (KeyComponent::Input { path: "a.txt".into() }, hash_bytes(b"a"));
+        let cmd = (KeyComponent::Cmd, hash_bytes(b"echo"));
+        let prev = LatestEntry {
+            key: "old".into(),
+            components: vec![
+                ("input:a.txt".into(), hash_bytes(b"A").to_hex().to_string()),
+                ("param:gone".into(), hash_bytes(b"1").to_hex().to_string()),
+            ],
+        };
+        assert_eq!(explain(None, Some("k"), &[]), ["never run"]);
+        assert_eq!(explain(Some(&prev), Some("old"), &[]), ["its outputs are no longer in the cache"]);
+        assert_eq!(
+            explain(Some(&prev), Some("new"), &[a.clone(), cmd]),
+            ["the command added", "input `a.txt` changed", "param `gone` removed"]
+        );
+        let same = LatestEntry { key: "old".into(), components: super::super::keys::stored(std::slice::from_ref(&a)) };
+        assert_eq!(explain(Some(&same), Some("new"), &[a]), ["the key derivation changed"]);
+    }
+}
