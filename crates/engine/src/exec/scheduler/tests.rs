@@ -1,1 +1,200 @@
+//! The coordinator against a fake executor: retries, failure propagation, `--keep-going`,
+//! dynamic fan-out, and which changes move a job's key.
 
+use super::{JobResult, Options, RunOutcome, Scheduler};
+use crate::cache::Cache;
+use crate::exec::builtin::Registry;
+use crate::exec::progress::ProgressMode;
+use crate::exec::{Attempt, BoxFuture, Executor, JobSpec, Outcome};
+use std::collections::HashMap;
+use std::path::Path;
+use std::sync::{Arc, Mutex};
+
+/// Whether attempt `n` (from 1) of a job fails.
+type FailRule = Box<dyn Fn(&str, u32) -> bool + Send + Sync>;
+
+/// Writes each out (a directory out gets `a.obj`, `b.obj` and `notes.md`) unless `fails`
+/// says this attempt of the job fails.
+struct Fake {
+    attempts: Mutex<HashMap<String, u32>>,
+    fails: FailRule,
+}
+
+impl Fake {
+    fn new(fails: impl Fn(&str, u32) -> bool + Send + Sync + 'static) -> Arc<Fake> {
+        Arc::new(Fake { attempts: Mutex::new(HashMap::new()), fails: Box::new(fails) })
+    }
+
+    fn attempts(&self, job: &str) -> u32 {
+        self.attempts.lock().unwrap().get(job).copied().unwrap_or(0)
+    }
+}
+
+fn write_outs(spec: &JobSpec) -> std::io::Result<()> {
+    for o in &spec.outs {
+        let staged = spec.staged(o);
+        if o.ends_with('/') {
+            for f in ["a.obj", "b.obj", "notes.md"] {
+                std::fs::write(staged.join(f), format!("{} {f}\n", spec.id))?;
+            }
+        } else {
+            std::fs::write(staged, format!("{}\n", spec.id))?;
+        }
+    }
+    Ok(())
+}
+
+impl Executor for Fake {
+    fn name(&self) -> &'static str {
+        "fake"
+    }
+
+    fn execute(&self, spec: JobSpec) -> BoxFuture<Attempt> {
+        let n = {
+            let mut m = self.attempts.lock().unwrap();
+            let n = m.entry(spec.id.clone()).or_default();
+            *n += 1;
+            *n
+        };
+        let outcome = if (self.fails)(&spec.id, n) {
+            Outcome::Failed { exit_code: Some(1), message: format!("{} failed", spec.id) }
+        } else {
+            match write_outs(&spec) {
+                Ok(()) => Outcome::Success,
+                Err(e) => Outcome::Failed { exit_code: None, message: e.to_string() },
+            }
+        };
+        Box::pin(async move { Attempt { outcome, host: "fake".into(), executor_id: None } })
+    }
+
+    fn cancel_all(&self) {}
+}
+
+struct World {
+    ws: tempfile::TempDir,
+    cache_dir: tempfile::TempDir,
+}
+
+impl World {
+    fn new() -> World {
+        World { ws: tempfile::tempdir().unwrap(), cache_dir: tempfile::tempdir().unwrap() }
+    }
+
+    fn write(&self, rel: &str, text: &str) {
+        let p = self.ws.path().join(rel);
+        std::fs::create_dir_all(p.parent().unwrap()).unwrap();
+        let _ = std::fs::remove_file(&p);
+        std::fs::write(p, text).unwrap();
+    }
+
+    fn run(&self, yaml: &str, keep_going: bool, exec: Arc<Fake>) -> RunOutcome {
+        let registry = Arc::new(Registry::default());
+        let p = crate::pipeline::parse(yaml, Path::new("p.yaml"), "p.yaml".into(), registry.as_ref()).unwrap();
+        let cache = Cache::open(self.cache_dir.path()).unwrap();
+        let opts = Options {
+            jobs: 2,
+            gpus: 0,
+            keep_going,
+            force: vec![],
+            dry_run: false,
+            progress: ProgressMode::Quiet,
+            partial: false,
+        };
+        let s = Scheduler::new(&p, &cache, self.ws.path(), opts, registry.clone(), exec).unwrap();
+        let rt = tokio::runtime::Builder::new_current_thread().enable_all().build().unwrap();
+        rt.block_on(s.run()).unwrap()
+    }
+}
+
+fn result(out: &RunOutcome, job: &str) -> JobResult {
+    out.jobs.iter().find(|j| j.job == job).unwrap_or_else(|| panic!("no job {job} in {out:?}")).result
+}
+
+fn key(out: &RunOutcome, job: &str) -> String {
+    out.jobs.iter().find(|j| j.job == job).and_then(|j| j.key.clone()).unwrap_or_else(|| panic!("no key of {job}"))
+}
+
+fn reasons(out: &RunOutcome, job: &str) -> Vec<String> {
+    out.jobs.iter().find(|j| j.job == job).unwrap().reasons.clone()
+}
+
+#[test]
+fn a_failing_job_is_retried_retries_times() {
+    let w = World::new();
+    let yaml = "stages:\n  flaky:\n    retries: 2\n    run: x\n    outs: [f.txt]\n  \
+                broken:\n    retries: 1\n    run: x\n    outs: [b.txt]\n";
+    let fake = Fake::new(|job, n| job == "broken" || n < 3);
+    let out = w.run(yaml, true, fake.clone());
+    assert_eq!(result(&out, "flaky"), JobResult::Ran);
+    assert_eq!(fake.attempts("flaky"), 3, "two failures, then the retry that works");
+    assert_eq!(result(&out, "broken"), JobResult::Failed);
+    assert_eq!(fake.attempts("broken"), 2, "one attempt and one retry");
+    assert_eq!(reasons(&out, "broken")[0], "broken failed");
+}
+
+#[test]
+fn downstream_of_a_failure_is_skipped_and_keep_going_runs_siblings() {
+    let yaml = "stages:\n  a:\n    run: x\n    outs: [a.txt]\n  b:\n    deps: [a]\n    run: x\n    outs: [b.txt]\n  \
+                c:\n    deps: [a.txt]\n    run: x\n    outs: [c.txt]\n  sib:\n    run: x\n    outs: [s.txt]\n";
+    let w = World::new();
+    let out = w.run(yaml, true, Fake::new(|job, _| job == "a"));
+    assert_eq!(result(&out, "a"), JobResult::Failed);
+    assert_eq!(result(&out, "b"), JobResult::Skipped);
+    assert_eq!(reasons(&out, "b"), ["upstream stage `a` did not complete"]);
+    assert_eq!(reasons(&out, "c"), ["upstream `a` did not complete"], "a path dep on its output");
+    assert_eq!(result(&out, "sib"), JobResult::Ran, "--keep-going runs what does not depend on the failure");
+
+    // Without --keep-going the run stops at the failure: nothing starts after it.
+    let w = World::new();
+    let yaml1 =
+        "stages:\n  a:\n    run: x\n    outs: [a.txt]\n  sib:\n    deps: [a.txt]\n    run: x\n    outs: [s.txt]\n  \
+                 later:\n    deps: [s.txt]\n    run: x\n    outs: [l.txt]\n";
+    let out = w.run(yaml1, false, Fake::new(|job, _| job == "a"));
+    assert_eq!(result(&out, "a"), JobResult::Failed);
+    assert!(out.jobs.iter().filter(|j| j.job != "a").all(|j| j.result == JobResult::Skipped), "{out:?}");
+}
+
+#[test]
+fn a_dynamic_fan_out_creates_its_jobs() {
+    let w = World::new();
+    let yaml = "stages:\n  gen:\n    run: x\n    outs: [gen/]\n  \
+                each:\n    foreach: { stage: gen, glob: \"*.obj\" }\n    run: x\n    outs: [\"each/${item.stem}.txt\"]\n  \
+                sum:\n    deps: [each]\n    run: x\n    outs: [sum.txt]\n";
+    let fake = Fake::new(|_, _| false);
+    let out = w.run(yaml, false, fake.clone());
+    let each: Vec<&str> = out.jobs.iter().filter(|j| j.stage == "each").map(|j| j.job.as_str()).collect();
+    assert_eq!(each.len(), 2, "one job per *.obj the upstream job wrote: {each:?}");
+    assert!(each.contains(&"each[gen/a.obj]") && each.contains(&"each[gen/b.obj]"), "{each:?}");
+    assert_eq!(result(&out, "sum"), JobResult::Ran, "the aggregate waits for the jobs created at run time");
+    assert_eq!(fake.attempts("sum"), 1);
+
+    // The next run finds them all cached.
+    let again = w.run(yaml, false, fake.clone());
+    assert!(again.jobs.iter().all(|j| j.result == JobResult::Cached), "{again:?}");
+    assert_eq!(again.jobs.len(), 4);
+}
+
+#[test]
+fn only_what_a_job_reads_moves_its_key() {
+    let w = World::new();
+    w.write("data/in.txt", "one\n");
+    w.write("data/other.txt", "unrelated\n");
+    let yaml = |scale: u32, unused: u32| {
+        format!(
+            "params: {{ scale: {scale}, unused: {unused} }}\nstages:\n  a:\n    deps: [data/in.txt]\n    \
+             run: echo ${{params.scale}}\n    outs: [a.txt]\n"
+        )
+    };
+    let fake = Fake::new(|_, _| false);
+    let first = key(&w.run(&yaml(1, 1), false, fake.clone()), "a");
+    w.write("data/other.txt", "still unrelated, edited\n");
+    let out = w.run(&yaml(1, 2), false, fake.clone());
+    assert_eq!(key(&out, "a"), first, "an unread file and an unread param leave the key");
+    assert_eq!(result(&out, "a"), JobResult::Cached);
+    let scaled = key(&w.run(&yaml(2, 2), false, fake.clone()), "a");
+    assert_ne!(scaled, first, "a param the command reads moves it");
+    w.write("data/in.txt", "two\n");
+    let edited = w.run(&yaml(2, 2), false, fake.clone());
+    assert_ne!(key(&edited, "a"), scaled, "a dep's content moves it");
+    assert_eq!(fake.attempts("a"), 3);
+}
