@@ -6,6 +6,7 @@
 //! run, a failed install) is removed and made again, never used.
 
 use std::collections::HashMap;
+use std::io;
 use std::path::{Path, PathBuf};
 use std::process::Command;
 use std::sync::{Arc, Mutex};
@@ -13,24 +14,51 @@ use tokio::sync::OnceCell;
 
 const MARKER: &str = ".hangar-env-complete";
 
+/// Why an environment cannot be identified or made. Cloneable: every job waiting on one
+/// creation gets its error.
+#[derive(Debug, Clone, thiserror::Error)]
+pub enum EnvError {
+    #[error("`{python}` is not on PATH, and this stage needs a Python environment: install Python 3 with its venv module (Debian: apt-get install python3 python3-venv), or set HANGAR_PYTHON to an interpreter")]
+    NoInterpreter { python: String },
+    #[error("`{python} --version` failed: {stderr}")]
+    Version { python: String, stderr: String },
+    #[error("cannot run `{what}`: {source}")]
+    Spawn { what: String, source: Arc<io::Error> },
+    #[error("cannot {what} {}: {source}", path.display())]
+    Io { what: &'static str, path: PathBuf, source: Arc<io::Error> },
+    #[error("`{python} -m venv` failed{hint}:\n{tail}")]
+    Venv { python: String, hint: &'static str, tail: String },
+    #[error("cannot run pip in {}: {source}", dir.display())]
+    PipSpawn { dir: PathBuf, source: Arc<io::Error> },
+    #[error("pip install -r {} failed; check the pins in that file and that the package index is reachable:\n{tail}", requirements.display())]
+    Pip { requirements: PathBuf, tail: String },
+    #[error("environment creation panicked: {0}")]
+    Panicked(String),
+}
+
+fn io_err<'a>(what: &'static str, path: &'a Path) -> impl FnOnce(io::Error) -> EnvError + 'a {
+    move |e| EnvError::Io { what, path: path.to_path_buf(), source: Arc::new(e) }
+}
+
 /// The interpreter environments are made from: `$HANGAR_PYTHON` or `python3`.
 pub fn interpreter() -> String {
     std::env::var("HANGAR_PYTHON").unwrap_or_else(|_| "python3".into())
 }
 
 /// `python3 --version` of the interpreter, or a message saying what to do.
-pub fn interpreter_version(python: &str) -> Result<String, String> {
+pub fn interpreter_version(python: &str) -> Result<String, EnvError> {
     match Command::new(python).arg("--version").output() {
         Ok(o) if o.status.success() => {
             let v = String::from_utf8_lossy(&o.stdout).trim().to_string();
             let v = if v.is_empty() { String::from_utf8_lossy(&o.stderr).trim().to_string() } else { v };
             Ok(v)
         }
-        Ok(o) => Err(format!("`{python} --version` failed: {}", String::from_utf8_lossy(&o.stderr).trim())),
-        Err(e) if e.kind() == std::io::ErrorKind::NotFound => Err(format!(
-            "`{python}` is not on PATH, and this stage needs a Python environment: install Python 3 with its venv module (Debian: apt-get install python3 python3-venv), or set HANGAR_PYTHON to an interpreter"
-        )),
-        Err(e) => Err(format!("cannot run `{python}`: {e}")),
+        Ok(o) => Err(EnvError::Version {
+            python: python.to_string(),
+            stderr: String::from_utf8_lossy(&o.stderr).trim().to_string(),
+        }),
+        Err(e) if e.kind() == io::ErrorKind::NotFound => Err(EnvError::NoInterpreter { python: python.to_string() }),
+        Err(e) => Err(EnvError::Spawn { what: python.to_string(), source: Arc::new(e) }),
     }
 }
 
@@ -49,7 +77,7 @@ pub fn env_hash(version: &str, requirements: &[u8]) -> String {
 }
 
 /// One environment's creation, awaited by every job that needs it.
-type EnvCell = OnceCell<Result<PathBuf, String>>;
+type EnvCell = OnceCell<Result<PathBuf, EnvError>>;
 
 pub struct EnvManager {
     root: PathBuf,
@@ -69,14 +97,14 @@ impl EnvManager {
     }
 
     /// The environment `hash` built from `requirements`, creating it once.
-    pub async fn ensure(&self, hash: &str, requirements: &Path) -> Result<PathBuf, String> {
+    pub async fn ensure(&self, hash: &str, requirements: &Path) -> Result<PathBuf, EnvError> {
         let cell = self.cells.lock().expect("env cells").entry(hash.to_string()).or_default().clone();
         let (root, python, quiet, hash, req) =
             (self.root.clone(), self.python.clone(), self.quiet, hash.to_string(), requirements.to_path_buf());
         cell.get_or_init(|| async move {
             tokio::task::spawn_blocking(move || create(&root, &python, &hash, &req, quiet))
                 .await
-                .unwrap_or_else(|e| Err(format!("environment creation panicked: {e}")))
+                .unwrap_or_else(|e| Err(EnvError::Panicked(e.to_string())))
         })
         .await
         .clone()
@@ -98,17 +126,17 @@ fn tail(text: &str, n: usize) -> String {
 struct FileLock(std::fs::File);
 
 impl FileLock {
-    fn acquire(path: &Path) -> Result<FileLock, String> {
+    fn acquire(path: &Path) -> Result<FileLock, EnvError> {
         use std::os::fd::AsRawFd;
         let f = std::fs::OpenOptions::new()
             .create(true)
             .truncate(false)
             .write(true)
             .open(path)
-            .map_err(|e| format!("cannot open {}: {e}", path.display()))?;
+            .map_err(io_err("open", path))?;
         // SAFETY: flock on a file descriptor this File owns for the lock's lifetime.
         if unsafe { libc::flock(f.as_raw_fd(), libc::LOCK_EX) } != 0 {
-            return Err(format!("cannot lock {}: {}", path.display(), std::io::Error::last_os_error()));
+            return Err(io_err("lock", path)(io::Error::last_os_error()));
         }
         Ok(FileLock(f))
     }
@@ -122,14 +150,14 @@ impl Drop for FileLock {
     }
 }
 
-fn create(root: &Path, python: &str, hash: &str, requirements: &Path, quiet: bool) -> Result<PathBuf, String> {
+fn create(root: &Path, python: &str, hash: &str, requirements: &Path, quiet: bool) -> Result<PathBuf, EnvError> {
     // A short prefix names the directory: readable paths, and still unique in practice.
     let name = &hash[..hash.len().min(16)];
     let dir = root.join(name);
     if is_complete(&dir) {
         return Ok(dir);
     }
-    std::fs::create_dir_all(root).map_err(|e| format!("cannot create {}: {e}", root.display()))?;
+    std::fs::create_dir_all(root).map_err(io_err("create", root))?;
     // Other hangar processes sharing this root (parallel runs, Slurm nodes) wait here
     // rather than install into, or delete, a directory another one is filling.
     let _lock = FileLock::acquire(&root.join(format!("{name}.lock")))?;
@@ -138,8 +166,7 @@ fn create(root: &Path, python: &str, hash: &str, requirements: &Path, quiet: boo
     }
     if dir.exists() {
         // Left by a killed run or a failed install: never reused.
-        std::fs::remove_dir_all(&dir)
-            .map_err(|e| format!("cannot remove the incomplete environment {}: {e}", dir.display()))?;
+        std::fs::remove_dir_all(&dir).map_err(io_err("remove the incomplete environment", &dir))?;
     }
     if !quiet {
         eprintln!(
@@ -153,7 +180,7 @@ fn create(root: &Path, python: &str, hash: &str, requirements: &Path, quiet: boo
         .args(["-m", "venv"])
         .arg(&dir)
         .output()
-        .map_err(|e| format!("cannot run `{python} -m venv`: {e}"))?;
+        .map_err(|e| EnvError::Spawn { what: format!("{python} -m venv"), source: Arc::new(e) })?;
     if !venv.status.success() {
         let _ = std::fs::remove_dir_all(&dir);
         let err = String::from_utf8_lossy(&venv.stderr).into_owned() + &String::from_utf8_lossy(&venv.stdout);
@@ -162,28 +189,24 @@ fn create(root: &Path, python: &str, hash: &str, requirements: &Path, quiet: boo
         } else {
             ""
         };
-        return Err(format!("`{python} -m venv` failed{hint}:\n{}", tail(&err, 8)));
+        return Err(EnvError::Venv { python: python.to_string(), hint, tail: tail(&err, 8) });
     }
     let pip = Command::new(dir.join("bin/python"))
         .args(["-m", "pip", "install", "--disable-pip-version-check", "--no-input", "-r"])
         .arg(requirements)
         .output()
-        .map_err(|e| format!("cannot run pip in {}: {e}", dir.display()))?;
+        .map_err(|e| EnvError::PipSpawn { dir: dir.clone(), source: Arc::new(e) })?;
     let log = String::from_utf8_lossy(&pip.stdout).into_owned() + &String::from_utf8_lossy(&pip.stderr);
     if !pip.status.success() {
         let _ = std::fs::remove_dir_all(&dir);
-        return Err(format!(
-            "pip install -r {} failed; check the pins in that file and that the package index is reachable:\n{}",
-            requirements.display(),
-            tail(&log, 12)
-        ));
+        return Err(EnvError::Pip { requirements: requirements.to_path_buf(), tail: tail(&log, 12) });
     }
     let _ = std::fs::write(dir.join(".hangar-install.log"), &log);
     let marker = serde_json::json!({ "python": python, "requirements": requirements, "seconds": started.elapsed().as_secs_f64() });
     let tmp = dir.join(format!("{MARKER}.tmp"));
     std::fs::write(&tmp, marker.to_string())
         .and_then(|_| std::fs::rename(&tmp, dir.join(MARKER)))
-        .map_err(|e| format!("cannot finish {}: {e}", dir.display()))?;
+        .map_err(io_err("finish", &dir))?;
     if !quiet {
         eprintln!("hangar: Python environment ready in {:.0}s", started.elapsed().as_secs_f64());
     }

@@ -15,6 +15,7 @@ use crate::cache::objects::{ObjectStore, PlacementLog};
 use crate::cache::{JobRecord, LatestEntry, OutputFile};
 use crate::fingerprint::Fingerprinter;
 use hangar_util::atomic::{remove_any, tmp_sibling};
+use std::io;
 use std::os::unix::fs::{MetadataExt, OpenOptionsExt, PermissionsExt};
 use std::path::{Path, PathBuf};
 use std::sync::Arc;
@@ -51,25 +52,65 @@ pub fn prepare_staging(spec: &JobSpec) -> std::io::Result<()> {
     std::fs::write(spec.staging.join(".hangar-deps"), list)
 }
 
-fn link_error(rel: &str, abs: &Path) -> String {
+/// Why a finished job's outs cannot be published: the job fails with this message.
+#[derive(Debug, thiserror::Error)]
+pub enum PublishError {
+    #[error("out `{rel}` is a symbolic link{to}; an out holds regular files and directories only\n  help: copy the file into the out (`cp -L`), or write its path into a file")]
+    Link { rel: String, to: String },
+    #[error(
+        "out `{rel}` is not a regular file (a FIFO, socket or device); an out holds regular files and directories only"
+    )]
+    Special { rel: String },
+    #[error("out `{rel}` is not a regular file; an out holds regular files and directories only")]
+    NotAFile { rel: String },
+    #[error("out `{out}` is not a regular file or directory")]
+    NotAFileOrDir { out: String },
+    #[error("out `{out}` is declared as a directory but the job wrote a file")]
+    FileForDir { out: String },
+    #[error("the job did not produce its out `{out}` (write it to the path that `${{out}}`/`${{outs}}` gives; it points into a staging directory)")]
+    Missing { out: String },
+    #[error(
+        "the folder `{rel}` above out `{out}` was replaced by a link; outs are written into the folders hangar made"
+    )]
+    LinkedParent { rel: String, out: String },
+    #[error("cannot read the folder above out `{out}`: {source}")]
+    Parent { out: String, source: io::Error },
+    /// Reading (`read`), copying (`copy`) or storing (`store`) a staged file failed.
+    #[error("cannot {what} out `{rel}`: {source}")]
+    Io { what: &'static str, rel: String, source: io::Error },
+    #[error("cannot read out `{rel}/`: {source}")]
+    ReadDir { rel: String, source: io::Error },
+    /// A directory entry's type cannot be read (the bare message, as it always was).
+    #[error("{0}")]
+    EntryType(io::Error),
+    #[error("cannot place outputs in the workspace: {0}")]
+    Place(io::Error),
+    #[error("publishing panicked: {0}")]
+    Panicked(String),
+}
+
+fn link_error(rel: &str, abs: &Path) -> PublishError {
     let to = std::fs::read_link(abs).map(|t| format!(" (-> {})", t.display())).unwrap_or_default();
-    format!(
-        "out `{rel}` is a symbolic link{to}; an out holds regular files and directories only\n  help: copy the file into the out (`cp -L`), or write its path into a file"
-    )
+    PublishError::Link { rel: rel.to_string(), to }
+}
+
+fn io_err<'a>(what: &'static str, rel: &'a str) -> impl FnOnce(io::Error) -> PublishError + 'a {
+    move |source| PublishError::Io { what, rel: rel.to_string(), source }
 }
 
 /// The staged files of a directory out, relative to it, refusing anything but regular
 /// files and directories. Never follows a link.
-fn walk_staged(dir: &Path, base: &str) -> Result<Vec<(String, PathBuf)>, String> {
+fn walk_staged(dir: &Path, base: &str) -> Result<Vec<(String, PathBuf)>, PublishError> {
     let mut out = Vec::new();
     let mut stack = vec![(dir.to_path_buf(), base.to_string())];
     while let Some((abs, rel)) = stack.pop() {
-        let entries = std::fs::read_dir(&abs).map_err(|e| format!("cannot read out `{rel}/`: {e}"))?;
+        let read_dir = |source| PublishError::ReadDir { rel: rel.clone(), source };
+        let entries = std::fs::read_dir(&abs).map_err(read_dir)?;
         for entry in entries {
-            let entry = entry.map_err(|e| format!("cannot read out `{rel}/`: {e}"))?;
+            let entry = entry.map_err(read_dir)?;
             let name = entry.file_name().to_string_lossy().into_owned();
             let child_rel = format!("{rel}/{name}");
-            let ft = entry.file_type().map_err(|e| e.to_string())?;
+            let ft = entry.file_type().map_err(PublishError::EntryType)?;
             if ft.is_dir() {
                 stack.push((entry.path(), child_rel));
             } else if ft.is_file() {
@@ -77,9 +118,7 @@ fn walk_staged(dir: &Path, base: &str) -> Result<Vec<(String, PathBuf)>, String>
             } else if ft.is_symlink() {
                 return Err(link_error(&child_rel, &entry.path()));
             } else {
-                return Err(format!(
-                    "out `{child_rel}` is not a regular file (a FIFO, socket or device); an out holds regular files and directories only"
-                ));
+                return Err(PublishError::Special { rel: child_rel });
             }
         }
     }
@@ -89,7 +128,7 @@ fn walk_staged(dir: &Path, base: &str) -> Result<Vec<(String, PathBuf)>, String>
 
 /// Checks that no folder from the cache's `tmp/` down to `staged` (the staging directory
 /// and its run folder included: a job can reach those too) was replaced by a link.
-fn check_parents(staging: &Path, staged: &Path, out: &str) -> Result<(), String> {
+fn check_parents(staging: &Path, staged: &Path, out: &str) -> Result<(), PublishError> {
     let tmp_root = staging.parent().and_then(Path::parent).unwrap_or(staging);
     let mut p = staged.parent();
     while let Some(dir) = p {
@@ -100,11 +139,9 @@ fn check_parents(staging: &Path, staged: &Path, out: &str) -> Result<(), String>
             Ok(md) if md.is_dir() => {}
             Ok(_) => {
                 let rel = dir.strip_prefix(staging).unwrap_or(dir).to_string_lossy().into_owned();
-                return Err(format!(
-                    "the folder `{rel}` above out `{out}` was replaced by a link; outs are written into the folders hangar made"
-                ));
+                return Err(PublishError::LinkedParent { rel, out: out.to_string() });
             }
-            Err(e) => return Err(format!("cannot read the folder above out `{out}`: {e}")),
+            Err(source) => return Err(PublishError::Parent { out: out.to_string(), source }),
         }
         p = dir.parent();
     }
@@ -113,15 +150,15 @@ fn check_parents(staging: &Path, staged: &Path, out: &str) -> Result<(), String>
 
 /// Hashes one staged file without following links; a file with other hard links is first
 /// copied to a fresh inode beside it. Returns (path to store, hash, size, executable).
-fn prepare_file(rel: &str, abs: &Path) -> Result<(PathBuf, blake3::Hash, u64, bool), String> {
+fn prepare_file(rel: &str, abs: &Path) -> Result<(PathBuf, blake3::Hash, u64, bool), PublishError> {
     let open = |p: &Path| std::fs::OpenOptions::new().read(true).custom_flags(libc::O_NOFOLLOW).open(p);
     let mut f = open(abs).map_err(|e| match e.raw_os_error() {
         Some(libc::ELOOP) => link_error(rel, abs),
-        _ => format!("cannot read out `{rel}`: {e}"),
+        _ => io_err("read", rel)(e),
     })?;
-    let md = f.metadata().map_err(|e| format!("cannot read out `{rel}`: {e}"))?;
+    let md = f.metadata().map_err(io_err("read", rel))?;
     if !md.is_file() {
-        return Err(format!("out `{rel}` is not a regular file; an out holds regular files and directories only"));
+        return Err(PublishError::NotAFile { rel: rel.to_string() });
     }
     let exec = md.permissions().mode() & 0o111 != 0;
     let mut path = abs.to_path_buf();
@@ -132,13 +169,13 @@ fn prepare_file(rel: &str, abs: &Path) -> Result<(PathBuf, blake3::Hash, u64, bo
             .create_new(true)
             .mode(0o600)
             .open(&copy)
-            .map_err(|e| format!("cannot copy out `{rel}`: {e}"))?;
-        std::io::copy(&mut f, &mut dst).map_err(|e| format!("cannot copy out `{rel}`: {e}"))?;
-        f = open(&copy).map_err(|e| format!("cannot read out `{rel}`: {e}"))?;
+            .map_err(io_err("copy", rel))?;
+        std::io::copy(&mut f, &mut dst).map_err(io_err("copy", rel))?;
+        f = open(&copy).map_err(io_err("read", rel))?;
         path = copy;
     }
     let mut h = blake3::Hasher::new();
-    h.update_reader(&mut f).map_err(|e| format!("cannot read out `{rel}`: {e}"))?;
+    h.update_reader(&mut f).map_err(io_err("read", rel))?;
     // The size is what was hashed, not what a stat said before.
     Ok((path, h.finalize(), h.count(), exec))
 }
@@ -152,30 +189,28 @@ impl Publisher {
         key: &str,
         latest: Option<&(String, LatestEntry)>,
         record: impl FnOnce(Vec<OutputFile>) -> JobRecord,
-    ) -> Result<JobRecord, String> {
+    ) -> Result<JobRecord, PublishError> {
         let mut outputs = Vec::new();
         for out in &spec.outs {
             let staged = spec.staged(out);
             let base = out.trim_end_matches('/');
             check_parents(&spec.staging, &staged, base)?;
-            let md = std::fs::symlink_metadata(&staged).map_err(|_| {
-                format!("the job did not produce its out `{out}` (write it to the path that `${{out}}`/`${{outs}}` gives; it points into a staging directory)")
-            })?;
+            let md = std::fs::symlink_metadata(&staged).map_err(|_| PublishError::Missing { out: out.to_string() })?;
             let files: Vec<(String, PathBuf)> = if md.is_dir() {
                 walk_staged(&staged, base)?
             } else if md.is_file() {
                 if out.ends_with('/') {
-                    return Err(format!("out `{out}` is declared as a directory but the job wrote a file"));
+                    return Err(PublishError::FileForDir { out: out.to_string() });
                 }
                 vec![(base.to_string(), staged.clone())]
             } else if md.file_type().is_symlink() {
                 return Err(link_error(base, &staged));
             } else {
-                return Err(format!("out `{out}` is not a regular file or directory"));
+                return Err(PublishError::NotAFileOrDir { out: out.to_string() });
             };
             for (rel, abs) in files {
                 let (path, h, size, exec) = prepare_file(&rel, &abs)?;
-                self.objects.insert(&path, &h, exec).map_err(|e| format!("cannot store out `{rel}`: {e}"))?;
+                self.objects.insert(&path, &h, exec).map_err(io_err("store", &rel))?;
                 outputs.push(OutputFile { path: rel, hash: h.to_hex().to_string(), size, exec });
             }
         }
@@ -183,7 +218,7 @@ impl Publisher {
         // Best effort: without the line, a kill before the next index commit only costs a
         // re-run of this job.
         let _ = self.journal.append(key, &rec, latest);
-        self.place(&spec.outs, &rec.outputs).map_err(|e| format!("cannot place outputs in the workspace: {e}"))?;
+        self.place(&spec.outs, &rec.outputs).map_err(PublishError::Place)?;
         Ok(rec)
     }
 

@@ -2,6 +2,15 @@
 
 use crate::pipeline::Resources;
 
+/// A job needs more than this host has at all (it would wait forever).
+#[derive(Debug, thiserror::Error)]
+pub enum FitError {
+    #[error("needs {want} gpu(s) but this host offers {have} (pass --gpus N)")]
+    Gpus { want: u32, have: u32 },
+    #[error("needs {want} MB of memory but this host offers {have} MB")]
+    Memory { want: u64, have: u64 },
+}
+
 /// What this host offers to jobs.
 #[derive(Debug, Clone, Copy)]
 pub struct Pool {
@@ -16,12 +25,12 @@ impl Pool {
 
     /// A request clamped to what the host has (a 4-cpu job on 2 slots takes both), or an
     /// error when it needs something the host lacks altogether.
-    pub fn fit(&self, want: Resources) -> Result<Resources, String> {
+    pub fn fit(&self, want: Resources) -> Result<Resources, FitError> {
         if want.gpus > self.total.gpus {
-            return Err(format!("needs {} gpu(s) but this host offers {} (pass --gpus N)", want.gpus, self.total.gpus));
+            return Err(FitError::Gpus { want: want.gpus, have: self.total.gpus });
         }
         if self.total.mem_mb > 0 && want.mem_mb > self.total.mem_mb {
-            return Err(format!("needs {} MB of memory but this host offers {} MB", want.mem_mb, self.total.mem_mb));
+            return Err(FitError::Memory { want: want.mem_mb, have: self.total.mem_mb });
         }
         Ok(Resources { cpus: want.cpus.min(self.total.cpus).max(1), mem_mb: want.mem_mb, gpus: want.gpus })
     }

@@ -7,7 +7,7 @@ use super::error::JobError;
 use super::plan::{vars, JobId, Node};
 use crate::cache::{JobRecord, LatestEntry, RunInfo};
 use crate::exec::envs::{self, EnvManager};
-use crate::exec::publish::{prepare_staging, Publisher};
+use crate::exec::publish::{prepare_staging, PublishError, Publisher};
 use crate::exec::{Attempt, Executor, JobAction, JobSpec, Outcome, PythonEnvRef};
 use crate::pipeline::template::Mode;
 use crate::pipeline::{Action, Pipeline};
@@ -24,17 +24,13 @@ pub fn now_ms() -> u64 {
 /// once, when a stage first needs one.
 #[derive(Default)]
 pub struct PythonEnvs {
-    version: OnceCell<Result<String, String>>,
+    version: OnceCell<Result<String, envs::EnvError>>,
 }
 
 impl PythonEnvs {
     /// The environment hash of requirements file `req` (workspace-relative).
     pub fn hash(&self, ws: &Path, req: &str) -> Result<String, JobError> {
-        let version = self
-            .version
-            .get_or_init(|| envs::interpreter_version(&envs::interpreter()))
-            .clone()
-            .map_err(JobError::Python)?;
+        let version = self.version.get_or_init(|| envs::interpreter_version(&envs::interpreter())).clone()?;
         let content =
             std::fs::read(ws.join(req)).map_err(|source| JobError::Requirements { path: req.to_string(), source })?;
         Ok(envs::env_hash(&version, &content))
@@ -97,7 +93,7 @@ pub struct Finished {
     pub job: JobId,
     pub attempt: Attempt,
     /// The record of a published job (already in the journal).
-    pub published: Option<Result<JobRecord, String>>,
+    pub published: Option<Result<JobRecord, PublishError>>,
     pub started_ms: u64,
     pub ended_ms: u64,
 }
@@ -124,7 +120,7 @@ impl Dispatch {
         let started_ms = now_ms();
         let env_ready = match spec.python_env.clone() {
             None => Ok(()),
-            Some(pe) => envs.ensure(&pe.hash, &pe.requirements).await.map(|dir| {
+            Some(pe) => envs.ensure(&pe.hash, &pe.requirements).await.map_err(|e| e.to_string()).map(|dir| {
                 let path = std::env::var("PATH").unwrap_or_default();
                 spec.env.push(("PATH".into(), format!("{}:{path}", dir.join("bin").display())));
                 spec.env.push(("VIRTUAL_ENV".into(), dir.display().to_string()));
@@ -167,7 +163,7 @@ impl Dispatch {
             };
             let spec3 = spec.clone();
             let r = tokio::task::spawn_blocking(move || publisher.publish(&spec3, &key, latest.as_ref(), record)).await;
-            Some(r.unwrap_or_else(|e| Err(format!("publishing panicked: {e}"))))
+            Some(r.unwrap_or_else(|e| Err(PublishError::Panicked(e.to_string()))))
         } else {
             None
         };

@@ -24,7 +24,7 @@ pub enum JobError {
     Render(String),
     /// The interpreter of a managed Python environment (its message says what to do).
     #[error("{0}")]
-    Python(String),
+    Python(#[from] crate::exec::envs::EnvError),
     #[error("cannot read `{path}`: {source}")]
     Requirements { path: String, source: io::Error },
     #[error("{0}")]

@@ -413,7 +413,7 @@ impl<'a> Scheduler<'a> {
                 self.finish_job(j, Status::Done, JobResult::Ran, reasons, f.attempt.executor_id, secs);
                 return;
             }
-            (Outcome::Success, Some(Err(m))) => m,
+            (Outcome::Success, Some(Err(e))) => e.to_string(),
             (Outcome::Success, None) => "the job was not published".into(),
             (Outcome::Failed { message, .. }, _) => message.clone(),
             (Outcome::TimedOut, _) => {
