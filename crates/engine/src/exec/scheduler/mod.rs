@@ -10,13 +10,13 @@
 //! of those outputs, so a re-run that reproduces identical bytes does not ripple
 //! downstream (early cutoff).
 
-pub mod dispatch;
-pub mod error;
-pub mod inputs;
+mod dispatch;
+mod error;
+mod inputs;
 pub mod keys;
 pub mod outcome;
-pub mod plan;
-pub mod status;
+mod plan;
+mod status;
 #[cfg(test)]
 mod tests;
 

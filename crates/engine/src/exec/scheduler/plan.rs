@@ -529,3 +529,51 @@ impl<'a> Plan<'a> {
             .collect()
     }
 }
+
+#[cfg(test)]
+mod tests {
+    use super::*;
+    use crate::exec::builtin::Registry;
+
+    fn pipeline(yaml: &str) -> Pipeline {
+        crate::pipeline::parse(yaml, Path::new("p.yaml"), "p.yaml".into(), &Registry::default()).unwrap()
+    }
+
+    fn ids(plan: &Plan, js: impl IntoIterator<Item = JobId>) -> Vec<String> {
+        js.into_iter().map(|j| plan.node(j).id.clone()).collect()
+    }
+
+    #[test]
+    fn jobs_become_ready_as_what_they_read_becomes_final() {
+        let ws = tempfile::tempdir().unwrap();
+        let p = pipeline(
+            "inputs:\n  v: { values: [x, y] }\nstages:\n  a:\n    foreach: v\n    run: x\n    outs: [\"a/${item}.txt\"]\n  \
+             b:\n    deps: [a/x.txt]\n    run: x\n    outs: [b.txt]\n  c:\n    deps: [a]\n    run: x\n    outs: [c.txt]\n",
+        );
+        let mut plan = Plan::new(&p, ws.path().to_path_buf(), None).unwrap();
+        plan.expand().unwrap();
+        assert_eq!(ids(&plan, plan.ready.clone()), ["a[x]", "a[y]"]);
+        let b = JobId(2);
+        assert_eq!(plan.node(b).path_deps, vec![("a/x.txt".to_string(), vec![JobId(0)])], "the producer is found");
+        plan.ready.clear();
+        assert!(plan.settle(JobId(0), Status::Done).is_empty());
+        plan.settled(JobId(0));
+        assert_eq!(ids(&plan, plan.ready.clone()), ["b"], "b reads only a[x]; c waits for the whole stage");
+        plan.settle(JobId(1), Status::Failed);
+        plan.settled(JobId(1));
+        assert_eq!(ids(&plan, plan.ready.clone()), ["b", "c"]);
+        assert_eq!(plan.upstream_problem(JobId(3)).as_deref(), Some("upstream stage `a` did not complete"));
+        assert_eq!(plan.upstream_problem(b), None);
+    }
+
+    #[test]
+    fn a_missing_dep_is_located_with_help() {
+        let ws = tempfile::tempdir().unwrap();
+        let p = pipeline("stages:\n  a:\n    deps: [nope.txt]\n    run: x\n    outs: [a.txt]\n");
+        let mut plan = Plan::new(&p, ws.path().to_path_buf(), None).unwrap();
+        let e = plan.expand().unwrap_err();
+        assert_eq!(e.field, "stages.a.deps[0]");
+        assert_eq!(e.message, "dep `nope.txt` does not exist and no stage produces it");
+        assert_eq!(e.help.as_deref(), Some("create it, or name the stage that writes it in `deps`"));
+    }
+}
