@@ -10,12 +10,16 @@
 //! running are stopped ([`orphans`]), its staging directories and the temporaries it left
 //! beside workspace files are removed ([`objects::PlacementLog`]), and the jobs it had
 //! finished are replayed from the [`journal`] into the index.
+//!
+//! Only this module touches sled trees: publication and restoring go through
+//! [`publish`], latest-key upkeep and commit batching through [`latest`].
 
 pub mod gc;
 pub mod journal;
 pub mod latest;
 pub mod objects;
 pub mod orphans;
+pub mod publish;
 
 use crate::fingerprint::{Fingerprinter, Hash};
 use journal::Journal;

@@ -6,7 +6,6 @@ pub mod builtin;
 pub mod envs;
 pub mod local;
 pub mod progress;
-pub mod publish;
 pub mod resources;
 pub mod scheduler;
 pub mod slurm;

@@ -5,9 +5,9 @@
 
 use super::error::JobError;
 use super::plan::{vars, JobId, Node};
+use crate::cache::publish::{PublishError, Publisher, Staged};
 use crate::cache::{JobRecord, LatestEntry, RunInfo};
 use crate::exec::envs::{self, EnvManager};
-use crate::exec::publish::{prepare_staging, PublishError, Publisher};
 use crate::exec::{Attempt, Executor, JobAction, JobSpec, Outcome, PythonEnvRef};
 use crate::pipeline::template::Mode;
 use crate::pipeline::{Action, Pipeline};
@@ -88,6 +88,27 @@ pub fn render_spec(
     })
 }
 
+/// A fresh staging directory with the parents of every out (and the out itself for a
+/// directory out), and the deps list for `${deps_file}`.
+fn prepare_staging(spec: &JobSpec) -> std::io::Result<()> {
+    let _ = std::fs::remove_dir_all(&spec.staging);
+    std::fs::create_dir_all(&spec.staging)?;
+    for o in &spec.outs {
+        let staged = spec.staged(o);
+        if o.ends_with('/') {
+            std::fs::create_dir_all(&staged)?;
+        } else if let Some(parent) = staged.parent() {
+            std::fs::create_dir_all(parent)?;
+        }
+    }
+    if let Some(parent) = spec.log_out.parent() {
+        std::fs::create_dir_all(parent)?;
+    }
+    let mut list = spec.deps.join("\n");
+    list.push('\n');
+    std::fs::write(spec.staging.join(".hangar-deps"), list)
+}
+
 /// How one attempt went, as the coordinator learns it.
 pub struct Finished {
     pub job: JobId,
@@ -162,7 +183,11 @@ impl Dispatch {
                 },
             };
             let spec3 = spec.clone();
-            let r = tokio::task::spawn_blocking(move || publisher.publish(&spec3, &key, latest.as_ref(), record)).await;
+            let r = tokio::task::spawn_blocking(move || {
+                let staged = Staged { staging: &spec3.staging, outs: &spec3.outs };
+                publisher.publish(staged, &key, latest.as_ref(), record)
+            })
+            .await;
             Some(r.unwrap_or_else(|e| Err(PublishError::Panicked(e.to_string()))))
         } else {
             None

@@ -25,11 +25,11 @@ pub use outcome::{new_run_id, JobReport, JobResult, RunOutcome};
 
 use super::envs::EnvManager;
 use super::progress::{Progress, ProgressMode};
-use super::publish::Publisher;
 use super::resources::Pool;
 use super::{Executor, Outcome};
 use crate::cache::latest::CommitBatch;
 use crate::cache::objects::CorruptObject;
+use crate::cache::publish::Publisher;
 use crate::cache::{Cache, LatestEntry};
 use crate::exec::builtin::Registry;
 use crate::pipeline::dag::StageGraph;

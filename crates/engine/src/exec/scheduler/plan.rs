@@ -123,7 +123,7 @@ pub fn dep_covers(dep: &str, o: &str) -> bool {
     if is_glob(dep) {
         return glob::Pattern::new(dep).is_ok_and(|g| g.matches(o));
     }
-    crate::exec::publish::covers(dep.trim_end_matches('/'), o)
+    crate::cache::publish::covers(dep.trim_end_matches('/'), o)
 }
 
 /// The template variables of job `n`.

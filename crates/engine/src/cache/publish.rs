@@ -1,6 +1,7 @@
 //! Publication: a finished job's staged outs become objects, a journal line, and
 //! workspace files, in that order; and the placing of recorded outputs into the
-//! workspace, shared with restoring from the cache.
+//! workspace, shared with restoring from the cache. It sees a job only as its staging
+//! directory and declared outs ([`Staged`]), so the cache needs nothing of `exec`.
 //!
 //! What a job leaves in its staging directory is read without following anything: an out
 //! may hold regular files and directories only. A symbolic link, a FIFO, a socket or a
@@ -9,16 +10,29 @@
 //! something in rather than writing it) is stored as a copy, so the other names keep
 //! their inode and mode.
 
-use super::JobSpec;
-use crate::cache::journal::Journal;
-use crate::cache::objects::{ObjectStore, PlacementLog};
-use crate::cache::{JobRecord, LatestEntry, OutputFile};
+use super::journal::Journal;
+use super::objects::{ObjectStore, PlacementLog};
+use super::{JobRecord, LatestEntry, OutputFile};
 use crate::fingerprint::Fingerprinter;
 use hangar_util::atomic::{remove_any, tmp_sibling};
 use std::io;
 use std::os::unix::fs::{MetadataExt, OpenOptionsExt, PermissionsExt};
 use std::path::{Path, PathBuf};
 use std::sync::Arc;
+
+/// A finished job as publication sees it: where it staged its outs, and which.
+pub struct Staged<'a> {
+    /// `staging/<out path>` holds each out.
+    pub staging: &'a Path,
+    /// Declared outs, workspace-relative (a trailing `/` marks a directory).
+    pub outs: &'a [String],
+}
+
+impl Staged<'_> {
+    fn path_of(&self, out: &str) -> PathBuf {
+        self.staging.join(out.trim_end_matches('/'))
+    }
+}
 
 /// What a publishing task needs of the cache and the workspace.
 #[derive(Clone)]
@@ -29,27 +43,6 @@ pub struct Publisher {
     pub placements: Arc<PlacementLog>,
     /// The workspace, canonical.
     pub ws: PathBuf,
-}
-
-/// A fresh staging directory with the parents of every out (and the out itself for a
-/// directory out), and the deps list for `${deps_file}`.
-pub fn prepare_staging(spec: &JobSpec) -> std::io::Result<()> {
-    let _ = std::fs::remove_dir_all(&spec.staging);
-    std::fs::create_dir_all(&spec.staging)?;
-    for o in &spec.outs {
-        let staged = spec.staged(o);
-        if o.ends_with('/') {
-            std::fs::create_dir_all(&staged)?;
-        } else if let Some(parent) = staged.parent() {
-            std::fs::create_dir_all(parent)?;
-        }
-    }
-    if let Some(parent) = spec.log_out.parent() {
-        std::fs::create_dir_all(parent)?;
-    }
-    let mut list = spec.deps.join("\n");
-    list.push('\n');
-    std::fs::write(spec.staging.join(".hangar-deps"), list)
 }
 
 /// Why a finished job's outs cannot be published: the job fails with this message.
@@ -185,16 +178,16 @@ impl Publisher {
     /// `record` builds from the manifest, then places the outs in the workspace.
     pub fn publish(
         &self,
-        spec: &JobSpec,
+        job: Staged,
         key: &str,
         latest: Option<&(String, LatestEntry)>,
         record: impl FnOnce(Vec<OutputFile>) -> JobRecord,
     ) -> Result<JobRecord, PublishError> {
         let mut outputs = Vec::new();
-        for out in &spec.outs {
-            let staged = spec.staged(out);
+        for out in job.outs {
+            let staged = job.path_of(out);
             let base = out.trim_end_matches('/');
-            check_parents(&spec.staging, &staged, base)?;
+            check_parents(job.staging, &staged, base)?;
             let md = std::fs::symlink_metadata(&staged).map_err(|_| PublishError::Missing { out: out.to_string() })?;
             let files: Vec<(String, PathBuf)> = if md.is_dir() {
                 walk_staged(&staged, base)?
@@ -218,7 +211,7 @@ impl Publisher {
         // Best effort: without the line, a kill before the next index commit only costs a
         // re-run of this job.
         let _ = self.journal.append(key, &rec, latest);
-        self.place(&spec.outs, &rec.outputs).map_err(PublishError::Place)?;
+        self.place(job.outs, &rec.outputs).map_err(PublishError::Place)?;
         Ok(rec)
     }
 
