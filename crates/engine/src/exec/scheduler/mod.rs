@@ -28,7 +28,6 @@ use super::progress::{Progress, ProgressMode};
 use super::resources::Pool;
 use super::{Executor, Outcome};
 use crate::cache::latest::CommitBatch;
-use crate::cache::objects::CorruptObject;
 use crate::cache::publish::Publisher;
 use crate::cache::{Cache, LatestEntry};
 use crate::exec::builtin::Registry;
@@ -38,7 +37,7 @@ use crate::pipeline::{Pipeline, Resources};
 use dispatch::{Dispatch, Finished, Places, PythonEnvs};
 use inputs::KeyInputs;
 use plan::{JobId, Plan, Spawned, StageId, Status};
-use status::OutputsState;
+use status::Freshness;
 use std::collections::{HashSet, VecDeque};
 use std::path::{Path, PathBuf};
 use std::sync::Arc;
@@ -267,48 +266,35 @@ impl<'a> Scheduler<'a> {
         n.components = gathered.components;
         let stage = n.stage;
         if !self.force[stage.0] {
-            let cached = match self.cache.job(&key) {
-                Ok(c) => c,
+            let fresh = match status::freshness(self.cache, &self.publisher, &self.ws, &key, self.opts.dry_run) {
+                Ok(f) => f,
                 Err(e) => {
                     self.index_failed(format!("cannot read the cache index: {e}"));
                     return self.skip(j, "the cache index cannot be read".into());
                 }
             };
-            if let Some(rec) = cached {
-                match status::outputs_state(self.cache, &self.ws, &rec) {
-                    OutputsState::Present => {
-                        self.plan.node_mut(j).outputs = Arc::new(rec.outputs);
-                        self.note_latest(j, latest_key.as_deref());
-                        return self.finish_job(j, Status::Done, JobResult::Cached, vec![], None, 0.0);
-                    }
-                    OutputsState::Restorable(missing) if self.opts.dry_run => {
-                        self.plan.node_mut(j).outputs = Arc::new(rec.outputs);
-                        let reasons = missing
-                            .into_iter()
-                            .map(|m| format!("output `{m}` missing or changed; it would be restored from the cache"))
-                            .collect();
-                        return self.finish_job(j, Status::Done, JobResult::Restorable, reasons, None, 0.0);
-                    }
-                    OutputsState::Restorable(missing) => {
-                        match self.publisher.place(&status::outs_to_restore(&rec, &missing), &rec.outputs) {
-                            Ok(()) => {
-                                self.plan.node_mut(j).outputs = Arc::new(rec.outputs);
-                                self.note_latest(j, latest_key.as_deref());
-                                let reasons = missing.into_iter().map(|m| format!("restored `{m}`")).collect();
-                                return self.finish_job(j, Status::Done, JobResult::Restored, reasons, None, 0.0);
-                            }
-                            Err(e) => {
-                                let why = match CorruptObject::of(&e) {
-                                    Some(c) => format!("its cached object {} is corrupt (dropped)", c.hash),
-                                    None => format!("cannot restore it: {e}"),
-                                };
-                                let id = &self.plan.node(j).id;
-                                self.progress.message(&format!("hangar: {id}: {why}; running it again"))
-                            }
-                        }
-                    }
-                    OutputsState::ObjectsMissing => {}
+            let done = match fresh {
+                Freshness::Cached(rec) => Some((JobResult::Cached, rec, vec![])),
+                Freshness::Restorable(rec, missing) => {
+                    let why = |m| format!("output `{m}` missing or changed; it would be restored from the cache");
+                    Some((JobResult::Restorable, rec, missing.into_iter().map(why).collect()))
                 }
+                Freshness::Restored(rec, missing) => {
+                    Some((JobResult::Restored, rec, missing.into_iter().map(|m| format!("restored `{m}`")).collect()))
+                }
+                Freshness::Stale(restore_failed) => {
+                    if let Some(why) = restore_failed {
+                        let id = &self.plan.node(j).id;
+                        self.progress.message(&format!("hangar: {id}: {why}; running it again"));
+                    }
+                    None
+                }
+            };
+            if let Some((result, rec, reasons)) = done {
+                self.plan.node_mut(j).outputs = Arc::new(rec.outputs);
+                // A dry run records nothing (`note_latest` knows).
+                self.note_latest(j, latest_key.as_deref());
+                return self.finish_job(j, Status::Done, result, reasons, None, 0.0);
             }
         }
         if self.opts.dry_run {

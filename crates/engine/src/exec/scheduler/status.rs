@@ -4,14 +4,51 @@
 
 use super::keys::KeyComponent;
 use super::plan::dep_covers;
+use crate::cache::objects::CorruptObject;
+use crate::cache::publish::Publisher;
 use crate::cache::{Cache, JobRecord, LatestEntry};
 use crate::fingerprint::{walk_files, Hash};
 use std::collections::{BTreeMap, HashSet};
 use std::path::Path;
 
+/// What the cache says of a job whose key is known.
+pub enum Freshness {
+    /// Its outputs are in place: nothing to do.
+    Cached(JobRecord),
+    /// Dry run: these outputs are missing or changed, and could be restored.
+    Restorable(JobRecord, Vec<String>),
+    /// These outputs were missing or changed and are back.
+    Restored(JobRecord, Vec<String>),
+    /// It must run; with why restoring it failed, when that was tried.
+    Stale(Option<String>),
+}
+
+/// Looks `key` up and, outside a dry run, restores what is missing from the store.
+pub fn freshness(
+    cache: &Cache,
+    publisher: &Publisher,
+    ws: &Path,
+    key: &str,
+    dry_run: bool,
+) -> Result<Freshness, sled::Error> {
+    let Some(rec) = cache.job(key)? else { return Ok(Freshness::Stale(None)) };
+    Ok(match outputs_state(cache, ws, &rec) {
+        OutputsState::Present => Freshness::Cached(rec),
+        OutputsState::Restorable(missing) if dry_run => Freshness::Restorable(rec, missing),
+        OutputsState::Restorable(missing) => match publisher.place(&outs_to_restore(&rec, &missing), &rec.outputs) {
+            Ok(()) => Freshness::Restored(rec, missing),
+            Err(e) => Freshness::Stale(Some(match CorruptObject::of(&e) {
+                Some(c) => format!("its cached object {} is corrupt (dropped)", c.hash),
+                None => format!("cannot restore it: {e}"),
+            })),
+        },
+        OutputsState::ObjectsMissing => Freshness::Stale(None),
+    })
+}
+
 /// The workspace side of a cached job.
 #[derive(Debug, PartialEq)]
-pub enum OutputsState {
+enum OutputsState {
     /// Every output is there with its recorded bytes.
     Present,
     /// These outputs (files or directory outs) are missing or changed; the store has
@@ -21,7 +58,7 @@ pub enum OutputsState {
     ObjectsMissing,
 }
 
-pub fn outputs_state(cache: &Cache, ws: &Path, rec: &JobRecord) -> OutputsState {
+fn outputs_state(cache: &Cache, ws: &Path, rec: &JobRecord) -> OutputsState {
     let fp = &cache.fingerprints;
     let mut bad = Vec::new();
     for o in &rec.outputs {
@@ -52,7 +89,7 @@ pub fn outputs_state(cache: &Cache, ws: &Path, rec: &JobRecord) -> OutputsState 
 }
 
 /// The declared outs to place again for the missing or changed paths `bad`.
-pub fn outs_to_restore(rec: &JobRecord, bad: &[String]) -> Vec<String> {
+fn outs_to_restore(rec: &JobRecord, bad: &[String]) -> Vec<String> {
     rec.outs.iter().filter(|o| bad.iter().any(|b| dep_covers(o, b) || b == *o)).cloned().collect()
 }
 
