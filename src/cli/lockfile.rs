@@ -1,45 +1,134 @@
 //! `hangar.lock`: per pipeline, per stage, every job's key and output hashes after the
 //! latest run, so that a result can be traced to exactly the inputs and code that made it.
-//! JSON with sorted keys; other pipelines' entries in the same workspace are kept.
+//! JSON with sorted keys; other pipelines' entries in the same workspace are kept. The one
+//! type ([`Lockfile`]) that `hangar run` writes and `hangar report` reads.
 
 use hangar_engine::exec::scheduler::{JobResult, RunOutcome};
-use std::collections::BTreeMap;
+use serde::{Deserialize, Serialize};
+use std::collections::{BTreeMap, HashSet};
 use std::path::Path;
 
 pub const FILE: &str = "hangar.lock";
 
-/// Merges `out` into `<workspace>/hangar.lock` (written atomically). Jobs that did not
-/// complete keep their previous entry.
+/// The whole file: pipeline id -> its entry.
+#[derive(Debug, Default, Clone, PartialEq, Serialize, Deserialize)]
+#[serde(transparent)]
+pub struct Lockfile {
+    pub pipelines: BTreeMap<String, PipelineLock>,
+}
+
+/// One pipeline's latest run and the jobs whose outputs the workspace holds.
+#[derive(Debug, Default, Clone, PartialEq, Serialize, Deserialize)]
+#[serde(default)]
+pub struct PipelineLock {
+    /// The run that wrote this entry last.
+    pub run: String,
+    /// Stage -> job id -> job.
+    pub stages: BTreeMap<String, BTreeMap<String, JobLock>>,
+}
+
+/// One job: its key and what it produced.
+#[derive(Debug, Default, Clone, PartialEq, Serialize, Deserialize)]
+#[serde(default)]
+pub struct JobLock {
+    pub key: Option<String>,
+    /// Workspace-relative path -> blake3 (hex).
+    pub outputs: BTreeMap<String, String>,
+}
+
+impl Lockfile {
+    /// `<workspace>/hangar.lock`; empty when there is none, and when it does not read (it is
+    /// then rewritten whole by the next run). An entry that does not read is left out.
+    pub fn read(workspace: &Path) -> Lockfile {
+        let Ok(bytes) = std::fs::read(workspace.join(FILE)) else { return Lockfile::default() };
+        let Ok(all) = serde_json::from_slice::<BTreeMap<String, serde_json::Value>>(&bytes) else {
+            return Lockfile::default();
+        };
+        let pipelines = all.into_iter().filter_map(|(id, v)| Some((id, serde_json::from_value(v).ok()?))).collect();
+        Lockfile { pipelines }
+    }
+
+    /// Writes `<workspace>/hangar.lock` atomically (pretty JSON, keys sorted).
+    pub fn write(&self, workspace: &Path) -> std::io::Result<()> {
+        let bytes = serde_json::to_vec_pretty(self).map_err(std::io::Error::other)?;
+        hangar_util::atomic::replace_with(&workspace.join(FILE), "lock", |tmp| std::fs::write(tmp, bytes))
+    }
+
+    /// Merges `out` into the entry of its pipeline. Jobs that did not complete keep their
+    /// previous entry; jobs of a stage that ran that the run no longer has are dropped;
+    /// stages the run did not include (`--only`) keep theirs.
+    pub fn merge(&mut self, out: &RunOutcome) {
+        let entry = self.pipelines.entry(out.pipeline.clone()).or_default();
+        entry.run = out.run_id.clone();
+        let present: HashSet<(&str, &str)> = out.jobs.iter().map(|j| (j.stage.as_str(), j.job.as_str())).collect();
+        let ran_stages: HashSet<&str> = out.jobs.iter().map(|j| j.stage.as_str()).collect();
+        for (stage, jobs) in entry.stages.iter_mut() {
+            if ran_stages.contains(stage.as_str()) {
+                jobs.retain(|job, _| present.contains(&(stage.as_str(), job.as_str())));
+            }
+        }
+        for j in &out.jobs {
+            if !matches!(j.result, JobResult::Ran | JobResult::Cached | JobResult::Restored) {
+                continue;
+            }
+            let outputs = j.outputs.iter().map(|o| (o.path.clone(), o.hash.clone())).collect();
+            entry
+                .stages
+                .entry(j.stage.clone())
+                .or_default()
+                .insert(j.job.clone(), JobLock { key: j.key.clone(), outputs });
+        }
+    }
+}
+
+/// Merges `out` into `<workspace>/hangar.lock` (see [`Lockfile::merge`]).
 pub fn update(workspace: &Path, out: &RunOutcome) -> std::io::Result<()> {
-    let path = workspace.join(FILE);
-    let mut all: BTreeMap<String, serde_json::Value> =
-        std::fs::read(&path).ok().and_then(|b| serde_json::from_slice(&b).ok()).unwrap_or_default();
-    let mut stages: BTreeMap<String, BTreeMap<String, serde_json::Value>> = all
-        .get(&out.pipeline)
-        .and_then(|v| v.get("stages"))
-        .and_then(|v| serde_json::from_value(v.clone()).ok())
-        .unwrap_or_default();
-    let present: std::collections::HashSet<(&str, &str)> =
-        out.jobs.iter().map(|j| (j.stage.as_str(), j.job.as_str())).collect();
-    // Stages this run did not include (`--only`) keep their entries as they were.
-    let ran_stages: std::collections::HashSet<&str> = out.jobs.iter().map(|j| j.stage.as_str()).collect();
-    for (stage, jobs) in stages.iter_mut() {
-        if ran_stages.contains(stage.as_str()) {
-            jobs.retain(|job, _| present.contains(&(stage.as_str(), job.as_str())));
+    let mut lock = Lockfile::read(workspace);
+    lock.merge(out);
+    lock.write(workspace)
+}
+
+#[cfg(test)]
+mod tests {
+    use super::*;
+
+    #[test]
+    fn the_file_reads_back_as_written_and_keeps_its_layout() {
+        let dir = tempfile::tempdir().unwrap();
+        let text = r#"{
+  "p.yaml": {
+    "run": "20261201T000000Z-1",
+    "stages": {
+      "a": {
+        "a": {
+          "key": "k1",
+          "outputs": {
+            "out/a.txt": "h1"
+          }
         }
+      }
     }
-    for j in &out.jobs {
-        if !matches!(j.result, JobResult::Ran | JobResult::Cached | JobResult::Restored) {
-            continue;
-        }
-        let outputs: BTreeMap<&str, &str> = j.outputs.iter().map(|o| (o.path.as_str(), o.hash.as_str())).collect();
-        stages
-            .entry(j.stage.clone())
-            .or_default()
-            .insert(j.job.clone(), serde_json::json!({ "key": j.key, "outputs": outputs }));
+  },
+  "q.yaml": {
+    "run": "20261202T000000Z-1",
+    "stages": {}
+  }
+}"#;
+        std::fs::write(dir.path().join(FILE), text).unwrap();
+        let lock = Lockfile::read(dir.path());
+        assert_eq!(lock.pipelines["p.yaml"].stages["a"]["a"].key.as_deref(), Some("k1"));
+        lock.write(dir.path()).unwrap();
+        assert_eq!(std::fs::read_to_string(dir.path().join(FILE)).unwrap(), text);
     }
-    all.insert(out.pipeline.clone(), serde_json::json!({ "run": out.run_id, "stages": stages }));
-    hangar_util::atomic::replace_with(&path, "lock", |tmp| {
-        std::fs::write(tmp, serde_json::to_vec_pretty(&all).unwrap_or_default())
-    })
+
+    #[test]
+    fn a_missing_or_damaged_file_reads_empty() {
+        let dir = tempfile::tempdir().unwrap();
+        assert_eq!(Lockfile::read(dir.path()), Lockfile::default());
+        std::fs::write(dir.path().join(FILE), "{\"p.yaml\": 3, \"q.yaml\": {\"run\": \"r\"}}").unwrap();
+        let lock = Lockfile::read(dir.path());
+        assert_eq!(lock.pipelines.keys().collect::<Vec<_>>(), ["q.yaml"]);
+        std::fs::write(dir.path().join(FILE), "not json").unwrap();
+        assert_eq!(Lockfile::read(dir.path()), Lockfile::default());
+    }
 }

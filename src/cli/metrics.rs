@@ -2,6 +2,7 @@
 //! flattened to dotted keys (`faces.conformal.coverage`), stored in the run record so that
 //! `hangar log` and `hangar report` can show what a run achieved without its outputs.
 
+use hangar_engine::cache::runs::Metrics;
 use serde_json::{Map, Value};
 use std::path::Path;
 
@@ -11,23 +12,24 @@ const MAX_DEPTH: usize = 3;
 
 /// `{file: {dotted key: number}}` for every listed file; a missing or unreadable file maps
 /// to `{"error": why}` so a run record says why a metric is absent.
-pub fn collect(workspace: &Path, files: &[String]) -> Value {
-    let mut all = Map::new();
+pub fn collect(workspace: &Path, files: &[String]) -> Metrics {
+    let error = |why: String| Map::from_iter([("error".to_string(), Value::String(why))]);
+    let mut all = Metrics::new();
     for f in files {
         let entry = match std::fs::read(workspace.join(f)) {
-            Err(e) => serde_json::json!({ "error": e.to_string() }),
+            Err(e) => error(e.to_string()),
             Ok(bytes) => match serde_json::from_slice::<Value>(&bytes) {
-                Err(e) => serde_json::json!({ "error": format!("not JSON: {e}") }),
+                Err(e) => error(format!("not JSON: {e}")),
                 Ok(v) => {
                     let mut out = Map::new();
                     flatten(&v, "", 0, &mut out);
-                    Value::Object(out)
+                    out
                 }
             },
         };
         all.insert(f.clone(), entry);
     }
-    Value::Object(all)
+    all
 }
 
 fn flatten(v: &Value, prefix: &str, depth: usize, out: &mut Map<String, Value>) {
@@ -58,7 +60,10 @@ mod tests {
         )
         .unwrap();
         let v = collect(dir.path(), &["m.json".into(), "missing.json".into()]);
-        assert_eq!(v["m.json"], serde_json::json!({"acc": 0.5, "faces.n": 3, "faces.conformal.coverage": 0.9}));
+        assert_eq!(
+            Value::Object(v["m.json"].clone()),
+            serde_json::json!({"acc": 0.5, "faces.n": 3, "faces.conformal.coverage": 0.9})
+        );
         assert!(v["missing.json"]["error"].as_str().unwrap().contains("No such file"));
     }
 }

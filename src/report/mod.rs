@@ -13,10 +13,11 @@ pub mod html;
 mod sections;
 pub mod svg;
 
+use crate::cli::lockfile::PipelineLock;
+use hangar_engine::cache::runs::{Counts, RunRecord};
 use hangar_engine::pipeline::dag::StageGraph;
 use hangar_engine::pipeline::{Action, Pipeline};
 use html::esc;
-use serde_json::Value;
 use std::collections::BTreeMap;
 use std::path::{Path, PathBuf};
 
@@ -48,7 +49,7 @@ pub struct ReportInput<'a> {
     pub graph: &'a StageGraph,
     pub workspace: &'a Path,
     /// The run record (`hangar run --json`'s summary, as stored in the cache).
-    pub run: Value,
+    pub run: RunRecord,
     /// The run whose outputs `jobs` describes (the latest run, per `hangar.lock`).
     pub lock_run: Option<String>,
     pub jobs: Vec<JobFiles>,
@@ -64,30 +65,36 @@ pub struct Written {
 }
 
 /// The run record to report: `id`, or the latest recorded (non-dry) run of the pipeline.
-pub fn pick_run(runs: impl Iterator<Item = Value>, pipeline: &str, id: Option<&str>) -> Result<Value, ReportError> {
-    let mut candidates: Vec<Value> =
-        runs.filter(|r| r["pipeline"] == pipeline && !r["dry_run"].as_bool().unwrap_or(false)).collect();
+pub fn pick_run(
+    runs: impl Iterator<Item = RunRecord>,
+    pipeline: &str,
+    id: Option<&str>,
+) -> Result<RunRecord, ReportError> {
+    let mut candidates: Vec<RunRecord> = runs.filter(|r| r.pipeline == pipeline && !r.dry_run).collect();
     if let Some(id) = id {
-        return candidates.into_iter().find(|r| r["run_id"] == id).ok_or(ReportError::UnknownRun { id: id.into() });
+        return candidates.into_iter().find(|r| r.run_id == id).ok_or(ReportError::UnknownRun { id: id.into() });
     }
     // Run ids begin with a UTC timestamp: the greatest is the latest.
-    candidates.sort_by(|a, b| a["run_id"].as_str().cmp(&b["run_id"].as_str()));
+    candidates.sort_by(|a, b| a.run_id.cmp(&b.run_id));
     candidates.pop().ok_or(ReportError::NoRun { pipeline: pipeline.into() })
 }
 
-/// The pipeline's entry of `<workspace>/hangar.lock`: its run id and every job's outputs.
-pub fn read_lock(workspace: &Path, pipeline: &str) -> (Option<String>, Vec<JobFiles>) {
-    let Ok(bytes) = std::fs::read(workspace.join("hangar.lock")) else { return (None, vec![]) };
-    let Ok(all) = serde_json::from_slice::<Value>(&bytes) else { return (None, vec![]) };
-    let entry = &all[pipeline];
-    let mut jobs = vec![];
-    for (stage, js) in entry["stages"].as_object().into_iter().flatten() {
-        for (job, j) in js.as_object().into_iter().flatten() {
-            let outputs = j["outputs"].as_object().map(|o| o.keys().cloned().collect()).unwrap_or_default();
-            jobs.push(JobFiles { stage: stage.clone(), job: job.clone(), outputs });
-        }
-    }
-    (entry["run"].as_str().map(str::to_string), jobs)
+/// A pipeline's entry of `hangar.lock` as the report uses it: its run id and every job's
+/// output files (stages, jobs and files in sorted order).
+pub fn jobs_of(lock: Option<&PipelineLock>) -> (Option<String>, Vec<JobFiles>) {
+    let Some(lock) = lock else { return (None, vec![]) };
+    let jobs = lock
+        .stages
+        .iter()
+        .flat_map(|(stage, jobs)| {
+            jobs.iter().map(move |(job, j)| JobFiles {
+                stage: stage.clone(),
+                job: job.clone(),
+                outputs: j.outputs.keys().cloned().collect(),
+            })
+        })
+        .collect();
+    (Some(lock.run.clone()), jobs)
 }
 
 /// Writes `<out>/index.html` and `<out>/img/*.png`, replacing a previous report there.
@@ -146,19 +153,19 @@ fn build(input: &ReportInput, tmp: &Path, out: &Path) -> (String, usize, Vec<Str
         images: 0,
         notes: vec![],
     };
-    let run_id = run["run_id"].as_str().unwrap_or("?");
+    let run_id = run.run_id.as_str();
     let mut body = format!(
         "<h1>{} — run {}</h1><p class=\"meta\">pipeline <code>{}</code> · {} jobs: {} ran, {} cached, {} restored, {} failed, {} skipped · wall time {:.1} s</p>",
         esc(&p.name),
         esc(run_id),
         esc(&p.id),
-        run["jobs"]["total"],
-        run["jobs"]["ran"],
-        run["jobs"]["cached"],
-        run["jobs"]["restored"],
-        run["jobs"]["failed"],
-        run["jobs"]["skipped"],
-        run["wall_s"].as_f64().unwrap_or(0.0)
+        run.jobs.total,
+        run.jobs.ran,
+        run.jobs.cached,
+        run.jobs.restored,
+        run.jobs.failed,
+        run.jobs.skipped,
+        run.wall_s
     );
     if input.lock_run.as_deref().is_some_and(|l| l != run_id) {
         body += &ctx.note(format!(
@@ -203,21 +210,19 @@ fn build(input: &ReportInput, tmp: &Path, out: &Path) -> (String, usize, Vec<Str
 }
 
 /// The graph, then the per-stage table.
-fn stages_section(p: &Pipeline, graph: &StageGraph, run: &Value) -> String {
+fn stages_section(p: &Pipeline, graph: &StageGraph, run: &RunRecord) -> String {
     let mut layer = vec![0usize; p.stages.len()];
     for &i in &graph.order {
         layer[i] = graph.upstream(i).iter().map(|&u| layer[u] + 1).max().unwrap_or(0);
     }
-    let counts = |name: &str, what: &str| run["stages"][name][what].as_u64().unwrap_or(0);
+    // A stage the run did not include (`--only`) counts as idle.
+    let none = Counts::default();
     let nodes: Vec<svg::DagNode> = p
         .stages
         .iter()
         .map(|s| {
-            let (ran, cached, failed) = (
-                counts(&s.name, "ran"),
-                counts(&s.name, "cached") + counts(&s.name, "restored"),
-                counts(&s.name, "failed"),
-            );
+            let c = run.stage(&s.name).unwrap_or(&none);
+            let (ran, cached, failed) = (c.ran, c.cached + c.restored, c.failed);
             let class = if failed > 0 {
                 "failed"
             } else if ran > 0 {
@@ -252,20 +257,22 @@ fn stages_section(p: &Pipeline, graph: &StageGraph, run: &Value) -> String {
         .iter()
         .map(|&i| {
             let st = &p.stages[i];
-            let c = &run["stages"][&st.name];
+            let c = run.stage(&st.name);
             let kind = match &st.action {
                 Action::Builtin { kind, .. } => format!("uses: {kind}"),
                 Action::Shell(_) => "run:".into(),
             };
+            // A stage the run did not include shows `null` counts (the page always has).
+            let count = |n: fn(&Counts) -> usize| c.map_or_else(|| "null".to_string(), |c| n(c).to_string());
             vec![
                 format!("<code>{}</code>", esc(&st.name)),
                 esc(&kind),
-                html::num(&c["total"]),
-                html::num(&c["ran"]),
-                html::num(&c["cached"]),
-                html::num(&c["restored"]),
-                html::num(&c["failed"]),
-                format!("{:.2}", c["wall_s"].as_f64().unwrap_or(0.0)),
+                count(|c| c.total),
+                count(|c| c.ran),
+                count(|c| c.cached),
+                count(|c| c.restored),
+                count(|c| c.failed),
+                format!("{:.2}", c.map_or(0.0, |c| c.wall_s)),
                 esc(st.description.as_deref().unwrap_or("")),
             ]
         })
@@ -278,11 +285,11 @@ fn stages_section(p: &Pipeline, graph: &StageGraph, run: &Value) -> String {
     s
 }
 
-fn metrics_section(run: &Value) -> String {
-    let Some(files) = run["metrics"].as_object().filter(|m| !m.is_empty()) else { return String::new() };
+fn metrics_section(run: &RunRecord) -> String {
+    let Some(files) = run.metrics.as_ref().filter(|m| !m.is_empty()) else { return String::new() };
     let mut rows = vec![];
     for (file, m) in files {
-        for (k, v) in m.as_object().into_iter().flatten() {
+        for (k, v) in m {
             rows.push(vec![format!("<code>{}</code>", esc(file)), esc(k), html::num(v)]);
         }
     }
@@ -334,17 +341,21 @@ mod tests {
 
     #[test]
     fn the_latest_real_run_is_picked_unless_one_is_named() {
+        let run = |id: &str, pipeline: &str, dry_run: bool| {
+            let r = serde_json::json!({"run_id": id, "pipeline": pipeline, "dry_run": dry_run, "jobs": {}, "stages": {}, "wall_s": 1.0});
+            RunRecord::from_slice(r.to_string().as_bytes()).unwrap()
+        };
         let runs = || {
             vec![
-                serde_json::json!({"run_id": "20261201T000000Z-1", "pipeline": "p.yaml", "dry_run": false}),
-                serde_json::json!({"run_id": "20261203T000000Z-1", "pipeline": "p.yaml", "dry_run": true}),
-                serde_json::json!({"run_id": "20261202T000000Z-1", "pipeline": "p.yaml", "dry_run": false}),
-                serde_json::json!({"run_id": "20261204T000000Z-1", "pipeline": "q.yaml", "dry_run": false}),
+                run("20261201T000000Z-1", "p.yaml", false),
+                run("20261203T000000Z-1", "p.yaml", true),
+                run("20261202T000000Z-1", "p.yaml", false),
+                run("20261204T000000Z-1", "q.yaml", false),
             ]
             .into_iter()
         };
-        assert_eq!(pick_run(runs(), "p.yaml", None).unwrap()["run_id"], "20261202T000000Z-1");
-        assert_eq!(pick_run(runs(), "p.yaml", Some("20261201T000000Z-1")).unwrap()["run_id"], "20261201T000000Z-1");
+        assert_eq!(pick_run(runs(), "p.yaml", None).unwrap().run_id, "20261202T000000Z-1");
+        assert_eq!(pick_run(runs(), "p.yaml", Some("20261201T000000Z-1")).unwrap().run_id, "20261201T000000Z-1");
         assert!(matches!(pick_run(runs(), "p.yaml", Some("nope")), Err(ReportError::UnknownRun { .. })));
         assert!(matches!(pick_run(runs(), "r.yaml", None), Err(ReportError::NoRun { .. })));
     }

@@ -15,6 +15,7 @@ pub mod gc;
 pub mod journal;
 pub mod objects;
 pub mod orphans;
+pub mod runs;
 
 use crate::fingerprint::{Fingerprinter, Hash};
 use journal::Journal;

@@ -143,11 +143,48 @@ impl StageGraph {
     }
 }
 
-#[derive(Debug, Clone, Copy, PartialEq, Eq, clap::ValueEnum)]
+/// How [`StageGraph::render`] draws the graph.
+#[derive(Debug, Clone, Copy, PartialEq, Eq)]
 pub enum DagFormat {
+    /// Graphviz.
     Dot,
+    /// A Mermaid flowchart.
     Mermaid,
+    /// One line per stage with its upstream stages.
     Text,
+}
+
+impl DagFormat {
+    /// Every format, in the order `--help` lists them.
+    pub const ALL: [DagFormat; 3] = [DagFormat::Dot, DagFormat::Mermaid, DagFormat::Text];
+
+    /// Its name on the command line and in `hangar dag --json`.
+    pub fn name(self) -> &'static str {
+        match self {
+            DagFormat::Dot => "dot",
+            DagFormat::Mermaid => "mermaid",
+            DagFormat::Text => "text",
+        }
+    }
+}
+
+impl std::fmt::Display for DagFormat {
+    fn fmt(&self, f: &mut std::fmt::Formatter<'_>) -> std::fmt::Result {
+        f.write_str(self.name())
+    }
+}
+
+/// A name that is no [`DagFormat`].
+#[derive(Debug, Clone, PartialEq, Eq, thiserror::Error)]
+#[error("unknown graph format `{0}`\n  help: one of dot, mermaid, text")]
+pub struct UnknownDagFormat(pub String);
+
+impl std::str::FromStr for DagFormat {
+    type Err = UnknownDagFormat;
+
+    fn from_str(s: &str) -> Result<DagFormat, UnknownDagFormat> {
+        DagFormat::ALL.into_iter().find(|f| f.name() == s).ok_or_else(|| UnknownDagFormat(s.to_string()))
+    }
 }
 
 fn cycle_error(p: &Pipeline, graph: &DiGraph<usize, EdgeKind>) -> PipelineError {
@@ -187,4 +224,19 @@ fn cycle_error(p: &Pipeline, graph: &DiGraph<usize, EdgeKind>) -> PipelineError 
     let names: Vec<&str> = path.iter().map(|n| p.stages[graph[*n]].name.as_str()).collect();
     let first = &p.stages[graph[start]].name;
     p.error(format!("stages.{first}"), format!("the stages form a cycle: {}", names.join(" -> ")))
+}
+
+#[cfg(test)]
+mod tests {
+    use super::DagFormat;
+
+    #[test]
+    fn formats_parse_by_their_names_only() {
+        for f in DagFormat::ALL {
+            assert_eq!(f.name().parse::<DagFormat>(), Ok(f));
+            assert_eq!(f.to_string(), f.name());
+        }
+        let e = "Dot".parse::<DagFormat>().unwrap_err();
+        assert!(e.to_string().contains("one of dot, mermaid, text"), "{e}");
+    }
 }

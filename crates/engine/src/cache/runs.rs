@@ -1,0 +1,168 @@
+//! The run record: what one `hangar run` did (job counts in all and per stage, summed job
+//! seconds, failures, the pipeline's metrics), as `hangar run --json` prints it and as the
+//! cache's `runs` tree stores it (run id -> JSON), for `hangar log` and `hangar report`.
+//!
+//! The JSON is a format on disk: records written by older versions must still read, so
+//! every field added after the first version is `#[serde(default)]`. Records are stored
+//! and printed through [`RunRecord::to_json`], a JSON value whose object keys are sorted,
+//! which is what the bytes have always been.
+
+use super::Cache;
+use indexmap::IndexMap;
+use serde::{Deserialize, Serialize};
+use std::collections::BTreeMap;
+
+/// Metric name (dotted, `faces.conformal.coverage`) -> number, per metrics file; a file
+/// that could not be read has the one entry `error` (why) instead.
+pub type Metrics = BTreeMap<String, serde_json::Map<String, serde_json::Value>>;
+
+/// Job counts of a run or of one of its stages.
+#[derive(Debug, Default, Clone, PartialEq, Serialize, Deserialize)]
+#[serde(default)]
+pub struct Counts {
+    pub total: usize,
+    pub ran: usize,
+    pub cached: usize,
+    pub restored: usize,
+    pub failed: usize,
+    pub skipped: usize,
+    /// Dry run only: jobs that would run.
+    pub would_run: usize,
+    /// Seconds spent in the jobs that ran (summed over jobs, so it can exceed the run's wall
+    /// time when jobs ran side by side); stored to the millisecond.
+    #[serde(serialize_with = "millis")]
+    pub wall_s: f64,
+}
+
+fn millis<S: serde::Serializer>(v: &f64, s: S) -> Result<S::Ok, S::Error> {
+    s.serialize_f64(round_millis(*v))
+}
+
+/// `v` rounded to the millisecond, as records store seconds.
+pub fn round_millis(v: f64) -> f64 {
+    (v * 1000.0).round() / 1000.0
+}
+
+/// A job that failed.
+#[derive(Debug, Clone, PartialEq, Serialize, Deserialize)]
+pub struct Failure {
+    pub job: String,
+    pub stage: String,
+    /// The first reason it failed (empty when none was given).
+    pub message: String,
+    /// Its stderr log, when it has one.
+    pub log: Option<String>,
+}
+
+/// A job a dry run would run, and why.
+#[derive(Debug, Clone, PartialEq, Serialize, Deserialize)]
+pub struct WouldRun {
+    pub job: String,
+    pub reasons: Vec<String>,
+}
+
+/// One run. Field order is the order of `hangar run --json`'s summary.
+#[derive(Debug, Clone, PartialEq, Serialize, Deserialize)]
+pub struct RunRecord {
+    /// Begins with a UTC timestamp (`20261201T120000Z-…`): sorting ids sorts runs by time.
+    pub run_id: String,
+    /// The pipeline's id (its file, relative to the workspace).
+    pub pipeline: String,
+    #[serde(default)]
+    pub dry_run: bool,
+    #[serde(default)]
+    pub cancelled: bool,
+    pub jobs: Counts,
+    /// Per stage of the pipeline that ran (with `--only`, that part of it), in file order.
+    pub stages: IndexMap<String, Counts>,
+    /// The run's wall time, seconds (to the millisecond).
+    pub wall_s: f64,
+    #[serde(default)]
+    pub failures: Vec<Failure>,
+    /// `None` (null) for a dry run, which reads no outputs.
+    #[serde(default)]
+    pub metrics: Option<Metrics>,
+    /// Dry runs only (null otherwise).
+    #[serde(default)]
+    pub would_run: Option<Vec<WouldRun>>,
+}
+
+impl RunRecord {
+    /// The record as JSON with sorted object keys: the bytes `hangar run --json` prints and
+    /// the cache stores.
+    pub fn to_json(&self) -> serde_json::Value {
+        // Only maps with string keys and finite-or-null numbers: this cannot fail.
+        serde_json::to_value(self).unwrap_or_default()
+    }
+
+    /// Parses a stored record; `None` for bytes that are not one (a damaged or foreign entry
+    /// is skipped by its readers, not an error).
+    pub fn from_slice(bytes: &[u8]) -> Option<RunRecord> {
+        serde_json::from_slice(bytes).ok()
+    }
+
+    /// This run's counts of `stage`, if the stage was part of it.
+    pub fn stage(&self, stage: &str) -> Option<&Counts> {
+        self.stages.get(stage)
+    }
+}
+
+impl Cache {
+    /// Stores `record` under its run id (flushed: the record outlives a crash after the
+    /// run).
+    pub fn store_run(&self, record: &RunRecord) -> std::io::Result<()> {
+        let bytes = serde_json::to_vec(&record.to_json()).map_err(std::io::Error::other)?;
+        self.runs.insert(record.run_id.as_bytes(), bytes).map_err(std::io::Error::other)?;
+        self.flush()
+    }
+
+    /// Every run record that reads, in no particular order (entries that do not parse are
+    /// skipped).
+    pub fn read_runs(&self) -> Vec<RunRecord> {
+        self.runs.iter().flatten().filter_map(|(_, v)| RunRecord::from_slice(&v)).collect()
+    }
+}
+
+#[cfg(test)]
+mod tests {
+    use super::*;
+
+    fn record() -> RunRecord {
+        let c = Counts { total: 2, ran: 1, cached: 1, wall_s: 1.23456, ..Default::default() };
+        RunRecord {
+            run_id: "20261201T000000Z-1".into(),
+            pipeline: "p.yaml".into(),
+            dry_run: false,
+            cancelled: false,
+            jobs: c.clone(),
+            stages: [("b".to_string(), c.clone()), ("a".to_string(), Counts::default())].into_iter().collect(),
+            wall_s: 2.5,
+            failures: vec![Failure { job: "a".into(), stage: "a".into(), message: "boom".into(), log: None }],
+            metrics: Some([("m.json".to_string(), serde_json::Map::new())].into_iter().collect()),
+            would_run: None,
+        }
+    }
+
+    #[test]
+    fn the_json_has_sorted_keys_and_seconds_to_the_millisecond() {
+        let s = record().to_json().to_string();
+        assert!(s.starts_with(r#"{"cancelled":false,"dry_run":false,"failures":[{"job":"a","log":null,"#), "{s}");
+        assert!(s.contains(r#""stages":{"a":{"cached":0,"#), "{s}");
+        assert!(s.contains(r#""wall_s":1.235,"would_run":0}"#), "{s}");
+        assert!(s.ends_with(r#""wall_s":2.5,"would_run":null}"#), "{s}");
+    }
+
+    #[test]
+    fn a_record_reads_back_and_old_records_without_later_fields_still_read() {
+        let r = record();
+        let back = RunRecord::from_slice(r.to_json().to_string().as_bytes()).unwrap();
+        assert_eq!(back.to_json(), r.to_json());
+        // The first records had neither metrics, failures, would_run nor cancelled.
+        let old = r#"{"run_id":"x","pipeline":"p.yaml","dry_run":false,"jobs":{"total":1,"ran":1},"stages":{"a":{"total":1,"ran":1}},"wall_s":0.5}"#;
+        let old = RunRecord::from_slice(old.as_bytes()).unwrap();
+        assert_eq!(old.jobs.ran, 1);
+        assert_eq!(old.stage("a").map(|c| c.total), Some(1));
+        assert!(old.metrics.is_none() && old.failures.is_empty());
+        assert!(RunRecord::from_slice(b"not json").is_none());
+    }
+}

@@ -1,0 +1,320 @@
+//! The command line as clap parses it, and its validation into the option structs the
+//! commands take (`run`'s flags checked and turned into scheduler options and a Slurm
+//! configuration). Every flag, default and help line of `hangar --help` is here.
+
+use super::error::CliError;
+use super::{bench, conformal, rules};
+use hangar_engine::cache::objects::LinkMode;
+use hangar_engine::exec::progress::ProgressMode;
+use hangar_engine::exec::scheduler::Options;
+use hangar_engine::exec::slurm::SlurmConfig;
+use hangar_engine::pipeline::dag::DagFormat;
+use std::path::PathBuf;
+
+pub const DEFAULT_PIPELINE: &str = "pipelines/default.yaml";
+
+#[derive(clap::Parser, Debug)]
+#[command(
+    name = "hangar",
+    version,
+    about = "A dataflow workflow orchestrator for expert-guided CFD meshing of aircraft"
+)]
+pub struct Cli {
+    /// Workspace root: pipeline paths are relative to it [default: current directory].
+    #[arg(short = 'C', long, global = true)]
+    pub workspace: Option<PathBuf>,
+    /// Cache directory [default: <workspace>/cache, or $HANGAR_CACHE].
+    #[arg(long, global = true, env = "HANGAR_CACHE")]
+    pub cache_dir: Option<PathBuf>,
+    /// How cached outputs are put into the workspace: `copy` (a reflink where the file
+    /// system has them, else a copy; editing the file never touches the cache) or
+    /// `hardlink` (no extra space; the workspace file is the cache object).
+    #[arg(long, global = true, env = "HANGAR_LINK", default_value = "copy")]
+    pub link: LinkMode,
+    /// Print one JSON object on stdout instead of text.
+    #[arg(long, global = true)]
+    pub json: bool,
+    #[command(subcommand)]
+    pub command: Command,
+}
+
+#[derive(clap::Subcommand, Debug)]
+pub enum Command {
+    /// Run a pipeline: only the jobs whose inputs changed.
+    Run(RunArgs),
+    /// Runs one job spec on this host (the Slurm executor's batch scripts call it).
+    #[command(hide = true)]
+    ExecJob { spec: PathBuf },
+    /// Per stage: jobs up to date, stale (and why), missing.
+    Status {
+        #[arg(default_value = DEFAULT_PIPELINE)]
+        pipeline: PathBuf,
+    },
+    /// Print the stage graph.
+    Dag {
+        #[arg(default_value = DEFAULT_PIPELINE)]
+        pipeline: PathBuf,
+        #[arg(long, value_enum, default_value_t = DagFormatArg::Text)]
+        format: DagFormatArg,
+    },
+    /// The runs recorded in the cache: when, what ran, what was cached, wall time.
+    Log {
+        /// Only the most recent N runs.
+        #[arg(short = 'n', long, default_value_t = 20)]
+        limit: usize,
+    },
+    /// Write a static HTML report of a run (graph, stage counts and times, training
+    /// curves, evaluation tables, renders, mesh-settings links): open <out>/index.html.
+    Report {
+        #[arg(default_value = DEFAULT_PIPELINE)]
+        pipeline: PathBuf,
+        /// A run id from `hangar log` [default: the pipeline's latest run].
+        #[arg(long)]
+        run: Option<String>,
+        /// Output folder (replaced as a whole).
+        #[arg(short, long, default_value = "report")]
+        out: PathBuf,
+    },
+    /// Drop cache entries and objects no pipeline's latest run refers to.
+    Gc {
+        #[arg(short = 'n', long)]
+        dry_run: bool,
+    },
+    /// Re-hash the object store; report corrupt and missing objects.
+    Verify {
+        /// Delete corrupt objects (the jobs that made them will run again).
+        #[arg(long)]
+        repair: bool,
+    },
+    /// List an aircraft's geoms and parameters, addressed as (geom, group, name).
+    Inspect {
+        model: PathBuf,
+        /// List every parameter.
+        #[arg(long)]
+        params: bool,
+        /// Only this geom (name or id).
+        #[arg(long)]
+        geom: Option<String>,
+    },
+    /// Tessellate an aircraft into an OBJ (file coordinates, one group per geom).
+    Mesh {
+        model: PathBuf,
+        #[arg(short, long)]
+        out: PathBuf,
+        /// Sampling density (1 = default; 2 doubles points in each direction).
+        #[arg(long, default_value_t = 1.0)]
+        density: f64,
+    },
+    /// Render orthographic views of an aircraft to a PNG.
+    Render {
+        model: PathBuf,
+        #[arg(short, long)]
+        out: PathBuf,
+        #[arg(long, default_value_t = 1.0)]
+        density: f64,
+        /// Colour by part label instead of by geom.
+        #[arg(long)]
+        by_part: bool,
+        #[arg(long, default_value_t = 1600)]
+        width: u32,
+        #[arg(long, default_value_t = 1200)]
+        height: u32,
+    },
+    /// Generate parametric variants of an aircraft: labelled meshes, CAD surfaces, IGES.
+    Variants {
+        aircraft: PathBuf,
+        /// Variant spec (Data_Breakdown.json format, or the same content in YAML).
+        #[arg(long)]
+        spec: PathBuf,
+        /// Perturbed variants to make (variant 0, the base model, is written too).
+        #[arg(long, default_value_t = 20)]
+        count: usize,
+        #[arg(long, default_value_t = 0)]
+        seed: u64,
+        #[arg(long, default_value_t = 1.0)]
+        density: f64,
+        #[arg(short, long)]
+        out: PathBuf,
+    },
+    /// Label a mesh with a trained segmenter: writes `<stem>.pred.obj` (faces grouped by
+    /// predicted part), `<stem>.probs.csv` and `<stem>.labels.csv` into --out.
+    Predict {
+        /// A `train` stage's output folder.
+        checkpoint: PathBuf,
+        mesh: PathBuf,
+        #[arg(short, long, default_value = ".")]
+        out: PathBuf,
+        /// `cpu`, or `cuda` in a build with the `cuda` feature.
+        #[arg(long, default_value = "cpu")]
+        device: String,
+    },
+    /// Conformal prediction (APS) for any classifier: calibrate, then prediction sets.
+    Conformal {
+        #[command(subcommand)]
+        cmd: conformal::ConformalCommand,
+    },
+    /// The expert meshing-rules database: show, check, and emit mesh settings.
+    Rules {
+        #[command(subcommand)]
+        cmd: rules::RulesCommand,
+    },
+    /// Benchmarks printed as figures.
+    Bench {
+        #[command(subcommand)]
+        which: bench::BenchCommand,
+    },
+}
+
+// `hangar run`'s flags. (No doc comment: clap would show it in place of the variant's.)
+#[derive(clap::Args, Debug)]
+pub struct RunArgs {
+    #[arg(default_value = DEFAULT_PIPELINE)]
+    pub pipeline: PathBuf,
+    /// Cpu slots for concurrent jobs [default: the number of cores].
+    #[arg(short, long)]
+    pub jobs: Option<u32>,
+    /// GPUs jobs may claim with `resources.gpus`.
+    #[arg(long, default_value_t = 0)]
+    pub gpus: u32,
+    /// After a failure, keep running everything not downstream of it.
+    #[arg(short, long)]
+    pub keep_going: bool,
+    /// Run these stages' jobs even when cached.
+    #[arg(long, num_args = 1..)]
+    pub force: Vec<String>,
+    /// Run only these stages and the stages they depend on (the rest is left as it is).
+    #[arg(long, num_args = 1..)]
+    pub only: Vec<String>,
+    /// Show what would run, and why, without running or restoring anything.
+    #[arg(short = 'n', long)]
+    pub dry_run: bool,
+    /// Where jobs run: `local` processes, or `slurm` (one `sbatch` per job; the cache
+    /// must be on a file system the nodes share; --jobs, the cpus in flight, is then 512
+    /// unless given).
+    #[arg(long, value_enum, default_value_t = ExecutorKind::Local)]
+    pub executor: ExecutorKind,
+    /// Slurm partition (`sbatch --partition`).
+    #[arg(long)]
+    pub partition: Option<String>,
+    /// Slurm account (`sbatch --account`).
+    #[arg(long)]
+    pub account: Option<String>,
+    /// An extra `sbatch` flag, passed as given (repeatable): `--slurm-arg=--qos=high`.
+    #[arg(long = "slurm-arg", allow_hyphen_values = true)]
+    pub slurm_args: Vec<String>,
+    /// Seconds between Slurm status polls (one `squeue` call for all jobs in flight).
+    #[arg(long, default_value_t = 1.0)]
+    pub slurm_poll: f64,
+}
+
+#[derive(clap::ValueEnum, Clone, Copy, Debug, PartialEq, Eq)]
+pub enum ExecutorKind {
+    Local,
+    Slurm,
+}
+
+/// `--format` of `hangar dag`: the engine's [`DagFormat`] as clap lists it (the engine
+/// does not depend on clap).
+#[derive(clap::ValueEnum, Clone, Copy, Debug, PartialEq, Eq)]
+pub enum DagFormatArg {
+    Dot,
+    Mermaid,
+    Text,
+}
+
+impl From<DagFormatArg> for DagFormat {
+    fn from(f: DagFormatArg) -> DagFormat {
+        match f {
+            DagFormatArg::Dot => DagFormat::Dot,
+            DagFormatArg::Mermaid => DagFormat::Mermaid,
+            DagFormatArg::Text => DagFormat::Text,
+        }
+    }
+}
+
+/// `hangar run`, validated.
+pub struct RunOptions {
+    pub pipeline: PathBuf,
+    /// `--only`: these stages and what they depend on (empty: all).
+    pub only: Vec<String>,
+    pub sched: Options,
+    /// `--executor slurm`.
+    pub slurm: Option<SlurmConfig>,
+}
+
+impl RunArgs {
+    /// Checks the flags (`--jobs` at least 1, `--slurm-poll` in range) and fills in the
+    /// defaults that depend on the host and the executor; `json` quiets the progress display.
+    pub fn validate(self, json: bool) -> Result<RunOptions, CliError> {
+        let slurm = self.executor == ExecutorKind::Slurm;
+        // Duration::from_secs_f64 panics past its range: a day is plenty.
+        let poll = self.slurm_poll;
+        if slurm && !(poll.is_finite() && poll > 0.0 && poll <= 86400.0) {
+            return Err(CliError::usage("--slurm-poll must be a positive number of seconds, at most 86400 (a day)"));
+        }
+        let slurm = slurm.then(|| {
+            let hangar = std::env::current_exe().unwrap_or_else(|_| PathBuf::from("hangar"));
+            SlurmConfig {
+                partition: self.partition,
+                account: self.account,
+                extra: self.slurm_args,
+                poll: std::time::Duration::from_secs_f64(poll).max(hangar_engine::exec::slurm::MIN_POLL),
+                hangar,
+            }
+        });
+        let jobs = self.jobs.unwrap_or_else(|| {
+            if slurm.is_some() {
+                512
+            } else {
+                std::thread::available_parallelism().map(|n| n.get() as u32).unwrap_or(1)
+            }
+        });
+        if jobs == 0 {
+            return Err(CliError::usage("--jobs must be at least 1"));
+        }
+        let sched = Options {
+            jobs,
+            gpus: self.gpus,
+            keep_going: self.keep_going,
+            force: self.force,
+            dry_run: self.dry_run,
+            progress: if json { ProgressMode::Quiet } else { ProgressMode::Auto },
+            partial: !self.only.is_empty(),
+        };
+        Ok(RunOptions { pipeline: self.pipeline, only: self.only, sched, slurm })
+    }
+}
+
+#[cfg(test)]
+mod tests {
+    use super::*;
+    use clap::Parser;
+
+    fn run_args(args: &[&str]) -> RunArgs {
+        let cli = Cli::try_parse_from([&["hangar", "run"], args].concat()).unwrap();
+        match cli.command {
+            Command::Run(r) => r,
+            c => panic!("not run: {c:?}"),
+        }
+    }
+
+    #[test]
+    fn run_flags_are_checked_before_anything_opens() {
+        assert_eq!(run_args(&["-j", "0"]).validate(false).err().map(|e| e.kind), Some("usage"));
+        let e = run_args(&["--executor", "slurm", "--slurm-poll", "0"]).validate(false).err().unwrap();
+        assert!(e.message.contains("--slurm-poll"), "{}", e.message);
+        // The poll is only checked for Slurm.
+        let o = run_args(&["--slurm-poll", "0", "--only", "a", "b"]).validate(true).ok().unwrap();
+        assert!(o.sched.partial && o.slurm.is_none() && o.only == ["a", "b"]);
+        assert_eq!(run_args(&["--executor", "slurm"]).validate(false).ok().unwrap().sched.jobs, 512);
+    }
+
+    #[test]
+    fn dag_formats_map_one_to_one() {
+        use clap::ValueEnum;
+        for (arg, f) in DagFormatArg::value_variants().iter().zip(DagFormat::ALL) {
+            assert_eq!(DagFormat::from(*arg), f);
+            assert_eq!(arg.to_possible_value().unwrap().get_name(), f.name());
+        }
+    }
+}

@@ -1,0 +1,71 @@
+//! What every pipeline command starts from: the workspace and cache directory of this
+//! invocation ([`Env`]), opening the cache, loading a pipeline, and the domain preflight.
+
+use super::args::Cli;
+use super::error::{io_err, CliError};
+use hangar_engine::cache::objects::LinkMode;
+use hangar_engine::cache::Cache;
+use hangar_engine::pipeline::{self, Pipeline};
+use std::path::{Path, PathBuf};
+
+/// The global flags, resolved.
+pub struct Env {
+    /// Absolute: jobs run with the workspace as their current directory, so a relative
+    /// path would point somewhere else inside them.
+    pub workspace: PathBuf,
+    pub cache_dir: PathBuf,
+    pub json: bool,
+    pub link: LinkMode,
+}
+
+impl Env {
+    /// Resolves `-C` (which must exist) and `--cache-dir` against the current directory.
+    pub fn new(cli: &Cli) -> Result<Env, CliError> {
+        let cwd = std::env::current_dir().map_err(io_err("cannot read the current directory"))?;
+        let workspace = match &cli.workspace {
+            Some(w) => std::fs::canonicalize(cwd.join(w)).map_err(|e| {
+                CliError::new(
+                    "io",
+                    format!("cannot use workspace `{}`: {e}\n  help: -C names an existing folder", w.display()),
+                )
+            })?,
+            None => std::fs::canonicalize(&cwd).unwrap_or(cwd.clone()),
+        };
+        let cache_dir = cli.cache_dir.as_ref().map(|c| cwd.join(c)).unwrap_or_else(|| workspace.join("cache"));
+        Ok(Env { workspace, cache_dir, json: cli.json, link: cli.link })
+    }
+
+    /// Opens the cache with this invocation's link mode, saying what it recovered from a
+    /// killed run (stderr: stdout may be JSON).
+    pub fn open_cache(&self) -> Result<Cache, CliError> {
+        let mut cache = Cache::open(&self.cache_dir)?;
+        cache.objects.mode = self.link;
+        if let Some(line) = cache.recovery.describe() {
+            eprintln!("{line}");
+        }
+        Ok(cache)
+    }
+
+    /// Loads and validates the pipeline file `path` (relative to the workspace).
+    pub fn load(&self, path: &Path) -> Result<Pipeline, CliError> {
+        let registry = hangar_stages::registry();
+        // Relative to the current directory when that is the workspace (shorter messages).
+        let in_cwd = path.is_absolute() || std::env::current_dir().is_ok_and(|d| d == self.workspace);
+        let file = if in_cwd { path.to_path_buf() } else { self.workspace.join(path) };
+        Ok(pipeline::load(&file, &self.workspace, &registry)?)
+    }
+
+    /// Domain checks of a loaded pipeline before anything runs (`stages::variants::preflight`:
+    /// aircraft files and spec entries that do not match): warnings on stderr, errors exit 2.
+    pub fn preflight(&self, p: &Pipeline) -> Result<(), CliError> {
+        let found = hangar_stages::variants::preflight(p, &self.workspace);
+        for w in &found.warnings {
+            eprintln!("warning: {w}");
+        }
+        if found.errors.is_empty() {
+            return Ok(());
+        }
+        let detail = serde_json::json!({ "errors": found.errors, "warnings": found.warnings });
+        Err(CliError { code: 2, kind: "pipeline", message: found.errors.join("\n"), detail: Some(detail) })
+    }
+}

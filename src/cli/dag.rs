@@ -1,0 +1,20 @@
+//! `hangar dag`: the planned stage graph (declared edges plus those that path deps on
+//! produced files add) as text, Graphviz or Mermaid.
+
+use super::context::Env;
+use super::error::CliError;
+use super::plan;
+use hangar_engine::pipeline::dag::DagFormat;
+use std::path::Path;
+
+pub fn dag(env: &Env, path: &Path, format: DagFormat) -> Result<i32, CliError> {
+    let p = env.load(path)?;
+    let cache = env.open_cache()?;
+    let text = plan::planned_graph(env, &p, &cache)?.render(&p, format);
+    if env.json {
+        outln!("{}", serde_json::json!({ "format": format.name(), "graph": text }));
+    } else {
+        out!("{text}");
+    }
+    Ok(0)
+}

@@ -1,0 +1,62 @@
+//! `hangar log`: the run records in the cache, newest first: when, what ran, what was
+//! cached, wall time, and up to six of each metrics file's numbers (`--json`: all).
+
+use super::context::Env;
+use super::error::CliError;
+use hangar_engine::cache::runs::RunRecord;
+
+/// Metrics shown per file in the text form.
+const SHOWN_METRICS: usize = 6;
+
+pub fn log(env: &Env, limit: usize) -> Result<i32, CliError> {
+    let cache = env.open_cache()?;
+    let mut runs = cache.read_runs();
+    // Run ids start with a UTC timestamp: sorting them sorts by time.
+    runs.sort_by(|a, b| b.run_id.cmp(&a.run_id));
+    runs.truncate(limit);
+    if env.json {
+        let runs: Vec<serde_json::Value> = runs.iter().map(RunRecord::to_json).collect();
+        outln!("{}", serde_json::json!({ "runs": runs }));
+        return Ok(0);
+    }
+    if runs.is_empty() {
+        outln!("no runs recorded in {}", env.cache_dir.display());
+    }
+    for r in &runs {
+        print_human(r);
+    }
+    Ok(0)
+}
+
+fn print_human(r: &RunRecord) {
+    let j = &r.jobs;
+    // The counts unpadded: the columns this line once asked for were never applied (the
+    // numbers were JSON values, whose Display ignores widths), and scripts read it as is.
+    outln!(
+        "{}  {:<28} {} jobs: {} ran, {} cached, {} restored, {} failed  {:>8.2}s",
+        r.run_id,
+        r.pipeline,
+        j.total,
+        j.ran,
+        j.cached,
+        j.restored,
+        j.failed,
+        r.wall_s
+    );
+    for (file, m) in r.metrics.iter().flatten() {
+        let shown: Vec<String> = m
+            .iter()
+            .take(SHOWN_METRICS)
+            .map(|(k, v)| match v.as_f64() {
+                Some(x) if x.fract() != 0.0 => format!("{k}={x:.4}"),
+                _ => format!("{k}={v}"),
+            })
+            .collect();
+        let more = if m.len() > SHOWN_METRICS {
+            format!(" (+{} more; --json has all)", m.len() - SHOWN_METRICS)
+        } else {
+            String::new()
+        };
+        outln!("    {file}: {}{more}", shown.join(", "));
+    }
+}

@@ -1,0 +1,102 @@
+//! Driving the engine's scheduler for the commands: a run or a dry plan ([`schedule`]),
+//! the planned stage graph that `hangar dag` prints and the report draws, and the part of
+//! a pipeline that `--only` selects.
+
+use super::context::Env;
+use super::error::{io_err, CliError};
+use hangar_engine::cache::Cache;
+use hangar_engine::exec::local::LocalExecutor;
+use hangar_engine::exec::progress::ProgressMode;
+use hangar_engine::exec::scheduler::{Options, RunOutcome, Scheduler};
+use hangar_engine::exec::slurm::{SlurmConfig, SlurmExecutor};
+use hangar_engine::pipeline::dag::StageGraph;
+use hangar_engine::pipeline::{self, Pipeline};
+use std::sync::Arc;
+
+/// Options of a plan that runs and restores nothing (`status`, `dag`, `--only`).
+pub fn dry_options(gpus: u32) -> Options {
+    Options {
+        jobs: 1,
+        gpus,
+        keep_going: true,
+        force: vec![],
+        dry_run: true,
+        progress: ProgressMode::Quiet,
+        partial: false,
+    }
+}
+
+fn runtime() -> Result<tokio::runtime::Runtime, CliError> {
+    tokio::runtime::Builder::new_multi_thread()
+        .worker_threads(2)
+        .enable_all()
+        .build()
+        .map_err(io_err("cannot start the async runtime"))
+}
+
+/// Runs (or, dry, plans) `p` on the local executor, or on Slurm when `slurm` is given.
+pub fn schedule(
+    env: &Env,
+    p: &Pipeline,
+    cache: &Cache,
+    opts: Options,
+    slurm: Option<&SlurmConfig>,
+) -> Result<RunOutcome, CliError> {
+    let registry = Arc::new(hangar_stages::registry());
+    let executor: Arc<dyn hangar_engine::exec::Executor> = match slurm {
+        Some(cfg) if !opts.dry_run => {
+            hangar_engine::exec::slurm::preflight(cfg).map_err(|message| CliError::new("slurm", message))?;
+            Arc::new(SlurmExecutor::new(cfg.clone()))
+        }
+        _ => Arc::new(LocalExecutor::new(registry.clone()).with_processes(cache.processes.clone())),
+    };
+    let rt = runtime()?;
+    let sched = Scheduler::new(p, cache, &env.workspace, opts, registry, executor)?;
+    let out = rt.block_on(sched.run())?;
+    if let Some(message) = out.index_error {
+        let help = if message.contains("No space left") {
+            format!(
+                "free space on the disk holding {}, then run again: the jobs that finished are kept in its journal",
+                env.cache_dir.display()
+            )
+        } else {
+            format!(
+                "run `hangar verify` to check the object store; if the index stays unusable, delete {} (every job is then looked up afresh and runs again)",
+                env.cache_dir.join("index").display()
+            )
+        };
+        return Err(CliError::new("cache_index", format!("{message}\n  help: {help}")));
+    }
+    Ok(out)
+}
+
+/// The stage graph with the edges that path deps on produced files add (planned dry:
+/// nothing runs or is restored), as `hangar dag` prints it.
+pub fn planned_graph(env: &Env, p: &Pipeline, cache: &Cache) -> Result<StageGraph, CliError> {
+    let registry = Arc::new(hangar_stages::registry());
+    let executor = Arc::new(LocalExecutor::new(registry.clone()));
+    Ok(Scheduler::new(p, cache, &env.workspace, dry_options(0), registry, executor)?.planned_graph()?)
+}
+
+/// The part of `p` that `--only STAGE...` runs: those stages and all they depend on,
+/// including dependencies through files another stage produces (as `hangar dag` sees them).
+pub fn upstream_of(env: &Env, p: &Pipeline, cache: &Cache, only: &[String]) -> Result<Pipeline, CliError> {
+    for name in only {
+        if p.stage(name).is_none() {
+            let help = pipeline::error::did_you_mean(name, p.stages.iter().map(|s| s.name.as_str()));
+            return Err(CliError::usage(format!(
+                "--only names no stage `{name}`{}",
+                help.map(|h| format!(" (did you mean `{h}`?)")).unwrap_or_default()
+            )));
+        }
+    }
+    let g = planned_graph(env, p, cache)?;
+    let mut keep = vec![false; p.stages.len()];
+    let mut todo: Vec<usize> = only.iter().filter_map(|n| p.stage(n)).map(|s| s.index).collect();
+    while let Some(i) = todo.pop() {
+        if !std::mem::replace(&mut keep[i], true) {
+            todo.extend(g.upstream(i));
+        }
+    }
+    Ok(p.subset(&keep))
+}

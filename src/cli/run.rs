@@ -1,0 +1,148 @@
+//! `hangar run`: runs the pipeline (or the part `--only` names), builds the run record,
+//! stores it in the cache and updates `hangar.lock` (not for a dry run), then prints the
+//! per-stage counts or, with `--json`, the record itself. Exit 1 when a job failed, 130
+//! when the run was cancelled.
+
+use super::args::RunOptions;
+use super::context::Env;
+use super::error::CliError;
+use super::{lockfile, metrics, plan};
+use hangar_engine::cache::runs::{round_millis, Counts, Failure, RunRecord, WouldRun};
+use hangar_engine::exec::scheduler::{JobReport, JobResult, RunOutcome};
+use hangar_engine::pipeline::Pipeline;
+
+pub fn run(env: &Env, o: RunOptions) -> Result<i32, CliError> {
+    let p = env.load(&o.pipeline)?;
+    env.preflight(&p)?;
+    let cache = env.open_cache()?;
+    let p = if o.only.is_empty() { p } else { plan::upstream_of(env, &p, &cache, &o.only)? };
+    let out = plan::schedule(env, &p, &cache, o.sched, o.slurm.as_ref())?;
+    let record = record(env, &p, &out);
+    if !record.dry_run {
+        // The run happened whatever becomes of its record: a record or lockfile that cannot
+        // be written does not fail it (the lockfile says so).
+        let _ = cache.store_run(&record);
+        if let Err(e) = lockfile::update(&env.workspace, &out) {
+            eprintln!("warning: cannot write {}: {e}", lockfile::FILE);
+        }
+    }
+    if env.json {
+        outln!("{}", record.to_json());
+    } else {
+        print_human(&record, &out);
+    }
+    Ok(if record.cancelled {
+        130
+    } else if record.jobs.failed > 0 {
+        1
+    } else {
+        0
+    })
+}
+
+/// Counts `j` in `c`.
+fn tally(c: &mut Counts, j: &JobReport) {
+    c.total += 1;
+    if j.result == JobResult::Ran {
+        c.wall_s += j.wall_s;
+    }
+    match j.result {
+        JobResult::Ran => c.ran += 1,
+        JobResult::Cached | JobResult::Restorable => c.cached += 1,
+        JobResult::Restored => c.restored += 1,
+        JobResult::Failed => c.failed += 1,
+        JobResult::Skipped => c.skipped += 1,
+        JobResult::WouldRun | JobResult::Blocked => c.would_run += 1,
+    }
+}
+
+fn would_run(j: &JobReport) -> bool {
+    matches!(j.result, JobResult::WouldRun | JobResult::Blocked)
+}
+
+/// The record of `out`, a run of `p`: counts, failures, and the metrics it produced (a dry
+/// run: the jobs it would run instead).
+fn record(env: &Env, p: &Pipeline, out: &RunOutcome) -> RunRecord {
+    let mut jobs = Counts::default();
+    let mut stages: indexmap::IndexMap<String, Counts> =
+        p.stages.iter().map(|s| (s.name.clone(), Counts::default())).collect();
+    for j in &out.jobs {
+        tally(&mut jobs, j);
+        // The scheduler reports jobs of the pipeline's stages only.
+        if let Some(c) = stages.get_mut(&j.stage) {
+            tally(c, j);
+        }
+    }
+    let failures = out
+        .jobs
+        .iter()
+        .filter(|j| j.result == JobResult::Failed)
+        .map(|j| Failure {
+            job: j.job.clone(),
+            stage: j.stage.clone(),
+            message: j.reasons.first().cloned().unwrap_or_default(),
+            log: j.log_err.clone(),
+        })
+        .collect();
+    let dry = out.dry_run;
+    RunRecord {
+        run_id: out.run_id.clone(),
+        pipeline: out.pipeline.clone(),
+        dry_run: dry,
+        cancelled: out.cancelled,
+        jobs,
+        stages,
+        wall_s: round_millis(out.wall_s),
+        failures,
+        metrics: (!dry).then(|| metrics::collect(&env.workspace, &p.metrics)),
+        would_run: dry.then(|| {
+            out.jobs
+                .iter()
+                .filter(|j| would_run(j))
+                .map(|j| WouldRun { job: j.job.clone(), reasons: j.reasons.clone() })
+                .collect()
+        }),
+    }
+}
+
+fn print_human(r: &RunRecord, out: &RunOutcome) {
+    for (name, c) in &r.stages {
+        let mut parts = vec![];
+        for (n, w) in [
+            (c.ran, "ran"),
+            (c.cached, "cached"),
+            (c.restored, "restored"),
+            (c.failed, "failed"),
+            (c.skipped, "skipped"),
+            (c.would_run, "would run"),
+        ] {
+            if n > 0 {
+                parts.push(format!("{n} {w}"));
+            }
+        }
+        outln!("{name}: {} job(s){}{}", c.total, if parts.is_empty() { "" } else { ": " }, parts.join(", "));
+    }
+    for w in r.would_run.iter().flatten() {
+        outln!("  would run {}: {}", w.job, w.reasons.join("; "));
+    }
+    for s in &out.unknown_stages {
+        outln!("{s}: jobs known once its upstream has run");
+    }
+    for f in &r.failures {
+        eprintln!("error: job {} failed: {}", f.job, f.message);
+        if let Some(l) = &f.log {
+            eprintln!("  log: {l}");
+        }
+    }
+    let t = &r.jobs;
+    outln!(
+        "{} job(s) in {:.2}s: {} ran, {} cached, {} restored, {} failed, {} skipped",
+        t.total,
+        out.wall_s,
+        t.ran,
+        t.cached,
+        t.restored,
+        t.failed,
+        t.skipped
+    );
+}

@@ -1,0 +1,71 @@
+//! The cache's housekeeping commands: `hangar gc` (drop what no pipeline's latest run
+//! refers to) and `hangar verify` (re-hash the object store; exit 1 on damage).
+
+use super::context::Env;
+use super::error::{io_err, CliError};
+use hangar_engine::cache::gc;
+
+pub fn gc(env: &Env, dry_run: bool) -> Result<i32, CliError> {
+    let cache = env.open_cache()?;
+    let r = gc::gc(&cache, dry_run).map_err(io_err("gc failed"))?;
+    if env.json {
+        outln!("{}", serde_json::to_string(&r).unwrap_or_default());
+        return Ok(0);
+    }
+    let verb = if dry_run { "would free" } else { "freed" };
+    outln!(
+        "{verb} {} in {} object(s); {} job entr(ies), {} log dir(s); kept {} job(s), {} object(s)",
+        human_bytes(r.bytes_freed),
+        r.objects_removed,
+        r.jobs_removed,
+        r.log_dirs_removed,
+        r.jobs_kept,
+        r.objects_kept
+    );
+    for p in &r.pipelines_forgotten {
+        outln!("forgot pipeline `{p}` (its file is gone)");
+    }
+    for w in &r.workspaces_unseen {
+        outln!("kept the entries of workspace `{w}` (it is not visible from here)");
+    }
+    Ok(0)
+}
+
+pub fn verify(env: &Env, repair: bool) -> Result<i32, CliError> {
+    let cache = env.open_cache()?;
+    let r = gc::verify(&cache).map_err(io_err("verify failed"))?;
+    if repair {
+        for name in &r.corrupt {
+            if let Ok(h) = hangar_engine::fingerprint::Hash::from_hex(name) {
+                let _ = std::fs::remove_file(cache.objects.path_of(&h));
+            }
+        }
+    }
+    if env.json {
+        outln!(
+            "{}",
+            serde_json::json!({ "ok": r.ok(), "objects_checked": r.objects_checked, "corrupt": r.corrupt, "missing": r.missing, "repaired": repair })
+        );
+    } else {
+        outln!("checked {} object(s): {} corrupt, {} missing", r.objects_checked, r.corrupt.len(), r.missing.len());
+        for c in &r.corrupt {
+            outln!("corrupt: objects/{}/{}", &c[..2], &c[2..]);
+        }
+        for m in &r.missing {
+            outln!("missing: {} of {} ({})", m.path, m.job, m.hash);
+        }
+        if !r.ok() && !repair {
+            outln!("help: `hangar verify --repair` deletes corrupt objects; jobs that need a lost object run again");
+        }
+    }
+    Ok(if r.ok() { 0 } else { 1 })
+}
+
+fn human_bytes(b: u64) -> String {
+    match b {
+        b if b >= 1 << 30 => format!("{:.1} GiB", b as f64 / (1u64 << 30) as f64),
+        b if b >= 1 << 20 => format!("{:.1} MiB", b as f64 / (1u64 << 20) as f64),
+        b if b >= 1 << 10 => format!("{:.1} KiB", b as f64 / 1024.0),
+        b => format!("{b} B"),
+    }
+}
