@@ -13,6 +13,7 @@ use super::svg::{line_chart, Series};
 use super::{Ctx, JobFiles};
 use hangar_geometry::mesh::TriMesh;
 use hangar_geometry::render::{render_views, write_png, Colouring, RenderOptions};
+use hangar_seg::train::{EpochMetrics, Metrics};
 use hangar_seg::CLASSES;
 use hangar_stages::tables::{count_pm, pct_pm, TablesDoc};
 use serde_json::Value;
@@ -80,9 +81,22 @@ fn find<'a>(job: &'a JobFiles, suffix: &str) -> Option<&'a str> {
     job.outputs.iter().map(String::as_str).find(|o| o.ends_with(suffix))
 }
 
-fn read_json(ctx: &Ctx, rel: &str) -> Result<Value, String> {
-    let bytes = std::fs::read(ctx.workspace.join(rel)).map_err(|e| format!("{rel}: {e}"))?;
-    serde_json::from_slice(&bytes).map_err(|e| format!("{rel}: {e}"))
+/// Why a figure or table could not be drawn: the text of its note.
+#[derive(Debug, thiserror::Error)]
+enum SectionError {
+    #[error("{path}: {source}")]
+    Io { path: String, source: std::io::Error },
+    #[error("{path}: {source}")]
+    Json { path: String, source: serde_json::Error },
+    /// An artefact that reads but does not fit (its reader's message, or what is off).
+    #[error("{0}")]
+    Artefact(String),
+}
+
+fn read_json(ctx: &Ctx, rel: &str) -> Result<Value, SectionError> {
+    let bytes =
+        std::fs::read(ctx.workspace.join(rel)).map_err(|source| SectionError::Io { path: rel.into(), source })?;
+    serde_json::from_slice(&bytes).map_err(|source| SectionError::Json { path: rel.into(), source })
 }
 
 /// The JSON output of `job` ending in `suffix` and its path: `None` when the job has no such
@@ -99,6 +113,24 @@ fn job_json<'a>(
         Ok(v) => Some((rel, v)),
         Err(e) => {
             *s += &ctx.note(format!("{what} of {}: {e}", job.job));
+            None
+        }
+    }
+}
+
+/// [`job_json`], parsed as `T` (a note about `what` when it does not parse).
+fn job_doc<'a, T: serde::de::DeserializeOwned>(
+    ctx: &mut Ctx,
+    s: &mut String,
+    job: &'a JobFiles,
+    suffix: &str,
+    what: &str,
+) -> Option<(&'a str, T)> {
+    let (rel, v) = job_json(ctx, s, job, suffix, what)?;
+    match serde_json::from_value(v) {
+        Ok(doc) => Some((rel, doc)),
+        Err(e) => {
+            *s += &ctx.note(format!("{what} of {}: {rel}: {e}", job.job));
             None
         }
     }
@@ -133,41 +165,42 @@ fn model_of(ctx: &Ctx, job: &JobFiles) -> String {
         .unwrap_or_default()
 }
 
-fn curve(m: &Value, key: &str) -> Vec<(f64, f64)> {
-    m["epochs"]
-        .as_array()
-        .into_iter()
-        .flatten()
-        .filter_map(|e| Some((e["epoch"].as_f64()?, e[key].as_f64()?)))
-        .collect()
+/// One number per epoch, as chart points (epoch, value).
+fn curve(m: &Metrics, value: fn(&EpochMetrics) -> f64) -> Vec<(f64, f64)> {
+    m.epochs.iter().map(|e| (e.epoch as f64, value(e))).collect()
+}
+
+/// A train job's table row after its first cell: epochs, best epoch, best validation
+/// accuracy, majority-class rate, parameters.
+fn training_row(m: &Metrics) -> [String; 5] {
+    [
+        m.epochs.len().to_string(),
+        m.best_epoch.to_string(),
+        pct(m.best_val_acc),
+        pct(m.majority_val_acc),
+        m.parameters.to_string(),
+    ]
 }
 
 /// One train job: its figures, train vs validation curves.
 fn training_job(ctx: &mut Ctx, s: &mut String, job: &JobFiles) {
-    let Some((rel, m)) = job_json(ctx, s, job, "metrics.json", "training curves") else { return };
+    let Some((rel, m)) = job_doc::<Metrics>(ctx, s, job, "metrics.json", "training curves") else { return };
     let model = model_of(ctx, job);
-    let epochs = m["epochs"].as_array().map_or(0, Vec::len);
-    let best = m["best_epoch"].as_f64();
+    let best = Some(m.best_epoch as f64);
     *s += &format!("<h3>{} <span class=\"meta\">{}</span></h3>", esc(&job.job), esc(&model));
     *s += &html::table(
         &format!("training-{}", job.job),
         &["epochs", "best epoch", "best validation accuracy", "majority-class rate", "parameters"],
-        &[vec![
-            epochs.to_string(),
-            num(&m["best_epoch"]),
-            m["best_val_acc"].as_f64().map(pct).unwrap_or_default(),
-            m["majority_val_acc"].as_f64().map(pct).unwrap_or_default(),
-            num(&m["parameters"]),
-        ]],
+        &[training_row(&m).to_vec()],
     );
-    let series = |a: &str, b: &str| {
+    let series = |a: fn(&EpochMetrics) -> f64, b: fn(&EpochMetrics) -> f64| {
         vec![
             Series { name: "train".into(), colour: "#1f77b4", points: curve(&m, a) },
             Series { name: "validation".into(), colour: "#ff7f0e", points: curve(&m, b) },
         ]
     };
-    *s += &line_chart("loss per epoch", "epoch", &series("train_loss", "val_loss"), best);
-    *s += &line_chart("face accuracy per epoch", "epoch", &series("train_acc", "val_acc"), best);
+    *s += &line_chart("loss per epoch", "epoch", &series(|e| e.train_loss, |e| e.val_loss), best);
+    *s += &line_chart("face accuracy per epoch", "epoch", &series(|e| e.train_acc, |e| e.val_acc), best);
     *s += &format!("<p class=\"meta\">dashed: the best epoch, whose weights are kept · {}</p>", ctx.link(rel));
 }
 
@@ -183,20 +216,13 @@ fn training_group(ctx: &mut Ctx, s: &mut String, key: &str, group: &[Seeded]) {
     );
     let (mut rows, mut loss, mut val, mut links, mut best) = (vec![], vec![], vec![], vec![], vec![]);
     for (i, (seed, job)) in group.iter().enumerate() {
-        let Some((rel, m)) = job_json(ctx, s, job, "metrics.json", "training curves") else { continue };
+        let Some((rel, m)) = job_doc::<Metrics>(ctx, s, job, "metrics.json", "training curves") else { continue };
         let name = format!("seed {}", seed.as_deref().unwrap_or("?"));
         let colour = PALETTE[i % PALETTE.len()];
-        rows.push(vec![
-            esc(&name),
-            m["epochs"].as_array().map_or(0, Vec::len).to_string(),
-            num(&m["best_epoch"]),
-            m["best_val_acc"].as_f64().map(pct).unwrap_or_default(),
-            m["majority_val_acc"].as_f64().map(pct).unwrap_or_default(),
-            num(&m["parameters"]),
-        ]);
-        best.extend(m["best_val_acc"].as_f64());
-        loss.push(Series { name: name.clone(), colour, points: curve(&m, "train_loss") });
-        val.push(Series { name, colour, points: curve(&m, "val_acc") });
+        rows.push([vec![esc(&name)], training_row(&m).to_vec()].concat());
+        best.push(m.best_val_acc);
+        loss.push(Series { name: name.clone(), colour, points: curve(&m, |e| e.train_loss) });
+        val.push(Series { name, colour, points: curve(&m, |e| e.val_acc) });
         links.push(ctx.link(rel));
     }
     if rows.is_empty() {
@@ -229,14 +255,7 @@ pub fn paper_tables(ctx: &mut Ctx, jobs: &[&JobFiles]) -> String {
     }
     let mut s = String::from("<h2 id=\"tables\">Tables over seeds</h2>");
     for job in jobs {
-        let Some((rel, v)) = job_json(ctx, &mut s, job, "tables.json", "tables") else { continue };
-        let doc: TablesDoc = match serde_json::from_value(v) {
-            Ok(d) => d,
-            Err(e) => {
-                s += &ctx.note(format!("tables of {}: {rel}: {e}", job.job));
-                continue;
-            }
-        };
+        let Some((rel, doc)) = job_doc::<TablesDoc>(ctx, &mut s, job, "tables.json", "tables") else { continue };
         let seeds = |v: &[u64]| v.iter().map(u64::to_string).collect::<Vec<_>>().join(", ");
         let t1: Vec<Vec<String>> = doc
             .table1
@@ -433,11 +452,11 @@ fn class_colouring(classes: Vec<u32>) -> Colouring {
     Colouring { face_colour: classes, labels }
 }
 
-fn render(ctx: &mut Ctx, mesh: &TriMesh, colours: &Colouring, title: &str, file: &str) -> Result<String, String> {
+fn render(ctx: &mut Ctx, mesh: &TriMesh, colours: &Colouring, title: &str, file: &str) -> Result<String, SectionError> {
     let opts = RenderOptions { width: 1040, height: 780, title: Some(title.to_string()) };
     let img = render_views(mesh, colours, &opts);
     let path = ctx.img_dir.join(file);
-    write_png(&img, &path).map_err(|e| format!("{}: {e}", path.display()))?;
+    write_png(&img, &path).map_err(|source| SectionError::Io { path: path.display().to_string(), source })?;
     ctx.images += 1;
     Ok(format!(
         "<figure><img class=\"render\" src=\"img/{}\" alt=\"{}\"><figcaption>{}</figcaption></figure>",
@@ -494,13 +513,14 @@ fn job_heading(s: &mut String, job: &JobFiles, shown: usize) {
     }
 }
 
-fn prediction_pair(ctx: &mut Ctx, job: &str, dir: &Path, stem: &str, mesh: &str) -> Result<String, String> {
-    let tri = hangar_geometry::mesh::read_obj(&ctx.workspace.join(mesh))?;
+fn prediction_pair(ctx: &mut Ctx, job: &str, dir: &Path, stem: &str, mesh: &str) -> Result<String, SectionError> {
+    let tri = hangar_geometry::mesh::read_obj(&ctx.workspace.join(mesh)).map_err(SectionError::Artefact)?;
     let probs_rel = dir.join(format!("{stem}.probs.csv"));
-    let probs = hangar_cad::conformal::read_probs_csv(&ctx.workspace.join(&probs_rel)).map_err(|e| e.to_string())?;
+    let probs = hangar_cad::conformal::read_probs_csv(&ctx.workspace.join(&probs_rel))
+        .map_err(|e| SectionError::Artefact(e.to_string()))?;
     let labels_rel = dir.join(format!("{stem}.labels.csv"));
     let text = std::fs::read_to_string(ctx.workspace.join(&labels_rel))
-        .map_err(|e| format!("{}: {e}", labels_rel.display()))?;
+        .map_err(|source| SectionError::Io { path: labels_rel.display().to_string(), source })?;
     let other = CLASSES.len() as u32;
     let truth: Vec<u32> = text
         .lines()
@@ -508,12 +528,12 @@ fn prediction_pair(ctx: &mut Ctx, job: &str, dir: &Path, stem: &str, mesh: &str)
         .map(|l| l.trim().parse::<i64>().ok().filter(|&c| c >= 0 && (c as u32) < other).map_or(other, |c| c as u32))
         .collect();
     if truth.len() != tri.triangles.len() || probs.len() != tri.triangles.len() {
-        return Err(format!(
+        return Err(SectionError::Artefact(format!(
             "{mesh} has {} faces but {} labels and {} probability rows",
             tri.triangles.len(),
             truth.len(),
             probs.len()
-        ));
+        )));
     }
     let predicted: Vec<u32> =
         probs.iter().map(|r| (0..r.len()).fold(0, |b, c| if r[c] > r[b] { c } else { b }) as u32).collect();
@@ -556,14 +576,14 @@ pub fn cad_renders(ctx: &mut Ctx, jobs: &[&JobFiles], all_files: &[&str]) -> Str
     s
 }
 
-fn cad_pair(ctx: &mut Ctx, job: &str, rel: &str, all_files: &[&str]) -> Result<String, String> {
+fn cad_pair(ctx: &mut Ctx, job: &str, rel: &str, all_files: &[&str]) -> Result<String, SectionError> {
     let votes = read_json(ctx, rel)?;
-    let variant = votes["variant"].as_str().ok_or_else(|| format!("{rel}: no `variant`"))?;
+    let variant = votes["variant"].as_str().ok_or_else(|| SectionError::Artefact(format!("{rel}: no `variant`")))?;
     let cad_name = format!("{variant}.cad.json");
     let cad_rel = all_files
         .iter()
         .find(|f| Path::new(f).file_name().is_some_and(|n| n.to_string_lossy() == cad_name))
-        .ok_or_else(|| format!("no job output named {cad_name}"))?;
+        .ok_or_else(|| SectionError::Artefact(format!("no job output named {cad_name}")))?;
     let cad = read_json(ctx, cad_rel)?;
     let class_of = |name: Option<&str>| -> u32 {
         name.and_then(|n| CLASSES.iter().position(|c| *c == n)).map_or(CLASSES.len() as u32, |i| i as u32)
@@ -607,7 +627,7 @@ fn cad_pair(ctx: &mut Ctx, job: &str, rel: &str, all_files: &[&str]) -> Result<S
         }
     }
     if mesh.triangles.is_empty() {
-        return Err(format!("{cad_rel}: no surface grids"));
+        return Err(SectionError::Artefact(format!("{cad_rel}: no surface grids")));
     }
     mesh.groups.push("surfaces".into());
     let mesh_name = votes["mesh"].as_str().unwrap_or(variant);
@@ -673,5 +693,43 @@ mod tests {
         let first: Vec<&str> = first_seeds(&mut s, &refs).iter().map(|j| j.job.as_str()).collect();
         assert_eq!(first, ["t[model=gat,seed=2]", "t[model=gcn,seed=1]", "u"]);
         assert!(s.contains("t[model=gat] (seed 2 of 2)") && !s.contains("gcn"), "{s}");
+    }
+
+    #[test]
+    fn training_reads_metrics_json_through_its_type_and_notes_one_that_does_not_fit() {
+        use hangar_seg::train::{EpochMetrics, Metrics};
+        let dir = tempfile::tempdir().unwrap();
+        let ws = dir.path();
+        let m = Metrics {
+            epochs: (0..3)
+                .map(|epoch| EpochMetrics {
+                    epoch,
+                    lr: 0.01,
+                    train_loss: 1.0,
+                    train_acc: 0.5,
+                    val_loss: 1.0,
+                    val_acc: 0.5,
+                    seconds: 0.0,
+                })
+                .collect(),
+            best_epoch: 2,
+            best_val_acc: 0.8123,
+            majority_val_acc: 0.3,
+            parameters: 1234,
+        };
+        for (job, text) in [("t", serde_json::to_string(&m).unwrap()), ("u", r#"{"epochs": []}"#.to_string())] {
+            std::fs::create_dir_all(ws.join(job)).unwrap();
+            std::fs::write(ws.join(job).join("metrics.json"), text).unwrap();
+        }
+        let files =
+            |id: &str| JobFiles { stage: "t".into(), job: id.into(), outputs: vec![format!("{id}/metrics.json")] };
+        let jobs = [files("t"), files("u")];
+        let refs: Vec<&JobFiles> = jobs.iter().collect();
+        let mut ctx =
+            Ctx { workspace: ws, img_dir: ws.join("img"), link_prefix: "../".into(), images: 0, notes: vec![] };
+        let html = training(&mut ctx, &refs);
+        assert!(html.contains("<td>3</td><td>2</td><td>81.23 %</td><td>30.00 %</td><td>1234</td>"), "{html}");
+        assert_eq!(ctx.notes.len(), 1, "{:?}", ctx.notes);
+        assert!(ctx.notes[0].starts_with("training curves of u: u/metrics.json: missing field"), "{:?}", ctx.notes);
     }
 }
