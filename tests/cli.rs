@@ -1,0 +1,124 @@
+//! The bytes of what the pipeline commands print and write, which scripts read: `run
+//! --json` is the stored run record (keys sorted), `log` lines keep their layout, old run
+//! records (without the fields added later) still read, `hangar.lock` is pretty JSON with
+//! sorted keys, and `dag --format` takes exactly the engine's format names.
+
+mod common;
+use common::Ws;
+
+const PIPE: &str = "
+name: tiny
+metrics: [out/m.json]
+stages:
+  a:
+    run: |
+      echo '{\"acc\": 0.5, \"n\": 3}' > ${out}
+    outs: [out/m.json]
+  b:
+    deps: [a]
+    run: cat ${deps} > ${out}
+    outs: [out/b.txt]
+";
+
+fn ws() -> Ws {
+    let ws = Ws::new();
+    ws.write("p.yaml", PIPE);
+    ws
+}
+
+#[test]
+fn run_json_is_the_stored_record_with_sorted_keys() {
+    let ws = ws();
+    let run = ws.run_ok("p.yaml", &[]);
+    let keys: Vec<&str> = run.json.as_object().unwrap().keys().map(String::as_str).collect();
+    assert_eq!(
+        keys,
+        ["cancelled", "dry_run", "failures", "jobs", "metrics", "pipeline", "run_id", "stages", "wall_s", "would_run"]
+    );
+    assert!(run.stdout.starts_with("{\"cancelled\":false,\"dry_run\":false,\"failures\":[],\"jobs\":{\"cached\":0,"));
+    assert_eq!(run.json["metrics"]["out/m.json"], serde_json::json!({"acc": 0.5, "n": 3}));
+    assert!(run.json["would_run"].is_null());
+    let log = ws.hangar(&["log", "--json"]);
+    assert_eq!(log.json["runs"][0], run.json, "the record is stored as printed");
+
+    let dry = ws.hangar(&["run", "p.yaml", "-n", "--json"]);
+    assert!(dry.json["metrics"].is_null() && dry.json["would_run"] == serde_json::json!([]), "{}", dry.stdout);
+    assert_eq!(ws.hangar(&["log", "--json"]).json["runs"].as_array().unwrap().len(), 1, "dry runs are not stored");
+}
+
+#[test]
+fn log_lines_keep_their_layout() {
+    let ws = ws();
+    let run = ws.run_ok("p.yaml", &[]);
+    let log = ws.hangar(&["log"]);
+    assert_eq!(log.code, 0);
+    let lines: Vec<&str> = log.stdout.lines().collect();
+    assert_eq!(lines.len(), 2, "{}", log.stdout);
+    // Counts unpadded, the pipeline padded to 28, the wall time to 8.
+    let head = format!(
+        "{}  {:<28} 2 jobs: 2 ran, 0 cached, 0 restored, 0 failed  ",
+        run.json["run_id"].as_str().unwrap(),
+        "p.yaml"
+    );
+    assert!(lines[0].starts_with(&head) && lines[0].ends_with('s'), "{:?}", lines[0]);
+    assert_eq!(lines[0].len(), head.len() + 9, "{:?}", lines[0]);
+    assert_eq!(lines[1], "    out/m.json: acc=0.5000, n=3");
+}
+
+#[test]
+fn old_run_records_still_read() {
+    let ws = ws();
+    ws.run_ok("p.yaml", &[]);
+    {
+        // A record as the first versions wrote it: no metrics, failures, would_run or
+        // cancelled, and stage counts without the later ones.
+        let cache = hangar::cache::Cache::open(&ws.p("cache")).unwrap();
+        let old = r#"{"run_id":"20000101T000000Z-1","pipeline":"p.yaml","dry_run":false,"jobs":{"total":2,"ran":2,"cached":0,"failed":0,"wall_s":0.25},"stages":{"a":{"total":1,"ran":1},"b":{"total":1,"ran":1}},"wall_s":0.5}"#;
+        cache.runs.insert("20000101T000000Z-1", old.as_bytes()).unwrap();
+        cache.runs.insert("garbage", &b"not a record"[..]).unwrap();
+        cache.flush().unwrap();
+    }
+    let log = ws.hangar(&["log"]);
+    assert_eq!(log.code, 0, "{}", log.stderr);
+    let last = log.stdout.lines().last().unwrap();
+    assert!(
+        last.starts_with("20000101T000000Z-1  p.yaml") && last.contains("2 jobs: 2 ran, 0 cached, 0 restored"),
+        "{last}"
+    );
+    let json = ws.hangar(&["log", "--json"]);
+    assert_eq!(json.json["runs"].as_array().unwrap().len(), 2, "the garbage entry is skipped");
+    let report = ws.hangar(&["report", "p.yaml", "--run", "20000101T000000Z-1", "--json"]);
+    assert_eq!(report.code, 0, "{}\n{}", report.stdout, report.stderr);
+    assert_eq!(report.json["run_id"], "20000101T000000Z-1");
+    let page = ws.read("report/index.html");
+    assert!(page.contains("run 20000101T000000Z-1") && !page.contains("id=\"metrics\""), "no metrics, no section");
+}
+
+#[test]
+fn the_lockfile_is_pretty_json_with_sorted_keys_and_keeps_other_pipelines() {
+    let ws = ws();
+    ws.write("q.yaml", "stages:\n  z:\n    run: echo z > ${out}\n    outs: [out/z.txt]\n");
+    ws.run_ok("q.yaml", &[]);
+    let run = ws.run_ok("p.yaml", &[]);
+    let text = ws.read("hangar.lock");
+    let lock: serde_json::Value = serde_json::from_str(&text).unwrap();
+    assert_eq!(text, serde_json::to_string_pretty(&lock).unwrap(), "pretty, sorted, no trailing newline");
+    assert_eq!(lock.as_object().unwrap().keys().collect::<Vec<_>>(), ["p.yaml", "q.yaml"]);
+    let p = &lock["p.yaml"];
+    assert_eq!(p["run"], run.json["run_id"]);
+    assert_eq!(p["stages"]["a"]["a"].as_object().unwrap().keys().collect::<Vec<_>>(), ["key", "outputs"]);
+    assert!(p["stages"]["b"]["b"]["outputs"]["out/b.txt"].as_str().is_some_and(|h| h.len() == 64));
+}
+
+#[test]
+fn dag_formats_are_the_engines_names() {
+    let ws = ws();
+    let text = ws.hangar(&["dag", "p.yaml"]);
+    assert_eq!(text.stdout, "a (run)\nb (run)  <- a\n");
+    let dot = ws.hangar(&["dag", "p.yaml", "--format", "mermaid", "--json"]);
+    assert_eq!(dot.json["format"], "mermaid");
+    assert!(dot.json["graph"].as_str().unwrap().starts_with("flowchart LR\n"));
+    let bad = ws.hangar(&["dag", "p.yaml", "--format", "Dot"]);
+    assert_eq!(bad.code, 2);
+    assert!(bad.stderr.contains("[possible values: dot, mermaid, text]"), "{}", bad.stderr);
+}
