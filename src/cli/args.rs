@@ -165,7 +165,7 @@ pub enum Command {
     },
 }
 
-// `hangar run`'s flags. (No doc comment: clap would show it in place of the variant's.)
+// `hangar run`'s flags; its help text is the doc comment of `Command::Run`.
 #[derive(clap::Args, Debug)]
 pub struct RunArgs {
     #[arg(default_value = DEFAULT_PIPELINE)]

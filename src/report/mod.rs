@@ -5,8 +5,9 @@
 //! evaluation tables, renders and links.
 //!
 //! It sits on top like the CLI: it reads the pipeline (graph, stage kinds), the run record
-//! in the cache, and `hangar.lock` (which files each job produced), and hands the files of
-//! known kinds to [`sections`]. The page is built in a sibling temporary folder and renamed
+//! in the cache (`hangar_engine::cache::runs::RunRecord`), and `hangar.lock` (which files
+//! each job produced; `crate::cli::lockfile`, the module that writes it), and hands the
+//! files of known kinds to [`sections`]. The page is built in a sibling temporary folder and renamed
 //! into place, so an interrupted report never leaves a half-written page behind.
 
 pub mod html;
