@@ -20,6 +20,7 @@ pub mod latest;
 pub mod objects;
 pub mod orphans;
 pub mod publish;
+pub mod runs;
 
 use crate::fingerprint::{Fingerprinter, Hash};
 use journal::Journal;
