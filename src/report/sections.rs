@@ -514,7 +514,8 @@ fn job_heading(s: &mut String, job: &JobFiles, shown: usize) {
 }
 
 fn prediction_pair(ctx: &mut Ctx, job: &str, dir: &Path, stem: &str, mesh: &str) -> Result<String, SectionError> {
-    let tri = hangar_geometry::mesh::read_obj(&ctx.workspace.join(mesh)).map_err(|e| SectionError::Artefact(e.to_string()))?;
+    let tri = hangar_geometry::mesh::read_obj(&ctx.workspace.join(mesh))
+        .map_err(|e| SectionError::Artefact(e.to_string()))?;
     let probs_rel = dir.join(format!("{stem}.probs.csv"));
     let probs = hangar_cad::conformal::read_probs_csv(&ctx.workspace.join(&probs_rel))
         .map_err(|e| SectionError::Artefact(e.to_string()))?;
