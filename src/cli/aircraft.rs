@@ -12,7 +12,10 @@ fn geom_err(message: String) -> CliError {
 }
 
 fn load(path: &Path) -> Result<Model, CliError> {
-    hangar_geometry::geom::load(path).map_err(|e| geom_err(e.to_string()))
+    hangar_geometry::geom::load(path).map_err(|e| match e.help() {
+        Some(help) => geom_err(format!("{e}\n  help: {help}")),
+        None => geom_err(e.to_string()),
+    })
 }
 
 pub fn inspect(path: &Path, params: bool, geom_filter: Option<&str>, json: bool) -> Result<i32, CliError> {
