@@ -1,8 +1,16 @@
 //! Built-in stage kinds: the trait a kind implements and the registry the CLI fills.
 //!
-//! The engine knows kinds only through this trait; the domain's kinds live in `stages`.
+//! The engine knows kinds only through the object-safe [`Builtin`]; the domain's kinds live
+//! in `stages`, each written as a [`TypedBuiltin`] whose `with:` arguments are a serde
+//! struct, wrapped in [`Typed`]. The same parse of `with` serves the loader's check
+//! ([`Builtin::check_with`], before anything runs) and the job (which renders per-job
+//! values first), so both give the same messages.
 
+pub mod args;
+
+pub use crate::pipeline::error::{ArgError, ArgProblem};
 use crate::pipeline::KindCatalog;
+use serde::de::DeserializeOwned;
 use std::collections::BTreeMap;
 use std::path::{Path, PathBuf};
 use std::sync::Arc;
@@ -50,6 +58,122 @@ pub trait Builtin: Send + Sync {
     fn input_part(&self, _with: &serde_json::Value, _arg: &str, _abs: &Path) -> Option<Vec<u8>> {
         None
     }
+    /// Checks `with` (rendered as far as the caller can) against the kind's arguments,
+    /// running nothing. The default takes anything.
+    fn check_with(&self, _with: &serde_json::Value) -> Result<(), ArgError> {
+        Ok(())
+    }
+}
+
+/// A built-in kind with typed arguments; register it as `Typed(kind)`.
+pub trait TypedBuiltin: Send + Sync {
+    /// The `with:` arguments: a struct with `#[serde(deny_unknown_fields)]`, numbers and
+    /// booleans read through [`args`] (a rendered template is text).
+    type Args: DeserializeOwned;
+    fn name(&self) -> &'static str;
+    /// Part of every job key of this kind: bump it when outputs would change.
+    fn version(&self) -> &'static str;
+    fn run(&self, args: Self::Args, ctx: &mut BuiltinCtx) -> Result<(), BuiltinError>;
+    /// As [`Builtin::input_part`], given the parsed arguments (`with` that does not parse
+    /// makes the whole file count).
+    fn input_part(&self, _args: &Self::Args, _arg: &str, _abs: &Path) -> Option<Vec<u8>> {
+        None
+    }
+}
+
+/// The [`Builtin`] of a [`TypedBuiltin`]: parses `with` into its arguments, then runs it.
+pub struct Typed<K>(pub K);
+
+impl<K: TypedBuiltin> Builtin for Typed<K> {
+    fn name(&self) -> &'static str {
+        self.0.name()
+    }
+
+    fn version(&self) -> &'static str {
+        self.0.version()
+    }
+
+    fn run(&self, ctx: &mut BuiltinCtx) -> Result<(), BuiltinError> {
+        let args = parse_args::<K::Args>(self.0.name(), ctx.with).map_err(|e| BuiltinError(e.to_string()))?;
+        self.0.run(args, ctx)
+    }
+
+    fn input_part(&self, with: &serde_json::Value, arg: &str, abs: &Path) -> Option<Vec<u8>> {
+        let args = parse_args::<K::Args>(self.0.name(), with).ok()?;
+        self.0.input_part(&args, arg, abs)
+    }
+
+    fn check_with(&self, with: &serde_json::Value) -> Result<(), ArgError> {
+        parse_args::<K::Args>(self.0.name(), with).map(|_| ())
+    }
+}
+
+/// `with` as kind `kind`'s arguments `A`; `null` (no `with:`) is no arguments.
+pub fn parse_args<A: DeserializeOwned>(kind: &str, with: &serde_json::Value) -> Result<A, ArgError> {
+    let empty = serde_json::Value::Object(Default::default());
+    let with = if with.is_null() { &empty } else { with };
+    serde_path_to_error::deserialize(with).map_err(|e| arg_error(kind, args::field_names::<A>(), e))
+}
+
+fn arg_error(kind: &str, names: &[&str], e: serde_path_to_error::Error<serde_json::Error>) -> ArgError {
+    use serde_path_to_error::Segment;
+    let mut field = String::new();
+    for seg in e.path().iter() {
+        match seg {
+            Segment::Seq { index } => field.push_str(&format!("[{index}]")),
+            Segment::Map { key } | Segment::Enum { variant: key } => {
+                if !field.is_empty() {
+                    field.push('.');
+                }
+                field.push_str(key);
+            }
+            Segment::Unknown => {}
+        }
+    }
+    let mut message = e.into_inner().to_string();
+    let quoted = |rest: &str| rest.split('`').next().unwrap_or_default().to_string();
+    if let Some(rest) = message.strip_prefix("unknown field `") {
+        let word = quoted(rest);
+        if field.rsplit('.').next() != Some(word.as_str()) {
+            field = if field.is_empty() { word.clone() } else { format!("{field}.{word}") };
+        }
+        let help = crate::pipeline::error::did_you_mean(&word, names.iter().copied())
+            .map(|s| format!("did you mean `{s}`?"))
+            .unwrap_or_else(|| match names {
+                [] => format!("`{kind}` takes no arguments"),
+                _ => {
+                    format!("`{kind}` takes {}", names.iter().map(|n| format!("`{n}`")).collect::<Vec<_>>().join(", "))
+                }
+            });
+        return ArgError {
+            kind: kind.into(),
+            field,
+            problem: ArgProblem::Unknown,
+            message: format!("unknown argument `{word}`"),
+            help: Some(help),
+        };
+    }
+    if let Some(rest) = message.strip_prefix("missing field `") {
+        let word = quoted(rest);
+        return ArgError {
+            kind: kind.into(),
+            field,
+            message: format!("`{kind}` needs the argument `{word}`"),
+            problem: ArgProblem::Missing(word),
+            help: None,
+        };
+    }
+    // The list helpers name the element in front of their message: `[1] must be ...`.
+    if let Some((index, rest)) = message.strip_prefix('[').and_then(|m| m.split_once("] ")) {
+        if index.chars().all(|c| c.is_ascii_digit()) {
+            field.push_str(&format!("[{index}]"));
+            message = rest.to_string();
+        }
+    }
+    if let Some(i) = message.find("expected struct ") {
+        message.replace_range(i.., "expected a map of arguments");
+    }
+    ArgError { kind: kind.into(), field, problem: ArgProblem::Invalid, message, help: None }
 }
 
 #[derive(Default, Clone)]
@@ -60,6 +184,11 @@ pub struct Registry {
 impl Registry {
     pub fn register(&mut self, kind: Arc<dyn Builtin>) {
         self.kinds.insert(kind.name(), kind);
+    }
+
+    /// Registers a kind with typed arguments.
+    pub fn register_typed<K: TypedBuiltin + 'static>(&mut self, kind: K) {
+        self.register(Arc::new(Typed(kind)));
     }
 
     pub fn get(&self, name: &str) -> Option<&Arc<dyn Builtin>> {
@@ -74,5 +203,9 @@ impl KindCatalog for Registry {
 
     fn kind_names(&self) -> Vec<String> {
         self.kinds.keys().map(|s| s.to_string()).collect()
+    }
+
+    fn check_with(&self, kind: &str, with: &serde_json::Value) -> Result<(), ArgError> {
+        self.kinds.get(kind).map_or(Ok(()), |k| k.check_with(with))
     }
 }

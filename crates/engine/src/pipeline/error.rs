@@ -38,6 +38,45 @@ impl PipelineError {
 
 pub use hangar_util::suggest::did_you_mean;
 
+/// A built-in kind's `with:` arguments that do not fit its argument type. The loader
+/// places it at `stages.<stage>.with.<field>`; a job that fails on it shows its `Display`.
+#[derive(Debug, Clone, PartialEq, Eq, thiserror::Error)]
+#[error("{}", self.render())]
+pub struct ArgError {
+    /// The built-in kind.
+    pub kind: String,
+    /// The argument path inside `with`: `epochs`, `holdout[1]`; empty for `with` itself.
+    pub field: String,
+    pub problem: ArgProblem,
+    pub message: String,
+    pub help: Option<String>,
+}
+
+/// What is wrong with the arguments.
+#[derive(Debug, Clone, PartialEq, Eq)]
+pub enum ArgProblem {
+    /// `field` is not an argument of the kind.
+    Unknown,
+    /// The kind needs this argument and `with` does not give it.
+    Missing(String),
+    /// `field`'s value has the wrong type or form.
+    Invalid,
+}
+
+impl ArgError {
+    fn render(&self) -> String {
+        let mut s = format!("`{}`: ", self.kind);
+        if !self.field.is_empty() {
+            s.push_str(&format!("`with.{}`: ", self.field));
+        }
+        s.push_str(&self.message);
+        if let Some(h) = &self.help {
+            s.push_str(&format!(" ({h})"));
+        }
+        s
+    }
+}
+
 #[cfg(test)]
 mod tests {
     #[test]

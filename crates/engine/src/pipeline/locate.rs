@@ -19,6 +19,8 @@ pub struct Pos {
 #[derive(Debug, Default, Clone)]
 pub struct Locator {
     positions: HashMap<String, Pos>,
+    /// Where each mapping value starts (a key's position is in `positions`).
+    values: HashMap<String, Pos>,
     /// Keys given twice in one mapping, in file order: serde keeps the last one silently.
     pub duplicates: Vec<Duplicate>,
 }
@@ -39,6 +41,7 @@ enum Frame {
 struct Walker {
     stack: Vec<Frame>,
     out: HashMap<String, Pos>,
+    values: HashMap<String, Pos>,
     duplicates: Vec<Duplicate>,
 }
 
@@ -58,7 +61,9 @@ impl Walker {
             Some(Frame::Map { path, pending_key, expect_key, .. }) => {
                 let key = pending_key.take()?;
                 *expect_key = true;
-                Some(join(path, &key))
+                let p = join(path, &key);
+                self.values.entry(p.clone()).or_insert(Pos { line: mark.line(), column: mark.col() + 1 });
+                Some(p)
             }
             Some(Frame::Seq { path, index }) => {
                 let p = format!("{path}[{index}]");
@@ -115,12 +120,26 @@ impl Locator {
     /// Walks `source`; a source that does not parse yields an empty locator (serde_yaml
     /// reports the parse error with its own position).
     pub fn new(source: &str) -> Locator {
-        let mut walker = Walker { stack: Vec::new(), out: HashMap::new(), duplicates: Vec::new() };
+        let mut walker =
+            Walker { stack: Vec::new(), out: HashMap::new(), values: HashMap::new(), duplicates: Vec::new() };
         let mut parser = Parser::new_from_str(source);
         if parser.load(&mut walker, false).is_err() {
             return Locator::default();
         }
-        Locator { positions: walker.out, duplicates: walker.duplicates }
+        Locator { positions: walker.out, values: walker.values, duplicates: walker.duplicates }
+    }
+
+    /// Where the value at `path` starts (for an error in the value, not its key), else
+    /// [`find`](Self::find)'s answer.
+    pub fn find_value(&self, path: &str) -> Option<Pos> {
+        let mut p = path;
+        loop {
+            if let Some(pos) = self.values.get(p).or_else(|| self.positions.get(p)) {
+                return Some(*pos);
+            }
+            let cut = p.rfind(['.', '['])?;
+            p = &p[..cut];
+        }
     }
 
     /// The position of `path`, or of its nearest ancestor that has one.
@@ -151,6 +170,9 @@ mod tests {
         // Unknown leaf falls back to its ancestor.
         assert_eq!(loc.find("stages.a.nothing"), Some(Pos { line: 3, column: 3 }));
         assert!(loc.duplicates.is_empty());
+        assert_eq!(loc.find_value("stages.a.run"), Some(Pos { line: 4, column: 10 }));
+        assert_eq!(loc.find_value("stages.b.deps"), Some(Pos { line: 6, column: 14 }));
+        assert_eq!(loc.find_value("stages.a.outs[1]").map(|p| p.column), Some(16));
     }
 
     #[test]

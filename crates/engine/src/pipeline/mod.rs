@@ -1,14 +1,15 @@
 //! The pipeline file: schema, validation with file:line:column errors, templates, stage graph.
 //!
 //! `load` turns YAML into a [`Pipeline`] whose every reference has been checked: stage names,
-//! input sets, `${...}` variables, built-in kinds, workspace-relative paths. Expansion into
-//! jobs happens later, in `plan`.
+//! input sets, `${...}` variables, built-in kinds and their `with:` arguments (see
+//! `with_check`), workspace-relative paths. Expansion into jobs happens later, in `plan`.
 
 pub mod dag;
 pub mod error;
 pub mod locate;
 pub mod schema;
 pub mod template;
+mod with_check;
 
 use error::{did_you_mean, PipelineError};
 use indexmap::IndexMap;
@@ -110,6 +111,11 @@ const CMD_ROOTS: &[&str] = &["params", "item", "matrix", "stage", "job", "in", "
 pub trait KindCatalog {
     fn has_kind(&self, name: &str) -> bool;
     fn kind_names(&self) -> Vec<String>;
+    /// Checks `with` (what the loader could render of it) against kind `kind`'s arguments;
+    /// the default takes anything.
+    fn check_with(&self, _kind: &str, _with: &serde_json::Value) -> Result<(), error::ArgError> {
+        Ok(())
+    }
 }
 
 struct Ctx<'a> {
@@ -356,6 +362,56 @@ pub fn check_rel_path(p: &str) -> Result<(), String> {
     Ok(())
 }
 
+/// The names a stage may refer to, and its place in the file: what every part of a
+/// stage's validation shares.
+struct StageCtx<'a> {
+    ctx: &'a Ctx<'a>,
+    params: &'a Value,
+    inputs: &'a IndexMap<String, InputSet>,
+    stage_names: &'a [String],
+    name: &'a str,
+}
+
+impl StageCtx<'_> {
+    /// `stages.<name>.<sub>`.
+    fn f(&self, sub: &str) -> String {
+        format!("stages.{}.{sub}", self.name)
+    }
+
+    fn suggest_stage(&self, w: &str) -> Option<String> {
+        did_you_mean(w, self.stage_names.iter().map(String::as_str).chain(self.inputs.keys().map(String::as_str)))
+            .map(|s| format!("did you mean `{s}`?"))
+    }
+}
+
+/// Checks a stage's templates' references and gathers the params they read.
+struct Refs<'a> {
+    ctx: &'a Ctx<'a>,
+    params: &'a Value,
+    has_item: bool,
+    matrix: &'a IndexMap<String, Vec<Value>>,
+    n_outs: usize,
+    /// Dotted param paths read.
+    reads: Vec<String>,
+}
+
+impl Refs<'_> {
+    /// Every reference of `t` (at `field`) has one of the `allowed` roots and resolves.
+    fn check(&mut self, field: String, t: &Template, allowed: &[&str]) -> Result<(), PipelineError> {
+        let ctx = self.ctx;
+        for v in t.vars() {
+            if !allowed.contains(&v.root.as_str()) {
+                let help = did_you_mean(&v.root, allowed.iter().copied()).map(|s| format!("did you mean `${{{s}}}`?"));
+                return Err(ctx
+                    .err(field, format!("`${{{}}}` cannot be used here (allowed: {})", v.dotted(), allowed.join(", ")))
+                    .help(help));
+            }
+            check_var(ctx, &field, v, self.params, self.has_item, self.matrix, &mut self.reads)?;
+        }
+        t.check_outs_index(self.n_outs).map_err(|m| ctx.err(field, m))
+    }
+}
+
 #[allow(clippy::too_many_arguments)]
 fn stage(
     ctx: &Ctx,
@@ -367,21 +423,54 @@ fn stage(
     name: String,
     rs: RawStage,
 ) -> Result<Stage, PipelineError> {
-    let f = |sub: &str| format!("stages.{name}.{sub}");
     let valid_name = !name.is_empty() && name.chars().all(|c| c.is_alphanumeric() || c == '_' || c == '-');
     if !valid_name {
         return Err(ctx.err(format!("stages.{name}"), "stage names use letters, digits, `_` and `-`"));
     }
-    let suggest_stage = |w: &str| {
-        did_you_mean(w, stage_names.iter().map(String::as_str).chain(inputs.keys().map(String::as_str)))
-            .map(|s| format!("did you mean `{s}`?"))
-    };
-
-    let foreach = match &rs.foreach {
+    let sc = StageCtx { ctx, params, inputs, stage_names, name: &name };
+    let foreach = stage_foreach(&sc, rs.foreach.as_ref())?;
+    check_matrix(&sc, &rs.matrix)?;
+    let mut refs =
+        Refs { ctx, params, has_item: foreach.is_some(), matrix: &rs.matrix, n_outs: rs.outs.len(), reads: Vec::new() };
+    let action = stage_action(&sc, &rs, kinds, &mut refs)?;
+    let outs = stage_outs(&sc, &rs.outs, &mut refs)?;
+    let deps = stage_deps(&sc, &rs.deps, &mut refs)?;
+    let (env, python_env) = stage_env(&sc, rs.env.as_ref(), &mut refs)?;
+    let params_read = stage_params(&sc, &rs.params, refs.reads)?;
+    let resources = stage_resources(&sc, rs.resources.as_ref())?;
+    let timeout = match &rs.timeout {
         None => None,
-        Some(Value::String(s)) => {
-            Some(resolve_foreach(ctx, &f("foreach"), s, None, inputs, stage_names, &name, &suggest_stage)?)
-        }
+        Some(v) => Some(parse_duration(v).map_err(|m| ctx.err(sc.f("timeout"), m))?),
+    };
+    Ok(Stage {
+        name,
+        index,
+        description: rs.description,
+        action,
+        foreach,
+        matrix: rs.matrix.into_iter().collect(),
+        deps,
+        outs,
+        params: params_read,
+        env,
+        python_env,
+        resources,
+        retries: rs.retries,
+        timeout,
+    })
+}
+
+/// `foreach: NAME` or `foreach: { stage: NAME, glob: PATTERN }`.
+fn stage_foreach(sc: &StageCtx, foreach: Option<&Value>) -> Result<Option<Foreach>, PipelineError> {
+    let ctx = sc.ctx;
+    let field = sc.f("foreach");
+    let suggest = |w: &str| sc.suggest_stage(w);
+    let resolve = |target: &str, glob_pat: Option<String>| {
+        resolve_foreach(ctx, &field, target, glob_pat, sc.inputs, sc.stage_names, sc.name, &suggest)
+    };
+    match foreach {
+        None => Ok(None),
+        Some(Value::String(s)) => Ok(Some(resolve(s, None)?)),
         Some(Value::Mapping(m)) => {
             let mut stage = None;
             let mut glob_pat = None;
@@ -390,54 +479,47 @@ fn stage(
                     (Some("stage"), Some(s)) => stage = Some(s.to_string()),
                     (Some("glob"), Some(g)) => {
                         glob::Pattern::new(g)
-                            .map_err(|e| ctx.err(f("foreach.glob"), format!("bad glob `{g}`: {e}")))?;
+                            .map_err(|e| ctx.err(sc.f("foreach.glob"), format!("bad glob `{g}`: {e}")))?;
                         glob_pat = Some(g.to_string())
                     }
                     (Some(k), _) => {
                         return Err(ctx
-                            .err(f(&format!("foreach.{k}")), format!("unknown or non-string field `{k}`"))
+                            .err(sc.f(&format!("foreach.{k}")), format!("unknown or non-string field `{k}`"))
                             .help(did_you_mean(k, ["stage", "glob"]).map(|s| format!("did you mean `{s}`?"))))
                     }
-                    _ => return Err(ctx.err(f("foreach"), "keys must be strings")),
+                    _ => return Err(ctx.err(field.clone(), "keys must be strings")),
                 }
             }
-            let s = stage.ok_or_else(|| ctx.err(f("foreach"), "`foreach` as a map needs `stage: NAME`"))?;
-            Some(resolve_foreach(ctx, &f("foreach"), &s, glob_pat, inputs, stage_names, &name, &suggest_stage)?)
+            let s = stage.ok_or_else(|| ctx.err(field.clone(), "`foreach` as a map needs `stage: NAME`"))?;
+            Ok(Some(resolve(&s, glob_pat)?))
         }
-        Some(_) => return Err(ctx.err(f("foreach"), "`foreach` names an input set or a stage")),
-    };
-    if matches!(&foreach, Some(Foreach::Input(_)) | None) && !rs.matrix.is_empty() {
-        // fine: matrix combines with any fan-out
+        Some(_) => Err(ctx.err(field.clone(), "`foreach` names an input set or a stage")),
     }
-    for (k, vals) in &rs.matrix {
+}
+
+/// Every matrix axis has a value (a matrix combines with any fan-out).
+fn check_matrix(sc: &StageCtx, matrix: &IndexMap<String, Vec<Value>>) -> Result<(), PipelineError> {
+    for (k, vals) in matrix {
         if vals.is_empty() {
-            return Err(ctx.err(f(&format!("matrix.{k}")), "a matrix axis needs at least one value"));
+            return Err(sc.ctx.err(sc.f(&format!("matrix.{k}")), "a matrix axis needs at least one value"));
         }
     }
+    Ok(())
+}
 
-    let roots_ok = |field: String,
-                    t: &Template,
-                    allowed: &[&str],
-                    reads: &mut Vec<String>|
-     -> Result<(), PipelineError> {
-        for v in t.vars() {
-            if !allowed.contains(&v.root.as_str()) {
-                let help = did_you_mean(&v.root, allowed.iter().copied()).map(|s| format!("did you mean `${{{s}}}`?"));
-                return Err(ctx
-                    .err(field, format!("`${{{}}}` cannot be used here (allowed: {})", v.dotted(), allowed.join(", ")))
-                    .help(help));
-            }
-            check_var(ctx, &field, v, params, foreach.is_some(), &rs.matrix, reads)?;
-        }
-        t.check_outs_index(rs.outs.len()).map_err(|m| ctx.err(field, m))
-    };
-
-    let mut reads = Vec::new();
+/// `run:` (a checked shell command) or `uses:` (a known kind, its `with:` checked).
+fn stage_action(
+    sc: &StageCtx,
+    rs: &RawStage,
+    kinds: &dyn KindCatalog,
+    refs: &mut Refs,
+) -> Result<Action, PipelineError> {
+    let ctx = sc.ctx;
     let action = match (&rs.run, &rs.uses) {
         (Some(cmd), None) => {
-            let t = Template::parse(cmd).map_err(|m| ctx.err(f("run"), m))?;
-            roots_ok(f("run"), &t, CMD_ROOTS, &mut reads)?;
-            t.shell_quoting().map_err(|e| ctx.err(f("run"), e.message).help(Some(e.help)))?;
+            let t = Template::parse(cmd).map_err(|m| ctx.err(sc.f("run"), m))?;
+            refs.check(sc.f("run"), &t, CMD_ROOTS)?;
+            t.shell_quoting().map_err(|e| ctx.err(sc.f("run"), e.message).help(Some(e.help)))?;
             Action::Shell(t)
         }
         (None, Some(kind)) => {
@@ -446,33 +528,38 @@ fn stage(
                 let help = did_you_mean(kind, names.iter().map(String::as_str))
                     .map(|s| format!("did you mean `{s}`?"))
                     .or_else(|| Some(format!("built-in kinds: {}", names.join(", "))));
-                return Err(ctx.err(f("uses"), format!("unknown built-in stage kind `{kind}`")).help(help));
+                return Err(ctx.err(sc.f("uses"), format!("unknown built-in stage kind `{kind}`")).help(help));
             }
             let with = rs.with.clone().unwrap_or(Value::Mapping(Default::default()));
             let mut strings = Vec::new();
-            collect_strings(&with, &f("with"), &mut strings);
+            collect_strings(&with, &sc.f("with"), &mut strings);
             for (field, s) in strings {
                 let t = Template::parse(&s).map_err(|m| ctx.err(field.clone(), m))?;
-                roots_ok(field, &t, CMD_ROOTS, &mut reads)?;
+                refs.check(field, &t, CMD_ROOTS)?;
             }
+            with_check::check(sc, kinds, kind, &with, refs.matrix)?;
             Action::Builtin { kind: kind.clone(), with }
         }
-        (Some(_), Some(_)) => return Err(ctx.err(f("uses"), "a stage has either `run` or `uses`, not both")),
+        (Some(_), Some(_)) => return Err(ctx.err(sc.f("uses"), "a stage has either `run` or `uses`, not both")),
         (None, None) => {
-            return Err(
-                ctx.err(format!("stages.{name}"), "a stage needs `run: <shell command>` or `uses: <built-in kind>`")
-            )
+            return Err(ctx
+                .err(format!("stages.{}", sc.name), "a stage needs `run: <shell command>` or `uses: <built-in kind>`"))
         }
     };
     if rs.with.is_some() && rs.uses.is_none() {
-        return Err(ctx.err(f("with"), "`with` gives arguments to a built-in kind; this stage has no `uses`"));
+        return Err(ctx.err(sc.f("with"), "`with` gives arguments to a built-in kind; this stage has no `uses`"));
     }
+    Ok(action)
+}
 
+/// Outs: templates of workspace-relative paths.
+fn stage_outs(sc: &StageCtx, raw: &[String], refs: &mut Refs) -> Result<Vec<Template>, PipelineError> {
+    let ctx = sc.ctx;
     let mut outs = Vec::new();
-    for (i, o) in rs.outs.iter().enumerate() {
-        let field = f(&format!("outs[{i}]"));
+    for (i, o) in raw.iter().enumerate() {
+        let field = sc.f(&format!("outs[{i}]"));
         let t = Template::parse(o).map_err(|m| ctx.err(field.clone(), m))?;
-        roots_ok(field.clone(), &t, PATH_ROOTS, &mut reads)?;
+        refs.check(field.clone(), &t, PATH_ROOTS)?;
         let literal: String = t
             .parts
             .iter()
@@ -484,86 +571,90 @@ fn stage(
         check_rel_path(&literal).map_err(|m| ctx.err(field, m))?;
         outs.push(t);
     }
+    Ok(outs)
+}
 
+/// Deps: a stage's name, or a path template.
+fn stage_deps(sc: &StageCtx, raw: &[String], refs: &mut Refs) -> Result<Vec<Dep>, PipelineError> {
+    let (ctx, name) = (sc.ctx, sc.name);
     let mut deps = Vec::new();
-    for (i, d) in rs.deps.iter().enumerate() {
-        let field = f(&format!("deps[{i}]"));
-        if stage_names.iter().any(|s| s == d) {
-            if d == &name {
+    for (i, d) in raw.iter().enumerate() {
+        let field = sc.f(&format!("deps[{i}]"));
+        if sc.stage_names.iter().any(|s| s == d) {
+            if d == name {
                 return Err(ctx.err(field, format!("stage `{name}` depends on itself: {name} -> {name}")));
             }
             deps.push(Dep::Stage(d.clone()));
             continue;
         }
         let t = Template::parse(d).map_err(|m| ctx.err(field.clone(), m))?;
-        roots_ok(field.clone(), &t, PATH_ROOTS, &mut reads)?;
+        refs.check(field.clone(), &t, PATH_ROOTS)?;
         check_read_path(d).map_err(|m| ctx.err(field, m))?;
         deps.push(Dep::Path(t));
     }
+    Ok(deps)
+}
 
+/// A job's environment: `env.vars` (templates) and `env.python` (a requirements file).
+#[allow(clippy::type_complexity)]
+fn stage_env(
+    sc: &StageCtx,
+    raw: Option<&schema::RawEnv>,
+    refs: &mut Refs,
+) -> Result<(Vec<(String, Template)>, Option<String>), PipelineError> {
+    let ctx = sc.ctx;
     let mut env = Vec::new();
-    if let Some(e) = &rs.env {
+    if let Some(e) = raw {
         for (k, v) in &e.vars {
-            let field = f(&format!("env.vars.{k}"));
+            let field = sc.f(&format!("env.vars.{k}"));
             let t = Template::parse(v).map_err(|m| ctx.err(field.clone(), m))?;
-            roots_ok(field, &t, CMD_ROOTS, &mut reads)?;
+            refs.check(field, &t, CMD_ROOTS)?;
             env.push((k.clone(), t));
         }
     }
-    let python_env = match rs.env.as_ref().and_then(|e| e.python.clone()) {
+    let python_env = match raw.and_then(|e| e.python.clone()) {
         None => None,
         Some(req) => {
-            let field = f("env.python");
+            let field = sc.f("env.python");
             check_rel_path(&req).map_err(|m| ctx.err(field.clone(), m))?;
             Some(req)
         }
     };
+    Ok((env, python_env))
+}
 
-    for (i, p) in rs.params.iter().enumerate() {
+/// The declared `params:` (each defined) joined to those the templates read; sorted, unique.
+fn stage_params(sc: &StageCtx, declared: &[String], mut reads: Vec<String>) -> Result<Vec<String>, PipelineError> {
+    for (i, p) in declared.iter().enumerate() {
         let segs: Vec<String> = p.split('.').map(str::to_string).collect();
-        if lookup_path(params, &segs).is_none() {
-            return Err(
-                ctx.err(f(&format!("params[{i}]")), format!("stage reads param `{p}`, which `params` does not define"))
-            );
+        if lookup_path(sc.params, &segs).is_none() {
+            return Err(sc.ctx.err(
+                sc.f(&format!("params[{i}]")),
+                format!("stage reads param `{p}`, which `params` does not define"),
+            ));
         }
         reads.push(p.clone());
     }
     reads.sort();
     reads.dedup();
+    Ok(reads)
+}
 
+fn stage_resources(sc: &StageCtx, raw: Option<&schema::RawResources>) -> Result<Resources, PipelineError> {
     let mut resources = Resources::default();
-    if let Some(r) = &rs.resources {
+    if let Some(r) = raw {
         if let Some(c) = r.cpus {
             if c == 0 {
-                return Err(ctx.err(f("resources.cpus"), "`cpus` must be at least 1"));
+                return Err(sc.ctx.err(sc.f("resources.cpus"), "`cpus` must be at least 1"));
             }
             resources.cpus = c;
         }
         if let Some(m) = &r.mem {
-            resources.mem_mb = parse_mem(m).map_err(|msg| ctx.err(f("resources.mem"), msg))?;
+            resources.mem_mb = parse_mem(m).map_err(|msg| sc.ctx.err(sc.f("resources.mem"), msg))?;
         }
         resources.gpus = r.gpus.unwrap_or(0);
     }
-    let timeout = match &rs.timeout {
-        None => None,
-        Some(v) => Some(parse_duration(v).map_err(|m| ctx.err(f("timeout"), m))?),
-    };
-    Ok(Stage {
-        name,
-        index,
-        description: rs.description,
-        action,
-        foreach,
-        matrix: rs.matrix.into_iter().collect(),
-        deps,
-        outs,
-        params: reads,
-        env,
-        python_env,
-        resources,
-        retries: rs.retries,
-        timeout,
-    })
+    Ok(resources)
 }
 
 #[allow(clippy::too_many_arguments)]
