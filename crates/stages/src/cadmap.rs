@@ -9,38 +9,145 @@
 //! conformal: {...} | null}]}` with labels as part names.
 
 use super::predictions::{read_dir, top1_sets};
-use hangar_cad::cad::{assign_nearest, vote, SurfacePoints};
+use crate::artefacts::{nullable, read_json, write_json};
+use hangar_cad::cad::{assign_nearest, vote, Decision, SurfacePoints, SurfaceVote};
 use hangar_cad::rules::db::{Part, Query, RuleDb};
 use hangar_cad::rules::flow::FlowCondition;
-use hangar_engine::exec::builtin::{Builtin, BuiltinCtx, BuiltinError};
+use hangar_engine::exec::builtin::{args, BuiltinCtx, BuiltinError, TypedBuiltin};
 use hangar_geometry::variants::PARTS;
 use hangar_seg::data::variant_of_stem;
+use serde::{Deserialize, Serialize};
 use std::collections::HashMap;
-use std::path::PathBuf;
+use std::path::{Path, PathBuf};
 
 pub struct Cadmap;
+
+/// `with:` of `cadmap`.
+#[derive(Debug, Deserialize)]
+#[serde(deny_unknown_fields)]
+pub struct CadmapArgs {
+    /// A `predict` stage's folder (workspace-relative).
+    pub predictions: String,
+    /// Folders holding the predicted meshes' `.obj` files: one or a list.
+    #[serde(deserialize_with = "args::list")]
+    pub meshes: Vec<String>,
+    /// Folders holding the variants' `.cad.json` files: one or a list.
+    #[serde(deserialize_with = "args::list")]
+    pub cad: Vec<String>,
+    /// A `calibrate` stage's `calibration.json`: vote with conformal sets too.
+    #[serde(default)]
+    pub calibration: Option<String>,
+    /// The rules database (files or folders): the refinement order comes from it.
+    #[serde(deserialize_with = "args::list")]
+    pub db: Vec<String>,
+    /// The flow condition that selects the rule set; default 0.65.
+    #[serde(default, deserialize_with = "args::opt")]
+    pub mach: Option<f64>,
+    /// Default 0.
+    #[serde(default, deserialize_with = "args::opt")]
+    pub altitude_m: Option<f64>,
+    /// Default 30.
+    #[serde(default, deserialize_with = "args::opt")]
+    pub length_m: Option<f64>,
+}
+
+/// `<stem>.surfaces.json`: one predicted mesh's CAD surfaces and their votes (read by
+/// `evaluate`).
+#[derive(Debug, Clone, PartialEq, Serialize, Deserialize)]
+#[serde(deny_unknown_fields)]
+pub struct SurfacesFile {
+    /// The mesh's stem.
+    pub mesh: String,
+    /// Its variant (the mesh's stem without the remesh suffix).
+    pub variant: String,
+    /// Refinement rank per class (higher = finer), in `PARTS` order.
+    pub refinement_rank: Vec<u32>,
+    pub surfaces: Vec<SurfaceRow>,
+}
+
+/// One CAD surface of a [`SurfacesFile`].
+#[derive(Debug, Clone, PartialEq, Serialize, Deserialize)]
+#[serde(deny_unknown_fields)]
+pub struct SurfaceRow {
+    pub id: String,
+    /// The geometry component it came from.
+    pub geom: String,
+    /// Its part, as the variant generator labelled it.
+    pub true_part: String,
+    /// The vote of the faces' top-1 classes.
+    pub top1: Vote,
+    /// The vote of the faces' true classes (what a perfect segmenter gives).
+    pub truth: Vote,
+    /// The vote of the faces' conformal sets; `null` without a calibration.
+    #[serde(deserialize_with = "nullable")]
+    pub conformal: Option<Vote>,
+}
+
+/// A surface's vote, classes by part name.
+#[derive(Debug, Clone, PartialEq, Eq, Serialize, Deserialize)]
+#[serde(deny_unknown_fields)]
+pub struct Vote {
+    /// The elected part; `null` when no face was assigned.
+    #[serde(deserialize_with = "nullable")]
+    pub label: Option<String>,
+    /// Votes per class.
+    pub votes: Vec<u32>,
+    /// Faces assigned to the surface.
+    pub faces: u32,
+    pub decision: VoteDecision,
+}
+
+/// How a [`Vote`] was decided (`hangar_cad::cad::Decision`).
+#[derive(Debug, Clone, Copy, PartialEq, Eq, Serialize, Deserialize)]
+#[serde(rename_all = "snake_case")]
+pub enum VoteDecision {
+    Majority,
+    Conservative,
+    NoVotes,
+    NoFaces,
+}
+
+impl From<&SurfaceVote> for Vote {
+    fn from(v: &SurfaceVote) -> Vote {
+        Vote {
+            label: v.label.map(|l| PARTS[l].to_string()),
+            votes: v.votes.clone(),
+            faces: v.faces,
+            decision: match v.decision {
+                Decision::Majority => VoteDecision::Majority,
+                Decision::Conservative => VoteDecision::Conservative,
+                Decision::NoVotes => VoteDecision::NoVotes,
+                Decision::NoFaces => VoteDecision::NoFaces,
+            },
+        }
+    }
+}
+
+/// The fields of a variant's `.cad.json` read here (written by `hangar_geometry::variants`).
+#[derive(Deserialize)]
+struct CadFile {
+    surfaces: Vec<CadSurface>,
+}
+
+#[derive(Deserialize)]
+struct CadSurface {
+    id: String,
+    geom: String,
+    part: String,
+    grid: Vec<[f64; 3]>,
+}
 
 fn err(m: impl Into<String>) -> BuiltinError {
     BuiltinError(m.into())
 }
 
 /// Refinement rank per class (higher = finer) from the rules database.
-pub fn refinement_ranks(ctx: &BuiltinCtx) -> Result<Vec<u32>, BuiltinError> {
-    let w = ctx.with;
-    let db: Vec<PathBuf> = match w.get("db") {
-        Some(serde_json::Value::Array(a)) => {
-            a.iter().filter_map(|v| v.as_str()).map(|s| ctx.workspace.join(s)).collect()
-        }
-        Some(serde_json::Value::String(s)) => vec![ctx.workspace.join(s)],
-        _ => return Err(err("needs `with.db` (the rules database: the refinement order comes from it)")),
-    };
-    let num = |k: &str, d: f64| {
-        w.get(k).and_then(|v| v.as_f64().or_else(|| v.as_str().and_then(|s| s.parse().ok()))).unwrap_or(d)
-    };
+pub fn refinement_ranks(workspace: &Path, args: &CadmapArgs) -> Result<Vec<u32>, BuiltinError> {
+    let db: Vec<PathBuf> = args.db.iter().map(|s| workspace.join(s)).collect();
     let flow = FlowCondition {
-        mach: num("mach", 0.65),
-        altitude_m: num("altitude_m", 0.0),
-        length_m: num("length_m", 30.0),
+        mach: args.mach.unwrap_or(0.65),
+        altitude_m: args.altitude_m.unwrap_or(0.0),
+        length_m: args.length_m.unwrap_or(30.0),
         yplus: 1.0,
     };
     let db = RuleDb::load(&db).map_err(|e| err(e.to_string()))?;
@@ -56,10 +163,10 @@ pub fn refinement_ranks(ctx: &BuiltinCtx) -> Result<Vec<u32>, BuiltinError> {
 }
 
 /// Files under the given folders, by file name.
-fn index(ctx: &BuiltinCtx, roots: &[String], suffix: &str) -> Result<HashMap<String, PathBuf>, BuiltinError> {
+fn index(workspace: &Path, roots: &[String], suffix: &str) -> Result<HashMap<String, PathBuf>, BuiltinError> {
     let mut m = HashMap::new();
     for r in roots {
-        let root = ctx.workspace.join(r);
+        let root = workspace.join(r);
         for f in hangar_engine::fingerprint::walk_files(&root).map_err(|e| err(format!("{}: {e}", root.display())))? {
             if let Some(name) = f.rsplit('/').next().and_then(|n| n.strip_suffix(suffix)) {
                 m.insert(name.to_string(), root.join(&f));
@@ -69,15 +176,9 @@ fn index(ctx: &BuiltinCtx, roots: &[String], suffix: &str) -> Result<HashMap<Str
     Ok(m)
 }
 
-fn strings(v: Option<&serde_json::Value>) -> Vec<String> {
-    match v {
-        Some(serde_json::Value::Array(a)) => a.iter().filter_map(|x| x.as_str().map(str::to_string)).collect(),
-        Some(serde_json::Value::String(s)) => vec![s.clone()],
-        _ => vec![],
-    }
-}
+impl TypedBuiltin for Cadmap {
+    type Args = CadmapArgs;
 
-impl Builtin for Cadmap {
     fn name(&self) -> &'static str {
         "cadmap"
     }
@@ -88,23 +189,15 @@ impl Builtin for Cadmap {
         "4"
     }
 
-    fn run(&self, ctx: &mut BuiltinCtx) -> Result<(), BuiltinError> {
-        let w = ctx.with;
-        let preds_dir =
-            w.get("predictions").and_then(|v| v.as_str()).ok_or_else(|| err("`cadmap` needs `with.predictions`"))?;
-        let preds = read_dir(&ctx.workspace.join(preds_dir))?;
-        let meshes = index(ctx, &strings(w.get("meshes")), ".obj")?;
-        let cads = index(ctx, &strings(w.get("cad")), ".cad.json")?;
-        let calibration: Option<hangar_cad::conformal::Calibration> =
-            match w.get("calibration").and_then(|v| v.as_str()) {
-                None => None,
-                Some(p) => {
-                    let path = ctx.workspace.join(p);
-                    let bytes = std::fs::read(&path).map_err(|e| err(format!("{}: {e}", path.display())))?;
-                    Some(serde_json::from_slice(&bytes).map_err(|e| err(format!("{}: {e}", path.display())))?)
-                }
-            };
-        let ranks = refinement_ranks(ctx)?;
+    fn run(&self, args: CadmapArgs, ctx: &mut BuiltinCtx) -> Result<(), BuiltinError> {
+        let preds = read_dir(&ctx.workspace.join(&args.predictions))?;
+        let meshes = index(ctx.workspace, &args.meshes, ".obj")?;
+        let cads = index(ctx.workspace, &args.cad, ".cad.json")?;
+        let calibration: Option<hangar_cad::conformal::Calibration> = match &args.calibration {
+            None => None,
+            Some(p) => Some(read_json(&ctx.workspace.join(p))?),
+        };
+        let ranks = refinement_ranks(ctx.workspace, &args)?;
         let [(_, out)] = ctx.outs.as_slice() else { return Err(err("`cadmap` writes one directory out")) };
         std::fs::create_dir_all(out)?;
         for p in &preds {
@@ -122,20 +215,8 @@ impl Builtin for Cadmap {
                     p.probs.len()
                 )));
             }
-            let cad: serde_json::Value = serde_json::from_slice(&std::fs::read(cad_path)?)
-                .map_err(|e| err(format!("{}: {e}", cad_path.display())))?;
-            let surfaces = cad["surfaces"].as_array().cloned().unwrap_or_default();
-            let grids: Vec<Vec<[f64; 3]>> = surfaces
-                .iter()
-                .map(|s| {
-                    s["grid"]
-                        .as_array()
-                        .map(|a| {
-                            a.iter().filter_map(|q| Some([q[0].as_f64()?, q[1].as_f64()?, q[2].as_f64()?])).collect()
-                        })
-                        .unwrap_or_default()
-                })
-                .collect();
+            let cad: CadFile = read_json(cad_path)?;
+            let grids: Vec<Vec<[f64; 3]>> = cad.surfaces.iter().map(|s| s.grid.clone()).collect();
             let sp = SurfacePoints::from_grids(&grids).map_err(|e| err(e.to_string()))?;
             let centroids: Vec<[f64; 3]> = mesh
                 .triangles
@@ -160,25 +241,26 @@ impl Builtin for Cadmap {
             let truth_sets: Vec<Vec<bool>> =
                 p.labels.iter().map(|&l| (0..PARTS.len()).map(|c| l == c as i64).collect()).collect();
             let truth = vote(&assigned, &truth_sets, grids.len(), &ranks).map_err(|e| err(e.to_string()))?;
-            let named = |v: &hangar_cad::cad::SurfaceVote| serde_json::json!({ "label": v.label.map(|l| PARTS[l]), "votes": v.votes, "faces": v.faces, "decision": v.decision });
-            let rows: Vec<serde_json::Value> = surfaces
-                .iter()
+            let surfaces = cad
+                .surfaces
+                .into_iter()
                 .enumerate()
-                .map(|(i, s)| {
-                    serde_json::json!({
-                        "id": s["id"], "geom": s["geom"], "true_part": s["part"],
-                        "top1": named(&top1[i]),
-                        "truth": named(&truth[i]),
-                        "conformal": conf.as_ref().map(|c| named(&c[i])),
-                    })
+                .map(|(i, s)| SurfaceRow {
+                    id: s.id,
+                    geom: s.geom,
+                    true_part: s.part,
+                    top1: Vote::from(&top1[i]),
+                    truth: Vote::from(&truth[i]),
+                    conformal: conf.as_ref().map(|c| Vote::from(&c[i])),
                 })
                 .collect();
-            let doc =
-                serde_json::json!({ "mesh": p.stem, "variant": variant, "refinement_rank": ranks, "surfaces": rows });
-            std::fs::write(
-                out.join(format!("{}.surfaces.json", p.stem)),
-                serde_json::to_vec_pretty(&doc).unwrap_or_default(),
-            )?;
+            let doc = SurfacesFile {
+                mesh: p.stem.clone(),
+                variant: variant.to_string(),
+                refinement_rank: ranks.clone(),
+                surfaces,
+            };
+            write_json(&out.join(format!("{}.surfaces.json", p.stem)), &doc)?;
         }
         writeln!(ctx.log, "{}: {} meshes mapped onto their CAD surfaces", ctx.job, preds.len())?;
         Ok(())

@@ -6,11 +6,36 @@
 
 use super::predictions::{labelled_rows, read_dir};
 use hangar_cad::conformal::{calibrate, calibrate_per_mesh, CalibrateOptions};
-use hangar_engine::exec::builtin::{Builtin, BuiltinCtx, BuiltinError};
+use hangar_engine::exec::builtin::{args, BuiltinCtx, BuiltinError, TypedBuiltin};
 
 pub struct Calibrate;
 
-impl Builtin for Calibrate {
+/// `with:` of `calibrate`.
+#[derive(Debug, serde::Deserialize)]
+#[serde(deny_unknown_fields)]
+pub struct CalibrateArgs {
+    /// A `predict` stage's folder (workspace-relative).
+    pub predictions: String,
+    /// Miscoverage; default 0.05.
+    #[serde(default, deserialize_with = "args::opt")]
+    pub alpha: Option<f64>,
+    /// Default false.
+    #[serde(default, deserialize_with = "args::opt")]
+    pub class_conditional: Option<bool>,
+    /// Default false.
+    #[serde(default, deserialize_with = "args::opt")]
+    pub randomized: Option<bool>,
+    /// Seed of the randomised sets; default 0.
+    #[serde(default, deserialize_with = "args::opt")]
+    pub seed: Option<u64>,
+    /// Meshes as the exchangeable units; default false.
+    #[serde(default, deserialize_with = "args::opt")]
+    pub per_mesh: Option<bool>,
+}
+
+impl TypedBuiltin for Calibrate {
+    type Args = CalibrateArgs;
+
     fn name(&self) -> &'static str {
         "calibrate"
     }
@@ -20,24 +45,15 @@ impl Builtin for Calibrate {
         "2"
     }
 
-    fn run(&self, ctx: &mut BuiltinCtx) -> Result<(), BuiltinError> {
-        let w = ctx.with;
-        let dir = w
-            .get("predictions")
-            .and_then(|v| v.as_str())
-            .ok_or_else(|| BuiltinError("`calibrate` needs `with.predictions` (a predict stage's folder)".into()))?;
-        let b = |k: &str| w.get(k).map(|v| v.as_bool().unwrap_or(v.as_str() == Some("true"))).unwrap_or(false);
-        let num = |k: &str, d: f64| {
-            w.get(k).and_then(|v| v.as_f64().or_else(|| v.as_str().and_then(|s| s.parse().ok()))).unwrap_or(d)
-        };
-        let preds = read_dir(&ctx.workspace.join(dir))?;
+    fn run(&self, args: CalibrateArgs, ctx: &mut BuiltinCtx) -> Result<(), BuiltinError> {
+        let preds = read_dir(&ctx.workspace.join(&args.predictions))?;
         let opts = CalibrateOptions {
-            alpha: num("alpha", 0.05),
-            randomized: b("randomized"),
-            class_conditional: b("class_conditional"),
-            seed: Some(num("seed", 0.0) as u64),
+            alpha: args.alpha.unwrap_or(0.05),
+            randomized: args.randomized.unwrap_or(false),
+            class_conditional: args.class_conditional.unwrap_or(false),
+            seed: Some(args.seed.unwrap_or(0)),
         };
-        let cal = if b("per_mesh") {
+        let cal = if args.per_mesh.unwrap_or(false) {
             if opts.randomized || opts.class_conditional {
                 return Err(BuiltinError(
                     "`calibrate`: `per_mesh` takes neither `randomized` nor `class_conditional`".into(),

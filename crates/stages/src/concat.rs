@@ -2,12 +2,23 @@
 //! its single out (with an optional header line). Small, but it proves the built-in path:
 //! arguments, inputs, staging, caching.
 
-use hangar_engine::exec::builtin::{Builtin, BuiltinCtx, BuiltinError};
+use hangar_engine::exec::builtin::{BuiltinCtx, BuiltinError, TypedBuiltin};
 use std::io::Write;
 
 pub struct Concat;
 
-impl Builtin for Concat {
+/// `with:` of `concat`.
+#[derive(Debug, serde::Deserialize)]
+#[serde(deny_unknown_fields)]
+pub struct ConcatArgs {
+    /// A line written before the inputs.
+    #[serde(default)]
+    pub header: Option<String>,
+}
+
+impl TypedBuiltin for Concat {
+    type Args = ConcatArgs;
+
     fn name(&self) -> &'static str {
         "concat"
     }
@@ -16,17 +27,12 @@ impl Builtin for Concat {
         "1"
     }
 
-    fn run(&self, ctx: &mut BuiltinCtx) -> Result<(), BuiltinError> {
+    fn run(&self, args: ConcatArgs, ctx: &mut BuiltinCtx) -> Result<(), BuiltinError> {
         let [(out, staged)] = ctx.outs.as_slice() else {
             return Err(BuiltinError("`concat` writes exactly one out; declare one in `outs`".into()));
         };
-        if let Some(obj) = ctx.with.as_object() {
-            if let Some(k) = obj.keys().find(|k| *k != "header") {
-                return Err(BuiltinError(format!("`concat` takes only `with: {{ header: TEXT }}`; `{k}` is unknown")));
-            }
-        }
         let mut f = std::io::BufWriter::new(std::fs::File::create(staged)?);
-        if let Some(h) = ctx.with.get("header").and_then(|h| h.as_str()) {
+        if let Some(h) = &args.header {
             writeln!(f, "{h}")?;
         }
         for dep in ctx.deps {

@@ -14,13 +14,132 @@
 //! `"${matrix.seed}"`; `null` when absent) and `"test_meshes"` (the stems evaluated, in
 //! order). The `tables` kind groups evaluations by model and seed from these.
 
+use super::cadmap::SurfacesFile;
 use super::predictions::{labelled_rows, read_dir, top1_sets};
+use crate::artefacts::{nullable, read_json, write_json};
 use hangar_cad::cad::{tally, RefinementCounts};
-use hangar_engine::exec::builtin::{Builtin, BuiltinCtx, BuiltinError};
+use hangar_cad::conformal::Method;
+use hangar_engine::exec::builtin::{args, BuiltinCtx, BuiltinError, TypedBuiltin};
 use hangar_geometry::variants::PARTS;
+use serde::{Deserialize, Serialize};
 use std::fmt::Write as _;
 
 pub struct Evaluate;
+
+/// `with:` of `evaluate`.
+#[derive(Debug, Deserialize)]
+#[serde(deny_unknown_fields)]
+pub struct EvaluateArgs {
+    /// A `predict` stage's folder of the test meshes (workspace-relative).
+    pub predictions: String,
+    /// A `cadmap` stage's folder of those meshes.
+    pub cadmap: String,
+    /// A `calibrate` stage's `calibration.json`: coverage and conformal voting.
+    #[serde(default)]
+    pub calibration: Option<String>,
+    /// The label of the run in the tables; default `model`.
+    #[serde(default)]
+    pub model: Option<String>,
+    /// The training seed (a whole number or its text, e.g. `"${matrix.seed}"`).
+    #[serde(default, deserialize_with = "args::opt")]
+    pub seed: Option<u64>,
+}
+
+/// `evaluation.json` (read by `tables`).
+#[derive(Debug, Clone, PartialEq, Serialize, Deserialize)]
+#[serde(deny_unknown_fields)]
+pub struct Evaluation {
+    /// The run's label (`with.model`).
+    pub model: String,
+    /// The training seed; `null` when not given.
+    #[serde(deserialize_with = "nullable")]
+    pub seed: Option<u64>,
+    /// The stems evaluated, in order.
+    pub test_meshes: Vec<String>,
+    pub faces: FaceResults,
+    pub surfaces: SurfaceResults,
+}
+
+/// Face-level results of an [`Evaluation`].
+#[derive(Debug, Clone, PartialEq, Serialize, Deserialize)]
+#[serde(deny_unknown_fields)]
+pub struct FaceResults {
+    /// Top-1 accuracy over every labelled test face.
+    pub accuracy: f64,
+    pub per_mesh: Vec<MeshAccuracy>,
+    /// `confusion[true][predicted]`, classes as in `classes`.
+    pub confusion: Vec<Vec<u64>>,
+    pub classes: Vec<String>,
+    /// `null` without a calibration.
+    #[serde(deserialize_with = "nullable")]
+    pub conformal: Option<ConformalResults>,
+}
+
+/// One test mesh's face accuracy.
+#[derive(Debug, Clone, PartialEq, Serialize, Deserialize)]
+#[serde(deny_unknown_fields)]
+pub struct MeshAccuracy {
+    pub mesh: String,
+    /// Its labelled faces.
+    pub faces: u64,
+    pub accuracy: f64,
+}
+
+/// The prediction sets' coverage on the test faces.
+#[derive(Debug, Clone, PartialEq, Serialize, Deserialize)]
+#[serde(deny_unknown_fields)]
+pub struct ConformalResults {
+    pub alpha: f64,
+    pub method: Method,
+    pub coverage: f64,
+    pub mean_set_size: f64,
+    pub per_mesh_coverage: MeshCoverage,
+}
+
+/// Coverage per test mesh: its faces are not exchangeable with another mesh's.
+#[derive(Debug, Clone, PartialEq, Serialize, Deserialize)]
+#[serde(deny_unknown_fields)]
+pub struct MeshCoverage {
+    pub mean: f64,
+    /// The lowest (at most 1).
+    pub min: f64,
+    /// Meshes below 1 - alpha.
+    pub below_target: usize,
+}
+
+/// Surface-level results of an [`Evaluation`].
+#[derive(Debug, Clone, PartialEq, Serialize, Deserialize)]
+#[serde(deny_unknown_fields)]
+pub struct SurfaceResults {
+    pub without_conformal: Counts,
+    /// `null` without a calibration.
+    #[serde(deserialize_with = "nullable")]
+    pub with_conformal: Option<Counts>,
+    /// Surfaces counted.
+    pub evaluated: usize,
+    /// Surfaces whose own part's faces are not nearest them.
+    pub left_out: u64,
+}
+
+/// [`RefinementCounts`] as written.
+#[derive(Debug, Clone, Copy, PartialEq, Eq, Serialize, Deserialize)]
+#[serde(deny_unknown_fields)]
+pub struct Counts {
+    pub surfaces: u32,
+    pub correct: u32,
+    pub under_refined: u32,
+    pub over_refined: u32,
+    pub wrong_same_level: u32,
+    /// Surfaces without a label (no faces), left out of the accuracy.
+    pub unlabelled: u32,
+}
+
+impl From<RefinementCounts> for Counts {
+    fn from(c: RefinementCounts) -> Counts {
+        let RefinementCounts { surfaces, correct, under_refined, over_refined, wrong_same_level, unlabelled } = c;
+        Counts { surfaces, correct, under_refined, over_refined, wrong_same_level, unlabelled }
+    }
+}
 
 fn err(m: impl Into<String>) -> BuiltinError {
     BuiltinError(m.into())
@@ -28,17 +147,6 @@ fn err(m: impl Into<String>) -> BuiltinError {
 
 fn part_index(name: &str) -> Option<usize> {
     PARTS.iter().position(|p| *p == name)
-}
-
-/// `with.seed`: a whole number >= 0, as a number or its text; `None` when absent or null.
-fn seed(w: &serde_json::Value) -> Result<Option<u64>, BuiltinError> {
-    let bad = |v: &serde_json::Value| err(format!("`with.seed` must be a whole number >= 0, not {v}"));
-    match w.get("seed") {
-        None | Some(serde_json::Value::Null) => Ok(None),
-        Some(serde_json::Value::Number(n)) => n.as_u64().map(Some).ok_or_else(|| bad(&w["seed"])),
-        Some(serde_json::Value::String(s)) => s.trim().parse::<u64>().map(Some).map_err(|_| bad(&w["seed"])),
-        Some(v) => Err(bad(v)),
-    }
 }
 
 fn row(name: &str, c: &RefinementCounts) -> String {
@@ -51,7 +159,9 @@ fn row(name: &str, c: &RefinementCounts) -> String {
     )
 }
 
-impl Builtin for Evaluate {
+impl TypedBuiltin for Evaluate {
+    type Args = EvaluateArgs;
+
     fn name(&self) -> &'static str {
         "evaluate"
     }
@@ -63,15 +173,11 @@ impl Builtin for Evaluate {
         "5"
     }
 
-    fn run(&self, ctx: &mut BuiltinCtx) -> Result<(), BuiltinError> {
-        let w = ctx.with;
-        let text = |k: &str| w.get(k).and_then(|v| v.as_str()).map(str::to_string);
-        let preds = read_dir(
-            &ctx.workspace.join(text("predictions").ok_or_else(|| err("`evaluate` needs `with.predictions`"))?),
-        )?;
-        let cadmap = ctx.workspace.join(text("cadmap").ok_or_else(|| err("`evaluate` needs `with.cadmap`"))?);
-        let model = text("model").unwrap_or_else(|| "model".into());
-        let seed = seed(w)?;
+    fn run(&self, args: EvaluateArgs, ctx: &mut BuiltinCtx) -> Result<(), BuiltinError> {
+        let preds = read_dir(&ctx.workspace.join(&args.predictions))?;
+        let cadmap = ctx.workspace.join(&args.cadmap);
+        let model = args.model.unwrap_or_else(|| "model".into());
+        let seed = args.seed;
         // Face level.
         let mut confusion = vec![vec![0u64; PARTS.len()]; PARTS.len()];
         let mut per_mesh = Vec::new();
@@ -87,19 +193,16 @@ impl Builtin for Evaluate {
                 n += 1;
                 ok += u64::from(pred == l as usize);
             }
-            per_mesh.push(serde_json::json!({ "mesh": p.stem, "faces": n, "accuracy": ok as f64 / n.max(1) as f64 }));
+            per_mesh.push(MeshAccuracy { mesh: p.stem.clone(), faces: n, accuracy: ok as f64 / n.max(1) as f64 });
         }
         let total: u64 = confusion.iter().flatten().sum();
         let correct: u64 = (0..PARTS.len()).map(|i| confusion[i][i]).sum();
         let accuracy = correct as f64 / total.max(1) as f64;
         let (probs, labels) = labelled_rows(&preds);
-        let conformal = match text("calibration") {
-            None => serde_json::Value::Null,
+        let conformal = match &args.calibration {
+            None => None,
             Some(c) => {
-                let path = ctx.workspace.join(c);
-                let cal: hangar_cad::conformal::Calibration =
-                    serde_json::from_slice(&std::fs::read(&path).map_err(|e| err(format!("{}: {e}", path.display())))?)
-                        .map_err(|e| err(format!("{}: {e}", path.display())))?;
+                let cal: hangar_cad::conformal::Calibration = read_json(&ctx.workspace.join(c))?;
                 let sets = hangar_cad::conformal::prediction_sets(&cal, &probs).map_err(|e| err(e.to_string()))?;
                 // Each test mesh's own coverage: its faces are not exchangeable with another
                 // mesh's, so the face-level figure can hide meshes far below 1 - alpha. The
@@ -115,14 +218,15 @@ impl Builtin for Evaluate {
                     start += n;
                 }
                 let n = mesh_cov.len().max(1) as f64;
-                serde_json::json!({
-                    "alpha": cal.alpha, "method": cal.method,
-                    "coverage": hangar_cad::conformal::coverage(&sets, &labels).map_err(|e| err(e.to_string()))?,
-                    "mean_set_size": hangar_cad::conformal::mean_set_size(&sets).map_err(|e| err(e.to_string()))?,
-                    "per_mesh_coverage": {
-                        "mean": mesh_cov.iter().sum::<f64>() / n,
-                        "min": mesh_cov.iter().copied().fold(f64::INFINITY, f64::min).min(1.0),
-                        "below_target": mesh_cov.iter().filter(|&&c| c < 1.0 - cal.alpha).count(),
+                Some(ConformalResults {
+                    alpha: cal.alpha,
+                    method: cal.method,
+                    coverage: hangar_cad::conformal::coverage(&sets, &labels).map_err(|e| err(e.to_string()))?,
+                    mean_set_size: hangar_cad::conformal::mean_set_size(&sets).map_err(|e| err(e.to_string()))?,
+                    per_mesh_coverage: MeshCoverage {
+                        mean: mesh_cov.iter().sum::<f64>() / n,
+                        min: mesh_cov.iter().copied().fold(f64::INFINITY, f64::min).min(1.0),
+                        below_target: mesh_cov.iter().filter(|&&c| c < 1.0 - cal.alpha).count(),
                     },
                 })
             }
@@ -135,24 +239,18 @@ impl Builtin for Evaluate {
         // fuselage): no segmenter can label them from the mesh, so they are left out.
         let mut left_out = 0u64;
         for p in &preds {
-            let path = cadmap.join(format!("{}.surfaces.json", p.stem));
-            let doc: serde_json::Value =
-                serde_json::from_slice(&std::fs::read(&path).map_err(|e| err(format!("{}: {e}", path.display())))?)
-                    .map_err(|e| err(format!("{}: {e}", path.display())))?;
-            ranks = doc["refinement_rank"]
-                .as_array()
-                .map(|a| a.iter().filter_map(|x| x.as_u64().map(|v| v as u32)).collect())
-                .unwrap_or_default();
-            for s in doc["surfaces"].as_array().cloned().unwrap_or_default() {
-                let Some(t) = s["true_part"].as_str().and_then(part_index) else { continue };
-                if s.get("truth").is_some_and(|v| v["label"].as_str().and_then(part_index) != Some(t)) {
+            let doc: SurfacesFile = read_json(&cadmap.join(format!("{}.surfaces.json", p.stem)))?;
+            ranks = doc.refinement_rank;
+            for s in doc.surfaces {
+                let Some(t) = part_index(&s.true_part) else { continue };
+                if s.truth.label.as_deref().and_then(part_index) != Some(t) {
                     left_out += 1;
                     continue;
                 }
                 truth.push(t);
-                top_labels.push(s["top1"]["label"].as_str().and_then(part_index));
-                has_conformal |= !s["conformal"].is_null();
-                conf_labels.push(s["conformal"]["label"].as_str().and_then(part_index));
+                top_labels.push(s.top1.label.as_deref().and_then(part_index));
+                has_conformal |= s.conformal.is_some();
+                conf_labels.push(s.conformal.as_ref().and_then(|c| c.label.as_deref()).and_then(part_index));
             }
         }
         let top = tally(&top_labels, &truth, &ranks).map_err(|e| err(e.to_string()))?;
@@ -161,16 +259,27 @@ impl Builtin for Evaluate {
         } else {
             None
         };
-        let doc = serde_json::json!({
-            "model": model,
-            "seed": seed,
-            "test_meshes": preds.iter().map(|p| p.stem.as_str()).collect::<Vec<_>>(),
-            "faces": { "accuracy": accuracy, "per_mesh": per_mesh, "confusion": confusion, "classes": PARTS, "conformal": conformal },
-            "surfaces": { "without_conformal": top, "with_conformal": conf, "evaluated": truth.len(), "left_out": left_out },
-        });
+        let doc = Evaluation {
+            model: model.clone(),
+            seed,
+            test_meshes: preds.iter().map(|p| p.stem.clone()).collect(),
+            faces: FaceResults {
+                accuracy,
+                per_mesh,
+                confusion,
+                classes: PARTS.iter().map(|p| p.to_string()).collect(),
+                conformal,
+            },
+            surfaces: SurfaceResults {
+                without_conformal: top.into(),
+                with_conformal: conf.map(Counts::from),
+                evaluated: truth.len(),
+                left_out,
+            },
+        };
         let [(_, out)] = ctx.outs.as_slice() else { return Err(err("`evaluate` writes one directory out")) };
         std::fs::create_dir_all(out)?;
-        std::fs::write(out.join("evaluation.json"), serde_json::to_vec_pretty(&doc).unwrap_or_default())?;
+        write_json(&out.join("evaluation.json"), &doc)?;
         let seed_note = seed.map(|s| format!(", seed {s}")).unwrap_or_default();
         let mut md = format!(
             "# Evaluation: {model}{seed_note}\n\nFace-level top-1 accuracy over {} test meshes: {:.2} %\n\n",
@@ -198,16 +307,23 @@ impl Builtin for Evaluate {
 #[cfg(test)]
 mod tests {
     use super::*;
+    use hangar_engine::exec::builtin::parse_args;
     use serde_json::json;
+
+    fn seed(with: serde_json::Value) -> Result<Option<u64>, String> {
+        let mut w = json!({"predictions": "p", "cadmap": "c"});
+        w.as_object_mut().unwrap().extend(with.as_object().unwrap().clone());
+        parse_args::<EvaluateArgs>("evaluate", &w).map(|a| a.seed).map_err(|e| e.to_string())
+    }
 
     #[test]
     fn a_seed_is_a_whole_number_or_its_text() {
-        assert_eq!(seed(&json!({})).unwrap(), None);
-        assert_eq!(seed(&json!({"seed": null})).unwrap(), None);
-        assert_eq!(seed(&json!({"seed": 3})).unwrap(), Some(3));
-        assert_eq!(seed(&json!({"seed": " 12 "})).unwrap(), Some(12));
+        assert_eq!(seed(json!({})).unwrap(), None);
+        assert_eq!(seed(json!({"seed": null})).unwrap(), None);
+        assert_eq!(seed(json!({"seed": 3})).unwrap(), Some(3));
+        assert_eq!(seed(json!({"seed": " 12 "})).unwrap(), Some(12));
         for bad in [json!(-1), json!(1.5), json!("one"), json!([1])] {
-            let e = seed(&json!({ "seed": bad })).unwrap_err().0;
+            let e = seed(json!({ "seed": bad })).unwrap_err();
             assert!(e.contains("`with.seed`"), "{e}");
         }
     }

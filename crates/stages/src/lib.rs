@@ -4,6 +4,7 @@
 // Mesh code indexes coordinates by axis (`p[k]` for k in 0..3): clearer than iterators.
 #![allow(clippy::needless_range_loop)]
 
+pub mod artefacts;
 mod cadmap;
 mod calibrate;
 mod concat;
@@ -17,20 +18,19 @@ mod train;
 pub mod variants;
 
 use hangar_engine::exec::builtin::Registry;
-use std::sync::Arc;
 
 /// Every built-in kind Hangar ships.
 pub fn registry() -> Registry {
     let mut r = Registry::default();
-    r.register(Arc::new(concat::Concat));
-    r.register(Arc::new(variants::Variants));
-    r.register(Arc::new(remesh::Remesh));
-    r.register(Arc::new(rules::Rules));
-    r.register(Arc::new(train::Train));
-    r.register(Arc::new(predict::Predict));
-    r.register(Arc::new(calibrate::Calibrate));
-    r.register(Arc::new(cadmap::Cadmap));
-    r.register(Arc::new(evaluate::Evaluate));
-    r.register(Arc::new(tables::Tables));
+    r.register_typed(concat::Concat);
+    r.register_typed(variants::Variants);
+    r.register_typed(remesh::Remesh);
+    r.register_typed(rules::Rules);
+    r.register_typed(train::Train);
+    r.register_typed(predict::Predict);
+    r.register_typed(calibrate::Calibrate);
+    r.register_typed(cadmap::Cadmap);
+    r.register_typed(evaluate::Evaluate);
+    r.register_typed(tables::Tables);
     r
 }

@@ -18,17 +18,67 @@
 //! `{"meshes": [{"mesh", "stem", "faces", "accuracy"}], "accuracy"}` (accuracy over the
 //! faces with a part label).
 
-use super::train::{device, strings, text};
-use hangar_engine::exec::builtin::{Builtin, BuiltinCtx, BuiltinError};
+use super::train::device;
+use hangar_engine::exec::builtin::{args, BuiltinCtx, BuiltinError, TypedBuiltin};
 use hangar_seg::{data, predict};
+use serde::{Deserialize, Serialize};
 
 pub struct Predict;
+
+/// Which list of the checkpoint's `split.json`.
+#[derive(Debug, Clone, Copy, PartialEq, Eq, Deserialize)]
+#[serde(rename_all = "lowercase")]
+pub enum SplitPart {
+    Train,
+    Val,
+    Test,
+}
+
+/// `with:` of `predict`.
+#[derive(Debug, Deserialize)]
+#[serde(deny_unknown_fields)]
+pub struct PredictArgs {
+    /// The `train` stage's directory (workspace-relative).
+    pub checkpoint: String,
+    /// The meshes (workspace-relative paths): one or a list.
+    #[serde(default, deserialize_with = "args::opt_list")]
+    pub meshes: Option<Vec<String>>,
+    /// Without `meshes`: this list of the checkpoint's `split.json`.
+    #[serde(default)]
+    pub split: Option<SplitPart>,
+    /// `cpu` (default), or `cuda` in a build with the `cuda` feature.
+    #[serde(default)]
+    pub device: Option<String>,
+}
+
+/// `summary.json` of a `predict` folder.
+#[derive(Debug, Clone, PartialEq, Serialize, Deserialize)]
+#[serde(deny_unknown_fields)]
+pub struct PredictSummary {
+    pub meshes: Vec<MeshSummary>,
+    /// Accuracy over every mesh's faces that have a part label.
+    pub accuracy: f64,
+}
+
+/// One predicted mesh in [`PredictSummary`].
+#[derive(Debug, Clone, PartialEq, Serialize, Deserialize)]
+#[serde(deny_unknown_fields)]
+pub struct MeshSummary {
+    /// The mesh (workspace-relative).
+    pub mesh: String,
+    /// The stem its files in the folder are named by.
+    pub stem: String,
+    pub faces: usize,
+    pub accuracy: f64,
+}
 
 fn err(m: impl Into<String>) -> BuiltinError {
     BuiltinError(m.into())
 }
 
-impl Builtin for Predict {
+impl TypedBuiltin for Predict {
+    type Args = PredictArgs;
+
     fn name(&self) -> &'static str {
         "predict"
     }
@@ -38,26 +88,18 @@ impl Builtin for Predict {
         "2"
     }
 
-    fn run(&self, ctx: &mut BuiltinCtx) -> Result<(), BuiltinError> {
-        let known = ["checkpoint", "meshes", "split", "device"];
-        if let Some(k) = ctx.with.as_object().and_then(|o| o.keys().find(|k| !known.contains(&k.as_str())).cloned()) {
-            return Err(err(format!("`predict` has no argument `{k}` (it takes {})", known.join(", "))));
-        }
-        let ckpt = ctx.workspace.join(
-            text(ctx, "checkpoint")
-                .ok_or_else(|| err("`predict` needs `with.checkpoint` (the train stage's directory)"))?,
-        );
-        let meshes: Vec<String> = if let Some(v) = ctx.with.get("meshes") {
-            strings(v).ok_or_else(|| err("`with.meshes` must be a list of paths"))?
-        } else if let Some(which) = text(ctx, "split") {
+    fn run(&self, args: PredictArgs, ctx: &mut BuiltinCtx) -> Result<(), BuiltinError> {
+        let ckpt = ctx.workspace.join(&args.checkpoint);
+        let meshes: Vec<String> = if let Some(m) = args.meshes {
+            m
+        } else if let Some(which) = args.split {
             let s: data::Split = std::fs::read(ckpt.join("split.json"))
                 .map_err(|e| err(format!("{}: {e}", ckpt.join("split.json").display())))
                 .and_then(|b| serde_json::from_slice(&b).map_err(|e| err(e.to_string())))?;
             match which {
-                "train" => s.train,
-                "val" => s.val,
-                "test" => s.test,
-                w => return Err(err(format!("`with.split` must be train, val or test, not `{w}`"))),
+                SplitPart::Train => s.train,
+                SplitPart::Val => s.val,
+                SplitPart::Test => s.test,
             }
         } else {
             ctx.deps.iter().filter(|d| d.ends_with(".obj")).cloned().collect()
@@ -65,7 +107,7 @@ impl Builtin for Predict {
         if meshes.is_empty() {
             return Err(err("`predict` has no meshes (give `with.meshes`, `with.split`, or `.obj` inputs)"));
         }
-        let device = device(ctx)?;
+        let device = device(args.device.as_deref())?;
         let [(out, dir)] = ctx.outs.as_slice() else {
             return Err(err("`predict` writes one directory out, e.g. outs: [\"build/predict/\"]"));
         };
@@ -86,11 +128,11 @@ impl Builtin for Predict {
             let n = g.labelled_faces();
             correct += acc * n as f64;
             total += n;
-            rows.push(serde_json::json!({"mesh": m, "stem": stem, "faces": g.faces.len(), "accuracy": acc}));
+            rows.push(MeshSummary { mesh: m.clone(), stem, faces: g.faces.len(), accuracy: acc });
         }
         let acc = correct / total.max(1) as f64;
-        let summary = serde_json::json!({"meshes": rows, "accuracy": acc});
-        std::fs::write(dir.join("summary.json"), serde_json::to_vec_pretty(&summary).map_err(|e| err(e.to_string()))?)?;
+        let summary = PredictSummary { meshes: rows, accuracy: acc };
+        crate::artefacts::write_json(&dir.join("summary.json"), &summary)?;
         writeln!(ctx.log, "{}: {} mesh(es) into {out}; face accuracy {acc:.4}", ctx.job, meshes.len())?;
         Ok(())
     }

@@ -1,7 +1,10 @@
 //! Reading a `predict` stage's output folder: per mesh `<stem>.probs.csv` (one row per
 //! face, one probability per class), `<stem>.labels.csv` (true class per face, -1 when the
-//! face's group is not a part) and `<stem>.pred.obj` (the mesh, faces grouped by class).
+//! face's group is not a part), `<stem>.pred.obj` (the mesh, faces grouped by class) and
+//! `summary.json` ([`PredictSummary`]).
 
+use crate::artefacts::read_json;
+use crate::predict::PredictSummary;
 use hangar_engine::exec::builtin::BuiltinError;
 use std::path::Path;
 
@@ -50,6 +53,11 @@ pub fn read_dir(dir: &Path) -> Result<Vec<MeshPrediction>, BuiltinError> {
             Ok(MeshPrediction { stem, probs, labels })
         })
         .collect()
+}
+
+/// A predict folder's `summary.json`.
+pub fn read_summary(dir: &Path) -> Result<PredictSummary, BuiltinError> {
+    read_json(&dir.join("summary.json"))
 }
 
 /// The rows whose true class is a part, with their labels.

@@ -15,7 +15,7 @@
 //! Protocol with the script: `python remesh.py JOB.json RESULT.json` (both described in
 //! the script's docstring); a non-zero exit or `"ok": false` fails the job with its message.
 
-use hangar_engine::exec::builtin::{Builtin, BuiltinCtx, BuiltinError};
+use hangar_engine::exec::builtin::{args, BuiltinCtx, BuiltinError, TypedBuiltin};
 use hangar_geometry::remesh::{quality, transfer_labels};
 use std::path::{Path, PathBuf};
 use std::time::{Duration, Instant};
@@ -24,12 +24,31 @@ pub struct Remesh;
 
 const DEFAULT_TARGETS: [f64; 4] = [0.4, 0.6, 0.8, 1.0];
 
-fn err(m: impl Into<String>) -> BuiltinError {
-    BuiltinError(m.into())
+/// `with:` of `remesh`.
+#[derive(Debug, serde::Deserialize)]
+#[serde(deny_unknown_fields)]
+pub struct RemeshArgs {
+    /// The labelled input mesh (`.obj`, workspace-relative), usually `${in}`.
+    pub mesh: String,
+    /// The remesh script (`stages/remesh.py`).
+    pub script: String,
+    /// Target edge lengths, percent of the bounding-box diagonal, each in (0, 100); one
+    /// number or a list; default 0.4, 0.6, 0.8, 1.0.
+    #[serde(default, deserialize_with = "args::opt_list")]
+    pub targets: Option<Vec<f64>>,
+    /// MeshLab's maximal surface distance, percent of the diagonal; default 0.5.
+    #[serde(default, deserialize_with = "args::opt")]
+    pub maxsurfdist: Option<f64>,
+    /// Merge the parts' intersecting shells first; default true.
+    #[serde(default, deserialize_with = "args::opt")]
+    pub union: Option<bool>,
+    /// MeshLab's remeshing iterations; default 10.
+    #[serde(default, deserialize_with = "args::opt")]
+    pub iterations: Option<f64>,
 }
 
-fn num(v: &serde_json::Value) -> Option<f64> {
-    v.as_f64().or_else(|| v.as_str().and_then(|s| s.trim().parse().ok()))
+fn err(m: impl Into<String>) -> BuiltinError {
+    BuiltinError(m.into())
 }
 
 /// `0.4` -> `0.4`, `1` -> `1.0`: stable, readable file-name parts.
@@ -94,7 +113,9 @@ fn run_with_timeout(
     }
 }
 
-impl Builtin for Remesh {
+impl TypedBuiltin for Remesh {
+    type Args = RemeshArgs;
+
     fn name(&self) -> &'static str {
         "remesh"
     }
@@ -105,35 +126,16 @@ impl Builtin for Remesh {
         "3"
     }
 
-    fn run(&self, ctx: &mut BuiltinCtx) -> Result<(), BuiltinError> {
-        let known = ["mesh", "script", "targets", "maxsurfdist", "union", "iterations"];
-        if let Some(k) = ctx.with.as_object().and_then(|o| o.keys().find(|k| !known.contains(&k.as_str())).cloned()) {
-            return Err(err(format!("`remesh` has no argument `{k}` (it takes {})", known.join(", "))));
-        }
-        let path_arg = |k: &str| -> Result<PathBuf, BuiltinError> {
-            ctx.with
-                .get(k)
-                .and_then(|v| v.as_str())
-                .map(|s| ctx.workspace.join(s))
-                .ok_or_else(|| err(format!("`remesh` needs `with.{k}` (a path)")))
-        };
-        let input = path_arg("mesh")?;
-        let script = path_arg("script")?;
-        let targets: Vec<f64> = match ctx.with.get("targets") {
-            None => DEFAULT_TARGETS.to_vec(),
-            Some(serde_json::Value::Array(a)) => a
-                .iter()
-                .map(num)
-                .collect::<Option<_>>()
-                .ok_or_else(|| err("`with.targets` must be numbers (percent of the bounding-box diagonal)"))?,
-            Some(v) => vec![num(v).ok_or_else(|| err("`with.targets` must be numbers"))?],
-        };
+    fn run(&self, args: RemeshArgs, ctx: &mut BuiltinCtx) -> Result<(), BuiltinError> {
+        let input = ctx.workspace.join(&args.mesh);
+        let script = ctx.workspace.join(&args.script);
+        let targets = args.targets.unwrap_or_else(|| DEFAULT_TARGETS.to_vec());
         if targets.is_empty() || targets.iter().any(|t| !(*t > 0.0 && *t < 100.0)) {
             return Err(err(format!("`with.targets` must be percentages in (0, 100), got {targets:?}")));
         }
-        let maxsurfdist = ctx.with.get("maxsurfdist").and_then(num).unwrap_or(0.5);
-        let union = ctx.with.get("union").map(|v| v.as_bool().unwrap_or(v.as_str() != Some("false"))).unwrap_or(true);
-        let iterations = ctx.with.get("iterations").and_then(num).unwrap_or(10.0);
+        let maxsurfdist = args.maxsurfdist.unwrap_or(0.5);
+        let union = args.union.unwrap_or(true);
+        let iterations = args.iterations.unwrap_or(10.0);
         let [(_, dir)] = ctx.outs.as_slice() else {
             return Err(err("`remesh` writes one directory out, e.g. outs: [\"build/remesh/${item.stem}/\"]"));
         };

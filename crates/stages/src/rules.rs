@@ -9,16 +9,48 @@
 use hangar_cad::rules::db::{Query, RuleDb};
 use hangar_cad::rules::emit::{emit, LabelledCad, SurfaceLabel};
 use hangar_cad::rules::flow::FlowCondition;
-use hangar_engine::exec::builtin::{Builtin, BuiltinCtx, BuiltinError};
+use hangar_engine::exec::builtin::{args, BuiltinCtx, BuiltinError, TypedBuiltin};
 use hangar_geometry::geom::iges::{self, IgesSurface};
 
 pub struct Rules;
+
+/// `with:` of `rules`.
+#[derive(Debug, serde::Deserialize)]
+#[serde(deny_unknown_fields)]
+pub struct RulesArgs {
+    /// A variant's `.cad.json` (workspace-relative), usually `${in}`.
+    pub cad: String,
+    /// Rule files or folders of them: one path or a list.
+    #[serde(deserialize_with = "args::list")]
+    pub db: Vec<String>,
+    /// Flow Mach number.
+    #[serde(deserialize_with = "args::scalar")]
+    pub mach: f64,
+    /// Altitude in metres; default 0.
+    #[serde(default, deserialize_with = "args::opt")]
+    pub altitude_m: Option<f64>,
+    /// Target y+ of the first cell; default 1.
+    #[serde(default, deserialize_with = "args::opt")]
+    pub yplus: Option<f64>,
+    /// The aircraft's length in metres (its normalised coordinates are scaled by it);
+    /// default 30.
+    #[serde(default, deserialize_with = "args::opt")]
+    pub length_m: Option<f64>,
+    /// Select rule sets for this solver.
+    #[serde(default)]
+    pub solver: Option<String>,
+    /// Select rule sets for this turbulence model.
+    #[serde(default)]
+    pub model: Option<String>,
+}
 
 fn err(m: impl Into<String>) -> BuiltinError {
     BuiltinError(m.into())
 }
 
-impl Builtin for Rules {
+impl TypedBuiltin for Rules {
+    type Args = RulesArgs;
+
     fn name(&self) -> &'static str {
         "rules"
     }
@@ -28,35 +60,14 @@ impl Builtin for Rules {
         "2"
     }
 
-    fn run(&self, ctx: &mut BuiltinCtx) -> Result<(), BuiltinError> {
-        let known = ["cad", "db", "mach", "altitude_m", "yplus", "length_m", "solver", "model"];
-        if let Some(k) = ctx.with.as_object().and_then(|o| o.keys().find(|k| !known.contains(&k.as_str())).cloned()) {
-            return Err(err(format!("`rules` has no argument `{k}` (it takes {})", known.join(", "))));
-        }
-        let text = |k: &str| ctx.with.get(k).and_then(|v| v.as_str()).map(str::to_string);
-        let num = |k: &str, d: Option<f64>| -> Result<f64, BuiltinError> {
-            match ctx.with.get(k) {
-                None => d.ok_or_else(|| err(format!("`rules` needs `with.{k}`"))),
-                Some(v) => v
-                    .as_f64()
-                    .or_else(|| v.as_str().and_then(|s| s.trim().parse().ok()))
-                    .ok_or_else(|| err(format!("`with.{k}` must be a number"))),
-            }
-        };
-        let cad_path =
-            ctx.workspace.join(text("cad").ok_or_else(|| err("`rules` needs `with.cad` (a variant's .cad.json)"))?);
-        let db: Vec<std::path::PathBuf> = match ctx.with.get("db") {
-            Some(serde_json::Value::Array(a)) => {
-                a.iter().filter_map(|v| v.as_str()).map(|s| ctx.workspace.join(s)).collect()
-            }
-            Some(serde_json::Value::String(s)) => vec![ctx.workspace.join(s)],
-            _ => return Err(err("`rules` needs `with.db` (rule files or folders)")),
-        };
+    fn run(&self, args: RulesArgs, ctx: &mut BuiltinCtx) -> Result<(), BuiltinError> {
+        let cad_path = ctx.workspace.join(&args.cad);
+        let db: Vec<std::path::PathBuf> = args.db.iter().map(|s| ctx.workspace.join(s)).collect();
         let flow = FlowCondition {
-            mach: num("mach", None)?,
-            altitude_m: num("altitude_m", Some(0.0))?,
-            length_m: num("length_m", Some(30.0))?,
-            yplus: num("yplus", Some(1.0))?,
+            mach: args.mach,
+            altitude_m: args.altitude_m.unwrap_or(0.0),
+            length_m: args.length_m.unwrap_or(30.0),
+            yplus: args.yplus.unwrap_or(1.0),
         };
         let [(_, dir)] = ctx.outs.as_slice() else { return Err(err("`rules` writes one directory out")) };
         let cad: serde_json::Value =
@@ -114,8 +125,9 @@ impl Builtin for Rules {
                 set.file = rel.to_string_lossy().into_owned();
             }
         }
-        let sel =
-            db.select(&Query { solver: text("solver"), model: text("model"), flow }).map_err(|e| err(e.to_string()))?;
+        let sel = db
+            .select(&Query { solver: args.solver.clone(), model: args.model.clone(), flow })
+            .map_err(|e| err(e.to_string()))?;
         let settings = sel.set.evaluate(&flow).map_err(|e| err(e.to_string()))?;
         emit(&settings, &LabelledCad { surfaces: labels, iges: "cad.igs".into(), length_m: flow.length_m }, dir)
             .map_err(|e| err(e.to_string()))?;

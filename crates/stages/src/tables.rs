@@ -29,14 +29,21 @@
 //! ascending. A spread is the sample standard deviation (n - 1 in the denominator), 0 for a
 //! single seed. Output bytes depend only on the input files' contents.
 
-use hangar_engine::exec::builtin::{Builtin, BuiltinCtx, BuiltinError};
-use serde::de::IgnoredAny;
+use crate::evaluate::{Counts, Evaluation};
+use hangar_engine::exec::builtin::{BuiltinCtx, BuiltinError, TypedBuiltin};
+use hangar_seg::model::ModelKind;
+use hangar_seg::train::{Checkpoint, Metrics};
 use serde::{Deserialize, Serialize};
 use std::collections::{BTreeMap, BTreeSet};
 use std::fmt::Write as _;
 use std::path::Path;
 
 pub struct Tables;
+
+/// `tables` takes no arguments.
+#[derive(Debug, Deserialize)]
+#[serde(deny_unknown_fields)]
+pub struct TablesArgs {}
 
 fn err(m: impl Into<String>) -> BuiltinError {
     BuiltinError(m.into())
@@ -185,56 +192,7 @@ pub struct Summary {
     pub conformal_under_refined_max: Option<u32>,
 }
 
-// What `evaluate` writes (the fields read here).
-#[derive(Deserialize)]
-struct EvalFile {
-    model: String,
-    seed: Option<u64>,
-    #[serde(default)]
-    test_meshes: Vec<String>,
-    faces: EvalFaces,
-    surfaces: EvalSurfaces,
-}
-
-#[derive(Deserialize)]
-struct EvalFaces {
-    accuracy: f64,
-    #[serde(default)]
-    conformal: Option<EvalConformal>,
-}
-
-#[derive(Deserialize)]
-struct EvalConformal {
-    alpha: f64,
-    coverage: f64,
-    #[serde(default)]
-    per_mesh_coverage: Option<EvalMeshCoverage>,
-}
-
-#[derive(Deserialize)]
-struct EvalMeshCoverage {
-    min: f64,
-}
-
-#[derive(Deserialize)]
-struct EvalSurfaces {
-    without_conformal: EvalCounts,
-    #[serde(default)]
-    with_conformal: Option<EvalCounts>,
-}
-
-#[derive(Deserialize, Clone, Copy)]
-struct EvalCounts {
-    surfaces: u32,
-    correct: u32,
-    under_refined: u32,
-    over_refined: u32,
-    wrong_same_level: u32,
-    #[serde(default)]
-    unlabelled: u32,
-}
-
-impl EvalCounts {
+impl Counts {
     fn seed(&self, seed: u64) -> SeedCounts {
         let labelled = self.surfaces.saturating_sub(self.unlabelled);
         SeedCounts {
@@ -248,39 +206,15 @@ impl EvalCounts {
     }
 }
 
-// What `train` writes (the fields read here).
-#[derive(Deserialize)]
-struct MetricsFile {
-    epochs: Vec<IgnoredAny>,
-    best_epoch: usize,
-    best_val_acc: f64,
-}
-
-#[derive(Deserialize)]
-struct ConfigFile {
-    model: ConfigModel,
-    train: ConfigTrain,
-}
-
-#[derive(Deserialize)]
-struct ConfigModel {
-    kind: String,
-}
-
-#[derive(Deserialize)]
-struct ConfigTrain {
-    seed: u64,
-    #[serde(default)]
-    augment: Option<IgnoredAny>,
-}
-
 /// One evaluation file, read.
 struct Eval {
     path: String,
     seed: u64,
-    file: EvalFile,
+    file: Evaluation,
 }
 
+/// The file `rel` of the workspace, as the type its writer owns; errors name it as the
+/// pipeline does (workspace-relative).
 fn read<T: serde::de::DeserializeOwned>(workspace: &Path, rel: &str) -> Result<T, BuiltinError> {
     let bytes = std::fs::read(workspace.join(rel)).map_err(|e| err(format!("{rel}: {e}")))?;
     serde_json::from_slice(&bytes).map_err(|e| err(format!("{rel}: {e}")))
@@ -299,9 +233,13 @@ fn trainings(workspace: &Path, deps: &[&str]) -> Result<BTreeMap<(String, u64), 
         if !all.contains(config.as_str()) {
             continue;
         }
-        let m: MetricsFile = read(workspace, rel)?;
-        let c: ConfigFile = read(workspace, &config)?;
-        let label = if c.train.augment.is_some() { c.model.kind } else { format!("{}-noaug", c.model.kind) };
+        let m: Metrics = read(workspace, rel)?;
+        let c: Checkpoint = read(workspace, &config)?;
+        let kind = match c.model.kind {
+            ModelKind::Gat => "gat",
+            ModelKind::Gcn => "gcn",
+        };
+        let label = if c.train.augment.is_some() { kind.to_string() } else { format!("{kind}-noaug") };
         let t = SeedTraining {
             metrics: rel.to_string(),
             epochs: m.epochs.len(),
@@ -323,7 +261,7 @@ fn trainings(workspace: &Path, deps: &[&str]) -> Result<BTreeMap<(String, u64), 
 fn evaluations(workspace: &Path, deps: &[&str]) -> Result<Vec<(String, Vec<Eval>)>, BuiltinError> {
     let mut groups: BTreeMap<String, BTreeMap<u64, Eval>> = BTreeMap::new();
     for rel in deps.iter().copied().filter(|d| file_name_is(d, "evaluation.json")) {
-        let file: EvalFile = read(workspace, rel)?;
+        let file: Evaluation = read(workspace, rel)?;
         let seed = file.seed.ok_or_else(|| {
             err(format!("{rel}: no `seed` (give its evaluate stage `seed:`, e.g. `seed: \"${{matrix.seed}}\"`)"))
         })?;
@@ -352,13 +290,7 @@ fn table1_row(
             seed: e.seed,
             face_accuracy: e.file.faces.accuracy,
             coverage: e.file.faces.conformal.as_ref().map(|c| c.coverage),
-            min_mesh_coverage: e
-                .file
-                .faces
-                .conformal
-                .as_ref()
-                .and_then(|c| c.per_mesh_coverage.as_ref())
-                .map(|m| m.min),
+            min_mesh_coverage: e.file.faces.conformal.as_ref().map(|c| c.per_mesh_coverage.min),
             test_meshes: e.file.test_meshes.clone(),
             evaluation: e.path.clone(),
             training: trained.get(&(label.to_string(), e.seed)).cloned(),
@@ -568,7 +500,9 @@ pub fn markdown(doc: &TablesDoc) -> String {
     s
 }
 
-impl Builtin for Tables {
+impl TypedBuiltin for Tables {
+    type Args = TablesArgs;
+
     fn name(&self) -> &'static str {
         "tables"
     }
@@ -577,10 +511,7 @@ impl Builtin for Tables {
         "1"
     }
 
-    fn run(&self, ctx: &mut BuiltinCtx) -> Result<(), BuiltinError> {
-        if let Some(k) = ctx.with.as_object().and_then(|o| o.keys().next()) {
-            return Err(err(format!("`tables` takes no arguments (got `with.{k}`)")));
-        }
+    fn run(&self, _args: TablesArgs, ctx: &mut BuiltinCtx) -> Result<(), BuiltinError> {
         let doc = build(ctx.workspace, ctx.deps)?;
         let [(_, out)] = ctx.outs.as_slice() else {
             return Err(err("`tables` writes one directory out, e.g. outs: [\"build/tables/\"]"));
@@ -616,8 +547,10 @@ mod tests {
         json!({
             "model": model, "seed": seed, "test_meshes": ["fl42-v001-r1.0", "fl42-v002"],
             "faces": {"accuracy": acc, "per_mesh": [], "confusion": [], "classes": [],
-                      "conformal": {"alpha": 0.05, "method": "aps", "coverage": cov, "mean_set_size": 1.2}},
-            "surfaces": {"without_conformal": counts(top), "with_conformal": counts(conf)},
+                      "conformal": {"alpha": 0.05, "method": "aps", "coverage": cov, "mean_set_size": 1.2,
+                                    "per_mesh_coverage": {"mean": cov, "min": cov, "below_target": 0}}},
+            "surfaces": {"without_conformal": counts(top), "with_conformal": counts(conf),
+                         "evaluated": top.iter().sum::<u32>(), "left_out": 0},
         })
     }
 
@@ -653,7 +586,7 @@ mod tests {
                 env: &[],
                 timeout: None,
             };
-            Tables.run(&mut ctx)?;
+            hangar_engine::exec::builtin::Builtin::run(&hangar_engine::exec::builtin::Typed(Tables), &mut ctx)?;
             Ok((
                 std::fs::read(out.join("tables.json")).unwrap(),
                 std::fs::read_to_string(out.join("tables.md")).unwrap(),
@@ -706,7 +639,7 @@ mod tests {
         assert!(md.contains("| the model | 5.0 ± 1.0 | 1.0 ± 1.0 | 3.0 ± 0.0 |"), "{md}");
         assert!(md.contains("| the model + conformal | 6.0 ± 0.0 | 0.0 ± 0.0 | 6.0 ± 0.0 | 93.62 ± 0.00 |"), "{md}");
         assert!(md.contains("- the model: APS coverage 0.950 ± 0.010 (target 0.950)"), "{md}");
-        assert!(md.contains("| the model | 2 | 2 | 92.00 | 0.950 | - |"), "{md}");
+        assert!(md.contains("| the model | 2 | 2 | 92.00 | 0.950 | 0.950 |"), "{md}");
         assert_eq!(f.run().unwrap(), (json, md), "byte-identical for the same inputs");
     }
 
@@ -754,18 +687,40 @@ mod tests {
     #[test]
     fn training_runs_join_their_model_and_seed() {
         let mut f = Fixture::new();
-        for (dir, kind, augment, seed, best) in
-            [("m-gat-s1", "gat", true, 1, 0.8), ("m-gat-s2", "gat", true, 2, 0.9), ("m-noaug-s1", "gat", false, 1, 0.7)]
+        for (dir, augment, seed, best) in
+            [("m-gat-s1", true, 1, 0.8), ("m-gat-s2", true, 2, 0.9), ("m-noaug-s1", false, 1, 0.7)]
         {
-            let aug = if augment { json!({"rotation": 0.1}) } else { json!(null) };
-            f.put(
-                &format!("{dir}/config.json"),
-                &json!({"model": {"kind": kind, "preset": "small"}, "train": {"seed": seed, "augment": aug}}),
-            );
-            f.put(
-                &format!("{dir}/metrics.json"),
-                &json!({"epochs": [{}, {}, {}], "best_epoch": 1, "best_val_acc": best, "majority_val_acc": 0.4}),
-            );
+            let d = hangar_seg::train::TrainConfig::default();
+            let train = hangar_seg::train::TrainConfig {
+                seed,
+                augment: augment.then_some(hangar_seg::augment::Aug::PAPER),
+                ..d
+            };
+            let config = Checkpoint {
+                model: hangar_seg::model::ModelConfig::preset("small", ModelKind::Gat).unwrap(),
+                train,
+                classes: vec![],
+                best_epoch: 1,
+                best_val_acc: best,
+            };
+            f.put(&format!("{dir}/config.json"), &serde_json::to_value(&config).unwrap());
+            let epoch = |epoch| hangar_seg::train::EpochMetrics {
+                epoch,
+                lr: 0.1,
+                train_loss: 1.0,
+                train_acc: 0.5,
+                val_loss: 1.0,
+                val_acc: 0.5,
+                seconds: 0.0,
+            };
+            let metrics = Metrics {
+                epochs: (0..3).map(epoch).collect(),
+                best_epoch: 1,
+                best_val_acc: best,
+                majority_val_acc: 0.4,
+                parameters: 10,
+            };
+            f.put(&format!("{dir}/metrics.json"), &serde_json::to_value(&metrics).unwrap());
         }
         // A metrics.json without a config.json beside it is not a training run.
         f.put_text("other/metrics.json", "{ not read");
@@ -782,7 +737,7 @@ mod tests {
         assert_eq!((t.metrics.as_str(), t.epochs, t.best_epoch), ("m-gat-s2/metrics.json", 3, 1));
         assert!(doc.table1[1].per_seed[0].training.is_some(), "gat without augmentation, seed 1");
         assert_eq!(doc.table1[1].validation, None, "seed 2 of gat-noaug has no training run among the inputs");
-        assert!(f.run().unwrap().1.contains("| the model | 2 | 2 | 90.00 | 0.900 | - | 90.00 (2 of 3) |"));
+        assert!(f.run().unwrap().1.contains("| the model | 2 | 2 | 90.00 | 0.900 | 0.900 | 90.00 (2 of 3) |"));
     }
 
     #[test]

@@ -25,7 +25,7 @@
 //! Writes `model.safetensors`, `config.json`, `metrics.json` (see `hangar::seg`) and
 //! `split.json` (`{"holdout", "train", "val", "test"}`: workspace-relative mesh paths).
 
-use hangar_engine::exec::builtin::{Builtin, BuiltinCtx, BuiltinError};
+use hangar_engine::exec::builtin::{args, BuiltinCtx, BuiltinError, TypedBuiltin};
 use hangar_seg::features::Features;
 use hangar_seg::model::{ModelConfig, ModelKind};
 use hangar_seg::train::TrainConfig;
@@ -33,60 +33,80 @@ use hangar_seg::{augment::Aug, data};
 
 pub struct Train;
 
+/// `train`'s `with.model`.
+#[derive(Debug, Clone, Copy, PartialEq, Eq, Default, serde::Deserialize)]
+#[serde(rename_all = "kebab-case")]
+pub enum TrainModel {
+    /// The paper's network.
+    #[default]
+    Gat,
+    /// The paper's ablation, the model without its augmentation layer, as one value a
+    /// `matrix:` axis can hold.
+    GatNoaug,
+    /// The naive GCN baseline.
+    Gcn,
+}
+
+/// `with:` of `train` (the module doc has the defaults' reasons).
+#[derive(Debug, serde::Deserialize)]
+#[serde(deny_unknown_fields)]
+pub struct TrainArgs {
+    /// Base aircraft held out (file-name prefixes before `-v`): a list or one name.
+    #[serde(deserialize_with = "args::list")]
+    pub holdout: Vec<String>,
+    /// `paper` | `cpu` | `small`; default `paper`.
+    #[serde(default)]
+    pub preset: Option<String>,
+    /// Default `gat`.
+    #[serde(default)]
+    pub model: Option<TrainModel>,
+    /// Default that of `TrainConfig`.
+    #[serde(default, deserialize_with = "args::opt")]
+    pub epochs: Option<usize>,
+    #[serde(default, deserialize_with = "args::opt")]
+    pub lr: Option<f64>,
+    #[serde(default, deserialize_with = "args::opt")]
+    pub lr_decays: Option<usize>,
+    /// Default 0.
+    #[serde(default, deserialize_with = "args::opt")]
+    pub seed: Option<u64>,
+    /// Default 0.5.
+    #[serde(default, deserialize_with = "args::opt")]
+    pub calibration_fraction: Option<f64>,
+    #[serde(default, deserialize_with = "args::opt")]
+    pub face_budget: Option<usize>,
+    /// Default true.
+    #[serde(default, deserialize_with = "args::opt")]
+    pub augment: Option<bool>,
+    /// A workspace-relative directory for prepared graphs.
+    #[serde(default)]
+    pub cache: Option<String>,
+    /// `cpu` (default), or `cuda` in a build with the `cuda` feature.
+    #[serde(default)]
+    pub device: Option<String>,
+    /// `xyz` or `xyz+normal`; default the preset's.
+    #[serde(default)]
+    pub features: Option<String>,
+    /// Default false.
+    #[serde(default, deserialize_with = "args::opt")]
+    pub class_weights: Option<bool>,
+    /// Default `seed`.
+    #[serde(default, deserialize_with = "args::opt")]
+    pub split_seed: Option<u64>,
+}
+
 fn err(m: impl Into<String>) -> BuiltinError {
     BuiltinError(m.into())
 }
 
-pub(crate) fn num(ctx: &BuiltinCtx, key: &str, default: f64) -> Result<f64, BuiltinError> {
-    match ctx.with.get(key) {
-        None | Some(serde_json::Value::Null) => Ok(default),
-        Some(v) => v
-            .as_f64()
-            .or_else(|| v.as_str().and_then(|s| s.trim().parse().ok()))
-            .ok_or_else(|| err(format!("`with.{key}` must be a number, not {v}"))),
-    }
+/// The device named by `with.device` (`None`: the CPU).
+pub(crate) fn device(name: Option<&str>) -> Result<candle_core::Device, BuiltinError> {
+    hangar_seg::device::by_name(name.unwrap_or("cpu")).map_err(|e| err(format!("`with.device`: {e}")))
 }
 
-fn whole(ctx: &BuiltinCtx, key: &str, default: usize) -> Result<usize, BuiltinError> {
-    let v = num(ctx, key, default as f64)?;
-    if v < 0.0 || v.fract() != 0.0 {
-        return Err(err(format!("`with.{key}` must be a whole number >= 0, got {v}")));
-    }
-    Ok(v as usize)
-}
+impl TypedBuiltin for Train {
+    type Args = TrainArgs;
 
-/// A boolean argument (`true`/`false`, or those words as text).
-fn flag(ctx: &BuiltinCtx, key: &str, default: bool) -> Result<bool, BuiltinError> {
-    match ctx.with.get(key) {
-        None | Some(serde_json::Value::Null) => Ok(default),
-        Some(v) => v
-            .as_bool()
-            .or_else(|| match v.as_str().map(str::trim) {
-                Some("true") => Some(true),
-                Some("false") => Some(false),
-                _ => None,
-            })
-            .ok_or_else(|| err(format!("`with.{key}` must be true or false, not {v}"))),
-    }
-}
-
-pub(crate) fn text<'a>(ctx: &'a BuiltinCtx, key: &str) -> Option<&'a str> {
-    ctx.with.get(key).and_then(|v| v.as_str())
-}
-
-pub(crate) fn strings(v: &serde_json::Value) -> Option<Vec<String>> {
-    match v {
-        serde_json::Value::String(s) => Some(vec![s.clone()]),
-        serde_json::Value::Array(a) => a.iter().map(|x| x.as_str().map(str::to_string)).collect(),
-        _ => None,
-    }
-}
-
-pub(crate) fn device(ctx: &BuiltinCtx) -> Result<candle_core::Device, BuiltinError> {
-    hangar_seg::device::by_name(text(ctx, "device").unwrap_or("cpu")).map_err(|e| err(format!("`with.device`: {e}")))
-}
-
-impl Builtin for Train {
     fn name(&self) -> &'static str {
         "train"
     }
@@ -98,63 +118,36 @@ impl Builtin for Train {
         "4"
     }
 
-    fn run(&self, ctx: &mut BuiltinCtx) -> Result<(), BuiltinError> {
-        let known = [
-            "holdout",
-            "preset",
-            "model",
-            "epochs",
-            "lr",
-            "lr_decays",
-            "seed",
-            "calibration_fraction",
-            "face_budget",
-            "augment",
-            "cache",
-            "device",
-            "features",
-            "class_weights",
-            "split_seed",
-        ];
-        if let Some(k) = ctx.with.as_object().and_then(|o| o.keys().find(|k| !known.contains(&k.as_str())).cloned()) {
-            return Err(err(format!("`train` has no argument `{k}` (it takes {})", known.join(", "))));
-        }
-        let holdout = ctx
-            .with
-            .get("holdout")
-            .and_then(strings)
-            .ok_or_else(|| err("`train` needs `with.holdout`: the base aircraft to hold out (names)"))?;
-        // `gat-noaug` is the paper's ablation, the model without its augmentation layer, as
-        // one value a `matrix:` axis can hold.
-        let (kind, ablated) = match text(ctx, "model").unwrap_or("gat") {
-            "gat" => (ModelKind::Gat, false),
-            "gat-noaug" => (ModelKind::Gat, true),
-            "gcn" => (ModelKind::Gcn, false),
-            m => return Err(err(format!("`with.model` must be `gat`, `gat-noaug` or `gcn`, not `{m}`"))),
+    fn run(&self, args: TrainArgs, ctx: &mut BuiltinCtx) -> Result<(), BuiltinError> {
+        let holdout = args.holdout;
+        let (kind, ablated) = match args.model.unwrap_or_default() {
+            TrainModel::Gat => (ModelKind::Gat, false),
+            TrainModel::GatNoaug => (ModelKind::Gat, true),
+            TrainModel::Gcn => (ModelKind::Gcn, false),
         };
-        let mut mc = ModelConfig::preset(text(ctx, "preset").unwrap_or("paper"), kind).map_err(|e| err(e.0))?;
-        if let Some(f) = text(ctx, "features") {
+        let mut mc = ModelConfig::preset(args.preset.as_deref().unwrap_or("paper"), kind).map_err(|e| err(e.0))?;
+        if let Some(f) = &args.features {
             mc.features = Features::parse(f)
                 .ok_or_else(|| err(format!("`with.features` must be `xyz` or `xyz+normal`, not `{f}`")))?;
         }
         let d = TrainConfig::default();
-        let augment = !ablated && flag(ctx, "augment", true)?;
+        let augment = !ablated && args.augment.unwrap_or(true);
         let tc = TrainConfig {
-            epochs: whole(ctx, "epochs", d.epochs)?,
-            lr: num(ctx, "lr", d.lr)?,
-            lr_decays: whole(ctx, "lr_decays", d.lr_decays)?,
-            seed: whole(ctx, "seed", 0)? as u64,
-            face_budget: whole(ctx, "face_budget", d.face_budget)?,
+            epochs: args.epochs.unwrap_or(d.epochs),
+            lr: args.lr.unwrap_or(d.lr),
+            lr_decays: args.lr_decays.unwrap_or(d.lr_decays),
+            seed: args.seed.unwrap_or(0),
+            face_budget: args.face_budget.unwrap_or(d.face_budget),
             augment: augment.then_some(Aug::PAPER),
-            class_weights: flag(ctx, "class_weights", false)?,
+            class_weights: args.class_weights.unwrap_or(false),
             ..d
         };
         if tc.epochs == 0 || tc.lr.is_nan() || tc.lr <= 0.0 {
             return Err(err("`train`: `epochs` must be >= 1 and `lr` > 0"));
         }
-        let cal = num(ctx, "calibration_fraction", 0.5)?;
-        let cache = text(ctx, "cache").map(|c| ctx.workspace.join(c));
-        let device = device(ctx)?;
+        let cal = args.calibration_fraction.unwrap_or(0.5);
+        let cache = args.cache.as_ref().map(|c| ctx.workspace.join(c));
+        let device = device(args.device.as_deref())?;
         let [(out, dir)] = ctx.outs.as_slice() else {
             return Err(err("`train` writes one directory out, e.g. outs: [\"build/model/\"]"));
         };
@@ -165,7 +158,7 @@ impl Builtin for Train {
         }
         // A seed sweep (`matrix: { seed: [...] }`) compares trainings on one split: give
         // `split_seed` and only the training's draws change with `seed`.
-        let split_seed = whole(ctx, "split_seed", tc.seed as usize)? as u64;
+        let split_seed = args.split_seed.unwrap_or(tc.seed);
         let split = data::split(&meshes, &holdout, cal, split_seed).map_err(|e| err(e.0))?;
         let load = |list: &[String]| -> Result<Vec<data::Graph>, BuiltinError> {
             list.iter()

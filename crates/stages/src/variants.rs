@@ -9,28 +9,35 @@
 //!   outs: ["build/variants/${item.stem}/"]
 //! ```
 
-use hangar_engine::exec::builtin::{Builtin, BuiltinCtx, BuiltinError};
+use hangar_engine::exec::builtin::{args, BuiltinCtx, BuiltinError, TypedBuiltin};
 use hangar_geometry::geom::build::Tess;
 use hangar_geometry::variants::{self, spec};
 use std::path::Path;
 
 pub struct Variants;
 
-fn arg<'a>(ctx: &'a BuiltinCtx, key: &str) -> Option<&'a serde_json::Value> {
-    ctx.with.get(key)
+/// `with:` of `variants`.
+#[derive(Debug, serde::Deserialize)]
+#[serde(deny_unknown_fields)]
+pub struct VariantsArgs {
+    /// The aircraft file (workspace-relative), usually `${item}`.
+    pub aircraft: String,
+    /// The variant spec listing the aircraft's entry.
+    pub spec: String,
+    /// Variants besides the base; default 20.
+    #[serde(default, deserialize_with = "args::opt")]
+    pub count: Option<u64>,
+    /// Seed of the variants' draws; default 0.
+    #[serde(default, deserialize_with = "args::opt")]
+    pub seed: Option<u64>,
+    /// Tessellation density; default 1.
+    #[serde(default, deserialize_with = "args::opt")]
+    pub density: Option<f64>,
 }
 
-fn number(ctx: &BuiltinCtx, key: &str, default: f64) -> Result<f64, BuiltinError> {
-    match arg(ctx, key) {
-        None => Ok(default),
-        Some(v) => v
-            .as_f64()
-            .or_else(|| v.as_str().and_then(|s| s.trim().parse().ok()))
-            .ok_or_else(|| BuiltinError(format!("`variants`: `with.{key}` must be a number, not {v}"))),
-    }
-}
+impl TypedBuiltin for Variants {
+    type Args = VariantsArgs;
 
-impl Builtin for Variants {
     fn name(&self) -> &'static str {
         "variants"
     }
@@ -40,27 +47,12 @@ impl Builtin for Variants {
         "2"
     }
 
-    fn run(&self, ctx: &mut BuiltinCtx) -> Result<(), BuiltinError> {
-        let known = ["aircraft", "spec", "count", "seed", "density"];
-        if let Some(obj) = ctx.with.as_object() {
-            if let Some(k) = obj.keys().find(|k| !known.contains(&k.as_str())) {
-                return Err(BuiltinError(format!("`variants` has no argument `{k}` (it takes {})", known.join(", "))));
-            }
-        }
-        let text = |key: &str| -> Result<String, BuiltinError> {
-            arg(ctx, key)
-                .and_then(|v| v.as_str())
-                .map(str::to_string)
-                .ok_or_else(|| BuiltinError(format!("`variants` needs `with.{key}` (a path)")))
-        };
-        let aircraft = ctx.workspace.join(text("aircraft")?);
-        let spec_path = ctx.workspace.join(text("spec")?);
-        let count = number(ctx, "count", 20.0)?;
-        let seed = number(ctx, "seed", 0.0)?;
-        if count < 0.0 || count.fract() != 0.0 || seed < 0.0 || seed.fract() != 0.0 {
-            return Err(BuiltinError("`variants`: `count` and `seed` are whole numbers >= 0".into()));
-        }
-        let density = number(ctx, "density", 1.0)?;
+    fn run(&self, args: VariantsArgs, ctx: &mut BuiltinCtx) -> Result<(), BuiltinError> {
+        let aircraft = ctx.workspace.join(&args.aircraft);
+        let spec_path = ctx.workspace.join(&args.spec);
+        let count = args.count.unwrap_or(20);
+        let seed = args.seed.unwrap_or(0);
+        let density = args.density.unwrap_or(1.0);
         let [(out, dir)] = ctx.outs.as_slice() else {
             return Err(BuiltinError(
                 "`variants` writes one directory out, e.g. outs: [\"build/variants/${item.stem}/\"]".into(),
@@ -68,7 +60,7 @@ impl Builtin for Variants {
         };
         let entries = spec::read(&spec_path).map_err(BuiltinError)?;
         let entry = spec::for_aircraft(&entries, &aircraft).map_err(BuiltinError)?;
-        let written = variants::run(&aircraft, entry, count as usize, seed as u64, &Tess::density(density), dir)
+        let written = variants::run(&aircraft, entry, count as usize, seed, &Tess::density(density), dir)
             .map_err(|e| BuiltinError(e.to_string()))?;
         writeln!(ctx.log, "{}: {} variant(s) into {out}", ctx.job, written.len())?;
         Ok(())
@@ -76,13 +68,12 @@ impl Builtin for Variants {
 
     /// A spec lists many aircraft; a job reads only its aircraft's entry, so only that entry
     /// is in its key: adding an aircraft to the spec re-runs no other aircraft's variants.
-    fn input_part(&self, with: &serde_json::Value, arg: &str, abs: &Path) -> Option<Vec<u8>> {
-        if with.get("spec")?.as_str()?.trim_start_matches("./") != arg {
+    fn input_part(&self, args: &VariantsArgs, arg: &str, abs: &Path) -> Option<Vec<u8>> {
+        if args.spec.trim_start_matches("./") != arg {
             return None;
         }
-        let aircraft = with.get("aircraft")?.as_str()?;
         let entries = spec::read(abs).ok()?;
-        let entry = spec::for_aircraft(&entries, Path::new(aircraft)).ok()?;
+        let entry = spec::for_aircraft(&entries, Path::new(&args.aircraft)).ok()?;
         serde_json::to_vec(entry).ok()
     }
 }
