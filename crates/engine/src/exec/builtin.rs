@@ -209,3 +209,44 @@ impl KindCatalog for Registry {
         self.kinds.get(kind).map_or(Ok(()), |k| k.check_with(with))
     }
 }
+
+#[cfg(test)]
+mod tests {
+    use super::*;
+    use serde_json::json;
+
+    #[derive(Debug, serde::Deserialize)]
+    #[serde(deny_unknown_fields)]
+    #[allow(dead_code)]
+    struct Args {
+        #[serde(deserialize_with = "args::list")]
+        holdout: Vec<String>,
+        #[serde(default, deserialize_with = "args::opt")]
+        epochs: Option<usize>,
+    }
+
+    fn e(with: serde_json::Value) -> ArgError {
+        parse_args::<Args>("k", &with).unwrap_err()
+    }
+
+    #[test]
+    fn argument_errors_name_the_argument() {
+        let u = e(json!({"holdout": "a", "epoch": 2}));
+        assert_eq!((u.field.as_str(), &u.problem), ("epoch", &ArgProblem::Unknown));
+        assert_eq!(u.help.as_deref(), Some("did you mean `epochs`?"));
+        assert_eq!(u.to_string(), "`k`: `with.epoch`: unknown argument `epoch` (did you mean `epochs`?)");
+        let u = e(json!({"holdout": "a", "zzz": 2}));
+        assert_eq!(u.help.as_deref(), Some("`k` takes `holdout`, `epochs`"));
+        let m = e(json!({"epochs": 2}));
+        assert_eq!((m.field.as_str(), &m.problem), ("", &ArgProblem::Missing("holdout".into())));
+        let i = e(json!({"holdout": ["a", 1]}));
+        assert_eq!((i.field.as_str(), &i.problem), ("holdout[1]", &ArgProblem::Invalid));
+        assert_eq!(i.message, "must be text, not 1");
+        let i = e(json!({"holdout": "a", "epochs": "many"}));
+        assert_eq!(i.to_string(), "`k`: `with.epochs`: must be a whole number >= 0, not \"many\"");
+        let n = e(json!(3));
+        assert!(n.field.is_empty() && n.message.contains("expected a map of arguments"), "{n}");
+        // No `with:` at all is no arguments.
+        assert_eq!(e(serde_json::Value::Null).problem, ArgProblem::Missing("holdout".into()));
+    }
+}

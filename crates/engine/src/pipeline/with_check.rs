@@ -135,7 +135,7 @@ impl LoadEnv<'_> {
         }
     }
 
-    /// `v` as a job renders it (`jobs::Env::render_with`), or `None` when it needs what
+    /// `v` as a job renders it (`jobs::Vars::render_with`), or `None` when it needs what
     /// only a job knows (or does not render: the job reports that).
     fn value(&self, v: &Value) -> Option<J> {
         Some(match v {

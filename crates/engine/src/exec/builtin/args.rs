@@ -1,7 +1,7 @@
 //! Lenient serde helpers for built-in kinds' `with:` arguments, written once for all kinds.
 //!
 //! A rendered template is text (`count: ${params.count}` arrives as `"4"`, see
-//! `jobs::Env::render_with`), so a number or a boolean argument is accepted as itself or as
+//! `jobs::Vars::render_with`), so a number or a boolean argument is accepted as itself or as
 //! its text. Use them on argument fields:
 //!
 //! ```ignore
