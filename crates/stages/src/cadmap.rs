@@ -2,14 +2,16 @@
 //! variant (kd-tree) and voted into a part per surface, with top-1 votes and, when a
 //! calibration is given, with conformal prediction sets.
 //!
-//! `with: { predictions: DIR, meshes: [DIR...], cad: DIR, calibration: FILE?, db: RULES,
-//! mach: 0.65, altitude_m: 0 }`; the rules database gives the refinement order the
-//! conservative vote uses. Writes `<stem>.surfaces.json` per mesh:
-//! `{mesh, variant, surfaces: [{id, geom, true_part, top1: {label, votes, faces, decision},
-//! conformal: {...} | null}]}` with labels as part names.
+//! `with:` ([`CadmapArgs`]): `{ predictions: DIR, meshes: [DIR...], cad: DIR, calibration:
+//! FILE?, db: RULES, mach: 0.65, altitude_m: 0 }`; the rules database gives the refinement
+//! order the conservative vote uses. Writes `<stem>.surfaces.json` ([`SurfacesFile`]) per
+//! mesh: `{mesh, variant, refinement_rank, surfaces: [{id, geom, true_part, top1, truth,
+//! conformal | null}]}`, each vote `{label, votes, faces, decision}` with labels as part
+//! names; `evaluate` reads it.
 
 use super::predictions::{read_dir, top1_sets};
 use crate::artefacts::{nullable, read_json, write_json};
+use crate::err;
 use hangar_cad::cad::{assign_nearest, vote, Decision, SurfacePoints, SurfaceVote};
 use hangar_cad::rules::db::{Part, Query, RuleDb};
 use hangar_cad::rules::flow::FlowCondition;
@@ -123,22 +125,22 @@ impl From<&SurfaceVote> for Vote {
     }
 }
 
-/// The fields of a variant's `.cad.json` read here (written by `hangar_geometry::variants`).
+/// The fields of a variant's `.cad.json` that `cadmap` and `rules` read (written by
+/// `hangar_geometry::variants`).
 #[derive(Deserialize)]
-struct CadFile {
-    surfaces: Vec<CadSurface>,
+pub(crate) struct CadFile {
+    pub surfaces: Vec<CadSurface>,
 }
 
 #[derive(Deserialize)]
-struct CadSurface {
-    id: String,
-    geom: String,
-    part: String,
-    grid: Vec<[f64; 3]>,
-}
-
-fn err(m: impl Into<String>) -> BuiltinError {
-    BuiltinError(m.into())
+pub(crate) struct CadSurface {
+    pub id: String,
+    pub geom: String,
+    pub part: String,
+    pub rows: usize,
+    pub cols: usize,
+    /// Row-major sampled points (normalised coordinates).
+    pub grid: Vec<[f64; 3]>,
 }
 
 /// Refinement rank per class (higher = finer) from the rules database.

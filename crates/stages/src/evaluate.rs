@@ -1,6 +1,7 @@
 //! `uses: evaluate`: the paper's tables for one model's test predictions.
-//! `with: { predictions: DIR, cadmap: DIR, calibration: FILE?, model: NAME, seed: N? }` ->
-//! `evaluation.json` and `evaluation.md`: face-level top-1 accuracy (per mesh and over the
+//! `with: { predictions: DIR, cadmap: DIR, calibration: FILE?, model: NAME, seed: N? }`
+//! ([`EvaluateArgs`]) -> `evaluation.json` ([`Evaluation`], read by `tables`) and
+//! `evaluation.md`: face-level top-1 accuracy (per mesh and over the
 //! test set), the confusion matrix, coverage and mean set size of the prediction sets (over
 //! all test faces, and per test mesh: mean, minimum, meshes below 1 - alpha), and
 //! the surface-level counts (incorrect, under-refined, over-refined, accuracy) with and
@@ -17,6 +18,7 @@
 use super::cadmap::SurfacesFile;
 use super::predictions::{labelled_rows, read_dir, top1_sets};
 use crate::artefacts::{nullable, read_json, write_json};
+use crate::err;
 use hangar_cad::cad::{tally, RefinementCounts};
 use hangar_cad::conformal::Method;
 use hangar_engine::exec::builtin::{args, BuiltinCtx, BuiltinError, TypedBuiltin};
@@ -139,10 +141,6 @@ impl From<RefinementCounts> for Counts {
         let RefinementCounts { surfaces, correct, under_refined, over_refined, wrong_same_level, unlabelled } = c;
         Counts { surfaces, correct, under_refined, over_refined, wrong_same_level, unlabelled }
     }
-}
-
-fn err(m: impl Into<String>) -> BuiltinError {
-    BuiltinError(m.into())
 }
 
 fn part_index(name: &str) -> Option<usize> {

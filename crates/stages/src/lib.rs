@@ -17,7 +17,12 @@ pub mod tables;
 mod train;
 pub mod variants;
 
-use hangar_engine::exec::builtin::Registry;
+use hangar_engine::exec::builtin::{BuiltinError, Registry};
+
+/// A job's failure with `m` as its message: the one constructor every kind uses.
+pub(crate) fn err(m: impl Into<String>) -> BuiltinError {
+    BuiltinError(m.into())
+}
 
 /// Every built-in kind Hangar ships.
 pub fn registry() -> Registry {

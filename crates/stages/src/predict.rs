@@ -14,11 +14,13 @@
 //! else every `.obj` among the job's inputs; `device` (`cpu`, or `cuda` with the feature).
 //!
 //! Writes into its single directory out, per mesh `<stem>`: `<stem>.probs.csv`,
-//! `<stem>.labels.csv`, `<stem>.pred.obj` (formats in `hangar::seg`), and `summary.json`:
+//! `<stem>.labels.csv`, `<stem>.pred.obj` (formats in `hangar::seg`; read back by
+//! `predictions`), and `summary.json` ([`PredictSummary`]):
 //! `{"meshes": [{"mesh", "stem", "faces", "accuracy"}], "accuracy"}` (accuracy over the
 //! faces with a part label).
 
 use super::train::device;
+use crate::err;
 use hangar_engine::exec::builtin::{args, BuiltinCtx, BuiltinError, TypedBuiltin};
 use hangar_seg::{data, predict};
 use serde::{Deserialize, Serialize};
@@ -70,10 +72,6 @@ pub struct MeshSummary {
     pub stem: String,
     pub faces: usize,
     pub accuracy: f64,
-}
-
-fn err(m: impl Into<String>) -> BuiltinError {
-    BuiltinError(m.into())
 }
 
 impl TypedBuiltin for Predict {

@@ -4,6 +4,7 @@
 //! `summary.json` ([`PredictSummary`]).
 
 use crate::artefacts::read_json;
+use crate::err;
 use crate::predict::PredictSummary;
 use hangar_engine::exec::builtin::BuiltinError;
 use std::path::Path;
@@ -13,10 +14,6 @@ pub struct MeshPrediction {
     pub probs: Vec<Vec<f64>>,
     /// -1: not a part.
     pub labels: Vec<i64>,
-}
-
-fn err(m: impl Into<String>) -> BuiltinError {
-    BuiltinError(m.into())
 }
 
 /// Every mesh predicted in `dir`, by stem order.

@@ -15,6 +15,7 @@
 //! Protocol with the script: `python remesh.py JOB.json RESULT.json` (both described in
 //! the script's docstring); a non-zero exit or `"ok": false` fails the job with its message.
 
+use crate::err;
 use hangar_engine::exec::builtin::{args, BuiltinCtx, BuiltinError, TypedBuiltin};
 use hangar_geometry::remesh::{quality, transfer_labels};
 use std::path::{Path, PathBuf};
@@ -45,10 +46,6 @@ pub struct RemeshArgs {
     /// MeshLab's remeshing iterations; default 10.
     #[serde(default, deserialize_with = "args::opt")]
     pub iterations: Option<f64>,
-}
-
-fn err(m: impl Into<String>) -> BuiltinError {
-    BuiltinError(m.into())
 }
 
 /// `0.4` -> `0.4`, `1` -> `1.0`: stable, readable file-name parts.

@@ -6,6 +6,9 @@
 //! Until the CAD-voting stage lands, labels are the surfaces' true parts (decision
 //! `given`); `labels:` will take the voted ones.
 
+use crate::artefacts::read_json;
+use crate::cadmap::CadFile;
+use crate::err;
 use hangar_cad::rules::db::{Query, RuleDb};
 use hangar_cad::rules::emit::{emit, LabelledCad, SurfaceLabel};
 use hangar_cad::rules::flow::FlowCondition;
@@ -44,10 +47,6 @@ pub struct RulesArgs {
     pub model: Option<String>,
 }
 
-fn err(m: impl Into<String>) -> BuiltinError {
-    BuiltinError(m.into())
-}
-
 impl TypedBuiltin for Rules {
     type Args = RulesArgs;
 
@@ -70,43 +69,26 @@ impl TypedBuiltin for Rules {
             yplus: args.yplus.unwrap_or(1.0),
         };
         let [(_, dir)] = ctx.outs.as_slice() else { return Err(err("`rules` writes one directory out")) };
-        let cad: serde_json::Value =
-            serde_json::from_slice(&std::fs::read(&cad_path).map_err(|e| err(format!("{}: {e}", cad_path.display())))?)
-                .map_err(|e| err(format!("{}: {e}", cad_path.display())))?;
-        let surfaces =
-            cad["surfaces"].as_array().ok_or_else(|| err(format!("{}: no `surfaces`", cad_path.display())))?;
+        let cad: CadFile = read_json(&cad_path)?;
+        let surfaces = &cad.surfaces;
         let mut labels = Vec::new();
         let mut grids: Vec<(String, Vec<Vec<[f64; 3]>>)> = Vec::new();
         for s in surfaces {
-            let (rows, cols) = (s["rows"].as_u64().unwrap_or(0) as usize, s["cols"].as_u64().unwrap_or(0) as usize);
-            let pts: Vec<[f64; 3]> = s["grid"]
-                .as_array()
-                .map(|a| {
-                    a.iter()
-                        .filter_map(|p| {
-                            Some([
-                                p[0].as_f64()? * flow.length_m,
-                                p[1].as_f64()? * flow.length_m,
-                                p[2].as_f64()? * flow.length_m,
-                            ])
-                        })
-                        .collect()
-                })
-                .unwrap_or_default();
+            let (rows, cols) = (s.rows, s.cols);
+            let pts: Vec<[f64; 3]> = s.grid.iter().map(|p| p.map(|x| x * flow.length_m)).collect();
             if rows * cols != pts.len() || rows < 2 || cols < 2 {
                 return Err(err(format!(
                     "{}: surface {} has a {rows} x {cols} grid but {} points",
                     cad_path.display(),
-                    s["id"],
+                    serde_json::Value::from(s.id.as_str()),
                     pts.len()
                 )));
             }
-            let id = s["id"].as_str().unwrap_or_default().to_string();
-            grids.push((id.clone(), pts.chunks(cols).map(|r| r.to_vec()).collect()));
+            grids.push((s.id.clone(), pts.chunks(cols).map(|r| r.to_vec()).collect()));
             labels.push(SurfaceLabel {
-                id,
-                source_geom: s["geom"].as_str().unwrap_or_default().to_string(),
-                part: s["part"].as_str().unwrap_or_default().to_string(),
+                id: s.id.clone(),
+                source_geom: s.geom.clone(),
+                part: s.part.clone(),
                 decision: "given".into(),
             });
         }

@@ -9,10 +9,12 @@
 //!   outs: [build/tables/]
 //! ```
 //!
-//! No arguments. Among its input files it reads every `evaluation.json` (an `evaluate`
-//! job's, which must carry a `seed`: give the evaluate stage `seed: "${matrix.seed}"`) and
-//! every training `metrics.json` that has a sibling `config.json` among the inputs (a
-//! `train` job's). Evaluations are grouped by their `model` label; a training run joins the
+//! No arguments. Among its input files it reads every `evaluation.json`
+//! ([`crate::artefacts::Evaluation`], an `evaluate` job's, which must carry a `seed`: give
+//! the evaluate stage `seed: "${matrix.seed}"`) and every training `metrics.json`
+//! ([`hangar_seg::train::Metrics`]) that has a sibling `config.json`
+//! ([`hangar_seg::train::Checkpoint`]) among the inputs (a `train` job's); a file missing a
+//! field is an error naming it. Evaluations are grouped by their `model` label; a training run joins the
 //! group whose label is its config's model kind (`gat`, `gcn`), with `-noaug` appended when
 //! it trained without augmentation, and whose seed is its training seed.
 //!
@@ -29,6 +31,7 @@
 //! ascending. A spread is the sample standard deviation (n - 1 in the denominator), 0 for a
 //! single seed. Output bytes depend only on the input files' contents.
 
+use crate::err;
 use crate::evaluate::{Counts, Evaluation};
 use hangar_engine::exec::builtin::{BuiltinCtx, BuiltinError, TypedBuiltin};
 use hangar_seg::model::ModelKind;
@@ -44,10 +47,6 @@ pub struct Tables;
 #[derive(Debug, Deserialize)]
 #[serde(deny_unknown_fields)]
 pub struct TablesArgs {}
-
-fn err(m: impl Into<String>) -> BuiltinError {
-    BuiltinError(m.into())
-}
 
 /// Labels with a place of their own in the tables, in this order.
 const KNOWN: [&str; 3] = ["gat", "gat-noaug", "gcn"];

@@ -25,6 +25,7 @@
 //! Writes `model.safetensors`, `config.json`, `metrics.json` (see `hangar::seg`) and
 //! `split.json` (`{"holdout", "train", "val", "test"}`: workspace-relative mesh paths).
 
+use crate::err;
 use hangar_engine::exec::builtin::{args, BuiltinCtx, BuiltinError, TypedBuiltin};
 use hangar_seg::features::Features;
 use hangar_seg::model::{ModelConfig, ModelKind};
@@ -93,10 +94,6 @@ pub struct TrainArgs {
     /// Default `seed`.
     #[serde(default, deserialize_with = "args::opt")]
     pub split_seed: Option<u64>,
-}
-
-fn err(m: impl Into<String>) -> BuiltinError {
-    BuiltinError(m.into())
 }
 
 /// The device named by `with.device` (`None`: the CPU).
