@@ -101,7 +101,7 @@ fn check_artefacts(ws: &Ws) {
             let mesh = hangar::mesh::read_obj(&ws.p(&format!("build/variants/{a}/{stem}.obj"))).unwrap();
             assert!(mesh.triangles.len() > 1000, "{stem}: {} faces", mesh.triangles.len());
             for g in &mesh.groups {
-                assert!(hangar::variants::PARTS.contains(&g.as_str()), "{stem}: group `{g}` is not a part");
+                assert!(hangar::part::Part::NAMES.contains(&g.as_str()), "{stem}: group `{g}` is not a part");
             }
             let cad = json(ws, &format!("build/variants/{a}/{stem}.cad.json"));
             assert!(!cad["surfaces"].as_array().unwrap().is_empty());

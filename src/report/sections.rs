@@ -13,9 +13,12 @@ use super::svg::{line_chart, Series};
 use super::{Ctx, JobFiles};
 use hangar_geometry::mesh::TriMesh;
 use hangar_geometry::render::{render_views, write_png, Colouring, RenderOptions};
-use hangar_seg::train::{EpochMetrics, Metrics};
-use hangar_seg::CLASSES;
+use hangar_geometry::variants::CadFile;
+use hangar_seg::train::{Checkpoint, EpochMetrics, Metrics};
+use hangar_stages::artefacts::{Counts, Evaluation, PredictSummary, SurfaceRow, SurfacesFile};
 use hangar_stages::tables::{count_pm, pct_pm, TablesDoc};
+use hangar_util::part::Part;
+use serde_json::json;
 use serde_json::Value;
 use std::path::Path;
 
@@ -94,6 +97,11 @@ enum SectionError {
 }
 
 fn read_json(ctx: &Ctx, rel: &str) -> Result<Value, SectionError> {
+    read_doc(ctx, rel)
+}
+
+/// The JSON file `rel` of the workspace as its writer's type.
+fn read_doc<T: serde::de::DeserializeOwned>(ctx: &Ctx, rel: &str) -> Result<T, SectionError> {
     let bytes =
         std::fs::read(ctx.workspace.join(rel)).map_err(|source| SectionError::Io { path: rel.into(), source })?;
     serde_json::from_slice(&bytes).map_err(|source| SectionError::Json { path: rel.into(), source })
@@ -153,14 +161,10 @@ pub fn training(ctx: &mut Ctx, jobs: &[&JobFiles]) -> String {
 /// `kind (preset)` from a train job's config.json, or empty.
 fn model_of(ctx: &Ctx, job: &JobFiles) -> String {
     find(job, "config.json")
-        .and_then(|c| read_json(ctx, c).ok())
+        .and_then(|c| read_doc::<Checkpoint>(ctx, c).ok())
         .map(|c| {
-            let noaug = if c["train"]["augment"].is_null() { ", no augmentation" } else { "" };
-            format!(
-                "{} ({}{noaug})",
-                c["model"]["kind"].as_str().unwrap_or("?"),
-                c["model"]["preset"].as_str().unwrap_or("?")
-            )
+            let noaug = if c.train.augment.is_none() { ", no augmentation" } else { "" };
+            format!("{} ({}{noaug})", serde_name(&c.model.kind), c.model.preset)
         })
         .unwrap_or_default()
 }
@@ -357,42 +361,39 @@ pub fn evaluation(ctx: &mut Ctx, jobs: &[&JobFiles]) -> String {
     }
     let mut s = String::from("<h2 id=\"evaluation\">Evaluation</h2>");
     for job in jobs {
-        let Some((rel, e)) = job_json(ctx, &mut s, job, "evaluation.json", "evaluation") else { continue };
-        let model = e["model"].as_str().unwrap_or(&job.job).to_string();
-        let f = &e["faces"];
-        let c = &f["conformal"];
-        let seed = e["seed"].as_u64().map(|n| format!(" <span class=\"meta\">seed {n}</span>")).unwrap_or_default();
-        s += &format!("<h3>{}{seed}</h3>", esc(&model));
+        let Some((rel, e)) = job_doc::<Evaluation>(ctx, &mut s, job, "evaluation.json", "evaluation") else { continue };
+        let f = &e.faces;
+        let seed = e.seed.map(|n| format!(" <span class=\"meta\">seed {n}</span>")).unwrap_or_default();
+        s += &format!("<h3>{}{seed}</h3>", esc(&e.model));
+        let c = f.conformal.as_ref();
         s += &html::table(
             &format!("faces-{}", job.job),
             &["test faces: top-1 accuracy", "conformal method", "alpha", "coverage", "mean set size"],
             &[vec![
-                f["accuracy"].as_f64().map(pct).unwrap_or_default(),
-                esc(c["method"].as_str().unwrap_or("")),
-                num(&c["alpha"]),
-                c["coverage"].as_f64().map(pct).unwrap_or_default(),
-                num(&c["mean_set_size"]),
+                pct(f.accuracy),
+                c.map(|c| esc(&serde_name(&c.method))).unwrap_or_default(),
+                c.map(|c| num(&json!(c.alpha))).unwrap_or_default(),
+                c.map(|c| pct(c.coverage)).unwrap_or_default(),
+                c.map(|c| num(&json!(c.mean_set_size))).unwrap_or_default(),
             ]],
         );
         // The paper's surface table: incorrect = under + over + wrong at the same level.
-        let surf = |key: &str, label: String| -> Vec<String> {
-            let t = &e["surfaces"][key];
-            let n = t["surfaces"].as_f64().unwrap_or(0.0);
-            let correct = t["correct"].as_f64().unwrap_or(0.0);
-            let incorrect = t["under_refined"].as_u64().unwrap_or(0)
-                + t["over_refined"].as_u64().unwrap_or(0)
-                + t["wrong_same_level"].as_u64().unwrap_or(0)
-                + t["unlabelled"].as_u64().unwrap_or(0);
+        let surf = |t: &Counts, label: String| -> Vec<String> {
+            let incorrect = t.under_refined + t.over_refined + t.wrong_same_level + t.unlabelled;
             vec![
                 esc(&label),
-                num(&t["surfaces"]),
+                t.surfaces.to_string(),
                 incorrect.to_string(),
-                num(&t["under_refined"]),
-                num(&t["over_refined"]),
-                num(&t["wrong_same_level"]),
-                if n > 0.0 { pct(correct / n) } else { String::new() },
+                t.under_refined.to_string(),
+                t.over_refined.to_string(),
+                t.wrong_same_level.to_string(),
+                if t.surfaces > 0 { pct(f64::from(t.correct) / f64::from(t.surfaces)) } else { String::new() },
             ]
         };
+        let mut rows = vec![surf(&e.surfaces.without_conformal, e.model.clone())];
+        if let Some(t) = &e.surfaces.with_conformal {
+            rows.push(surf(t, format!("{} + conformal", e.model)));
+        }
         s += &html::table(
             &format!("surfaces-{}", job.job),
             &[
@@ -404,40 +405,25 @@ pub fn evaluation(ctx: &mut Ctx, jobs: &[&JobFiles]) -> String {
                 "wrong, same level",
                 "accuracy",
             ],
-            &[surf("without_conformal", model.clone()), surf("with_conformal", format!("{model} + conformal"))],
+            &rows,
         );
-        let classes: Vec<String> = f["classes"]
-            .as_array()
-            .map(|a| a.iter().map(|c| c.as_str().unwrap_or("?").to_string()).collect())
-            .unwrap_or_else(|| CLASSES.iter().map(|c| c.to_string()).collect());
-        if let Some(rows) = f["confusion"].as_array() {
-            let mut headers = vec!["true \\ predicted".to_string()];
-            headers.extend(classes.iter().cloned());
-            let body: Vec<Vec<String>> = rows
-                .iter()
-                .enumerate()
-                .map(|(i, r)| {
-                    let mut row = vec![esc(classes.get(i).map(String::as_str).unwrap_or("?"))];
-                    row.extend(r.as_array().into_iter().flatten().map(num));
-                    row
-                })
-                .collect();
-            let h: Vec<&str> = headers.iter().map(String::as_str).collect();
-            s += &html::table(&format!("confusion-{}", job.job), &h, &body);
-        }
-        if let Some(per) = f["per_mesh"].as_array() {
-            let rows: Vec<Vec<String>> = per
-                .iter()
-                .map(|m| {
-                    vec![
-                        esc(m["mesh"].as_str().unwrap_or("?")),
-                        num(&m["faces"]),
-                        m["accuracy"].as_f64().map(pct).unwrap_or_default(),
-                    ]
-                })
-                .collect();
-            s += &html::table(&format!("per-mesh-{}", job.job), &["test mesh", "faces", "top-1 accuracy"], &rows);
-        }
+        let mut headers = vec!["true \\ predicted".to_string()];
+        headers.extend(f.classes.iter().cloned());
+        let body: Vec<Vec<String>> = f
+            .confusion
+            .iter()
+            .enumerate()
+            .map(|(i, r)| {
+                let mut row = vec![esc(f.classes.get(i).map(String::as_str).unwrap_or("?"))];
+                row.extend(r.iter().map(u64::to_string));
+                row
+            })
+            .collect();
+        let h: Vec<&str> = headers.iter().map(String::as_str).collect();
+        s += &html::table(&format!("confusion-{}", job.job), &h, &body);
+        let rows: Vec<Vec<String>> =
+            f.per_mesh.iter().map(|m| vec![esc(&m.mesh), m.faces.to_string(), pct(m.accuracy)]).collect();
+        s += &html::table(&format!("per-mesh-{}", job.job), &["test mesh", "faces", "top-1 accuracy"], &rows);
         if let Some(md) = find(job, "evaluation.md") {
             s += &format!("<p class=\"meta\">{} · {}</p>", ctx.link(rel), ctx.link(md));
         }
@@ -445,9 +431,14 @@ pub fn evaluation(ctx: &mut Ctx, jobs: &[&JobFiles]) -> String {
     s
 }
 
-/// Class index per face for the legend `CLASSES + ["not a part"]`.
+/// A unit enum's name as serde writes it (`aps_per_mesh`).
+fn serde_name<T: serde::Serialize>(t: &T) -> String {
+    serde_json::to_value(t).ok().and_then(|v| v.as_str().map(str::to_string)).unwrap_or_default()
+}
+
+/// Class index per face for the legend `Part::NAMES + ["not a part"]`.
 fn class_colouring(classes: Vec<u32>) -> Colouring {
-    let mut labels: Vec<String> = CLASSES.iter().map(|c| c.to_string()).collect();
+    let mut labels: Vec<String> = Part::NAMES.iter().map(|c| c.to_string()).collect();
     labels.push("not a part".into());
     Colouring { face_colour: classes, labels }
 }
@@ -478,10 +469,12 @@ pub fn prediction_renders(ctx: &mut Ctx, jobs: &[&JobFiles]) -> String {
     let shown = first_seeds(&mut s, jobs);
     for job in &shown {
         job_heading(&mut s, job, shown.len());
-        let Some((summary, sum)) = job_json(ctx, &mut s, job, "summary.json", "renders") else { continue };
+        let Some((summary, sum)) = job_doc::<PredictSummary>(ctx, &mut s, job, "summary.json", "renders") else {
+            continue;
+        };
         let dir = Path::new(summary).parent().unwrap_or(Path::new(""));
-        for m in sum["meshes"].as_array().into_iter().flatten().take(MESHES_PER_JOB) {
-            let (Some(stem), Some(mesh)) = (m["stem"].as_str(), m["mesh"].as_str()) else { continue };
+        for m in sum.meshes.iter().take(MESHES_PER_JOB) {
+            let (stem, mesh) = (m.stem.as_str(), m.mesh.as_str());
             match prediction_pair(ctx, &job.job, dir, stem, mesh) {
                 Ok(h) => s += &h,
                 Err(e) => s += &ctx.note(format!("renders of {stem}: {e}")),
@@ -522,7 +515,7 @@ fn prediction_pair(ctx: &mut Ctx, job: &str, dir: &Path, stem: &str, mesh: &str)
     let labels_rel = dir.join(format!("{stem}.labels.csv"));
     let text = std::fs::read_to_string(ctx.workspace.join(&labels_rel))
         .map_err(|source| SectionError::Io { path: labels_rel.display().to_string(), source })?;
-    let other = CLASSES.len() as u32;
+    let other = Part::NAMES.len() as u32;
     let truth: Vec<u32> = text
         .lines()
         .filter(|l| !l.trim().is_empty())
@@ -578,38 +571,32 @@ pub fn cad_renders(ctx: &mut Ctx, jobs: &[&JobFiles], all_files: &[&str]) -> Str
 }
 
 fn cad_pair(ctx: &mut Ctx, job: &str, rel: &str, all_files: &[&str]) -> Result<String, SectionError> {
-    let votes = read_json(ctx, rel)?;
-    let variant = votes["variant"].as_str().ok_or_else(|| SectionError::Artefact(format!("{rel}: no `variant`")))?;
+    let votes: SurfacesFile = read_doc(ctx, rel)?;
+    let variant = votes.variant.as_str();
     let cad_name = format!("{variant}.cad.json");
     let cad_rel = all_files
         .iter()
         .find(|f| Path::new(f).file_name().is_some_and(|n| n.to_string_lossy() == cad_name))
         .ok_or_else(|| SectionError::Artefact(format!("no job output named {cad_name}")))?;
-    let cad = read_json(ctx, cad_rel)?;
-    let class_of = |name: Option<&str>| -> u32 {
-        name.and_then(|n| CLASSES.iter().position(|c| *c == n)).map_or(CLASSES.len() as u32, |i| i as u32)
-    };
-    let by_id: std::collections::HashMap<&str, &Value> =
-        votes["surfaces"].as_array().into_iter().flatten().filter_map(|v| Some((v["id"].as_str()?, v))).collect();
+    let cad: CadFile = read_doc(ctx, cad_rel)?;
+    let class_of =
+        |name: Option<&str>| -> u32 { name.and_then(Part::from_name).map_or(Part::ALL.len(), Part::index) as u32 };
+    let by_id: std::collections::HashMap<&str, &SurfaceRow> =
+        votes.surfaces.iter().map(|v| (v.id.as_str(), v)).collect();
     let mut mesh = TriMesh::default();
     let (mut truth, mut voted) = (vec![], vec![]);
     let mut counted = (0usize, 0usize);
-    for surf in cad["surfaces"].as_array().into_iter().flatten() {
-        let (rows, cols) = (surf["rows"].as_u64().unwrap_or(0) as usize, surf["cols"].as_u64().unwrap_or(0) as usize);
-        let grid: Vec<[f64; 3]> = surf["grid"]
-            .as_array()
-            .into_iter()
-            .flatten()
-            .filter_map(|q| Some([q[0].as_f64()?, q[1].as_f64()?, q[2].as_f64()?]))
-            .collect();
+    for surf in cad.surfaces {
+        let (rows, cols) = (surf.rows, surf.cols);
+        let grid = surf.grid;
         if rows < 2 || cols < 2 || grid.len() != rows * cols {
             continue;
         }
-        let v = by_id.get(surf["id"].as_str().unwrap_or(""));
-        let t = class_of(surf["part"].as_str());
+        let v = by_id.get(surf.id.as_str());
+        let t = class_of(Some(&surf.part));
         // The conformal vote when there is one, else top-1.
-        let decision = v.map(|v| if v["conformal"].is_object() { &v["conformal"] } else { &v["top1"] });
-        let p = class_of(decision.and_then(|d| d["label"].as_str()));
+        let decision = v.map(|v| v.conformal.as_ref().unwrap_or(&v.top1));
+        let p = class_of(decision.and_then(|d| d.label.as_deref()));
         counted.0 += 1;
         counted.1 += usize::from(t == p);
         let base = mesh.positions.len() as u32;
@@ -631,7 +618,7 @@ fn cad_pair(ctx: &mut Ctx, job: &str, rel: &str, all_files: &[&str]) -> Result<S
         return Err(SectionError::Artefact(format!("{cad_rel}: no surface grids")));
     }
     mesh.groups.push("surfaces".into());
-    let mesh_name = votes["mesh"].as_str().unwrap_or(variant);
+    let mesh_name = votes.mesh.as_str();
     let base = safe_name(&format!("{job}-{mesh_name}-cad"));
     let mut s = format!(
         "<h3>{} <span class=\"meta\">{} surfaces, {} labelled as their true part · votes from {}</span></h3>",

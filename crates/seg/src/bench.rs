@@ -22,7 +22,7 @@ pub fn synthetic_mesh(vertices: usize, seed: u64) -> TriMesh {
     let mut rng = Rng::stream(seed, 7);
     let wobble: Vec<f64> = (0..6).map(|_| rng.range(-0.05, 0.05)).collect();
     let mut m = TriMesh::default();
-    for c in super::CLASSES {
+    for c in hangar_util::part::Part::NAMES {
         m.group(c);
     }
     let tau = std::f64::consts::TAU;

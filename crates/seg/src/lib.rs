@@ -3,7 +3,7 @@
 //! training and prediction, all in candle.
 //!
 //! Classes, in the reference data's order: 0 fuselage, 1 stabilizer, 2 engine, 3 wing
-//! ([`CLASSES`]). A face whose OBJ group is none of these has label -1 and is ignored by the
+//! ([`hangar_util::part::Part`]). A face whose OBJ group is none of these has label -1 and is ignored by the
 //! loss and the accuracy.
 //!
 //! # Files
@@ -45,9 +45,6 @@ pub mod params;
 pub mod predict;
 pub mod rng;
 pub mod train;
-
-/// The part classes, in label order.
-pub const CLASSES: [&str; 4] = hangar_util::part::Part::NAMES;
 
 /// Errors of this module: plain messages (candle's, I/O's, the data's).
 #[derive(Debug, thiserror::Error)]

@@ -6,9 +6,10 @@ use super::layers::{node_features, FacesT, GraphT, Mode};
 use super::model::Model;
 use super::params::Params;
 use super::train::Checkpoint;
-use super::{Result, SegError, CLASSES};
+use super::{Result, SegError};
 use candle_core::{DType, Device};
 use hangar_geometry::mesh::TriMesh;
+use hangar_util::part::Part;
 use std::fmt::Write as _;
 use std::path::Path;
 
@@ -86,7 +87,7 @@ pub fn write_prediction(g: &Graph, probs: &[Vec<f32>], dir: &Path, stem: &str) -
         positions: g.pos.iter().map(|p| [p[0] as f64, p[1] as f64, p[2] as f64]).collect(),
         triangles: g.faces.clone(),
         face_group: pred.iter().map(|&c| c as u32).collect(),
-        groups: CLASSES.iter().map(|s| s.to_string()).collect(),
+        groups: Part::NAMES.iter().map(|s| s.to_string()).collect(),
     };
     let mut obj = Vec::new();
     mesh.write_obj(&mut obj)?;

@@ -12,9 +12,10 @@ use super::layers::{node_features, FacesT, GraphT, Mode};
 use super::model::{Model, ModelConfig};
 use super::params::Params;
 use super::rng::Rng;
-use super::{Result, SegError, CLASSES};
+use super::{Result, SegError};
 use candle_core::{DType, Device, Tensor};
 use candle_nn::{AdamW, Optimizer, ParamsAdamW};
+use hangar_util::part::Part;
 use serde::{Deserialize, Serialize};
 use std::io::Write;
 use std::path::Path;
@@ -369,7 +370,7 @@ pub fn train_with(
     let checkpoint = Checkpoint {
         model: mc.clone(),
         train: tc.clone(),
-        classes: CLASSES.iter().map(|s| s.to_string()).collect(),
+        classes: Part::NAMES.iter().map(|s| s.to_string()).collect(),
         best_epoch,
         best_val_acc,
     };

@@ -13,11 +13,11 @@ use super::predictions::{read_dir, top1_sets};
 use crate::artefacts::{nullable, read_json, write_json};
 use crate::err;
 use hangar_cad::cad::{assign_nearest, vote, Decision, SurfacePoints, SurfaceVote};
-use hangar_cad::rules::db::{Part, Query, RuleDb};
+use hangar_cad::rules::db::{Query, RuleDb};
 use hangar_cad::rules::flow::FlowCondition;
 use hangar_engine::exec::builtin::{args, BuiltinCtx, BuiltinError, TypedBuiltin};
-use hangar_geometry::variants::PARTS;
 use hangar_seg::data::variant_of_stem;
+use hangar_util::part::Part;
 use serde::{Deserialize, Serialize};
 use std::collections::HashMap;
 use std::path::{Path, PathBuf};
@@ -62,7 +62,7 @@ pub struct SurfacesFile {
     pub mesh: String,
     /// Its variant (the mesh's stem without the remesh suffix).
     pub variant: String,
-    /// Refinement rank per class (higher = finer), in `PARTS` order.
+    /// Refinement rank per class (higher = finer), in `Part` order.
     pub refinement_rank: Vec<u32>,
     pub surfaces: Vec<SurfaceRow>,
 }
@@ -112,7 +112,7 @@ pub enum VoteDecision {
 impl From<&SurfaceVote> for Vote {
     fn from(v: &SurfaceVote) -> Vote {
         Vote {
-            label: v.label.map(|l| PARTS[l].to_string()),
+            label: v.label.map(|l| Part::NAMES[l].to_string()),
             votes: v.votes.clone(),
             faces: v.faces,
             decision: match v.decision {
@@ -155,11 +155,11 @@ pub fn refinement_ranks(workspace: &Path, args: &CadmapArgs) -> Result<Vec<u32>,
     let db = RuleDb::load(&db).map_err(|e| err(e.to_string()))?;
     let sel = db.select(&Query { solver: None, model: None, flow }).map_err(|e| err(e.to_string()))?;
     let settings = sel.set.evaluate(&flow).map_err(|e| err(e.to_string()))?;
-    PARTS
+    Part::NAMES
         .iter()
         .map(|p| {
             let part = Part::parse(p).map_err(|e| err(e.to_string()))?;
-            Ok((PARTS.len() - settings.rank(part).min(PARTS.len())) as u32)
+            Ok((Part::NAMES.len() - settings.rank(part).min(Part::NAMES.len())) as u32)
         })
         .collect()
 }
@@ -241,7 +241,7 @@ impl TypedBuiltin for Cadmap {
             // surface whose truth is not its own part has no faces of its part nearest it
             // (a wing's root cap buried in the fuselage): the mesh cannot show its part.
             let truth_sets: Vec<Vec<bool>> =
-                p.labels.iter().map(|&l| (0..PARTS.len()).map(|c| l == c as i64).collect()).collect();
+                p.labels.iter().map(|&l| (0..Part::NAMES.len()).map(|c| l == c as i64).collect()).collect();
             let truth = vote(&assigned, &truth_sets, grids.len(), &ranks).map_err(|e| err(e.to_string()))?;
             let surfaces = cad
                 .surfaces

@@ -22,7 +22,7 @@ use crate::err;
 use hangar_cad::cad::{tally, RefinementCounts};
 use hangar_cad::conformal::Method;
 use hangar_engine::exec::builtin::{args, BuiltinCtx, BuiltinError, TypedBuiltin};
-use hangar_geometry::variants::PARTS;
+use hangar_util::part::Part;
 use serde::{Deserialize, Serialize};
 use std::fmt::Write as _;
 
@@ -144,7 +144,7 @@ impl From<RefinementCounts> for Counts {
 }
 
 fn part_index(name: &str) -> Option<usize> {
-    PARTS.iter().position(|p| *p == name)
+    Part::NAMES.iter().position(|p| *p == name)
 }
 
 fn row(name: &str, c: &RefinementCounts) -> String {
@@ -177,7 +177,7 @@ impl TypedBuiltin for Evaluate {
         let model = args.model.unwrap_or_else(|| "model".into());
         let seed = args.seed;
         // Face level.
-        let mut confusion = vec![vec![0u64; PARTS.len()]; PARTS.len()];
+        let mut confusion = vec![vec![0u64; Part::NAMES.len()]; Part::NAMES.len()];
         let mut per_mesh = Vec::new();
         for p in &preds {
             let sets = top1_sets(&p.probs);
@@ -194,7 +194,7 @@ impl TypedBuiltin for Evaluate {
             per_mesh.push(MeshAccuracy { mesh: p.stem.clone(), faces: n, accuracy: ok as f64 / n.max(1) as f64 });
         }
         let total: u64 = confusion.iter().flatten().sum();
-        let correct: u64 = (0..PARTS.len()).map(|i| confusion[i][i]).sum();
+        let correct: u64 = (0..Part::NAMES.len()).map(|i| confusion[i][i]).sum();
         let accuracy = correct as f64 / total.max(1) as f64;
         let (probs, labels) = labelled_rows(&preds);
         let conformal = match &args.calibration {
@@ -265,7 +265,7 @@ impl TypedBuiltin for Evaluate {
                 accuracy,
                 per_mesh,
                 confusion,
-                classes: PARTS.iter().map(|p| p.to_string()).collect(),
+                classes: Part::NAMES.iter().map(|p| p.to_string()).collect(),
                 conformal,
             },
             surfaces: SurfaceResults {

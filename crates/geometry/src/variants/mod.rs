@@ -14,7 +14,7 @@ use crate::geom::iges::{self, IgesSurface};
 use crate::geom::model::{audit_range, Address, Model, RangeCheck};
 use crate::mesh::{Bounds, TriMesh, Vec3};
 use hangar_util::part::{canonical_name as canonical_part, Part};
-use serde::Serialize;
+use serde::{Deserialize, Serialize};
 use spec::SpecEntry;
 use std::path::Path;
 
@@ -24,8 +24,6 @@ pub const MAX_TRIES: usize = 25;
 const CAD_STRIDE: usize = 2;
 /// The reference's physical aircraft length for the rules stage when the spec gives none.
 pub const DEFAULT_PHYSICAL_LENGTH_M: f64 = 30.0;
-/// The four part classes in the reference data's order (class index = position).
-pub const PARTS: [&str; 4] = Part::NAMES;
 
 #[derive(Debug, thiserror::Error)]
 pub enum VariantError {
@@ -298,17 +296,35 @@ impl Normalisation {
     }
 }
 
-#[derive(Serialize)]
-struct CadSurface<'a> {
-    id: String,
-    geom: &'a str,
-    part: &'a str,
-    patch: &'a str,
-    definition: &'static str,
-    rows: usize,
-    cols: usize,
+/// `<stem>.cad.json`: a variant's CAD surfaces as sampled grids, in the mesh's unit box
+/// (read by the `cadmap` and `rules` stages and the report).
+#[derive(Debug, Clone, PartialEq, Serialize, Deserialize)]
+#[serde(deny_unknown_fields)]
+pub struct CadFile {
+    /// The base aircraft's file name.
+    pub model: String,
+    /// The variant index (0: the base model).
+    pub variant: usize,
+    pub units: String,
+    pub surfaces: Vec<CadSurface>,
+}
+
+/// One surface of a [`CadFile`]: a lofted segment's patch or a cap.
+#[derive(Debug, Clone, PartialEq, Serialize, Deserialize)]
+#[serde(deny_unknown_fields)]
+pub struct CadSurface {
+    /// `S<n>`, also the IGES label.
+    pub id: String,
+    /// The geometry component it came from.
+    pub geom: String,
+    /// Its part label.
+    pub part: String,
+    pub patch: String,
+    pub definition: String,
+    pub rows: usize,
+    pub cols: usize,
     /// Row-major sampled points (normalised coordinates).
-    grid: Vec<[f64; 3]>,
+    pub grid: Vec<[f64; 3]>,
 }
 
 fn subsample(grid: &[Vec<Vec3>], stride: usize) -> Vec<Vec<Vec3>> {
@@ -352,7 +368,7 @@ pub fn write(
     let io = |e: std::io::Error| VariantError::Io(format!("{}: {e}", dir.display()));
     std::fs::create_dir_all(dir).map_err(io)?;
     let mut labelled = TriMesh::default();
-    for p in PARTS {
+    for p in Part::NAMES {
         labelled.group(p);
     }
     let mut omitted = Vec::new();
@@ -395,10 +411,10 @@ pub fn write(
             grids.push((format!("S{}", surfaces.len()), grid.clone()));
             surfaces.push(CadSurface {
                 id: format!("S{}", surfaces.len()),
-                geom: &v.model.geoms[g.geom].name,
-                part,
-                patch: &patch.name,
-                definition: "B-spline surface, degree 1 x 1, control points = grid (IGES entity 128)",
+                geom: v.model.geoms[g.geom].name.clone(),
+                part: part.to_string(),
+                patch: patch.name.clone(),
+                definition: "B-spline surface, degree 1 x 1, control points = grid (IGES entity 128)".into(),
                 rows: grid.len(),
                 cols: grid[0].len(),
                 grid: grid.iter().flatten().map(|p| [round6(p[0]), round6(p[1]), round6(p[2])]).collect(),
@@ -422,10 +438,14 @@ pub fn write(
     put(format!("{stem}.obj"), &obj)?;
     let iges_surfaces: Vec<IgesSurface> = grids.iter().map(|(id, g)| IgesSurface { label: id, grid: g }).collect();
     put(format!("{stem}.igs"), iges::write(&iges_surfaces, stem).as_bytes())?;
-    let cad = serde_json::json!({
-        "model": base_name, "variant": v.index, "units": "normalised (unit box)", "surfaces": surfaces,
-    });
-    put(format!("{stem}.cad.json"), serde_json::to_string(&cad).unwrap_or_default().as_bytes())?;
+    let n_surfaces = surfaces.len();
+    let cad =
+        CadFile { model: base_name.to_string(), variant: v.index, units: "normalised (unit box)".into(), surfaces };
+    // Through a Value, whose maps sort their keys: the bytes the format has always had.
+    let cad = serde_json::to_value(&cad)
+        .and_then(|v| serde_json::to_string(&v))
+        .map_err(|e| VariantError::Io(e.to_string()))?;
+    put(format!("{stem}.cad.json"), cad.as_bytes())?;
     let meta = serde_json::json!({
         "model": base_name,
         "variant": v.index,
@@ -441,7 +461,7 @@ pub fn write(
         "orientation": plan.orientation,
     });
     put(format!("{stem}.params.json"), serde_json::to_string_pretty(&meta).unwrap_or_default().as_bytes())?;
-    Ok(Written { mesh: format!("{stem}.obj"), faces_per_part, surfaces: surfaces.len() })
+    Ok(Written { mesh: format!("{stem}.obj"), faces_per_part, surfaces: n_surfaces })
 }
 
 /// Generates and writes variants 0..count of one aircraft into `dir`.
