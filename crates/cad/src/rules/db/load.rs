@@ -379,4 +379,13 @@ mod tests {
             Some(1)
         );
     }
+
+    #[test]
+    fn a_cycle_is_reported_at_its_first_setting() {
+        let src = include_str!("../../../../../examples/rules/fun3d-des.yaml")
+            .replacen("growth_rate: 1.1\n", "growth_rate: collision_buffer / 2\n", 1)
+            .replacen("collision_buffer: 2.0\n", "collision_buffer: growth_rate * 2\n", 1);
+        let e = parse_rule_set(&src, "x.yaml").unwrap_err().to_string();
+        assert_eq!(e, "x.yaml:39: settings growth_rate, collision_buffer use each other in a cycle");
+    }
 }
