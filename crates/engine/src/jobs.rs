@@ -1,7 +1,9 @@
 //! Jobs: one stage x one item x one matrix combination. Expansion of stages into jobs,
 //! rendering of their templates, and how their paths are checked.
 
-use crate::pipeline::template::{lookup_path, render_value, scalar_text, Mode, Rendered, Template, VarRef};
+use crate::pipeline::template::{
+    lookup_path, render_value, scalar_text, Mode, Rendered, Template, TemplateError, VarRef,
+};
 use crate::pipeline::{check_rel_path, InputSet, Pipeline, Stage};
 use serde_yaml::Value;
 use std::path::Path;
@@ -142,25 +144,25 @@ fn file_part(path: &str, part: &str) -> Option<String> {
 }
 
 impl Vars<'_> {
-    pub fn lookup(&self, v: &VarRef) -> Result<Rendered, String> {
+    pub fn lookup(&self, v: &VarRef) -> Result<Rendered, TemplateError> {
         let word = |s: String| Ok(Rendered::Word(s));
+        let value = |why| TemplateError::Value { reference: v.clone(), why };
         match v.root.as_str() {
             "params" => {
                 let val =
-                    lookup_path(&self.pipeline.params, &v.path).ok_or_else(|| format!("no param `{}`", v.dotted()))?;
-                render_value(val).map_err(|e| format!("`${{{}}}` {e}", v.dotted()))
+                    lookup_path(&self.pipeline.params, &v.path).ok_or_else(|| TemplateError::NoParam(v.clone()))?;
+                render_value(val).map_err(value)
             }
             "item" | "in" => match (self.item, v.path.as_slice()) {
                 (Item::File(p), []) => word(p.clone()),
-                (Item::File(p), [part]) if v.root == "item" => file_part(p, part)
-                    .map(Rendered::Word)
-                    .ok_or_else(|| format!("`${{{}}}`: a file item has path, name, stem, ext, dir", v.dotted())),
-                (Item::Value(val), path) if v.root == "item" => {
-                    let x = lookup_path(val, path)
-                        .ok_or_else(|| format!("`${{{}}}`: the item has no such key", v.dotted()))?;
-                    render_value(x).map_err(|e| format!("`${{{}}}` {e}", v.dotted()))
+                (Item::File(p), [part]) if v.root == "item" => {
+                    file_part(p, part).map(Rendered::Word).ok_or_else(|| TemplateError::NoFilePart(v.clone()))
                 }
-                _ => Err(format!("`${{{}}}` is not defined for this item", v.dotted())),
+                (Item::Value(val), path) if v.root == "item" => {
+                    let x = lookup_path(val, path).ok_or_else(|| TemplateError::NoItemKey(v.clone()))?;
+                    render_value(x).map_err(value)
+                }
+                _ => Err(TemplateError::NotForItem(v.clone())),
             },
             "matrix" => {
                 let axis = v.path.first().map(String::as_str).unwrap_or_default();
@@ -169,42 +171,40 @@ impl Vars<'_> {
                     .iter()
                     .find(|(k, _)| k == axis)
                     .map(|(_, x)| x)
-                    .ok_or_else(|| format!("no matrix axis `{axis}`"))?;
-                scalar_text(val).map(Rendered::Word).map_err(|e| format!("`${{{}}}` {e}", v.dotted()))
+                    .ok_or_else(|| TemplateError::NoAxis(axis.to_string()))?;
+                scalar_text(val).map(Rendered::Word).map_err(value)
             }
             "stage" => word(self.stage.name.clone()),
             "job" => word(self.job_id.to_string()),
-            "out" => self
-                .outs
-                .first()
-                .cloned()
-                .map(Rendered::Word)
-                .ok_or_else(|| "`${out}` needs at least one entry in `outs`".into()),
+            "out" => self.outs.first().cloned().map(Rendered::Word).ok_or(TemplateError::NoOut),
             "outs" => match v.index {
                 None => Ok(Rendered::List(self.outs.to_vec())),
-                Some(i) => self.outs.get(i).cloned().map(Rendered::Word).ok_or_else(|| {
-                    format!("`${{{}}}` is out of range: the job has {} outs", v.dotted(), self.outs.len())
-                }),
+                Some(i) => self
+                    .outs
+                    .get(i)
+                    .cloned()
+                    .map(Rendered::Word)
+                    .ok_or_else(|| TemplateError::JobOutsIndex { reference: v.clone(), outs: self.outs.len() }),
             },
             "deps" => Ok(Rendered::List(self.deps.to_vec())),
             "deps_file" => word(self.deps_file.to_string()),
-            other => Err(format!("unknown variable `{other}`")),
+            other => Err(TemplateError::UnknownVariable(other.to_string())),
         }
     }
 
-    pub fn render(&self, t: &Template, mode: Mode) -> Result<String, String> {
+    pub fn render(&self, t: &Template, mode: Mode) -> Result<String, TemplateError> {
         t.render(mode, &mut |v| self.lookup(v))
     }
 
     /// Renders a path template and checks that it stays inside the workspace (outs).
-    pub fn render_path(&self, t: &Template) -> Result<String, String> {
+    pub fn render_path(&self, t: &Template) -> Result<String, TemplateError> {
         let s = self.render(t, Mode::Plain)?;
         check_rel_path(&s)?;
         Ok(normalize(&s))
     }
 
     /// Renders a path a job reads (deps): it may lie outside the workspace.
-    pub fn render_read_path(&self, t: &Template) -> Result<String, String> {
+    pub fn render_read_path(&self, t: &Template) -> Result<String, TemplateError> {
         let s = self.render(t, Mode::Plain)?;
         crate::pipeline::check_read_path(&s)?;
         Ok(if s.starts_with('/') { format!("/{}", normalize(&s)) } else { normalize(&s) })
@@ -212,7 +212,7 @@ impl Vars<'_> {
 
     /// Renders every string of a built-in's `with:` tree (a string that is exactly one
     /// list-valued reference becomes a list).
-    pub fn render_with(&self, v: &Value) -> Result<serde_json::Value, String> {
+    pub fn render_with(&self, v: &Value) -> Result<serde_json::Value, TemplateError> {
         use serde_json::Value as J;
         Ok(match v {
             Value::String(s) => {
@@ -233,7 +233,7 @@ impl Vars<'_> {
                 }
                 J::Object(o)
             }
-            other => serde_json::to_value(other).map_err(|e| e.to_string())?,
+            other => serde_json::to_value(other)?,
         })
     }
 }

@@ -201,11 +201,11 @@ pub fn preflight(p: &hangar_engine::pipeline::Pipeline, workspace: &Path) -> Pre
 
 /// `s` with its `${params...}` references rendered; `None` when it uses anything else.
 fn render_params(p: &hangar_engine::pipeline::Pipeline, s: &str) -> Option<String> {
-    use hangar_engine::pipeline::template::{lookup_path, render_value, Mode, Template};
+    use hangar_engine::pipeline::template::{lookup_path, render_value, Mode, Template, TemplateError};
     let t = Template::parse(s).ok()?;
     t.render(Mode::Plain, &mut |r| match (r.root.as_str(), lookup_path(&p.params, &r.path)) {
-        ("params", Some(v)) => render_value(v),
-        _ => Err(String::new()),
+        ("params", Some(v)) => render_value(v).map_err(TemplateError::Scalar),
+        _ => Err(TemplateError::ParamsOnly(r.clone())),
     })
     .ok()
 }

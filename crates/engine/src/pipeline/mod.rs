@@ -18,7 +18,7 @@ use schema::{RawPipeline, RawStage};
 use serde_yaml::Value;
 use std::path::{Component, Path, PathBuf};
 use std::time::Duration;
-use template::{lookup_path, Template, VarRef};
+use template::{lookup_path, Template, TemplateError, VarRef};
 
 /// A validated pipeline.
 #[derive(Debug, Clone)]
@@ -124,13 +124,14 @@ struct Ctx<'a> {
 }
 
 impl Ctx<'_> {
-    fn err(&self, field: impl Into<String>, message: impl Into<String>) -> PipelineError {
+    /// `message` is a text or a typed error (its `Display` is the message).
+    fn err(&self, field: impl Into<String>, message: impl std::fmt::Display) -> PipelineError {
         let field = field.into();
         PipelineError {
             file: self.file.to_path_buf(),
             pos: self.locator.find(&field),
             field,
-            message: message.into(),
+            message: message.to_string(),
             help: None,
         }
     }
@@ -228,8 +229,9 @@ pub fn parse(source: &str, file: &Path, id: String, kinds: &dyn KindCatalog) -> 
                     let f = format!("{field}.{what}[{i}]");
                     let t = Template::parse(&p).map_err(|m| ctx.err(&f, m))?;
                     t.render(template::Mode::Plain, &mut |r| match (r.root.as_str(), lookup_path(&params, &r.path)) {
-                        ("params", Some(v)) => template::render_value(v),
-                        _ => Err(format!("`${{{}}}`: inputs may use only defined `${{params...}}`", r.dotted())),
+                        // The value's own words, without the reference (as it always read).
+                        ("params", Some(v)) => template::render_value(v).map_err(TemplateError::Scalar),
+                        _ => Err(TemplateError::ParamsOnly(r.clone())),
                     })
                     .map_err(|m| ctx.err(&f, m))
                 })
@@ -337,27 +339,38 @@ fn path_string(path: &serde_path_to_error::Path) -> String {
     s
 }
 
+/// Why a path is refused: what [`check_read_path`] and [`check_rel_path`] find.
+#[derive(Debug, Clone, PartialEq, Eq, thiserror::Error)]
+pub enum PathError {
+    #[error("empty path")]
+    Empty,
+    #[error("`{0}` is absolute; paths must be relative to the workspace")]
+    Absolute(String),
+    #[error("`{0}` leaves the workspace (`..` is not allowed)")]
+    LeavesWorkspace(String),
+}
+
 /// A path a job only reads (inputs, deps): anywhere, e.g. a shared data folder beside the
 /// workspace; only outs must stay inside it.
-pub fn check_read_path(p: &str) -> Result<(), String> {
+pub fn check_read_path(p: &str) -> Result<(), PathError> {
     if p.trim().is_empty() {
-        Err("empty path".into())
+        Err(PathError::Empty)
     } else {
         Ok(())
     }
 }
 
 /// A workspace-relative path: not absolute, no `..`, not empty.
-pub fn check_rel_path(p: &str) -> Result<(), String> {
+pub fn check_rel_path(p: &str) -> Result<(), PathError> {
     if p.trim().is_empty() {
-        return Err("empty path".into());
+        return Err(PathError::Empty);
     }
     let path = Path::new(p);
     if path.is_absolute() {
-        return Err(format!("`{p}` is absolute; paths must be relative to the workspace"));
+        return Err(PathError::Absolute(p.to_string()));
     }
     if path.components().any(|c| matches!(c, Component::ParentDir)) {
-        return Err(format!("`{p}` leaves the workspace (`..` is not allowed)"));
+        return Err(PathError::LeavesWorkspace(p.to_string()));
     }
     Ok(())
 }
@@ -829,7 +842,7 @@ impl Pipeline {
     }
 
     /// An error located at `field` of this pipeline's file.
-    pub fn error(&self, field: impl Into<String>, message: impl Into<String>) -> PipelineError {
+    pub fn error(&self, field: impl Into<String>, message: impl std::fmt::Display) -> PipelineError {
         Ctx { file: &self.file, locator: &self.locator }.err(field, message)
     }
 }

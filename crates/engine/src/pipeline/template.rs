@@ -14,9 +14,95 @@
 //! escape the expansion, the reference is refused when the pipeline is loaded. `$${`
 //! writes a literal `${`.
 //!
+//! Errors are [`TemplateError`] (parsing, load-time checks, rendering, and the lookups of
+//! whoever resolves the references) and [`ScalarError`] (a value with no text).
+//!
 //! [`shell_quoting`]: Template::shell_quoting
 
 use serde_yaml::Value;
+
+/// Why a template does not parse or render. Each message is the whole text the user sees
+/// (callers put it under the field it came from).
+#[derive(Debug, thiserror::Error)]
+pub enum TemplateError {
+    /// A `${` without its `}`; `offset` is the byte offset of the `${` in `template`.
+    #[error("unterminated `${{` in `{template}` (write `$${{` for a literal `${{`)")]
+    Unterminated { template: String, offset: usize },
+    /// `${params.x[0]}`: an index on something other than `outs`.
+    #[error("`${{{name}}}`: only `${{outs[i]}}` takes an index (an item of a list param is `${{params.list.0}}`)")]
+    IndexNotOuts { name: String, offset: usize },
+    /// `${outs[x]}`: an index that is not a number.
+    #[error("`${{{name}}}` is not a valid reference (an index is `${{outs[0]}}`)")]
+    BadIndex { name: String, offset: usize },
+    /// A name that is not dotted words (`${a b}`).
+    #[error("`${{{name}}}` is not a valid reference")]
+    BadReference { name: String, offset: usize },
+    /// `${outs[i]}` past the outs a stage declares (checked at load).
+    #[error(
+        "`${{{}}}` is out of range: the stage declares {outs} out{} (indexes start at 0)",
+        reference.dotted(),
+        if *outs == 1 { "" } else { "s" }
+    )]
+    OutsIndex { reference: VarRef, outs: usize },
+    /// A list where one word is needed (`Mode::Plain`).
+    #[error("`${{{}}}` is a list; it cannot stand in a path", .0.dotted())]
+    ListInPath(VarRef),
+    /// A reference where the shell cannot expand it (normally refused at load already).
+    #[error("{}; {}", .0.message, .0.help)]
+    Quoting(ShellRefError),
+    #[error("`${{{}}}` holds a NUL byte, which no shell command can carry", .0.dotted())]
+    Nul(VarRef),
+    #[error(
+        "`${{{}}}` stands in arithmetic `$((...))`, so its value must be an integer, not `{value}`",
+        reference.dotted()
+    )]
+    NotInteger { reference: VarRef, value: String },
+    // What resolving a reference for a job can find (`jobs::Vars::lookup`).
+    #[error("no param `{}`", .0.dotted())]
+    NoParam(VarRef),
+    /// A value with no text (a map, a nested list), and the bare words of it where the
+    /// message names no reference.
+    #[error(transparent)]
+    Scalar(ScalarError),
+    #[error("`${{{}}}` {why}", reference.dotted())]
+    Value { reference: VarRef, why: ScalarError },
+    #[error("`${{{}}}`: a file item has path, name, stem, ext, dir", .0.dotted())]
+    NoFilePart(VarRef),
+    #[error("`${{{}}}`: the item has no such key", .0.dotted())]
+    NoItemKey(VarRef),
+    #[error("`${{{}}}` is not defined for this item", .0.dotted())]
+    NotForItem(VarRef),
+    #[error("no matrix axis `{0}`")]
+    NoAxis(String),
+    #[error("`${{out}}` needs at least one entry in `outs`")]
+    NoOut,
+    /// `${outs[i]}` past the outs a job has.
+    #[error("`${{{}}}` is out of range: the job has {outs} outs", reference.dotted())]
+    JobOutsIndex { reference: VarRef, outs: usize },
+    #[error("unknown variable `{0}`")]
+    UnknownVariable(String),
+    /// Where only params resolve (input paths, a load-time rendering).
+    #[error("`${{{}}}`: inputs may use only defined `${{params...}}`", .0.dotted())]
+    ParamsOnly(VarRef),
+    /// A value known only to a job, asked for at load time.
+    #[error("`${{{}}}` is known only per job", .0.dotted())]
+    PerJob(VarRef),
+    /// A rendered path that may not be one (empty; for outs: outside the workspace).
+    #[error(transparent)]
+    Path(#[from] super::PathError),
+    /// A non-string value of a `with:` tree that has no JSON form.
+    #[error("{0}")]
+    Json(#[from] serde_json::Error),
+}
+
+/// Why a value has no text: the end of a message that starts with the reference.
+#[derive(Debug, Clone, Copy, PartialEq, Eq, thiserror::Error)]
+pub enum ScalarError {
+    #[error("is a map; address one of its keys")]
+    Map,
+    #[error("is a nested list")]
+    NestedList,
+}
 
 /// A parsed template string.
 #[derive(Debug, Clone, PartialEq)]
@@ -74,7 +160,7 @@ pub enum Mode {
 }
 
 impl Template {
-    pub fn parse(source: &str) -> Result<Template, String> {
+    pub fn parse(source: &str) -> Result<Template, TemplateError> {
         let mut parts = Vec::new();
         let mut offsets = Vec::new();
         let mut lit = String::new();
@@ -86,15 +172,16 @@ impl Template {
                 lit.push_str("${");
                 rest = tail;
             } else if let Some(body) = after.strip_prefix("${") {
+                let offset = source.len() - after.len();
                 let end = body
                     .find('}')
-                    .ok_or_else(|| format!("unterminated `${{` in `{source}` (write `$${{` for a literal `${{`)"))?;
+                    .ok_or_else(|| TemplateError::Unterminated { template: source.to_string(), offset })?;
                 let name = body[..end].trim();
-                let var = parse_ref(name)?;
+                let var = parse_ref(name, offset)?;
                 if !lit.is_empty() {
                     parts.push(Part::Lit(std::mem::take(&mut lit)));
                 }
-                offsets.push(source.len() - after.len());
+                offsets.push(offset);
                 parts.push(Part::Var(var));
                 rest = &body[end + 1..];
             } else {
@@ -110,13 +197,9 @@ impl Template {
     }
 
     /// Checks every `${outs[i]}` against the number of outs the stage declares.
-    pub fn check_outs_index(&self, outs: usize) -> Result<(), String> {
+    pub fn check_outs_index(&self, outs: usize) -> Result<(), TemplateError> {
         match self.vars().find(|v| v.index.is_some_and(|i| i >= outs)) {
-            Some(v) => Err(format!(
-                "`${{{}}}` is out of range: the stage declares {outs} out{} (indexes start at 0)",
-                v.dotted(),
-                if outs == 1 { "" } else { "s" }
-            )),
+            Some(v) => Err(TemplateError::OutsIndex { reference: v.clone(), outs }),
             None => Ok(()),
         }
     }
@@ -132,8 +215,8 @@ impl Template {
     pub fn render(
         &self,
         mode: Mode,
-        lookup: &mut dyn FnMut(&VarRef) -> Result<Rendered, String>,
-    ) -> Result<String, String> {
+        lookup: &mut dyn FnMut(&VarRef) -> Result<Rendered, TemplateError>,
+    ) -> Result<String, TemplateError> {
         if mode == Mode::Shell {
             return self.render_shell(lookup);
         }
@@ -143,9 +226,7 @@ impl Template {
                 Part::Lit(s) => out.push_str(s),
                 Part::Var(v) => match lookup(v)? {
                     Rendered::Word(w) => out.push_str(&w),
-                    Rendered::List(_) => {
-                        return Err(format!("`${{{}}}` is a list; it cannot stand in a path", v.dotted()))
-                    }
+                    Rendered::List(_) => return Err(TemplateError::ListInPath(v.clone())),
                 },
             }
         }
@@ -153,8 +234,11 @@ impl Template {
     }
 
     /// A shell command: the assignments of the values, then the script with expansions.
-    fn render_shell(&self, lookup: &mut dyn FnMut(&VarRef) -> Result<Rendered, String>) -> Result<String, String> {
-        let quoting = self.shell_quoting().map_err(|e| format!("{}; {}", e.message, e.help))?;
+    fn render_shell(
+        &self,
+        lookup: &mut dyn FnMut(&VarRef) -> Result<Rendered, TemplateError>,
+    ) -> Result<String, TemplateError> {
+        let quoting = self.shell_quoting().map_err(TemplateError::Quoting)?;
         let mut prelude = String::new();
         let mut script = String::with_capacity(self.source.len() + 32);
         // One variable per distinct reference, numbered in order of first appearance.
@@ -180,10 +264,7 @@ impl Template {
                         Rendered::List(ws) => ws,
                     };
                     if words.iter().any(|w| w.contains('\0')) {
-                        return Err(format!(
-                            "`${{{}}}` holds a NUL byte, which no shell command can carry",
-                            v.dotted()
-                        ));
+                        return Err(TemplateError::Nul(v.clone()));
                     }
                     for (i, w) in words.iter().enumerate() {
                         let name = var_name(n, matches!(value, Rendered::List(_)).then_some(i));
@@ -203,10 +284,7 @@ impl Template {
                     Rendered::List(ws) => ws.iter().collect(),
                 };
                 if let Some(bad) = words.into_iter().find(|w| !integer(w)) {
-                    return Err(format!(
-                        "`${{{}}}` stands in arithmetic `$((...))`, so its value must be an integer, not `{bad}`",
-                        v.dotted()
-                    ));
+                    return Err(TemplateError::NotInteger { reference: v.clone(), value: bad.clone() });
                 }
             }
             let expansions: Vec<String> = match &seen[n].1 {
@@ -298,7 +376,8 @@ fn var_name(n: usize, word: Option<usize>) -> String {
     }
 }
 
-fn parse_ref(name: &str) -> Result<VarRef, String> {
+/// The reference named `name` (inside the `${` at byte `offset`).
+fn parse_ref(name: &str, offset: usize) -> Result<VarRef, TemplateError> {
     let valid = |s: &str| !s.is_empty() && s.chars().all(|c| c.is_alphanumeric() || c == '_' || c == '-');
     let (head, index) = match name.split_once('[') {
         None => (name, None),
@@ -306,12 +385,8 @@ fn parse_ref(name: &str) -> Result<VarRef, String> {
             let i = tail.strip_suffix(']').and_then(|d| d.trim().parse::<usize>().ok());
             match i {
                 Some(i) if head.trim() == "outs" => ("outs", Some(i)),
-                Some(_) => {
-                    return Err(format!(
-                        "`${{{name}}}`: only `${{outs[i]}}` takes an index (an item of a list param is `${{params.list.0}}`)"
-                    ))
-                }
-                None => return Err(format!("`${{{name}}}` is not a valid reference (an index is `${{outs[0]}}`)")),
+                Some(_) => return Err(TemplateError::IndexNotOuts { name: name.to_string(), offset }),
+                None => return Err(TemplateError::BadIndex { name: name.to_string(), offset }),
             }
         }
     };
@@ -319,7 +394,7 @@ fn parse_ref(name: &str) -> Result<VarRef, String> {
     let root = segs.next().unwrap_or_default();
     let path: Vec<String> = segs.collect();
     if !valid(&root) || !path.iter().all(|s| valid(s)) {
-        return Err(format!("`${{{name}}}` is not a valid reference"));
+        return Err(TemplateError::BadReference { name: name.to_string(), offset });
     }
     Ok(VarRef { root, path, index })
 }
@@ -702,10 +777,10 @@ pub fn shell_quote(s: &str) -> String {
 }
 
 /// Renders a YAML value as a template value: scalars as words, sequences of scalars as lists.
-pub fn render_value(v: &Value) -> Result<Rendered, String> {
+pub fn render_value(v: &Value) -> Result<Rendered, ScalarError> {
     match v {
         Value::Sequence(items) => {
-            let words: Result<Vec<String>, String> = items.iter().map(scalar_text).collect();
+            let words: Result<Vec<String>, ScalarError> = items.iter().map(scalar_text).collect();
             Ok(Rendered::List(words?))
         }
         other => scalar_text(other).map(Rendered::Word),
@@ -713,15 +788,15 @@ pub fn render_value(v: &Value) -> Result<Rendered, String> {
 }
 
 /// The text of a scalar value; maps and nested lists are refused.
-pub fn scalar_text(v: &Value) -> Result<String, String> {
+pub fn scalar_text(v: &Value) -> Result<String, ScalarError> {
     match v {
         Value::String(s) => Ok(s.clone()),
         Value::Number(n) => Ok(n.to_string()),
         Value::Bool(b) => Ok(b.to_string()),
         Value::Null => Ok(String::new()),
         Value::Tagged(t) => scalar_text(&t.value),
-        Value::Mapping(_) => Err("is a map; address one of its keys".into()),
-        Value::Sequence(_) => Err("is a nested list".into()),
+        Value::Mapping(_) => Err(ScalarError::Map),
+        Value::Sequence(_) => Err(ScalarError::NestedList),
     }
 }
 
@@ -742,11 +817,11 @@ pub fn lookup_path<'a>(root: &'a Value, path: &[String]) -> Option<&'a Value> {
 mod tests {
     use super::*;
 
-    fn words(v: &VarRef) -> Result<Rendered, String> {
+    fn words(v: &VarRef) -> Result<Rendered, TemplateError> {
         match v.root.as_str() {
             "evil" => Ok(Rendered::Word("x; rm -rf / #'$(id)".into())),
             "list" => Ok(Rendered::List(vec!["a b".into(), "c".into()])),
-            _ => Err(format!("unknown {}", v.dotted())),
+            _ => Err(TemplateError::UnknownVariable(v.dotted())),
         }
     }
 
@@ -781,8 +856,8 @@ mod tests {
         assert_eq!(t.vars().next().unwrap().index, Some(1));
         assert_eq!(t.vars().next().unwrap().dotted(), "outs[1]");
         assert!(t.check_outs_index(2).is_ok());
-        assert!(t.check_outs_index(1).unwrap_err().contains("out of range"));
-        assert!(Template::parse("${params.x[0]}").unwrap_err().contains("params.list.0"));
+        assert!(t.check_outs_index(1).unwrap_err().to_string().contains("out of range"));
+        assert!(Template::parse("${params.x[0]}").unwrap_err().to_string().contains("params.list.0"));
         assert!(Template::parse("${outs[x]}").is_err());
     }
 
@@ -814,7 +889,7 @@ mod tests {
         assert!(quoting("echo $'\\t${a}'").unwrap_err().message.contains("$'...'"));
         assert_eq!(quoting("echo $(( ${a} + $(cat ${a}) ))").unwrap(), [Quoting::Arith, Quoting::Bare]);
         let t = Template::parse("echo $(( ${evil} + 1 ))").unwrap();
-        assert!(t.render(Mode::Shell, &mut words).unwrap_err().contains("must be an integer"));
+        assert!(t.render(Mode::Shell, &mut words).unwrap_err().to_string().contains("must be an integer"));
         assert!(quoting("echo \\${a} \"\\${a}\"").unwrap_err().help.contains("backslash"));
         assert!(quoting("cat <<${a}\nx\n").is_err());
         assert!(quoting("echo \"`echo '${a}'`\"").is_err());

@@ -11,7 +11,7 @@
 //! value). The job checks the fully rendered `with` once more, with the same messages.
 
 use super::error::{ArgError, ArgProblem, PipelineError};
-use super::template::{self, lookup_path, Part, Rendered, Template, VarRef};
+use super::template::{self, lookup_path, Part, Rendered, Template, TemplateError, VarRef};
 use super::{KindCatalog, StageCtx};
 use indexmap::IndexMap;
 use serde_json::Value as J;
@@ -122,16 +122,24 @@ struct LoadEnv<'a> {
 }
 
 impl LoadEnv<'_> {
-    fn lookup(&self, r: &VarRef) -> Result<Rendered, String> {
+    fn lookup(&self, r: &VarRef) -> Result<Rendered, TemplateError> {
+        let value = |why| TemplateError::Value { reference: r.clone(), why };
         match r.root.as_str() {
-            "params" => template::render_value(lookup_path(self.params, &r.path).ok_or("no such param")?),
+            "params" => template::render_value(
+                lookup_path(self.params, &r.path).ok_or_else(|| TemplateError::NoParam(r.clone()))?,
+            )
+            .map_err(value),
             "matrix" => {
                 let axis = r.path.first().map(String::as_str).unwrap_or_default();
-                let (_, v) = self.combo.iter().find(|(k, _)| k == axis).ok_or("no such axis")?;
-                template::scalar_text(v).map(Rendered::Word)
+                let (_, v) = self
+                    .combo
+                    .iter()
+                    .find(|(k, _)| k == axis)
+                    .ok_or_else(|| TemplateError::NoAxis(axis.to_string()))?;
+                template::scalar_text(v).map(Rendered::Word).map_err(value)
             }
             "stage" => Ok(Rendered::Word(self.stage.to_string())),
-            _ => Err("known per job".into()),
+            _ => Err(TemplateError::PerJob(r.clone())),
         }
     }
 

@@ -9,7 +9,7 @@ use crate::cache::publish::{PublishError, Publisher, Staged};
 use crate::cache::{JobRecord, LatestEntry, RunInfo};
 use crate::exec::envs::{self, EnvManager};
 use crate::exec::{Attempt, Executor, JobAction, JobSpec, Outcome, PythonEnvRef};
-use crate::pipeline::template::Mode;
+use crate::pipeline::template::{Mode, TemplateError};
 use crate::pipeline::{Action, Pipeline};
 use std::cell::OnceCell;
 use std::path::{Path, PathBuf};
@@ -65,8 +65,11 @@ pub fn render_spec(
         Action::Shell(t) => JobAction::Shell { script: vars.render(t, Mode::Shell)? },
         Action::Builtin { kind, with } => JobAction::Builtin { kind: kind.clone(), with: vars.render_with(with)? },
     };
-    let env =
-        s.env.iter().map(|(k, t)| Ok((k.clone(), vars.render(t, Mode::Plain)?))).collect::<Result<_, String>>()?;
+    let env = s
+        .env
+        .iter()
+        .map(|(k, t)| Ok((k.clone(), vars.render(t, Mode::Plain)?)))
+        .collect::<Result<_, TemplateError>>()?;
     let logs = places.logs.join(&s.name);
     Ok(JobSpec {
         id: n.id.clone(),

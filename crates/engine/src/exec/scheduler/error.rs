@@ -21,7 +21,7 @@ pub enum JobError {
     UnknownKind(String),
     /// A template that does not render for this job (the renderer's message).
     #[error("{0}")]
-    Render(String),
+    Render(#[from] crate::pipeline::template::TemplateError),
     /// The interpreter of a managed Python environment (its message says what to do).
     #[error("{0}")]
     Python(#[from] crate::exec::envs::EnvError),
@@ -29,10 +29,4 @@ pub enum JobError {
     Requirements { path: String, source: io::Error },
     #[error("{0}")]
     BadHash(#[from] blake3::HexError),
-}
-
-impl From<String> for JobError {
-    fn from(m: String) -> Self {
-        JobError::Render(m)
-    }
 }

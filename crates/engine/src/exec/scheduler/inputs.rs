@@ -13,7 +13,7 @@ use super::plan::{dep_covers, is_glob, vars, JobId, Plan};
 use crate::exec::builtin::Registry;
 use crate::fingerprint::{hash_bytes, walk_files, Fingerprinter, Hash};
 use crate::jobs::{normalize, Item};
-use crate::pipeline::template::{lookup_path, Mode};
+use crate::pipeline::template::{lookup_path, Mode, TemplateError};
 use crate::pipeline::{Action, Dep};
 use std::path::Path;
 
@@ -157,7 +157,7 @@ impl KeyInputs<'_> {
                 .env
                 .iter()
                 .map(|(k, t)| Ok((k.clone(), vars.render(t, Mode::Plain)?)))
-                .collect::<Result<_, String>>()?;
+                .collect::<Result<_, TemplateError>>()?;
             comps.push((KeyComponent::Env, hash_bytes(&serde_json::to_vec(&env).unwrap_or_default())));
         }
         if let Some(req) = &s.python_env {
