@@ -862,6 +862,27 @@ mod tests {
     }
 
     #[test]
+    fn errors_print_the_messages_they_always_did() {
+        let e = Template::parse("a ${b").unwrap_err();
+        assert_eq!(e.to_string(), "unterminated `${` in `a ${b` (write `$${` for a literal `${`)");
+        assert!(matches!(e, TemplateError::Unterminated { offset: 2, .. }));
+        assert_eq!(Template::parse("${a b}").unwrap_err().to_string(), "`${a b}` is not a valid reference");
+        let t = Template::parse("${outs[1]}").unwrap();
+        assert_eq!(
+            t.check_outs_index(1).unwrap_err().to_string(),
+            "`${outs[1]}` is out of range: the stage declares 1 out (indexes start at 0)"
+        );
+        let e = Template::parse("${list}").unwrap().render(Mode::Plain, &mut words).unwrap_err();
+        assert_eq!(e.to_string(), "`${list}` is a list; it cannot stand in a path");
+        let e = Template::parse("echo '${evil}'").unwrap().render(Mode::Shell, &mut words).unwrap_err();
+        assert!(e.to_string().starts_with("`${evil}` at line 1, column 7 of the command stands inside single quotes"));
+        let r = Template::parse("${params.m}").unwrap().vars().next().unwrap().clone();
+        let e =
+            TemplateError::Value { reference: r, why: scalar_text(&Value::Mapping(Default::default())).unwrap_err() };
+        assert_eq!(e.to_string(), "`${params.m}` is a map; address one of its keys");
+    }
+
+    #[test]
     fn the_lexer_knows_each_quoting_context() {
         use Quoting::{Bare, Double};
         let ok = |cmd: &str, want: &[Quoting]| assert_eq!(quoting(cmd).unwrap(), want, "{cmd}");
