@@ -225,7 +225,7 @@ fn unresolved_spec_parameters_are_errors_unless_optional() {
     let p = variants::plan(&model, &e[0]).unwrap();
     assert!(p.warnings.iter().any(|w| w.contains("skipped")));
     std::fs::write(&bad, "- Model: airliner.yaml\n  Parms: []\n").unwrap();
-    let err = spec::read(&bad).unwrap_err();
+    let err = spec::read(&bad).unwrap_err().to_string();
     assert!(err.contains("s.yaml:2:") && err.contains("Parms"), "{err}");
 }
 

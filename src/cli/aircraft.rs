@@ -166,8 +166,8 @@ pub fn variants(
     json: bool,
 ) -> Result<i32, CliError> {
     use hangar_geometry::variants::{self, spec};
-    let entries = spec::read(spec_path).map_err(geom_err)?;
-    let entry = spec::for_aircraft(&entries, aircraft).map_err(geom_err)?;
+    let entries = spec::read(spec_path).map_err(|e| geom_err(e.to_string()))?;
+    let entry = spec::for_aircraft(&entries, aircraft).map_err(|e| geom_err(e.to_string()))?;
     let t = std::time::Instant::now();
     let written = variants::run(aircraft, entry, count, seed, &Tess::density(density), out)
         .map_err(|e| geom_err(e.to_string()))?;

@@ -244,7 +244,7 @@ fn epoch_bar(epoch: usize, epochs: usize, steps: usize) -> indicatif::ProgressBa
 fn variants(dir: &Path, count: usize, density: f64, json: bool) -> Result<i32, CliError> {
     use hangar_geometry::variants::{self, spec};
     let spec_path = dir.join("Data_Breakdown.json");
-    let entries = spec::read(&spec_path).map_err(bench_err)?;
+    let entries = spec::read(&spec_path).map_err(|e| bench_err(e.to_string()))?;
     let files = vsp3_files(dir)?;
     let out =
         tempfile::Builder::new().prefix("hangar-bench-variants-").tempdir().map_err(|e| bench_err(e.to_string()))?;
@@ -259,7 +259,7 @@ fn variants(dir: &Path, count: usize, density: f64, json: bool) -> Result<i32, C
             s.spawn(|| loop {
                 let i = next.fetch_add(1, std::sync::atomic::Ordering::Relaxed);
                 let Some(f) = files.get(i) else { break };
-                let r = spec::for_aircraft(&entries, f).and_then(|e| {
+                let r = spec::for_aircraft(&entries, f).map_err(|e| e.to_string()).and_then(|e| {
                     let d = out.path().join(f.file_stem().unwrap_or_default());
                     let w = variants::run(f, e, count, 7, &tess, &d).map_err(|e| e.to_string())?;
                     let bytes: u64 = std::fs::read_dir(&d)
@@ -303,7 +303,7 @@ fn remesh(dir: &Path, limit: Option<usize>, json: bool) -> Result<i32, CliError>
     if !repo.join("stages/remesh.py").is_file() {
         return Err(bench_err("run `hangar bench remesh` from the repository root (it needs stages/remesh.py)".into()));
     }
-    let entries = spec::read(&dir.join("Data_Breakdown.json")).map_err(bench_err)?;
+    let entries = spec::read(&dir.join("Data_Breakdown.json")).map_err(|e| bench_err(e.to_string()))?;
     let mut files = vsp3_files(dir)?;
     files.truncate(limit.unwrap_or(usize::MAX));
     let ws = tempfile::Builder::new().prefix("hangar-bench-remesh-").tempdir().map_err(|e| bench_err(e.to_string()))?;
@@ -313,7 +313,7 @@ fn remesh(dir: &Path, limit: Option<usize>, json: bool) -> Result<i32, CliError>
         std::fs::copy(repo.join("stages").join(f), ws.join("stages").join(f)).map_err(|e| bench_err(e.to_string()))?;
     }
     for f in &files {
-        let e = spec::for_aircraft(&entries, f).map_err(bench_err)?;
+        let e = spec::for_aircraft(&entries, f).map_err(|e| bench_err(e.to_string()))?;
         variants::run(f, e, 0, 7, &hangar_geometry::geom::build::Tess::default(), &ws.join("in"))
             .map_err(|e| bench_err(e.to_string()))?;
     }

@@ -58,8 +58,8 @@ impl TypedBuiltin for Variants {
                 "`variants` writes one directory out, e.g. outs: [\"build/variants/${item.stem}/\"]".into(),
             ));
         };
-        let entries = spec::read(&spec_path).map_err(BuiltinError)?;
-        let entry = spec::for_aircraft(&entries, &aircraft).map_err(BuiltinError)?;
+        let entries = spec::read(&spec_path).map_err(|e| BuiltinError(e.to_string()))?;
+        let entry = spec::for_aircraft(&entries, &aircraft).map_err(|e| BuiltinError(e.to_string()))?;
         let written = variants::run(&aircraft, entry, count as usize, seed, &Tess::density(density), dir)
             .map_err(|e| BuiltinError(e.to_string()))?;
         writeln!(ctx.log, "{}: {} variant(s) into {out}", ctx.job, written.len())?;
