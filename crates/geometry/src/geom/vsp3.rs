@@ -39,7 +39,8 @@ fn need<'a>(e: &'a Element, name: &str, path: &str) -> Result<&'a Element, Strin
 
 /// Parses `.vsp3` text; `name` becomes the model name.
 pub fn parse(src: &str, name: &str) -> Result<Vsp3, String> {
-    let root = xml::parse(src)?;
+    // The reader's messages stand as they are inside `Vsp3Error::Malformed`.
+    let root = xml::parse(src).map_err(|e| e.to_string())?;
     if root.name != "Vsp_Geometry" {
         return Err(format!("not an OpenVSP file: the root element is <{}>, not <Vsp_Geometry>", root.name));
     }

@@ -1,8 +1,36 @@
 //! A minimal element tree over quick-xml: enough structure to walk a `.vsp3` file, with
-//! element paths for error messages. Malformed XML is an error, never a panic.
+//! element paths for error messages. Malformed XML is an error ([`XmlError`]), never a
+//! panic.
 
 use quick_xml::events::Event;
 use quick_xml::Reader;
+
+/// Why `src` is not an element tree. `offset` is the byte offset of the event (the start
+/// tag for attributes); `path` the open elements around it (`a/b/c`, long ones elided).
+#[derive(Debug, thiserror::Error)]
+pub enum XmlError {
+    #[error("malformed XML at byte {offset} (in {path}): {error}")]
+    Syntax { offset: u64, path: String, error: quick_xml::Error },
+    #[error("elements nested more than {MAX_DEPTH} deep at byte {offset} (<{name}> in {path}); not an OpenVSP file")]
+    TooDeep { offset: u64, name: String, path: String },
+    #[error("malformed XML at byte {offset}: unexpected </{name}>")]
+    UnexpectedEnd { offset: u64, name: String },
+    /// `</name>` where `<open>` is the innermost open element.
+    #[error("malformed XML at byte {offset} (in {path}): </{name}> closes <{open}>")]
+    Mismatched { offset: u64, path: String, name: String, open: String },
+    /// Text that does not decode or unescape.
+    #[error("bad text at byte {offset}: {error}")]
+    Text { offset: u64, error: quick_xml::Error },
+    #[error("bad attribute in <{element}> at byte {offset}: {error}")]
+    Attribute { element: String, offset: u64, error: quick_xml::events::attributes::AttrError },
+    #[error("bad attribute value in <{element}> at byte {offset}: {error}")]
+    AttributeValue { element: String, offset: u64, error: quick_xml::Error },
+    /// The innermost element still open at the end.
+    #[error("malformed XML: <{0}> is never closed")]
+    Unclosed(String),
+    #[error("empty XML document")]
+    Empty,
+}
 
 #[derive(Debug, Clone, Default)]
 pub struct Element {
@@ -36,7 +64,7 @@ impl Element {
 pub const MAX_DEPTH: usize = 128;
 
 /// Parses `src`; the error names the element path and byte offset.
-pub fn parse(src: &str) -> Result<Element, String> {
+pub fn parse(src: &str) -> Result<Element, XmlError> {
     let mut reader = Reader::from_str(src);
     reader.config_mut().trim_text(false);
     let mut stack: Vec<Element> = vec![Element { name: String::new(), ..Default::default() }];
@@ -50,16 +78,12 @@ pub fn parse(src: &str) -> Result<Element, String> {
     };
     loop {
         let pos = reader.buffer_position();
-        let ev = reader.read_event().map_err(|e| format!("malformed XML at byte {pos} (in {}): {e}", path(&stack)))?;
+        let ev = reader.read_event().map_err(|error| XmlError::Syntax { offset: pos, path: path(&stack), error })?;
         match ev {
             Event::Start(s) => {
                 let el = start_element(&s, pos)?;
                 if stack.len() > MAX_DEPTH {
-                    return Err(format!(
-                        "elements nested more than {MAX_DEPTH} deep at byte {pos} (<{}> in {}); not an OpenVSP file",
-                        el.name,
-                        path(&stack)
-                    ));
+                    return Err(XmlError::TooDeep { offset: pos, name: el.name, path: path(&stack) });
                 }
                 stack.push(el);
             }
@@ -70,21 +94,18 @@ pub fn parse(src: &str) -> Result<Element, String> {
             Event::End(e) => {
                 let name = String::from_utf8_lossy(e.name().as_ref()).into_owned();
                 if stack.len() < 2 {
-                    return Err(format!("malformed XML at byte {pos}: unexpected </{name}>"));
+                    return Err(XmlError::UnexpectedEnd { offset: pos, name });
                 }
                 let el = stack.pop().expect("checked");
                 if el.name != name {
-                    return Err(format!(
-                        "malformed XML at byte {pos} (in {}): </{name}> closes <{}>",
-                        path(&stack),
-                        el.name
-                    ));
+                    return Err(XmlError::Mismatched { offset: pos, path: path(&stack), name, open: el.name });
                 }
                 stack.last_mut().expect("root frame").children.push(el);
             }
             Event::Text(t) => {
-                let txt = t.decode().map_err(|e| format!("bad text at byte {pos}: {e}"))?;
-                let txt = quick_xml::escape::unescape(&txt).map_err(|e| format!("bad text at byte {pos}: {e}"))?;
+                let text = |e: quick_xml::Error| XmlError::Text { offset: pos, error: e };
+                let txt = t.decode().map_err(|e| text(e.into()))?;
+                let txt = quick_xml::escape::unescape(&txt).map_err(|e| text(e.into()))?;
                 stack.last_mut().expect("root frame").text.push_str(&txt);
             }
             Event::CData(t) => {
@@ -107,25 +128,22 @@ pub fn parse(src: &str) -> Result<Element, String> {
         }
     }
     if stack.len() != 1 {
-        return Err(format!(
-            "malformed XML: <{}> is never closed",
-            stack.last().map(|e| e.name.as_str()).unwrap_or("")
-        ));
+        return Err(XmlError::Unclosed(stack.last().map(|e| e.name.clone()).unwrap_or_default()));
     }
     let mut root = stack.pop().expect("root frame");
-    let first = root.children.drain(..).next().ok_or("empty XML document")?;
+    let first = root.children.drain(..).next().ok_or(XmlError::Empty)?;
     Ok(first)
 }
 
-fn start_element(s: &quick_xml::events::BytesStart, offset: u64) -> Result<Element, String> {
+fn start_element(s: &quick_xml::events::BytesStart, offset: u64) -> Result<Element, XmlError> {
     let name = String::from_utf8_lossy(s.name().as_ref()).into_owned();
     let mut attrs = Vec::new();
     for a in s.attributes() {
-        let a = a.map_err(|e| format!("bad attribute in <{name}> at byte {offset}: {e}"))?;
+        let a = a.map_err(|error| XmlError::Attribute { element: name.clone(), offset, error })?;
         let k = String::from_utf8_lossy(a.key.as_ref()).into_owned();
         let v = a
             .unescape_value()
-            .map_err(|e| format!("bad attribute value in <{name}> at byte {offset}: {e}"))?
+            .map_err(|error| XmlError::AttributeValue { element: name.clone(), offset, error })?
             .into_owned();
         attrs.push((k, v));
     }
@@ -142,14 +160,19 @@ mod tests {
         assert_eq!(e.child_text("c"), Some(" x & y "));
         assert!(super::parse("<a><b></a>").is_err());
         assert!(super::parse("<a>").is_err());
-        assert!(super::parse("").is_err());
+        assert_eq!(super::parse("").unwrap_err().to_string(), "empty XML document");
+        assert_eq!(
+            super::parse("<a><b></c></a>").unwrap_err().to_string(),
+            "malformed XML at byte 6 (in a/b): ill-formed document: expected `</b>`, but `</c>` was found"
+        );
+        assert_eq!(super::parse("<a><b>").unwrap_err().to_string(), "malformed XML: <b> is never closed");
     }
 
     #[test]
     fn deep_nesting_is_an_error_not_a_stack_overflow() {
         let n = 1_000_000;
         let src = format!("{}{}", "<a>".repeat(n), "</a>".repeat(n));
-        let e = super::parse(&src).unwrap_err();
+        let e = super::parse(&src).unwrap_err().to_string();
         let at = 3 * (super::MAX_DEPTH);
         assert!(e.contains("nested more than 128 deep") && e.contains(&format!("at byte {at}")), "{e}");
         assert!(e.contains("a/a/a/a/.../a/a"), "{e}");
