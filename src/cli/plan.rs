@@ -45,7 +45,7 @@ pub fn schedule(
     let registry = Arc::new(hangar_stages::registry());
     let executor: Arc<dyn hangar_engine::exec::Executor> = match slurm {
         Some(cfg) if !opts.dry_run => {
-            hangar_engine::exec::slurm::preflight(cfg).map_err(|message| CliError::new("slurm", message))?;
+            hangar_engine::exec::slurm::preflight(cfg).map_err(|e| CliError::new("slurm", e.to_string()))?;
             Arc::new(SlurmExecutor::new(cfg.clone()))
         }
         _ => Arc::new(LocalExecutor::new(registry.clone()).with_processes(cache.processes.clone())),

@@ -225,22 +225,40 @@ pub fn on_path(prog: &str) -> bool {
     })
 }
 
+/// Why a Slurm run cannot start ([`preflight`]); each message is the whole text for the user.
+#[derive(Debug, thiserror::Error)]
+pub enum PreflightError {
+    #[error(
+        "`{0}` is not on PATH: the Slurm executor needs Slurm's client commands \
+         (install slurm-client, or load your cluster's slurm module)"
+    )]
+    NotOnPath(&'static str),
+    #[error("cannot run `scontrol show partition {partition}`: {source}")]
+    Scontrol { partition: String, source: std::io::Error },
+    /// `known` is what `sinfo` lists (empty when it says nothing).
+    #[error(
+        "Slurm partition `{partition}` does not exist{}",
+        if known.is_empty() { String::new() } else { format!(" (partitions: {})", known.join(", ")) }
+    )]
+    NoPartition { partition: String, known: Vec<String> },
+    /// `scontrol` failed otherwise; `output` is what it printed, trimmed.
+    #[error("cannot ask Slurm about partition `{partition}`: {output}")]
+    Partition { partition: String, output: String },
+}
+
 /// Checks before a run: the client commands exist, the controller answers, and the
-/// partition (if one is given) exists. The error is the whole message for the user.
-pub fn preflight(cfg: &SlurmConfig) -> Result<(), String> {
+/// partition (if one is given) exists.
+pub fn preflight(cfg: &SlurmConfig) -> Result<(), PreflightError> {
     for prog in ["sbatch", "squeue", "scancel"] {
         if !on_path(prog) {
-            return Err(format!(
-                "`{prog}` is not on PATH: the Slurm executor needs Slurm's client commands \
-                 (install slurm-client, or load your cluster's slurm module)"
-            ));
+            return Err(PreflightError::NotOnPath(prog));
         }
     }
     if let Some(p) = &cfg.partition {
         let out = std::process::Command::new("scontrol")
             .args(["show", "partition", p])
             .output()
-            .map_err(|e| format!("cannot run `scontrol show partition {p}`: {e}"))?;
+            .map_err(|source| PreflightError::Scontrol { partition: p.clone(), source })?;
         if !out.status.success() {
             let err = String::from_utf8_lossy(&out.stderr);
             let text = format!("{}{err}", String::from_utf8_lossy(&out.stdout));
@@ -248,14 +266,11 @@ pub fn preflight(cfg: &SlurmConfig) -> Result<(), String> {
                 let known = std::process::Command::new("sinfo")
                     .args(["-h", "-o", "%R"])
                     .output()
-                    .map(|o| String::from_utf8_lossy(&o.stdout).split_whitespace().collect::<Vec<_>>().join(", "))
+                    .map(|o| String::from_utf8_lossy(&o.stdout).split_whitespace().map(str::to_string).collect())
                     .unwrap_or_default();
-                return Err(format!(
-                    "Slurm partition `{p}` does not exist{}",
-                    if known.is_empty() { String::new() } else { format!(" (partitions: {known})") }
-                ));
+                return Err(PreflightError::NoPartition { partition: p.clone(), known });
             }
-            return Err(format!("cannot ask Slurm about partition `{p}`: {}", text.trim()));
+            return Err(PreflightError::Partition { partition: p.clone(), output: text.trim().to_string() });
         }
     }
     Ok(())
@@ -604,6 +619,21 @@ mod tests {
     use super::*;
     use crate::exec::JobAction;
     use crate::pipeline::Resources;
+
+    #[test]
+    fn preflight_messages_are_whole_sentences() {
+        assert_eq!(
+            PreflightError::NotOnPath("sbatch").to_string(),
+            "`sbatch` is not on PATH: the Slurm executor needs Slurm's client commands \
+             (install slurm-client, or load your cluster's slurm module)"
+        );
+        let e = |known: &[&str]| PreflightError::NoPartition {
+            partition: "gpu".into(),
+            known: known.iter().map(|s| s.to_string()).collect(),
+        };
+        assert_eq!(e(&[]).to_string(), "Slurm partition `gpu` does not exist");
+        assert_eq!(e(&["a", "b"]).to_string(), "Slurm partition `gpu` does not exist (partitions: a, b)");
+    }
 
     fn spec(resources: Resources, timeout: Option<Duration>) -> JobSpec {
         JobSpec {
