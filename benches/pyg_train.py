@@ -1,9 +1,9 @@
 """PyTorch Geometric twin of hangar's `seg` GAT network, timed on the same synthetic meshes.
 
-Mirrors `src/seg/bench.rs::synthetic_mesh` (closed tube, about V nodes) and
-`src/seg/gat.rs` (T-Net, Dense + 2 ResP, T-Net, 4 GATConv, Dense + 2 ResP, T-Net,
-min|mean|max face pooling, MLP), the `small` and `paper` presets of `src/seg/model.rs`, and
-the training step of `src/seg/train.rs` (cross entropy on a face budget + 0.1 * T-Net
+Mirrors `crates/seg/src/bench.rs::synthetic_mesh` (closed tube, about V nodes) and
+`crates/seg/src/gat.rs` (T-Net, Dense + 2 ResP, T-Net, 4 GATConv, Dense + 2 ResP, T-Net,
+min|mean|max face pooling, MLP), the `small` and `paper` presets of `crates/seg/src/model.rs`, and
+the training step of `crates/seg/src/train.rs` (cross entropy on a face budget + 0.1 * T-Net
 regularisers, Adam). The wobble of the synthetic meshes is not bit-identical to the Rust
 RNG (same sizes and topology, which is what the timing depends on).
 
@@ -67,7 +67,7 @@ def tube(vertices, seed):
             torch.tensor(faces), torch.tensor(labels))
 
 
-class Norm(nn.Module):  # per-feature over the mesh's nodes, like src/seg/layers.rs::Norm
+class Norm(nn.Module):  # per-feature over the mesh's nodes, like crates/seg/src/layers.rs::Norm
     def __init__(s, d):
         super().__init__(); s.g = nn.Parameter(torch.ones(d)); s.b = nn.Parameter(torch.zeros(d))
 
