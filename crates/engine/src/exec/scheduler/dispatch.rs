@@ -151,16 +151,12 @@ impl Dispatch {
             }),
         };
         let attempt = match env_ready
+            .map_err(|e| format!("cannot set up the job's Python environment: {e}"))
             .and_then(|_| prepare_staging(&spec).map_err(|e| format!("cannot prepare the staging directory: {e}")))
         {
             Ok(()) => executor.execute(spec.clone()).await,
-            // The prefix doubles for a staging failure and misnames an environment's: kept
-            // as it was (reported to the lead), since failure texts are behaviour.
-            Err(e) => Attempt {
-                outcome: Outcome::Failed {
-                    exit_code: None,
-                    message: format!("cannot prepare the staging directory: {e}"),
-                },
+            Err(message) => Attempt {
+                outcome: Outcome::Failed { exit_code: None, message },
                 host: crate::cache::hostname(),
                 executor_id: None,
             },
