@@ -9,6 +9,7 @@ use hangar_engine::exec::progress::ProgressMode;
 use hangar_engine::exec::scheduler::Options;
 use hangar_engine::exec::slurm::SlurmConfig;
 use hangar_engine::pipeline::dag::DagFormat;
+use hangar_engine::pipeline::overrides::Override;
 use std::path::PathBuf;
 
 pub const DEFAULT_PIPELINE: &str = "pipelines/default.yaml";
@@ -205,6 +206,16 @@ pub struct RunArgs {
     /// Seconds between Slurm status polls (one `squeue` call for all jobs in flight).
     #[arg(long, default_value_t = 1.0)]
     pub slurm_poll: f64,
+    /// Override a param for this run (repeatable): `--set train.epochs=40`. The value keeps
+    /// the kind of the file's (a number stays a number); only jobs reading it re-run.
+    #[arg(long = "set", value_name = "KEY=VALUE")]
+    pub set: Vec<String>,
+    /// Params to override from a YAML map file (`train: { epochs: 40 }`), before `--set`.
+    #[arg(long, value_name = "FILE")]
+    pub params_file: Option<PathBuf>,
+    /// A name for this run, shown by `hangar log`.
+    #[arg(long)]
+    pub name: Option<String>,
 }
 
 #[derive(clap::ValueEnum, Clone, Copy, Debug, PartialEq, Eq)]
@@ -240,6 +251,10 @@ pub struct RunOptions {
     pub sched: Options,
     /// `--executor slurm`.
     pub slurm: Option<SlurmConfig>,
+    /// `--params-file` then `--set`, in order (a later one wins).
+    pub overrides: Vec<Override>,
+    /// `--name`.
+    pub name: Option<String>,
 }
 
 impl RunArgs {
@@ -281,7 +296,21 @@ impl RunArgs {
             progress: if json { ProgressMode::Quiet } else { ProgressMode::Auto },
             partial: !self.only.is_empty(),
         };
-        Ok(RunOptions { pipeline: self.pipeline, only: self.only, sched, slurm })
+        let mut overrides = match &self.params_file {
+            Some(f) => hangar_engine::pipeline::overrides::read_params_file(f).map_err(override_error)?,
+            None => vec![],
+        };
+        for arg in &self.set {
+            overrides.push(hangar_engine::pipeline::overrides::parse_set(arg).map_err(override_error)?);
+        }
+        Ok(RunOptions { pipeline: self.pipeline, only: self.only, sched, slurm, overrides, name: self.name })
+    }
+}
+
+fn override_error(e: hangar_engine::pipeline::overrides::OverrideError) -> CliError {
+    match e.help() {
+        Some(h) => CliError::usage(format!("{e}\n  help: {h}")),
+        None => CliError::usage(e.to_string()),
     }
 }
 

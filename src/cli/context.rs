@@ -5,6 +5,7 @@ use super::args::Cli;
 use super::error::{io_err, CliError};
 use hangar_engine::cache::objects::LinkMode;
 use hangar_engine::cache::Cache;
+use hangar_engine::pipeline::overrides::Override;
 use hangar_engine::pipeline::{self, Pipeline};
 use std::path::{Path, PathBuf};
 
@@ -48,11 +49,16 @@ impl Env {
 
     /// Loads and validates the pipeline file `path` (relative to the workspace).
     pub fn load(&self, path: &Path) -> Result<Pipeline, CliError> {
+        self.load_with(path, &[])
+    }
+
+    /// [`Env::load`] with `params` overridden (`hangar run --set`).
+    pub fn load_with(&self, path: &Path, overrides: &[Override]) -> Result<Pipeline, CliError> {
         let registry = hangar_stages::registry();
         // Relative to the current directory when that is the workspace (shorter messages).
         let in_cwd = path.is_absolute() || std::env::current_dir().is_ok_and(|d| d == self.workspace);
         let file = if in_cwd { path.to_path_buf() } else { self.workspace.join(path) };
-        Ok(pipeline::load(&file, &self.workspace, &registry)?)
+        Ok(pipeline::load_with(&file, &self.workspace, &registry, overrides)?)
     }
 
     /// Domain checks of a loaded pipeline before anything runs (`stages::variants::preflight`:

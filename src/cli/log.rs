@@ -43,6 +43,12 @@ fn print_human(r: &RunRecord) {
         j.failed,
         r.wall_s
     );
+    if r.name.is_some() || !r.overrides.is_empty() {
+        let set: Vec<String> = r.overrides.iter().map(|(k, v)| format!("{k}={v}")).collect();
+        let name = r.name.as_deref().map(|n| format!("name {n}")).into_iter();
+        let set = (!set.is_empty()).then(|| format!("set {}", set.join(" "))).into_iter();
+        outln!("    {}", name.chain(set).collect::<Vec<_>>().join("  "));
+    }
     for (file, m) in r.metrics.iter().flatten() {
         let shown: Vec<String> = m
             .iter()

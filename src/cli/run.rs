@@ -12,12 +12,15 @@ use hangar_engine::exec::scheduler::{JobReport, JobResult, RunOutcome};
 use hangar_engine::pipeline::Pipeline;
 
 pub fn run(env: &Env, o: RunOptions) -> Result<i32, CliError> {
-    let p = env.load(&o.pipeline)?;
+    let p = env.load_with(&o.pipeline, &o.overrides)?;
     env.preflight(&p)?;
     let cache = env.open_cache()?;
     let p = if o.only.is_empty() { p } else { plan::upstream_of(env, &p, &cache, &o.only)? };
     let out = plan::schedule(env, &p, &cache, o.sched, o.slurm.as_ref())?;
-    let record = record(env, &p, &out);
+    let mut record = record(env, &p, &out);
+    record.name = o.name.clone();
+    record.overrides =
+        o.overrides.iter().map(|ov| (ov.key.clone(), serde_json::to_value(&ov.value).unwrap_or_default())).collect();
     if !record.dry_run {
         // The run happened whatever becomes of its record: a record or lockfile that cannot
         // be written does not fail it (the lockfile says so).
@@ -95,6 +98,8 @@ fn record(env: &Env, p: &Pipeline, out: &RunOutcome) -> RunRecord {
         wall_s: round_millis(out.wall_s),
         failures,
         metrics: (!dry).then(|| metrics::collect(&env.workspace, &p.metrics)),
+        name: None,
+        overrides: Default::default(),
         would_run: dry.then(|| {
             out.jobs
                 .iter()

@@ -85,6 +85,12 @@ pub struct RunRecord {
     /// Dry runs only (null otherwise).
     #[serde(default)]
     pub would_run: Option<Vec<WouldRun>>,
+    /// `hangar run --name` (absent when not given).
+    #[serde(default, skip_serializing_if = "Option::is_none")]
+    pub name: Option<String>,
+    /// The params `--set`/`--params-file` overrode, dotted key -> value (absent when none).
+    #[serde(default, skip_serializing_if = "std::collections::BTreeMap::is_empty")]
+    pub overrides: std::collections::BTreeMap<String, serde_json::Value>,
 }
 
 impl RunRecord {
@@ -140,6 +146,8 @@ mod tests {
             failures: vec![Failure { job: "a".into(), stage: "a".into(), message: "boom".into(), log: None }],
             metrics: Some([("m.json".to_string(), serde_json::Map::new())].into_iter().collect()),
             would_run: None,
+            name: None,
+            overrides: Default::default(),
         }
     }
 

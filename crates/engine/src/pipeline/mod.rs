@@ -6,6 +6,7 @@
 
 pub mod dag;
 pub mod error;
+pub mod overrides;
 pub use hangar_util::locate;
 pub mod schema;
 pub mod template;
@@ -151,6 +152,17 @@ impl WithHelp for PipelineError {
 /// Reads and validates the pipeline at `path` (relative to the current directory),
 /// whose paths are relative to `workspace`.
 pub fn load(path: &Path, workspace: &Path, kinds: &dyn KindCatalog) -> Result<Pipeline, PipelineError> {
+    load_with(path, workspace, kinds, &[])
+}
+
+/// [`load`] with `params` overridden (`hangar run --set`), each override checked against
+/// the file's param of that key before the stages are validated.
+pub fn load_with(
+    path: &Path,
+    workspace: &Path,
+    kinds: &dyn KindCatalog,
+    overrides: &[overrides::Override],
+) -> Result<Pipeline, PipelineError> {
     let source = hangar_util::text::read_text(path).map_err(|e| match e {
         hangar_util::text::ReadError::Io(e) => PipelineError {
             file: path.to_path_buf(),
@@ -170,7 +182,7 @@ pub fn load(path: &Path, workspace: &Path, kinds: &dyn KindCatalog) -> Result<Pi
         },
     })?;
     let id = pipeline_id(path, workspace);
-    parse(&source, path, id, kinds)
+    parse_with(&source, path, id, kinds, overrides)
 }
 
 fn pipeline_id(path: &Path, workspace: &Path) -> String {
@@ -181,6 +193,17 @@ fn pipeline_id(path: &Path, workspace: &Path) -> String {
 
 /// Validates pipeline `source`; `file` is used in messages only.
 pub fn parse(source: &str, file: &Path, id: String, kinds: &dyn KindCatalog) -> Result<Pipeline, PipelineError> {
+    parse_with(source, file, id, kinds, &[])
+}
+
+/// [`parse`] with `params` overridden.
+pub fn parse_with(
+    source: &str,
+    file: &Path,
+    id: String,
+    kinds: &dyn KindCatalog,
+    overrides: &[overrides::Override],
+) -> Result<Pipeline, PipelineError> {
     // Before any parser that recurses or walks paths per level (serde_yaml's loader took
     // 90 s to refuse 100,000 nested `[`): a cheap, located refusal.
     hangar_util::text::check_yaml_depth(source, hangar_util::text::MAX_YAML_DEPTH).map_err(|d| PipelineError {
@@ -213,9 +236,21 @@ pub fn parse(source: &str, file: &Path, id: String, kinds: &dyn KindCatalog) -> 
         });
     }
     let raw: RawPipeline = deserialize(source, &ctx)?;
-    let params = raw.params.unwrap_or(Value::Mapping(Default::default()));
+    let mut params = raw.params.unwrap_or(Value::Mapping(Default::default()));
     if !matches!(params, Value::Mapping(_)) {
         return Err(ctx.err("params", "`params` must be a map of values"));
+    }
+    for o in overrides {
+        overrides::apply(&mut params, o).map_err(|e| {
+            let field = format!("params.{}", o.key);
+            PipelineError {
+                file: file.to_path_buf(),
+                pos: ctx.locator.find(&field),
+                field,
+                message: e.to_string(),
+                help: e.help(),
+            }
+        })?;
     }
 
     let mut inputs = IndexMap::new();

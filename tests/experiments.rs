@@ -1,0 +1,85 @@
+//! Trying a variation (issue 20, first part): `hangar run --set KEY=VALUE` and
+//! `--params-file` override `params:` for one run, checked against the file's values;
+//! only the jobs reading a changed param re-run, switching back restores the first run's
+//! outputs without running anything, and the run record keeps `--name` and the overrides.
+
+mod common;
+use common::Ws;
+
+const PIPE: &str = "
+params:
+  alpha: 0.05
+  train: { epochs: 12, preset: small }
+stages:
+  calibrate:
+    run: echo alpha ${params.alpha} > ${out}
+    outs: [out/alpha.txt]
+  train:
+    run: echo epochs ${params.train.epochs} ${params.train.preset} > ${out}
+    outs: [out/train.txt]
+  report:
+    deps: [calibrate, train]
+    run: cat ${deps} > ${out}
+    outs: [out/report.txt]
+";
+
+fn ws() -> Ws {
+    let ws = Ws::new();
+    ws.write("p.yaml", PIPE);
+    ws
+}
+
+#[test]
+fn a_variation_reruns_what_reads_it_and_switching_back_runs_nothing() {
+    let ws = ws();
+    let first = ws.run_ok("p.yaml", &[]);
+    assert_eq!(first.ran(), 3);
+    let report = ws.read("out/report.txt");
+
+    let a = ws.run_ok("p.yaml", &["--set", "alpha=0.1", "--name", "alpha-0.1"]);
+    assert_eq!((a.stage("calibrate", "ran"), a.stage("train", "ran"), a.stage("report", "ran")), (1, 0, 1));
+    assert_eq!(ws.read("out/alpha.txt"), "alpha 0.1\n");
+    assert_eq!(a.json["name"], "alpha-0.1");
+    assert_eq!(a.json["overrides"], serde_json::json!({"alpha": 0.1}));
+
+    ws.write("v.yaml", "train: { epochs: 40 }\n");
+    let b = ws.run_ok("p.yaml", &["--params-file", "v.yaml", "--set", "train.preset=cpu"]);
+    // alpha is back to the file's value: its first output comes back from the cache.
+    assert_eq!((b.stage("calibrate", "ran"), b.stage("calibrate", "restored"), b.stage("train", "ran")), (0, 1, 1));
+    assert_eq!(ws.read("out/train.txt"), "epochs 40 cpu\n");
+    assert_eq!(b.json["overrides"], serde_json::json!({"train.epochs": 40, "train.preset": "cpu"}));
+
+    let back = ws.run_ok("p.yaml", &[]);
+    assert_eq!(back.ran(), 0, "{}", back.stdout);
+    assert_eq!(ws.read("out/report.txt"), report, "the first run's bytes are restored");
+    assert!(back.json.get("overrides").is_none() && back.json.get("name").is_none(), "{}", back.stdout);
+
+    let log = ws.hangar(&["log"]);
+    assert!(log.stdout.contains("    name alpha-0.1  set alpha=0.1\n"), "{}", log.stdout);
+    assert!(log.stdout.contains("    set train.epochs=40 train.preset=\"cpu\"\n"), "{}", log.stdout);
+}
+
+#[test]
+fn a_wrong_key_or_kind_is_an_error_naming_the_param() {
+    let ws = ws();
+    let r = ws.hangar(&["run", "p.yaml", "--set", "train.epoch=40"]);
+    assert_eq!(r.code, 2, "{}", r.stderr);
+    assert!(
+        r.stderr.contains("`params` has no `train.epoch`") && r.stderr.contains("did you mean `train.epochs`?"),
+        "{}",
+        r.stderr
+    );
+    // Located at the param the file defines (its nearest existing ancestor).
+    assert!(r.stderr.contains("p.yaml:4:"), "{}", r.stderr);
+
+    let r = ws.hangar(&["run", "p.yaml", "--set", "train.epochs=many", "--json"]);
+    assert_eq!(r.code, 2);
+    assert_eq!(r.json["error"]["kind"], "pipeline", "{}", r.stdout);
+    let msg = r.json["error"]["message"].as_str().unwrap();
+    assert!(msg.contains("`params.train.epochs` is a number in the file; `many` is not"), "{msg}");
+
+    let r = ws.hangar(&["run", "p.yaml", "--set", "alpha"]);
+    assert_eq!(r.code, 2);
+    assert!(r.stderr.contains("`alpha` is not KEY=VALUE"), "{}", r.stderr);
+    assert!(!ws.p("out").exists(), "nothing ran");
+}
