@@ -83,3 +83,56 @@ fn a_wrong_key_or_kind_is_an_error_naming_the_param() {
     assert!(r.stderr.contains("`alpha` is not KEY=VALUE"), "{}", r.stderr);
     assert!(!ws.p("out").exists(), "nothing ran");
 }
+
+const METRICS_PIPE: &str = r#"
+params: { alpha: 0.05, epochs: 12 }
+metrics: [out/m.json]
+stages:
+  m:
+    run: |
+      echo "{\"coverage\": ${params.alpha}, \"epochs\": ${params.epochs}}" > ${out}
+    outs: [out/m.json]
+"#;
+
+#[test]
+fn compare_puts_runs_side_by_side_with_the_params_that_differ() {
+    let ws = Ws::new();
+    ws.write("m.yaml", METRICS_PIPE);
+    ws.run_ok("m.yaml", &["--name", "base"]);
+    ws.run_ok("m.yaml", &["--set", "alpha=0.1", "--name", "a1"]);
+    ws.run_ok("m.yaml", &["--set", "epochs=40", "--name", "e40"]);
+
+    let c = ws.hangar(&["compare", "base", "a1", "e40", "--json"]);
+    assert_eq!(c.code, 0, "{}{}", c.stdout, c.stderr);
+    assert_eq!(c.json["params"], serde_json::json!(["alpha", "epochs"]));
+    let rows = c.json["runs"].as_array().unwrap();
+    let names: Vec<&str> = rows.iter().map(|r| r["name"].as_str().unwrap()).collect();
+    assert_eq!(names, ["base", "a1", "e40"]);
+    assert_eq!(rows[1]["params"], serde_json::json!({"alpha": 0.1, "epochs": null}));
+    let cov = |i: usize| &rows[i]["metrics"]["out/m.json:coverage"];
+    assert_eq!(cov(0)["value"], 0.05);
+    assert!(cov(0)["delta"].is_null(), "the first run is the baseline");
+    assert!((cov(1)["delta"].as_f64().unwrap() - 0.05).abs() < 1e-12);
+    assert_eq!(rows[2]["metrics"]["out/m.json:epochs"]["delta"], 28.0);
+
+    let csv = ws.hangar(&["compare", "base", "a1", "--csv"]);
+    let lines: Vec<&str> = csv.stdout.lines().collect();
+    assert_eq!(lines[0], "run,alpha,out/m.json:coverage,Δ,out/m.json:epochs,Δ", "only alpha differs here");
+    assert_eq!(lines[1], "base,-,0.05,,12,");
+    assert_eq!(lines[2], "a1,0.1,0.1,+0.0500,12,+0.0000");
+
+    // By default the two latest runs; an unknown run is an error that says where to look.
+    let text = ws.hangar(&["compare"]);
+    assert!(
+        text.stdout.starts_with("run ") && text.stdout.contains("\na1 ") && text.stdout.contains("\ne40 "),
+        "{}",
+        text.stdout
+    );
+    let bad = ws.hangar(&["compare", "basse"]);
+    assert_eq!(bad.code, 2);
+    assert!(
+        bad.stderr.contains("no recorded run is `basse` (did you mean `base`?)") && bad.stderr.contains("hangar log"),
+        "{}",
+        bad.stderr
+    );
+}

@@ -64,6 +64,16 @@ pub enum Command {
         #[arg(short = 'n', long, default_value_t = 20)]
         limit: usize,
     },
+    /// Recorded runs side by side: the params that differ and the metrics, with changes
+    /// against the first run.
+    Compare {
+        /// Run ids, unique id prefixes or `--name`s, first one the baseline [default: the
+        /// two latest runs].
+        runs: Vec<String>,
+        /// The table as CSV.
+        #[arg(long)]
+        csv: bool,
+    },
     /// Write a static HTML report of a run (graph, stage counts and times, training
     /// curves, evaluation tables, renders, mesh-settings links): open <out>/index.html.
     Report {

@@ -10,6 +10,7 @@ mod out;
 mod aircraft;
 mod args;
 mod bench;
+mod compare;
 mod conformal;
 mod context;
 mod dag;
@@ -69,6 +70,7 @@ fn dispatch(cli: Cli) -> Result<i32, CliError> {
         Command::Status { pipeline } => status::status(&env, &pipeline),
         Command::Dag { pipeline, format } => dag::dag(&env, &pipeline, format.into()),
         Command::Log { limit } => log::log(&env, limit),
+        Command::Compare { runs, csv } => compare::compare(&env, &runs, csv),
         Command::Report { pipeline, run, out } => report::report(&env, &pipeline, run.as_deref(), &out),
         Command::Gc { dry_run } => store::gc(&env, dry_run),
         Command::Verify { repair } => store::verify(&env, repair),

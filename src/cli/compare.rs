@@ -1,0 +1,199 @@
+//! `hangar compare [RUN...]`: recorded runs side by side. One row per run (given by id,
+//! unique id prefix or `--name`; by default the two latest), one column per param that
+//! differs between them (their `--set`/`--params-file` overrides; `-` is the file's value)
+//! and per metric of the pipeline's `metrics:` files, with each number's change against the
+//! first run. `--json` and `--csv` give the same table for scripts.
+
+use super::context::Env;
+use super::error::CliError;
+use hangar_engine::cache::runs::RunRecord;
+use serde_json::{json, Value};
+use std::collections::BTreeSet;
+
+/// Runs compared when none are named.
+const DEFAULT_RUNS: usize = 2;
+
+pub fn compare(env: &Env, wanted: &[String], csv: bool) -> Result<i32, CliError> {
+    let cache = env.open_cache()?;
+    let mut runs: Vec<RunRecord> = cache.read_runs().into_iter().filter(|r| !r.dry_run).collect();
+    // Run ids start with a UTC timestamp: oldest first.
+    runs.sort_by(|a, b| a.run_id.cmp(&b.run_id));
+    let chosen: Vec<&RunRecord> = if wanted.is_empty() {
+        runs.iter().skip(runs.len().saturating_sub(DEFAULT_RUNS)).collect()
+    } else {
+        wanted.iter().map(|w| find(&runs, w)).collect::<Result<_, _>>()?
+    };
+    if chosen.is_empty() {
+        return Err(CliError::new("compare", format!("no runs recorded in {}", env.cache_dir.display())));
+    }
+    let table = Table::new(&chosen);
+    if env.json {
+        outln!("{}", table.to_json());
+    } else if csv {
+        out!("{}", table.to_csv());
+    } else {
+        out!("{}", table.to_text());
+    }
+    Ok(0)
+}
+
+/// The run `w` names: its id, a unique prefix of one, or its `--name` (the latest of that name).
+fn find<'a>(runs: &'a [RunRecord], w: &str) -> Result<&'a RunRecord, CliError> {
+    if let Some(r) = runs.iter().find(|r| r.run_id == w) {
+        return Ok(r);
+    }
+    if let Some(r) = runs.iter().rev().find(|r| r.name.as_deref() == Some(w)) {
+        return Ok(r);
+    }
+    let by_prefix: Vec<&RunRecord> = runs.iter().filter(|r| r.run_id.starts_with(w)).collect();
+    match by_prefix.as_slice() {
+        [r] => Ok(r),
+        [] => {
+            let names = runs.iter().filter_map(|r| r.name.as_deref()).chain(runs.iter().map(|r| r.run_id.as_str()));
+            let hint = hangar_util::suggest::did_you_mean(w, names).map(|s| format!(" (did you mean `{s}`?)"));
+            Err(CliError::new(
+                "compare",
+                format!(
+                    "no recorded run is `{w}`{}\n  help: `hangar log` lists the runs with their ids and names",
+                    hint.unwrap_or_default()
+                ),
+            ))
+        }
+        many => Err(CliError::new("compare", format!("`{w}` starts {} run ids; give more of one", many.len()))),
+    }
+}
+
+/// The comparison: the params that differ, the metrics, a row per run.
+struct Table<'a> {
+    runs: &'a [&'a RunRecord],
+    params: Vec<String>,
+    /// `file:key` of every metric any of the runs has.
+    metrics: Vec<(String, String)>,
+}
+
+impl<'a> Table<'a> {
+    fn new(runs: &'a [&'a RunRecord]) -> Table<'a> {
+        let keys: BTreeSet<&String> = runs.iter().flat_map(|r| r.overrides.keys()).collect();
+        let params = keys
+            .into_iter()
+            .filter(|k| runs.iter().map(|r| r.overrides.get(*k)).collect::<Vec<_>>().windows(2).any(|w| w[0] != w[1]))
+            .cloned()
+            .collect();
+        let metrics: BTreeSet<(String, String)> = runs
+            .iter()
+            .flat_map(|r| r.metrics.iter().flatten())
+            .flat_map(|(f, m)| m.keys().map(move |k| (f.clone(), k.clone())))
+            .collect();
+        Table { runs, params, metrics: metrics.into_iter().collect() }
+    }
+
+    fn value(r: &'a RunRecord, (file, key): &(String, String)) -> Option<&'a Value> {
+        r.metrics.as_ref()?.get(file)?.get(key)
+    }
+
+    /// `x` against the first run's: `+0.0123`, or nothing for a non-number or the first row.
+    fn delta(&self, i: usize, m: &(String, String)) -> Option<f64> {
+        if i == 0 {
+            return None;
+        }
+        let x = Self::value(self.runs[i], m)?.as_f64()?;
+        let base = Self::value(self.runs[0], m)?.as_f64()?;
+        Some(x - base)
+    }
+
+    fn label(r: &RunRecord) -> String {
+        r.name.clone().unwrap_or_else(|| r.run_id.clone())
+    }
+
+    fn to_json(&self) -> Value {
+        let rows: Vec<Value> = self
+            .runs
+            .iter()
+            .enumerate()
+            .map(|(i, r)| {
+                let params: serde_json::Map<String, Value> = self
+                    .params
+                    .iter()
+                    .map(|k| (k.clone(), r.overrides.get(k).cloned().unwrap_or(Value::Null)))
+                    .collect();
+                let metrics: serde_json::Map<String, Value> = self
+                    .metrics
+                    .iter()
+                    .map(|m| {
+                        let v = Self::value(r, m).cloned().unwrap_or(Value::Null);
+                        (format!("{}:{}", m.0, m.1), json!({ "value": v, "delta": self.delta(i, m) }))
+                    })
+                    .collect();
+                json!({ "run_id": r.run_id, "name": r.name, "params": params, "metrics": metrics })
+            })
+            .collect();
+        json!({ "params": self.params, "runs": rows })
+    }
+
+    /// Header and rows as cells: run, params (`-`: the file's value), then each metric and
+    /// its change against the first run.
+    fn cells(&self) -> (Vec<String>, Vec<Vec<String>>) {
+        let mut head = vec!["run".to_string()];
+        head.extend(self.params.iter().cloned());
+        for m in &self.metrics {
+            head.push(format!("{}:{}", m.0, m.1));
+            head.push("Δ".into());
+        }
+        let rows = self
+            .runs
+            .iter()
+            .enumerate()
+            .map(|(i, r)| {
+                let mut row = vec![Self::label(r)];
+                row.extend(self.params.iter().map(|k| r.overrides.get(k).map_or("-".into(), show)));
+                for m in &self.metrics {
+                    row.push(Self::value(r, m).map_or(String::new(), show));
+                    row.push(self.delta(i, m).map_or(String::new(), |d| format!("{d:+.4}")));
+                }
+                row
+            })
+            .collect();
+        (head, rows)
+    }
+
+    fn to_text(&self) -> String {
+        let (head, rows) = self.cells();
+        let widths: Vec<usize> = (0..head.len())
+            .map(|c| rows.iter().map(|r| r[c].chars().count()).chain([head[c].chars().count()]).max().unwrap_or(0))
+            .collect();
+        let line = |cells: &[String]| -> String {
+            let padded: Vec<String> = cells.iter().zip(&widths).map(|(c, w)| format!("{c:<w$}")).collect();
+            format!("{}\n", padded.join("  ").trim_end())
+        };
+        let mut s = line(&head);
+        for r in &rows {
+            s += &line(r);
+        }
+        s
+    }
+
+    fn to_csv(&self) -> String {
+        let (head, rows) = self.cells();
+        let field = |c: &String| {
+            if c.contains([',', '"', '\n']) {
+                format!("\"{}\"", c.replace('"', "\"\""))
+            } else {
+                c.clone()
+            }
+        };
+        let mut s = String::new();
+        for r in std::iter::once(&head).chain(&rows) {
+            s += &r.iter().map(field).collect::<Vec<_>>().join(",");
+            s.push('\n');
+        }
+        s
+    }
+}
+
+/// A JSON value as a cell: strings bare, numbers as JSON writes them.
+fn show(v: &Value) -> String {
+    match v {
+        Value::String(s) => s.clone(),
+        v => v.to_string(),
+    }
+}
