@@ -96,10 +96,6 @@ enum SectionError {
     Artefact(String),
 }
 
-fn read_json(ctx: &Ctx, rel: &str) -> Result<Value, SectionError> {
-    read_doc(ctx, rel)
-}
-
 /// The JSON file `rel` of the workspace as its writer's type.
 fn read_doc<T: serde::de::DeserializeOwned>(ctx: &Ctx, rel: &str) -> Result<T, SectionError> {
     let bytes =
@@ -117,7 +113,7 @@ fn job_json<'a>(
     what: &str,
 ) -> Option<(&'a str, Value)> {
     let rel = find(job, suffix)?;
-    match read_json(ctx, rel) {
+    match read_doc::<Value>(ctx, rel) {
         Ok(v) => Some((rel, v)),
         Err(e) => {
             *s += &ctx.note(format!("{what} of {}: {e}", job.job));

@@ -19,6 +19,8 @@ use super::cadmap::SurfacesFile;
 use super::predictions::{labelled_rows, read_dir, top1_sets};
 use crate::artefacts::{nullable, read_json, write_json};
 use crate::err;
+/// The surface counts of an [`Evaluation`]: the domain's tally, written as it is.
+pub use hangar_cad::cad::RefinementCounts as Counts;
 use hangar_cad::cad::{tally, RefinementCounts};
 use hangar_cad::conformal::Method;
 use hangar_engine::exec::builtin::{args, BuiltinCtx, BuiltinError, TypedBuiltin};
@@ -121,26 +123,6 @@ pub struct SurfaceResults {
     pub evaluated: usize,
     /// Surfaces whose own part's faces are not nearest them.
     pub left_out: u64,
-}
-
-/// [`RefinementCounts`] as written.
-#[derive(Debug, Clone, Copy, PartialEq, Eq, Serialize, Deserialize)]
-#[serde(deny_unknown_fields)]
-pub struct Counts {
-    pub surfaces: u32,
-    pub correct: u32,
-    pub under_refined: u32,
-    pub over_refined: u32,
-    pub wrong_same_level: u32,
-    /// Surfaces without a label (no faces), left out of the accuracy.
-    pub unlabelled: u32,
-}
-
-impl From<RefinementCounts> for Counts {
-    fn from(c: RefinementCounts) -> Counts {
-        let RefinementCounts { surfaces, correct, under_refined, over_refined, wrong_same_level, unlabelled } = c;
-        Counts { surfaces, correct, under_refined, over_refined, wrong_same_level, unlabelled }
-    }
 }
 
 fn part_index(name: &str) -> Option<usize> {
@@ -268,12 +250,7 @@ impl TypedBuiltin for Evaluate {
                 classes: Part::NAMES.iter().map(|p| p.to_string()).collect(),
                 conformal,
             },
-            surfaces: SurfaceResults {
-                without_conformal: top.into(),
-                with_conformal: conf.map(Counts::from),
-                evaluated: truth.len(),
-                left_out,
-            },
+            surfaces: SurfaceResults { without_conformal: top, with_conformal: conf, evaluated: truth.len(), left_out },
         };
         let [(_, out)] = ctx.outs.as_slice() else { return Err(err("`evaluate` writes one directory out")) };
         std::fs::create_dir_all(out)?;

@@ -191,17 +191,15 @@ pub struct Summary {
     pub conformal_under_refined_max: Option<u32>,
 }
 
-impl Counts {
-    fn seed(&self, seed: u64) -> SeedCounts {
-        let labelled = self.surfaces.saturating_sub(self.unlabelled);
-        SeedCounts {
-            seed,
-            surfaces: self.surfaces,
-            incorrect: self.under_refined + self.over_refined + self.wrong_same_level,
-            under_refined: self.under_refined,
-            over_refined: self.over_refined,
-            accuracy: (labelled > 0).then(|| f64::from(self.correct) / f64::from(labelled)),
-        }
+/// One seed's row of Table 2 from its evaluation's counts.
+fn seed_counts(c: &Counts, seed: u64) -> SeedCounts {
+    SeedCounts {
+        seed,
+        surfaces: c.surfaces,
+        incorrect: c.incorrect(),
+        under_refined: c.under_refined,
+        over_refined: c.over_refined,
+        accuracy: c.accuracy(),
     }
 }
 
@@ -353,7 +351,7 @@ fn table2_row(label: &str, voting: &str, per_seed: Vec<SeedCounts>) -> Table2Row
 }
 
 fn table2_rows(label: &str, evals: &[Eval]) -> Result<Vec<Table2Row>, BuiltinError> {
-    let top: Vec<SeedCounts> = evals.iter().map(|e| e.file.surfaces.without_conformal.seed(e.seed)).collect();
+    let top: Vec<SeedCounts> = evals.iter().map(|e| seed_counts(&e.file.surfaces.without_conformal, e.seed)).collect();
     let mut rows = vec![table2_row(label, "top1", top)];
     let with: Vec<&Eval> = evals.iter().filter(|e| e.file.surfaces.with_conformal.is_some()).collect();
     if let Some(first) = with.first() {
@@ -364,7 +362,7 @@ fn table2_rows(label: &str, evals: &[Eval]) -> Result<Vec<Table2Row>, BuiltinErr
             )));
         }
         let conf: Vec<SeedCounts> =
-            evals.iter().filter_map(|e| e.file.surfaces.with_conformal.map(|c| c.seed(e.seed))).collect();
+            evals.iter().filter_map(|e| e.file.surfaces.with_conformal.map(|c| seed_counts(&c, e.seed))).collect();
         rows.push(table2_row(label, "conformal", conf));
     }
     Ok(rows)

@@ -19,7 +19,7 @@
 //! - A surface with no faces gets no class ([`Decision::NoFaces`]).
 
 use super::CadError;
-use serde::Serialize;
+use serde::{Deserialize, Serialize};
 
 /// How a surface's class was decided.
 #[derive(Debug, Clone, Copy, PartialEq, Eq, Serialize)]
@@ -158,8 +158,10 @@ pub fn refinement(assigned: usize, truth: usize, refinement_rank: &[u32]) -> Res
     })
 }
 
-/// Surface classification tallied as in the paper's results table.
-#[derive(Debug, Clone, Copy, Default, PartialEq, Eq, Serialize)]
+/// Surface classification tallied as in the paper's results table (also the counts of
+/// the evaluate stage's `evaluation.json`, read back strictly).
+#[derive(Debug, Clone, Copy, Default, PartialEq, Eq, Serialize, Deserialize)]
+#[serde(deny_unknown_fields)]
 pub struct RefinementCounts {
     pub surfaces: u32,
     pub correct: u32,

@@ -68,35 +68,21 @@ pub fn read_params_file(path: &Path) -> Result<Vec<Override>, OverrideError> {
         return Err(OverrideError::File { file, message: "a params file is a map of params to set".into() });
     };
     let mut out = vec![];
-    leaves(&doc, String::new(), &file, &mut out);
+    leaves(&doc, String::new(), &mut |key, value| out.push(Override { key, value: value.clone(), from: file.clone() }));
     Ok(out)
 }
 
-fn leaves(v: &Value, prefix: String, file: &str, out: &mut Vec<Override>) {
+/// Calls `f` with the dotted key and value of every leaf of `v` (a value that is not a
+/// non-empty map).
+fn leaves(v: &Value, prefix: String, f: &mut impl FnMut(String, &Value)) {
     match v {
         Value::Mapping(m) if !m.is_empty() => {
             for (k, x) in m {
                 let k = super::template::scalar_text(k).unwrap_or_default();
-                let key = if prefix.is_empty() { k } else { format!("{prefix}.{k}") };
-                leaves(x, key, file, out);
+                leaves(x, if prefix.is_empty() { k } else { format!("{prefix}.{k}") }, f);
             }
         }
-        _ => out.push(Override { key: prefix, value: v.clone(), from: file.to_string() }),
-    }
-}
-
-/// Every dotted key of `params` that names a leaf (for did-you-mean).
-fn leaf_keys(v: &Value, prefix: &str, out: &mut Vec<String>) {
-    if let Value::Mapping(m) = v {
-        for (k, x) in m {
-            let k = super::template::scalar_text(k).unwrap_or_default();
-            let key = if prefix.is_empty() { k } else { format!("{prefix}.{k}") };
-            if matches!(x, Value::Mapping(_)) {
-                leaf_keys(x, &key, out);
-            } else {
-                out.push(key);
-            }
-        }
+        _ => f(prefix, v),
     }
 }
 
@@ -116,7 +102,7 @@ fn kind(v: &Value) -> &'static str {
 /// whatever it reads as: `--set name=42` sets the string "42").
 pub fn apply(params: &mut Value, o: &Override) -> Result<(), OverrideError> {
     let mut known = vec![];
-    leaf_keys(params, "", &mut known);
+    leaves(params, String::new(), &mut |key, _| known.push(key));
     let unknown = || OverrideError::Unknown {
         from: o.from.clone(),
         key: o.key.clone(),
