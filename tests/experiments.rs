@@ -136,3 +136,96 @@ fn compare_puts_runs_side_by_side_with_the_params_that_differ() {
         bad.stderr
     );
 }
+
+#[test]
+fn compare_stages_names_the_stages_a_change_re_ran_and_why() {
+    let ws = ws();
+    let base = ws.run_ok("p.yaml", &["--name", "base"]);
+    ws.run_ok("p.yaml", &["--set", "alpha=0.1", "--name", "a1"]);
+    let c = ws.hangar(&["compare", "--stages", "base", "a1", "--json"]);
+    assert_eq!(c.code, 0, "{}{}", c.stdout, c.stderr);
+    let stages: Vec<&str> = c.json["stages"].as_array().unwrap().iter().map(|s| s["stage"].as_str().unwrap()).collect();
+    assert_eq!(stages, ["calibrate", "report"], "{}", c.stdout);
+    assert_eq!(c.json["same"], serde_json::json!(["train"]));
+    // The rendered command holds the value too.
+    let why = serde_json::json!(["the command changed", "param `alpha` changed"]);
+    assert_eq!(c.json["stages"][0]["changed"][0]["reasons"], why);
+    assert_eq!(
+        c.json["stages"][1]["changed"][0]["reasons"],
+        serde_json::json!(["upstream output `out/alpha.txt` (of `calibrate`) changed"])
+    );
+    assert_eq!(c.json["runs"][0], base.json["run_id"]);
+
+    let text = ws.hangar(&["compare", "--stages", "base", "a1"]);
+    assert!(
+        text.stdout.contains("calibrate: 1 job(s) differ\n  calibrate: the command changed; param `alpha` changed\n"),
+        "{}",
+        text.stdout
+    );
+    assert!(text.stdout.ends_with("same keys: train\n"), "{}", text.stdout);
+
+    let one = ws.hangar(&["compare", "--stages", "base"]);
+    assert_eq!(one.code, 2);
+    assert!(one.stderr.contains("compare --stages takes two runs, not 1"), "{}", one.stderr);
+}
+
+#[test]
+fn checkout_puts_a_runs_files_back_and_refuses_once_gc_removed_them() {
+    let ws = ws();
+    ws.run_ok("p.yaml", &["--name", "base"]);
+    let base_report = ws.read("out/report.txt");
+    ws.run_ok("p.yaml", &["--set", "alpha=0.1", "--set", "train.preset=a b", "--name", "a1"]);
+    assert_eq!(ws.read("out/alpha.txt"), "alpha 0.1\n");
+
+    let c = ws.hangar(&["checkout", "base", "--json"]);
+    assert_eq!(c.code, 0, "{}{}", c.stdout, c.stderr);
+    assert_eq!((c.json["jobs"].as_u64(), c.json["files"].as_u64()), (Some(3), Some(3)));
+    assert_eq!(ws.read("out/alpha.txt"), "alpha 0.05\n");
+    assert_eq!(ws.read("out/report.txt"), base_report);
+    let lock: serde_json::Value = serde_json::from_str(&ws.read("hangar.lock")).unwrap();
+    let log = ws.hangar(&["log", "--json"]);
+    let base_id = log.json["runs"].as_array().unwrap().iter().find(|r| r["name"] == "base").unwrap()["run_id"].clone();
+    assert_eq!(lock["p.yaml"]["run"], base_id, "hangar.lock describes the checked-out run");
+
+    // Back to a1 from the cache, then the file's params again: nothing runs.
+    ws.hangar(&["checkout", "a1"]);
+    assert_eq!(ws.read("out/train.txt"), "epochs 12 a b\n");
+    let back = ws.run_ok("p.yaml", &[]);
+    assert_eq!((back.ran(), back.json["jobs"]["restored"].as_u64()), (0, Some(3)), "{}", back.stdout);
+    assert_eq!(ws.read("out/report.txt"), base_report);
+
+    // gc keeps what the pipeline's latest run refers to: a1's own jobs go.
+    assert_eq!(ws.hangar(&["gc"]).code, 0);
+    let refused = ws.hangar(&["checkout", "a1"]);
+    assert_eq!(refused.code, 2);
+    for part in [
+        "cannot check out run a1: 3 of its 3 job(s) are no longer in the cache",
+        "Nothing was changed",
+        "hangar run p.yaml --set alpha=0.1 --set train.preset='a b'",
+    ] {
+        assert!(refused.stderr.contains(part), "`{part}` in {}", refused.stderr);
+    }
+    assert_eq!(ws.read("out/alpha.txt"), "alpha 0.05\n", "a refused checkout touches nothing");
+}
+
+#[test]
+fn checkout_removes_the_outputs_of_jobs_the_run_does_not_have() {
+    let ws = Ws::new();
+    ws.write(
+        "p.yaml",
+        "inputs:\n  items: { glob: \"data/*.txt\" }\nstages:\n  up:\n    foreach: items\n    run: tr a-z A-Z < ${item} > ${out}\n    outs: [\"out/${item.stem}.txt\"]\n",
+    );
+    ws.write("data/a.txt", "a\n");
+    ws.run_ok("p.yaml", &["--name", "one"]);
+    ws.write("data/b.txt", "b\n");
+    ws.run_ok("p.yaml", &["--name", "two"]);
+    ws.write("out/mine.txt", "not an output\n");
+    let c = ws.hangar(&["checkout", "one"]);
+    assert_eq!(c.code, 0, "{}", c.stderr);
+    assert!(c.stdout.contains("removed 1 file(s) of jobs it does not have"), "{}", c.stdout);
+    assert!(!ws.p("out/b.txt").exists() && ws.read("out/A.txt".to_lowercase().as_str()) == "A\n");
+    assert_eq!(ws.read("out/mine.txt"), "not an output\n", "files hangar did not write stay");
+    let back = ws.run_ok("p.yaml", &[]);
+    assert_eq!((back.ran(), back.json["jobs"]["restored"].as_u64()), (0, Some(1)));
+    assert_eq!(ws.read("out/b.txt"), "B\n");
+}

@@ -162,11 +162,21 @@ fn check_artefacts(ws: &Ws) {
 /// HANGAR_TEST_CHROMIUM=1, making its absence a failure) and reads back the DOM: the page's
 /// own check marks `<body data-report="ok">` when it loaded with no script or image error.
 fn check_in_chromium(index: &Path) {
+    let Some(dom) = load_in_chromium(index) else { return };
+    for id in ["stages", "training-train", "faces-evaluate", "surfaces-evaluate", "confusion-evaluate"] {
+        assert!(dom.contains(&format!("<table id=\"{id}\"")), "no table `{id}` in the loaded page");
+    }
+    assert!(dom.contains("GAT (small) + conformal"), "the surface table's conformal row");
+}
+
+/// The DOM of `index` once loaded in headless Chromium, which must have marked it `ok`;
+/// `None` when Chromium is not installed (and HANGAR_TEST_CHROMIUM not set).
+fn load_in_chromium(index: &Path) -> Option<String> {
     let chromium = ["/usr/bin/chromium", "/usr/bin/chromium-browser"].into_iter().map(Path::new).find(|p| p.exists());
     let Some(chromium) = chromium else {
         assert!(std::env::var_os("HANGAR_TEST_CHROMIUM").is_none(), "HANGAR_TEST_CHROMIUM is set but no chromium");
         eprintln!("note: chromium not installed; the report's browser check is skipped");
-        return;
+        return None;
     };
     let profile = tempfile::tempdir().unwrap();
     let out = std::process::Command::new(chromium)
@@ -189,10 +199,7 @@ fn check_in_chromium(index: &Path) {
     let dom = String::from_utf8_lossy(&out.stdout);
     assert!(out.status.success(), "chromium failed: {}", String::from_utf8_lossy(&out.stderr));
     assert!(dom.contains("data-report=\"ok\""), "the page reported errors: {}", &dom[..dom.len().min(600)]);
-    for id in ["stages", "training-train", "faces-evaluate", "surfaces-evaluate", "confusion-evaluate"] {
-        assert!(dom.contains(&format!("<table id=\"{id}\"")), "no table `{id}` in the loaded page");
-    }
-    assert!(dom.contains("GAT (small) + conformal"), "the surface table's conformal row");
+    Some(dom.into_owned())
 }
 
 #[test]
@@ -243,7 +250,8 @@ fn the_default_pipeline_runs_cold_then_incrementally() {
     let len = spec[start + 1..].find("\n- Model:").map_or(spec.len() - start, |i| i + 1);
     let entry = spec[start..start + len].replace("fighter.yaml", "interceptor.yaml");
     ws.write("examples/specs/aircraft.yaml", &format!("{}\n{}\n", spec.trim_end(), entry.trim_end()));
-    let added = ran_per_stage(&run(&ws, &[]));
+    let added_run = run(&ws, &[]);
+    let added = ran_per_stage(&added_run);
     let expect: BTreeMap<String, (u64, u64)> = [
         ("variants", (1, 4)),
         ("remesh", (2, 8)),
@@ -264,12 +272,40 @@ fn the_default_pipeline_runs_cold_then_incrementally() {
 
     // alpha feeds the calibration, and through it the conformal votes (cadmap, which also
     // emits the predicted surfaces' mesh settings) and the evaluation; nothing else.
-    let src = ws.read("pipelines/default.yaml");
-    ws.write("pipelines/default.yaml", &src.replace("  alpha: 0.05\n", "  alpha: 0.1\n"));
-    let alpha = ran_per_stage(&run(&ws, &[]));
+    let first = added_run.json["run_id"].as_str().unwrap().to_string();
+    let first_eval = ws.read("build/evaluation/evaluation.json");
+    let alpha = ran_per_stage(&run(&ws, &["--set", "alpha=0.1", "--name", "alpha-0.1"]));
     let ran: Vec<&str> = alpha.iter().filter(|(_, v)| v.0 > 0).map(|(k, _)| k.as_str()).collect();
     assert_eq!(ran, ["cadmap", "calibrate", "evaluate"], "{alpha:?}");
     assert_eq!(json(&ws, "build/calibration/calibration.json")["alpha"], 0.1);
+
+    // The two runs told apart from their job keys, then side by side on one page.
+    let diff = ws.hangar(&["compare", "--stages", &first, "alpha-0.1", "--json"]);
+    let differ: Vec<&str> =
+        diff.json["stages"].as_array().unwrap().iter().map(|s| s["stage"].as_str().unwrap()).collect();
+    assert_eq!(differ, ["calibrate", "cadmap", "evaluate"], "{}", diff.stdout);
+    let why = diff.json["stages"][0]["changed"][0]["reasons"].to_string();
+    assert!(why.contains("param `alpha` changed"), "{why}");
+    let cmp =
+        ws.hangar(&["report", "pipelines/default.yaml", "--compare", &first, "alpha-0.1", "--out", "cmp", "--json"]);
+    assert_eq!(cmp.code, 0, "{}\n{}", cmp.stdout, cmp.stderr);
+    assert_eq!(cmp.json["notes"], serde_json::json!([]), "every section drawn");
+    let page = ws.read("cmp/index.html");
+    assert!(
+        page.contains("alpha=0.1") && page.matches("stroke-width=\"2\"").count() >= 4,
+        "two runs' curves in two charts"
+    );
+    if let Some(dom) = load_in_chromium(&ws.p("cmp/index.html")) {
+        for id in ["compare-runs", "compare-metrics", "compare-training-train", "compare-evaluation-evaluate"] {
+            assert!(dom.contains(&format!("<table id=\"{id}\"")), "no table `{id}` in the loaded page");
+        }
+    }
+
+    // The first run's files back from the cache; the file's alpha then finds them in place.
+    let co = ws.hangar(&["checkout", &first]);
+    assert_eq!(co.code, 0, "{}", co.stderr);
+    assert_eq!(ws.read("build/evaluation/evaluation.json"), first_eval);
+    assert_eq!(run(&ws, &[]).ran(), 0);
 
     // An edit of the remesh script re-runs every remesh job; downstream jobs run only if a
     // remesh output changed (a comment changes none: early cutoff).

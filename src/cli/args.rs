@@ -73,6 +73,15 @@ pub enum Command {
         /// The table as CSV.
         #[arg(long)]
         csv: bool,
+        /// Which stages' job keys differ between two runs, and why.
+        #[arg(long, conflicts_with = "csv")]
+        stages: bool,
+    },
+    /// Put a recorded run's outputs back into the workspace from the cache (`hangar run`
+    /// afterwards restores the pipeline's current ones).
+    Checkout {
+        /// A run id, unique id prefix or `--name`.
+        run: String,
     },
     /// Write a static HTML report of a run (graph, stage counts and times, training
     /// curves, evaluation tables, renders, mesh-settings links): open <out>/index.html.
@@ -80,8 +89,12 @@ pub enum Command {
         #[arg(default_value = DEFAULT_PIPELINE)]
         pipeline: PathBuf,
         /// A run id from `hangar log` [default: the pipeline's latest run].
-        #[arg(long)]
+        #[arg(long, conflicts_with = "compare")]
         run: Option<String>,
+        /// Runs to put side by side instead (ids, id prefixes or `--name`s; two or more):
+        /// their metrics, training curves overlaid, evaluation tables.
+        #[arg(long, num_args = 2..)]
+        compare: Vec<String>,
         /// Output folder (replaced as a whole).
         #[arg(short, long, default_value = "report")]
         out: PathBuf,

@@ -2,10 +2,12 @@
 //! unique id prefix or `--name`; by default the two latest), one column per param that
 //! differs between them (their `--set`/`--params-file` overrides; `-` is the file's value)
 //! and per metric of the pipeline's `metrics:` files, with each number's change against the
-//! first run. `--json` and `--csv` give the same table for scripts.
+//! first run. `--json` and `--csv` give the same table for scripts; `--stages` compares
+//! two runs' job keys instead ([`super::compare_stages`]).
 
 use super::context::Env;
 use super::error::CliError;
+use super::recorded;
 use hangar_engine::cache::runs::RunRecord;
 use serde_json::{json, Value};
 use std::collections::BTreeSet;
@@ -13,18 +15,15 @@ use std::collections::BTreeSet;
 /// Runs compared when none are named.
 const DEFAULT_RUNS: usize = 2;
 
-pub fn compare(env: &Env, wanted: &[String], csv: bool) -> Result<i32, CliError> {
+pub fn compare(env: &Env, wanted: &[String], csv: bool, stages: bool) -> Result<i32, CliError> {
     let cache = env.open_cache()?;
-    let mut runs: Vec<RunRecord> = cache.read_runs().into_iter().filter(|r| !r.dry_run).collect();
-    // Run ids start with a UTC timestamp: oldest first.
-    runs.sort_by(|a, b| a.run_id.cmp(&b.run_id));
-    let chosen: Vec<&RunRecord> = if wanted.is_empty() {
-        runs.iter().skip(runs.len().saturating_sub(DEFAULT_RUNS)).collect()
-    } else {
-        wanted.iter().map(|w| find(&runs, w)).collect::<Result<_, _>>()?
-    };
+    let runs = recorded::runs(&cache);
+    let chosen = recorded::choose(&runs, wanted, DEFAULT_RUNS)?;
     if chosen.is_empty() {
         return Err(CliError::new("compare", format!("no runs recorded in {}", env.cache_dir.display())));
+    }
+    if stages {
+        return super::compare_stages::print(env, &cache, &chosen);
     }
     let table = Table::new(&chosen);
     if env.json {
@@ -35,32 +34,6 @@ pub fn compare(env: &Env, wanted: &[String], csv: bool) -> Result<i32, CliError>
         out!("{}", table.to_text());
     }
     Ok(0)
-}
-
-/// The run `w` names: its id, a unique prefix of one, or its `--name` (the latest of that name).
-fn find<'a>(runs: &'a [RunRecord], w: &str) -> Result<&'a RunRecord, CliError> {
-    if let Some(r) = runs.iter().find(|r| r.run_id == w) {
-        return Ok(r);
-    }
-    if let Some(r) = runs.iter().rev().find(|r| r.name.as_deref() == Some(w)) {
-        return Ok(r);
-    }
-    let by_prefix: Vec<&RunRecord> = runs.iter().filter(|r| r.run_id.starts_with(w)).collect();
-    match by_prefix.as_slice() {
-        [r] => Ok(r),
-        [] => {
-            let names = runs.iter().filter_map(|r| r.name.as_deref()).chain(runs.iter().map(|r| r.run_id.as_str()));
-            let hint = hangar_util::suggest::did_you_mean(w, names).map(|s| format!(" (did you mean `{s}`?)"));
-            Err(CliError::new(
-                "compare",
-                format!(
-                    "no recorded run is `{w}`{}\n  help: `hangar log` lists the runs with their ids and names",
-                    hint.unwrap_or_default()
-                ),
-            ))
-        }
-        many => Err(CliError::new("compare", format!("`{w}` starts {} run ids; give more of one", many.len()))),
-    }
 }
 
 /// The comparison: the params that differ, the metrics, a row per run.
@@ -99,10 +72,6 @@ impl<'a> Table<'a> {
         let x = Self::value(self.runs[i], m)?.as_f64()?;
         let base = Self::value(self.runs[0], m)?.as_f64()?;
         Some(x - base)
-    }
-
-    fn label(r: &RunRecord) -> String {
-        r.name.clone().unwrap_or_else(|| r.run_id.clone())
     }
 
     fn to_json(&self) -> Value {
@@ -144,7 +113,7 @@ impl<'a> Table<'a> {
             .iter()
             .enumerate()
             .map(|(i, r)| {
-                let mut row = vec![Self::label(r)];
+                let mut row = vec![recorded::label(r)];
                 row.extend(self.params.iter().map(|k| r.overrides.get(k).map_or("-".into(), show)));
                 for m in &self.metrics {
                     row.push(Self::value(r, m).map_or(String::new(), show));

@@ -10,7 +10,9 @@ mod out;
 mod aircraft;
 mod args;
 mod bench;
+mod checkout;
 mod compare;
+mod compare_stages;
 mod conformal;
 mod context;
 mod dag;
@@ -20,6 +22,7 @@ mod log;
 mod metrics;
 mod plan;
 mod predict;
+mod recorded;
 mod report;
 mod rules;
 mod run;
@@ -70,8 +73,15 @@ fn dispatch(cli: Cli) -> Result<i32, CliError> {
         Command::Status { pipeline } => status::status(&env, &pipeline),
         Command::Dag { pipeline, format } => dag::dag(&env, &pipeline, format.into()),
         Command::Log { limit } => log::log(&env, limit),
-        Command::Compare { runs, csv } => compare::compare(&env, &runs, csv),
-        Command::Report { pipeline, run, out } => report::report(&env, &pipeline, run.as_deref(), &out),
+        Command::Compare { runs, csv, stages } => compare::compare(&env, &runs, csv, stages),
+        Command::Checkout { run } => checkout::checkout(&env, &run),
+        Command::Report { pipeline, run, compare, out } => {
+            if compare.is_empty() {
+                report::report(&env, &pipeline, run.as_deref(), &out)
+            } else {
+                report::compare(&env, &pipeline, &compare, &out)
+            }
+        }
         Command::Gc { dry_run } => store::gc(&env, dry_run),
         Command::Verify { repair } => store::verify(&env, repair),
         Command::Bench { which } => bench::run(which, env.json),

@@ -1,12 +1,16 @@
 //! `hangar report`: picks the run record (named, or the pipeline's latest), reads
 //! `hangar.lock` for the files each job produced, and writes the static HTML page
-//! ([`crate::report`]).
+//! ([`crate::report`]). With `--compare RUN...`, several runs on one page, each run's
+//! artefacts read from the cache objects its job set names.
 
 use super::context::Env;
 use super::error::CliError;
 use super::lockfile::Lockfile;
 use super::plan;
+use super::recorded;
+use crate::report::ComparedRun;
 use crate::report::{self, ReportError};
+use std::collections::BTreeMap;
 use std::path::Path;
 
 pub fn report(env: &Env, path: &Path, run: Option<&str>, out: &Path) -> Result<i32, CliError> {
@@ -30,6 +34,48 @@ pub fn report(env: &Env, path: &Path, run: Option<&str>, out: &Path) -> Result<i
             eprintln!("note: {n}");
         }
         outln!("wrote {} ({} images): open it in a browser", w.index.display(), w.images);
+    }
+    Ok(0)
+}
+
+pub fn compare(env: &Env, path: &Path, wanted: &[String], out: &Path) -> Result<i32, CliError> {
+    let p = env.load(path)?;
+    let cache = env.open_cache()?;
+    let runs = recorded::runs(&cache);
+    let chosen = recorded::choose(&runs, wanted, 0)?;
+    let mut compared = Vec::with_capacity(chosen.len());
+    let mut notes = vec![];
+    for r in chosen {
+        if r.pipeline != p.id {
+            eprintln!("warning: run {} is of `{}`, not `{}`", recorded::label(r), r.pipeline, p.id);
+        }
+        let mut files: BTreeMap<String, BTreeMap<String, BTreeMap<String, std::path::PathBuf>>> = BTreeMap::new();
+        match cache.job_set(&r.run_id).map_err(|e| CliError::new("cache", e.to_string()))? {
+            None => {
+                notes.push(format!("run {} has no job keys recorded: only its record is shown", recorded::label(r)))
+            }
+            Some(set) => {
+                for (stage, job, key) in set.iter() {
+                    // A job gc removed has no files to show; its section says so.
+                    let Some(rec) = cache.job(key).ok().flatten() else { continue };
+                    let of_job = rec.outputs.iter().map(|o| (o.path.clone(), cache.objects.path_of(&o.hash())));
+                    files.entry(stage.to_string()).or_default().insert(job.to_string(), of_job.collect());
+                }
+            }
+        }
+        compared.push(ComparedRun { record: r.clone(), files });
+    }
+    let out = if out.is_absolute() { out.to_path_buf() } else { env.workspace.join(out) };
+    let mut w = report::write_comparison(&p, &compared, &out).map_err(fail)?;
+    notes.append(&mut w.notes);
+    if env.json {
+        let ids: Vec<&str> = compared.iter().map(|c| c.record.run_id.as_str()).collect();
+        outln!("{}", serde_json::json!({ "index": w.index, "runs": ids, "notes": notes }));
+    } else {
+        for n in &notes {
+            eprintln!("note: {n}");
+        }
+        outln!("wrote {} ({} runs): open it in a browser", w.index.display(), compared.len());
     }
     Ok(0)
 }

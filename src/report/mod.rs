@@ -10,11 +10,13 @@
 //! files of known kinds to [`sections`]. The page is built in a sibling temporary folder and renamed
 //! into place, so an interrupted report never leaves a half-written page behind.
 
+mod compare;
 pub mod html;
 mod sections;
 pub mod svg;
 
 use crate::cli::lockfile::PipelineLock;
+pub use compare::{write_comparison, ComparedRun};
 use hangar_engine::cache::runs::{Counts, RunRecord};
 use hangar_engine::pipeline::dag::StageGraph;
 use hangar_engine::pipeline::{Action, Pipeline};
@@ -100,6 +102,12 @@ pub fn jobs_of(lock: Option<&PipelineLock>) -> (Option<String>, Vec<JobFiles>) {
 
 /// Writes `<out>/index.html` and `<out>/img/*.png`, replacing a previous report there.
 pub fn write(input: &ReportInput, out: &Path) -> Result<Written, ReportError> {
+    write_with(out, |tmp| build(input, tmp, out))
+}
+
+/// Writes the page `build` makes in a temporary sibling of `out` (given that folder, with
+/// its `img/`), then swaps it in for `out`.
+fn write_with(out: &Path, build: impl FnOnce(&Path) -> (String, usize, Vec<String>)) -> Result<Written, ReportError> {
     let parent = out.parent().filter(|p| !p.as_os_str().is_empty()).unwrap_or(Path::new("."));
     std::fs::create_dir_all(parent).map_err(io(parent))?;
     let name = out.file_name().map(|n| n.to_string_lossy().into_owned()).unwrap_or_else(|| "report".into());
@@ -112,7 +120,7 @@ pub fn write(input: &ReportInput, out: &Path) -> Result<Written, ReportError> {
     }
     let tmp = parent.join(format!("{prefix}{}", std::process::id()));
     std::fs::create_dir_all(tmp.join("img")).map_err(io(&tmp))?;
-    let (page, images, notes) = build(input, &tmp, out);
+    let (page, images, notes) = build(&tmp);
     let index = tmp.join("index.html");
     std::fs::write(&index, page).map_err(io(&index))?;
     if out.exists() {

@@ -28,7 +28,7 @@ const MESHES_PER_JOB: usize = 2;
 const SETTINGS_JOBS: usize = 40;
 
 /// Line colours of per-seed curves, cycled.
-const PALETTE: [&str; 10] =
+pub(crate) const PALETTE: [&str; 10] =
     ["#1f77b4", "#ff7f0e", "#2ca02c", "#d62728", "#9467bd", "#8c564b", "#e377c2", "#7f7f7f", "#bcbd22", "#17becf"];
 
 /// A job id without its `seed=` matrix label, and that seed: `train[model=gat,seed=2]` ->

@@ -42,8 +42,10 @@ fn owner(key: &[u8]) -> Owner {
     }
 }
 
-/// Drops every job record no pipeline's latest run refers to, every object no kept record
-/// names, and old logs. The roots are the latest entries of every workspace sharing the
+/// Drops every job record no pipeline's latest run refers to (with the components that
+/// made its key), every object no kept record names, and old logs. Run records and their
+/// job sets stay: `compare --stages` still reads them, and `checkout` of a run whose jobs
+/// are gone says so. The roots are the latest entries of every workspace sharing the
 /// cache: an entry is forgotten only when its workspace is there and its pipeline file is
 /// gone from it; the entries of a workspace gc cannot see (and of unknown ones) are kept.
 pub fn gc(cache: &Cache, dry_run: bool) -> io::Result<GcReport> {
@@ -90,6 +92,13 @@ pub fn gc(cache: &Cache, dry_run: bool) -> io::Result<GcReport> {
             if !dry_run {
                 cache.jobs.remove(&k).map_err(io::Error::other)?;
             }
+        }
+    }
+    // What made a key goes with its record.
+    for item in cache.components.iter() {
+        let (k, _) = item.map_err(io::Error::other)?;
+        if !dry_run && !referenced.contains(String::from_utf8_lossy(&k).as_ref()) {
+            cache.components.remove(&k).map_err(io::Error::other)?;
         }
     }
     for (name, path, size) in cache.objects.list()? {

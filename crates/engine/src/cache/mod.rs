@@ -20,6 +20,7 @@ pub mod latest;
 pub mod objects;
 pub mod orphans;
 pub mod publish;
+pub mod run_jobs;
 pub mod runs;
 
 use crate::fingerprint::{Fingerprinter, Hash};
@@ -128,6 +129,13 @@ pub struct Cache {
     pub jobs: sled::Tree,
     pub latest: sled::Tree,
     pub runs: sled::Tree,
+    /// Run id -> the hash of its job set (see [`run_jobs`]).
+    pub run_jobs: sled::Tree,
+    /// Job-set hash -> the set: stage -> job -> key, shared by runs that had the same.
+    pub job_sets: sled::Tree,
+    /// Job key -> the named hashes that made it, for explaining two runs' differences
+    /// after the `latest` tree has moved on.
+    pub components: sled::Tree,
     pub objects: ObjectStore,
     pub fingerprints: Fingerprinter,
     pub journal: std::sync::Arc<Journal>,
@@ -192,6 +200,9 @@ impl Cache {
             jobs: tree("jobs")?,
             latest: tree("latest")?,
             runs: tree("runs")?,
+            run_jobs: tree("run_jobs")?,
+            job_sets: tree("job_sets")?,
+            components: tree("components")?,
             fingerprints: Fingerprinter::new(tree("stat")?),
             objects: ObjectStore::new(dir.join("objects")),
             journal: std::sync::Arc::new(Journal::new(dir.join("journal"))),
@@ -221,15 +232,21 @@ impl Cache {
             .collect();
         if !usable.is_empty() {
             objects::sync_filesystem(&self.dir).map_err(|e| index_err(&e))?;
-            let (mut jobs, mut latest) = (sled::Batch::default(), sled::Batch::default());
+            let (mut jobs, mut latest, mut comps) =
+                (sled::Batch::default(), sled::Batch::default(), sled::Batch::default());
             for (key, rec, l) in &usable {
                 jobs.insert(key.as_bytes(), serde_json::to_vec(rec).map_err(|e| index_err(&e))?);
                 if let Some((k, entry)) = l {
                     latest.insert(k.as_bytes(), serde_json::to_vec(entry).map_err(|e| index_err(&e))?);
+                    comps.insert(
+                        entry.key.as_bytes(),
+                        serde_json::to_vec(&entry.components).map_err(|e| index_err(&e))?,
+                    );
                 }
             }
             self.jobs.apply_batch(jobs).map_err(|e| index_err(&e))?;
             self.latest.apply_batch(latest).map_err(|e| index_err(&e))?;
+            self.components.apply_batch(comps).map_err(|e| index_err(&e))?;
             self.db.flush().map_err(|e| index_err(&e))?;
         }
         self.journal.clear().map_err(|e| index_err(&e))?;
@@ -275,11 +292,13 @@ impl Cache {
             jobs.insert(key.as_bytes(), serde_json::to_vec(rec)?);
         }
         self.jobs.apply_batch(jobs).map_err(io::Error::other)?;
-        let mut lb = sled::Batch::default();
+        let (mut lb, mut cb) = (sled::Batch::default(), sled::Batch::default());
         for (k, e) in latest {
             lb.insert(k.clone(), serde_json::to_vec(e)?);
+            cb.insert(e.key.as_bytes(), serde_json::to_vec(&e.components)?);
         }
         self.latest.apply_batch(lb).map_err(io::Error::other)?;
+        self.components.apply_batch(cb).map_err(io::Error::other)?;
         Ok(())
     }
 

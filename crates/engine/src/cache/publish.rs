@@ -173,6 +173,19 @@ fn prepare_file(rel: &str, abs: &Path) -> Result<(PathBuf, blake3::Hash, u64, bo
     Ok((path, h.finalize(), h.count(), exec))
 }
 
+impl super::Cache {
+    /// What publishes into and restores the workspace `ws` (canonical) from this cache.
+    pub fn publisher(&self, ws: &Path) -> Publisher {
+        Publisher {
+            objects: self.objects.clone(),
+            fingerprints: self.fingerprints.clone(),
+            journal: self.journal.clone(),
+            placements: self.placements.clone(),
+            ws: ws.to_path_buf(),
+        }
+    }
+}
+
 impl Publisher {
     /// Moves a finished job's staged outs into the object store, journals the record that
     /// `record` builds from the manifest, then places the outs in the workspace.

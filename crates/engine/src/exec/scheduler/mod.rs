@@ -22,6 +22,7 @@ mod tests;
 
 pub use dispatch::now_ms;
 pub use outcome::{new_run_id, JobReport, JobResult, RunOutcome};
+pub use status::explain_change;
 
 use super::envs::EnvManager;
 use super::progress::{Progress, ProgressMode};
@@ -125,13 +126,7 @@ impl<'a> Scheduler<'a> {
         let progress = Progress::new(opts.progress, &names);
         let opts_quiet = opts.progress == ProgressMode::Quiet;
         let ws = std::fs::canonicalize(workspace).unwrap_or_else(|_| workspace.to_path_buf());
-        let publisher = Publisher {
-            objects: cache.objects.clone(),
-            fingerprints: cache.fingerprints.clone(),
-            journal: cache.journal.clone(),
-            placements: cache.placements.clone(),
-            ws: ws.clone(),
-        };
+        let publisher = cache.publisher(&ws);
         let scope = format!("{}\0{}", ws.to_string_lossy(), p.id);
         let cache_rel = std::fs::canonicalize(&cache.dir)
             .ok()

@@ -99,19 +99,24 @@ pub fn explain(prev: Option<&LatestEntry>, key: Option<&str>, components: &[(Key
     if Some(prev.key.as_str()) == key {
         return vec!["its outputs are no longer in the cache".into()];
     }
-    let old: BTreeMap<&str, &str> = prev.components.iter().map(|(a, b)| (a.as_str(), b.as_str())).collect();
-    let new: BTreeMap<String, (&KeyComponent, String)> =
-        components.iter().map(|(c, h)| (c.name(), (c, h.to_hex().to_string()))).collect();
+    explain_change(&prev.components, &super::keys::stored(components))
+}
+
+/// What changed between two keys' stored components (name, hash): each component changed,
+/// added or removed, in name order; "the key derivation changed" when none did.
+pub fn explain_change(old: &[(String, String)], new: &[(String, String)]) -> Vec<String> {
+    let old: BTreeMap<&str, &str> = old.iter().map(|(a, b)| (a.as_str(), b.as_str())).collect();
+    let new: BTreeMap<&str, &str> = new.iter().map(|(a, b)| (a.as_str(), b.as_str())).collect();
     let mut reasons = Vec::new();
-    for (name, (c, h)) in &new {
-        match old.get(name.as_str()) {
+    for (name, h) in &new {
+        match old.get(name) {
             Some(o) if o == h => {}
-            Some(_) => reasons.push(format!("{} changed", c.describe())),
-            None => reasons.push(format!("{} added", c.describe())),
+            Some(_) => reasons.push(format!("{} changed", KeyComponent::parse(name).describe())),
+            None => reasons.push(format!("{} added", KeyComponent::parse(name).describe())),
         }
     }
     for name in old.keys() {
-        if !new.contains_key(*name) {
+        if !new.contains_key(name) {
             reasons.push(format!("{} removed", KeyComponent::parse(name).describe()));
         }
     }

@@ -1,0 +1,91 @@
+//! Per-run job sets: which key every job of a run had, so that two runs can be told apart
+//! stage by stage (`hangar compare --stages`) and an older run's outputs put back into the
+//! workspace (`hangar checkout`) after `latest` and `hangar.lock` have moved on.
+//!
+//! A set is stored once per distinct content (`job_sets`: blake3 of its bytes -> bytes) and
+//! a run names its set by that hash (`run_jobs`: run id -> hash). A run that changes
+//! nothing has the set of the run before it, so it writes 64 bytes, not a copy of every
+//! key: this stays cheap at 10^5 jobs. Kept apart from the run record, which `hangar log`
+//! reads whole for every run.
+
+use super::Cache;
+use std::collections::BTreeMap;
+
+/// Stage -> job id -> key, of the jobs a run completed (ran, cached or restored).
+#[derive(Debug, Default, Clone, PartialEq, serde::Serialize, serde::Deserialize)]
+#[serde(transparent)]
+pub struct JobSet {
+    pub stages: BTreeMap<String, BTreeMap<String, String>>,
+}
+
+impl JobSet {
+    pub fn insert(&mut self, stage: &str, job: &str, key: &str) {
+        self.stages.entry(stage.to_string()).or_default().insert(job.to_string(), key.to_string());
+    }
+
+    /// Every (stage, job, key), stages and jobs in sorted order.
+    pub fn iter(&self) -> impl Iterator<Item = (&str, &str, &str)> {
+        self.stages.iter().flat_map(|(s, jobs)| jobs.iter().map(move |(j, k)| (s.as_str(), j.as_str(), k.as_str())))
+    }
+
+    pub fn len(&self) -> usize {
+        self.stages.values().map(BTreeMap::len).sum()
+    }
+
+    pub fn is_empty(&self) -> bool {
+        self.len() == 0
+    }
+}
+
+impl Cache {
+    /// Records `set` as the job set of `run_id` (not flushed: [`Cache::store_run`], which
+    /// follows it, flushes both).
+    pub fn store_job_set(&self, run_id: &str, set: &JobSet) -> std::io::Result<()> {
+        let bytes = serde_json::to_vec(set).map_err(std::io::Error::other)?;
+        let hash = blake3::hash(&bytes).to_hex();
+        if !self.job_sets.contains_key(hash.as_bytes()).map_err(std::io::Error::other)? {
+            self.job_sets.insert(hash.as_bytes(), bytes).map_err(std::io::Error::other)?;
+        }
+        self.run_jobs.insert(run_id.as_bytes(), hash.as_bytes()).map_err(std::io::Error::other)?;
+        Ok(())
+    }
+
+    /// The job set of `run_id`; `None` for a run recorded before sets were kept (or a dry
+    /// run), and for a set that does not read.
+    pub fn job_set(&self, run_id: &str) -> Result<Option<JobSet>, sled::Error> {
+        let Some(hash) = self.run_jobs.get(run_id.as_bytes())? else { return Ok(None) };
+        let Some(bytes) = self.job_sets.get(&hash)? else { return Ok(None) };
+        Ok(serde_json::from_slice(&bytes).ok())
+    }
+
+    /// The named hashes that made `key` (as `status` explains them); `None` when they were
+    /// not recorded (a key made before they were kept, or dropped by `gc` with its job).
+    pub fn components(&self, key: &str) -> Result<Option<Vec<(String, String)>>, sled::Error> {
+        let Some(v) = self.components.get(key.as_bytes())? else { return Ok(None) };
+        Ok(serde_json::from_slice(&v).ok())
+    }
+}
+
+#[cfg(test)]
+mod tests {
+    use super::*;
+
+    #[test]
+    fn runs_with_the_same_jobs_share_one_stored_set() {
+        let dir = tempfile::tempdir().unwrap();
+        let cache = Cache::open(dir.path()).unwrap();
+        let mut set = JobSet::default();
+        set.insert("b", "b[x=1]", "k2");
+        set.insert("a", "a", "k1");
+        cache.store_job_set("r1", &set).unwrap();
+        cache.store_job_set("r2", &set).unwrap();
+        assert_eq!(cache.job_sets.len(), 1);
+        assert_eq!(cache.job_set("r2").unwrap(), Some(set.clone()));
+        assert_eq!(set.iter().collect::<Vec<_>>(), [("a", "a", "k1"), ("b", "b[x=1]", "k2")]);
+        set.insert("a", "a", "k3");
+        cache.store_job_set("r3", &set).unwrap();
+        assert_eq!(cache.job_sets.len(), 2);
+        assert_eq!(cache.job_set("r1").unwrap().unwrap().stages["a"]["a"], "k1");
+        assert_eq!(cache.job_set("never").unwrap(), None);
+    }
+}

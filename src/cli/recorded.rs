@@ -1,0 +1,53 @@
+//! Naming recorded runs on the command line (`compare`, `checkout`, `report --compare`):
+//! by run id, unique id prefix, or `--name` (the latest run of that name).
+
+use super::error::CliError;
+use hangar_engine::cache::runs::RunRecord;
+use hangar_engine::cache::Cache;
+
+/// Every recorded run that is not a dry run, oldest first.
+pub fn runs(cache: &Cache) -> Vec<RunRecord> {
+    let mut runs: Vec<RunRecord> = cache.read_runs().into_iter().filter(|r| !r.dry_run).collect();
+    // Run ids start with a UTC timestamp.
+    runs.sort_by(|a, b| a.run_id.cmp(&b.run_id));
+    runs
+}
+
+/// The runs `wanted` names, in that order; none named: the `default` latest ones.
+pub fn choose<'a>(runs: &'a [RunRecord], wanted: &[String], default: usize) -> Result<Vec<&'a RunRecord>, CliError> {
+    if wanted.is_empty() {
+        return Ok(runs.iter().skip(runs.len().saturating_sub(default)).collect());
+    }
+    wanted.iter().map(|w| find(runs, w)).collect()
+}
+
+/// How a run is shown in tables and legends: its name, else its id.
+pub fn label(r: &RunRecord) -> String {
+    r.name.clone().unwrap_or_else(|| r.run_id.clone())
+}
+
+/// The run `w` names: its id, a unique prefix of one, or its `--name` (the latest of that name).
+pub fn find<'a>(runs: &'a [RunRecord], w: &str) -> Result<&'a RunRecord, CliError> {
+    if let Some(r) = runs.iter().find(|r| r.run_id == w) {
+        return Ok(r);
+    }
+    if let Some(r) = runs.iter().rev().find(|r| r.name.as_deref() == Some(w)) {
+        return Ok(r);
+    }
+    let by_prefix: Vec<&RunRecord> = runs.iter().filter(|r| r.run_id.starts_with(w)).collect();
+    match by_prefix.as_slice() {
+        [r] => Ok(r),
+        [] => {
+            let names = runs.iter().filter_map(|r| r.name.as_deref()).chain(runs.iter().map(|r| r.run_id.as_str()));
+            let hint = hangar_util::suggest::did_you_mean(w, names).map(|s| format!(" (did you mean `{s}`?)"));
+            Err(CliError::new(
+                "no_run",
+                format!(
+                    "no recorded run is `{w}`{}\n  help: `hangar log` lists the runs with their ids and names",
+                    hint.unwrap_or_default()
+                ),
+            ))
+        }
+        many => Err(CliError::new("no_run", format!("`{w}` starts {} run ids; give more of one", many.len()))),
+    }
+}
