@@ -12,5 +12,23 @@ fn main() {
     if std::env::var_os("CANDLE_NUM_THREADS").is_none() {
         std::env::set_var("CANDLE_NUM_THREADS", "1");
     }
+    disable_transparent_huge_pages();
     std::process::exit(hangar::cli::main())
+}
+
+/// Turns transparent huge pages off for this process and its children, unless
+/// `MIMALLOC_ALLOW_THP` says otherwise. mimalloc asks for them on its arenas, and each
+/// first touch of one zeroes 2 MiB: on the 2-core reference machine that kernel work was
+/// most of a no-op run at 5*10^4 jobs (sys 1.2-2.7 s of 2.2-3.7 s wall, 1.5 s without)
+/// and half of a training epoch (`hangar bench train --meshes 8`: 4.4 -> 2.3 s). The flag
+/// is checked at each page fault, so memory mapped before this call is covered too.
+fn disable_transparent_huge_pages() {
+    if std::env::var_os("MIMALLOC_ALLOW_THP").is_some() {
+        return;
+    }
+    // SAFETY: PR_SET_THP_DISABLE takes plain integers and touches no memory of ours.
+    #[cfg(target_os = "linux")]
+    unsafe {
+        libc::prctl(libc::PR_SET_THP_DISABLE, 1, 0, 0, 0);
+    }
 }

@@ -111,6 +111,40 @@ fn the_lockfile_is_pretty_json_with_sorted_keys_and_keeps_other_pipelines() {
 }
 
 #[test]
+fn a_run_that_changes_no_job_leaves_the_lockfile_as_it_was() {
+    let ws = ws();
+    let first = ws.run_ok("p.yaml", &[]);
+    let text = ws.read("hangar.lock");
+    let mtime = || std::fs::metadata(ws.p("hangar.lock")).unwrap().modified().unwrap();
+    let before = mtime();
+    std::thread::sleep(std::time::Duration::from_millis(20));
+    let noop = ws.run_ok("p.yaml", &[]);
+    assert_eq!(noop.ran(), 0);
+    assert_eq!((ws.read("hangar.lock"), mtime()), (text.clone(), before), "not even rewritten");
+    let lock: serde_json::Value = serde_json::from_str(&text).unwrap();
+    assert_eq!(lock["p.yaml"]["run"], first.json["run_id"], "the last run that changed the entry");
+
+    // A report of the no-op run shows its outputs without a note: they are the same jobs.
+    let rep = ws.hangar(&["report", "p.yaml", "--json"]);
+    assert_eq!(
+        (rep.json["run_id"].clone(), rep.json["notes"].clone()),
+        (noop.json["run_id"].clone(), serde_json::json!([]))
+    );
+
+    // A file someone else wrote (a hand edit, a git checkout) is read and merged again.
+    ws.write("hangar.lock", "{}");
+    ws.run_ok("p.yaml", &[]);
+    let again: serde_json::Value = serde_json::from_str(&ws.read("hangar.lock")).unwrap();
+    assert_eq!(again["p.yaml"]["stages"], lock["p.yaml"]["stages"]);
+
+    // A changed job changes the entry and its run.
+    ws.write("p.yaml", &ws.read("p.yaml").replace("0.5", "0.6"));
+    let changed = ws.run_ok("p.yaml", &[]);
+    let now: serde_json::Value = serde_json::from_str(&ws.read("hangar.lock")).unwrap();
+    assert_eq!(now["p.yaml"]["run"], changed.json["run_id"]);
+}
+
+#[test]
 fn dag_formats_are_the_engines_names() {
     let ws = ws();
     let text = ws.hangar(&["dag", "p.yaml"]);

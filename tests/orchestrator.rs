@@ -542,3 +542,14 @@ fn only_runs_the_named_stages_and_their_upstream_and_forgets_nothing_else() {
     assert!(bad.json["error"]["message"].as_str().unwrap().contains("did you mean `b`"), "{}", bad.stdout);
     assert_eq!(ws.run_ok("p.yaml", &[]).ran(), 1, "only c was left to run");
 }
+
+/// `hangar bench orchestrator` at a small size: each scenario runs exactly the jobs it
+/// should (the bench refuses to print figures otherwise), and a no-op leaves the lockfile.
+#[test]
+fn the_orchestrator_bench_runs_each_scenarios_jobs() {
+    let ws = Ws::new();
+    let r = ws.hangar(&["bench", "orchestrator", "--items", "30", "--json"]);
+    assert_eq!(r.code, 0, "{}\n{}", r.stdout, r.stderr);
+    assert_eq!(r.json["jobs_run"], serde_json::json!({"cold": 31, "noop": 0, "changed_one": 2, "added_one": 2}));
+    assert!(r.json["noop_s"].as_f64().is_some_and(|s| s > 0.0), "{}", r.stdout);
+}

@@ -432,6 +432,21 @@ fn orchestrator(items: usize, jobs: Option<u32>, keep: bool, json: bool) -> Resu
     std::fs::write(data.join(format!("item-{items:06}.txt")), "one more\n").map_err(|e| bench_err(e.to_string()))?;
     let added = hangar_run(&exe, ws, jobs)?;
     let rss = peak_children_rss_mb();
+    // The incremental guarantees at this size: a figure of a run that did other work than
+    // it should is no figure.
+    let expected = [
+        (cold.ran, items as u64 + 1, "cold"),
+        (noop.ran, 0, "no-op"),
+        (changed.ran, 2, "one changed"),
+        (added.ran, 2, "one added"),
+    ];
+    for (ran, want, what) in expected {
+        if ran != want {
+            return Err(bench_err(format!(
+                "the {what} run ran {ran} jobs, not {want}: the orchestrator is broken at {items} items"
+            )));
+        }
+    }
     let r3 = |x: f64| (x * 1000.0).round() / 1000.0;
     if json {
         outln!(

@@ -1,8 +1,11 @@
 //! `hangar.lock`: per pipeline, per stage, every job's key and output hashes after the
 //! latest run, so that a result can be traced to exactly the inputs and code that made it.
+//! A run that changes no job leaves the file untouched (`run` names the last run that
+//! changed the entry).
 //! JSON with sorted keys; other pipelines' entries in the same workspace are kept. The one
 //! type ([`Lockfile`]) that `hangar run` writes and `hangar report` reads.
 
+use hangar_engine::cache::Cache;
 use hangar_engine::exec::scheduler::{JobResult, RunOutcome};
 use serde::{Deserialize, Serialize};
 use std::collections::{BTreeMap, HashSet};
@@ -21,7 +24,7 @@ pub struct Lockfile {
 #[derive(Debug, Default, Clone, PartialEq, Serialize, Deserialize)]
 #[serde(default)]
 pub struct PipelineLock {
-    /// The run that wrote this entry last.
+    /// The last run that changed this entry (a later no-op run leaves it).
     pub run: String,
     /// Stage -> job id -> job.
     pub stages: BTreeMap<String, BTreeMap<String, JobLock>>,
@@ -40,26 +43,37 @@ impl Lockfile {
     /// `<workspace>/hangar.lock`; empty when there is none, and when it does not read (it is
     /// then rewritten whole by the next run). An entry that does not read is left out.
     pub fn read(workspace: &Path) -> Lockfile {
-        let Ok(bytes) = std::fs::read(workspace.join(FILE)) else { return Lockfile::default() };
-        let Ok(all) = serde_json::from_slice::<BTreeMap<String, serde_json::Value>>(&bytes) else {
+        std::fs::read(workspace.join(FILE)).map(|b| Lockfile::parse(&b)).unwrap_or_default()
+    }
+
+    /// The file's bytes as a lockfile (see [`Lockfile::read`]).
+    fn parse(bytes: &[u8]) -> Lockfile {
+        let Ok(all) = serde_json::from_slice::<BTreeMap<String, serde_json::Value>>(bytes) else {
             return Lockfile::default();
         };
         let pipelines = all.into_iter().filter_map(|(id, v)| Some((id, serde_json::from_value(v).ok()?))).collect();
         Lockfile { pipelines }
     }
 
-    /// Writes `<workspace>/hangar.lock` atomically (pretty JSON, keys sorted).
+    /// The file's bytes: pretty JSON, keys sorted.
+    fn to_bytes(&self) -> std::io::Result<Vec<u8>> {
+        serde_json::to_vec_pretty(self).map_err(std::io::Error::other)
+    }
+
+    /// Writes `<workspace>/hangar.lock` atomically.
     pub fn write(&self, workspace: &Path) -> std::io::Result<()> {
-        let bytes = serde_json::to_vec_pretty(self).map_err(std::io::Error::other)?;
+        let bytes = self.to_bytes()?;
         hangar_util::atomic::replace_with(&workspace.join(FILE), "lock", |tmp| std::fs::write(tmp, bytes))
     }
 
     /// Merges `out` into the entry of its pipeline. Jobs that did not complete keep their
     /// previous entry; jobs of a stage that ran that the run no longer has are dropped;
-    /// stages the run did not include (`--only`) keep theirs.
+    /// stages the run did not include (`--only`) keep theirs. The entry's `run` becomes
+    /// `out`'s only when its jobs changed: a run that changes nothing leaves the file's
+    /// bytes as they were (a committed `hangar.lock` stays clean).
     pub fn merge(&mut self, out: &RunOutcome) {
         let entry = self.pipelines.entry(out.pipeline.clone()).or_default();
-        entry.run = out.run_id.clone();
+        let before = entry.stages.clone();
         let present: HashSet<(&str, &str)> = out.jobs.iter().map(|j| (j.stage.as_str(), j.job.as_str())).collect();
         let ran_stages: HashSet<&str> = out.jobs.iter().map(|j| j.stage.as_str()).collect();
         for (stage, jobs) in entry.stages.iter_mut() {
@@ -78,14 +92,42 @@ impl Lockfile {
                 .or_default()
                 .insert(j.job.clone(), JobLock { key: j.key.clone(), outputs });
         }
+        if entry.stages != before || entry.run.is_empty() {
+            entry.run = out.run_id.clone();
+        }
     }
 }
 
-/// Merges `out` into `<workspace>/hangar.lock` (see [`Lockfile::merge`]).
-pub fn update(workspace: &Path, out: &RunOutcome) -> std::io::Result<()> {
-    let mut lock = Lockfile::read(workspace);
+/// Merges `out` into `<workspace>/hangar.lock` (see [`Lockfile::merge`]), rewriting the file
+/// only when its bytes change. When the file is still what this cache last wrote and its
+/// entry for the pipeline was made from the job set `set_hash` (the run's), the entry
+/// already says what the merge would, and the file is not even read: at 10^5 jobs it is
+/// ~30 MB, and reading, merging and writing it was a quarter of a no-op run.
+pub fn update(workspace: &Path, cache: &Cache, out: &RunOutcome, set_hash: &str) -> std::io::Result<()> {
+    let path = workspace.join(FILE);
+    let on_disk = cache.fingerprints.file(FILE, &path).ok().map(|h| h.to_hex().to_string());
+    let mut state = cache.lock_state(workspace).unwrap_or_default();
+    if on_disk.as_deref() != Some(state.file.as_str()) {
+        // Written by someone else (or gone): what the state says of its entries is void.
+        state.pipelines.clear();
+    } else if state.pipelines.get(&out.pipeline).map(String::as_str) == Some(set_hash) {
+        return Ok(());
+    }
+    let old = std::fs::read(&path).ok();
+    let mut lock = old.as_deref().map(Lockfile::parse).unwrap_or_default();
     lock.merge(out);
-    lock.write(workspace)
+    let bytes = lock.to_bytes()?;
+    if old.as_deref() != Some(&bytes[..]) {
+        let b = bytes.clone();
+        hangar_util::atomic::replace_with(&path, "lock", |tmp| std::fs::write(tmp, b))?;
+    }
+    let hash = hangar_engine::fingerprint::hash_bytes(&bytes);
+    if let Ok(md) = std::fs::metadata(&path) {
+        cache.fingerprints.remember(FILE, &md, &hash);
+    }
+    state.file = hash.to_hex().to_string();
+    state.pipelines.insert(out.pipeline.clone(), set_hash.to_string());
+    cache.store_lock_state(workspace, &state)
 }
 
 #[cfg(test)]

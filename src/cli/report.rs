@@ -18,7 +18,13 @@ pub fn report(env: &Env, path: &Path, run: Option<&str>, out: &Path) -> Result<i
     let cache = env.open_cache()?;
     let record = report::pick_run(cache.read_runs().into_iter(), &p.id, run).map_err(fail)?;
     let lock = Lockfile::read(&env.workspace);
-    let (lock_run, jobs) = report::jobs_of(lock.pipelines.get(&p.id));
+    let (mut lock_run, jobs) = report::jobs_of(lock.pipelines.get(&p.id));
+    // `hangar.lock` names the run that last changed its entry: a later run with the same
+    // job keys (a no-op) has exactly these outputs.
+    let same_jobs = |a: &str, b: &str| cache.job_set_hash(a).is_some_and(|h| Some(h) == cache.job_set_hash(b));
+    if lock_run.as_deref().is_some_and(|l| l != record.run_id && same_jobs(l, &record.run_id)) {
+        lock_run = Some(record.run_id.clone());
+    }
     let out = if out.is_absolute() { out.to_path_buf() } else { env.workspace.join(out) };
     let graph = plan::planned_graph(env, &p, &cache)?;
     let input =

@@ -25,8 +25,10 @@ pub fn run(env: &Env, o: RunOptions) -> Result<i32, CliError> {
     if !record.dry_run {
         // The run happened whatever becomes of its record: a record or lockfile that cannot
         // be written does not fail it (the lockfile says so).
-        let _ = cache.store_job_set(&record.run_id, &job_set(&out)).and_then(|_| cache.store_run(&record));
-        if let Err(e) = lockfile::update(&env.workspace, &out) {
+        let set_hash = cache.store_job_set(&record.run_id, &job_set(&out));
+        let _ = cache.store_run(&record);
+        let locked = set_hash.and_then(|h| lockfile::update(&env.workspace, &cache, &out, &h));
+        if let Err(e) = locked {
             eprintln!("warning: cannot write {}: {e}", lockfile::FILE);
         }
     }

@@ -18,6 +18,20 @@ impl Cache {
         }
     }
 
+    /// [`Cache::latest_or_legacy`]'s key alone: what a run needs of every job, without
+    /// building the components (an aggregate of 10^5 jobs has 10^5 of them).
+    pub fn latest_key_or_legacy(&self, scope: &str, pipeline: &str, job: &str) -> Option<String> {
+        #[derive(serde::Deserialize)]
+        struct KeyOnly {
+            key: String,
+        }
+        let get = |k: Vec<u8>| -> Option<String> {
+            let v = self.latest.get(k).ok().flatten()?;
+            serde_json::from_slice::<KeyOnly>(&v).ok().map(|e| e.key)
+        };
+        get(Cache::latest_key(scope, job)).or_else(|| get(Cache::latest_key(pipeline, job)))
+    }
+
     /// Moves `pipeline`'s entries of the format without a workspace to `scope`'s keys,
     /// in one batch; an entry `scope` already has wins.
     pub fn migrate_legacy_latest(&self, pipeline: &str, scope: &str) -> Result<(), sled::Error> {
@@ -36,6 +50,32 @@ impl Cache {
             batch.remove(k);
         }
         self.latest.apply_batch(batch)
+    }
+
+    /// [`Cache::prune_latest`], skipped when `scope`'s job ids are those it was last pruned
+    /// to (the usual case: a scan of every latest entry costs ~0.1 s at 10^5 jobs).
+    pub fn prune_latest_if_changed(&self, scope: &str, keep: &HashSet<&str>) -> Result<(), sled::Error> {
+        let mut ids: Vec<&str> = keep.iter().copied().collect();
+        ids.sort_unstable();
+        let mut h = blake3::Hasher::new();
+        for id in ids {
+            h.update(id.as_bytes());
+            h.update(&[0]);
+        }
+        let digest = h.finalize();
+        let tree = self.db.open_tree("pruned_to")?;
+        if tree.get(scope.as_bytes())?.is_some_and(|d| d.as_ref() == digest.as_bytes()) {
+            return Ok(());
+        }
+        self.prune_latest(scope, keep)?;
+        tree.insert(scope.as_bytes(), digest.as_bytes())?;
+        Ok(())
+    }
+
+    /// Makes the next [`Cache::prune_latest_if_changed`] of `scope` scan: a run that does
+    /// not prune (partial, failed, cancelled) may have written entries of other job ids.
+    pub fn forget_pruned(&self, scope: &str) -> Result<(), sled::Error> {
+        self.db.open_tree("pruned_to")?.remove(scope.as_bytes()).map(|_| ())
     }
 
     /// Forgets `scope`'s latest keys of jobs not in `keep` (an item removed), so `gc` can

@@ -136,6 +136,8 @@ pub struct Cache {
     /// Job key -> the named hashes that made it, for explaining two runs' differences
     /// after the `latest` tree has moved on.
     pub components: sled::Tree,
+    /// Workspace -> what this cache last wrote to its `hangar.lock` ([`run_jobs::LockState`]).
+    pub lock_state: sled::Tree,
     pub objects: ObjectStore,
     pub fingerprints: Fingerprinter,
     pub journal: std::sync::Arc<Journal>,
@@ -203,6 +205,7 @@ impl Cache {
             run_jobs: tree("run_jobs")?,
             job_sets: tree("job_sets")?,
             components: tree("components")?,
+            lock_state: tree("lock_state")?,
             fingerprints: Fingerprinter::new(tree("stat")?),
             objects: ObjectStore::new(dir.join("objects")),
             journal: std::sync::Arc::new(Journal::new(dir.join("journal"))),

@@ -37,17 +37,32 @@ impl JobSet {
     }
 }
 
+/// What this cache last wrote to a workspace's `hangar.lock`: the blake3 of the file's bytes
+/// and, per pipeline, the hash of the job set its entry was made from. When both still
+/// hold, a run with that job set leaves the file as it is without reading it.
+#[derive(Debug, Default, Clone, PartialEq, serde::Serialize, serde::Deserialize)]
+pub struct LockState {
+    pub file: String,
+    pub pipelines: BTreeMap<String, String>,
+}
+
 impl Cache {
-    /// Records `set` as the job set of `run_id` (not flushed: [`Cache::store_run`], which
-    /// follows it, flushes both).
-    pub fn store_job_set(&self, run_id: &str, set: &JobSet) -> std::io::Result<()> {
+    /// Records `set` as the job set of `run_id` and returns the set's hash (not flushed:
+    /// [`Cache::store_run`], which follows it, flushes both).
+    pub fn store_job_set(&self, run_id: &str, set: &JobSet) -> std::io::Result<String> {
         let bytes = serde_json::to_vec(set).map_err(std::io::Error::other)?;
         let hash = blake3::hash(&bytes).to_hex();
         if !self.job_sets.contains_key(hash.as_bytes()).map_err(std::io::Error::other)? {
             self.job_sets.insert(hash.as_bytes(), bytes).map_err(std::io::Error::other)?;
         }
         self.run_jobs.insert(run_id.as_bytes(), hash.as_bytes()).map_err(std::io::Error::other)?;
-        Ok(())
+        Ok(hash.to_string())
+    }
+
+    /// The hash of `run_id`'s job set: two runs with the same one had the same keys.
+    pub fn job_set_hash(&self, run_id: &str) -> Option<String> {
+        let v = self.run_jobs.get(run_id.as_bytes()).ok()??;
+        String::from_utf8(v.to_vec()).ok()
     }
 
     /// The job set of `run_id`; `None` for a run recorded before sets were kept (or a dry
@@ -63,6 +78,18 @@ impl Cache {
     pub fn components(&self, key: &str) -> Result<Option<Vec<(String, String)>>, sled::Error> {
         let Some(v) = self.components.get(key.as_bytes())? else { return Ok(None) };
         Ok(serde_json::from_slice(&v).ok())
+    }
+
+    /// What this cache last wrote to the `hangar.lock` of `workspace`.
+    pub fn lock_state(&self, workspace: &std::path::Path) -> Option<LockState> {
+        let v = self.lock_state.get(workspace.to_string_lossy().as_bytes()).ok()??;
+        serde_json::from_slice(&v).ok()
+    }
+
+    pub fn store_lock_state(&self, workspace: &std::path::Path, state: &LockState) -> std::io::Result<()> {
+        let bytes = serde_json::to_vec(state).map_err(std::io::Error::other)?;
+        self.lock_state.insert(workspace.to_string_lossy().as_bytes(), bytes).map_err(std::io::Error::other)?;
+        Ok(())
     }
 }
 

@@ -226,6 +226,11 @@ impl<'a> Scheduler<'a> {
         self.cache.latest_or_legacy(&self.scope, &self.p.id, &self.plan.node(j).id)
     }
 
+    /// The key of [`Scheduler::latest_entry`] alone (cheap: no components).
+    fn latest_key(&self, j: JobId) -> Option<String> {
+        self.cache.latest_key_or_legacy(&self.scope, &self.p.id, &self.plan.node(j).id)
+    }
+
     /// Decides what job `j` needs now that everything it reads is final.
     fn check(&mut self, j: JobId) {
         if self.stopping {
@@ -235,7 +240,7 @@ impl<'a> Scheduler<'a> {
             return self.skip(j, reason);
         }
         if let Some(by) = self.plan.upstream_unknown(j) {
-            let seen = self.latest_entry(j).is_some();
+            let seen = self.latest_key(j).is_some();
             let n = self.plan.node_mut(j);
             n.unknown = true;
             n.seen_before = seen;
@@ -253,8 +258,7 @@ impl<'a> Scheduler<'a> {
             Err(e) => return self.fail(j, e.to_string(), None),
         };
         let key = keys::derive(&gathered.components);
-        let latest = self.latest_entry(j);
-        let latest_key = latest.as_ref().map(|e| e.key.clone());
+        let latest_key = self.latest_key(j);
         let n = self.plan.node_mut(j);
         n.seen_before = latest_key.is_some();
         n.key = Some(key.clone());
@@ -298,7 +302,7 @@ impl<'a> Scheduler<'a> {
                 vec!["forced with --force".into()]
             } else {
                 let n = self.plan.node(j);
-                status::explain(latest.as_ref(), n.key.as_deref(), &n.components)
+                status::explain(self.latest_entry(j).as_ref(), n.key.as_deref(), &n.components)
             };
             return self.finish_job(j, Status::Done, JobResult::WouldRun, reasons, None, 0.0);
         }
@@ -313,7 +317,7 @@ impl<'a> Scheduler<'a> {
                 Ok(r) => {
                     let n = self.plan.node_mut(j);
                     n.resources = r;
-                    n.spec = Some(spec);
+                    n.spec = Some(Box::new(spec));
                     n.status = Status::Queued;
                     self.queue.push_back(j);
                 }
@@ -358,7 +362,7 @@ impl<'a> Scheduler<'a> {
             n.attempts += 1;
             let dispatch = Dispatch {
                 job: j,
-                spec: n.spec.clone().expect("queued job has a spec"),
+                spec: *n.spec.clone().expect("queued job has a spec"),
                 key: n.key.clone().expect("a queued job has a key"),
                 latest,
                 outs: n.outs.clone(),
@@ -382,7 +386,7 @@ impl<'a> Scheduler<'a> {
         self.running -= 1;
         self.pool.give(self.plan.node(j).resources);
         let secs = (f.ended_ms.saturating_sub(f.started_ms)) as f64 / 1000.0;
-        let spec = self.plan.node(j).spec.clone().expect("running job has a spec");
+        let spec = *self.plan.node(j).spec.clone().expect("running job has a spec");
         let failure = match (&f.attempt.outcome, f.published) {
             (Outcome::Success, Some(Ok(rec))) => {
                 let n = self.plan.node_mut(j);
@@ -520,9 +524,11 @@ impl<'a> Scheduler<'a> {
             && self.reports.iter().flatten().all(|r| r.result != JobResult::Failed && r.result != JobResult::Skipped);
         if clean && !self.opts.partial && self.plan.all_done() {
             let keep: HashSet<&str> = self.plan.nodes.iter().map(|n| n.id.as_str()).collect();
-            if let Err(e) = self.cache.prune_latest(&self.scope, &keep) {
+            if let Err(e) = self.cache.prune_latest_if_changed(&self.scope, &keep) {
                 self.index_failed(format!("cannot write the cache index: {e}"));
             }
+        } else if !self.opts.dry_run {
+            let _ = self.cache.forget_pruned(&self.scope);
         }
         if !self.opts.dry_run && self.index_error.is_none() {
             // Everything journalled is in the index once it is flushed.

@@ -57,7 +57,8 @@ pub struct Node {
     pub attempts: u32,
     pub key: Option<String>,
     pub components: Vec<(KeyComponent, Hash)>,
-    pub spec: Option<JobSpec>,
+    /// Boxed: a spec is large and only queued or running jobs have one (10^5 nodes stay small).
+    pub spec: Option<Box<JobSpec>>,
     pub resources: Resources,
     pub seen_before: bool,
 }
