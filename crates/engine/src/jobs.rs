@@ -78,12 +78,13 @@ pub fn input_items(
     match set {
         InputSet::Glob(pats) => {
             let mut files = std::collections::BTreeSet::new();
+            let mut types = FileTypes::default();
             for (i, pat) in pats.iter().enumerate() {
                 let full = workspace.join(pat);
                 let paths = glob::glob(&full.to_string_lossy())
                     .map_err(|e| p.error(format!("inputs.{name}.glob[{i}]"), format!("bad glob: {e}")))?;
                 for entry in paths.flatten() {
-                    if entry.is_file() {
+                    if types.is_file(&entry) {
                         // Relative to the workspace as written (`../shared/...` stays so),
                         // or absolute for an absolute pattern.
                         let shown = entry.strip_prefix(workspace).unwrap_or(&entry);
@@ -105,6 +106,34 @@ pub fn input_items(
             })
             .collect(),
         InputSet::Values(vals) => Ok(vals.iter().cloned().map(Item::Value).collect()),
+    }
+}
+
+/// Whether paths are regular files (links followed), from one listing per folder: the
+/// types a directory listing gives cost no `stat` per match (10^5 glob matches were 10^5
+/// `stat` calls on every run).
+#[derive(Default)]
+struct FileTypes {
+    /// Folder -> entry name -> regular file (`None`: a link, resolved when asked).
+    dirs: std::collections::HashMap<std::path::PathBuf, std::collections::HashMap<std::ffi::OsString, Option<bool>>>,
+}
+
+impl FileTypes {
+    fn is_file(&mut self, path: &Path) -> bool {
+        let (Some(dir), Some(name)) = (path.parent(), path.file_name()) else { return path.is_file() };
+        let listing = self.dirs.entry(dir.to_path_buf()).or_insert_with(|| {
+            let entries = std::fs::read_dir(dir).into_iter().flatten().flatten();
+            entries
+                .map(|e| {
+                    let ft = e.file_type().ok();
+                    (e.file_name(), ft.filter(|t| !t.is_symlink()).map(|t| t.is_file()))
+                })
+                .collect()
+        });
+        match listing.get(name) {
+            Some(Some(file)) => *file,
+            _ => path.is_file(),
+        }
     }
 }
 

@@ -20,17 +20,23 @@ pub struct LocalExecutor {
     /// Where running process groups are recorded, so a later hangar can stop them if this
     /// one is killed.
     processes: Option<ProcessRegistry>,
+    watchdog: std::sync::Once,
 }
 
 impl LocalExecutor {
     pub fn new(registry: Arc<Registry>) -> LocalExecutor {
-        LocalExecutor { registry, running: Default::default(), host: crate::cache::hostname(), processes: None }
+        LocalExecutor {
+            registry,
+            running: Default::default(),
+            host: crate::cache::hostname(),
+            processes: None,
+            watchdog: std::sync::Once::new(),
+        }
     }
 
-    /// Records every shell job's process group in `processes`, and starts the watchdog
-    /// that kills those groups if this process dies.
+    /// Records every shell job's process group in `processes`; the watchdog that kills
+    /// those groups if this process dies starts with the first job ([`Executor::prepare`]).
     pub fn with_processes(mut self, processes: ProcessRegistry) -> LocalExecutor {
-        processes.start_watchdog();
         self.processes = Some(processes);
         self
     }
@@ -208,6 +214,12 @@ fn run_builtin(registry: &Registry, spec: &JobSpec, kind: &str, with: &serde_jso
 impl Executor for LocalExecutor {
     fn name(&self) -> &'static str {
         "local"
+    }
+
+    fn prepare(&self) {
+        if let Some(p) = &self.processes {
+            self.watchdog.call_once(|| p.start_watchdog());
+        }
     }
 
     fn execute(&self, spec: JobSpec) -> BoxFuture<Attempt> {

@@ -88,6 +88,10 @@ pub type BoxFuture<T> = Pin<Box<dyn Future<Output = T> + Send>>;
 pub trait Executor: Send + Sync {
     fn name(&self) -> &'static str;
     fn execute(&self, spec: JobSpec) -> BoxFuture<Attempt>;
+    /// Called once, before the first job of a run starts, on the thread that drives the
+    /// run (which lives as long as the process): a run with nothing to execute pays none
+    /// of what this sets up.
+    fn prepare(&self) {}
     /// Stops every job in flight (Ctrl-C, SIGTERM).
     fn cancel_all(&self);
 }

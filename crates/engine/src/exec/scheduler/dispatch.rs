@@ -11,9 +11,9 @@ use crate::exec::envs::{self, EnvManager};
 use crate::exec::{Attempt, Executor, JobAction, JobSpec, Outcome, PythonEnvRef};
 use crate::pipeline::template::{Mode, TemplateError};
 use crate::pipeline::{Action, Pipeline};
-use std::cell::OnceCell;
 use std::path::{Path, PathBuf};
 use std::sync::Arc;
+use std::sync::OnceLock;
 use std::time::{SystemTime, UNIX_EPOCH};
 
 pub fn now_ms() -> u64 {
@@ -24,7 +24,7 @@ pub fn now_ms() -> u64 {
 /// once, when a stage first needs one.
 #[derive(Default)]
 pub struct PythonEnvs {
-    version: OnceCell<Result<String, envs::EnvError>>,
+    version: OnceLock<Result<String, envs::EnvError>>,
 }
 
 impl PythonEnvs {

@@ -16,6 +16,7 @@ mod inputs;
 pub mod keys;
 pub mod outcome;
 mod plan;
+mod probe;
 mod status;
 #[cfg(test)]
 mod tests;
@@ -38,6 +39,7 @@ use crate::pipeline::{Pipeline, Resources};
 use dispatch::{Dispatch, Finished, Places, PythonEnvs};
 use inputs::KeyInputs;
 use plan::{JobId, Plan, Spawned, StageId, Status};
+use probe::{Keyed, Probe, Prober, Read};
 use status::Freshness;
 use std::collections::{HashSet, VecDeque};
 use std::path::{Path, PathBuf};
@@ -196,8 +198,12 @@ impl<'a> Scheduler<'a> {
         let ctrl_c = tokio::signal::ctrl_c();
         tokio::pin!(ctrl_c);
         loop {
-            while let Some(j) = self.plan.ready.pop_front() {
-                self.check(j);
+            while !self.plan.ready.is_empty() {
+                let batch: Vec<JobId> = self.plan.ready.drain(..).collect();
+                let probes = self.prober().probe_all(&batch);
+                for (j, probe) in batch.into_iter().zip(probes) {
+                    self.check(j, probe);
+                }
             }
             self.launch();
             self.maybe_commit(false);
@@ -226,46 +232,56 @@ impl<'a> Scheduler<'a> {
         self.cache.latest_or_legacy(&self.scope, &self.p.id, &self.plan.node(j).id)
     }
 
-    /// The key of [`Scheduler::latest_entry`] alone (cheap: no components).
-    fn latest_key(&self, j: JobId) -> Option<String> {
-        self.cache.latest_key_or_legacy(&self.scope, &self.p.id, &self.plan.node(j).id)
+    /// What deciding ready jobs reads (see [`probe`]).
+    fn prober(&self) -> Prober<'_, 'a> {
+        Prober {
+            plan: &self.plan,
+            cache: self.cache,
+            publisher: &self.publisher,
+            inputs: KeyInputs {
+                ws: &self.ws,
+                fingerprints: &self.cache.fingerprints,
+                registry: &self.registry,
+                python: &self.python,
+            },
+            ws: &self.ws,
+            scope: &self.scope,
+            pipeline: &self.p.id,
+            dry_run: self.opts.dry_run,
+            force: &self.force,
+        }
     }
 
-    /// Decides what job `j` needs now that everything it reads is final.
-    fn check(&mut self, j: JobId) {
+    /// Decides what job `j` needs now that everything it reads is final, from what
+    /// `probe` read of it.
+    fn check(&mut self, j: JobId, probe: Probe) {
         if self.stopping {
             return self.skip(j, "the run stopped before this job started".into());
         }
         if let Some(reason) = self.plan.upstream_problem(j) {
             return self.skip(j, reason);
         }
+        let latest_key = probe.latest_key;
         if let Some(by) = self.plan.upstream_unknown(j) {
-            let seen = self.latest_key(j).is_some();
             let n = self.plan.node_mut(j);
             n.unknown = true;
-            n.seen_before = seen;
+            n.seen_before = latest_key.is_some();
             let reasons = vec![format!("upstream `{by}` would run first")];
             return self.finish_job(j, Status::Done, JobResult::Blocked, reasons, None, 0.0);
         }
-        let inputs = KeyInputs {
-            ws: &self.ws,
-            fingerprints: &self.cache.fingerprints,
-            registry: &self.registry,
-            python: &self.python,
+        let Keyed { gathered, key, fresh } = match probe.read {
+            Read::Keyed(k) => *k,
+            Read::Failed(e) => return self.fail(j, e.to_string(), None),
+            // The plan said so when probed, and an upstream does not change back.
+            Read::NotNeeded => return self.skip(j, "an upstream job did not complete".into()),
         };
-        let gathered = match inputs.gather(&self.plan, j) {
-            Ok(g) => g,
-            Err(e) => return self.fail(j, e.to_string(), None),
-        };
-        let key = keys::derive(&gathered.components);
-        let latest_key = self.latest_key(j);
         let n = self.plan.node_mut(j);
         n.seen_before = latest_key.is_some();
-        n.key = Some(key.clone());
+        n.key = Some(key);
         n.components = gathered.components;
         let stage = n.stage;
-        if !self.force[stage.0] {
-            let fresh = match status::freshness(self.cache, &self.publisher, &self.ws, &key, self.opts.dry_run) {
+        if let Some(fresh) = fresh {
+            let fresh = match fresh {
                 Ok(f) => f,
                 Err(e) => {
                     self.index_failed(format!("cannot read the cache index: {e}"));
@@ -373,6 +389,8 @@ impl<'a> Scheduler<'a> {
                 envs: self.envs.clone(),
             };
             self.running += 1;
+            // On this thread, the one driving the run (the executor's once-per-run setup).
+            self.executor.prepare();
             let tx = self.tx.clone();
             tokio::spawn(async move {
                 let _ = tx.send(dispatch.run().await);

@@ -1,0 +1,93 @@
+//! What deciding a ready job reads, and nothing it writes to the scheduler's state: its
+//! key components and key, its latest key, and whether the cache has it (restoring what
+//! is missing outside a dry run). Read for a batch of ready jobs at once, split over the
+//! machine's cores: at 10^5 cached jobs these reads (two `stat`s and four index lookups
+//! a job) were most of a no-op run, one job after another on one core.
+
+use super::error::JobError;
+use super::inputs::{Gathered, KeyInputs};
+use super::keys;
+use super::plan::{JobId, Plan};
+use super::status::{self, Freshness};
+use crate::cache::publish::Publisher;
+use crate::cache::Cache;
+use std::path::Path;
+
+/// Batches smaller than this are read on the scheduler's thread: threads cost more.
+const PARALLEL_FROM: usize = 256;
+/// Threads at most (index reads stop scaling before the cores do).
+const MAX_THREADS: usize = 8;
+
+/// What was read for one job.
+pub struct Probe {
+    /// The key the job had last, if any.
+    pub latest_key: Option<String>,
+    pub read: Read,
+}
+
+pub enum Read {
+    /// Decided by the plan alone (an upstream failed or would run first): nothing read.
+    NotNeeded,
+    Failed(JobError),
+    Keyed(Box<Keyed>),
+}
+
+/// A job whose key is known.
+pub struct Keyed {
+    pub gathered: Gathered,
+    pub key: String,
+    /// `None` for a `--force`d job: it runs whatever the cache has.
+    pub fresh: Option<Result<Freshness, sled::Error>>,
+}
+
+/// Everything a probe reads; shared by the threads.
+pub struct Prober<'s, 'a> {
+    pub plan: &'s Plan<'a>,
+    pub cache: &'s Cache,
+    pub publisher: &'s Publisher,
+    pub inputs: KeyInputs<'s>,
+    pub ws: &'s Path,
+    pub scope: &'s str,
+    pub pipeline: &'s str,
+    pub dry_run: bool,
+    /// Per stage: `--force`d.
+    pub force: &'s [bool],
+}
+
+impl Prober<'_, '_> {
+    fn probe(&self, j: JobId) -> Probe {
+        let n = self.plan.node(j);
+        let latest_key = self.cache.latest_key_or_legacy(self.scope, self.pipeline, &n.id);
+        if self.plan.upstream_problem(j).is_some() || self.plan.upstream_unknown(j).is_some() {
+            return Probe { latest_key, read: Read::NotNeeded };
+        }
+        let gathered = match self.inputs.gather(self.plan, j) {
+            Ok(g) => g,
+            Err(e) => return Probe { latest_key, read: Read::Failed(e) },
+        };
+        let key = keys::derive(&gathered.components);
+        let fresh = (!self.force[n.stage.0])
+            .then(|| status::freshness(self.cache, self.publisher, self.ws, &key, self.dry_run));
+        Probe { latest_key, read: Read::Keyed(Box::new(Keyed { gathered, key, fresh })) }
+    }
+
+    /// The probes of `batch`, in its order.
+    pub fn probe_all(&self, batch: &[JobId]) -> Vec<Probe> {
+        let threads = std::thread::available_parallelism().map_or(1, |n| n.get()).min(MAX_THREADS);
+        if batch.len() < PARALLEL_FROM || threads < 2 {
+            return batch.iter().map(|&j| self.probe(j)).collect();
+        }
+        let chunk = batch.len().div_ceil(threads);
+        std::thread::scope(|s| {
+            let rest: Vec<_> = batch[chunk..]
+                .chunks(chunk)
+                .map(|c| s.spawn(move || c.iter().map(|&j| self.probe(j)).collect::<Vec<_>>()))
+                .collect();
+            let mut out: Vec<Probe> = batch[..chunk].iter().map(|&j| self.probe(j)).collect();
+            for h in rest {
+                out.extend(h.join().unwrap_or_else(|e| std::panic::resume_unwind(e)));
+            }
+            out
+        })
+    }
+}
