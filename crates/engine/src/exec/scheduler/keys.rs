@@ -33,6 +33,9 @@ pub enum KeyComponent {
     PythonEnv,
     /// The declared outs.
     Outs,
+    /// Stored entries only, never part of a key: every output of upstream stage `stage`
+    /// as one digest, for a job reading more than [`DEPS_NAMED`] upstream outputs.
+    DepsOf { stage: String },
     /// A name read back from an index that this build does not produce.
     Other(String),
 }
@@ -49,6 +52,7 @@ impl KeyComponent {
             KeyComponent::Env => "env".into(),
             KeyComponent::PythonEnv => "python-env".into(),
             KeyComponent::Outs => "outs".into(),
+            KeyComponent::DepsOf { stage } => format!("deps:{stage}"),
             KeyComponent::Other(name) => name.clone(),
         }
     }
@@ -60,6 +64,8 @@ impl KeyComponent {
             KeyComponent::Input { path: path.into() }
         } else if let Some(p) = name.strip_prefix("param:") {
             KeyComponent::Param { name: p.into() }
+        } else if let Some(stage) = name.strip_prefix("deps:") {
+            KeyComponent::DepsOf { stage: stage.into() }
         } else if let Some(rest) = name.strip_prefix("dep:") {
             match rest.rsplit_once(':') {
                 Some((job, path)) => KeyComponent::Dep { job: job.into(), path: path.into() },
@@ -88,6 +94,7 @@ impl KeyComponent {
             KeyComponent::Kind => "the built-in kind, its version or its arguments".into(),
             KeyComponent::Env => "the environment".into(),
             KeyComponent::Outs => "the declared outs".into(),
+            KeyComponent::DepsOf { stage } => format!("upstream outputs of `{stage}`"),
             // Never given a description: `status` has always shown the bare name.
             KeyComponent::PythonEnv => "python-env".into(),
             KeyComponent::Other(name) => name.clone(),
@@ -107,9 +114,43 @@ pub fn derive(components: &[(KeyComponent, Hash)]) -> String {
     h.finalize().to_hex().to_string()
 }
 
-/// The components as the index stores them: (name, hash in hex).
+/// Upstream outputs a stored entry names one by one; a job reading more has one digest per
+/// upstream stage instead ([`KeyComponent::DepsOf`]). An aggregate over 10^5 jobs stored
+/// 10^5 names in its latest entry (6 MB, read on every run and written on every change);
+/// `status` then says which stage's outputs changed rather than which file.
+pub const DEPS_NAMED: usize = 256;
+
+/// The components as the index stores them: (name, hash in hex), upstream outputs grouped
+/// by stage past [`DEPS_NAMED`]. Only explanations read them; the key is [`derive`]'s.
 pub fn stored(components: &[(KeyComponent, Hash)]) -> Vec<(String, String)> {
-    components.iter().map(|(c, h)| (c.name(), h.to_hex().to_string())).collect()
+    let deps = components.iter().filter(|(c, _)| matches!(c, KeyComponent::Dep { .. })).count();
+    if deps <= DEPS_NAMED {
+        return components.iter().map(|(c, h)| (c.name(), h.to_hex().to_string())).collect();
+    }
+    let mut out = Vec::new();
+    let mut groups: Vec<(&str, blake3::Hasher)> = Vec::new();
+    for (c, h) in components {
+        let KeyComponent::Dep { job, .. } = c else {
+            out.push((c.name(), h.to_hex().to_string()));
+            continue;
+        };
+        let stage = job.split('[').next().unwrap_or(job);
+        let i = match groups.iter().position(|(s, _)| *s == stage) {
+            Some(i) => i,
+            None => {
+                groups.push((stage, blake3::Hasher::new()));
+                groups.len() - 1
+            }
+        };
+        let g = &mut groups[i].1;
+        g.update(c.name().as_bytes());
+        g.update(&[0]);
+        g.update(h.as_bytes());
+    }
+    out.extend(groups.into_iter().map(|(stage, g)| {
+        (KeyComponent::DepsOf { stage: stage.to_string() }.name(), g.finalize().to_hex().to_string())
+    }));
+    out
 }
 
 #[cfg(test)]
@@ -153,6 +194,22 @@ mod tests {
         }
         assert_eq!(derive(&comps), blake3::hash(&bytes).to_hex().to_string());
         assert_eq!(KEY_VERSION, "hangar-job-v1");
+    }
+
+    #[test]
+    fn many_upstream_outputs_are_stored_as_one_digest_per_stage() {
+        let dep =
+            |i: usize, v: &str| (KeyComponent::Dep { job: format!("up[{i}]"), path: format!("out/{i}.txt") }, h(v));
+        let mut comps: Vec<_> = (0..=DEPS_NAMED).map(|i| dep(i, "same")).collect();
+        comps.push((KeyComponent::Cmd, h("cat")));
+        let s = stored(&comps);
+        assert_eq!(s.iter().map(|(n, _)| n.as_str()).collect::<Vec<_>>(), ["cmd", "deps:up"]);
+        comps[7] = dep(7, "other");
+        let changed = stored(&comps);
+        assert_ne!(changed[1].1, s[1].1, "one output's change changes the digest");
+        assert_eq!(KeyComponent::parse(&changed[1].0).describe(), "upstream outputs of `up`");
+        // A few stay named one by one.
+        assert_eq!(stored(&comps[..3]).len(), 3);
     }
 
     #[test]

@@ -199,7 +199,8 @@ impl<'a> Scheduler<'a> {
         tokio::pin!(ctrl_c);
         loop {
             while !self.plan.ready.is_empty() {
-                let batch: Vec<JobId> = self.plan.ready.drain(..).collect();
+                let n = self.plan.ready.len().min(probe::BATCH);
+                let batch: Vec<JobId> = self.plan.ready.drain(..n).collect();
                 let probes = self.prober().probe_all(&batch);
                 for (j, probe) in batch.into_iter().zip(probes) {
                     self.check(j, probe);

@@ -17,6 +17,8 @@ use std::path::Path;
 const PARALLEL_FROM: usize = 256;
 /// Threads at most (index reads stop scaling before the cores do).
 const MAX_THREADS: usize = 8;
+/// Ready jobs probed at once: their probes (cache records included) live until applied.
+pub const BATCH: usize = 4096;
 
 /// What was read for one job.
 pub struct Probe {
