@@ -229,3 +229,29 @@ fn checkout_removes_the_outputs_of_jobs_the_run_does_not_have() {
     assert_eq!((back.ran(), back.json["jobs"]["restored"].as_u64()), (0, Some(1)));
     assert_eq!(ws.read("out/b.txt"), "B\n");
 }
+
+#[test]
+fn gc_keeps_the_job_keys_of_named_and_recent_runs_only() {
+    let ws = Ws::new();
+    ws.write("m.yaml", METRICS_PIPE);
+    ws.run_ok("m.yaml", &["--set", "alpha=0.5", "--name", "kept"]);
+    let old = ws.run_ok("m.yaml", &["--set", "alpha=0.6"]);
+    let old_id = old.json["run_id"].as_str().unwrap().to_string();
+    let keep = hangar::cache::gc::KEEP_RECENT_JOB_SETS;
+    for i in 0..keep {
+        ws.run_ok("m.yaml", &["--set", &format!("epochs={}", 100 + i)]);
+    }
+    let gc = ws.hangar(&["gc", "--json"]);
+    assert_eq!(gc.json["job_sets_dropped"], 1, "{}", gc.stdout);
+    // The named run keeps its keys (its jobs are gone, so checkout says so); the old one has none.
+    let named = ws.hangar(&["checkout", "kept"]);
+    assert!(named.stderr.contains("no longer in the cache"), "{}", named.stderr);
+    let dropped = ws.hangar(&["checkout", &old_id]);
+    assert!(
+        dropped.stderr.contains("no job keys recorded") && dropped.stderr.contains("`hangar gc` dropped them"),
+        "{}",
+        dropped.stderr
+    );
+    let log = ws.hangar(&["log", "-n", "100", "--json"]);
+    assert_eq!(log.json["runs"].as_array().unwrap().len(), keep + 2, "records stay");
+}

@@ -27,8 +27,9 @@ pub fn checkout(env: &Env, wanted: &str) -> Result<i32, CliError> {
         CliError::new(
             "no_run",
             format!(
-                "run {} has no job keys recorded (it ran before hangar kept them per run), so it cannot be checked out\n  help: {}",
+                "run {} has no job keys recorded (it ran before hangar kept them per run, or `hangar gc` dropped them: it keeps those of named runs and of the latest {}), so it cannot be checked out\n  help: {}",
                 recorded::label(run),
+                hangar_engine::cache::gc::KEEP_RECENT_JOB_SETS,
                 rerun_hint(run)
             ),
         )

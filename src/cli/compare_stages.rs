@@ -88,8 +88,9 @@ pub fn print(env: &Env, cache: &Cache, runs: &[&RunRecord]) -> Result<i32, CliEr
             CliError::new(
                 "no_run",
                 format!(
-                    "run {} has no job keys recorded (it ran before hangar kept them per run)\n  help: run it again to record them",
-                    recorded::label(r)
+                    "run {} has no job keys recorded (it ran before hangar kept them per run, or `hangar gc` dropped them: it keeps those of named runs and of the latest {})\n  help: run it again to record them",
+                    recorded::label(r),
+                    hangar_engine::cache::gc::KEEP_RECENT_JOB_SETS
                 ),
             )
         })

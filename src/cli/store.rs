@@ -22,6 +22,13 @@ pub fn gc(env: &Env, dry_run: bool) -> Result<i32, CliError> {
         r.jobs_kept,
         r.objects_kept
     );
+    if r.job_sets_dropped > 0 {
+        outln!(
+            "{} the job keys of {} old unnamed run(s) (their records stay)",
+            if dry_run { "would drop" } else { "dropped" },
+            r.job_sets_dropped
+        );
+    }
     for p in &r.pipelines_forgotten {
         outln!("forgot pipeline `{p}` (its file is gone)");
     }

@@ -8,6 +8,9 @@ use std::path::Path;
 
 /// Logs of this many most recent runs are kept even when no cached job points at them.
 const KEEP_RECENT_RUN_LOGS: usize = 5;
+/// Job sets of this many most recent runs are kept, besides those of named runs: a set is
+/// ~10 MB at 10^5 jobs and every run that changes a key has its own.
+pub const KEEP_RECENT_JOB_SETS: usize = 20;
 
 #[derive(Debug, Default, Serialize)]
 pub struct GcReport {
@@ -22,6 +25,8 @@ pub struct GcReport {
     pub log_dirs_removed: usize,
     pub jobs_kept: usize,
     pub objects_kept: usize,
+    /// Runs whose job sets were dropped (their records stay).
+    pub job_sets_dropped: usize,
 }
 
 /// Whose a `latest` entry is: `<workspace>\0<pipeline>\0<job>`, or (written before
@@ -43,9 +48,10 @@ fn owner(key: &[u8]) -> Owner {
 }
 
 /// Drops every job record no pipeline's latest run refers to (with the components that
-/// made its key), every object no kept record names, and old logs. Run records and their
-/// job sets stay: `compare --stages` still reads them, and `checkout` of a run whose jobs
-/// are gone says so. The roots are the latest entries of every workspace sharing the
+/// made its key), every object no kept record names, old logs, and the job sets of runs
+/// neither named nor among the [`KEEP_RECENT_JOB_SETS`] latest. Run records stay; the kept
+/// job sets still serve `compare --stages`, and `checkout` of a run whose jobs are gone
+/// says so. The roots are the latest entries of every workspace sharing the
 /// cache: an entry is forgotten only when its workspace is there and its pipeline file is
 /// gone from it; the entries of a workspace gc cannot see (and of unknown ones) are kept.
 pub fn gc(cache: &Cache, dry_run: bool) -> io::Result<GcReport> {
@@ -94,6 +100,7 @@ pub fn gc(cache: &Cache, dry_run: bool) -> io::Result<GcReport> {
             }
         }
     }
+    report.job_sets_dropped = drop_old_job_sets(cache, dry_run)?;
     // What made a key goes with its record.
     for item in cache.components.iter() {
         let (k, _) = item.map_err(io::Error::other)?;
@@ -130,6 +137,43 @@ pub fn gc(cache: &Cache, dry_run: bool) -> io::Result<GcReport> {
         cache.flush()?;
     }
     Ok(report)
+}
+
+/// Drops the job sets of runs that are neither named nor among the
+/// [`KEEP_RECENT_JOB_SETS`] latest, then the sets no run names any more; how many runs
+/// lost theirs.
+fn drop_old_job_sets(cache: &Cache, dry_run: bool) -> io::Result<usize> {
+    let mut runs = cache.read_runs();
+    // Run ids start with a UTC timestamp: newest first.
+    runs.sort_by(|a, b| b.run_id.cmp(&a.run_id));
+    let keep: HashSet<&str> = runs
+        .iter()
+        .enumerate()
+        .filter(|(i, r)| *i < KEEP_RECENT_JOB_SETS || r.name.is_some())
+        .map(|(_, r)| r.run_id.as_str())
+        .collect();
+    let mut dropped = 0;
+    let mut kept_sets = HashSet::new();
+    for item in cache.run_jobs.iter() {
+        let (k, v) = item.map_err(io::Error::other)?;
+        if keep.contains(String::from_utf8_lossy(&k).as_ref()) {
+            kept_sets.insert(v.to_vec());
+            continue;
+        }
+        dropped += 1;
+        if !dry_run {
+            cache.run_jobs.remove(&k).map_err(io::Error::other)?;
+        }
+    }
+    if !dry_run {
+        for item in cache.job_sets.iter() {
+            let (k, _) = item.map_err(io::Error::other)?;
+            if !kept_sets.contains(k.as_ref()) {
+                cache.job_sets.remove(&k).map_err(io::Error::other)?;
+            }
+        }
+    }
+    Ok(dropped)
 }
 
 #[derive(Debug, Default, Serialize)]

@@ -166,10 +166,11 @@ impl Cache {
                 Ok(()) => break,
                 Err(std::fs::TryLockError::WouldBlock) => {
                     let text = std::fs::read_to_string(&lock_path).unwrap_or_default();
-                    // A holder that has just died can leave the lock held for a moment by
-                    // a child it was starting (between fork and exec the child shares the
-                    // lock's open file): wait for that, never for a live holder.
-                    if holder_is_dead(&text) && started.elapsed() < LOCK_GRACE {
+                    // A holder that has just died (or this process's own last one) can
+                    // leave the lock held for a moment by a child being started (between
+                    // fork and exec the child shares the lock's open file): wait for that,
+                    // never for another live holder.
+                    if holder_may_be_a_child(&text) && started.elapsed() < LOCK_GRACE {
                         std::thread::sleep(std::time::Duration::from_millis(10));
                         continue;
                     }
@@ -313,8 +314,11 @@ impl Cache {
 /// How long to wait for the lock of a holder that has exited (see `Cache::open`).
 const LOCK_GRACE: std::time::Duration = std::time::Duration::from_secs(3);
 
-/// Whether the lock file's `pid N on HOST` names a process of this host that is gone.
-fn holder_is_dead(text: &str) -> bool {
+/// Whether the lock file's `pid N on HOST` names a holder that can only be a child in the
+/// window between fork and exec: a process of this host that is gone, or this process
+/// itself (which holds a cache once at a time; its last holder was dropped, while a child
+/// another thread was starting still shared the lock's open file).
+fn holder_may_be_a_child(text: &str) -> bool {
     let mut words = text.split_whitespace();
     let (Some("pid"), Some(pid), Some("on"), Some(host)) = (words.next(), words.next(), words.next(), words.next())
     else {
@@ -324,7 +328,7 @@ fn holder_is_dead(text: &str) -> bool {
     if host != hostname() || pid <= 0 {
         return false;
     }
-    !orphans::ProcStat::running(pid)
+    pid == std::process::id() as i32 || !orphans::ProcStat::running(pid)
 }
 
 /// Opens the sled index. sled 0.34 panics on some damaged files (a truncated segment)
