@@ -28,7 +28,7 @@ pub fn checkout(env: &Env, wanted: &str) -> Result<i32, CliError> {
             "no_run",
             format!(
                 "run {} has no job keys recorded (it ran before hangar kept them per run, or `hangar gc` dropped them: it keeps those of named runs and of the latest {}), so it cannot be checked out\n  help: {}",
-                recorded::label(run),
+                run.label(),
                 hangar_engine::cache::gc::KEEP_RECENT_JOB_SETS,
                 rerun_hint(run)
             ),
@@ -74,7 +74,7 @@ pub fn checkout(env: &Env, wanted: &str) -> Result<i32, CliError> {
     } else {
         outln!(
             "checked out run {}: {} file(s) of {} job(s){}",
-            recorded::label(run),
+            run.label(),
             files,
             records.len(),
             if removed > 0 { format!("; removed {removed} file(s) of jobs it does not have") } else { String::new() }
@@ -125,7 +125,7 @@ fn gone(run: &RunRecord, missing: &[String], total: usize) -> CliError {
         kind: "checkout",
         message: format!(
             "cannot check out run {}: {} of its {total} job(s) are no longer in the cache ({}{more}); `hangar gc` removed them. Nothing was changed.\n  help: {}",
-            recorded::label(run),
+            run.label(),
             missing.len(),
             named.join(", "),
             rerun_hint(run)

@@ -113,7 +113,7 @@ impl<'a> Table<'a> {
             .iter()
             .enumerate()
             .map(|(i, r)| {
-                let mut row = vec![recorded::label(r)];
+                let mut row = vec![r.label()];
                 row.extend(self.params.iter().map(|k| r.overrides.get(k).map_or("-".into(), show)));
                 for m in &self.metrics {
                     row.push(Self::value(r, m).map_or(String::new(), show));

@@ -5,7 +5,6 @@
 
 use super::context::Env;
 use super::error::CliError;
-use super::recorded;
 use hangar_engine::cache::run_jobs::JobSet;
 use hangar_engine::cache::runs::RunRecord;
 use hangar_engine::cache::Cache;
@@ -89,7 +88,7 @@ pub fn print(env: &Env, cache: &Cache, runs: &[&RunRecord]) -> Result<i32, CliEr
                 "no_run",
                 format!(
                     "run {} has no job keys recorded (it ran before hangar kept them per run, or `hangar gc` dropped them: it keeps those of named runs and of the latest {})\n  help: run it again to record them",
-                    recorded::label(r),
+                    r.label(),
                     hangar_engine::cache::gc::KEEP_RECENT_JOB_SETS
                 ),
             )
@@ -104,7 +103,7 @@ pub fn print(env: &Env, cache: &Cache, runs: &[&RunRecord]) -> Result<i32, CliEr
         outln!("{}", serde_json::json!({ "runs": [a.run_id, b.run_id], "stages": differ, "same": same }));
         return Ok(0);
     }
-    outln!("{} -> {}", recorded::label(a), recorded::label(b));
+    outln!("{} -> {}", a.label(), b.label());
     if differ.is_empty() {
         outln!("every job has the same key");
     }
@@ -115,10 +114,10 @@ pub fn print(env: &Env, cache: &Cache, runs: &[&RunRecord]) -> Result<i32, CliEr
             outln!("  {}: {}", j.job, j.reasons.join("; "));
         }
         for j in &d.only_first {
-            outln!("  {j}: only in {}", recorded::label(a));
+            outln!("  {j}: only in {}", a.label());
         }
         for j in &d.only_second {
-            outln!("  {j}: only in {}", recorded::label(b));
+            outln!("  {j}: only in {}", b.label());
         }
     }
     if !same.is_empty() {

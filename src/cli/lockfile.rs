@@ -62,8 +62,7 @@ impl Lockfile {
 
     /// Writes `<workspace>/hangar.lock` atomically.
     pub fn write(&self, workspace: &Path) -> std::io::Result<()> {
-        let bytes = self.to_bytes()?;
-        hangar_util::atomic::replace_with(&workspace.join(FILE), "lock", |tmp| std::fs::write(tmp, bytes))
+        hangar_util::atomic::write(&workspace.join(FILE), &self.to_bytes()?)
     }
 
     /// Merges `out` into the entry of its pipeline. Jobs that did not complete keep their
@@ -73,12 +72,14 @@ impl Lockfile {
     /// bytes as they were (a committed `hangar.lock` stays clean).
     pub fn merge(&mut self, out: &RunOutcome) {
         let entry = self.pipelines.entry(out.pipeline.clone()).or_default();
-        let before = entry.stages.clone();
+        let mut changed = false;
         let present: HashSet<(&str, &str)> = out.jobs.iter().map(|j| (j.stage.as_str(), j.job.as_str())).collect();
         let ran_stages: HashSet<&str> = out.jobs.iter().map(|j| j.stage.as_str()).collect();
         for (stage, jobs) in entry.stages.iter_mut() {
             if ran_stages.contains(stage.as_str()) {
+                let had = jobs.len();
                 jobs.retain(|job, _| present.contains(&(stage.as_str(), job.as_str())));
+                changed |= jobs.len() != had;
             }
         }
         for j in &out.jobs {
@@ -86,13 +87,14 @@ impl Lockfile {
                 continue;
             }
             let outputs = j.outputs.iter().map(|o| (o.path.clone(), o.hash.clone())).collect();
-            entry
-                .stages
-                .entry(j.stage.clone())
-                .or_default()
-                .insert(j.job.clone(), JobLock { key: j.key.clone(), outputs });
+            let new = JobLock { key: j.key.clone(), outputs };
+            let jobs = entry.stages.entry(j.stage.clone()).or_default();
+            if jobs.get(&j.job) != Some(&new) {
+                jobs.insert(j.job.clone(), new);
+                changed = true;
+            }
         }
-        if entry.stages != before || entry.run.is_empty() {
+        if changed || entry.run.is_empty() {
             entry.run = out.run_id.clone();
         }
     }
@@ -118,8 +120,7 @@ pub fn update(workspace: &Path, cache: &Cache, out: &RunOutcome, set_hash: &str)
     lock.merge(out);
     let bytes = lock.to_bytes()?;
     if old.as_deref() != Some(&bytes[..]) {
-        let b = bytes.clone();
-        hangar_util::atomic::replace_with(&path, "lock", |tmp| std::fs::write(tmp, b))?;
+        hangar_util::atomic::write(&path, &bytes)?;
     }
     let hash = hangar_engine::fingerprint::hash_bytes(&bytes);
     if let Ok(md) = std::fs::metadata(&path) {

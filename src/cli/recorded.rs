@@ -21,11 +21,6 @@ pub fn choose<'a>(runs: &'a [RunRecord], wanted: &[String], default: usize) -> R
     wanted.iter().map(|w| find(runs, w)).collect()
 }
 
-/// How a run is shown in tables and legends: its name, else its id.
-pub fn label(r: &RunRecord) -> String {
-    r.name.clone().unwrap_or_else(|| r.run_id.clone())
-}
-
 /// The run `w` names: its id, a unique prefix of one, or its `--name` (the latest of that name).
 pub fn find<'a>(runs: &'a [RunRecord], w: &str) -> Result<&'a RunRecord, CliError> {
     if let Some(r) = runs.iter().find(|r| r.run_id == w) {

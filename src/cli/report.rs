@@ -25,7 +25,8 @@ pub fn report(env: &Env, path: &Path, run: Option<&str>, out: &Path) -> Result<i
     if lock_run.as_deref().is_some_and(|l| l != record.run_id && same_jobs(l, &record.run_id)) {
         lock_run = Some(record.run_id.clone());
     }
-    let out = if out.is_absolute() { out.to_path_buf() } else { env.workspace.join(out) };
+    // Relative to the workspace; an absolute `out` stays as it is (`Path::join`).
+    let out = env.workspace.join(out);
     let graph = plan::planned_graph(env, &p, &cache)?;
     let input =
         report::ReportInput { pipeline: &p, graph: &graph, workspace: &env.workspace, run: record, lock_run, jobs };
@@ -53,13 +54,11 @@ pub fn compare(env: &Env, path: &Path, wanted: &[String], out: &Path) -> Result<
     let mut notes = vec![];
     for r in chosen {
         if r.pipeline != p.id {
-            eprintln!("warning: run {} is of `{}`, not `{}`", recorded::label(r), r.pipeline, p.id);
+            eprintln!("warning: run {} is of `{}`, not `{}`", r.label(), r.pipeline, p.id);
         }
         let mut files: BTreeMap<String, BTreeMap<String, BTreeMap<String, std::path::PathBuf>>> = BTreeMap::new();
         match cache.job_set(&r.run_id).map_err(|e| CliError::new("cache", e.to_string()))? {
-            None => {
-                notes.push(format!("run {} has no job keys recorded: only its record is shown", recorded::label(r)))
-            }
+            None => notes.push(format!("run {} has no job keys recorded: only its record is shown", r.label())),
             Some(set) => {
                 for (stage, job, key) in set.iter() {
                     // A job gc removed has no files to show; its section says so.
@@ -71,7 +70,7 @@ pub fn compare(env: &Env, path: &Path, wanted: &[String], out: &Path) -> Result<
         }
         compared.push(ComparedRun { record: r.clone(), files });
     }
-    let out = if out.is_absolute() { out.to_path_buf() } else { env.workspace.join(out) };
+    let out = env.workspace.join(out);
     let mut w = report::write_comparison(&p, &compared, &out).map_err(fail)?;
     notes.append(&mut w.notes);
     if env.json {

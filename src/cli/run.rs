@@ -1,7 +1,7 @@
 //! `hangar run`: runs the pipeline (or the part `--only` names), builds the run record,
-//! stores it and the run's job set in the cache and updates `hangar.lock` (not for a dry run), then prints the
-//! per-stage counts or, with `--json`, the record itself. Exit 1 when a job failed, 130
-//! when the run was cancelled.
+//! stores it and the run's job set in the cache and updates `hangar.lock` (not for a dry
+//! run), then prints the per-stage counts or, with `--json`, the record itself. Exit 1 when
+//! a job failed, 130 when the run was cancelled.
 
 use super::args::RunOptions;
 use super::context::Env;

@@ -26,10 +26,6 @@ pub struct ComparedRun {
 }
 
 impl ComparedRun {
-    fn label(&self) -> String {
-        self.record.name.clone().unwrap_or_else(|| self.record.run_id.clone())
-    }
-
     /// The output of `job` (of `stage`) ending in `suffix`, as `T`.
     fn doc<T: serde::de::DeserializeOwned>(&self, stage: &str, job: &str, suffix: &str) -> Result<T, String> {
         let files = self.files.get(stage).and_then(|jobs| jobs.get(job)).ok_or("the run has no such job")?;
@@ -69,7 +65,7 @@ fn runs_section(runs: &[ComparedRun]) -> String {
             let c = &r.record;
             let sets: Vec<String> = c.overrides.iter().map(|(k, v)| format!("{k}={v}")).collect();
             vec![
-                esc(&r.label()),
+                esc(&r.record.label()),
                 format!("<code>{}</code>", esc(&c.run_id)),
                 esc(&sets.join(" ")),
                 c.jobs.ran.to_string(),
@@ -108,7 +104,7 @@ fn metrics_section(runs: &[ComparedRun]) -> String {
             row
         })
         .collect();
-    let labels: Vec<String> = runs.iter().map(ComparedRun::label).collect();
+    let labels: Vec<String> = runs.iter().map(|r| r.record.label()).collect();
     let head: Vec<&str> = std::iter::once("metric").chain(labels.iter().map(String::as_str)).collect();
     "<h2 id=\"metrics\">Metrics</h2>".to_string() + &html::table("compare-metrics", &head, &rows)
 }
@@ -139,16 +135,16 @@ fn training_section(p: &Pipeline, runs: &[ComparedRun], notes: &mut Vec<String>)
             let m: Metrics = match r.doc(stage, job, "metrics.json") {
                 Ok(m) => m,
                 Err(e) => {
-                    notes.push(format!("training curves of {job} in run {}: {e}", r.label()));
+                    notes.push(format!("training curves of {job} in run {}: {e}", r.record.label()));
                     continue;
                 }
             };
             let colour = PALETTE[i % PALETTE.len()];
             let curve = |f: fn(&EpochMetrics) -> f64| m.epochs.iter().map(|e| (e.epoch as f64, f(e))).collect();
-            val.push(Series { name: r.label(), colour, points: curve(|e| e.val_acc) });
-            loss.push(Series { name: r.label(), colour, points: curve(|e| e.train_loss) });
+            val.push(Series { name: r.record.label(), colour, points: curve(|e| e.val_acc) });
+            loss.push(Series { name: r.record.label(), colour, points: curve(|e| e.train_loss) });
             rows.push(vec![
-                esc(&r.label()),
+                esc(&r.record.label()),
                 m.epochs.len().to_string(),
                 m.best_epoch.to_string(),
                 pct(m.best_val_acc),
@@ -180,8 +176,8 @@ fn evaluation_section(p: &Pipeline, runs: &[ComparedRun], notes: &mut Vec<String
         let mut columns: Vec<(String, Vec<String>)> = vec![];
         for r in runs {
             match r.doc::<Evaluation>(stage, job, "evaluation.json") {
-                Ok(e) => columns.push((r.label(), evaluation_column(&e))),
-                Err(e) => notes.push(format!("evaluation of {job} in run {}: {e}", r.label())),
+                Ok(e) => columns.push((r.record.label(), evaluation_column(&e))),
+                Err(e) => notes.push(format!("evaluation of {job} in run {}: {e}", r.record.label())),
             }
         }
         if columns.is_empty() {

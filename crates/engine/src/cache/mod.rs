@@ -225,36 +225,26 @@ impl Cache {
     fn replay_journal(&self) -> Result<usize, CacheError> {
         let index_err = |e: &dyn std::fmt::Display| CacheError::Index { dir: self.dir.clone(), message: e.to_string() };
         let entries = Journal::read(self.journal.path());
-        let usable: Vec<&journal::Entry> = entries
-            .iter()
-            .filter(|(_, rec, _)| {
-                rec.outputs.iter().all(|o| {
-                    std::fs::symlink_metadata(self.objects.path_of(&o.hash()))
-                        .is_ok_and(|m| m.is_file() && m.len() == o.size)
-                })
+        let (usable, _): (Vec<journal::Entry>, Vec<_>) = entries.into_iter().partition(|(_, rec, _)| {
+            rec.outputs.iter().all(|o| {
+                std::fs::symlink_metadata(self.objects.path_of(&o.hash()))
+                    .is_ok_and(|m| m.is_file() && m.len() == o.size)
             })
-            .collect();
-        if !usable.is_empty() {
-            objects::sync_filesystem(&self.dir).map_err(|e| index_err(&e))?;
-            let (mut jobs, mut latest, mut comps) =
-                (sled::Batch::default(), sled::Batch::default(), sled::Batch::default());
-            for (key, rec, l) in &usable {
-                jobs.insert(key.as_bytes(), serde_json::to_vec(rec).map_err(|e| index_err(&e))?);
-                if let Some((k, entry)) = l {
-                    latest.insert(k.as_bytes(), serde_json::to_vec(entry).map_err(|e| index_err(&e))?);
-                    comps.insert(
-                        entry.key.as_bytes(),
-                        serde_json::to_vec(&entry.components).map_err(|e| index_err(&e))?,
-                    );
-                }
+        });
+        let replayed = usable.len();
+        if replayed > 0 {
+            let mut records = Vec::with_capacity(replayed);
+            let mut latest = Vec::new();
+            for (key, rec, l) in usable {
+                latest.extend(l.map(|(k, entry)| (k.into_bytes(), entry)));
+                records.push((key, rec));
             }
-            self.jobs.apply_batch(jobs).map_err(|e| index_err(&e))?;
-            self.latest.apply_batch(latest).map_err(|e| index_err(&e))?;
-            self.components.apply_batch(comps).map_err(|e| index_err(&e))?;
+            // The same commit as a run's: objects made durable first, then the index.
+            self.commit(&records, &latest).map_err(|e| index_err(&e))?;
             self.db.flush().map_err(|e| index_err(&e))?;
         }
         self.journal.clear().map_err(|e| index_err(&e))?;
-        Ok(usable.len())
+        Ok(replayed)
     }
 
     pub fn tmp_dir(&self) -> PathBuf {

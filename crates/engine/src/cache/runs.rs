@@ -107,6 +107,11 @@ impl RunRecord {
         serde_json::from_slice(bytes).ok()
     }
 
+    /// How the run is shown in tables, legends and messages: its `--name`, else its id.
+    pub fn label(&self) -> String {
+        self.name.clone().unwrap_or_else(|| self.run_id.clone())
+    }
+
     /// This run's counts of `stage`, if the stage was part of it.
     pub fn stage(&self, stage: &str) -> Option<&Counts> {
         self.stages.get(stage)

@@ -245,7 +245,6 @@ impl<'a> Scheduler<'a> {
                 registry: &self.registry,
                 python: &self.python,
             },
-            ws: &self.ws,
             scope: &self.scope,
             pipeline: &self.p.id,
             dry_run: self.opts.dry_run,

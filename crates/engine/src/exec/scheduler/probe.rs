@@ -11,7 +11,6 @@ use super::plan::{JobId, Plan};
 use super::status::{self, Freshness};
 use crate::cache::publish::Publisher;
 use crate::cache::Cache;
-use std::path::Path;
 
 /// Batches smaller than this are read on the scheduler's thread: threads cost more.
 const PARALLEL_FROM: usize = 256;
@@ -47,8 +46,8 @@ pub struct Prober<'s, 'a> {
     pub plan: &'s Plan<'a>,
     pub cache: &'s Cache,
     pub publisher: &'s Publisher,
+    /// What a key is made of (the workspace included).
     pub inputs: KeyInputs<'s>,
-    pub ws: &'s Path,
     pub scope: &'s str,
     pub pipeline: &'s str,
     pub dry_run: bool,
@@ -69,7 +68,7 @@ impl Prober<'_, '_> {
         };
         let key = keys::derive(&gathered.components);
         let fresh = (!self.force[n.stage.0])
-            .then(|| status::freshness(self.cache, self.publisher, self.ws, &key, self.dry_run));
+            .then(|| status::freshness(self.cache, self.publisher, self.inputs.ws, &key, self.dry_run));
         Probe { latest_key, read: Read::Keyed(Box::new(Keyed { gathered, key, fresh })) }
     }
 
