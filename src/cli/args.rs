@@ -10,6 +10,7 @@ use hangar_engine::exec::scheduler::Options;
 use hangar_engine::exec::slurm::SlurmConfig;
 use hangar_engine::pipeline::dag::DagFormat;
 use hangar_engine::pipeline::overrides::Override;
+use hangar_engine::remote::RemoteMode;
 use std::path::PathBuf;
 
 pub const DEFAULT_PIPELINE: &str = "pipelines/default.yaml";
@@ -50,6 +51,30 @@ pub enum Command {
     Status {
         #[arg(default_value = DEFAULT_PIPELINE)]
         pipeline: PathBuf,
+        #[command(flatten)]
+        remote: RemoteArgs,
+    },
+    /// Upload what the pipeline's latest run produced (its `hangar.lock` entry) to the
+    /// remote cache: objects first, then each job's record.
+    Push {
+        #[arg(default_value = DEFAULT_PIPELINE)]
+        pipeline: PathBuf,
+        /// Only these stages' jobs.
+        #[arg(long, num_args = 1..)]
+        only: Vec<String>,
+        #[command(flatten)]
+        remote: RemoteArgs,
+    },
+    /// Download what the pipeline's `hangar.lock` names from the remote cache into the
+    /// local one (every object checked) and place the outputs in the workspace.
+    Pull {
+        #[arg(default_value = DEFAULT_PIPELINE)]
+        pipeline: PathBuf,
+        /// Only these stages' jobs.
+        #[arg(long, num_args = 1..)]
+        only: Vec<String>,
+        #[command(flatten)]
+        remote: RemoteArgs,
     },
     /// Print the stage graph.
     Dag {
@@ -103,6 +128,17 @@ pub enum Command {
     Gc {
         #[arg(short = 'n', long)]
         dry_run: bool,
+        /// Collect the remote cache instead [URL: the configured one]: keep the records
+        /// the listed pipelines' `hangar.lock` entries name, and their objects.
+        #[arg(long, num_args = 0..=1, default_missing_value = "", value_name = "URL")]
+        remote: Option<String>,
+        /// With --remote: pipelines whose latest runs are kept.
+        #[arg(long = "keep", num_args = 1.., default_value = DEFAULT_PIPELINE, requires = "remote")]
+        pipelines: Vec<PathBuf>,
+        /// With --remote: entries younger than this many seconds are kept whatever they
+        /// are (another machine may be pushing them now).
+        #[arg(long, default_value_t = 3600, requires = "remote")]
+        grace_s: u64,
     },
     /// Re-hash the object store; report corrupt and missing objects.
     Verify {
@@ -189,11 +225,27 @@ pub enum Command {
     },
 }
 
+/// The remote cache of the commands that use one (`run`, `status`, `push`, `pull`).
+#[derive(clap::Args, Debug, Clone, Default)]
+pub struct RemoteArgs {
+    /// A shared remote cache: `s3://bucket/prefix` (any S3-compatible server; credentials
+    /// from AWS_* or AWS_PROFILE) or `file:///folder` [default: `.hangar.yaml`, then
+    /// ~/.config/hangar/config.yaml].
+    #[arg(long, env = "HANGAR_REMOTE", value_name = "URL")]
+    pub remote: Option<String>,
+    /// How this machine uses the remote: `read` (look up, never upload), `write` (also
+    /// upload what runs here) or `off` [default: the config file's, else read].
+    #[arg(long, env = "HANGAR_REMOTE_MODE", value_name = "MODE")]
+    pub remote_mode: Option<RemoteMode>,
+}
+
 // `hangar run`'s flags; its help text is the doc comment of `Command::Run`.
 #[derive(clap::Args, Debug)]
 pub struct RunArgs {
     #[arg(default_value = DEFAULT_PIPELINE)]
     pub pipeline: PathBuf,
+    #[command(flatten)]
+    pub remote: RemoteArgs,
     /// Cpu slots for concurrent jobs [default: the number of cores].
     #[arg(short, long)]
     pub jobs: Option<u32>,

@@ -1,13 +1,15 @@
 //! What every pipeline command starts from: the workspace and cache directory of this
 //! invocation ([`Env`]), opening the cache, loading a pipeline, and the domain preflight.
 
-use super::args::Cli;
+use super::args::{Cli, RemoteArgs};
 use super::error::{io_err, CliError};
 use hangar_engine::cache::objects::LinkMode;
 use hangar_engine::cache::Cache;
 use hangar_engine::pipeline::overrides::Override;
 use hangar_engine::pipeline::{self, Pipeline};
+use hangar_engine::remote::{self, Remote, RemoteMode};
 use std::path::{Path, PathBuf};
+use std::sync::Arc;
 
 /// The global flags, resolved.
 pub struct Env {
@@ -17,6 +19,9 @@ pub struct Env {
     pub cache_dir: PathBuf,
     pub json: bool,
     pub link: LinkMode,
+    /// `--remote` / `HANGAR_REMOTE` and `--remote-mode`, before the config files.
+    pub remote_url: Option<String>,
+    pub remote_mode: Option<RemoteMode>,
 }
 
 impl Env {
@@ -33,7 +38,7 @@ impl Env {
             None => std::fs::canonicalize(&cwd).unwrap_or(cwd.clone()),
         };
         let cache_dir = cli.cache_dir.as_ref().map(|c| cwd.join(c)).unwrap_or_else(|| workspace.join("cache"));
-        Ok(Env { workspace, cache_dir, json: cli.json, link: cli.link })
+        Ok(Env { workspace, cache_dir, json: cli.json, link: cli.link, remote_url: None, remote_mode: None })
     }
 
     /// Opens the cache with this invocation's link mode, saying what it recovered from a
@@ -45,6 +50,40 @@ impl Env {
             eprintln!("{line}");
         }
         Ok(cache)
+    }
+
+    /// This command's `--remote`/`--remote-mode` (and their variables).
+    pub fn with_remote(mut self, r: &RemoteArgs) -> Env {
+        self.remote_url = r.remote.clone().filter(|u| !u.is_empty());
+        self.remote_mode = r.remote_mode;
+        self
+    }
+
+    /// The remote cache configured for this workspace (`None` without one, or with mode
+    /// `off`). Opening sends nothing; a bad URL or config file is an error here.
+    pub fn remote(&self) -> Result<Option<Arc<Remote>>, CliError> {
+        let cfg = remote::config::resolve(self.remote_url.as_deref(), self.remote_mode, &self.workspace)
+            .map_err(|e| CliError::new("config", e.to_string()))?;
+        match cfg {
+            Some(c) if c.mode != RemoteMode::Off => {
+                Ok(Some(Arc::new(Remote::open(&c).map_err(|e| CliError::new("remote", e.to_string()))?)))
+            }
+            _ => Ok(None),
+        }
+    }
+
+    /// The remote, required (`push`, `pull`, `gc --remote`: explicit, so whatever the
+    /// configured mode).
+    pub fn require_remote(&self) -> Result<Arc<Remote>, CliError> {
+        let url = self.remote_url.clone().or_else(|| std::env::var("HANGAR_REMOTE").ok().filter(|u| !u.is_empty()));
+        let cfg = remote::config::resolve(url.as_deref(), self.remote_mode, &self.workspace)
+            .map_err(|e| CliError::new("config", e.to_string()))?;
+        let Some(cfg) = cfg else {
+            return Err(CliError::usage(
+                "no remote cache is configured\n  help: pass --remote s3://bucket/prefix (or file:///folder), set HANGAR_REMOTE, or write `remote: { url: ... }` into .hangar.yaml",
+            ));
+        };
+        Ok(Arc::new(Remote::open(&cfg).map_err(|e| CliError::new("remote", e.to_string()))?))
     }
 
     /// Loads and validates the pipeline file `path` (relative to the workspace).

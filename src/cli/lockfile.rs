@@ -83,7 +83,7 @@ impl Lockfile {
             }
         }
         for j in &out.jobs {
-            if !matches!(j.result, JobResult::Ran | JobResult::Cached | JobResult::Restored) {
+            if !matches!(j.result, JobResult::Ran | JobResult::Cached | JobResult::Restored | JobResult::Pulled) {
                 continue;
             }
             let outputs = j.outputs.iter().map(|o| (o.path.clone(), o.hash.clone())).collect();

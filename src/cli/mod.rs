@@ -23,6 +23,7 @@ mod metrics;
 mod plan;
 mod predict;
 mod recorded;
+mod remote;
 mod report;
 mod rules;
 mod run;
@@ -66,11 +67,16 @@ pub fn main() -> i32 {
 fn dispatch(cli: Cli) -> Result<i32, CliError> {
     let env = Env::new(&cli)?;
     match cli.command {
-        Command::Run(a) => run::run(&env, a.validate(env.json)?),
+        Command::Run(a) => {
+            let env = env.with_remote(&a.remote);
+            run::run(&env, a.validate(env.json)?)
+        }
         Command::ExecJob { spec } => {
             Ok(hangar_engine::exec::slurm::exec_job(&spec, Arc::new(hangar_stages::registry())))
         }
-        Command::Status { pipeline } => status::status(&env, &pipeline),
+        Command::Status { pipeline, remote } => status::status(&env.with_remote(&remote), &pipeline),
+        Command::Push { pipeline, only, remote } => remote::push(&env.with_remote(&remote), &pipeline, &only),
+        Command::Pull { pipeline, only, remote } => remote::pull(&env.with_remote(&remote), &pipeline, &only),
         Command::Dag { pipeline, format } => dag::dag(&env, &pipeline, format.into()),
         Command::Log { limit } => log::log(&env, limit),
         Command::Compare { runs, csv, stages } => compare::compare(&env, &runs, csv, stages),
@@ -82,7 +88,11 @@ fn dispatch(cli: Cli) -> Result<i32, CliError> {
                 report::compare(&env, &pipeline, &compare, &out)
             }
         }
-        Command::Gc { dry_run } => store::gc(&env, dry_run),
+        Command::Gc { dry_run, remote: None, .. } => store::gc(&env, dry_run),
+        Command::Gc { dry_run, remote: Some(url), pipelines, grace_s } => {
+            let env = env.with_remote(&args::RemoteArgs { remote: Some(url), remote_mode: None });
+            remote::gc(&env, &pipelines, dry_run, std::time::Duration::from_secs(grace_s))
+        }
         Command::Verify { repair } => store::verify(&env, repair),
         Command::Bench { which } => bench::run(which, env.json),
         Command::Conformal { cmd } => conformal::run(cmd, env.json),

@@ -51,7 +51,8 @@ pub fn schedule(
         _ => Arc::new(LocalExecutor::new(registry.clone()).with_processes(cache.processes.clone())),
     };
     let rt = runtime()?;
-    let sched = Scheduler::new(p, cache, &env.workspace, opts, registry, executor)?;
+    let remote = env.remote()?;
+    let sched = Scheduler::new(p, cache, &env.workspace, opts, registry, executor)?.with_remote(remote);
     let out = rt.block_on(sched.run())?;
     if let Some(message) = out.index_error {
         let help = if message.contains("No space left") {

@@ -50,7 +50,9 @@ pub fn run(env: &Env, o: RunOptions) -> Result<i32, CliError> {
 fn job_set(out: &RunOutcome) -> JobSet {
     let mut set = JobSet::default();
     for j in &out.jobs {
-        if let (Some(key), JobResult::Ran | JobResult::Cached | JobResult::Restored) = (&j.key, j.result) {
+        if let (Some(key), JobResult::Ran | JobResult::Cached | JobResult::Restored | JobResult::Pulled) =
+            (&j.key, j.result)
+        {
             set.insert(&j.stage, &j.job, key);
         }
     }
@@ -67,6 +69,8 @@ fn tally(c: &mut Counts, j: &JobReport) {
         JobResult::Ran => c.ran += 1,
         JobResult::Cached | JobResult::Restorable => c.cached += 1,
         JobResult::Restored => c.restored += 1,
+        JobResult::Pulled => c.pulled += 1,
+        JobResult::Pullable => c.pullable += 1,
         JobResult::Failed => c.failed += 1,
         JobResult::Skipped => c.skipped += 1,
         JobResult::WouldRun | JobResult::Blocked => c.would_run += 1,
@@ -114,6 +118,7 @@ fn record(env: &Env, p: &Pipeline, out: &RunOutcome) -> RunRecord {
         metrics: (!dry).then(|| metrics::collect(&env.workspace, &p.metrics)),
         name: None,
         overrides: Default::default(),
+        remote: out.remote.clone(),
         would_run: dry.then(|| {
             out.jobs
                 .iter()
@@ -131,6 +136,8 @@ fn print_human(r: &RunRecord, out: &RunOutcome) {
             (c.ran, "ran"),
             (c.cached, "cached"),
             (c.restored, "restored"),
+            (c.pulled, "pulled"),
+            (c.pullable, "pullable from the remote"),
             (c.failed, "failed"),
             (c.skipped, "skipped"),
             (c.would_run, "would run"),
@@ -154,8 +161,9 @@ fn print_human(r: &RunRecord, out: &RunOutcome) {
         }
     }
     let t = &r.jobs;
+    let pulled = if t.pulled > 0 { format!(", {} pulled", t.pulled) } else { String::new() };
     outln!(
-        "{} job(s) in {:.2}s: {} ran, {} cached, {} restored, {} failed, {} skipped",
+        "{} job(s) in {:.2}s: {} ran, {} cached, {} restored{pulled}, {} failed, {} skipped",
         t.total,
         out.wall_s,
         t.ran,
@@ -164,4 +172,7 @@ fn print_human(r: &RunRecord, out: &RunOutcome) {
         t.failed,
         t.skipped
     );
+    if let Some(line) = r.remote.as_ref().and_then(|s| s.describe()) {
+        outln!("{line}");
+    }
 }

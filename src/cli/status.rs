@@ -17,6 +17,9 @@ struct StageStatus {
     up_to_date: usize,
     stale: usize,
     missing: usize,
+    /// Not in the local cache, but the remote cache has them (`hangar run` pulls them).
+    #[serde(skip_serializing_if = "is_zero")]
+    pullable: usize,
     /// Jobs not known until upstream jobs run (`foreach: <stage>`).
     pending_expansion: bool,
     jobs: Vec<JobStatus>,
@@ -37,7 +40,8 @@ pub fn status(env: &Env, path: &Path) -> Result<i32, CliError> {
     let out = plan::schedule(env, &p, &cache, plan::dry_options(u32::MAX), None)?;
     let stages = by_stage(&p, &out);
     if env.json {
-        let all_fresh = stages.values().all(|s| s.stale == 0 && s.missing == 0 && !s.pending_expansion);
+        let all_fresh =
+            stages.values().all(|s| s.stale == 0 && s.missing == 0 && s.pullable == 0 && !s.pending_expansion);
         outln!("{}", serde_json::json!({ "pipeline": p.id, "up_to_date": all_fresh, "stages": stages }));
     } else {
         print_human(&stages);
@@ -58,6 +62,7 @@ fn by_stage(p: &Pipeline, out: &RunOutcome) -> IndexMap<String, StageStatus> {
         st.total += 1;
         let state = match j.result {
             JobResult::Cached | JobResult::Restorable => "up_to_date",
+            JobResult::Pullable => "pullable",
             JobResult::WouldRun | JobResult::Blocked if j.seen_before => "stale",
             JobResult::WouldRun | JobResult::Blocked => "missing",
             _ => "error",
@@ -66,6 +71,7 @@ fn by_stage(p: &Pipeline, out: &RunOutcome) -> IndexMap<String, StageStatus> {
             "up_to_date" => st.up_to_date += 1,
             "stale" => st.stale += 1,
             "missing" => st.missing += 1,
+            "pullable" => st.pullable += 1,
             _ => {}
         }
         if state != "up_to_date" || j.result == JobResult::Restorable {
@@ -75,10 +81,15 @@ fn by_stage(p: &Pipeline, out: &RunOutcome) -> IndexMap<String, StageStatus> {
     stages
 }
 
+fn is_zero(n: &usize) -> bool {
+    *n == 0
+}
+
 fn print_human(stages: &IndexMap<String, StageStatus>) {
     for (name, s) in stages {
+        let pullable = if s.pullable > 0 { format!(", {} on the remote", s.pullable) } else { String::new() };
         outln!(
-            "{name}: {} job(s): {} up to date, {} stale, {} missing{}",
+            "{name}: {} job(s): {} up to date, {} stale, {} missing{pullable}{}",
             s.total,
             s.up_to_date,
             s.stale,

@@ -11,3 +11,4 @@ pub mod exec;
 pub mod fingerprint;
 pub mod jobs;
 pub mod pipeline;
+pub mod remote;

@@ -24,6 +24,12 @@ pub struct Counts {
     pub ran: usize,
     pub cached: usize,
     pub restored: usize,
+    /// Taken from the remote cache (absent when none).
+    #[serde(skip_serializing_if = "is_zero")]
+    pub pulled: usize,
+    /// Dry run only: not in the local cache, but the remote has them.
+    #[serde(skip_serializing_if = "is_zero")]
+    pub pullable: usize,
     pub failed: usize,
     pub skipped: usize,
     /// Dry run only: jobs that would run.
@@ -32,6 +38,10 @@ pub struct Counts {
     /// time when jobs ran side by side); stored to the millisecond.
     #[serde(serialize_with = "millis")]
     pub wall_s: f64,
+}
+
+fn is_zero(n: &usize) -> bool {
+    *n == 0
 }
 
 fn millis<S: serde::Serializer>(v: &f64, s: S) -> Result<S::Ok, S::Error> {
@@ -91,6 +101,9 @@ pub struct RunRecord {
     /// The params `--set`/`--params-file` overrode, dotted key -> value (absent when none).
     #[serde(default, skip_serializing_if = "std::collections::BTreeMap::is_empty")]
     pub overrides: std::collections::BTreeMap<String, serde_json::Value>,
+    /// What the remote cache did (absent without one).
+    #[serde(default, skip_serializing_if = "Option::is_none")]
+    pub remote: Option<crate::remote::RemoteSummary>,
 }
 
 impl RunRecord {
@@ -153,6 +166,7 @@ mod tests {
             would_run: None,
             name: None,
             overrides: Default::default(),
+            remote: None,
         }
     }
 

@@ -36,6 +36,8 @@ use crate::exec::builtin::Registry;
 use crate::pipeline::dag::StageGraph;
 use crate::pipeline::error::PipelineError;
 use crate::pipeline::{Pipeline, Resources};
+use crate::remote::transfer::RemoteRecord;
+use crate::remote::Remote;
 use dispatch::{Dispatch, Finished, Places, PythonEnvs};
 use inputs::KeyInputs;
 use plan::{JobId, Plan, Spawned, StageId, Status};
@@ -97,6 +99,10 @@ pub struct Scheduler<'a> {
     /// The first failure to read or write the index; the run stops at it.
     index_error: Option<String>,
     python: PythonEnvs,
+    /// The remote cache: read for what the local one lacks, written with what runs here.
+    remote: Option<Arc<Remote>>,
+    /// Where pulled objects are downloaded (inside the cache's `tmp/`, swept like staging).
+    pull_tmp: PathBuf,
 }
 
 impl<'a> Scheduler<'a> {
@@ -129,6 +135,7 @@ impl<'a> Scheduler<'a> {
         let opts_quiet = opts.progress == ProgressMode::Quiet;
         let ws = std::fs::canonicalize(workspace).unwrap_or_else(|_| workspace.to_path_buf());
         let publisher = cache.publisher(&ws);
+        let run_id = new_run_id();
         let scope = format!("{}\0{}", ws.to_string_lossy(), p.id);
         let cache_rel = std::fs::canonicalize(&cache.dir)
             .ok()
@@ -144,7 +151,8 @@ impl<'a> Scheduler<'a> {
             opts,
             registry,
             executor,
-            run_id: new_run_id(),
+            pull_tmp: cache.tmp_dir().join(format!("{run_id}-pull")),
+            run_id,
             force,
             queue: VecDeque::new(),
             pool,
@@ -160,7 +168,14 @@ impl<'a> Scheduler<'a> {
             started: Instant::now(),
             envs: Arc::new(EnvManager::new(EnvManager::default_root(&cache.dir), opts_quiet)),
             python: PythonEnvs::default(),
+            remote: None,
         })
+    }
+
+    /// Uses `remote` (unless its mode is `off`) for this run.
+    pub fn with_remote(mut self, remote: Option<Arc<Remote>>) -> Self {
+        self.remote = remote.filter(|r| r.reads());
+        self
     }
 
     pub fn run_id(&self) -> &str {
@@ -205,6 +220,7 @@ impl<'a> Scheduler<'a> {
                 for (j, probe) in batch.into_iter().zip(probes) {
                     self.check(j, probe);
                 }
+                self.show_remote_warnings();
             }
             self.launch();
             self.maybe_commit(false);
@@ -249,6 +265,16 @@ impl<'a> Scheduler<'a> {
             pipeline: &self.p.id,
             dry_run: self.opts.dry_run,
             force: &self.force,
+            remote: self.remote.as_deref(),
+            pull_tmp: &self.pull_tmp,
+        }
+    }
+
+    fn show_remote_warnings(&self) {
+        if let Some(r) = &self.remote {
+            for w in r.take_warnings() {
+                self.progress.message(&w);
+            }
         }
     }
 
@@ -296,6 +322,14 @@ impl<'a> Scheduler<'a> {
                 }
                 Freshness::Restored(rec, missing) => {
                     Some((JobResult::Restored, rec, missing.into_iter().map(|m| format!("restored `{m}`")).collect()))
+                }
+                Freshness::Pullable(rec) => {
+                    Some((JobResult::Pullable, rec, vec!["not in the local cache; the remote has it".into()]))
+                }
+                Freshness::Pulled(rec) => {
+                    let key = self.plan.node(j).key.clone().expect("keyed above");
+                    self.batch.record(key, rec.clone());
+                    Some((JobResult::Pulled, rec, vec![]))
                 }
                 Freshness::Stale(restore_failed) => {
                     if let Some(why) = restore_failed {
@@ -410,6 +444,10 @@ impl<'a> Scheduler<'a> {
                 let n = self.plan.node_mut(j);
                 n.outputs = Arc::new(rec.outputs.clone());
                 let key = n.key.clone().expect("a job that ran has a key");
+                if let Some(r) = self.remote.as_ref().filter(|r| r.writes()) {
+                    let entry = RemoteRecord::new(&key, rec.clone(), keys::stored(&n.components));
+                    r.push_later(&self.cache.objects, entry);
+                }
                 self.batch.record(key, rec);
                 self.note_latest(j, None);
                 let reasons = if self.force[self.plan.stage_of(j).0] { vec!["forced".into()] } else { vec![] };
@@ -535,6 +573,11 @@ impl<'a> Scheduler<'a> {
             }
         }
         self.maybe_commit(true);
+        let remote = self.remote.as_ref().map(|r| {
+            r.wait_pushes();
+            r.summary()
+        });
+        self.show_remote_warnings();
         self.progress.finish();
         let clean = !self.opts.dry_run
             && !self.cancelled
@@ -567,6 +610,7 @@ impl<'a> Scheduler<'a> {
             jobs: self.reports.into_iter().flatten().collect(),
             wall_s: self.started.elapsed().as_secs_f64(),
             index_error: self.index_error,
+            remote,
         }
     }
 }

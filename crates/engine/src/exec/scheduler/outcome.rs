@@ -29,12 +29,16 @@ pub enum JobResult {
     Ran,
     Cached,
     Restored,
+    /// Taken from the remote cache: its outputs downloaded, checked and placed.
+    Pulled,
     Failed,
     Skipped,
     /// Dry run: the job's key is not cached.
     WouldRun,
     /// Dry run: cached, but outputs would be restored from the cache.
     Restorable,
+    /// Dry run: the remote cache has it; a run would pull it.
+    Pullable,
     /// Dry run: an upstream job would run first, so this key is not known yet.
     Blocked,
 }
@@ -46,6 +50,8 @@ impl JobResult {
             JobResult::Ran => "ran",
             JobResult::Cached => "cached",
             JobResult::Restored => "restored",
+            JobResult::Pulled => "pulled",
+            JobResult::Pullable => "pullable",
             JobResult::Failed => "failed",
             JobResult::Skipped => "skipped",
             JobResult::WouldRun => "would-run",
@@ -90,6 +96,9 @@ pub struct RunOutcome {
     /// recorded (the journal keeps what finished).
     #[serde(skip_serializing_if = "Option::is_none")]
     pub index_error: Option<String>,
+    /// What the remote cache did, when one is configured.
+    #[serde(skip_serializing_if = "Option::is_none")]
+    pub remote: Option<crate::remote::RemoteSummary>,
 }
 
 #[cfg(test)]

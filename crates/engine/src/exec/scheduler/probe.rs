@@ -8,9 +8,10 @@ use super::error::JobError;
 use super::inputs::{Gathered, KeyInputs};
 use super::keys;
 use super::plan::{JobId, Plan};
-use super::status::{self, Freshness};
+use super::status::{self, Freshness, RemoteLookup};
 use crate::cache::publish::Publisher;
 use crate::cache::Cache;
+use crate::remote::Remote;
 
 /// Batches smaller than this are read on the scheduler's thread: threads cost more.
 const PARALLEL_FROM: usize = 256;
@@ -53,6 +54,10 @@ pub struct Prober<'s, 'a> {
     pub dry_run: bool,
     /// Per stage: `--force`d.
     pub force: &'s [bool],
+    /// The remote cache, asked for what the local one lacks.
+    pub remote: Option<&'s Remote>,
+    /// Where pulled objects land before they enter the store.
+    pub pull_tmp: &'s std::path::Path,
 }
 
 impl Prober<'_, '_> {
@@ -67,8 +72,10 @@ impl Prober<'_, '_> {
             Err(e) => return Probe { latest_key, read: Read::Failed(e) },
         };
         let key = keys::derive(&gathered.components);
-        let fresh = (!self.force[n.stage.0])
-            .then(|| status::freshness(self.cache, self.publisher, self.inputs.ws, &key, self.dry_run));
+        let remote = self.remote.map(|remote| RemoteLookup { remote, outs: &n.outs, tmp: self.pull_tmp });
+        let fresh = (!self.force[n.stage.0]).then(|| {
+            status::freshness(self.cache, self.publisher, self.inputs.ws, &key, self.dry_run, remote.as_ref())
+        });
         Probe { latest_key, read: Read::Keyed(Box::new(Keyed { gathered, key, fresh })) }
     }
 

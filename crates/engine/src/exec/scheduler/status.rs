@@ -8,6 +8,8 @@ use crate::cache::objects::CorruptObject;
 use crate::cache::publish::Publisher;
 use crate::cache::{Cache, JobRecord, LatestEntry};
 use crate::fingerprint::{walk_files, Hash};
+use crate::remote::transfer::Pull;
+use crate::remote::Remote;
 use std::collections::{BTreeMap, HashSet};
 use std::path::Path;
 
@@ -19,31 +21,77 @@ pub enum Freshness {
     Restorable(JobRecord, Vec<String>),
     /// These outputs were missing or changed and are back.
     Restored(JobRecord, Vec<String>),
+    /// Dry run: the local cache lacks it, the remote has it.
+    Pullable(JobRecord),
+    /// The local cache lacked it: pulled from the remote, outputs placed.
+    Pulled(JobRecord),
     /// It must run; with why restoring it failed, when that was tried.
     Stale(Option<String>),
 }
 
-/// Looks `key` up and, outside a dry run, restores what is missing from the store.
+/// Where a job's lookup may go past the local cache.
+pub struct RemoteLookup<'r> {
+    pub remote: &'r Remote,
+    /// The job's declared outs: a remote record must declare the same.
+    pub outs: &'r [String],
+    /// Where pulled objects are downloaded before they enter the store.
+    pub tmp: &'r Path,
+}
+
+/// Looks `key` up and, outside a dry run, restores what is missing from the store, or
+/// pulls it from the remote when the local cache lacks it.
 pub fn freshness(
     cache: &Cache,
     publisher: &Publisher,
     ws: &Path,
     key: &str,
     dry_run: bool,
+    remote: Option<&RemoteLookup>,
 ) -> Result<Freshness, sled::Error> {
-    let Some(rec) = cache.job(key)? else { return Ok(Freshness::Stale(None)) };
-    Ok(match outputs_state(cache, ws, &rec) {
-        OutputsState::Present => Freshness::Cached(rec),
-        OutputsState::Restorable(missing) if dry_run => Freshness::Restorable(rec, missing),
-        OutputsState::Restorable(missing) => match publisher.place(&outs_to_restore(&rec, &missing), &rec.outputs) {
-            Ok(()) => Freshness::Restored(rec, missing),
-            Err(e) => Freshness::Stale(Some(match CorruptObject::of(&e) {
-                Some(c) => format!("its cached object {} is corrupt (dropped)", c.hash),
-                None => format!("cannot restore it: {e}"),
-            })),
+    let local = cache.job(key)?;
+    let state = local.as_ref().map(|rec| outputs_state(cache, ws, rec));
+    Ok(match (local, state) {
+        (Some(rec), Some(OutputsState::Present)) => Freshness::Cached(rec),
+        (Some(rec), Some(OutputsState::Restorable(missing))) if dry_run => Freshness::Restorable(rec, missing),
+        (Some(rec), Some(OutputsState::Restorable(missing))) => {
+            match publisher.place(&outs_to_restore(&rec, &missing), &rec.outputs) {
+                Ok(()) => Freshness::Restored(rec, missing),
+                Err(e) => Freshness::Stale(Some(match CorruptObject::of(&e) {
+                    Some(c) => format!("its cached object {} is corrupt (dropped)", c.hash),
+                    None => format!("cannot restore it: {e}"),
+                })),
+            }
+        }
+        // Not here, or its objects are gone: the remote may have it.
+        _ => match remote {
+            Some(r) => from_remote(publisher, key, dry_run, r),
+            None => Freshness::Stale(None),
         },
-        OutputsState::ObjectsMissing => Freshness::Stale(None),
     })
+}
+
+/// The remote's answer for a job the local cache cannot supply.
+fn from_remote(publisher: &Publisher, key: &str, dry_run: bool, r: &RemoteLookup) -> Freshness {
+    let found = if dry_run {
+        r.remote.lookup(key, Some(r.outs))
+    } else {
+        r.remote.pull(&publisher.objects, r.tmp, key, Some(r.outs))
+    };
+    let entry = match found {
+        Pull::Found(e) => e,
+        Pull::Damaged(why) => return Freshness::Stale(Some(why)),
+        Pull::Miss | Pull::Failed => return Freshness::Stale(None),
+    };
+    let rec = entry.record;
+    if dry_run {
+        return Freshness::Pullable(rec);
+    }
+    // Journalled before the outputs are placed, like a job that ran here.
+    let _ = publisher.journal.append(key, &rec, None);
+    match publisher.place(&rec.outs, &rec.outputs) {
+        Ok(()) => Freshness::Pulled(rec),
+        Err(e) => Freshness::Stale(Some(format!("cannot place what the remote had: {e}"))),
+    }
 }
 
 /// The workspace side of a cached job.

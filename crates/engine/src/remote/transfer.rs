@@ -1,0 +1,348 @@
+//! Moving one job between the local cache and the remote: looking its record up, pulling
+//! its objects (each checked against its blake3 and size before it enters the local
+//! store), and pushing it (objects first, the record last and create-only).
+
+use super::{Remote, RemoteError, Shared};
+use crate::cache::objects::ObjectStore as LocalObjects;
+use crate::cache::JobRecord;
+use futures::StreamExt;
+use object_store::{ObjectStoreExt, PutMode, PutOptions, PutPayload};
+use serde::{Deserialize, Serialize};
+use std::collections::HashSet;
+use std::io::Write;
+use std::path::{Component, Path, PathBuf};
+use std::sync::atomic::Ordering;
+use std::sync::Arc;
+
+/// The remote's entry for one key.
+#[derive(Debug, Clone, Serialize, Deserialize)]
+pub struct RemoteRecord {
+    pub format: u32,
+    pub key: String,
+    pub record: JobRecord,
+    /// The key's components (name, hash), as the local `components` tree keeps them.
+    pub components: Vec<(String, String)>,
+}
+
+const FORMAT: u32 = 1;
+
+/// What looking a key up found.
+#[derive(Debug)]
+pub enum Pull {
+    /// The remote has no entry (or the remote is off for this run).
+    Miss,
+    /// The remote could not be asked; the failure is counted and warned about.
+    Failed,
+    /// The entry or one of its objects is damaged: skipped, the job runs here.
+    Damaged(String),
+    /// Found (and, for a pull, every object is now in the local store).
+    Found(Box<RemoteRecord>),
+}
+
+impl RemoteRecord {
+    pub fn new(key: &str, record: JobRecord, components: Vec<(String, String)>) -> RemoteRecord {
+        RemoteRecord { format: FORMAT, key: key.to_string(), record, components }
+    }
+
+    /// Whether this entry can be trusted for `key` and a job with declared `outs`: it names
+    /// the key, the outs, and only files inside them given by well-formed hashes.
+    fn check(&self, key: &str, outs: Option<&[String]>) -> Result<(), String> {
+        if self.format != FORMAT || self.key != key {
+            return Err(format!("its record names key `{}` (format {})", self.key, self.format));
+        }
+        if let Some(outs) = outs {
+            if self.record.outs != outs {
+                return Err("its record declares other outs than this job".into());
+            }
+        }
+        for o in &self.record.outputs {
+            let inside = Path::new(&o.path).components().all(|c| matches!(c, Component::Normal(_)));
+            let covered =
+                self.record.outs.iter().any(|out| crate::cache::publish::covers(out.trim_end_matches('/'), &o.path));
+            let hex = o.hash.len() == 64 && o.hash.bytes().all(|b| b.is_ascii_hexdigit());
+            if !(inside && covered && hex) {
+                return Err(format!("its record lists a bad output `{}`", o.path));
+            }
+        }
+        Ok(())
+    }
+}
+
+/// One object's download, checked.
+enum Fetched {
+    Ok,
+    Damaged(String),
+}
+
+async fn get_record(shared: &Shared, key: &str) -> Result<Option<bytes::Bytes>, object_store::Error> {
+    match shared.store.get(&shared.layout.record(key)).await {
+        Ok(r) => Ok(Some(r.bytes().await?)),
+        Err(object_store::Error::NotFound { .. }) => Ok(None),
+        Err(e) => Err(e),
+    }
+}
+
+/// Streams object `hash` into the new file `dest`, hashing on the way.
+async fn download(shared: &Shared, hash: &str, size: u64, dest: &Path) -> Result<Fetched, object_store::Error> {
+    let r = match shared.store.get(&shared.layout.object(hash)).await {
+        Ok(r) => r,
+        Err(object_store::Error::NotFound { .. }) => return Ok(Fetched::Damaged(format!("object {hash} is missing"))),
+        Err(e) => return Err(e),
+    };
+    let local = |e: std::io::Error| object_store::Error::Generic { store: "local", source: Box::new(e) };
+    let mut f = std::fs::OpenOptions::new().write(true).create_new(true).open(dest).map_err(local)?;
+    let mut h = blake3::Hasher::new();
+    let mut stream = r.into_stream();
+    while let Some(chunk) = stream.next().await {
+        let chunk = chunk?;
+        h.update(&chunk);
+        f.write_all(&chunk).map_err(local)?;
+    }
+    let got = h.finalize().to_hex().to_string();
+    if h.count() != size || got != hash {
+        return Ok(Fetched::Damaged(format!(
+            "object {hash} is damaged ({} bytes hashing to {}…, expected {size} bytes)",
+            h.count(),
+            &got[..12]
+        )));
+    }
+    Ok(Fetched::Ok)
+}
+
+impl Remote {
+    /// The entry under `key`, checked against the job's declared `outs`; no objects move.
+    pub fn lookup(&self, key: &str, outs: Option<&[String]>) -> Pull {
+        let shared = self.shared.clone();
+        let c = &shared.counters;
+        if !self.reads() {
+            return Pull::Miss;
+        }
+        if !shared.available() {
+            c.lookups_failed.fetch_add(1, Ordering::Relaxed);
+            return Pull::Failed;
+        }
+        c.lookups.fetch_add(1, Ordering::Relaxed);
+        let k = key.to_string();
+        let s = shared.clone();
+        let got = match self.block(async move { get_record(&s, &k).await }) {
+            Ok(r) => r,
+            Err(e) => Err(object_store::Error::Generic { store: "remote", source: Box::new(e) }),
+        };
+        let bytes = match got {
+            Ok(Some(b)) => b,
+            Ok(None) => {
+                shared.succeeded();
+                return Pull::Miss;
+            }
+            Err(e) => {
+                shared.failed(&shared.classify(&e));
+                c.lookups_failed.fetch_add(1, Ordering::Relaxed);
+                return Pull::Failed;
+            }
+        };
+        shared.succeeded();
+        let checked = serde_json::from_slice::<RemoteRecord>(&bytes)
+            .map_err(|e| format!("its record does not parse ({e})"))
+            .and_then(|r| r.check(key, outs).map(|()| r));
+        match checked {
+            Ok(r) => {
+                c.hits.fetch_add(1, Ordering::Relaxed);
+                Pull::Found(Box::new(r))
+            }
+            Err(why) => self.damaged(key, why),
+        }
+    }
+
+    /// Counts and warns about a damaged entry; a later push of `key` replaces its record.
+    fn damaged(&self, key: &str, why: String) -> Pull {
+        self.shared.counters.corrupt.fetch_add(1, Ordering::Relaxed);
+        self.shared.mark_bad_object(&format!("record:{key}"));
+        let why = format!("the remote entry of key {}… is damaged: {why}", &key[..key.len().min(12)]);
+        self.shared.warn(format!("hangar: {why}; skipped, the job runs here"));
+        Pull::Damaged(why)
+    }
+
+    /// Looks `key` up and downloads every object its record names that `objects` lacks,
+    /// through `tmp` (a folder on the store's file system): on `Found`, the local store
+    /// holds all of them, checked.
+    pub fn pull(&self, objects: &LocalObjects, tmp: &Path, key: &str, outs: Option<&[String]>) -> Pull {
+        let entry = match self.lookup(key, outs) {
+            Pull::Found(e) => e,
+            other => return other,
+        };
+        let mut seen = HashSet::new();
+        let wanted: Vec<_> = entry
+            .record
+            .outputs
+            .iter()
+            .filter(|o| seen.insert(o.hash.clone()) && !objects.contains(&o.hash()))
+            .cloned()
+            .collect();
+        if wanted.is_empty() {
+            self.shared.counters.pulled_jobs.fetch_add(1, Ordering::Relaxed);
+            return Pull::Found(entry);
+        }
+        if let Err(e) = std::fs::create_dir_all(tmp) {
+            self.shared.warn(format!("hangar: cannot pull into {}: {e}", tmp.display()));
+            return Pull::Failed;
+        }
+        let shared = self.shared.clone();
+        let tmp = tmp.to_path_buf();
+        let jobs: Vec<(String, u64, PathBuf)> = wanted
+            .iter()
+            .map(|o| (o.hash.clone(), o.size, tmp.join(format!("{}.{}.part", o.hash, std::process::id()))))
+            .collect();
+        let parts: Vec<PathBuf> = jobs.iter().map(|j| j.2.clone()).collect();
+        let fetched = self.block(async move {
+            // A few objects at once: a job's outputs are often several small files.
+            let results = futures::stream::iter(jobs)
+                .map(|(hash, size, dest)| {
+                    let s = shared.clone();
+                    async move { download(&s, &hash, size, &dest).await }
+                })
+                .buffered(4)
+                .collect::<Vec<_>>()
+                .await;
+            results
+        });
+        let cleanup = || {
+            for p in &parts {
+                let _ = std::fs::remove_file(p);
+            }
+        };
+        let results = match fetched {
+            Ok(r) => r,
+            Err(e) => {
+                cleanup();
+                self.shared.failed(&e);
+                return Pull::Failed;
+            }
+        };
+        let c = &self.shared.counters;
+        for (o, r) in wanted.iter().zip(results) {
+            match r {
+                Ok(Fetched::Ok) => {}
+                Ok(Fetched::Damaged(why)) => {
+                    cleanup();
+                    self.shared.mark_bad_object(&o.hash);
+                    return self.damaged(key, why);
+                }
+                Err(e) => {
+                    cleanup();
+                    self.shared.failed(&self.shared.classify(&e));
+                    c.lookups_failed.fetch_add(1, Ordering::Relaxed);
+                    return Pull::Failed;
+                }
+            }
+        }
+        for (o, part) in wanted.iter().zip(&parts) {
+            if let Err(e) = objects.insert(part, &o.hash(), o.exec) {
+                cleanup();
+                self.shared.warn(format!("hangar: cannot store a pulled object: {e}"));
+                return Pull::Failed;
+            }
+            c.pulled_objects.fetch_add(1, Ordering::Relaxed);
+            c.pulled_bytes.fetch_add(o.size, Ordering::Relaxed);
+        }
+        c.pulled_jobs.fetch_add(1, Ordering::Relaxed);
+        Pull::Found(entry)
+    }
+
+    /// Uploads one job now: its objects the remote lacks, then its record. Objects are
+    /// re-hashed before they leave: a local object that rotted is never published.
+    pub fn push(&self, objects: &LocalObjects, entry: RemoteRecord) -> Result<(), RemoteError> {
+        if !self.shared.available() {
+            self.shared.counters.push_failed.fetch_add(1, Ordering::Relaxed);
+            return Err(RemoteError::Unreachable {
+                url: self.url.clone(),
+                message: format!("not asked again after {} failures in a row", super::BREAKER),
+            });
+        }
+        let (shared, objects) = (self.shared.clone(), objects.clone());
+        let r = self.block(async move { push_job(&shared, &objects, entry).await })?;
+        self.pushed(r)
+    }
+
+    /// [`Remote::push`] in the background (the run goes on; [`Remote::wait_pushes`] waits).
+    pub fn push_later(&self, objects: &LocalObjects, entry: RemoteRecord) {
+        if !self.writes() {
+            return;
+        }
+        let (shared, objects) = (self.shared.clone(), objects.clone());
+        self.spawn(async move {
+            if !shared.available() {
+                shared.counters.push_failed.fetch_add(1, Ordering::Relaxed);
+                return;
+            }
+            let r = push_job(&shared, &objects, entry).await;
+            let _ = note_push(&shared, r);
+        });
+    }
+
+    fn pushed(&self, r: Result<(), RemoteError>) -> Result<(), RemoteError> {
+        note_push(&self.shared, r)
+    }
+}
+
+fn note_push(shared: &Shared, r: Result<(), RemoteError>) -> Result<(), RemoteError> {
+    match &r {
+        Ok(()) => {
+            shared.succeeded();
+            shared.counters.pushed_jobs.fetch_add(1, Ordering::Relaxed);
+        }
+        Err(e) => {
+            shared.counters.push_failed.fetch_add(1, Ordering::Relaxed);
+            if e.is_network() {
+                shared.failed(e);
+            } else {
+                shared.warn(format!("hangar: not pushed: {e}"));
+            }
+        }
+    }
+    r
+}
+
+async fn push_job(shared: &Arc<Shared>, objects: &LocalObjects, entry: RemoteRecord) -> Result<(), RemoteError> {
+    let net = |e: object_store::Error| shared.classify(&e);
+    let mut seen = HashSet::new();
+    for o in entry.record.outputs.iter().filter(|o| seen.insert(o.hash.clone())) {
+        let path = shared.layout.object(&o.hash);
+        let forced = shared.is_bad_object(&o.hash);
+        match shared.store.head(&path).await {
+            Ok(meta) if meta.size == o.size && !forced => continue,
+            Ok(_) | Err(object_store::Error::NotFound { .. }) => {}
+            Err(e) => return Err(net(e)),
+        }
+        let local = objects.path_of(&o.hash());
+        let bytes = std::fs::read(&local).map_err(|e| RemoteError::Other {
+            url: shared.url.clone(),
+            message: format!("cannot read local object {}: {e}", o.hash),
+        })?;
+        if blake3::hash(&bytes).to_hex().as_str() != o.hash {
+            return Err(RemoteError::Other {
+                url: shared.url.clone(),
+                message: format!("local object {} is corrupt (run `hangar verify --repair`)", o.hash),
+            });
+        }
+        let n = bytes.len() as u64;
+        shared.store.put_opts(&path, PutPayload::from(bytes), PutOptions::default()).await.map_err(net)?;
+        shared.counters.pushed_objects.fetch_add(1, Ordering::Relaxed);
+        shared.counters.pushed_bytes.fetch_add(n, Ordering::Relaxed);
+    }
+    let body = serde_json::to_vec(&entry)
+        .map_err(|e| RemoteError::Other { url: shared.url.clone(), message: e.to_string() })?;
+    let path = shared.layout.record(&entry.key);
+    // Create-only, unless the entry there was found damaged this run.
+    let mode =
+        if shared.is_bad_object(&format!("record:{}", entry.key)) { PutMode::Overwrite } else { PutMode::Create };
+    let create = PutOptions { mode, ..Default::default() };
+    match shared.store.put_opts(&path, PutPayload::from(body.clone()), create).await {
+        // Another writer was first: its entry is as valid as ours (its objects went first).
+        Ok(_) | Err(object_store::Error::AlreadyExists { .. }) => Ok(()),
+        Err(object_store::Error::NotImplemented { .. }) | Err(object_store::Error::NotSupported { .. }) => {
+            shared.store.put_opts(&path, PutPayload::from(body), PutOptions::default()).await.map_err(net)?;
+            Ok(())
+        }
+        Err(e) => Err(net(e)),
+    }
+}
