@@ -1,6 +1,7 @@
 //! `hangar bench orchestrator`: a synthetic pipeline of N per-item shell jobs and one
 //! aggregate, run through the real CLI (this binary, as a child process) in a temporary
-//! workspace: cold run, no-op re-run, one item changed, one item added.
+//! workspace: cold run, no-op re-run, one item changed, one item added; `hangar bench
+//! remote`: the same pipeline pulled from a remote cache into a fresh workspace.
 
 use super::CliError;
 use clap::Subcommand;
@@ -22,6 +23,21 @@ pub enum BenchCommand {
         /// Keep the temporary workspace and print its path.
         #[arg(long)]
         keep: bool,
+    },
+    /// The remote cache: the orchestrator bench's pipeline pulled from a remote into a fresh
+    /// workspace, beside running it (seconds, MB/s, ratio).
+    Remote {
+        #[arg(long, default_value_t = 1000)]
+        items: usize,
+        /// Bytes per item (each job's output is as large).
+        #[arg(long, default_value_t = 16384)]
+        item_bytes: usize,
+        /// The remote to measure (a fresh prefix under it) [default: a temporary file:// folder].
+        #[arg(long, value_name = "URL")]
+        remote: Option<String>,
+        /// Cpu slots for the runs [default: the number of cores].
+        #[arg(long)]
+        jobs: Option<u32>,
     },
     /// The variants stage on every `.vsp3` of a folder: meshes, CAD JSON and IGES written
     /// (target: the ten models x 21 in < 60 s on 2 cores).
@@ -145,6 +161,7 @@ fn peak_children_rss_mb() -> f64 {
 pub fn run(which: BenchCommand, json: bool) -> Result<i32, CliError> {
     match which {
         BenchCommand::Orchestrator { items, jobs, keep } => orchestrator(items, jobs, keep, json),
+        BenchCommand::Remote { items, item_bytes, remote: url, jobs } => remote(items, item_bytes, url, jobs, json),
         BenchCommand::Tessellate { dir, density, repeat } => tessellate(&dir, density, repeat.max(1), json),
         BenchCommand::Variants { dir, count, density } => variants(&dir, count, density, json),
         BenchCommand::Cadmap { faces, points, seed } => {
@@ -475,6 +492,103 @@ fn orchestrator(items: usize, jobs: Option<u32>, keep: bool, json: bool) -> Resu
     if keep {
         let kept = dir.keep();
         eprintln!("workspace kept at {}", kept.display());
+    }
+    Ok(0)
+}
+
+/// The remote bench's runs: `hangar run` with extra flags, its JSON record too.
+fn hangar_run_json(
+    exe: &Path,
+    ws: &Path,
+    jobs: Option<u32>,
+    extra: &[&str],
+) -> Result<(f64, serde_json::Value), CliError> {
+    let mut cmd = Command::new(exe);
+    cmd.current_dir(ws).args(["run", "bench.yaml", "--json"]).args(extra).env_remove("HANGAR_CACHE");
+    if let Some(j) = jobs {
+        cmd.args(["--jobs", &j.to_string()]);
+    }
+    let t = Instant::now();
+    let out = cmd.output().map_err(|e| bench_err(format!("cannot run {}: {e}", exe.display())))?;
+    let secs = t.elapsed().as_secs_f64();
+    let v: serde_json::Value = serde_json::from_slice(&out.stdout)
+        .map_err(|e| bench_err(format!("bad JSON from hangar run ({e}): {}", String::from_utf8_lossy(&out.stderr))))?;
+    if !out.status.success() {
+        return Err(bench_err(format!("hangar run failed: {v}")));
+    }
+    Ok((secs, v))
+}
+
+/// A bench workspace: the pipeline and `items` inputs of about `size` bytes each.
+fn bench_workspace(items: usize, size: usize) -> Result<tempfile::TempDir, CliError> {
+    let dir = tempfile::Builder::new().prefix("hangar-bench-").tempdir().map_err(|e| bench_err(e.to_string()))?;
+    let data = dir.path().join("data");
+    std::fs::create_dir_all(&data).map_err(|e| bench_err(e.to_string()))?;
+    std::fs::write(dir.path().join("bench.yaml"), PIPELINE).map_err(|e| bench_err(e.to_string()))?;
+    for i in 0..items {
+        let line = format!("item number {i}\n");
+        let text = line.repeat((size / line.len()).max(1));
+        std::fs::write(data.join(format!("item-{i:06}.txt")), text).map_err(|e| bench_err(e.to_string()))?;
+    }
+    Ok(dir)
+}
+
+/// `hangar bench remote`: the orchestrator bench's pipeline run cold with a remote in
+/// write mode (workspace A), then in a fresh workspace with an empty cache pulling all of
+/// it (B), beside the same cold run without a remote (C): seconds, MB/s, and the ratio.
+fn remote(items: usize, size: usize, url: Option<String>, jobs: Option<u32>, json: bool) -> Result<i32, CliError> {
+    let exe = std::env::current_exe().map_err(|e| bench_err(format!("cannot find the hangar binary: {e}")))?;
+    let folder =
+        tempfile::Builder::new().prefix("hangar-bench-remote-").tempdir().map_err(|e| bench_err(e.to_string()))?;
+    let url = match url {
+        // A fresh prefix each time: the bench measures a cold remote.
+        Some(u) => format!(
+            "{}/bench-{}-{}",
+            u.trim_end_matches('/'),
+            std::process::id(),
+            hangar_engine::exec::scheduler::now_ms()
+        ),
+        None => format!("file://{}", folder.path().display()),
+    };
+    let (a, b, c) = (bench_workspace(items, size)?, bench_workspace(items, size)?, bench_workspace(items, size)?);
+    let local = hangar_run_json(&exe, c.path(), jobs, &["--remote-mode", "off"])?;
+    let write = hangar_run_json(&exe, a.path(), jobs, &["--remote", &url, "--remote-mode", "write"])?;
+    let pull = hangar_run_json(&exe, b.path(), jobs, &["--remote", &url, "--remote-mode", "read"])?;
+    let want = items as u64 + 1;
+    let n = |v: &serde_json::Value, p: &str| v.pointer(p).and_then(|x| x.as_u64()).unwrap_or(0);
+    if n(&write.1, "/remote/pushed_jobs") != want || n(&pull.1, "/jobs/pulled") != want || n(&pull.1, "/jobs/ran") != 0
+    {
+        return Err(bench_err(format!(
+            "the remote did not carry the {want} jobs: pushed {}, then pulled {} and ran {} (remote: {})",
+            n(&write.1, "/remote/pushed_jobs"),
+            n(&pull.1, "/jobs/pulled"),
+            n(&pull.1, "/jobs/ran"),
+            pull.1["remote"]
+        )));
+    }
+    let bytes = n(&pull.1, "/remote/pulled_bytes");
+    let mb = bytes as f64 / 1e6;
+    let r3 = |x: f64| (x * 1000.0).round() / 1000.0;
+    if json {
+        outln!(
+            "{}",
+            serde_json::json!({
+                "items": items, "item_bytes": size, "remote": url,
+                "local_cold_s": r3(local.0), "write_cold_s": r3(write.0), "pull_fresh_s": r3(pull.0),
+                "pulled_jobs": want, "pulled_mb": r3(mb), "pull_mb_per_s": r3(mb / pull.0.max(1e-9)),
+                "pull_vs_run": r3(pull.0 / local.0.max(1e-9)),
+            })
+        );
+    } else {
+        outln!("remote bench, {items} items of ~{size} B (+1 aggregate), remote {url}");
+        outln!("  cold run, no remote        {:>8.3} s", local.0);
+        outln!("  cold run, writing remote   {:>8.3} s  ({} jobs pushed)", write.0, want);
+        outln!(
+            "  fresh workspace, pulling   {:>8.3} s  ({want} jobs, {mb:.1} MB, {:.1} MB/s)",
+            pull.0,
+            mb / pull.0.max(1e-9)
+        );
+        outln!("  pulling / running          {:>8.3}", pull.0 / local.0.max(1e-9));
     }
     Ok(0)
 }

@@ -17,6 +17,9 @@ use crate::remote::Remote;
 const PARALLEL_FROM: usize = 256;
 /// Threads at most (index reads stop scaling before the cores do).
 const MAX_THREADS: usize = 8;
+/// With a remote, probes wait on the network: this many at once, from this many jobs.
+const REMOTE_THREADS: usize = 16;
+const REMOTE_PARALLEL_FROM: usize = 4;
 /// Ready jobs probed at once: their probes (cache records included) live until applied.
 pub const BATCH: usize = 4096;
 
@@ -81,8 +84,11 @@ impl Prober<'_, '_> {
 
     /// The probes of `batch`, in its order.
     pub fn probe_all(&self, batch: &[JobId]) -> Vec<Probe> {
-        let threads = std::thread::available_parallelism().map_or(1, |n| n.get()).min(MAX_THREADS);
-        if batch.len() < PARALLEL_FROM || threads < 2 {
+        let (threads, from) = match self.remote {
+            Some(_) => (REMOTE_THREADS, REMOTE_PARALLEL_FROM),
+            None => (std::thread::available_parallelism().map_or(1, |n| n.get()).min(MAX_THREADS), PARALLEL_FROM),
+        };
+        if batch.len() < from || threads < 2 {
             return batch.iter().map(|&j| self.probe(j)).collect();
         }
         let chunk = batch.len().div_ceil(threads);
