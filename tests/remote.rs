@@ -195,6 +195,8 @@ fn a_fresh_workspace_pulls_the_default_pipelines_first_stages_and_an_edit_runs_o
         let fresh = default_workspace();
         let pulled = b.run(&fresh, "pipelines/default.yaml", "read", &FIRST_STAGES);
         assert_eq!((count(&pulled, "ran"), count(&pulled, "pulled")), (0, total), "[{}] {}", b.name(), pulled.stdout);
+        // Jobs with identical outputs (the same IGES in two variants) pull side by side.
+        assert_eq!(pulled.json["remote"]["lookups_failed"].as_u64(), Some(0), "[{}] {}", b.name(), pulled.stdout);
         assert_eq!(build_files(&fresh), build_files(&a), "[{}] pulled outputs differ from the writer's", b.name());
         let again = b.run(&fresh, "pipelines/default.yaml", "read", &FIRST_STAGES);
         assert_eq!((count(&again, "cached"), count(&again, "pulled")), (total, 0), "[{}]", b.name());

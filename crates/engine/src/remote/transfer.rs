@@ -72,7 +72,12 @@ impl RemoteRecord {
 enum Fetched {
     Ok,
     Damaged(String),
+    /// Writing it here failed (not the remote's fault: no breaker).
+    Local(std::io::Error),
 }
+
+/// Names downloads apart: two jobs may pull the same object at once.
+static PART: std::sync::atomic::AtomicU64 = std::sync::atomic::AtomicU64::new(0);
 
 async fn get_record(shared: &Shared, key: &str) -> Result<Option<bytes::Bytes>, object_store::Error> {
     match shared.store.get(&shared.layout.record(key)).await {
@@ -89,14 +94,18 @@ async fn download(shared: &Shared, hash: &str, size: u64, dest: &Path) -> Result
         Err(object_store::Error::NotFound { .. }) => return Ok(Fetched::Damaged(format!("object {hash} is missing"))),
         Err(e) => return Err(e),
     };
-    let local = |e: std::io::Error| object_store::Error::Generic { store: "local", source: Box::new(e) };
-    let mut f = std::fs::OpenOptions::new().write(true).create_new(true).open(dest).map_err(local)?;
+    let mut f = match std::fs::OpenOptions::new().write(true).create_new(true).open(dest) {
+        Ok(f) => f,
+        Err(e) => return Ok(Fetched::Local(e)),
+    };
     let mut h = blake3::Hasher::new();
     let mut stream = r.into_stream();
     while let Some(chunk) = stream.next().await {
         let chunk = chunk?;
         h.update(&chunk);
-        f.write_all(&chunk).map_err(local)?;
+        if let Err(e) = f.write_all(&chunk) {
+            return Ok(Fetched::Local(e));
+        }
     }
     let got = h.finalize().to_hex().to_string();
     if h.count() != size || got != hash {
@@ -190,7 +199,10 @@ impl Remote {
         let tmp = tmp.to_path_buf();
         let jobs: Vec<(String, u64, PathBuf)> = wanted
             .iter()
-            .map(|o| (o.hash.clone(), o.size, tmp.join(format!("{}.{}.part", o.hash, std::process::id()))))
+            .map(|o| {
+                let n = PART.fetch_add(1, Ordering::Relaxed);
+                (o.hash.clone(), o.size, tmp.join(format!("{}.{}-{n}.part", o.hash, std::process::id())))
+            })
             .collect();
         let parts: Vec<PathBuf> = jobs.iter().map(|j| j.2.clone()).collect();
         let fetched = self.block(async move {
@@ -226,6 +238,11 @@ impl Remote {
                     cleanup();
                     self.shared.mark_bad_object(&o.hash);
                     return self.damaged(key, why);
+                }
+                Ok(Fetched::Local(e)) => {
+                    cleanup();
+                    self.shared.warn(format!("hangar: cannot write a pulled object into {}: {e}", tmp.display()));
+                    return Pull::Failed;
                 }
                 Err(e) => {
                     cleanup();
