@@ -6,7 +6,7 @@
 //! headless Chromium, and two cold workspaces produce byte-identical outputs.
 
 mod common;
-use common::{Run, Ws};
+use common::{copy_tree, Run, Ws};
 use serde_json::Value;
 use std::collections::BTreeMap;
 use std::path::{Path, PathBuf};
@@ -20,18 +20,6 @@ fn repo() -> &'static Path {
 /// One pymeshlab environment for every test (as in tests/remesh.rs).
 fn envs() -> PathBuf {
     PathBuf::from(env!("CARGO_TARGET_TMPDIR")).join("hangar-test-envs")
-}
-
-fn copy_tree(from: &Path, to: &Path) {
-    std::fs::create_dir_all(to).unwrap();
-    for e in std::fs::read_dir(from).unwrap().flatten() {
-        let p = e.path();
-        if p.is_dir() {
-            copy_tree(&p, &to.join(e.file_name()));
-        } else {
-            std::fs::copy(&p, to.join(e.file_name())).unwrap();
-        }
-    }
 }
 
 /// A workspace holding the bundled examples, stages and the default pipeline at test size.

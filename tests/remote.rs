@@ -7,7 +7,7 @@
 
 mod common;
 
-use common::{Run, Ws};
+use common::{copy_tree, Run, Ws};
 use object_store::ObjectStoreExt;
 use std::collections::BTreeMap;
 use std::path::{Path, PathBuf};
@@ -132,18 +132,6 @@ fn backends() -> Vec<Backend> {
 
 fn repo() -> &'static Path {
     Path::new(env!("CARGO_MANIFEST_DIR"))
-}
-
-fn copy_tree(from: &Path, to: &Path) {
-    std::fs::create_dir_all(to).unwrap();
-    for e in std::fs::read_dir(from).unwrap().flatten() {
-        let p = e.path();
-        if p.is_dir() {
-            copy_tree(&p, &to.join(e.file_name()));
-        } else {
-            std::fs::copy(&p, to.join(e.file_name())).unwrap();
-        }
-    }
 }
 
 /// The bundled examples and the default pipeline at test size (one variant per aircraft).

@@ -56,26 +56,10 @@ pub enum Command {
     },
     /// Upload what the pipeline's latest run produced (its `hangar.lock` entry) to the
     /// remote cache: objects first, then each job's record.
-    Push {
-        #[arg(default_value = DEFAULT_PIPELINE)]
-        pipeline: PathBuf,
-        /// Only these stages' jobs.
-        #[arg(long, num_args = 1..)]
-        only: Vec<String>,
-        #[command(flatten)]
-        remote: RemoteArgs,
-    },
+    Push(LockJobsArgs),
     /// Download what the pipeline's `hangar.lock` names from the remote cache into the
     /// local one (every object checked) and place the outputs in the workspace.
-    Pull {
-        #[arg(default_value = DEFAULT_PIPELINE)]
-        pipeline: PathBuf,
-        /// Only these stages' jobs.
-        #[arg(long, num_args = 1..)]
-        only: Vec<String>,
-        #[command(flatten)]
-        remote: RemoteArgs,
-    },
+    Pull(LockJobsArgs),
     /// Print the stage graph.
     Dag {
         #[arg(default_value = DEFAULT_PIPELINE)]
@@ -237,6 +221,18 @@ pub struct RemoteArgs {
     /// upload what runs here) or `off` [default: the config file's, else read].
     #[arg(long, env = "HANGAR_REMOTE_MODE", value_name = "MODE")]
     pub remote_mode: Option<RemoteMode>,
+}
+
+/// `push` and `pull`: the jobs of a pipeline's `hangar.lock` entry.
+#[derive(clap::Args, Debug)]
+pub struct LockJobsArgs {
+    #[arg(default_value = DEFAULT_PIPELINE)]
+    pub pipeline: PathBuf,
+    /// Only these stages' jobs.
+    #[arg(long, num_args = 1..)]
+    pub only: Vec<String>,
+    #[command(flatten)]
+    pub remote: RemoteArgs,
 }
 
 // `hangar run`'s flags; its help text is the doc comment of `Command::Run`.

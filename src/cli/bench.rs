@@ -135,19 +135,7 @@ struct Phase {
 }
 
 fn hangar_run(exe: &Path, ws: &Path, jobs: Option<u32>) -> Result<Phase, CliError> {
-    let mut cmd = Command::new(exe);
-    cmd.current_dir(ws).args(["run", "bench.yaml", "--json"]).env_remove("HANGAR_CACHE");
-    if let Some(j) = jobs {
-        cmd.args(["--jobs", &j.to_string()]);
-    }
-    let t = Instant::now();
-    let out = cmd.output().map_err(|e| bench_err(format!("cannot run {}: {e}", exe.display())))?;
-    let secs = t.elapsed().as_secs_f64();
-    let v: serde_json::Value = serde_json::from_slice(&out.stdout)
-        .map_err(|e| bench_err(format!("bad JSON from hangar run ({e}): {}", String::from_utf8_lossy(&out.stderr))))?;
-    if !out.status.success() {
-        return Err(bench_err(format!("hangar run failed: {v}")));
-    }
+    let (secs, v) = hangar_run_json(exe, ws, jobs, &[])?;
     Ok(Phase { secs, ran: v["jobs"]["ran"].as_u64().unwrap_or(0) })
 }
 
@@ -496,7 +484,7 @@ fn orchestrator(items: usize, jobs: Option<u32>, keep: bool, json: bool) -> Resu
     Ok(0)
 }
 
-/// The remote bench's runs: `hangar run` with extra flags, its JSON record too.
+/// `hangar run bench.yaml --json EXTRA` in `ws`: seconds and the run record.
 fn hangar_run_json(
     exe: &Path,
     ws: &Path,

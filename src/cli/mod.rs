@@ -75,8 +75,8 @@ fn dispatch(cli: Cli) -> Result<i32, CliError> {
             Ok(hangar_engine::exec::slurm::exec_job(&spec, Arc::new(hangar_stages::registry())))
         }
         Command::Status { pipeline, remote } => status::status(&env.with_remote(&remote), &pipeline),
-        Command::Push { pipeline, only, remote } => remote::push(&env.with_remote(&remote), &pipeline, &only),
-        Command::Pull { pipeline, only, remote } => remote::pull(&env.with_remote(&remote), &pipeline, &only),
+        Command::Push(a) => remote::push(&env.with_remote(&a.remote), &a.pipeline, &a.only),
+        Command::Pull(a) => remote::pull(&env.with_remote(&a.remote), &a.pipeline, &a.only),
         Command::Dag { pipeline, format } => dag::dag(&env, &pipeline, format.into()),
         Command::Log { limit } => log::log(&env, limit),
         Command::Compare { runs, csv, stages } => compare::compare(&env, &runs, csv, stages),

@@ -87,6 +87,19 @@ impl Ws {
     }
 }
 
+/// Copies the folder `from` to `to` (created), recursively.
+pub fn copy_tree(from: &Path, to: &Path) {
+    std::fs::create_dir_all(to).unwrap();
+    for e in std::fs::read_dir(from).unwrap().flatten() {
+        let p = e.path();
+        if p.is_dir() {
+            copy_tree(&p, &to.join(e.file_name()));
+        } else {
+            std::fs::copy(&p, to.join(e.file_name())).unwrap();
+        }
+    }
+}
+
 /// A UV sphere whose faces are labelled by the side of x = 0 their centroid lies on.
 pub fn labelled_sphere(n: usize) -> String {
     let mut v = Vec::new();

@@ -43,20 +43,14 @@ impl Remote {
             let mut doomed = Vec::new();
             for meta in records {
                 let key = meta.location.filename().unwrap_or_default().to_string();
-                if keep.contains(&key) {
+                let young = meta.last_modified > cutoff;
+                if keep.contains(&key) || young {
                     report.records_kept += 1;
+                    report.too_young += usize::from(young && !keep.contains(&key));
+                    // A kept record's objects are live (a young one's too: it may be in use).
                     let bytes = store.get(&meta.location).await.map_err(net)?.bytes().await.map_err(net)?;
                     if let Ok(r) = serde_json::from_slice::<RemoteRecord>(&bytes) {
                         referenced.extend(r.record.outputs.into_iter().map(|o| o.hash));
-                    }
-                } else if meta.last_modified > cutoff {
-                    report.too_young += 1;
-                    report.records_kept += 1;
-                    // A young record's objects are live too.
-                    if let Ok(r) = store.get(&meta.location).await.map_err(net)?.bytes().await {
-                        if let Ok(r) = serde_json::from_slice::<RemoteRecord>(&r) {
-                            referenced.extend(r.record.outputs.into_iter().map(|o| o.hash));
-                        }
                     }
                 } else {
                     report.records_removed += 1;
