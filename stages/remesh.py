@@ -2,15 +2,22 @@
 
 Protocol (hangar <-> this script):
   python remesh.py JOB.json RESULT.json
-JOB.json: {"input": OBJ path, "union": bool, "maxsurfdist_pct": 0.5, "iterations": 10,
+JOB.json: {"input": OBJ path, "union": bool, "maxsurfdist_pct": 0.5, "iterations": 3,
+           "check_surface_distance": true, "prepass": 0.8,
            "outputs": [{"target_pct": 0.4, "path": OBJ path}, ...]}
 The input OBJ groups its faces by part (`g <part>`). With "union", each part's
 connected components are united, then the parts (pymeshlab generate_boolean_union); a
 union that fails leaves those shells as they are and is reported. Every target is then
 remeshed from the same (united) mesh and written as an OBJ of vertices and faces only:
 hangar transfers the part labels back in Rust, by nearest input face.
-RESULT.json: {"ok": true, "outputs": [{"path", "faces", "vertices", "seconds"}],
-              "union": {"parts": {...}, "joined": bool, "messages": [...]}}
+RESULT.json: {"ok": true, "outputs": [{"path", "faces", "vertices", "seconds", "write_seconds"}],
+              "union": {"parts": {...}, "joined": bool, "messages": [...]},
+              "seconds": {"import", "read", "union"}}
+"check_surface_distance" is MeshLab's checksurfdist: every edge operation is tested
+against the surface it remeshes. On the dense input that test is most of the time, so
+with "prepass" f > 0 each target t is first remeshed to f*t in 3 iterations without it
+(cheap, isotropic, close to the input), and that copy is remeshed to t with the test:
+about the same area kept, several times faster (hangar bench remesh).
 On failure: exit status 1, a message on stderr, and {"ok": false, "error": ...}.
 """
 
@@ -127,6 +134,21 @@ def merge(ms, a, b):
     return ms.current_mesh_id()
 
 
+def remesh(ms, ml, source, target_pct, iterations, check, job):
+    """Remeshes a copy of mesh `source` to `target_pct`; returns the copy's id. Every
+    parameter is passed: MeshLab keeps a filter's last values between calls."""
+    ms.set_current_mesh(source)
+    ms.generate_copy_of_current_mesh()
+    ms.meshing_isotropic_explicit_remeshing(
+        iterations=iterations,
+        targetlen=ml.PercentageValue(target_pct),
+        featuredeg=30.0,
+        checksurfdist=check,
+        maxsurfdist=ml.PercentageValue(float(job.get("maxsurfdist_pct", 0.5))),
+    )
+    return ms.current_mesh_id()
+
+
 def main():
     if len(sys.argv) != 3:
         print("usage: remesh.py JOB.json RESULT.json", file=sys.stderr)
@@ -136,12 +158,15 @@ def main():
     try:
         with open(job_path) as f:
             job = json.load(f)
+        t_import = time.time()
         import numpy as np
         import pymeshlab as ml
 
+        t_read = time.time()
         verts, faces, groups, names = read_obj(job["input"])
         if not faces:
             raise ValueError("the input mesh %s has no faces" % job["input"])
+        t_union = time.time()
         ms = ml.MeshSet()
         messages = []
         if job.get("union", True):
@@ -149,23 +174,26 @@ def main():
         else:
             ms.add_mesh(ml.Mesh(np.asarray(verts), np.asarray(faces, dtype=np.int32)), "input")
             base, parts, joined = ms.current_mesh_id(), {}, False
+        seconds = {"import": t_read - t_import, "read": t_union - t_read, "union": time.time() - t_union}
         outputs = []
         for out in job["outputs"]:
             t0 = time.time()
-            ms.set_current_mesh(base)
-            ms.generate_copy_of_current_mesh()
-            ms.meshing_isotropic_explicit_remeshing(
-                iterations=int(job.get("iterations", 10)),
-                targetlen=ml.PercentageValue(float(out["target_pct"])),
-                maxsurfdist=ml.PercentageValue(float(job.get("maxsurfdist_pct", 0.5))),
-            )
+            target = float(out["target_pct"])
+            check = bool(job.get("check_surface_distance", True))
+            prepass = float(job.get("prepass", 0.8))
+            source = base
+            if prepass > 0:
+                source = remesh(ms, ml, base, prepass * target, 3, False, job)
+            remesh(ms, ml, source, target, int(job.get("iterations", 3)), check, job)
             m = ms.current_mesh()
             if m.face_number() == 0:
                 raise ValueError("target %s%% produced an empty mesh" % out["target_pct"])
+            t1 = time.time()
             write_obj(out["path"], m)
             outputs.append({"path": out["path"], "faces": m.face_number(), "vertices": m.vertex_number(),
-                            "seconds": time.time() - t0})
-        result = {"ok": True, "outputs": outputs, "union": {"parts": parts, "joined": joined, "messages": messages}}
+                            "seconds": t1 - t0, "write_seconds": time.time() - t1})
+        result = {"ok": True, "outputs": outputs, "union": {"parts": parts, "joined": joined, "messages": messages},
+                  "seconds": seconds}
         return 0
     except Exception as e:  # reported to hangar, which shows it with the job
         result = {"ok": False, "error": "%s: %s" % (type(e).__name__, e)}

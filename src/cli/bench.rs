@@ -322,16 +322,20 @@ fn remesh(dir: &Path, limit: Option<usize>, json: bool) -> Result<i32, CliError>
         variants::run(f, e, 0, 7, &hangar_geometry::geom::build::Tess::default(), &ws.join("in"))
             .map_err(|e| bench_err(e.to_string()))?;
     }
-    std::fs::write(
-        ws.join("bench.yaml"),
-        "inputs:\n  meshes: { glob: \"in/*.obj\" }\nstages:\n  remesh:\n    foreach: meshes\n    uses: remesh\n    env: { python: stages/requirements-remesh.txt }\n    with: { mesh: \"${item}\", script: stages/remesh.py, targets: [0.4, 0.6, 0.8, 1.0] }\n    outs: [\"out/${item.stem}/\"]\n",
-    )
-    .map_err(|e| bench_err(e.to_string()))?;
     let exe = std::env::current_exe().map_err(|e| bench_err(e.to_string()))?;
     let envs =
         std::env::var_os("HANGAR_ENV_DIR").map(std::path::PathBuf::from).unwrap_or_else(|| repo.join("cache/envs"));
-    let mut phases = Vec::new();
-    for jobs in [1u32, 2] {
+    // Before: the stage until issue 21 (10 iterations, every one with MeshLab's surface
+    // test, from the dense input); after: its defaults. Same inputs and machine, one run.
+    let configs = [("before (10 checked iterations)", ", iterations: 10, prepass: 0"), ("after (defaults)", "")];
+    let mut rows = Vec::new();
+    let mut part_areas: Option<PartAreas> = None;
+    for (name, extra) in configs {
+        std::fs::write(
+            ws.join("bench.yaml"),
+            format!("inputs:\n  meshes: {{ glob: \"in/*.obj\" }}\nstages:\n  remesh:\n    foreach: meshes\n    uses: remesh\n    env: {{ python: stages/requirements-remesh.txt }}\n    with: {{ mesh: \"${{item}}\", script: stages/remesh.py, targets: [0.4, 0.6, 0.8, 1.0]{extra} }}\n    outs: [\"out/${{item.stem}}/\"]\n"),
+        )
+        .map_err(|e| bench_err(e.to_string()))?;
         let _ = std::fs::remove_dir_all(ws.join("cache"));
         let _ = std::fs::remove_dir_all(ws.join("out"));
         // The environment is made (once) before timing starts.
@@ -342,7 +346,7 @@ fn remesh(dir: &Path, limit: Option<usize>, json: bool) -> Result<i32, CliError>
         let out = Command::new(&exe)
             .current_dir(ws)
             .env("HANGAR_ENV_DIR", &envs)
-            .args(["run", "bench.yaml", "--json", "--jobs", &jobs.to_string()])
+            .args(["run", "bench.yaml", "--json", "--jobs", "2"])
             .output()
             .map_err(|e| bench_err(e.to_string()))?;
         let secs = t.elapsed().as_secs_f64();
@@ -350,24 +354,120 @@ fn remesh(dir: &Path, limit: Option<usize>, json: bool) -> Result<i32, CliError>
         if !out.status.success() {
             return Err(bench_err(format!("hangar run failed: {v} {}", String::from_utf8_lossy(&out.stderr))));
         }
-        phases.push((jobs, secs, v["jobs"]["ran"].as_u64().unwrap_or(0)));
+        let (phases, meshes) = remesh_phases(&ws.join("cache/logs"));
+        let (lo, hi, areas) = remesh_quality(ws, &files)?;
+        let base = part_areas.get_or_insert_with(|| areas.clone());
+        rows.push(serde_json::json!({
+            "config": name, "seconds": secs, "meshes": meshes, "meshes_per_min": meshes as f64 / secs * 60.0,
+            "phases_s": phases, "edge_mean_rel_min": lo, "edge_mean_rel_max": hi,
+            "part_area_agreement_min": label_agreement(base, &areas).0,
+            "part_area_agreement_worst": label_agreement(base, &areas).1,
+        }));
     }
-    let per_min = |p: &(u32, f64, u64)| p.2 as f64 / p.1 * 60.0;
-    let speedup = phases[0].1 / phases[1].1.max(1e-9);
+    let per_min = |r: &serde_json::Value| r["meshes_per_min"].as_f64().unwrap_or(0.0);
+    let speedup = per_min(&rows[1]) / per_min(&rows[0]).max(1e-9);
     if json {
         outln!(
             "{}",
-            serde_json::json!({ "models": files.len(), "targets": 4, "jobs1_s": phases[0].1, "jobs2_s": phases[1].1,
-            "meshes_per_min_jobs1": per_min(&phases[0]), "meshes_per_min_jobs2": per_min(&phases[1]), "speedup": speedup })
+            serde_json::json!({ "models": files.len(), "targets": 4, "jobs": 2, "configs": rows, "speedup": speedup })
         );
-    } else {
-        outln!("remesh bench: {} base models, 4 targets each (environment ready beforehand)", files.len());
-        for p in &phases {
-            outln!("  --jobs {}  {:>7.1} s  {:>5.2} meshes/min ({} jobs)", p.0, p.1, per_min(p), p.2);
-        }
-        outln!("  speed-up 1 -> 2 jobs: {speedup:.2}x");
+        return Ok(0);
     }
+    outln!("remesh bench: {} base models x 4 targets, 2 jobs (environment ready beforehand)", files.len());
+    for r in &rows {
+        outln!(
+            "  {:<32} {:>7.1} s  {:>6.1} meshes/min  edge/target {:.2}-{:.2}  part areas as before >= {:.2} %",
+            r["config"].as_str().unwrap_or_default(),
+            r["seconds"].as_f64().unwrap_or(0.0),
+            per_min(r),
+            r["edge_mean_rel_min"].as_f64().unwrap_or(0.0),
+            r["edge_mean_rel_max"].as_f64().unwrap_or(0.0),
+            r["part_area_agreement_min"].as_f64().unwrap_or(0.0) * 100.0
+        );
+        let phases = r["phases_s"].as_object().cloned().unwrap_or_default();
+        let line: Vec<String> = phases
+            .iter()
+            .map(|(k, v)| format!("{} {:.1}", k.trim_end_matches("_s"), v.as_f64().unwrap_or(0.0)))
+            .collect();
+        outln!("    job seconds by phase: {}", line.join(", "));
+    }
+    outln!("  speedup {speedup:.2}x in meshes per minute");
     Ok(0)
+}
+
+/// The summed phase timings the remesh jobs logged (`hangar_stages::remesh::PHASES`) under
+/// `logs`, and the number of meshes they made. `script` is the whole Python process; the
+/// rest of it (start-up, writing the job) is `script - import - read - union - remesh - write`.
+fn remesh_phases(logs: &Path) -> (serde_json::Map<String, serde_json::Value>, u64) {
+    let mut sums: std::collections::BTreeMap<String, f64> = Default::default();
+    let mut meshes = 0;
+    let mut stack = vec![logs.to_path_buf()];
+    while let Some(d) = stack.pop() {
+        for e in std::fs::read_dir(&d).into_iter().flatten().flatten() {
+            let p = e.path();
+            if p.is_dir() {
+                stack.push(p);
+                continue;
+            }
+            let text = std::fs::read_to_string(&p).unwrap_or_default();
+            for line in text.lines().filter_map(|l| l.strip_prefix(hangar_stages::remesh::PHASES)) {
+                let Ok(v) = serde_json::from_str::<serde_json::Value>(line) else { continue };
+                meshes += v["meshes"].as_u64().unwrap_or(0);
+                for (k, x) in v.as_object().into_iter().flatten().filter(|(k, _)| k.ends_with("_s")) {
+                    *sums.entry(k.clone()).or_default() += x.as_f64().unwrap_or(0.0);
+                }
+            }
+        }
+    }
+    (sums.into_iter().map(|(k, v)| (k, serde_json::json!((v * 100.0).round() / 100.0))).collect(), meshes)
+}
+
+/// Per remeshed output (file name) and part: its area.
+type PartAreas = std::collections::BTreeMap<String, std::collections::BTreeMap<String, f64>>;
+
+/// Over every remeshed output: the least and largest mean edge / target, and each part's
+/// area (so a configuration's labels can be compared with another's).
+fn remesh_quality(ws: &Path, files: &[std::path::PathBuf]) -> Result<(f64, f64, PartAreas), CliError> {
+    let io = |e: std::io::Error| bench_err(e.to_string());
+    let (mut lo, mut hi, mut areas) = (f64::INFINITY, 0.0f64, PartAreas::new());
+    for f in files {
+        let stem = format!("{}-v000", f.file_stem().map(|s| s.to_string_lossy().into_owned()).unwrap_or_default());
+        for e in std::fs::read_dir(ws.join("out").join(&stem)).map_err(io)?.flatten() {
+            let p = e.path();
+            let name = p.file_name().map(|n| n.to_string_lossy().into_owned()).unwrap_or_default();
+            if name.ends_with(".quality.json") {
+                let q: serde_json::Value = serde_json::from_slice(&std::fs::read(&p).map_err(io)?).unwrap_or_default();
+                let r = q["quality"]["edge_mean_rel"].as_f64().unwrap_or(0.0);
+                (lo, hi) = (lo.min(r), hi.max(r));
+            } else if name.ends_with(".obj") {
+                let m = hangar_geometry::mesh::read_obj(&p).map_err(|e| bench_err(e.to_string()))?;
+                let by = areas.entry(name).or_default();
+                for (t, &g) in m.triangles.iter().zip(&m.face_group) {
+                    let [a, b, c] = t.map(|v| m.positions[v as usize]);
+                    let (u, w) = ([b[0] - a[0], b[1] - a[1], b[2] - a[2]], [c[0] - a[0], c[1] - a[1], c[2] - a[2]]);
+                    let x = [u[1] * w[2] - u[2] * w[1], u[2] * w[0] - u[0] * w[2], u[0] * w[1] - u[1] * w[0]];
+                    *by.entry(m.groups[g as usize].clone()).or_default() +=
+                        0.5 * (x[0] * x[0] + x[1] * x[1] + x[2] * x[2]).sqrt();
+                }
+            }
+        }
+    }
+    Ok((lo, hi, areas))
+}
+
+/// The least, over outputs, share of `base`'s labelled area that `other` labels the same
+/// way (per part min(area, base area), summed, over the base's total).
+fn label_agreement(base: &PartAreas, other: &PartAreas) -> (f64, String) {
+    let mut least = (1.0f64, String::new());
+    for (name, b) in base {
+        let Some(o) = other.get(name) else { return (0.0, name.clone()) };
+        let total: f64 = b.values().sum();
+        let same: f64 = b.iter().map(|(k, a)| a.min(o.get(k).copied().unwrap_or(0.0))).sum();
+        if same / total.max(1e-300) < least.0 {
+            least = (same / total.max(1e-300), format!("{name}: {b:.4?} before, {o:.4?} now"));
+        }
+    }
+    least
 }
 
 fn tessellate(dir: &Path, density: f64, repeat: usize, json: bool) -> Result<i32, CliError> {

@@ -11,7 +11,7 @@ mod concat;
 mod evaluate;
 mod predict;
 mod predictions;
-mod remesh;
+pub mod remesh;
 mod rules;
 pub mod tables;
 mod train;

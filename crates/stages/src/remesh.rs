@@ -23,6 +23,9 @@ use std::time::{Duration, Instant};
 
 pub struct Remesh;
 
+/// The job log's line of phase timings (JSON after it), which `hangar bench remesh` reads.
+pub const PHASES: &str = "remesh phases: ";
+
 const DEFAULT_TARGETS: [f64; 4] = [0.4, 0.6, 0.8, 1.0];
 
 /// `with:` of `remesh`.
@@ -43,9 +46,19 @@ pub struct RemeshArgs {
     /// Merge the parts' intersecting shells first; default true.
     #[serde(default, deserialize_with = "args::opt")]
     pub union: Option<bool>,
-    /// MeshLab's remeshing iterations; default 10.
+    /// MeshLab's remeshing iterations of the final pass; default 3 (10 kept less of the
+    /// input's area than 3 and took longer: `hangar bench remesh`).
     #[serde(default, deserialize_with = "args::opt")]
     pub iterations: Option<f64>,
+    /// MeshLab's `checksurfdist`: every edge operation of the final pass is tested against
+    /// the surface (within `maxsurfdist`); default true.
+    #[serde(default, deserialize_with = "args::opt")]
+    pub check_surface_distance: Option<bool>,
+    /// A first pass to `prepass` x the target, 3 iterations without the surface test, that
+    /// the final pass starts from (the test on the dense input was most of the time);
+    /// in [0, 1), 0 for none; default 0.8.
+    #[serde(default, deserialize_with = "args::opt")]
+    pub prepass: Option<f64>,
 }
 
 /// `0.4` -> `0.4`, `1` -> `1.0`: stable, readable file-name parts.
@@ -120,7 +133,8 @@ impl TypedBuiltin for Remesh {
     fn version(&self) -> &'static str {
         // 2: quality.json sums edges in a fixed order (byte-reproducible).
         // 3: MeshLab on one OpenMP thread (the same remesh every run).
-        "3"
+        // 4: a prepass without the surface test, then 3 iterations with it (`prepass`).
+        "4"
     }
 
     fn run(&self, args: RemeshArgs, ctx: &mut BuiltinCtx) -> Result<(), BuiltinError> {
@@ -132,7 +146,12 @@ impl TypedBuiltin for Remesh {
         }
         let maxsurfdist = args.maxsurfdist.unwrap_or(0.5);
         let union = args.union.unwrap_or(true);
-        let iterations = args.iterations.unwrap_or(10.0);
+        let iterations = args.iterations.unwrap_or(3.0);
+        let check_surface_distance = args.check_surface_distance.unwrap_or(true);
+        let prepass = args.prepass.unwrap_or(0.8);
+        if !(0.0..1.0).contains(&prepass) {
+            return Err(err(format!("`with.prepass` must be in [0, 1) (0: none), got {prepass}")));
+        }
         let [(_, dir)] = ctx.outs.as_slice() else {
             return Err(err("`remesh` writes one directory out, e.g. outs: [\"build/remesh/${item.stem}/\"]"));
         };
@@ -146,6 +165,7 @@ impl TypedBuiltin for Remesh {
         let raw: Vec<PathBuf> = targets.iter().map(|t| work.join(format!("raw-{}.obj", pct_label(*t)))).collect();
         let job = serde_json::json!({
             "input": input, "union": union, "maxsurfdist_pct": maxsurfdist, "iterations": iterations,
+            "check_surface_distance": check_surface_distance, "prepass": prepass,
             "outputs": targets.iter().zip(&raw).map(|(t, p)| serde_json::json!({"target_pct": t, "path": p})).collect::<Vec<_>>(),
         });
         let job_path = work.join("job.json");
@@ -170,6 +190,7 @@ impl TypedBuiltin for Remesh {
             .env("OMP_NUM_THREADS", "1");
         let t0 = Instant::now();
         let output = run_with_timeout(cmd, ctx.timeout)?;
+        let script_s = t0.elapsed().as_secs_f64();
         let stderr = String::from_utf8_lossy(&output.stderr);
         let result: serde_json::Value = std::fs::read(&result_path)
             .ok()
@@ -194,14 +215,19 @@ impl TypedBuiltin for Remesh {
             (s[0] * s[0] + s[1] * s[1] + s[2] * s[2]).sqrt()
         };
         let mut summary = Vec::new();
+        let (mut transfer_s, mut quality_s) = (0.0, 0.0);
         for (t, p) in targets.iter().zip(&raw) {
             let mut m = hangar_geometry::mesh::read_obj(p).map_err(|e| err(e.to_string()))?;
             if m.triangles.is_empty() {
                 return Err(err(format!("target {t}% produced an empty mesh")));
             }
+            let t1 = Instant::now();
             transfer_labels(&labelled, &mut m);
+            let t2 = Instant::now();
             let name = format!("{stem}-r{}", pct_label(*t));
             let q = quality(&m, t / 100.0 * diag);
+            transfer_s += (t2 - t1).as_secs_f64();
+            quality_s += t2.elapsed().as_secs_f64();
             let mut obj = Vec::new();
             m.write_obj(&mut obj)?;
             std::fs::write(dir.join(format!("{name}.obj")), obj)?;
@@ -214,6 +240,15 @@ impl TypedBuiltin for Remesh {
         }
         std::fs::remove_dir_all(&work)?;
         writeln!(ctx.log, "{}", summary.join("\n"))?;
+        // Where the job's time went, for `hangar bench remesh` (the log, never an output).
+        let outputs = result["outputs"].as_array().map(Vec::as_slice).unwrap_or_default();
+        let sum = |k: &str| outputs.iter().filter_map(|o| o[k].as_f64()).sum::<f64>();
+        let phases = serde_json::json!({
+            "script_s": script_s, "import_s": result["seconds"]["import"], "read_s": result["seconds"]["read"],
+            "union_s": result["seconds"]["union"], "remesh_s": sum("seconds"), "write_s": sum("write_seconds"),
+            "transfer_s": transfer_s, "quality_s": quality_s, "meshes": targets.len(),
+        });
+        writeln!(ctx.log, "{PHASES}{phases}")?;
         Ok(())
     }
 }
