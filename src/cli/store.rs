@@ -4,6 +4,7 @@
 use super::context::Env;
 use super::error::{io_err, CliError};
 use hangar_engine::cache::gc;
+use hangar_util::bytes::human as human_bytes;
 
 pub fn gc(env: &Env, dry_run: bool) -> Result<i32, CliError> {
     let cache = env.open_cache()?;
@@ -66,13 +67,4 @@ pub fn verify(env: &Env, repair: bool) -> Result<i32, CliError> {
         }
     }
     Ok(if r.ok() { 0 } else { 1 })
-}
-
-fn human_bytes(b: u64) -> String {
-    match b {
-        b if b >= 1 << 30 => format!("{:.1} GiB", b as f64 / (1u64 << 30) as f64),
-        b if b >= 1 << 20 => format!("{:.1} MiB", b as f64 / (1u64 << 20) as f64),
-        b if b >= 1 << 10 => format!("{:.1} KiB", b as f64 / 1024.0),
-        b => format!("{b} B"),
-    }
 }

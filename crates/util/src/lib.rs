@@ -1,11 +1,12 @@
 //! The leaf every Hangar crate may use: whole-file replacement (`atomic`), reading user
 //! text and YAML with places for errors (`text`), did-you-mean (`suggest`), the one seeded
-//! generator (`rng`).
+//! generator (`rng`), byte counts for people (`bytes`).
 //!
 //! This crate knows nothing about pipelines, jobs or aircraft, and depends on no other
 //! Hangar crate.
 
 pub mod atomic;
+pub mod bytes;
 pub mod locate;
 pub mod part;
 pub mod rng;

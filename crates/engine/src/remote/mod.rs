@@ -104,14 +104,7 @@ impl RemoteSummary {
     }
 }
 
-pub fn human_bytes(b: u64) -> String {
-    match b {
-        b if b >= 1 << 30 => format!("{:.1} GiB", b as f64 / (1u64 << 30) as f64),
-        b if b >= 1 << 20 => format!("{:.1} MiB", b as f64 / (1u64 << 20) as f64),
-        b if b >= 1 << 10 => format!("{:.1} KiB", b as f64 / 1024.0),
-        b => format!("{b} B"),
-    }
-}
+pub use hangar_util::bytes::human as human_bytes;
 
 #[derive(Default)]
 pub(crate) struct Counters {
