@@ -426,9 +426,17 @@ fn push_then_pull_moves_a_lock_entry_and_gc_keeps_only_what_it_names() {
         assert_eq!(pushed.code, 0, "[{}] {}\n{}", b.name(), pushed.stdout, pushed.stderr);
         assert_eq!(pushed.json["pushed"].as_u64(), Some(4), "[{}] {}", b.name(), pushed.stdout);
 
-        // A clone with the lockfile pulls the outputs without running anything.
+        // A clone with the lockfile pulls the outputs without running anything; before,
+        // `status` says what the remote could supply (the aggregate too: the remote's
+        // records give its upstream outputs, so its key is known).
         let c = Ws::new();
         small_pipeline(&c, 3, "tr a-z A-Z < ${item} > ${out}");
+        let st = output(b.cmd(&c, &["status", "p.yaml", "--json"], "read"));
+        assert_eq!(st.code, 0, "[{}] {}\n{}", b.name(), st.stdout, st.stderr);
+        assert_eq!(st.json["stages"]["work"]["pullable"].as_u64(), Some(3), "[{}] {}", b.name(), st.stdout);
+        assert_eq!(st.json["stages"]["total"]["pullable"].as_u64(), Some(1), "[{}] {}", b.name(), st.stdout);
+        assert_eq!(st.json["up_to_date"], false, "[{}] {}", b.name(), st.stdout);
+        assert!(!c.p("out/001.txt").exists(), "[{}] status placed outputs", b.name());
         std::fs::copy(a.p("hangar.lock"), c.p("hangar.lock")).unwrap();
         let pulled = output(b.cmd(&c, &["pull", "p.yaml", "--only", "work", "--json"], "read"));
         assert_eq!(pulled.code, 0, "[{}] {}\n{}", b.name(), pulled.stdout, pulled.stderr);
