@@ -7,7 +7,7 @@ use hangar_engine::cache::objects::LinkMode;
 use hangar_engine::cache::Cache;
 use hangar_engine::pipeline::overrides::Override;
 use hangar_engine::pipeline::{self, Pipeline};
-use hangar_engine::remote::{self, Remote, RemoteMode};
+use hangar_engine::remote::{self, Remote, RemoteConfig, RemoteMode};
 use std::path::{Path, PathBuf};
 use std::sync::Arc;
 
@@ -59,31 +59,36 @@ impl Env {
         self
     }
 
+    /// The remote `url` names, else the config files' (see `remote::config::resolve`).
+    fn remote_config(&self, url: Option<&str>) -> Result<Option<RemoteConfig>, CliError> {
+        remote::config::resolve(url, self.remote_mode, &self.workspace)
+            .map_err(|e| CliError::new("config", e.to_string()))
+    }
+
+    fn open_remote(cfg: &RemoteConfig) -> Result<Arc<Remote>, CliError> {
+        Ok(Arc::new(Remote::open(cfg).map_err(|e| CliError::new("remote", e.to_string()))?))
+    }
+
     /// The remote cache configured for this workspace (`None` without one, or with mode
     /// `off`). Opening sends nothing; a bad URL or config file is an error here.
     pub fn remote(&self) -> Result<Option<Arc<Remote>>, CliError> {
-        let cfg = remote::config::resolve(self.remote_url.as_deref(), self.remote_mode, &self.workspace)
-            .map_err(|e| CliError::new("config", e.to_string()))?;
-        match cfg {
-            Some(c) if c.mode != RemoteMode::Off => {
-                Ok(Some(Arc::new(Remote::open(&c).map_err(|e| CliError::new("remote", e.to_string()))?)))
-            }
+        match self.remote_config(self.remote_url.as_deref())? {
+            Some(c) if c.mode != RemoteMode::Off => Ok(Some(Env::open_remote(&c)?)),
             _ => Ok(None),
         }
     }
 
     /// The remote, required (`push`, `pull`, `gc --remote`: explicit, so whatever the
-    /// configured mode).
+    /// configured mode). `gc --remote` without a URL takes HANGAR_REMOTE's, as the
+    /// other commands' `--remote` does.
     pub fn require_remote(&self) -> Result<Arc<Remote>, CliError> {
         let url = self.remote_url.clone().or_else(|| std::env::var("HANGAR_REMOTE").ok().filter(|u| !u.is_empty()));
-        let cfg = remote::config::resolve(url.as_deref(), self.remote_mode, &self.workspace)
-            .map_err(|e| CliError::new("config", e.to_string()))?;
-        let Some(cfg) = cfg else {
+        let Some(cfg) = self.remote_config(url.as_deref())? else {
             return Err(CliError::usage(
                 "no remote cache is configured\n  help: pass --remote s3://bucket/prefix (or file:///folder), set HANGAR_REMOTE, or write `remote: { url: ... }` into .hangar.yaml",
             ));
         };
-        Ok(Arc::new(Remote::open(&cfg).map_err(|e| CliError::new("remote", e.to_string()))?))
+        Env::open_remote(&cfg)
     }
 
     /// Loads and validates the pipeline file `path` (relative to the workspace).

@@ -114,7 +114,7 @@ pub fn push(env: &Env, pipeline: &Path, only: &[String]) -> Result<i32, CliError
     }
     let line = format!(
         "pushed {pushed} job(s) to {}: {} new object(s), {}; {} not in the local cache, {failed} failed",
-        remote.url,
+        remote.url(),
         s.pushed_objects,
         human_bytes(s.pushed_bytes),
         missing.len()
@@ -178,7 +178,7 @@ pub fn pull(env: &Env, pipeline: &Path, only: &[String]) -> Result<i32, CliError
     let s = remote.summary();
     let line = format!(
         "pulled {pulled} job(s) from {} ({} object(s), {}); {had} already here; {} placed; {} not on the remote, {} damaged",
-        remote.url,
+        remote.url(),
         s.pulled_objects,
         human_bytes(s.pulled_bytes),
         placed,
@@ -216,7 +216,7 @@ pub fn gc(env: &Env, pipelines: &[PathBuf], dry_run: bool, grace: Duration) -> R
     let verb = if dry_run { "would remove" } else { "removed" };
     outln!(
         "{}: {verb} {} record(s) and {} object(s) ({}); kept {} record(s), {} object(s) ({} younger than {} s)",
-        remote.url,
+        remote.url(),
         r.records_removed,
         r.objects_removed,
         human_bytes(r.bytes_freed),

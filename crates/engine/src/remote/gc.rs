@@ -5,7 +5,7 @@
 
 use super::transfer::RemoteRecord;
 use super::{Remote, RemoteError};
-use futures::StreamExt;
+use futures::TryStreamExt;
 use object_store::{ObjectMeta, ObjectStoreExt};
 use serde::Serialize;
 use std::collections::HashSet;
@@ -32,13 +32,8 @@ impl Remote {
             let net = |e: object_store::Error| shared.classify(&e);
             let store = shared.store.clone();
             let mut report = RemoteGc { dry_run, ..Default::default() };
-            let records: Vec<ObjectMeta> = store
-                .list(Some(&shared.layout.records()))
-                .collect::<Vec<_>>()
-                .await
-                .into_iter()
-                .collect::<Result<_, _>>()
-                .map_err(net)?;
+            let records: Vec<ObjectMeta> =
+                store.list(Some(&shared.layout.records())).try_collect().await.map_err(net)?;
             let mut referenced = HashSet::new();
             let mut doomed = Vec::new();
             for meta in records {
@@ -57,13 +52,8 @@ impl Remote {
                     doomed.push(meta.location);
                 }
             }
-            let objects: Vec<ObjectMeta> = store
-                .list(Some(&shared.layout.objects()))
-                .collect::<Vec<_>>()
-                .await
-                .into_iter()
-                .collect::<Result<_, _>>()
-                .map_err(net)?;
+            let objects: Vec<ObjectMeta> =
+                store.list(Some(&shared.layout.objects())).try_collect().await.map_err(net)?;
             let mut doomed_objects = Vec::new();
             for meta in objects {
                 let parts: Vec<String> = meta.location.parts().map(|p| p.as_ref().to_string()).collect();

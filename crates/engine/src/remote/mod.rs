@@ -239,7 +239,6 @@ impl Shared {
 
 /// One configured remote, open for a run or a command.
 pub struct Remote {
-    pub url: String,
     pub mode: RemoteMode,
     pub(crate) shared: Arc<Shared>,
     rt: Option<tokio::runtime::Runtime>,
@@ -270,7 +269,6 @@ impl Remote {
                 message: format!("cannot start a runtime: {e}"),
             })?;
         Ok(Remote {
-            url: cfg.url.clone(),
             mode: cfg.mode,
             shared: Arc::new(Shared {
                 url: cfg.url.clone(),
@@ -285,6 +283,11 @@ impl Remote {
             rt: Some(rt),
             pushes: Mutex::new(Vec::new()),
         })
+    }
+
+    /// The remote's URL, as configured.
+    pub fn url(&self) -> &str {
+        &self.shared.url
     }
 
     pub fn reads(&self) -> bool {
@@ -305,7 +308,8 @@ impl Remote {
         self.runtime().spawn(async move {
             let _ = tx.send(fut.await);
         });
-        rx.recv().map_err(|_| RemoteError::Other { url: self.url.clone(), message: "a remote task panicked".into() })
+        rx.recv()
+            .map_err(|_| RemoteError::Other { url: self.url().to_string(), message: "a remote task panicked".into() })
     }
 
     pub(crate) fn spawn<F>(&self, fut: F)
@@ -342,7 +346,7 @@ impl Remote {
         let c = &self.shared.counters;
         let l = |a: &AtomicU64| a.load(Ordering::Relaxed);
         RemoteSummary {
-            url: self.url.clone(),
+            url: self.url().to_string(),
             mode: self.mode,
             lookups: l(&c.lookups),
             hits: l(&c.hits),

@@ -121,7 +121,7 @@ async fn download(shared: &Shared, hash: &str, size: u64, dest: &Path) -> Result
 impl Remote {
     /// The entry under `key`, checked against the job's declared `outs`; no objects move.
     pub fn lookup(&self, key: &str, outs: Option<&[String]>) -> Pull {
-        let shared = self.shared.clone();
+        let shared = &self.shared;
         let c = &shared.counters;
         if !self.reads() {
             return Pull::Miss;
@@ -131,12 +131,8 @@ impl Remote {
             return Pull::Failed;
         }
         c.lookups.fetch_add(1, Ordering::Relaxed);
-        let k = key.to_string();
-        let s = shared.clone();
-        let got = match self.block(async move { get_record(&s, &k).await }) {
-            Ok(r) => r,
-            Err(e) => Err(object_store::Error::Generic { store: "remote", source: Box::new(e) }),
-        };
+        let (s, k) = (shared.clone(), key.to_string());
+        let got = self.block(async move { get_record(&s, &k).await }).and_then(|r| r.map_err(|e| shared.classify(&e)));
         let bytes = match got {
             Ok(Some(b)) => b,
             Ok(None) => {
@@ -144,7 +140,7 @@ impl Remote {
                 return Pull::Miss;
             }
             Err(e) => {
-                shared.failed(&shared.classify(&e));
+                shared.failed(&e);
                 c.lookups_failed.fetch_add(1, Ordering::Relaxed);
                 return Pull::Failed;
             }
@@ -271,13 +267,13 @@ impl Remote {
         if !self.shared.available() {
             self.shared.counters.push_failed.fetch_add(1, Ordering::Relaxed);
             return Err(RemoteError::Unreachable {
-                url: self.url.clone(),
+                url: self.shared.url.clone(),
                 message: format!("not asked again after {} failures in a row", super::BREAKER),
             });
         }
         let (shared, objects) = (self.shared.clone(), objects.clone());
         let r = self.block(async move { push_job(&shared, &objects, entry).await })?;
-        self.pushed(r)
+        note_push(&self.shared, r)
     }
 
     /// [`Remote::push`] in the background (the run goes on; [`Remote::wait_pushes`] waits).
@@ -294,10 +290,6 @@ impl Remote {
             let r = push_job(&shared, &objects, entry).await;
             let _ = note_push(&shared, r);
         });
-    }
-
-    fn pushed(&self, r: Result<(), RemoteError>) -> Result<(), RemoteError> {
-        note_push(&self.shared, r)
     }
 }
 
