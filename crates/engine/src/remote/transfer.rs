@@ -57,14 +57,25 @@ impl RemoteRecord {
         }
         for o in &self.record.outputs {
             let inside = Path::new(&o.path).components().all(|c| matches!(c, Component::Normal(_)));
-            let covered =
-                self.record.outs.iter().any(|out| crate::cache::publish::covers(out.trim_end_matches('/'), &o.path));
+            let covered = self.record.outs.iter().any(|out| self.out_holds(out, &o.path));
             let hex = o.hash.len() == 64 && o.hash.bytes().all(|b| b.is_ascii_hexdigit());
             if !(inside && covered && hex) {
                 return Err(format!("its record lists a bad output `{}`", o.path));
             }
         }
         Ok(())
+    }
+
+    /// Whether `path` is a file that out `out` can hold as placing reads it: an out is
+    /// either one file (its own path; never for a `/` out) or a folder of files strictly
+    /// below it, never both (placing cuts the folder's name off each of its files).
+    fn out_holds(&self, out: &str, path: &str) -> bool {
+        let dir = out.trim_end_matches('/');
+        if path != dir {
+            return crate::cache::publish::covers(dir, path);
+        }
+        !out.ends_with('/')
+            && !self.record.outputs.iter().any(|p| p.path != dir && crate::cache::publish::covers(dir, &p.path))
     }
 }
 
@@ -353,5 +364,46 @@ async fn push_job(shared: &Arc<Shared>, objects: &LocalObjects, entry: RemoteRec
             Ok(())
         }
         Err(e) => Err(net(e)),
+    }
+}
+
+#[cfg(test)]
+mod tests {
+    use super::*;
+    use crate::cache::OutputFile;
+
+    fn entry(path: &str) -> RemoteRecord {
+        let record = JobRecord {
+            stage: "s".into(),
+            job: "s[x]".into(),
+            outs: vec!["out/".into()],
+            outputs: vec![OutputFile { path: path.into(), hash: "ab".repeat(32), size: 1, exec: false }],
+            run: Default::default(),
+        };
+        RemoteRecord::new("k", record, vec![])
+    }
+
+    #[test]
+    fn a_remote_record_must_name_its_key_its_outs_and_paths_inside_them() {
+        let outs = ["out/".to_string()];
+        assert_eq!(entry("out/a.txt").check("k", Some(&outs)), Ok(()));
+        assert!(entry("out/a.txt").check("other", Some(&outs)).unwrap_err().contains("names key `k`"));
+        assert!(entry("out/a.txt").check("k", Some(&["elsewhere/".to_string()])).unwrap_err().contains("other outs"));
+        for hostile in ["out/../../etc/passwd", "/etc/passwd", "elsewhere/a.txt", "out"] {
+            let e = entry(hostile).check("k", Some(&outs)).unwrap_err();
+            assert!(e.contains("bad output"), "{hostile}: {e}");
+        }
+        // An out declared without `/` may be one file or a folder, not both at once.
+        let mut file_out = entry("out");
+        file_out.record.outs = vec!["out".into()];
+        assert_eq!(file_out.check("k", None), Ok(()));
+        file_out.record.outputs[0].path = "out/a.txt".into();
+        assert_eq!(file_out.check("k", None), Ok(()));
+        let mut both = file_out.clone();
+        both.record.outputs.push(OutputFile { path: "out".into(), ..both.record.outputs[0].clone() });
+        assert!(both.check("k", None).unwrap_err().contains("bad output"));
+        let mut bad_hash = entry("out/a.txt");
+        bad_hash.record.outputs[0].hash = "../x".into();
+        assert!(bad_hash.check("k", None).is_err());
     }
 }
