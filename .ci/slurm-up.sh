@@ -1,18 +1,21 @@
 #!/usr/bin/env bash
-# A one-node Slurm cluster on localhost for tests/slurm.rs: installs Debian's slurm-wlm and
-# munge (if missing), writes /etc/slurm/slurm.conf for this host, creates the munge key,
-# starts munged, slurmctld and slurmd as root, and waits until `sinfo` shows the node idle.
+# A one-node Slurm cluster on localhost for tests/slurm.rs, with accounting: installs
+# Debian's slurm-wlm, munge, slurmdbd and mariadb-server (if missing), writes
+# /etc/slurm/slurm.conf and slurmdbd.conf for this host, creates the munge key, starts
+# munged, MariaDB (a database and user for slurmdbd), slurmdbd, slurmctld and slurmd as
+# root, registers the cluster, and waits until `sinfo` shows the node idle.
 #
 # Idempotent: packages, key and config are only created when missing or different, and
 # daemons already running are left alone (a node left DOWN/DRAIN is resumed). Needs root.
-# Accounting is off (no slurmdbd): finished jobs stay visible to `scontrol show job` and
-# `squeue --states=all` for MinJobAge seconds.
+# Finished jobs stay visible to `scontrol show job` and `squeue --states=all` for
+# MinJobAge seconds, and to `sacct` (slurmdbd) for good.
 set -euo pipefail
 
 log() { echo "slurm-up: $*" >&2; }
 die() {
     log "error: $*"
-    for f in /var/log/slurm/slurmctld.log /var/log/slurm/slurmd.log /var/log/munge/munged.log; do
+    for f in /var/log/slurm/slurmctld.log /var/log/slurm/slurmd.log /var/log/slurm/slurmdbd.log \
+        /var/log/mysql/hangar-ci.err /var/log/munge/munged.log; do
         if [ -f "$f" ]; then
             echo "---- last lines of $f" >&2
             tail -n 20 "$f" >&2 || true
@@ -28,19 +31,20 @@ host="$(hostname -s)"
 
 # 1. Packages.
 if ! command -v slurmctld >/dev/null || ! command -v slurmd >/dev/null || ! command -v sbatch >/dev/null ||
-    ! command -v munged >/dev/null; then
-    log "installing slurm-wlm and munge"
+    ! command -v munged >/dev/null || ! command -v slurmdbd >/dev/null || ! command -v mariadbd >/dev/null; then
+    log "installing slurm-wlm, munge, slurmdbd and mariadb-server"
     export DEBIAN_FRONTEND=noninteractive
     ok=""
     for i in 1 2 3; do
-        if apt-get update -qq && apt-get install -y -qq --no-install-recommends slurm-wlm munge >/dev/null; then
+        if apt-get update -qq && apt-get install -y -qq --no-install-recommends slurm-wlm munge slurmdbd \
+            mariadb-server >/dev/null; then
             ok=1
             break
         fi
         log "apt-get failed (try $i of 3); retrying in 5 s"
         sleep 5
     done
-    [ -n "$ok" ] || die "cannot install slurm-wlm and munge with apt-get"
+    [ -n "$ok" ] || die "cannot install slurm-wlm, munge, slurmdbd and mariadb-server with apt-get"
 fi
 
 # 2. Munge key and daemon.
@@ -72,11 +76,61 @@ if ! munge -n 2>/dev/null | unmunge >/dev/null 2>&1; then
     munge -n | unmunge >/dev/null || die "munge does not work (munge -n | unmunge failed)"
 fi
 
-# 3. slurm.conf for this host, from what slurmd detects (CPUs, sockets, memory).
+# 3. MariaDB for slurmdbd: a server on the local socket only, a database user for it.
+mkdir -p /run/mysqld /var/log/mysql
+chown mysql:mysql /run/mysqld /var/log/mysql
+if [ ! -d /var/lib/mysql/mysql ]; then
+    log "initialising the MariaDB data directory"
+    mariadb-install-db --user=mysql --datadir=/var/lib/mysql >/dev/null || die "mariadb-install-db failed"
+fi
+if ! mariadb-admin --protocol=socket ping >/dev/null 2>&1; then
+    log "starting MariaDB"
+    setsid /usr/sbin/mariadbd --user=mysql --skip-networking --log-error=/var/log/mysql/hangar-ci.err \
+        </dev/null >/dev/null 2>&1 &
+    for _ in $(seq 1 100); do
+        mariadb-admin --protocol=socket ping >/dev/null 2>&1 && break
+        sleep 0.2
+    done
+    mariadb-admin --protocol=socket ping >/dev/null 2>&1 || die "MariaDB does not answer (mariadb-admin ping)"
+fi
+dbpass=hangar-ci-accounting
+mariadb --protocol=socket -e "CREATE USER IF NOT EXISTS 'slurm'@'localhost' IDENTIFIED BY '$dbpass';
+    GRANT ALL ON slurm_acct_db.* TO 'slurm'@'localhost';" || die "cannot create the slurmdbd database user"
+
+# 4. slurmdbd.conf (secret: root-only) and the accounting daemon.
+mkdir -p /etc/slurm /var/log/slurm /run/slurm
+dbdconf="$(
+    cat <<EOF
+# Written by .ci/slurm-up.sh: accounting for the one-node test cluster.
+AuthType=auth/munge
+DbdHost=localhost
+SlurmUser=root
+PidFile=/run/slurm/slurmdbd.pid
+LogFile=/var/log/slurm/slurmdbd.log
+StorageType=accounting_storage/mysql
+StorageHost=localhost
+StorageUser=slurm
+StoragePass=$dbpass
+StorageLoc=slurm_acct_db
+EOF
+)"
+dbdrestart=""
+if [ ! -f /etc/slurm/slurmdbd.conf ] || [ "$(cat /etc/slurm/slurmdbd.conf)" != "$dbdconf" ]; then
+    log "writing /etc/slurm/slurmdbd.conf"
+    (umask 077 && printf '%s\n' "$dbdconf" >/etc/slurm/slurmdbd.conf)
+    dbdrestart=1
+fi
+chmod 0600 /etc/slurm/slurmdbd.conf
+
+# 5. slurm.conf for this host, from what slurmd detects (CPUs, sockets, memory).
 mkdir -p /etc/slurm /var/spool/slurmctld /var/spool/slurmd /var/log/slurm /run/slurm
 node="$(slurmd -C 2>/dev/null | grep '^NodeName=' | head -n 1)" || true
 [ -n "$node" ] || die "slurmd -C did not describe this node"
-node="$(echo "$node" | sed -E "s/^NodeName=[^ ]+/NodeName=$host/; s/ UpTime=.*//")"
+# The node offers 16 job slots whatever its cores (config_overrides below): test jobs are
+# tiny, and Slurm starts at most one wave of tasks a second on a node, so a fan-out of
+# hundreds of them is bound by slots, not by the CPU.
+node="$(echo "$node" | sed -E "s/^NodeName=[^ ]+/NodeName=$host/; s/ UpTime=.*//;
+    s/ (CPUs|Boards|SocketsPerBoard|CoresPerSocket|ThreadsPerCore)=[0-9]+//g; s/^(NodeName=[^ ]+)/\1 CPUs=16/")"
 conf="$(
     cat <<EOF
 # Written by .ci/slurm-up.sh: a one-node cluster on $host for tests.
@@ -99,11 +153,20 @@ SlurmdLogFile=/var/log/slurm/slurmd.log
 SchedulerType=sched/backfill
 SelectType=select/cons_tres
 SelectTypeParameters=CR_CPU
-AccountingStorageType=accounting_storage/none
-JobAcctGatherType=jobacct_gather/none
+AccountingStorageType=accounting_storage/slurmdbd
+AccountingStorageHost=localhost
+# MaxRSS per step, sampled every second (short test jobs end between samples otherwise).
+JobAcctGatherType=jobacct_gather/linux
+JobAcctGatherFrequency=task=1
 JobCompType=jobcomp/none
-# Finished jobs stay visible to scontrol/squeue for 10 minutes (no slurmdbd here).
+# Finished jobs stay visible to scontrol/squeue for 10 minutes; sacct has them after that.
 MinJobAge=600
+# Room for the submission bench's 10,000 jobs twice over while they are remembered.
+MaxJobCount=50000
+MaxArraySize=1001
+# Start ready tasks as jobs end rather than every few seconds.
+SchedulerParameters=batch_sched_delay=0,sched_min_interval=0
+SlurmdParameters=config_overrides
 KillWait=5
 InactiveLimit=0
 SlurmctldTimeout=30
@@ -137,12 +200,28 @@ stop() {
     fi
 }
 
-if [ -n "$restart" ]; then
+if [ -n "$restart" ] || [ -n "$dbdrestart" ]; then
     stop slurmd
     stop slurmctld
 fi
+if [ -n "$dbdrestart" ]; then
+    stop slurmdbd
+fi
 
-# 4. Daemons.
+# 6. Daemons: slurmdbd first (slurmctld registers with it), then the cluster in it.
+if ! running slurmdbd; then
+    log "starting slurmdbd"
+    /usr/sbin/slurmdbd || die "slurmdbd did not start"
+fi
+for _ in $(seq 1 100); do
+    sacctmgr -n -P show cluster >/dev/null 2>&1 && break
+    sleep 0.2
+done
+sacctmgr -n -P show cluster >/dev/null 2>&1 || die "slurmdbd does not answer (sacctmgr show cluster)"
+if ! sacctmgr -n -P show cluster format=cluster 2>/dev/null | grep -qx hangar-ci; then
+    log "registering cluster hangar-ci with slurmdbd"
+    sacctmgr -i add cluster hangar-ci >/dev/null || die "sacctmgr add cluster failed"
+fi
 if ! running slurmctld; then
     log "starting slurmctld"
     /usr/sbin/slurmctld || die "slurmctld did not start"
@@ -169,7 +248,7 @@ if ! scontrol show slurmd >/dev/null 2>&1; then
     scontrol show slurmd >/dev/null 2>&1 || die "slurmd does not answer (scontrol show slurmd)"
 fi
 
-# 5. Wait for the node to be idle (resume it if an earlier run left it down or drained).
+# 7. Wait for the node to be idle (resume it if an earlier run left it down or drained).
 state=""
 for i in $(seq 1 60); do
     state="$(sinfo -h -n "$host" -o '%T' 2>/dev/null | head -n 1 || true)"

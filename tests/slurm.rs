@@ -2,8 +2,9 @@
 //! a one-node cluster on localhost). Runs when `HANGAR_TEST_SLURM` is set; without it the
 //! Slurm tests print a loud skip note, and fail when `CI` is set (CI must run them).
 //!
-//! Slurm's records are checked with `scontrol show job <id>` (no slurmdbd here, so no
-//! `sacct`): slurm-up.sh sets MinJobAge=600, so finished jobs stay visible for 10 minutes.
+//! Slurm's records are checked with `scontrol show job <id>` (slurm-up.sh sets
+//! MinJobAge=600, so finished jobs stay visible for 10 minutes) and with `sacct`
+//! (slurm-up.sh starts slurmdbd over MariaDB).
 
 mod common;
 use common::Ws;
@@ -109,14 +110,29 @@ fn fanout_runs_through_slurm_then_is_cached() {
     let mut ids = HashSet::new();
     for (job, id, host) in &recs {
         let id = id.as_deref().unwrap_or_else(|| panic!("job {job} has no Slurm id in its record"));
-        assert!(id.chars().all(|c| c.is_ascii_digit()), "{id}");
+        let (array, task) = id.split_once('_').unwrap_or_else(|| panic!("{id} is not an array task"));
+        assert!(array.chars().all(|c| c.is_ascii_digit()) && task.chars().all(|c| c.is_ascii_digit()), "{id}");
         assert!(!host.is_empty());
         let info = scontrol_job(id);
         assert!(info.contains("JobState=COMPLETED"), "Slurm job {id} ({job}):\n{info}");
-        assert!(info.contains(&format!("JobName=hangar:{job}")), "Slurm job {id} is not {job}:\n{info}");
+        let stage = job.split('[').next().unwrap();
+        assert!(info.contains(&format!("JobName=hangar:{stage}#")), "Slurm job {id} is not {job}'s array:\n{info}");
         ids.insert(id.to_string());
     }
-    assert_eq!(ids.len(), 5, "each job is its own Slurm job: {recs:?}");
+    assert_eq!(ids.len(), 5, "each job is its own array task: {recs:?}");
+    // The four ready together were one array: two submissions in all.
+    assert_eq!(r.json["cluster"]["submissions"], 2, "{}", r.stdout);
+    // Every job's id and Slurm's accounting (slurmdbd) are in the run record.
+    let log = ws.hangar(&["log", "--json"]);
+    let run = &log.json["runs"][0]["cluster"];
+    assert_eq!(run["accounting"], "sacct", "{}", log.stdout);
+    let jobs = run["jobs"].as_array().unwrap();
+    assert_eq!(jobs.len(), 5);
+    for j in jobs {
+        assert_eq!(j["state"], "COMPLETED", "{j}");
+        assert_eq!(j["exit_code"], "0:0", "{j}");
+        assert!(ids.contains(j["executor_id"].as_str().unwrap()), "{j}");
+    }
     // The job's stdout log was written on the node, inside the Slurm job.
     let logs = ws.p(&format!("cache/logs/{run_id}/upper"));
     let outs: Vec<String> = std::fs::read_dir(&logs)
@@ -238,4 +254,213 @@ fn remesh_stage_runs_through_slurm() {
     let id = recs[0].1.as_deref().expect("the remesh job has a Slurm id");
     assert!(scontrol_job(id).contains("JobState=COMPLETED"), "{}", scontrol_job(id));
     eprintln!("slurm remesh test: {:.1}s", t0.elapsed().as_secs_f64());
+}
+
+/// Every task Slurm accounted for under array (or job) ids `bases` (sacct, slurmdbd).
+fn sacct_tasks(bases: &[&str]) -> Vec<String> {
+    let out = Command::new("sacct")
+        .args(["-n", "-X", "-P", "-o", "JobID", &format!("--jobs={}", bases.join(","))])
+        .output()
+        .expect("sacct runs");
+    String::from_utf8_lossy(&out.stdout).lines().map(|l| l.trim().to_string()).filter(|l| !l.is_empty()).collect()
+}
+
+/// A PATH entry whose `sbatch` counts its calls into `count` before running Slurm's.
+fn counting_sbatch(ws: &Ws) -> (String, std::path::PathBuf) {
+    let real =
+        String::from_utf8(Command::new("sh").args(["-c", "command -v sbatch"]).output().unwrap().stdout).unwrap();
+    let count = ws.p("sbatch-calls");
+    ws.write("bin/sbatch", &format!("#!/bin/sh\necho call >> '{}'\nexec {} \"$@\"\n", count.display(), real.trim()));
+    use std::os::unix::fs::PermissionsExt;
+    std::fs::set_permissions(ws.p("bin/sbatch"), std::fs::Permissions::from_mode(0o755)).unwrap();
+    (format!("{}:{}", ws.p("bin").display(), std::env::var("PATH").unwrap_or_default()), count)
+}
+
+fn many(ws: &Ws, n: usize) {
+    for i in 0..n {
+        ws.write(&format!("data/item{i:03}.txt"), &format!("item {i}\n"));
+    }
+    ws.write(
+        "p.yaml",
+        r#"inputs:
+  items: { glob: "data/*.txt" }
+stages:
+  upper:
+    foreach: items
+    run: tr a-z A-Z < ${item} > ${out}
+    outs: ["out/upper/${item.stem}.txt"]
+  total:
+    deps: [upper]
+    uses: concat
+    outs: [out/total.txt]
+"#,
+    );
+}
+
+#[test]
+fn a_500_job_fanout_is_a_few_arrays() {
+    if !slurm_enabled() {
+        return;
+    }
+    let _one = SLURM.lock().unwrap_or_else(|e| e.into_inner());
+    let t0 = Instant::now();
+    let ws = Ws::new();
+    many(&ws, 500);
+    let (path, count) = counting_sbatch(&ws);
+    let mut args = vec!["run", "p.yaml", "--json"];
+    args.extend_from_slice(&SLURM_ARGS);
+    let out = ws.cmd(&args).env("PATH", &path).output().unwrap();
+    let stdout = String::from_utf8_lossy(&out.stdout);
+    assert_eq!(out.status.code(), Some(0), "{stdout}\n{}", String::from_utf8_lossy(&out.stderr));
+    let json: serde_json::Value = serde_json::from_str(stdout.trim()).unwrap();
+    assert_eq!(json["jobs"]["ran"], 501, "{stdout}");
+    let calls = std::fs::read_to_string(&count).unwrap().lines().count();
+    assert!(calls <= 5, "{calls} sbatch calls for 501 jobs");
+    assert_eq!(json["cluster"]["submissions"].as_u64(), Some(calls as u64));
+    // Slurm's own records: the upper jobs are tasks of at most four arrays, 500 in all.
+    let recs = records(&ws, json["run_id"].as_str().unwrap());
+    let mut bases: Vec<String> = recs
+        .iter()
+        .filter(|(job, _, _)| job.starts_with("upper["))
+        .map(|(_, id, _)| id.as_deref().unwrap().split('_').next().unwrap().to_string())
+        .collect();
+    bases.sort();
+    bases.dedup();
+    assert!(bases.len() <= 4, "{bases:?}");
+    let tasks = sacct_tasks(&bases.iter().map(String::as_str).collect::<Vec<_>>());
+    assert_eq!(tasks.len(), 500, "Slurm ran each upper task once: {tasks:?}");
+    // The outputs equal a local run's.
+    let local = Ws::new();
+    many(&local, 500);
+    local.run_ok("p.yaml", &[]);
+    assert_eq!(ws.read("out/total.txt"), local.read("out/total.txt"));
+    for i in [0, 249, 499] {
+        let f = format!("out/upper/item{i:03}.txt");
+        assert_eq!(ws.read(&f), local.read(&f), "{f}");
+    }
+    eprintln!("slurm 500-job array test: {:.1}s, {calls} sbatch calls", t0.elapsed().as_secs_f64());
+}
+
+#[test]
+fn a_failed_task_is_retried_alone() {
+    if !slurm_enabled() {
+        return;
+    }
+    let _one = SLURM.lock().unwrap_or_else(|e| e.into_inner());
+    let ws = Ws::new();
+    for i in 0..4 {
+        ws.write(&format!("data/item{i}.txt"), &format!("item {i}\n"));
+    }
+    // item2 fails on its first attempt only; `hold` keeps 60 MB for two seconds (MaxRSS).
+    ws.write(
+        "p.yaml",
+        r#"inputs:
+  items: { glob: "data/*.txt" }
+stages:
+  upper:
+    foreach: items
+    retries: 1
+    run: |
+      if [ "${item.stem}" = item2 ] && [ ! -f first-try-done ]; then touch first-try-done; exit 4; fi
+      tr a-z A-Z < ${item} > ${out}
+    outs: ["out/upper/${item.stem}.txt"]
+  hold:
+    run: python3 -c "x = bytearray(60 << 20); import time; time.sleep(2.5)"; echo held > ${out}
+    outs: [out/hold.txt]
+"#,
+    );
+    let r = ws.run_ok("p.yaml", &SLURM_ARGS);
+    assert_eq!(r.ran(), 5, "{}", r.stdout);
+    assert_eq!(ws.read("out/upper/item2.txt"), "ITEM 2\n");
+    let recs = records(&ws, r.json["run_id"].as_str().unwrap());
+    let id_of = |job: &str| recs.iter().find(|(j, _, _)| j == job).unwrap().1.clone().unwrap();
+    let first = id_of("upper[data/item0.txt]");
+    let retried = id_of("upper[data/item2.txt]");
+    let (fbase, rbase) = (first.split('_').next().unwrap(), retried.split('_').next().unwrap());
+    assert_ne!(fbase, rbase, "the retry is a new submission");
+    // The first array had four tasks; the retry's has the one that failed.
+    assert_eq!(sacct_tasks(&[fbase]).len(), 4, "{:?}", sacct_tasks(&[fbase]));
+    assert_eq!(sacct_tasks(&[rbase]), vec![format!("{rbase}_0")]);
+    let rec = recs.iter().find(|(j, _, _)| j == "upper[data/item2.txt]").unwrap();
+    assert_eq!(rec.1.as_deref(), Some(retried.as_str()));
+    // sacct's figures: the failed first attempt is Slurm's business; the jobs that ran
+    // are accounted, and the memory peak of `hold` is seen.
+    let log = ws.hangar(&["log", "--json"]);
+    let cluster = &log.json["runs"][0]["cluster"];
+    assert_eq!(cluster["accounting"], "sacct", "{}", log.stdout);
+    let hold = cluster["jobs"].as_array().unwrap().iter().find(|j| j["job"] == "hold").expect("hold is accounted");
+    assert!(hold["max_rss_bytes"].as_u64().unwrap_or(0) > 40 << 20, "{hold}");
+    assert!(hold["elapsed_s"].as_f64().unwrap() >= 2.0, "{hold}");
+    assert!(cluster["stages"]["hold"]["cpu_hours"].as_f64().unwrap() > 0.0, "{cluster}");
+}
+
+#[test]
+fn a_killed_orchestrator_is_reattached_not_resubmitted() {
+    if !slurm_enabled() {
+        return;
+    }
+    let _one = SLURM.lock().unwrap_or_else(|e| e.into_inner());
+    let t0 = Instant::now();
+    let ws = Ws::new();
+    for i in 0..6 {
+        ws.write(&format!("data/item{i}.txt"), &format!("item {i}\n"));
+    }
+    ws.write(
+        "p.yaml",
+        r#"inputs:
+  items: { glob: "data/*.txt" }
+stages:
+  slow:
+    foreach: items
+    run: sleep 4; tr a-z A-Z < ${item} > ${out}
+    outs: ["out/slow/${item.stem}.txt"]
+  total:
+    deps: [slow]
+    uses: concat
+    outs: [out/total.txt]
+"#,
+    );
+    // Two tasks at a time, so some are pending and some running when the kill comes.
+    let mut args = vec!["run", "p.yaml", "--slurm-array-limit", "2"];
+    args.extend_from_slice(&SLURM_ARGS);
+    let mut child = ws.spawn(&args);
+    // Wait until the submission is recorded with its id, then SIGKILL the orchestrator.
+    let ledger = hangar::cache::submissions::Ledger::new(&ws.p("cache"));
+    let t = Instant::now();
+    let sub = loop {
+        if let Some(s) = ledger.load().into_iter().find(|s| s.cluster_id.is_some()) {
+            break s;
+        }
+        assert!(t.elapsed().as_secs() < 30, "no submission was recorded");
+        std::thread::sleep(std::time::Duration::from_millis(50));
+    };
+    std::thread::sleep(std::time::Duration::from_millis(1500));
+    child.kill().unwrap();
+    child.wait().unwrap();
+    let array = sub.cluster_id.clone().unwrap();
+    assert_eq!(sub.tasks.len(), 6);
+
+    // status shows the dead run's jobs in flight, with their ids.
+    let st = ws.hangar(&["status", "p.yaml", "--json"]);
+    let in_flight = st.json["cluster_jobs"].as_array().unwrap_or_else(|| panic!("{}", st.stdout));
+    assert!(!in_flight.is_empty(), "{}", st.stdout);
+    assert!(in_flight.iter().all(|j| j["executor_id"].as_str().unwrap().starts_with(&format!("{array}_"))));
+
+    let r = ws.run_ok("p.yaml", &SLURM_ARGS);
+    assert_eq!(r.ran(), 7, "{}", r.stdout);
+    assert_eq!(r.json["cluster"]["reattached"], 6, "{}", r.stdout);
+    assert_eq!(r.json["cluster"]["submissions"], 1, "only `total` was submitted: {}", r.stdout);
+    // Slurm ran each slow task once, under the first run's array.
+    assert_eq!(sacct_tasks(&[&array]).len(), 6, "{:?}", sacct_tasks(&[&array]));
+    let recs = records(&ws, r.json["run_id"].as_str().unwrap());
+    for (job, id, _) in recs.iter().filter(|(j, _, _)| j.starts_with("slow[")) {
+        assert!(id.as_deref().unwrap().starts_with(&format!("{array}_")), "{job} ran as {id:?}");
+    }
+    for i in 0..6 {
+        assert_eq!(ws.read(&format!("out/slow/item{i}.txt")), format!("ITEM {i}\n"));
+    }
+    assert!(ledger.load().is_empty(), "every record was handed back: {:?}", ledger.load());
+    let again = ws.run_ok("p.yaml", &SLURM_ARGS);
+    assert_eq!(again.ran(), 0, "{}", again.stdout);
+    eprintln!("slurm re-attach test: {:.1}s", t0.elapsed().as_secs_f64());
 }

@@ -44,9 +44,15 @@ pub struct Cli {
 pub enum Command {
     /// Run a pipeline: only the jobs whose inputs changed.
     Run(RunArgs),
-    /// Runs one job spec on this host (the Slurm executor's batch scripts call it).
+    /// Runs one job spec on this host, or the task `SLURM_ARRAY_TASK_ID` of a recorded
+    /// submission (the Slurm executor's batch scripts call it).
     #[command(hide = true)]
-    ExecJob { spec: PathBuf },
+    ExecJob {
+        #[arg(required_unless_present = "submission")]
+        spec: Option<PathBuf>,
+        #[arg(long, conflicts_with = "spec")]
+        submission: Option<PathBuf>,
+    },
     /// Per stage: jobs up to date, stale (and why), missing.
     Status {
         #[arg(default_value = DEFAULT_PIPELINE)]
@@ -260,9 +266,9 @@ pub struct RunArgs {
     /// Show what would run, and why, without running or restoring anything.
     #[arg(short = 'n', long)]
     pub dry_run: bool,
-    /// Where jobs run: `local` processes, or `slurm` (one `sbatch` per job; the cache
-    /// must be on a file system the nodes share; --jobs, the cpus in flight, is then 512
-    /// unless given).
+    /// Where jobs run: `local` processes, or `slurm` (jobs ready together go as job
+    /// arrays; the cache must be on a file system the nodes share; --jobs, the cpus in
+    /// flight, is then 512 unless given).
     #[arg(long, value_enum, default_value_t = ExecutorKind::Local)]
     pub executor: ExecutorKind,
     /// Slurm partition (`sbatch --partition`).
@@ -277,6 +283,12 @@ pub struct RunArgs {
     /// Seconds between Slurm status polls (one `squeue` call for all jobs in flight).
     #[arg(long, default_value_t = 1.0)]
     pub slurm_poll: f64,
+    /// At most N tasks of one Slurm job array run at once (`--array=...%N`).
+    #[arg(long, value_name = "N")]
+    pub slurm_array_limit: Option<u32>,
+    /// One `sbatch` per job instead of job arrays.
+    #[arg(long)]
+    pub no_slurm_arrays: bool,
     /// Override a param for this run (repeatable): `--set train.epochs=40`. The value keeps
     /// the kind of the file's (a number stays a number); only jobs reading it re-run.
     #[arg(long = "set", value_name = "KEY=VALUE")]
@@ -338,6 +350,9 @@ impl RunArgs {
         if slurm && !(poll.is_finite() && poll > 0.0 && poll <= 86400.0) {
             return Err(CliError::usage("--slurm-poll must be a positive number of seconds, at most 86400 (a day)"));
         }
+        if slurm && self.slurm_array_limit == Some(0) {
+            return Err(CliError::usage("--slurm-array-limit must be at least 1"));
+        }
         let slurm = slurm.then(|| {
             let hangar = std::env::current_exe().unwrap_or_else(|_| PathBuf::from("hangar"));
             SlurmConfig {
@@ -345,7 +360,9 @@ impl RunArgs {
                 account: self.account,
                 extra: self.slurm_args,
                 poll: std::time::Duration::from_secs_f64(poll).max(hangar_engine::exec::slurm::MIN_POLL),
-                hangar,
+                arrays: !self.no_slurm_arrays,
+                array_limit: self.slurm_array_limit,
+                ..SlurmConfig::new(hangar)
             }
         });
         let jobs = self.jobs.unwrap_or_else(|| {

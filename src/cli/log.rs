@@ -49,6 +49,19 @@ fn print_human(r: &RunRecord) {
         let set = (!set.is_empty()).then(|| format!("set {}", set.join(" "))).into_iter();
         outln!("    {}", name.chain(set).collect::<Vec<_>>().join("  "));
     }
+    if let Some(c) = &r.cluster {
+        let hours: f64 = c.stages.values().map(|s| s.cpu_hours).sum();
+        let rss = c.stages.values().filter_map(|s| s.max_rss_bytes).max();
+        outln!(
+            "    {}: {} job(s) in {} submission(s){}, {hours:.3} core-hours{} ({})",
+            c.executor,
+            c.jobs.len(),
+            c.submissions,
+            if c.reattached > 0 { format!(", {} re-attached", c.reattached) } else { String::new() },
+            rss.map(|b| format!(", MaxRSS {}", hangar_util::bytes::human(b))).unwrap_or_default(),
+            c.accounting
+        );
+    }
     for (file, m) in r.metrics.iter().flatten() {
         let shown: Vec<String> = m
             .iter()

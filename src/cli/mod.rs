@@ -11,6 +11,7 @@ mod aircraft;
 mod args;
 mod bench;
 mod checkout;
+mod cluster;
 mod compare;
 mod compare_stages;
 mod conformal;
@@ -71,8 +72,13 @@ fn dispatch(cli: Cli) -> Result<i32, CliError> {
             let env = env.with_remote(&a.remote);
             run::run(&env, a.validate(env.json)?)
         }
-        Command::ExecJob { spec } => {
-            Ok(hangar_engine::exec::slurm::exec_job(&spec, Arc::new(hangar_stages::registry())))
+        Command::ExecJob { spec, submission } => {
+            let registry = Arc::new(hangar_stages::registry());
+            Ok(match (submission, spec) {
+                (Some(file), _) => hangar_engine::exec::slurm::exec_submission(&file, registry),
+                (None, Some(spec)) => hangar_engine::exec::slurm::exec_job(&spec, registry),
+                (None, None) => 2,
+            })
         }
         Command::Status { pipeline, remote } => status::status(&env.with_remote(&remote), &pipeline),
         Command::Push(a) => remote::push(&env.with_remote(&a.remote), &a.pipeline, &a.only),

@@ -4,6 +4,7 @@
 
 use super::context::Env;
 use super::error::{io_err, CliError};
+use hangar_engine::cache::submissions::Ledger;
 use hangar_engine::cache::Cache;
 use hangar_engine::exec::local::LocalExecutor;
 use hangar_engine::exec::progress::ProgressMode;
@@ -43,17 +44,26 @@ pub fn schedule(
     slurm: Option<&SlurmConfig>,
 ) -> Result<RunOutcome, CliError> {
     let registry = Arc::new(hangar_stages::registry());
+    let mut cluster = None;
     let executor: Arc<dyn hangar_engine::exec::Executor> = match slurm {
         Some(cfg) if !opts.dry_run => {
-            hangar_engine::exec::slurm::preflight(cfg).map_err(|e| CliError::new("slurm", e.to_string()))?;
-            Arc::new(SlurmExecutor::new(cfg.clone()))
+            let mut cfg = cfg.clone();
+            hangar_engine::exec::slurm::preflight(&mut cfg).map_err(|e| CliError::new("slurm", e.to_string()))?;
+            let e = Arc::new(SlurmExecutor::new(cfg, Ledger::new(&cache.dir)));
+            cluster = Some(e.clone());
+            e
         }
         _ => Arc::new(LocalExecutor::new(registry.clone()).with_processes(cache.processes.clone())),
     };
     let rt = runtime()?;
     let remote = env.remote()?;
     let sched = Scheduler::new(p, cache, &env.workspace, opts, registry, executor)?.with_remote(remote);
-    let out = rt.block_on(sched.run())?;
+    let mut out = rt.block_on(sched.run())?;
+    drop(rt);
+    if let Some(slurm) = cluster {
+        slurm.close();
+        out.cluster = Some(super::cluster::record(p, &out, &slurm.summary()));
+    }
     if let Some(message) = out.index_error {
         let help = if message.contains("No space left") {
             format!(

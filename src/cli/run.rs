@@ -119,6 +119,7 @@ fn record(env: &Env, p: &Pipeline, out: &RunOutcome) -> RunRecord {
         name: None,
         overrides: Default::default(),
         remote: out.remote.clone(),
+        cluster: out.cluster.clone(),
         would_run: dry.then(|| {
             out.jobs
                 .iter()

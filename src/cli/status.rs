@@ -5,7 +5,9 @@
 use super::context::Env;
 use super::error::CliError;
 use super::plan;
+use hangar_engine::cache::submissions::Ledger;
 use hangar_engine::exec::scheduler::{JobResult, RunOutcome};
+use hangar_engine::exec::slurm;
 use hangar_engine::pipeline::Pipeline;
 use indexmap::IndexMap;
 use serde::Serialize;
@@ -39,12 +41,25 @@ pub fn status(env: &Env, path: &Path) -> Result<i32, CliError> {
     // Every GPU job counts as placeable: status asks what is stale, not what fits here.
     let out = plan::schedule(env, &p, &cache, plan::dry_options(u32::MAX), None)?;
     let stages = by_stage(&p, &out);
+    // Cluster jobs a run submitted and did not see end (its orchestrator died): the next
+    // `hangar run --executor slurm` waits on them instead of submitting them again.
+    let ledger = Ledger::new(&cache.dir);
+    let in_flight = if ledger.load().is_empty() { vec![] } else { slurm::in_flight(&ledger) };
     if env.json {
         let all_fresh =
             stages.values().all(|s| s.stale == 0 && s.missing == 0 && s.pullable == 0 && !s.pending_expansion);
-        outln!("{}", serde_json::json!({ "pipeline": p.id, "up_to_date": all_fresh, "stages": stages }));
+        outln!(
+            "{}",
+            serde_json::json!({ "pipeline": p.id, "up_to_date": all_fresh, "stages": stages, "cluster_jobs": in_flight })
+        );
     } else {
         print_human(&stages);
+        if !in_flight.is_empty() {
+            outln!("in flight on Slurm ({} job(s), re-attached by the next run):", in_flight.len());
+            for j in &in_flight {
+                outln!("  {} {} {}", j.executor_id, j.state, j.job);
+            }
+        }
     }
     Ok(0)
 }

@@ -22,6 +22,7 @@ pub mod orphans;
 pub mod publish;
 pub mod run_jobs;
 pub mod runs;
+pub mod submissions;
 
 use crate::fingerprint::{Fingerprinter, Hash};
 use journal::Journal;
@@ -189,8 +190,10 @@ impl Cache {
         // anything else is touched (they may still write into tmp/).
         let processes = orphans::ProcessRegistry::new(dir);
         let mut recovery = Recovery { orphans_stopped: processes.reap(), ..Default::default() };
-        // Whatever is in tmp/ belongs to a run that was killed.
-        let _ = std::fs::remove_dir_all(dir.join("tmp"));
+        // Whatever is in tmp/ belongs to a run that was killed, except the staging
+        // directories of cluster jobs it submitted (they may still be running: a later run
+        // re-attaches to them).
+        submissions::sweep_tmp_keeping(&dir.join("tmp"), &submissions::Ledger::new(dir).staging_dirs());
         let placements = PlacementLog::open(dir.join("placing.log"));
         recovery.temps_removed = placements.sweep(true);
         let db =

@@ -104,6 +104,57 @@ pub struct RunRecord {
     /// What the remote cache did (absent without one).
     #[serde(default, skip_serializing_if = "Option::is_none")]
     pub remote: Option<crate::remote::RemoteSummary>,
+    /// Cluster runs only: submissions, each job's cluster id and accounting.
+    #[serde(default, skip_serializing_if = "Option::is_none")]
+    pub cluster: Option<ClusterRecord>,
+}
+
+/// What a cluster executor did in a run, with the cluster's own accounting of each job.
+#[derive(Debug, Clone, Default, PartialEq, Serialize, Deserialize)]
+#[serde(default)]
+pub struct ClusterRecord {
+    /// `slurm`.
+    pub executor: String,
+    /// Where the figures come from: `sacct`, or why only `scontrol` could say.
+    pub accounting: String,
+    /// `sbatch` calls this run made.
+    pub submissions: usize,
+    /// Jobs of a dead orchestrator this run waited on instead of submitting again.
+    pub reattached: usize,
+    /// Per stage (file order), the jobs that ran on the cluster.
+    pub stages: IndexMap<String, ClusterStage>,
+    /// Every job that ran on the cluster, in the order they finished.
+    pub jobs: Vec<ClusterJob>,
+}
+
+#[derive(Debug, Clone, Default, PartialEq, Serialize, Deserialize)]
+#[serde(default)]
+pub struct ClusterStage {
+    pub jobs: usize,
+    /// Allocated core-hours (elapsed x cpus), what the cluster charges.
+    pub cpu_hours: f64,
+    /// The largest MaxRSS among the stage's jobs (absent without sacct).
+    #[serde(skip_serializing_if = "Option::is_none")]
+    pub max_rss_bytes: Option<u64>,
+}
+
+#[derive(Debug, Clone, Default, PartialEq, Serialize, Deserialize)]
+#[serde(default)]
+pub struct ClusterJob {
+    pub job: String,
+    pub stage: String,
+    /// The cluster's id: `<array id>_<index>` for an array task.
+    pub executor_id: String,
+    /// Slurm's final state (`COMPLETED`, `FAILED`, ...; absent when it did not say).
+    pub state: Option<String>,
+    /// `code:signal`.
+    pub exit_code: Option<String>,
+    pub elapsed_s: Option<f64>,
+    /// Allocated core-seconds.
+    pub cpu_s: Option<f64>,
+    pub max_rss_bytes: Option<u64>,
+    /// Submitted by an orchestrator that died; this run re-attached to it.
+    pub reattached: bool,
 }
 
 impl RunRecord {
@@ -167,6 +218,7 @@ mod tests {
             name: None,
             overrides: Default::default(),
             remote: None,
+            cluster: None,
         }
     }
 

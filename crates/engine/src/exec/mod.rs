@@ -40,6 +40,10 @@ pub struct JobSpec {
     /// The managed Python environment the job runs in, made ready before it starts.
     #[serde(default)]
     pub python_env: Option<PythonEnvRef>,
+    /// The job's key (what a cluster executor re-attaches a dead run's task by); set when
+    /// the attempt starts.
+    #[serde(default)]
+    pub key: String,
 }
 
 #[derive(Debug, Clone, Serialize, Deserialize)]

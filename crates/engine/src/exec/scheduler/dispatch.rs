@@ -88,6 +88,7 @@ pub fn render_spec(
             Some(req) => Some(PythonEnvRef { hash: python.hash(places.ws, req)?, requirements: places.ws.join(req) }),
             None => None,
         },
+        key: n.key.clone().unwrap_or_default(),
     })
 }
 
@@ -142,6 +143,7 @@ impl Dispatch {
     pub async fn run(self) -> Finished {
         let Dispatch { job, mut spec, key, latest, outs, attempts, run_id, executor, publisher, envs } = self;
         let started_ms = now_ms();
+        spec.key.clone_from(&key);
         let env_ready = match spec.python_env.clone() {
             None => Ok(()),
             Some(pe) => envs.ensure(&pe.hash, &pe.requirements).await.map_err(|e| e.to_string()).map(|dir| {

@@ -611,6 +611,7 @@ impl<'a> Scheduler<'a> {
             wall_s: self.started.elapsed().as_secs_f64(),
             index_error: self.index_error,
             remote,
+            cluster: None,
         }
     }
 }

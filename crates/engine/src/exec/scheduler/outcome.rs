@@ -99,6 +99,9 @@ pub struct RunOutcome {
     /// What the remote cache did, when one is configured.
     #[serde(skip_serializing_if = "Option::is_none")]
     pub remote: Option<crate::remote::RemoteSummary>,
+    /// What the cluster executor did (its caller fills this in after the run).
+    #[serde(skip_serializing_if = "Option::is_none")]
+    pub cluster: Option<crate::cache::runs::ClusterRecord>,
 }
 
 #[cfg(test)]
