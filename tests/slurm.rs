@@ -396,6 +396,17 @@ stages:
 
 #[test]
 fn a_killed_orchestrator_is_reattached_not_resubmitted() {
+    killed_orchestrator(false);
+}
+
+/// The orchestrator died after `sbatch` but before it recorded the id: the record's job
+/// name finds the array.
+#[test]
+fn a_submission_without_its_id_is_found_by_name() {
+    killed_orchestrator(true);
+}
+
+fn killed_orchestrator(forget_id: bool) {
     if !slurm_enabled() {
         return;
     }
@@ -439,12 +450,19 @@ stages:
     child.wait().unwrap();
     let array = sub.cluster_id.clone().unwrap();
     assert_eq!(sub.tasks.len(), 6);
+    if forget_id {
+        let mut first = sub.clone();
+        first.cluster_id = None;
+        ledger.record(&first).unwrap();
+    }
 
     // status shows the dead run's jobs in flight, with their ids.
-    let st = ws.hangar(&["status", "p.yaml", "--json"]);
-    let in_flight = st.json["cluster_jobs"].as_array().unwrap_or_else(|| panic!("{}", st.stdout));
-    assert!(!in_flight.is_empty(), "{}", st.stdout);
-    assert!(in_flight.iter().all(|j| j["executor_id"].as_str().unwrap().starts_with(&format!("{array}_"))));
+    if !forget_id {
+        let st = ws.hangar(&["status", "p.yaml", "--json"]);
+        let in_flight = st.json["cluster_jobs"].as_array().unwrap_or_else(|| panic!("{}", st.stdout));
+        assert!(!in_flight.is_empty(), "{}", st.stdout);
+        assert!(in_flight.iter().all(|j| j["executor_id"].as_str().unwrap().starts_with(&format!("{array}_"))));
+    }
 
     let r = ws.run_ok("p.yaml", &SLURM_ARGS);
     assert_eq!(r.ran(), 7, "{}", r.stdout);
@@ -462,5 +480,5 @@ stages:
     assert!(ledger.load().is_empty(), "every record was handed back: {:?}", ledger.load());
     let again = ws.run_ok("p.yaml", &SLURM_ARGS);
     assert_eq!(again.ran(), 0, "{}", again.stdout);
-    eprintln!("slurm re-attach test: {:.1}s", t0.elapsed().as_secs_f64());
+    eprintln!("slurm re-attach test (id forgotten: {forget_id}): {:.1}s", t0.elapsed().as_secs_f64());
 }

@@ -87,6 +87,12 @@ pub enum BenchCommand {
         #[arg(long, default_value = "cpu")]
         device: String,
     },
+    /// Submitting N jobs to the Slurm cluster on PATH: job arrays, then one `sbatch` per
+    /// job (held, then cancelled: submission alone is measured).
+    Slurm {
+        #[arg(long, default_value_t = 10_000)]
+        jobs: usize,
+    },
     /// Reading and tessellating every `.vsp3` in a folder (target: the ten models in < 2 s).
     Tessellate {
         #[arg(long, default_value = "../shared/data/autosurf-base")]
@@ -178,6 +184,7 @@ pub fn run(which: BenchCommand, json: bool) -> Result<i32, CliError> {
             Ok(0)
         }
         BenchCommand::Remesh { dir, limit } => remesh(&dir, limit, json),
+        BenchCommand::Slurm { jobs } => super::bench_slurm::run(jobs.max(1), json),
         BenchCommand::Train { preset, model, meshes, vertices, epochs, face_budget, device } => {
             let kind = match model.as_str() {
                 "gat" => hangar_seg::model::ModelKind::Gat,

@@ -10,6 +10,7 @@ mod out;
 mod aircraft;
 mod args;
 mod bench;
+mod bench_slurm;
 mod checkout;
 mod cluster;
 mod compare;

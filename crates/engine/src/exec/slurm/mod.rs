@@ -45,7 +45,6 @@ use tokio::sync::oneshot;
 
 /// File names inside a job's staging directory.
 pub const SPEC_FILE: &str = ".hangar-spec.json";
-pub const SCRIPT_FILE: &str = ".hangar-job.sh";
 pub const RESULT_FILE: &str = ".hangar-result.json";
 
 /// The shortest poll interval accepted (the rate bound on `squeue` calls).
