@@ -115,10 +115,17 @@ impl Ledger {
 
 /// Empties `tmp` except for the directories in `keep` (and the folders above them).
 pub fn sweep_tmp_keeping(tmp: &Path, keep: &HashSet<PathBuf>) {
-    if keep.is_empty() {
-        let _ = std::fs::remove_dir_all(tmp);
-        return;
-    }
+    // Compared as real paths: a record written through `../cache` names the same folder as
+    // one written through `/home/u/cache`.
+    let keep: HashSet<PathBuf> = keep.iter().filter_map(|p| std::fs::canonicalize(p).ok()).collect();
+    let tmp = match std::fs::canonicalize(tmp) {
+        Ok(t) if !keep.is_empty() => t,
+        _ => {
+            let _ = std::fs::remove_dir_all(tmp);
+            return;
+        }
+    };
+    let (tmp, keep) = (&tmp, &keep);
     fn walk(dir: &Path, keep: &HashSet<PathBuf>) {
         let Ok(entries) = std::fs::read_dir(dir) else { return };
         for e in entries.flatten() {
@@ -168,7 +175,8 @@ mod tests {
             cluster_id: None,
             array: true,
             submitted_ms: 1,
-            tasks: vec![task(&kept)],
+            // Another spelling of the same folder: the sweep compares real paths.
+            tasks: vec![task(&tmp.join("run2/../run1/3"))],
         };
         ledger.record(&s).unwrap();
         assert_eq!(s.task_id(0), None);

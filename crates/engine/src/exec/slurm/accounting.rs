@@ -177,13 +177,12 @@ pub fn collect(ids: &[String]) -> (Source, HashMap<String, Accounted>) {
         }
         std::thread::sleep(Duration::from_millis(500));
     }
+    // `scontrol show job` takes one id: ask for every job the controller has, once.
+    let wanted: std::collections::HashSet<&String> = ids.iter().collect();
     let mut all = HashMap::new();
-    for chunk in bases.chunks(500) {
-        let mut args = vec!["-o".to_string(), "show".into(), "job".into()];
-        args.push(chunk.join(","));
-        if let Ok(o) = Command::new("scontrol").args(&args).output() {
-            all.extend(parse_scontrol(&String::from_utf8_lossy(&o.stdout)));
-        }
+    if let Ok(o) = Command::new("scontrol").args(["-o", "show", "job"]).output() {
+        all = parse_scontrol(&String::from_utf8_lossy(&o.stdout));
+        all.retain(|id, _| wanted.contains(id));
     }
     if why.is_empty() {
         why = "sacct failed".into();

@@ -455,50 +455,119 @@ impl SlurmExecutor {
     /// Slurm says their tasks ended (their staging goes with the next sweep); tasks still
     /// pending or running keep their record for a later run.
     pub fn close(&self) {
-        let unclaimed: Vec<(String, usize, Option<String>)> = {
+        // Records that never got their id: the name says whether Slurm has them.
+        let nameless: Vec<(String, String)> = {
+            let st = self.state.lock().unwrap();
+            st.open
+                .iter()
+                .filter(|(_, o)| o.inherited && o.sub.cluster_id.is_none() && !o.outstanding.is_empty())
+                .map(|(tok, o)| (tok.clone(), o.sub.job_name.clone()))
+                .collect()
+        };
+        for (tok, name) in nameless {
+            match lookup_name(&name) {
+                // Never submitted: nothing can write its staging.
+                Ok(None) => {
+                    let mut st = self.state.lock().unwrap();
+                    let all: Vec<usize> =
+                        st.open.get(&tok).map(|o| o.outstanding.iter().copied().collect()).unwrap_or_default();
+                    for i in all {
+                        st.resolve(&self.ledger, &tok, i);
+                    }
+                }
+                Ok(Some(id)) => {
+                    let mut st = self.state.lock().unwrap();
+                    if let Some(o) = st.open.get_mut(&tok) {
+                        o.sub.cluster_id = Some(id);
+                        let _ = self.ledger.record(&o.sub);
+                    }
+                }
+                Err(_) => {}
+            }
+        }
+        let unclaimed: Vec<(String, usize, String)> = {
             let st = self.state.lock().unwrap();
             st.open
                 .iter()
                 .filter(|(_, o)| o.inherited)
-                .flat_map(|(tok, o)| o.outstanding.iter().map(move |&i| (tok.clone(), i, o.sub.task_id(i))))
+                .flat_map(|(tok, o)| {
+                    o.outstanding.iter().filter_map(move |&i| o.sub.task_id(i).map(|id| (tok.clone(), i, id)))
+                })
                 .collect()
         };
         if unclaimed.is_empty() {
             return;
         }
-        let ids: Vec<String> = unclaimed.iter().filter_map(|(_, _, id)| id.clone()).collect();
-        let active = active_tasks(&ids);
+        let ids: Vec<String> = unclaimed.iter().map(|(_, _, id)| id.clone()).collect();
+        // Slurm cannot be asked: keep every record (its tasks may be running).
+        let Some(states) = task_states(&ids) else { return };
         let mut st = self.state.lock().unwrap();
         for (tok, i, id) in unclaimed {
-            if id.as_ref().is_none_or(|id| !active.contains(id)) {
+            let active = states.get(&id).is_some_and(|(s, _)| !matches!(classify(s), SlurmState::Done(_)));
+            if !active {
                 st.resolve(&self.ledger, &tok, i);
             }
         }
     }
 }
 
-/// The ids among `ids` that Slurm has pending or running (one `squeue` call).
-pub fn active_tasks(ids: &[String]) -> HashSet<String> {
-    task_states(ids)
-        .into_iter()
-        .filter(|(_, (s, _))| !matches!(classify(s), SlurmState::Done(_)))
-        .map(|(id, _)| id)
-        .collect()
-}
+/// Base ids per `squeue`/`sacct` call: command lines stay far below the kernel's limits.
+const IDS_PER_CALL: usize = 1000;
 
-/// `squeue -r` states of the arrays (and jobs) `ids` belong to: task id -> (state, node).
-pub fn task_states(ids: &[String]) -> HashMap<String, (String, String)> {
-    if ids.is_empty() {
-        return HashMap::new();
-    }
+/// The `squeue -r` states of the arrays (and jobs) `ids` belong to: task id -> (state,
+/// node); `None` when Slurm could not be asked. Tasks Slurm has forgotten are absent.
+pub fn task_states(ids: &[String]) -> Option<HashMap<String, (String, String)>> {
     let mut bases: Vec<&str> = ids.iter().map(|i| accounting::base_id(i)).collect();
     bases.sort();
     bases.dedup();
-    std::process::Command::new("squeue")
-        .args(["-r", "-h", "--states=all", "-o", "%i|%T|%N", &format!("--jobs={}", bases.join(","))])
+    let mut all = HashMap::new();
+    for chunk in bases.chunks(IDS_PER_CALL) {
+        let o = std::process::Command::new("squeue")
+            .args(["-r", "-h", "--states=all", "-o", "%i|%T|%N", &format!("--jobs={}", chunk.join(","))])
+            .output()
+            .ok()?;
+        let err = String::from_utf8_lossy(&o.stderr);
+        if !o.status.success() && !err.contains("Invalid job id") {
+            return None;
+        }
+        all.extend(parse_states(&String::from_utf8_lossy(&o.stdout)));
+    }
+    Some(all)
+}
+
+/// The array (or job) id Slurm gave the submission named `name`: `squeue`, then `sacct`.
+/// `Ok(None)`: neither knows it (it was never submitted); `Err`: Slurm could not be asked.
+pub fn lookup_name(name: &str) -> Result<Option<String>, String> {
+    let first_id = |out: &[u8]| {
+        String::from_utf8_lossy(out)
+            .lines()
+            .map(|l| accounting::base_id(l.trim()).to_string())
+            .find(|l| !l.is_empty() && l.chars().all(|c| c.is_ascii_digit()))
+    };
+    let name_arg = format!("--name={name}");
+    let q = std::process::Command::new("squeue")
+        .args(["-h", "--states=all", &name_arg, "-o", "%F"])
         .output()
-        .map(|o| parse_states(&String::from_utf8_lossy(&o.stdout)))
-        .unwrap_or_default()
+        .map_err(|e| format!("cannot run squeue: {e}"))?;
+    if !q.status.success() {
+        return Err(format!("squeue failed: {}", String::from_utf8_lossy(&q.stderr).trim()));
+    }
+    if let Some(id) = first_id(&q.stdout) {
+        return Ok(Some(id));
+    }
+    let a = std::process::Command::new("sacct")
+        .args(["-n", "-X", "-P", "--starttime=now-30days", &name_arg, "-o", "JobID"])
+        .output()
+        .map_err(|e| format!("cannot run sacct: {e}"))?;
+    if !a.status.success() {
+        let err = String::from_utf8_lossy(&a.stderr);
+        // Without accounting, squeue's answer (MinJobAge) is all there is.
+        if err.contains("accounting storage is disabled") {
+            return Ok(None);
+        }
+        return Err(format!("sacct failed: {}", err.trim()));
+    }
+    Ok(first_id(&a.stdout))
 }
 
 /// One in-flight task of a recorded submission, as `hangar status` shows it.
@@ -515,7 +584,7 @@ pub struct InFlight {
 pub fn in_flight(ledger: &Ledger) -> Vec<InFlight> {
     let subs = ledger.load();
     let ids: Vec<String> = subs.iter().flat_map(|s| (0..s.tasks.len()).filter_map(move |i| s.task_id(i))).collect();
-    let states = task_states(&ids);
+    let states = task_states(&ids).unwrap_or_default();
     let mut v = vec![];
     for s in &subs {
         for (i, t) in s.tasks.iter().enumerate() {
@@ -560,6 +629,11 @@ async fn outcome_of(
     log: &Path,
 ) -> (Outcome, String) {
     let ended = ended.await.unwrap_or(Ended { state: "VANISHED".into(), node: String::new() });
+    if ended.state == "VANISHED" || ended.state.starts_with("UNKNOWN") {
+        // Given up on: make sure it cannot run on beside a retry in the same staging.
+        let id = id.to_string();
+        let _ = tokio::task::spawn_blocking(move || std::process::Command::new("scancel").arg(&id).output()).await;
+    }
     let result_path = staging.join(RESULT_FILE);
     let mut result = read_result(&result_path);
     if result.is_none() && ended.state == "COMPLETED" {
@@ -623,7 +697,12 @@ async fn run_job(cfg: Arc<SlurmConfig>, state: Arc<Mutex<State>>, ledger: Ledger
         Ok(Err(a)) => return a,
         Err(_) => return attempt(failed("the Slurm submission was dropped".into()), "slurm".into(), None),
     };
-    let (outcome, host) = outcome_of(&state, &sub.id, sub.ended, &spec.staging, &sub.log).await;
+    let (mut outcome, host) = outcome_of(&state, &sub.id, sub.ended, &spec.staging, &sub.log).await;
+    if outcome == Outcome::Success {
+        if let Err(e) = consume_result(&spec.staging) {
+            outcome = failed(format!("cannot take the result of Slurm job {}: {e}", sub.id));
+        }
+    }
     state.lock().unwrap().resolve(&ledger, &sub.token, sub.index);
     attempt(outcome, host, Some(sub.id))
 }
@@ -644,9 +723,14 @@ async fn reattach(cfg: &SlurmConfig, state: &Arc<Mutex<State>>, ledger: &Ledger,
     let id = match id {
         Some(id) => Some(id),
         // Recorded, but the orchestrator died before it learnt the id: find it by name.
-        None => find_by_name(ledger, state, &token)
-            .await
-            .and_then(|()| state.lock().unwrap().open.get(&token).and_then(|o| o.sub.task_id(index))),
+        None => match find_by_name(ledger, state, &token).await {
+            Ok(found) => found.and_then(|()| state.lock().unwrap().open.get(&token).and_then(|o| o.sub.task_id(index))),
+            // Submitting again could make two writers of one staging directory.
+            Err(why) => {
+                let m = format!("cannot tell whether the killed run's Slurm submission of this job exists: {why}");
+                return Some(attempt(failed(m), "slurm".into(), None));
+            }
+        },
     };
     let Some(id) = id else {
         state.lock().unwrap().resolve(ledger, &token, index);
@@ -657,7 +741,6 @@ async fn reattach(cfg: &SlurmConfig, state: &Arc<Mutex<State>>, ledger: &Ledger,
         if st.cancelled {
             return Some(attempt(Outcome::Cancelled, "slurm".into(), None));
         }
-        st.reattached.push(id.clone());
         wait_for(state, &mut st, &id, cfg.poll.max(MIN_POLL))
     };
     let (outcome, host) = outcome_of(state, &id, ended, &task.staging, &task.log).await;
@@ -671,14 +754,25 @@ async fn reattach(cfg: &SlurmConfig, state: &Arc<Mutex<State>>, ledger: &Ledger,
         Outcome::TimedOut => Err("timed out".into()),
     };
     state.lock().unwrap().resolve(ledger, &token, index);
-    match adopted {
-        Ok(()) => Some(attempt(Outcome::Success, host, Some(id))),
+    match adopted.and_then(|()| consume_result(&spec.staging).map_err(|e| e.to_string())) {
+        Ok(()) => {
+            state.lock().unwrap().reattached.push(id.clone());
+            Some(attempt(Outcome::Success, host, Some(id)))
+        }
         Err(why) => {
             eprintln!("hangar: {} (re-attached Slurm task {id}) did not succeed ({why}); submitting it again", spec.id);
             let _ = std::fs::remove_dir_all(&task.staging);
             None
         }
     }
+}
+
+/// Removes a successful task's result file, durably, before its outputs are published: if
+/// this process dies while publishing, a later run finds no result in the (kept) staging
+/// directory and runs the job again instead of adopting a half-moved output.
+fn consume_result(staging: &Path) -> std::io::Result<()> {
+    std::fs::remove_file(staging.join(RESULT_FILE))?;
+    std::fs::File::open(staging)?.sync_all()
 }
 
 /// Moves a finished inherited task's staging directory (and its logs) to this run's.
@@ -693,44 +787,20 @@ fn adopt(task: &SubmittedTask, spec: &JobSpec) -> std::io::Result<()> {
 }
 
 /// The id of submission `token`, which was recorded but not yet given an id when its
-/// orchestrator died: asked of Slurm by the job name (`squeue`, then `sacct`).
-async fn find_by_name(ledger: &Ledger, state: &Mutex<State>, token: &str) -> Option<()> {
-    let name = state.lock().unwrap().open.get(token)?.sub.job_name.clone();
-    let mut found = None;
-    let queries = [
-        ("squeue", vec!["-h".to_string(), "--states=all".into(), format!("--name={name}"), "-o".into(), "%F".into()]),
-        (
-            "sacct",
-            vec![
-                "-n".to_string(),
-                "-X".into(),
-                "-P".into(),
-                "--starttime=now-30days".into(),
-                format!("--name={name}"),
-                "-o".into(),
-                "JobID".into(),
-            ],
-        ),
-    ];
-    for (prog, args) in queries {
-        if let Ok((true, out, _)) = slurm_cmd(prog, &args).await {
-            found = out
-                .lines()
-                .map(|l| accounting::base_id(l.trim()).to_string())
-                .find(|l| !l.is_empty() && l.chars().all(|c| c.is_ascii_digit()));
-            if found.is_some() {
-                break;
-            }
-        }
-    }
-    let id = found?;
+/// orchestrator died: asked of Slurm by the job name. `Ok(None)`: never submitted.
+async fn find_by_name(ledger: &Ledger, state: &Mutex<State>, token: &str) -> Result<Option<()>, String> {
+    let Some(name) = state.lock().unwrap().open.get(token).map(|o| o.sub.job_name.clone()) else {
+        return Ok(None);
+    };
+    let found = tokio::task::spawn_blocking(move || lookup_name(&name)).await.map_err(|e| e.to_string())??;
+    let Some(id) = found else { return Ok(None) };
     let mut st = state.lock().unwrap();
-    let o = st.open.get_mut(token)?;
+    let Some(o) = st.open.get_mut(token) else { return Ok(None) };
     o.sub.cluster_id = Some(id);
     if let Err(e) = ledger.record(&o.sub) {
         eprintln!("hangar: cannot update the submission record {}: {e}", ledger.path_of(token).display());
     }
-    Some(())
+    Ok(Some(()))
 }
 
 /// Collects the jobs handed over within a short window (longer while more keep coming),
@@ -771,7 +841,7 @@ async fn submitter(cfg: Arc<SlurmConfig>, state: Arc<Mutex<State>>, ledger: Ledg
                 None => groups.push((flags, vec![r])),
             }
         }
-        let chunk = if cfg.arrays { cfg.max_array_size.max(1) as usize } else { 1 };
+        let chunk = if cfg.arrays && cfg.max_array_size > 0 { cfg.max_array_size as usize } else { 1 };
         for (flags, reqs) in groups {
             let mut reqs = reqs.into_iter().peekable();
             while reqs.peek().is_some() {
@@ -794,15 +864,18 @@ async fn submit(cfg: &SlurmConfig, state: &Arc<Mutex<State>>, ledger: &Ledger, f
             let _ = r.tx.send(Err(attempt(failed(why.clone()), "slurm".into(), None)));
         }
     };
-    let array = cfg.arrays;
+    // A cluster with MaxArraySize=0 has arrays switched off.
+    let array = cfg.arrays && cfg.max_array_size > 0;
     let token = {
         let mut st = state.lock().unwrap();
         st.seq += 1;
         format!("{}-{}-{}", now_ms(), std::process::id(), st.seq)
     };
     let first = &reqs[0].spec;
-    let label = if array { first.stage.clone() } else { first.id.clone() };
-    let job_name = format!("hangar:{label}#{token}");
+    // Looked up with `--name`, which splits at commas: only the stage's safe characters.
+    let stage: String =
+        first.stage.chars().map(|c| if c.is_ascii_alphanumeric() || "_-.".contains(c) { c } else { '_' }).collect();
+    let job_name = format!("hangar:{stage}#{token}");
     let log_dir = first.log_err.parent().map(Path::to_path_buf).unwrap_or_default();
     let mut tasks = Vec::with_capacity(reqs.len());
     for (i, r) in reqs.iter().enumerate() {
@@ -928,51 +1001,48 @@ async fn poll(state: Arc<Mutex<State>>, every: Duration) {
         let mut bases: Vec<&str> = ids.iter().map(|i| accounting::base_id(i)).collect();
         bases.sort();
         bases.dedup();
-        let args = vec![
-            "-r".to_string(),
-            "-h".into(),
-            "--states=all".into(),
-            format!("--jobs={}", bases.join(",")),
-            "-o".into(),
-            "%i|%T|%N".into(),
-        ];
-        let seen = match slurm_cmd("squeue", &args).await {
-            Ok((true, out, _)) => parse_states(&out),
-            // Every id unknown (purged): squeue says so and fails.
-            Ok((false, _, err)) if err.contains("Invalid job id") => HashMap::new(),
-            Ok((false, _, err)) => {
-                errors += 1;
-                if errors >= FAILED_POLLS {
-                    fail_all(&state, &format!("squeue keeps failing: {}", err.trim()));
-                }
-                continue;
+        let mut seen = HashMap::new();
+        let mut error = None;
+        for chunk in bases.chunks(IDS_PER_CALL) {
+            let args = vec![
+                "-r".to_string(),
+                "-h".into(),
+                "--states=all".into(),
+                format!("--jobs={}", chunk.join(",")),
+                "-o".into(),
+                "%i|%T|%N".into(),
+            ];
+            match slurm_cmd("squeue", &args).await {
+                Ok((true, out, _)) => seen.extend(parse_states(&out)),
+                // Every id unknown (purged): squeue says so and fails.
+                Ok((false, _, err)) if err.contains("Invalid job id") => {}
+                Ok((false, _, err)) => error = Some(format!("squeue keeps failing: {}", err.trim())),
+                Err(e) => error = Some(e),
             }
-            Err(e) => {
-                errors += 1;
-                if errors >= FAILED_POLLS {
-                    fail_all(&state, &e);
-                }
-                continue;
+        }
+        if let Some(e) = error {
+            errors += 1;
+            if errors >= FAILED_POLLS {
+                fail_all(&state, &e);
             }
-        };
+            continue;
+        }
         errors = 0;
         let missing: Vec<&String> = ids.iter().filter(|id| !seen.contains_key(*id)).collect();
-        let from_sacct = if missing.is_empty() {
-            HashMap::new()
-        } else {
+        let mut from_sacct = HashMap::new();
+        for chunk in missing.chunks(IDS_PER_CALL) {
             let args = vec![
                 "-n".to_string(),
                 "-P".into(),
                 "-X".into(),
                 "-o".into(),
                 "JobID,State,NodeList".into(),
-                format!("--jobs={}", missing.iter().map(|s| s.as_str()).collect::<Vec<_>>().join(",")),
+                format!("--jobs={}", chunk.iter().map(|s| s.as_str()).collect::<Vec<_>>().join(",")),
             ];
-            match slurm_cmd("sacct", &args).await {
-                Ok((true, out, _)) => parse_states(&out),
-                _ => HashMap::new(),
+            if let Ok((true, out, _)) = slurm_cmd("sacct", &args).await {
+                from_sacct.extend(parse_states(&out));
             }
-        };
+        }
         let mut st = state.lock().unwrap();
         for id in &ids {
             let Some(w) = st.waiting.get_mut(id) else { continue };
