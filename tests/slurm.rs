@@ -276,6 +276,13 @@ fn counting_sbatch(ws: &Ws) -> (String, std::path::PathBuf) {
     (format!("{}:{}", ws.p("bin").display(), std::env::var("PATH").unwrap_or_default()), count)
 }
 
+/// `data/item0.txt` .. `data/item<n-1>.txt`, each `item <i>`.
+fn items(ws: &Ws, n: usize) {
+    for i in 0..n {
+        ws.write(&format!("data/item{i}.txt"), &format!("item {i}\n"));
+    }
+}
+
 fn many(ws: &Ws, n: usize) {
     for i in 0..n {
         ws.write(&format!("data/item{i:03}.txt"), &format!("item {i}\n"));
@@ -348,9 +355,7 @@ fn a_failed_task_is_retried_alone() {
     }
     let _one = SLURM.lock().unwrap_or_else(|e| e.into_inner());
     let ws = Ws::new();
-    for i in 0..4 {
-        ws.write(&format!("data/item{i}.txt"), &format!("item {i}\n"));
-    }
+    items(&ws, 4);
     // item2 fails on its first attempt only; `hold` keeps 60 MB for two seconds (MaxRSS).
     ws.write(
         "p.yaml",
@@ -413,9 +418,7 @@ fn killed_orchestrator(forget_id: bool) {
     let _one = SLURM.lock().unwrap_or_else(|e| e.into_inner());
     let t0 = Instant::now();
     let ws = Ws::new();
-    for i in 0..6 {
-        ws.write(&format!("data/item{i}.txt"), &format!("item {i}\n"));
-    }
+    items(&ws, 6);
     ws.write(
         "p.yaml",
         r#"inputs:

@@ -1103,14 +1103,16 @@ impl Executor for SlurmExecutor {
     }
 }
 
+fn read_json<T: serde::de::DeserializeOwned>(path: &Path) -> Result<T, String> {
+    let bytes = std::fs::read(path).map_err(|e| e.to_string())?;
+    serde_json::from_slice(&bytes).map_err(|e| e.to_string())
+}
+
 /// `hangar exec-job --submission <ledger file>`: the task `SLURM_ARRAY_TASK_ID` (0 for a
 /// single job) of a recorded submission, run as [`exec_job`] runs a spec. A record or
 /// spec that is gone (its run ended and swept it) writes nothing and exits 3.
 pub fn exec_submission(ledger_file: &Path, registry: Arc<Registry>) -> i32 {
-    let sub: Submission = match std::fs::read(ledger_file)
-        .map_err(|e| e.to_string())
-        .and_then(|b| serde_json::from_slice(&b).map_err(|e| e.to_string()))
-    {
+    let sub: Submission = match read_json(ledger_file) {
         Ok(s) => s,
         Err(e) => {
             eprintln!("hangar exec-job: the submission record {} is gone or unreadable ({e}): the run that submitted this job ended", ledger_file.display());
@@ -1133,10 +1135,7 @@ pub fn exec_submission(ledger_file: &Path, registry: Arc<Registry>) -> i32 {
 /// writes its result file into the staging directory. SIGTERM (scancel, or Slurm's time
 /// limit) stops the job's process group. Returns the process exit code.
 pub fn exec_job(spec_path: &Path, registry: Arc<Registry>) -> i32 {
-    let spec: JobSpec = match std::fs::read(spec_path)
-        .map_err(|e| e.to_string())
-        .and_then(|b| serde_json::from_slice(&b).map_err(|e| e.to_string()))
-    {
+    let spec: JobSpec = match read_json(spec_path) {
         Ok(s) => s,
         Err(e) => {
             eprintln!("hangar exec-job: cannot read the job spec {}: {e}", spec_path.display());
