@@ -553,3 +553,17 @@ fn the_orchestrator_bench_runs_each_scenarios_jobs() {
     assert_eq!(r.json["jobs_run"], serde_json::json!({"cold": 31, "noop": 0, "changed_one": 2, "added_one": 2}));
     assert!(r.json["noop_s"].as_f64().is_some_and(|s| s > 0.0), "{}", r.stdout);
 }
+
+/// A shell job's stdin is empty (hangar's go-ahead line is read before the script runs),
+/// so a command reading stdin ends instead of waiting.
+#[test]
+fn a_jobs_stdin_is_empty() {
+    let ws = Ws::new();
+    ws.write(
+        "p.yaml",
+        "stages:\n  a:\n    run: cat > ${out}; echo done >> ${out}\n    outs: [a.txt]\n    timeout: 20s\n",
+    );
+    let r = ws.run_ok("p.yaml", &[]);
+    assert_eq!(r.ran(), 1);
+    assert_eq!(ws.read("a.txt"), "done\n");
+}

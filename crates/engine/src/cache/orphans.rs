@@ -98,8 +98,8 @@ impl ProcessRegistry {
         ProcessRegistry { root, dir }
     }
 
-    /// This process's folder: a job's shell waits until its group is recorded there
-    /// (`HANGAR_RUNNING`) before it runs anything, so no job escapes the record.
+    /// This process's folder of recorded groups: a job's shell waits for hangar's
+    /// go-ahead, given once its group is recorded here, so no job escapes the record.
     pub fn dir(&self) -> &Path {
         &self.dir
     }

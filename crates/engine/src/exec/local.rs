@@ -67,10 +67,7 @@ async fn run_shell(
     // With a registry, the shell first waits until hangar has recorded its group (or
     // hangar is gone): a kill between spawn and record leaves no unrecorded job.
     let script = match &processes {
-        Some(r) => {
-            cmd.env("HANGAR_RUNNING", r.dir()).env("HANGAR_PID", std::process::id().to_string());
-            format!("{REGISTERED_GUARD}\n{script}")
-        }
+        Some(_) => format!("{REGISTERED_GUARD}\n{script}"),
         None => script,
     };
     if script.len() > INLINE_SCRIPT_MAX {
@@ -86,7 +83,8 @@ async fn run_shell(
         .envs(spec.env.iter().map(|(k, v)| (k, v)))
         .env("HANGAR_JOB", &spec.id)
         .env("HANGAR_STAGE", &spec.stage)
-        .stdin(std::process::Stdio::null())
+        // The go-ahead line, when there is a registry; the script's own stdin is /dev/null.
+        .stdin(if processes.is_some() { std::process::Stdio::piped() } else { std::process::Stdio::null() })
         .stdout(out)
         .stderr(std::process::Stdio::piped())
         .process_group(0);
@@ -99,6 +97,11 @@ async fn run_shell(
     running.lock().unwrap().insert(pid);
     if let Some(r) = &processes {
         let _ = r.register(pid);
+        // Recorded (or it could not be, as before after the wait): the shell may go on.
+        if let Some(mut go) = child.stdin.take() {
+            use tokio::io::AsyncWriteExt;
+            let _ = go.write_all(b"\n").await;
+        }
     }
     let status = match spec.timeout {
         Some(t) => tokio::time::timeout(t, child.wait()).await.ok(),
@@ -148,9 +151,12 @@ async fn run_shell(
     outcome
 }
 
-/// The first line of every local shell job: wait (at most ~5 s) for the record of this
-/// shell's process group, exit if hangar died first.
-const REGISTERED_GUARD: &str = r#"_hangar_n=0; while [ ! -e "$HANGAR_RUNNING/$$" ]; do kill -0 "$HANGAR_PID" 2>/dev/null || exit 137; _hangar_n=$((_hangar_n+1)); [ "$_hangar_n" -gt 500 ] && break; sleep 0.01; done; unset _hangar_n"#;
+/// The first line of every local shell job: wait for hangar's go-ahead line on stdin,
+/// written once this shell's process group is recorded; end of file instead means hangar
+/// died first, and the job exits without running anything. Then stdin is /dev/null, as
+/// it always was for the script. (It was a poll for the record with `sleep 0.01`: most
+/// jobs lost 10 ms and a `sleep` process to it, a third of a cold run's wall time.)
+const REGISTERED_GUARD: &str = r#"IFS= read -r _hangar_go || exit 137; unset _hangar_go; exec </dev/null"#;
 
 /// Bytes of a job's stderr kept in memory, for when its log cannot be written.
 const STDERR_TAIL_BYTES: usize = 2048;
