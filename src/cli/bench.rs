@@ -138,11 +138,13 @@ fn bench_err(m: String) -> CliError {
 struct Phase {
     secs: f64,
     ran: u64,
+    /// This run's own peak RSS.
+    rss_mb: f64,
 }
 
 fn hangar_run(exe: &Path, ws: &Path, jobs: Option<u32>) -> Result<Phase, CliError> {
-    let (secs, v) = hangar_run_json(exe, ws, jobs, &[])?;
-    Ok(Phase { secs, ran: v["jobs"]["ran"].as_u64().unwrap_or(0) })
+    let (secs, v, rss_mb) = hangar_run_measured(exe, ws, jobs, &[])?;
+    Ok(Phase { secs, ran: v["jobs"]["ran"].as_u64().unwrap_or(0), rss_mb })
 }
 
 fn peak_children_rss_mb() -> f64 {
@@ -544,6 +546,7 @@ fn orchestrator(items: usize, jobs: Option<u32>, keep: bool, json: bool) -> Resu
     std::fs::write(data.join(format!("item-{items:06}.txt")), "one more\n").map_err(|e| bench_err(e.to_string()))?;
     let added = hangar_run(&exe, ws, jobs)?;
     let rss = peak_children_rss_mb();
+    let rss1 = |x: f64| (x * 10.0).round() / 10.0;
     // The incremental guarantees at this size: a figure of a run that did other work than
     // it should is no figure.
     let expected = [
@@ -567,7 +570,8 @@ fn orchestrator(items: usize, jobs: Option<u32>, keep: bool, json: bool) -> Resu
                 "items": items,
                 "cold_s": r3(cold.secs), "noop_s": r3(noop.secs), "changed_one_s": r3(changed.secs), "added_one_s": r3(added.secs),
                 "jobs_run": { "cold": cold.ran, "noop": noop.ran, "changed_one": changed.ran, "added_one": added.ran },
-                "peak_rss_mb": (rss * 10.0).round() / 10.0,
+                "peak_rss_mb": rss1(rss),
+                "rss_mb": { "cold": rss1(cold.rss_mb), "noop": rss1(noop.rss_mb), "changed_one": rss1(changed.rss_mb), "added_one": rss1(added.rss_mb) },
             })
         );
     } else {
@@ -578,10 +582,10 @@ fn orchestrator(items: usize, jobs: Option<u32>, keep: bool, json: bool) -> Resu
             cold.ran,
             cold.secs * 1000.0 / cold.ran.max(1) as f64
         );
-        outln!("  no-op re-run  {:>8.3} s  {:>6} jobs ran", noop.secs, noop.ran);
-        outln!("  one changed   {:>8.3} s  {:>6} jobs ran", changed.secs, changed.ran);
-        outln!("  one added     {:>8.3} s  {:>6} jobs ran", added.secs, added.ran);
-        outln!("  peak RSS      {:>8.1} MB", rss);
+        for (what, p) in [("no-op re-run", &noop), ("one changed", &changed), ("one added", &added)] {
+            outln!("  {what:<13} {:>8.3} s  {:>6} jobs ran  (peak RSS {:.1} MB)", p.secs, p.ran, p.rss_mb);
+        }
+        outln!("  peak RSS      {:>8.1} MB (cold {:.1} MB)", rss, cold.rss_mb);
         outln!("  no-op / cold ratio {:.4}", noop.secs / cold.secs.max(1e-9));
     }
     if keep {
@@ -598,20 +602,57 @@ fn hangar_run_json(
     jobs: Option<u32>,
     extra: &[&str],
 ) -> Result<(f64, serde_json::Value), CliError> {
+    hangar_run_measured(exe, ws, jobs, extra).map(|(secs, v, _)| (secs, v))
+}
+
+/// [`hangar_run_json`] with the run's own peak RSS (MB), from `wait4` on it alone.
+fn hangar_run_measured(
+    exe: &Path,
+    ws: &Path,
+    jobs: Option<u32>,
+    extra: &[&str],
+) -> Result<(f64, serde_json::Value, f64), CliError> {
+    use std::io::Read;
     let mut cmd = Command::new(exe);
     cmd.current_dir(ws).args(["run", "bench.yaml", "--json"]).args(extra).env_remove("HANGAR_CACHE");
     if let Some(j) = jobs {
         cmd.args(["--jobs", &j.to_string()]);
     }
+    cmd.stdout(std::process::Stdio::piped()).stderr(std::process::Stdio::piped());
     let t = Instant::now();
-    let out = cmd.output().map_err(|e| bench_err(format!("cannot run {}: {e}", exe.display())))?;
+    let mut child = cmd.spawn().map_err(|e| bench_err(format!("cannot run {}: {e}", exe.display())))?;
+    let mut stdout = Vec::new();
+    let mut stderr = Vec::new();
+    let mut err_pipe = child.stderr.take();
+    let err_thread = std::thread::spawn(move || {
+        if let Some(p) = err_pipe.as_mut() {
+            let _ = p.read_to_end(&mut stderr);
+        }
+        stderr
+    });
+    if let Some(mut p) = child.stdout.take() {
+        let _ = p.read_to_end(&mut stdout);
+    }
+    // SAFETY: wait4 fills the status and rusage it is given, for the child spawned above
+    // (std's Child is never waited on after this).
+    let (rc, status, ru) = unsafe {
+        let mut status = 0;
+        let mut ru: libc::rusage = std::mem::zeroed();
+        let rc = libc::wait4(child.id() as libc::pid_t, &mut status, 0, &mut ru);
+        (rc, status, ru)
+    };
     let secs = t.elapsed().as_secs_f64();
-    let v: serde_json::Value = serde_json::from_slice(&out.stdout)
-        .map_err(|e| bench_err(format!("bad JSON from hangar run ({e}): {}", String::from_utf8_lossy(&out.stderr))))?;
-    if !out.status.success() {
+    let stderr = err_thread.join().unwrap_or_default();
+    if rc < 0 {
+        return Err(bench_err(format!("cannot wait for hangar run: {}", std::io::Error::last_os_error())));
+    }
+    let v: serde_json::Value = serde_json::from_slice(&stdout)
+        .map_err(|e| bench_err(format!("bad JSON from hangar run ({e}): {}", String::from_utf8_lossy(&stderr))))?;
+    if !(libc::WIFEXITED(status) && libc::WEXITSTATUS(status) == 0) {
         return Err(bench_err(format!("hangar run failed: {v}")));
     }
-    Ok((secs, v))
+    // ru_maxrss is in KiB on Linux.
+    Ok((secs, v, ru.ru_maxrss as f64 / 1024.0))
 }
 
 /// A bench workspace: the pipeline and `items` inputs of about `size` bytes each.
