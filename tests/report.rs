@@ -36,6 +36,7 @@ fn report_before_a_run_says_what_to_do_then_draws_the_stages() {
     let page = ws.read("out/report/index.html");
     assert!(page.contains("<table id=\"stages\">") && page.contains("<table id=\"metrics\">"));
     assert!(page.contains("writes &lt;one&gt; number"), "descriptions are escaped");
+    assert!(!page.contains("cpu hours"), "a local run has no cluster accounting to show");
     assert_eq!(page.matches("class=\"edge\"").count(), 1, "a -> b");
     assert!(!page.contains("id=\"training\""), "no train stage, no training section");
 

@@ -32,25 +32,28 @@ fn slurm_enabled() -> bool {
     false
 }
 
+/// The cluster, one test at a time; `None` (after a loud note) when none is running.
+fn slurm_cluster() -> Option<std::sync::MutexGuard<'static, ()>> {
+    slurm_enabled().then(|| SLURM.lock().unwrap_or_else(|e| e.into_inner()))
+}
+
+/// `p.yaml`: stage `stage` runs `run` once per `data/*.txt` into `out/<stage>/`, and
+/// `total` concatenates its outputs.
+fn write_fan_in(ws: &Ws, stage: &str, run: &str) {
+    ws.write(
+        "p.yaml",
+        &format!(
+            "inputs:\n  items: {{ glob: \"data/*.txt\" }}\nstages:\n  {stage}:\n    foreach: items\n    run: {run}\n    \
+             outs: [\"out/{stage}/${{item.stem}}.txt\"]\n  total:\n    deps: [{stage}]\n    uses: concat\n    outs: [out/total.txt]\n"
+        ),
+    );
+}
+
 fn fanout(ws: &Ws) {
     for i in 0..4 {
         ws.write(&format!("data/item{i}.txt"), &format!("line one of {i}\nline two\n"));
     }
-    ws.write(
-        "p.yaml",
-        r#"inputs:
-  items: { glob: "data/*.txt" }
-stages:
-  upper:
-    foreach: items
-    run: tr a-z A-Z < ${item} > ${out}; echo "ran on $(hostname) as $SLURM_JOB_ID"
-    outs: ["out/upper/${item.stem}.txt"]
-  total:
-    deps: [upper]
-    uses: concat
-    outs: [out/total.txt]
-"#,
-    );
+    write_fan_in(ws, "upper", r#"tr a-z A-Z < ${item} > ${out}; echo "ran on $(hostname) as $SLURM_JOB_ID""#);
 }
 
 /// Ids of every job Slurm still knows (finished ones for MinJobAge).
@@ -83,10 +86,7 @@ const SLURM_ARGS: [&str; 4] = ["--executor", "slurm", "--slurm-poll", "0.3"];
 
 #[test]
 fn fanout_runs_through_slurm_then_is_cached() {
-    if !slurm_enabled() {
-        return;
-    }
-    let _one = SLURM.lock().unwrap_or_else(|e| e.into_inner());
+    let Some(_one) = slurm_cluster() else { return };
     let t0 = Instant::now();
     let ws = Ws::new();
     fanout(&ws);
@@ -144,6 +144,12 @@ fn fanout_runs_through_slurm_then_is_cached() {
     assert_eq!(outs.len(), 4);
     assert!(outs.iter().all(|o| o.contains("as ") && !o.trim_end().ends_with("as")), "{outs:?}");
 
+    // The report's stage table shows the cluster's core-hours per stage.
+    let rep = ws.hangar(&["report", "p.yaml", "-o", "out/report", "--json"]);
+    assert_eq!(rep.code, 0, "{}\n{}", rep.stdout, rep.stderr);
+    let page = ws.read("out/report/index.html");
+    assert!(page.contains("<th>cpu hours</th>"), "no cpu hours column in the report");
+
     // A second run submits nothing.
     let before = slurm_ids();
     let r2 = ws.run_ok("p.yaml", &SLURM_ARGS);
@@ -156,10 +162,7 @@ fn fanout_runs_through_slurm_then_is_cached() {
 
 #[test]
 fn failures_and_timeouts_are_reported() {
-    if !slurm_enabled() {
-        return;
-    }
-    let _one = SLURM.lock().unwrap_or_else(|e| e.into_inner());
+    let Some(_one) = slurm_cluster() else { return };
     let t0 = Instant::now();
     let ws = Ws::new();
     ws.write(
@@ -221,10 +224,7 @@ fn missing_sbatch_is_a_clear_error() {
 /// shares under target/ (created here if that test has not run yet).
 #[test]
 fn remesh_stage_runs_through_slurm() {
-    if !slurm_enabled() {
-        return;
-    }
-    let _one = SLURM.lock().unwrap_or_else(|e| e.into_inner());
+    let Some(_one) = slurm_cluster() else { return };
     let t0 = Instant::now();
     let root = std::path::Path::new(env!("CARGO_MANIFEST_DIR"));
     let envs = std::path::PathBuf::from(env!("CARGO_TARGET_TMPDIR")).join("hangar-test-envs");
@@ -287,29 +287,12 @@ fn many(ws: &Ws, n: usize) {
     for i in 0..n {
         ws.write(&format!("data/item{i:03}.txt"), &format!("item {i}\n"));
     }
-    ws.write(
-        "p.yaml",
-        r#"inputs:
-  items: { glob: "data/*.txt" }
-stages:
-  upper:
-    foreach: items
-    run: tr a-z A-Z < ${item} > ${out}
-    outs: ["out/upper/${item.stem}.txt"]
-  total:
-    deps: [upper]
-    uses: concat
-    outs: [out/total.txt]
-"#,
-    );
+    write_fan_in(ws, "upper", "tr a-z A-Z < ${item} > ${out}");
 }
 
 #[test]
 fn a_500_job_fanout_is_a_few_arrays() {
-    if !slurm_enabled() {
-        return;
-    }
-    let _one = SLURM.lock().unwrap_or_else(|e| e.into_inner());
+    let Some(_one) = slurm_cluster() else { return };
     let t0 = Instant::now();
     let ws = Ws::new();
     many(&ws, 500);
@@ -350,10 +333,7 @@ fn a_500_job_fanout_is_a_few_arrays() {
 
 #[test]
 fn a_failed_task_is_retried_alone() {
-    if !slurm_enabled() {
-        return;
-    }
-    let _one = SLURM.lock().unwrap_or_else(|e| e.into_inner());
+    let Some(_one) = slurm_cluster() else { return };
     let ws = Ws::new();
     items(&ws, 4);
     // item2 fails on its first attempt only; `hold` keeps 60 MB for two seconds (MaxRSS).
@@ -412,28 +392,11 @@ fn a_submission_without_its_id_is_found_by_name() {
 }
 
 fn killed_orchestrator(forget_id: bool) {
-    if !slurm_enabled() {
-        return;
-    }
-    let _one = SLURM.lock().unwrap_or_else(|e| e.into_inner());
+    let Some(_one) = slurm_cluster() else { return };
     let t0 = Instant::now();
     let ws = Ws::new();
     items(&ws, 6);
-    ws.write(
-        "p.yaml",
-        r#"inputs:
-  items: { glob: "data/*.txt" }
-stages:
-  slow:
-    foreach: items
-    run: sleep 4; tr a-z A-Z < ${item} > ${out}
-    outs: ["out/slow/${item.stem}.txt"]
-  total:
-    deps: [slow]
-    uses: concat
-    outs: [out/total.txt]
-"#,
-    );
+    write_fan_in(&ws, "slow", "sleep 4; tr a-z A-Z < ${item} > ${out}");
     // Two tasks at a time, so some are pending and some running when the kill comes.
     let mut args = vec!["run", "p.yaml", "--slurm-array-limit", "2"];
     args.extend_from_slice(&SLURM_ARGS);

@@ -43,8 +43,8 @@ pub fn status(env: &Env, path: &Path) -> Result<i32, CliError> {
     let stages = by_stage(&p, &out);
     // Cluster jobs a run submitted and did not see end (its orchestrator died): the next
     // `hangar run --executor slurm` waits on them instead of submitting them again.
-    let ledger = Ledger::new(&cache.dir);
-    let in_flight = if ledger.load().is_empty() { vec![] } else { slurm::in_flight(&ledger) };
+    // No records, no Slurm call.
+    let in_flight = slurm::in_flight(&Ledger::new(&cache.dir));
     if env.json {
         let all_fresh =
             stages.values().all(|s| s.stale == 0 && s.missing == 0 && s.pullable == 0 && !s.pending_expansion);

@@ -273,8 +273,7 @@ fn stages_section(p: &Pipeline, graph: &StageGraph, run: &RunRecord) -> String {
             };
             // A stage the run did not include shows `null` counts (the page always has).
             let count = |n: fn(&Counts) -> usize| c.map_or_else(|| "null".to_string(), |c| n(c).to_string());
-            let cluster = run.cluster.as_ref().and_then(|cl| cl.stages.get(&st.name));
-            vec![
+            let mut row = vec![
                 format!("<code>{}</code>", esc(&st.name)),
                 esc(&kind),
                 count(|c| c.total),
@@ -283,21 +282,20 @@ fn stages_section(p: &Pipeline, graph: &StageGraph, run: &RunRecord) -> String {
                 count(|c| c.restored),
                 count(|c| c.failed),
                 format!("{:.2}", c.map_or(0.0, |c| c.wall_s)),
-                cluster.map_or_else(String::new, |c| format!("{:.4}", c.cpu_hours)),
-                esc(st.description.as_deref().unwrap_or("")),
-            ]
+            ];
+            // Core-hours are the cluster's accounting: a local run has none to show.
+            if let Some(cl) = &run.cluster {
+                row.push(cl.stages.get(&st.name).map_or_else(String::new, |c| format!("{:.4}", c.cpu_hours)));
+            }
+            row.push(esc(st.description.as_deref().unwrap_or("")));
+            row
         })
         .collect();
-    let mut rows = rows;
-    let mut head =
-        vec!["stage", "kind", "jobs", "ran", "cached", "restored", "failed", "job seconds", "cpu hours", "description"];
-    if run.cluster.is_none() {
-        // Core-hours are the cluster's accounting: a local run has none to show.
-        head.remove(8);
-        for r in &mut rows {
-            r.remove(8);
-        }
+    let mut head = vec!["stage", "kind", "jobs", "ran", "cached", "restored", "failed", "job seconds"];
+    if run.cluster.is_some() {
+        head.push("cpu hours");
     }
+    head.push("description");
     s += &html::table("stages", &head, &rows);
     s
 }

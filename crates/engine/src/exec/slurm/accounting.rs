@@ -131,7 +131,8 @@ pub fn base_id(task: &str) -> &str {
     task.split('_').next().unwrap_or(task)
 }
 
-fn distinct_bases(ids: &[String]) -> Vec<String> {
+/// The distinct array (or job) ids of task ids `ids`, sorted.
+pub fn distinct_bases(ids: &[String]) -> Vec<String> {
     let mut v: Vec<String> = ids.iter().map(|i| base_id(i).to_string()).collect();
     v.sort();
     v.dedup();

@@ -503,7 +503,7 @@ impl SlurmExecutor {
         let Some(states) = task_states(&ids) else { return };
         let mut st = self.state.lock().unwrap();
         for (tok, i, id) in unclaimed {
-            let active = states.get(&id).is_some_and(|(s, _)| !matches!(classify(s), SlurmState::Done(_)));
+            let active = states.get(&id).is_some_and(|(s, _)| is_active(s));
             if !active {
                 st.resolve(&self.ledger, &tok, i);
             }
@@ -517,15 +517,9 @@ const IDS_PER_CALL: usize = 1000;
 /// The `squeue -r` states of the arrays (and jobs) `ids` belong to: task id -> (state,
 /// node); `None` when Slurm could not be asked. Tasks Slurm has forgotten are absent.
 pub fn task_states(ids: &[String]) -> Option<HashMap<String, (String, String)>> {
-    let mut bases: Vec<&str> = ids.iter().map(|i| accounting::base_id(i)).collect();
-    bases.sort();
-    bases.dedup();
     let mut all = HashMap::new();
-    for chunk in bases.chunks(IDS_PER_CALL) {
-        let o = std::process::Command::new("squeue")
-            .args(["-r", "-h", "--states=all", "-o", "%i|%T|%N", &format!("--jobs={}", chunk.join(","))])
-            .output()
-            .ok()?;
+    for chunk in accounting::distinct_bases(ids).chunks(IDS_PER_CALL) {
+        let o = std::process::Command::new("squeue").args(squeue_args(chunk)).output().ok()?;
         let err = String::from_utf8_lossy(&o.stderr);
         if !o.status.success() && !err.contains("Invalid job id") {
             return None;
@@ -533,6 +527,17 @@ pub fn task_states(ids: &[String]) -> Option<HashMap<String, (String, String)>> 
         all.extend(parse_states(&String::from_utf8_lossy(&o.stdout)));
     }
     Some(all)
+}
+
+/// `squeue` asked for every task of the arrays (and jobs) `bases`: `id|state|node` lines.
+fn squeue_args(bases: &[String]) -> Vec<String> {
+    let jobs = format!("--jobs={}", bases.join(","));
+    ["-r", "-h", "--states=all", "-o", "%i|%T|%N", &jobs].map(String::from).to_vec()
+}
+
+/// Whether a `squeue`/`sacct` state word is pending or running (not a final state).
+fn is_active(state: &str) -> bool {
+    !matches!(classify(state), SlurmState::Done(_))
 }
 
 /// The array (or job) id Slurm gave the submission named `name`: `squeue`, then `sacct`.
@@ -589,7 +594,7 @@ pub fn in_flight(ledger: &Ledger) -> Vec<InFlight> {
     for s in &subs {
         for (i, t) in s.tasks.iter().enumerate() {
             let Some(id) = s.task_id(i) else { continue };
-            if let Some((state, _)) = states.get(&id).filter(|(st, _)| !matches!(classify(st), SlurmState::Done(_))) {
+            if let Some((state, _)) = states.get(&id).filter(|(st, _)| is_active(st)) {
                 v.push(InFlight { job: t.job.clone(), stage: t.stage.clone(), executor_id: id, state: state.clone() });
             }
         }
@@ -998,21 +1003,10 @@ async fn poll(state: Arc<Mutex<State>>, every: Duration) {
             }
             st.waiting.keys().cloned().collect()
         };
-        let mut bases: Vec<&str> = ids.iter().map(|i| accounting::base_id(i)).collect();
-        bases.sort();
-        bases.dedup();
         let mut seen = HashMap::new();
         let mut error = None;
-        for chunk in bases.chunks(IDS_PER_CALL) {
-            let args = vec![
-                "-r".to_string(),
-                "-h".into(),
-                "--states=all".into(),
-                format!("--jobs={}", chunk.join(",")),
-                "-o".into(),
-                "%i|%T|%N".into(),
-            ];
-            match slurm_cmd("squeue", &args).await {
+        for chunk in accounting::distinct_bases(&ids).chunks(IDS_PER_CALL) {
+            match slurm_cmd("squeue", &squeue_args(chunk)).await {
                 Ok((true, out, _)) => seen.extend(parse_states(&out)),
                 // Every id unknown (purged): squeue says so and fails.
                 Ok((false, _, err)) if err.contains("Invalid job id") => {}
