@@ -94,17 +94,32 @@ impl Ledger {
         let _ = std::fs::remove_file(self.path_of(token));
     }
 
-    /// Every submission recorded, oldest first; files that do not parse are skipped
-    /// (only whole files are ever renamed in, so they are foreign).
+    /// Every submission recorded, oldest first. Files that do not parse, or whose token
+    /// is not their own name, are skipped: only whole files of this shape are ever
+    /// renamed in, so they are foreign (and a token is used to name files to remove).
     pub fn load(&self) -> Vec<Submission> {
         let Ok(entries) = std::fs::read_dir(&self.dir) else { return vec![] };
         let mut v: Vec<Submission> = entries
             .flatten()
-            .filter(|e| e.file_name().to_string_lossy().ends_with(".json"))
-            .filter_map(|e| serde_json::from_slice(&std::fs::read(e.path()).ok()?).ok())
+            .filter_map(|e| {
+                let name = e.file_name().to_string_lossy().into_owned();
+                let stem = name.strip_suffix(".json")?;
+                let s: Submission = serde_json::from_slice(&std::fs::read(e.path()).ok()?).ok()?;
+                (s.token == stem).then_some(s)
+            })
             .collect();
         v.sort_by(|a, b| (a.submitted_ms, &a.token).cmp(&(b.submitted_ms, &b.token)));
         v
+    }
+
+    /// Whether `staging` lies inside this cache's `tmp/` (the only place a run stages):
+    /// a record naming any other folder is never taken over.
+    pub fn owns_staging(&self, staging: &Path) -> bool {
+        let tmp = self.dir.parent().map(|c| c.join("tmp"));
+        match (tmp.and_then(|t| std::fs::canonicalize(t).ok()), std::fs::canonicalize(staging)) {
+            (Some(tmp), Ok(s)) => s.starts_with(&tmp) && s != tmp,
+            _ => false,
+        }
     }
 
     /// The staging directories recorded submissions write into: kept when `tmp/` is swept.
@@ -187,6 +202,15 @@ mod tests {
         sweep_tmp_keeping(&tmp, &ledger.staging_dirs());
         assert_eq!(std::fs::read_to_string(kept.join("out.txt")).unwrap(), "x");
         assert!(!tmp.join("run1/4").exists() && !tmp.join("run2").exists() && !tmp.join("run1-pull").exists());
+        assert!(ledger.owns_staging(&kept));
+        assert!(!ledger.owns_staging(d.path()) && !ledger.owns_staging(&tmp));
+        // A record whose token is not its file name is foreign: never loaded, never
+        // used to name a file to remove.
+        let mut foreign = s.clone();
+        foreign.token = "../../elsewhere".into();
+        std::fs::write(ledger.path_of("t2"), serde_json::to_vec(&foreign).unwrap()).unwrap();
+        assert_eq!(ledger.load(), vec![s.clone()]);
+        std::fs::remove_file(ledger.path_of("t2")).unwrap();
         ledger.remove("t1");
         assert!(ledger.load().is_empty());
         sweep_tmp_keeping(&tmp, &ledger.staging_dirs());

@@ -725,6 +725,11 @@ async fn reattach(cfg: &SlurmConfig, state: &Arc<Mutex<State>>, ledger: &Ledger,
         let task = o.sub.tasks.get(index)?.clone();
         (token, index, task, o.sub.task_id(index))
     };
+    // Only a staging directory of this cache is ever taken over (a record is data).
+    if !ledger.owns_staging(&task.staging) {
+        state.lock().unwrap().resolve(ledger, &token, index);
+        return None;
+    }
     let id = match id {
         Some(id) => Some(id),
         // Recorded, but the orchestrator died before it learnt the id: find it by name.
