@@ -567,3 +567,65 @@ fn a_jobs_stdin_is_empty() {
     assert_eq!(r.ran(), 1);
     assert_eq!(ws.read("a.txt"), "done\n");
 }
+
+/// The one run memo of the cache (a file per workspace and pipeline).
+fn memo_bytes(ws: &Ws) -> Vec<u8> {
+    let files: Vec<_> = walk(&ws.p("cache/memo"));
+    assert_eq!(files.len(), 1, "one memo: {files:?}");
+    std::fs::read(&files[0]).unwrap()
+}
+
+/// The run memo speaks for the index only at the generation it was written at. A partial
+/// run moves a job's latest key and leaves the memo it cannot rewrite: the next full run
+/// must not take the memo's word for that job's latest key, or its key would never be
+/// recorded and `gc` would drop the record the workspace's outputs came from.
+#[test]
+fn a_partial_run_voids_the_memo_so_the_latest_keys_stay_true() {
+    let ws = Ws::new();
+    ws.write("data/a.txt", "one\n");
+    ws.write("data/b.txt", "two\n");
+    ws.write(
+        "p.yaml",
+        r#"inputs:
+  items: { glob: "data/*.txt" }
+stages:
+  upper:
+    foreach: items
+    run: tr a-z A-Z < ${item} > ${out}
+    outs: ["out/${item.stem}.txt"]
+  other:
+    run: echo other > ${out}
+    outs: [out/other.txt]
+"#,
+    );
+    // Inputs older than the stat cache's racy window: a no-op re-hashes nothing.
+    let past = std::time::SystemTime::now() - Duration::from_secs(10);
+    for f in ["data/a.txt", "data/b.txt", "p.yaml"] {
+        std::fs::File::options().write(true).open(ws.p(f)).unwrap().set_modified(past).unwrap();
+    }
+    assert_eq!(ws.run_ok("p.yaml", &[]).ran(), 3);
+    let first = memo_bytes(&ws);
+    assert_eq!(ws.run_ok("p.yaml", &[]).ran(), 0);
+    assert_eq!(memo_bytes(&ws), first, "a no-op leaves the memo as it was");
+
+    ws.write("data/a.txt", "changed\n");
+    assert_eq!(ws.run_ok("p.yaml", &["--only", "upper"]).ran(), 1);
+    // Back to the first content: the key the memo names, the outputs of the partial run.
+    ws.write("data/a.txt", "one\n");
+    let r = ws.run_ok("p.yaml", &[]);
+    assert_eq!((r.ran(), r.json["jobs"]["restored"].as_u64()), (0, Some(1)), "{}", r.stdout);
+    assert_ne!(memo_bytes(&ws), first, "the full run wrote a memo of its own");
+    ws.hangar(&["gc", "--json"]);
+    let r = ws.run_ok("p.yaml", &[]);
+    assert_eq!(r.ran(), 0, "gc kept the record of every latest key: {}", r.stdout);
+    assert_eq!(ws.read("out/a.txt"), "ONE\n");
+
+    // A damaged memo is no memo: the run decides from the index alone, and writes it anew.
+    let memo = walk(&ws.p("cache/memo")).remove(0);
+    std::fs::write(&memo, b"hangar-run-memo-v1\ngarbage").unwrap();
+    ws.write("data/b.txt", "three\n");
+    let r = ws.run_ok("p.yaml", &[]);
+    assert_eq!(r.ran(), 1, "{}", r.stdout);
+    assert_eq!(ws.read("out/b.txt"), "THREE\n");
+    assert_eq!(ws.run_ok("p.yaml", &[]).ran(), 0);
+}

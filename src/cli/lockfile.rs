@@ -6,7 +6,7 @@
 //! type ([`Lockfile`]) that `hangar run` writes and `hangar report` reads.
 
 use hangar_engine::cache::Cache;
-use hangar_engine::exec::scheduler::{JobResult, RunOutcome};
+use hangar_engine::exec::scheduler::{JobReport, JobResult, RunOutcome};
 use serde::{Deserialize, Serialize};
 use std::collections::{BTreeMap, HashSet};
 use std::path::Path;
@@ -104,18 +104,26 @@ impl Lockfile {
 /// only when its bytes change. When the file is still what this cache last wrote and its
 /// entry for the pipeline was made from the job set `set_hash` (the run's), the entry
 /// already says what the merge would, and the file is not even read: at 10^5 jobs it is
-/// ~30 MB, and reading, merging and writing it was a quarter of a no-op run.
-pub fn update(workspace: &Path, cache: &Cache, out: &RunOutcome, set_hash: &str) -> std::io::Result<()> {
+/// ~30 MB, and reading, merging and writing it was a quarter of a no-op run. When the file
+/// is what this cache last wrote, holds this pipeline alone, and `out` is `whole` (every
+/// stage, every job completed), the new file is `out`'s entry alone: it is written without
+/// reading the old one.
+pub fn update(workspace: &Path, cache: &Cache, out: &RunOutcome, set_hash: &str, whole: bool) -> std::io::Result<()> {
     let path = workspace.join(FILE);
     let on_disk = cache.fingerprints.file(FILE, &path).ok().map(|h| h.to_hex().to_string());
     let mut state = cache.lock_state(workspace).unwrap_or_default();
     if on_disk.as_deref() != Some(state.file.as_str()) {
         // Written by someone else (or gone): what the state says of its entries is void.
         state.pipelines.clear();
+        state.lists_all = false;
     } else if state.pipelines.get(&out.pipeline).map(String::as_str) == Some(set_hash) {
         return Ok(());
     }
-    let old = std::fs::read(&path).ok();
+    let completed = |j: &JobReport| {
+        matches!(j.result, JobResult::Ran | JobResult::Cached | JobResult::Restored | JobResult::Pulled)
+    };
+    let alone = state.lists_all && state.pipelines.len() == 1 && state.pipelines.contains_key(&out.pipeline);
+    let old = if alone && whole && out.jobs.iter().all(completed) { None } else { std::fs::read(&path).ok() };
     let mut lock = old.as_deref().map(Lockfile::parse).unwrap_or_default();
     lock.merge(out);
     let bytes = lock.to_bytes()?;
@@ -127,6 +135,12 @@ pub fn update(workspace: &Path, cache: &Cache, out: &RunOutcome, set_hash: &str)
         cache.fingerprints.remember(FILE, &md, &hash);
     }
     state.file = hash.to_hex().to_string();
+    // Every pipeline the file now holds, so that "alone" above is known; the job sets of
+    // the others are not (an empty hash matches none).
+    for id in lock.pipelines.keys() {
+        state.pipelines.entry(id.clone()).or_default();
+    }
+    state.lists_all = true;
     state.pipelines.insert(out.pipeline.clone(), set_hash.to_string());
     cache.store_lock_state(workspace, &state)
 }

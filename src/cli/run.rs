@@ -27,7 +27,7 @@ pub fn run(env: &Env, o: RunOptions) -> Result<i32, CliError> {
         // be written does not fail it (the lockfile says so).
         let set_hash = cache.store_job_set(&record.run_id, &job_set(&out));
         let _ = cache.store_run(&record);
-        let locked = set_hash.and_then(|h| lockfile::update(&env.workspace, &cache, &out, &h));
+        let locked = set_hash.and_then(|h| lockfile::update(&env.workspace, &cache, &out, &h, o.only.is_empty()));
         if let Err(e) = locked {
             eprintln!("warning: cannot write {}: {e}", lockfile::FILE);
         }
@@ -37,13 +37,15 @@ pub fn run(env: &Env, o: RunOptions) -> Result<i32, CliError> {
     } else {
         print_human(&record, &out);
     }
-    Ok(if record.cancelled {
+    let code = if record.cancelled {
         130
     } else if record.jobs.failed > 0 {
         1
     } else {
         0
-    })
+    };
+    hangar_util::drop::in_background((out, record));
+    Ok(code)
 }
 
 /// The key of every job the run completed, for `compare --stages` and `checkout`.

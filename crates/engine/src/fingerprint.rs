@@ -5,7 +5,13 @@
 //! entry *and* the entry was taken at least [`RACY_NS`] after the file's mtime: a file
 //! modified in the same clock tick as it was hashed could change without its stat changing
 //! (git's "racy clean" problem), so such an entry is re-hashed once more.
+//!
+//! A run may hand a job's entries from its scope's run memo (`cache::memo`) to
+//! [`Fingerprinter::file_knowing`]: they are facts of the same kind (this stat had this
+//! hash), read from one file instead of one index lookup each. Every entry this process
+//! takes from the tree, or writes, is noted, so the run's next memo can carry it.
 
+use rustc_hash::FxHashMap;
 use std::io;
 use std::os::unix::fs::MetadataExt;
 use std::path::Path;
@@ -19,7 +25,12 @@ const RACY_NS: i64 = 1_000_000_000;
 #[derive(Clone)]
 pub struct Fingerprinter {
     stat: sled::Tree,
+    /// Every entry this process took from the tree or wrote, in order (for the next memo).
+    taken: std::sync::Arc<std::sync::Mutex<Vec<(String, StatEntry)>>>,
 }
+
+/// A stat-cache entry as stored: size, mtime, inode, when it was taken, the hash.
+pub type StatEntry = [u8; 64];
 
 #[derive(Debug, Clone, Copy, PartialEq, Eq)]
 struct StatKey {
@@ -38,7 +49,7 @@ fn now_ns() -> i64 {
     SystemTime::now().duration_since(UNIX_EPOCH).map(|d| d.as_nanos() as i64).unwrap_or(0)
 }
 
-fn encode(k: StatKey, recorded_ns: i64, h: &Hash) -> [u8; 64] {
+fn encode(k: StatKey, recorded_ns: i64, h: &Hash) -> StatEntry {
     let mut b = [0u8; 64];
     b[0..8].copy_from_slice(&k.size.to_le_bytes());
     b[8..16].copy_from_slice(&k.mtime_ns.to_le_bytes());
@@ -73,25 +84,50 @@ pub fn hash_bytes(b: &[u8]) -> Hash {
 
 impl Fingerprinter {
     pub fn new(stat: sled::Tree) -> Fingerprinter {
-        Fingerprinter { stat }
+        Fingerprinter { stat, taken: Default::default() }
+    }
+
+    /// Every entry this process took from the tree or wrote, the last one per path.
+    pub fn taken(&self) -> FxHashMap<String, StatEntry> {
+        self.taken.lock().unwrap_or_else(|e| e.into_inner()).iter().cloned().collect()
+    }
+
+    /// Whether this process took any entry from the tree, or wrote one.
+    pub fn took_any(&self) -> bool {
+        !self.taken.lock().unwrap_or_else(|e| e.into_inner()).is_empty()
+    }
+
+    fn note(&self, key: &str, e: StatEntry) {
+        self.taken.lock().unwrap_or_else(|e| e.into_inner()).push((key.to_string(), e));
     }
 
     /// The content hash of `abs`, cached under `key` (its workspace-relative path).
     pub fn file(&self, key: &str, abs: &Path) -> io::Result<Hash> {
+        self.file_knowing(&[], key, abs)
+    }
+
+    /// [`Fingerprinter::file`], asking `known` (a run memo's entries) before the tree.
+    pub fn file_knowing(&self, known: &[(String, StatEntry)], key: &str, abs: &Path) -> io::Result<Hash> {
         let md = std::fs::metadata(abs)?;
         if !md.is_file() {
             return Err(io::Error::other(format!("{key} is not a regular file")));
         }
         let sk = StatKey::of(&md);
+        let usable =
+            |v: &[u8]| decode(v).filter(|(k, recorded, _)| *k == sk && recorded.saturating_sub(sk.mtime_ns) >= RACY_NS);
+        if let Some((_, _, h)) = known.iter().find(|(k, _)| k == key).and_then(|(_, v)| usable(v)) {
+            return Ok(h);
+        }
         if let Ok(Some(v)) = self.stat.get(key.as_bytes()) {
-            if let Some((k, recorded, h)) = decode(&v) {
-                if k == sk && recorded.saturating_sub(sk.mtime_ns) >= RACY_NS {
-                    return Ok(h);
+            if let Some((_, _, h)) = usable(&v) {
+                if let Ok(e) = v.as_ref().try_into() {
+                    self.note(key, e);
                 }
+                return Ok(h);
             }
         }
         let h = hash_file_contents(abs)?;
-        self.remember_hashed(key, &md, &h);
+        self.put(key, encode(sk, now_ns(), &h));
         Ok(h)
     }
 
@@ -99,11 +135,12 @@ impl Fingerprinter {
     /// the bytes hangar itself wrote (a published output, a hard link to a read-only
     /// object): no racy window applies, since nothing else wrote the file.
     pub fn remember(&self, key: &str, md: &std::fs::Metadata, h: &Hash) {
-        let _ = self.stat.insert(key.as_bytes(), &encode(StatKey::of(md), i64::MAX, h)[..]);
+        self.put(key, encode(StatKey::of(md), i64::MAX, h));
     }
 
-    fn remember_hashed(&self, key: &str, md: &std::fs::Metadata, h: &Hash) {
-        let _ = self.stat.insert(key.as_bytes(), &encode(StatKey::of(md), now_ns(), h)[..]);
+    fn put(&self, key: &str, e: StatEntry) {
+        let _ = self.stat.insert(key.as_bytes(), &e[..]);
+        self.note(key, e);
     }
 }
 

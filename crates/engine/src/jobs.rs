@@ -77,21 +77,37 @@ pub fn input_items(
     let set = &p.inputs[name];
     match set {
         InputSet::Glob(pats) => {
-            let mut files = std::collections::BTreeSet::new();
+            let mut files = Vec::new();
             let mut types = FileTypes::default();
             for (i, pat) in pats.iter().enumerate() {
                 let full = workspace.join(pat);
-                let paths = glob::glob(&full.to_string_lossy())
-                    .map_err(|e| p.error(format!("inputs.{name}.glob[{i}]"), format!("bad glob: {e}")))?;
-                for entry in paths.flatten() {
-                    if types.is_file(&entry) {
-                        // Relative to the workspace as written (`../shared/...` stays so),
-                        // or absolute for an absolute pattern.
-                        let shown = entry.strip_prefix(workspace).unwrap_or(&entry);
-                        files.insert(shown.to_string_lossy().into_owned());
+                let bad = |e: glob::PatternError| p.error(format!("inputs.{name}.glob[{i}]"), format!("bad glob: {e}"));
+                // Relative to the workspace as written (`../shared/...` stays so), or
+                // absolute for an absolute pattern.
+                let mut keep = |entry: &Path| {
+                    let shown = entry.strip_prefix(workspace).unwrap_or(entry);
+                    files.push(shown.to_string_lossy().into_owned());
+                };
+                match last_level_glob(&full) {
+                    Some((dir, last)) => {
+                        let last = glob::Pattern::new(last).map_err(bad)?;
+                        for (path, file) in matching_entries(dir, &last) {
+                            if file {
+                                keep(&path);
+                            }
+                        }
+                    }
+                    None => {
+                        for entry in glob::glob(&full.to_string_lossy()).map_err(bad)?.flatten() {
+                            if types.is_file(&entry) {
+                                keep(&entry);
+                            }
+                        }
                     }
                 }
             }
+            files.sort_unstable();
+            files.dedup();
             Ok(files.into_iter().map(Item::File).collect())
         }
         InputSet::Files(files) => files
@@ -121,20 +137,53 @@ struct FileTypes {
 impl FileTypes {
     fn is_file(&mut self, path: &Path) -> bool {
         let (Some(dir), Some(name)) = (path.parent(), path.file_name()) else { return path.is_file() };
-        let listing = self.dirs.entry(dir.to_path_buf()).or_insert_with(|| {
+        if !self.dirs.contains_key(dir) {
             let entries = std::fs::read_dir(dir).into_iter().flatten().flatten();
-            entries
+            let listing = entries
                 .map(|e| {
                     let ft = e.file_type().ok();
                     (e.file_name(), ft.filter(|t| !t.is_symlink()).map(|t| t.is_file()))
                 })
-                .collect()
-        });
-        match listing.get(name) {
+                .collect();
+            self.dirs.insert(dir.to_path_buf(), listing);
+        }
+        match self.dirs[dir].get(name) {
             Some(Some(file)) => *file,
             _ => path.is_file(),
         }
     }
+}
+
+/// `pattern` as a folder without wildcards and a last component with them, when that is
+/// where all its wildcards are (`data/*.txt`, the usual input set): such a glob is one
+/// listing matched by name, not the glob crate's walk (a `PathBuf` and a sort key for each
+/// of 10^5 entries). `**` and anything else go to the glob crate.
+fn last_level_glob(pattern: &Path) -> Option<(&Path, &str)> {
+    let wild = |s: &str| s.contains(['*', '?', '[', ']']);
+    let last = pattern.file_name()?.to_str()?;
+    let dir = pattern.parent()?;
+    let literal_dir = dir.to_str().is_some_and(|d| !wild(d));
+    let trailing_slash = pattern.to_str().is_some_and(|p| p.ends_with('/'));
+    (literal_dir && wild(last) && !last.contains("**") && !trailing_slash).then_some((dir, last))
+}
+
+/// The entries of `dir` whose names `last` matches as the glob crate matches a last
+/// component (its default options; names that are not UTF-8 never match), each with
+/// whether it is a regular file (links followed): the listing's types, a `stat` only for
+/// a link.
+fn matching_entries(dir: &Path, last: &glob::Pattern) -> Vec<(std::path::PathBuf, bool)> {
+    let entries = std::fs::read_dir(dir).into_iter().flatten().flatten();
+    entries
+        .filter(|e| e.file_name().to_str().is_some_and(|n| last.matches_with(n, glob::MatchOptions::new())))
+        .map(|e| {
+            let path = e.path();
+            let file = match e.file_type() {
+                Ok(t) if !t.is_symlink() => t.is_file(),
+                _ => path.is_file(),
+            };
+            (path, file)
+        })
+        .collect()
 }
 
 /// Variables available while rendering one job's templates.

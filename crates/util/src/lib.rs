@@ -1,12 +1,14 @@
 //! The leaf every Hangar crate may use: whole-file replacement (`atomic`), reading user
 //! text and YAML with places for errors (`text`), did-you-mean (`suggest`), the one seeded
-//! generator (`rng`), byte counts for people (`bytes`).
+//! generator (`rng`), byte counts for people (`bytes`), freeing large values off the critical
+//! path (`drop`).
 //!
 //! This crate knows nothing about pipelines, jobs or aircraft, and depends on no other
 //! Hangar crate.
 
 pub mod atomic;
 pub mod bytes;
+pub mod drop;
 pub mod locate;
 pub mod part;
 pub mod rng;

@@ -56,6 +56,10 @@ fn owner(key: &[u8]) -> Owner {
 /// gone from it; the entries of a workspace gc cannot see (and of unknown ones) are kept.
 pub fn gc(cache: &Cache, dry_run: bool) -> io::Result<GcReport> {
     let mut report = GcReport { dry_run, ..Default::default() };
+    if !dry_run {
+        // Records and latest entries may go: no run memo may vouch for them any more.
+        cache.bump_generation().map_err(io::Error::other)?;
+    }
     let mut referenced = HashSet::new();
     let mut gone = HashSet::new();
     let mut unseen = HashSet::new();

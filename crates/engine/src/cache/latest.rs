@@ -37,6 +37,7 @@ impl Cache {
     pub fn migrate_legacy_latest(&self, pipeline: &str, scope: &str) -> Result<(), sled::Error> {
         let prefix = Cache::latest_key(pipeline, "");
         let mut batch = sled::Batch::default();
+        let mut moved = false;
         for item in self.latest.scan_prefix(&prefix) {
             let (k, v) = item?;
             let job = &k[prefix.len()..];
@@ -48,6 +49,10 @@ impl Cache {
                 batch.insert(scoped, v);
             }
             batch.remove(k);
+            moved = true;
+        }
+        if moved {
+            self.bump_generation()?;
         }
         self.latest.apply_batch(batch)
     }
@@ -78,18 +83,38 @@ impl Cache {
         self.db.open_tree("pruned_to")?.remove(scope.as_bytes()).map(|_| ())
     }
 
+    /// Forgets `scope`'s latest keys of the jobs `gone`, when the caller knows them (a run
+    /// memo names every latest entry); what it was last pruned to is then no longer known.
+    pub fn remove_latest(&self, scope: &str, gone: &[&str]) -> Result<(), sled::Error> {
+        self.forget_pruned(scope)?;
+        if gone.is_empty() {
+            return Ok(());
+        }
+        self.bump_generation()?;
+        let mut batch = sled::Batch::default();
+        for id in gone {
+            batch.remove(Cache::latest_key(scope, id));
+        }
+        self.latest.apply_batch(batch)
+    }
+
     /// Forgets `scope`'s latest keys of jobs not in `keep` (an item removed), so `gc` can
     /// drop their cache entries.
     pub fn prune_latest(&self, scope: &str, keep: &HashSet<&str>) -> Result<(), sled::Error> {
         let prefix = Cache::latest_key(scope, "");
         let mut batch = sled::Batch::default();
+        let mut removed = false;
         for item in self.latest.scan_prefix(&prefix) {
             // An error ends the scan: a damaged index can yield errors forever.
             let (k, _) = item?;
             let id = String::from_utf8_lossy(&k[prefix.len()..]).into_owned();
             if !keep.contains(id.as_str()) {
                 batch.remove(k);
+                removed = true;
             }
+        }
+        if removed {
+            self.bump_generation()?;
         }
         self.latest.apply_batch(batch)
     }

@@ -17,6 +17,7 @@
 pub mod gc;
 pub mod journal;
 pub mod latest;
+pub mod memo;
 pub mod objects;
 pub mod orphans;
 pub mod publish;
@@ -283,6 +284,10 @@ impl Cache {
     pub fn commit(&self, records: &[(String, JobRecord)], latest: &[(Vec<u8>, LatestEntry)]) -> io::Result<()> {
         if !records.is_empty() {
             objects::sync_filesystem(&self.dir)?;
+        }
+        if !records.is_empty() || !latest.is_empty() {
+            // Before the writes: a memo never outlives what it summarised.
+            self.bump_generation().map_err(io::Error::other)?;
         }
         let mut jobs = sled::Batch::default();
         for (key, rec) in records {

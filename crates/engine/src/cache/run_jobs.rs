@@ -44,6 +44,10 @@ impl JobSet {
 pub struct LockState {
     pub file: String,
     pub pipelines: BTreeMap<String, String>,
+    /// `pipelines` names every pipeline the file holds (states written before this was
+    /// recorded may name only some).
+    #[serde(default)]
+    pub lists_all: bool,
 }
 
 impl Cache {

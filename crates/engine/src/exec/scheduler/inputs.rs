@@ -11,7 +11,7 @@ use super::error::JobError;
 use super::keys::KeyComponent;
 use super::plan::{dep_covers, is_glob, vars, JobId, Plan};
 use crate::exec::builtin::Registry;
-use crate::fingerprint::{hash_bytes, walk_files, Fingerprinter, Hash};
+use crate::fingerprint::{hash_bytes, walk_files, Fingerprinter, Hash, StatEntry};
 use crate::jobs::{normalize, Item};
 use crate::pipeline::template::{lookup_path, Mode, TemplateError};
 use crate::pipeline::{Action, Dep};
@@ -36,13 +36,14 @@ fn input(path: &str) -> KeyComponent {
 }
 
 impl KeyInputs<'_> {
-    fn hash_disk(&self, path: &str) -> Result<Hash, JobError> {
-        self.fingerprints
-            .file(path, &self.ws.join(path))
-            .map_err(|source| JobError::Input { path: path.to_string(), source })
-    }
-
-    pub fn gather(&self, plan: &Plan, j: JobId) -> Result<Gathered, JobError> {
+    /// The components of job `j`; `known` are stat entries to ask before the index (the
+    /// job's, from the run memo).
+    pub fn gather(&self, plan: &Plan, j: JobId, known: &[(String, StatEntry)]) -> Result<Gathered, JobError> {
+        let hash_disk = |path: &str| -> Result<Hash, JobError> {
+            self.fingerprints
+                .file_knowing(known, path, &self.ws.join(path))
+                .map_err(|source| JobError::Input { path: path.to_string(), source })
+        };
         let p = plan.p;
         let n = plan.node(j);
         let s = &p.stages[n.stage.0];
@@ -67,7 +68,7 @@ impl KeyInputs<'_> {
                         .ok_or_else(|| JobError::Vanished { path: path.clone(), job: up.id.clone() })?;
                     comps.push((KeyComponent::Dep { job: up.id.clone(), path: path.clone() }, o.hash()));
                 }
-                None => comps.push((input(path), self.hash_disk(path)?)),
+                None => comps.push((input(path), hash_disk(path)?)),
             }
         }
         let mut path_deps = n.path_deps.iter();
@@ -92,14 +93,14 @@ impl KeyInputs<'_> {
                         continue;
                     }
                     for f in self.files_of(path, &n.id)? {
-                        comps.push((input(&f), self.hash_disk(&f)?));
+                        comps.push((input(&f), hash_disk(&f)?));
                         deps.push(f);
                     }
                 }
             }
         }
         for script in &plan.scripts[n.stage.0] {
-            comps.push((input(script), self.hash_disk(script)?));
+            comps.push((input(script), hash_disk(script)?));
         }
         for name in &s.params {
             let segs: Vec<String> = name.split('.').map(str::to_string).collect();
@@ -138,7 +139,7 @@ impl KeyInputs<'_> {
                     if abs.is_file() {
                         let h = match b.input_part(&w, &f, &abs) {
                             Some(part) => hash_bytes(&part),
-                            None => self.hash_disk(&f)?,
+                            None => hash_disk(&f)?,
                         };
                         comps.push((input(&f), h));
                     } else if abs.is_dir() && inside && !f.is_empty() {
@@ -146,7 +147,7 @@ impl KeyInputs<'_> {
                         let files = walk_files(&abs).map_err(|source| JobError::Folder { path: f.clone(), source })?;
                         for rel in files {
                             let p = format!("{}/{rel}", f.trim_end_matches('/'));
-                            comps.push((input(&p), self.hash_disk(&p)?));
+                            comps.push((input(&p), hash_disk(&p)?));
                         }
                     }
                 }
@@ -161,7 +162,7 @@ impl KeyInputs<'_> {
             comps.push((KeyComponent::Env, hash_bytes(&serde_json::to_vec(&env).unwrap_or_default())));
         }
         if let Some(req) = &s.python_env {
-            comps.push((input(req), self.hash_disk(req)?));
+            comps.push((input(req), hash_disk(req)?));
             comps.push((KeyComponent::PythonEnv, Hash::from_hex(self.python.hash(self.ws, req)?)?));
         }
         comps.push((KeyComponent::Outs, hash_bytes(n.outs.join("\n").as_bytes())));

@@ -30,9 +30,11 @@ use super::progress::{Progress, ProgressMode};
 use super::resources::Pool;
 use super::{Executor, Outcome};
 use crate::cache::latest::CommitBatch;
+use crate::cache::memo::{MemoWriter, RunMemo};
 use crate::cache::publish::Publisher;
 use crate::cache::{Cache, LatestEntry};
 use crate::exec::builtin::Registry;
+use crate::fingerprint::StatEntry;
 use crate::pipeline::dag::StageGraph;
 use crate::pipeline::error::PipelineError;
 use crate::pipeline::{Pipeline, Resources};
@@ -103,6 +105,8 @@ pub struct Scheduler<'a> {
     remote: Option<Arc<Remote>>,
     /// Where pulled objects are downloaded (inside the cache's `tmp/`, swept like staging).
     pull_tmp: PathBuf,
+    /// The scope's run memo, read once the plan is expanded (when valid).
+    memo: Option<RunMemo>,
 }
 
 impl<'a> Scheduler<'a> {
@@ -169,6 +173,7 @@ impl<'a> Scheduler<'a> {
             envs: Arc::new(EnvManager::new(EnvManager::default_root(&cache.dir), opts_quiet)),
             python: PythonEnvs::default(),
             remote: None,
+            memo: None,
         })
     }
 
@@ -200,13 +205,22 @@ impl<'a> Scheduler<'a> {
     /// Plans and runs the pipeline to the end (or to the first failure without
     /// `--keep-going`, or to Ctrl-C).
     pub async fn run(mut self) -> Result<RunOutcome, PipelineError> {
-        self.plan.expand()?;
+        // The memo (tens of MB at 10^5 jobs) is read while the plan is expanded.
+        let (cache, scope) = (self.cache, &self.scope);
+        let (expanded, memo) = std::thread::scope(|s| {
+            let reader = s.spawn(|| cache.load_memo(scope));
+            let expanded = self.plan.expand();
+            (expanded, reader.join().ok().flatten())
+        });
+        expanded?;
         self.adopt_new_jobs();
         if !self.opts.dry_run {
             if let Err(e) = self.cache.migrate_legacy_latest(&self.p.id, &self.scope) {
                 self.index_failed(format!("cannot write the cache index: {e}"));
             }
         }
+        // After the migration: moving legacy entries voids the memo, as it should.
+        self.memo = memo.filter(|m| self.cache.is_current(m));
         let mut tick = tokio::time::interval(CommitBatch::EVERY);
         #[cfg(unix)]
         let mut term = tokio::signal::unix::signal(tokio::signal::unix::SignalKind::terminate()).ok();
@@ -267,6 +281,7 @@ impl<'a> Scheduler<'a> {
             force: &self.force,
             remote: self.remote.as_deref(),
             pull_tmp: &self.pull_tmp,
+            memo: self.memo.as_ref(),
         }
     }
 
@@ -315,21 +330,24 @@ impl<'a> Scheduler<'a> {
                 }
             };
             let done = match fresh {
-                Freshness::Cached(rec) => Some((JobResult::Cached, rec, vec![])),
+                Freshness::Cached(outputs) => Some((JobResult::Cached, outputs, vec![])),
                 Freshness::Restorable(rec, missing) => {
                     let why = |m| format!("output `{m}` missing or changed; it would be restored from the cache");
-                    Some((JobResult::Restorable, rec, missing.into_iter().map(why).collect()))
+                    Some((JobResult::Restorable, Arc::new(rec.outputs), missing.into_iter().map(why).collect()))
                 }
                 Freshness::Restored(rec, missing) => {
-                    Some((JobResult::Restored, rec, missing.into_iter().map(|m| format!("restored `{m}`")).collect()))
+                    let reasons = missing.into_iter().map(|m| format!("restored `{m}`")).collect();
+                    Some((JobResult::Restored, Arc::new(rec.outputs), reasons))
                 }
                 Freshness::Pullable(rec) => {
-                    Some((JobResult::Pullable, rec, vec!["not in the local cache; the remote has it".into()]))
+                    let why = vec!["not in the local cache; the remote has it".into()];
+                    Some((JobResult::Pullable, Arc::new(rec.outputs), why))
                 }
                 Freshness::Pulled(rec) => {
                     let key = self.plan.node(j).key.clone().expect("keyed above");
-                    self.batch.record(key, rec.clone());
-                    Some((JobResult::Pulled, rec, vec![]))
+                    let outputs = Arc::new(rec.outputs.clone());
+                    self.batch.record(key, rec);
+                    Some((JobResult::Pulled, outputs, vec![]))
                 }
                 Freshness::Stale(restore_failed) => {
                     if let Some(why) = restore_failed {
@@ -339,8 +357,8 @@ impl<'a> Scheduler<'a> {
                     None
                 }
             };
-            if let Some((result, rec, reasons)) = done {
-                self.plan.node_mut(j).outputs = Arc::new(rec.outputs);
+            if let Some((result, outputs, reasons)) = done {
+                self.plan.node_mut(j).outputs = outputs;
                 // A dry run records nothing (`note_latest` knows).
                 self.note_latest(j, latest_key.as_deref());
                 return self.finish_job(j, Status::Done, result, reasons, None, 0.0);
@@ -386,10 +404,11 @@ impl<'a> Scheduler<'a> {
 
     /// Queues the latest-key update of job `j` unless the index already has it.
     fn note_latest(&mut self, j: JobId, previous: Option<&str>) {
-        let Some((k, entry)) = self.latest_of(j) else { return };
-        if self.opts.dry_run || previous == Some(entry.key.as_str()) {
+        // Asked first: building the entry (its stored components) is most of the cost.
+        if self.opts.dry_run || previous.is_some_and(|p| self.plan.node(j).key.as_deref() == Some(p)) {
             return;
         }
+        let Some((k, entry)) = self.latest_of(j) else { return };
         self.batch.latest(k, entry);
     }
 
@@ -583,9 +602,21 @@ impl<'a> Scheduler<'a> {
             && !self.cancelled
             && self.index_error.is_none()
             && self.reports.iter().flatten().all(|r| r.result != JobResult::Failed && r.result != JobResult::Skipped);
-        if clean && !self.opts.partial && self.plan.all_done() {
+        // The memo read at the start held the scope's latest entries exactly: the same
+        // jobs now leave nothing to prune, and (the index unchanged) nothing to rewrite.
+        let same_as_memo = self.memo.as_ref().is_some_and(|m| self.same_as_memo(m));
+        if clean && !self.opts.partial && self.plan.all_done() && !same_as_memo {
             let keep: HashSet<&str> = self.plan.nodes.iter().map(|n| n.id.as_str()).collect();
-            if let Err(e) = self.cache.prune_latest_if_changed(&self.scope, &keep) {
+            let pruned = match &self.memo {
+                // Its ids are the scope's latest entries: those it has and this run lacks
+                // go, without a scan of the tree.
+                Some(m) => {
+                    let gone: Vec<&str> = m.jobs.keys().map(String::as_str).filter(|id| !keep.contains(id)).collect();
+                    self.cache.remove_latest(&self.scope, &gone)
+                }
+                None => self.cache.prune_latest_if_changed(&self.scope, &keep),
+            };
+            if let Err(e) = pruned {
                 self.index_failed(format!("cannot write the cache index: {e}"));
             }
         } else if !self.opts.dry_run {
@@ -600,8 +631,11 @@ impl<'a> Scheduler<'a> {
                 Err(e) => self.index_failed(format!("cannot flush the cache index: {e}")),
             }
         }
+        if clean && !self.opts.partial && self.plan.all_done() && self.index_error.is_none() {
+            self.remember_run(same_as_memo);
+        }
         self.cache.placements.sweep(false);
-        RunOutcome {
+        let outcome = RunOutcome {
             run_id: self.run_id.clone(),
             pipeline: self.p.id.clone(),
             dry_run: self.opts.dry_run,
@@ -612,7 +646,59 @@ impl<'a> Scheduler<'a> {
             index_error: self.index_error,
             remote,
             cluster: None,
+        };
+        // 10^5 nodes and memo entries: freed while the caller writes the run's record.
+        hangar_util::drop::in_background((std::mem::take(&mut self.plan.nodes), self.memo.take()));
+        outcome
+    }
+}
+
+impl Scheduler<'_> {
+    /// Writes the scope's run memo after a clean, complete run whose index is flushed:
+    /// every job's key and outputs, and the stat entries of the files they read and wrote.
+    /// Skipped when the memo read at the start already says all of it (a no-op).
+    fn remember_run(&self, same_as_memo: bool) {
+        let fp = &self.cache.fingerprints;
+        let nodes = &self.plan.nodes;
+        if nodes.iter().any(|n| n.key.is_none()) {
+            // A job without a key (none should be, after a clean run): vouch for nothing.
+            return self.cache.forget_memo(&self.scope);
         }
+        if same_as_memo && !fp.took_any() && self.memo.as_ref().is_some_and(|m| self.cache.is_current(m)) {
+            return;
+        }
+        let taken = fp.taken();
+        let mut writer = MemoWriter::with_capacity(nodes.len());
+        let mut stats: Vec<(&str, &StatEntry)> = Vec::new();
+        for n in nodes {
+            let before = self.memo.as_ref().and_then(|m| m.jobs.get(&n.id));
+            let inputs = n.components.iter().filter_map(|(c, _)| match c {
+                keys::KeyComponent::Input { path } => Some(path.as_str()),
+                _ => None,
+            });
+            let mut paths: Vec<&str> = inputs.chain(n.outputs.iter().map(|o| o.path.as_str())).collect();
+            paths.sort_unstable();
+            paths.dedup();
+            stats.clear();
+            for p in paths {
+                let old = || before.and_then(|b| b.stats.iter().find(|(k, _)| k == p)).map(|(_, e)| e);
+                if let Some(e) = taken.get(p).or_else(old) {
+                    stats.push((p, e));
+                }
+            }
+            let key = n.key.as_deref().expect("checked above");
+            writer.job(&n.id, key, &n.outputs, stats.iter().copied());
+        }
+        if self.cache.write_memo(&self.scope, writer).is_err() {
+            self.cache.forget_memo(&self.scope);
+        }
+    }
+
+    /// Whether this run's jobs are exactly `memo`'s, with the same keys.
+    fn same_as_memo(&self, memo: &RunMemo) -> bool {
+        let nodes = &self.plan.nodes;
+        memo.jobs.len() == nodes.len()
+            && nodes.iter().all(|n| memo.jobs.get(&n.id).is_some_and(|m| Some(&m.key) == n.key.as_ref()))
     }
 }
 

@@ -205,13 +205,13 @@ impl<'a> Plan<'a> {
         };
         let mut outs = Vec::new();
         for (i, t) in s.outs.iter().enumerate() {
-            let field = format!("stages.{}.outs[{i}]", s.name);
+            let field = || format!("stages.{}.outs[{i}]", s.name);
             let out = vars(self.p, &node, &[], &[], "")
                 .render_path(t)
-                .map_err(|m| self.p.error(&field, format!("{m} (in job `{}`)", node.id)))?;
+                .map_err(|m| self.p.error(field(), format!("{m} (in job `{}`)", node.id)))?;
             if let Some(c) = &self.cache_rel {
                 if dep_covers(c, &out) || dep_covers(&out, c) {
-                    return Err(self.p.error(&field, format!("out `{out}` lies inside the cache directory")));
+                    return Err(self.p.error(field(), format!("out `{out}` lies inside the cache directory")));
                 }
             }
             outs.push(out);
@@ -344,6 +344,7 @@ impl<'a> Plan<'a> {
             };
             self.stages[si].finalized = true;
             let cs = combos(s);
+            self.nodes.reserve(items.len() * cs.len());
             for item in items {
                 for c in &cs {
                     self.create(StageId(si), item.clone(), c.clone(), None)?;

@@ -9,6 +9,7 @@ use super::inputs::{Gathered, KeyInputs};
 use super::keys;
 use super::plan::{JobId, Plan};
 use super::status::{self, Freshness, RemoteLookup};
+use crate::cache::memo::RunMemo;
 use crate::cache::publish::Publisher;
 use crate::cache::Cache;
 use crate::remote::Remote;
@@ -61,23 +62,39 @@ pub struct Prober<'s, 'a> {
     pub remote: Option<&'s Remote>,
     /// Where pulled objects land before they enter the store.
     pub pull_tmp: &'s std::path::Path,
+    /// The scope's run memo, when it is valid: the latest keys and the cached jobs it
+    /// knows are read from it instead of the index.
+    pub memo: Option<&'s RunMemo>,
 }
 
 impl Prober<'_, '_> {
     fn probe(&self, j: JobId) -> Probe {
         let n = self.plan.node(j);
-        let latest_key = self.cache.latest_key_or_legacy(self.scope, self.pipeline, &n.id);
+        let memo = self.memo.map(|m| m.jobs.get(&n.id));
+        let latest_key = match memo {
+            // A valid memo holds every latest entry of the scope: one it lacks is none.
+            Some(m) => m.map(|m| m.key.clone()),
+            None => self.cache.latest_key_or_legacy(self.scope, self.pipeline, &n.id),
+        };
         if self.plan.upstream_problem(j).is_some() || self.plan.upstream_unknown(j).is_some() {
             return Probe { latest_key, read: Read::NotNeeded };
         }
-        let gathered = match self.inputs.gather(self.plan, j) {
+        let known = memo.flatten().map_or(&[][..], |m| &m.stats[..]);
+        let gathered = match self.inputs.gather(self.plan, j, known) {
             Ok(g) => g,
             Err(e) => return Probe { latest_key, read: Read::Failed(e) },
         };
         let key = keys::derive(&gathered.components);
         let remote = self.remote.map(|remote| RemoteLookup { remote, outs: &n.outs, tmp: self.pull_tmp });
         let fresh = (!self.force[n.stage.0]).then(|| {
-            status::freshness(self.cache, self.publisher, self.inputs.ws, &key, self.dry_run, remote.as_ref())
+            let remembered =
+                memo.flatten().and_then(|m| status::from_memo(self.cache, self.inputs.ws, m, &key, &n.outs));
+            match remembered {
+                Some(f) => Ok(f),
+                None => {
+                    status::freshness(self.cache, self.publisher, self.inputs.ws, &key, self.dry_run, remote.as_ref())
+                }
+            }
         });
         Probe { latest_key, read: Read::Keyed(Box::new(Keyed { gathered, key, fresh })) }
     }

@@ -4,19 +4,21 @@
 
 use super::keys::KeyComponent;
 use super::plan::dep_covers;
+use crate::cache::memo::MemoJob;
 use crate::cache::objects::CorruptObject;
 use crate::cache::publish::Publisher;
-use crate::cache::{Cache, JobRecord, LatestEntry};
-use crate::fingerprint::{walk_files, Hash};
+use crate::cache::{Cache, JobRecord, LatestEntry, OutputFile};
+use crate::fingerprint::{walk_files, Hash, StatEntry};
 use crate::remote::transfer::Pull;
 use crate::remote::Remote;
 use std::collections::{BTreeMap, HashSet};
 use std::path::Path;
+use std::sync::Arc;
 
 /// What the cache says of a job whose key is known.
 pub enum Freshness {
     /// Its outputs are in place: nothing to do.
-    Cached(JobRecord),
+    Cached(Arc<Vec<OutputFile>>),
     /// Dry run: these outputs are missing or changed, and could be restored.
     Restorable(JobRecord, Vec<String>),
     /// These outputs were missing or changed and are back.
@@ -49,9 +51,9 @@ pub fn freshness(
     remote: Option<&RemoteLookup>,
 ) -> Result<Freshness, sled::Error> {
     let local = cache.job(key)?;
-    let state = local.as_ref().map(|rec| outputs_state(cache, ws, rec));
+    let state = local.as_ref().map(|rec| outputs_state(cache, ws, &rec.outs, &rec.outputs, &[]));
     Ok(match (local, state) {
-        (Some(rec), Some(OutputsState::Present)) => Freshness::Cached(rec),
+        (Some(rec), Some(OutputsState::Present)) => Freshness::Cached(Arc::new(rec.outputs)),
         (Some(rec), Some(OutputsState::Restorable(missing))) if dry_run => Freshness::Restorable(rec, missing),
         (Some(rec), Some(OutputsState::Restorable(missing))) => {
             match publisher.place(&outs_to_restore(&rec, &missing), &rec.outputs) {
@@ -68,6 +70,14 @@ pub fn freshness(
             None => Freshness::Stale(None),
         },
     })
+}
+
+/// The memo's answer for a job whose key is `key`, declaring `outs`: cached when the
+/// last clean run left it with that key and its outputs are all in place (read through the
+/// memo's stat entries); `None` sends the job to [`freshness`].
+pub fn from_memo(cache: &Cache, ws: &Path, memo: &MemoJob, key: &str, outs: &[String]) -> Option<Freshness> {
+    (memo.key == key && outputs_state(cache, ws, outs, &memo.outputs, &memo.stats) == OutputsState::Present)
+        .then(|| Freshness::Cached(memo.outputs.clone()))
 }
 
 /// The remote's answer for a job the local cache cannot supply.
@@ -106,22 +116,28 @@ enum OutputsState {
     ObjectsMissing,
 }
 
-fn outputs_state(cache: &Cache, ws: &Path, rec: &JobRecord) -> OutputsState {
+fn outputs_state(
+    cache: &Cache,
+    ws: &Path,
+    outs: &[String],
+    outputs: &[OutputFile],
+    known: &[(String, StatEntry)],
+) -> OutputsState {
     let fp = &cache.fingerprints;
     let mut bad = Vec::new();
-    for o in &rec.outputs {
-        let ok = fp.file(&o.path, &ws.join(&o.path)).map(|h| h == o.hash()).unwrap_or(false);
+    for o in outputs {
+        let ok = fp.file_knowing(known, &o.path, &ws.join(&o.path)).map(|h| h == o.hash()).unwrap_or(false);
         if !ok {
             bad.push(o.path.clone());
         }
     }
     // A directory out must hold exactly its recorded files.
-    for out in rec.outs.iter().filter(|o| o.ends_with('/')) {
+    for out in outs.iter().filter(|o| o.ends_with('/')) {
         let base = out.trim_end_matches('/');
         let listed: HashSet<String> =
             walk_files(&ws.join(base)).unwrap_or_default().into_iter().map(|f| format!("{base}/{f}")).collect();
         let recorded: HashSet<&str> =
-            rec.outputs.iter().filter(|o| dep_covers(base, &o.path)).map(|o| o.path.as_str()).collect();
+            outputs.iter().filter(|o| dep_covers(base, &o.path)).map(|o| o.path.as_str()).collect();
         if listed.len() != recorded.len() || !listed.iter().all(|f| recorded.contains(f.as_str())) {
             bad.push(out.clone());
         }
@@ -129,7 +145,7 @@ fn outputs_state(cache: &Cache, ws: &Path, rec: &JobRecord) -> OutputsState {
     if bad.is_empty() {
         return OutputsState::Present;
     }
-    if rec.outputs.iter().all(|o| cache.objects.contains(&o.hash())) {
+    if outputs.iter().all(|o| cache.objects.contains(&o.hash())) {
         OutputsState::Restorable(bad)
     } else {
         OutputsState::ObjectsMissing
