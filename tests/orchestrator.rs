@@ -622,10 +622,55 @@ stages:
 
     // A damaged memo is no memo: the run decides from the index alone, and writes it anew.
     let memo = walk(&ws.p("cache/memo")).remove(0);
-    std::fs::write(&memo, b"hangar-run-memo-v1\ngarbage").unwrap();
+    std::fs::write(&memo, b"hangar-run-memo-v2\ngarbage").unwrap();
     ws.write("data/b.txt", "three\n");
     let r = ws.run_ok("p.yaml", &[]);
     assert_eq!(r.ran(), 1, "{}", r.stdout);
     assert_eq!(ws.read("out/b.txt"), "THREE\n");
     assert_eq!(ws.run_ok("p.yaml", &[]).ran(), 0);
+}
+
+/// A run that adds or drops a few jobs appends them to the memo (its bytes begin with the
+/// memo before it) and stores its job set as a change to the previous run's; every run's
+/// set still reads back whole, for `compare --stages` and `checkout`, also after `gc`.
+#[test]
+fn a_few_changed_jobs_append_to_the_memo_and_every_runs_job_set_still_reads() {
+    let ws = fanout_ws(3);
+    let past = std::time::SystemTime::now() - Duration::from_secs(10);
+    for i in 0..3 {
+        let f = ws.p(&format!("data/item{i}.txt"));
+        std::fs::File::options().write(true).open(f).unwrap().set_modified(past).unwrap();
+    }
+    assert_eq!(ws.run_ok("p.yaml", &["--name", "r1"]).ran(), 7);
+    let first = memo_bytes(&ws);
+    let r1_total = ws.read("out/total.txt");
+
+    ws.write("data/item3.txt", "line one of 3\n");
+    assert_eq!(ws.run_ok("p.yaml", &["--name", "r2"]).ran(), 3);
+    let second = memo_bytes(&ws);
+    assert!(second.len() > first.len() && second.starts_with(&first), "appended, not rewritten");
+
+    std::fs::remove_file(ws.p("data/item0.txt")).unwrap();
+    assert_eq!(ws.run_ok("p.yaml", &["--name", "r3"]).ran(), 1);
+    assert!(memo_bytes(&ws).starts_with(&second), "a drop is appended too");
+    assert_eq!(ws.run_ok("p.yaml", &[]).ran(), 0, "the appended memo decides a no-op");
+    let lock: serde_json::Value = serde_json::from_str(&ws.read("hangar.lock")).unwrap();
+    let upper: Vec<&String> = lock["p.yaml"]["stages"]["upper"].as_object().unwrap().keys().collect();
+    assert_eq!(upper, ["upper[data/item1.txt]", "upper[data/item2.txt]", "upper[data/item3.txt]"]);
+
+    let only = |a: &str, b: &str, side: &str| -> Vec<String> {
+        let c = ws.hangar(&["compare", "--stages", a, b, "--json"]);
+        assert_eq!(c.code, 0, "{}{}", c.stdout, c.stderr);
+        let upper = c.json["stages"].as_array().unwrap().iter().find(|s| s["stage"] == "upper").expect("upper differs");
+        upper[side].as_array().unwrap().iter().map(|j| j.as_str().unwrap().to_string()).collect()
+    };
+    let c = ws.hangar(&["checkout", "r1", "--json"]);
+    assert_eq!(c.code, 0, "{}{}", c.stdout, c.stderr);
+    assert_eq!(ws.read("out/total.txt"), r1_total);
+
+    // After gc too: it keeps the sets a kept run's set is a change to.
+    ws.hangar(&["gc", "--json"]);
+    assert_eq!(only("r1", "r2", "only_second"), ["upper[data/item3.txt]"]);
+    assert_eq!(only("r2", "r3", "only_first"), ["upper[data/item0.txt]"]);
+    assert_eq!(only("r1", "r3", "only_first"), ["upper[data/item0.txt]"]);
 }

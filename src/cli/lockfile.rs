@@ -123,13 +123,22 @@ pub fn update(workspace: &Path, cache: &Cache, out: &RunOutcome, set_hash: &str,
         matches!(j.result, JobResult::Ran | JobResult::Cached | JobResult::Restored | JobResult::Pulled)
     };
     let alone = state.lists_all && state.pipelines.len() == 1 && state.pipelines.contains_key(&out.pipeline);
-    let old = if alone && whole && out.jobs.iter().all(completed) { None } else { std::fs::read(&path).ok() };
-    let mut lock = old.as_deref().map(Lockfile::parse).unwrap_or_default();
-    lock.merge(out);
-    let bytes = lock.to_bytes()?;
-    if old.as_deref() != Some(&bytes[..]) {
+    let (bytes, pipelines) = if alone && whole && out.jobs.iter().all(completed) {
+        // The file becomes `out`'s entry alone: written straight from the reports, the
+        // bytes a merge into an empty file would give (10^5 jobs: no map built and freed).
+        let bytes = serde_json::to_vec_pretty(&WholeFile(out)).map_err(std::io::Error::other)?;
         hangar_util::atomic::write(&path, &bytes)?;
-    }
+        (bytes, vec![out.pipeline.clone()])
+    } else {
+        let old = std::fs::read(&path).ok();
+        let mut lock = old.as_deref().map(Lockfile::parse).unwrap_or_default();
+        lock.merge(out);
+        let bytes = lock.to_bytes()?;
+        if old.as_deref() != Some(&bytes[..]) {
+            hangar_util::atomic::write(&path, &bytes)?;
+        }
+        (bytes, lock.pipelines.into_keys().collect())
+    };
     let hash = hangar_engine::fingerprint::hash_bytes(&bytes);
     if let Ok(md) = std::fs::metadata(&path) {
         cache.fingerprints.remember(FILE, &md, &hash);
@@ -137,12 +146,57 @@ pub fn update(workspace: &Path, cache: &Cache, out: &RunOutcome, set_hash: &str,
     state.file = hash.to_hex().to_string();
     // Every pipeline the file now holds, so that "alone" above is known; the job sets of
     // the others are not (an empty hash matches none).
-    for id in lock.pipelines.keys() {
-        state.pipelines.entry(id.clone()).or_default();
+    for id in pipelines {
+        state.pipelines.entry(id).or_default();
     }
     state.lists_all = true;
     state.pipelines.insert(out.pipeline.clone(), set_hash.to_string());
     cache.store_lock_state(workspace, &state)
+}
+
+/// A lockfile holding `out`'s entry alone, every job of it completed, serialized as the
+/// [`Lockfile`] [`Lockfile::merge`] makes of it in an empty file: keys in sorted order.
+struct WholeFile<'o>(&'o RunOutcome);
+
+impl Serialize for WholeFile<'_> {
+    fn serialize<S: serde::Serializer>(&self, s: S) -> Result<S::Ok, S::Error> {
+        use serde::ser::SerializeMap;
+        #[derive(Serialize)]
+        struct Entry<'o> {
+            run: &'o str,
+            stages: Stages<'o>,
+        }
+        let mut jobs: Vec<&JobReport> = self.0.jobs.iter().collect();
+        jobs.sort_unstable_by(|a, b| (a.stage.as_str(), a.job.as_str()).cmp(&(b.stage.as_str(), b.job.as_str())));
+        let mut m = s.serialize_map(Some(1))?;
+        m.serialize_entry(&self.0.pipeline, &Entry { run: &self.0.run_id, stages: Stages(&jobs) })?;
+        m.end()
+    }
+}
+
+/// Jobs sorted by stage and id, as stage -> job id -> job.
+struct Stages<'o>(&'o [&'o JobReport]);
+
+impl Serialize for Stages<'_> {
+    fn serialize<S: serde::Serializer>(&self, s: S) -> Result<S::Ok, S::Error> {
+        s.collect_map(self.0.chunk_by(|a, b| a.stage == b.stage).map(|jobs| (&jobs[0].stage, Jobs(jobs))))
+    }
+}
+
+struct Jobs<'o>(&'o [&'o JobReport]);
+
+impl Serialize for Jobs<'_> {
+    fn serialize<S: serde::Serializer>(&self, s: S) -> Result<S::Ok, S::Error> {
+        #[derive(Serialize)]
+        struct Job<'o> {
+            key: &'o Option<String>,
+            outputs: BTreeMap<&'o str, &'o str>,
+        }
+        s.collect_map(self.0.iter().map(|j| {
+            let outputs = j.outputs.iter().map(|o| (o.path.as_str(), o.hash.as_str())).collect();
+            (&j.job, Job { key: &j.key, outputs })
+        }))
+    }
 }
 
 #[cfg(test)]
@@ -187,5 +241,49 @@ mod tests {
         assert_eq!(lock.pipelines.keys().collect::<Vec<_>>(), ["q.yaml"]);
         std::fs::write(dir.path().join(FILE), "not json").unwrap();
         assert_eq!(Lockfile::read(dir.path()), Lockfile::default());
+    }
+
+    #[test]
+    fn a_whole_file_written_from_the_reports_is_what_a_merge_makes() {
+        use hangar_engine::cache::OutputFile;
+        use std::sync::Arc;
+        let report = |stage: &str, job: &str, outs: &[&str]| JobReport {
+            job: job.into(),
+            stage: stage.into(),
+            result: JobResult::Cached,
+            reasons: vec![],
+            seen_before: true,
+            key: Some(format!("key of {job}")),
+            wall_s: 0.0,
+            log_err: None,
+            executor_id: None,
+            outputs: Arc::new(
+                outs.iter()
+                    .map(|p| OutputFile { path: p.to_string(), hash: format!("h{p}"), size: 1, exec: false })
+                    .collect(),
+            ),
+        };
+        let out = RunOutcome {
+            run_id: "20261216T000000Z-1".into(),
+            pipeline: "p.yaml".into(),
+            dry_run: false,
+            cancelled: false,
+            jobs: vec![
+                report("z", "z", &["total.txt"]),
+                report("b", "b[x=2]", &["out/2.b", "out/2.a"]),
+                report("b", "b[x=10]", &[]),
+                report("a", "a", &["a.txt"]),
+            ],
+            unknown_stages: vec![],
+            wall_s: 0.0,
+            index_error: None,
+            remote: None,
+            cluster: None,
+            job_set: None,
+        };
+        let mut lock = Lockfile::default();
+        lock.merge(&out);
+        let direct = serde_json::to_vec_pretty(&WholeFile(&out)).unwrap();
+        assert_eq!(String::from_utf8(direct).unwrap(), String::from_utf8(lock.to_bytes().unwrap()).unwrap());
     }
 }

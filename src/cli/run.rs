@@ -1,5 +1,5 @@
-//! `hangar run`: runs the pipeline (or the part `--only` names), builds the run record,
-//! stores it and the run's job set in the cache and updates `hangar.lock` (not for a dry
+//! `hangar run`: runs the pipeline (or the part `--only` names; the scheduler stores the
+//! run's job set), builds the run record, stores it in the cache and updates `hangar.lock` (not for a dry
 //! run), then prints the per-stage counts or, with `--json`, the record itself. Exit 1 when
 //! a job failed, 130 when the run was cancelled.
 
@@ -7,7 +7,6 @@ use super::args::RunOptions;
 use super::context::Env;
 use super::error::CliError;
 use super::{lockfile, metrics, plan};
-use hangar_engine::cache::run_jobs::JobSet;
 use hangar_engine::cache::runs::{round_millis, Counts, Failure, RunRecord, WouldRun};
 use hangar_engine::exec::scheduler::{JobReport, JobResult, RunOutcome};
 use hangar_engine::pipeline::Pipeline;
@@ -25,9 +24,12 @@ pub fn run(env: &Env, o: RunOptions) -> Result<i32, CliError> {
     if !record.dry_run {
         // The run happened whatever becomes of its record: a record or lockfile that cannot
         // be written does not fail it (the lockfile says so).
-        let set_hash = cache.store_job_set(&record.run_id, &job_set(&out));
         let _ = cache.store_run(&record);
-        let locked = set_hash.and_then(|h| lockfile::update(&env.workspace, &cache, &out, &h, o.only.is_empty()));
+        // The scheduler stored the run's job set; without it the entry cannot be tied to one.
+        let locked = match &out.job_set {
+            Some(h) => lockfile::update(&env.workspace, &cache, &out, h, o.only.is_empty()),
+            None => Err(std::io::Error::other("the run's job set was not recorded")),
+        };
         if let Err(e) = locked {
             eprintln!("warning: cannot write {}: {e}", lockfile::FILE);
         }
@@ -46,19 +48,6 @@ pub fn run(env: &Env, o: RunOptions) -> Result<i32, CliError> {
     };
     hangar_util::drop::in_background((out, record));
     Ok(code)
-}
-
-/// The key of every job the run completed, for `compare --stages` and `checkout`.
-fn job_set(out: &RunOutcome) -> JobSet {
-    let mut set = JobSet::default();
-    for j in &out.jobs {
-        if let (Some(key), JobResult::Ran | JobResult::Cached | JobResult::Restored | JobResult::Pulled) =
-            (&j.key, j.result)
-        {
-            set.insert(&j.stage, &j.job, key);
-        }
-    }
-    set
 }
 
 /// Counts `j` in `c`.

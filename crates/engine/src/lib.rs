@@ -1,6 +1,6 @@
 //! Hangar's engine: the pipeline file and its validation (`pipeline`), expansion of stages
-//! into jobs (`jobs`), content hashing (`fingerprint`), the cache (`cache`) and the
-//! coordinator with its executors (`exec`).
+//! into jobs (`jobs`), content hashing (`fingerprint`), workspace paths by their shortest
+//! name (`near`), the cache (`cache`) and the coordinator with its executors (`exec`).
 //!
 //! This crate knows nothing about aircraft, meshes or models: built-in stage kinds reach
 //! it only through `exec::builtin::Builtin`, registered by the binary. It depends on
@@ -10,5 +10,6 @@ pub mod cache;
 pub mod exec;
 pub mod fingerprint;
 pub mod jobs;
+pub mod near;
 pub mod pipeline;
 pub mod remote;

@@ -161,7 +161,8 @@ fn drop_old_job_sets(cache: &Cache, dry_run: bool) -> io::Result<usize> {
     for item in cache.run_jobs.iter() {
         let (k, v) = item.map_err(io::Error::other)?;
         if keep.contains(String::from_utf8_lossy(&k).as_ref()) {
-            kept_sets.insert(v.to_vec());
+            // A delta keeps the sets it is based on.
+            kept_sets.extend(cache.job_set_chain(&v).map_err(io::Error::other)?);
             continue;
         }
         dropped += 1;

@@ -17,8 +17,11 @@
 //!   own jobs (complete, not partial, nothing failed), after the index is flushed.
 //! - Its stat entries are facts that stay true without the index (this stat had this
 //!   hash), checked like the tree's, racy rule included.
-//! - It is written whole (temporary and rename) and ends in a blake3 of its bytes: a torn,
-//!   damaged or foreign file reads as no memo.
+//! - It is a whole section (written by temporary and rename) followed by the delta
+//!   sections later runs appended (the jobs they changed, the ids they dropped, their
+//!   generation). Each section ends in a blake3 chained from the one before it, so a torn,
+//!   damaged, reordered or foreign file reads as no memo, and so does a delta appended to
+//!   a file other than the one its run read. The last section's generation is the memo's.
 
 use super::{Cache, OutputFile};
 use crate::fingerprint::StatEntry;
@@ -27,8 +30,15 @@ use std::io;
 use std::path::PathBuf;
 use std::sync::Arc;
 
-const MAGIC: &[u8] = b"hangar-run-memo-v1\n";
+const MAGIC: &[u8] = b"hangar-run-memo-v2\n";
 const GENERATION_KEY: &[u8] = b"index-generation";
+/// A memo is rewritten whole once its appended changes exceed this share of its jobs
+/// (or [`MIN_COMPACT`]): reading stays one pass, and a run that changes a few jobs
+/// appends a few entries instead of rewriting 10^5.
+const COMPACT_SHARE: usize = 16;
+const MIN_COMPACT: usize = 256;
+const WHOLE: u8 = 0;
+const DELTA: u8 = 1;
 
 /// Which state of the index a memo was written against.
 #[derive(Debug, Clone, Copy, PartialEq, Eq)]
@@ -54,6 +64,20 @@ pub struct RunMemo {
     pub generation: Generation,
     /// Job id -> what it was: every job the scope's `latest` entries hold.
     pub jobs: FxHashMap<String, MemoJob>,
+    /// The hash of the job set the run that wrote it stored ([`super::run_jobs`]).
+    pub job_set: Option<String>,
+    /// The file's length and last checksum: a delta is appended only to exactly this.
+    file_len: u64,
+    tail: [u8; 32],
+    /// Job entries and drops in its delta sections.
+    appended: usize,
+}
+
+impl RunMemo {
+    /// Whether `changes` more appended entries would still leave it compact enough.
+    pub fn can_append(&self, changes: usize) -> bool {
+        self.appended + changes <= (self.jobs.len() / COMPACT_SHARE).max(MIN_COMPACT)
+    }
 }
 
 impl Cache {
@@ -87,7 +111,14 @@ impl Cache {
     /// `scope`'s memo as its file says, whatever the index's generation: a run reads it
     /// while it plans, and asks [`Cache::is_current`] before trusting it.
     pub fn load_memo(&self, scope: &str) -> Option<RunMemo> {
-        decode(&std::fs::read(self.memo_path(scope)).ok()?, scope)
+        let file = std::fs::File::open(self.memo_path(scope)).ok()?;
+        // Mapped, not read: at 10^5 jobs a read copied ~40 MB into fresh heap pages the
+        // kernel had to zero first, for bytes already in the page cache.
+        // SAFETY: memo files are only ever replaced by rename (a new inode) or appended
+        // to, never rewritten or truncated in place, so the mapped bytes do not change
+        // while they are decoded; a file changed anyway fails its checksums.
+        let bytes = unsafe { memmap2::Mmap::map(&file) }.ok()?;
+        decode(&bytes, scope)
     }
 
     /// Whether `memo` was written at the index's current generation.
@@ -95,13 +126,36 @@ impl Cache {
         self.generation().is_ok_and(|g| g == memo.generation)
     }
 
-    /// Writes `scope`'s memo, as `writer` holds it, at the index's current generation
-    /// (the caller has flushed the index).
-    pub fn write_memo(&self, scope: &str, writer: MemoWriter) -> io::Result<()> {
+    /// Writes `scope`'s memo whole, as `writer` holds it, at the index's current
+    /// generation (the caller has flushed the index); `job_set` is the run's.
+    pub fn write_memo(&self, scope: &str, writer: MemoWriter, job_set: Option<&str>) -> io::Result<()> {
         let generation = self.generation().map_err(io::Error::other)?;
         let path = self.memo_path(scope);
         std::fs::create_dir_all(path.parent().expect("in memo/"))?;
-        hangar_util::atomic::write(&path, &writer.finish(generation, scope))
+        let mut bytes = MAGIC.to_vec();
+        writer.section(&mut bytes, WHOLE, generation, Some(scope), job_set, &[0; 32]);
+        hangar_util::atomic::write(&path, &bytes)
+    }
+
+    /// Appends to `scope`'s memo file, which must still be exactly `read` (the memo this
+    /// run started from), the changes `writer` holds, at the index's current generation.
+    /// Not synced: a torn append reads as no memo.
+    pub fn append_memo(
+        &self,
+        scope: &str,
+        read: &RunMemo,
+        writer: MemoWriter,
+        job_set: Option<&str>,
+    ) -> io::Result<()> {
+        use std::io::Write;
+        let generation = self.generation().map_err(io::Error::other)?;
+        let mut f = std::fs::OpenOptions::new().append(true).open(self.memo_path(scope))?;
+        if f.metadata()?.len() != read.file_len {
+            return Err(io::Error::other("the memo changed since this run read it"));
+        }
+        let mut bytes = Vec::new();
+        writer.section(&mut bytes, DELTA, generation, None, job_set, &read.tail);
+        f.write_all(&bytes)
     }
 
     /// Removes `scope`'s memo (a run that cannot vouch for one).
@@ -135,19 +189,24 @@ fn decode_generation(b: &[u8]) -> Option<Generation> {
     })
 }
 
-/// A memo being written, job by job, straight into its bytes (10^5 jobs: no structure
-/// built first). The file: magic, generation, scope, jobs (id, key, outputs: path, hash,
-/// size, exec; stat entries: path, entry), then a blake3 of everything before it.
-/// Integers are little-endian; strings a u32 length and their bytes.
+/// A memo section being written, job by job, straight into its bytes (10^5 jobs: no
+/// structure built first). The file: magic, then sections, each its body's length, the
+/// body, and a blake3 of the previous section's checksum (zeros for the first) and the
+/// body. A body: kind (whole or delta), generation, job set hash (empty: none), scope (the
+/// whole section only), jobs (id, key, outputs: path, hash, size, exec; stat entries:
+/// path, entry), then the ids dropped (a delta only). Integers are little-endian; strings
+/// a u32 length and their bytes.
 #[derive(Default)]
 pub struct MemoWriter {
     jobs: Vec<u8>,
     count: u64,
+    dropped: Vec<u8>,
+    drops: u64,
 }
 
 impl MemoWriter {
     pub fn with_capacity(jobs: usize) -> MemoWriter {
-        MemoWriter { jobs: Vec::with_capacity(jobs * 320), count: 0 }
+        MemoWriter { jobs: Vec::with_capacity(jobs * 320), ..MemoWriter::default() }
     }
 
     pub fn job<'e>(
@@ -175,17 +234,52 @@ impl MemoWriter {
         self.count += 1;
     }
 
-    fn finish(self, g: Generation, scope: &str) -> Vec<u8> {
-        let mut w = Vec::with_capacity(self.jobs.len() + 128 + scope.len());
-        w.extend_from_slice(MAGIC);
-        w.extend_from_slice(&encode_generation(g));
-        put_str(&mut w, scope);
-        w.extend_from_slice(&self.count.to_le_bytes());
-        w.extend_from_slice(&self.jobs);
-        let sum = blake3::hash(&w);
-        w.extend_from_slice(sum.as_bytes());
-        w
+    /// A job the scope no longer has (in a delta).
+    pub fn drop_job(&mut self, id: &str) {
+        put_str(&mut self.dropped, id);
+        self.drops += 1;
     }
+
+    /// Job entries and drops written so far.
+    pub fn len(&self) -> usize {
+        (self.count + self.drops) as usize
+    }
+
+    pub fn is_empty(&self) -> bool {
+        self.len() == 0
+    }
+
+    fn section(
+        self,
+        out: &mut Vec<u8>,
+        kind: u8,
+        g: Generation,
+        scope: Option<&str>,
+        job_set: Option<&str>,
+        prev: &[u8; 32],
+    ) {
+        let mut body = Vec::with_capacity(self.jobs.len() + self.dropped.len() + 128);
+        body.push(kind);
+        body.extend_from_slice(&encode_generation(g));
+        put_str(&mut body, job_set.unwrap_or(""));
+        if let Some(scope) = scope {
+            put_str(&mut body, scope);
+        }
+        body.extend_from_slice(&self.count.to_le_bytes());
+        body.extend_from_slice(&self.jobs);
+        body.extend_from_slice(&self.drops.to_le_bytes());
+        body.extend_from_slice(&self.dropped);
+        out.extend_from_slice(&(body.len() as u64).to_le_bytes());
+        out.extend_from_slice(&body);
+        out.extend_from_slice(chain(prev, &body).as_bytes());
+    }
+}
+
+fn chain(prev: &[u8; 32], body: &[u8]) -> blake3::Hash {
+    let mut h = blake3::Hasher::new();
+    h.update(prev);
+    h.update(body);
+    h.finalize()
 }
 
 fn put_str(w: &mut Vec<u8>, s: &str) {
@@ -193,42 +287,83 @@ fn put_str(w: &mut Vec<u8>, s: &str) {
     w.extend_from_slice(s.as_bytes());
 }
 
-/// The memo in `bytes` if it is whole, of this format and of `scope`.
+/// The memo in `bytes` if every section is whole and chained, of this format and of
+/// `scope`.
 fn decode(bytes: &[u8], scope: &str) -> Option<RunMemo> {
-    let (body, sum) = bytes.split_at_checked(bytes.len().checked_sub(32)?)?;
-    if blake3::hash(body).as_bytes() != sum {
-        return None;
-    }
-    let mut r = Reader(body.strip_prefix(MAGIC)?);
-    let generation = decode_generation(r.take(24)?)?;
-    if r.str()? != scope {
-        return None;
-    }
-    let n = r.u64()? as usize;
-    // Bounded by what the bytes can hold: a count is never trusted to size memory.
-    let mut jobs = FxHashMap::with_capacity_and_hasher(n.min(body.len() / 8), Default::default());
-    for _ in 0..n {
-        let id = r.str()?.to_string();
-        let key = r.str()?.to_string();
-        let m = r.u32()? as usize;
-        let mut outputs = Vec::with_capacity(m.min(r.0.len() / 8));
-        for _ in 0..m {
-            let path = r.str()?.to_string();
-            let hash = r.str()?.to_string();
-            let size = r.u64()?;
-            let exec = r.take(1)?[0] != 0;
-            outputs.push(OutputFile { path, hash, size, exec });
+    let mut file = Reader(bytes.strip_prefix(MAGIC)?);
+    let mut memo: Option<RunMemo> = None;
+    let mut tail = [0u8; 32];
+    while !file.0.is_empty() {
+        let len = usize::try_from(file.u64()?).ok()?;
+        let body = file.take(len)?;
+        let sum = file.take(32)?;
+        if chain(&tail, body).as_bytes() != sum {
+            return None;
         }
-        let m = r.u32()? as usize;
-        let mut stats = Vec::with_capacity(m.min(r.0.len() / 68));
-        for _ in 0..m {
-            let path = r.str()?.to_string();
-            let e: StatEntry = r.take(64)?.try_into().ok()?;
-            stats.push((path, e));
+        tail.copy_from_slice(sum);
+        let mut r = Reader(body);
+        let kind = r.take(1)?[0];
+        let generation = decode_generation(r.take(24)?)?;
+        let job_set = Some(r.str()?.to_string()).filter(|h| !h.is_empty());
+        let m = match (kind, memo.as_mut()) {
+            (WHOLE, None) => {
+                if r.str()? != scope {
+                    return None;
+                }
+                memo.insert(RunMemo { generation, jobs: FxHashMap::default(), job_set, file_len: 0, tail, appended: 0 })
+            }
+            (DELTA, Some(m)) => {
+                m.generation = generation;
+                m.job_set = job_set;
+                m
+            }
+            _ => return None,
+        };
+        let n = r.u64()? as usize;
+        // Bounded by what the bytes can hold: a count is never trusted to size memory.
+        m.jobs.reserve(n.min(body.len() / 8));
+        for _ in 0..n {
+            let id = r.str()?.to_string();
+            let job = job_entry(&mut r)?;
+            m.jobs.insert(id, job);
         }
-        jobs.insert(id, MemoJob { key, outputs: Arc::new(outputs), stats });
+        let drops = r.u64()? as usize;
+        for _ in 0..drops {
+            m.jobs.remove(r.str()?);
+        }
+        if kind == DELTA {
+            m.appended += n + drops;
+        }
+        if !r.0.is_empty() {
+            return None;
+        }
+        m.tail = tail;
     }
-    r.0.is_empty().then_some(RunMemo { generation, jobs })
+    let mut memo = memo?;
+    memo.file_len = bytes.len() as u64;
+    Some(memo)
+}
+
+/// One job's entry, after its id.
+fn job_entry(r: &mut Reader) -> Option<MemoJob> {
+    let key = r.str()?.to_string();
+    let m = r.u32()? as usize;
+    let mut outputs = Vec::with_capacity(m.min(r.0.len() / 8));
+    for _ in 0..m {
+        let path = r.str()?.to_string();
+        let hash = r.str()?.to_string();
+        let size = r.u64()?;
+        let exec = r.take(1)?[0] != 0;
+        outputs.push(OutputFile { path, hash, size, exec });
+    }
+    let m = r.u32()? as usize;
+    let mut stats = Vec::with_capacity(m.min(r.0.len() / 68));
+    for _ in 0..m {
+        let path = r.str()?.to_string();
+        let e: StatEntry = r.take(64)?.try_into().ok()?;
+        stats.push((path, e));
+    }
+    Some(MemoJob { key, outputs: Arc::new(outputs), stats })
 }
 
 struct Reader<'b>(&'b [u8]);
@@ -267,9 +402,10 @@ mod tests {
         let a = job("k1");
         let mut w = MemoWriter::default();
         w.job("a", &a.key, &a.outputs, a.stats.iter().map(|(p, e)| (p.as_str(), e)));
-        cache.write_memo("ws\0p.yaml", w).unwrap();
+        cache.write_memo("ws\0p.yaml", w, Some("set1")).unwrap();
         let memo = cache.read_memo("ws\0p.yaml").expect("written at this generation");
         assert_eq!(memo.jobs.get("a"), Some(&a));
+        assert_eq!(memo.job_set.as_deref(), Some("set1"));
         assert!(cache.read_memo("ws\0other.yaml").is_none(), "another scope has no memo");
 
         // A torn or flipped byte is no memo.
@@ -295,12 +431,63 @@ mod tests {
         let dir = tempfile::tempdir().unwrap();
         let first = {
             let cache = Cache::open(dir.path()).unwrap();
-            cache.write_memo("s", MemoWriter::default()).unwrap();
+            cache.write_memo("s", MemoWriter::default(), None).unwrap();
             cache.generation().unwrap()
         };
         std::fs::remove_dir_all(dir.path().join("index")).unwrap();
         let cache = Cache::open(dir.path()).unwrap();
         assert_ne!(cache.generation().unwrap(), first);
         assert!(cache.read_memo("s").is_none());
+    }
+
+    fn writer(jobs: &[(&str, &MemoJob)]) -> MemoWriter {
+        let mut w = MemoWriter::default();
+        for (id, j) in jobs {
+            w.job(id, &j.key, &j.outputs, j.stats.iter().map(|(p, e)| (p.as_str(), e)));
+        }
+        w
+    }
+
+    #[test]
+    fn appended_changes_apply_in_order_and_only_to_the_file_they_were_made_from() {
+        let dir = tempfile::tempdir().unwrap();
+        let cache = Cache::open(dir.path()).unwrap();
+        let (a, b, c) = (job("ka"), job("kb"), job("kc"));
+        cache.write_memo("s", writer(&[("a", &a), ("b", &b)]), Some("set1")).unwrap();
+        let first = cache.read_memo("s").unwrap();
+        let entry = super::super::LatestEntry { key: "k".into(), components: vec![] };
+        cache.commit(&[], &[(Cache::latest_key("s", "c"), entry)]).unwrap();
+        assert!(cache.read_memo("s").is_none(), "the commit voided it");
+
+        // A run that changed `b`, added `c` and dropped `a`.
+        let b2 = job("kb2");
+        let mut w = writer(&[("b", &b2), ("c", &c)]);
+        w.drop_job("a");
+        assert_eq!(w.len(), 3);
+        cache.append_memo("s", &first, w, Some("set2")).unwrap();
+        let second = cache.read_memo("s").expect("the delta carries the current generation");
+        assert_eq!(second.jobs.len(), 2);
+        assert_eq!(second.jobs.get("b"), Some(&b2));
+        assert_eq!(second.jobs.get("c"), Some(&c));
+        assert_eq!(second.job_set.as_deref(), Some("set2"));
+        assert_eq!(second.appended, 3);
+        assert!(second.can_append(MIN_COMPACT - 3) && !second.can_append(MIN_COMPACT - 2));
+
+        // The memo the first run read is no longer the file: appending to it is refused.
+        assert!(cache.append_memo("s", &first, MemoWriter::default(), None).is_err());
+
+        // A delta section moved onto another file breaks the chain; a torn one is no memo.
+        let path = cache.memo_path("s");
+        let bytes = std::fs::read(&path).unwrap();
+        let delta = bytes[first.file_len as usize..].to_vec();
+        cache.write_memo("s", writer(&[("a", &a), ("b", &b)]), Some("other")).unwrap();
+        let mut spliced = std::fs::read(&path).unwrap();
+        spliced.extend_from_slice(&delta);
+        std::fs::write(&path, &spliced).unwrap();
+        assert!(cache.load_memo("s").is_none(), "a delta of another file's chain");
+        std::fs::write(&path, &bytes[..bytes.len() - 5]).unwrap();
+        assert!(cache.load_memo("s").is_none(), "a torn delta");
+        std::fs::write(&path, &bytes).unwrap();
+        assert!(cache.read_memo("s").is_some());
     }
 }

@@ -5,11 +5,29 @@
 //! A set is stored once per distinct content (`job_sets`: blake3 of its bytes -> bytes) and
 //! a run names its set by that hash (`run_jobs`: run id -> hash). A run that changes
 //! nothing has the set of the run before it, so it writes 64 bytes, not a copy of every
-//! key: this stays cheap at 10^5 jobs. Kept apart from the run record, which `hangar log`
-//! reads whole for every run.
+//! key. A run that changed a few jobs stores its set as a *delta* on the set of the run
+//! before it (the jobs it put, the ids it dropped): at 10^5 jobs a whole set is ~10 MB,
+//! and one per add-one run was a tenth of the run and grew the cache by as much. The
+//! scheduler chooses a delta only while the run memo is appended to (see `memo`), so a
+//! chain is as long as the memo's delta sections at most. Two sets with one hash are the
+//! same set; one set may have several hashes (whole, or as deltas). Kept apart from the
+//! run record, which `hangar log` reads whole for every run.
 
 use super::Cache;
 use std::collections::BTreeMap;
+
+/// What a stored delta starts with (a whole set is a JSON object: `{`).
+const DELTA_MAGIC: &[u8] = b"hangar-job-set-delta-v1\n";
+/// Deeper chains than this do not read (a loop, or a damaged index).
+const MAX_CHAIN: usize = 256;
+
+/// A set stored as a change to another: `base` with `put` inserted and `drop` removed.
+#[derive(serde::Serialize, serde::Deserialize)]
+struct Delta {
+    base: String,
+    put: JobSet,
+    drop: Vec<String>,
+}
 
 /// Stage -> job id -> key, of the jobs a run completed (ran, cached or restored).
 #[derive(Debug, Default, Clone, PartialEq, serde::Serialize, serde::Deserialize)]
@@ -34,6 +52,16 @@ impl JobSet {
 
     pub fn is_empty(&self) -> bool {
         self.len() == 0
+    }
+
+    /// Removes job `job` from whichever stage has it (job ids are unique in a pipeline).
+    fn remove(&mut self, job: &str) {
+        for jobs in self.stages.values_mut() {
+            if jobs.remove(job).is_some() {
+                break;
+            }
+        }
+        self.stages.retain(|_, jobs| !jobs.is_empty());
     }
 }
 
@@ -63,6 +91,77 @@ impl Cache {
         Ok(hash.to_string())
     }
 
+    /// Records as the job set of `run_id` the stored set `base` with `put` inserted and the
+    /// jobs `drop` removed, and returns its hash: `base` itself when there is no change.
+    pub fn store_job_set_delta(
+        &self,
+        run_id: &str,
+        base: &str,
+        put: JobSet,
+        drop: Vec<String>,
+    ) -> std::io::Result<String> {
+        let hash = if put.is_empty() && drop.is_empty() {
+            base.to_string()
+        } else {
+            let mut bytes = DELTA_MAGIC.to_vec();
+            serde_json::to_writer(&mut bytes, &Delta { base: base.to_string(), put, drop })
+                .map_err(std::io::Error::other)?;
+            let hash = blake3::hash(&bytes).to_hex().to_string();
+            self.job_sets.insert(hash.as_bytes(), bytes).map_err(std::io::Error::other)?;
+            hash
+        };
+        self.run_jobs.insert(run_id.as_bytes(), hash.as_bytes()).map_err(std::io::Error::other)?;
+        Ok(hash)
+    }
+
+    /// The stored set `hash` names, its deltas applied; `None` when it or a set it is
+    /// based on is missing or does not read.
+    fn resolve_job_set(&self, hash: &[u8]) -> Result<Option<JobSet>, sled::Error> {
+        let mut deltas = Vec::new();
+        let mut at = hash.to_vec();
+        let mut set = loop {
+            let Some(bytes) = self.job_sets.get(&at)? else { return Ok(None) };
+            let Some(delta) = bytes.strip_prefix(DELTA_MAGIC) else {
+                match serde_json::from_slice::<JobSet>(&bytes) {
+                    Ok(set) => break set,
+                    Err(_) => return Ok(None),
+                }
+            };
+            let Ok(delta) = serde_json::from_slice::<Delta>(delta) else { return Ok(None) };
+            if deltas.len() == MAX_CHAIN {
+                return Ok(None);
+            }
+            at = delta.base.clone().into_bytes();
+            deltas.push(delta);
+        };
+        for d in deltas.into_iter().rev() {
+            for job in &d.drop {
+                set.remove(job);
+            }
+            for (stage, jobs) in d.put.stages {
+                set.stages.entry(stage).or_default().extend(jobs);
+            }
+        }
+        Ok(Some(set))
+    }
+
+    /// The stored sets `hash` is based on (itself included): what `gc` keeps with it.
+    pub(crate) fn job_set_chain(&self, hash: &[u8]) -> Result<Vec<Vec<u8>>, sled::Error> {
+        let mut chain = vec![hash.to_vec()];
+        while chain.len() <= MAX_CHAIN {
+            let Some(bytes) = self.job_sets.get(chain.last().expect("not empty"))? else { break };
+            let Some(base) = bytes
+                .strip_prefix(DELTA_MAGIC)
+                .and_then(|d| serde_json::from_slice::<Delta>(d).ok())
+                .map(|d| d.base.into_bytes())
+            else {
+                break;
+            };
+            chain.push(base);
+        }
+        Ok(chain)
+    }
+
     /// The hash of `run_id`'s job set: two runs with the same one had the same keys.
     pub fn job_set_hash(&self, run_id: &str) -> Option<String> {
         let v = self.run_jobs.get(run_id.as_bytes()).ok()??;
@@ -73,8 +172,7 @@ impl Cache {
     /// run), and for a set that does not read.
     pub fn job_set(&self, run_id: &str) -> Result<Option<JobSet>, sled::Error> {
         let Some(hash) = self.run_jobs.get(run_id.as_bytes())? else { return Ok(None) };
-        let Some(bytes) = self.job_sets.get(&hash)? else { return Ok(None) };
-        Ok(serde_json::from_slice(&bytes).ok())
+        self.resolve_job_set(&hash)
     }
 
     /// The named hashes that made `key` (as `status` explains them); `None` when they were
@@ -118,5 +216,43 @@ mod tests {
         assert_eq!(cache.job_sets.len(), 2);
         assert_eq!(cache.job_set("r1").unwrap().unwrap().stages["a"]["a"], "k1");
         assert_eq!(cache.job_set("never").unwrap(), None);
+    }
+
+    #[test]
+    fn a_delta_reads_as_its_base_with_the_change_and_keeps_its_base_from_gc() {
+        let dir = tempfile::tempdir().unwrap();
+        let cache = Cache::open(dir.path()).unwrap();
+        let mut set = JobSet::default();
+        set.insert("a", "a[1]", "k1");
+        set.insert("a", "a[2]", "k2");
+        set.insert("b", "b", "k3");
+        let whole = cache.store_job_set("r1", &set).unwrap();
+        assert_eq!(cache.store_job_set_delta("r2", &whole, JobSet::default(), vec![]).unwrap(), whole);
+        assert_eq!(cache.job_set("r2").unwrap(), Some(set.clone()), "no change: the base itself");
+
+        let mut put = JobSet::default();
+        put.insert("a", "a[3]", "k4");
+        put.insert("b", "b", "k5");
+        let second = cache.store_job_set_delta("r3", &whole, put, vec!["a[1]".into()]).unwrap();
+        let mut third_put = JobSet::default();
+        third_put.insert("c", "c", "k6");
+        let third = cache.store_job_set_delta("r4", &second, third_put, vec!["a[2]".into(), "a[3]".into()]).unwrap();
+        let mut want = JobSet::default();
+        want.insert("a", "a[2]", "k2");
+        want.insert("a", "a[3]", "k4");
+        want.insert("b", "b", "k5");
+        assert_eq!(cache.job_set("r3").unwrap(), Some(want));
+        let mut want = JobSet::default();
+        want.insert("b", "b", "k5");
+        want.insert("c", "c", "k6");
+        assert_eq!(cache.job_set("r4").unwrap(), Some(want), "a stage left empty is gone");
+        assert_eq!(
+            cache.job_set_chain(third.as_bytes()).unwrap(),
+            [third.as_bytes().to_vec(), second.as_bytes().to_vec(), whole.as_bytes().to_vec()]
+        );
+
+        // A missing base makes the delta unreadable, never a different set.
+        cache.job_sets.remove(whole.as_bytes()).unwrap();
+        assert_eq!(cache.job_set("r4").unwrap(), None);
     }
 }

@@ -105,12 +105,22 @@ pub enum ScalarError {
 }
 
 /// A parsed template string.
-#[derive(Debug, Clone, PartialEq)]
+#[derive(Debug, Clone)]
 pub struct Template {
     pub source: String,
     pub parts: Vec<Part>,
     /// Byte offset in `source` of each `Part::Var`, in order (for located errors).
     offsets: Vec<usize>,
+    /// [`Template::shell_quoting`], lexed once: a stage's command is rendered for each of
+    /// its jobs (10^5 of them), twice.
+    quoting: std::sync::OnceLock<Result<Vec<Quoting>, ShellRefError>>,
+}
+
+/// Templates are equal when they say the same (whatever each has lexed so far).
+impl PartialEq for Template {
+    fn eq(&self, other: &Template) -> bool {
+        (&self.source, &self.parts, &self.offsets) == (&other.source, &other.parts, &other.offsets)
+    }
 }
 
 #[derive(Debug, Clone, PartialEq)]
@@ -193,7 +203,7 @@ impl Template {
         if !lit.is_empty() {
             parts.push(Part::Lit(lit));
         }
-        Ok(Template { source: source.to_string(), parts, offsets })
+        Ok(Template { source: source.to_string(), parts, offsets, quoting: Default::default() })
     }
 
     /// Checks every `${outs[i]}` against the number of outs the stage declares.
@@ -238,7 +248,10 @@ impl Template {
         &self,
         lookup: &mut dyn FnMut(&VarRef) -> Result<Rendered, TemplateError>,
     ) -> Result<String, TemplateError> {
-        let quoting = self.shell_quoting().map_err(TemplateError::Quoting)?;
+        let quoting = match self.quoting.get_or_init(|| self.shell_quoting()) {
+            Ok(q) => q,
+            Err(e) => return Err(TemplateError::Quoting(e.clone())),
+        };
         let mut prelude = String::new();
         let mut script = String::with_capacity(self.source.len() + 32);
         // One variable per distinct reference, numbered in order of first appearance.

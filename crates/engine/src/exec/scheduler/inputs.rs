@@ -41,7 +41,7 @@ impl KeyInputs<'_> {
     pub fn gather(&self, plan: &Plan, j: JobId, known: &[(String, StatEntry)]) -> Result<Gathered, JobError> {
         let hash_disk = |path: &str| -> Result<Hash, JobError> {
             self.fingerprints
-                .file_knowing(known, path, &self.ws.join(path))
+                .file_knowing(known, path, &crate::near::path(self.ws, path))
                 .map_err(|source| JobError::Input { path: path.to_string(), source })
         };
         let p = plan.p;

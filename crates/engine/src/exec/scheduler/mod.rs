@@ -32,6 +32,7 @@ use super::{Executor, Outcome};
 use crate::cache::latest::CommitBatch;
 use crate::cache::memo::{MemoWriter, RunMemo};
 use crate::cache::publish::Publisher;
+use crate::cache::run_jobs::JobSet;
 use crate::cache::{Cache, LatestEntry};
 use crate::exec::builtin::Registry;
 use crate::fingerprint::StatEntry;
@@ -42,7 +43,7 @@ use crate::remote::transfer::RemoteRecord;
 use crate::remote::Remote;
 use dispatch::{Dispatch, Finished, Places, PythonEnvs};
 use inputs::KeyInputs;
-use plan::{JobId, Plan, Spawned, StageId, Status};
+use plan::{JobId, Node, Plan, Spawned, StageId, Status};
 use probe::{Keyed, Probe, Prober, Read};
 use status::Freshness;
 use std::collections::{HashSet, VecDeque};
@@ -602,19 +603,21 @@ impl<'a> Scheduler<'a> {
             && !self.cancelled
             && self.index_error.is_none()
             && self.reports.iter().flatten().all(|r| r.result != JobResult::Failed && r.result != JobResult::Skipped);
-        // The memo read at the start held the scope's latest entries exactly: the same
-        // jobs now leave nothing to prune, and (the index unchanged) nothing to rewrite.
-        let same_as_memo = self.memo.as_ref().is_some_and(|m| self.same_as_memo(m));
-        if clean && !self.opts.partial && self.plan.all_done() && !same_as_memo {
-            let keep: HashSet<&str> = self.plan.nodes.iter().map(|n| n.id.as_str()).collect();
-            let pruned = match &self.memo {
+        let complete = clean && !self.opts.partial && self.plan.all_done();
+        // How this run differs from the memo it started from (the scope's latest entries
+        // exactly, while it is valid): what to prune, and what to store as a change.
+        let diff = self.memo.as_ref().map(|m| self.memo_diff(m));
+        if complete && !diff.as_ref().is_some_and(MemoDiff::is_none) {
+            let pruned = match &diff {
                 // Its ids are the scope's latest entries: those it has and this run lacks
                 // go, without a scan of the tree.
-                Some(m) => {
-                    let gone: Vec<&str> = m.jobs.keys().map(String::as_str).filter(|id| !keep.contains(id)).collect();
-                    self.cache.remove_latest(&self.scope, &gone)
+                Some(d) => {
+                    self.cache.remove_latest(&self.scope, &d.gone.iter().map(String::as_str).collect::<Vec<_>>())
                 }
-                None => self.cache.prune_latest_if_changed(&self.scope, &keep),
+                None => {
+                    let keep: HashSet<&str> = self.plan.nodes.iter().map(|n| n.id.as_str()).collect();
+                    self.cache.prune_latest_if_changed(&self.scope, &keep)
+                }
             };
             if let Err(e) = pruned {
                 self.index_failed(format!("cannot write the cache index: {e}"));
@@ -622,6 +625,22 @@ impl<'a> Scheduler<'a> {
         } else if !self.opts.dry_run {
             let _ = self.cache.forget_pruned(&self.scope);
         }
+        // A complete run changing few jobs appends them to the memo, and stores its job set
+        // as a change to the memo's (the set of the run that wrote it).
+        let append = match (&self.memo, &diff) {
+            (Some(m), Some(d)) if complete && m.job_set.is_some() => m.can_append(d.entries()),
+            _ => false,
+        };
+        let job_set =
+            (!self.opts.dry_run && self.index_error.is_none()).then(|| self.store_job_set(append, diff.as_ref()));
+        let job_set = match job_set {
+            Some(Ok(h)) => Some(h),
+            Some(Err(e)) => {
+                self.progress.message(&format!("hangar: cannot record the run's job set: {e}"));
+                None
+            }
+            None => None,
+        };
         if !self.opts.dry_run && self.index_error.is_none() {
             // Everything journalled is in the index once it is flushed.
             match self.cache.flush() {
@@ -631,8 +650,8 @@ impl<'a> Scheduler<'a> {
                 Err(e) => self.index_failed(format!("cannot flush the cache index: {e}")),
             }
         }
-        if clean && !self.opts.partial && self.plan.all_done() && self.index_error.is_none() {
-            self.remember_run(same_as_memo);
+        if complete && self.index_error.is_none() {
+            self.remember_run(if append { diff.as_ref() } else { None }, job_set.as_deref());
         }
         self.cache.placements.sweep(false);
         let outcome = RunOutcome {
@@ -641,11 +660,12 @@ impl<'a> Scheduler<'a> {
             dry_run: self.opts.dry_run,
             cancelled: self.cancelled,
             unknown_stages: self.plan.unknown_stages(),
-            jobs: self.reports.into_iter().flatten().collect(),
+            jobs: in_place(self.reports),
             wall_s: self.started.elapsed().as_secs_f64(),
             index_error: self.index_error,
             remote,
             cluster: None,
+            job_set,
         };
         // 10^5 nodes and memo entries: freed while the caller writes the run's record.
         hangar_util::drop::in_background((std::mem::take(&mut self.plan.nodes), self.memo.take()));
@@ -653,53 +673,152 @@ impl<'a> Scheduler<'a> {
     }
 }
 
+/// How a run's jobs differ from the memo it started from.
+struct MemoDiff {
+    /// Jobs the memo lacks, or has with another key.
+    rekeyed: Vec<JobId>,
+    /// Jobs with the memo's key whose entry still changes (other outputs, or a file of
+    /// theirs whose stat entry this run took or wrote).
+    touched: Vec<JobId>,
+    /// The memo's jobs this run does not have.
+    gone: Vec<String>,
+}
+
+impl MemoDiff {
+    /// The run has exactly the memo's jobs with the memo's keys.
+    fn is_none(&self) -> bool {
+        self.rekeyed.is_empty() && self.gone.is_empty()
+    }
+
+    /// Memo entries appending this change writes.
+    fn entries(&self) -> usize {
+        self.rekeyed.len() + self.touched.len() + self.gone.len()
+    }
+}
+
 impl Scheduler<'_> {
-    /// Writes the scope's run memo after a clean, complete run whose index is flushed:
-    /// every job's key and outputs, and the stat entries of the files they read and wrote.
-    /// Skipped when the memo read at the start already says all of it (a no-op).
-    fn remember_run(&self, same_as_memo: bool) {
-        let fp = &self.cache.fingerprints;
+    /// How this run's jobs differ from `memo` (one lookup a job; the ids it lost are
+    /// looked for only when some are).
+    fn memo_diff(&self, memo: &RunMemo) -> MemoDiff {
+        let taken = self.cache.fingerprints.taken();
+        let mut d = MemoDiff { rekeyed: vec![], touched: vec![], gone: vec![] };
+        let mut found = 0;
+        for (j, n) in self.plan.nodes.iter().enumerate() {
+            let Some(m) = memo.jobs.get(&n.id) else {
+                d.rekeyed.push(JobId(j));
+                continue;
+            };
+            found += 1;
+            if n.key.as_ref() != Some(&m.key) {
+                d.rekeyed.push(JobId(j));
+            } else if !(Arc::ptr_eq(&m.outputs, &n.outputs) || m.outputs == n.outputs)
+                || (!taken.is_empty() && job_paths(n).any(|p| taken.contains_key(p)))
+            {
+                d.touched.push(JobId(j));
+            }
+        }
+        if found < memo.jobs.len() {
+            let ids: HashSet<&str> = self.plan.nodes.iter().map(|n| n.id.as_str()).collect();
+            d.gone = memo.jobs.keys().filter(|id| !ids.contains(id.as_str())).cloned().collect();
+            d.gone.sort_unstable();
+        }
+        d
+    }
+
+    /// Stores the key of every job the run completed as its job set (for `compare
+    /// --stages` and `checkout`): as a change to the memo's set when `append`, else whole.
+    fn store_job_set(&self, append: bool, diff: Option<&MemoDiff>) -> std::io::Result<String> {
+        let stage_name = |j: JobId| self.p.stages[self.plan.node(j).stage.0].name.as_str();
+        if let (true, Some(d), Some(base)) = (append, diff, self.memo.as_ref().and_then(|m| m.job_set.as_deref())) {
+            let mut put = JobSet::default();
+            for &j in &d.rekeyed {
+                let n = self.plan.node(j);
+                put.insert(stage_name(j), &n.id, n.key.as_deref().unwrap_or_default());
+            }
+            return self.cache.store_job_set_delta(&self.run_id, base, put, d.gone.clone());
+        }
+        let mut set = JobSet::default();
+        for r in self.reports.iter().flatten() {
+            if let (Some(key), JobResult::Ran | JobResult::Cached | JobResult::Restored | JobResult::Pulled) =
+                (&r.key, r.result)
+            {
+                set.insert(&r.stage, &r.job, key);
+            }
+        }
+        self.cache.store_job_set(&self.run_id, &set)
+    }
+
+    /// Writes the scope's run memo after a complete run whose index is flushed: every
+    /// job's key and outputs, and the stat entries of the files they read and wrote.
+    /// With `append`, only what changed since the memo the run started from is appended
+    /// (nothing at all when nothing did and the index is as the memo says).
+    fn remember_run(&self, append: Option<&MemoDiff>, job_set: Option<&str>) {
         let nodes = &self.plan.nodes;
         if nodes.iter().any(|n| n.key.is_none()) {
             // A job without a key (none should be, after a clean run): vouch for nothing.
             return self.cache.forget_memo(&self.scope);
         }
-        if same_as_memo && !fp.took_any() && self.memo.as_ref().is_some_and(|m| self.cache.is_current(m)) {
-            return;
-        }
-        let taken = fp.taken();
-        let mut writer = MemoWriter::with_capacity(nodes.len());
-        let mut stats: Vec<(&str, &StatEntry)> = Vec::new();
-        for n in nodes {
+        let taken = self.cache.fingerprints.taken();
+        let entry = |w: &mut MemoWriter, n: &Node| {
             let before = self.memo.as_ref().and_then(|m| m.jobs.get(&n.id));
-            let inputs = n.components.iter().filter_map(|(c, _)| match c {
-                keys::KeyComponent::Input { path } => Some(path.as_str()),
-                _ => None,
-            });
-            let mut paths: Vec<&str> = inputs.chain(n.outputs.iter().map(|o| o.path.as_str())).collect();
+            let mut paths: Vec<&str> = job_paths(n).collect();
             paths.sort_unstable();
             paths.dedup();
-            stats.clear();
+            let mut stats: Vec<(&str, StatEntry)> = Vec::with_capacity(paths.len());
             for p in paths {
-                let old = || before.and_then(|b| b.stats.iter().find(|(k, _)| k == p)).map(|(_, e)| e);
-                if let Some(e) = taken.get(p).or_else(old) {
+                let old = || before.and_then(|b| b.stats.iter().find(|(k, _)| k == p)).map(|(_, e)| *e);
+                if let Some(e) = taken.get(p).copied().or_else(old) {
                     stats.push((p, e));
                 }
             }
             let key = n.key.as_deref().expect("checked above");
-            writer.job(&n.id, key, &n.outputs, stats.iter().copied());
-        }
-        if self.cache.write_memo(&self.scope, writer).is_err() {
+            w.job(&n.id, key, &n.outputs, stats.iter().map(|(p, e)| (*p, e)));
+        };
+        let written = match (append, self.memo.as_ref()) {
+            (Some(d), Some(memo)) => {
+                if d.entries() == 0 && self.cache.is_current(memo) {
+                    return;
+                }
+                let mut w = MemoWriter::default();
+                let mut changed: Vec<JobId> = d.rekeyed.iter().chain(&d.touched).copied().collect();
+                changed.sort_unstable_by_key(|j| j.0);
+                for j in changed {
+                    entry(&mut w, self.plan.node(j));
+                }
+                for id in &d.gone {
+                    w.drop_job(id);
+                }
+                self.cache.append_memo(&self.scope, memo, w, job_set)
+            }
+            _ => {
+                let mut w = MemoWriter::with_capacity(nodes.len());
+                for n in nodes {
+                    entry(&mut w, n);
+                }
+                self.cache.write_memo(&self.scope, w, job_set)
+            }
+        };
+        if written.is_err() {
             self.cache.forget_memo(&self.scope);
         }
     }
+}
 
-    /// Whether this run's jobs are exactly `memo`'s, with the same keys.
-    fn same_as_memo(&self, memo: &RunMemo) -> bool {
-        let nodes = &self.plan.nodes;
-        memo.jobs.len() == nodes.len()
-            && nodes.iter().all(|n| memo.jobs.get(&n.id).is_some_and(|m| Some(&m.key) == n.key.as_ref()))
-    }
+/// The reports that exist, in the vector that held them: at 10^5 jobs, collecting them
+/// into a growing new one (whose size a `flatten` cannot tell) was a tenth of a no-op run,
+/// most of it the kernel zeroing the pages of each bigger copy.
+fn in_place(mut reports: Vec<Option<JobReport>>) -> Vec<JobReport> {
+    reports.retain(Option::is_some);
+    reports.into_iter().map(|r| r.expect("kept above")).collect()
+}
+
+/// The workspace files job `n` read (by content) and wrote: the paths of its memo entry.
+fn job_paths(n: &Node) -> impl Iterator<Item = &str> {
+    let inputs = n.components.iter().filter_map(|(c, _)| match c {
+        keys::KeyComponent::Input { path } => Some(path.as_str()),
+        _ => None,
+    });
+    inputs.chain(n.outputs.iter().map(|o| o.path.as_str()))
 }
 
 fn stderr_tail(path: &Path) -> String {

@@ -102,6 +102,10 @@ pub struct RunOutcome {
     /// What the cluster executor did (its caller fills this in after the run).
     #[serde(skip_serializing_if = "Option::is_none")]
     pub cluster: Option<crate::cache::runs::ClusterRecord>,
+    /// The hash of the job set the run stored ([`crate::cache::run_jobs`]); `None` for a
+    /// dry run, and when it could not be stored.
+    #[serde(skip)]
+    pub job_set: Option<String>,
 }
 
 #[cfg(test)]

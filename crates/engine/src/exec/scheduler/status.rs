@@ -126,7 +126,8 @@ fn outputs_state(
     let fp = &cache.fingerprints;
     let mut bad = Vec::new();
     for o in outputs {
-        let ok = fp.file_knowing(known, &o.path, &ws.join(&o.path)).map(|h| h == o.hash()).unwrap_or(false);
+        let ok =
+            fp.file_knowing(known, &o.path, &crate::near::path(ws, &o.path)).map(|h| h == o.hash()).unwrap_or(false);
         if !ok {
             bad.push(o.path.clone());
         }

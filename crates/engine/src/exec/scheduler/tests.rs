@@ -198,3 +198,24 @@ fn only_what_a_job_reads_moves_its_key() {
     assert_ne!(key(&edited, "a"), scaled, "a dep's content moves it");
     assert_eq!(fake.attempts("a"), 3);
 }
+
+#[test]
+fn the_reports_are_gathered_in_the_vector_that_held_them() {
+    let report = |job: &str| super::JobReport {
+        job: job.into(),
+        stage: "s".into(),
+        result: JobResult::Cached,
+        reasons: vec![],
+        seen_before: true,
+        key: None,
+        wall_s: 0.0,
+        log_err: None,
+        executor_id: None,
+        outputs: Arc::default(),
+    };
+    let held = vec![Some(report("a")), None, Some(report("b")), None];
+    let at = held.as_ptr() as usize;
+    let jobs = super::in_place(held);
+    assert_eq!(jobs.iter().map(|r| r.job.as_str()).collect::<Vec<_>>(), ["a", "b"]);
+    assert_eq!(jobs.as_ptr() as usize, at, "no second vector at 10^5 reports");
+}
