@@ -57,6 +57,27 @@ impl KeyComponent {
         }
     }
 
+    /// Feeds [`KeyComponent::name`]'s bytes to `h` without making the string (an
+    /// aggregate's key has one component per upstream output: 10^5 of them).
+    fn hash_name(&self, h: &mut blake3::Hasher) {
+        let (prefix, parts): (&str, [&str; 3]) = match self {
+            KeyComponent::Input { path } => ("input:", [path, "", ""]),
+            KeyComponent::Dep { job, path } => ("dep:", [job, ":", path]),
+            KeyComponent::Param { name } => ("param:", [name, "", ""]),
+            KeyComponent::DepsOf { stage } => ("deps:", [stage, "", ""]),
+            KeyComponent::Other(name) => ("", [name, "", ""]),
+            KeyComponent::Cmd => ("cmd", ["", "", ""]),
+            KeyComponent::Kind => ("kind", ["", "", ""]),
+            KeyComponent::Env => ("env", ["", "", ""]),
+            KeyComponent::PythonEnv => ("python-env", ["", "", ""]),
+            KeyComponent::Outs => ("outs", ["", "", ""]),
+        };
+        h.update(prefix.as_bytes());
+        for p in parts {
+            h.update(p.as_bytes());
+        }
+    }
+
     /// A stored name back as a component. Job ids may hold `:` only inside brackets and
     /// paths never start with one, so a dep's path is what follows its last `:`.
     pub fn parse(name: &str) -> KeyComponent {
@@ -107,7 +128,7 @@ pub fn derive(components: &[(KeyComponent, Hash)]) -> String {
     let mut h = blake3::Hasher::new();
     h.update(KEY_VERSION.as_bytes());
     for (c, v) in components {
-        h.update(c.name().as_bytes());
+        c.hash_name(&mut h);
         h.update(&[0]);
         h.update(v.as_bytes());
     }
@@ -157,6 +178,27 @@ pub fn stored(components: &[(KeyComponent, Hash)]) -> Vec<(String, String)> {
 mod tests {
     use super::*;
     use crate::fingerprint::hash_bytes;
+
+    #[test]
+    fn a_name_is_hashed_as_the_string_it_is() {
+        let all = [
+            KeyComponent::Input { path: "data/a.txt".into() },
+            KeyComponent::Dep { job: "up[x=1]".into(), path: "out/a.txt".into() },
+            KeyComponent::Param { name: "train.lr".into() },
+            KeyComponent::Cmd,
+            KeyComponent::Kind,
+            KeyComponent::Env,
+            KeyComponent::PythonEnv,
+            KeyComponent::Outs,
+            KeyComponent::DepsOf { stage: "up".into() },
+            KeyComponent::Other("legacy:thing".into()),
+        ];
+        for c in all {
+            let mut fed = blake3::Hasher::new();
+            c.hash_name(&mut fed);
+            assert_eq!(fed.finalize(), blake3::hash(c.name().as_bytes()), "{c:?}");
+        }
+    }
 
     fn h(s: &str) -> Hash {
         hash_bytes(s.as_bytes())

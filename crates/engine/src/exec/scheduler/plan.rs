@@ -219,13 +219,23 @@ impl<'a> Plan<'a> {
         let me = JobId(self.nodes.len());
         for out in &outs {
             let k = out.trim_end_matches('/').to_string();
-            if let Some(&other) = self.outs_map.get(&k) {
-                return Err(self.p.error(
-                    format!("stages.{}.outs", s.name),
-                    format!("out `{k}` is produced by both `{}` and `{}`", self.nodes[other.0].id, node.id),
-                ));
+            // One search of the map, not two: 10^5 outs.
+            match self.outs_map.entry(k) {
+                std::collections::btree_map::Entry::Occupied(e) => {
+                    return Err(self.p.error(
+                        format!("stages.{}.outs", s.name),
+                        format!(
+                            "out `{}` is produced by both `{}` and `{}`",
+                            e.key(),
+                            self.nodes[e.get().0].id,
+                            node.id
+                        ),
+                    ));
+                }
+                std::collections::btree_map::Entry::Vacant(e) => {
+                    e.insert(me);
+                }
             }
-            self.outs_map.insert(k, me);
         }
         node.outs = outs;
         self.stages[stage.0].jobs.push(me);
