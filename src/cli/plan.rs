@@ -8,7 +8,7 @@ use hangar_engine::cache::submissions::Ledger;
 use hangar_engine::cache::Cache;
 use hangar_engine::exec::local::LocalExecutor;
 use hangar_engine::exec::progress::ProgressMode;
-use hangar_engine::exec::scheduler::{Options, RunOutcome, Scheduler};
+use hangar_engine::exec::scheduler::{Options, Prepared, RunOutcome, Scheduler};
 use hangar_engine::exec::slurm::{SlurmConfig, SlurmExecutor};
 use hangar_engine::pipeline::dag::StageGraph;
 use hangar_engine::pipeline::{self, Pipeline};
@@ -35,14 +35,31 @@ fn runtime() -> Result<tokio::runtime::Runtime, CliError> {
         .map_err(io_err("cannot start the async runtime"))
 }
 
-/// Runs (or, dry, plans) `p` on the local executor, or on Slurm when `slurm` is given.
-pub fn schedule(
+/// Opens the cache while `p`'s jobs are expanded and its run memo read (see
+/// [`Scheduler::prepare`]); a cache error comes first, as it would opened alone.
+pub fn open_and_prepare<'p>(env: &Env, p: &'p Pipeline) -> Result<(Cache, Prepared<'p>), CliError> {
+    let (cache, prepared) = std::thread::scope(|s| {
+        let opening = s.spawn(|| env.open_cache());
+        let prepared = Scheduler::prepare(p, &env.workspace, &env.cache_dir);
+        (opening.join().unwrap_or_else(|e| std::panic::resume_unwind(e)), prepared)
+    });
+    Ok((cache?, prepared?))
+}
+
+/// Runs (or, dry, plans) `p` on the local executor, or on Slurm when `slurm` is given;
+/// `prepared` when [`open_and_prepare`] made it, else it is made here.
+pub fn schedule<'p>(
     env: &Env,
-    p: &Pipeline,
+    p: &'p Pipeline,
     cache: &Cache,
+    prepared: Option<Prepared<'p>>,
     opts: Options,
     slurm: Option<&SlurmConfig>,
 ) -> Result<RunOutcome, CliError> {
+    let prepared = match prepared {
+        Some(prepared) => prepared,
+        None => Scheduler::prepare(p, &env.workspace, &env.cache_dir)?,
+    };
     let registry = Arc::new(hangar_stages::registry());
     let mut cluster = None;
     let executor: Arc<dyn hangar_engine::exec::Executor> = match slurm {
@@ -57,7 +74,7 @@ pub fn schedule(
     };
     let rt = runtime()?;
     let remote = env.remote()?;
-    let sched = Scheduler::new(p, cache, &env.workspace, opts, registry, executor)?.with_remote(remote);
+    let sched = Scheduler::new(p, cache, prepared, opts, registry, executor)?.with_remote(remote);
     let mut out = rt.block_on(sched.run())?;
     drop(rt);
     if let Some(slurm) = cluster {
@@ -86,7 +103,8 @@ pub fn schedule(
 pub fn planned_graph(env: &Env, p: &Pipeline, cache: &Cache) -> Result<StageGraph, CliError> {
     let registry = Arc::new(hangar_stages::registry());
     let executor = Arc::new(LocalExecutor::new(registry.clone()));
-    Ok(Scheduler::new(p, cache, &env.workspace, dry_options(0), registry, executor)?.planned_graph()?)
+    let prepared = Scheduler::prepare(p, &env.workspace, &env.cache_dir)?;
+    Ok(Scheduler::new(p, cache, prepared, dry_options(0), registry, executor)?.planned_graph())
 }
 
 /// The part of `p` that `--only STAGE...` runs: those stages and all they depend on,

@@ -14,10 +14,18 @@ use hangar_engine::pipeline::Pipeline;
 pub fn run(env: &Env, o: RunOptions) -> Result<i32, CliError> {
     let p = env.load_with(&o.pipeline, &o.overrides)?;
     env.preflight(&p)?;
-    let cache = env.open_cache()?;
-    let p = if o.only.is_empty() { p } else { plan::upstream_of(env, &p, &cache, &o.only)? };
-    let out = plan::schedule(env, &p, &cache, o.sched, o.slurm.as_ref())?;
-    let mut record = record(env, &p, &out);
+    // `--only` needs the cache to choose the jobs; a whole run expands them while it opens.
+    let only;
+    let (cache, p, prepared) = if o.only.is_empty() {
+        let (cache, prepared) = plan::open_and_prepare(env, &p)?;
+        (cache, &p, Some(prepared))
+    } else {
+        let cache = env.open_cache()?;
+        only = plan::upstream_of(env, &p, &cache, &o.only)?;
+        (cache, &only, None)
+    };
+    let out = plan::schedule(env, p, &cache, prepared, o.sched, o.slurm.as_ref())?;
+    let mut record = record(env, p, &out);
     record.name = o.name.clone();
     record.overrides =
         o.overrides.iter().map(|ov| (ov.key.clone(), serde_json::to_value(&ov.value).unwrap_or_default())).collect();

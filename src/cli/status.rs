@@ -39,7 +39,7 @@ pub fn status(env: &Env, path: &Path) -> Result<i32, CliError> {
     env.preflight(&p)?;
     let cache = env.open_cache()?;
     // Every GPU job counts as placeable: status asks what is stale, not what fits here.
-    let out = plan::schedule(env, &p, &cache, plan::dry_options(u32::MAX), None)?;
+    let out = plan::schedule(env, &p, &cache, None, plan::dry_options(u32::MAX), None)?;
     let stages = by_stage(&p, &out);
     // Cluster jobs a run submitted and did not see end (its orchestrator died): the next
     // `hangar run --executor slurm` waits on them instead of submitting them again.

@@ -27,7 +27,7 @@ use super::{Cache, OutputFile};
 use crate::fingerprint::StatEntry;
 use rustc_hash::FxHashMap;
 use std::io;
-use std::path::PathBuf;
+use std::path::{Path, PathBuf};
 use std::sync::Arc;
 
 const MAGIC: &[u8] = b"hangar-run-memo-v2\n";
@@ -99,8 +99,7 @@ impl Cache {
     }
 
     fn memo_path(&self, scope: &str) -> PathBuf {
-        let h = blake3::hash(scope.as_bytes()).to_hex();
-        self.dir.join("memo").join(format!("{}.bin", &h[..32]))
+        memo_path(&self.dir, scope)
     }
 
     /// `scope`'s memo, when there is one written at the index's current generation.
@@ -111,14 +110,7 @@ impl Cache {
     /// `scope`'s memo as its file says, whatever the index's generation: a run reads it
     /// while it plans, and asks [`Cache::is_current`] before trusting it.
     pub fn load_memo(&self, scope: &str) -> Option<RunMemo> {
-        let file = std::fs::File::open(self.memo_path(scope)).ok()?;
-        // Mapped, not read: at 10^5 jobs a read copied ~40 MB into fresh heap pages the
-        // kernel had to zero first, for bytes already in the page cache.
-        // SAFETY: memo files are only ever replaced by rename (a new inode) or appended
-        // to, never rewritten or truncated in place, so the mapped bytes do not change
-        // while they are decoded; a file changed anyway fails its checksums.
-        let bytes = unsafe { memmap2::Mmap::map(&file) }.ok()?;
-        decode(&bytes, scope)
+        load(&self.dir, scope)
     }
 
     /// Whether `memo` was written at the index's current generation.
@@ -162,6 +154,24 @@ impl Cache {
     pub fn forget_memo(&self, scope: &str) {
         let _ = std::fs::remove_file(self.memo_path(scope));
     }
+}
+
+fn memo_path(cache_dir: &Path, scope: &str) -> PathBuf {
+    let h = blake3::hash(scope.as_bytes()).to_hex();
+    cache_dir.join("memo").join(format!("{}.bin", &h[..32]))
+}
+
+/// The memo of `scope` in the cache at `cache_dir` as its file says (see
+/// [`Cache::load_memo`]); readable before the cache is open, as a run prepares.
+pub fn load(cache_dir: &Path, scope: &str) -> Option<RunMemo> {
+    let file = std::fs::File::open(memo_path(cache_dir, scope)).ok()?;
+    // Mapped, not read: at 10^5 jobs a read copied ~40 MB into fresh heap pages the
+    // kernel had to zero first, for bytes already in the page cache.
+    // SAFETY: memo files are only ever replaced by rename (a new inode) or appended to,
+    // never rewritten or truncated in place, so the mapped bytes do not change while
+    // they are decoded; a file changed anyway fails its checksums.
+    let bytes = unsafe { memmap2::Mmap::map(&file) }.ok()?;
+    decode(&bytes, scope)
 }
 
 fn new_index_id() -> [u8; 16] {

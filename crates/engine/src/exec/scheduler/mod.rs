@@ -106,15 +106,47 @@ pub struct Scheduler<'a> {
     remote: Option<Arc<Remote>>,
     /// Where pulled objects are downloaded (inside the cache's `tmp/`, swept like staging).
     pull_tmp: PathBuf,
-    /// The scope's run memo, read once the plan is expanded (when valid).
+    /// The scope's run memo, as prepared; from the start of the run, only when valid.
+    memo: Option<RunMemo>,
+}
+
+/// What a run reads before it holds the cache: its jobs, expanded, and the scope's run memo
+/// (trusted only once the index confirms its generation). Made while the cache opens on
+/// another thread: at 10^5 jobs the expansion took 0.25 s and sled's recovery, which ends
+/// in writing and syncing a snapshot, 0.04-0.2 s, one after the other.
+pub struct Prepared<'a> {
+    plan: Plan<'a>,
+    ws: PathBuf,
+    scope: String,
     memo: Option<RunMemo>,
 }
 
 impl<'a> Scheduler<'a> {
+    /// Expands `p`'s jobs in `workspace` and reads the memo its last run left under
+    /// `cache_dir` (on a second thread): nothing the cache's lock guards is read.
+    pub fn prepare(p: &'a Pipeline, workspace: &Path, cache_dir: &Path) -> Result<Prepared<'a>, PipelineError> {
+        let ws = std::fs::canonicalize(workspace).unwrap_or_else(|_| workspace.to_path_buf());
+        let scope = format!("{}\0{}", ws.to_string_lossy(), p.id);
+        // The cache may not exist yet (its first run); it is created on open anyway.
+        let _ = std::fs::create_dir_all(cache_dir);
+        let cache_rel = std::fs::canonicalize(cache_dir)
+            .ok()
+            .and_then(|c| c.strip_prefix(&ws).ok().map(|r| r.to_string_lossy().into_owned()));
+        let mut plan = Plan::new(p, ws.clone(), cache_rel)?;
+        // The memo (tens of MB at 10^5 jobs) is read while the plan is expanded.
+        let (expanded, memo) = std::thread::scope(|s| {
+            let reader = s.spawn(|| crate::cache::memo::load(cache_dir, &scope));
+            let expanded = plan.expand();
+            (expanded, reader.join().ok().flatten())
+        });
+        expanded?;
+        Ok(Prepared { plan, ws, scope, memo })
+    }
+
     pub fn new(
         p: &'a Pipeline,
         cache: &'a Cache,
-        workspace: &Path,
+        prepared: Prepared<'a>,
         opts: Options,
         registry: Arc<Registry>,
         executor: Arc<dyn Executor>,
@@ -138,17 +170,13 @@ impl<'a> Scheduler<'a> {
             Pool::new(Resources { cpus: opts.jobs.max(1), mem_mb: super::resources::host_mem_mb(), gpus: opts.gpus });
         let progress = Progress::new(opts.progress, &names);
         let opts_quiet = opts.progress == ProgressMode::Quiet;
-        let ws = std::fs::canonicalize(workspace).unwrap_or_else(|_| workspace.to_path_buf());
+        let Prepared { plan, ws, scope, memo } = prepared;
         let publisher = cache.publisher(&ws);
         let run_id = new_run_id();
-        let scope = format!("{}\0{}", ws.to_string_lossy(), p.id);
-        let cache_rel = std::fs::canonicalize(&cache.dir)
-            .ok()
-            .and_then(|c| c.strip_prefix(&ws).ok().map(|r| r.to_string_lossy().into_owned()));
         Ok(Scheduler {
             p,
             cache,
-            plan: Plan::new(p, ws.clone(), cache_rel)?,
+            plan,
             ws,
             publisher,
             scope,
@@ -174,7 +202,7 @@ impl<'a> Scheduler<'a> {
             envs: Arc::new(EnvManager::new(EnvManager::default_root(&cache.dir), opts_quiet)),
             python: PythonEnvs::default(),
             remote: None,
-            memo: None,
+            memo,
         })
     }
 
@@ -198,22 +226,13 @@ impl<'a> Scheduler<'a> {
 
     /// Expands the jobs known before running and returns the stage graph with the edges
     /// that path deps on produced files add.
-    pub fn planned_graph(mut self) -> Result<StageGraph, PipelineError> {
-        self.plan.expand()?;
-        Ok(self.plan.graph)
+    pub fn planned_graph(self) -> StageGraph {
+        self.plan.graph
     }
 
     /// Plans and runs the pipeline to the end (or to the first failure without
     /// `--keep-going`, or to Ctrl-C).
     pub async fn run(mut self) -> Result<RunOutcome, PipelineError> {
-        // The memo (tens of MB at 10^5 jobs) is read while the plan is expanded.
-        let (cache, scope) = (self.cache, &self.scope);
-        let (expanded, memo) = std::thread::scope(|s| {
-            let reader = s.spawn(|| cache.load_memo(scope));
-            let expanded = self.plan.expand();
-            (expanded, reader.join().ok().flatten())
-        });
-        expanded?;
         self.adopt_new_jobs();
         if !self.opts.dry_run {
             if let Err(e) = self.cache.migrate_legacy_latest(&self.p.id, &self.scope) {
@@ -221,7 +240,7 @@ impl<'a> Scheduler<'a> {
             }
         }
         // After the migration: moving legacy entries voids the memo, as it should.
-        self.memo = memo.filter(|m| self.cache.is_current(m));
+        self.memo = self.memo.take().filter(|m| self.cache.is_current(m));
         let mut tick = tokio::time::interval(CommitBatch::EVERY);
         #[cfg(unix)]
         let mut term = tokio::signal::unix::signal(tokio::signal::unix::SignalKind::terminate()).ok();

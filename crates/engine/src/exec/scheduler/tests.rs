@@ -100,7 +100,8 @@ impl World {
             progress: ProgressMode::Quiet,
             partial: false,
         };
-        let s = Scheduler::new(&p, &cache, self.ws.path(), opts, registry.clone(), exec).unwrap();
+        let prepared = Scheduler::prepare(&p, self.ws.path(), &cache.dir).unwrap();
+        let s = Scheduler::new(&p, &cache, prepared, opts, registry.clone(), exec).unwrap();
         let rt = tokio::runtime::Builder::new_current_thread().enable_all().build().unwrap();
         rt.block_on(s.run()).unwrap()
     }
