@@ -1,6 +1,6 @@
 //! `hangar bench orchestrator`: a synthetic pipeline of N per-item shell jobs and one
 //! aggregate, run through the real CLI (this binary, as a child process) in a temporary
-//! workspace: cold run, no-op re-run, one item changed, one item added; `hangar bench
+//! workspace: cold run, two no-op re-runs, one item changed, one item added; `hangar bench
 //! remote`: the same pipeline pulled from a remote cache into a fresh workspace.
 
 use super::CliError;
@@ -540,7 +540,10 @@ fn orchestrator(items: usize, jobs: Option<u32>, keep: bool, json: bool) -> Resu
             .map_err(|e| bench_err(e.to_string()))?;
     }
     let cold = hangar_run(&exe, ws, jobs)?;
+    // The first no-op waits on what the cold run left (its writeback; the inputs it hashed
+    // within the stat cache's racy second, hashed once more); the second is the steady one.
     let noop = hangar_run(&exe, ws, jobs)?;
+    let noop2 = hangar_run(&exe, ws, jobs)?;
     std::fs::write(data.join("item-000000.txt"), "changed content\n").map_err(|e| bench_err(e.to_string()))?;
     let changed = hangar_run(&exe, ws, jobs)?;
     std::fs::write(data.join(format!("item-{items:06}.txt")), "one more\n").map_err(|e| bench_err(e.to_string()))?;
@@ -552,6 +555,7 @@ fn orchestrator(items: usize, jobs: Option<u32>, keep: bool, json: bool) -> Resu
     let expected = [
         (cold.ran, items as u64 + 1, "cold"),
         (noop.ran, 0, "no-op"),
+        (noop2.ran, 0, "second no-op"),
         (changed.ran, 2, "one changed"),
         (added.ran, 2, "one added"),
     ];
@@ -568,10 +572,10 @@ fn orchestrator(items: usize, jobs: Option<u32>, keep: bool, json: bool) -> Resu
             "{}",
             serde_json::json!({
                 "items": items,
-                "cold_s": r3(cold.secs), "noop_s": r3(noop.secs), "changed_one_s": r3(changed.secs), "added_one_s": r3(added.secs),
-                "jobs_run": { "cold": cold.ran, "noop": noop.ran, "changed_one": changed.ran, "added_one": added.ran },
+                "cold_s": r3(cold.secs), "noop_s": r3(noop.secs), "noop_again_s": r3(noop2.secs), "changed_one_s": r3(changed.secs), "added_one_s": r3(added.secs),
+                "jobs_run": { "cold": cold.ran, "noop": noop.ran, "noop_again": noop2.ran, "changed_one": changed.ran, "added_one": added.ran },
                 "peak_rss_mb": rss1(rss),
-                "rss_mb": { "cold": rss1(cold.rss_mb), "noop": rss1(noop.rss_mb), "changed_one": rss1(changed.rss_mb), "added_one": rss1(added.rss_mb) },
+                "rss_mb": { "cold": rss1(cold.rss_mb), "noop": rss1(noop.rss_mb), "noop_again": rss1(noop2.rss_mb), "changed_one": rss1(changed.rss_mb), "added_one": rss1(added.rss_mb) },
             })
         );
     } else {
@@ -582,7 +586,9 @@ fn orchestrator(items: usize, jobs: Option<u32>, keep: bool, json: bool) -> Resu
             cold.ran,
             cold.secs * 1000.0 / cold.ran.max(1) as f64
         );
-        for (what, p) in [("no-op re-run", &noop), ("one changed", &changed), ("one added", &added)] {
+        for (what, p) in
+            [("no-op re-run", &noop), ("no-op again", &noop2), ("one changed", &changed), ("one added", &added)]
+        {
             outln!("  {what:<13} {:>8.3} s  {:>6} jobs ran  (peak RSS {:.1} MB)", p.secs, p.ran, p.rss_mb);
         }
         outln!("  peak RSS      {:>8.1} MB (cold {:.1} MB)", rss, cold.rss_mb);

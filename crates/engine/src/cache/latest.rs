@@ -124,7 +124,7 @@ const COMMIT_EVERY: Duration = Duration::from_millis(250);
 const COMMIT_BATCH: usize = 512;
 
 /// Finished work waiting for its index commit: committed every [`COMMIT_EVERY`] or
-/// [`COMMIT_BATCH`] entries, whichever comes first (each commit costs a `syncfs`).
+/// [`COMMIT_BATCH`] entries, whichever comes first (each commit syncs its objects).
 pub struct CommitBatch {
     records: Vec<(String, JobRecord)>,
     latest: Vec<(Vec<u8>, LatestEntry)>,

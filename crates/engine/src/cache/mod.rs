@@ -280,10 +280,14 @@ impl Cache {
         Ok(serde_json::from_slice(&v).ok())
     }
 
-    /// Makes a batch of finished work durable, in order: objects (syncfs), then index.
+    /// Makes a batch of finished work durable, in order: objects (each, or a `syncfs` for
+    /// many), then index.
     pub fn commit(&self, records: &[(String, JobRecord)], latest: &[(Vec<u8>, LatestEntry)]) -> io::Result<()> {
-        if !records.is_empty() {
+        let hashes: Vec<Hash> = records.iter().flat_map(|(_, r)| r.outputs.iter().map(OutputFile::hash)).collect();
+        if hashes.len() > objects::SYNC_EACH_UP_TO {
             objects::sync_filesystem(&self.dir)?;
+        } else if !hashes.is_empty() {
+            objects::sync_objects(&self.objects, &hashes)?;
         }
         if !records.is_empty() || !latest.is_empty() {
             // Before the writes: a memo never outlives what it summarised.
@@ -335,7 +339,20 @@ fn open_index(path: &Path) -> Result<sled::Db, String> {
     let config = sled::Config::new().path(path).cache_capacity(32 * 1024 * 1024).flush_every_ms(Some(1000));
     let hook = std::panic::take_hook();
     std::panic::set_hook(Box::new(|_| {}));
-    let opened = std::panic::catch_unwind(std::panic::AssertUnwindSafe(move || config.open()));
+    let started = std::time::Instant::now();
+    let opened = loop {
+        let config = config.clone();
+        let opened = std::panic::catch_unwind(std::panic::AssertUnwindSafe(move || config.open()));
+        // sled's own lock on its file (a `flock`) can be held for a moment by a child
+        // being started, between fork and exec, by the holder that has just closed it (or
+        // by another thread of this process): we hold `cache/lock`, so nothing else can.
+        match &opened {
+            Ok(Err(e)) if e.to_string().contains("could not acquire lock") && started.elapsed() < LOCK_GRACE => {
+                std::thread::sleep(std::time::Duration::from_millis(10));
+            }
+            _ => break opened,
+        }
+    };
     std::panic::set_hook(hook);
     match opened {
         Ok(Ok(db)) => Ok(db),
@@ -360,4 +377,35 @@ pub fn hostname() -> String {
     }
     let end = buf.iter().position(|&b| b == 0).unwrap_or(buf.len());
     String::from_utf8_lossy(&buf[..end]).into_owned()
+}
+
+#[cfg(test)]
+mod tests {
+    use super::Cache;
+    use std::sync::atomic::{AtomicBool, Ordering};
+
+    /// Children started by other threads inherit the index file's descriptor, and with it
+    /// sled's lock, until they exec: reopening the cache meanwhile must wait, not fail.
+    #[test]
+    fn reopening_while_other_threads_start_children_succeeds() {
+        let dir = tempfile::tempdir().unwrap();
+        drop(Cache::open(dir.path()).unwrap());
+        let stop = AtomicBool::new(false);
+        std::thread::scope(|s| {
+            for _ in 0..2 {
+                s.spawn(|| {
+                    while !stop.load(Ordering::Relaxed) {
+                        let _ = std::process::Command::new("true").status();
+                    }
+                });
+            }
+            for i in 0..100 {
+                if let Err(e) = Cache::open(dir.path()) {
+                    stop.store(true, Ordering::Relaxed);
+                    panic!("open {i}: {e}");
+                }
+            }
+            stop.store(true, Ordering::Relaxed);
+        });
+    }
 }

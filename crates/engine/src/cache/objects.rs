@@ -281,6 +281,35 @@ impl PlacementLog {
     }
 }
 
+/// Up to this many objects a commit syncs each (file, directory, store root); more, and
+/// one `syncfs` is cheaper than the calls.
+pub const SYNC_EACH_UP_TO: usize = 64;
+
+/// Makes objects `hashes` durable one by one: each file, each shard directory naming it
+/// and the store's root (a shard may be new). A `syncfs` writes back every dirty page of
+/// the file system, other programs' too: an add-one run committing two objects waited on
+/// whatever the machine had written before it (`benches/snakemake.sh` alternates with a
+/// tool that writes).
+pub fn sync_objects(store: &ObjectStore, hashes: &[Hash]) -> io::Result<()> {
+    let mut dirs = std::collections::BTreeSet::new();
+    for h in hashes {
+        let path = store.path_of(h);
+        std::fs::File::open(&path)
+            .and_then(|f| f.sync_all())
+            .map_err(|e| io::Error::new(e.kind(), format!("cannot sync object {}: {e}", path.display())))?;
+        if let Some(dir) = path.parent() {
+            dirs.insert(dir.to_path_buf());
+        }
+    }
+    if !dirs.is_empty() {
+        dirs.insert(store.root.clone());
+    }
+    for dir in dirs {
+        std::fs::File::open(&dir).and_then(|f| f.sync_all())?;
+    }
+    Ok(())
+}
+
 /// Calls `syncfs` on the file system holding `dir`, so that everything written there so far
 /// is durable before the index refers to it (one call per commit batch, not one per file).
 pub fn sync_filesystem(dir: &Path) -> io::Result<()> {
@@ -297,6 +326,21 @@ pub fn sync_filesystem(dir: &Path) -> io::Result<()> {
 #[cfg(test)]
 mod tests {
     use super::*;
+
+    #[test]
+    fn syncing_objects_one_by_one_names_one_that_is_missing() {
+        let dir = tempfile::tempdir().unwrap();
+        let store = ObjectStore::new(dir.path().join("objects"));
+        let staged = dir.path().join("staged");
+        std::fs::write(&staged, b"bytes").unwrap();
+        let h = blake3::hash(b"bytes");
+        store.insert(&staged, &h, false).unwrap();
+        sync_objects(&store, &[h]).unwrap();
+        sync_objects(&store, &[]).unwrap();
+        let missing = blake3::hash(b"never stored");
+        let e = sync_objects(&store, &[h, missing]).unwrap_err();
+        assert!(e.to_string().contains(&missing.to_hex()[2..]), "{e}");
+    }
 
     fn store(dir: &Path, mode: LinkMode) -> ObjectStore {
         ObjectStore { root: dir.join("objects"), mode }

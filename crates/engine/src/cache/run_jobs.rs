@@ -65,6 +65,22 @@ impl JobSet {
     }
 }
 
+/// (stage, job, key) triples sorted by stage then job, no job twice, serialized as the
+/// [`JobSet`] they make without building it (10^5 jobs: no maps of cloned strings).
+pub struct SortedJobs<'e>(pub &'e [(&'e str, &'e str, &'e str)]);
+
+impl serde::Serialize for SortedJobs<'_> {
+    fn serialize<S: serde::Serializer>(&self, s: S) -> Result<S::Ok, S::Error> {
+        struct Stage<'e>(&'e [(&'e str, &'e str, &'e str)]);
+        impl serde::Serialize for Stage<'_> {
+            fn serialize<S: serde::Serializer>(&self, s: S) -> Result<S::Ok, S::Error> {
+                s.collect_map(self.0.iter().map(|(_, job, key)| (job, key)))
+            }
+        }
+        s.collect_map(self.0.chunk_by(|a, b| a.0 == b.0).map(|jobs| (jobs[0].0, Stage(jobs))))
+    }
+}
+
 /// What this cache last wrote to a workspace's `hangar.lock`: the blake3 of the file's bytes
 /// and, per pipeline, the hash of the job set its entry was made from. When both still
 /// hold, a run with that job set leaves the file as it is without reading it.
@@ -82,7 +98,15 @@ impl Cache {
     /// Records `set` as the job set of `run_id` and returns the set's hash (not flushed:
     /// [`Cache::store_run`], which follows it, flushes both).
     pub fn store_job_set(&self, run_id: &str, set: &JobSet) -> std::io::Result<String> {
-        let bytes = serde_json::to_vec(set).map_err(std::io::Error::other)?;
+        self.store_job_set_bytes(run_id, serde_json::to_vec(set).map_err(std::io::Error::other)?)
+    }
+
+    /// [`Cache::store_job_set`] of the set `jobs` make.
+    pub fn store_sorted_jobs(&self, run_id: &str, jobs: SortedJobs) -> std::io::Result<String> {
+        self.store_job_set_bytes(run_id, serde_json::to_vec(&jobs).map_err(std::io::Error::other)?)
+    }
+
+    fn store_job_set_bytes(&self, run_id: &str, bytes: Vec<u8>) -> std::io::Result<String> {
         let hash = blake3::hash(&bytes).to_hex();
         if !self.job_sets.contains_key(hash.as_bytes()).map_err(std::io::Error::other)? {
             self.job_sets.insert(hash.as_bytes(), bytes).map_err(std::io::Error::other)?;
@@ -216,6 +240,17 @@ mod tests {
         assert_eq!(cache.job_sets.len(), 2);
         assert_eq!(cache.job_set("r1").unwrap().unwrap().stages["a"]["a"], "k1");
         assert_eq!(cache.job_set("never").unwrap(), None);
+    }
+
+    #[test]
+    fn sorted_jobs_serialize_as_the_set_they_make() {
+        let jobs = [("a", "a[1]", "k1"), ("a", "a[2]", "k2"), ("b", "b", "k3")];
+        let mut set = JobSet::default();
+        for (s, j, k) in jobs.iter().rev() {
+            set.insert(s, j, k);
+        }
+        assert_eq!(serde_json::to_vec(&SortedJobs(&jobs)).unwrap(), serde_json::to_vec(&set).unwrap());
+        assert_eq!(serde_json::to_vec(&SortedJobs(&[])).unwrap(), b"{}");
     }
 
     #[test]

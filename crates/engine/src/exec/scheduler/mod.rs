@@ -32,7 +32,7 @@ use super::{Executor, Outcome};
 use crate::cache::latest::CommitBatch;
 use crate::cache::memo::{MemoWriter, RunMemo};
 use crate::cache::publish::Publisher;
-use crate::cache::run_jobs::JobSet;
+use crate::cache::run_jobs::{JobSet, SortedJobs};
 use crate::cache::{Cache, LatestEntry};
 use crate::exec::builtin::Registry;
 use crate::fingerprint::StatEntry;
@@ -756,15 +756,19 @@ impl Scheduler<'_> {
             }
             return self.cache.store_job_set_delta(&self.run_id, base, put, d.gone.clone());
         }
-        let mut set = JobSet::default();
-        for r in self.reports.iter().flatten() {
-            if let (Some(key), JobResult::Ran | JobResult::Cached | JobResult::Restored | JobResult::Pulled) =
-                (&r.key, r.result)
-            {
-                set.insert(&r.stage, &r.job, key);
-            }
-        }
-        self.cache.store_job_set(&self.run_id, &set)
+        let mut jobs: Vec<(&str, &str, &str)> = self
+            .reports
+            .iter()
+            .flatten()
+            .filter_map(|r| match (&r.key, r.result) {
+                (Some(key), JobResult::Ran | JobResult::Cached | JobResult::Restored | JobResult::Pulled) => {
+                    Some((r.stage.as_str(), r.job.as_str(), key.as_str()))
+                }
+                _ => None,
+            })
+            .collect();
+        jobs.sort_unstable();
+        self.cache.store_sorted_jobs(&self.run_id, SortedJobs(&jobs))
     }
 
     /// Writes the scope's run memo after a complete run whose index is flushed: every
