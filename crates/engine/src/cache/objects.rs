@@ -283,7 +283,7 @@ impl PlacementLog {
 
 /// Up to this many objects a commit syncs each (file, directory, store root); more, and
 /// one `syncfs` is cheaper than the calls.
-pub const SYNC_EACH_UP_TO: usize = 64;
+pub const SYNC_EACH_UP_TO: usize = 8;
 
 /// Makes objects `hashes` durable one by one: each file, each shard directory naming it
 /// and the store's root (a shard may be new). A `syncfs` writes back every dirty page of
