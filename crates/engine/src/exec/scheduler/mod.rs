@@ -45,6 +45,7 @@ use dispatch::{Dispatch, Finished, Places, PythonEnvs};
 use inputs::KeyInputs;
 use plan::{JobId, Node, Plan, Spawned, StageId, Status};
 use probe::{Keyed, Probe, Prober, Read};
+use rustc_hash::FxHashMap;
 use status::Freshness;
 use std::collections::{HashSet, VecDeque};
 use std::path::{Path, PathBuf};
@@ -623,9 +624,12 @@ impl<'a> Scheduler<'a> {
             && self.index_error.is_none()
             && self.reports.iter().flatten().all(|r| r.result != JobResult::Failed && r.result != JobResult::Skipped);
         let complete = clean && !self.opts.partial && self.plan.all_done();
-        // How this run differs from the memo it started from (the scope's latest entries
-        // exactly, while it is valid): what to prune, and what to store as a change.
-        let diff = self.memo.as_ref().map(|m| self.memo_diff(m));
+        // The stat entries this run took or wrote (both the memo's diff and the memo read
+        // them), and how this run differs from the memo it started from (the scope's latest
+        // entries exactly, while it is valid): what to prune, and what to store as a change.
+        // Only a complete run uses either.
+        let taken = if complete { self.cache.fingerprints.taken() } else { Default::default() };
+        let diff = self.memo.as_ref().filter(|_| complete).map(|m| self.memo_diff(m, &taken));
         if complete && !diff.as_ref().is_some_and(MemoDiff::is_none) {
             let pruned = match &diff {
                 // Its ids are the scope's latest entries: those it has and this run lacks
@@ -670,7 +674,7 @@ impl<'a> Scheduler<'a> {
             }
         }
         if complete && self.index_error.is_none() {
-            self.remember_run(if append { diff.as_ref() } else { None }, job_set.as_deref());
+            self.remember_run(if append { diff.as_ref() } else { None }, job_set.as_deref(), &taken);
         }
         self.cache.placements.sweep(false);
         let outcome = RunOutcome {
@@ -718,8 +722,7 @@ impl MemoDiff {
 impl Scheduler<'_> {
     /// How this run's jobs differ from `memo` (one lookup a job; the ids it lost are
     /// looked for only when some are).
-    fn memo_diff(&self, memo: &RunMemo) -> MemoDiff {
-        let taken = self.cache.fingerprints.taken();
+    fn memo_diff(&self, memo: &RunMemo, taken: &FxHashMap<String, StatEntry>) -> MemoDiff {
         let mut d = MemoDiff { rekeyed: vec![], touched: vec![], gone: vec![] };
         let mut found = 0;
         for (j, n) in self.plan.nodes.iter().enumerate() {
@@ -775,13 +778,12 @@ impl Scheduler<'_> {
     /// job's key and outputs, and the stat entries of the files they read and wrote.
     /// With `append`, only what changed since the memo the run started from is appended
     /// (nothing at all when nothing did and the index is as the memo says).
-    fn remember_run(&self, append: Option<&MemoDiff>, job_set: Option<&str>) {
+    fn remember_run(&self, append: Option<&MemoDiff>, job_set: Option<&str>, taken: &FxHashMap<String, StatEntry>) {
         let nodes = &self.plan.nodes;
         if nodes.iter().any(|n| n.key.is_none()) {
             // A job without a key (none should be, after a clean run): vouch for nothing.
             return self.cache.forget_memo(&self.scope);
         }
-        let taken = self.cache.fingerprints.taken();
         let entry = |w: &mut MemoWriter, n: &Node| {
             let before = self.memo.as_ref().and_then(|m| m.jobs.get(&n.id));
             let mut paths: Vec<&str> = job_paths(n).collect();
