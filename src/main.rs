@@ -13,6 +13,8 @@ fn main() {
         std::env::set_var("CANDLE_NUM_THREADS", "1");
     }
     disable_transparent_huge_pages();
+    // One command, then exit: the run's large structures are left to the exit to reclaim.
+    hangar_util::drop::leave_to_exit();
     std::process::exit(hangar::cli::main())
 }
 

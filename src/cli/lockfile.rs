@@ -123,23 +123,26 @@ pub fn update(workspace: &Path, cache: &Cache, out: &RunOutcome, set_hash: &str,
         matches!(j.result, JobResult::Ran | JobResult::Cached | JobResult::Restored | JobResult::Pulled)
     };
     let alone = state.lists_all && state.pipelines.len() == 1 && state.pipelines.contains_key(&out.pipeline);
-    let (bytes, pipelines) = if alone && whole && out.jobs.iter().all(completed) {
+    // The file is hashed (for the state) while it is written: ~30 MB at 10^5 jobs.
+    let write_and_hash = |bytes: &[u8], write: bool| {
+        std::thread::scope(|s| {
+            let hashing = s.spawn(|| hangar_engine::fingerprint::hash_bytes(bytes));
+            let written = if write { hangar_util::atomic::write(&path, bytes) } else { Ok(()) };
+            written.map(|()| hashing.join().unwrap_or_else(|e| std::panic::resume_unwind(e)))
+        })
+    };
+    let (hash, pipelines) = if alone && whole && out.jobs.iter().all(completed) {
         // The file becomes `out`'s entry alone: written straight from the reports, the
         // bytes a merge into an empty file would give (10^5 jobs: no map built and freed).
-        let bytes = serde_json::to_vec_pretty(&WholeFile(out)).map_err(std::io::Error::other)?;
-        hangar_util::atomic::write(&path, &bytes)?;
-        (bytes, vec![out.pipeline.clone()])
+        let b = whole_file(out);
+        (write_and_hash(&b, true)?, vec![out.pipeline.clone()])
     } else {
         let old = std::fs::read(&path).ok();
         let mut lock = old.as_deref().map(Lockfile::parse).unwrap_or_default();
         lock.merge(out);
         let bytes = lock.to_bytes()?;
-        if old.as_deref() != Some(&bytes[..]) {
-            hangar_util::atomic::write(&path, &bytes)?;
-        }
-        (bytes, lock.pipelines.into_keys().collect())
+        (write_and_hash(&bytes, old.as_deref() != Some(&bytes[..]))?, lock.pipelines.into_keys().collect())
     };
-    let hash = hangar_engine::fingerprint::hash_bytes(&bytes);
     if let Ok(md) = std::fs::metadata(&path) {
         cache.fingerprints.remember(FILE, &md, &hash);
     }
@@ -154,48 +157,78 @@ pub fn update(workspace: &Path, cache: &Cache, out: &RunOutcome, set_hash: &str,
     cache.store_lock_state(workspace, &state)
 }
 
-/// A lockfile holding `out`'s entry alone, every job of it completed, serialized as the
-/// [`Lockfile`] [`Lockfile::merge`] makes of it in an empty file: keys in sorted order.
-struct WholeFile<'o>(&'o RunOutcome);
-
-impl Serialize for WholeFile<'_> {
-    fn serialize<S: serde::Serializer>(&self, s: S) -> Result<S::Ok, S::Error> {
-        use serde::ser::SerializeMap;
-        #[derive(Serialize)]
-        struct Entry<'o> {
-            run: &'o str,
-            stages: Stages<'o>,
+/// A lockfile holding `out`'s entry alone, every job of it completed: the bytes
+/// [`Lockfile::to_bytes`] gives for the [`Lockfile`] [`Lockfile::merge`] makes of it in an
+/// empty file (pretty JSON, keys sorted), written straight from the reports. Through serde
+/// each job built and freed a map of its outputs: at 10^5 jobs, 0.18 s of an add-one run.
+fn whole_file(out: &RunOutcome) -> Vec<u8> {
+    let mut jobs: Vec<&JobReport> = out.jobs.iter().collect();
+    jobs.sort_unstable_by(|a, b| (a.stage.as_str(), a.job.as_str()).cmp(&(b.stage.as_str(), b.job.as_str())));
+    // ~270 bytes a job with one output.
+    let mut b = Vec::with_capacity(256 + jobs.len() * 300);
+    b.extend_from_slice(b"{\n  ");
+    json_str(&mut b, &out.pipeline);
+    b.extend_from_slice(b": {\n    \"run\": ");
+    json_str(&mut b, &out.run_id);
+    b.extend_from_slice(b",\n    \"stages\": ");
+    if jobs.is_empty() {
+        b.extend_from_slice(b"{}");
+    } else {
+        b.extend_from_slice(b"{");
+        let mut outputs: Vec<(&str, &str)> = Vec::new();
+        for (i, stage) in jobs.chunk_by(|a, c| a.stage == c.stage).enumerate() {
+            b.extend_from_slice(if i == 0 { b"\n      " } else { b",\n      " });
+            json_str(&mut b, &stage[0].stage);
+            b.extend_from_slice(b": {");
+            for (k, j) in stage.iter().enumerate() {
+                b.extend_from_slice(if k == 0 { b"\n        " } else { b",\n        " });
+                json_str(&mut b, &j.job);
+                b.extend_from_slice(b": {\n          \"key\": ");
+                match &j.key {
+                    Some(key) => json_str(&mut b, key),
+                    None => b.extend_from_slice(b"null"),
+                }
+                b.extend_from_slice(b",\n          \"outputs\": ");
+                // A map: sorted by path, the last of equal paths kept.
+                outputs.clear();
+                outputs.extend(j.outputs.iter().map(|o| (o.path.as_str(), o.hash.as_str())));
+                if !outputs.is_sorted_by(|x, y| x.0 < y.0) {
+                    outputs.sort_by(|x, y| x.0.cmp(y.0));
+                    outputs.reverse();
+                    outputs.dedup_by(|later, kept| later.0 == kept.0);
+                    outputs.reverse();
+                }
+                if outputs.is_empty() {
+                    b.extend_from_slice(b"{}");
+                } else {
+                    b.extend_from_slice(b"{");
+                    for (m, (path, hash)) in outputs.iter().enumerate() {
+                        b.extend_from_slice(if m == 0 { b"\n            " } else { b",\n            " });
+                        json_str(&mut b, path);
+                        b.extend_from_slice(b": ");
+                        json_str(&mut b, hash);
+                    }
+                    b.extend_from_slice(b"\n          }");
+                }
+                b.extend_from_slice(b"\n        }");
+            }
+            b.extend_from_slice(b"\n      }");
         }
-        let mut jobs: Vec<&JobReport> = self.0.jobs.iter().collect();
-        jobs.sort_unstable_by(|a, b| (a.stage.as_str(), a.job.as_str()).cmp(&(b.stage.as_str(), b.job.as_str())));
-        let mut m = s.serialize_map(Some(1))?;
-        m.serialize_entry(&self.0.pipeline, &Entry { run: &self.0.run_id, stages: Stages(&jobs) })?;
-        m.end()
+        b.extend_from_slice(b"\n    }");
     }
+    b.extend_from_slice(b"\n  }\n}");
+    b
 }
 
-/// Jobs sorted by stage and id, as stage -> job id -> job.
-struct Stages<'o>(&'o [&'o JobReport]);
-
-impl Serialize for Stages<'_> {
-    fn serialize<S: serde::Serializer>(&self, s: S) -> Result<S::Ok, S::Error> {
-        s.collect_map(self.0.chunk_by(|a, b| a.stage == b.stage).map(|jobs| (&jobs[0].stage, Jobs(jobs))))
-    }
-}
-
-struct Jobs<'o>(&'o [&'o JobReport]);
-
-impl Serialize for Jobs<'_> {
-    fn serialize<S: serde::Serializer>(&self, s: S) -> Result<S::Ok, S::Error> {
-        #[derive(Serialize)]
-        struct Job<'o> {
-            key: &'o Option<String>,
-            outputs: BTreeMap<&'o str, &'o str>,
-        }
-        s.collect_map(self.0.iter().map(|j| {
-            let outputs = j.outputs.iter().map(|o| (o.path.as_str(), o.hash.as_str())).collect();
-            (&j.job, Job { key: &j.key, outputs })
-        }))
+/// `s` as a JSON string, escaped as serde_json escapes it.
+fn json_str(b: &mut Vec<u8>, s: &str) {
+    if s.bytes().all(|c| c >= 0x20 && c != b'"' && c != b'\\') {
+        b.push(b'"');
+        b.extend_from_slice(s.as_bytes());
+        b.push(b'"');
+    } else {
+        // Writing into a Vec cannot fail.
+        let _ = serde_json::to_writer(&mut *b, s);
     }
 }
 
@@ -273,6 +306,8 @@ mod tests {
                 report("b", "b[x=2]", &["out/2.b", "out/2.a"]),
                 report("b", "b[x=10]", &[]),
                 report("a", "a", &["a.txt"]),
+                // Escapes, non-ASCII, and a manifest naming a path twice (the last wins).
+                report("a", "a[name=\"q\\\tü\u{1}\"]", &["b.txt", "a.txt", "b.txt"]),
             ],
             unknown_stages: vec![],
             wall_s: 0.0,
@@ -281,9 +316,20 @@ mod tests {
             cluster: None,
             job_set: None,
         };
+        let mut out = out;
+        out.jobs[4].outputs = Arc::new(
+            [("b.txt", "first"), ("a.txt", "h"), ("b.txt", "last")]
+                .iter()
+                .map(|(p, h)| OutputFile { path: p.to_string(), hash: h.to_string(), size: 1, exec: false })
+                .collect(),
+        );
+        out.jobs[1].key = None;
         let mut lock = Lockfile::default();
         lock.merge(&out);
-        let direct = serde_json::to_vec_pretty(&WholeFile(&out)).unwrap();
-        assert_eq!(String::from_utf8(direct).unwrap(), String::from_utf8(lock.to_bytes().unwrap()).unwrap());
+        assert_eq!(String::from_utf8(whole_file(&out)).unwrap(), String::from_utf8(lock.to_bytes().unwrap()).unwrap());
+        out.jobs.clear();
+        let mut lock = Lockfile::default();
+        lock.merge(&out);
+        assert_eq!(String::from_utf8(whole_file(&out)).unwrap(), String::from_utf8(lock.to_bytes().unwrap()).unwrap());
     }
 }

@@ -91,10 +91,16 @@ pub fn input_items(
                 match last_level_glob(&full) {
                     Some((dir, last)) => {
                         let last = glob::Pattern::new(last).map_err(bad)?;
-                        for (path, file) in matching_entries(dir, &last) {
-                            if file {
-                                keep(&path);
-                            }
+                        // The folder as shown once, each match's path made from it and its
+                        // name (the path `keep` would show): one allocation a match.
+                        let shown = dir.strip_prefix(workspace).unwrap_or(dir).to_string_lossy();
+                        for name in matching_files(dir, &last) {
+                            files.push(if shown.is_empty() {
+                                name
+                            } else {
+                                let sep = if shown.ends_with('/') { "" } else { "/" };
+                                [shown.as_ref(), sep, &name].concat()
+                            });
                         }
                     }
                     None => {
@@ -167,21 +173,22 @@ fn last_level_glob(pattern: &Path) -> Option<(&Path, &str)> {
     (literal_dir && wild(last) && !last.contains("**") && !trailing_slash).then_some((dir, last))
 }
 
-/// The entries of `dir` whose names `last` matches as the glob crate matches a last
-/// component (its default options; names that are not UTF-8 never match), each with
-/// whether it is a regular file (links followed): the listing's types, a `stat` only for
-/// a link.
-fn matching_entries(dir: &Path, last: &glob::Pattern) -> Vec<(std::path::PathBuf, bool)> {
+/// The names of the regular files (links followed) in `dir` that `last` matches as the
+/// glob crate matches a last component (its default options; names that are not UTF-8
+/// never match): the listing's types, a `stat` only for a link.
+fn matching_files(dir: &Path, last: &glob::Pattern) -> Vec<String> {
     let entries = std::fs::read_dir(dir).into_iter().flatten().flatten();
     entries
-        .filter(|e| e.file_name().to_str().is_some_and(|n| last.matches_with(n, glob::MatchOptions::new())))
-        .map(|e| {
-            let path = e.path();
+        .filter_map(|e| {
+            let name = e.file_name().into_string().ok()?;
+            if !last.matches_with(&name, glob::MatchOptions::new()) {
+                return None;
+            }
             let file = match e.file_type() {
                 Ok(t) if !t.is_symlink() => t.is_file(),
-                _ => path.is_file(),
+                _ => dir.join(&name).is_file(),
             };
-            (path, file)
+            file.then_some(name)
         })
         .collect()
 }
