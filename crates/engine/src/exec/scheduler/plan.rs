@@ -19,6 +19,60 @@ use std::collections::{BTreeMap, VecDeque};
 use std::path::{Path, PathBuf};
 use std::sync::Arc;
 
+/// Static stages with at least this many jobs are made on several threads.
+const PARALLEL_EXPAND_FROM: usize = 4096;
+const MAX_EXPAND_THREADS: usize = 8;
+
+/// Job (`stage`, `item`, `combo`) with its id and rendered outs, not yet in any plan.
+/// `cache_rel`: the cache directory relative to the workspace, when inside it (no out may
+/// lie in it).
+fn new_node(
+    p: &Pipeline,
+    cache_rel: Option<&str>,
+    stage: StageId,
+    item: Item,
+    combo: Combo,
+    source: Option<JobId>,
+) -> Result<Node, PipelineError> {
+    let s = &p.stages[stage.0];
+    let id = job_id(&s.name, &item, &combo);
+    let mut node = Node {
+        stage,
+        id,
+        item,
+        combo,
+        outs: vec![],
+        path_deps: vec![],
+        source,
+        status: Status::Waiting,
+        waiting: 0,
+        dependents: vec![],
+        outputs: Arc::new(vec![]),
+        unknown: false,
+        attempts: 0,
+        key: None,
+        components: vec![],
+        spec: None,
+        resources: s.resources,
+        seen_before: false,
+    };
+    let mut outs = Vec::with_capacity(s.outs.len());
+    for (i, t) in s.outs.iter().enumerate() {
+        let field = || format!("stages.{}.outs[{i}]", s.name);
+        let out = vars(p, &node, &[], &[], "")
+            .render_path(t)
+            .map_err(|m| p.error(field(), format!("{m} (in job `{}`)", node.id)))?;
+        if let Some(c) = cache_rel {
+            if dep_covers(c, &out) || dep_covers(&out, c) {
+                return Err(p.error(field(), format!("out `{out}` lies inside the cache directory")));
+            }
+        }
+        outs.push(out);
+    }
+    node.outs = outs;
+    Ok(node)
+}
+
 /// A job: its index in the plan.
 #[derive(Debug, Clone, Copy, PartialEq, Eq, PartialOrd, Ord, Hash)]
 pub struct JobId(pub usize);
@@ -181,43 +235,15 @@ impl<'a> Plan<'a> {
         combo: Combo,
         source: Option<JobId>,
     ) -> Result<JobId, PipelineError> {
-        let s = &self.p.stages[stage.0];
-        let id = job_id(&s.name, &item, &combo);
-        let mut node = Node {
-            stage,
-            id,
-            item,
-            combo,
-            outs: vec![],
-            path_deps: vec![],
-            source,
-            status: Status::Waiting,
-            waiting: 0,
-            dependents: vec![],
-            outputs: Arc::new(vec![]),
-            unknown: false,
-            attempts: 0,
-            key: None,
-            components: vec![],
-            spec: None,
-            resources: s.resources,
-            seen_before: false,
-        };
-        let mut outs = Vec::new();
-        for (i, t) in s.outs.iter().enumerate() {
-            let field = || format!("stages.{}.outs[{i}]", s.name);
-            let out = vars(self.p, &node, &[], &[], "")
-                .render_path(t)
-                .map_err(|m| self.p.error(field(), format!("{m} (in job `{}`)", node.id)))?;
-            if let Some(c) = &self.cache_rel {
-                if dep_covers(c, &out) || dep_covers(&out, c) {
-                    return Err(self.p.error(field(), format!("out `{out}` lies inside the cache directory")));
-                }
-            }
-            outs.push(out);
-        }
+        let node = new_node(self.p, self.cache_rel.as_deref(), stage, item, combo, source)?;
+        self.register(node)
+    }
+
+    /// Adds `node` to the plan and its outs to the outs map.
+    fn register(&mut self, node: Node) -> Result<JobId, PipelineError> {
+        let s = &self.p.stages[node.stage.0];
         let me = JobId(self.nodes.len());
-        for out in &outs {
+        for out in &node.outs {
             let k = out.trim_end_matches('/').to_string();
             // One search of the map, not two: 10^5 outs.
             match self.outs_map.entry(k) {
@@ -237,11 +263,65 @@ impl<'a> Plan<'a> {
                 }
             }
         }
-        node.outs = outs;
-        self.stages[stage.0].jobs.push(me);
-        self.stages[stage.0].unfinished += 1;
+        self.stages[node.stage.0].jobs.push(me);
+        self.stages[node.stage.0].unfinished += 1;
         self.nodes.push(node);
         Ok(me)
+    }
+
+    /// The jobs of static stage `si`, one per item and combo, in that order: made on
+    /// several threads when there are many (what a job is depends on its stage, item and
+    /// combo alone), then registered one by one, so the first error is the one a single
+    /// thread meets first. At 10^5 items making them was 0.2 s on one core of two.
+    fn create_all(&mut self, si: StageId, items: Vec<Item>, cs: &[Combo]) -> Result<(), PipelineError> {
+        let mut jobs: Vec<(Item, Combo)> = Vec::with_capacity(items.len() * cs.len());
+        if let Some((last, rest)) = cs.split_last() {
+            for item in items {
+                jobs.extend(rest.iter().map(|c| (item.clone(), c.clone())));
+                jobs.push((item, last.clone()));
+            }
+        }
+        self.nodes.reserve(jobs.len());
+        let threads = std::thread::available_parallelism().map_or(1, |n| n.get()).min(MAX_EXPAND_THREADS);
+        if jobs.len() < PARALLEL_EXPAND_FROM || threads < 2 {
+            for (item, combo) in jobs {
+                self.create(si, item, combo, None)?;
+            }
+            return Ok(());
+        }
+        let (p, cache_rel) = (self.p, self.cache_rel.as_deref());
+        let chunk = jobs.len().div_ceil(threads);
+        let made: Vec<Vec<Result<Node, PipelineError>>> = std::thread::scope(|sc| {
+            let make = move |part: Vec<(Item, Combo)>| -> Vec<Result<Node, PipelineError>> {
+                let mut out = Vec::with_capacity(part.len());
+                for (item, combo) in part {
+                    let n = new_node(p, cache_rel, si, item, combo, None);
+                    let failed = n.is_err();
+                    out.push(n);
+                    if failed {
+                        break;
+                    }
+                }
+                out
+            };
+            let mut parts = Vec::with_capacity(threads);
+            while jobs.len() > chunk {
+                let rest = jobs.split_off(chunk);
+                parts.push(jobs);
+                jobs = rest;
+            }
+            parts.push(jobs);
+            let mut parts = parts.into_iter();
+            let first = parts.next().unwrap_or_default();
+            let handles: Vec<_> = parts.map(|part| sc.spawn(move || make(part))).collect();
+            let mut all = vec![make(first)];
+            all.extend(handles.into_iter().map(|h| h.join().unwrap_or_else(|e| std::panic::resume_unwind(e))));
+            all
+        });
+        for node in made.into_iter().flatten() {
+            self.register(node?)?;
+        }
+        Ok(())
     }
 
     /// Renders a job's path deps and finds the jobs producing them; returns the stage
@@ -353,13 +433,7 @@ impl<'a> Plan<'a> {
                 Some(Foreach::Stage { .. }) => continue,
             };
             self.stages[si].finalized = true;
-            let cs = combos(s);
-            self.nodes.reserve(items.len() * cs.len());
-            for item in items {
-                for c in &cs {
-                    self.create(StageId(si), item.clone(), c.clone(), None)?;
-                }
-            }
+            self.create_all(StageId(si), items, &combos(s))?;
         }
         // Files a command names literally count as its inputs, unless a job produces them
         // (then they are deps, and whether they exist yet must not change the key).
@@ -576,6 +650,54 @@ mod tests {
         assert_eq!(ids(&plan, plan.ready.clone()), ["b", "c"]);
         assert_eq!(plan.upstream_problem(JobId(3)).as_deref(), Some("upstream stage `a` did not complete"));
         assert_eq!(plan.upstream_problem(b), None);
+    }
+
+    #[test]
+    fn many_jobs_made_on_several_threads_are_the_jobs_one_thread_makes() {
+        let ws = tempfile::tempdir().unwrap();
+        let n = PARALLEL_EXPAND_FROM + 7;
+        let values: Vec<String> = (0..n).map(|i| format!("v{i}")).collect();
+        let yaml = |outs: &str| {
+            format!(
+                "inputs:\n  v: {{ values: [{}] }}\nstages:\n  a:\n    foreach: v\n    matrix: {{ m: [1, 2] }}\n    \
+                 run: x\n    outs: [{outs}]\n",
+                values.join(", ")
+            )
+        };
+        let p = pipeline(&yaml("\"a/${item}-${matrix.m}.txt\""));
+        let mut plan = Plan::new(&p, ws.path().to_path_buf(), None).unwrap();
+        plan.expand().unwrap();
+        assert_eq!(plan.nodes.len(), 2 * n);
+        for (k, node) in plan.nodes.iter().enumerate() {
+            let (v, m) = (&values[k / 2], k % 2 + 1);
+            assert_eq!(node.id, format!("a[{v},m={m}]"));
+            assert_eq!(node.outs, [format!("a/{v}-{m}.txt")]);
+            assert_eq!(plan.outs_map[&node.outs[0]], JobId(k));
+        }
+        assert_eq!(plan.stages[0].jobs, (0..2 * n).map(JobId).collect::<Vec<_>>());
+        // The first error in job order, whichever thread met it: an out produced twice
+        // early in the list (found when registering), one escaping the workspace late in
+        // it (found while making the jobs, on the second thread).
+        let mut values = values;
+        values[100] = "v0".into();
+        values[n - 3] = "../../esc".into();
+        let p = pipeline(&format!(
+            "inputs:\n  v: {{ values: [{}] }}\nstages:\n  a:\n    foreach: v\n    run: x\n    outs: [\"a/${{item}}.txt\"]\n",
+            values.join(", ")
+        ));
+        let mut plan = Plan::new(&p, ws.path().to_path_buf(), None).unwrap();
+        let e = plan.expand().unwrap_err();
+        assert_eq!(e.field, "stages.a.outs", "{}", e.message);
+        assert!(e.message.contains("`a/v0.txt` is produced by both `a[v0]` and `a[v0]`"), "{}", e.message);
+        values[100] = "v100".into();
+        let p = pipeline(&format!(
+            "inputs:\n  v: {{ values: [{}] }}\nstages:\n  a:\n    foreach: v\n    run: x\n    outs: [\"a/${{item}}.txt\"]\n",
+            values.join(", ")
+        ));
+        let mut plan = Plan::new(&p, ws.path().to_path_buf(), None).unwrap();
+        let e = plan.expand().unwrap_err();
+        assert_eq!(e.field, "stages.a.outs[0]", "{}", e.message);
+        assert!(e.message.contains("(in job `a[../../esc]`)"), "{}", e.message);
     }
 
     #[test]
