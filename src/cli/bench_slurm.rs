@@ -27,7 +27,7 @@ fn specs(dir: &std::path::Path, n: usize) -> Result<Vec<JobSpec>, CliError> {
                 workspace: dir.to_path_buf(),
                 staging,
                 outs: vec![],
-                deps: vec![],
+                deps: Default::default(),
                 env: vec![],
                 log_out: dir.join(format!("logs/work/{i}.out")),
                 log_err: dir.join(format!("logs/work/{i}.err")),

@@ -30,8 +30,9 @@ pub struct JobSpec {
     pub staging: PathBuf,
     /// Declared outs, workspace-relative (a trailing `/` marks a directory).
     pub outs: Vec<String>,
-    /// Input files (workspace-relative), in dependency order.
-    pub deps: Vec<String>,
+    /// Input files (workspace-relative), in dependency order: shared, since an aggregate's
+    /// are 10^5 paths and an attempt clones its spec.
+    pub deps: std::sync::Arc<Vec<String>>,
     pub env: Vec<(String, String)>,
     pub log_out: PathBuf,
     pub log_err: PathBuf,

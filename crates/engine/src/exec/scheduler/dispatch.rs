@@ -78,7 +78,7 @@ pub fn render_spec(
         workspace: places.ws.to_path_buf(),
         staging,
         outs: n.outs.clone(),
-        deps,
+        deps: Arc::new(deps),
         env,
         log_out: logs.join(format!("{seq}.out")),
         log_err: logs.join(format!("{seq}.err")),

@@ -1220,7 +1220,7 @@ mod tests {
             workspace: "/ws".into(),
             staging: "/ws/cache/tmp/r/1".into(),
             outs: vec![],
-            deps: vec![],
+            deps: Default::default(),
             env: vec![],
             log_out: "/ws/cache/logs/r/work/1.out".into(),
             log_err: "/ws/cache/logs/r/work/1.err".into(),
