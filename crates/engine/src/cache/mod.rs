@@ -355,7 +355,10 @@ fn open_index(path: &Path) -> Result<sled::Db, String> {
     };
     std::panic::set_hook(hook);
     match opened {
-        Ok(Ok(db)) => Ok(db),
+        Ok(Ok(db)) => {
+            start_writeback(path.join("db"));
+            Ok(db)
+        }
         Ok(Err(e)) => Err(e.to_string()),
         Err(panic) => {
             let what = panic
@@ -366,6 +369,21 @@ fn open_index(path: &Path) -> Result<sled::Db, String> {
             Err(format!("the index is damaged ({what})"))
         }
     }
+}
+
+/// Starts writing the index file back to disk, on a thread of its own, without waiting.
+/// sled 0.34's open rewrites every free segment of the file with a marker, whether it
+/// holds one or not (38 MB at 10^5 jobs), and the run's first flush `fsync`s the file: it
+/// then wrote those pages itself, 20-60 ms of each sync while the disk was still busy
+/// with an earlier run's writeback. Started now, the writeback is over long before.
+fn start_writeback(file: PathBuf) {
+    let _ = std::thread::Builder::new().name("hangar-writeback".into()).spawn(move || {
+        if let Ok(f) = std::fs::File::open(&file) {
+            use std::os::fd::AsRawFd;
+            // SAFETY: a plain syscall on a descriptor this closure owns.
+            unsafe { libc::sync_file_range(f.as_raw_fd(), 0, 0, libc::SYNC_FILE_RANGE_WRITE) };
+        }
+    });
 }
 
 pub fn hostname() -> String {
