@@ -548,6 +548,11 @@ fn orchestrator(items: usize, jobs: Option<u32>, keep: bool, json: bool) -> Resu
     let changed = hangar_run(&exe, ws, jobs)?;
     std::fs::write(data.join(format!("item-{items:06}.txt")), "one more\n").map_err(|e| bench_err(e.to_string()))?;
     let added = hangar_run(&exe, ws, jobs)?;
+    // The changes above follow the cold run by seconds, while its writeback (~0.5 GB at
+    // 10^5 jobs) still holds the disk; the second addition is the steady one.
+    std::fs::write(data.join(format!("item-{:06}.txt", items + 1)), "and one more\n")
+        .map_err(|e| bench_err(e.to_string()))?;
+    let added2 = hangar_run(&exe, ws, jobs)?;
     let rss = peak_children_rss_mb();
     let rss1 = |x: f64| (x * 10.0).round() / 10.0;
     // The incremental guarantees at this size: a figure of a run that did other work than
@@ -558,6 +563,7 @@ fn orchestrator(items: usize, jobs: Option<u32>, keep: bool, json: bool) -> Resu
         (noop2.ran, 0, "second no-op"),
         (changed.ran, 2, "one changed"),
         (added.ran, 2, "one added"),
+        (added2.ran, 2, "second added"),
     ];
     for (ran, want, what) in expected {
         if ran != want {
@@ -572,10 +578,10 @@ fn orchestrator(items: usize, jobs: Option<u32>, keep: bool, json: bool) -> Resu
             "{}",
             serde_json::json!({
                 "items": items,
-                "cold_s": r3(cold.secs), "noop_s": r3(noop.secs), "noop_again_s": r3(noop2.secs), "changed_one_s": r3(changed.secs), "added_one_s": r3(added.secs),
-                "jobs_run": { "cold": cold.ran, "noop": noop.ran, "noop_again": noop2.ran, "changed_one": changed.ran, "added_one": added.ran },
+                "cold_s": r3(cold.secs), "noop_s": r3(noop.secs), "noop_again_s": r3(noop2.secs), "changed_one_s": r3(changed.secs), "added_one_s": r3(added.secs), "added_again_s": r3(added2.secs),
+                "jobs_run": { "cold": cold.ran, "noop": noop.ran, "noop_again": noop2.ran, "changed_one": changed.ran, "added_one": added.ran, "added_again": added2.ran },
                 "peak_rss_mb": rss1(rss),
-                "rss_mb": { "cold": rss1(cold.rss_mb), "noop": rss1(noop.rss_mb), "noop_again": rss1(noop2.rss_mb), "changed_one": rss1(changed.rss_mb), "added_one": rss1(added.rss_mb) },
+                "rss_mb": { "cold": rss1(cold.rss_mb), "noop": rss1(noop.rss_mb), "noop_again": rss1(noop2.rss_mb), "changed_one": rss1(changed.rss_mb), "added_one": rss1(added.rss_mb), "added_again": rss1(added2.rss_mb) },
             })
         );
     } else {
@@ -586,9 +592,13 @@ fn orchestrator(items: usize, jobs: Option<u32>, keep: bool, json: bool) -> Resu
             cold.ran,
             cold.secs * 1000.0 / cold.ran.max(1) as f64
         );
-        for (what, p) in
-            [("no-op re-run", &noop), ("no-op again", &noop2), ("one changed", &changed), ("one added", &added)]
-        {
+        for (what, p) in [
+            ("no-op re-run", &noop),
+            ("no-op again", &noop2),
+            ("one changed", &changed),
+            ("one added", &added),
+            ("added again", &added2),
+        ] {
             outln!("  {what:<13} {:>8.3} s  {:>6} jobs ran  (peak RSS {:.1} MB)", p.secs, p.ran, p.rss_mb);
         }
         outln!("  peak RSS      {:>8.1} MB (cold {:.1} MB)", rss, cold.rss_mb);
