@@ -678,24 +678,22 @@ mod tests {
         // The first error in job order, whichever thread met it: an out produced twice
         // early in the list (found when registering), one escaping the workspace late in
         // it (found while making the jobs, on the second thread).
+        let expand_err = |values: &[String]| {
+            let p = pipeline(&format!(
+                "inputs:\n  v: {{ values: [{}] }}\nstages:\n  a:\n    foreach: v\n    run: x\n    outs: [\"a/${{item}}.txt\"]\n",
+                values.join(", ")
+            ));
+            let mut plan = Plan::new(&p, ws.path().to_path_buf(), None).unwrap();
+            plan.expand().unwrap_err()
+        };
         let mut values = values;
         values[100] = "v0".into();
         values[n - 3] = "../../esc".into();
-        let p = pipeline(&format!(
-            "inputs:\n  v: {{ values: [{}] }}\nstages:\n  a:\n    foreach: v\n    run: x\n    outs: [\"a/${{item}}.txt\"]\n",
-            values.join(", ")
-        ));
-        let mut plan = Plan::new(&p, ws.path().to_path_buf(), None).unwrap();
-        let e = plan.expand().unwrap_err();
+        let e = expand_err(&values);
         assert_eq!(e.field, "stages.a.outs", "{}", e.message);
         assert!(e.message.contains("`a/v0.txt` is produced by both `a[v0]` and `a[v0]`"), "{}", e.message);
         values[100] = "v100".into();
-        let p = pipeline(&format!(
-            "inputs:\n  v: {{ values: [{}] }}\nstages:\n  a:\n    foreach: v\n    run: x\n    outs: [\"a/${{item}}.txt\"]\n",
-            values.join(", ")
-        ));
-        let mut plan = Plan::new(&p, ws.path().to_path_buf(), None).unwrap();
-        let e = plan.expand().unwrap_err();
+        let e = expand_err(&values);
         assert_eq!(e.field, "stages.a.outs[0]", "{}", e.message);
         assert!(e.message.contains("(in job `a[../../esc]`)"), "{}", e.message);
     }
