@@ -1,6 +1,6 @@
 //! `hangar bench orchestrator`: a synthetic pipeline of N per-item shell jobs and one
 //! aggregate, run through the real CLI (this binary, as a child process) in a temporary
-//! workspace: cold run, two no-op re-runs, one item changed, one item added; `hangar bench
+//! workspace: cold run, two no-op re-runs, one item changed, two items added; `hangar bench
 //! remote`: the same pipeline pulled from a remote cache into a fresh workspace.
 
 use super::CliError;
@@ -548,7 +548,7 @@ fn orchestrator(items: usize, jobs: Option<u32>, keep: bool, json: bool) -> Resu
     let changed = hangar_run(&exe, ws, jobs)?;
     std::fs::write(data.join(format!("item-{items:06}.txt")), "one more\n").map_err(|e| bench_err(e.to_string()))?;
     let added = hangar_run(&exe, ws, jobs)?;
-    // The changes above follow the cold run by seconds, while its writeback (~0.5 GB at
+    // The changes above follow the cold run by seconds, while its writeback (~1 GB at
     // 10^5 jobs) still holds the disk; the second addition is the steady one.
     std::fs::write(data.join(format!("item-{:06}.txt", items + 1)), "and one more\n")
         .map_err(|e| bench_err(e.to_string()))?;

@@ -134,8 +134,7 @@ pub fn update(workspace: &Path, cache: &Cache, out: &RunOutcome, set_hash: &str,
     let (hash, pipelines) = if alone && whole && out.jobs.iter().all(completed) {
         // The file becomes `out`'s entry alone: written straight from the reports, the
         // bytes a merge into an empty file would give (10^5 jobs: no map built and freed).
-        let b = whole_file(out);
-        (write_and_hash(&b, true)?, vec![out.pipeline.clone()])
+        (write_and_hash(&whole_file(out), true)?, vec![out.pipeline.clone()])
     } else {
         let old = std::fs::read(&path).ok();
         let mut lock = old.as_deref().map(Lockfile::parse).unwrap_or_default();
@@ -159,8 +158,9 @@ pub fn update(workspace: &Path, cache: &Cache, out: &RunOutcome, set_hash: &str,
 
 /// A lockfile holding `out`'s entry alone, every job of it completed: the bytes
 /// [`Lockfile::to_bytes`] gives for the [`Lockfile`] [`Lockfile::merge`] makes of it in an
-/// empty file (pretty JSON, keys sorted), written straight from the reports. Through serde
-/// each job built and freed a map of its outputs: at 10^5 jobs, 0.18 s of an add-one run.
+/// empty file (pretty JSON, keys sorted), written straight from the reports: through serde
+/// each job built and freed a map of its outputs. At 10^5 jobs this takes 50-60 ms of the
+/// lockfile's 0.11-0.26 s in an add-one run (the rest is writing 27 MB).
 fn whole_file(out: &RunOutcome) -> Vec<u8> {
     let mut jobs: Vec<&JobReport> = out.jobs.iter().collect();
     jobs.sort_unstable_by(|a, b| (a.stage.as_str(), a.job.as_str()).cmp(&(b.stage.as_str(), b.job.as_str())));
@@ -194,9 +194,13 @@ fn whole_file(out: &RunOutcome) -> Vec<u8> {
                 outputs.extend(j.outputs.iter().map(|o| (o.path.as_str(), o.hash.as_str())));
                 if !outputs.is_sorted_by(|x, y| x.0 < y.0) {
                     outputs.sort_by(|x, y| x.0.cmp(y.0));
-                    outputs.reverse();
-                    outputs.dedup_by(|later, kept| later.0 == kept.0);
-                    outputs.reverse();
+                    outputs.dedup_by(|later, kept| {
+                        let same = later.0 == kept.0;
+                        if same {
+                            *kept = *later;
+                        }
+                        same
+                    });
                 }
                 if outputs.is_empty() {
                     b.extend_from_slice(b"{}");
