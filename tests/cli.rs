@@ -74,8 +74,8 @@ fn old_run_records_still_read() {
         // cancelled, and stage counts without the later ones.
         let cache = hangar::cache::Cache::open(&ws.p("cache")).unwrap();
         let old = r#"{"run_id":"20000101T000000Z-1","pipeline":"p.yaml","dry_run":false,"jobs":{"total":2,"ran":2,"cached":0,"failed":0,"wall_s":0.25},"stages":{"a":{"total":1,"ran":1},"b":{"total":1,"ran":1}},"wall_s":0.5}"#;
-        cache.runs.insert("20000101T000000Z-1", old.as_bytes()).unwrap();
-        cache.runs.insert("garbage", &b"not a record"[..]).unwrap();
+        cache.index().unwrap().runs.insert("20000101T000000Z-1", old.as_bytes()).unwrap();
+        cache.index().unwrap().runs.insert("garbage", &b"not a record"[..]).unwrap();
         cache.flush().unwrap();
     }
     let log = ws.hangar(&["log"]);

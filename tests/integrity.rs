@@ -591,22 +591,30 @@ fn a_full_disk_says_why_and_loses_no_finished_job() {
 /// workspaces were recorded); returns how many entries there are of each format after.
 fn legacy_latest(ws: &Ws, rewrite: bool) -> (usize, usize) {
     let cache = hangar::cache::Cache::open(&ws.p("cache")).unwrap();
-    let entries: Vec<(sled::IVec, sled::IVec)> = cache.latest.iter().map(|r| r.unwrap()).collect();
+    let entries: Vec<(sled::IVec, sled::IVec)> = cache.index().unwrap().latest.iter().map(|r| r.unwrap()).collect();
     if rewrite {
+        // The binaries that wrote this format knew no memo: none is valid beside it.
+        cache.bump_generation().unwrap();
         for (k, v) in &entries {
             let parts: Vec<&[u8]> = k.split(|b| *b == 0).collect();
             if parts.len() == 3 {
                 let mut legacy = parts[1].to_vec();
                 legacy.push(0);
                 legacy.extend_from_slice(parts[2]);
-                cache.latest.remove(k).unwrap();
-                cache.latest.insert(legacy, v.clone()).unwrap();
+                cache.index().unwrap().latest.remove(k).unwrap();
+                cache.index().unwrap().latest.insert(legacy, v.clone()).unwrap();
             }
         }
         cache.flush().unwrap();
     }
     let count = |n: usize| {
-        cache.latest.iter().filter(|r| r.as_ref().unwrap().0.iter().filter(|b| **b == 0).count() == n).count()
+        cache
+            .index()
+            .unwrap()
+            .latest
+            .iter()
+            .filter(|r| r.as_ref().unwrap().0.iter().filter(|b| **b == 0).count() == n)
+            .count()
     };
     (count(1), count(2))
 }

@@ -552,7 +552,7 @@ fn the_orchestrator_bench_runs_each_scenarios_jobs() {
     assert_eq!(r.code, 0, "{}\n{}", r.stdout, r.stderr);
     assert_eq!(
         r.json["jobs_run"],
-        serde_json::json!({"cold": 31, "noop": 0, "noop_again": 0, "changed_one": 2, "added_one": 2, "added_again": 2})
+        serde_json::json!({"cold": 31, "noop": 0, "noop_again": 0, "changed_one": 2, "added_one": 2, "added_again": 2, "changed_settled": 2, "added_settled": 2})
     );
     assert!(r.json["noop_s"].as_f64().is_some_and(|s| s > 0.0), "{}", r.stdout);
 }
@@ -676,4 +676,50 @@ fn a_few_changed_jobs_append_to_the_memo_and_every_runs_job_set_still_reads() {
     assert_eq!(only("r1", "r2", "only_second"), ["upper[data/item3.txt]"]);
     assert_eq!(only("r2", "r3", "only_first"), ["upper[data/item0.txt]"]);
     assert_eq!(only("r1", "r3", "only_first"), ["upper[data/item0.txt]"]);
+}
+
+/// A run its memo decides whole never opens the index (sled's open and its flush at exit
+/// were most of a small no-op): what it writes waits in the deferred log, and the next
+/// command that reads the index takes it in first.
+#[test]
+fn a_no_op_run_leaves_the_index_closed_and_its_record_still_reaches_the_log() {
+    let ws = fanout_ws(3);
+    assert_eq!(ws.run_ok("p.yaml", &["--name", "cold"]).ran(), 7);
+    let deferred = ws.p("cache/index/deferred.log");
+    let snapshots = || -> Vec<String> {
+        let mut names: Vec<String> = std::fs::read_dir(ws.p("cache/index"))
+            .unwrap()
+            .map(|e| e.unwrap().file_name().to_string_lossy().into_owned())
+            .filter(|n| n.starts_with("snap."))
+            .collect();
+        names.sort();
+        names
+    };
+    let before = snapshots();
+    let lock = ws.read("hangar.lock");
+    // The inputs were written within a second of being hashed: the first no-op hashes
+    // them again (the racy rule), still without the index.
+    for name in ["noop", "noop-again"] {
+        let r = ws.run_ok("p.yaml", &["--name", name]);
+        assert_eq!(r.ran(), 0, "{name}");
+        assert!(deferred.exists(), "{name}: its record waits in the deferred log");
+        assert_eq!(snapshots(), before, "{name}: sled was not opened (an open writes a snapshot)");
+        assert_eq!(ws.read("hangar.lock"), lock, "{name}");
+    }
+    let log = ws.hangar(&["log", "--json"]);
+    let names: Vec<&str> = log.json["runs"].as_array().unwrap().iter().filter_map(|r| r["name"].as_str()).collect();
+    for name in ["cold", "noop", "noop-again"] {
+        assert!(names.contains(&name), "{name} in {names:?}");
+    }
+    assert!(!deferred.exists(), "taken into the index when `log` opened it");
+    let c = ws.hangar(&["compare", "--stages", "cold", "noop-again", "--json"]);
+    assert_eq!(c.code, 0, "{}{}", c.stdout, c.stderr);
+    assert!(c.json["stages"].as_array().unwrap().is_empty(), "same jobs: {}", c.stdout);
+
+    // A change opens it, and its run and the no-ops' are all there after.
+    ws.write("data/item1.txt", "changed\n");
+    let r = ws.run_ok("p.yaml", &["--name", "changed"]);
+    assert_eq!(r.ran(), 3);
+    assert!(!deferred.exists(), "a run that opened the index writes into it");
+    assert_eq!(ws.hangar(&["log", "--json"]).json["runs"].as_array().unwrap().len(), 4);
 }

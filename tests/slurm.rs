@@ -71,7 +71,7 @@ fn scontrol_job(id: &str) -> String {
 fn records(ws: &Ws, run_id: &str) -> Vec<(String, Option<String>, String)> {
     let cache = hangar::cache::Cache::open(&ws.p("cache")).expect("cache opens");
     let mut v = vec![];
-    for kv in cache.jobs.iter() {
+    for kv in cache.index().unwrap().jobs.iter() {
         let (_, bytes) = kv.unwrap();
         let rec: hangar::cache::JobRecord = serde_json::from_slice(&bytes).unwrap();
         if rec.run.run_id == run_id {

@@ -1,7 +1,9 @@
 //! `hangar bench orchestrator`: a synthetic pipeline of N per-item shell jobs and one
 //! aggregate, run through the real CLI (this binary, as a child process) in a temporary
-//! workspace: cold run, two no-op re-runs, one item changed, two items added; `hangar bench
-//! remote`: the same pipeline pulled from a remote cache into a fresh workspace.
+//! workspace: cold run, two no-op re-runs, one item changed, two items added, then, once the
+//! disk has written back what those runs left (a `syncfs`, timed), one more changed and one
+//! more added; `hangar bench remote`: the same pipeline pulled from a remote cache into a
+//! fresh workspace.
 
 use super::CliError;
 use clap::Subcommand;
@@ -553,6 +555,25 @@ fn orchestrator(items: usize, jobs: Option<u32>, keep: bool, json: bool) -> Resu
     std::fs::write(data.join(format!("item-{:06}.txt", items + 1)), "and one more\n")
         .map_err(|e| bench_err(e.to_string()))?;
     let added2 = hangar_run(&exe, ws, jobs)?;
+    // The same two changes on a settled disk: what a change costs hangar, without the
+    // earlier runs' writeback in front of its syncs.
+    let t = Instant::now();
+    hangar_engine::cache::objects::sync_filesystem(ws).map_err(|e| bench_err(format!("cannot sync: {e}")))?;
+    let settle_s = t.elapsed().as_secs_f64();
+    std::fs::write(
+        data.join("item-000001.txt"),
+        "changed on a settled disk
+",
+    )
+    .map_err(|e| bench_err(e.to_string()))?;
+    let changed_settled = hangar_run(&exe, ws, jobs)?;
+    std::fs::write(
+        data.join(format!("item-{:06}.txt", items + 2)),
+        "added on a settled disk
+",
+    )
+    .map_err(|e| bench_err(e.to_string()))?;
+    let added_settled = hangar_run(&exe, ws, jobs)?;
     let rss = peak_children_rss_mb();
     let rss1 = |x: f64| (x * 10.0).round() / 10.0;
     // The incremental guarantees at this size: a figure of a run that did other work than
@@ -564,6 +585,8 @@ fn orchestrator(items: usize, jobs: Option<u32>, keep: bool, json: bool) -> Resu
         (changed.ran, 2, "one changed"),
         (added.ran, 2, "one added"),
         (added2.ran, 2, "second added"),
+        (changed_settled.ran, 2, "settled changed"),
+        (added_settled.ran, 2, "settled added"),
     ];
     for (ran, want, what) in expected {
         if ran != want {
@@ -579,9 +602,10 @@ fn orchestrator(items: usize, jobs: Option<u32>, keep: bool, json: bool) -> Resu
             serde_json::json!({
                 "items": items,
                 "cold_s": r3(cold.secs), "noop_s": r3(noop.secs), "noop_again_s": r3(noop2.secs), "changed_one_s": r3(changed.secs), "added_one_s": r3(added.secs), "added_again_s": r3(added2.secs),
-                "jobs_run": { "cold": cold.ran, "noop": noop.ran, "noop_again": noop2.ran, "changed_one": changed.ran, "added_one": added.ran, "added_again": added2.ran },
+                "settle_s": r3(settle_s), "changed_settled_s": r3(changed_settled.secs), "added_settled_s": r3(added_settled.secs),
+                "jobs_run": { "cold": cold.ran, "noop": noop.ran, "noop_again": noop2.ran, "changed_one": changed.ran, "added_one": added.ran, "added_again": added2.ran, "changed_settled": changed_settled.ran, "added_settled": added_settled.ran },
                 "peak_rss_mb": rss1(rss),
-                "rss_mb": { "cold": rss1(cold.rss_mb), "noop": rss1(noop.rss_mb), "noop_again": rss1(noop2.rss_mb), "changed_one": rss1(changed.rss_mb), "added_one": rss1(added.rss_mb), "added_again": rss1(added2.rss_mb) },
+                "rss_mb": { "cold": rss1(cold.rss_mb), "noop": rss1(noop.rss_mb), "noop_again": rss1(noop2.rss_mb), "changed_one": rss1(changed.rss_mb), "added_one": rss1(added.rss_mb), "added_again": rss1(added2.rss_mb), "changed_settled": rss1(changed_settled.rss_mb), "added_settled": rss1(added_settled.rss_mb) },
             })
         );
     } else {
@@ -599,6 +623,10 @@ fn orchestrator(items: usize, jobs: Option<u32>, keep: bool, json: bool) -> Resu
             ("one added", &added),
             ("added again", &added2),
         ] {
+            outln!("  {what:<13} {:>8.3} s  {:>6} jobs ran  (peak RSS {:.1} MB)", p.secs, p.ran, p.rss_mb);
+        }
+        outln!("  (disk settled: syncfs took {settle_s:.3} s)");
+        for (what, p) in [("changed", &changed_settled), ("added", &added_settled)] {
             outln!("  {what:<13} {:>8.3} s  {:>6} jobs ran  (peak RSS {:.1} MB)", p.secs, p.ran, p.rss_mb);
         }
         outln!("  peak RSS      {:>8.1} MB (cold {:.1} MB)", rss, cold.rss_mb);

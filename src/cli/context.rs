@@ -42,8 +42,17 @@ impl Env {
     }
 
     /// Opens the cache with this invocation's link mode, saying what it recovered from a
-    /// killed run (stderr: stdout may be JSON).
+    /// killed run (stderr: stdout may be JSON), and its index: a damaged one is this
+    /// command's error.
     pub fn open_cache(&self) -> Result<Cache, CliError> {
+        let cache = self.open_cache_deferred()?;
+        cache.open_index()?;
+        Ok(cache)
+    }
+
+    /// [`Env::open_cache`] with the index left to open when the run first reads it: a run
+    /// whose memo decides every job never does.
+    pub fn open_cache_deferred(&self) -> Result<Cache, CliError> {
         let mut cache = Cache::open(&self.cache_dir)?;
         cache.objects.mode = self.link;
         if let Some(line) = cache.recovery.describe() {

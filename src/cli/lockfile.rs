@@ -7,6 +7,7 @@
 
 use hangar_engine::cache::Cache;
 use hangar_engine::exec::scheduler::{JobReport, JobResult, RunOutcome};
+use hangar_engine::fingerprint::StatEntry;
 use serde::{Deserialize, Serialize};
 use std::collections::{BTreeMap, HashSet};
 use std::path::Path;
@@ -110,8 +111,9 @@ impl Lockfile {
 /// reading the old one.
 pub fn update(workspace: &Path, cache: &Cache, out: &RunOutcome, set_hash: &str, whole: bool) -> std::io::Result<()> {
     let path = workspace.join(FILE);
-    let on_disk = cache.fingerprints.file(FILE, &path).ok().map(|h| h.to_hex().to_string());
     let mut state = cache.lock_state(workspace).unwrap_or_default();
+    let known: Vec<(String, StatEntry)> = state.stat_entry().map(|e| (FILE.to_string(), e)).into_iter().collect();
+    let on_disk = cache.fingerprints.file_knowing(&known, FILE, &path).ok().map(|h| h.to_hex().to_string());
     if on_disk.as_deref() != Some(state.file.as_str()) {
         // Written by someone else (or gone): what the state says of its entries is void.
         state.pipelines.clear();
@@ -142,8 +144,11 @@ pub fn update(workspace: &Path, cache: &Cache, out: &RunOutcome, set_hash: &str,
         let bytes = lock.to_bytes()?;
         (write_and_hash(&bytes, old.as_deref() != Some(&bytes[..]))?, lock.pipelines.into_keys().collect())
     };
+    // The file's stat entry is kept with the state, not in the stat cache: the next run
+    // then checks it without opening the index.
+    state.stat = None;
     if let Ok(md) = std::fs::metadata(&path) {
-        cache.fingerprints.remember(FILE, &md, &hash);
+        state.stat = Some(hangar_engine::fingerprint::remembered(&md, &hash).to_vec());
     }
     state.file = hash.to_hex().to_string();
     // Every pipeline the file now holds, so that "alone" above is known; the job sets of

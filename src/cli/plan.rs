@@ -39,7 +39,7 @@ fn runtime() -> Result<tokio::runtime::Runtime, CliError> {
 /// [`Scheduler::prepare`]); a cache error comes first, as it would opened alone.
 pub fn open_and_prepare<'p>(env: &Env, p: &'p Pipeline) -> Result<(Cache, Prepared<'p>), CliError> {
     let (cache, prepared) = std::thread::scope(|s| {
-        let opening = s.spawn(|| env.open_cache());
+        let opening = s.spawn(|| env.open_cache_deferred());
         let prepared = Scheduler::prepare(p, &env.workspace, &env.cache_dir);
         (opening.join().unwrap_or_else(|e| std::panic::resume_unwind(e)), prepared)
     });

@@ -21,10 +21,15 @@ pub type Hash = blake3::Hash;
 
 const RACY_NS: i64 = 1_000_000_000;
 
+/// Where the stat cache's tree comes from, asked at each lookup a memo did not answer:
+/// `f(true)` opens the index if it is not yet, `f(false)` gives the tree only when it is
+/// open (`None`: no stat cache).
+pub type StatTree = std::sync::Arc<dyn Fn(bool) -> Option<sled::Tree> + Send + Sync>;
+
 /// Hashes workspace files through a persistent stat cache (a sled tree keyed by path).
 #[derive(Clone)]
 pub struct Fingerprinter {
-    stat: sled::Tree,
+    stat: StatTree,
     /// Every entry this process took from the tree or wrote, in order (for the next memo).
     taken: std::sync::Arc<std::sync::Mutex<Vec<(String, StatEntry)>>>,
 }
@@ -83,8 +88,13 @@ pub fn hash_bytes(b: &[u8]) -> Hash {
 }
 
 impl Fingerprinter {
-    pub fn new(stat: sled::Tree) -> Fingerprinter {
+    pub fn new(stat: StatTree) -> Fingerprinter {
         Fingerprinter { stat, taken: Default::default() }
+    }
+
+    /// A fingerprinter over `tree`, open already.
+    pub fn over(tree: sled::Tree) -> Fingerprinter {
+        Fingerprinter::new(std::sync::Arc::new(move |_| Some(tree.clone())))
     }
 
     /// Every entry this process took from the tree or wrote, the last one per path.
@@ -115,10 +125,14 @@ impl Fingerprinter {
         let sk = StatKey::of(&md);
         let usable =
             |v: &[u8]| decode(v).filter(|(k, recorded, _)| *k == sk && recorded.saturating_sub(sk.mtime_ns) >= RACY_NS);
-        if let Some((_, _, h)) = known.iter().find(|(k, _)| k == key).and_then(|(_, v)| usable(v)) {
+        let remembered = known.iter().find(|(k, _)| k == key);
+        if let Some((_, _, h)) = remembered.and_then(|(_, v)| usable(v)) {
             return Ok(h);
         }
-        if let Ok(Some(v)) = self.stat.get(key.as_bytes()) {
+        // A file the memo knows but cannot vouch for (changed, or hashed within the racy
+        // window) is hashed again rather than worth opening the index for: the tree's entry
+        // was written with the memo's, unless a run that left no memo wrote it since.
+        if let Some(Ok(Some(v))) = (self.stat)(remembered.is_none()).map(|t| t.get(key.as_bytes())) {
             if let Some((_, _, h)) = usable(&v) {
                 if let Ok(e) = v.as_ref().try_into() {
                     self.note(key, e);
@@ -135,13 +149,21 @@ impl Fingerprinter {
     /// the bytes hangar itself wrote (a published output, a hard link to a read-only
     /// object): no racy window applies, since nothing else wrote the file.
     pub fn remember(&self, key: &str, md: &std::fs::Metadata, h: &Hash) {
-        self.put(key, encode(StatKey::of(md), i64::MAX, h));
+        self.put(key, remembered(md, h));
     }
 
     fn put(&self, key: &str, e: StatEntry) {
-        let _ = self.stat.insert(key.as_bytes(), &e[..]);
+        // Into the tree when the index is open; the next memo carries it either way.
+        if let Some(t) = (self.stat)(false) {
+            let _ = t.insert(key.as_bytes(), &e[..]);
+        }
         self.note(key, e);
     }
+}
+
+/// The entry [`Fingerprinter::remember`] stores: for a caller that keeps it itself.
+pub fn remembered(md: &std::fs::Metadata, h: &Hash) -> StatEntry {
+    encode(StatKey::of(md), i64::MAX, h)
 }
 
 /// Every regular file under `dir` (following no symlinked directories), as paths relative
@@ -174,7 +196,7 @@ mod tests {
     fn stat_cache_survives_touch_and_sees_edits() {
         let dir = tempfile::tempdir().unwrap();
         let db = sled::Config::new().temporary(true).open().unwrap();
-        let fp = Fingerprinter::new(db.open_tree("stat").unwrap());
+        let fp = Fingerprinter::over(db.open_tree("stat").unwrap());
         let f = dir.path().join("a.txt");
         std::fs::write(&f, "one").unwrap();
         let h1 = fp.file("a.txt", &f).unwrap();

@@ -63,7 +63,7 @@ pub fn gc(cache: &Cache, dry_run: bool) -> io::Result<GcReport> {
     let mut referenced = HashSet::new();
     let mut gone = HashSet::new();
     let mut unseen = HashSet::new();
-    for item in cache.latest.iter() {
+    for item in cache.index()?.latest.iter() {
         let (k, v) = item.map_err(io::Error::other)?;
         if let Owner::Pipeline { workspace, pipeline } = owner(&k) {
             let ws = Path::new(&workspace);
@@ -72,7 +72,7 @@ pub fn gc(cache: &Cache, dry_run: bool) -> io::Result<GcReport> {
             } else if !ws.join(&pipeline).is_file() {
                 gone.insert(ws.join(&pipeline).to_string_lossy().into_owned());
                 if !dry_run {
-                    cache.latest.remove(&k).map_err(io::Error::other)?;
+                    cache.index()?.latest.remove(&k).map_err(io::Error::other)?;
                 }
                 continue;
             }
@@ -88,7 +88,7 @@ pub fn gc(cache: &Cache, dry_run: bool) -> io::Result<GcReport> {
 
     let mut live_objects = HashSet::new();
     let mut live_runs = HashSet::new();
-    for item in cache.jobs.iter() {
+    for item in cache.index()?.jobs.iter() {
         let (k, v) = item.map_err(io::Error::other)?;
         let key = String::from_utf8_lossy(&k).into_owned();
         if referenced.contains(&key) {
@@ -100,16 +100,16 @@ pub fn gc(cache: &Cache, dry_run: bool) -> io::Result<GcReport> {
         } else {
             report.jobs_removed += 1;
             if !dry_run {
-                cache.jobs.remove(&k).map_err(io::Error::other)?;
+                cache.index()?.jobs.remove(&k).map_err(io::Error::other)?;
             }
         }
     }
     report.job_sets_dropped = drop_old_job_sets(cache, dry_run)?;
     // What made a key goes with its record.
-    for item in cache.components.iter() {
+    for item in cache.index()?.components.iter() {
         let (k, _) = item.map_err(io::Error::other)?;
         if !dry_run && !referenced.contains(String::from_utf8_lossy(&k).as_ref()) {
-            cache.components.remove(&k).map_err(io::Error::other)?;
+            cache.index()?.components.remove(&k).map_err(io::Error::other)?;
         }
     }
     for (name, path, size) in cache.objects.list()? {
@@ -158,7 +158,7 @@ fn drop_old_job_sets(cache: &Cache, dry_run: bool) -> io::Result<usize> {
         .collect();
     let mut dropped = 0;
     let mut kept_sets = HashSet::new();
-    for item in cache.run_jobs.iter() {
+    for item in cache.index()?.run_jobs.iter() {
         let (k, v) = item.map_err(io::Error::other)?;
         if keep.contains(String::from_utf8_lossy(&k).as_ref()) {
             // A delta keeps the sets it is based on.
@@ -167,14 +167,14 @@ fn drop_old_job_sets(cache: &Cache, dry_run: bool) -> io::Result<usize> {
         }
         dropped += 1;
         if !dry_run {
-            cache.run_jobs.remove(&k).map_err(io::Error::other)?;
+            cache.index()?.run_jobs.remove(&k).map_err(io::Error::other)?;
         }
     }
     if !dry_run {
-        for item in cache.job_sets.iter() {
+        for item in cache.index()?.job_sets.iter() {
             let (k, _) = item.map_err(io::Error::other)?;
             if !kept_sets.contains(k.as_ref()) {
-                cache.job_sets.remove(&k).map_err(io::Error::other)?;
+                cache.index()?.job_sets.remove(&k).map_err(io::Error::other)?;
             }
         }
     }
@@ -214,7 +214,7 @@ pub fn verify(cache: &Cache) -> io::Result<VerifyReport> {
     }
     let corrupt: HashSet<&String> = report.corrupt.iter().collect();
     let mut missing = Vec::new();
-    for item in cache.jobs.iter() {
+    for item in cache.index()?.jobs.iter() {
         let (_, v) = item.map_err(io::Error::other)?;
         let Ok(rec) = serde_json::from_slice::<JobRecord>(&v) else { continue };
         for o in &rec.outputs {

@@ -26,7 +26,7 @@ impl Cache {
             key: String,
         }
         let get = |k: Vec<u8>| -> Option<String> {
-            let v = self.latest.get(k).ok().flatten()?;
+            let v = self.index().ok()?.latest.get(k).ok().flatten()?;
             serde_json::from_slice::<KeyOnly>(&v).ok().map(|e| e.key)
         };
         get(Cache::latest_key(scope, job)).or_else(|| get(Cache::latest_key(pipeline, job)))
@@ -38,14 +38,14 @@ impl Cache {
         let prefix = Cache::latest_key(pipeline, "");
         let mut batch = sled::Batch::default();
         let mut moved = false;
-        for item in self.latest.scan_prefix(&prefix) {
+        for item in self.index()?.latest.scan_prefix(&prefix) {
             let (k, v) = item?;
             let job = &k[prefix.len()..];
             if job.contains(&0) {
                 continue;
             }
             let scoped = Cache::latest_key(scope, &String::from_utf8_lossy(job));
-            if self.latest.get(&scoped)?.is_none() {
+            if self.index()?.latest.get(&scoped)?.is_none() {
                 batch.insert(scoped, v);
             }
             batch.remove(k);
@@ -54,7 +54,7 @@ impl Cache {
         if moved {
             self.bump_generation()?;
         }
-        self.latest.apply_batch(batch)
+        self.index()?.latest.apply_batch(batch)
     }
 
     /// [`Cache::prune_latest`], skipped when `scope`'s job ids are those it was last pruned
@@ -68,7 +68,7 @@ impl Cache {
             h.update(&[0]);
         }
         let digest = h.finalize();
-        let tree = self.db.open_tree("pruned_to")?;
+        let tree = self.index()?.db.open_tree("pruned_to")?;
         if tree.get(scope.as_bytes())?.is_some_and(|d| d.as_ref() == digest.as_bytes()) {
             return Ok(());
         }
@@ -80,7 +80,7 @@ impl Cache {
     /// Makes the next [`Cache::prune_latest_if_changed`] of `scope` scan: a run that does
     /// not prune (partial, failed, cancelled) may have written entries of other job ids.
     pub fn forget_pruned(&self, scope: &str) -> Result<(), sled::Error> {
-        self.db.open_tree("pruned_to")?.remove(scope.as_bytes()).map(|_| ())
+        self.index()?.db.open_tree("pruned_to")?.remove(scope.as_bytes()).map(|_| ())
     }
 
     /// Forgets `scope`'s latest keys of the jobs `gone`, when the caller knows them (a run
@@ -95,7 +95,7 @@ impl Cache {
         for id in gone {
             batch.remove(Cache::latest_key(scope, id));
         }
-        self.latest.apply_batch(batch)
+        self.index()?.latest.apply_batch(batch)
     }
 
     /// Forgets `scope`'s latest keys of jobs not in `keep` (an item removed), so `gc` can
@@ -104,7 +104,7 @@ impl Cache {
         let prefix = Cache::latest_key(scope, "");
         let mut batch = sled::Batch::default();
         let mut removed = false;
-        for item in self.latest.scan_prefix(&prefix) {
+        for item in self.index()?.latest.scan_prefix(&prefix) {
             // An error ends the scan: a damaged index can yield errors forever.
             let (k, _) = item?;
             let id = String::from_utf8_lossy(&k[prefix.len()..]).into_owned();
@@ -116,7 +116,7 @@ impl Cache {
         if removed {
             self.bump_generation()?;
         }
-        self.latest.apply_batch(batch)
+        self.index()?.latest.apply_batch(batch)
     }
 }
 

@@ -31,7 +31,6 @@ use std::path::{Path, PathBuf};
 use std::sync::Arc;
 
 const MAGIC: &[u8] = b"hangar-run-memo-v2\n";
-const GENERATION_KEY: &[u8] = b"index-generation";
 /// A memo is rewritten whole once its appended changes exceed this share of its jobs
 /// (or [`MIN_COMPACT`]): reading stays one pass, and a run that changes a few jobs
 /// appends a few entries instead of rewriting 10^5.
@@ -81,21 +80,14 @@ impl RunMemo {
 }
 
 impl Cache {
-    /// The index's current generation (made on first use).
-    pub fn generation(&self) -> Result<Generation, sled::Error> {
-        if let Some(g) = self.db.get(GENERATION_KEY)?.and_then(|v| decode_generation(&v)) {
-            return Ok(g);
-        }
-        let g = Generation { index: new_index_id(), counter: 0 };
-        self.db.insert(GENERATION_KEY, &encode_generation(g)[..])?;
-        Ok(g)
+    /// The index's current generation (see [`super::index`]).
+    pub fn generation(&self) -> io::Result<Generation> {
+        self.index.generation()
     }
 
     /// Voids every memo: called before any write to the `jobs` or `latest` tree.
-    pub fn bump_generation(&self) -> Result<(), sled::Error> {
-        let g = self.generation()?;
-        self.db.insert(GENERATION_KEY, &encode_generation(Generation { counter: g.counter + 1, ..g })[..])?;
-        Ok(())
+    pub fn bump_generation(&self) -> io::Result<()> {
+        self.index.bump_generation()
     }
 
     fn memo_path(&self, scope: &str) -> PathBuf {
@@ -121,11 +113,12 @@ impl Cache {
     /// Writes `scope`'s memo whole, as `writer` holds it, at the index's current
     /// generation (the caller has flushed the index); `job_set` is the run's.
     pub fn write_memo(&self, scope: &str, writer: MemoWriter, job_set: Option<&str>) -> io::Result<()> {
-        let generation = self.generation().map_err(io::Error::other)?;
+        let generation = self.generation()?;
         let path = self.memo_path(scope);
         std::fs::create_dir_all(path.parent().expect("in memo/"))?;
         let mut bytes = MAGIC.to_vec();
         writer.section(&mut bytes, WHOLE, generation, Some(scope), job_set, &[0; 32]);
+        self.index.memo_written();
         hangar_util::atomic::write(&path, &bytes)
     }
 
@@ -140,7 +133,8 @@ impl Cache {
         job_set: Option<&str>,
     ) -> io::Result<()> {
         use std::io::Write;
-        let generation = self.generation().map_err(io::Error::other)?;
+        let generation = self.generation()?;
+        self.index.memo_written();
         let mut f = std::fs::OpenOptions::new().append(true).open(self.memo_path(scope))?;
         if f.metadata()?.len() != read.file_len {
             return Err(io::Error::other("the memo changed since this run read it"));
@@ -174,7 +168,7 @@ pub fn load(cache_dir: &Path, scope: &str) -> Option<RunMemo> {
     decode(&bytes, scope)
 }
 
-fn new_index_id() -> [u8; 16] {
+pub(super) fn new_index_id() -> [u8; 16] {
     let mut h = blake3::Hasher::new();
     h.update(&std::process::id().to_le_bytes());
     let now = std::time::SystemTime::now().duration_since(std::time::UNIX_EPOCH).unwrap_or_default();
@@ -185,14 +179,14 @@ fn new_index_id() -> [u8; 16] {
     id
 }
 
-fn encode_generation(g: Generation) -> [u8; 24] {
+pub(super) fn encode_generation(g: Generation) -> [u8; 24] {
     let mut b = [0u8; 24];
     b[..16].copy_from_slice(&g.index);
     b[16..].copy_from_slice(&g.counter.to_le_bytes());
     b
 }
 
-fn decode_generation(b: &[u8]) -> Option<Generation> {
+pub(super) fn decode_generation(b: &[u8]) -> Option<Generation> {
     (b.len() == 24).then(|| Generation {
         index: b[..16].try_into().expect("16 bytes"),
         counter: u64::from_le_bytes(b[16..].try_into().expect("8 bytes")),

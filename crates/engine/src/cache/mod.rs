@@ -15,6 +15,7 @@
 //! [`publish`], latest-key upkeep and commit batching through [`latest`].
 
 pub mod gc;
+pub mod index;
 pub mod journal;
 pub mod latest;
 pub mod memo;
@@ -127,19 +128,8 @@ impl Recovery {
 /// The index and stores of one cache directory, held under an exclusive lock.
 pub struct Cache {
     pub dir: PathBuf,
-    pub db: sled::Db,
-    pub jobs: sled::Tree,
-    pub latest: sled::Tree,
-    pub runs: sled::Tree,
-    /// Run id -> the hash of its job set (see [`run_jobs`]).
-    pub run_jobs: sled::Tree,
-    /// Job-set hash -> the set: stage -> job -> key, shared by runs that had the same.
-    pub job_sets: sled::Tree,
-    /// Job key -> the named hashes that made it, for explaining two runs' differences
-    /// after the `latest` tree has moved on.
-    pub components: sled::Tree,
-    /// Workspace -> what this cache last wrote to its `hangar.lock` ([`run_jobs::LockState`]).
-    pub lock_state: sled::Tree,
+    /// The sled index, opened on first use ([`index`]).
+    index: std::sync::Arc<index::Index>,
     pub objects: ObjectStore,
     pub fingerprints: Fingerprinter,
     pub journal: std::sync::Arc<Journal>,
@@ -197,27 +187,20 @@ impl Cache {
         submissions::sweep_tmp_keeping(&dir.join("tmp"), &submissions::Ledger::new(dir).staging_dirs());
         let placements = PlacementLog::open(dir.join("placing.log"));
         recovery.temps_removed = placements.sweep(true);
-        let db =
-            open_index(&dir.join("index")).map_err(|message| CacheError::Index { dir: dir.to_path_buf(), message })?;
-        let tree = |name: &str| {
-            db.open_tree(name).map_err(|e| CacheError::Index { dir: dir.to_path_buf(), message: e.to_string() })
-        };
+        let index = std::sync::Arc::new(index::Index::new(dir));
+        let stat_index = index.clone();
         let mut cache = Cache {
             dir: dir.to_path_buf(),
-            jobs: tree("jobs")?,
-            latest: tree("latest")?,
-            runs: tree("runs")?,
-            run_jobs: tree("run_jobs")?,
-            job_sets: tree("job_sets")?,
-            components: tree("components")?,
-            lock_state: tree("lock_state")?,
-            fingerprints: Fingerprinter::new(tree("stat")?),
+            fingerprints: Fingerprinter::new(std::sync::Arc::new(move |open| match open {
+                true => stat_index.trees().ok().map(|t| t.stat.clone()),
+                false => stat_index.opened().map(|t| t.stat.clone()),
+            })),
+            index,
             objects: ObjectStore::new(dir.join("objects")),
             journal: std::sync::Arc::new(Journal::new(dir.join("journal"))),
             placements: std::sync::Arc::new(placements),
             processes,
             recovery,
-            db,
             _lock: lock,
         };
         cache.recovery.jobs_replayed = cache.replay_journal()?;
@@ -237,6 +220,7 @@ impl Cache {
         });
         let replayed = usable.len();
         if replayed > 0 {
+            self.index.open_now()?;
             let mut records = Vec::with_capacity(replayed);
             let mut latest = Vec::new();
             for (key, rec, l) in usable {
@@ -245,10 +229,38 @@ impl Cache {
             }
             // The same commit as a run's: objects made durable first, then the index.
             self.commit(&records, &latest).map_err(|e| index_err(&e))?;
-            self.db.flush().map_err(|e| index_err(&e))?;
+            self.flush().map_err(|e| index_err(&e))?;
         }
         self.journal.clear().map_err(|e| index_err(&e))?;
         Ok(replayed)
+    }
+
+    /// The index's trees, opened on first use: an index that cannot be opened is an
+    /// error here, at every call.
+    pub fn index(&self) -> Result<&index::Trees, sled::Error> {
+        self.index.trees()
+    }
+
+    /// Opens the index now (commands that always read it), with the cache's error.
+    pub fn open_index(&self) -> Result<&index::Trees, CacheError> {
+        self.index.open_now()
+    }
+
+    /// Whether the index is open (an open that failed counts: its readers get the error).
+    pub fn index_is_open(&self) -> bool {
+        self.index.started()
+    }
+
+    /// Starts opening the index on a thread, for a run that will need it (see
+    /// [`index::Index::open_in_background`]).
+    pub fn open_index_in_background(&self) {
+        self.index.open_in_background();
+    }
+
+    /// Stores `value` under `key` in a tree a no-op run writes, without opening the index
+    /// for it (see [`index::Index::put_deferred`]).
+    pub fn put_deferred(&self, tree: index::Deferred, key: &[u8], value: &[u8]) -> io::Result<()> {
+        self.index.put_deferred(tree, key, value)
     }
 
     pub fn tmp_dir(&self) -> PathBuf {
@@ -262,7 +274,7 @@ impl Cache {
     /// The record under `key`; a record that does not parse is a miss, an index that
     /// cannot be read an error.
     pub fn job(&self, key: &str) -> Result<Option<JobRecord>, sled::Error> {
-        let Some(v) = self.jobs.get(key.as_bytes())? else { return Ok(None) };
+        let Some(v) = self.index()?.jobs.get(key.as_bytes())? else { return Ok(None) };
         Ok(serde_json::from_slice(&v).ok())
     }
 
@@ -276,7 +288,7 @@ impl Cache {
 
     /// The latest entry of `job` in `scope` (`<workspace>\0<pipeline>`).
     pub fn latest(&self, scope: &str, job: &str) -> Result<Option<LatestEntry>, sled::Error> {
-        let Some(v) = self.latest.get(Cache::latest_key(scope, job))? else { return Ok(None) };
+        let Some(v) = self.index()?.latest.get(Cache::latest_key(scope, job))? else { return Ok(None) };
         Ok(serde_json::from_slice(&v).ok())
     }
 
@@ -297,19 +309,20 @@ impl Cache {
         for (key, rec) in records {
             jobs.insert(key.as_bytes(), serde_json::to_vec(rec)?);
         }
-        self.jobs.apply_batch(jobs).map_err(io::Error::other)?;
+        self.index()?.jobs.apply_batch(jobs).map_err(io::Error::other)?;
         let (mut lb, mut cb) = (sled::Batch::default(), sled::Batch::default());
         for (k, e) in latest {
             lb.insert(k.clone(), serde_json::to_vec(e)?);
             cb.insert(e.key.as_bytes(), serde_json::to_vec(&e.components)?);
         }
-        self.latest.apply_batch(lb).map_err(io::Error::other)?;
-        self.components.apply_batch(cb).map_err(io::Error::other)?;
+        self.index()?.latest.apply_batch(lb).map_err(io::Error::other)?;
+        self.index()?.components.apply_batch(cb).map_err(io::Error::other)?;
         Ok(())
     }
 
+    /// Flushes the index when it is open: a run that never opened it wrote nothing to it.
     pub fn flush(&self) -> io::Result<()> {
-        self.db.flush().map(|_| ()).map_err(io::Error::other)
+        self.index.flush()
     }
 }
 
@@ -335,7 +348,7 @@ fn holder_may_be_a_child(text: &str) -> bool {
 
 /// Opens the sled index. sled 0.34 panics on some damaged files (a truncated segment)
 /// instead of returning an error: that is caught here and becomes the same error.
-fn open_index(path: &Path) -> Result<sled::Db, String> {
+pub(super) fn open_sled(path: &Path) -> Result<sled::Db, String> {
     let config = sled::Config::new().path(path).cache_capacity(32 * 1024 * 1024).flush_every_ms(Some(1000));
     let hook = std::panic::take_hook();
     std::panic::set_hook(Box::new(|_| {}));

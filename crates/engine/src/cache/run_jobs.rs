@@ -92,6 +92,24 @@ pub struct LockState {
     /// recorded may name only some).
     #[serde(default)]
     pub lists_all: bool,
+    /// The file's stat-cache entry when this cache wrote it: the next run knows the file
+    /// unchanged from a `stat` alone, without the stat cache's tree.
+    #[serde(default, skip_serializing_if = "Option::is_none")]
+    pub stat: Option<Vec<u8>>,
+}
+
+impl LockState {
+    /// [`LockState::stat`] as the entry it is.
+    pub fn stat_entry(&self) -> Option<crate::fingerprint::StatEntry> {
+        self.stat.as_deref()?.try_into().ok()
+    }
+}
+
+/// Where the lock state of `workspace` is kept: a small file, read by every run without
+/// opening the index.
+fn lock_state_path(cache_dir: &std::path::Path, workspace: &std::path::Path) -> std::path::PathBuf {
+    let h = blake3::hash(workspace.to_string_lossy().as_bytes()).to_hex();
+    cache_dir.join("lock-state").join(format!("{}.json", &h[..32]))
 }
 
 impl Cache {
@@ -108,10 +126,10 @@ impl Cache {
 
     fn store_job_set_bytes(&self, run_id: &str, bytes: Vec<u8>) -> std::io::Result<String> {
         let hash = blake3::hash(&bytes).to_hex();
-        if !self.job_sets.contains_key(hash.as_bytes()).map_err(std::io::Error::other)? {
-            self.job_sets.insert(hash.as_bytes(), bytes).map_err(std::io::Error::other)?;
+        if !self.index()?.job_sets.contains_key(hash.as_bytes()).map_err(std::io::Error::other)? {
+            self.index()?.job_sets.insert(hash.as_bytes(), bytes).map_err(std::io::Error::other)?;
         }
-        self.run_jobs.insert(run_id.as_bytes(), hash.as_bytes()).map_err(std::io::Error::other)?;
+        self.index()?.run_jobs.insert(run_id.as_bytes(), hash.as_bytes()).map_err(std::io::Error::other)?;
         Ok(hash.to_string())
     }
 
@@ -124,17 +142,20 @@ impl Cache {
         put: JobSet,
         drop: Vec<String>,
     ) -> std::io::Result<String> {
-        let hash = if put.is_empty() && drop.is_empty() {
-            base.to_string()
-        } else {
+        if put.is_empty() && drop.is_empty() {
+            // A no-op run: naming the set is all it writes, without opening the index.
+            self.put_deferred(super::index::Deferred::RunJobs, run_id.as_bytes(), base.as_bytes())?;
+            return Ok(base.to_string());
+        }
+        let hash = {
             let mut bytes = DELTA_MAGIC.to_vec();
             serde_json::to_writer(&mut bytes, &Delta { base: base.to_string(), put, drop })
                 .map_err(std::io::Error::other)?;
             let hash = blake3::hash(&bytes).to_hex().to_string();
-            self.job_sets.insert(hash.as_bytes(), bytes).map_err(std::io::Error::other)?;
+            self.index()?.job_sets.insert(hash.as_bytes(), bytes).map_err(std::io::Error::other)?;
             hash
         };
-        self.run_jobs.insert(run_id.as_bytes(), hash.as_bytes()).map_err(std::io::Error::other)?;
+        self.index()?.run_jobs.insert(run_id.as_bytes(), hash.as_bytes()).map_err(std::io::Error::other)?;
         Ok(hash)
     }
 
@@ -144,7 +165,7 @@ impl Cache {
         let mut deltas = Vec::new();
         let mut at = hash.to_vec();
         let mut set = loop {
-            let Some(bytes) = self.job_sets.get(&at)? else { return Ok(None) };
+            let Some(bytes) = self.index()?.job_sets.get(&at)? else { return Ok(None) };
             let Some(delta) = bytes.strip_prefix(DELTA_MAGIC) else {
                 match serde_json::from_slice::<JobSet>(&bytes) {
                     Ok(set) => break set,
@@ -173,7 +194,7 @@ impl Cache {
     pub(crate) fn job_set_chain(&self, hash: &[u8]) -> Result<Vec<Vec<u8>>, sled::Error> {
         let mut chain = vec![hash.to_vec()];
         while chain.len() <= MAX_CHAIN {
-            let Some(bytes) = self.job_sets.get(chain.last().expect("not empty"))? else { break };
+            let Some(bytes) = self.index()?.job_sets.get(chain.last().expect("not empty"))? else { break };
             let Some(base) = bytes
                 .strip_prefix(DELTA_MAGIC)
                 .and_then(|d| serde_json::from_slice::<Delta>(d).ok())
@@ -188,34 +209,47 @@ impl Cache {
 
     /// The hash of `run_id`'s job set: two runs with the same one had the same keys.
     pub fn job_set_hash(&self, run_id: &str) -> Option<String> {
-        let v = self.run_jobs.get(run_id.as_bytes()).ok()??;
+        let v = self.index().ok()?.run_jobs.get(run_id.as_bytes()).ok()??;
         String::from_utf8(v.to_vec()).ok()
     }
 
     /// The job set of `run_id`; `None` for a run recorded before sets were kept (or a dry
     /// run), and for a set that does not read.
     pub fn job_set(&self, run_id: &str) -> Result<Option<JobSet>, sled::Error> {
-        let Some(hash) = self.run_jobs.get(run_id.as_bytes())? else { return Ok(None) };
+        let Some(hash) = self.index()?.run_jobs.get(run_id.as_bytes())? else { return Ok(None) };
         self.resolve_job_set(&hash)
     }
 
     /// The named hashes that made `key` (as `status` explains them); `None` when they were
     /// not recorded (a key made before they were kept, or dropped by `gc` with its job).
     pub fn components(&self, key: &str) -> Result<Option<Vec<(String, String)>>, sled::Error> {
-        let Some(v) = self.components.get(key.as_bytes())? else { return Ok(None) };
+        let Some(v) = self.index()?.components.get(key.as_bytes())? else { return Ok(None) };
         Ok(serde_json::from_slice(&v).ok())
     }
 
     /// What this cache last wrote to the `hangar.lock` of `workspace`.
+    /// What this cache last wrote to `workspace`'s `hangar.lock`: its file, else (a cache
+    /// from before the file) the index's `lock_state` entry, moved into the file.
     pub fn lock_state(&self, workspace: &std::path::Path) -> Option<LockState> {
-        let v = self.lock_state.get(workspace.to_string_lossy().as_bytes()).ok()??;
-        serde_json::from_slice(&v).ok()
+        let path = lock_state_path(&self.dir, workspace);
+        match std::fs::read(&path) {
+            Ok(bytes) => serde_json::from_slice(&bytes).ok(),
+            Err(_) => {
+                let v = self.index().ok()?.lock_state.get(workspace.to_string_lossy().as_bytes()).ok()??;
+                let state: LockState = serde_json::from_slice(&v).ok()?;
+                let _ = self.store_lock_state(workspace, &state);
+                Some(state)
+            }
+        }
     }
 
+    /// Replaces `workspace`'s lock state (not synced: a state lost says the file is
+    /// unknown, and the next run reads it whole).
     pub fn store_lock_state(&self, workspace: &std::path::Path, state: &LockState) -> std::io::Result<()> {
         let bytes = serde_json::to_vec(state).map_err(std::io::Error::other)?;
-        self.lock_state.insert(workspace.to_string_lossy().as_bytes(), bytes).map_err(std::io::Error::other)?;
-        Ok(())
+        let path = lock_state_path(&self.dir, workspace);
+        std::fs::create_dir_all(path.parent().expect("in lock-state/"))?;
+        hangar_util::atomic::replace_with(&path, "state", |tmp| std::fs::write(tmp, &bytes))
     }
 }
 
@@ -232,12 +266,12 @@ mod tests {
         set.insert("a", "a", "k1");
         cache.store_job_set("r1", &set).unwrap();
         cache.store_job_set("r2", &set).unwrap();
-        assert_eq!(cache.job_sets.len(), 1);
+        assert_eq!(cache.index().unwrap().job_sets.len(), 1);
         assert_eq!(cache.job_set("r2").unwrap(), Some(set.clone()));
         assert_eq!(set.iter().collect::<Vec<_>>(), [("a", "a", "k1"), ("b", "b[x=1]", "k2")]);
         set.insert("a", "a", "k3");
         cache.store_job_set("r3", &set).unwrap();
-        assert_eq!(cache.job_sets.len(), 2);
+        assert_eq!(cache.index().unwrap().job_sets.len(), 2);
         assert_eq!(cache.job_set("r1").unwrap().unwrap().stages["a"]["a"], "k1");
         assert_eq!(cache.job_set("never").unwrap(), None);
     }
@@ -287,7 +321,7 @@ mod tests {
         );
 
         // A missing base makes the delta unreadable, never a different set.
-        cache.job_sets.remove(whole.as_bytes()).unwrap();
+        cache.index().unwrap().job_sets.remove(whole.as_bytes()).unwrap();
         assert_eq!(cache.job_set("r4").unwrap(), None);
     }
 }

@@ -183,18 +183,20 @@ impl RunRecord {
 }
 
 impl Cache {
-    /// Stores `record` under its run id (flushed: the record outlives a crash after the
-    /// run).
+    /// Stores `record` under its run id, flushed with the rest of the index when the run
+    /// opened it (the record outlives a crash after the run); a run that did not open it
+    /// defers the record ([`super::index`]).
     pub fn store_run(&self, record: &RunRecord) -> std::io::Result<()> {
         let bytes = serde_json::to_vec(&record.to_json()).map_err(std::io::Error::other)?;
-        self.runs.insert(record.run_id.as_bytes(), bytes).map_err(std::io::Error::other)?;
+        self.put_deferred(super::index::Deferred::Runs, record.run_id.as_bytes(), &bytes)?;
         self.flush()
     }
 
     /// Every run record that reads, in no particular order (entries that do not parse are
     /// skipped).
     pub fn read_runs(&self) -> Vec<RunRecord> {
-        self.runs.iter().flatten().filter_map(|(_, v)| RunRecord::from_slice(&v)).collect()
+        let Ok(t) = self.index() else { return Vec::new() };
+        t.runs.iter().flatten().filter_map(|(_, v)| RunRecord::from_slice(&v)).collect()
     }
 }
 

@@ -235,13 +235,19 @@ impl<'a> Scheduler<'a> {
     /// `--keep-going`, or to Ctrl-C).
     pub async fn run(mut self) -> Result<RunOutcome, PipelineError> {
         self.adopt_new_jobs();
-        if !self.opts.dry_run {
+        self.memo = self.memo.take().filter(|m| self.cache.is_current(m));
+        // A valid memo means a complete run of this scope migrated its legacy entries and
+        // nothing was written since: no index read is needed to know there are none.
+        if !self.opts.dry_run && self.memo.is_none() {
             if let Err(e) = self.cache.migrate_legacy_latest(&self.p.id, &self.scope) {
                 self.index_failed(format!("cannot write the cache index: {e}"));
             }
         }
-        // After the migration: moving legacy entries voids the memo, as it should.
-        self.memo = self.memo.take().filter(|m| self.cache.is_current(m));
+        // Jobs the memo cannot decide need the index: when it is missing or the jobs are
+        // not its jobs, the index opens now, on a thread, while the memo's are decided.
+        if self.memo.as_ref().is_none_or(|m| m.jobs.len() != self.plan.nodes.len()) {
+            self.cache.open_index_in_background();
+        }
         let mut tick = tokio::time::interval(CommitBatch::EVERY);
         #[cfg(unix)]
         let mut term = tokio::signal::unix::signal(tokio::signal::unix::SignalKind::terminate()).ok();
@@ -645,7 +651,9 @@ impl<'a> Scheduler<'a> {
             if let Err(e) = pruned {
                 self.index_failed(format!("cannot write the cache index: {e}"));
             }
-        } else if !self.opts.dry_run {
+        } else if !self.opts.dry_run && (!complete || diff.is_none()) {
+            // A run that did not prune (partial, failed, cancelled) may have written entries
+            // of other job ids; one with exactly the memo's jobs wrote none.
             let _ = self.cache.forget_pruned(&self.scope);
         }
         // A complete run changing few jobs appends them to the memo, and stores its job set
@@ -748,10 +756,14 @@ impl Scheduler<'_> {
     }
 
     /// Stores the key of every job the run completed as its job set (for `compare
-    /// --stages` and `checkout`): as a change to the memo's set when `append`, else whole.
+    /// --stages` and `checkout`): as a change to the memo's set when `append` (or when it
+    /// is the memo's set), else whole.
     fn store_job_set(&self, append: bool, diff: Option<&MemoDiff>) -> std::io::Result<String> {
         let stage_name = |j: JobId| self.p.stages[self.plan.node(j).stage.0].name.as_str();
-        if let (true, Some(d), Some(base)) = (append, diff, self.memo.as_ref().and_then(|m| m.job_set.as_deref())) {
+        // With the memo's jobs and keys (only stat entries changed), the set is the memo's
+        // whether or not the memo is appended to.
+        let base = self.memo.as_ref().and_then(|m| m.job_set.as_deref());
+        if let (Some(d), Some(base)) = (diff.filter(|d| append || d.is_none()), base) {
             let mut put = JobSet::default();
             for &j in &d.rekeyed {
                 let n = self.plan.node(j);

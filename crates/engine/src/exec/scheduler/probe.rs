@@ -68,7 +68,9 @@ pub struct Prober<'s, 'a> {
 }
 
 impl Prober<'_, '_> {
-    fn probe(&self, j: JobId) -> Probe {
+    /// What `j` reads; `true` with it when its freshness is still to be read from the index,
+    /// which is not open yet (see [`Prober::probe_chunk`]).
+    fn probe(&self, j: JobId) -> (Probe, bool) {
         let n = self.plan.node(j);
         let memo = self.memo.map(|m| m.jobs.get(&n.id));
         let latest_key = match memo {
@@ -77,26 +79,61 @@ impl Prober<'_, '_> {
             None => self.cache.latest_key_or_legacy(self.scope, self.pipeline, &n.id),
         };
         if self.plan.upstream_problem(j).is_some() || self.plan.upstream_unknown(j).is_some() {
-            return Probe { latest_key, read: Read::NotNeeded };
+            return (Probe { latest_key, read: Read::NotNeeded }, false);
         }
         let known = memo.flatten().map_or(&[][..], |m| &m.stats[..]);
         let gathered = match self.inputs.gather(self.plan, j, known) {
             Ok(g) => g,
-            Err(e) => return Probe { latest_key, read: Read::Failed(e) },
+            Err(e) => return (Probe { latest_key, read: Read::Failed(e) }, false),
         };
         let key = keys::derive(&gathered.components);
-        let remote = self.remote.map(|remote| RemoteLookup { remote, outs: &n.outs, tmp: self.pull_tmp });
-        let fresh = (!self.force[n.stage.0]).then(|| {
-            let remembered =
-                memo.flatten().and_then(|m| status::from_memo(self.cache, self.inputs.ws, m, &key, &n.outs));
-            match remembered {
-                Some(f) => Ok(f),
-                None => {
-                    status::freshness(self.cache, self.publisher, self.inputs.ws, &key, self.dry_run, remote.as_ref())
+        let mut later = false;
+        let fresh = if self.force[n.stage.0] {
+            None
+        } else {
+            match memo.flatten().and_then(|m| status::from_memo(self.cache, self.inputs.ws, m, &key, &n.outs)) {
+                Some(f) => Some(Ok(f)),
+                None if !self.cache.index_is_open() => {
+                    later = true;
+                    None
                 }
+                None => Some(self.freshness(j, &key)),
             }
-        });
-        Probe { latest_key, read: Read::Keyed(Box::new(Keyed { gathered, key, fresh })) }
+        };
+        (Probe { latest_key, read: Read::Keyed(Box::new(Keyed { gathered, key, fresh })) }, later)
+    }
+
+    /// Whether the index has `key` for job `j` (restoring what is missing outside a dry
+    /// run), else the remote.
+    fn freshness(&self, j: JobId, key: &str) -> Result<status::Freshness, sled::Error> {
+        let outs = &self.plan.node(j).outs;
+        let remote = self.remote.map(|remote| RemoteLookup { remote, outs, tmp: self.pull_tmp });
+        status::freshness(self.cache, self.publisher, self.inputs.ws, key, self.dry_run, remote.as_ref())
+    }
+
+    /// The probes of `jobs`, in order. Jobs the memo cannot decide while the index is still
+    /// closed start its open on a thread and are read last: the open (a snapshot written
+    /// and synced, at 10^5 jobs 0.04-0.2 s) overlaps the memo's decisions of the others
+    /// instead of stopping them.
+    fn probe_chunk(&self, jobs: &[JobId]) -> Vec<Probe> {
+        let mut out = Vec::with_capacity(jobs.len());
+        let mut later = Vec::new();
+        for (i, &j) in jobs.iter().enumerate() {
+            let (probe, wait) = self.probe(j);
+            if wait {
+                if later.is_empty() {
+                    self.cache.open_index_in_background();
+                }
+                later.push(i);
+            }
+            out.push(probe);
+        }
+        for i in later {
+            if let Read::Keyed(k) = &mut out[i].read {
+                k.fresh = Some(self.freshness(jobs[i], &k.key));
+            }
+        }
+        out
     }
 
     /// The probes of `batch`, in its order.
@@ -106,15 +143,12 @@ impl Prober<'_, '_> {
             None => (std::thread::available_parallelism().map_or(1, |n| n.get()).min(MAX_THREADS), PARALLEL_FROM),
         };
         if batch.len() < from || threads < 2 {
-            return batch.iter().map(|&j| self.probe(j)).collect();
+            return self.probe_chunk(batch);
         }
         let chunk = batch.len().div_ceil(threads);
         std::thread::scope(|s| {
-            let rest: Vec<_> = batch[chunk..]
-                .chunks(chunk)
-                .map(|c| s.spawn(move || c.iter().map(|&j| self.probe(j)).collect::<Vec<_>>()))
-                .collect();
-            let mut out: Vec<Probe> = batch[..chunk].iter().map(|&j| self.probe(j)).collect();
+            let rest: Vec<_> = batch[chunk..].chunks(chunk).map(|c| s.spawn(move || self.probe_chunk(c))).collect();
+            let mut out: Vec<Probe> = self.probe_chunk(&batch[..chunk]);
             for h in rest {
                 out.extend(h.join().unwrap_or_else(|e| std::panic::resume_unwind(e)));
             }

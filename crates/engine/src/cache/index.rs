@@ -1,0 +1,359 @@
+//! The sled index (`cache/index/`), opened on first use, and the two things beside it that
+//! a run reads or writes without opening it: the index *generation* and the deferred log.
+//!
+//! Opening sled 0.34 is the one wait left on a no-op run: it replays its log, writes and
+//! fsyncs a snapshot when the last process wrote anything, rewrites every free segment,
+//! and flushes again when dropped (at 10^3 jobs that was half of a no-op's 20-60 ms, more
+//! on a busy disk). A run whose memo decides every job needs none of the index, so the
+//! index opens only when something asks for a tree:
+//! - The generation ([`Generation`]) lives in `index/generation`, a 24-byte file, not in
+//!   sled: reading it is what says whether a memo is valid. It is bumped (written, synced,
+//!   renamed) before the first write to the `jobs` or `latest` tree after a memo was
+//!   written or the process started, so a memo never outlives what it summarised, a crash
+//!   included: the bump is on disk before sled can flush the write it announces.
+//! - What a no-op run writes (its run record, its job set's name) goes to
+//!   `index/deferred.log` while the index is closed, and into the trees when it next
+//!   opens, before anything reads them. Each entry carries a blake3: a torn or damaged
+//!   tail is dropped. The log is not synced: a power loss may lose a no-op's run record,
+//!   never anything a job made.
+//!
+//! Both files sit inside `index/`: deleting the index deletes them, and a new index is a
+//! new generation.
+
+use super::memo::Generation;
+use std::io::{self, Read, Write};
+use std::path::{Path, PathBuf};
+use std::sync::{Mutex, OnceLock};
+
+/// The trees of the index.
+pub struct Trees {
+    pub db: sled::Db,
+    /// Job key -> [`super::JobRecord`].
+    pub jobs: sled::Tree,
+    /// `<scope>\0<job>` -> [`super::LatestEntry`].
+    pub latest: sled::Tree,
+    pub runs: sled::Tree,
+    /// Run id -> the hash of its job set (see [`super::run_jobs`]).
+    pub run_jobs: sled::Tree,
+    /// Job-set hash -> the set: stage -> job -> key, shared by runs that had the same.
+    pub job_sets: sled::Tree,
+    /// Job key -> the named hashes that made it, for explaining two runs' differences
+    /// after the `latest` tree has moved on.
+    pub components: sled::Tree,
+    /// Workspace -> what this cache last wrote to its `hangar.lock` before that moved to
+    /// a file of its own ([`super::run_jobs::LockState`]): read once, when the file is missing.
+    pub lock_state: sled::Tree,
+    /// The stat cache ([`crate::fingerprint`]).
+    pub stat: sled::Tree,
+}
+
+/// The trees an entry of the deferred log goes to.
+#[derive(Debug, Clone, Copy, PartialEq, Eq)]
+pub enum Deferred {
+    Runs = 1,
+    RunJobs = 2,
+}
+
+impl Deferred {
+    fn from_byte(b: u8) -> Option<Deferred> {
+        match b {
+            1 => Some(Deferred::Runs),
+            2 => Some(Deferred::RunJobs),
+            _ => None,
+        }
+    }
+
+    fn tree(self, t: &Trees) -> &sled::Tree {
+        match self {
+            Deferred::Runs => &t.runs,
+            Deferred::RunJobs => &t.run_jobs,
+        }
+    }
+}
+
+/// The index of one cache directory, opened when first asked for.
+pub struct Index {
+    /// The cache directory (the error messages name it).
+    cache_dir: PathBuf,
+    trees: OnceLock<Result<Trees, String>>,
+    /// Held while the deferred log is appended to or drained, so that an entry goes either
+    /// into the log before the index opens or into the trees after.
+    deferring: Mutex<()>,
+    generation: Mutex<GenerationState>,
+    /// An open on a thread has been asked for.
+    opening: std::sync::atomic::AtomicBool,
+}
+
+#[derive(Default)]
+struct GenerationState {
+    current: Option<Generation>,
+    /// Whether the current generation was bumped by this process and no memo has been
+    /// written at it since: further writes need no new bump.
+    fresh: bool,
+}
+
+impl Index {
+    pub fn new(cache_dir: &Path) -> Index {
+        Index {
+            cache_dir: cache_dir.to_path_buf(),
+            trees: OnceLock::new(),
+            deferring: Mutex::new(()),
+            generation: Mutex::new(GenerationState::default()),
+            opening: Default::default(),
+        }
+    }
+
+    /// Starts opening the index on a thread of its own (once), for a run that will need
+    /// it: its first reader then waits only for what is left of the open.
+    pub fn open_in_background(self: &std::sync::Arc<Self>) {
+        if self.started() || self.opening.swap(true, std::sync::atomic::Ordering::Relaxed) {
+            return;
+        }
+        let index = self.clone();
+        let _ = std::thread::Builder::new().name("hangar-index".into()).spawn(move || {
+            let _ = index.trees();
+        });
+    }
+
+    fn dir(&self) -> PathBuf {
+        self.cache_dir.join("index")
+    }
+
+    fn deferred_path(&self) -> PathBuf {
+        self.dir().join("deferred.log")
+    }
+
+    /// The trees, the index opened (and the deferred log drained into it) on first use.
+    /// An index that cannot be opened is the same error at every call.
+    pub fn trees(&self) -> Result<&Trees, sled::Error> {
+        self.trees.get_or_init(|| self.open()).as_ref().map_err(|message| {
+            let e = super::CacheError::Index { dir: self.cache_dir.clone(), message: message.clone() };
+            sled::Error::Io(io::Error::other(e.to_string()))
+        })
+    }
+
+    /// Whether the index has been opened (or failed to open).
+    pub fn started(&self) -> bool {
+        self.trees.get().is_some()
+    }
+
+    /// The trees when the index is already open.
+    pub fn opened(&self) -> Option<&Trees> {
+        self.trees.get().and_then(|r| r.as_ref().ok())
+    }
+
+    /// Opens the index: the cache's `open` error when it cannot be.
+    pub fn open_now(&self) -> Result<&Trees, super::CacheError> {
+        self.trees
+            .get_or_init(|| self.open())
+            .as_ref()
+            .map_err(|message| super::CacheError::Index { dir: self.cache_dir.clone(), message: message.clone() })
+    }
+
+    fn open(&self) -> Result<Trees, String> {
+        let _deferring = self.deferring.lock().unwrap_or_else(|e| e.into_inner());
+        let db = super::open_sled(&self.dir())?;
+        let tree = |name: &str| db.open_tree(name).map_err(|e| e.to_string());
+        let trees = Trees {
+            jobs: tree("jobs")?,
+            latest: tree("latest")?,
+            runs: tree("runs")?,
+            run_jobs: tree("run_jobs")?,
+            job_sets: tree("job_sets")?,
+            components: tree("components")?,
+            lock_state: tree("lock_state")?,
+            stat: tree("stat")?,
+            db,
+        };
+        drain(&self.deferred_path(), &trees)
+            .map_err(|e| format!("cannot take in {}: {e}", self.deferred_path().display()))?;
+        Ok(trees)
+    }
+
+    /// Stores `value` under `key` in `tree`: straight into the tree when the index is open,
+    /// else in the deferred log, which the next open takes in first.
+    pub fn put_deferred(&self, tree: Deferred, key: &[u8], value: &[u8]) -> io::Result<()> {
+        let _deferring = self.deferring.lock().unwrap_or_else(|e| e.into_inner());
+        if let Some(t) = self.trees.get() {
+            let t = t.as_ref().map_err(|m| io::Error::other(m.clone()))?;
+            tree.tree(t).insert(key, value).map_err(io::Error::other)?;
+            return Ok(());
+        }
+        std::fs::create_dir_all(self.dir())?;
+        let mut f = std::fs::OpenOptions::new().create(true).append(true).open(self.deferred_path())?;
+        f.write_all(&encode_entry(tree, key, value))
+    }
+
+    /// Flushes the index when it is open (nothing to flush otherwise).
+    pub fn flush(&self) -> io::Result<()> {
+        match self.trees.get() {
+            Some(Ok(t)) => t.db.flush().map(|_| ()).map_err(io::Error::other),
+            Some(Err(m)) => Err(io::Error::other(m.clone())),
+            None => Ok(()),
+        }
+    }
+
+    fn generation_path(&self) -> PathBuf {
+        self.dir().join("generation")
+    }
+
+    /// The index's current generation (made with a new random id when there is none).
+    pub fn generation(&self) -> io::Result<Generation> {
+        let mut state = self.generation.lock().unwrap_or_else(|e| e.into_inner());
+        if let Some(g) = state.current {
+            return Ok(g);
+        }
+        let g = match std::fs::read(self.generation_path()).ok().and_then(|b| super::memo::decode_generation(&b)) {
+            Some(g) => g,
+            None => {
+                let g = Generation { index: super::memo::new_index_id(), counter: 0 };
+                self.write_generation(g)?;
+                g
+            }
+        };
+        state.current = Some(g);
+        Ok(g)
+    }
+
+    /// Voids every memo written at the current generation: called before any write to the
+    /// `jobs` or `latest` tree. Once per process until a memo is written again.
+    pub fn bump_generation(&self) -> io::Result<()> {
+        let g = self.generation()?;
+        let mut state = self.generation.lock().unwrap_or_else(|e| e.into_inner());
+        if state.fresh {
+            return Ok(());
+        }
+        let next = Generation { counter: g.counter + 1, ..g };
+        self.write_generation(next)?;
+        *state = GenerationState { current: Some(next), fresh: true };
+        Ok(())
+    }
+
+    /// A memo has been written at the current generation: the next write bumps it.
+    pub fn memo_written(&self) {
+        self.generation.lock().unwrap_or_else(|e| e.into_inner()).fresh = false;
+    }
+
+    /// Writes `g` durably: a temporary synced, renamed over the file, the folder synced.
+    fn write_generation(&self, g: Generation) -> io::Result<()> {
+        let path = self.generation_path();
+        std::fs::create_dir_all(self.dir())?;
+        hangar_util::atomic::replace_with(&path, "gen", |tmp| {
+            let mut f = std::fs::File::create(tmp)?;
+            f.write_all(&super::memo::encode_generation(g))?;
+            f.sync_all()
+        })?;
+        std::fs::File::open(self.dir())?.sync_all()
+    }
+}
+
+/// One entry of the deferred log: tree, key length, value length (u32 LE), key, value,
+/// then the first 16 bytes of the blake3 of all that.
+fn encode_entry(tree: Deferred, key: &[u8], value: &[u8]) -> Vec<u8> {
+    let mut b = Vec::with_capacity(9 + key.len() + value.len() + 16);
+    b.push(tree as u8);
+    b.extend_from_slice(&(key.len() as u32).to_le_bytes());
+    b.extend_from_slice(&(value.len() as u32).to_le_bytes());
+    b.extend_from_slice(key);
+    b.extend_from_slice(value);
+    let h = blake3::hash(&b);
+    b.extend_from_slice(&h.as_bytes()[..16]);
+    b
+}
+
+/// The entries of a deferred log up to the first that does not read whole.
+fn decode_entries(bytes: &[u8]) -> Vec<(Deferred, &[u8], &[u8])> {
+    let mut out = Vec::new();
+    let mut at = 0;
+    while bytes.len() - at >= 9 {
+        let len = |r: std::ops::Range<usize>| u32::from_le_bytes(bytes[r].try_into().expect("4 bytes")) as usize;
+        let (klen, vlen) = (len(at + 1..at + 5), len(at + 5..at + 9));
+        let end = at + 9 + klen + vlen;
+        let Some(sum) = bytes.get(end..end + 16) else { break };
+        let (Some(tree), true) =
+            (Deferred::from_byte(bytes[at]), &blake3::hash(&bytes[at..end]).as_bytes()[..16] == sum)
+        else {
+            break;
+        };
+        out.push((tree, &bytes[at + 9..at + 9 + klen], &bytes[at + 9 + klen..end]));
+        at = end + 16;
+    }
+    out
+}
+
+/// Takes the deferred log at `path` into `trees`, flushes them, then removes it: a crash
+/// before the removal takes the same entries in again, which changes nothing.
+fn drain(path: &Path, trees: &Trees) -> io::Result<()> {
+    let mut bytes = Vec::new();
+    match std::fs::File::open(path) {
+        Ok(mut f) => f.read_to_end(&mut bytes)?,
+        Err(e) if e.kind() == io::ErrorKind::NotFound => return Ok(()),
+        Err(e) => return Err(e),
+    };
+    for (tree, key, value) in decode_entries(&bytes) {
+        tree.tree(trees).insert(key, value).map_err(io::Error::other)?;
+    }
+    trees.db.flush().map_err(io::Error::other)?;
+    std::fs::remove_file(path)
+}
+
+#[cfg(test)]
+mod tests {
+    use super::*;
+
+    #[test]
+    fn deferred_entries_read_back_up_to_a_torn_or_damaged_one() {
+        let mut log = encode_entry(Deferred::Runs, b"run-1", b"{\"a\":1}");
+        log.extend(encode_entry(Deferred::RunJobs, b"run-1", b""));
+        let whole = log.len();
+        log.extend(encode_entry(Deferred::Runs, b"run-2", b"{}"));
+        let read = decode_entries(&log);
+        assert_eq!(read.len(), 3);
+        assert_eq!(read[0], (Deferred::Runs, &b"run-1"[..], &b"{\"a\":1}"[..]));
+        assert_eq!(read[1], (Deferred::RunJobs, &b"run-1"[..], &b""[..]));
+        for cut in whole..log.len() {
+            assert_eq!(decode_entries(&log[..cut]).len(), 2, "torn at {cut}");
+        }
+        let mut damaged = log.clone();
+        damaged[whole + 10] ^= 1;
+        assert_eq!(decode_entries(&damaged).len(), 2);
+        damaged[0] = 9;
+        assert!(decode_entries(&damaged).is_empty(), "an unknown tree ends the log");
+    }
+
+    #[test]
+    fn a_deferred_write_reaches_the_tree_when_the_index_opens() {
+        let dir = tempfile::tempdir().unwrap();
+        let index = Index::new(dir.path());
+        index.put_deferred(Deferred::Runs, b"r1", b"one").unwrap();
+        index.put_deferred(Deferred::RunJobs, b"r1", b"set").unwrap();
+        assert!(index.opened().is_none(), "writing deferred opens nothing");
+        assert!(dir.path().join("index/deferred.log").exists());
+        let reopened = Index::new(dir.path());
+        let t = reopened.trees().unwrap();
+        assert_eq!(t.runs.get(b"r1").unwrap().as_deref(), Some(&b"one"[..]));
+        assert_eq!(t.run_jobs.get(b"r1").unwrap().as_deref(), Some(&b"set"[..]));
+        assert!(!dir.path().join("index/deferred.log").exists(), "drained");
+        reopened.put_deferred(Deferred::Runs, b"r2", b"two").unwrap();
+        assert_eq!(t.runs.get(b"r2").unwrap().as_deref(), Some(&b"two"[..]), "open: straight in");
+    }
+
+    #[test]
+    fn a_generation_bumps_once_until_a_memo_is_written_and_survives_reopening() {
+        let dir = tempfile::tempdir().unwrap();
+        let index = Index::new(dir.path());
+        let g0 = index.generation().unwrap();
+        index.bump_generation().unwrap();
+        index.bump_generation().unwrap();
+        let g1 = index.generation().unwrap();
+        assert_eq!(g1.counter, g0.counter + 1, "one bump until a memo is written");
+        index.memo_written();
+        index.bump_generation().unwrap();
+        assert_eq!(index.generation().unwrap().counter, g0.counter + 2);
+        assert!(index.opened().is_none(), "the generation is not in sled");
+        let again = Index::new(dir.path());
+        assert_eq!(again.generation().unwrap(), index.generation().unwrap());
+        std::fs::remove_dir_all(dir.path().join("index")).unwrap();
+        assert_ne!(Index::new(dir.path()).generation().unwrap().index, g0.index, "a new index, a new id");
+    }
+}
