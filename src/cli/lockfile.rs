@@ -168,7 +168,10 @@ pub fn update(workspace: &Path, cache: &Cache, out: &RunOutcome, set_hash: &str,
 /// lockfile's 0.11-0.26 s in an add-one run (the rest is writing 27 MB).
 fn whole_file(out: &RunOutcome) -> Vec<u8> {
     let mut jobs: Vec<&JobReport> = out.jobs.iter().collect();
-    jobs.sort_unstable_by(|a, b| (a.stage.as_str(), a.job.as_str()).cmp(&(b.stage.as_str(), b.job.as_str())));
+    // Reports come stage by stage, each stage's jobs mostly in order already: the stable
+    // sort merges those runs (one pass), where the unstable one took 13-16 ms at 10^5.
+    // (stage, job) pairs are unique, so both give the same order.
+    jobs.sort_by(|a, b| (a.stage.as_str(), a.job.as_str()).cmp(&(b.stage.as_str(), b.job.as_str())));
     // ~270 bytes a job with one output.
     let mut b = Vec::with_capacity(256 + jobs.len() * 300);
     b.extend_from_slice(b"{\n  ");
