@@ -679,8 +679,8 @@ fn a_few_changed_jobs_append_to_the_memo_and_every_runs_job_set_still_reads() {
 }
 
 /// A run its memo decides whole never opens the index (sled's open and its flush at exit
-/// were most of a small no-op): what it writes waits in the deferred log, and the next
-/// command that reads the index takes it in first.
+/// were most of a small no-op): what it writes waits in the deferred log, which every
+/// command that reads the index takes in first.
 #[test]
 fn a_no_op_run_leaves_the_index_closed_and_its_record_still_reaches_the_log() {
     let ws = fanout_ws(3);
@@ -711,7 +711,6 @@ fn a_no_op_run_leaves_the_index_closed_and_its_record_still_reaches_the_log() {
     for name in ["cold", "noop", "noop-again"] {
         assert!(names.contains(&name), "{name} in {names:?}");
     }
-    assert!(!deferred.exists(), "taken into the index when `log` opened it");
     let c = ws.hangar(&["compare", "--stages", "cold", "noop-again", "--json"]);
     assert_eq!(c.code, 0, "{}{}", c.stdout, c.stderr);
     assert!(c.json["stages"].as_array().unwrap().is_empty(), "same jobs: {}", c.stdout);
@@ -720,6 +719,6 @@ fn a_no_op_run_leaves_the_index_closed_and_its_record_still_reaches_the_log() {
     ws.write("data/item1.txt", "changed\n");
     let r = ws.run_ok("p.yaml", &["--name", "changed"]);
     assert_eq!(r.ran(), 3);
-    assert!(!deferred.exists(), "a run that opened the index writes into it");
+    assert!(!deferred.exists(), "a run that opened the index took it in, flushed, and removed it");
     assert_eq!(ws.hangar(&["log", "--json"]).json["runs"].as_array().unwrap().len(), 4);
 }

@@ -58,7 +58,7 @@ pub fn gc(cache: &Cache, dry_run: bool) -> io::Result<GcReport> {
     let mut report = GcReport { dry_run, ..Default::default() };
     if !dry_run {
         // Records and latest entries may go: no run memo may vouch for them any more.
-        cache.bump_generation().map_err(io::Error::other)?;
+        cache.bump_generation()?;
     }
     let mut referenced = HashSet::new();
     let mut gone = HashSet::new();

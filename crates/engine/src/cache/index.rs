@@ -82,6 +82,8 @@ pub struct Index {
     generation: Mutex<GenerationState>,
     /// An open on a thread has been asked for.
     opening: std::sync::atomic::AtomicBool,
+    /// The deferred log was taken into the trees: it goes at the next flush.
+    drained: std::sync::atomic::AtomicBool,
 }
 
 #[derive(Default)]
@@ -100,6 +102,7 @@ impl Index {
             deferring: Mutex::new(()),
             generation: Mutex::new(GenerationState::default()),
             opening: Default::default(),
+            drained: Default::default(),
         }
     }
 
@@ -165,8 +168,9 @@ impl Index {
             stat: tree("stat")?,
             db,
         };
-        drain(&self.deferred_path(), &trees)
+        let drained = drain(&self.deferred_path(), &trees)
             .map_err(|e| format!("cannot take in {}: {e}", self.deferred_path().display()))?;
+        self.drained.store(drained, std::sync::atomic::Ordering::Relaxed);
         Ok(trees)
     }
 
@@ -184,10 +188,21 @@ impl Index {
         f.write_all(&encode_entry(tree, key, value))
     }
 
-    /// Flushes the index when it is open (nothing to flush otherwise).
+    /// Flushes the index when it is open (nothing to flush otherwise); the deferred log
+    /// it took in is removed once that is on disk (a command that never flushes leaves it,
+    /// to be taken in again: the same entries, the same trees).
     pub fn flush(&self) -> io::Result<()> {
         match self.trees.get() {
-            Some(Ok(t)) => t.db.flush().map(|_| ()).map_err(io::Error::other),
+            Some(Ok(t)) => {
+                t.db.flush().map_err(io::Error::other)?;
+                if self.drained.swap(false, std::sync::atomic::Ordering::Relaxed) {
+                    match std::fs::remove_file(self.deferred_path()) {
+                        Err(e) if e.kind() != io::ErrorKind::NotFound => return Err(e),
+                        _ => {}
+                    }
+                }
+                Ok(())
+            }
             Some(Err(m)) => Err(io::Error::other(m.clone())),
             None => Ok(()),
         }
@@ -234,13 +249,23 @@ impl Index {
         self.generation.lock().unwrap_or_else(|e| e.into_inner()).fresh = false;
     }
 
-    /// Writes `g` durably: a temporary synced, renamed over the file, the folder synced.
+    /// Writes `g` durably. An existing file is overwritten in place, its 24 bytes within
+    /// one sector, and `fdatasync`ed: no allocation, so no journal commit waiting on other
+    /// files' data. A new one is a temporary synced, renamed, the folder synced.
     fn write_generation(&self, g: Generation) -> io::Result<()> {
         let path = self.generation_path();
+        let bytes = super::memo::encode_generation(g);
+        if let Ok(f) = std::fs::OpenOptions::new().write(true).open(&path) {
+            if f.metadata()?.len() == bytes.len() as u64 {
+                use std::os::unix::fs::FileExt;
+                f.write_all_at(&bytes, 0)?;
+                return f.sync_data();
+            }
+        }
         std::fs::create_dir_all(self.dir())?;
         hangar_util::atomic::replace_with(&path, "gen", |tmp| {
             let mut f = std::fs::File::create(tmp)?;
-            f.write_all(&super::memo::encode_generation(g))?;
+            f.write_all(&bytes)?;
             f.sync_all()
         })?;
         std::fs::File::open(self.dir())?.sync_all()
@@ -281,20 +306,20 @@ fn decode_entries(bytes: &[u8]) -> Vec<(Deferred, &[u8], &[u8])> {
     out
 }
 
-/// Takes the deferred log at `path` into `trees`, flushes them, then removes it: a crash
-/// before the removal takes the same entries in again, which changes nothing.
-fn drain(path: &Path, trees: &Trees) -> io::Result<()> {
+/// Takes the deferred log at `path` into `trees`; whether there was one. It is removed at
+/// the next flush ([`Index::flush`]): a crash before takes the same entries in again,
+/// which changes nothing.
+fn drain(path: &Path, trees: &Trees) -> io::Result<bool> {
     let mut bytes = Vec::new();
     match std::fs::File::open(path) {
         Ok(mut f) => f.read_to_end(&mut bytes)?,
-        Err(e) if e.kind() == io::ErrorKind::NotFound => return Ok(()),
+        Err(e) if e.kind() == io::ErrorKind::NotFound => return Ok(false),
         Err(e) => return Err(e),
     };
     for (tree, key, value) in decode_entries(&bytes) {
         tree.tree(trees).insert(key, value).map_err(io::Error::other)?;
     }
-    trees.db.flush().map_err(io::Error::other)?;
-    std::fs::remove_file(path)
+    Ok(true)
 }
 
 #[cfg(test)]
@@ -333,7 +358,9 @@ mod tests {
         let t = reopened.trees().unwrap();
         assert_eq!(t.runs.get(b"r1").unwrap().as_deref(), Some(&b"one"[..]));
         assert_eq!(t.run_jobs.get(b"r1").unwrap().as_deref(), Some(&b"set"[..]));
-        assert!(!dir.path().join("index/deferred.log").exists(), "drained");
+        assert!(dir.path().join("index/deferred.log").exists(), "kept until the entries are flushed");
+        reopened.flush().unwrap();
+        assert!(!dir.path().join("index/deferred.log").exists(), "removed once flushed");
         reopened.put_deferred(Deferred::Runs, b"r2", b"two").unwrap();
         assert_eq!(t.runs.get(b"r2").unwrap().as_deref(), Some(&b"two"[..]), "open: straight in");
     }

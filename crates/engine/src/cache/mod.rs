@@ -11,8 +11,9 @@
 //! beside workspace files are removed ([`objects::PlacementLog`]), and the jobs it had
 //! finished are replayed from the [`journal`] into the index.
 //!
-//! Only this module touches sled trees: publication and restoring go through
-//! [`publish`], latest-key upkeep and commit batching through [`latest`].
+//! Only this module touches sled trees ([`index`] opens them, when first asked for):
+//! publication and restoring go through [`publish`], latest-key upkeep and commit batching
+//! through [`latest`].
 
 pub mod gc;
 pub mod index;
@@ -303,7 +304,7 @@ impl Cache {
         }
         if !records.is_empty() || !latest.is_empty() {
             // Before the writes: a memo never outlives what it summarised.
-            self.bump_generation().map_err(io::Error::other)?;
+            self.bump_generation()?;
         }
         let mut jobs = sled::Batch::default();
         for (key, rec) in records {
