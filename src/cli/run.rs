@@ -55,6 +55,7 @@ pub fn run(env: &Env, o: RunOptions) -> Result<i32, CliError> {
         0
     };
     hangar_util::drop::in_background((out, record));
+    cache.close();
     Ok(code)
 }
 

@@ -84,7 +84,14 @@ pub struct Index {
     opening: std::sync::atomic::AtomicBool,
     /// The deferred log was taken into the trees: it goes at the next flush.
     drained: std::sync::atomic::AtomicBool,
+    /// Entries this process committed to `jobs` and `latest` (see [`Index::wrote_many`]).
+    written: std::sync::atomic::AtomicUsize,
 }
+
+/// Committed entries from which a process checkpoints the index before it exits: sled
+/// 0.34 writes its snapshot only when it opens, so the first open after a cold run of
+/// 10^5 jobs replayed all its log (0.15 s at 5*10^4, on the first change after it).
+pub const CHECKPOINT_FROM: usize = 8192;
 
 #[derive(Default)]
 struct GenerationState {
@@ -103,7 +110,18 @@ impl Index {
             generation: Mutex::new(GenerationState::default()),
             opening: Default::default(),
             drained: Default::default(),
+            written: Default::default(),
         }
+    }
+
+    /// Counts `n` entries committed to the `jobs` and `latest` trees.
+    pub fn wrote(&self, n: usize) {
+        self.written.fetch_add(n, std::sync::atomic::Ordering::Relaxed);
+    }
+
+    /// Whether this process committed [`CHECKPOINT_FROM`] entries or more.
+    pub fn wrote_many(&self) -> bool {
+        self.written.load(std::sync::atomic::Ordering::Relaxed) >= CHECKPOINT_FROM
     }
 
     /// Starts opening the index on a thread of its own (once), for a run that will need

@@ -258,6 +258,20 @@ impl Cache {
         self.index.open_in_background();
     }
 
+    /// Closes the cache and, after a process that committed many entries, opens its index
+    /// once more so that sled writes its snapshot now rather than in the next run (see
+    /// [`index::CHECKPOINT_FROM`]). Best effort: a cache another process took meanwhile is
+    /// left as it is.
+    pub fn close(self) {
+        let (dir, checkpoint) = (self.dir.clone(), self.index.wrote_many());
+        drop(self);
+        if checkpoint {
+            if let Ok(cache) = Cache::open(&dir) {
+                let _ = cache.open_index();
+            }
+        }
+    }
+
     /// Stores `value` under `key` in a tree a no-op run writes, without opening the index
     /// for it (see [`index::Index::put_deferred`]).
     pub fn put_deferred(&self, tree: index::Deferred, key: &[u8], value: &[u8]) -> io::Result<()> {
@@ -306,6 +320,7 @@ impl Cache {
             // Before the writes: a memo never outlives what it summarised.
             self.bump_generation()?;
         }
+        self.index.wrote(records.len() + latest.len());
         let mut jobs = sled::Batch::default();
         for (key, rec) in records {
             jobs.insert(key.as_bytes(), serde_json::to_vec(rec)?);
@@ -415,6 +430,36 @@ pub fn hostname() -> String {
 mod tests {
     use super::Cache;
     use std::sync::atomic::{AtomicBool, Ordering};
+
+    fn snapshots(dir: &std::path::Path) -> Vec<String> {
+        let mut names: Vec<String> = std::fs::read_dir(dir.join("index"))
+            .unwrap()
+            .map(|e| e.unwrap().file_name().to_string_lossy().into_owned())
+            .filter(|n| n.starts_with("snap.") && !n.ends_with(".generating"))
+            .collect();
+        names.sort();
+        names
+    }
+
+    /// sled writes its snapshot only when it opens: closing after many commits opens the
+    /// index once more, so the next run's open has little log to replay; after few it
+    /// does not, and either way the cache is free again.
+    #[test]
+    fn closing_after_many_commits_checkpoints_the_index() {
+        let dir = tempfile::tempdir().unwrap();
+        for (many, checkpointed) in [(false, false), (true, true)] {
+            let cache = Cache::open(dir.path()).unwrap();
+            cache.index().unwrap().runs.insert(format!("run-{many}"), &b"{}"[..]).unwrap();
+            cache.flush().unwrap();
+            if many {
+                cache.index.wrote(super::index::CHECKPOINT_FROM);
+            }
+            let before = snapshots(dir.path());
+            cache.close();
+            assert_eq!(snapshots(dir.path()) != before, checkpointed, "many: {many}");
+            drop(Cache::open(dir.path()).expect("free again"));
+        }
+    }
 
     /// Children started by other threads inherit the index file's descriptor, and with it
     /// sled's lock, until they exec: reopening the cache meanwhile must wait, not fail.
