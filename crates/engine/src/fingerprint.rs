@@ -125,14 +125,14 @@ impl Fingerprinter {
         let sk = StatKey::of(&md);
         let usable =
             |v: &[u8]| decode(v).filter(|(k, recorded, _)| *k == sk && recorded.saturating_sub(sk.mtime_ns) >= RACY_NS);
-        let remembered = known.iter().find(|(k, _)| k == key);
-        if let Some((_, _, h)) = remembered.and_then(|(_, v)| usable(v)) {
+        let memo_entry = known.iter().find(|(k, _)| k == key);
+        if let Some((_, _, h)) = memo_entry.and_then(|(_, v)| usable(v)) {
             return Ok(h);
         }
         // A file the memo knows but cannot vouch for (changed, or hashed within the racy
         // window) is hashed again rather than worth opening the index for: the tree's entry
         // was written with the memo's, unless a run that left no memo wrote it since.
-        if let Some(Ok(Some(v))) = (self.stat)(remembered.is_none()).map(|t| t.get(key.as_bytes())) {
+        if let Some(Ok(Some(v))) = (self.stat)(memo_entry.is_none()).map(|t| t.get(key.as_bytes())) {
             if let Some((_, _, h)) = usable(&v) {
                 if let Ok(e) = v.as_ref().try_into() {
                     self.note(key, e);

@@ -7,13 +7,13 @@
 //! on a busy disk). A run whose memo decides every job needs none of the index, so the
 //! index opens only when something asks for a tree:
 //! - The generation ([`Generation`]) lives in `index/generation`, a 24-byte file, not in
-//!   sled: reading it is what says whether a memo is valid. It is bumped (written, synced,
-//!   renamed) before the first write to the `jobs` or `latest` tree after a memo was
-//!   written or the process started, so a memo never outlives what it summarised, a crash
+//!   sled: reading it is what says whether a memo is valid. It is bumped (rewritten in
+//!   place and `fdatasync`ed) before the first write to the `jobs` or `latest` tree after
+//!   a memo was written or the process started, so a memo never outlives what it summarised, a crash
 //!   included: the bump is on disk before sled can flush the write it announces.
 //! - What a no-op run writes (its run record, its job set's name) goes to
-//!   `index/deferred.log` while the index is closed, and into the trees when it next
-//!   opens, before anything reads them. Each entry carries a blake3: a torn or damaged
+//!   `index/deferred.log` while the index is closed, and into the trees whenever it
+//!   opens, before anything reads them (the next flush removes it). Each entry carries a blake3: a torn or damaged
 //!   tail is dropped. The log is not synced: a power loss may lose a no-op's run record,
 //!   never anything a job made.
 //!
@@ -147,10 +147,7 @@ impl Index {
     /// The trees, the index opened (and the deferred log drained into it) on first use.
     /// An index that cannot be opened is the same error at every call.
     pub fn trees(&self) -> Result<&Trees, sled::Error> {
-        self.trees.get_or_init(|| self.open()).as_ref().map_err(|message| {
-            let e = super::CacheError::Index { dir: self.cache_dir.clone(), message: message.clone() };
-            sled::Error::Io(io::Error::other(e.to_string()))
-        })
+        self.open_now().map_err(|e| sled::Error::Io(io::Error::other(e.to_string())))
     }
 
     /// Whether the index has been opened (or failed to open).

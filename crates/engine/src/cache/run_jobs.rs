@@ -249,7 +249,7 @@ impl Cache {
         let bytes = serde_json::to_vec(state).map_err(std::io::Error::other)?;
         let path = lock_state_path(&self.dir, workspace);
         std::fs::create_dir_all(path.parent().expect("in lock-state/"))?;
-        hangar_util::atomic::replace_with(&path, "state", |tmp| std::fs::write(tmp, &bytes))
+        hangar_util::atomic::write(&path, &bytes)
     }
 }
 
