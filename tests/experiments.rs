@@ -194,18 +194,26 @@ fn checkout_puts_a_runs_files_back_and_refuses_once_gc_removed_them() {
     assert_eq!((back.ran(), back.json["jobs"]["restored"].as_u64()), (0, Some(3)), "{}", back.stdout);
     assert_eq!(ws.read("out/report.txt"), base_report);
 
-    // gc keeps what the pipeline's latest run refers to: a1's own jobs go.
-    assert_eq!(ws.hangar(&["gc"]).code, 0);
-    let refused = ws.hangar(&["checkout", "a1"]);
+    // gc keeps what the pipeline's latest run and every named run refer to (DVC keeps
+    // named experiments): a1 survives it; an unnamed run's own jobs go.
+    let unnamed = ws.run_ok("p.yaml", &["--set", "alpha=0.2", "--set", "train.preset=c d"]);
+    let unnamed = unnamed.json["run_id"].as_str().unwrap().to_string();
+    ws.run_ok("p.yaml", &[]);
+    let gc = ws.hangar(&["gc"]);
+    assert_eq!(gc.code, 0);
+    assert!(gc.stdout.contains("kept the jobs of named run(s): a1, base"), "{}", gc.stdout);
+    assert_eq!(ws.hangar(&["checkout", "a1"]).code, 0);
+    assert_eq!(ws.read("out/alpha.txt"), "alpha 0.1\n");
+    let refused = ws.hangar(&["checkout", &unnamed]);
     assert_eq!(refused.code, 2);
     for part in [
-        "cannot check out run a1: 3 of its 3 job(s) are no longer in the cache",
+        &format!("cannot check out run {unnamed}: 3 of its 3 job(s) are no longer in the cache")[..],
         "Nothing was changed",
-        "hangar run p.yaml --set alpha=0.1 --set train.preset='a b'",
+        "hangar run p.yaml --set alpha=0.2 --set train.preset='c d'",
     ] {
         assert!(refused.stderr.contains(part), "`{part}` in {}", refused.stderr);
     }
-    assert_eq!(ws.read("out/alpha.txt"), "alpha 0.05\n", "a refused checkout touches nothing");
+    assert_eq!(ws.read("out/alpha.txt"), "alpha 0.1\n", "a refused checkout touches nothing");
 }
 
 #[test]
@@ -243,9 +251,9 @@ fn gc_keeps_the_job_keys_of_named_and_recent_runs_only() {
     }
     let gc = ws.hangar(&["gc", "--json"]);
     assert_eq!(gc.json["job_sets_dropped"], 1, "{}", gc.stdout);
-    // The named run keeps its keys (its jobs are gone, so checkout says so); the old one has none.
+    // The named run keeps its keys and its jobs (a gc root); the old one has no keys.
     let named = ws.hangar(&["checkout", "kept"]);
-    assert!(named.stderr.contains("no longer in the cache"), "{}", named.stderr);
+    assert_eq!(named.code, 0, "{}", named.stderr);
     let dropped = ws.hangar(&["checkout", &old_id]);
     assert!(
         dropped.stderr.contains("no job keys recorded") && dropped.stderr.contains("`hangar gc` dropped them"),

@@ -4,21 +4,11 @@
 
 mod common;
 
-use common::Ws;
+use common::{chain_ws, SmallDisk, Ws};
 use std::os::unix::fs::PermissionsExt;
 use std::path::{Path, PathBuf};
 use std::process::Command;
 use std::time::{Duration, Instant};
-
-fn chain_ws() -> Ws {
-    let ws = Ws::new();
-    ws.write("in.txt", "hello\n");
-    ws.write(
-        "p.yaml",
-        "stages:\n  a:\n    deps: [in.txt]\n    run: tr a-z A-Z < in.txt > ${out}\n    outs: [build/a.txt]\n  b:\n    deps: [build/a.txt]\n    run: cat build/a.txt build/a.txt > ${out}\n    outs: [build/b.txt]\n",
-    );
-    ws
-}
 
 fn objects(ws: &Ws) -> Vec<PathBuf> {
     let mut v = Vec::new();
@@ -508,34 +498,6 @@ fn kills_at_random_points_lose_no_published_work_and_corrupt_nothing() {
         "kill loop: {kills} kills, 0 re-runs of published jobs, {reruns} re-runs of unpublished ones, {:.1}s",
         t.elapsed().as_secs_f64()
     );
-}
-
-/// A small tmpfs, unmounted on drop; `None` where this process may not mount (not root).
-struct SmallDisk {
-    dir: tempfile::TempDir,
-}
-
-impl SmallDisk {
-    fn new(size: &str) -> Option<SmallDisk> {
-        let dir = tempfile::tempdir().unwrap();
-        let ok = Command::new("mount")
-            .args(["-t", "tmpfs", "-o", &format!("size={size}"), "tmpfs"])
-            .arg(dir.path())
-            .stderr(std::process::Stdio::null())
-            .status()
-            .is_ok_and(|s| s.success());
-        ok.then_some(SmallDisk { dir })
-    }
-    fn grow(&self, size: &str) {
-        let ok = Command::new("mount").args(["-o", &format!("remount,size={size}")]).arg(self.dir.path()).status();
-        assert!(ok.unwrap().success());
-    }
-}
-
-impl Drop for SmallDisk {
-    fn drop(&mut self) {
-        let _ = Command::new("umount").arg("-l").arg(self.dir.path()).status();
-    }
 }
 
 #[test]

@@ -3,7 +3,9 @@
 //! (The full report, with curves, tables and renders, is checked in tests/pipeline_e2e.rs.)
 
 mod common;
+
 use common::Ws;
+use std::os::unix::fs::MetadataExt;
 
 const PIPE: &str = "
 name: tiny
@@ -40,15 +42,23 @@ fn report_before_a_run_says_what_to_do_then_draws_the_stages() {
     assert_eq!(page.matches("class=\"edge\"").count(), 1, "a -> b");
     assert!(!page.contains("id=\"training\""), "no train stage, no training section");
 
-    // A second report replaces the first as a whole, and leaves no temp folder behind.
-    std::fs::write(ws.p("out/report/stale.txt"), "old").unwrap();
+    // A second report replaces the first as a whole, and leaves no temp folder behind; a
+    // file the user put into the folder is never replaced (issue 33: `report -o .`).
     let unknown = ws.hangar(&["report", "p.yaml", "--run", "20000101T000000Z-1", "-o", "out/report"]);
     assert_eq!(unknown.code, 2, "{}", unknown.stderr);
     assert!(unknown.stderr.contains("hangar log"), "{}", unknown.stderr);
-    assert!(ws.p("out/report/stale.txt").exists(), "a failed report leaves the old one alone");
-    std::fs::create_dir_all(ws.p("out/.report.tmp-999999")).unwrap(); // a killed report's
+    assert!(ws.p("out/report/index.html").exists(), "a failed report leaves the old one alone");
+    std::fs::write(ws.p("out/report/mine.txt"), "mine").unwrap();
+    let refused = ws.hangar(&["report", "p.yaml", "-o", "out/report"]);
+    assert_eq!(refused.code, 2, "{}", refused.stderr);
+    assert!(refused.stderr.contains("mine.txt"), "{}", refused.stderr);
+    std::fs::remove_file(ws.p("out/report/mine.txt")).unwrap();
+    // A killed report's temporary (hangar marks it as its own before writing into it).
+    std::fs::create_dir_all(ws.p("out/.report.tmp-999999")).unwrap();
+    std::fs::write(ws.p("out/.report.tmp-999999/.hangar-output"), "img\n").unwrap();
+    let before = std::fs::metadata(ws.p("out/report/index.html")).unwrap().ino();
     assert_eq!(ws.hangar(&["report", "p.yaml", "-o", "out/report"]).code, 0);
-    assert!(!ws.p("out/report/stale.txt").exists());
+    assert_ne!(std::fs::metadata(ws.p("out/report/index.html")).unwrap().ino(), before, "replaced whole");
     let leftovers: Vec<_> = std::fs::read_dir(ws.p("out"))
         .unwrap()
         .flatten()

@@ -174,6 +174,7 @@ fn run_kind(kind: &dyn Builtin, with: serde_json::Value, deps: &[String], out: &
         log: &mut log,
         env: &[],
         timeout: None,
+        cancel: Default::default(),
     };
     kind.run(&mut ctx).unwrap_or_else(|e| panic!("{}: {e}", kind.name()));
     String::from_utf8_lossy(&log).into_owned()
@@ -276,6 +277,7 @@ fn cuda_device_in_a_cpu_build_is_a_clear_error() {
         log: &mut log,
         env: &[],
         timeout: None,
+        cancel: Default::default(),
     };
     let e = hangar::stages::registry().get("train").unwrap().run(&mut ctx).unwrap_err().to_string();
     assert!(e.contains("`with.device`") && e.contains("scripts/cuda.sh build"), "{e}");

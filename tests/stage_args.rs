@@ -143,6 +143,7 @@ fn the_job_checks_with_the_same_messages() {
         log: &mut log,
         env: &[],
         timeout: None,
+        cancel: Default::default(),
     };
     let e = hangar::stages::registry().get("train").unwrap().run(&mut ctx).unwrap_err().to_string();
     assert!(e.contains("`with.epoch`: unknown argument `epoch`") && e.contains("did you mean `epochs`?"), "{e}");

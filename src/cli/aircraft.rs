@@ -100,7 +100,7 @@ pub fn mesh(path: &Path, out: &Path, density: f64, json: bool) -> Result<i32, Cl
         );
     } else {
         for w in &built.warnings {
-            eprintln!("warning: {w}");
+            hangar_util::errln!("warning: {w}");
         }
         outln!(
             "{}: {} faces, {} vertices, {} group(s) -> {}",
@@ -169,8 +169,9 @@ pub fn variants(
     let entries = spec::read(spec_path).map_err(|e| geom_err(e.to_string()))?;
     let entry = spec::for_aircraft(&entries, aircraft).map_err(|e| geom_err(e.to_string()))?;
     let t = std::time::Instant::now();
-    let written = variants::run(aircraft, entry, count, seed, &Tess::density(density), out)
-        .map_err(|e| geom_err(e.to_string()))?;
+    let written = super::output::write_into(out, &[aircraft, spec_path], || {
+        variants::run(aircraft, entry, count, seed, &Tess::density(density), out).map_err(|e| geom_err(e.to_string()))
+    })?;
     if json {
         outln!(
             "{}",

@@ -11,7 +11,19 @@ use hangar_engine::exec::slurm::SlurmConfig;
 use hangar_engine::pipeline::dag::DagFormat;
 use hangar_engine::pipeline::overrides::Override;
 use hangar_engine::remote::RemoteMode;
+use hangar_geometry::render::MAX_SIDE;
 use std::path::PathBuf;
+
+/// `--density`: finite, 0.1 to 20 (`Tess::density`'s range; points grow with its square)
+/// mesh, already millions of faces).
+fn parse_density(s: &str) -> Result<f64, String> {
+    let d: f64 = s.parse().map_err(|_| format!("`{s}` is not a number"))?;
+    if d.is_finite() && (0.1..=20.0).contains(&d) {
+        Ok(d)
+    } else {
+        Err(format!("{s} is outside 0.1-20"))
+    }
+}
 
 pub const DEFAULT_PIPELINE: &str = "pipelines/default.yaml";
 
@@ -151,8 +163,8 @@ pub enum Command {
         model: PathBuf,
         #[arg(short, long)]
         out: PathBuf,
-        /// Sampling density (1 = default; 2 doubles points in each direction).
-        #[arg(long, default_value_t = 1.0)]
+        /// Sampling density (0.1-20; 1 = default; 2 doubles points in each direction).
+        #[arg(long, default_value_t = 1.0, value_parser = parse_density)]
         density: f64,
     },
     /// Render orthographic views of an aircraft to a PNG.
@@ -160,14 +172,17 @@ pub enum Command {
         model: PathBuf,
         #[arg(short, long)]
         out: PathBuf,
-        #[arg(long, default_value_t = 1.0)]
+        /// Sampling density (0.1-20; 1 = default).
+        #[arg(long, default_value_t = 1.0, value_parser = parse_density)]
         density: f64,
         /// Colour by part label instead of by geom.
         #[arg(long)]
         by_part: bool,
-        #[arg(long, default_value_t = 1600)]
+        /// Image width in pixels (16-8192).
+        #[arg(long, default_value_t = 1600, value_parser = clap::value_parser!(u32).range(16..=MAX_SIDE as i64))]
         width: u32,
-        #[arg(long, default_value_t = 1200)]
+        /// Image height in pixels (16-8192).
+        #[arg(long, default_value_t = 1200, value_parser = clap::value_parser!(u32).range(16..=MAX_SIDE as i64))]
         height: u32,
     },
     /// Generate parametric variants of an aircraft: labelled meshes, CAD surfaces, IGES.
@@ -176,12 +191,13 @@ pub enum Command {
         /// Variant spec (Data_Breakdown.json format, or the same content in YAML).
         #[arg(long)]
         spec: PathBuf,
-        /// Perturbed variants to make (variant 0, the base model, is written too).
-        #[arg(long, default_value_t = 20)]
-        count: usize,
+        /// Perturbed variants to make, 0-10000 (variant 0, the base model, is written too).
+        #[arg(long, default_value_t = 20, value_parser = clap::value_parser!(u64).range(0..=10_000))]
+        count: u64,
         #[arg(long, default_value_t = 0)]
         seed: u64,
-        #[arg(long, default_value_t = 1.0)]
+        /// Sampling density (0.1-20; 1 = default).
+        #[arg(long, default_value_t = 1.0, value_parser = parse_density)]
         density: f64,
         #[arg(short, long)]
         out: PathBuf,

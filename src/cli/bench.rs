@@ -634,7 +634,7 @@ fn orchestrator(items: usize, jobs: Option<u32>, keep: bool, json: bool) -> Resu
     }
     if keep {
         let kept = dir.keep();
-        eprintln!("workspace kept at {}", kept.display());
+        hangar_util::errln!("workspace kept at {}", kept.display());
     }
     Ok(0)
 }

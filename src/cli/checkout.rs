@@ -63,7 +63,7 @@ pub fn checkout(env: &Env, wanted: &str) -> Result<i32, CliError> {
         entry.stages.entry(stage.to_string()).or_default().insert(rec.job.clone(), JobLock { key, outputs });
     }
     if let Err(e) = lock.write(&env.workspace) {
-        eprintln!("warning: cannot write {}: {e}", super::lockfile::FILE);
+        hangar_util::errln!("warning: cannot write {}: {e}", super::lockfile::FILE);
     }
     let files: usize = records.iter().map(|(_, r)| r.outputs.len()).sum();
     if env.json {

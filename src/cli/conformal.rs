@@ -71,7 +71,7 @@ fn input_err(e: ConformalError, file: Option<&Path>) -> CliError {
 
 fn warn(warnings: &[String]) {
     for w in warnings {
-        eprintln!("warning: {w}");
+        hangar_util::errln!("warning: {w}");
     }
 }
 
@@ -104,7 +104,7 @@ fn calibrate(
         input_err(e, file)
     })?;
     if opts.seed.is_some() && !opts.randomized {
-        eprintln!("warning: --seed has no effect without --randomized");
+        hangar_util::errln!("warning: --seed has no effect without --randomized");
     }
     warn(&cal.warnings);
     let text = serde_json::to_string_pretty(&cal).map_err(|e| CliError {

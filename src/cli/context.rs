@@ -54,9 +54,10 @@ impl Env {
     /// whose memo decides every job never does.
     pub fn open_cache_deferred(&self) -> Result<Cache, CliError> {
         let mut cache = Cache::open(&self.cache_dir)?;
+        cache.hold_workspace(&self.workspace)?;
         cache.objects.mode = self.link;
         if let Some(line) = cache.recovery.describe() {
-            eprintln!("{line}");
+            hangar_util::errln!("{line}");
         }
         Ok(cache)
     }
@@ -119,7 +120,7 @@ impl Env {
     pub fn preflight(&self, p: &Pipeline) -> Result<(), CliError> {
         let found = hangar_stages::variants::preflight(p, &self.workspace);
         for w in &found.warnings {
-            eprintln!("warning: {w}");
+            hangar_util::errln!("warning: {w}");
         }
         if found.errors.is_empty() {
             return Ok(());

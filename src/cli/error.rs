@@ -32,7 +32,7 @@ impl CliError {
             }
             outln!("{obj}");
         } else {
-            eprintln!("error: {}", self.message);
+            hangar_util::errln!("error: {}", self.message);
         }
     }
 }
@@ -53,7 +53,11 @@ impl From<hangar_engine::pipeline::error::PipelineError> for CliError {
 
 impl From<hangar_engine::cache::CacheError> for CliError {
     fn from(e: hangar_engine::cache::CacheError) -> Self {
-        let kind = if matches!(e, hangar_engine::cache::CacheError::Locked { .. }) { "cache_locked" } else { "cache" };
+        let kind = match e {
+            hangar_engine::cache::CacheError::Locked { .. } => "cache_locked",
+            hangar_engine::cache::CacheError::WorkspaceLocked { .. } => "workspace_locked",
+            _ => "cache",
+        };
         CliError::new(kind, e.to_string())
     }
 }

@@ -22,6 +22,7 @@ mod error;
 pub mod lockfile;
 mod log;
 mod metrics;
+mod output;
 mod plan;
 mod predict;
 mod recorded;
@@ -44,9 +45,13 @@ pub fn main() -> i32 {
     let cli = match Cli::try_parse() {
         Ok(c) => c,
         Err(e) => {
+            // `--help > /dev/full`: the help was the point, so failing to write it fails.
             let code = if e.use_stderr() { 2 } else { 0 };
-            let _ = e.print();
-            return code;
+            let written = e.print().and_then(|()| std::io::Write::flush(&mut std::io::stdout()));
+            return match written {
+                Err(w) if code == 0 && w.kind() != std::io::ErrorKind::BrokenPipe => 2,
+                _ => code,
+            };
         }
     };
     let json = cli.json;
@@ -60,7 +65,7 @@ pub fn main() -> i32 {
         // command's own exit code stands.
         Some(e) if e.kind() == std::io::ErrorKind::BrokenPipe => code,
         Some(e) => {
-            eprintln!("error: cannot write to standard output: {e}");
+            hangar_util::errln!("error: cannot write to standard output: {e}");
             2
         }
     }
@@ -106,7 +111,7 @@ fn dispatch(cli: Cli) -> Result<i32, CliError> {
         Command::Predict { checkpoint, mesh, out, device } => predict::predict(&checkpoint, &mesh, &out, &device),
         Command::Rules { cmd } => rules::run(cmd, env.json),
         Command::Variants { aircraft, spec, count, seed, density, out } => {
-            aircraft::variants(&aircraft, &spec, count, seed, density, &out, env.json)
+            aircraft::variants(&aircraft, &spec, count as usize, seed, density, &out, env.json)
         }
         Command::Inspect { model, params, geom } => aircraft::inspect(&model, params, geom.as_deref(), env.json),
         Command::Mesh { model, out, density } => aircraft::mesh(&model, &out, density, env.json),

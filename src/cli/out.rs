@@ -3,7 +3,8 @@
 //! first write error is kept and every later write skipped; [`finish`] flushes and hands it
 //! to `cli::main`, which decides the exit: a closed pipe (EPIPE: the reader had enough) is
 //! not the command's failure, so the command's own exit code stands and nothing is said; any
-//! other error (ENOSPC on `> /dev/full`) is an error message on stderr and exit 2.
+//! other error (ENOSPC on `> /dev/full`) is an error message on stderr and exit 2. Control
+//! characters other than newline and tab are written as visible escapes.
 
 use std::io::Write;
 use std::sync::Mutex;
@@ -16,7 +17,13 @@ pub fn write_fmt(args: std::fmt::Arguments<'_>) {
     if failed.is_some() {
         return;
     }
-    if let Err(e) = std::io::stdout().lock().write_fmt(args) {
+    // Names and values from files, remotes and run records are printed: never a raw
+    // control character (a run named with terminal escapes must not drive the terminal).
+    let text = match args.as_str() {
+        Some(s) => std::borrow::Cow::Borrowed(s),
+        None => std::borrow::Cow::Owned(args.to_string()),
+    };
+    if let Err(e) = std::io::stdout().lock().write_all(hangar_util::text::terminal_safe(&text).as_bytes()) {
         *failed = Some(e);
     }
 }

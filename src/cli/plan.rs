@@ -76,7 +76,9 @@ pub fn schedule<'p>(
     let remote = env.remote()?;
     let sched = Scheduler::new(p, cache, prepared, opts, registry, executor)?.with_remote(remote);
     let mut out = rt.block_on(sched.run())?;
-    drop(rt);
+    // A built-in abandoned after a cancel or a timeout still runs on its thread; the run
+    // is over, so its end is not waited for (dropping the runtime would).
+    rt.shutdown_timeout(std::time::Duration::from_millis(100));
     if let Some(slurm) = cluster {
         slurm.close();
         out.cluster = Some(super::cluster::record(p, &out, &slurm.summary()));
@@ -89,7 +91,7 @@ pub fn schedule<'p>(
             )
         } else {
             format!(
-                "run `hangar verify` to check the object store; if the index stays unusable, delete {} (every job is then looked up afresh and runs again)",
+                "run the command again (what an interrupted write left in {} is removed at open, every intact entry kept); `hangar verify --repair` re-checks the object store",
                 env.cache_dir.join("index").display()
             )
         };

@@ -11,7 +11,9 @@ pub fn predict(checkpoint: &Path, mesh: &Path, out: &Path, device: &str) -> Resu
     let g = hangar_seg::data::load_graph(mesh, None).map_err(|x| e(x.to_string()))?;
     let probs = p.probs(&g).map_err(|x| e(x.to_string()))?;
     let stem = mesh.file_stem().map(|s| s.to_string_lossy().into_owned()).unwrap_or_else(|| "mesh".into());
-    hangar_seg::predict::write_prediction(&g, &probs, out, &stem).map_err(|x| e(x.to_string()))?;
+    super::output::write_into(out, &[checkpoint, mesh], || {
+        hangar_seg::predict::write_prediction(&g, &probs, out, &stem).map_err(|x| e(x.to_string()))
+    })?;
     outln!("{} -> {}", mesh.display(), out.join(format!("{stem}.pred.obj")).display());
     Ok(0)
 }

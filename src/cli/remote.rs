@@ -9,13 +9,16 @@ use hangar_engine::remote::gc::RemoteGc;
 use hangar_engine::remote::transfer::{Pull, RemoteRecord};
 use hangar_engine::remote::{human_bytes, Remote, RemoteSummary};
 use indicatif::{ProgressBar, ProgressStyle};
-use std::collections::HashSet;
+use std::collections::{BTreeMap, HashSet};
 use std::io::IsTerminal;
 use std::path::{Path, PathBuf};
 use std::time::Duration;
 
 /// (stage, job, key) of the lock entry's jobs, in `only`'s stages when given.
-fn locked_jobs(env: &Env, pipeline: &Path, only: &[String]) -> Result<Vec<(String, String, String)>, CliError> {
+/// A job of a `hangar.lock` entry: stage, job, key, and its output paths with their hashes.
+type LockedJob = (String, String, String, BTreeMap<String, String>);
+
+fn locked_jobs(env: &Env, pipeline: &Path, only: &[String]) -> Result<Vec<LockedJob>, CliError> {
     let p = env.load(pipeline)?;
     for s in only {
         if p.stage(s).is_none() {
@@ -42,7 +45,7 @@ fn locked_jobs(env: &Env, pipeline: &Path, only: &[String]) -> Result<Vec<(Strin
         }
         for (job, l) in js {
             if let Some(k) = &l.key {
-                jobs.push((stage.clone(), job.clone(), k.clone()));
+                jobs.push((stage.clone(), job.clone(), k.clone(), l.outputs.clone()));
             }
         }
     }
@@ -71,7 +74,7 @@ fn show(pb: &ProgressBar, s: &RemoteSummary, up: bool) {
 
 fn print_summary(env: &Env, what: serde_json::Value, line: String, s: &RemoteSummary) {
     for w in s.first_error.iter() {
-        eprintln!("warning: {w}");
+        hangar_util::errln!("warning: {w}");
     }
     if env.json {
         outln!("{what}");
@@ -86,7 +89,7 @@ pub fn push(env: &Env, pipeline: &Path, only: &[String]) -> Result<i32, CliError
     let cache = env.open_cache()?;
     let pb = bar(env, jobs.len(), "push");
     let (mut pushed, mut missing, mut failed) = (0usize, Vec::new(), 0usize);
-    for (stage, job, key) in &jobs {
+    for (stage, job, key, _) in &jobs {
         let rec = cache.job(key).map_err(|e| CliError::new("cache_index", e.to_string()))?;
         let Some(rec) = rec.filter(|r| r.outputs.iter().all(|o| cache.objects.contains(&o.hash()))) else {
             missing.push(format!("{stage}/{job}"));
@@ -107,10 +110,10 @@ pub fn push(env: &Env, pipeline: &Path, only: &[String]) -> Result<i32, CliError
     pb.finish_and_clear();
     let s = remote.summary();
     for w in remote.take_warnings() {
-        eprintln!("{w}");
+        hangar_util::errln!("{w}");
     }
     for m in &missing {
-        eprintln!("warning: {m} is not in the local cache (gc'd?); not pushed");
+        hangar_util::errln!("warning: {m} is not in the local cache (gc'd?); not pushed");
     }
     let line = format!(
         "pushed {pushed} job(s) to {}: {} new object(s), {}; {} not in the local cache, {failed} failed",
@@ -133,7 +136,7 @@ pub fn pull(env: &Env, pipeline: &Path, only: &[String]) -> Result<i32, CliError
     let pb = bar(env, jobs.len(), "pull");
     let (mut pulled, mut had, mut absent, mut damaged) = (0usize, 0usize, Vec::new(), Vec::new());
     let mut records = Vec::new();
-    for (stage, job, key) in &jobs {
+    for (stage, job, key, locked) in &jobs {
         let local = cache.job(key).map_err(|e| CliError::new("cache_index", e.to_string()))?;
         if local.as_ref().is_some_and(|r| r.outputs.iter().all(|o| cache.objects.contains(&o.hash()))) {
             had += 1;
@@ -142,6 +145,12 @@ pub fn pull(env: &Env, pipeline: &Path, only: &[String]) -> Result<i32, CliError
             continue;
         }
         match remote.pull(&cache.objects, &tmp, key, None) {
+            // The committed lock says which files the job made: a record naming any other
+            // path (`p.yaml`, `src/`) or other bytes is not this job's, whatever its key.
+            Pull::Found(e) if !same_outputs(&e.record.outputs, locked) => {
+                damaged
+                    .push(format!("{stage}/{job}: its record lists other files than {} does", super::lockfile::FILE));
+            }
             Pull::Found(e) => {
                 pulled += 1;
                 records.push((key.clone(), e.record));
@@ -170,10 +179,10 @@ pub fn pull(env: &Env, pipeline: &Path, only: &[String]) -> Result<i32, CliError
         placed += 1;
     }
     for w in remote.take_warnings() {
-        eprintln!("{w}");
+        hangar_util::errln!("{w}");
     }
     for a in &absent {
-        eprintln!("warning: the remote has no entry for {a}; `hangar run` computes it");
+        hangar_util::errln!("warning: the remote has no entry for {a}; `hangar run` computes it");
     }
     let s = remote.summary();
     let line = format!(
@@ -188,6 +197,11 @@ pub fn pull(env: &Env, pipeline: &Path, only: &[String]) -> Result<i32, CliError
     let json = serde_json::json!({ "pulled": pulled, "already_local": had, "placed": placed, "absent": absent, "damaged": damaged, "remote": s });
     print_summary(env, json, line, &s);
     Ok(if damaged.is_empty() { 0 } else { 1 })
+}
+
+/// Whether a record's outputs are exactly the files and hashes a lock entry lists.
+fn same_outputs(outputs: &[hangar_engine::cache::OutputFile], locked: &BTreeMap<String, String>) -> bool {
+    outputs.len() == locked.len() && outputs.iter().all(|o| locked.get(&o.path) == Some(&o.hash))
 }
 
 pub fn gc(env: &Env, pipelines: &[PathBuf], dry_run: bool, grace: Duration) -> Result<i32, CliError> {

@@ -30,7 +30,8 @@ pub fn report(env: &Env, path: &Path, run: Option<&str>, out: &Path) -> Result<i
     let graph = plan::planned_graph(env, &p, &cache)?;
     let input =
         report::ReportInput { pipeline: &p, graph: &graph, workspace: &env.workspace, run: record, lock_run, jobs };
-    let w = report::write(&input, &out).map_err(fail)?;
+    let protected = [env.workspace.as_path(), env.cache_dir.as_path(), path];
+    let w = report::write(&input, &out, &protected).map_err(fail)?;
     if env.json {
         outln!(
             "{}",
@@ -38,7 +39,7 @@ pub fn report(env: &Env, path: &Path, run: Option<&str>, out: &Path) -> Result<i
         );
     } else {
         for n in &w.notes {
-            eprintln!("note: {n}");
+            hangar_util::errln!("note: {n}");
         }
         outln!("wrote {} ({} images): open it in a browser", w.index.display(), w.images);
     }
@@ -54,7 +55,7 @@ pub fn compare(env: &Env, path: &Path, wanted: &[String], out: &Path) -> Result<
     let mut notes = vec![];
     for r in chosen {
         if r.pipeline != p.id {
-            eprintln!("warning: run {} is of `{}`, not `{}`", r.label(), r.pipeline, p.id);
+            hangar_util::errln!("warning: run {} is of `{}`, not `{}`", r.label(), r.pipeline, p.id);
         }
         let mut files: BTreeMap<String, BTreeMap<String, BTreeMap<String, std::path::PathBuf>>> = BTreeMap::new();
         match cache.job_set(&r.run_id).map_err(|e| CliError::new("cache", e.to_string()))? {
@@ -71,14 +72,15 @@ pub fn compare(env: &Env, path: &Path, wanted: &[String], out: &Path) -> Result<
         compared.push(ComparedRun { record: r.clone(), files });
     }
     let out = env.workspace.join(out);
-    let mut w = report::write_comparison(&p, &compared, &out).map_err(fail)?;
+    let protected = [env.workspace.as_path(), env.cache_dir.as_path(), path];
+    let mut w = report::write_comparison(&p, &compared, &out, &protected).map_err(fail)?;
     notes.append(&mut w.notes);
     if env.json {
         let ids: Vec<&str> = compared.iter().map(|c| c.record.run_id.as_str()).collect();
         outln!("{}", serde_json::json!({ "index": w.index, "runs": ids, "notes": notes }));
     } else {
         for n in &notes {
-            eprintln!("note: {n}");
+            hangar_util::errln!("note: {n}");
         }
         outln!("wrote {} ({} runs): open it in a browser", w.index.display(), compared.len());
     }
@@ -88,6 +90,7 @@ pub fn compare(env: &Env, path: &Path, wanted: &[String], out: &Path) -> Result<
 fn fail(e: ReportError) -> CliError {
     let kind = match e {
         ReportError::NoRun { .. } | ReportError::UnknownRun { .. } => "no_run",
+        ReportError::OutputDir(_) => "output_dir",
         _ => "report",
     };
     CliError::new(kind, e.to_string())

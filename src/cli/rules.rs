@@ -181,7 +181,7 @@ fn settings(
             }
             // The scripts resolve a relative IGES path against their own folder.
             let cad = LabelledCad { surfaces, iges: relative_to(&iges, &out)?, length_m: q.flow.length_m };
-            Some(rules::emit(&s, &cad, &out)?)
+            Some(super::output::write_into(&out, &[&labels, &iges], || Ok(rules::emit(&s, &cad, &out)?))?)
         }
     };
     if json {

@@ -39,7 +39,7 @@ pub fn run(env: &Env, o: RunOptions) -> Result<i32, CliError> {
             None => Err(std::io::Error::other("the run's job set was not recorded")),
         };
         if let Err(e) = locked {
-            eprintln!("warning: cannot write {}: {e}", lockfile::FILE);
+            hangar_util::errln!("warning: cannot write {}: {e}", lockfile::FILE);
         }
     }
     if env.json {
@@ -156,9 +156,9 @@ fn print_human(r: &RunRecord, out: &RunOutcome) {
         outln!("{s}: jobs known once its upstream has run");
     }
     for f in &r.failures {
-        eprintln!("error: job {} failed: {}", f.job, f.message);
+        hangar_util::errln!("error: job {} failed: {}", f.job, f.message);
         if let Some(l) = &f.log {
-            eprintln!("  log: {l}");
+            hangar_util::errln!("  log: {l}");
         }
     }
     let t = &r.jobs;

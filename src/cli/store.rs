@@ -30,6 +30,9 @@ pub fn gc(env: &Env, dry_run: bool) -> Result<i32, CliError> {
             r.job_sets_dropped
         );
     }
+    if !r.named_runs_kept.is_empty() {
+        outln!("kept the jobs of named run(s): {}", r.named_runs_kept.join(", "));
+    }
     for p in &r.pipelines_forgotten {
         outln!("forgot pipeline `{p}` (its file is gone)");
     }

@@ -37,8 +37,13 @@ impl ComparedRun {
 }
 
 /// Writes the comparison page to `<out>/index.html`, replacing what was there.
-pub fn write_comparison(p: &Pipeline, runs: &[ComparedRun], out: &Path) -> Result<Written, ReportError> {
-    super::write_with(out, |_| {
+pub fn write_comparison(
+    p: &Pipeline,
+    runs: &[ComparedRun],
+    out: &Path,
+    protected: &[&Path],
+) -> Result<Written, ReportError> {
+    super::write_with(out, protected, |_| {
         let mut notes = vec![];
         let body = [
             format!(

@@ -20,6 +20,7 @@ pub use compare::{write_comparison, ComparedRun};
 use hangar_engine::cache::runs::{Counts, RunRecord};
 use hangar_engine::pipeline::dag::StageGraph;
 use hangar_engine::pipeline::{Action, Pipeline};
+use hangar_util::output_dir;
 use html::esc;
 use std::collections::BTreeMap;
 use std::path::{Path, PathBuf};
@@ -32,6 +33,8 @@ pub enum ReportError {
     NoRun { pipeline: String },
     #[error("no run `{id}` in the cache (`hangar log` lists the runs)")]
     UnknownRun { id: String },
+    #[error(transparent)]
+    OutputDir(#[from] output_dir::OutputDirError),
 }
 
 fn io(path: &Path) -> impl FnOnce(std::io::Error) -> ReportError + '_ {
@@ -101,29 +104,43 @@ pub fn jobs_of(lock: Option<&PipelineLock>) -> (Option<String>, Vec<JobFiles>) {
 }
 
 /// Writes `<out>/index.html` and `<out>/img/*.png`, replacing a previous report there.
-pub fn write(input: &ReportInput, out: &Path) -> Result<Written, ReportError> {
-    write_with(out, |tmp| build(input, tmp, out))
+/// `out` must be new, empty or a report hangar wrote, and hold none of `protected`.
+pub fn write(input: &ReportInput, out: &Path, protected: &[&Path]) -> Result<Written, ReportError> {
+    write_with(out, protected, |tmp| build(input, tmp, out))
 }
 
 /// Writes the page `build` makes in a temporary sibling of `out` (given that folder, with
-/// its `img/`), then swaps it in for `out`.
-fn write_with(out: &Path, build: impl FnOnce(&Path) -> (String, usize, Vec<String>)) -> Result<Written, ReportError> {
+/// its `img/`), then swaps it in for `out`. Only a folder hangar made (`output_dir`) is
+/// replaced: a folder with any file hangar did not write, or one holding the workspace, is
+/// refused before anything is written.
+fn write_with(
+    out: &Path,
+    protected: &[&Path],
+    build: impl FnOnce(&Path) -> (String, usize, Vec<String>),
+) -> Result<Written, ReportError> {
+    let out = &output_dir::resolve(out);
+    output_dir::check(out, protected)?;
     let parent = out.parent().filter(|p| !p.as_os_str().is_empty()).unwrap_or(Path::new("."));
     std::fs::create_dir_all(parent).map_err(io(parent))?;
     let name = out.file_name().map(|n| n.to_string_lossy().into_owned()).unwrap_or_else(|| "report".into());
-    // Leftovers of reports killed before their rename are never taken for a report: drop them.
+    // Leftovers of reports killed before their rename are never taken for a report: drop
+    // them (only those hangar marked as its own as it made them).
     let prefix = format!(".{name}.tmp-");
     for e in std::fs::read_dir(parent).map_err(io(parent))?.flatten() {
-        if e.file_name().to_string_lossy().starts_with(&prefix) {
+        if e.file_name().to_string_lossy().starts_with(&prefix) && e.path().join(output_dir::MARKER).is_file() {
             let _ = std::fs::remove_dir_all(e.path());
         }
     }
     let tmp = parent.join(format!("{prefix}{}", std::process::id()));
     std::fs::create_dir_all(tmp.join("img")).map_err(io(&tmp))?;
+    output_dir::mark(&tmp).map_err(io(&tmp))?;
     let (page, images, notes) = build(&tmp);
     let index = tmp.join("index.html");
     std::fs::write(&index, page).map_err(io(&index))?;
+    output_dir::mark(&tmp).map_err(io(&tmp))?;
     if out.exists() {
+        // Checked again just before: a file added while the page was built stays.
+        output_dir::check(out, protected)?;
         std::fs::remove_dir_all(out).map_err(io(out))?;
     }
     std::fs::rename(&tmp, out).map_err(io(out))?;

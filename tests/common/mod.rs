@@ -87,6 +87,18 @@ impl Ws {
     }
 }
 
+/// A workspace with a two-stage chain over `in.txt` (`hello`): `a` upper-cases it into
+/// `build/a.txt`, `b` doubles that into `build/b.txt`.
+pub fn chain_ws() -> Ws {
+    let ws = Ws::new();
+    ws.write("in.txt", "hello\n");
+    ws.write(
+        "p.yaml",
+        "stages:\n  a:\n    deps: [in.txt]\n    run: tr a-z A-Z < in.txt > ${out}\n    outs: [build/a.txt]\n  b:\n    deps: [build/a.txt]\n    run: cat build/a.txt build/a.txt > ${out}\n    outs: [build/b.txt]\n",
+    );
+    ws
+}
+
 /// Copies the folder `from` to `to` (created), recursively.
 pub fn copy_tree(from: &Path, to: &Path) {
     std::fs::create_dir_all(to).unwrap();
@@ -137,4 +149,35 @@ pub fn labelled_sphere(n: usize) -> String {
         }
     }
     s
+}
+
+/// A small tmpfs, unmounted on drop; `None` where this process may not mount (not root).
+pub struct SmallDisk {
+    pub dir: tempfile::TempDir,
+}
+
+impl SmallDisk {
+    pub fn new(size: &str) -> Option<SmallDisk> {
+        let dir = tempfile::tempdir().unwrap();
+        let ok = std::process::Command::new("mount")
+            .args(["-t", "tmpfs", "-o", &format!("size={size}"), "tmpfs"])
+            .arg(dir.path())
+            .stderr(std::process::Stdio::null())
+            .status()
+            .is_ok_and(|s| s.success());
+        ok.then_some(SmallDisk { dir })
+    }
+    pub fn grow(&self, size: &str) {
+        let ok = std::process::Command::new("mount")
+            .args(["-o", &format!("remount,size={size}")])
+            .arg(self.dir.path())
+            .status();
+        assert!(ok.unwrap().success());
+    }
+}
+
+impl Drop for SmallDisk {
+    fn drop(&mut self) {
+        let _ = std::process::Command::new("umount").arg("-l").arg(self.dir.path()).status();
+    }
 }

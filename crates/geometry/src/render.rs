@@ -213,8 +213,12 @@ struct Frame {
 }
 
 /// Draws four views of `mesh` in a 2x2 grid at one common scale, with labels and a legend.
+/// The largest image side, in pixels: 8192 x 8192 is 200 MB of RGBA and z-buffer. The CLI
+/// refuses more (`--width`/`--height`); a library caller asking for more gets this.
+pub const MAX_SIDE: u32 = 8192;
+
 pub fn render_views(mesh: &TriMesh, colours: &Colouring, opts: &RenderOptions) -> Image {
-    let (width, height) = (opts.width.max(1), opts.height.max(1));
+    let (width, height) = (opts.width.clamp(1, MAX_SIDE), opts.height.clamp(1, MAX_SIDE));
     let title = opts.title.as_deref().filter(|t| !t.trim().is_empty());
     let lay = layout(width, height, title.is_some());
     let views = views();

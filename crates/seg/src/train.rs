@@ -251,6 +251,26 @@ pub fn train_with(
     log: &mut dyn Write,
     on: &mut dyn FnMut(TrainEvent),
 ) -> Result<Trained> {
+    train_until(mc, tc, train_set, val_set, device, log, on, &|| false)
+}
+
+/// The error [`train_until`] returns when `stop` asked it to.
+pub const STOPPED: &str = "training stopped on request";
+
+/// [`train_with`], asking `stop` before every step and every validation: when it says
+/// yes, training ends with [`STOPPED`] within one step (a run's ^C must not wait for the
+/// remaining epochs).
+#[allow(clippy::too_many_arguments)]
+pub fn train_until(
+    mc: &ModelConfig,
+    tc: &TrainConfig,
+    train_set: &[Graph],
+    val_set: &[Graph],
+    device: &Device,
+    log: &mut dyn Write,
+    on: &mut dyn FnMut(TrainEvent),
+    stop: &dyn Fn() -> bool,
+) -> Result<Trained> {
     if train_set.iter().all(|g| g.labelled_faces() == 0) {
         return Err(SegError("no labelled faces to train on".into()));
     }
@@ -299,6 +319,9 @@ pub fn train_with(
             if p.labelled.is_empty() {
                 continue;
             }
+            if stop() {
+                return Err(SegError(STOPPED.into()));
+            }
             let mut faces = p.labelled.clone();
             if tc.face_budget > 0 && faces.len() > tc.face_budget {
                 for k in 0..tc.face_budget {
@@ -324,6 +347,9 @@ pub fn train_with(
             step += 1;
             let (loss, acc) = (loss_sum / total as f64, correct as f64 / total as f64);
             on(TrainEvent::Step { epoch, epochs: tc.epochs, step, steps, loss, acc });
+        }
+        if stop() {
+            return Err(SegError(STOPPED.into()));
         }
         let (val_loss, val_acc) = evaluate(&model, &va, mc.features, tc.gamma, dtype, device)?;
         let m = EpochMetrics {

@@ -203,6 +203,7 @@ impl TypedBuiltin for Cadmap {
         let [(_, out)] = ctx.outs.as_slice() else { return Err(err("`cadmap` writes one directory out")) };
         std::fs::create_dir_all(out)?;
         for p in &preds {
+            ctx.cancel.check()?;
             let variant = variant_of_stem(&p.stem);
             let mesh_path =
                 meshes.get(&p.stem).ok_or_else(|| err(format!("no mesh `{}.obj` under `meshes`", p.stem)))?;

@@ -162,6 +162,7 @@ impl TypedBuiltin for Evaluate {
         let mut confusion = vec![vec![0u64; Part::NAMES.len()]; Part::NAMES.len()];
         let mut per_mesh = Vec::new();
         for p in &preds {
+            ctx.cancel.check()?;
             let sets = top1_sets(&p.probs);
             let (mut ok, mut n) = (0u64, 0u64);
             for (s, &l) in sets.iter().zip(&p.labels) {

@@ -115,6 +115,7 @@ impl TypedBuiltin for Predict {
         let mut rows = Vec::new();
         let (mut correct, mut total) = (0.0, 0usize);
         for m in &meshes {
+            ctx.cancel.check()?;
             let g = data::load_graph(&ctx.workspace.join(m), None).map_err(|e| err(e.0))?;
             let stem = g.stem();
             if !seen.insert(stem.clone()) {

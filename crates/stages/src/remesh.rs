@@ -16,7 +16,7 @@
 //! the script's docstring); a non-zero exit or `"ok": false` fails the job with its message.
 
 use crate::err;
-use hangar_engine::exec::builtin::{args, BuiltinCtx, BuiltinError, TypedBuiltin};
+use hangar_engine::exec::builtin::{args, BuiltinCtx, BuiltinError, Cancel, TypedBuiltin};
 use hangar_geometry::remesh::{quality, transfer_labels};
 use std::path::{Path, PathBuf};
 use std::time::{Duration, Instant};
@@ -71,10 +71,12 @@ fn pct_label(p: f64) -> String {
     }
 }
 
-/// Runs `cmd` to completion, killing it (and its process group) past `timeout`.
+/// Runs `cmd` to completion, killing it (and its process group) past `timeout` or once
+/// the run is stopping (`cancel`).
 fn run_with_timeout(
     mut cmd: std::process::Command,
     timeout: Option<Duration>,
+    cancel: &Cancel,
 ) -> Result<std::process::Output, BuiltinError> {
     use std::os::unix::process::CommandExt;
     cmd.process_group(0).stdout(std::process::Stdio::piped()).stderr(std::process::Stdio::piped());
@@ -109,6 +111,12 @@ fn run_with_timeout(
                 stdout: t_out.join().unwrap_or_default(),
                 stderr: t_err.join().unwrap_or_default(),
             });
+        }
+        if cancel.is_cancelled() {
+            // SAFETY: signalling the process group we created.
+            unsafe { libc::kill(-pid, libc::SIGKILL) };
+            let _ = child.wait();
+            return Err(BuiltinError::cancelled());
         }
         if timeout.is_some_and(|t| started.elapsed() > t) {
             // SAFETY: signalling the process group we created.
@@ -189,7 +197,7 @@ impl TypedBuiltin for Remesh {
             // by side for the cores.
             .env("OMP_NUM_THREADS", "1");
         let t0 = Instant::now();
-        let output = run_with_timeout(cmd, ctx.timeout)?;
+        let output = run_with_timeout(cmd, ctx.timeout, &ctx.cancel)?;
         let script_s = t0.elapsed().as_secs_f64();
         let stderr = String::from_utf8_lossy(&output.stderr);
         let result: serde_json::Value = std::fs::read(&result_path)

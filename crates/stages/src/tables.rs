@@ -582,6 +582,7 @@ mod tests {
                 log: &mut log,
                 env: &[],
                 timeout: None,
+                cancel: Default::default(),
             };
             hangar_engine::exec::builtin::Builtin::run(&hangar_engine::exec::builtin::Typed(Tables), &mut ctx)?;
             Ok((

@@ -177,8 +177,11 @@ impl TypedBuiltin for Train {
             split.test.len(),
             holdout.join(", ")
         )?;
+        let cancel = ctx.cancel.clone();
+        let stop = move || cancel.is_cancelled();
         let trained =
-            hangar_seg::train::train(&mc, &tc, &train_set, &val_set, &device, ctx.log).map_err(|e| err(e.0))?;
+            hangar_seg::train::train_until(&mc, &tc, &train_set, &val_set, &device, ctx.log, &mut |_| {}, &stop)
+                .map_err(|e| err(e.0))?;
         hangar_seg::train::write_checkpoint(&trained, &dir).map_err(|e| err(e.0))?;
         std::fs::write(dir.join("split.json"), serde_json::to_vec_pretty(&split).map_err(|e| err(e.to_string()))?)?;
         writeln!(

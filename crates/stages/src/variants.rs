@@ -53,6 +53,13 @@ impl TypedBuiltin for Variants {
         let count = args.count.unwrap_or(20);
         let seed = args.seed.unwrap_or(0);
         let density = args.density.unwrap_or(1.0);
+        // Checked here, not clamped: a density past the range was silently made 20.
+        if !(density.is_finite() && (0.1..=20.0).contains(&density)) {
+            return Err(BuiltinError(format!("`with.density`: {density} is outside 0.1-20")));
+        }
+        if count > 10_000 {
+            return Err(BuiltinError(format!("`with.count`: {count} is more than 10000 variants")));
+        }
         let [(out, dir)] = ctx.outs.as_slice() else {
             return Err(BuiltinError(
                 "`variants` writes one directory out, e.g. outs: [\"build/variants/${item.stem}/\"]".into(),
@@ -60,7 +67,9 @@ impl TypedBuiltin for Variants {
         };
         let entries = spec::read(&spec_path).map_err(|e| BuiltinError(e.to_string()))?;
         let entry = spec::for_aircraft(&entries, &aircraft).map_err(|e| BuiltinError(e.to_string()))?;
-        let written = variants::run(&aircraft, entry, count as usize, seed, &Tess::density(density), dir)
+        let cancel = ctx.cancel.clone();
+        let stop = move || cancel.is_cancelled();
+        let written = variants::run_until(&aircraft, entry, count as usize, seed, &Tess::density(density), dir, &stop)
             .map_err(|e| BuiltinError(e.to_string()))?;
         writeln!(ctx.log, "{}: {} variant(s) into {out}", ctx.job, written.len())?;
         Ok(())

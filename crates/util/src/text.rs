@@ -292,3 +292,95 @@ mod tests {
         assert!(check_yaml_depth(&quiet, MAX_YAML_DEPTH).is_ok());
     }
 }
+
+/// `s` with every control character but newline and tab written as a visible escape
+/// (`\u{1b}`): a run name, a path or a value from a file can then never move the cursor,
+/// recolour the terminal or set its title when it is printed. DEL and the C1 controls
+/// count as control characters (some terminals act on C1 alone).
+pub fn terminal_safe(s: &str) -> std::borrow::Cow<'_, str> {
+    let unsafe_char = |c: char| c.is_control() && c != '\n' && c != '\t';
+    if !s.chars().any(unsafe_char) {
+        return std::borrow::Cow::Borrowed(s);
+    }
+    let mut out = String::with_capacity(s.len() + 8);
+    for c in s.chars() {
+        if unsafe_char(c) {
+            out.push_str(&format!("\\u{{{:x}}}", c as u32));
+        } else {
+            out.push(c);
+        }
+    }
+    std::borrow::Cow::Owned(out)
+}
+
+#[cfg(test)]
+mod terminal_tests {
+    use super::terminal_safe;
+
+    #[test]
+    fn escapes_controls_but_keeps_lines_and_tabs() {
+        assert_eq!(terminal_safe("plain\tline\n"), "plain\tline\n");
+        assert_eq!(terminal_safe("a\x1b]0;pwned\x07b"), "a\\u{1b}]0;pwned\\u{7}b");
+        assert_eq!(terminal_safe("cr\rdel\x7fc1\u{9b}"), "cr\\u{d}del\\u{7f}c1\\u{9b}");
+    }
+}
+
+/// `s` with the password of every `scheme://user:password@host` in it replaced by `***`
+/// (a URL without a password keeps its user): remote URLs and the errors that quote them
+/// are printed and stored in run records, and an endpoint may carry its credentials.
+pub fn redact_credentials(s: &str) -> std::borrow::Cow<'_, str> {
+    if !s.contains("://") {
+        return std::borrow::Cow::Borrowed(s);
+    }
+    let mut out = String::with_capacity(s.len());
+    let mut rest = s;
+    let mut changed = false;
+    while let Some(i) = rest.find("://") {
+        let (head, tail) = rest.split_at(i + 3);
+        out.push_str(head);
+        // The authority ends at the first '/', '?', '#', quote or space.
+        let end = tail.find(|c: char| matches!(c, '/' | '?' | '#' | '"' | '\'' | '`') || c.is_whitespace());
+        let authority = &tail[..end.unwrap_or(tail.len())];
+        match authority.rfind('@') {
+            Some(at) => {
+                let userinfo = &authority[..at];
+                let user = userinfo.split_once(':').map_or(userinfo, |(u, _)| u);
+                if userinfo.contains(':') {
+                    out.push_str(user);
+                    out.push_str(":***");
+                    changed = true;
+                } else {
+                    out.push_str(userinfo);
+                }
+                out.push_str(&authority[at..]);
+            }
+            None => out.push_str(authority),
+        }
+        rest = &tail[authority.len()..];
+    }
+    out.push_str(rest);
+    if changed {
+        std::borrow::Cow::Owned(out)
+    } else {
+        std::borrow::Cow::Borrowed(s)
+    }
+}
+
+#[cfg(test)]
+mod redact_tests {
+    use super::redact_credentials;
+
+    #[test]
+    fn passwords_in_urls_are_replaced() {
+        assert_eq!(
+            redact_credentials("GET http://GK1:s3cr3t@127.0.0.1:3900/b/k failed"),
+            "GET http://GK1:***@127.0.0.1:3900/b/k failed"
+        );
+        assert_eq!(redact_credentials("s3://bucket/prefix"), "s3://bucket/prefix");
+        assert_eq!(
+            redact_credentials("ftp://user@host/x and https://a:b:c@h"),
+            "ftp://user@host/x and https://a:***@h"
+        );
+        assert_eq!(redact_credentials("no url here: a:b@c"), "no url here: a:b@c");
+    }
+}

@@ -27,6 +27,8 @@ pub struct GcReport {
     pub objects_kept: usize,
     /// Runs whose job sets were dropped (their records stay).
     pub job_sets_dropped: usize,
+    /// Named runs (`run --name`), whose jobs are roots: `checkout NAME` works after gc.
+    pub named_runs_kept: Vec<String>,
 }
 
 /// Whose a `latest` entry is: `<workspace>\0<pipeline>\0<job>`, or (written before
@@ -47,7 +49,7 @@ fn owner(key: &[u8]) -> Owner {
     }
 }
 
-/// Drops every job record no pipeline's latest run refers to (with the components that
+/// Drops every job record no pipeline's latest run and no named run refers to (with the components that
 /// made its key), every object no kept record names, old logs, and the job sets of runs
 /// neither named nor among the [`KEEP_RECENT_JOB_SETS`] latest. Run records stay; the kept
 /// job sets still serve `compare --stages`, and `checkout` of a run whose jobs are gone
@@ -81,6 +83,17 @@ pub fn gc(cache: &Cache, dry_run: bool) -> io::Result<GcReport> {
             referenced.insert(e.key);
         }
     }
+    // Named runs are roots too, as DVC keeps every named experiment: without this, `gc`
+    // then `checkout alpha` found 7 of its 47 jobs gone.
+    for r in cache.read_runs() {
+        let Some(name) = &r.name else { continue };
+        if let Some(set) = cache.job_set(&r.run_id).map_err(io::Error::other)? {
+            referenced.extend(set.iter().map(|(_, _, key)| key.to_string()));
+            report.named_runs_kept.push(name.clone());
+        }
+    }
+    report.named_runs_kept.sort();
+    report.named_runs_kept.dedup();
     report.pipelines_forgotten = gone.into_iter().collect();
     report.pipelines_forgotten.sort();
     report.workspaces_unseen = unseen.into_iter().collect();

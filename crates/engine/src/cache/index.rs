@@ -45,6 +45,9 @@ pub struct Trees {
     pub lock_state: sled::Tree,
     /// The stat cache ([`crate::fingerprint`]).
     pub stat: sled::Tree,
+    /// Job key -> nothing: a job published by a write-mode run whose push the remote has
+    /// not confirmed yet (a kill stopped it). The next write-mode run pushes these first.
+    pub unpushed: sled::Tree,
 }
 
 /// The trees an entry of the deferred log goes to.
@@ -181,6 +184,7 @@ impl Index {
             components: tree("components")?,
             lock_state: tree("lock_state")?,
             stat: tree("stat")?,
+            unpushed: tree("unpushed")?,
             db,
         };
         let drained = drain(&self.deferred_path(), &trees)

@@ -29,10 +29,13 @@ struct Line {
     /// the replay would not know the record is live.
     #[serde(default)]
     latest: Option<(String, LatestEntry)>,
+    /// Published by a write-mode run: its push is owed to the remote (the `unpushed` tree).
+    #[serde(default, skip_serializing_if = "std::ops::Not::not")]
+    push: bool,
 }
 
-/// One replayed job: its key, record and latest entry.
-pub type Entry = (String, JobRecord, Option<(String, LatestEntry)>);
+/// One replayed job: its key, record, latest entry, and whether its push is owed.
+pub type Entry = (String, JobRecord, Option<(String, LatestEntry)>, bool);
 
 pub struct Journal {
     path: PathBuf,
@@ -44,9 +47,16 @@ impl Journal {
         Journal { path, file: Mutex::new(None) }
     }
 
-    /// Appends the record of a finished job, with its latest entry.
-    pub fn append(&self, key: &str, record: &JobRecord, latest: Option<&(String, LatestEntry)>) -> io::Result<()> {
-        let line = Line { key: key.to_string(), record: record.clone(), latest: latest.cloned() };
+    /// Appends the record of a finished job, with its latest entry; `push`: a write-mode
+    /// run owes the remote this job.
+    pub fn append(
+        &self,
+        key: &str,
+        record: &JobRecord,
+        latest: Option<&(String, LatestEntry)>,
+        push: bool,
+    ) -> io::Result<()> {
+        let line = Line { key: key.to_string(), record: record.clone(), latest: latest.cloned(), push };
         let mut line = serde_json::to_vec(&line)?;
         line.push(b'\n');
         let mut f = self.file.lock().unwrap_or_else(|p| p.into_inner());
@@ -59,13 +69,16 @@ impl Journal {
         f.as_mut().expect("just opened").write_all(&line)
     }
 
-    /// The records in the journal (a torn last line is skipped).
+    /// The records in the journal (a torn last line is skipped, and so is a line whose
+    /// record could not be placed: `JobRecord::check_outputs`; a hand-made line naming
+    /// `.git/` never reaches the index).
     pub fn read(path: &Path) -> Vec<Entry> {
         let Ok(text) = std::fs::read(path) else { return vec![] };
         text.split(|b| *b == b'\n')
             .filter(|l| !l.is_empty())
             .filter_map(|l| serde_json::from_slice::<Line>(l).ok())
-            .map(|l| (l.key, l.record, l.latest))
+            .filter(|l| l.record.check_outputs().is_ok())
+            .map(|l| (l.key, l.record, l.latest, l.push))
             .collect()
     }
 

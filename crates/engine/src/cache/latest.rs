@@ -128,12 +128,14 @@ const COMMIT_BATCH: usize = 512;
 pub struct CommitBatch {
     records: Vec<(String, JobRecord)>,
     latest: Vec<(Vec<u8>, LatestEntry)>,
+    /// Keys whose push a write-mode run owes the remote (`unpushed`).
+    unpushed: Vec<String>,
     last: Instant,
 }
 
 impl Default for CommitBatch {
     fn default() -> Self {
-        CommitBatch { records: Vec::new(), latest: Vec::new(), last: Instant::now() }
+        CommitBatch { records: Vec::new(), latest: Vec::new(), unpushed: Vec::new(), last: Instant::now() }
     }
 }
 
@@ -149,10 +151,16 @@ impl CommitBatch {
         self.latest.push((key, entry));
     }
 
+    /// Marks `key` as owed to the remote, in the commit that records it.
+    pub fn unpushed(&mut self, key: String) {
+        self.unpushed.push(key);
+    }
+
     /// Drops what waits (the journal keeps it; the next process replays it).
     pub fn discard(&mut self) {
         self.records.clear();
         self.latest.clear();
+        self.unpushed.clear();
     }
 
     /// Commits what waits if `force`d or due; nothing waiting is nothing to do.
@@ -161,7 +169,7 @@ impl CommitBatch {
         if !(force || due) || (self.records.is_empty() && self.latest.is_empty()) {
             return Ok(());
         }
-        let r = cache.commit(&self.records, &self.latest);
+        let r = cache.commit_marked(&self.records, &self.latest, &self.unpushed);
         self.discard();
         self.last = Instant::now();
         r

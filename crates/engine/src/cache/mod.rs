@@ -33,15 +33,17 @@ use objects::{ObjectStore, PlacementLog};
 use serde::{Deserialize, Serialize};
 use std::fs::File;
 use std::io::{self, Write};
-use std::path::{Path, PathBuf};
+use std::path::{Component, Path, PathBuf};
 
 #[derive(Debug, thiserror::Error)]
 pub enum CacheError {
     #[error("the cache at {dir} is in use by another hangar process{holder}\n  help: wait for it to finish, or point this one at another cache with --cache-dir")]
     Locked { dir: PathBuf, holder: String },
+    #[error("the workspace {ws} is in use by another hangar process (with another cache)\n  help: wait for it to finish; two runs on one workspace would write each other's outputs")]
+    WorkspaceLocked { ws: PathBuf },
     #[error("cannot open the cache at {dir}: {source}")]
     Io { dir: PathBuf, source: io::Error },
-    #[error("the cache index at {dir} cannot be opened: {message}\n  help: `hangar verify` checks the object store; deleting {dir}/index forgets all cached jobs")]
+    #[error("the cache index at {dir} cannot be opened: {message}\n  help: if the disk was full, free space and run the command again (what an interrupted write leaves is removed at open, every intact entry kept); `hangar verify --repair` re-checks the object store")]
     Index { dir: PathBuf, message: String },
 }
 
@@ -88,6 +90,65 @@ pub struct JobRecord {
     pub outs: Vec<String>,
     pub outputs: Vec<OutputFile>,
     pub run: RunInfo,
+}
+
+impl JobRecord {
+    /// Whether this record can be placed at all, whoever wrote it (a remote, a journal line,
+    /// an index entry): every out is a plain workspace-relative path that no workspace
+    /// policy protects ([`protected_out`]), and every output file lies inside one out as
+    /// placing reads it, with a well-formed hash. Checked before a record from outside this
+    /// process enters the index and before a record places anything.
+    pub fn check_outputs(&self) -> Result<(), String> {
+        for out in &self.outs {
+            if let Some(why) = protected_out(out) {
+                return Err(format!("its record declares out `{out}`, {why}"));
+            }
+        }
+        for o in &self.outputs {
+            let inside =
+                !o.path.is_empty() && Path::new(&o.path).components().all(|c| matches!(c, Component::Normal(_)));
+            let covered = self.outs.iter().any(|out| self.out_holds(out, &o.path));
+            let hex = o.hash.len() == 64 && o.hash.bytes().all(|b| b.is_ascii_hexdigit());
+            if !(inside && covered && hex) {
+                return Err(format!("its record lists a bad output `{}`", o.path));
+            }
+        }
+        Ok(())
+    }
+
+    /// Whether `path` is a file that out `out` can hold as placing reads it: an out is
+    /// either one file (its own path; never for a `/` out) or a folder of files strictly
+    /// below it, never both (placing cuts the folder's name off each of its files).
+    fn out_holds(&self, out: &str, path: &str) -> bool {
+        let dir = out.trim_end_matches('/');
+        if path != dir {
+            return publish::covers(dir, path);
+        }
+        !out.ends_with('/') && !self.outputs.iter().any(|p| p.path != dir && publish::covers(dir, &p.path))
+    }
+}
+
+/// Why a workspace-relative out may never be written by hangar, if it may not: not a plain
+/// relative path below the workspace, or the workspace's own state (version control,
+/// `hangar.lock`, `.hangar.yaml`, the default cache). The pipeline checks its outs against
+/// this at load; placing checks every record against it again.
+pub fn protected_out(out: &str) -> Option<&'static str> {
+    let base = out.trim_end_matches('/');
+    let mut comps = Path::new(base).components();
+    let first = match comps.next() {
+        Some(Component::Normal(c)) => c.to_string_lossy().into_owned(),
+        _ => return Some("which is not a path below the workspace"),
+    };
+    if !Path::new(base).components().all(|c| matches!(c, Component::Normal(_))) {
+        return Some("which is not a path below the workspace");
+    }
+    let single = comps.next().is_none();
+    match first.as_str() {
+        ".git" | ".hg" | ".svn" | ".jj" => Some("which is version control's"),
+        "cache" => Some("which is hangar's cache"),
+        "hangar.lock" | ".hangar.yaml" if single => Some("which is the workspace's own hangar file"),
+        _ => None,
+    }
 }
 
 /// The latest key of a job id in a pipeline, with the named hashes that made it, so that
@@ -138,9 +199,37 @@ pub struct Cache {
     pub processes: orphans::ProcessRegistry,
     pub recovery: Recovery,
     _lock: File,
+    /// The workspace this process works on, locked ([`Cache::hold_workspace`]).
+    workspace_lock: Option<File>,
 }
 
 impl Cache {
+    /// Takes the workspace `ws` for this process, beside its cache: one hangar per workspace,
+    /// whatever cache each uses (two runs with different caches wrote each other's outputs,
+    /// and each recorded the other's bytes under its own keys). The lock is an `flock` on
+    /// the workspace folder itself: nothing is created there, and it ends with the process.
+    pub fn hold_workspace(&mut self, ws: &Path) -> Result<(), CacheError> {
+        let dir = File::open(ws).map_err(|source| CacheError::Io { dir: ws.to_path_buf(), source })?;
+        let started = std::time::Instant::now();
+        loop {
+            match dir.try_lock() {
+                Ok(()) => break,
+                // As for the cache's lock: a child between fork and exec may hold it a moment.
+                Err(std::fs::TryLockError::WouldBlock) if started.elapsed() < LOCK_GRACE => {
+                    std::thread::sleep(std::time::Duration::from_millis(10));
+                }
+                Err(std::fs::TryLockError::WouldBlock) => {
+                    return Err(CacheError::WorkspaceLocked { ws: ws.to_path_buf() })
+                }
+                Err(std::fs::TryLockError::Error(source)) => {
+                    return Err(CacheError::Io { dir: ws.to_path_buf(), source })
+                }
+            }
+        }
+        self.workspace_lock = Some(dir);
+        Ok(())
+    }
+
     /// Opens (creating) the cache at `dir`, failing fast when another process holds it.
     pub fn open(dir: &Path) -> Result<Cache, CacheError> {
         let io_err = |source| CacheError::Io { dir: dir.to_path_buf(), source };
@@ -203,6 +292,7 @@ impl Cache {
             processes,
             recovery,
             _lock: lock,
+            workspace_lock: None,
         };
         cache.recovery.jobs_replayed = cache.replay_journal()?;
         Ok(cache)
@@ -213,7 +303,7 @@ impl Cache {
     fn replay_journal(&self) -> Result<usize, CacheError> {
         let index_err = |e: &dyn std::fmt::Display| CacheError::Index { dir: self.dir.clone(), message: e.to_string() };
         let entries = Journal::read(self.journal.path());
-        let (usable, _): (Vec<journal::Entry>, Vec<_>) = entries.into_iter().partition(|(_, rec, _)| {
+        let (usable, _): (Vec<journal::Entry>, Vec<_>) = entries.into_iter().partition(|(_, rec, _, _)| {
             rec.outputs.iter().all(|o| {
                 std::fs::symlink_metadata(self.objects.path_of(&o.hash()))
                     .is_ok_and(|m| m.is_file() && m.len() == o.size)
@@ -224,12 +314,16 @@ impl Cache {
             self.index.open_now()?;
             let mut records = Vec::with_capacity(replayed);
             let mut latest = Vec::new();
-            for (key, rec, l) in usable {
+            let mut unpushed = Vec::new();
+            for (key, rec, l, push) in usable {
                 latest.extend(l.map(|(k, entry)| (k.into_bytes(), entry)));
+                if push {
+                    unpushed.push(key.clone());
+                }
                 records.push((key, rec));
             }
             // The same commit as a run's: objects made durable first, then the index.
-            self.commit(&records, &latest).map_err(|e| index_err(&e))?;
+            self.commit_marked(&records, &latest, &unpushed).map_err(|e| index_err(&e))?;
             self.flush().map_err(|e| index_err(&e))?;
         }
         self.journal.clear().map_err(|e| index_err(&e))?;
@@ -310,6 +404,17 @@ impl Cache {
     /// Makes a batch of finished work durable, in order: objects (each, or a `syncfs` for
     /// many), then index.
     pub fn commit(&self, records: &[(String, JobRecord)], latest: &[(Vec<u8>, LatestEntry)]) -> io::Result<()> {
+        self.commit_marked(records, latest, &[])
+    }
+
+    /// [`Cache::commit`], marking `unpushed` keys as owed to the remote first (sled's log
+    /// keeps its order: a record that survives a crash has its mark).
+    pub fn commit_marked(
+        &self,
+        records: &[(String, JobRecord)],
+        latest: &[(Vec<u8>, LatestEntry)],
+        unpushed: &[String],
+    ) -> io::Result<()> {
         let hashes: Vec<Hash> = records.iter().flat_map(|(_, r)| r.outputs.iter().map(OutputFile::hash)).collect();
         if hashes.len() > objects::SYNC_EACH_UP_TO {
             objects::sync_filesystem(&self.dir)?;
@@ -321,6 +426,13 @@ impl Cache {
             self.bump_generation()?;
         }
         self.index.wrote(records.len() + latest.len());
+        if !unpushed.is_empty() {
+            let mut marks = sled::Batch::default();
+            for key in unpushed {
+                marks.insert(key.as_bytes(), &[][..]);
+            }
+            self.index()?.unpushed.apply_batch(marks).map_err(io::Error::other)?;
+        }
         let mut jobs = sled::Batch::default();
         for (key, rec) in records {
             jobs.insert(key.as_bytes(), serde_json::to_vec(rec)?);
@@ -334,6 +446,28 @@ impl Cache {
         self.index()?.latest.apply_batch(lb).map_err(io::Error::other)?;
         self.index()?.components.apply_batch(cb).map_err(io::Error::other)?;
         Ok(())
+    }
+
+    /// The keys of jobs a write-mode run published whose push was never confirmed.
+    pub fn unpushed(&self) -> Result<Vec<String>, sled::Error> {
+        let mut keys = Vec::new();
+        for kv in self.index()?.unpushed.iter() {
+            let (k, _) = kv?;
+            keys.push(String::from_utf8_lossy(&k).into_owned());
+        }
+        Ok(keys)
+    }
+
+    /// The remote has these jobs now (or they are gone here): their marks go.
+    pub fn confirm_pushed(&self, keys: &[String]) -> Result<(), sled::Error> {
+        if keys.is_empty() {
+            return Ok(());
+        }
+        let mut b = sled::Batch::default();
+        for k in keys {
+            b.remove(k.as_bytes());
+        }
+        self.index()?.unpushed.apply_batch(b)
     }
 
     /// Flushes the index when it is open: a run that never opened it wrote nothing to it.
@@ -365,6 +499,7 @@ fn holder_may_be_a_child(text: &str) -> bool {
 /// Opens the sled index. sled 0.34 panics on some damaged files (a truncated segment)
 /// instead of returning an error: that is caught here and becomes the same error.
 pub(super) fn open_sled(path: &Path) -> Result<sled::Db, String> {
+    sweep_sled_temporaries(path);
     let config = sled::Config::new().path(path).cache_capacity(32 * 1024 * 1024).flush_every_ms(Some(1000));
     let hook = std::panic::take_hook();
     std::panic::set_hook(Box::new(|_| {}));
@@ -396,6 +531,22 @@ pub(super) fn open_sled(path: &Path) -> Result<sled::Db, String> {
                 .or_else(|| panic.downcast_ref::<&str>().map(|s| s.to_string()))
                 .unwrap_or_default();
             Err(format!("the index is damaged ({what})"))
+        }
+    }
+}
+
+/// Removes the snapshots sled 0.34 was writing when its process stopped
+/// (`snap.<lsn>.generating`). sled writes a snapshot into that name and renames it when
+/// whole, but its reader skips only another suffix (`.in___motion`), so a leftover (an
+/// empty one, after a full disk) was read as the newest snapshot and every later open
+/// failed "Read corrupted data". The caller holds `cache/lock`: no writer is alive.
+fn sweep_sled_temporaries(path: &Path) {
+    let Ok(entries) = std::fs::read_dir(path) else { return };
+    for e in entries.flatten() {
+        let name = e.file_name();
+        let name = name.to_string_lossy();
+        if name.starts_with("snap.") && name.ends_with(".generating") {
+            let _ = std::fs::remove_file(e.path());
         }
     }
 }

@@ -15,6 +15,7 @@ use super::objects::{ObjectStore, PlacementLog};
 use super::{JobRecord, LatestEntry, OutputFile};
 use crate::fingerprint::Fingerprinter;
 use hangar_util::atomic::{remove_any, tmp_sibling};
+use std::collections::HashSet;
 use std::io;
 use std::os::unix::fs::{MetadataExt, OpenOptionsExt, PermissionsExt};
 use std::path::{Path, PathBuf};
@@ -43,6 +44,9 @@ pub struct Publisher {
     pub placements: Arc<PlacementLog>,
     /// The workspace, canonical.
     pub ws: PathBuf,
+    /// A write-mode run: each journal line says its push is owed (a kill before the push
+    /// leaves the next write-mode run to make it).
+    pub push: bool,
 }
 
 /// Why a finished job's outs cannot be published: the job fails with this message.
@@ -80,6 +84,8 @@ pub enum PublishError {
     Place(io::Error),
     #[error("publishing panicked: {0}")]
     Panicked(String),
+    #[error("out `{out}` would replace `{rel}`, which hangar did not make\n  help: move `{rel}` away (or name another out) and run again; hangar replaces only what it wrote")]
+    NotOurs { out: String, rel: String },
 }
 
 fn link_error(rel: &str, abs: &Path) -> PublishError {
@@ -182,6 +188,7 @@ impl super::Cache {
             journal: self.journal.clone(),
             placements: self.placements.clone(),
             ws: ws.to_path_buf(),
+            push: false,
         }
     }
 }
@@ -189,11 +196,14 @@ impl super::Cache {
 impl Publisher {
     /// Moves a finished job's staged outs into the object store, journals the record that
     /// `record` builds from the manifest, then places the outs in the workspace.
+    /// `previous` lists the files this job's last record placed: those may be replaced;
+    /// anything else already at an out must be hangar's by its bytes ([`Publisher::check_owned`]).
     pub fn publish(
         &self,
         job: Staged,
         key: &str,
         latest: Option<&(String, LatestEntry)>,
+        previous: &[String],
         record: impl FnOnce(Vec<OutputFile>) -> JobRecord,
     ) -> Result<JobRecord, PublishError> {
         let mut outputs = Vec::new();
@@ -221,18 +231,60 @@ impl Publisher {
             }
         }
         let rec = record(outputs);
+        // Before the journal line: a refused placement must not leave a record that a later
+        // restore would place.
+        let known: HashSet<&str> = previous.iter().map(String::as_str).collect();
+        self.check_owned(job.outs, &known)?;
         // Best effort: without the line, a kill before the next index commit only costs a
         // re-run of this job.
-        let _ = self.journal.append(key, &rec, latest);
-        self.place(job.outs, &rec.outputs).map_err(PublishError::Place)?;
+        let _ = self.journal.append(key, &rec, latest, self.push);
+        self.place_unchecked(job.outs, &rec.outputs).map_err(PublishError::Place)?;
         Ok(rec)
+    }
+
+    /// Refuses to place `outs` over anything hangar did not make: each file already at an
+    /// out must be one of `known` (what hangar placed there), or hold bytes that are an
+    /// object of the store (hangar made them, here or elsewhere: a `pull` over a clone's
+    /// identical files). A link or special file at an out is never hangar's. Without this, a
+    /// stage whose out named an existing folder or file (`p.yaml`, a folder of the user's)
+    /// replaced it without a word.
+    pub fn check_owned(&self, outs: &[String], known: &HashSet<&str>) -> Result<(), PublishError> {
+        for out in outs {
+            let base = out.trim_end_matches('/');
+            let target = self.ws.join(base);
+            let Ok(md) = std::fs::symlink_metadata(&target) else { continue };
+            let files = if md.is_dir() {
+                walk_existing(&target, base)?
+            } else {
+                vec![(base.to_string(), target.clone(), md.file_type())]
+            };
+            for (rel, abs, ft) in files {
+                if known.contains(rel.as_str()) {
+                    continue;
+                }
+                let ours = ft.is_file() && hash_file(&abs).is_ok_and(|h| self.objects.contains(&h));
+                if !ours {
+                    return Err(PublishError::NotOurs { out: base.to_string(), rel });
+                }
+            }
+        }
+        Ok(())
     }
 
     /// Places the recorded files of `outs` into the workspace, atomically per out: a file
     /// by rename over the old one, a directory built beside the old one and swapped in.
     /// Every object is checked on the way; a corrupt one fails the placement (see
     /// `CorruptObject`) and nothing of that out changes.
+    /// A record's own files count as hangar's (it placed them before: restoring, pulling
+    /// by the lock, checking a run out); anything else at an out is checked
+    /// ([`Publisher::check_owned`]).
     pub fn place(&self, outs: &[String], outputs: &[OutputFile]) -> std::io::Result<()> {
+        let known: HashSet<&str> = outputs.iter().map(|o| o.path.as_str()).collect();
+        self.check_owned(outs, &known).map_err(std::io::Error::other)?;
+        self.place_unchecked(outs, outputs)
+    }
+
+    fn place_unchecked(&self, outs: &[String], outputs: &[OutputFile]) -> std::io::Result<()> {
         let r = self.place_all(outs, outputs);
         if r.is_err() {
             self.placements.mark_unclean();
@@ -242,6 +294,13 @@ impl Publisher {
 
     fn place_all(&self, outs: &[String], outputs: &[OutputFile]) -> std::io::Result<()> {
         let (ws, fp) = (&self.ws, &self.fingerprints);
+        // Whoever made the record (a remote, a journal line, a checkout), it never writes
+        // over version control, the workspace's hangar files or the cache.
+        for out in outs {
+            if let Some(why) = super::protected_out(out) {
+                return Err(std::io::Error::other(format!("refusing to place out `{out}`, {why}")));
+            }
+        }
         for out in outs {
             let base = out.trim_end_matches('/');
             let target = ws.join(base);
@@ -283,6 +342,35 @@ impl Publisher {
         }
         Ok(())
     }
+}
+
+/// What is already at an existing out folder, without following links: (relative path,
+/// path, type) of every entry that is not a folder.
+fn walk_existing(dir: &Path, base: &str) -> Result<Vec<(String, PathBuf, std::fs::FileType)>, PublishError> {
+    let mut out = Vec::new();
+    let mut stack = vec![(dir.to_path_buf(), base.to_string())];
+    while let Some((abs, rel)) = stack.pop() {
+        let read_dir = |source| PublishError::ReadDir { rel: rel.clone(), source };
+        for entry in std::fs::read_dir(&abs).map_err(read_dir)? {
+            let entry = entry.map_err(read_dir)?;
+            let child = format!("{rel}/{}", entry.file_name().to_string_lossy());
+            let ft = entry.file_type().map_err(PublishError::EntryType)?;
+            if ft.is_dir() {
+                stack.push((entry.path(), child));
+            } else {
+                out.push((child, entry.path(), ft));
+            }
+        }
+    }
+    Ok(out)
+}
+
+/// blake3 of a regular file, opened without following a link.
+fn hash_file(p: &Path) -> io::Result<blake3::Hash> {
+    let mut f = std::fs::OpenOptions::new().read(true).custom_flags(libc::O_NOFOLLOW).open(p)?;
+    let mut h = blake3::Hasher::new();
+    h.update_reader(&mut f)?;
+    Ok(h.finalize())
 }
 
 /// Whether recorded output path `o` belongs to out `base` (the file, or a file under it).

@@ -32,11 +32,46 @@ pub struct BuiltinCtx<'a> {
     pub env: &'a [(String, String)],
     /// The job's time limit: a kind that starts a subprocess kills it when this passes.
     pub timeout: Option<std::time::Duration>,
+    /// Set when the run is stopping (^C, SIGTERM): a kind asks it between its steps
+    /// (meshes, epochs, batches) and returns [`BuiltinError::cancelled`], and kills a
+    /// subprocess it waits for. The executor gives a kind 2 s to notice.
+    pub cancel: Cancel,
+}
+
+/// A run's stop request, shared by the executor and every built-in it runs.
+#[derive(Debug, Clone, Default)]
+pub struct Cancel(Arc<std::sync::atomic::AtomicBool>);
+
+impl Cancel {
+    pub fn cancel(&self) {
+        self.0.store(true, std::sync::atomic::Ordering::SeqCst);
+    }
+
+    pub fn is_cancelled(&self) -> bool {
+        self.0.load(std::sync::atomic::Ordering::SeqCst)
+    }
+
+    /// `Err(BuiltinError::cancelled())` once the run is stopping: `ctx.cancel.check()?`
+    /// between a kind's steps.
+    pub fn check(&self) -> Result<(), BuiltinError> {
+        if self.is_cancelled() {
+            Err(BuiltinError::cancelled())
+        } else {
+            Ok(())
+        }
+    }
 }
 
 #[derive(Debug, thiserror::Error)]
 #[error("{0}")]
 pub struct BuiltinError(pub String);
+
+impl BuiltinError {
+    /// What a kind returns when it stopped because the run is stopping.
+    pub fn cancelled() -> BuiltinError {
+        BuiltinError("cancelled: the run is stopping".into())
+    }
+}
 
 impl From<std::io::Error> for BuiltinError {
     fn from(e: std::io::Error) -> Self {

@@ -169,7 +169,7 @@ fn create(root: &Path, python: &str, hash: &str, requirements: &Path, quiet: boo
         std::fs::remove_dir_all(&dir).map_err(io_err("remove the incomplete environment", &dir))?;
     }
     if !quiet {
-        eprintln!(
+        hangar_util::errln!(
             "hangar: creating the Python environment for {} in {} (first use: pip install may take a few minutes)",
             requirements.display(),
             dir.display()
@@ -208,7 +208,7 @@ fn create(root: &Path, python: &str, hash: &str, requirements: &Path, quiet: boo
         .and_then(|_| std::fs::rename(&tmp, dir.join(MARKER)))
         .map_err(io_err("finish", &dir))?;
     if !quiet {
-        eprintln!("hangar: Python environment ready in {:.0}s", started.elapsed().as_secs_f64());
+        hangar_util::errln!("hangar: Python environment ready in {:.0}s", started.elapsed().as_secs_f64());
     }
     Ok(dir)
 }

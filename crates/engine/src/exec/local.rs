@@ -1,7 +1,7 @@
 //! The local executor: shell jobs as `sh` processes in their own process group (killed as
 //! a group on timeout or cancel), built-in kinds on tokio's blocking threads.
 
-use super::builtin::{BuiltinCtx, Registry};
+use super::builtin::{BuiltinCtx, Cancel, Registry};
 use super::{Attempt, BoxFuture, Executor, JobAction, JobSpec, Outcome};
 use crate::cache::orphans::ProcessRegistry;
 use std::collections::HashSet;
@@ -21,6 +21,21 @@ pub struct LocalExecutor {
     /// one is killed.
     processes: Option<ProcessRegistry>,
     watchdog: std::sync::Once,
+    /// Set by [`Executor::cancel_all`]: the built-ins in flight see it in their context.
+    cancel: Cancel,
+    /// Set by [`Executor::kill_all`]: built-ins are no longer waited for.
+    killed: Cancel,
+}
+
+/// How long a cancelled built-in is waited for before its attempt is given up (its thread
+/// is abandoned; the kinds check their cancel token between steps well within this).
+const BUILTIN_GRACE: std::time::Duration = std::time::Duration::from_secs(2);
+
+/// Resolves once `c` is set (polled: a stop request is rare and 50 ms is soon enough).
+async fn set(c: &Cancel) {
+    while !c.is_cancelled() {
+        tokio::time::sleep(std::time::Duration::from_millis(50)).await;
+    }
 }
 
 impl LocalExecutor {
@@ -31,6 +46,8 @@ impl LocalExecutor {
             host: crate::cache::hostname(),
             processes: None,
             watchdog: std::sync::Once::new(),
+            cancel: Cancel::default(),
+            killed: Cancel::default(),
         }
     }
 
@@ -189,7 +206,7 @@ async fn copy_stderr(mut pipe: tokio::process::ChildStderr, mut log: File) -> St
     StderrCopy { tail, log_failed }
 }
 
-fn run_builtin(registry: &Registry, spec: &JobSpec, kind: &str, with: &serde_json::Value) -> Outcome {
+fn run_builtin(registry: &Registry, spec: &JobSpec, kind: &str, with: &serde_json::Value, cancel: Cancel) -> Outcome {
     let Some(b) = registry.get(kind) else { return failed(format!("unknown built-in kind `{kind}`")) };
     let mut log = match File::create(&spec.log_out) {
         Ok(f) => f,
@@ -205,9 +222,11 @@ fn run_builtin(registry: &Registry, spec: &JobSpec, kind: &str, with: &serde_jso
         log: &mut log,
         env: &spec.env,
         timeout: spec.timeout,
+        cancel: cancel.clone(),
     };
     match b.run(&mut ctx) {
         Ok(()) => Outcome::Success,
+        Err(_) if cancel.is_cancelled() => Outcome::Cancelled,
         Err(e) => {
             if let Ok(mut f) = std::fs::OpenOptions::new().append(true).open(&spec.log_err) {
                 let _ = writeln!(f, "{e}");
@@ -233,20 +252,34 @@ impl Executor for LocalExecutor {
         let registry = self.registry.clone();
         let host = self.host.clone();
         let processes = self.processes.clone();
+        let (cancel, killed) = (self.cancel.clone(), self.killed.clone());
         Box::pin(async move {
             let outcome = match spec.action.clone() {
                 JobAction::Shell { script } => run_shell(spec, script, running, processes).await,
                 JobAction::Builtin { kind, with } => {
                     let timeout = spec.timeout;
-                    let task = tokio::task::spawn_blocking(move || run_builtin(&registry, &spec, &kind, &with));
-                    // A built-in runs on a thread that cannot be killed: on timeout its
-                    // staging output is abandoned and the thread finishes on its own.
-                    match timeout {
-                        Some(t) => match tokio::time::timeout(t, task).await {
-                            Ok(r) => r.unwrap_or_else(|e| failed(format!("the built-in panicked: {e}"))),
-                            Err(_) => Outcome::TimedOut,
-                        },
-                        None => task.await.unwrap_or_else(|e| failed(format!("the built-in panicked: {e}"))),
+                    let c = cancel.clone();
+                    let mut task = tokio::task::spawn_blocking(move || run_builtin(&registry, &spec, &kind, &with, c));
+                    let panicked = |e: tokio::task::JoinError| failed(format!("the built-in panicked: {e}"));
+                    let limit = async {
+                        match timeout {
+                            Some(t) => tokio::time::sleep(t).await,
+                            None => std::future::pending().await,
+                        }
+                    };
+                    // A built-in runs on a thread that cannot be killed: on timeout, or when
+                    // it does not notice a cancel within the grace, its staging output is
+                    // abandoned and the thread finishes on its own.
+                    tokio::select! {
+                        r = &mut task => r.unwrap_or_else(panicked),
+                        _ = limit => Outcome::TimedOut,
+                        _ = set(&cancel) => {
+                            tokio::select! {
+                                r = &mut task => r.unwrap_or_else(panicked),
+                                _ = tokio::time::sleep(BUILTIN_GRACE) => Outcome::Cancelled,
+                                _ = set(&killed) => Outcome::Cancelled,
+                            }
+                        }
                     }
                 }
             };
@@ -255,8 +288,17 @@ impl Executor for LocalExecutor {
     }
 
     fn cancel_all(&self) {
+        self.cancel.cancel();
         for pid in self.running.lock().unwrap().iter() {
             kill_group(*pid, libc::SIGTERM);
+        }
+    }
+
+    fn kill_all(&self) {
+        self.cancel.cancel();
+        self.killed.cancel();
+        for pid in self.running.lock().unwrap().iter() {
+            kill_group(*pid, libc::SIGKILL);
         }
     }
 }

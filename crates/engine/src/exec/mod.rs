@@ -97,8 +97,13 @@ pub trait Executor: Send + Sync {
     /// run (which lives as long as the process): a run with nothing to execute pays none
     /// of what this sets up.
     fn prepare(&self) {}
-    /// Stops every job in flight (Ctrl-C, SIGTERM).
+    /// Stops every job in flight (Ctrl-C, SIGTERM): each is asked to stop and given a
+    /// moment to.
     fn cancel_all(&self);
+    /// Stops every job in flight now (a second Ctrl-C or SIGTERM): nothing waits.
+    fn kill_all(&self) {
+        self.cancel_all()
+    }
 }
 
 /// Resolves when `sig` delivers (a SIGTERM handler), never when there is none.

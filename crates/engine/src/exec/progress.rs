@@ -56,11 +56,11 @@ impl Progress {
             Progress::Bars { bars, .. } => {
                 bars[stage].inc(1);
                 if what == "failed" {
-                    bars[stage].set_message(format!("{job} failed"));
+                    bars[stage].set_message(format!("{} failed", hangar_util::text::terminal_safe(job)));
                 }
             }
-            Progress::Lines if what == "ran" || what == "failed" => eprintln!("[{what}] {job} ({secs:.2}s)"),
-            Progress::Lines if what == "restored" => eprintln!("[restored] {job}"),
+            Progress::Lines if what == "ran" || what == "failed" => hangar_util::errln!("[{what}] {job} ({secs:.2}s)"),
+            Progress::Lines if what == "restored" => hangar_util::errln!("[restored] {job}"),
             _ => {}
         }
     }
@@ -68,11 +68,11 @@ impl Progress {
     pub fn message(&self, text: &str) {
         match self {
             Progress::Bars { multi, .. } => {
-                let _ = multi.println(text);
+                let _ = multi.println(hangar_util::text::terminal_safe(text));
             }
             // Quiet (--json) silences the per-job lines, not what the user must know:
             // stdout holds the JSON, stderr stays free.
-            Progress::Lines | Progress::Quiet => eprintln!("{text}"),
+            Progress::Lines | Progress::Quiet => hangar_util::errln!("{text}"),
         }
     }
 

@@ -8,6 +8,7 @@ pub mod dag;
 pub mod error;
 pub mod overrides;
 pub use hangar_util::locate;
+mod outs_check;
 pub mod schema;
 pub mod template;
 mod with_check;
@@ -306,6 +307,7 @@ pub fn parse_with(
     for (i, m) in raw.metrics.iter().enumerate() {
         check_rel_path(m).map_err(|msg| ctx.err(format!("metrics[{i}]"), msg))?;
     }
+    outs_check::check(&ctx, &id, &inputs, &stages)?;
     let p = Pipeline { file: file.to_path_buf(), id, name, params, inputs, stages, metrics: raw.metrics, locator };
     dag::StageGraph::new(&p, &[])?;
     Ok(p)

@@ -5,6 +5,7 @@
 //! `~/.aws/credentials` (and its region and endpoint in `~/.aws/config`).
 
 use super::RemoteError;
+use hangar_util::text::redact_credentials;
 use object_store::aws::AmazonS3Builder;
 use object_store::local::LocalFileSystem;
 use object_store::{BackoffConfig, ClientOptions, ObjectStore, RetryConfig};
@@ -152,9 +153,17 @@ fn retry() -> RetryConfig {
     }
 }
 
-/// The store a URL names, and the prefix of every path inside it.
-pub(crate) fn build_store(url: &str) -> Result<(Arc<dyn ObjectStore>, String), RemoteError> {
-    let bad = |message: String, help: &str| RemoteError::Config { url: url.to_string(), message, help: help.into() };
+/// The store a URL names, the prefix of every path inside it, and for a `file://` remote
+/// its folder (read entries are checked to be regular files there first).
+pub(crate) type Built = (Arc<dyn ObjectStore>, String, Option<PathBuf>);
+
+/// Builds the store `url` names (see [`Built`]).
+pub(crate) fn build_store(url: &str) -> Result<Built, RemoteError> {
+    let bad = |message: String, help: &str| RemoteError::Config {
+        url: redact_credentials(url).into_owned(),
+        message: redact_credentials(&message).into_owned(),
+        help: help.into(),
+    };
     if let Some(rest) = url.strip_prefix("file://") {
         let path = Path::new(rest);
         if !path.is_absolute() {
@@ -164,7 +173,7 @@ pub(crate) fn build_store(url: &str) -> Result<(Arc<dyn ObjectStore>, String), R
             .map_err(|e| bad(format!("cannot create {}: {e}", path.display()), "use a folder this user can write"))?;
         let store = LocalFileSystem::new_with_prefix(path)
             .map_err(|e| bad(e.to_string(), "use a folder this user can read"))?;
-        return Ok((Arc::new(store), String::new()));
+        return Ok((Arc::new(store), String::new(), Some(path.to_path_buf())));
     }
     if let Some(rest) = url.strip_prefix("s3://") {
         let (bucket, prefix) = rest.split_once('/').unwrap_or((rest, ""));
@@ -184,7 +193,7 @@ pub(crate) fn build_store(url: &str) -> Result<(Arc<dyn ObjectStore>, String), R
         let store = b.build().map_err(|e| {
             bad(e.to_string(), "set AWS_REGION (and AWS_ENDPOINT_URL for a server other than AWS) and credentials")
         })?;
-        return Ok((Arc::new(store), prefix.trim_matches('/').to_string()));
+        return Ok((Arc::new(store), prefix.trim_matches('/').to_string(), None));
     }
     Err(bad(
         "unsupported scheme".into(),

@@ -43,6 +43,12 @@ impl Remote {
                     report.records_kept += 1;
                     report.too_young += usize::from(young && !keep.contains(&key));
                     // A kept record's objects are live (a young one's too: it may be in use).
+                    // A FIFO or link in a file:// remote is never read (it would block).
+                    if super::transfer::refuse_local(&shared, &meta.location).is_some()
+                        || meta.size > super::transfer::MAX_RECORD_BYTES
+                    {
+                        continue;
+                    }
                     let bytes = store.get(&meta.location).await.map_err(net)?.bytes().await.map_err(net)?;
                     if let Ok(r) = serde_json::from_slice::<RemoteRecord>(&bytes) {
                         referenced.extend(r.record.outputs.into_iter().map(|o| o.hash));

@@ -25,6 +25,7 @@ pub mod transfer;
 
 pub use config::{RemoteConfig, RemoteMode};
 
+use hangar_util::text::redact_credentials;
 use object_store::path::Path as StorePath;
 use object_store::ObjectStore;
 use serde::{Deserialize, Serialize};
@@ -158,6 +159,9 @@ impl Layout {
 pub(crate) struct Shared {
     pub url: String,
     pub store: Arc<dyn ObjectStore>,
+    /// A `file://` remote's folder: what is read there must be a regular file (a FIFO
+    /// would block the reader for ever, a link could read anything).
+    pub local_root: Option<std::path::PathBuf>,
     pub layout: Layout,
     pub counters: Counters,
     /// Network failures in a row (lookups and pushes alike); at [`BREAKER`] the remote is
@@ -168,6 +172,8 @@ pub(crate) struct Shared {
     bad_objects: Mutex<HashSet<String>>,
     /// Warnings not yet shown (the scheduler prints them between batches).
     warnings: Mutex<Vec<String>>,
+    /// Keys whose push (objects, then record) completed, not yet taken by the caller.
+    pub(crate) pushed: Mutex<Vec<String>>,
 }
 
 fn lock<T>(m: &Mutex<T>) -> std::sync::MutexGuard<'_, T> {
@@ -199,7 +205,7 @@ impl Shared {
     }
 
     pub fn warn(&self, w: String) {
-        lock(&self.warnings).push(w);
+        lock(&self.warnings).push(redact_credentials(&w).into_owned());
     }
 
     pub fn mark_bad_object(&self, hash: &str) {
@@ -213,7 +219,7 @@ impl Shared {
     /// Maps an object_store failure onto what the caller does with it.
     pub fn classify(&self, e: &object_store::Error) -> RemoteError {
         let url = self.url.clone();
-        let message = error_chain(e);
+        let message = redact_credentials(&error_chain(e)).into_owned();
         let auth =
             matches!(e, object_store::Error::Unauthenticated { .. } | object_store::Error::PermissionDenied { .. })
                 || {
@@ -258,34 +264,37 @@ impl Drop for Remote {
 impl Remote {
     /// Opens the remote `cfg` names (nothing is sent yet).
     pub fn open(cfg: &RemoteConfig) -> Result<Remote, RemoteError> {
-        let (store, prefix) = config::build_store(&cfg.url)?;
+        let (store, prefix, local_root) = config::build_store(&cfg.url)?;
         let rt = tokio::runtime::Builder::new_multi_thread()
             .worker_threads(2)
             .thread_name("hangar-remote")
             .enable_all()
             .build()
             .map_err(|e| RemoteError::Other {
-                url: cfg.url.clone(),
+                url: redact_credentials(&cfg.url).into_owned(),
                 message: format!("cannot start a runtime: {e}"),
             })?;
         Ok(Remote {
             mode: cfg.mode,
             shared: Arc::new(Shared {
-                url: cfg.url.clone(),
+                url: redact_credentials(&cfg.url).into_owned(),
                 store,
+                local_root,
                 layout: Layout { prefix },
                 counters: Counters::default(),
                 failures_in_a_row: AtomicU32::new(0),
                 first_error: Mutex::new(None),
                 bad_objects: Mutex::new(HashSet::new()),
                 warnings: Mutex::new(Vec::new()),
+                pushed: Mutex::new(Vec::new()),
             }),
             rt: Some(rt),
             pushes: Mutex::new(Vec::new()),
         })
     }
 
-    /// The remote's URL, as configured.
+    /// The remote's URL, as configured, with any password in it replaced by `***` (it is
+    /// printed and stored in run records).
     pub fn url(&self) -> &str {
         &self.shared.url
     }
@@ -332,6 +341,11 @@ impl Remote {
     /// Warnings since last asked.
     pub fn take_warnings(&self) -> Vec<String> {
         std::mem::take(&mut *lock(&self.shared.warnings))
+    }
+
+    /// The keys pushed since last asked (their `unpushed` marks may go).
+    pub fn take_pushed(&self) -> Vec<String> {
+        std::mem::take(&mut *lock(&self.shared.pushed))
     }
 
     /// Waits for the background pushes started so far.

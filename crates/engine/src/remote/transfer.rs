@@ -2,7 +2,7 @@
 //! its objects (each checked against its blake3 and size before it enters the local
 //! store), and pushing it (objects first, the record last and create-only).
 
-use super::{Remote, RemoteError, Shared};
+use super::{lock, Remote, RemoteError, Shared};
 use crate::cache::objects::ObjectStore as LocalObjects;
 use crate::cache::JobRecord;
 use futures::StreamExt;
@@ -10,7 +10,7 @@ use object_store::{ObjectStoreExt, PutMode, PutOptions, PutPayload};
 use serde::{Deserialize, Serialize};
 use std::collections::HashSet;
 use std::io::Write;
-use std::path::{Component, Path, PathBuf};
+use std::path::{Path, PathBuf};
 use std::sync::atomic::Ordering;
 use std::sync::Arc;
 
@@ -55,27 +55,7 @@ impl RemoteRecord {
                 return Err("its record declares other outs than this job".into());
             }
         }
-        for o in &self.record.outputs {
-            let inside = Path::new(&o.path).components().all(|c| matches!(c, Component::Normal(_)));
-            let covered = self.record.outs.iter().any(|out| self.out_holds(out, &o.path));
-            let hex = o.hash.len() == 64 && o.hash.bytes().all(|b| b.is_ascii_hexdigit());
-            if !(inside && covered && hex) {
-                return Err(format!("its record lists a bad output `{}`", o.path));
-            }
-        }
-        Ok(())
-    }
-
-    /// Whether `path` is a file that out `out` can hold as placing reads it: an out is
-    /// either one file (its own path; never for a `/` out) or a folder of files strictly
-    /// below it, never both (placing cuts the folder's name off each of its files).
-    fn out_holds(&self, out: &str, path: &str) -> bool {
-        let dir = out.trim_end_matches('/');
-        if path != dir {
-            return crate::cache::publish::covers(dir, path);
-        }
-        !out.ends_with('/')
-            && !self.record.outputs.iter().any(|p| p.path != dir && crate::cache::publish::covers(dir, &p.path))
+        self.record.check_outputs()
     }
 }
 
@@ -90,21 +70,58 @@ enum Fetched {
 /// Names downloads apart: two jobs may pull the same object at once.
 static PART: std::sync::atomic::AtomicU64 = std::sync::atomic::AtomicU64::new(0);
 
-async fn get_record(shared: &Shared, key: &str) -> Result<Option<bytes::Bytes>, object_store::Error> {
-    match shared.store.get(&shared.layout.record(key)).await {
-        Ok(r) => Ok(Some(r.bytes().await?)),
-        Err(object_store::Error::NotFound { .. }) => Ok(None),
+/// The largest record read: a record lists one job's outputs (10^5 files is ~15 MB).
+pub(crate) const MAX_RECORD_BYTES: u64 = 64 << 20;
+
+/// What reading one remote entry gave.
+enum Got {
+    Missing,
+    Bytes(bytes::Bytes),
+    /// Present but not taken (not a regular file, too large): why.
+    Refused(String),
+}
+
+/// On a `file://` remote, why `path` must not be read, if it must not: anything but a
+/// regular file (a FIFO blocks its reader for ever; a link or a device reads elsewhere).
+pub(crate) fn refuse_local(shared: &Shared, path: &object_store::path::Path) -> Option<String> {
+    let root = shared.local_root.as_ref()?;
+    match std::fs::symlink_metadata(root.join(path.as_ref())) {
+        Ok(md) if md.file_type().is_file() => None,
+        Ok(_) => Some(format!("`{path}` on the remote is not a regular file")),
+        Err(_) => None,
+    }
+}
+
+async fn get_record(shared: &Shared, key: &str) -> Result<Got, object_store::Error> {
+    let path = shared.layout.record(key);
+    if let Some(why) = refuse_local(shared, &path) {
+        return Ok(Got::Refused(why));
+    }
+    match shared.store.get(&path).await {
+        Ok(r) if r.meta.size > MAX_RECORD_BYTES => {
+            Ok(Got::Refused(format!("its record is {} bytes (at most {MAX_RECORD_BYTES})", r.meta.size)))
+        }
+        Ok(r) => Ok(Got::Bytes(r.bytes().await?)),
+        Err(object_store::Error::NotFound { .. }) => Ok(Got::Missing),
         Err(e) => Err(e),
     }
 }
 
 /// Streams object `hash` into the new file `dest`, hashing on the way.
 async fn download(shared: &Shared, hash: &str, size: u64, dest: &Path) -> Result<Fetched, object_store::Error> {
-    let r = match shared.store.get(&shared.layout.object(hash)).await {
+    let path = shared.layout.object(hash);
+    if let Some(why) = refuse_local(shared, &path) {
+        return Ok(Fetched::Damaged(why));
+    }
+    let r = match shared.store.get(&path).await {
         Ok(r) => r,
         Err(object_store::Error::NotFound { .. }) => return Ok(Fetched::Damaged(format!("object {hash} is missing"))),
         Err(e) => return Err(e),
     };
+    // Bounded by what the record says: a larger object is not read at all.
+    if r.meta.size != size {
+        return Ok(Fetched::Damaged(format!("object {hash} is {} bytes, expected {size}", r.meta.size)));
+    }
     let mut f = match std::fs::OpenOptions::new().write(true).create_new(true).open(dest) {
         Ok(f) => f,
         Err(e) => return Ok(Fetched::Local(e)),
@@ -145,10 +162,14 @@ impl Remote {
         let (s, k) = (shared.clone(), key.to_string());
         let got = self.block(async move { get_record(&s, &k).await }).and_then(|r| r.map_err(|e| shared.classify(&e)));
         let bytes = match got {
-            Ok(Some(b)) => b,
-            Ok(None) => {
+            Ok(Got::Bytes(b)) => b,
+            Ok(Got::Missing) => {
                 shared.succeeded();
                 return Pull::Miss;
+            }
+            Ok(Got::Refused(why)) => {
+                shared.succeeded();
+                return self.damaged(key, why);
             }
             Err(e) => {
                 shared.failed(&e);
@@ -283,8 +304,11 @@ impl Remote {
             });
         }
         let (shared, objects) = (self.shared.clone(), objects.clone());
+        let key = entry.key.clone();
         let r = self.block(async move { push_job(&shared, &objects, entry).await })?;
-        note_push(&self.shared, r)
+        note_push(&self.shared, r)?;
+        lock(&self.shared.pushed).push(key);
+        Ok(())
     }
 
     /// [`Remote::push`] in the background (the run goes on; [`Remote::wait_pushes`] waits).
@@ -298,8 +322,11 @@ impl Remote {
                 shared.counters.push_failed.fetch_add(1, Ordering::Relaxed);
                 return;
             }
+            let key = entry.key.clone();
             let r = push_job(&shared, &objects, entry).await;
-            let _ = note_push(&shared, r);
+            if note_push(&shared, r).is_ok() {
+                lock(&shared.pushed).push(key);
+            }
         });
     }
 }

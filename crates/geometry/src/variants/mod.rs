@@ -38,6 +38,9 @@ pub enum VariantError {
     /// The geometry has non-finite points: nothing is written.
     #[error("{0}")]
     NonFinite(String),
+    /// The caller asked [`run_until`] to stop.
+    #[error("stopped on request")]
+    Stopped,
 }
 
 /// A resolved spec parameter.
@@ -473,12 +476,29 @@ pub fn run(
     tess: &Tess,
     dir: &Path,
 ) -> Result<Vec<Written>, VariantError> {
+    run_until(aircraft, spec, count, seed, tess, dir, &|| false)
+}
+
+/// [`run`], asking `stop` before each variant: when it says yes, the run ends with
+/// [`VariantError::Stopped`] (the variants written so far stay on disk).
+pub fn run_until(
+    aircraft: &Path,
+    spec: &SpecEntry,
+    count: usize,
+    seed: u64,
+    tess: &Tess,
+    dir: &Path,
+    stop: &dyn Fn() -> bool,
+) -> Result<Vec<Written>, VariantError> {
     let model = crate::geom::load(aircraft)?;
     let plan = plan(&model, spec)?;
     let key = aircraft.file_name().map(|s| s.to_string_lossy().into_owned()).unwrap_or_default();
     let stem_base = aircraft.file_stem().map(|s| s.to_string_lossy().into_owned()).unwrap_or_default();
     let mut out = Vec::new();
     for index in 0..=count {
+        if stop() {
+            return Err(VariantError::Stopped);
+        }
         let v = generate(&model, &plan, seed, &key, index, tess)?;
         out.push(write(&v, &plan, &key, seed, dir, &format!("{stem_base}-v{index:03}"))?);
     }

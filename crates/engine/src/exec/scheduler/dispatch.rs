@@ -4,6 +4,7 @@
 //! success its outs published. The task reports a [`Finished`] back to the coordinator.
 
 use super::error::JobError;
+use super::input_guard::InputGuard;
 use super::plan::{vars, JobId, Node};
 use crate::cache::publish::{PublishError, Publisher, Staged};
 use crate::cache::{JobRecord, LatestEntry, RunInfo};
@@ -130,19 +131,45 @@ pub struct Dispatch {
     pub key: String,
     /// The job's latest-key entry, journalled with its record.
     pub latest: Option<(String, LatestEntry)>,
+    /// The files this job's last record placed (they may be replaced).
+    pub previous: Vec<String>,
+    /// The key's input files with their hashes: held still across the attempt
+    /// ([`InputGuard`]).
+    pub inputs: Vec<(String, crate::fingerprint::Hash)>,
     pub outs: Vec<String>,
     pub attempts: u32,
     pub run_id: String,
     pub executor: Arc<dyn Executor>,
     pub publisher: Publisher,
     pub envs: Arc<EnvManager>,
+    /// For the parts of files a built-in reads ([`InputGuard::before`]).
+    pub registry: Arc<crate::exec::builtin::Registry>,
 }
 
 impl Dispatch {
     /// Carries out the attempt and cleans its staging directory.
     pub async fn run(self) -> Finished {
-        let Dispatch { job, mut spec, key, latest, outs, attempts, run_id, executor, publisher, envs } = self;
+        let Dispatch {
+            job,
+            mut spec,
+            key,
+            latest,
+            previous,
+            inputs,
+            outs,
+            attempts,
+            run_id,
+            executor,
+            publisher,
+            envs,
+            registry,
+        } = self;
         let started_ms = now_ms();
+        let part_of = |rel: &str, abs: &Path| match &spec.action {
+            JobAction::Builtin { kind, with } => registry.get(kind).and_then(|b| b.input_part(with, rel, abs)),
+            JobAction::Shell { .. } => None,
+        };
+        let guard = InputGuard::before(&publisher.ws, inputs, &publisher.fingerprints, &part_of);
         spec.key.clone_from(&key);
         let env_ready = match spec.python_env.clone() {
             None => Ok(()),
@@ -152,10 +179,11 @@ impl Dispatch {
                 spec.env.push(("VIRTUAL_ENV".into(), dir.display().to_string()));
             }),
         };
-        let attempt = match env_ready
-            .map_err(|e| format!("cannot set up the job's Python environment: {e}"))
-            .and_then(|_| prepare_staging(&spec).map_err(|e| format!("cannot prepare the staging directory: {e}")))
-        {
+        let mut attempt = match guard.as_ref().map_err(Clone::clone).and_then(|_| {
+            env_ready
+                .map_err(|e| format!("cannot set up the job's Python environment: {e}"))
+                .and_then(|_| prepare_staging(&spec).map_err(|e| format!("cannot prepare the staging directory: {e}")))
+        }) {
             Ok(()) => executor.execute(spec.clone()).await,
             Err(message) => Attempt {
                 outcome: Outcome::Failed { exit_code: None, message },
@@ -163,6 +191,11 @@ impl Dispatch {
                 executor_id: None,
             },
         };
+        if let (Outcome::Success, Ok(guard)) = (&attempt.outcome, &guard) {
+            if let Err(message) = guard.after() {
+                attempt.outcome = Outcome::Failed { exit_code: None, message };
+            }
+        }
         let published = if attempt.outcome == Outcome::Success {
             let spec2 = spec.clone();
             let (host, executor_id) = (attempt.host.clone(), attempt.executor_id.clone());
@@ -186,7 +219,7 @@ impl Dispatch {
             let spec3 = spec.clone();
             let r = tokio::task::spawn_blocking(move || {
                 let staged = Staged { staging: &spec3.staging, outs: &spec3.outs };
-                publisher.publish(staged, &key, latest.as_ref(), record)
+                publisher.publish(staged, &key, latest.as_ref(), &previous, record)
             })
             .await;
             Some(r.unwrap_or_else(|e| Err(PublishError::Panicked(e.to_string()))))

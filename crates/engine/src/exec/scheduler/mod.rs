@@ -12,6 +12,7 @@
 
 mod dispatch;
 mod error;
+mod input_guard;
 mod inputs;
 pub mod keys;
 pub mod outcome;
@@ -109,6 +110,8 @@ pub struct Scheduler<'a> {
     pull_tmp: PathBuf,
     /// The scope's run memo, as prepared; from the start of the run, only when valid.
     memo: Option<RunMemo>,
+    /// Queued jobs' previous outputs (what their last records placed), until launched.
+    previous_outputs: FxHashMap<JobId, Vec<String>>,
 }
 
 /// What a run reads before it holds the cache: its jobs, expanded, and the scope's run memo
@@ -189,6 +192,7 @@ impl<'a> Scheduler<'a> {
             run_id,
             force,
             queue: VecDeque::new(),
+            previous_outputs: FxHashMap::default(),
             pool,
             running: 0,
             stopping: false,
@@ -210,7 +214,30 @@ impl<'a> Scheduler<'a> {
     /// Uses `remote` (unless its mode is `off`) for this run.
     pub fn with_remote(mut self, remote: Option<Arc<Remote>>) -> Self {
         self.remote = remote.filter(|r| r.reads());
+        self.publisher.push = self.remote.as_ref().is_some_and(|r| r.writes()) && !self.opts.dry_run;
         self
+    }
+
+    /// A write-mode run first pushes what earlier runs published but never confirmed
+    /// pushed (a kill mid-upload): the remote converges without a manual `hangar push`.
+    fn push_owed(&mut self) {
+        let Some(r) = self.remote.clone().filter(|r| r.writes() && !self.opts.dry_run) else { return };
+        let owed = match self.cache.unpushed() {
+            Ok(k) => k,
+            Err(e) => return self.index_failed(format!("cannot read the cache index: {e}")),
+        };
+        let mut gone = Vec::new();
+        for key in owed {
+            match self.cache.job(&key) {
+                Ok(Some(rec)) => {
+                    let comps = self.cache.components(&key).ok().flatten().unwrap_or_default();
+                    r.push_later(&self.cache.objects, RemoteRecord::new(&key, rec, comps));
+                }
+                // Gone from this cache (gc): nothing left to push.
+                _ => gone.push(key),
+            }
+        }
+        let _ = self.cache.confirm_pushed(&gone);
     }
 
     pub fn run_id(&self) -> &str {
@@ -248,11 +275,11 @@ impl<'a> Scheduler<'a> {
         if self.memo.as_ref().is_none_or(|m| m.jobs.len() != self.plan.nodes.len()) {
             self.cache.open_index_in_background();
         }
+        self.push_owed();
         let mut tick = tokio::time::interval(CommitBatch::EVERY);
         #[cfg(unix)]
         let mut term = tokio::signal::unix::signal(tokio::signal::unix::SignalKind::terminate()).ok();
-        let ctrl_c = tokio::signal::ctrl_c();
-        tokio::pin!(ctrl_c);
+        let mut interrupt = tokio::signal::unix::signal(tokio::signal::unix::SignalKind::interrupt()).ok();
         loop {
             while !self.plan.ready.is_empty() {
                 let n = self.plan.ready.len().min(probe::BATCH);
@@ -269,18 +296,28 @@ impl<'a> Scheduler<'a> {
                 break;
             }
             let sigterm = super::signalled(&mut term);
+            let sigint = super::signalled(&mut interrupt);
+            // The first signal asks the jobs to stop (built-ins check between their steps);
+            // a second kills what is left at once.
             tokio::select! {
                 Some(f) = self.rx.recv() => self.finished(f),
                 _ = tick.tick() => {}
-                _ = &mut ctrl_c, if !self.cancelled => self.cancel("interrupted (Ctrl-C)"),
-                _ = sigterm, if !self.cancelled => self.cancel("terminated (SIGTERM)"),
+                _ = sigint => self.cancel("interrupted (Ctrl-C)"),
+                _ = sigterm => self.cancel("terminated (SIGTERM)"),
             }
         }
         Ok(self.finish())
     }
 
     fn cancel(&mut self, why: &str) {
-        self.progress.message(&format!("hangar: {why}; stopping the jobs in flight"));
+        if self.cancelled {
+            self.progress.message(&format!("hangar: {why} again; killing the jobs in flight"));
+            self.executor.kill_all();
+            return;
+        }
+        self.progress.message(&format!(
+            "hangar: {why}; stopping the jobs in flight (again to kill them now; finished jobs stay cached)"
+        ));
         self.cancelled = true;
         self.stopping = true;
         self.executor.cancel_all();
@@ -410,6 +447,16 @@ impl<'a> Scheduler<'a> {
         match dispatch::render_spec(self.p, &places, &self.python, self.plan.node(j), self.seq, gathered.deps) {
             Ok(spec) => match self.pool.fit(self.plan.node(j).resources) {
                 Ok(r) => {
+                    // What this job's last record placed may be replaced by its new outputs;
+                    // anything else at its outs must be hangar's (`Publisher::check_owned`).
+                    let previous: Vec<String> = latest_key
+                        .as_deref()
+                        .and_then(|k| self.cache.job(k).ok().flatten())
+                        .map(|r| r.outputs.into_iter().map(|o| o.path).collect())
+                        .unwrap_or_default();
+                    if !previous.is_empty() {
+                        self.previous_outputs.insert(j, previous);
+                    }
                     let n = self.plan.node_mut(j);
                     n.resources = r;
                     n.spec = Some(Box::new(spec));
@@ -461,12 +508,15 @@ impl<'a> Scheduler<'a> {
                 spec: *n.spec.clone().expect("queued job has a spec"),
                 key: n.key.clone().expect("a queued job has a key"),
                 latest,
+                previous: self.previous_outputs.remove(&j).unwrap_or_default(),
+                inputs: input_guard::inputs_of(&n.components),
                 outs: n.outs.clone(),
                 attempts: n.attempts,
                 run_id: self.run_id.clone(),
                 executor: self.executor.clone(),
                 publisher: self.publisher.clone(),
                 envs: self.envs.clone(),
+                registry: self.registry.clone(),
             };
             self.running += 1;
             // On this thread, the one driving the run (the executor's once-per-run setup).
@@ -493,6 +543,7 @@ impl<'a> Scheduler<'a> {
                 if let Some(r) = self.remote.as_ref().filter(|r| r.writes()) {
                     let entry = RemoteRecord::new(&key, rec.clone(), keys::stored(&n.components));
                     r.push_later(&self.cache.objects, entry);
+                    self.batch.unpushed(key.clone());
                 }
                 self.batch.record(key, rec);
                 self.note_latest(j, None);
@@ -619,8 +670,12 @@ impl<'a> Scheduler<'a> {
             }
         }
         self.maybe_commit(true);
-        let remote = self.remote.as_ref().map(|r| {
+        let remote = self.remote.clone().map(|r| {
             r.wait_pushes();
+            // The pushes that completed are owed no more (the rest stay marked).
+            if let Err(e) = self.cache.confirm_pushed(&r.take_pushed()) {
+                self.index_failed(format!("cannot write the cache index: {e}"));
+            }
             r.summary()
         });
         self.show_remote_warnings();

@@ -108,7 +108,7 @@ impl Prober<'_, '_> {
     fn freshness(&self, j: JobId, key: &str) -> Result<status::Freshness, sled::Error> {
         let outs = &self.plan.node(j).outs;
         let remote = self.remote.map(|remote| RemoteLookup { remote, outs, tmp: self.pull_tmp });
-        status::freshness(self.cache, self.publisher, self.inputs.ws, key, self.dry_run, remote.as_ref())
+        status::freshness(self.cache, self.publisher, self.inputs.ws, key, outs, self.dry_run, remote.as_ref())
     }
 
     /// The probes of `jobs`, in order. Jobs the memo cannot decide while the index is still

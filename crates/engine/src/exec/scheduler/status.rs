@@ -47,10 +47,13 @@ pub fn freshness(
     publisher: &Publisher,
     ws: &Path,
     key: &str,
+    outs: &[String],
     dry_run: bool,
     remote: Option<&RemoteLookup>,
 ) -> Result<Freshness, sled::Error> {
-    let local = cache.job(key)?;
+    // A record that declares other outs than the job (a hand-made or damaged entry: the
+    // outs are part of the key) never places anything.
+    let local = cache.job(key)?.filter(|rec| rec.outs == outs && rec.check_outputs().is_ok());
     let state = local.as_ref().map(|rec| outputs_state(cache, ws, &rec.outs, &rec.outputs, &[]));
     Ok(match (local, state) {
         (Some(rec), Some(OutputsState::Present)) => Freshness::Cached(Arc::new(rec.outputs)),
@@ -97,7 +100,7 @@ fn from_remote(publisher: &Publisher, key: &str, dry_run: bool, r: &RemoteLookup
         return Freshness::Pullable(rec);
     }
     // Journalled before the outputs are placed, like a job that ran here.
-    let _ = publisher.journal.append(key, &rec, None);
+    let _ = publisher.journal.append(key, &rec, None, false);
     match publisher.place(&rec.outs, &rec.outputs) {
         Ok(()) => Freshness::Pulled(rec),
         Err(e) => Freshness::Stale(Some(format!("cannot place what the remote had: {e}"))),

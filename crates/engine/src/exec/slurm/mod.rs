@@ -770,7 +770,10 @@ async fn reattach(cfg: &SlurmConfig, state: &Arc<Mutex<State>>, ledger: &Ledger,
             Some(attempt(Outcome::Success, host, Some(id)))
         }
         Err(why) => {
-            eprintln!("hangar: {} (re-attached Slurm task {id}) did not succeed ({why}); submitting it again", spec.id);
+            hangar_util::errln!(
+                "hangar: {} (re-attached Slurm task {id}) did not succeed ({why}); submitting it again",
+                spec.id
+            );
             let _ = std::fs::remove_dir_all(&task.staging);
             None
         }
@@ -808,7 +811,7 @@ async fn find_by_name(ledger: &Ledger, state: &Mutex<State>, token: &str) -> Res
     let Some(o) = st.open.get_mut(token) else { return Ok(None) };
     o.sub.cluster_id = Some(id);
     if let Err(e) = ledger.record(&o.sub) {
-        eprintln!("hangar: cannot update the submission record {}: {e}", ledger.path_of(token).display());
+        hangar_util::errln!("hangar: cannot update the submission record {}: {e}", ledger.path_of(token).display());
     }
     Ok(Some(()))
 }
@@ -970,7 +973,7 @@ async fn submit(cfg: &SlurmConfig, state: &Arc<Mutex<State>>, ledger: &Ledger, f
     sub.cluster_id = Some(id.clone());
     if let Err(e) = ledger.record(&sub) {
         // The first record stands: a later run finds the id by the job name.
-        eprintln!("hangar: cannot record Slurm job {id} in {}: {e}", ledger_file.display());
+        hangar_util::errln!("hangar: cannot record Slurm job {id} in {}: {e}", ledger_file.display());
     }
     let mut st = state.lock().unwrap();
     let every = cfg.poll.max(MIN_POLL);
@@ -1096,7 +1099,7 @@ impl Executor for SlurmExecutor {
         // The poller sees them CANCELLED and ends their attempts.
         for chunk in ids.chunks(1000) {
             if let Err(e) = std::process::Command::new("scancel").args(chunk).status() {
-                eprintln!("hangar: cannot run scancel for Slurm jobs {}: {e}", chunk.join(","));
+                hangar_util::errln!("hangar: cannot run scancel for Slurm jobs {}: {e}", chunk.join(","));
             }
         }
     }
@@ -1114,17 +1117,17 @@ pub fn exec_submission(ledger_file: &Path, registry: Arc<Registry>) -> i32 {
     let sub: Submission = match read_json(ledger_file) {
         Ok(s) => s,
         Err(e) => {
-            eprintln!("hangar exec-job: the submission record {} is gone or unreadable ({e}): the run that submitted this job ended", ledger_file.display());
+            hangar_util::errln!("hangar exec-job: the submission record {} is gone or unreadable ({e}): the run that submitted this job ended", ledger_file.display());
             return 3;
         }
     };
     let index = std::env::var("SLURM_ARRAY_TASK_ID").ok().and_then(|v| v.parse::<usize>().ok()).unwrap_or(0);
     let Some(task) = sub.tasks.get(index) else {
-        eprintln!("hangar exec-job: submission {} has no task {index}", sub.token);
+        hangar_util::errln!("hangar exec-job: submission {} has no task {index}", sub.token);
         return 2;
     };
     if !task.spec.is_file() {
-        eprintln!("hangar exec-job: {} is gone (the run that submitted this job ended)", task.spec.display());
+        hangar_util::errln!("hangar exec-job: {} is gone (the run that submitted this job ended)", task.spec.display());
         return 3;
     }
     exec_job(&task.spec, registry)
@@ -1137,14 +1140,14 @@ pub fn exec_job(spec_path: &Path, registry: Arc<Registry>) -> i32 {
     let spec: JobSpec = match read_json(spec_path) {
         Ok(s) => s,
         Err(e) => {
-            eprintln!("hangar exec-job: cannot read the job spec {}: {e}", spec_path.display());
+            hangar_util::errln!("hangar exec-job: cannot read the job spec {}: {e}", spec_path.display());
             return 2;
         }
     };
     let rt = match tokio::runtime::Builder::new_multi_thread().worker_threads(1).enable_all().build() {
         Ok(rt) => rt,
         Err(e) => {
-            eprintln!("hangar exec-job: cannot start the async runtime: {e}");
+            hangar_util::errln!("hangar exec-job: cannot start the async runtime: {e}");
             return 2;
         }
     };
@@ -1171,21 +1174,21 @@ pub fn exec_job(spec_path: &Path, registry: Arc<Registry>) -> i32 {
         .and_then(|b| std::fs::write(&tmp, b))
         .and_then(|_| std::fs::rename(&tmp, &result_path));
     if let Err(e) = written {
-        eprintln!("hangar exec-job: cannot write {}: {e}", result_path.display());
+        hangar_util::errln!("hangar exec-job: cannot write {}: {e}", result_path.display());
     }
     rt.shutdown_background();
     match attempt.outcome {
         Outcome::Success => 0,
         Outcome::Failed { message, .. } => {
-            eprintln!("hangar exec-job: {message}");
+            hangar_util::errln!("hangar exec-job: {message}");
             1
         }
         Outcome::TimedOut => {
-            eprintln!("hangar exec-job: timed out");
+            hangar_util::errln!("hangar exec-job: timed out");
             1
         }
         Outcome::Cancelled => {
-            eprintln!("hangar exec-job: cancelled");
+            hangar_util::errln!("hangar exec-job: cancelled");
             1
         }
     }
