@@ -107,6 +107,39 @@ fn ownership_domain_commands_write_only_into_their_own_folders() {
     assert_eq!(variants("v").code, 0, "hangar's own folder takes its files again");
 }
 
+// Row 2, run time: a job's out over a file of the user's (no load-time rule can know it:
+// `q.yaml` writes `p.yaml`, another pipeline's file) fails the job; hangar's own outputs
+// stay replaceable when its cache is new or gone (`hangar.lock` lists them).
+#[test]
+fn ownership_a_job_never_replaces_a_file_hangar_did_not_make() {
+    let ws = chain_ws();
+    ws.write("q.yaml", "stages:\n  s:\n    run: echo x > ${out}\n    outs: [p.yaml]\n");
+    let pipeline = ws.read("p.yaml");
+    let r = ws.hangar(&["run", "q.yaml"]);
+    assert_eq!(r.code, 1, "{}{}", r.stdout, r.stderr);
+    assert!(r.stderr.contains("would replace `p.yaml`, which hangar did not make"), "{}", r.stderr);
+    assert_eq!(ws.read("p.yaml"), pipeline);
+    std::fs::remove_file(ws.p("q.yaml")).unwrap();
+    // A folder out over a folder holding a file of the user's.
+    ws.write("build/notes.txt", "mine\n");
+    ws.write("r.yaml", "stages:\n  s:\n    run: mkdir -p ${out}; echo x > ${out}/x\n    outs: [build/]\n");
+    let r = ws.hangar(&["run", "r.yaml"]);
+    assert_eq!(r.code, 1, "{}", r.stderr);
+    assert!(r.stderr.contains("`build/notes.txt`, which hangar did not make"), "{}", r.stderr);
+    assert_eq!(ws.read("build/notes.txt"), "mine\n");
+    std::fs::remove_file(ws.p("r.yaml")).unwrap();
+    std::fs::remove_file(ws.p("build/notes.txt")).unwrap();
+    // Hangar's outputs with the cache deleted, or another cache: `hangar.lock` vouches.
+    ws.run_ok("p.yaml", &[]);
+    std::fs::remove_dir_all(ws.p("cache")).unwrap();
+    ws.write("in.txt", "again\n");
+    assert_eq!(ws.run_ok("p.yaml", &[]).ran(), 2);
+    assert_eq!(ws.read("build/b.txt"), "AGAIN\nAGAIN\n");
+    ws.write("in.txt", "third\n");
+    assert_eq!(ws.run_ok("p.yaml", &["--cache-dir", "other"]).ran(), 2);
+    assert_eq!(ws.read("build/b.txt"), "THIRD\nTHIRD\n");
+}
+
 // Row 2 (data loss): an out over a folder of inputs replaced the inputs.
 #[test]
 fn ownership_an_out_over_inputs_or_workspace_state_is_a_load_error() {
@@ -630,4 +663,48 @@ fn signals_kills_during_pull_push_gc_checkout_leave_a_sound_workspace() {
             }
         }
     }
+}
+
+// Row 3 for the remote: a pull that fills the disk fails cleanly; once space is back it
+// completes and nothing it left is taken for a good file.
+#[test]
+fn full_disk_a_pull_that_fills_the_disk_recovers() {
+    let Some(disk) = SmallDisk::new("2m") else {
+        eprintln!("skipped: mounting a tmpfs needs root (CI runs as root)");
+        return;
+    };
+    let ws = Ws::new();
+    ws.write("p.yaml", "stages:\n  big:\n    run: head -c 1500000 /dev/urandom > ${out}\n    outs: [big.bin]\n");
+    let remote = pushed(&ws);
+    let url = format!("file://{}", remote.path().display());
+    let clone = disk.dir.path().join("w");
+    std::fs::create_dir(&clone).unwrap();
+    for f in ["p.yaml", "hangar.lock"] {
+        std::fs::copy(ws.p(f), clone.join(f)).unwrap();
+    }
+    let pull = || {
+        Command::new(env!("CARGO_BIN_EXE_hangar"))
+            .current_dir(&clone)
+            .args(["pull", "p.yaml", "--remote", &url])
+            .env_remove("HANGAR_CACHE")
+            .output()
+            .unwrap()
+    };
+    // 1.5 MB downloaded into the cache, then copied into the workspace: 2 MB cannot hold
+    // both.
+    let r = pull();
+    let said = String::from_utf8_lossy(&r.stderr).into_owned();
+    assert!(!r.status.success() && r.status.code() != Some(101), "a clean failure: {said}");
+    assert!(!clone.join("big.bin").exists(), "no half-written output: {said}");
+    disk.grow("20m");
+    let r = pull();
+    assert!(r.status.success(), "{}", String::from_utf8_lossy(&r.stderr));
+    assert_eq!(std::fs::read(clone.join("big.bin")).unwrap(), std::fs::read(ws.p("big.bin")).unwrap());
+    let v = Command::new(env!("CARGO_BIN_EXE_hangar"))
+        .current_dir(&clone)
+        .arg("verify")
+        .env_remove("HANGAR_CACHE")
+        .status();
+    assert!(v.unwrap().success());
+    assert!(temporaries(&clone).is_empty(), "{:?}", temporaries(&clone));
 }

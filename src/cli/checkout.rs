@@ -45,7 +45,8 @@ pub fn checkout(env: &Env, wanted: &str) -> Result<i32, CliError> {
     if !missing.is_empty() {
         return Err(gone(run, &missing, set.len()));
     }
-    let publisher = cache.publisher(&env.workspace);
+    let mut publisher = cache.publisher(&env.workspace);
+    publisher.recorded = Some(super::lockfile::recorded_outputs(&env.workspace));
     let mut lock = Lockfile::read(&env.workspace);
     let removed = remove_others(env, &cache, lock.pipelines.get(&run.pipeline), run, &records);
     for (_, rec) in &records {

@@ -244,6 +244,28 @@ fn json_str(b: &mut Vec<u8>, s: &str) {
     }
 }
 
+/// Whether a workspace path is an output `hangar.lock` lists (any pipeline, any job): the
+/// publisher asks it for a file at an out that its cache does not know (a new or deleted
+/// cache, a clone with committed outputs). The file is read on the first question only:
+/// a run that asks none reads nothing.
+pub fn recorded_outputs(workspace: &std::path::Path) -> hangar_engine::cache::publish::RecordedOutputs {
+    let ws = workspace.to_path_buf();
+    let paths: std::sync::OnceLock<std::collections::HashSet<String>> = std::sync::OnceLock::new();
+    std::sync::Arc::new(move |rel: &str| {
+        paths
+            .get_or_init(|| {
+                let lock = Lockfile::read(&ws);
+                lock.pipelines
+                    .values()
+                    .flat_map(|p| p.stages.values())
+                    .flat_map(|jobs| jobs.values())
+                    .flat_map(|j| j.outputs.keys().cloned())
+                    .collect()
+            })
+            .contains(rel)
+    })
+}
+
 #[cfg(test)]
 mod tests {
     use super::*;

@@ -131,7 +131,8 @@ pub fn pull(env: &Env, pipeline: &Path, only: &[String]) -> Result<i32, CliError
     let remote = env.require_remote()?;
     let jobs = locked_jobs(env, pipeline, only)?;
     let cache = env.open_cache()?;
-    let publisher = cache.publisher(&env.workspace);
+    let mut publisher = cache.publisher(&env.workspace);
+    publisher.recorded = Some(super::lockfile::recorded_outputs(&env.workspace));
     let tmp = cache.tmp_dir().join(format!("pull-{}", std::process::id()));
     let pb = bar(env, jobs.len(), "pull");
     let (mut pulled, mut had, mut absent, mut damaged) = (0usize, 0usize, Vec::new(), Vec::new());

@@ -47,7 +47,14 @@ pub struct Publisher {
     /// A write-mode run: each journal line says its push is owed (a kill before the push
     /// leaves the next write-mode run to make it).
     pub push: bool,
+    /// Whether a workspace path is an output the workspace's own record of its runs lists
+    /// (`hangar.lock`, which the CLI knows): hangar made it, even when this cache does not
+    /// know it (a new cache, a deleted one, a clone with committed outputs).
+    pub recorded: Option<RecordedOutputs>,
 }
+
+/// See [`Publisher::recorded`]; asked only for a file at an out that nothing else vouches for.
+pub type RecordedOutputs = Arc<dyn Fn(&str) -> bool + Send + Sync>;
 
 /// Why a finished job's outs cannot be published: the job fails with this message.
 #[derive(Debug, thiserror::Error)]
@@ -189,6 +196,7 @@ impl super::Cache {
             placements: self.placements.clone(),
             ws: ws.to_path_buf(),
             push: false,
+            recorded: None,
         }
     }
 }
@@ -243,10 +251,11 @@ impl Publisher {
     }
 
     /// Refuses to place `outs` over anything hangar did not make: each file already at an
-    /// out must be one of `known` (what hangar placed there), or hold bytes that are an
-    /// object of the store (hangar made them, here or elsewhere: a `pull` over a clone's
-    /// identical files). A link or special file at an out is never hangar's. Without this, a
-    /// stage whose out named an existing folder or file (`p.yaml`, a folder of the user's)
+    /// out must be one of `known` (what hangar placed there), an output the workspace's
+    /// `hangar.lock` lists ([`Publisher::recorded`]), or hold bytes that are an object of
+    /// the store (hangar made them, here or elsewhere: a `pull` over a clone's identical
+    /// files). A link or special file at an out is never hangar's. Without this, a stage
+    /// whose out named an existing folder or file (`p.yaml`, a folder of the user's)
     /// replaced it without a word.
     pub fn check_owned(&self, outs: &[String], known: &HashSet<&str>) -> Result<(), PublishError> {
         for out in outs {
@@ -259,7 +268,7 @@ impl Publisher {
                 vec![(base.to_string(), target.clone(), md.file_type())]
             };
             for (rel, abs, ft) in files {
-                if known.contains(rel.as_str()) {
+                if known.contains(rel.as_str()) || (ft.is_file() && self.recorded.as_ref().is_some_and(|r| r(&rel))) {
                     continue;
                 }
                 let ours = ft.is_file() && hash_file(&abs).is_ok_and(|h| self.objects.contains(&h));

@@ -218,6 +218,12 @@ impl<'a> Scheduler<'a> {
         self
     }
 
+    /// What the workspace's own record lists as outputs (see `Publisher::recorded`).
+    pub fn with_recorded_outputs(mut self, recorded: crate::cache::publish::RecordedOutputs) -> Self {
+        self.publisher.recorded = Some(recorded);
+        self
+    }
+
     /// A write-mode run first pushes what earlier runs published but never confirmed
     /// pushed (a kill mid-upload): the remote converges without a manual `hangar push`.
     fn push_owed(&mut self) {
