@@ -156,3 +156,32 @@ fn dag_formats_are_the_engines_names() {
     assert_eq!(bad.code, 2);
     assert!(bad.stderr.contains("[possible values: dot, mermaid, text]"), "{}", bad.stderr);
 }
+
+/// `hangar run summary` and `hangar run out/b.txt`, as a Snakemake or make user types them:
+/// the stage or output is named with the command that builds it; a text file given as a
+/// pipeline is not dumped into the error; a `deps:` typo of a stage name is named.
+#[test]
+fn run_reads_a_stage_or_an_output_as_a_target_and_says_how_to_build_it() {
+    let ws = Ws::new();
+    ws.write("pipelines/default.yaml", PIPE);
+    assert_eq!(ws.hangar(&["run"]).code, 0);
+    let r = ws.hangar(&["run", "b"]);
+    assert_eq!(r.code, 2);
+    assert!(
+        r.stderr.contains("`b` is a stage of pipelines/default.yaml") && r.stderr.contains("hangar run --only b"),
+        "{}",
+        r.stderr
+    );
+    let r = ws.hangar(&["run", "out/b.txt"]);
+    assert_eq!(r.code, 2);
+    assert!(r.stderr.contains("an output of stage `b`") && r.stderr.contains("hangar run --only b"), "{}", r.stderr);
+    let long: String = (0..200).map(|i| format!("line {i}\n")).collect();
+    ws.write("notes.yaml", &long);
+    let r = ws.hangar(&["run", "notes.yaml"]);
+    assert_eq!(r.code, 2);
+    assert!(r.stderr.contains("expected a pipeline") && !r.stderr.contains("line 150"), "{}", r.stderr);
+    ws.write("typo.yaml", "stages:\n  train:\n    run: echo > ${out}\n    outs: [t.txt]\n  use:\n    deps: [trian]\n    run: echo > ${out}\n    outs: [u.txt]\n");
+    let r = ws.hangar(&["run", "typo.yaml"]);
+    assert_eq!(r.code, 2);
+    assert!(r.stderr.contains("dep `trian`") && r.stderr.contains("did you mean the stage `train`?"), "{}", r.stderr);
+}

@@ -12,6 +12,9 @@ use hangar_engine::exec::scheduler::{JobReport, JobResult, RunOutcome};
 use hangar_engine::pipeline::Pipeline;
 
 pub fn run(env: &Env, o: RunOptions) -> Result<i32, CliError> {
+    if let Some(e) = not_a_pipeline(env, &o.pipeline) {
+        return Err(e);
+    }
     let p = env.load_with(&o.pipeline, &o.overrides)?;
     env.preflight(&p)?;
     // `--only` needs the cache to choose the jobs; a whole run expands them while it opens.
@@ -83,6 +86,42 @@ fn would_run(j: &JobReport) -> bool {
 
 /// The record of `out`, a run of `p`: counts, failures, and the metrics it produced (a dry
 /// run: the jobs it would run instead).
+/// `hangar run summary` or `hangar run build/summary.txt`, as Snakemake and make read a
+/// target: when the argument is not a pipeline file but names a stage of the default
+/// pipeline, or a file `hangar.lock` lists as an output, say so and give the command that
+/// builds it (`--only STAGE`), instead of a missing file or an output parsed as YAML.
+fn not_a_pipeline(env: &Env, arg: &std::path::Path) -> Option<CliError> {
+    let text = arg.to_string_lossy();
+    let is_yaml = matches!(arg.extension().and_then(|e| e.to_str()), Some("yaml" | "yml"));
+    let exists = env.workspace.join(arg).is_file();
+    let default = std::path::Path::new(super::args::DEFAULT_PIPELINE);
+    let hint = |stage: &str, what: String| {
+        CliError::usage(format!(
+            "{what}, not a pipeline file\n  help: build it with `hangar run --only {stage}` (the pipeline is the first argument, {} by default)",
+            default.display()
+        ))
+    };
+    if !exists && !is_yaml && !text.contains('/') {
+        let p = env.load(default).ok()?;
+        if p.stage(&text).is_some() {
+            return Some(hint(&text, format!("`{text}` is a stage of {}", default.display())));
+        }
+        return None;
+    }
+    if exists && !is_yaml {
+        let lock = lockfile::Lockfile::read(&env.workspace);
+        let rel = text.trim_start_matches("./");
+        for (pipeline, entry) in &lock.pipelines {
+            for (stage, jobs) in &entry.stages {
+                if jobs.values().any(|j| j.outputs.contains_key(rel)) {
+                    return Some(hint(stage, format!("`{rel}` is an output of stage `{stage}` of {pipeline}")));
+                }
+            }
+        }
+    }
+    None
+}
+
 fn record(env: &Env, p: &Pipeline, out: &RunOutcome) -> RunRecord {
     let mut jobs = Counts::default();
     let mut stages: indexmap::IndexMap<String, Counts> =

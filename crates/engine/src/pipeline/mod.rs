@@ -330,6 +330,7 @@ fn deserialize(source: &str, ctx: &Ctx) -> Result<RawPipeline, PipelineError> {
                 msg = tail.to_string();
             }
         }
+        msg = shorten_quoted(&msg, 60);
         for (internal, shown) in [
             ("struct RawStage", "a stage (a map with `run:` or `uses:`)"),
             ("struct RawInput", "an input set (a map with `glob:`, `files:` or `values:`)"),
@@ -356,6 +357,19 @@ fn deserialize(source: &str, ctx: &Ctx) -> Result<RawPipeline, PipelineError> {
             help,
         }
     })
+}
+
+/// `invalid type: string "…"` with the quoted value cut to `max` characters: a text file
+/// given as a pipeline was dumped whole into the error.
+fn shorten_quoted(msg: &str, max: usize) -> String {
+    let Some(start) = msg.find("string \"").map(|i| i + "string \"".len()) else { return msg.to_string() };
+    let Some(len) = msg[start..].rfind("\", expected") else { return msg.to_string() };
+    let value = &msg[start..start + len];
+    if value.chars().count() <= max {
+        return msg.to_string();
+    }
+    let cut: String = value.chars().take(max).collect();
+    format!("{}{cut}…{}", &msg[..start], &msg[start + len..])
 }
 
 fn path_string(path: &serde_path_to_error::Path) -> String {

@@ -373,10 +373,14 @@ impl<'a> Plan<'a> {
                 };
                 if !exists {
                     let e = self.p.error(&field, format!("dep `{path}` does not exist and no stage produces it"));
-                    return Err(PipelineError {
-                        help: Some("create it, or name the stage that writes it in `deps`".into()),
-                        ..e
-                    });
+                    // A typo of a stage name reads as a path: name the stage it was meant to be.
+                    let stage =
+                        hangar_util::suggest::did_you_mean(&path, self.p.stages.iter().map(|s| s.name.as_str()));
+                    let help = match stage {
+                        Some(s) => format!("did you mean the stage `{s}`?"),
+                        None => "create it, or name the stage that writes it in `deps`".into(),
+                    };
+                    return Err(PipelineError { help: Some(help), ..e });
                 }
             }
             resolved.push((path, producers));
