@@ -107,7 +107,7 @@ pub(super) fn check(
                 return Err(ctx.err(field, "an out cannot be the workspace itself; name a folder or file inside it"));
             }
             if let Some(why) = crate::cache::protected_out(out) {
-                return Err(ctx.err(field, format!("out `{out}` would be written over `{out}`, {why}")));
+                return Err(ctx.err(field, format!("hangar never writes out `{out}`, {why}")));
             }
             for special in [".git", "hangar.lock", ".hangar.yaml", "cache"] {
                 if covers(out, special) {
