@@ -48,6 +48,17 @@ fn wait_within(child: &mut std::process::Child, limit: Duration, what: &str) -> 
     }
 }
 
+/// A child that is killed (and reaped) when dropped: a test that fails while its hangar
+/// runs must not leave it training for ever beside the rest of the suite.
+struct Reaped(std::process::Child);
+
+impl Drop for Reaped {
+    fn drop(&mut self) {
+        let _ = self.0.kill();
+        let _ = self.0.wait();
+    }
+}
+
 fn signal(child: &std::process::Child, sig: i32) {
     // SAFETY: plain syscall on a pid this test started.
     unsafe { libc::kill(child.id() as i32, sig) };
@@ -252,13 +263,13 @@ fn inputs_an_input_edited_while_its_job_runs_is_never_cached() {
 fn inputs_one_workspace_is_held_by_one_run_whatever_its_cache() {
     let ws = Ws::new();
     ws.write("p.yaml", "stages:\n  a:\n    run: 'touch started; sleep 5; echo a > ${out}'\n    outs: [a.txt]\n");
-    let mut first = ws.spawn(&["--cache-dir", "c1", "run", "p.yaml"]);
+    let mut first = Reaped(ws.spawn(&["--cache-dir", "c1", "run", "p.yaml"]));
     ws.wait_for("started");
     let r = ws.hangar(&["--cache-dir", "c2", "run", "p.yaml"]);
     assert_eq!(r.code, 2, "{}{}", r.stdout, r.stderr);
     assert!(r.stderr.contains("workspace") && r.stderr.contains("in use"), "{}", r.stderr);
-    signal(&first, libc::SIGTERM);
-    wait_within(&mut first, Duration::from_secs(10), "the first run");
+    signal(&first.0, libc::SIGTERM);
+    wait_within(&mut first.0, Duration::from_secs(10), "the first run");
 }
 
 /// A workspace pushed to a fresh `file://` remote; returns the remote's folder.
@@ -383,11 +394,11 @@ fn remote_a_fifo_in_a_file_remote_never_hangs() {
     for f in ["p.yaml", "in.txt", "hangar.lock"] {
         std::fs::copy(ws.p(f), clone.p(f)).unwrap();
     }
-    let mut pull = clone.spawn(&["pull", "p.yaml", "--remote", &url]);
-    let s = wait_within(&mut pull, Duration::from_secs(20), "pull from a remote with FIFOs");
+    let mut pull = Reaped(clone.spawn(&["pull", "p.yaml", "--remote", &url]));
+    let s = wait_within(&mut pull.0, Duration::from_secs(20), "pull from a remote with FIFOs");
     assert_ne!(s.code(), Some(0), "the entries are damaged, not pulled");
-    let mut run = clone.spawn(&["run", "p.yaml", "--remote", &url]);
-    let s = wait_within(&mut run, Duration::from_secs(20), "run with a remote with FIFOs");
+    let mut run = Reaped(clone.spawn(&["run", "p.yaml", "--remote", &url]));
+    let s = wait_within(&mut run.0, Duration::from_secs(20), "run with a remote with FIFOs");
     assert_eq!(s.code(), Some(0));
     assert_eq!(clone.read("build/b.txt"), "HELLO\nHELLO\n");
 }
@@ -436,11 +447,11 @@ fn signals_stop_an_in_process_training_within_two_seconds() {
     for sig in [libc::SIGINT, libc::SIGTERM] {
         // Only this run's training log may say it started.
         let _ = std::fs::remove_dir_all(ws.p("cache/logs"));
-        let mut run = ws.cmd(&["run", "p.yaml"]).stdout(Stdio::null()).stderr(Stdio::null()).spawn().unwrap();
+        let mut run = Reaped(ws.cmd(&["run", "p.yaml"]).stdout(Stdio::null()).stderr(Stdio::null()).spawn().unwrap());
         wait_for_training(&ws);
         let t = Instant::now();
-        signal(&run, sig);
-        let s = wait_within(&mut run, Duration::from_secs(10), "a run after a signal");
+        signal(&run.0, sig);
+        let s = wait_within(&mut run.0, Duration::from_secs(10), "a run after a signal");
         assert!(t.elapsed() < Duration::from_secs(3), "signal {sig}: stopped after {:?}", t.elapsed());
         use std::os::unix::process::ExitStatusExt;
         assert_eq!(s.code(), Some(130), "signal {sig}: {:?}", s.signal());
@@ -459,15 +470,15 @@ fn signals_a_second_interrupt_kills_at_once() {
         "p.yaml",
         "stages:\n  a:\n    run: \"trap '' TERM INT; touch started; sleep 30; echo x > ${out}\"\n    outs: [a.txt]\n",
     );
-    let mut run = ws.cmd(&["run", "p.yaml"]).stdout(Stdio::null()).stderr(Stdio::null()).spawn().unwrap();
+    let mut run = Reaped(ws.cmd(&["run", "p.yaml"]).stdout(Stdio::null()).stderr(Stdio::null()).spawn().unwrap());
     ws.wait_for("started");
     std::thread::sleep(Duration::from_millis(100));
     let t = Instant::now();
-    signal(&run, libc::SIGINT);
+    signal(&run.0, libc::SIGINT);
     std::thread::sleep(Duration::from_millis(300));
-    assert!(run.try_wait().unwrap().is_none(), "the job ignores the first signal");
-    signal(&run, libc::SIGINT);
-    let s = wait_within(&mut run, Duration::from_secs(5), "a run after two interrupts");
+    assert!(run.0.try_wait().unwrap().is_none(), "the job ignores the first signal");
+    signal(&run.0, libc::SIGINT);
+    let s = wait_within(&mut run.0, Duration::from_secs(5), "a run after two interrupts");
     assert!(t.elapsed() < Duration::from_secs(3), "{:?}", t.elapsed());
     assert_eq!(s.code(), Some(130));
     assert!(!ws.p("a.txt").exists());
@@ -553,13 +564,13 @@ fn remote_an_interrupted_upload_is_pushed_by_the_next_write_run() {
     ws.write("p.yaml", "stages:\n  big:\n    run: head -c 150000000 /dev/urandom > ${out}\n    outs: [big.bin]\n");
     let remote = tempfile::tempdir().unwrap();
     let url = format!("file://{}", remote.path().display());
-    let mut run = ws.spawn(&["run", "p.yaml", "--remote", &url, "--remote-mode", "write"]);
+    let mut run = Reaped(ws.spawn(&["run", "p.yaml", "--remote", &url, "--remote-mode", "write"]));
     let t = Instant::now();
     while !ws.p("big.bin").exists() && t.elapsed() < Duration::from_secs(60) {
         std::thread::sleep(Duration::from_millis(5));
     }
-    signal(&run, libc::SIGKILL);
-    let _ = run.wait();
+    signal(&run.0, libc::SIGKILL);
+    let _ = run.0.wait();
     // The next write-mode run has nothing to run and still pushes what it owes.
     let r = ws.run_ok("p.yaml", &["--remote", &url, "--remote-mode", "write"]);
     assert_eq!(r.ran(), 0, "{}", r.stdout);
@@ -619,10 +630,11 @@ fn signals_kills_during_pull_push_gc_checkout_leave_a_sound_workspace() {
         seed = seed.wrapping_mul(6364136223846793005).wrapping_add(1442695040888963407);
         seed >> 33
     };
-    let kill = |mut child: std::process::Child, after_us: u64, sig: i32| {
+    let kill = |child: std::process::Child, after_us: u64, sig: i32| {
+        let mut child = Reaped(child);
         std::thread::sleep(Duration::from_micros(after_us));
-        signal(&child, sig);
-        wait_within(&mut child, Duration::from_secs(20), "a signalled command");
+        signal(&child.0, sig);
+        wait_within(&mut child.0, Duration::from_secs(20), "a signalled command");
     };
     for n in 0..12 {
         let sig = if n % 3 == 2 { libc::SIGINT } else { libc::SIGKILL };
