@@ -4,7 +4,7 @@
 
 mod common;
 
-use common::{chain_ws, SmallDisk, Ws};
+use common::{chain_ws, temporaries, SmallDisk, Ws};
 use std::os::unix::fs::PermissionsExt;
 use std::path::{Path, PathBuf};
 use std::process::Command;
@@ -30,24 +30,6 @@ fn flip_first_byte(p: &Path) {
     let mut b = std::fs::read(p).unwrap();
     b[0] ^= 0x20;
     std::fs::write(p, b).unwrap();
-}
-
-/// Every hangar temporary under `dir` (the workspace, the cache left aside).
-fn temporaries(dir: &Path) -> Vec<PathBuf> {
-    let mut out = Vec::new();
-    let mut stack = vec![dir.to_path_buf()];
-    while let Some(d) = stack.pop() {
-        for e in std::fs::read_dir(&d).unwrap().flatten() {
-            let name = e.file_name().to_string_lossy().into_owned();
-            if name.contains(".hangar-") && name.starts_with('.') {
-                out.push(e.path());
-            }
-            if e.file_type().unwrap().is_dir() && name != "cache" {
-                stack.push(e.path());
-            }
-        }
-    }
-    out
 }
 
 #[test]

@@ -5,7 +5,7 @@
 
 mod common;
 
-use common::{chain_ws, SmallDisk, Ws};
+use common::{chain_ws, temporaries, SmallDisk, Ws};
 use std::path::Path;
 use std::process::{Command, Stdio};
 use std::time::{Duration, Instant};
@@ -589,12 +589,6 @@ fn remote_an_interrupted_upload_is_pushed_by_the_next_write_run() {
     let r = ws.run_ok("p.yaml", &["--remote", &url, "--remote-mode", "write"]);
     assert_eq!(r.ran(), 0);
     assert_eq!(records(remote.path()).len(), 2, "the refused push was made by the next write-mode run");
-}
-
-/// hangar's temporaries left in `dir` (outside the cache): none may survive a completing
-/// command.
-fn temporaries(dir: &Path) -> Vec<String> {
-    files(dir).into_iter().filter(|f| f.contains(".hangar-") || f.contains(".tmp-")).collect()
 }
 
 // The kill loop, extended (issue 33): SIGKILL or SIGINT at random points of `pull`,

@@ -99,6 +99,26 @@ pub fn chain_ws() -> Ws {
     ws
 }
 
+/// Hangar's temporaries left under `dir` (the cache left out): files or folders built
+/// beside their targets (`.NAME.hangar-*`) and reports' (`.NAME.tmp-*`). None may survive
+/// a completing command.
+pub fn temporaries(dir: &Path) -> Vec<PathBuf> {
+    let mut out = Vec::new();
+    let mut stack = vec![dir.to_path_buf()];
+    while let Some(d) = stack.pop() {
+        for e in std::fs::read_dir(&d).unwrap().flatten() {
+            let name = e.file_name().to_string_lossy().into_owned();
+            if name.starts_with('.') && (name.contains(".hangar-") || name.contains(".tmp-")) {
+                out.push(e.path());
+            }
+            if e.file_type().unwrap().is_dir() && name != "cache" {
+                stack.push(e.path());
+            }
+        }
+    }
+    out
+}
+
 /// Copies the folder `from` to `to` (created), recursively.
 pub fn copy_tree(from: &Path, to: &Path) {
     std::fs::create_dir_all(to).unwrap();

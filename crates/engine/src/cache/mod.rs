@@ -128,26 +128,41 @@ impl JobRecord {
     }
 }
 
+/// The workspace's own state, by its top-level name: version control, hangar's files, the
+/// default cache. [`protected_out`] refuses an out in it; the pipeline loader also refuses
+/// an out whose references could name one of these.
+pub const WORKSPACE_STATE: &[&str] = &[".git", ".hg", ".svn", ".jj", "cache", "hangar.lock", ".hangar.yaml"];
+
 /// Why a workspace-relative out may never be written by hangar, if it may not: not a plain
 /// relative path below the workspace, or the workspace's own state (version control,
 /// `hangar.lock`, `.hangar.yaml`, the default cache). The pipeline checks its outs against
 /// this at load; placing checks every record against it again.
 pub fn protected_out(out: &str) -> Option<&'static str> {
-    let base = out.trim_end_matches('/');
-    let mut comps = Path::new(base).components();
-    let first = match comps.next() {
-        Some(Component::Normal(c)) => c.to_string_lossy().into_owned(),
-        _ => return Some("which is not a path below the workspace"),
-    };
-    if !Path::new(base).components().all(|c| matches!(c, Component::Normal(_))) {
-        return Some("which is not a path below the workspace");
+    let mut names = Vec::new();
+    for c in Path::new(out.trim_end_matches('/')).components() {
+        match c {
+            Component::Normal(n) => names.push(n.to_string_lossy()),
+            _ => return Some("which is not a path below the workspace"),
+        }
     }
-    let single = comps.next().is_none();
-    match first.as_str() {
+    let Some(first) = names.first() else { return Some("which is not a path below the workspace") };
+    match first.as_ref() {
         ".git" | ".hg" | ".svn" | ".jj" => Some("which is version control's"),
         "cache" => Some("which is hangar's cache"),
-        "hangar.lock" | ".hangar.yaml" if single => Some("which is the workspace's own hangar file"),
+        "hangar.lock" | ".hangar.yaml" if names.len() == 1 => Some("which is the workspace's own hangar file"),
         _ => None,
+    }
+}
+
+#[cfg(test)]
+mod protected_tests {
+    #[test]
+    fn every_name_of_the_workspace_state_is_protected() {
+        for name in super::WORKSPACE_STATE {
+            assert!(super::protected_out(name).is_some(), "{name}");
+        }
+        assert!(super::protected_out("build/hangar.lock").is_none());
+        assert!(super::protected_out("./x").is_some() && super::protected_out("").is_some());
     }
 }
 

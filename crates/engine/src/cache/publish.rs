@@ -108,27 +108,38 @@ fn io_err<'a>(what: &'static str, rel: &'a str) -> impl FnOnce(io::Error) -> Pub
 /// files and directories. Never follows a link.
 fn walk_staged(dir: &Path, base: &str) -> Result<Vec<(String, PathBuf)>, PublishError> {
     let mut out = Vec::new();
-    let mut stack = vec![(dir.to_path_buf(), base.to_string())];
-    while let Some((abs, rel)) = stack.pop() {
-        let read_dir = |source| PublishError::ReadDir { rel: rel.clone(), source };
-        let entries = std::fs::read_dir(&abs).map_err(read_dir)?;
-        for entry in entries {
-            let entry = entry.map_err(read_dir)?;
-            let name = entry.file_name().to_string_lossy().into_owned();
-            let child_rel = format!("{rel}/{name}");
-            let ft = entry.file_type().map_err(PublishError::EntryType)?;
-            if ft.is_dir() {
-                stack.push((entry.path(), child_rel));
-            } else if ft.is_file() {
-                out.push((child_rel, entry.path()));
-            } else if ft.is_symlink() {
-                return Err(link_error(&child_rel, &entry.path()));
-            } else {
-                return Err(PublishError::Special { rel: child_rel });
-            }
+    for (rel, abs, ft) in walk_entries(dir, base)? {
+        if ft.is_file() {
+            out.push((rel, abs));
+        } else if ft.is_symlink() {
+            return Err(link_error(&rel, &abs));
+        } else {
+            return Err(PublishError::Special { rel });
         }
     }
     out.sort();
+    Ok(out)
+}
+
+/// Every entry below `dir` that is not a folder, without following links: (path relative
+/// to the workspace, with `base` in front; path; type), in traversal order. Shared by
+/// publishing (what a job staged) and the ownership check (what is already at an out).
+fn walk_entries(dir: &Path, base: &str) -> Result<Vec<(String, PathBuf, std::fs::FileType)>, PublishError> {
+    let mut out = Vec::new();
+    let mut stack = vec![(dir.to_path_buf(), base.to_string())];
+    while let Some((abs, rel)) = stack.pop() {
+        let read_dir = |source| PublishError::ReadDir { rel: rel.clone(), source };
+        for entry in std::fs::read_dir(&abs).map_err(read_dir)? {
+            let entry = entry.map_err(read_dir)?;
+            let child = format!("{rel}/{}", entry.file_name().to_string_lossy());
+            let ft = entry.file_type().map_err(PublishError::EntryType)?;
+            if ft.is_dir() {
+                stack.push((entry.path(), child));
+            } else {
+                out.push((child, entry.path(), ft));
+            }
+        }
+    }
     Ok(out)
 }
 
@@ -263,7 +274,7 @@ impl Publisher {
             let target = self.ws.join(base);
             let Ok(md) = std::fs::symlink_metadata(&target) else { continue };
             let files = if md.is_dir() {
-                walk_existing(&target, base)?
+                walk_entries(&target, base)?
             } else {
                 vec![(base.to_string(), target.clone(), md.file_type())]
             };
@@ -271,7 +282,8 @@ impl Publisher {
                 if known.contains(rel.as_str()) || (ft.is_file() && self.recorded.as_ref().is_some_and(|r| r(&rel))) {
                     continue;
                 }
-                let ours = ft.is_file() && hash_file(&abs).is_ok_and(|h| self.objects.contains(&h));
+                let ours = ft.is_file()
+                    && crate::fingerprint::hash_file_contents(&abs).is_ok_and(|h| self.objects.contains(&h));
                 if !ours {
                     return Err(PublishError::NotOurs { out: base.to_string(), rel });
                 }
@@ -351,35 +363,6 @@ impl Publisher {
         }
         Ok(())
     }
-}
-
-/// What is already at an existing out folder, without following links: (relative path,
-/// path, type) of every entry that is not a folder.
-fn walk_existing(dir: &Path, base: &str) -> Result<Vec<(String, PathBuf, std::fs::FileType)>, PublishError> {
-    let mut out = Vec::new();
-    let mut stack = vec![(dir.to_path_buf(), base.to_string())];
-    while let Some((abs, rel)) = stack.pop() {
-        let read_dir = |source| PublishError::ReadDir { rel: rel.clone(), source };
-        for entry in std::fs::read_dir(&abs).map_err(read_dir)? {
-            let entry = entry.map_err(read_dir)?;
-            let child = format!("{rel}/{}", entry.file_name().to_string_lossy());
-            let ft = entry.file_type().map_err(PublishError::EntryType)?;
-            if ft.is_dir() {
-                stack.push((entry.path(), child));
-            } else {
-                out.push((child, entry.path(), ft));
-            }
-        }
-    }
-    Ok(out)
-}
-
-/// blake3 of a regular file, opened without following a link.
-fn hash_file(p: &Path) -> io::Result<blake3::Hash> {
-    let mut f = std::fs::OpenOptions::new().read(true).custom_flags(libc::O_NOFOLLOW).open(p)?;
-    let mut h = blake3::Hasher::new();
-    h.update_reader(&mut f)?;
-    Ok(h.finalize())
 }
 
 /// Whether recorded output path `o` belongs to out `base` (the file, or a file under it).

@@ -109,7 +109,7 @@ pub(super) fn check(
             if let Some(why) = crate::cache::protected_out(out) {
                 return Err(ctx.err(field, format!("hangar never writes out `{out}`, {why}")));
             }
-            for special in [".git", "hangar.lock", ".hangar.yaml", "cache"] {
+            for special in crate::cache::WORKSPACE_STATE {
                 if covers(out, special) {
                     return Err(
                         ctx.err(field, format!("out `{out}` would replace `{special}`, the workspace's own state"))
