@@ -33,7 +33,20 @@ fn run_json_is_the_stored_record_with_sorted_keys() {
     let keys: Vec<&str> = run.json.as_object().unwrap().keys().map(String::as_str).collect();
     assert_eq!(
         keys,
-        ["cancelled", "dry_run", "failures", "jobs", "metrics", "pipeline", "run_id", "stages", "wall_s", "would_run"]
+        [
+            "cancelled",
+            "dry_run",
+            "failures",
+            "jobs",
+            "kind",
+            "metrics",
+            "pipeline",
+            "provenance",
+            "run_id",
+            "stages",
+            "wall_s",
+            "would_run"
+        ]
     );
     assert!(run.stdout.starts_with("{\"cancelled\":false,\"dry_run\":false,\"failures\":[],\"jobs\":{\"cached\":0,"));
     assert_eq!(run.json["metrics"]["out/m.json"], serde_json::json!({"acc": 0.5, "n": 3}));
@@ -54,10 +67,11 @@ fn log_lines_keep_their_layout() {
     assert_eq!(log.code, 0);
     let lines: Vec<&str> = log.stdout.lines().collect();
     assert_eq!(lines.len(), 2, "{}", log.stdout);
-    // Counts unpadded, the pipeline padded to 28, the wall time to 8.
+    // The kind padded to 11, the pipeline to 28, counts unpadded, the wall time to 8.
     let head = format!(
-        "{}  {:<28} 2 jobs: 2 ran, 0 cached, 0 restored, 0 failed  ",
+        "{}  {:<11} {:<28} 2 jobs: 2 ran, 0 cached, 0 restored, 0 failed  ",
         run.json["run_id"].as_str().unwrap(),
+        "ran",
         "p.yaml"
     );
     assert!(lines[0].starts_with(&head) && lines[0].ends_with('s'), "{:?}", lines[0]);
@@ -82,7 +96,8 @@ fn old_run_records_still_read() {
     assert_eq!(log.code, 0, "{}", log.stderr);
     let last = log.stdout.lines().last().unwrap();
     assert!(
-        last.starts_with("20000101T000000Z-1  p.yaml") && last.contains("2 jobs: 2 ran, 0 cached, 0 restored"),
+        last.starts_with("20000101T000000Z-1  ran         p.yaml")
+            && last.contains("2 jobs: 2 ran, 0 cached, 0 restored"),
         "{last}"
     );
     let json = ws.hangar(&["log", "--json"]);
@@ -157,24 +172,28 @@ fn dag_formats_are_the_engines_names() {
     assert!(bad.stderr.contains("[possible values: dot, mermaid, text]"), "{}", bad.stderr);
 }
 
-/// `hangar run summary` and `hangar run out/b.txt`, as a Snakemake or make user types them:
-/// the stage or output is named with the command that builds it; a text file given as a
+/// `hangar run b` and `hangar run out/b.txt`, as a Snakemake or make user types them: the
+/// stage, or the stage that writes the output, is built with what it needs (the pipeline
+/// is the default one); a word that is neither gets a did-you-mean; a text file given as a
 /// pipeline is not dumped into the error; a `deps:` typo of a stage name is named.
 #[test]
-fn run_reads_a_stage_or_an_output_as_a_target_and_says_how_to_build_it() {
+fn run_builds_a_stage_or_an_output_named_as_a_target() {
     let ws = Ws::new();
     ws.write("pipelines/default.yaml", PIPE);
-    assert_eq!(ws.hangar(&["run"]).code, 0);
-    let r = ws.hangar(&["run", "b"]);
+    let r = ws.hangar(&["run", "b", "--json"]);
+    assert_eq!(r.code, 0, "{}", r.stderr);
+    assert_eq!((r.stage("a", "ran"), r.stage("b", "ran")), (1, 1), "{}", r.stdout);
+    assert_eq!(ws.read("out/b.txt").trim(), r#"{"acc": 0.5, "n": 3}"#);
+    std::fs::remove_file(ws.p("out/b.txt")).unwrap();
+    let r = ws.hangar(&["run", "out/b.txt", "--json"]);
+    assert_eq!(r.code, 0, "{}", r.stderr);
+    assert!(r.json["stages"].get("b").is_some() && ws.p("out/b.txt").is_file(), "{}", r.stdout);
+    let r = ws.hangar(&["run", "out", "--json"]);
+    assert_eq!(r.code, 0, "{}", r.stderr);
+    assert_eq!(r.json["jobs"]["total"], 2, "a folder target builds every stage writing into it: {}", r.stdout);
+    let r = ws.hangar(&["run", "bb"]);
     assert_eq!(r.code, 2);
-    assert!(
-        r.stderr.contains("`b` is a stage of pipelines/default.yaml") && r.stderr.contains("hangar run --only b"),
-        "{}",
-        r.stderr
-    );
-    let r = ws.hangar(&["run", "out/b.txt"]);
-    assert_eq!(r.code, 2);
-    assert!(r.stderr.contains("an output of stage `b`") && r.stderr.contains("hangar run --only b"), "{}", r.stderr);
+    assert!(r.stderr.contains("did you mean `hangar run b`?"), "{}", r.stderr);
     let long: String = (0..200).map(|i| format!("line {i}\n")).collect();
     ws.write("notes.yaml", &long);
     let r = ws.hangar(&["run", "notes.yaml"]);

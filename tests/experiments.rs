@@ -121,13 +121,20 @@ fn compare_puts_runs_side_by_side_with_the_params_that_differ() {
     assert_eq!(lines[1], "base,-,0.05,,12,");
     assert_eq!(lines[2], "a1,0.1,0.1,+0.0500,12,+0.0000");
 
+    // For a person: a column per run, rounded, the unchanged metric left out unless --all.
+    let text = ws.hangar(&["compare", "base", "a1"]);
+    let lines: Vec<&str> = text.stdout.lines().collect();
+    let row = |name: &str| lines.iter().find(|l| l.starts_with(name)).copied().unwrap_or_default();
+    assert!(lines[0].ends_with("base      a1        Δ"), "{}", text.stdout);
+    assert_eq!(row("  alpha").split_whitespace().collect::<Vec<_>>(), ["alpha", "-", "0.1"], "{}", text.stdout);
+    assert!(lines.contains(&"out/m.json"), "{}", text.stdout);
+    assert_eq!(row("  coverage").split_whitespace().collect::<Vec<_>>(), ["coverage", "0.0500", "0.1000", "+0.0500"]);
+    assert!(row("  epochs").is_empty() && text.stdout.contains("(1 unchanged metric(s) not shown; --all shows them)"));
+    let every = ws.hangar(&["compare", "base", "a1", "--all"]);
+    assert!(every.stdout.lines().any(|l| l.split_whitespace().eq(["epochs", "12", "12"])), "{}", every.stdout);
     // By default the two latest runs; an unknown run is an error that says where to look.
     let text = ws.hangar(&["compare"]);
-    assert!(
-        text.stdout.starts_with("run ") && text.stdout.contains("\na1 ") && text.stdout.contains("\ne40 "),
-        "{}",
-        text.stdout
-    );
+    assert!(text.stdout.lines().next().unwrap().split_whitespace().eq(["a1", "e40", "Δ"]), "{}", text.stdout);
     let bad = ws.hangar(&["compare", "basse"]);
     assert_eq!(bad.code, 2);
     assert!(
@@ -199,6 +206,19 @@ fn checkout_puts_a_runs_files_back_and_refuses_once_gc_removed_them() {
     let unnamed = ws.run_ok("p.yaml", &["--set", "alpha=0.2", "--set", "train.preset=c d"]);
     let unnamed = unnamed.json["run_id"].as_str().unwrap().to_string();
     ws.run_ok("p.yaml", &[]);
+    // The dry run names each run that would lose jobs; --unpin lets a named one go.
+    let dry = ws.hangar(&["gc", "--dry-run"]);
+    assert!(dry.stdout.contains("runs that would lose jobs"), "{}", dry.stdout);
+    assert!(dry.stdout.contains(&format!("  {unnamed}: 3 of 3 job(s)\n")), "{}", dry.stdout);
+    assert!(!dry.stdout.contains("  a1:") && !dry.stdout.contains("  base:"), "{}", dry.stdout);
+    let unpinned = ws.hangar(&["gc", "--dry-run", "--unpin", "a1"]);
+    assert!(
+        unpinned.stdout.lines().any(|l| l.starts_with("  a1: ") && l.ends_with("(named; --unpin)")),
+        "{}",
+        unpinned.stdout
+    );
+    let typo = ws.hangar(&["gc", "--unpin", "a11"]);
+    assert!(typo.code == 2 && typo.stderr.contains("did you mean `a1`?"), "{}", typo.stderr);
     let gc = ws.hangar(&["gc"]);
     assert_eq!(gc.code, 0);
     assert!(gc.stdout.contains("kept the jobs of named run(s): a1, base"), "{}", gc.stdout);

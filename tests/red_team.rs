@@ -182,9 +182,12 @@ fn full_disk_a_torn_index_snapshot_is_swept_and_every_entry_kept() {
     ws.run_ok("p.yaml", &[]);
     let torn = ws.p("cache/index/snap.00000000DEADBEEF.generating");
     std::fs::write(&torn, b"").unwrap();
-    // `log` opens the index (a no-op run need not).
+    // `log` reads a copy of the index, which never takes a `*.generating` file in.
     let log = ws.hangar(&["log", "--json"]);
     assert_eq!(log.code, 0, "{}", log.stderr);
+    assert_eq!(log.json["runs"].as_array().map(Vec::len), Some(1), "{}", log.stdout);
+    // `verify` takes the cache and opens the index: it sweeps the leftover first.
+    assert_eq!(ws.hangar(&["verify"]).code, 0);
     assert!(!torn.exists());
     std::fs::write(&torn, b"").unwrap();
     ws.write("in.txt", "again\n");

@@ -90,6 +90,9 @@ pub enum Command {
         /// Only the most recent N runs.
         #[arg(short = 'n', long, default_value_t = 20)]
         limit: usize,
+        /// Each no-op run on its own line (unnamed ones in a row are one line by default).
+        #[arg(long)]
+        all: bool,
     },
     /// Recorded runs side by side: the params that differ and the metrics, with changes
     /// against the first run.
@@ -103,6 +106,9 @@ pub enum Command {
         /// Which stages' job keys differ between two runs, and why.
         #[arg(long, conflicts_with = "csv")]
         stages: bool,
+        /// Every param and metric, the unchanged ones too.
+        #[arg(long)]
+        all: bool,
     },
     /// Put a recorded run's outputs back into the workspace from the cache (`hangar run`
     /// afterwards restores the pipeline's current ones).
@@ -128,8 +134,12 @@ pub enum Command {
     },
     /// Drop cache entries and objects no pipeline's latest run refers to.
     Gc {
+        /// Say what would go, run by run, and drop nothing.
         #[arg(short = 'n', long)]
         dry_run: bool,
+        /// Named runs whose jobs are not kept this time (named runs are roots otherwise).
+        #[arg(long, num_args = 1.., value_name = "NAME", conflicts_with = "remote")]
+        unpin: Vec<String>,
         /// Collect the remote cache instead [URL: the configured one]: keep the records
         /// the listed pipelines' `hangar.lock` entries name, and their objects.
         #[arg(long, num_args = 0..=1, default_missing_value = "", value_name = "URL")]

@@ -1,9 +1,10 @@
-//! `hangar compare [RUN...]`: recorded runs side by side. One row per run (given by id,
-//! unique id prefix or `--name`; by default the two latest), one column per param that
-//! differs between them (their `--set`/`--params-file` overrides; `-` is the file's value)
-//! and per metric of the pipeline's `metrics:` files, with each number's change against the
-//! first run. `--json` and `--csv` give the same table for scripts; `--stages` compares
-//! two runs' job keys instead ([`super::compare_stages`]).
+//! `hangar compare [RUN...]`: recorded runs side by side (given by id, unique id prefix or
+//! `--name`; by default the two latest). For a person: a column per run, a row per param
+//! that differs between them (their `--set`/`--params-file` overrides; `-` is the file's
+//! value) and per metric of the pipeline's `metrics:` files that differs, grouped by file,
+//! rounded, each with its change against the first run; `--all` keeps the unchanged rows.
+//! `--json` and `--csv` (a row per run) give every value at full precision for scripts;
+//! `--stages` compares two runs' job keys instead ([`super::compare_stages`]).
 
 use super::context::Env;
 use super::error::CliError;
@@ -15,8 +16,8 @@ use std::collections::BTreeSet;
 /// Runs compared when none are named.
 const DEFAULT_RUNS: usize = 2;
 
-pub fn compare(env: &Env, wanted: &[String], csv: bool, stages: bool) -> Result<i32, CliError> {
-    let cache = env.open_cache()?;
+pub fn compare(env: &Env, wanted: &[String], csv: bool, stages: bool, all: bool) -> Result<i32, CliError> {
+    let cache = env.open_cache_to_read()?;
     let runs = recorded::runs(&cache);
     let chosen = recorded::choose(&runs, wanted, DEFAULT_RUNS)?;
     if chosen.is_empty() {
@@ -31,7 +32,7 @@ pub fn compare(env: &Env, wanted: &[String], csv: bool, stages: bool) -> Result<
     } else if csv {
         out!("{}", table.to_csv());
     } else {
-        out!("{}", table.to_text());
+        out!("{}", table.to_text(all));
     }
     Ok(0)
 }
@@ -125,18 +126,66 @@ impl<'a> Table<'a> {
         (head, rows)
     }
 
-    fn to_text(&self) -> String {
-        let (head, rows) = self.cells();
-        let widths: Vec<usize> = (0..head.len())
-            .map(|c| rows.iter().map(|r| r[c].chars().count()).chain([head[c].chars().count()]).max().unwrap_or(0))
-            .collect();
-        let line = |cells: &[String]| -> String {
-            let padded: Vec<String> = cells.iter().zip(&widths).map(|(c, w)| format!("{c:<w$}")).collect();
-            format!("{}\n", padded.join("  ").trim_end())
+    /// Whether every run has the same value of metric `m`.
+    fn unchanged(&self, m: &(String, String)) -> bool {
+        self.runs.windows(2).all(|w| Self::value(w[0], m) == Self::value(w[1], m))
+    }
+
+    /// The table for a person: a column per run (and its change against the first), a
+    /// row per param and metric; unchanged metrics left out unless `all`.
+    fn to_text(&self, all: bool) -> String {
+        let mut head = vec![String::new()];
+        for (i, r) in self.runs.iter().enumerate() {
+            head.push(r.label());
+            if i > 0 {
+                head.push("Δ".into());
+            }
+        }
+        let mut rows: Vec<Vec<String>> = Vec::new();
+        let params: Vec<&String> = if all {
+            self.runs.iter().flat_map(|r| r.overrides.keys()).collect::<BTreeSet<_>>().into_iter().collect()
+        } else {
+            self.params.iter().collect()
         };
-        let mut s = line(&head);
-        for r in &rows {
-            s += &line(r);
+        if !params.is_empty() {
+            rows.push(vec!["params".into()]);
+        }
+        for k in params {
+            let mut row = vec![format!("  {k}")];
+            for (i, r) in self.runs.iter().enumerate() {
+                row.push(r.overrides.get(k).map_or("-".into(), show));
+                if i > 0 {
+                    row.push(String::new());
+                }
+            }
+            rows.push(row);
+        }
+        let mut hidden = 0;
+        let mut file = None;
+        for m in &self.metrics {
+            if !all && self.unchanged(m) {
+                hidden += 1;
+                continue;
+            }
+            if file != Some(&m.0) {
+                rows.push(vec![m.0.clone()]);
+                file = Some(&m.0);
+            }
+            let mut row = vec![format!("  {}", m.1)];
+            for (i, r) in self.runs.iter().enumerate() {
+                row.push(Self::value(r, m).map_or(String::new(), rounded));
+                if i > 0 {
+                    row.push(self.delta(i, m).filter(|d| *d != 0.0).map_or(String::new(), signed));
+                }
+            }
+            rows.push(row);
+        }
+        let mut s = aligned(&head, &rows);
+        if hidden > 0 {
+            s += &format!("({hidden} unchanged metric(s) not shown; --all shows them)\n");
+        }
+        if rows.is_empty() && hidden == 0 {
+            s += "(no params differ and no run has metrics)\n";
         }
         s
     }
@@ -156,6 +205,61 @@ impl<'a> Table<'a> {
             s.push('\n');
         }
         s
+    }
+}
+
+/// Rows under `head`, each column as wide as its widest cell; a row of one cell (a group's
+/// title) spans the line.
+fn aligned(head: &[String], rows: &[Vec<String>]) -> String {
+    let width = |c: usize| {
+        rows.iter()
+            .filter(|r| r.len() > 1)
+            .chain([&head.to_vec()])
+            .map(|r| r.get(c).map_or(0, |x| x.chars().count()))
+            .max()
+            .unwrap_or(0)
+    };
+    let widths: Vec<usize> = (0..head.len()).map(width).collect();
+    let line = |cells: &[String]| -> String {
+        if cells.len() == 1 {
+            return format!("{}\n", cells[0]);
+        }
+        let padded: Vec<String> = cells
+            .iter()
+            .zip(&widths)
+            .enumerate()
+            .map(|(i, (c, w))| if i == 0 { format!("{c:<w$}") } else { format!("{c:>w$}") })
+            .collect();
+        format!("{}\n", padded.join("  ").trim_end())
+    };
+    std::iter::once(head).chain(rows.iter().map(Vec::as_slice)).map(line).collect()
+}
+
+/// A number rounded for reading: integers as they are, others to four decimals (one
+/// from 1000 up); anything else as [`show`] writes it.
+fn rounded(v: &Value) -> String {
+    match v.as_f64() {
+        Some(x) if v.is_f64() => round(x),
+        _ => show(v),
+    }
+}
+
+fn round(x: f64) -> String {
+    if x.abs() >= 1000.0 {
+        format!("{x:.1}")
+    } else {
+        format!("{x:.4}")
+    }
+}
+
+/// A change, signed and rounded as [`rounded`] rounds.
+fn signed(d: f64) -> String {
+    if d.fract() == 0.0 && d.abs() < 1e15 {
+        format!("{d:+}")
+    } else if d.abs() >= 1000.0 {
+        format!("{d:+.1}")
+    } else {
+        format!("{d:+.4}")
     }
 }
 

@@ -11,6 +11,17 @@ use hangar_engine::remote::{self, Remote, RemoteConfig, RemoteMode};
 use std::path::{Path, PathBuf};
 use std::sync::Arc;
 
+/// What makes a folder a workspace root: its config file, its lock file, or a hangar
+/// cache in it. The nearest folder from the current one up that holds one is the
+/// workspace (as git looks for `.git`); with none, the current folder is (a first run
+/// makes it one). A new workspace inside another starts with an empty `.hangar.yaml`.
+pub const WORKSPACE_MARKERS: [&str; 3] = [".hangar.yaml", "hangar.lock", "cache/lock"];
+
+/// The nearest folder from `start` up that holds a [`WORKSPACE_MARKERS`] entry.
+pub fn find_workspace(start: &Path) -> Option<PathBuf> {
+    start.ancestors().find(|d| WORKSPACE_MARKERS.iter().any(|m| d.join(m).exists())).map(Path::to_path_buf)
+}
+
 /// The global flags, resolved.
 pub struct Env {
     /// Absolute: jobs run with the workspace as their current directory, so a relative
@@ -25,18 +36,21 @@ pub struct Env {
 }
 
 impl Env {
-    /// Resolves `-C` (which must exist) and `--cache-dir` against the current directory.
+    /// Resolves `-C` (which must exist: the command runs as if started there, as git's and
+    /// cargo's `-C`), finds the workspace from there up ([`find_workspace`]) and resolves
+    /// `--cache-dir` against the current directory.
     pub fn new(cli: &Cli) -> Result<Env, CliError> {
-        let cwd = std::env::current_dir().map_err(io_err("cannot read the current directory"))?;
-        let workspace = match &cli.workspace {
-            Some(w) => std::fs::canonicalize(cwd.join(w)).map_err(|e| {
+        if let Some(w) = &cli.workspace {
+            std::env::set_current_dir(w).map_err(|e| {
                 CliError::new(
                     "io",
                     format!("cannot use workspace `{}`: {e}\n  help: -C names an existing folder", w.display()),
                 )
-            })?,
-            None => std::fs::canonicalize(&cwd).unwrap_or(cwd.clone()),
-        };
+            })?;
+        }
+        let cwd = std::env::current_dir().map_err(io_err("cannot read the current directory"))?;
+        let cwd = std::fs::canonicalize(&cwd).unwrap_or(cwd);
+        let workspace = find_workspace(&cwd).unwrap_or_else(|| cwd.clone());
         let cache_dir = cli.cache_dir.as_ref().map(|c| cwd.join(c)).unwrap_or_else(|| workspace.join("cache"));
         Ok(Env { workspace, cache_dir, json: cli.json, link: cli.link, remote_url: None, remote_mode: None })
     }
@@ -46,6 +60,22 @@ impl Env {
     /// command's error.
     pub fn open_cache(&self) -> Result<Cache, CliError> {
         let cache = self.open_cache_deferred()?;
+        cache.open_index()?;
+        Ok(cache)
+    }
+
+    /// The cache for a command that only reads it (`status`, `log`, `compare`, `dag`,
+    /// `report`): taken when free, else a snapshot of the index a run holds (see
+    /// `cache::snapshot`): such a command never waits for a run, nor fails beside one.
+    pub fn open_cache_to_read(&self) -> Result<Cache, CliError> {
+        let mut cache = Cache::open_to_read(&self.cache_dir)?;
+        cache.objects.mode = self.link;
+        if let Some(line) = cache.recovery.describe() {
+            hangar_util::errln!("{line}");
+        }
+        if let Some(holder) = cache.snapshot_of() {
+            hangar_util::errln!("hangar: a run holds the cache ({holder}): reading its index as of now");
+        }
         cache.open_index()?;
         Ok(cache)
     }
@@ -109,10 +139,24 @@ impl Env {
     /// [`Env::load`] with `params` overridden (`hangar run --set`).
     pub fn load_with(&self, path: &Path, overrides: &[Override]) -> Result<Pipeline, CliError> {
         let registry = hangar_stages::registry();
-        // Relative to the current directory when that is the workspace (shorter messages).
-        let in_cwd = path.is_absolute() || std::env::current_dir().is_ok_and(|d| d == self.workspace);
-        let file = if in_cwd { path.to_path_buf() } else { self.workspace.join(path) };
+        let file = self.locate(path);
         Ok(pipeline::load_with(&file, &self.workspace, &registry, overrides)?)
+    }
+
+    /// Where a path the user gave lies: relative to the current folder when it is there (as
+    /// a shell would read it), else relative to the workspace (the default pipeline from a
+    /// subfolder); shown as given when the current folder is the workspace.
+    pub fn locate(&self, path: &Path) -> PathBuf {
+        let cwd = std::env::current_dir().unwrap_or_else(|_| self.workspace.clone());
+        if path.is_absolute() || cwd == self.workspace || cwd.join(path).exists() {
+            return if cwd == self.workspace { path.to_path_buf() } else { cwd.join(path) };
+        }
+        self.workspace.join(path)
+    }
+
+    /// A path the user gave for something a command writes: relative to the current folder.
+    pub fn here(&self, path: &Path) -> PathBuf {
+        std::env::current_dir().unwrap_or_else(|_| self.workspace.clone()).join(path)
     }
 
     /// Domain checks of a loaded pipeline before anything runs (`stages::variants::preflight`:

@@ -329,6 +329,7 @@ mod tests {
                     .map(|p| OutputFile { path: p.to_string(), hash: format!("h{p}"), size: 1, exec: false })
                     .collect(),
             ),
+            command: None,
         };
         let out = RunOutcome {
             run_id: "20261216T000000Z-1".into(),

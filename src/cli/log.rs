@@ -1,5 +1,7 @@
-//! `hangar log`: the run records in the cache, newest first: when, what ran, what was
-//! cached, wall time, and up to six of each metrics file's numbers (`--json`: all).
+//! `hangar log`: the run records in the cache, newest first: when, what kind of run
+//! (`ran`, `no-op`, `restored`, `failed`, `interrupted`), what ran, what was cached, wall
+//! time, and up to six of each metrics file's numbers (`--json`: all). Unnamed no-op runs
+//! in a row are one line unless `--all`.
 
 use super::context::Env;
 use super::error::CliError;
@@ -8,8 +10,8 @@ use hangar_engine::cache::runs::RunRecord;
 /// Metrics shown per file in the text form.
 const SHOWN_METRICS: usize = 6;
 
-pub fn log(env: &Env, limit: usize) -> Result<i32, CliError> {
-    let cache = env.open_cache()?;
+pub fn log(env: &Env, limit: usize, all: bool) -> Result<i32, CliError> {
+    let cache = env.open_cache_to_read()?;
     let mut runs = cache.read_runs();
     // Run ids start with a UTC timestamp: sorting them sorts by time.
     runs.sort_by(|a, b| b.run_id.cmp(&a.run_id));
@@ -22,7 +24,21 @@ pub fn log(env: &Env, limit: usize) -> Result<i32, CliError> {
     if runs.is_empty() {
         outln!("no runs recorded in {}", env.cache_dir.display());
     }
-    for r in &runs {
+    let folds = |r: &RunRecord| !all && r.kind() == "no-op" && r.name.is_none();
+    let mut streak: Option<(usize, &str)> = None;
+    for (i, r) in runs.iter().enumerate() {
+        if folds(r) {
+            let (n, newest) = streak.map_or((1, r.run_id.as_str()), |(n, newest)| (n + 1, newest));
+            if runs.get(i + 1).is_some_and(folds) {
+                streak = Some((n, newest));
+                continue;
+            }
+            streak = None;
+            if n > 1 {
+                outln!("{}  no-op       ({n} runs back to {}: nothing ran; --all lists each)", newest, r.run_id);
+                continue;
+            }
+        }
         print_human(r);
     }
     Ok(0)
@@ -33,8 +49,9 @@ fn print_human(r: &RunRecord) {
     // The counts unpadded: the columns this line once asked for were never applied (the
     // numbers were JSON values, whose Display ignores widths), and scripts read it as is.
     outln!(
-        "{}  {:<28} {} jobs: {} ran, {} cached, {} restored, {} failed  {:>8.2}s",
+        "{}  {:<11} {:<28} {} jobs: {} ran, {} cached, {} restored, {} failed  {:>8.2}s",
         r.run_id,
+        r.kind(),
         r.pipeline,
         j.total,
         j.ran,

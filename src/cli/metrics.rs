@@ -3,6 +3,8 @@
 //! `hangar log` and `hangar report` can show what a run achieved without its outputs.
 
 use hangar_engine::cache::runs::Metrics;
+use hangar_engine::exec::scheduler::{JobResult, RunOutcome};
+use hangar_engine::pipeline::Pipeline;
 use serde_json::{Map, Value};
 use std::path::Path;
 
@@ -10,10 +12,45 @@ use std::path::Path;
 /// matrices) are skipped: a run record holds summary numbers, not data sets.
 const MAX_DEPTH: usize = 3;
 
+fn error(why: String) -> Map<String, Value> {
+    Map::from_iter([("error".to_string(), Value::String(why))])
+}
+
+/// [`collect`] of the files run `out` of `pipeline` made or kept: a file whose stage did
+/// not take part (`--only`), or one of whose jobs did not end with its outputs current
+/// (failed, skipped, interrupted), maps to `{"error": why}` instead of the numbers a
+/// previous run left in the workspace. `run_stages`: the stages the run had.
+pub fn collect_made(workspace: &Path, pipeline: &Pipeline, run_stages: &[&str], out: &RunOutcome) -> Metrics {
+    let current = |r: JobResult| {
+        matches!(
+            r,
+            JobResult::Ran | JobResult::Cached | JobResult::Restorable | JobResult::Restored | JobResult::Pulled
+        )
+    };
+    let mut all = Metrics::new();
+    for f in &pipeline.metrics {
+        let writers = pipeline.stages_writing(f);
+        let stale = if let Some(s) = writers.iter().find(|s| !run_stages.contains(s)) {
+            Some(format!("not made by this run: stage `{s}` was not part of it"))
+        } else {
+            out.jobs
+                .iter()
+                .find(|j| writers.contains(&j.stage.as_str()) && !current(j.result))
+                .map(|j| format!("not made by this run: job `{}` {}", j.job, j.result.word()))
+        };
+        match stale {
+            Some(why) => {
+                all.insert(f.clone(), error(why));
+            }
+            None => all.extend(collect(workspace, std::slice::from_ref(f))),
+        }
+    }
+    all
+}
+
 /// `{file: {dotted key: number}}` for every listed file; a missing or unreadable file maps
 /// to `{"error": why}` so a run record says why a metric is absent.
 pub fn collect(workspace: &Path, files: &[String]) -> Metrics {
-    let error = |why: String| Map::from_iter([("error".to_string(), Value::String(why))]);
     let mut all = Metrics::new();
     for f in files {
         let entry = match std::fs::read(workspace.join(f)) {

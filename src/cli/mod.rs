@@ -40,6 +40,12 @@ use clap::Parser;
 use context::Env;
 use std::sync::Arc;
 
+/// Whether `args` (the words after `hangar`) is a command line `hangar` accepts, and
+/// clap's message when not: what the README's examples are checked with.
+pub fn parses(args: &[&str]) -> Result<(), String> {
+    Cli::try_parse_from(std::iter::once("hangar").chain(args.iter().copied())).map(drop).map_err(|e| e.to_string())
+}
+
 /// Runs the CLI; returns the process exit code.
 pub fn main() -> i32 {
     let cli = match Cli::try_parse() {
@@ -90,8 +96,8 @@ fn dispatch(cli: Cli) -> Result<i32, CliError> {
         Command::Push(a) => remote::push(&env.with_remote(&a.remote), &a.pipeline, &a.only),
         Command::Pull(a) => remote::pull(&env.with_remote(&a.remote), &a.pipeline, &a.only),
         Command::Dag { pipeline, format } => dag::dag(&env, &pipeline, format.into()),
-        Command::Log { limit } => log::log(&env, limit),
-        Command::Compare { runs, csv, stages } => compare::compare(&env, &runs, csv, stages),
+        Command::Log { limit, all } => log::log(&env, limit, all),
+        Command::Compare { runs, csv, stages, all } => compare::compare(&env, &runs, csv, stages, all),
         Command::Checkout { run } => checkout::checkout(&env, &run),
         Command::Report { pipeline, run, compare, out } => {
             if compare.is_empty() {
@@ -100,8 +106,8 @@ fn dispatch(cli: Cli) -> Result<i32, CliError> {
                 report::compare(&env, &pipeline, &compare, &out)
             }
         }
-        Command::Gc { dry_run, remote: None, .. } => store::gc(&env, dry_run),
-        Command::Gc { dry_run, remote: Some(url), pipelines, grace_s } => {
+        Command::Gc { dry_run, remote: None, unpin, .. } => store::gc(&env, dry_run, &unpin),
+        Command::Gc { dry_run, remote: Some(url), pipelines, grace_s, .. } => {
             let env = env.with_remote(&args::RemoteArgs { remote: Some(url), remote_mode: None });
             remote::gc(&env, &pipelines, dry_run, std::time::Duration::from_secs(grace_s))
         }

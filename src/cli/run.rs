@@ -7,28 +7,32 @@ use super::args::RunOptions;
 use super::context::Env;
 use super::error::CliError;
 use super::{lockfile, metrics, plan};
-use hangar_engine::cache::runs::{round_millis, Counts, Failure, RunRecord, WouldRun};
+use hangar_engine::cache::runs::{round_millis, Counts, Failure, Provenance, RunRecord, WouldRun};
 use hangar_engine::exec::scheduler::{JobReport, JobResult, RunOutcome};
 use hangar_engine::pipeline::Pipeline;
 
-pub fn run(env: &Env, o: RunOptions) -> Result<i32, CliError> {
-    if let Some(e) = not_a_pipeline(env, &o.pipeline) {
-        return Err(e);
+pub fn run(env: &Env, mut o: RunOptions) -> Result<i32, CliError> {
+    if let Some(stages) = target_stages(env, &o.pipeline)? {
+        hangar_util::errln!("building {} of {}", stages.join(", "), super::args::DEFAULT_PIPELINE);
+        o.pipeline = super::args::DEFAULT_PIPELINE.into();
+        o.only.extend(stages);
+        o.sched.partial = true;
     }
-    let p = env.load_with(&o.pipeline, &o.overrides)?;
-    env.preflight(&p)?;
+    let full = env.load_with(&o.pipeline, &o.overrides)?;
+    env.preflight(&full)?;
+    let p = &full;
     // `--only` needs the cache to choose the jobs; a whole run expands them while it opens.
     let only;
     let (cache, p, prepared) = if o.only.is_empty() {
-        let (cache, prepared) = plan::open_and_prepare(env, &p)?;
-        (cache, &p, Some(prepared))
+        let (cache, prepared) = plan::open_and_prepare(env, p)?;
+        (cache, p, Some(prepared))
     } else {
         let cache = env.open_cache()?;
-        only = plan::upstream_of(env, &p, &cache, &o.only)?;
+        only = plan::upstream_of(env, p, &cache, &o.only)?;
         (cache, &only, None)
     };
     let out = plan::schedule(env, p, &cache, prepared, o.sched, o.slurm.as_ref())?;
-    let mut record = record(env, p, &out);
+    let mut record = record(env, &full, p, &out);
     record.name = o.name.clone();
     record.overrides =
         o.overrides.iter().map(|ov| (ov.key.clone(), serde_json::to_value(&ov.value).unwrap_or_default())).collect();
@@ -48,7 +52,7 @@ pub fn run(env: &Env, o: RunOptions) -> Result<i32, CliError> {
     if env.json {
         outln!("{}", record.to_json());
     } else {
-        print_human(&record, &out);
+        print_human(env, &record, &out);
     }
     let code = if record.cancelled {
         130
@@ -84,45 +88,57 @@ fn would_run(j: &JobReport) -> bool {
     matches!(j.result, JobResult::WouldRun | JobResult::Blocked)
 }
 
-/// The record of `out`, a run of `p`: counts, failures, and the metrics it produced (a dry
-/// run: the jobs it would run instead).
-/// `hangar run summary` or `hangar run build/summary.txt`, as Snakemake and make read a
-/// target: when the argument is not a pipeline file but names a stage of the default
-/// pipeline, or a file `hangar.lock` lists as an output, say so and give the command that
-/// builds it (`--only STAGE`), instead of a missing file or an output parsed as YAML.
-fn not_a_pipeline(env: &Env, arg: &std::path::Path) -> Option<CliError> {
+/// `hangar run summary` or `hangar run build/summary.txt`, read as make and Snakemake read
+/// a target: an argument that is no pipeline file but names a stage of the default
+/// pipeline, or a path one of its stages writes, is built as `--only STAGE` builds it (the
+/// stage and what it needs). A word that is neither gets a did-you-mean. `None`: the
+/// argument is a pipeline file.
+fn target_stages(env: &Env, arg: &std::path::Path) -> Result<Option<Vec<String>>, CliError> {
     let text = arg.to_string_lossy();
     let is_yaml = matches!(arg.extension().and_then(|e| e.to_str()), Some("yaml" | "yml"));
-    let exists = env.workspace.join(arg).is_file();
+    let located = env.locate(arg);
+    if is_yaml || (located.is_file() && looks_like_yaml(&located)) {
+        return Ok(None);
+    }
     let default = std::path::Path::new(super::args::DEFAULT_PIPELINE);
-    let hint = |stage: &str, what: String| {
-        CliError::usage(format!(
-            "{what}, not a pipeline file\n  help: build it with `hangar run --only {stage}` (the pipeline is the first argument, {} by default)",
+    let Ok(p) = env.load(default) else { return Ok(None) };
+    if p.stage(&text).is_some() {
+        return Ok(Some(vec![text.into_owned()]));
+    }
+    let abs = env.workspace.join(&located);
+    let rel = abs.strip_prefix(&env.workspace).map(|r| r.to_string_lossy().into_owned());
+    if let Ok(rel) = &rel {
+        let stages: Vec<String> = p.stages_writing(rel).into_iter().map(str::to_string).collect();
+        if !stages.is_empty() {
+            return Ok(Some(stages));
+        }
+    }
+    if located.exists() {
+        return Err(CliError::usage(format!(
+            "`{text}` is neither a pipeline file nor a path a stage of {} writes\n  help: a pipeline is a .yaml file; `hangar dag` lists the stages",
             default.display()
-        ))
-    };
-    if !exists && !is_yaml && !text.contains('/') {
-        let p = env.load(default).ok()?;
-        if p.stage(&text).is_some() {
-            return Some(hint(&text, format!("`{text}` is a stage of {}", default.display())));
-        }
-        return None;
+        )));
     }
-    if exists && !is_yaml {
-        let lock = lockfile::Lockfile::read(&env.workspace);
-        let rel = text.trim_start_matches("./");
-        for (pipeline, entry) in &lock.pipelines {
-            for (stage, jobs) in &entry.stages {
-                if jobs.values().any(|j| j.outputs.contains_key(rel)) {
-                    return Some(hint(stage, format!("`{rel}` is an output of stage `{stage}` of {pipeline}")));
-                }
-            }
-        }
+    let names = p.stages.iter().map(|s| s.name.as_str());
+    match hangar_util::suggest::did_you_mean(&text, names) {
+        Some(s) => Err(CliError::usage(format!(
+            "`{text}` is neither a file nor a stage of {}\n  help: did you mean `hangar run {s}`?",
+            default.display()
+        ))),
+        None => Ok(None),
     }
-    None
 }
 
-fn record(env: &Env, p: &Pipeline, out: &RunOutcome) -> RunRecord {
+/// A file whose first lines parse as YAML mappings (a pipeline saved without its
+/// extension), not an output such as a mesh or a CSV.
+fn looks_like_yaml(path: &std::path::Path) -> bool {
+    let Ok(text) = std::fs::read_to_string(path) else { return false };
+    hangar_util::yaml::from_str::<std::collections::BTreeMap<String, serde_json::Value>>(&text).is_ok()
+}
+
+/// The record of `out`, a run of `p`: counts, failures, and the metrics it produced (a dry
+/// run: the jobs it would run instead); `full` is the pipeline `p` is part of (`--only`).
+fn record(env: &Env, full: &Pipeline, p: &Pipeline, out: &RunOutcome) -> RunRecord {
     let mut jobs = Counts::default();
     let mut stages: indexmap::IndexMap<String, Counts> =
         p.stages.iter().map(|s| (s.name.clone(), Counts::default())).collect();
@@ -154,22 +170,32 @@ fn record(env: &Env, p: &Pipeline, out: &RunOutcome) -> RunRecord {
         stages,
         wall_s: round_millis(out.wall_s),
         failures,
-        metrics: (!dry).then(|| metrics::collect(&env.workspace, &p.metrics)),
+        metrics: (!dry).then(|| {
+            let stages: Vec<&str> = p.stages.iter().map(|s| s.name.as_str()).collect();
+            metrics::collect_made(&env.workspace, full, &stages, out)
+        }),
         name: None,
         overrides: Default::default(),
         remote: out.remote.clone(),
         cluster: out.cluster.clone(),
+        provenance: Some(Provenance {
+            host: hangar_engine::cache::hostname(),
+            hangar: env!("CARGO_PKG_VERSION").into(),
+            pipeline_hash: std::fs::read(&full.file)
+                .map(|b| hangar_engine::fingerprint::hash_bytes(&b).to_hex().to_string())
+                .unwrap_or_default(),
+        }),
         would_run: dry.then(|| {
             out.jobs
                 .iter()
                 .filter(|j| would_run(j))
-                .map(|j| WouldRun { job: j.job.clone(), reasons: j.reasons.clone() })
+                .map(|j| WouldRun { job: j.job.clone(), reasons: j.reasons.clone(), command: j.command.clone() })
                 .collect()
         }),
     }
 }
 
-fn print_human(r: &RunRecord, out: &RunOutcome) {
+fn print_human(env: &Env, r: &RunRecord, out: &RunOutcome) {
     for (name, c) in &r.stages {
         let mut parts = vec![];
         for (n, w) in [
@@ -190,9 +216,17 @@ fn print_human(r: &RunRecord, out: &RunOutcome) {
     }
     for w in r.would_run.iter().flatten() {
         outln!("  would run {}: {}", w.job, w.reasons.join("; "));
+        for line in w.command.iter().flat_map(|c| c.lines()) {
+            outln!("      {line}");
+        }
     }
+    let lock = (!out.unknown_stages.is_empty()).then(|| lockfile::Lockfile::read(&env.workspace));
+    let last_time = |stage: &str| {
+        let entry = lock.as_ref()?.pipelines.get(&r.pipeline)?;
+        entry.stages.get(stage).map(|jobs| format!(" ({} job(s) the last time)", jobs.len()))
+    };
     for s in &out.unknown_stages {
-        outln!("{s}: jobs known once its upstream has run");
+        outln!("{s}: jobs known once its upstream has run{}", last_time(s).unwrap_or_default());
     }
     for f in &r.failures {
         hangar_util::errln!("error: job {} failed: {}", f.job, f.message);
@@ -201,6 +235,21 @@ fn print_human(r: &RunRecord, out: &RunOutcome) {
         }
     }
     let t = &r.jobs;
+    if r.dry_run {
+        let later = if out.unknown_stages.is_empty() {
+            String::new()
+        } else {
+            format!(", and the jobs of {} stage(s) that upstream jobs make", out.unknown_stages.len())
+        };
+        outln!(
+            "dry run: {} of {} job(s) would run{later}; {} up to date (or restored from the cache), {} on the remote",
+            t.would_run,
+            t.total,
+            t.cached,
+            t.pullable
+        );
+        return;
+    }
     let pulled = if t.pulled > 0 { format!(", {} pulled", t.pulled) } else { String::new() };
     outln!(
         "{} job(s) in {:.2}s: {} ran, {} cached, {} restored{pulled}, {} failed, {} skipped",

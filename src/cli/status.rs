@@ -37,7 +37,7 @@ struct JobStatus {
 pub fn status(env: &Env, path: &Path) -> Result<i32, CliError> {
     let p = env.load(path)?;
     env.preflight(&p)?;
-    let cache = env.open_cache()?;
+    let cache = env.open_cache_to_read()?;
     // Every GPU job counts as placeable: status asks what is stale, not what fits here.
     let out = plan::schedule(env, &p, &cache, None, plan::dry_options(u32::MAX), None)?;
     let stages = by_stage(&p, &out);

@@ -6,9 +6,29 @@ use super::error::{io_err, CliError};
 use hangar_engine::cache::gc;
 use hangar_util::bytes::human as human_bytes;
 
-pub fn gc(env: &Env, dry_run: bool) -> Result<i32, CliError> {
+/// `hangar gc`: the roots are every workspace's latest runs, the named runs but those
+/// `unpin` names, and the jobs this workspace's `hangar.lock` names (committed, it is what
+/// a clone pulls by).
+pub fn gc(env: &Env, dry_run: bool, unpin: &[String]) -> Result<i32, CliError> {
     let cache = env.open_cache()?;
-    let r = gc::gc(&cache, dry_run).map_err(io_err("gc failed"))?;
+    let known: Vec<String> = cache.read_runs().into_iter().filter_map(|r| r.name).collect();
+    for n in unpin {
+        if !known.contains(n) {
+            let help = hangar_util::suggest::did_you_mean(n, known.iter().map(String::as_str));
+            return Err(CliError::usage(format!(
+                "--unpin names no named run `{n}`{}\n  help: `hangar log` lists the runs and their names",
+                help.map(|h| format!(" (did you mean `{h}`?)")).unwrap_or_default()
+            )));
+        }
+    }
+    let lock = super::lockfile::Lockfile::read(&env.workspace);
+    let pinned = lock
+        .pipelines
+        .values()
+        .flat_map(|p| p.stages.values().flat_map(|jobs| jobs.values().filter_map(|j| j.key.clone())))
+        .collect();
+    let roots = gc::Roots { pinned, unpinned: unpin.to_vec() };
+    let r = gc::gc(&cache, dry_run, &roots).map_err(io_err("gc failed"))?;
     if env.json {
         outln!("{}", serde_json::to_string(&r).unwrap_or_default());
         return Ok(0);
@@ -32,6 +52,17 @@ pub fn gc(env: &Env, dry_run: bool) -> Result<i32, CliError> {
     }
     if !r.named_runs_kept.is_empty() {
         outln!("kept the jobs of named run(s): {}", r.named_runs_kept.join(", "));
+    }
+    if r.pinned_jobs > 0 {
+        outln!("kept {} job(s) that {} names", r.pinned_jobs, super::lockfile::FILE);
+    }
+    if !r.runs_losing_jobs.is_empty() {
+        let verb = if dry_run { "would lose" } else { "lost" };
+        outln!("runs that {verb} jobs (`hangar checkout` of them runs those again):");
+        for l in &r.runs_losing_jobs {
+            let named = if l.named { "  (named; --unpin)" } else { "" };
+            outln!("  {}: {} of {} job(s){named}", l.run, l.dropped, l.jobs);
+        }
     }
     for p in &r.pipelines_forgotten {
         outln!("forgot pipeline `{p}` (its file is gone)");

@@ -56,7 +56,8 @@ table{border-collapse:collapse;margin:6px 0 12px}th,td{border:1px solid #ccc;pad
 th{background:#f3f3f3}td:first-child,th:first-child{text-align:left}
 #stages td:nth-child(2),#stages td:last-child,#metrics td:nth-child(2){text-align:left}
 figure{display:inline-block;margin:6px 12px 6px 0;vertical-align:top}figcaption{color:#555;font-size:12px}
-img.render{width:520px;border:1px solid #ddd}pre{background:#f7f7f7;padding:8px;overflow:auto}
+img.render{width:560px;max-width:100%;border:1px solid #ddd}svg{max-width:100%;height:auto}
+.timeline{display:block;margin:6px 0}details{margin:6px 0}pre{background:#f7f7f7;padding:8px;overflow:auto}
 .chart text,.dag text{font:11px system-ui,sans-serif;fill:#333}.chart .ct{font-size:13px;font-weight:600}
 .axis{stroke:#444;fill:none}.grid{stroke:#e5e5e5}.marker{stroke:#999;stroke-dasharray:4 3}
 .edge{stroke:#888;fill:none;stroke-width:1.5}.node rect{stroke:#555;stroke-width:1}
@@ -64,11 +65,13 @@ img.render{width:520px;border:1px solid #ddd}pre{background:#f7f7f7;padding:8px;
 .nn{font-weight:600}.dagwrap{overflow-x:auto}ul.files{columns:3;font-size:12px}
 ";
 
-/// Marks `<body data-report>` `ok` once every image has loaded, or lists what failed, so a
-/// headless browser's DOM dump tells whether the page works.
+/// Marks `<body data-report>` `ok` once every image has loaded and nothing is wider than the
+/// window, or lists what failed, so a headless browser's DOM dump tells whether the page
+/// works.
 const CHECK: &str = "
 window.__errors=[];window.addEventListener('error',function(e){window.__errors.push(String(e.message||e.target&&e.target.src||'error'))},true);
 window.addEventListener('load',function(){var bad=[];for(var i=0;i<document.images.length;i++){var m=document.images[i];if(!m.complete||m.naturalWidth===0)bad.push(m.getAttribute('src'))}
+if(document.documentElement.scrollWidth>window.innerWidth+1)window.__errors.push('the page is wider than the window ('+document.documentElement.scrollWidth+' px)');
 var errs=window.__errors.concat(bad.map(function(b){return 'image failed: '+b}));document.body.setAttribute('data-report',errs.length?'errors':'ok');document.body.setAttribute('data-errors',errs.join(' | '))});
 ";
 

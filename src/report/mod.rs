@@ -12,6 +12,7 @@
 
 mod compare;
 pub mod html;
+mod provenance;
 mod sections;
 pub mod svg;
 
@@ -41,11 +42,13 @@ fn io(path: &Path) -> impl FnOnce(std::io::Error) -> ReportError + '_ {
     move |source| ReportError::Io { path: path.to_path_buf(), source }
 }
 
-/// One job's output files (workspace-relative), from `hangar.lock`.
+/// One job's output files (workspace-relative), and the run that made them.
 pub struct JobFiles {
     pub stage: String,
     pub job: String,
     pub outputs: Vec<String>,
+    /// From the job's record in the cache (`None` when it is gone).
+    pub made: Option<hangar_engine::cache::RunInfo>,
 }
 
 /// What the report is made from.
@@ -53,12 +56,15 @@ pub struct ReportInput<'a> {
     pub pipeline: &'a Pipeline,
     /// The stage graph as planned (with the edges that path deps on produced files add).
     pub graph: &'a StageGraph,
+    /// Where the run's outputs are read: the workspace when it holds them, else a folder
+    /// they were put into from the cache.
     pub workspace: &'a Path,
     /// The run record (`hangar run --json`'s summary, as stored in the cache).
     pub run: RunRecord,
-    /// The run whose outputs `jobs` describes (the latest run, per `hangar.lock`).
-    pub lock_run: Option<String>,
+    /// This run's jobs and their outputs.
     pub jobs: Vec<JobFiles>,
+    /// What the caller could not find (shown on the page, and returned).
+    pub notes: Vec<String>,
 }
 
 /// What was written.
@@ -97,6 +103,7 @@ pub fn jobs_of(lock: Option<&PipelineLock>) -> (Option<String>, Vec<JobFiles>) {
                 stage: stage.clone(),
                 job: job.clone(),
                 outputs: j.outputs.keys().cloned().collect(),
+                made: None,
             })
         })
         .collect();
@@ -106,7 +113,7 @@ pub fn jobs_of(lock: Option<&PipelineLock>) -> (Option<String>, Vec<JobFiles>) {
 /// Writes `<out>/index.html` and `<out>/img/*.png`, replacing a previous report there.
 /// `out` must be new, empty or a report hangar wrote, and hold none of `protected`.
 pub fn write(input: &ReportInput, out: &Path, protected: &[&Path]) -> Result<Written, ReportError> {
-    write_with(out, protected, |tmp| build(input, tmp, out))
+    write_with(out, protected, |tmp| build(input, tmp))
 }
 
 /// Writes the page `build` makes in a temporary sibling of `out` (given that folder, with
@@ -147,19 +154,32 @@ fn write_with(
     Ok(Written { index: out.join("index.html"), images, notes })
 }
 
-/// Section context: where images go and how links reach workspace files.
+/// Section context: where images go, and where linked files are copied so that the
+/// report folder stands alone (copied elsewhere, mailed, served: no link leaves it).
 pub(crate) struct Ctx<'a> {
     pub workspace: &'a Path,
     pub img_dir: PathBuf,
-    /// Prefix that turns a workspace-relative path into a link from the report folder.
-    pub link_prefix: String,
+    /// `files/` of the report: a linked workspace file is copied here, at its own path.
+    pub files_dir: PathBuf,
     pub images: usize,
     pub notes: Vec<String>,
 }
 
 impl Ctx<'_> {
+    /// A link to workspace file `rel`, copied into the report (once); a file that cannot
+    /// be copied is shown unlinked.
     pub fn link(&self, rel: &str) -> String {
-        format!("<a href=\"{}{}\">{}</a>", esc(&self.link_prefix), esc(rel), esc(rel))
+        let safe = Path::new(rel).components().all(|c| matches!(c, std::path::Component::Normal(_)));
+        let dest = self.files_dir.join(rel);
+        let copied = safe
+            && (dest.is_file()
+                || dest.parent().is_some_and(|d| std::fs::create_dir_all(d).is_ok())
+                    && std::fs::copy(self.workspace.join(rel), &dest).is_ok());
+        if copied {
+            format!("<a href=\"files/{}\">{}</a>", esc(rel), esc(rel))
+        } else {
+            format!("<code>{}</code>", esc(rel))
+        }
     }
     pub fn note(&mut self, msg: String) -> String {
         let html = format!("<p class=\"note\">{}</p>", esc(&msg));
@@ -169,13 +189,13 @@ impl Ctx<'_> {
 }
 
 /// The page, the number of images written beside it, and the notes on missing sections.
-fn build(input: &ReportInput, tmp: &Path, out: &Path) -> (String, usize, Vec<String>) {
+fn build(input: &ReportInput, tmp: &Path) -> (String, usize, Vec<String>) {
     let p = input.pipeline;
     let run = &input.run;
     let mut ctx = Ctx {
         workspace: input.workspace,
         img_dir: tmp.join("img"),
-        link_prefix: link_prefix(out, input.workspace),
+        files_dir: tmp.join("files"),
         images: 0,
         notes: vec![],
     };
@@ -183,7 +203,7 @@ fn build(input: &ReportInput, tmp: &Path, out: &Path) -> (String, usize, Vec<Str
     let mut body = format!(
         "<h1>{} — run {}</h1><p class=\"meta\">pipeline <code>{}</code> · {} jobs: {} ran, {} cached, {} restored, {} failed, {} skipped · wall time {:.1} s</p>",
         esc(&p.name),
-        esc(run_id),
+        esc(run.name.as_deref().unwrap_or(run_id)),
         esc(&p.id),
         run.jobs.total,
         run.jobs.ran,
@@ -193,14 +213,12 @@ fn build(input: &ReportInput, tmp: &Path, out: &Path) -> (String, usize, Vec<Str
         run.jobs.skipped,
         run.wall_s
     );
-    if input.lock_run.as_deref().is_some_and(|l| l != run_id) {
-        body += &ctx.note(format!(
-            "The outputs shown are those of the latest run ({}), not of run {run_id}: the workspace holds only the latest.",
-            input.lock_run.as_deref().unwrap_or("?")
-        ));
+    for n in &input.notes {
+        body += &ctx.note(n.clone());
     }
-    body += &stages_section(p, input.graph, run);
-    body += &metrics_section(run);
+    body += &provenance::section(p, run, &input.jobs);
+    body += &stages_section(p, input.graph, run, &input.jobs);
+    body += &metrics_section(&ctx, run);
 
     let kinds: BTreeMap<&str, &str> = p
         .stages
@@ -236,7 +254,7 @@ fn build(input: &ReportInput, tmp: &Path, out: &Path) -> (String, usize, Vec<Str
 }
 
 /// The graph, then the per-stage table.
-fn stages_section(p: &Pipeline, graph: &StageGraph, run: &RunRecord) -> String {
+fn stages_section(p: &Pipeline, graph: &StageGraph, run: &RunRecord, jobs: &[JobFiles]) -> String {
     let mut layer = vec![0usize; p.stages.len()];
     for &i in &graph.order {
         layer[i] = graph.upstream(i).iter().map(|&u| layer[u] + 1).max().unwrap_or(0);
@@ -298,7 +316,7 @@ fn stages_section(p: &Pipeline, graph: &StageGraph, run: &RunRecord) -> String {
                 count(|c| c.cached),
                 count(|c| c.restored),
                 count(|c| c.failed),
-                format!("{:.2}", c.map_or(0.0, |c| c.wall_s)),
+                made_seconds(jobs, &st.name),
             ];
             // Core-hours are the cluster's accounting: a local run has none to show.
             if let Some(cl) = &run.cluster {
@@ -308,7 +326,7 @@ fn stages_section(p: &Pipeline, graph: &StageGraph, run: &RunRecord) -> String {
             row
         })
         .collect();
-    let mut head = vec!["stage", "kind", "jobs", "ran", "cached", "restored", "failed", "job seconds"];
+    let mut head = vec!["stage", "kind", "jobs", "ran", "cached", "restored", "failed", "job seconds (made)"];
     if run.cluster.is_some() {
         head.push("cpu hours");
     }
@@ -317,59 +335,33 @@ fn stages_section(p: &Pipeline, graph: &StageGraph, run: &RunRecord) -> String {
     s
 }
 
-fn metrics_section(run: &RunRecord) -> String {
+/// The wall seconds the jobs of `stage` took in the runs that made their outputs (not this
+/// run's: a no-op ran nothing), as their records hold them.
+fn made_seconds(jobs: &[JobFiles], stage: &str) -> String {
+    let ms: u64 = jobs
+        .iter()
+        .filter(|j| j.stage == stage)
+        .filter_map(|j| j.made.as_ref())
+        .map(|m| m.ended_ms.saturating_sub(m.started_ms))
+        .sum();
+    format!("{:.2}", ms as f64 / 1000.0)
+}
+
+fn metrics_section(ctx: &Ctx, run: &RunRecord) -> String {
     let Some(files) = run.metrics.as_ref().filter(|m| !m.is_empty()) else { return String::new() };
     let mut rows = vec![];
     for (file, m) in files {
+        let link = if m.contains_key("error") { format!("<code>{}</code>", esc(file)) } else { ctx.link(file) };
         for (k, v) in m {
-            rows.push(vec![format!("<code>{}</code>", esc(file)), esc(k), html::num(v)]);
+            rows.push(vec![link.clone(), esc(k), html::num(v)]);
         }
     }
     format!("<h2 id=\"metrics\">Metrics</h2>{}", html::table("metrics", &["file", "metric", "value"], &rows))
 }
 
-/// `../..`-style prefix from the report folder to the workspace, or an absolute `file://`
-/// prefix when the report lies outside it.
-fn link_prefix(out: &Path, workspace: &Path) -> String {
-    let abs = |p: &Path| {
-        if p.is_absolute() {
-            p.to_path_buf()
-        } else {
-            std::env::current_dir().unwrap_or_default().join(p)
-        }
-    };
-    let (out, ws) = (normalise(&abs(out)), normalise(&abs(workspace)));
-    match out.strip_prefix(&ws) {
-        Ok(rel) => "../".repeat(rel.components().count()),
-        Err(_) => format!("file://{}/", ws.display()),
-    }
-}
-
-/// Drops `.` and folds `..` without touching the file system (the folder may not exist).
-fn normalise(p: &Path) -> PathBuf {
-    let mut out = PathBuf::new();
-    for c in p.components() {
-        match c {
-            std::path::Component::CurDir => {}
-            std::path::Component::ParentDir => {
-                out.pop();
-            }
-            c => out.push(c),
-        }
-    }
-    out
-}
-
 #[cfg(test)]
 mod tests {
     use super::*;
-
-    #[test]
-    fn links_climb_from_the_report_folder_to_the_workspace() {
-        assert_eq!(link_prefix(Path::new("/w/report"), Path::new("/w")), "../");
-        assert_eq!(link_prefix(Path::new("/w/./out/r"), Path::new("/w")), "../../");
-        assert_eq!(link_prefix(Path::new("/tmp/r"), Path::new("/w")), "file:///w/");
-    }
 
     #[test]
     fn the_latest_real_run_is_picked_unless_one_is_named() {

@@ -201,3 +201,37 @@ impl Drop for SmallDisk {
         let _ = std::process::Command::new("umount").arg("-l").arg(self.dir.path()).status();
     }
 }
+
+/// The DOM of `index` once loaded in headless Chromium, which must have marked it `ok`;
+/// `None` when Chromium is not installed (and HANGAR_TEST_CHROMIUM not set).
+pub fn load_in_chromium(index: &Path) -> Option<String> {
+    let chromium = ["/usr/bin/chromium", "/usr/bin/chromium-browser"].into_iter().map(Path::new).find(|p| p.exists());
+    let Some(chromium) = chromium else {
+        assert!(std::env::var_os("HANGAR_TEST_CHROMIUM").is_none(), "HANGAR_TEST_CHROMIUM is set but no chromium");
+        eprintln!("note: chromium not installed; the report's browser check is skipped");
+        return None;
+    };
+    let profile = tempfile::tempdir().unwrap();
+    let out = std::process::Command::new(chromium)
+        .args([
+            "--headless",
+            "--no-sandbox",
+            "--disable-gpu",
+            "--disable-quic",
+            "--no-first-run",
+            "--disable-background-networking",
+            "--disable-component-update",
+            "--disable-sync",
+            "--virtual-time-budget=10000",
+            "--window-size=1280,900",
+            "--dump-dom",
+        ])
+        .arg(format!("--user-data-dir={}", profile.path().display()))
+        .arg(format!("file://{}", index.display()))
+        .output()
+        .unwrap();
+    let dom = String::from_utf8_lossy(&out.stdout);
+    assert!(out.status.success(), "chromium failed: {}", String::from_utf8_lossy(&out.stderr));
+    assert!(dom.contains("data-report=\"ok\""), "the page reported errors: {}", &dom[..dom.len().min(600)]);
+    Some(dom.into_owned())
+}

@@ -202,8 +202,10 @@ impl TypedBuiltin for Cadmap {
         let ranks = refinement_ranks(ctx.workspace, &args)?;
         let [(_, out)] = ctx.outs.as_slice() else { return Err(err("`cadmap` writes one directory out")) };
         std::fs::create_dir_all(out)?;
-        for p in &preds {
+        let steps = ctx.steps();
+        for (i, p) in preds.iter().enumerate() {
             ctx.cancel.check()?;
+            steps.report(i, preds.len(), "mesh");
             let variant = variant_of_stem(&p.stem);
             let mesh_path =
                 meshes.get(&p.stem).ok_or_else(|| err(format!("no mesh `{}.obj` under `meshes`", p.stem)))?;

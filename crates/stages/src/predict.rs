@@ -114,8 +114,10 @@ impl TypedBuiltin for Predict {
         let mut seen = std::collections::BTreeSet::new();
         let mut rows = Vec::new();
         let (mut correct, mut total) = (0.0, 0usize);
-        for m in &meshes {
+        let steps = ctx.steps();
+        for (i, m) in meshes.iter().enumerate() {
             ctx.cancel.check()?;
+            steps.report(i, meshes.len(), "mesh");
             let g = data::load_graph(&ctx.workspace.join(m), None).map_err(|e| err(e.0))?;
             let stem = g.stem();
             if !seen.insert(stem.clone()) {

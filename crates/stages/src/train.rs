@@ -179,9 +179,15 @@ impl TypedBuiltin for Train {
         )?;
         let cancel = ctx.cancel.clone();
         let stop = move || cancel.is_cancelled();
-        let trained =
-            hangar_seg::train::train_until(&mc, &tc, &train_set, &val_set, &device, ctx.log, &mut |_| {}, &stop)
-                .map_err(|e| err(e.0))?;
+        let steps = ctx.steps();
+        steps.report(0, tc.epochs, "epoch");
+        let mut on = |e: hangar_seg::train::TrainEvent| {
+            if let hangar_seg::train::TrainEvent::Epoch(m) = e {
+                steps.report(m.epoch + 1, tc.epochs, "epoch");
+            }
+        };
+        let trained = hangar_seg::train::train_until(&mc, &tc, &train_set, &val_set, &device, ctx.log, &mut on, &stop)
+            .map_err(|e| err(e.0))?;
         hangar_seg::train::write_checkpoint(&trained, &dir).map_err(|e| err(e.0))?;
         std::fs::write(dir.join("split.json"), serde_json::to_vec_pretty(&split).map_err(|e| err(e.to_string()))?)?;
         writeln!(

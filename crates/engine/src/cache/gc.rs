@@ -29,6 +29,31 @@ pub struct GcReport {
     pub job_sets_dropped: usize,
     /// Named runs (`run --name`), whose jobs are roots: `checkout NAME` works after gc.
     pub named_runs_kept: Vec<String>,
+    /// Jobs kept because the caller pinned them (the workspace's `hangar.lock`).
+    pub pinned_jobs: usize,
+    /// Recorded runs that lose jobs (dropped, or with `dry_run` to be dropped): after gc,
+    /// `checkout` of these cannot put all their outputs back. Newest first.
+    pub runs_losing_jobs: Vec<RunLoss>,
+}
+
+/// A run some of whose jobs gc drops.
+#[derive(Debug, Serialize)]
+pub struct RunLoss {
+    /// Its `--name`, else its id.
+    pub run: String,
+    pub named: bool,
+    /// Jobs of its job set that gc drops, of `jobs`.
+    pub dropped: usize,
+    pub jobs: usize,
+}
+
+/// What a gc keeps besides the latest entries of every workspace and the named runs.
+#[derive(Debug, Default)]
+pub struct Roots {
+    /// Job keys kept whatever refers to them (those a `hangar.lock` names).
+    pub pinned: HashSet<String>,
+    /// Named runs whose jobs are not roots this time (`gc --unpin NAME`).
+    pub unpinned: Vec<String>,
 }
 
 /// Whose a `latest` entry is: `<workspace>\0<pipeline>\0<job>`, or (written before
@@ -49,14 +74,14 @@ fn owner(key: &[u8]) -> Owner {
     }
 }
 
-/// Drops every job record no pipeline's latest run and no named run refers to (with the components that
-/// made its key), every object no kept record names, old logs, and the job sets of runs
+/// Drops every job record no pipeline's latest run, no named run (but those `roots`
+/// unpins) and no pinned key refers to (with the components that made its key), every object no kept record names, old logs, and the job sets of runs
 /// neither named nor among the [`KEEP_RECENT_JOB_SETS`] latest. Run records stay; the kept
 /// job sets still serve `compare --stages`, and `checkout` of a run whose jobs are gone
 /// says so. The roots are the latest entries of every workspace sharing the
 /// cache: an entry is forgotten only when its workspace is there and its pipeline file is
 /// gone from it; the entries of a workspace gc cannot see (and of unknown ones) are kept.
-pub fn gc(cache: &Cache, dry_run: bool) -> io::Result<GcReport> {
+pub fn gc(cache: &Cache, dry_run: bool, roots: &Roots) -> io::Result<GcReport> {
     let mut report = GcReport { dry_run, ..Default::default() };
     if !dry_run {
         // Records and latest entries may go: no run memo may vouch for them any more.
@@ -85,13 +110,20 @@ pub fn gc(cache: &Cache, dry_run: bool) -> io::Result<GcReport> {
     }
     // Named runs are roots too, as DVC keeps every named experiment: without this, `gc`
     // then `checkout alpha` found 7 of its 47 jobs gone.
-    for r in cache.read_runs() {
+    let mut runs = cache.read_runs();
+    runs.sort_by(|a, b| b.run_id.cmp(&a.run_id));
+    for r in &runs {
         let Some(name) = &r.name else { continue };
+        if roots.unpinned.contains(name) {
+            continue;
+        }
         if let Some(set) = cache.job_set(&r.run_id).map_err(io::Error::other)? {
             referenced.extend(set.iter().map(|(_, _, key)| key.to_string()));
             report.named_runs_kept.push(name.clone());
         }
     }
+    report.pinned_jobs = roots.pinned.iter().filter(|k| !referenced.contains(*k)).count();
+    referenced.extend(roots.pinned.iter().cloned());
     report.named_runs_kept.sort();
     report.named_runs_kept.dedup();
     report.pipelines_forgotten = gone.into_iter().collect();
@@ -99,6 +131,21 @@ pub fn gc(cache: &Cache, dry_run: bool) -> io::Result<GcReport> {
     report.workspaces_unseen = unseen.into_iter().collect();
     report.workspaces_unseen.sort();
 
+    // Before anything goes: which runs lose jobs, named or not, by what they are called.
+    let present = |key: &str| cache.index().ok().and_then(|t| t.jobs.contains_key(key.as_bytes()).ok());
+    for r in &runs {
+        let Some(set) = cache.job_set(&r.run_id).map_err(io::Error::other)? else { continue };
+        let keys: Vec<&str> = set.iter().map(|(_, _, key)| key).collect();
+        let dropped = keys.iter().filter(|k| !referenced.contains(**k) && present(k) == Some(true)).count();
+        if dropped > 0 {
+            report.runs_losing_jobs.push(RunLoss {
+                run: r.label(),
+                named: r.name.is_some(),
+                dropped,
+                jobs: keys.len(),
+            });
+        }
+    }
     let mut live_objects = HashSet::new();
     let mut live_runs = HashSet::new();
     for item in cache.index()?.jobs.iter() {

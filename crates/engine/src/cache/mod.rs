@@ -25,6 +25,7 @@ pub mod orphans;
 pub mod publish;
 pub mod run_jobs;
 pub mod runs;
+pub mod snapshot;
 pub mod submissions;
 
 use crate::fingerprint::{Fingerprinter, Hash};
@@ -213,9 +214,22 @@ pub struct Cache {
     pub placements: std::sync::Arc<PlacementLog>,
     pub processes: orphans::ProcessRegistry,
     pub recovery: Recovery,
-    _lock: File,
+    /// The cache's lock; `None` for a [`snapshot`], which holds nothing.
+    _lock: Option<File>,
     /// The workspace this process works on, locked ([`Cache::hold_workspace`]).
     workspace_lock: Option<File>,
+    /// Set when this is a read-only copy of the index of a cache another process holds.
+    snapshot: Option<snapshot::Snapshot>,
+}
+
+impl Drop for Cache {
+    /// A holder that ends says so in the lock file (readers name a live holder from it);
+    /// one that is killed leaves its pid, which they find dead.
+    fn drop(&mut self) {
+        if let Some(lock) = &self._lock {
+            let _ = lock.set_len(0);
+        }
+    }
 }
 
 impl Cache {
@@ -306,8 +320,9 @@ impl Cache {
             placements: std::sync::Arc::new(placements),
             processes,
             recovery,
-            _lock: lock,
+            _lock: Some(lock),
             workspace_lock: None,
+            snapshot: None,
         };
         cache.recovery.jobs_replayed = cache.replay_journal()?;
         Ok(cache)
@@ -372,7 +387,7 @@ impl Cache {
     /// [`index::CHECKPOINT_FROM`]). Best effort: a cache another process took meanwhile is
     /// left as it is.
     pub fn close(self) {
-        let (dir, checkpoint) = (self.dir.clone(), self.index.wrote_many());
+        let (dir, checkpoint) = (self.dir.clone(), self.index.wrote_many() && self.snapshot.is_none());
         drop(self);
         if checkpoint {
             if let Ok(cache) = Cache::open(&dir) {
@@ -498,14 +513,29 @@ const LOCK_GRACE: std::time::Duration = std::time::Duration::from_secs(3);
 /// window between fork and exec: a process of this host that is gone, or this process
 /// itself (which holds a cache once at a time; its last holder was dropped, while a child
 /// another thread was starting still shared the lock's open file).
-fn holder_may_be_a_child(text: &str) -> bool {
+/// The pid and host of a lock file's `pid N on HOST`.
+fn parse_holder(text: &str) -> Option<(i32, &str)> {
     let mut words = text.split_whitespace();
     let (Some("pid"), Some(pid), Some("on"), Some(host)) = (words.next(), words.next(), words.next(), words.next())
     else {
-        return false;
+        return None;
     };
-    let Ok(pid) = pid.parse::<i32>() else { return false };
-    if host != hostname() || pid <= 0 {
+    Some((pid.parse::<i32>().ok().filter(|p| *p > 0)?, host))
+}
+
+/// The holder `text` (a lock file's `pid N on HOST`) names, when that process runs here.
+fn live_holder(text: &str) -> Option<String> {
+    let (pid, host) = parse_holder(text)?;
+    (host == hostname() && orphans::ProcStat::running(pid)).then(|| text.trim().to_string())
+}
+
+fn holder_may_be_a_child(text: &str) -> bool {
+    // Empty: its holder ended (see `Drop`), or a new one is about to write its name.
+    if text.trim().is_empty() {
+        return true;
+    }
+    let Some((pid, host)) = parse_holder(text) else { return false };
+    if host != hostname() {
         return false;
     }
     pid == std::process::id() as i32 || !orphans::ProcStat::running(pid)

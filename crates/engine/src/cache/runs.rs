@@ -69,6 +69,9 @@ pub struct Failure {
 pub struct WouldRun {
     pub job: String,
     pub reasons: Vec<String>,
+    /// What it would run (absent when its inputs are not known yet).
+    #[serde(default, skip_serializing_if = "Option::is_none")]
+    pub command: Option<String>,
 }
 
 /// One run. Field order is the order of `hangar run --json`'s summary.
@@ -107,6 +110,22 @@ pub struct RunRecord {
     /// Cluster runs only: submissions, each job's cluster id and accounting.
     #[serde(default, skip_serializing_if = "Option::is_none")]
     pub cluster: Option<ClusterRecord>,
+    /// Where and with what it ran (absent in records of older versions).
+    #[serde(default, skip_serializing_if = "Option::is_none")]
+    pub provenance: Option<Provenance>,
+}
+
+/// What a report's provenance section says of a run besides its id (its start, UTC) and
+/// wall time.
+#[derive(Debug, Clone, Default, PartialEq, Serialize, Deserialize)]
+#[serde(default)]
+pub struct Provenance {
+    /// The host the orchestrator ran on.
+    pub host: String,
+    /// `hangar --version`'s number.
+    pub hangar: String,
+    /// blake3 of the pipeline file's bytes.
+    pub pipeline_hash: String,
 }
 
 /// What a cluster executor did in a run, with the cluster's own accounting of each job.
@@ -162,7 +181,10 @@ impl RunRecord {
     /// the cache stores.
     pub fn to_json(&self) -> serde_json::Value {
         // Only maps with string keys and finite-or-null numbers: this cannot fail.
-        serde_json::to_value(self).unwrap_or_default()
+        let mut v = serde_json::to_value(self).unwrap_or_default();
+        // Derived, for readers of the JSON (read back, it is derived again).
+        v["kind"] = self.kind().into();
+        v
     }
 
     /// Parses a stored record; `None` for bytes that are not one (a damaged or foreign entry
@@ -174,6 +196,24 @@ impl RunRecord {
     /// How the run is shown in tables, legends and messages: its `--name`, else its id.
     pub fn label(&self) -> String {
         self.name.clone().unwrap_or_else(|| self.run_id.clone())
+    }
+
+    /// What kind of run it was, as `hangar log` shows it: `interrupted` (cancelled),
+    /// `failed` (a job failed), `no-op` (nothing ran, was restored or pulled), `restored`
+    /// (outputs put back from a cache, nothing ran) or `ran`.
+    pub fn kind(&self) -> &'static str {
+        let j = &self.jobs;
+        if self.cancelled {
+            "interrupted"
+        } else if j.failed > 0 {
+            "failed"
+        } else if j.ran > 0 {
+            "ran"
+        } else if j.restored + j.pulled > 0 {
+            "restored"
+        } else {
+            "no-op"
+        }
     }
 
     /// This run's counts of `stage`, if the stage was part of it.
@@ -221,6 +261,7 @@ mod tests {
             overrides: Default::default(),
             remote: None,
             cluster: None,
+            provenance: None,
         }
     }
 

@@ -38,6 +38,30 @@ pub struct BuiltinCtx<'a> {
     pub cancel: Cancel,
 }
 
+impl BuiltinCtx<'_> {
+    /// What this job reports its steps through (see [`Steps`]).
+    pub fn steps(&self) -> Steps {
+        // A job id is its stage's name, with `[item]` after it for a fan-out.
+        let stage = self.job.split('[').next().unwrap_or(self.job);
+        Steps { stage: stage.to_string(), job: self.job.to_string() }
+    }
+}
+
+/// A job's reports of how far it is (epochs, meshes), for the run's progress display
+/// (`progress::report_step`); owned, so a kind can move it into a callback.
+#[derive(Debug, Clone)]
+pub struct Steps {
+    stage: String,
+    job: String,
+}
+
+impl Steps {
+    /// `done` of `total` `unit`s (`epoch`, `mesh`) are done.
+    pub fn report(&self, done: usize, total: usize, unit: &str) {
+        super::progress::report_step(&self.stage, &self.job, done as u64, total as u64, unit);
+    }
+}
+
 /// A run's stop request, shared by the executor and every built-in it runs.
 #[derive(Debug, Clone, Default)]
 pub struct Cancel(Arc<std::sync::atomic::AtomicBool>);

@@ -892,6 +892,17 @@ impl Pipeline {
         self.stages.iter().find(|s| s.name == name)
     }
 
+    /// The stages that write `path` (workspace-relative): one of their outs, references
+    /// read as any name, is the path, a folder holding it, or lies inside folder `path`.
+    /// What `hangar run PATH` builds, as make and Snakemake take a file as a target.
+    pub fn stages_writing(&self, path: &str) -> Vec<&str> {
+        self.stages
+            .iter()
+            .filter(|s| s.outs.iter().any(|o| outs_check::writes(o, path)))
+            .map(|s| s.name.as_str())
+            .collect()
+    }
+
     /// An error located at `field` of this pipeline's file.
     pub fn error(&self, field: impl Into<String>, message: impl std::fmt::Display) -> PipelineError {
         Ctx { file: &self.file, locator: &self.locator }.err(field, message)

@@ -89,6 +89,13 @@ fn covers(out: &str, path: &str) -> bool {
     true
 }
 
+/// Whether out `t` can be `path`, a folder above it, or a path inside folder `path`.
+pub(super) fn writes(t: &Template, path: &str) -> bool {
+    let out = as_pattern(t);
+    let path = tidy(path);
+    !path.is_empty() && (covers(&out, path) || covers(path, &out))
+}
+
 /// Refuses an out that covers an input (a file or a glob's folder), the pipeline file
 /// (`pipeline_rel`, workspace-relative, when it is inside the workspace), or workspace
 /// state (`cache::protected_out`).

@@ -122,6 +122,10 @@ pub fn resolve(
 
 fn read_file(path: &Path) -> Result<Option<RemoteConfig>, ConfigFileError> {
     let Ok(text) = std::fs::read_to_string(path) else { return Ok(None) };
+    // An empty file (or one of comments) marks a workspace and configures nothing.
+    if text.lines().all(|l| l.trim().is_empty() || l.trim_start().starts_with('#')) {
+        return Ok(None);
+    }
     let err = |at: String, message: String| ConfigFileError { file: path.display().to_string(), at, message };
     let parsed: File = hangar_util::yaml::from_str(&text).map_err(|e| {
         let at = match (e.line, e.path.is_empty()) {
@@ -271,6 +275,15 @@ mod tests {
         assert_eq!((c.url.as_str(), c.mode, c.from.as_str()), ("s3://b/p", RemoteMode::Read, "--remote"));
         let c = resolve(None, Some(RemoteMode::Off), ws.path()).unwrap().unwrap();
         assert_eq!(c.mode, RemoteMode::Off);
+    }
+
+    #[test]
+    fn an_empty_or_comment_only_file_configures_nothing() {
+        let ws = tempfile::tempdir().unwrap();
+        for text in ["", "# the workspace root\n\n"] {
+            std::fs::write(workspace_file(ws.path()), text).unwrap();
+            assert_eq!(read_file(&workspace_file(ws.path())).unwrap(), None, "{text:?}");
+        }
     }
 
     #[test]

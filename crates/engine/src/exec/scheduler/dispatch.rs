@@ -93,6 +93,19 @@ pub fn render_spec(
     })
 }
 
+/// What job `n` would run, for a dry run to show: its script with each out at its
+/// workspace path (a real attempt writes into a staging folder instead), or the built-in
+/// kind with its rendered arguments.
+pub fn command_preview(p: &Pipeline, n: &Node, deps: &[String]) -> Result<String, JobError> {
+    let s = &p.stages[n.stage.0];
+    let outs: Vec<String> = n.outs.iter().map(|o| o.trim_end_matches('/').to_string()).collect();
+    let vars = vars(p, n, &outs, deps, ".hangar-deps");
+    Ok(match &s.action {
+        Action::Shell(t) => vars.render(t, Mode::Plain)?.trim_end().to_string(),
+        Action::Builtin { kind, with } => format!("uses {kind} with {}", vars.render_with(with)?),
+    })
+}
+
 /// A fresh staging directory with the parents of every out (and the out itself for a
 /// directory out), and the deps list for `${deps_file}`.
 fn prepare_staging(spec: &JobSpec) -> std::io::Result<()> {

@@ -175,6 +175,9 @@ impl<'a> Scheduler<'a> {
         let progress = Progress::new(opts.progress, &names);
         let opts_quiet = opts.progress == ProgressMode::Quiet;
         let Prepared { plan, ws, scope, memo } = prepared;
+        for w in &plan.warnings {
+            progress.message(&format!("warning: {w}"));
+        }
         let publisher = cache.publisher(&ws);
         let run_id = new_run_id();
         Ok(Scheduler {
@@ -442,7 +445,12 @@ impl<'a> Scheduler<'a> {
                 let n = self.plan.node(j);
                 status::explain(self.latest_entry(j).as_ref(), n.key.as_deref(), &n.components)
             };
-            return self.finish_job(j, Status::Done, JobResult::WouldRun, reasons, None, 0.0);
+            let command = dispatch::command_preview(self.p, self.plan.node(j), &gathered.deps).ok();
+            self.finish_job(j, Status::Done, JobResult::WouldRun, reasons, None, 0.0);
+            if let Some(r) = self.reports[j.0].as_mut() {
+                r.command = command;
+            }
+            return;
         }
         self.seq += 1;
         let places = Places {
@@ -620,6 +628,7 @@ impl<'a> Scheduler<'a> {
             log_err: None,
             executor_id,
             outputs: n.outputs.clone(),
+            command: None,
         });
         for child in self.plan.settle(j, status) {
             self.spawn_children(child, j);

@@ -79,6 +79,9 @@ pub struct JobReport {
     /// The job's output manifest (for the lockfile), when it has one.
     #[serde(skip)]
     pub outputs: Arc<Vec<OutputFile>>,
+    /// Dry run: what the job would run (`dispatch::command_preview`).
+    #[serde(skip_serializing_if = "Option::is_none")]
+    pub command: Option<String>,
 }
 
 /// What a run did.

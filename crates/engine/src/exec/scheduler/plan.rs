@@ -14,7 +14,7 @@ use crate::fingerprint::Hash;
 use crate::jobs::{combos, input_items, job_id, referenced_files, Combo, Item, Vars};
 use crate::pipeline::dag::StageGraph;
 use crate::pipeline::error::PipelineError;
-use crate::pipeline::{Action, Dep, Foreach, Pipeline, Resources};
+use crate::pipeline::{Action, Dep, Foreach, InputSet, Pipeline, Resources};
 use std::collections::{BTreeMap, VecDeque};
 use std::path::{Path, PathBuf};
 use std::sync::Arc;
@@ -166,6 +166,8 @@ pub struct Plan<'a> {
     pub scripts: Vec<Vec<String>>,
     /// Jobs whose inputs are all final, in the order they became so.
     pub ready: VecDeque<JobId>,
+    /// What the user should hear before anything runs (an input glob that matches nothing).
+    pub warnings: Vec<String>,
 }
 
 pub fn is_glob(p: &str) -> bool {
@@ -208,6 +210,7 @@ impl<'a> Plan<'a> {
             outs_map: BTreeMap::new(),
             scripts: vec![],
             ready: VecDeque::new(),
+            warnings: Vec::new(),
         })
     }
 
@@ -433,7 +436,18 @@ impl<'a> Plan<'a> {
             let s = &self.p.stages[si];
             let items = match &s.foreach {
                 None => vec![Item::Unit],
-                Some(Foreach::Input(name)) => input_items(self.p, name, &self.ws)?,
+                Some(Foreach::Input(name)) => {
+                    let items = input_items(self.p, name, &self.ws)?;
+                    if let (true, InputSet::Glob(pats)) = (items.is_empty(), &self.p.inputs[name]) {
+                        self.warnings.push(format!(
+                            "input set `{name}` ({}) matches no file under {}: stage `{}` has no jobs",
+                            pats.join(", "),
+                            self.ws.display(),
+                            s.name
+                        ));
+                    }
+                    items
+                }
                 Some(Foreach::Stage { .. }) => continue,
             };
             self.stages[si].finalized = true;
