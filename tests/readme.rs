@@ -218,3 +218,69 @@ fn every_flag_of_the_readmes_synopsis_is_one_hangar_has() {
     }
     assert!(missing.is_empty(), "{}", missing.join("\n"));
 }
+
+/// The shell block under the README heading `heading`, a command a line (comments cut,
+/// a synopsis's `[a|b]` options dropped: what is left runs as written).
+fn block_under(heading: &str) -> Vec<String> {
+    let text = readme();
+    let after = text.split(&format!("\n## {heading}\n")).nth(1).expect("the README has the heading");
+    let (_, lines) = blocks(after).into_iter().find(|(i, _)| i == "sh").expect("a shell block under it");
+    lines
+        .iter()
+        .map(|l| {
+            let code = l.split(" # ").next().unwrap_or("").trim();
+            code.split_whitespace().filter(|w| !w.starts_with('[')).collect::<Vec<_>>().join(" ")
+        })
+        .filter(|l| !l.is_empty())
+        .collect()
+}
+
+/// "Trying a variation", every line run as written by `sh` in a workspace whose pipeline
+/// has the params it names (`alpha`, `train.epochs`, `train.preset`), with `hangar` on
+/// the PATH: each command succeeds, in order.
+#[test]
+fn the_readmes_variation_commands_run_as_written() {
+    let ws = tempfile::tempdir().unwrap();
+    let w = |rel: &str, text: &str| {
+        let p = ws.path().join(rel);
+        std::fs::create_dir_all(p.parent().unwrap()).unwrap();
+        std::fs::write(p, text).unwrap();
+    };
+    w(".hangar.yaml", "");
+    w("variation.yaml", "train: { epochs: 40 }\n");
+    w(
+        "pipelines/default.yaml",
+        r#"
+params: { alpha: 0.05, train: { epochs: 12, preset: small } }
+metrics: [build/m.json]
+stages:
+  train:
+    run: echo ${params.train.epochs} ${params.train.preset} > ${out}
+    outs: [build/train.txt]
+  calibrate:
+    deps: [train]
+    run: |
+      echo "{\"alpha\": ${params.alpha}, \"lines\": $(cat ${deps} | wc -l)}" > ${out}
+    outs: [build/m.json]
+"#,
+    );
+    let bin = Path::new(env!("CARGO_BIN_EXE_hangar")).parent().unwrap();
+    let path = format!("{}:{}", bin.display(), std::env::var("PATH").unwrap_or_default());
+    let lines = block_under("Trying a variation");
+    assert!(lines.len() >= 10, "{lines:?}");
+    for line in &lines {
+        let out = std::process::Command::new("sh")
+            .args(["-c", line])
+            .current_dir(ws.path())
+            .env("PATH", &path)
+            .env_remove("HANGAR_CACHE")
+            .output()
+            .unwrap();
+        assert!(
+            out.status.success(),
+            "`{line}` as the README writes it failed:\n{}{}",
+            String::from_utf8_lossy(&out.stdout),
+            String::from_utf8_lossy(&out.stderr)
+        );
+    }
+}
