@@ -58,3 +58,66 @@ fn each_crate_depends_only_on_the_layers_below_it() {
         assert!(!hangar_deps(&root.join(format!("crates/{domain}/Cargo.toml"))).contains("hangar-engine"));
     }
 }
+
+/// Every file ARCHITECTURE.md names (a backticked path with an extension) exists: under
+/// the crate whose section names it (`### crates/engine (…)`: its `src/`), the root's
+/// `src/`, or the repository root. A map that names rooms that are gone misleads.
+#[test]
+fn every_file_the_architecture_map_names_exists() {
+    let root = Path::new(env!("CARGO_MANIFEST_DIR"));
+    let text = std::fs::read_to_string(root.join("ARCHITECTURE.md")).unwrap();
+    let is_path = |t: &str| {
+        t.contains('/')
+            && !t.contains(['<', '>', '*', ' ', '$', '{', ':', '…', '~'])
+            && [".rs", ".md", ".sh", ".py", ".yaml", ".txt", ".toml"].iter().any(|e| t.ends_with(e))
+    };
+    let mut base = root.join("src");
+    let mut missing = Vec::new();
+    let mut checked = 0;
+    for line in text.lines() {
+        if let Some(h) = line.strip_prefix("### ") {
+            let dir = h.split_whitespace().next().unwrap_or("");
+            base = if dir.starts_with("crates/") { root.join(dir).join("src") } else { root.join("src") };
+            continue;
+        }
+        for (i, t) in line.split('`').enumerate() {
+            if i % 2 == 0 || !is_path(t) {
+                continue;
+            }
+            // `a.rs`, `b.rs` in one span: a `tests.rs` beside a room is named as such.
+            checked += 1;
+            // Short forms: `seg/fused.rs` (a crate and its file), `scheduler/probe.rs` (a
+            // room's tail, in any crate).
+            let (head, rest) = t.split_once('/').unwrap_or(("", t));
+            let short = [root.join("crates").join(head).join("src").join(rest)];
+            let tail = || {
+                std::fs::read_dir(root.join("crates"))
+                    .unwrap()
+                    .flatten()
+                    .any(|c| walk(&c.path().join("src")).iter().any(|f| f.ends_with(t)))
+            };
+            let direct = [base.join(t), root.join("src").join(t), root.join(t)];
+            if !direct.iter().chain(&short).any(|p| p.exists()) && !tail() {
+                missing.push(t.to_string());
+            }
+        }
+    }
+    assert!(checked >= 80, "the map's paths were found: {checked}");
+    missing.sort();
+    missing.dedup();
+    assert!(missing.is_empty(), "ARCHITECTURE.md names files that do not exist: {missing:?}");
+}
+
+/// Every file under `dir`, recursively.
+fn walk(dir: &Path) -> Vec<std::path::PathBuf> {
+    let mut out = Vec::new();
+    for e in std::fs::read_dir(dir).into_iter().flatten().flatten() {
+        let p = e.path();
+        if p.is_dir() {
+            out.extend(walk(&p));
+        } else {
+            out.push(p);
+        }
+    }
+    out
+}

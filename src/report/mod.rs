@@ -12,7 +12,9 @@
 
 mod compare;
 pub mod html;
+mod mesh_settings;
 mod provenance;
+mod renders;
 mod sections;
 pub mod svg;
 
@@ -247,9 +249,9 @@ fn build(input: &ReportInput, tmp: &Path) -> (String, usize, Vec<String>) {
     body += &sections::training(&mut ctx, &of_kind("train"));
     body += &sections::paper_tables(&mut ctx, &of_kind("tables"));
     body += &sections::evaluation(&mut ctx, &of_kind("evaluate"));
-    body += &sections::prediction_renders(&mut ctx, &test_predictions);
-    body += &sections::cad_renders(&mut ctx, &of_kind("cadmap"), &all_files);
-    body += &sections::mesh_settings(&mut ctx, &of_kind("rules"));
+    body += &renders::prediction_renders(&mut ctx, &test_predictions);
+    body += &renders::cad_renders(&mut ctx, &of_kind("cadmap"), &all_files);
+    body += &mesh_settings::mesh_settings(&mut ctx, &of_kind("rules"));
     (html::page(&format!("{} — hangar report", p.name), &body), ctx.images, ctx.notes)
 }
 

@@ -1,8 +1,8 @@
 //! The report's sections for outputs of known built-in kinds: `train` (curves), `tables`
-//! (the paper's Table 1 and Table 2 over seeds), `evaluate` (tables), `predict` (renders
-//! true vs predicted), `cadmap` (CAD surfaces by voted label) and `rules` (links to the
-//! mesh settings). A section whose files are missing says so and the rest of the page is
-//! still written.
+//! (the paper's Table 1 and Table 2 over seeds) and `evaluate` (tables), and the helpers
+//! every section shares (reading a job's JSON, notes, seed groups); renders are in
+//! [`super::renders`], mesh settings in [`super::mesh_settings`]. A section whose files
+//! are missing says so and the rest of the page is still written.
 //!
 //! Jobs of one stage that differ only in their `seed=` matrix value (`train[model=gat,seed=1]`,
 //! `train[model=gat,seed=2]`, ...) form a group: training curves are drawn once per group,
@@ -11,21 +11,14 @@
 use super::html::{self, esc, num, pct};
 use super::svg::{line_chart, Series};
 use super::{Ctx, JobFiles};
-use hangar_geometry::mesh::TriMesh;
-use hangar_geometry::render::{render_views, write_png, Colouring, RenderOptions};
-use hangar_geometry::variants::CadFile;
 use hangar_seg::train::{Checkpoint, EpochMetrics, Metrics};
-use hangar_stages::artefacts::{Counts, Evaluation, PredictSummary, SurfaceRow, SurfacesFile};
+use hangar_stages::artefacts::{Counts, Evaluation};
 use hangar_stages::tables::{count_pm, pct_pm, TablesDoc};
-use hangar_util::part::Part;
 use serde_json::json;
 use serde_json::Value;
-use std::path::Path;
 
 /// Renders per predict job and CAD files per cadmap job: enough to see, cheap to draw.
-const MESHES_PER_JOB: usize = 2;
-/// Mesh-settings jobs listed before "and N more".
-const SETTINGS_JOBS: usize = 40;
+pub(super) const MESHES_PER_JOB: usize = 2;
 
 /// Line colours of per-seed curves, cycled.
 pub(crate) const PALETTE: [&str; 10] =
@@ -80,13 +73,13 @@ fn seed_groups<'a>(jobs: &[&'a JobFiles]) -> Vec<(String, Vec<Seeded<'a>>)> {
     groups
 }
 
-fn find<'a>(job: &'a JobFiles, suffix: &str) -> Option<&'a str> {
+pub(super) fn find<'a>(job: &'a JobFiles, suffix: &str) -> Option<&'a str> {
     job.outputs.iter().map(String::as_str).find(|o| o.ends_with(suffix))
 }
 
 /// Why a figure or table could not be drawn: the text of its note.
 #[derive(Debug, thiserror::Error)]
-enum SectionError {
+pub(super) enum SectionError {
     #[error("{path}: {source}")]
     Io { path: String, source: std::io::Error },
     #[error("{path}: {source}")]
@@ -97,7 +90,7 @@ enum SectionError {
 }
 
 /// The JSON file `rel` of the workspace as its writer's type.
-fn read_doc<T: serde::de::DeserializeOwned>(ctx: &Ctx, rel: &str) -> Result<T, SectionError> {
+pub(super) fn read_doc<T: serde::de::DeserializeOwned>(ctx: &Ctx, rel: &str) -> Result<T, SectionError> {
     let bytes =
         std::fs::read(ctx.workspace.join(rel)).map_err(|source| SectionError::Io { path: rel.into(), source })?;
     serde_json::from_slice(&bytes).map_err(|source| SectionError::Json { path: rel.into(), source })
@@ -123,7 +116,7 @@ fn job_json<'a>(
 }
 
 /// [`job_json`], parsed as `T` (a note about `what` when it does not parse).
-fn job_doc<'a, T: serde::de::DeserializeOwned>(
+pub(super) fn job_doc<'a, T: serde::de::DeserializeOwned>(
     ctx: &mut Ctx,
     s: &mut String,
     job: &'a JobFiles,
@@ -432,56 +425,9 @@ fn serde_name<T: serde::Serialize>(t: &T) -> String {
     serde_json::to_value(t).ok().and_then(|v| v.as_str().map(str::to_string)).unwrap_or_default()
 }
 
-/// Class index per face for the legend `Part::NAMES + ["not a part"]`.
-fn class_colouring(classes: Vec<u32>) -> Colouring {
-    let mut labels: Vec<String> = Part::NAMES.iter().map(|c| c.to_string()).collect();
-    labels.push("not a part".into());
-    Colouring { face_colour: classes, labels }
-}
-
-fn render(ctx: &mut Ctx, mesh: &TriMesh, colours: &Colouring, title: &str, file: &str) -> Result<String, SectionError> {
-    let opts = RenderOptions { width: 1040, height: 780, title: Some(title.to_string()) };
-    let img = render_views(mesh, colours, &opts);
-    let path = ctx.img_dir.join(file);
-    write_png(&img, &path).map_err(|source| SectionError::Io { path: path.display().to_string(), source })?;
-    ctx.images += 1;
-    Ok(format!(
-        "<figure><a href=\"img/{0}\" title=\"full size\"><img class=\"render\" src=\"img/{0}\" alt=\"{1}\"></a><figcaption>{1}</figcaption></figure>",
-        esc(file),
-        esc(title)
-    ))
-}
-
-fn safe_name(s: &str) -> String {
-    s.chars().map(|c| if c.is_ascii_alphanumeric() || c == '-' || c == '.' { c } else { '_' }).collect()
-}
-
-pub fn prediction_renders(ctx: &mut Ctx, jobs: &[&JobFiles]) -> String {
-    if jobs.is_empty() {
-        return String::new();
-    }
-    let mut s = String::from("<h2 id=\"renders\">Test meshes: true vs predicted part</h2>");
-    let shown = first_seeds(&mut s, jobs);
-    for job in &shown {
-        job_heading(&mut s, job, shown.len());
-        let Some((summary, sum)) = job_doc::<PredictSummary>(ctx, &mut s, job, "summary.json", "renders") else {
-            continue;
-        };
-        let dir = Path::new(summary).parent().unwrap_or(Path::new(""));
-        for m in sum.meshes.iter().take(MESHES_PER_JOB) {
-            let (stem, mesh) = (m.stem.as_str(), m.mesh.as_str());
-            match prediction_pair(ctx, &job.job, dir, stem, mesh) {
-                Ok(h) => s += &h,
-                Err(e) => s += &ctx.note(format!("renders of {stem}: {e}")),
-            }
-        }
-    }
-    s
-}
-
 /// The first seed's job of every seed group (see [`without_seed`]), with a line in `s`
 /// naming the groups whose other seeds are left out: renders stay a few per model.
-fn first_seeds<'a>(s: &mut String, jobs: &[&'a JobFiles]) -> Vec<&'a JobFiles> {
+pub(super) fn first_seeds<'a>(s: &mut String, jobs: &[&'a JobFiles]) -> Vec<&'a JobFiles> {
     let groups = seed_groups(jobs);
     let left: Vec<String> = groups
         .iter()
@@ -495,215 +441,10 @@ fn first_seeds<'a>(s: &mut String, jobs: &[&'a JobFiles]) -> Vec<&'a JobFiles> {
 }
 
 /// With renders of several jobs (a matrix), the job they come from above each one's.
-fn job_heading(s: &mut String, job: &JobFiles, shown: usize) {
+pub(super) fn job_heading(s: &mut String, job: &JobFiles, shown: usize) {
     if shown > 1 {
         *s += &format!("<h3><code>{}</code></h3>", esc(&job.job));
     }
-}
-
-fn prediction_pair(ctx: &mut Ctx, job: &str, dir: &Path, stem: &str, mesh: &str) -> Result<String, SectionError> {
-    let tri = hangar_geometry::mesh::read_obj(&ctx.workspace.join(mesh))
-        .map_err(|e| SectionError::Artefact(e.to_string()))?;
-    let probs_rel = dir.join(format!("{stem}.probs.csv"));
-    let probs = hangar_cad::conformal::read_probs_csv(&ctx.workspace.join(&probs_rel))
-        .map_err(|e| SectionError::Artefact(e.to_string()))?;
-    let labels_rel = dir.join(format!("{stem}.labels.csv"));
-    let text = std::fs::read_to_string(ctx.workspace.join(&labels_rel))
-        .map_err(|source| SectionError::Io { path: labels_rel.display().to_string(), source })?;
-    let other = Part::NAMES.len() as u32;
-    let truth: Vec<u32> = text
-        .lines()
-        .filter(|l| !l.trim().is_empty())
-        .map(|l| l.trim().parse::<i64>().ok().filter(|&c| c >= 0 && (c as u32) < other).map_or(other, |c| c as u32))
-        .collect();
-    if truth.len() != tri.triangles.len() || probs.len() != tri.triangles.len() {
-        return Err(SectionError::Artefact(format!(
-            "{mesh} has {} faces but {} labels and {} probability rows",
-            tri.triangles.len(),
-            truth.len(),
-            probs.len()
-        )));
-    }
-    let predicted: Vec<u32> =
-        probs.iter().map(|r| (0..r.len()).fold(0, |b, c| if r[c] > r[b] { c } else { b }) as u32).collect();
-    let correct = truth.iter().zip(&predicted).filter(|(t, p)| t == p).count();
-    let base = safe_name(&format!("{job}-{stem}"));
-    let mut s = format!(
-        "<h3>{} <span class=\"meta\">{} faces, {} correct</span></h3>",
-        esc(stem),
-        tri.triangles.len(),
-        pct(correct as f64 / tri.triangles.len().max(1) as f64)
-    );
-    s += &render(ctx, &tri, &class_colouring(truth), &format!("{stem}: true part"), &format!("{base}-true.png"))?;
-    s += &render(
-        ctx,
-        &tri,
-        &class_colouring(predicted),
-        &format!("{stem}: predicted part"),
-        &format!("{base}-predicted.png"),
-    )?;
-    Ok(s)
-}
-
-pub fn cad_renders(ctx: &mut Ctx, jobs: &[&JobFiles], all_files: &[&str]) -> String {
-    if jobs.is_empty() {
-        return String::new();
-    }
-    let mut s = String::from("<h2 id=\"cad\">CAD surfaces: true part vs voted label</h2>");
-    let shown = first_seeds(&mut s, jobs);
-    for job in &shown {
-        job_heading(&mut s, job, shown.len());
-        let files: Vec<&str> =
-            job.outputs.iter().map(String::as_str).filter(|o| o.ends_with(".surfaces.json")).collect();
-        for rel in files.into_iter().take(MESHES_PER_JOB) {
-            match cad_pair(ctx, &job.job, rel, all_files) {
-                Ok(h) => s += &h,
-                Err(e) => s += &ctx.note(format!("CAD renders of {rel}: {e}")),
-            }
-        }
-    }
-    s
-}
-
-fn cad_pair(ctx: &mut Ctx, job: &str, rel: &str, all_files: &[&str]) -> Result<String, SectionError> {
-    let votes: SurfacesFile = read_doc(ctx, rel)?;
-    let variant = votes.variant.as_str();
-    let cad_name = format!("{variant}.cad.json");
-    let cad_rel = all_files
-        .iter()
-        .find(|f| Path::new(f).file_name().is_some_and(|n| n.to_string_lossy() == cad_name))
-        .ok_or_else(|| SectionError::Artefact(format!("no job output named {cad_name}")))?;
-    let cad: CadFile = read_doc(ctx, cad_rel)?;
-    let class_of =
-        |name: Option<&str>| -> u32 { name.and_then(Part::from_name).map_or(Part::ALL.len(), Part::index) as u32 };
-    let by_id: std::collections::HashMap<&str, &SurfaceRow> =
-        votes.surfaces.iter().map(|v| (v.id.as_str(), v)).collect();
-    let mut mesh = TriMesh::default();
-    let (mut truth, mut voted) = (vec![], vec![]);
-    let mut counted = (0usize, 0usize);
-    for surf in cad.surfaces {
-        let (rows, cols) = (surf.rows, surf.cols);
-        let grid = surf.grid;
-        if rows < 2 || cols < 2 || grid.len() != rows * cols {
-            continue;
-        }
-        let v = by_id.get(surf.id.as_str());
-        let t = class_of(Some(&surf.part));
-        // The conformal vote when there is one, else top-1.
-        let decision = v.map(|v| v.conformal.as_ref().unwrap_or(&v.top1));
-        let p = class_of(decision.and_then(|d| d.label.as_deref()));
-        counted.0 += 1;
-        counted.1 += usize::from(t == p);
-        let base = mesh.positions.len() as u32;
-        mesh.positions.extend(grid);
-        for r in 0..rows - 1 {
-            for c in 0..cols - 1 {
-                let i = base + (r * cols + c) as u32;
-                let (right, down) = (i + 1, i + cols as u32);
-                for tri in [[i, down, down + 1], [i, down + 1, right]] {
-                    mesh.triangles.push(tri);
-                    mesh.face_group.push(0);
-                    truth.push(t);
-                    voted.push(p);
-                }
-            }
-        }
-    }
-    if mesh.triangles.is_empty() {
-        return Err(SectionError::Artefact(format!("{cad_rel}: no surface grids")));
-    }
-    mesh.groups.push("surfaces".into());
-    let mesh_name = votes.mesh.as_str();
-    let base = safe_name(&format!("{job}-{mesh_name}-cad"));
-    let mut s = format!(
-        "<h3>{} <span class=\"meta\">{} surfaces, {} labelled as their true part · votes from {}</span></h3>",
-        esc(variant),
-        counted.0,
-        counted.1,
-        esc(mesh_name)
-    );
-    s += &render(ctx, &mesh, &class_colouring(truth), &format!("{variant}: true part"), &format!("{base}-true.png"))?;
-    s +=
-        &render(ctx, &mesh, &class_colouring(voted), &format!("{variant}: voted label"), &format!("{base}-voted.png"))?;
-    s += &format!("<p class=\"meta\">{} · {}</p>", ctx.link(rel), ctx.link(cad_rel));
-    Ok(s)
-}
-
-/// One row of the mesh-settings table: a part's settings as `mesh_settings.json` gives
-/// them (value and unit joined), in [`SETTINGS_COLUMNS`] order.
-fn part_rows(doc: &serde_json::Value) -> Vec<(String, Vec<String>)> {
-    let cell = |v: &serde_json::Value| match (v.get("value"), v.get("unit")) {
-        (Some(x), Some(u)) if u != "1" => format!("{} {}", html::num(x), u.as_str().unwrap_or("")),
-        (Some(x), _) => html::num(x),
-        _ => v.as_str().map_or_else(|| v.to_string(), str::to_string),
-    };
-    let Some(parts) = doc.get("parts").and_then(|p| p.as_object()) else { return vec![] };
-    parts
-        .iter()
-        .map(|(part, s)| {
-            (part.clone(), SETTINGS_COLUMNS.iter().map(|(k, _)| s.get(*k).map_or_else(String::new, cell)).collect())
-        })
-        .collect()
-}
-
-/// The per-part settings of `mesh_settings.json` and their headings.
-const SETTINGS_COLUMNS: [(&str, &str); 6] = [
-    ("edge_length", "edge length"),
-    ("surface_cells", "surface cells"),
-    ("volume_cells", "volume cells"),
-    ("initial_wall_spacing", "first cell"),
-    ("growth_rate", "growth rate"),
-    ("collision_buffer", "collision buffer"),
-];
-
-/// The rules stages' settings as a table per part (one row per distinct setting, with the
-/// rule set and how many variants have it), then every job's files, folded.
-pub fn mesh_settings(ctx: &mut Ctx, jobs: &[&JobFiles]) -> String {
-    if jobs.is_empty() {
-        return String::new();
-    }
-    let mut rows: std::collections::BTreeMap<(String, String, Vec<String>), usize> = Default::default();
-    for job in jobs {
-        let Some(rel) = find(job, "mesh_settings.json") else { continue };
-        match read_doc::<serde_json::Value>(ctx, rel) {
-            Ok(doc) => {
-                let set = doc.pointer("/rule_set/name").and_then(|v| v.as_str()).unwrap_or("?").to_string();
-                for (part, cells) in part_rows(&doc) {
-                    *rows.entry((part, set.clone(), cells)).or_default() += 1;
-                }
-            }
-            Err(e) => {
-                let _ = ctx.note(format!("mesh settings of {}: {e}", job.job));
-            }
-        }
-    }
-    let mut s = String::from("<h2 id=\"mesh-settings\">Mesh settings</h2>");
-    let mut head = vec!["part", "rule set"];
-    head.extend(SETTINGS_COLUMNS.iter().map(|(_, h)| *h));
-    head.push("variants");
-    let table: Vec<Vec<String>> = rows
-        .into_iter()
-        .map(|((part, set, cells), n)| {
-            let mut r = vec![esc(&part), esc(&set)];
-            r.extend(cells.iter().map(|c| esc(c)));
-            r.push(n.to_string());
-            r
-        })
-        .collect();
-    s += &html::table("mesh-settings", &head, &table);
-    s += &format!(
-        "<details><summary>the files of {} job(s)</summary><ul class=\"settings\">",
-        jobs.len().min(SETTINGS_JOBS)
-    );
-    for job in jobs.iter().take(SETTINGS_JOBS) {
-        let links: Vec<String> = job.outputs.iter().map(|o| ctx.link(o)).collect();
-        s += &format!("<li><code>{}</code>: {}</li>", esc(&job.job), links.join(" · "));
-    }
-    s += "</ul></details>";
-    if jobs.len() > SETTINGS_JOBS {
-        s += &format!("<p class=\"meta\">and {} more jobs (see hangar.lock)</p>", jobs.len() - SETTINGS_JOBS);
-    }
-    s
 }
 
 #[cfg(test)]

@@ -36,7 +36,7 @@ impl Cache {
     /// the lock is never taken, not even for a moment.
     pub fn open_to_read(dir: &Path) -> Result<Cache, CacheError> {
         let text = std::fs::read_to_string(dir.join("lock")).unwrap_or_default();
-        Cache::snapshot(dir, super::live_holder(&text))
+        Cache::snapshot(dir, super::lock::live_holder(&text))
     }
 
     /// A read-only view of the cache at `dir`; `holder` names the process holding it, if

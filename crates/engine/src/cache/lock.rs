@@ -1,0 +1,133 @@
+//! The cache's two locks: `cache/lock` (one holder per cache; the file names it, `pid N on
+//! HOST`, while it holds it, and is emptied when it ends) and an `flock` on the workspace
+//! folder (one run per workspace, whatever its cache). Readers take neither
+//! ([`super::snapshot`]).
+
+use super::{orphans, Cache, CacheError};
+use std::fs::File;
+use std::io::Write;
+use std::path::Path;
+
+/// Takes `dir`'s lock (the folder exists), failing fast when a live process holds it, and
+/// writes this process's name into it.
+pub(super) fn take(dir: &Path) -> Result<File, CacheError> {
+    let io_err = |source| CacheError::Io { dir: dir.to_path_buf(), source };
+    let lock_path = dir.join("lock");
+    let mut lock = std::fs::OpenOptions::new()
+        .create(true)
+        .truncate(false)
+        .read(true)
+        .write(true)
+        .open(&lock_path)
+        .map_err(io_err)?;
+    let started = std::time::Instant::now();
+    loop {
+        match lock.try_lock() {
+            Ok(()) => break,
+            Err(std::fs::TryLockError::WouldBlock) => {
+                let text = std::fs::read_to_string(&lock_path).unwrap_or_default();
+                // A holder that has just died (or this process's own last one) can
+                // leave the lock held for a moment by a child being started (between
+                // fork and exec the child shares the lock's open file): wait for that,
+                // never for another live holder.
+                if holder_may_be_a_child(&text) && started.elapsed() < GRACE {
+                    std::thread::sleep(std::time::Duration::from_millis(10));
+                    continue;
+                }
+                let holder = Some(text.trim().to_string())
+                    .filter(|s| !s.is_empty())
+                    .map(|s| format!(" ({s})"))
+                    .unwrap_or_default();
+                return Err(CacheError::Locked { dir: dir.to_path_buf(), holder });
+            }
+            Err(std::fs::TryLockError::Error(e)) => return Err(io_err(e)),
+        }
+    }
+    lock.set_len(0).map_err(io_err)?;
+    let _ = write!(lock, "pid {} on {}", std::process::id(), hostname());
+    Ok(lock)
+}
+
+impl Drop for Cache {
+    /// A holder that ends says so in the lock file (readers name a live holder from it);
+    /// one that is killed leaves its pid, which they find dead.
+    fn drop(&mut self) {
+        if let Some(lock) = &self._lock {
+            let _ = lock.set_len(0);
+        }
+    }
+}
+
+impl Cache {
+    /// Takes the workspace `ws` for this process, beside its cache: one hangar per workspace,
+    /// whatever cache each uses (two runs with different caches wrote each other's outputs,
+    /// and each recorded the other's bytes under its own keys). The lock is an `flock` on
+    /// the workspace folder itself: nothing is created there, and it ends with the process.
+    pub fn hold_workspace(&mut self, ws: &Path) -> Result<(), CacheError> {
+        let dir = File::open(ws).map_err(|source| CacheError::Io { dir: ws.to_path_buf(), source })?;
+        let started = std::time::Instant::now();
+        loop {
+            match dir.try_lock() {
+                Ok(()) => break,
+                // As for the cache's lock: a child between fork and exec may hold it a moment.
+                Err(std::fs::TryLockError::WouldBlock) if started.elapsed() < GRACE => {
+                    std::thread::sleep(std::time::Duration::from_millis(10));
+                }
+                Err(std::fs::TryLockError::WouldBlock) => {
+                    return Err(CacheError::WorkspaceLocked { ws: ws.to_path_buf() })
+                }
+                Err(std::fs::TryLockError::Error(source)) => {
+                    return Err(CacheError::Io { dir: ws.to_path_buf(), source })
+                }
+            }
+        }
+        self.workspace_lock = Some(dir);
+        Ok(())
+    }
+}
+
+/// How long to wait for the lock of a holder that has exited (see [`take`]).
+pub(super) const GRACE: std::time::Duration = std::time::Duration::from_secs(3);
+
+/// The pid and host of a lock file's `pid N on HOST`.
+fn parse_holder(text: &str) -> Option<(i32, &str)> {
+    let mut words = text.split_whitespace();
+    let (Some("pid"), Some(pid), Some("on"), Some(host)) = (words.next(), words.next(), words.next(), words.next())
+    else {
+        return None;
+    };
+    Some((pid.parse::<i32>().ok().filter(|p| *p > 0)?, host))
+}
+
+/// The holder `text` (a lock file's `pid N on HOST`) names, when that process runs here.
+pub(super) fn live_holder(text: &str) -> Option<String> {
+    let (pid, host) = parse_holder(text)?;
+    (host == hostname() && orphans::ProcStat::running(pid)).then(|| text.trim().to_string())
+}
+
+/// Whether the lock file's `pid N on HOST` names a holder that can only be a child in the
+/// window between fork and exec: a process of this host that is gone, or this process
+/// itself (which holds a cache once at a time; its last holder was dropped, while a child
+/// another thread was starting still shared the lock's open file).
+fn holder_may_be_a_child(text: &str) -> bool {
+    // Empty: its holder ended (see `Drop`), or a new one is about to write its name.
+    if text.trim().is_empty() {
+        return true;
+    }
+    let Some((pid, host)) = parse_holder(text) else { return false };
+    if host != hostname() {
+        return false;
+    }
+    pid == std::process::id() as i32 || !orphans::ProcStat::running(pid)
+}
+
+pub fn hostname() -> String {
+    let mut buf = [0u8; 256];
+    // SAFETY: the buffer is valid for its length; gethostname NUL-terminates within it.
+    let rc = unsafe { libc::gethostname(buf.as_mut_ptr().cast(), buf.len()) };
+    if rc != 0 {
+        return "unknown".into();
+    }
+    let end = buf.iter().position(|&b| b == 0).unwrap_or(buf.len());
+    String::from_utf8_lossy(&buf[..end]).into_owned()
+}
