@@ -1,12 +1,12 @@
 //! The variants stage on the ten real models and the bundled aircraft.
 
-use hangar::geom::build::Tess;
-use hangar::variants::{self, spec, Rng};
+use hangar_geometry::geom::build::Tess;
+use hangar_geometry::variants::{self, spec, Rng};
 use std::collections::BTreeMap;
 use std::path::{Path, PathBuf};
 
 fn data() -> Option<PathBuf> {
-    let d = PathBuf::from(env!("CARGO_MANIFEST_DIR")).join("../shared/data/autosurf-base");
+    let d = PathBuf::from(env!("CARGO_MANIFEST_DIR")).join("../../../shared/data/autosurf-base");
     d.is_dir().then_some(d)
 }
 
@@ -40,11 +40,15 @@ fn ten_real_models_give_twenty_variants_with_every_spec_part() {
     let tess = Tess::density(0.5);
     for path in real_models() {
         let e = spec::for_aircraft(&entries, &path).unwrap();
-        let model = hangar::geom::load(&path).unwrap();
+        let model = hangar_geometry::geom::load(&path).unwrap();
         let plan = variants::plan(&model, e).unwrap_or_else(|err| panic!("{}: {err}", path.display()));
         let key = path.file_name().unwrap().to_string_lossy().into_owned();
-        let wanted: Vec<String> =
-            e.parts.iter().filter(|(_, sets)| !sets.is_empty()).map(|(p, _)| hangar::part::canonical_name(p)).collect();
+        let wanted: Vec<String> = e
+            .parts
+            .iter()
+            .filter(|(_, sets)| !sets.is_empty())
+            .map(|(p, _)| hangar_util::part::canonical_name(p))
+            .collect();
         for index in 0..=20 {
             let v =
                 variants::generate(&model, &plan, 7, &key, index, &tess).unwrap_or_else(|err| panic!("{key}: {err}"));
@@ -69,7 +73,7 @@ fn random_values_inside_the_ranges_never_panic_or_give_nan() {
     let mut rng = Rng::for_variant(99, "property", 0);
     for path in real_models() {
         let e = spec::for_aircraft(&entries, &path).unwrap();
-        let base = hangar::geom::load(&path).unwrap();
+        let base = hangar_geometry::geom::load(&path).unwrap();
         for _ in 0..8 {
             let mut m = base.clone();
             for p in &e.params {
@@ -78,7 +82,7 @@ fn random_values_inside_the_ranges_never_panic_or_give_nan() {
                     m.set(&a, v).unwrap();
                 }
             }
-            let b = hangar::geom::build::build(&m, &Tess::density(0.3));
+            let b = hangar_geometry::geom::build::build(&m, &Tess::density(0.3));
             for g in &b.geoms {
                 assert!(
                     g.mesh.positions.iter().flatten().all(|c| c.is_finite()),
@@ -136,7 +140,7 @@ fn same_seed_model_index_is_byte_identical_and_other_models_do_not_matter() {
 #[test]
 fn outputs_are_labelled_obj_cad_json_and_iges_with_matching_surfaces() {
     let tmp = tempfile::tempdir().unwrap();
-    let root = PathBuf::from(env!("CARGO_MANIFEST_DIR")).join("examples/aircraft");
+    let root = PathBuf::from(env!("CARGO_MANIFEST_DIR")).join("../../examples/aircraft");
     let entries = spec::read(&root.join("../specs/aircraft.yaml")).unwrap();
     for name in ["airliner.yaml", "fighter.yaml", "turboprop.yaml", "canard.yaml"] {
         let ac = root.join(name);
@@ -168,7 +172,7 @@ fn outputs_are_labelled_obj_cad_json_and_iges_with_matching_surfaces() {
             s0["rows"].as_u64().unwrap() * s0["cols"].as_u64().unwrap()
         );
         let iges = std::fs::read_to_string(out.join(format!("{stem}-v001.igs"))).unwrap();
-        assert_eq!(hangar::geom::iges::count_entities(&iges).unwrap(), vec![(128, n)]);
+        assert_eq!(hangar_geometry::geom::iges::count_entities(&iges).unwrap(), vec![(128, n)]);
         let meta: serde_json::Value =
             serde_json::from_str(&std::fs::read_to_string(out.join(format!("{stem}-v001.params.json"))).unwrap())
                 .unwrap();
@@ -187,7 +191,7 @@ fn iges_export_reads_back_in_gmsh_with_the_same_surface_count() {
         return;
     };
     let tmp = tempfile::tempdir().unwrap();
-    let root = PathBuf::from(env!("CARGO_MANIFEST_DIR")).join("examples/aircraft");
+    let root = PathBuf::from(env!("CARGO_MANIFEST_DIR")).join("../../examples/aircraft");
     let entries = spec::read(&root.join("../specs/aircraft.yaml")).unwrap();
     let ac = root.join("turboprop.yaml");
     variants::run(&ac, spec::for_aircraft(&entries, &ac).unwrap(), 0, 1, &Tess::density(0.5), tmp.path()).unwrap();
@@ -208,8 +212,8 @@ fn iges_export_reads_back_in_gmsh_with_the_same_surface_count() {
 
 #[test]
 fn unresolved_spec_parameters_are_errors_unless_optional() {
-    let root = PathBuf::from(env!("CARGO_MANIFEST_DIR")).join("examples/aircraft");
-    let model = hangar::geom::load(&root.join("airliner.yaml")).unwrap();
+    let root = PathBuf::from(env!("CARGO_MANIFEST_DIR")).join("../../examples/aircraft");
+    let model = hangar_geometry::geom::load(&root.join("airliner.yaml")).unwrap();
     let tmp = tempfile::tempdir().unwrap();
     let bad = tmp.path().join("s.yaml");
     std::fs::write(
@@ -234,7 +238,7 @@ fn fl13_suspicious_range_keeps_the_base_value_and_says_so() {
     let Some(d) = data() else { return };
     let entries = spec::read(&d.join("Data_Breakdown.json")).unwrap();
     let path = d.join("FL_13.vsp3");
-    let model = hangar::geom::load(&path).unwrap();
+    let model = hangar_geometry::geom::load(&path).unwrap();
     let plan = variants::plan(&model, spec::for_aircraft(&entries, &path).unwrap()).unwrap();
     assert!(
         plan.warnings.iter().any(|w| w.contains("WingGeom / XSec_2 / Tip_Chord") && w.contains("typo")),

@@ -1,18 +1,18 @@
 //! The `rules` stage's domain code: expression language, standard atmosphere, wall spacing
 //! from y+, the bundled rules database, rule-file errors and the emitted files.
 
-use hangar::rules::atmosphere::Atmosphere;
-use hangar::rules::db::{parse_rule_set, RuleDb};
-use hangar::rules::emit::{self, CSV_COLUMNS};
-use hangar::rules::expr::{self, ExprErrorKind};
-use hangar::rules::flow::skin_friction;
-use hangar::rules::{FlowCondition, LabelledCad, MeshSettings, Part, Query, RulesError, SurfaceLabel};
+use hangar_cad::rules::atmosphere::Atmosphere;
+use hangar_cad::rules::db::{parse_rule_set, RuleDb};
+use hangar_cad::rules::emit::{self, CSV_COLUMNS};
+use hangar_cad::rules::expr::{self, ExprErrorKind};
+use hangar_cad::rules::flow::skin_friction;
+use hangar_cad::rules::{FlowCondition, LabelledCad, MeshSettings, Part, Query, RulesError, SurfaceLabel};
 use indexmap::IndexMap;
 use std::path::{Path, PathBuf};
 use std::process::Command;
 
 fn rules_dir() -> PathBuf {
-    Path::new(env!("CARGO_MANIFEST_DIR")).join("examples/rules")
+    Path::new(env!("CARGO_MANIFEST_DIR")).join("../../examples/rules")
 }
 
 fn bundled() -> RuleDb {

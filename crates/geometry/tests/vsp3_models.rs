@@ -1,13 +1,13 @@
 //! The geometry kernel against the ten real OpenVSP models in ../shared/data: every geom's
 //! box against the box OpenVSP stored in the file, and mesh sanity.
 
-use hangar::geom::build::{build, Tess};
-use hangar::geom::vsp3;
-use hangar::mesh::Bounds;
+use hangar_geometry::geom::build::{build, Tess};
+use hangar_geometry::geom::vsp3;
+use hangar_geometry::mesh::Bounds;
 use std::path::PathBuf;
 
 fn data_dir() -> Option<PathBuf> {
-    let d = PathBuf::from(env!("CARGO_MANIFEST_DIR")).join("../shared/data/autosurf-base");
+    let d = PathBuf::from(env!("CARGO_MANIFEST_DIR")).join("../../../shared/data/autosurf-base");
     d.is_dir().then_some(d)
 }
 
@@ -96,7 +96,7 @@ fn closed_components_are_watertight_and_outward() {
     }
 }
 
-fn model(name: &str) -> Option<hangar::geom::model::Model> {
+fn model(name: &str) -> Option<hangar_geometry::geom::model::Model> {
     let d = data_dir()?;
     Some(vsp3::read(&d.join(name)).unwrap().model)
 }
@@ -106,7 +106,7 @@ fn a10_ellipse_params_on_an_edit_curve_resolve_through_the_alias_with_a_note() {
     let Some(m) = model("A-10.vsp3") else { return };
     // Addressed literally, they do not exist: the curve is an edit curve.
     let err = m.param("MainBody", "XSecCurve_1", "Ellipse_Width").unwrap_err();
-    assert!(matches!(err, hangar::geom::model::ParamError::NoParam { .. }), "{err}");
+    assert!(matches!(err, hangar_geometry::geom::model::ParamError::NoParam { .. }), "{err}");
     let a = m.resolve("MainBody", "XSecCurve_1", "Ellipse_Width").unwrap();
     assert_eq!(a.name, "Width");
     assert!(a.note.as_deref().unwrap().contains("edit curve"));
@@ -118,7 +118,7 @@ fn a10_ellipse_params_on_an_edit_curve_resolve_through_the_alias_with_a_note() {
 
 #[test]
 fn fl13_tip_chord_range_is_flagged_as_suspicious_and_rounding_is_not() {
-    use hangar::geom::model::{audit_range, RangeCheck};
+    use hangar_geometry::geom::model::{audit_range, RangeCheck};
     let Some(m) = model("FL_13.vsp3") else { return };
     let a = m.resolve("WingGeom", "XSec_2", "Tip_Chord").unwrap();
     let base = m.get(&a);
@@ -131,7 +131,7 @@ fn fl13_tip_chord_range_is_flagged_as_suspicious_and_rounding_is_not() {
 
 #[test]
 fn setting_a_root_chord_moves_the_previous_tip_chord_and_the_mesh() {
-    use hangar::geom::build::{build, Tess};
+    use hangar_geometry::geom::build::{build, Tess};
     let Some(mut m) = model("FL55.vsp3") else { return };
     let root = m.resolve("Wing", "XSec_1", "Root_Chord").unwrap();
     let tip0 = m.resolve("Wing", "XSec_0", "Tip_Chord").unwrap();
@@ -167,8 +167,8 @@ fn duplicate_names_are_ambiguous_and_padded_names_match_exactly_first() {
 
 #[test]
 fn bundled_example_aircraft_are_closed_and_labelled() {
-    use hangar::geom::build::{build, Tess};
-    let dir = PathBuf::from(env!("CARGO_MANIFEST_DIR")).join("examples/aircraft");
+    use hangar_geometry::geom::build::{build, Tess};
+    let dir = PathBuf::from(env!("CARGO_MANIFEST_DIR")).join("../../examples/aircraft");
     let mut n = 0;
     for e in std::fs::read_dir(dir).unwrap().flatten() {
         let p = e.path();
@@ -176,7 +176,7 @@ fn bundled_example_aircraft_are_closed_and_labelled() {
             continue;
         }
         n += 1;
-        let m = hangar::geom::load(&p).unwrap();
+        let m = hangar_geometry::geom::load(&p).unwrap();
         let parts: std::collections::BTreeSet<String> = m.geoms.iter().filter_map(|g| g.part.clone()).collect();
         assert_eq!(
             parts.into_iter().collect::<Vec<_>>(),

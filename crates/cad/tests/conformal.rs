@@ -2,11 +2,11 @@
 //! calibration/test splits, agreement with a straightforward reference computation, the
 //! infinite-threshold case, and input errors that name their row.
 
-use hangar::conformal::{
+use hangar_cad::conformal::{
     self, calibrate, coverage, coverage_per_class, mean_set_size, prediction_sets, randomization_u, CalibrateOptions,
     Calibration, ConformalError, Method, Phase,
 };
-use hangar::rng::SplitMix64;
+use hangar_util::rng::SplitMix64;
 
 const CLASSES: usize = 4;
 

@@ -1,7 +1,7 @@
 //! CAD mapping: kd-tree assignment against brute force, the voting rule, refinement grading,
 //! and (release, `--nocapture`) the assignment benchmark.
 
-use hangar::cad::{
+use hangar_cad::cad::{
     assign_brute_force, assign_nearest, bench_assign, refinement, tally, vote, CadError, Decision, NearestSurface,
     Refinement, SurfacePoints, SurfaceVote,
 };
