@@ -10,6 +10,7 @@ pub mod overrides;
 pub use hangar_util::locate;
 mod outs_check;
 pub mod schema;
+mod shell_lex;
 pub mod template;
 mod with_check;
 
