@@ -27,19 +27,8 @@ for tool in hangar snakemake; do
     mkdir -p "$work/$tool/data"
     for i in $(seq 0 $((n - 1))); do printf 'item number %d\n' "$i" >"$work/$tool/data/item-$(printf %06d "$i").txt"; done
 done
-cat >"$work/hangar/bench.yaml" <<'EOF'
-inputs:
-  items: { glob: "data/*.txt" }
-stages:
-  per_item:
-    foreach: items
-    run: tr a-z A-Z < ${item} > ${out}
-    outs: ["out/${item.stem}.txt"]
-  aggregate:
-    deps: [per_item]
-    run: xargs cat < ${deps_file} > ${out}
-    outs: [total.txt]
-EOF
+# The pipeline `hangar bench orchestrator` runs (one definition for both benches).
+cp benches/orchestrator.yaml "$work/hangar/bench.yaml"
 cat >"$work/snakemake/Snakefile" <<'EOF'
 import glob, os
 ITEMS = sorted(os.path.basename(p)[:-4] for p in glob.glob("data/*.txt"))

@@ -107,19 +107,7 @@ pub enum BenchCommand {
     },
 }
 
-const PIPELINE: &str = r#"name: bench
-inputs:
-  items: { glob: "data/*.txt" }
-stages:
-  per_item:
-    foreach: items
-    run: tr a-z A-Z < ${item} > ${out}
-    outs: ["out/${item.stem}.txt"]
-  aggregate:
-    deps: [per_item]
-    run: xargs cat < ${deps_file} > ${out}
-    outs: [total.txt]
-"#;
+const PIPELINE: &str = include_str!("../../benches/orchestrator.yaml");
 
 /// The `.vsp3` files of `dir`, sorted.
 fn vsp3_files(dir: &Path) -> Result<Vec<std::path::PathBuf>, CliError> {
