@@ -85,8 +85,8 @@ pub fn schedule<'p>(
         slurm.close();
         out.cluster = Some(super::cluster::record(p, &out, &slurm.summary()));
     }
-    if let Some(message) = out.index_error {
-        let help = if message.contains("No space left") {
+    if let Some(failure) = out.index_error {
+        let help = if failure.disk_full {
             format!(
                 "free space on the disk holding {}, then run again: the jobs that finished are kept in its journal",
                 env.cache_dir.display()
@@ -97,7 +97,7 @@ pub fn schedule<'p>(
                 env.cache_dir.join("index").display()
             )
         };
-        return Err(CliError::new("cache_index", format!("{message}\n  help: {help}")));
+        return Err(CliError::new("cache_index", format!("{}\n  help: {help}", failure.message)));
     }
     Ok(out)
 }

@@ -20,7 +20,7 @@ impl Scheduler<'_> {
             r.wait_pushes();
             // The pushes that completed are owed no more (the rest stay marked).
             if let Err(e) = self.cache.confirm_pushed(&r.take_pushed()) {
-                self.index_failed(format!("cannot write the cache index: {e}"));
+                self.index_failed("cannot write the cache index", &e);
             }
             r.summary()
         });
@@ -50,7 +50,7 @@ impl Scheduler<'_> {
                 }
             };
             if let Err(e) = pruned {
-                self.index_failed(format!("cannot write the cache index: {e}"));
+                self.index_failed("cannot write the cache index", &e);
             }
         } else if !self.opts.dry_run && (!complete || diff.is_none()) {
             // A run that did not prune (partial, failed, cancelled) may have written entries
@@ -79,7 +79,7 @@ impl Scheduler<'_> {
                 Ok(()) => {
                     let _ = self.cache.journal.clear();
                 }
-                Err(e) => self.index_failed(format!("cannot flush the cache index: {e}")),
+                Err(e) => self.index_failed("cannot flush the cache index", &e),
             }
         }
         if complete && self.index_error.is_none() {

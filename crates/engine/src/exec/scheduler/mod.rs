@@ -24,7 +24,7 @@ mod status;
 mod tests;
 
 pub use dispatch::now_ms;
-pub use outcome::{new_run_id, JobReport, JobResult, RunOutcome};
+pub use outcome::{new_run_id, IndexFailure, JobReport, JobResult, RunOutcome};
 pub use status::explain_change;
 
 use super::envs::EnvManager;
@@ -103,7 +103,7 @@ pub struct Scheduler<'a> {
     /// workspaces sharing one cache never share or drop each other's entries.
     scope: String,
     /// The first failure to read or write the index; the run stops at it.
-    index_error: Option<String>,
+    index_error: Option<IndexFailure>,
     python: PythonEnvs,
     /// The remote cache: read for what the local one lacks, written with what runs here.
     remote: Option<Arc<Remote>>,
@@ -234,7 +234,7 @@ impl<'a> Scheduler<'a> {
         let Some(r) = self.remote.clone().filter(|r| r.writes() && !self.opts.dry_run) else { return };
         let owed = match self.cache.unpushed() {
             Ok(k) => k,
-            Err(e) => return self.index_failed(format!("cannot read the cache index: {e}")),
+            Err(e) => return self.index_failed("cannot read the cache index", &e),
         };
         let mut gone = Vec::new();
         for key in owed {
@@ -277,7 +277,7 @@ impl<'a> Scheduler<'a> {
         // nothing was written since: no index read is needed to know there are none.
         if !self.opts.dry_run && self.memo.is_none() {
             if let Err(e) = self.cache.migrate_legacy_latest(&self.p.id, &self.scope) {
-                self.index_failed(format!("cannot write the cache index: {e}"));
+                self.index_failed("cannot write the cache index", &e);
             }
         }
         // Jobs the memo cannot decide need the index: when it is missing or the jobs are
@@ -399,7 +399,7 @@ impl<'a> Scheduler<'a> {
             let fresh = match fresh {
                 Ok(f) => f,
                 Err(e) => {
-                    self.index_failed(format!("cannot read the cache index: {e}"));
+                    self.index_failed("cannot read the cache index", &e);
                     return self.skip(j, "the cache index cannot be read".into());
                 }
             };
@@ -661,18 +661,19 @@ impl<'a> Scheduler<'a> {
             return;
         }
         if let Err(e) = self.batch.commit_if_due(self.cache, force) {
-            self.index_failed(format!("cannot write the cache index: {e}"));
+            self.index_failed("cannot write the cache index", &e);
         }
     }
 
     /// Stops the run at the first index failure: going on would re-run every job and
     /// fail to record any of them.
-    fn index_failed(&mut self, message: String) {
+    fn index_failed(&mut self, what: &str, e: &(dyn std::error::Error + 'static)) {
         if self.index_error.is_some() {
             return;
         }
-        self.progress.message(&format!("hangar: {message}; stopping"));
-        self.index_error = Some(message);
+        let failure = IndexFailure::new(what, e);
+        self.progress.message(&format!("hangar: {}; stopping", failure.message));
+        self.index_error = Some(failure);
         if !self.cancelled {
             self.stopping = true;
             self.executor.cancel_all();

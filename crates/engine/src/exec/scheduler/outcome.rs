@@ -84,6 +84,49 @@ pub struct JobReport {
     pub command: Option<String>,
 }
 
+/// Why a run stopped on its index: what failed, and whether the disk was full (an
+/// `ENOSPC` anywhere in the error's chain), which the caller's hint depends on.
+#[derive(Debug, Clone, PartialEq, Serialize)]
+pub struct IndexFailure {
+    pub message: String,
+    pub disk_full: bool,
+}
+
+impl IndexFailure {
+    /// `what` failed with `e`.
+    pub fn new(what: &str, e: &(dyn std::error::Error + 'static)) -> IndexFailure {
+        IndexFailure { message: format!("{what}: {e}"), disk_full: disk_full(e) }
+    }
+}
+
+/// Whether `e` or an error under it is the disk being full: an `io::Error` (sled's own
+/// wraps one) with `ENOSPC` or `StorageFull`.
+pub fn disk_full(e: &(dyn std::error::Error + 'static)) -> bool {
+    let full =
+        |io: &std::io::Error| io.raw_os_error() == Some(libc::ENOSPC) || io.kind() == std::io::ErrorKind::StorageFull;
+    let mut cur = Some(e);
+    while let Some(err) = cur {
+        if let Some(io) = err.downcast_ref::<std::io::Error>() {
+            if full(io) {
+                return true;
+            }
+            // An `io::Error::other(inner)` keeps its inner error.
+            if let Some(inner) = io.get_ref() {
+                if disk_full(inner) {
+                    return true;
+                }
+            }
+        }
+        if let Some(sled::Error::Io(io)) = err.downcast_ref::<sled::Error>() {
+            if full(io) {
+                return true;
+            }
+        }
+        cur = err.source();
+    }
+    false
+}
+
 /// What a run did.
 #[derive(Debug, Serialize)]
 pub struct RunOutcome {
@@ -98,7 +141,7 @@ pub struct RunOutcome {
     /// The index could not be read or written: the run stopped, nothing after it was
     /// recorded (the journal keeps what finished).
     #[serde(skip_serializing_if = "Option::is_none")]
-    pub index_error: Option<String>,
+    pub index_error: Option<IndexFailure>,
     /// What the remote cache did, when one is configured.
     #[serde(skip_serializing_if = "Option::is_none")]
     pub remote: Option<crate::remote::RemoteSummary>,
@@ -120,5 +163,18 @@ mod tests {
         assert_eq!(stamp.len(), 16, "{id}");
         assert!(stamp.starts_with("20") && stamp.ends_with('Z') && &stamp[8..9] == "T", "{id}");
         assert_eq!(pid, std::process::id().to_string());
+    }
+
+    #[test]
+    fn a_full_disk_is_known_by_its_error_code_not_its_message() {
+        let enospc = || std::io::Error::from_raw_os_error(libc::ENOSPC);
+        assert!(super::disk_full(&enospc()));
+        assert!(super::disk_full(&std::io::Error::other(enospc())), "wrapped");
+        assert!(super::disk_full(&sled::Error::Io(enospc())));
+        let f = super::IndexFailure::new("cannot flush the cache index", &enospc());
+        assert!(f.disk_full && f.message.starts_with("cannot flush the cache index: "));
+        // A message that merely says so is not a full disk.
+        assert!(!super::disk_full(&std::io::Error::other("No space left on device")));
+        assert!(!super::disk_full(&std::io::Error::from_raw_os_error(libc::EIO)));
     }
 }
