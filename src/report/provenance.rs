@@ -71,6 +71,13 @@ pub fn section(p: &Pipeline, run: &RunRecord, jobs: &[JobFiles]) -> String {
     let mut s = String::from("<h2 id=\"provenance\">Provenance</h2>");
     s += &html::table("provenance", &["", ""], &rows);
 
+    s += &params_table(p, run);
+    s += &made_by(p, run, jobs);
+    s
+}
+
+/// Every param of the pipeline file with its value in this run, `--set` ones marked.
+fn params_table(p: &Pipeline, run: &RunRecord) -> String {
     let mut params = Vec::new();
     flat_params(&serde_json::to_value(&p.params).unwrap_or_default(), "", &mut params);
     if !params.is_empty() || !run.overrides.is_empty() {
@@ -90,9 +97,14 @@ pub fn section(p: &Pipeline, run: &RunRecord, jobs: &[JobFiles]) -> String {
                 prows.push(vec![format!("<code>{}</code>", esc(k)), esc(&o.to_string()), "--set".into()]);
             }
         }
-        s += &html::table("params", &["param", "value", "from"], &prows);
+        return html::table("params", &["param", "value", "from"], &prows);
     }
+    String::new()
+}
 
+/// The runs that made the outputs shown (a no-op made none), a row each, and a timeline of
+/// each of the latest.
+fn made_by(p: &Pipeline, run: &RunRecord, jobs: &[JobFiles]) -> String {
     // The runs that made the outputs shown, newest first.
     let mut makers: BTreeMap<&str, Vec<(&JobFiles, &RunInfo)>> = BTreeMap::new();
     for j in jobs {
@@ -101,7 +113,7 @@ pub fn section(p: &Pipeline, run: &RunRecord, jobs: &[JobFiles]) -> String {
         }
     }
     if makers.is_empty() {
-        return s;
+        return String::new();
     }
     let mrows: Vec<Vec<String>> = makers
         .iter()
@@ -126,7 +138,7 @@ pub fn section(p: &Pipeline, run: &RunRecord, jobs: &[JobFiles]) -> String {
             ]
         })
         .collect();
-    s += "<h3>The runs that made these outputs</h3>";
+    let mut s = String::from("<h3>The runs that made these outputs</h3>");
     s += &html::table(
         "made-by",
         &["run", "jobs", "first job started", "last job ended", "job seconds", "hosts"],

@@ -132,20 +132,7 @@ pub fn gc(cache: &Cache, dry_run: bool, roots: &Roots) -> io::Result<GcReport> {
     report.workspaces_unseen.sort();
 
     // Before anything goes: which runs lose jobs, named or not, by what they are called.
-    let present = |key: &str| cache.index().ok().and_then(|t| t.jobs.contains_key(key.as_bytes()).ok());
-    for r in &runs {
-        let Some(set) = cache.job_set(&r.run_id).map_err(io::Error::other)? else { continue };
-        let keys: Vec<&str> = set.iter().map(|(_, _, key)| key).collect();
-        let dropped = keys.iter().filter(|k| !referenced.contains(**k) && present(k) == Some(true)).count();
-        if dropped > 0 {
-            report.runs_losing_jobs.push(RunLoss {
-                run: r.label(),
-                named: r.name.is_some(),
-                dropped,
-                jobs: keys.len(),
-            });
-        }
-    }
+    report.runs_losing_jobs = runs_losing_jobs(cache, &runs, &referenced)?;
     let mut live_objects = HashSet::new();
     let mut live_runs = HashSet::new();
     for item in cache.index()?.jobs.iter() {
@@ -201,6 +188,25 @@ pub fn gc(cache: &Cache, dry_run: bool, roots: &Roots) -> io::Result<GcReport> {
         cache.flush()?;
     }
     Ok(report)
+}
+
+/// The runs (newest first) some of whose jobs are in the index and not `referenced`.
+fn runs_losing_jobs(
+    cache: &Cache,
+    runs: &[super::runs::RunRecord],
+    referenced: &HashSet<String>,
+) -> io::Result<Vec<RunLoss>> {
+    let present = |key: &str| cache.index().ok().and_then(|t| t.jobs.contains_key(key.as_bytes()).ok());
+    let mut out = Vec::new();
+    for r in runs {
+        let Some(set) = cache.job_set(&r.run_id).map_err(io::Error::other)? else { continue };
+        let keys: Vec<&str> = set.iter().map(|(_, _, key)| key).collect();
+        let dropped = keys.iter().filter(|k| !referenced.contains(**k) && present(k) == Some(true)).count();
+        if dropped > 0 {
+            out.push(RunLoss { run: r.label(), named: r.name.is_some(), dropped, jobs: keys.len() });
+        }
+    }
+    Ok(out)
 }
 
 /// Drops the job sets of runs that are neither named nor among the
