@@ -10,10 +10,10 @@
 
 use super::context::Env;
 use super::error::CliError;
-use super::lockfile::{JobLock, Lockfile};
 use super::recorded;
 use hangar_engine::cache::runs::RunRecord;
 use hangar_engine::cache::{Cache, JobRecord};
+use hangar_engine::lockfile::{JobLock, Lockfile};
 use std::collections::{BTreeMap, HashSet};
 
 /// Jobs named in the "no longer in the cache" error before "and N more".
@@ -46,7 +46,7 @@ pub fn checkout(env: &Env, wanted: &str) -> Result<i32, CliError> {
         return Err(gone(run, &missing, set.len()));
     }
     let mut publisher = cache.publisher(&env.workspace);
-    publisher.recorded = Some(super::lockfile::recorded_outputs(&env.workspace));
+    publisher.recorded = Some(hangar_engine::lockfile::recorded_outputs(&env.workspace));
     let mut lock = Lockfile::read(&env.workspace);
     let removed = remove_others(env, &cache, lock.pipelines.get(&run.pipeline), run, &records);
     for (_, rec) in &records {
@@ -64,7 +64,7 @@ pub fn checkout(env: &Env, wanted: &str) -> Result<i32, CliError> {
         entry.stages.entry(stage.to_string()).or_default().insert(rec.job.clone(), JobLock { key, outputs });
     }
     if let Err(e) = lock.write(&env.workspace) {
-        hangar_util::errln!("warning: cannot write {}: {e}", super::lockfile::FILE);
+        hangar_util::errln!("warning: cannot write {}: {e}", hangar_engine::lockfile::FILE);
     }
     let files: usize = records.iter().map(|(_, r)| r.outputs.len()).sum();
     if env.json {
@@ -90,7 +90,7 @@ pub fn checkout(env: &Env, wanted: &str) -> Result<i32, CliError> {
 fn remove_others(
     env: &Env,
     cache: &Cache,
-    lock: Option<&super::lockfile::PipelineLock>,
+    lock: Option<&hangar_engine::lockfile::PipelineLock>,
     run: &RunRecord,
     records: &[(&str, JobRecord)],
 ) -> usize {

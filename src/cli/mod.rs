@@ -19,7 +19,6 @@ mod conformal;
 mod context;
 mod dag;
 mod error;
-pub mod lockfile;
 mod log;
 mod metrics;
 mod output;

@@ -76,7 +76,7 @@ pub fn schedule<'p>(
     let remote = env.remote()?;
     let sched = Scheduler::new(p, cache, prepared, opts, registry, executor)?
         .with_remote(remote)
-        .with_recorded_outputs(super::lockfile::recorded_outputs(&env.workspace));
+        .with_recorded_outputs(hangar_engine::lockfile::recorded_outputs(&env.workspace));
     let mut out = rt.block_on(sched.run())?;
     // A built-in abandoned after a cancel or a timeout still runs on its thread; the run
     // is over, so its end is not waited for (dropping the runtime would).

@@ -4,7 +4,7 @@
 
 use super::context::Env;
 use super::error::CliError;
-use super::lockfile::Lockfile;
+use hangar_engine::lockfile::Lockfile;
 use hangar_engine::remote::gc::RemoteGc;
 use hangar_engine::remote::transfer::{Pull, RemoteRecord};
 use hangar_engine::remote::{human_bytes, Remote, RemoteSummary};
@@ -33,7 +33,7 @@ fn locked_jobs(env: &Env, pipeline: &Path, only: &[String]) -> Result<Vec<Locked
                 "{} has no entry for {} in {}\n  help: run it first (`hangar run {}`); `hangar push` moves what a run produced",
                 env.workspace.display(),
                 p.id,
-                super::lockfile::FILE,
+                hangar_engine::lockfile::FILE,
                 p.id
             ),
         ));
@@ -132,7 +132,7 @@ pub fn pull(env: &Env, pipeline: &Path, only: &[String]) -> Result<i32, CliError
     let jobs = locked_jobs(env, pipeline, only)?;
     let cache = env.open_cache()?;
     let mut publisher = cache.publisher(&env.workspace);
-    publisher.recorded = Some(super::lockfile::recorded_outputs(&env.workspace));
+    publisher.recorded = Some(hangar_engine::lockfile::recorded_outputs(&env.workspace));
     let tmp = cache.tmp_dir().join(format!("pull-{}", std::process::id()));
     let pb = bar(env, jobs.len(), "pull");
     let (mut pulled, mut had, mut absent, mut damaged) = (0usize, 0usize, Vec::new(), Vec::new());
@@ -149,8 +149,10 @@ pub fn pull(env: &Env, pipeline: &Path, only: &[String]) -> Result<i32, CliError
             // The committed lock says which files the job made: a record naming any other
             // path (`p.yaml`, `src/`) or other bytes is not this job's, whatever its key.
             Pull::Found(e) if !same_outputs(&e.record.outputs, locked) => {
-                damaged
-                    .push(format!("{stage}/{job}: its record lists other files than {} does", super::lockfile::FILE));
+                damaged.push(format!(
+                    "{stage}/{job}: its record lists other files than {} does",
+                    hangar_engine::lockfile::FILE
+                ));
             }
             Pull::Found(e) => {
                 pulled += 1;
@@ -216,7 +218,7 @@ pub fn gc(env: &Env, pipelines: &[PathBuf], dry_run: bool, grace: Duration) -> R
                 "remote",
                 format!(
                     "{} has no entry for {}: nothing to keep\n  help: run it, or list only pipelines that ran here",
-                    super::lockfile::FILE,
+                    hangar_engine::lockfile::FILE,
                     p.id
                 ),
             ));

@@ -5,12 +5,12 @@
 
 use super::context::Env;
 use super::error::CliError;
-use super::lockfile::Lockfile;
 use super::plan;
 use super::recorded;
 use crate::report::ComparedRun;
 use crate::report::{self, JobFiles, ReportError};
 use hangar_engine::cache::runs::RunRecord;
+use hangar_engine::lockfile::Lockfile;
 use std::collections::BTreeMap;
 use std::path::Path;
 

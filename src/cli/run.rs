@@ -6,9 +6,10 @@
 use super::args::RunOptions;
 use super::context::Env;
 use super::error::CliError;
-use super::{lockfile, metrics, plan};
+use super::{metrics, plan};
 use hangar_engine::cache::runs::{round_millis, Counts, Failure, Provenance, RunRecord, WouldRun};
 use hangar_engine::exec::scheduler::{JobReport, JobResult, RunOutcome};
+use hangar_engine::lockfile;
 use hangar_engine::pipeline::Pipeline;
 
 pub fn run(env: &Env, mut o: RunOptions) -> Result<i32, CliError> {

@@ -21,7 +21,7 @@ pub fn gc(env: &Env, dry_run: bool, unpin: &[String]) -> Result<i32, CliError> {
             )));
         }
     }
-    let lock = super::lockfile::Lockfile::read(&env.workspace);
+    let lock = hangar_engine::lockfile::Lockfile::read(&env.workspace);
     let pinned = lock
         .pipelines
         .values()
@@ -54,7 +54,7 @@ pub fn gc(env: &Env, dry_run: bool, unpin: &[String]) -> Result<i32, CliError> {
         outln!("kept the jobs of named run(s): {}", r.named_runs_kept.join(", "));
     }
     if r.pinned_jobs > 0 {
-        outln!("kept {} job(s) that {} names", r.pinned_jobs, super::lockfile::FILE);
+        outln!("kept {} job(s) that {} names", r.pinned_jobs, hangar_engine::lockfile::FILE);
     }
     if !r.runs_losing_jobs.is_empty() {
         let verb = if dry_run { "would lose" } else { "lost" };

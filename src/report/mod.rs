@@ -6,7 +6,7 @@
 //!
 //! It sits on top like the CLI: it reads the pipeline (graph, stage kinds), the run record
 //! in the cache (`hangar_engine::cache::runs::RunRecord`), and `hangar.lock` (which files
-//! each job produced; `crate::cli::lockfile`, the module that writes it), and hands the
+//! each job produced; `hangar_engine::lockfile`, the module that writes it), and hands the
 //! files of known kinds to [`sections`]. The page is built in a sibling temporary folder and renamed
 //! into place, so an interrupted report never leaves a half-written page behind.
 
@@ -18,9 +18,9 @@ mod renders;
 mod sections;
 pub mod svg;
 
-use crate::cli::lockfile::PipelineLock;
 pub use compare::{write_comparison, ComparedRun};
 use hangar_engine::cache::runs::{Counts, RunRecord};
+use hangar_engine::lockfile::PipelineLock;
 use hangar_engine::pipeline::dag::StageGraph;
 use hangar_engine::pipeline::{Action, Pipeline};
 use hangar_util::output_dir;

@@ -10,6 +10,7 @@ pub mod cache;
 pub mod exec;
 pub mod fingerprint;
 pub mod jobs;
+pub mod lockfile;
 pub mod near;
 pub mod pipeline;
 pub mod remote;

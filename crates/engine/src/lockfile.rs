@@ -5,9 +5,9 @@
 //! JSON with sorted keys; other pipelines' entries in the same workspace are kept. The one
 //! type ([`Lockfile`]) that `hangar run` writes and `hangar report` reads.
 
-use hangar_engine::cache::Cache;
-use hangar_engine::exec::scheduler::{JobReport, JobResult, RunOutcome};
-use hangar_engine::fingerprint::StatEntry;
+use crate::cache::Cache;
+use crate::exec::scheduler::{JobReport, JobResult, RunOutcome};
+use crate::fingerprint::StatEntry;
 use serde::{Deserialize, Serialize};
 use std::collections::{BTreeMap, HashSet};
 use std::path::Path;
@@ -128,7 +128,7 @@ pub fn update(workspace: &Path, cache: &Cache, out: &RunOutcome, set_hash: &str,
     // The file is hashed (for the state) while it is written: ~30 MB at 10^5 jobs.
     let write_and_hash = |bytes: &[u8], write: bool| {
         std::thread::scope(|s| {
-            let hashing = s.spawn(|| hangar_engine::fingerprint::hash_bytes(bytes));
+            let hashing = s.spawn(|| crate::fingerprint::hash_bytes(bytes));
             let written = if write { hangar_util::atomic::write(&path, bytes) } else { Ok(()) };
             written.map(|()| hashing.join().unwrap_or_else(|e| std::panic::resume_unwind(e)))
         })
@@ -148,7 +148,7 @@ pub fn update(workspace: &Path, cache: &Cache, out: &RunOutcome, set_hash: &str,
     // then checks it without opening the index.
     state.stat = None;
     if let Ok(md) = std::fs::metadata(&path) {
-        state.stat = Some(hangar_engine::fingerprint::remembered(&md, &hash).to_vec());
+        state.stat = Some(crate::fingerprint::remembered(&md, &hash).to_vec());
     }
     state.file = hash.to_hex().to_string();
     // Every pipeline the file now holds, so that "alone" above is known; the job sets of
@@ -248,7 +248,7 @@ fn json_str(b: &mut Vec<u8>, s: &str) {
 /// publisher asks it for a file at an out that its cache does not know (a new or deleted
 /// cache, a clone with committed outputs). The file is read on the first question only:
 /// a run that asks none reads nothing.
-pub fn recorded_outputs(workspace: &std::path::Path) -> hangar_engine::cache::publish::RecordedOutputs {
+pub fn recorded_outputs(workspace: &std::path::Path) -> crate::cache::publish::RecordedOutputs {
     let ws = workspace.to_path_buf();
     let paths: std::sync::OnceLock<std::collections::HashSet<String>> = std::sync::OnceLock::new();
     std::sync::Arc::new(move |rel: &str| {
@@ -312,7 +312,7 @@ mod tests {
 
     #[test]
     fn a_whole_file_written_from_the_reports_is_what_a_merge_makes() {
-        use hangar_engine::cache::OutputFile;
+        use crate::cache::OutputFile;
         use std::sync::Arc;
         let report = |stage: &str, job: &str, outs: &[&str]| JobReport {
             job: job.into(),
