@@ -20,7 +20,6 @@ mod context;
 mod dag;
 mod error;
 mod log;
-mod metrics;
 mod output;
 mod plan;
 mod predict;

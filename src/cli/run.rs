@@ -6,7 +6,7 @@
 use super::args::RunOptions;
 use super::context::Env;
 use super::error::CliError;
-use super::{metrics, plan};
+use super::plan;
 use hangar_engine::cache::runs::{round_millis, Counts, Failure, Provenance, RunRecord, WouldRun};
 use hangar_engine::exec::scheduler::{JobReport, JobResult, RunOutcome};
 use hangar_engine::lockfile;
@@ -173,7 +173,7 @@ fn record(env: &Env, full: &Pipeline, p: &Pipeline, out: &RunOutcome) -> RunReco
         failures,
         metrics: (!dry).then(|| {
             let stages: Vec<&str> = p.stages.iter().map(|s| s.name.as_str()).collect();
-            metrics::collect_made(&env.workspace, full, &stages, out)
+            hangar_engine::metrics::collect_made(&env.workspace, full, &stages, out)
         }),
         name: None,
         overrides: Default::default(),

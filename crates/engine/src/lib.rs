@@ -11,6 +11,7 @@ pub mod exec;
 pub mod fingerprint;
 pub mod jobs;
 pub mod lockfile;
+pub mod metrics;
 pub mod near;
 pub mod pipeline;
 pub mod remote;

@@ -2,9 +2,9 @@
 //! flattened to dotted keys (`faces.conformal.coverage`), stored in the run record so that
 //! `hangar log` and `hangar report` can show what a run achieved without its outputs.
 
-use hangar_engine::cache::runs::Metrics;
-use hangar_engine::exec::scheduler::{JobResult, RunOutcome};
-use hangar_engine::pipeline::Pipeline;
+use crate::cache::runs::Metrics;
+use crate::exec::scheduler::{JobResult, RunOutcome};
+use crate::pipeline::Pipeline;
 use serde_json::{Map, Value};
 use std::path::Path;
 
