@@ -138,9 +138,9 @@ impl Env {
 
     /// [`Env::load`] with `params` overridden (`hangar run --set`).
     pub fn load_with(&self, path: &Path, overrides: &[Override]) -> Result<Pipeline, CliError> {
-        let registry = hangar_stages::registry();
+        let registry = hangar_stages::shared_registry();
         let file = self.locate(path);
-        Ok(pipeline::load_with(&file, &self.workspace, &registry, overrides)?)
+        Ok(pipeline::load_with(&file, &self.workspace, registry.as_ref(), overrides)?)
     }
 
     /// Where a path the user gave lies: relative to the current folder when it is there (as

@@ -36,7 +36,6 @@ pub use error::CliError;
 use args::{Cli, Command};
 use clap::Parser;
 use context::Env;
-use std::sync::Arc;
 
 /// Whether `args` (the words after `hangar`) is a command line `hangar` accepts, and
 /// clap's message when not: what the README's examples are checked with.
@@ -83,7 +82,7 @@ fn dispatch(cli: Cli) -> Result<i32, CliError> {
             run::run(&env, a.validate(env.json)?)
         }
         Command::ExecJob { spec, submission } => {
-            let registry = Arc::new(hangar_stages::registry());
+            let registry = hangar_stages::shared_registry();
             Ok(match (submission, spec) {
                 (Some(file), _) => hangar_engine::exec::slurm::exec_submission(&file, registry),
                 (None, Some(spec)) => hangar_engine::exec::slurm::exec_job(&spec, registry),

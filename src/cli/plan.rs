@@ -60,7 +60,7 @@ pub fn schedule<'p>(
         Some(prepared) => prepared,
         None => Scheduler::prepare(p, &env.workspace, &env.cache_dir)?,
     };
-    let registry = Arc::new(hangar_stages::registry());
+    let registry = hangar_stages::shared_registry();
     let mut cluster = None;
     let executor: Arc<dyn hangar_engine::exec::Executor> = match slurm {
         Some(cfg) if !opts.dry_run => {
@@ -105,7 +105,7 @@ pub fn schedule<'p>(
 /// The stage graph with the edges that path deps on produced files add (planned dry:
 /// nothing runs or is restored), as `hangar dag` prints it.
 pub fn planned_graph(env: &Env, p: &Pipeline, cache: &Cache) -> Result<StageGraph, CliError> {
-    let registry = Arc::new(hangar_stages::registry());
+    let registry = hangar_stages::shared_registry();
     let executor = Arc::new(LocalExecutor::new(registry.clone()));
     let prepared = Scheduler::prepare(p, &env.workspace, &env.cache_dir)?;
     Ok(Scheduler::new(p, cache, prepared, dry_options(0), registry, executor)?.planned_graph())

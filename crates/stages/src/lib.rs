@@ -24,7 +24,14 @@ pub(crate) fn err(m: impl Into<String>) -> BuiltinError {
     BuiltinError(m.into())
 }
 
-/// Every built-in kind Hangar ships.
+/// Every built-in kind Hangar ships, built once per process and shared (a run reads it
+/// when the pipeline loads, when it plans, and when it runs).
+pub fn shared_registry() -> std::sync::Arc<Registry> {
+    static SHARED: std::sync::OnceLock<std::sync::Arc<Registry>> = std::sync::OnceLock::new();
+    SHARED.get_or_init(|| std::sync::Arc::new(registry())).clone()
+}
+
+/// Every built-in kind Hangar ships, as a registry of its own (tests add kinds to it).
 pub fn registry() -> Registry {
     let mut r = Registry::default();
     r.register_typed(concat::Concat);
