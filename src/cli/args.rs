@@ -34,7 +34,8 @@ pub const DEFAULT_PIPELINE: &str = "pipelines/default.yaml";
     about = "A dataflow workflow orchestrator for expert-guided CFD meshing of aircraft"
 )]
 pub struct Cli {
-    /// Workspace root: pipeline paths are relative to it [default: current directory].
+    /// Run as if started in DIR (as git's and cargo's -C); the workspace is the nearest
+    /// folder from there up holding .hangar.yaml, hangar.lock or cache/lock.
     #[arg(short = 'C', long, global = true)]
     pub workspace: Option<PathBuf>,
     /// Cache directory [default: <workspace>/cache, or $HANGAR_CACHE].

@@ -65,8 +65,8 @@ impl Env {
     }
 
     /// The cache for a command that only reads it (`status`, `log`, `compare`, `dag`,
-    /// `report`): taken when free, else a snapshot of the index a run holds (see
-    /// `cache::snapshot`): such a command never waits for a run, nor fails beside one.
+    /// `report`): a snapshot of its index, whoever holds it, the lock never taken (see
+    /// `cache::snapshot`): such a command never waits for a run, nor makes one fail.
     pub fn open_cache_to_read(&self) -> Result<Cache, CliError> {
         let mut cache = Cache::open_to_read(&self.cache_dir)?;
         cache.objects.mode = self.link;
@@ -148,6 +148,7 @@ impl Env {
     /// subfolder); shown as given when the current folder is the workspace.
     pub fn locate(&self, path: &Path) -> PathBuf {
         let cwd = std::env::current_dir().unwrap_or_else(|_| self.workspace.clone());
+        let cwd = std::fs::canonicalize(&cwd).unwrap_or(cwd);
         if path.is_absolute() || cwd == self.workspace || cwd.join(path).exists() {
             return if cwd == self.workspace { path.to_path_buf() } else { cwd.join(path) };
         }
