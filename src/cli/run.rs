@@ -130,9 +130,12 @@ fn target_stages(env: &Env, arg: &std::path::Path) -> Result<Option<Vec<String>>
     }
 }
 
-/// A file whose first lines parse as YAML mappings (a pipeline saved without its
-/// extension), not an output such as a mesh or a CSV.
+/// A file that parses as a YAML mapping (a pipeline saved without its extension), not an
+/// output such as a mesh or a CSV; one over 8 MiB is not read (no pipeline is that big).
 fn looks_like_yaml(path: &std::path::Path) -> bool {
+    if std::fs::metadata(path).map_or(true, |m| m.len() > 8 << 20) {
+        return false;
+    }
     let Ok(text) = std::fs::read_to_string(path) else { return false };
     hangar_util::yaml::from_str::<std::collections::BTreeMap<String, serde_json::Value>>(&text).is_ok()
 }
