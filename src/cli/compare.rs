@@ -254,12 +254,11 @@ fn round(x: f64) -> String {
 
 /// A change, signed and rounded as [`rounded`] rounds.
 fn signed(d: f64) -> String {
-    if d.fract() == 0.0 && d.abs() < 1e15 {
-        format!("{d:+}")
-    } else if d.abs() >= 1000.0 {
-        format!("{d:+.1}")
+    let s = if d.fract() == 0.0 && d.abs() < 1e15 { format!("{d}") } else { round(d) };
+    if d >= 0.0 {
+        format!("+{s}")
     } else {
-        format!("{d:+.4}")
+        s
     }
 }
 

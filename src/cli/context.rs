@@ -70,9 +70,6 @@ impl Env {
     pub fn open_cache_to_read(&self) -> Result<Cache, CliError> {
         let mut cache = Cache::open_to_read(&self.cache_dir)?;
         cache.objects.mode = self.link;
-        if let Some(line) = cache.recovery.describe() {
-            hangar_util::errln!("{line}");
-        }
         if let Some(holder) = cache.snapshot_of() {
             hangar_util::errln!("hangar: a run holds the cache ({holder}): reading its index as of now");
         }

@@ -225,6 +225,16 @@ pub struct Cache {
     snapshot: Option<snapshot::Snapshot>,
 }
 
+/// The stat cache over `index`'s `stat` tree (opened on demand when asked to, else only
+/// when the index already is).
+fn fingerprints_over(index: &std::sync::Arc<index::Index>) -> Fingerprinter {
+    let index = index.clone();
+    Fingerprinter::new(std::sync::Arc::new(move |open| match open {
+        true => index.trees().ok().map(|t| t.stat.clone()),
+        false => index.opened().map(|t| t.stat.clone()),
+    }))
+}
+
 impl Cache {
     /// Opens (creating) the cache at `dir`, failing fast when another process holds it.
     pub fn open(dir: &Path) -> Result<Cache, CacheError> {
@@ -242,13 +252,9 @@ impl Cache {
         let placements = PlacementLog::open(dir.join("placing.log"));
         recovery.temps_removed = placements.sweep(true);
         let index = std::sync::Arc::new(index::Index::new(dir));
-        let stat_index = index.clone();
         let mut cache = Cache {
             dir: dir.to_path_buf(),
-            fingerprints: Fingerprinter::new(std::sync::Arc::new(move |open| match open {
-                true => stat_index.trees().ok().map(|t| t.stat.clone()),
-                false => stat_index.opened().map(|t| t.stat.clone()),
-            })),
+            fingerprints: fingerprints_over(&index),
             index,
             objects: ObjectStore::new(dir.join("objects")),
             journal: std::sync::Arc::new(Journal::new(dir.join("journal"))),

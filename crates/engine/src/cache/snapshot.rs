@@ -15,7 +15,6 @@
 use super::journal::Journal;
 use super::objects::{ObjectStore, PlacementLog};
 use super::{index, orphans, Cache, CacheError, Recovery};
-use crate::fingerprint::Fingerprinter;
 use std::path::{Path, PathBuf};
 use std::sync::Arc;
 use std::time::{Duration, Instant, SystemTime};
@@ -46,13 +45,9 @@ impl Cache {
         let copy = tempfile::Builder::new().prefix("hangar-snapshot-").tempdir().map_err(io_err)?;
         copy_steady(&dir.join("index"), &copy.path().join("index")).map_err(io_err)?;
         let index = Arc::new(index::Index::new(copy.path()));
-        let stat_index = index.clone();
         Ok(Cache {
             dir: dir.to_path_buf(),
-            fingerprints: Fingerprinter::new(Arc::new(move |open| match open {
-                true => stat_index.trees().ok().map(|t| t.stat.clone()),
-                false => stat_index.opened().map(|t| t.stat.clone()),
-            })),
+            fingerprints: super::fingerprints_over(&index),
             index,
             objects: ObjectStore::new(dir.join("objects")),
             journal: Arc::new(Journal::new(copy.path().join("journal"))),
@@ -72,7 +67,9 @@ impl Cache {
     }
 }
 
-/// Size and mtime of every file under `dir`, sorted by path.
+/// Size and mtime of every file under `dir`, sorted by path, but sled's half-written
+/// snapshots (`snap.N.generating`, renamed when done): one is not part of the index (an
+/// open would read it as the newest).
 fn listing(dir: &Path) -> std::io::Result<Vec<(PathBuf, u64, SystemTime)>> {
     let mut out = Vec::new();
     let mut todo = vec![dir.to_path_buf()];
@@ -88,7 +85,7 @@ fn listing(dir: &Path) -> std::io::Result<Vec<(PathBuf, u64, SystemTime)>> {
             let m = e.metadata()?;
             if m.is_dir() {
                 todo.push(e.path());
-            } else if m.is_file() {
+            } else if m.is_file() && !e.file_name().to_string_lossy().ends_with(".generating") {
                 out.push((e.path(), m.len(), m.modified()?));
             }
         }
@@ -102,10 +99,7 @@ fn listing(dir: &Path) -> std::io::Result<Vec<(PathBuf, u64, SystemTime)>> {
 fn copy_steady(from: &Path, to: &Path) -> std::io::Result<()> {
     let started = Instant::now();
     loop {
-        // sled writes a snapshot as `snap.N.generating` and renames it when done: one
-        // half-written is not part of the index (its open would read it as the newest).
-        let before: Vec<_> =
-            listing(from)?.into_iter().filter(|(p, _, _)| !p.to_string_lossy().ends_with(".generating")).collect();
+        let before = listing(from)?;
         let _ = std::fs::remove_dir_all(to);
         std::fs::create_dir_all(to)?;
         let copied = before.iter().try_for_each(|(path, _, _)| {
@@ -115,10 +109,7 @@ fn copy_steady(from: &Path, to: &Path) -> std::io::Result<()> {
             }
             std::fs::copy(path, dest).map(drop)
         });
-        let after = listing(from).map(|l| {
-            l.into_iter().filter(|(p, _, _)| !p.to_string_lossy().ends_with(".generating")).collect::<Vec<_>>()
-        });
-        let steady = copied.is_ok() && after.is_ok_and(|after| after == before);
+        let steady = copied.is_ok() && listing(from).is_ok_and(|after| after == before);
         if steady {
             return Ok(());
         }
