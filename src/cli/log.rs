@@ -13,8 +13,8 @@ const SHOWN_METRICS: usize = 6;
 pub fn log(env: &Env, limit: usize, all: bool) -> Result<i32, CliError> {
     let cache = env.open_cache_to_read()?;
     let mut runs = cache.read_runs();
-    // Run ids start with a UTC timestamp: sorting them sorts by time.
-    runs.sort_by(|a, b| b.run_id.cmp(&a.run_id));
+    // Newest first.
+    runs.sort_by(|a, b| hangar_engine::cache::runs::by_time(&b.run_id, &a.run_id));
     runs.truncate(limit);
     if env.json {
         let runs: Vec<serde_json::Value> = runs.iter().map(RunRecord::to_json).collect();

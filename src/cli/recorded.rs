@@ -8,8 +8,8 @@ use hangar_engine::cache::Cache;
 /// Every recorded run that is not a dry run, oldest first.
 pub fn runs(cache: &Cache) -> Vec<RunRecord> {
     let mut runs: Vec<RunRecord> = cache.read_runs().into_iter().filter(|r| !r.dry_run).collect();
-    // Run ids start with a UTC timestamp.
-    runs.sort_by(|a, b| a.run_id.cmp(&b.run_id));
+    // Oldest first.
+    runs.sort_by(|a, b| hangar_engine::cache::runs::by_time(&a.run_id, &b.run_id));
     runs
 }
 

@@ -88,8 +88,8 @@ pub fn pick_run(
     if let Some(id) = id {
         return candidates.into_iter().find(|r| r.run_id == id).ok_or(ReportError::UnknownRun { id: id.into() });
     }
-    // Run ids begin with a UTC timestamp: the greatest is the latest.
-    candidates.sort_by(|a, b| a.run_id.cmp(&b.run_id));
+    // The last in time is the latest.
+    candidates.sort_by(|a, b| hangar_engine::cache::runs::by_time(&a.run_id, &b.run_id));
     candidates.pop().ok_or(ReportError::NoRun { pipeline: pipeline.into() })
 }
 

@@ -111,7 +111,7 @@ pub fn gc(cache: &Cache, dry_run: bool, roots: &Roots) -> io::Result<GcReport> {
     // Named runs are roots too, as DVC keeps every named experiment: without this, `gc`
     // then `checkout alpha` found 7 of its 47 jobs gone.
     let mut runs = cache.read_runs();
-    runs.sort_by(|a, b| b.run_id.cmp(&a.run_id));
+    runs.sort_by(|a, b| super::runs::by_time(&b.run_id, &a.run_id));
     for r in &runs {
         let Some(name) = &r.name else { continue };
         if roots.unpinned.contains(name) {
@@ -173,7 +173,7 @@ pub fn gc(cache: &Cache, dry_run: bool, roots: &Roots) -> io::Result<GcReport> {
     if let Ok(entries) = std::fs::read_dir(cache.logs_dir()) {
         let mut runs: Vec<String> =
             entries.filter_map(|e| e.ok()).map(|e| e.file_name().to_string_lossy().into_owned()).collect();
-        runs.sort();
+        runs.sort_by(|a, b| super::runs::by_time(a, b));
         let recent: HashSet<String> = runs.iter().rev().take(KEEP_RECENT_RUN_LOGS).cloned().collect();
         for r in runs {
             if !live_runs.contains(&r) && !recent.contains(&r) {
@@ -214,8 +214,8 @@ fn runs_losing_jobs(
 /// lost theirs.
 fn drop_old_job_sets(cache: &Cache, dry_run: bool) -> io::Result<usize> {
     let mut runs = cache.read_runs();
-    // Run ids start with a UTC timestamp: newest first.
-    runs.sort_by(|a, b| b.run_id.cmp(&a.run_id));
+    // Newest first.
+    runs.sort_by(|a, b| super::runs::by_time(&b.run_id, &a.run_id));
     let keep: HashSet<&str> = runs
         .iter()
         .enumerate()

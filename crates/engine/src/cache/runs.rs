@@ -77,7 +77,7 @@ pub struct WouldRun {
 /// One run. Field order is the order of `hangar run --json`'s summary.
 #[derive(Debug, Clone, PartialEq, Serialize, Deserialize)]
 pub struct RunRecord {
-    /// Begins with a UTC timestamp (`20261201T120000Z-…`): sorting ids sorts runs by time.
+    /// A UTC timestamp and the pid (`20261201T120000Z-4242`): [`by_time`] orders runs by it.
     pub run_id: String,
     /// The pipeline's id (its file, relative to the workspace).
     pub pipeline: String,
@@ -176,6 +176,17 @@ pub struct ClusterJob {
     pub reattached: bool,
 }
 
+/// The order of run ids in time: by their UTC second, then by the pid after it as a
+/// number. A plain string order put `…Z-1006` before `…Z-984` within one second (and `gc`
+/// kept the wrong twenty job sets when 22 runs fell in one).
+pub fn by_time(a: &str, b: &str) -> std::cmp::Ordering {
+    let split = |id: &str| {
+        let (stamp, pid) = id.split_once('-').unwrap_or((id, ""));
+        (stamp.to_string(), pid.parse::<u64>().ok(), pid.to_string())
+    };
+    split(a).cmp(&split(b))
+}
+
 impl RunRecord {
     /// The record as JSON with sorted object keys: the bytes `hangar run --json` prints and
     /// the cache stores.
@@ -263,6 +274,13 @@ mod tests {
             cluster: None,
             provenance: None,
         }
+    }
+
+    #[test]
+    fn run_ids_of_one_second_order_by_their_pid_as_a_number() {
+        let mut ids = vec!["20261224T015828Z-1006", "20261224T015828Z-984", "20261224T015827Z-2000"];
+        ids.sort_by(|a, b| by_time(a, b));
+        assert_eq!(ids, ["20261224T015827Z-2000", "20261224T015828Z-984", "20261224T015828Z-1006"]);
     }
 
     #[test]
