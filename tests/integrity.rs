@@ -109,9 +109,16 @@ fn no_hangar_temporary_survives_in_the_workspace() {
     let stray = ws.p("build/.a.txt.hangar-new-999999-0");
     std::fs::write(&stray, "half").unwrap();
     let target = ws.p("build/a.txt").canonicalize().unwrap();
-    std::fs::write(ws.p("cache/placing.log"), format!("{}\n", serde_json::to_string(&target).unwrap())).unwrap();
+    let line = serde_json::json!({ "placing": target });
+    std::fs::write(ws.p("cache/journal"), format!("{line}\n")).unwrap();
     assert_eq!(ws.hangar(&["gc"]).code, 0);
     assert!(!stray.exists(), "gc must sweep temporaries of a killed run");
+    assert!(!ws.p("cache/journal").exists(), "the journal is emptied once recovered");
+    // A cache of the layout before the journal took placements in: the same.
+    std::fs::write(&stray, "half").unwrap();
+    std::fs::write(ws.p("cache/placing.log"), format!("{}\n", serde_json::to_string(&target).unwrap())).unwrap();
+    assert_eq!(ws.hangar(&["gc"]).code, 0);
+    assert!(!stray.exists() && !ws.p("cache/placing.log").exists());
 }
 
 /// A pipeline whose one job leaves `what` (a shell snippet, `$o` = its out) behind.

@@ -571,9 +571,15 @@ fn a_jobs_stdin_is_empty() {
     assert_eq!(ws.read("a.txt"), "done\n");
 }
 
-/// The one run memo of the cache (a file per workspace and pipeline).
+/// The run memos of the cache (a file per workspace and pipeline; beside them, the
+/// workspaces' lock states).
+fn memos(ws: &Ws) -> Vec<std::path::PathBuf> {
+    walk(&ws.p("cache/memo")).into_iter().filter(|p| p.extension().is_some_and(|e| e == "bin")).collect()
+}
+
+/// The one run memo of the cache.
 fn memo_bytes(ws: &Ws) -> Vec<u8> {
-    let files: Vec<_> = walk(&ws.p("cache/memo"));
+    let files = memos(ws);
     assert_eq!(files.len(), 1, "one memo: {files:?}");
     std::fs::read(&files[0]).unwrap()
 }
@@ -624,7 +630,7 @@ stages:
     assert_eq!(ws.read("out/a.txt"), "ONE\n");
 
     // A damaged memo is no memo: the run decides from the index alone, and writes it anew.
-    let memo = walk(&ws.p("cache/memo")).remove(0);
+    let memo = memos(&ws).remove(0);
     std::fs::write(&memo, b"hangar-run-memo-v2\ngarbage").unwrap();
     ws.write("data/b.txt", "three\n");
     let r = ws.run_ok("p.yaml", &[]);
@@ -679,13 +685,13 @@ fn a_few_changed_jobs_append_to_the_memo_and_every_runs_job_set_still_reads() {
 }
 
 /// A run its memo decides whole never opens the index (sled's open and its flush at exit
-/// were most of a small no-op): what it writes waits in the deferred log, which every
-/// command that reads the index takes in first.
+/// were most of a small no-op): what it writes waits in the journal as `index` lines,
+/// which every command that reads the index takes in first.
 #[test]
 fn a_no_op_run_leaves_the_index_closed_and_its_record_still_reaches_the_log() {
     let ws = fanout_ws(3);
     assert_eq!(ws.run_ok("p.yaml", &["--name", "cold"]).ran(), 7);
-    let deferred = ws.p("cache/index/deferred.log");
+    let deferred = || std::fs::read_to_string(ws.p("cache/journal")).unwrap_or_default();
     let snapshots = || -> Vec<String> {
         let mut names: Vec<String> = std::fs::read_dir(ws.p("cache/index"))
             .unwrap()
@@ -702,7 +708,8 @@ fn a_no_op_run_leaves_the_index_closed_and_its_record_still_reaches_the_log() {
     for name in ["noop", "noop-again"] {
         let r = ws.run_ok("p.yaml", &["--name", name]);
         assert_eq!(r.ran(), 0, "{name}");
-        assert!(deferred.exists(), "{name}: its record waits in the deferred log");
+        // The run record, a JSON string in the line's value.
+        assert!(deferred().contains(&format!(r#"\"{name}\""#)), "{name}: its record waits in the journal");
         assert_eq!(snapshots(), before, "{name}: sled was not opened (an open writes a snapshot)");
         assert_eq!(ws.read("hangar.lock"), lock, "{name}");
     }
@@ -719,6 +726,33 @@ fn a_no_op_run_leaves_the_index_closed_and_its_record_still_reaches_the_log() {
     ws.write("data/item1.txt", "changed\n");
     let r = ws.run_ok("p.yaml", &["--name", "changed"]);
     assert_eq!(r.ran(), 3);
-    assert!(!deferred.exists(), "a run that opened the index took it in, flushed, and removed it");
+    assert!(deferred().is_empty(), "a run that opened the index took it in, flushed, and emptied the journal");
     assert_eq!(ws.hangar(&["log", "--json"]).json["runs"].as_array().unwrap().len(), 4);
+}
+
+/// `memo/` holds only what a run remembers to skip work (run memos, lock states): the
+/// store's page says any of it may be deleted at any time. Deleted, the next run decides
+/// by the index: nothing re-runs, every output and `hangar.lock` byte stays, and a change
+/// after still re-runs exactly its jobs.
+#[test]
+fn deleting_the_memo_changes_nothing_but_time() {
+    let ws = fanout_ws(3);
+    assert_eq!(ws.run_ok("p.yaml", &[]).ran(), 7);
+    let outputs = |ws: &Ws| -> Vec<(String, String)> {
+        ["out/total.txt", "out/upper/item0.txt", "out/count/item2.txt", "hangar.lock"]
+            .iter()
+            .map(|p| (p.to_string(), ws.read(p)))
+            .collect()
+    };
+    let before = outputs(&ws);
+    assert!(std::fs::read_dir(ws.p("cache/memo")).unwrap().count() >= 2, "a run memo and a lock state");
+    for round in 0..2 {
+        std::fs::remove_dir_all(ws.p("cache/memo")).unwrap();
+        assert_eq!(ws.run_ok("p.yaml", &[]).ran(), 0, "round {round}");
+        assert_eq!(outputs(&ws), before, "round {round}");
+    }
+    ws.write("data/item1.txt", "changed\n");
+    std::fs::remove_dir_all(ws.p("cache/memo")).unwrap();
+    assert_eq!(ws.run_ok("p.yaml", &[]).ran(), 3, "upper, count of item1 and the total");
+    assert_eq!(ws.run_ok("p.yaml", &[]).ran(), 0);
 }

@@ -1,5 +1,5 @@
-//! The sled index (`cache/index/`), opened on first use, and the two things beside it that
-//! a run reads or writes without opening it: the index *generation* and the deferred log.
+//! The sled index (`cache/index/`), opened on first use, and the two things a run reads
+//! or writes without opening it: the index *generation* and its deferred entries.
 //!
 //! Opening sled 0.34 is the one wait left on a no-op run: it replays its log, writes and
 //! fsyncs a snapshot when the last process wrote anything, rewrites every free segment,
@@ -11,17 +11,18 @@
 //!   place and `fdatasync`ed) before the first write to the `jobs` or `latest` tree after
 //!   a memo was written or the process started, so a memo never outlives what it summarised, a crash
 //!   included: the bump is on disk before sled can flush the write it announces.
-//! - What a no-op run writes (its run record, its job set's name) goes to
-//!   `index/deferred.log` while the index is closed, and into the trees whenever it
-//!   opens, before anything reads them (the next flush removes it). Each entry carries a blake3: a torn or damaged
-//!   tail is dropped. The log is not synced: a power loss may lose a no-op's run record,
-//!   never anything a job made.
+//! - What a no-op run writes (its run record, its job set's name) goes to the cache's
+//!   journal as `index` lines while the index is closed ([`super::journal`]), tagged with
+//!   the index's id, and into the trees whenever it opens, before anything reads them.
+//!   They are not synced: a power loss may lose a no-op's run record, never anything a
+//!   job made.
 //!
-//! Both files sit inside `index/`: deleting the index deletes them, and a new index is a
-//! new generation.
+//! The generation sits inside `index/`: deleting the index deletes it, a new index is a
+//! new generation, and the entries deferred for the old one are dropped.
 
+use super::journal::{IndexLine, Journal};
 use super::memo::Generation;
-use std::io::{self, Read, Write};
+use std::io::{self, Write};
 use std::path::{Path, PathBuf};
 use std::sync::{Mutex, OnceLock};
 
@@ -50,8 +51,9 @@ pub struct Trees {
     pub unpushed: sled::Tree,
 }
 
-/// The trees an entry of the deferred log goes to.
-#[derive(Debug, Clone, Copy, PartialEq, Eq)]
+/// The trees a deferred entry goes to.
+#[derive(Debug, Clone, Copy, PartialEq, Eq, serde::Serialize, serde::Deserialize)]
+#[serde(rename_all = "snake_case")]
 pub enum Deferred {
     Runs = 1,
     RunJobs = 2,
@@ -79,14 +81,14 @@ pub struct Index {
     /// The cache directory (the error messages name it).
     cache_dir: PathBuf,
     trees: OnceLock<Result<Trees, String>>,
-    /// Held while the deferred log is appended to or drained, so that an entry goes either
-    /// into the log before the index opens or into the trees after.
+    /// Where entries wait while the index is closed.
+    journal: std::sync::Arc<Journal>,
+    /// Held while deferred entries are appended or taken in, so that an entry goes either
+    /// into the journal before the index opens or into the trees after.
     deferring: Mutex<()>,
     generation: Mutex<GenerationState>,
     /// An open on a thread has been asked for.
     opening: std::sync::atomic::AtomicBool,
-    /// The deferred log was taken into the trees: it goes at the next flush.
-    drained: std::sync::atomic::AtomicBool,
     /// Entries this process committed to `jobs` and `latest` (see [`Index::wrote_many`]).
     written: std::sync::atomic::AtomicUsize,
 }
@@ -105,14 +107,14 @@ struct GenerationState {
 }
 
 impl Index {
-    pub fn new(cache_dir: &Path) -> Index {
+    pub fn new(cache_dir: &Path, journal: std::sync::Arc<Journal>) -> Index {
         Index {
             cache_dir: cache_dir.to_path_buf(),
             trees: OnceLock::new(),
+            journal,
             deferring: Mutex::new(()),
             generation: Mutex::new(GenerationState::default()),
             opening: Default::default(),
-            drained: Default::default(),
             written: Default::default(),
         }
     }
@@ -143,11 +145,7 @@ impl Index {
         self.cache_dir.join("index")
     }
 
-    fn deferred_path(&self) -> PathBuf {
-        self.dir().join("deferred.log")
-    }
-
-    /// The trees, the index opened (and the deferred log drained into it) on first use.
+    /// The trees, the index opened (and the deferred entries taken in) on first use.
     /// An index that cannot be opened is the same error at every call.
     pub fn trees(&self) -> Result<&Trees, sled::Error> {
         self.open_now().map_err(|e| sled::Error::Io(io::Error::other(e.to_string())))
@@ -187,41 +185,37 @@ impl Index {
             unpushed: tree("unpushed")?,
             db,
         };
-        let drained = drain(&self.deferred_path(), &trees)
-            .map_err(|e| format!("cannot take in {}: {e}", self.deferred_path().display()))?;
-        self.drained.store(drained, std::sync::atomic::Ordering::Relaxed);
+        let id = self.id().map_err(|e| format!("cannot read {}: {e}", self.generation_path().display()))?;
+        for e in Journal::read(self.journal.path()).index.into_iter().filter(|e| e.index == id) {
+            e.tree.tree(&trees).insert(e.key.as_bytes(), e.value.as_bytes()).map_err(|e| e.to_string())?;
+        }
         Ok(trees)
     }
 
+    /// The index's id, in hex, as deferred entries are tagged with it.
+    pub fn id(&self) -> io::Result<String> {
+        Ok(self.generation()?.index.iter().map(|b| format!("{b:02x}")).collect())
+    }
+
     /// Stores `value` under `key` in `tree`: straight into the tree when the index is open,
-    /// else in the deferred log, which the next open takes in first.
-    pub fn put_deferred(&self, tree: Deferred, key: &[u8], value: &[u8]) -> io::Result<()> {
+    /// else as an `index` line of the journal, which the next open takes in first.
+    pub fn put_deferred(&self, tree: Deferred, key: &str, value: &str) -> io::Result<()> {
         let _deferring = self.deferring.lock().unwrap_or_else(|e| e.into_inner());
         if let Some(t) = self.trees.get() {
             let t = t.as_ref().map_err(|m| io::Error::other(m.clone()))?;
             tree.tree(t).insert(key, value).map_err(io::Error::other)?;
             return Ok(());
         }
-        std::fs::create_dir_all(self.dir())?;
-        let mut f = std::fs::OpenOptions::new().create(true).append(true).open(self.deferred_path())?;
-        f.write_all(&encode_entry(tree, key, value))
+        let entry = IndexLine { index: self.id()?, tree, key: key.to_string(), value: value.to_string() };
+        self.journal.append_index(entry)
     }
 
-    /// Flushes the index when it is open (nothing to flush otherwise); the deferred log
-    /// it took in is removed once that is on disk (a command that never flushes leaves it,
-    /// to be taken in again: the same entries, the same trees).
+    /// Flushes the index when it is open (nothing to flush otherwise). The journal lines
+    /// it took in stay until the caller empties the journal (a command that never does
+    /// leaves them, to be taken in again: the same entries, the same trees).
     pub fn flush(&self) -> io::Result<()> {
         match self.trees.get() {
-            Some(Ok(t)) => {
-                t.db.flush().map_err(io::Error::other)?;
-                if self.drained.swap(false, std::sync::atomic::Ordering::Relaxed) {
-                    match std::fs::remove_file(self.deferred_path()) {
-                        Err(e) if e.kind() != io::ErrorKind::NotFound => return Err(e),
-                        _ => {}
-                    }
-                }
-                Ok(())
-            }
+            Some(Ok(t)) => t.db.flush().map(|_| ()).map_err(io::Error::other),
             Some(Err(m)) => Err(io::Error::other(m.clone())),
             None => Ok(()),
         }
@@ -291,9 +285,11 @@ impl Index {
     }
 }
 
-/// One entry of the deferred log: tree, key length, value length (u32 LE), key, value,
-/// then the first 16 bytes of the blake3 of all that.
-fn encode_entry(tree: Deferred, key: &[u8], value: &[u8]) -> Vec<u8> {
+/// One entry of the deferred log a cache kept in `index/deferred.log` before the journal
+/// took its entries: tree, key length, value length (u32 LE), key, value, then the first
+/// 16 bytes of the blake3 of all that. Written now only by tests of the adoption.
+#[cfg(test)]
+pub(super) fn encode_legacy_deferred(tree: Deferred, key: &[u8], value: &[u8]) -> Vec<u8> {
     let mut b = Vec::with_capacity(9 + key.len() + value.len() + 16);
     b.push(tree as u8);
     b.extend_from_slice(&(key.len() as u32).to_le_bytes());
@@ -305,8 +301,8 @@ fn encode_entry(tree: Deferred, key: &[u8], value: &[u8]) -> Vec<u8> {
     b
 }
 
-/// The entries of a deferred log up to the first that does not read whole.
-fn decode_entries(bytes: &[u8]) -> Vec<(Deferred, &[u8], &[u8])> {
+/// The entries of an old deferred log up to the first that does not read whole.
+pub(super) fn decode_legacy_deferred(bytes: &[u8]) -> Vec<(Deferred, &[u8], &[u8])> {
     let mut out = Vec::new();
     let mut at = 0;
     while bytes.len() - at >= 9 {
@@ -325,69 +321,60 @@ fn decode_entries(bytes: &[u8]) -> Vec<(Deferred, &[u8], &[u8])> {
     out
 }
 
-/// Takes the deferred log at `path` into `trees`; whether there was one. It is removed at
-/// the next flush ([`Index::flush`]): a crash before takes the same entries in again,
-/// which changes nothing.
-fn drain(path: &Path, trees: &Trees) -> io::Result<bool> {
-    let mut bytes = Vec::new();
-    match std::fs::File::open(path) {
-        Ok(mut f) => f.read_to_end(&mut bytes)?,
-        Err(e) if e.kind() == io::ErrorKind::NotFound => return Ok(false),
-        Err(e) => return Err(e),
-    };
-    for (tree, key, value) in decode_entries(&bytes) {
-        tree.tree(trees).insert(key, value).map_err(io::Error::other)?;
-    }
-    Ok(true)
-}
-
 #[cfg(test)]
 mod tests {
     use super::*;
 
+    fn index_at(dir: &Path) -> Index {
+        Index::new(dir, std::sync::Arc::new(Journal::new(dir.join("journal"))))
+    }
+
     #[test]
-    fn deferred_entries_read_back_up_to_a_torn_or_damaged_one() {
-        let mut log = encode_entry(Deferred::Runs, b"run-1", b"{\"a\":1}");
-        log.extend(encode_entry(Deferred::RunJobs, b"run-1", b""));
+    fn old_deferred_entries_read_back_up_to_a_torn_or_damaged_one() {
+        let mut log = encode_legacy_deferred(Deferred::Runs, b"run-1", b"{\"a\":1}");
+        log.extend(encode_legacy_deferred(Deferred::RunJobs, b"run-1", b""));
         let whole = log.len();
-        log.extend(encode_entry(Deferred::Runs, b"run-2", b"{}"));
-        let read = decode_entries(&log);
+        log.extend(encode_legacy_deferred(Deferred::Runs, b"run-2", b"{}"));
+        let read = decode_legacy_deferred(&log);
         assert_eq!(read.len(), 3);
         assert_eq!(read[0], (Deferred::Runs, &b"run-1"[..], &b"{\"a\":1}"[..]));
         assert_eq!(read[1], (Deferred::RunJobs, &b"run-1"[..], &b""[..]));
         for cut in whole..log.len() {
-            assert_eq!(decode_entries(&log[..cut]).len(), 2, "torn at {cut}");
+            assert_eq!(decode_legacy_deferred(&log[..cut]).len(), 2, "torn at {cut}");
         }
         let mut damaged = log.clone();
         damaged[whole + 10] ^= 1;
-        assert_eq!(decode_entries(&damaged).len(), 2);
+        assert_eq!(decode_legacy_deferred(&damaged).len(), 2);
         damaged[0] = 9;
-        assert!(decode_entries(&damaged).is_empty(), "an unknown tree ends the log");
+        assert!(decode_legacy_deferred(&damaged).is_empty(), "an unknown tree ends the log");
     }
 
     #[test]
-    fn a_deferred_write_reaches_the_tree_when_the_index_opens() {
+    fn a_deferred_write_reaches_the_tree_when_the_index_opens_and_only_that_index() {
         let dir = tempfile::tempdir().unwrap();
-        let index = Index::new(dir.path());
-        index.put_deferred(Deferred::Runs, b"r1", b"one").unwrap();
-        index.put_deferred(Deferred::RunJobs, b"r1", b"set").unwrap();
+        let index = index_at(dir.path());
+        index.put_deferred(Deferred::Runs, "r1", "one").unwrap();
+        index.put_deferred(Deferred::RunJobs, "r1", "set").unwrap();
         assert!(index.opened().is_none(), "writing deferred opens nothing");
-        assert!(dir.path().join("index/deferred.log").exists());
-        let reopened = Index::new(dir.path());
+        assert_eq!(Journal::read(&dir.path().join("journal")).index.len(), 2);
+        let reopened = index_at(dir.path());
         let t = reopened.trees().unwrap();
         assert_eq!(t.runs.get(b"r1").unwrap().as_deref(), Some(&b"one"[..]));
         assert_eq!(t.run_jobs.get(b"r1").unwrap().as_deref(), Some(&b"set"[..]));
-        assert!(dir.path().join("index/deferred.log").exists(), "kept until the entries are flushed");
-        reopened.flush().unwrap();
-        assert!(!dir.path().join("index/deferred.log").exists(), "removed once flushed");
-        reopened.put_deferred(Deferred::Runs, b"r2", b"two").unwrap();
+        reopened.put_deferred(Deferred::Runs, "r2", "two").unwrap();
         assert_eq!(t.runs.get(b"r2").unwrap().as_deref(), Some(&b"two"[..]), "open: straight in");
+        assert_eq!(Journal::read(&dir.path().join("journal")).index.len(), 2, "nothing more deferred");
+        drop(reopened);
+        // A deleted index is a new one: what waited for the old one is not taken in.
+        std::fs::remove_dir_all(dir.path().join("index")).unwrap();
+        let fresh = index_at(dir.path());
+        assert!(fresh.trees().unwrap().runs.get(b"r1").unwrap().is_none());
     }
 
     #[test]
     fn a_generation_bumps_once_until_a_memo_is_written_and_survives_reopening() {
         let dir = tempfile::tempdir().unwrap();
-        let index = Index::new(dir.path());
+        let index = index_at(dir.path());
         let g0 = index.generation().unwrap();
         index.bump_generation().unwrap();
         index.bump_generation().unwrap();
@@ -397,9 +384,9 @@ mod tests {
         index.bump_generation().unwrap();
         assert_eq!(index.generation().unwrap().counter, g0.counter + 2);
         assert!(index.opened().is_none(), "the generation is not in sled");
-        let again = Index::new(dir.path());
+        let again = index_at(dir.path());
         assert_eq!(again.generation().unwrap(), index.generation().unwrap());
         std::fs::remove_dir_all(dir.path().join("index")).unwrap();
-        assert_ne!(Index::new(dir.path()).generation().unwrap().index, g0.index, "a new index, a new id");
+        assert_ne!(index_at(dir.path()).generation().unwrap().index, g0.index, "a new index, a new id");
     }
 }

@@ -8,8 +8,9 @@
 //!
 //! Taking the lock also recovers from a killed holder, in this order: its jobs still
 //! running are stopped ([`orphans`]), its staging directories and the temporaries it left
-//! beside workspace files are removed ([`objects::PlacementLog`]), and the jobs it had
-//! finished are replayed from the [`journal`] into the index.
+//! beside workspace files are removed (the journal's `placing` lines), and the jobs it
+//! had finished are replayed from the [`journal`] into the index. docs/store.md has the
+//! whole store: what is kept, which write publishes a job, what recovery does.
 //!
 //! Only this module touches sled trees ([`index`] opens them, when first asked for):
 //! publication and restoring go through [`publish`], latest-key upkeep and commit batching
@@ -33,7 +34,7 @@ pub use lock::hostname;
 
 use crate::fingerprint::{Fingerprinter, Hash};
 use journal::Journal;
-use objects::{ObjectStore, PlacementLog};
+use objects::ObjectStore;
 use serde::{Deserialize, Serialize};
 use std::fs::File;
 use std::io;
@@ -213,8 +214,8 @@ pub struct Cache {
     index: std::sync::Arc<index::Index>,
     pub objects: ObjectStore,
     pub fingerprints: Fingerprinter,
+    /// The one log: published jobs, placements, deferred index entries ([`journal`]).
     pub journal: std::sync::Arc<Journal>,
-    pub placements: std::sync::Arc<PlacementLog>,
     pub processes: orphans::ProcessRegistry,
     pub recovery: Recovery,
     /// The cache's lock; `None` for a [`snapshot`], which holds nothing.
@@ -249,16 +250,16 @@ impl Cache {
         // directories of cluster jobs it submitted (they may still be running: a later run
         // re-attaches to them).
         submissions::sweep_tmp_keeping(&dir.join("tmp"), &submissions::Ledger::new(dir).staging_dirs());
-        let placements = PlacementLog::open(dir.join("placing.log"));
-        recovery.temps_removed = placements.sweep(true);
-        let index = std::sync::Arc::new(index::Index::new(dir));
+        let journal = std::sync::Arc::new(Journal::new(dir.join("journal")));
+        let index = std::sync::Arc::new(index::Index::new(dir, journal.clone()));
+        journal.adopt_legacy(dir, || index.id()).map_err(io_err)?;
+        recovery.temps_removed = journal.sweep_placements(true);
         let mut cache = Cache {
             dir: dir.to_path_buf(),
             fingerprints: fingerprints_over(&index),
             index,
             objects: ObjectStore::new(dir.join("objects")),
-            journal: std::sync::Arc::new(Journal::new(dir.join("journal"))),
-            placements: std::sync::Arc::new(placements),
+            journal,
             processes,
             recovery,
             _lock: Some(lock),
@@ -271,10 +272,12 @@ impl Cache {
 
     /// Takes the records of jobs a killed run had finished into the index: those whose
     /// objects are all present with their sizes (the rest run again), after a `syncfs`.
+    /// The journal then holds only what a closed index still waits for.
     fn replay_journal(&self) -> Result<usize, CacheError> {
         let index_err = |e: &dyn std::fmt::Display| CacheError::Index { dir: self.dir.clone(), message: e.to_string() };
-        let entries = Journal::read(self.journal.path());
-        let (usable, _): (Vec<journal::Entry>, Vec<_>) = entries.into_iter().partition(|(_, rec, _, _)| {
+        let contents = Journal::read_kinds(self.journal.path(), false);
+        let only_waiting = contents.jobs.is_empty() && contents.placing.is_empty();
+        let (usable, _): (Vec<journal::Entry>, Vec<_>) = contents.jobs.into_iter().partition(|(_, rec, _, _)| {
             rec.outputs.iter().all(|o| {
                 std::fs::symlink_metadata(self.objects.path_of(&o.hash()))
                     .is_ok_and(|m| m.is_file() && m.len() == o.size)
@@ -297,7 +300,14 @@ impl Cache {
             self.commit_marked(&records, &latest, &unpushed).map_err(|e| index_err(&e))?;
             self.flush().map_err(|e| index_err(&e))?;
         }
-        self.journal.clear().map_err(|e| index_err(&e))?;
+        // An open index took the deferred entries in; a closed one still waits for them
+        // (a journal of nothing else is left as it is: the no-op path writes nothing).
+        if self.index.started() {
+            self.journal.clear().map_err(|e| index_err(&e))?;
+        } else if !only_waiting {
+            let waiting = Journal::read(self.journal.path()).index;
+            self.journal.keep_only(waiting).map_err(|e| index_err(&e))?;
+        }
         Ok(replayed)
     }
 
@@ -339,7 +349,7 @@ impl Cache {
 
     /// Stores `value` under `key` in a tree a no-op run writes, without opening the index
     /// for it (see [`index::Index::put_deferred`]).
-    pub fn put_deferred(&self, tree: index::Deferred, key: &[u8], value: &[u8]) -> io::Result<()> {
+    pub fn put_deferred(&self, tree: index::Deferred, key: &str, value: &str) -> io::Result<()> {
         self.index.put_deferred(tree, key, value)
     }
 

@@ -8,15 +8,12 @@
 //! share the object's inode, are taken only on request ([`LinkMode::Hardlink`]).
 
 use crate::fingerprint::Hash;
-use std::fs::File;
 use std::io::{self, Read, Write};
 use std::os::fd::AsRawFd;
 use std::os::unix::fs::{MetadataExt, OpenOptionsExt, PermissionsExt};
 use std::path::{Path, PathBuf};
-use std::sync::atomic::Ordering;
-use std::sync::Mutex;
 
-use hangar_util::atomic::{sweep_siblings, tmp_sibling};
+use hangar_util::atomic::tmp_sibling;
 
 /// How objects are put into the workspace (DVC's `cache.type`).
 #[derive(Debug, Clone, Copy, PartialEq, Eq, Default)]
@@ -229,58 +226,6 @@ fn copy_verified(src: &Path, dest: &Path, h: &Hash) -> io::Result<bool> {
     Ok(true)
 }
 
-/// The workspace paths hangar is replacing, logged before each replacement starts, so the
-/// temporaries beside them can be swept after a kill (by the next process to open the
-/// cache) or after a failed placement (at the end of the run). Lines are JSON strings.
-pub struct PlacementLog {
-    path: PathBuf,
-    file: Mutex<Option<File>>,
-    /// A placement failed part way: the end of the run sweeps instead of only truncating.
-    unclean: std::sync::atomic::AtomicBool,
-}
-
-impl PlacementLog {
-    pub fn open(path: PathBuf) -> PlacementLog {
-        PlacementLog { path, file: Mutex::new(None), unclean: false.into() }
-    }
-
-    /// Notes that `target` is about to be replaced.
-    pub fn note(&self, target: &Path) -> io::Result<()> {
-        let mut line = serde_json::to_vec(&target.to_string_lossy()).map_err(io::Error::other)?;
-        line.push(b'\n');
-        let mut f = self.file.lock().unwrap_or_else(|p| p.into_inner());
-        if f.is_none() {
-            *f = Some(std::fs::OpenOptions::new().create(true).append(true).open(&self.path)?);
-        }
-        f.as_mut().expect("just opened").write_all(&line)
-    }
-
-    pub fn mark_unclean(&self) {
-        self.unclean.store(true, Ordering::Relaxed);
-    }
-
-    /// Sweeps the temporaries of every logged target (all of them when `always`, else
-    /// only after a failed placement) and empties the log; returns how many were removed.
-    pub fn sweep(&self, always: bool) -> usize {
-        let mut f = self.file.lock().unwrap_or_else(|p| p.into_inner());
-        let mut n = 0;
-        if always || self.unclean.swap(false, Ordering::Relaxed) {
-            let text = std::fs::read(&self.path).unwrap_or_default();
-            let mut seen = std::collections::HashSet::new();
-            for line in text.split(|b| *b == b'\n') {
-                // A torn last line (a kill inside the write) names nothing to sweep.
-                let Ok(p) = serde_json::from_slice::<String>(line) else { continue };
-                if seen.insert(p.clone()) {
-                    n += sweep_siblings(Path::new(&p));
-                }
-            }
-        }
-        *f = None;
-        let _ = std::fs::remove_file(&self.path);
-        n
-    }
-}
-
 /// Up to this many objects a commit syncs each (file, directory, store root); more, and
 /// one `syncfs` is cheaper than the calls.
 pub const SYNC_EACH_UP_TO: usize = 8;
@@ -428,26 +373,5 @@ mod tests {
         flip_byte(&s.path_of(&h));
         put(&s, dir.path(), b"bytes");
         assert!(s.check(&h.to_hex(), &s.path_of(&h)).unwrap());
-    }
-
-    #[test]
-    fn the_placement_log_sweeps_leftover_temporaries() {
-        let dir = tempfile::tempdir().unwrap();
-        let target = dir.path().join("a.txt");
-        std::fs::write(&target, "keep").unwrap();
-        std::fs::write(tmp_sibling(&target, "new"), "stray").unwrap();
-        std::fs::create_dir(tmp_sibling(&target, "dir")).unwrap();
-        std::fs::write(dir.path().join(".a.txt.other"), "not ours").unwrap();
-        let log = PlacementLog::open(dir.path().join("placing.log"));
-        log.note(&target).unwrap();
-        assert_eq!(log.sweep(false), 0, "a clean run only truncates");
-        log.note(&target).unwrap();
-        assert_eq!(log.sweep(true), 2);
-        let mut names: Vec<String> = std::fs::read_dir(dir.path())
-            .unwrap()
-            .map(|e| e.unwrap().file_name().to_string_lossy().into_owned())
-            .collect();
-        names.sort();
-        assert_eq!(names, vec![".a.txt.other".to_string(), "a.txt".to_string()]);
     }
 }

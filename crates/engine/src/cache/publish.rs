@@ -11,7 +11,7 @@
 //! their inode and mode.
 
 use super::journal::Journal;
-use super::objects::{ObjectStore, PlacementLog};
+use super::objects::ObjectStore;
 use super::{JobRecord, LatestEntry, OutputFile};
 use crate::fingerprint::Fingerprinter;
 use hangar_util::atomic::{remove_any, tmp_sibling};
@@ -41,7 +41,6 @@ pub struct Publisher {
     pub objects: ObjectStore,
     pub fingerprints: Fingerprinter,
     pub journal: Arc<Journal>,
-    pub placements: Arc<PlacementLog>,
     /// The workspace, canonical.
     pub ws: PathBuf,
     /// A write-mode run: each journal line says its push is owed (a kill before the push
@@ -204,7 +203,6 @@ impl super::Cache {
             objects: self.objects.clone(),
             fingerprints: self.fingerprints.clone(),
             journal: self.journal.clone(),
-            placements: self.placements.clone(),
             ws: ws.to_path_buf(),
             push: false,
             recorded: None,
@@ -256,7 +254,7 @@ impl Publisher {
         self.check_owned(job.outs, &known)?;
         // Best effort: without the line, a kill before the next index commit only costs a
         // re-run of this job.
-        let _ = self.journal.append(key, &rec, latest, self.push);
+        let _ = self.journal.append_job(key, &rec, latest, self.push);
         self.place_unchecked(job.outs, &rec.outputs).map_err(PublishError::Place)?;
         Ok(rec)
     }
@@ -308,7 +306,7 @@ impl Publisher {
     fn place_unchecked(&self, outs: &[String], outputs: &[OutputFile]) -> std::io::Result<()> {
         let r = self.place_all(outs, outputs);
         if r.is_err() {
-            self.placements.mark_unclean();
+            self.journal.mark_unclean();
         }
         r
     }
@@ -328,7 +326,7 @@ impl Publisher {
             ensure_inside(ws, &target)?;
             let mine: Vec<&OutputFile> = outputs.iter().filter(|o| covers(base, &o.path)).collect();
             let is_dir = out.ends_with('/') || mine.iter().any(|o| o.path != base);
-            self.placements.note(&target)?;
+            self.journal.note_placing(&target)?;
             if !is_dir {
                 if let Some(o) = mine.first() {
                     self.objects.place(&o.hash(), &target)?;

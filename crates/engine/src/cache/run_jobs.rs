@@ -105,9 +105,17 @@ impl LockState {
     }
 }
 
-/// Where the lock state of `workspace` is kept: a small file, read by every run without
-/// opening the index.
+/// Where the lock state of `workspace` is kept: a small file beside the run memos (like
+/// them, something a run remembers to skip work, which may be deleted at any time), read
+/// by every run without opening the index.
 fn lock_state_path(cache_dir: &std::path::Path, workspace: &std::path::Path) -> std::path::PathBuf {
+    let h = blake3::hash(workspace.to_string_lossy().as_bytes()).to_hex();
+    cache_dir.join("memo").join(format!("{}.lock.json", &h[..32]))
+}
+
+/// Where a cache before the store's consolidation kept it (read when the file above is
+/// missing).
+fn old_lock_state_path(cache_dir: &std::path::Path, workspace: &std::path::Path) -> std::path::PathBuf {
     let h = blake3::hash(workspace.to_string_lossy().as_bytes()).to_hex();
     cache_dir.join("lock-state").join(format!("{}.json", &h[..32]))
 }
@@ -144,7 +152,7 @@ impl Cache {
     ) -> std::io::Result<String> {
         if put.is_empty() && drop.is_empty() {
             // A no-op run: naming the set is all it writes, without opening the index.
-            self.put_deferred(super::index::Deferred::RunJobs, run_id.as_bytes(), base.as_bytes())?;
+            self.put_deferred(super::index::Deferred::RunJobs, run_id, base)?;
             return Ok(base.to_string());
         }
         let hash = {
@@ -227,13 +235,22 @@ impl Cache {
         Ok(serde_json::from_slice(&v).ok())
     }
 
-    /// What this cache last wrote to the `hangar.lock` of `workspace`.
     /// What this cache last wrote to `workspace`'s `hangar.lock`: its file, else (a cache
-    /// from before the file) the index's `lock_state` entry, moved into the file.
+    /// from before the file, or before it moved into `memo/`) the old file or the index's
+    /// `lock_state` entry, moved into the file.
     pub fn lock_state(&self, workspace: &std::path::Path) -> Option<LockState> {
         let path = lock_state_path(&self.dir, workspace);
         match std::fs::read(&path) {
             Ok(bytes) => serde_json::from_slice(&bytes).ok(),
+            Err(_) if old_lock_state_path(&self.dir, workspace).exists() => {
+                let old = old_lock_state_path(&self.dir, workspace);
+                let state: LockState = serde_json::from_slice(&std::fs::read(&old).ok()?).ok()?;
+                if self.store_lock_state(workspace, &state).is_ok() {
+                    let _ = std::fs::remove_file(&old);
+                    let _ = std::fs::remove_dir(old.parent().expect("in lock-state/"));
+                }
+                Some(state)
+            }
             Err(_) => {
                 let v = self.index().ok()?.lock_state.get(workspace.to_string_lossy().as_bytes()).ok()??;
                 let state: LockState = serde_json::from_slice(&v).ok()?;
@@ -248,7 +265,7 @@ impl Cache {
     pub fn store_lock_state(&self, workspace: &std::path::Path, state: &LockState) -> std::io::Result<()> {
         let bytes = serde_json::to_vec(state).map_err(std::io::Error::other)?;
         let path = lock_state_path(&self.dir, workspace);
-        std::fs::create_dir_all(path.parent().expect("in lock-state/"))?;
+        std::fs::create_dir_all(path.parent().expect("in memo/"))?;
         hangar_util::atomic::write(&path, &bytes)
     }
 }

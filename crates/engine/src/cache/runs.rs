@@ -238,8 +238,8 @@ impl Cache {
     /// opened it (the record outlives a crash after the run); a run that did not open it
     /// defers the record ([`super::index`]).
     pub fn store_run(&self, record: &RunRecord) -> std::io::Result<()> {
-        let bytes = serde_json::to_vec(&record.to_json()).map_err(std::io::Error::other)?;
-        self.put_deferred(super::index::Deferred::Runs, record.run_id.as_bytes(), &bytes)?;
+        let text = serde_json::to_string(&record.to_json()).map_err(std::io::Error::other)?;
+        self.put_deferred(super::index::Deferred::Runs, &record.run_id, &text)?;
         self.flush()
     }
 

@@ -2,9 +2,10 @@
 //! must neither wait for a run nor make one that starts meanwhile fail on the lock, nor
 //! touch what a run writes. sled 0.34 has one writer per folder and no read-only mode, so
 //! the reader copies the index folder into a private temporary one and opens the copy:
-//! the objects, the run memo and the submission ledger are read where they are, and
-//! nothing of a holder's (its journal, placement log, staging folders, processes) is
-//! recovered, swept or written. What a killed run left is recovered by the next command
+//! the objects, the run memo and the submission ledger are read where they are, the
+//! journal is copied for its deferred index entries, and nothing of a holder's (its
+//! journal's jobs and placements, staging folders, processes) is recovered, swept or
+//! written. What a killed run left is recovered by the next command
 //! that takes the cache (a run, `gc`, `verify`); until then a reader sees the index as the
 //! killed run last flushed it.
 //!
@@ -13,7 +14,7 @@
 //! index as of one moment, which sled opens as it opens one after a crash.
 
 use super::journal::Journal;
-use super::objects::{ObjectStore, PlacementLog};
+use super::objects::ObjectStore;
 use super::{index, orphans, Cache, CacheError, Recovery};
 use std::path::{Path, PathBuf};
 use std::sync::Arc;
@@ -44,14 +45,20 @@ impl Cache {
         let io_err = |source| CacheError::Io { dir: dir.to_path_buf(), source };
         let copy = tempfile::Builder::new().prefix("hangar-snapshot-").tempdir().map_err(io_err)?;
         copy_steady(&dir.join("index"), &copy.path().join("index")).map_err(io_err)?;
-        let index = Arc::new(index::Index::new(copy.path()));
+        // The holder's deferred entries (a no-op's run record) are taken in by the copy;
+        // the copy's journal is the copy's to write.
+        let journal = Arc::new(Journal::new(copy.path().join("journal")));
+        match std::fs::copy(dir.join("journal"), journal.path()) {
+            Err(e) if e.kind() != std::io::ErrorKind::NotFound => return Err(io_err(e)),
+            _ => {}
+        }
+        let index = Arc::new(index::Index::new(copy.path(), journal.clone()));
         Ok(Cache {
             dir: dir.to_path_buf(),
             fingerprints: super::fingerprints_over(&index),
             index,
             objects: ObjectStore::new(dir.join("objects")),
-            journal: Arc::new(Journal::new(copy.path().join("journal"))),
-            placements: Arc::new(PlacementLog::open(copy.path().join("placing.log"))),
+            journal,
             processes: orphans::ProcessRegistry::new(copy.path()),
             recovery: Recovery::default(),
             _lock: None,

@@ -5,7 +5,7 @@
 //! Sampling follows the reference: each parameter ~ normal(base, (hi - lo) / 6) clipped to
 //! [lo, hi], then clamped to OpenVSP's limits; a draw whose value or geometry is invalid
 //! is redrawn (bounded tries). Variant 0 is the base model. Overlapping components are
-//! left as separate closed shells: the remesh stage unites them (ARCHITECTURE.md).
+//! left as separate closed shells: the remesh stage unites them (docs/decisions/variants.md).
 
 pub mod spec;
 

@@ -73,19 +73,22 @@ impl Scheduler<'_> {
             }
             None => None,
         };
+        // Before the journal is emptied: its `placing` lines name what to sweep.
+        self.cache.journal.sweep_placements(false);
         if !self.opts.dry_run && self.index_error.is_none() {
-            // Everything journalled is in the index once it is flushed.
+            // Everything journalled is in an open index once it is flushed; a closed one
+            // still waits for the journal's deferred entries.
             match self.cache.flush() {
-                Ok(()) => {
+                Ok(()) if self.cache.index_is_open() => {
                     let _ = self.cache.journal.clear();
                 }
+                Ok(()) => {}
                 Err(e) => self.index_failed("cannot flush the cache index", &e),
             }
         }
         if complete && self.index_error.is_none() {
             self.remember_run(if append { diff.as_ref() } else { None }, job_set.as_deref(), &taken);
         }
-        self.cache.placements.sweep(false);
         let outcome = RunOutcome {
             run_id: self.run_id.clone(),
             pipeline: self.p.id.clone(),

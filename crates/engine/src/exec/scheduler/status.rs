@@ -100,7 +100,7 @@ fn from_remote(publisher: &Publisher, key: &str, dry_run: bool, r: &RemoteLookup
         return Freshness::Pullable(rec);
     }
     // Journalled before the outputs are placed, like a job that ran here.
-    let _ = publisher.journal.append(key, &rec, None, false);
+    let _ = publisher.journal.append_job(key, &rec, None, false);
     match publisher.place(&rec.outs, &rec.outputs) {
         Ok(()) => Freshness::Pulled(rec),
         Err(e) => Freshness::Stale(Some(format!("cannot place what the remote had: {e}"))),
