@@ -53,6 +53,8 @@ impl Cache {
             _ => {}
         }
         let index = Arc::new(index::Index::new(copy.path(), journal.clone()));
+        // A cache of the old layout: its deferred log came with the index folder.
+        journal.adopt_legacy(copy.path(), || index.id()).map_err(io_err)?;
         Ok(Cache {
             dir: dir.to_path_buf(),
             fingerprints: super::fingerprints_over(&index),
