@@ -51,8 +51,18 @@ pub(super) fn take(dir: &Path) -> Result<File, CacheError> {
 impl Drop for Cache {
     /// A holder that ends says so in the lock file (readers name a live holder from it);
     /// one that is killed leaves its pid, which they find dead.
+    /// A holder that opened the index leaves no journal it took in: what waited for the
+    /// index is in it once flushed (the `job` lines of a command that failed before its
+    /// commit are left, for the next holder to replay).
     fn drop(&mut self) {
         if let Some(lock) = &self._lock {
+            if self.index.opened().is_some() {
+                self.journal.sweep_placements(false);
+                let left = super::journal::Journal::read_kinds(self.journal.path(), false);
+                if left.jobs.is_empty() && self.index.flush().is_ok() {
+                    let _ = self.journal.clear();
+                }
+            }
             let _ = lock.set_len(0);
         }
     }
