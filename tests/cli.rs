@@ -204,3 +204,34 @@ fn run_builds_a_stage_or_an_output_named_as_a_target() {
     assert_eq!(r.code, 2);
     assert!(r.stderr.contains("dep `trian`") && r.stderr.contains("did you mean the stage `train`?"), "{}", r.stderr);
 }
+
+/// What to do next is a field of the error: a `help:` line under the message on stderr,
+/// `error.hint` beside `error.message` with `--json` (the message itself without it),
+/// for a command's error and for a failed job's.
+#[test]
+fn an_error_says_what_to_do_next_as_a_field_of_its_own() {
+    let ws = ws();
+    ws.run_ok("p.yaml", &["--name", "first"]);
+    let text = ws.hangar(&["checkout", "frist"]);
+    assert_eq!(text.code, 2);
+    assert!(
+        text.stderr.contains("error: no recorded run is `frist` (did you mean `first`?)\n  help: `hangar log` lists"),
+        "{}",
+        text.stderr
+    );
+    let json = ws.hangar(&["--json", "checkout", "frist"]);
+    let e = &json.json["error"];
+    assert_eq!(e["kind"], "no_run");
+    assert!(!e["message"].as_str().unwrap().contains("help"), "{e}");
+    assert!(e["hint"].as_str().unwrap().starts_with("`hangar log` lists"), "{e}");
+
+    // A job whose out would replace a file hangar did not make.
+    ws.write("q.yaml", "stages:\n  c:\n    run: echo c > ${out}\n    outs: [p.yaml]\n");
+    let r = ws.hangar(&["run", "q.yaml"]);
+    assert_eq!(r.code, 1, "{}", r.stderr);
+    assert!(r.stderr.contains("which hangar did not make\n  help: move `p.yaml` away"), "{}", r.stderr);
+    let r = ws.hangar(&["run", "q.yaml", "--json"]);
+    let f = &r.json["failures"][0];
+    assert!(f["hint"].as_str().unwrap().starts_with("move `p.yaml` away"), "{}", r.stdout);
+    assert!(!f["message"].as_str().unwrap().contains("help:"), "{f}");
+}

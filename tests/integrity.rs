@@ -232,8 +232,11 @@ fn a_job_published_before_a_kill_never_runs_again() {
     assert_eq!(j["stages"]["fast"]["cached"], 1, "{j}");
 }
 
+/// Whether `pid` runs or sleeps (neither gone nor a zombie), as `/proc` says.
 fn alive(pid: i32) -> bool {
-    hangar::cache::orphans::ProcStat::running(pid)
+    let Ok(stat) = std::fs::read_to_string(format!("/proc/{pid}/stat")) else { return false };
+    // The state letter follows the command name, which is in parentheses.
+    stat.rfind(')').and_then(|i| stat[i + 1..].trim_start().chars().next()).is_some_and(|s| s != 'Z')
 }
 
 /// Starts a run whose one job leaves a `sleep` in its process group; returns hangar and the

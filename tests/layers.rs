@@ -121,3 +121,92 @@ fn walk(dir: &Path) -> Vec<std::path::PathBuf> {
     }
     out
 }
+
+/// Rust sources under `dir`, recursively.
+fn rust_files(dir: &Path, out: &mut Vec<std::path::PathBuf>) {
+    for e in std::fs::read_dir(dir).unwrap().flatten() {
+        let p = e.path();
+        if p.is_dir() {
+            rust_files(&p, out);
+        } else if p.extension().is_some_and(|x| x == "rs") {
+            out.push(p);
+        }
+    }
+}
+
+/// What to do about an error is data (`hangar_util::hint::Hint`, `CliError::with_hint`),
+/// rendered by the CLI as a `help:` line and as `--json`'s `error.hint`: no message in the
+/// sources writes the `help:` line itself, so none can be matched with it or shown
+/// without it. The one renderer is `crates/util/src/hint.rs`.
+#[test]
+fn no_message_embeds_its_help_line() {
+    let root = Path::new(env!("CARGO_MANIFEST_DIR"));
+    let mut files = vec![];
+    rust_files(&root.join("src"), &mut files);
+    for c in std::fs::read_dir(root.join("crates")).unwrap().flatten() {
+        rust_files(&c.path().join("src"), &mut files);
+    }
+    let renderer = root.join("crates/util/src/hint.rs");
+    let needle = ["\\n", "  help:"].concat();
+    let offenders: Vec<String> = files
+        .iter()
+        .filter(|f| **f != renderer)
+        .flat_map(|f| {
+            let text = std::fs::read_to_string(f).unwrap();
+            let rel = f.strip_prefix(root).unwrap().display().to_string();
+            text.lines()
+                .enumerate()
+                .filter(|(_, l)| l.contains(&needle))
+                .map(|(i, _)| format!("{rel}:{}", i + 1))
+                .collect::<Vec<_>>()
+        })
+        .collect();
+    assert!(files.len() > 100, "the sources were found");
+    assert!(offenders.is_empty(), "messages with their own help line (give the hint as data): {offenders:?}");
+}
+
+/// Whether `word` occurs in `text` as a whole identifier (`path`: only as a step of a
+/// path, `word::…` or `…::word`).
+fn has_word(text: &str, word: &str, path: bool) -> bool {
+    text.match_indices(word).any(|(i, _)| {
+        let ident = |c: char| c.is_alphanumeric() || c == '_';
+        let (before, after) = (&text[..i], &text[i + word.len()..]);
+        let whole = !before.ends_with(ident) && !after.starts_with(ident);
+        whole && (!path || before.ends_with("::") || after.starts_with("::"))
+    })
+}
+
+/// The engine's public face is what other crates use: each `pub mod` of hangar-engine is
+/// named outside it (as `name::…`, `…::name`, or in a `use hangar_engine::…` line).
+/// A module only the engine uses is `pub(crate)`; this keeps it so as modules come and go.
+#[test]
+fn every_public_engine_module_is_used_outside_the_engine() {
+    let root = Path::new(env!("CARGO_MANIFEST_DIR"));
+    let mut outside = vec![];
+    for dir in ["src", "tests", "benches"] {
+        if root.join(dir).exists() {
+            rust_files(&root.join(dir), &mut outside);
+        }
+    }
+    for c in std::fs::read_dir(root.join("crates")).unwrap().flatten() {
+        if c.file_name() != "engine" {
+            rust_files(&c.path(), &mut outside);
+        }
+    }
+    let text: String = outside.iter().map(|f| std::fs::read_to_string(f).unwrap() + "\n").collect();
+    let uses: Vec<&str> = text.lines().filter(|l| l.contains("hangar_engine::") || l.contains("hangar::")).collect();
+    let mut engine = vec![];
+    rust_files(&root.join("crates/engine/src"), &mut engine);
+    let mut unused = vec![];
+    for f in &engine {
+        for line in std::fs::read_to_string(f).unwrap().lines() {
+            let Some(name) = line.strip_prefix("pub mod ").and_then(|r| r.strip_suffix(';')) else { continue };
+            let named = has_word(&text, name, true) || uses.iter().any(|l| has_word(l, name, false));
+            if !named {
+                unused.push(format!("{}: {name}", f.strip_prefix(root).unwrap().display()));
+            }
+        }
+    }
+    assert!(engine.len() > 50, "the engine's sources were found");
+    assert!(unused.is_empty(), "public engine modules no other crate uses (make them pub(crate)): {unused:?}");
+}

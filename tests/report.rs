@@ -29,7 +29,7 @@ fn report_before_a_run_says_what_to_do_then_draws_the_stages() {
     let r = ws.hangar(&["report", "p.yaml", "--json"]);
     assert_eq!(r.code, 2);
     assert_eq!(r.json["error"]["kind"], "no_run");
-    assert!(r.json["error"]["message"].as_str().unwrap().contains("hangar run p.yaml"), "{}", r.stdout);
+    assert!(r.json["error"]["hint"].as_str().unwrap().contains("hangar run p.yaml"), "{}", r.stdout);
 
     ws.run_ok("p.yaml", &[]);
     let r = ws.hangar(&["report", "p.yaml", "-o", "out/report", "--json"]);

@@ -44,7 +44,8 @@ fn a_misspelt_argument_fails_at_load_at_its_key_and_nothing_runs() {
     assert_eq!((pos.line, pos.column), (line, column), "{e}");
     let shown = e.to_string();
     assert!(shown.starts_with(&format!("p.yaml:{line}:{column}: ")), "{shown}");
-    assert!(shown.contains("unknown argument `epoch`") && shown.contains("did you mean `epochs`?"), "{shown}");
+    assert!(shown.contains("unknown argument `epoch`"), "{shown}");
+    assert_eq!(e.help.as_deref(), Some("did you mean `epochs`?"), "{shown}");
 
     // Through the binary: refused with the same place, before any job (no build folder, no cache).
     let ws = Ws::new();
@@ -112,7 +113,7 @@ fn per_job_values_are_left_to_the_job_but_their_keys_are_checked() {
     // Deferred required arguments need not be there at load... but an unknown key is an error.
     let e = parse(&src.replace("count: \"${item}\"", "cont: \"${item}\"")).unwrap_err();
     assert_eq!(e.field, "stages.v.with.cont");
-    assert!(e.to_string().contains("did you mean `count`?"), "{e}");
+    assert_eq!(e.help.as_deref(), Some("did you mean `count`?"), "{e}");
     // A literal error beside a deferred value is still found.
     let e = parse(&src.replace("density: \"${item}\"", "density: \"${item}\", seed: -1")).unwrap_err();
     assert_eq!(e.field, "stages.v.with.seed");
@@ -126,7 +127,7 @@ fn per_job_values_are_left_to_the_job_but_their_keys_are_checked() {
 fn a_kind_without_arguments_refuses_any() {
     let e = parse("stages:\n  t:\n    uses: tables\n    with: { x: 1 }\n    outs: [t/]\n").unwrap_err();
     assert_eq!(e.field, "stages.t.with.x");
-    assert!(e.to_string().contains("`tables` takes no arguments"), "{e}");
+    assert!(e.help.as_deref().is_some_and(|h| h.contains("`tables` takes no arguments")), "{e} / {:?}", e.help);
 }
 
 #[test]

@@ -8,14 +8,11 @@ use hangar_geometry::render::{render_views, write_png, Colouring, RenderOptions}
 use std::path::Path;
 
 fn geom_err(message: String) -> CliError {
-    CliError { code: 2, kind: "aircraft", message, detail: None }
+    CliError::new("aircraft", message)
 }
 
 fn load(path: &Path) -> Result<Model, CliError> {
-    hangar_geometry::geom::load(path).map_err(|e| match e.help() {
-        Some(help) => geom_err(format!("{e}\n  help: {help}")),
-        None => geom_err(e.to_string()),
-    })
+    hangar_geometry::geom::load(path).map_err(|e| CliError::from_hinted("aircraft", &e))
 }
 
 pub fn inspect(path: &Path, params: bool, geom_filter: Option<&str>, json: bool) -> Result<i32, CliError> {

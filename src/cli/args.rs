@@ -423,10 +423,7 @@ impl RunArgs {
 }
 
 fn override_error(e: hangar_engine::pipeline::overrides::OverrideError) -> CliError {
-    match e.help() {
-        Some(h) => CliError::usage(format!("{e}\n  help: {h}")),
-        None => CliError::usage(e.to_string()),
-    }
+    CliError::from_hinted("usage", &e)
 }
 
 #[cfg(test)]

@@ -122,7 +122,7 @@ fn vsp3_files(dir: &Path) -> Result<Vec<std::path::PathBuf>, CliError> {
 }
 
 fn bench_err(m: String) -> CliError {
-    CliError { code: 1, kind: "bench", message: m, detail: None }
+    CliError { code: 1, kind: "bench", message: m, hint: None, detail: None }
 }
 
 struct Phase {

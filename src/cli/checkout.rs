@@ -27,12 +27,12 @@ pub fn checkout(env: &Env, wanted: &str) -> Result<i32, CliError> {
         CliError::new(
             "no_run",
             format!(
-                "run {} has no job keys recorded (it ran before hangar kept them per run, or `hangar gc` dropped them: it keeps those of named runs and of the latest {}), so it cannot be checked out\n  help: {}",
+                "run {} has no job keys recorded (it ran before hangar kept them per run, or `hangar gc` dropped them: it keeps those of named runs and of the latest {}), so it cannot be checked out",
                 run.label(),
                 hangar_engine::cache::gc::KEEP_RECENT_JOB_SETS,
-                rerun_hint(run)
             ),
         )
+        .with_hint(rerun_hint(run))
     })?;
     let mut records: Vec<(&str, JobRecord)> = Vec::with_capacity(set.len());
     let mut missing = Vec::new();
@@ -121,17 +121,15 @@ fn gone(run: &RunRecord, missing: &[String], total: usize) -> CliError {
     let named: Vec<&str> = missing.iter().take(NAMED_MISSING).map(String::as_str).collect();
     let more = missing.len().saturating_sub(NAMED_MISSING);
     let more = if more > 0 { format!(" and {more} more") } else { String::new() };
+    let message = format!(
+        "cannot check out run {}: {} of its {total} job(s) are no longer in the cache ({}{more}); `hangar gc` removed them. Nothing was changed.",
+        run.label(),
+        missing.len(),
+        named.join(", "),
+    );
     CliError {
-        code: 2,
-        kind: "checkout",
-        message: format!(
-            "cannot check out run {}: {} of its {total} job(s) are no longer in the cache ({}{more}); `hangar gc` removed them. Nothing was changed.\n  help: {}",
-            run.label(),
-            missing.len(),
-            named.join(", "),
-            rerun_hint(run)
-        ),
         detail: Some(serde_json::json!({ "run_id": run.run_id, "missing": missing, "jobs": total })),
+        ..CliError::new("checkout", message).with_hint(rerun_hint(run))
     }
 }
 

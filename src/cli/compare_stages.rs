@@ -77,21 +77,20 @@ pub fn diff(
 
 pub fn print(env: &Env, cache: &Cache, runs: &[&RunRecord]) -> Result<i32, CliError> {
     let [a, b] = runs else {
-        return Err(CliError::usage(format!(
-            "compare --stages takes two runs, not {}\n  help: `hangar compare --stages RUN_A RUN_B`",
-            runs.len()
-        )));
+        return Err(CliError::usage(format!("compare --stages takes two runs, not {}", runs.len()))
+            .with_hint("`hangar compare --stages RUN_A RUN_B`"));
     };
     let set = |r: &RunRecord| -> Result<JobSet, CliError> {
         cache.job_set(&r.run_id).map_err(|e| CliError::new("cache", e.to_string()))?.ok_or_else(|| {
             CliError::new(
                 "no_run",
                 format!(
-                    "run {} has no job keys recorded (it ran before hangar kept them per run, or `hangar gc` dropped them: it keeps those of named runs and of the latest {})\n  help: run it again to record them",
+                    "run {} has no job keys recorded (it ran before hangar kept them per run, or `hangar gc` dropped them: it keeps those of named runs and of the latest {})",
                     r.label(),
                     hangar_engine::cache::gc::KEEP_RECENT_JOB_SETS
                 ),
             )
+            .with_hint("run it again to record them")
         })
     };
     let (sa, sb) = (set(a)?, set(b)?);

@@ -66,7 +66,11 @@ fn input_err(e: ConformalError, file: Option<&Path>) -> CliError {
     if let Some(r) = e.row() {
         detail.insert("row".into(), r.into());
     }
-    CliError { code: 2, kind, message, detail: (!detail.is_empty()).then_some(serde_json::Value::Object(detail)) }
+    CliError {
+        hint: None,
+        detail: (!detail.is_empty()).then_some(serde_json::Value::Object(detail)),
+        ..CliError::new(kind, message)
+    }
 }
 
 fn warn(warnings: &[String]) {
@@ -111,6 +115,7 @@ fn calibrate(
         code: 1,
         kind: "internal",
         message: format!("cannot serialise the calibration: {e}"),
+        hint: None,
         detail: None,
     })? + "\n";
     match out {
@@ -149,6 +154,7 @@ fn sets(cal_path: &Path, probs_path: &Path, out: Option<&Path>, json: bool) -> R
         code: 2,
         kind: "conformal",
         message: format!("{}: not a calibration file: {e}", cal_path.display()),
+        hint: None,
         detail: None,
     })?;
     let probs = conformal::read_probs_csv(probs_path).map_err(|e| input_err(e, None))?;

@@ -42,10 +42,8 @@ impl Env {
     pub fn new(cli: &Cli) -> Result<Env, CliError> {
         if let Some(w) = &cli.workspace {
             std::env::set_current_dir(w).map_err(|e| {
-                CliError::new(
-                    "io",
-                    format!("cannot use workspace `{}`: {e}\n  help: -C names an existing folder", w.display()),
-                )
+                CliError::new("io", format!("cannot use workspace `{}`: {e}", w.display()))
+                    .with_hint("-C names an existing folder")
             })?;
         }
         let cwd = std::env::current_dir().map_err(io_err("cannot read the current directory"))?;
@@ -98,12 +96,11 @@ impl Env {
 
     /// The remote `url` names, else the config files' (see `remote::config::resolve`).
     fn remote_config(&self, url: Option<&str>) -> Result<Option<RemoteConfig>, CliError> {
-        remote::config::resolve(url, self.remote_mode, &self.workspace)
-            .map_err(|e| CliError::new("config", e.to_string()))
+        remote::config::resolve(url, self.remote_mode, &self.workspace).map_err(|e| CliError::from_hinted("config", &e))
     }
 
     fn open_remote(cfg: &RemoteConfig) -> Result<Arc<Remote>, CliError> {
-        Ok(Arc::new(Remote::open(cfg).map_err(|e| CliError::new("remote", e.to_string()))?))
+        Ok(Arc::new(Remote::open(cfg).map_err(|e| CliError::from_hinted("remote", &e))?))
     }
 
     /// The remote cache configured for this workspace (`None` without one, or with mode
@@ -121,8 +118,8 @@ impl Env {
     pub fn require_remote(&self) -> Result<Arc<Remote>, CliError> {
         let url = self.remote_url.clone().or_else(|| std::env::var("HANGAR_REMOTE").ok().filter(|u| !u.is_empty()));
         let Some(cfg) = self.remote_config(url.as_deref())? else {
-            return Err(CliError::usage(
-                "no remote cache is configured\n  help: pass --remote s3://bucket/prefix (or file:///folder), set HANGAR_REMOTE, or write `remote: { url: ... }` into .hangar.yaml",
+            return Err(CliError::usage("no remote cache is configured").with_hint(
+                "pass --remote s3://bucket/prefix (or file:///folder), set HANGAR_REMOTE, or write `remote: { url: ... }` into .hangar.yaml",
             ));
         };
         Env::open_remote(&cfg)
@@ -168,6 +165,6 @@ impl Env {
             return Ok(());
         }
         let detail = serde_json::json!({ "errors": found.errors, "warnings": found.warnings });
-        Err(CliError { code: 2, kind: "pipeline", message: found.errors.join("\n"), detail: Some(detail) })
+        Err(CliError { detail: Some(detail), ..CliError::new("pipeline", found.errors.join("\n")) })
     }
 }

@@ -1,6 +1,9 @@
-//! [`CliError`]: an error as the user sees it: a kind (`--json`'s `error.kind`), a message
-//! (with its `help:` line), optional structured detail, and the exit code it ends with.
+//! [`CliError`]: an error as the user sees it: a kind (`--json`'s `error.kind`), a message,
+//! what to do next (the `help:` line; `--json`'s `error.hint`), optional structured
+//! detail, and the exit code it ends with. Errors of the crates below say their hint
+//! through [`hangar_util::hint::Hint`]; [`CliError::from_hinted`] carries it over.
 
+use hangar_util::hint::Hint;
 use std::fmt;
 
 /// An error rendered for the user, with its exit code.
@@ -9,13 +12,25 @@ pub struct CliError {
     pub code: i32,
     pub kind: &'static str,
     pub message: String,
+    pub hint: Option<String>,
     pub detail: Option<serde_json::Value>,
 }
 
 impl CliError {
     /// Exit 2 with `kind` and `message`, no detail.
     pub fn new(kind: &'static str, message: impl Into<String>) -> CliError {
-        CliError { code: 2, kind, message: message.into(), detail: None }
+        CliError { code: 2, kind, message: message.into(), hint: None, detail: None }
+    }
+
+    /// `e` as `kind`, with the hint it carries.
+    pub fn from_hinted<E: std::fmt::Display + Hint + ?Sized>(kind: &'static str, e: &E) -> CliError {
+        CliError { hint: e.hint(), ..CliError::new(kind, e.to_string()) }
+    }
+
+    /// The same error, saying what to do next.
+    pub fn with_hint(mut self, hint: impl Into<String>) -> CliError {
+        self.hint = Some(hint.into());
+        self
     }
 
     /// Bad flags or arguments (exit 2).
@@ -27,19 +42,22 @@ impl CliError {
     pub fn print(&self, json: bool) {
         if json {
             let mut obj = serde_json::json!({ "error": { "kind": self.kind, "message": self.message } });
+            if let Some(h) = &self.hint {
+                obj["error"]["hint"] = h.as_str().into();
+            }
             if let Some(d) = &self.detail {
                 obj["error"]["detail"] = d.clone();
             }
             outln!("{obj}");
         } else {
-            hangar_util::errln!("error: {}", self.message);
+            hangar_util::errln!("error: {self}");
         }
     }
 }
 
 impl fmt::Display for CliError {
     fn fmt(&self, f: &mut fmt::Formatter<'_>) -> fmt::Result {
-        f.write_str(&self.message)
+        f.write_str(&hangar_util::hint::render(&self.message, self.hint.as_deref()))
     }
 }
 
@@ -47,7 +65,7 @@ impl std::error::Error for CliError {}
 
 impl From<hangar_engine::pipeline::error::PipelineError> for CliError {
     fn from(e: hangar_engine::pipeline::error::PipelineError) -> Self {
-        CliError { code: 2, kind: "pipeline", message: e.to_string(), detail: serde_json::to_value(&e).ok() }
+        CliError { detail: serde_json::to_value(&e).ok(), ..CliError::from_hinted("pipeline", &e) }
     }
 }
 
@@ -58,7 +76,7 @@ impl From<hangar_engine::cache::CacheError> for CliError {
             hangar_engine::cache::CacheError::WorkspaceLocked { .. } => "workspace_locked",
             _ => "cache",
         };
-        CliError::new(kind, e.to_string())
+        CliError::from_hinted(kind, &e)
     }
 }
 

@@ -12,7 +12,7 @@ pub fn write_into<T>(
     protected: &[&Path],
     write: impl FnOnce() -> Result<T, CliError>,
 ) -> Result<T, CliError> {
-    output_dir::check(out, protected).map_err(|e| CliError::new("output_dir", e.to_string()))?;
+    output_dir::check(out, protected).map_err(|e| CliError::from_hinted("output_dir", &e))?;
     let r = write()?;
     if out.is_dir() {
         output_dir::mark(out).map_err(|e| CliError::new("io", format!("cannot write {}: {e}", out.display())))?;

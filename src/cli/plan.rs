@@ -97,7 +97,7 @@ pub fn schedule<'p>(
                 env.cache_dir.join("index").display()
             )
         };
-        return Err(CliError::new("cache_index", format!("{}\n  help: {help}", failure.message)));
+        return Err(CliError::new("cache_index", failure.message).with_hint(help));
     }
     Ok(out)
 }

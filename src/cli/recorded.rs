@@ -35,13 +35,8 @@ pub fn find<'a>(runs: &'a [RunRecord], w: &str) -> Result<&'a RunRecord, CliErro
         [] => {
             let names = runs.iter().filter_map(|r| r.name.as_deref()).chain(runs.iter().map(|r| r.run_id.as_str()));
             let hint = hangar_util::suggest::did_you_mean(w, names).map(|s| format!(" (did you mean `{s}`?)"));
-            Err(CliError::new(
-                "no_run",
-                format!(
-                    "no recorded run is `{w}`{}\n  help: `hangar log` lists the runs with their ids and names",
-                    hint.unwrap_or_default()
-                ),
-            ))
+            Err(CliError::new("no_run", format!("no recorded run is `{w}`{}", hint.unwrap_or_default()))
+                .with_hint("`hangar log` lists the runs with their ids and names"))
         }
         many => Err(CliError::new("no_run", format!("`{w}` starts {} run ids; give more of one", many.len()))),
     }

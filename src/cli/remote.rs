@@ -29,14 +29,9 @@ fn locked_jobs(env: &Env, pipeline: &Path, only: &[String]) -> Result<Vec<Locked
     let Some(entry) = lock.pipelines.get(&p.id) else {
         return Err(CliError::new(
             "remote",
-            format!(
-                "{} has no entry for {} in {}\n  help: run it first (`hangar run {}`); `hangar push` moves what a run produced",
-                env.workspace.display(),
-                p.id,
-                hangar_engine::lockfile::FILE,
-                p.id
-            ),
-        ));
+            format!("{} has no entry for {} in {}", env.workspace.display(), p.id, hangar_engine::lockfile::FILE),
+        )
+        .with_hint(format!("run it first (`hangar run {}`); `hangar push` moves what a run produced", p.id)));
     };
     let mut jobs = Vec::new();
     for (stage, js) in &entry.stages {
@@ -101,7 +96,7 @@ pub fn push(env: &Env, pipeline: &Path, only: &[String]) -> Result<i32, CliError
             Ok(()) => pushed += 1,
             Err(e) if e.is_network() && !remote.available() => {
                 pb.finish_and_clear();
-                return Err(CliError::new("remote", e.to_string()));
+                return Err(CliError::from_hinted("remote", &e));
             }
             Err(_) => failed += 1,
         }
@@ -216,16 +211,13 @@ pub fn gc(env: &Env, pipelines: &[PathBuf], dry_run: bool, grace: Duration) -> R
         let Some(entry) = lock.pipelines.get(&p.id) else {
             return Err(CliError::new(
                 "remote",
-                format!(
-                    "{} has no entry for {}: nothing to keep\n  help: run it, or list only pipelines that ran here",
-                    hangar_engine::lockfile::FILE,
-                    p.id
-                ),
-            ));
+                format!("{} has no entry for {}: nothing to keep", hangar_engine::lockfile::FILE, p.id),
+            )
+            .with_hint("run it, or list only pipelines that ran here"));
         };
         keep.extend(entry.stages.values().flat_map(|js| js.values().filter_map(|j| j.key.clone())));
     }
-    let r: RemoteGc = remote.gc(&keep, dry_run, grace).map_err(|e| CliError::new("remote", e.to_string()))?;
+    let r: RemoteGc = remote.gc(&keep, dry_run, grace).map_err(|e| CliError::from_hinted("remote", &e))?;
     if env.json {
         outln!("{}", serde_json::to_string(&r).unwrap_or_default());
         return Ok(0);

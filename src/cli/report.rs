@@ -190,5 +190,5 @@ fn fail(e: ReportError) -> CliError {
         ReportError::OutputDir(_) => "output_dir",
         _ => "report",
     };
-    CliError::new(kind, e.to_string())
+    CliError::from_hinted(kind, &e)
 }

@@ -55,7 +55,7 @@ pub enum RulesCommand {
 }
 
 fn usage(message: String) -> CliError {
-    CliError { code: 2, kind: "usage", message, detail: None }
+    CliError { code: 2, kind: "usage", message, hint: None, detail: None }
 }
 
 impl From<RulesError> for CliError {
@@ -72,7 +72,7 @@ impl From<RulesError> for CliError {
             _ => None,
         };
         let kind = if matches!(e, RulesError::Io { .. }) { "io" } else { "rules" };
-        CliError { code: 2, kind, message: e.to_string(), detail }
+        CliError { code: 2, kind, message: e.to_string(), hint: None, detail }
     }
 }
 
@@ -202,6 +202,7 @@ fn read_labels(path: &Path) -> Result<Vec<SurfaceLabel>, CliError> {
         code: 2,
         kind: "io",
         message: format!("{}: {e}", path.display()),
+        hint: None,
         detail: None,
     })?;
     let mut de = serde_json::Deserializer::from_str(&text);
@@ -218,6 +219,7 @@ fn relative_to(target: &Path, base: &Path) -> Result<PathBuf, CliError> {
         code: 2,
         kind: "io",
         message: format!("current directory: {e}"),
+        hint: None,
         detail: None,
     })?;
     let t = normalise(&cwd.join(target));

@@ -116,16 +116,15 @@ fn target_stages(env: &Env, arg: &std::path::Path) -> Result<Option<Vec<String>>
     }
     if located.exists() {
         return Err(CliError::usage(format!(
-            "`{text}` is neither a pipeline file nor a path a stage of {} writes\n  help: a pipeline is a .yaml file; `hangar dag` lists the stages",
+            "`{text}` is neither a pipeline file nor a path a stage of {} writes",
             default.display()
-        )));
+        ))
+        .with_hint("a pipeline is a .yaml file; `hangar dag` lists the stages"));
     }
     let names = p.stages.iter().map(|s| s.name.as_str());
     match hangar_util::suggest::did_you_mean(&text, names) {
-        Some(s) => Err(CliError::usage(format!(
-            "`{text}` is neither a file nor a stage of {}\n  help: did you mean `hangar run {s}`?",
-            default.display()
-        ))),
+        Some(s) => Err(CliError::usage(format!("`{text}` is neither a file nor a stage of {}", default.display()))
+            .with_hint(format!("did you mean `hangar run {s}`?"))),
         None => Ok(None),
     }
 }
@@ -162,6 +161,7 @@ fn record(env: &Env, full: &Pipeline, p: &Pipeline, out: &RunOutcome) -> RunReco
             stage: j.stage.clone(),
             message: j.reasons.first().cloned().unwrap_or_default(),
             log: j.log_err.clone(),
+            hint: j.hint.clone(),
         })
         .collect();
     let dry = out.dry_run;
@@ -234,6 +234,9 @@ fn print_human(env: &Env, r: &RunRecord, out: &RunOutcome) {
     }
     for f in &r.failures {
         hangar_util::errln!("error: job {} failed: {}", f.job, f.message);
+        if let Some(h) = &f.hint {
+            hangar_util::errln!("  help: {h}");
+        }
         if let Some(l) = &f.log {
             hangar_util::errln!("  log: {l}");
         }

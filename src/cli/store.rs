@@ -16,9 +16,10 @@ pub fn gc(env: &Env, dry_run: bool, unpin: &[String]) -> Result<i32, CliError> {
         if !known.contains(n) {
             let help = hangar_util::suggest::did_you_mean(n, known.iter().map(String::as_str));
             return Err(CliError::usage(format!(
-                "--unpin names no named run `{n}`{}\n  help: `hangar log` lists the runs and their names",
+                "--unpin names no named run `{n}`{}",
                 help.map(|h| format!(" (did you mean `{h}`?)")).unwrap_or_default()
-            )));
+            ))
+            .with_hint("`hangar log` lists the runs and their names"));
         }
     }
     let lock = hangar_engine::lockfile::Lockfile::read(&env.workspace);

@@ -32,12 +32,23 @@ use std::path::{Path, PathBuf};
 pub enum ReportError {
     #[error("{path}: {source}")]
     Io { path: PathBuf, source: std::io::Error },
-    #[error("no run of `{pipeline}` is recorded in the cache; run it first (`hangar run {pipeline}`)")]
+    #[error("no run of `{pipeline}` is recorded in the cache")]
     NoRun { pipeline: String },
-    #[error("no run `{id}` in the cache (`hangar log` lists the runs)")]
+    #[error("no run `{id}` in the cache")]
     UnknownRun { id: String },
     #[error(transparent)]
     OutputDir(#[from] output_dir::OutputDirError),
+}
+
+impl hangar_util::hint::Hint for ReportError {
+    fn hint(&self) -> Option<String> {
+        match self {
+            ReportError::Io { .. } => None,
+            ReportError::NoRun { pipeline } => Some(format!("run it first (`hangar run {pipeline}`)")),
+            ReportError::UnknownRun { .. } => Some("`hangar log` lists the runs".into()),
+            ReportError::OutputDir(e) => e.hint(),
+        }
+    }
 }
 
 fn io(path: &Path) -> impl FnOnce(std::io::Error) -> ReportError + '_ {

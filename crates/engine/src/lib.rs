@@ -12,6 +12,6 @@ pub mod fingerprint;
 pub mod jobs;
 pub mod lockfile;
 pub mod metrics;
-pub mod near;
+pub(crate) mod near;
 pub mod pipeline;
 pub mod remote;

@@ -330,6 +330,7 @@ mod tests {
                     .collect(),
             ),
             command: None,
+            hint: None,
         };
         let out = RunOutcome {
             run_id: "20261216T000000Z-1".into(),

@@ -13,14 +13,27 @@ pub const MARKER: &str = ".hangar-output";
 /// Why a folder cannot be written into or replaced.
 #[derive(Debug, thiserror::Error)]
 pub enum OutputDirError {
-    #[error("`{dir}` holds `{entry}`, which hangar did not write there; hangar writes only into a new or empty folder, or one it made\n  help: choose another folder (`-o report`), or move `{entry}` away")]
+    #[error("`{dir}` holds `{entry}`, which hangar did not write there; hangar writes only into a new or empty folder, or one it made")]
     NotOurs { dir: String, entry: String },
-    #[error("`{dir}` would hold `{protected}` (the workspace, its cache or the pipeline); an output folder must not contain them\n  help: write into a folder of its own, such as `-o report`")]
+    #[error("`{dir}` would hold `{protected}` (the workspace, its cache or the pipeline); an output folder must not contain them")]
     Contains { dir: String, protected: String },
-    #[error("`{dir}` is a file, not a folder\n  help: name a folder (it is made when missing)")]
+    #[error("`{dir}` is a file, not a folder")]
     NotADir { dir: String },
     #[error("cannot read `{dir}`: {source}")]
     Io { dir: String, source: std::io::Error },
+}
+
+impl crate::hint::Hint for OutputDirError {
+    fn hint(&self) -> Option<String> {
+        match self {
+            OutputDirError::NotOurs { entry, .. } => {
+                Some(format!("choose another folder (`-o report`), or move `{entry}` away"))
+            }
+            OutputDirError::Contains { .. } => Some("write into a folder of its own, such as `-o report`".into()),
+            OutputDirError::NotADir { .. } => Some("name a folder (it is made when missing)".into()),
+            OutputDirError::Io { .. } => None,
+        }
+    }
 }
 
 /// `p` absolute and without `.`/`..` components, resolving links in the longest existing

@@ -17,17 +17,17 @@
 //! through [`latest`].
 
 pub mod gc;
-pub mod index;
-pub mod journal;
-pub mod latest;
+pub(crate) mod index;
+pub(crate) mod journal;
+pub(crate) mod latest;
 mod lock;
-pub mod memo;
+pub(crate) mod memo;
 pub mod objects;
-pub mod orphans;
-pub mod publish;
+pub(crate) mod orphans;
+pub(crate) mod publish;
 pub mod run_jobs;
 pub mod runs;
-pub mod snapshot;
+pub(crate) mod snapshot;
 pub mod submissions;
 
 pub use lock::hostname;
@@ -42,14 +42,27 @@ use std::path::{Component, Path, PathBuf};
 
 #[derive(Debug, thiserror::Error)]
 pub enum CacheError {
-    #[error("the cache at {dir} is in use by another hangar process{holder}\n  help: wait for it to finish, or point this one at another cache with --cache-dir")]
+    #[error("the cache at {dir} is in use by another hangar process{holder}")]
     Locked { dir: PathBuf, holder: String },
-    #[error("the workspace {ws} is in use by another hangar process (with another cache)\n  help: wait for it to finish; two runs on one workspace would write each other's outputs")]
+    #[error("the workspace {ws} is in use by another hangar process (with another cache)")]
     WorkspaceLocked { ws: PathBuf },
     #[error("cannot open the cache at {dir}: {source}")]
     Io { dir: PathBuf, source: io::Error },
-    #[error("the cache index at {dir} cannot be opened: {message}\n  help: if the disk was full, free space and run the command again (what an interrupted write leaves is removed at open, every intact entry kept); `hangar verify --repair` re-checks the object store")]
+    #[error("the cache index at {dir} cannot be opened: {message}")]
     Index { dir: PathBuf, message: String },
+}
+
+impl hangar_util::hint::Hint for CacheError {
+    fn hint(&self) -> Option<String> {
+        Some(match self {
+            CacheError::Locked { .. } => "wait for it to finish, or point this one at another cache with --cache-dir".into(),
+            CacheError::WorkspaceLocked { .. } => {
+                "wait for it to finish; two runs on one workspace would write each other's outputs".into()
+            }
+            CacheError::Io { .. } => return None,
+            CacheError::Index { .. } => "if the disk was full, free space and run the command again (what an interrupted write leaves is removed at open, every intact entry kept); `hangar verify --repair` re-checks the object store".into(),
+        })
+    }
 }
 
 /// One output file of a job, as recorded in its manifest.

@@ -58,7 +58,7 @@ pub type RecordedOutputs = Arc<dyn Fn(&str) -> bool + Send + Sync>;
 /// Why a finished job's outs cannot be published: the job fails with this message.
 #[derive(Debug, thiserror::Error)]
 pub enum PublishError {
-    #[error("out `{rel}` is a symbolic link{to}; an out holds regular files and directories only\n  help: copy the file into the out (`cp -L`), or write its path into a file")]
+    #[error("out `{rel}` is a symbolic link{to}; an out holds regular files and directories only")]
     Link { rel: String, to: String },
     #[error(
         "out `{rel}` is not a regular file (a FIFO, socket or device); an out holds regular files and directories only"
@@ -90,8 +90,22 @@ pub enum PublishError {
     Place(io::Error),
     #[error("publishing panicked: {0}")]
     Panicked(String),
-    #[error("out `{out}` would replace `{rel}`, which hangar did not make\n  help: move `{rel}` away (or name another out) and run again; hangar replaces only what it wrote")]
+    #[error("out `{out}` would replace `{rel}`, which hangar did not make")]
     NotOurs { out: String, rel: String },
+}
+
+impl hangar_util::hint::Hint for PublishError {
+    fn hint(&self) -> Option<String> {
+        match self {
+            PublishError::Link { .. } => {
+                Some("copy the file into the out (`cp -L`), or write its path into a file".into())
+            }
+            PublishError::NotOurs { rel, .. } => Some(format!(
+                "move `{rel}` away (or name another out) and run again; hangar replaces only what it wrote"
+            )),
+            _ => None,
+        }
+    }
 }
 
 fn link_error(rel: &str, abs: &Path) -> PublishError {

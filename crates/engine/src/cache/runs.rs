@@ -62,6 +62,9 @@ pub struct Failure {
     pub message: String,
     /// Its stderr log, when it has one.
     pub log: Option<String>,
+    /// What to do about it, when something can be said.
+    #[serde(default, skip_serializing_if = "Option::is_none")]
+    pub hint: Option<String>,
 }
 
 /// A job a dry run would run, and why.
@@ -265,7 +268,13 @@ mod tests {
             jobs: c.clone(),
             stages: [("b".to_string(), c.clone()), ("a".to_string(), Counts::default())].into_iter().collect(),
             wall_s: 2.5,
-            failures: vec![Failure { job: "a".into(), stage: "a".into(), message: "boom".into(), log: None }],
+            failures: vec![Failure {
+                job: "a".into(),
+                stage: "a".into(),
+                message: "boom".into(),
+                log: None,
+                hint: None,
+            }],
             metrics: Some([("m.json".to_string(), serde_json::Map::new())].into_iter().collect()),
             would_run: None,
             name: None,

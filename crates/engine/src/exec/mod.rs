@@ -3,10 +3,10 @@
 //! kinds, resource slots, progress display, and the scheduler that drives it all.
 
 pub mod builtin;
-pub mod envs;
+pub(crate) mod envs;
 pub mod local;
 pub mod progress;
-pub mod resources;
+pub(crate) mod resources;
 pub mod scheduler;
 pub mod slurm;
 

@@ -176,8 +176,14 @@ impl std::fmt::Display for DagFormat {
 
 /// A name that is no [`DagFormat`].
 #[derive(Debug, Clone, PartialEq, Eq, thiserror::Error)]
-#[error("unknown graph format `{0}`\n  help: one of dot, mermaid, text")]
+#[error("unknown graph format `{0}`")]
 pub struct UnknownDagFormat(pub String);
+
+impl hangar_util::hint::Hint for UnknownDagFormat {
+    fn hint(&self) -> Option<String> {
+        Some("one of dot, mermaid, text".into())
+    }
+}
 
 impl std::str::FromStr for DagFormat {
     type Err = UnknownDagFormat;
@@ -237,6 +243,7 @@ mod tests {
             assert_eq!(f.to_string(), f.name());
         }
         let e = "Dot".parse::<DagFormat>().unwrap_err();
-        assert!(e.to_string().contains("one of dot, mermaid, text"), "{e}");
+        assert_eq!(e.to_string(), "unknown graph format `Dot`");
+        assert_eq!(hangar_util::hint::Hint::hint(&e).as_deref(), Some("one of dot, mermaid, text"));
     }
 }

@@ -28,11 +28,13 @@ impl PipelineError {
         }
         s.push_str(": ");
         s.push_str(&self.message);
-        if let Some(h) = &self.help {
-            s.push_str("\n  help: ");
-            s.push_str(h);
-        }
         s
+    }
+}
+
+impl hangar_util::hint::Hint for PipelineError {
+    fn hint(&self) -> Option<String> {
+        self.help.clone()
     }
 }
 

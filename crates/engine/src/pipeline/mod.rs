@@ -9,7 +9,7 @@ pub mod error;
 pub mod overrides;
 pub use hangar_util::locate;
 mod outs_check;
-pub mod schema;
+pub(crate) mod schema;
 mod shell_lex;
 mod stage_check;
 use stage_check::{stage, StageCtx};
@@ -252,7 +252,7 @@ pub fn parse_with(
                 pos: ctx.locator.find(&field),
                 field,
                 message: e.to_string(),
-                help: e.help(),
+                help: hangar_util::hint::Hint::hint(&e),
             }
         })?;
     }

@@ -30,9 +30,8 @@ pub enum OverrideError {
     File { file: String, message: String },
 }
 
-impl OverrideError {
-    /// What to do about it.
-    pub fn help(&self) -> Option<String> {
+impl hangar_util::hint::Hint for OverrideError {
+    fn hint(&self) -> Option<String> {
         match self {
             OverrideError::Unknown { suggestion: Some(s), .. } => Some(format!("did you mean `{s}`?")),
             OverrideError::Unknown { .. } => Some("`hangar run --set` sets params the pipeline file defines".into()),
@@ -170,7 +169,7 @@ mod tests {
         let mut p = params();
         let e = apply(&mut p, &parse_set("train.epoch=40").unwrap()).unwrap_err();
         assert_eq!(e.to_string(), "--set: `params` has no `train.epoch`");
-        assert_eq!(e.help().as_deref(), Some("did you mean `train.epochs`?"));
+        assert_eq!(hangar_util::hint::Hint::hint(&e).as_deref(), Some("did you mean `train.epochs`?"));
         let e = apply(&mut p, &parse_set("train.epochs=many").unwrap()).unwrap_err();
         assert_eq!(e.to_string(), "--set: `params.train.epochs` is a number in the file; `many` is not");
         let e = apply(&mut p, &parse_set("train=1").unwrap()).unwrap_err();

@@ -12,7 +12,9 @@ use serde_yaml::Value;
 pub struct RawPipeline {
     #[serde(default)]
     pub name: Option<String>,
+    /// For the file's reader; accepted and not used (a stage's description is).
     #[serde(default)]
+    #[allow(dead_code)]
     pub description: Option<String>,
     /// A tree of values that stages read as `${params.a.b}`.
     #[serde(default)]

@@ -73,11 +73,19 @@ struct FileRemote {
 
 /// A config file that cannot be used: its path, the place and what is wrong.
 #[derive(Debug, thiserror::Error)]
-#[error("{file}{at}: {message}\n  help: a remote config reads `remote: {{ url: s3://bucket/prefix, mode: read }}` (mode: read, write or off)")]
+#[error("{file}{at}: {message}")]
 pub struct ConfigFileError {
     pub file: String,
     pub at: String,
     pub message: String,
+}
+
+impl hangar_util::hint::Hint for ConfigFileError {
+    fn hint(&self) -> Option<String> {
+        Some(
+            "a remote config reads `remote: { url: s3://bucket/prefix, mode: read }` (mode: read, write or off)".into(),
+        )
+    }
 }
 
 /// The workspace's config file.
@@ -296,8 +304,9 @@ mod tests {
 
     #[test]
     fn urls_are_checked() {
-        let e = build_store("ftp://x").err().unwrap().to_string();
-        assert!(e.contains("unsupported scheme") && e.contains("s3://"), "{e}");
+        let e = build_store("ftp://x").err().unwrap();
+        let hint = hangar_util::hint::Hint::hint(&e).unwrap_or_default();
+        assert!(e.to_string().contains("unsupported scheme") && hint.contains("s3://"), "{e} / {hint}");
         let e = build_store("file://relative/x").err().unwrap().to_string();
         assert!(e.contains("absolute"), "{e}");
     }

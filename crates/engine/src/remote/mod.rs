@@ -38,14 +38,26 @@ pub const BREAKER: u32 = 3;
 
 #[derive(Debug, thiserror::Error)]
 pub enum RemoteError {
-    #[error("remote `{url}`: {message}\n  help: {help}")]
+    #[error("remote `{url}`: {message}")]
     Config { url: String, message: String, help: String },
-    #[error("remote `{url}` refused the credentials: {message}\n  help: check AWS_ACCESS_KEY_ID / AWS_SECRET_ACCESS_KEY (or AWS_PROFILE) for this remote")]
+    #[error("remote `{url}` refused the credentials: {message}")]
     Auth { url: String, message: String },
     #[error("remote `{url}` cannot be reached: {message}")]
     Unreachable { url: String, message: String },
     #[error("remote `{url}`: {message}")]
     Other { url: String, message: String },
+}
+
+impl hangar_util::hint::Hint for RemoteError {
+    fn hint(&self) -> Option<String> {
+        match self {
+            RemoteError::Config { help, .. } => Some(help.clone()),
+            RemoteError::Auth { .. } => {
+                Some("check AWS_ACCESS_KEY_ID / AWS_SECRET_ACCESS_KEY (or AWS_PROFILE) for this remote".into())
+            }
+            _ => None,
+        }
+    }
 }
 
 impl RemoteError {

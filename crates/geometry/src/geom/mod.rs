@@ -26,11 +26,10 @@ pub enum GeomError {
     UnknownFormat { file: String },
 }
 
-impl GeomError {
-    /// What the user can do about it, where there is something to say.
-    pub fn help(&self) -> Option<&'static str> {
+impl hangar_util::hint::Hint for GeomError {
+    fn hint(&self) -> Option<String> {
         match self {
-            GeomError::UnknownFormat { .. } => Some("export the model from OpenVSP as .vsp3, or write it in Hangar's YAML format (examples/aircraft/ has four to copy)"),
+            GeomError::UnknownFormat { .. } => Some("export the model from OpenVSP as .vsp3, or write it in Hangar's YAML format (examples/aircraft/ has four to copy)".into()),
             _ => None,
         }
     }

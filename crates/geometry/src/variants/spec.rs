@@ -35,9 +35,9 @@ pub enum SpecError {
     NoEntry { name: String, known: Vec<String>, suggestion: Option<String> },
 }
 
-impl SpecError {
-    /// What to write instead, where a name is close to one the spec or its format knows.
-    pub fn help(&self) -> Option<String> {
+/// What to write instead, where a name is close to one the spec or its format knows.
+impl hangar_util::hint::Hint for SpecError {
+    fn hint(&self) -> Option<String> {
         match self {
             SpecError::NoEntry { suggestion, .. } => suggestion.as_ref().map(|s| format!("did you mean `{s}`?")),
             SpecError::Yaml { error, .. } => error.suggestion().map(|s| format!("did you mean `{s}`?")),
@@ -184,10 +184,10 @@ mod tests {
             "the variant spec has no entry for `airlinr.vsp3` (did you mean `airliner.vsp3`?); \
              it lists: airliner.vsp3, glider.vsp3"
         );
-        assert_eq!(e.help().as_deref(), Some("did you mean `airliner.vsp3`?"));
+        assert_eq!(hangar_util::hint::Hint::hint(&e).as_deref(), Some("did you mean `airliner.vsp3`?"));
         let e = for_aircraft(&entries, Path::new("zzz.obj")).unwrap_err();
         assert_eq!(e.to_string(), "the variant spec has no entry for `zzz.obj`; it lists: airliner.vsp3, glider.vsp3");
-        assert_eq!(e.help(), None);
+        assert_eq!(hangar_util::hint::Hint::hint(&e), None);
         assert_eq!(for_aircraft(&entries, Path::new("x/glider.yaml")).unwrap().model, "glider.vsp3");
     }
 

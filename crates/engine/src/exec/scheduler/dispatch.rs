@@ -12,6 +12,7 @@ use crate::exec::envs::{self, EnvManager};
 use crate::exec::{Attempt, Executor, JobAction, JobSpec, Outcome, PythonEnvRef};
 use crate::pipeline::template::{Mode, TemplateError};
 use crate::pipeline::{Action, Pipeline};
+use hangar_util::hint::Hint;
 use std::path::{Path, PathBuf};
 use std::sync::Arc;
 use std::sync::OnceLock;
@@ -133,6 +134,9 @@ pub struct Finished {
     pub attempt: Attempt,
     /// The record of a published job (already in the journal).
     pub published: Option<Result<JobRecord, PublishError>>,
+    /// What to do about a failure found here rather than by the executor (an input that
+    /// moved).
+    pub hint: Option<String>,
     pub started_ms: u64,
     pub ended_ms: u64,
 }
@@ -192,7 +196,8 @@ impl Dispatch {
                 spec.env.push(("VIRTUAL_ENV".into(), dir.display().to_string()));
             }),
         };
-        let mut attempt = match guard.as_ref().map_err(Clone::clone).and_then(|_| {
+        let mut hint = guard.as_ref().err().and_then(Hint::hint);
+        let mut attempt = match guard.as_ref().map_err(ToString::to_string).and_then(|_| {
             env_ready
                 .map_err(|e| format!("cannot set up the job's Python environment: {e}"))
                 .and_then(|_| prepare_staging(&spec).map_err(|e| format!("cannot prepare the staging directory: {e}")))
@@ -205,8 +210,9 @@ impl Dispatch {
             },
         };
         if let (Outcome::Success, Ok(guard)) = (&attempt.outcome, &guard) {
-            if let Err(message) = guard.after() {
-                attempt.outcome = Outcome::Failed { exit_code: None, message };
+            if let Err(e) = guard.after() {
+                hint = e.hint();
+                attempt.outcome = Outcome::Failed { exit_code: None, message: e.to_string() };
             }
         }
         let published = if attempt.outcome == Outcome::Success {
@@ -241,6 +247,6 @@ impl Dispatch {
         };
         let staging = spec.staging.clone();
         let _ = tokio::task::spawn_blocking(move || std::fs::remove_dir_all(staging)).await;
-        Finished { job, attempt, published, started_ms, ended_ms: now_ms() }
+        Finished { job, attempt, published, hint, started_ms, ended_ms: now_ms() }
     }
 }

@@ -38,6 +38,21 @@ impl Identity {
     }
 }
 
+/// An input that moved: the attempt fails with this.
+#[derive(Debug, Clone, PartialEq, Eq, thiserror::Error)]
+pub enum InputChanged {
+    #[error("input `{0}` changed after the job's key was computed; the job did not run")]
+    BeforeStart(String),
+    #[error("input `{0}` changed while the job ran; its result is not kept (it may come from either content)")]
+    WhileRunning(String),
+}
+
+impl hangar_util::hint::Hint for InputChanged {
+    fn hint(&self) -> Option<String> {
+        Some("run again once the file stays still".into())
+    }
+}
+
 /// One job's input files, their key hashes and their identities at the attempt's start.
 pub struct InputGuard {
     files: Vec<(String, PathBuf, Option<Identity>)>,
@@ -64,7 +79,7 @@ impl InputGuard {
         inputs: Vec<(String, Hash)>,
         fp: &Fingerprinter,
         part_of: &dyn Fn(&str, &Path) -> Option<Vec<u8>>,
-    ) -> Result<InputGuard, String> {
+    ) -> Result<InputGuard, InputChanged> {
         let mut files = Vec::with_capacity(inputs.len());
         for (rel, h) in inputs {
             let abs = crate::near::path(ws, &rel).into_owned();
@@ -74,9 +89,7 @@ impl InputGuard {
                 None => fp.file(&rel, &abs).ok(),
             };
             if now != Some(h) {
-                return Err(format!(
-                    "input `{rel}` changed after the job's key was computed; the job did not run\n  help: run again once the file stays still"
-                ));
+                return Err(InputChanged::BeforeStart(rel));
             }
             files.push((rel, abs, id));
         }
@@ -85,12 +98,10 @@ impl InputGuard {
 
     /// After the attempt: an error naming the first input whose identity moved while the
     /// job ran (any write changes its ctime).
-    pub fn after(&self) -> Result<(), String> {
+    pub fn after(&self) -> Result<(), InputChanged> {
         for (rel, abs, id) in &self.files {
             if Identity::of(abs) != *id {
-                return Err(format!(
-                    "input `{rel}` changed while the job ran; its result is not kept (it may come from either content)\n  help: run again once the file stays still"
-                ));
+                return Err(InputChanged::WhileRunning(rel.clone()));
             }
         }
         Ok(())

@@ -15,8 +15,8 @@ mod error;
 mod finish;
 mod input_guard;
 mod inputs;
-pub mod keys;
-pub mod outcome;
+pub(crate) mod keys;
+pub(crate) mod outcome;
 mod plan;
 mod probe;
 mod status;
@@ -44,6 +44,7 @@ use crate::pipeline::{Pipeline, Resources};
 use crate::remote::transfer::RemoteRecord;
 use crate::remote::Remote;
 use dispatch::{Dispatch, Finished, Places, PythonEnvs};
+use hangar_util::hint::Hint;
 use inputs::KeyInputs;
 use plan::{JobId, Node, Plan, Spawned, StageId, Status};
 use probe::{Keyed, Probe, Prober, Read};
@@ -386,7 +387,7 @@ impl<'a> Scheduler<'a> {
         }
         let Keyed { gathered, key, fresh } = match probe.read {
             Read::Keyed(k) => *k,
-            Read::Failed(e) => return self.fail(j, e.to_string(), None),
+            Read::Failed(e) => return self.fail(j, e.to_string(), None, None),
             // The plan said so when probed, and an upstream does not change back.
             Read::NotNeeded => return self.skip(j, "an upstream job did not complete".into()),
         };
@@ -478,9 +479,9 @@ impl<'a> Scheduler<'a> {
                     n.status = Status::Queued;
                     self.queue.push_back(j);
                 }
-                Err(m) => self.fail(j, format!("job `{}` {m}", self.plan.node(j).id), None),
+                Err(m) => self.fail(j, format!("job `{}` {m}", self.plan.node(j).id), None, None),
             },
-            Err(e) => self.fail(j, e.to_string(), None),
+            Err(e) => self.fail(j, e.to_string(), None, None),
         }
     }
 
@@ -550,7 +551,7 @@ impl<'a> Scheduler<'a> {
         self.pool.give(self.plan.node(j).resources);
         let secs = (f.ended_ms.saturating_sub(f.started_ms)) as f64 / 1000.0;
         let spec = *self.plan.node(j).spec.clone().expect("running job has a spec");
-        let failure = match (&f.attempt.outcome, f.published) {
+        let (failure, hint) = match (&f.attempt.outcome, f.published) {
             (Outcome::Success, Some(Ok(rec))) => {
                 let n = self.plan.node_mut(j);
                 n.outputs = Arc::new(rec.outputs.clone());
@@ -566,13 +567,13 @@ impl<'a> Scheduler<'a> {
                 self.finish_job(j, Status::Done, JobResult::Ran, reasons, f.attempt.executor_id, secs);
                 return;
             }
-            (Outcome::Success, Some(Err(e))) => e.to_string(),
-            (Outcome::Success, None) => "the job was not published".into(),
-            (Outcome::Failed { message, .. }, _) => message.clone(),
+            (Outcome::Success, Some(Err(e))) => (e.to_string(), e.hint()),
+            (Outcome::Success, None) => ("the job was not published".into(), None),
+            (Outcome::Failed { message, .. }, _) => (message.clone(), f.hint),
             (Outcome::TimedOut, _) => {
-                format!("timed out after {:?} (its process group was killed)", spec.timeout.unwrap_or_default())
+                (format!("timed out after {:?} (its process group was killed)", spec.timeout.unwrap_or_default()), None)
             }
-            (Outcome::Cancelled, _) => "cancelled".into(),
+            (Outcome::Cancelled, _) => ("cancelled".into(), None),
         };
         let retries = self.p.stages[self.plan.stage_of(j).0].retries;
         let attempts = self.plan.node(j).attempts;
@@ -585,19 +586,21 @@ impl<'a> Scheduler<'a> {
         }
         let tail = stderr_tail(&spec.log_err);
         let msg = if tail.is_empty() { failure } else { format!("{failure}\n{tail}") };
-        self.fail(j, msg, Some(spec.log_err.to_string_lossy().into_owned()));
+        self.fail(j, msg, hint, Some(spec.log_err.to_string_lossy().into_owned()));
         let r = self.reports[j.0].as_mut().expect("just reported");
         r.wall_s = secs;
         r.executor_id = f.attempt.executor_id;
     }
 
-    fn fail(&mut self, j: JobId, message: String, log_err: Option<String>) {
+    /// Fails `j` with `message` (and what to do about it, when something can be said).
+    fn fail(&mut self, j: JobId, message: String, hint: Option<String>, log_err: Option<String>) {
         if !self.opts.keep_going && !self.stopping {
             self.stopping = true;
         }
         self.finish_job(j, Status::Failed, JobResult::Failed, vec![message], None, 0.0);
         if let Some(r) = self.reports[j.0].as_mut() {
             r.log_err = log_err;
+            r.hint = hint;
         }
     }
 
@@ -630,6 +633,7 @@ impl<'a> Scheduler<'a> {
             executor_id,
             outputs: n.outputs.clone(),
             command: None,
+            hint: None,
         });
         for child in self.plan.settle(j, status) {
             self.spawn_children(child, j);
@@ -644,7 +648,7 @@ impl<'a> Scheduler<'a> {
         for s in spawned {
             match s {
                 Spawned::Wired => {}
-                Spawned::Failed(k, msg) => self.fail(k, msg, None),
+                Spawned::Failed(k, msg, hint) => self.fail(k, msg, hint, None),
                 Spawned::Unnamed(e) => {
                     // The job cannot even be named (e.g. an out outside the workspace).
                     self.progress.message(&format!("hangar: {e}"));

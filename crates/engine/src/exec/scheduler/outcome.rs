@@ -82,6 +82,9 @@ pub struct JobReport {
     /// Dry run: what the job would run (`dispatch::command_preview`).
     #[serde(skip_serializing_if = "Option::is_none")]
     pub command: Option<String>,
+    /// A failed job: what to do about it, when something can be said.
+    #[serde(skip_serializing_if = "Option::is_none")]
+    pub hint: Option<String>,
 }
 
 /// Why a run stopped on its index: what failed, and whether the disk was full (an

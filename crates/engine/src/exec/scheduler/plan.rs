@@ -146,8 +146,8 @@ pub struct StageState {
 pub enum Spawned {
     /// Created and wired.
     Wired,
-    /// Created but cannot run: the coordinator fails it with this message.
-    Failed(JobId, String),
+    /// Created but cannot run: the coordinator fails it with this message and hint.
+    Failed(JobId, String, Option<String>),
     /// Could not even be named (an out outside the workspace).
     Unnamed(PipelineError),
 }
@@ -547,14 +547,14 @@ impl<'a> Plan<'a> {
                                     "`{}` reads a file that stage `{}` writes later",
                                     self.nodes[k.0].id, self.p.stages[up].name
                                 );
-                                Spawned::Failed(k, msg)
+                                Spawned::Failed(k, msg, None)
                             }
                             None => {
                                 self.wire(k);
                                 Spawned::Wired
                             }
                         },
-                        Err(e) => Spawned::Failed(k, e.to_string()),
+                        Err(e) => Spawned::Failed(k, e.to_string(), hangar_util::hint::Hint::hint(&e)),
                     },
                     Err(e) => {
                         self.stages[child.0].poisoned = true;

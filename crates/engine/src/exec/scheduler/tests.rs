@@ -214,6 +214,7 @@ fn the_reports_are_gathered_in_the_vector_that_held_them() {
         executor_id: None,
         outputs: Arc::default(),
         command: None,
+        hint: None,
     };
     let held = vec![Some(report("a")), None, Some(report("b")), None];
     let at = held.as_ptr() as usize;
