@@ -1,11 +1,13 @@
 //! Hangar: a dataflow workflow orchestrator for expert-guided CFD meshing of aircraft.
 //!
-//! This crate is the binary's library: the command line (`cli`) and the static report
+//! This crate is the binary's library: the operations the commands perform (`ops`), the
+//! command line that parses, calls them and renders (`cli`), and the static report
 //! (`report`). The layers below are crates of the workspace (see ARCHITECTURE.md); they
 //! are re-exported under their old module names so tests, benches and examples reach
 //! every layer through one `hangar::` path.
 
 pub mod cli;
+pub mod ops;
 pub mod report;
 
 pub use hangar_cad::{cad, conformal, rules};

@@ -3,11 +3,11 @@
 
 use super::args::{Cli, RemoteArgs};
 use super::error::{io_err, CliError};
-use hangar_engine::cache::objects::LinkMode;
+use crate::ops::Workspace;
 use hangar_engine::cache::Cache;
 use hangar_engine::pipeline::overrides::Override;
 use hangar_engine::pipeline::{self, Pipeline};
-use hangar_engine::remote::{self, Remote, RemoteConfig, RemoteMode};
+use hangar_engine::remote::{Remote, RemoteConfig};
 use std::path::{Path, PathBuf};
 use std::sync::Arc;
 
@@ -22,17 +22,19 @@ pub fn find_workspace(start: &Path) -> Option<PathBuf> {
     start.ancestors().find(|d| WORKSPACE_MARKERS.iter().any(|m| d.join(m).exists())).map(Path::to_path_buf)
 }
 
-/// The global flags, resolved.
+/// The global flags, resolved: the operations' [`Workspace`] (reached through `Deref`:
+/// `env.workspace`, `env.cache_dir`) and how to print.
 pub struct Env {
-    /// Absolute: jobs run with the workspace as their current directory, so a relative
-    /// path would point somewhere else inside them.
-    pub workspace: PathBuf,
-    pub cache_dir: PathBuf,
+    pub ws: Workspace,
     pub json: bool,
-    pub link: LinkMode,
-    /// `--remote` / `HANGAR_REMOTE` and `--remote-mode`, before the config files.
-    pub remote_url: Option<String>,
-    pub remote_mode: Option<RemoteMode>,
+}
+
+impl std::ops::Deref for Env {
+    type Target = Workspace;
+
+    fn deref(&self) -> &Workspace {
+        &self.ws
+    }
 }
 
 impl Env {
@@ -50,7 +52,8 @@ impl Env {
         let cwd = std::fs::canonicalize(&cwd).unwrap_or(cwd);
         let workspace = find_workspace(&cwd).unwrap_or_else(|| cwd.clone());
         let cache_dir = cli.cache_dir.as_ref().map(|c| cwd.join(c)).unwrap_or_else(|| workspace.join("cache"));
-        Ok(Env { workspace, cache_dir, json: cli.json, link: cli.link, remote_url: None, remote_mode: None })
+        let ws = Workspace { workspace, cache_dir, link: cli.link, remote_url: None, remote_mode: None };
+        Ok(Env { ws, json: cli.json })
     }
 
     /// Opens the cache with this invocation's link mode, saying what it recovered from a
@@ -89,27 +92,13 @@ impl Env {
 
     /// This command's `--remote`/`--remote-mode` (and their variables).
     pub fn with_remote(mut self, r: &RemoteArgs) -> Env {
-        self.remote_url = r.remote.clone().filter(|u| !u.is_empty());
-        self.remote_mode = r.remote_mode;
+        self.ws.remote_url = r.remote.clone().filter(|u| !u.is_empty());
+        self.ws.remote_mode = r.remote_mode;
         self
-    }
-
-    /// The remote `url` names, else the config files' (see `remote::config::resolve`).
-    fn remote_config(&self, url: Option<&str>) -> Result<Option<RemoteConfig>, CliError> {
-        remote::config::resolve(url, self.remote_mode, &self.workspace).map_err(|e| CliError::from_hinted("config", &e))
     }
 
     fn open_remote(cfg: &RemoteConfig) -> Result<Arc<Remote>, CliError> {
         Ok(Arc::new(Remote::open(cfg).map_err(|e| CliError::from_hinted("remote", &e))?))
-    }
-
-    /// The remote cache configured for this workspace (`None` without one, or with mode
-    /// `off`). Opening sends nothing; a bad URL or config file is an error here.
-    pub fn remote(&self) -> Result<Option<Arc<Remote>>, CliError> {
-        match self.remote_config(self.remote_url.as_deref())? {
-            Some(c) if c.mode != RemoteMode::Off => Ok(Some(Env::open_remote(&c)?)),
-            _ => Ok(None),
-        }
     }
 
     /// The remote, required (`push`, `pull`, `gc --remote`: explicit, so whatever the
@@ -117,7 +106,7 @@ impl Env {
     /// other commands' `--remote` does.
     pub fn require_remote(&self) -> Result<Arc<Remote>, CliError> {
         let url = self.remote_url.clone().or_else(|| std::env::var("HANGAR_REMOTE").ok().filter(|u| !u.is_empty()));
-        let Some(cfg) = self.remote_config(url.as_deref())? else {
+        let Some(cfg) = self.ws.remote_config(url.as_deref())? else {
             return Err(CliError::usage("no remote cache is configured").with_hint(
                 "pass --remote s3://bucket/prefix (or file:///folder), set HANGAR_REMOTE, or write `remote: { url: ... }` into .hangar.yaml",
             ));

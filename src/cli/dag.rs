@@ -3,7 +3,7 @@
 
 use super::context::Env;
 use super::error::CliError;
-use super::plan;
+use crate::ops::plan;
 use hangar_engine::pipeline::dag::DagFormat;
 use std::path::Path;
 

@@ -80,6 +80,22 @@ impl From<hangar_engine::cache::CacheError> for CliError {
     }
 }
 
+impl From<crate::ops::OpsError> for CliError {
+    fn from(e: crate::ops::OpsError) -> Self {
+        use crate::ops::OpsError;
+        match e {
+            OpsError::Pipeline(e) => e.into(),
+            OpsError::Cache(e) => e.into(),
+            OpsError::Config(e) => CliError::from_hinted("config", &e),
+            OpsError::Remote(e) => CliError::from_hinted("remote", &e),
+            e @ OpsError::Slurm(_) => CliError::from_hinted("slurm", &e),
+            e @ OpsError::Index { .. } => CliError::from_hinted("cache_index", &e),
+            e @ OpsError::Usage { .. } => CliError::from_hinted("usage", &e),
+            e @ OpsError::Io { .. } => CliError::from_hinted("io", &e),
+        }
+    }
+}
+
 /// An I/O failure while doing `context` (exit 2).
 pub fn io_err(context: &str) -> impl Fn(std::io::Error) -> CliError + '_ {
     move |e| CliError::new("io", format!("{context}: {e}"))

@@ -5,8 +5,8 @@
 
 use super::context::Env;
 use super::error::CliError;
-use super::plan;
 use super::recorded;
+use crate::ops::plan;
 use crate::report::ComparedRun;
 use crate::report::{self, JobFiles, ReportError};
 use hangar_engine::cache::runs::RunRecord;

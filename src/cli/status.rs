@@ -4,7 +4,7 @@
 
 use super::context::Env;
 use super::error::CliError;
-use super::plan;
+use crate::ops::plan;
 use hangar_engine::cache::submissions::Ledger;
 use hangar_engine::exec::scheduler::{JobResult, RunOutcome};
 use hangar_engine::exec::slurm;

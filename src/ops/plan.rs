@@ -1,9 +1,8 @@
-//! Driving the engine's scheduler for the commands: a run or a dry plan ([`schedule`]),
-//! the planned stage graph that `hangar dag` prints and the report draws, and the part of
-//! a pipeline that `--only` selects.
+//! Driving the engine's scheduler: a run or a dry plan ([`schedule`]) on the local or the
+//! Slurm executor, the planned stage graph that `hangar dag` prints and the report draws,
+//! and the part of a pipeline that `--only` selects.
 
-use super::context::Env;
-use super::error::{io_err, CliError};
+use super::{OpsError, Workspace};
 use hangar_engine::cache::submissions::Ledger;
 use hangar_engine::cache::Cache;
 use hangar_engine::exec::local::LocalExecutor;
@@ -27,45 +26,49 @@ pub fn dry_options(gpus: u32) -> Options {
     }
 }
 
-fn runtime() -> Result<tokio::runtime::Runtime, CliError> {
+fn runtime() -> Result<tokio::runtime::Runtime, OpsError> {
     tokio::runtime::Builder::new_multi_thread()
         .worker_threads(2)
         .enable_all()
         .build()
-        .map_err(io_err("cannot start the async runtime"))
+        .map_err(|source| OpsError::Io { context: "cannot start the async runtime".into(), source })
 }
 
-/// Opens the cache while `p`'s jobs are expanded and its run memo read (see
+/// Opens the cache with `open` while `p`'s jobs are expanded and its run memo read (see
 /// [`Scheduler::prepare`]); a cache error comes first, as it would opened alone.
-pub fn open_and_prepare<'p>(env: &Env, p: &'p Pipeline) -> Result<(Cache, Prepared<'p>), CliError> {
+pub fn open_and_prepare<'p, E: From<OpsError> + Send>(
+    ws: &Workspace,
+    p: &'p Pipeline,
+    open: impl FnOnce() -> Result<Cache, E> + Send,
+) -> Result<(Cache, Prepared<'p>), E> {
     let (cache, prepared) = std::thread::scope(|s| {
-        let opening = s.spawn(|| env.open_cache_deferred());
-        let prepared = Scheduler::prepare(p, &env.workspace, &env.cache_dir);
+        let opening = s.spawn(open);
+        let prepared = Scheduler::prepare(p, &ws.workspace, &ws.cache_dir);
         (opening.join().unwrap_or_else(|e| std::panic::resume_unwind(e)), prepared)
     });
-    Ok((cache?, prepared?))
+    Ok((cache?, prepared.map_err(OpsError::from)?))
 }
 
 /// Runs (or, dry, plans) `p` on the local executor, or on Slurm when `slurm` is given;
 /// `prepared` when [`open_and_prepare`] made it, else it is made here.
 pub fn schedule<'p>(
-    env: &Env,
+    ws: &Workspace,
     p: &'p Pipeline,
     cache: &Cache,
     prepared: Option<Prepared<'p>>,
     opts: Options,
     slurm: Option<&SlurmConfig>,
-) -> Result<RunOutcome, CliError> {
+) -> Result<RunOutcome, OpsError> {
     let prepared = match prepared {
         Some(prepared) => prepared,
-        None => Scheduler::prepare(p, &env.workspace, &env.cache_dir)?,
+        None => Scheduler::prepare(p, &ws.workspace, &ws.cache_dir)?,
     };
     let registry = hangar_stages::shared_registry();
     let mut cluster = None;
     let executor: Arc<dyn hangar_engine::exec::Executor> = match slurm {
         Some(cfg) if !opts.dry_run => {
             let mut cfg = cfg.clone();
-            hangar_engine::exec::slurm::preflight(&mut cfg).map_err(|e| CliError::new("slurm", e.to_string()))?;
+            hangar_engine::exec::slurm::preflight(&mut cfg).map_err(|e| OpsError::Slurm(e.to_string()))?;
             let e = Arc::new(SlurmExecutor::new(cfg, Ledger::new(&cache.dir)));
             cluster = Some(e.clone());
             e
@@ -73,10 +76,10 @@ pub fn schedule<'p>(
         _ => Arc::new(LocalExecutor::new(registry.clone()).with_processes(cache.processes.clone())),
     };
     let rt = runtime()?;
-    let remote = env.remote()?;
+    let remote = ws.remote()?;
     let sched = Scheduler::new(p, cache, prepared, opts, registry, executor)?
         .with_remote(remote)
-        .with_recorded_outputs(hangar_engine::lockfile::recorded_outputs(&env.workspace));
+        .with_recorded_outputs(hangar_engine::lockfile::recorded_outputs(&ws.workspace));
     let mut out = rt.block_on(sched.run())?;
     // A built-in abandoned after a cancel or a timeout still runs on its thread; the run
     // is over, so its end is not waited for (dropping the runtime would).
@@ -89,41 +92,44 @@ pub fn schedule<'p>(
         let help = if failure.disk_full {
             format!(
                 "free space on the disk holding {}, then run again: the jobs that finished are kept in its journal",
-                env.cache_dir.display()
+                ws.cache_dir.display()
             )
         } else {
             format!(
                 "run the command again (what an interrupted write left in {} is removed at open, every intact entry kept); `hangar verify --repair` re-checks the object store",
-                env.cache_dir.join("index").display()
+                ws.cache_dir.join("index").display()
             )
         };
-        return Err(CliError::new("cache_index", failure.message).with_hint(help));
+        return Err(OpsError::Index { message: failure.message, hint: help });
     }
     Ok(out)
 }
 
 /// The stage graph with the edges that path deps on produced files add (planned dry:
 /// nothing runs or is restored), as `hangar dag` prints it.
-pub fn planned_graph(env: &Env, p: &Pipeline, cache: &Cache) -> Result<StageGraph, CliError> {
+pub fn planned_graph(ws: &Workspace, p: &Pipeline, cache: &Cache) -> Result<StageGraph, OpsError> {
     let registry = hangar_stages::shared_registry();
     let executor = Arc::new(LocalExecutor::new(registry.clone()));
-    let prepared = Scheduler::prepare(p, &env.workspace, &env.cache_dir)?;
+    let prepared = Scheduler::prepare(p, &ws.workspace, &ws.cache_dir)?;
     Ok(Scheduler::new(p, cache, prepared, dry_options(0), registry, executor)?.planned_graph())
 }
 
 /// The part of `p` that `--only STAGE...` runs: those stages and all they depend on,
 /// including dependencies through files another stage produces (as `hangar dag` sees them).
-pub fn upstream_of(env: &Env, p: &Pipeline, cache: &Cache, only: &[String]) -> Result<Pipeline, CliError> {
+pub fn upstream_of(ws: &Workspace, p: &Pipeline, cache: &Cache, only: &[String]) -> Result<Pipeline, OpsError> {
     for name in only {
         if p.stage(name).is_none() {
             let help = pipeline::error::did_you_mean(name, p.stages.iter().map(|s| s.name.as_str()));
-            return Err(CliError::usage(format!(
-                "--only names no stage `{name}`{}",
-                help.map(|h| format!(" (did you mean `{h}`?)")).unwrap_or_default()
-            )));
+            return Err(OpsError::Usage {
+                message: format!(
+                    "--only names no stage `{name}`{}",
+                    help.map(|h| format!(" (did you mean `{h}`?)")).unwrap_or_default()
+                ),
+                hint: Some("`hangar dag` lists the stages".into()),
+            });
         }
     }
-    let g = planned_graph(env, p, cache)?;
+    let g = planned_graph(ws, p, cache)?;
     let mut keep = vec![false; p.stages.len()];
     let mut todo: Vec<usize> = only.iter().filter_map(|n| p.stage(n)).map(|s| s.index).collect();
     while let Some(i) = todo.pop() {
