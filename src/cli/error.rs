@@ -88,6 +88,7 @@ impl From<crate::ops::OpsError> for CliError {
             OpsError::Cache(e) => e.into(),
             OpsError::Config(e) => CliError::from_hinted("config", &e),
             OpsError::Remote(e) => CliError::from_hinted("remote", &e),
+            e @ OpsError::RemoteStopped(_) => CliError::from_hinted("remote", &e),
             e @ OpsError::Slurm(_) => CliError::from_hinted("slurm", &e),
             e @ OpsError::Index { .. } => CliError::from_hinted("cache_index", &e),
             e @ OpsError::Usage { .. } => CliError::from_hinted("usage", &e),

@@ -8,10 +8,12 @@
 //!   Slurm executor; the planned stage graph; the part `--only` selects.
 //! - [`run`]: a whole run: scheduled, recorded, stored, `hangar.lock` updated.
 //! - [`cluster`]: a cluster run's accounting record.
+//! - [`transfer`]: `push` and `pull` of a `hangar.lock` entry's jobs, many at a time.
 
 pub mod cluster;
 pub mod plan;
 pub mod run;
+pub mod transfer;
 
 use hangar_engine::cache::objects::LinkMode;
 use hangar_engine::pipeline::error::PipelineError;
@@ -33,6 +35,9 @@ pub enum OpsError {
     Remote(#[from] remote::RemoteError),
     #[error("{0}")]
     Slurm(String),
+    /// The remote stopped answering part way (its first error, as it was classified).
+    #[error("{0}")]
+    RemoteStopped(String),
     /// The run stopped on its index (`hint`: what to do, which depends on why).
     #[error("{message}")]
     Index { message: String, hint: String },
@@ -51,6 +56,9 @@ impl Hint for OpsError {
             OpsError::Remote(e) => e.hint(),
             OpsError::Index { hint, .. } => Some(hint.clone()),
             OpsError::Usage { hint, .. } => hint.clone(),
+            OpsError::RemoteStopped(_) => {
+                Some("check the remote (network, credentials) and run the command again".into())
+            }
             OpsError::Slurm(_) | OpsError::Io { .. } => None,
         }
     }
