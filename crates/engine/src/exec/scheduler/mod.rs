@@ -10,12 +10,14 @@
 //! of those outputs, so a re-run that reproduces identical bytes does not ripple
 //! downstream (early cutoff).
 
+mod attempt;
 mod dispatch;
 mod error;
 mod finish;
 mod input_guard;
 mod inputs;
 pub(crate) mod keys;
+mod node;
 pub(crate) mod outcome;
 mod plan;
 mod probe;
@@ -30,7 +32,7 @@ pub use status::explain_change;
 use super::envs::EnvManager;
 use super::progress::{Progress, ProgressMode};
 use super::resources::Pool;
-use super::{Executor, Outcome};
+use super::Executor;
 use crate::cache::latest::CommitBatch;
 use crate::cache::memo::{MemoWriter, RunMemo};
 use crate::cache::publish::Publisher;
@@ -43,10 +45,9 @@ use crate::pipeline::error::PipelineError;
 use crate::pipeline::{Pipeline, Resources};
 use crate::remote::transfer::RemoteRecord;
 use crate::remote::Remote;
-use dispatch::{Dispatch, Finished, Places, PythonEnvs};
-use hangar_util::hint::Hint;
+use dispatch::{Finished, Places, PythonEnvs};
 use inputs::KeyInputs;
-use plan::{JobId, Node, Plan, Spawned, StageId, Status};
+use plan::{JobId, Node, Plan, Status};
 use probe::{Keyed, Probe, Prober, Read};
 use rustc_hash::FxHashMap;
 use status::Freshness;
@@ -502,162 +503,6 @@ impl<'a> Scheduler<'a> {
         self.batch.latest(k, entry);
     }
 
-    /// Starts queued jobs while their resources are free (in order: a big job at the
-    /// front is not overtaken forever by small ones).
-    fn launch(&mut self) {
-        while let Some(&j) = self.queue.front() {
-            if self.stopping {
-                self.queue.pop_front();
-                self.skip(j, "the run stopped before this job started".into());
-                continue;
-            }
-            if !self.pool.try_take(self.plan.node(j).resources) {
-                break;
-            }
-            self.queue.pop_front();
-            let latest = self.latest_of(j).and_then(|(k, e)| String::from_utf8(k).ok().map(|k| (k, e)));
-            let n = self.plan.node_mut(j);
-            n.status = Status::Running;
-            n.attempts += 1;
-            let dispatch = Dispatch {
-                job: j,
-                spec: *n.spec.clone().expect("queued job has a spec"),
-                key: n.key.clone().expect("a queued job has a key"),
-                latest,
-                previous: self.previous_outputs.remove(&j).unwrap_or_default(),
-                inputs: input_guard::inputs_of(&n.components),
-                outs: n.outs.clone(),
-                attempts: n.attempts,
-                run_id: self.run_id.clone(),
-                executor: self.executor.clone(),
-                publisher: self.publisher.clone(),
-                envs: self.envs.clone(),
-                registry: self.registry.clone(),
-            };
-            self.running += 1;
-            // On this thread, the one driving the run (the executor's once-per-run setup).
-            self.executor.prepare();
-            let tx = self.tx.clone();
-            tokio::spawn(async move {
-                let _ = tx.send(dispatch.run().await);
-            });
-        }
-    }
-
-    /// An attempt ended: the job is done, retried, or failed.
-    fn finished(&mut self, f: Finished) {
-        let j = f.job;
-        self.running -= 1;
-        self.pool.give(self.plan.node(j).resources);
-        let secs = (f.ended_ms.saturating_sub(f.started_ms)) as f64 / 1000.0;
-        let spec = *self.plan.node(j).spec.clone().expect("running job has a spec");
-        let (failure, hint) = match (&f.attempt.outcome, f.published) {
-            (Outcome::Success, Some(Ok(rec))) => {
-                let n = self.plan.node_mut(j);
-                n.outputs = Arc::new(rec.outputs.clone());
-                let key = n.key.clone().expect("a job that ran has a key");
-                if let Some(r) = self.remote.as_ref().filter(|r| r.writes()) {
-                    let entry = RemoteRecord::new(&key, rec.clone(), keys::stored(&n.components));
-                    r.push_later(&self.cache.objects, entry);
-                    self.batch.unpushed(key.clone());
-                }
-                self.batch.record(key, rec);
-                self.note_latest(j, None);
-                let reasons = if self.force[self.plan.stage_of(j).0] { vec!["forced".into()] } else { vec![] };
-                self.finish_job(j, Status::Done, JobResult::Ran, reasons, f.attempt.executor_id, secs);
-                return;
-            }
-            (Outcome::Success, Some(Err(e))) => (e.to_string(), e.hint()),
-            (Outcome::Success, None) => ("the job was not published".into(), None),
-            (Outcome::Failed { message, .. }, _) => (message.clone(), f.hint),
-            (Outcome::TimedOut, _) => {
-                (format!("timed out after {:?} (its process group was killed)", spec.timeout.unwrap_or_default()), None)
-            }
-            (Outcome::Cancelled, _) => ("cancelled".into(), None),
-        };
-        let retries = self.p.stages[self.plan.stage_of(j).0].retries;
-        let attempts = self.plan.node(j).attempts;
-        if !self.stopping && attempts <= retries {
-            let id = &self.plan.node(j).id;
-            self.progress.message(&format!("hangar: {id} failed ({failure}); retry {attempts} of {retries}"));
-            self.plan.node_mut(j).status = Status::Queued;
-            self.queue.push_front(j);
-            return;
-        }
-        let tail = stderr_tail(&spec.log_err);
-        let msg = if tail.is_empty() { failure } else { format!("{failure}\n{tail}") };
-        self.fail(j, msg, hint, Some(spec.log_err.to_string_lossy().into_owned()));
-        let r = self.reports[j.0].as_mut().expect("just reported");
-        r.wall_s = secs;
-        r.executor_id = f.attempt.executor_id;
-    }
-
-    /// Fails `j` with `message` (and what to do about it, when something can be said).
-    fn fail(&mut self, j: JobId, message: String, hint: Option<String>, log_err: Option<String>) {
-        if !self.opts.keep_going && !self.stopping {
-            self.stopping = true;
-        }
-        self.finish_job(j, Status::Failed, JobResult::Failed, vec![message], None, 0.0);
-        if let Some(r) = self.reports[j.0].as_mut() {
-            r.log_err = log_err;
-            r.hint = hint;
-        }
-    }
-
-    fn skip(&mut self, j: JobId, reason: String) {
-        self.finish_job(j, Status::Skipped, JobResult::Skipped, vec![reason], None, 0.0);
-    }
-
-    /// Records a terminal state and lets everything waiting on the job move on.
-    fn finish_job(
-        &mut self,
-        j: JobId,
-        status: Status,
-        result: JobResult,
-        reasons: Vec<String>,
-        executor_id: Option<String>,
-        secs: f64,
-    ) {
-        let stage = self.plan.stage_of(j);
-        let n = self.plan.node(j);
-        self.progress.job_done(stage.0, &n.id, result.word(), secs);
-        self.reports[j.0] = Some(JobReport {
-            job: n.id.clone(),
-            stage: self.p.stages[stage.0].name.clone(),
-            result,
-            reasons,
-            seen_before: n.seen_before,
-            key: n.key.clone(),
-            wall_s: secs,
-            log_err: None,
-            executor_id,
-            outputs: n.outputs.clone(),
-            command: None,
-            hint: None,
-        });
-        for child in self.plan.settle(j, status) {
-            self.spawn_children(child, j);
-        }
-        self.plan.settled(j);
-    }
-
-    /// Creates the jobs of `foreach: <stage>` stage `child` for the files job `j` produced.
-    fn spawn_children(&mut self, child: StageId, j: JobId) {
-        let spawned = self.plan.spawn_children(child, j);
-        self.adopt_new_jobs();
-        for s in spawned {
-            match s {
-                Spawned::Wired => {}
-                Spawned::Failed(k, msg, hint) => self.fail(k, msg, hint, None),
-                Spawned::Unnamed(e) => {
-                    // The job cannot even be named (e.g. an out outside the workspace).
-                    self.progress.message(&format!("hangar: {e}"));
-                    self.stopping |= !self.opts.keep_going;
-                }
-            }
-        }
-    }
-
     fn maybe_commit(&mut self, force: bool) {
         if self.index_error.is_some() {
             // The journal keeps what finished; the next process replays it.
@@ -700,9 +545,4 @@ fn job_paths(n: &Node) -> impl Iterator<Item = &str> {
         _ => None,
     });
     inputs.chain(n.outputs.iter().map(|o| o.path.as_str()))
-}
-
-fn stderr_tail(path: &Path) -> String {
-    let Ok(text) = std::fs::read_to_string(path) else { return String::new() };
-    super::quoted_tail(&text, STDERR_TAIL_LINES)
 }

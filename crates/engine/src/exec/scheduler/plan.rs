@@ -7,126 +7,18 @@
 //! The plan knows no cache and runs nothing; the coordinator moves jobs through their
 //! states and tells the plan when one is final ([`Plan::settle`]).
 
-use super::keys::KeyComponent;
-use crate::cache::OutputFile;
-use crate::exec::JobSpec;
-use crate::fingerprint::Hash;
-use crate::jobs::{combos, input_items, job_id, referenced_files, Combo, Item, Vars};
+use super::node::new_node;
+pub use super::node::{JobId, Node, StageId, Status};
+use crate::jobs::{combos, input_items, referenced_files, Combo, Item, Vars};
 use crate::pipeline::dag::StageGraph;
 use crate::pipeline::error::PipelineError;
-use crate::pipeline::{Action, Dep, Foreach, InputSet, Pipeline, Resources};
+use crate::pipeline::{Action, Dep, Foreach, InputSet, Pipeline};
 use std::collections::{BTreeMap, VecDeque};
 use std::path::{Path, PathBuf};
-use std::sync::Arc;
 
 /// Static stages with at least this many jobs are made on several threads.
 const PARALLEL_EXPAND_FROM: usize = 4096;
 const MAX_EXPAND_THREADS: usize = 8;
-
-/// Job (`stage`, `item`, `combo`) with its id and rendered outs, not yet in any plan.
-/// `cache_rel`: the cache directory relative to the workspace, when inside it (no out may
-/// lie in it).
-fn new_node(
-    p: &Pipeline,
-    cache_rel: Option<&str>,
-    stage: StageId,
-    item: Item,
-    combo: Combo,
-    source: Option<JobId>,
-) -> Result<Node, PipelineError> {
-    let s = &p.stages[stage.0];
-    let id = job_id(&s.name, &item, &combo);
-    let mut node = Node {
-        stage,
-        id,
-        item,
-        combo,
-        outs: vec![],
-        path_deps: vec![],
-        source,
-        status: Status::Waiting,
-        waiting: 0,
-        dependents: vec![],
-        outputs: Arc::new(vec![]),
-        unknown: false,
-        attempts: 0,
-        key: None,
-        components: vec![],
-        spec: None,
-        resources: s.resources,
-        seen_before: false,
-    };
-    let mut outs = Vec::with_capacity(s.outs.len());
-    for (i, t) in s.outs.iter().enumerate() {
-        let field = || format!("stages.{}.outs[{i}]", s.name);
-        let out = vars(p, &node, &[], &[], "")
-            .render_path(t)
-            .map_err(|m| p.error(field(), format!("{m} (in job `{}`)", node.id)))?;
-        if let Some(c) = cache_rel {
-            if dep_covers(c, &out) || dep_covers(&out, c) {
-                return Err(p.error(field(), format!("out `{out}` lies inside the cache directory")));
-            }
-        }
-        outs.push(out);
-    }
-    node.outs = outs;
-    Ok(node)
-}
-
-/// A job: its index in the plan.
-#[derive(Debug, Clone, Copy, PartialEq, Eq, PartialOrd, Ord, Hash)]
-pub struct JobId(pub usize);
-
-/// A stage: its index in the pipeline.
-#[derive(Debug, Clone, Copy, PartialEq, Eq, PartialOrd, Ord, Hash)]
-pub struct StageId(pub usize);
-
-#[derive(Debug, Clone, Copy, PartialEq, Eq)]
-pub enum Status {
-    Waiting,
-    Queued,
-    Running,
-    Done,
-    Failed,
-    Skipped,
-}
-
-pub struct Node {
-    pub stage: StageId,
-    pub id: String,
-    pub item: Item,
-    pub combo: Combo,
-    /// Declared outs, rendered.
-    pub outs: Vec<String>,
-    /// Rendered path deps with the jobs producing them.
-    pub path_deps: Vec<(String, Vec<JobId>)>,
-    /// The upstream job whose output is this job's item (`foreach: <stage>`).
-    pub source: Option<JobId>,
-    pub status: Status,
-    waiting: usize,
-    dependents: Vec<JobId>,
-    pub outputs: Arc<Vec<OutputFile>>,
-    /// Dry run: this job's outputs are not known (it would run).
-    pub unknown: bool,
-    pub attempts: u32,
-    pub key: Option<String>,
-    pub components: Vec<(KeyComponent, Hash)>,
-    /// Boxed: a spec is large and only queued or running jobs have one (10^5 nodes stay small).
-    pub spec: Option<Box<JobSpec>>,
-    pub resources: Resources,
-    pub seen_before: bool,
-}
-
-impl Node {
-    /// The jobs this one reads from: its path deps' producers and its item's source.
-    pub fn upstream_jobs(&self) -> impl Iterator<Item = JobId> + '_ {
-        self.path_deps.iter().flat_map(|(_, v)| v.iter().copied()).chain(self.source)
-    }
-
-    pub fn is_terminal(&self) -> bool {
-        matches!(self.status, Status::Done | Status::Failed | Status::Skipped)
-    }
-}
 
 #[derive(Default)]
 pub struct StageState {
@@ -635,95 +527,5 @@ impl<'a> Plan<'a> {
 }
 
 #[cfg(test)]
-mod tests {
-    use super::*;
-    use crate::exec::builtin::Registry;
-
-    fn pipeline(yaml: &str) -> Pipeline {
-        crate::pipeline::parse(yaml, Path::new("p.yaml"), "p.yaml".into(), &Registry::default()).unwrap()
-    }
-
-    fn ids(plan: &Plan, js: impl IntoIterator<Item = JobId>) -> Vec<String> {
-        js.into_iter().map(|j| plan.node(j).id.clone()).collect()
-    }
-
-    #[test]
-    fn jobs_become_ready_as_what_they_read_becomes_final() {
-        let ws = tempfile::tempdir().unwrap();
-        let p = pipeline(
-            "inputs:\n  v: { values: [x, y] }\nstages:\n  a:\n    foreach: v\n    run: x\n    outs: [\"a/${item}.txt\"]\n  \
-             b:\n    deps: [a/x.txt]\n    run: x\n    outs: [b.txt]\n  c:\n    deps: [a]\n    run: x\n    outs: [c.txt]\n",
-        );
-        let mut plan = Plan::new(&p, ws.path().to_path_buf(), None).unwrap();
-        plan.expand().unwrap();
-        assert_eq!(ids(&plan, plan.ready.clone()), ["a[x]", "a[y]"]);
-        let b = JobId(2);
-        assert_eq!(plan.node(b).path_deps, vec![("a/x.txt".to_string(), vec![JobId(0)])], "the producer is found");
-        plan.ready.clear();
-        assert!(plan.settle(JobId(0), Status::Done).is_empty());
-        plan.settled(JobId(0));
-        assert_eq!(ids(&plan, plan.ready.clone()), ["b"], "b reads only a[x]; c waits for the whole stage");
-        plan.settle(JobId(1), Status::Failed);
-        plan.settled(JobId(1));
-        assert_eq!(ids(&plan, plan.ready.clone()), ["b", "c"]);
-        assert_eq!(plan.upstream_problem(JobId(3)).as_deref(), Some("upstream stage `a` did not complete"));
-        assert_eq!(plan.upstream_problem(b), None);
-    }
-
-    #[test]
-    fn many_jobs_made_on_several_threads_are_the_jobs_one_thread_makes() {
-        let ws = tempfile::tempdir().unwrap();
-        let n = PARALLEL_EXPAND_FROM + 7;
-        let values: Vec<String> = (0..n).map(|i| format!("v{i}")).collect();
-        let yaml = |outs: &str| {
-            format!(
-                "inputs:\n  v: {{ values: [{}] }}\nstages:\n  a:\n    foreach: v\n    matrix: {{ m: [1, 2] }}\n    \
-                 run: x\n    outs: [{outs}]\n",
-                values.join(", ")
-            )
-        };
-        let p = pipeline(&yaml("\"a/${item}-${matrix.m}.txt\""));
-        let mut plan = Plan::new(&p, ws.path().to_path_buf(), None).unwrap();
-        plan.expand().unwrap();
-        assert_eq!(plan.nodes.len(), 2 * n);
-        for (k, node) in plan.nodes.iter().enumerate() {
-            let (v, m) = (&values[k / 2], k % 2 + 1);
-            assert_eq!(node.id, format!("a[{v},m={m}]"));
-            assert_eq!(node.outs, [format!("a/{v}-{m}.txt")]);
-            assert_eq!(plan.outs_map[&node.outs[0]], JobId(k));
-        }
-        assert_eq!(plan.stages[0].jobs, (0..2 * n).map(JobId).collect::<Vec<_>>());
-        // The first error in job order, whichever thread met it: an out produced twice
-        // early in the list (found when registering), one escaping the workspace late in
-        // it (found while making the jobs, on the second thread).
-        let expand_err = |values: &[String]| {
-            let p = pipeline(&format!(
-                "inputs:\n  v: {{ values: [{}] }}\nstages:\n  a:\n    foreach: v\n    run: x\n    outs: [\"a/${{item}}.txt\"]\n",
-                values.join(", ")
-            ));
-            let mut plan = Plan::new(&p, ws.path().to_path_buf(), None).unwrap();
-            plan.expand().unwrap_err()
-        };
-        let mut values = values;
-        values[100] = "v0".into();
-        values[n - 3] = "../../esc".into();
-        let e = expand_err(&values);
-        assert_eq!(e.field, "stages.a.outs", "{}", e.message);
-        assert!(e.message.contains("`a/v0.txt` is produced by both `a[v0]` and `a[v0]`"), "{}", e.message);
-        values[100] = "v100".into();
-        let e = expand_err(&values);
-        assert_eq!(e.field, "stages.a.outs[0]", "{}", e.message);
-        assert!(e.message.contains("(in job `a[../../esc]`)"), "{}", e.message);
-    }
-
-    #[test]
-    fn a_missing_dep_is_located_with_help() {
-        let ws = tempfile::tempdir().unwrap();
-        let p = pipeline("stages:\n  a:\n    deps: [nope.txt]\n    run: x\n    outs: [a.txt]\n");
-        let mut plan = Plan::new(&p, ws.path().to_path_buf(), None).unwrap();
-        let e = plan.expand().unwrap_err();
-        assert_eq!(e.field, "stages.a.deps[0]");
-        assert_eq!(e.message, "dep `nope.txt` does not exist and no stage produces it");
-        assert_eq!(e.help.as_deref(), Some("create it, or name the stage that writes it in `deps`"));
-    }
-}
+#[path = "plan_tests.rs"]
+mod tests;
