@@ -10,6 +10,7 @@ mod out;
 mod aircraft;
 mod args;
 mod bench;
+mod bench_domain;
 mod bench_slurm;
 mod checkout;
 mod compare;
