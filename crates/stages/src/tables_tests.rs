@@ -1,0 +1,243 @@
+//! Tests of `tables`, beside it.
+
+use super::*;
+use serde_json::json;
+
+/// An evaluation file as `evaluate` writes it.
+fn eval(model: &str, seed: Option<u64>, acc: f64, cov: f64, top: [u32; 4], conf: [u32; 4]) -> serde_json::Value {
+    // [correct, under, over, wrong at the same level]
+    let counts = |c: [u32; 4]| {
+        json!({"surfaces": c.iter().sum::<u32>(), "correct": c[0], "under_refined": c[1],
+               "over_refined": c[2], "wrong_same_level": c[3], "unlabelled": 0})
+    };
+    json!({
+        "model": model, "seed": seed, "test_meshes": ["fl42-v001-r1.0", "fl42-v002"],
+        "faces": {"accuracy": acc, "per_mesh": [], "confusion": [], "classes": [],
+                  "conformal": {"alpha": 0.05, "method": "aps", "coverage": cov, "mean_set_size": 1.2,
+                                "per_mesh_coverage": {"mean": cov, "min": cov, "below_target": 0}}},
+        "surfaces": {"without_conformal": counts(top), "with_conformal": counts(conf),
+                     "evaluated": top.iter().sum::<u32>(), "left_out": 0},
+    })
+}
+
+struct Fixture {
+    dir: tempfile::TempDir,
+    deps: Vec<String>,
+}
+
+impl Fixture {
+    fn new() -> Fixture {
+        Fixture { dir: tempfile::tempdir().unwrap(), deps: vec![] }
+    }
+    fn put(&mut self, rel: &str, v: &serde_json::Value) {
+        self.put_text(rel, &v.to_string());
+    }
+    fn put_text(&mut self, rel: &str, text: &str) {
+        let p = self.dir.path().join(rel);
+        std::fs::create_dir_all(p.parent().unwrap()).unwrap();
+        std::fs::write(p, text).unwrap();
+        self.deps.push(rel.to_string());
+    }
+    /// Runs the built-in; (tables.json, tables.md).
+    fn run(&self) -> Result<(Vec<u8>, String), BuiltinError> {
+        let out = self.dir.path().join("out");
+        let mut log = Vec::new();
+        let mut ctx = BuiltinCtx {
+            job: "tables",
+            workspace: self.dir.path(),
+            with: &serde_json::Value::Null,
+            deps: &self.deps,
+            outs: vec![("build/tables/".into(), out.clone())],
+            log: &mut log,
+            env: &[],
+            timeout: None,
+            cancel: Default::default(),
+        };
+        hangar_engine::exec::builtin::Builtin::run(&hangar_engine::exec::builtin::Typed(Tables), &mut ctx)?;
+        Ok((std::fs::read(out.join("tables.json")).unwrap(), std::fs::read_to_string(out.join("tables.md")).unwrap()))
+    }
+    fn doc(&self) -> TablesDoc {
+        serde_json::from_slice(&self.run().unwrap().0).unwrap()
+    }
+}
+
+fn close(a: f64, b: f64) -> bool {
+    (a - b).abs() < 1e-12
+}
+
+#[test]
+fn mean_and_sample_std_over_three_seeds() {
+    let mut f = Fixture::new();
+    for (seed, acc, cov, under) in [(1, 0.90, 0.94, 2), (2, 0.92, 0.95, 0), (3, 0.97, 0.96, 1)] {
+        f.put(
+            &format!("build/evaluation-gat-s{seed}/evaluation.json"),
+            &eval("gat", Some(seed), acc, cov, [90, under, 3, 1], [88, 0, 6, 0]),
+        );
+    }
+    let doc = f.doc();
+    let [t1] = doc.table1.as_slice() else { panic!("{doc:?}") };
+    assert_eq!((t1.model.as_str(), t1.name.as_str()), ("gat", "the model"));
+    assert_eq!(t1.seeds, [1, 2, 3]);
+    assert!(close(t1.mean, 0.93), "{}", t1.mean);
+    // (0.03² + 0.01² + 0.04²) / 2 = 0.0013
+    assert!(close(t1.std, 0.0013f64.sqrt()), "{}", t1.std);
+    let cov = t1.coverage.unwrap();
+    assert!(close(cov.mean, 0.95) && close(cov.std, 0.01), "{cov:?}");
+    assert!(close(t1.target_coverage.unwrap(), 0.95));
+    assert_eq!(t1.per_seed[1].test_meshes, ["fl42-v001-r1.0", "fl42-v002"]);
+    assert_eq!(t1.per_seed[2].evaluation, "build/evaluation-gat-s3/evaluation.json");
+
+    let [top, conf] = doc.table2.as_slice() else { panic!("{doc:?}") };
+    assert_eq!((top.name.as_str(), conf.name.as_str()), ("the model", "the model + conformal"));
+    assert_eq!(top.per_seed.iter().map(|s| s.under_refined).collect::<Vec<_>>(), [2, 0, 1]);
+    assert_eq!(top.per_seed[0].incorrect, 6, "under + over + wrong at the same level");
+    assert!(close(top.under_refined.mean, 1.0) && close(top.under_refined.std, 1.0), "{:?}", top.under_refined);
+    assert!(close(top.incorrect.mean, 5.0), "{:?}", top.incorrect);
+    assert_eq!(top.max_under_refined, 2);
+    assert_eq!(conf.max_under_refined, 0);
+    assert!(close(conf.accuracy.unwrap().mean, 88.0 / 94.0) && close(conf.accuracy.unwrap().std, 0.0));
+    assert_eq!(doc.summary["gat"].conformal_under_refined_max, Some(0));
+
+    let (json, md) = f.run().unwrap();
+    assert!(md.contains("| the model | 93.00 ± 3.61 |"), "{md}");
+    assert!(md.contains("| the model | 5.0 ± 1.0 | 1.0 ± 1.0 | 3.0 ± 0.0 |"), "{md}");
+    assert!(md.contains("| the model + conformal | 6.0 ± 0.0 | 0.0 ± 0.0 | 6.0 ± 0.0 | 93.62 ± 0.00 |"), "{md}");
+    assert!(md.contains("- the model: APS coverage 0.950 ± 0.010 (target 0.950)"), "{md}");
+    assert!(md.contains("| the model | 2 | 2 | 92.00 | 0.950 | 0.950 |"), "{md}");
+    assert_eq!(f.run().unwrap(), (json, md), "byte-identical for the same inputs");
+}
+
+#[test]
+fn one_seed_has_no_spread() {
+    assert_eq!(mean_std(&[0.5]), Some(MeanStd { mean: 0.5, std: 0.0 }));
+    assert_eq!(mean_std(&[]), None);
+    let mut f = Fixture::new();
+    f.put("e/evaluation.json", &eval("gcn", Some(4), 0.8, 0.9, [10, 1, 1, 0], [8, 0, 4, 0]));
+    let doc = f.doc();
+    assert_eq!(doc.table1[0].std, 0.0);
+    assert_eq!(doc.table2[0].incorrect, MeanStd { mean: 2.0, std: 0.0 });
+    assert_eq!(doc.table1[0].name, "naive GCN");
+    assert_eq!(doc.table2[1].name, "naive GCN + conformal");
+}
+
+#[test]
+fn evaluations_are_grouped_by_model_in_the_papers_order() {
+    let mut f = Fixture::new();
+    for (model, seed) in [("zeta", 1), ("gcn", 2), ("alpha", 1), ("gcn", 1), ("gat-noaug", 1), ("gat", 2), ("gat", 1)] {
+        f.put(
+            &format!("ev/{model}-{seed}/evaluation.json"),
+            &eval(model, Some(seed), 0.5 + seed as f64 / 10.0, 0.9, [5, 0, 0, 0], [5, 0, 0, 0]),
+        );
+    }
+    f.put_text("ev/gat-1/evaluation.md", "not read");
+    let doc = f.doc();
+    let models: Vec<&str> = doc.table1.iter().map(|r| r.model.as_str()).collect();
+    assert_eq!(models, ["gat", "gat-noaug", "gcn", "alpha", "zeta"]);
+    let names: Vec<&str> = doc.table1.iter().map(|r| r.name.as_str()).collect();
+    assert_eq!(names, ["the model", "the model without augmentation", "naive GCN", "alpha", "zeta"]);
+    assert_eq!(doc.table1[0].seeds, [1, 2]);
+    assert_eq!(doc.table1[2].seeds, [1, 2]);
+    assert!(close(doc.table1[2].mean, 0.65));
+    let rows: Vec<(&str, &str)> = doc.table2.iter().map(|r| (r.model.as_str(), r.voting.as_str())).collect();
+    assert_eq!(rows[..4], [("gat", "top1"), ("gat", "conformal"), ("gat-noaug", "top1"), ("gat-noaug", "conformal")]);
+    assert_eq!(doc.summary.keys().collect::<Vec<_>>(), ["alpha", "gat", "gat-noaug", "gcn", "zeta"]);
+}
+
+#[test]
+fn training_runs_join_their_model_and_seed() {
+    let mut f = Fixture::new();
+    for (dir, augment, seed, best) in
+        [("m-gat-s1", true, 1, 0.8), ("m-gat-s2", true, 2, 0.9), ("m-noaug-s1", false, 1, 0.7)]
+    {
+        let d = hangar_seg::train::TrainConfig::default();
+        let train =
+            hangar_seg::train::TrainConfig { seed, augment: augment.then_some(hangar_seg::augment::Aug::PAPER), ..d };
+        let config = Checkpoint {
+            model: hangar_seg::model::ModelConfig::preset("small", ModelKind::Gat).unwrap(),
+            train,
+            classes: vec![],
+            best_epoch: 1,
+            best_val_acc: best,
+        };
+        f.put(&format!("{dir}/config.json"), &serde_json::to_value(&config).unwrap());
+        let epoch = |epoch| hangar_seg::train::EpochMetrics {
+            epoch,
+            lr: 0.1,
+            train_loss: 1.0,
+            train_acc: 0.5,
+            val_loss: 1.0,
+            val_acc: 0.5,
+            seconds: 0.0,
+        };
+        let metrics = Metrics {
+            epochs: (0..3).map(epoch).collect(),
+            best_epoch: 1,
+            best_val_acc: best,
+            majority_val_acc: 0.4,
+            parameters: 10,
+        };
+        f.put(&format!("{dir}/metrics.json"), &serde_json::to_value(&metrics).unwrap());
+    }
+    // A metrics.json without a config.json beside it is not a training run.
+    f.put_text("other/metrics.json", "{ not read");
+    for (model, seed) in [("gat", 1), ("gat", 2), ("gat-noaug", 1), ("gat-noaug", 2)] {
+        f.put(
+            &format!("e-{model}-{seed}/evaluation.json"),
+            &eval(model, Some(seed), 0.9, 0.9, [5, 0, 0, 0], [5, 0, 0, 0]),
+        );
+    }
+    let doc = f.doc();
+    let v = doc.table1[0].validation.unwrap();
+    assert!(close(v.mean, 0.85), "{v:?}");
+    let t = doc.table1[0].per_seed[1].training.as_ref().unwrap();
+    assert_eq!((t.metrics.as_str(), t.epochs, t.best_epoch), ("m-gat-s2/metrics.json", 3, 1));
+    assert!(doc.table1[1].per_seed[0].training.is_some(), "gat without augmentation, seed 1");
+    assert_eq!(doc.table1[1].validation, None, "seed 2 of gat-noaug has no training run among the inputs");
+    assert!(f.run().unwrap().1.contains("| the model | 2 | 2 | 90.00 | 0.900 | 0.900 | 90.00 (2 of 3) |"));
+}
+
+#[test]
+fn errors_name_the_file() {
+    let mut f = Fixture::new();
+    f.put_text("a/metrics.json", "{}");
+    let e = f.run().unwrap_err().0;
+    assert!(e.contains("no `evaluation.json`"), "{e}");
+
+    let mut f = Fixture::new();
+    f.put_text("b/evaluation.json", "{ broken");
+    let e = f.run().unwrap_err().0;
+    assert!(e.starts_with("b/evaluation.json: "), "{e}");
+
+    let mut f = Fixture::new();
+    f.put("c/evaluation.json", &eval("gat", None, 0.9, 0.9, [5, 0, 0, 0], [5, 0, 0, 0]));
+    let e = f.run().unwrap_err().0;
+    assert!(e.starts_with("c/evaluation.json: no `seed`"), "{e}");
+
+    let mut f = Fixture::new();
+    f.put("d1/evaluation.json", &eval("gat", Some(1), 0.9, 0.9, [5, 0, 0, 0], [5, 0, 0, 0]));
+    f.put("d2/evaluation.json", &eval("gat", Some(1), 0.8, 0.9, [5, 0, 0, 0], [5, 0, 0, 0]));
+    let e = f.run().unwrap_err().0;
+    assert!(e.contains("d1/evaluation.json and d2/evaluation.json") && e.contains("seed 1"), "{e}");
+
+    let mut f = Fixture::new();
+    f.put("e1/evaluation.json", &eval("gat", Some(1), 0.9, 0.9, [5, 0, 0, 0], [5, 0, 0, 0]));
+    let mut bare = eval("gat", Some(2), 0.9, 0.9, [5, 0, 0, 0], [5, 0, 0, 0]);
+    bare["faces"]["conformal"] = json!(null);
+    f.put("e2/evaluation.json", &bare);
+    let e = f.run().unwrap_err().0;
+    assert!(e.starts_with("e2/evaluation.json: no conformal results"), "{e}");
+}
+
+#[test]
+fn without_calibration_there_is_no_conformal_row() {
+    let mut f = Fixture::new();
+    let mut v = eval("gat", Some(1), 0.9, 0.9, [5, 1, 0, 0], [5, 0, 0, 0]);
+    v["faces"]["conformal"] = json!(null);
+    v["surfaces"]["with_conformal"] = json!(null);
+    f.put("e/evaluation.json", &v);
+    let (json, md) = f.run().unwrap();
+    let doc: TablesDoc = serde_json::from_slice(&json).unwrap();
+    assert_eq!(doc.table2.len(), 1);
+    assert_eq!((doc.table1[0].coverage, doc.table1[0].target_coverage), (None, None));
+    assert!(md.contains("- the model: not calibrated"), "{md}");
+}
