@@ -5,6 +5,7 @@ pub mod build;
 pub mod curves;
 pub mod iges;
 pub mod model;
+mod shapes;
 pub mod vsp3;
 pub mod xform;
 pub mod xml;
