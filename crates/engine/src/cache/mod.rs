@@ -16,6 +16,7 @@
 //! publication and restoring go through [`publish`], latest-key upkeep and commit batching
 //! through [`latest`].
 
+mod error;
 pub mod gc;
 pub(crate) mod index;
 pub(crate) mod journal;
@@ -33,37 +34,13 @@ pub mod submissions;
 pub use lock::hostname;
 
 use crate::fingerprint::{Fingerprinter, Hash};
+pub use error::CacheError;
 use journal::Journal;
 use objects::ObjectStore;
 use serde::{Deserialize, Serialize};
 use std::fs::File;
 use std::io;
 use std::path::{Component, Path, PathBuf};
-
-#[derive(Debug, thiserror::Error)]
-pub enum CacheError {
-    #[error("the cache at {dir} is in use by another hangar process{holder}")]
-    Locked { dir: PathBuf, holder: String },
-    #[error("the workspace {ws} is in use by another hangar process (with another cache)")]
-    WorkspaceLocked { ws: PathBuf },
-    #[error("cannot open the cache at {dir}: {source}")]
-    Io { dir: PathBuf, source: io::Error },
-    #[error("the cache index at {dir} cannot be opened: {message}")]
-    Index { dir: PathBuf, message: String },
-}
-
-impl hangar_util::hint::Hint for CacheError {
-    fn hint(&self) -> Option<String> {
-        Some(match self {
-            CacheError::Locked { .. } => "wait for it to finish, or point this one at another cache with --cache-dir".into(),
-            CacheError::WorkspaceLocked { .. } => {
-                "wait for it to finish; two runs on one workspace would write each other's outputs".into()
-            }
-            CacheError::Io { .. } => return None,
-            CacheError::Index { .. } => "if the disk was full, free space and run the command again (what an interrupted write leaves is removed at open, every intact entry kept); `hangar verify --repair` re-checks the object store".into(),
-        })
-    }
-}
 
 /// One output file of a job, as recorded in its manifest.
 #[derive(Debug, Clone, Serialize, Deserialize, PartialEq, Eq)]
