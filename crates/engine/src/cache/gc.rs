@@ -87,27 +87,7 @@ pub fn gc(cache: &Cache, dry_run: bool, roots: &Roots) -> io::Result<GcReport> {
         // Records and latest entries may go: no run memo may vouch for them any more.
         cache.bump_generation()?;
     }
-    let mut referenced = HashSet::new();
-    let mut gone = HashSet::new();
-    let mut unseen = HashSet::new();
-    for item in cache.index()?.latest.iter() {
-        let (k, v) = item.map_err(io::Error::other)?;
-        if let Owner::Pipeline { workspace, pipeline } = owner(&k) {
-            let ws = Path::new(&workspace);
-            if !ws.is_dir() {
-                unseen.insert(workspace.clone());
-            } else if !ws.join(&pipeline).is_file() {
-                gone.insert(ws.join(&pipeline).to_string_lossy().into_owned());
-                if !dry_run {
-                    cache.index()?.latest.remove(&k).map_err(io::Error::other)?;
-                }
-                continue;
-            }
-        }
-        if let Ok(e) = serde_json::from_slice::<LatestEntry>(&v) {
-            referenced.insert(e.key);
-        }
-    }
+    let mut referenced = latest_roots(cache, &mut report)?;
     // Named runs are roots too, as DVC keeps every named experiment: without this, `gc`
     // then `checkout alpha` found 7 of its 47 jobs gone.
     let mut runs = cache.read_runs();
@@ -126,13 +106,66 @@ pub fn gc(cache: &Cache, dry_run: bool, roots: &Roots) -> io::Result<GcReport> {
     referenced.extend(roots.pinned.iter().cloned());
     report.named_runs_kept.sort();
     report.named_runs_kept.dedup();
+    // Before anything goes: which runs lose jobs, named or not, by what they are called.
+    report.runs_losing_jobs = runs_losing_jobs(cache, &runs, &referenced)?;
+    let (live_objects, live_runs) = sweep_jobs(cache, &referenced, &mut report)?;
+    report.job_sets_dropped = drop_old_job_sets(cache, dry_run)?;
+    for (name, path, size) in cache.objects.list()? {
+        if live_objects.contains(&name) {
+            report.objects_kept += 1;
+        } else {
+            report.objects_removed += 1;
+            report.bytes_freed += size;
+            if !dry_run {
+                std::fs::remove_file(&path)?;
+            }
+        }
+    }
+    sweep_logs(cache, &live_runs, &mut report)?;
+    if !dry_run {
+        cache.flush()?;
+    }
+    Ok(report)
+}
+
+/// The keys the `latest` entries name: every workspace's, but an entry whose workspace is
+/// there and whose pipeline file is gone from it (forgotten, unless a dry run).
+fn latest_roots(cache: &Cache, report: &mut GcReport) -> io::Result<HashSet<String>> {
+    let mut referenced = HashSet::new();
+    let mut gone = HashSet::new();
+    let mut unseen = HashSet::new();
+    for item in cache.index()?.latest.iter() {
+        let (k, v) = item.map_err(io::Error::other)?;
+        if let Owner::Pipeline { workspace, pipeline } = owner(&k) {
+            let ws = Path::new(&workspace);
+            if !ws.is_dir() {
+                unseen.insert(workspace.clone());
+            } else if !ws.join(&pipeline).is_file() {
+                gone.insert(ws.join(&pipeline).to_string_lossy().into_owned());
+                if !report.dry_run {
+                    cache.index()?.latest.remove(&k).map_err(io::Error::other)?;
+                }
+                continue;
+            }
+        }
+        if let Ok(e) = serde_json::from_slice::<LatestEntry>(&v) {
+            referenced.insert(e.key);
+        }
+    }
     report.pipelines_forgotten = gone.into_iter().collect();
     report.pipelines_forgotten.sort();
     report.workspaces_unseen = unseen.into_iter().collect();
     report.workspaces_unseen.sort();
+    Ok(referenced)
+}
 
-    // Before anything goes: which runs lose jobs, named or not, by what they are called.
-    report.runs_losing_jobs = runs_losing_jobs(cache, &runs, &referenced)?;
+/// Drops the records (and what made them) of the keys not `referenced`; the objects and
+/// the runs the kept records name.
+fn sweep_jobs(
+    cache: &Cache,
+    referenced: &HashSet<String>,
+    report: &mut GcReport,
+) -> io::Result<(HashSet<String>, HashSet<String>)> {
     let mut live_objects = HashSet::new();
     let mut live_runs = HashSet::new();
     for item in cache.index()?.jobs.iter() {
@@ -146,48 +179,38 @@ pub fn gc(cache: &Cache, dry_run: bool, roots: &Roots) -> io::Result<GcReport> {
             report.jobs_kept += 1;
         } else {
             report.jobs_removed += 1;
-            if !dry_run {
+            if !report.dry_run {
                 cache.index()?.jobs.remove(&k).map_err(io::Error::other)?;
             }
         }
     }
-    report.job_sets_dropped = drop_old_job_sets(cache, dry_run)?;
     // What made a key goes with its record.
     for item in cache.index()?.components.iter() {
         let (k, _) = item.map_err(io::Error::other)?;
-        if !dry_run && !referenced.contains(String::from_utf8_lossy(&k).as_ref()) {
+        if !report.dry_run && !referenced.contains(String::from_utf8_lossy(&k).as_ref()) {
             cache.index()?.components.remove(&k).map_err(io::Error::other)?;
         }
     }
-    for (name, path, size) in cache.objects.list()? {
-        if live_objects.contains(&name) {
-            report.objects_kept += 1;
-        } else {
-            report.objects_removed += 1;
-            report.bytes_freed += size;
-            if !dry_run {
-                std::fs::remove_file(&path)?;
+    Ok((live_objects, live_runs))
+}
+
+/// Removes the job logs of runs no kept record names, but the newest
+/// [`KEEP_RECENT_RUN_LOGS`].
+fn sweep_logs(cache: &Cache, live_runs: &HashSet<String>, report: &mut GcReport) -> io::Result<()> {
+    let Ok(entries) = std::fs::read_dir(cache.logs_dir()) else { return Ok(()) };
+    let mut runs: Vec<String> =
+        entries.filter_map(|e| e.ok()).map(|e| e.file_name().to_string_lossy().into_owned()).collect();
+    runs.sort_by(|a, b| super::runs::by_time(a, b));
+    let recent: HashSet<String> = runs.iter().rev().take(KEEP_RECENT_RUN_LOGS).cloned().collect();
+    for r in runs {
+        if !live_runs.contains(&r) && !recent.contains(&r) {
+            report.log_dirs_removed += 1;
+            if !report.dry_run {
+                std::fs::remove_dir_all(cache.logs_dir().join(&r))?;
             }
         }
     }
-    if let Ok(entries) = std::fs::read_dir(cache.logs_dir()) {
-        let mut runs: Vec<String> =
-            entries.filter_map(|e| e.ok()).map(|e| e.file_name().to_string_lossy().into_owned()).collect();
-        runs.sort_by(|a, b| super::runs::by_time(a, b));
-        let recent: HashSet<String> = runs.iter().rev().take(KEEP_RECENT_RUN_LOGS).cloned().collect();
-        for r in runs {
-            if !live_runs.contains(&r) && !recent.contains(&r) {
-                report.log_dirs_removed += 1;
-                if !dry_run {
-                    std::fs::remove_dir_all(cache.logs_dir().join(&r))?;
-                }
-            }
-        }
-    }
-    if !dry_run {
-        cache.flush()?;
-    }
-    Ok(report)
+    Ok(())
 }
 
 /// The runs (newest first) some of whose jobs are in the index and not `referenced`.

@@ -396,94 +396,107 @@ impl<'a> Scheduler<'a> {
         n.seen_before = latest_key.is_some();
         n.key = Some(key);
         n.components = gathered.components;
-        let stage = n.stage;
-        if let Some(fresh) = fresh {
-            let fresh = match fresh {
-                Ok(f) => f,
-                Err(e) => {
-                    self.index_failed("cannot read the cache index", &e);
-                    return self.skip(j, "the cache index cannot be read".into());
-                }
-            };
-            let done = match fresh {
-                Freshness::Cached(outputs) => Some((JobResult::Cached, outputs, vec![])),
-                Freshness::Restorable(rec, missing) => {
-                    let why = |m| format!("output `{m}` missing or changed; it would be restored from the cache");
-                    Some((JobResult::Restorable, Arc::new(rec.outputs), missing.into_iter().map(why).collect()))
-                }
-                Freshness::Restored(rec, missing) => {
-                    let reasons = missing.into_iter().map(|m| format!("restored `{m}`")).collect();
-                    Some((JobResult::Restored, Arc::new(rec.outputs), reasons))
-                }
-                Freshness::Pullable(rec) => {
-                    let why = vec!["not in the local cache; the remote has it".into()];
-                    Some((JobResult::Pullable, Arc::new(rec.outputs), why))
-                }
-                Freshness::Pulled(rec) => {
-                    let key = self.plan.node(j).key.clone().expect("keyed above");
-                    let outputs = Arc::new(rec.outputs.clone());
-                    self.batch.record(key, rec);
-                    Some((JobResult::Pulled, outputs, vec![]))
-                }
-                Freshness::Stale(restore_failed) => {
-                    if let Some(why) = restore_failed {
-                        let id = &self.plan.node(j).id;
-                        self.progress.message(&format!("hangar: {id}: {why}; running it again"));
-                    }
-                    None
-                }
-            };
-            if let Some((result, outputs, reasons)) = done {
-                self.plan.node_mut(j).outputs = outputs;
-                // A dry run records nothing (`note_latest` knows).
-                self.note_latest(j, latest_key.as_deref());
-                return self.finish_job(j, Status::Done, result, reasons, None, 0.0);
+        let settled = match fresh {
+            Some(Err(e)) => {
+                self.index_failed("cannot read the cache index", &e);
+                return self.skip(j, "the cache index cannot be read".into());
             }
-        }
-        if self.opts.dry_run {
-            self.plan.node_mut(j).unknown = true;
-            let reasons = if self.force[stage.0] {
-                vec!["forced with --force".into()]
-            } else {
-                let n = self.plan.node(j);
-                status::explain(self.latest_entry(j).as_ref(), n.key.as_deref(), &n.components)
-            };
-            let command = dispatch::command_preview(self.p, self.plan.node(j), &gathered.deps).ok();
-            self.finish_job(j, Status::Done, JobResult::WouldRun, reasons, None, 0.0);
-            if let Some(r) = self.reports[j.0].as_mut() {
-                r.command = command;
-            }
+            Some(Ok(fresh)) => self.settle_fresh(j, fresh, latest_key.as_deref()),
+            None => false,
+        };
+        if settled {
             return;
         }
+        if self.opts.dry_run {
+            return self.would_run(j, &gathered.deps);
+        }
+        self.enqueue(j, latest_key.as_deref(), gathered.deps);
+    }
+
+    /// Finishes `j` when `fresh` says it needs no run (cached, restored, pulled, or so a
+    /// dry run says); whether it did.
+    fn settle_fresh(&mut self, j: JobId, fresh: Freshness, latest_key: Option<&str>) -> bool {
+        let (result, outputs, reasons) = match fresh {
+            Freshness::Cached(outputs) => (JobResult::Cached, outputs, vec![]),
+            Freshness::Restorable(rec, missing) => {
+                let why = |m| format!("output `{m}` missing or changed; it would be restored from the cache");
+                (JobResult::Restorable, Arc::new(rec.outputs), missing.into_iter().map(why).collect())
+            }
+            Freshness::Restored(rec, missing) => {
+                let reasons = missing.into_iter().map(|m| format!("restored `{m}`")).collect();
+                (JobResult::Restored, Arc::new(rec.outputs), reasons)
+            }
+            Freshness::Pullable(rec) => {
+                let why = vec!["not in the local cache; the remote has it".into()];
+                (JobResult::Pullable, Arc::new(rec.outputs), why)
+            }
+            Freshness::Pulled(rec) => {
+                let key = self.plan.node(j).key.clone().expect("keyed above");
+                let outputs = Arc::new(rec.outputs.clone());
+                self.batch.record(key, rec);
+                (JobResult::Pulled, outputs, vec![])
+            }
+            Freshness::Stale(restore_failed) => {
+                if let Some(why) = restore_failed {
+                    let id = &self.plan.node(j).id;
+                    self.progress.message(&format!("hangar: {id}: {why}; running it again"));
+                }
+                return false;
+            }
+        };
+        self.plan.node_mut(j).outputs = outputs;
+        // A dry run records nothing (`note_latest` knows).
+        self.note_latest(j, latest_key);
+        self.finish_job(j, Status::Done, result, reasons, None, 0.0);
+        true
+    }
+
+    /// A dry run: `j` would run; why, and the command it would run.
+    fn would_run(&mut self, j: JobId, deps: &[String]) {
+        self.plan.node_mut(j).unknown = true;
+        let reasons = if self.force[self.plan.stage_of(j).0] {
+            vec!["forced with --force".into()]
+        } else {
+            let n = self.plan.node(j);
+            status::explain(self.latest_entry(j).as_ref(), n.key.as_deref(), &n.components)
+        };
+        let command = dispatch::command_preview(self.p, self.plan.node(j), deps).ok();
+        self.finish_job(j, Status::Done, JobResult::WouldRun, reasons, None, 0.0);
+        if let Some(r) = self.reports[j.0].as_mut() {
+            r.command = command;
+        }
+    }
+
+    /// Queues `j` to run: its spec rendered, its resources fitted to the pool, and the
+    /// files its last record placed noted (those its new outputs may replace; anything
+    /// else at its outs must be hangar's, `Publisher::check_owned`).
+    fn enqueue(&mut self, j: JobId, latest_key: Option<&str>, deps: Vec<String>) {
         self.seq += 1;
         let places = Places {
             ws: &self.ws,
             staging: self.cache.tmp_dir().join(&self.run_id),
             logs: self.cache.logs_dir().join(&self.run_id),
         };
-        match dispatch::render_spec(self.p, &places, &self.python, self.plan.node(j), self.seq, gathered.deps) {
-            Ok(spec) => match self.pool.fit(self.plan.node(j).resources) {
-                Ok(r) => {
-                    // What this job's last record placed may be replaced by its new outputs;
-                    // anything else at its outs must be hangar's (`Publisher::check_owned`).
-                    let previous: Vec<String> = latest_key
-                        .as_deref()
-                        .and_then(|k| self.cache.job(k).ok().flatten())
-                        .map(|r| r.outputs.into_iter().map(|o| o.path).collect())
-                        .unwrap_or_default();
-                    if !previous.is_empty() {
-                        self.previous_outputs.insert(j, previous);
-                    }
-                    let n = self.plan.node_mut(j);
-                    n.resources = r;
-                    n.spec = Some(Box::new(spec));
-                    n.status = Status::Queued;
-                    self.queue.push_back(j);
-                }
-                Err(m) => self.fail(j, format!("job `{}` {m}", self.plan.node(j).id), None, None),
-            },
-            Err(e) => self.fail(j, e.to_string(), None, None),
+        let spec = match dispatch::render_spec(self.p, &places, &self.python, self.plan.node(j), self.seq, deps) {
+            Ok(spec) => spec,
+            Err(e) => return self.fail(j, e.to_string(), None, None),
+        };
+        let resources = match self.pool.fit(self.plan.node(j).resources) {
+            Ok(r) => r,
+            Err(m) => return self.fail(j, format!("job `{}` {m}", self.plan.node(j).id), None, None),
+        };
+        let previous: Vec<String> = latest_key
+            .and_then(|k| self.cache.job(k).ok().flatten())
+            .map(|r| r.outputs.into_iter().map(|o| o.path).collect())
+            .unwrap_or_default();
+        if !previous.is_empty() {
+            self.previous_outputs.insert(j, previous);
         }
+        let n = self.plan.node_mut(j);
+        n.resources = resources;
+        n.spec = Some(Box::new(spec));
+        n.status = Status::Queued;
+        self.queue.push_back(j);
     }
 
     /// The latest-key entry of job `j` as it stands now.
