@@ -37,26 +37,7 @@ impl Scheduler<'_> {
         // Only a complete run uses either.
         let taken = if complete { self.cache.fingerprints.taken() } else { Default::default() };
         let diff = self.memo.as_ref().filter(|_| complete).map(|m| self.memo_diff(m, &taken));
-        if complete && !diff.as_ref().is_some_and(MemoDiff::is_none) {
-            let pruned = match &diff {
-                // Its ids are the scope's latest entries: those it has and this run lacks
-                // go, without a scan of the tree.
-                Some(d) => {
-                    self.cache.remove_latest(&self.scope, &d.gone.iter().map(String::as_str).collect::<Vec<_>>())
-                }
-                None => {
-                    let keep: HashSet<&str> = self.plan.nodes.iter().map(|n| n.id.as_str()).collect();
-                    self.cache.prune_latest_if_changed(&self.scope, &keep)
-                }
-            };
-            if let Err(e) = pruned {
-                self.index_failed("cannot write the cache index", &e);
-            }
-        } else if !self.opts.dry_run && (!complete || diff.is_none()) {
-            // A run that did not prune (partial, failed, cancelled) may have written entries
-            // of other job ids; one with exactly the memo's jobs wrote none.
-            let _ = self.cache.forget_pruned(&self.scope);
-        }
+        self.prune_latest(complete, diff.as_ref());
         // A complete run changing few jobs appends them to the memo, and stores its job set
         // as a change to the memo's (the set of the run that wrote it).
         let append = match (&self.memo, &diff) {
@@ -73,19 +54,7 @@ impl Scheduler<'_> {
             }
             None => None,
         };
-        // Before the journal is emptied: its `placing` lines name what to sweep.
-        self.cache.journal.sweep_placements(false);
-        if !self.opts.dry_run && self.index_error.is_none() {
-            // Everything journalled is in an open index once it is flushed; a closed one
-            // still waits for the journal's deferred entries.
-            match self.cache.flush() {
-                Ok(()) if self.cache.index_is_open() => {
-                    let _ = self.cache.journal.clear();
-                }
-                Ok(()) => {}
-                Err(e) => self.index_failed("cannot flush the cache index", &e),
-            }
-        }
+        self.flush_and_empty_journal();
         if complete && self.index_error.is_none() {
             self.remember_run(if append { diff.as_ref() } else { None }, job_set.as_deref(), &taken);
         }
@@ -105,6 +74,52 @@ impl Scheduler<'_> {
         // 10^5 nodes and memo entries: freed while the caller writes the run's record.
         hangar_util::drop::in_background((std::mem::take(&mut self.plan.nodes), self.memo.take()));
         outcome
+    }
+}
+
+impl Scheduler<'_> {
+    /// A complete run prunes the scope's latest entries to its jobs (by the memo's ids
+    /// when it has a valid one, else by a scan); any other run that wrote may have left
+    /// entries of other job ids, and says so (`forget_pruned`).
+    fn prune_latest(&mut self, complete: bool, diff: Option<&MemoDiff>) {
+        if complete && !diff.is_some_and(MemoDiff::is_none) {
+            let pruned = match diff {
+                // Its ids are the scope's latest entries: those it has and this run lacks
+                // go, without a scan of the tree.
+                Some(d) => {
+                    self.cache.remove_latest(&self.scope, &d.gone.iter().map(String::as_str).collect::<Vec<_>>())
+                }
+                None => {
+                    let keep: HashSet<&str> = self.plan.nodes.iter().map(|n| n.id.as_str()).collect();
+                    self.cache.prune_latest_if_changed(&self.scope, &keep)
+                }
+            };
+            if let Err(e) = pruned {
+                self.index_failed("cannot write the cache index", &e);
+            }
+        } else if !self.opts.dry_run && (!complete || diff.is_none()) {
+            // A run that did not prune (partial, failed, cancelled) may have written entries
+            // of other job ids; one with exactly the memo's jobs wrote none.
+            let _ = self.cache.forget_pruned(&self.scope);
+        }
+    }
+
+    /// Sweeps what a failed placement left, flushes the index and, when it was open,
+    /// empties the journal: everything journalled is in it then (a closed index still
+    /// waits for the journal's deferred entries).
+    fn flush_and_empty_journal(&mut self) {
+        // Before the journal is emptied: its `placing` lines name what to sweep.
+        self.cache.journal.sweep_placements(false);
+        if self.opts.dry_run || self.index_error.is_some() {
+            return;
+        }
+        match self.cache.flush() {
+            Ok(()) if self.cache.index_is_open() => {
+                let _ = self.cache.journal.clear();
+            }
+            Ok(()) => {}
+            Err(e) => self.index_failed("cannot flush the cache index", &e),
+        }
     }
 }
 
