@@ -49,6 +49,58 @@ impl KeyInputs<'_> {
         let s = &p.stages[n.stage.0];
         let mut comps: Vec<(KeyComponent, Hash)> = Vec::new();
         let mut deps: Vec<String> = Vec::new();
+        self.read_components(plan, j, &mut comps, &mut deps, &hash_disk)?;
+        for script in &plan.scripts[n.stage.0] {
+            comps.push((input(script), hash_disk(script)?));
+        }
+        for name in &s.params {
+            let segs: Vec<String> = name.split('.').map(str::to_string).collect();
+            let v = lookup_path(&p.params, &segs).ok_or_else(|| JobError::NoParam(name.clone()))?;
+            comps.push((
+                KeyComponent::Param { name: name.clone() },
+                hash_bytes(&serde_json::to_vec(v).unwrap_or_default()),
+            ));
+        }
+        let vars = vars(p, n, &n.outs, &deps, ".hangar-deps");
+        match &s.action {
+            Action::Shell(t) => comps.push((KeyComponent::Cmd, hash_bytes(vars.render(t, Mode::Shell)?.as_bytes()))),
+            Action::Builtin { kind, with } => {
+                let b = self.registry.get(kind).ok_or_else(|| JobError::UnknownKind(kind.clone()))?;
+                let w = vars.render_with(with)?;
+                comps.push((KeyComponent::Kind, hash_bytes(format!("{kind}@{}:{w}", b.version()).as_bytes())));
+                self.named_files(plan, b.as_ref(), &w, &mut comps, &hash_disk)?;
+            }
+        }
+        if !s.env.is_empty() {
+            let env: Vec<(String, String)> = s
+                .env
+                .iter()
+                .map(|(k, t)| Ok((k.clone(), vars.render(t, Mode::Plain)?)))
+                .collect::<Result<_, TemplateError>>()?;
+            comps.push((KeyComponent::Env, hash_bytes(&serde_json::to_vec(&env).unwrap_or_default())));
+        }
+        if let Some(req) = &s.python_env {
+            comps.push((input(req), hash_disk(req)?));
+            comps.push((KeyComponent::PythonEnv, Hash::from_hex(self.python.hash(self.ws, req)?)?));
+        }
+        comps.push((KeyComponent::Outs, hash_bytes(n.outs.join("\n").as_bytes())));
+        Ok(Gathered { components: comps, deps })
+    }
+
+    /// What job `j` reads, in key order: its item (an upstream output by its recorded
+    /// hash, or a workspace file by its content), then each dep (a stage's outputs by job
+    /// id, or a path: the producing jobs' outputs under it, else the workspace files it
+    /// names); `deps` gets their paths in that order (for `${deps}`).
+    fn read_components(
+        &self,
+        plan: &Plan,
+        j: JobId,
+        comps: &mut Vec<(KeyComponent, Hash)>,
+        deps: &mut Vec<String>,
+        hash_disk: &dyn Fn(&str) -> Result<Hash, JobError>,
+    ) -> Result<(), JobError> {
+        let (p, n) = (plan.p, plan.node(j));
+        let s = &p.stages[n.stage.0];
         let from_outputs =
             |k: JobId, filter: &dyn Fn(&str) -> bool, comps: &mut Vec<(KeyComponent, Hash)>, deps: &mut Vec<String>| {
                 let up = plan.node(k);
@@ -81,14 +133,14 @@ impl KeyInputs<'_> {
                     let mut jobs = plan.stages[up].jobs.clone();
                     jobs.sort_by(|a, b| plan.node(*a).id.cmp(&plan.node(*b).id));
                     for k in jobs {
-                        from_outputs(k, &|_| true, &mut comps, &mut deps);
+                        from_outputs(k, &|_| true, comps, deps);
                     }
                 }
                 Dep::Path(_) => {
                     let (path, producers) = path_deps.next().expect("one rendered path per path dep");
                     if !producers.is_empty() {
                         for &k in producers {
-                            from_outputs(k, &|o| dep_covers(path, o), &mut comps, &mut deps);
+                            from_outputs(k, &|o| dep_covers(path, o), comps, deps);
                         }
                         continue;
                     }
@@ -99,74 +151,53 @@ impl KeyInputs<'_> {
                 }
             }
         }
-        for script in &plan.scripts[n.stage.0] {
-            comps.push((input(script), hash_disk(script)?));
-        }
-        for name in &s.params {
-            let segs: Vec<String> = name.split('.').map(str::to_string).collect();
-            let v = lookup_path(&p.params, &segs).ok_or_else(|| JobError::NoParam(name.clone()))?;
-            comps.push((
-                KeyComponent::Param { name: name.clone() },
-                hash_bytes(&serde_json::to_vec(v).unwrap_or_default()),
-            ));
-        }
-        let vars = vars(p, n, &n.outs, &deps, ".hangar-deps");
-        match &s.action {
-            Action::Shell(t) => comps.push((KeyComponent::Cmd, hash_bytes(vars.render(t, Mode::Shell)?.as_bytes()))),
-            Action::Builtin { kind, with } => {
-                let b = self.registry.get(kind).ok_or_else(|| JobError::UnknownKind(kind.clone()))?;
-                let w = vars.render_with(with)?;
-                comps.push((KeyComponent::Kind, hash_bytes(format!("{kind}@{}:{w}", b.version()).as_bytes())));
-                // Arguments naming workspace files (a spec, a rules database) are inputs:
-                // their content is in the key, as for the files a shell command names.
-                let mut named = Vec::new();
-                json_strings(&w, &mut named);
-                named.sort();
-                named.dedup();
-                for f in named {
-                    let f = normalize(&f);
-                    // On the encoded names, as it always was: which arguments count is
-                    // part of the key.
-                    let suffix = format!(":{f}");
-                    let known = comps.iter().any(|(c, _)| c.name().ends_with(&suffix));
-                    if known || crate::pipeline::check_read_path(&f).is_err() || plan.outs_map.contains_key(&f) {
-                        continue;
-                    }
-                    // Files may lie outside the workspace (`${params.data}/spec.json`);
-                    // folders are walked only inside it.
-                    let inside = crate::pipeline::check_rel_path(&f).is_ok();
-                    let abs = self.ws.join(&f);
-                    if abs.is_file() {
-                        let h = match b.input_part(&w, &f, &abs) {
-                            Some(part) => hash_bytes(&part),
-                            None => hash_disk(&f)?,
-                        };
-                        comps.push((input(&f), h));
-                    } else if abs.is_dir() && inside && !f.is_empty() {
-                        // A folder argument (a rules database): every file in it.
-                        let files = walk_files(&abs).map_err(|source| JobError::Folder { path: f.clone(), source })?;
-                        for rel in files {
-                            let p = format!("{}/{rel}", f.trim_end_matches('/'));
-                            comps.push((input(&p), hash_disk(&p)?));
-                        }
-                    }
+        Ok(())
+    }
+
+    /// The files a built-in's arguments `w` name (a spec, a rules database) are inputs:
+    /// their content is in the key, as for the files a shell command names. A file the
+    /// key already has, an out of the plan, or a path that may not be read is skipped.
+    fn named_files(
+        &self,
+        plan: &Plan,
+        b: &dyn crate::exec::builtin::Builtin,
+        w: &serde_json::Value,
+        comps: &mut Vec<(KeyComponent, Hash)>,
+        hash_disk: &dyn Fn(&str) -> Result<Hash, JobError>,
+    ) -> Result<(), JobError> {
+        let mut named = Vec::new();
+        json_strings(w, &mut named);
+        named.sort();
+        named.dedup();
+        for f in named {
+            let f = normalize(&f);
+            // On the encoded names, as it always was: which arguments count is part of
+            // the key.
+            let suffix = format!(":{f}");
+            let known = comps.iter().any(|(c, _)| c.name().ends_with(&suffix));
+            if known || crate::pipeline::check_read_path(&f).is_err() || plan.outs_map.contains_key(&f) {
+                continue;
+            }
+            // Files may lie outside the workspace (`${params.data}/spec.json`); folders
+            // are walked only inside it.
+            let inside = crate::pipeline::check_rel_path(&f).is_ok();
+            let abs = self.ws.join(&f);
+            if abs.is_file() {
+                let h = match b.input_part(w, &f, &abs) {
+                    Some(part) => hash_bytes(&part),
+                    None => hash_disk(&f)?,
+                };
+                comps.push((input(&f), h));
+            } else if abs.is_dir() && inside && !f.is_empty() {
+                // A folder argument (a rules database): every file in it.
+                let files = walk_files(&abs).map_err(|source| JobError::Folder { path: f.clone(), source })?;
+                for rel in files {
+                    let p = format!("{}/{rel}", f.trim_end_matches('/'));
+                    comps.push((input(&p), hash_disk(&p)?));
                 }
             }
         }
-        if !s.env.is_empty() {
-            let env: Vec<(String, String)> = s
-                .env
-                .iter()
-                .map(|(k, t)| Ok((k.clone(), vars.render(t, Mode::Plain)?)))
-                .collect::<Result<_, TemplateError>>()?;
-            comps.push((KeyComponent::Env, hash_bytes(&serde_json::to_vec(&env).unwrap_or_default())));
-        }
-        if let Some(req) = &s.python_env {
-            comps.push((input(req), hash_disk(req)?));
-            comps.push((KeyComponent::PythonEnv, Hash::from_hex(self.python.hash(self.ws, req)?)?));
-        }
-        comps.push((KeyComponent::Outs, hash_bytes(n.outs.join("\n").as_bytes())));
-        Ok(Gathered { components: comps, deps })
+        Ok(())
     }
 
     /// The workspace files a path dep no job produces names: the file, every file under
