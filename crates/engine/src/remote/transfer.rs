@@ -250,36 +250,11 @@ impl Remote {
                 let _ = std::fs::remove_file(p);
             }
         };
-        let results = match fetched {
-            Ok(r) => r,
-            Err(e) => {
-                cleanup();
-                self.shared.failed(&e);
-                return Pull::Failed;
-            }
-        };
-        let c = &self.shared.counters;
-        for (o, r) in wanted.iter().zip(results) {
-            match r {
-                Ok(Fetched::Ok) => {}
-                Ok(Fetched::Damaged(why)) => {
-                    cleanup();
-                    self.shared.mark_bad_object(&o.hash);
-                    return self.damaged(key, why);
-                }
-                Ok(Fetched::Local(e)) => {
-                    cleanup();
-                    self.shared.warn(format!("hangar: cannot write a pulled object into {}: {e}", tmp.display()));
-                    return Pull::Failed;
-                }
-                Err(e) => {
-                    cleanup();
-                    self.shared.failed(&self.shared.classify(&e));
-                    c.lookups_failed.fetch_add(1, Ordering::Relaxed);
-                    return Pull::Failed;
-                }
-            }
+        if let Some(failed) = self.fetch_failure(key, &wanted, fetched, &tmp) {
+            cleanup();
+            return failed;
         }
+        let c = &self.shared.counters;
         for (o, part) in wanted.iter().zip(&parts) {
             if let Err(e) = objects.insert(part, &o.hash(), o.exec) {
                 cleanup();
@@ -291,6 +266,43 @@ impl Remote {
         }
         c.pulled_jobs.fetch_add(1, Ordering::Relaxed);
         Pull::Found(entry)
+    }
+
+    /// What a pull of `key` ends with when fetching its `wanted` objects did not go well
+    /// (`None`: every object arrived whole).
+    fn fetch_failure(
+        &self,
+        key: &str,
+        wanted: &[crate::cache::OutputFile],
+        fetched: Result<Vec<Result<Fetched, object_store::Error>>, RemoteError>,
+        tmp: &Path,
+    ) -> Option<Pull> {
+        let results = match fetched {
+            Ok(r) => r,
+            Err(e) => {
+                self.shared.failed(&e);
+                return Some(Pull::Failed);
+            }
+        };
+        for (o, r) in wanted.iter().zip(results) {
+            match r {
+                Ok(Fetched::Ok) => {}
+                Ok(Fetched::Damaged(why)) => {
+                    self.shared.mark_bad_object(&o.hash);
+                    return Some(self.damaged(key, why));
+                }
+                Ok(Fetched::Local(e)) => {
+                    self.shared.warn(format!("hangar: cannot write a pulled object into {}: {e}", tmp.display()));
+                    return Some(Pull::Failed);
+                }
+                Err(e) => {
+                    self.shared.failed(&self.shared.classify(&e));
+                    self.shared.counters.lookups_failed.fetch_add(1, Ordering::Relaxed);
+                    return Some(Pull::Failed);
+                }
+            }
+        }
+        None
     }
 
     /// Uploads one job now: its objects the remote lacks, then its record. Objects are
