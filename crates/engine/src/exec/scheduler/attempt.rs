@@ -63,7 +63,11 @@ impl<'a> Scheduler<'a> {
         self.running -= 1;
         self.pool.give(self.plan.node(j).resources);
         let secs = (f.ended_ms.saturating_sub(f.started_ms)) as f64 / 1000.0;
-        let spec = *self.plan.node(j).spec.clone().expect("running job has a spec");
+        // What a failure names of the spec, borrowed rather than the spec copied.
+        let (timeout, log_err) = {
+            let spec = self.plan.node(j).spec.as_deref().expect("running job has a spec");
+            (spec.timeout, spec.log_err.clone())
+        };
         let (failure, hint) = match (&f.attempt.outcome, f.published) {
             (Outcome::Success, Some(Ok(rec))) => {
                 let n = self.plan.node_mut(j);
@@ -84,7 +88,7 @@ impl<'a> Scheduler<'a> {
             (Outcome::Success, None) => ("the job was not published".into(), None),
             (Outcome::Failed { message, .. }, _) => (message.clone(), f.hint),
             (Outcome::TimedOut, _) => {
-                (format!("timed out after {:?} (its process group was killed)", spec.timeout.unwrap_or_default()), None)
+                (format!("timed out after {:?} (its process group was killed)", timeout.unwrap_or_default()), None)
             }
             (Outcome::Cancelled, _) => ("cancelled".into(), None),
         };
@@ -97,9 +101,9 @@ impl<'a> Scheduler<'a> {
             self.queue.push_front(j);
             return;
         }
-        let tail = stderr_tail(&spec.log_err);
+        let tail = stderr_tail(&log_err);
         let msg = if tail.is_empty() { failure } else { format!("{failure}\n{tail}") };
-        self.fail(j, msg, hint, Some(spec.log_err.to_string_lossy().into_owned()));
+        self.fail(j, msg, hint, Some(log_err.to_string_lossy().into_owned()));
         let r = self.reports[j.0].as_mut().expect("just reported");
         r.wall_s = secs;
         r.executor_id = f.attempt.executor_id;

@@ -215,29 +215,30 @@ impl Dispatch {
                 attempt.outcome = Outcome::Failed { exit_code: None, message: e.to_string() };
             }
         }
+        let staging = spec.staging.clone();
         let published = if attempt.outcome == Outcome::Success {
-            let spec2 = spec.clone();
             let (host, executor_id) = (attempt.host.clone(), attempt.executor_id.clone());
-            let record = move |outputs| JobRecord {
-                stage: spec2.stage.clone(),
-                job: spec2.id.clone(),
-                outs,
-                outputs,
-                run: RunInfo {
-                    run_id,
-                    started_ms,
-                    ended_ms: now_ms(),
-                    exit_code: Some(0),
-                    host,
-                    attempts,
-                    log_out: spec2.log_out.to_string_lossy().into_owned(),
-                    log_err: spec2.log_err.to_string_lossy().into_owned(),
-                    executor_id,
-                },
-            };
-            let spec3 = spec.clone();
+            // The spec moves to the publishing thread: what the record names is read from it
+            // there, not copied.
             let r = tokio::task::spawn_blocking(move || {
-                let staged = Staged { staging: &spec3.staging, outs: &spec3.outs };
+                let record = |outputs| JobRecord {
+                    stage: spec.stage.clone(),
+                    job: spec.id.clone(),
+                    outs,
+                    outputs,
+                    run: RunInfo {
+                        run_id,
+                        started_ms,
+                        ended_ms: now_ms(),
+                        exit_code: Some(0),
+                        host,
+                        attempts,
+                        log_out: spec.log_out.to_string_lossy().into_owned(),
+                        log_err: spec.log_err.to_string_lossy().into_owned(),
+                        executor_id,
+                    },
+                };
+                let staged = Staged { staging: &spec.staging, outs: &spec.outs };
                 publisher.publish(staged, &key, latest.as_ref(), &previous, record)
             })
             .await;
@@ -245,7 +246,6 @@ impl Dispatch {
         } else {
             None
         };
-        let staging = spec.staging.clone();
         let _ = tokio::task::spawn_blocking(move || std::fs::remove_dir_all(staging)).await;
         Finished { job, attempt, published, hint, started_ms, ended_ms: now_ms() }
     }
