@@ -64,6 +64,8 @@ pub fn run<E: From<OpsError> + Send>(
         (cache, full, Some(prepared))
     } else {
         let cache = open()?;
+        // Choosing the jobs reads the index: a damaged one is this command's error now.
+        cache.open_index().map_err(OpsError::from)?;
         only = plan::upstream_of(ws, full, &cache, &req.only)?;
         (cache, &only, None)
     };

@@ -163,14 +163,23 @@ impl Index {
 
     /// Opens the index: the cache's `open` error when it cannot be.
     pub fn open_now(&self) -> Result<&Trees, super::CacheError> {
-        self.trees
-            .get_or_init(|| self.open())
+        let opened = match self.trees.get() {
+            Some(t) => t,
+            // Held until the trees are in place, not only while the journal is read: a
+            // deferred write in between would go to the journal after its entries were
+            // taken in, and be emptied with it.
+            None => {
+                let _deferring = self.deferring.lock().unwrap_or_else(|e| e.into_inner());
+                self.trees.get_or_init(|| self.open())
+            }
+        };
+        opened
             .as_ref()
             .map_err(|message| super::CacheError::Index { dir: self.cache_dir.clone(), message: message.clone() })
     }
 
+    /// Opens sled and takes in the journal's entries for this index; `deferring` is held.
     fn open(&self) -> Result<Trees, String> {
-        let _deferring = self.deferring.lock().unwrap_or_else(|e| e.into_inner());
         let db = super::open_sled(&self.dir())?;
         let tree = |name: &str| db.open_tree(name).map_err(|e| e.to_string());
         let trees = Trees {

@@ -112,12 +112,22 @@ impl Journal {
         bytes.push(b'\n');
         let mut open = self.file.lock().unwrap_or_else(|p| p.into_inner());
         if open.file.is_none() {
-            open.file = Some(std::fs::OpenOptions::new().create(true).append(true).open(&self.path)?);
+            let file = std::fs::OpenOptions::new().create(true).read(true).append(true).open(&self.path)?;
+            // A line a kill or a full disk tore (a journal of only `index` lines is kept
+            // across runs) ends here: the next line must not run into it.
+            let len = file.metadata()?.len();
+            let mut last = [0u8];
+            if len > 0 && std::os::unix::fs::FileExt::read_at(&file, &mut last, len - 1)? == 1 && last[0] != b'\n' {
+                bytes.insert(0, b'\n');
+            }
+            open.file = Some(file);
         }
         if reserve && !open.reserved {
-            let fd = open.file.as_ref().expect("just opened").as_raw_fd();
+            let file = open.file.as_ref().expect("just opened");
+            let end = file.metadata()?.len() as i64;
             // SAFETY: plain syscall on an open descriptor; failure only means no reservation.
-            unsafe { libc::fallocate(fd, libc::FALLOC_FL_KEEP_SIZE, 0, RESERVE) };
+            // From the end: the lines already there (a no-op's) must not use it up.
+            unsafe { libc::fallocate(file.as_raw_fd(), libc::FALLOC_FL_KEEP_SIZE, end, RESERVE) };
             open.reserved = true;
         }
         open.file.as_mut().expect("just opened").write_all(&bytes)
@@ -285,6 +295,20 @@ mod tests {
         assert!(c.jobs.is_empty() && c.placing.is_empty() && c.index == [entry]);
         j.keep_only(vec![]).unwrap();
         assert!(!j.path().exists());
+    }
+
+    /// A journal of only `index` lines is kept across runs, so a line a kill tore at its
+    /// end must not swallow the next run's first line (a published job).
+    #[test]
+    fn a_line_after_a_torn_one_reads_whole() {
+        let dir = tempfile::tempdir().unwrap();
+        let path = dir.path().join("journal");
+        std::fs::write(&path, br#"{"index":{"index":"ab","tree":"runs","key":"r1","val"#).unwrap();
+        let j = Journal::new(path.clone());
+        j.append_job("k1", &record(), None, false).unwrap();
+        let c = Journal::read_kinds(&path, false);
+        assert_eq!(c.jobs.len(), 1, "{}", std::fs::read_to_string(&path).unwrap());
+        assert!(Journal::read(&path).index.is_empty(), "the torn line is skipped");
     }
 
     #[test]

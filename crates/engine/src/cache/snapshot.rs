@@ -44,14 +44,16 @@ impl Cache {
     pub fn snapshot(dir: &Path, holder: Option<String>) -> Result<Cache, CacheError> {
         let io_err = |source| CacheError::Io { dir: dir.to_path_buf(), source };
         let copy = tempfile::Builder::new().prefix("hangar-snapshot-").tempdir().map_err(io_err)?;
-        copy_steady(&dir.join("index"), &copy.path().join("index")).map_err(io_err)?;
         // The holder's deferred entries (a no-op's run record) are taken in by the copy;
-        // the copy's journal is the copy's to write.
+        // the copy's journal is the copy's to write. Copied before the index: a holder
+        // empties its journal only after the index holding its entries is flushed, so
+        // every entry is in one copy or the other.
         let journal = Arc::new(Journal::new(copy.path().join("journal")));
         match std::fs::copy(dir.join("journal"), journal.path()) {
             Err(e) if e.kind() != std::io::ErrorKind::NotFound => return Err(io_err(e)),
             _ => {}
         }
+        copy_steady(&dir.join("index"), &copy.path().join("index")).map_err(io_err)?;
         let index = Arc::new(index::Index::new(copy.path(), journal.clone()));
         // A cache of the old layout: its deferred log came with the index folder.
         journal.adopt_legacy(copy.path(), || index.id()).map_err(io_err)?;

@@ -168,7 +168,8 @@ impl<'a> Scheduler<'a> {
                 Spawned::Failed(k, msg, hint) => self.fail(k, msg, hint, None),
                 Spawned::Unnamed(e) => {
                     // The job cannot even be named (e.g. an out outside the workspace).
-                    self.progress.message(&format!("hangar: {e}"));
+                    let shown = hangar_util::hint::render(&e.to_string(), e.hint().as_deref());
+                    self.progress.message(&format!("hangar: {shown}"));
                     self.stopping |= !self.opts.keep_going;
                 }
             }
