@@ -124,14 +124,7 @@ fn walk(dir: &Path) -> Vec<std::path::PathBuf> {
 
 /// Rust sources under `dir`, recursively.
 fn rust_files(dir: &Path, out: &mut Vec<std::path::PathBuf>) {
-    for e in std::fs::read_dir(dir).unwrap().flatten() {
-        let p = e.path();
-        if p.is_dir() {
-            rust_files(&p, out);
-        } else if p.extension().is_some_and(|x| x == "rs") {
-            out.push(p);
-        }
-    }
+    out.extend(walk(dir).into_iter().filter(|p| p.extension().is_some_and(|x| x == "rs")));
 }
 
 /// What to do about an error is data (`hangar_util::hint::Hint`, `CliError::with_hint`),

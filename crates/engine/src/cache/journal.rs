@@ -199,9 +199,7 @@ impl Journal {
             return 0;
         }
         let _open = self.file.lock().unwrap_or_else(|p| p.into_inner());
-        let mut seen = std::collections::HashSet::new();
-        let targets = Journal::read(&self.path).placing;
-        targets.into_iter().filter(|t| seen.insert(t.clone())).map(|t| hangar_util::atomic::sweep_siblings(&t)).sum()
+        sweep_targets(&Journal::read_kinds(&self.path, false).placing)
     }
 
     /// Empties the journal: the index holding its records and entries is flushed.
@@ -255,6 +253,12 @@ impl Journal {
         }
         Ok(())
     }
+}
+
+/// Removes the temporaries a replacement of each of `targets` may have left; how many.
+pub fn sweep_targets(targets: &[PathBuf]) -> usize {
+    let mut seen = std::collections::HashSet::new();
+    targets.iter().filter(|t| seen.insert(*t)).map(|t| hangar_util::atomic::sweep_siblings(t)).sum()
 }
 
 #[cfg(test)]

@@ -243,7 +243,10 @@ impl Cache {
         let journal = std::sync::Arc::new(Journal::new(dir.join("journal")));
         let index = std::sync::Arc::new(index::Index::new(dir, journal.clone()));
         journal.adopt_legacy(dir, || index.id()).map_err(io_err)?;
-        recovery.temps_removed = journal.sweep_placements(true);
+        // One read of the journal serves the sweep and the replay (the `index` lines that
+        // no-op runs add up are not parsed).
+        let contents = Journal::read_kinds(journal.path(), false);
+        recovery.temps_removed = journal::sweep_targets(&contents.placing);
         let mut cache = Cache {
             dir: dir.to_path_buf(),
             fingerprints: fingerprints_over(&index),
@@ -256,16 +259,15 @@ impl Cache {
             workspace_lock: None,
             snapshot: None,
         };
-        cache.recovery.jobs_replayed = cache.replay_journal()?;
+        cache.recovery.jobs_replayed = cache.replay_journal(contents)?;
         Ok(cache)
     }
 
     /// Takes the records of jobs a killed run had finished into the index: those whose
     /// objects are all present with their sizes (the rest run again), after a `syncfs`.
     /// The journal then holds only what a closed index still waits for.
-    fn replay_journal(&self) -> Result<usize, CacheError> {
+    fn replay_journal(&self, contents: journal::Contents) -> Result<usize, CacheError> {
         let index_err = |e: &dyn std::fmt::Display| CacheError::Index { dir: self.dir.clone(), message: e.to_string() };
-        let contents = Journal::read_kinds(self.journal.path(), false);
         let only_waiting = contents.jobs.is_empty() && contents.placing.is_empty();
         let (usable, _): (Vec<journal::Entry>, Vec<_>) = contents.jobs.into_iter().partition(|(_, rec, _, _)| {
             rec.outputs.iter().all(|o| {

@@ -109,15 +109,18 @@ impl LockState {
 /// them, something a run remembers to skip work, which may be deleted at any time), read
 /// by every run without opening the index.
 fn lock_state_path(cache_dir: &std::path::Path, workspace: &std::path::Path) -> std::path::PathBuf {
-    let h = blake3::hash(workspace.to_string_lossy().as_bytes()).to_hex();
-    cache_dir.join("memo").join(format!("{}.lock.json", &h[..32]))
+    cache_dir.join("memo").join(format!("{}.lock.json", workspace_name(workspace)))
+}
+
+/// A workspace's path as a file name: the first 32 hex digits of its blake3.
+fn workspace_name(workspace: &std::path::Path) -> String {
+    blake3::hash(workspace.to_string_lossy().as_bytes()).to_hex()[..32].to_string()
 }
 
 /// Where a cache before the store's consolidation kept it (read when the file above is
 /// missing).
 fn old_lock_state_path(cache_dir: &std::path::Path, workspace: &std::path::Path) -> std::path::PathBuf {
-    let h = blake3::hash(workspace.to_string_lossy().as_bytes()).to_hex();
-    cache_dir.join("lock-state").join(format!("{}.json", &h[..32]))
+    cache_dir.join("lock-state").join(format!("{}.json", workspace_name(workspace)))
 }
 
 impl Cache {
