@@ -1,157 +1,35 @@
-//! `hangar checkout RUN`: puts a recorded run's outputs back into the workspace from the
-//! cache, so an older run's files can be opened again (the workspace holds the latest
-//! run's). Every job of the run must still be in the cache with all its objects; when
-//! `gc` has removed some, nothing is touched and the error says how to recompute the run.
-//!
-//! Like `git checkout`, the outputs the workspace held of jobs the run does not have are
-//! removed (only files whose bytes are still the ones `hangar.lock` recorded), and
-//! `hangar.lock` then describes the checked-out run. `hangar run` afterwards puts the
-//! pipeline's current outputs back, restoring from the cache without running.
+//! `hangar checkout RUN`: renders [`crate::ops::checkout`], which puts a recorded run's
+//! outputs back into the workspace from the cache.
 
 use super::context::Env;
 use super::error::CliError;
-use super::recorded;
-use hangar_engine::cache::runs::RunRecord;
-use hangar_engine::cache::{Cache, JobRecord};
-use hangar_engine::lockfile::{JobLock, Lockfile};
-use std::collections::{BTreeMap, HashSet};
-
-/// Jobs named in the "no longer in the cache" error before "and N more".
-const NAMED_MISSING: usize = 5;
+use crate::ops::checkout;
 
 pub fn checkout(env: &Env, wanted: &str) -> Result<i32, CliError> {
     let cache = env.open_cache()?;
-    let runs = recorded::runs(&cache);
-    let run = recorded::find(&runs, wanted)?;
-    let set = cache.job_set(&run.run_id).map_err(index_err)?.ok_or_else(|| {
-        CliError::new(
-            "no_run",
-            format!(
-                "run {} has no job keys recorded (it ran before hangar kept them per run, or `hangar gc` dropped them: it keeps those of named runs and of the latest {}), so it cannot be checked out",
-                run.label(),
-                hangar_engine::cache::gc::KEEP_RECENT_JOB_SETS,
-            ),
-        )
-        .with_hint(rerun_hint(run))
-    })?;
-    let mut records: Vec<(&str, JobRecord)> = Vec::with_capacity(set.len());
-    let mut missing = Vec::new();
-    for (stage, job, key) in set.iter() {
-        match cache.job(key).map_err(index_err)? {
-            Some(rec) if rec.outputs.iter().all(|o| cache.objects.contains(&o.hash())) => records.push((stage, rec)),
-            _ => missing.push(job.to_string()),
-        }
-    }
-    if !missing.is_empty() {
-        return Err(gone(run, &missing, set.len()));
-    }
-    let mut publisher = cache.publisher(&env.workspace);
-    publisher.recorded = Some(hangar_engine::lockfile::recorded_outputs(&env.workspace));
-    let mut lock = Lockfile::read(&env.workspace);
-    let removed = remove_others(env, &cache, lock.pipelines.get(&run.pipeline), run, &records);
-    for (_, rec) in &records {
-        publisher
-            .place(&rec.outs, &rec.outputs)
-            .map_err(|e| CliError::new("io", format!("cannot put back the outputs of {}: {e}", rec.job)))?;
-    }
-    let entry = lock.pipelines.entry(run.pipeline.clone()).or_default();
-    entry.run = run.run_id.clone();
-    // Stages the run did not include (`--only`) keep what the workspace has of them.
-    entry.stages.retain(|stage, _| !run.stages.contains_key(stage));
-    for (stage, rec) in &records {
-        let key = set.stages.get(*stage).and_then(|jobs| jobs.get(&rec.job)).cloned();
-        let outputs = rec.outputs.iter().map(|o| (o.path.clone(), o.hash.clone())).collect();
-        entry.stages.entry(stage.to_string()).or_default().insert(rec.job.clone(), JobLock { key, outputs });
-    }
-    if let Err(e) = lock.write(&env.workspace) {
+    let done = checkout::checkout(env, &cache, wanted)?;
+    if let Some(e) = &done.lock_not_written {
         hangar_util::errln!("warning: cannot write {}: {e}", hangar_engine::lockfile::FILE);
     }
-    let files: usize = records.iter().map(|(_, r)| r.outputs.len()).sum();
+    let run = &done.run;
     if env.json {
         outln!(
             "{}",
-            serde_json::json!({ "run_id": run.run_id, "name": run.name, "jobs": records.len(), "files": files, "removed": removed })
+            serde_json::json!({ "run_id": run.run_id, "name": run.name, "jobs": done.jobs, "files": done.files, "removed": done.removed })
         );
     } else {
         outln!(
             "checked out run {}: {} file(s) of {} job(s){}",
             run.label(),
-            files,
-            records.len(),
-            if removed > 0 { format!("; removed {removed} file(s) of jobs it does not have") } else { String::new() }
+            done.files,
+            done.jobs,
+            if done.removed > 0 {
+                format!("; removed {} file(s) of jobs it does not have", done.removed)
+            } else {
+                String::new()
+            }
         );
         outln!("  `hangar run {}` puts the pipeline's current outputs back", run.pipeline);
     }
     Ok(0)
-}
-
-/// Removes the workspace files `lock` records for jobs of the run's stages that `records`
-/// does not have, where they still hold the recorded bytes; how many.
-fn remove_others(
-    env: &Env,
-    cache: &Cache,
-    lock: Option<&hangar_engine::lockfile::PipelineLock>,
-    run: &RunRecord,
-    records: &[(&str, JobRecord)],
-) -> usize {
-    let Some(lock) = lock else { return 0 };
-    let kept: HashSet<&str> = records.iter().flat_map(|(_, r)| r.outputs.iter().map(|o| o.path.as_str())).collect();
-    let mut removed = 0;
-    for jobs in lock.stages.iter().filter(|(s, _)| run.stages.contains_key(*s)).map(|(_, jobs)| jobs) {
-        for (path, hash) in jobs.values().flat_map(|j| j.outputs.iter()) {
-            if kept.contains(path.as_str()) {
-                continue;
-            }
-            let abs = env.workspace.join(path);
-            let same = cache.fingerprints.file(path, &abs).is_ok_and(|h| h.to_hex().as_str() == hash);
-            if same && std::fs::remove_file(&abs).is_ok() {
-                removed += 1;
-            }
-        }
-    }
-    removed
-}
-
-fn index_err(e: impl std::fmt::Display) -> CliError {
-    CliError::new("cache", format!("cannot read the cache index: {e}"))
-}
-
-/// The refusal when some of the run's jobs are gone from the cache.
-fn gone(run: &RunRecord, missing: &[String], total: usize) -> CliError {
-    let named: Vec<&str> = missing.iter().take(NAMED_MISSING).map(String::as_str).collect();
-    let more = missing.len().saturating_sub(NAMED_MISSING);
-    let more = if more > 0 { format!(" and {more} more") } else { String::new() };
-    let message = format!(
-        "cannot check out run {}: {} of its {total} job(s) are no longer in the cache ({}{more}); `hangar gc` removed them. Nothing was changed.",
-        run.label(),
-        missing.len(),
-        named.join(", "),
-    );
-    CliError {
-        detail: Some(serde_json::json!({ "run_id": run.run_id, "missing": missing, "jobs": total })),
-        ..CliError::new("checkout", message).with_hint(rerun_hint(run))
-    }
-}
-
-/// The command that recomputes `run`: its pipeline with its overrides.
-fn rerun_hint(run: &RunRecord) -> String {
-    let sets: BTreeMap<&String, String> = run
-        .overrides
-        .iter()
-        .map(|(k, v)| (k, shell_word(&v.as_str().map_or_else(|| v.to_string(), str::to_string))))
-        .collect();
-    let mut cmd = format!("recompute it with `hangar run {}", run.pipeline);
-    for (k, v) in sets {
-        cmd += &format!(" --set {k}={v}");
-    }
-    cmd + "`"
-}
-
-/// `s` as one shell word: bare when it is plain, else single-quoted.
-fn shell_word(s: &str) -> String {
-    if !s.is_empty() && s.chars().all(|c| c.is_ascii_alphanumeric() || "._-+/:=,".contains(c)) {
-        s.to_string()
-    } else {
-        format!("'{}'", s.replace('\'', "'\\''"))
-    }
 }

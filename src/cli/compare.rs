@@ -1,32 +1,25 @@
-//! `hangar compare [RUN...]`: recorded runs side by side (given by id, unique id prefix or
-//! `--name`; by default the two latest). For a person: a column per run, a row per param
-//! that differs between them (their `--set`/`--params-file` overrides; `-` is the file's
-//! value) and per metric of the pipeline's `metrics:` files that differs, grouped by file,
-//! rounded, each with its change against the first run; `--all` keeps the unchanged rows.
-//! `--json` and `--csv` (a row per run) give every value at full precision for scripts;
-//! `--stages` compares two runs' job keys instead ([`super::compare_stages`]).
+//! `hangar compare [RUN...]`: renders [`crate::ops::compare`]. For a person: a column per
+//! run, a row per param that differs between them (their `--set`/`--params-file`
+//! overrides; `-` is the file's value) and per metric of the pipeline's `metrics:` files
+//! that differs, grouped by file, rounded, each with its change against the first run;
+//! `--all` keeps the unchanged rows. `--json` and `--csv` (a row per run) give every value
+//! at full precision for scripts; `--stages` compares two runs' job keys instead.
 
 use super::context::Env;
 use super::error::CliError;
-use super::recorded;
-use hangar_engine::cache::runs::RunRecord;
+use crate::ops::compare::{self, Comparison};
+use crate::ops::recorded;
 use serde_json::{json, Value};
 use std::collections::BTreeSet;
-
-/// Runs compared when none are named.
-const DEFAULT_RUNS: usize = 2;
 
 pub fn compare(env: &Env, wanted: &[String], csv: bool, stages: bool, all: bool) -> Result<i32, CliError> {
     let cache = env.open_cache_to_read()?;
     let runs = recorded::runs(&cache);
-    let chosen = recorded::choose(&runs, wanted, DEFAULT_RUNS)?;
-    if chosen.is_empty() {
-        return Err(CliError::new("compare", format!("no runs recorded in {}", env.cache_dir.display())));
-    }
+    let chosen = compare::choose(&cache, &runs, wanted)?;
     if stages {
         return super::compare_stages::print(env, &cache, &chosen);
     }
-    let table = Table::new(&chosen);
+    let table = Table(Comparison::new(&chosen));
     if env.json {
         outln!("{}", table.to_json());
     } else if csv {
@@ -37,44 +30,18 @@ pub fn compare(env: &Env, wanted: &[String], csv: bool, stages: bool, all: bool)
     Ok(0)
 }
 
-/// The comparison: the params that differ, the metrics, a row per run.
-struct Table<'a> {
-    runs: &'a [&'a RunRecord],
-    params: Vec<String>,
-    /// `file:key` of every metric any of the runs has.
-    metrics: Vec<(String, String)>,
+/// A [`Comparison`] as JSON, CSV or a table for a person.
+struct Table<'a>(Comparison<'a>);
+
+impl<'a> std::ops::Deref for Table<'a> {
+    type Target = Comparison<'a>;
+
+    fn deref(&self) -> &Comparison<'a> {
+        &self.0
+    }
 }
 
-impl<'a> Table<'a> {
-    fn new(runs: &'a [&'a RunRecord]) -> Table<'a> {
-        let keys: BTreeSet<&String> = runs.iter().flat_map(|r| r.overrides.keys()).collect();
-        let params = keys
-            .into_iter()
-            .filter(|k| runs.iter().map(|r| r.overrides.get(*k)).collect::<Vec<_>>().windows(2).any(|w| w[0] != w[1]))
-            .cloned()
-            .collect();
-        let metrics: BTreeSet<(String, String)> = runs
-            .iter()
-            .flat_map(|r| r.metrics.iter().flatten())
-            .flat_map(|(f, m)| m.keys().map(move |k| (f.clone(), k.clone())))
-            .collect();
-        Table { runs, params, metrics: metrics.into_iter().collect() }
-    }
-
-    fn value(r: &'a RunRecord, (file, key): &(String, String)) -> Option<&'a Value> {
-        r.metrics.as_ref()?.get(file)?.get(key)
-    }
-
-    /// `x` against the first run's: `+0.0123`, or nothing for a non-number or the first row.
-    fn delta(&self, i: usize, m: &(String, String)) -> Option<f64> {
-        if i == 0 {
-            return None;
-        }
-        let x = Self::value(self.runs[i], m)?.as_f64()?;
-        let base = Self::value(self.runs[0], m)?.as_f64()?;
-        Some(x - base)
-    }
-
+impl Table<'_> {
     fn to_json(&self) -> Value {
         let rows: Vec<Value> = self
             .runs
@@ -90,7 +57,7 @@ impl<'a> Table<'a> {
                     .metrics
                     .iter()
                     .map(|m| {
-                        let v = Self::value(r, m).cloned().unwrap_or(Value::Null);
+                        let v = Comparison::value(r, m).cloned().unwrap_or(Value::Null);
                         (format!("{}:{}", m.0, m.1), json!({ "value": v, "delta": self.delta(i, m) }))
                     })
                     .collect();
@@ -117,18 +84,13 @@ impl<'a> Table<'a> {
                 let mut row = vec![r.label()];
                 row.extend(self.params.iter().map(|k| r.overrides.get(k).map_or("-".into(), show)));
                 for m in &self.metrics {
-                    row.push(Self::value(r, m).map_or(String::new(), show));
+                    row.push(Comparison::value(r, m).map_or(String::new(), show));
                     row.push(self.delta(i, m).map_or(String::new(), |d| format!("{d:+.4}")));
                 }
                 row
             })
             .collect();
         (head, rows)
-    }
-
-    /// Whether every run has the same value of metric `m`.
-    fn unchanged(&self, m: &(String, String)) -> bool {
-        self.runs.windows(2).all(|w| Self::value(w[0], m) == Self::value(w[1], m))
     }
 
     /// The table for a person: a column per run (and its change against the first), a
@@ -173,7 +135,7 @@ impl<'a> Table<'a> {
             }
             let mut row = vec![format!("  {}", m.1)];
             for (i, r) in self.runs.iter().enumerate() {
-                row.push(Self::value(r, m).map_or(String::new(), rounded));
+                row.push(Comparison::value(r, m).map_or(String::new(), rounded));
                 if i > 0 {
                     row.push(self.delta(i, m).filter(|d| *d != 0.0).map_or(String::new(), signed));
                 }

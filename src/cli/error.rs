@@ -93,6 +93,22 @@ impl From<crate::ops::OpsError> for CliError {
             e @ OpsError::Index { .. } => CliError::from_hinted("cache_index", &e),
             e @ OpsError::Usage { .. } => CliError::from_hinted("usage", &e),
             e @ OpsError::Io { .. } => CliError::from_hinted("io", &e),
+            e @ OpsError::NoRun { .. } => CliError::from_hinted("no_run", &e),
+            e @ OpsError::IndexRead(_) => CliError::from_hinted("cache_index", &e),
+            OpsError::RunGone { message, hint, run_id, missing, jobs } => CliError {
+                hint: Some(hint),
+                detail: Some(serde_json::json!({ "run_id": run_id, "missing": missing, "jobs": jobs })),
+                ..CliError::new("checkout", message)
+            },
+            OpsError::Report(e) => {
+                use crate::report::ReportError;
+                let kind = match e {
+                    ReportError::NoRun { .. } | ReportError::UnknownRun { .. } => "no_run",
+                    ReportError::OutputDir(_) => "output_dir",
+                    _ => "report",
+                };
+                CliError::from_hinted(kind, &e)
+            }
         }
     }
 }

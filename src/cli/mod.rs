@@ -22,7 +22,6 @@ mod error;
 mod log;
 mod output;
 mod predict;
-mod recorded;
 mod remote;
 mod report;
 mod rules;

@@ -1,107 +1,30 @@
-//! `hangar status`: a dry plan of the whole pipeline, per stage: jobs up to date, stale
-//! (run before, inputs changed: why), missing (never run), and stages whose jobs are known
-//! only once upstream has run.
+//! `hangar status`: renders [`crate::ops::status`]: a line per stage (up to date, stale,
+//! missing, on the remote), the jobs that are not up to date with why, and the Slurm jobs
+//! the next run re-attaches to.
 
 use super::context::Env;
 use super::error::CliError;
-use crate::ops::plan;
-use hangar_engine::cache::submissions::Ledger;
-use hangar_engine::exec::scheduler::{JobResult, RunOutcome};
-use hangar_engine::exec::slurm;
-use hangar_engine::pipeline::Pipeline;
-use indexmap::IndexMap;
-use serde::Serialize;
+use crate::ops::status::{self, Status};
 use std::path::Path;
-
-#[derive(Serialize, Default)]
-struct StageStatus {
-    total: usize,
-    up_to_date: usize,
-    stale: usize,
-    missing: usize,
-    /// Not in the local cache, but the remote cache has them (`hangar run` pulls them).
-    #[serde(skip_serializing_if = "is_zero")]
-    pullable: usize,
-    /// Jobs not known until upstream jobs run (`foreach: <stage>`).
-    pending_expansion: bool,
-    jobs: Vec<JobStatus>,
-}
-
-#[derive(Serialize)]
-struct JobStatus {
-    job: String,
-    state: &'static str,
-    reasons: Vec<String>,
-}
 
 pub fn status(env: &Env, path: &Path) -> Result<i32, CliError> {
     let p = env.load(path)?;
     env.preflight(&p)?;
     let cache = env.open_cache_to_read()?;
-    // Every GPU job counts as placeable: status asks what is stale, not what fits here.
-    let out = plan::schedule(env, &p, &cache, None, plan::dry_options(u32::MAX), None)?;
-    let stages = by_stage(&p, &out);
-    // Cluster jobs a run submitted and did not see end (its orchestrator died): the next
-    // `hangar run --executor slurm` waits on them instead of submitting them again.
-    // No records, no Slurm call.
-    let in_flight = slurm::in_flight(&Ledger::new(&cache.dir));
+    let s = status::status(env, &p, &cache)?;
     if env.json {
-        let all_fresh =
-            stages.values().all(|s| s.stale == 0 && s.missing == 0 && s.pullable == 0 && !s.pending_expansion);
         outln!(
             "{}",
-            serde_json::json!({ "pipeline": p.id, "up_to_date": all_fresh, "stages": stages, "cluster_jobs": in_flight })
+            serde_json::json!({ "pipeline": s.pipeline, "up_to_date": s.up_to_date(), "stages": s.stages, "cluster_jobs": s.cluster_jobs })
         );
     } else {
-        print_human(&stages);
-        if !in_flight.is_empty() {
-            outln!("in flight on Slurm ({} job(s), re-attached by the next run):", in_flight.len());
-            for j in &in_flight {
-                outln!("  {} {} {}", j.executor_id, j.state, j.job);
-            }
-        }
+        print_human(&s);
     }
     Ok(0)
 }
 
-fn by_stage(p: &Pipeline, out: &RunOutcome) -> IndexMap<String, StageStatus> {
-    let mut stages: IndexMap<String, StageStatus> =
-        p.stages.iter().map(|s| (s.name.clone(), StageStatus::default())).collect();
-    for s in &out.unknown_stages {
-        if let Some(st) = stages.get_mut(s) {
-            st.pending_expansion = true;
-        }
-    }
-    for j in &out.jobs {
-        let Some(st) = stages.get_mut(&j.stage) else { continue };
-        st.total += 1;
-        let state = match j.result {
-            JobResult::Cached | JobResult::Restorable => "up_to_date",
-            JobResult::Pullable => "pullable",
-            JobResult::WouldRun | JobResult::Blocked if j.seen_before => "stale",
-            JobResult::WouldRun | JobResult::Blocked => "missing",
-            _ => "error",
-        };
-        match state {
-            "up_to_date" => st.up_to_date += 1,
-            "stale" => st.stale += 1,
-            "missing" => st.missing += 1,
-            "pullable" => st.pullable += 1,
-            _ => {}
-        }
-        if state != "up_to_date" || j.result == JobResult::Restorable {
-            st.jobs.push(JobStatus { job: j.job.clone(), state, reasons: j.reasons.clone() });
-        }
-    }
-    stages
-}
-
-fn is_zero(n: &usize) -> bool {
-    *n == 0
-}
-
-fn print_human(stages: &IndexMap<String, StageStatus>) {
-    for (name, s) in stages {
+fn print_human(s: &Status) {
+    for (name, s) in &s.stages {
         let pullable = if s.pullable > 0 { format!(", {} on the remote", s.pullable) } else { String::new() };
         outln!(
             "{name}: {} job(s): {} up to date, {} stale, {} missing{pullable}{}",
@@ -113,6 +36,12 @@ fn print_human(stages: &IndexMap<String, StageStatus>) {
         );
         for j in &s.jobs {
             outln!("  {} {}: {}", j.state.replace('_', " "), j.job, j.reasons.join("; "));
+        }
+    }
+    if !s.cluster_jobs.is_empty() {
+        outln!("in flight on Slurm ({} job(s), re-attached by the next run):", s.cluster_jobs.len());
+        for j in &s.cluster_jobs {
+            outln!("  {} {} {}", j.executor_id, j.state, j.job);
         }
     }
 }

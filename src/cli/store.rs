@@ -1,35 +1,14 @@
-//! The cache's housekeeping commands: `hangar gc` (drop what no pipeline's latest run
-//! refers to) and `hangar verify` (re-hash the object store; exit 1 on damage).
+//! Renders the cache's housekeeping ([`crate::ops::store`]): `hangar gc` and `hangar verify`.
 
 use super::context::Env;
-use super::error::{io_err, CliError};
-use hangar_engine::cache::gc;
+use super::error::CliError;
+use crate::ops::store::{self, GcRequest};
 use hangar_util::bytes::human as human_bytes;
 
-/// `hangar gc`: the roots are every workspace's latest runs, the named runs but those
-/// `unpin` names, and the jobs this workspace's `hangar.lock` names (committed, it is what
-/// a clone pulls by).
+/// `hangar gc` ([`crate::ops::store::gc`]).
 pub fn gc(env: &Env, dry_run: bool, unpin: &[String]) -> Result<i32, CliError> {
     let cache = env.open_cache()?;
-    let known: Vec<String> = cache.read_runs().into_iter().filter_map(|r| r.name).collect();
-    for n in unpin {
-        if !known.contains(n) {
-            let help = hangar_util::suggest::did_you_mean(n, known.iter().map(String::as_str));
-            return Err(CliError::usage(format!(
-                "--unpin names no named run `{n}`{}",
-                help.map(|h| format!(" (did you mean `{h}`?)")).unwrap_or_default()
-            ))
-            .with_hint("`hangar log` lists the runs and their names"));
-        }
-    }
-    let lock = hangar_engine::lockfile::Lockfile::read(&env.workspace);
-    let pinned = lock
-        .pipelines
-        .values()
-        .flat_map(|p| p.stages.values().flat_map(|jobs| jobs.values().filter_map(|j| j.key.clone())))
-        .collect();
-    let roots = gc::Roots { pinned, unpinned: unpin.to_vec() };
-    let r = gc::gc(&cache, dry_run, &roots).map_err(io_err("gc failed"))?;
+    let r = store::gc(env, &cache, &GcRequest { dry_run, unpin: unpin.to_vec() })?;
     if env.json {
         outln!("{}", serde_json::to_string(&r).unwrap_or_default());
         return Ok(0);
@@ -74,16 +53,10 @@ pub fn gc(env: &Env, dry_run: bool, unpin: &[String]) -> Result<i32, CliError> {
     Ok(0)
 }
 
+/// `hangar verify` ([`crate::ops::store::verify`]): exit 1 on damage.
 pub fn verify(env: &Env, repair: bool) -> Result<i32, CliError> {
     let cache = env.open_cache()?;
-    let r = gc::verify(&cache).map_err(io_err("verify failed"))?;
-    if repair {
-        for name in &r.corrupt {
-            if let Ok(h) = hangar_engine::fingerprint::Hash::from_hex(name) {
-                let _ = std::fs::remove_file(cache.objects.path_of(&h));
-            }
-        }
-    }
+    let r = store::verify(&cache, repair)?;
     if env.json {
         outln!(
             "{}",

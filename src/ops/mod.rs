@@ -9,10 +9,22 @@
 //! - [`run`]: a whole run: scheduled, recorded, stored, `hangar.lock` updated.
 //! - [`cluster`]: a cluster run's accounting record.
 //! - [`transfer`]: `push` and `pull` of a `hangar.lock` entry's jobs, many at a time.
+//! - [`status`]: what a run would do, per stage and job, with why.
+//! - [`checkout`]: a recorded run's outputs put back from the cache.
+//! - [`compare`]: recorded runs side by side: params, metrics, job keys by stage.
+//! - [`store`]: the cache's housekeeping, `gc` and `verify`.
+//! - [`report`]: what the HTML report of a run (or of several) reads.
+//! - [`recorded`]: naming recorded runs by id, unique prefix or name.
 
+pub mod checkout;
 pub mod cluster;
+pub mod compare;
 pub mod plan;
+pub mod recorded;
+pub mod report;
 pub mod run;
+pub mod status;
+pub mod store;
 pub mod transfer;
 
 use hangar_engine::cache::objects::LinkMode;
@@ -45,6 +57,17 @@ pub enum OpsError {
     Usage { message: String, hint: Option<String> },
     #[error("{context}: {source}")]
     Io { context: String, source: std::io::Error },
+    /// No recorded run is the one named, or it lacks what the operation needs.
+    #[error("{message}")]
+    NoRun { message: String, hint: Option<String> },
+    /// Some of a run's jobs are no longer in the cache: nothing was changed.
+    #[error("{message}")]
+    RunGone { message: String, hint: String, run_id: String, missing: Vec<String>, jobs: usize },
+    /// The index could not be read (a damaged tree, an I/O error beneath it).
+    #[error("cannot read the cache index: {0}")]
+    IndexRead(#[source] Box<dyn std::error::Error + Send + Sync>),
+    #[error(transparent)]
+    Report(#[from] crate::report::ReportError),
 }
 
 impl Hint for OpsError {
@@ -59,6 +82,12 @@ impl Hint for OpsError {
             OpsError::RemoteStopped(_) => {
                 Some("check the remote (network, credentials) and run the command again".into())
             }
+            OpsError::NoRun { hint, .. } => hint.clone(),
+            OpsError::RunGone { hint, .. } => Some(hint.clone()),
+            OpsError::IndexRead(_) => {
+                Some("`hangar verify` checks the store; a run rebuilds what the index lost".into())
+            }
+            OpsError::Report(e) => e.hint(),
             OpsError::Slurm(_) | OpsError::Io { .. } => None,
         }
     }

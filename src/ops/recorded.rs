@@ -1,7 +1,7 @@
-//! Naming recorded runs on the command line (`compare`, `checkout`, `report --compare`):
+//! Naming recorded runs (`compare`, `checkout`, `report --compare`):
 //! by run id, unique id prefix, or `--name` (the latest run of that name).
 
-use super::error::CliError;
+use super::OpsError;
 use hangar_engine::cache::runs::RunRecord;
 use hangar_engine::cache::Cache;
 
@@ -14,7 +14,7 @@ pub fn runs(cache: &Cache) -> Vec<RunRecord> {
 }
 
 /// The runs `wanted` names, in that order; none named: the `default` latest ones.
-pub fn choose<'a>(runs: &'a [RunRecord], wanted: &[String], default: usize) -> Result<Vec<&'a RunRecord>, CliError> {
+pub fn choose<'a>(runs: &'a [RunRecord], wanted: &[String], default: usize) -> Result<Vec<&'a RunRecord>, OpsError> {
     if wanted.is_empty() {
         return Ok(runs.iter().skip(runs.len().saturating_sub(default)).collect());
     }
@@ -22,7 +22,7 @@ pub fn choose<'a>(runs: &'a [RunRecord], wanted: &[String], default: usize) -> R
 }
 
 /// The run `w` names: its id, a unique prefix of one, or its `--name` (the latest of that name).
-pub fn find<'a>(runs: &'a [RunRecord], w: &str) -> Result<&'a RunRecord, CliError> {
+pub fn find<'a>(runs: &'a [RunRecord], w: &str) -> Result<&'a RunRecord, OpsError> {
     if let Some(r) = runs.iter().find(|r| r.run_id == w) {
         return Ok(r);
     }
@@ -35,9 +35,14 @@ pub fn find<'a>(runs: &'a [RunRecord], w: &str) -> Result<&'a RunRecord, CliErro
         [] => {
             let names = runs.iter().filter_map(|r| r.name.as_deref()).chain(runs.iter().map(|r| r.run_id.as_str()));
             let hint = hangar_util::suggest::did_you_mean(w, names).map(|s| format!(" (did you mean `{s}`?)"));
-            Err(CliError::new("no_run", format!("no recorded run is `{w}`{}", hint.unwrap_or_default()))
-                .with_hint("`hangar log` lists the runs with their ids and names"))
+            Err(OpsError::NoRun {
+                message: format!("no recorded run is `{w}`{}", hint.unwrap_or_default()),
+                hint: Some("`hangar log` lists the runs with their ids and names".into()),
+            })
         }
-        many => Err(CliError::new("no_run", format!("`{w}` starts {} run ids; give more of one", many.len()))),
+        many => Err(OpsError::NoRun {
+            message: format!("`{w}` starts {} run ids; give more of one", many.len()),
+            hint: None,
+        }),
     }
 }
