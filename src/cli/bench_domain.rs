@@ -66,26 +66,15 @@ pub fn variants(dir: &Path, count: usize, density: f64, json: bool) -> Result<i3
 }
 
 pub fn remesh(dir: &Path, limit: Option<usize>, json: bool) -> Result<i32, CliError> {
-    use hangar_geometry::variants::{self, spec};
     let repo = std::env::current_dir().map_err(|e| bench_err(e.to_string()))?;
     if !repo.join("stages/remesh.py").is_file() {
         return Err(bench_err("run `hangar bench remesh` from the repository root (it needs stages/remesh.py)".into()));
     }
-    let entries = spec::read(&dir.join("Data_Breakdown.json")).map_err(|e| bench_err(e.to_string()))?;
     let mut files = vsp3_files(dir)?;
     files.truncate(limit.unwrap_or(usize::MAX));
     let ws = tempfile::Builder::new().prefix("hangar-bench-remesh-").tempdir().map_err(|e| bench_err(e.to_string()))?;
     let ws = ws.path();
-    std::fs::create_dir_all(ws.join("stages")).map_err(|e| bench_err(e.to_string()))?;
-    for f in ["remesh.py", "requirements-remesh.txt"] {
-        std::fs::copy(repo.join("stages").join(f), ws.join("stages").join(f)).map_err(|e| bench_err(e.to_string()))?;
-    }
-    for f in &files {
-        let e = spec::for_aircraft(&entries, f).map_err(|e| bench_err(e.to_string()))?;
-        variants::run(f, e, 0, 7, &hangar_geometry::geom::build::Tess::default(), &ws.join("in"))
-            .map_err(|e| bench_err(e.to_string()))?;
-    }
-    let exe = std::env::current_exe().map_err(|e| bench_err(e.to_string()))?;
+    remesh_workspace(&repo, dir, &files, ws)?;
     let envs =
         std::env::var_os("HANGAR_ENV_DIR").map(std::path::PathBuf::from).unwrap_or_else(|| repo.join("cache/envs"));
     // Before: the stage until issue 21 (10 iterations, every one with MeshLab's surface
@@ -94,30 +83,7 @@ pub fn remesh(dir: &Path, limit: Option<usize>, json: bool) -> Result<i32, CliEr
     let mut rows = Vec::new();
     let mut part_areas: Option<PartAreas> = None;
     for (name, extra) in configs {
-        std::fs::write(
-            ws.join("bench.yaml"),
-            format!("inputs:\n  meshes: {{ glob: \"in/*.obj\" }}\nstages:\n  remesh:\n    foreach: meshes\n    uses: remesh\n    env: {{ python: stages/requirements-remesh.txt }}\n    with: {{ mesh: \"${{item}}\", script: stages/remesh.py, targets: [0.4, 0.6, 0.8, 1.0]{extra} }}\n    outs: [\"out/${{item.stem}}/\"]\n"),
-        )
-        .map_err(|e| bench_err(e.to_string()))?;
-        let _ = std::fs::remove_dir_all(ws.join("cache"));
-        let _ = std::fs::remove_dir_all(ws.join("out"));
-        // The environment is made (once) before timing starts.
-        let mut warm = Command::new(&exe);
-        warm.current_dir(ws).env("HANGAR_ENV_DIR", &envs).args(["run", "bench.yaml", "--dry-run", "--json"]);
-        let _ = warm.output();
-        let t = Instant::now();
-        let out = Command::new(&exe)
-            .current_dir(ws)
-            .env("HANGAR_ENV_DIR", &envs)
-            .args(["run", "bench.yaml", "--json", "--jobs", "2"])
-            .output()
-            .map_err(|e| bench_err(e.to_string()))?;
-        let secs = t.elapsed().as_secs_f64();
-        let v: serde_json::Value = serde_json::from_slice(&out.stdout).unwrap_or_default();
-        if !out.status.success() {
-            return Err(bench_err(format!("hangar run failed: {v} {}", String::from_utf8_lossy(&out.stderr))));
-        }
-        let (phases, meshes) = remesh_phases(&ws.join("cache/logs"));
+        let (secs, phases, meshes) = remesh_timed(ws, &envs, extra)?;
         let (lo, hi, areas) = remesh_quality(ws, &files)?;
         let base = part_areas.get_or_insert_with(|| areas.clone());
         rows.push(serde_json::json!({
@@ -136,8 +102,67 @@ pub fn remesh(dir: &Path, limit: Option<usize>, json: bool) -> Result<i32, CliEr
         );
         return Ok(0);
     }
-    outln!("remesh bench: {} base models x 4 targets, 2 jobs (environment ready beforehand)", files.len());
-    for r in &rows {
+    print_remesh(files.len(), &rows, speedup);
+    Ok(0)
+}
+
+/// The remesh bench's workspace `ws`: the stage's script and requirements from `repo`,
+/// and variant 0 of every model in `files` under `in/`.
+fn remesh_workspace(repo: &Path, dir: &Path, files: &[std::path::PathBuf], ws: &Path) -> Result<(), CliError> {
+    use hangar_geometry::variants::{self, spec};
+    let entries = spec::read(&dir.join("Data_Breakdown.json")).map_err(|e| bench_err(e.to_string()))?;
+    std::fs::create_dir_all(ws.join("stages")).map_err(|e| bench_err(e.to_string()))?;
+    for f in ["remesh.py", "requirements-remesh.txt"] {
+        std::fs::copy(repo.join("stages").join(f), ws.join("stages").join(f)).map_err(|e| bench_err(e.to_string()))?;
+    }
+    for f in files {
+        let e = spec::for_aircraft(&entries, f).map_err(|e| bench_err(e.to_string()))?;
+        variants::run(f, e, 0, 7, &hangar_geometry::geom::build::Tess::default(), &ws.join("in"))
+            .map_err(|e| bench_err(e.to_string()))?;
+    }
+    Ok(())
+}
+
+/// One timed cold run of the remesh stage in `ws` with `extra` arguments (its cache and
+/// outputs removed first, its environment made before the clock starts): seconds, the
+/// jobs' summed phases, meshes made.
+fn remesh_timed(
+    ws: &Path,
+    envs: &Path,
+    extra: &str,
+) -> Result<(f64, serde_json::Map<String, serde_json::Value>, u64), CliError> {
+    let exe = std::env::current_exe().map_err(|e| bench_err(e.to_string()))?;
+    std::fs::write(
+        ws.join("bench.yaml"),
+        format!("inputs:\n  meshes: {{ glob: \"in/*.obj\" }}\nstages:\n  remesh:\n    foreach: meshes\n    uses: remesh\n    env: {{ python: stages/requirements-remesh.txt }}\n    with: {{ mesh: \"${{item}}\", script: stages/remesh.py, targets: [0.4, 0.6, 0.8, 1.0]{extra} }}\n    outs: [\"out/${{item.stem}}/\"]\n"),
+    )
+    .map_err(|e| bench_err(e.to_string()))?;
+    let _ = std::fs::remove_dir_all(ws.join("cache"));
+    let _ = std::fs::remove_dir_all(ws.join("out"));
+    // The environment is made (once) before timing starts.
+    let mut warm = Command::new(&exe);
+    warm.current_dir(ws).env("HANGAR_ENV_DIR", envs).args(["run", "bench.yaml", "--dry-run", "--json"]);
+    let _ = warm.output();
+    let t = Instant::now();
+    let out = Command::new(&exe)
+        .current_dir(ws)
+        .env("HANGAR_ENV_DIR", envs)
+        .args(["run", "bench.yaml", "--json", "--jobs", "2"])
+        .output()
+        .map_err(|e| bench_err(e.to_string()))?;
+    let secs = t.elapsed().as_secs_f64();
+    let v: serde_json::Value = serde_json::from_slice(&out.stdout).unwrap_or_default();
+    if !out.status.success() {
+        return Err(bench_err(format!("hangar run failed: {v} {}", String::from_utf8_lossy(&out.stderr))));
+    }
+    let (phases, meshes) = remesh_phases(&ws.join("cache/logs"));
+    Ok((secs, phases, meshes))
+}
+
+fn print_remesh(models: usize, rows: &[serde_json::Value], speedup: f64) {
+    let per_min = |r: &serde_json::Value| r["meshes_per_min"].as_f64().unwrap_or(0.0);
+    outln!("remesh bench: {models} base models x 4 targets, 2 jobs (environment ready beforehand)");
+    for r in rows {
         outln!(
             "  {:<32} {:>7.1} s  {:>6.1} meshes/min  edge/target {:.2}-{:.2}  part areas as before >= {:.2} %",
             r["config"].as_str().unwrap_or_default(),
@@ -155,7 +180,6 @@ pub fn remesh(dir: &Path, limit: Option<usize>, json: bool) -> Result<i32, CliEr
         outln!("    job seconds by phase: {}", line.join(", "));
     }
     outln!("  speedup {speedup:.2}x in meshes per minute");
-    Ok(0)
 }
 
 /// The summed phase timings the remesh jobs logged (`hangar_stages::remesh::PHASES`) under

@@ -100,6 +100,7 @@ impl From<crate::ops::OpsError> for CliError {
                 detail: Some(serde_json::json!({ "run_id": run_id, "missing": missing, "jobs": jobs })),
                 ..CliError::new("checkout", message)
             },
+            e @ OpsError::Bench(_) => CliError { code: 1, ..CliError::from_hinted("bench", &e) },
             OpsError::Report(e) => {
                 use crate::report::ReportError;
                 let kind = match e {

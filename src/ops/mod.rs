@@ -14,8 +14,10 @@
 //! - [`compare`]: recorded runs side by side: params, metrics, job keys by stage.
 //! - [`store`]: the cache's housekeeping, `gc` and `verify`.
 //! - [`report`]: what the HTML report of a run (or of several) reads.
+//! - [`bench`]: the orchestrator's benchmarks, through the binary.
 //! - [`recorded`]: naming recorded runs by id, unique prefix or name.
 
+pub mod bench;
 pub mod checkout;
 pub mod cluster;
 pub mod compare;
@@ -68,6 +70,9 @@ pub enum OpsError {
     IndexRead(#[source] Box<dyn std::error::Error + Send + Sync>),
     #[error(transparent)]
     Report(#[from] crate::report::ReportError),
+    /// A benchmark could not measure what it measures (a run failed or did other work).
+    #[error("{0}")]
+    Bench(String),
 }
 
 impl Hint for OpsError {
@@ -88,7 +93,7 @@ impl Hint for OpsError {
                 Some("`hangar verify` checks the store; a run rebuilds what the index lost".into())
             }
             OpsError::Report(e) => e.hint(),
-            OpsError::Slurm(_) | OpsError::Io { .. } => None,
+            OpsError::Slurm(_) | OpsError::Io { .. } | OpsError::Bench(_) => None,
         }
     }
 }
