@@ -141,7 +141,7 @@ fn a_committed_lock_is_what_a_fresh_clone_pulls_by() {
 }
 
 /// Point 6: `status`, `log`, `dag`, `compare` and `report` work beside a run that holds
-/// the cache (reading a copy of its index), and the run is not disturbed: it completes,
+/// the cache (reading a copy of its index; `dag` does not read it), and the run is not disturbed: it completes,
 /// its record is stored, and `verify` finds the store intact.
 #[test]
 fn read_only_commands_work_beside_a_running_run() {
@@ -162,7 +162,8 @@ fn read_only_commands_work_beside_a_running_run() {
     {
         let r = ws.hangar(args);
         assert_eq!(r.code, 0, "{args:?} beside a run: {}{}", r.stdout, r.stderr);
-        assert!(held(&r), "{args:?}: {}", r.stderr);
+        // `dag` plans from the pipeline file alone: it never opens the cache.
+        assert_eq!(held(&r), args[0] != "dag", "{args:?}: {}", r.stderr);
     }
     let st = ws.hangar(&["status", "--json"]);
     assert_eq!(st.json["up_to_date"], false, "the snapshot shows what is not done yet: {}", st.stdout);

@@ -65,7 +65,7 @@ impl Env {
         Ok(cache)
     }
 
-    /// The cache for a command that only reads it (`status`, `log`, `compare`, `dag`,
+    /// The cache for a command that only reads it (`status`, `log`, `compare`,
     /// `report`): a snapshot of its index, whoever holds it, the lock never taken (see
     /// `cache::snapshot`): such a command never waits for a run, nor makes one fail.
     pub fn open_cache_to_read(&self) -> Result<Cache, CliError> {

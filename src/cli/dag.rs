@@ -9,8 +9,7 @@ use std::path::Path;
 
 pub fn dag(env: &Env, path: &Path, format: DagFormat) -> Result<i32, CliError> {
     let p = env.load(path)?;
-    let cache = env.open_cache_to_read()?;
-    let text = plan::planned_graph(env, &p, &cache)?.render(&p, format);
+    let text = plan::planned_graph(env, &p)?.render(&p, format);
     if env.json {
         outln!("{}", serde_json::json!({ "format": format.name(), "graph": text }));
     } else {

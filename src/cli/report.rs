@@ -13,7 +13,7 @@ pub fn report(env: &Env, path: &Path, run: Option<&str>, out: &Path) -> Result<i
     let cache = env.open_cache_to_read()?;
     let data = ops::report::run_data(env, &p, &cache, run)?;
     let out = env.here(out);
-    let graph = plan::planned_graph(env, &p, &cache)?;
+    let graph = plan::planned_graph(env, &p)?;
     let ops::report::RunData { record: run, jobs, notes, staged } = data;
     let workspace = staged.as_ref().map_or(env.workspace.as_path(), |d| d.path());
     let input = report::ReportInput { pipeline: &p, graph: &graph, workspace, run, jobs, notes };

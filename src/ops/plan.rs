@@ -106,17 +106,14 @@ pub fn schedule<'p>(
 }
 
 /// The stage graph with the edges that path deps on produced files add (planned dry:
-/// nothing runs or is restored), as `hangar dag` prints it.
-pub fn planned_graph(ws: &Workspace, p: &Pipeline, cache: &Cache) -> Result<StageGraph, OpsError> {
-    let registry = hangar_stages::shared_registry();
-    let executor = Arc::new(LocalExecutor::new(registry.clone()));
-    let prepared = Scheduler::prepare(p, &ws.workspace, &ws.cache_dir)?;
-    Ok(Scheduler::new(p, cache, prepared, dry_options(0), registry, executor)?.planned_graph())
+/// nothing runs or is restored, no scheduler is made), as `hangar dag` prints it.
+pub fn planned_graph(ws: &Workspace, p: &Pipeline) -> Result<StageGraph, OpsError> {
+    Ok(Scheduler::prepare(p, &ws.workspace, &ws.cache_dir)?.planned_graph())
 }
 
 /// The part of `p` that `--only STAGE...` runs: those stages and all they depend on,
 /// including dependencies through files another stage produces (as `hangar dag` sees them).
-pub fn upstream_of(ws: &Workspace, p: &Pipeline, cache: &Cache, only: &[String]) -> Result<Pipeline, OpsError> {
+pub fn upstream_of(ws: &Workspace, p: &Pipeline, only: &[String]) -> Result<Pipeline, OpsError> {
     for name in only {
         if p.stage(name).is_none() {
             let help = pipeline::error::did_you_mean(name, p.stages.iter().map(|s| s.name.as_str()));
@@ -129,7 +126,7 @@ pub fn upstream_of(ws: &Workspace, p: &Pipeline, cache: &Cache, only: &[String])
             });
         }
     }
-    let g = planned_graph(ws, p, cache)?;
+    let g = planned_graph(ws, p)?;
     let mut keep = vec![false; p.stages.len()];
     let mut todo: Vec<usize> = only.iter().filter_map(|n| p.stage(n)).map(|s| s.index).collect();
     while let Some(i) = todo.pop() {

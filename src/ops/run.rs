@@ -66,7 +66,7 @@ pub fn run<E: From<OpsError> + Send>(
         let cache = open()?;
         // Choosing the jobs reads the index: a damaged one is this command's error now.
         cache.open_index().map_err(OpsError::from)?;
-        only = plan::upstream_of(ws, full, &cache, &req.only)?;
+        only = plan::upstream_of(ws, full, &req.only)?;
         (cache, &only, None)
     };
     let outcome = plan::schedule(ws, p, &cache, prepared, req.sched, req.slurm.as_ref())?;

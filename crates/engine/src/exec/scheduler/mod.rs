@@ -128,6 +128,14 @@ pub struct Prepared<'a> {
     memo: Option<RunMemo>,
 }
 
+impl Prepared<'_> {
+    /// The stage graph with the edges that path deps on produced files add, as the
+    /// expansion found them (nothing runs, nothing is read from the cache).
+    pub fn planned_graph(self) -> StageGraph {
+        self.plan.graph
+    }
+}
+
 impl<'a> Scheduler<'a> {
     /// Expands `p`'s jobs in `workspace` and reads the memo its last run left under
     /// `cache_dir` (on a second thread): nothing the cache's lock guards is read.
@@ -262,12 +270,6 @@ impl<'a> Scheduler<'a> {
             self.reports.push(None);
             self.progress.add_jobs(self.plan.node(JobId(j)).stage.0, 1);
         }
-    }
-
-    /// Expands the jobs known before running and returns the stage graph with the edges
-    /// that path deps on produced files add.
-    pub fn planned_graph(self) -> StageGraph {
-        self.plan.graph
     }
 
     /// Plans and runs the pipeline to the end (or to the first failure without
