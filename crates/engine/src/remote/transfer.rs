@@ -203,10 +203,16 @@ impl Remote {
     /// through `tmp` (a folder on the store's file system): on `Found`, the local store
     /// holds all of them, checked.
     pub fn pull(&self, objects: &LocalObjects, tmp: &Path, key: &str, outs: Option<&[String]>) -> Pull {
-        let entry = match self.lookup(key, outs) {
-            Pull::Found(e) => e,
-            other => return other,
-        };
+        match self.lookup(key, outs) {
+            Pull::Found(e) => self.fetch(objects, tmp, e),
+            other => other,
+        }
+    }
+
+    /// Downloads every object the looked-up `entry` names that `objects` lacks, through
+    /// `tmp`: on `Found`, the local store holds all of them, checked.
+    pub fn fetch(&self, objects: &LocalObjects, tmp: &Path, entry: Box<RemoteRecord>) -> Pull {
+        let key = entry.key.as_str();
         let mut seen = HashSet::new();
         let wanted: Vec<_> = entry
             .record

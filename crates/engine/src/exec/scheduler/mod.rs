@@ -21,6 +21,7 @@ mod node;
 pub(crate) mod outcome;
 mod plan;
 mod probe;
+mod restore;
 mod status;
 #[cfg(test)]
 mod tests;
@@ -49,6 +50,7 @@ use dispatch::{Finished, Places, PythonEnvs};
 use inputs::KeyInputs;
 use plan::{JobId, Node, Plan, Status};
 use probe::{Keyed, Probe, Prober, Read};
+use restore::{Restorer, Settled};
 use rustc_hash::FxHashMap;
 use status::Freshness;
 use std::collections::{HashSet, VecDeque};
@@ -298,9 +300,10 @@ impl<'a> Scheduler<'a> {
             while !self.plan.ready.is_empty() {
                 let n = self.plan.ready.len().min(probe::BATCH);
                 let batch: Vec<JobId> = self.plan.ready.drain(..n).collect();
-                let probes = self.prober().probe_all(&batch);
-                for (j, probe) in batch.into_iter().zip(probes) {
-                    self.check(j, probe);
+                let mut probes = self.prober().probe_all(&batch);
+                let settled = self.restorer().bring_back_all(&mut probes);
+                for ((j, probe), settled) in batch.into_iter().zip(probes).zip(settled) {
+                    self.check(j, probe, settled);
                 }
                 self.show_remote_warnings();
             }
@@ -346,7 +349,6 @@ impl<'a> Scheduler<'a> {
         Prober {
             plan: &self.plan,
             cache: self.cache,
-            publisher: &self.publisher,
             inputs: KeyInputs {
                 ws: &self.ws,
                 fingerprints: &self.cache.fingerprints,
@@ -355,11 +357,19 @@ impl<'a> Scheduler<'a> {
             },
             scope: &self.scope,
             pipeline: &self.p.id,
-            dry_run: self.opts.dry_run,
             force: &self.force,
             remote: self.remote.as_deref(),
-            pull_tmp: &self.pull_tmp,
             memo: self.memo.as_ref(),
+        }
+    }
+
+    /// What putting back what the probes found writes with (see [`restore`]).
+    fn restorer(&self) -> Restorer<'_> {
+        Restorer {
+            publisher: &self.publisher,
+            dry_run: self.opts.dry_run,
+            remote: self.remote.as_deref(),
+            pull_tmp: &self.pull_tmp,
         }
     }
 
@@ -372,8 +382,8 @@ impl<'a> Scheduler<'a> {
     }
 
     /// Decides what job `j` needs now that everything it reads is final, from what
-    /// `probe` read of it.
-    fn check(&mut self, j: JobId, probe: Probe) {
+    /// `probe` read of it and what putting that back came to (`settled`).
+    fn check(&mut self, j: JobId, probe: Probe, settled: Settled) {
         if self.stopping {
             return self.skip(j, "the run stopped before this job started".into());
         }
@@ -388,7 +398,7 @@ impl<'a> Scheduler<'a> {
             let reasons = vec![format!("upstream `{by}` would run first")];
             return self.finish_job(j, Status::Done, JobResult::Blocked, reasons, None, 0.0);
         }
-        let Keyed { gathered, key, fresh } = match probe.read {
+        let Keyed { gathered, key, .. } = match probe.read {
             Read::Keyed(k) => *k,
             Read::Failed(e) => return self.fail(j, e.to_string(), None, None),
             // The plan said so when probed, and an upstream does not change back.
@@ -398,7 +408,7 @@ impl<'a> Scheduler<'a> {
         n.seen_before = latest_key.is_some();
         n.key = Some(key);
         n.components = gathered.components;
-        let settled = match fresh {
+        let settled = match settled {
             Some(Err(e)) => {
                 self.index_failed("cannot read the cache index", &e);
                 return self.skip(j, "the cache index cannot be read".into());

@@ -1,16 +1,16 @@
-//! What deciding a ready job reads, and nothing it writes to the scheduler's state: its
-//! key components and key, its latest key, and whether the cache has it (restoring what
-//! is missing outside a dry run). Read for a batch of ready jobs at once, split over the
-//! machine's cores: at 10^5 cached jobs these reads (two `stat`s and four index lookups
-//! a job) were most of a no-op run, one job after another on one core.
+//! What deciding a ready job reads, and nothing else: its key components and key, its
+//! latest key, and what the caches hold for that key ([`Found`]). Nothing here writes
+//! (putting back what was found is [`super::restore`]'s). Read for a batch of ready jobs
+//! at once, split over the machine's cores: at 10^5 cached jobs these reads (two `stat`s
+//! and four index lookups a job) were most of a no-op run, one job after another on one
+//! core.
 
 use super::error::JobError;
 use super::inputs::{Gathered, KeyInputs};
 use super::keys;
 use super::plan::{JobId, Plan};
-use super::status::{self, Freshness, RemoteLookup};
+use super::status::{self, Found};
 use crate::cache::memo::RunMemo;
-use crate::cache::publish::Publisher;
 use crate::cache::Cache;
 use crate::remote::Remote;
 
@@ -43,25 +43,21 @@ pub struct Keyed {
     pub gathered: Gathered,
     pub key: String,
     /// `None` for a `--force`d job: it runs whatever the cache has.
-    pub fresh: Option<Result<Freshness, sled::Error>>,
+    pub found: Option<Result<Found, sled::Error>>,
 }
 
 /// Everything a probe reads; shared by the threads.
 pub struct Prober<'s, 'a> {
     pub plan: &'s Plan<'a>,
     pub cache: &'s Cache,
-    pub publisher: &'s Publisher,
     /// What a key is made of (the workspace included).
     pub inputs: KeyInputs<'s>,
     pub scope: &'s str,
     pub pipeline: &'s str,
-    pub dry_run: bool,
     /// Per stage: `--force`d.
     pub force: &'s [bool],
     /// The remote cache, asked for what the local one lacks.
     pub remote: Option<&'s Remote>,
-    /// Where pulled objects land before they enter the store.
-    pub pull_tmp: &'s std::path::Path,
     /// The scope's run memo, when it is valid: the latest keys and the cached jobs it
     /// knows are read from it instead of the index.
     pub memo: Option<&'s RunMemo>,
@@ -88,7 +84,7 @@ impl Prober<'_, '_> {
         };
         let key = keys::derive(&gathered.components);
         let mut later = false;
-        let fresh = if self.force[n.stage.0] {
+        let found = if self.force[n.stage.0] {
             None
         } else {
             match memo.flatten().and_then(|m| status::from_memo(self.cache, self.inputs.ws, m, &key, &n.outs)) {
@@ -97,18 +93,15 @@ impl Prober<'_, '_> {
                     later = true;
                     None
                 }
-                None => Some(self.freshness(j, &key)),
+                None => Some(self.lookup(j, &key)),
             }
         };
-        (Probe { latest_key, read: Read::Keyed(Box::new(Keyed { gathered, key, fresh })) }, later)
+        (Probe { latest_key, read: Read::Keyed(Box::new(Keyed { gathered, key, found })) }, later)
     }
 
-    /// Whether the index has `key` for job `j` (restoring what is missing outside a dry
-    /// run), else the remote.
-    fn freshness(&self, j: JobId, key: &str) -> Result<status::Freshness, sled::Error> {
-        let outs = &self.plan.node(j).outs;
-        let remote = self.remote.map(|remote| RemoteLookup { remote, outs, tmp: self.pull_tmp });
-        status::freshness(self.cache, self.publisher, self.inputs.ws, key, outs, self.dry_run, remote.as_ref())
+    /// What the index, else the remote, holds for `key` of job `j`.
+    fn lookup(&self, j: JobId, key: &str) -> Result<Found, sled::Error> {
+        status::lookup(self.cache, self.inputs.ws, key, &self.plan.node(j).outs, self.remote)
     }
 
     /// The probes of `jobs`, in order. Jobs the memo cannot decide while the index is still
@@ -130,7 +123,7 @@ impl Prober<'_, '_> {
         }
         for i in later {
             if let Read::Keyed(k) = &mut out[i].read {
-                k.fresh = Some(self.freshness(jobs[i], &k.key));
+                k.found = Some(self.lookup(jobs[i], &k.key));
             }
         }
         out
@@ -138,21 +131,47 @@ impl Prober<'_, '_> {
 
     /// The probes of `batch`, in its order.
     pub fn probe_all(&self, batch: &[JobId]) -> Vec<Probe> {
-        let (threads, from) = match self.remote {
-            Some(_) => (REMOTE_THREADS, REMOTE_PARALLEL_FROM),
-            None => (std::thread::available_parallelism().map_or(1, |n| n.get()).min(MAX_THREADS), PARALLEL_FROM),
-        };
-        if batch.len() < from || threads < 2 {
-            return self.probe_chunk(batch);
-        }
-        let chunk = batch.len().div_ceil(threads);
-        std::thread::scope(|s| {
-            let rest: Vec<_> = batch[chunk..].chunks(chunk).map(|c| s.spawn(move || self.probe_chunk(c))).collect();
-            let mut out: Vec<Probe> = self.probe_chunk(&batch[..chunk]);
-            for h in rest {
-                out.extend(h.join().unwrap_or_else(|e| std::panic::resume_unwind(e)));
-            }
-            out
-        })
+        let (threads, from) = threads_for(self.remote.is_some());
+        in_chunks(batch.to_vec(), threads, from, |c| self.probe_chunk(&c))
     }
+}
+
+/// Threads and the batch size from which they pay, for work that reads the index and the
+/// workspace, or, with a remote, waits on the network.
+pub(super) fn threads_for(remote: bool) -> (usize, usize) {
+    match remote {
+        true => (REMOTE_THREADS, REMOTE_PARALLEL_FROM),
+        false => (std::thread::available_parallelism().map_or(1, |n| n.get()).min(MAX_THREADS), PARALLEL_FROM),
+    }
+}
+
+/// `f` over `items` in consecutive chunks, one a thread (up to `threads`) when there are at
+/// least `from` items, else on this thread; the results in `items`' order.
+pub(super) fn in_chunks<T: Send, R: Send>(
+    mut items: Vec<T>,
+    threads: usize,
+    from: usize,
+    f: impl Fn(Vec<T>) -> Vec<R> + Sync,
+) -> Vec<R> {
+    if items.len() < from || threads < 2 {
+        return f(items);
+    }
+    let size = items.len().div_ceil(threads);
+    let mut chunks = Vec::with_capacity(threads);
+    while items.len() > size {
+        let tail = items.split_off(size);
+        chunks.push(std::mem::replace(&mut items, tail));
+    }
+    chunks.push(items);
+    let f = &f;
+    let mut chunks = chunks.into_iter();
+    let first = chunks.next().unwrap_or_default();
+    std::thread::scope(|s| {
+        let rest: Vec<_> = chunks.map(|c| s.spawn(move || f(c))).collect();
+        let mut out = f(first);
+        for h in rest {
+            out.extend(h.join().unwrap_or_else(|e| std::panic::resume_unwind(e)));
+        }
+        out
+    })
 }

@@ -9,13 +9,13 @@ use crate::cache::objects::CorruptObject;
 use crate::cache::publish::Publisher;
 use crate::cache::{Cache, JobRecord, LatestEntry, OutputFile};
 use crate::fingerprint::{walk_files, Hash, StatEntry};
-use crate::remote::transfer::Pull;
+use crate::remote::transfer::{Pull, RemoteRecord};
 use crate::remote::Remote;
 use std::collections::{BTreeMap, HashSet};
 use std::path::Path;
 use std::sync::Arc;
 
-/// What the cache says of a job whose key is known.
+/// What a job whose key is known needs, once acted on ([`bring_back`]).
 pub enum Freshness {
     /// Its outputs are in place: nothing to do.
     Cached(Arc<Vec<OutputFile>>),
@@ -31,74 +31,103 @@ pub enum Freshness {
     Stale(Option<String>),
 }
 
-/// Where a job's lookup may go past the local cache.
+/// What the caches hold for a job's key, read without writing anything ([`lookup`]).
+pub enum Found {
+    /// Its outputs are in place: nothing to do.
+    Cached(Arc<Vec<OutputFile>>),
+    /// These outputs are missing or changed; the store has every object to put them back.
+    Restorable(JobRecord, Vec<String>),
+    /// The local cache lacks it (or its objects); the remote has this entry.
+    OnRemote(Box<RemoteRecord>),
+    /// It must run; with why the caches could not supply it, when there is a why.
+    Stale(Option<String>),
+}
+
+impl Found {
+    /// Whether [`bring_back`] writes for it outside a dry run (places files, downloads).
+    pub fn needs_writes(&self) -> bool {
+        matches!(self, Found::Restorable(..) | Found::OnRemote(_))
+    }
+}
+
+/// Where a job's outputs may come back from the remote (its record was checked against
+/// the job's outs when looked up).
 pub struct RemoteLookup<'r> {
     pub remote: &'r Remote,
-    /// The job's declared outs: a remote record must declare the same.
-    pub outs: &'r [String],
     /// Where pulled objects are downloaded before they enter the store.
     pub tmp: &'r Path,
 }
 
-/// Looks `key` up and, outside a dry run, restores what is missing from the store, or
-/// pulls it from the remote when the local cache lacks it.
-pub fn freshness(
+/// Looks `key` up in the index, then, when the local cache cannot supply it, on
+/// `remote`: reads only (the remote's record, not its objects).
+pub fn lookup(
     cache: &Cache,
-    publisher: &Publisher,
     ws: &Path,
     key: &str,
     outs: &[String],
-    dry_run: bool,
-    remote: Option<&RemoteLookup>,
-) -> Result<Freshness, sled::Error> {
+    remote: Option<&Remote>,
+) -> Result<Found, sled::Error> {
     // A record that declares other outs than the job (a hand-made or damaged entry: the
     // outs are part of the key) never places anything.
     let local = cache.job(key)?.filter(|rec| rec.outs == outs && rec.check_outputs().is_ok());
     let state = local.as_ref().map(|rec| outputs_state(cache, ws, &rec.outs, &rec.outputs, &[]));
     Ok(match (local, state) {
-        (Some(rec), Some(OutputsState::Present)) => Freshness::Cached(Arc::new(rec.outputs)),
-        (Some(rec), Some(OutputsState::Restorable(missing))) if dry_run => Freshness::Restorable(rec, missing),
-        (Some(rec), Some(OutputsState::Restorable(missing))) => {
-            match publisher.place(&outs_to_restore(&rec, &missing), &rec.outputs) {
-                Ok(()) => Freshness::Restored(rec, missing),
-                Err(e) => Freshness::Stale(Some(match CorruptObject::of(&e) {
-                    Some(c) => format!("its cached object {} is corrupt (dropped)", c.hash),
-                    None => format!("cannot restore it: {e}"),
-                })),
-            }
-        }
+        (Some(rec), Some(OutputsState::Present)) => Found::Cached(Arc::new(rec.outputs)),
+        (Some(rec), Some(OutputsState::Restorable(missing))) => Found::Restorable(rec, missing),
         // Not here, or its objects are gone: the remote may have it.
-        _ => match remote {
-            Some(r) => from_remote(publisher, key, dry_run, r),
-            None => Freshness::Stale(None),
+        _ => match remote.map(|r| r.lookup(key, Some(outs))) {
+            Some(Pull::Found(e)) => Found::OnRemote(e),
+            Some(Pull::Damaged(why)) => Found::Stale(Some(why)),
+            Some(Pull::Miss | Pull::Failed) | None => Found::Stale(None),
         },
     })
 }
 
-/// The memo's answer for a job whose key is `key`, declaring `outs`: cached when the
-/// last clean run left it with that key and its outputs are all in place (read through the
-/// memo's stat entries); `None` sends the job to [`freshness`].
-pub fn from_memo(cache: &Cache, ws: &Path, memo: &MemoJob, key: &str, outs: &[String]) -> Option<Freshness> {
-    (memo.key == key && outputs_state(cache, ws, outs, &memo.outputs, &memo.stats) == OutputsState::Present)
-        .then(|| Freshness::Cached(memo.outputs.clone()))
+/// What `found` becomes once acted on: outside a dry run, missing outputs restored from
+/// the store and a remote entry's objects pulled, journalled and placed; a dry run says
+/// what it would do and writes nothing.
+pub fn bring_back(
+    publisher: &Publisher,
+    key: &str,
+    found: Found,
+    dry_run: bool,
+    remote: Option<&RemoteLookup>,
+) -> Freshness {
+    match found {
+        Found::Cached(outputs) => Freshness::Cached(outputs),
+        Found::Stale(why) => Freshness::Stale(why),
+        Found::Restorable(rec, missing) if dry_run => Freshness::Restorable(rec, missing),
+        Found::Restorable(rec, missing) => match publisher.place(&outs_to_restore(&rec, &missing), &rec.outputs) {
+            Ok(()) => Freshness::Restored(rec, missing),
+            Err(e) => Freshness::Stale(Some(match CorruptObject::of(&e) {
+                Some(c) => format!("its cached object {} is corrupt (dropped)", c.hash),
+                None => format!("cannot restore it: {e}"),
+            })),
+        },
+        Found::OnRemote(entry) if dry_run => Freshness::Pullable(entry.record),
+        Found::OnRemote(entry) => match remote {
+            Some(r) => from_remote(publisher, key, entry, r),
+            None => Freshness::Stale(None),
+        },
+    }
 }
 
-/// The remote's answer for a job the local cache cannot supply.
-fn from_remote(publisher: &Publisher, key: &str, dry_run: bool, r: &RemoteLookup) -> Freshness {
-    let found = if dry_run {
-        r.remote.lookup(key, Some(r.outs))
-    } else {
-        r.remote.pull(&publisher.objects, r.tmp, key, Some(r.outs))
-    };
-    let entry = match found {
-        Pull::Found(e) => e,
+/// The memo's answer for a job whose key is `key`, declaring `outs`: cached when the
+/// last clean run left it with that key and its outputs are all in place (read through the
+/// memo's stat entries); `None` sends the job to [`lookup`].
+pub fn from_memo(cache: &Cache, ws: &Path, memo: &MemoJob, key: &str, outs: &[String]) -> Option<Found> {
+    (memo.key == key && outputs_state(cache, ws, outs, &memo.outputs, &memo.stats) == OutputsState::Present)
+        .then(|| Found::Cached(memo.outputs.clone()))
+}
+
+/// A remote entry's objects pulled into the store, its record journalled, its outputs
+/// placed.
+fn from_remote(publisher: &Publisher, key: &str, entry: Box<RemoteRecord>, r: &RemoteLookup) -> Freshness {
+    let rec = match r.remote.fetch(&publisher.objects, r.tmp, entry) {
+        Pull::Found(e) => e.record,
         Pull::Damaged(why) => return Freshness::Stale(Some(why)),
         Pull::Miss | Pull::Failed => return Freshness::Stale(None),
     };
-    let rec = entry.record;
-    if dry_run {
-        return Freshness::Pullable(rec);
-    }
     // Journalled before the outputs are placed, like a job that ran here.
     let _ = publisher.journal.append_job(key, &rec, None, false);
     match publisher.place(&rec.outs, &rec.outputs) {
