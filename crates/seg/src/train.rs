@@ -279,20 +279,15 @@ pub fn train_until(
     let model = Model::new(&mut params, mc)?;
     let tr: Vec<Prepared> = train_set.iter().map(|g| Prepared::new(g, dtype, device)).collect::<Result<_>>()?;
     let va: Vec<Prepared> = val_set.iter().map(|g| Prepared::new(g, dtype, device)).collect::<Result<_>>()?;
-    let mut opt = AdamW::new(
+    let opt = AdamW::new(
         params.all_vars(),
         ParamsAdamW { lr: tc.lr, beta1: 0.9, beta2: 0.999, eps: 1e-8, weight_decay: 0.0 },
     )?;
-    let weights = if tc.class_weights {
-        let w = balanced_weights(&train_set.iter().collect::<Vec<_>>());
-        writeln!(log, "class weights {:?}", w.map(|x| (x * 1000.0).round() / 1000.0))?;
-        Some(Tensor::from_vec(w.to_vec(), 4, device)?.to_dtype(dtype)?)
-    } else {
-        None
-    };
+    let weights = class_weight_tensor(tc, train_set, log, dtype, device)?;
     let spec = LossSpec { features: mc.features, gamma: tc.gamma, class_weights: weights.as_ref() };
-    let mut rng = Rng::stream(tc.seed, 3);
-    let mut mode = Mode { train: true, rng: Rng::stream(tc.seed, 4) };
+    let rng = Rng::stream(tc.seed, 3);
+    let mode = Mode { train: true, rng: Rng::stream(tc.seed, 4) };
+    let mut run = Run { model: &model, tc, spec, opt, rng, mode, dtype, device };
     let mut epochs = Vec::new();
     let mut best: Option<(usize, f64, std::collections::BTreeMap<String, Tensor>)> = None;
     writeln!(
@@ -307,47 +302,7 @@ pub fn train_until(
     for epoch in 0..tc.epochs {
         let t0 = Instant::now();
         let lr = tc.lr_at(epoch);
-        opt.set_learning_rate(lr);
-        let xi = tc.augment.map(|a| a.at(epoch, tc.epochs));
-        let mut order: Vec<usize> = (0..tr.len()).collect();
-        rng.shuffle(&mut order);
-        let (mut loss_sum, mut correct, mut total) = (0.0, 0usize, 0usize);
-        let steps = tr.iter().filter(|p| !p.labelled.is_empty()).count();
-        let mut step = 0;
-        for &i in &order {
-            let p = &tr[i];
-            if p.labelled.is_empty() {
-                continue;
-            }
-            if stop() {
-                return Err(SegError(STOPPED.into()));
-            }
-            let mut faces = p.labelled.clone();
-            if tc.face_budget > 0 && faces.len() > tc.face_budget {
-                for k in 0..tc.face_budget {
-                    let j = k + rng.below(faces.len() - k);
-                    faces.swap(k, j);
-                }
-                faces.truncate(tc.face_budget);
-                faces.sort_unstable();
-            }
-            let pos = match &xi {
-                Some(xi) => augment(&p.graph.pos, xi, &mut rng),
-                None => p.graph.pos.clone(),
-            };
-            let (loss, c) = step_loss(&model, p, &pos, &faces, &spec, &mut mode, dtype, device)?;
-            let lv = loss.to_dtype(DType::F64)?.to_scalar::<f64>()?;
-            if !lv.is_finite() {
-                return Err(SegError(format!("epoch {epoch}: the loss is {lv} on {}", p.graph.path)));
-            }
-            opt.backward_step(&loss)?;
-            loss_sum += lv * faces.len() as f64;
-            correct += c;
-            total += faces.len();
-            step += 1;
-            let (loss, acc) = (loss_sum / total as f64, correct as f64 / total as f64);
-            on(TrainEvent::Step { epoch, epochs: tc.epochs, step, steps, loss, acc });
-        }
+        let (loss_sum, correct, total) = run.epoch(epoch, lr, &tr, on, stop)?;
         if stop() {
             return Err(SegError(STOPPED.into()));
         }
@@ -362,23 +317,141 @@ pub fn train_until(
             seconds: t0.elapsed().as_secs_f64(),
         };
         on(TrainEvent::Epoch(&m));
-        writeln!(
-            log,
-            "epoch {:>4}/{}: lr {:.2e}  train loss {:.4} acc {:.4}  val loss {:.4} acc {:.4}  ({:.1}s)",
-            epoch + 1,
-            tc.epochs,
-            lr,
-            m.train_loss,
-            m.train_acc,
-            m.val_loss,
-            m.val_acc,
-            m.seconds
-        )?;
+        log_epoch(log, &m, tc.epochs)?;
         if best.as_ref().is_none_or(|b| val_acc > b.1) {
             best = Some((epoch, val_acc, params.snapshot()?));
         }
         epochs.push(m);
     }
+    drop(run);
+    trained(params, model, mc, tc, epochs, best, val_set)
+}
+
+/// The class weights as a `[classes]` tensor when `tc` asks for them (logged, rounded),
+/// else none.
+fn class_weight_tensor(
+    tc: &TrainConfig,
+    train_set: &[Graph],
+    log: &mut dyn Write,
+    dtype: DType,
+    device: &Device,
+) -> Result<Option<Tensor>> {
+    if !tc.class_weights {
+        return Ok(None);
+    }
+    let w = balanced_weights(&train_set.iter().collect::<Vec<_>>());
+    writeln!(log, "class weights {:?}", w.map(|x| (x * 1000.0).round() / 1000.0))?;
+    Ok(Some(Tensor::from_vec(w.to_vec(), 4, device)?.to_dtype(dtype)?))
+}
+
+/// What the training steps share across epochs: the optimiser and the two random streams
+/// (3: order, face budget and augmentation; 4: the model's own draws), in one place so
+/// their draws keep their order.
+struct Run<'a> {
+    model: &'a Model,
+    tc: &'a TrainConfig,
+    spec: LossSpec<'a>,
+    opt: AdamW,
+    rng: Rng,
+    mode: Mode,
+    dtype: DType,
+    device: &'a Device,
+}
+
+impl Run<'_> {
+    /// The training steps of `epoch` at learning rate `lr`, one per labelled mesh of `tr`
+    /// in a shuffled order; returns the face-weighted loss sum, the correct and the total
+    /// face counts.
+    fn epoch(
+        &mut self,
+        epoch: usize,
+        lr: f64,
+        tr: &[Prepared],
+        on: &mut dyn FnMut(TrainEvent),
+        stop: &dyn Fn() -> bool,
+    ) -> Result<(f64, usize, usize)> {
+        let tc = self.tc;
+        self.opt.set_learning_rate(lr);
+        let xi = tc.augment.map(|a| a.at(epoch, tc.epochs));
+        let mut order: Vec<usize> = (0..tr.len()).collect();
+        self.rng.shuffle(&mut order);
+        let (mut loss_sum, mut correct, mut total) = (0.0, 0usize, 0usize);
+        let steps = tr.iter().filter(|p| !p.labelled.is_empty()).count();
+        let mut step = 0;
+        for &i in &order {
+            let p = &tr[i];
+            if p.labelled.is_empty() {
+                continue;
+            }
+            if stop() {
+                return Err(SegError(STOPPED.into()));
+            }
+            let (lv, c, n) = self.step(epoch, p, xi.as_ref())?;
+            loss_sum += lv * n as f64;
+            correct += c;
+            total += n;
+            step += 1;
+            let (loss, acc) = (loss_sum / total as f64, correct as f64 / total as f64);
+            on(TrainEvent::Step { epoch, epochs: tc.epochs, step, steps, loss, acc });
+        }
+        Ok((loss_sum, correct, total))
+    }
+
+    /// One optimiser step on mesh `p`: its faces (a budget of them, drawn without
+    /// replacement), augmented by `xi`; returns the loss, the correct and the face counts.
+    fn step(&mut self, epoch: usize, p: &Prepared, xi: Option<&Aug>) -> Result<(f64, usize, usize)> {
+        let budget = self.tc.face_budget;
+        let mut faces = p.labelled.clone();
+        if budget > 0 && faces.len() > budget {
+            for k in 0..budget {
+                let j = k + self.rng.below(faces.len() - k);
+                faces.swap(k, j);
+            }
+            faces.truncate(budget);
+            faces.sort_unstable();
+        }
+        let pos = match xi {
+            Some(xi) => augment(&p.graph.pos, xi, &mut self.rng),
+            None => p.graph.pos.clone(),
+        };
+        let (loss, c) = step_loss(self.model, p, &pos, &faces, &self.spec, &mut self.mode, self.dtype, self.device)?;
+        let lv = loss.to_dtype(DType::F64)?.to_scalar::<f64>()?;
+        if !lv.is_finite() {
+            return Err(SegError(format!("epoch {epoch}: the loss is {lv} on {}", p.graph.path)));
+        }
+        self.opt.backward_step(&loss)?;
+        Ok((lv, c, faces.len()))
+    }
+}
+
+/// An epoch's line in the training log.
+fn log_epoch(log: &mut dyn Write, m: &EpochMetrics, epochs: usize) -> Result<()> {
+    writeln!(
+        log,
+        "epoch {:>4}/{}: lr {:.2e}  train loss {:.4} acc {:.4}  val loss {:.4} acc {:.4}  ({:.1}s)",
+        m.epoch + 1,
+        epochs,
+        m.lr,
+        m.train_loss,
+        m.train_acc,
+        m.val_loss,
+        m.val_acc,
+        m.seconds
+    )?;
+    Ok(())
+}
+
+/// The end of a run: the best validation epoch's weights restored into `params`, with the
+/// run's metrics and checkpoint.
+fn trained(
+    params: Params,
+    model: Model,
+    mc: &ModelConfig,
+    tc: &TrainConfig,
+    epochs: Vec<EpochMetrics>,
+    best: Option<(usize, f64, std::collections::BTreeMap<String, Tensor>)>,
+    val_set: &[Graph],
+) -> Result<Trained> {
     let (best_epoch, best_val_acc) = match &best {
         Some((e, a, snap)) => {
             params.restore(snap)?;

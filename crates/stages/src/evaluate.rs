@@ -16,7 +16,7 @@
 //! order). The `tables` kind groups evaluations by model and seed from these.
 
 use super::cadmap::SurfacesFile;
-use super::predictions::{labelled_rows, read_dir, top1_sets};
+use super::predictions::{labelled_rows, read_dir, top1_sets, MeshPrediction};
 use crate::artefacts::{nullable, read_json, write_json};
 use crate::err;
 /// The surface counts of an [`Evaluation`]: the domain's tally, written as it is.
@@ -27,6 +27,7 @@ use hangar_engine::exec::builtin::{args, BuiltinCtx, BuiltinError, TypedBuiltin}
 use hangar_util::part::Part;
 use serde::{Deserialize, Serialize};
 use std::fmt::Write as _;
+use std::path::Path;
 
 pub struct Evaluate;
 
@@ -158,24 +159,7 @@ impl TypedBuiltin for Evaluate {
         let cadmap = ctx.workspace.join(&args.cadmap);
         let model = args.model.unwrap_or_else(|| "model".into());
         let seed = args.seed;
-        // Face level.
-        let mut confusion = vec![vec![0u64; Part::NAMES.len()]; Part::NAMES.len()];
-        let mut per_mesh = Vec::new();
-        for p in &preds {
-            ctx.cancel.check()?;
-            let sets = top1_sets(&p.probs);
-            let (mut ok, mut n) = (0u64, 0u64);
-            for (s, &l) in sets.iter().zip(&p.labels) {
-                if l < 0 {
-                    continue;
-                }
-                let pred = s.iter().position(|&b| b).unwrap_or(0);
-                confusion[l as usize][pred] += 1;
-                n += 1;
-                ok += u64::from(pred == l as usize);
-            }
-            per_mesh.push(MeshAccuracy { mesh: p.stem.clone(), faces: n, accuracy: ok as f64 / n.max(1) as f64 });
-        }
+        let (confusion, per_mesh) = face_counts(&preds, ctx)?;
         let total: u64 = confusion.iter().flatten().sum();
         let correct: u64 = (0..Part::NAMES.len()).map(|i| confusion[i][i]).sum();
         let accuracy = correct as f64 / total.max(1) as f64;
@@ -184,64 +168,11 @@ impl TypedBuiltin for Evaluate {
             None => None,
             Some(c) => {
                 let cal: hangar_cad::conformal::Calibration = read_json(&ctx.workspace.join(c))?;
-                let sets = hangar_cad::conformal::prediction_sets(&cal, &probs).map_err(|e| err(e.to_string()))?;
-                // Each test mesh's own coverage: its faces are not exchangeable with another
-                // mesh's, so the face-level figure can hide meshes far below 1 - alpha. The
-                // rows of `sets` are the meshes' labelled faces, mesh after mesh.
-                let mut mesh_cov = Vec::new();
-                let mut start = 0;
-                for p in &preds {
-                    let n = p.probs.iter().zip(&p.labels).filter(|(_, &l)| l >= 0).count();
-                    if n > 0 {
-                        let (s, l) = (&sets[start..start + n], &labels[start..start + n]);
-                        mesh_cov.push(hangar_cad::conformal::coverage(s, l).map_err(|e| err(e.to_string()))?);
-                    }
-                    start += n;
-                }
-                let n = mesh_cov.len().max(1) as f64;
-                Some(ConformalResults {
-                    alpha: cal.alpha,
-                    method: cal.method,
-                    coverage: hangar_cad::conformal::coverage(&sets, &labels).map_err(|e| err(e.to_string()))?,
-                    mean_set_size: hangar_cad::conformal::mean_set_size(&sets).map_err(|e| err(e.to_string()))?,
-                    per_mesh_coverage: MeshCoverage {
-                        mean: mesh_cov.iter().sum::<f64>() / n,
-                        min: mesh_cov.iter().copied().fold(f64::INFINITY, f64::min).min(1.0),
-                        below_target: mesh_cov.iter().filter(|&&c| c < 1.0 - cal.alpha).count(),
-                    },
-                })
+                Some(conformal_results(&cal, &preds, &probs, &labels)?)
             }
-        };
-        // Surface level.
-        let (mut top_labels, mut conf_labels, mut truth) = (Vec::new(), Vec::new(), Vec::new());
-        let mut ranks: Vec<u32> = Vec::new();
-        let mut has_conformal = false;
-        // Surfaces whose nearest faces are not of their own part (a root cap inside the
-        // fuselage): no segmenter can label them from the mesh, so they are left out.
-        let mut left_out = 0u64;
-        for p in &preds {
-            let doc: SurfacesFile = read_json(&cadmap.join(format!("{}.surfaces.json", p.stem)))?;
-            ranks = doc.refinement_rank;
-            for s in doc.surfaces {
-                let Some(t) = part_index(&s.true_part) else { continue };
-                if s.truth.label.as_deref().and_then(part_index) != Some(t) {
-                    left_out += 1;
-                    continue;
-                }
-                truth.push(t);
-                top_labels.push(s.top1.label.as_deref().and_then(part_index));
-                has_conformal |= s.conformal.is_some();
-                conf_labels.push(s.conformal.as_ref().and_then(|c| c.label.as_deref()).and_then(part_index));
-            }
-        }
-        let top = tally(&top_labels, &truth, &ranks).map_err(|e| err(e.to_string()))?;
-        let conf = if has_conformal {
-            Some(tally(&conf_labels, &truth, &ranks).map_err(|e| err(e.to_string()))?)
-        } else {
-            None
         };
         let doc = Evaluation {
-            model: model.clone(),
+            model,
             seed,
             test_meshes: preds.iter().map(|p| p.stem.clone()).collect(),
             faces: FaceResults {
@@ -251,33 +182,128 @@ impl TypedBuiltin for Evaluate {
                 classes: Part::NAMES.iter().map(|p| p.to_string()).collect(),
                 conformal,
             },
-            surfaces: SurfaceResults { without_conformal: top, with_conformal: conf, evaluated: truth.len(), left_out },
+            surfaces: surface_results(&preds, &cadmap)?,
         };
         let [(_, out)] = ctx.outs.as_slice() else { return Err(err("`evaluate` writes one directory out")) };
         std::fs::create_dir_all(out)?;
         write_json(&out.join("evaluation.json"), &doc)?;
-        let seed_note = seed.map(|s| format!(", seed {s}")).unwrap_or_default();
-        let mut md = format!(
-            "# Evaluation: {model}{seed_note}\n\nFace-level top-1 accuracy over {} test meshes: {:.2} %\n\n",
-            preds.len(),
-            accuracy * 100.0
-        );
-        let _ = writeln!(
-            md,
-            "CAD surfaces: {} evaluated, {left_out} left out (no faces of their own part nearest them, e.g. root caps inside the fuselage)\n",
-            truth.len()
-        );
-        md.push_str("| model | incorrect | under-refined | over-refined | accuracy % |\n|---|---|---|---|---|\n");
-        md.push_str(&row(&model, &top));
-        md.push('\n');
-        if let Some(c) = &conf {
-            md.push_str(&row(&format!("{model} + conformal"), c));
-            md.push('\n');
-        }
-        std::fs::write(out.join("evaluation.md"), md)?;
-        writeln!(ctx.log, "{}: face accuracy {:.3}, {} surfaces", ctx.job, accuracy, truth.len())?;
+        std::fs::write(out.join("evaluation.md"), markdown(&doc))?;
+        writeln!(ctx.log, "{}: face accuracy {:.3}, {} surfaces", ctx.job, accuracy, doc.surfaces.evaluated)?;
         Ok(())
     }
+}
+
+/// The confusion matrix over every labelled test face (`confusion[true][predicted]`) and
+/// each mesh's top-1 accuracy.
+fn face_counts(preds: &[MeshPrediction], ctx: &BuiltinCtx) -> Result<(Vec<Vec<u64>>, Vec<MeshAccuracy>), BuiltinError> {
+    let mut confusion = vec![vec![0u64; Part::NAMES.len()]; Part::NAMES.len()];
+    let mut per_mesh = Vec::new();
+    for p in preds {
+        ctx.cancel.check()?;
+        let sets = top1_sets(&p.probs);
+        let (mut ok, mut n) = (0u64, 0u64);
+        for (s, &l) in sets.iter().zip(&p.labels) {
+            if l < 0 {
+                continue;
+            }
+            let pred = s.iter().position(|&b| b).unwrap_or(0);
+            confusion[l as usize][pred] += 1;
+            n += 1;
+            ok += u64::from(pred == l as usize);
+        }
+        per_mesh.push(MeshAccuracy { mesh: p.stem.clone(), faces: n, accuracy: ok as f64 / n.max(1) as f64 });
+    }
+    Ok((confusion, per_mesh))
+}
+
+/// Coverage and mean set size of `cal`'s prediction sets over the labelled test faces
+/// (`probs`, `labels`: [`labelled_rows`] of `preds`), over all of them and per mesh.
+fn conformal_results(
+    cal: &hangar_cad::conformal::Calibration,
+    preds: &[MeshPrediction],
+    probs: &[Vec<f64>],
+    labels: &[usize],
+) -> Result<ConformalResults, BuiltinError> {
+    let sets = hangar_cad::conformal::prediction_sets(cal, probs).map_err(|e| err(e.to_string()))?;
+    // Each test mesh's own coverage: its faces are not exchangeable with another
+    // mesh's, so the face-level figure can hide meshes far below 1 - alpha. The
+    // rows of `sets` are the meshes' labelled faces, mesh after mesh.
+    let mut mesh_cov = Vec::new();
+    let mut start = 0;
+    for p in preds {
+        let n = p.probs.iter().zip(&p.labels).filter(|(_, &l)| l >= 0).count();
+        if n > 0 {
+            let (s, l) = (&sets[start..start + n], &labels[start..start + n]);
+            mesh_cov.push(hangar_cad::conformal::coverage(s, l).map_err(|e| err(e.to_string()))?);
+        }
+        start += n;
+    }
+    let n = mesh_cov.len().max(1) as f64;
+    Ok(ConformalResults {
+        alpha: cal.alpha,
+        method: cal.method,
+        coverage: hangar_cad::conformal::coverage(&sets, labels).map_err(|e| err(e.to_string()))?,
+        mean_set_size: hangar_cad::conformal::mean_set_size(&sets).map_err(|e| err(e.to_string()))?,
+        per_mesh_coverage: MeshCoverage {
+            mean: mesh_cov.iter().sum::<f64>() / n,
+            min: mesh_cov.iter().copied().fold(f64::INFINITY, f64::min).min(1.0),
+            below_target: mesh_cov.iter().filter(|&&c| c < 1.0 - cal.alpha).count(),
+        },
+    })
+}
+
+/// The surface-level counts from each mesh's `cadmap` surfaces, top-1 and (when the
+/// cadmap voted with prediction sets) conformal.
+fn surface_results(preds: &[MeshPrediction], cadmap: &Path) -> Result<SurfaceResults, BuiltinError> {
+    let (mut top_labels, mut conf_labels, mut truth) = (Vec::new(), Vec::new(), Vec::new());
+    let mut ranks: Vec<u32> = Vec::new();
+    let mut has_conformal = false;
+    // Surfaces whose nearest faces are not of their own part (a root cap inside the
+    // fuselage): no segmenter can label them from the mesh, so they are left out.
+    let mut left_out = 0u64;
+    for p in preds {
+        let doc: SurfacesFile = read_json(&cadmap.join(format!("{}.surfaces.json", p.stem)))?;
+        ranks = doc.refinement_rank;
+        for s in doc.surfaces {
+            let Some(t) = part_index(&s.true_part) else { continue };
+            if s.truth.label.as_deref().and_then(part_index) != Some(t) {
+                left_out += 1;
+                continue;
+            }
+            truth.push(t);
+            top_labels.push(s.top1.label.as_deref().and_then(part_index));
+            has_conformal |= s.conformal.is_some();
+            conf_labels.push(s.conformal.as_ref().and_then(|c| c.label.as_deref()).and_then(part_index));
+        }
+    }
+    let top = tally(&top_labels, &truth, &ranks).map_err(|e| err(e.to_string()))?;
+    let conf =
+        if has_conformal { Some(tally(&conf_labels, &truth, &ranks).map_err(|e| err(e.to_string()))?) } else { None };
+    Ok(SurfaceResults { without_conformal: top, with_conformal: conf, evaluated: truth.len(), left_out })
+}
+
+/// `evaluation.md`: the headline figures and the surface counts in Table 2's layout.
+fn markdown(doc: &Evaluation) -> String {
+    let (model, s) = (&doc.model, &doc.surfaces);
+    let seed_note = doc.seed.map(|s| format!(", seed {s}")).unwrap_or_default();
+    let mut md = format!(
+        "# Evaluation: {model}{seed_note}\n\nFace-level top-1 accuracy over {} test meshes: {:.2} %\n\n",
+        doc.test_meshes.len(),
+        doc.faces.accuracy * 100.0
+    );
+    let _ = writeln!(
+        md,
+        "CAD surfaces: {} evaluated, {} left out (no faces of their own part nearest them, e.g. root caps inside the fuselage)\n",
+        s.evaluated, s.left_out
+    );
+    md.push_str("| model | incorrect | under-refined | over-refined | accuracy % |\n|---|---|---|---|---|\n");
+    md.push_str(&row(model, &s.without_conformal));
+    md.push('\n');
+    if let Some(c) = &s.with_conformal {
+        md.push_str(&row(&format!("{model} + conformal"), c));
+        md.push('\n');
+    }
+    md
 }
 
 #[cfg(test)]

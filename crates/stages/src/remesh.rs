@@ -148,6 +148,94 @@ impl TypedBuiltin for Remesh {
     fn run(&self, args: RemeshArgs, ctx: &mut BuiltinCtx) -> Result<(), BuiltinError> {
         let input = ctx.workspace.join(&args.mesh);
         let script = ctx.workspace.join(&args.script);
+        let settings = Settings::from_args(args)?;
+        let targets = &settings.targets;
+        let [(_, dir)] = ctx.outs.as_slice() else {
+            return Err(err("`remesh` writes one directory out, e.g. outs: [\"build/remesh/${item.stem}/\"]"));
+        };
+        let labelled = hangar_geometry::mesh::read_obj(&input).map_err(|e| err(e.to_string()))?;
+        if labelled.triangles.is_empty() {
+            return Err(err(format!("{}: the input mesh has no faces", input.display())));
+        }
+        let stem = input.file_stem().map(|s| s.to_string_lossy().into_owned()).unwrap_or_else(|| "mesh".into());
+        let work = dir.join(".work");
+        std::fs::create_dir_all(&work)?;
+        let raw: Vec<PathBuf> = targets.iter().map(|t| work.join(format!("raw-{}.obj", pct_label(*t)))).collect();
+        let job = settings.script_job(&input, &raw);
+        let job_path = work.join("job.json");
+        let result_path = work.join("result.json");
+        std::fs::write(&job_path, serde_json::to_vec_pretty(&job).unwrap_or_default())?;
+        let cmd = script_command(ctx, &script, &job_path, &result_path);
+        let t0 = Instant::now();
+        let output = run_with_timeout(cmd, ctx.timeout, &ctx.cancel)?;
+        let script_s = t0.elapsed().as_secs_f64();
+        let result = script_result(&output, &result_path, &input)?;
+        writeln!(
+            ctx.log,
+            "{}: pymeshlab took {:.1}s; union: {}",
+            ctx.job,
+            t0.elapsed().as_secs_f64(),
+            result["union"]
+        )?;
+        let diag = {
+            let s = labelled.bounds().size();
+            (s[0] * s[0] + s[1] * s[1] + s[2] * s[2]).sqrt()
+        };
+        let outputs = Outputs {
+            labelled: &labelled,
+            dir,
+            stem: &stem,
+            diag,
+            maxsurfdist: settings.maxsurfdist,
+            union: &result["union"],
+        };
+        let mut summary = Vec::new();
+        let (mut transfer_s, mut quality_s) = (0.0, 0.0);
+        for (t, p) in targets.iter().zip(&raw) {
+            let (line, t_transfer, t_quality) = outputs.write(*t, p)?;
+            transfer_s += t_transfer;
+            quality_s += t_quality;
+            summary.push(line);
+        }
+        std::fs::remove_dir_all(&work)?;
+        writeln!(ctx.log, "{}", summary.join("\n"))?;
+        // Where the job's time went, for `hangar bench remesh` (the log, never an output).
+        let phases = phases(&result, script_s, transfer_s, quality_s, targets.len());
+        writeln!(ctx.log, "{PHASES}{phases}")?;
+        Ok(())
+    }
+}
+
+/// The job's phase timings (the log's [`PHASES`] line): the script's, from its result, and
+/// this side's label transfer and quality.
+fn phases(
+    result: &serde_json::Value,
+    script_s: f64,
+    transfer_s: f64,
+    quality_s: f64,
+    meshes: usize,
+) -> serde_json::Value {
+    let outputs = result["outputs"].as_array().map(Vec::as_slice).unwrap_or_default();
+    let sum = |k: &str| outputs.iter().filter_map(|o| o[k].as_f64()).sum::<f64>();
+    serde_json::json!({
+        "script_s": script_s, "import_s": result["seconds"]["import"], "read_s": result["seconds"]["read"],
+        "union_s": result["seconds"]["union"], "remesh_s": sum("seconds"), "write_s": sum("write_seconds"),
+        "transfer_s": transfer_s, "quality_s": quality_s, "meshes": meshes,
+    })
+}
+
+/// The script's settings: `with:` with its defaults filled in and its ranges checked.
+struct Settings {
+    targets: Vec<f64>,
+    maxsurfdist: f64,
+    union: bool,
+    iterations: f64,
+    check_surface_distance: bool,
+    prepass: f64,
+}
+
+impl Settings {
+    fn from_args(args: RemeshArgs) -> Result<Settings, BuiltinError> {
         let targets = args.targets.unwrap_or_else(|| DEFAULT_TARGETS.to_vec());
         if targets.is_empty() || targets.iter().any(|t| !(*t > 0.0 && *t < 100.0)) {
             return Err(err(format!("`with.targets` must be percentages in (0, 100), got {targets:?}")));
@@ -160,103 +248,100 @@ impl TypedBuiltin for Remesh {
         if !(0.0..1.0).contains(&prepass) {
             return Err(err(format!("`with.prepass` must be in [0, 1) (0: none), got {prepass}")));
         }
-        let [(_, dir)] = ctx.outs.as_slice() else {
-            return Err(err("`remesh` writes one directory out, e.g. outs: [\"build/remesh/${item.stem}/\"]"));
-        };
-        let labelled = hangar_geometry::mesh::read_obj(&input).map_err(|e| err(e.to_string()))?;
-        if labelled.triangles.is_empty() {
-            return Err(err(format!("{}: the input mesh has no faces", input.display())));
-        }
-        let stem = input.file_stem().map(|s| s.to_string_lossy().into_owned()).unwrap_or_else(|| "mesh".into());
-        let work = dir.join(".work");
-        std::fs::create_dir_all(&work)?;
-        let raw: Vec<PathBuf> = targets.iter().map(|t| work.join(format!("raw-{}.obj", pct_label(*t)))).collect();
-        let job = serde_json::json!({
+        Ok(Settings { targets, maxsurfdist, union, iterations, check_surface_distance, prepass })
+    }
+
+    /// The script's `JOB.json`: remesh `input` at each target into the `raw` path beside it.
+    fn script_job(&self, input: &Path, raw: &[PathBuf]) -> serde_json::Value {
+        let Settings { targets, maxsurfdist, union, iterations, check_surface_distance, prepass } = self;
+        serde_json::json!({
             "input": input, "union": union, "maxsurfdist_pct": maxsurfdist, "iterations": iterations,
             "check_surface_distance": check_surface_distance, "prepass": prepass,
-            "outputs": targets.iter().zip(&raw).map(|(t, p)| serde_json::json!({"target_pct": t, "path": p})).collect::<Vec<_>>(),
+            "outputs": targets.iter().zip(raw).map(|(t, p)| serde_json::json!({"target_pct": t, "path": p})).collect::<Vec<_>>(),
+        })
+    }
+}
+
+/// `python SCRIPT JOB.json RESULT.json` in the job's Python environment (`VIRTUAL_ENV`,
+/// else `python3`), from the workspace, with the job's environment.
+fn script_command(ctx: &BuiltinCtx, script: &Path, job_path: &Path, result_path: &Path) -> std::process::Command {
+    let python = ctx
+        .env
+        .iter()
+        .find(|(k, _)| k == "VIRTUAL_ENV")
+        .map(|(_, v)| Path::new(v).join("bin/python"))
+        .unwrap_or_else(|| "python3".into());
+    let mut cmd = std::process::Command::new(&python);
+    cmd.arg(script)
+        .arg(job_path)
+        .arg(result_path)
+        .current_dir(ctx.workspace)
+        .envs(ctx.env.iter().map(|(k, v)| (k, v)))
+        // MeshLab's filters run on OpenMP threads, and with more than one the remesh of
+        // the same input differs run to run (A-10-v001 at 1 %: same face count, half the
+        // coordinates moved); one thread gives the same bytes every time. Jobs run side
+        // by side for the cores.
+        .env("OMP_NUM_THREADS", "1");
+    cmd
+}
+
+/// The script's `RESULT.json` (null when missing or unreadable), or the job's failure:
+/// the script's own error, else its last 8 lines of stderr.
+fn script_result(
+    output: &std::process::Output,
+    result_path: &Path,
+    input: &Path,
+) -> Result<serde_json::Value, BuiltinError> {
+    let stderr = String::from_utf8_lossy(&output.stderr);
+    let result: serde_json::Value = std::fs::read(result_path)
+        .ok()
+        .and_then(|b| serde_json::from_slice(&b).ok())
+        .unwrap_or(serde_json::Value::Null);
+    if !output.status.success() || result["ok"] != true {
+        let msg = result["error"].as_str().map(str::to_string).unwrap_or_else(|| {
+            let lines: Vec<&str> = stderr.lines().collect();
+            lines[lines.len().saturating_sub(8)..].join("\n")
         });
-        let job_path = work.join("job.json");
-        let result_path = work.join("result.json");
-        std::fs::write(&job_path, serde_json::to_vec_pretty(&job).unwrap_or_default())?;
-        let python = ctx
-            .env
-            .iter()
-            .find(|(k, _)| k == "VIRTUAL_ENV")
-            .map(|(_, v)| Path::new(v).join("bin/python"))
-            .unwrap_or_else(|| "python3".into());
-        let mut cmd = std::process::Command::new(&python);
-        cmd.arg(&script)
-            .arg(&job_path)
-            .arg(&result_path)
-            .current_dir(ctx.workspace)
-            .envs(ctx.env.iter().map(|(k, v)| (k, v)))
-            // MeshLab's filters run on OpenMP threads, and with more than one the remesh of
-            // the same input differs run to run (A-10-v001 at 1 %: same face count, half the
-            // coordinates moved); one thread gives the same bytes every time. Jobs run side
-            // by side for the cores.
-            .env("OMP_NUM_THREADS", "1");
-        let t0 = Instant::now();
-        let output = run_with_timeout(cmd, ctx.timeout, &ctx.cancel)?;
-        let script_s = t0.elapsed().as_secs_f64();
-        let stderr = String::from_utf8_lossy(&output.stderr);
-        let result: serde_json::Value = std::fs::read(&result_path)
-            .ok()
-            .and_then(|b| serde_json::from_slice(&b).ok())
-            .unwrap_or(serde_json::Value::Null);
-        if !output.status.success() || result["ok"] != true {
-            let msg = result["error"].as_str().map(str::to_string).unwrap_or_else(|| {
-                let lines: Vec<&str> = stderr.lines().collect();
-                lines[lines.len().saturating_sub(8)..].join("\n")
-            });
-            return Err(err(format!("remeshing {} failed: {msg}", input.display())));
+        return Err(err(format!("remeshing {} failed: {msg}", input.display())));
+    }
+    Ok(result)
+}
+
+/// What every remeshed target's outputs share: the labelled input, the out folder and
+/// the names and figures that go into each `quality.json`.
+struct Outputs<'a> {
+    labelled: &'a hangar_geometry::mesh::TriMesh,
+    dir: &'a Path,
+    stem: &'a str,
+    /// The input's bounding-box diagonal (targets are percentages of it).
+    diag: f64,
+    maxsurfdist: f64,
+    union: &'a serde_json::Value,
+}
+
+impl Outputs<'_> {
+    /// Target `t`'s raw remesh at `raw`, labelled by transfer, written with its quality;
+    /// returns its summary line and the seconds of transfer and of quality.
+    fn write(&self, t: f64, raw: &Path) -> Result<(String, f64, f64), BuiltinError> {
+        let mut m = hangar_geometry::mesh::read_obj(raw).map_err(|e| err(e.to_string()))?;
+        if m.triangles.is_empty() {
+            return Err(err(format!("target {t}% produced an empty mesh")));
         }
-        writeln!(
-            ctx.log,
-            "{}: pymeshlab took {:.1}s; union: {}",
-            ctx.job,
-            t0.elapsed().as_secs_f64(),
-            result["union"]
+        let t1 = Instant::now();
+        transfer_labels(self.labelled, &mut m);
+        let t2 = Instant::now();
+        let name = format!("{}-r{}", self.stem, pct_label(t));
+        let q = quality(&m, t / 100.0 * self.diag);
+        let transfer_s = (t2 - t1).as_secs_f64();
+        let quality_s = t2.elapsed().as_secs_f64();
+        let mut obj = Vec::new();
+        m.write_obj(&mut obj)?;
+        std::fs::write(self.dir.join(format!("{name}.obj")), obj)?;
+        let qv = serde_json::json!({ "target_pct": t, "maxsurfdist_pct": self.maxsurfdist, "quality": q, "union": self.union });
+        std::fs::write(
+            self.dir.join(format!("{name}.quality.json")),
+            serde_json::to_vec_pretty(&qv).unwrap_or_default(),
         )?;
-        let diag = {
-            let s = labelled.bounds().size();
-            (s[0] * s[0] + s[1] * s[1] + s[2] * s[2]).sqrt()
-        };
-        let mut summary = Vec::new();
-        let (mut transfer_s, mut quality_s) = (0.0, 0.0);
-        for (t, p) in targets.iter().zip(&raw) {
-            let mut m = hangar_geometry::mesh::read_obj(p).map_err(|e| err(e.to_string()))?;
-            if m.triangles.is_empty() {
-                return Err(err(format!("target {t}% produced an empty mesh")));
-            }
-            let t1 = Instant::now();
-            transfer_labels(&labelled, &mut m);
-            let t2 = Instant::now();
-            let name = format!("{stem}-r{}", pct_label(*t));
-            let q = quality(&m, t / 100.0 * diag);
-            transfer_s += (t2 - t1).as_secs_f64();
-            quality_s += t2.elapsed().as_secs_f64();
-            let mut obj = Vec::new();
-            m.write_obj(&mut obj)?;
-            std::fs::write(dir.join(format!("{name}.obj")), obj)?;
-            let qv = serde_json::json!({ "target_pct": t, "maxsurfdist_pct": maxsurfdist, "quality": q, "union": result["union"] });
-            std::fs::write(
-                dir.join(format!("{name}.quality.json")),
-                serde_json::to_vec_pretty(&qv).unwrap_or_default(),
-            )?;
-            summary.push(format!("{name}: {} faces, edge {:.2}x target", q.faces, q.edge_mean_rel));
-        }
-        std::fs::remove_dir_all(&work)?;
-        writeln!(ctx.log, "{}", summary.join("\n"))?;
-        // Where the job's time went, for `hangar bench remesh` (the log, never an output).
-        let outputs = result["outputs"].as_array().map(Vec::as_slice).unwrap_or_default();
-        let sum = |k: &str| outputs.iter().filter_map(|o| o[k].as_f64()).sum::<f64>();
-        let phases = serde_json::json!({
-            "script_s": script_s, "import_s": result["seconds"]["import"], "read_s": result["seconds"]["read"],
-            "union_s": result["seconds"]["union"], "remesh_s": sum("seconds"), "write_s": sum("write_seconds"),
-            "transfer_s": transfer_s, "quality_s": quality_s, "meshes": targets.len(),
-        });
-        writeln!(ctx.log, "{PHASES}{phases}")?;
-        Ok(())
+        Ok((format!("{name}: {} faces, edge {:.2}x target", q.faces, q.edge_mean_rel), transfer_s, quality_s))
     }
 }

@@ -454,6 +454,13 @@ pub fn markdown(doc: &TablesDoc) -> String {
             }
         }
     }
+    per_seed_tables(&mut s, doc);
+    s
+}
+
+/// The per-seed rows behind both tables: face accuracy, coverage and training, then the
+/// surface counts.
+fn per_seed_tables(s: &mut String, doc: &TablesDoc) {
     s.push_str("\n## Per seed\n\n");
     s.push_str(
         "| model | seed | test meshes | held-out face accuracy % | APS coverage | lowest coverage of a mesh | best validation accuracy % (epoch) |\n",
@@ -494,7 +501,6 @@ pub fn markdown(doc: &TablesDoc) -> String {
             );
         }
     }
-    s
 }
 
 impl TypedBuiltin for Tables {

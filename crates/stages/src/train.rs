@@ -116,32 +116,8 @@ impl TypedBuiltin for Train {
     }
 
     fn run(&self, args: TrainArgs, ctx: &mut BuiltinCtx) -> Result<(), BuiltinError> {
+        let (mc, tc) = configs(&args)?;
         let holdout = args.holdout;
-        let (kind, ablated) = match args.model.unwrap_or_default() {
-            TrainModel::Gat => (ModelKind::Gat, false),
-            TrainModel::GatNoaug => (ModelKind::Gat, true),
-            TrainModel::Gcn => (ModelKind::Gcn, false),
-        };
-        let mut mc = ModelConfig::preset(args.preset.as_deref().unwrap_or("paper"), kind).map_err(|e| err(e.0))?;
-        if let Some(f) = &args.features {
-            mc.features = Features::parse(f)
-                .ok_or_else(|| err(format!("`with.features` must be `xyz` or `xyz+normal`, not `{f}`")))?;
-        }
-        let d = TrainConfig::default();
-        let augment = !ablated && args.augment.unwrap_or(true);
-        let tc = TrainConfig {
-            epochs: args.epochs.unwrap_or(d.epochs),
-            lr: args.lr.unwrap_or(d.lr),
-            lr_decays: args.lr_decays.unwrap_or(d.lr_decays),
-            seed: args.seed.unwrap_or(0),
-            face_budget: args.face_budget.unwrap_or(d.face_budget),
-            augment: augment.then_some(Aug::PAPER),
-            class_weights: args.class_weights.unwrap_or(false),
-            ..d
-        };
-        if tc.epochs == 0 || tc.lr.is_nan() || tc.lr <= 0.0 {
-            return Err(err("`train`: `epochs` must be >= 1 and `lr` > 0"));
-        }
         let cal = args.calibration_fraction.unwrap_or(0.5);
         let cache = args.cache.as_ref().map(|c| ctx.workspace.join(c));
         let device = device(args.device.as_deref())?;
@@ -157,17 +133,8 @@ impl TypedBuiltin for Train {
         // `split_seed` and only the training's draws change with `seed`.
         let split_seed = args.split_seed.unwrap_or(tc.seed);
         let split = data::split(&meshes, &holdout, cal, split_seed).map_err(|e| err(e.0))?;
-        let load = |list: &[String]| -> Result<Vec<data::Graph>, BuiltinError> {
-            list.iter()
-                .map(|p| {
-                    let mut g = data::load_graph(&ctx.workspace.join(p), cache.as_deref()).map_err(|e| err(e.0))?;
-                    g.path = p.clone();
-                    Ok(g)
-                })
-                .collect()
-        };
-        let train_set = load(&split.train)?;
-        let val_set = load(&split.val)?;
+        let train_set = load_graphs(ctx, cache.as_deref(), &split.train)?;
+        let val_set = load_graphs(ctx, cache.as_deref(), &split.val)?;
         writeln!(
             ctx.log,
             "{}: {} training meshes, {} calibration (validation), {} test; held out: {}",
@@ -200,4 +167,51 @@ impl TypedBuiltin for Train {
         )?;
         Ok(())
     }
+}
+
+/// The model and training configurations `with:` asks for: the preset's model (its
+/// features replaced when given), `TrainConfig`'s defaults under the given values.
+fn configs(args: &TrainArgs) -> Result<(ModelConfig, TrainConfig), BuiltinError> {
+    let (kind, ablated) = match args.model.unwrap_or_default() {
+        TrainModel::Gat => (ModelKind::Gat, false),
+        TrainModel::GatNoaug => (ModelKind::Gat, true),
+        TrainModel::Gcn => (ModelKind::Gcn, false),
+    };
+    let mut mc = ModelConfig::preset(args.preset.as_deref().unwrap_or("paper"), kind).map_err(|e| err(e.0))?;
+    if let Some(f) = &args.features {
+        mc.features = Features::parse(f)
+            .ok_or_else(|| err(format!("`with.features` must be `xyz` or `xyz+normal`, not `{f}`")))?;
+    }
+    let d = TrainConfig::default();
+    let augment = !ablated && args.augment.unwrap_or(true);
+    let tc = TrainConfig {
+        epochs: args.epochs.unwrap_or(d.epochs),
+        lr: args.lr.unwrap_or(d.lr),
+        lr_decays: args.lr_decays.unwrap_or(d.lr_decays),
+        seed: args.seed.unwrap_or(0),
+        face_budget: args.face_budget.unwrap_or(d.face_budget),
+        augment: augment.then_some(Aug::PAPER),
+        class_weights: args.class_weights.unwrap_or(false),
+        ..d
+    };
+    if tc.epochs == 0 || tc.lr.is_nan() || tc.lr <= 0.0 {
+        return Err(err("`train`: `epochs` must be >= 1 and `lr` > 0"));
+    }
+    Ok((mc, tc))
+}
+
+/// The graphs of the workspace-relative meshes `list`, in order, through the prepared-graph
+/// `cache` when there is one; each keeps its workspace-relative path.
+fn load_graphs(
+    ctx: &BuiltinCtx,
+    cache: Option<&std::path::Path>,
+    list: &[String],
+) -> Result<Vec<data::Graph>, BuiltinError> {
+    list.iter()
+        .map(|p| {
+            let mut g = data::load_graph(&ctx.workspace.join(p), cache).map_err(|e| err(e.0))?;
+            g.path = p.clone();
+            Ok(g)
+        })
+        .collect()
 }

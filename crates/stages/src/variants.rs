@@ -108,104 +108,135 @@ const AIRCRAFT_EXTS: [&str; 3] = ["vsp3", "yaml", "yml"];
 ///
 /// Stages whose spec or aircraft come from other stages' outputs are left to their jobs.
 pub fn preflight(p: &hangar_engine::pipeline::Pipeline, workspace: &Path) -> Preflight {
-    use hangar_engine::pipeline::{Action, Foreach, InputSet};
     let mut out = Preflight::default();
     for stage in &p.stages {
-        let (Action::Builtin { kind, with }, Some(Foreach::Input(set))) = (&stage.action, &stage.foreach) else {
-            continue;
-        };
-        if kind != "variants" || with.get("aircraft").and_then(|v| v.as_str()) != Some("${item}") {
-            continue;
+        check_stage(p, stage, workspace, &mut out);
+    }
+    out
+}
+
+/// [`preflight`] of one stage: nothing unless it is a `variants` stage over an input
+/// set whose spec is a file already there.
+fn check_stage(
+    p: &hangar_engine::pipeline::Pipeline,
+    stage: &hangar_engine::pipeline::Stage,
+    workspace: &Path,
+    out: &mut Preflight,
+) {
+    use hangar_engine::pipeline::{Action, Foreach, InputSet};
+    let (Action::Builtin { kind, with }, Some(Foreach::Input(set))) = (&stage.action, &stage.foreach) else {
+        return;
+    };
+    if kind != "variants" || with.get("aircraft").and_then(|v| v.as_str()) != Some("${item}") {
+        return;
+    }
+    let Some(spec_rel) = with.get("spec").and_then(|v| v.as_str()).and_then(|s| render_params(p, s)) else {
+        return;
+    };
+    let spec_path = workspace.join(&spec_rel);
+    if !spec_path.is_file() {
+        return; // made by another stage, or missing: the job says so
+    }
+    let Ok(items) = hangar_engine::jobs::input_items(p, set, workspace) else { return };
+    let files: Vec<String> = items
+        .iter()
+        .filter_map(|i| match i {
+            hangar_engine::jobs::Item::File(f) => Some(f.clone()),
+            _ => None,
+        })
+        .collect();
+    let entries = match spec::read(&spec_path) {
+        Ok(e) => e,
+        Err(e) => {
+            out.errors.push(format!("stage `{}`: {e}", stage.name));
+            return;
         }
-        let Some(spec_rel) = with.get("spec").and_then(|v| v.as_str()).and_then(|s| render_params(p, s)) else {
-            continue;
-        };
-        let spec_path = workspace.join(&spec_rel);
-        if !spec_path.is_file() {
-            continue; // made by another stage, or missing: the job says so
+    };
+    let at = format!("{}: stage `{}`", p.file.display(), stage.name);
+    let used = used_entries(&entries, &files, &at, set, &spec_rel, &mut out.errors);
+    let patterns = match &p.inputs.get(set.as_str()) {
+        Some(InputSet::Glob(pats)) => pats.clone(),
+        _ => vec![],
+    };
+    let set_desc = if patterns.is_empty() { format!("`{set}`") } else { format!("`{set}` ({})", patterns.join(", ")) };
+    for (e, u) in entries.iter().zip(&used) {
+        if !u && e.model != "*" {
+            out.warnings.push(format!(
+                "{at}: the variant spec `{spec_rel}` has an entry for `{}`, but input set {set_desc} has no such file; \
+                 the entry is not used",
+                e.model
+            ));
         }
-        let Ok(items) = hangar_engine::jobs::input_items(p, set, workspace) else { continue };
-        let files: Vec<String> = items
-            .iter()
-            .filter_map(|i| match i {
-                hangar_engine::jobs::Item::File(f) => Some(f.clone()),
-                _ => None,
-            })
-            .collect();
-        let entries = match spec::read(&spec_path) {
-            Ok(e) => e,
-            Err(e) => {
-                out.errors.push(format!("stage `{}`: {e}", stage.name));
-                continue;
-            }
-        };
-        let at = format!("{}: stage `{}`", p.file.display(), stage.name);
-        let mut used = vec![false; entries.len()];
-        for f in &files {
-            match spec::for_aircraft(&entries, Path::new(f)) {
-                Ok(e) => {
-                    if let Some(i) = entries.iter().position(|x| std::ptr::eq(x, e)) {
-                        used[i] = true;
-                    }
+    }
+    for f in left_out_aircraft(workspace, &patterns, &files) {
+        out.warnings.push(format!(
+            "{at}: `{f}` looks like an aircraft but input set {set_desc} does not take it; \
+             add a pattern for it (e.g. `*.{}`) or move it away",
+            Path::new(&f).extension().map(|x| x.to_string_lossy().into_owned()).unwrap_or_default()
+        ));
+    }
+}
+
+/// Which spec entries some aircraft file of the set uses; a file without an entry is an
+/// error in `errors`.
+fn used_entries(
+    entries: &[spec::SpecEntry],
+    files: &[String],
+    at: &str,
+    set: &str,
+    spec_rel: &str,
+    errors: &mut Vec<String>,
+) -> Vec<bool> {
+    let mut used = vec![false; entries.len()];
+    for f in files {
+        match spec::for_aircraft(entries, Path::new(f)) {
+            Ok(e) => {
+                if let Some(i) = entries.iter().position(|x| std::ptr::eq(x, e)) {
+                    used[i] = true;
                 }
-                Err(_) => {
-                    let name = Path::new(f).file_name().map(|n| n.to_string_lossy().into_owned()).unwrap_or_default();
-                    out.errors.push(format!(
-                        "{at}: aircraft `{f}` (input set `{set}`) has no entry in the variant spec `{spec_rel}`; \
-                         add `- Model: {name}` with its parts and parameters (README, \"Adding an aircraft\"), \
-                         or move the file out of the input set"
-                    ));
-                }
             }
-        }
-        let patterns = match &p.inputs.get(set.as_str()) {
-            Some(InputSet::Glob(pats)) => pats.clone(),
-            _ => vec![],
-        };
-        let set_desc =
-            if patterns.is_empty() { format!("`{set}`") } else { format!("`{set}` ({})", patterns.join(", ")) };
-        for (e, u) in entries.iter().zip(&used) {
-            if !u && e.model != "*" {
-                out.warnings.push(format!(
-                    "{at}: the variant spec `{spec_rel}` has an entry for `{}`, but input set {set_desc} has no such file; \
-                     the entry is not used",
-                    e.model
-                ));
-            }
-        }
-        // Aircraft files beside the set's files that no pattern takes.
-        let mut dirs: Vec<std::path::PathBuf> = patterns
-            .iter()
-            .filter_map(|pat| {
-                let dir = Path::new(pat).parent()?;
-                (!dir.to_string_lossy().contains(['*', '?', '['])).then(|| dir.to_path_buf())
-            })
-            .collect();
-        dirs.sort();
-        dirs.dedup();
-        for dir in dirs {
-            let Ok(rd) = std::fs::read_dir(workspace.join(&dir)) else { continue };
-            let mut left_out: Vec<String> = rd
-                .flatten()
-                .map(|e| dir.join(e.file_name()).to_string_lossy().into_owned())
-                .filter(|f| {
-                    let ext = Path::new(f).extension().map(|x| x.to_string_lossy().to_ascii_lowercase());
-                    ext.is_some_and(|x| AIRCRAFT_EXTS.contains(&x.as_str()))
-                        && workspace.join(f).is_file()
-                        && !files.iter().any(|g| hangar_engine::jobs::normalize(g) == hangar_engine::jobs::normalize(f))
-                })
-                .collect();
-            left_out.sort();
-            for f in left_out {
-                out.warnings.push(format!(
-                    "{at}: `{f}` looks like an aircraft but input set {set_desc} does not take it; \
-                     add a pattern for it (e.g. `*.{}`) or move it away",
-                    Path::new(&f).extension().map(|x| x.to_string_lossy().into_owned()).unwrap_or_default()
+            Err(_) => {
+                let name = Path::new(f).file_name().map(|n| n.to_string_lossy().into_owned()).unwrap_or_default();
+                errors.push(format!(
+                    "{at}: aircraft `{f}` (input set `{set}`) has no entry in the variant spec `{spec_rel}`; \
+                     add `- Model: {name}` with its parts and parameters (README, \"Adding an aircraft\"), \
+                     or move the file out of the input set"
                 ));
             }
         }
     }
-    out
+    used
+}
+
+/// Aircraft files beside the set's files that no pattern takes: those in each pattern's
+/// (wildcard-free) folder, folders sorted, files sorted within each.
+fn left_out_aircraft(workspace: &Path, patterns: &[String], files: &[String]) -> Vec<String> {
+    let mut dirs: Vec<std::path::PathBuf> = patterns
+        .iter()
+        .filter_map(|pat| {
+            let dir = Path::new(pat).parent()?;
+            (!dir.to_string_lossy().contains(['*', '?', '['])).then(|| dir.to_path_buf())
+        })
+        .collect();
+    dirs.sort();
+    dirs.dedup();
+    let mut all = Vec::new();
+    for dir in dirs {
+        let Ok(rd) = std::fs::read_dir(workspace.join(&dir)) else { continue };
+        let mut left_out: Vec<String> = rd
+            .flatten()
+            .map(|e| dir.join(e.file_name()).to_string_lossy().into_owned())
+            .filter(|f| {
+                let ext = Path::new(f).extension().map(|x| x.to_string_lossy().to_ascii_lowercase());
+                ext.is_some_and(|x| AIRCRAFT_EXTS.contains(&x.as_str()))
+                    && workspace.join(f).is_file()
+                    && !files.iter().any(|g| hangar_engine::jobs::normalize(g) == hangar_engine::jobs::normalize(f))
+            })
+            .collect();
+        left_out.sort();
+        all.extend(left_out);
+    }
+    all
 }
 
 /// `s` with its `${params...}` references rendered; `None` when it uses anything else.

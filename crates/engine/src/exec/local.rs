@@ -80,31 +80,10 @@ async fn run_shell(
         (Ok(o), Ok(e)) => (o, e),
         (Err(e), _) | (_, Err(e)) => return failed(format!("cannot create the job's log files: {e}")),
     };
-    let mut cmd = tokio::process::Command::new("sh");
-    // With a registry, the shell first waits until hangar has recorded its group (or
-    // hangar is gone): a kill between spawn and record leaves no unrecorded job.
-    let script = match &processes {
-        Some(_) => format!("{REGISTERED_GUARD}\n{script}"),
-        None => script,
+    let mut cmd = match shell_command(&spec, script, out, processes.is_some()) {
+        Ok(cmd) => cmd,
+        Err(outcome) => return outcome,
     };
-    if script.len() > INLINE_SCRIPT_MAX {
-        let path = spec.staging.join(".hangar-script.sh");
-        if let Err(e) = std::fs::write(&path, &script) {
-            return failed(format!("cannot write the job script: {e}"));
-        }
-        cmd.arg(path);
-    } else {
-        cmd.arg("-c").arg(&script);
-    }
-    cmd.current_dir(&spec.workspace)
-        .envs(spec.env.iter().map(|(k, v)| (k, v)))
-        .env("HANGAR_JOB", &spec.id)
-        .env("HANGAR_STAGE", &spec.stage)
-        // The go-ahead line, when there is a registry; the script's own stdin is /dev/null.
-        .stdin(if processes.is_some() { std::process::Stdio::piped() } else { std::process::Stdio::null() })
-        .stdout(out)
-        .stderr(std::process::Stdio::piped())
-        .process_group(0);
     let mut child = match cmd.spawn() {
         Ok(c) => c,
         Err(e) => return failed(format!("cannot start `sh`: {e}")),
@@ -130,9 +109,59 @@ async fn run_shell(
             let _ = child.wait().await;
             Outcome::TimedOut
         }
-        Some(Err(e)) => failed(format!("waiting for the job failed: {e}")),
-        Some(Ok(s)) if s.success() => Outcome::Success,
-        Some(Ok(s)) => {
+        Some(s) => exit_outcome(s),
+    };
+    // Reap anything the job left running in its group.
+    kill_group(pid, libc::SIGKILL);
+    running.lock().unwrap().remove(&pid);
+    let outcome = with_lost_stderr(outcome, stderr).await;
+    if let Some(r) = &processes {
+        r.unregister(pid);
+    }
+    outcome
+}
+
+/// The `sh` running `script` for `spec` in its own process group, stdout into `out`,
+/// stderr piped (for [`copy_stderr`]); a script too long for one argument is run from a
+/// file in the staging folder. `registered`: the script first waits for the go-ahead line.
+fn shell_command(
+    spec: &JobSpec,
+    script: String,
+    out: File,
+    registered: bool,
+) -> Result<tokio::process::Command, Outcome> {
+    let mut cmd = tokio::process::Command::new("sh");
+    // With a registry, the shell first waits until hangar has recorded its group (or
+    // hangar is gone): a kill between spawn and record leaves no unrecorded job.
+    let script = if registered { format!("{REGISTERED_GUARD}\n{script}") } else { script };
+    if script.len() > INLINE_SCRIPT_MAX {
+        let path = spec.staging.join(".hangar-script.sh");
+        if let Err(e) = std::fs::write(&path, &script) {
+            return Err(failed(format!("cannot write the job script: {e}")));
+        }
+        cmd.arg(path);
+    } else {
+        cmd.arg("-c").arg(&script);
+    }
+    cmd.current_dir(&spec.workspace)
+        .envs(spec.env.iter().map(|(k, v)| (k, v)))
+        .env("HANGAR_JOB", &spec.id)
+        .env("HANGAR_STAGE", &spec.stage)
+        // The go-ahead line, when there is a registry; the script's own stdin is /dev/null.
+        .stdin(if registered { std::process::Stdio::piped() } else { std::process::Stdio::null() })
+        .stdout(out)
+        .stderr(std::process::Stdio::piped())
+        .process_group(0);
+    Ok(cmd)
+}
+
+/// The outcome of a shell that ended (or could not be waited for): success, its exit
+/// status, or the signal that killed it.
+fn exit_outcome(status: std::io::Result<std::process::ExitStatus>) -> Outcome {
+    match status {
+        Err(e) => failed(format!("waiting for the job failed: {e}")),
+        Ok(s) if s.success() => Outcome::Success,
+        Ok(s) => {
             use std::os::unix::process::ExitStatusExt;
             match s.signal() {
                 Some(sig) => Outcome::Failed { exit_code: None, message: format!("killed by signal {sig}") },
@@ -142,10 +171,12 @@ async fn run_shell(
                 },
             }
         }
-    };
-    // Reap anything the job left running in its group.
-    kill_group(pid, libc::SIGKILL);
-    running.lock().unwrap().remove(&pid);
+    }
+}
+
+/// Waits (5 s at most) for the stderr copy; when the log could not be written (a full
+/// disk), a failure's message carries what it lost.
+async fn with_lost_stderr(outcome: Outcome, stderr: Option<tokio::task::JoinHandle<StderrCopy>>) -> Outcome {
     let lost_tail = match stderr {
         Some(task) => match tokio::time::timeout(std::time::Duration::from_secs(5), task).await {
             Ok(Ok(StderrCopy { tail, log_failed: Some(e) })) => Some((tail, e)),
@@ -153,19 +184,14 @@ async fn run_shell(
         },
         None => None,
     };
-    // The log could not be written (a full disk): the message carries what it lost.
-    let outcome = match (outcome, lost_tail) {
+    match (outcome, lost_tail) {
         (Outcome::Failed { exit_code, message }, Some((tail, e))) => {
             let tail = super::quoted_tail(&String::from_utf8_lossy(&tail), usize::MAX);
             let message = format!("{message} (its stderr log could not be written: {e})\n{tail}");
             Outcome::Failed { exit_code, message }
         }
         (o, _) => o,
-    };
-    if let Some(r) = &processes {
-        r.unregister(pid);
     }
-    outcome
 }
 
 /// The first line of every local shell job: wait for hangar's go-ahead line on stdin,

@@ -219,83 +219,12 @@ pub fn parse_with(
     })?;
     let locator = Locator::new(source);
     let ctx = Ctx { file, locator: &locator };
-    // serde keeps the last of two equal keys without a word (a second stage `a` replaced
-    // the first): every duplicate key is an error at its second place.
-    if let Some(d) = locator.duplicates.first() {
-        let (what, help) = if d.path.starts_with("stages.") && d.path.matches('.').count() == 1 {
-            ("stage", "stage names must be unique: rename one of them")
-        } else {
-            ("key", "remove one of them")
-        };
-        return Err(PipelineError {
-            file: file.to_path_buf(),
-            pos: Some(d.again),
-            field: d.path.clone(),
-            message: format!(
-                "{what} `{}` is defined twice (first at line {}); the second would silently replace the first",
-                d.path.rsplit('.').next().unwrap_or(&d.path),
-                d.first.line
-            ),
-            help: Some(help.into()),
-        });
-    }
+    check_duplicates(&ctx)?;
     let raw: RawPipeline = deserialize(source, &ctx)?;
-    let mut params = raw.params.unwrap_or(Value::Mapping(Default::default()));
-    if !matches!(params, Value::Mapping(_)) {
-        return Err(ctx.err("params", "`params` must be a map of values"));
-    }
-    for o in overrides {
-        overrides::apply(&mut params, o).map_err(|e| {
-            let field = format!("params.{}", o.key);
-            PipelineError {
-                file: file.to_path_buf(),
-                pos: ctx.locator.find(&field),
-                field,
-                message: e.to_string(),
-                help: hangar_util::hint::Hint::hint(&e),
-            }
-        })?;
-    }
-
+    let params = overridden_params(raw.params, overrides, &ctx)?;
     let mut inputs = IndexMap::new();
     for (name, inp) in raw.inputs {
-        let field = format!("inputs.{name}");
-        // Input paths may name params (`${params.data}/*.vsp3`): rendered here, once.
-        let render = |v: Vec<String>, what: &str| -> Result<Vec<String>, PipelineError> {
-            v.into_iter()
-                .enumerate()
-                .map(|(i, p)| {
-                    let f = format!("{field}.{what}[{i}]");
-                    let t = Template::parse(&p).map_err(|m| ctx.err(&f, m))?;
-                    t.render(template::Mode::Plain, &mut |r| match (r.root.as_str(), lookup_path(&params, &r.path)) {
-                        // The value's own words, without the reference (as it always read).
-                        ("params", Some(v)) => template::render_value(v).map_err(TemplateError::Scalar),
-                        _ => Err(TemplateError::ParamsOnly(r.clone())),
-                    })
-                    .map_err(|m| ctx.err(&f, m))
-                })
-                .collect()
-        };
-        let set = match (inp.glob, inp.files, inp.values) {
-            (Some(g), None, None) => {
-                let pats = render(g.to_vec(), "glob")?;
-                for (i, p) in pats.iter().enumerate() {
-                    check_read_path(p).map_err(|m| ctx.err(format!("{field}.glob[{i}]"), m))?;
-                    glob::Pattern::new(p)
-                        .map_err(|e| ctx.err(format!("{field}.glob"), format!("bad glob `{p}`: {e}")))?;
-                }
-                InputSet::Glob(pats)
-            }
-            (None, Some(f), None) => {
-                let f = render(f, "files")?;
-                for (i, p) in f.iter().enumerate() {
-                    check_read_path(p).map_err(|m| ctx.err(format!("{field}.files[{i}]"), m))?;
-                }
-                InputSet::Files(f)
-            }
-            (None, None, Some(v)) => InputSet::Values(v),
-            _ => return Err(ctx.err(field, "an input set needs exactly one of `glob`, `files`, `values`")),
-        };
+        let set = input_set(&ctx, &params, format!("inputs.{name}"), inp)?;
         inputs.insert(name, set);
     }
 
@@ -314,6 +243,94 @@ pub fn parse_with(
     let p = Pipeline { file: file.to_path_buf(), id, name, params, inputs, stages, metrics: raw.metrics, locator };
     dag::StageGraph::new(&p, &[])?;
     Ok(p)
+}
+
+/// serde keeps the last of two equal keys without a word (a second stage `a` replaced
+/// the first): every duplicate key is an error at its second place.
+fn check_duplicates(ctx: &Ctx) -> Result<(), PipelineError> {
+    let Some(d) = ctx.locator.duplicates.first() else { return Ok(()) };
+    let (what, help) = if d.path.starts_with("stages.") && d.path.matches('.').count() == 1 {
+        ("stage", "stage names must be unique: rename one of them")
+    } else {
+        ("key", "remove one of them")
+    };
+    Err(PipelineError {
+        file: ctx.file.to_path_buf(),
+        pos: Some(d.again),
+        field: d.path.clone(),
+        message: format!(
+            "{what} `{}` is defined twice (first at line {}); the second would silently replace the first",
+            d.path.rsplit('.').next().unwrap_or(&d.path),
+            d.first.line
+        ),
+        help: Some(help.into()),
+    })
+}
+
+/// The file's `params:` (a map, empty when absent) with `overrides` applied in order,
+/// each error placed at the param it names.
+fn overridden_params(
+    params: Option<Value>,
+    overrides: &[overrides::Override],
+    ctx: &Ctx,
+) -> Result<Value, PipelineError> {
+    let mut params = params.unwrap_or(Value::Mapping(Default::default()));
+    if !matches!(params, Value::Mapping(_)) {
+        return Err(ctx.err("params", "`params` must be a map of values"));
+    }
+    for o in overrides {
+        overrides::apply(&mut params, o).map_err(|e| {
+            let field = format!("params.{}", o.key);
+            PipelineError {
+                file: ctx.file.to_path_buf(),
+                pos: ctx.locator.find(&field),
+                field,
+                message: e.to_string(),
+                help: hangar_util::hint::Hint::hint(&e),
+            }
+        })?;
+    }
+    Ok(params)
+}
+
+/// One input set (at `field`) checked: exactly one of `glob`, `files`, `values`; paths
+/// rendered against `params` and confined to what a job may read, globs parsed.
+fn input_set(ctx: &Ctx, params: &Value, field: String, inp: schema::RawInput) -> Result<InputSet, PipelineError> {
+    // Input paths may name params (`${params.data}/*.vsp3`): rendered here, once.
+    let render = |v: Vec<String>, what: &str| -> Result<Vec<String>, PipelineError> {
+        v.into_iter()
+            .enumerate()
+            .map(|(i, p)| {
+                let f = format!("{field}.{what}[{i}]");
+                let t = Template::parse(&p).map_err(|m| ctx.err(&f, m))?;
+                t.render(template::Mode::Plain, &mut |r| match (r.root.as_str(), lookup_path(params, &r.path)) {
+                    // The value's own words, without the reference (as it always read).
+                    ("params", Some(v)) => template::render_value(v).map_err(TemplateError::Scalar),
+                    _ => Err(TemplateError::ParamsOnly(r.clone())),
+                })
+                .map_err(|m| ctx.err(&f, m))
+            })
+            .collect()
+    };
+    Ok(match (inp.glob, inp.files, inp.values) {
+        (Some(g), None, None) => {
+            let pats = render(g.to_vec(), "glob")?;
+            for (i, p) in pats.iter().enumerate() {
+                check_read_path(p).map_err(|m| ctx.err(format!("{field}.glob[{i}]"), m))?;
+                glob::Pattern::new(p).map_err(|e| ctx.err(format!("{field}.glob"), format!("bad glob `{p}`: {e}")))?;
+            }
+            InputSet::Glob(pats)
+        }
+        (None, Some(f), None) => {
+            let f = render(f, "files")?;
+            for (i, p) in f.iter().enumerate() {
+                check_read_path(p).map_err(|m| ctx.err(format!("{field}.files[{i}]"), m))?;
+            }
+            InputSet::Files(f)
+        }
+        (None, None, Some(v)) => InputSet::Values(v),
+        _ => return Err(ctx.err(field, "an input set needs exactly one of `glob`, `files`, `values`")),
+    })
 }
 
 fn deserialize(source: &str, ctx: &Ctx) -> Result<RawPipeline, PipelineError> {

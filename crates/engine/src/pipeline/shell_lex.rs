@@ -59,191 +59,239 @@ struct Heredoc {
 /// Assigns each hole of `atoms` its quoting (or refusal) in `out`. Backquoted command
 /// substitutions are lexed again, recursively, after the shell's backslash removal.
 pub(super) fn lex(atoms: &[Atom], out: &mut [Result<Quoting, Refusal>]) {
-    use Atom::{Hole, C};
-    let mut stack: Vec<Frame> = Vec::new();
-    let mut docs: Vec<Heredoc> = Vec::new();
-    let mut pending: std::collections::VecDeque<usize> = Default::default();
-    let mut line_start = false;
+    let mut lexer =
+        Lexer { atoms, out, stack: Vec::new(), docs: Vec::new(), pending: Default::default(), line_start: false };
     let mut i = 0;
-    let at = |j: usize| atoms.get(j).copied();
     while i < atoms.len() {
-        let top = stack.last().copied();
-        if let (Some(Frame::Here(d)), true) = (top, line_start) {
-            // Is this line the delimiter?
-            let end = atoms[i..].iter().position(|a| *a == C('\n')).map(|e| i + e).unwrap_or(atoms.len());
-            let text: Option<String> =
-                atoms[i..end].iter().map(|a| if let C(c) = a { Some(*c) } else { None }).collect();
-            let doc = &docs[d];
-            let is_end = text.is_some_and(|t| {
-                let t = if doc.strip_tabs { t.trim_start_matches('\t') } else { t.as_str() };
-                t == doc.delim
-            });
-            if is_end {
-                i = end + 1;
-                stack.pop();
-                if let Some(next) = pending.pop_front() {
-                    stack.push(Frame::Here(next));
-                }
-                continue;
+        i = lexer.step(i);
+    }
+}
+
+/// The lexer's state between atoms: the open constructs, the here-documents met and
+/// those whose bodies are still to come.
+struct Lexer<'a, 'o> {
+    atoms: &'a [Atom],
+    out: &'o mut [Result<Quoting, Refusal>],
+    stack: Vec<Frame>,
+    docs: Vec<Heredoc>,
+    pending: std::collections::VecDeque<usize>,
+    line_start: bool,
+}
+
+impl Lexer<'_, '_> {
+    fn at(&self, j: usize) -> Option<Atom> {
+        self.atoms.get(j).copied()
+    }
+
+    /// Lexes the atom at `i` in the state the frame on top gives it; returns the index of
+    /// the next atom to lex.
+    fn step(&mut self, i: usize) -> usize {
+        use Atom::{Hole, C};
+        let top = self.stack.last().copied();
+        if let (Some(Frame::Here(d)), true) = (top, self.line_start) {
+            if let Some(next) = self.heredoc_end(d, i) {
+                return next;
             }
         }
-        line_start = false;
-        let arith = stack
-            .iter()
-            .rev()
-            .take_while(|f| !matches!(f, Frame::Sub(_) | Frame::Here(_)))
-            .any(|f| matches!(f, Frame::Arith(_)));
-        let a = atoms[i];
-        if let Hole(k) = a {
-            out[k] = match top {
-                Some(Frame::Single) => Err(Refusal::Single),
-                Some(Frame::AnsiC) => Err(Refusal::AnsiC),
-                Some(Frame::Here(d)) if docs[d].quoted => Err(Refusal::QuotedHeredoc(docs[d].delim.clone())),
-                _ if arith => Ok(Quoting::Arith),
-                Some(Frame::Double) | Some(Frame::Param { dq: true }) | Some(Frame::Here(_)) => Ok(Quoting::Double),
-                _ => Ok(Quoting::Bare),
-            };
-            i += 1;
-            continue;
-        }
-        let C(c) = a else { unreachable!() };
+        self.line_start = false;
+        let c = match self.atoms[i] {
+            Hole(k) => {
+                self.out[k] = self.hole_quoting(top);
+                return i + 1;
+            }
+            C(c) => c,
+        };
         let dq_like = matches!(top, Some(Frame::Double) | Some(Frame::Param { dq: true }) | Some(Frame::Here(_)));
         match top {
             Some(Frame::Single) => {
                 if c == '\'' {
-                    stack.pop();
+                    self.stack.pop();
                 }
-                i += 1;
+                i + 1
             }
-            Some(Frame::AnsiC) => {
-                match (c, at(i + 1)) {
-                    ('\\', Some(Hole(k))) => {
-                        out[k] = Err(Refusal::AnsiC);
-                        i += 1;
-                    }
-                    ('\\', _) => i += 1,
-                    ('\'', _) => {
-                        stack.pop();
-                    }
-                    _ => {}
-                }
-                i += 1;
-            }
+            Some(Frame::AnsiC) => self.ansi_c(c, i),
             Some(Frame::Comment) => {
                 if c == '\n' {
-                    stack.pop();
-                    newline(&mut stack, &mut pending, &mut line_start);
+                    self.stack.pop();
+                    self.newline();
                 }
-                i += 1;
+                i + 1
             }
-            Some(Frame::Here(d)) if docs[d].quoted => {
-                line_start = c == '\n';
-                i += 1;
+            Some(Frame::Here(d)) if self.docs[d].quoted => {
+                self.line_start = c == '\n';
+                i + 1
             }
-            _ if dq_like => {
-                let in_here = matches!(top, Some(Frame::Here(_)));
-                match c {
-                    '\\' => match at(i + 1) {
-                        Some(Hole(k)) => {
-                            out[k] = Err(Refusal::Escaped);
-                            i += 2;
-                        }
-                        Some(C(n)) if "$`\\\n".contains(n) || (n == '"' && !in_here) => i += 2,
-                        _ => i += 1,
-                    },
-                    '"' if top == Some(Frame::Double) => {
-                        stack.pop();
-                        i += 1;
-                    }
-                    '"' if !in_here => {
-                        stack.push(Frame::Double);
-                        i += 1;
-                    }
-                    '}' if matches!(top, Some(Frame::Param { .. })) => {
-                        stack.pop();
-                        i += 1;
-                    }
-                    '`' => i = backtick(atoms, i, !in_here, out),
-                    '$' => i = dollar(atoms, i, true, &mut stack),
-                    '\n' if in_here => {
-                        line_start = true;
-                        i += 1;
-                    }
-                    _ => i += 1,
-                }
-            }
-            _ => {
-                // Unquoted: the top level, `$(...)`, `${...}` outside double quotes, `$((...))`.
-                let word_start = i == 0 || matches!(at(i - 1), Some(C(p)) if " \t\n;&|()<>".contains(p));
-                match c {
-                    '\\' => match at(i + 1) {
-                        Some(Hole(k)) => {
-                            out[k] = Err(Refusal::Escaped);
-                            i += 2;
-                        }
-                        Some(_) => i += 2,
-                        None => i += 1,
-                    },
-                    '\'' => {
-                        stack.push(Frame::Single);
-                        i += 1;
-                    }
-                    '"' => {
-                        stack.push(Frame::Double);
-                        i += 1;
-                    }
-                    '`' => i = backtick(atoms, i, false, out),
-                    '$' => i = dollar(atoms, i, false, &mut stack),
-                    '#' if word_start && matches!(top, None | Some(Frame::Sub(_))) => {
-                        stack.push(Frame::Comment);
-                        i += 1;
-                    }
-                    '(' => {
-                        match stack.last_mut() {
-                            Some(Frame::Sub(depth)) | Some(Frame::Arith(depth)) => *depth += 1,
-                            _ => {}
-                        }
-                        i += 1;
-                    }
-                    ')' => {
-                        match stack.last_mut() {
-                            Some(Frame::Sub(0)) => {
-                                stack.pop();
-                            }
-                            Some(Frame::Arith(0)) => {
-                                stack.pop();
-                                if at(i + 1) == Some(C(')')) {
-                                    i += 1;
-                                }
-                            }
-                            Some(Frame::Sub(depth)) | Some(Frame::Arith(depth)) => *depth -= 1,
-                            _ => {}
-                        }
-                        i += 1;
-                    }
-                    '}' if matches!(top, Some(Frame::Param { .. })) => {
-                        stack.pop();
-                        i += 1;
-                    }
-                    '<' if at(i + 1) == Some(C('<')) && matches!(top, None | Some(Frame::Sub(_))) => {
-                        i = heredoc_operator(atoms, i, &mut docs, &mut pending, out);
-                    }
-                    '\n' => {
-                        newline(&mut stack, &mut pending, &mut line_start);
-                        i += 1;
-                    }
-                    _ => i += 1,
-                }
-            }
+            _ if dq_like => self.double_like(c, i, top),
+            _ => self.unquoted(c, i, top),
         }
     }
-}
 
-/// An unquoted newline: the next pending here-document's body starts on the next line.
-fn newline(stack: &mut Vec<Frame>, pending: &mut std::collections::VecDeque<usize>, line_start: &mut bool) {
-    if let Some(d) = pending.pop_front() {
-        stack.push(Frame::Here(d));
-        *line_start = true;
+    /// At the start of a line of the body of here-document `d` (index `i`): when the line is
+    /// its delimiter, closes it (opening the next pending one) and returns the index after
+    /// the line.
+    fn heredoc_end(&mut self, d: usize, i: usize) -> Option<usize> {
+        use Atom::C;
+        let atoms = self.atoms;
+        let end = atoms[i..].iter().position(|a| *a == C('\n')).map(|e| i + e).unwrap_or(atoms.len());
+        let text: Option<String> = atoms[i..end].iter().map(|a| if let C(c) = a { Some(*c) } else { None }).collect();
+        let doc = &self.docs[d];
+        let is_end = text.is_some_and(|t| {
+            let t = if doc.strip_tabs { t.trim_start_matches('\t') } else { t.as_str() };
+            t == doc.delim
+        });
+        if !is_end {
+            return None;
+        }
+        self.stack.pop();
+        if let Some(next) = self.pending.pop_front() {
+            self.stack.push(Frame::Here(next));
+        }
+        Some(end + 1)
+    }
+
+    /// How a reference under `top` is expanded, or why it cannot be.
+    fn hole_quoting(&self, top: Option<Frame>) -> Result<Quoting, Refusal> {
+        let arith = self
+            .stack
+            .iter()
+            .rev()
+            .take_while(|f| !matches!(f, Frame::Sub(_) | Frame::Here(_)))
+            .any(|f| matches!(f, Frame::Arith(_)));
+        match top {
+            Some(Frame::Single) => Err(Refusal::Single),
+            Some(Frame::AnsiC) => Err(Refusal::AnsiC),
+            Some(Frame::Here(d)) if self.docs[d].quoted => Err(Refusal::QuotedHeredoc(self.docs[d].delim.clone())),
+            _ if arith => Ok(Quoting::Arith),
+            Some(Frame::Double) | Some(Frame::Param { dq: true }) | Some(Frame::Here(_)) => Ok(Quoting::Double),
+            _ => Ok(Quoting::Bare),
+        }
+    }
+
+    /// Inside `$'...'`: a backslash escapes the next atom (a reference there is refused).
+    fn ansi_c(&mut self, c: char, mut i: usize) -> usize {
+        match (c, self.at(i + 1)) {
+            ('\\', Some(Atom::Hole(k))) => {
+                self.out[k] = Err(Refusal::AnsiC);
+                i += 1;
+            }
+            ('\\', _) => i += 1,
+            ('\'', _) => {
+                self.stack.pop();
+            }
+            _ => {}
+        }
+        i + 1
+    }
+
+    /// Inside double quotes, `${...}` within them, or an unquoted here-document body.
+    fn double_like(&mut self, c: char, i: usize, top: Option<Frame>) -> usize {
+        use Atom::{Hole, C};
+        let in_here = matches!(top, Some(Frame::Here(_)));
+        match c {
+            '\\' => match self.at(i + 1) {
+                Some(Hole(k)) => {
+                    self.out[k] = Err(Refusal::Escaped);
+                    i + 2
+                }
+                Some(C(n)) if "$`\\\n".contains(n) || (n == '"' && !in_here) => i + 2,
+                _ => i + 1,
+            },
+            '"' if top == Some(Frame::Double) => {
+                self.stack.pop();
+                i + 1
+            }
+            '"' if !in_here => {
+                self.stack.push(Frame::Double);
+                i + 1
+            }
+            '}' if matches!(top, Some(Frame::Param { .. })) => {
+                self.stack.pop();
+                i + 1
+            }
+            '`' => backtick(self.atoms, i, !in_here, self.out),
+            '$' => dollar(self.atoms, i, true, &mut self.stack),
+            '\n' if in_here => {
+                self.line_start = true;
+                i + 1
+            }
+            _ => i + 1,
+        }
+    }
+
+    /// Unquoted: the top level, `$(...)`, `${...}` outside double quotes, `$((...))`.
+    fn unquoted(&mut self, c: char, i: usize, top: Option<Frame>) -> usize {
+        use Atom::{Hole, C};
+        let word_start = i == 0 || matches!(self.at(i - 1), Some(C(p)) if " \t\n;&|()<>".contains(p));
+        match c {
+            '\\' => match self.at(i + 1) {
+                Some(Hole(k)) => {
+                    self.out[k] = Err(Refusal::Escaped);
+                    i + 2
+                }
+                Some(_) => i + 2,
+                None => i + 1,
+            },
+            '\'' => {
+                self.stack.push(Frame::Single);
+                i + 1
+            }
+            '"' => {
+                self.stack.push(Frame::Double);
+                i + 1
+            }
+            '`' => backtick(self.atoms, i, false, self.out),
+            '$' => dollar(self.atoms, i, false, &mut self.stack),
+            '#' if word_start && matches!(top, None | Some(Frame::Sub(_))) => {
+                self.stack.push(Frame::Comment);
+                i + 1
+            }
+            '(' => {
+                if let Some(Frame::Sub(depth)) | Some(Frame::Arith(depth)) = self.stack.last_mut() {
+                    *depth += 1;
+                }
+                i + 1
+            }
+            ')' => self.close_paren(i),
+            '}' if matches!(top, Some(Frame::Param { .. })) => {
+                self.stack.pop();
+                i + 1
+            }
+            '<' if self.at(i + 1) == Some(C('<')) && matches!(top, None | Some(Frame::Sub(_))) => {
+                heredoc_operator(self.atoms, i, &mut self.docs, &mut self.pending, self.out)
+            }
+            '\n' => {
+                self.newline();
+                i + 1
+            }
+            _ => i + 1,
+        }
+    }
+
+    /// An unquoted `)` (index `i`): closes `$(...)` or `$((...))` (both its parentheses),
+    /// or one level of plain parentheses inside them.
+    fn close_paren(&mut self, mut i: usize) -> usize {
+        match self.stack.last_mut() {
+            Some(Frame::Sub(0)) => {
+                self.stack.pop();
+            }
+            Some(Frame::Arith(0)) => {
+                self.stack.pop();
+                if self.at(i + 1) == Some(Atom::C(')')) {
+                    i += 1;
+                }
+            }
+            Some(Frame::Sub(depth)) | Some(Frame::Arith(depth)) => *depth -= 1,
+            _ => {}
+        }
+        i + 1
+    }
+
+    /// An unquoted newline: the next pending here-document's body starts on the next line.
+    fn newline(&mut self) {
+        if let Some(d) = self.pending.pop_front() {
+            self.stack.push(Frame::Here(d));
+            self.line_start = true;
+        }
     }
 }
 

@@ -188,14 +188,7 @@ impl Dispatch {
         };
         let guard = InputGuard::before(&publisher.ws, inputs, &publisher.fingerprints, &part_of);
         spec.key.clone_from(&key);
-        let env_ready = match spec.python_env.clone() {
-            None => Ok(()),
-            Some(pe) => envs.ensure(&pe.hash, &pe.requirements).await.map_err(|e| e.to_string()).map(|dir| {
-                let path = std::env::var("PATH").unwrap_or_default();
-                spec.env.push(("PATH".into(), format!("{}:{path}", dir.join("bin").display())));
-                spec.env.push(("VIRTUAL_ENV".into(), dir.display().to_string()));
-            }),
-        };
+        let env_ready = python_env_ready(&envs, &mut spec).await;
         let mut hint = guard.as_ref().err().and_then(Hint::hint);
         let mut attempt = match guard.as_ref().map_err(ToString::to_string).and_then(|_| {
             env_ready
@@ -217,36 +210,73 @@ impl Dispatch {
         }
         let staging = spec.staging.clone();
         let published = if attempt.outcome == Outcome::Success {
-            let (host, executor_id) = (attempt.host.clone(), attempt.executor_id.clone());
-            // The spec moves to the publishing thread: what the record names is read from it
-            // there, not copied.
-            let r = tokio::task::spawn_blocking(move || {
-                let record = |outputs| JobRecord {
-                    stage: spec.stage.clone(),
-                    job: spec.id.clone(),
-                    outs,
-                    outputs,
-                    run: RunInfo {
-                        run_id,
-                        started_ms,
-                        ended_ms: now_ms(),
-                        exit_code: Some(0),
-                        host,
-                        attempts,
-                        log_out: spec.log_out.to_string_lossy().into_owned(),
-                        log_err: spec.log_err.to_string_lossy().into_owned(),
-                        executor_id,
-                    },
-                };
-                let staged = Staged { staging: &spec.staging, outs: &spec.outs };
-                publisher.publish(staged, &key, latest.as_ref(), &previous, record)
-            })
-            .await;
-            Some(r.unwrap_or_else(|e| Err(PublishError::Panicked(e.to_string()))))
+            let publish = Publish { spec, key, latest, previous, outs, attempts, run_id, started_ms, publisher };
+            Some(publish.run(&attempt).await)
         } else {
             None
         };
         let _ = tokio::task::spawn_blocking(move || std::fs::remove_dir_all(staging)).await;
         Finished { job, attempt, published, hint, started_ms, ended_ms: now_ms() }
+    }
+}
+
+/// Makes the job's managed Python environment ready (when it has one) and puts it first
+/// on the job's `PATH`.
+async fn python_env_ready(envs: &EnvManager, spec: &mut JobSpec) -> Result<(), String> {
+    match spec.python_env.clone() {
+        None => Ok(()),
+        Some(pe) => envs.ensure(&pe.hash, &pe.requirements).await.map_err(|e| e.to_string()).map(|dir| {
+            let path = std::env::var("PATH").unwrap_or_default();
+            spec.env.push(("PATH".into(), format!("{}:{path}", dir.join("bin").display())));
+            spec.env.push(("VIRTUAL_ENV".into(), dir.display().to_string()));
+        }),
+    }
+}
+
+/// What publishing a successful attempt needs of its [`Dispatch`], owned: it moves to the
+/// publishing thread.
+struct Publish {
+    spec: JobSpec,
+    key: String,
+    latest: Option<(String, LatestEntry)>,
+    previous: Vec<String>,
+    outs: Vec<String>,
+    attempts: u32,
+    run_id: String,
+    started_ms: u64,
+    publisher: Publisher,
+}
+
+impl Publish {
+    /// Publishes the staged outs under the key, on a blocking thread, with the record of
+    /// `attempt`.
+    async fn run(self, attempt: &Attempt) -> Result<JobRecord, PublishError> {
+        let Publish { spec, key, latest, previous, outs, attempts, run_id, started_ms, publisher } = self;
+        let (host, executor_id) = (attempt.host.clone(), attempt.executor_id.clone());
+        // The spec moves to the publishing thread: what the record names is read from it
+        // there, not copied.
+        let r = tokio::task::spawn_blocking(move || {
+            let record = |outputs| JobRecord {
+                stage: spec.stage.clone(),
+                job: spec.id.clone(),
+                outs,
+                outputs,
+                run: RunInfo {
+                    run_id,
+                    started_ms,
+                    ended_ms: now_ms(),
+                    exit_code: Some(0),
+                    host,
+                    attempts,
+                    log_out: spec.log_out.to_string_lossy().into_owned(),
+                    log_err: spec.log_err.to_string_lossy().into_owned(),
+                    executor_id,
+                },
+            };
+            let staged = Staged { staging: &spec.staging, outs: &spec.outs };
+            publisher.publish(staged, &key, latest.as_ref(), &previous, record)
+        })
+        .await;
+        r.unwrap_or_else(|e| Err(PublishError::Panicked(e.to_string())))
     }
 }

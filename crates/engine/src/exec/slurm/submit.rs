@@ -66,11 +66,6 @@ pub(super) async fn submit(
     flags: &[String],
     reqs: Vec<Request>,
 ) {
-    let fail_all_reqs = |reqs: Vec<Request>, why: String| {
-        for r in reqs {
-            let _ = r.tx.send(Err(attempt(failed(why.clone()), "slurm".into(), None)));
-        }
-    };
     // A cluster with MaxArraySize=0 has arrays switched off.
     let array = cfg.arrays && cfg.max_array_size > 0;
     let token = {
@@ -84,25 +79,10 @@ pub(super) async fn submit(
         first.stage.chars().map(|c| if c.is_ascii_alphanumeric() || "_-.".contains(c) { c } else { '_' }).collect();
     let job_name = format!("hangar:{stage}#{token}");
     let log_dir = first.log_err.parent().map(Path::to_path_buf).unwrap_or_default();
-    let mut tasks = Vec::with_capacity(reqs.len());
-    for (i, r) in reqs.iter().enumerate() {
-        let spec_file = r.spec.staging.join(SPEC_FILE);
-        let written = serde_json::to_vec_pretty(&r.spec)
-            .map_err(std::io::Error::other)
-            .and_then(|json| std::fs::write(&spec_file, json));
-        if let Err(e) = written {
-            return fail_all_reqs(reqs, format!("cannot write the job spec {}: {e}", spec_file.display()));
-        }
-        let log = if array { log_dir.join(format!("{token}_{i}.slurm")) } else { slurm_log(&r.spec) };
-        tasks.push(SubmittedTask {
-            job: r.spec.id.clone(),
-            stage: r.spec.stage.clone(),
-            key: r.spec.key.clone(),
-            staging: r.spec.staging.clone(),
-            spec: spec_file,
-            log,
-        });
-    }
+    let tasks = match write_tasks(&reqs, &token, &log_dir, array) {
+        Ok(tasks) => tasks,
+        Err(why) => return fail_all(reqs, why),
+    };
     let mut sub = Submission {
         token: token.clone(),
         job_name: job_name.clone(),
@@ -114,7 +94,7 @@ pub(super) async fn submit(
     let ledger_file = match ledger.record(&sub) {
         Ok(p) => p,
         Err(e) => {
-            return fail_all_reqs(
+            return fail_all(
                 reqs,
                 format!("cannot record the Slurm submission in {}: {e}", ledger.path_of(&token).display()),
             )
@@ -123,29 +103,93 @@ pub(super) async fn submit(
     let script = script_path(ledger, &token);
     if let Err(e) = std::fs::write(&script, batch_script(&cfg.hangar, &ledger_file)) {
         ledger.remove(&token);
-        return fail_all_reqs(reqs, format!("cannot write the batch script {}: {e}", script.display()));
+        return fail_all(reqs, format!("cannot write the batch script {}: {e}", script.display()));
     }
+    let args = sbatch_argv(cfg, flags, &sub, &log_dir, &script);
+    if state.lock().unwrap().cancelled {
+        return withdraw(ledger, &token, &script, reqs);
+    }
+    let id = match sbatch(state, &args).await {
+        Ok(id) => id,
+        Err(why) => {
+            ledger.remove(&token);
+            let _ = std::fs::remove_file(&script);
+            return fail_all(reqs, why);
+        }
+    };
+    sub.cluster_id = Some(id.clone());
+    if let Err(e) = ledger.record(&sub) {
+        // The first record stands: a later run finds the id by the job name.
+        hangar_util::errln!("hangar: cannot record Slurm job {id} in {}: {e}", ledger_file.display());
+    }
+    hand_over(cfg, state, ledger, sub, &id, reqs);
+}
+
+/// Fails every job of a submission that never reached the cluster, with the same reason.
+fn fail_all(reqs: Vec<Request>, why: String) {
+    for r in reqs {
+        let _ = r.tx.send(Err(attempt(failed(why.clone()), "slurm".into(), None)));
+    }
+}
+
+/// The run was cancelled before `sbatch`: the submission's ledger entry and script are
+/// removed and every job is told it was cancelled.
+fn withdraw(ledger: &Ledger, token: &str, script: &Path, reqs: Vec<Request>) {
+    ledger.remove(token);
+    let _ = std::fs::remove_file(script);
+    for r in reqs {
+        let _ = r.tx.send(Err(attempt(Outcome::Cancelled, "slurm".into(), None)));
+    }
+}
+
+/// Writes each job's spec file into its staging (what the node reads) and lists the
+/// tasks for the ledger; the first file that cannot be written fails the submission.
+fn write_tasks(reqs: &[Request], token: &str, log_dir: &Path, array: bool) -> Result<Vec<SubmittedTask>, String> {
+    let mut tasks = Vec::with_capacity(reqs.len());
+    for (i, r) in reqs.iter().enumerate() {
+        let spec_file = r.spec.staging.join(SPEC_FILE);
+        let written = serde_json::to_vec_pretty(&r.spec)
+            .map_err(std::io::Error::other)
+            .and_then(|json| std::fs::write(&spec_file, json));
+        if let Err(e) = written {
+            return Err(format!("cannot write the job spec {}: {e}", spec_file.display()));
+        }
+        let log = if array { log_dir.join(format!("{token}_{i}.slurm")) } else { slurm_log(&r.spec) };
+        tasks.push(SubmittedTask {
+            job: r.spec.id.clone(),
+            stage: r.spec.stage.clone(),
+            key: r.spec.key.clone(),
+            staging: r.spec.staging.clone(),
+            spec: spec_file,
+            log,
+        });
+    }
+    Ok(tasks)
+}
+
+/// `sbatch`'s command line for `sub`: its name, where its logs go (one per array task),
+/// the array's range and limit, the group's flags, then the batch script.
+fn sbatch_argv(cfg: &SlurmConfig, flags: &[String], sub: &Submission, log_dir: &Path, script: &Path) -> Vec<String> {
+    let (token, job_name) = (&sub.token, &sub.job_name);
     let mut args = vec!["--parsable".to_string(), format!("--job-name={job_name}")];
-    if array {
+    if sub.array {
         args.push(format!("--output={}", log_dir.join(format!("{token}_%a.slurm")).display()));
         let limit = cfg.array_limit.map(|n| format!("%{n}")).unwrap_or_default();
-        args.push(format!("--array=0-{}{limit}", reqs.len() - 1));
+        args.push(format!("--array=0-{}{limit}", sub.tasks.len() - 1));
     } else {
         args.push(format!("--output={}", sub.tasks[0].log.display()));
     }
     args.extend(flags.iter().cloned());
     args.push(script.to_string_lossy().into_owned());
-    if state.lock().unwrap().cancelled {
-        ledger.remove(&token);
-        let _ = std::fs::remove_file(&script);
-        for r in reqs {
-            let _ = r.tx.send(Err(attempt(Outcome::Cancelled, "slurm".into(), None)));
-        }
-        return;
-    }
-    let res = slurm_cmd("sbatch", &args).await;
+    args
+}
+
+/// Runs `sbatch` (counted whatever its outcome) and returns the cluster's job id, or
+/// why there is none: sbatch's non-empty stderr lines, else its stdout.
+async fn sbatch(state: &Arc<Mutex<State>>, args: &[String]) -> Result<String, String> {
+    let res = slurm_cmd("sbatch", args).await;
     state.lock().unwrap().sbatch_calls += 1;
-    let id = match res {
+    match res {
         Err(e) => Err(e),
         Ok((ok, stdout, stderr)) => match (ok, parse_job_id(&stdout)) {
             (true, Some(id)) => Ok(id),
@@ -155,27 +199,28 @@ pub(super) async fn submit(
                 Err(format!("Slurm refused the job (sbatch): {why}"))
             }
         },
-    };
-    let id = match id {
-        Ok(id) => id,
-        Err(why) => {
-            ledger.remove(&token);
-            let _ = std::fs::remove_file(&script);
-            return fail_all_reqs(reqs, why);
-        }
-    };
-    sub.cluster_id = Some(id.clone());
-    if let Err(e) = ledger.record(&sub) {
-        // The first record stands: a later run finds the id by the job name.
-        hangar_util::errln!("hangar: cannot record Slurm job {id} in {}: {e}", ledger_file.display());
     }
+}
+
+/// The submission `sub` got cluster id `id`: opens it for the poller and tells each job
+/// its task id, or, when the run was cancelled meanwhile, cancels it on the cluster and
+/// hands every task back as cancelled.
+fn hand_over(
+    cfg: &SlurmConfig,
+    state: &Arc<Mutex<State>>,
+    ledger: &Ledger,
+    sub: Submission,
+    id: &str,
+    reqs: Vec<Request>,
+) {
+    let token = sub.token.clone();
     let mut st = state.lock().unwrap();
     let every = cfg.poll.max(MIN_POLL);
     let ids: Vec<String> = (0..reqs.len()).map(|i| sub.task_id(i).expect("the id is set")).collect();
     st.open.insert(token.clone(), Open { sub: sub.clone(), outstanding: (0..reqs.len()).collect(), inherited: false });
     if st.cancelled {
         drop(st);
-        let _ = std::process::Command::new("scancel").arg(&id).status();
+        let _ = std::process::Command::new("scancel").arg(id).status();
         let mut st = state.lock().unwrap();
         for (i, r) in reqs.into_iter().enumerate() {
             st.resolve(ledger, &token, i);
