@@ -3,8 +3,12 @@
 //! glance that a generated model looks like the aircraft it is meant to be.
 
 use crate::mesh::{cross, dot, norm, sub, TriMesh, Vec3};
+use raster::rasterise_panels;
 use std::io;
 use std::path::Path;
+
+#[path = "render_raster.rs"]
+mod raster;
 
 /// Size of the whole image (all four panels, title and legend) and an optional title.
 #[derive(Debug, Clone, PartialEq)]
@@ -202,48 +206,59 @@ fn valid_faces(mesh: &TriMesh, colours: &Colouring) -> Vec<Face> {
     faces
 }
 
-/// Maps view coordinates `(u, v)` to panel pixels: `x = cx + (u - uc) s`, `y = cy - (v - vc) s`.
-#[derive(Debug, Clone, Copy)]
-struct Frame {
-    cx: f64,
-    cy: f64,
-    uc: f64,
-    vc: f64,
-    scale: f64,
-}
-
-/// Draws four views of `mesh` in a 2x2 grid at one common scale, with labels and a legend.
 /// The largest image side, in pixels: 8192 x 8192 is 200 MB of RGBA and z-buffer. The CLI
 /// refuses more (`--width`/`--height`); a library caller asking for more gets this.
 pub const MAX_SIDE: u32 = 8192;
 
+/// Draws four views of `mesh` in a 2x2 grid at one common scale, with labels and a legend.
 pub fn render_views(mesh: &TriMesh, colours: &Colouring, opts: &RenderOptions) -> Image {
     let (width, height) = (opts.width.clamp(1, MAX_SIDE), opts.height.clamp(1, MAX_SIDE));
     let title = opts.title.as_deref().filter(|t| !t.trim().is_empty());
     let lay = layout(width, height, title.is_some());
     let views = views();
     let faces = valid_faces(mesh, colours);
+    let ext = view_extents(mesh, &faces, &views);
+    let scale = common_scale(&lay, &ext);
 
-    // Extent of each view over the vertices of valid faces.
+    let mut img = Image::new(width, height, BACKGROUND);
+    if !faces.is_empty() {
+        let buffers = rasterise_panels(mesh, &faces, &views, &lay, &ext, scale);
+        for (rect, buf) in lay.panels.iter().zip(&buffers) {
+            blit(&mut img, *rect, buf);
+        }
+    }
+    draw_decorations(&mut img, &lay, &views, title);
+    draw_legend(&mut img, &colours.labels, lay.title_h, lay.font);
+    img
+}
+
+/// Each view's extent `[u min, u max, v min, v max]` over the vertices of valid faces.
+fn view_extents(mesh: &TriMesh, faces: &[Face], views: &[View; 4]) -> [[f64; 4]; 4] {
     let mut used = vec![false; mesh.positions.len()];
-    for f in &faces {
+    for f in faces {
         for &v in &f.v {
             used[v as usize] = true;
         }
     }
     let mut ext = [[f64::INFINITY, f64::NEG_INFINITY, f64::INFINITY, f64::NEG_INFINITY]; 4];
     for (p, _) in mesh.positions.iter().zip(&used).filter(|(_, &u)| u) {
-        for (e, view) in ext.iter_mut().zip(&views) {
+        for (e, view) in ext.iter_mut().zip(views) {
             let (u, v) = (dot(*p, view.right), dot(*p, view.up));
             *e = [e[0].min(u), e[1].max(u), e[2].min(v), e[3].max(v)];
         }
     }
+    ext
+}
+
+/// The one scale (pixels per model unit) at which every view fits the smallest panel
+/// inside its margins and below its label; 1 when nothing has an extent.
+fn common_scale(lay: &Layout, ext: &[[f64; 4]; 4]) -> f64 {
     let min_w = lay.panels.iter().map(|r| r.w).min().unwrap_or(0) as f64;
     let min_h = lay.panels.iter().map(|r| r.h).min().unwrap_or(0) as f64;
     let avail_w = (min_w - 2.0 * lay.margin as f64).max(1.0);
     let avail_h = (min_h - lay.label_h as f64 - 2.0 * lay.margin as f64).max(1.0);
     let mut scale = f64::INFINITY;
-    for e in &ext {
+    for e in ext {
         let (du, dv) = (e[1] - e[0], e[3] - e[2]);
         if du > 0.0 {
             scale = scale.min(avail_w / du);
@@ -255,32 +270,12 @@ pub fn render_views(mesh: &TriMesh, colours: &Colouring, opts: &RenderOptions) -
     if !scale.is_finite() {
         scale = 1.0;
     }
+    scale
+}
 
-    let mut img = Image::new(width, height, BACKGROUND);
-    if !faces.is_empty() {
-        let buffers: Vec<Vec<u8>> = std::thread::scope(|s| {
-            let handles: Vec<_> = (0..4)
-                .map(|k| {
-                    let (view, rect, e, faces) = (&views[k], lay.panels[k], ext[k], &faces);
-                    let top = lay.label_h.min(rect.h) as f64;
-                    let frame = Frame {
-                        cx: rect.w as f64 / 2.0,
-                        cy: top + (rect.h as f64 - top) / 2.0,
-                        uc: (e[0] + e[1]) / 2.0,
-                        vc: (e[2] + e[3]) / 2.0,
-                        scale,
-                    };
-                    s.spawn(move || rasterise(mesh, faces, view, frame, rect.w, rect.h))
-                })
-                .collect();
-            handles.into_iter().map(|h| h.join().expect("rasteriser thread panicked")).collect()
-        });
-        for (rect, buf) in lay.panels.iter().zip(&buffers) {
-            blit(&mut img, *rect, buf);
-        }
-    }
-
-    // Dividers between panels, then labels, legend and title.
+/// Dividers between panels, then each panel's label and the title.
+fn draw_decorations(img: &mut Image, lay: &Layout, views: &[View; 4], title: Option<&str>) {
+    let (width, height) = (img.width, img.height);
     let [_, side, front, _] = lay.panels;
     img.fill_rect(side.x as i64, lay.title_h as i64, side.x as i64 + 1, height as i64, DIVIDER);
     img.fill_rect(0, front.y as i64, width as i64, front.y as i64 + 1, DIVIDER);
@@ -289,107 +284,15 @@ pub fn render_views(mesh: &TriMesh, colours: &Colouring, opts: &RenderOptions) -
     }
     let pad = 3 * lay.font;
     for (view, rect) in views.iter().zip(&lay.panels) {
-        draw_text(&mut img, (rect.x + pad) as i64, (rect.y + pad) as i64, view.name, lay.font, TEXT);
+        draw_text(img, (rect.x + pad) as i64, (rect.y + pad) as i64, view.name, lay.font, TEXT);
     }
     if let Some(t) = title {
         let fs = lay.font + 1;
         let max_chars = (width.saturating_sub(2 * pad) / (6 * fs)) as usize;
         let t = truncate(t.trim(), max_chars);
         let x = (width as i64 - text_width(&t, fs) as i64) / 2;
-        draw_text(&mut img, x.max(0), (3 * lay.font) as i64, &t, fs, TEXT);
+        draw_text(img, x.max(0), (3 * lay.font) as i64, &t, fs, TEXT);
     }
-    draw_legend(&mut img, &colours.labels, lay.title_h, lay.font);
-    img
-}
-
-/// Rasterises every face into a `w` x `h` RGB buffer with a z-buffer and flat Lambert shading.
-fn rasterise(mesh: &TriMesh, faces: &[Face], view: &View, f: Frame, w: u32, h: u32) -> Vec<u8> {
-    let (wu, hu) = (w as usize, h as usize);
-    let mut rgb = Vec::with_capacity(wu * hu * 3);
-    for _ in 0..wu * hu {
-        rgb.extend_from_slice(&BACKGROUND);
-    }
-    if w == 0 || h == 0 {
-        return rgb;
-    }
-    let mut depth = vec![f32::INFINITY; wu * hu];
-    let proj: Vec<[f32; 3]> = mesh
-        .positions
-        .iter()
-        .map(|&p| {
-            let x = f.cx + (dot(p, view.right) - f.uc) * f.scale;
-            let y = f.cy - (dot(p, view.up) - f.vc) * f.scale;
-            [x as f32, y as f32, dot(p, view.fwd) as f32]
-        })
-        .collect();
-    // Light from over the viewer's upper-left shoulder, fixed relative to each view.
-    let l = [-0.35, 0.5, -0.8]
-        .iter()
-        .zip([view.right, view.up, view.fwd])
-        .fold([0.0; 3], |acc, (k, axis)| [acc[0] + k * axis[0], acc[1] + k * axis[1], acc[2] + k * axis[2]]);
-    let l = scale3(l, 1.0 / norm(l)).map(|c| c as f32);
-    let fwd = view.fwd.map(|c| c as f32);
-    let (wmax, hmax) = (w as i64 - 1, h as i64 - 1);
-
-    for face in faces {
-        let [a, b, c] = face.v.map(|i| proj[i as usize]);
-        if !a.iter().chain(&b).chain(&c).all(|v| v.is_finite()) {
-            continue;
-        }
-        let x0 = (a[0].min(b[0]).min(c[0]).floor() as i64).max(0);
-        let x1 = (a[0].max(b[0]).max(c[0]).ceil() as i64).min(wmax);
-        let y0 = (a[1].min(b[1]).min(c[1]).floor() as i64).max(0);
-        let y1 = (a[1].max(b[1]).max(c[1]).ceil() as i64).min(hmax);
-        if x0 > x1 || y0 > y1 {
-            continue;
-        }
-        // Work relative to the box corner so f32 keeps its precision far from the origin.
-        let (ox, oy) = (x0 as f32, y0 as f32);
-        let (ax, ay, bx, by, cx, cy) = (a[0] - ox, a[1] - oy, b[0] - ox, b[1] - oy, c[0] - ox, c[1] - oy);
-        let area = (bx - ax) * (cy - ay) - (by - ay) * (cx - ax);
-        if area.is_nan() || area.abs() <= 1e-9 {
-            continue;
-        }
-        let inv = 1.0 / area;
-        // Barycentric weight i = (A_i x + B_i y + C_i) / area; the edge opposite vertex i.
-        let e = [
-            (by - cy, cx - bx, bx * cy - by * cx),
-            (cy - ay, ax - cx, cx * ay - cy * ax),
-            (ay - by, bx - ax, ax * by - ay * bx),
-        ];
-        let ea = e.map(|(p, q, r)| (p * inv, q * inv, r * inv));
-        // Allow pixel centres a hair outside each edge: threshold = -eps * |edge| / |area|.
-        let tol = e.map(|(p, q, _)| -EDGE_EPS_PX * (p * p + q * q).sqrt() * inv.abs());
-        // Either winding is lit: the normal is first turned to face the viewer. (A plain
-        // abs(n.l) would draw a dark crease across curved surfaces where n is normal to l.)
-        let n = face.normal;
-        let facing = if n[0] * fwd[0] + n[1] * fwd[1] + n[2] * fwd[2] > 0.0 { -1.0 } else { 1.0 };
-        let lambert = (facing * (n[0] * l[0] + n[1] * l[1] + n[2] * l[2])).max(0.0);
-        let shade = AMBIENT + (1.0 - AMBIENT) * lambert;
-        let col = face.colour.map(|v| (v as f32 * shade).round().clamp(0.0, 255.0) as u8);
-        let (za, zb, zc) = (a[2], b[2], c[2]);
-        for y in y0..=y1 {
-            let py = (y - y0) as f32 + 0.5;
-            let r = ea.map(|(_, q, r)| q * py + r);
-            let row = y as usize * wu;
-            for x in x0..=x1 {
-                let px = (x - x0) as f32 + 0.5;
-                let l0 = ea[0].0 * px + r[0];
-                let l1 = ea[1].0 * px + r[1];
-                let l2 = ea[2].0 * px + r[2];
-                if l0 < tol[0] || l1 < tol[1] || l2 < tol[2] {
-                    continue;
-                }
-                let z = l0 * za + l1 * zb + l2 * zc;
-                let i = row + x as usize;
-                if z < depth[i] {
-                    depth[i] = z;
-                    rgb[i * 3..i * 3 + 3].copy_from_slice(&col);
-                }
-            }
-        }
-    }
-    rgb
 }
 
 fn blit(img: &mut Image, r: Rect, buf: &[u8]) {

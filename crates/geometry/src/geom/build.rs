@@ -230,79 +230,7 @@ pub(super) fn pc(c: &Container, group: &str, name: &str, d: f64) -> f64 {
 /// Builds every geom of `model`.
 pub fn build(model: &Model, tess: &Tess) -> Built {
     let mut out = Built::default();
-    let n = model.geoms.len();
-    let index_of = |id: &str| model.geoms.iter().position(|g| g.id == id);
-    // Model and attach matrices, parents first.
-    let mut model_m: Vec<Option<Mat4>> = vec![None; n];
-    let mut attach_m: Vec<Mat4> = vec![Mat4::identity(); n];
-    let mut visiting = vec![false; n];
-    fn resolve(
-        i: usize,
-        model: &Model,
-        index_of: &dyn Fn(&str) -> Option<usize>,
-        mm: &mut Vec<Option<Mat4>>,
-        am: &mut Vec<Mat4>,
-        visiting: &mut Vec<bool>,
-        warnings: &mut Vec<String>,
-    ) -> Mat4 {
-        if let Some(m) = mm[i] {
-            return m;
-        }
-        let g = &model.geoms[i];
-        let p = &g.params;
-        let mut a = Mat4::identity();
-        let tf = pc(p, "Attach", "Trans_Attach_Flag", 0.0).round() as i32;
-        let rf = pc(p, "Attach", "Rots_Attach_Flag", 0.0).round() as i32;
-        if let Some(pi) = g.parent.as_deref().and_then(index_of) {
-            if (tf != 0 || rf != 0) && !visiting[i] {
-                if tf > 1 || rf > 1 {
-                    warnings.push(format!(
-                        "{}: surface attachment (flag {}) is placed as component attachment",
-                        g.name,
-                        tf.max(rf)
-                    ));
-                }
-                visiting[i] = true;
-                let mp = resolve(pi, model, index_of, mm, am, visiting, warnings);
-                visiting[i] = false;
-                let t = if tf != 0 { Mat4::translate(mp.translation()) } else { Mat4::identity() };
-                let r = if rf != 0 { mp.rotation_only() } else { Mat4::identity() };
-                a = t.mul(&r);
-            }
-        }
-        let c = pivot(g);
-        let m = if pc(p, "XForm", "Abs_Or_Relitive_flag", 1.0).round() as i32 == 0 {
-            let loc = [
-                pc(p, "XForm", "X_Location", 0.0),
-                pc(p, "XForm", "Y_Location", 0.0),
-                pc(p, "XForm", "Z_Location", 0.0),
-            ];
-            Mat4::translate(loc).mul(&rotate_about(
-                c,
-                pc(p, "XForm", "X_Rotation", 0.0),
-                pc(p, "XForm", "Y_Rotation", 0.0),
-                pc(p, "XForm", "Z_Rotation", 0.0),
-            ))
-        } else {
-            let loc = [
-                pc(p, "XForm", "X_Rel_Location", 0.0),
-                pc(p, "XForm", "Y_Rel_Location", 0.0),
-                pc(p, "XForm", "Z_Rel_Location", 0.0),
-            ];
-            a.mul(&Mat4::translate(loc)).mul(&rotate_about(
-                c,
-                pc(p, "XForm", "X_Rel_Rotation", 0.0),
-                pc(p, "XForm", "Y_Rel_Rotation", 0.0),
-                pc(p, "XForm", "Z_Rel_Rotation", 0.0),
-            ))
-        };
-        am[i] = a;
-        mm[i] = Some(m);
-        m
-    }
-    for i in 0..n {
-        resolve(i, model, &index_of, &mut model_m, &mut attach_m, &mut visiting, &mut out.warnings);
-    }
+    let frames = Frames::resolve_all(model, &mut out.warnings);
     let name_count = |name: &str| model.geoms.iter().filter(|g| g.name == name).count();
     for (i, g) in model.geoms.iter().enumerate() {
         let label = format!("{} `{}` ({})", model.name, g.name, g.id);
@@ -310,66 +238,168 @@ pub fn build(model: &Model, tess: &Tess) -> Built {
             Some(l) => l,
             None => continue,
         };
-        // Symmetry frame: the ancestor `Sym_Ancestor - 1` generations up (0 = global).
-        let anc = pc(&g.params, "Sym", "Sym_Ancestor", 1.0).round() as i32;
-        let s = if anc <= 0 {
-            Mat4::identity()
-        } else {
-            let mut k = i;
-            for _ in 0..(anc - 1) {
-                match model.geoms[k].parent.as_deref().and_then(index_of) {
-                    Some(pi) => k = pi,
-                    None => break,
-                }
-            }
-            if pc(&g.params, "Sym", "Sym_Ancestor_Origin_Flag", 1.0) > 0.5 {
-                attach_m[k]
-            } else {
-                model_m[k].unwrap_or_else(Mat4::identity)
-            }
-        };
+        let s = frames.symmetry_frame(i);
         let flag = pc(&g.params, "Sym", "Sym_Planar_Flag", 0.0).round() as i32;
         if pc(&g.params, "Sym", "Sym_Axial_Flag", 0.0).round() as i32 != 0 {
             out.warnings.push(format!("{label}: axial symmetry is not supported; copies skipped"));
         }
-        let copies = symmetry_copies(model_m[i].unwrap_or_else(Mat4::identity), flag, s);
+        let copies = symmetry_copies(frames.model_m[i].unwrap_or_else(Mat4::identity), flag, s);
         let group =
             if name_count(&g.name) > 1 { format!("{} ({})", g.name.trim(), g.id) } else { g.name.trim().to_string() };
-        let mut mesh = TriMesh::default();
-        let gi = mesh.group(&group);
-        let mut control = Bounds::empty();
-        let size = local.control.largest().max(1e-9);
-        let mut patches = Vec::new();
-        for (ci, m) in copies.iter().enumerate() {
-            for grid in &local.grids {
-                grid.patches(m, ci, size * 1e-9, &mut patches);
-            }
-        }
-        for m in &copies {
-            let mut part = TriMesh::default();
-            part.group(&group);
-            for grid in &local.grids {
-                grid.triangulate(&mut part, gi, size * 1e-9);
-            }
-            for p in part.positions.iter_mut() {
-                *p = m.apply(*p);
-            }
-            if local.closed && part.check().signed_volume < 0.0 {
-                for t in part.triangles.iter_mut() {
-                    t.swap(1, 2);
-                }
-            }
-            mesh.append(&part);
-        }
-        // Control-net bounds: transform the local control points of every copy.
-        for m in &copies {
-            for p in local_control_points(&local) {
-                control.add(m.apply(p));
-            }
-        }
-        out.geoms.push(GeomMesh { geom: i, group, mesh, control_bounds: control, closed: local.closed, patches });
+        out.geoms.push(place_copies(i, group, &local, &copies));
     }
     out
+}
+
+/// One geom's local surfaces placed by each of its symmetry copies' matrices: the CAD
+/// patches, the triangles (each closed copy turned outward) and the control-net bounds.
+fn place_copies(i: usize, group: String, local: &Local, copies: &[Mat4]) -> GeomMesh {
+    let mut mesh = TriMesh::default();
+    let gi = mesh.group(&group);
+    let mut control = Bounds::empty();
+    let size = local.control.largest().max(1e-9);
+    let mut patches = Vec::new();
+    for (ci, m) in copies.iter().enumerate() {
+        for grid in &local.grids {
+            grid.patches(m, ci, size * 1e-9, &mut patches);
+        }
+    }
+    for m in copies {
+        let mut part = TriMesh::default();
+        part.group(&group);
+        for grid in &local.grids {
+            grid.triangulate(&mut part, gi, size * 1e-9);
+        }
+        for p in part.positions.iter_mut() {
+            *p = m.apply(*p);
+        }
+        if local.closed && part.check().signed_volume < 0.0 {
+            for t in part.triangles.iter_mut() {
+                t.swap(1, 2);
+            }
+        }
+        mesh.append(&part);
+    }
+    // Control-net bounds: transform the local control points of every copy.
+    for m in copies {
+        for p in local_control_points(local) {
+            control.add(m.apply(p));
+        }
+    }
+    GeomMesh { geom: i, group, mesh, control_bounds: control, closed: local.closed, patches }
+}
+
+/// Every geom's model and attach matrices, resolved parents first (a parent's matrix
+/// is resolved on demand, `visiting` breaking attachment cycles).
+struct Frames<'a> {
+    model: &'a Model,
+    model_m: Vec<Option<Mat4>>,
+    attach_m: Vec<Mat4>,
+    visiting: Vec<bool>,
+}
+
+impl<'a> Frames<'a> {
+    /// Resolves every geom's matrices, in geom order.
+    fn resolve_all(model: &'a Model, warnings: &mut Vec<String>) -> Frames<'a> {
+        let n = model.geoms.len();
+        let mut frames =
+            Frames { model, model_m: vec![None; n], attach_m: vec![Mat4::identity(); n], visiting: vec![false; n] };
+        for i in 0..n {
+            frames.resolve(i, warnings);
+        }
+        frames
+    }
+
+    /// The index of geom i's parent, if it has one the model holds.
+    fn parent(&self, i: usize) -> Option<usize> {
+        self.model.geoms[i].parent.as_deref().and_then(|id| self.model.geoms.iter().position(|g| g.id == id))
+    }
+
+    /// Geom i's model matrix, resolving (and recording) its parent's first when it is attached.
+    fn resolve(&mut self, i: usize, warnings: &mut Vec<String>) -> Mat4 {
+        if let Some(m) = self.model_m[i] {
+            return m;
+        }
+        // Copied out of `self`, so `g` outlives the recursive `&mut self` call.
+        let model = self.model;
+        let g = &model.geoms[i];
+        let p = &g.params;
+        let mut a = Mat4::identity();
+        let tf = pc(p, "Attach", "Trans_Attach_Flag", 0.0).round() as i32;
+        let rf = pc(p, "Attach", "Rots_Attach_Flag", 0.0).round() as i32;
+        if let Some(pi) = self.parent(i) {
+            if (tf != 0 || rf != 0) && !self.visiting[i] {
+                if tf > 1 || rf > 1 {
+                    warnings.push(format!(
+                        "{}: surface attachment (flag {}) is placed as component attachment",
+                        g.name,
+                        tf.max(rf)
+                    ));
+                }
+                self.visiting[i] = true;
+                let mp = self.resolve(pi, warnings);
+                self.visiting[i] = false;
+                let t = if tf != 0 { Mat4::translate(mp.translation()) } else { Mat4::identity() };
+                let r = if rf != 0 { mp.rotation_only() } else { Mat4::identity() };
+                a = t.mul(&r);
+            }
+        }
+        let m = placement(g, &a);
+        self.attach_m[i] = a;
+        self.model_m[i] = Some(m);
+        m
+    }
+
+    /// Geom i's symmetry frame: the ancestor `Sym_Ancestor - 1` generations up (0 = global),
+    /// its attach matrix or its model matrix as the origin flag says.
+    fn symmetry_frame(&self, i: usize) -> Mat4 {
+        let g = &self.model.geoms[i];
+        let anc = pc(&g.params, "Sym", "Sym_Ancestor", 1.0).round() as i32;
+        if anc <= 0 {
+            return Mat4::identity();
+        }
+        let mut k = i;
+        for _ in 0..(anc - 1) {
+            match self.parent(k) {
+                Some(pi) => k = pi,
+                None => break,
+            }
+        }
+        if pc(&g.params, "Sym", "Sym_Ancestor_Origin_Flag", 1.0) > 0.5 {
+            self.attach_m[k]
+        } else {
+            self.model_m[k].unwrap_or_else(Mat4::identity)
+        }
+    }
+}
+
+/// A geom's model matrix from its XForm: absolute location and rotation, or relative
+/// ones after its attach matrix `a`; rotations about its pivot.
+fn placement(g: &Geom, a: &Mat4) -> Mat4 {
+    let p = &g.params;
+    let c = pivot(g);
+    if pc(p, "XForm", "Abs_Or_Relitive_flag", 1.0).round() as i32 == 0 {
+        let loc =
+            [pc(p, "XForm", "X_Location", 0.0), pc(p, "XForm", "Y_Location", 0.0), pc(p, "XForm", "Z_Location", 0.0)];
+        Mat4::translate(loc).mul(&rotate_about(
+            c,
+            pc(p, "XForm", "X_Rotation", 0.0),
+            pc(p, "XForm", "Y_Rotation", 0.0),
+            pc(p, "XForm", "Z_Rotation", 0.0),
+        ))
+    } else {
+        let loc = [
+            pc(p, "XForm", "X_Rel_Location", 0.0),
+            pc(p, "XForm", "Y_Rel_Location", 0.0),
+            pc(p, "XForm", "Z_Rel_Location", 0.0),
+        ];
+        a.mul(&Mat4::translate(loc)).mul(&rotate_about(
+            c,
+            pc(p, "XForm", "X_Rel_Rotation", 0.0),
+            pc(p, "XForm", "Y_Rel_Rotation", 0.0),
+            pc(p, "XForm", "Z_Rel_Rotation", 0.0),
+        ))
+    }
 }
 
 fn local_control_points(l: &Local) -> impl Iterator<Item = Vec3> + '_ {

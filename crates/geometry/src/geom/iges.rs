@@ -57,7 +57,30 @@ pub fn write(surfaces: &[IgesSurface], source: &str) -> String {
     for (i, s) in start.iter().enumerate() {
         out.push_str(&record(&s.chars().take(72).collect::<String>(), 'S', i + 1));
     }
-    let global = vec![
+    let g_lines = pack(&global_params(source), 72);
+    for (i, l) in g_lines.iter().enumerate() {
+        out.push_str(&record(l, 'G', i + 1));
+    }
+    let mut entities = Entities { d_section: String::new(), p_section: String::new(), p_seq: 1, d_seq: 1 };
+    for s in surfaces {
+        let rows = s.grid.len();
+        let cols = s.grid.first().map(|r| r.len()).unwrap_or(0);
+        if rows < 2 || cols < 2 || s.grid.iter().any(|r| r.len() != cols) {
+            continue;
+        }
+        entities.push_surface(s, rows, cols);
+    }
+    out.push_str(&entities.d_section);
+    out.push_str(&entities.p_section);
+    let t = format!("S{:>7}G{:>7}D{:>7}P{:>7}", start.len(), g_lines.len(), entities.d_seq - 1, entities.p_seq - 1);
+    out.push_str(&record(&t, 'T', 1));
+    out
+}
+
+/// The global section's parameters: delimiters, names, the hangar version, units
+/// (metres), and the fixed date that keeps the file byte-deterministic.
+fn global_params(source: &str) -> Vec<String> {
+    vec![
         "1H,".to_string(),
         "1H;".to_string(),
         hollerith("hangar"),
@@ -82,57 +105,59 @@ pub fn write(surfaces: &[IgesSurface], source: &str) -> String {
         hollerith("hangar"),
         "11".into(),
         "0".into(),
-    ];
-    let g_lines = pack(&global, 72);
-    for (i, l) in g_lines.iter().enumerate() {
-        out.push_str(&record(l, 'G', i + 1));
-    }
-    let mut d_section = String::new();
-    let mut p_section = String::new();
-    let mut p_seq = 1;
-    let mut d_seq = 1;
-    for s in surfaces {
-        let rows = s.grid.len();
-        let cols = s.grid.first().map(|r| r.len()).unwrap_or(0);
-        if rows < 2 || cols < 2 || s.grid.iter().any(|r| r.len() != cols) {
-            continue;
-        }
-        let (k1, k2) = (cols - 1, rows - 1);
-        let mut items: Vec<String> = vec!["128".into(), k1.to_string(), k2.to_string(), "1".into(), "1".into()];
-        items.extend(["0", "0", "1", "0", "0"].map(String::from));
-        let knots = |k: usize| -> Vec<String> {
-            let mut v = vec!["0.0".to_string()];
-            v.extend((0..=k).map(|i| format!("{i}.0")));
-            v.push(format!("{k}.0"));
-            v
-        };
-        items.extend(knots(k1));
-        items.extend(knots(k2));
-        items.extend(std::iter::repeat_n("1.0".to_string(), cols * rows));
-        for r in s.grid {
-            for p in r {
-                items.extend([real(p[0]), real(p[1]), real(p[2])]);
-            }
-        }
-        items.extend(["0.0".to_string(), format!("{k1}.0"), "0.0".to_string(), format!("{k2}.0")]);
-        let lines = pack(&items, 64);
-        let first_p = p_seq;
+    ]
+}
+
+/// The directory-entry and parameter-data sections as they grow, with the next sequence
+/// number of each.
+struct Entities {
+    d_section: String,
+    p_section: String,
+    p_seq: usize,
+    d_seq: usize,
+}
+
+impl Entities {
+    /// Appends one surface (a `rows` x `cols` grid, both at least 2) as entity 128: its
+    /// parameter lines, then its two directory-entry lines.
+    fn push_surface(&mut self, s: &IgesSurface, rows: usize, cols: usize) {
+        let lines = pack(&bspline_params(s.grid, rows, cols), 64);
+        let first_p = self.p_seq;
         for l in &lines {
-            let _ = write!(p_section, "{}", record(&format!("{l:<64}{d_seq:>8}"), 'P', p_seq));
-            p_seq += 1;
+            let _ = write!(self.p_section, "{}", record(&format!("{l:<64}{:>8}", self.d_seq), 'P', self.p_seq));
+            self.p_seq += 1;
         }
         let label: String = s.label.chars().filter(|c| c.is_ascii_alphanumeric()).take(8).collect();
         let d1 = format!("{:>8}{:>8}{:>8}{:>8}{:>8}{:>8}{:>8}{:>8}{:>8}", 128, first_p, 0, 0, 0, 0, 0, 0, "00000000");
         let d2 = format!("{:>8}{:>8}{:>8}{:>8}{:>8}{:>8}{:>8}{:>8}{:>8}", 128, 0, 0, lines.len(), 0, "", "", label, 0);
-        d_section.push_str(&record(&d1, 'D', d_seq));
-        d_section.push_str(&record(&d2, 'D', d_seq + 1));
-        d_seq += 2;
+        self.d_section.push_str(&record(&d1, 'D', self.d_seq));
+        self.d_section.push_str(&record(&d2, 'D', self.d_seq + 1));
+        self.d_seq += 2;
     }
-    out.push_str(&d_section);
-    out.push_str(&p_section);
-    let t = format!("S{:>7}G{:>7}D{:>7}P{:>7}", start.len(), g_lines.len(), d_seq - 1, p_seq - 1);
-    out.push_str(&record(&t, 'T', 1));
-    out
+}
+
+/// Entity 128's parameters for a degree 1 x 1 surface whose control points are the grid:
+/// clamped uniform knots, unit weights, the points row by row, the parameter ranges.
+fn bspline_params(grid: &[Vec<Vec3>], rows: usize, cols: usize) -> Vec<String> {
+    let (k1, k2) = (cols - 1, rows - 1);
+    let mut items: Vec<String> = vec!["128".into(), k1.to_string(), k2.to_string(), "1".into(), "1".into()];
+    items.extend(["0", "0", "1", "0", "0"].map(String::from));
+    let knots = |k: usize| -> Vec<String> {
+        let mut v = vec!["0.0".to_string()];
+        v.extend((0..=k).map(|i| format!("{i}.0")));
+        v.push(format!("{k}.0"));
+        v
+    };
+    items.extend(knots(k1));
+    items.extend(knots(k2));
+    items.extend(std::iter::repeat_n("1.0".to_string(), cols * rows));
+    for r in grid {
+        for p in r {
+            items.extend([real(p[0]), real(p[1]), real(p[2])]);
+        }
+    }
+    items.extend(["0.0".to_string(), format!("{k1}.0"), "0.0".to_string(), format!("{k2}.0")]);
+    items
 }
 
 /// Counts the entities of each type in IGES text (a structural read-back for tests and

@@ -38,6 +38,48 @@ fn side_values(x: &Container, lr: &str, what: &str, default: f64) -> [f64; 4] {
 /// segments from the stored tangent angles and strengths (§5.1).
 pub(super) fn body(g: &Geom, tess: &Tess, stack: bool, warnings: &mut Vec<String>, label: &str) -> Local {
     let ts = tess.ts();
+    let nx = g.xsecs.len();
+    let (mats, deltas) = section_frames(g, stack, warnings, label);
+    let evals: Vec<Evaluator> = g.xsecs.iter().map(|xs| Evaluator::new(&xs.curve, Role::Body)).collect();
+    for (i, e) in evals.iter().enumerate() {
+        for w in e.warnings() {
+            warnings.push(format!("{label}: XSecCurve_{i}: {w}"));
+        }
+    }
+    // Section points P_i(t).
+    let sections: Vec<Vec<Vec3>> = (0..nx)
+        .map(|i| {
+            ts.iter()
+                .map(|&t| {
+                    let c = evals[i].at(t);
+                    mats[i].apply([0.0, c[0], c[1]])
+                })
+                .collect()
+        })
+        .collect();
+    let scales = section_scales(stack, &deltas, &evals);
+    let skin = Skin { g, mats: &mats, scales: &scales };
+    let (rows, control, ctrl_pts) = skin.loft(&sections, &ts, tess.per_segment);
+    Local {
+        grids: vec![Grid {
+            rows,
+            cap_start: true,
+            cap_end: true,
+            closed_rows: false,
+            segments: (0..nx.saturating_sub(1))
+                .map(|k| (format!("segment {k}"), k * tess.per_segment, (k + 1) * tess.per_segment))
+                .collect(),
+            split_at: None,
+        }],
+        control,
+        control_extra: ctrl_pts,
+        closed: true,
+    }
+}
+
+/// Each body section's placement matrix and its offset (a Stack's delta from the
+/// previous section, a Fuselage's position), warning once per section with a Spin.
+fn section_frames(g: &Geom, stack: bool, warnings: &mut Vec<String>, label: &str) -> (Vec<Mat4>, Vec<Vec3>) {
     let length = pc(&g.params, "Design", "Length", 1.0);
     let nx = g.xsecs.len();
     let mut mats = Vec::with_capacity(nx);
@@ -57,6 +99,7 @@ pub(super) fn body(g: &Geom, tess: &Tess, stack: bool, warnings: &mut Vec<String
                 [pc(x, "XSec", "XDelta", 0.0), pc(x, "XSec", "YDelta", 0.0), pc(x, "XSec", "ZDelta", 0.0)]
             };
             if i > 0 {
+                // Chained left to right: each section is relative to the one before.
                 acc = acc
                     .mul(&Mat4::translate(d))
                     .mul(&Mat4::rx(pc(x, "XSec", "XRotate", 0.0)))
@@ -66,17 +109,7 @@ pub(super) fn body(g: &Geom, tess: &Tess, stack: bool, warnings: &mut Vec<String
             mats.push(acc);
             deltas.push(d);
         } else {
-            let mut xl = pc(x, "XSec", "XLocPercent", 0.0);
-            if monotonic {
-                if i == 0 {
-                    xl = 0.0;
-                } else if i == nx - 1 {
-                    xl = 1.0;
-                } else {
-                    let next = pc(&g.xsecs[i + 1].params, "XSec", "XLocPercent", 1.0);
-                    xl = xl.max(prev_x).min(next.max(prev_x));
-                }
-            }
+            let xl = fuse_xloc(g, i, monotonic, prev_x);
             prev_x = xl;
             mats.push(section_matrix_fuse(x, length, xl));
             deltas.push([
@@ -86,24 +119,30 @@ pub(super) fn body(g: &Geom, tess: &Tess, stack: bool, warnings: &mut Vec<String
             ]);
         }
     }
-    let evals: Vec<Evaluator> = g.xsecs.iter().map(|xs| Evaluator::new(&xs.curve, Role::Body)).collect();
-    for (i, e) in evals.iter().enumerate() {
-        for w in e.warnings() {
-            warnings.push(format!("{label}: XSecCurve_{i}: {w}"));
+    (mats, deltas)
+}
+
+/// A Fuselage section's X location (fraction of the length); under the monotonic order
+/// policy the ends are pinned to 0 and 1 and inner sections kept between their neighbours.
+fn fuse_xloc(g: &Geom, i: usize, monotonic: bool, prev_x: f64) -> f64 {
+    let nx = g.xsecs.len();
+    let mut xl = pc(&g.xsecs[i].params, "XSec", "XLocPercent", 0.0);
+    if monotonic {
+        if i == 0 {
+            xl = 0.0;
+        } else if i == nx - 1 {
+            xl = 1.0;
+        } else {
+            let next = pc(&g.xsecs[i + 1].params, "XSec", "XLocPercent", 1.0);
+            xl = xl.max(prev_x).min(next.max(prev_x));
         }
     }
-    // Section points P_i(t).
-    let sections: Vec<Vec<Vec3>> = (0..nx)
-        .map(|i| {
-            ts.iter()
-                .map(|&t| {
-                    let c = evals[i].at(t);
-                    mats[i].apply([0.0, c[0], c[1]])
-                })
-                .collect()
-        })
-        .collect();
-    // Scales s_i (§5.1).
+    xl
+}
+
+/// Tangent scales s_i (§5.1): the distance to the nearer neighbouring section, at least 1e-4.
+fn section_scales(stack: bool, deltas: &[Vec3], evals: &[Evaluator]) -> Vec<f64> {
+    let nx = deltas.len();
     let dist = |i: usize, j: usize| -> f64 {
         let d = if stack {
             let later = i.max(j);
@@ -115,7 +154,7 @@ pub(super) fn body(g: &Geom, tess: &Tess, stack: bool, warnings: &mut Vec<String
             .max(((evals[j].width - evals[i].width) / 2.0).powi(2));
         (d[0] * d[0] + d[1] * d[1] + d[2] * d[2] + e).sqrt()
     };
-    let scales: Vec<f64> = (0..nx)
+    (0..nx)
         .map(|i| {
             let mut m = f64::INFINITY;
             if i > 0 {
@@ -130,86 +169,94 @@ pub(super) fn body(g: &Geom, tess: &Tess, stack: bool, warnings: &mut Vec<String
                 1e-4
             }
         })
-        .collect();
-    // Tangent of rib i on side `lr` ("L" incoming, "R" outgoing) at t, or None when unset.
-    let tangent = |i: usize, lr: &str, t: f64| -> Option<Vec3> {
-        let x = &g.xsecs[i].params;
+        .collect()
+}
+
+/// What skinning a body between its sections needs: the geom (for the tangent
+/// parameters), each section's matrix and its tangent scale.
+struct Skin<'a> {
+    g: &'a Geom,
+    mats: &'a [Mat4],
+    scales: &'a [f64],
+}
+
+impl Skin<'_> {
+    /// Tangent of rib i on side `lr` ("L" incoming, "R" outgoing) at t, or None when unset.
+    fn tangent(&self, i: usize, lr: &str, t: f64) -> Option<Vec3> {
+        let x = &self.g.xsecs[i].params;
         let set = side_values(x, lr, "AngleSet", 1.0);
         if set.iter().all(|s| *s < 0.5) {
             return None;
         }
         let ang = side_interp(side_values(x, lr, "Angle", 0.0), t).to_radians();
         let strength = side_interp(side_values(x, lr, "Strength", 1.0), t);
-        let r = mats[i].rotation_only();
+        let r = self.mats[i].rotation_only();
         let ph = r.apply_dir([1.0, 0.0, 0.0]);
         let w = r.apply_dir([0.0, 1.0, 0.0]);
         let u = r.apply_dir([0.0, 0.0, 1.0]);
         let (s, c) = (PI * t / 2.0).sin_cos();
         let rh = [c * w[0] - s * u[0], c * w[1] - s * u[1], c * w[2] - s * u[2]];
-        let k = strength * scales[i];
+        let k = strength * self.scales[i];
         let (sa, ca) = ang.sin_cos();
         Some([k * (ca * ph[0] + sa * rh[0]), k * (ca * ph[1] + sa * rh[1]), k * (ca * ph[2] + sa * rh[2])])
-    };
-    let mut rows: Vec<Vec<Vec3>> = Vec::new();
-    let mut control = Bounds::empty();
-    let mut ctrl_pts = Vec::new();
-    for i in 0..nx.saturating_sub(1) {
-        let out_side = if i == 0 { "L" } else { "R" };
-        let mut seg: Vec<[Vec3; 4]> = Vec::with_capacity(ts.len());
-        for (j, &t) in ts.iter().enumerate() {
-            let (p0, p3) = (sections[i][j], sections[i + 1][j]);
-            let t0 = tangent(i, out_side, t);
-            let t1 = tangent(i + 1, "L", t);
-            let third = |p: Vec3, d: Vec3, sgn: f64, f: f64| {
-                [p[0] + sgn * d[0] * f, p[1] + sgn * d[1] * f, p[2] + sgn * d[2] * f]
-            };
-            let (b1, b2) = match (t0, t1) {
-                (Some(a), Some(b)) => (third(p0, a, 1.0, 1.0 / 3.0), third(p3, b, -1.0, 1.0 / 3.0)),
-                // One imposed end: quadratic (inner control point P + T/2), as a cubic.
-                (Some(a), None) => {
-                    let q = third(p0, a, 1.0, 0.5);
-                    (lerp3(p0, q, 2.0 / 3.0), lerp3(p3, q, 2.0 / 3.0))
+    }
+
+    /// The body's grid rows: each segment between sections sampled `per_segment` times
+    /// along its Bézier cubics, then the last section; with the bounds of every control
+    /// point and the inner control points themselves.
+    fn loft(&self, sections: &[Vec<Vec3>], ts: &[f64], per_segment: usize) -> (Vec<Vec<Vec3>>, Bounds, Vec<Vec3>) {
+        let mut rows: Vec<Vec<Vec3>> = Vec::new();
+        let mut control = Bounds::empty();
+        let mut ctrl_pts = Vec::new();
+        for i in 0..sections.len().saturating_sub(1) {
+            let out_side = if i == 0 { "L" } else { "R" };
+            let mut seg: Vec<[Vec3; 4]> = Vec::with_capacity(ts.len());
+            for (j, &t) in ts.iter().enumerate() {
+                let (p0, p3) = (sections[i][j], sections[i + 1][j]);
+                let (b1, b2) = inner_controls(p0, p3, self.tangent(i, out_side, t), self.tangent(i + 1, "L", t));
+                for q in [p0, b1, b2, p3] {
+                    control.add(q);
                 }
-                (None, Some(b)) => {
-                    let q = third(p3, b, -1.0, 0.5);
-                    (lerp3(p0, q, 2.0 / 3.0), lerp3(p3, q, 2.0 / 3.0))
-                }
-                (None, None) => (lerp3(p0, p3, 1.0 / 3.0), lerp3(p0, p3, 2.0 / 3.0)),
-            };
-            for q in [p0, b1, b2, p3] {
-                control.add(q);
+                ctrl_pts.push(b1);
+                ctrl_pts.push(b2);
+                seg.push([p0, b1, b2, p3]);
             }
-            ctrl_pts.push(b1);
-            ctrl_pts.push(b2);
-            seg.push([p0, b1, b2, p3]);
+            for k in 0..per_segment {
+                let u = k as f64 / per_segment as f64;
+                rows.push(seg.iter().map(|b| cubic3(b, u)).collect());
+            }
         }
-        let nrow = tess.per_segment;
-        for k in 0..nrow {
-            let u = k as f64 / nrow as f64;
-            rows.push(seg.iter().map(|b| cubic3(b, u)).collect());
+        if let Some(last) = sections.last() {
+            rows.push(last.clone());
+            for p in last {
+                control.add(*p);
+            }
         }
+        (rows, control, ctrl_pts)
     }
-    if let Some(last) = sections.last() {
-        rows.push(last.clone());
-        for p in last {
-            control.add(*p);
+}
+
+/// The inner Bézier control points of the cubic from p0 to p3 with end tangents t0, t1
+/// (either may be unset).
+fn inner_controls(p0: Vec3, p3: Vec3, t0: Option<Vec3>, t1: Option<Vec3>) -> (Vec3, Vec3) {
+    match (t0, t1) {
+        (Some(a), Some(b)) => (third(p0, a, 1.0, 1.0 / 3.0), third(p3, b, -1.0, 1.0 / 3.0)),
+        // One imposed end: quadratic (inner control point P + T/2), as a cubic.
+        (Some(a), None) => {
+            let q = third(p0, a, 1.0, 0.5);
+            (lerp3(p0, q, 2.0 / 3.0), lerp3(p3, q, 2.0 / 3.0))
         }
+        (None, Some(b)) => {
+            let q = third(p3, b, -1.0, 0.5);
+            (lerp3(p0, q, 2.0 / 3.0), lerp3(p3, q, 2.0 / 3.0))
+        }
+        (None, None) => (lerp3(p0, p3, 1.0 / 3.0), lerp3(p0, p3, 2.0 / 3.0)),
     }
-    Local {
-        grids: vec![Grid {
-            rows,
-            cap_start: true,
-            cap_end: true,
-            closed_rows: false,
-            segments: (0..nx.saturating_sub(1))
-                .map(|k| (format!("segment {k}"), k * tess.per_segment, (k + 1) * tess.per_segment))
-                .collect(),
-            split_at: None,
-        }],
-        control,
-        control_extra: ctrl_pts,
-        closed: true,
-    }
+}
+
+/// p + sgn * d * f, component by component.
+fn third(p: Vec3, d: Vec3, sgn: f64, f: f64) -> Vec3 {
+    [p[0] + sgn * d[0] * f, p[1] + sgn * d[1] * f, p[2] + sgn * d[2] * f]
 }
 
 fn lerp3(a: Vec3, b: Vec3, f: f64) -> Vec3 {

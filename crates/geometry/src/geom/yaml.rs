@@ -208,96 +208,111 @@ pub fn parse(src: &str, file: &str) -> Result<Model, String> {
     let ids: Vec<String> = (0..raw.geoms.len()).map(|i| format!("G{i:03}")).collect();
     for (gi, g) in raw.geoms.iter().enumerate() {
         let at = |what: &str| format!("{file}: geoms[{gi}] (`{}`): {what}", g.name);
-        let known = ["Fuselage", "Stack", "Wing", "Pod", "Blank", "Custom"];
-        if !known.contains(&g.type_name.as_str()) {
-            let hint = hangar_util::suggest::did_you_mean(&g.type_name, known)
-                .map(|s| format!(" (did you mean `{s}`?)"))
-                .unwrap_or_default();
-            return Err(at(&format!("unknown type `{}`{hint}; known: {}", g.type_name, known.join(", "))));
-        }
-        let mut params = Container::default();
-        for (group, values) in &g.params.0 {
-            for (k, v) in values {
-                params.set(group, k, *v);
-            }
-        }
-        if let Some(sym) = &g.sym {
-            let mut flag = 0.0;
-            for s in sym.split('+').map(str::trim) {
-                flag += match s {
-                    "none" | "" => 0.0,
-                    "xy" => 1.0,
-                    "xz" => 2.0,
-                    "yz" => 4.0,
-                    other => {
-                        return Err(at(&format!("`sym: {other}`: use none, xy, xz, yz (or a combination like xz+xy)")))
-                    }
-                };
-            }
-            params.set("Sym", "Sym_Planar_Flag", flag);
-        }
-        let parent = match &g.parent {
-            None => None,
-            Some(p) => {
-                let pi = raw
-                    .geoms
-                    .iter()
-                    .position(|o| &o.name == p)
-                    .ok_or_else(|| at(&format!("parent `{p}` is not a geom of this aircraft")))?;
-                Some(ids[pi].clone())
-            }
-        };
-        let xtype = match g.type_name.as_str() {
-            "Wing" => xsec_type::WING,
-            "Stack" => xsec_type::STACK,
-            _ => xsec_type::FUSE,
-        };
-        let mut xsecs = Vec::new();
-        for (xi, x) in g.xsecs.iter().enumerate() {
-            let ct = curve_type::from_name(&x.curve).ok_or_else(|| {
-                at(&format!("xsecs[{xi}]: unknown curve `{}` (point, circle, ellipse, super_ellipse, rounded_rectangle, general_fuse, naca4, naca6, edit_curve)", x.curve))
-            })?;
-            let mut xp = Container::default();
-            for (k, v) in &x.xsec {
-                xp.set("XSec", k, *v);
-            }
-            if let Some(t) = &x.tangent {
-                for side in ["Top", "Right", "Bottom", "Left"] {
-                    for lr in ["L", "R"] {
-                        xp.set("XSec", &format!("{side}{lr}Angle"), t.angle.0);
-                        xp.set("XSec", &format!("{side}{lr}Strength"), t.strength.0);
-                        xp.set("XSec", &format!("{side}{lr}AngleSet"), 1.0);
-                    }
-                }
-            }
-            let mut cp = Container::default();
-            for (k, v) in &x.xsec_curve {
-                cp.set("XSecCurve", k, *v);
-            }
-            let edit_points = (0..).take_while(|j| cp.get("XSecCurve", &format!("X_{j}")).is_some()).count();
-            xsecs.push(XSec {
-                xsec_type: xtype,
-                params: xp,
-                curve: Curve { curve_type: ct, params: cp, edit_points, file_points: None },
-            });
-        }
-        if matches!(g.type_name.as_str(), "Fuselage" | "Stack" | "Wing") && xsecs.len() < 2 {
-            return Err(at("needs at least two xsecs"));
-        }
-        if g.type_name == "Custom" && g.script.is_none() {
-            return Err(at("a Custom geom needs `script: Duct | Disk | Cone`"));
-        }
-        model.geoms.push(Geom {
-            id: ids[gi].clone(),
-            name: g.name.clone(),
-            type_name: g.type_name.clone(),
-            parent,
-            user_sets: g.sets.clone(),
-            part: g.part.clone(),
-            params,
-            xsecs,
-            custom_module: g.script.clone(),
-        });
+        model.geoms.push(geom(&raw.geoms, &ids, gi, &at)?);
     }
     Ok(model)
+}
+
+/// Geom `gi` of `geoms` (ids given by `ids`, errors placed by `at`): its type checked, its
+/// `sym` and `parent` shorthands resolved, its xsecs converted.
+fn geom(geoms: &[RawGeom], ids: &[String], gi: usize, at: &dyn Fn(&str) -> String) -> Result<Geom, String> {
+    let g = &geoms[gi];
+    let known = ["Fuselage", "Stack", "Wing", "Pod", "Blank", "Custom"];
+    if !known.contains(&g.type_name.as_str()) {
+        let hint = hangar_util::suggest::did_you_mean(&g.type_name, known)
+            .map(|s| format!(" (did you mean `{s}`?)"))
+            .unwrap_or_default();
+        return Err(at(&format!("unknown type `{}`{hint}; known: {}", g.type_name, known.join(", "))));
+    }
+    let mut params = Container::default();
+    for (group, values) in &g.params.0 {
+        for (k, v) in values {
+            params.set(group, k, *v);
+        }
+    }
+    if let Some(sym) = &g.sym {
+        params.set("Sym", "Sym_Planar_Flag", sym_flag(sym, at)?);
+    }
+    let parent = match &g.parent {
+        None => None,
+        Some(p) => {
+            let pi = geoms
+                .iter()
+                .position(|o| &o.name == p)
+                .ok_or_else(|| at(&format!("parent `{p}` is not a geom of this aircraft")))?;
+            Some(ids[pi].clone())
+        }
+    };
+    let xtype = match g.type_name.as_str() {
+        "Wing" => xsec_type::WING,
+        "Stack" => xsec_type::STACK,
+        _ => xsec_type::FUSE,
+    };
+    let mut xsecs = Vec::new();
+    for (xi, x) in g.xsecs.iter().enumerate() {
+        xsecs.push(xsec(x, xi, xtype, at)?);
+    }
+    if matches!(g.type_name.as_str(), "Fuselage" | "Stack" | "Wing") && xsecs.len() < 2 {
+        return Err(at("needs at least two xsecs"));
+    }
+    if g.type_name == "Custom" && g.script.is_none() {
+        return Err(at("a Custom geom needs `script: Duct | Disk | Cone`"));
+    }
+    Ok(Geom {
+        id: ids[gi].clone(),
+        name: g.name.clone(),
+        type_name: g.type_name.clone(),
+        parent,
+        user_sets: g.sets.clone(),
+        part: g.part.clone(),
+        params,
+        xsecs,
+        custom_module: g.script.clone(),
+    })
+}
+
+/// `sym: xz+xy` as `Sym_Planar_Flag`: the sum of each named plane's bit.
+fn sym_flag(sym: &str, at: &dyn Fn(&str) -> String) -> Result<f64, String> {
+    let mut flag = 0.0;
+    for s in sym.split('+').map(str::trim) {
+        flag += match s {
+            "none" | "" => 0.0,
+            "xy" => 1.0,
+            "xz" => 2.0,
+            "yz" => 4.0,
+            other => return Err(at(&format!("`sym: {other}`: use none, xy, xz, yz (or a combination like xz+xy)"))),
+        };
+    }
+    Ok(flag)
+}
+
+/// Xsec `xi` of a geom: its curve named, the `tangent` shorthand spread over all four
+/// sides (incoming and outgoing), the edit curve's points counted.
+fn xsec(x: &RawXSec, xi: usize, xtype: i32, at: &dyn Fn(&str) -> String) -> Result<XSec, String> {
+    let ct = curve_type::from_name(&x.curve).ok_or_else(|| {
+        at(&format!("xsecs[{xi}]: unknown curve `{}` (point, circle, ellipse, super_ellipse, rounded_rectangle, general_fuse, naca4, naca6, edit_curve)", x.curve))
+    })?;
+    let mut xp = Container::default();
+    for (k, v) in &x.xsec {
+        xp.set("XSec", k, *v);
+    }
+    if let Some(t) = &x.tangent {
+        for side in ["Top", "Right", "Bottom", "Left"] {
+            for lr in ["L", "R"] {
+                xp.set("XSec", &format!("{side}{lr}Angle"), t.angle.0);
+                xp.set("XSec", &format!("{side}{lr}Strength"), t.strength.0);
+                xp.set("XSec", &format!("{side}{lr}AngleSet"), 1.0);
+            }
+        }
+    }
+    let mut cp = Container::default();
+    for (k, v) in &x.xsec_curve {
+        cp.set("XSecCurve", k, *v);
+    }
+    let edit_points = (0..).take_while(|j| cp.get("XSecCurve", &format!("X_{j}")).is_some()).count();
+    Ok(XSec {
+        xsec_type: xtype,
+        params: xp,
+        curve: Curve { curve_type: ct, params: cp, edit_points, file_points: None },
+    })
 }

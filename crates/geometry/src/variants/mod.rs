@@ -15,7 +15,7 @@ use crate::geom::model::{audit_range, Address, Model, RangeCheck};
 use crate::mesh::{Bounds, TriMesh, Vec3};
 use hangar_util::part::{canonical_name as canonical_part, Part};
 use serde::{Deserialize, Serialize};
-use spec::SpecEntry;
+use spec::{SpecEntry, SpecParam};
 use std::path::Path;
 
 /// How many redraws a variant gets before it is an error.
@@ -69,40 +69,66 @@ pub fn plan(model: &Model, spec: &SpecEntry) -> Result<Plan, VariantError> {
     let mut warnings = Vec::new();
     let mut knobs = Vec::new();
     for p in &spec.params {
-        let label = format!("{} / {} / {}", p.geom, p.group, p.name);
-        let addr = match model.resolve(&p.geom, &p.group, &p.name) {
-            Ok(a) => a,
-            Err(e) if p.optional => {
-                warnings.push(format!("optional parameter {label} skipped: {e}"));
-                continue;
-            }
-            Err(e) => {
-                return Err(VariantError::Spec(format!(
-                    "model `{}`: parameter {label} does not resolve: {e} (mark it \"Optional\": true to skip it)",
-                    spec.model
-                )))
-            }
-        };
-        if let Some(n) = &addr.note {
-            warnings.push(format!("{label}: {n}"));
+        if let Some(k) = resolve_knob(model, spec, p, &mut warnings)? {
+            knobs.push(k);
         }
-        let base = model.get(&addr);
-        let [lo, hi] = p.range;
-        match audit_range(base, lo, hi) {
-            RangeCheck::Suspicious { factor } if !spec.trust_ranges => {
-                warnings.push(format!(
-                    "{label}: range [{lo}, {hi}] is {factor:.1}x away from the base value {base}; probably a typo, so it is not sampled (set \"TrustRanges\": true to sample it as written)"
-                ));
-                continue;
-            }
-            RangeCheck::Outside { .. } => warnings.push(format!(
-                "{label}: base value {base} lies outside [{lo}, {hi}]; variants are drawn inside the range"
-            )),
-            _ => {}
-        }
-        knobs.push(Knob { addr, label, lo, hi, base });
     }
-    // Parts: YAML `part:`, else the spec's user-set mapping, else the nearest ancestor's.
+    let direct = geom_parts(model, spec, &mut warnings);
+    let spec_parts = spec.parts.keys().map(|p| canonical_part(p)).collect();
+    Ok(Plan {
+        knobs,
+        geom_parts: direct,
+        warnings,
+        physical_length_m: spec.physical_length_m.unwrap_or(DEFAULT_PHYSICAL_LENGTH_M),
+        orientation: spec.orientation.clone(),
+        spec_parts,
+    })
+}
+
+/// One spec parameter resolved into a knob: `None` when it is skipped (optional and
+/// unresolved, or a suspicious range not trusted), with a warning saying why.
+fn resolve_knob(
+    model: &Model,
+    spec: &SpecEntry,
+    p: &SpecParam,
+    warnings: &mut Vec<String>,
+) -> Result<Option<Knob>, VariantError> {
+    let label = format!("{} / {} / {}", p.geom, p.group, p.name);
+    let addr = match model.resolve(&p.geom, &p.group, &p.name) {
+        Ok(a) => a,
+        Err(e) if p.optional => {
+            warnings.push(format!("optional parameter {label} skipped: {e}"));
+            return Ok(None);
+        }
+        Err(e) => {
+            return Err(VariantError::Spec(format!(
+                "model `{}`: parameter {label} does not resolve: {e} (mark it \"Optional\": true to skip it)",
+                spec.model
+            )))
+        }
+    };
+    if let Some(n) = &addr.note {
+        warnings.push(format!("{label}: {n}"));
+    }
+    let base = model.get(&addr);
+    let [lo, hi] = p.range;
+    match audit_range(base, lo, hi) {
+        RangeCheck::Suspicious { factor } if !spec.trust_ranges => {
+            warnings.push(format!(
+                "{label}: range [{lo}, {hi}] is {factor:.1}x away from the base value {base}; probably a typo, so it is not sampled (set \"TrustRanges\": true to sample it as written)"
+            ));
+            return Ok(None);
+        }
+        RangeCheck::Outside { .. } => warnings
+            .push(format!("{label}: base value {base} lies outside [{lo}, {hi}]; variants are drawn inside the range")),
+        _ => {}
+    }
+    Ok(Some(Knob { addr, label, lo, hi, base }))
+}
+
+/// Each geom's part: YAML `part:`, else the spec's user-set mapping, else the nearest
+/// ancestor's (with a warning).
+fn geom_parts(model: &Model, spec: &SpecEntry, warnings: &mut Vec<String>) -> Vec<Option<String>> {
     let mut direct: Vec<Option<String>> = model
         .geoms
         .iter()
@@ -139,15 +165,7 @@ pub fn plan(model: &Model, spec: &SpecEntry) -> Result<Plan, VariantError> {
             }
         }
     }
-    let spec_parts = spec.parts.keys().map(|p| canonical_part(p)).collect();
-    Ok(Plan {
-        knobs,
-        geom_parts: direct,
-        warnings,
-        physical_length_m: spec.physical_length_m.unwrap_or(DEFAULT_PHYSICAL_LENGTH_M),
-        orientation: spec.orientation.clone(),
-        spec_parts,
-    })
+    direct
 }
 
 /// Variant sampling's view of the crate's SplitMix64 ([`hangar_util::rng`]).
@@ -370,6 +388,65 @@ pub fn write(
 ) -> Result<Written, VariantError> {
     let io = |e: std::io::Error| VariantError::Io(format!("{}: {e}", dir.display()));
     std::fs::create_dir_all(dir).map_err(io)?;
+    let (mut labelled, omitted) = labelled_mesh(v, plan);
+    let norm = Normalisation::of(&labelled.bounds());
+    for p in labelled.positions.iter_mut() {
+        *p = norm.apply(*p);
+    }
+    let faces_per_part: Vec<(String, usize)> = labelled
+        .groups
+        .iter()
+        .enumerate()
+        .map(|(gi, g)| (g.clone(), labelled.face_group.iter().filter(|&&f| f as usize == gi).count()))
+        .collect();
+    let CadOutput { surfaces, grids } = cad_surfaces(v, plan, &norm);
+    let put = |name: String, bytes: &[u8]| -> Result<(), VariantError> {
+        let path = dir.join(name);
+        hangar_util::atomic::write(&path, bytes).map_err(io)
+    };
+    let bad_grid = grids.iter().any(|(_, g)| g.iter().flatten().any(|p| !p.iter().all(|c| c.is_finite())));
+    if labelled.first_non_finite().is_some() || bad_grid || !norm.scale.is_finite() {
+        return Err(VariantError::NonFinite(format!(
+            "variant {} of `{base_name}`: non-finite coordinates after normalisation; nothing written to {}",
+            v.index,
+            dir.display()
+        )));
+    }
+    let mut obj = Vec::new();
+    labelled.write_obj(&mut obj).map_err(io)?;
+    put(format!("{stem}.obj"), &obj)?;
+    let iges_surfaces: Vec<IgesSurface> = grids.iter().map(|(id, g)| IgesSurface { label: id, grid: g }).collect();
+    put(format!("{stem}.igs"), iges::write(&iges_surfaces, stem).as_bytes())?;
+    let n_surfaces = surfaces.len();
+    put(format!("{stem}.cad.json"), cad_json(base_name, v.index, surfaces)?.as_bytes())?;
+    let meta = serde_json::json!({
+        "model": base_name,
+        "variant": v.index,
+        "seed": seed,
+        "params": v.params,
+        "attempts": v.attempts,
+        "rejected_draws": v.rejected,
+        "warnings": plan.warnings.iter().chain(v.built.warnings.iter()).collect::<Vec<_>>(),
+        "omitted_geoms": omitted,
+        "parts": faces_per_part,
+        "normalisation": norm,
+        "physical_length_m": plan.physical_length_m,
+        "orientation": plan.orientation,
+    });
+    put(format!("{stem}.params.json"), serde_json::to_string_pretty(&meta).unwrap_or_default().as_bytes())?;
+    Ok(Written { mesh: format!("{stem}.obj"), faces_per_part, surfaces: n_surfaces })
+}
+
+/// The `.cad.json` text of variant `index` of `base_name`.
+fn cad_json(base_name: &str, index: usize, surfaces: Vec<CadSurface>) -> Result<String, VariantError> {
+    let cad = CadFile { model: base_name.to_string(), variant: index, units: "normalised (unit box)".into(), surfaces };
+    // Through a Value, whose maps sort their keys: the bytes the format has always had.
+    serde_json::to_value(&cad).and_then(|v| serde_json::to_string(&v)).map_err(|e| VariantError::Io(e.to_string()))
+}
+
+/// The variant's geoms in one mesh with one group per part (every part's group present,
+/// in `Part::NAMES` order), and the names of the geoms in no part, left out.
+fn labelled_mesh(v: &Variant, plan: &Plan) -> (TriMesh, Vec<String>) {
     let mut labelled = TriMesh::default();
     for p in Part::NAMES {
         labelled.group(p);
@@ -388,17 +465,18 @@ pub fn write(
             None => omitted.push(v.model.geoms[g.geom].name.clone()),
         }
     }
-    let norm = Normalisation::of(&labelled.bounds());
-    for p in labelled.positions.iter_mut() {
-        *p = norm.apply(*p);
-    }
-    let faces_per_part: Vec<(String, usize)> = labelled
-        .groups
-        .iter()
-        .enumerate()
-        .map(|(gi, g)| (g.clone(), labelled.face_group.iter().filter(|&&f| f as usize == gi).count()))
-        .collect();
-    // CAD surfaces in the same normalised frame.
+    (labelled, omitted)
+}
+
+/// A variant's CAD surfaces for the JSON file, and the same grids (with their ids) for IGES.
+struct CadOutput {
+    surfaces: Vec<CadSurface>,
+    grids: Vec<(String, Vec<Vec<Vec3>>)>,
+}
+
+/// The CAD surfaces of the variant's labelled geoms in the mesh's normalised frame, each
+/// patch subsampled (those under 2 x 2 dropped).
+fn cad_surfaces(v: &Variant, plan: &Plan, norm: &Normalisation) -> CadOutput {
     let mut surfaces = Vec::new();
     let mut grids = Vec::new();
     for g in &v.built.geoms {
@@ -424,47 +502,7 @@ pub fn write(
             });
         }
     }
-    let put = |name: String, bytes: &[u8]| -> Result<(), VariantError> {
-        let path = dir.join(name);
-        hangar_util::atomic::write(&path, bytes).map_err(io)
-    };
-    let bad_grid = grids.iter().any(|(_, g)| g.iter().flatten().any(|p| !p.iter().all(|c| c.is_finite())));
-    if labelled.first_non_finite().is_some() || bad_grid || !norm.scale.is_finite() {
-        return Err(VariantError::NonFinite(format!(
-            "variant {} of `{base_name}`: non-finite coordinates after normalisation; nothing written to {}",
-            v.index,
-            dir.display()
-        )));
-    }
-    let mut obj = Vec::new();
-    labelled.write_obj(&mut obj).map_err(io)?;
-    put(format!("{stem}.obj"), &obj)?;
-    let iges_surfaces: Vec<IgesSurface> = grids.iter().map(|(id, g)| IgesSurface { label: id, grid: g }).collect();
-    put(format!("{stem}.igs"), iges::write(&iges_surfaces, stem).as_bytes())?;
-    let n_surfaces = surfaces.len();
-    let cad =
-        CadFile { model: base_name.to_string(), variant: v.index, units: "normalised (unit box)".into(), surfaces };
-    // Through a Value, whose maps sort their keys: the bytes the format has always had.
-    let cad = serde_json::to_value(&cad)
-        .and_then(|v| serde_json::to_string(&v))
-        .map_err(|e| VariantError::Io(e.to_string()))?;
-    put(format!("{stem}.cad.json"), cad.as_bytes())?;
-    let meta = serde_json::json!({
-        "model": base_name,
-        "variant": v.index,
-        "seed": seed,
-        "params": v.params,
-        "attempts": v.attempts,
-        "rejected_draws": v.rejected,
-        "warnings": plan.warnings.iter().chain(v.built.warnings.iter()).collect::<Vec<_>>(),
-        "omitted_geoms": omitted,
-        "parts": faces_per_part,
-        "normalisation": norm,
-        "physical_length_m": plan.physical_length_m,
-        "orientation": plan.orientation,
-    });
-    put(format!("{stem}.params.json"), serde_json::to_string_pretty(&meta).unwrap_or_default().as_bytes())?;
-    Ok(Written { mesh: format!("{stem}.obj"), faces_per_part, surfaces: n_surfaces })
+    CadOutput { surfaces, grids }
 }
 
 /// Generates and writes variants 0..count of one aircraft into `dir`.

@@ -121,54 +121,11 @@ pub fn parse_rule_set(src: &str, file: &str) -> Result<RuleSet, RulesError> {
     }
     let condition = condition(&raw.condition, &loc)?;
     let refinement_order = refinement_order(&raw.refinement_order, &loc)?;
-
-    let builtins = flow::VARIABLE_NAMES;
-    let keys = Key::ALL.map(Key::name);
-    let mut known: Vec<String> = builtins.iter().map(|s| s.to_string()).collect();
-    let mut vars = vec![];
-    for (name, value) in &raw.vars {
-        let path = ["vars", name.as_str()];
-        if !is_identifier(name) {
-            return Err(loc.invalid(&path, format!("`{name}` is not a valid name (letters, digits, `_`)")));
-        }
-        if builtins.contains(&name.as_str()) || keys.contains(&name.as_str()) {
-            return Err(loc.invalid(&path, format!("`{name}` is a built-in name; choose another")));
-        }
-        let setting = compile(&value.0, &path, &loc)?;
-        check_names(&setting, &known, &path, &loc)?;
-        known.push(name.clone());
-        vars.push((name.clone(), setting));
-    }
-
+    let Vars { compiled: vars, known } = vars(&raw.vars, &loc)?;
     let mut parts = IndexMap::new();
     for (name, rp) in &raw.parts {
-        let part = Part::parse(name).map_err(|m| loc.invalid(&["parts", name], m.to_string()))?;
-        let compile_key = |k: Key, rv: &RawValue| -> Result<Setting, RulesError> {
-            let path = ["parts", name.as_str(), k.name()];
-            let s = compile(&rv.0, &path, &loc)?;
-            // A setting may use the part's other settings, but not itself.
-            let mut names = known.clone();
-            names.extend(keys.iter().filter(|n| **n != k.name()).map(|n| n.to_string()));
-            check_names(&s, &names, &path, &loc)?;
-            Ok(s)
-        };
-        let settings = [
-            compile_key(Key::EdgeLength, &rp.edge_length)?,
-            compile_key(Key::InitialWallSpacing, &rp.initial_wall_spacing)?,
-            compile_key(Key::GrowthRate, &rp.growth_rate)?,
-            compile_key(Key::CollisionBuffer, &rp.collision_buffer)?,
-        ];
-        let eval_order = setting_order(&settings).map_err(|cycle| {
-            let stuck: Vec<&str> = cycle.iter().map(|k| k.name()).collect();
-            loc.invalid(
-                &["parts", name.as_str(), stuck[0]],
-                format!("settings {} use each other in a cycle", stuck.join(", ")),
-            )
-        })?;
-        parts.insert(
-            part,
-            PartRule { surface_cells: rp.surface_cells, volume_cells: rp.volume_cells, settings, eval_order },
-        );
+        let (part, rule) = part_rule(name, rp, &known, &loc)?;
+        parts.insert(part, rule);
     }
     let missing: Vec<String> = Part::ALL.iter().filter(|p| !parts.contains_key(*p)).map(|p| format!("`{p}`")).collect();
     if !missing.is_empty() {
@@ -193,6 +150,62 @@ pub fn parse_rule_set(src: &str, file: &str) -> Result<RuleSet, RulesError> {
         parts,
         order_line: loc.line(&["refinement_order"]),
     })
+}
+
+/// A rule set's `vars:`, compiled, and every name a part's settings may use.
+struct Vars {
+    compiled: Vec<(String, Setting)>,
+    /// The flow variables, then the vars in order.
+    known: Vec<String>,
+}
+
+/// The `vars:` compiled in order, each using only flow variables and the vars before it.
+fn vars(raw: &IndexMap<String, RawValue>, loc: &Locator) -> Result<Vars, RulesError> {
+    let builtins = flow::VARIABLE_NAMES;
+    let keys = Key::ALL.map(Key::name);
+    let mut known: Vec<String> = builtins.iter().map(|s| s.to_string()).collect();
+    let mut vars = vec![];
+    for (name, value) in raw {
+        let path = ["vars", name.as_str()];
+        if !is_identifier(name) {
+            return Err(loc.invalid(&path, format!("`{name}` is not a valid name (letters, digits, `_`)")));
+        }
+        if builtins.contains(&name.as_str()) || keys.contains(&name.as_str()) {
+            return Err(loc.invalid(&path, format!("`{name}` is a built-in name; choose another")));
+        }
+        let setting = compile(&value.0, &path, loc)?;
+        check_names(&setting, &known, &path, loc)?;
+        known.push(name.clone());
+        vars.push((name.clone(), setting));
+    }
+    Ok(Vars { compiled: vars, known })
+}
+
+/// One entry of `parts:`: its name parsed, its settings compiled (each may use `known`
+/// and the part's other settings) and put in an order that evaluates them.
+fn part_rule(name: &str, rp: &RawPart, known: &[String], loc: &Locator) -> Result<(Part, PartRule), RulesError> {
+    let keys = Key::ALL.map(Key::name);
+    let part = Part::parse(name).map_err(|m| loc.invalid(&["parts", name], m.to_string()))?;
+    let compile_key = |k: Key, rv: &RawValue| -> Result<Setting, RulesError> {
+        let path = ["parts", name, k.name()];
+        let s = compile(&rv.0, &path, loc)?;
+        // A setting may use the part's other settings, but not itself.
+        let mut names = known.to_vec();
+        names.extend(keys.iter().filter(|n| **n != k.name()).map(|n| n.to_string()));
+        check_names(&s, &names, &path, loc)?;
+        Ok(s)
+    };
+    let settings = [
+        compile_key(Key::EdgeLength, &rp.edge_length)?,
+        compile_key(Key::InitialWallSpacing, &rp.initial_wall_spacing)?,
+        compile_key(Key::GrowthRate, &rp.growth_rate)?,
+        compile_key(Key::CollisionBuffer, &rp.collision_buffer)?,
+    ];
+    let eval_order = setting_order(&settings).map_err(|cycle| {
+        let stuck: Vec<&str> = cycle.iter().map(|k| k.name()).collect();
+        loc.invalid(&["parts", name, stuck[0]], format!("settings {} use each other in a cycle", stuck.join(", ")))
+    })?;
+    Ok((part, PartRule { surface_cells: rp.surface_cells, volume_cells: rp.volume_cells, settings, eval_order }))
 }
 
 fn yaml_error(e: hangar_util::yaml::YamlError, file: &str) -> RulesError {
