@@ -71,7 +71,7 @@ fn failed(message: impl Into<String>) -> Outcome {
 }
 
 async fn run_shell(
-    spec: JobSpec,
+    spec: Arc<JobSpec>,
     script: String,
     running: Arc<Mutex<HashSet<i32>>>,
     processes: Option<ProcessRegistry>,
@@ -257,7 +257,7 @@ fn run_builtin(registry: &Registry, spec: &JobSpec, kind: &str, with: &serde_jso
             if let Ok(mut f) = std::fs::OpenOptions::new().append(true).open(&spec.log_err) {
                 let _ = writeln!(f, "{e}");
             }
-            Outcome::Failed { exit_code: Some(1), message: e.0 }
+            Outcome::Failed { exit_code: Some(1), message: e.to_string() }
         }
     }
 }
@@ -273,7 +273,7 @@ impl Executor for LocalExecutor {
         }
     }
 
-    fn execute(&self, spec: JobSpec) -> BoxFuture<Attempt> {
+    fn execute(&self, spec: Arc<JobSpec>) -> BoxFuture<Attempt> {
         let running = self.running.clone();
         let registry = self.registry.clone();
         let host = self.host.clone();

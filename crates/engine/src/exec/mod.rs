@@ -15,6 +15,7 @@ use serde::{Deserialize, Serialize};
 use std::future::Future;
 use std::path::PathBuf;
 use std::pin::Pin;
+use std::sync::Arc;
 use std::time::Duration;
 
 /// Everything needed to run one job anywhere that sees the workspace: serialisable, so a
@@ -92,7 +93,7 @@ pub type BoxFuture<T> = Pin<Box<dyn Future<Output = T> + Send>>;
 /// leave outputs under the job's staging directory, which the scheduler then publishes.
 pub trait Executor: Send + Sync {
     fn name(&self) -> &'static str;
-    fn execute(&self, spec: JobSpec) -> BoxFuture<Attempt>;
+    fn execute(&self, spec: Arc<JobSpec>) -> BoxFuture<Attempt>;
     /// Called once, before the first job of a run starts, on the thread that drives the
     /// run (which lives as long as the process): a run with nothing to execute pays none
     /// of what this sets up.

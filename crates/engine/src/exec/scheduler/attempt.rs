@@ -34,7 +34,7 @@ impl<'a> Scheduler<'a> {
             n.attempts += 1;
             let dispatch = Dispatch {
                 job: j,
-                spec: *n.spec.clone().expect("queued job has a spec"),
+                spec: n.spec.clone().expect("queued job has a spec"),
                 key: n.key.clone().expect("a queued job has a key"),
                 latest,
                 previous: self.previous_outputs.remove(&j).unwrap_or_default(),

@@ -144,7 +144,9 @@ pub struct Finished {
 /// Everything one attempt needs, owned, so it can run in a task.
 pub struct Dispatch {
     pub job: JobId,
-    pub spec: JobSpec,
+    /// Shared with the job's node (which keeps it for a retry): never copied but for a
+    /// job with a Python environment.
+    pub spec: Arc<JobSpec>,
     pub key: String,
     /// The job's latest-key entry, journalled with its record.
     pub latest: Option<(String, LatestEntry)>,
@@ -187,7 +189,6 @@ impl Dispatch {
             JobAction::Shell { .. } => None,
         };
         let guard = InputGuard::before(&publisher.ws, inputs, &publisher.fingerprints, &part_of);
-        spec.key.clone_from(&key);
         let env_ready = python_env_ready(&envs, &mut spec).await;
         let mut hint = guard.as_ref().err().and_then(Hint::hint);
         let mut attempt = match guard.as_ref().map_err(ToString::to_string).and_then(|_| {
@@ -195,7 +196,7 @@ impl Dispatch {
                 .map_err(|e| format!("cannot set up the job's Python environment: {e}"))
                 .and_then(|_| prepare_staging(&spec).map_err(|e| format!("cannot prepare the staging directory: {e}")))
         }) {
-            Ok(()) => executor.execute(spec.clone()).await,
+            Ok(()) => executor.execute(Arc::clone(&spec)).await,
             Err(message) => Attempt {
                 outcome: Outcome::Failed { exit_code: None, message },
                 host: crate::cache::hostname(),
@@ -222,11 +223,13 @@ impl Dispatch {
 
 /// Makes the job's managed Python environment ready (when it has one) and puts it first
 /// on the job's `PATH`.
-async fn python_env_ready(envs: &EnvManager, spec: &mut JobSpec) -> Result<(), String> {
+async fn python_env_ready(envs: &EnvManager, spec: &mut Arc<JobSpec>) -> Result<(), String> {
     match spec.python_env.clone() {
         None => Ok(()),
         Some(pe) => envs.ensure(&pe.hash, &pe.requirements).await.map_err(|e| e.to_string()).map(|dir| {
             let path = std::env::var("PATH").unwrap_or_default();
+            // The one change an attempt makes to its spec: copied here, for such jobs only.
+            let spec = Arc::make_mut(spec);
             spec.env.push(("PATH".into(), format!("{}:{path}", dir.join("bin").display())));
             spec.env.push(("VIRTUAL_ENV".into(), dir.display().to_string()));
         }),
@@ -236,7 +239,7 @@ async fn python_env_ready(envs: &EnvManager, spec: &mut JobSpec) -> Result<(), S
 /// What publishing a successful attempt needs of its [`Dispatch`], owned: it moves to the
 /// publishing thread.
 struct Publish {
-    spec: JobSpec,
+    spec: Arc<JobSpec>,
     key: String,
     latest: Option<(String, LatestEntry)>,
     previous: Vec<String>,

@@ -506,7 +506,7 @@ impl<'a> Scheduler<'a> {
         }
         let n = self.plan.node_mut(j);
         n.resources = resources;
-        n.spec = Some(Box::new(spec));
+        n.spec = Some(Arc::new(spec));
         n.status = Status::Queued;
         self.queue.push_back(j);
     }

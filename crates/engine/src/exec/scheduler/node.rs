@@ -101,7 +101,7 @@ pub struct Node {
     pub key: Option<String>,
     pub components: Vec<(KeyComponent, Hash)>,
     /// Boxed: a spec is large and only queued or running jobs have one (10^5 nodes stay small).
-    pub spec: Option<Box<JobSpec>>,
+    pub spec: Option<Arc<JobSpec>>,
     pub resources: Resources,
     pub seen_before: bool,
 }

@@ -49,7 +49,7 @@ impl Executor for Fake {
         "fake"
     }
 
-    fn execute(&self, spec: JobSpec) -> BoxFuture<Attempt> {
+    fn execute(&self, spec: Arc<JobSpec>) -> BoxFuture<Attempt> {
         let n = {
             let mut m = self.attempts.lock().unwrap();
             let n = m.entry(spec.id.clone()).or_default();

@@ -227,7 +227,7 @@ struct Waiter {
 
 /// A job waiting to be submitted.
 struct Request {
-    spec: JobSpec,
+    spec: Arc<JobSpec>,
     tx: oneshot::Sender<Result<Submitted, Attempt>>,
 }
 
@@ -455,7 +455,7 @@ async fn outcome_of(
     (outcome, host)
 }
 
-async fn run_job(cfg: Arc<SlurmConfig>, state: Arc<Mutex<State>>, ledger: Ledger, spec: JobSpec) -> Attempt {
+async fn run_job(cfg: Arc<SlurmConfig>, state: Arc<Mutex<State>>, ledger: Ledger, spec: Arc<JobSpec>) -> Attempt {
     if let Some(a) = reattach(&cfg, &state, &ledger, &spec).await {
         return a;
     }
@@ -491,7 +491,7 @@ impl Executor for SlurmExecutor {
         "slurm"
     }
 
-    fn execute(&self, spec: JobSpec) -> BoxFuture<Attempt> {
+    fn execute(&self, spec: Arc<JobSpec>) -> BoxFuture<Attempt> {
         Box::pin(run_job(self.cfg.clone(), self.state.clone(), self.ledger.clone(), spec))
     }
 

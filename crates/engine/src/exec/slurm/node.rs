@@ -55,7 +55,7 @@ pub fn exec_job(spec_path: &Path, registry: Arc<Registry>) -> i32 {
     let attempt = rt.block_on(async {
         let mut term = tokio::signal::unix::signal(tokio::signal::unix::SignalKind::terminate()).ok();
         let host = crate::cache::hostname();
-        let mut job = exec.execute(spec);
+        let mut job = exec.execute(Arc::new(spec));
         let sigterm = crate::exec::signalled(&mut term);
         tokio::select! {
             a = &mut job => a,
