@@ -99,6 +99,12 @@ impl Cache {
 /// How long to wait for the lock of a holder that has exited (see [`take`]).
 pub(super) const GRACE: std::time::Duration = std::time::Duration::from_secs(3);
 
+/// Whether someone holds the `flock` of the file at `path` right now (one that cannot be
+/// opened: nobody). Taken and dropped at once when free.
+pub(super) fn flock_held(path: &Path) -> bool {
+    File::open(path).is_ok_and(|f| matches!(f.try_lock(), Err(std::fs::TryLockError::WouldBlock)))
+}
+
 /// The pid and host of a lock file's `pid N on HOST`.
 fn parse_holder(text: &str) -> Option<(i32, &str)> {
     let mut words = text.split_whitespace();
@@ -140,4 +146,35 @@ pub fn hostname() -> String {
     }
     let end = buf.iter().position(|&b| b == 0).unwrap_or(buf.len());
     String::from_utf8_lossy(&buf[..end]).into_owned()
+}
+
+#[cfg(test)]
+mod tests {
+    use std::time::{Duration, Instant};
+
+    #[test]
+    fn the_index_waits_for_a_moment_on_its_files_lock_and_fails_past_it() {
+        let dir = tempfile::tempdir().unwrap();
+        let path = dir.path().join("index");
+        drop(super::super::open_sled(&path).unwrap());
+        assert!(!super::flock_held(&path.join("db")));
+        // Held for a moment (a child between fork and exec): the open waits it out.
+        let holder = std::fs::File::open(path.join("db")).unwrap();
+        holder.lock().unwrap();
+        assert!(super::flock_held(&path.join("db")));
+        let t = Instant::now();
+        let release = std::thread::spawn(move || {
+            std::thread::sleep(Duration::from_millis(300));
+            drop(holder);
+        });
+        super::super::open_sled(&path).expect("opens once the lock is free");
+        assert!(t.elapsed() >= Duration::from_millis(250), "{:?}", t.elapsed());
+        release.join().unwrap();
+        // Held for good: the open fails after the grace, not at once and not never.
+        let holder = std::fs::File::open(path.join("db")).unwrap();
+        holder.lock().unwrap();
+        let t = Instant::now();
+        assert!(super::super::open_sled(&path).is_err());
+        assert!(t.elapsed() >= super::GRACE, "{:?}", t.elapsed());
+    }
 }

@@ -457,14 +457,20 @@ pub(super) fn open_sled(path: &Path) -> Result<sled::Db, String> {
     let hook = std::panic::take_hook();
     std::panic::set_hook(Box::new(|_| {}));
     let started = std::time::Instant::now();
+    let mut seen_free = false;
     let opened = loop {
         let config = config.clone();
         let opened = std::panic::catch_unwind(std::panic::AssertUnwindSafe(move || config.open()));
         // sled's own lock on its file (a `flock`) can be held for a moment by a child
         // being started, between fork and exec, by the holder that has just closed it (or
         // by another thread of this process): we hold `cache/lock`, so nothing else can.
+        // Told by the lock itself, not by sled's message: an I/O failure while the file's
+        // lock is held (or was, until a moment ago: one more try) is waited out.
         match &opened {
-            Ok(Err(e)) if e.to_string().contains("could not acquire lock") && started.elapsed() < lock::GRACE => {
+            Ok(Err(sled::Error::Io(_))) if started.elapsed() < lock::GRACE => {
+                if !lock::flock_held(&path.join("db")) && std::mem::replace(&mut seen_free, true) {
+                    break opened;
+                }
                 std::thread::sleep(std::time::Duration::from_millis(10));
             }
             _ => break opened,
