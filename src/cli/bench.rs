@@ -174,7 +174,7 @@ fn train(t: &TrainBench, json: bool) -> Result<i32, CliError> {
         "gcn" => hangar_seg::model::ModelKind::Gcn,
         other => return Err(bench_err(format!("--model is gat or gcn, not `{other}`"))),
     };
-    let dev = hangar_seg::device::by_name(&device).map_err(|e| bench_err(format!("--device: {e}")))?;
+    let dev = hangar_seg::device::by_name(device).map_err(|e| bench_err(format!("--device: {e}")))?;
     let mut log: Box<dyn std::io::Write> = if json { Box::new(std::io::sink()) } else { Box::new(std::io::stderr()) };
     // A bar per epoch on a terminal (the epoch lines are written after each clears).
     let draw = !json && std::io::stderr().is_terminal();
@@ -193,7 +193,7 @@ fn train(t: &TrainBench, json: bool) -> Result<i32, CliError> {
         _ => {}
     };
     let r =
-        hangar_seg::bench::bench_train(&preset, kind, meshes, vertices, epochs, face_budget, &dev, &mut log, &mut on)
+        hangar_seg::bench::bench_train(preset, kind, meshes, vertices, epochs, face_budget, &dev, &mut log, &mut on)
             .map_err(|e| bench_err(e.to_string()))?;
     if json {
         outln!("{}", serde_json::to_string(&r).unwrap_or_default());

@@ -55,7 +55,7 @@ fn submit_all(cfg: &SlurmConfig, n: usize) -> Result<Figures, CliError> {
     let exec = Arc::new(SlurmExecutor::new(cfg.clone(), Ledger::new(dir.path())));
     let t0 = Instant::now();
     let seconds = rt.block_on(async {
-        let handles: Vec<_> = specs.into_iter().map(|s| tokio::spawn(exec.execute(s))).collect();
+        let handles: Vec<_> = specs.into_iter().map(|s| tokio::spawn(exec.execute(std::sync::Arc::new(s)))).collect();
         while exec.submitted().len() < n && exec.summary().sbatch_calls < n {
             tokio::time::sleep(Duration::from_millis(5)).await;
         }
