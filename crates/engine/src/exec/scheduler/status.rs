@@ -36,7 +36,7 @@ pub enum Found {
     /// Its outputs are in place: nothing to do.
     Cached(Arc<Vec<OutputFile>>),
     /// These outputs are missing or changed; the store has every object to put them back.
-    Restorable(JobRecord, Vec<String>),
+    Restorable(Box<JobRecord>, Vec<String>),
     /// The local cache lacks it (or its objects); the remote has this entry.
     OnRemote(Box<RemoteRecord>),
     /// It must run; with why the caches could not supply it, when there is a why.
@@ -73,7 +73,7 @@ pub fn lookup(
     let state = local.as_ref().map(|rec| outputs_state(cache, ws, &rec.outs, &rec.outputs, &[]));
     Ok(match (local, state) {
         (Some(rec), Some(OutputsState::Present)) => Found::Cached(Arc::new(rec.outputs)),
-        (Some(rec), Some(OutputsState::Restorable(missing))) => Found::Restorable(rec, missing),
+        (Some(rec), Some(OutputsState::Restorable(missing))) => Found::Restorable(Box::new(rec), missing),
         // Not here, or its objects are gone: the remote may have it.
         _ => match remote.map(|r| r.lookup(key, Some(outs))) {
             Some(Pull::Found(e)) => Found::OnRemote(e),
@@ -96,9 +96,9 @@ pub fn bring_back(
     match found {
         Found::Cached(outputs) => Freshness::Cached(outputs),
         Found::Stale(why) => Freshness::Stale(why),
-        Found::Restorable(rec, missing) if dry_run => Freshness::Restorable(rec, missing),
+        Found::Restorable(rec, missing) if dry_run => Freshness::Restorable(*rec, missing),
         Found::Restorable(rec, missing) => match publisher.place(&outs_to_restore(&rec, &missing), &rec.outputs) {
-            Ok(()) => Freshness::Restored(rec, missing),
+            Ok(()) => Freshness::Restored(*rec, missing),
             Err(e) => Freshness::Stale(Some(match CorruptObject::of(&e) {
                 Some(c) => format!("its cached object {} is corrupt (dropped)", c.hash),
                 None => format!("cannot restore it: {e}"),
