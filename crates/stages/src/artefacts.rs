@@ -13,7 +13,7 @@
 //! Writers write through [`write_json`], whose bytes are those `serde_json::json!` gave
 //! before these types existed (keys sorted, numbers as serde_json formats them).
 
-use hangar_engine::exec::builtin::BuiltinError;
+use crate::StageError;
 use serde::de::DeserializeOwned;
 use serde::{Deserialize, Deserializer, Serialize};
 use std::path::Path;
@@ -28,16 +28,16 @@ pub use hangar_seg::train::{Checkpoint, EpochMetrics, Metrics};
 
 /// Writes `doc` as pretty JSON with its keys sorted: through a `serde_json::Value`, as the
 /// `json!` documents these types replace were, so the bytes stay the same.
-pub fn write_json<T: Serialize>(path: &Path, doc: &T) -> Result<(), BuiltinError> {
-    let v = serde_json::to_value(doc).map_err(|e| BuiltinError(format!("{}: {e}", path.display())))?;
-    let bytes = serde_json::to_vec_pretty(&v).map_err(|e| BuiltinError(format!("{}: {e}", path.display())))?;
-    std::fs::write(path, bytes).map_err(|e| BuiltinError(format!("{}: {e}", path.display())))
+pub fn write_json<T: Serialize>(path: &Path, doc: &T) -> Result<(), StageError> {
+    let v = serde_json::to_value(doc).map_err(StageError::json(path))?;
+    let bytes = serde_json::to_vec_pretty(&v).map_err(StageError::json(path))?;
+    std::fs::write(path, bytes).map_err(StageError::file(path))
 }
 
 /// Reads the JSON file at `path` as a `T`; errors name the file.
-pub fn read_json<T: DeserializeOwned>(path: &Path) -> Result<T, BuiltinError> {
-    let bytes = std::fs::read(path).map_err(|e| BuiltinError(format!("{}: {e}", path.display())))?;
-    serde_json::from_slice(&bytes).map_err(|e| BuiltinError(format!("{}: {e}", path.display())))
+pub fn read_json<T: DeserializeOwned>(path: &Path) -> Result<T, StageError> {
+    let bytes = std::fs::read(path).map_err(StageError::file(path))?;
+    serde_json::from_slice(&bytes).map_err(StageError::json(path))
 }
 
 /// For an `Option` field that must be present, as `null` or a value (serde otherwise reads
@@ -69,7 +69,7 @@ mod tests {
         assert_eq!(read_json::<Doc>(&p).unwrap(), Doc { zeta: 1, alpha: 1.0, maybe: None });
         for bad in [r#"{"zeta": 1, "alpha": 1.0}"#, r#"{"zeta": 1, "alfa": 1.0, "maybe": 2}"#] {
             std::fs::write(&p, bad).unwrap();
-            let e = read_json::<Doc>(&p).unwrap_err().0;
+            let e = read_json::<Doc>(&p).unwrap_err().to_string();
             assert!(e.starts_with(&p.display().to_string()), "{e}");
         }
     }

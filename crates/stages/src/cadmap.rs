@@ -11,11 +11,11 @@
 
 use super::predictions::{read_dir, top1_sets};
 use crate::artefacts::{nullable, read_json, write_json};
-use crate::err;
+use crate::{err, StageError};
 use hangar_cad::cad::{assign_nearest, vote, Decision, SurfacePoints, SurfaceVote};
 use hangar_cad::rules::db::{Query, RuleDb};
 use hangar_cad::rules::flow::FlowCondition;
-use hangar_engine::exec::builtin::{args, BuiltinCtx, BuiltinError, TypedBuiltin};
+use hangar_engine::exec::builtin::{args, BuiltinCtx, TypedBuiltin};
 use hangar_seg::data::variant_of_stem;
 use hangar_util::part::Part;
 use serde::{Deserialize, Serialize};
@@ -144,7 +144,7 @@ pub(crate) struct CadSurface {
 }
 
 /// Refinement rank per class (higher = finer) from the rules database.
-pub fn refinement_ranks(workspace: &Path, args: &CadmapArgs) -> Result<Vec<u32>, BuiltinError> {
+pub fn refinement_ranks(workspace: &Path, args: &CadmapArgs) -> Result<Vec<u32>, StageError> {
     let db: Vec<PathBuf> = args.db.iter().map(|s| workspace.join(s)).collect();
     let flow = FlowCondition {
         mach: args.mach.unwrap_or(0.65),
@@ -152,24 +152,24 @@ pub fn refinement_ranks(workspace: &Path, args: &CadmapArgs) -> Result<Vec<u32>,
         length_m: args.length_m.unwrap_or(30.0),
         yplus: 1.0,
     };
-    let db = RuleDb::load(&db).map_err(|e| err(e.to_string()))?;
-    let sel = db.select(&Query { solver: None, model: None, flow }).map_err(|e| err(e.to_string()))?;
-    let settings = sel.set.evaluate(&flow).map_err(|e| err(e.to_string()))?;
+    let db = RuleDb::load(&db)?;
+    let sel = db.select(&Query { solver: None, model: None, flow })?;
+    let settings = sel.set.evaluate(&flow)?;
     Part::NAMES
         .iter()
         .map(|p| {
-            let part = Part::parse(p).map_err(|e| err(e.to_string()))?;
+            let part = Part::parse(p)?;
             Ok((Part::NAMES.len() - settings.rank(part).min(Part::NAMES.len())) as u32)
         })
         .collect()
 }
 
 /// Files under the given folders, by file name.
-fn index(workspace: &Path, roots: &[String], suffix: &str) -> Result<HashMap<String, PathBuf>, BuiltinError> {
+fn index(workspace: &Path, roots: &[String], suffix: &str) -> Result<HashMap<String, PathBuf>, StageError> {
     let mut m = HashMap::new();
     for r in roots {
         let root = workspace.join(r);
-        for f in hangar_engine::fingerprint::walk_files(&root).map_err(|e| err(format!("{}: {e}", root.display())))? {
+        for f in hangar_engine::fingerprint::walk_files(&root).map_err(StageError::file(&root))? {
             if let Some(name) = f.rsplit('/').next().and_then(|n| n.strip_suffix(suffix)) {
                 m.insert(name.to_string(), root.join(&f));
             }
@@ -180,6 +180,7 @@ fn index(workspace: &Path, roots: &[String], suffix: &str) -> Result<HashMap<Str
 
 impl TypedBuiltin for Cadmap {
     type Args = CadmapArgs;
+    type Error = StageError;
 
     fn name(&self) -> &'static str {
         "cadmap"
@@ -191,7 +192,7 @@ impl TypedBuiltin for Cadmap {
         "4"
     }
 
-    fn run(&self, args: CadmapArgs, ctx: &mut BuiltinCtx) -> Result<(), BuiltinError> {
+    fn run(&self, args: CadmapArgs, ctx: &mut BuiltinCtx) -> Result<(), StageError> {
         let preds = read_dir(&ctx.workspace.join(&args.predictions))?;
         let meshes = index(ctx.workspace, &args.meshes, ".obj")?;
         let cads = index(ctx.workspace, &args.cad, ".cad.json")?;
@@ -211,7 +212,7 @@ impl TypedBuiltin for Cadmap {
                 meshes.get(&p.stem).ok_or_else(|| err(format!("no mesh `{}.obj` under `meshes`", p.stem)))?;
             let cad_path =
                 cads.get(variant).ok_or_else(|| err(format!("no CAD file `{variant}.cad.json` under `cad`")))?;
-            let mesh = hangar_geometry::mesh::read_obj(mesh_path).map_err(|e| err(e.to_string()))?;
+            let mesh = hangar_geometry::mesh::read_obj(mesh_path)?;
             if mesh.triangles.len() != p.probs.len() {
                 return Err(err(format!(
                     "{}: {} faces but {} prediction rows",
@@ -222,7 +223,7 @@ impl TypedBuiltin for Cadmap {
             }
             let cad: CadFile = read_json(cad_path)?;
             let grids: Vec<Vec<[f64; 3]>> = cad.surfaces.iter().map(|s| s.grid.clone()).collect();
-            let sp = SurfacePoints::from_grids(&grids).map_err(|e| err(e.to_string()))?;
+            let sp = SurfacePoints::from_grids(&grids)?;
             let centroids: Vec<[f64; 3]> = mesh
                 .triangles
                 .iter()
@@ -231,12 +232,12 @@ impl TypedBuiltin for Cadmap {
                     [(a[0] + b[0] + c[0]) / 3.0, (a[1] + b[1] + c[1]) / 3.0, (a[2] + b[2] + c[2]) / 3.0]
                 })
                 .collect();
-            let assigned = assign_nearest(&centroids, &sp).map_err(|e| err(e.to_string()))?;
-            let top1 = vote(&assigned, &top1_sets(&p.probs), grids.len(), &ranks).map_err(|e| err(e.to_string()))?;
+            let assigned = assign_nearest(&centroids, &sp)?;
+            let top1 = vote(&assigned, &top1_sets(&p.probs), grids.len(), &ranks)?;
             let conf = match &calibration {
                 Some(c) => {
-                    let sets = hangar_cad::conformal::prediction_sets(c, &p.probs).map_err(|e| err(e.to_string()))?;
-                    Some(vote(&assigned, &sets, grids.len(), &ranks).map_err(|e| err(e.to_string()))?)
+                    let sets = hangar_cad::conformal::prediction_sets(c, &p.probs)?;
+                    Some(vote(&assigned, &sets, grids.len(), &ranks)?)
                 }
                 None => None,
             };
@@ -245,7 +246,7 @@ impl TypedBuiltin for Cadmap {
             // (a wing's root cap buried in the fuselage): the mesh cannot show its part.
             let truth_sets: Vec<Vec<bool>> =
                 p.labels.iter().map(|&l| (0..Part::NAMES.len()).map(|c| l == c as i64).collect()).collect();
-            let truth = vote(&assigned, &truth_sets, grids.len(), &ranks).map_err(|e| err(e.to_string()))?;
+            let truth = vote(&assigned, &truth_sets, grids.len(), &ranks)?;
             let surfaces = cad
                 .surfaces
                 .into_iter()

@@ -5,8 +5,9 @@
 //! ([`hangar_cad::conformal::calibrate_per_mesh`]; not with the other two options).
 
 use super::predictions::{labelled_rows, read_dir};
+use crate::{err, StageError};
 use hangar_cad::conformal::{calibrate, calibrate_per_mesh, CalibrateOptions};
-use hangar_engine::exec::builtin::{args, BuiltinCtx, BuiltinError, TypedBuiltin};
+use hangar_engine::exec::builtin::{args, BuiltinCtx, TypedBuiltin};
 
 pub struct Calibrate;
 
@@ -35,6 +36,7 @@ pub struct CalibrateArgs {
 
 impl TypedBuiltin for Calibrate {
     type Args = CalibrateArgs;
+    type Error = StageError;
 
     fn name(&self) -> &'static str {
         "calibrate"
@@ -45,7 +47,7 @@ impl TypedBuiltin for Calibrate {
         "2"
     }
 
-    fn run(&self, args: CalibrateArgs, ctx: &mut BuiltinCtx) -> Result<(), BuiltinError> {
+    fn run(&self, args: CalibrateArgs, ctx: &mut BuiltinCtx) -> Result<(), StageError> {
         let preds = read_dir(&ctx.workspace.join(&args.predictions))?;
         let opts = CalibrateOptions {
             alpha: args.alpha.unwrap_or(0.05),
@@ -55,22 +57,19 @@ impl TypedBuiltin for Calibrate {
         };
         let cal = if args.per_mesh.unwrap_or(false) {
             if opts.randomized || opts.class_conditional {
-                return Err(BuiltinError(
-                    "`calibrate`: `per_mesh` takes neither `randomized` nor `class_conditional`".into(),
-                ));
+                return Err(err("`calibrate`: `per_mesh` takes neither `randomized` nor `class_conditional`"));
             }
             let meshes: Vec<_> = preds.iter().map(|p| labelled_rows(std::slice::from_ref(p))).collect();
             calibrate_per_mesh(&meshes, opts.alpha)
         } else {
             let (probs, labels) = labelled_rows(&preds);
             calibrate(&probs, &labels, &opts)
-        }
-        .map_err(|e| BuiltinError(e.to_string()))?;
+        }?;
         for warning in &cal.warnings {
             writeln!(ctx.log, "warning: {warning}")?;
         }
         let [(_, out)] = ctx.outs.as_slice() else {
-            return Err(BuiltinError("`calibrate` writes one directory out".into()));
+            return Err(err("`calibrate` writes one directory out"));
         };
         std::fs::create_dir_all(out)?;
         std::fs::write(out.join("calibration.json"), serde_json::to_vec_pretty(&cal).unwrap_or_default())?;

@@ -2,7 +2,8 @@
 //! its single out (with an optional header line). Small, but it proves the built-in path:
 //! arguments, inputs, staging, caching.
 
-use hangar_engine::exec::builtin::{BuiltinCtx, BuiltinError, TypedBuiltin};
+use crate::{err, StageError};
+use hangar_engine::exec::builtin::{BuiltinCtx, TypedBuiltin};
 use std::io::Write;
 
 pub struct Concat;
@@ -18,6 +19,7 @@ pub struct ConcatArgs {
 
 impl TypedBuiltin for Concat {
     type Args = ConcatArgs;
+    type Error = StageError;
 
     fn name(&self) -> &'static str {
         "concat"
@@ -27,9 +29,9 @@ impl TypedBuiltin for Concat {
         "1"
     }
 
-    fn run(&self, args: ConcatArgs, ctx: &mut BuiltinCtx) -> Result<(), BuiltinError> {
+    fn run(&self, args: ConcatArgs, ctx: &mut BuiltinCtx) -> Result<(), StageError> {
         let [(out, staged)] = ctx.outs.as_slice() else {
-            return Err(BuiltinError("`concat` writes exactly one out; declare one in `outs`".into()));
+            return Err(err("`concat` writes exactly one out; declare one in `outs`"));
         };
         let mut f = std::io::BufWriter::new(std::fs::File::create(staged)?);
         if let Some(h) = &args.header {
@@ -37,7 +39,7 @@ impl TypedBuiltin for Concat {
         }
         for dep in ctx.deps {
             let mut src = std::fs::File::open(ctx.workspace.join(dep))
-                .map_err(|e| BuiltinError(format!("cannot read `{dep}`: {e}")))?;
+                .map_err(|source| StageError::Input { dep: dep.clone(), source })?;
             std::io::copy(&mut src, &mut f)?;
         }
         f.flush()?;

@@ -18,12 +18,12 @@
 use super::cadmap::SurfacesFile;
 use super::predictions::{labelled_rows, read_dir, top1_sets, MeshPrediction};
 use crate::artefacts::{nullable, read_json, write_json};
-use crate::err;
+use crate::{err, StageError};
 /// The surface counts of an [`Evaluation`]: the domain's tally, written as it is.
 pub use hangar_cad::cad::RefinementCounts as Counts;
 use hangar_cad::cad::{tally, RefinementCounts};
 use hangar_cad::conformal::Method;
-use hangar_engine::exec::builtin::{args, BuiltinCtx, BuiltinError, TypedBuiltin};
+use hangar_engine::exec::builtin::{args, BuiltinCtx, TypedBuiltin};
 use hangar_util::part::Part;
 use serde::{Deserialize, Serialize};
 use std::fmt::Write as _;
@@ -142,6 +142,7 @@ fn row(name: &str, c: &RefinementCounts) -> String {
 
 impl TypedBuiltin for Evaluate {
     type Args = EvaluateArgs;
+    type Error = StageError;
 
     fn name(&self) -> &'static str {
         "evaluate"
@@ -154,7 +155,7 @@ impl TypedBuiltin for Evaluate {
         "5"
     }
 
-    fn run(&self, args: EvaluateArgs, ctx: &mut BuiltinCtx) -> Result<(), BuiltinError> {
+    fn run(&self, args: EvaluateArgs, ctx: &mut BuiltinCtx) -> Result<(), StageError> {
         let preds = read_dir(&ctx.workspace.join(&args.predictions))?;
         let cadmap = ctx.workspace.join(&args.cadmap);
         let model = args.model.unwrap_or_else(|| "model".into());
@@ -195,7 +196,7 @@ impl TypedBuiltin for Evaluate {
 
 /// The confusion matrix over every labelled test face (`confusion[true][predicted]`) and
 /// each mesh's top-1 accuracy.
-fn face_counts(preds: &[MeshPrediction], ctx: &BuiltinCtx) -> Result<(Vec<Vec<u64>>, Vec<MeshAccuracy>), BuiltinError> {
+fn face_counts(preds: &[MeshPrediction], ctx: &BuiltinCtx) -> Result<(Vec<Vec<u64>>, Vec<MeshAccuracy>), StageError> {
     let mut confusion = vec![vec![0u64; Part::NAMES.len()]; Part::NAMES.len()];
     let mut per_mesh = Vec::new();
     for p in preds {
@@ -223,8 +224,8 @@ fn conformal_results(
     preds: &[MeshPrediction],
     probs: &[Vec<f64>],
     labels: &[usize],
-) -> Result<ConformalResults, BuiltinError> {
-    let sets = hangar_cad::conformal::prediction_sets(cal, probs).map_err(|e| err(e.to_string()))?;
+) -> Result<ConformalResults, StageError> {
+    let sets = hangar_cad::conformal::prediction_sets(cal, probs)?;
     // Each test mesh's own coverage: its faces are not exchangeable with another
     // mesh's, so the face-level figure can hide meshes far below 1 - alpha. The
     // rows of `sets` are the meshes' labelled faces, mesh after mesh.
@@ -234,7 +235,7 @@ fn conformal_results(
         let n = p.probs.iter().zip(&p.labels).filter(|(_, &l)| l >= 0).count();
         if n > 0 {
             let (s, l) = (&sets[start..start + n], &labels[start..start + n]);
-            mesh_cov.push(hangar_cad::conformal::coverage(s, l).map_err(|e| err(e.to_string()))?);
+            mesh_cov.push(hangar_cad::conformal::coverage(s, l)?);
         }
         start += n;
     }
@@ -242,8 +243,8 @@ fn conformal_results(
     Ok(ConformalResults {
         alpha: cal.alpha,
         method: cal.method,
-        coverage: hangar_cad::conformal::coverage(&sets, labels).map_err(|e| err(e.to_string()))?,
-        mean_set_size: hangar_cad::conformal::mean_set_size(&sets).map_err(|e| err(e.to_string()))?,
+        coverage: hangar_cad::conformal::coverage(&sets, labels)?,
+        mean_set_size: hangar_cad::conformal::mean_set_size(&sets)?,
         per_mesh_coverage: MeshCoverage {
             mean: mesh_cov.iter().sum::<f64>() / n,
             min: mesh_cov.iter().copied().fold(f64::INFINITY, f64::min).min(1.0),
@@ -254,7 +255,7 @@ fn conformal_results(
 
 /// The surface-level counts from each mesh's `cadmap` surfaces, top-1 and (when the
 /// cadmap voted with prediction sets) conformal.
-fn surface_results(preds: &[MeshPrediction], cadmap: &Path) -> Result<SurfaceResults, BuiltinError> {
+fn surface_results(preds: &[MeshPrediction], cadmap: &Path) -> Result<SurfaceResults, StageError> {
     let (mut top_labels, mut conf_labels, mut truth) = (Vec::new(), Vec::new(), Vec::new());
     let mut ranks: Vec<u32> = Vec::new();
     let mut has_conformal = false;
@@ -276,9 +277,8 @@ fn surface_results(preds: &[MeshPrediction], cadmap: &Path) -> Result<SurfaceRes
             conf_labels.push(s.conformal.as_ref().and_then(|c| c.label.as_deref()).and_then(part_index));
         }
     }
-    let top = tally(&top_labels, &truth, &ranks).map_err(|e| err(e.to_string()))?;
-    let conf =
-        if has_conformal { Some(tally(&conf_labels, &truth, &ranks).map_err(|e| err(e.to_string()))?) } else { None };
+    let top = tally(&top_labels, &truth, &ranks)?;
+    let conf = if has_conformal { Some(tally(&conf_labels, &truth, &ranks)?) } else { None };
     Ok(SurfaceResults { without_conformal: top, with_conformal: conf, evaluated: truth.len(), left_out })
 }
 
@@ -309,13 +309,13 @@ fn markdown(doc: &Evaluation) -> String {
 #[cfg(test)]
 mod tests {
     use super::*;
-    use hangar_engine::exec::builtin::parse_args;
+    use hangar_engine::exec::builtin::{parse_args, ArgError};
     use serde_json::json;
 
-    fn seed(with: serde_json::Value) -> Result<Option<u64>, String> {
+    fn seed(with: serde_json::Value) -> Result<Option<u64>, ArgError> {
         let mut w = json!({"predictions": "p", "cadmap": "c"});
         w.as_object_mut().unwrap().extend(with.as_object().unwrap().clone());
-        parse_args::<EvaluateArgs>("evaluate", &w).map(|a| a.seed).map_err(|e| e.to_string())
+        parse_args::<EvaluateArgs>("evaluate", &w).map(|a| a.seed)
     }
 
     #[test]
@@ -325,7 +325,7 @@ mod tests {
         assert_eq!(seed(json!({"seed": 3})).unwrap(), Some(3));
         assert_eq!(seed(json!({"seed": " 12 "})).unwrap(), Some(12));
         for bad in [json!(-1), json!(1.5), json!("one"), json!([1])] {
-            let e = seed(json!({ "seed": bad })).unwrap_err();
+            let e = seed(json!({ "seed": bad })).unwrap_err().to_string();
             assert!(e.contains("`with.seed`"), "{e}");
         }
     }

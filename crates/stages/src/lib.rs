@@ -8,6 +8,7 @@ pub mod artefacts;
 mod cadmap;
 mod calibrate;
 mod concat;
+pub mod error;
 mod evaluate;
 mod predict;
 mod predictions;
@@ -17,12 +18,10 @@ pub mod tables;
 mod train;
 pub mod variants;
 
-use hangar_engine::exec::builtin::{BuiltinError, Registry};
+pub use error::StageError;
+use hangar_engine::exec::builtin::Registry;
 
-/// A job's failure with `m` as its message: the one constructor every kind uses.
-pub(crate) fn err(m: impl Into<String>) -> BuiltinError {
-    BuiltinError(m.into())
-}
+pub(crate) use error::err;
 
 /// Every built-in kind Hangar ships, built once per process and shared (a run reads it
 /// when the pipeline loads, when it plans, and when it runs).

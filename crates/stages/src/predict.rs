@@ -20,8 +20,8 @@
 //! faces with a part label).
 
 use super::train::device;
-use crate::err;
-use hangar_engine::exec::builtin::{args, BuiltinCtx, BuiltinError, TypedBuiltin};
+use crate::{err, StageError};
+use hangar_engine::exec::builtin::{args, BuiltinCtx, TypedBuiltin};
 use hangar_seg::{data, predict};
 use serde::{Deserialize, Serialize};
 
@@ -76,6 +76,7 @@ pub struct MeshSummary {
 
 impl TypedBuiltin for Predict {
     type Args = PredictArgs;
+    type Error = StageError;
 
     fn name(&self) -> &'static str {
         "predict"
@@ -86,14 +87,13 @@ impl TypedBuiltin for Predict {
         "2"
     }
 
-    fn run(&self, args: PredictArgs, ctx: &mut BuiltinCtx) -> Result<(), BuiltinError> {
+    fn run(&self, args: PredictArgs, ctx: &mut BuiltinCtx) -> Result<(), StageError> {
         let ckpt = ctx.workspace.join(&args.checkpoint);
         let meshes: Vec<String> = if let Some(m) = args.meshes {
             m
         } else if let Some(which) = args.split {
-            let s: data::Split = std::fs::read(ckpt.join("split.json"))
-                .map_err(|e| err(format!("{}: {e}", ckpt.join("split.json").display())))
-                .and_then(|b| serde_json::from_slice(&b).map_err(|e| err(e.to_string())))?;
+            let split = ckpt.join("split.json");
+            let s: data::Split = serde_json::from_slice(&std::fs::read(&split).map_err(StageError::file(&split))?)?;
             match which {
                 SplitPart::Train => s.train,
                 SplitPart::Val => s.val,
@@ -110,7 +110,7 @@ impl TypedBuiltin for Predict {
             return Err(err("`predict` writes one directory out, e.g. outs: [\"build/predict/\"]"));
         };
         let (out, dir) = (out.clone(), dir.clone());
-        let predictor = predict::Predictor::load(&ckpt, &device).map_err(|e| err(e.0))?;
+        let predictor = predict::Predictor::load(&ckpt, &device)?;
         let mut seen = std::collections::BTreeSet::new();
         let mut rows = Vec::new();
         let (mut correct, mut total) = (0.0, 0usize);
@@ -118,13 +118,13 @@ impl TypedBuiltin for Predict {
         for (i, m) in meshes.iter().enumerate() {
             ctx.cancel.check()?;
             steps.report(i, meshes.len(), "mesh");
-            let g = data::load_graph(&ctx.workspace.join(m), None).map_err(|e| err(e.0))?;
+            let g = data::load_graph(&ctx.workspace.join(m), None)?;
             let stem = g.stem();
             if !seen.insert(stem.clone()) {
                 return Err(err(format!("two meshes share the file stem `{stem}`")));
             }
-            let probs = predictor.probs(&g).map_err(|e| err(format!("{m}: {}", e.0)))?;
-            predict::write_prediction(&g, &probs, &dir, &stem).map_err(|e| err(e.0))?;
+            let probs = predictor.probs(&g).map_err(|source| StageError::Mesh { mesh: m.clone(), source })?;
+            predict::write_prediction(&g, &probs, &dir, &stem)?;
             let acc = predict::accuracy(&g, &probs);
             let n = g.labelled_faces();
             correct += acc * n as f64;

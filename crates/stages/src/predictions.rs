@@ -4,9 +4,8 @@
 //! `summary.json` ([`PredictSummary`]).
 
 use crate::artefacts::read_json;
-use crate::err;
 use crate::predict::PredictSummary;
-use hangar_engine::exec::builtin::BuiltinError;
+use crate::{err, StageError};
 use std::path::Path;
 
 pub struct MeshPrediction {
@@ -17,9 +16,9 @@ pub struct MeshPrediction {
 }
 
 /// Every mesh predicted in `dir`, by stem order.
-pub fn read_dir(dir: &Path) -> Result<Vec<MeshPrediction>, BuiltinError> {
+pub fn read_dir(dir: &Path) -> Result<Vec<MeshPrediction>, StageError> {
     let mut stems: Vec<String> = std::fs::read_dir(dir)
-        .map_err(|e| err(format!("{}: {e}", dir.display())))?
+        .map_err(StageError::file(dir))?
         .flatten()
         .filter_map(|e| e.file_name().to_string_lossy().strip_suffix(".probs.csv").map(str::to_string))
         .collect();
@@ -30,18 +29,20 @@ pub fn read_dir(dir: &Path) -> Result<Vec<MeshPrediction>, BuiltinError> {
     stems
         .into_iter()
         .map(|stem| {
-            let probs = hangar_cad::conformal::read_probs_csv(&dir.join(format!("{stem}.probs.csv")))
-                .map_err(|e| err(e.to_string()))?;
+            let probs = hangar_cad::conformal::read_probs_csv(&dir.join(format!("{stem}.probs.csv")))?;
             let lpath = dir.join(format!("{stem}.labels.csv"));
-            let text = std::fs::read_to_string(&lpath).map_err(|e| err(format!("{}: {e}", lpath.display())))?;
+            let text = std::fs::read_to_string(&lpath).map_err(StageError::file(&lpath))?;
             let labels: Vec<i64> = text
                 .lines()
                 .filter(|l| !l.trim().is_empty())
                 .enumerate()
                 .map(|(i, l)| {
-                    l.trim()
-                        .parse()
-                        .map_err(|_| err(format!("{}:{}: `{l}` is not a class index", lpath.display(), i + 1)))
+                    l.trim().parse().map_err(|source| StageError::ClassIndex {
+                        path: lpath.clone(),
+                        line: i + 1,
+                        text: l.to_string(),
+                        source,
+                    })
                 })
                 .collect::<Result<_, _>>()?;
             if labels.len() != probs.len() {
@@ -53,7 +54,7 @@ pub fn read_dir(dir: &Path) -> Result<Vec<MeshPrediction>, BuiltinError> {
 }
 
 /// A predict folder's `summary.json`.
-pub fn read_summary(dir: &Path) -> Result<PredictSummary, BuiltinError> {
+pub fn read_summary(dir: &Path) -> Result<PredictSummary, StageError> {
     read_json(&dir.join("summary.json"))
 }
 

@@ -15,7 +15,7 @@
 //! Protocol with the script: `python remesh.py JOB.json RESULT.json` (both described in
 //! the script's docstring); a non-zero exit or `"ok": false` fails the job with its message.
 
-use crate::err;
+use crate::{err, StageError};
 use hangar_engine::exec::builtin::{args, BuiltinCtx, BuiltinError, Cancel, TypedBuiltin};
 use hangar_geometry::remesh::{quality, transfer_labels};
 use std::path::{Path, PathBuf};
@@ -77,7 +77,7 @@ fn run_with_timeout(
     mut cmd: std::process::Command,
     timeout: Option<Duration>,
     cancel: &Cancel,
-) -> Result<std::process::Output, BuiltinError> {
+) -> Result<std::process::Output, StageError> {
     use std::os::unix::process::CommandExt;
     cmd.process_group(0).stdout(std::process::Stdio::piped()).stderr(std::process::Stdio::piped());
     // The script dies with hangar (it is spawned and waited for on this one thread).
@@ -88,7 +88,7 @@ fn run_with_timeout(
             Ok(())
         });
     }
-    let mut child = cmd.spawn().map_err(|e| err(format!("cannot start the remesh script: {e}")))?;
+    let mut child = cmd.spawn().map_err(StageError::Spawn)?;
     let started = Instant::now();
     let pid = child.id() as i32;
     // Drain the pipes on threads so a chatty script cannot block on a full pipe.
@@ -105,7 +105,7 @@ fn run_with_timeout(
         b
     });
     loop {
-        if let Some(status) = child.try_wait().map_err(|e| err(e.to_string()))? {
+        if let Some(status) = child.try_wait()? {
             return Ok(std::process::Output {
                 status,
                 stdout: t_out.join().unwrap_or_default(),
@@ -116,7 +116,7 @@ fn run_with_timeout(
             // SAFETY: signalling the process group we created.
             unsafe { libc::kill(-pid, libc::SIGKILL) };
             let _ = child.wait();
-            return Err(BuiltinError::cancelled());
+            return Err(BuiltinError::Cancelled.into());
         }
         if timeout.is_some_and(|t| started.elapsed() > t) {
             // SAFETY: signalling the process group we created.
@@ -133,6 +133,7 @@ fn run_with_timeout(
 
 impl TypedBuiltin for Remesh {
     type Args = RemeshArgs;
+    type Error = StageError;
 
     fn name(&self) -> &'static str {
         "remesh"
@@ -145,7 +146,7 @@ impl TypedBuiltin for Remesh {
         "4"
     }
 
-    fn run(&self, args: RemeshArgs, ctx: &mut BuiltinCtx) -> Result<(), BuiltinError> {
+    fn run(&self, args: RemeshArgs, ctx: &mut BuiltinCtx) -> Result<(), StageError> {
         let input = ctx.workspace.join(&args.mesh);
         let script = ctx.workspace.join(&args.script);
         let settings = Settings::from_args(args)?;
@@ -153,7 +154,7 @@ impl TypedBuiltin for Remesh {
         let [(_, dir)] = ctx.outs.as_slice() else {
             return Err(err("`remesh` writes one directory out, e.g. outs: [\"build/remesh/${item.stem}/\"]"));
         };
-        let labelled = hangar_geometry::mesh::read_obj(&input).map_err(|e| err(e.to_string()))?;
+        let labelled = hangar_geometry::mesh::read_obj(&input)?;
         if labelled.triangles.is_empty() {
             return Err(err(format!("{}: the input mesh has no faces", input.display())));
         }
@@ -235,7 +236,7 @@ struct Settings {
 }
 
 impl Settings {
-    fn from_args(args: RemeshArgs) -> Result<Settings, BuiltinError> {
+    fn from_args(args: RemeshArgs) -> Result<Settings, StageError> {
         let targets = args.targets.unwrap_or_else(|| DEFAULT_TARGETS.to_vec());
         if targets.is_empty() || targets.iter().any(|t| !(*t > 0.0 && *t < 100.0)) {
             return Err(err(format!("`with.targets` must be percentages in (0, 100), got {targets:?}")));
@@ -291,7 +292,7 @@ fn script_result(
     output: &std::process::Output,
     result_path: &Path,
     input: &Path,
-) -> Result<serde_json::Value, BuiltinError> {
+) -> Result<serde_json::Value, StageError> {
     let stderr = String::from_utf8_lossy(&output.stderr);
     let result: serde_json::Value = std::fs::read(result_path)
         .ok()
@@ -322,8 +323,8 @@ struct Outputs<'a> {
 impl Outputs<'_> {
     /// Target `t`'s raw remesh at `raw`, labelled by transfer, written with its quality;
     /// returns its summary line and the seconds of transfer and of quality.
-    fn write(&self, t: f64, raw: &Path) -> Result<(String, f64, f64), BuiltinError> {
-        let mut m = hangar_geometry::mesh::read_obj(raw).map_err(|e| err(e.to_string()))?;
+    fn write(&self, t: f64, raw: &Path) -> Result<(String, f64, f64), StageError> {
+        let mut m = hangar_geometry::mesh::read_obj(raw)?;
         if m.triangles.is_empty() {
             return Err(err(format!("target {t}% produced an empty mesh")));
         }

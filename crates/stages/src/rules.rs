@@ -8,11 +8,11 @@
 
 use crate::artefacts::read_json;
 use crate::cadmap::CadFile;
-use crate::err;
+use crate::{err, StageError};
 use hangar_cad::rules::db::{Query, RuleDb};
 use hangar_cad::rules::emit::{emit, LabelledCad, SurfaceLabel};
 use hangar_cad::rules::flow::FlowCondition;
-use hangar_engine::exec::builtin::{args, BuiltinCtx, BuiltinError, TypedBuiltin};
+use hangar_engine::exec::builtin::{args, BuiltinCtx, TypedBuiltin};
 use hangar_geometry::geom::iges::{self, IgesSurface};
 
 pub struct Rules;
@@ -49,6 +49,7 @@ pub struct RulesArgs {
 
 impl TypedBuiltin for Rules {
     type Args = RulesArgs;
+    type Error = StageError;
 
     fn name(&self) -> &'static str {
         "rules"
@@ -59,7 +60,7 @@ impl TypedBuiltin for Rules {
         "2"
     }
 
-    fn run(&self, args: RulesArgs, ctx: &mut BuiltinCtx) -> Result<(), BuiltinError> {
+    fn run(&self, args: RulesArgs, ctx: &mut BuiltinCtx) -> Result<(), StageError> {
         let cad_path = ctx.workspace.join(&args.cad);
         let db: Vec<std::path::PathBuf> = args.db.iter().map(|s| ctx.workspace.join(s)).collect();
         let flow = FlowCondition {
@@ -99,7 +100,7 @@ impl TypedBuiltin for Rules {
             .unwrap_or_default();
         let igs: Vec<IgesSurface> = grids.iter().map(|(id, g)| IgesSurface { label: id, grid: g }).collect();
         std::fs::write(dir.join("cad.igs"), iges::write(&igs, &stem))?;
-        let mut db = RuleDb::load(&db).map_err(|e| err(e.to_string()))?;
+        let mut db = RuleDb::load(&db)?;
         // Outputs name the rule file relative to the workspace: the same inputs give the same
         // bytes wherever the workspace lives.
         for set in db.sets.iter_mut() {
@@ -107,12 +108,9 @@ impl TypedBuiltin for Rules {
                 set.file = rel.to_string_lossy().into_owned();
             }
         }
-        let sel = db
-            .select(&Query { solver: args.solver.clone(), model: args.model.clone(), flow })
-            .map_err(|e| err(e.to_string()))?;
-        let settings = sel.set.evaluate(&flow).map_err(|e| err(e.to_string()))?;
-        emit(&settings, &LabelledCad { surfaces: labels, iges: "cad.igs".into(), length_m: flow.length_m }, dir)
-            .map_err(|e| err(e.to_string()))?;
+        let sel = db.select(&Query { solver: args.solver.clone(), model: args.model.clone(), flow })?;
+        let settings = sel.set.evaluate(&flow)?;
+        emit(&settings, &LabelledCad { surfaces: labels, iges: "cad.igs".into(), length_m: flow.length_m }, dir)?;
         writeln!(ctx.log, "{}: {} surfaces, rule set `{}`", ctx.job, surfaces.len(), sel.set.info().name)?;
         Ok(())
     }

@@ -31,9 +31,9 @@
 //! ascending. A spread is the sample standard deviation (n - 1 in the denominator), 0 for a
 //! single seed. Output bytes depend only on the input files' contents.
 
-use crate::err;
 use crate::evaluate::{Counts, Evaluation};
-use hangar_engine::exec::builtin::{BuiltinCtx, BuiltinError, TypedBuiltin};
+use crate::{err, StageError};
+use hangar_engine::exec::builtin::{BuiltinCtx, TypedBuiltin};
 use hangar_seg::model::ModelKind;
 use hangar_seg::train::{Checkpoint, Metrics};
 use serde::{Deserialize, Serialize};
@@ -212,9 +212,9 @@ struct Eval {
 
 /// The file `rel` of the workspace, as the type its writer owns; errors name it as the
 /// pipeline does (workspace-relative).
-fn read<T: serde::de::DeserializeOwned>(workspace: &Path, rel: &str) -> Result<T, BuiltinError> {
-    let bytes = std::fs::read(workspace.join(rel)).map_err(|e| err(format!("{rel}: {e}")))?;
-    serde_json::from_slice(&bytes).map_err(|e| err(format!("{rel}: {e}")))
+fn read<T: serde::de::DeserializeOwned>(workspace: &Path, rel: &str) -> Result<T, StageError> {
+    let bytes = std::fs::read(workspace.join(rel)).map_err(StageError::file(Path::new(rel)))?;
+    serde_json::from_slice(&bytes).map_err(StageError::json(Path::new(rel)))
 }
 
 fn file_name_is(rel: &str, name: &str) -> bool {
@@ -222,7 +222,7 @@ fn file_name_is(rel: &str, name: &str) -> bool {
 }
 
 /// Every training run among `deps`, by (label, seed).
-fn trainings(workspace: &Path, deps: &[&str]) -> Result<BTreeMap<(String, u64), SeedTraining>, BuiltinError> {
+fn trainings(workspace: &Path, deps: &[&str]) -> Result<BTreeMap<(String, u64), SeedTraining>, StageError> {
     let all: BTreeSet<&str> = deps.iter().copied().collect();
     let mut out: BTreeMap<(String, u64), SeedTraining> = BTreeMap::new();
     for rel in deps.iter().copied().filter(|d| file_name_is(d, "metrics.json")) {
@@ -255,7 +255,7 @@ fn trainings(workspace: &Path, deps: &[&str]) -> Result<BTreeMap<(String, u64), 
 }
 
 /// Every evaluation among `deps`, grouped by model label in table order, seeds ascending.
-fn evaluations(workspace: &Path, deps: &[&str]) -> Result<Vec<(String, Vec<Eval>)>, BuiltinError> {
+fn evaluations(workspace: &Path, deps: &[&str]) -> Result<Vec<(String, Vec<Eval>)>, StageError> {
     let mut groups: BTreeMap<String, BTreeMap<u64, Eval>> = BTreeMap::new();
     for rel in deps.iter().copied().filter(|d| file_name_is(d, "evaluation.json")) {
         let file: Evaluation = read(workspace, rel)?;
@@ -280,7 +280,7 @@ fn table1_row(
     label: &str,
     evals: &[Eval],
     trained: &BTreeMap<(String, u64), SeedTraining>,
-) -> Result<Table1Row, BuiltinError> {
+) -> Result<Table1Row, StageError> {
     let per_seed: Vec<SeedFaces> = evals
         .iter()
         .map(|e| SeedFaces {
@@ -350,7 +350,7 @@ fn table2_row(label: &str, voting: &str, per_seed: Vec<SeedCounts>) -> Table2Row
     }
 }
 
-fn table2_rows(label: &str, evals: &[Eval]) -> Result<Vec<Table2Row>, BuiltinError> {
+fn table2_rows(label: &str, evals: &[Eval]) -> Result<Vec<Table2Row>, StageError> {
     let top: Vec<SeedCounts> = evals.iter().map(|e| seed_counts(&e.file.surfaces.without_conformal, e.seed)).collect();
     let mut rows = vec![table2_row(label, "top1", top)];
     let with: Vec<&Eval> = evals.iter().filter(|e| e.file.surfaces.with_conformal.is_some()).collect();
@@ -369,7 +369,7 @@ fn table2_rows(label: &str, evals: &[Eval]) -> Result<Vec<Table2Row>, BuiltinErr
 }
 
 /// The tables from the input files (workspace-relative) under `workspace`.
-pub fn build(workspace: &Path, deps: &[String]) -> Result<TablesDoc, BuiltinError> {
+pub fn build(workspace: &Path, deps: &[String]) -> Result<TablesDoc, StageError> {
     let mut sorted: Vec<&str> = deps.iter().map(String::as_str).collect();
     sorted.sort_unstable();
     sorted.dedup();
@@ -505,6 +505,7 @@ fn per_seed_tables(s: &mut String, doc: &TablesDoc) {
 
 impl TypedBuiltin for Tables {
     type Args = TablesArgs;
+    type Error = StageError;
 
     fn name(&self) -> &'static str {
         "tables"
@@ -514,13 +515,13 @@ impl TypedBuiltin for Tables {
         "1"
     }
 
-    fn run(&self, _args: TablesArgs, ctx: &mut BuiltinCtx) -> Result<(), BuiltinError> {
+    fn run(&self, _args: TablesArgs, ctx: &mut BuiltinCtx) -> Result<(), StageError> {
         let doc = build(ctx.workspace, ctx.deps)?;
         let [(_, out)] = ctx.outs.as_slice() else {
             return Err(err("`tables` writes one directory out, e.g. outs: [\"build/tables/\"]"));
         };
         std::fs::create_dir_all(out)?;
-        let mut json = serde_json::to_vec_pretty(&doc).map_err(|e| err(e.to_string()))?;
+        let mut json = serde_json::to_vec_pretty(&doc)?;
         json.push(b'\n');
         std::fs::write(out.join("tables.json"), json)?;
         std::fs::write(out.join("tables.md"), markdown(&doc))?;

@@ -39,7 +39,7 @@ impl Fixture {
         self.deps.push(rel.to_string());
     }
     /// Runs the built-in; (tables.json, tables.md).
-    fn run(&self) -> Result<(Vec<u8>, String), BuiltinError> {
+    fn run(&self) -> Result<(Vec<u8>, String), hangar_engine::exec::builtin::BuiltinError> {
         let out = self.dir.path().join("out");
         let mut log = Vec::new();
         let mut ctx = BuiltinCtx {
@@ -200,23 +200,23 @@ fn training_runs_join_their_model_and_seed() {
 fn errors_name_the_file() {
     let mut f = Fixture::new();
     f.put_text("a/metrics.json", "{}");
-    let e = f.run().unwrap_err().0;
+    let e = f.run().unwrap_err().to_string();
     assert!(e.contains("no `evaluation.json`"), "{e}");
 
     let mut f = Fixture::new();
     f.put_text("b/evaluation.json", "{ broken");
-    let e = f.run().unwrap_err().0;
+    let e = f.run().unwrap_err().to_string();
     assert!(e.starts_with("b/evaluation.json: "), "{e}");
 
     let mut f = Fixture::new();
     f.put("c/evaluation.json", &eval("gat", None, 0.9, 0.9, [5, 0, 0, 0], [5, 0, 0, 0]));
-    let e = f.run().unwrap_err().0;
+    let e = f.run().unwrap_err().to_string();
     assert!(e.starts_with("c/evaluation.json: no `seed`"), "{e}");
 
     let mut f = Fixture::new();
     f.put("d1/evaluation.json", &eval("gat", Some(1), 0.9, 0.9, [5, 0, 0, 0], [5, 0, 0, 0]));
     f.put("d2/evaluation.json", &eval("gat", Some(1), 0.8, 0.9, [5, 0, 0, 0], [5, 0, 0, 0]));
-    let e = f.run().unwrap_err().0;
+    let e = f.run().unwrap_err().to_string();
     assert!(e.contains("d1/evaluation.json and d2/evaluation.json") && e.contains("seed 1"), "{e}");
 
     let mut f = Fixture::new();
@@ -224,7 +224,7 @@ fn errors_name_the_file() {
     let mut bare = eval("gat", Some(2), 0.9, 0.9, [5, 0, 0, 0], [5, 0, 0, 0]);
     bare["faces"]["conformal"] = json!(null);
     f.put("e2/evaluation.json", &bare);
-    let e = f.run().unwrap_err().0;
+    let e = f.run().unwrap_err().to_string();
     assert!(e.starts_with("e2/evaluation.json: no conformal results"), "{e}");
 }
 

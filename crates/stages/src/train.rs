@@ -25,8 +25,8 @@
 //! Writes `model.safetensors`, `config.json`, `metrics.json` (see `hangar::seg`) and
 //! `split.json` (`{"holdout", "train", "val", "test"}`: workspace-relative mesh paths).
 
-use crate::err;
-use hangar_engine::exec::builtin::{args, BuiltinCtx, BuiltinError, TypedBuiltin};
+use crate::{err, StageError};
+use hangar_engine::exec::builtin::{args, BuiltinCtx, TypedBuiltin};
 use hangar_seg::features::Features;
 use hangar_seg::model::{ModelConfig, ModelKind};
 use hangar_seg::train::TrainConfig;
@@ -97,12 +97,13 @@ pub struct TrainArgs {
 }
 
 /// The device named by `with.device` (`None`: the CPU).
-pub(crate) fn device(name: Option<&str>) -> Result<candle_core::Device, BuiltinError> {
-    hangar_seg::device::by_name(name.unwrap_or("cpu")).map_err(|e| err(format!("`with.device`: {e}")))
+pub(crate) fn device(name: Option<&str>) -> Result<candle_core::Device, StageError> {
+    hangar_seg::device::by_name(name.unwrap_or("cpu")).map_err(StageError::Device)
 }
 
 impl TypedBuiltin for Train {
     type Args = TrainArgs;
+    type Error = StageError;
 
     fn name(&self) -> &'static str {
         "train"
@@ -115,7 +116,7 @@ impl TypedBuiltin for Train {
         "4"
     }
 
-    fn run(&self, args: TrainArgs, ctx: &mut BuiltinCtx) -> Result<(), BuiltinError> {
+    fn run(&self, args: TrainArgs, ctx: &mut BuiltinCtx) -> Result<(), StageError> {
         let (mc, tc) = configs(&args)?;
         let holdout = args.holdout;
         let cal = args.calibration_fraction.unwrap_or(0.5);
@@ -132,7 +133,7 @@ impl TypedBuiltin for Train {
         // A seed sweep (`matrix: { seed: [...] }`) compares trainings on one split: give
         // `split_seed` and only the training's draws change with `seed`.
         let split_seed = args.split_seed.unwrap_or(tc.seed);
-        let split = data::split(&meshes, &holdout, cal, split_seed).map_err(|e| err(e.0))?;
+        let split = data::split(&meshes, &holdout, cal, split_seed)?;
         let train_set = load_graphs(ctx, cache.as_deref(), &split.train)?;
         let val_set = load_graphs(ctx, cache.as_deref(), &split.val)?;
         writeln!(
@@ -153,10 +154,9 @@ impl TypedBuiltin for Train {
                 steps.report(m.epoch + 1, tc.epochs, "epoch");
             }
         };
-        let trained = hangar_seg::train::train_until(&mc, &tc, &train_set, &val_set, &device, ctx.log, &mut on, &stop)
-            .map_err(|e| err(e.0))?;
-        hangar_seg::train::write_checkpoint(&trained, &dir).map_err(|e| err(e.0))?;
-        std::fs::write(dir.join("split.json"), serde_json::to_vec_pretty(&split).map_err(|e| err(e.to_string()))?)?;
+        let trained = hangar_seg::train::train_until(&mc, &tc, &train_set, &val_set, &device, ctx.log, &mut on, &stop)?;
+        hangar_seg::train::write_checkpoint(&trained, &dir)?;
+        std::fs::write(dir.join("split.json"), serde_json::to_vec_pretty(&split)?)?;
         writeln!(
             ctx.log,
             "{}: best validation accuracy {:.4} at epoch {} (majority class {:.4}) into {out}",
@@ -171,13 +171,13 @@ impl TypedBuiltin for Train {
 
 /// The model and training configurations `with:` asks for: the preset's model (its
 /// features replaced when given), `TrainConfig`'s defaults under the given values.
-fn configs(args: &TrainArgs) -> Result<(ModelConfig, TrainConfig), BuiltinError> {
+fn configs(args: &TrainArgs) -> Result<(ModelConfig, TrainConfig), StageError> {
     let (kind, ablated) = match args.model.unwrap_or_default() {
         TrainModel::Gat => (ModelKind::Gat, false),
         TrainModel::GatNoaug => (ModelKind::Gat, true),
         TrainModel::Gcn => (ModelKind::Gcn, false),
     };
-    let mut mc = ModelConfig::preset(args.preset.as_deref().unwrap_or("paper"), kind).map_err(|e| err(e.0))?;
+    let mut mc = ModelConfig::preset(args.preset.as_deref().unwrap_or("paper"), kind)?;
     if let Some(f) = &args.features {
         mc.features = Features::parse(f)
             .ok_or_else(|| err(format!("`with.features` must be `xyz` or `xyz+normal`, not `{f}`")))?;
@@ -206,10 +206,10 @@ fn load_graphs(
     ctx: &BuiltinCtx,
     cache: Option<&std::path::Path>,
     list: &[String],
-) -> Result<Vec<data::Graph>, BuiltinError> {
+) -> Result<Vec<data::Graph>, StageError> {
     list.iter()
         .map(|p| {
-            let mut g = data::load_graph(&ctx.workspace.join(p), cache).map_err(|e| err(e.0))?;
+            let mut g = data::load_graph(&ctx.workspace.join(p), cache)?;
             g.path = p.clone();
             Ok(g)
         })

@@ -9,7 +9,8 @@
 //!   outs: ["build/variants/${item.stem}/"]
 //! ```
 
-use hangar_engine::exec::builtin::{args, BuiltinCtx, BuiltinError, TypedBuiltin};
+use crate::{err, StageError};
+use hangar_engine::exec::builtin::{args, BuiltinCtx, TypedBuiltin};
 use hangar_geometry::geom::build::Tess;
 use hangar_geometry::variants::{self, spec};
 use std::path::Path;
@@ -37,6 +38,7 @@ pub struct VariantsArgs {
 
 impl TypedBuiltin for Variants {
     type Args = VariantsArgs;
+    type Error = StageError;
 
     fn name(&self) -> &'static str {
         "variants"
@@ -47,7 +49,7 @@ impl TypedBuiltin for Variants {
         "2"
     }
 
-    fn run(&self, args: VariantsArgs, ctx: &mut BuiltinCtx) -> Result<(), BuiltinError> {
+    fn run(&self, args: VariantsArgs, ctx: &mut BuiltinCtx) -> Result<(), StageError> {
         let aircraft = ctx.workspace.join(&args.aircraft);
         let spec_path = ctx.workspace.join(&args.spec);
         let count = args.count.unwrap_or(20);
@@ -55,22 +57,19 @@ impl TypedBuiltin for Variants {
         let density = args.density.unwrap_or(1.0);
         // Checked here, not clamped: a density past the range was silently made 20.
         if !(density.is_finite() && (0.1..=20.0).contains(&density)) {
-            return Err(BuiltinError(format!("`with.density`: {density} is outside 0.1-20")));
+            return Err(err(format!("`with.density`: {density} is outside 0.1-20")));
         }
         if count > 10_000 {
-            return Err(BuiltinError(format!("`with.count`: {count} is more than 10000 variants")));
+            return Err(err(format!("`with.count`: {count} is more than 10000 variants")));
         }
         let [(out, dir)] = ctx.outs.as_slice() else {
-            return Err(BuiltinError(
-                "`variants` writes one directory out, e.g. outs: [\"build/variants/${item.stem}/\"]".into(),
-            ));
+            return Err(err("`variants` writes one directory out, e.g. outs: [\"build/variants/${item.stem}/\"]"));
         };
-        let entries = spec::read(&spec_path).map_err(|e| BuiltinError(e.to_string()))?;
-        let entry = spec::for_aircraft(&entries, &aircraft).map_err(|e| BuiltinError(e.to_string()))?;
+        let entries = spec::read(&spec_path)?;
+        let entry = spec::for_aircraft(&entries, &aircraft)?;
         let cancel = ctx.cancel.clone();
         let stop = move || cancel.is_cancelled();
-        let written = variants::run_until(&aircraft, entry, count as usize, seed, &Tess::density(density), dir, &stop)
-            .map_err(|e| BuiltinError(e.to_string()))?;
+        let written = variants::run_until(&aircraft, entry, count as usize, seed, &Tess::density(density), dir, &stop)?;
         writeln!(ctx.log, "{}: {} variant(s) into {out}", ctx.job, written.len())?;
         Ok(())
     }

@@ -33,7 +33,7 @@ pub struct BuiltinCtx<'a> {
     /// The job's time limit: a kind that starts a subprocess kills it when this passes.
     pub timeout: Option<std::time::Duration>,
     /// Set when the run is stopping (^C, SIGTERM): a kind asks it between its steps
-    /// (meshes, epochs, batches) and returns [`BuiltinError::cancelled`], and kills a
+    /// (meshes, epochs, batches) and returns [`BuiltinError::Cancelled`], and kills a
     /// subprocess it waits for. The executor gives a kind 2 s to notice.
     pub cancel: Cancel,
 }
@@ -75,31 +75,38 @@ impl Cancel {
         self.0.load(std::sync::atomic::Ordering::SeqCst)
     }
 
-    /// `Err(BuiltinError::cancelled())` once the run is stopping: `ctx.cancel.check()?`
+    /// `Err(BuiltinError::Cancelled)` once the run is stopping: `ctx.cancel.check()?`
     /// between a kind's steps.
     pub fn check(&self) -> Result<(), BuiltinError> {
         if self.is_cancelled() {
-            Err(BuiltinError::cancelled())
+            Err(BuiltinError::Cancelled)
         } else {
             Ok(())
         }
     }
 }
 
+/// Why a built-in job failed, its cause kept typed; its `Display` is the job's message (in
+/// its log and in `hangar run`'s output).
 #[derive(Debug, thiserror::Error)]
-#[error("{0}")]
-pub struct BuiltinError(pub String);
-
-impl BuiltinError {
-    /// What a kind returns when it stopped because the run is stopping.
-    pub fn cancelled() -> BuiltinError {
-        BuiltinError("cancelled: the run is stopping".into())
-    }
+pub enum BuiltinError {
+    /// The kind stopped because the run is stopping ([`Cancel::check`]).
+    #[error("cancelled: the run is stopping")]
+    Cancelled,
+    /// `with:` that does not parse as the kind's arguments.
+    #[error(transparent)]
+    Args(#[from] ArgError),
+    #[error(transparent)]
+    Io(#[from] std::io::Error),
+    /// Anything else the kind ran into (the stages crate's own error type, boxed).
+    #[error(transparent)]
+    Failed(Box<dyn std::error::Error + Send + Sync>),
 }
 
-impl From<std::io::Error> for BuiltinError {
-    fn from(e: std::io::Error) -> Self {
-        BuiltinError(e.to_string())
+impl BuiltinError {
+    /// A failure with `e` as its cause (a message, or any error).
+    pub fn failed(e: impl Into<Box<dyn std::error::Error + Send + Sync>>) -> BuiltinError {
+        BuiltinError::Failed(e.into())
     }
 }
 
@@ -129,10 +136,12 @@ pub trait TypedBuiltin: Send + Sync {
     /// The `with:` arguments: a struct with `#[serde(deny_unknown_fields)]`, numbers and
     /// booleans read through [`args`] (a rendered template is text).
     type Args: DeserializeOwned;
+    /// What `run` fails with; [`Typed`] turns it into the job's [`BuiltinError`].
+    type Error: Into<BuiltinError>;
     fn name(&self) -> &'static str;
     /// Part of every job key of this kind: bump it when outputs would change.
     fn version(&self) -> &'static str;
-    fn run(&self, args: Self::Args, ctx: &mut BuiltinCtx) -> Result<(), BuiltinError>;
+    fn run(&self, args: Self::Args, ctx: &mut BuiltinCtx) -> Result<(), Self::Error>;
     /// As [`Builtin::input_part`], given the parsed arguments (`with` that does not parse
     /// makes the whole file count).
     fn input_part(&self, _args: &Self::Args, _arg: &str, _abs: &Path) -> Option<Vec<u8>> {
@@ -153,8 +162,8 @@ impl<K: TypedBuiltin> Builtin for Typed<K> {
     }
 
     fn run(&self, ctx: &mut BuiltinCtx) -> Result<(), BuiltinError> {
-        let args = parse_args::<K::Args>(self.0.name(), ctx.with).map_err(|e| BuiltinError(e.to_string()))?;
-        self.0.run(args, ctx)
+        let args = parse_args::<K::Args>(self.0.name(), ctx.with)?;
+        self.0.run(args, ctx).map_err(Into::into)
     }
 
     fn input_part(&self, with: &serde_json::Value, arg: &str, abs: &Path) -> Option<Vec<u8>> {
