@@ -78,15 +78,52 @@ fn the_cpu_pipelines_tables_are_recomputed_from_its_evaluations() {
         eprintln!("note: ../shared/data/autosurf-base is missing; skipped (.ci/run requires it)");
         return;
     }
-    let data = data.canonicalize().unwrap();
+    let ws = tiny_workspace(&data.canonicalize().unwrap());
+
+    let run = hangar(&ws, &["run", PIPELINE, "--json", "--jobs", "2"]);
+    assert_eq!(run.stage("train", "ran"), 6, "3 models x 2 seeds: {}", run.stdout);
+    assert_eq!(run.stage("evaluate", "ran"), 6);
+    assert_eq!(run.stage("tables", "ran"), 1);
+
+    let tables = json(&ws, "build/autosurf-cpu/tables/tables.json");
+    let t1 = tables["table1"].as_array().unwrap();
+    let models: Vec<&str> = t1.iter().map(|r| r["model"].as_str().unwrap()).collect();
+    assert_eq!(models, MODELS, "every model, in the paper's order");
+    for (row, model) in t1.iter().zip(MODELS) {
+        let evals = check_table1_row(&ws, row, model);
+        check_table2_rows(&tables, model, &evals);
+    }
+    check_ablation_and_markdown(&ws);
+    check_report(&ws);
+
+    assert_eq!(hangar(&ws, &["run", PIPELINE, "--json", "--jobs", "2"]).ran(), 0, "a re-run does nothing");
+
+    // Deterministic: a second cold run (a fresh cache) writes byte-identical tables.
+    let tables = |ws: &Ws| ["tables.json", "tables.md"].map(|f| ws.read(&format!("build/autosurf-cpu/tables/{f}")));
+    let first = tables(&ws);
+    let fresh = ws.p("cache-again");
+    let again = hangar(&ws, &["run", PIPELINE, "--json", "--jobs", "2", "--cache-dir", fresh.to_str().unwrap()]);
+    assert_eq!(again.stage("train", "ran"), 6, "a cold cache trains again: {}", again.stdout);
+    assert_eq!(tables(&ws), first, "two cold runs give different tables");
+}
+
+/// A workspace with two small bases of `data` (fl42 held out) and the spec, by link, the
+/// repo's stages and examples, and [`PIPELINE`] at its tiny size.
+fn tiny_workspace(data: &Path) -> Ws {
     let ws = Ws::new();
-    // Two small bases (fl42 held out) and the spec, by link; the repo's stages and examples.
     for f in ["f02.vsp3", "fl42.vsp3", "Data_Breakdown.json"] {
         symlink(&data.join(f), &ws.p(&format!("data/{f}")));
     }
     for d in ["stages", "examples"] {
         symlink(&repo().join(d), &ws.p(d));
     }
+    ws.write(PIPELINE, &tiny_pipeline());
+    ws
+}
+
+/// [`PIPELINE`] with only its sizes changed: the linked data, one variant each, one coarse
+/// remesh target, two epochs, fl42 held out, seeds 1 and 2 on every stage with a seed axis.
+fn tiny_pipeline() -> String {
     let mut p: Yaml = serde_yaml::from_str(&std::fs::read_to_string(repo().join(PIPELINE)).unwrap()).unwrap();
     set(&mut p, &["params", "data"], yaml("data"));
     set(&mut p, &["params", "variants"], yaml("1"));
@@ -105,79 +142,84 @@ fn the_cpu_pipelines_tables_are_recomputed_from_its_evaluations() {
     for s in ["train", "predict_calibration", "predict_test", "calibrate", "cadmap", "evaluate"] {
         assert!(with_seeds.iter().any(|n| n == s), "{PIPELINE}: stage `{s}` has no seed axis ({with_seeds:?})");
     }
-    ws.write(PIPELINE, &serde_yaml::to_string(&p).unwrap());
+    serde_yaml::to_string(&p).unwrap()
+}
 
-    let run = hangar(&ws, &["run", PIPELINE, "--json", "--jobs", "2"]);
-    assert_eq!(run.stage("train", "ran"), 6, "3 models x 2 seeds: {}", run.stdout);
-    assert_eq!(run.stage("evaluate", "ran"), 6);
-    assert_eq!(run.stage("tables", "ran"), 1);
-
-    let tables = json(&ws, "build/autosurf-cpu/tables/tables.json");
-    let t1 = tables["table1"].as_array().unwrap();
-    let models: Vec<&str> = t1.iter().map(|r| r["model"].as_str().unwrap()).collect();
-    assert_eq!(models, MODELS, "every model, in the paper's order");
-    for (row, model) in t1.iter().zip(MODELS) {
-        assert_eq!(row["seeds"], serde_json::json!(SEEDS), "{model}");
-        let evals: Vec<Value> = SEEDS
-            .iter()
-            .map(|s| {
-                let e = json(&ws, &format!("build/autosurf-cpu/evaluation-{model}-s{s}/evaluation.json"));
-                assert_eq!((e["model"].as_str(), e["seed"].as_u64()), (Some(model), Some(*s)));
-                let meshes = e["test_meshes"].as_array().unwrap();
-                assert!(!meshes.is_empty(), "{model} seed {s}: no test meshes");
-                assert!(meshes.iter().all(|m| m.as_str().unwrap().starts_with("fl42-")), "held out: {meshes:?}");
-                e
-            })
-            .collect();
-        let acc: Vec<f64> = evals.iter().map(|e| e["faces"]["accuracy"].as_f64().unwrap()).collect();
-        let (mean, std) = mean_std(&acc);
-        assert_close(&format!("{model} mean"), &row["mean"], mean);
-        assert_close(&format!("{model} std"), &row["std"], std);
-        for (p, a) in row["per_seed"].as_array().unwrap().iter().zip(&acc) {
-            assert_close(&format!("{model} seed {}", p["seed"]), &p["face_accuracy"], *a);
-        }
-        let cov: Vec<f64> = evals.iter().map(|e| e["faces"]["conformal"]["coverage"].as_f64().unwrap()).collect();
-        let (cmean, cstd) = mean_std(&cov);
-        assert_close(&format!("{model} coverage mean"), &row["coverage"]["mean"], cmean);
-        assert_close(&format!("{model} coverage std"), &row["coverage"]["std"], cstd);
-        assert_close(&format!("{model} target"), &row["target_coverage"], 0.95);
-
-        // Table 2: the top-1 row, then the conformal row, each seed's counts those of its file.
-        let rows: Vec<&Value> = tables["table2"].as_array().unwrap().iter().filter(|r| r["model"] == model).collect();
-        assert_eq!(rows.len(), 2, "{model}: top-1 and conformal rows");
-        for (r, key) in rows.iter().zip(["without_conformal", "with_conformal"]) {
-            const COUNTS: [&str; 3] = ["incorrect", "under_refined", "over_refined"];
-            let (mut per, mut acc) = ([vec![], vec![], vec![]], vec![]);
-            for (p, e) in r["per_seed"].as_array().unwrap().iter().zip(&evals) {
-                let c = &e["surfaces"][key];
-                let n = |k: &str| c[k].as_u64().unwrap();
-                let want = [
-                    n("under_refined") + n("over_refined") + n("wrong_same_level"),
-                    n("under_refined"),
-                    n("over_refined"),
-                ];
-                for (i, k) in COUNTS.into_iter().enumerate() {
-                    assert_eq!(p[k].as_u64(), Some(want[i]), "{model} {key} seed {}: {k}", p["seed"]);
-                    per[i].push(want[i] as f64);
-                }
-                acc.push(n("correct") as f64 / (n("surfaces") - n("unlabelled")) as f64);
-            }
-            for (i, k) in COUNTS.into_iter().enumerate() {
-                let (m, s) = mean_std(&per[i]);
-                assert_close(&format!("{model} {key} {k} mean"), &r[k]["mean"], m);
-                assert_close(&format!("{model} {key} {k} std"), &r[k]["std"], s);
-            }
-            let (m, s) = mean_std(&acc);
-            assert_close(&format!("{model} {key} accuracy mean"), &r["accuracy"]["mean"], m);
-            assert_close(&format!("{model} {key} accuracy std"), &r["accuracy"]["std"], s);
-            let most = per[1].iter().cloned().fold(0.0, f64::max);
-            assert_eq!(r["max_under_refined"].as_f64(), Some(most), "{model} {key}");
-        }
+/// `model`'s Table 1 row against its per-seed evaluation files (held-out test meshes):
+/// the seeds, the accuracy and coverage means and deviations, each seed's accuracy, the
+/// target coverage. Returns the evaluations, in seed order.
+fn check_table1_row(ws: &Ws, row: &Value, model: &str) -> Vec<Value> {
+    assert_eq!(row["seeds"], serde_json::json!(SEEDS), "{model}");
+    let evals: Vec<Value> = SEEDS
+        .iter()
+        .map(|s| {
+            let e = json(ws, &format!("build/autosurf-cpu/evaluation-{model}-s{s}/evaluation.json"));
+            assert_eq!((e["model"].as_str(), e["seed"].as_u64()), (Some(model), Some(*s)));
+            let meshes = e["test_meshes"].as_array().unwrap();
+            assert!(!meshes.is_empty(), "{model} seed {s}: no test meshes");
+            assert!(meshes.iter().all(|m| m.as_str().unwrap().starts_with("fl42-")), "held out: {meshes:?}");
+            e
+        })
+        .collect();
+    let acc: Vec<f64> = evals.iter().map(|e| e["faces"]["accuracy"].as_f64().unwrap()).collect();
+    let (mean, std) = mean_std(&acc);
+    assert_close(&format!("{model} mean"), &row["mean"], mean);
+    assert_close(&format!("{model} std"), &row["std"], std);
+    for (p, a) in row["per_seed"].as_array().unwrap().iter().zip(&acc) {
+        assert_close(&format!("{model} seed {}", p["seed"]), &p["face_accuracy"], *a);
     }
-    // The ablation is what its name says.
+    let cov: Vec<f64> = evals.iter().map(|e| e["faces"]["conformal"]["coverage"].as_f64().unwrap()).collect();
+    let (cmean, cstd) = mean_std(&cov);
+    assert_close(&format!("{model} coverage mean"), &row["coverage"]["mean"], cmean);
+    assert_close(&format!("{model} coverage std"), &row["coverage"]["std"], cstd);
+    assert_close(&format!("{model} target"), &row["target_coverage"], 0.95);
+    evals
+}
+
+/// Table 2: `model`'s top-1 row, then its conformal row, each seed's counts those of its
+/// file in `evals`.
+fn check_table2_rows(tables: &Value, model: &str, evals: &[Value]) {
+    let rows: Vec<&Value> = tables["table2"].as_array().unwrap().iter().filter(|r| r["model"] == model).collect();
+    assert_eq!(rows.len(), 2, "{model}: top-1 and conformal rows");
+    for (r, key) in rows.iter().zip(["without_conformal", "with_conformal"]) {
+        check_table2_row(r, model, key, evals);
+    }
+}
+
+/// One Table 2 row against the evaluations' `surfaces.<key>` counts: per seed, then the
+/// means and deviations, the accuracy and the most under-refined surfaces of any seed.
+fn check_table2_row(r: &Value, model: &str, key: &str, evals: &[Value]) {
+    const COUNTS: [&str; 3] = ["incorrect", "under_refined", "over_refined"];
+    let (mut per, mut acc) = ([vec![], vec![], vec![]], vec![]);
+    for (p, e) in r["per_seed"].as_array().unwrap().iter().zip(evals) {
+        let c = &e["surfaces"][key];
+        let n = |k: &str| c[k].as_u64().unwrap();
+        let want =
+            [n("under_refined") + n("over_refined") + n("wrong_same_level"), n("under_refined"), n("over_refined")];
+        for (i, k) in COUNTS.into_iter().enumerate() {
+            assert_eq!(p[k].as_u64(), Some(want[i]), "{model} {key} seed {}: {k}", p["seed"]);
+            per[i].push(want[i] as f64);
+        }
+        acc.push(n("correct") as f64 / (n("surfaces") - n("unlabelled")) as f64);
+    }
+    for (i, k) in COUNTS.into_iter().enumerate() {
+        let (m, s) = mean_std(&per[i]);
+        assert_close(&format!("{model} {key} {k} mean"), &r[k]["mean"], m);
+        assert_close(&format!("{model} {key} {k} std"), &r[k]["std"], s);
+    }
+    let (m, s) = mean_std(&acc);
+    assert_close(&format!("{model} {key} accuracy mean"), &r["accuracy"]["mean"], m);
+    assert_close(&format!("{model} {key} accuracy std"), &r["accuracy"]["std"], s);
+    let most = per[1].iter().cloned().fold(0.0, f64::max);
+    assert_eq!(r["max_under_refined"].as_f64(), Some(most), "{model} {key}");
+}
+
+/// The ablation is what its name says (gat augments, gat-noaug does not), and tables.md
+/// holds both tables.
+fn check_ablation_and_markdown(ws: &Ws) {
     for s in SEEDS {
         let aug =
-            |m: &str| json(&ws, &format!("build/autosurf-cpu/model-{m}-s{s}/config.json"))["train"]["augment"].clone();
+            |m: &str| json(ws, &format!("build/autosurf-cpu/model-{m}-s{s}/config.json"))["train"]["augment"].clone();
         assert!(aug("gat").is_object() && aug("gat-noaug").is_null(), "seed {s}: gat augments, gat-noaug does not");
     }
     let md = ws.read("build/autosurf-cpu/tables/tables.md");
@@ -192,9 +234,11 @@ fn the_cpu_pipelines_tables_are_recomputed_from_its_evaluations() {
     ] {
         assert!(md.contains(want), "tables.md has no `{want}`:\n{md}");
     }
+}
 
-    // The report: the tables as HTML, one training plot per model, renders of one seed each.
-    let rep = hangar(&ws, &["report", PIPELINE, "--json"]);
+/// The report: the tables as HTML, one training plot per model, renders of one seed each.
+fn check_report(ws: &Ws) {
+    let rep = hangar(ws, &["report", PIPELINE, "--json"]);
     assert_eq!(rep.json["notes"], serde_json::json!([]), "every section drawn: {}", rep.stdout);
     let page = ws.read("report/index.html");
     for id in ["table1-tables", "table2-tables", "training-train[model=gat]", "training-train[model=gcn]"] {
@@ -203,14 +247,4 @@ fn the_cpu_pipelines_tables_are_recomputed_from_its_evaluations() {
     assert!(!page.contains("id=\"training-train[model=gat,seed=1]\""), "seeds of a model share one plot");
     let images = rep.json["images"].as_u64().unwrap();
     assert!((1..=24).contains(&images), "3 models x 2 meshes x 2 views, twice at most: {images}");
-
-    assert_eq!(hangar(&ws, &["run", PIPELINE, "--json", "--jobs", "2"]).ran(), 0, "a re-run does nothing");
-
-    // Deterministic: a second cold run (a fresh cache) writes byte-identical tables.
-    let tables = |ws: &Ws| ["tables.json", "tables.md"].map(|f| ws.read(&format!("build/autosurf-cpu/tables/{f}")));
-    let first = tables(&ws);
-    let fresh = ws.p("cache-again");
-    let again = hangar(&ws, &["run", PIPELINE, "--json", "--jobs", "2", "--cache-dir", fresh.to_str().unwrap()]);
-    assert_eq!(again.stage("train", "ran"), 6, "a cold cache trains again: {}", again.stdout);
-    assert_eq!(tables(&ws), first, "two cold runs give different tables");
 }

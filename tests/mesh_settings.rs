@@ -22,10 +22,20 @@ fn settings_ws(rules: &str) -> Ws {
     ws.write("rules/set.yaml", rules);
     ws.write(
         "p.yaml",
-        "inputs:\n  aircraft: { glob: \"examples/aircraft/*.yaml\" }\nstages:\n  variants:\n    foreach: aircraft\n    uses: variants\n    \
-         with: { aircraft: \"${item}\", spec: examples/specs/aircraft.yaml, count: 0, seed: 1, density: 0.5 }\n    outs: [\"v/${item.stem}/\"]\n  \
-         settings:\n    foreach: { stage: variants, glob: \"*.cad.json\" }\n    uses: rules\n    \
-         with: { cad: \"${in}\", db: rules, mach: 0.65, altitude_m: 0 }\n    outs: [\"s/${item.stem}/\"]\n",
+        r#"inputs:
+  aircraft: { glob: "examples/aircraft/*.yaml" }
+stages:
+  variants:
+    foreach: aircraft
+    uses: variants
+    with: { aircraft: "${item}", spec: examples/specs/aircraft.yaml, count: 0, seed: 1, density: 0.5 }
+    outs: ["v/${item.stem}/"]
+  settings:
+    foreach: { stage: variants, glob: "*.cad.json" }
+    uses: rules
+    with: { cad: "${in}", db: rules, mach: 0.65, altitude_m: 0 }
+    outs: ["s/${item.stem}/"]
+"#,
     );
     ws
 }

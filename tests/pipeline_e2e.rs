@@ -173,7 +173,28 @@ fn the_default_pipeline_runs_cold_then_incrementally() {
     let best = &log.json["runs"][0]["metrics"]["build/model/metrics.json"]["best_val_acc"];
     assert!(best.as_f64().is_some_and(|a| a > 0.0), "{}", log.stdout);
 
-    // The report, and the page in a browser.
+    check_report(&ws);
+    check_report_notes_an_unreadable_artefact(&ws);
+
+    let again = run(&ws, &[]);
+    assert_eq!(again.ran(), 0, "{}", again.stdout);
+
+    let first = add_an_aircraft(&ws);
+    let first_eval = ws.read("build/evaluation/evaluation.json");
+    check_an_alpha_edit_and_compare(&ws, &first);
+
+    // The first run's files back from the cache; the file's alpha then finds them in place.
+    let co = ws.hangar(&["checkout", &first]);
+    assert_eq!(co.code, 0, "{}", co.stderr);
+    assert_eq!(ws.read("build/evaluation/evaluation.json"), first_eval);
+    assert_eq!(run(&ws, &[]).ran(), 0);
+
+    check_a_remesh_script_edit(&ws);
+}
+
+/// The report of a cold run: every section drawn, its renders, the mesh settings linked,
+/// and the page in a browser.
+fn check_report(ws: &Ws) {
     let rep = ws.hangar(&["report", "pipelines/default.yaml", "--json"]);
     assert_eq!(rep.code, 0, "{}\n{}", rep.stdout, rep.stderr);
     assert_eq!(rep.json["notes"], serde_json::json!([]), "every section drawn");
@@ -181,8 +202,11 @@ fn the_default_pipeline_runs_cold_then_incrementally() {
     let page = ws.read("report/index.html");
     assert!(page.contains("<svg") && page.contains("build/mesh-settings/fighter-v001/gmsh.geo"));
     check_in_chromium(&ws.p("report/index.html"));
+}
 
-    // An unreadable artefact becomes a note naming the job and file; the page is still written.
+/// An unreadable artefact becomes a note naming the job and file; the page is still
+/// written. The artefact is put back afterwards.
+fn check_report_notes_an_unreadable_artefact(ws: &Ws) {
     let metrics = ws.read("build/model/metrics.json");
     ws.write("build/model/metrics.json", "{ not json");
     let damaged = ws.hangar(&["report", "pipelines/default.yaml", "--json"]);
@@ -191,11 +215,11 @@ fn the_default_pipeline_runs_cold_then_incrementally() {
     assert!(notes.contains("training curves of train: build/model/metrics.json:"), "{notes}");
     assert!(ws.read("report/index.html").contains("id=\"faces-evaluate\""), "the other sections are drawn");
     ws.write("build/model/metrics.json", &metrics);
+}
 
-    let again = run(&ws, &[]);
-    assert_eq!(again.ran(), 0, "{}", again.stdout);
-
-    // A new aircraft: the fighter under another name, with its own spec entry.
+/// A new aircraft (the fighter under another name, with its own spec entry) runs exactly
+/// its branch and the aggregate stages. Returns that run's id.
+fn add_an_aircraft(ws: &Ws) -> String {
     ws.write(
         "examples/aircraft/interceptor.yaml",
         &ws.read("examples/aircraft/fighter.yaml").replace("name: fighter", "name: interceptor"),
@@ -205,7 +229,7 @@ fn the_default_pipeline_runs_cold_then_incrementally() {
     let len = spec[start + 1..].find("\n- Model:").map_or(spec.len() - start, |i| i + 1);
     let entry = spec[start..start + len].replace("fighter.yaml", "interceptor.yaml");
     ws.write("examples/specs/aircraft.yaml", &format!("{}\n{}\n", spec.trim_end(), entry.trim_end()));
-    let added_run = run(&ws, &[]);
+    let added_run = run(ws, &[]);
     let added = ran_per_stage(&added_run);
     let expect: BTreeMap<String, (u64, u64)> = [
         ("variants", (1, 4)),
@@ -224,25 +248,27 @@ fn the_default_pipeline_runs_cold_then_incrementally() {
     .map(|(k, v)| (k.to_string(), v))
     .collect();
     assert_eq!(added, expect, "(ran, cached) per stage after adding one aircraft");
+    added_run.json["run_id"].as_str().unwrap().to_string()
+}
 
-    // alpha feeds the calibration, and through it the conformal votes (cadmap, which also
-    // emits the predicted surfaces' mesh settings) and the evaluation; nothing else.
-    let first = added_run.json["run_id"].as_str().unwrap().to_string();
-    let first_eval = ws.read("build/evaluation/evaluation.json");
-    let alpha = ran_per_stage(&run(&ws, &["--set", "alpha=0.1", "--name", "alpha-0.1"]));
+/// alpha feeds the calibration, and through it the conformal votes (cadmap, which also
+/// emits the predicted surfaces' mesh settings) and the evaluation; nothing else. Then the
+/// run `first` and this one (`alpha-0.1`) told apart from their job keys, and side by side
+/// on one page.
+fn check_an_alpha_edit_and_compare(ws: &Ws, first: &str) {
+    let alpha = ran_per_stage(&run(ws, &["--set", "alpha=0.1", "--name", "alpha-0.1"]));
     let ran: Vec<&str> = alpha.iter().filter(|(_, v)| v.0 > 0).map(|(k, _)| k.as_str()).collect();
     assert_eq!(ran, ["cadmap", "calibrate", "evaluate"], "{alpha:?}");
-    assert_eq!(json(&ws, "build/calibration/calibration.json")["alpha"], 0.1);
+    assert_eq!(json(ws, "build/calibration/calibration.json")["alpha"], 0.1);
 
-    // The two runs told apart from their job keys, then side by side on one page.
-    let diff = ws.hangar(&["compare", "--stages", &first, "alpha-0.1", "--json"]);
+    let diff = ws.hangar(&["compare", "--stages", first, "alpha-0.1", "--json"]);
     let differ: Vec<&str> =
         diff.json["stages"].as_array().unwrap().iter().map(|s| s["stage"].as_str().unwrap()).collect();
     assert_eq!(differ, ["calibrate", "cadmap", "evaluate"], "{}", diff.stdout);
     let why = diff.json["stages"][0]["changed"][0]["reasons"].to_string();
     assert!(why.contains("param `alpha` changed"), "{why}");
     let cmp =
-        ws.hangar(&["report", "pipelines/default.yaml", "--compare", &first, "alpha-0.1", "--out", "cmp", "--json"]);
+        ws.hangar(&["report", "pipelines/default.yaml", "--compare", first, "alpha-0.1", "--out", "cmp", "--json"]);
     assert_eq!(cmp.code, 0, "{}\n{}", cmp.stdout, cmp.stderr);
     assert_eq!(cmp.json["notes"], serde_json::json!([]), "every section drawn");
     let page = ws.read("cmp/index.html");
@@ -255,21 +281,17 @@ fn the_default_pipeline_runs_cold_then_incrementally() {
             assert!(dom.contains(&format!("<table id=\"{id}\"")), "no table `{id}` in the loaded page");
         }
     }
+}
 
-    // The first run's files back from the cache; the file's alpha then finds them in place.
-    let co = ws.hangar(&["checkout", &first]);
-    assert_eq!(co.code, 0, "{}", co.stderr);
-    assert_eq!(ws.read("build/evaluation/evaluation.json"), first_eval);
-    assert_eq!(run(&ws, &[]).ran(), 0);
-
-    // An edit of the remesh script re-runs every remesh job; downstream jobs run only if a
-    // remesh output changed (a comment changes none: early cutoff).
-    let before = lock_hashes(&ws);
+/// An edit of the remesh script re-runs every remesh job; downstream jobs run only if a
+/// remesh output changed (a comment changes none: early cutoff).
+fn check_a_remesh_script_edit(ws: &Ws) {
+    let before = lock_hashes(ws);
     let script = ws.read("stages/remesh.py");
     ws.write("stages/remesh.py", &format!("{script}\n# an edit that changes no output\n"));
-    let edited = ran_per_stage(&run(&ws, &[]));
+    let edited = ran_per_stage(&run(ws, &[]));
     assert_eq!(edited["remesh"], (10, 0), "{edited:?}");
-    let after = lock_hashes(&ws);
+    let after = lock_hashes(ws);
     let changed = before.iter().any(|(k, h)| k.0 == "remesh" && after.get(k) != Some(h));
     assert_eq!(edited["train"].0, u64::from(changed), "train re-runs iff a remesh output changed: {edited:?}");
     for stage in ["variants", "mesh_settings", "part_stats", "summary"] {

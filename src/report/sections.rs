@@ -249,81 +249,19 @@ pub fn paper_tables(ctx: &mut Ctx, jobs: &[&JobFiles]) -> String {
     let mut s = String::from("<h2 id=\"tables\">Tables over seeds</h2>");
     for job in jobs {
         let Some((rel, doc)) = job_doc::<TablesDoc>(ctx, &mut s, job, "tables.json", "tables") else { continue };
-        let seeds = |v: &[u64]| v.iter().map(u64::to_string).collect::<Vec<_>>().join(", ");
-        let t1: Vec<Vec<String>> = doc
-            .table1
-            .iter()
-            .map(|r| {
-                vec![
-                    esc(&r.name),
-                    pct_pm(&hangar_stages::tables::MeanStd { mean: r.mean, std: r.std }),
-                    esc(&seeds(&r.seeds)),
-                    match (r.coverage, r.target_coverage) {
-                        (Some(c), Some(t)) => format!("{:.3} ± {:.3} (target {t:.3})", c.mean, c.std),
-                        _ => "-".into(),
-                    },
-                    r.validation.as_ref().map_or_else(|| "-".into(), pct_pm),
-                ]
-            })
-            .collect();
         s += "<h3>Table 1: held-out face accuracy</h3>";
         s += &html::table(
             &format!("table1-{}", job.job),
             &["model", "held-out face accuracy %", "seeds", "APS coverage", "best validation accuracy %"],
-            &t1,
+            &table1_rows(&doc),
         );
-        let t2: Vec<Vec<String>> = doc
-            .table2
-            .iter()
-            .map(|r| {
-                vec![
-                    esc(&r.name),
-                    count_pm(&r.incorrect),
-                    count_pm(&r.under_refined),
-                    count_pm(&r.over_refined),
-                    r.accuracy.as_ref().map_or_else(|| "-".into(), pct_pm),
-                    r.max_under_refined.to_string(),
-                ]
-            })
-            .collect();
         s += "<h3>Table 2: CAD surface classification on the held-out data</h3>";
         s += &html::table(
             &format!("table2-{}", job.job),
             &["model", "incorrect", "under-refined", "over-refined", "accuracy %", "most under-refined (any seed)"],
-            &t2,
+            &table2_rows(&doc),
         );
-        let per1: Vec<Vec<String>> = doc
-            .table1
-            .iter()
-            .flat_map(|r| {
-                r.per_seed.iter().map(|p| {
-                    vec![
-                        esc(&r.name),
-                        p.seed.to_string(),
-                        p.test_meshes.len().to_string(),
-                        pct(p.face_accuracy),
-                        p.coverage.map_or_else(|| "-".into(), |c| format!("{c:.3}")),
-                        ctx.link(&p.evaluation),
-                    ]
-                })
-            })
-            .collect();
-        let per2: Vec<Vec<String>> = doc
-            .table2
-            .iter()
-            .flat_map(|r| {
-                r.per_seed.iter().map(|p| {
-                    vec![
-                        esc(&r.name),
-                        p.seed.to_string(),
-                        p.incorrect.to_string(),
-                        p.under_refined.to_string(),
-                        p.over_refined.to_string(),
-                        p.accuracy.map(pct).unwrap_or_else(|| "-".into()),
-                    ]
-                })
-            })
-            .collect();
+        let (per1, per2) = (table1_seed_rows(ctx, &doc), table2_seed_rows(&doc));
         s += "<h3>Per seed</h3>";
         s += &html::table(
             &format!("table1-seeds-{}", job.job),
@@ -342,6 +280,84 @@ pub fn paper_tables(ctx: &mut Ctx, jobs: &[&JobFiles]) -> String {
         );
     }
     s
+}
+
+/// Table 1's cells: per model, the held-out accuracy over seeds, the seeds, the APS
+/// coverage against its target and the best validation accuracy.
+fn table1_rows(doc: &TablesDoc) -> Vec<Vec<String>> {
+    let seeds = |v: &[u64]| v.iter().map(u64::to_string).collect::<Vec<_>>().join(", ");
+    doc.table1
+        .iter()
+        .map(|r| {
+            vec![
+                esc(&r.name),
+                pct_pm(&hangar_stages::tables::MeanStd { mean: r.mean, std: r.std }),
+                esc(&seeds(&r.seeds)),
+                match (r.coverage, r.target_coverage) {
+                    (Some(c), Some(t)) => format!("{:.3} ± {:.3} (target {t:.3})", c.mean, c.std),
+                    _ => "-".into(),
+                },
+                r.validation.as_ref().map_or_else(|| "-".into(), pct_pm),
+            ]
+        })
+        .collect()
+}
+
+/// Table 2's cells: per model and voting, the surface counts over seeds, the accuracy and
+/// the most under-refined surfaces of any seed.
+fn table2_rows(doc: &TablesDoc) -> Vec<Vec<String>> {
+    doc.table2
+        .iter()
+        .map(|r| {
+            vec![
+                esc(&r.name),
+                count_pm(&r.incorrect),
+                count_pm(&r.under_refined),
+                count_pm(&r.over_refined),
+                r.accuracy.as_ref().map_or_else(|| "-".into(), pct_pm),
+                r.max_under_refined.to_string(),
+            ]
+        })
+        .collect()
+}
+
+/// Table 1 per seed: each model's seeds with their test meshes, accuracy, coverage and a
+/// link to the evaluation file.
+fn table1_seed_rows(ctx: &Ctx, doc: &TablesDoc) -> Vec<Vec<String>> {
+    doc.table1
+        .iter()
+        .flat_map(|r| {
+            r.per_seed.iter().map(|p| {
+                vec![
+                    esc(&r.name),
+                    p.seed.to_string(),
+                    p.test_meshes.len().to_string(),
+                    pct(p.face_accuracy),
+                    p.coverage.map_or_else(|| "-".into(), |c| format!("{c:.3}")),
+                    ctx.link(&p.evaluation),
+                ]
+            })
+        })
+        .collect()
+}
+
+/// Table 2 per seed: each row's seeds with their counts and accuracy.
+fn table2_seed_rows(doc: &TablesDoc) -> Vec<Vec<String>> {
+    doc.table2
+        .iter()
+        .flat_map(|r| {
+            r.per_seed.iter().map(|p| {
+                vec![
+                    esc(&r.name),
+                    p.seed.to_string(),
+                    p.incorrect.to_string(),
+                    p.under_refined.to_string(),
+                    p.over_refined.to_string(),
+                    p.accuracy.map(pct).unwrap_or_else(|| "-".into()),
+                ]
+            })
+        })
+        .collect()
 }
 
 pub fn evaluation(ctx: &mut Ctx, jobs: &[&JobFiles]) -> String {

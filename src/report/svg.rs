@@ -21,31 +21,7 @@ const BOTTOM: f64 = 44.0;
 /// A line chart with axes, ticks, a legend and an optional dashed vertical marker (the
 /// best epoch). Non-finite points are skipped.
 pub fn line_chart(title: &str, x_label: &str, series: &[Series], marker_x: Option<f64>) -> String {
-    let pts = series.iter().flat_map(|s| s.points.iter()).filter(|(x, y)| x.is_finite() && y.is_finite());
-    let (mut x0, mut x1, mut y0, mut y1) = (f64::INFINITY, f64::NEG_INFINITY, f64::INFINITY, f64::NEG_INFINITY);
-    for &(x, y) in pts {
-        x0 = x0.min(x);
-        x1 = x1.max(x);
-        y0 = y0.min(y);
-        y1 = y1.max(y);
-    }
-    if !x0.is_finite() {
-        (x0, x1, y0, y1) = (0.0, 1.0, 0.0, 1.0);
-    }
-    if x1 - x0 < 1e-12 {
-        x1 = x0 + 1.0;
-    }
-    // Start the y axis at zero for values that are all positive (losses, accuracies).
-    if y0 > 0.0 {
-        y0 = 0.0;
-    }
-    if y1 - y0 < 1e-12 {
-        y1 = y0 + 1.0;
-    }
-    y1 += (y1 - y0) * 0.05;
-    let integral_x = series.iter().flat_map(|s| s.points.iter()).all(|(x, _)| !x.is_finite() || x.fract() == 0.0);
-    let sx = |x: f64| LEFT + (x - x0) / (x1 - x0) * (W - LEFT - RIGHT);
-    let sy = |y: f64| H - BOTTOM - (y - y0) / (y1 - y0) * (H - TOP - BOTTOM);
+    let frame = Frame::fit(series);
     let mut s = String::new();
     let _ = write!(
         s,
@@ -53,7 +29,75 @@ pub fn line_chart(title: &str, x_label: &str, series: &[Series], marker_x: Optio
         esc(title)
     );
     let _ = write!(s, r#"<text x="{LEFT}" y="18" class="ct">{}</text>"#, esc(title));
-    // Axes and ticks: five on each axis.
+    axes(&mut s, &frame, x_label);
+    if let Some(m) = marker_x.filter(|m| m.is_finite()) {
+        let _ = write!(
+            s,
+            r#"<line x1="{px:.1}" x2="{px:.1}" y1="{TOP}" y2="{b}" class="marker"/>"#,
+            px = frame.sx(m),
+            b = H - BOTTOM
+        );
+    }
+    for (i, ser) in series.iter().enumerate() {
+        line(&mut s, &frame, ser, i);
+    }
+    s.push_str("</svg>");
+    s
+}
+
+/// The data ranges a chart maps onto its plot area, and whether every x is a whole number.
+struct Frame {
+    x0: f64,
+    x1: f64,
+    y0: f64,
+    y1: f64,
+    integral_x: bool,
+}
+
+impl Frame {
+    /// The ranges of the finite points of `series` (the unit square without any), a zero
+    /// width widened to 1, the y axis from zero for all-positive values, 5 % headroom.
+    fn fit(series: &[Series]) -> Frame {
+        let pts = series.iter().flat_map(|s| s.points.iter()).filter(|(x, y)| x.is_finite() && y.is_finite());
+        let (mut x0, mut x1, mut y0, mut y1) = (f64::INFINITY, f64::NEG_INFINITY, f64::INFINITY, f64::NEG_INFINITY);
+        for &(x, y) in pts {
+            x0 = x0.min(x);
+            x1 = x1.max(x);
+            y0 = y0.min(y);
+            y1 = y1.max(y);
+        }
+        if !x0.is_finite() {
+            (x0, x1, y0, y1) = (0.0, 1.0, 0.0, 1.0);
+        }
+        if x1 - x0 < 1e-12 {
+            x1 = x0 + 1.0;
+        }
+        // Start the y axis at zero for values that are all positive (losses, accuracies).
+        if y0 > 0.0 {
+            y0 = 0.0;
+        }
+        if y1 - y0 < 1e-12 {
+            y1 = y0 + 1.0;
+        }
+        y1 += (y1 - y0) * 0.05;
+        let integral_x = series.iter().flat_map(|s| s.points.iter()).all(|(x, _)| !x.is_finite() || x.fract() == 0.0);
+        Frame { x0, x1, y0, y1, integral_x }
+    }
+
+    /// Data x to SVG x.
+    fn sx(&self, x: f64) -> f64 {
+        LEFT + (x - self.x0) / (self.x1 - self.x0) * (W - LEFT - RIGHT)
+    }
+
+    /// Data y to SVG y (up is smaller).
+    fn sy(&self, y: f64) -> f64 {
+        H - BOTTOM - (y - self.y0) / (self.y1 - self.y0) * (H - TOP - BOTTOM)
+    }
+}
+
+/// The axes, five grid lines with their y ticks, up to five x ticks, and the x label.
+fn axes(s: &mut String, f: &Frame, x_label: &str) {
+    let (x0, x1, y0, y1) = (f.x0, f.x1, f.y0, f.y1);
     let _ = write!(s, r#"<path d="M{LEFT} {TOP} V{b} H{r}" class="axis"/>"#, b = H - BOTTOM, r = W - RIGHT);
     for i in 0..=4 {
         let y = y0 + (y1 - y0) * i as f64 / 4.0;
@@ -62,12 +106,12 @@ pub fn line_chart(title: &str, x_label: &str, series: &[Series], marker_x: Optio
             r#"<line x1="{LEFT}" x2="{r}" y1="{py:.1}" y2="{py:.1}" class="grid"/><text x="{tx}" y="{ty:.1}" class="tick" text-anchor="end">{}</text>"#,
             tick(y),
             r = W - RIGHT,
-            py = sy(y),
+            py = f.sy(y),
             tx = LEFT - 6.0,
-            ty = sy(y) + 4.0
+            ty = f.sy(y) + 4.0
         );
         // Whole-number x values (epochs) get whole-number ticks.
-        let x = if integral_x { x0 + ((x1 - x0) / 4.0).ceil() * i as f64 } else { x0 + (x1 - x0) * i as f64 / 4.0 };
+        let x = if f.integral_x { x0 + ((x1 - x0) / 4.0).ceil() * i as f64 } else { x0 + (x1 - x0) * i as f64 / 4.0 };
         if x > x1 + 1e-9 {
             continue;
         }
@@ -75,7 +119,7 @@ pub fn line_chart(title: &str, x_label: &str, series: &[Series], marker_x: Optio
             s,
             r#"<text x="{px:.1}" y="{ty}" class="tick" text-anchor="middle">{}</text>"#,
             tick(x),
-            px = sx(x),
+            px = f.sx(x),
             ty = H - BOTTOM + 16.0
         );
     }
@@ -86,41 +130,34 @@ pub fn line_chart(title: &str, x_label: &str, series: &[Series], marker_x: Optio
         cx = (LEFT + W - RIGHT) / 2.0,
         ty = H - 8.0
     );
-    if let Some(m) = marker_x.filter(|m| m.is_finite()) {
-        let _ = write!(
-            s,
-            r#"<line x1="{px:.1}" x2="{px:.1}" y1="{TOP}" y2="{b}" class="marker"/>"#,
-            px = sx(m),
-            b = H - BOTTOM
-        );
+}
+
+/// Series `i` of a chart: its path over the finite points, a dot when there is only one,
+/// and its legend entry (row `i`).
+fn line(s: &mut String, f: &Frame, ser: &Series, i: usize) {
+    let d: Vec<String> = ser
+        .points
+        .iter()
+        .filter(|(x, y)| x.is_finite() && y.is_finite())
+        .enumerate()
+        .map(|(k, &(x, y))| format!("{}{:.1} {:.1}", if k == 0 { 'M' } else { 'L' }, f.sx(x), f.sy(y)))
+        .collect();
+    let _ = write!(s, r#"<path d="{}" fill="none" stroke="{}" stroke-width="2"/>"#, d.join(" "), ser.colour);
+    // A lone point (one epoch) is no line: a dot shows it.
+    if let [(x, y)] = ser.points.iter().filter(|(x, y)| x.is_finite() && y.is_finite()).collect::<Vec<_>>()[..] {
+        let _ = write!(s, r#"<circle cx="{:.1}" cy="{:.1}" r="3" fill="{}"/>"#, f.sx(*x), f.sy(*y), ser.colour);
     }
-    for (i, ser) in series.iter().enumerate() {
-        let d: Vec<String> = ser
-            .points
-            .iter()
-            .filter(|(x, y)| x.is_finite() && y.is_finite())
-            .enumerate()
-            .map(|(k, &(x, y))| format!("{}{:.1} {:.1}", if k == 0 { 'M' } else { 'L' }, sx(x), sy(y)))
-            .collect();
-        let _ = write!(s, r#"<path d="{}" fill="none" stroke="{}" stroke-width="2"/>"#, d.join(" "), ser.colour);
-        // A lone point (one epoch) is no line: a dot shows it.
-        if let [(x, y)] = ser.points.iter().filter(|(x, y)| x.is_finite() && y.is_finite()).collect::<Vec<_>>()[..] {
-            let _ = write!(s, r#"<circle cx="{:.1}" cy="{:.1}" r="3" fill="{}"/>"#, sx(*x), sy(*y), ser.colour);
-        }
-        let ly = TOP + 4.0 + 16.0 * i as f64;
-        let lx = W - RIGHT - 150.0;
-        let _ = write!(
-            s,
-            r#"<rect x="{lx}" y="{ry}" width="14" height="4" fill="{c}"/><text x="{tx}" y="{ty}" class="tick">{}</text>"#,
-            esc(&ser.name),
-            c = ser.colour,
-            ry = ly,
-            tx = lx + 20.0,
-            ty = ly + 5.0
-        );
-    }
-    s.push_str("</svg>");
-    s
+    let ly = TOP + 4.0 + 16.0 * i as f64;
+    let lx = W - RIGHT - 150.0;
+    let _ = write!(
+        s,
+        r#"<rect x="{lx}" y="{ry}" width="14" height="4" fill="{c}"/><text x="{tx}" y="{ty}" class="tick">{}</text>"#,
+        esc(&ser.name),
+        c = ser.colour,
+        ry = ly,
+        tx = lx + 20.0,
+        ty = ly + 5.0
+    );
 }
 
 fn tick(v: f64) -> String {

@@ -371,8 +371,17 @@ fn force_matrix_dry_run_and_builtin() {
     let ws = Ws::new();
     ws.write(
         "p.yaml",
-        "stages:\n  grid:\n    matrix: { x: [1, 2], y: [a, b] }\n    run: echo ${matrix.x}${matrix.y} > ${out}\n    outs: [\"g/${matrix.x}-${matrix.y}\"]\n  \
-         cat:\n    deps: [grid]\n    uses: concat\n    with: { header: \"grid of ${stage}\" }\n    outs: [all.txt]\n",
+        r#"stages:
+  grid:
+    matrix: { x: [1, 2], y: [a, b] }
+    run: echo ${matrix.x}${matrix.y} > ${out}
+    outs: ["g/${matrix.x}-${matrix.y}"]
+  cat:
+    deps: [grid]
+    uses: concat
+    with: { header: "grid of ${stage}" }
+    outs: [all.txt]
+"#,
     );
     let dry = ws.hangar(&["run", "p.yaml", "--dry-run", "--json"]);
     assert_eq!(dry.code, 0);

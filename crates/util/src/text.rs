@@ -279,7 +279,7 @@ mod tests {
         assert!(check_yaml_depth(&block, MAX_YAML_DEPTH).is_err());
         assert!(check_yaml_depth("a: [[1, 2], {b: [3]}]\n", MAX_YAML_DEPTH).is_ok());
         assert!(check_yaml_depth("a: [\n", MAX_YAML_DEPTH).is_ok(), "syntax errors are the parser's");
-        // A syntax error before deep flow collections (found by tests/fuzz.rs: serde_yaml
+        // A syntax error before deep flow collections (found by the fuzzers, crates/*/tests/fuzz.rs: serde_yaml
         // took 10 s): the lexical bound still applies; comments and strings do not count.
         let bad = format!("a: 1\n b: 2\n{}", "{a: ".repeat(40_000));
         let e = check_yaml_depth(&bad, MAX_YAML_DEPTH).unwrap_err();

@@ -1,14 +1,13 @@
-//! Property-based fuzzing of every reader of user text (issue 15): the pipeline loader, the
-//! `.vsp3` reader, the YAML aircraft reader, the rules expression parser (and rule sets),
-//! and the conformal CSV reader get random and mutated inputs seeded from the real files
+//! The harness of the property-based fuzzers of every reader of user text (issue 15), shared
+//! by the crates that own the readers (`crates/{geometry,cad,stages}/tests/fuzz.rs` include
+//! this file with `#[path]`): random and mutated inputs seeded from the real files
 //! (examples/, pipelines/, ../shared/data/autosurf-base). Each case must return (Ok or Err)
 //! without a panic, within a time bound, on a thread with the default 2 MiB stack: deep
-//! nesting has to be an error, not a stack overflow. A model a reader accepts is also built
-//! and written: the OBJ writer may refuse it, but never writes a non-finite coordinate.
+//! nesting has to be an error, not a stack overflow.
 //!
 //! proptest drives it with a fixed seed (deterministic runs, shrinking of a failing input).
-//! `HANGAR_FUZZ_CASES` sets the cases per target (default 2000: about 20 s in all in a
-//! debug build on 2 cores); `HANGAR_FUZZ_SEED` another seed for longer local runs.
+//! `HANGAR_FUZZ_CASES` sets the cases per target (default 2000: about 20 s for all targets
+//! in a debug build on 2 cores); `HANGAR_FUZZ_SEED` another seed for longer local runs.
 
 use proptest::prelude::*;
 use proptest::sample::Index;
@@ -18,15 +17,15 @@ use std::sync::mpsc;
 use std::time::{Duration, Instant};
 
 /// Slowest acceptable case (debug build): a hang or a quadratic blow-up fails the test.
-const CASE_LIMIT: Duration = Duration::from_secs(10);
+pub const CASE_LIMIT: Duration = Duration::from_secs(10);
 /// Cases slower than this are reported (and saved under `HANGAR_FUZZ_SAVE`, a folder).
 const SLOW: Duration = Duration::from_secs(1);
 
-fn cases() -> u32 {
+pub fn cases() -> u32 {
     std::env::var("HANGAR_FUZZ_CASES").ok().and_then(|s| s.parse().ok()).unwrap_or(2000)
 }
 
-fn runner() -> TestRunner {
+pub fn runner() -> TestRunner {
     let seed = std::env::var("HANGAR_FUZZ_SEED").ok().and_then(|s| s.parse().ok()).unwrap_or(0x4841_4e47_4152);
     TestRunner::new(Config {
         cases: cases(),
@@ -38,11 +37,13 @@ fn runner() -> TestRunner {
     })
 }
 
-fn root() -> PathBuf {
-    PathBuf::from(env!("CARGO_MANIFEST_DIR"))
+/// The workspace root: every including crate sits two levels below it.
+pub fn repo() -> PathBuf {
+    PathBuf::from(env!("CARGO_MANIFEST_DIR")).join("../..")
 }
 
-fn read_all(dir: &Path, ext: &str) -> Vec<String> {
+/// The text of every `*.ext` file in `dir`, by name (none when `dir` is absent).
+pub fn read_all(dir: &Path, ext: &str) -> Vec<String> {
     let mut files: Vec<PathBuf> = std::fs::read_dir(dir)
         .map(|rd| rd.flatten().map(|e| e.path()).filter(|p| p.extension().is_some_and(|x| x == ext)).collect())
         .unwrap_or_default();
@@ -245,7 +246,9 @@ fn bounded(what: &str, text: &str, f: fn(&str)) -> Result<(), TestCaseError> {
     }
 }
 
-fn fuzz(what: &str, seeds: Vec<String>, f: fn(&str)) {
+/// `f` on each seed, then on [`cases`] inputs drawn from them by the fixed-seed runner;
+/// panics with the first failure (shrunk).
+pub fn fuzz(what: &str, seeds: Vec<String>, f: fn(&str)) {
     assert!(!seeds.is_empty(), "{what}: no seed inputs");
     // The seeds themselves first.
     for s in &seeds {
@@ -257,169 +260,4 @@ fn fuzz(what: &str, seeds: Vec<String>, f: fn(&str)) {
     if let Err(e) = r {
         panic!("{what}: {e}");
     }
-}
-
-/// A model a reader accepted: built coarsely and written; a non-finite vertex must be a
-/// writer error, never bytes.
-fn build_and_write(m: &hangar::geom::model::Model) {
-    let b = hangar::geom::build::build(m, &hangar::geom::build::Tess::density(0.2));
-    let mesh = b.mesh();
-    let mut out = Vec::new();
-    match mesh.write_obj(&mut out) {
-        Ok(()) => {
-            let text = String::from_utf8(out).unwrap();
-            for line in text.lines().filter(|l| l.starts_with("v ")) {
-                let finite = line[2..].split(' ').all(|x| x.parse::<f64>().is_ok_and(f64::is_finite));
-                assert!(finite, "a non-finite coordinate was written: {line}");
-            }
-        }
-        Err(e) => assert!(mesh.first_non_finite().is_some(), "only non-finite meshes are refused: {e}"),
-    }
-}
-
-#[test]
-fn fuzz_pipeline_loader() {
-    let mut seeds = read_all(&root().join("pipelines"), "yaml");
-    seeds.push("stages:\n  a:\n    run: echo ${params.x} > ${out}\n    outs: [o.txt]\nparams: { x: 1 }\n".into());
-    fuzz("pipeline", seeds, |s| {
-        let registry = hangar::stages::registry();
-        let _ = hangar::pipeline::parse(s, Path::new("fuzz.yaml"), "fuzz.yaml".into(), &registry);
-    });
-}
-
-#[test]
-fn fuzz_vsp3_reader() {
-    let base = root().join("../shared/data/autosurf-base");
-    let mut seeds: Vec<String> =
-        ["fl52.vsp3", "A-10.vsp3"].iter().filter_map(|n| std::fs::read_to_string(base.join(n)).ok()).collect();
-    // Without the reference data: a small model of the subset.
-    seeds.push(
-        "<Vsp_Geometry><Vehicle><Geom><ParmContainer><ID>G</ID><Name>b</Name><XForm><X_Rel_Location Value=\"1\"/>\
-         <Y_Rel_Location Value=\"0\"/><Z_Rel_Location Value=\"0\"/></XForm><Design><Length Value=\"10\"/></Design>\
-         </ParmContainer><GeomBase><TypeName>Pod</TypeName></GeomBase></Geom></Vehicle></Vsp_Geometry>"
-            .into(),
-    );
-    fuzz("vsp3", seeds, |s| {
-        if let Ok(v) = hangar::geom::vsp3::parse(s, "fuzz") {
-            build_and_write(&v.model);
-        }
-    });
-}
-
-#[test]
-fn fuzz_yaml_aircraft_reader() {
-    fuzz("yaml aircraft", read_all(&root().join("examples/aircraft"), "yaml"), |s| {
-        if let Ok(m) = hangar::geom::yaml::parse(s, "fuzz.yaml") {
-            build_and_write(&m);
-        }
-    });
-}
-
-#[test]
-fn fuzz_rules_expressions_and_rule_sets() {
-    let sets = read_all(&root().join("examples/rules"), "yaml");
-    // The expressions of the bundled rule sets, and the files themselves.
-    let mut exprs: Vec<String> = sets
-        .iter()
-        .flat_map(|s| s.lines())
-        .filter_map(|l| l.split_once(": ").map(|(_, v)| v.trim().trim_matches('"').to_string()))
-        .filter(|v| v.chars().any(|c| "+-*/^(".contains(c)))
-        .collect();
-    exprs.push("max(1e-6, min(2, sqrt(2) ^ -2 ^ 0.5)) / (1 - -1)".into());
-    fuzz("expression", exprs, |s| {
-        if let Ok(e) = hangar::rules::expr::parse(s) {
-            let vars: indexmap::IndexMap<String, f64> = e.variables().into_iter().map(|(n, _)| (n, 1.5)).collect();
-            if let Ok(v) = e.eval(&vars) {
-                assert!(v.is_finite(), "evaluation gave {v}");
-            }
-        }
-    });
-    fuzz("rule set", sets, |s| {
-        if let Ok(set) = hangar::rules::db::parse_rule_set(s, "fuzz.yaml") {
-            let _ = set.check();
-        }
-    });
-}
-
-#[test]
-fn fuzz_conformal_csv_reader() {
-    let seeds = vec![
-        "p0,p1,p2\n0.2,0.3,0.5\n0.1,0.1,0.8\n\n1,0,0\n".to_string(),
-        "2.500000000000000000e-01 7.500000000000000000e-01\n5.0e-01 5.0e-01\n".to_string(),
-        "label\n0\n2\n1.000000000000000000e+00\n".to_string(),
-        "\u{feff}0,1\r\n1,0\r\n".to_string(),
-    ];
-    fuzz("conformal csv", seeds, |s| {
-        let p = Path::new("fuzz.csv");
-        let probs = hangar::conformal::csv::parse_probs(s, p);
-        let labels = hangar::conformal::csv::parse_labels(s, p);
-        if let (Ok(probs), Ok(labels)) = (probs, labels) {
-            let n = probs.len().min(labels.len());
-            let _ = hangar::conformal::calibrate(&probs[..n], &labels[..n], &Default::default());
-        }
-    });
-}
-
-/// Outs built from the pieces that reach workspace state (`.`, `..`, `.git`, `cache`, the
-/// pipeline file, an input folder, references): the loader either refuses one or accepts an
-/// out that, with any names for its references, touches none of them (issue 33's
-/// ownership class).
-#[test]
-fn fuzz_outs_never_cover_inputs_or_workspace_state() {
-    let piece = prop::sample::select(vec![
-        ".",
-        "..",
-        "./",
-        "/",
-        ".git",
-        "git",
-        "cache",
-        "caches",
-        "p.yaml",
-        "hangar.lock",
-        ".hangar.yaml",
-        "in",
-        "in2",
-        "a.txt",
-        "${item.name}",
-        "${item.stem}",
-        "${params.d}",
-        "*",
-        "build",
-        "x",
-        "",
-    ]);
-    let out = prop::collection::vec(piece, 1..5).prop_map(|v| v.concat());
-    let mut runner = runner();
-    let registry = hangar::stages::registry();
-    runner
-        .run(&out, |out| {
-            let src = format!(
-                "params: {{ d: build }}\ninputs:\n  i: {{ glob: \"in/*.txt\" }}\nstages:\n  s:\n    foreach: i\n    run: echo > ${{out}}\n    outs: [{}]\n",
-                serde_json::to_string(&out).unwrap()
-            );
-            let Ok(p) = hangar::pipeline::parse(&src, Path::new("p.yaml"), "p.yaml".into(), &registry) else {
-                return Ok(());
-            };
-            // Accepted: its literal pieces stay clear of them all (a reference that names
-            // `.git` at run time is refused when its job's outputs are placed).
-            let text: String = p.stages[0].outs[0]
-                .parts
-                .iter()
-                .map(|part| match part {
-                    hangar::pipeline::template::Part::Lit(s) => s.clone(),
-                    hangar::pipeline::template::Part::Var(_) => "a".to_string(),
-                })
-                .collect();
-            let norm: Vec<&str> = text.split('/').filter(|c| !c.is_empty() && *c != ".").collect();
-            let first = norm.first().copied().unwrap_or("");
-            prop_assert!(!norm.is_empty(), "{out:?} accepted: it is the workspace");
-            prop_assert!(!norm.contains(&".."), "{out:?} accepted: {text}");
-            prop_assert!(!matches!(first, ".git" | "cache"), "{out:?} accepted: {text}");
-            let single = norm.len() == 1;
-            prop_assert!(!(single && matches!(first, "p.yaml" | "hangar.lock" | ".hangar.yaml")), "{out:?}: {text}");
-            prop_assert!(!(first == "in" && (single || norm[1].ends_with(".txt"))), "{out:?} covers the inputs: {text}");
-            Ok(())
-        })
-        .unwrap();
 }

@@ -1,18 +1,18 @@
 //! The face segmenter on a small labelled data set made from the bundled aircraft: every
 //! variable trains, a few epochs of the `small` preset beat the majority class on a held-out
-//! base aircraft, runs are reproducible, and the `train` / `predict` kinds write their files.
+//! base aircraft, runs are reproducible, and training reports its steps. (The `train` and
+//! `predict` kinds over the same data set: crates/stages/tests/seg_kinds.rs.)
 
 use candle_core::{DType, Device};
-use hangar::exec::builtin::{Builtin, BuiltinCtx};
-use hangar::geom::build::Tess;
-use hangar::seg::data::{self, Graph};
-use hangar::seg::features::Features;
-use hangar::seg::layers::{positions, FacesT, GraphT, Mode};
-use hangar::seg::model::{Model, ModelConfig, ModelKind};
-use hangar::seg::params::Params;
-use hangar::seg::rng::Rng;
-use hangar::seg::train::{step_loss, train, train_with, LossSpec, Prepared, TrainConfig, TrainEvent};
-use hangar::variants::{self, spec};
+use hangar_geometry::geom::build::Tess;
+use hangar_geometry::variants::{self, spec};
+use hangar_seg::data::{self, Graph};
+use hangar_seg::features::Features;
+use hangar_seg::layers::{positions, FacesT, GraphT, Mode};
+use hangar_seg::model::{Model, ModelConfig, ModelKind};
+use hangar_seg::params::Params;
+use hangar_seg::rng::Rng;
+use hangar_seg::train::{step_loss, train, train_with, LossSpec, Prepared, TrainConfig, TrainEvent};
 use std::path::Path;
 use std::sync::OnceLock;
 
@@ -23,7 +23,7 @@ const AIRCRAFT: [&str; 4] = ["airliner", "fighter", "turboprop", "canard"];
 fn workspace() -> &'static (tempfile::TempDir, Vec<String>) {
     static WS: OnceLock<(tempfile::TempDir, Vec<String>)> = OnceLock::new();
     WS.get_or_init(|| {
-        let root = Path::new(env!("CARGO_MANIFEST_DIR"));
+        let root = Path::new(env!("CARGO_MANIFEST_DIR")).join("../..");
         let ws = tempfile::tempdir().unwrap();
         let entries = spec::read(&root.join("examples/specs/aircraft.yaml")).unwrap();
         let mut rel = Vec::new();
@@ -71,7 +71,7 @@ fn every_trainable_variable_receives_a_gradient() {
         let targets = candle_core::Tensor::new(targets, &Device::Cpu).unwrap();
         let mut loss = candle_nn::loss::cross_entropy(&logits, &targets).unwrap();
         for a in &mats {
-            loss = (loss + hangar::seg::layers::tnet_regulariser(a).unwrap()).unwrap();
+            loss = (loss + hangar_seg::layers::tnet_regulariser(a).unwrap()).unwrap();
         }
         let grads = loss.backward().unwrap();
         assert!(p.vars.len() > 10);
@@ -83,7 +83,7 @@ fn every_trainable_variable_receives_a_gradient() {
     }
 }
 
-fn small_run(epochs: usize, seed: u64) -> hangar::seg::train::Metrics {
+fn small_run(epochs: usize, seed: u64) -> hangar_seg::train::Metrics {
     let (_, all) = workspace();
     let split = data::split(all, &["turboprop".into()], 0.5, seed).unwrap();
     let (tr, va) = (graphs(&split.train), graphs(&split.val));
@@ -102,7 +102,7 @@ fn small_preset_learns_beyond_the_majority_class_and_reproducibly() {
     eprintln!("best {:.4} at epoch {}, majority {:.4}", m.best_val_acc, m.best_epoch, m.majority_val_acc);
     assert!(m.best_val_acc > m.majority_val_acc + 0.2, "{m:?}");
     // Same seed, same metrics (timings aside); another seed, other metrics.
-    let strip = |m: &hangar::seg::train::Metrics| {
+    let strip = |m: &hangar_seg::train::Metrics| {
         m.epochs.iter().map(|e| (e.train_loss, e.train_acc, e.val_loss, e.val_acc)).collect::<Vec<_>>()
     };
     let a = strip(&small_run(2, 0));
@@ -162,91 +162,11 @@ fn training_reports_each_step_and_epoch() {
     assert_eq!(events, want);
 }
 
-fn run_kind(kind: &dyn Builtin, with: serde_json::Value, deps: &[String], out: &str) -> String {
-    let ws = workspace().0.path();
-    let mut log = Vec::new();
-    let mut ctx = BuiltinCtx {
-        job: kind.name(),
-        workspace: ws,
-        with: &with,
-        deps,
-        outs: vec![(out.to_string(), ws.join(out))],
-        log: &mut log,
-        env: &[],
-        timeout: None,
-        cancel: Default::default(),
-    };
-    kind.run(&mut ctx).unwrap_or_else(|e| panic!("{}: {e}", kind.name()));
-    String::from_utf8_lossy(&log).into_owned()
-}
-
-#[test]
-fn train_and_predict_kinds_write_their_files() {
-    let reg = hangar::stages::registry();
-    let (ws, all) = workspace();
-    let ws = ws.path();
-    let log = run_kind(
-        reg.get("train").unwrap().as_ref(),
-        serde_json::json!({"holdout": ["canard"], "preset": "small", "epochs": 2, "lr": 3e-3, "seed": 4,
-                           "model": "gcn", "calibration_fraction": 0.34, "cache": "build/cache"}),
-        all,
-        "build/model/",
-    );
-    assert!(log.contains("best validation accuracy"), "{log}");
-    let dir = ws.join("build/model");
-    for f in ["model.safetensors", "config.json", "metrics.json", "split.json"] {
-        assert!(dir.join(f).is_file(), "{f} missing");
-    }
-    let split: data::Split = serde_json::from_slice(&std::fs::read(dir.join("split.json")).unwrap()).unwrap();
-    assert_eq!((split.train.len(), split.val.len(), split.test.len()), (9, 1, 2));
-    assert!(split.val.iter().chain(&split.test).all(|p| p.contains("canard-v")));
-    let metrics: serde_json::Value = serde_json::from_slice(&std::fs::read(dir.join("metrics.json")).unwrap()).unwrap();
-    assert_eq!(metrics["epochs"].as_array().unwrap().len(), 2);
-    assert_eq!(std::fs::read_dir(ws.join("build/cache")).unwrap().count(), 10);
-
-    run_kind(
-        reg.get("predict").unwrap().as_ref(),
-        serde_json::json!({"checkpoint": "build/model", "split": "test"}),
-        &[],
-        "build/predict/",
-    );
-    let out = ws.join("build/predict");
-    for mesh in &split.test {
-        let stem = Path::new(mesh).file_stem().unwrap().to_string_lossy().into_owned();
-        let g = data::load_graph(&ws.join(mesh), None).unwrap();
-        let probs = std::fs::read_to_string(out.join(format!("{stem}.probs.csv"))).unwrap();
-        let rows: Vec<Vec<f64>> =
-            probs.lines().map(|l| l.split(',').map(|c| c.parse::<f64>().unwrap()).collect()).collect();
-        assert_eq!(rows.len(), g.faces.len());
-        for r in &rows {
-            assert_eq!(r.len(), 4);
-            assert!((r.iter().sum::<f64>() - 1.0).abs() < 1e-4 && r.iter().all(|p| *p >= 0.0));
-        }
-        let labels = std::fs::read_to_string(out.join(format!("{stem}.labels.csv"))).unwrap();
-        let labels: Vec<i64> = labels.lines().map(|l| l.parse().unwrap()).collect();
-        assert_eq!(labels, g.labels);
-        let pred = hangar::mesh::read_obj(&out.join(format!("{stem}.pred.obj"))).unwrap();
-        assert_eq!(pred.triangles.len(), g.faces.len());
-        assert!(pred.groups.iter().all(|n| hangar::seg::class_of_group(n) >= 0));
-    }
-    let summary: serde_json::Value = serde_json::from_slice(&std::fs::read(out.join("summary.json")).unwrap()).unwrap();
-    assert_eq!(summary["meshes"].as_array().unwrap().len(), 2);
-
-    // The loaded checkpoint predicts what the trained model did: the same probabilities.
-    let p = hangar::seg::predict::Predictor::load(&dir, &Device::Cpu).unwrap();
-    let g = data::load_graph(&ws.join(&split.test[0]), None).unwrap();
-    let again = p.probs(&g).unwrap();
-    let stem = g.stem();
-    let first = std::fs::read_to_string(out.join(format!("{stem}.probs.csv"))).unwrap();
-    let a: f64 = first.lines().next().unwrap().split(',').next().unwrap().parse().unwrap();
-    assert!((a - again[0][0] as f64).abs() < 1e-5);
-}
-
-/// Rough timing of `bench_train` (debug build): `cargo test --test seg bench -- --ignored --nocapture`.
+/// Rough timing of `bench_train` (debug build): `cargo test -p hangar-seg --test training bench -- --ignored --nocapture`.
 #[test]
 #[ignore]
 fn bench_small_preset() {
-    let r = hangar::seg::bench::bench_train(
+    let r = hangar_seg::bench::bench_train(
         "small",
         ModelKind::Gat,
         2,
@@ -259,27 +179,4 @@ fn bench_small_preset() {
     )
     .unwrap();
     eprintln!("{}", serde_json::to_string(&r).unwrap());
-}
-
-/// `device: cuda` in a CPU build stops the job before any work, saying how to get a cuda build.
-#[cfg(not(feature = "cuda"))]
-#[test]
-fn cuda_device_in_a_cpu_build_is_a_clear_error() {
-    let ws = tempfile::tempdir().unwrap();
-    let with = serde_json::json!({"holdout": ["canard"], "device": "cuda"});
-    let mut log = Vec::new();
-    let mut ctx = BuiltinCtx {
-        job: "train",
-        workspace: ws.path(),
-        with: &with,
-        deps: &[],
-        outs: vec![("build/model/".into(), ws.path().join("build/model"))],
-        log: &mut log,
-        env: &[],
-        timeout: None,
-        cancel: Default::default(),
-    };
-    let e = hangar::stages::registry().get("train").unwrap().run(&mut ctx).unwrap_err().to_string();
-    assert!(e.contains("`with.device`") && e.contains("scripts/cuda.sh build"), "{e}");
-    assert!(!ws.path().join("build").exists());
 }
