@@ -3,7 +3,7 @@
 //! depends on the binary's crate.
 
 use std::collections::BTreeSet;
-use std::path::Path;
+use std::path::{Path, PathBuf};
 
 /// The `hangar-*` names under `[dependencies]` (not dev- or build-dependencies).
 fn hangar_deps(manifest: &Path) -> BTreeSet<String> {
@@ -175,18 +175,7 @@ fn has_word(text: &str, word: &str, path: bool) -> bool {
 #[test]
 fn every_public_engine_module_is_used_outside_the_engine() {
     let root = Path::new(env!("CARGO_MANIFEST_DIR"));
-    let mut outside = vec![];
-    for dir in ["src", "tests", "benches"] {
-        if root.join(dir).exists() {
-            rust_files(&root.join(dir), &mut outside);
-        }
-    }
-    for c in std::fs::read_dir(root.join("crates")).unwrap().flatten() {
-        if c.file_name() != "engine" {
-            rust_files(&c.path(), &mut outside);
-        }
-    }
-    let text: String = outside.iter().map(|f| std::fs::read_to_string(f).unwrap() + "\n").collect();
+    let text = outside_the_engine(root);
     let uses: Vec<&str> = text.lines().filter(|l| l.contains("hangar_engine::") || l.contains("hangar::")).collect();
     let mut engine = vec![];
     rust_files(&root.join("crates/engine/src"), &mut engine);
@@ -202,4 +191,94 @@ fn every_public_engine_module_is_used_outside_the_engine() {
     }
     assert!(engine.len() > 50, "the engine's sources were found");
     assert!(unused.is_empty(), "public engine modules no other crate uses (make them pub(crate)): {unused:?}");
+}
+
+/// And item by item: a `pub` function, constant or static at the top of a public engine
+/// module is named outside the engine; a `pub` type, trait or alias is named outside it or
+/// shown by a public signature of the engine (a field's, a variant's, a function's or an
+/// associated type: other crates reach it through that, and the compiler's
+/// `private_interfaces` keeps those public). Anything else is `pub(crate)`.
+#[test]
+fn every_public_engine_item_is_used_outside_the_engine_or_shown_by_a_public_one() {
+    let root = Path::new(env!("CARGO_MANIFEST_DIR"));
+    let text = outside_the_engine(root);
+    let files = public_engine_modules(&root.join("crates/engine/src"));
+    let sources: Vec<(PathBuf, String)> = files.iter().map(|f| (f.clone(), engine_source(f))).collect();
+    let signatures: String = sources
+        .iter()
+        .flat_map(|(_, s)| s.lines().filter(|l| is_signature(l)).map(|l| format!("{l}\n")))
+        .collect();
+    let mut unused = vec![];
+    for (f, src) in &sources {
+        for line in src.lines() {
+            let Some((kind, name)) = public_item(line) else { continue };
+            let shown = matches!(kind, "struct" | "enum" | "trait" | "type")
+                && signatures.lines().any(|l| !l.contains(&format!("{kind} {name}")) && has_word(l, name, false));
+            if !has_word(&text, name, false) && !shown {
+                unused.push(format!("{}: {kind} {name}", f.strip_prefix(root).unwrap().display()));
+            }
+        }
+    }
+    assert!(sources.len() > 20, "the engine's public modules were found");
+    assert!(unused.is_empty(), "public engine items no other crate uses (make them pub(crate)): {unused:?}");
+}
+
+/// Whether a line can show a type to other crates: a public item or field, an associated
+/// type or an impl header, an enum variant.
+fn is_signature(line: &str) -> bool {
+    let l = line.trim_start();
+    ["pub ", "type ", "impl"].iter().any(|p| l.starts_with(p)) || l.starts_with(|c: char| c.is_ascii_uppercase())
+}
+
+/// Every Rust source outside the engine (the root's, the other crates'), as one text.
+fn outside_the_engine(root: &Path) -> String {
+    let mut outside = vec![];
+    for dir in ["src", "tests", "benches"] {
+        if root.join(dir).exists() {
+            rust_files(&root.join(dir), &mut outside);
+        }
+    }
+    for c in std::fs::read_dir(root.join("crates")).unwrap().flatten() {
+        if c.file_name() != "engine" {
+            rust_files(&c.path(), &mut outside);
+        }
+    }
+    outside.iter().map(|f| std::fs::read_to_string(f).unwrap() + "\n").collect()
+}
+
+/// A source without its test module (what the crate itself compiles).
+fn engine_source(f: &Path) -> String {
+    let s = std::fs::read_to_string(f).unwrap();
+    match s.find("#[cfg(test)]") {
+        Some(i) => s[..i].to_string(),
+        None => s,
+    }
+}
+
+/// The engine's module files reachable from `lib.rs` through `pub mod` alone.
+fn public_engine_modules(src: &Path) -> Vec<PathBuf> {
+    let mut found = vec![];
+    let mut todo = vec![src.join("lib.rs")];
+    while let Some(f) = todo.pop() {
+        let body = engine_source(&f);
+        let stem = f.file_stem().unwrap().to_str().unwrap();
+        let dir = if stem == "lib" || stem == "mod" { f.parent().unwrap().to_path_buf() } else { f.with_extension("") };
+        for line in body.lines() {
+            let Some(name) = line.strip_prefix("pub mod ").and_then(|r| r.strip_suffix(';')) else { continue };
+            let file = [dir.join(format!("{name}.rs")), dir.join(name).join("mod.rs")].into_iter().find(|p| p.exists());
+            todo.extend(file);
+        }
+        found.push(f);
+    }
+    found
+}
+
+/// `(kind, name)` of a line that opens a top-level `pub` item other than a module.
+fn public_item(line: &str) -> Option<(&str, &str)> {
+    let rest = line.strip_prefix("pub ")?;
+    let rest = rest.strip_prefix("async ").unwrap_or(rest);
+    let (kind, rest) = rest.split_once(' ')?;
+    let kinds = ["fn", "struct", "enum", "const", "type", "trait", "static"];
+    let name = rest.split(|c: char| !(c.is_alphanumeric() || c == '_')).next()?;
+    (kinds.contains(&kind) && !name.is_empty()).then_some((kind, name))
 }

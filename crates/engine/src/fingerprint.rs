@@ -24,7 +24,7 @@ const RACY_NS: i64 = 1_000_000_000;
 /// Where the stat cache's tree comes from, asked at each lookup a memo did not answer:
 /// `f(true)` opens the index if it is not yet, `f(false)` gives the tree only when it is
 /// open (`None`: no stat cache).
-pub type StatTree = std::sync::Arc<dyn Fn(bool) -> Option<sled::Tree> + Send + Sync>;
+pub(crate) type StatTree = std::sync::Arc<dyn Fn(bool) -> Option<sled::Tree> + Send + Sync>;
 
 /// Hashes workspace files through a persistent stat cache (a sled tree keyed by path).
 #[derive(Clone)]
@@ -35,7 +35,7 @@ pub struct Fingerprinter {
 }
 
 /// A stat-cache entry as stored: size, mtime, inode, when it was taken, the hash.
-pub type StatEntry = [u8; 64];
+pub(crate) type StatEntry = [u8; 64];
 
 #[derive(Debug, Clone, Copy, PartialEq, Eq)]
 struct StatKey {
@@ -75,7 +75,7 @@ fn decode(b: &[u8]) -> Option<(StatKey, i64, Hash)> {
 }
 
 /// Hashes the bytes of a file.
-pub fn hash_file_contents(path: &Path) -> io::Result<Hash> {
+pub(crate) fn hash_file_contents(path: &Path) -> io::Result<Hash> {
     let mut f = std::fs::File::open(path)?;
     let mut h = blake3::Hasher::new();
     h.update_reader(&mut f)?;
@@ -162,7 +162,7 @@ impl Fingerprinter {
 }
 
 /// The entry [`Fingerprinter::remember`] stores: for a caller that keeps it itself.
-pub fn remembered(md: &std::fs::Metadata, h: &Hash) -> StatEntry {
+pub(crate) fn remembered(md: &std::fs::Metadata, h: &Hash) -> StatEntry {
     encode(StatKey::of(md), i64::MAX, h)
 }
 

@@ -37,10 +37,10 @@ impl Item {
 }
 
 /// One combination of matrix axis values.
-pub type Combo = Vec<(String, Value)>;
+pub(crate) type Combo = Vec<(String, Value)>;
 
 /// The id of a job: `stage`, or `stage[item,axis=value]`.
-pub fn job_id(stage: &str, item: &Item, combo: &Combo) -> String {
+pub(crate) fn job_id(stage: &str, item: &Item, combo: &Combo) -> String {
     let mut labels: Vec<String> = item.label().into_iter().collect();
     labels.extend(combo.iter().map(|(k, v)| format!("{k}={}", scalar_text(v).unwrap_or_default())));
     if labels.is_empty() {
@@ -51,7 +51,7 @@ pub fn job_id(stage: &str, item: &Item, combo: &Combo) -> String {
 }
 
 /// The cartesian product of a stage's matrix axes (one empty combo without a matrix).
-pub fn combos(stage: &Stage) -> Vec<Combo> {
+pub(crate) fn combos(stage: &Stage) -> Vec<Combo> {
     let mut out: Vec<Combo> = vec![vec![]];
     for (axis, values) in &stage.matrix {
         out = out
@@ -335,7 +335,7 @@ pub fn normalize(p: &str) -> String {
 
 /// Files a shell command names literally (scripts it runs, data it reads): hashed into the
 /// job key so that editing `stages/remesh.py` re-runs its stage.
-pub fn referenced_files(t: &Template, workspace: &Path) -> Vec<String> {
+pub(crate) fn referenced_files(t: &Template, workspace: &Path) -> Vec<String> {
     let mut out = Vec::new();
     for part in &t.parts {
         if let crate::pipeline::template::Part::Lit(s) = part {

@@ -126,13 +126,13 @@ impl JobRecord {
 /// The workspace's own state, by its top-level name: version control, hangar's files, the
 /// default cache. [`protected_out`] refuses an out in it; the pipeline loader also refuses
 /// an out whose references could name one of these.
-pub const WORKSPACE_STATE: &[&str] = &[".git", ".hg", ".svn", ".jj", "cache", "hangar.lock", ".hangar.yaml"];
+pub(crate) const WORKSPACE_STATE: &[&str] = &[".git", ".hg", ".svn", ".jj", "cache", "hangar.lock", ".hangar.yaml"];
 
 /// Why a workspace-relative out may never be written by hangar, if it may not: not a plain
 /// relative path below the workspace, or the workspace's own state (version control,
 /// `hangar.lock`, `.hangar.yaml`, the default cache). The pipeline checks its outs against
 /// this at load; placing checks every record against it again.
-pub fn protected_out(out: &str) -> Option<&'static str> {
+pub(crate) fn protected_out(out: &str) -> Option<&'static str> {
     let mut names = Vec::new();
     for c in Path::new(out.trim_end_matches('/')).components() {
         match c {

@@ -44,7 +44,7 @@ impl std::str::FromStr for LinkMode {
 /// `InvalidData` so callers can tell it from other I/O failures.
 #[derive(Debug, thiserror::Error)]
 #[error("object {hash} is corrupt (its bytes no longer match its hash); it was dropped from the cache")]
-pub struct CorruptObject {
+pub(crate) struct CorruptObject {
     pub hash: String,
 }
 
@@ -228,14 +228,14 @@ fn copy_verified(src: &Path, dest: &Path, h: &Hash) -> io::Result<bool> {
 
 /// Up to this many objects a commit syncs each (file, directory, store root); more, and
 /// one `syncfs` is cheaper than the calls.
-pub const SYNC_EACH_UP_TO: usize = 8;
+pub(crate) const SYNC_EACH_UP_TO: usize = 8;
 
 /// Makes objects `hashes` durable one by one: each file, each shard directory naming it
 /// and the store's root (a shard may be new). A `syncfs` writes back every dirty page of
 /// the file system, other programs' too: an add-one run committing two objects waited on
 /// whatever the machine had written before it (`benches/snakemake.sh` alternates with a
 /// tool that writes).
-pub fn sync_objects(store: &ObjectStore, hashes: &[Hash]) -> io::Result<()> {
+pub(crate) fn sync_objects(store: &ObjectStore, hashes: &[Hash]) -> io::Result<()> {
     let mut dirs = std::collections::BTreeSet::new();
     for h in hashes {
         let path = store.path_of(h);

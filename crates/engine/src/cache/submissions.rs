@@ -129,7 +129,7 @@ impl Ledger {
 }
 
 /// Empties `tmp` except for the directories in `keep` (and the folders above them).
-pub fn sweep_tmp_keeping(tmp: &Path, keep: &HashSet<PathBuf>) {
+pub(crate) fn sweep_tmp_keeping(tmp: &Path, keep: &HashSet<PathBuf>) {
     // Compared as real paths: a record written through `../cache` names the same folder as
     // one written through `/home/u/cache`.
     let keep: HashSet<PathBuf> = keep.iter().filter_map(|p| std::fs::canonicalize(p).ok()).collect();

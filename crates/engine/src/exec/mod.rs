@@ -87,7 +87,7 @@ pub struct Attempt {
     pub executor_id: Option<String>,
 }
 
-pub type BoxFuture<T> = Pin<Box<dyn Future<Output = T> + Send>>;
+pub(crate) type BoxFuture<T> = Pin<Box<dyn Future<Output = T> + Send>>;
 
 /// Runs jobs. The scheduler decides *what* runs; an executor decides *where*, and must
 /// leave outputs under the job's staging directory, which the scheduler then publishes.

@@ -9,7 +9,7 @@ use std::io::IsTerminal;
 use std::sync::{Arc, Mutex, RwLock};
 use std::time::{Duration, Instant};
 
-pub enum Progress {
+pub(crate) enum Progress {
     Bars { multi: MultiProgress, bars: Vec<ProgressBar>, started: Instant },
     Lines,
     Quiet,
@@ -29,14 +29,14 @@ static STEP_SINK: RwLock<Option<StepSink>> = RwLock::new(None);
 /// Built-in job `job` of stage `stage` has done `done` of its `total` `unit`s (`epoch`,
 /// `mesh`). Shown on its stage's bar, or as a line at each tenth on a log; nothing without
 /// a display. Cheap enough to call at every step.
-pub fn report_step(stage: &str, job: &str, done: u64, total: u64, unit: &str) {
+pub(crate) fn report_step(stage: &str, job: &str, done: u64, total: u64, unit: &str) {
     if let Some(sink) = STEP_SINK.read().ok().and_then(|s| s.clone()) {
         sink(stage, job, done, total, unit);
     }
 }
 
 /// `12m 5s`, `1h 2m`, `40s`: a duration as a person reads an ETA.
-pub fn short_duration(d: Duration) -> String {
+pub(crate) fn short_duration(d: Duration) -> String {
     let s = d.as_secs();
     match s {
         0..=59 => format!("{s}s"),

@@ -201,7 +201,7 @@ pub fn parse(source: &str, file: &Path, id: String, kinds: &dyn KindCatalog) -> 
 }
 
 /// [`parse`] with `params` overridden.
-pub fn parse_with(
+pub(crate) fn parse_with(
     source: &str,
     file: &Path,
     id: String,
@@ -423,7 +423,7 @@ pub enum PathError {
 
 /// A path a job only reads (inputs, deps): anywhere, e.g. a shared data folder beside the
 /// workspace; only outs must stay inside it.
-pub fn check_read_path(p: &str) -> Result<(), PathError> {
+pub(crate) fn check_read_path(p: &str) -> Result<(), PathError> {
     if p.trim().is_empty() {
         Err(PathError::Empty)
     } else {
@@ -432,7 +432,7 @@ pub fn check_read_path(p: &str) -> Result<(), PathError> {
 }
 
 /// A workspace-relative path: not absolute, no `..`, not empty.
-pub fn check_rel_path(p: &str) -> Result<(), PathError> {
+pub(crate) fn check_rel_path(p: &str) -> Result<(), PathError> {
     if p.trim().is_empty() {
         return Err(PathError::Empty);
     }

@@ -428,7 +428,7 @@ pub struct ShellRefError {
 }
 
 /// Quotes `s` for POSIX sh: left bare when it is made only of safe characters.
-pub fn shell_quote(s: &str) -> String {
+pub(crate) fn shell_quote(s: &str) -> String {
     let safe = !s.is_empty() && s.chars().all(|c| c.is_ascii_alphanumeric() || "_@%+=:,./-".contains(c));
     if safe {
         s.to_string()
@@ -449,7 +449,7 @@ pub fn render_value(v: &Value) -> Result<Rendered, ScalarError> {
 }
 
 /// The text of a scalar value; maps and nested lists are refused.
-pub fn scalar_text(v: &Value) -> Result<String, ScalarError> {
+pub(crate) fn scalar_text(v: &Value) -> Result<String, ScalarError> {
     match v {
         Value::String(s) => Ok(s.clone()),
         Value::Number(n) => Ok(n.to_string()),

@@ -89,12 +89,12 @@ impl hangar_util::hint::Hint for ConfigFileError {
 }
 
 /// The workspace's config file.
-pub fn workspace_file(ws: &Path) -> PathBuf {
+pub(crate) fn workspace_file(ws: &Path) -> PathBuf {
     ws.join(".hangar.yaml")
 }
 
 /// The user's config file: `$XDG_CONFIG_HOME/hangar/config.yaml`, else under `~/.config`.
-pub fn user_file() -> Option<PathBuf> {
+pub(crate) fn user_file() -> Option<PathBuf> {
     let base = std::env::var_os("XDG_CONFIG_HOME")
         .filter(|v| !v.is_empty())
         .map(PathBuf::from)

@@ -34,7 +34,7 @@ use std::sync::atomic::{AtomicU32, AtomicU64, Ordering};
 use std::sync::{Arc, Mutex};
 
 /// Failures in a row after which a run stops asking the remote.
-pub const BREAKER: u32 = 3;
+pub(crate) const BREAKER: u32 = 3;
 
 #[derive(Debug, thiserror::Error)]
 pub enum RemoteError {

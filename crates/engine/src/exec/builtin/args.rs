@@ -135,7 +135,7 @@ pub fn opt_list<'de, D: Deserializer<'de>, T: Scalar>(d: D) -> Result<Option<Vec
 /// The field names of the struct `T` deserializes as (its argument names), in declaration
 /// order; empty when `T` is not a struct. Asks `T`'s `Deserialize` with a deserializer that
 /// records what `deserialize_struct` is given and stops.
-pub fn field_names<T: DeserializeOwned>() -> &'static [&'static str] {
+pub(crate) fn field_names<T: DeserializeOwned>() -> &'static [&'static str] {
     let mut names: &'static [&'static str] = &[];
     let _ = T::deserialize(Introspect(&mut names));
     names

@@ -37,11 +37,11 @@ impl Source {
 }
 
 /// Columns asked of `sacct`, in this order.
-pub const SACCT_FORMAT: &str = "JobID,State,ExitCode,ElapsedRaw,CPUTimeRAW,MaxRSS";
+pub(crate) const SACCT_FORMAT: &str = "JobID,State,ExitCode,ElapsedRaw,CPUTimeRAW,MaxRSS";
 
 /// `sacct -n -P -o SACCT_FORMAT` output -> task id -> figures. The allocation line gives
 /// state, exit code and times; its steps (`id.batch`, `id.0`) the memory peak.
-pub fn parse_sacct(text: &str) -> HashMap<String, Accounted> {
+pub(crate) fn parse_sacct(text: &str) -> HashMap<String, Accounted> {
     let mut m: HashMap<String, Accounted> = HashMap::new();
     for line in text.lines() {
         let f: Vec<&str> = line.split('|').map(str::trim).collect();
@@ -68,7 +68,7 @@ pub fn parse_sacct(text: &str) -> HashMap<String, Accounted> {
 }
 
 /// `123456K`, `12M`, `1.5G` (sacct's units are powers of 1024) -> bytes.
-pub fn parse_rss(s: &str) -> Option<u64> {
+pub(crate) fn parse_rss(s: &str) -> Option<u64> {
     let s = s.trim();
     if s.is_empty() {
         return None;
@@ -85,7 +85,7 @@ pub fn parse_rss(s: &str) -> Option<u64> {
 }
 
 /// `[D-]HH:MM:SS` or `MM:SS` -> seconds.
-pub fn parse_duration(s: &str) -> Option<f64> {
+pub(crate) fn parse_duration(s: &str) -> Option<f64> {
     let (days, rest) = match s.split_once('-') {
         Some((d, r)) => (d.parse::<f64>().ok()?, r),
         None => (0.0, s),
@@ -101,7 +101,7 @@ pub fn parse_duration(s: &str) -> Option<f64> {
 }
 
 /// `scontrol -o show job` output (one job per line, `Key=Value` words) -> task id -> figures.
-pub fn parse_scontrol(text: &str) -> HashMap<String, Accounted> {
+pub(crate) fn parse_scontrol(text: &str) -> HashMap<String, Accounted> {
     let mut m = HashMap::new();
     for line in text.lines() {
         let kv: HashMap<&str, &str> = line.split_whitespace().filter_map(|w| w.split_once('=')).collect();
@@ -132,7 +132,7 @@ pub fn base_id(task: &str) -> &str {
 }
 
 /// The distinct array (or job) ids of task ids `ids`, sorted.
-pub fn distinct_bases(ids: &[String]) -> Vec<String> {
+pub(crate) fn distinct_bases(ids: &[String]) -> Vec<String> {
     let mut v: Vec<String> = ids.iter().map(|i| base_id(i).to_string()).collect();
     v.sort();
     v.dedup();

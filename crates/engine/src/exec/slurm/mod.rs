@@ -61,8 +61,8 @@ use std::time::Duration;
 use tokio::sync::oneshot;
 
 /// File names inside a job's staging directory.
-pub const SPEC_FILE: &str = ".hangar-spec.json";
-pub const RESULT_FILE: &str = ".hangar-result.json";
+pub(crate) const SPEC_FILE: &str = ".hangar-spec.json";
+pub(crate) const RESULT_FILE: &str = ".hangar-result.json";
 
 /// The shortest poll interval accepted (the rate bound on `squeue` calls).
 pub const MIN_POLL: Duration = Duration::from_millis(200);
@@ -95,7 +95,7 @@ pub struct SlurmConfig {
 }
 
 /// Slurm's default `MaxArraySize`.
-pub const DEFAULT_MAX_ARRAY_SIZE: u32 = 1001;
+pub(crate) const DEFAULT_MAX_ARRAY_SIZE: u32 = 1001;
 /// The longest a submission waits for more jobs, however many keep arriving.
 const MAX_BATCH_WAIT: Duration = Duration::from_secs(2);
 
@@ -172,7 +172,7 @@ impl JobResult {
 
 /// The outcome of Slurm job `id` that ended in `state`, given its result file (if any)
 /// and whether this executor cancelled it. `VANISHED` stands for an id Slurm forgot.
-pub fn final_outcome(id: &str, state: &str, result: Option<&JobResult>, cancelled_by_us: bool) -> Outcome {
+pub(crate) fn final_outcome(id: &str, state: &str, result: Option<&JobResult>, cancelled_by_us: bool) -> Outcome {
     let failed = |m: String| Outcome::Failed { exit_code: None, message: m };
     match (state, result) {
         ("TIMEOUT" | "DEADLINE", _) => Outcome::TimedOut,
@@ -388,7 +388,7 @@ impl SlurmExecutor {
 }
 
 /// The file Slurm writes a single job's batch output to (next to the job's logs).
-pub fn slurm_log(spec: &JobSpec) -> PathBuf {
+pub(crate) fn slurm_log(spec: &JobSpec) -> PathBuf {
     spec.log_err.with_extension("slurm")
 }
 
