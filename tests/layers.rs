@@ -202,19 +202,20 @@ fn every_public_engine_module_is_used_outside_the_engine() {
 fn every_public_engine_item_is_used_outside_the_engine_or_shown_by_a_public_one() {
     let root = Path::new(env!("CARGO_MANIFEST_DIR"));
     let text = outside_the_engine(root);
+    let uses: Vec<&str> = text.lines().filter(|l| l.contains("hangar_engine::") || l.contains("hangar::")).collect();
+    // Named as a path (`module::name`, `name::…`), or imported by a `use` of the engine.
+    let named = |name: &str| has_word(&text, name, true) || uses.iter().any(|l| has_word(l, name, false));
     let files = public_engine_modules(&root.join("crates/engine/src"));
     let sources: Vec<(PathBuf, String)> = files.iter().map(|f| (f.clone(), engine_source(f))).collect();
-    let signatures: String = sources
-        .iter()
-        .flat_map(|(_, s)| s.lines().filter(|l| is_signature(l)).map(|l| format!("{l}\n")))
-        .collect();
+    let signatures: String =
+        sources.iter().flat_map(|(_, s)| s.lines().filter(|l| is_signature(l)).map(|l| format!("{l}\n"))).collect();
     let mut unused = vec![];
     for (f, src) in &sources {
         for line in src.lines() {
             let Some((kind, name)) = public_item(line) else { continue };
             let shown = matches!(kind, "struct" | "enum" | "trait" | "type")
                 && signatures.lines().any(|l| !l.contains(&format!("{kind} {name}")) && has_word(l, name, false));
-            if !has_word(&text, name, false) && !shown {
+            if !named(name) && !shown {
                 unused.push(format!("{}: {kind} {name}", f.strip_prefix(root).unwrap().display()));
             }
         }
@@ -224,10 +225,15 @@ fn every_public_engine_item_is_used_outside_the_engine_or_shown_by_a_public_one(
 }
 
 /// Whether a line can show a type to other crates: a public item or field, an associated
-/// type or an impl header, an enum variant.
+/// type or an impl header, an enum variant (`Name(..),`, `Name {`), not an expression.
 fn is_signature(line: &str) -> bool {
     let l = line.trim_start();
-    ["pub ", "type ", "impl"].iter().any(|p| l.starts_with(p)) || l.starts_with(|c: char| c.is_ascii_uppercase())
+    let expression = ["Ok(", "Err(", "Some(", "None", "Self"].iter().any(|p| l.starts_with(p))
+        || l.contains("=>")
+        || l.contains(" = ")
+        || l.ends_with(';');
+    let variant = l.starts_with(|c: char| c.is_ascii_uppercase()) && !expression;
+    ["pub ", "type ", "impl"].iter().any(|p| l.starts_with(p)) || variant
 }
 
 /// Every Rust source outside the engine (the root's, the other crates'), as one text.
@@ -246,10 +252,11 @@ fn outside_the_engine(root: &Path) -> String {
     outside.iter().map(|f| std::fs::read_to_string(f).unwrap() + "\n").collect()
 }
 
-/// A source without its test module (what the crate itself compiles).
+/// A source without its inline test module (what the crate itself compiles; a test
+/// module in a file of its own, `#[cfg(test)] mod tests;`, is only a line).
 fn engine_source(f: &Path) -> String {
     let s = std::fs::read_to_string(f).unwrap();
-    match s.find("#[cfg(test)]") {
+    match s.find("#[cfg(test)]\nmod tests {") {
         Some(i) => s[..i].to_string(),
         None => s,
     }

@@ -70,11 +70,13 @@ pub fn remesh(dir: &Path, limit: Option<usize>, json: bool) -> Result<i32, CliEr
     if !repo.join("stages/remesh.py").is_file() {
         return Err(bench_err("run `hangar bench remesh` from the repository root (it needs stages/remesh.py)".into()));
     }
+    let entries = hangar_geometry::variants::spec::read(&dir.join("Data_Breakdown.json"))
+        .map_err(|e| bench_err(e.to_string()))?;
     let mut files = vsp3_files(dir)?;
     files.truncate(limit.unwrap_or(usize::MAX));
     let ws = tempfile::Builder::new().prefix("hangar-bench-remesh-").tempdir().map_err(|e| bench_err(e.to_string()))?;
     let ws = ws.path();
-    remesh_workspace(&repo, dir, &files, ws)?;
+    remesh_workspace(&repo, &entries, &files, ws)?;
     let envs =
         std::env::var_os("HANGAR_ENV_DIR").map(std::path::PathBuf::from).unwrap_or_else(|| repo.join("cache/envs"));
     // Before: the stage until issue 21 (10 iterations, every one with MeshLab's surface
@@ -107,16 +109,20 @@ pub fn remesh(dir: &Path, limit: Option<usize>, json: bool) -> Result<i32, CliEr
 }
 
 /// The remesh bench's workspace `ws`: the stage's script and requirements from `repo`,
-/// and variant 0 of every model in `files` under `in/`.
-fn remesh_workspace(repo: &Path, dir: &Path, files: &[std::path::PathBuf], ws: &Path) -> Result<(), CliError> {
+/// and variant 0 of every model in `files` (their spec `entries`) under `in/`.
+fn remesh_workspace(
+    repo: &Path,
+    entries: &[hangar_geometry::variants::spec::SpecEntry],
+    files: &[std::path::PathBuf],
+    ws: &Path,
+) -> Result<(), CliError> {
     use hangar_geometry::variants::{self, spec};
-    let entries = spec::read(&dir.join("Data_Breakdown.json")).map_err(|e| bench_err(e.to_string()))?;
     std::fs::create_dir_all(ws.join("stages")).map_err(|e| bench_err(e.to_string()))?;
     for f in ["remesh.py", "requirements-remesh.txt"] {
         std::fs::copy(repo.join("stages").join(f), ws.join("stages").join(f)).map_err(|e| bench_err(e.to_string()))?;
     }
     for f in files {
-        let e = spec::for_aircraft(&entries, f).map_err(|e| bench_err(e.to_string()))?;
+        let e = spec::for_aircraft(entries, f).map_err(|e| bench_err(e.to_string()))?;
         variants::run(f, e, 0, 7, &hangar_geometry::geom::build::Tess::default(), &ws.join("in"))
             .map_err(|e| bench_err(e.to_string()))?;
     }

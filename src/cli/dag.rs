@@ -9,7 +9,11 @@ use std::path::Path;
 
 pub fn dag(env: &Env, path: &Path, format: DagFormat) -> Result<i32, CliError> {
     let p = env.load(path)?;
-    let text = plan::planned_graph(env, &p)?.render(&p, format);
+    let (graph, warnings) = plan::planned_graph(env, &p)?;
+    for w in &warnings {
+        hangar_util::errln!("warning: {w}");
+    }
+    let text = graph.render(&p, format);
     if env.json {
         outln!("{}", serde_json::json!({ "format": format.name(), "graph": text }));
     } else {

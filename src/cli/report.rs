@@ -13,7 +13,10 @@ pub fn report(env: &Env, path: &Path, run: Option<&str>, out: &Path) -> Result<i
     let cache = env.open_cache_to_read()?;
     let data = ops::report::run_data(env, &p, &cache, run)?;
     let out = env.here(out);
-    let graph = plan::planned_graph(env, &p)?;
+    let (graph, warnings) = plan::planned_graph(env, &p)?;
+    for w in &warnings {
+        hangar_util::errln!("warning: {w}");
+    }
     let ops::report::RunData { record: run, jobs, notes, staged } = data;
     let workspace = staged.as_ref().map_or(env.workspace.as_path(), |d| d.path());
     let input = report::ReportInput { pipeline: &p, graph: &graph, workspace, run, jobs, notes };
@@ -37,10 +40,9 @@ pub fn report(env: &Env, path: &Path, run: Option<&str>, out: &Path) -> Result<i
 pub fn compare(env: &Env, path: &Path, wanted: &[String], out: &Path) -> Result<i32, CliError> {
     let p = env.load(path)?;
     let cache = env.open_cache_to_read()?;
-    let ops::report::Compared { runs: compared, mut notes, warnings } = ops::report::compared_runs(&p, &cache, wanted)?;
-    for w in &warnings {
-        hangar_util::errln!("warning: {w}");
-    }
+    let mut warn = |w: String| hangar_util::errln!("warning: {w}");
+    let ops::report::Compared { runs: compared, mut notes } =
+        ops::report::compared_runs(&p, &cache, wanted, &mut warn)?;
     let out = env.here(out);
     let pipeline_file = env.locate(path);
     let protected = [env.workspace.as_path(), env.cache_dir.as_path(), pipeline_file.as_path()];

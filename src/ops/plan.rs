@@ -106,8 +106,9 @@ pub fn schedule<'p>(
 }
 
 /// The stage graph with the edges that path deps on produced files add (planned dry:
-/// nothing runs or is restored, no scheduler is made), as `hangar dag` prints it.
-pub fn planned_graph(ws: &Workspace, p: &Pipeline) -> Result<StageGraph, OpsError> {
+/// nothing runs or is restored, no scheduler is made), as `hangar dag` prints it, and the
+/// expansion's warnings.
+pub fn planned_graph(ws: &Workspace, p: &Pipeline) -> Result<(StageGraph, Vec<String>), OpsError> {
     Ok(Scheduler::prepare(p, &ws.workspace, &ws.cache_dir)?.planned_graph())
 }
 
@@ -126,7 +127,8 @@ pub fn upstream_of(ws: &Workspace, p: &Pipeline, only: &[String]) -> Result<Pipe
             });
         }
     }
-    let g = planned_graph(ws, p)?;
+    // The run that follows warns of what its part expands to.
+    let (g, _) = planned_graph(ws, p)?;
     let mut keep = vec![false; p.stages.len()];
     let mut todo: Vec<usize> = only.iter().filter_map(|n| p.stage(n)).map(|s| s.index).collect();
     while let Some(i) = todo.pop() {

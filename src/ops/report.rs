@@ -134,23 +134,27 @@ fn stage_outputs(
 }
 
 /// Runs `wanted` names (all runs when none), each with its files as cache objects by
-/// stage and job; notes for runs whose job keys are gone; warnings for runs of another
-/// pipeline.
+/// stage and job; notes for runs whose job keys are gone.
 pub struct Compared {
     pub runs: Vec<ComparedRun>,
     pub notes: Vec<String>,
-    pub warnings: Vec<String>,
 }
 
-/// The runs of a comparison page ([`Compared`]).
-pub fn compared_runs(p: &Pipeline, cache: &Cache, wanted: &[String]) -> Result<Compared, OpsError> {
+/// The runs of a comparison page ([`Compared`]); `warn` hears of each run of another
+/// pipeline as it is met (so a later failure does not lose it).
+pub fn compared_runs(
+    p: &Pipeline,
+    cache: &Cache,
+    wanted: &[String],
+    warn: &mut dyn FnMut(String),
+) -> Result<Compared, OpsError> {
     let runs = recorded::runs(cache);
     let chosen = recorded::choose(&runs, wanted, 0)?;
     let mut compared = Vec::with_capacity(chosen.len());
-    let (mut notes, mut warnings) = (vec![], vec![]);
+    let mut notes = vec![];
     for r in chosen {
         if r.pipeline != p.id {
-            warnings.push(format!("run {} is of `{}`, not `{}`", r.label(), r.pipeline, p.id));
+            warn(format!("run {} is of `{}`, not `{}`", r.label(), r.pipeline, p.id));
         }
         let mut files: BTreeMap<String, BTreeMap<String, BTreeMap<String, PathBuf>>> = BTreeMap::new();
         match cache.job_set(&r.run_id).map_err(|e| OpsError::IndexRead(Box::new(e)))? {
@@ -166,5 +170,5 @@ pub fn compared_runs(p: &Pipeline, cache: &Cache, wanted: &[String]) -> Result<C
         }
         compared.push(ComparedRun { record: r.clone(), files });
     }
-    Ok(Compared { runs: compared, notes, warnings })
+    Ok(Compared { runs: compared, notes })
 }

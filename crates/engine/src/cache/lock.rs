@@ -157,6 +157,11 @@ mod tests {
         let dir = tempfile::tempdir().unwrap();
         let path = dir.path().join("index");
         drop(super::super::open_sled(&path).unwrap());
+        // sled's own threads may hold the file a moment past the close.
+        let t = Instant::now();
+        while super::flock_held(&path.join("db")) && t.elapsed() < super::GRACE {
+            std::thread::sleep(Duration::from_millis(10));
+        }
         assert!(!super::flock_held(&path.join("db")));
         // Held for a moment (a child between fork and exec): the open waits it out.
         let holder = std::fs::File::open(path.join("db")).unwrap();

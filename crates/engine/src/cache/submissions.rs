@@ -19,7 +19,7 @@ use std::io::Write;
 use std::path::{Path, PathBuf};
 
 /// The ledger's folder inside a cache.
-pub const DIR: &str = "submissions";
+pub(crate) const DIR: &str = "submissions";
 
 /// One submission: a job array, or a single job.
 #[derive(Debug, Clone, PartialEq, Serialize, Deserialize)]

@@ -108,7 +108,7 @@ pub trait Executor: Send + Sync {
 }
 
 /// Resolves when `sig` delivers (a SIGTERM handler), never when there is none.
-pub async fn signalled(sig: &mut Option<tokio::signal::unix::Signal>) {
+pub(crate) async fn signalled(sig: &mut Option<tokio::signal::unix::Signal>) {
     match sig.as_mut() {
         Some(s) => {
             s.recv().await;

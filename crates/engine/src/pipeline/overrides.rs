@@ -99,7 +99,7 @@ fn kind(v: &Value) -> &'static str {
 
 /// Applies `o` to `params`, keeping each value's kind (text is accepted for a string param
 /// whatever it reads as: `--set name=42` sets the string "42").
-pub fn apply(params: &mut Value, o: &Override) -> Result<(), OverrideError> {
+pub(crate) fn apply(params: &mut Value, o: &Override) -> Result<(), OverrideError> {
     let mut known = vec![];
     leaves(params, String::new(), &mut |key, _| known.push(key));
     let unknown = || OverrideError::Unknown {

@@ -132,9 +132,10 @@ pub struct Prepared<'a> {
 
 impl Prepared<'_> {
     /// The stage graph with the edges that path deps on produced files add, as the
-    /// expansion found them (nothing runs, nothing is read from the cache).
-    pub fn planned_graph(self) -> StageGraph {
-        self.plan.graph
+    /// expansion found them (nothing runs, nothing is read from the cache), and what the
+    /// expansion warned of (input sets that match nothing: a run prints them).
+    pub fn planned_graph(self) -> (StageGraph, Vec<String>) {
+        (self.plan.graph, self.plan.warnings)
     }
 }
 

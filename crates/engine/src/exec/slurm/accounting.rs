@@ -127,7 +127,7 @@ pub(crate) fn parse_scontrol(text: &str) -> HashMap<String, Accounted> {
 }
 
 /// The array job (or job) id of a task id: `123_4` -> `123`.
-pub fn base_id(task: &str) -> &str {
+pub(crate) fn base_id(task: &str) -> &str {
     task.split('_').next().unwrap_or(task)
 }
 

@@ -125,7 +125,7 @@ pub enum SlurmState {
 }
 
 /// Maps a state word of `squeue %T` or `sacct State`.
-pub fn classify(state: &str) -> SlurmState {
+pub(crate) fn classify(state: &str) -> SlurmState {
     let word = state.split_whitespace().next().unwrap_or("").trim_end_matches('+').to_ascii_uppercase();
     match word.as_str() {
         "PENDING" | "CONFIGURING" | "REQUEUED" | "REQUEUE_FED" | "REQUEUE_HOLD" | "RESV_DEL_HOLD" | "RESIZING" => {
