@@ -1,16 +1,19 @@
 #!/usr/bin/env bash
-# `hangar pull` of N jobs of 16 KiB into a fresh clone: a pipeline of N `cp` jobs is run
-# once writing the remote, then a copy holding only the pipeline, its data and
-# `hangar.lock` pulls it, ROUNDS times; prints seconds and jobs/s per round. BASELINE=path
-# of another hangar binary alternates it with this one (side by side on the same remote).
+# `hangar pull` of N jobs of SIZE bytes (default 16 KiB) into a fresh clone: a pipeline
+# of N `cp` jobs is run once writing the remote (timed: the copies and the push), then a
+# copy holding only the pipeline, its data and `hangar.lock` pulls it, ROUNDS times;
+# prints seconds, jobs/s and MB/s per round. BASELINE=path of another hangar binary
+# alternates it with this one (side by side on the same remote; the push is this one's).
 #
 #   benches/pull.sh [N] [URL]            # default: 5000 jobs, a temporary file:// remote
+#   SIZE=67108864 benches/pull.sh 10     # ten 64 MiB objects
 #   eval "$(.ci/garage-up.sh)"; AWS_ACCESS_KEY_ID=$HANGAR_TEST_S3_KEY_ID \
 #     AWS_SECRET_ACCESS_KEY=$HANGAR_TEST_S3_SECRET AWS_REGION=$HANGAR_TEST_S3_REGION \
 #     AWS_ENDPOINT_URL=$HANGAR_TEST_S3_ENDPOINT benches/pull.sh 2000 s3://$HANGAR_TEST_S3_BUCKET/pull-$$
 set -euo pipefail
 cd "$(dirname "$0")/.."
 n=${1:-5000}
+size=${SIZE:-16384}
 hangar=${HANGAR:-$PWD/target/release/hangar}
 [ -x "$hangar" ] || cargo build --release --locked --quiet
 work=$(mktemp -d)
@@ -19,15 +22,20 @@ url=${2:-file://$work/remote}
 mkdir -p "$work/src/data"
 cd "$work/src"
 python3 -c "
-import os, random
+import random
 r = random.Random(7)
 for i in range($n):
-    open(f'data/i{i:05d}.bin', 'wb').write(r.randbytes(16384))
+    open(f'data/i{i:05d}.bin', 'wb').write(r.randbytes($size))
 "
 printf 'inputs:\n  items: { glob: "data/*.bin" }\nstages:\n  copy:\n    foreach: items\n    run: cp ${item} ${out}\n    outs: ["out/${item.stem}.bin"]\n' > p.yaml
 touch .hangar.yaml
+# Seconds, jobs/s and MB/s of a step that took from $1 to $2.
+rate() { python3 -c "s = $2 - $1; print(f'{s:7.2f} s  {$n / s:7.0f} jobs/s  {$n * $size / s / 1e6:7.1f} MB/s')"; }
+start=$(date +%s.%N)
 "$hangar" run p.yaml --remote "$url" --remote-mode write > /dev/null 2>&1
-echo "pull of $n jobs x 16 KiB from $url (load $(cut -d' ' -f1 /proc/loadavg))"
+end=$(date +%s.%N)
+echo "pull of $n jobs x $size B from $url (load $(cut -d' ' -f1 /proc/loadavg))"
+echo "  run writing the remote (copies and push)        $(rate "$start" "$end")"
 bins=("$hangar")
 [ -n "${BASELINE:-}" ] && bins=("$BASELINE" "$hangar")
 for round in $(seq 1 "${ROUNDS:-2}"); do
@@ -39,7 +47,7 @@ for round in $(seq 1 "${ROUNDS:-2}"); do
         "$bin" pull p.yaml --remote "$url" > /dev/null
         end=$(date +%s.%N)
         cmp -s out/i00000.bin data/i00000.bin || { echo "pulled bytes differ" >&2; exit 1; }
-        python3 -c "s = $end - $start; print(f'  round $round  {\"$bin\":<40} {s:7.2f} s  {$n / s:7.0f} jobs/s')"
+        printf '  round %s  %-40s %s\n' "$round" "$bin" "$(rate "$start" "$end")"
         cd "$work/src"
     done
 done

@@ -263,6 +263,56 @@ fn a_damaged_remote_object_is_caught_recomputed_and_repaired() {
     }
 }
 
+/// A pipeline of two jobs whose outputs are each 20 MiB and a few bytes: three parts of
+/// 8 MiB, the last one short.
+fn large_pipeline(ws: &Ws) {
+    ws.write("in/a.txt", "a\n");
+    ws.write("in/b.txt", "b\n");
+    ws.write(
+        "p.yaml",
+        "inputs:\n  items: { glob: \"in/*.txt\" }\nstages:\n  big:\n    foreach: items\n    run: yes ${item} | head -c 20971537 > ${out}\n    outs: [\"out/${item.stem}.bin\"]\n",
+    );
+}
+
+/// Objects from 16 MiB move in parts (a multipart upload; ranged reads, several at once,
+/// written in order): what arrives is byte for byte what left, and a damaged large object
+/// on the remote is caught, recomputed and replaced as a small one is.
+#[test]
+fn large_objects_cross_the_remote_in_parts_whole_and_checked() {
+    for b in backends() {
+        let a = Ws::new();
+        large_pipeline(&a);
+        let r = b.run(&a, "p.yaml", "write", &[]);
+        assert_eq!(r.json["remote"]["pushed_jobs"].as_u64(), Some(2), "[{}] {}\n{}", b.name(), r.stdout, r.stderr);
+        let want = a.read("out/a.bin");
+        assert_eq!(want.len(), 20971537);
+        let fresh = Ws::new();
+        large_pipeline(&fresh);
+        let r = b.run(&fresh, "p.yaml", "read", &[]);
+        assert_eq!((count(&r, "ran"), count(&r, "pulled")), (0, 2), "[{}] {}\n{}", b.name(), r.stdout, r.stderr);
+        assert!(fresh.read("out/a.bin") == want && fresh.read("out/b.bin") == a.read("out/b.bin"), "[{}]", b.name());
+        // The last byte of one object flipped on the remote, its size kept.
+        let lock: serde_json::Value = serde_json::from_str(&a.read("hangar.lock")).unwrap();
+        let hash =
+            lock["p.yaml"]["stages"]["big"]["big[in/a.txt]"]["outputs"]["out/a.bin"].as_str().unwrap().to_string();
+        let mut bytes = want.clone().into_bytes();
+        *bytes.last_mut().unwrap() ^= 1;
+        b.put_object(&hash, bytes);
+        let third = Ws::new();
+        large_pipeline(&third);
+        let r = b.run(&third, "p.yaml", "write", &[]);
+        assert_eq!((count(&r, "ran"), count(&r, "pulled")), (1, 1), "[{}] {}\n{}", b.name(), r.stdout, r.stderr);
+        assert!(r.stderr.contains("damaged"), "[{}] no warning: {}", b.name(), r.stderr);
+        assert!(third.read("out/a.bin") == want, "[{}] the damaged bytes were published", b.name());
+        // The writer that recomputed it uploaded the good bytes again, in parts.
+        let fourth = Ws::new();
+        large_pipeline(&fourth);
+        let r = b.run(&fourth, "p.yaml", "read", &[]);
+        assert_eq!((count(&r, "ran"), count(&r, "pulled")), (0, 2), "[{}] {}\n{}", b.name(), r.stdout, r.stderr);
+        assert!(fourth.read("out/a.bin") == want, "[{}]", b.name());
+    }
+}
+
 #[test]
 fn two_concurrent_writers_of_one_key_leave_one_valid_entry() {
     for b in backends() {

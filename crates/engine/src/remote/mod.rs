@@ -21,6 +21,7 @@
 
 pub mod config;
 pub mod gc;
+mod parts;
 pub mod transfer;
 
 pub use config::{RemoteConfig, RemoteMode};

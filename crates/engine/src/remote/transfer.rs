@@ -2,10 +2,11 @@
 //! its objects (each checked against its blake3 and size before it enters the local
 //! store), and pushing it (objects first, the record last and create-only).
 
-use super::{lock, Remote, RemoteError, Shared};
+use super::{lock, parts, Remote, RemoteError, Shared};
 use crate::cache::objects::ObjectStore as LocalObjects;
 use crate::cache::JobRecord;
 use futures::StreamExt;
+use object_store::path::Path as ObjPath;
 use object_store::{ObjectStoreExt, PutMode, PutOptions, PutPayload};
 use serde::{Deserialize, Serialize};
 use std::collections::HashSet;
@@ -107,33 +108,44 @@ async fn get_record(shared: &Shared, key: &str) -> Result<Got, object_store::Err
     }
 }
 
-/// Streams object `hash` into the new file `dest`, hashing on the way.
+/// Streams object `hash` into the new file `dest`, hashing on the way: whole, or, from
+/// [`parts::FROM`] bytes, in ranged parts several at once.
 async fn download(shared: &Shared, hash: &str, size: u64, dest: &Path) -> Result<Fetched, object_store::Error> {
     let path = shared.layout.object(hash);
     if let Some(why) = refuse_local(shared, &path) {
         return Ok(Fetched::Damaged(why));
     }
-    let r = match shared.store.get(&path).await {
-        Ok(r) => r,
-        Err(object_store::Error::NotFound { .. }) => return Ok(Fetched::Damaged(format!("object {hash} is missing"))),
-        Err(e) => return Err(e),
-    };
-    // Bounded by what the record says: a larger object is not read at all.
-    if r.meta.size != size {
-        return Ok(Fetched::Damaged(format!("object {hash} is {} bytes, expected {size}", r.meta.size)));
-    }
-    let mut f = match std::fs::OpenOptions::new().write(true).create_new(true).open(dest) {
-        Ok(f) => f,
-        Err(e) => return Ok(Fetched::Local(e)),
-    };
+    let missing = || Ok(Fetched::Damaged(format!("object {hash} is missing")));
+    let wrong_size = |n: u64| Ok(Fetched::Damaged(format!("object {hash} is {n} bytes, expected {size}")));
     let mut h = blake3::Hasher::new();
-    let mut stream = r.into_stream();
-    while let Some(chunk) = stream.next().await {
-        let chunk = chunk?;
-        h.update(&chunk);
-        if let Err(e) = f.write_all(&chunk) {
-            return Ok(Fetched::Local(e));
+    // Bounded by what the record says: a larger object is not read at all.
+    let written = if size >= parts::FROM {
+        match shared.store.head(&path).await {
+            Ok(meta) if meta.size != size => return wrong_size(meta.size),
+            Ok(_) => {}
+            Err(object_store::Error::NotFound { .. }) => return missing(),
+            Err(e) => return Err(e),
         }
+        let mut f = match new_file(dest) {
+            Ok(f) => f,
+            Err(e) => return Ok(Fetched::Local(e)),
+        };
+        parts::read_into(shared, &path, size, &mut f, &mut h).await?
+    } else {
+        let r = match shared.store.get(&path).await {
+            Ok(r) if r.meta.size != size => return wrong_size(r.meta.size),
+            Ok(r) => r,
+            Err(object_store::Error::NotFound { .. }) => return missing(),
+            Err(e) => return Err(e),
+        };
+        let mut f = match new_file(dest) {
+            Ok(f) => f,
+            Err(e) => return Ok(Fetched::Local(e)),
+        };
+        stream_into(r.into_stream(), &mut f, &mut h).await?
+    };
+    if let Some(e) = written {
+        return Ok(Fetched::Local(e));
     }
     let got = h.finalize().to_hex().to_string();
     if h.count() != size || got != hash {
@@ -144,6 +156,27 @@ async fn download(shared: &Shared, hash: &str, size: u64, dest: &Path) -> Result
         )));
     }
     Ok(Fetched::Ok)
+}
+
+/// The download's file: new, never one that is there.
+fn new_file(dest: &Path) -> std::io::Result<std::fs::File> {
+    std::fs::OpenOptions::new().write(true).create_new(true).open(dest)
+}
+
+/// `stream` written into `f` and `h`; `Ok(Some(e))` when writing `f` failed.
+async fn stream_into(
+    mut stream: futures::stream::BoxStream<'static, object_store::Result<bytes::Bytes>>,
+    f: &mut std::fs::File,
+    h: &mut blake3::Hasher,
+) -> Result<Option<std::io::Error>, object_store::Error> {
+    while let Some(chunk) = stream.next().await {
+        let chunk = chunk?;
+        h.update(&chunk);
+        if let Err(e) = f.write_all(&chunk) {
+            return Ok(Some(e));
+        }
+    }
+    Ok(None)
 }
 
 impl Remote {
@@ -212,6 +245,12 @@ impl Remote {
     /// Downloads every object the looked-up `entry` names that `objects` lacks, through
     /// `tmp`: on `Found`, the local store holds all of them, checked.
     pub fn fetch(&self, objects: &LocalObjects, tmp: &Path, entry: Box<RemoteRecord>) -> Pull {
+        // The breaker opened since the lookup (a batch looks up first, fetches after):
+        // no more requests to a remote that stopped answering.
+        if !self.shared.available() {
+            self.shared.counters.lookups_failed.fetch_add(1, Ordering::Relaxed);
+            return Pull::Failed;
+        }
         let key = entry.key.as_str();
         let mut seen = HashSet::new();
         let wanted: Vec<_> = entry
@@ -367,6 +406,28 @@ fn note_push(shared: &Shared, r: Result<(), RemoteError>) -> Result<(), RemoteEr
     r
 }
 
+/// Uploads the local object `local` to `path` in one request, checked against `hash`
+/// first; its size.
+async fn put_whole(shared: &Shared, path: &ObjPath, local: &Path, hash: &str) -> Result<u64, RemoteError> {
+    let bytes = std::fs::read(local).map_err(|e| RemoteError::Other {
+        url: shared.url.clone(),
+        message: format!("cannot read local object {hash}: {e}"),
+    })?;
+    if blake3::hash(&bytes).to_hex().as_str() != hash {
+        return Err(RemoteError::Other {
+            url: shared.url.clone(),
+            message: format!("local object {hash} is corrupt (run `hangar verify --repair`)"),
+        });
+    }
+    let n = bytes.len() as u64;
+    shared
+        .store
+        .put_opts(path, PutPayload::from(bytes), PutOptions::default())
+        .await
+        .map_err(|e| shared.classify(&e))?;
+    Ok(n)
+}
+
 async fn push_job(shared: &Arc<Shared>, objects: &LocalObjects, entry: RemoteRecord) -> Result<(), RemoteError> {
     let net = |e: object_store::Error| shared.classify(&e);
     let mut seen = HashSet::new();
@@ -379,18 +440,11 @@ async fn push_job(shared: &Arc<Shared>, objects: &LocalObjects, entry: RemoteRec
             Err(e) => return Err(net(e)),
         }
         let local = objects.path_of(&o.hash());
-        let bytes = std::fs::read(&local).map_err(|e| RemoteError::Other {
-            url: shared.url.clone(),
-            message: format!("cannot read local object {}: {e}", o.hash),
-        })?;
-        if blake3::hash(&bytes).to_hex().as_str() != o.hash {
-            return Err(RemoteError::Other {
-                url: shared.url.clone(),
-                message: format!("local object {} is corrupt (run `hangar verify --repair`)", o.hash),
-            });
-        }
-        let n = bytes.len() as u64;
-        shared.store.put_opts(&path, PutPayload::from(bytes), PutOptions::default()).await.map_err(net)?;
+        let n = if o.size >= parts::FROM {
+            parts::put(shared, &path, &local, &o.hash).await?
+        } else {
+            put_whole(shared, &path, &local, &o.hash).await?
+        };
         shared.counters.pushed_objects.fetch_add(1, Ordering::Relaxed);
         shared.counters.pushed_bytes.fetch_add(n, Ordering::Relaxed);
     }
