@@ -16,9 +16,10 @@ use std::collections::BTreeMap;
 use std::sync::atomic::{AtomicUsize, Ordering};
 use std::sync::Mutex;
 
-/// Jobs in flight at once: enough to hide a round trip of a few milliseconds behind
-/// others, few enough for a small server and the remote's two runtime threads.
-pub const WORKERS: usize = 16;
+/// Jobs in flight at once: a request to the CI's Garage takes ~25 ms of waiting on a
+/// 2-core machine (neither side busy), so 16 in flight pulled ~330 jobs/s and 64 ~850
+/// (256: ~950, the cores then busy); file:// is the same at either.
+pub const WORKERS: usize = 64;
 
 /// A job of a `hangar.lock` entry.
 #[derive(Debug, Clone)]

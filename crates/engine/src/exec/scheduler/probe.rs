@@ -18,8 +18,9 @@ use crate::remote::Remote;
 const PARALLEL_FROM: usize = 256;
 /// Threads at most (index reads stop scaling before the cores do).
 const MAX_THREADS: usize = 8;
-/// With a remote, probes wait on the network: this many at once, from this many jobs.
-const REMOTE_THREADS: usize = 16;
+/// With a remote, probes wait on the network: this many at once, from this many jobs
+/// (a run pulling 3,000 jobs from the CI's Garage: 16 at once ~300 jobs/s, 64 ~750).
+const REMOTE_THREADS: usize = 64;
 const REMOTE_PARALLEL_FROM: usize = 4;
 /// Ready jobs probed at once: their probes (cache records included) live until applied.
 pub const BATCH: usize = 4096;
