@@ -6,34 +6,10 @@
 mod common;
 
 use common::Ws;
-use hangar::pipeline::{self, error::PipelineError};
-use std::path::Path;
 
-fn repo() -> &'static Path {
-    Path::new(env!("CARGO_MANIFEST_DIR"))
-}
-
-fn default_yaml() -> String {
-    std::fs::read_to_string(repo().join("pipelines/default.yaml")).unwrap()
-}
-
-/// Replaces the one occurrence of `from` in `text`.
-fn edit(text: &str, from: &str, to: &str) -> String {
-    assert_eq!(text.matches(from).count(), 1, "`{from}` must occur once");
-    text.replacen(from, to, 1)
-}
-
-fn parse(source: &str) -> Result<pipeline::Pipeline, PipelineError> {
-    pipeline::parse(source, Path::new("p.yaml"), "p.yaml".into(), &hangar::stages::registry())
-}
-
-/// 1-based line and column of the first `needle` in `text`.
-fn position(text: &str, needle: &str) -> (usize, usize) {
-    let at = text.find(needle).unwrap_or_else(|| panic!("no `{needle}`"));
-    let line = text[..at].matches('\n').count() + 1;
-    let column = at - text[..at].rfind('\n').map_or(0, |i| i + 1) + 1;
-    (line, column)
-}
+#[path = "../crates/stages/tests/support/pipeline_text.rs"]
+mod pipeline_text;
+use pipeline_text::{default_yaml, edit, parse, position};
 
 #[test]
 fn a_misspelt_argument_fails_at_load_at_its_key_and_nothing_runs() {

@@ -3,35 +3,11 @@
 //! deferred per-job values are left to the job (which checks with the same messages), and
 //! every shipped pipeline loads. (Through the binary: the root's tests/stage_args.rs.)
 
-use hangar_engine::pipeline::{self, error::PipelineError};
-use std::path::{Path, PathBuf};
+use hangar_engine::pipeline;
 
-/// The workspace root (this crate sits two levels below it).
-fn repo() -> PathBuf {
-    Path::new(env!("CARGO_MANIFEST_DIR")).join("../..").canonicalize().unwrap()
-}
-
-fn default_yaml() -> String {
-    std::fs::read_to_string(repo().join("pipelines/default.yaml")).unwrap()
-}
-
-/// Replaces the one occurrence of `from` in `text`.
-fn edit(text: &str, from: &str, to: &str) -> String {
-    assert_eq!(text.matches(from).count(), 1, "`{from}` must occur once");
-    text.replacen(from, to, 1)
-}
-
-fn parse(source: &str) -> Result<pipeline::Pipeline, PipelineError> {
-    pipeline::parse(source, Path::new("p.yaml"), "p.yaml".into(), &hangar_stages::registry())
-}
-
-/// 1-based line and column of the first `needle` in `text`.
-fn position(text: &str, needle: &str) -> (usize, usize) {
-    let at = text.find(needle).unwrap_or_else(|| panic!("no `{needle}`"));
-    let line = text[..at].matches('\n').count() + 1;
-    let column = at - text[..at].rfind('\n').map_or(0, |i| i + 1) + 1;
-    (line, column)
-}
+#[path = "support/pipeline_text.rs"]
+mod pipeline_text;
+use pipeline_text::{default_yaml, edit, parse, position, repo};
 
 #[test]
 fn a_wrong_literal_type_is_an_error_at_the_value_naming_the_field() {
