@@ -17,7 +17,7 @@ params:
   remesh_targets_pct: [1.0, 1.5]
   maxsurfdist_pct: 0.5
   holdout: [fl42, fl52]
-  train: { preset: cpu, epochs: 10, lr: 0.002, lr_decays: 3, features: xyz+normal }
+  train: { preset: cpu, epochs: 20, lr: 0.002, lr_decays: 3, features: xyz+normal }
   alpha: 0.05
   flow: { mach: 0.65, altitude_m: 0, yplus: 1 }
 inputs:
@@ -69,7 +69,9 @@ stages:
       seed: "${matrix.seed}"
       split_seed: "${params.seed}"
     outs: ["build/autosurf-cpu/model-${matrix.model}-s${matrix.seed}/"]
-    resources: { cpus: 2 }
+    # One core each: two trainings side by side take 24 s an epoch each, one alone on
+    # both cores 23 s (docs/autosurf-cpu.md), so two at a time halve the trainings' wall.
+    resources: { cpus: 1 }
   predict_calibration:
     uses: predict
     deps: [train]
@@ -88,6 +90,20 @@ stages:
     matrix: { model: [gat, gat-noaug, gcn], seed: [1, 2, 3] }
     with: { predictions: "build/autosurf-cpu/predict-${matrix.model}-s${matrix.seed}/calibration", alpha: "${params.alpha}" }
     outs: ["build/autosurf-cpu/calibration-${matrix.model}-s${matrix.seed}/"]
+  calibrate_aps_randomized:
+    description: randomised APS (Romano et al. as published), measured beside the pipeline's sets
+    uses: calibrate
+    deps: [predict_calibration]
+    matrix: { model: [gat, gat-noaug, gcn], seed: [1, 2, 3] }
+    with: { predictions: "build/autosurf-cpu/predict-${matrix.model}-s${matrix.seed}/calibration", alpha: "${params.alpha}", randomized: true, seed: "${matrix.seed}" }
+    outs: ["build/autosurf-cpu/calibration-${matrix.model}-s${matrix.seed}-aps_randomized/"]
+  calibrate_raps:
+    description: RAPS with temperature scaling (Angelopoulos et al.), k_reg and lambda chosen on a tuning split
+    uses: calibrate
+    deps: [predict_calibration]
+    matrix: { model: [gat, gat-noaug, gcn], seed: [1, 2, 3] }
+    with: { predictions: "build/autosurf-cpu/predict-${matrix.model}-s${matrix.seed}/calibration", alpha: "${params.alpha}", method: raps }
+    outs: ["build/autosurf-cpu/calibration-${matrix.model}-s${matrix.seed}-raps/"]
   cadmap:
     uses: cadmap
     deps: [predict_test, calibrate, variants, remesh]
@@ -103,12 +119,15 @@ stages:
     outs: ["build/autosurf-cpu/cadmap-${matrix.model}-s${matrix.seed}/"]
   evaluate:
     uses: evaluate
-    deps: [cadmap, predict_test, calibrate]
+    deps: [cadmap, predict_test, calibrate, calibrate_aps_randomized, calibrate_raps]
     matrix: { model: [gat, gat-noaug, gcn], seed: [1, 2, 3] }
     with:
       predictions: "build/autosurf-cpu/predict-${matrix.model}-s${matrix.seed}/test"
       cadmap: "build/autosurf-cpu/cadmap-${matrix.model}-s${matrix.seed}"
       calibration: "build/autosurf-cpu/calibration-${matrix.model}-s${matrix.seed}/calibration.json"
+      compare_calibrations:
+        - "build/autosurf-cpu/calibration-${matrix.model}-s${matrix.seed}-aps_randomized/calibration.json"
+        - "build/autosurf-cpu/calibration-${matrix.model}-s${matrix.seed}-raps/calibration.json"
       model: "${matrix.model}"
       seed: "${matrix.seed}"
     outs: ["build/autosurf-cpu/evaluation-${matrix.model}-s${matrix.seed}/"]

@@ -88,6 +88,20 @@ stages:
     matrix: { model: [gat, gat-noaug, gcn], seed: [1, 2, 3, 4, 5, 6, 7, 8, 9, 10] }
     with: { predictions: "build/autosurf/predict-${matrix.model}-s${matrix.seed}/calibration", alpha: "${params.alpha}" }
     outs: ["build/autosurf/calibration-${matrix.model}-s${matrix.seed}/"]
+  calibrate_aps_randomized:
+    description: randomised APS (Romano et al. as published), measured beside the pipeline's sets
+    uses: calibrate
+    deps: [predict_calibration]
+    matrix: { model: [gat, gat-noaug, gcn], seed: [1, 2, 3, 4, 5, 6, 7, 8, 9, 10] }
+    with: { predictions: "build/autosurf/predict-${matrix.model}-s${matrix.seed}/calibration", alpha: "${params.alpha}", randomized: true, seed: "${matrix.seed}" }
+    outs: ["build/autosurf/calibration-${matrix.model}-s${matrix.seed}-aps_randomized/"]
+  calibrate_raps:
+    description: RAPS with temperature scaling (Angelopoulos et al.), k_reg and lambda chosen on a tuning split
+    uses: calibrate
+    deps: [predict_calibration]
+    matrix: { model: [gat, gat-noaug, gcn], seed: [1, 2, 3, 4, 5, 6, 7, 8, 9, 10] }
+    with: { predictions: "build/autosurf/predict-${matrix.model}-s${matrix.seed}/calibration", alpha: "${params.alpha}", method: raps }
+    outs: ["build/autosurf/calibration-${matrix.model}-s${matrix.seed}-raps/"]
   cadmap:
     uses: cadmap
     deps: [predict_test, calibrate, variants, remesh]
@@ -103,12 +117,15 @@ stages:
     outs: ["build/autosurf/cadmap-${matrix.model}-s${matrix.seed}/"]
   evaluate:
     uses: evaluate
-    deps: [cadmap, predict_test, calibrate]
+    deps: [cadmap, predict_test, calibrate, calibrate_aps_randomized, calibrate_raps]
     matrix: { model: [gat, gat-noaug, gcn], seed: [1, 2, 3, 4, 5, 6, 7, 8, 9, 10] }
     with:
       predictions: "build/autosurf/predict-${matrix.model}-s${matrix.seed}/test"
       cadmap: "build/autosurf/cadmap-${matrix.model}-s${matrix.seed}"
       calibration: "build/autosurf/calibration-${matrix.model}-s${matrix.seed}/calibration.json"
+      compare_calibrations:
+        - "build/autosurf/calibration-${matrix.model}-s${matrix.seed}-aps_randomized/calibration.json"
+        - "build/autosurf/calibration-${matrix.model}-s${matrix.seed}-raps/calibration.json"
       model: "${matrix.model}"
       seed: "${matrix.seed}"
     outs: ["build/autosurf/evaluation-${matrix.model}-s${matrix.seed}/"]

@@ -91,7 +91,10 @@ fn the_cpu_pipelines_tables_are_recomputed_from_its_evaluations() {
     assert_eq!(models, MODELS, "every model, in the paper's order");
     for (row, model) in t1.iter().zip(MODELS) {
         let evals = check_table1_row(&ws, row, model);
-        check_table2_rows(&tables, model, &evals);
+        check_table2_rows(&tables, "table2", model, &evals, |e| &e["surfaces"]);
+        check_table2_rows(&tables, "table2_parts", model, &evals, |e| &e["surfaces"]["parts"]);
+        check_sets(&ws, row, model, &evals);
+        check_votes_and_parts(&ws, model, &evals);
     }
     check_ablation_and_markdown(&ws);
     check_report(&ws);
@@ -176,23 +179,33 @@ fn check_table1_row(ws: &Ws, row: &Value, model: &str) -> Vec<Value> {
     evals
 }
 
-/// Table 2: `model`'s top-1 row, then its conformal row, each seed's counts those of its
-/// file in `evals`.
-fn check_table2_rows(tables: &Value, model: &str, evals: &[Value]) {
-    let rows: Vec<&Value> = tables["table2"].as_array().unwrap().iter().filter(|r| r["model"] == model).collect();
-    assert_eq!(rows.len(), 2, "{model}: top-1 and conformal rows");
-    for (r, key) in rows.iter().zip(["without_conformal", "with_conformal"]) {
-        check_table2_row(r, model, key, evals);
+/// Table 2 (`table`: per surface or per part): `model`'s top-1 row, then its conformal rows
+/// by the paper's and the strict vote, each seed's counts those of its file in `evals`
+/// (under `counts_of`), the best-trained seed's counts beside the means.
+fn check_table2_rows(tables: &Value, table: &str, model: &str, evals: &[Value], counts_of: fn(&Value) -> &Value) {
+    let rows: Vec<&Value> = tables[table].as_array().unwrap().iter().filter(|r| r["model"] == model).collect();
+    let votings: Vec<&str> = rows.iter().map(|r| r["voting"].as_str().unwrap()).collect();
+    assert_eq!(votings, ["top1", "conformal", "conformal_strict"], "{table} {model}");
+    for (r, key) in rows.iter().zip(["without_conformal", "with_conformal", "with_conformal_strict"]) {
+        check_table2_row(r, model, key, evals, counts_of);
+        // The best-trained seed: the highest best validation accuracy of its training.
+        let val = |s: &Value| s["training"]["best_val_acc"].as_f64().unwrap();
+        let t1 = tables["table1"].as_array().unwrap().iter().find(|t| t["model"] == model).unwrap();
+        let seeds = t1["per_seed"].as_array().unwrap();
+        let best = seeds.iter().fold(&seeds[0], |b, s| if val(s) > val(b) { s } else { b });
+        assert_eq!(r["best"]["seed"], best["seed"], "{table} {model} {key}: the best-trained seed");
+        let per = r["per_seed"].as_array().unwrap().iter().find(|p| p["seed"] == best["seed"]).unwrap();
+        assert_eq!(&r["best"], per, "{table} {model} {key}");
     }
 }
 
-/// One Table 2 row against the evaluations' `surfaces.<key>` counts: per seed, then the
-/// means and deviations, the accuracy and the most under-refined surfaces of any seed.
-fn check_table2_row(r: &Value, model: &str, key: &str, evals: &[Value]) {
+/// One Table 2 row against the evaluations' `<counts_of>.<key>` counts: per seed, then the
+/// means and deviations, the accuracy and the most under-refined units of any seed.
+fn check_table2_row(r: &Value, model: &str, key: &str, evals: &[Value], counts_of: fn(&Value) -> &Value) {
     const COUNTS: [&str; 3] = ["incorrect", "under_refined", "over_refined"];
     let (mut per, mut acc) = ([vec![], vec![], vec![]], vec![]);
     for (p, e) in r["per_seed"].as_array().unwrap().iter().zip(evals) {
-        let c = &e["surfaces"][key];
+        let c = &counts_of(e)[key];
         let n = |k: &str| c[k].as_u64().unwrap();
         let want =
             [n("under_refined") + n("over_refined") + n("wrong_same_level"), n("under_refined"), n("over_refined")];
@@ -226,13 +239,111 @@ fn check_ablation_and_markdown(ws: &Ws) {
     for want in [
         "## Table 1: held-out face accuracy",
         "| model | held-out face accuracy % |",
-        "## Table 2: CAD surface classification",
+        "## Table 2: misclassified aircraft parts on the held-out data",
+        "## Table 2 per CAD surface",
         "| model | incorrect | under-refined | over-refined | accuracy % |",
         "| the model without augmentation + conformal |",
-        "| naive GCN + conformal |",
-        "APS coverage",
+        "| naive GCN + conformal (strict vote) |",
+        "## Prediction sets on the test faces",
     ] {
         assert!(md.contains(want), "tables.md has no `{want}`:\n{md}");
+    }
+}
+
+/// Table 1's prediction-set figures: each the mean over seeds of what the seed's sets,
+/// rebuilt here from its calibration and test predictions, give.
+fn check_sets(ws: &Ws, row: &Value, model: &str, evals: &[Value]) {
+    let (mut sizes, mut singletons) = (vec![], vec![]);
+    for s in SEEDS {
+        let cal: hangar::conformal::Calibration =
+            serde_json::from_value(json(ws, &format!("build/autosurf-cpu/calibration-{model}-s{s}/calibration.json")))
+                .unwrap();
+        let dir = ws.p(&format!("build/autosurf-cpu/predict-{model}-s{s}/test"));
+        let (mut probs, mut n) = (vec![], 0usize);
+        let mut files: Vec<PathBuf> = std::fs::read_dir(&dir).unwrap().flatten().map(|e| e.path()).collect();
+        files.sort();
+        for path in files {
+            let name = path.file_name().unwrap().to_string_lossy().into_owned();
+            let Some(stem) = name.strip_suffix(".probs.csv") else { continue };
+            let rows = hangar::conformal::read_probs_csv(&path).unwrap();
+            let labels = std::fs::read_to_string(dir.join(format!("{stem}.labels.csv"))).unwrap();
+            let labels: Vec<i64> =
+                labels.lines().filter(|l| !l.trim().is_empty()).map(|l| l.trim().parse().unwrap()).collect();
+            probs.extend(rows.into_iter().zip(labels).filter(|(_, l)| *l >= 0).map(|(r, _)| r));
+            n += 1;
+        }
+        assert!(n > 0, "{model} seed {s}: no test predictions");
+        // Rows in stem order, as the evaluation reads them (randomised sets draw by row).
+        let sets = hangar::conformal::prediction_sets(&cal, &probs).unwrap();
+        let size = |set: &Vec<bool>| set.iter().filter(|&&b| b).count();
+        sizes.push(sets.iter().map(size).sum::<usize>() as f64 / sets.len() as f64);
+        singletons.push(sets.iter().filter(|s| size(s) == 1).count() as f64 / sets.len() as f64);
+    }
+    let mean = |v: &[f64]| v.iter().sum::<f64>() / v.len() as f64;
+    assert_close(&format!("{model} mean set size"), &row["sets"]["mean_set_size"]["mean"], mean(&sizes));
+    assert_close(&format!("{model} singleton share"), &row["sets"]["singleton_share"]["mean"], mean(&singletons));
+    let low: Vec<f64> =
+        evals.iter().map(|e| e["faces"]["conformal"]["per_mesh_coverage"]["min"].as_f64().unwrap()).collect();
+    assert_close(&format!("{model} lowest mesh coverage"), &row["sets"]["min_mesh_coverage"]["mean"], mean(&low));
+    assert_eq!(row["sets"]["method"], "aps", "{model}: the pipeline's set construction");
+}
+
+/// The paper's vote rule (a single majority class, else the more refined of the two most
+/// voted; equal votes to the lower class index, equal ranks to the more voted), written
+/// again here from its wording.
+fn paper_vote(votes: &[u64], faces: u64, rank: &[u64]) -> Option<usize> {
+    if faces == 0 {
+        return None;
+    }
+    let majorities: Vec<usize> = (0..votes.len()).filter(|&c| 2 * votes[c] > faces).collect();
+    if let [only] = majorities.as_slice() {
+        return Some(*only);
+    }
+    let mut by_votes: Vec<usize> = (0..votes.len()).collect();
+    by_votes.sort_by_key(|&c| (std::cmp::Reverse(votes[c]), c));
+    let (a, b) = (by_votes[0], by_votes[1]);
+    if votes[a] == 0 {
+        // No votes at all: the most refined class, lower index on equal ranks.
+        return (0..rank.len()).rev().max_by_key(|&c| rank[c]);
+    }
+    Some(if votes[b] > 0 && rank[b] > rank[a] { b } else { a })
+}
+
+/// Every test mesh's conformal votes follow the paper's rule (`conformal`) and never pick
+/// a coarser class than it under the strict rule; the evaluation counts every part of the
+/// test meshes' CAD models (counted or left out).
+fn check_votes_and_parts(ws: &Ws, model: &str, evals: &[Value]) {
+    let names = ["fuselage", "stabilizer", "engine", "wing"];
+    for (s, e) in SEEDS.iter().zip(evals) {
+        let mut parts = 0u64;
+        for stem in e["test_meshes"].as_array().unwrap() {
+            let f =
+                json(ws, &format!("build/autosurf-cpu/cadmap-{model}-s{s}/{}.surfaces.json", stem.as_str().unwrap()));
+            let rank: Vec<u64> = f["refinement_rank"].as_array().unwrap().iter().map(|r| r.as_u64().unwrap()).collect();
+            let mut seen = std::collections::BTreeSet::new();
+            for surf in f["surfaces"].as_array().unwrap() {
+                seen.insert((
+                    surf["geom"].as_str().unwrap().to_string(),
+                    surf["true_part"].as_str().unwrap().to_string(),
+                ));
+                let (c, strict) = (&surf["conformal"], &surf["conformal_strict"]);
+                let votes: Vec<u64> = c["votes"].as_array().unwrap().iter().map(|v| v.as_u64().unwrap()).collect();
+                let want = paper_vote(&votes, c["faces"].as_u64().unwrap(), &rank).map(|l| names[l]);
+                assert_eq!(c["label"].as_str(), want, "{model} seed {s} {stem} {}: the paper's rule", surf["id"]);
+                let idx = |v: &Value| v["label"].as_str().and_then(|l| names.iter().position(|n| *n == l));
+                if let (Some(p), Some(q)) = (idx(c), idx(strict)) {
+                    assert!(rank[q] >= rank[p], "{model} seed {s} {stem}: the strict vote is never coarser");
+                }
+            }
+            parts += seen.iter().filter(|(_, p)| names.contains(&p.as_str())).count() as u64;
+        }
+        let p = &e["surfaces"]["parts"];
+        assert_eq!(
+            p["evaluated"].as_u64().unwrap() + p["left_out"].as_u64().unwrap(),
+            parts,
+            "{model} seed {s}: parts"
+        );
+        assert!(p["evaluated"].as_u64().unwrap() > 0);
     }
 }
 

@@ -167,6 +167,61 @@ fn remeshing_keeps_labels_hits_the_targets_and_caches() {
     assert!(st.stdout.contains("input `stages/remesh.py` changed"), "{}", st.stdout);
 }
 
+/// Every file under `dir`, by path relative to it, with its bytes.
+fn files_under(dir: &Path) -> std::collections::BTreeMap<String, Vec<u8>> {
+    hangar::fingerprint::walk_files(dir)
+        .unwrap()
+        .into_iter()
+        .map(|rel| {
+            let bytes = std::fs::read(dir.join(&rel)).unwrap();
+            (rel, bytes)
+        })
+        .collect()
+}
+
+#[test]
+fn remeshing_gives_the_same_bytes_from_any_workspace_environment_or_slot_count() {
+    // A content-hashed cache, local or remote, serves one machine's bytes under another's
+    // key: that is only sound if nothing but the inputs reaches the bytes. Two workspaces
+    // at different paths (one deep, with spaces), two environments created at different
+    // paths, their own caches, one and two cpu slots: the same job keys and the same bytes.
+    let root = Path::new(env!("CARGO_MANIFEST_DIR"));
+    let base = tempfile::tempdir().unwrap();
+    let deep = base.path().join("another lab/with spaces/and depth");
+    std::fs::create_dir_all(&deep).unwrap();
+    let a = Ws::new();
+    let b = Ws { dir: tempfile::Builder::new().prefix("a workspace named otherwise-").tempdir_in(&deep).unwrap() };
+    let other_envs = tempfile::Builder::new().prefix("environments-elsewhere-").tempdir().unwrap();
+    let entries = hangar::variants::spec::read(&root.join("examples/specs/aircraft.yaml")).unwrap();
+    let ac = root.join("examples/aircraft/turboprop.yaml");
+    let e = hangar::variants::spec::for_aircraft(&entries, &ac).unwrap();
+    let made = tempfile::tempdir().unwrap();
+    hangar::variants::run(&ac, e, 0, 1, &hangar::geom::build::Tess::density(0.5), made.path()).unwrap();
+    for (ws, envs, jobs) in [(&a, shared_envs(), "1"), (&b, other_envs.path().to_path_buf(), "2")] {
+        remesh_pipeline(ws, root);
+        ws.write("p.yaml", &ws.read("p.yaml").replace("[0.4, 0.6, 0.8, 1.0]", "[0.8, 1.0]"));
+        ws.write("in/turboprop-v000.obj", &std::fs::read_to_string(made.path().join("turboprop-v000.obj")).unwrap());
+        ws.write("in/sphere.obj", &common::labelled_sphere(24));
+        let r = run_with_envs(ws, &envs, &["run", "p.yaml", "--jobs", jobs, "--json"]);
+        assert_eq!((r.code, &r.json["jobs"]["ran"]), (0, &serde_json::json!(2)), "{}\n{}", r.stdout, r.stderr);
+    }
+    assert_eq!(env_dirs(other_envs.path()).len(), 1, "the second workspace made its own environment");
+    let (out_a, out_b) = (files_under(&a.p("out")), files_under(&b.p("out")));
+    assert_eq!(out_a.keys().collect::<Vec<_>>(), out_b.keys().collect::<Vec<_>>());
+    assert!(out_a.len() >= 8, "{:?}", out_a.keys());
+    for (rel, bytes) in &out_a {
+        assert!(bytes == &out_b[rel], "{rel} differs between the two workspaces");
+    }
+    let keys = |ws: &Ws| {
+        let lock = hangar_engine::lockfile::Lockfile::read(ws.path());
+        let jobs = lock.pipelines.values().flat_map(|p| p.stages.values()).flatten();
+        jobs.map(|(id, j)| format!("{id} {}", j.key.as_deref().unwrap_or("-"))).collect::<Vec<_>>()
+    };
+    let (keys_a, keys_b) = (keys(&a), keys(&b));
+    assert_eq!(keys_a.len(), 2, "{}", a.read("hangar.lock"));
+    assert_eq!(keys_a, keys_b);
+}
+
 #[test]
 fn remesh_failures_are_explained() {
     let root = Path::new(env!("CARGO_MANIFEST_DIR"));

@@ -255,12 +255,14 @@ pub fn paper_tables(ctx: &mut Ctx, jobs: &[&JobFiles]) -> String {
             &["model", "held-out face accuracy %", "seeds", "APS coverage", "best validation accuracy %"],
             &table1_rows(&doc),
         );
-        s += "<h3>Table 2: CAD surface classification on the held-out data</h3>";
-        s += &html::table(
-            &format!("table2-{}", job.job),
-            &["model", "incorrect", "under-refined", "over-refined", "accuracy %", "most under-refined (any seed)"],
-            &table2_rows(&doc),
-        );
+        let head =
+            ["model", "incorrect", "under-refined", "over-refined", "accuracy %", "most under-refined (any seed)"];
+        if !doc.table2_parts.is_empty() {
+            s += "<h3>Table 2: misclassified aircraft parts on the held-out data</h3>";
+            s += &html::table(&format!("table2-parts-{}", job.job), &head, &table2_rows(&doc.table2_parts));
+        }
+        s += "<h3>Table 2 per CAD surface</h3>";
+        s += &html::table(&format!("table2-{}", job.job), &head, &table2_rows(&doc.table2));
         let (per1, per2) = (table1_seed_rows(ctx, &doc), table2_seed_rows(&doc));
         s += "<h3>Per seed</h3>";
         s += &html::table(
@@ -303,11 +305,10 @@ fn table1_rows(doc: &TablesDoc) -> Vec<Vec<String>> {
         .collect()
 }
 
-/// Table 2's cells: per model and voting, the surface counts over seeds, the accuracy and
-/// the most under-refined surfaces of any seed.
-fn table2_rows(doc: &TablesDoc) -> Vec<Vec<String>> {
-    doc.table2
-        .iter()
+/// Table 2's cells: per model and voting, the counts over seeds, the accuracy and the most
+/// under-refined units of any seed.
+fn table2_rows(rows: &[hangar_stages::tables::Table2Row]) -> Vec<Vec<String>> {
+    rows.iter()
         .map(|r| {
             vec![
                 esc(&r.name),

@@ -2,8 +2,8 @@
 //! and (release, `--nocapture`) the assignment benchmark.
 
 use hangar_cad::cad::{
-    assign_brute_force, assign_nearest, bench_assign, refinement, tally, vote, CadError, Decision, NearestSurface,
-    Refinement, SurfacePoints, SurfaceVote,
+    assign_brute_force, assign_nearest, bench_assign, decide, refinement, tally, vote, CadError, Decision,
+    NearestSurface, Refinement, SurfacePoints, SurfaceVote, VoteRule,
 };
 
 /// The reference data's classes: 0 fuselage, 1 stabilizer, 2 engine, 3 wing. Ranks as a rules
@@ -68,10 +68,20 @@ fn set(cs: &[usize]) -> Vec<bool> {
     (0..4).map(|k| cs.contains(&k)).collect()
 }
 
-/// Votes of one surface (surface 0) from its faces' sets.
+/// Votes of one surface (surface 0) from its faces' sets, by the paper's rule; asserts that
+/// the strict rule decides alike unless several classes hold a majority.
 fn one_surface(sets: Vec<Vec<bool>>) -> SurfaceVote {
+    let paper = one_surface_by(VoteRule::Paper, &sets);
+    let majorities = paper.votes.iter().filter(|&&v| 2 * v > paper.faces).count();
+    if majorities < 2 {
+        assert_eq!(one_surface_by(VoteRule::Strict, &sets), paper, "the rules differ only on several majorities");
+    }
+    paper
+}
+
+fn one_surface_by(rule: VoteRule, sets: &[Vec<bool>]) -> SurfaceVote {
     let assign = vec![0; sets.len()];
-    vote(&assign, &sets, 1, &RANK).unwrap().remove(0)
+    vote(&assign, sets, 1, &RANK, rule).unwrap().remove(0)
 }
 
 #[test]
@@ -123,16 +133,36 @@ fn no_majority_picks_the_more_refined_of_the_top_two() {
 }
 
 #[test]
-fn several_majorities_go_to_the_most_refined_of_them() {
+fn several_majorities_go_to_the_top_two_or_strictly_to_the_most_refined_of_them() {
     // Four faces: fuselage in every set, engine in three, wing in three, stabilizer in one.
-    // Fuselage and engine lead; wing holds a majority too and needs the finest mesh.
-    let v =
-        one_surface(vec![set(&[FUS, ENG, WING]), set(&[FUS, ENG, WING]), set(&[FUS, ENG, WING]), set(&[FUS, STAB])]);
-    assert_eq!(v.votes, vec![4, 1, 3, 3]);
-    assert_eq!((v.label, v.decision), (Some(WING), Decision::Conservative));
-    // A class without a majority does not join: the top two decide as before.
-    let v = one_surface(vec![set(&[FUS, ENG]), set(&[FUS, ENG]), set(&[FUS, ENG]), set(&[FUS, WING])]);
-    assert_eq!((v.label, v.decision), (Some(ENG), Decision::Conservative));
+    // Fuselage and engine lead (engine before wing on the lower class index).
+    let sets = vec![set(&[FUS, ENG, WING]), set(&[FUS, ENG, WING]), set(&[FUS, ENG, WING]), set(&[FUS, STAB])];
+    let paper = one_surface_by(VoteRule::Paper, &sets);
+    assert_eq!(paper.votes, vec![4, 1, 3, 3]);
+    // The paper's rule: no single majority, so the more refined of the top two.
+    assert_eq!((paper.label, paper.decision), (Some(ENG), Decision::Conservative));
+    // The strict rule: wing holds a majority too and needs the finest mesh.
+    let strict = one_surface_by(VoteRule::Strict, &sets);
+    assert_eq!((strict.label, strict.decision), (Some(WING), Decision::Conservative));
+    // A class without a majority does not join: both rules take the top two's finer.
+    let sets = vec![set(&[FUS, ENG]), set(&[FUS, ENG]), set(&[FUS, ENG]), set(&[FUS, WING])];
+    for rule in VoteRule::ALL {
+        let v = one_surface_by(rule, &sets);
+        assert_eq!((v.label, v.decision), (Some(ENG), Decision::Conservative), "{rule:?}");
+    }
+}
+
+#[test]
+fn the_decision_over_summed_votes_is_the_vote_of_the_faces_together() {
+    // Two surfaces of one part: deciding their summed votes equals voting all their faces
+    // as one surface (what a part-level Table 2 relies on).
+    let sets = vec![set(&[FUS, WING]), set(&[WING]), set(&[FUS]), set(&[FUS, STAB]), set(&[STAB])];
+    for rule in VoteRule::ALL {
+        let split = vote(&[0, 0, 1, 1, 1], &sets, 2, &RANK, rule).unwrap();
+        let summed: Vec<u32> = (0..4).map(|c| split[0].votes[c] + split[1].votes[c]).collect();
+        let together = one_surface_by(rule, &sets);
+        assert_eq!(decide(&summed, split[0].faces + split[1].faces, &RANK, rule), (together.label, together.decision));
+    }
 }
 
 #[test]
@@ -153,7 +183,7 @@ fn empty_sets_count_as_faces_but_vote_for_nothing() {
 
 #[test]
 fn surfaces_without_faces_get_no_label() {
-    let out = vote(&[0, 2, 2], &[one_hot(FUS), one_hot(WING), one_hot(WING)], 4, &RANK).unwrap();
+    let out = vote(&[0, 2, 2], &[one_hot(FUS), one_hot(WING), one_hot(WING)], 4, &RANK, VoteRule::Paper).unwrap();
     assert_eq!(out.len(), 4);
     assert_eq!(out[0].label, Some(FUS));
     assert_eq!((out[1].label, out[1].decision, out[1].faces), (None, Decision::NoFaces, 0));
@@ -163,11 +193,14 @@ fn surfaces_without_faces_get_no_label() {
 
 #[test]
 fn bad_vote_input_is_an_error() {
-    assert!(matches!(vote(&[0], &[], 1, &RANK), Err(CadError::LengthMismatch { .. })));
-    assert!(matches!(vote(&[3], &[one_hot(0)], 2, &RANK), Err(CadError::AssignmentOutOfRange { face: 0, .. })));
-    let e = vote(&[0, 0], &[one_hot(0), vec![true]], 1, &RANK).unwrap_err();
+    assert!(matches!(vote(&[0], &[], 1, &RANK, VoteRule::Paper), Err(CadError::LengthMismatch { .. })));
+    assert!(matches!(
+        vote(&[3], &[one_hot(0)], 2, &RANK, VoteRule::Paper),
+        Err(CadError::AssignmentOutOfRange { face: 0, .. })
+    ));
+    let e = vote(&[0, 0], &[one_hot(0), vec![true]], 1, &RANK, VoteRule::Paper).unwrap_err();
     assert!(e.to_string().starts_with("face 1:"), "{e}");
-    assert!(matches!(vote(&[0], &[vec![]], 1, &[]), Err(CadError::NoClasses)));
+    assert!(matches!(vote(&[0], &[vec![]], 1, &[], VoteRule::Paper), Err(CadError::NoClasses)));
 }
 
 #[test]

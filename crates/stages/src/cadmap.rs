@@ -6,13 +6,16 @@
 //! FILE?, db: RULES, mach: 0.65, altitude_m: 0 }`; the rules database gives the refinement
 //! order the conservative vote uses. Writes `<stem>.surfaces.json` ([`SurfacesFile`]) per
 //! mesh: `{mesh, variant, refinement_rank, surfaces: [{id, geom, true_part, top1, truth,
-//! conformal | null}]}`, each vote `{label, votes, faces, decision}` with labels as part
-//! names; `evaluate` reads it.
+//! conformal | null, conformal_strict | null}]}`, each vote `{label, votes, faces,
+//! decision}` with labels as part names; `evaluate` reads it. Top-1 and truth votes use
+//! the paper's rule (with one-hot sets both rules agree); the prediction sets are voted by
+//! the paper's rule (`conformal`) and by the strict one (`conformal_strict`), see
+//! [`hangar_cad::cad::VoteRule`].
 
-use super::predictions::{read_dir, top1_sets};
+use super::predictions::{read_dir, top1_sets, MeshPrediction};
 use crate::artefacts::{nullable, read_json, write_json};
 use crate::{err, StageError};
-use hangar_cad::cad::{assign_nearest, vote, Decision, SurfacePoints, SurfaceVote};
+use hangar_cad::cad::{assign_nearest, vote, Decision, SurfacePoints, SurfaceVote, VoteRule};
 use hangar_cad::rules::db::{Query, RuleDb};
 use hangar_cad::rules::flow::FlowCondition;
 use hangar_engine::exec::builtin::{args, BuiltinCtx, TypedBuiltin};
@@ -80,9 +83,13 @@ pub struct SurfaceRow {
     pub top1: Vote,
     /// The vote of the faces' true classes (what a perfect segmenter gives).
     pub truth: Vote,
-    /// The vote of the faces' conformal sets; `null` without a calibration.
+    /// The vote of the faces' conformal sets by the paper's rule; `null` without a
+    /// calibration.
     #[serde(deserialize_with = "nullable")]
     pub conformal: Option<Vote>,
+    /// The same sets by the strict rule; `null` without a calibration.
+    #[serde(deserialize_with = "nullable")]
+    pub conformal_strict: Option<Vote>,
 }
 
 /// A surface's vote, classes by part name.
@@ -189,7 +196,8 @@ impl TypedBuiltin for Cadmap {
     fn version(&self) -> &'static str {
         // 2: a majority decides only when unique. 3: `truth`, the vote of the true labels.
         // 4: several majorities: the most refined of them and the two leading classes.
-        "4"
+        // 5: `conformal` by the paper's rule, `conformal_strict` by 4's.
+        "5"
     }
 
     fn run(&self, args: CadmapArgs, ctx: &mut BuiltinCtx) -> Result<(), StageError> {
@@ -222,53 +230,69 @@ impl TypedBuiltin for Cadmap {
                 )));
             }
             let cad: CadFile = read_json(cad_path)?;
-            let grids: Vec<Vec<[f64; 3]>> = cad.surfaces.iter().map(|s| s.grid.clone()).collect();
-            let sp = SurfacePoints::from_grids(&grids)?;
-            let centroids: Vec<[f64; 3]> = mesh
-                .triangles
-                .iter()
-                .map(|t| {
-                    let [a, b, c] = t.map(|v| mesh.positions[v as usize]);
-                    [(a[0] + b[0] + c[0]) / 3.0, (a[1] + b[1] + c[1]) / 3.0, (a[2] + b[2] + c[2]) / 3.0]
-                })
-                .collect();
-            let assigned = assign_nearest(&centroids, &sp)?;
-            let top1 = vote(&assigned, &top1_sets(&p.probs), grids.len(), &ranks)?;
-            let conf = match &calibration {
-                Some(c) => {
-                    let sets = hangar_cad::conformal::prediction_sets(c, &p.probs)?;
-                    Some(vote(&assigned, &sets, grids.len(), &ranks)?)
-                }
-                None => None,
-            };
-            // The same vote from the faces' true labels: what a perfect segmenter gives. A
-            // surface whose truth is not its own part has no faces of its part nearest it
-            // (a wing's root cap buried in the fuselage): the mesh cannot show its part.
-            let truth_sets: Vec<Vec<bool>> =
-                p.labels.iter().map(|&l| (0..Part::NAMES.len()).map(|c| l == c as i64).collect()).collect();
-            let truth = vote(&assigned, &truth_sets, grids.len(), &ranks)?;
-            let surfaces = cad
-                .surfaces
-                .into_iter()
-                .enumerate()
-                .map(|(i, s)| SurfaceRow {
-                    id: s.id,
-                    geom: s.geom,
-                    true_part: s.part,
-                    top1: Vote::from(&top1[i]),
-                    truth: Vote::from(&truth[i]),
-                    conformal: conf.as_ref().map(|c| Vote::from(&c[i])),
-                })
-                .collect();
-            let doc = SurfacesFile {
-                mesh: p.stem.clone(),
-                variant: variant.to_string(),
-                refinement_rank: ranks.clone(),
-                surfaces,
-            };
+            let doc = map_mesh(p, &mesh, cad, calibration.as_ref(), &ranks)?;
             write_json(&out.join(format!("{}.surfaces.json", p.stem)), &doc)?;
         }
         writeln!(ctx.log, "{}: {} meshes mapped onto their CAD surfaces", ctx.job, preds.len())?;
         Ok(())
     }
+}
+
+/// One predicted mesh's faces assigned to the nearest surface of its CAD model and voted
+/// (top-1, truth, and the calibration's sets by both rules).
+fn map_mesh(
+    p: &MeshPrediction,
+    mesh: &hangar_geometry::mesh::TriMesh,
+    cad: CadFile,
+    calibration: Option<&hangar_cad::conformal::Calibration>,
+    ranks: &[u32],
+) -> Result<SurfacesFile, StageError> {
+    let grids: Vec<Vec<[f64; 3]>> = cad.surfaces.iter().map(|s| s.grid.clone()).collect();
+    let sp = SurfacePoints::from_grids(&grids)?;
+    let centroids: Vec<[f64; 3]> = mesh
+        .triangles
+        .iter()
+        .map(|t| {
+            let [a, b, c] = t.map(|v| mesh.positions[v as usize]);
+            [(a[0] + b[0] + c[0]) / 3.0, (a[1] + b[1] + c[1]) / 3.0, (a[2] + b[2] + c[2]) / 3.0]
+        })
+        .collect();
+    let assigned = assign_nearest(&centroids, &sp)?;
+    let top1 = vote(&assigned, &top1_sets(&p.probs), grids.len(), ranks, VoteRule::Paper)?;
+    let (conf, strict) = match calibration {
+        Some(c) => {
+            let sets = hangar_cad::conformal::prediction_sets(c, &p.probs)?;
+            (
+                Some(vote(&assigned, &sets, grids.len(), ranks, VoteRule::Paper)?),
+                Some(vote(&assigned, &sets, grids.len(), ranks, VoteRule::Strict)?),
+            )
+        }
+        None => (None, None),
+    };
+    // The same vote from the faces' true labels: what a perfect segmenter gives. A
+    // surface whose truth is not its own part has no faces of its part nearest it
+    // (a wing's root cap buried in the fuselage): the mesh cannot show its part.
+    let truth_sets: Vec<Vec<bool>> =
+        p.labels.iter().map(|&l| (0..Part::NAMES.len()).map(|c| l == c as i64).collect()).collect();
+    let truth = vote(&assigned, &truth_sets, grids.len(), ranks, VoteRule::Paper)?;
+    let surfaces = cad
+        .surfaces
+        .into_iter()
+        .enumerate()
+        .map(|(i, s)| SurfaceRow {
+            id: s.id,
+            geom: s.geom,
+            true_part: s.part,
+            top1: Vote::from(&top1[i]),
+            truth: Vote::from(&truth[i]),
+            conformal: conf.as_ref().map(|c| Vote::from(&c[i])),
+            conformal_strict: strict.as_ref().map(|c| Vote::from(&c[i])),
+        })
+        .collect();
+    Ok(SurfacesFile {
+        mesh: p.stem.clone(),
+        variant: variant_of_stem(&p.stem).to_string(),
+        refinement_rank: ranks.to_vec(),
+        surfaces,
+    })
 }

@@ -1,12 +1,18 @@
-//! `uses: calibrate`: APS calibration on the calibration meshes' predictions.
-//! `with: { predictions: DIR, alpha: 0.05, class_conditional: false, randomized: false,
-//! seed: 0, per_mesh: false }` -> `calibration.json` in the job's directory out.
-//! `per_mesh: true` calibrates with meshes as the exchangeable units
-//! ([`hangar_cad::conformal::calibrate_per_mesh`]; not with the other two options).
+//! `uses: calibrate`: conformal calibration on the calibration meshes' predictions.
+//! `with: { predictions: DIR, method: aps, alpha: 0.05, class_conditional: false,
+//! randomized: false, seed: 0, per_mesh: false, k_reg: N?, lambda: X?, temperature: true }`
+//! -> `calibration.json` in the job's directory out.
+//! - `method: aps` (the default): Adaptive Prediction Sets; `per_mesh: true` calibrates
+//!   with meshes as the exchangeable units ([`hangar_cad::conformal::calibrate_per_mesh`];
+//!   not with `randomized` or `class_conditional`).
+//! - `method: raps`: Regularized APS with temperature scaling
+//!   ([`hangar_cad::conformal::raps`]): `k_reg` and `lambda` are chosen on a tuning split
+//!   of the calibration meshes unless given, and `temperature: false` leaves the
+//!   probabilities unscaled; `randomized` as for APS.
 
 use super::predictions::{labelled_rows, read_dir};
 use crate::{err, StageError};
-use hangar_cad::conformal::{calibrate, calibrate_per_mesh, CalibrateOptions};
+use hangar_cad::conformal::{calibrate, calibrate_per_mesh, calibrate_raps, CalibrateOptions, RapsOptions};
 use hangar_engine::exec::builtin::{args, BuiltinCtx, TypedBuiltin};
 
 pub struct Calibrate;
@@ -32,6 +38,26 @@ pub struct CalibrateArgs {
     /// Meshes as the exchangeable units; default false.
     #[serde(default, deserialize_with = "args::opt")]
     pub per_mesh: Option<bool>,
+    /// `aps` (default) or `raps`.
+    #[serde(default)]
+    pub method: Option<SetMethod>,
+    /// RAPS: classes ranked beyond it pay `lambda` each; default chosen on the tuning split.
+    #[serde(default, deserialize_with = "args::opt")]
+    pub k_reg: Option<usize>,
+    /// RAPS: the penalty per class beyond `k_reg`; default chosen on the tuning split.
+    #[serde(default, deserialize_with = "args::opt")]
+    pub lambda: Option<f64>,
+    /// RAPS: fit a temperature on the tuning split; default true.
+    #[serde(default, deserialize_with = "args::opt")]
+    pub temperature: Option<bool>,
+}
+
+/// The set construction of `with.method`.
+#[derive(Debug, Clone, Copy, PartialEq, Eq, serde::Deserialize)]
+#[serde(rename_all = "snake_case")]
+pub enum SetMethod {
+    Aps,
+    Raps,
 }
 
 impl TypedBuiltin for Calibrate {
@@ -43,8 +69,8 @@ impl TypedBuiltin for Calibrate {
     }
 
     fn version(&self) -> &'static str {
-        // 2: `per_mesh`.
-        "2"
+        // 2: `per_mesh`. 3: `method: raps`.
+        "3"
     }
 
     fn run(&self, args: CalibrateArgs, ctx: &mut BuiltinCtx) -> Result<(), StageError> {
@@ -55,7 +81,28 @@ impl TypedBuiltin for Calibrate {
             class_conditional: args.class_conditional.unwrap_or(false),
             seed: Some(args.seed.unwrap_or(0)),
         };
-        let cal = if args.per_mesh.unwrap_or(false) {
+        let raps_only = [
+            ("k_reg", args.k_reg.is_some()),
+            ("lambda", args.lambda.is_some()),
+            ("temperature", args.temperature.is_some()),
+        ];
+        let cal = if args.method == Some(SetMethod::Raps) {
+            if args.per_mesh.unwrap_or(false) || opts.class_conditional {
+                return Err(err("`calibrate`: `method: raps` takes neither `per_mesh` nor `class_conditional`"));
+            }
+            let raps = RapsOptions {
+                alpha: opts.alpha,
+                randomized: opts.randomized,
+                seed: opts.seed,
+                k_reg: args.k_reg,
+                lambda: args.lambda,
+                temperature: args.temperature.unwrap_or(true),
+            };
+            let meshes: Vec<_> = preds.iter().map(|p| labelled_rows(std::slice::from_ref(p))).collect();
+            calibrate_raps(&meshes, &raps)
+        } else if let Some((name, _)) = raps_only.iter().find(|(_, given)| *given) {
+            return Err(err(format!("`calibrate`: `{name}` is an option of `method: raps`")));
+        } else if args.per_mesh.unwrap_or(false) {
             if opts.randomized || opts.class_conditional {
                 return Err(err("`calibrate`: `per_mesh` takes neither `randomized` nor `class_conditional`"));
             }

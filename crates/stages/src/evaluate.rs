@@ -1,11 +1,14 @@
 //! `uses: evaluate`: the paper's tables for one model's test predictions.
-//! `with: { predictions: DIR, cadmap: DIR, calibration: FILE?, model: NAME, seed: N? }`
+//! `with: { predictions: DIR, cadmap: DIR, calibration: FILE?, compare_calibrations:
+//! [FILE...]?, model: NAME, seed: N? }`
 //! ([`EvaluateArgs`]) -> `evaluation.json` ([`Evaluation`], read by `tables`) and
 //! `evaluation.md`: face-level top-1 accuracy (per mesh and over the
-//! test set), the confusion matrix, coverage and mean set size of the prediction sets (over
-//! all test faces, and per test mesh: mean, minimum, meshes below 1 - alpha), and
-//! the surface-level counts (incorrect, under-refined, over-refined, accuracy) with and
-//! without conformal voting, in the layout of the paper's Table 2. A CAD surface is left
+//! test set), the confusion matrix, coverage, mean set size and singleton share of the
+//! prediction sets (over all test faces, and per test mesh: mean, minimum, meshes below
+//! 1 - alpha), and the counts (incorrect, under-refined, over-refined, accuracy) without
+//! conformal voting and with it by the paper's and the strict rule, in the layout of the
+//! paper's Table 2: per CAD surface, and per aircraft part ([`PartResults`], the paper's
+//! unit). A CAD surface is left
 //! out of those counts (and counted in `surfaces.left_out`) when the vote of its faces'
 //! true labels (cadmap's `truth`) is not its own part: no faces of its part are nearest it,
 //! as for a wing's root cap inside the fuselage, so the mesh cannot show what it is.
@@ -15,13 +18,13 @@
 //! `"${matrix.seed}"`; `null` when absent) and `"test_meshes"` (the stems evaluated, in
 //! order). The `tables` kind groups evaluations by model and seed from these.
 
-use super::cadmap::SurfacesFile;
+use super::cadmap::{SurfacesFile, Vote};
 use super::predictions::{labelled_rows, read_dir, top1_sets, MeshPrediction};
 use crate::artefacts::{nullable, read_json, write_json};
 use crate::{err, StageError};
 /// The surface counts of an [`Evaluation`]: the domain's tally, written as it is.
 pub use hangar_cad::cad::RefinementCounts as Counts;
-use hangar_cad::cad::{tally, RefinementCounts};
+use hangar_cad::cad::{decide, tally, RefinementCounts, VoteRule};
 use hangar_cad::conformal::Method;
 use hangar_engine::exec::builtin::{args, BuiltinCtx, TypedBuiltin};
 use hangar_util::part::Part;
@@ -42,6 +45,10 @@ pub struct EvaluateArgs {
     /// A `calibrate` stage's `calibration.json`: coverage and conformal voting.
     #[serde(default)]
     pub calibration: Option<String>,
+    /// More calibrations (other set constructions) whose sets are measured on the same
+    /// test faces, beside `calibration`'s: one file or a list.
+    #[serde(default, deserialize_with = "args::list")]
+    pub compare_calibrations: Vec<String>,
     /// The label of the run in the tables; default `model`.
     #[serde(default)]
     pub model: Option<String>,
@@ -78,6 +85,9 @@ pub struct FaceResults {
     /// `null` without a calibration.
     #[serde(deserialize_with = "nullable")]
     pub conformal: Option<ConformalResults>,
+    /// The sets of `with.compare_calibrations`, in their order.
+    #[serde(default)]
+    pub compared: Vec<ConformalResults>,
 }
 
 /// One test mesh's face accuracy.
@@ -98,6 +108,9 @@ pub struct ConformalResults {
     pub method: Method,
     pub coverage: f64,
     pub mean_set_size: f64,
+    /// The share of test faces whose set holds exactly one class.
+    #[serde(default)]
+    pub singleton_share: f64,
     pub per_mesh_coverage: MeshCoverage,
 }
 
@@ -112,17 +125,45 @@ pub struct MeshCoverage {
     pub below_target: usize,
 }
 
-/// Surface-level results of an [`Evaluation`].
+/// Surface-level results of an [`Evaluation`]: per CAD surface, and per aircraft part
+/// (the paper's unit) in `parts`.
 #[derive(Debug, Clone, PartialEq, Serialize, Deserialize)]
 #[serde(deny_unknown_fields)]
 pub struct SurfaceResults {
     pub without_conformal: Counts,
-    /// `null` without a calibration.
+    /// Conformal voting by the paper's rule; `null` without a calibration.
     #[serde(deserialize_with = "nullable")]
     pub with_conformal: Option<Counts>,
+    /// Conformal voting by the strict rule; `null` without a calibration.
+    #[serde(default, deserialize_with = "nullable")]
+    pub with_conformal_strict: Option<Counts>,
     /// Surfaces counted.
     pub evaluated: usize,
     /// Surfaces whose own part's faces are not nearest them.
+    pub left_out: u64,
+    /// The same counts with each part of each test mesh's CAD model as the unit.
+    #[serde(default, deserialize_with = "nullable")]
+    pub parts: Option<PartResults>,
+}
+
+/// Table 2 in the paper's unit: "misclassified aircraft parts (the CAD surfaces of each
+/// part of the CAD file)". A part is one geometry component of a test mesh's CAD model;
+/// its class is the vote of the faces nearest any of its surfaces (their votes summed,
+/// decided by the same rule), its truth the part the generator labelled it. Surfaces left
+/// out of the surface counts (no faces of their own part nearest them: root caps inside
+/// the fuselage) are left out of their part's vote too; a part with no surface left is
+/// counted in `left_out`.
+#[derive(Debug, Clone, PartialEq, Serialize, Deserialize)]
+#[serde(deny_unknown_fields)]
+pub struct PartResults {
+    pub without_conformal: Counts,
+    #[serde(deserialize_with = "nullable")]
+    pub with_conformal: Option<Counts>,
+    #[serde(deserialize_with = "nullable")]
+    pub with_conformal_strict: Option<Counts>,
+    /// Parts counted.
+    pub evaluated: usize,
+    /// Parts none of whose surfaces could be counted.
     pub left_out: u64,
 }
 
@@ -151,8 +192,9 @@ impl TypedBuiltin for Evaluate {
     fn version(&self) -> &'static str {
         // 2: `seed` and `test_meshes` in evaluation.json. 3: per-mesh coverage. 4: surfaces
         // whose own part's faces are not nearest them are left out. 5: per-mesh coverage
-        // from the evaluated sets (randomised sets used to be redrawn per mesh).
-        "5"
+        // from the evaluated sets (randomised sets used to be redrawn per mesh). 6: the
+        // paper's vote rule and the strict one, the counts per part, the singleton share.
+        "6"
     }
 
     fn run(&self, args: EvaluateArgs, ctx: &mut BuiltinCtx) -> Result<(), StageError> {
@@ -172,6 +214,14 @@ impl TypedBuiltin for Evaluate {
                 Some(conformal_results(&cal, &preds, &probs, &labels)?)
             }
         };
+        let compared = args
+            .compare_calibrations
+            .iter()
+            .map(|c| {
+                let cal: hangar_cad::conformal::Calibration = read_json(&ctx.workspace.join(c))?;
+                conformal_results(&cal, &preds, &probs, &labels)
+            })
+            .collect::<Result<Vec<_>, StageError>>()?;
         let doc = Evaluation {
             model,
             seed,
@@ -182,6 +232,7 @@ impl TypedBuiltin for Evaluate {
                 confusion,
                 classes: Part::NAMES.iter().map(|p| p.to_string()).collect(),
                 conformal,
+                compared,
             },
             surfaces: surface_results(&preds, &cadmap)?,
         };
@@ -245,6 +296,8 @@ fn conformal_results(
         method: cal.method,
         coverage: hangar_cad::conformal::coverage(&sets, labels)?,
         mean_set_size: hangar_cad::conformal::mean_set_size(&sets)?,
+        singleton_share: sets.iter().filter(|s| s.iter().filter(|&&b| b).count() == 1).count() as f64
+            / sets.len().max(1) as f64,
         per_mesh_coverage: MeshCoverage {
             mean: mesh_cov.iter().sum::<f64>() / n,
             min: mesh_cov.iter().copied().fold(f64::INFINITY, f64::min).min(1.0),
@@ -253,33 +306,150 @@ fn conformal_results(
     })
 }
 
-/// The surface-level counts from each mesh's `cadmap` surfaces, top-1 and (when the
-/// cadmap voted with prediction sets) conformal.
-fn surface_results(preds: &[MeshPrediction], cadmap: &Path) -> Result<SurfaceResults, StageError> {
-    let (mut top_labels, mut conf_labels, mut truth) = (Vec::new(), Vec::new(), Vec::new());
-    let mut ranks: Vec<u32> = Vec::new();
-    let mut has_conformal = false;
-    // Surfaces whose nearest faces are not of their own part (a root cap inside the
-    // fuselage): no segmenter can label them from the mesh, so they are left out.
-    let mut left_out = 0u64;
-    for p in preds {
-        let doc: SurfacesFile = read_json(&cadmap.join(format!("{}.surfaces.json", p.stem)))?;
-        ranks = doc.refinement_rank;
-        for s in doc.surfaces {
-            let Some(t) = part_index(&s.true_part) else { continue };
-            if s.truth.label.as_deref().and_then(part_index) != Some(t) {
-                left_out += 1;
-                continue;
-            }
-            truth.push(t);
-            top_labels.push(s.top1.label.as_deref().and_then(part_index));
-            has_conformal |= s.conformal.is_some();
-            conf_labels.push(s.conformal.as_ref().and_then(|c| c.label.as_deref()).and_then(part_index));
+/// The labels of the counted units (surfaces or parts) by each kind of voting, and their
+/// true classes.
+#[derive(Default)]
+struct Labels {
+    truth: Vec<usize>,
+    top1: Vec<Option<usize>>,
+    conformal: Vec<Option<usize>>,
+    strict: Vec<Option<usize>>,
+}
+
+impl Labels {
+    fn counts(&self, ranks: &[u32], has_conformal: bool) -> Result<[Option<Counts>; 3], StageError> {
+        let top = tally(&self.top1, &self.truth, ranks)?;
+        if !has_conformal {
+            return Ok([Some(top), None, None]);
+        }
+        Ok([
+            Some(top),
+            Some(tally(&self.conformal, &self.truth, ranks)?),
+            Some(tally(&self.strict, &self.truth, ranks)?),
+        ])
+    }
+}
+
+/// One part's summed votes (per class) of each kind of voting, over its counted surfaces.
+struct PartVotes {
+    truth: usize,
+    faces: u32,
+    top1: Vec<u32>,
+    conformal: Vec<u32>,
+    strict: Vec<u32>,
+}
+
+impl PartVotes {
+    fn new(truth: usize) -> Self {
+        PartVotes { truth, faces: 0, top1: vec![], conformal: vec![], strict: vec![] }
+    }
+}
+
+fn add_votes(sum: &mut Vec<u32>, vote: Option<&Vote>) {
+    if let Some(v) = vote {
+        sum.resize(sum.len().max(v.votes.len()), 0);
+        for (s, x) in sum.iter_mut().zip(&v.votes) {
+            *s += x;
         }
     }
-    let top = tally(&top_labels, &truth, &ranks)?;
-    let conf = if has_conformal { Some(tally(&conf_labels, &truth, &ranks)?) } else { None };
-    Ok(SurfaceResults { without_conformal: top, with_conformal: conf, evaluated: truth.len(), left_out })
+}
+
+fn label_of(v: Option<&Vote>) -> Option<usize> {
+    v.and_then(|v| v.label.as_deref()).and_then(part_index)
+}
+
+/// The surface-level and part-level counts from each mesh's `cadmap` surfaces, top-1 and
+/// (when the cadmap voted with prediction sets) conformal by both rules.
+fn surface_results(preds: &[MeshPrediction], cadmap: &Path) -> Result<SurfaceResults, StageError> {
+    let mut c = Counter::default();
+    for p in preds {
+        let doc: SurfacesFile = read_json(&cadmap.join(format!("{}.surfaces.json", p.stem)))?;
+        c.add_mesh(doc);
+    }
+    c.finish()
+}
+
+/// What [`surface_results`] gathers, mesh after mesh.
+#[derive(Default)]
+struct Counter {
+    surfaces: Labels,
+    parts: Labels,
+    ranks: Vec<u32>,
+    has_conformal: bool,
+    /// Surfaces whose nearest faces are not of their own part (a root cap inside the
+    /// fuselage): no segmenter can label them from the mesh, so they are left out.
+    left_out: u64,
+    parts_left_out: u64,
+}
+
+impl Counter {
+    fn add_mesh(&mut self, doc: SurfacesFile) {
+        self.ranks = doc.refinement_rank;
+        // Parts by (geometry component, part), in the order they first appear; `None`
+        // while none of their surfaces is counted.
+        let mut by_part: Vec<((String, usize), Option<PartVotes>)> = Vec::new();
+        for s in doc.surfaces {
+            let Some(t) = part_index(&s.true_part) else { continue };
+            let slot = match by_part.iter().position(|(k, _)| k.0 == s.geom && k.1 == t) {
+                Some(i) => i,
+                None => {
+                    by_part.push(((s.geom.clone(), t), None));
+                    by_part.len() - 1
+                }
+            };
+            if s.truth.label.as_deref().and_then(part_index) != Some(t) {
+                self.left_out += 1;
+                continue;
+            }
+            self.surfaces.truth.push(t);
+            self.surfaces.top1.push(label_of(Some(&s.top1)));
+            self.has_conformal |= s.conformal.is_some();
+            self.surfaces.conformal.push(label_of(s.conformal.as_ref()));
+            self.surfaces.strict.push(label_of(s.conformal_strict.as_ref()));
+            let part = by_part[slot].1.get_or_insert_with(|| PartVotes::new(t));
+            part.faces += s.top1.faces;
+            add_votes(&mut part.top1, Some(&s.top1));
+            add_votes(&mut part.conformal, s.conformal.as_ref());
+            add_votes(&mut part.strict, s.conformal_strict.as_ref());
+        }
+        for (_, part) in by_part {
+            match part {
+                Some(v) => self.add_part(&v),
+                None => self.parts_left_out += 1,
+            }
+        }
+    }
+
+    fn add_part(&mut self, v: &PartVotes) {
+        let ranks = &self.ranks;
+        let elect = |votes: &[u32], rule| {
+            let full: Vec<u32> = (0..ranks.len()).map(|c| votes.get(c).copied().unwrap_or(0)).collect();
+            decide(&full, v.faces, ranks, rule).0
+        };
+        self.parts.truth.push(v.truth);
+        self.parts.top1.push(elect(&v.top1, VoteRule::Paper));
+        self.parts.conformal.push(elect(&v.conformal, VoteRule::Paper));
+        self.parts.strict.push(elect(&v.strict, VoteRule::Strict));
+    }
+
+    fn finish(self) -> Result<SurfaceResults, StageError> {
+        let [top, conf, strict] = self.surfaces.counts(&self.ranks, self.has_conformal)?;
+        let [part_top, part_conf, part_strict] = self.parts.counts(&self.ranks, self.has_conformal)?;
+        Ok(SurfaceResults {
+            without_conformal: top.unwrap_or_default(),
+            with_conformal: conf,
+            with_conformal_strict: strict,
+            evaluated: self.surfaces.truth.len(),
+            left_out: self.left_out,
+            parts: Some(PartResults {
+                without_conformal: part_top.unwrap_or_default(),
+                with_conformal: part_conf,
+                with_conformal_strict: part_strict,
+                evaluated: self.parts.truth.len(),
+                left_out: self.parts_left_out,
+            }),
+        })
+    }
 }
 
 /// `evaluation.md`: the headline figures and the surface counts in Table 2's layout.
@@ -296,12 +466,39 @@ fn markdown(doc: &Evaluation) -> String {
         "CAD surfaces: {} evaluated, {} left out (no faces of their own part nearest them, e.g. root caps inside the fuselage)\n",
         s.evaluated, s.left_out
     );
-    md.push_str("| model | incorrect | under-refined | over-refined | accuracy % |\n|---|---|---|---|---|\n");
-    md.push_str(&row(model, &s.without_conformal));
+    md.push_str(&counts_table(
+        model,
+        &s.without_conformal,
+        s.with_conformal.as_ref(),
+        s.with_conformal_strict.as_ref(),
+    ));
+    if let Some(p) = &s.parts {
+        let _ = writeln!(
+            md,
+            "\nAircraft parts (each geometry component of a test mesh's CAD model, voted by the faces nearest its counted surfaces): {} evaluated, {} left out\n",
+            p.evaluated, p.left_out
+        );
+        md.push_str(&counts_table(
+            model,
+            &p.without_conformal,
+            p.with_conformal.as_ref(),
+            p.with_conformal_strict.as_ref(),
+        ));
+    }
+    md
+}
+
+/// Table 2's layout: top-1 voting, then conformal voting by the paper's and the strict rule.
+fn counts_table(model: &str, top: &Counts, conformal: Option<&Counts>, strict: Option<&Counts>) -> String {
+    let mut md =
+        String::from("| model | incorrect | under-refined | over-refined | accuracy % |\n|---|---|---|---|---|\n");
+    md.push_str(&row(model, top));
     md.push('\n');
-    if let Some(c) = &s.with_conformal {
-        md.push_str(&row(&format!("{model} + conformal"), c));
-        md.push('\n');
+    for (name, c) in [("conformal", conformal), ("conformal, strict vote", strict)] {
+        if let Some(c) = c {
+            md.push_str(&row(&format!("{model} + {name}"), c));
+            md.push('\n');
+        }
     }
     md
 }

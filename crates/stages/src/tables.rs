@@ -38,7 +38,6 @@ use hangar_seg::model::ModelKind;
 use hangar_seg::train::{Checkpoint, Metrics};
 use serde::{Deserialize, Serialize};
 use std::collections::{BTreeMap, BTreeSet};
-use std::fmt::Write as _;
 use std::path::Path;
 
 pub struct Tables;
@@ -93,7 +92,12 @@ pub fn mean_std(values: &[f64]) -> Option<MeanStd> {
 #[derive(Debug, Clone, PartialEq, Serialize, Deserialize)]
 pub struct TablesDoc {
     pub table1: Vec<Table1Row>,
+    /// Table 2 with each CAD surface as the unit.
     pub table2: Vec<Table2Row>,
+    /// Table 2 in the paper's unit: each aircraft part of each test mesh's CAD model
+    /// ([`crate::evaluate::PartResults`]); empty when the evaluations have no part counts.
+    #[serde(default)]
+    pub table2_parts: Vec<Table2Row>,
     /// Per model label: the headline numbers, flat (for a pipeline's `metrics:`).
     pub summary: BTreeMap<String, Summary>,
 }
@@ -118,6 +122,25 @@ pub struct Table1Row {
     /// Best validation (calibration-set) face accuracy of the training runs; `None` unless
     /// every seed's training run is among the inputs.
     pub validation: Option<MeanStd>,
+    /// The prediction sets on the test faces over seeds; `None` without calibration.
+    #[serde(default)]
+    pub sets: Option<SetFigures>,
+    /// The same figures of the evaluations' compared calibrations, one per method.
+    #[serde(default)]
+    pub sets_compared: Vec<SetFigures>,
+}
+
+/// What a model's prediction sets are like on the test faces, over seeds.
+#[derive(Debug, Clone, PartialEq, Serialize, Deserialize)]
+pub struct SetFigures {
+    /// The calibration method (`aps`, `aps_randomized`, `raps`, ...).
+    pub method: String,
+    pub mean_set_size: MeanStd,
+    /// The share of faces whose set holds one class.
+    pub singleton_share: MeanStd,
+    pub coverage: MeanStd,
+    /// The lowest coverage of one test mesh.
+    pub min_mesh_coverage: MeanStd,
 }
 
 /// One seed of a Table 1 row.
@@ -147,14 +170,20 @@ pub struct SeedTraining {
     pub best_val_acc: f64,
 }
 
-/// Table 2: one model's CAD surface classification with one kind of voting, over seeds.
+/// Table 2: one model's CAD surface (or part) classification with one kind of voting,
+/// over seeds.
 #[derive(Debug, Clone, PartialEq, Serialize, Deserialize)]
 pub struct Table2Row {
     pub model: String,
-    /// `the model` or `the model + conformal`.
+    /// `the model`, `the model + conformal` or `the model + conformal (strict vote)`.
     pub name: String,
-    /// `top1` or `conformal`.
+    /// `top1`, `conformal` (the paper's vote rule) or `conformal_strict`.
     pub voting: String,
+    /// The counts of the best-trained seed (the highest best validation accuracy, ties to
+    /// the lower seed: the paper's protocol); `None` unless every seed's training is among
+    /// the inputs.
+    #[serde(default)]
+    pub best: Option<SeedCounts>,
     pub per_seed: Vec<SeedCounts>,
     pub incorrect: MeanStd,
     pub under_refined: MeanStd,
@@ -189,6 +218,20 @@ pub struct Summary {
     pub under_refined_max: u32,
     pub conformal_surface_accuracy_mean: Option<f64>,
     pub conformal_under_refined_max: Option<u32>,
+    /// The strict vote rule's figures.
+    #[serde(default)]
+    pub conformal_strict_surface_accuracy_mean: Option<f64>,
+    #[serde(default)]
+    pub conformal_strict_under_refined_max: Option<u32>,
+    /// Per aircraft part, by the paper's rule.
+    #[serde(default)]
+    pub part_accuracy_mean: Option<f64>,
+    #[serde(default)]
+    pub conformal_part_accuracy_mean: Option<f64>,
+    #[serde(default)]
+    pub conformal_part_under_refined_max: Option<u32>,
+    #[serde(default)]
+    pub mean_set_size_mean: Option<f64>,
 }
 
 /// One seed's row of Table 2 from its evaluation's counts.
@@ -317,6 +360,8 @@ fn table1_row(
         (mean_std(&cov), Some(1.0 - alpha))
     };
     let val: Option<Vec<f64>> = per_seed.iter().map(|s| s.training.as_ref().map(|t| t.best_val_acc)).collect();
+    let sets = set_figures(evals);
+    let sets_compared = compared_figures(label, evals)?;
     Ok(Table1Row {
         model: label.to_string(),
         name: display_name(label),
@@ -326,21 +371,64 @@ fn table1_row(
         coverage,
         target_coverage,
         validation: val.and_then(|v| mean_std(&v)),
+        sets,
+        sets_compared,
         per_seed,
     })
 }
 
-fn table2_row(label: &str, voting: &str, per_seed: Vec<SeedCounts>) -> Table2Row {
+/// The prediction sets' figures over seeds; `None` unless every seed is calibrated.
+fn set_figures(evals: &[Eval]) -> Option<SetFigures> {
+    let conf: Option<Vec<_>> = evals.iter().map(|e| e.file.faces.conformal.as_ref()).collect();
+    figures_over(conf?)
+}
+
+/// The compared calibrations' figures over seeds, the `i`-th of every seed together; an
+/// error when the seeds compare different methods.
+fn compared_figures(label: &str, evals: &[Eval]) -> Result<Vec<SetFigures>, StageError> {
+    let Some(first) = evals.first() else { return Ok(vec![]) };
+    let n = first.file.faces.compared.len();
+    (0..n)
+        .map(|i| {
+            let of_seeds: Option<Vec<_>> = evals.iter().map(|e| e.file.faces.compared.get(i)).collect();
+            let of_seeds = of_seeds.filter(|c| c.iter().all(|c| c.method == first.file.faces.compared[i].method));
+            of_seeds.and_then(figures_over).ok_or_else(|| {
+                err(format!("model `{label}`: its seeds' evaluations compare different calibrations ({})", first.path))
+            })
+        })
+        .collect()
+}
+
+fn figures_over(conf: Vec<&crate::evaluate::ConformalResults>) -> Option<SetFigures> {
+    let conf = Some(conf).filter(|c| !c.is_empty())?;
+    let over = |f: &dyn Fn(&crate::evaluate::ConformalResults) -> f64| {
+        mean_std(&conf.iter().map(|c| f(c)).collect::<Vec<_>>()).unwrap_or(MeanStd { mean: 0.0, std: 0.0 })
+    };
+    Some(SetFigures {
+        method: conf[0].method.as_str().to_string(),
+        mean_set_size: over(&|c| c.mean_set_size),
+        singleton_share: over(&|c| c.singleton_share),
+        coverage: over(&|c| c.coverage),
+        min_mesh_coverage: over(&|c| c.per_mesh_coverage.min),
+    })
+}
+
+fn table2_row(label: &str, voting: &str, per_seed: Vec<SeedCounts>, best_seed: Option<u64>) -> Table2Row {
     let stat = |f: &dyn Fn(&SeedCounts) -> u32| {
         let v: Vec<f64> = per_seed.iter().map(|s| f64::from(f(s))).collect();
         mean_std(&v).unwrap_or(MeanStd { mean: 0.0, std: 0.0 })
     };
     let acc: Vec<f64> = per_seed.iter().filter_map(|s| s.accuracy).collect();
-    let name = if voting == "conformal" { format!("{} + conformal", display_name(label)) } else { display_name(label) };
+    let name = match voting {
+        "conformal" => format!("{} + conformal", display_name(label)),
+        "conformal_strict" => format!("{} + conformal (strict vote)", display_name(label)),
+        _ => display_name(label),
+    };
     Table2Row {
         model: label.to_string(),
         name,
         voting: voting.to_string(),
+        best: best_seed.and_then(|b| per_seed.iter().find(|s| s.seed == b).cloned()),
         incorrect: stat(&|s| s.incorrect),
         under_refined: stat(&|s| s.under_refined),
         over_refined: stat(&|s| s.over_refined),
@@ -350,20 +438,54 @@ fn table2_row(label: &str, voting: &str, per_seed: Vec<SeedCounts>) -> Table2Row
     }
 }
 
-fn table2_rows(label: &str, evals: &[Eval]) -> Result<Vec<Table2Row>, StageError> {
-    let top: Vec<SeedCounts> = evals.iter().map(|e| seed_counts(&e.file.surfaces.without_conformal, e.seed)).collect();
-    let mut rows = vec![table2_row(label, "top1", top)];
-    let with: Vec<&Eval> = evals.iter().filter(|e| e.file.surfaces.with_conformal.is_some()).collect();
-    if let Some(first) = with.first() {
-        if let Some(e) = evals.iter().find(|e| e.file.surfaces.with_conformal.is_none()) {
+/// The best-trained seed of a model: the highest best validation accuracy, ties to the
+/// lower seed; `None` unless every seed's training is known.
+fn best_seed(row: &Table1Row) -> Option<u64> {
+    let trained: Option<Vec<(u64, f64)>> =
+        row.per_seed.iter().map(|s| s.training.as_ref().map(|t| (s.seed, t.best_val_acc))).collect();
+    trained?
+        .into_iter()
+        .fold(None, |best: Option<(u64, f64)>, (seed, acc)| match best {
+            Some((_, b)) if b >= acc => best,
+            _ => Some((seed, acc)),
+        })
+        .map(|(seed, _)| seed)
+}
+
+/// An evaluation's counts of one unit: (top-1, conformal, strict conformal).
+type Votings = (Counts, Option<Counts>, Option<Counts>);
+
+/// Which counts of an evaluation a Table 2 reads.
+type CountsOf = fn(&Evaluation) -> Option<Votings>;
+
+fn surface_counts(e: &Evaluation) -> Option<Votings> {
+    let s = &e.surfaces;
+    Some((s.without_conformal, s.with_conformal, s.with_conformal_strict))
+}
+
+fn part_counts(e: &Evaluation) -> Option<Votings> {
+    e.surfaces.parts.as_ref().map(|p| (p.without_conformal, p.with_conformal, p.with_conformal_strict))
+}
+
+/// A model's Table 2 rows (top-1, then each conformal voting every seed has), from the
+/// counts `of` reads; none when a seed lacks them.
+fn table2_rows(label: &str, evals: &[Eval], of: CountsOf, best: Option<u64>) -> Result<Vec<Table2Row>, StageError> {
+    let Some(counts) = evals.iter().map(|e| of(&e.file)).collect::<Option<Vec<_>>>() else { return Ok(vec![]) };
+    let top: Vec<SeedCounts> = counts.iter().zip(evals).map(|(c, e)| seed_counts(&c.0, e.seed)).collect();
+    let mut rows = vec![table2_row(label, "top1", top, best)];
+    type Pick = fn(&Votings) -> Option<Counts>;
+    let kinds: [(&str, Pick); 2] = [("conformal", |c| c.1), ("conformal_strict", |c| c.2)];
+    for (voting, pick) in kinds {
+        let with: Vec<usize> = (0..evals.len()).filter(|&i| pick(&counts[i]).is_some()).collect();
+        let Some(&first) = with.first() else { continue };
+        if let Some(e) = evals.iter().zip(&counts).find(|(_, c)| pick(c).is_none()).map(|(e, _)| e) {
             return Err(err(format!(
                 "{}: no conformal surface votes, but {} (model `{label}`) has them: calibrate every seed or none",
-                e.path, first.path
+                e.path, evals[first].path
             )));
         }
-        let conf: Vec<SeedCounts> =
-            evals.iter().filter_map(|e| e.file.surfaces.with_conformal.map(|c| seed_counts(&c, e.seed))).collect();
-        rows.push(table2_row(label, "conformal", conf));
+        let per_seed = counts.iter().zip(evals).filter_map(|(c, e)| pick(c).map(|c| seed_counts(&c, e.seed))).collect();
+        rows.push(table2_row(label, voting, per_seed, best));
     }
     Ok(rows)
 }
@@ -375,133 +497,45 @@ pub fn build(workspace: &Path, deps: &[String]) -> Result<TablesDoc, StageError>
     sorted.dedup();
     let trained = trainings(workspace, &sorted)?;
     let groups = evaluations(workspace, &sorted)?;
-    let mut doc = TablesDoc { table1: vec![], table2: vec![], summary: BTreeMap::new() };
+    let mut doc = TablesDoc { table1: vec![], table2: vec![], table2_parts: vec![], summary: BTreeMap::new() };
     for (label, evals) in &groups {
         let t1 = table1_row(label, evals, &trained)?;
-        let t2 = table2_rows(label, evals)?;
-        let conf = t2.iter().find(|r| r.voting == "conformal");
-        doc.summary.insert(
-            label.clone(),
-            Summary {
-                seeds: evals.len(),
-                face_accuracy_mean: t1.mean,
-                face_accuracy_std: t1.std,
-                coverage_mean: t1.coverage.map(|c| c.mean),
-                surface_accuracy_mean: t2[0].accuracy.map(|a| a.mean),
-                under_refined_max: t2[0].max_under_refined,
-                conformal_surface_accuracy_mean: conf.and_then(|r| r.accuracy.map(|a| a.mean)),
-                conformal_under_refined_max: conf.map(|r| r.max_under_refined),
-            },
-        );
+        let best = best_seed(&t1);
+        let t2 = table2_rows(label, evals, surface_counts, best)?;
+        let parts = table2_rows(label, evals, part_counts, best)?;
+        doc.summary.insert(label.clone(), summary(&t1, &t2, &parts));
         doc.table1.push(t1);
         doc.table2.extend(t2);
+        doc.table2_parts.extend(parts);
     }
     Ok(doc)
 }
 
-/// `96.65 ± 0.12` from fractions.
-pub fn pct_pm(m: &MeanStd) -> String {
-    format!("{:.2} ± {:.2}", m.mean * 100.0, m.std * 100.0)
+/// A model's headline numbers from its rows.
+fn summary(t1: &Table1Row, t2: &[Table2Row], parts: &[Table2Row]) -> Summary {
+    let voting = |rows: &'_ [Table2Row], v: &str| rows.iter().find(|r| r.voting == v).cloned();
+    let (conf, strict) = (voting(t2, "conformal"), voting(t2, "conformal_strict"));
+    let (part_top, part_conf) = (voting(parts, "top1"), voting(parts, "conformal"));
+    let acc = |r: &Option<Table2Row>| r.as_ref().and_then(|r| r.accuracy.map(|a| a.mean));
+    Summary {
+        seeds: t1.seeds.len(),
+        face_accuracy_mean: t1.mean,
+        face_accuracy_std: t1.std,
+        coverage_mean: t1.coverage.map(|c| c.mean),
+        surface_accuracy_mean: t2[0].accuracy.map(|a| a.mean),
+        under_refined_max: t2[0].max_under_refined,
+        conformal_surface_accuracy_mean: acc(&conf),
+        conformal_under_refined_max: conf.as_ref().map(|r| r.max_under_refined),
+        conformal_strict_surface_accuracy_mean: acc(&strict),
+        conformal_strict_under_refined_max: strict.as_ref().map(|r| r.max_under_refined),
+        part_accuracy_mean: acc(&part_top),
+        conformal_part_accuracy_mean: acc(&part_conf),
+        conformal_part_under_refined_max: part_conf.as_ref().map(|r| r.max_under_refined),
+        mean_set_size_mean: t1.sets.as_ref().map(|s| s.mean_set_size.mean),
+    }
 }
 
-/// `7.0 ± 1.0` from counts.
-pub fn count_pm(m: &MeanStd) -> String {
-    format!("{:.1} ± {:.1}", m.mean, m.std)
-}
-
-fn pct(v: Option<f64>) -> String {
-    v.map_or_else(|| "-".into(), |v| format!("{:.2}", v * 100.0))
-}
-
-/// `tables.md`.
-pub fn markdown(doc: &TablesDoc) -> String {
-    let mut s = String::from("# Tables\n\n");
-    let runs: usize = doc.table1.iter().map(|r| r.seeds.len()).sum();
-    let _ = writeln!(
-        s,
-        "From {runs} evaluations of {} models. Values are mean ± sample standard deviation (n - 1; 0 for one seed) over seeds.\n",
-        doc.table1.len()
-    );
-    s.push_str("## Table 1: held-out face accuracy\n\n| model | held-out face accuracy % |\n|---|---|\n");
-    for r in &doc.table1 {
-        let _ = writeln!(s, "| {} | {} |", r.name, pct_pm(&MeanStd { mean: r.mean, std: r.std }));
-    }
-    s.push_str("\nTop-1 face accuracy on the test meshes of the held-out base aircraft.\n\n");
-    s.push_str("## Table 2: CAD surface classification on the held-out data\n\n");
-    s.push_str("| model | incorrect | under-refined | over-refined | accuracy % |\n|---|---|---|---|---|\n");
-    for r in &doc.table2 {
-        let acc = r.accuracy.as_ref().map_or_else(|| "-".into(), pct_pm);
-        let _ = writeln!(
-            s,
-            "| {} | {} | {} | {} | {acc} |",
-            r.name,
-            count_pm(&r.incorrect),
-            count_pm(&r.under_refined),
-            count_pm(&r.over_refined)
-        );
-    }
-    s.push_str("\nCounts per seed are summed over the CAD models of its test meshes. Most under-refined surfaces of any seed: ");
-    let most: Vec<String> = doc.table2.iter().map(|r| format!("{} {}", r.name, r.max_under_refined)).collect();
-    s.push_str(&most.join(", "));
-    s.push_str(".\n\n## APS coverage on the test faces\n\n");
-    for r in &doc.table1 {
-        match (&r.coverage, r.target_coverage) {
-            (Some(c), Some(t)) => {
-                let _ = writeln!(s, "- {}: APS coverage {:.3} ± {:.3} (target {t:.3})", r.name, c.mean, c.std);
-            }
-            _ => {
-                let _ = writeln!(s, "- {}: not calibrated", r.name);
-            }
-        }
-    }
-    per_seed_tables(&mut s, doc);
-    s
-}
-
-/// The per-seed rows behind both tables: face accuracy, coverage and training, then the
-/// surface counts.
-fn per_seed_tables(s: &mut String, doc: &TablesDoc) {
-    s.push_str("\n## Per seed\n\n");
-    s.push_str(
-        "| model | seed | test meshes | held-out face accuracy % | APS coverage | lowest coverage of a mesh | best validation accuracy % (epoch) |\n",
-    );
-    s.push_str("|---|---|---|---|---|---|---|\n");
-    for r in &doc.table1 {
-        for p in &r.per_seed {
-            let cov = p.coverage.map_or_else(|| "-".into(), |c| format!("{c:.3}"));
-            let low = p.min_mesh_coverage.map_or_else(|| "-".into(), |c| format!("{c:.3}"));
-            let val = p.training.as_ref().map_or_else(
-                || "-".into(),
-                |t| format!("{:.2} ({} of {})", t.best_val_acc * 100.0, t.best_epoch + 1, t.epochs),
-            );
-            let _ = writeln!(
-                s,
-                "| {} | {} | {} | {:.2} | {cov} | {low} | {val} |",
-                r.name,
-                p.seed,
-                p.test_meshes.len(),
-                p.face_accuracy * 100.0
-            );
-        }
-    }
-    s.push_str(
-        "\n| model | seed | incorrect | under-refined | over-refined | accuracy % |\n|---|---|---|---|---|---|\n",
-    );
-    for r in &doc.table2 {
-        for p in &r.per_seed {
-            let _ = writeln!(
-                s,
-                "| {} | {} | {} | {} | {} | {} |",
-                r.name,
-                p.seed,
-                p.incorrect,
-                p.under_refined,
-                p.over_refined,
-                pct(p.accuracy)
-            );
-        }
-    }
-}
+pub use markdown::{count_pm, markdown, pct_pm};
 
 impl TypedBuiltin for Tables {
     type Args = TablesArgs;
@@ -535,6 +569,9 @@ impl TypedBuiltin for Tables {
         Ok(())
     }
 }
+
+#[path = "tables_md.rs"]
+mod markdown;
 
 #[cfg(test)]
 #[path = "tables_tests.rs"]

@@ -100,9 +100,17 @@ fn mean_and_sample_std_over_three_seeds() {
 
     let (json, md) = f.run().unwrap();
     assert!(md.contains("| the model | 93.00 ± 3.61 |"), "{md}");
-    assert!(md.contains("| the model | 5.0 ± 1.0 | 1.0 ± 1.0 | 3.0 ± 0.0 |"), "{md}");
-    assert!(md.contains("| the model + conformal | 6.0 ± 0.0 | 0.0 ± 0.0 | 6.0 ± 0.0 | 93.62 ± 0.00 |"), "{md}");
-    assert!(md.contains("- the model: APS coverage 0.950 ± 0.010 (target 0.950)"), "{md}");
+    // No training runs among the inputs: no best-trained seed, the means beside.
+    assert!(md.contains("| the model | - | - | - | - | 5.0 ± 1.0, 1.0 ± 1.0, 3.0 ± 0.0, "), "{md}");
+    assert!(
+        md.contains("| the model + conformal | - | - | - | - | 6.0 ± 0.0, 0.0 ± 0.0, 6.0 ± 0.0, 93.62 ± 0.00 |"),
+        "{md}"
+    );
+    assert!(
+        md.contains("| the model | aps (voted with) | 0.950 | 0.950 ± 0.010 | 0.950 ± 0.010 | 1.20 ± 0.00 |"),
+        "{md}"
+    );
+    assert!(!md.contains("misclassified aircraft parts"), "no part counts in these evaluations: {md}");
     assert!(md.contains("| the model | 2 | 2 | 92.00 | 0.950 | 0.950 |"), "{md}");
     assert_eq!(f.run().unwrap(), (json, md), "byte-identical for the same inputs");
 }
@@ -239,5 +247,56 @@ fn without_calibration_there_is_no_conformal_row() {
     let doc: TablesDoc = serde_json::from_slice(&json).unwrap();
     assert_eq!(doc.table2.len(), 1);
     assert_eq!((doc.table1[0].coverage, doc.table1[0].target_coverage), (None, None));
-    assert!(md.contains("- the model: not calibrated"), "{md}");
+    assert!(md.contains("| the model | not calibrated |"), "{md}");
+    assert_eq!(doc.table1[0].sets, None);
+}
+
+#[test]
+fn the_best_trained_seed_the_strict_vote_and_the_parts_have_rows_of_their_own() {
+    let mut f = Fixture::new();
+    for (seed, best) in [(1, 0.8), (2, 0.9), (3, 0.85)] {
+        let d = hangar_seg::train::TrainConfig::default();
+        let train = hangar_seg::train::TrainConfig { seed, augment: Some(hangar_seg::augment::Aug::PAPER), ..d };
+        let config = Checkpoint {
+            model: hangar_seg::model::ModelConfig::preset("small", ModelKind::Gat).unwrap(),
+            train,
+            classes: vec![],
+            best_epoch: 0,
+            best_val_acc: best,
+        };
+        f.put(&format!("m{seed}/config.json"), &serde_json::to_value(&config).unwrap());
+        let metrics =
+            Metrics { epochs: vec![], best_epoch: 0, best_val_acc: best, majority_val_acc: 0.4, parameters: 10 };
+        f.put(&format!("m{seed}/metrics.json"), &serde_json::to_value(&metrics).unwrap());
+        let mut v = eval("gat", Some(seed), 0.9, 0.96, [90, seed as u32, 3, 1], [88, 0, 6, 0]);
+        let counts = |c: [u32; 4]| {
+            json!({"surfaces": c.iter().sum::<u32>(), "correct": c[0], "under_refined": c[1],
+                   "over_refined": c[2], "wrong_same_level": c[3], "unlabelled": 0})
+        };
+        v["surfaces"]["with_conformal_strict"] = counts([80, 0, 14, 0]);
+        v["surfaces"]["parts"] = json!({"without_conformal": counts([20, seed as u32, 0, 0]),
+            "with_conformal": counts([19, 0, 2, 0]), "with_conformal_strict": counts([15, 0, 6, 0]),
+            "evaluated": 21, "left_out": 0});
+        v["faces"]["conformal"]["singleton_share"] = json!(0.5 + 0.1 * seed as f64);
+        f.put(&format!("e{seed}/evaluation.json"), &v);
+    }
+    let doc = f.doc();
+    let votings = |rows: &[Table2Row]| rows.iter().map(|r| r.voting.clone()).collect::<Vec<_>>();
+    assert_eq!(votings(&doc.table2), ["top1", "conformal", "conformal_strict"]);
+    assert_eq!(votings(&doc.table2_parts), ["top1", "conformal", "conformal_strict"]);
+    // Seed 2 trained best (validation 0.9): its counts stand for the model.
+    for r in doc.table2.iter().chain(&doc.table2_parts) {
+        assert_eq!(r.best.as_ref().map(|b| b.seed), Some(2), "{}", r.name);
+    }
+    assert_eq!(doc.table2_parts[0].best.as_ref().unwrap().under_refined, 2);
+    assert_eq!(doc.table2[2].name, "the model + conformal (strict vote)");
+    assert_eq!(doc.table2[2].over_refined.mean, 14.0);
+    let sets = doc.table1[0].sets.as_ref().unwrap();
+    assert!(close(sets.singleton_share.mean, 0.7) && close(sets.singleton_share.std, 0.1), "{sets:?}");
+    let s = &doc.summary["gat"];
+    assert_eq!((s.conformal_strict_under_refined_max, s.conformal_part_under_refined_max), (Some(0), Some(0)));
+    let md = f.run().unwrap().1;
+    assert!(md.contains("## Table 2: misclassified aircraft parts on the held-out data"), "{md}");
+    assert!(md.contains("| the model | 2 | 2 | 0 | 90.91 | 2.0 ± 1.0, 2.0 ± 1.0, 0.0 ± 0.0, "), "{md}");
+    assert!(md.contains("| the model + conformal (strict vote) | 14 | 0 | 14 | 85.11 |"), "{md}");
 }

@@ -12,7 +12,7 @@ mod bench;
 mod vote;
 
 pub use bench::{bench_assign, BenchReport};
-pub use vote::{refinement, tally, vote, Decision, Refinement, RefinementCounts, SurfaceVote};
+pub use vote::{decide, refinement, tally, vote, Decision, Refinement, RefinementCounts, SurfaceVote, VoteRule};
 
 use kiddo::{ImmutableKdTree, SquaredEuclidean};
 

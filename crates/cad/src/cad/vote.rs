@@ -2,18 +2,26 @@
 //! refined mesh; and grading a surface's class against the truth by refinement.
 //!
 //! Each face votes for every class in its set (its conformal prediction set, or its top-1
-//! class as a one-hot set). A class voted by more than half of the surface's faces wins
-//! ([`Decision::Majority`]). Otherwise, of the two most-voted classes (equal votes: lower
-//! class index first), the one with the higher refinement rank wins, equal ranks keeping the
-//! most voted ([`Decision::Conservative`]).
+//! class as a one-hot set). Two rules ([`VoteRule`]) decide from the votes:
 //!
-//! Decisions beyond the paper's wording:
+//! - [`VoteRule::Paper`], the paper's wording and the default: a class voted by more than
+//!   half of the surface's faces wins when it is the only one ([`Decision::Majority`]);
+//!   otherwise (no majority, or several, as prediction sets allow) the more refined of the
+//!   two most-voted classes wins (equal votes: lower class index first; equal ranks: the
+//!   more voted), [`Decision::Conservative`].
+//! - [`VoteRule::Strict`]: as the paper's, but where several classes hold a majority the
+//!   most refined of the two leading classes *and of every majority class* wins, so a
+//!   class in more than half the sets is never passed over for a coarser one. It removes
+//!   under-refinements the paper's rule leaves when sets are large, at the price of more
+//!   over-refinement.
+//!
+//! With one-hot sets (top-1 voting) both rules decide alike: one class at most can hold a
+//! majority, and it then leads alone.
+//!
+//! Decisions beyond the paper's wording, for both rules:
 //! - An empty set votes for nothing but its face still counts in the surface's total: the
 //!   model is unsure of every class, so it pushes none, and it makes a majority harder.
 //! - Only classes with at least one vote are candidates: a class no face proposed never wins.
-//! - Sets can give several classes a majority; a majority decides only when it is unique,
-//!   otherwise the more refined of the two most voted wins ([`Decision::Conservative`]), so
-//!   a coarse class that merely collected more votes cannot under-refine the surface.
 //! - A surface whose faces all have empty sets gets the most refined class (equal ranks:
 //!   lower index), [`Decision::NoVotes`]: it cannot be under-refined.
 //! - A surface with no faces gets no class ([`Decision::NoFaces`]).
@@ -29,6 +37,29 @@ pub enum Decision {
     Conservative,
     NoVotes,
     NoFaces,
+}
+
+/// Which rule turns a surface's votes into its class (see the module's doc).
+#[derive(Debug, Clone, Copy, Default, PartialEq, Eq, Serialize, Deserialize)]
+#[serde(rename_all = "snake_case")]
+pub enum VoteRule {
+    /// A single majority class, else the more refined of the top two.
+    #[default]
+    Paper,
+    /// A single majority class, else the most refined of the top two and of every
+    /// majority class.
+    Strict,
+}
+
+impl VoteRule {
+    pub const ALL: [VoteRule; 2] = [VoteRule::Paper, VoteRule::Strict];
+
+    pub fn as_str(self) -> &'static str {
+        match self {
+            VoteRule::Paper => "paper",
+            VoteRule::Strict => "strict",
+        }
+    }
 }
 
 /// The outcome of one surface's vote.
@@ -51,6 +82,7 @@ pub fn vote(
     face_sets: &[Vec<bool>],
     n_surfaces: usize,
     refinement_rank: &[u32],
+    rule: VoteRule,
 ) -> Result<Vec<SurfaceVote>, CadError> {
     let classes = refinement_rank.len();
     if classes == 0 {
@@ -80,13 +112,16 @@ pub fn vote(
         .into_iter()
         .zip(faces)
         .map(|(votes, faces)| {
-            let (label, decision) = decide(&votes, faces, refinement_rank);
+            let (label, decision) = decide(&votes, faces, refinement_rank, rule);
             SurfaceVote { label, votes, faces, decision }
         })
         .collect())
 }
 
-fn decide(votes: &[u32], faces: u32, rank: &[u32]) -> (Option<usize>, Decision) {
+/// The class `rule` elects from a surface's `votes` per class (over `faces` faces, empty
+/// sets included), with `rank` the refinement rank per class. Public so that a vote over
+/// several surfaces at once (a whole part: their votes and faces summed) decides alike.
+pub fn decide(votes: &[u32], faces: u32, rank: &[u32], rule: VoteRule) -> (Option<usize>, Decision) {
     if faces == 0 {
         return (None, Decision::NoFaces);
     }
@@ -98,29 +133,28 @@ fn decide(votes: &[u32], faces: u32, rank: &[u32]) -> (Option<usize>, Decision) 
         let finest = (0..rank.len()).rev().max_by_key(|&c| rank[c]).unwrap_or(0);
         return (Some(finest), Decision::NoVotes);
     }
-    let second = order.get(1).copied().filter(|&c| votes[c] > 0);
     let has_majority = |c: usize| 2 * u64::from(votes[c]) > u64::from(faces);
-    let majority = has_majority(first);
-    // With prediction sets a face votes for several classes, so several classes can hold
-    // a majority; a majority decides only when it is unique, else the conservative rule
-    // applies: the most refined of the two leading classes and of every class holding a
-    // majority (a class in more than half the faces' sets is as plausible as the leader),
-    // so a surface is never under-refined by a coarse class that merely collected more
-    // votes. Equal ranks go to the class with more votes.
-    let contested = second.is_some_and(|s| votes[s] == votes[first] || has_majority(s));
-    match second {
-        Some(s) if contested || !majority => {
-            let mut pick = first;
-            for &c in &order {
-                if (c == s || has_majority(c)) && rank[c] > rank[pick] {
-                    pick = c;
-                }
-            }
-            (Some(pick), Decision::Conservative)
-        }
-        _ if majority => (Some(first), Decision::Majority),
-        _ => (Some(first), Decision::Conservative),
+    let majorities = order.iter().filter(|&&c| has_majority(c)).count();
+    if majorities == 1 {
+        // The one majority leads: it holds more votes than every other class.
+        return (Some(first), Decision::Majority);
     }
+    let Some(second) = order.get(1).copied().filter(|&c| votes[c] > 0) else {
+        return (Some(first), Decision::Conservative);
+    };
+    // The more refined of the top two; equal ranks keep the more voted (`first`).
+    let mut pick = if rank[second] > rank[first] { second } else { first };
+    if rule == VoteRule::Strict {
+        // A class in more than half the faces' sets is as plausible as the leader: the
+        // most refined of them joins, so a coarse class that merely collected more votes
+        // cannot under-refine the surface.
+        for &c in &order {
+            if has_majority(c) && rank[c] > rank[pick] {
+                pick = c;
+            }
+        }
+    }
+    (Some(pick), Decision::Conservative)
 }
 
 /// A surface's class against its true class.

@@ -23,12 +23,14 @@
 //! class's calibration points alone, with its own k from its own count.
 
 pub mod csv;
+pub mod raps;
 use hangar_util::rng;
 
 use serde::{Deserialize, Serialize};
 use std::path::PathBuf;
 
 pub use csv::{read_labels_csv, read_probs_csv, sets_to_csv, write_atomic, write_sets_csv};
+pub use raps::{calibrate_raps, RapsOptions, Regularization};
 
 /// How far a probability row's sum may stray from 1 (CSV files round).
 pub const SUM_TOLERANCE: f64 = 1e-3;
@@ -87,6 +89,9 @@ pub enum Method {
     ApsClassConditionalRandomized,
     /// Meshes, not faces, as the exchangeable units ([`calibrate_per_mesh`]).
     ApsPerMesh,
+    /// Regularized APS with temperature scaling ([`raps`]).
+    Raps,
+    RapsRandomized,
 }
 
 impl Method {
@@ -100,7 +105,11 @@ impl Method {
     }
 
     pub fn is_randomized(self) -> bool {
-        matches!(self, Method::ApsRandomized | Method::ApsClassConditionalRandomized)
+        matches!(self, Method::ApsRandomized | Method::ApsClassConditionalRandomized | Method::RapsRandomized)
+    }
+
+    pub fn is_raps(self) -> bool {
+        matches!(self, Method::Raps | Method::RapsRandomized)
     }
 
     pub fn is_class_conditional(self) -> bool {
@@ -114,6 +123,8 @@ impl Method {
             Method::ApsClassConditional => "aps_class_conditional",
             Method::ApsClassConditionalRandomized => "aps_class_conditional_randomized",
             Method::ApsPerMesh => "aps_per_mesh",
+            Method::Raps => "raps",
+            Method::RapsRandomized => "raps_randomized",
         }
     }
 }
@@ -167,6 +178,13 @@ pub struct Calibration {
     pub seed: Option<u64>,
     #[serde(default)]
     pub warnings: Vec<String>,
+    /// The temperature rows are scaled by before scoring (`p_c^(1/T)`, normalised);
+    /// `None` is T = 1.
+    #[serde(default)]
+    pub temperature: Option<f64>,
+    /// RAPS methods: the rank penalty ([`raps`]).
+    #[serde(default)]
+    pub regularization: Option<Regularization>,
 }
 
 impl Calibration {
@@ -184,6 +202,17 @@ impl Calibration {
         }
         if self.randomized && self.seed.is_none() {
             return bad("a randomised calibration needs its seed".into());
+        }
+        if self.temperature.is_some_and(|t| !(t.is_finite() && t > 0.0)) {
+            return bad("temperature must be a finite number above 0 or null".into());
+        }
+        match (&self.regularization, self.method.is_raps()) {
+            (None, true) => return bad(format!("method {} needs its regularization", self.method.as_str())),
+            (Some(_), false) => return bad(format!("method {} takes no regularization", self.method.as_str())),
+            (Some(r), true) if !(r.lambda.is_finite() && r.lambda >= 0.0) => {
+                return bad("the regularization's lambda must be a finite number >= 0".into())
+            }
+            _ => {}
         }
         let finite = |t: &Option<f64>| t.is_none_or(|v| v.is_finite());
         if !finite(&self.threshold) {
@@ -395,6 +424,8 @@ pub fn calibrate(probs: &[Vec<f64>], labels: &[usize], opts: &CalibrateOptions) 
         randomized: opts.randomized,
         seed,
         warnings,
+        temperature: None,
+        regularization: None,
     })
 }
 
@@ -461,6 +492,8 @@ pub fn calibrate_per_mesh(meshes: &[(Vec<Vec<f64>>, Vec<usize>)], alpha: f64) ->
         randomized: false,
         seed: None,
         warnings,
+        temperature: None,
+        regularization: None,
     })
 }
 
@@ -471,11 +504,18 @@ pub fn prediction_sets(cal: &Calibration, probs: &[Vec<f64>]) -> Result<Vec<Vec<
     cal.validate()?;
     validate_rows(probs, Some(cal.classes))?;
     let seed = if cal.randomized { cal.seed } else { None };
-    let sets = probs
+    let scaled = cal.temperature.map(|t| raps::scale_rows(probs, t));
+    let sets = scaled
+        .as_deref()
+        .unwrap_or(probs)
         .iter()
         .enumerate()
         .map(|(i, row)| {
-            let scores = aps_scores(row, seed.map(|s| randomization_u(s, Phase::Sets, i)));
+            let u = seed.map(|s| randomization_u(s, Phase::Sets, i));
+            let scores = match &cal.regularization {
+                Some(reg) => raps::raps_scores(row, u, reg),
+                None => aps_scores(row, u),
+            };
             scores.iter().enumerate().map(|(c, &s)| cal.threshold_for(c).is_none_or(|t| s <= t)).collect()
         })
         .collect();
@@ -535,3 +575,7 @@ pub fn mean_set_size(sets: &[Vec<bool>]) -> Result<f64, ConformalError> {
 
 #[cfg(test)]
 mod tests;
+
+#[cfg(test)]
+#[path = "raps_tests.rs"]
+mod raps_tests;
