@@ -22,6 +22,13 @@ pub enum BenchCommand {
         /// Keep the temporary workspace and print its path.
         #[arg(long)]
         keep: bool,
+        /// Another hangar binary to run the same bench beside this one (e.g. a build of an
+        /// earlier commit): each phase's median seconds of both, and their ratio.
+        #[arg(long, value_name = "BIN", conflicts_with = "keep")]
+        baseline: Option<std::path::PathBuf>,
+        /// With --baseline: rounds of both benches, the first binary alternating each round.
+        #[arg(long, default_value_t = 1, requires = "baseline")]
+        rounds: usize,
     },
     /// The remote cache: the orchestrator bench's pipeline pulled from a remote into a fresh
     /// workspace, beside running it (seconds, MB/s, ratio).
@@ -122,7 +129,10 @@ pub(super) fn bench_err(m: String) -> CliError {
 
 pub fn run(which: BenchCommand, json: bool) -> Result<i32, CliError> {
     match which {
-        BenchCommand::Orchestrator { items, jobs, keep } => orchestrator(items, jobs, keep, json),
+        BenchCommand::Orchestrator { items, jobs, baseline: Some(b), rounds, .. } => {
+            side_by_side(&b, items, jobs, rounds, json)
+        }
+        BenchCommand::Orchestrator { items, jobs, keep, baseline: None, .. } => orchestrator(items, jobs, keep, json),
         BenchCommand::Remote { items, item_bytes, remote: url, jobs } => remote(items, item_bytes, url, jobs, json),
         BenchCommand::Tessellate { dir, density, repeat } => {
             bench_domain::tessellate(&dir, density, repeat.max(1), json)
@@ -269,6 +279,35 @@ fn print_orchestrator(f: &bench::OrchestratorFigures) {
     }
     outln!("  peak RSS      {:>8.1} MB (cold {:.1} MB)", f.peak_rss_mb, cold.rss_mb);
     outln!("  no-op / cold ratio {:.4}", f.noop.secs / cold.secs.max(1e-9));
+}
+
+fn side_by_side(baseline: &Path, items: usize, jobs: Option<u32>, rounds: usize, json: bool) -> Result<i32, CliError> {
+    let s = bench::side_by_side(&this_binary()?, baseline, items, jobs, rounds)?;
+    let r3 = |x: f64| (x * 1000.0).round() / 1000.0;
+    let medians = s.medians();
+    if json {
+        let mut v = serde_json::json!({ "items": items, "rounds": s.after.len(), "baseline": s.baseline });
+        for (name, before, after) in &medians {
+            v["phases"][*name] = serde_json::json!({
+                "baseline_s": r3(*before),
+                "this_s": r3(*after),
+                "ratio": r3(after / before),
+            });
+        }
+        outln!("{v}");
+        return Ok(0);
+    }
+    outln!(
+        "orchestrator bench, {items} items (+1 aggregate): this binary beside {} ({} round{}, medians)",
+        s.baseline.display(),
+        s.after.len(),
+        if s.after.len() == 1 { "" } else { "s" }
+    );
+    outln!("  {:<16} {:>10} {:>10} {:>8}", "phase", "baseline s", "this s", "ratio");
+    for (name, before, after) in medians {
+        outln!("  {name:<16} {before:>10.3} {after:>10.3} {:>8.3}", after / before);
+    }
+    Ok(0)
 }
 
 fn this_binary() -> Result<std::path::PathBuf, CliError> {

@@ -3,7 +3,8 @@
 //! too), run through the real CLI (the binary given, as a child process) in a temporary
 //! workspace. [`orchestrator`]: cold, two no-ops, one item changed, two added, then, once
 //! the disk has written back what those runs left (a `syncfs`, timed), one more changed
-//! and one more added. [`remote`]: the same pipeline pushed to a remote cache and pulled
+//! and one more added; [`side_by_side`] runs it for two binaries in alternating order.
+//! [`remote`]: the same pipeline pushed to a remote cache and pulled
 //! into a fresh workspace, beside running it. Each run's job count is checked: a figure of
 //! a run that did other work than it should is no figure.
 
@@ -155,6 +156,66 @@ pub fn orchestrator(exe: &Path, items: usize, jobs: Option<u32>, keep: bool) -> 
         }
     }
     Ok(OrchestratorFigures { kept: keep.then(|| dir.keep()), ..f })
+}
+
+/// The orchestrator bench of two binaries on one machine: `rounds` rounds, each running
+/// both benches one after the other, the first binary alternating (ABBA...), so that
+/// neither always follows the other's writeback. Figures are per phase, in run order.
+#[derive(Debug, Serialize)]
+pub struct SideBySide {
+    pub items: usize,
+    pub baseline: PathBuf,
+    /// Each round's figures of the baseline binary.
+    pub before: Vec<OrchestratorFigures>,
+    /// Each round's figures of this binary.
+    pub after: Vec<OrchestratorFigures>,
+}
+
+impl SideBySide {
+    /// Per phase: its name and the median seconds of the baseline and of this binary.
+    pub fn medians(&self) -> Vec<(&'static str, f64, f64)> {
+        let median = |runs: &[OrchestratorFigures], i: usize| {
+            let mut v: Vec<f64> = runs.iter().map(|f| f.phases()[i].1.secs).collect();
+            v.sort_by(f64::total_cmp);
+            match v.len() {
+                0 => f64::NAN,
+                n if n % 2 == 1 => v[n / 2],
+                n => (v[n / 2 - 1] + v[n / 2]) / 2.0,
+            }
+        };
+        let names = self.after.first().or(self.before.first()).map(|f| f.phases().map(|(n, _)| n));
+        names
+            .into_iter()
+            .flatten()
+            .enumerate()
+            .map(|(i, name)| (name, median(&self.before, i), median(&self.after, i)))
+            .collect()
+    }
+}
+
+/// [`orchestrator`] of `this` and of `baseline` side by side, `rounds` times (at least once).
+pub fn side_by_side(
+    this: &Path,
+    baseline: &Path,
+    items: usize,
+    jobs: Option<u32>,
+    rounds: usize,
+) -> Result<SideBySide, OpsError> {
+    if !baseline.is_file() {
+        return Err(bench_err(format!("the baseline binary {} does not exist", baseline.display())));
+    }
+    let mut s = SideBySide { items, baseline: baseline.to_path_buf(), before: vec![], after: vec![] };
+    for round in 0..rounds.max(1) {
+        let baseline_first = round % 2 == 0;
+        for first in [true, false] {
+            if first == baseline_first {
+                s.before.push(orchestrator(baseline, items, jobs, false)?);
+            } else {
+                s.after.push(orchestrator(this, items, jobs, false)?);
+            }
+        }
+    }
+    Ok(s)
 }
 
 /// `hangar bench remote`'s figures (seconds).
