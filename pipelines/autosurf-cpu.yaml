@@ -85,13 +85,14 @@ stages:
     with: { checkpoint: "build/autosurf-cpu/model-${matrix.model}-s${matrix.seed}", split: test }
     outs: ["build/autosurf-cpu/predict-${matrix.model}-s${matrix.seed}/test/"]
   calibrate:
+    description: deterministic APS, measured beside the voted randomised sets
     uses: calibrate
     deps: [predict_calibration]
     matrix: { model: [gat, gat-noaug, gcn], seed: [1, 2, 3] }
     with: { predictions: "build/autosurf-cpu/predict-${matrix.model}-s${matrix.seed}/calibration", alpha: "${params.alpha}" }
     outs: ["build/autosurf-cpu/calibration-${matrix.model}-s${matrix.seed}/"]
   calibrate_aps_randomized:
-    description: randomised APS (Romano et al. as published), measured beside the pipeline's sets
+    description: randomised APS (Romano et al. as published), the sets the pipeline votes with (docs/autosurf-cpu.md says why)
     uses: calibrate
     deps: [predict_calibration]
     matrix: { model: [gat, gat-noaug, gcn], seed: [1, 2, 3] }
@@ -106,13 +107,13 @@ stages:
     outs: ["build/autosurf-cpu/calibration-${matrix.model}-s${matrix.seed}-raps/"]
   cadmap:
     uses: cadmap
-    deps: [predict_test, calibrate, variants, remesh]
+    deps: [predict_test, calibrate_aps_randomized, variants, remesh]
     matrix: { model: [gat, gat-noaug, gcn], seed: [1, 2, 3] }
     with:
       predictions: "build/autosurf-cpu/predict-${matrix.model}-s${matrix.seed}/test"
       meshes: [build/autosurf-cpu/variants, build/autosurf-cpu/remesh]
       cad: build/autosurf-cpu/variants
-      calibration: "build/autosurf-cpu/calibration-${matrix.model}-s${matrix.seed}/calibration.json"
+      calibration: "build/autosurf-cpu/calibration-${matrix.model}-s${matrix.seed}-aps_randomized/calibration.json"
       db: examples/rules
       mach: "${params.flow.mach}"
       altitude_m: "${params.flow.altitude_m}"
@@ -124,9 +125,9 @@ stages:
     with:
       predictions: "build/autosurf-cpu/predict-${matrix.model}-s${matrix.seed}/test"
       cadmap: "build/autosurf-cpu/cadmap-${matrix.model}-s${matrix.seed}"
-      calibration: "build/autosurf-cpu/calibration-${matrix.model}-s${matrix.seed}/calibration.json"
+      calibration: "build/autosurf-cpu/calibration-${matrix.model}-s${matrix.seed}-aps_randomized/calibration.json"
       compare_calibrations:
-        - "build/autosurf-cpu/calibration-${matrix.model}-s${matrix.seed}-aps_randomized/calibration.json"
+        - "build/autosurf-cpu/calibration-${matrix.model}-s${matrix.seed}/calibration.json"
         - "build/autosurf-cpu/calibration-${matrix.model}-s${matrix.seed}-raps/calibration.json"
       model: "${matrix.model}"
       seed: "${matrix.seed}"

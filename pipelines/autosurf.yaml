@@ -89,7 +89,7 @@ stages:
     with: { predictions: "build/autosurf/predict-${matrix.model}-s${matrix.seed}/calibration", alpha: "${params.alpha}" }
     outs: ["build/autosurf/calibration-${matrix.model}-s${matrix.seed}/"]
   calibrate_aps_randomized:
-    description: randomised APS (Romano et al. as published), measured beside the pipeline's sets
+    description: randomised APS (Romano et al. as published), the sets the pipeline votes with (docs/autosurf-cpu.md says why)
     uses: calibrate
     deps: [predict_calibration]
     matrix: { model: [gat, gat-noaug, gcn], seed: [1, 2, 3, 4, 5, 6, 7, 8, 9, 10] }
@@ -104,13 +104,13 @@ stages:
     outs: ["build/autosurf/calibration-${matrix.model}-s${matrix.seed}-raps/"]
   cadmap:
     uses: cadmap
-    deps: [predict_test, calibrate, variants, remesh]
+    deps: [predict_test, calibrate_aps_randomized, variants, remesh]
     matrix: { model: [gat, gat-noaug, gcn], seed: [1, 2, 3, 4, 5, 6, 7, 8, 9, 10] }
     with:
       predictions: "build/autosurf/predict-${matrix.model}-s${matrix.seed}/test"
       meshes: [build/autosurf/variants, build/autosurf/remesh]
       cad: build/autosurf/variants
-      calibration: "build/autosurf/calibration-${matrix.model}-s${matrix.seed}/calibration.json"
+      calibration: "build/autosurf/calibration-${matrix.model}-s${matrix.seed}-aps_randomized/calibration.json"
       db: examples/rules
       mach: "${params.flow.mach}"
       altitude_m: "${params.flow.altitude_m}"
@@ -122,9 +122,9 @@ stages:
     with:
       predictions: "build/autosurf/predict-${matrix.model}-s${matrix.seed}/test"
       cadmap: "build/autosurf/cadmap-${matrix.model}-s${matrix.seed}"
-      calibration: "build/autosurf/calibration-${matrix.model}-s${matrix.seed}/calibration.json"
+      calibration: "build/autosurf/calibration-${matrix.model}-s${matrix.seed}-aps_randomized/calibration.json"
       compare_calibrations:
-        - "build/autosurf/calibration-${matrix.model}-s${matrix.seed}-aps_randomized/calibration.json"
+        - "build/autosurf/calibration-${matrix.model}-s${matrix.seed}/calibration.json"
         - "build/autosurf/calibration-${matrix.model}-s${matrix.seed}-raps/calibration.json"
       model: "${matrix.model}"
       seed: "${matrix.seed}"

@@ -255,9 +255,8 @@ fn check_ablation_and_markdown(ws: &Ws) {
 fn check_sets(ws: &Ws, row: &Value, model: &str, evals: &[Value]) {
     let (mut sizes, mut singletons) = (vec![], vec![]);
     for s in SEEDS {
-        let cal: hangar::conformal::Calibration =
-            serde_json::from_value(json(ws, &format!("build/autosurf-cpu/calibration-{model}-s{s}/calibration.json")))
-                .unwrap();
+        let rel = format!("build/autosurf-cpu/calibration-{model}-s{s}-aps_randomized/calibration.json");
+        let cal: hangar::conformal::Calibration = serde_json::from_value(json(ws, &rel)).unwrap();
         let dir = ws.p(&format!("build/autosurf-cpu/predict-{model}-s{s}/test"));
         let (mut probs, mut n) = (vec![], 0usize);
         let mut files: Vec<PathBuf> = std::fs::read_dir(&dir).unwrap().flatten().map(|e| e.path()).collect();
@@ -285,7 +284,10 @@ fn check_sets(ws: &Ws, row: &Value, model: &str, evals: &[Value]) {
     let low: Vec<f64> =
         evals.iter().map(|e| e["faces"]["conformal"]["per_mesh_coverage"]["min"].as_f64().unwrap()).collect();
     assert_close(&format!("{model} lowest mesh coverage"), &row["sets"]["min_mesh_coverage"]["mean"], mean(&low));
-    assert_eq!(row["sets"]["method"], "aps", "{model}: the pipeline's set construction");
+    assert_eq!(row["sets"]["method"], "aps_randomized", "{model}: the pipeline's set construction");
+    let compared: Vec<&str> =
+        row["sets_compared"].as_array().unwrap().iter().map(|f| f["method"].as_str().unwrap()).collect();
+    assert_eq!(compared, ["aps", "raps"], "{model}: the constructions measured beside it");
 }
 
 /// The paper's vote rule (a single majority class, else the more refined of the two most
