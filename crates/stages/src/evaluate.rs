@@ -7,7 +7,7 @@
 //! prediction sets (over all test faces, and per test mesh: mean, minimum, meshes below
 //! 1 - alpha), and the counts (incorrect, under-refined, over-refined, accuracy) without
 //! conformal voting and with it by the paper's and the strict rule, in the layout of the
-//! paper's Table 2: per CAD surface, and per aircraft part ([`PartResults`], the paper's
+//! paper's Table 2: per CAD surface, and per aircraft part ([`UnitCounts`], the paper's
 //! unit). A CAD surface is left
 //! out of those counts (and counted in `surfaces.left_out`) when the vote of its faces'
 //! true labels (cadmap's `truth`) is not its own part: no faces of its part are nearest it,
@@ -143,28 +143,42 @@ pub struct SurfaceResults {
     pub left_out: u64,
     /// The same counts with each part of each test mesh's CAD model as the unit.
     #[serde(default, deserialize_with = "nullable")]
-    pub parts: Option<PartResults>,
+    pub parts: Option<UnitCounts>,
 }
 
-/// Table 2 in the paper's unit: "misclassified aircraft parts (the CAD surfaces of each
-/// part of the CAD file)". A part is one geometry component of a test mesh's CAD model;
-/// its class is the vote of the faces nearest any of its surfaces (their votes summed,
-/// decided by the same rule), its truth the part the generator labelled it. Surfaces left
-/// out of the surface counts (no faces of their own part nearest them: root caps inside
-/// the fuselage) are left out of their part's vote too; a part with no surface left is
-/// counted in `left_out`.
+/// The counts of one unit of Table 2 (CAD surfaces, or aircraft parts) without conformal
+/// voting and with it by each rule. As `parts`, the paper's unit: "misclassified aircraft
+/// parts (the CAD surfaces of each part of the CAD file)". A part is one geometry
+/// component of a test mesh's CAD model; its class is the vote of the faces nearest any of
+/// its surfaces (their votes summed, decided by the same rule), its truth the part the
+/// generator labelled it. Surfaces left out of the surface counts (no faces of their own
+/// part nearest them: root caps inside the fuselage) are left out of their part's vote
+/// too; a part with no surface left is counted in `left_out`.
 #[derive(Debug, Clone, PartialEq, Serialize, Deserialize)]
 #[serde(deny_unknown_fields)]
-pub struct PartResults {
+pub struct UnitCounts {
     pub without_conformal: Counts,
     #[serde(deserialize_with = "nullable")]
     pub with_conformal: Option<Counts>,
     #[serde(deserialize_with = "nullable")]
     pub with_conformal_strict: Option<Counts>,
-    /// Parts counted.
+    /// Units counted.
     pub evaluated: usize,
-    /// Parts none of whose surfaces could be counted.
+    /// Units that could not be counted.
     pub left_out: u64,
+}
+
+impl SurfaceResults {
+    /// The per-surface counts in the shape of `parts` (`evaluation.json` keeps them flat).
+    pub fn per_surface(&self) -> UnitCounts {
+        UnitCounts {
+            without_conformal: self.without_conformal,
+            with_conformal: self.with_conformal,
+            with_conformal_strict: self.with_conformal_strict,
+            evaluated: self.evaluated,
+            left_out: self.left_out,
+        }
+    }
 }
 
 fn part_index(name: &str) -> Option<usize> {
@@ -317,16 +331,18 @@ struct Labels {
 }
 
 impl Labels {
-    fn counts(&self, ranks: &[u32], has_conformal: bool) -> Result<[Option<Counts>; 3], StageError> {
-        let top = tally(&self.top1, &self.truth, ranks)?;
-        if !has_conformal {
-            return Ok([Some(top), None, None]);
-        }
-        Ok([
-            Some(top),
-            Some(tally(&self.conformal, &self.truth, ranks)?),
-            Some(tally(&self.strict, &self.truth, ranks)?),
-        ])
+    /// The counts of these units, `left_out` the ones not among them.
+    fn unit_counts(&self, ranks: &[u32], has_conformal: bool, left_out: u64) -> Result<UnitCounts, StageError> {
+        let conformal = |labels: &[Option<usize>]| -> Result<Option<Counts>, StageError> {
+            Ok(if has_conformal { Some(tally(labels, &self.truth, ranks)?) } else { None })
+        };
+        Ok(UnitCounts {
+            without_conformal: tally(&self.top1, &self.truth, ranks)?,
+            with_conformal: conformal(&self.conformal)?,
+            with_conformal_strict: conformal(&self.strict)?,
+            evaluated: self.truth.len(),
+            left_out,
+        })
     }
 }
 
@@ -433,21 +449,14 @@ impl Counter {
     }
 
     fn finish(self) -> Result<SurfaceResults, StageError> {
-        let [top, conf, strict] = self.surfaces.counts(&self.ranks, self.has_conformal)?;
-        let [part_top, part_conf, part_strict] = self.parts.counts(&self.ranks, self.has_conformal)?;
+        let u = self.surfaces.unit_counts(&self.ranks, self.has_conformal, self.left_out)?;
         Ok(SurfaceResults {
-            without_conformal: top.unwrap_or_default(),
-            with_conformal: conf,
-            with_conformal_strict: strict,
-            evaluated: self.surfaces.truth.len(),
-            left_out: self.left_out,
-            parts: Some(PartResults {
-                without_conformal: part_top.unwrap_or_default(),
-                with_conformal: part_conf,
-                with_conformal_strict: part_strict,
-                evaluated: self.parts.truth.len(),
-                left_out: self.parts_left_out,
-            }),
+            without_conformal: u.without_conformal,
+            with_conformal: u.with_conformal,
+            with_conformal_strict: u.with_conformal_strict,
+            evaluated: u.evaluated,
+            left_out: u.left_out,
+            parts: Some(self.parts.unit_counts(&self.ranks, self.has_conformal, self.parts_left_out)?),
         })
     }
 }
@@ -466,35 +475,25 @@ fn markdown(doc: &Evaluation) -> String {
         "CAD surfaces: {} evaluated, {} left out (no faces of their own part nearest them, e.g. root caps inside the fuselage)\n",
         s.evaluated, s.left_out
     );
-    md.push_str(&counts_table(
-        model,
-        &s.without_conformal,
-        s.with_conformal.as_ref(),
-        s.with_conformal_strict.as_ref(),
-    ));
+    md.push_str(&counts_table(model, &s.per_surface()));
     if let Some(p) = &s.parts {
         let _ = writeln!(
             md,
             "\nAircraft parts (each geometry component of a test mesh's CAD model, voted by the faces nearest its counted surfaces): {} evaluated, {} left out\n",
             p.evaluated, p.left_out
         );
-        md.push_str(&counts_table(
-            model,
-            &p.without_conformal,
-            p.with_conformal.as_ref(),
-            p.with_conformal_strict.as_ref(),
-        ));
+        md.push_str(&counts_table(model, p));
     }
     md
 }
 
 /// Table 2's layout: top-1 voting, then conformal voting by the paper's and the strict rule.
-fn counts_table(model: &str, top: &Counts, conformal: Option<&Counts>, strict: Option<&Counts>) -> String {
+fn counts_table(model: &str, u: &UnitCounts) -> String {
     let mut md =
         String::from("| model | incorrect | under-refined | over-refined | accuracy % |\n|---|---|---|---|---|\n");
-    md.push_str(&row(model, top));
+    md.push_str(&row(model, &u.without_conformal));
     md.push('\n');
-    for (name, c) in [("conformal", conformal), ("conformal, strict vote", strict)] {
+    for (name, c) in [("conformal", &u.with_conformal), ("conformal, strict vote", &u.with_conformal_strict)] {
         if let Some(c) = c {
             md.push_str(&row(&format!("{model} + {name}"), c));
             md.push('\n');

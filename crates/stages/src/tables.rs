@@ -31,7 +31,7 @@
 //! ascending. A spread is the sample standard deviation (n - 1 in the denominator), 0 for a
 //! single seed. Output bytes depend only on the input files' contents.
 
-use crate::evaluate::{Counts, Evaluation};
+use crate::evaluate::{Counts, Evaluation, UnitCounts};
 use crate::{err, StageError};
 use hangar_engine::exec::builtin::{BuiltinCtx, TypedBuiltin};
 use hangar_seg::model::ModelKind;
@@ -95,7 +95,7 @@ pub struct TablesDoc {
     /// Table 2 with each CAD surface as the unit.
     pub table2: Vec<Table2Row>,
     /// Table 2 in the paper's unit: each aircraft part of each test mesh's CAD model
-    /// ([`crate::evaluate::PartResults`]); empty when the evaluations have no part counts.
+    /// ([`crate::evaluate::UnitCounts`]); empty when the evaluations have no part counts.
     #[serde(default)]
     pub table2_parts: Vec<Table2Row>,
     /// Per model label: the headline numbers, flat (for a pipeline's `metrics:`).
@@ -452,29 +452,27 @@ fn best_seed(row: &Table1Row) -> Option<u64> {
         .map(|(seed, _)| seed)
 }
 
-/// An evaluation's counts of one unit: (top-1, conformal, strict conformal).
-type Votings = (Counts, Option<Counts>, Option<Counts>);
+/// Which counts of an evaluation a Table 2 reads (per surface, or per part).
+type CountsOf = fn(&Evaluation) -> Option<UnitCounts>;
 
-/// Which counts of an evaluation a Table 2 reads.
-type CountsOf = fn(&Evaluation) -> Option<Votings>;
-
-fn surface_counts(e: &Evaluation) -> Option<Votings> {
-    let s = &e.surfaces;
-    Some((s.without_conformal, s.with_conformal, s.with_conformal_strict))
+fn surface_counts(e: &Evaluation) -> Option<UnitCounts> {
+    Some(e.surfaces.per_surface())
 }
 
-fn part_counts(e: &Evaluation) -> Option<Votings> {
-    e.surfaces.parts.as_ref().map(|p| (p.without_conformal, p.with_conformal, p.with_conformal_strict))
+fn part_counts(e: &Evaluation) -> Option<UnitCounts> {
+    e.surfaces.parts.clone()
 }
 
 /// A model's Table 2 rows (top-1, then each conformal voting every seed has), from the
 /// counts `of` reads; none when a seed lacks them.
 fn table2_rows(label: &str, evals: &[Eval], of: CountsOf, best: Option<u64>) -> Result<Vec<Table2Row>, StageError> {
     let Some(counts) = evals.iter().map(|e| of(&e.file)).collect::<Option<Vec<_>>>() else { return Ok(vec![]) };
-    let top: Vec<SeedCounts> = counts.iter().zip(evals).map(|(c, e)| seed_counts(&c.0, e.seed)).collect();
+    let top: Vec<SeedCounts> =
+        counts.iter().zip(evals).map(|(c, e)| seed_counts(&c.without_conformal, e.seed)).collect();
     let mut rows = vec![table2_row(label, "top1", top, best)];
-    type Pick = fn(&Votings) -> Option<Counts>;
-    let kinds: [(&str, Pick); 2] = [("conformal", |c| c.1), ("conformal_strict", |c| c.2)];
+    type Pick = fn(&UnitCounts) -> Option<Counts>;
+    let kinds: [(&str, Pick); 2] =
+        [("conformal", |c| c.with_conformal), ("conformal_strict", |c| c.with_conformal_strict)];
     for (voting, pick) in kinds {
         let with: Vec<usize> = (0..evals.len()).filter(|&i| pick(&counts[i]).is_some()).collect();
         let Some(&first) = with.first() else { continue };
