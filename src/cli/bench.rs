@@ -179,10 +179,8 @@ struct TrainBench {
 fn train(t: &TrainBench, json: bool) -> Result<i32, CliError> {
     let TrainBench { preset, model, meshes, vertices, epochs, face_budget, device } = t;
     let (meshes, vertices, epochs, face_budget) = (*meshes, *vertices, *epochs, *face_budget);
-    let kind = match model.as_str() {
-        "gat" => hangar_seg::model::ModelKind::Gat,
-        "gcn" => hangar_seg::model::ModelKind::Gcn,
-        other => return Err(bench_err(format!("--model is gat or gcn, not `{other}`"))),
+    let Some(kind) = hangar_seg::model::ModelKind::parse(model) else {
+        return Err(bench_err(format!("--model is gat, gcn, pointnet2 or pointmlp, not `{model}`")));
     };
     let dev = hangar_seg::device::by_name(device).map_err(|e| bench_err(format!("--device: {e}")))?;
     let mut log: Box<dyn std::io::Write> = if json { Box::new(std::io::sink()) } else { Box::new(std::io::stderr()) };

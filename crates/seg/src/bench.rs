@@ -86,6 +86,8 @@ pub struct BenchReport {
     /// The process's peak resident memory after the run (VmHWM), MiB; 0 where unknown.
     /// Host memory only: on `cuda` the tensors live in GPU memory, which this does not count.
     pub peak_rss_mib: f64,
+    /// The network trained (what `benches/point_twins.py bench --config` builds its twin from).
+    pub config: ModelConfig,
 }
 
 /// The process's peak resident set size (Linux `VmHWM`), MiB.
@@ -139,6 +141,7 @@ pub fn bench_train(
         seconds_per_epoch: per,
         median_seconds_per_epoch: secs.get(secs.len() / 2).copied().unwrap_or(0.0),
         peak_rss_mib: peak_rss_mib(),
+        config: mc,
     })
 }
 

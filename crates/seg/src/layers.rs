@@ -183,11 +183,21 @@ pub struct Dense {
 
 impl Dense {
     pub fn new(p: &mut Params, name: &str, din: usize, dout: usize) -> Result<Dense> {
-        p.scoped(name, |p| Ok(Dense { fc: Linear::new(p, "fc", din, dout)?, norm: Norm::new(p, "norm", dout)? }))
+        p.scoped(name, |p| Self::pre_activation(p, din, dout))
+    }
+
+    /// The layer's variables `fc` and `norm` in `p`'s current scope.
+    pub fn pre_activation(p: &mut Params, din: usize, dout: usize) -> Result<Dense> {
+        Ok(Dense { fc: Linear::new(p, "fc", din, dout)?, norm: Norm::new(p, "norm", dout)? })
     }
 
     pub fn forward(&self, x: &Tensor) -> Result<Tensor> {
         self.norm.forward_relu(&self.fc.forward(x)?)
+    }
+
+    /// `norm(fc(x))`, the ReLU left to the caller.
+    pub fn forward_without_relu(&self, x: &Tensor) -> Result<Tensor> {
+        self.norm.forward(&self.fc.forward(x)?)
     }
 }
 
@@ -201,11 +211,17 @@ pub struct ResP {
 
 impl ResP {
     pub fn new(p: &mut Params, name: &str, dim: usize) -> Result<ResP> {
+        Self::with_hidden(p, name, dim, dim)
+    }
+
+    /// The block with `hidden` features between its two layers (PointMLP's residual
+    /// expansion: `hidden = dim * res_expansion`).
+    pub fn with_hidden(p: &mut Params, name: &str, dim: usize, hidden: usize) -> Result<ResP> {
         p.scoped(name, |p| {
             Ok(ResP {
-                fc1: Linear::new(p, "fc1", dim, dim)?,
-                n1: Norm::new(p, "n1", dim)?,
-                fc2: Linear::new(p, "fc2", dim, dim)?,
+                fc1: Linear::new(p, "fc1", dim, hidden)?,
+                n1: Norm::new(p, "n1", hidden)?,
+                fc2: Linear::new(p, "fc2", hidden, dim)?,
                 n2: Norm::new(p, "n2", dim)?,
             })
         })

@@ -6,6 +6,8 @@ use super::gat::GatNet;
 use super::gcn::GcnNet;
 use super::layers::{FacesT, GraphT, Mode};
 use super::params::Params;
+use super::pointmlp::{PointMlp, PointMlpConfig};
+use super::pointnet2::{PointNet2, PointNet2Config};
 use super::{Result, SegError};
 use candle_core::Tensor;
 use serde::{Deserialize, Serialize};
@@ -17,6 +19,30 @@ pub enum ModelKind {
     Gat,
     /// The naive 6-layer GCN baseline ([`GcnNet`]).
     Gcn,
+    /// PointNet++ on the vertices ([`PointNet2`]).
+    #[serde(rename = "pointnet2")]
+    PointNet2,
+    /// PointMLP on the vertices ([`PointMlp`]).
+    #[serde(rename = "pointmlp")]
+    PointMlp,
+}
+
+impl ModelKind {
+    pub const ALL: [ModelKind; 4] = [ModelKind::Gat, ModelKind::Gcn, ModelKind::PointNet2, ModelKind::PointMlp];
+
+    /// The name a pipeline, a table and `config.json` use.
+    pub fn name(self) -> &'static str {
+        match self {
+            ModelKind::Gat => "gat",
+            ModelKind::Gcn => "gcn",
+            ModelKind::PointNet2 => "pointnet2",
+            ModelKind::PointMlp => "pointmlp",
+        }
+    }
+
+    pub fn parse(s: &str) -> Option<ModelKind> {
+        Self::ALL.into_iter().find(|k| k.name() == s)
+    }
 }
 
 #[derive(Debug, Clone, Serialize, Deserialize, PartialEq)]
@@ -44,6 +70,12 @@ pub struct ModelConfig {
     /// What each node feeds the network (checkpoints without the field: xyz).
     #[serde(default)]
     pub features: Features,
+    /// The PointNet++ layers (kind `pointnet2` only).
+    #[serde(default, skip_serializing_if = "Option::is_none")]
+    pub pointnet2: Option<PointNet2Config>,
+    /// The PointMLP layers (kind `pointmlp` only).
+    #[serde(default, skip_serializing_if = "Option::is_none")]
+    pub pointmlp: Option<PointMlpConfig>,
 }
 
 impl ModelConfig {
@@ -67,6 +99,8 @@ impl ModelConfig {
                 gcn_dims: vec![128; 6],
                 classes: 4,
                 features: Features::Xyz,
+                pointnet2: None,
+                pointmlp: None,
             },
             "cpu" => ModelConfig {
                 kind,
@@ -81,6 +115,8 @@ impl ModelConfig {
                 gcn_dims: vec![64; 6],
                 classes: 4,
                 features: Features::Xyz,
+                pointnet2: None,
+                pointmlp: None,
             },
             "small" => ModelConfig {
                 kind,
@@ -95,16 +131,24 @@ impl ModelConfig {
                 gcn_dims: vec![16; 6],
                 classes: 4,
                 features: Features::Xyz,
+                pointnet2: None,
+                pointmlp: None,
             },
             _ => return Err(SegError(format!("unknown preset `{name}` (presets: paper, cpu, small)"))),
         };
-        Ok(c)
+        Ok(ModelConfig {
+            pointnet2: (kind == ModelKind::PointNet2).then(|| PointNet2Config::preset(name)).flatten(),
+            pointmlp: (kind == ModelKind::PointMlp).then(|| PointMlpConfig::preset(name)).flatten(),
+            ..c
+        })
     }
 }
 
 pub enum Model {
     Gat(Box<GatNet>),
     Gcn(GcnNet),
+    PointNet2(PointNet2),
+    PointMlp(PointMlp),
 }
 
 impl Model {
@@ -112,14 +156,37 @@ impl Model {
         Ok(match c.kind {
             ModelKind::Gat => Model::Gat(Box::new(GatNet::new(p, c)?)),
             ModelKind::Gcn => Model::Gcn(GcnNet::new(p, c)?),
+            ModelKind::PointNet2 => {
+                let cfg = c.pointnet2.as_ref().ok_or_else(|| missing("pointnet2"))?;
+                Model::PointNet2(PointNet2::new(p, cfg, c.features.dim(), c.classes)?)
+            }
+            ModelKind::PointMlp => {
+                let cfg = c.pointmlp.as_ref().ok_or_else(|| missing("pointmlp"))?;
+                Model::PointMlp(PointMlp::new(p, cfg, c.features.dim(), c.classes)?)
+            }
         })
     }
 
-    /// Face scores `[F, classes]` (logits) and the T-Net matrices to regularise.
-    pub fn forward(&self, x: &Tensor, g: &GraphT, faces: &FacesT, mode: &mut Mode) -> Result<(Tensor, Vec<Tensor>)> {
+    /// Face scores `[F, classes]` (logits) and the T-Net matrices to regularise, from the
+    /// node features `x` of the mesh `g` at positions `pos` (the step's, augmented: the
+    /// point networks sample and group by them).
+    pub fn forward(
+        &self,
+        x: &Tensor,
+        pos: &[[f32; 3]],
+        g: &GraphT,
+        faces: &FacesT,
+        mode: &mut Mode,
+    ) -> Result<(Tensor, Vec<Tensor>)> {
         match self {
             Model::Gat(m) => m.forward(x, g, faces, mode),
             Model::Gcn(m) => m.forward(x, g, faces, mode),
+            Model::PointNet2(m) => Ok((m.forward(x, pos, faces, mode)?, vec![])),
+            Model::PointMlp(m) => Ok((m.forward(x, pos, faces, mode)?, vec![])),
         }
     }
+}
+
+fn missing(kind: &str) -> SegError {
+    SegError(format!("config.json: model kind `{kind}` without its `{kind}` layers"))
 }

@@ -41,7 +41,7 @@ impl Predictor {
         let gt = GraphT::new(g, DType::F32, &self.device)?;
         let x = node_features(self.checkpoint.model.features, &g.pos, &g.faces, DType::F32, &self.device)?;
         let ft = FacesT::new(g, None, &self.device)?;
-        let (logits, _) = self.model.forward(&x, &gt, &ft, &mut Mode::eval())?;
+        let (logits, _) = self.model.forward(&x, &g.pos, &gt, &ft, &mut Mode::eval())?;
         let p = candle_nn::ops::softmax(&logits, 1)?;
         Ok(p.to_vec2::<f32>()?)
     }

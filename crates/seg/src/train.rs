@@ -139,7 +139,7 @@ pub fn step_loss(
     let ft = FacesT::new(p.graph, Some(faces), device)?;
     let targets: Vec<u32> = faces.iter().map(|&f| p.graph.labels[f] as u32).collect();
     let targets = Tensor::from_vec(targets, faces.len(), device)?;
-    let (logits, mats) = model.forward(&x, &p.gt, &ft, mode)?;
+    let (logits, mats) = model.forward(&x, pos, &p.gt, &ft, mode)?;
     let mut loss = match spec.class_weights {
         None => candle_nn::loss::cross_entropy(&logits, &targets)?,
         Some(w) => {

@@ -35,7 +35,7 @@ fn data_set_is_small_and_labelled() {
 #[test]
 fn every_trainable_variable_receives_a_gradient() {
     let g = &graphs(&workspace().1[..1])[0];
-    for kind in [ModelKind::Gat, ModelKind::Gcn] {
+    for kind in [ModelKind::Gat, ModelKind::Gcn, ModelKind::PointNet2, ModelKind::PointMlp] {
         let mc = ModelConfig::preset("small", kind).unwrap();
         let mut p = Params::new(1, DType::F32, Device::Cpu);
         let model = Model::new(&mut p, &mc).unwrap();
@@ -44,7 +44,7 @@ fn every_trainable_variable_receives_a_gradient() {
         let ft = FacesT::new(g, Some(&faces), &Device::Cpu).unwrap();
         let x = positions(&g.pos, DType::F32, &Device::Cpu).unwrap();
         let mut mode = Mode { train: true, rng: Rng::new(2) };
-        let (logits, mats) = model.forward(&x, &gt, &ft, &mut mode).unwrap();
+        let (logits, mats) = model.forward(&x, &g.pos, &gt, &ft, &mut mode).unwrap();
         let targets: Vec<u32> = faces.iter().map(|&f| g.labels[f] as u32).collect();
         let targets = candle_core::Tensor::new(targets, &Device::Cpu).unwrap();
         let mut loss = candle_nn::loss::cross_entropy(&logits, &targets).unwrap();

@@ -34,7 +34,6 @@
 use crate::evaluate::{Counts, Evaluation, UnitCounts};
 use crate::{err, StageError};
 use hangar_engine::exec::builtin::{BuiltinCtx, TypedBuiltin};
-use hangar_seg::model::ModelKind;
 use hangar_seg::train::{Checkpoint, Metrics};
 use serde::{Deserialize, Serialize};
 use std::collections::{BTreeMap, BTreeSet};
@@ -275,10 +274,7 @@ fn trainings(workspace: &Path, deps: &[&str]) -> Result<BTreeMap<(String, u64), 
         }
         let m: Metrics = read(workspace, rel)?;
         let c: Checkpoint = read(workspace, &config)?;
-        let kind = match c.model.kind {
-            ModelKind::Gat => "gat",
-            ModelKind::Gcn => "gcn",
-        };
+        let kind = c.model.kind.name();
         let label = if c.train.augment.is_some() { kind.to_string() } else { format!("{kind}-noaug") };
         let t = SeedTraining {
             metrics: rel.to_string(),

@@ -161,7 +161,7 @@ fn training_runs_join_their_model_and_seed() {
         let train =
             hangar_seg::train::TrainConfig { seed, augment: augment.then_some(hangar_seg::augment::Aug::PAPER), ..d };
         let config = Checkpoint {
-            model: hangar_seg::model::ModelConfig::preset("small", ModelKind::Gat).unwrap(),
+            model: hangar_seg::model::ModelConfig::preset("small", hangar_seg::model::ModelKind::Gat).unwrap(),
             train,
             classes: vec![],
             best_epoch: 1,
@@ -258,7 +258,7 @@ fn the_best_trained_seed_the_strict_vote_and_the_parts_have_rows_of_their_own() 
         let d = hangar_seg::train::TrainConfig::default();
         let train = hangar_seg::train::TrainConfig { seed, augment: Some(hangar_seg::augment::Aug::PAPER), ..d };
         let config = Checkpoint {
-            model: hangar_seg::model::ModelConfig::preset("small", ModelKind::Gat).unwrap(),
+            model: hangar_seg::model::ModelConfig::preset("small", hangar_seg::model::ModelKind::Gat).unwrap(),
             train,
             classes: vec![],
             best_epoch: 0,

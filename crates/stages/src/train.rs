@@ -13,7 +13,7 @@
 //! Arguments (all optional but `holdout`): `holdout` (base aircraft names, i.e. file-name
 //! prefixes before `-v`; a list or one string), `preset` (`paper` | `cpu` | `small`, default
 //! `paper`), `model` (`gat` | `gat-noaug` (the model without its augmentation layer) |
-//! `gcn`, default `gat`), `features` (`xyz`, the paper's, or `xyz+normal`; see
+//! `gcn` | `pointnet2` | `pointmlp`, default `gat`), `features` (`xyz`, the paper's, or `xyz+normal`; see
 //! `seg::features`), `class_weights` (false: inverse-frequency weighted loss when true), `epochs` (200), `lr` (1e-4),
 //! `lr_decays` (15), `seed` (0), `calibration_fraction` (0.5: the share of held-out meshes
 //! that validate during training and calibrate the conformal stage; the rest are test),
@@ -46,6 +46,10 @@ pub enum TrainModel {
     GatNoaug,
     /// The naive GCN baseline.
     Gcn,
+    /// PointNet++ on the vertices.
+    Pointnet2,
+    /// PointMLP on the vertices.
+    Pointmlp,
 }
 
 /// `with:` of `train` (the module doc has the defaults' reasons).
@@ -176,6 +180,8 @@ fn configs(args: &TrainArgs) -> Result<(ModelConfig, TrainConfig), StageError> {
         TrainModel::Gat => (ModelKind::Gat, false),
         TrainModel::GatNoaug => (ModelKind::Gat, true),
         TrainModel::Gcn => (ModelKind::Gcn, false),
+        TrainModel::Pointnet2 => (ModelKind::PointNet2, false),
+        TrainModel::Pointmlp => (ModelKind::PointMlp, false),
     };
     let mut mc = ModelConfig::preset(args.preset.as_deref().unwrap_or("paper"), kind)?;
     if let Some(f) = &args.features {
