@@ -1,9 +1,9 @@
 # The paper's configuration: ten OpenVSP bases from a folder (the reference data by
 # default, or a lab's own hangar of .vsp3 models with their Data_Breakdown.json), 20
 # variants each, four remesh targets plus the original, the `paper` preset for 200 epochs
-# on the paper's xyz input, two bases held out (calibration + test), alpha 0.05; the model,
-# the model without augmentation and the naive GCN baseline, ten seeds each, and the
-# paper's Table 1 and Table 2 from the `tables` stage (build/autosurf/tables/tables.md).
+# on the paper's xyz input, two bases held out (calibration + test), alpha 0.05; PointNet++,
+# PointMLP, the naive GCN baseline, the model and the model without augmentation, ten seeds
+# each, and the paper's Table 1 and Table 2 from the `tables` stage (build/autosurf/tables/tables.md).
 #
 #   hangar run pipelines/autosurf.yaml --dry-run        # validates, lists the 210 variants' jobs
 #   hangar run pipelines/autosurf.yaml --jobs 2         # full run: training wants a GPU
@@ -54,10 +54,10 @@ stages:
     with: { cad: "${in}", db: examples/rules, mach: "${params.flow.mach}", altitude_m: "${params.flow.altitude_m}", yplus: "${params.flow.yplus}" }
     outs: ["build/autosurf/mesh-settings/${item.stem}/"]
   train:
-    description: "the model, the model without augmentation and the naive GCN, ten seeds each (the paper: 10 runs)"
+    description: "PointNet++, PointMLP, the naive GCN, the model and the model without augmentation, ten seeds each (the paper: 10 runs)"
     uses: train
     deps: [variants, remesh]
-    matrix: { model: [gat, gat-noaug, gcn], seed: [1, 2, 3, 4, 5, 6, 7, 8, 9, 10] }
+    matrix: { model: [pointnet2, pointmlp, gcn, gat, gat-noaug], seed: [1, 2, 3, 4, 5, 6, 7, 8, 9, 10] }
     with:
       holdout: "${params.holdout}"
       model: "${matrix.model}"
@@ -73,39 +73,39 @@ stages:
   predict_calibration:
     uses: predict
     deps: [train]
-    matrix: { model: [gat, gat-noaug, gcn], seed: [1, 2, 3, 4, 5, 6, 7, 8, 9, 10] }
+    matrix: { model: [pointnet2, pointmlp, gcn, gat, gat-noaug], seed: [1, 2, 3, 4, 5, 6, 7, 8, 9, 10] }
     with: { checkpoint: "build/autosurf/model-${matrix.model}-s${matrix.seed}", split: val }
     outs: ["build/autosurf/predict-${matrix.model}-s${matrix.seed}/calibration/"]
   predict_test:
     uses: predict
     deps: [train]
-    matrix: { model: [gat, gat-noaug, gcn], seed: [1, 2, 3, 4, 5, 6, 7, 8, 9, 10] }
+    matrix: { model: [pointnet2, pointmlp, gcn, gat, gat-noaug], seed: [1, 2, 3, 4, 5, 6, 7, 8, 9, 10] }
     with: { checkpoint: "build/autosurf/model-${matrix.model}-s${matrix.seed}", split: test }
     outs: ["build/autosurf/predict-${matrix.model}-s${matrix.seed}/test/"]
   calibrate:
     uses: calibrate
     deps: [predict_calibration]
-    matrix: { model: [gat, gat-noaug, gcn], seed: [1, 2, 3, 4, 5, 6, 7, 8, 9, 10] }
+    matrix: { model: [pointnet2, pointmlp, gcn, gat, gat-noaug], seed: [1, 2, 3, 4, 5, 6, 7, 8, 9, 10] }
     with: { predictions: "build/autosurf/predict-${matrix.model}-s${matrix.seed}/calibration", alpha: "${params.alpha}" }
     outs: ["build/autosurf/calibration-${matrix.model}-s${matrix.seed}/"]
   calibrate_aps_randomized:
     description: randomised APS (Romano et al. as published), the sets the pipeline votes with (docs/autosurf-cpu.md says why)
     uses: calibrate
     deps: [predict_calibration]
-    matrix: { model: [gat, gat-noaug, gcn], seed: [1, 2, 3, 4, 5, 6, 7, 8, 9, 10] }
+    matrix: { model: [pointnet2, pointmlp, gcn, gat, gat-noaug], seed: [1, 2, 3, 4, 5, 6, 7, 8, 9, 10] }
     with: { predictions: "build/autosurf/predict-${matrix.model}-s${matrix.seed}/calibration", alpha: "${params.alpha}", randomized: true, seed: "${matrix.seed}" }
     outs: ["build/autosurf/calibration-${matrix.model}-s${matrix.seed}-aps_randomized/"]
   calibrate_raps:
     description: RAPS with temperature scaling (Angelopoulos et al.), k_reg and lambda chosen on a tuning split
     uses: calibrate
     deps: [predict_calibration]
-    matrix: { model: [gat, gat-noaug, gcn], seed: [1, 2, 3, 4, 5, 6, 7, 8, 9, 10] }
+    matrix: { model: [pointnet2, pointmlp, gcn, gat, gat-noaug], seed: [1, 2, 3, 4, 5, 6, 7, 8, 9, 10] }
     with: { predictions: "build/autosurf/predict-${matrix.model}-s${matrix.seed}/calibration", alpha: "${params.alpha}", method: raps }
     outs: ["build/autosurf/calibration-${matrix.model}-s${matrix.seed}-raps/"]
   cadmap:
     uses: cadmap
     deps: [predict_test, calibrate_aps_randomized, variants, remesh]
-    matrix: { model: [gat, gat-noaug, gcn], seed: [1, 2, 3, 4, 5, 6, 7, 8, 9, 10] }
+    matrix: { model: [pointnet2, pointmlp, gcn, gat, gat-noaug], seed: [1, 2, 3, 4, 5, 6, 7, 8, 9, 10] }
     with:
       predictions: "build/autosurf/predict-${matrix.model}-s${matrix.seed}/test"
       meshes: [build/autosurf/variants, build/autosurf/remesh]
@@ -118,7 +118,7 @@ stages:
   evaluate:
     uses: evaluate
     deps: [cadmap, predict_test, calibrate, calibrate_aps_randomized, calibrate_raps]
-    matrix: { model: [gat, gat-noaug, gcn], seed: [1, 2, 3, 4, 5, 6, 7, 8, 9, 10] }
+    matrix: { model: [pointnet2, pointmlp, gcn, gat, gat-noaug], seed: [1, 2, 3, 4, 5, 6, 7, 8, 9, 10] }
     with:
       predictions: "build/autosurf/predict-${matrix.model}-s${matrix.seed}/test"
       cadmap: "build/autosurf/cadmap-${matrix.model}-s${matrix.seed}"

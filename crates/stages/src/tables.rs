@@ -27,7 +27,8 @@
 //! - `tables.md`: both tables laid out as in the paper (percentages), the APS coverage per
 //!   model, and every per-seed number.
 //!
-//! Models are ordered `gat`, `gat-noaug`, `gcn`, then any other label alphabetically; seeds
+//! Models are in the paper's order, `pointnet2`, `pointmlp`, `gcn`, `gat`, `gat-noaug`, then
+//! any other label alphabetically; seeds
 //! ascending. A spread is the sample standard deviation (n - 1 in the denominator), 0 for a
 //! single seed. Output bytes depend only on the input files' contents.
 
@@ -47,7 +48,7 @@ pub struct Tables;
 pub struct TablesArgs {}
 
 /// Labels with a place of their own in the tables, in this order.
-const KNOWN: [&str; 3] = ["gat", "gat-noaug", "gcn"];
+const KNOWN: [&str; 5] = ["pointnet2", "pointmlp", "gcn", "gat", "gat-noaug"];
 
 /// The name a model label has in the paper's tables.
 pub fn display_name(label: &str) -> String {
@@ -55,6 +56,8 @@ pub fn display_name(label: &str) -> String {
         "gat" => "the model".into(),
         "gat-noaug" => "the model without augmentation".into(),
         "gcn" => "naive GCN".into(),
+        "pointnet2" => "PointNet++".into(),
+        "pointmlp" => "PointMLP".into(),
         other => other.into(),
     }
 }
@@ -540,7 +543,8 @@ impl TypedBuiltin for Tables {
     }
 
     fn version(&self) -> &'static str {
-        "1"
+        // 2: the paper's model order, with PointNet++ and PointMLP.
+        "2"
     }
 
     fn run(&self, _args: TablesArgs, ctx: &mut BuiltinCtx) -> Result<(), StageError> {

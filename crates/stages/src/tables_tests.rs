@@ -131,7 +131,17 @@ fn one_seed_has_no_spread() {
 #[test]
 fn evaluations_are_grouped_by_model_in_the_papers_order() {
     let mut f = Fixture::new();
-    for (model, seed) in [("zeta", 1), ("gcn", 2), ("alpha", 1), ("gcn", 1), ("gat-noaug", 1), ("gat", 2), ("gat", 1)] {
+    for (model, seed) in [
+        ("zeta", 1),
+        ("gcn", 2),
+        ("alpha", 1),
+        ("gcn", 1),
+        ("gat-noaug", 1),
+        ("gat", 2),
+        ("pointmlp", 1),
+        ("gat", 1),
+        ("pointnet2", 1),
+    ] {
         f.put(
             &format!("ev/{model}-{seed}/evaluation.json"),
             &eval(model, Some(seed), 0.5 + seed as f64 / 10.0, 0.9, [5, 0, 0, 0], [5, 0, 0, 0]),
@@ -140,15 +150,21 @@ fn evaluations_are_grouped_by_model_in_the_papers_order() {
     f.put_text("ev/gat-1/evaluation.md", "not read");
     let doc = f.doc();
     let models: Vec<&str> = doc.table1.iter().map(|r| r.model.as_str()).collect();
-    assert_eq!(models, ["gat", "gat-noaug", "gcn", "alpha", "zeta"]);
+    assert_eq!(models, ["pointnet2", "pointmlp", "gcn", "gat", "gat-noaug", "alpha", "zeta"]);
     let names: Vec<&str> = doc.table1.iter().map(|r| r.name.as_str()).collect();
-    assert_eq!(names, ["the model", "the model without augmentation", "naive GCN", "alpha", "zeta"]);
-    assert_eq!(doc.table1[0].seeds, [1, 2]);
+    assert_eq!(
+        names,
+        ["PointNet++", "PointMLP", "naive GCN", "the model", "the model without augmentation", "alpha", "zeta"]
+    );
+    assert_eq!(doc.table1[3].seeds, [1, 2]);
     assert_eq!(doc.table1[2].seeds, [1, 2]);
     assert!(close(doc.table1[2].mean, 0.65));
     let rows: Vec<(&str, &str)> = doc.table2.iter().map(|r| (r.model.as_str(), r.voting.as_str())).collect();
-    assert_eq!(rows[..4], [("gat", "top1"), ("gat", "conformal"), ("gat-noaug", "top1"), ("gat-noaug", "conformal")]);
-    assert_eq!(doc.summary.keys().collect::<Vec<_>>(), ["alpha", "gat", "gat-noaug", "gcn", "zeta"]);
+    assert_eq!(rows[..4], [("pointnet2", "top1"), ("pointnet2", "conformal"), ("pointmlp", "top1"), ("pointmlp", "conformal")]);
+    assert_eq!(
+        doc.summary.keys().collect::<Vec<_>>(),
+        ["alpha", "gat", "gat-noaug", "gcn", "pointmlp", "pointnet2", "zeta"]
+    );
 }
 
 #[test]
