@@ -50,6 +50,10 @@ pub mod predict;
 pub mod rng;
 pub mod train;
 
+#[cfg(test)]
+#[path = "point_grads_tests.rs"]
+mod point_grads_tests;
+
 /// Errors of this module: plain messages (candle's, I/O's, the data's).
 #[derive(Debug, thiserror::Error)]
 #[error("{0}")]

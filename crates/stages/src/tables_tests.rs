@@ -160,7 +160,10 @@ fn evaluations_are_grouped_by_model_in_the_papers_order() {
     assert_eq!(doc.table1[2].seeds, [1, 2]);
     assert!(close(doc.table1[2].mean, 0.65));
     let rows: Vec<(&str, &str)> = doc.table2.iter().map(|r| (r.model.as_str(), r.voting.as_str())).collect();
-    assert_eq!(rows[..4], [("pointnet2", "top1"), ("pointnet2", "conformal"), ("pointmlp", "top1"), ("pointmlp", "conformal")]);
+    assert_eq!(
+        rows[..4],
+        [("pointnet2", "top1"), ("pointnet2", "conformal"), ("pointmlp", "top1"), ("pointmlp", "conformal")]
+    );
     assert_eq!(
         doc.summary.keys().collect::<Vec<_>>(),
         ["alpha", "gat", "gat-noaug", "gcn", "pointmlp", "pointnet2", "zeta"]
