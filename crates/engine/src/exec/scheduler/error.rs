@@ -13,6 +13,12 @@ pub enum JobError {
     Vanished { path: String, job: String },
     #[error("dep `{path}` of `{job}` does not exist")]
     MissingDep { path: String, job: String },
+    /// A built-in argument naming what a job makes that this job does not depend on: it
+    /// could run first, and its key would not follow the file.
+    #[error(
+        "`{job}` reads `{path}` (`with.{field}`), which stage `{stage}` makes (job `{producer}`), but `{stage}` is not among its deps: add `{stage}` to `deps:` of stage `{job_stage}`"
+    )]
+    UndeclaredProducer { job: String, job_stage: String, path: String, field: String, producer: String, stage: String },
     #[error("{0}")]
     Glob(#[from] glob::PatternError),
     #[error("no param `{0}`")]

@@ -68,7 +68,7 @@ impl KeyInputs<'_> {
                 let b = self.registry.get(kind).ok_or_else(|| JobError::UnknownKind(kind.clone()))?;
                 let w = vars.render_with(with)?;
                 comps.push((KeyComponent::Kind, hash_bytes(format!("{kind}@{}:{w}", b.version()).as_bytes())));
-                self.named_files(plan, b.as_ref(), &w, &mut comps, &hash_disk)?;
+                self.named_files(plan, j, b.as_ref(), &w, &mut comps, &hash_disk)?;
             }
         }
         if !s.env.is_empty() {
@@ -156,21 +156,26 @@ impl KeyInputs<'_> {
 
     /// The files a built-in's arguments `w` name (a spec, a rules database) are inputs:
     /// their content is in the key, as for the files a shell command names. A file the
-    /// key already has, an out of the plan, or a path that may not be read is skipped.
+    /// key already has, an out of the plan, or a path that may not be read is skipped. A
+    /// path in or over what another job makes must name a job this one depends on
+    /// ([`JobError::UndeclaredProducer`]): else it may run first, and its key would not
+    /// follow the file.
     fn named_files(
         &self,
         plan: &Plan,
+        j: JobId,
         b: &dyn crate::exec::builtin::Builtin,
         w: &serde_json::Value,
         comps: &mut Vec<(KeyComponent, Hash)>,
         hash_disk: &dyn Fn(&str) -> Result<Hash, JobError>,
     ) -> Result<(), JobError> {
         let mut named = Vec::new();
-        json_strings(w, &mut named);
-        named.sort();
-        named.dedup();
-        for f in named {
+        json_strings(w, "", &mut named);
+        named.sort_by(|a, b| a.1.cmp(&b.1).then(a.0.cmp(&b.0)));
+        named.dedup_by(|a, b| a.1 == b.1);
+        for (field, f) in named {
             let f = normalize(&f);
+            check_producers(plan, j, &f, &field)?;
             // On the encoded names, as it always was: which arguments count is part of
             // the key.
             let suffix = format!(":{f}");
@@ -228,11 +233,47 @@ impl KeyInputs<'_> {
     }
 }
 
-fn json_strings(v: &serde_json::Value, out: &mut Vec<String>) {
+/// Every job that makes `f` or something under it must be one `j` reads from: itself, its
+/// item's source, a job of a stage it depends on, or a producer of a path dep covering `f`.
+fn check_producers(plan: &Plan, j: JobId, f: &str, field: &str) -> Result<(), JobError> {
+    let key = f.trim_end_matches('/');
+    let above = Path::new(key).ancestors().filter_map(|a| plan.outs_map.get(a.to_string_lossy().as_ref()));
+    let prefix = format!("{key}/");
+    let below = plan.outs_map.range(prefix.clone()..).take_while(|(o, _)| o.starts_with(&prefix)).map(|(_, k)| k);
+    let n = plan.node(j);
+    let s = &plan.p.stages[n.stage.0];
+    for &k in above.chain(below) {
+        let up = plan.node(k);
+        let by_stage = s
+            .deps
+            .iter()
+            .any(|d| matches!(d, Dep::Stage(name) if plan.p.stage(name).is_some_and(|x| x.index == up.stage.0)));
+        let by_path = n.path_deps.iter().any(|(path, producers)| producers.contains(&k) && dep_covers(path, f));
+        if k != j && n.source != Some(k) && !by_stage && !by_path {
+            let stage = plan.p.stages[up.stage.0].name.clone();
+            return Err(JobError::UndeclaredProducer {
+                job: n.id.clone(),
+                job_stage: s.name.clone(),
+                path: f.to_string(),
+                field: field.to_string(),
+                producer: up.id.clone(),
+                stage,
+            });
+        }
+    }
+    Ok(())
+}
+
+/// Every string in `v` with its field path (`a.b[2]`) under `at`.
+fn json_strings(v: &serde_json::Value, at: &str, out: &mut Vec<(String, String)>) {
     match v {
-        serde_json::Value::String(s) => out.push(s.clone()),
-        serde_json::Value::Array(a) => a.iter().for_each(|x| json_strings(x, out)),
-        serde_json::Value::Object(o) => o.values().for_each(|x| json_strings(x, out)),
+        serde_json::Value::String(s) => out.push((at.to_string(), s.clone())),
+        serde_json::Value::Array(a) => {
+            a.iter().enumerate().for_each(|(i, x)| json_strings(x, &format!("{at}[{i}]"), out))
+        }
+        serde_json::Value::Object(o) => o
+            .iter()
+            .for_each(|(k, x)| json_strings(x, &if at.is_empty() { k.clone() } else { format!("{at}.{k}") }, out)),
         _ => {}
     }
 }
