@@ -15,10 +15,8 @@ pub enum JobError {
     MissingDep { path: String, job: String },
     /// A built-in argument naming what a job makes that this job does not depend on: it
     /// could run first, and its key would not follow the file.
-    #[error(
-        "`{job}` reads `{path}` (`with.{field}`), which stage `{stage}` makes (job `{producer}`), but `{stage}` is not among its deps: add `{stage}` to `deps:` of stage `{job_stage}`"
-    )]
-    UndeclaredProducer { job: String, job_stage: String, path: String, field: String, producer: String, stage: String },
+    #[error("{0}")]
+    UndeclaredProducer(Box<UndeclaredProducer>),
     #[error("{0}")]
     Glob(#[from] glob::PatternError),
     #[error("no param `{0}`")]
@@ -35,4 +33,18 @@ pub enum JobError {
     Requirements { path: String, source: io::Error },
     #[error("{0}")]
     BadHash(#[from] blake3::HexError),
+}
+
+/// What [`JobError::UndeclaredProducer`] names.
+#[derive(Debug, thiserror::Error)]
+#[error(
+    "`{job}` reads `{path}` (`with.{field}`), which stage `{stage}` makes (job `{producer}`), but `{stage}` is not among its deps: add `{stage}` to `deps:` of stage `{job_stage}`"
+)]
+pub struct UndeclaredProducer {
+    pub job: String,
+    pub job_stage: String,
+    pub path: String,
+    pub field: String,
+    pub producer: String,
+    pub stage: String,
 }

@@ -7,7 +7,7 @@
 //! identical bytes leaves this job's key unchanged (early cutoff).
 
 use super::dispatch::PythonEnvs;
-use super::error::JobError;
+use super::error::{JobError, UndeclaredProducer};
 use super::keys::KeyComponent;
 use super::plan::{dep_covers, is_glob, vars, JobId, Plan};
 use crate::exec::builtin::Registry;
@@ -251,14 +251,14 @@ fn check_producers(plan: &Plan, j: JobId, f: &str, field: &str) -> Result<(), Jo
         let by_path = n.path_deps.iter().any(|(path, producers)| producers.contains(&k) && dep_covers(path, f));
         if k != j && n.source != Some(k) && !by_stage && !by_path {
             let stage = plan.p.stages[up.stage.0].name.clone();
-            return Err(JobError::UndeclaredProducer {
+            return Err(JobError::UndeclaredProducer(Box::new(UndeclaredProducer {
                 job: n.id.clone(),
                 job_stage: s.name.clone(),
                 path: f.to_string(),
                 field: field.to_string(),
                 producer: up.id.clone(),
                 stage,
-            });
+            })));
         }
     }
     Ok(())
