@@ -1,6 +1,7 @@
 //! Tests of `tables`, beside it.
 
 use super::*;
+use hangar_seg::model::ModelKind;
 use serde_json::json;
 
 /// An evaluation file as `evaluate` writes it.
@@ -38,6 +39,39 @@ impl Fixture {
         std::fs::write(p, text).unwrap();
         self.deps.push(rel.to_string());
     }
+    /// A training run's config.json and metrics.json in `dir`: `kind`, augmented or not,
+    /// `seed`, its best validation accuracy and `epochs` epochs.
+    fn put_training(&mut self, dir: &str, kind: ModelKind, augment: bool, seed: u64, best: f64, epochs: usize) {
+        let d = hangar_seg::train::TrainConfig::default();
+        let train =
+            hangar_seg::train::TrainConfig { seed, augment: augment.then_some(hangar_seg::augment::Aug::PAPER), ..d };
+        let config = Checkpoint {
+            model: hangar_seg::model::ModelConfig::preset("small", kind).unwrap(),
+            train,
+            classes: vec![],
+            best_epoch: epochs.saturating_sub(2),
+            best_val_acc: best,
+        };
+        self.put(&format!("{dir}/config.json"), &serde_json::to_value(&config).unwrap());
+        let epoch = |epoch| hangar_seg::train::EpochMetrics {
+            epoch,
+            lr: 0.1,
+            train_loss: 1.0,
+            train_acc: 0.5,
+            val_loss: 1.0,
+            val_acc: 0.5,
+            seconds: 0.0,
+        };
+        let metrics = Metrics {
+            epochs: (0..epochs).map(epoch).collect(),
+            best_epoch: epochs.saturating_sub(2),
+            best_val_acc: best,
+            majority_val_acc: 0.4,
+            parameters: 10,
+        };
+        self.put(&format!("{dir}/metrics.json"), &serde_json::to_value(&metrics).unwrap());
+    }
+
     /// Runs the built-in; (tables.json, tables.md).
     fn run(&self) -> Result<(Vec<u8>, String), hangar_engine::exec::builtin::BuiltinError> {
         let out = self.dir.path().join("out");
@@ -176,50 +210,28 @@ fn training_runs_join_their_model_and_seed() {
     for (dir, augment, seed, best) in
         [("m-gat-s1", true, 1, 0.8), ("m-gat-s2", true, 2, 0.9), ("m-noaug-s1", false, 1, 0.7)]
     {
-        let d = hangar_seg::train::TrainConfig::default();
-        let train =
-            hangar_seg::train::TrainConfig { seed, augment: augment.then_some(hangar_seg::augment::Aug::PAPER), ..d };
-        let config = Checkpoint {
-            model: hangar_seg::model::ModelConfig::preset("small", hangar_seg::model::ModelKind::Gat).unwrap(),
-            train,
-            classes: vec![],
-            best_epoch: 1,
-            best_val_acc: best,
-        };
-        f.put(&format!("{dir}/config.json"), &serde_json::to_value(&config).unwrap());
-        let epoch = |epoch| hangar_seg::train::EpochMetrics {
-            epoch,
-            lr: 0.1,
-            train_loss: 1.0,
-            train_acc: 0.5,
-            val_loss: 1.0,
-            val_acc: 0.5,
-            seconds: 0.0,
-        };
-        let metrics = Metrics {
-            epochs: (0..3).map(epoch).collect(),
-            best_epoch: 1,
-            best_val_acc: best,
-            majority_val_acc: 0.4,
-            parameters: 10,
-        };
-        f.put(&format!("{dir}/metrics.json"), &serde_json::to_value(&metrics).unwrap());
+        f.put_training(dir, ModelKind::Gat, augment, seed, best, 3);
     }
+    f.put_training("m-pn2-s1", ModelKind::PointNet2, true, 1, 0.6, 3);
     // A metrics.json without a config.json beside it is not a training run.
     f.put_text("other/metrics.json", "{ not read");
-    for (model, seed) in [("gat", 1), ("gat", 2), ("gat-noaug", 1), ("gat-noaug", 2)] {
+    for (model, seed) in [("gat", 1), ("gat", 2), ("gat-noaug", 1), ("gat-noaug", 2), ("pointnet2", 1)] {
         f.put(
             &format!("e-{model}-{seed}/evaluation.json"),
             &eval(model, Some(seed), 0.9, 0.9, [5, 0, 0, 0], [5, 0, 0, 0]),
         );
     }
     let doc = f.doc();
-    let v = doc.table1[0].validation.unwrap();
+    let row = |m: &str| doc.table1.iter().find(|r| r.model == m).unwrap();
+    let v = row("gat").validation.unwrap();
     assert!(close(v.mean, 0.85), "{v:?}");
-    let t = doc.table1[0].per_seed[1].training.as_ref().unwrap();
+    let t = row("gat").per_seed[1].training.as_ref().unwrap();
     assert_eq!((t.metrics.as_str(), t.epochs, t.best_epoch), ("m-gat-s2/metrics.json", 3, 1));
-    assert!(doc.table1[1].per_seed[0].training.is_some(), "gat without augmentation, seed 1");
-    assert_eq!(doc.table1[1].validation, None, "seed 2 of gat-noaug has no training run among the inputs");
+    assert!(row("gat-noaug").per_seed[0].training.is_some(), "gat without augmentation, seed 1");
+    assert_eq!(row("gat-noaug").validation, None, "seed 2 of gat-noaug has no training run among the inputs");
+    // A point model's run joins its row by its kind's name, first in the paper's order.
+    assert_eq!(doc.table1[0].model, "pointnet2");
+    assert!(close(row("pointnet2").validation.unwrap().mean, 0.6));
     assert!(f.run().unwrap().1.contains("| the model | 2 | 2 | 90.00 | 0.900 | 0.900 | 90.00 (2 of 3) |"));
 }
 
@@ -274,19 +286,7 @@ fn without_calibration_there_is_no_conformal_row() {
 fn the_best_trained_seed_the_strict_vote_and_the_parts_have_rows_of_their_own() {
     let mut f = Fixture::new();
     for (seed, best) in [(1, 0.8), (2, 0.9), (3, 0.85)] {
-        let d = hangar_seg::train::TrainConfig::default();
-        let train = hangar_seg::train::TrainConfig { seed, augment: Some(hangar_seg::augment::Aug::PAPER), ..d };
-        let config = Checkpoint {
-            model: hangar_seg::model::ModelConfig::preset("small", hangar_seg::model::ModelKind::Gat).unwrap(),
-            train,
-            classes: vec![],
-            best_epoch: 0,
-            best_val_acc: best,
-        };
-        f.put(&format!("m{seed}/config.json"), &serde_json::to_value(&config).unwrap());
-        let metrics =
-            Metrics { epochs: vec![], best_epoch: 0, best_val_acc: best, majority_val_acc: 0.4, parameters: 10 };
-        f.put(&format!("m{seed}/metrics.json"), &serde_json::to_value(&metrics).unwrap());
+        f.put_training(&format!("m{seed}"), ModelKind::Gat, true, seed, best, 0);
         let mut v = eval("gat", Some(seed), 0.9, 0.96, [90, seed as u32, 3, 1], [88, 0, 6, 0]);
         let counts = |c: [u32; 4]| {
             json!({"surfaces": c.iter().sum::<u32>(), "correct": c[0], "under_refined": c[1],
