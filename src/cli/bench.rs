@@ -74,11 +74,12 @@ pub enum BenchCommand {
         #[arg(long)]
         limit: Option<usize>,
     },
-    /// Training speed and memory of the segmenter on synthetic meshes (seconds per epoch,
-    /// peak RSS); `benches/run.sh` runs it beside the PyTorch Geometric twin.
+    /// Training speed and memory of a segmenter on synthetic meshes (seconds per epoch,
+    /// peak RSS); `benches/run.sh` runs it beside its PyTorch twin.
     Train {
         #[arg(long, default_value = "small")]
         preset: String,
+        /// gat, gcn, pointnet2 or pointmlp.
         #[arg(long, default_value = "gat")]
         model: String,
         #[arg(long, default_value_t = 16)]
