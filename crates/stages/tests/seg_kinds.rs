@@ -30,20 +30,28 @@ fn run_kind(kind: &dyn Builtin, with: serde_json::Value, deps: &[String], out: &
     String::from_utf8_lossy(&log).into_owned()
 }
 
+/// Every model kind's checkpoint goes through `predict` the same way (the point models
+/// score vertices; what `predict` writes per face does not show it).
 #[test]
 fn train_and_predict_kinds_write_their_files() {
+    for model in ["gcn", "pointnet2", "pointmlp"] {
+        train_then_predict(model);
+    }
+}
+
+fn train_then_predict(model: &str) {
     let reg = hangar_stages::registry();
     let (ws, all) = workspace();
     let ws = ws.path();
     let log = run_kind(
         reg.get("train").unwrap().as_ref(),
         serde_json::json!({"holdout": ["canard"], "preset": "small", "epochs": 2, "lr": 3e-3, "seed": 4,
-                           "model": "gcn", "calibration_fraction": 0.34, "cache": "build/cache"}),
+                           "model": model, "calibration_fraction": 0.34, "cache": "build/cache"}),
         all,
-        "build/model/",
+        &format!("build/model-{model}/"),
     );
     assert!(log.contains("best validation accuracy"), "{log}");
-    let dir = ws.join("build/model");
+    let dir = ws.join(format!("build/model-{model}"));
     for f in ["model.safetensors", "config.json", "metrics.json", "split.json"] {
         assert!(dir.join(f).is_file(), "{f} missing");
     }
@@ -56,11 +64,11 @@ fn train_and_predict_kinds_write_their_files() {
 
     run_kind(
         reg.get("predict").unwrap().as_ref(),
-        serde_json::json!({"checkpoint": "build/model", "split": "test"}),
+        serde_json::json!({"checkpoint": format!("build/model-{model}"), "split": "test"}),
         &[],
-        "build/predict/",
+        &format!("build/predict-{model}/"),
     );
-    let out = ws.join("build/predict");
+    let out = ws.join(format!("build/predict-{model}"));
     for mesh in &split.test {
         let stem = Path::new(mesh).file_stem().unwrap().to_string_lossy().into_owned();
         let g = data::load_graph(&ws.join(mesh), None).unwrap();
@@ -89,7 +97,9 @@ fn train_and_predict_kinds_write_their_files() {
     let stem = g.stem();
     let first = std::fs::read_to_string(out.join(format!("{stem}.probs.csv"))).unwrap();
     let a: f64 = first.lines().next().unwrap().split(',').next().unwrap().parse().unwrap();
-    assert!((a - again[0][0] as f64).abs() < 1e-5);
+    assert!((a - again[0][0] as f64).abs() < 1e-5, "{model}");
+    let config: serde_json::Value = serde_json::from_slice(&std::fs::read(dir.join("config.json")).unwrap()).unwrap();
+    assert_eq!(config["model"]["kind"], model);
 }
 
 /// `device: cuda` in a CPU build stops the job before any work, saying how to get a cuda build.
