@@ -92,7 +92,8 @@ pub struct PointNet2 {
     cfg: PointNet2Config,
     sa: Vec<SharedMlp>,
     global: SharedMlp,
-    /// The first layer of the stage from the global level, then every stage's (other) layers.
+    /// The first layer of the stage from the global level to the last (the global feature
+    /// its context); `fp[0]` holds that stage's other layers, `fp[i]` the i-th stage's.
     global_in: ContextDense,
     fp: Vec<SharedMlp>,
     head: Dense,
