@@ -14,20 +14,21 @@ fn cloud(n: usize) -> Vec<[f32; 3]> {
     (0..n).map(|_| [0, 1, 2].map(|_| rng.uniform() as f32)).collect()
 }
 
-fn vars_and_input(p: &Params, n: usize) -> (Vec<(String, Var)>, Var) {
-    let x = Var::from_tensor(&rand_tensor(&mut Rng::new(22), (n, 3))).unwrap();
-    let mut vars: Vec<(String, Var)> = p.vars.iter().map(|(k, v)| (k.clone(), v.clone())).collect();
-    vars.push(("x".into(), x.clone()));
-    (vars, x)
-}
-
-/// Gains and biases away from 1 and 0, so their gradients are not a special case.
-fn perturb(p: &Params) {
+/// Perturbs `p`'s variables (gains and biases away from 1 and 0, so their gradients are
+/// not a special case), then checks `sum(scores * R)` against central differences in every
+/// variable and in the input features of a 16-point cloud.
+fn check_network(p: &Params, scores: &dyn Fn(&Tensor, &[[f32; 3]]) -> Tensor) {
     let mut rng = Rng::new(23);
     for v in p.vars.values() {
         let t = rand_tensor(&mut rng, (1, v.elem_count())).reshape(v.shape()).unwrap();
         v.set(&(v.as_tensor() + (t * 0.3).unwrap()).unwrap()).unwrap();
     }
+    let pos = cloud(16);
+    let x = Var::from_tensor(&rand_tensor(&mut Rng::new(22), (pos.len(), 3))).unwrap();
+    let mut vars: Vec<(String, Var)> = p.vars.iter().map(|(k, v)| (k.clone(), v.clone())).collect();
+    vars.push(("x".into(), x.clone()));
+    let r = rand_tensor(&mut Rng::new(25), (pos.len(), 2));
+    check_grads(&vars, &|| (scores(x.as_tensor(), &pos) * &r).unwrap().sum_all().unwrap());
 }
 
 #[test]
@@ -42,15 +43,7 @@ fn pointnet2_matches_finite_differences() {
     };
     let mut p = Params::new(24, DType::F64, Device::Cpu);
     let net = PointNet2::new(&mut p, &cfg, 3, 2).unwrap();
-    perturb(&p);
-    let pos = cloud(16);
-    let (vars, x) = vars_and_input(&p, pos.len());
-    let r = rand_tensor(&mut Rng::new(25), (16, 2));
-    let loss = || -> Tensor {
-        let s = net.vertex_scores(x.as_tensor(), &pos, &mut Mode::eval()).unwrap();
-        (s * &r).unwrap().sum_all().unwrap()
-    };
-    check_grads(&vars, &loss);
+    check_network(&p, &|x, pos| net.vertex_scores(x, pos, &mut Mode::eval()).unwrap());
 }
 
 #[test]
@@ -68,13 +61,5 @@ fn pointmlp_matches_finite_differences() {
     };
     let mut p = Params::new(26, DType::F64, Device::Cpu);
     let net = PointMlp::new(&mut p, &cfg, 3, 2).unwrap();
-    perturb(&p);
-    let pos = cloud(16);
-    let (vars, x) = vars_and_input(&p, pos.len());
-    let r = rand_tensor(&mut Rng::new(27), (16, 2));
-    let loss = || -> Tensor {
-        let s = net.vertex_scores(x.as_tensor(), &pos, &mut Mode::eval()).unwrap();
-        (s * &r).unwrap().sum_all().unwrap()
-    };
-    check_grads(&vars, &loss);
+    check_network(&p, &|x, pos| net.vertex_scores(x, pos, &mut Mode::eval()).unwrap());
 }
