@@ -151,6 +151,14 @@ fn remeshing_keeps_labels_hits_the_targets_and_caches() {
             .count();
         let share = good as f64 / m.triangles.len() as f64;
         assert!(share >= 0.99, "label survival at {t}%: {share}");
+        // Written in the geometry's own order (MeshLab's varies run to run): vertices by
+        // position, each face from its lowest vertex. (Read from the text: the OBJ reader
+        // renumbers vertices.)
+        let text = ws.read(&format!("out/sphere/sphere-r{t}.obj"));
+        let nums = |l: &str| l.split_whitespace().skip(1).map(|x| x.parse::<f64>().unwrap()).collect::<Vec<f64>>();
+        let v: Vec<Vec<f64>> = text.lines().filter(|l| l.starts_with("v ")).map(nums).collect();
+        assert!(v.windows(2).all(|w| w[0] <= w[1]), "vertices not by position at {t}%");
+        assert!(text.lines().filter(|l| l.starts_with("f ")).map(nums).all(|f| f[0] < f[1] && f[0] < f[2]));
         let tm = hangar::mesh::read_obj(&ws.p(&format!("out/turboprop-v000/turboprop-v000-r{t}.obj"))).unwrap();
         for part in ["fuselage", "wing", "stabilizer", "engine"] {
             let gi = tm.groups.iter().position(|g| g == part).unwrap() as u32;

@@ -143,7 +143,8 @@ impl TypedBuiltin for Remesh {
         // 2: quality.json sums edges in a fixed order (byte-reproducible).
         // 3: MeshLab on one OpenMP thread (the same remesh every run).
         // 4: a prepass without the surface test, then 3 iterations with it (`prepass`).
-        "4"
+        // 5: vertices and faces in an order from the geometry alone (`canonical_order`).
+        "5"
     }
 
     fn run(&self, args: RemeshArgs, ctx: &mut BuiltinCtx) -> Result<(), StageError> {
@@ -328,6 +329,9 @@ impl Outputs<'_> {
         if m.triangles.is_empty() {
             return Err(err(format!("target {t}% produced an empty mesh")));
         }
+        // MeshLab (on one thread) still rotates a few faces' vertex lists differently from
+        // run to run: one order from the geometry, so the same input gives the same bytes.
+        m.canonical_order();
         let t1 = Instant::now();
         transfer_labels(self.labelled, &mut m);
         let t2 = Instant::now();

@@ -108,6 +108,39 @@ impl TriMesh {
         b
     }
 
+    /// Puts the mesh in one order that depends on its geometry alone: vertices sorted by
+    /// position (x, y, z; ties by their old index), each face rotated to start at its lowest
+    /// vertex (orientation kept), faces sorted by their vertices (their groups follow).
+    /// MeshLab's remesh of the same input rotates a few faces' vertex lists differently
+    /// from run to run, and the order would reach a network's edge order and its training.
+    pub fn canonical_order(&mut self) {
+        let mut by_pos: Vec<u32> = (0..self.positions.len() as u32).collect();
+        by_pos.sort_by(|&a, &b| {
+            let (pa, pb) = (self.positions[a as usize], self.positions[b as usize]);
+            pa[0].total_cmp(&pb[0]).then(pa[1].total_cmp(&pb[1])).then(pa[2].total_cmp(&pb[2])).then(a.cmp(&b))
+        });
+        let mut new_index = vec![0u32; by_pos.len()];
+        for (new, &old) in by_pos.iter().enumerate() {
+            new_index[old as usize] = new as u32;
+        }
+        self.positions = by_pos.iter().map(|&old| self.positions[old as usize]).collect();
+        let rotated: Vec<[u32; 3]> = self
+            .triangles
+            .iter()
+            .map(|t| {
+                let t = t.map(|v| new_index[v as usize]);
+                let first = (0..3).min_by_key(|&k| t[k]).unwrap_or(0);
+                [t[first], t[(first + 1) % 3], t[(first + 2) % 3]]
+            })
+            .collect();
+        let mut order: Vec<usize> = (0..rotated.len()).collect();
+        order.sort_by_key(|&f| (rotated[f], self.face_group.get(f).copied(), f));
+        self.triangles = order.iter().map(|&f| rotated[f]).collect();
+        if self.face_group.len() == rotated.len() {
+            self.face_group = order.iter().map(|&f| self.face_group[f]).collect();
+        }
+    }
+
     /// Merges vertices closer than `tol` (welding the seams of separately sampled patches).
     pub fn weld(&mut self, tol: f64) {
         let inv = 1.0 / tol.max(1e-300);
@@ -279,6 +312,58 @@ pub fn read_obj(path: &std::path::Path) -> Result<TriMesh, ObjError> {
 #[cfg(test)]
 mod tests {
     use super::*;
+
+    /// Two cubes' worth of triangles in one order, and the same mesh with its vertices
+    /// permuted, its faces shuffled and some rotated: the same bytes once put in order.
+    #[test]
+    fn canonical_order_depends_on_the_geometry_alone() {
+        let mut a = TriMesh::default();
+        let g = a.group("wing");
+        let h = a.group("fuselage");
+        a.positions = (0..8).map(|i| [(i & 1) as f64, ((i >> 1) & 1) as f64, (i >> 2) as f64]).collect();
+        a.triangles = vec![[0, 1, 3], [0, 3, 2], [4, 6, 7], [4, 7, 5], [0, 4, 5], [0, 5, 1]];
+        a.face_group = vec![g, g, h, h, g, h];
+        let perm = [5u32, 2, 7, 0, 3, 6, 1, 4]; // old vertex i is new vertex perm[i]
+        let mut b = a.clone();
+        for (old, &new) in perm.iter().enumerate() {
+            b.positions[new as usize] = a.positions[old];
+        }
+        let faces = [3usize, 0, 5, 1, 4, 2];
+        b.triangles = faces.iter().map(|&f| a.triangles[f].map(|v| perm[v as usize])).collect();
+        b.face_group = faces.iter().map(|&f| a.face_group[f]).collect();
+        b.triangles[1].rotate_left(1);
+        b.triangles[4].rotate_left(2);
+        let put_in_order = |m: &TriMesh| {
+            let mut m = m.clone();
+            m.canonical_order();
+            m
+        };
+        let bytes = |m: &TriMesh| {
+            let mut out = Vec::new();
+            m.write_obj(&mut out).unwrap();
+            out
+        };
+        let (ca, cb) = (put_in_order(&a), put_in_order(&b));
+        assert_eq!(bytes(&ca), bytes(&cb));
+        // The same faces (by their corners' positions, in orientation order up to rotation)
+        // in the same groups.
+        let faces = |m: &TriMesh| {
+            let mut v: Vec<(Vec<[i64; 3]>, String)> = m
+                .triangles
+                .iter()
+                .zip(&m.face_group)
+                .map(|(t, &g)| {
+                    let c: Vec<[i64; 3]> = t.iter().map(|&i| m.positions[i as usize].map(|x| x as i64)).collect();
+                    let first = (0..3).min_by_key(|&k| c[k]).unwrap();
+                    ((0..3).map(|k| c[(first + k) % 3]).collect(), m.groups[g as usize].clone())
+                })
+                .collect();
+            v.sort();
+            v
+        };
+        assert_eq!(faces(&ca), faces(&a));
+        assert_eq!(ca.check().signed_volume, a.check().signed_volume);
+    }
 
     #[test]
     fn a_non_finite_vertex_is_never_written() {
