@@ -1,7 +1,7 @@
 //! pipelines/autosurf-cpu.yaml end to end at a tiny scale, through the real binary: the same
 //! file with only its sizes changed (two bases of the reference data, one of them held out,
 //! one variant each, one coarse remesh target, one epoch, seeds 1 and 2), then its `tables`
-//! stage checked against the run's own evaluation files: the three models with two seeds
+//! stage checked against the run's own evaluation files: the five models with two seeds
 //! each, every mean and standard deviation recomputed from the per-seed files, the Table 2
 //! counts equal to theirs, both tables in tables.md; then the report (tables as HTML, one
 //! training plot per model, renders of one seed per model).
@@ -12,7 +12,7 @@ use serde_json::Value;
 use serde_yaml::Value as Yaml;
 use std::path::{Path, PathBuf};
 
-const MODELS: [&str; 3] = ["gat", "gat-noaug", "gcn"];
+const MODELS: [&str; 5] = ["pointnet2", "pointmlp", "gcn", "gat", "gat-noaug"];
 const SEEDS: [u64; 2] = [1, 2];
 const PIPELINE: &str = "pipelines/autosurf-cpu.yaml";
 
@@ -81,8 +81,9 @@ fn the_cpu_pipelines_tables_are_recomputed_from_its_evaluations() {
     let ws = tiny_workspace(&data.canonicalize().unwrap());
 
     let run = hangar(&ws, &["run", PIPELINE, "--json", "--jobs", "2"]);
-    assert_eq!(run.stage("train", "ran"), 6, "3 models x 2 seeds: {}", run.stdout);
-    assert_eq!(run.stage("evaluate", "ran"), 6);
+    let trainings = (MODELS.len() * SEEDS.len()) as u64;
+    assert_eq!(run.stage("train", "ran"), trainings, "5 models x 2 seeds: {}", run.stdout);
+    assert_eq!(run.stage("evaluate", "ran"), trainings);
     assert_eq!(run.stage("tables", "ran"), 1);
 
     let tables = json(&ws, "build/autosurf-cpu/tables/tables.json");
@@ -106,7 +107,7 @@ fn the_cpu_pipelines_tables_are_recomputed_from_its_evaluations() {
     let first = tables(&ws);
     let fresh = ws.p("cache-again");
     let again = hangar(&ws, &["run", PIPELINE, "--json", "--jobs", "2", "--cache-dir", fresh.to_str().unwrap()]);
-    assert_eq!(again.stage("train", "ran"), 6, "a cold cache trains again: {}", again.stdout);
+    assert_eq!(again.stage("train", "ran"), trainings, "a cold cache trains again: {}", again.stdout);
     assert_eq!(tables(&ws), first, "two cold runs give different tables");
 }
 
