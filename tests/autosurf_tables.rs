@@ -355,10 +355,17 @@ fn check_report(ws: &Ws) {
     let rep = hangar(ws, &["report", PIPELINE, "--json"]);
     assert_eq!(rep.json["notes"], serde_json::json!([]), "every section drawn: {}", rep.stdout);
     let page = ws.read("report/index.html");
-    for id in ["table1-tables", "table2-tables", "training-train[model=gat]", "training-train[model=gcn]"] {
+    for id in [
+        "table1-tables",
+        "table2-tables",
+        "training-train[model=gat]",
+        "training-train[model=gcn]",
+        "training-train[model=pointnet2]",
+        "training-train[model=pointmlp]",
+    ] {
         assert!(page.contains(&format!("<table id=\"{id}\">")), "no table `{id}` in the report");
     }
     assert!(!page.contains("id=\"training-train[model=gat,seed=1]\""), "seeds of a model share one plot");
     let images = rep.json["images"].as_u64().unwrap();
-    assert!((1..=24).contains(&images), "3 models x 2 meshes x 2 views, twice at most: {images}");
+    assert!((1..=40).contains(&images), "5 models x 2 meshes x 2 views, twice at most: {images}");
 }

@@ -73,7 +73,7 @@ fn calibrate_cadmap_evaluate_produce_consistent_tables() {
         "stages:\n  calibrate:\n    uses: calibrate\n    deps: [pred/cal]\n    with: { predictions: pred/cal, alpha: 0.1 }\n    outs: [cal/]\n  \
          cadmap:\n    uses: cadmap\n    deps: [pred/test, v, calibrate]\n    \
          with: { predictions: pred/test, meshes: [v], cad: v, calibration: cal/calibration.json, db: rules, mach: 0.65, altitude_m: 0 }\n    outs: [map/]\n  \
-         evaluate:\n    uses: evaluate\n    deps: [cadmap, pred/test]\n    with: { predictions: pred/test, cadmap: map, calibration: cal/calibration.json, model: fake }\n    outs: [eval/]\n",
+         evaluate:\n    uses: evaluate\n    deps: [cadmap, pred/test, calibrate]\n    with: { predictions: pred/test, cadmap: map, calibration: cal/calibration.json, model: fake }\n    outs: [eval/]\n",
     );
     let r = ws.run_ok("p.yaml", &[]);
     assert_eq!(r.ran(), 3, "{}", r.stdout);

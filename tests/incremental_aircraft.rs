@@ -102,8 +102,9 @@ fn the_autosurf_pipeline_validates_on_the_reference_data() {
     assert!(out.status.success(), "{}", String::from_utf8_lossy(&out.stderr));
     let v: serde_json::Value = serde_json::from_slice(&out.stdout).unwrap();
     assert_eq!(v["stages"]["variants"]["total"], 10, "one variants job per base model");
-    // The model, the model without augmentation and the GCN baseline, ten seeds each.
-    assert_eq!(v["stages"]["train"]["total"], 30, "three models x ten seeds");
-    assert_eq!(v["stages"]["evaluate"]["total"], 30);
+    // PointNet++, PointMLP, the GCN baseline, the model and the model without
+    // augmentation, ten seeds each.
+    assert_eq!(v["stages"]["train"]["total"], 50, "five models x ten seeds");
+    assert_eq!(v["stages"]["evaluate"]["total"], 50);
     assert_eq!(v["stages"]["tables"]["total"], 1);
 }
