@@ -181,14 +181,24 @@ pub struct ClusterJob {
 
 /// The order of run ids in time: by their UTC second, then by the pid after it as a
 /// number. A plain string order put `…Z-1006` before `…Z-984` within one second (and `gc`
-/// kept the wrong twenty job sets when 22 runs fell in one).
+/// kept the wrong twenty job sets when 22 runs fell in one). Pids wrap (at 32,768 by
+/// default): two pids of one second further apart than [`PID_WRAP_GAP`] are taken to
+/// straddle a wrap, the smaller one later (a CI run's `gc` test met one).
 pub fn by_time(a: &str, b: &str) -> std::cmp::Ordering {
-    let split = |id: &str| {
+    let split = |id: &str| -> (String, Option<u64>, String) {
         let (stamp, pid) = id.split_once('-').unwrap_or((id, ""));
         (stamp.to_string(), pid.parse::<u64>().ok(), pid.to_string())
     };
-    split(a).cmp(&split(b))
+    let ((sa, pa, ta), (sb, pb, tb)) = (split(a), split(b));
+    sa.cmp(&sb).then_with(|| match (pa, pb) {
+        (Some(x), Some(y)) if x.abs_diff(y) > PID_WRAP_GAP => y.cmp(&x),
+        _ => (pa, ta).cmp(&(pb, tb)),
+    })
 }
+
+/// Half the smallest default `pid_max`: no machine starts that many processes in one
+/// second, so a larger gap between two pids of one second is a wrap.
+pub const PID_WRAP_GAP: u64 = 16_384;
 
 impl RunRecord {
     /// The record as JSON with sorted object keys: the bytes `hangar run --json` prints and
@@ -290,6 +300,10 @@ mod tests {
         let mut ids = vec!["20261224T015828Z-1006", "20261224T015828Z-984", "20261224T015827Z-2000"];
         ids.sort_by(|a, b| by_time(a, b));
         assert_eq!(ids, ["20261224T015827Z-2000", "20261224T015828Z-984", "20261224T015828Z-1006"]);
+        // Across a pid wrap within one second: 32,700 ran before 595 and 617.
+        let mut ids = vec!["20261224T135648Z-617", "20261224T135648Z-32700", "20261224T135648Z-595"];
+        ids.sort_by(|a, b| by_time(a, b));
+        assert_eq!(ids, ["20261224T135648Z-32700", "20261224T135648Z-595", "20261224T135648Z-617"]);
     }
 
     #[test]
