@@ -182,7 +182,7 @@ pub struct ClusterJob {
 /// The order of run ids in time: by their UTC second, then by the pid after it as a
 /// number. A plain string order put `…Z-1006` before `…Z-984` within one second (and `gc`
 /// kept the wrong twenty job sets when 22 runs fell in one). Pids wrap (at 32,768 by
-/// default): two pids of one second further apart than [`PID_WRAP_GAP`] are taken to
+/// default): two pids of one second further apart than `PID_WRAP_GAP` are taken to
 /// straddle a wrap, the smaller one later (a CI run's `gc` test met one).
 pub fn by_time(a: &str, b: &str) -> std::cmp::Ordering {
     let split = |id: &str| -> (String, Option<u64>, String) {
@@ -198,7 +198,7 @@ pub fn by_time(a: &str, b: &str) -> std::cmp::Ordering {
 
 /// Half the smallest default `pid_max`: no machine starts that many processes in one
 /// second, so a larger gap between two pids of one second is a wrap.
-pub const PID_WRAP_GAP: u64 = 16_384;
+const PID_WRAP_GAP: u64 = 16_384;
 
 impl RunRecord {
     /// The record as JSON with sorted object keys: the bytes `hangar run --json` prints and
