@@ -417,29 +417,58 @@ pub fn face_pool(h: &Tensor, faces: &FacesT) -> Result<Tensor> {
 
 /// An MLP: `Dense` hidden layers, then a linear layer to `out` scores.
 pub struct Mlp {
-    hidden: Vec<Dense>,
+    hidden: SharedMlp,
     last: Linear,
 }
 
 impl Mlp {
     pub fn new(p: &mut Params, name: &str, din: usize, hidden: &[usize], out: usize) -> Result<Mlp> {
         p.scoped(name, |p| {
-            let mut d = din;
-            let mut layers = Vec::new();
-            for (i, &h) in hidden.iter().enumerate() {
-                layers.push(Dense::new(p, &format!("h{i}"), d, h)?);
-                d = h;
-            }
-            Ok(Mlp { hidden: layers, last: Linear::new(p, "out", d, out)? })
+            let hidden = SharedMlp::layers(p, "h", din, hidden)?;
+            Ok(Mlp { last: Linear::new(p, "out", hidden.out_dim(din), out)?, hidden })
         })
     }
 
     pub fn forward(&self, x: &Tensor) -> Result<Tensor> {
+        self.last.forward(&self.hidden.forward(x)?)
+    }
+}
+
+/// [`Dense`] layers of the given widths (Linear, norm over the rows, ReLU): an [`Mlp`]'s
+/// hidden layers, and the point networks' shared MLPs.
+pub struct SharedMlp {
+    layers: Vec<Dense>,
+    out: Option<usize>,
+}
+
+impl SharedMlp {
+    /// The layers `name.l0`, `name.l1`, ...
+    pub fn new(p: &mut Params, name: &str, din: usize, widths: &[usize]) -> Result<SharedMlp> {
+        p.scoped(name, |p| Self::layers(p, "l", din, widths))
+    }
+
+    /// The layers `{prefix}0`, `{prefix}1`, ... in `p`'s current scope.
+    pub fn layers(p: &mut Params, prefix: &str, din: usize, widths: &[usize]) -> Result<SharedMlp> {
+        let mut d = din;
+        let mut layers = Vec::new();
+        for (i, &w) in widths.iter().enumerate() {
+            layers.push(Dense::new(p, &format!("{prefix}{i}"), d, w)?);
+            d = w;
+        }
+        Ok(SharedMlp { layers, out: widths.last().copied() })
+    }
+
+    /// The width of what [`SharedMlp::forward`] returns for `din`-wide input.
+    pub fn out_dim(&self, din: usize) -> usize {
+        self.out.unwrap_or(din)
+    }
+
+    pub fn forward(&self, x: &Tensor) -> Result<Tensor> {
         let mut h = x.clone();
-        for l in &self.hidden {
+        for l in &self.layers {
             h = l.forward(&h)?;
         }
-        self.last.forward(&h)
+        Ok(h)
     }
 }
 

@@ -6,6 +6,7 @@ use super::gat::GatNet;
 use super::gcn::GcnNet;
 use super::layers::{FacesT, GraphT, Mode};
 use super::params::Params;
+use super::point_blocks::faces_from_vertices;
 use super::pointmlp::{PointMlp, PointMlpConfig};
 use super::pointnet2::{PointNet2, PointNet2Config};
 use super::{Result, SegError};
@@ -181,8 +182,18 @@ impl Model {
         match self {
             Model::Gat(m) => m.forward(x, g, faces, mode),
             Model::Gcn(m) => m.forward(x, g, faces, mode),
-            Model::PointNet2(m) => Ok((m.forward(x, pos, faces, mode)?, vec![])),
-            Model::PointMlp(m) => Ok((m.forward(x, pos, faces, mode)?, vec![])),
+            Model::PointNet2(m) => Ok((faces_from_vertices(&m.vertex_scores(x, pos, mode)?, faces)?, vec![])),
+            Model::PointMlp(m) => Ok((faces_from_vertices(&m.vertex_scores(x, pos, mode)?, faces)?, vec![])),
+        }
+    }
+
+    /// The point models' per-vertex scores `[N, classes]` (a face's is the sum of its
+    /// vertices'); `None` for the graph networks, which score faces.
+    pub fn vertex_scores(&self, x: &Tensor, pos: &[[f32; 3]], mode: &mut Mode) -> Option<Result<Tensor>> {
+        match self {
+            Model::PointNet2(m) => Some(m.vertex_scores(x, pos, mode)),
+            Model::PointMlp(m) => Some(m.vertex_scores(x, pos, mode)),
+            Model::Gat(_) | Model::Gcn(_) => None,
         }
     }
 }

@@ -1,5 +1,4 @@
-//! Tensor pieces the two point networks share: a stack of [`Dense`] layers, gathering a
-//! grouping's members, max-pooling each group, 3-NN interpolation onto a finer level, and a
+//! Tensor pieces the two point networks share: gathering a grouping's members, max-pooling each group, 3-NN interpolation onto a finer level, and a
 //! face's score as the sum of its vertices' (the paper's rule for point segmenters).
 //! Index lists come from [`super::point_ops`]; every op here has candle's own backward.
 
@@ -7,33 +6,6 @@ use super::layers::{Dense, FacesT};
 use super::params::Params;
 use super::Result;
 use candle_core::{DType, Device, Tensor};
-
-/// `Dense` layers of the given widths (Linear, norm over the rows, ReLU).
-pub struct SharedMlp {
-    layers: Vec<Dense>,
-}
-
-impl SharedMlp {
-    pub fn new(p: &mut Params, name: &str, din: usize, widths: &[usize]) -> Result<SharedMlp> {
-        p.scoped(name, |p| {
-            let mut d = din;
-            let mut layers = Vec::new();
-            for (i, &w) in widths.iter().enumerate() {
-                layers.push(Dense::new(p, &format!("l{i}"), d, w)?);
-                d = w;
-            }
-            Ok(SharedMlp { layers })
-        })
-    }
-
-    pub fn forward(&self, x: &Tensor) -> Result<Tensor> {
-        let mut h = x.clone();
-        for l in &self.layers {
-            h = l.forward(&h)?;
-        }
-        Ok(h)
-    }
-}
 
 /// `relu(norm(x W + b) + g C)`: a [`Dense`] layer that also takes one context vector `g`
 /// `[1, dg]` for the whole mesh (the global feature). Concatenating `g` to every row, as

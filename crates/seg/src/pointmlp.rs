@@ -23,9 +23,9 @@
 //! head after its norm ([`ContextDense`]) rather than beside every vertex's features, where
 //! the norm would remove it. The PyTorch twin is `benches/point_twins.py`.
 
-use super::layers::{dropout_mask, Dense, FacesT, Linear, Mode, ResP};
+use super::layers::{dropout_mask, Dense, Linear, Mode, ResP};
 use super::params::Params;
-use super::point_blocks::{faces_from_vertices, gather, group_max, interpolate, ContextDense};
+use super::point_blocks::{gather, group_max, interpolate, ContextDense};
 use super::point_ops::{farthest_points, knn, pick, three_nn};
 use super::{Result, SegError};
 use candle_core::{DType, Tensor};
@@ -223,10 +223,5 @@ impl PointMlp {
             h = (&h * dropout_mask(&mut mode.rng, h.dims2()?, self.cfg.dropout, x.dtype(), x.device())?)?;
         }
         self.out.forward(&h)
-    }
-
-    /// Face scores `[F, classes]`.
-    pub fn forward(&self, x: &Tensor, pos: &[[f32; 3]], faces: &FacesT, mode: &mut Mode) -> Result<Tensor> {
-        faces_from_vertices(&self.vertex_scores(x, pos, mode)?, faces)
     }
 }

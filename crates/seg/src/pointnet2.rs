@@ -20,11 +20,9 @@
 //! point's features, where the norm would remove it. `benches/point_twins.py` is
 //! the same network in PyTorch, held to this one's outputs by `tests/point_twins.rs`.
 
-use super::layers::{dropout_mask, Dense, FacesT, Linear, Mode};
+use super::layers::{dropout_mask, Dense, Linear, Mode, SharedMlp};
 use super::params::Params;
-use super::point_blocks::{
-    faces_from_vertices, gather, group_max, interpolate, position_tensor, relative, ContextDense, SharedMlp,
-};
+use super::point_blocks::{gather, group_max, interpolate, position_tensor, relative, ContextDense};
 use super::point_ops::{ball_query, farthest_points, pick, three_nn};
 use super::{Result, SegError};
 use candle_core::Tensor;
@@ -162,10 +160,5 @@ impl PointNet2 {
             h = (&h * dropout_mask(&mut mode.rng, h.dims2()?, self.cfg.dropout, dtype, device)?)?;
         }
         self.out.forward(&h)
-    }
-
-    /// Face scores `[F, classes]`.
-    pub fn forward(&self, x: &Tensor, pos: &[[f32; 3]], faces: &FacesT, mode: &mut Mode) -> Result<Tensor> {
-        faces_from_vertices(&self.vertex_scores(x, pos, mode)?, faces)
     }
 }

@@ -29,11 +29,7 @@ fn scores(model: &Model, mc: &ModelConfig, g: &Graph) -> (Vec<Vec<f32>>, Vec<Vec
     let ft = FacesT::new(g, None, &Device::Cpu).unwrap();
     let (faces, mats) = model.forward(&x, &g.pos, &gt, &ft, &mut Mode::eval()).unwrap();
     assert!(mats.is_empty(), "point models have no T-Nets to regularise");
-    let vertices = match model {
-        Model::PointNet2(m) => m.vertex_scores(&x, &g.pos, &mut Mode::eval()).unwrap(),
-        Model::PointMlp(m) => m.vertex_scores(&x, &g.pos, &mut Mode::eval()).unwrap(),
-        _ => unreachable!("point kinds only"),
-    };
+    let vertices = model.vertex_scores(&x, &g.pos, &mut Mode::eval()).expect("a point model").unwrap();
     (vertices.to_vec2().unwrap(), faces.to_vec2().unwrap())
 }
 

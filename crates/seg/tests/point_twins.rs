@@ -55,16 +55,14 @@ fn scores(kind: ModelKind, preset: &str, features: Features, dtype: DType, py: &
     }
     let (pos, x) = cloud(features, 5);
     let xt = Tensor::from_vec(x.clone(), (pos.len(), features.dim()), &Device::Cpu).unwrap().to_dtype(dtype).unwrap();
-    let ours: Vec<Vec<f64>> = match &model {
-        Model::PointNet2(m) => m.vertex_scores(&xt, &pos, &mut Mode::eval()),
-        Model::PointMlp(m) => m.vertex_scores(&xt, &pos, &mut Mode::eval()),
-        _ => unreachable!(),
-    }
-    .unwrap()
-    .to_dtype(DType::F64)
-    .unwrap()
-    .to_vec2()
-    .unwrap();
+    let ours: Vec<Vec<f64>> = model
+        .vertex_scores(&xt, &pos, &mut Mode::eval())
+        .expect("a point model")
+        .unwrap()
+        .to_dtype(DType::F64)
+        .unwrap()
+        .to_vec2()
+        .unwrap();
 
     let dir = tempfile::tempdir().unwrap();
     std::fs::write(dir.path().join("config.json"), serde_json::to_vec(&mc).unwrap()).unwrap();
