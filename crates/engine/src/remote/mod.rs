@@ -21,6 +21,7 @@
 
 pub mod config;
 pub mod gc;
+mod local;
 mod parts;
 pub mod transfer;
 

@@ -61,7 +61,7 @@ impl RemoteRecord {
 }
 
 /// One object's download, checked.
-enum Fetched {
+pub(crate) enum Fetched {
     Ok,
     Damaged(String),
     /// Writing it here failed (not the remote's fault: no breaker).
@@ -75,7 +75,7 @@ static PART: std::sync::atomic::AtomicU64 = std::sync::atomic::AtomicU64::new(0)
 pub(crate) const MAX_RECORD_BYTES: u64 = 64 << 20;
 
 /// What reading one remote entry gave.
-enum Got {
+pub(crate) enum Got {
     Missing,
     Bytes(bytes::Bytes),
     /// Present but not taken (not a regular file, too large): why.
@@ -93,11 +93,10 @@ pub(crate) fn refuse_local(shared: &Shared, path: &object_store::path::Path) -> 
     }
 }
 
+/// The record of `key` through the object store (a `file://` remote's is read by
+/// [`super::local::record`] instead).
 async fn get_record(shared: &Shared, key: &str) -> Result<Got, object_store::Error> {
     let path = shared.layout.record(key);
-    if let Some(why) = refuse_local(shared, &path) {
-        return Ok(Got::Refused(why));
-    }
     match shared.store.get(&path).await {
         Ok(r) if r.meta.size > MAX_RECORD_BYTES => {
             Ok(Got::Refused(format!("its record is {} bytes (at most {MAX_RECORD_BYTES})", r.meta.size)))
@@ -112,9 +111,6 @@ async fn get_record(shared: &Shared, key: &str) -> Result<Got, object_store::Err
 /// [`parts::FROM`] bytes, in ranged parts several at once.
 async fn download(shared: &Shared, hash: &str, size: u64, dest: &Path) -> Result<Fetched, object_store::Error> {
     let path = shared.layout.object(hash);
-    if let Some(why) = refuse_local(shared, &path) {
-        return Ok(Fetched::Damaged(why));
-    }
     let missing = || Ok(Fetched::Damaged(format!("object {hash} is missing")));
     let wrong_size = |n: u64| Ok(Fetched::Damaged(format!("object {hash} is {n} bytes, expected {size}")));
     let mut h = blake3::Hasher::new();
@@ -147,15 +143,26 @@ async fn download(shared: &Shared, hash: &str, size: u64, dest: &Path) -> Result
     if let Some(e) = written {
         return Ok(Fetched::Local(e));
     }
+    Ok(checked(hash, size, &h))
+}
+
+/// Whether the bytes `h` took in are object `hash` of `size` bytes.
+pub(crate) fn checked(hash: &str, size: u64, h: &blake3::Hasher) -> Fetched {
     let got = h.finalize().to_hex().to_string();
     if h.count() != size || got != hash {
-        return Ok(Fetched::Damaged(format!(
+        return Fetched::Damaged(format!(
             "object {hash} is damaged ({} bytes hashing to {}…, expected {size} bytes)",
             h.count(),
             &got[..12]
-        )));
+        ));
     }
-    Ok(Fetched::Ok)
+    Fetched::Ok
+}
+
+/// An I/O failure reading a `file://` remote, as the object store would have said it (the
+/// remote's fault: it counts towards the breaker).
+fn local_failure(e: std::io::Error) -> object_store::Error {
+    object_store::Error::Generic { store: "LocalFileSystem", source: Box::new(e) }
 }
 
 /// The download's file: new, never one that is there.
@@ -192,8 +199,14 @@ impl Remote {
             return Pull::Failed;
         }
         c.lookups.fetch_add(1, Ordering::Relaxed);
-        let (s, k) = (shared.clone(), key.to_string());
-        let got = self.block(async move { get_record(&s, &k).await }).and_then(|r| r.map_err(|e| shared.classify(&e)));
+        let got = match &shared.local_root {
+            Some(root) => super::local::record(root, shared.layout.record(key).as_ref())
+                .map_err(|e| shared.classify(&local_failure(e))),
+            None => {
+                let (s, k) = (shared.clone(), key.to_string());
+                self.block(async move { get_record(&s, &k).await }).and_then(|r| r.map_err(|e| shared.classify(&e)))
+            }
+        };
         let bytes = match got {
             Ok(Got::Bytes(b)) => b,
             Ok(Got::Missing) => {
@@ -278,18 +291,29 @@ impl Remote {
             })
             .collect();
         let parts: Vec<PathBuf> = jobs.iter().map(|j| j.2.clone()).collect();
-        let fetched = self.block(async move {
-            // A few objects at once: a job's outputs are often several small files.
-            let results = futures::stream::iter(jobs)
+        let fetched = if let Some(root) = &shared.local_root {
+            // One after another on this thread: no hand-offs (see `super::local`).
+            Ok(jobs
+                .iter()
                 .map(|(hash, size, dest)| {
-                    let s = shared.clone();
-                    async move { download(&s, &hash, size, &dest).await }
+                    super::local::download(root, shared.layout.object(hash).as_ref(), hash, *size, dest)
+                        .map_err(local_failure)
                 })
-                .buffered(4)
-                .collect::<Vec<_>>()
-                .await;
-            results
-        });
+                .collect())
+        } else {
+            self.block(async move {
+                // A few objects at once: a job's outputs are often several small files.
+                let results = futures::stream::iter(jobs)
+                    .map(|(hash, size, dest)| {
+                        let s = shared.clone();
+                        async move { download(&s, &hash, size, &dest).await }
+                    })
+                    .buffered(4)
+                    .collect::<Vec<_>>()
+                    .await;
+                results
+            })
+        };
         let cleanup = || {
             for p in &parts {
                 let _ = std::fs::remove_file(p);

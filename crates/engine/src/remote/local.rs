@@ -1,0 +1,124 @@
+//! A `file://` remote read with plain file calls on the caller's thread. object_store's
+//! `LocalFileSystem` runs every call (open, each chunk read) on tokio's blocking pool, and
+//! at 16 KiB an object the hand-offs between threads cost more kernel time than the reads:
+//! a pull of 10,000 such jobs spent 4.9 s of system time on 5.5 s of wall. The checks are
+//! the remote path's: only a regular file is read (opened without following a link, then
+//! its type taken from the open file, so a FIFO or a link never blocks or reads
+//! elsewhere), a record up to [`MAX_RECORD_BYTES`], an object only at its recorded size,
+//! hashed as it is copied.
+
+use super::transfer::{Fetched, Got, MAX_RECORD_BYTES};
+use std::io::{self, Read, Write};
+use std::os::unix::fs::OpenOptionsExt;
+use std::path::Path;
+
+/// The open regular file at `root/rel` with its size; `Ok(None)` when nothing is there,
+/// `Err(why)` for anything that is not a regular file.
+fn open_regular(root: &Path, rel: &str) -> io::Result<Result<Option<(std::fs::File, u64)>, String>> {
+    let path = root.join(rel);
+    // O_NONBLOCK: opening a FIFO for reading would wait for a writer; the type check below
+    // refuses it before anything reads.
+    let f = std::fs::OpenOptions::new().read(true).custom_flags(libc::O_NOFOLLOW | libc::O_NONBLOCK).open(&path);
+    let f = match f {
+        Ok(f) => f,
+        Err(e) if e.kind() == io::ErrorKind::NotFound => return Ok(Ok(None)),
+        // O_NOFOLLOW on a link.
+        Err(e) if e.raw_os_error() == Some(libc::ELOOP) => {
+            return Ok(Err(format!("`{rel}` on the remote is not a regular file")))
+        }
+        Err(e) => return Err(e),
+    };
+    let md = f.metadata()?;
+    if !md.is_file() {
+        return Ok(Err(format!("`{rel}` on the remote is not a regular file")));
+    }
+    Ok(Ok(Some((f, md.len()))))
+}
+
+/// The record at `rel` under `root`.
+pub(crate) fn record(root: &Path, rel: &str) -> io::Result<Got> {
+    let (mut f, size) = match open_regular(root, rel)? {
+        Ok(Some(found)) => found,
+        Ok(None) => return Ok(Got::Missing),
+        Err(why) => return Ok(Got::Refused(why)),
+    };
+    if size > MAX_RECORD_BYTES {
+        return Ok(Got::Refused(format!("its record is {size} bytes (at most {MAX_RECORD_BYTES})")));
+    }
+    let mut bytes = Vec::with_capacity(size as usize);
+    Read::by_ref(&mut f).take(MAX_RECORD_BYTES + 1).read_to_end(&mut bytes)?;
+    Ok(Got::Bytes(bytes.into()))
+}
+
+/// Copies the object at `rel` under `root` into the new file `dest`, hashing it: `Ok` only
+/// when it is `size` bytes hashing to `hash`.
+pub(crate) fn download(root: &Path, rel: &str, hash: &str, size: u64, dest: &Path) -> io::Result<Fetched> {
+    let (src, found) = match open_regular(root, rel)? {
+        Ok(Some(found)) => found,
+        Ok(None) => return Ok(Fetched::Damaged(format!("object {hash} is missing"))),
+        Err(why) => return Ok(Fetched::Damaged(why)),
+    };
+    if found != size {
+        return Ok(Fetched::Damaged(format!("object {hash} is {found} bytes, expected {size}")));
+    }
+    let mut out = match std::fs::OpenOptions::new().write(true).create_new(true).open(dest) {
+        Ok(f) => f,
+        Err(e) => return Ok(Fetched::Local(e)),
+    };
+    let mut h = blake3::Hasher::new();
+    let mut buf = vec![0u8; (size as usize).clamp(1, 1 << 20)];
+    // Never more than the record says, whatever the file grows to meanwhile.
+    let mut src = src.take(size);
+    loop {
+        let n = match src.read(&mut buf) {
+            Ok(0) => break,
+            Ok(n) => n,
+            Err(e) if e.kind() == io::ErrorKind::Interrupted => continue,
+            Err(e) => return Err(e),
+        };
+        h.update(&buf[..n]);
+        if let Err(e) = out.write_all(&buf[..n]) {
+            return Ok(Fetched::Local(e));
+        }
+    }
+    Ok(super::transfer::checked(hash, size, &h))
+}
+
+#[cfg(test)]
+mod tests {
+    use super::*;
+
+    #[test]
+    fn only_regular_files_are_read_and_only_at_their_recorded_size() {
+        let root = tempfile::tempdir().unwrap();
+        let r = root.path();
+        std::fs::write(r.join("obj"), b"hello").unwrap();
+        let hash = blake3::hash(b"hello").to_hex().to_string();
+        let dest = r.join("dest");
+        assert!(matches!(download(r, "obj", &hash, 5, &dest).unwrap(), Fetched::Ok));
+        assert_eq!(std::fs::read(&dest).unwrap(), b"hello");
+        let again = |size: u64, hash: &str| {
+            let _ = std::fs::remove_file(&dest);
+            match download(r, "obj", hash, size, &dest).unwrap() {
+                Fetched::Damaged(why) => why,
+                _ => String::new(),
+            }
+        };
+        assert!(again(4, &hash).contains("is 5 bytes, expected 4"));
+        assert!(again(5, &"0".repeat(64)).contains("damaged"));
+        assert!(again(5, &hash).is_empty());
+        // A link, a FIFO, a folder: refused, never followed or waited on.
+        std::os::unix::fs::symlink(r.join("obj"), r.join("link")).unwrap();
+        let fifo = std::ffi::CString::new(r.join("fifo").to_str().unwrap()).unwrap();
+        assert_eq!(unsafe { libc::mkfifo(fifo.as_ptr(), 0o644) }, 0);
+        std::fs::create_dir(r.join("dir")).unwrap();
+        for rel in ["link", "fifo", "dir"] {
+            match record(r, rel).unwrap() {
+                Got::Refused(why) => assert!(why.contains("not a regular file"), "{rel}: {why}"),
+                _ => panic!("{rel} was read"),
+            }
+        }
+        assert!(matches!(record(r, "absent").unwrap(), Got::Missing));
+        assert!(matches!(record(r, "obj").unwrap(), Got::Bytes(b) if &b[..] == b"hello"));
+    }
+}
