@@ -75,17 +75,24 @@ pub fn locked_jobs(ws: &Workspace, p: &Pipeline, only: &[String]) -> Result<Vec<
     Ok(jobs)
 }
 
-/// `f` over `items` on up to [`WORKERS`] threads, results in `items`' order; an item is
+/// Threads placing pulled outputs in the workspace: the work is the kernel's (creating
+/// files, copying bytes), so about one a core; more only wait on the same folders' locks.
+fn placers() -> usize {
+    std::thread::available_parallelism().map_or(1, |n| n.get()).clamp(1, 8)
+}
+
+/// `f` over `items` on up to `workers` threads, results in `items`' order; an item is
 /// left `None` when `stop` said so before it started.
 fn in_parallel<T: Sync, R: Send>(
     items: &[T],
+    workers: usize,
     f: impl Fn(&T) -> R + Sync,
     stop: impl Fn() -> bool + Sync,
 ) -> Vec<Option<R>> {
     let next = AtomicUsize::new(0);
     let results: Vec<Mutex<Option<R>>> = items.iter().map(|_| Mutex::new(None)).collect();
     std::thread::scope(|s| {
-        for _ in 0..WORKERS.min(items.len()) {
+        for _ in 0..workers.clamp(1, items.len().max(1)) {
             s.spawn(|| loop {
                 let i = next.fetch_add(1, Ordering::Relaxed);
                 if i >= items.len() || stop() {
@@ -145,7 +152,7 @@ pub fn push(
             Err(_) => Pushed::Failed(None),
         })
     };
-    let results = in_parallel(jobs, |j| (one(j), done()).0, || !remote.available());
+    let results = in_parallel(jobs, WORKERS, |j| (one(j), done()).0, || !remote.available());
     let mut report = PushReport::default();
     for (j, r) in jobs.iter().zip(results) {
         match r.transpose()? {
@@ -216,7 +223,7 @@ pub fn pull(
             Pull::Failed => Pulled::Failed,
         })
     };
-    let results = in_parallel(jobs, |j| (one(j), done()).0, || !remote.available());
+    let results = in_parallel(jobs, WORKERS, |j| (one(j), done()).0, || !remote.available());
     let _ = std::fs::remove_dir_all(&tmp);
     let mut report = PullReport::default();
     let mut records = Vec::new();
@@ -244,11 +251,30 @@ pub fn pull(
     cache.flush().map_err(index_err)?;
     let mut publisher = cache.publisher(&ws.workspace);
     publisher.recorded = Some(hangar_engine::lockfile::recorded_outputs(&ws.workspace));
-    for (_, rec) in &records {
-        publisher
-            .place(&rec.outs, &rec.outputs)
-            .map_err(|source| OpsError::Io { context: format!("cannot place the outputs of {}", rec.job), source })?;
-        report.placed += 1;
+    // Several at once: the jobs' outs are disjoint (the pipeline's check), and each out is
+    // placed atomically on its own. The first failure in the entry's order is reported;
+    // no placement starts after one failed.
+    let failed = std::sync::atomic::AtomicBool::new(false);
+    let placed = in_parallel(
+        &records,
+        placers(),
+        |(_, rec)| {
+            let r = publisher.place(&rec.outs, &rec.outputs);
+            if r.is_err() {
+                failed.store(true, Ordering::Relaxed);
+            }
+            r
+        },
+        || failed.load(Ordering::Relaxed),
+    );
+    for ((_, rec), r) in records.iter().zip(placed) {
+        match r {
+            Some(Ok(())) => report.placed += 1,
+            Some(Err(source)) => {
+                return Err(OpsError::Io { context: format!("cannot place the outputs of {}", rec.job), source })
+            }
+            None => {}
+        }
     }
     Ok(report)
 }
@@ -265,11 +291,12 @@ mod tests {
             std::thread::sleep(std::time::Duration::from_micros(200 - x));
             x * 2
         };
-        let out = in_parallel(&items, slow, || false);
+        let out = in_parallel(&items, WORKERS, slow, || false);
         assert_eq!(out, items.iter().map(|x| Some(x * 2)).collect::<Vec<_>>());
         let started = AtomicUsize::new(0);
         let out = in_parallel(
             &items,
+            WORKERS,
             |x| {
                 started.fetch_add(1, Ordering::SeqCst);
                 *x

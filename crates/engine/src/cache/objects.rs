@@ -82,7 +82,7 @@ impl ObjectStore {
     pub fn insert(&self, staged: &Path, h: &Hash, exec: bool) -> io::Result<bool> {
         let dest = self.path_of(h);
         let existed = dest.is_file();
-        std::fs::create_dir_all(dest.parent().expect("object path has a parent"))?;
+        ensure_dir(dest.parent().expect("object path has a parent"))?;
         let mode = if exec { 0o555 } else { 0o444 };
         std::fs::set_permissions(staged, std::fs::Permissions::from_mode(mode))?;
         std::fs::rename(staged, &dest)?;
@@ -94,20 +94,23 @@ impl ObjectStore {
     /// as [`CorruptObject`].
     pub fn place(&self, h: &Hash, dest: &Path) -> io::Result<()> {
         if let Some(parent) = dest.parent() {
-            std::fs::create_dir_all(parent)?;
+            ensure_dir(parent)?;
         }
         let tmp = tmp_sibling(dest, "new");
         if let Err(e) = self.materialize(h, &tmp) {
             let _ = std::fs::remove_file(&tmp);
             return Err(e);
         }
-        if std::fs::symlink_metadata(dest).is_ok_and(|m| m.is_dir()) {
-            std::fs::remove_dir_all(dest)?;
+        let mut renamed = std::fs::rename(&tmp, dest);
+        // A folder where the file goes (an out that was a folder before): replaced.
+        if renamed.is_err() && std::fs::symlink_metadata(dest).is_ok_and(|m| m.is_dir()) {
+            renamed = std::fs::remove_dir_all(dest).and_then(|()| std::fs::rename(&tmp, dest));
         }
-        let renamed = std::fs::rename(&tmp, dest);
         // Renaming a hard link onto a name of the same inode succeeds and does nothing
-        // (POSIX): the temporary must not stay behind.
-        let _ = std::fs::remove_file(&tmp);
+        // (POSIX): the temporary must not stay behind. A copy is a new inode, always moved.
+        if renamed.is_err() || self.mode == LinkMode::Hardlink {
+            let _ = std::fs::remove_file(&tmp);
+        }
         renamed
     }
 
@@ -115,7 +118,7 @@ impl ObjectStore {
     /// a directory that is itself built beside its target).
     pub fn place_new(&self, h: &Hash, dest: &Path) -> io::Result<()> {
         if let Some(parent) = dest.parent() {
-            std::fs::create_dir_all(parent)?;
+            ensure_dir(parent)?;
         }
         self.materialize(h, dest)
     }
@@ -191,9 +194,19 @@ fn hash_regular(path: &Path) -> io::Result<Hash> {
 /// Copies `src` to the new file `dest` (a reflink when the file system can, else the
 /// bytes), hashing what it reads; `Ok(false)` when the hash is not `h`. The copy keeps
 /// the object's read-only mode.
+/// `dir` as a folder, made with its parents when it is not one yet: one `stat` where it
+/// exists (a store shard, an out's folder), where `create_dir_all` tries a `mkdir` first.
+pub(crate) fn ensure_dir(dir: &Path) -> io::Result<()> {
+    if dir.is_dir() {
+        return Ok(());
+    }
+    std::fs::create_dir_all(dir)
+}
+
 fn copy_verified(src: &Path, dest: &Path, h: &Hash) -> io::Result<bool> {
     let mut s = std::fs::OpenOptions::new().read(true).custom_flags(libc::O_NOFOLLOW).open(src)?;
-    let mode = s.metadata()?.permissions().mode() & 0o777;
+    let src_md = s.metadata()?;
+    let mode = src_md.permissions().mode() & 0o777;
     let mut d = std::fs::OpenOptions::new().write(true).create_new(true).mode(0o600).open(dest)?;
     let mut hasher = blake3::Hasher::new();
     // SAFETY: both descriptors are open for the duration of the call.
@@ -201,7 +214,10 @@ fn copy_verified(src: &Path, dest: &Path, h: &Hash) -> io::Result<bool> {
     if cloned {
         hasher.update_reader(&mut s)?;
     } else {
-        let mut buf = vec![0u8; 256 * 1024];
+        let mut buf = vec![0u8; (src_md.len() as usize).clamp(1, 256 * 1024)];
+        // The size the open file had, and no read only to find the end: bytes appended
+        // since are left out, any other change fails the hash.
+        let mut s = Read::by_ref(&mut s).take(src_md.len());
         loop {
             let n = match s.read(&mut buf) {
                 Ok(0) => break,
@@ -219,7 +235,7 @@ fn copy_verified(src: &Path, dest: &Path, h: &Hash) -> io::Result<bool> {
     // The object's mtime, as a hard link would show: a fresh one would make the stat
     // cache re-hash every restored file once (the racy-clean rule), and any later edit
     // still moves the mtime away from it.
-    if let Ok(t) = s.metadata().and_then(|m| m.modified()) {
+    if let Ok(t) = src_md.modified() {
         let _ = d.set_modified(t);
     }
     d.set_permissions(std::fs::Permissions::from_mode(mode))?;

@@ -349,7 +349,7 @@ impl Publisher {
                 continue;
             }
             if let Some(parent) = target.parent() {
-                std::fs::create_dir_all(parent)?;
+                super::objects::ensure_dir(parent)?;
             }
             let tmp = tmp_sibling(&target, "dir");
             std::fs::create_dir_all(&tmp)?;

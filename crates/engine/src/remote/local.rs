@@ -45,9 +45,13 @@ pub(crate) fn record(root: &Path, rel: &str) -> io::Result<Got> {
     if size > MAX_RECORD_BYTES {
         return Ok(Got::Refused(format!("its record is {size} bytes (at most {MAX_RECORD_BYTES})")));
     }
-    let mut bytes = Vec::with_capacity(size as usize);
-    Read::by_ref(&mut f).take(MAX_RECORD_BYTES + 1).read_to_end(&mut bytes)?;
-    Ok(Got::Bytes(bytes.into()))
+    // The size the open file has, in one read where the kernel gives it whole: a record
+    // that changes meanwhile reads as damaged, never as another job's.
+    let mut bytes = vec![0u8; size as usize];
+    match f.read_exact(&mut bytes) {
+        Err(e) if e.kind() == io::ErrorKind::UnexpectedEof => Ok(Got::Refused("its record shrank while read".into())),
+        r => r.map(|()| Got::Bytes(bytes.into())),
+    }
 }
 
 /// Copies the object at `rel` under `root` into the new file `dest`, hashing it: `Ok` only

@@ -277,7 +277,7 @@ impl Remote {
             self.shared.counters.pulled_jobs.fetch_add(1, Ordering::Relaxed);
             return Pull::Found(entry);
         }
-        if let Err(e) = std::fs::create_dir_all(tmp) {
+        if let Err(e) = crate::cache::objects::ensure_dir(tmp) {
             self.shared.warn(format!("hangar: cannot pull into {}: {e}", tmp.display()));
             return Pull::Failed;
         }
