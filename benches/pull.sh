@@ -7,6 +7,9 @@
 #
 #   benches/pull.sh [N] [URL]            # default: 5000 jobs, a temporary file:// remote
 #   SIZE=67108864 benches/pull.sh 10     # ten 64 MiB objects
+#   DVC=/path/to/dvc benches/pull.sh      # and `dvc push` / `dvc pull` of the same files
+#                                         # (a `dvc add`ed folder) to a local remote, beside
+#                                         # (file:// only; default: `dvc` on PATH if any)
 #   eval "$(.ci/garage-up.sh)"; AWS_ACCESS_KEY_ID=$HANGAR_TEST_S3_KEY_ID \
 #     AWS_SECRET_ACCESS_KEY=$HANGAR_TEST_S3_SECRET AWS_REGION=$HANGAR_TEST_S3_REGION \
 #     AWS_ENDPOINT_URL=$HANGAR_TEST_S3_ENDPOINT benches/pull.sh 2000 s3://$HANGAR_TEST_S3_BUCKET/pull-$$
@@ -36,6 +39,13 @@ start=$(date +%s.%N)
 end=$(date +%s.%N)
 echo "pull of $n jobs x $size B from $url (load $(cut -d' ' -f1 /proc/loadavg))"
 echo "  run writing the remote (copies and push)        $(rate "$start" "$end")"
+if [[ "$url" == file://* ]]; then
+    # The push alone, of the same cache, to a second remote.
+    start=$(date +%s.%N)
+    "$hangar" push p.yaml --remote "file://$work/remote-push" > /dev/null
+    end=$(date +%s.%N)
+    echo "  push alone to another file:// remote            $(rate "$start" "$end")"
+fi
 bins=("$hangar")
 [ -n "${BASELINE:-}" ] && bins=("$BASELINE" "$hangar")
 for round in $(seq 1 "${ROUNDS:-2}"); do
@@ -50,4 +60,33 @@ for round in $(seq 1 "${ROUNDS:-2}"); do
         printf '  round %s  %-40s %s\n' "$round" "$bin" "$(rate "$start" "$end")"
         cd "$work/src"
     done
+done
+
+# DVC on the same bytes: the jobs' outputs as one `dvc add`ed folder (DVC's way to track a
+# dataset of many files), pushed to and pulled from a local remote, the pull into a copy
+# holding only what a clone would (the .dvc file and the config), cache type `copy`.
+dvc=${DVC:-$(command -v dvc || true)}
+case "$url" in file://*) ;; *) dvc= ;; esac
+[ -n "$dvc" ] || exit 0
+mkdir -p "$work/dvc-src" && cp -r "$work/src/out" "$work/dvc-src/out"
+cd "$work/dvc-src"
+"$dvc" init --no-scm -q
+"$dvc" config cache.type copy
+"$dvc" remote add -d -q local "$work/dvc-remote"
+"$dvc" add -q out
+start=$(date +%s.%N)
+"$dvc" push -q
+end=$(date +%s.%N)
+echo "dvc $("$dvc" --version) on the same $n files, local remote:"
+echo "  dvc push                                        $(rate "$start" "$end")"
+for round in $(seq 1 "${ROUNDS:-2}"); do
+    rm -rf "$work/dvc-clone" && mkdir -p "$work/dvc-clone/.dvc"
+    cp "$work/dvc-src/out.dvc" "$work/dvc-clone/"
+    cp "$work/dvc-src/.dvc/config" "$work/dvc-clone/.dvc/"
+    cd "$work/dvc-clone"
+    start=$(date +%s.%N)
+    "$dvc" pull -q
+    end=$(date +%s.%N)
+    cmp -s out/i00000.bin "$work/src/data/i00000.bin" || { echo "dvc pulled bytes differ" >&2; exit 1; }
+    printf '  round %s  %-40s %s\n' "$round" "dvc pull" "$(rate "$start" "$end")"
 done
