@@ -18,7 +18,7 @@ params:
   maxsurfdist_pct: 0.5
   flow: { mach: 0.65, altitude_m: 0, yplus: 1 }
   holdout: [turboprop]            # base aircraft held out for calibration and test
-  train: { preset: small, epochs: 12, lr: 0.003, lr_decays: 3, features: xyz+normal, seed: 7 }
+  train: { preset: small, epochs: 20, lr: 0.003, lr_decays: 3, features: xyz+normal, seed: 7 }
   alpha: 0.05
 inputs:
   # Every aircraft file in the folder, OpenVSP or Hangar's YAML (each needs a spec entry).

@@ -33,7 +33,7 @@ fn workspace() -> Ws {
         ("  variants: 2\n", "  variants: 1\n"),
         ("  density: 1.0\n", "  density: 0.5\n"),
         ("  remesh_targets_pct: [0.6, 1.0]\n", "  remesh_targets_pct: [1.0]\n"),
-        ("epochs: 12,", "epochs: 2,"),
+        ("epochs: 20,", "epochs: 2,"),
     ] {
         assert!(src.contains(from), "pipelines/default.yaml no longer has `{}`", from.trim());
         src = src.replace(from, to);
