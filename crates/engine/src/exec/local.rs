@@ -7,6 +7,7 @@ use crate::cache::orphans::ProcessRegistry;
 use std::collections::HashSet;
 use std::fs::File;
 use std::io::Write;
+use std::path::{Path, PathBuf};
 use std::sync::{Arc, Mutex};
 
 /// Commands longer than this are run from a script file: one `sh -c` argument is limited
@@ -130,9 +131,15 @@ fn shell_command(
     out: File,
     registered: bool,
 ) -> Result<tokio::process::Command, Outcome> {
-    let mut cmd = tokio::process::Command::new("sh");
+    // `sh` from hangar's PATH, found once (the search is an `execve` a PATH entry before
+    // it, eight a job on a machine with a long PATH); from the job's own PATH when it sets one.
+    let sets_path = spec.env.iter().any(|(k, _)| k == "PATH");
+    let mut cmd = tokio::process::Command::new(if sets_path { Path::new("sh") } else { shell() });
+    cmd.arg0("sh");
     // With a registry, the shell first waits until hangar has recorded its group (or
     // hangar is gone): a kill between spawn and record leaves no unrecorded job.
+    // One plain command: the shell becomes it (one process fewer a job).
+    let script = super::exec_form::exec_form(&script).unwrap_or(script);
     let script = if registered { format!("{REGISTERED_GUARD}\n{script}") } else { script };
     if script.len() > INLINE_SCRIPT_MAX {
         let path = spec.staging.join(".hangar-script.sh");
@@ -153,6 +160,21 @@ fn shell_command(
         .stderr(std::process::Stdio::piped())
         .process_group(0);
     Ok(cmd)
+}
+
+/// The `sh` the first directory of hangar's PATH holding one has, else plain `sh` (a PATH
+/// search at every spawn, as before).
+fn shell() -> &'static Path {
+    static SH: std::sync::OnceLock<PathBuf> = std::sync::OnceLock::new();
+    SH.get_or_init(|| {
+        use std::os::unix::fs::PermissionsExt;
+        let path = std::env::var_os("PATH").unwrap_or_default();
+        std::env::split_paths(&path)
+            .filter(|d| d.is_absolute())
+            .map(|d| d.join("sh"))
+            .find(|p| std::fs::metadata(p).is_ok_and(|m| m.is_file() && m.permissions().mode() & 0o111 != 0))
+            .unwrap_or_else(|| PathBuf::from("sh"))
+    })
 }
 
 /// The outcome of a shell that ended (or could not be waited for): success, its exit

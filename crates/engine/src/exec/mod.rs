@@ -4,6 +4,7 @@
 
 pub mod builtin;
 pub(crate) mod envs;
+mod exec_form;
 pub mod local;
 pub mod progress;
 pub(crate) mod resources;
