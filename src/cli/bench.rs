@@ -242,6 +242,7 @@ fn orchestrator(items: usize, jobs: Option<u32>, keep: bool, json: bool) -> Resu
         for (name, p) in f.phases() {
             v[format!("{name}_s")] = r3(p.secs).into();
             v["jobs_run"][name] = p.ran.into();
+            v["jobs_s"][name] = r3(p.jobs_s).into();
             v["rss_mb"][name] = r1(p.rss_mb).into();
         }
         outln!("{v}");
@@ -270,14 +271,26 @@ fn print_orchestrator(f: &bench::OrchestratorFigures) {
         ("one added", &f.added_one),
         ("added again", &f.added_again),
     ] {
-        outln!("  {what:<13} {:>8.3} s  {:>6} jobs ran  (peak RSS {:.1} MB)", p.secs, p.ran, p.rss_mb);
+        phase_line(what, p);
     }
     outln!("  (disk settled: syncfs took {:.3} s)", f.settle_s);
     for (what, p) in [("changed", &f.changed_settled), ("added", &f.added_settled)] {
-        outln!("  {what:<13} {:>8.3} s  {:>6} jobs ran  (peak RSS {:.1} MB)", p.secs, p.ran, p.rss_mb);
+        phase_line(what, p);
     }
     outln!("  peak RSS      {:>8.1} MB (cold {:.1} MB)", f.peak_rss_mb, cold.rss_mb);
     outln!("  no-op / cold ratio {:.4}", f.noop.secs / cold.secs.max(1e-9));
+}
+
+/// A re-run's seconds, split into its jobs' own and hangar's around them.
+fn phase_line(what: &str, p: &bench::Phase) {
+    outln!(
+        "  {what:<13} {:>8.3} s  {:>6} jobs ran  (jobs {:.3} s, hangar {:.3} s; peak RSS {:.1} MB)",
+        p.secs,
+        p.ran,
+        p.jobs_s,
+        (p.secs - p.jobs_s).max(0.0),
+        p.rss_mb
+    );
 }
 
 fn side_by_side(baseline: &Path, items: usize, jobs: Option<u32>, rounds: usize, json: bool) -> Result<i32, CliError> {

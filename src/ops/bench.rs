@@ -26,13 +26,17 @@ fn bench_err(m: impl Into<String>) -> OpsError {
 pub struct Phase {
     pub secs: f64,
     pub ran: u64,
+    /// The seconds the jobs that ran took themselves (the run's `jobs.wall_s`): `secs`
+    /// less this is what hangar spent around them.
+    pub jobs_s: f64,
     /// This run's own peak RSS.
     pub rss_mb: f64,
 }
 
 fn hangar_run(exe: &Path, ws: &Path, jobs: Option<u32>) -> Result<Phase, OpsError> {
     let (secs, v, rss_mb) = hangar_run_measured(exe, ws, jobs, &[])?;
-    Ok(Phase { secs, ran: v["jobs"]["ran"].as_u64().unwrap_or(0), rss_mb })
+    let jobs_s = v["jobs"]["wall_s"].as_f64().unwrap_or(0.0);
+    Ok(Phase { secs, ran: v["jobs"]["ran"].as_u64().unwrap_or(0), jobs_s, rss_mb })
 }
 
 /// The largest peak RSS of this process's waited-for children (MB).

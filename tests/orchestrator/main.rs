@@ -567,6 +567,11 @@ fn the_orchestrator_bench_runs_each_scenarios_jobs() {
         serde_json::json!({"cold": 31, "noop": 0, "noop_again": 0, "changed_one": 2, "added_one": 2, "added_again": 2, "changed_settled": 2, "added_settled": 2})
     );
     assert!(r.json["noop_s"].as_f64().is_some_and(|s| s > 0.0), "{}", r.stdout);
+    // The split of a change: its two jobs' own seconds, within the run's; none for a no-op.
+    let jobs_s = |phase: &str| r.json["jobs_s"][phase].as_f64().unwrap();
+    assert_eq!(jobs_s("noop"), 0.0, "{}", r.stdout);
+    let changed = r.json["changed_one_s"].as_f64().unwrap();
+    assert!(jobs_s("changed_one") > 0.0 && jobs_s("changed_one") <= changed, "{}", r.stdout);
 }
 
 /// A shell job's stdin is empty (hangar's go-ahead line is read before the script runs),

@@ -38,10 +38,10 @@ fn a_wrong_literal_type_is_an_error_at_the_value_naming_the_field() {
 #[test]
 fn values_the_loader_renders_are_checked_rendered() {
     // A param read by an argument: checked as the job would render it.
-    let text = edit(&default_yaml(), "epochs: 12,", "epochs: twelve,");
+    let text = edit(&default_yaml(), "epochs: 20,", "epochs: twenty,");
     let e = parse(&text).unwrap_err();
     assert_eq!(e.field, "stages.train.with.epochs");
-    assert!(e.message.contains("\"twelve\""), "{e}");
+    assert!(e.message.contains("\"twenty\""), "{e}");
 
     // A matrix value, per combination.
     let text = edit(

@@ -191,9 +191,6 @@ fn hash_regular(path: &Path) -> io::Result<Hash> {
     Ok(h.finalize())
 }
 
-/// Copies `src` to the new file `dest` (a reflink when the file system can, else the
-/// bytes), hashing what it reads; `Ok(false)` when the hash is not `h`. The copy keeps
-/// the object's read-only mode.
 /// `dir` as a folder, made with its parents when it is not one yet: one `stat` where it
 /// exists (a store shard, an out's folder), where `create_dir_all` tries a `mkdir` first.
 pub(crate) fn ensure_dir(dir: &Path) -> io::Result<()> {
@@ -203,6 +200,9 @@ pub(crate) fn ensure_dir(dir: &Path) -> io::Result<()> {
     std::fs::create_dir_all(dir)
 }
 
+/// Copies `src` to the new file `dest` (a reflink when the file system can, else the
+/// bytes), hashing what it reads; `Ok(false)` when the hash is not `h`. The copy keeps
+/// the object's read-only mode.
 fn copy_verified(src: &Path, dest: &Path, h: &Hash) -> io::Result<bool> {
     let mut s = std::fs::OpenOptions::new().read(true).custom_flags(libc::O_NOFOLLOW).open(src)?;
     let src_md = s.metadata()?;
