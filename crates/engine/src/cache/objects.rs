@@ -200,6 +200,34 @@ pub(crate) fn ensure_dir(dir: &Path) -> io::Result<()> {
     std::fs::create_dir_all(dir)
 }
 
+/// Which end of [`copy_hashing`] failed.
+pub(crate) enum CopySide {
+    Read,
+    Write,
+}
+
+/// Copies at most `limit` bytes of `src` into `dst`, each through `h` on the way, in
+/// chunks of up to 1 MiB; a failure says which end it came from.
+pub(crate) fn copy_hashing(
+    src: &mut impl Read,
+    limit: u64,
+    dst: &mut impl Write,
+    h: &mut blake3::Hasher,
+) -> Result<(), (CopySide, io::Error)> {
+    let mut buf = vec![0u8; limit.clamp(1, 1 << 20) as usize];
+    let mut src = src.take(limit);
+    loop {
+        let n = match src.read(&mut buf) {
+            Ok(0) => return Ok(()),
+            Ok(n) => n,
+            Err(e) if e.kind() == io::ErrorKind::Interrupted => continue,
+            Err(e) => return Err((CopySide::Read, e)),
+        };
+        h.update(&buf[..n]);
+        dst.write_all(&buf[..n]).map_err(|e| (CopySide::Write, e))?;
+    }
+}
+
 /// Copies `src` to the new file `dest` (a reflink when the file system can, else the
 /// bytes), hashing what it reads; `Ok(false)` when the hash is not `h`. The copy keeps
 /// the object's read-only mode.
@@ -214,20 +242,9 @@ fn copy_verified(src: &Path, dest: &Path, h: &Hash) -> io::Result<bool> {
     if cloned {
         hasher.update_reader(&mut s)?;
     } else {
-        let mut buf = vec![0u8; (src_md.len() as usize).clamp(1, 256 * 1024)];
         // The size the open file had, and no read only to find the end: bytes appended
         // since are left out, any other change fails the hash.
-        let mut s = Read::by_ref(&mut s).take(src_md.len());
-        loop {
-            let n = match s.read(&mut buf) {
-                Ok(0) => break,
-                Ok(n) => n,
-                Err(e) if e.kind() == io::ErrorKind::Interrupted => continue,
-                Err(e) => return Err(e),
-            };
-            hasher.update(&buf[..n]);
-            d.write_all(&buf[..n])?;
-        }
+        copy_hashing(&mut s, src_md.len(), &mut d, &mut hasher).map_err(|(_, e)| e)?;
     }
     if hasher.finalize() != *h {
         return Ok(false);

@@ -8,7 +8,8 @@
 //! hashed as it is copied.
 
 use super::transfer::{Fetched, Got, MAX_RECORD_BYTES};
-use std::io::{self, Read, Write};
+use crate::cache::objects::{copy_hashing, CopySide};
+use std::io::{self, Read};
 use std::os::unix::fs::OpenOptionsExt;
 use std::path::Path;
 
@@ -57,7 +58,7 @@ pub(crate) fn record(root: &Path, rel: &str) -> io::Result<Got> {
 /// Copies the object at `rel` under `root` into the new file `dest`, hashing it: `Ok` only
 /// when it is `size` bytes hashing to `hash`.
 pub(crate) fn download(root: &Path, rel: &str, hash: &str, size: u64, dest: &Path) -> io::Result<Fetched> {
-    let (src, found) = match open_regular(root, rel)? {
+    let (mut src, found) = match open_regular(root, rel)? {
         Ok(Some(found)) => found,
         Ok(None) => return Ok(Fetched::Damaged(format!("object {hash} is missing"))),
         Err(why) => return Ok(Fetched::Damaged(why)),
@@ -70,22 +71,13 @@ pub(crate) fn download(root: &Path, rel: &str, hash: &str, size: u64, dest: &Pat
         Err(e) => return Ok(Fetched::Local(e)),
     };
     let mut h = blake3::Hasher::new();
-    let mut buf = vec![0u8; (size as usize).clamp(1, 1 << 20)];
-    // Never more than the record says, whatever the file grows to meanwhile.
-    let mut src = src.take(size);
-    loop {
-        let n = match src.read(&mut buf) {
-            Ok(0) => break,
-            Ok(n) => n,
-            Err(e) if e.kind() == io::ErrorKind::Interrupted => continue,
-            Err(e) => return Err(e),
-        };
-        h.update(&buf[..n]);
-        if let Err(e) = out.write_all(&buf[..n]) {
-            return Ok(Fetched::Local(e));
-        }
+    // Never more than the record says, whatever the file grows to meanwhile. A read
+    // failure is the remote's; a write failure is this machine's (no breaker).
+    match copy_hashing(&mut src, size, &mut out, &mut h) {
+        Ok(()) => Ok(super::transfer::checked(hash, size, &h)),
+        Err((CopySide::Read, e)) => Err(e),
+        Err((CopySide::Write, e)) => Ok(Fetched::Local(e)),
     }
-    Ok(super::transfer::checked(hash, size, &h))
 }
 
 #[cfg(test)]
