@@ -136,10 +136,10 @@ fn shell_command(
     let sets_path = spec.env.iter().any(|(k, _)| k == "PATH");
     let mut cmd = tokio::process::Command::new(if sets_path { Path::new("sh") } else { shell() });
     cmd.arg0("sh");
-    // With a registry, the shell first waits until hangar has recorded its group (or
-    // hangar is gone): a kill between spawn and record leaves no unrecorded job.
     // One plain command: the shell becomes it (one process fewer a job).
     let script = super::exec_form::exec_form(&script).unwrap_or(script);
+    // With a registry, the shell first waits until hangar has recorded its group (or
+    // hangar is gone): a kill between spawn and record leaves no unrecorded job.
     let script = if registered { format!("{REGISTERED_GUARD}\n{script}") } else { script };
     if script.len() > INLINE_SCRIPT_MAX {
         let path = spec.staging.join(".hangar-script.sh");
