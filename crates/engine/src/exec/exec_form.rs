@@ -1,10 +1,12 @@
 //! A job's script as `exec <script>` when it is one plain command: `sh` then becomes the
 //! command instead of forking it, one process fewer a job (dash forks even for the last
 //! command of `-c`). Only a script the shell reads as a single simple command qualifies:
-//! one line of words made of a conservative set of characters (no quotes, expansions,
-//! globs, redirections, separators or comments), whose first word is not a variable
-//! assignment, a keyword or a builtin with no program of the same name. Anything else runs
-//! as written; both forms exit with the command's status in the same process group.
+//! the template renderer's assignment lines, then one line of words made of a
+//! conservative set of characters and the renderer's own quoted expansions (no other
+//! quotes or expansions, no globs, redirections, separators or comments), whose first word
+//! is not a variable assignment, a keyword or a builtin with no program of the same name.
+//! Anything else runs as written; both forms exit with the command's status in the same
+//! process group.
 
 /// Characters a word may hold: what the rendered `cp ${item} ${out}`-like commands are made
 /// of, none of which the shell treats specially.
