@@ -182,8 +182,10 @@ impl Model {
         match self {
             Model::Gat(m) => m.forward(x, g, faces, mode),
             Model::Gcn(m) => m.forward(x, g, faces, mode),
-            Model::PointNet2(m) => Ok((faces_from_vertices(&m.vertex_scores(x, pos, mode)?, faces)?, vec![])),
-            Model::PointMlp(m) => Ok((faces_from_vertices(&m.vertex_scores(x, pos, mode)?, faces)?, vec![])),
+            Model::PointNet2(_) | Model::PointMlp(_) => {
+                let vertices = self.vertex_scores(x, pos, mode).expect("a point model")?;
+                Ok((faces_from_vertices(&vertices, faces)?, vec![]))
+            }
         }
     }
 

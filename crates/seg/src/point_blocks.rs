@@ -1,5 +1,6 @@
-//! Tensor pieces the two point networks share: gathering a grouping's members, max-pooling each group, 3-NN interpolation onto a finer level, and a
-//! face's score as the sum of its vertices' (the paper's rule for point segmenters).
+//! Tensor pieces the two point networks share: gathering a grouping's members,
+//! max-pooling each group, 3-NN interpolation onto a finer level, and a face's score as
+//! the sum of its vertices' (the paper's rule for point segmenters).
 //! Index lists come from [`super::point_ops`]; every op here has candle's own backward.
 
 use super::layers::{Dense, FacesT};

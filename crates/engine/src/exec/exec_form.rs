@@ -8,11 +8,9 @@
 //! Anything else runs as written; both forms exit with the command's status in the same
 //! process group.
 
-/// Characters a word may hold: what the rendered `cp ${item} ${out}`-like commands are made
-/// of, none of which the shell treats specially.
-fn plain(c: char) -> bool {
-    c.is_ascii_alphanumeric() || matches!(c, '-' | '_' | '.' | '/' | ':' | '=' | ',' | '+' | '@' | '%')
-}
+/// Characters a word may hold: those the template renderer leaves unquoted, none of which
+/// the shell treats specially.
+use crate::pipeline::template::shell_safe as plain;
 
 /// Words `exec` must not stand before: keywords, builtins that act on the shell itself or
 /// have no program of their name on PATH, and builtins whose program behaves otherwise

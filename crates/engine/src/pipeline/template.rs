@@ -427,9 +427,14 @@ pub struct ShellRefError {
     pub help: String,
 }
 
+/// A character POSIX sh gives no meaning to: a word made only of these needs no quotes.
+pub(crate) fn shell_safe(c: char) -> bool {
+    c.is_ascii_alphanumeric() || "_@%+=:,./-".contains(c)
+}
+
 /// Quotes `s` for POSIX sh: left bare when it is made only of safe characters.
 pub(crate) fn shell_quote(s: &str) -> String {
-    let safe = !s.is_empty() && s.chars().all(|c| c.is_ascii_alphanumeric() || "_@%+=:,./-".contains(c));
+    let safe = !s.is_empty() && s.chars().all(shell_safe);
     if safe {
         s.to_string()
     } else {
