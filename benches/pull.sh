@@ -2,8 +2,10 @@
 # `hangar pull` of N jobs of SIZE bytes (default 16 KiB) into a fresh clone: a pipeline
 # of N `cp` jobs is run once writing the remote (timed: the copies and the push), then a
 # copy holding only the pipeline, its data and `hangar.lock` pulls it, ROUNDS times;
-# prints seconds, jobs/s and MB/s per round. BASELINE=path of another hangar binary
-# alternates it with this one (side by side on the same remote; the push is this one's).
+# prints seconds, jobs/s and MB/s per round; on a file:// remote, `hangar push` of the same
+# cache to a fresh remote too, ROUNDS times. BASELINE=path of another hangar binary
+# alternates it with this one in both (side by side on the same remote; the run writing
+# the remote is this one's).
 #
 #   benches/pull.sh [N] [URL]            # default: 5000 jobs, a temporary file:// remote
 #   SIZE=67108864 benches/pull.sh 10     # ten 64 MiB objects
@@ -39,15 +41,20 @@ start=$(date +%s.%N)
 end=$(date +%s.%N)
 echo "pull of $n jobs x $size B from $url (load $(cut -d' ' -f1 /proc/loadavg))"
 echo "  run writing the remote (copies and push)        $(rate "$start" "$end")"
-if [[ "$url" == file://* ]]; then
-    # The push alone, of the same cache, to a second remote.
-    start=$(date +%s.%N)
-    "$hangar" push p.yaml --remote "file://$work/remote-push" > /dev/null
-    end=$(date +%s.%N)
-    echo "  push alone to another file:// remote            $(rate "$start" "$end")"
-fi
 bins=("$hangar")
 [ -n "${BASELINE:-}" ] && bins=("$BASELINE" "$hangar")
+if [[ "$url" == file://* ]]; then
+    # The push alone, of the same cache, to a fresh second remote, by each binary.
+    for round in $(seq 1 "${ROUNDS:-2}"); do
+        for bin in "${bins[@]}"; do
+            rm -rf "$work/remote-push"
+            start=$(date +%s.%N)
+            "$bin" push p.yaml --remote "file://$work/remote-push" > /dev/null
+            end=$(date +%s.%N)
+            printf '  push alone, round %s  %-29s %s\n' "$round" "$bin" "$(rate "$start" "$end")"
+        done
+    done
+fi
 for round in $(seq 1 "${ROUNDS:-2}"); do
     for bin in "${bins[@]}"; do
         rm -rf "$work/clone" && mkdir "$work/clone"

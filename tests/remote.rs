@@ -263,6 +263,59 @@ fn a_damaged_remote_object_is_caught_recomputed_and_repaired() {
     }
 }
 
+/// A local object that rotted after its job ran is never published: `push` hashes each
+/// object as it sends it, fails that job (exit 1), leaves nothing of it on the remote (no
+/// object, no record, no temporary), and pushes the others; a fresh workspace then runs
+/// that job instead of pulling it.
+#[test]
+fn a_local_object_that_rotted_is_not_pushed() {
+    for b in backends() {
+        let a = Ws::new();
+        small_pipeline(&a, 3, "tr a-z A-Z < ${item} > ${out}");
+        assert_eq!(a.run_ok("p.yaml", &[]).ran(), 4);
+        let lock: serde_json::Value = serde_json::from_str(&a.read("hangar.lock")).unwrap();
+        let hash = lock["p.yaml"]["stages"]["work"]["work[in/001.txt]"]["outputs"]["out/001.txt"]
+            .as_str()
+            .unwrap_or_else(|| panic!("no hash in {lock}"))
+            .to_string();
+        let object = a.p(&format!("cache/objects/{}/{}", &hash[..2], &hash[2..]));
+        let mut bytes = std::fs::read(&object).unwrap();
+        bytes[0] ^= 0x20;
+        std::fs::set_permissions(&object, std::os::unix::fs::PermissionsExt::from_mode(0o644)).unwrap();
+        std::fs::write(&object, bytes).unwrap();
+
+        let pushed = output(b.cmd(&a, &["push", "p.yaml", "--json"], "read"));
+        assert_eq!(pushed.code, 1, "[{}] {}\n{}", b.name(), pushed.stdout, pushed.stderr);
+        assert_eq!(
+            (pushed.json["pushed"].as_u64(), pushed.json["failed"].as_u64()),
+            (Some(3), Some(1)),
+            "[{}] {}",
+            b.name(),
+            pushed.stdout
+        );
+        assert!(pushed.stderr.contains("is corrupt"), "[{}] {}", b.name(), pushed.stderr);
+        if let Backend::File(d) = &b {
+            let mut left = Vec::new();
+            let mut stack = vec![d.path().to_path_buf()];
+            while let Some(dir) = stack.pop() {
+                for e in std::fs::read_dir(dir).unwrap().flatten() {
+                    if e.path().is_dir() {
+                        stack.push(e.path());
+                    } else {
+                        left.push(e.file_name().to_string_lossy().into_owned());
+                    }
+                }
+            }
+            assert!(!left.iter().any(|n| n.contains(&hash[2..]) || n.contains("hangar-push")), "[file] {left:?}");
+        }
+        let fresh = Ws::new();
+        small_pipeline(&fresh, 3, "tr a-z A-Z < ${item} > ${out}");
+        let r = b.run(&fresh, "p.yaml", "read", &[]);
+        assert_eq!((count(&r, "ran"), count(&r, "pulled")), (1, 3), "[{}] {}\n{}", b.name(), r.stdout, r.stderr);
+        assert_eq!(fresh.read("out/001.txt"), "ITEM 1\n", "[{}] the rotted bytes were published", b.name());
+    }
+}
+
 /// A pipeline of two jobs whose outputs are each 20 MiB and a few bytes: three parts of
 /// 8 MiB, the last one short.
 fn large_pipeline(ws: &Ws) {

@@ -51,10 +51,7 @@ pub(super) async fn put(shared: &Shared, path: &ObjPath, local: &Path, hash: &st
     }
     if h.finalize().to_hex().as_str() != hash {
         let _ = parts.abort().await;
-        return Err(RemoteError::Other {
-            url: shared.url.clone(),
-            message: format!("local object {hash} is corrupt (run `hangar verify --repair`)"),
-        });
+        return Err(super::transfer::corrupt_local(shared, hash));
     }
     parts.finish().await.map_err(net)?;
     Ok(h.count())

@@ -375,7 +375,7 @@ impl Remote {
     }
 
     /// Uploads one job now: its objects the remote lacks, then its record. Objects are
-    /// re-hashed before they leave: a local object that rotted is never published.
+    /// hashed as they leave: a local object that rotted is never published.
     pub fn push(&self, objects: &LocalObjects, entry: RemoteRecord) -> Result<(), RemoteError> {
         if !self.shared.available() {
             self.shared.counters.push_failed.fetch_add(1, Ordering::Relaxed);
@@ -384,9 +384,15 @@ impl Remote {
                 message: format!("not asked again after {} failures in a row", super::BREAKER),
             });
         }
-        let (shared, objects) = (self.shared.clone(), objects.clone());
         let key = entry.key.clone();
-        let r = self.block(async move { push_job(&shared, &objects, entry).await })?;
+        let r = match &self.shared.local_root {
+            // On this thread: the caller's threads are the pool (see `super::local`).
+            Some(root) => push_local(&self.shared, root, objects, &entry),
+            None => {
+                let (shared, objects) = (self.shared.clone(), objects.clone());
+                self.block(async move { push_job(&shared, &objects, entry).await })?
+            }
+        };
         note_push(&self.shared, r)?;
         lock(&self.shared.pushed).push(key);
         Ok(())
@@ -404,7 +410,15 @@ impl Remote {
                 return;
             }
             let key = entry.key.clone();
-            let r = push_job(&shared, &objects, entry).await;
+            let r = match shared.local_root.clone() {
+                Some(root) => {
+                    let s = shared.clone();
+                    tokio::task::spawn_blocking(move || push_local(&s, &root, &objects, &entry)).await.unwrap_or_else(
+                        |_| Err(RemoteError::Other { url: shared.url.clone(), message: "a push panicked".into() }),
+                    )
+                }
+                None => push_job(&shared, &objects, entry).await,
+            };
             if note_push(&shared, r).is_ok() {
                 lock(&shared.pushed).push(key);
             }
@@ -438,10 +452,7 @@ async fn put_whole(shared: &Shared, path: &ObjPath, local: &Path, hash: &str) ->
         message: format!("cannot read local object {hash}: {e}"),
     })?;
     if blake3::hash(&bytes).to_hex().as_str() != hash {
-        return Err(RemoteError::Other {
-            url: shared.url.clone(),
-            message: format!("local object {hash} is corrupt (run `hangar verify --repair`)"),
-        });
+        return Err(corrupt_local(shared, hash));
     }
     let n = bytes.len() as u64;
     shared
@@ -450,6 +461,44 @@ async fn put_whole(shared: &Shared, path: &ObjPath, local: &Path, hash: &str) ->
         .await
         .map_err(|e| shared.classify(&e))?;
     Ok(n)
+}
+
+/// The error for a local object that does not hash to its name.
+pub(super) fn corrupt_local(shared: &Shared, hash: &str) -> RemoteError {
+    RemoteError::Other {
+        url: shared.url.clone(),
+        message: format!("local object {hash} is corrupt (run `hangar verify --repair`)"),
+    }
+}
+
+/// [`push_job`] on a `file://` remote at `root`, with plain file calls: each object the
+/// remote lacks copied and hashed in one pass, then the record.
+fn push_local(shared: &Shared, root: &Path, objects: &LocalObjects, entry: &RemoteRecord) -> Result<(), RemoteError> {
+    let remote_failure = |e: std::io::Error| shared.classify(&local_failure(e));
+    let mut seen = HashSet::new();
+    for o in entry.record.outputs.iter().filter(|o| seen.insert(o.hash.clone())) {
+        let rel = shared.layout.object(&o.hash);
+        if !shared.is_bad_object(&o.hash) && super::local::holds(root, rel.as_ref(), o.size) {
+            continue;
+        }
+        let local = objects.path_of(&o.hash());
+        match super::local::upload(root, rel.as_ref(), &local, &o.hash, o.size).map_err(remote_failure)? {
+            super::local::Pushed::Ok => {}
+            super::local::Pushed::Corrupt => return Err(corrupt_local(shared, &o.hash)),
+            super::local::Pushed::Unreadable(e) => {
+                return Err(RemoteError::Other {
+                    url: shared.url.clone(),
+                    message: format!("cannot read local object {}: {e}", o.hash),
+                })
+            }
+        }
+        shared.counters.pushed_objects.fetch_add(1, Ordering::Relaxed);
+        shared.counters.pushed_bytes.fetch_add(o.size, Ordering::Relaxed);
+    }
+    let body = serde_json::to_vec(entry)
+        .map_err(|e| RemoteError::Other { url: shared.url.clone(), message: e.to_string() })?;
+    let overwrite = shared.is_bad_object(&format!("record:{}", entry.key));
+    super::local::put_record(root, shared.layout.record(&entry.key).as_ref(), &body, overwrite).map_err(remote_failure)
 }
 
 async fn push_job(shared: &Arc<Shared>, objects: &LocalObjects, entry: RemoteRecord) -> Result<(), RemoteError> {
