@@ -3,8 +3,12 @@
 //! command of `-c`). Only a script the shell reads as a single simple command qualifies:
 //! the template renderer's assignment lines, then one line of words made of a
 //! conservative set of characters and the renderer's own quoted expansions (no other
-//! quotes or expansions, no globs, redirections, separators or comments), whose first word
-//! is not a variable assignment, a keyword or a builtin with no program of the same name.
+//! quotes or expansions, no globs, separators or comments), whose first word is not a
+//! variable assignment, a keyword or a builtin with no program of the same name. Plain
+//! file redirections after the command word (`<`, `>`, `>>`, `2>`, `2>>`, each a word of
+//! its own before a target word like the others) qualify too: under `exec` the shell opens
+//! them for itself and the command inherits them, as it would have after a fork, and a
+//! target that cannot be opened fails the script with the same status and message.
 //! Anything else runs as written; both forms exit with the command's status in the same
 //! process group.
 
@@ -35,11 +39,17 @@ pub(crate) fn exec_form(script: &str) -> Option<String> {
     if !first.chars().all(plain) || first.contains('=') || first.starts_with('-') || SHELL_ONLY.contains(&first) {
         return None;
     }
-    if !words.all(plain_or_refs) {
-        return None;
+    while let Some(w) = words.next() {
+        let target = if REDIRECTIONS.contains(&w) { words.next()? } else { w };
+        if REDIRECTIONS.contains(&target) || !plain_or_refs(target) {
+            return None;
+        }
     }
     Some(format!("{prelude}exec {line}"))
 }
+
+/// The redirections allowed, each written as a word of its own before its target.
+const REDIRECTIONS: &[&str] = &["<", ">", ">>", "2>", "2>>"];
 
 /// A word of plain characters and quoted expansions of the renderer's variables.
 fn plain_or_refs(word: &str) -> bool {
@@ -117,7 +127,14 @@ mod tests {
             "cp a b; echo done",
             "cp a b && echo done",
             "cp a b | tee log",
-            "cp a b > log",
+            "cp a b >log",
+            "cp a b >",
+            "cp a b > > log",
+            "cp a b 2>&1",
+            "cp a b >& log",
+            "cp a b < > log",
+            "< in tr a b",
+            "tr a b <in",
             "cp a b &",
             "cp a b\necho two",
             "echo $HOME",
@@ -135,6 +152,37 @@ mod tests {
             "-x y",
         ] {
             assert_eq!(exec_form(s), None, "{s:?}");
+        }
+    }
+
+    #[test]
+    fn plain_file_redirections_after_the_command_word_are_execed() {
+        let s = "HANGAR_REF_0=data/1.txt # item\nHANGAR_REF_1=out/1.txt # out\ntr a-z A-Z < \"${HANGAR_REF_0}\" > \"${HANGAR_REF_1}\"";
+        let want = "HANGAR_REF_0=data/1.txt # item\nHANGAR_REF_1=out/1.txt # out\nexec tr a-z A-Z < \"${HANGAR_REF_0}\" > \"${HANGAR_REF_1}\"";
+        assert_eq!(exec_form(s).as_deref(), Some(want));
+        assert_eq!(exec_form("sort a >> b 2> err 2>> log").as_deref(), Some("exec sort a >> b 2> err 2>> log"));
+    }
+
+    /// Each form of a script through the real `sh`: the same status, output and files,
+    /// also when a redirection cannot be opened or the command is missing.
+    #[test]
+    fn the_exec_form_behaves_as_the_script_under_sh() {
+        let d = tempfile::tempdir().unwrap();
+        std::fs::write(d.path().join("in.txt"), "abc\n").unwrap();
+        for script in [
+            "tr a-z A-Z < in.txt > out.txt",
+            "tr a-z A-Z < missing.txt > out.txt",
+            "tr a-z A-Z < in.txt > no/such/dir.txt",
+            "cat in.txt missing.txt > out.txt 2> err.txt",
+            "no-such-command-here < in.txt > out.txt",
+        ] {
+            let run = |s: &str| {
+                let _ = std::fs::remove_file(d.path().join("out.txt"));
+                let out = std::process::Command::new("sh").arg("-c").arg(s).current_dir(d.path()).output().unwrap();
+                (out.status.code(), std::fs::read(d.path().join("out.txt")).ok())
+            };
+            let execed = exec_form(script).unwrap_or_else(|| panic!("{script:?} was not execed"));
+            assert_eq!(run(script), run(&execed), "{script:?}");
         }
     }
 
