@@ -51,12 +51,10 @@ fn every_geom_matches_the_box_openvsp_stored() {
             let Some(want) = v.stored_bounds[gm.geom] else { continue };
             let (ex, sh) = box_error(&gm.control_bounds, &want);
             let lofted = matches!(g.type_name.as_str(), "Fuselage" | "Stack");
-            let rounded_tip =
-                g.type_name == "Wing" && matches!(g.params.or("EndCap", "CapUMaxOption", 1.0).round() as i32, 2 | 3);
             let six = g.xsecs.iter().any(|x| x.curve.curve_type == 8);
-            // Lofted bodies and rounded wing tips: the spec's tolerance (the stored box is a
-            // control net; caps are not modelled). Everything else: 1 %.
-            let (tol_ex, tol_sh) = if lofted || rounded_tip || six { (0.01, 0.06) } else { (0.01, 0.01) };
+            // Lofted bodies: the spec's tolerance (the stored box is a control net).
+            // Everything else, ROUND and EDGE wing tips included: 1 %.
+            let (tol_ex, tol_sh) = if lofted || six { (0.01, 0.06) } else { (0.01, 0.01) };
             let ok = ex <= tol_ex && sh <= tol_sh;
             rows += 1;
             println!(
@@ -78,6 +76,33 @@ fn every_geom_matches_the_box_openvsp_stored() {
         assert_eq!(rows, 61, "every geom with a surface is compared (62 minus the Blank)");
     }
     assert!(failures.is_empty(), "geoms outside tolerance: {failures:?}");
+}
+
+/// Each aircraft whole: the box of its control nets against the union of the boxes
+/// OpenVSP stored, within 1 % of the aircraft's largest length either way.
+#[test]
+fn every_aircraft_matches_the_union_of_the_stored_boxes() {
+    let mut failures = Vec::new();
+    for path in models() {
+        let v = vsp3::read(&path).unwrap();
+        let built = build(&v.model, &Tess::default());
+        let (mut got, mut want) = (Bounds::empty(), Bounds::empty());
+        for gm in &built.geoms {
+            let Some(stored) = v.stored_bounds[gm.geom] else { continue };
+            for b in [&gm.control_bounds.min, &gm.control_bounds.max] {
+                got.add(*b);
+            }
+            for b in [&stored.min, &stored.max] {
+                want.add(*b);
+            }
+        }
+        let (ex, sh) = box_error(&got, &want);
+        println!("{:<10} excess {:>5.2} %  short {:>5.2} %", v.model.name, ex * 100.0, sh * 100.0);
+        if ex > 0.01 || sh > 0.01 {
+            failures.push(format!("{} ({:.2} % / {:.2} %)", v.model.name, ex * 100.0, sh * 100.0));
+        }
+    }
+    assert!(failures.is_empty(), "aircraft outside 1 %: {failures:?}");
 }
 
 #[test]

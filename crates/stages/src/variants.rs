@@ -46,7 +46,8 @@ impl TypedBuiltin for Variants {
 
     fn version(&self) -> &'static str {
         // 2: part groups in the reference's class order (fuselage, stabilizer, engine, wing).
-        "2"
+        // 3: ROUND and EDGE wing tips modelled (they were closed flat).
+        "3"
     }
 
     fn run(&self, args: VariantsArgs, ctx: &mut BuiltinCtx) -> Result<(), StageError> {

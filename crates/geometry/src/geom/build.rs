@@ -94,6 +94,10 @@ pub(super) struct Grid {
     pub(super) segments: Vec<(String, usize, usize)>,
     /// ... each split at this column into lower [0, s] and upper [s, n] halves (airfoils).
     pub(super) split_at: Option<usize>,
+    /// A folded end cap beyond the last row instead of a flat one (a wing's ROUND or EDGE
+    /// tip, `tip_cap`): rings out from the last row, the last one an apex where column j
+    /// meets column n - j; a ring point on its last-row point is that vertex.
+    pub(super) tip: Vec<Vec<Vec3>>,
 }
 
 impl Grid {
@@ -116,6 +120,17 @@ impl Grid {
                 out.push(Patch { name: label, grid });
             }
         }
+        if !self.tip.is_empty() {
+            let last = self.rows.len() - 1;
+            let half = n / 2;
+            for (name, cs) in [("lower", (0..=half).collect::<Vec<_>>()), ("upper", (half..=n).collect())] {
+                let grid: Vec<Vec<Vec3>> = std::iter::once(&self.rows[last])
+                    .chain(&self.tip)
+                    .map(|r| cs.iter().map(|&j| m.apply(r[j % n])).collect())
+                    .collect();
+                out.push(Patch { name: format!("tip cap {name}{suffix}"), grid });
+            }
+        }
         let mut cap = |i: usize, label: &str| {
             let r = &self.rows[i];
             if degenerate(r, tol) {
@@ -134,7 +149,7 @@ impl Grid {
             if self.cap_start {
                 cap(0, "cap start");
             }
-            if self.cap_end {
+            if self.cap_end && self.tip.is_empty() {
                 cap(self.rows.len() - 1, "cap end");
             }
         }
@@ -207,8 +222,46 @@ impl Grid {
         if self.cap_start && !self.closed_rows {
             cap(0, true);
         }
-        if self.cap_end && !self.closed_rows {
+        if !self.tip.is_empty() {
+            self.triangulate_tip(m, g, tol, &|j| idx(nrows - 1, j));
+        } else if self.cap_end && !self.closed_rows {
             cap(nrows - 1, false);
+        }
+    }
+
+    /// The folded cap's triangles: its rings joined as rows are, from the last row out;
+    /// a ring point on the last row's point is that vertex (the cap closes onto the
+    /// section at its edges), and at the apex column n - j is column j's vertex.
+    fn triangulate_tip(&self, m: &mut TriMesh, g: u32, tol: f64, last: &dyn Fn(usize) -> u32) {
+        let n = self.rows[self.rows.len() - 1].len();
+        let base = &self.rows[self.rows.len() - 1];
+        let mut ids: Vec<Vec<u32>> = vec![(0..n).map(last).collect()];
+        for (k, ring) in self.tip.iter().enumerate() {
+            let apex = k + 1 == self.tip.len();
+            let mut row = Vec::with_capacity(n);
+            for j in 0..n {
+                let id = if crate::mesh::norm(crate::mesh::sub(ring[j], base[j])) <= tol {
+                    last(j)
+                } else if apex && j > n / 2 {
+                    row[n - j]
+                } else {
+                    m.positions.push(ring[j]);
+                    (m.positions.len() - 1) as u32
+                };
+                row.push(id);
+            }
+            ids.push(row);
+        }
+        for k in 0..self.tip.len() {
+            for j in 0..n {
+                let (a, b, c, d) = (ids[k][j], ids[k][(j + 1) % n], ids[k + 1][(j + 1) % n], ids[k + 1][j]);
+                for t in [[a, b, c], [a, c, d]] {
+                    if t[0] != t[1] && t[1] != t[2] && t[0] != t[2] {
+                        m.triangles.push(t);
+                        m.face_group.push(g);
+                    }
+                }
+            }
         }
     }
 }
@@ -403,7 +456,7 @@ fn placement(g: &Geom, a: &Mat4) -> Mat4 {
 }
 
 fn local_control_points(l: &Local) -> impl Iterator<Item = Vec3> + '_ {
-    l.grids.iter().flat_map(|g| g.rows.iter().flatten().copied()).chain(l.control_extra.iter().copied())
+    l.grids.iter().flat_map(|g| g.rows.iter().chain(&g.tip).flatten().copied()).chain(l.control_extra.iter().copied())
 }
 
 /// The rotation pivot `C` of a geom (§2.2).

@@ -6,6 +6,7 @@ pub mod curves;
 pub mod iges;
 pub mod model;
 mod shapes;
+mod tip_cap;
 pub mod vsp3;
 pub mod xform;
 pub mod xml;

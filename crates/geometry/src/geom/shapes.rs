@@ -70,6 +70,7 @@ pub(super) fn body(g: &Geom, tess: &Tess, stack: bool, warnings: &mut Vec<String
                 .map(|k| (format!("segment {k}"), k * tess.per_segment, (k + 1) * tess.per_segment))
                 .collect(),
             split_at: None,
+            tip: vec![],
         }],
         control,
         control_extra: ctrl_pts,
@@ -275,7 +276,8 @@ fn cubic3(b: &[Vec3; 4], u: f64) -> Vec3 {
     p
 }
 
-/// Wing: airfoils chained along the span (§4.3.3-4.3.4), ruled between, flat caps.
+/// Wing: airfoils chained along the span (§4.3.3-4.3.4), ruled between, a flat root cap
+/// and a flat, ROUND or EDGE tip (`tip_cap`).
 pub(super) fn wing(g: &Geom, tess: &Tess, warnings: &mut Vec<String>, label: &str) -> Local {
     let ts = tess.ts();
     let rel_dihedral = pc(&g.params, "WingGeom", "RelativeDihedralFlag", 0.0) > 0.5;
@@ -321,10 +323,11 @@ pub(super) fn wing(g: &Geom, tess: &Tess, warnings: &mut Vec<String>, label: &st
                 .collect(),
         );
     }
-    let tip_cap = pc(&g.params, "EndCap", "CapUMaxOption", 1.0).round() as i32;
-    if tip_cap == 2 || tip_cap == 3 {
-        warnings.push(format!("{label}: {} tip cap drawn flat", if tip_cap == 2 { "ROUND" } else { "EDGE" }));
-    }
+    // ROUND and EDGE tips reach beyond the last section; any other closes it flat.
+    let tip = match (super::tip_cap::TipCap::of(&g.params), airfoils.len()) {
+        (Some(cap), n) if n >= 2 => Some(cap.build(&airfoils[n - 2], &airfoils[n - 1], tess.around / 16)),
+        _ => None,
+    };
     let n_airfoils = airfoils.len();
     let mut rows = Vec::new();
     for i in 0..airfoils.len().saturating_sub(1) {
@@ -336,7 +339,11 @@ pub(super) fn wing(g: &Geom, tess: &Tess, warnings: &mut Vec<String>, label: &st
     if let Some(last) = airfoils.last() {
         rows.push(last.clone());
     }
-    let control = bounds_of(&rows);
+    let (tip, control_extra) = tip.map_or((vec![], vec![]), |c| (c.rings, c.control));
+    let mut control = bounds_of(&rows);
+    for p in tip.iter().flatten().chain(&control_extra) {
+        control.add(*p);
+    }
     Local {
         grids: vec![Grid {
             rows,
@@ -347,9 +354,10 @@ pub(super) fn wing(g: &Geom, tess: &Tess, warnings: &mut Vec<String>, label: &st
                 .map(|k| (format!("panel {k}"), k * tess.per_panel, (k + 1) * tess.per_panel))
                 .collect(),
             split_at: Some(tess.around / 2),
+            tip,
         }],
         control,
-        control_extra: vec![],
+        control_extra,
         closed: true,
     }
 }
@@ -404,6 +412,7 @@ pub(super) fn pod(g: &Geom, tess: &Tess) -> Local {
             closed_rows: false,
             segments: vec![("front".into(), 0, n), ("rear".into(), n, 2 * n)],
             split_at: None,
+            tip: vec![],
         }],
         control,
         control_extra: vec![],
@@ -424,6 +433,7 @@ pub(super) fn disk(g: &Geom, tess: &Tess) -> Local {
             closed_rows: false,
             segments: vec![("disk".into(), 0, 1)],
             split_at: None,
+            tip: vec![],
         }],
         control,
         control_extra: vec![],
@@ -445,6 +455,7 @@ pub(super) fn cone(g: &Geom, tess: &Tess) -> Local {
             closed_rows: false,
             segments: vec![("base".into(), 0, 1), ("cone".into(), 1, 2)],
             split_at: None,
+            tip: vec![],
         }],
         control,
         control_extra: vec![],
@@ -490,6 +501,7 @@ pub(super) fn duct(g: &Geom, tess: &Tess) -> Local {
             closed_rows: true,
             segments: vec![("duct".into(), 0, nring)],
             split_at: Some(tess.around / 2),
+            tip: vec![],
         }],
         control,
         control_extra: vec![],
