@@ -264,7 +264,8 @@ fn lerp3(a: Vec3, b: Vec3, f: f64) -> Vec3 {
     [a[0] + (b[0] - a[0]) * f, a[1] + (b[1] - a[1]) * f, a[2] + (b[2] - a[2]) * f]
 }
 
-fn cubic3(b: &[Vec3; 4], u: f64) -> Vec3 {
+/// The cubic Bézier with control points `b` at `u`.
+pub(super) fn cubic3(b: &[Vec3; 4], u: f64) -> Vec3 {
     let v = 1.0 - u;
     let w = [v * v * v, 3.0 * v * v * u, 3.0 * v * u * u, u * u * u];
     let mut p = [0.0; 3];

@@ -24,9 +24,8 @@
 //! the box of the control net (`Cap::control`).
 
 use super::model::Container;
-use crate::mesh::{norm, sub};
-
-type Vec3 = [f64; 3];
+use super::shapes::cubic3 as bezier;
+use crate::mesh::{cross, dot, norm, sub, Vec3};
 
 /// OpenVSP's factor for a circular arc's inner Bézier points (Code-Eli's cap creator):
 /// times tan(θ/8) for each half of the cap, an arc of θ/2.
@@ -136,32 +135,12 @@ impl TipCap {
     }
 }
 
-fn bezier(b: &[Vec3; 4], u: f64) -> Vec3 {
-    let v = 1.0 - u;
-    let w = [v * v * v, 3.0 * v * v * u, 3.0 * v * u * u, u * u * u];
-    let mut p = [0.0; 3];
-    for (k, q) in b.iter().enumerate() {
-        for i in 0..3 {
-            p[i] += w[k] * q[i];
-        }
-    }
-    p
-}
-
 fn add(a: Vec3, b: Vec3) -> Vec3 {
     [a[0] + b[0], a[1] + b[1], a[2] + b[2]]
 }
 
 fn scale(a: Vec3, f: f64) -> Vec3 {
     [a[0] * f, a[1] * f, a[2] * f]
-}
-
-fn dot(a: Vec3, b: Vec3) -> f64 {
-    a[0] * b[0] + a[1] * b[1] + a[2] * b[2]
-}
-
-fn cross(a: Vec3, b: Vec3) -> Vec3 {
-    [a[1] * b[2] - a[2] * b[1], a[2] * b[0] - a[0] * b[2], a[0] * b[1] - a[1] * b[0]]
 }
 
 fn unit(a: Vec3) -> Vec3 {
