@@ -22,10 +22,7 @@ const AT_ONCE: usize = 4;
 /// hash to `hash` (a corrupt local object is aborted, never completed); its size.
 pub(super) async fn put(shared: &Shared, path: &ObjPath, local: &Path, hash: &str) -> Result<u64, RemoteError> {
     let net = |e: object_store::Error| shared.classify(&e);
-    let unreadable = |e: std::io::Error| RemoteError::Other {
-        url: shared.url.clone(),
-        message: format!("cannot read local object {hash}: {e}"),
-    };
+    let unreadable = |e: std::io::Error| super::transfer::unreadable_local(shared, hash, e);
     let mut file = File::open(local).map_err(unreadable)?;
     let upload = shared.store.put_multipart(path).await.map_err(net)?;
     let mut parts = WriteMultipart::new_with_chunk_size(upload, PART as usize);

@@ -447,10 +447,7 @@ fn note_push(shared: &Shared, r: Result<(), RemoteError>) -> Result<(), RemoteEr
 /// Uploads the local object `local` to `path` in one request, checked against `hash`
 /// first; its size.
 async fn put_whole(shared: &Shared, path: &ObjPath, local: &Path, hash: &str) -> Result<u64, RemoteError> {
-    let bytes = std::fs::read(local).map_err(|e| RemoteError::Other {
-        url: shared.url.clone(),
-        message: format!("cannot read local object {hash}: {e}"),
-    })?;
+    let bytes = std::fs::read(local).map_err(|e| unreadable_local(shared, hash, e))?;
     if blake3::hash(&bytes).to_hex().as_str() != hash {
         return Err(corrupt_local(shared, hash));
     }
@@ -471,6 +468,19 @@ pub(super) fn corrupt_local(shared: &Shared, hash: &str) -> RemoteError {
     }
 }
 
+/// The error for a local object that cannot be read (this machine's, not the remote's).
+pub(super) fn unreadable_local(shared: &Shared, hash: &str, e: std::io::Error) -> RemoteError {
+    RemoteError::Other { url: shared.url.clone(), message: format!("cannot read local object {hash}: {e}") }
+}
+
+/// The record of `entry` as it is uploaded, and whether it may replace the one there:
+/// create-only, unless the entry there was found damaged this run.
+fn record_upload(shared: &Shared, entry: &RemoteRecord) -> Result<(Vec<u8>, bool), RemoteError> {
+    let body = serde_json::to_vec(entry)
+        .map_err(|e| RemoteError::Other { url: shared.url.clone(), message: e.to_string() })?;
+    Ok((body, shared.is_bad_object(&format!("record:{}", entry.key))))
+}
+
 /// [`push_job`] on a `file://` remote at `root`, with plain file calls: each object the
 /// remote lacks copied and hashed in one pass, then the record.
 fn push_local(shared: &Shared, root: &Path, objects: &LocalObjects, entry: &RemoteRecord) -> Result<(), RemoteError> {
@@ -485,19 +495,12 @@ fn push_local(shared: &Shared, root: &Path, objects: &LocalObjects, entry: &Remo
         match super::local::upload(root, rel.as_ref(), &local, &o.hash, o.size).map_err(remote_failure)? {
             super::local::Pushed::Ok => {}
             super::local::Pushed::Corrupt => return Err(corrupt_local(shared, &o.hash)),
-            super::local::Pushed::Unreadable(e) => {
-                return Err(RemoteError::Other {
-                    url: shared.url.clone(),
-                    message: format!("cannot read local object {}: {e}", o.hash),
-                })
-            }
+            super::local::Pushed::Unreadable(e) => return Err(unreadable_local(shared, &o.hash, e)),
         }
         shared.counters.pushed_objects.fetch_add(1, Ordering::Relaxed);
         shared.counters.pushed_bytes.fetch_add(o.size, Ordering::Relaxed);
     }
-    let body = serde_json::to_vec(entry)
-        .map_err(|e| RemoteError::Other { url: shared.url.clone(), message: e.to_string() })?;
-    let overwrite = shared.is_bad_object(&format!("record:{}", entry.key));
+    let (body, overwrite) = record_upload(shared, entry)?;
     super::local::put_record(root, shared.layout.record(&entry.key).as_ref(), &body, overwrite).map_err(remote_failure)
 }
 
@@ -521,12 +524,9 @@ async fn push_job(shared: &Arc<Shared>, objects: &LocalObjects, entry: RemoteRec
         shared.counters.pushed_objects.fetch_add(1, Ordering::Relaxed);
         shared.counters.pushed_bytes.fetch_add(n, Ordering::Relaxed);
     }
-    let body = serde_json::to_vec(&entry)
-        .map_err(|e| RemoteError::Other { url: shared.url.clone(), message: e.to_string() })?;
+    let (body, overwrite) = record_upload(shared, &entry)?;
     let path = shared.layout.record(&entry.key);
-    // Create-only, unless the entry there was found damaged this run.
-    let mode =
-        if shared.is_bad_object(&format!("record:{}", entry.key)) { PutMode::Overwrite } else { PutMode::Create };
+    let mode = if overwrite { PutMode::Overwrite } else { PutMode::Create };
     let create = PutOptions { mode, ..Default::default() };
     match shared.store.put_opts(&path, PutPayload::from(body.clone()), create).await {
         // Another writer was first: its entry is as valid as ours (its objects went first).

@@ -103,9 +103,10 @@ impl TipCap {
             } else {
                 1.0
             };
+            // ROUND's radius (0 where the surfaces meet head on: a flat cap).
+            let r = if theta > 1e-9 { c / (2.0 * (theta / 2.0).sin()) } else { 0.0 };
             let reach = match self.kind {
-                Kind::Round if theta > 1e-9 => c / (2.0 * (theta / 2.0).sin()) * (theta / 4.0).tan(),
-                Kind::Round => 0.0,
+                Kind::Round => r * (theta / 4.0).tan(),
                 Kind::Edge => c / 2.0,
             } * self.length
                 * k;
@@ -117,7 +118,6 @@ impl TipCap {
                     rings[0][lo] = apex;
                 }
                 Kind::Round => {
-                    let r = if theta > 1e-9 { c / (2.0 * (theta / 2.0).sin()) } else { 0.0 };
                     let f = ARC * (theta / 8.0).tan();
                     let arm = r * f * self.length * k;
                     let upper = [pup, add(pup, scale(t_up, arm)), add(apex, scale(d, r * f)), apex];
