@@ -12,11 +12,44 @@ fn main() {
     if std::env::var_os("CANDLE_NUM_THREADS").is_none() {
         std::env::set_var("CANDLE_NUM_THREADS", "1");
     }
+    name_rayon_thread_count();
+    keep_freed_memory();
     disable_transparent_huge_pages();
     // One command, then exit: the run's large structures are left to the exit to reclaim.
     hangar_util::drop::leave_to_exit();
     std::process::exit(hangar::cli::main())
 }
+
+/// Sets `RAYON_NUM_THREADS`, unless given, to the count rayon's pool takes anyway (the
+/// available parallelism). candle asks for a thread count at every matmul and, without the
+/// variable, counts physical cores by reading /proc/cpuinfo each time: a training of the
+/// step of the default pipeline's does dozens. Children inherit it, as they do
+/// `CANDLE_NUM_THREADS`; it is the count their own rayon would take on this machine.
+fn name_rayon_thread_count() {
+    if std::env::var_os("RAYON_NUM_THREADS").is_none() {
+        let n = std::thread::available_parallelism().map_or(1, |n| n.get());
+        std::env::set_var("RAYON_NUM_THREADS", n.to_string());
+    }
+}
+
+/// Tells mimalloc to keep the pages it frees instead of returning them to the kernel a
+/// second after they empty (`mi_option_purge_delay` -1), unless `MIMALLOC_PURGE_DELAY` says
+/// otherwise. A training step frees and reallocates tensor buffers of changing sizes all
+/// along, so each purge came back as `madvise` plus a page fault a page: with both
+/// this and [`name_rayon_thread_count`], the default pipeline's training took 75-76 s
+/// instead of 86-90 s (kernel time 22 -> 10.5 s) for 2 % more peak RSS. Freed memory is
+/// still reused within the process; only its return to the kernel waits for the exit.
+fn keep_freed_memory() {
+    if std::env::var_os("MIMALLOC_PURGE_DELAY").is_some() {
+        return;
+    }
+    // SAFETY: sets one integer option; mimalloc reads its options atomically.
+    unsafe { libmimalloc_sys::mi_option_set(MI_OPTION_PURGE_DELAY, -1) }
+}
+
+/// The purge delay's place in `mi_option_e` of mimalloc v3's mimalloc.h (libmimalloc-sys
+/// names no constant for it; a test holds it to the option's documented default).
+const MI_OPTION_PURGE_DELAY: libmimalloc_sys::mi_option_t = 15;
 
 /// Turns transparent huge pages off for this process and its children, unless
 /// `MIMALLOC_ALLOW_THP` says otherwise. mimalloc asks for them on its arenas, and each
@@ -32,5 +65,17 @@ fn disable_transparent_huge_pages() {
     #[cfg(target_os = "linux")]
     unsafe {
         libc::prctl(libc::PR_SET_THP_DISABLE, 1, 0, 0, 0);
+    }
+}
+
+#[cfg(test)]
+mod tests {
+    #[test]
+    fn the_purge_delay_option_is_the_one_named() {
+        // options.c gives the purge delay 1000 (ms); the options beside it default to 1 and
+        // 0, so a renumbered enum fails here.
+        if std::env::var_os("MIMALLOC_PURGE_DELAY").is_none() {
+            assert_eq!(unsafe { libmimalloc_sys::mi_option_get(super::MI_OPTION_PURGE_DELAY) }, 1000);
+        }
     }
 }
