@@ -46,6 +46,22 @@ impl ModelKind {
     }
 }
 
+/// How the GCN baseline turns its node features into face scores ([`GcnNet`]).
+#[derive(Debug, Clone, Copy, Serialize, Deserialize, PartialEq, Eq)]
+#[serde(rename_all = "snake_case")]
+pub enum GcnReadout {
+    /// Kipf & Welling's node classifier, a face the sum of its vertices' scores: the
+    /// presets' readout.
+    VertexSum,
+    /// The main network's face pooling and face MLP after the convolutions.
+    FacePool,
+}
+
+/// The readout of checkpoints written before [`ModelConfig::gcn_readout`] existed.
+fn readout_before_the_field() -> GcnReadout {
+    GcnReadout::FacePool
+}
+
 #[derive(Debug, Clone, Serialize, Deserialize, PartialEq)]
 pub struct ModelConfig {
     pub kind: ModelKind,
@@ -65,8 +81,12 @@ pub struct ModelConfig {
     pub head: Vec<usize>,
     /// Dropout on the GAT attention coefficients, training only.
     pub dropout: f64,
-    /// Widths of the GCN baseline's layers.
+    /// Widths of the GCN baseline's layers (with the `vertex_sum` readout the last layer
+    /// maps to the classes instead).
     pub gcn_dims: Vec<usize>,
+    /// The GCN baseline's readout (checkpoints without the field: `face_pool`).
+    #[serde(default = "readout_before_the_field")]
+    pub gcn_readout: GcnReadout,
     pub classes: usize,
     /// What each node feeds the network (checkpoints without the field: xyz).
     #[serde(default)]
@@ -98,6 +118,7 @@ impl ModelConfig {
                 head: vec![512, 1024, 1024],
                 dropout: 0.1,
                 gcn_dims: vec![128; 6],
+                gcn_readout: GcnReadout::VertexSum,
                 classes: 4,
                 features: Features::Xyz,
                 pointnet2: None,
@@ -114,6 +135,7 @@ impl ModelConfig {
                 head: vec![128],
                 dropout: 0.1,
                 gcn_dims: vec![64; 6],
+                gcn_readout: GcnReadout::VertexSum,
                 classes: 4,
                 features: Features::Xyz,
                 pointnet2: None,
@@ -130,6 +152,7 @@ impl ModelConfig {
                 head: vec![32],
                 dropout: 0.1,
                 gcn_dims: vec![16; 6],
+                gcn_readout: GcnReadout::VertexSum,
                 classes: 4,
                 features: Features::Xyz,
                 pointnet2: None,
@@ -190,7 +213,7 @@ impl Model {
     }
 
     /// The point models' per-vertex scores `[N, classes]` (a face's is the sum of its
-    /// vertices'); `None` for the graph networks, which score faces.
+    /// vertices'); `None` for the graph networks, whose forward needs the graph.
     pub fn vertex_scores(&self, x: &Tensor, pos: &[[f32; 3]], mode: &mut Mode) -> Option<Result<Tensor>> {
         match self {
             Model::PointNet2(m) => Some(m.vertex_scores(x, pos, mode)),

@@ -117,7 +117,8 @@ impl TypedBuiltin for Train {
         // 2: metrics.json without per-epoch wall times (byte-reproducible).
         // 3: the GAT layer, norms and biases through fused ops (same maths, other rounding).
         // 4: the held-out side split by variant (a variant's remeshes stay together).
-        "4"
+        // 5: the GCN baseline as Kipf & Welling's node classifier (`vertex_sum` readout).
+        "5"
     }
 
     fn run(&self, args: TrainArgs, ctx: &mut BuiltinCtx) -> Result<(), StageError> {
