@@ -22,8 +22,8 @@ fn main() {
 
 /// Sets `RAYON_NUM_THREADS`, unless given, to the count rayon's pool takes anyway (the
 /// available parallelism). candle asks for a thread count at every matmul and, without the
-/// variable, counts physical cores by reading /proc/cpuinfo each time: a training of the
-/// step of the default pipeline's does dozens. Children inherit it, as they do
+/// variable, counts physical cores by reading /proc/cpuinfo each time (dozens of times a
+/// training step). Children inherit it, as they do
 /// `CANDLE_NUM_THREADS`; it is the count their own rayon would take on this machine.
 fn name_rayon_thread_count() {
     if std::env::var_os("RAYON_NUM_THREADS").is_none() {
@@ -36,8 +36,8 @@ fn name_rayon_thread_count() {
 /// second after they empty (`mi_option_purge_delay` -1), unless `MIMALLOC_PURGE_DELAY` says
 /// otherwise. A training step frees and reallocates tensor buffers of changing sizes all
 /// along, so each purge came back as `madvise` plus a page fault a page: with both
-/// this and [`name_rayon_thread_count`], the default pipeline's training took 75-76 s
-/// instead of 86-90 s (kernel time 22 -> 10.5 s) for 2 % more peak RSS. Freed memory is
+/// this and [`name_rayon_thread_count`], the default pipeline's training took 66-73 s
+/// instead of 76-84 s (kernel time 19-21 -> 9-10 s), the same losses, 2 % more peak RSS. Freed memory is
 /// still reused within the process; only its return to the kernel waits for the exit.
 fn keep_freed_memory() {
     if std::env::var_os("MIMALLOC_PURGE_DELAY").is_some() {
