@@ -8,7 +8,7 @@ JOB.json: {"input": OBJ path, "union": bool, "maxsurfdist_pct": 0.5, "iterations
 The input OBJ groups its faces by part (`g <part>`). With "union", each part's
 connected components are united, then the parts (pymeshlab generate_boolean_union); a
 union that fails leaves those shells as they are and is reported. Every target is then
-remeshed from the same (united) mesh and written as an OBJ of vertices and faces only:
+remeshed from the same (united) mesh, put in an order from its geometry alone, and written as an OBJ of vertices and faces only:
 hangar transfers the part labels back in Rust, by nearest input face.
 RESULT.json: {"ok": true, "outputs": [{"path", "faces", "vertices", "seconds", "write_seconds"}],
               "union": {"parts": {...}, "joined": bool, "messages": [...]},
@@ -134,6 +134,24 @@ def merge(ms, a, b):
     return ms.current_mesh_id()
 
 
+def canonical(ms, ml, np, mesh_id):
+    """A copy of mesh `mesh_id` in an order from its geometry alone: vertices sorted by
+    position, each face turned (orientation kept) to start at its lowest vertex, faces
+    sorted. The remesher's result follows the order of its input, and the boolean union's
+    output order follows libigl's threads; so the remesh reads this copy. Returns its id."""
+    m = ms.mesh(mesh_id)
+    V, F = m.vertex_matrix(), m.face_matrix().astype(np.int64)
+    order = np.lexsort((V[:, 2], V[:, 1], V[:, 0]))
+    rank = np.empty(len(V), dtype=np.int64)
+    rank[order] = np.arange(len(V))
+    F = rank[F]
+    turn = (np.argmin(F, axis=1)[:, None] + np.arange(3)[None, :]) % 3
+    F = np.take_along_axis(F, turn, axis=1)
+    F = F[np.lexsort((F[:, 2], F[:, 1], F[:, 0]))]
+    ms.add_mesh(ml.Mesh(V[order], F.astype(np.int32)), "canonical")
+    return ms.current_mesh_id()
+
+
 def remesh(ms, ml, source, target_pct, iterations, check, job):
     """Remeshes a copy of mesh `source` to `target_pct`; returns the copy's id. Every
     parameter is passed: MeshLab keeps a filter's last values between calls."""
@@ -174,6 +192,7 @@ def main():
         else:
             ms.add_mesh(ml.Mesh(np.asarray(verts), np.asarray(faces, dtype=np.int32)), "input")
             base, parts, joined = ms.current_mesh_id(), {}, False
+        base = canonical(ms, ml, np, base)
         seconds = {"import": t_read - t_import, "read": t_union - t_read, "union": time.time() - t_union}
         outputs = []
         for out in job["outputs"]:

@@ -230,6 +230,61 @@ fn remeshing_gives_the_same_bytes_from_any_workspace_environment_or_slot_count()
     assert_eq!(keys_a, keys_b);
 }
 
+/// The same labelled mesh in another order: vertices in reverse, each face turned by one
+/// (its orientation kept), the groups and the faces within each in reverse.
+fn reordered_obj(obj: &str) -> String {
+    let mut verts = Vec::new();
+    let mut groups: Vec<(String, Vec<[usize; 3]>)> = Vec::new();
+    for line in obj.lines() {
+        let mut w = line.split_whitespace();
+        match w.next() {
+            Some("v") => verts.push(line.to_string()),
+            Some("g") => groups.push((line.to_string(), Vec::new())),
+            Some("f") => {
+                let ix: Vec<usize> = w.map(|t| t.split('/').next().unwrap().parse().unwrap()).collect();
+                groups.last_mut().expect("faces after a group").1.push([ix[0], ix[1], ix[2]]);
+            }
+            _ => {}
+        }
+    }
+    let n = verts.len();
+    let mut out: String = verts.iter().rev().map(|v| format!("{v}\n")).collect();
+    for (g, faces) in groups.iter().rev() {
+        out += &format!("{g}\n");
+        for f in faces.iter().rev() {
+            let [a, b, c] = f.map(|i| n + 1 - i);
+            out += &format!("f {b} {c} {a}\n");
+        }
+    }
+    out
+}
+
+#[test]
+fn remeshing_depends_on_the_geometry_not_on_the_order_of_its_input() {
+    // The remesher's result follows the order of its input, and the boolean union's
+    // output order followed its threads: A-10-v002 gave two remeshes in three cold runs.
+    // The same mesh written in another order must give the same bytes.
+    let root = Path::new(env!("CARGO_MANIFEST_DIR"));
+    let ws = Ws::new();
+    remesh_pipeline(&ws, root);
+    ws.write("p.yaml", &ws.read("p.yaml").replace("[0.4, 0.6, 0.8, 1.0]", "[1.0]"));
+    let entries = hangar::variants::spec::read(&root.join("examples/specs/aircraft.yaml")).unwrap();
+    let ac = root.join("examples/aircraft/turboprop.yaml");
+    let e = hangar::variants::spec::for_aircraft(&entries, &ac).unwrap();
+    let made = tempfile::tempdir().unwrap();
+    hangar::variants::run(&ac, e, 0, 1, &hangar::geom::build::Tess::density(0.5), made.path()).unwrap();
+    let obj = std::fs::read_to_string(made.path().join("turboprop-v000.obj")).unwrap();
+    let reordered = reordered_obj(&obj);
+    assert_ne!(obj, reordered);
+    ws.write("in/a.obj", &obj);
+    ws.write("in/b.obj", &reordered);
+    let r = run_with_envs(&ws, &shared_envs(), &["run", "p.yaml", "--jobs", "2", "--json"]);
+    assert_eq!((r.code, &r.json["jobs"]["ran"]), (0, &serde_json::json!(2)), "{}\n{}", r.stdout, r.stderr);
+    let (a, b) = (ws.read("out/a/a-r1.0.obj"), ws.read("out/b/b-r1.0.obj"));
+    assert!(a.lines().filter(|l| l.starts_with("f ")).count() > 1000);
+    assert!(a == b, "the reordered input gave another remesh");
+}
+
 #[test]
 fn remesh_failures_are_explained() {
     let root = Path::new(env!("CARGO_MANIFEST_DIR"));

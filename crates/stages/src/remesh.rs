@@ -144,7 +144,8 @@ impl TypedBuiltin for Remesh {
         // 3: MeshLab on one OpenMP thread (the same remesh every run).
         // 4: a prepass without the surface test, then 3 iterations with it (`prepass`).
         // 5: vertices and faces in an order from the geometry alone (`canonical_order`).
-        "5"
+        // 6: the remesher's input in such an order too, the union on one libigl thread.
+        "6"
     }
 
     fn run(&self, args: RemeshArgs, ctx: &mut BuiltinCtx) -> Result<(), StageError> {
@@ -282,8 +283,12 @@ fn script_command(ctx: &BuiltinCtx, script: &Path, job_path: &Path, result_path:
         // MeshLab's filters run on OpenMP threads, and with more than one the remesh of
         // the same input differs run to run (A-10-v001 at 1 %: same face count, half the
         // coordinates moved); one thread gives the same bytes every time. Jobs run side
-        // by side for the cores.
-        .env("OMP_NUM_THREADS", "1");
+        // by side for the cores. The boolean union's libigl loops take their threads from
+        // IGL_NUM_THREADS: with several, its output order changed run to run (A-10-v002:
+        // three unions, three orders, one geometry), and one order in three gave another
+        // remesh; remesh.py also puts the union in a geometric order before remeshing.
+        .env("OMP_NUM_THREADS", "1")
+        .env("IGL_NUM_THREADS", "1");
     cmd
 }
 
@@ -329,12 +334,13 @@ impl Outputs<'_> {
         if m.triangles.is_empty() {
             return Err(err(format!("target {t}% produced an empty mesh")));
         }
-        // MeshLab (on one thread) still rotates a few faces' vertex lists differently from
-        // run to run: one order from the geometry, so the same input gives the same bytes.
-        m.canonical_order();
         let t1 = Instant::now();
         transfer_labels(self.labelled, &mut m);
         let t2 = Instant::now();
+        // MeshLab (on one thread) still rotates a few faces' vertex lists differently from
+        // run to run: one order from the geometry (and the groups by name, not in the
+        // input file's order), so the same input gives the same bytes.
+        m.canonical_order();
         let name = format!("{}-r{}", self.stem, pct_label(t));
         let q = quality(&m, t / 100.0 * self.diag);
         let transfer_s = (t2 - t1).as_secs_f64();

@@ -110,10 +110,23 @@ impl TriMesh {
 
     /// Puts the mesh in one order that depends on its geometry alone: vertices sorted by
     /// position (x, y, z; ties by their old index), each face rotated to start at its lowest
-    /// vertex (orientation kept), faces sorted by their vertices (their groups follow).
-    /// MeshLab's remesh of the same input rotates a few faces' vertex lists differently
-    /// from run to run, and the order would reach a network's edge order and its training.
+    /// vertex (orientation kept), faces sorted by their vertices (their groups follow), the
+    /// groups sorted by name. MeshLab's remesh of the same input rotates a few faces' vertex
+    /// lists differently from run to run, and the order would reach a network's edge order
+    /// and its training; the groups' order otherwise follows the input file's.
     pub fn canonical_order(&mut self) {
+        if self.face_group.len() == self.triangles.len() {
+            let mut names: Vec<u32> = (0..self.groups.len() as u32).collect();
+            names.sort_by(|&a, &b| self.groups[a as usize].cmp(&self.groups[b as usize]).then(a.cmp(&b)));
+            let mut new_group = vec![0u32; names.len()];
+            for (new, &old) in names.iter().enumerate() {
+                new_group[old as usize] = new as u32;
+            }
+            self.groups = names.iter().map(|&old| self.groups[old as usize].clone()).collect();
+            for g in &mut self.face_group {
+                *g = new_group[*g as usize];
+            }
+        }
         let mut by_pos: Vec<u32> = (0..self.positions.len() as u32).collect();
         by_pos.sort_by(|&a, &b| {
             let (pa, pb) = (self.positions[a as usize], self.positions[b as usize]);
@@ -320,6 +333,7 @@ mod tests {
         let mut a = TriMesh::default();
         let g = a.group("wing");
         let h = a.group("fuselage");
+        let _ = a.group("engine"); // a group no face has keeps its place among the names
         a.positions = (0..8).map(|i| [(i & 1) as f64, ((i >> 1) & 1) as f64, (i >> 2) as f64]).collect();
         a.triangles = vec![[0, 1, 3], [0, 3, 2], [4, 6, 7], [4, 7, 5], [0, 4, 5], [0, 5, 1]];
         a.face_group = vec![g, g, h, h, g, h];
@@ -330,7 +344,10 @@ mod tests {
         }
         let faces = [3usize, 0, 5, 1, 4, 2];
         b.triangles = faces.iter().map(|&f| a.triangles[f].map(|v| perm[v as usize])).collect();
-        b.face_group = faces.iter().map(|&f| a.face_group[f]).collect();
+        // The groups named in another order too.
+        b.groups = vec!["engine".into(), "fuselage".into(), "wing".into()];
+        let regroup = |g: u32| [2u32, 1, 0][g as usize];
+        b.face_group = faces.iter().map(|&f| regroup(a.face_group[f])).collect();
         b.triangles[1].rotate_left(1);
         b.triangles[4].rotate_left(2);
         let put_in_order = |m: &TriMesh| {
