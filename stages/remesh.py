@@ -7,9 +7,10 @@ JOB.json: {"input": OBJ path, "union": bool, "maxsurfdist_pct": 0.5, "iterations
            "outputs": [{"target_pct": 0.4, "path": OBJ path}, ...]}
 The input OBJ groups its faces by part (`g <part>`). With "union", each part's
 connected components are united, then the parts (pymeshlab generate_boolean_union); a
-union that fails leaves those shells as they are and is reported. Every target is then
-remeshed from the same (united) mesh, put in an order from its geometry alone, and written as an OBJ of vertices and faces only:
-hangar transfers the part labels back in Rust, by nearest input face.
+union that fails leaves those shells as they are and is reported. The united mesh is put
+in an order from its geometry alone, every target is remeshed from it and written as an
+OBJ of vertices and faces only: hangar transfers the part labels back in Rust, by nearest
+input face.
 RESULT.json: {"ok": true, "outputs": [{"path", "faces", "vertices", "seconds", "write_seconds"}],
               "union": {"parts": {...}, "joined": bool, "messages": [...]},
               "seconds": {"import", "read", "union"}}
@@ -136,7 +137,7 @@ def merge(ms, a, b):
 
 def canonical(ms, ml, np, mesh_id):
     """A copy of mesh `mesh_id` in an order from its geometry alone: vertices sorted by
-    position, each face turned (orientation kept) to start at its lowest vertex, faces
+    position (coincident ones keep their order), each face turned (orientation kept) to start at its lowest vertex, faces
     sorted. The remesher's result follows the order of its input, and the boolean union's
     output order follows libigl's threads; so the remesh reads this copy. Returns its id."""
     m = ms.mesh(mesh_id)
