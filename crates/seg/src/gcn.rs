@@ -26,12 +26,12 @@ pub struct GcnNet {
 
 impl GcnNet {
     pub fn new(p: &mut Params, c: &ModelConfig) -> Result<GcnNet> {
-        let Some((&last, hidden)) = c.gcn_dims.split_last() else {
+        let Some((_, hidden)) = c.gcn_dims.split_last() else {
             return Err(SegError("config.json: the GCN needs at least one layer width (`gcn_dims`)".into()));
         };
         let widths: Vec<usize> = match c.gcn_readout {
             GcnReadout::VertexSum => hidden.iter().copied().chain([c.classes]).collect(),
-            GcnReadout::FacePool => hidden.iter().copied().chain([last]).collect(),
+            GcnReadout::FacePool => c.gcn_dims.clone(),
         };
         let mut d = c.features.dim();
         let mut convs = Vec::new();
