@@ -243,11 +243,16 @@ fn alive(pid: i32) -> bool {
 /// sleeper's pid once it runs. `own_group`: hangar leads a process group of its own (so
 /// that group, watchdog included, can be killed at once).
 fn run_with_sleeper(ws: &Ws, own_group: bool) -> (std::process::Child, i32) {
+    run_with(ws, own_group, "sleep 60")
+}
+
+/// [`run_with_sleeper`] with the sleeper started by `sleeper` (a command line).
+fn run_with(ws: &Ws, own_group: bool, sleeper: &str) -> (std::process::Child, i32) {
     use std::os::unix::process::CommandExt;
     ws.write("slow", "");
     ws.write(
         "p.yaml",
-        "stages:\n  j:\n    run: if [ -f slow ]; then sleep 60 & echo $! > sleeper.pid; wait; fi; echo done > ${out}\n    outs: [build/j.txt]\n",
+        &format!("stages:\n  j:\n    run: if [ -f slow ]; then {sleeper} & echo $! > sleeper.pid; wait; fi; echo done > ${{out}}\n    outs: [build/j.txt]\n"),
     );
     let _ = std::fs::remove_file(ws.p("sleeper.pid"));
     let mut c = ws.cmd(&["run", "p.yaml"]);
@@ -286,6 +291,30 @@ fn jobs_of_a_killed_hangar_are_stopped_before_they_start_again() {
     assert!(!alive(pid), "the orphan still runs beside the new job");
     assert!(r.stderr.contains("stopped 1 job(s)"), "{}", r.stderr);
     assert_eq!(ws.read("build/j.txt"), "done\n");
+}
+
+/// A job's descendant that left the job's process group (`setsid`) is found by the run's
+/// token in its environment: by the watchdog when hangar is killed, and by the next run
+/// when the watchdog died with it.
+#[test]
+fn a_process_that_left_its_jobs_group_dies_with_a_killed_hangar() {
+    let ws = Ws::new();
+    let (mut child, pid) = run_with(&ws, false, "setsid sleep 60");
+    kill9(&mut child);
+    wait_until("the watchdog to stop the escaped process", Duration::from_secs(10), || !alive(pid));
+
+    let ws = Ws::new();
+    let (child, pid) = run_with(&ws, true, "setsid sleep 60");
+    // SAFETY: signalling the process group this test made.
+    unsafe { libc::kill(-(child.id() as i32), libc::SIGKILL) };
+    let mut child = child;
+    let _ = child.wait();
+    std::thread::sleep(Duration::from_millis(200));
+    assert!(alive(pid), "the escaped sleeper outlives hangar and its watchdog (the case to handle)");
+    std::fs::remove_file(ws.p("slow")).unwrap();
+    let r = ws.run_ok("p.yaml", &[]);
+    assert!(!alive(pid), "the escaped orphan still runs beside the new job");
+    assert!(r.stderr.contains("stopped"), "{}", r.stderr);
 }
 
 #[test]

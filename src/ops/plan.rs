@@ -84,6 +84,10 @@ pub fn schedule<'p>(
     // A built-in abandoned after a cancel or a timeout still runs on its thread; the run
     // is over, so its end is not waited for (dropping the runtime would).
     rt.shutdown_timeout(std::time::Duration::from_millis(100));
+    if cluster.is_none() {
+        // Every job's process has ended (a shell job is waited for, even cancelled).
+        cache.processes.close();
+    }
     if let Some(slurm) = cluster {
         slurm.close();
         out.cluster = Some(super::cluster::record(p, &out, &slurm.summary()));

@@ -1,15 +1,19 @@
 //! Jobs left running by a dead hangar. Every shell job runs in a process group of its
 //! own; the executor records the group here (`running/<hangar pid>/<pgid>`, holding the
-//! leader's start time) while it runs, and the job's shell runs nothing before that record
-//! exists. Whoever takes the cache lock next knows that the previous holder
-//! is gone, so any group still recorded is an orphan: it is stopped (SIGTERM, then
-//! SIGKILL) before anything is started again, so two processes never write the same
-//! staging output.
+//! leader's start time) once it has started it, and every job carries the run's token in
+//! its environment (`HANGAR_RUN_TOKEN`, also in `running/<hangar pid>/.token`), which
+//! finds a job the record missed (hangar killed between the start and the record) and a
+//! descendant that left the group. Whoever takes the cache lock next knows that the
+//! previous holder is gone, so any group still recorded, and any process carrying its
+//! token, is an orphan: it is stopped (SIGTERM, then SIGKILL) before anything is started
+//! again, so two processes never write the same staging output.
 //!
 //! While hangar lives, a watchdog (one `sh` per run, told by `PR_SET_PDEATHSIG` when hangar
-//! dies, however it dies) kills the recorded groups at once; the reaping at the next lock
-//! is the fallback. A per-job `PR_SET_PDEATHSIG` would need `fork` for every job (a
-//! `pre_exec` closure rules out `posix_spawn`), which cost about 1 ms a job.
+//! dies, however it dies) kills the recorded groups and the processes carrying the token
+//! at once; the reaping at the next lock is the fallback. A per-job `PR_SET_PDEATHSIG`
+//! would need `fork` for every job (a `pre_exec` closure rules out `posix_spawn`), which
+//! cost about 1 ms a job; so would holding a job back until its record is written, which
+//! needs a shell (or another program) in front of the job's own.
 //!
 //! Linux never hands out a pid that is still in use as a process group id, so a recorded
 //! group that still exists is the job's; a leader that exists with another start time is
@@ -19,12 +23,20 @@ use std::io;
 use std::path::{Path, PathBuf};
 use std::time::{Duration, Instant};
 
+/// The environment variable every job of a run carries, holding [`ProcessRegistry::token`].
+pub const TOKEN_VAR: &str = "HANGAR_RUN_TOKEN";
+
+/// The file of a registry folder holding its owner's token.
+const TOKEN_FILE: &str = ".token";
+
 #[derive(Debug, Clone)]
 pub struct ProcessRegistry {
     /// `running/`: one folder per hangar process that ran jobs, named by its pid.
     root: PathBuf,
     /// This process's folder.
     dir: PathBuf,
+    /// The watchdog, once started (shared by the registry's clones).
+    watchdog: std::sync::Arc<std::sync::Mutex<Option<std::process::Child>>>,
 }
 
 /// What `/proc/PID/stat` says of a process: its state letter, process group and start
@@ -80,6 +92,34 @@ fn signal_group(pgid: i32, sig: i32) {
     unsafe { libc::kill(-pgid, sig) };
 }
 
+/// SIGTERM to group `pgid`, then SIGKILL if it has not ended within 2 s.
+fn stop_group(pgid: i32) {
+    signal_group(pgid, libc::SIGTERM);
+    if !wait_gone(pgid, Duration::from_secs(2)) {
+        signal_group(pgid, libc::SIGKILL);
+        wait_gone(pgid, Duration::from_secs(5));
+    }
+}
+
+/// The process groups of the processes whose environment holds `token` as
+/// [`TOKEN_VAR`]: the jobs of the run it names and what they started.
+fn carrying(token: &str) -> Vec<i32> {
+    let wanted = format!("{TOKEN_VAR}={token}");
+    let mut groups = Vec::new();
+    let Ok(procs) = std::fs::read_dir("/proc") else { return groups };
+    for pid in procs.flatten().filter_map(|p| p.file_name().to_str().and_then(|s| s.parse::<i32>().ok())) {
+        let Ok(env) = std::fs::read(format!("/proc/{pid}/environ")) else { continue };
+        if env.split(|b| *b == 0).any(|v| v == wanted.as_bytes()) {
+            if let Some(s) = ProcStat::read(pid).filter(|s| s.state != 'Z' && s.pgrp > 1) {
+                if !groups.contains(&s.pgrp) {
+                    groups.push(s.pgrp);
+                }
+            }
+        }
+    }
+    groups
+}
+
 fn wait_gone(pgid: i32, limit: Duration) -> bool {
     let t = Instant::now();
     while group_alive(pgid) {
@@ -95,33 +135,55 @@ impl ProcessRegistry {
     pub fn new(cache_dir: &Path) -> ProcessRegistry {
         let root = cache_dir.join("running");
         let dir = root.join(std::process::id().to_string());
-        ProcessRegistry { root, dir }
+        ProcessRegistry { root, dir, watchdog: Default::default() }
     }
 
-    /// This process's folder of recorded groups: a job's shell waits for hangar's
-    /// go-ahead, given once its group is recorded here, so no job escapes the record.
+    /// This process's folder of recorded groups.
     pub fn dir(&self) -> &Path {
         &self.dir
     }
 
-    /// Starts the watchdog: a shell that sleeps until this process dies (its parent-death
-    /// signal), then SIGKILLs every group recorded in this process's folder (never another
-    /// hangar's). Spawned from the calling thread, which must live as long as the process
-    /// (the main thread): the signal follows the thread.
+    /// This process's token, unique on this machine while it runs: its pid and its start
+    /// time (clock ticks since boot), which no later process has with the same pid.
+    pub fn token() -> &'static str {
+        static TOKEN: std::sync::OnceLock<String> = std::sync::OnceLock::new();
+        TOKEN.get_or_init(|| {
+            let pid = std::process::id();
+            format!("{pid}-{}", start_time(pid as i32).unwrap_or(0))
+        })
+    }
+
+    /// Writes this process's token into its folder and starts the watchdog: a shell that
+    /// sleeps until this process dies (its parent-death signal), then SIGKILLs every group
+    /// recorded in this process's folder (never another hangar's) and every process
+    /// carrying the token; [`ProcessRegistry::close`] ends it without that. Spawned from the
+    /// calling thread, which must live as long as the process (the main thread): the
+    /// signal follows the thread.
     pub fn start_watchdog(&self) {
         use std::os::unix::process::CommandExt;
         // Ctrl-C in the terminal reaches the whole foreground group: the watchdog ignores
         // it and waits for hangar's end like everything else.
-        const SCRIPT: &str = r#"dir=$1
+        const SCRIPT: &str = r#"dir=$1 token=$2
 trap '' INT HUP QUIT
-stop() { kill "$nap" 2>/dev/null; for f in "$dir"/*; do [ -f "$f" ] && kill -9 "-${f##*/}" 2>/dev/null; done; rm -rf "$dir"; exit 0; }
+stop() {
+  kill "$nap" 2>/dev/null
+  for f in "$dir"/*; do [ -f "$f" ] && kill -9 "-${f##*/}" 2>/dev/null; done
+  grep -lzx "HANGAR_RUN_TOKEN=$token" /proc/[0-9]*/environ 2>/dev/null | while read -r e; do
+    p=${e#/proc/}; p=${p%/environ}; kill -9 "-$p" 2>/dev/null || kill -9 "$p" 2>/dev/null
+  done
+  rm -rf "$dir"; exit 0
+}
 trap stop TERM
+trap 'kill "$nap" 2>/dev/null; rm -rf "$dir"; exit 0' USR1
 echo ready
 while :; do sleep 3600 & nap=$!; wait "$nap"; done"#;
         let _ = std::fs::create_dir_all(&self.dir);
+        let _ = hangar_util::atomic::replace_with(&self.dir.join(TOKEN_FILE), "reg", |tmp| {
+            std::fs::write(tmp, ProcessRegistry::token())
+        });
         let parent = std::process::id() as i32;
         let mut cmd = std::process::Command::new("sh");
-        cmd.arg("-c").arg(SCRIPT).arg("hangar-watchdog").arg(&self.dir);
+        cmd.arg("-c").arg(SCRIPT).arg("hangar-watchdog").arg(&self.dir).arg(ProcessRegistry::token());
         cmd.stdin(std::process::Stdio::null()).stdout(std::process::Stdio::piped()).stderr(std::process::Stdio::null());
         // SAFETY: only async-signal-safe calls between fork and exec.
         unsafe {
@@ -141,6 +203,25 @@ while :; do sleep 3600 & nap=$!; wait "$nap"; done"#;
             let mut word = [0u8; 6];
             let _ = std::io::Read::read_exact(&mut out, &mut word);
         }
+        *self.watchdog.lock().unwrap() = Some(child);
+    }
+
+    /// Ends the watchdog and removes this process's folder, once every job it ran has
+    /// ended: nothing of the run's is left touching the cache when hangar exits. A group
+    /// still recorded keeps both (the watchdog then acts at this process's end).
+    pub fn close(&self) {
+        let recorded = std::fs::read_dir(&self.dir)
+            .map(|d| d.flatten().any(|e| e.file_name().to_str().is_some_and(|n| n.parse::<i32>().is_ok())))
+            .unwrap_or(false);
+        if recorded {
+            return;
+        }
+        if let Some(mut child) = self.watchdog.lock().unwrap().take() {
+            // SAFETY: signalling the watchdog this registry started and has not reaped.
+            unsafe { libc::kill(child.id() as i32, libc::SIGUSR1) };
+            let _ = child.wait();
+        }
+        let _ = std::fs::remove_dir_all(&self.dir);
     }
 
     /// Records the process group `pgid` (whose leader is `pgid`) as running, with the
@@ -168,6 +249,14 @@ while :; do sleep 3600 & nap=$!; wait "$nap"; done"#;
                 let _ = std::fs::remove_file(owner.path());
                 continue;
             };
+            if let Ok(token) = std::fs::read_to_string(owner.path().join(TOKEN_FILE)) {
+                for pgid in carrying(token.trim()) {
+                    if !stopped.contains(&pgid) {
+                        stop_group(pgid);
+                        stopped.push(pgid);
+                    }
+                }
+            }
             for e in entries.flatten() {
                 let path = e.path();
                 let pgid = e.file_name().to_str().and_then(|s| s.parse::<i32>().ok()).filter(|p| *p > 1);
@@ -177,12 +266,8 @@ while :; do sleep 3600 & nap=$!; wait "$nap"; done"#;
                 // live group's id) is ours.
                 if let (Some(pgid), Some(then)) = (pgid, recorded) {
                     let ours = start_time(pgid).is_none_or(|now| now == then);
-                    if ours && group_alive(pgid) {
-                        signal_group(pgid, libc::SIGTERM);
-                        if !wait_gone(pgid, Duration::from_secs(2)) {
-                            signal_group(pgid, libc::SIGKILL);
-                            wait_gone(pgid, Duration::from_secs(5));
-                        }
+                    if ours && group_alive(pgid) && !stopped.contains(&pgid) {
+                        stop_group(pgid);
                         stopped.push(pgid);
                     }
                 }

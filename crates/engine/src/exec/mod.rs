@@ -4,8 +4,8 @@
 
 pub mod builtin;
 pub(crate) mod envs;
-mod exec_form;
 pub mod local;
+mod plain_command;
 pub mod progress;
 pub(crate) mod resources;
 pub mod scheduler;

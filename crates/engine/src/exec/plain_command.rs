@@ -1,16 +1,20 @@
-//! A job's script as `exec <script>` when it is one plain command: `sh` then becomes the
-//! command instead of forking it, one process fewer a job (dash forks even for the last
-//! command of `-c`). Only a script the shell reads as a single simple command qualifies:
+//! A job's script that is one plain command, run without a shell: hangar opens its
+//! redirections and starts the program itself ([`plain_command`]), one `exec` of `sh`
+//! fewer a job (each `exec` of a dynamically linked program costs its loader's start,
+//! about a third of a tiny job's CPU time on a VM). When the program cannot be started
+//! that way (a script without `#!`, an argument over the kernel's limit), the shell runs
+//! it as `exec <script>` ([`exec_form`]): the shell becomes the command instead of forking it.
+//!
+//! Only a script the shell reads as a single simple command qualifies:
 //! the template renderer's assignment lines, then one line of words made of a
 //! conservative set of characters and the renderer's own quoted expansions (no other
 //! quotes or expansions, no globs, separators or comments), whose first word is not a
 //! variable assignment, a keyword or a builtin with no program of the same name. Plain
 //! file redirections after the command word (`<`, `>`, `>>`, `2>`, `2>>`, each a word of
-//! its own before a target word like the others) qualify too: under `exec` the shell opens
-//! them for itself and the command inherits them, as it would have after a fork, and a
-//! target that cannot be opened fails the script with the same status and message.
-//! Anything else runs as written; both forms exit with the command's status in the same
-//! process group.
+//! its own before a target word like the others) qualify too: they are opened in the
+//! order written, as `sh` opens them before it becomes the command, and a target that
+//! cannot be opened fails the job with the shell's status (2), as a program that cannot
+//! be found does (127, or 126 when it is not executable). Anything else runs as written.
 
 /// Characters a word may hold: those the template renderer leaves unquoted, none of which
 /// the shell treats specially.
@@ -26,11 +30,58 @@ const SHELL_ONLY: &[&str] = &[
     "unalias", "unset", "until", "wait", "while", "echo", "printf", "pwd", "test", "kill",
 ];
 
+/// A plain command, its words expanded as the shell would: what to start, with what.
+#[derive(Debug, PartialEq, Eq)]
+pub(crate) struct PlainCommand {
+    /// The command word as written (the program's `argv[0]`), then its arguments.
+    pub argv: Vec<String>,
+    /// The redirections, in the order written.
+    pub redirections: Vec<Redirection>,
+}
+
+#[derive(Debug, PartialEq, Eq)]
+pub(crate) struct Redirection {
+    /// 0 (`<`), 1 (`>`, `>>`) or 2 (`2>`, `2>>`).
+    pub fd: i32,
+    /// Appended to (`>>`, `2>>`) rather than truncated.
+    pub append: bool,
+    /// The target, relative to the job's working directory unless absolute.
+    pub path: String,
+}
+
+/// `script` as a [`PlainCommand`] when it is one simple command (see the module doc),
+/// else `None`. The renderer's assignment lines (`HANGAR_REF_0=value # item`, see
+/// `pipeline::template`) give the values its quoted expansions (`"${HANGAR_REF_0}"`) take.
+pub(crate) fn plain_command(script: &str) -> Option<PlainCommand> {
+    let (prelude, line) = split(script)?;
+    let values = prelude_values(prelude)?;
+    let expand = |word: &str| expand(word, &values);
+    let mut words = line.split(' ').filter(|w| !w.is_empty());
+    let mut argv = vec![words.next()?.to_string()];
+    let mut redirections = Vec::new();
+    while let Some(w) = words.next() {
+        match REDIRECTIONS.iter().position(|r| *r == w) {
+            Some(i) => {
+                let (fd, append) = REDIRECTION_FDS[i];
+                redirections.push(Redirection { fd, append, path: expand(words.next()?)? });
+            }
+            None => argv.push(expand(w)?),
+        }
+    }
+    Some(PlainCommand { argv, redirections })
+}
+
 /// `exec <script>` when `script` is one simple command (see the module doc), else `None`.
-/// The lines the template renderer puts in front (`HANGAR_REF_0=value # item`, see
-/// `pipeline::template`) stay as they are; the command after them may expand those
-/// variables (`"${HANGAR_REF_0}"`) in its arguments.
+/// The lines the template renderer puts in front stay as they are; the command after them
+/// may expand those variables (`"${HANGAR_REF_0}"`) in its arguments.
 pub(crate) fn exec_form(script: &str) -> Option<String> {
+    let (prelude, line) = split(script)?;
+    Some(format!("{prelude}exec {line}"))
+}
+
+/// The renderer's assignment lines and the one command line after them, checked to be a
+/// plain command (its words as the module doc says), trimmed.
+fn split(script: &str) -> Option<(&str, &str)> {
     let (prelude, command) = split_prelude(script)?;
     let line = command.trim_matches(' ');
     let line = line.strip_suffix('\n').unwrap_or(line).trim_matches(' ');
@@ -45,11 +96,13 @@ pub(crate) fn exec_form(script: &str) -> Option<String> {
             return None;
         }
     }
-    Some(format!("{prelude}exec {line}"))
+    Some((prelude, line))
 }
 
-/// The redirections allowed, each written as a word of its own before its target.
+/// The redirections allowed, each written as a word of its own before its target, and
+/// the descriptor each opens (appending or not).
 const REDIRECTIONS: &[&str] = &["<", ">", ">>", "2>", "2>>"];
+const REDIRECTION_FDS: [(i32, bool); 5] = [(0, false), (1, false), (1, true), (2, false), (2, true)];
 
 /// A word of plain characters and quoted expansions of the renderer's variables.
 fn plain_or_refs(word: &str) -> bool {
@@ -72,6 +125,24 @@ fn plain_or_refs(word: &str) -> bool {
     true
 }
 
+/// A checked word (see [`plain_or_refs`]) with each quoted expansion replaced by its
+/// variable's value; `None` when a variable has no assignment line (the shell would take
+/// it from the environment: left to the shell).
+fn expand(word: &str, values: &[(&str, String)]) -> Option<String> {
+    let mut out = String::new();
+    let mut rest = word;
+    while let Some(at) = rest.find("\"${") {
+        out.push_str(&rest[..at]);
+        let after = &rest[at + 3..];
+        let end = after.find("}\"")?;
+        let name = &after[..end];
+        out.push_str(&values.iter().find(|(n, _)| *n == name)?.1);
+        rest = &after[end + 2..];
+    }
+    out.push_str(rest);
+    Some(out)
+}
+
 /// The renderer's assignment lines and what follows them; `None` when a line that starts
 /// like one is not exactly one.
 fn split_prelude(script: &str) -> Option<(&str, &str)> {
@@ -81,7 +152,7 @@ fn split_prelude(script: &str) -> Option<(&str, &str)> {
         if eq == 0 || !after[..eq].chars().all(|c| c.is_ascii_digit() || c == '_') {
             return None;
         }
-        let value_end = quoted_value_len(&after[eq + 1..])?;
+        let (value_end, _) = quoted_value(&after[eq + 1..])?;
         let tail = after[eq + 1 + value_end..].strip_prefix(" # ")?;
         let nl = tail.find('\n')?;
         rest = &tail[nl + 1..];
@@ -89,28 +160,68 @@ fn split_prelude(script: &str) -> Option<(&str, &str)> {
     Some((&script[..script.len() - rest.len()], rest))
 }
 
-/// The length of a value as `template::shell_quote` writes it: plain characters, or
-/// single-quoted pieces joined by `\'`.
-fn quoted_value_len(s: &str) -> Option<usize> {
-    if !s.starts_with('\'') {
-        return Some(s.find(|c: char| !plain(c)).unwrap_or(s.len()));
+/// The variables a checked prelude (see [`split_prelude`]) assigns, with their values.
+fn prelude_values(prelude: &str) -> Option<Vec<(&str, String)>> {
+    let mut values = Vec::new();
+    let mut rest = prelude;
+    while let Some(after) = rest.strip_prefix("HANGAR_") {
+        let eq = after.find('=')?;
+        let (len, value) = quoted_value(&after[eq + 1..])?;
+        values.push((&rest[..eq + "HANGAR_".len()], value));
+        let tail = &after[eq + 1 + len..];
+        rest = &tail[tail.find('\n')? + 1..];
     }
+    Some(values)
+}
+
+/// The length of a value as `template::shell_quote` writes it (plain characters, or
+/// single-quoted pieces joined by `\'`), and the value it stands for.
+fn quoted_value(s: &str) -> Option<(usize, String)> {
+    if !s.starts_with('\'') {
+        let len = s.find(|c: char| !plain(c)).unwrap_or(s.len());
+        return Some((len, s[..len].to_string()));
+    }
+    let mut value = String::new();
     let mut at = 0;
     loop {
         // s[at] is an opening quote.
         let close = at + 1 + s[at + 1..].find('\'')?;
+        value.push_str(&s[at + 1..close]);
         at = close + 1;
         if s[at..].starts_with("\\''") {
+            value.push('\'');
             at += 2;
         } else {
-            return Some(at);
+            return Some((at, value));
         }
     }
 }
 
 #[cfg(test)]
 mod tests {
-    use super::exec_form;
+    use super::{exec_form, plain_command, PlainCommand, Redirection};
+
+    #[test]
+    fn a_plain_command_is_its_words_expanded_and_its_redirections_in_order() {
+        let s = "HANGAR_REF_0=data/1.txt # item\nHANGAR_REF_1='/w s/it'\\''s; x' # out\ntr a-z A-Z < \"${HANGAR_REF_0}\" > out/\"${HANGAR_REF_1}\".txt 2>> log";
+        let r = |fd, append, path: &str| Redirection { fd, append, path: path.into() };
+        assert_eq!(
+            plain_command(s),
+            Some(PlainCommand {
+                argv: vec!["tr".into(), "a-z".into(), "A-Z".into()],
+                redirections: vec![r(0, false, "data/1.txt"), r(1, false, "out//w s/it's; x.txt"), r(2, true, "log")],
+            })
+        );
+        let s = "HANGAR_REF_0_0=a # list\nHANGAR_REF_0_1='' # list\ncp \"${HANGAR_REF_0_0}\" \"${HANGAR_REF_0_1}\" b";
+        assert_eq!(plain_command(s).unwrap().argv, ["cp", "a", "", "b"]);
+        // What the shell must run: other expansions, and a variable with no assignment
+        // line (the shell would read it from the environment).
+        for s in
+            ["cp a b; echo c", "echo x", "cp \"${HANGAR_REF_0}\" b", "HANGAR_REF_0=a # i\ncp \"${HANGAR_REF_1}\" b"]
+        {
+            assert_eq!(plain_command(s), None, "{s:?}");
+        }
+    }
 
     #[test]
     fn only_one_plain_command_is_execed() {
