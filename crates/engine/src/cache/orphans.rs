@@ -174,7 +174,7 @@ stop() {
   rm -rf "$dir"; exit 0
 }
 trap stop TERM
-trap 'kill "$nap" 2>/dev/null; rm -rf "$dir"; exit 0' USR1
+trap 'kill "$nap" 2>/dev/null; exit 0' USR1
 echo ready
 while :; do sleep 3600 & nap=$!; wait "$nap"; done"#;
         let _ = std::fs::create_dir_all(&self.dir);
@@ -182,7 +182,8 @@ while :; do sleep 3600 & nap=$!; wait "$nap"; done"#;
             std::fs::write(tmp, ProcessRegistry::token())
         });
         let parent = std::process::id() as i32;
-        let mut cmd = std::process::Command::new("sh");
+        let mut cmd = std::process::Command::new(crate::exec::local::shell());
+        cmd.arg0("sh");
         cmd.arg("-c").arg(SCRIPT).arg("hangar-watchdog").arg(&self.dir).arg(ProcessRegistry::token());
         cmd.stdin(std::process::Stdio::null()).stdout(std::process::Stdio::piped()).stderr(std::process::Stdio::null());
         // SAFETY: only async-signal-safe calls between fork and exec.
@@ -206,9 +207,9 @@ while :; do sleep 3600 & nap=$!; wait "$nap"; done"#;
         *self.watchdog.lock().unwrap() = Some(child);
     }
 
-    /// Ends the watchdog and removes this process's folder, once every job it ran has
-    /// ended: nothing of the run's is left touching the cache when hangar exits. A group
-    /// still recorded keeps both (the watchdog then acts at this process's end).
+    /// Ends the watchdog (waited for: no process of the run's is left touching the cache
+    /// when hangar exits) and removes this process's folder, once every job it ran has
+    /// ended. A group still recorded keeps both (the watchdog then acts at this process's end).
     pub fn close(&self) {
         let recorded = std::fs::read_dir(&self.dir)
             .map(|d| d.flatten().any(|e| e.file_name().to_str().is_some_and(|n| n.parse::<i32>().is_ok())))

@@ -314,7 +314,7 @@ fn shell_pwd(workspace: &Path, inherited: Option<std::ffi::OsString>) -> std::ff
 
 /// The `sh` the first directory of hangar's PATH holding one has, else plain `sh` (a PATH
 /// search at every spawn, as before).
-fn shell() -> &'static Path {
+pub(crate) fn shell() -> &'static Path {
     static SH: std::sync::OnceLock<PathBuf> = std::sync::OnceLock::new();
     SH.get_or_init(|| {
         use std::os::unix::fs::PermissionsExt;
