@@ -101,23 +101,37 @@ fn stop_group(pgid: i32) {
     }
 }
 
-/// The process groups of the processes whose environment holds `token` as
-/// [`TOKEN_VAR`]: the jobs of the run it names and what they started.
-fn carrying(token: &str) -> Vec<i32> {
+/// The processes whose environment holds `token` as [`TOKEN_VAR`] (the jobs of the run it
+/// names and what they started), each with its process group. A group one of them leads
+/// (a job, or a descendant that made a group of its own) is the run's to stop; one in
+/// another's group is stopped alone: that group may not be the run's.
+fn carrying(token: &str) -> Vec<(i32, i32)> {
     let wanted = format!("{TOKEN_VAR}={token}");
-    let mut groups = Vec::new();
-    let Ok(procs) = std::fs::read_dir("/proc") else { return groups };
+    let mut found = Vec::new();
+    let Ok(procs) = std::fs::read_dir("/proc") else { return found };
     for pid in procs.flatten().filter_map(|p| p.file_name().to_str().and_then(|s| s.parse::<i32>().ok())) {
         let Ok(env) = std::fs::read(format!("/proc/{pid}/environ")) else { continue };
         if env.split(|b| *b == 0).any(|v| v == wanted.as_bytes()) {
-            if let Some(s) = ProcStat::read(pid).filter(|s| s.state != 'Z' && s.pgrp > 1) {
-                if !groups.contains(&s.pgrp) {
-                    groups.push(s.pgrp);
-                }
+            if let Some(s) = ProcStat::read(pid).filter(|s| s.state != 'Z') {
+                found.push((pid, s.pgrp));
             }
         }
     }
-    groups
+    found
+}
+
+/// SIGTERM to process `pid`, then SIGKILL if it still runs 2 s later.
+fn stop_process(pid: i32) {
+    // SAFETY: plain syscalls on a process that carries a dead holder's token.
+    unsafe { libc::kill(pid, libc::SIGTERM) };
+    let t = Instant::now();
+    while ProcStat::running(pid) && t.elapsed() < Duration::from_secs(2) {
+        std::thread::sleep(Duration::from_millis(20));
+    }
+    if ProcStat::running(pid) {
+        // SAFETY: as above.
+        unsafe { libc::kill(pid, libc::SIGKILL) };
+    }
 }
 
 fn wait_gone(pgid: i32, limit: Duration) -> bool {
@@ -251,10 +265,18 @@ while :; do sleep 3600 & nap=$!; wait "$nap"; done"#;
                 continue;
             };
             if let Ok(token) = std::fs::read_to_string(owner.path().join(TOKEN_FILE)) {
-                for pgid in carrying(token.trim()) {
-                    if !stopped.contains(&pgid) {
-                        stop_group(pgid);
-                        stopped.push(pgid);
+                let found = carrying(token.trim());
+                for &(pid, pgrp) in &found {
+                    if pid == pgrp && !stopped.contains(&pid) {
+                        stop_group(pid);
+                        stopped.push(pid);
+                    }
+                }
+                // Alone in a group not the run's: the process, not its group.
+                for &(pid, pgrp) in &found {
+                    if pid != pgrp && !stopped.contains(&pgrp) && ProcStat::running(pid) {
+                        stop_process(pid);
+                        stopped.push(pid);
                     }
                 }
             }
