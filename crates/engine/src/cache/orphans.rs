@@ -242,9 +242,18 @@ while :; do sleep 3600 & nap=$!; wait "$nap"; done"#;
     /// Records the process group `pgid` (whose leader is `pgid`) as running, with the
     /// leader's start time; written whole, so a reaper never reads half a record.
     pub fn register(&self, pgid: i32) -> io::Result<()> {
-        std::fs::create_dir_all(&self.dir)?;
         let t = start_time(pgid).map(|t| t.to_string()).unwrap_or_default();
-        hangar_util::atomic::replace_with(&self.dir.join(pgid.to_string()), "reg", |tmp| std::fs::write(tmp, &t))
+        let write = || {
+            hangar_util::atomic::replace_with(&self.dir.join(pgid.to_string()), "reg", |tmp| std::fs::write(tmp, &t))
+        };
+        // The folder exists from the watchdog's start on; made here only when it does not.
+        match write() {
+            Err(e) if e.kind() == io::ErrorKind::NotFound => {
+                std::fs::create_dir_all(&self.dir)?;
+                write()
+            }
+            r => r,
+        }
     }
 
     pub fn unregister(&self, pgid: i32) {

@@ -61,7 +61,7 @@ pub fn render_spec(
     let staging = places.staging.join(seq.to_string());
     let staged: Vec<String> =
         n.outs.iter().map(|o| staging.join(o.trim_end_matches('/')).to_string_lossy().into_owned()).collect();
-    let deps_file = staging.join(".hangar-deps").to_string_lossy().into_owned();
+    let deps_file = staging.join(DEPS_FILE).to_string_lossy().into_owned();
     let vars = vars(p, n, &staged, &deps, &deps_file);
     let action = match &s.action {
         Action::Shell(t) => JobAction::Shell { script: vars.render(t, Mode::Shell)? },
@@ -100,7 +100,7 @@ pub fn render_spec(
 pub fn command_preview(p: &Pipeline, n: &Node, deps: &[String]) -> Result<String, JobError> {
     let s = &p.stages[n.stage.0];
     let outs: Vec<String> = n.outs.iter().map(|o| o.trim_end_matches('/').to_string()).collect();
-    let vars = vars(p, n, &outs, deps, ".hangar-deps");
+    let vars = vars(p, n, &outs, deps, DEPS_FILE);
     Ok(match &s.action {
         Action::Shell(t) => vars.render(t, Mode::Plain)?.trim_end().to_string(),
         Action::Builtin { kind, with } => format!("uses {kind} with {}", vars.render_with(with)?),
@@ -123,10 +123,21 @@ fn prepare_staging(spec: &JobSpec) -> std::io::Result<()> {
     if let Some(parent) = spec.log_out.parent() {
         std::fs::create_dir_all(parent)?;
     }
+    // Only a job whose command names `${deps_file}` reads it (one file fewer a job).
+    let named = match &spec.action {
+        JobAction::Shell { script } => script.contains(DEPS_FILE),
+        JobAction::Builtin { with, .. } => with.to_string().contains(DEPS_FILE),
+    };
+    if !named {
+        return Ok(());
+    }
     let mut list = spec.deps.join("\n");
     list.push('\n');
-    std::fs::write(spec.staging.join(".hangar-deps"), list)
+    std::fs::write(spec.staging.join(DEPS_FILE), list)
 }
+
+/// The staging folder's list of a job's input files, `${deps_file}`.
+const DEPS_FILE: &str = ".hangar-deps";
 
 /// How one attempt went, as the coordinator learns it.
 pub struct Finished {
