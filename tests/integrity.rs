@@ -276,15 +276,20 @@ fn jobs_die_with_a_killed_hangar() {
     wait_until("the watchdog to stop the orphan", Duration::from_secs(10), || !alive(pid));
 }
 
-#[test]
-fn jobs_of_a_killed_hangar_are_stopped_before_they_start_again() {
-    let ws = Ws::new();
-    let (mut child, pid) = run_with_sleeper(&ws, true);
-    // hangar and its watchdog at once: nothing is left to stop the job's group.
+/// SIGKILLs hangar's own process group (`run_with(.., own_group: true)`): hangar and its
+/// watchdog at once, so nothing is left to stop the job's group until the next run.
+fn kill_with_watchdog(child: &mut std::process::Child) {
     // SAFETY: signalling the process group this test made.
     unsafe { libc::kill(-(child.id() as i32), libc::SIGKILL) };
     let _ = child.wait();
     std::thread::sleep(Duration::from_millis(200));
+}
+
+#[test]
+fn jobs_of_a_killed_hangar_are_stopped_before_they_start_again() {
+    let ws = Ws::new();
+    let (mut child, pid) = run_with_sleeper(&ws, true);
+    kill_with_watchdog(&mut child);
     assert!(alive(pid), "the sleeper outlives hangar and its watchdog (the case to handle)");
     std::fs::remove_file(ws.p("slow")).unwrap();
     let r = ws.run_ok("p.yaml", &[]);
@@ -304,12 +309,8 @@ fn a_process_that_left_its_jobs_group_dies_with_a_killed_hangar() {
     wait_until("the watchdog to stop the escaped process", Duration::from_secs(10), || !alive(pid));
 
     let ws = Ws::new();
-    let (child, pid) = run_with(&ws, true, "setsid sleep 60");
-    // SAFETY: signalling the process group this test made.
-    unsafe { libc::kill(-(child.id() as i32), libc::SIGKILL) };
-    let mut child = child;
-    let _ = child.wait();
-    std::thread::sleep(Duration::from_millis(200));
+    let (mut child, pid) = run_with(&ws, true, "setsid sleep 60");
+    kill_with_watchdog(&mut child);
     assert!(alive(pid), "the escaped sleeper outlives hangar and its watchdog (the case to handle)");
     std::fs::remove_file(ws.p("slow")).unwrap();
     let r = ws.run_ok("p.yaml", &[]);

@@ -53,32 +53,15 @@ fn first_run_runs_all_second_runs_none() {
     assert_eq!(r2.json["jobs"]["cached"], 7);
 }
 
-/// `${deps_file}` lists a job's input files, one a line, in dependency order, whether the
-/// command names it directly or inside a word; a job that does not name it runs as well.
+/// `${deps_file}` lists a job's input files, one a line, in dependency order, to the jobs
+/// whose command names it; the jobs that do not name it (the fan-out) run as before.
 #[test]
 fn a_deps_file_lists_the_inputs_of_the_job_that_names_it() {
     let ws = fanout_ws(3);
-    ws.write(
-        "q.yaml",
-        r#"inputs:
-  items: { glob: "data/*.txt" }
-stages:
-  upper:
-    foreach: items
-    run: tr a-z A-Z < ${item} > ${out}
-    outs: ["out/upper/${item.stem}.txt"]
-  list:
-    deps: [upper]
-    run: cp ${deps_file} ${out}
-    outs: [out/list.txt]
-  joined:
-    deps: [upper]
-    run: xargs cat < ${deps_file} > ${out}
-    outs: [out/joined.txt]
-"#,
-    );
-    let r = ws.run_ok("q.yaml", &[]);
-    assert_eq!(r.ran(), 5);
+    let stages = "  list:\n    deps: [upper]\n    run: cp ${deps_file} ${out}\n    outs: [out/list.txt]\n  joined:\n    deps: [upper]\n    run: xargs cat < ${deps_file} > ${out}\n    outs: [out/joined.txt]\n";
+    ws.write("p.yaml", &(ws.read("p.yaml") + stages));
+    let r = ws.run_ok("p.yaml", &[]);
+    assert_eq!(r.ran(), 9);
     assert_eq!(ws.read("out/list.txt"), "out/upper/item0.txt\nout/upper/item1.txt\nout/upper/item2.txt\n");
     assert_eq!(
         ws.read("out/joined.txt"),

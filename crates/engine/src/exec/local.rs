@@ -84,7 +84,7 @@ async fn run_shell(
     };
     let token = processes.as_ref().map(|_| ProcessRegistry::token());
     // Without any PATH the shell's own default path applies: left to the shell.
-    let has_path = spec.env.iter().any(|(k, _)| k == "PATH") || std::env::var_os("PATH").is_some();
+    let has_path = job_var(&spec, "PATH").is_some();
     let plain = super::plain_command::plain_command(&script).filter(|_| has_path);
     let mut cmd = match &plain {
         Some(p) => match program_command(&spec, p, out, &mut err, token) {
@@ -200,10 +200,7 @@ fn program_command(
         let _ = writeln!(err, "hangar: {message}");
         Outcome::Failed { exit_code: Some(status), message: format!("{message} (exit status {status})") }
     };
-    let path_var = match spec.env.iter().rev().find(|(k, _)| k == "PATH") {
-        Some((_, v)) => std::ffi::OsString::from(v),
-        None => std::env::var_os("PATH").unwrap_or_default(),
-    };
+    let path_var = job_var(spec, "PATH").unwrap_or_default();
     let (mut stdin, mut stdout, mut stderr) = (None, Some(out), None);
     for r in &p.redirections {
         let path = spec.workspace.join(&r.path);
@@ -228,16 +225,20 @@ fn program_command(
     let mut cmd = tokio::process::Command::new(program);
     cmd.arg0(&p.argv[0]).args(&p.argv[1..]).current_dir(&spec.workspace);
     job_env(&mut cmd, spec, token);
-    let inherited_pwd = match spec.env.iter().rev().find(|(k, _)| k == "PWD") {
-        Some((_, v)) => Some(std::ffi::OsString::from(v)),
-        None => std::env::var_os("PWD"),
-    };
-    cmd.env("PWD", shell_pwd(&spec.workspace, inherited_pwd));
+    cmd.env("PWD", shell_pwd(&spec.workspace, job_var(spec, "PWD")));
     cmd.stdin(stdin.map_or_else(std::process::Stdio::null, Into::into))
         .stdout(stdout.map_or_else(std::process::Stdio::null, Into::into))
         .stderr(stderr.map_or_else(std::process::Stdio::piped, Into::into))
         .process_group(0);
     Ok(cmd)
+}
+
+/// The job's variable `name`: its stage's `env:` value, else hangar's own.
+fn job_var(spec: &JobSpec, name: &str) -> Option<std::ffi::OsString> {
+    match spec.env.iter().rev().find(|(k, _)| k == name) {
+        Some((_, v)) => Some(v.into()),
+        None => std::env::var_os(name),
+    }
 }
 
 /// An I/O error as the shell words it: its reason, without Rust's `(os error N)`.

@@ -53,8 +53,7 @@ pub(crate) struct Redirection {
 /// else `None`. The renderer's assignment lines (`HANGAR_REF_0=value # item`, see
 /// `pipeline::template`) give the values its quoted expansions (`"${HANGAR_REF_0}"`) take.
 pub(crate) fn plain_command(script: &str) -> Option<PlainCommand> {
-    let (prelude, line) = split(script)?;
-    let values = prelude_values(prelude)?;
+    let (_, line, values) = split(script)?;
     let expand = |word: &str| expand(word, &values);
     let mut words = line.split(' ').filter(|w| !w.is_empty());
     let mut argv = vec![words.next()?.to_string()];
@@ -75,14 +74,14 @@ pub(crate) fn plain_command(script: &str) -> Option<PlainCommand> {
 /// The lines the template renderer puts in front stay as they are; the command after them
 /// may expand those variables (`"${HANGAR_REF_0}"`) in its arguments.
 pub(crate) fn exec_form(script: &str) -> Option<String> {
-    let (prelude, line) = split(script)?;
+    let (prelude, line, _) = split(script)?;
     Some(format!("{prelude}exec {line}"))
 }
 
-/// The renderer's assignment lines and the one command line after them, checked to be a
-/// plain command (its words as the module doc says), trimmed.
-fn split(script: &str) -> Option<(&str, &str)> {
-    let (prelude, command) = split_prelude(script)?;
+/// The renderer's assignment lines, the one command line after them, checked to be a
+/// plain command (its words as the module doc says) and trimmed, and the lines' values.
+fn split(script: &str) -> Option<(&str, &str, Values<'_>)> {
+    let (prelude, command, values) = split_prelude(script)?;
     let line = command.trim_matches(' ');
     let line = line.strip_suffix('\n').unwrap_or(line).trim_matches(' ');
     let mut words = line.split(' ').filter(|w| !w.is_empty());
@@ -96,8 +95,11 @@ fn split(script: &str) -> Option<(&str, &str)> {
             return None;
         }
     }
-    Some((prelude, line))
+    Some((prelude, line, values))
 }
+
+/// The variables the renderer's assignment lines set, with their values.
+type Values<'a> = Vec<(&'a str, String)>;
 
 /// The redirections allowed, each written as a word of its own before its target, and
 /// the descriptor each opens (appending or not).
@@ -128,7 +130,7 @@ fn plain_or_refs(word: &str) -> bool {
 /// A checked word (see [`plain_or_refs`]) with each quoted expansion replaced by its
 /// variable's value; `None` when a variable has no assignment line (the shell would take
 /// it from the environment: left to the shell).
-fn expand(word: &str, values: &[(&str, String)]) -> Option<String> {
+fn expand(word: &str, values: &Values<'_>) -> Option<String> {
     let mut out = String::new();
     let mut rest = word;
     while let Some(at) = rest.find("\"${") {
@@ -143,35 +145,24 @@ fn expand(word: &str, values: &[(&str, String)]) -> Option<String> {
     Some(out)
 }
 
-/// The renderer's assignment lines and what follows them; `None` when a line that starts
-/// like one is not exactly one.
-fn split_prelude(script: &str) -> Option<(&str, &str)> {
+/// The renderer's assignment lines, what follows them, and the variables the lines assign
+/// with their values; `None` when a line that starts like one is not exactly one.
+fn split_prelude(script: &str) -> Option<(&str, &str, Values<'_>)> {
+    const PREFIX: &str = "HANGAR_REF_";
     let mut rest = script;
-    while let Some(after) = rest.strip_prefix("HANGAR_REF_") {
+    let mut values = Vec::new();
+    while let Some(after) = rest.strip_prefix(PREFIX) {
         let eq = after.find('=')?;
         if eq == 0 || !after[..eq].chars().all(|c| c.is_ascii_digit() || c == '_') {
             return None;
         }
-        let (value_end, _) = quoted_value(&after[eq + 1..])?;
+        let (value_end, value) = quoted_value(&after[eq + 1..])?;
+        values.push((&rest[..PREFIX.len() + eq], value));
         let tail = after[eq + 1 + value_end..].strip_prefix(" # ")?;
         let nl = tail.find('\n')?;
         rest = &tail[nl + 1..];
     }
-    Some((&script[..script.len() - rest.len()], rest))
-}
-
-/// The variables a checked prelude (see [`split_prelude`]) assigns, with their values.
-fn prelude_values(prelude: &str) -> Option<Vec<(&str, String)>> {
-    let mut values = Vec::new();
-    let mut rest = prelude;
-    while let Some(after) = rest.strip_prefix("HANGAR_") {
-        let eq = after.find('=')?;
-        let (len, value) = quoted_value(&after[eq + 1..])?;
-        values.push((&rest[..eq + "HANGAR_".len()], value));
-        let tail = &after[eq + 1 + len..];
-        rest = &tail[tail.find('\n')? + 1..];
-    }
-    Some(values)
+    Some((&script[..script.len() - rest.len()], rest, values))
 }
 
 /// The length of a value as `template::shell_quote` writes it (plain characters, or
