@@ -11,7 +11,6 @@
 //! hash), read from one file instead of one index lookup each. Every entry this process
 //! takes from the tree, or writes, is noted, so the run's next memo can carry it.
 
-use rustc_hash::FxHashMap;
 use std::io;
 use std::os::unix::fs::MetadataExt;
 use std::path::Path;
@@ -36,6 +35,24 @@ pub struct Fingerprinter {
 
 /// A stat-cache entry as stored: size, mtime, inode, when it was taken, the hash.
 pub(crate) type StatEntry = [u8; 64];
+
+/// The stat entries a run took or wrote, one per path (the last), sorted by path.
+#[derive(Debug, Default)]
+pub struct TakenStats(Vec<(String, StatEntry)>);
+
+impl TakenStats {
+    pub fn get(&self, path: &str) -> Option<&StatEntry> {
+        self.0.binary_search_by(|(p, _)| p.as_str().cmp(path)).ok().map(|i| &self.0[i].1)
+    }
+
+    pub fn contains_key(&self, path: &str) -> bool {
+        self.get(path).is_some()
+    }
+
+    pub fn is_empty(&self) -> bool {
+        self.0.is_empty()
+    }
+}
 
 #[derive(Debug, Clone, Copy, PartialEq, Eq)]
 struct StatKey {
@@ -97,9 +114,17 @@ impl Fingerprinter {
         Fingerprinter::new(std::sync::Arc::new(move |_| Some(tree.clone())))
     }
 
-    /// Every entry this process took from the tree or wrote, the last one per path.
-    pub fn taken(&self) -> FxHashMap<String, StatEntry> {
-        self.taken.lock().unwrap_or_else(|e| e.into_inner()).iter().cloned().collect()
+    /// Every entry this process took from the tree or wrote, the last one per path; what
+    /// is taken is no longer noted here (a run asks once, at its end). Sorted in place
+    /// rather than copied into a map: at 10^5 jobs that map and its cloned paths were
+    /// ~60 MB at the run's peak.
+    pub fn take_taken(&self) -> TakenStats {
+        let mut v = std::mem::take(&mut *self.taken.lock().unwrap_or_else(|e| e.into_inner()));
+        // Latest first, then a stable sort: each path's first entry is its last noted.
+        v.reverse();
+        v.sort_by(|a, b| a.0.cmp(&b.0));
+        v.dedup_by(|later, first| later.0 == first.0);
+        TakenStats(v)
     }
 
     /// Whether this process took any entry from the tree, or wrote one.
@@ -205,5 +230,20 @@ mod tests {
         std::fs::write(&f, "two").unwrap();
         assert_eq!(fp.file("a.txt", &f).unwrap(), blake3::hash(b"two"));
         assert_eq!(walk_files(dir.path()).unwrap(), vec!["a.txt".to_string()]);
+    }
+
+    #[test]
+    fn the_taken_entries_are_the_last_one_per_path_and_taken_once() {
+        let db = sled::Config::new().temporary(true).open().unwrap();
+        let fp = Fingerprinter::over(db.open_tree("stat").unwrap());
+        for (path, byte) in [("b", 1u8), ("a", 2), ("b", 3), ("c", 4), ("a", 5)] {
+            fp.note(path, [byte; 64]);
+        }
+        let taken = fp.take_taken();
+        assert_eq!(taken.get("a"), Some(&[5u8; 64]));
+        assert_eq!(taken.get("b"), Some(&[3u8; 64]));
+        assert_eq!(taken.get("c"), Some(&[4u8; 64]));
+        assert!(!taken.contains_key("d") && !taken.is_empty());
+        assert!(fp.take_taken().is_empty(), "what was taken is not noted twice");
     }
 }

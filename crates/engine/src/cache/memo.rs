@@ -26,7 +26,7 @@
 use super::{Cache, OutputFile};
 use crate::fingerprint::StatEntry;
 use rustc_hash::FxHashMap;
-use std::io;
+use std::io::{self, Seek, Write};
 use std::path::{Path, PathBuf};
 use std::sync::Arc;
 
@@ -110,38 +110,59 @@ impl Cache {
         self.generation().is_ok_and(|g| g == memo.generation)
     }
 
-    /// Writes `scope`'s memo whole, as `writer` holds it, at the index's current
-    /// generation (the caller has flushed the index); `job_set` is the run's.
-    pub fn write_memo(&self, scope: &str, writer: MemoWriter, job_set: Option<&str>) -> io::Result<()> {
+    /// Writes `scope`'s memo whole at the index's current generation (the caller has
+    /// flushed the index), its `jobs` entries put by `fill`; `job_set` is the run's.
+    pub fn write_memo(
+        &self,
+        scope: &str,
+        job_set: Option<&str>,
+        jobs: u64,
+        fill: impl FnOnce(&mut MemoWriter),
+    ) -> io::Result<()> {
         let generation = self.generation()?;
         let path = self.memo_path(scope);
         std::fs::create_dir_all(path.parent().expect("in memo/"))?;
-        let mut bytes = MAGIC.to_vec();
-        writer.section(&mut bytes, WHOLE, generation, Some(scope), job_set, &[0; 32]);
         self.index.memo_written();
-        hangar_util::atomic::write(&path, &bytes)
+        let head = Head { kind: WHOLE, generation, scope: Some(scope), job_set, jobs, prev: [0; 32] };
+        hangar_util::atomic::replace_with(&path, "new", |tmp| {
+            let mut f = std::fs::File::create(tmp)?;
+            f.write_all(MAGIC)?;
+            let mut w = MemoWriter::start(f, MAGIC.len() as u64, &head)?;
+            fill(&mut w);
+            w.finish()
+        })
     }
 
     /// Appends to `scope`'s memo file, which must still be exactly `read` (the memo this
-    /// run started from), the changes `writer` holds, at the index's current generation.
-    /// Not synced: a torn append reads as no memo.
+    /// run started from), the changes `fill` puts (`jobs` entries, and any drops), at the
+    /// index's current generation. Not synced: a torn append reads as no memo.
     pub fn append_memo(
         &self,
         scope: &str,
         read: &RunMemo,
-        writer: MemoWriter,
         job_set: Option<&str>,
+        jobs: u64,
+        fill: impl FnOnce(&mut MemoWriter),
     ) -> io::Result<()> {
-        use std::io::Write;
         let generation = self.generation()?;
         self.index.memo_written();
-        let mut f = std::fs::OpenOptions::new().append(true).open(self.memo_path(scope))?;
+        // Not in append mode: the section's length is written last, at its start.
+        let mut f = std::fs::OpenOptions::new().read(true).write(true).open(self.memo_path(scope))?;
         if f.metadata()?.len() != read.file_len {
             return Err(io::Error::other("the memo changed since this run read it"));
         }
-        let mut bytes = Vec::new();
-        writer.section(&mut bytes, DELTA, generation, None, job_set, &read.tail);
-        f.write_all(&bytes)
+        f.seek(io::SeekFrom::Start(read.file_len))?;
+        let head = Head { kind: DELTA, generation, scope: None, job_set, jobs, prev: read.tail };
+        let written = MemoWriter::start(f, read.file_len, &head).and_then(|mut w| {
+            fill(&mut w);
+            w.finish()
+        });
+        if written.is_err() {
+            // The memo as it was rather than a section cut short (which reads as none).
+            let _ =
+                std::fs::OpenOptions::new().write(true).open(self.memo_path(scope)).map(|f| f.set_len(read.file_len));
+        }
+        written
     }
 
     /// Removes `scope`'s memo (a run that cannot vouch for one).
@@ -193,24 +214,79 @@ pub(super) fn decode_generation(b: &[u8]) -> Option<Generation> {
     })
 }
 
-/// A memo section being written, job by job, straight into its bytes (10^5 jobs: no
-/// structure built first). The file: magic, then sections, each its body's length, the
-/// body, and a blake3 of the previous section's checksum (zeros for the first) and the
-/// body. A body: kind (whole or delta), generation, job set hash (empty: none), scope (the
-/// whole section only), jobs (id, key, outputs: path, hash, size, exec; stat entries:
-/// path, entry), then the ids dropped (a delta only). Integers are little-endian; strings
-/// a u32 length and their bytes.
-#[derive(Default)]
+/// What a section's body starts with; `jobs` is how many job entries will follow.
+struct Head<'h> {
+    kind: u8,
+    generation: Generation,
+    scope: Option<&'h str>,
+    job_set: Option<&'h str>,
+    jobs: u64,
+    prev: [u8; 32],
+}
+
+/// A memo section being written, job by job, straight to its file and hashed as it goes
+/// (10^5 jobs: ~40 MB never held in memory). The file: magic, then sections, each its
+/// body's length, the body, and a blake3 of the previous section's checksum (zeros for the
+/// first) and the body. A body: kind (whole or delta), generation, job set hash (empty:
+/// none), scope (the whole section only), the number of jobs, the jobs (id, key, outputs:
+/// path, hash, size, exec; stat entries: path, entry), then the ids dropped (a delta
+/// only). Integers are little-endian; strings a u32 length and their bytes. The length
+/// is written last, over the zeros it starts as: a section cut short reads as no memo.
 pub struct MemoWriter {
-    jobs: Vec<u8>,
+    out: io::BufWriter<std::fs::File>,
+    /// Where the section's length goes.
+    len_at: u64,
+    body_len: u64,
+    hash: blake3::Hasher,
+    /// One job's entry, encoded before it is hashed and written.
+    entry: Vec<u8>,
+    declared: u64,
     count: u64,
     dropped: Vec<u8>,
     drops: u64,
+    /// The first write that failed: [`MemoWriter::finish`] reports it.
+    failed: Option<io::Error>,
 }
 
 impl MemoWriter {
-    pub fn with_capacity(jobs: usize) -> MemoWriter {
-        MemoWriter { jobs: Vec::with_capacity(jobs * 320), ..MemoWriter::default() }
+    /// A section of `head` written into `file` from `at`, where `file` stands.
+    fn start(file: std::fs::File, at: u64, head: &Head) -> io::Result<MemoWriter> {
+        let mut body = Vec::with_capacity(128);
+        body.push(head.kind);
+        body.extend_from_slice(&encode_generation(head.generation));
+        put_str(&mut body, head.job_set.unwrap_or(""));
+        if let Some(scope) = head.scope {
+            put_str(&mut body, scope);
+        }
+        body.extend_from_slice(&head.jobs.to_le_bytes());
+        let mut hash = blake3::Hasher::new();
+        hash.update(&head.prev);
+        let mut w = MemoWriter {
+            out: io::BufWriter::with_capacity(1 << 16, file),
+            len_at: at,
+            body_len: 0,
+            hash,
+            entry: Vec::new(),
+            declared: head.jobs,
+            count: 0,
+            dropped: Vec::new(),
+            drops: 0,
+            failed: None,
+        };
+        w.out.write_all(&0u64.to_le_bytes())?;
+        w.body(&body);
+        Ok(w)
+    }
+
+    /// Bytes of the body: hashed, counted and written (the first failure is kept).
+    fn body(&mut self, bytes: &[u8]) {
+        self.hash.update(bytes);
+        self.body_len += bytes.len() as u64;
+        if self.failed.is_none() {
+            if let Err(e) = self.out.write_all(bytes) {
+                self.failed = Some(e);
+            }
+        }
     }
 
     pub fn job<'e>(
@@ -220,21 +296,24 @@ impl MemoWriter {
         outputs: &[OutputFile],
         stats: impl ExactSizeIterator<Item = (&'e str, &'e StatEntry)>,
     ) {
-        let w = &mut self.jobs;
-        put_str(w, id);
-        put_str(w, key);
+        let mut w = std::mem::take(&mut self.entry);
+        w.clear();
+        put_str(&mut w, id);
+        put_str(&mut w, key);
         w.extend_from_slice(&(outputs.len() as u32).to_le_bytes());
         for o in outputs {
-            put_str(w, &o.path);
-            put_str(w, &o.hash);
+            put_str(&mut w, &o.path);
+            put_str(&mut w, &o.hash);
             w.extend_from_slice(&o.size.to_le_bytes());
             w.push(o.exec as u8);
         }
         w.extend_from_slice(&(stats.len() as u32).to_le_bytes());
         for (path, e) in stats {
-            put_str(w, path);
+            put_str(&mut w, path);
             w.extend_from_slice(e);
         }
+        self.body(&w);
+        self.entry = w;
         self.count += 1;
     }
 
@@ -253,29 +332,24 @@ impl MemoWriter {
         self.len() == 0
     }
 
-    fn section(
-        self,
-        out: &mut Vec<u8>,
-        kind: u8,
-        g: Generation,
-        scope: Option<&str>,
-        job_set: Option<&str>,
-        prev: &[u8; 32],
-    ) {
-        let mut body = Vec::with_capacity(self.jobs.len() + self.dropped.len() + 128);
-        body.push(kind);
-        body.extend_from_slice(&encode_generation(g));
-        put_str(&mut body, job_set.unwrap_or(""));
-        if let Some(scope) = scope {
-            put_str(&mut body, scope);
+    /// The drops and the checksum written, then the length at the section's start.
+    fn finish(mut self) -> io::Result<()> {
+        if self.count != self.declared {
+            return Err(io::Error::other(format!(
+                "a memo section declared {} jobs and was given {}",
+                self.declared, self.count
+            )));
         }
-        body.extend_from_slice(&self.count.to_le_bytes());
-        body.extend_from_slice(&self.jobs);
-        body.extend_from_slice(&self.drops.to_le_bytes());
-        body.extend_from_slice(&self.dropped);
-        out.extend_from_slice(&(body.len() as u64).to_le_bytes());
-        out.extend_from_slice(&body);
-        out.extend_from_slice(chain(prev, &body).as_bytes());
+        let mut tail = std::mem::take(&mut self.dropped);
+        tail.splice(0..0, self.drops.to_le_bytes());
+        self.body(&tail);
+        if let Some(e) = self.failed.take() {
+            return Err(e);
+        }
+        self.out.write_all(self.hash.finalize().as_bytes())?;
+        let mut f = self.out.into_inner().map_err(|e| e.into_error())?;
+        f.seek(io::SeekFrom::Start(self.len_at))?;
+        f.write_all(&self.body_len.to_le_bytes())
     }
 }
 
@@ -404,9 +478,7 @@ mod tests {
         let dir = tempfile::tempdir().unwrap();
         let cache = Cache::open(dir.path()).unwrap();
         let a = job("k1");
-        let mut w = MemoWriter::default();
-        w.job("a", &a.key, &a.outputs, a.stats.iter().map(|(p, e)| (p.as_str(), e)));
-        cache.write_memo("ws\0p.yaml", w, Some("set1")).unwrap();
+        cache.write_memo("ws\0p.yaml", Some("set1"), 1, fill(&[("a", &a)])).unwrap();
         let memo = cache.read_memo("ws\0p.yaml").expect("written at this generation");
         assert_eq!(memo.jobs.get("a"), Some(&a));
         assert_eq!(memo.job_set.as_deref(), Some("set1"));
@@ -435,7 +507,7 @@ mod tests {
         let dir = tempfile::tempdir().unwrap();
         let first = {
             let cache = Cache::open(dir.path()).unwrap();
-            cache.write_memo("s", MemoWriter::default(), None).unwrap();
+            cache.write_memo("s", None, 0, |_| {}).unwrap();
             cache.generation().unwrap()
         };
         std::fs::remove_dir_all(dir.path().join("index")).unwrap();
@@ -444,12 +516,12 @@ mod tests {
         assert!(cache.read_memo("s").is_none());
     }
 
-    fn writer(jobs: &[(&str, &MemoJob)]) -> MemoWriter {
-        let mut w = MemoWriter::default();
-        for (id, j) in jobs {
-            w.job(id, &j.key, &j.outputs, j.stats.iter().map(|(p, e)| (p.as_str(), e)));
+    fn fill<'a>(jobs: &'a [(&'a str, &'a MemoJob)]) -> impl FnOnce(&mut MemoWriter) + 'a {
+        move |w| {
+            for (id, j) in jobs {
+                w.job(id, &j.key, &j.outputs, j.stats.iter().map(|(p, e)| (p.as_str(), e)));
+            }
         }
-        w
     }
 
     #[test]
@@ -457,7 +529,7 @@ mod tests {
         let dir = tempfile::tempdir().unwrap();
         let cache = Cache::open(dir.path()).unwrap();
         let (a, b, c) = (job("ka"), job("kb"), job("kc"));
-        cache.write_memo("s", writer(&[("a", &a), ("b", &b)]), Some("set1")).unwrap();
+        cache.write_memo("s", Some("set1"), 2, fill(&[("a", &a), ("b", &b)])).unwrap();
         let first = cache.read_memo("s").unwrap();
         let entry = super::super::LatestEntry { key: "k".into(), components: vec![] };
         cache.commit(&[], &[(Cache::latest_key("s", "c"), entry)]).unwrap();
@@ -465,10 +537,13 @@ mod tests {
 
         // A run that changed `b`, added `c` and dropped `a`.
         let b2 = job("kb2");
-        let mut w = writer(&[("b", &b2), ("c", &c)]);
-        w.drop_job("a");
-        assert_eq!(w.len(), 3);
-        cache.append_memo("s", &first, w, Some("set2")).unwrap();
+        cache
+            .append_memo("s", &first, Some("set2"), 2, |w| {
+                fill(&[("b", &b2), ("c", &c)])(w);
+                w.drop_job("a");
+                assert_eq!(w.len(), 3);
+            })
+            .unwrap();
         let second = cache.read_memo("s").expect("the delta carries the current generation");
         assert_eq!(second.jobs.len(), 2);
         assert_eq!(second.jobs.get("b"), Some(&b2));
@@ -478,13 +553,13 @@ mod tests {
         assert!(second.can_append(MIN_COMPACT - 3) && !second.can_append(MIN_COMPACT - 2));
 
         // The memo the first run read is no longer the file: appending to it is refused.
-        assert!(cache.append_memo("s", &first, MemoWriter::default(), None).is_err());
+        assert!(cache.append_memo("s", &first, None, 0, |_| {}).is_err());
 
         // A delta section moved onto another file breaks the chain; a torn one is no memo.
         let path = cache.memo_path("s");
         let bytes = std::fs::read(&path).unwrap();
         let delta = bytes[first.file_len as usize..].to_vec();
-        cache.write_memo("s", writer(&[("a", &a), ("b", &b)]), Some("other")).unwrap();
+        cache.write_memo("s", Some("other"), 2, fill(&[("a", &a), ("b", &b)])).unwrap();
         let mut spliced = std::fs::read(&path).unwrap();
         spliced.extend_from_slice(&delta);
         std::fs::write(&path, &spliced).unwrap();
@@ -493,5 +568,28 @@ mod tests {
         assert!(cache.load_memo("s").is_none(), "a torn delta");
         std::fs::write(&path, &bytes).unwrap();
         assert!(cache.read_memo("s").is_some());
+    }
+
+    #[test]
+    fn a_section_not_written_to_its_end_leaves_the_memo_as_it_was() {
+        let dir = tempfile::tempdir().unwrap();
+        let cache = Cache::open(dir.path()).unwrap();
+        let (a, b) = (job("ka"), job("kb"));
+        cache.write_memo("s", Some("set1"), 1, fill(&[("a", &a)])).unwrap();
+        let bytes = std::fs::read(cache.memo_path("s")).unwrap();
+        // Fewer entries than declared: refused, the file untouched, nothing left beside it.
+        assert!(cache.write_memo("s", Some("set2"), 2, fill(&[("b", &b)])).is_err());
+        let first = cache.read_memo("s").expect("the memo before");
+        assert!(cache.append_memo("s", &first, None, 2, fill(&[("b", &b)])).is_err());
+        let names: Vec<_> =
+            std::fs::read_dir(dir.path().join("memo")).unwrap().map(|e| e.unwrap().file_name()).collect();
+        assert_eq!(names.len(), 1, "{names:?}");
+        assert_eq!(std::fs::read(cache.memo_path("s")).unwrap(), bytes, "a refused append is cut off again");
+        assert!(cache.read_memo("s").is_some());
+        // The length is what a reader trusts: zeroed, the whole file is no memo.
+        let mut cut = bytes.clone();
+        cut[MAGIC.len()..MAGIC.len() + 8].fill(0);
+        std::fs::write(cache.memo_path("s"), &cut).unwrap();
+        assert!(cache.read_memo("s").is_none());
     }
 }

@@ -4,6 +4,7 @@
 //! decides unchanged jobs by.
 
 use super::*;
+use crate::fingerprint::TakenStats;
 
 impl Scheduler<'_> {
     /// Ends the run: prunes the scope's latest entries or forgets them, stores the job
@@ -35,7 +36,7 @@ impl Scheduler<'_> {
         // them), and how this run differs from the memo it started from (the scope's latest
         // entries exactly, while it is valid): what to prune, and what to store as a change.
         // Only a complete run uses either.
-        let taken = if complete { self.cache.fingerprints.taken() } else { Default::default() };
+        let taken = if complete { self.cache.fingerprints.take_taken() } else { Default::default() };
         let diff = self.memo.as_ref().filter(|_| complete).map(|m| self.memo_diff(m, &taken));
         self.prune_latest(complete, diff.as_ref());
         // A complete run changing few jobs appends them to the memo, and stores its job set
@@ -149,7 +150,7 @@ impl MemoDiff {
 impl Scheduler<'_> {
     /// How this run's jobs differ from `memo` (one lookup a job; the ids it lost are
     /// looked for only when some are).
-    fn memo_diff(&self, memo: &RunMemo, taken: &FxHashMap<String, StatEntry>) -> MemoDiff {
+    fn memo_diff(&self, memo: &RunMemo, taken: &TakenStats) -> MemoDiff {
         let mut d = MemoDiff { rekeyed: vec![], touched: vec![], gone: vec![] };
         let mut found = 0;
         for (j, n) in self.plan.nodes.iter().enumerate() {
@@ -209,7 +210,7 @@ impl Scheduler<'_> {
     /// job's key and outputs, and the stat entries of the files they read and wrote.
     /// With `append`, only what changed since the memo the run started from is appended
     /// (nothing at all when nothing did and the index is as the memo says).
-    fn remember_run(&self, append: Option<&MemoDiff>, job_set: Option<&str>, taken: &FxHashMap<String, StatEntry>) {
+    fn remember_run(&self, append: Option<&MemoDiff>, job_set: Option<&str>, taken: &TakenStats) {
         let nodes = &self.plan.nodes;
         if nodes.iter().any(|n| n.key.is_none()) {
             // A job without a key (none should be, after a clean run): vouch for nothing.
@@ -235,24 +236,22 @@ impl Scheduler<'_> {
                 if d.entries() == 0 && self.cache.is_current(memo) {
                     return;
                 }
-                let mut w = MemoWriter::default();
                 let mut changed: Vec<JobId> = d.rekeyed.iter().chain(&d.touched).copied().collect();
                 changed.sort_unstable_by_key(|j| j.0);
-                for j in changed {
-                    entry(&mut w, self.plan.node(j));
-                }
-                for id in &d.gone {
-                    w.drop_job(id);
-                }
-                self.cache.append_memo(&self.scope, memo, w, job_set)
+                self.cache.append_memo(&self.scope, memo, job_set, changed.len() as u64, |w| {
+                    for &j in &changed {
+                        entry(w, self.plan.node(j));
+                    }
+                    for id in &d.gone {
+                        w.drop_job(id);
+                    }
+                })
             }
-            _ => {
-                let mut w = MemoWriter::with_capacity(nodes.len());
+            _ => self.cache.write_memo(&self.scope, job_set, nodes.len() as u64, |w| {
                 for n in nodes {
-                    entry(&mut w, n);
+                    entry(w, n);
                 }
-                self.cache.write_memo(&self.scope, w, job_set)
-            }
+            }),
         };
         if written.is_err() {
             self.cache.forget_memo(&self.scope);

@@ -269,6 +269,14 @@ impl<'a> Scheduler<'a> {
 
     /// Gives the jobs the plan created since last asked a report slot and a progress tick.
     fn adopt_new_jobs(&mut self) {
+        // The plan's first jobs exactly: grown by doubling, 10^5 reports (22 MB) were copied
+        // into a 28 MB vector, the freed ones left behind. Jobs made later, as their
+        // upstream jobs finish, amortized.
+        let new = self.plan.nodes.len().saturating_sub(self.reports.len());
+        match self.reports.is_empty() {
+            true => self.reports.reserve_exact(new),
+            false => self.reports.reserve(new),
+        }
         for j in self.reports.len()..self.plan.nodes.len() {
             self.reports.push(None);
             self.progress.add_jobs(self.plan.node(JobId(j)).stage.0, 1);

@@ -112,6 +112,15 @@ impl Node {
         self.path_deps.iter().flat_map(|(_, v)| v.iter().copied()).chain(self.source)
     }
 
+    /// Drops the key components a settled job no longer needs: its key and latest entry
+    /// are made, its attempts are over, and only its input files' paths are read again
+    /// (for its run-memo entry, `job_paths`). At 10^5 jobs the rest, cloned
+    /// upstream ids and paths included, was ~40 MB held to the run's end.
+    pub(super) fn keep_input_components(&mut self) {
+        self.components.retain(|(c, _)| matches!(c, KeyComponent::Input { .. }));
+        self.components.shrink_to_fit();
+    }
+
     pub fn is_terminal(&self) -> bool {
         matches!(self.status, Status::Done | Status::Failed | Status::Skipped)
     }

@@ -19,6 +19,8 @@ use std::path::{Path, PathBuf};
 /// Static stages with at least this many jobs are made on several threads.
 const PARALLEL_EXPAND_FROM: usize = 4096;
 const MAX_EXPAND_THREADS: usize = 8;
+/// Jobs a thread makes in one round of [`Plan::create_all`].
+const EXPAND_ROUND: usize = 8192;
 
 #[derive(Default)]
 pub struct StageState {
@@ -184,39 +186,42 @@ impl<'a> Plan<'a> {
             }
             return Ok(());
         }
-        let (p, cache_rel) = (self.p, self.cache_rel.as_deref());
-        let chunk = jobs.len().div_ceil(threads);
-        let made: Vec<Vec<Result<Node, PipelineError>>> = std::thread::scope(|sc| {
-            let make = move |part: Vec<(Item, Combo)>| -> Vec<Result<Node, PipelineError>> {
-                let mut out = Vec::with_capacity(part.len());
-                for (item, combo) in part {
-                    let n = new_node(p, cache_rel, si, item, combo, None);
-                    let failed = n.is_err();
-                    out.push(n);
-                    if failed {
-                        break;
-                    }
+        let cache_dir = self.cache_rel.clone();
+        let (p, cache_rel) = (self.p, cache_dir.as_deref());
+        let make = move |part: Vec<(Item, Combo)>| -> Vec<Result<Node, PipelineError>> {
+            let mut out = Vec::with_capacity(part.len());
+            for (item, combo) in part {
+                let n = new_node(p, cache_rel, si, item, combo, None);
+                let failed = n.is_err();
+                out.push(n);
+                if failed {
+                    break;
                 }
-                out
-            };
-            let mut parts = Vec::with_capacity(threads);
-            while jobs.len() > chunk {
-                let rest = jobs.split_off(chunk);
-                parts.push(jobs);
-                jobs = rest;
             }
-            parts.push(jobs);
-            let mut parts = parts.into_iter();
-            let first = parts.next().unwrap_or_default();
-            let handles: Vec<_> = parts.map(|part| sc.spawn(move || make(part))).collect();
-            let mut all = vec![make(first)];
-            all.extend(handles.into_iter().map(|h| h.join().unwrap_or_else(|e| std::panic::resume_unwind(e))));
-            all
-        });
-        for node in made.into_iter().flatten() {
-            self.register(node?)?;
+            out
+        };
+        // In rounds, so that the nodes made but not yet registered stay a few MB beside
+        // the plan's own (all of them at once were a second copy of every node).
+        let mut jobs = jobs.into_iter();
+        loop {
+            let mut parts: Vec<Vec<(Item, Combo)>> =
+                (0..threads).map(|_| jobs.by_ref().take(EXPAND_ROUND).collect()).collect();
+            parts.retain(|p| !p.is_empty());
+            if parts.is_empty() {
+                return Ok(());
+            }
+            let made: Vec<Vec<Result<Node, PipelineError>>> = std::thread::scope(|sc| {
+                let mut parts = parts.into_iter();
+                let first = parts.next().unwrap_or_default();
+                let handles: Vec<_> = parts.map(|part| sc.spawn(move || make(part))).collect();
+                let mut all = vec![make(first)];
+                all.extend(handles.into_iter().map(|h| h.join().unwrap_or_else(|e| std::panic::resume_unwind(e))));
+                all
+            });
+            for node in made.into_iter().flatten() {
+                self.register(node?)?;
+            }
         }
-        Ok(())
     }
 
     /// Renders a job's path deps and finds the jobs producing them; returns the stage
@@ -324,6 +329,9 @@ impl<'a> Plan<'a> {
                 self.stages[up.0].children.push(StageId(si));
             }
         }
+        // Every static stage's items first, so that the nodes are allocated once: at 10^5
+        // jobs, a last one-job stage copied the 31 MB of nodes into a vector twice that.
+        let mut static_stages = Vec::with_capacity(order.len());
         for &si in &order {
             let s = &self.p.stages[si];
             let items = match &s.foreach {
@@ -342,8 +350,13 @@ impl<'a> Plan<'a> {
                 }
                 Some(Foreach::Stage { .. }) => continue,
             };
+            let cs = combos(s);
+            static_stages.push((si, items, cs));
+        }
+        self.nodes.reserve_exact(static_stages.iter().map(|(_, items, cs)| items.len() * cs.len()).sum());
+        for (si, items, cs) in static_stages {
             self.stages[si].finalized = true;
-            self.create_all(StageId(si), items, &combos(s))?;
+            self.create_all(StageId(si), items, &cs)?;
         }
         // Files a command names literally count as its inputs, unless a job produces them
         // (then they are deps, and whether they exist yet must not change the key).
@@ -381,6 +394,7 @@ impl<'a> Plan<'a> {
         let stage = self.nodes[j.0].stage;
         self.nodes[j.0].status = status;
         self.nodes[j.0].spec = None;
+        self.nodes[j.0].keep_input_components();
         if status != Status::Done {
             self.stages[stage.0].poisoned = true;
         }

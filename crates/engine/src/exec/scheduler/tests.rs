@@ -222,3 +222,34 @@ fn the_reports_are_gathered_in_the_vector_that_held_them() {
     assert_eq!(jobs.iter().map(|r| r.job.as_str()).collect::<Vec<_>>(), ["a", "b"]);
     assert_eq!(jobs.as_ptr() as usize, at, "no second vector at 10^5 reports");
 }
+
+#[test]
+fn a_settled_jobs_memo_entry_still_names_the_files_it_read_and_wrote() {
+    // Settling drops every key component but the inputs'; the memo is written after all
+    // jobs settled, from those paths and the outputs.
+    let w = World::new();
+    w.write("data/a.txt", "a\n");
+    w.write("data/b.txt", "b\n");
+    let yaml = "inputs:\n  items: { glob: \"data/*.txt\" }\nstages:\n  per:\n    foreach: items\n    \
+                run: x\n    outs: [\"out/${item.stem}.txt\"]\n  sum:\n    deps: [per]\n    run: x\n    outs: [sum.txt]\n";
+    let out = w.run(yaml, false, Fake::new(|_, _| false));
+    assert!(out.jobs.iter().all(|j| j.result == JobResult::Ran), "{out:?}");
+    let registry = Registry::default();
+    let p = crate::pipeline::parse(yaml, Path::new("p.yaml"), "p.yaml".into(), &registry).unwrap();
+    let ws = std::fs::canonicalize(w.ws.path()).unwrap();
+    let memo = {
+        let cache = Cache::open(w.cache_dir.path()).unwrap();
+        cache.read_memo(&format!("{}\0{}", ws.to_string_lossy(), p.id)).expect("a complete run's memo")
+    };
+    let paths = |id: &str| -> Vec<String> {
+        let mut v: Vec<String> = memo.jobs[id].stats.iter().map(|(p, _)| p.clone()).collect();
+        v.sort();
+        v
+    };
+    assert_eq!(paths("per[data/a.txt]"), ["data/a.txt", "out/a.txt"]);
+    assert_eq!(paths("per[data/b.txt]"), ["data/b.txt", "out/b.txt"]);
+    assert_eq!(paths("sum"), ["sum.txt"], "an upstream output is a dep by its record, not a stat");
+    // And the no-op after it decides every job from the memo.
+    let again = w.run(yaml, false, Fake::new(|_, _| false));
+    assert!(again.jobs.iter().all(|j| j.result == JobResult::Cached), "{again:?}");
+}
