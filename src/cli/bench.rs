@@ -184,7 +184,8 @@ fn train(t: &TrainBench, json: bool) -> Result<i32, CliError> {
         return Err(bench_err(format!("--model is gat, gcn, pointnet2 or pointmlp, not `{model}`")));
     };
     let dev = hangar_seg::device::by_name(device).map_err(|e| bench_err(format!("--device: {e}")))?;
-    let mut log: Box<dyn std::io::Write> = if json { Box::new(std::io::sink()) } else { Box::new(std::io::stderr()) };
+    let mut log: Box<dyn std::io::Write + Send> =
+        if json { Box::new(std::io::sink()) } else { Box::new(std::io::stderr()) };
     // A bar per epoch on a terminal (the epoch lines are written after each clears).
     let draw = !json && std::io::stderr().is_terminal();
     let mut bar: Option<indicatif::ProgressBar> = None;

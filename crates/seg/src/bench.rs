@@ -115,8 +115,8 @@ pub fn bench_train(
     epochs: usize,
     face_budget: usize,
     device: &Device,
-    log: &mut dyn std::io::Write,
-    on: &mut dyn FnMut(TrainEvent),
+    log: &mut (dyn std::io::Write + Send),
+    on: &mut (dyn FnMut(TrainEvent) + Send),
 ) -> Result<BenchReport> {
     let mc = ModelConfig::preset(preset, kind)?;
     let set: Vec<Graph> = (0..meshes)

@@ -236,7 +236,7 @@ pub fn train(
     train_set: &[Graph],
     val_set: &[Graph],
     device: &Device,
-    log: &mut dyn Write,
+    log: &mut (dyn Write + Send),
 ) -> Result<Trained> {
     train_with(mc, tc, train_set, val_set, device, log, &mut |_| {})
 }
@@ -248,8 +248,8 @@ pub fn train_with(
     train_set: &[Graph],
     val_set: &[Graph],
     device: &Device,
-    log: &mut dyn Write,
-    on: &mut dyn FnMut(TrainEvent),
+    log: &mut (dyn Write + Send),
+    on: &mut (dyn FnMut(TrainEvent) + Send),
 ) -> Result<Trained> {
     train_until(mc, tc, train_set, val_set, device, log, on, &|| false)
 }
@@ -267,9 +267,28 @@ pub fn train_until(
     train_set: &[Graph],
     val_set: &[Graph],
     device: &Device,
-    log: &mut dyn Write,
-    on: &mut dyn FnMut(TrainEvent),
-    stop: &dyn Fn() -> bool,
+    log: &mut (dyn Write + Send),
+    on: &mut (dyn FnMut(TrainEvent) + Send),
+    stop: &(dyn Fn() -> bool + Sync),
+) -> Result<Trained> {
+    // On a worker of rayon's pool, where the fused ops and matrix products spread their
+    // work: called from any other thread, each of them handed its work to the pool's
+    // threads and slept until they were done, two wake-ups a parallel op. `hangar bench
+    // train`: 0.50-0.52 -> 0.42-0.44 s an epoch (small preset), 1.03-1.06 -> 0.94-0.98
+    // (cpu), 0.55 -> 0.41 (pointnet2); the same weights, byte for byte.
+    rayon::scope(|_| train_body(mc, tc, train_set, val_set, device, log, on, stop))
+}
+
+#[allow(clippy::too_many_arguments)]
+fn train_body(
+    mc: &ModelConfig,
+    tc: &TrainConfig,
+    train_set: &[Graph],
+    val_set: &[Graph],
+    device: &Device,
+    log: &mut (dyn Write + Send),
+    on: &mut (dyn FnMut(TrainEvent) + Send),
+    stop: &(dyn Fn() -> bool + Sync),
 ) -> Result<Trained> {
     if train_set.iter().all(|g| g.labelled_faces() == 0) {
         return Err(SegError("no labelled faces to train on".into()));

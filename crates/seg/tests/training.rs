@@ -85,6 +85,10 @@ fn small_preset_learns_beyond_the_majority_class_and_reproducibly() {
     };
     let a = strip(&small_run(2, 0));
     assert_eq!(a, strip(&small_run(2, 0)));
+    // Training runs on a worker of rayon's pool: the same on a pool of one thread, called
+    // from inside it.
+    let one = rayon::ThreadPoolBuilder::new().num_threads(1).build().unwrap();
+    assert_eq!(a, strip(&one.install(|| small_run(2, 0))));
     assert_ne!(a, strip(&small_run(2, 1)));
 }
 

@@ -26,7 +26,7 @@ pub struct BuiltinCtx<'a> {
     /// (declared out, staging path to write it to).
     pub outs: Vec<(String, PathBuf)>,
     /// A log the kind may write progress to (the job's stdout log).
-    pub log: &'a mut dyn std::io::Write,
+    pub log: &'a mut (dyn std::io::Write + Send),
     /// The job's environment variables (with `PATH`/`VIRTUAL_ENV` of its managed Python
     /// environment, if any), for subprocesses the kind starts.
     pub env: &'a [(String, String)],
