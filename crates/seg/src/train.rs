@@ -276,74 +276,62 @@ pub fn train_until(
     // threads and slept until they were done, two wake-ups a parallel op. `hangar bench
     // train`: 0.50-0.52 -> 0.42-0.44 s an epoch (small preset), 1.03-1.06 -> 0.94-0.98
     // (cpu), 0.55 -> 0.41 (pointnet2); the same weights, byte for byte.
-    rayon::scope(|_| train_body(mc, tc, train_set, val_set, device, log, on, stop))
-}
-
-#[allow(clippy::too_many_arguments)]
-fn train_body(
-    mc: &ModelConfig,
-    tc: &TrainConfig,
-    train_set: &[Graph],
-    val_set: &[Graph],
-    device: &Device,
-    log: &mut (dyn Write + Send),
-    on: &mut (dyn FnMut(TrainEvent) + Send),
-    stop: &(dyn Fn() -> bool + Sync),
-) -> Result<Trained> {
-    if train_set.iter().all(|g| g.labelled_faces() == 0) {
-        return Err(SegError("no labelled faces to train on".into()));
-    }
-    let dtype = DType::F32;
-    let mut params = Params::new(tc.seed, dtype, device.clone());
-    let model = Model::new(&mut params, mc)?;
-    let tr: Vec<Prepared> = train_set.iter().map(|g| Prepared::new(g, dtype, device)).collect::<Result<_>>()?;
-    let va: Vec<Prepared> = val_set.iter().map(|g| Prepared::new(g, dtype, device)).collect::<Result<_>>()?;
-    let opt = AdamW::new(
-        params.all_vars(),
-        ParamsAdamW { lr: tc.lr, beta1: 0.9, beta2: 0.999, eps: 1e-8, weight_decay: 0.0 },
-    )?;
-    let weights = class_weight_tensor(tc, train_set, log, dtype, device)?;
-    let spec = LossSpec { features: mc.features, gamma: tc.gamma, class_weights: weights.as_ref() };
-    let rng = Rng::stream(tc.seed, 3);
-    let mode = Mode { train: true, rng: Rng::stream(tc.seed, 4) };
-    let mut run = Run { model: &model, tc, spec, opt, rng, mode, dtype, device };
-    let mut epochs = Vec::new();
-    let mut best: Option<(usize, f64, std::collections::BTreeMap<String, Tensor>)> = None;
-    writeln!(
-        log,
-        "training {:?}/{} ({} parameters) on {} meshes, validating on {}",
-        mc.kind,
-        mc.preset,
-        params.count(),
-        tr.len(),
-        va.len()
-    )?;
-    for epoch in 0..tc.epochs {
-        let t0 = Instant::now();
-        let lr = tc.lr_at(epoch);
-        let (loss_sum, correct, total) = run.epoch(epoch, lr, &tr, on, stop)?;
-        if stop() {
-            return Err(SegError(STOPPED.into()));
+    rayon::scope(|_| {
+        if train_set.iter().all(|g| g.labelled_faces() == 0) {
+            return Err(SegError("no labelled faces to train on".into()));
         }
-        let (val_loss, val_acc) = evaluate(&model, &va, mc.features, tc.gamma, dtype, device)?;
-        let m = EpochMetrics {
-            epoch,
-            lr,
-            train_loss: loss_sum / total.max(1) as f64,
-            train_acc: correct as f64 / total.max(1) as f64,
-            val_loss,
-            val_acc,
-            seconds: t0.elapsed().as_secs_f64(),
-        };
-        on(TrainEvent::Epoch(&m));
-        log_epoch(log, &m, tc.epochs)?;
-        if best.as_ref().is_none_or(|b| val_acc > b.1) {
-            best = Some((epoch, val_acc, params.snapshot()?));
+        let dtype = DType::F32;
+        let mut params = Params::new(tc.seed, dtype, device.clone());
+        let model = Model::new(&mut params, mc)?;
+        let tr: Vec<Prepared> = train_set.iter().map(|g| Prepared::new(g, dtype, device)).collect::<Result<_>>()?;
+        let va: Vec<Prepared> = val_set.iter().map(|g| Prepared::new(g, dtype, device)).collect::<Result<_>>()?;
+        let opt = AdamW::new(
+            params.all_vars(),
+            ParamsAdamW { lr: tc.lr, beta1: 0.9, beta2: 0.999, eps: 1e-8, weight_decay: 0.0 },
+        )?;
+        let weights = class_weight_tensor(tc, train_set, log, dtype, device)?;
+        let spec = LossSpec { features: mc.features, gamma: tc.gamma, class_weights: weights.as_ref() };
+        let rng = Rng::stream(tc.seed, 3);
+        let mode = Mode { train: true, rng: Rng::stream(tc.seed, 4) };
+        let mut run = Run { model: &model, tc, spec, opt, rng, mode, dtype, device };
+        let mut epochs = Vec::new();
+        let mut best: Option<(usize, f64, std::collections::BTreeMap<String, Tensor>)> = None;
+        writeln!(
+            log,
+            "training {:?}/{} ({} parameters) on {} meshes, validating on {}",
+            mc.kind,
+            mc.preset,
+            params.count(),
+            tr.len(),
+            va.len()
+        )?;
+        for epoch in 0..tc.epochs {
+            let t0 = Instant::now();
+            let lr = tc.lr_at(epoch);
+            let (loss_sum, correct, total) = run.epoch(epoch, lr, &tr, on, stop)?;
+            if stop() {
+                return Err(SegError(STOPPED.into()));
+            }
+            let (val_loss, val_acc) = evaluate(&model, &va, mc.features, tc.gamma, dtype, device)?;
+            let m = EpochMetrics {
+                epoch,
+                lr,
+                train_loss: loss_sum / total.max(1) as f64,
+                train_acc: correct as f64 / total.max(1) as f64,
+                val_loss,
+                val_acc,
+                seconds: t0.elapsed().as_secs_f64(),
+            };
+            on(TrainEvent::Epoch(&m));
+            log_epoch(log, &m, tc.epochs)?;
+            if best.as_ref().is_none_or(|b| val_acc > b.1) {
+                best = Some((epoch, val_acc, params.snapshot()?));
+            }
+            epochs.push(m);
         }
-        epochs.push(m);
-    }
-    drop(run);
-    trained(params, model, mc, tc, epochs, best, val_set)
+        drop(run);
+        trained(params, model, mc, tc, epochs, best, val_set)
+    })
 }
 
 /// The class weights as a `[classes]` tensor when `tc` asks for them (logged, rounded),
