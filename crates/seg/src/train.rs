@@ -271,12 +271,20 @@ pub fn train_until(
     on: &mut (dyn FnMut(TrainEvent) + Send),
     stop: &(dyn Fn() -> bool + Sync),
 ) -> Result<Trained> {
-    // On a worker of rayon's pool, where the fused ops and matrix products spread their
-    // work: called from any other thread, each of them handed its work to the pool's
-    // threads and slept until they were done, two wake-ups a parallel op. `hangar bench
-    // train`: 0.50-0.52 -> 0.42-0.44 s an epoch (small preset), 1.03-1.06 -> 0.94-0.98
-    // (cpu), 0.55 -> 0.41 (pointnet2); the same weights, byte for byte.
-    rayon::scope(|_| {
+    // On a worker of a rayon pool of its own (as many threads as the pool it is called
+    // from), where the fused ops and matrix products spread their work: called from any
+    // other thread, each of them handed its work to the pool's threads and slept until
+    // they were done, two wake-ups a parallel op. `hangar bench train`: 0.50-0.52 ->
+    // 0.42-0.44 s an epoch (small preset), 1.03-1.06 -> 0.94-0.98 (cpu), 0.55 -> 0.41
+    // (pointnet2); the same weights, byte for byte. Its own pool, not the global one: a
+    // worker of a shared pool waiting inside one training may pick up a second training
+    // injected into it and run it to the end before going on with its own.
+    let pool = rayon::ThreadPoolBuilder::new()
+        .num_threads(rayon::current_num_threads())
+        .thread_name(|i| format!("train-{i}"))
+        .build()
+        .map_err(|e| SegError(format!("cannot start the training's threads: {e}")))?;
+    pool.install(|| {
         if train_set.iter().all(|g| g.labelled_faces() == 0) {
             return Err(SegError("no labelled faces to train on".into()));
         }
