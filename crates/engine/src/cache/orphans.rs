@@ -87,18 +87,32 @@ fn group_alive(pgid: i32) -> bool {
         .any(|pid| ProcStat::read(pid).is_some_and(|s| s.pgrp == pgid && s.state != 'Z'))
 }
 
-fn signal_group(pgid: i32, sig: i32) {
-    // SAFETY: plain syscall on a process group this cache recorded.
-    unsafe { libc::kill(-pgid, sig) };
+/// SIGTERM to `target` (a pid, or a process group as `-pgid`), then SIGKILL if `alive`
+/// still holds 2 s later, then up to `after_kill` for it to end.
+fn terminate(target: i32, alive: impl Fn() -> bool, after_kill: Duration) {
+    let gone_within = |limit: Duration| {
+        let t = Instant::now();
+        while alive() {
+            if t.elapsed() > limit {
+                return false;
+            }
+            std::thread::sleep(Duration::from_millis(20));
+        }
+        true
+    };
+    // SAFETY: plain syscalls on a process or group this cache recorded, or that carries a
+    // dead holder's token.
+    unsafe { libc::kill(target, libc::SIGTERM) };
+    if !gone_within(Duration::from_secs(2)) {
+        // SAFETY: as above.
+        unsafe { libc::kill(target, libc::SIGKILL) };
+        gone_within(after_kill);
+    }
 }
 
 /// SIGTERM to group `pgid`, then SIGKILL if it has not ended within 2 s.
 fn stop_group(pgid: i32) {
-    signal_group(pgid, libc::SIGTERM);
-    if !wait_gone(pgid, Duration::from_secs(2)) {
-        signal_group(pgid, libc::SIGKILL);
-        wait_gone(pgid, Duration::from_secs(5));
-    }
+    terminate(-pgid, || group_alive(pgid), Duration::from_secs(5));
 }
 
 /// The processes whose environment holds `token` as [`TOKEN_VAR`] (the jobs of the run it
@@ -122,27 +136,7 @@ fn carrying(token: &str) -> Vec<(i32, i32)> {
 
 /// SIGTERM to process `pid`, then SIGKILL if it still runs 2 s later.
 fn stop_process(pid: i32) {
-    // SAFETY: plain syscalls on a process that carries a dead holder's token.
-    unsafe { libc::kill(pid, libc::SIGTERM) };
-    let t = Instant::now();
-    while ProcStat::running(pid) && t.elapsed() < Duration::from_secs(2) {
-        std::thread::sleep(Duration::from_millis(20));
-    }
-    if ProcStat::running(pid) {
-        // SAFETY: as above.
-        unsafe { libc::kill(pid, libc::SIGKILL) };
-    }
-}
-
-fn wait_gone(pgid: i32, limit: Duration) -> bool {
-    let t = Instant::now();
-    while group_alive(pgid) {
-        if t.elapsed() > limit {
-            return false;
-        }
-        std::thread::sleep(Duration::from_millis(20));
-    }
-    true
+    terminate(pid, || ProcStat::running(pid), Duration::ZERO);
 }
 
 impl ProcessRegistry {
