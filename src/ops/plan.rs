@@ -35,15 +35,20 @@ fn runtime() -> Result<tokio::runtime::Runtime, OpsError> {
 }
 
 /// Opens the cache with `open` while `p`'s jobs are expanded and its run memo read (see
-/// [`Scheduler::prepare`]); a cache error comes first, as it would opened alone.
+/// [`Scheduler::prepare_to_run`], or [`Scheduler::prepare`] for a dry run); a cache error
+/// comes first, as it would opened alone.
 pub fn open_and_prepare<'p, E: From<OpsError> + Send>(
     ws: &Workspace,
     p: &'p Pipeline,
+    dry_run: bool,
     open: impl FnOnce() -> Result<Cache, E> + Send,
 ) -> Result<(Cache, Prepared<'p>), E> {
     let (cache, prepared) = std::thread::scope(|s| {
         let opening = s.spawn(open);
-        let prepared = Scheduler::prepare(p, &ws.workspace, &ws.cache_dir);
+        let prepared = match dry_run {
+            true => Scheduler::prepare(p, &ws.workspace, &ws.cache_dir),
+            false => Scheduler::prepare_to_run(p, &ws.workspace, &ws.cache_dir),
+        };
         (opening.join().unwrap_or_else(|e| std::panic::resume_unwind(e)), prepared)
     });
     Ok((cache?, prepared.map_err(OpsError::from)?))
@@ -113,7 +118,7 @@ pub fn schedule<'p>(
 /// nothing runs or is restored, no scheduler is made), as `hangar dag` prints it, and the
 /// expansion's warnings.
 pub fn planned_graph(ws: &Workspace, p: &Pipeline) -> Result<(StageGraph, Vec<String>), OpsError> {
-    Ok(Scheduler::prepare(p, &ws.workspace, &ws.cache_dir)?.planned_graph())
+    Ok(Scheduler::prepare(p, &ws.workspace, &ws.cache_dir)?.planned_graph()?)
 }
 
 /// The part of `p` that `--only STAGE...` runs: those stages and all they depend on,

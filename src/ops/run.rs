@@ -60,7 +60,7 @@ pub fn run<E: From<OpsError> + Send>(
     // `--only` needs the cache to choose the jobs; a whole run expands them while it opens.
     let only;
     let (cache, p, prepared) = if req.only.is_empty() {
-        let (cache, prepared) = plan::open_and_prepare(ws, full, open)?;
+        let (cache, prepared) = plan::open_and_prepare(ws, full, req.sched.dry_run, open)?;
         (cache, full, Some(prepared))
     } else {
         let cache = open()?;

@@ -148,8 +148,7 @@ impl Fingerprinter {
             return Err(io::Error::other(format!("{key} is not a regular file")));
         }
         let sk = StatKey::of(&md);
-        let usable =
-            |v: &[u8]| decode(v).filter(|(k, recorded, _)| *k == sk && recorded.saturating_sub(sk.mtime_ns) >= RACY_NS);
+        let usable = |v: &[u8]| usable(v, sk);
         let memo_entry = known.iter().find(|(k, _)| k == key);
         if let Some((_, _, h)) = memo_entry.and_then(|(_, v)| usable(v)) {
             return Ok(h);
@@ -184,6 +183,83 @@ impl Fingerprinter {
         }
         self.note(key, e);
     }
+}
+
+/// `v` decoded, when it describes a file whose stat is `sk` now and was taken outside the
+/// racy window after that file's mtime.
+fn usable(v: &[u8], sk: StatKey) -> Option<(StatKey, i64, Hash)> {
+    decode(v).filter(|(k, recorded, _)| *k == sk && recorded.saturating_sub(sk.mtime_ns) >= RACY_NS)
+}
+
+/// The hash `entry` (a run memo's) vouches for, when the regular file at `abs` still has
+/// the stat it records, by the rule [`Fingerprinter::file_knowing`] applies; nothing is
+/// looked up, hashed or noted.
+pub(crate) fn vouched(entry: &StatEntry, abs: &Path) -> Option<Hash> {
+    let md = std::fs::metadata(abs).ok().filter(std::fs::Metadata::is_file)?;
+    usable(entry, StatKey::of(&md)).map(|(_, _, h)| h)
+}
+
+/// [`vouched`] for many files of a few folders under one root: each folder opened once
+/// (`O_PATH`) and each file `fstatat`ed by its name in it, which halves the kernel's path
+/// walk of a `stat` by a workspace-relative path (at 10^5 jobs the two `stat`s a job were
+/// most of a no-op). A path it cannot take that way is `stat`ed whole, as [`vouched`] does.
+pub(crate) struct Vouching<'r> {
+    root: &'r Path,
+    /// Folder (as written in the paths, `""` for the root) -> its descriptor.
+    folders: rustc_hash::FxHashMap<String, Option<std::os::fd::OwnedFd>>,
+}
+
+impl<'r> Vouching<'r> {
+    pub(crate) fn new(root: &'r Path) -> Vouching<'r> {
+        Vouching { root, folders: Default::default() }
+    }
+
+    /// What `entry` vouches for of the file at `rel` (relative to the root).
+    pub(crate) fn vouched(&mut self, rel: &str, entry: &StatEntry) -> Option<Hash> {
+        let (folder, name) = rel.rsplit_once('/').unwrap_or(("", rel));
+        const MAX: usize = 255;
+        if name.is_empty() || name.len() > MAX || name.as_bytes().contains(&0) || rel.starts_with('/') {
+            return vouched(entry, &self.root.join(rel));
+        }
+        let fd = match self.folders.get(folder) {
+            Some(fd) => fd.as_ref(),
+            None => {
+                let fd = open_folder(&self.root.join(folder));
+                self.folders.entry(folder.to_string()).or_insert(fd).as_ref()
+            }
+        };
+        let Some(fd) = fd else { return vouched(entry, &self.root.join(rel)) };
+        let mut buf = [0u8; MAX + 1];
+        buf[..name.len()].copy_from_slice(name.as_bytes());
+        let mut st = std::mem::MaybeUninit::<libc::stat>::uninit();
+        use std::os::fd::AsRawFd;
+        // SAFETY: `buf` holds `name` and a NUL; `st` is written by the call before it is read.
+        let st = unsafe {
+            if libc::fstatat(fd.as_raw_fd(), buf.as_ptr().cast(), st.as_mut_ptr(), 0) != 0 {
+                return None;
+            }
+            st.assume_init()
+        };
+        if st.st_mode & libc::S_IFMT != libc::S_IFREG {
+            return None;
+        }
+        let sk = StatKey {
+            size: st.st_size as u64,
+            mtime_ns: st.st_mtime * 1_000_000_000 + st.st_mtime_nsec,
+            ino: st.st_ino,
+        };
+        usable(entry, sk).map(|(_, _, h)| h)
+    }
+}
+
+fn open_folder(path: &Path) -> Option<std::os::fd::OwnedFd> {
+    use std::os::unix::fs::OpenOptionsExt;
+    let f = std::fs::OpenOptions::new()
+        .read(true)
+        .custom_flags(libc::O_PATH | libc::O_DIRECTORY | libc::O_CLOEXEC)
+        .open(path)
+        .ok()?;
+    Some(f.into())
 }
 
 /// The entry [`Fingerprinter::remember`] stores: for a caller that keeps it itself.

@@ -354,6 +354,7 @@ mod tests {
             remote: None,
             cluster: None,
             job_set: None,
+            replayed: false,
         };
         let mut out = out;
         out.jobs[4].outputs = Arc::new(

@@ -22,6 +22,8 @@
 //!   generation). Each section ends in a blake3 chained from the one before it, so a torn,
 //!   damaged, reordered or foreign file reads as no memo, and so does a delta appended to
 //!   a file other than the one its run read. The last section's generation is the memo's.
+//! - Each section ends with the digest of its run's plan (`exec::scheduler::replay`): with
+//!   the same digest and every file as recorded, the next run is a no-op decided here.
 
 use super::{Cache, OutputFile};
 use crate::fingerprint::StatEntry;
@@ -30,7 +32,7 @@ use std::io::{self, Seek, Write};
 use std::path::{Path, PathBuf};
 use std::sync::Arc;
 
-const MAGIC: &[u8] = b"hangar-run-memo-v2\n";
+const MAGIC: &[u8] = b"hangar-run-memo-v3\n";
 /// A memo is rewritten whole once its appended changes exceed this share of its jobs
 /// (or [`MIN_COMPACT`]): reading stays one pass, and a run that changes a few jobs
 /// appends a few entries instead of rewriting 10^5.
@@ -65,6 +67,10 @@ pub struct RunMemo {
     pub jobs: FxHashMap<String, MemoJob>,
     /// The hash of the job set the run that wrote it stored ([`super::run_jobs`]).
     pub job_set: Option<String>,
+    /// The digest of the plan the last section's run had (`exec::scheduler::replay`), when
+    /// every section's run had one and every entry names all the files its job read:
+    /// then a run of the same plan whose files all stat as recorded is a no-op.
+    pub plan: Option<[u8; 32]>,
     /// The file's length and last checksum: a delta is appended only to exactly this.
     file_len: u64,
     tail: [u8; 32],
@@ -111,11 +117,13 @@ impl Cache {
     }
 
     /// Writes `scope`'s memo whole at the index's current generation (the caller has
-    /// flushed the index), its `jobs` entries put by `fill`; `job_set` is the run's.
+    /// flushed the index), its `jobs` entries put by `fill`; `job_set` and `plan` (its
+    /// plan's digest) are the run's.
     pub fn write_memo(
         &self,
         scope: &str,
         job_set: Option<&str>,
+        plan: Option<[u8; 32]>,
         jobs: u64,
         fill: impl FnOnce(&mut MemoWriter),
     ) -> io::Result<()> {
@@ -123,7 +131,7 @@ impl Cache {
         let path = self.memo_path(scope);
         std::fs::create_dir_all(path.parent().expect("in memo/"))?;
         self.index.memo_written();
-        let head = Head { kind: WHOLE, generation, scope: Some(scope), job_set, jobs, prev: [0; 32] };
+        let head = Head { kind: WHOLE, generation, scope: Some(scope), job_set, plan, jobs, prev: [0; 32] };
         hangar_util::atomic::replace_with(&path, "new", |tmp| {
             let mut f = std::fs::File::create(tmp)?;
             f.write_all(MAGIC)?;
@@ -141,6 +149,7 @@ impl Cache {
         scope: &str,
         read: &RunMemo,
         job_set: Option<&str>,
+        plan: Option<[u8; 32]>,
         jobs: u64,
         fill: impl FnOnce(&mut MemoWriter),
     ) -> io::Result<()> {
@@ -152,7 +161,7 @@ impl Cache {
             return Err(io::Error::other("the memo changed since this run read it"));
         }
         f.seek(io::SeekFrom::Start(read.file_len))?;
-        let head = Head { kind: DELTA, generation, scope: None, job_set, jobs, prev: read.tail };
+        let head = Head { kind: DELTA, generation, scope: None, job_set, plan, jobs, prev: read.tail };
         let written = MemoWriter::start(f, read.file_len, &head).and_then(|mut w| {
             fill(&mut w);
             w.finish()
@@ -220,6 +229,7 @@ struct Head<'h> {
     generation: Generation,
     scope: Option<&'h str>,
     job_set: Option<&'h str>,
+    plan: Option<[u8; 32]>,
     jobs: u64,
     prev: [u8; 32],
 }
@@ -229,8 +239,8 @@ struct Head<'h> {
 /// body's length, the body, and a blake3 of the previous section's checksum (zeros for the
 /// first) and the body. A body: kind (whole or delta), generation, job set hash (empty:
 /// none), scope (the whole section only), the number of jobs, the jobs (id, key, outputs:
-/// path, hash, size, exec; stat entries: path, entry), then the ids dropped (a delta
-/// only). Integers are little-endian; strings a u32 length and their bytes. The length
+/// path, hash, size, exec; stat entries: path, entry), the ids dropped (a delta only),
+/// then the run's plan digest (a 0 byte, or a 1 and 32 bytes). Integers are little-endian; strings a u32 length and their bytes. The length
 /// is written last, over the zeros it starts as: a section cut short reads as no memo.
 pub struct MemoWriter {
     out: io::BufWriter<std::fs::File>,
@@ -244,6 +254,8 @@ pub struct MemoWriter {
     count: u64,
     dropped: Vec<u8>,
     drops: u64,
+    /// The plan digest written last: `None` once an entry left out a file its job read.
+    plan: Option<[u8; 32]>,
     /// The first write that failed: [`MemoWriter::finish`] reports it.
     failed: Option<io::Error>,
 }
@@ -271,6 +283,7 @@ impl MemoWriter {
             count: 0,
             dropped: Vec::new(),
             drops: 0,
+            plan: head.plan,
             failed: None,
         };
         w.out.write_all(&0u64.to_le_bytes())?;
@@ -323,6 +336,12 @@ impl MemoWriter {
         self.drops += 1;
     }
 
+    /// The entry just written lacks the stat entry of a file its job read or wrote: the
+    /// memo can still decide jobs one by one, but no longer a whole run (no plan digest).
+    pub fn left_out_a_file(&mut self) {
+        self.plan = None;
+    }
+
     /// Job entries and drops written so far.
     pub fn len(&self) -> usize {
         (self.count + self.drops) as usize
@@ -342,6 +361,13 @@ impl MemoWriter {
         }
         let mut tail = std::mem::take(&mut self.dropped);
         tail.splice(0..0, self.drops.to_le_bytes());
+        match self.plan {
+            Some(d) => {
+                tail.push(1);
+                tail.extend_from_slice(&d);
+            }
+            None => tail.push(0),
+        }
         self.body(&tail);
         if let Some(e) = self.failed.take() {
             return Err(e);
@@ -388,7 +414,15 @@ fn decode(bytes: &[u8], scope: &str) -> Option<RunMemo> {
                 if r.str()? != scope {
                     return None;
                 }
-                memo.insert(RunMemo { generation, jobs: FxHashMap::default(), job_set, file_len: 0, tail, appended: 0 })
+                memo.insert(RunMemo {
+                    generation,
+                    jobs: FxHashMap::default(),
+                    job_set,
+                    plan: None,
+                    file_len: 0,
+                    tail,
+                    appended: 0,
+                })
             }
             (DELTA, Some(m)) => {
                 m.generation = generation;
@@ -409,6 +443,16 @@ fn decode(bytes: &[u8], scope: &str) -> Option<RunMemo> {
         for _ in 0..drops {
             m.jobs.remove(r.str()?);
         }
+        let plan = match r.take(1)?[0] {
+            0 => None,
+            1 => Some(<[u8; 32]>::try_from(r.take(32)?).ok()?),
+            _ => return None,
+        };
+        // A delta's digest stands only on sections that all had one.
+        m.plan = match kind {
+            WHOLE => plan,
+            _ => m.plan.and(plan),
+        };
         if kind == DELTA {
             m.appended += n + drops;
         }
@@ -478,7 +522,7 @@ mod tests {
         let dir = tempfile::tempdir().unwrap();
         let cache = Cache::open(dir.path()).unwrap();
         let a = job("k1");
-        cache.write_memo("ws\0p.yaml", Some("set1"), 1, fill(&[("a", &a)])).unwrap();
+        cache.write_memo("ws\0p.yaml", Some("set1"), None, 1, fill(&[("a", &a)])).unwrap();
         let memo = cache.read_memo("ws\0p.yaml").expect("written at this generation");
         assert_eq!(memo.jobs.get("a"), Some(&a));
         assert_eq!(memo.job_set.as_deref(), Some("set1"));
@@ -507,7 +551,7 @@ mod tests {
         let dir = tempfile::tempdir().unwrap();
         let first = {
             let cache = Cache::open(dir.path()).unwrap();
-            cache.write_memo("s", None, 0, |_| {}).unwrap();
+            cache.write_memo("s", None, None, 0, |_| {}).unwrap();
             cache.generation().unwrap()
         };
         std::fs::remove_dir_all(dir.path().join("index")).unwrap();
@@ -529,7 +573,7 @@ mod tests {
         let dir = tempfile::tempdir().unwrap();
         let cache = Cache::open(dir.path()).unwrap();
         let (a, b, c) = (job("ka"), job("kb"), job("kc"));
-        cache.write_memo("s", Some("set1"), 2, fill(&[("a", &a), ("b", &b)])).unwrap();
+        cache.write_memo("s", Some("set1"), None, 2, fill(&[("a", &a), ("b", &b)])).unwrap();
         let first = cache.read_memo("s").unwrap();
         let entry = super::super::LatestEntry { key: "k".into(), components: vec![] };
         cache.commit(&[], &[(Cache::latest_key("s", "c"), entry)]).unwrap();
@@ -538,7 +582,7 @@ mod tests {
         // A run that changed `b`, added `c` and dropped `a`.
         let b2 = job("kb2");
         cache
-            .append_memo("s", &first, Some("set2"), 2, |w| {
+            .append_memo("s", &first, Some("set2"), None, 2, |w| {
                 fill(&[("b", &b2), ("c", &c)])(w);
                 w.drop_job("a");
                 assert_eq!(w.len(), 3);
@@ -553,13 +597,13 @@ mod tests {
         assert!(second.can_append(MIN_COMPACT - 3) && !second.can_append(MIN_COMPACT - 2));
 
         // The memo the first run read is no longer the file: appending to it is refused.
-        assert!(cache.append_memo("s", &first, None, 0, |_| {}).is_err());
+        assert!(cache.append_memo("s", &first, None, None, 0, |_| {}).is_err());
 
         // A delta section moved onto another file breaks the chain; a torn one is no memo.
         let path = cache.memo_path("s");
         let bytes = std::fs::read(&path).unwrap();
         let delta = bytes[first.file_len as usize..].to_vec();
-        cache.write_memo("s", Some("other"), 2, fill(&[("a", &a), ("b", &b)])).unwrap();
+        cache.write_memo("s", Some("other"), None, 2, fill(&[("a", &a), ("b", &b)])).unwrap();
         let mut spliced = std::fs::read(&path).unwrap();
         spliced.extend_from_slice(&delta);
         std::fs::write(&path, &spliced).unwrap();
@@ -575,12 +619,12 @@ mod tests {
         let dir = tempfile::tempdir().unwrap();
         let cache = Cache::open(dir.path()).unwrap();
         let (a, b) = (job("ka"), job("kb"));
-        cache.write_memo("s", Some("set1"), 1, fill(&[("a", &a)])).unwrap();
+        cache.write_memo("s", Some("set1"), None, 1, fill(&[("a", &a)])).unwrap();
         let bytes = std::fs::read(cache.memo_path("s")).unwrap();
         // Fewer entries than declared: refused, the file untouched, nothing left beside it.
-        assert!(cache.write_memo("s", Some("set2"), 2, fill(&[("b", &b)])).is_err());
+        assert!(cache.write_memo("s", Some("set2"), None, 2, fill(&[("b", &b)])).is_err());
         let first = cache.read_memo("s").expect("the memo before");
-        assert!(cache.append_memo("s", &first, None, 2, fill(&[("b", &b)])).is_err());
+        assert!(cache.append_memo("s", &first, None, None, 2, fill(&[("b", &b)])).is_err());
         let names: Vec<_> =
             std::fs::read_dir(dir.path().join("memo")).unwrap().map(|e| e.unwrap().file_name()).collect();
         assert_eq!(names.len(), 1, "{names:?}");
@@ -591,5 +635,35 @@ mod tests {
         cut[MAGIC.len()..MAGIC.len() + 8].fill(0);
         std::fs::write(cache.memo_path("s"), &cut).unwrap();
         assert!(cache.read_memo("s").is_none());
+    }
+
+    #[test]
+    fn the_plan_digest_stands_while_every_section_had_one_and_named_every_file() {
+        let dir = tempfile::tempdir().unwrap();
+        let cache = Cache::open(dir.path()).unwrap();
+        let (a, b) = (job("ka"), job("kb"));
+        let (d1, d2) = ([1u8; 32], [2u8; 32]);
+        cache.write_memo("s", Some("set1"), Some(d1), 1, fill(&[("a", &a)])).unwrap();
+        let first = cache.read_memo("s").unwrap();
+        assert_eq!(first.plan, Some(d1));
+        cache.append_memo("s", &first, Some("set2"), Some(d2), 1, fill(&[("b", &b)])).unwrap();
+        let second = cache.read_memo("s").unwrap();
+        assert_eq!(second.plan, Some(d2), "the last section's run's plan");
+        // A run whose plan has no digest voids it, and a later one cannot bring it back:
+        // the entries that run wrote may leave out what their jobs read.
+        cache.append_memo("s", &second, None, None, 0, |_| {}).unwrap();
+        let third = cache.read_memo("s").unwrap();
+        assert_eq!(third.plan, None);
+        cache.append_memo("s", &third, None, Some(d1), 0, |_| {}).unwrap();
+        assert_eq!(cache.read_memo("s").unwrap().plan, None);
+        // An entry that left out a file of its job's: no digest either.
+        cache
+            .write_memo("s", Some("set3"), Some(d1), 1, |w| {
+                fill(&[("a", &a)])(w);
+                w.left_out_a_file();
+            })
+            .unwrap();
+        let whole = cache.read_memo("s").unwrap();
+        assert_eq!((whole.plan, whole.jobs.len()), (None, 1));
     }
 }

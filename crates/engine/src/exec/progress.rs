@@ -121,6 +121,14 @@ impl Progress {
         }
     }
 
+    /// `n` more jobs of `stage` known and done at once, cached (a no-op the memo decided).
+    pub fn all_done(&self, stage: usize, n: u64) {
+        if let Progress::Bars { bars, .. } = self {
+            bars[stage].inc_length(n);
+            bars[stage].inc(n);
+        }
+    }
+
     /// A job finished; `what` is `ran`, `cached`, `restored`, `failed`, `skipped`.
     pub fn job_done(&self, stage: usize, job: &str, what: &str, secs: f64) {
         match self {

@@ -71,6 +71,7 @@ impl Scheduler<'_> {
             remote,
             cluster: None,
             job_set,
+            replayed: false,
         };
         // 10^5 nodes and memo entries: freed while the caller writes the run's record.
         hangar_util::drop::in_background((std::mem::take(&mut self.plan.nodes), self.memo.take()));
@@ -108,7 +109,7 @@ impl Scheduler<'_> {
     /// Sweeps what a failed placement left, flushes the index and, when it was open,
     /// empties the journal: everything journalled is in it then (a closed index still
     /// waits for the journal's deferred entries).
-    fn flush_and_empty_journal(&mut self) {
+    pub(super) fn flush_and_empty_journal(&mut self) {
         // Before the journal is emptied: its `placing` lines name what to sweep.
         self.cache.journal.sweep_placements(false);
         if self.opts.dry_run || self.index_error.is_some() {
@@ -222,23 +223,29 @@ impl Scheduler<'_> {
             paths.sort_unstable();
             paths.dedup();
             let mut stats: Vec<(&str, StatEntry)> = Vec::with_capacity(paths.len());
+            let mut left_out = false;
             for p in paths {
                 let old = || before.and_then(|b| b.stats.iter().find(|(k, _)| k == p)).map(|(_, e)| *e);
-                if let Some(e) = taken.get(p).copied().or_else(old) {
-                    stats.push((p, e));
+                match taken.get(p).copied().or_else(old) {
+                    Some(e) => stats.push((p, e)),
+                    None => left_out = true,
                 }
             }
             let key = n.key.as_deref().expect("checked above");
             w.job(&n.id, key, &n.outputs, stats.iter().map(|(p, e)| (*p, e)));
+            if left_out {
+                w.left_out_a_file();
+            }
         };
         let written = match (append, self.memo.as_ref()) {
             (Some(d), Some(memo)) => {
-                if d.entries() == 0 && self.cache.is_current(memo) {
+                // Nothing to append unless the plan's digest is news (an empty delta carries it).
+                if d.entries() == 0 && memo.plan == self.digest && self.cache.is_current(memo) {
                     return;
                 }
                 let mut changed: Vec<JobId> = d.rekeyed.iter().chain(&d.touched).copied().collect();
                 changed.sort_unstable_by_key(|j| j.0);
-                self.cache.append_memo(&self.scope, memo, job_set, changed.len() as u64, |w| {
+                self.cache.append_memo(&self.scope, memo, job_set, self.digest, changed.len() as u64, |w| {
                     for &j in &changed {
                         entry(w, self.plan.node(j));
                     }
@@ -247,7 +254,7 @@ impl Scheduler<'_> {
                     }
                 })
             }
-            _ => self.cache.write_memo(&self.scope, job_set, nodes.len() as u64, |w| {
+            _ => self.cache.write_memo(&self.scope, job_set, self.digest, nodes.len() as u64, |w| {
                 for n in nodes {
                     entry(w, n);
                 }

@@ -21,6 +21,7 @@ mod node;
 pub(crate) mod outcome;
 mod plan;
 mod probe;
+mod replay;
 mod restore;
 mod status;
 #[cfg(test)]
@@ -117,25 +118,40 @@ pub struct Scheduler<'a> {
     memo: Option<RunMemo>,
     /// Queued jobs' previous outputs (what their last records placed), until launched.
     previous_outputs: FxHashMap<JobId, Vec<String>>,
+    /// The plan's digest ([`replay`]), written with the memo; `None`: the plan has none.
+    digest: Option<[u8; 32]>,
+    /// What [`Prepared`] found: every job cached by the memo's word, or nothing.
+    cached: Option<Vec<JobReport>>,
 }
 
 /// What a run reads before it holds the cache: its jobs, expanded, and the scope's run memo
 /// (trusted only once the index confirms its generation). Made while the cache opens on
 /// another thread: at 10^5 jobs the expansion took 0.25 s and sled's recovery, which ends
-/// in writing and syncing a snapshot, 0.04-0.2 s, one after the other.
+/// in writing and syncing a snapshot, 0.04-0.2 s, one after the other. When the memo was
+/// written for this very plan (its digest, [`replay`]) the jobs are only listed: the run
+/// may be a no-op the memo decides, and makes them only if it is not.
 pub struct Prepared<'a> {
     plan: Plan<'a>,
     ws: PathBuf,
     scope: String,
     memo: Option<RunMemo>,
+    digest: Option<[u8; 32]>,
+    /// Every job cached by the memo's word, when the plan is the memo's and every file
+    /// stats as the memo recorded it ([`replay::cached_reports`]).
+    cached: Option<Vec<JobReport>>,
+    /// When preparing began: the run's clock (its plan is part of it).
+    started: Instant,
 }
 
 impl Prepared<'_> {
     /// The stage graph with the edges that path deps on produced files add, as the
     /// expansion found them (nothing runs, nothing is read from the cache), and what the
     /// expansion warned of (input sets that match nothing: a run prints them).
-    pub fn planned_graph(self) -> (StageGraph, Vec<String>) {
-        (self.plan.graph, self.plan.warnings)
+    pub fn planned_graph(mut self) -> Result<(StageGraph, Vec<String>), PipelineError> {
+        if !self.plan.is_expanded() {
+            self.plan.expand()?;
+        }
+        Ok((self.plan.graph, self.plan.warnings))
     }
 }
 
@@ -143,6 +159,23 @@ impl<'a> Scheduler<'a> {
     /// Expands `p`'s jobs in `workspace` and reads the memo its last run left under
     /// `cache_dir` (on a second thread): nothing the cache's lock guards is read.
     pub fn prepare(p: &'a Pipeline, workspace: &Path, cache_dir: &Path) -> Result<Prepared<'a>, PipelineError> {
+        Self::prepare_with(p, workspace, cache_dir, false)
+    }
+
+    /// [`Scheduler::prepare`] for a run that writes (not dry, the whole pipeline): when the
+    /// memo was written for this plan, its files are checked first, and the jobs are made
+    /// only if the run is not a no-op the memo decides ([`replay`]).
+    pub fn prepare_to_run(p: &'a Pipeline, workspace: &Path, cache_dir: &Path) -> Result<Prepared<'a>, PipelineError> {
+        Self::prepare_with(p, workspace, cache_dir, true)
+    }
+
+    fn prepare_with(
+        p: &'a Pipeline,
+        workspace: &Path,
+        cache_dir: &Path,
+        replay: bool,
+    ) -> Result<Prepared<'a>, PipelineError> {
+        let started = Instant::now();
         let ws = std::fs::canonicalize(workspace).unwrap_or_else(|_| workspace.to_path_buf());
         let scope = format!("{}\0{}", ws.to_string_lossy(), p.id);
         // The cache may not exist yet (its first run); it is created on open anyway.
@@ -151,14 +184,27 @@ impl<'a> Scheduler<'a> {
             .ok()
             .and_then(|c| c.strip_prefix(&ws).ok().map(|r| r.to_string_lossy().into_owned()));
         let mut plan = Plan::new(p, ws.clone(), cache_rel)?;
-        // The memo (tens of MB at 10^5 jobs) is read while the plan is expanded.
-        let (expanded, memo) = std::thread::scope(|s| {
+        // The memo (tens of MB at 10^5 jobs) is read while the plan is listed, and expanded
+        // when it has no digest (no memo could spare making its jobs).
+        let (listed, digest, expanded, memo) = std::thread::scope(|s| {
             let reader = s.spawn(|| crate::cache::memo::load(cache_dir, &scope));
-            let expanded = plan.expand();
-            (expanded, reader.join().ok().flatten())
+            let listed = plan.list();
+            let digest = replay::plan_digest(&plan, &scope);
+            let expanded = (listed.is_ok() && digest.is_none()).then(|| plan.expand());
+            (listed, digest, expanded, reader.join().ok().flatten())
         });
-        expanded?;
-        Ok(Prepared { plan, ws, scope, memo })
+        listed?;
+        let replayable = replay && memo.as_ref().is_some_and(|m| m.plan.is_some() && m.plan == digest);
+        match expanded {
+            Some(expanded) => expanded?,
+            None if replayable => {}
+            None => plan.expand()?,
+        }
+        let cached = memo.as_ref().filter(|_| replayable).and_then(|m| replay::cached_reports(&plan, m, &ws));
+        if replayable && cached.is_none() {
+            plan.expand()?;
+        }
+        Ok(Prepared { plan, ws, scope, memo, digest, cached, started })
     }
 
     pub fn new(
@@ -188,7 +234,7 @@ impl<'a> Scheduler<'a> {
             Pool::new(Resources { cpus: opts.jobs.max(1), mem_mb: super::resources::host_mem_mb(), gpus: opts.gpus });
         let progress = Progress::new(opts.progress, &names);
         let opts_quiet = opts.progress == ProgressMode::Quiet;
-        let Prepared { plan, ws, scope, memo } = prepared;
+        let Prepared { plan, ws, scope, memo, digest, cached, started } = prepared;
         for w in &plan.warnings {
             progress.message(&format!("warning: {w}"));
         }
@@ -220,11 +266,13 @@ impl<'a> Scheduler<'a> {
             tx,
             rx,
             seq: 0,
-            started: Instant::now(),
+            started,
             envs: Arc::new(EnvManager::new(EnvManager::default_root(&cache.dir), opts_quiet)),
             python: PythonEnvs::default(),
             remote: None,
             memo,
+            digest,
+            cached,
         })
     }
 
@@ -286,8 +334,14 @@ impl<'a> Scheduler<'a> {
     /// Plans and runs the pipeline to the end (or to the first failure without
     /// `--keep-going`, or to Ctrl-C).
     pub async fn run(mut self) -> Result<RunOutcome, PipelineError> {
-        self.adopt_new_jobs();
         self.memo = self.memo.take().filter(|m| self.cache.is_current(m));
+        if let Some(outcome) = self.replay() {
+            return Ok(outcome);
+        }
+        if !self.plan.is_expanded() {
+            self.plan.expand()?;
+        }
+        self.adopt_new_jobs();
         // A valid memo means a complete run of this scope migrated its legacy entries and
         // nothing was written since: no index read is needed to know there are none.
         if !self.opts.dry_run && self.memo.is_none() {

@@ -155,6 +155,9 @@ pub struct RunOutcome {
     /// dry run, and when it could not be stored.
     #[serde(skip)]
     pub job_set: Option<String>,
+    /// A no-op the run memo decided alone, no job made or keyed (`scheduler::replay`).
+    #[serde(skip)]
+    pub replayed: bool,
 }
 
 #[cfg(test)]

@@ -62,6 +62,18 @@ pub struct Plan<'a> {
     pub ready: VecDeque<JobId>,
     /// What the user should hear before anything runs (an input glob that matches nothing).
     pub warnings: Vec<String>,
+    /// The static stages' items and the files commands name, listed and not yet made into
+    /// jobs ([`Plan::list`]).
+    listed: Option<Listed>,
+    expanded: bool,
+}
+
+/// What a plan's static jobs are made of, listed before any is made.
+pub struct Listed {
+    /// Each static stage (topological order), its items and its parameter combinations.
+    pub stages: Vec<(StageId, Vec<Item>, Vec<Combo>)>,
+    /// Per stage (pipeline order): the workspace files its command names literally.
+    pub named: Vec<Vec<String>>,
 }
 
 pub fn is_glob(p: &str) -> bool {
@@ -105,7 +117,19 @@ impl<'a> Plan<'a> {
             scripts: vec![],
             ready: VecDeque::new(),
             warnings: Vec::new(),
+            listed: None,
+            expanded: false,
         })
+    }
+
+    /// The cache directory relative to the workspace, when it lies inside it.
+    pub fn cache_rel(&self) -> Option<&str> {
+        self.cache_rel.as_deref()
+    }
+
+    /// Whether [`Plan::expand`] made the static jobs.
+    pub fn is_expanded(&self) -> bool {
+        self.expanded
     }
 
     pub fn stage_of(&self, j: JobId) -> StageId {
@@ -317,8 +341,14 @@ impl<'a> Plan<'a> {
         }
     }
 
-    /// Expands every stage whose items are known now, wires them, checks the graph.
-    pub fn expand(&mut self) -> Result<(), PipelineError> {
+    /// Lists what the static stages' jobs are made of (each one's items and parameter
+    /// combinations, in topological order) and the files each stage's command names,
+    /// without making any job: all a whole-run no-op needs to know that the plan is the
+    /// one its run memo was written for ([`super::replay`]).
+    pub fn list(&mut self) -> Result<(), PipelineError> {
+        if self.listed.is_some() {
+            return Ok(());
+        }
         let order = self.graph.order.clone();
         for (pos, &si) in order.iter().enumerate() {
             self.topo_pos[si] = pos;
@@ -329,9 +359,7 @@ impl<'a> Plan<'a> {
                 self.stages[up.0].children.push(StageId(si));
             }
         }
-        // Every static stage's items first, so that the nodes are allocated once: at 10^5
-        // jobs, a last one-job stage copied the 31 MB of nodes into a vector twice that.
-        let mut static_stages = Vec::with_capacity(order.len());
+        let mut stages = Vec::with_capacity(order.len());
         for &si in &order {
             let s = &self.p.stages[si];
             let items = match &s.foreach {
@@ -350,21 +378,40 @@ impl<'a> Plan<'a> {
                 }
                 Some(Foreach::Stage { .. }) => continue,
             };
-            let cs = combos(s);
-            static_stages.push((si, items, cs));
+            stages.push((StageId(si), items, combos(s)));
         }
+        let named = self
+            .p
+            .stages
+            .iter()
+            .map(|s| match &s.action {
+                Action::Shell(t) => referenced_files(t, &self.ws),
+                Action::Builtin { .. } => vec![],
+            })
+            .collect();
+        self.listed = Some(Listed { stages, named });
+        Ok(())
+    }
+
+    /// What [`Plan::list`] found, until the jobs are made of it.
+    pub fn listed(&self) -> Option<&Listed> {
+        self.listed.as_ref()
+    }
+
+    /// Expands every stage whose items are known now, wires them, checks the graph.
+    pub fn expand(&mut self) -> Result<(), PipelineError> {
+        self.list()?;
+        let Listed { stages: static_stages, named } = self.listed.take().expect("listed above");
+        // Every static stage's items first, so that the nodes are allocated once: at 10^5
+        // jobs, a last one-job stage copied the 31 MB of nodes into a vector twice that.
         self.nodes.reserve_exact(static_stages.iter().map(|(_, items, cs)| items.len() * cs.len()).sum());
         for (si, items, cs) in static_stages {
-            self.stages[si].finalized = true;
-            self.create_all(StageId(si), items, &cs)?;
+            self.stages[si.0].finalized = true;
+            self.create_all(si, items, &cs)?;
         }
         // Files a command names literally count as its inputs, unless a job produces them
         // (then they are deps, and whether they exist yet must not change the key).
-        for s in &self.p.stages {
-            let named = match &s.action {
-                Action::Shell(t) => referenced_files(t, &self.ws),
-                Action::Builtin { .. } => vec![],
-            };
+        for named in named {
             let produced =
                 |f: &String| Path::new(f).ancestors().any(|a| self.outs_map.contains_key(a.to_string_lossy().as_ref()));
             self.scripts.push(named.into_iter().filter(|f| !produced(f)).collect());
@@ -385,6 +432,7 @@ impl<'a> Plan<'a> {
         for si in self.graph.order.clone() {
             self.maybe_stage_done(StageId(si));
         }
+        self.expanded = true;
         Ok(())
     }
 

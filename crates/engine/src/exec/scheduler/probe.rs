@@ -157,7 +157,8 @@ pub(super) fn in_chunks<T: Send, R: Send>(
     if items.len() < from || threads < 2 {
         return f(items);
     }
-    let size = items.len().div_ceil(threads);
+    let total = items.len();
+    let size = total.div_ceil(threads);
     let mut chunks = Vec::with_capacity(threads);
     while items.len() > size {
         let tail = items.split_off(size);
@@ -169,7 +170,11 @@ pub(super) fn in_chunks<T: Send, R: Send>(
     let first = chunks.next().unwrap_or_default();
     std::thread::scope(|s| {
         let rest: Vec<_> = chunks.map(|c| s.spawn(move || f(c))).collect();
-        let mut out = f(first);
+        let mine = f(first);
+        // Sized for one result an item (what the callers give) before the first is moved
+        // in: growing it as the chunks come copied 10^5 reports once more.
+        let mut out = Vec::with_capacity(total.max(mine.len()));
+        out.extend(mine);
         for h in rest {
             out.extend(h.join().unwrap_or_else(|e| std::panic::resume_unwind(e)));
         }

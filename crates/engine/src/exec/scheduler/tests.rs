@@ -87,6 +87,14 @@ impl World {
         std::fs::write(p, text).unwrap();
     }
 
+    /// Writes `text` at `rel` with an mtime `age_s` seconds ago: outside the racy window,
+    /// so the memo's entry of it vouches for it at the next run.
+    fn write_aged(&self, rel: &str, text: &str, age_s: u64) {
+        self.write(rel, text);
+        let f = std::fs::File::options().write(true).open(self.ws.path().join(rel)).unwrap();
+        f.set_modified(std::time::SystemTime::now() - std::time::Duration::from_secs(age_s)).unwrap();
+    }
+
     fn run(&self, yaml: &str, keep_going: bool, exec: Arc<Fake>) -> RunOutcome {
         let registry = Arc::new(Registry::default());
         let p = crate::pipeline::parse(yaml, Path::new("p.yaml"), "p.yaml".into(), registry.as_ref()).unwrap();
@@ -100,7 +108,7 @@ impl World {
             progress: ProgressMode::Quiet,
             partial: false,
         };
-        let prepared = Scheduler::prepare(&p, self.ws.path(), &cache.dir).unwrap();
+        let prepared = Scheduler::prepare_to_run(&p, self.ws.path(), &cache.dir).unwrap();
         let s = Scheduler::new(&p, &cache, prepared, opts, registry.clone(), exec).unwrap();
         let rt = tokio::runtime::Builder::new_current_thread().enable_all().build().unwrap();
         rt.block_on(s.run()).unwrap()
@@ -252,4 +260,95 @@ fn a_settled_jobs_memo_entry_still_names_the_files_it_read_and_wrote() {
     // And the no-op after it decides every job from the memo.
     let again = w.run(yaml, false, Fake::new(|_, _| false));
     assert!(again.jobs.iter().all(|j| j.result == JobResult::Cached), "{again:?}");
+}
+
+/// The jobs that had `result`, sorted.
+fn with_result(out: &RunOutcome, result: JobResult) -> Vec<&str> {
+    let mut v: Vec<&str> = out.jobs.iter().filter(|j| j.result == result).map(|j| j.job.as_str()).collect();
+    v.sort_unstable();
+    v
+}
+
+#[test]
+fn the_memo_decides_a_no_op_of_its_plan_alone_and_any_change_a_key_or_an_output_sees_ends_that() {
+    let w = World::new();
+    for n in ["a", "b", "c"] {
+        w.write_aged(&format!("data/{n}.txt"), n, 100);
+    }
+    let yaml = |scale: u32| {
+        format!(
+            "params: {{ scale: {scale} }}\ninputs:\n  items: {{ glob: \"data/*.txt\" }}\nstages:\n  per:\n    \
+             foreach: items\n    run: sh helper.sh ${{params.scale}} < ${{item}} > ${{out}}\n    \
+             outs: [\"out/${{item.stem}}.txt\"]\n  sum:\n    deps: [per]\n    run: cat ${{deps}} > ${{out}}\n    \
+             outs: [sum.txt]\n"
+        )
+    };
+    let fake = Fake::new(|_, _| false);
+    let cold = w.run(&yaml(1), false, fake.clone());
+    assert_eq!(with_result(&cold, JobResult::Ran).len(), 4, "{cold:?}");
+    assert!(!cold.replayed);
+    let noop = w.run(&yaml(1), false, fake.clone());
+    assert!(noop.replayed, "the plan and every file as the memo has them: {noop:?}");
+    // What the whole run says of it: every job, in the plan's order, with the key it had.
+    let jobs =
+        |o: &RunOutcome| o.jobs.iter().map(|j| (j.job.clone(), j.stage.clone(), j.key.clone())).collect::<Vec<_>>();
+    assert_eq!(jobs(&noop), jobs(&cold));
+    assert!(noop.jobs.iter().all(|j| j.result == JobResult::Cached && j.seen_before && !j.outputs.is_empty()));
+    assert_eq!(noop.job_set, cold.job_set, "the job set the memo's");
+
+    // Each change: the memo cannot decide the run, which does what a whole run does; the
+    // run after it is the memo's again.
+    let expect = |what: &str, out: RunOutcome, ran: &[&str], restored: &[&str]| {
+        assert!(!out.replayed, "{what}: {out:?}");
+        assert_eq!(with_result(&out, JobResult::Ran), ran, "{what}");
+        assert_eq!(with_result(&out, JobResult::Restored), restored, "{what}");
+        let scale = if what.starts_with("a param") { 2 } else { 1 };
+        let again = w.run(&yaml(scale), false, fake.clone());
+        assert!(again.replayed, "after {what}: {again:?}");
+    };
+    w.write_aged("data/b.txt", "bb", 100);
+    // The fake writes the same bytes again: `sum` is cut off early.
+    expect("an input's content", w.run(&yaml(1), false, fake.clone()), &["per[data/b.txt]"], &[]);
+    std::fs::remove_file(w.ws.path().join("out/a.txt")).unwrap();
+    expect("an output removed", w.run(&yaml(1), false, fake.clone()), &[], &["per[data/a.txt]"]);
+    std::fs::write(w.ws.path().join("sum.txt"), "edited\n").unwrap();
+    expect("an output edited", w.run(&yaml(1), false, fake.clone()), &[], &["sum"]);
+    w.write_aged("data/d.txt", "d", 100);
+    expect("an input added", w.run(&yaml(1), false, fake.clone()), &["per[data/d.txt]", "sum"], &[]);
+    std::fs::remove_file(w.ws.path().join("data/d.txt")).unwrap();
+    // `sum` over a, b and c has a key the cache knows from before d came.
+    expect("an input removed", w.run(&yaml(1), false, fake.clone()), &[], &[]);
+    w.write_aged("data/d.txt", "d", 100);
+    expect("an input back", w.run(&yaml(1), false, fake.clone()), &[], &[]);
+    w.write_aged("helper.sh", "tr a-z A-Z\n", 100);
+    let all = ["per[data/a.txt]", "per[data/b.txt]", "per[data/c.txt]", "per[data/d.txt]"];
+    expect("a file the command names", w.run(&yaml(1), false, fake.clone()), &all, &[]);
+    expect("a param the command reads", w.run(&yaml(2), false, fake.clone()), &all, &[]);
+    // The same bytes at another mtime: nothing runs; the memo learns the new stat.
+    w.write_aged("data/c.txt", "c", 50);
+    let touched = w.run(&yaml(2), false, fake.clone());
+    assert!(!touched.replayed && touched.jobs.iter().all(|j| j.result == JobResult::Cached), "{touched:?}");
+    assert!(w.run(&yaml(2), false, fake.clone()).replayed);
+}
+
+#[test]
+fn a_plan_whose_keys_read_more_than_the_memos_files_is_never_decided_by_it_alone() {
+    // A folder out (a listing per job), jobs made at run time, a path dep, a built-in: each
+    // reads what no memo entry lists, so every no-op is a whole run.
+    let stages = [
+        "gen:\n    run: x\n    outs: [gen/]\n  each:\n    foreach: { stage: gen, glob: \"*.obj\" }\n    run: x\n    \
+         outs: [\"each/${item.stem}.txt\"]\n",
+        "a:\n    run: x\n    outs: [a.txt]\n  b:\n    deps: [data/]\n    run: x\n    outs: [b.txt]\n",
+        "a:\n    run: x\n    outs: [\"out/${params.sub}\"]\n",
+    ];
+    for (i, st) in stages.iter().enumerate() {
+        let w = World::new();
+        w.write_aged("data/in.txt", "x", 100);
+        let yaml = format!("params: {{ sub: x/ }}\nstages:\n  {st}");
+        let fake = Fake::new(|_, _| false);
+        w.run(&yaml, false, fake.clone());
+        let again = w.run(&yaml, false, fake.clone());
+        assert!(!again.replayed, "pipeline {i}: {again:?}");
+        assert!(again.jobs.iter().all(|j| j.result == JobResult::Cached), "pipeline {i}: {again:?}");
+    }
 }
