@@ -199,6 +199,12 @@ pub(crate) fn vouched(entry: &StatEntry, abs: &Path) -> Option<Hash> {
     usable(entry, StatKey::of(&md)).map(|(_, _, h)| h)
 }
 
+/// The hash a stat entry records.
+pub(crate) fn entry_hash(e: &StatEntry) -> Hash {
+    let h: [u8; 32] = e[32..64].try_into().expect("a 64-byte entry");
+    Hash::from(h)
+}
+
 /// [`vouched`] for many files of a few folders under one root: each folder opened once
 /// (`O_PATH`) and each file `fstatat`ed by its name in it, which halves the kernel's path
 /// walk of a `stat` by a workspace-relative path (at 10^5 jobs the two `stat`s a job were

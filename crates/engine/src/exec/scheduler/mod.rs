@@ -122,6 +122,8 @@ pub struct Scheduler<'a> {
     digest: Option<[u8; 32]>,
     /// What [`Prepared`] found: every job cached by the memo's word, or nothing.
     cached: Option<Vec<JobReport>>,
+    /// Per static job (`JobId`): its memo entry's files all as recorded ([`replay::vouch`]).
+    vouched: Vec<bool>,
 }
 
 /// What a run reads before it holds the cache: its jobs, expanded, and the scope's run memo
@@ -136,9 +138,9 @@ pub struct Prepared<'a> {
     scope: String,
     memo: Option<RunMemo>,
     digest: Option<[u8; 32]>,
-    /// Every job cached by the memo's word, when the plan is the memo's and every file
-    /// stats as the memo recorded it ([`replay::cached_reports`]).
-    cached: Option<Vec<JobReport>>,
+    /// What the memo's files said of the plan's jobs, when the plan is the memo's
+    /// ([`replay::vouch`]).
+    vouched: Option<replay::Vouched>,
     /// When preparing began: the run's clock (its plan is part of it).
     started: Instant,
 }
@@ -200,11 +202,11 @@ impl<'a> Scheduler<'a> {
             None if replayable => {}
             None => plan.expand()?,
         }
-        let cached = memo.as_ref().filter(|_| replayable).and_then(|m| replay::cached_reports(&plan, m, &ws));
-        if replayable && cached.is_none() {
+        let vouched = memo.as_ref().filter(|_| replayable).and_then(|m| replay::vouch(&plan, m, &ws));
+        if replayable && vouched.as_ref().is_none_or(|v| v.cached.is_none()) {
             plan.expand()?;
         }
-        Ok(Prepared { plan, ws, scope, memo, digest, cached, started })
+        Ok(Prepared { plan, ws, scope, memo, digest, vouched, started })
     }
 
     pub fn new(
@@ -234,7 +236,8 @@ impl<'a> Scheduler<'a> {
             Pool::new(Resources { cpus: opts.jobs.max(1), mem_mb: super::resources::host_mem_mb(), gpus: opts.gpus });
         let progress = Progress::new(opts.progress, &names);
         let opts_quiet = opts.progress == ProgressMode::Quiet;
-        let Prepared { plan, ws, scope, memo, digest, cached, started } = prepared;
+        let Prepared { plan, ws, scope, memo, digest, vouched, started } = prepared;
+        let (vouched, cached) = vouched.map_or((vec![], None), |v| (v.jobs, v.cached));
         for w in &plan.warnings {
             progress.message(&format!("warning: {w}"));
         }
@@ -273,6 +276,7 @@ impl<'a> Scheduler<'a> {
             memo,
             digest,
             cached,
+            vouched,
         })
     }
 
@@ -423,6 +427,7 @@ impl<'a> Scheduler<'a> {
             force: &self.force,
             remote: self.remote.as_deref(),
             memo: self.memo.as_ref(),
+            vouched: &self.vouched,
         }
     }
 

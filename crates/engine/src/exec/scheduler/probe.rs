@@ -62,6 +62,9 @@ pub struct Prober<'s, 'a> {
     /// The scope's run memo, when it is valid: the latest keys and the cached jobs it
     /// knows are read from it instead of the index.
     pub memo: Option<&'s RunMemo>,
+    /// Per job (`JobId`), when the plan is the memo's: its memo entry's files all as
+    /// recorded (`replay::vouch`).
+    pub vouched: &'s [bool],
 }
 
 impl Prober<'_, '_> {
@@ -77,6 +80,9 @@ impl Prober<'_, '_> {
         };
         if self.plan.upstream_problem(j).is_some() || self.plan.upstream_unknown(j).is_some() {
             return (Probe { latest_key, read: Read::NotNeeded }, false);
+        }
+        if let Some(m) = memo.flatten().filter(|_| self.vouched.get(j.0) == Some(&true) && self.reads_no_job(j)) {
+            return (Probe { latest_key, read: Read::Keyed(Box::new(vouched(m))) }, false);
         }
         let known = memo.flatten().map_or(&[][..], |m| &m.stats[..]);
         let gathered = match self.inputs.gather(self.plan, j, known) {
@@ -98,6 +104,16 @@ impl Prober<'_, '_> {
             }
         };
         (Probe { latest_key, read: Read::Keyed(Box::new(Keyed { gathered, key, found })) }, later)
+    }
+
+    /// Whether `j` reads no other job's outputs (and is not `--force`d): then, vouched for,
+    /// its key is the memo's whatever else the run changes.
+    fn reads_no_job(&self, j: JobId) -> bool {
+        let n = self.plan.node(j);
+        !self.force[n.stage.0]
+            && n.source.is_none()
+            && n.path_deps.is_empty()
+            && self.plan.p.stages[n.stage.0].deps.is_empty()
     }
 
     /// What the index, else the remote, holds for `key` of job `j`.
@@ -180,4 +196,22 @@ pub(super) fn in_chunks<T: Send, R: Send>(
         }
         out
     })
+}
+
+/// A job the memo vouched for (its plan the memo's, every file of its entry as recorded,
+/// reading no other job's outputs): keyed and cached as the memo says, its input files
+/// (every path of its entry but its outputs) its key components, which is all a settled
+/// job keeps of them (its next memo entry names them).
+fn vouched(m: &crate::cache::memo::MemoJob) -> Keyed {
+    let components = m
+        .stats
+        .iter()
+        .filter(|(path, _)| !m.outputs.iter().any(|o| o.path == *path))
+        .map(|(path, e)| (keys::KeyComponent::Input { path: path.clone() }, crate::fingerprint::entry_hash(e)))
+        .collect();
+    Keyed {
+        gathered: Gathered { components, deps: vec![] },
+        key: m.key.clone(),
+        found: Some(Ok(Found::Cached(m.outputs.clone()))),
+    }
 }

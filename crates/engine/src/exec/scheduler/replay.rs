@@ -16,10 +16,13 @@
 //! directory out a listing made per job, a `foreach: <stage>` stage jobs made at run time:
 //! those plans run as before. Anything that does not check out (another digest, a job
 //! missing from the memo, one file whose stat moved, `--force`, a remote) falls back to
-//! the whole run.
+//! the whole run. That run still takes the memo's word for each job whose files all
+//! checked out and that reads no other job's outputs: its key and outputs, without
+//! gathering or hashing anything again (`Prober`). A job downstream of another is keyed
+//! as always, since what it reads may change in this run.
 //!
 //! The files are vouched for as the run prepares, before it holds the cache (while the lock
-//! is taken and the journal replayed, [`cached_reports`]): a run that changed a job's files
+//! is taken and the journal replayed, [`vouch`]): a run that changed a job's files
 //! since then wrote the index too, which voids the memo (its generation), and this no-op
 //! with it.
 
@@ -31,7 +34,6 @@ use crate::fingerprint::Vouching;
 use crate::jobs::{job_id, Item};
 use crate::pipeline::template::Part;
 use crate::pipeline::{Action, Dep, Foreach, Stage};
-use std::sync::atomic::{AtomicBool, Ordering};
 
 /// Whether every key of `p`'s jobs is made of the plan's digest and the contents of the
 /// files its memo entry lists (see the module's doc).
@@ -160,12 +162,20 @@ fn unchanged(files: &mut Vouching, m: &MemoJob) -> bool {
         })
 }
 
-/// The reports of a no-op of `plan` (listed, its digest the memo's): every job, in the
-/// order the plan makes them, found in `memo` and [`unchanged`], cached with the memo's
-/// key and outputs. Named, found and checked on every core, in the plan's order (the
-/// files of neighbouring jobs are neighbours in their folders). `None` at the first job
-/// that is not so.
-pub(super) fn cached_reports(plan: &Plan, memo: &RunMemo, ws: &Path) -> Option<Vec<JobReport>> {
+/// What the memo's files said of a listed plan whose digest is the memo's.
+pub(super) struct Vouched {
+    /// Per job of the plan, in the order it makes them (their `JobId`s): found in the memo
+    /// and [`unchanged`]. A job that reads no other job's outputs is then cached with the
+    /// memo's key and outputs, whatever else changed (`Prober`).
+    pub jobs: Vec<bool>,
+    /// Every job's report, cached, when every job is so: the run is a no-op.
+    pub cached: Option<Vec<JobReport>>,
+}
+
+/// Checks every job of `plan` (listed, its digest the memo's) against `memo`: named, found
+/// and checked on every core, in the plan's order (the files of neighbouring jobs are
+/// neighbours in their folders). `None`: not the memo's jobs.
+pub(super) fn vouch(plan: &Plan, memo: &RunMemo, ws: &Path) -> Option<Vouched> {
     let mut jobs: Vec<(usize, &Item, &crate::jobs::Combo)> = Vec::with_capacity(memo.jobs.len());
     for (si, items, combos) in &plan.listed()?.stages {
         for item in items {
@@ -176,19 +186,15 @@ pub(super) fn cached_reports(plan: &Plan, memo: &RunMemo, ws: &Path) -> Option<V
         return None;
     }
     let (threads, from) = threads_for(false);
-    let fresh = AtomicBool::new(true);
     let p = plan.p;
-    let reports = in_chunks(jobs, threads, from, |chunk| {
+    // The report of each job that is so (the same size as a report: its strings' niche).
+    let reports: Vec<Option<JobReport>> = in_chunks(jobs, threads, from, |chunk| {
         let mut files = Vouching::new(ws);
         let mut reports = Vec::with_capacity(chunk.len());
         for (si, item, combo) in chunk {
             let job = job_id(&p.stages[si].name, item, combo);
-            let m = memo.jobs.get(&job).filter(|m| fresh.load(Ordering::Relaxed) && unchanged(&mut files, m));
-            let Some(m) = m else {
-                fresh.store(false, Ordering::Relaxed);
-                break;
-            };
-            reports.push(JobReport {
+            let m = memo.jobs.get(&job).filter(|m| unchanged(&mut files, m));
+            reports.push(m.map(|m| JobReport {
                 job,
                 stage: p.stages[si].name.clone(),
                 result: JobResult::Cached,
@@ -201,11 +207,13 @@ pub(super) fn cached_reports(plan: &Plan, memo: &RunMemo, ws: &Path) -> Option<V
                 outputs: m.outputs.clone(),
                 command: None,
                 hint: None,
-            });
+            }));
         }
         reports
     });
-    fresh.into_inner().then_some(reports)
+    let fresh: Vec<bool> = reports.iter().map(Option::is_some).collect();
+    let cached = fresh.iter().all(|f| *f).then(|| in_place(reports));
+    Some(Vouched { jobs: fresh, cached })
 }
 
 impl Scheduler<'_> {

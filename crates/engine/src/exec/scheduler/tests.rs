@@ -18,11 +18,18 @@ type FailRule = Box<dyn Fn(&str, u32) -> bool + Send + Sync>;
 struct Fake {
     attempts: Mutex<HashMap<String, u32>>,
     fails: FailRule,
+    /// The outs hold the job's key too: what a job makes changes with anything it reads.
+    keyed: bool,
 }
 
 impl Fake {
     fn new(fails: impl Fn(&str, u32) -> bool + Send + Sync + 'static) -> Arc<Fake> {
-        Arc::new(Fake { attempts: Mutex::new(HashMap::new()), fails: Box::new(fails) })
+        Arc::new(Fake { attempts: Mutex::new(HashMap::new()), fails: Box::new(fails), keyed: false })
+    }
+
+    /// A fake whose jobs never fail and write their key into their outs.
+    fn keyed() -> Arc<Fake> {
+        Arc::new(Fake { attempts: Mutex::new(HashMap::new()), fails: Box::new(|_, _| false), keyed: true })
     }
 
     fn attempts(&self, job: &str) -> u32 {
@@ -30,15 +37,16 @@ impl Fake {
     }
 }
 
-fn write_outs(spec: &JobSpec) -> std::io::Result<()> {
+fn write_outs(spec: &JobSpec, keyed: bool) -> std::io::Result<()> {
+    let key = if keyed { spec.key.as_str() } else { "" };
     for o in &spec.outs {
         let staged = spec.staged(o);
         if o.ends_with('/') {
             for f in ["a.obj", "b.obj", "notes.md"] {
-                std::fs::write(staged.join(f), format!("{} {f}\n", spec.id))?;
+                std::fs::write(staged.join(f), format!("{} {f}{key}\n", spec.id))?;
             }
         } else {
-            std::fs::write(staged, format!("{}\n", spec.id))?;
+            std::fs::write(staged, format!("{}{key}\n", spec.id))?;
         }
     }
     Ok(())
@@ -59,7 +67,7 @@ impl Executor for Fake {
         let outcome = if (self.fails)(&spec.id, n) {
             Outcome::Failed { exit_code: Some(1), message: format!("{} failed", spec.id) }
         } else {
-            match write_outs(&spec) {
+            match write_outs(&spec, self.keyed) {
                 Ok(()) => Outcome::Success,
                 Err(e) => Outcome::Failed { exit_code: None, message: e.to_string() },
             }
@@ -283,7 +291,7 @@ fn the_memo_decides_a_no_op_of_its_plan_alone_and_any_change_a_key_or_an_output_
              outs: [sum.txt]\n"
         )
     };
-    let fake = Fake::new(|_, _| false);
+    let fake = Fake::keyed();
     let cold = w.run(&yaml(1), false, fake.clone());
     assert_eq!(with_result(&cold, JobResult::Ran).len(), 4, "{cold:?}");
     assert!(!cold.replayed);
@@ -296,8 +304,9 @@ fn the_memo_decides_a_no_op_of_its_plan_alone_and_any_change_a_key_or_an_output_
     assert!(noop.jobs.iter().all(|j| j.result == JobResult::Cached && j.seen_before && !j.outputs.is_empty()));
     assert_eq!(noop.job_set, cold.job_set, "the job set the memo's");
 
-    // Each change: the memo cannot decide the run, which does what a whole run does; the
-    // run after it is the memo's again.
+    // Each change: the memo cannot decide the run, which does what a whole run does (the
+    // jobs it vouched for that read no other job's outputs taken from it as they are, `sum`
+    // keyed again: what it reads may change); the run after it is the memo's again.
     let expect = |what: &str, out: RunOutcome, ran: &[&str], restored: &[&str]| {
         assert!(!out.replayed, "{what}: {out:?}");
         assert_eq!(with_result(&out, JobResult::Ran), ran, "{what}");
@@ -307,8 +316,7 @@ fn the_memo_decides_a_no_op_of_its_plan_alone_and_any_change_a_key_or_an_output_
         assert!(again.replayed, "after {what}: {again:?}");
     };
     w.write_aged("data/b.txt", "bb", 100);
-    // The fake writes the same bytes again: `sum` is cut off early.
-    expect("an input's content", w.run(&yaml(1), false, fake.clone()), &["per[data/b.txt]"], &[]);
+    expect("an input's content", w.run(&yaml(1), false, fake.clone()), &["per[data/b.txt]", "sum"], &[]);
     std::fs::remove_file(w.ws.path().join("out/a.txt")).unwrap();
     expect("an output removed", w.run(&yaml(1), false, fake.clone()), &[], &["per[data/a.txt]"]);
     std::fs::write(w.ws.path().join("sum.txt"), "edited\n").unwrap();
@@ -316,12 +324,12 @@ fn the_memo_decides_a_no_op_of_its_plan_alone_and_any_change_a_key_or_an_output_
     w.write_aged("data/d.txt", "d", 100);
     expect("an input added", w.run(&yaml(1), false, fake.clone()), &["per[data/d.txt]", "sum"], &[]);
     std::fs::remove_file(w.ws.path().join("data/d.txt")).unwrap();
-    // `sum` over a, b and c has a key the cache knows from before d came.
-    expect("an input removed", w.run(&yaml(1), false, fake.clone()), &[], &[]);
+    // The jobs as they were before d came, and then after: each `sum` a key the cache knows.
+    expect("an input removed", w.run(&yaml(1), false, fake.clone()), &[], &["sum"]);
     w.write_aged("data/d.txt", "d", 100);
-    expect("an input back", w.run(&yaml(1), false, fake.clone()), &[], &[]);
+    expect("an input back", w.run(&yaml(1), false, fake.clone()), &[], &["sum"]);
     w.write_aged("helper.sh", "tr a-z A-Z\n", 100);
-    let all = ["per[data/a.txt]", "per[data/b.txt]", "per[data/c.txt]", "per[data/d.txt]"];
+    let all = ["per[data/a.txt]", "per[data/b.txt]", "per[data/c.txt]", "per[data/d.txt]", "sum"];
     expect("a file the command names", w.run(&yaml(1), false, fake.clone()), &all, &[]);
     expect("a param the command reads", w.run(&yaml(2), false, fake.clone()), &all, &[]);
     // The same bytes at another mtime: nothing runs; the memo learns the new stat.
