@@ -34,6 +34,7 @@ use crate::fingerprint::Vouching;
 use crate::jobs::{job_id, Item};
 use crate::pipeline::template::Part;
 use crate::pipeline::{Action, Dep, Foreach, Stage};
+use std::sync::atomic::{AtomicBool, Ordering};
 
 /// Whether every key of `p`'s jobs is made of the plan's digest and the contents of the
 /// files its memo entry lists (see the module's doc).
@@ -187,14 +188,23 @@ pub(super) fn vouch(plan: &Plan, memo: &RunMemo, ws: &Path) -> Option<Vouched> {
     }
     let (threads, from) = threads_for(false);
     let p = plan.p;
-    // The report of each job that is so (the same size as a report: its strings' niche).
-    let reports: Vec<Option<JobReport>> = in_chunks(jobs, threads, from, |chunk| {
+    // Reports are made only while every job so far is so: a change needs the flags alone.
+    let all = AtomicBool::new(true);
+    let checked: Vec<Checked> = in_chunks(jobs, threads, from, |chunk| {
         let mut files = Vouching::new(ws);
-        let mut reports = Vec::with_capacity(chunk.len());
+        let mut checked = Vec::with_capacity(chunk.len());
         for (si, item, combo) in chunk {
             let job = job_id(&p.stages[si].name, item, combo);
-            let m = memo.jobs.get(&job).filter(|m| unchanged(&mut files, m));
-            reports.push(m.map(|m| JobReport {
+            let Some(m) = memo.jobs.get(&job).filter(|m| unchanged(&mut files, m)) else {
+                all.store(false, Ordering::Relaxed);
+                checked.push(Checked::Changed);
+                continue;
+            };
+            if !all.load(Ordering::Relaxed) {
+                checked.push(Checked::Unchanged);
+                continue;
+            }
+            checked.push(Checked::Cached(JobReport {
                 job,
                 stage: p.stages[si].name.clone(),
                 result: JobResult::Cached,
@@ -209,11 +219,31 @@ pub(super) fn vouch(plan: &Plan, memo: &RunMemo, ws: &Path) -> Option<Vouched> {
                 hint: None,
             }));
         }
-        reports
+        checked
     });
-    let fresh: Vec<bool> = reports.iter().map(Option::is_some).collect();
-    let cached = fresh.iter().all(|f| *f).then(|| in_place(reports));
-    Some(Vouched { jobs: fresh, cached })
+    let jobs: Vec<bool> = checked.iter().map(|c| !matches!(c, Checked::Changed)).collect();
+    let cached = all.into_inner().then(|| {
+        checked
+            .into_iter()
+            .filter_map(|c| match c {
+                Checked::Cached(r) => Some(r),
+                _ => None,
+            })
+            .collect()
+    });
+    Some(Vouched { jobs, cached })
+}
+
+/// One job as [`vouch`] found it.
+// One a job and, in a no-op, every one `Cached`, moved into the reports: a box would be
+// one more allocation a job for the small variants' sake.
+#[allow(clippy::large_enum_variant)]
+enum Checked {
+    /// Unchanged, and so was every job before it: its report.
+    Cached(JobReport),
+    /// Unchanged, after some job that was not.
+    Unchanged,
+    Changed,
 }
 
 impl Scheduler<'_> {
