@@ -41,6 +41,15 @@ const MIN_COMPACT: usize = 256;
 const WHOLE: u8 = 0;
 const DELTA: u8 = 1;
 
+/// A plan's digests (`exec::scheduler::replay`): of its stages (everything its jobs' keys
+/// are made of besides each job's item and its files' contents) and of the whole plan
+/// (the stages and the items each one lists).
+#[derive(Debug, Clone, Copy, PartialEq, Eq)]
+pub struct PlanDigest {
+    pub stages: [u8; 32],
+    pub whole: [u8; 32],
+}
+
 /// Which state of the index a memo was written against.
 #[derive(Debug, Clone, Copy, PartialEq, Eq)]
 pub struct Generation {
@@ -67,10 +76,10 @@ pub struct RunMemo {
     pub jobs: FxHashMap<String, MemoJob>,
     /// The hash of the job set the run that wrote it stored ([`super::run_jobs`]).
     pub job_set: Option<String>,
-    /// The digest of the plan the last section's run had (`exec::scheduler::replay`), when
-    /// every section's run had one and every entry names all the files its job read:
-    /// then a run of the same plan whose files all stat as recorded is a no-op.
-    pub plan: Option<[u8; 32]>,
+    /// The digests of the plan the last section's run had (`exec::scheduler::replay`),
+    /// when every section's run had them and every entry names all the files its job
+    /// read: then a run of the same plan whose files all stat as recorded is a no-op.
+    pub plan: Option<PlanDigest>,
     /// The file's length and last checksum: a delta is appended only to exactly this.
     file_len: u64,
     tail: [u8; 32],
@@ -123,7 +132,7 @@ impl Cache {
         &self,
         scope: &str,
         job_set: Option<&str>,
-        plan: Option<[u8; 32]>,
+        plan: Option<PlanDigest>,
         jobs: u64,
         fill: impl FnOnce(&mut MemoWriter),
     ) -> io::Result<()> {
@@ -149,7 +158,7 @@ impl Cache {
         scope: &str,
         read: &RunMemo,
         job_set: Option<&str>,
-        plan: Option<[u8; 32]>,
+        plan: Option<PlanDigest>,
         jobs: u64,
         fill: impl FnOnce(&mut MemoWriter),
     ) -> io::Result<()> {
@@ -229,7 +238,7 @@ struct Head<'h> {
     generation: Generation,
     scope: Option<&'h str>,
     job_set: Option<&'h str>,
-    plan: Option<[u8; 32]>,
+    plan: Option<PlanDigest>,
     jobs: u64,
     prev: [u8; 32],
 }
@@ -240,7 +249,7 @@ struct Head<'h> {
 /// first) and the body. A body: kind (whole or delta), generation, job set hash (empty:
 /// none), scope (the whole section only), the number of jobs, the jobs (id, key, outputs:
 /// path, hash, size, exec; stat entries: path, entry), the ids dropped (a delta only),
-/// then the run's plan digest (a 0 byte, or a 1 and 32 bytes). Integers are little-endian; strings a u32 length and their bytes. The length
+/// then the run's plan digests (a 0 byte, or a 1 and 64 bytes). Integers are little-endian; strings a u32 length and their bytes. The length
 /// is written last, over the zeros it starts as: a section cut short reads as no memo.
 pub struct MemoWriter {
     out: io::BufWriter<std::fs::File>,
@@ -255,7 +264,7 @@ pub struct MemoWriter {
     dropped: Vec<u8>,
     drops: u64,
     /// The plan digest written last: `None` once an entry left out a file its job read.
-    plan: Option<[u8; 32]>,
+    plan: Option<PlanDigest>,
     /// The first write that failed: [`MemoWriter::finish`] reports it.
     failed: Option<io::Error>,
 }
@@ -364,7 +373,8 @@ impl MemoWriter {
         match self.plan {
             Some(d) => {
                 tail.push(1);
-                tail.extend_from_slice(&d);
+                tail.extend_from_slice(&d.stages);
+                tail.extend_from_slice(&d.whole);
             }
             None => tail.push(0),
         }
@@ -445,7 +455,7 @@ fn decode(bytes: &[u8], scope: &str) -> Option<RunMemo> {
         }
         let plan = match r.take(1)?[0] {
             0 => None,
-            1 => Some(<[u8; 32]>::try_from(r.take(32)?).ok()?),
+            1 => Some(PlanDigest { stages: r.take(32)?.try_into().ok()?, whole: r.take(32)?.try_into().ok()? }),
             _ => return None,
         };
         // A delta's digest stands only on sections that all had one.
@@ -642,7 +652,7 @@ mod tests {
         let dir = tempfile::tempdir().unwrap();
         let cache = Cache::open(dir.path()).unwrap();
         let (a, b) = (job("ka"), job("kb"));
-        let (d1, d2) = ([1u8; 32], [2u8; 32]);
+        let (d1, d2) = (PlanDigest { stages: [1; 32], whole: [3; 32] }, PlanDigest { stages: [2; 32], whole: [4; 32] });
         cache.write_memo("s", Some("set1"), Some(d1), 1, fill(&[("a", &a)])).unwrap();
         let first = cache.read_memo("s").unwrap();
         assert_eq!(first.plan, Some(d1));

@@ -118,8 +118,8 @@ pub struct Scheduler<'a> {
     memo: Option<RunMemo>,
     /// Queued jobs' previous outputs (what their last records placed), until launched.
     previous_outputs: FxHashMap<JobId, Vec<String>>,
-    /// The plan's digest ([`replay`]), written with the memo; `None`: the plan has none.
-    digest: Option<[u8; 32]>,
+    /// The plan's digests ([`replay`]), written with the memo; `None`: the plan has none.
+    digest: Option<crate::cache::memo::PlanDigest>,
     /// What [`Prepared`] found: every job cached by the memo's word, or nothing.
     cached: Option<Vec<JobReport>>,
     /// Per static job (`JobId`): its memo entry's files all as recorded ([`replay::vouch`]).
@@ -137,7 +137,7 @@ pub struct Prepared<'a> {
     ws: PathBuf,
     scope: String,
     memo: Option<RunMemo>,
-    digest: Option<[u8; 32]>,
+    digest: Option<crate::cache::memo::PlanDigest>,
     /// What the memo's files said of the plan's jobs, when the plan is the memo's
     /// ([`replay::vouch`]).
     vouched: Option<replay::Vouched>,
@@ -196,15 +196,18 @@ impl<'a> Scheduler<'a> {
             (listed, digest, expanded, reader.join().ok().flatten())
         });
         listed?;
-        let replayable = replay && memo.as_ref().is_some_and(|m| m.plan.is_some() && m.plan == digest);
+        // The memo's stages: its jobs' files are checked (the unchanged ones are cached on
+        // its word); its whole plan: the run may be a no-op, and its jobs are made only if
+        // it is not.
+        let memo_plan = memo.as_ref().and_then(|m| m.plan).filter(|_| replay);
+        let stages = memo_plan.zip(digest).is_some_and(|(m, d)| m.stages == d.stages);
+        let whole = stages && memo_plan == digest;
+        // Checked while the plan is listed only: what it lists is what expanding consumes.
+        let vouched = memo.as_ref().filter(|_| stages).and_then(|m| replay::vouch(&plan, m, &ws, whole));
         match expanded {
             Some(expanded) => expanded?,
-            None if replayable => {}
+            None if vouched.as_ref().is_some_and(|v| v.cached.is_some()) => {}
             None => plan.expand()?,
-        }
-        let vouched = memo.as_ref().filter(|_| replayable).and_then(|m| replay::vouch(&plan, m, &ws));
-        if replayable && vouched.as_ref().is_none_or(|v| v.cached.is_none()) {
-            plan.expand()?;
         }
         Ok(Prepared { plan, ws, scope, memo, digest, vouched, started })
     }

@@ -19,7 +19,9 @@
 //! the whole run. That run still takes the memo's word for each job whose files all
 //! checked out and that reads no other job's outputs: its key and outputs, without
 //! gathering or hashing anything again (`Prober`). A job downstream of another is keyed
-//! as always, since what it reads may change in this run.
+//! as always, since what it reads may change in this run. This needs only the digest of
+//! the plan's *stages* (the same without the items each lists: a job's id names its
+//! item), so an input added or removed keeps it for every other job.
 //!
 //! The files are vouched for as the run prepares, before it holds the cache (while the lock
 //! is taken and the journal replayed, [`vouch`]): a run that changed a job's files
@@ -29,7 +31,7 @@
 use super::plan::{Listed, Plan};
 use super::probe::{in_chunks, threads_for};
 use super::*;
-use crate::cache::memo::MemoJob;
+use crate::cache::memo::{MemoJob, PlanDigest};
 use crate::fingerprint::Vouching;
 use crate::jobs::{job_id, Item};
 use crate::pipeline::template::Part;
@@ -49,9 +51,9 @@ fn replayable(p: &Pipeline) -> bool {
     })
 }
 
-/// The digest of `plan` once listed (`None`: not listed, or a plan that is not
+/// The digests of `plan` once listed (`None`: not listed, or a plan that is not
 /// [`replayable`]); `scope` is the run's.
-pub(super) fn plan_digest(plan: &Plan, scope: &str) -> Option<[u8; 32]> {
+pub(super) fn plan_digest(plan: &Plan, scope: &str) -> Option<PlanDigest> {
     let listed = plan.listed()?;
     let p = plan.p;
     if !replayable(p) {
@@ -124,6 +126,17 @@ pub(super) fn plan_digest(plan: &Plan, scope: &str) -> Option<[u8; 32]> {
         put(format!("{python_env:?}").as_bytes());
     }
     let Listed { stages, named } = listed;
+    for files in named {
+        put(&files.len().to_le_bytes());
+        for f in files {
+            put(f.as_bytes());
+        }
+    }
+    let stages_digest = *blake3::hash(&buf).as_bytes();
+    let mut put = |b: &[u8]| {
+        buf.extend_from_slice(&(b.len() as u64).to_le_bytes());
+        buf.extend_from_slice(b);
+    };
     for (si, items, combos) in stages {
         put(&si.0.to_le_bytes());
         put(&items.len().to_le_bytes());
@@ -142,13 +155,7 @@ pub(super) fn plan_digest(plan: &Plan, scope: &str) -> Option<[u8; 32]> {
         }
         put(format!("{combos:?}").as_bytes());
     }
-    for files in named {
-        put(&files.len().to_le_bytes());
-        for f in files {
-            put(f.as_bytes());
-        }
-    }
-    Some(*blake3::hash(&buf).as_bytes())
+    Some(PlanDigest { stages: stages_digest, whole: *blake3::hash(&buf).as_bytes() })
 }
 
 /// Whether every file `m` names still stats as recorded, and each output still has its
@@ -173,23 +180,24 @@ pub(super) struct Vouched {
     pub cached: Option<Vec<JobReport>>,
 }
 
-/// Checks every job of `plan` (listed, its digest the memo's) against `memo`: named, found
-/// and checked on every core, in the plan's order (the files of neighbouring jobs are
-/// neighbours in their folders). `None`: not the memo's jobs.
-pub(super) fn vouch(plan: &Plan, memo: &RunMemo, ws: &Path) -> Option<Vouched> {
+/// Checks every job of `plan` (listed, its stages' digest the memo's) against `memo`:
+/// named, found and checked on every core, in the plan's order (the files of neighbouring
+/// jobs are neighbours in their folders). With `whole` (the whole plan's digest is the
+/// memo's too) every job is the memo's, and their reports are made while all are so.
+pub(super) fn vouch(plan: &Plan, memo: &RunMemo, ws: &Path, whole: bool) -> Option<Vouched> {
     let mut jobs: Vec<(usize, &Item, &crate::jobs::Combo)> = Vec::with_capacity(memo.jobs.len());
     for (si, items, combos) in &plan.listed()?.stages {
         for item in items {
             jobs.extend(combos.iter().map(|c| (si.0, item, c)));
         }
     }
-    if jobs.len() != memo.jobs.len() {
+    if whole && jobs.len() != memo.jobs.len() {
         return None;
     }
     let (threads, from) = threads_for(false);
     let p = plan.p;
     // Reports are made only while every job so far is so: a change needs the flags alone.
-    let all = AtomicBool::new(true);
+    let all = AtomicBool::new(whole);
     let checked: Vec<Checked> = in_chunks(jobs, threads, from, |chunk| {
         let mut files = Vouching::new(ws);
         let mut checked = Vec::with_capacity(chunk.len());
