@@ -18,7 +18,9 @@
 //! The `paper` preset is the authors' elite configuration (embedding 32, widths x2 x2 x2 x1,
 //! pre/pos blocks 1 1 2 1, 24 neighbours, residual expansion 0.25, anchors halved each
 //! stage from 1024) with a decoder like their part-segmentation model's; `cpu` halves the
-//! widths. Not as the authors, since one mesh is one batch of the norms: the global
+//! encoder's widths and keeps the full-resolution path (the embedding and the decoder's
+//! last two levels) at theirs: at half width there PointMLP fit its training meshes worst
+//! of the five models (docs/autosurf-cpu.md). Not as the authors, since one mesh is one batch of the norms: the global
 //! context's last map has no norm (a norm over one row is zero), and the context enters the
 //! head after its norm ([`ContextDense`]) rather than beside every vertex's features, where
 //! the norm would remove it. The PyTorch twin is `benches/point_twins.py`.
@@ -82,7 +84,7 @@ impl PointMlpConfig {
         };
         Some(match name {
             "paper" => c(32, elite(32, 24), 0.25, &[256, 128, 64, 64], 64, 128),
-            "cpu" => c(16, elite(16, 24), 0.25, &[128, 64, 32, 32], 32, 64),
+            "cpu" => c(32, elite(16, 24), 0.25, &[128, 64, 64, 64], 32, 64),
             "small" => c(8, vec![st(64, 8, 16, 1, 1), st(16, 8, 32, 1, 1)], 0.5, &[16, 16], 8, 16),
             _ => return None,
         })

@@ -118,7 +118,8 @@ impl TypedBuiltin for Train {
         // 3: the GAT layer, norms and biases through fused ops (same maths, other rounding).
         // 4: the held-out side split by variant (a variant's remeshes stay together).
         // 5: the GCN baseline as Kipf & Welling's node classifier (`vertex_sum` readout).
-        "5"
+        // 6: PointMLP's `cpu` preset with its full-resolution path at the authors' widths.
+        "6"
     }
 
     fn run(&self, args: TrainArgs, ctx: &mut BuiltinCtx) -> Result<(), StageError> {
