@@ -194,7 +194,7 @@ fn usable(v: &[u8], sk: StatKey) -> Option<(StatKey, i64, Hash)> {
 /// The hash `entry` (a run memo's) vouches for, when the regular file at `abs` still has
 /// the stat it records, by the rule [`Fingerprinter::file_knowing`] applies; nothing is
 /// looked up, hashed or noted.
-pub(crate) fn vouched(entry: &StatEntry, abs: &Path) -> Option<Hash> {
+fn vouched(entry: &StatEntry, abs: &Path) -> Option<Hash> {
     let md = std::fs::metadata(abs).ok().filter(std::fs::Metadata::is_file)?;
     usable(entry, StatKey::of(&md)).map(|(_, _, h)| h)
 }
@@ -206,9 +206,9 @@ pub(crate) fn entry_hash(e: &StatEntry) -> Hash {
 }
 
 /// [`vouched`] for many files of a few folders under one root: each folder opened once
-/// (`O_PATH`) and each file `fstatat`ed by its name in it, which halves the kernel's path
-/// walk of a `stat` by a workspace-relative path (at 10^5 jobs the two `stat`s a job were
-/// most of a no-op). A path it cannot take that way is `stat`ed whole, as [`vouched`] does.
+/// (`O_PATH`) and each file `fstatat`ed by its name in it, which spares the kernel the walk
+/// of the folders in every path (at 10^5 jobs the two `stat`s a job are most of a no-op).
+/// A path it cannot take that way is `stat`ed whole, as [`vouched`] does.
 pub(crate) struct Vouching<'r> {
     root: &'r Path,
     /// Folder (as written in the paths, `""` for the root) -> its descriptor.
@@ -298,6 +298,49 @@ pub fn walk_files(dir: &Path) -> io::Result<Vec<String>> {
 #[cfg(test)]
 mod tests {
     use super::*;
+
+    #[test]
+    fn vouching_by_folder_says_what_a_whole_stat_says() {
+        let dir = tempfile::tempdir().unwrap();
+        let root = dir.path();
+        std::fs::create_dir_all(root.join("sub/deeper")).unwrap();
+        for f in ["top.txt", "sub/a.txt", "sub/deeper/b.txt"] {
+            std::fs::write(root.join(f), f).unwrap();
+        }
+        std::os::unix::fs::symlink("a.txt", root.join("sub/link.txt")).unwrap();
+        let old = |f: &str| {
+            let md = std::fs::metadata(root.join(f)).unwrap();
+            // Taken well after the file's mtime: outside the racy window.
+            encode(StatKey::of(&md), StatKey::of(&md).mtime_ns + 2 * RACY_NS, &blake3::hash(f.as_bytes()))
+        };
+        let racy = |f: &str| {
+            let md = std::fs::metadata(root.join(f)).unwrap();
+            encode(StatKey::of(&md), StatKey::of(&md).mtime_ns, &blake3::hash(f.as_bytes()))
+        };
+        let mut v = Vouching::new(root);
+        let cases: Vec<(&str, StatEntry)> = vec![
+            ("top.txt", old("top.txt")),
+            ("sub/a.txt", old("sub/a.txt")),
+            ("sub/deeper/b.txt", old("sub/deeper/b.txt")),
+            ("sub/deeper/b.txt", racy("sub/deeper/b.txt")),
+            ("sub/a.txt", old("top.txt")),
+            ("sub/link.txt", old("sub/a.txt")),
+            ("sub/missing.txt", old("top.txt")),
+            ("missing/x.txt", old("top.txt")),
+            ("sub/deeper", old("top.txt")),
+            ("sub/./a.txt", old("sub/a.txt")),
+        ];
+        for (rel, e) in &cases {
+            assert_eq!(v.vouched(rel, e), vouched(e, &root.join(rel)), "{rel}");
+        }
+        assert_eq!(v.vouched("sub/a.txt", &old("sub/a.txt")), Some(blake3::hash(b"sub/a.txt")));
+        assert_eq!(v.vouched("sub/deeper/b.txt", &racy("sub/deeper/b.txt")), None, "racy");
+        assert_eq!(v.vouched("sub/link.txt", &old("sub/a.txt")), Some(blake3::hash(b"sub/a.txt")), "followed");
+        // Edited after the entry: another size, and nothing vouched for.
+        let before = old("sub/a.txt");
+        std::fs::write(root.join("sub/a.txt"), "edited").unwrap();
+        assert_eq!(v.vouched("sub/a.txt", &before), None);
+    }
 
     #[test]
     fn stat_cache_survives_touch_and_sees_edits() {
