@@ -20,10 +20,11 @@
 //! stage from 1024) with a decoder like their part-segmentation model's; `cpu` halves the
 //! encoder's widths and keeps the full-resolution path (the embedding and the decoder's
 //! last two levels) at theirs: at half width there PointMLP fit its training meshes worst
-//! of the five models (docs/autosurf-cpu.md). Not as the authors, since one mesh is one batch of the norms: the global
-//! context's last map has no norm (a norm over one row is zero), and the context enters the
-//! head after its norm ([`ContextDense`]) rather than beside every vertex's features, where
-//! the norm would remove it. The PyTorch twin is `benches/point_twins.py`.
+//! of the five models (docs/autosurf-cpu.md). Not as the authors, since one mesh is one
+//! batch of the norms: the global context's last map has no norm (a norm over one row is
+//! zero), and the context enters the head after its norm ([`ContextDense`]) rather than
+//! beside every vertex's features, where the norm would remove it. The PyTorch twin is
+//! `benches/point_twins.py`.
 
 use super::layers::{dropout_mask, Dense, Linear, Mode, ResP};
 use super::params::Params;

@@ -22,8 +22,8 @@
 //!   generation). Each section ends in a blake3 chained from the one before it, so a torn,
 //!   damaged, reordered or foreign file reads as no memo, and so does a delta appended to
 //!   a file other than the one its run read. The last section's generation is the memo's.
-//! - Each section ends with the digest of its run's plan (`exec::scheduler::replay`): with
-//!   the same digest and every file as recorded, the next run is a no-op decided here.
+//! - Each section ends with the digests of its run's plan (`exec::scheduler::replay`): with
+//!   the same digests and every file as recorded, the next run is a no-op decided here.
 
 use super::{Cache, OutputFile};
 use crate::fingerprint::StatEntry;
@@ -127,7 +127,7 @@ impl Cache {
 
     /// Writes `scope`'s memo whole at the index's current generation (the caller has
     /// flushed the index), its `jobs` entries put by `fill`; `job_set` and `plan` (its
-    /// plan's digest) are the run's.
+    /// plan's digests) are the run's.
     pub fn write_memo(
         &self,
         scope: &str,
@@ -249,8 +249,9 @@ struct Head<'h> {
 /// first) and the body. A body: kind (whole or delta), generation, job set hash (empty:
 /// none), scope (the whole section only), the number of jobs, the jobs (id, key, outputs:
 /// path, hash, size, exec; stat entries: path, entry), the ids dropped (a delta only),
-/// then the run's plan digests (a 0 byte, or a 1 and 64 bytes). Integers are little-endian; strings a u32 length and their bytes. The length
-/// is written last, over the zeros it starts as: a section cut short reads as no memo.
+/// then the run's plan digests (a 0 byte, or a 1 and 64 bytes). Integers are
+/// little-endian; strings a u32 length and their bytes. The length is written last, over
+/// the zeros it starts as: a section cut short reads as no memo.
 pub struct MemoWriter {
     out: io::BufWriter<std::fs::File>,
     /// Where the section's length goes.
@@ -263,7 +264,7 @@ pub struct MemoWriter {
     count: u64,
     dropped: Vec<u8>,
     drops: u64,
-    /// The plan digest written last: `None` once an entry left out a file its job read.
+    /// The plan digests written last: `None` once an entry left out a file its job read.
     plan: Option<PlanDigest>,
     /// The first write that failed: [`MemoWriter::finish`] reports it.
     failed: Option<io::Error>,
@@ -346,7 +347,7 @@ impl MemoWriter {
     }
 
     /// The entry just written lacks the stat entry of a file its job read or wrote: the
-    /// memo can still decide jobs one by one, but no longer a whole run (no plan digest).
+    /// memo can still decide jobs one by one, but no longer a whole run (no plan digests).
     pub fn left_out_a_file(&mut self) {
         self.plan = None;
     }

@@ -259,10 +259,11 @@ impl Scheduler<'_> {
     /// every job cached, the job set the memo's, nothing else written but the run's job
     /// set entry. `None`: the run goes on as a whole run.
     pub(super) fn replay(&mut self) -> Option<RunOutcome> {
-        let digest = self.digest?;
+        // `cached` exists only when the memo's whole plan is this one and every file
+        // checked out (`vouch`); the memo is still here only at the index's generation.
         let memo = self.memo.as_ref()?;
         let forced = self.force.iter().any(|f| *f);
-        if memo.plan != Some(digest) || self.opts.dry_run || self.opts.partial || self.remote.is_some() || forced {
+        if self.opts.dry_run || self.opts.partial || self.remote.is_some() || forced {
             return None;
         }
         let base = memo.job_set.clone()?;
