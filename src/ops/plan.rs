@@ -36,19 +36,31 @@ fn runtime() -> Result<tokio::runtime::Runtime, OpsError> {
 
 /// Opens the cache with `open` while `p`'s jobs are expanded and its run memo read (see
 /// [`Scheduler::prepare_to_run`], or [`Scheduler::prepare`] for a dry run); a cache error
-/// comes first, as it would opened alone.
+/// comes first, as it would opened alone. The cache's index starts opening as soon as
+/// preparing shows the run needs it.
 pub fn open_and_prepare<'p, E: From<OpsError> + Send>(
     ws: &Workspace,
     p: &'p Pipeline,
     dry_run: bool,
     open: impl FnOnce() -> Result<Cache, E> + Send,
 ) -> Result<(Cache, Prepared<'p>), E> {
+    let (needed, index_needed) = std::sync::mpsc::channel::<()>();
     let (cache, prepared) = std::thread::scope(|s| {
-        let opening = s.spawn(open);
+        let opening = s.spawn(move || {
+            let cache = open();
+            // The signal, or preparing over without one (the sender dropped).
+            if let (Ok(cache), Ok(())) = (&cache, index_needed.recv()) {
+                cache.open_index_in_background();
+            }
+            cache
+        });
         let prepared = match dry_run {
             true => Scheduler::prepare(p, &ws.workspace, &ws.cache_dir),
-            false => Scheduler::prepare_to_run(p, &ws.workspace, &ws.cache_dir),
+            false => Scheduler::prepare_to_run(p, &ws.workspace, &ws.cache_dir, &|| {
+                let _ = needed.send(());
+            }),
         };
+        drop(needed);
         (opening.join().unwrap_or_else(|e| std::panic::resume_unwind(e)), prepared)
     });
     Ok((cache?, prepared.map_err(OpsError::from)?))

@@ -161,21 +161,32 @@ impl<'a> Scheduler<'a> {
     /// Expands `p`'s jobs in `workspace` and reads the memo its last run left under
     /// `cache_dir` (on a second thread): nothing the cache's lock guards is read.
     pub fn prepare(p: &'a Pipeline, workspace: &Path, cache_dir: &Path) -> Result<Prepared<'a>, PipelineError> {
-        Self::prepare_with(p, workspace, cache_dir, false)
+        Self::prepare_with(p, workspace, cache_dir, None)
     }
 
     /// [`Scheduler::prepare`] for a run that writes (not dry, the whole pipeline): when the
     /// memo was written for this plan, its files are checked first, and the jobs are made
-    /// only if the run is not a no-op the memo decides ([`replay`]).
-    pub fn prepare_to_run(p: &'a Pipeline, workspace: &Path, cache_dir: &Path) -> Result<Prepared<'a>, PipelineError> {
-        Self::prepare_with(p, workspace, cache_dir, true)
+    /// only if the run is not a no-op the memo decides ([`replay`]). `index_needed` is
+    /// called as soon as the plan and the memo show that jobs will run or be looked up
+    /// (no memo, a plan with a digest that is not the memo's, a file of its changed): the
+    /// caller starts opening the cache index then ([`Cache::open_index_in_background`]),
+    /// while the rest is checked and the jobs made, rather than when a probe first waits
+    /// for it (at 10^5 jobs the open took 0.04-0.2 s of a change's critical path).
+    pub fn prepare_to_run(
+        p: &'a Pipeline,
+        workspace: &Path,
+        cache_dir: &Path,
+        index_needed: &dyn Fn(),
+    ) -> Result<Prepared<'a>, PipelineError> {
+        Self::prepare_with(p, workspace, cache_dir, Some(index_needed))
     }
 
+    /// `replay`: a run that writes ([`Scheduler::prepare_to_run`]), with its signal.
     fn prepare_with(
         p: &'a Pipeline,
         workspace: &Path,
         cache_dir: &Path,
-        replay: bool,
+        replay: Option<&dyn Fn()>,
     ) -> Result<Prepared<'a>, PipelineError> {
         let started = Instant::now();
         let ws = std::fs::canonicalize(workspace).unwrap_or_else(|_| workspace.to_path_buf());
@@ -199,11 +210,21 @@ impl<'a> Scheduler<'a> {
         // The memo's stages: its jobs' files are checked (the unchanged ones are cached on
         // its word); its whole plan: the run may be a no-op, and its jobs are made only if
         // it is not.
-        let memo_plan = memo.as_ref().and_then(|m| m.plan).filter(|_| replay);
+        let memo_plan = memo.as_ref().and_then(|m| m.plan).filter(|_| replay.is_some());
         let stages = memo_plan.zip(digest).is_some_and(|(m, d)| m.stages == d.stages);
         let whole = stages && memo_plan == digest;
+        // Without a memo every job is looked up; a plan with a digest that is not the
+        // memo's has jobs the memo lacks (or lost some, whose entries are pruned).
+        let index_needed = || replay.into_iter().for_each(|signal| signal());
+        if memo.is_none() || (digest.is_some() && !whole) {
+            index_needed();
+        }
         // Checked while the plan is listed only: what it lists is what expanding consumes.
         let vouched = memo.as_ref().filter(|_| stages).and_then(|m| replay::vouch(&plan, m, &ws, whole));
+        if whole && vouched.as_ref().is_some_and(|v| v.cached.is_none()) {
+            // A job's files changed: it runs, or is found under its new key.
+            index_needed();
+        }
         match expanded {
             Some(expanded) => expanded?,
             None if vouched.as_ref().is_some_and(|v| v.cached.is_some()) => {}

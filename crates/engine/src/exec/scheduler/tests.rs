@@ -116,7 +116,8 @@ impl World {
             progress: ProgressMode::Quiet,
             partial: false,
         };
-        let prepared = Scheduler::prepare_to_run(&p, self.ws.path(), &cache.dir).unwrap();
+        let prepared =
+            Scheduler::prepare_to_run(&p, self.ws.path(), &cache.dir, &|| cache.open_index_in_background()).unwrap();
         let s = Scheduler::new(&p, &cache, prepared, opts, registry.clone(), exec).unwrap();
         let rt = tokio::runtime::Builder::new_current_thread().enable_all().build().unwrap();
         rt.block_on(s.run()).unwrap()
