@@ -97,17 +97,27 @@ impl Csr {
 /// The float types the kernels run in.
 pub trait Real: WithDType {
     fn exp(self) -> Self;
+    /// `max(self, 0)` as candle's ReLU computes it (NaN and the sign of zero included).
+    fn relu(self) -> Self;
 }
 
 impl Real for f32 {
     fn exp(self) -> f32 {
         f32::exp(self)
     }
+
+    fn relu(self) -> f32 {
+        self.max(0.0)
+    }
 }
 
 impl Real for f64 {
     fn exp(self) -> f64 {
         f64::exp(self)
+    }
+
+    fn relu(self) -> f64 {
+        self.max(0.0)
     }
 }
 

@@ -5,6 +5,8 @@
 //! over rows (`sum_keepdim(0)`), a strided single-threaded reduction in candle 0.11 that
 //! took most of a `small`-preset training step. Column sums here run row-major over fixed
 //! blocks of [`ROWS`] rows, combined in block order, so results do not depend on threads.
+//! The ReLU ([`relu`], and [`add_relu`] ending a residual block) is here too: candle's
+//! backward of it is five passes.
 
 use super::fused::{cpu_slice, dims2, tensor_slice, Real};
 use candle_core::backend::BackendStorage;
@@ -280,6 +282,112 @@ impl CustomOp2 for AddBias {
     }
 }
 
+// ---------------------------------------------------------------------------------------
+// ReLU
+
+/// `max(x, 0)`, any shape: one pass forward, one backward (`g` where the output is
+/// positive). Candle's ReLU backward is five passes and four tensors (zeros, a
+/// comparison, its cast, the product, the sum): at 20,000 vertices 6-9 % of a `small`
+/// training step.
+pub fn relu(x: &Tensor) -> CResult<Tensor> {
+    x.contiguous()?.apply_op1(Relu)
+}
+
+/// `relu(x + h)` for `x` and `h` of one shape: a residual block's end, in one pass.
+pub fn add_relu(x: &Tensor, h: &Tensor) -> CResult<Tensor> {
+    x.contiguous()?.apply_op2(&h.contiguous()?, AddRelu)
+}
+
+struct Relu;
+struct AddRelu;
+
+/// `g` where `y > 0`, else 0: the gradient through a ReLU from its output.
+fn relu_grad(y: &Tensor, grad: &Tensor, what: &str) -> CResult<Tensor> {
+    let grad = grad.contiguous()?;
+    let (sy, ly) = y.storage_and_layout();
+    let (sg, lg) = grad.storage_and_layout();
+    macro_rules! run {
+        ($t:ty) => {{
+            let (y, g) = (tensor_slice::<$t>(&sy, ly)?, tensor_slice::<$t>(&sg, lg)?);
+            let zero = <$t>::from_f64(0.0);
+            let mut d = vec![zero; y.len()];
+            d.par_chunks_mut(ROWS * 64).zip(y.par_chunks(ROWS * 64).zip(g.par_chunks(ROWS * 64))).for_each(
+                |(d, (y, g))| {
+                    for ((d, &y), &g) in d.iter_mut().zip(y).zip(g) {
+                        *d = if y > zero { g } else { zero };
+                    }
+                },
+            );
+            vec_tensor(d, y.len())?.reshape(grad.shape())
+        }};
+    }
+    match y.dtype() {
+        DType::F32 => run!(f32),
+        DType::F64 => run!(f64),
+        t => bail!("{what}: f32 or f64 only, got {t:?}"),
+    }
+}
+
+impl candle_core::CustomOp1 for Relu {
+    fn name(&self) -> &'static str {
+        "relu"
+    }
+
+    fn cpu_fwd(&self, s: &CpuStorage, l: &Layout) -> CResult<(CpuStorage, Shape)> {
+        fn fwd<T: Real>(x: &[T]) -> Vec<T> {
+            let mut y = x.to_vec();
+            y.par_chunks_mut(ROWS * 64).for_each(|c| c.iter_mut().for_each(|v| *v = v.relu()));
+            y
+        }
+        let out = match s {
+            CpuStorage::F32(_) => f32::to_cpu_storage_owned(fwd(cpu_slice::<f32>(s, l)?)),
+            CpuStorage::F64(_) => f64::to_cpu_storage_owned(fwd(cpu_slice::<f64>(s, l)?)),
+            _ => bail!("relu: f32 or f64 only, got {:?}", s.dtype()),
+        };
+        Ok((out, l.shape().clone()))
+    }
+
+    fn bwd(&self, _x: &Tensor, res: &Tensor, grad: &Tensor) -> CResult<Option<Tensor>> {
+        Ok(Some(relu_grad(res, grad, "relu")?))
+    }
+}
+
+impl CustomOp2 for AddRelu {
+    fn name(&self) -> &'static str {
+        "add-relu"
+    }
+
+    fn cpu_fwd(&self, s1: &CpuStorage, l1: &Layout, s2: &CpuStorage, l2: &Layout) -> CResult<(CpuStorage, Shape)> {
+        fn fwd<T: Real>(x: &[T], h: &[T]) -> Vec<T> {
+            let mut y = x.to_vec();
+            y.par_chunks_mut(ROWS * 64).zip(h.par_chunks(ROWS * 64)).for_each(|(y, h)| {
+                for (v, &b) in y.iter_mut().zip(h) {
+                    *v = (*v + b).relu();
+                }
+            });
+            y
+        }
+        if l1.dims() != l2.dims() {
+            bail!("add_relu: shapes {:?} and {:?} differ", l1.dims(), l2.dims());
+        }
+        let out = match (s1, s2) {
+            (CpuStorage::F32(_), CpuStorage::F32(_)) => {
+                f32::to_cpu_storage_owned(fwd(cpu_slice::<f32>(s1, l1)?, cpu_slice(s2, l2)?))
+            }
+            (CpuStorage::F64(_), CpuStorage::F64(_)) => {
+                f64::to_cpu_storage_owned(fwd(cpu_slice::<f64>(s1, l1)?, cpu_slice(s2, l2)?))
+            }
+            _ => bail!("add_relu: f32 or f64 only, both alike, got {:?} and {:?}", s1.dtype(), s2.dtype()),
+        };
+        Ok((out, l1.shape().clone()))
+    }
+
+    fn bwd(&self, _x: &Tensor, _h: &Tensor, res: &Tensor, grad: &Tensor) -> CResult<(Option<Tensor>, Option<Tensor>)> {
+        let d = relu_grad(res, grad, "add_relu")?;
+        Ok((Some(d.clone()), Some(d)))
+    }
+}
+
 #[cfg(test)]
 mod tests {
     use super::*;
@@ -351,11 +459,49 @@ mod tests {
         check_grads(&vars, &loss);
     }
 
+    /// The fused ReLUs are the stock ones, forward and backward (no input exactly zero),
+    /// on ranks 2 and 3 and over more than one block, and match finite differences.
+    #[test]
+    fn relus_match_the_stock_ops_and_finite_differences() {
+        let mut rng = Rng::new(5);
+        let x = Var::from_tensor(&rand_tensor(&mut rng, (700, 50)).reshape((70, 10, 50)).unwrap()).unwrap();
+        let h = Var::from_tensor(&rand_tensor(&mut rng, (700, 50)).reshape((70, 10, 50)).unwrap()).unwrap();
+        let r = rand_tensor(&mut rng, (700, 50)).reshape((70, 10, 50)).unwrap();
+        let pairs = [
+            (relu(&x).unwrap(), x.relu().unwrap()),
+            (add_relu(&x, &h).unwrap(), (x.as_tensor() + h.as_tensor()).unwrap().relu().unwrap()),
+        ];
+        for (i, (fused, stock)) in pairs.into_iter().enumerate() {
+            assert_eq!(fused.dims(), stock.dims());
+            assert!(max_rel(&fused, &stock) == 0.0, "op {i}: forward");
+            let gf = (fused * &r).unwrap().sum_all().unwrap().backward().unwrap();
+            let gs = (stock * &r).unwrap().sum_all().unwrap().backward().unwrap();
+            for (name, v) in [("x", &x), ("h", &h)] {
+                match (gf.get(v), gs.get(v)) {
+                    (Some(a), Some(b)) => assert!(max_rel(a, b) == 0.0, "op {i}: d{name}"),
+                    (a, b) => assert_eq!(a.is_some(), b.is_some(), "op {i}: d{name}"),
+                }
+            }
+        }
+        let vars: Vec<(String, Var)> = ["x", "h"]
+            .into_iter()
+            .map(|n| (n.to_string(), Var::from_tensor(&rand_tensor(&mut rng, (9, 3))).unwrap()))
+            .collect();
+        let r = rand_tensor(&mut rng, (9, 3));
+        let loss = || {
+            let y = add_relu(&vars[0].1, &vars[1].1).unwrap();
+            let y = (y + relu(&vars[1].1).unwrap()).unwrap();
+            (y * &r).unwrap().sum_all().unwrap()
+        };
+        check_grads(&vars, &loss);
+    }
+
     #[test]
     fn wrong_shapes_are_errors() {
         let x = Tensor::zeros((4, 3), DType::F32, &Device::Cpu).unwrap();
         let g = Tensor::zeros(2, DType::F32, &Device::Cpu).unwrap();
         assert!(norm(&x, &g, &g, true).is_err());
         assert!(add_bias(&x, &g).is_err());
+        assert!(add_relu(&x, &x.reshape((3, 4)).unwrap()).is_err());
     }
 }

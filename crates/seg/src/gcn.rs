@@ -55,7 +55,7 @@ impl GcnNet {
             h = Tensor::zeros((g.n, d), msg.dtype(), msg.device())?.index_add(&g.dst, &msg, 0)?;
             // A node classifier's last layer gives the scores themselves.
             if self.head.is_some() || i + 1 < self.convs.len() {
-                h = h.relu()?;
+                h = super::layers::relu(&h)?;
             }
         }
         let scores = match &self.head {

@@ -74,6 +74,8 @@ impl GraphT {
 pub struct FacesT {
     pub v: [Tensor; 3],
     pub count: usize,
+    /// The same faces on the host, for the fused pooling.
+    pub index: Arc<super::fused_pool::FaceIndex>,
 }
 
 impl FacesT {
@@ -87,7 +89,9 @@ impl FacesT {
             let c: Vec<u32> = idx.iter().map(|&f| g.faces[f][k]).collect();
             Ok(Tensor::from_vec(c, idx.len(), device)?)
         };
-        Ok(FacesT { v: [col(0)?, col(1)?, col(2)?], count: idx.len() })
+        let index = super::fused_pool::FaceIndex::new(g.pos.len(), idx.iter().map(|&f| g.faces[f]).collect())
+            .map_err(SegError)?;
+        Ok(FacesT { v: [col(0)?, col(1)?, col(2)?], count: idx.len(), index: Arc::new(index) })
     }
 }
 
@@ -230,6 +234,9 @@ impl ResP {
     pub fn forward(&self, x: &Tensor) -> Result<Tensor> {
         let h = self.n1.forward_relu(&self.fc1.forward(x)?)?;
         let h = self.n2.forward(&self.fc2.forward(&h)?)?;
+        if fused::supported(x) {
+            return Ok(super::fused_norm::add_relu(x, &h)?);
+        }
         Ok((x + h)?.relu()?)
     }
 }
@@ -267,6 +274,14 @@ impl TNet {
         let a = (g.reshape((self.k, self.k))? + eye)?;
         Ok((x.matmul(&a)?, a))
     }
+}
+
+/// `max(x, 0)`: the fused op on the CPU ([`super::fused_norm::relu`]), else candle's.
+pub fn relu(x: &Tensor) -> Result<Tensor> {
+    if fused::supported(x) {
+        return Ok(super::fused_norm::relu(x)?);
+    }
+    Ok(x.relu()?)
 }
 
 /// `||I - A A^T||_F^2`.
@@ -406,6 +421,14 @@ impl Gat {
 /// Per face, the features of its three vertices pooled by min, mean and max, concatenated
 /// in that order: `[F, 3 d]`.
 pub fn face_pool(h: &Tensor, faces: &FacesT) -> Result<Tensor> {
+    if fused::supported(h) {
+        return Ok(super::fused_pool::face_pool(h, &faces.index)?);
+    }
+    face_pool_stock(h, faces)
+}
+
+/// [`face_pool`] from stock candle ops (any device).
+pub fn face_pool_stock(h: &Tensor, faces: &FacesT) -> Result<Tensor> {
     let v0 = h.index_select(&faces.v[0], 0)?;
     let v1 = h.index_select(&faces.v[1], 0)?;
     let v2 = h.index_select(&faces.v[2], 0)?;

@@ -37,6 +37,7 @@ pub mod device;
 pub mod features;
 pub mod fused;
 pub mod fused_norm;
+pub mod fused_pool;
 pub mod gat;
 pub mod gcn;
 pub mod layers;

@@ -31,7 +31,7 @@ impl ContextDense {
 
     pub fn forward(&self, x: &Tensor, g: &Tensor) -> Result<Tensor> {
         let h = self.dense.forward_without_relu(x)?;
-        Ok(h.broadcast_add(&g.matmul(&self.context)?)?.relu()?)
+        crate::layers::relu(&h.broadcast_add(&g.matmul(&self.context)?)?)
     }
 }
 

@@ -210,7 +210,7 @@ impl PointMlp {
             .zip(&feats[1..])
             .map(|(s, f)| Ok(s.global.forward(f)?.max_keepdim(0)?))
             .collect::<Result<_>>()?;
-        let g = self.global.forward(&Tensor::cat(&pooled, 1)?)?.relu()?;
+        let g = crate::layers::relu(&self.global.forward(&Tensor::cat(&pooled, 1)?)?)?;
         let mut h = feats[feats.len() - 1].clone();
         for (i, up) in self.ups.iter().enumerate() {
             let (fine, coarse) = (levels.len() - 2 - i, levels.len() - 1 - i);

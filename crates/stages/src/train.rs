@@ -119,7 +119,9 @@ impl TypedBuiltin for Train {
         // 4: the held-out side split by variant (a variant's remeshes stay together).
         // 5: the GCN baseline as Kipf & Welling's node classifier (`vertex_sum` readout).
         // 6: PointMLP's `cpu` preset with its full-resolution path at the authors' widths.
-        "6"
+        // 7: ReLUs and the face pooling through fused ops (same forward, other rounding of
+        // the gradients).
+        "7"
     }
 
     fn run(&self, args: TrainArgs, ctx: &mut BuiltinCtx) -> Result<(), StageError> {
