@@ -57,9 +57,9 @@ impl KeyComponent {
         }
     }
 
-    /// Feeds [`KeyComponent::name`]'s bytes to `h` without making the string (an
+    /// Appends [`KeyComponent::name`]'s bytes to `buf` without making the string (an
     /// aggregate's key has one component per upstream output: 10^5 of them).
-    fn hash_name(&self, h: &mut blake3::Hasher) {
+    fn put_name(&self, buf: &mut Vec<u8>) {
         let (prefix, parts): (&str, [&str; 3]) = match self {
             KeyComponent::Input { path } => ("input:", [path, "", ""]),
             KeyComponent::Dep { job, path } => ("dep:", [job, ":", path]),
@@ -72,9 +72,9 @@ impl KeyComponent {
             KeyComponent::PythonEnv => ("python-env", ["", "", ""]),
             KeyComponent::Outs => ("outs", ["", "", ""]),
         };
-        h.update(prefix.as_bytes());
+        buf.extend_from_slice(prefix.as_bytes());
         for p in parts {
-            h.update(p.as_bytes());
+            buf.extend_from_slice(p.as_bytes());
         }
     }
 
@@ -125,14 +125,22 @@ impl KeyComponent {
 
 /// The key of a job made of `components`, as 64 hex digits.
 pub fn derive(components: &[(KeyComponent, Hash)]) -> String {
-    let mut h = blake3::Hasher::new();
-    h.update(KEY_VERSION.as_bytes());
+    // Laid out whole, then hashed at once: fed piece by piece (six small updates a
+    // component) blake3 compressed one block at a time, 22 ms for an aggregate over 10^5
+    // outputs; whole, it hashes many chunks at once.
+    let mut buf = Vec::with_capacity(KEY_VERSION.len() + components.len() * 100);
+    buf.extend_from_slice(KEY_VERSION.as_bytes());
     for (c, v) in components {
-        c.hash_name(&mut h);
-        h.update(&[0]);
-        h.update(v.as_bytes());
+        put_component(&mut buf, c, v);
     }
-    h.finalize().to_hex().to_string()
+    blake3::hash(&buf).to_hex().to_string()
+}
+
+/// A component as a key or a group digest hashes it: its name, a NUL, its hash.
+fn put_component(buf: &mut Vec<u8>, c: &KeyComponent, h: &Hash) {
+    c.put_name(buf);
+    buf.push(0);
+    buf.extend_from_slice(h.as_bytes());
 }
 
 /// Upstream outputs a stored entry names one by one; a job reading more has one digest per
@@ -149,7 +157,8 @@ pub fn stored(components: &[(KeyComponent, Hash)]) -> Vec<(String, String)> {
         return components.iter().map(|(c, h)| (c.name(), h.to_hex().to_string())).collect();
     }
     let mut out = Vec::new();
-    let mut groups: Vec<(&str, blake3::Hasher)> = Vec::new();
+    // Each group's components laid out whole, then hashed (see `derive`).
+    let mut groups: Vec<(&str, Vec<u8>)> = Vec::new();
     for (c, h) in components {
         let KeyComponent::Dep { job, .. } = c else {
             out.push((c.name(), h.to_hex().to_string()));
@@ -159,17 +168,14 @@ pub fn stored(components: &[(KeyComponent, Hash)]) -> Vec<(String, String)> {
         let i = match groups.iter().position(|(s, _)| *s == stage) {
             Some(i) => i,
             None => {
-                groups.push((stage, blake3::Hasher::new()));
+                groups.push((stage, Vec::new()));
                 groups.len() - 1
             }
         };
-        let g = &mut groups[i].1;
-        g.update(c.name().as_bytes());
-        g.update(&[0]);
-        g.update(h.as_bytes());
+        put_component(&mut groups[i].1, c, h);
     }
     out.extend(groups.into_iter().map(|(stage, g)| {
-        (KeyComponent::DepsOf { stage: stage.to_string() }.name(), g.finalize().to_hex().to_string())
+        (KeyComponent::DepsOf { stage: stage.to_string() }.name(), blake3::hash(&g).to_hex().to_string())
     }));
     out
 }
@@ -194,9 +200,9 @@ mod tests {
             KeyComponent::Other("legacy:thing".into()),
         ];
         for c in all {
-            let mut fed = blake3::Hasher::new();
-            c.hash_name(&mut fed);
-            assert_eq!(fed.finalize(), blake3::hash(c.name().as_bytes()), "{c:?}");
+            let mut put = Vec::new();
+            c.put_name(&mut put);
+            assert_eq!(put, c.name().as_bytes(), "{c:?}");
         }
     }
 
@@ -249,6 +255,14 @@ mod tests {
         comps[7] = dep(7, "other");
         let changed = stored(&comps);
         assert_ne!(changed[1].1, s[1].1, "one output's change changes the digest");
+        // The digest is of the stage's components as a key lays them out: name NUL hash.
+        let mut bytes = Vec::new();
+        for (c, v) in comps.iter().filter(|(c, _)| matches!(c, KeyComponent::Dep { .. })) {
+            bytes.extend_from_slice(c.name().as_bytes());
+            bytes.push(0);
+            bytes.extend_from_slice(v.as_bytes());
+        }
+        assert_eq!(changed[1].1, blake3::hash(&bytes).to_hex().to_string());
         assert_eq!(KeyComponent::parse(&changed[1].0).describe(), "upstream outputs of `up`");
         // A few stay named one by one.
         assert_eq!(stored(&comps[..3]).len(), 3);
