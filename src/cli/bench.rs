@@ -275,7 +275,7 @@ fn print_orchestrator(f: &bench::OrchestratorFigures) {
         phase_line(what, p);
     }
     outln!("  (disk settled: syncfs took {:.3} s)", f.settle_s);
-    for (what, p) in [("changed", &f.changed_settled), ("added", &f.added_settled)] {
+    for (what, p) in [("no-op", &f.noop_settled), ("changed", &f.changed_settled), ("added", &f.added_settled)] {
         phase_line(what, p);
     }
     outln!("  peak RSS      {:>8.1} MB (cold {:.1} MB)", f.peak_rss_mb, cold.rss_mb);
@@ -300,10 +300,11 @@ fn side_by_side(baseline: &Path, items: usize, jobs: Option<u32>, rounds: usize,
     let medians = s.medians();
     if json {
         let mut v = serde_json::json!({ "items": items, "rounds": s.after.len(), "baseline": s.baseline });
-        for (name, before, after) in &medians {
+        for (name, before, after, hangar) in &medians {
             v["phases"][*name] = serde_json::json!({
                 "baseline_s": r3(*before),
                 "this_s": r3(*after),
+                "this_hangar_s": r3(*hangar),
                 "ratio": r3(after / before),
             });
         }
@@ -316,9 +317,9 @@ fn side_by_side(baseline: &Path, items: usize, jobs: Option<u32>, rounds: usize,
         s.after.len(),
         if s.after.len() == 1 { "" } else { "s" }
     );
-    outln!("  {:<16} {:>10} {:>10} {:>8}", "phase", "baseline s", "this s", "ratio");
-    for (name, before, after) in medians {
-        outln!("  {name:<16} {before:>10.3} {after:>10.3} {:>8.3}", after / before);
+    outln!("  {:<16} {:>10} {:>10} {:>8} {:>18}", "phase", "baseline s", "this s", "ratio", "this, beyond jobs");
+    for (name, before, after, hangar) in medians {
+        outln!("  {name:<16} {before:>10.3} {after:>10.3} {:>8.3} {hangar:>18.3}", after / before);
     }
     Ok(0)
 }

@@ -2,8 +2,8 @@
 //! jobs and one aggregate (`benches/orchestrator.yaml`, which `benches/snakemake.sh` runs
 //! too), run through the real CLI (the binary given, as a child process) in a temporary
 //! workspace. [`orchestrator`]: cold, two no-ops, one item changed, two added, then, once
-//! the disk has written back what those runs left (a `syncfs`, timed), one more changed
-//! and one more added; [`side_by_side`] runs it for two binaries in alternating order.
+//! the disk has written back what those runs left (a `syncfs`, timed), a no-op, one more
+//! changed and one more added; [`side_by_side`] runs it for two binaries in alternating order.
 //! [`remote`]: the same pipeline pushed to a remote cache and pulled
 //! into a fresh workspace, beside running it. Each run's job count is checked: a figure of
 //! a run that did other work than it should is no figure.
@@ -60,6 +60,9 @@ pub struct OrchestratorFigures {
     pub added_again: Phase,
     /// How long the `syncfs` before the settled runs took.
     pub settle_s: f64,
+    /// A no-op on the settled disk: what re-running costs once the earlier runs' writeback
+    /// is done (the first two follow a cold run's gigabyte of it by seconds).
+    pub noop_settled: Phase,
     pub changed_settled: Phase,
     pub added_settled: Phase,
     pub peak_rss_mb: f64,
@@ -69,7 +72,7 @@ pub struct OrchestratorFigures {
 
 impl OrchestratorFigures {
     /// Every run with its name, in the order they ran.
-    pub fn phases(&self) -> [(&'static str, &Phase); 8] {
+    pub fn phases(&self) -> [(&'static str, &Phase); 9] {
         [
             ("cold", &self.cold),
             ("noop", &self.noop),
@@ -77,6 +80,7 @@ impl OrchestratorFigures {
             ("changed_one", &self.changed_one),
             ("added_one", &self.added_one),
             ("added_again", &self.added_again),
+            ("noop_settled", &self.noop_settled),
             ("changed_settled", &self.changed_settled),
             ("added_settled", &self.added_settled),
         ]
@@ -126,6 +130,7 @@ pub fn orchestrator(exe: &Path, items: usize, jobs: Option<u32>, keep: bool) -> 
     let t = Instant::now();
     hangar_engine::cache::objects::sync_filesystem(ws).map_err(|e| bench_err(format!("cannot sync: {e}")))?;
     let settle_s = t.elapsed().as_secs_f64();
+    let noop_settled = hangar_run(exe, ws, jobs)?;
     write_item(ws, 1, "changed on a settled disk\n")?;
     let changed_settled = hangar_run(exe, ws, jobs)?;
     write_item(ws, items + 2, "added on a settled disk\n")?;
@@ -139,6 +144,7 @@ pub fn orchestrator(exe: &Path, items: usize, jobs: Option<u32>, keep: bool) -> 
         added_one,
         added_again,
         settle_s,
+        noop_settled,
         changed_settled,
         added_settled,
         peak_rss_mb: peak_children_rss_mb(),
@@ -176,10 +182,11 @@ pub struct SideBySide {
 }
 
 impl SideBySide {
-    /// Per phase: its name and the median seconds of the baseline and of this binary.
-    pub fn medians(&self) -> Vec<(&'static str, f64, f64)> {
-        let median = |runs: &[OrchestratorFigures], i: usize| {
-            let mut v: Vec<f64> = runs.iter().map(|f| f.phases()[i].1.secs).collect();
+    /// Per phase: its name, the median seconds of the baseline and of this binary, and the
+    /// median of this binary's seconds beyond the jobs' own (what hangar spent around them).
+    pub fn medians(&self) -> Vec<(&'static str, f64, f64, f64)> {
+        let median_of = |runs: &[OrchestratorFigures], i: usize, part: fn(&Phase) -> f64| {
+            let mut v: Vec<f64> = runs.iter().map(|f| part(f.phases()[i].1)).collect();
             v.sort_by(f64::total_cmp);
             match v.len() {
                 0 => f64::NAN,
@@ -187,12 +194,16 @@ impl SideBySide {
                 n => (v[n / 2 - 1] + v[n / 2]) / 2.0,
             }
         };
+        let median = |runs: &[OrchestratorFigures], i: usize| median_of(runs, i, |p| p.secs);
         let names = self.after.first().or(self.before.first()).map(|f| f.phases().map(|(n, _)| n));
         names
             .into_iter()
             .flatten()
             .enumerate()
-            .map(|(i, name)| (name, median(&self.before, i), median(&self.after, i)))
+            .map(|(i, name)| {
+                let hangar: fn(&Phase) -> f64 = |p| (p.secs - p.jobs_s).max(0.0);
+                (name, median(&self.before, i), median(&self.after, i), median_of(&self.after, i, hangar))
+            })
             .collect()
     }
 }

@@ -580,7 +580,7 @@ fn the_orchestrator_bench_runs_each_scenarios_jobs() {
     assert_eq!(r.code, 0, "{}\n{}", r.stdout, r.stderr);
     assert_eq!(
         r.json["jobs_run"],
-        serde_json::json!({"cold": 31, "noop": 0, "noop_again": 0, "changed_one": 2, "added_one": 2, "added_again": 2, "changed_settled": 2, "added_settled": 2})
+        serde_json::json!({"cold": 31, "noop": 0, "noop_again": 0, "changed_one": 2, "added_one": 2, "added_again": 2, "noop_settled": 0, "changed_settled": 2, "added_settled": 2})
     );
     assert!(r.json["noop_s"].as_f64().is_some_and(|s| s > 0.0), "{}", r.stdout);
     // The split of a change: its two jobs' own seconds, within the run's; none for a no-op.
