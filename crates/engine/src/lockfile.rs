@@ -167,8 +167,9 @@ pub fn update(workspace: &Path, cache: &Cache, out: &RunOutcome, set_hash: &str,
 /// A lockfile holding `out`'s entry alone, every job of it completed: the bytes
 /// [`Lockfile::to_bytes`] gives for the [`Lockfile`] [`Lockfile::merge`] makes of it in an
 /// empty file (pretty JSON, keys sorted), written straight from the reports: through serde
-/// each job built and freed a map of its outputs. At 10^5 jobs this takes 50-60 ms of the
-/// lockfile's 0.11-0.26 s in an add-one run (the rest is writing 27 MB).
+/// each job built and freed a map of its outputs. At 10^5 jobs this took 50-60 ms of the
+/// lockfile's 0.11-0.26 s in an add-one run on one core (the rest is writing 27 MB); a
+/// large stage is now written on every core.
 fn whole_file(out: &RunOutcome) -> Vec<u8> {
     let mut jobs: Vec<&JobReport> = out.jobs.iter().collect();
     // Reports come stage by stage, each stage's jobs mostly in order already: the stable
@@ -186,46 +187,32 @@ fn whole_file(out: &RunOutcome) -> Vec<u8> {
         b.extend_from_slice(b"{}");
     } else {
         b.extend_from_slice(b"{");
-        let mut outputs: Vec<(&str, &str)> = Vec::new();
         for (i, stage) in jobs.chunk_by(|a, c| a.stage == c.stage).enumerate() {
             b.extend_from_slice(if i == 0 { b"\n      " } else { b",\n      " });
             json_str(&mut b, &stage[0].stage);
             b.extend_from_slice(b": {");
-            for (k, j) in stage.iter().enumerate() {
-                b.extend_from_slice(if k == 0 { b"\n        " } else { b",\n        " });
-                json_str(&mut b, &j.job);
-                b.extend_from_slice(b": {\n          \"key\": ");
-                match &j.key {
-                    Some(key) => json_str(&mut b, key),
-                    None => b.extend_from_slice(b"null"),
-                }
-                b.extend_from_slice(b",\n          \"outputs\": ");
-                // A map: sorted by path, the last of equal paths kept.
-                outputs.clear();
-                outputs.extend(j.outputs.iter().map(|o| (o.path.as_str(), o.hash.as_str())));
-                if !outputs.is_sorted_by(|x, y| x.0 < y.0) {
-                    outputs.sort_by(|x, y| x.0.cmp(y.0));
-                    outputs.dedup_by(|later, kept| {
-                        let same = later.0 == kept.0;
-                        if same {
-                            *kept = *later;
-                        }
-                        same
-                    });
-                }
-                if outputs.is_empty() {
-                    b.extend_from_slice(b"{}");
-                } else {
-                    b.extend_from_slice(b"{");
-                    for (m, (path, hash)) in outputs.iter().enumerate() {
-                        b.extend_from_slice(if m == 0 { b"\n            " } else { b",\n            " });
-                        json_str(&mut b, path);
-                        b.extend_from_slice(b": ");
-                        json_str(&mut b, hash);
-                    }
-                    b.extend_from_slice(b"\n          }");
-                }
-                b.extend_from_slice(b"\n        }");
+            // A large stage's entries are written on every core, in consecutive parts
+            // joined in order (10^5 jobs: ~50 ms on one).
+            let threads = std::thread::available_parallelism().map_or(1, |n| n.get());
+            if stage.len() >= PARALLEL_FROM && threads > 1 {
+                let size = stage.len().div_ceil(threads);
+                let parts: Vec<Vec<u8>> = std::thread::scope(|s| {
+                    let handles: Vec<_> = stage
+                        .chunks(size)
+                        .enumerate()
+                        .map(|(k, part)| {
+                            s.spawn(move || {
+                                let mut p = Vec::with_capacity(part.len() * 300);
+                                job_entries(&mut p, part, k == 0);
+                                p
+                            })
+                        })
+                        .collect();
+                    handles.into_iter().map(|h| h.join().unwrap_or_else(|e| std::panic::resume_unwind(e))).collect()
+                });
+                parts.iter().for_each(|p| b.extend_from_slice(p));
+            } else {
+                job_entries(&mut b, stage, true);
             }
             b.extend_from_slice(b"\n      }");
         }
@@ -233,6 +220,51 @@ fn whole_file(out: &RunOutcome) -> Vec<u8> {
     }
     b.extend_from_slice(b"\n  }\n}");
     b
+}
+
+/// Jobs of one stage from which [`whole_file`] writes their entries on several threads.
+const PARALLEL_FROM: usize = 8192;
+
+/// The entries of `jobs` (of one stage, sorted) as [`whole_file`] writes them, each after
+/// its separator (the stage's first entry, when `first`, after a plain line break).
+fn job_entries(b: &mut Vec<u8>, jobs: &[&JobReport], first: bool) {
+    let mut outputs: Vec<(&str, &str)> = Vec::new();
+    for (k, j) in jobs.iter().enumerate() {
+        b.extend_from_slice(if k == 0 && first { b"\n        " } else { b",\n        " });
+        json_str(b, &j.job);
+        b.extend_from_slice(b": {\n          \"key\": ");
+        match &j.key {
+            Some(key) => json_str(b, key),
+            None => b.extend_from_slice(b"null"),
+        }
+        b.extend_from_slice(b",\n          \"outputs\": ");
+        // A map: sorted by path, the last of equal paths kept.
+        outputs.clear();
+        outputs.extend(j.outputs.iter().map(|o| (o.path.as_str(), o.hash.as_str())));
+        if !outputs.is_sorted_by(|x, y| x.0 < y.0) {
+            outputs.sort_by(|x, y| x.0.cmp(y.0));
+            outputs.dedup_by(|later, kept| {
+                let same = later.0 == kept.0;
+                if same {
+                    *kept = *later;
+                }
+                same
+            });
+        }
+        if outputs.is_empty() {
+            b.extend_from_slice(b"{}");
+        } else {
+            b.extend_from_slice(b"{");
+            for (m, (path, hash)) in outputs.iter().enumerate() {
+                b.extend_from_slice(if m == 0 { b"\n            " } else { b",\n            " });
+                json_str(b, path);
+                b.extend_from_slice(b": ");
+                json_str(b, hash);
+            }
+            b.extend_from_slice(b"\n          }");
+        }
+        b.extend_from_slice(b"\n        }");
+    }
 }
 
 /// `s` as a JSON string, escaped as serde_json escapes it.
@@ -367,6 +399,14 @@ mod tests {
         let mut lock = Lockfile::default();
         lock.merge(&out);
         assert_eq!(String::from_utf8(whole_file(&out)).unwrap(), String::from_utf8(lock.to_bytes().unwrap()).unwrap());
+        // A stage large enough to be written in parts, beside a small one.
+        out.jobs = (0..PARALLEL_FROM + 3)
+            .map(|i| report("big", &format!("big[i={i:05}]"), &[&format!("out/{i}.b"), &format!("out/{i}.a")]))
+            .chain([report("a", "a", &["a.txt"])])
+            .collect();
+        let mut lock = Lockfile::default();
+        lock.merge(&out);
+        assert_eq!(whole_file(&out), lock.to_bytes().unwrap());
         out.jobs.clear();
         let mut lock = Lockfile::default();
         lock.merge(&out);
