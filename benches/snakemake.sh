@@ -5,6 +5,9 @@
 # treat them alike. Prints the median seconds of each and the ratios.
 #
 #   benches/snakemake.sh [N=5000] [ROUNDS=3]
+#   LOAD=1 benches/snakemake.sh ...   # then the same rounds again beside a writer: a
+#                                     # process writing 256 MB files with fsync, one after
+#                                     # another, into the bench's folder (the same disk)
 #
 # Snakemake is installed once into $HANGAR_BENCH_VENV (default ~/.cache/hangar-bench/
 # snakemake) from PyPI; hangar is target/release/hangar (built when missing).
@@ -69,8 +72,27 @@ for r in $(seq 1 "$rounds"); do
     add_s+=("$(run_snakemake)")
 done
 m() { printf '%s\n' "$@" | median; }
-printf '%-10s %12s %12s %8s\n' scenario snakemake hangar ratio
-for row in "cold $cold_s $cold_h" "no-op $(m "${noop_s[@]}") $(m "${noop_h[@]}")" "add-one $(m "${add_s[@]}") $(m "${add_h[@]}")"; do
-    set -- $row
-    printf '%-10s %11.3fs %11.3fs %7.1fx\n' "$1" "$2" "$3" "$(echo "$2 / $3" | bc -l)"
+table() {
+    printf '%-10s %12s %12s %8s\n' scenario snakemake hangar ratio
+    for row in "$@"; do
+        set -- $row
+        printf '%-10s %11.3fs %11.3fs %7.1fx\n' "$1" "$2" "$3" "$(echo "$2 / $3" | bc -l)"
+    done
+}
+table "cold $cold_s $cold_h" "no-op $(m "${noop_s[@]}") $(m "${noop_h[@]}")" "add-one $(m "${add_s[@]}") $(m "${add_h[@]}")"
+[ "${LOAD:-0}" = 1 ] || exit 0
+# The same rounds beside a writer on the same disk (what a laptop's other work does).
+(while :; do dd if=/dev/zero of="$work/load.bin" bs=1M count=256 conv=fsync status=none; done) &
+writer=$!
+trap 'kill "$writer" 2>/dev/null; wait "$writer" 2>/dev/null; rm -rf "$work"' EXIT
+sleep 2
+noop_h=() noop_s=() add_h=() add_s=()
+for r in $(seq 1 "$rounds"); do
+    noop_h+=("$(run_hangar)")
+    noop_s+=("$(run_snakemake)")
+    for tool in hangar snakemake; do printf 'one more, loaded %d\n' "$r" >"$work/$tool/data/loaded-$r.txt"; done
+    add_h+=("$(run_hangar)")
+    add_s+=("$(run_snakemake)")
 done
+echo "beside a writer of 256 MB files with fsync on the same disk:"
+table "no-op $(m "${noop_s[@]}") $(m "${noop_h[@]}")" "add-one $(m "${add_s[@]}") $(m "${add_h[@]}")"
