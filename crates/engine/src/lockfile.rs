@@ -126,10 +126,23 @@ pub fn update(workspace: &Path, cache: &Cache, out: &RunOutcome, set_hash: &str,
     };
     let alone = state.lists_all && state.pipelines.len() == 1 && state.pipelines.contains_key(&out.pipeline);
     // The file is hashed (for the state) while it is written: ~30 MB at 10^5 jobs.
-    let write_and_hash = |bytes: &[u8], write: bool| {
+    // The file's bytes come in pieces (a whole file's large stage is written in parts).
+    let write_and_hash = |pieces: &[&[u8]], write: bool| {
         std::thread::scope(|s| {
-            let hashing = s.spawn(|| crate::fingerprint::hash_bytes(bytes));
-            let written = if write { hangar_util::atomic::write(&path, bytes) } else { Ok(()) };
+            let hashing = s.spawn(|| {
+                let mut h = blake3::Hasher::new();
+                pieces.iter().for_each(|p| {
+                    h.update(p);
+                });
+                h.finalize()
+            });
+            let written = match write {
+                true => hangar_util::atomic::replace_with(&path, "new", |tmp| {
+                    let mut f = std::fs::File::create(tmp)?;
+                    pieces.iter().try_for_each(|p| std::io::Write::write_all(&mut f, p))
+                }),
+                false => Ok(()),
+            };
             written.map(|()| hashing.join().unwrap_or_else(|e| std::panic::resume_unwind(e)))
         })
     };
@@ -139,13 +152,14 @@ pub fn update(workspace: &Path, cache: &Cache, out: &RunOutcome, set_hash: &str,
         // The file becomes `out`'s entry alone: written straight from the reports, the
         // bytes a merge into an empty file would give (10^5 jobs: no map built and freed;
         // a first run's merge held ~110 MB of it at its peak).
-        (write_and_hash(&whole_file(out), true)?, vec![out.pipeline.clone()])
+        let pieces = whole_file(out);
+        (write_and_hash(&pieces.iter().map(Vec::as_slice).collect::<Vec<_>>(), true)?, vec![out.pipeline.clone()])
     } else {
         let old = std::fs::read(&path).ok();
         let mut lock = old.as_deref().map(Lockfile::parse).unwrap_or_default();
         lock.merge(out);
         let bytes = lock.to_bytes()?;
-        (write_and_hash(&bytes, old.as_deref() != Some(&bytes[..]))?, lock.pipelines.into_keys().collect())
+        (write_and_hash(&[&bytes], old.as_deref() != Some(&bytes[..]))?, lock.pipelines.into_keys().collect())
     };
     // The file's stat entry is kept with the state, not in the stat cache: the next run
     // then checks it without opening the index.
@@ -169,15 +183,20 @@ pub fn update(workspace: &Path, cache: &Cache, out: &RunOutcome, set_hash: &str,
 /// empty file (pretty JSON, keys sorted), written straight from the reports: through serde
 /// each job built and freed a map of its outputs. At 10^5 jobs this took 50-60 ms of the
 /// lockfile's 0.11-0.26 s in an add-one run on one core (the rest is writing 27 MB); a
-/// large stage is now written on every core.
-fn whole_file(out: &RunOutcome) -> Vec<u8> {
+/// large stage is now written on every core. The file is the pieces one after another: a
+/// large stage's parts are not copied into one buffer (27 MB more at its peak).
+fn whole_file(out: &RunOutcome) -> Vec<Vec<u8>> {
     let mut jobs: Vec<&JobReport> = out.jobs.iter().collect();
     // Reports come stage by stage, each stage's jobs mostly in order already: the stable
     // sort merges those runs (one pass), where the unstable one took 13-16 ms at 10^5.
     // (stage, job) pairs are unique, so both give the same order.
     jobs.sort_by(|a, b| (a.stage.as_str(), a.job.as_str()).cmp(&(b.stage.as_str(), b.job.as_str())));
-    // ~270 bytes a job with one output.
-    let mut b = Vec::with_capacity(256 + jobs.len() * 300);
+    let threads = std::thread::available_parallelism().map_or(1, |n| n.get());
+    let parallel = |stage: &[&JobReport]| stage.len() >= PARALLEL_FROM && threads > 1;
+    let mut pieces: Vec<Vec<u8>> = Vec::new();
+    // ~270 bytes a job with one output, those written in parts left out.
+    let alone: usize = jobs.chunk_by(|a, c| a.stage == c.stage).filter(|s| !parallel(s)).map(<[_]>::len).sum();
+    let mut b = Vec::with_capacity(256 + alone * 300);
     b.extend_from_slice(b"{\n  ");
     json_str(&mut b, &out.pipeline);
     b.extend_from_slice(b": {\n    \"run\": ");
@@ -192,9 +211,8 @@ fn whole_file(out: &RunOutcome) -> Vec<u8> {
             json_str(&mut b, &stage[0].stage);
             b.extend_from_slice(b": {");
             // A large stage's entries are written on every core, in consecutive parts
-            // joined in order (10^5 jobs: ~50 ms on one).
-            let threads = std::thread::available_parallelism().map_or(1, |n| n.get());
-            if stage.len() >= PARALLEL_FROM && threads > 1 {
+            // that follow in order (10^5 jobs: ~50 ms on one).
+            if parallel(stage) {
                 let size = stage.len().div_ceil(threads);
                 let parts: Vec<Vec<u8>> = std::thread::scope(|s| {
                     let handles: Vec<_> = stage
@@ -210,7 +228,8 @@ fn whole_file(out: &RunOutcome) -> Vec<u8> {
                         .collect();
                     handles.into_iter().map(|h| h.join().unwrap_or_else(|e| std::panic::resume_unwind(e))).collect()
                 });
-                parts.iter().for_each(|p| b.extend_from_slice(p));
+                pieces.push(std::mem::take(&mut b));
+                pieces.extend(parts);
             } else {
                 job_entries(&mut b, stage, true);
             }
@@ -219,7 +238,8 @@ fn whole_file(out: &RunOutcome) -> Vec<u8> {
         b.extend_from_slice(b"\n    }");
     }
     b.extend_from_slice(b"\n  }\n}");
-    b
+    pieces.push(b);
+    pieces
 }
 
 /// Jobs of one stage from which [`whole_file`] writes their entries on several threads.
@@ -398,7 +418,10 @@ mod tests {
         out.jobs[1].key = None;
         let mut lock = Lockfile::default();
         lock.merge(&out);
-        assert_eq!(String::from_utf8(whole_file(&out)).unwrap(), String::from_utf8(lock.to_bytes().unwrap()).unwrap());
+        assert_eq!(
+            String::from_utf8(whole_file(&out).concat()).unwrap(),
+            String::from_utf8(lock.to_bytes().unwrap()).unwrap()
+        );
         // A stage large enough to be written in parts, beside a small one.
         out.jobs = (0..PARALLEL_FROM + 3)
             .map(|i| report("big", &format!("big[i={i:05}]"), &[&format!("out/{i}.b"), &format!("out/{i}.a")]))
@@ -406,10 +429,15 @@ mod tests {
             .collect();
         let mut lock = Lockfile::default();
         lock.merge(&out);
-        assert_eq!(whole_file(&out), lock.to_bytes().unwrap());
+        let pieces = whole_file(&out);
+        assert!(pieces.len() > 2, "the big stage is written in parts");
+        assert_eq!(pieces.concat(), lock.to_bytes().unwrap());
         out.jobs.clear();
         let mut lock = Lockfile::default();
         lock.merge(&out);
-        assert_eq!(String::from_utf8(whole_file(&out)).unwrap(), String::from_utf8(lock.to_bytes().unwrap()).unwrap());
+        assert_eq!(
+            String::from_utf8(whole_file(&out).concat()).unwrap(),
+            String::from_utf8(lock.to_bytes().unwrap()).unwrap()
+        );
     }
 }
