@@ -31,6 +31,9 @@ pub struct Gathered {
     pub deps: Vec<String>,
 }
 
+/// Upstream jobs of a stage dep from which their outputs are read on several threads.
+const GATHER_PARALLEL_FROM: usize = 4096;
+
 fn input(path: &str) -> KeyComponent {
     KeyComponent::Input { path: path.to_string() }
 }
@@ -132,8 +135,24 @@ impl KeyInputs<'_> {
                     // created as their upstream jobs finish, in whatever order that is.
                     let mut jobs = plan.stages[up].jobs.clone();
                     jobs.sort_by(|a, b| plan.node(*a).id.cmp(&plan.node(*b).id));
-                    for k in jobs {
-                        from_outputs(k, &|_| true, comps, deps);
+                    // An aggregate's 10^5 upstream outputs are read on every core: reading
+                    // each job's id and outputs mostly waits on memory (72 ms on one).
+                    let (threads, _) = super::probe::threads_for(false);
+                    let outputs = super::probe::in_chunks(jobs, threads, GATHER_PARALLEL_FROM, |chunk| {
+                        // Sized for one output a job (the common case), so a part is not
+                        // grown by doubling to twice its size.
+                        let (mut c, mut d) = (Vec::with_capacity(chunk.len()), Vec::with_capacity(chunk.len()));
+                        for k in chunk {
+                            from_outputs(k, &|_| true, &mut c, &mut d);
+                        }
+                        vec![(c, d)]
+                    });
+                    let total: usize = outputs.iter().map(|(c, _)| c.len()).sum();
+                    comps.reserve(total);
+                    deps.reserve(total);
+                    for (c, d) in outputs {
+                        comps.extend(c);
+                        deps.extend(d);
                     }
                 }
                 Dep::Path(_) => {
