@@ -191,12 +191,31 @@ fn usable(v: &[u8], sk: StatKey) -> Option<(StatKey, i64, Hash)> {
     decode(v).filter(|(k, recorded, _)| *k == sk && recorded.saturating_sub(sk.mtime_ns) >= RACY_NS)
 }
 
-/// The hash `entry` (a run memo's) vouches for, when the regular file at `abs` still has
-/// the stat it records, by the rule [`Fingerprinter::file_knowing`] applies; nothing is
-/// looked up, hashed or noted.
+/// Files up to this size whose memo entry was taken within the racy window are read to be
+/// vouched for (see [`vouch_stat`]); a larger one is not vouched for.
+const RACY_READ_MAX: u64 = 16 << 20;
+
+/// The hash `entry` (a run memo's) vouches for a file whose stat is `sk` now: the entry's
+/// when it records that stat and was taken outside the racy window (the rule
+/// [`Fingerprinter::file_knowing`] applies); when it records that stat but was taken
+/// within the window (an input edited just before the run that hashed it), the stat
+/// cannot tell, so the file's bytes are hashed (`read`, small files only) and must be the
+/// entry's. Nothing is looked up or noted.
+fn vouch_stat(entry: &StatEntry, sk: StatKey, read: impl FnOnce() -> io::Result<Hash>) -> Option<Hash> {
+    let (k, recorded, h) = decode(entry)?;
+    if k != sk {
+        return None;
+    }
+    if recorded.saturating_sub(sk.mtime_ns) >= RACY_NS {
+        return Some(h);
+    }
+    (sk.size <= RACY_READ_MAX && read().ok()? == h).then_some(h)
+}
+
+/// [`vouch_stat`] of the regular file at `abs`.
 fn vouched(entry: &StatEntry, abs: &Path) -> Option<Hash> {
     let md = std::fs::metadata(abs).ok().filter(std::fs::Metadata::is_file)?;
-    usable(entry, StatKey::of(&md)).map(|(_, _, h)| h)
+    vouch_stat(entry, StatKey::of(&md), || hash_file_contents(abs))
 }
 
 /// The hash a stat entry records.
@@ -254,7 +273,18 @@ impl<'r> Vouching<'r> {
             mtime_ns: st.st_mtime * 1_000_000_000 + st.st_mtime_nsec,
             ino: st.st_ino,
         };
-        usable(entry, sk).map(|(_, _, h)| h)
+        vouch_stat(entry, sk, || {
+            // SAFETY: `buf` holds `name` and a NUL; a descriptor it returns is owned here.
+            let fd = unsafe { libc::openat(fd.as_raw_fd(), buf.as_ptr().cast(), libc::O_RDONLY | libc::O_CLOEXEC) };
+            if fd < 0 {
+                return Err(io::Error::last_os_error());
+            }
+            use std::os::fd::FromRawFd;
+            let mut f = unsafe { std::fs::File::from_raw_fd(fd) };
+            let mut h = blake3::Hasher::new();
+            h.update_reader(&mut f)?;
+            Ok(h.finalize())
+        })
     }
 }
 
@@ -313,16 +343,19 @@ mod tests {
             // Taken well after the file's mtime: outside the racy window.
             encode(StatKey::of(&md), StatKey::of(&md).mtime_ns + 2 * RACY_NS, &blake3::hash(f.as_bytes()))
         };
-        let racy = |f: &str| {
+        // Taken within the racy window, recording `bytes` as the file's content.
+        let racy_of = |f: &str, bytes: &str| {
             let md = std::fs::metadata(root.join(f)).unwrap();
-            encode(StatKey::of(&md), StatKey::of(&md).mtime_ns, &blake3::hash(f.as_bytes()))
+            encode(StatKey::of(&md), StatKey::of(&md).mtime_ns, &blake3::hash(bytes.as_bytes()))
         };
+        let racy = |f: &str| racy_of(f, f);
         let mut v = Vouching::new(root);
         let cases: Vec<(&str, StatEntry)> = vec![
             ("top.txt", old("top.txt")),
             ("sub/a.txt", old("sub/a.txt")),
             ("sub/deeper/b.txt", old("sub/deeper/b.txt")),
             ("sub/deeper/b.txt", racy("sub/deeper/b.txt")),
+            ("sub/deeper/b.txt", racy_of("sub/deeper/b.txt", "other bytes, same stat")),
             ("sub/a.txt", old("top.txt")),
             ("sub/link.txt", old("sub/a.txt")),
             ("sub/missing.txt", old("top.txt")),
@@ -334,7 +367,11 @@ mod tests {
             assert_eq!(v.vouched(rel, e), vouched(e, &root.join(rel)), "{rel}");
         }
         assert_eq!(v.vouched("sub/a.txt", &old("sub/a.txt")), Some(blake3::hash(b"sub/a.txt")));
-        assert_eq!(v.vouched("sub/deeper/b.txt", &racy("sub/deeper/b.txt")), None, "racy");
+        // Within the racy window the stat cannot tell: the bytes are read, and vouch only
+        // when they are the entry's.
+        assert_eq!(v.vouched("sub/deeper/b.txt", &racy("sub/deeper/b.txt")), Some(blake3::hash(b"sub/deeper/b.txt")));
+        let other = racy_of("sub/deeper/b.txt", "other bytes, same stat");
+        assert_eq!(v.vouched("sub/deeper/b.txt", &other), None, "racy, other bytes");
         assert_eq!(v.vouched("sub/link.txt", &old("sub/a.txt")), Some(blake3::hash(b"sub/a.txt")), "followed");
         // Edited after the entry: another size, and nothing vouched for.
         let before = old("sub/a.txt");
