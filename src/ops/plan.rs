@@ -44,8 +44,9 @@ pub fn open_and_prepare<'p, E: From<OpsError> + Send>(
     dry_run: bool,
     open: impl FnOnce() -> Result<Cache, E> + Send,
 ) -> Result<(Cache, Prepared<'p>), E> {
-    let (needed, index_needed) = std::sync::mpsc::channel::<()>();
     let (cache, prepared) = std::thread::scope(|s| {
+        // Made in the scope: a panic while preparing drops the sender, so the thread ends.
+        let (needed, index_needed) = std::sync::mpsc::channel::<()>();
         let opening = s.spawn(move || {
             let cache = open();
             // The signal, or preparing over without one (the sender dropped).
