@@ -108,6 +108,9 @@ impl FacePool {
         let add = T::from_f64(0.0);
         let faces = &self.0.faces;
         let mut out = vec![T::from_f64(0.0); faces.len() * 3 * d];
+        if d == 0 {
+            return out;
+        }
         out.par_chunks_mut(BLOCK * 3 * d).enumerate().for_each(|(b, rows)| {
             for (row, f) in rows.chunks_exact_mut(3 * d).zip(&faces[b * BLOCK..]) {
                 let [r0, r1, r2] = f.map(|v| &h[v as usize * d..(v as usize + 1) * d]);
@@ -128,6 +131,9 @@ impl FacePool {
     fn bwd_t<T: Real>(&self, h: &[T], g: &[T], d: usize) -> Vec<T> {
         let third = T::from_f64(1.0 / 3.0);
         let FaceIndex { n, faces, ptr, corners } = &*self.0;
+        if d == 0 {
+            return vec![];
+        }
         let mut share = vec![T::from_f64(0.0); faces.len() * 3 * d];
         share.par_chunks_mut(BLOCK * 3 * d).enumerate().for_each(|(b, part)| {
             for (i, (s, f)) in part.chunks_exact_mut(3 * d).zip(&faces[b * BLOCK..]).enumerate() {
@@ -292,5 +298,11 @@ mod tests {
         assert!(FaceIndex::new(3, vec![[0, 1, 3]]).is_err());
         let wrong = Tensor::zeros((6, 4), DType::F64, &Device::Cpu).unwrap();
         assert!(face_pool(&wrong, &index).is_err());
+        // No features, no faces: empty results, no panic.
+        let none = Var::from_tensor(&Tensor::zeros((7, 0), DType::F64, &Device::Cpu).unwrap()).unwrap();
+        let pooled = face_pool(&none, &index).unwrap();
+        assert_eq!(pooled.dims(), [12, 0]);
+        let empty = Arc::new(FaceIndex::new(7, vec![]).unwrap());
+        assert_eq!(face_pool(&vars[0].1, &empty).unwrap().dims(), [0, 12]);
     }
 }
