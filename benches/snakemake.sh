@@ -63,14 +63,18 @@ median() { sort -g | awk '{a[NR]=$1} END {print (NR % 2) ? a[(NR + 1) / 2] : (a[
 echo "fan-in pipeline, $n items + 1 aggregate, 2 cores; $rounds alternated rounds" >&2
 cold_h=$(run_hangar)
 cold_s=$(run_snakemake)
-noop_h=() noop_s=() add_h=() add_s=()
-for r in $(seq 1 "$rounds"); do
-    noop_h+=("$(run_hangar)")
-    noop_s+=("$(run_snakemake)")
-    for tool in hangar snakemake; do printf 'one more %d\n' "$r" >"$work/$tool/data/extra-$r.txt"; done
-    add_h+=("$(run_hangar)")
-    add_s+=("$(run_snakemake)")
-done
+# ROUNDS no-op and add-one runs of each tool, alternated; the added inputs are named
+# after $1. Fills noop_h, noop_s, add_h, add_s.
+alternate() {
+    noop_h=() noop_s=() add_h=() add_s=()
+    for r in $(seq 1 "$rounds"); do
+        noop_h+=("$(run_hangar)")
+        noop_s+=("$(run_snakemake)")
+        for tool in hangar snakemake; do printf 'one more, %s %d\n' "$1" "$r" >"$work/$tool/data/$1-$r.txt"; done
+        add_h+=("$(run_hangar)")
+        add_s+=("$(run_snakemake)")
+    done
+}
 m() { printf '%s\n' "$@" | median; }
 table() {
     printf '%-10s %12s %12s %8s\n' scenario snakemake hangar ratio
@@ -79,6 +83,7 @@ table() {
         printf '%-10s %11.3fs %11.3fs %7.1fx\n' "$1" "$2" "$3" "$(echo "$2 / $3" | bc -l)"
     done
 }
+alternate extra
 table "cold $cold_s $cold_h" "no-op $(m "${noop_s[@]}") $(m "${noop_h[@]}")" "add-one $(m "${add_s[@]}") $(m "${add_h[@]}")"
 [ "${LOAD:-0}" = 1 ] || exit 0
 # The same rounds beside a writer on the same disk (what a laptop's other work does).
@@ -86,13 +91,6 @@ table "cold $cold_s $cold_h" "no-op $(m "${noop_s[@]}") $(m "${noop_h[@]}")" "ad
 writer=$!
 trap 'kill "$writer" 2>/dev/null; wait "$writer" 2>/dev/null; rm -rf "$work"' EXIT
 sleep 2
-noop_h=() noop_s=() add_h=() add_s=()
-for r in $(seq 1 "$rounds"); do
-    noop_h+=("$(run_hangar)")
-    noop_s+=("$(run_snakemake)")
-    for tool in hangar snakemake; do printf 'one more, loaded %d\n' "$r" >"$work/$tool/data/loaded-$r.txt"; done
-    add_h+=("$(run_hangar)")
-    add_s+=("$(run_snakemake)")
-done
+alternate loaded
 echo "beside a writer of 256 MB files with fsync on the same disk:"
 table "no-op $(m "${noop_s[@]}") $(m "${noop_h[@]}")" "add-one $(m "${add_s[@]}") $(m "${add_h[@]}")"
