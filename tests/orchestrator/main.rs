@@ -224,6 +224,26 @@ fn shell_injection_through_a_param_or_file_name_stays_literal() {
     assert_eq!(ws.read("copy/it's $(touch pwned2).txt"), "x\n");
 }
 
+/// A run that fails while making its jobs, after it has started opening a new cache's
+/// index on a thread, ends only once that open has: the index it leaves is whole (sled's
+/// files and the generation written), and the next run opens it. A process that ended
+/// mid-open left an index that failed to open ("Read corrupted data").
+#[test]
+fn a_run_failing_while_its_index_opens_leaves_a_whole_index() {
+    for _ in 0..3 {
+        let ws = Ws::new();
+        ws.write("v.yaml", "inputs:\n  v: { values: [\"../../etc\"] }\nstages:\n  a:\n    foreach: v\n    run: echo x > ${out}\n    outs: [\"${item}/x\"]\n");
+        let r = ws.hangar(&["run", "v.yaml"]);
+        assert_eq!(r.code, 2, "{}", r.stderr);
+        if ws.p("cache/index").exists() {
+            assert!(ws.p("cache/index/generation").exists(), "the index was left half made");
+        }
+        ws.write("ok.yaml", "stages:\n  a:\n    run: echo x > ${out}\n    outs: [x.txt]\n");
+        let r = ws.hangar(&["run", "ok.yaml", "--json"]);
+        assert_eq!(r.code, 0, "{}", r.stdout);
+    }
+}
+
 #[test]
 fn outs_outside_the_workspace_are_rejected() {
     let ws = Ws::new();

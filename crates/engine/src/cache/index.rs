@@ -89,6 +89,10 @@ pub struct Index {
     generation: Mutex<GenerationState>,
     /// An open on a thread has been asked for.
     opening: std::sync::atomic::AtomicBool,
+    /// That thread, until waited for: a process must not end while sled creates or
+    /// recovers its files (a command failing right after asking for the open left an index
+    /// that no longer opened).
+    opener: Mutex<Option<std::thread::JoinHandle<()>>>,
     /// Entries this process committed to `jobs` and `latest` (see [`Index::wrote_many`]).
     written: std::sync::atomic::AtomicUsize,
 }
@@ -115,6 +119,7 @@ impl Index {
             deferring: Mutex::new(()),
             generation: Mutex::new(GenerationState::default()),
             opening: Default::default(),
+            opener: Mutex::new(None),
             written: Default::default(),
         }
     }
@@ -136,9 +141,18 @@ impl Index {
             return;
         }
         let index = self.clone();
-        let _ = std::thread::Builder::new().name("hangar-index".into()).spawn(move || {
+        let opener = std::thread::Builder::new().name("hangar-index".into()).spawn(move || {
             let _ = index.trees();
         });
+        *self.opener.lock().unwrap_or_else(|e| e.into_inner()) = opener.ok();
+    }
+
+    /// Waits for an open [`Index::open_in_background`] started, if any is still going.
+    pub fn wait_for_background_open(&self) {
+        let opener = self.opener.lock().unwrap_or_else(|e| e.into_inner()).take();
+        if let Some(opener) = opener {
+            let _ = opener.join();
+        }
     }
 
     fn dir(&self) -> PathBuf {

@@ -50,11 +50,14 @@ pub(super) fn take(dir: &Path) -> Result<File, CacheError> {
 
 impl Drop for Cache {
     /// A holder that ends says so in the lock file (readers name a live holder from it);
-    /// one that is killed leaves its pid, which they find dead.
+    /// one that is killed leaves its pid, which they find dead. An index open started on a
+    /// thread is waited for first.
     /// A holder that opened the index leaves no journal it took in: what waited for the
     /// index is in it once flushed (the `job` lines of a command that failed before its
     /// commit are left, for the next holder to replay).
     fn drop(&mut self) {
+        // An open started on a thread ends first: sled's files are never left half made.
+        self.index.wait_for_background_open();
         if let Some(lock) = &self._lock {
             if self.index.opened().is_some() {
                 self.journal.sweep_placements(false);
