@@ -93,7 +93,11 @@ fn decode(b: &[u8]) -> Option<(StatKey, i64, Hash)> {
 
 /// Hashes the bytes of a file.
 pub(crate) fn hash_file_contents(path: &Path) -> io::Result<Hash> {
-    let mut f = std::fs::File::open(path)?;
+    hash_read(std::fs::File::open(path)?)
+}
+
+/// Hashes what an open file reads to its end.
+fn hash_read(mut f: std::fs::File) -> io::Result<Hash> {
     let mut h = blake3::Hasher::new();
     h.update_reader(&mut f)?;
     Ok(h.finalize())
@@ -202,14 +206,11 @@ const RACY_READ_MAX: u64 = 16 << 20;
 /// cannot tell, so the file's bytes are hashed (`read`, small files only) and must be the
 /// entry's. Nothing is looked up or noted.
 fn vouch_stat(entry: &StatEntry, sk: StatKey, read: impl FnOnce() -> io::Result<Hash>) -> Option<Hash> {
-    let (k, recorded, h) = decode(entry)?;
-    if k != sk {
-        return None;
-    }
-    if recorded.saturating_sub(sk.mtime_ns) >= RACY_NS {
+    if let Some((_, _, h)) = usable(entry, sk) {
         return Some(h);
     }
-    (sk.size <= RACY_READ_MAX && read().ok()? == h).then_some(h)
+    let (k, _, h) = decode(entry)?;
+    (k == sk && sk.size <= RACY_READ_MAX && read().ok()? == h).then_some(h)
 }
 
 /// [`vouch_stat`] of the regular file at `abs`.
@@ -280,10 +281,7 @@ impl<'r> Vouching<'r> {
                 return Err(io::Error::last_os_error());
             }
             use std::os::fd::FromRawFd;
-            let mut f = unsafe { std::fs::File::from_raw_fd(fd) };
-            let mut h = blake3::Hasher::new();
-            h.update_reader(&mut f)?;
-            Ok(h.finalize())
+            hash_read(unsafe { std::fs::File::from_raw_fd(fd) })
         })
     }
 }

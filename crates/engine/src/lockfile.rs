@@ -136,13 +136,7 @@ pub fn update(workspace: &Path, cache: &Cache, out: &RunOutcome, set_hash: &str,
                 });
                 h.finalize()
             });
-            let written = match write {
-                true => hangar_util::atomic::replace_with(&path, "new", |tmp| {
-                    let mut f = std::fs::File::create(tmp)?;
-                    pieces.iter().try_for_each(|p| std::io::Write::write_all(&mut f, p))
-                }),
-                false => Ok(()),
-            };
+            let written = if write { hangar_util::atomic::write_pieces(&path, pieces) } else { Ok(()) };
             written.map(|()| hashing.join().unwrap_or_else(|e| std::panic::resume_unwind(e)))
         })
     };

@@ -154,7 +154,7 @@ pub(crate) fn dims2(l: &Layout, what: &str) -> CResult<(usize, usize)> {
     }
 }
 
-fn cpu_tensor<T: Real>(v: Vec<T>, shape: (usize, usize)) -> CResult<Tensor> {
+pub(crate) fn cpu_tensor<T: Real>(v: Vec<T>, shape: (usize, usize)) -> CResult<Tensor> {
     Tensor::from_vec(v, shape, &candle_core::Device::Cpu)
 }
 

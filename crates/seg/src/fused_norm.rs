@@ -108,8 +108,7 @@ impl Norm {
         let dy = match y {
             None => dy,
             Some(y) => {
-                let zero = T::from_f64(0.0);
-                masked = dy.par_iter().zip(y.par_iter()).map(|(&d, &v)| if v > zero { d } else { zero }).collect();
+                masked = relu_masked(dy, y);
                 &masked
             }
         };
@@ -301,25 +300,22 @@ pub fn add_relu(x: &Tensor, h: &Tensor) -> CResult<Tensor> {
 struct Relu;
 struct AddRelu;
 
-/// `g` where `y > 0`, else 0: the gradient through a ReLU from its output.
+/// `g` where `y > 0`, else 0: the gradient through a ReLU from its output `y` (the fused
+/// norm's and the ReLUs' below).
+fn relu_masked<T: Real>(g: &[T], y: &[T]) -> Vec<T> {
+    let zero = T::from_f64(0.0);
+    g.par_iter().zip(y.par_iter()).map(|(&d, &v)| if v > zero { d } else { zero }).collect()
+}
+
+/// [`relu_masked`] of tensors.
 fn relu_grad(y: &Tensor, grad: &Tensor, what: &str) -> CResult<Tensor> {
     let grad = grad.contiguous()?;
     let (sy, ly) = y.storage_and_layout();
     let (sg, lg) = grad.storage_and_layout();
     macro_rules! run {
-        ($t:ty) => {{
-            let (y, g) = (tensor_slice::<$t>(&sy, ly)?, tensor_slice::<$t>(&sg, lg)?);
-            let zero = <$t>::from_f64(0.0);
-            let mut d = vec![zero; y.len()];
-            d.par_chunks_mut(ROWS * 64).zip(y.par_chunks(ROWS * 64).zip(g.par_chunks(ROWS * 64))).for_each(
-                |(d, (y, g))| {
-                    for ((d, &y), &g) in d.iter_mut().zip(y).zip(g) {
-                        *d = if y > zero { g } else { zero };
-                    }
-                },
-            );
-            vec_tensor(d, y.len())?.reshape(grad.shape())
-        }};
+        ($t:ty) => {
+            vec_tensor(relu_masked(tensor_slice::<$t>(&sg, lg)?, tensor_slice::<$t>(&sy, ly)?), grad.shape().clone())
+        };
     }
     match y.dtype() {
         DType::F32 => run!(f32),

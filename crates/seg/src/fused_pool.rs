@@ -10,7 +10,7 @@
 //! each vertex's share over the faces it is in, in face order ([`FaceIndex`]): the result
 //! does not depend on the thread count.
 
-use super::fused::{cpu_slice, tensor_slice, Real};
+use super::fused::{cpu_slice, cpu_tensor, tensor_slice, Real};
 use candle_core::backend::BackendStorage;
 use candle_core::{bail, CpuStorage, CustomOp1, DType, Layout, Shape, Tensor, WithDType};
 use rayon::prelude::*;
@@ -195,16 +195,8 @@ impl CustomOp1 for FacePool {
         let (sh, lh) = h.storage_and_layout();
         let (sg, lg) = grad.storage_and_layout();
         let dh = match h.dtype() {
-            DType::F32 => Tensor::from_vec(
-                self.bwd_t::<f32>(tensor_slice(&sh, lh)?, tensor_slice(&sg, lg)?, d),
-                (n, d),
-                h.device(),
-            )?,
-            DType::F64 => Tensor::from_vec(
-                self.bwd_t::<f64>(tensor_slice(&sh, lh)?, tensor_slice(&sg, lg)?, d),
-                (n, d),
-                h.device(),
-            )?,
+            DType::F32 => cpu_tensor(self.bwd_t::<f32>(tensor_slice(&sh, lh)?, tensor_slice(&sg, lg)?, d), (n, d))?,
+            DType::F64 => cpu_tensor(self.bwd_t::<f64>(tensor_slice(&sh, lh)?, tensor_slice(&sg, lg)?, d), (n, d))?,
             t => bail!("face_pool: f32 or f64 only, got {t:?}"),
         };
         Ok(Some(dh))

@@ -62,7 +62,15 @@ pub fn replace_with(path: &Path, tag: &str, write: impl FnOnce(&Path) -> io::Res
 /// Replaces `path` with `bytes` (see [`replace_with`]). The file gets the ordinary
 /// permissions of a new file (0666 less the umask), like any other output.
 pub fn write(path: &Path, bytes: &[u8]) -> io::Result<()> {
-    replace_with(path, "new", |tmp| std::fs::write(tmp, bytes))
+    write_pieces(path, &[bytes])
+}
+
+/// [`write`] of `pieces`, one after another (a file made in parts is not joined first).
+pub fn write_pieces(path: &Path, pieces: &[&[u8]]) -> io::Result<()> {
+    replace_with(path, "new", |tmp| {
+        let mut f = std::fs::File::create(tmp)?;
+        pieces.iter().try_for_each(|p| io::Write::write_all(&mut f, p))
+    })
 }
 
 #[cfg(test)]
