@@ -6,8 +6,9 @@ JOB.json: {"input": OBJ path, "union": bool, "maxsurfdist_pct": 0.5, "iterations
            "check_surface_distance": true, "prepass": 0.8,
            "outputs": [{"target_pct": 0.4, "path": OBJ path}, ...]}
 The input OBJ groups its faces by part (`g <part>`). With "union", each part's
-connected components are united, then the parts (pymeshlab generate_boolean_union); a
-union that fails leaves those shells as they are and is reported. The united mesh is put
+connected components are united, then the parts (pymeshlab generate_boolean_union; two
+shells whose bounding boxes are apart are put side by side, which is what the boolean
+gives them, bit for bit); a union that fails leaves those shells as they are and is reported. The united mesh is put
 in an order from its geometry alone, every target is remeshed from it and written as an
 OBJ of vertices and faces only: hangar transfers the part labels back in Rust, by nearest
 input face.
@@ -79,6 +80,8 @@ def unite(ms, ml, np, verts, faces, groups, names, messages):
 
     def union(a, b, what):
         nonlocal joined
+        if apart(ms, np, a, b):
+            return merge(ms, a, b)
         try:
             ms.generate_boolean_union(first_mesh=a, second_mesh=b)
             return ms.current_mesh_id()
@@ -122,6 +125,14 @@ def unite(ms, ml, np, verts, faces, groups, names, messages):
     for l in loose:
         acc = l if acc is None else merge(ms, acc, l)
     return acc, info, joined
+
+
+def apart(ms, np, a, b):
+    """Whether the bounding boxes of meshes a and b are apart along some axis: then the
+    two closed shells cannot meet, their union is the two of them side by side, and the
+    boolean (most of a job's time on an aircraft of many engines) is not needed."""
+    va, vb = ms.mesh(a).vertex_matrix(), ms.mesh(b).vertex_matrix()
+    return bool(np.any(va.max(axis=0) < vb.min(axis=0)) or np.any(vb.max(axis=0) < va.min(axis=0)))
 
 
 def merge(ms, a, b):

@@ -285,6 +285,82 @@ fn remeshing_depends_on_the_geometry_not_on_the_order_of_its_input() {
     assert!(a == b, "the reordered input gave another remesh");
 }
 
+/// Unites one part's cubes with `stages/remesh.py`'s `unite`, with shells whose boxes are
+/// apart put side by side (as the script does) and with the boolean for every pair, and
+/// prints per case: booleans called each way, faces, and whether the two meshes are equal.
+const UNION_CHECK: &str = r#"
+import sys
+import numpy as np, pymeshlab as ml
+sys.path.insert(0, "stages")
+import remesh
+
+def cube(c, s):
+    v = [[c[0] + s * x, c[1] + s * y, c[2] + s * z] for x in (0, 1) for y in (0, 1) for z in (0, 1)]
+    f = [[0, 1, 3], [0, 3, 2], [4, 6, 7], [4, 7, 5], [0, 4, 5], [0, 5, 1],
+         [2, 3, 7], [2, 7, 6], [0, 2, 6], [0, 6, 4], [1, 5, 7], [1, 7, 3]]
+    return v, f
+
+cases = {
+    "apart": [cube((0, 0, 0), 1), cube((3, 0.2, 0.1), 1)],
+    "overlapping": [cube((0, 0, 0), 1), cube((0.5, 0.4, 0.3), 1)],
+    "chain": [cube((0, 0, 0), 1), cube((3, 0, 0), 1), cube((3.5, 0.4, 0.3), 1)],
+}
+calls = [0]
+boolean = ml.MeshSet.generate_boolean_union
+def counted(self, *a, **k):
+    calls[0] += 1
+    return boolean(self, *a, **k)
+ml.MeshSet.generate_boolean_union = counted
+shortcut = remesh.apart
+for name, cubes in cases.items():
+    verts, faces = [], []
+    for v, f in cubes:
+        faces += [[len(verts) + i for i in t] for t in f]
+        verts += v
+    results = []
+    for rule in (shortcut, lambda *a: False):
+        remesh.apart = rule
+        calls[0] = 0
+        ms = ml.MeshSet()
+        base, parts, joined = remesh.unite(ms, ml, np, verts, faces, [0] * len(faces), ["wing"], [])
+        m = ms.mesh(remesh.canonical(ms, ml, np, base))
+        results.append((calls[0], m.vertex_matrix().copy(), m.face_matrix().copy(), joined))
+    (c0, v0, f0, j0), (c1, v1, f1, j1) = results
+    same = v0.shape == v1.shape and f0.shape == f1.shape and (v0 == v1).all() and (f0 == f1).all() and j0 == j1
+    print(name, c0, c1, len(f0), "same" if same else "different")
+"#;
+
+#[test]
+fn shells_apart_are_united_as_the_boolean_unites_them() {
+    // A part's closed shells whose bounding boxes are apart are put side by side without
+    // the boolean (most of a remesh's union time on aircraft of many engines): the result
+    // must be the boolean's, bit for bit, and shells that meet must still be united by it.
+    let root = Path::new(env!("CARGO_MANIFEST_DIR"));
+    let ws = Ws::new();
+    remesh_pipeline(&ws, root);
+    ws.write("union_check.py", UNION_CHECK);
+    ws.write(
+        "p.yaml",
+        "stages:\n  check:\n    env: { python: stages/requirements-remesh.txt }\n    \
+         run: python union_check.py stages/remesh.py > ${out}\n    outs: [check.txt]\n",
+    );
+    let r = run_with_envs(&ws, &shared_envs(), &["run", "p.yaml", "--json"]);
+    assert_eq!(r.code, 0, "{}\n{}", r.stdout, r.stderr);
+    let lines: Vec<Vec<String>> =
+        ws.read("check.txt").lines().map(|l| l.split_whitespace().map(String::from).collect()).collect();
+    let case = |name: &str| lines.iter().find(|l| l[0] == name).unwrap_or_else(|| panic!("no {name} in {lines:?}"));
+    // Apart: no boolean, the two cubes' 24 faces, the boolean's mesh.
+    assert_eq!(case("apart")[1..], ["0", "1", "24", "same"], "{lines:?}");
+    // Overlapping: the boolean either way, and the faces inside are gone (a cube's corner
+    // cut out of each: more faces than 24, and not two whole cubes).
+    let o = case("overlapping");
+    assert_eq!(o[1..3], ["1", "1"], "{lines:?}");
+    assert!(o[3] != "24" && o[4] == "same", "{lines:?}");
+    // A chain: the first two apart, the third meeting the second: one boolean, not two.
+    assert_eq!(case("chain")[1..3], ["1", "2"], "{lines:?}");
+    assert_eq!(case("chain")[4], "same", "{lines:?}");
+}
+
 #[test]
 fn remesh_failures_are_explained() {
     let root = Path::new(env!("CARGO_MANIFEST_DIR"));
