@@ -140,7 +140,8 @@ def apart(ms, np, a, b):
 
 
 def merge(ms, a, b):
-    """Concatenates meshes a and b without a boolean (fallback)."""
+    """Concatenates meshes a and b without a boolean: shells apart, and the fallback for
+    open shells and those a boolean rejects."""
     import numpy as np
     import pymeshlab as ml
     ma, mb = ms.mesh(a), ms.mesh(b)

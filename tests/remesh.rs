@@ -333,8 +333,9 @@ for name, cubes in cases.items():
 #[test]
 fn shells_apart_are_united_as_the_boolean_unites_them() {
     // A part's closed shells whose bounding boxes are apart are put side by side without
-    // the boolean (most of a remesh's union time on aircraft of many engines): the result
-    // must be the boolean's, bit for bit, and shells that meet must still be united by it.
+    // the boolean (which took a third of a remesh job on the default pipeline's aircraft):
+    // the result must be the boolean's, bit for bit, and shells that meet must still be
+    // united by it.
     let root = Path::new(env!("CARGO_MANIFEST_DIR"));
     let ws = Ws::new();
     remesh_pipeline(&ws, root);
@@ -351,11 +352,11 @@ fn shells_apart_are_united_as_the_boolean_unites_them() {
     let case = |name: &str| lines.iter().find(|l| l[0] == name).unwrap_or_else(|| panic!("no {name} in {lines:?}"));
     // Apart: no boolean, the two cubes' 24 faces, the boolean's mesh.
     assert_eq!(case("apart")[1..], ["0", "1", "24", "same"], "{lines:?}");
-    // Overlapping: the boolean either way, and the faces inside are gone (a cube's corner
-    // cut out of each: more faces than 24, and not two whole cubes).
+    // Overlapping: the boolean either way, which cuts each cube where the other enters it
+    // (more faces than the two cubes' 24).
     let o = case("overlapping");
     assert_eq!(o[1..3], ["1", "1"], "{lines:?}");
-    assert!(o[3] != "24" && o[4] == "same", "{lines:?}");
+    assert!(o[3].parse::<usize>().unwrap() > 24 && o[4] == "same", "{lines:?}");
     // A chain: the first two apart, the third meeting the second: one boolean, not two.
     assert_eq!(case("chain")[1..3], ["1", "2"], "{lines:?}");
     assert_eq!(case("chain")[4], "same", "{lines:?}");
