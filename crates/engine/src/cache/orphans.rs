@@ -8,12 +8,13 @@
 //! token, is an orphan: it is stopped (SIGTERM, then SIGKILL) before anything is started
 //! again, so two processes never write the same staging output.
 //!
-//! While hangar lives, a watchdog (one `sh` per run, told by `PR_SET_PDEATHSIG` when hangar
-//! dies, however it dies) kills the recorded groups and the processes carrying the token
-//! at once; the reaping at the next lock is the fallback. A per-job `PR_SET_PDEATHSIG`
-//! would need `fork` for every job (a `pre_exec` closure rules out `posix_spawn`), which
-//! cost about 1 ms a job; so would holding a job back until its record is written, which
-//! needs a shell (or another program) in front of the job's own.
+//! While hangar lives, a watchdog (one `sh` per run, which learns that hangar died, however
+//! it died, when the pipe only hangar writes to reaches its end) kills the recorded groups
+//! and the processes carrying the token at once; the reaping at the next lock is the
+//! fallback. A per-job `PR_SET_PDEATHSIG` would need `fork` for every job (a `pre_exec`
+//! closure rules out `posix_spawn`), which cost about 1 ms a job; so would holding a job
+//! back until its record is written, which needs a shell (or another program) in front of
+//! the job's own.
 //!
 //! Linux never hands out a pid that is still in use as a process group id, so a recorded
 //! group that still exists is the job's; a leader that exists with another start time is
@@ -162,57 +163,40 @@ impl ProcessRegistry {
     }
 
     /// Writes this process's token into its folder and starts the watchdog: a shell that
-    /// sleeps until this process dies (its parent-death signal), then SIGKILLs every group
-    /// recorded in this process's folder (never another hangar's) and every process
-    /// carrying the token; [`ProcessRegistry::close`] ends it without that. Spawned from the
-    /// calling thread, which must live as long as the process (the main thread): the
-    /// signal follows the thread.
+    /// reads from a pipe whose other end only this process holds. When this process dies,
+    /// however it dies, the kernel closes that end and the shell reads the end of the file:
+    /// it then SIGKILLs every group recorded in this process's folder (never another
+    /// hangar's) and every process carrying the token. [`ProcessRegistry::close`] writes
+    /// `exit` first, and the shell ends without acting.
+    ///
+    /// Neither a `pre_exec` (a parent-death signal needs one, so `fork` instead of
+    /// `posix_spawn`: the page tables of a run of 10^5 jobs copied) nor a word from the
+    /// shell before going on (nothing is lost if this process dies before the shell reads:
+    /// the end of the file waits in the pipe) is needed. The pipe's end is close-on-exec,
+    /// so no job holds it open.
     pub fn start_watchdog(&self) {
         use std::os::unix::process::CommandExt;
-        // Ctrl-C in the terminal reaches the whole foreground group: the watchdog ignores
-        // it and waits for hangar's end like everything else.
+        // Ctrl-C in the terminal, or a SIGTERM to the whole group, reaches the watchdog
+        // too: it ignores them and waits for hangar's end, which hangar decides.
         const SCRIPT: &str = r#"dir=$1 token=$2
-trap '' INT HUP QUIT
-stop() {
-  kill "$nap" 2>/dev/null
-  for f in "$dir"/*; do [ -f "$f" ] && kill -9 "-${f##*/}" 2>/dev/null; done
-  grep -lzx "HANGAR_RUN_TOKEN=$token" /proc/[0-9]*/environ 2>/dev/null | while read -r e; do
-    p=${e#/proc/}; p=${p%/environ}; kill -9 "-$p" 2>/dev/null || kill -9 "$p" 2>/dev/null
-  done
-  rm -rf "$dir"; exit 0
-}
-trap stop TERM
-trap 'kill "$nap" 2>/dev/null; exit 0' USR1
-echo ready
-while :; do sleep 3600 & nap=$!; wait "$nap"; done"#;
+trap '' INT HUP QUIT TERM
+while read -r word; do [ "$word" = exit ] && exit 0; done
+for f in "$dir"/*; do [ -f "$f" ] && kill -9 "-${f##*/}" 2>/dev/null; done
+grep -lzx "HANGAR_RUN_TOKEN=$token" /proc/[0-9]*/environ 2>/dev/null | while read -r e; do
+  p=${e#/proc/}; p=${p%/environ}; kill -9 "-$p" 2>/dev/null || kill -9 "$p" 2>/dev/null
+done
+rm -rf "$dir""#;
         let _ = std::fs::create_dir_all(&self.dir);
         let _ = hangar_util::atomic::replace_with(&self.dir.join(TOKEN_FILE), "reg", |tmp| {
             std::fs::write(tmp, ProcessRegistry::token())
         });
-        let parent = std::process::id() as i32;
         let mut cmd = std::process::Command::new(crate::exec::local::shell());
         cmd.arg0("sh");
         cmd.arg("-c").arg(SCRIPT).arg("hangar-watchdog").arg(&self.dir).arg(ProcessRegistry::token());
-        cmd.stdin(std::process::Stdio::null()).stdout(std::process::Stdio::piped()).stderr(std::process::Stdio::null());
-        // SAFETY: only async-signal-safe calls between fork and exec.
-        unsafe {
-            cmd.pre_exec(move || {
-                libc::prctl(libc::PR_SET_PDEATHSIG, libc::SIGTERM);
-                if libc::getppid() != parent {
-                    libc::_exit(0);
-                }
-                Ok(())
-            });
-        }
+        cmd.stdin(std::process::Stdio::piped()).stdout(std::process::Stdio::null()).stderr(std::process::Stdio::null());
         // Without it, the next lock holder still stops the orphans.
-        let Ok(mut child) = cmd.spawn() else { return };
-        // Until its trap is set, the watchdog would die of the signal without acting:
-        // wait for its word (a millisecond or two).
-        if let Some(mut out) = child.stdout.take() {
-            let mut word = [0u8; 6];
-            let _ = std::io::Read::read_exact(&mut out, &mut word);
-        }
-        *self.watchdog.lock().unwrap() = Some(child);
+        let Ok(child) = cmd.spawn() else { return };
+        *self.watchdog.lock().unwrap_or_else(|e| e.into_inner()) = Some(child);
     }
 
     /// Ends the watchdog (waited for: no process of the run's is left touching the cache
@@ -225,9 +209,11 @@ while :; do sleep 3600 & nap=$!; wait "$nap"; done"#;
         if recorded {
             return;
         }
-        if let Some(mut child) = self.watchdog.lock().unwrap().take() {
-            // SAFETY: signalling the watchdog this registry started and has not reaped.
-            unsafe { libc::kill(child.id() as i32, libc::SIGUSR1) };
+        if let Some(mut child) = self.watchdog.lock().unwrap_or_else(|e| e.into_inner()).take() {
+            // The word, then the end of the file (the pipe's end dropped): it exits.
+            if let Some(mut pipe) = child.stdin.take() {
+                let _ = std::io::Write::write_all(&mut pipe, b"exit\n");
+            }
             let _ = child.wait();
         }
         let _ = std::fs::remove_dir_all(&self.dir);
