@@ -40,14 +40,32 @@ impl Item {
 pub(crate) type Combo = Vec<(String, Value)>;
 
 /// The id of a job: `stage`, or `stage[item,axis=value]`.
+// Written into one string: made for every job of a plan and of a memo's check (10^5).
 pub(crate) fn job_id(stage: &str, item: &Item, combo: &Combo) -> String {
-    let mut labels: Vec<String> = item.label().into_iter().collect();
-    labels.extend(combo.iter().map(|(k, v)| format!("{k}={}", scalar_text(v).unwrap_or_default())));
-    if labels.is_empty() {
-        stage.to_string()
-    } else {
-        format!("{stage}[{}]", labels.join(","))
+    let file = match item {
+        Item::File(p) => p.len(),
+        _ => 0,
+    };
+    let mut id = String::with_capacity(stage.len() + file + 2 + 16 * combo.len());
+    id.push_str(stage);
+    let mut labels = 0;
+    let mut label = |id: &mut String, text: &str| {
+        id.push(if labels == 0 { '[' } else { ',' });
+        id.push_str(text);
+        labels += 1;
+    };
+    match item {
+        Item::Unit => {}
+        Item::File(p) => label(&mut id, p),
+        Item::Value(_) => label(&mut id, &item.label().unwrap_or_default()),
     }
+    for (k, v) in combo {
+        label(&mut id, &format!("{k}={}", scalar_text(v).unwrap_or_default()));
+    }
+    if labels > 0 {
+        id.push(']');
+    }
+    id
 }
 
 /// The cartesian product of a stage's matrix axes (one empty combo without a matrix).
@@ -368,6 +386,12 @@ mod tests {
         let combo = vec![("k".to_string(), Value::from(3))];
         assert_eq!(job_id("s", &Item::File("a.txt".into()), &combo), "s[a.txt,k=3]");
         assert_eq!(job_id("s", &Item::Unit, &vec![]), "s");
+        assert_eq!(job_id("s", &Item::Unit, &combo), "s[k=3]");
+        assert_eq!(job_id("s", &Item::File("d/a.txt".into()), &vec![]), "s[d/a.txt]");
+        let two = vec![("k".to_string(), Value::from(3)), ("m".to_string(), Value::from("x y"))];
+        assert_eq!(job_id("s", &Item::Value(Value::from(0.5)), &two), "s[0.5,k=3,m=x y]");
+        let named: Value = serde_yaml::from_str("{name: wing, span: 3}").unwrap();
+        assert_eq!(job_id("s", &Item::Value(named), &vec![]), "s[wing]");
         assert_eq!(normalize("./a//b/"), "a/b/");
     }
 }

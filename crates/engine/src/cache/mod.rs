@@ -55,9 +55,45 @@ pub struct OutputFile {
 }
 
 impl OutputFile {
+    /// The hash its hex says (all zeros for text that is not 64 hex digits, which no
+    /// object has).
     pub fn hash(&self) -> Hash {
-        Hash::from_hex(&self.hash).unwrap_or_else(|_| Hash::from([0; 32]))
+        Hash::from(hex_32(self.hash.as_bytes()).unwrap_or([0; 32]))
     }
+}
+
+/// 64 hex digits (either case) as 32 bytes. By a table, a byte a digit pair: an aggregate
+/// over 10^5 jobs decodes as many hashes to be keyed, and `Hash::from_hex`'s digit-by-digit
+/// matching was most of it.
+fn hex_32(hex: &[u8]) -> Option<[u8; 32]> {
+    const INVALID: u8 = 0xff;
+    const VALUE: [u8; 256] = {
+        let mut t = [INVALID; 256];
+        let mut i = 0;
+        while i < 10 {
+            t[b'0' as usize + i] = i as u8;
+            i += 1;
+        }
+        let mut i = 0;
+        while i < 6 {
+            t[b'a' as usize + i] = 10 + i as u8;
+            t[b'A' as usize + i] = 10 + i as u8;
+            i += 1;
+        }
+        t
+    };
+    if hex.len() != 64 {
+        return None;
+    }
+    let mut out = [0u8; 32];
+    for (byte, pair) in out.iter_mut().zip(hex.chunks_exact(2)) {
+        let (hi, lo) = (VALUE[pair[0] as usize], VALUE[pair[1] as usize]);
+        if hi == INVALID || lo == INVALID {
+            return None;
+        }
+        *byte = hi << 4 | lo;
+    }
+    Some(out)
 }
 
 /// Where and how a job ran.
@@ -529,6 +565,30 @@ fn start_writeback(file: PathBuf) {
 mod tests {
     use super::Cache;
     use std::sync::atomic::{AtomicBool, Ordering};
+
+    #[test]
+    fn an_outputs_hash_is_its_hex_decoded_as_blake3_decodes_it() {
+        let file = |hash: String| super::OutputFile { path: "a".into(), hash, size: 0, exec: false };
+        for i in 0..200u32 {
+            let h = blake3::hash(&i.to_le_bytes());
+            let hex = h.to_hex().to_string();
+            assert_eq!(file(hex.clone()).hash(), h);
+            assert_eq!(file(hex.to_uppercase()).hash(), blake3::Hash::from_hex(hex.to_uppercase()).unwrap());
+        }
+        let zero = blake3::Hash::from([0; 32]);
+        let good = blake3::hash(b"x").to_hex().to_string();
+        for bad in [
+            String::new(),
+            good[..62].to_string(),
+            format!("{good}00"),
+            format!("g{}", &good[1..]),
+            format!("{}/", &good[..63]),
+            format!("{}é", &good[..62]),
+        ] {
+            assert!(blake3::Hash::from_hex(&bad).is_err(), "{bad}");
+            assert_eq!(file(bad).hash(), zero);
+        }
+    }
 
     fn snapshots(dir: &std::path::Path) -> Vec<String> {
         let mut names: Vec<String> = std::fs::read_dir(dir.join("index"))
