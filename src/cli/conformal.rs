@@ -31,6 +31,10 @@ pub enum ConformalCommand {
         /// Seed for --randomized [default: 0].
         #[arg(long)]
         seed: Option<u64>,
+        /// Leave a row whose every score exceeds the threshold with an empty set, instead of
+        /// its top class.
+        #[arg(long)]
+        empty_sets: bool,
         /// Calibration JSON to write [default: stdout].
         #[arg(short, long)]
         out: Option<PathBuf>,
@@ -81,8 +85,8 @@ fn warn(warnings: &[String]) {
 
 pub fn run(cmd: ConformalCommand, json: bool) -> Result<i32, CliError> {
     match cmd {
-        ConformalCommand::Calibrate { probs, labels, alpha, class_conditional, randomized, seed, out } => {
-            let opts = CalibrateOptions { alpha, randomized, class_conditional, seed };
+        ConformalCommand::Calibrate { probs, labels, alpha, class_conditional, randomized, seed, empty_sets, out } => {
+            let opts = CalibrateOptions { alpha, randomized, class_conditional, seed, empty_sets };
             calibrate(&probs, &labels, &opts, out.as_deref(), json)
         }
         ConformalCommand::Sets { calibration, probs, out } => sets(&calibration, &probs, out.as_deref(), json),
@@ -231,6 +235,7 @@ mod tests {
             class_conditional: false,
             randomized: false,
             seed: None,
+            empty_sets: false,
             out,
         }
     }
@@ -279,6 +284,7 @@ mod tests {
             class_conditional: true,
             randomized: true,
             seed: Some(42),
+            empty_sets: true,
             out: Some(d.join("cal.json")),
         };
         assert_eq!(run(cmd, true).unwrap(), 0);
@@ -286,6 +292,7 @@ mod tests {
         assert_eq!(v["method"], "aps_class_conditional_randomized");
         assert_eq!(v["seed"], 42);
         assert_eq!(v["thresholds"].as_array().unwrap().len(), 3);
+        assert_eq!(v["empty_sets"], true, "--empty-sets is recorded");
         let cmd = ConformalCommand::Sets { calibration: d.join("cal.json"), probs: d.join("p.csv"), out: None };
         assert_eq!(run(cmd, false).unwrap(), 0);
     }

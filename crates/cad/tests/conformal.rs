@@ -92,14 +92,27 @@ fn check_marginal(st: &SplitStats, alpha: f64, n_cal: usize) -> f64 {
 #[test]
 fn plain_and_randomized_aps_cover_marginally() {
     for alpha in [0.05, 0.1] {
-        let plain = run_splits(&CalibrateOptions { alpha, ..Default::default() }, 500, 300);
+        // The bare rule (empty sets kept) has coverage k/(n+1) exactly in expectation.
+        let bare = CalibrateOptions { alpha, empty_sets: true, ..Default::default() };
+        let plain = run_splits(&bare, 500, 300);
         let size_plain = check_marginal(&plain, alpha, 500);
-        let rand = run_splits(&CalibrateOptions { alpha, randomized: true, ..Default::default() }, 500, 300);
+        let rand = run_splits(&CalibrateOptions { randomized: true, ..bare.clone() }, 500, 300);
         let size_rand = check_marginal(&rand, alpha, 500);
         eprintln!("alpha {alpha}: mean set size plain {size_plain:.3}, randomised {size_rand:.3}");
         // Randomisation only trims the boundary class: never larger sets on average.
         assert!(size_rand <= size_plain + 0.01, "{size_rand} vs {size_plain}");
         assert!(size_plain < CLASSES as f64 && size_rand > 1.0);
+        // The default gives an empty set its top class: the same splits, supersets, so at
+        // least the bare rule's coverage in every split, and never an empty set.
+        for (randomized, bare_st) in [(false, &plain), (true, &rand)] {
+            let st = run_splits(&CalibrateOptions { alpha, randomized, ..Default::default() }, 500, 300);
+            for (with_top, without) in st.coverage.iter().zip(&bare_st.coverage) {
+                assert!(with_top >= without, "randomized {randomized}: {with_top} < {without}");
+            }
+            assert!(st.size.iter().all(|&s| s >= 1.0), "randomized {randomized}: an empty set");
+            let (m, se) = mean_se(&st.coverage);
+            assert!(m >= 1.0 - alpha - 3.0 * se, "randomized {randomized}: mean coverage {m}");
+        }
     }
 }
 
@@ -180,13 +193,20 @@ fn ref_calibrate(
         .collect()
 }
 
-fn ref_sets(probs: &[Vec<f64>], t: &[Option<f64>], seed: Option<u64>) -> Vec<Vec<bool>> {
+/// The sets: every class whose score is within its threshold; when none is, the top class
+/// (highest probability, lower index on ties) unless `empty_sets`.
+fn ref_sets(probs: &[Vec<f64>], t: &[Option<f64>], seed: Option<u64>, empty_sets: bool) -> Vec<Vec<bool>> {
     probs
         .iter()
         .enumerate()
         .map(|(i, p)| {
             let s = ref_scores(p, u_of(seed, Phase::Sets, i));
-            (0..CLASSES).map(|c| t[c].is_none_or(|t| s[c] <= t)).collect()
+            let mut set: Vec<bool> = (0..CLASSES).map(|c| t[c].is_none_or(|t| s[c] <= t)).collect();
+            if !empty_sets && set.iter().all(|&b| !b) {
+                let top = (0..CLASSES).fold(0, |best, c| if p[c] > p[best] { c } else { best });
+                set[top] = true;
+            }
+            set
         })
         .collect()
 }
@@ -209,8 +229,8 @@ fn thresholds_and_sets_match_the_reference() {
         let cal_y = &labels[..700];
         for (num, den) in [(1, 20), (1, 10), (1, 5), (1, 2)] {
             let alpha = num as f64 / den as f64;
-            for (randomized, cc) in [(false, false), (true, false), (false, true), (true, true)] {
-                let opts = CalibrateOptions { alpha, randomized, class_conditional: cc, seed: Some(7) };
+            for (randomized, cc, empty_sets) in (0..8).map(|b| (b & 1 == 1, b & 2 == 2, b & 4 == 4)) {
+                let opts = CalibrateOptions { alpha, randomized, class_conditional: cc, seed: Some(7), empty_sets };
                 let cal = calibrate(cal_p, cal_y, &opts).unwrap();
                 let seed = randomized.then_some(7);
                 let want = ref_calibrate(cal_p, cal_y, num, den, seed, cc);
@@ -226,7 +246,11 @@ fn thresholds_and_sets_match_the_reference() {
                     assert_eq!(cal.n_per_class.as_ref(), Some(&counts));
                 }
                 let sets = prediction_sets(&cal, test_p).unwrap();
-                assert_eq!(sets, ref_sets(test_p, &want, seed), "alpha {alpha}, randomized {randomized}, cc {cc}");
+                assert_eq!(
+                    sets,
+                    ref_sets(test_p, &want, seed, empty_sets),
+                    "alpha {alpha}, randomized {randomized}, cc {cc}, empty sets {empty_sets}"
+                );
             }
         }
     }

@@ -196,8 +196,9 @@ impl TypedBuiltin for Cadmap {
     fn version(&self) -> &'static str {
         // 2: a majority decides only when unique. 3: `truth`, the vote of the true labels.
         // 4: several majorities: the most refined of them and the two leading classes.
-        // 5: `conformal` by the paper's rule, `conformal_strict` by 4's.
-        "5"
+        // 5: `conformal` by the paper's rule, `conformal_strict` by 4's. 6: a set holds its
+        // top class unless the calibration keeps empty sets.
+        "6"
     }
 
     fn run(&self, args: CadmapArgs, ctx: &mut BuiltinCtx) -> Result<(), StageError> {

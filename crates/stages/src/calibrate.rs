@@ -1,6 +1,7 @@
 //! `uses: calibrate`: conformal calibration on the calibration meshes' predictions.
 //! `with: { predictions: DIR, method: aps, alpha: 0.05, class_conditional: false,
-//! randomized: false, seed: 0, per_mesh: false, k_reg: N?, lambda: X?, temperature: true }`
+//! randomized: false, seed: 0, per_mesh: false, k_reg: N?, lambda: X?, temperature: true,
+//! empty_sets: false }`
 //! -> `calibration.json` in the job's directory out.
 //! - `method: aps` (the default): Adaptive Prediction Sets; `per_mesh: true` calibrates
 //!   with meshes as the exchangeable units ([`hangar_cad::conformal::calibrate_per_mesh`];
@@ -9,10 +10,14 @@
 //!   ([`hangar_cad::conformal::raps`]): `k_reg` and `lambda` are chosen on a tuning split
 //!   of the calibration meshes unless given, and `temperature: false` leaves the
 //!   probabilities unscaled; `randomized` as for APS.
+//! - `empty_sets: true` keeps the bare rule's empty sets (a face whose every score exceeds
+//!   the threshold); by default such a face's set is its top class.
 
 use super::predictions::{labelled_rows, read_dir};
 use crate::{err, StageError};
-use hangar_cad::conformal::{calibrate, calibrate_per_mesh, calibrate_raps, CalibrateOptions, RapsOptions};
+use hangar_cad::conformal::{
+    calibrate, calibrate_per_mesh, calibrate_raps, CalibrateOptions, Calibration, RapsOptions,
+};
 use hangar_engine::exec::builtin::{args, BuiltinCtx, TypedBuiltin};
 
 pub struct Calibrate;
@@ -50,6 +55,10 @@ pub struct CalibrateArgs {
     /// RAPS: fit a temperature on the tuning split; default true.
     #[serde(default, deserialize_with = "args::opt")]
     pub temperature: Option<bool>,
+    /// Leave a face whose every score exceeds the threshold with an empty set (the bare
+    /// rule); default false: it gets its top class.
+    #[serde(default, deserialize_with = "args::opt")]
+    pub empty_sets: Option<bool>,
 }
 
 /// The set construction of `with.method`.
@@ -69,8 +78,8 @@ impl TypedBuiltin for Calibrate {
     }
 
     fn version(&self) -> &'static str {
-        // 2: `per_mesh`. 3: `method: raps`.
-        "3"
+        // 2: `per_mesh`. 3: `method: raps`. 4: a set holds its top class unless `empty_sets`.
+        "4"
     }
 
     fn run(&self, args: CalibrateArgs, ctx: &mut BuiltinCtx) -> Result<(), StageError> {
@@ -80,6 +89,7 @@ impl TypedBuiltin for Calibrate {
             randomized: args.randomized.unwrap_or(false),
             class_conditional: args.class_conditional.unwrap_or(false),
             seed: Some(args.seed.unwrap_or(0)),
+            empty_sets: args.empty_sets.unwrap_or(false),
         };
         let raps_only = [
             ("k_reg", args.k_reg.is_some()),
@@ -97,6 +107,7 @@ impl TypedBuiltin for Calibrate {
                 k_reg: args.k_reg,
                 lambda: args.lambda,
                 temperature: args.temperature.unwrap_or(true),
+                empty_sets: opts.empty_sets,
             };
             let meshes: Vec<_> = preds.iter().map(|p| labelled_rows(std::slice::from_ref(p))).collect();
             calibrate_raps(&meshes, &raps)
@@ -107,7 +118,7 @@ impl TypedBuiltin for Calibrate {
                 return Err(err("`calibrate`: `per_mesh` takes neither `randomized` nor `class_conditional`"));
             }
             let meshes: Vec<_> = preds.iter().map(|p| labelled_rows(std::slice::from_ref(p))).collect();
-            calibrate_per_mesh(&meshes, opts.alpha)
+            calibrate_per_mesh(&meshes, opts.alpha).map(|c| Calibration { empty_sets: opts.empty_sets, ..c })
         } else {
             let (probs, labels) = labelled_rows(&preds);
             calibrate(&probs, &labels, &opts)

@@ -208,7 +208,8 @@ impl TypedBuiltin for Evaluate {
         // whose own part's faces are not nearest them are left out. 5: per-mesh coverage
         // from the evaluated sets (randomised sets used to be redrawn per mesh). 6: the
         // paper's vote rule and the strict one, the counts per part, the singleton share.
-        "6"
+        // 7: a set holds its top class unless the calibration keeps empty sets.
+        "7"
     }
 
     fn run(&self, args: EvaluateArgs, ctx: &mut BuiltinCtx) -> Result<(), StageError> {

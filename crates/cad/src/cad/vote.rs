@@ -19,8 +19,10 @@
 //! majority, and it then leads alone.
 //!
 //! Decisions beyond the paper's wording, for both rules:
-//! - An empty set votes for nothing but its face still counts in the surface's total: the
-//!   model is unsure of every class, so it pushes none, and it makes a majority harder.
+//! - An empty set votes for nothing but its face still counts in the surface's total, and
+//!   makes a majority harder. Calibrated sets are never empty unless the calibration asks
+//!   for the bare rule's (`empty_sets`): an empty set there came from a face the model was
+//!   surest of, not from one it doubted (see `conformal`'s doc).
 //! - Only classes with at least one vote are candidates: a class no face proposed never wins.
 //! - A surface whose faces all have empty sets gets the most refined class (equal ranks:
 //!   lower index), [`Decision::NoVotes`]: it cannot be under-refined.

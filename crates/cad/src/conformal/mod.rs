@@ -17,7 +17,12 @@
 //! - the threshold is the k-th smallest calibration score, k = ceil((n + 1)(1 - alpha)); when
 //!   k > n it is +infinity (every set is full) and a warning says how many points a finite
 //!   threshold needs;
-//! - the set of x holds every y whose score is <= the threshold (it can be empty).
+//! - the set of x holds every y whose score is <= the threshold, and its top class when no
+//!   class is (as the RAPS authors' reference code does unless `allow_zero_sets`): the
+//!   rule alone leaves the rows the model is surest of with empty sets, since a row whose
+//!   top probability exceeds the threshold has every score above it. Sets are then supersets
+//!   of the rule's, so the coverage guarantee holds; `empty_sets: true` keeps the rule's
+//!   sets as they are ([`Calibration::empty_sets`]).
 //!
 //! The class-conditional (Mondrian) variant computes one threshold per true class from that
 //! class's calibration points alone, with its own k from its own count.
@@ -140,11 +145,14 @@ pub struct CalibrateOptions {
     pub class_conditional: bool,
     /// Seed of the randomisation; `None` means 0. Ignored (and not recorded) unless randomised.
     pub seed: Option<u64>,
+    /// Leave a row whose scores all exceed the threshold with an empty set, instead of its
+    /// top class ([`Calibration::empty_sets`]).
+    pub empty_sets: bool,
 }
 
 impl Default for CalibrateOptions {
     fn default() -> Self {
-        CalibrateOptions { alpha: 0.05, randomized: false, class_conditional: false, seed: None }
+        CalibrateOptions { alpha: 0.05, randomized: false, class_conditional: false, seed: None, empty_sets: false }
     }
 }
 
@@ -185,6 +193,12 @@ pub struct Calibration {
     /// RAPS methods: the rank penalty ([`raps`]).
     #[serde(default)]
     pub regularization: Option<Regularization>,
+    /// Whether a row whose scores all exceed its threshold keeps an empty set; `false` (and
+    /// absent): it gets its top class. An empty set votes for no class on a CAD surface,
+    /// so a surface of confident faces was left to the few unsure ones (2 of 38 faces
+    /// electing `engine` for a wing, in the default pipeline's seed 9).
+    #[serde(default)]
+    pub empty_sets: bool,
 }
 
 impl Calibration {
@@ -261,6 +275,11 @@ pub fn randomization_u(seed: u64, phase: Phase, row: usize) -> f64 {
 
 /// Classes of `row` by probability descending, equal probabilities lower index first.
 /// `partial_cmp`, not `total_cmp`: -0.0 and 0.0 must tie. Rows are validated (no NaN).
+/// The class ranked first in `row` (the highest probability; equal ones: the lower index).
+pub fn top_class(row: &[f64]) -> usize {
+    rank_order(row)[0]
+}
+
 fn rank_order(row: &[f64]) -> Vec<usize> {
     let mut order: Vec<usize> = (0..row.len()).collect();
     order.sort_by(|&a, &b| row[b].partial_cmp(&row[a]).unwrap_or(std::cmp::Ordering::Equal).then(a.cmp(&b)));
@@ -426,6 +445,7 @@ pub fn calibrate(probs: &[Vec<f64>], labels: &[usize], opts: &CalibrateOptions) 
         warnings,
         temperature: None,
         regularization: None,
+        empty_sets: opts.empty_sets,
     })
 }
 
@@ -494,6 +514,7 @@ pub fn calibrate_per_mesh(meshes: &[(Vec<Vec<f64>>, Vec<usize>)], alpha: f64) ->
         warnings,
         temperature: None,
         regularization: None,
+        empty_sets: false,
     })
 }
 
@@ -516,7 +537,12 @@ pub fn prediction_sets(cal: &Calibration, probs: &[Vec<f64>]) -> Result<Vec<Vec<
                 Some(reg) => raps::raps_scores(row, u, reg),
                 None => aps_scores(row, u),
             };
-            scores.iter().enumerate().map(|(c, &s)| cal.threshold_for(c).is_none_or(|t| s <= t)).collect()
+            let mut set: Vec<bool> =
+                scores.iter().enumerate().map(|(c, &s)| cal.threshold_for(c).is_none_or(|t| s <= t)).collect();
+            if !cal.empty_sets && !set.contains(&true) {
+                set[top_class(row)] = true;
+            }
+            set
         })
         .collect();
     Ok(sets)

@@ -46,11 +46,21 @@ pub struct RapsOptions {
     pub lambda: Option<f64>,
     /// Fit a temperature on the tuning split (else T = 1).
     pub temperature: bool,
+    /// As [`super::CalibrateOptions::empty_sets`] (the tuning counts sets the same way).
+    pub empty_sets: bool,
 }
 
 impl Default for RapsOptions {
     fn default() -> Self {
-        RapsOptions { alpha: 0.05, randomized: false, seed: None, k_reg: None, lambda: None, temperature: true }
+        RapsOptions {
+            alpha: 0.05,
+            randomized: false,
+            seed: None,
+            k_reg: None,
+            lambda: None,
+            temperature: true,
+            empty_sets: false,
+        }
     }
 }
 
@@ -125,14 +135,22 @@ fn true_scores(probs: &[Vec<f64>], labels: &[usize], seed: Option<u64>, reg: &Re
         .collect()
 }
 
-/// Mean size of the sets `threshold` gives the rows.
-fn mean_size(probs: &[Vec<f64>], threshold: Option<f64>, seed: Option<u64>, reg: &Regularization) -> f64 {
+/// Mean size of the sets `threshold` gives the rows; `empty_sets: false` counts an empty
+/// one as its top class (a non-empty one holds it already: scores rise with the rank).
+fn mean_size(
+    probs: &[Vec<f64>],
+    threshold: Option<f64>,
+    seed: Option<u64>,
+    reg: &Regularization,
+    empty_sets: bool,
+) -> f64 {
+    let least = usize::from(!empty_sets);
     let total: usize = probs
         .iter()
         .enumerate()
         .map(|(i, row)| {
             let s = raps_scores(row, seed.map(|s| randomization_u(s, Phase::Sets, i)), reg);
-            s.iter().filter(|&&v| threshold.is_none_or(|t| v <= t)).count()
+            s.iter().filter(|&&v| threshold.is_none_or(|t| v <= t)).count().max(least)
         })
         .sum();
     total as f64 / probs.len().max(1) as f64
@@ -171,7 +189,7 @@ fn choose(tune: &Rows, opts: &RapsOptions, seed: Option<u64>) -> Regularization 
         let size = |lambda: f64| {
             let reg = Regularization { k_reg, lambda, tuning_rows: n };
             let mut s = true_scores(&tune.0, &tune.1, seed, &reg);
-            mean_size(&tune.0, kth_smallest(&mut s, quantile_rank(n, opts.alpha)), seed, &reg)
+            mean_size(&tune.0, kth_smallest(&mut s, quantile_rank(n, opts.alpha)), seed, &reg, opts.empty_sets)
         };
         LAMBDAS
             .iter()
@@ -235,6 +253,7 @@ pub fn calibrate_raps(
         warnings,
         temperature,
         regularization: Some(reg),
+        empty_sets: opts.empty_sets,
     })
 }
 

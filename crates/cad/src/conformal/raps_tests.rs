@@ -30,8 +30,9 @@ fn synthetic(seed: u64, meshes: usize, faces: usize) -> Vec<(Vec<Vec<f64>>, Vec<
 
 /// The paper's construction of one row's set: the classes in rank order while their
 /// cumulative mass plus penalty stays within `tau`, then (randomised) the next class when
-/// `u` clears the boundary: included iff `cum + pen - u * p <= tau`.
-fn reference_set(row: &[f64], tau: f64, reg: &Regularization, u: Option<f64>) -> Vec<bool> {
+/// `u` clears the boundary: included iff `cum + pen - u * p <= tau`; an empty set then gets
+/// the top class unless `zero_sets` (the authors' code and its `allow_zero_sets`).
+fn reference_set(row: &[f64], tau: f64, reg: &Regularization, u: Option<f64>, zero_sets: bool) -> Vec<bool> {
     let mut order: Vec<usize> = (0..row.len()).collect();
     order.sort_by(|&a, &b| row[b].partial_cmp(&row[a]).unwrap().then(a.cmp(&b)));
     let mut set = vec![false; row.len()];
@@ -47,6 +48,9 @@ fn reference_set(row: &[f64], tau: f64, reg: &Regularization, u: Option<f64>) ->
             break;
         }
         set[c] = true;
+    }
+    if !zero_sets && !set.contains(&true) {
+        set[order[0]] = true;
     }
     set
 }
@@ -67,6 +71,7 @@ fn without_penalty_or_temperature_raps_is_aps() {
             k_reg: Some(1),
             lambda: Some(0.0),
             temperature: false,
+            empty_sets: false,
         };
         let r = calibrate_raps(&meshes, &raps).unwrap();
         let a = calibrate(
@@ -84,17 +89,26 @@ fn without_penalty_or_temperature_raps_is_aps() {
 fn sets_are_the_reference_construction() {
     let meshes = synthetic(7, 10, 60);
     let (test, _) = rows_of(&synthetic(8, 4, 80));
-    for randomized in [false, true] {
-        let opts = RapsOptions { alpha: 0.05, randomized, seed: Some(2), ..Default::default() };
+    let mut emptied = 0;
+    // At alpha 0.3 the threshold falls below the top probability of the surest rows.
+    for (alpha, randomized, empty_sets) in (0..8).map(|b| ([0.05, 0.3][b & 1], b & 2 == 2, b & 4 == 4)) {
+        let opts = RapsOptions { alpha, randomized, seed: Some(2), empty_sets, ..Default::default() };
         let cal = calibrate_raps(&meshes, &opts).unwrap();
         let (reg, t, tau) = (cal.regularization.unwrap(), cal.temperature.unwrap(), cal.threshold.unwrap());
         assert!(LAMBDAS.contains(&reg.lambda) && reg.k_reg >= 1 && reg.tuning_rows == 2 * 60, "{reg:?}");
+        assert_eq!(cal.empty_sets, empty_sets);
         let sets = prediction_sets(&cal, &test).unwrap();
         for (i, (row, set)) in scale_rows(&test, t).iter().zip(&sets).enumerate() {
             let u = cal.seed.filter(|_| randomized).map(|s| randomization_u(s, Phase::Sets, i));
-            assert_eq!(set, &reference_set(row, tau, &reg, u), "row {i}");
+            assert_eq!(set, &reference_set(row, tau, &reg, u, empty_sets), "row {i}");
+        }
+        emptied += sets.iter().filter(|s| !s.contains(&true)).count();
+        if !empty_sets {
+            assert!(sets.iter().all(|s| s.contains(&true)), "a set without its top class");
         }
     }
+    // The case the rule is for occurs here: some sets come out empty without it.
+    assert!(emptied > 0, "no row left empty by the bare rule: the test shows nothing");
 }
 
 #[test]

@@ -96,19 +96,32 @@ fn small_calibration_threshold() {
     let cal = calibrate(&probs, &labels, &opts(0.7)).unwrap(); // k = ceil(1.5) = 2
     assert_eq!(cal.threshold, Some(0.9));
     let sets = prediction_sets(&cal, &[vec![0.95, 0.05], vec![0.2, 0.8], vec![0.5, 0.5]]).unwrap();
-    // Scores: [0.95, 1.0] -> {} (empty); [1.0, 0.8] -> {1}; [0.5, 1.0] -> {0} (tie: class 0 first).
-    assert_eq!(sets, vec![vec![false, false], vec![false, true], vec![true, false]]);
+    // Scores: [0.95, 1.0] -> {} by the rule, so its top class {0}; [1.0, 0.8] -> {1};
+    // [0.5, 1.0] -> {0} (tie: class 0 first).
+    assert_eq!(sets, vec![vec![true, false], vec![false, true], vec![true, false]]);
 }
 
 #[test]
-fn empty_sets_are_possible() {
+fn a_row_surer_than_the_threshold_gets_its_top_class_unless_empty_sets_are_asked_for() {
     let probs = vec![vec![0.9, 0.1]; 20];
     let cal = calibrate(&probs, &[0; 20], &opts(0.1)).unwrap();
     assert_eq!(cal.threshold, Some(0.9));
-    let sets = prediction_sets(&cal, &[vec![0.95, 0.05]]).unwrap();
-    assert_eq!(sets, vec![vec![false, false]]);
+    // Score 0.95 > 0.9 for class 0: the bare rule's set is empty.
+    let sure = [vec![0.95, 0.05], vec![0.04, 0.96]];
+    let sets = prediction_sets(&cal, &sure).unwrap();
+    assert_eq!(sets, vec![vec![true, false], vec![false, true]]);
+    assert_eq!(coverage(&sets, &[0, 1]).unwrap(), 1.0);
+    let bare = calibrate(&probs, &[0; 20], &CalibrateOptions { empty_sets: true, ..opts(0.1) }).unwrap();
+    assert_eq!(bare.threshold, cal.threshold, "the threshold does not depend on it");
+    let sets = prediction_sets(&bare, &sure).unwrap();
+    assert_eq!(sets, vec![vec![false, false], vec![false, false]]);
     assert_eq!(mean_set_size(&sets).unwrap(), 0.0);
-    assert_eq!(coverage(&sets, &[0]).unwrap(), 0.0);
+    assert_eq!(coverage(&sets, &[0, 1]).unwrap(), 0.0);
+    // A calibration written before the field existed reads as sets that are never empty.
+    let mut json: serde_json::Value = serde_json::to_value(&bare).unwrap();
+    json.as_object_mut().unwrap().remove("empty_sets");
+    let old: Calibration = serde_json::from_value(json).unwrap();
+    assert!(!old.empty_sets);
 }
 
 #[test]
