@@ -195,8 +195,9 @@ pub struct Calibration {
     pub regularization: Option<Regularization>,
     /// Whether a row whose scores all exceed its threshold keeps an empty set; `false` (and
     /// absent): it gets its top class. An empty set votes for no class on a CAD surface,
-    /// so a surface of confident faces was left to the few unsure ones (2 of 38 faces
-    /// electing `engine` for a wing, in the default pipeline's seed 9).
+    /// so a surface of confident faces was left to the few unsure ones (a wing surface of
+    /// 38 faces, 33 of them with empty sets, went to `engine` on 5 votes in the default
+    /// pipeline's seed 9).
     #[serde(default)]
     pub empty_sets: bool,
 }
@@ -275,15 +276,15 @@ pub fn randomization_u(seed: u64, phase: Phase, row: usize) -> f64 {
 
 /// Classes of `row` by probability descending, equal probabilities lower index first.
 /// `partial_cmp`, not `total_cmp`: -0.0 and 0.0 must tie. Rows are validated (no NaN).
-/// The class ranked first in `row` (the highest probability; equal ones: the lower index).
-pub fn top_class(row: &[f64]) -> usize {
-    rank_order(row)[0]
-}
-
 fn rank_order(row: &[f64]) -> Vec<usize> {
     let mut order: Vec<usize> = (0..row.len()).collect();
     order.sort_by(|&a, &b| row[b].partial_cmp(&row[a]).unwrap_or(std::cmp::Ordering::Equal).then(a.cmp(&b)));
     order
+}
+
+/// The class ranked first in `row` (the highest probability; equal ones: the lower index).
+pub fn top_class(row: &[f64]) -> usize {
+    rank_order(row)[0]
 }
 
 /// The APS score of every class of one (validated) row, with the randomised term when `u` is
